@@ -112,3 +112,25 @@ def test_every_linear_design_runs_the_same_in_both_kernels(path):
     b = simulate_batch(ctrl, design.params, bs, engine="numpy")
     for key in ("time_upright", "max_abs_theta", "peak_thrust", "peak_beta", "control_energy", "speed_error"):
         np.testing.assert_allclose(a.metrics[key], b.metrics[key], rtol=1e-9, atol=1e-9, err_msg=key)
+
+
+@pytest.mark.parametrize("theta0", [0.1, 0.45], ids=["upright", "tips"])
+def test_stepped_single_run_compiled_interval_equals_numpy_substeps(monkeypatch, theta0):
+    # A stepped controller (no linear form, e.g. an MPC) on the ideal plant integrates each interval in one
+    # compiled call; it must be the numpy substep loop to rounding: pushes, slope, rider lean, limits, a tip.
+    import segctrl.simulate.kernel as kernel
+    from engine_support import StepOnly
+
+    from segctrl.simulate.closedloop import Push, Scenario, simulate
+
+    ctrl = StepOnly(StateFeedback(dlqr_gain(), limits=InputLimits(thrust_max=250.0, thrust_rate_max=8000.0)))
+    sc = Scenario(t_end=4.0, theta0=theta0, slope=0.02, pushes=(Push(90.0, 0.137, 0.503), Push(-60.0, 0.2, 2.0)),
+                  rider_lean=([0.0, 1.0, 2.0], [0.0, 0.0, 0.02]), speed_command=[(0.0, 0.0), (1.0, 0.5)])
+    fast = simulate(ctrl, None, sc)
+    monkeypatch.setattr(kernel, "_single_run_interval", lambda *a: None)
+    slow = simulate(ctrl, None, sc)
+    assert fast.tipped == slow.tipped == (theta0 > 0.3)
+    assert fast.states.shape == slow.states.shape
+    np.testing.assert_allclose(fast.states, slow.states, rtol=0, atol=1e-12)
+    for key, v in slow.metrics.items():
+        np.testing.assert_allclose(fast.metrics[key], v, rtol=1e-12, atol=1e-12, err_msg=key)

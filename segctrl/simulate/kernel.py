@@ -216,6 +216,17 @@ def _push_average(setup: KernelSetup, ts: float, h: float) -> NDArray[np.float64
     return np.sum(setup.push_force * np.clip(overlap, 0.0, None), axis=1) / h
 
 
+def _single_run_interval(plant: Any, policy: Any, n: int) -> Any:
+    """The compiled one-interval integrator for one stepped run on the ideal plant, or None."""
+    if n != 1 or not isinstance(plant, IdealBatchRHS) or not isinstance(policy, StepPolicy):
+        return None
+    try:
+        from segctrl.simulate.interval_numba import ideal_interval
+    except ImportError:  # numba not installed: the numpy substeps
+        return None
+    return ideal_interval
+
+
 def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = False) -> dict[str, Any]:
     """Run n closed loops; returns ``raw`` accumulators, final states and optional trajectories.
 
@@ -266,6 +277,11 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     rhs = plant.rhs
     stepper = getattr(plant, "step", None)
     monitor = plant.monitor(n) if getattr(plant, "monitor", None) is not None else None
+    fast = _single_run_interval(plant, policy, n)
+    if fast is not None:
+        consts = plant.constants(1)[0]
+        pf0, pd0, pt0 = (np.ascontiguousarray(a[0], dtype=float) for a in
+                         (setup.push_force, setup.push_duration, setup.push_time))
     for k in range(K + 1):
         t = k * dt
         y_true = plant.measure(s)
@@ -304,6 +320,17 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
         u_plant = u_sat.copy()
         u_plant[:, 1] += setup.lean_grid[k]
         push_on = has_push and bool(np.any((setup.push_time < t + dt) & (push_end > t) & (setup.push_force != 0)))
+        if fast is not None:  # one stepped run on the ideal plant: the interval in one compiled call
+            s1, a_old, mx, tip, t_tip, d_tip = fast(s[0], float(u_plant[0, 0]), float(u_plant[0, 1]), consts,
+                                                   pf0, pd0, pt0, t, h, n_sub, push_on, float(abs_old[0]))
+            s = s1.reshape(1, 4)
+            abs_old[0] = a_old
+            raw[0, M.MAX_THETA] = max(raw[0, M.MAX_THETA], mx)
+            if tip:
+                raw[0, M.TIPPED], raw[0, M.TIP_TIME], raw[0, M.TIP_DIR] = 1.0, t_tip, d_tip
+                alive[0] = False
+                break
+            continue
         push: Any = 0.0
         for j in range(n_sub):
             ts = t + j * h
@@ -338,7 +365,7 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
             abs_old = np.where(alive, abs_new, abs_old)
             if crossed.any():
                 alive = alive & ~crossed
-        if not alive.any() and not record:
+        if not alive.any():
             break
     y_fin = plant.measure(s)
     raw[:, M.FINAL_X] = y_fin[:, 0]
