@@ -11,14 +11,20 @@ from segctrl.cli.common import emit_json
 __all__ = ["register", "run"]
 
 
-def _samples(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--samples '{text}' is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--samples {value} must be >= 0")
-    return value
+def _count(flag: str) -> Any:
+    """An argparse type: an integer >= 0, errors naming ``flag``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} '{text}' is not an integer") from None
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{flag} {value} must be >= 0")
+        return value
+    return parse
+
+
+_samples = _count("--samples")
 
 
 def register(sub: Any) -> None:
@@ -33,7 +39,7 @@ def register(sub: Any) -> None:
     p.add_argument("--out", metavar="DIR", help="report directory (default reports/<name>/)")
     p.add_argument("--samples", type=_samples, default=1000, metavar="N",
                    help="Monte Carlo samples per controller (default 1000; 0 skips the Monte Carlo)")
-    p.add_argument("--nonlinear-samples", type=_samples, default=20, metavar="N",
+    p.add_argument("--nonlinear-samples", type=_count("--nonlinear-samples"), default=20, metavar="N",
                    help="Monte Carlo samples for controllers without a linear form (the MPCs, stepped run by "
                         "run): the first N of the same samples (default 20)")
     p.add_argument("--seed", type=int, default=7, help="campaign seed (default 7)")
@@ -44,6 +50,9 @@ def register(sub: Any) -> None:
     p.add_argument("--no-svg", action="store_true", help="write figures as PNG only")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
     p.add_argument("--fast", action="store_true", help="coarser sweeps (a quick look; tests)")
+    p.add_argument("--workers", type=_count("--workers"), default=2, metavar="N",
+                   help="worker processes running the controllers without a linear form (the MPCs) while "
+                        "the figures render (default 2; 0: all in this process; results do not depend on it)")
     p.add_argument("--json", action="store_true", help="print summary.json on stdout (no progress display)")
     p.set_defaults(run=run)
 
@@ -58,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
         controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     options = ReportOptions(samples=args.samples, nonlinear_samples=args.nonlinear_samples, seed=args.seed,
                             controllers=controllers, plant=args.plant,
-                            svg=not args.no_svg, animation=not args.no_animation, fast=args.fast)
+                            svg=not args.no_svg, animation=not args.no_animation, fast=args.fast,
+                            workers=args.workers)
     result = build_report(designs, out_dir=args.out, options=options, quiet=args.json)
     if args.json:
         emit_json(result.summary)

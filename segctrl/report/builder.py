@@ -26,6 +26,7 @@ from typing import Any, TextIO
 from segctrl.design import Design
 from segctrl.report.context import ReportContext, ReportOptions
 from segctrl.report.document import Failed, Section, SectionUnavailable, Unavailable
+from segctrl.report.prefetch import prefetch
 from segctrl.report.progress import Progress
 
 __all__ = ["SECTIONS", "ReportResult", "build_report", "default_out_dir", "report_name"]
@@ -53,6 +54,10 @@ def _sections() -> list[tuple[str, str]]:
 
 #: Section titles and their "module:function", in page order.
 SECTIONS: list[tuple[str, str]] = _sections()
+
+#: Sections computed after the others (page order is kept): those that wait for worker
+#: results go after the animation, which does not; the summary reads every other section.
+_RUN_LAST = {"montecarlo_section": 1, "slip_section": 1, "recommendation_section": 1, "conclusion_section": 2}
 
 
 @dataclass(frozen=True)
@@ -174,13 +179,15 @@ def build_report(
     plan = list(sections if sections is not None else SECTIONS)
     t0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    ctx: ReportContext | None = None
     try:
         (tmp / "figures").mkdir()
         ctx = ReportContext(designs=designs, options=options, out_dir=tmp)
         progress = Progress(len(plan), stream=stream, quiet=quiet)
+        # The stepped controllers' runs start on worker processes now; the sections wait for them.
+        prefetch(ctx, [spec for _, spec in plan])
         built: list[tuple[int, list[Section]]] = []
-        # The summary section reads every other section's numbers: build it last.
-        order = sorted(range(len(plan)), key=lambda i: plan[i][1].endswith(":conclusion_section"))
+        order = sorted(range(len(plan)), key=lambda i: _RUN_LAST.get(plan[i][1].rsplit(":", 1)[-1], 0))
         for i in order:
             title, spec = plan[i]
             progress.start(title)
@@ -217,6 +224,8 @@ def build_report(
         (tmp / "index.html").write_text(page, encoding="utf-8")
         _publish(tmp, out)
     finally:
+        if ctx is not None and ctx.background is not None:
+            ctx.background.close()
         shutil.rmtree(tmp, ignore_errors=True)
     progress.message(f"report written to {out / 'index.html'}")
     return ReportResult(out, summary, all_secs)

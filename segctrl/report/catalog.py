@@ -19,7 +19,7 @@ from typing import Any
 from segctrl.design import Design
 from segctrl.report.context import DEFAULT_CONTROLLERS, ReportContext
 
-__all__ = ["DESIGN_FILES", "ControllerEntry", "controller_entries", "designs_dir"]
+__all__ = ["DESIGN_FILES", "ControllerEntry", "controller_entries", "designs_dir", "rebuild_args", "rebuild_controller"]
 
 #: Controller name -> design file under designs/ (issue 4, 5 contracts).
 DESIGN_FILES: dict[str, str] = {
@@ -170,3 +170,20 @@ def _baseline(ctx: ReportContext) -> ControllerEntry:
 def controller_entries(ctx: ReportContext) -> list[ControllerEntry]:
     """The report's controllers, built once per build (cached in the context)."""
     return ctx.cached("controller_entries", lambda: _entries(ctx))
+
+
+def rebuild_args(e: ControllerEntry) -> tuple[str, str, str, Any] | None:
+    """What a worker process needs to build ``e``'s controller again: (design text, source, name,
+    params), or None for a controller that no design holds (e.g. the class-default open loop)."""
+    if e.design is None or not e.ok:
+        return None
+    return (e.design.text, e.design.source, e.design.name, e.params)
+
+
+def rebuild_controller(args: tuple[str, str, str, Any]) -> Any:
+    """The controller of :func:`rebuild_args`, built in this process."""
+    from segctrl.controllers.registry import controller_from_design
+    from segctrl.design import parse_design
+
+    text, source, name, params = args
+    return controller_from_design(parse_design(text, source=source, name=name), params)

@@ -44,6 +44,10 @@ class ReportOptions:
         Render the GIF animation (the slowest figure).
     fast : bool
         Coarser sweeps and shorter grids (tests); the full report otherwise.
+    workers : int
+        Worker processes that run the controllers without a linear form (their scenario
+        runs, recovery searches and Monte Carlo samples) while the main process renders;
+        0 runs everything in this process. The results do not depend on it.
     strict : bool
         Re-raise errors of a section instead of rendering them as a failed block.
     """
@@ -57,9 +61,10 @@ class ReportOptions:
     animation: bool = True
     fast: bool = False
     strict: bool = False
+    workers: int = 2
 
     def __post_init__(self) -> None:
-        for name in ("samples", "nonlinear_samples"):
+        for name in ("samples", "nonlinear_samples", "workers"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ParameterError(f"{name} = {v!r}: must be an integer >= 0")
@@ -84,13 +89,17 @@ class ReportContext:
         The (temporary) directory figures are written to.
     cache : dict
         Results shared between sections (e.g. the closed-loop runs the recommendation
-        reuses), keyed by the producing section.
+        reuses), keyed by the producing section. A value may be a
+        :class:`~segctrl.report.background.Pending` job, resolved on first use.
+    background : Background or None
+        The build's worker processes (None: everything runs in this process).
     """
 
     designs: list[Design]
     options: ReportOptions
     out_dir: Path
     cache: dict[str, Any] = field(default_factory=dict)
+    background: Any = None
     _keys: set[str] = field(default_factory=set)
 
     @property
@@ -104,10 +113,13 @@ class ReportContext:
         return self.design.params
 
     def cached(self, key: str, fn: Callable[[], Any]) -> Any:
-        """``fn()`` computed once per build under ``key``."""
+        """``fn()`` computed once per build under ``key`` (or the background job's result)."""
         if key not in self.cache:
             self.cache[key] = fn()
-        return self.cache[key]
+        value = self.cache[key]
+        if hasattr(value, "resolve"):
+            value = self.cache[key] = value.resolve()
+        return value
 
     def _unique(self, key: str) -> str:
         safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in key) or "figure"

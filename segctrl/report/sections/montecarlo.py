@@ -19,7 +19,7 @@ from segctrl.report.catalog import ControllerEntry, controller_entries, designs_
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, require
 
-__all__ = ["campaign", "campaign_design", "montecarlo_section"]
+__all__ = ["campaign", "campaign_design", "montecarlo_section", "start_campaign"]
 
 MC = "issue 6: Monte Carlo"
 
@@ -47,46 +47,97 @@ def _choice(e: ControllerEntry) -> str | None:
     return None
 
 
+def _campaign_groups(ctx: ReportContext) -> tuple[Any, dict[str, Any], list[tuple[list[ControllerEntry], int]]]:
+    """The campaign design, the result skeleton, and the (entries, samples) groups: linear, nonlinear."""
+    require("segctrl.robustness", "run_campaign", "make_executor", issue=MC)
+    design = campaign_design(ctx)
+    n = ctx.options.samples
+    if n < 1:
+        raise SectionUnavailable("--samples 0: the Monte Carlo was skipped")
+    if ctx.options.plant != "ideal":
+        # Campaign workers re-parse the design text: the plant must be written into it.
+        design_with_plant = require("segctrl.plant.registry", "design_with_plant",
+                                    issue="issue 8: slip plant in Monte Carlo")
+        design = design_with_plant(design, ctx.options.plant)
+    entries = [e for e in controller_entries(ctx) if e.ok and _choice(e) is not None]
+    linear = [e for e in entries if e.controller.linear_form() is not None]
+    nonlinear = [e for e in entries if e.controller.linear_form() is None]
+    n_nl = min(n, ctx.options.nonlinear_samples)
+    out: dict[str, Any] = {"design": design.name, "source": design.source, "seed": ctx.options.seed,
+                           "samples": n, "nonlinear_samples": n_nl, "controllers": {}, "labels": {},
+                           "elapsed_s": 0.0}
+    return design, out, [(linear, n), (nonlinear, n_nl)]
+
+
+def _run_group(ctx: ReportContext, design: Any, out: dict[str, Any], group: list[ControllerEntry], count: int,
+               resume: bool, executor: Any) -> None:
+    """Run one group of controllers on the first ``count`` samples into the build's store."""
+    run_campaign = require("segctrl.robustness", "run_campaign", issue=MC)
+    names = [_choice(e) for e in group]
+    res = run_campaign(design, samples=count, seed=ctx.options.seed, controllers=names,
+                       store=ctx.out_dir / "montecarlo.sqlite", resume=resume, executor=executor)
+    for e, name in zip(group, names, strict=True):
+        out["controllers"][e.key] = res.controllers[_label_of(res.controllers, name, e)]
+        out["labels"][e.key] = e.label
+    out["elapsed_s"] += float(res.elapsed_s)
+    out["t_end"] = res.settings.get("t_end")
+
+
+def _run_nonlinear(ctx: ReportContext, design: Any, out: dict[str, Any], group: list[ControllerEntry],
+                   count: int, resume: bool) -> dict[str, Any]:
+    """The stepped controllers, on the build's worker processes (or two of their own)."""
+    if group and count >= 1:
+        if ctx.background is not None:
+            from concurrent.futures.process import BrokenProcessPool
+
+            try:
+                _run_group(ctx, design, out, group, count, resume, ctx.background.executor())
+                return out
+            except BrokenProcessPool:  # a worker died: the stored chunks stay, the rest runs on a new pool
+                if ctx.background.closed:  # ... unless the build is being stopped
+                    raise
+                resume = True
+        make_executor = require("segctrl.robustness", "make_executor", issue=MC)
+        ex = make_executor("processes", workers=2) if ctx.options.workers else None
+        try:
+            _run_group(ctx, design, out, group, count, resume, ex)
+        finally:
+            if ex is not None:
+                ex.close()
+    return out
+
+
+def _campaign(ctx: ReportContext) -> dict[str, Any]:
+    design, out, ((linear, n), (nonlinear, n_nl)) = _campaign_groups(ctx)
+    if linear:
+        _run_group(ctx, design, out, linear, n, False, None)
+    return _run_nonlinear(ctx, design, out, nonlinear, n_nl, bool(linear))
+
+
+def start_campaign(ctx: ReportContext) -> None:
+    """Run the linear controllers' campaign now (the compiled kernel, this thread) and the stepped
+    ones' in the background on the build's workers; :func:`campaign` then waits for them."""
+    if "montecarlo" in ctx.cache or ctx.background is None:
+        return
+    try:
+        design, out, ((linear, n), (nonlinear, n_nl)) = _campaign_groups(ctx)
+    except SectionUnavailable:
+        return  # the section says why when it runs
+    if not nonlinear or n_nl < 1:
+        return
+    if linear:
+        _run_group(ctx, design, out, linear, n, False, None)
+    ctx.cache["montecarlo"] = ctx.background.thread(
+        lambda: _run_nonlinear(ctx, design, out, nonlinear, n_nl, bool(linear)))
+
+
 def campaign(ctx: ReportContext) -> dict[str, Any]:
-    """Run the report's campaign once per build: label -> summary, plus the settings."""
-    def go() -> dict[str, Any]:
-        run_campaign, make_executor = require("segctrl.robustness", "run_campaign", "make_executor", issue=MC)
-        design = campaign_design(ctx)
-        n = ctx.options.samples
-        if n < 1:
-            raise SectionUnavailable("--samples 0: the Monte Carlo was skipped")
-        if ctx.options.plant != "ideal":
-            # Campaign workers re-parse the design text: the plant must be written into it.
-            design_with_plant = require("segctrl.plant.registry", "design_with_plant",
-                                        issue="issue 8: slip plant in Monte Carlo")
-            design = design_with_plant(design, ctx.options.plant)
-        store = ctx.out_dir / "montecarlo.sqlite"
-        entries = [e for e in controller_entries(ctx) if e.ok and _choice(e) is not None]
-        linear = [e for e in entries if e.controller.linear_form() is not None]
-        nonlinear = [e for e in entries if e.controller.linear_form() is None]
-        n_nl = min(n, ctx.options.nonlinear_samples)
-        out: dict[str, Any] = {"design": design.name, "source": design.source, "seed": ctx.options.seed,
-                               "samples": n, "nonlinear_samples": n_nl, "controllers": {}, "labels": {}}
-        runs = [(linear, n), (nonlinear, n_nl)]
-        resume = False
-        for group, count in runs:
-            if not group or count < 1:
-                continue
-            names = [_choice(e) for e in group]
-            workers = 2 if group is nonlinear else None
-            ex = make_executor("processes", workers=workers) if group is nonlinear else None
-            res = run_campaign(design, samples=count, seed=ctx.options.seed, controllers=names, store=store,
-                               resume=resume, executor=ex)
-            resume = True
-            for e, name in zip(group, names, strict=True):
-                label = _label_of(res.controllers, name, e)
-                out["controllers"][e.key] = res.controllers[label]
-                out["labels"][e.key] = e.label
-            out.setdefault("elapsed_s", 0.0)
-            out["elapsed_s"] += float(res.elapsed_s)
-            out["t_end"] = res.settings.get("t_end")
-        return out
-    return ctx.cached("montecarlo", go)
+    """Run the report's campaign once per build: label -> summary, plus the settings.
+
+    Linear controllers run every sample in the compiled batch kernel; the stepped ones (the
+    MPCs) the first ``nonlinear_samples`` of the same samples, on worker processes.
+    """
+    return ctx.cached("montecarlo", lambda: _campaign(ctx))
 
 
 def _label_of(summaries: dict[str, Any], name: str, e: ControllerEntry) -> str:

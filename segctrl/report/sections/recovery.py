@@ -10,7 +10,8 @@ Linear controllers are evaluated on a grid in one call of the batch engine, then
 finer grid between the last recovered and the first failed value; the result is the
 largest value below which *every* grid point recovered (so a non-monotone region is not
 skipped over). Controllers without a linear form (the MPCs) are stepped run by run, so
-they are bisected (which assumes monotone recoverability) with fewer runs.
+they are bisected (which assumes monotone recoverability) with fewer runs, on the build's
+worker processes when it has them; the tilt search probes the static bound first.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from segctrl.report.catalog import ControllerEntry
 from segctrl.report.context import ReportContext
 from segctrl.report.document import require
 
-__all__ = ["PUSH_DURATION", "PUSH_TIME", "T_RECOVER", "recovery"]
+__all__ = ["PUSH_DURATION", "PUSH_TIME", "T_RECOVER", "bisect_one", "prefetch_recovery", "recovery", "tilt_probe"]
 
 ENGINE = "issue 4: closed-loop engine"
 T_RECOVER = 6.0
@@ -83,10 +84,35 @@ def _grid_search(ctx: ReportContext, e: ControllerEntry, factory: Any) -> dict[s
     return out
 
 
+def tilt_probe(controller: Any, params: Any) -> float:
+    """Where the tilt bisection probes first (rad): the static bound ``atan(F_max/(a1 g))``, plus
+    ``beta_max`` when the controller drives beta, capped at :data:`THETA_MAX`.
+
+    Beyond it no admissible constant input holds the rider's lean (the equilibrium needs
+    ``F_T = a1 g tan(theta + beta)``, issue 2), so that is where recoverability usually ends;
+    the first run checks it and the search continues on whichever side it found.
+    """
+    lim = controller.limits
+    a1 = params.base_mass + params.wheel_inertia / params.wheel_radius**2 + params.rider_mass
+    if not np.isfinite(lim.thrust_max):
+        return THETA_MAX
+    bound = float(np.arctan(lim.thrust_max / (a1 * params.gravity)))
+    try:
+        inputs = str(controller.summary().get("inputs", "F_T"))
+    except Exception:  # a controller without a summary: F_T only
+        inputs = "F_T"
+    if "beta" in inputs and np.isfinite(lim.beta_max):
+        bound += float(lim.beta_max)
+    return min(bound, THETA_MAX)
+
+
 def bisect_one(controller: Any, params: Any, kind: str, iters: int, plant: Any = None) -> dict[str, Any]:
-    """Bisect the largest recoverable value of one kind ("tilt" or "push") for one controller."""
+    """Bisect the largest recoverable value of one kind ("tilt" or "push") for one controller.
+
+    The tilt search probes :func:`tilt_probe` first and bisects the side that contains the
+    boundary; the push search bisects [0, :data:`PUSH_MAX`].
+    """
     simulate = require("segctrl.simulate.closedloop", "simulate", issue=ENGINE)
-    top = THETA_MAX if kind == "tilt" else PUSH_MAX
 
     def ok(v: float) -> bool:
         controller.reset()
@@ -95,7 +121,17 @@ def bisect_one(controller: Any, params: Any, kind: str, iters: int, plant: Any =
 
     if not ok(0.0):
         return {"value": 0.0, "resolution": None, "bracket": [0.0, 0.0], "runs": 1}
-    lo, hi, runs = 0.0, top, 1
+    lo, hi, runs = 0.0, (THETA_MAX if kind == "tilt" else PUSH_MAX), 1
+    if kind == "tilt":
+        probe = tilt_probe(controller, params)
+        runs += 1
+        if ok(probe):
+            lo = probe
+        else:
+            hi = probe
+    if lo == hi:  # recovered at the top of the range
+        return {"value": lo, "resolution": 0.0, "bracket": [lo, None], "runs": runs,
+                "method": "bisection (assumes monotone recoverability)"}
     for _ in range(iters):
         mid = 0.5 * (lo + hi)
         runs += 1
@@ -104,28 +140,33 @@ def bisect_one(controller: Any, params: Any, kind: str, iters: int, plant: Any =
             "method": "bisection (assumes monotone recoverability)"}
 
 
-def _bisect_task(args: tuple[str, Any, str, int]) -> dict[str, Any]:
-    """Process-pool worker: build the design's controller and bisect one kind."""
-    from segctrl.controllers.registry import controller_from_design
-    from segctrl.design import load_design
+def bisect_job(args: tuple[str, str, str, Any], kind: str, iters: int) -> dict[str, Any]:
+    """Worker-process job: rebuild the controller from its design and bisect one kind."""
+    from segctrl.report.catalog import rebuild_controller
 
-    source, params, kind, iters = args
-    return bisect_one(controller_from_design(load_design(source), params), params, kind, iters)
+    return bisect_one(rebuild_controller(args), args[3], kind, iters)
 
 
-def _bisect(ctx: ReportContext, e: ControllerEntry, plant: Any) -> dict[str, Any]:
-    iters = 4 if ctx.options.fast else 6
-    kinds = ("tilt", "push")
-    source = e.design.source if e.design is not None else None
-    if plant is None and source is not None and source.endswith(".toml"):
-        # Stepped run by run, the MPCs are the slow part: the two searches run in two processes.
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+CRITERION = (f"no tip within {T_RECOVER:g} s and settled (|theta| within 0.01 rad for good); "
+             f"push: forward, {PUSH_DURATION:g} s at t = {PUSH_TIME:g} s, from upright rest")
+KINDS = ("tilt", "push")
 
-        with ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
-            results = list(pool.map(_bisect_task, [(source, e.params, k, iters) for k in kinds]))
-        return dict(zip(kinds, results, strict=True))
-    return {k: bisect_one(e.controller, e.params, k, iters, plant) for k in kinds}
+
+def _iters(ctx: ReportContext) -> int:
+    return 4 if ctx.options.fast else 6
+
+
+def prefetch_recovery(ctx: ReportContext, e: ControllerEntry) -> None:
+    """Submit a stepped controller's two searches to the build's workers (ideal plant only)."""
+    from segctrl.report.background import Gathered
+    from segctrl.report.catalog import rebuild_args
+    from segctrl.report.sections.responses import plant_for
+
+    args = rebuild_args(e)
+    if ctx.background is None or args is None or plant_for(ctx, e.params) is not None:
+        return
+    parts = {k: ctx.background.submit(bisect_job, args, k, _iters(ctx)) for k in KINDS}
+    ctx.cache[f"recovery:{e.key}"] = Gathered(parts, lambda d: {**d, "criterion": CRITERION})
 
 
 def recovery(ctx: ReportContext, e: ControllerEntry) -> dict[str, Any]:
@@ -137,9 +178,11 @@ def recovery(ctx: ReportContext, e: ControllerEntry) -> dict[str, Any]:
     from segctrl.report.sections.responses import factory_for, plant_for
 
     def go() -> dict[str, Any]:
-        linear = e.controller.linear_form() is not None
-        res = _grid_search(ctx, e, factory_for(ctx)) if linear else _bisect(ctx, e, plant_for(ctx, e.params))
-        res["criterion"] = (f"no tip within {T_RECOVER:g} s and settled (|theta| within 0.01 rad for good); "
-                            f"push: forward, {PUSH_DURATION:g} s at t = {PUSH_TIME:g} s, from upright rest")
+        if e.controller.linear_form() is not None:
+            res = _grid_search(ctx, e, factory_for(ctx))
+        else:
+            plant = plant_for(ctx, e.params)
+            res = {k: bisect_one(e.controller, e.params, k, _iters(ctx), plant) for k in KINDS}
+        res["criterion"] = CRITERION
         return res
     return ctx.cached(f"recovery:{e.key}", go)

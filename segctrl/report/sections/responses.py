@@ -7,8 +7,9 @@ The scenarios are the report's, the same for every controller, each 16 s long:
   and a ride 0 -> 3 -> 5.5 m/s (the S Max tops out near 20 km/h) with a 120 N push.
 
 A linear controller runs all four in one call of the batch engine; a nonlinear one
-(the MPCs) runs them one by one, so that its per-step solve times are recorded, and so
-does every controller on the slip plant (single runs keep the wheel states).
+(the MPCs) runs them one by one, so that its per-step solve times are recorded (on the
+build's worker processes when it has them), and so does every controller on the slip
+plant (single runs keep the wheel states).
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from segctrl.report.catalog import ControllerEntry
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, require
 
-__all__ = ["METRIC_COLUMNS", "T_END", "controller_runs", "factory_for", "plant_for", "responses_part", "run_dict",
-           "scenarios", "solve_times_part"]
+__all__ = ["METRIC_COLUMNS", "T_END", "controller_runs", "factory_for", "plant_for", "prefetch_runs",
+           "responses_part", "run_dict", "scenarios", "solve_times_part", "stepped_run"]
 
 ENGINE = "issue 4: closed-loop engine"
 #: Length of every report scenario (s).
@@ -85,11 +86,47 @@ def run_dict(label: str, res: Any) -> dict[str, Any]:
             "tipped": bool(res.metrics.get("tipped", False))}
 
 
+def stepped_run(controller: Any, params: Any, name: str, plant: Any = None) -> tuple[Any, np.ndarray, dict]:
+    """One report scenario, stepped: (ClosedLoopResult, solve times ms, controller summary after it)."""
+    simulate = require("segctrl.simulate.closedloop", "simulate", issue=ENGINE)
+    controller.reset()
+    res = simulate(controller, params, scenarios()[name], plant=plant)
+    times = np.asarray(list(getattr(controller, "solve_times_", []) or []), dtype=float) * 1e3
+    return res, times, controller.summary()
+
+
+def stepped_run_job(args: tuple[str, str, str, Any], name: str) -> tuple[Any, np.ndarray, dict]:
+    """Worker-process job: rebuild the controller from its design and run one scenario."""
+    from segctrl.report.catalog import rebuild_controller
+
+    return stepped_run(rebuild_controller(args), args[3], name)
+
+
+def _runs_of(parts: dict[str, tuple[Any, np.ndarray, dict]]) -> dict[str, tuple[Any, np.ndarray]]:
+    return {name: (res, times) for name, (res, times, _) in parts.items()}
+
+
+def _last_summary(parts: dict[str, tuple[Any, np.ndarray, dict]]) -> dict[str, Any]:
+    return parts[list(parts)[-1]][2]
+
+
+def prefetch_runs(ctx: ReportContext, e: ControllerEntry) -> None:
+    """Submit a stepped controller's scenario runs to the build's workers (ideal plant only)."""
+    from segctrl.report.background import Gathered
+    from segctrl.report.catalog import rebuild_args
+
+    args = rebuild_args(e)
+    if ctx.background is None or args is None or plant_for(ctx, e.params) is not None:
+        return
+    parts = {name: ctx.background.submit(stepped_run_job, args, name) for name in scenarios()}
+    ctx.cache[f"runs:{e.key}"] = Gathered(parts, _runs_of)
+    ctx.cache[f"runs_summary:{e.key}"] = Gathered(parts, _last_summary)
+
+
 def controller_runs(ctx: ReportContext, e: ControllerEntry) -> dict[str, tuple[Any, np.ndarray]]:
     """Every report scenario for one controller: name -> (ClosedLoopResult, solve times ms)."""
     def go() -> dict[str, tuple[Any, np.ndarray]]:
-        simulate, simulate_batch = require("segctrl.simulate.closedloop", "simulate", "simulate_batch",
-                                           issue=ENGINE)
+        simulate_batch = require("segctrl.simulate.closedloop", "simulate_batch", issue=ENGINE)
         scen = scenarios()
         plant = plant_for(ctx, e.params)
         linear = e.controller.linear_form() is not None if hasattr(e.controller, "linear_form") else False
@@ -98,13 +135,9 @@ def controller_runs(ctx: ReportContext, e: ControllerEntry) -> dict[str, tuple[A
             return {name: (b.run(i), np.zeros(0)) for i, name in enumerate(scen)}
         # One by one: nonlinear controllers record solve times; single runs keep the slip
         # plant's own states (wheel rate), which batch results do not.
-        out = {}
-        for name, sc in scen.items():
-            e.controller.reset()
-            res = simulate(e.controller, e.params, sc, plant=plant)
-            times = np.asarray(list(getattr(e.controller, "solve_times_", []) or []), dtype=float) * 1e3
-            out[name] = (res, times)
-        return out
+        parts = {name: stepped_run(e.controller, e.params, name, plant) for name in scen}
+        ctx.cache[f"runs_summary:{e.key}"] = _last_summary(parts)
+        return _runs_of(parts)
     return ctx.cached(f"runs:{e.key}", go)
 
 
@@ -171,7 +204,7 @@ def solve_times_part(ctx: ReportContext, sec: Section, e: ControllerEntry) -> No
                        f"solve_times_{e.key}", f"{e.label}: per-step solve times (ms) on the nonlinear runs, "
                                                "median dashed, p95 dotted (this machine, during the report build)"))
     allt = np.concatenate(list(times.values()))
-    summ = e.controller.summary()
+    summ = ctx.cached(f"runs_summary:{e.key}", e.controller.summary)
     sec.summary["solve_time_ms"] = {"median": float(np.median(allt)), "p95": float(np.percentile(allt, 95)),
                                     "max": float(np.max(allt)), "steps": int(allt.size),
                                     "fallbacks_last_run": summ.get("fallbacks")}

@@ -1,0 +1,67 @@
+"""Start a build's slow, independent work on worker processes before the sections run.
+
+Only the controllers without a linear form (the MPCs) need it: the batch engine runs
+every linear controller in a fraction of a second, but a stepped controller's scenario
+runs, recovery searches and Monte Carlo samples take most of a default build. What is
+submitted depends on the sections planned: a build without the recommendation section
+runs no recovery search. Anything that cannot be started here is simply computed by its
+section later, in this process, which then also reports any error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from segctrl.report.context import ReportContext
+
+__all__ = ["prefetch"]
+
+
+def _needs(plan: Sequence[str]) -> dict[str, bool]:
+    fns = {spec.rsplit(":", 1)[-1] for spec in plan}
+    rec = "recommendation_section" in fns
+    return {"runs": rec or "controller_sections" in fns, "montecarlo": rec or "montecarlo_section" in fns,
+            "recovery": rec}
+
+
+def prefetch(ctx: ReportContext, plan: Sequence[str]) -> None:
+    """Create ``ctx.background`` and submit the stepped controllers' jobs, if there are any.
+
+    Parameters
+    ----------
+    ctx : ReportContext
+    plan : sequence of str
+        The "module:function" of every section of the build.
+    """
+    if ctx.options.workers < 1:
+        return
+    from segctrl.report.background import Background
+    from segctrl.report.catalog import controller_entries, rebuild_args
+
+    try:
+        entries = controller_entries(ctx)
+        stepped = [e for e in entries if e.ok and e.controller.linear_form() is None and rebuild_args(e) is not None]
+    except Exception:  # the sections will show the error
+        return
+    needs = _needs(plan)
+    if not stepped or not any(needs.values()):
+        return
+    ctx.background = Background(ctx.options.workers)
+    jobs = []
+    if needs["runs"]:
+        from segctrl.report.sections.responses import prefetch_runs
+
+        jobs += [lambda e=e: prefetch_runs(ctx, e) for e in stepped]
+    if needs["recovery"]:
+        from segctrl.report.sections.recovery import prefetch_recovery
+
+        jobs += [lambda e=e: prefetch_recovery(ctx, e) for e in stepped]
+    if needs["montecarlo"]:
+        from segctrl.report.sections.montecarlo import start_campaign
+
+        jobs.append(lambda: start_campaign(ctx))
+    for job in jobs:
+        try:
+            job()
+        except Exception:  # computed (and any error reported) by its section instead
+            continue
