@@ -118,9 +118,9 @@ def test_every_linear_design_runs_the_same_in_both_kernels(path):
 def test_stepped_single_run_compiled_interval_equals_numpy_substeps(monkeypatch, theta0):
     # A stepped controller (no linear form, e.g. an MPC) on the ideal plant integrates each interval in one
     # compiled call; it must be the numpy substep loop to rounding: pushes, slope, rider lean, limits, a tip.
-    import segctrl.simulate.kernel as kernel
     from engine_support import StepOnly
 
+    import segctrl.simulate.kernel as kernel
     from segctrl.simulate.closedloop import Push, Scenario, simulate
 
     ctrl = StepOnly(StateFeedback(dlqr_gain(), limits=InputLimits(thrust_max=250.0, thrust_rate_max=8000.0)))

@@ -38,7 +38,8 @@ def test_report_default_folder_and_progress(tmp_path, monkeypatch, capsys):
 def test_report_bad_input_one_line_exit_2(tmp_path):
     for args, needle in ((["--samples", "-3"], "--samples"), (["--samples", "many"], "--samples"),
                          ([str(tmp_path / "missing.toml")], "does not exist"),
-                         (["--plant", "ice"], "--plant")):
+                         (["--plant", "ice"], "--plant"), (["--workers", "-1"], "--workers"),
+                         (["--nonlinear-samples", "x"], "--nonlinear-samples")):
         r = subprocess.run([sys.executable, "-m", "segctrl", "report", "--out", str(tmp_path / "x"), *args],
                            capture_output=True, text=True, timeout=120)
         assert r.returncode == 2, (args, r.stderr)

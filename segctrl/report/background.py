@@ -22,10 +22,13 @@ from typing import Any
 __all__ = ["Background", "Gathered", "Pending", "PoolExecutor"]
 
 
-def _worker_init() -> None:
+def _worker_init(parent: int) -> None:
+    from segctrl.robustness.executors import exit_with_parent
+
     # one thread per worker: the workers and the main process share the machine's cores
     for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
+    exit_with_parent(parent)
 
 
 class Pending:
@@ -95,7 +98,7 @@ class Background:
             from concurrent.futures import ProcessPoolExecutor
 
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
-                                             initializer=_worker_init)
+                                             initializer=_worker_init, initargs=(os.getpid(),))
         return self._pool
 
     def submit(self, fn: Callable[..., Any], *args: Any, fallback: bool = True) -> Pending:

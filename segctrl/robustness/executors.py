@@ -66,9 +66,38 @@ class SerialExecutor(Executor):
             yield fn(task)
 
 
-def _worker_init() -> None:
+def exit_with_parent(parent: int, period: float = 0.5) -> None:
+    """In a worker process: exit as soon as the process that started it is gone.
+
+    A parent killed with SIGKILL cannot shut its pool down, and an idle worker would wait on
+    its task queue for ever; a daemon thread notices the re-parenting and ends the worker.
+
+    Parameters
+    ----------
+    parent : int
+        The pool owner's pid, taken in the owner (a worker may start after it died).
+    period : float
+        Seconds between checks.
+    """
+    import threading
+    import time
+
+    if os.getppid() != parent:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(period)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="segctrl-exit-with-parent", daemon=True).start()
+
+
+def _worker_init(parent: int) -> None:
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    exit_with_parent(parent)
 
 
 class ProcessExecutor(Executor):
@@ -89,7 +118,7 @@ class ProcessExecutor(Executor):
             from concurrent.futures import ProcessPoolExecutor
 
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
-                                             initializer=_worker_init)
+                                             initializer=_worker_init, initargs=(os.getpid(),))
         return self._pool
 
     def imap_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:

@@ -1,0 +1,133 @@
+"""The build's worker processes: same results as in-process, lost workers, killed parents, probes."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from segctrl.report import ReportOptions, build_report
+from segctrl.report.builder import SECTIONS
+
+KEEP = ("controller_sections", "montecarlo_section", "recommendation_section")
+
+
+def _build(tmp_path: Path, workers: int) -> dict:
+    sections = [s for s in SECTIONS if s[1].split(":")[1] in KEEP]
+    opts = ReportOptions(samples=8, nonlinear_samples=2, fast=True, svg=False, animation=False, strict=True,
+                         workers=workers, controllers=("open_loop", "lqr", "mpc_linear"))
+    return build_report(out_dir=tmp_path / f"w{workers}", options=opts, quiet=True, sections=sections).summary
+
+
+@pytest.fixture(scope="module")
+def both(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("bg")
+    return _build(tmp, 2), _build(tmp, 0)
+
+
+def test_worker_results_equal_in_process_results(both):
+    bg, inproc = (s["sections"] for s in both)
+    # the MPC's scenario runs, recovery searches and Monte Carlo samples ran on the workers
+    assert bg["controller-mpc_linear"]["scenarios"] == inproc["controller-mpc_linear"]["scenarios"]
+    assert bg["recommendation"]["controllers"] == inproc["recommendation"]["controllers"]
+    assert bg["montecarlo"]["controllers"] == inproc["montecarlo"]["controllers"]
+    rec = bg["recommendation"]["controllers"]["mpc_linear"]
+    assert rec["mc_samples"] == 2 and rec["max_theta0"] > 0.3 and rec["max_push"] > 0
+    assert bg["controller-mpc_linear"]["solve_time_ms"]["steps"] > 0
+
+
+def test_lost_worker_is_recomputed_here():
+    from segctrl.report.background import Background
+
+    bg = Background(1)
+    try:
+        assert bg.submit(_dies_in_a_worker, 21).resolve() == 42
+    finally:
+        bg.close()
+
+
+def _dies_in_a_worker(x: int) -> int:
+    import multiprocessing
+
+    if multiprocessing.parent_process() is not None:
+        os._exit(3)  # the worker dies as if killed
+    return 2 * x
+
+
+def test_workers_exit_when_the_build_is_killed(tmp_path):
+    (tmp_path / "slowsec.py").write_text(textwrap.dedent("""
+        import json, time
+        from pathlib import Path
+        def slow(ctx):
+            pids = list(ctx.background.pool._processes)
+            Path(ctx.out_dir.parent, "pids.json").write_text(json.dumps(pids))
+            time.sleep(60)
+    """))
+    code = textwrap.dedent(f"""
+        from segctrl.report import ReportOptions, build_report
+        if __name__ == "__main__":
+            build_report(out_dir={str(tmp_path / "r")!r}, quiet=True,
+                         options=ReportOptions(samples=0, fast=True, controllers=("open_loop", "mpc_linear")),
+                         sections=[("slow", "slowsec:slow"),
+                                   ("c", "segctrl.report.sections.controllers:controller_sections")])
+    """)
+    (tmp_path / "run.py").write_text(code)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(Path(__file__).parents[1]),
+                                                       os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen([sys.executable, str(tmp_path / "run.py")], env=env)
+    pids_file = tmp_path / "pids.json"
+    try:
+        deadline = time.monotonic() + 90
+        while not pids_file.exists():
+            assert proc.poll() is None and time.monotonic() < deadline, "build did not reach the slow section"
+            time.sleep(0.05)
+        pids = json.loads(pids_file.read_text())
+        assert pids, "no worker processes were started"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+        deadline = time.monotonic() + 30
+        alive = pids
+        while alive and time.monotonic() < deadline:
+            time.sleep(0.2)
+            alive = [p for p in pids if _alive(p)]
+        assert not alive, f"worker processes {alive} outlived the killed build"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (exited, not yet reaped by init) counts as gone
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_tilt_probe_is_the_static_bound(params):
+    from segctrl.controllers.lqr import LQR
+    from segctrl.controllers.registry import controller_from_design
+    from segctrl.design import load_design
+    from segctrl.report.sections.recovery import THETA_MAX, tilt_probe
+
+    root = Path(__file__).resolve().parents[1]
+    a1 = params.base_mass + params.wheel_inertia / params.wheel_radius**2 + params.rider_mass
+    lqr = LQR(params)  # F_T only
+    assert tilt_probe(lqr, params) == pytest.approx(np.arctan(lqr.limits.thrust_max / (a1 * params.gravity)))
+    d = load_design(root / "designs" / "mpc_linear.toml")
+    mpc = controller_from_design(d, params)  # F_T + beta
+    lim = mpc.limits
+    expect = np.arctan(lim.thrust_max / (a1 * params.gravity)) + lim.beta_max
+    assert tilt_probe(mpc, params) == pytest.approx(min(expect, THETA_MAX))
