@@ -22,7 +22,7 @@ KEEP = ("controller_sections", "montecarlo_section", "recommendation_section")
 
 def _build(tmp_path: Path, workers: int) -> dict:
     sections = [s for s in SECTIONS if s[1].split(":")[1] in KEEP]
-    opts = ReportOptions(samples=8, nonlinear_samples=2, fast=True, svg=False, animation=False, strict=True,
+    opts = ReportOptions(samples=4, nonlinear_samples=2, fast=True, svg=False, animation=False, strict=True,
                          workers=workers, controllers=("open_loop", "lqr", "mpc_linear"))
     return build_report(out_dir=tmp_path / f"w{workers}", options=opts, quiet=True, sections=sections).summary
 

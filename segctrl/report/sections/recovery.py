@@ -152,8 +152,11 @@ CRITERION = (f"no tip within {T_RECOVER:g} s and settled (|theta| within 0.01 ra
 KINDS = ("tilt", "push")
 
 
-def _iters(ctx: ReportContext) -> int:
-    return 4 if ctx.options.fast else 6
+def _iters(ctx: ReportContext, kind: str) -> int:
+    """Halvings of a stepped controller's search: the tilt's bracket [0, probe] is about half the
+    push's relative range, so one fewer gives it the same resolution (~0.025 rad; push 31 N)."""
+    n = 4 if ctx.options.fast else 6
+    return n - 1 if kind == "tilt" else n
 
 
 def prefetch_recovery(ctx: ReportContext, e: ControllerEntry) -> None:
@@ -165,7 +168,7 @@ def prefetch_recovery(ctx: ReportContext, e: ControllerEntry) -> None:
     args = rebuild_args(e)
     if ctx.background is None or args is None or plant_for(ctx, e.params) is not None:
         return
-    parts = {k: ctx.background.submit(bisect_job, args, k, _iters(ctx)) for k in KINDS}
+    parts = {k: ctx.background.submit(bisect_job, args, k, _iters(ctx, k)) for k in KINDS}
     ctx.cache[f"recovery:{e.key}"] = Gathered(parts, lambda d: {**d, "criterion": CRITERION})
 
 
@@ -182,7 +185,7 @@ def recovery(ctx: ReportContext, e: ControllerEntry) -> dict[str, Any]:
             res = _grid_search(ctx, e, factory_for(ctx))
         else:
             plant = plant_for(ctx, e.params)
-            res = {k: bisect_one(e.controller, e.params, k, _iters(ctx), plant) for k in KINDS}
+            res = {k: bisect_one(e.controller, e.params, k, _iters(ctx, k), plant) for k in KINDS}
         res["criterion"] = CRITERION
         return res
     return ctx.cached(f"recovery:{e.key}", go)
