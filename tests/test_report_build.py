@@ -160,3 +160,18 @@ def test_bad_options():
         ReportOptions(samples=-1)
     with pytest.raises(ParameterError, match="plant"):
         ReportOptions(plant="ice")
+
+
+def test_transfer_function_table_from_the_model(tmp_path, params):
+    res = build_report(out_dir=tmp_path / "r", options=OPTS, quiet=True,
+                       sections=[("poles", "segctrl.report.sections.openloop:poles_section")])
+    tfs = json.loads((res.out_dir / "summary.json").read_text())["sections"]["open-loop-poles"]["transfer_functions"]
+    assert set(tfs) == {"F_T->theta", "F_T->x", "beta->theta", "beta->x"}
+    p = params
+    z = np.sqrt(p.rider_mass * p.com_height * p.gravity / (p.rider_mass * p.com_height**2 + p.rider_inertia))
+    fx = tfs["F_T->x"]
+    assert fx["non_minimum_phase"] is True
+    assert sorted(w["re"] for w in fx["zeros"]) == pytest.approx([-z, z], rel=1e-9)
+    assert all(not tfs[k]["non_minimum_phase"] for k in ("F_T->theta", "beta->theta", "beta->x"))
+    page = res.index.read_text()
+    assert "Open-loop transfer functions" in page and "parity interlacing" in page

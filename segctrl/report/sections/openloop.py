@@ -54,7 +54,31 @@ def poles_section(ctx: ReportContext) -> Section:
     sec.part("Modes with eigenvectors in state names", lambda: _modes(ctx, sec, lin), strict=strict)
     sec.part("Controllability per input set", lambda: _controllability(ctx, sec, lin), strict=strict)
     sec.part("Observability per sensor set", lambda: _observability(ctx, sec, lin), strict=strict)
+    sec.part("Transfer functions", lambda: _transfers(ctx, sec, lin), strict=strict)
     return sec
+
+
+def _transfers(ctx: ReportContext, sec: Section, lin: Any) -> None:
+    """The SISO channels F_T/beta -> theta/x: G(s), poles, zeros, DC gain, what an RHP zero implies."""
+    transporter_transfers = require("segctrl.analysis", "transporter_transfers", issue="issue 3: analysis")
+    from segctrl.analysis._common import fmt_complex
+
+    def zs(v: list[complex]) -> str:
+        return ", ".join(fmt_complex(z) for z in v) or "none"
+
+    rows, out = [], {}
+    for key, tf in transporter_transfers(lin).items():
+        d = tf.to_dict()
+        rows.append([f"{tf.input} -> {tf.output}", d["tf"], zs(tf.poles), zs(tf.zeros), zs(tf.cancelled),
+                     "inf" if math.isinf(tf.dc_gain) else tf.dc_gain, "yes" if not tf.minimum_phase else "no"])
+        out[key] = d
+    sec.add(Table(["channel", "G(s) (units: m or rad per N or rad)", "poles (rad/s)", "zeros (rad/s)",
+                   "cancelled (hidden modes)", "DC gain", "non-minimum phase"], rows,
+                  caption="Open-loop transfer functions at the upright (SISO channels of eqs. 3-4)"))
+    for key, d in out.items():
+        for lim in d["limits"]:
+            sec.text(f"{key}: {lim}.", kind="note")
+    sec.summary["transfer_functions"] = out
 
 
 INPUT_SETS = ("F_T", "beta", "F_T+beta")
