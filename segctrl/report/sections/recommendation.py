@@ -111,6 +111,12 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
     return out
 
 
+def _bracket(value: float, bracket: Any, digits: int) -> str:
+    """``value [failed]``: the search's resolution, shown beside its answer."""
+    hi = bracket[1] if bracket else None
+    return f"{value:.{digits}f}" + (f" [{hi:.{digits}f}]" if hi is not None and hi != value else "")
+
+
 def recommendation_section(ctx: ReportContext) -> Section:
     """Open loop vs every feedback controller on the same scenarios and samples."""
     from segctrl.plotting.recommendation import plot_recommendation
@@ -133,11 +139,13 @@ def recommendation_section(ctx: ReportContext) -> Section:
                       r["tilt_time_upright"],
                       None if r["upright_fraction"] is None else f"{100 * r['upright_fraction']:.1f} %",
                       None if ci is None else f"{100 * ci[0]:.1f}-{100 * ci[1]:.1f} %", r["mc_samples"],
-                      r["peak_thrust"], r["max_theta0"], r["max_push"]])
+                      r["peak_thrust"], _bracket(r["max_theta0"], r["max_theta0_bracket"], 3),
+                      _bracket(r["max_push"], r["max_push_bracket"], 0)])
     sec.add(Table(["controller", "ride: time upright (s)", "ride: distance (m)", "ride: speed error RMS (m/s)",
                    "tilt: time upright (s)",
                    "upright fraction", "95 % interval", "MC samples", "peak |F_T| (N)",
-                   "largest recoverable tilt (rad)", "largest recoverable push (N)"], table,
+                   "largest recoverable tilt (rad) [first failure]",
+                   "largest recoverable push (N) [first failure]"], table,
                   caption="Side by side: the report's open loop vs active feedback"))
     for v in _verdict(rows):
         sec.text(v, kind="note")
