@@ -13,7 +13,7 @@ import numpy as np
 from segctrl.design import Design, load_design
 from segctrl.params import parse_assignments
 
-__all__ = ["add_design_args", "design_from_args", "emit_json", "float_arg", "to_jsonable"]
+__all__ = ["add_design_args", "count_arg", "design_from_args", "emit_json", "float_arg", "to_jsonable"]
 
 
 def add_design_args(parser: argparse.ArgumentParser, *, optional: bool = True) -> None:
@@ -64,6 +64,21 @@ def emit_json(obj: Any) -> None:
     """Print one JSON object on stdout."""
     json.dump(to_jsonable(obj), sys.stdout, indent=2)
     sys.stdout.write("\n")
+
+
+def count_arg(name: str) -> Any:
+    """argparse type: an integer >= 0, with an error naming the option."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} '{text}' is not an integer") from None
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{name} {value} must be >= 0")
+        return value
+
+    return parse
 
 
 def float_arg(name: str) -> Any:

@@ -6,25 +6,12 @@ import argparse
 import sys
 from typing import Any
 
-from segctrl.cli.common import emit_json
+from segctrl.cli.common import count_arg, emit_json
 
 __all__ = ["register", "run"]
 
 
-def _count(flag: str) -> Any:
-    """An argparse type: an integer >= 0, errors naming ``flag``."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{flag} '{text}' is not an integer") from None
-        if value < 0:
-            raise argparse.ArgumentTypeError(f"{flag} {value} must be >= 0")
-        return value
-    return parse
-
-
-_samples = _count("--samples")
+_samples = count_arg("--samples")
 
 
 def register(sub: Any) -> None:
@@ -39,7 +26,7 @@ def register(sub: Any) -> None:
     p.add_argument("--out", metavar="DIR", help="report directory (default reports/<name>/)")
     p.add_argument("--samples", type=_samples, default=1000, metavar="N",
                    help="Monte Carlo samples per controller (default 1000; 0 skips the Monte Carlo)")
-    p.add_argument("--nonlinear-samples", type=_count("--nonlinear-samples"), default=20, metavar="N",
+    p.add_argument("--nonlinear-samples", type=count_arg("--nonlinear-samples"), default=20, metavar="N",
                    help="Monte Carlo samples for controllers without a linear form (the MPCs, stepped run by "
                         "run): the first N of the same samples (default 20)")
     p.add_argument("--seed", type=int, default=7, help="campaign seed (default 7)")
@@ -50,7 +37,7 @@ def register(sub: Any) -> None:
     p.add_argument("--no-svg", action="store_true", help="write figures as PNG only")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
     p.add_argument("--fast", action="store_true", help="coarser sweeps (a quick look; tests)")
-    p.add_argument("--workers", type=_count("--workers"), default=2, metavar="N",
+    p.add_argument("--workers", type=count_arg("--workers"), default=2, metavar="N",
                    help="worker processes running the controllers without a linear form (the MPCs) while "
                         "the figures render (default 2; 0: all in this process; results do not depend on it)")
     p.add_argument("--json", action="store_true", help="print summary.json on stdout (no progress display)")

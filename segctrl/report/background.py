@@ -15,16 +15,16 @@ lost worker costs time, never a section.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
+
+from segctrl.robustness.executors import ProcessExecutor, exit_with_parent
 
 __all__ = ["Background", "Gathered", "Pending", "PoolExecutor"]
 
 
 def _worker_init(parent: int) -> None:
-    from segctrl.robustness.executors import exit_with_parent
-
     # one thread per worker: the workers and the main process share the machine's cores
     for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
@@ -130,43 +130,19 @@ class Background:
             self._pool = None
 
 
-class PoolExecutor:
-    """The :class:`~segctrl.robustness.executors.Executor` interface on a :class:`Background` pool.
-
-    Chunks are submitted with at most ``2 * workers`` in flight, and yielded as they finish.
-    """
-
-    name = "processes"
-    task_threads = 1
+class PoolExecutor(ProcessExecutor):
+    """The Monte Carlo executor (:class:`~segctrl.robustness.executors.ProcessExecutor`) on a
+    :class:`Background` pool, which the build owns and closes."""
 
     def __init__(self, background: Background) -> None:
+        super().__init__(workers=background.workers)
         self.background = background
-        self.workers = background.workers
 
-    def imap_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
-        from concurrent.futures import FIRST_COMPLETED, wait
-
-        pool = self.background.pool
-        it = iter(tasks)
-        pending: set[Any] = set()
-        try:
-            while True:
-                while len(pending) < 2 * self.workers:
-                    try:
-                        pending.add(pool.submit(fn, next(it)))
-                    except StopIteration:
-                        break
-                if not pending:
-                    return
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    yield fut.result()
-        finally:
-            for fut in pending:
-                fut.cancel()
+    def _ensure(self) -> Any:
+        return self.background.pool
 
     def close(self) -> None:
         """The pool belongs to the build."""
 
     def describe(self) -> dict[str, Any]:
-        return {"executor": self.name, "workers": self.workers, "shared_with": "report build"}
+        return {**super().describe(), "shared_with": "report build"}

@@ -88,12 +88,12 @@ def _run_nonlinear(ctx: ReportContext, design: Any, out: dict[str, Any], group: 
     """The stepped controllers, on the build's worker processes (or two of their own)."""
     if group and count >= 1:
         if ctx.background is not None:
-            from concurrent.futures.process import BrokenProcessPool
+            from segctrl.robustness.executors import ExecutorError
 
             try:
                 _run_group(ctx, design, out, group, count, resume, ctx.background.executor())
                 return out
-            except BrokenProcessPool:  # a worker died: the stored chunks stay, the rest runs on a new pool
+            except ExecutorError:  # a worker died: the stored chunks stay, the rest runs on a new pool
                 if ctx.background.closed:  # ... unless the build is being stopped
                     raise
                 resume = True
