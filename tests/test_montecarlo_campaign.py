@@ -123,7 +123,7 @@ run_campaign(parse_design(text, source=sys.argv[1]), store=sys.argv[2], chunk_si
 def _env():
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), str(TESTS), env.get("PYTHONPATH", "")])
-    env["MC_SLOW"] = "0.4"
+    env["MC_SLOW"] = "1.0"  # 4 chunks (4 s) still to run when the kill is sent: room for a loaded machine
     return env
 
 
