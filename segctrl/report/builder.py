@@ -167,6 +167,12 @@ def build_report(
     Returns
     -------
     ReportResult
+
+    Notes
+    -----
+    With controllers that have no linear form (the MPCs) and ``options.workers > 0``, the
+    build starts spawned worker processes (:mod:`segctrl.report.prefetch`): a script that
+    calls this needs the ``if __name__ == "__main__":`` guard of :mod:`multiprocessing`.
     """
     from segctrl import __version__
     from segctrl.design import default_design

@@ -85,7 +85,8 @@ def _run_group(ctx: ReportContext, design: Any, out: dict[str, Any], group: list
 
 def _run_nonlinear(ctx: ReportContext, design: Any, out: dict[str, Any], group: list[ControllerEntry],
                    count: int, resume: bool) -> dict[str, Any]:
-    """The stepped controllers, on the build's worker processes (or two of their own)."""
+    """The stepped controllers: on the build's worker processes, or in this process (``workers = 0``,
+    or when a worker died: the chunks already stored are kept, the rest runs here)."""
     if group and count >= 1:
         if ctx.background is not None:
             from segctrl.robustness.executors import ExecutorError
@@ -93,17 +94,11 @@ def _run_nonlinear(ctx: ReportContext, design: Any, out: dict[str, Any], group: 
             try:
                 _run_group(ctx, design, out, group, count, resume, ctx.background.executor())
                 return out
-            except ExecutorError:  # a worker died: the stored chunks stay, the rest runs on a new pool
-                if ctx.background.closed:  # ... unless the build is being stopped
+            except ExecutorError:
+                if ctx.background.closed:  # the build is being stopped
                     raise
                 resume = True
-        make_executor = require("segctrl.robustness", "make_executor", issue=MC)
-        ex = make_executor("processes", workers=2) if ctx.options.workers else None
-        try:
-            _run_group(ctx, design, out, group, count, resume, ex)
-        finally:
-            if ex is not None:
-                ex.close()
+        _run_group(ctx, design, out, group, count, resume, None)
     return out
 
 
