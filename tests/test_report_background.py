@@ -131,3 +131,14 @@ def test_tilt_probe_is_the_static_bound(params):
     lim = mpc.limits
     expect = np.arctan(lim.thrust_max / (a1 * params.gravity)) + lim.beta_max
     assert tilt_probe(mpc, params) == pytest.approx(min(expect, THETA_MAX))
+
+
+def test_slip_plant_campaign_runs_the_mpc_on_the_workers(tmp_path):
+    # --plant slip: the design text carries the plant to the workers; the MPC runs its first samples there
+    sections = [s for s in SECTIONS if s[1].endswith(":montecarlo_section")]
+    opts = ReportOptions(samples=2, nonlinear_samples=1, fast=True, svg=False, strict=True, plant="slip",
+                         controllers=("open_loop", "lqr", "mpc_linear"))
+    mc = build_report(out_dir=tmp_path / "r", options=opts, quiet=True, sections=sections).summary[
+        "sections"]["montecarlo"]
+    assert {k: v["samples"] for k, v in mc["controllers"].items()} == {"open_loop": 2, "lqr": 2, "mpc_linear": 1}
+    assert mc["controllers"]["open_loop"]["upright"] == 0 and mc["controllers"]["lqr"]["upright"] == 2
