@@ -111,7 +111,10 @@ def test_same_samples_for_every_controller(design, tmp_path):
 
 # ----------------------------------------------------------------------------- resume
 KILL_SCRIPT = """
+import signal
 import sys
+# Ctrl-C raises KeyboardInterrupt even when this test runs where SIGINT is ignored (a background job)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from segctrl.design import parse_design
 from segctrl.robustness.campaign import run_campaign
 text = open(sys.argv[1]).read()
