@@ -2,9 +2,13 @@
 
 For the ideal plant and a linear controller (:class:`DiscreteLinearForm`): numba compiles
 the whole closed loop (controller, actuator limits, delay ring, noise, RK4 substeps, tip
-check, metric accumulation) for blocks of :data:`LANES` runs, the blocks of a chunk in
-parallel (``prange``) and the runs of a block vectorized (the RK4 stages loop over lanes
-innermost, with a branch-free sine/cosine, so LLVM emits SIMD code). It follows
+check, metric accumulation) for blocks of :data:`LANES` runs, the blocks of a chunk split
+between ``numba.get_num_threads()`` threads (the kernel releases the GIL; each thread gets
+a contiguous range of blocks) and the runs of a block vectorized (the RK4 stages loop over
+lanes innermost, with a branch-free sine/cosine, so LLVM emits SIMD code). Plain threads
+instead of numba's ``parallel=True``: the same speed, a third of the first compilation
+(about 5 s instead of 18 s), and no threading layer that must not be entered from two
+threads at once. It follows
 :func:`~segctrl.simulate.kernel.run_numpy` step for step, so the two agree to rounding (the
 tests hold them to 1e-9), and a run's result does not depend on the chunk, lane or thread
 it ran in (tested bitwise).
@@ -17,12 +21,12 @@ compilation.
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any
 
 import numba
 import numpy as np
-from numba import prange
 from numpy.typing import NDArray
 
 from segctrl.simulate import metrics as M
@@ -82,7 +86,7 @@ _INV_PIO2 = 6.36619772367581382433e-01
 LANES = 16
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _sincos_lane(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
     """(sin x, cos x) with one shared range reduction, branch-free so that the lane loops vectorize:
     quadrant n = round(2x/pi), two-term Cody-Waite reduction (absolute error ~|n| 1e-21), fdlibm's
@@ -102,7 +106,7 @@ def _sincos_lane(x: float) -> tuple[float, float]:  # pragma: no cover - compile
     return s_sign * s_sel, c_sign * c_sel
 
 
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _stage(L, v, th, w, dv, dth, dw, hh, F, beta, push, b, a1, c, bg, lg, sa, ca, mgsa, ov, ow, oa, ob):
     """One RK4 stage on L lanes: state + hh * (dv, dth, dw) -> (ov, ow) = stage state's v, w and
     (oa, ob) = its accelerations (x_ddot, theta_ddot)."""
@@ -122,16 +126,15 @@ def _stage(L, v, th, w, dv, dth, dw, hh, F, beta, push, b, a1, c, bg, lg, sa, ca
         ob[q] = (a1[q] * f2 - m12 * f1) * inv
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=_FASTMATH)
-def _kernel_lanes(consts, s0, Ac, Bc, Cc, Dc, u0, Aw, bz, z0, r_grid, lean, pf, pd, pt, noise_std, seeds, delay,
-                  limits, band, dt, n_sub, K, record, raw, s_fin, tr_s, tr_u, tr_y):  # pragma: no cover
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=_FASTMATH)
+def _kernel_lanes(blk_lo, blk_hi, consts, s0, Ac, Bc, Cc, Dc, u0, Aw, bz, z0, r_grid, lean, pf, pd, pt, noise_std,
+                  seeds, delay, limits, band, dt, n_sub, K, record, raw, s_fin, tr_s, tr_u, tr_y):  # pragma: no cover
     n = s0.shape[0]
     nz = Ac.shape[0]
     n_push = pf.shape[1]
     h = dt / n_sub
     L = LANES
-    n_blocks = (n + L - 1) // L
-    for blk in prange(n_blocks):
+    for blk in range(blk_lo, blk_hi):
         i0 = blk * L
         idx = np.empty(L, np.int64)
         for q in range(L):
@@ -324,6 +327,22 @@ def _bz(form: Any) -> NDArray[np.float64]:
     return np.zeros(form.Ac.shape[0]) if bz is None else np.asarray(bz, dtype=float).reshape(form.Ac.shape[0])
 
 
+def _run_blocks(n: int, args: tuple[Any, ...]) -> None:
+    """Run the kernel's blocks of LANES runs, split into contiguous ranges over the threads."""
+    n_blocks = (n + LANES - 1) // LANES
+    threads = max(1, min(int(numba.get_num_threads()), n_blocks))
+    if threads == 1:
+        _kernel_lanes(0, n_blocks, *args)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    edges = np.linspace(0, n_blocks, threads + 1).round().astype(np.int64)
+    with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="segctrl-kernel") as pool:
+        jobs = [pool.submit(_kernel_lanes, int(lo), int(hi), *args) for lo, hi in itertools.pairwise(edges)]
+        for job in jobs:
+            job.result()
+
+
 def run_numba(setup: KernelSetup, plant: IdealBatchRHS, form: Any, *, record: bool = False) -> dict[str, Any]:
     """The compiled kernel; same inputs and outputs as :func:`~segctrl.simulate.kernel.run_numpy`.
 
@@ -344,7 +363,7 @@ def run_numba(setup: KernelSetup, plant: IdealBatchRHS, form: Any, *, record: bo
     shape = (n, K + 1) if record else (1, 1)
     tr_s, tr_u, tr_y = np.full((*shape, 4), np.nan), np.full((*shape, 2), np.nan), np.full((*shape, 4), np.nan)
     f64 = np.float64
-    _kernel_lanes(np.ascontiguousarray(plant.constants(n)), np.ascontiguousarray(setup.s0, dtype=f64),
+    args = (np.ascontiguousarray(plant.constants(n)), np.ascontiguousarray(setup.s0, dtype=f64),
             np.ascontiguousarray(form.Ac, dtype=f64), np.ascontiguousarray(form.Bc, dtype=f64),
             np.ascontiguousarray(form.Cc, dtype=f64), np.ascontiguousarray(form.Dc, dtype=f64),
             np.ascontiguousarray(form.u0, dtype=f64), np.ascontiguousarray(form.Aw, dtype=f64),
@@ -355,6 +374,7 @@ def run_numba(setup: KernelSetup, plant: IdealBatchRHS, form: Any, *, record: bo
             np.ascontiguousarray(setup.noise_std, dtype=f64), np.ascontiguousarray(setup.noise_seed, dtype=np.int64),
             np.ascontiguousarray(setup.delay, dtype=np.int64), np.ascontiguousarray(setup.limits, dtype=f64),
             float(setup.band), float(setup.dt), int(setup.n_sub), int(K), bool(record), raw, s_fin, tr_s, tr_u, tr_y)
+    _run_blocks(n, args)
     out: dict[str, Any] = {"raw": raw, "s_final": s_fin, "y_final": s_fin}
     if record:
         out.update(states=tr_s, inputs=tr_u, measurements=tr_y)
