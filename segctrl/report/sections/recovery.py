@@ -140,11 +140,11 @@ def bisect_one(controller: Any, params: Any, kind: str, iters: int, plant: Any =
             "method": "bisection (assumes monotone recoverability)"}
 
 
-def bisect_job(args: tuple[str, str, str, Any], kind: str, iters: int) -> dict[str, Any]:
-    """Worker-process job: rebuild the controller from its design and bisect one kind."""
+def bisect_job(args: tuple[str, str, str, Any], kind: str, iters: int, plant: Any = None) -> dict[str, Any]:
+    """Worker-process job: rebuild the controller from its design and bisect one kind (on ``plant``)."""
     from segctrl.report.catalog import rebuild_controller
 
-    return bisect_one(rebuild_controller(args), args[3], kind, iters)
+    return bisect_one(rebuild_controller(args), args[3], kind, iters, plant)
 
 
 CRITERION = (f"no tip within {T_RECOVER:g} s and settled (|theta| within 0.01 rad for good); "
@@ -160,15 +160,16 @@ def _iters(ctx: ReportContext, kind: str) -> int:
 
 
 def prefetch_recovery(ctx: ReportContext, e: ControllerEntry) -> None:
-    """Submit a stepped controller's two searches to the build's workers (ideal plant only)."""
+    """Submit a stepped controller's two searches to the build's workers (the plant travels with them)."""
     from segctrl.report.background import Gathered
     from segctrl.report.catalog import rebuild_args
     from segctrl.report.sections.responses import plant_for
 
     args = rebuild_args(e)
-    if ctx.background is None or args is None or plant_for(ctx, e.params) is not None:
+    if ctx.background is None or args is None:
         return
-    parts = {k: ctx.background.submit(bisect_job, args, k, _iters(ctx, k)) for k in KINDS}
+    plant = plant_for(ctx, e.params)
+    parts = {k: ctx.background.submit(bisect_job, args, k, _iters(ctx, k), plant) for k in KINDS}
     ctx.cache[f"recovery:{e.key}"] = Gathered(parts, lambda d: {**d, "criterion": CRITERION})
 
 

@@ -95,11 +95,11 @@ def stepped_run(controller: Any, params: Any, name: str, plant: Any = None) -> t
     return res, times, controller.summary()
 
 
-def stepped_run_job(args: tuple[str, str, str, Any], name: str) -> tuple[Any, np.ndarray, dict]:
-    """Worker-process job: rebuild the controller from its design and run one scenario."""
+def stepped_run_job(args: tuple[str, str, str, Any], name: str, plant: Any = None) -> tuple[Any, np.ndarray, dict]:
+    """Worker-process job: rebuild the controller from its design and run one scenario (on ``plant``)."""
     from segctrl.report.catalog import rebuild_controller
 
-    return stepped_run(rebuild_controller(args), args[3], name)
+    return stepped_run(rebuild_controller(args), args[3], name, plant)
 
 
 def _runs_of(parts: dict[str, tuple[Any, np.ndarray, dict]]) -> dict[str, tuple[Any, np.ndarray]]:
@@ -111,14 +111,15 @@ def _last_summary(parts: dict[str, tuple[Any, np.ndarray, dict]]) -> dict[str, A
 
 
 def prefetch_runs(ctx: ReportContext, e: ControllerEntry) -> None:
-    """Submit a stepped controller's scenario runs to the build's workers (ideal plant only)."""
+    """Submit a stepped controller's scenario runs to the build's workers (the plant travels with them)."""
     from segctrl.report.background import Gathered
     from segctrl.report.catalog import rebuild_args
 
     args = rebuild_args(e)
-    if ctx.background is None or args is None or plant_for(ctx, e.params) is not None:
+    if ctx.background is None or args is None:
         return
-    parts = {name: ctx.background.submit(stepped_run_job, args, name) for name in scenarios()}
+    plant = plant_for(ctx, e.params)
+    parts = {name: ctx.background.submit(stepped_run_job, args, name, plant) for name in scenarios()}
     ctx.cache[f"runs:{e.key}"] = Gathered(parts, _runs_of)
     ctx.cache[f"runs_summary:{e.key}"] = Gathered(parts, _last_summary)
 
