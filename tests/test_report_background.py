@@ -49,7 +49,9 @@ def test_lost_worker_is_recomputed_here():
 
     bg = Background(1)
     try:
-        assert bg.submit(_dies_in_a_worker, 21).resolve() == 42
+        job = bg.submit(_dies_in_a_worker, 21)
+        assert job.resolve() == 42
+        assert job.resolve() == 42  # computed once (a job shared by two results is not recomputed)
     finally:
         bg.close()
 

@@ -49,18 +49,23 @@ class Pending:
         self.future = future
         self.fallback = fallback
         self.transform = transform
+        self._value: Any = None
+        self._resolved = False
 
     def resolve(self) -> Any:
-        """The result (the job's, or the fallback's if its worker died)."""
+        """The result (the job's, or the fallback's if its worker died), computed once."""
         from concurrent.futures.process import BrokenProcessPool
 
-        try:
-            value = self.future.result()
-        except BrokenProcessPool:
-            if self.fallback is None:
-                raise
-            value = self.fallback()
-        return value if self.transform is None else self.transform(value)
+        if not self._resolved:
+            try:
+                value = self.future.result()
+            except BrokenProcessPool:
+                if self.fallback is None:
+                    raise
+                value = self.fallback()
+            self._value = value if self.transform is None else self.transform(value)
+            self._resolved = True
+        return self._value
 
 
 class Gathered:
