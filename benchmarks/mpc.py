@@ -230,7 +230,8 @@ def main(argv: list[str] | None = None) -> int:
     load_before = os.getloadavg()[0]
     out: dict[str, Any] = {"steps": steps, "theta0": THETA0, "dt": 0.02, "cpu_count": os.cpu_count()}
 
-    lin = LinearMPC(params, horizon=50)
+    # the solver comparison: OSQP on every step, as do-mpc solves every QP
+    lin = LinearMPC(params, horizon=50, unconstrained_shortcut=False)
     run_lin = run_loop(lin, params, steps)
     qp_ref = QPReference(lin)
     diffs: dict[str, dict[str, float]] = {"linear": first_move_diffs(run_lin, qp_ref, lin.settings.input_index)}
@@ -238,6 +239,14 @@ def main(argv: list[str] | None = None) -> int:
                      "osqp_iterations_median": float(np.median(lin.iterations_)),
                      "qp_size": lin.qp_size_, "eps_abs": lin.settings.eps_abs, "eps_rel": lin.settings.eps_rel,
                      "polish": lin.settings.polish}
+
+    # the default controller: OSQP only where the LQR plan would break a constraint
+    short = LinearMPC(params, horizon=50)
+    run_short = run_loop(short, params, steps)
+    diffs["linear_shortcut"] = first_move_diffs(run_short, qp_ref, short.settings.input_index)
+    out["linear_shortcut"] = {**_stats(run_short), "fallbacks": run_short["fallbacks"],
+                              "unconstrained_steps": int(short.unconstrained_steps_),
+                              "steps": len(short.iterations_)}
 
     try:
         dom = DoMPC(lin)
@@ -262,6 +271,7 @@ def main(argv: list[str] | None = None) -> int:
 
     out["first_move_diffs"] = diffs
     out["linear_median_ms"] = out["linear"]["median_ms"]
+    out["linear_shortcut_median_ms"] = out["linear_shortcut"]["median_ms"]
     out["linear_p95_ms"] = out["linear"]["p95_ms"]
     out["dompc_median_ms"] = out["dompc"].get("median_ms")
     out["ratio_vs_dompc"] = (out["dompc_median_ms"] / out["linear_median_ms"]) if dom is not None else None

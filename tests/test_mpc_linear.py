@@ -32,9 +32,10 @@ def _unconstrained_gain(ctrl: LinearMPC, eps: float = 1e-4) -> np.ndarray:
     return K
 
 
+@pytest.mark.parametrize("shortcut", [False, True], ids=["osqp", "shortcut"])
 @pytest.mark.parametrize("inputs", ["F_T", "F_T+beta"])
-def test_first_move_equals_lqr_with_inactive_constraints(inputs, params):
-    ctrl = LinearMPC(params, inputs=inputs, time_limit=0)
+def test_first_move_equals_lqr_with_inactive_constraints(inputs, shortcut, params):
+    ctrl = LinearMPC(params, inputs=inputs, time_limit=0, unconstrained_shortcut=shortcut)
     rng = np.random.default_rng(5)
     for _ in range(5):
         y = rng.normal(scale=[0.05, 0.05, 0.01, 0.02])
@@ -168,7 +169,7 @@ def test_slip_limit_tightens_thrust_bound(params):
 
 def test_forced_solver_failure_falls_back_to_lqr(params):
     # one OSQP iteration, no warm start: every solve ends "maximum iterations reached"
-    ctrl = LinearMPC(params, max_iter=1, warm_start="none", time_limit=0)
+    ctrl = LinearMPC(params, max_iter=1, warm_start="none", time_limit=0, unconstrained_shortcut=False)
     ctrl.reset()
     y = np.array([0.01, 0.0, 0.02, 0.0])
     u = ctrl.step(y, 0.0)
@@ -229,3 +230,39 @@ def test_summary_reports_timing_and_fallbacks(mpc, params):
 def test_bad_settings_raise_clear_errors(kwargs, match, params):
     with pytest.raises(ControllerError, match=match):
         LinearMPC(params, **kwargs)
+
+
+def test_unconstrained_shortcut_is_the_qp_optimum_and_only_when_feasible(params):
+    # The LQR plan is taken only when it meets every constraint; then it equals OSQP's answer
+    # (to OSQP's polished accuracy), and where a constraint binds, OSQP runs.
+    rng = np.random.default_rng(11)
+    on = LinearMPC(params, time_limit=0)
+    off = LinearMPC(params, time_limit=0, unconstrained_shortcut=False)
+    taken = skipped = 0
+    for scale in (0.02, 0.05, 0.2, 0.5):
+        for _ in range(6):
+            y = rng.normal(scale=[0.2, 0.3, scale, 2 * scale])
+            u_prev = rng.uniform(-1, 1, 2) * on.model_.u_bound * 0.5
+            for c in (on, off):
+                c.reset()
+                c.step(y, 0.0)  # first step (no rate row), then one with the previous input set
+                c._u_prev = u_prev.copy()
+                c._first = False
+            before = on.unconstrained_steps_
+            a, b = on.step(y, 0.02), off.step(y, 0.02)
+            if on.unconstrained_steps_ > before:
+                taken += 1
+                np.testing.assert_allclose(a, b, atol=1e-6 * np.maximum(on.model_.u_bound, 1.0).max(), rtol=0)
+            else:
+                skipped += 1
+                plan = on.predicted()
+                assert plan is not None  # OSQP planned it
+    assert taken > 0 and skipped > 0  # both branches exercised
+    assert off.unconstrained_steps_ == 0 and off.summary()["unconstrained_steps"] == 0
+
+
+def test_shortcut_off_with_a_terminal_weight_other_than_dare(params):
+    ctrl = LinearMPC(params, terminal="Q", time_limit=0)
+    ctrl.reset()
+    ctrl.step(np.array([0.0, 0.0, 0.01, 0.0]), 0.0)
+    assert ctrl.unconstrained_steps_ == 0  # with P = Q the unconstrained optimum is not the LQR plan

@@ -169,9 +169,54 @@ class LinearMPC(MPCBase):
         }
         self._osqp = osqp
         self._setup_solver()
+        self._build_shortcut(Qb, Pb)
         # shift permutations for warm start: stage k+1 -> k, last stage repeated
         self._shift_z = self._shift_index()
         self.iterations_: list[int] = []
+
+    def _build_shortcut(self, Qb: NDArray[np.float64], Pb: NDArray[np.float64]) -> None:
+        """Linear maps from the initial deviation dx0 (scaled) to the LQR plan over the horizon:
+        states (N+1, 4), inputs (N, m) and the dynamics rows' multipliers (N+1, 4)."""
+        N = self.settings.horizon
+        Acl = self._Ab - self._Bb @ self._Kb
+        phi = [np.eye(4)]
+        for _ in range(N):
+            phi.append(Acl @ phi[-1])
+        self._plan_x = np.vstack(phi)                                         # ((N+1) 4, 4)
+        self._plan_u = np.vstack([-self._Kb @ phi[k] for k in range(N)])      # (N m, 4)
+        # OSQP's multipliers of the equality rows (-x_k + A x_{k-1} + B u_{k-1} = 0; -x_0 = -dx0),
+        # from stationarity in x: y_N = 2 P x_N, y_k = 2 Q x_k + A' y_{k+1}
+        ys = [2.0 * Pb @ phi[N]]
+        for k in range(N - 1, -1, -1):
+            ys.append(2.0 * Qb @ phi[k] + self._Ab.T @ ys[-1])
+        self._plan_y = np.vstack(ys[::-1])                                    # ((N+1) 4, 4)
+        self.unconstrained_steps_ = 0
+        # only with the DARE terminal cost is the unconstrained optimum the LQR plan (with P = Q it is not)
+        self._shortcut = bool(self.settings.unconstrained_shortcut) and self.settings.terminal == "dare"
+
+    def _unconstrained_plan(self, x0: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
+                            u_prev: NDArray[np.float64] | None) -> tuple[NDArray[np.float64], ...] | None:
+        """The LQR plan (z, y) if it meets every constraint of the QP (then it is the optimum), else None."""
+        s = self.settings
+        N, nu = s.horizon, s.n_inputs
+        dx0 = (x0 - xs) / self._sx
+        du = (self._plan_u @ dx0).reshape(N, nu)
+        usb = us / self._su
+        if np.any(np.abs(usb + du) > 1.0):
+            return None
+        if self._has_rate:
+            if np.any(np.abs(np.diff(du, axis=0)) > self._rate_scaled):
+                return None
+            if u_prev is not None and np.any(np.abs(du[0] - (u_prev - us) / self._su) > self._rate_scaled):
+                return None
+        dx = self._plan_x @ dx0
+        theta = dx[6::4] + xs[2] / self._sx[2]  # stages 1..N
+        if np.any(np.abs(theta) > self._tmax_scaled):
+            return None
+        z = np.concatenate([dx, du.ravel(), np.zeros(N)])
+        y = np.zeros(self._Acon.shape[0])
+        y[: 4 * (N + 1)] = self._plan_y @ dx0
+        return z, y
 
     def _setup_solver(self) -> None:
         """(Re)build the OSQP solver: a fresh one has no adapted step size or iterate."""
@@ -211,6 +256,7 @@ class LinearMPC(MPCBase):
         self.iterations_ = []
         self.polish_failures_ = 0
         self.inaccurate_solves_ = 0
+        self.unconstrained_steps_ = 0
 
     # ----------------------------------------------------------------- solve
     def bounds(self, x0: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
@@ -242,6 +288,15 @@ class LinearMPC(MPCBase):
 
     def _solve(self, x0: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
                u_prev: NDArray[np.float64] | None) -> tuple[NDArray[np.float64] | None, str]:
+        if self._shortcut:
+            plan = self._unconstrained_plan(x0, xs, us, u_prev)
+            if plan is not None:  # the exact optimum, no QP iterations needed
+                self._z_prev, y = plan
+                if self.settings.warm_start == "shift":
+                    self._y_prev = self._shift_dual(y)
+                self.iterations_.append(0)
+                self.unconstrained_steps_ += 1
+                return us + self._z_prev[self._nxv: self._nxv + self.settings.n_inputs] * self._su, "solved"
         l, u = self.bounds(x0, xs, us, u_prev)
         ext = self._ext
         if ext is None:  # public API (slower: it copies the info on every solve)
@@ -320,6 +375,7 @@ class LinearMPC(MPCBase):
         out["osqp_iterations_median"] = float(np.median(it)) if it.size else None
         out["polish_failures"] = int(self.polish_failures_)
         out["inaccurate_solves"] = int(self.inaccurate_solves_)
+        out["unconstrained_steps"] = int(self.unconstrained_steps_)
         out["tolerances"] = {"eps_abs": self.settings.eps_abs, "eps_rel": self.settings.eps_rel,
                              "polish": self.settings.polish}
         return out

@@ -266,6 +266,15 @@ class LinearMPCSettings(MPCSettings):
         instead of falling back. Measured here: with the soft pitch bound active, ADMM
         needs thousands of iterations, and the LQR fallback then overshoots the bound by
         70 %; the inaccurate plan keeps it.
+    unconstrained_shortcut : bool
+        Before calling OSQP, roll the LQR law out over the horizon; if that plan meets every
+        constraint (input and rate bounds, pitch bound with zero slack) it *is* the QP's
+        optimum (with the DARE terminal cost the unconstrained minimizer is the LQR plan, and
+        a feasible unconstrained minimizer of a convex QP is its constrained one), exact
+        where OSQP is exact to its tolerance, and OSQP is skipped (default True; counted in
+        ``unconstrained_steps``). Used only with ``terminal = "dare"``: with another terminal
+        weight the unconstrained optimum is not the LQR plan. False: OSQP on every step (the
+        solver benchmark).
     """
 
     eps_abs: float = 1e-5
@@ -277,6 +286,7 @@ class LinearMPCSettings(MPCSettings):
     adaptive_rho_interval: int = 25
     warm_start: str = "shift"
     accept_inaccurate: bool = True
+    unconstrained_shortcut: bool = True
 
     def validate(self) -> None:
         super().validate()
