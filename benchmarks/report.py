@@ -6,7 +6,7 @@ Builds the full default report -- what ``segctrl report`` with no arguments buil
 into a temporary directory and reports the wall time, from before segctrl is imported to
 the published page. Target on a 2-core machine: <= 60 s. --json prints at least
 "elapsed_s", and the Monte Carlo samples each controller ran: 1,000 for every linear
-controller (batch engine); the MPCs, stepped run by run at about 0.4 s (linear) and 1 s
+controller (batch engine); the MPCs, stepped run by run at about 0.11 s (linear) and 1 s
 (nonlinear) of CPU per 10 s sample, run the first ``--nonlinear-samples`` (default 20) of
 the same samples. Baseline in the same run: ``--workers 0`` (everything in one process)
 with ``--baseline``.
