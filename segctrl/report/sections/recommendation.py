@@ -139,7 +139,7 @@ def recommendation_section(ctx: ReportContext) -> Section:
                       r["tilt_time_upright"],
                       None if r["upright_fraction"] is None else f"{100 * r['upright_fraction']:.1f} %",
                       None if ci is None else f"{100 * ci[0]:.1f}-{100 * ci[1]:.1f} %", r["mc_samples"],
-                      r["peak_thrust"], _bracket(r["max_theta0"], r["max_theta0_bracket"], 3),
+                      r["peak_thrust"], _bracket(r["max_theta0"], r["max_theta0_bracket"], 4),
                       _bracket(r["max_push"], r["max_push_bracket"], 0)])
     sec.add(Table(["controller", "ride: time upright (s)", "ride: distance (m)", "ride: speed error RMS (m/s)",
                    "tilt: time upright (s)",
