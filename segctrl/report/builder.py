@@ -191,7 +191,7 @@ def build_report(
         ctx = ReportContext(designs=designs, options=options, out_dir=tmp)
         progress = Progress(len(plan), stream=stream, quiet=quiet)
         # The stepped controllers' runs start on worker processes now; the sections wait for them.
-        prefetch(ctx, [spec for _, spec in plan])
+        prefetch(ctx, [spec for _, spec in plan], announce=progress.message)
         built: list[tuple[int, list[Section]]] = []
         order = sorted(range(len(plan)), key=lambda i: _RUN_LAST.get(plan[i][1].rsplit(":", 1)[-1], 0))
         for i in order:

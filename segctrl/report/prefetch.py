@@ -10,7 +10,7 @@ section later, in this process, which then also reports any error.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from segctrl.report.context import ReportContext
 
@@ -24,7 +24,7 @@ def _needs(plan: Sequence[str]) -> dict[str, bool]:
             "recovery": rec}
 
 
-def prefetch(ctx: ReportContext, plan: Sequence[str]) -> None:
+def prefetch(ctx: ReportContext, plan: Sequence[str], announce: Callable[[str], None] | None = None) -> None:
     """Create ``ctx.background`` and submit the stepped controllers' jobs, if there are any.
 
     Parameters
@@ -32,6 +32,8 @@ def prefetch(ctx: ReportContext, plan: Sequence[str]) -> None:
     ctx : ReportContext
     plan : sequence of str
         The "module:function" of every section of the build.
+    announce : callable, optional
+        Told in one line what starts (the progress display).
     """
     if ctx.options.workers < 1:
         return
@@ -46,6 +48,9 @@ def prefetch(ctx: ReportContext, plan: Sequence[str]) -> None:
     needs = _needs(plan)
     if not stepped or not any(needs.values()):
         return
+    if announce is not None:
+        announce(f"{', '.join(e.label for e in stepped)}: runs start on {ctx.options.workers} worker processes"
+                 + ("; Monte Carlo of the linear controllers" if needs["montecarlo"] else ""))
     ctx.background = Background(ctx.options.workers)
     jobs = []
     if needs["runs"]:
