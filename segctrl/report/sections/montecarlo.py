@@ -49,7 +49,7 @@ def _choice(e: ControllerEntry) -> str | None:
 
 def _campaign_groups(ctx: ReportContext) -> tuple[Any, dict[str, Any], list[tuple[list[ControllerEntry], int]]]:
     """The campaign design, the result skeleton, and the (entries, samples) groups: linear, nonlinear."""
-    require("segctrl.robustness", "run_campaign", "make_executor", issue=MC)
+    require("segctrl.robustness", "run_campaign", issue=MC)
     design = campaign_design(ctx)
     n = ctx.options.samples
     if n < 1:
