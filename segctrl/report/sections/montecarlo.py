@@ -102,28 +102,29 @@ def _run_nonlinear(ctx: ReportContext, design: Any, out: dict[str, Any], group: 
     return out
 
 
-def _campaign(ctx: ReportContext) -> dict[str, Any]:
+def _campaign(ctx: ReportContext, *, defer: bool = False) -> Any:
+    """The linear controllers' campaign now (compiled kernel, this thread), then the stepped ones';
+    with ``defer`` the second part is returned as a function (for the background thread)."""
     design, out, ((linear, n), (nonlinear, n_nl)) = _campaign_groups(ctx)
     if linear:
         _run_group(ctx, design, out, linear, n, False, None)
-    return _run_nonlinear(ctx, design, out, nonlinear, n_nl, bool(linear))
+
+    def rest() -> dict[str, Any]:
+        return _run_nonlinear(ctx, design, out, nonlinear, n_nl, bool(linear))
+    return rest if defer else rest()
 
 
 def start_campaign(ctx: ReportContext) -> None:
-    """Run the linear controllers' campaign now (the compiled kernel, this thread) and the stepped
-    ones' in the background on the build's workers; :func:`campaign` then waits for them."""
+    """Run the linear controllers' campaign now and the stepped ones' in the background on the
+    build's workers; :func:`campaign` then waits for them."""
     if "montecarlo" in ctx.cache or ctx.background is None:
         return
     try:
-        design, out, ((linear, n), (nonlinear, n_nl)) = _campaign_groups(ctx)
+        _, _, (_, (nonlinear, n_nl)) = _campaign_groups(ctx)
     except SectionUnavailable:
         return  # the section says why when it runs
-    if not nonlinear or n_nl < 1:
-        return
-    if linear:
-        _run_group(ctx, design, out, linear, n, False, None)
-    ctx.cache["montecarlo"] = ctx.background.thread(
-        lambda: _run_nonlinear(ctx, design, out, nonlinear, n_nl, bool(linear)))
+    if nonlinear and n_nl >= 1:
+        ctx.cache["montecarlo"] = ctx.background.thread(_campaign(ctx, defer=True))
 
 
 def campaign(ctx: ReportContext) -> dict[str, Any]:
