@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.plotting.style import COLORS, LINESTYLES, pyplot, save
+from segctrl.plotting.style import COLORS, LINESTYLES, finish, pyplot
 
 __all__ = ["plot_batch_theta", "plot_closed_loop"]
 
@@ -69,9 +69,7 @@ def plot_closed_loop(result: Any, path: str | None = None, *, title: str | None 
         settle = f"{m['settling_time']:.2f} s" if np.isfinite(m["settling_time"]) else "not settled"
         sub = (f"upright; max |theta| = {m['max_abs_theta']:.3f} rad, settling {settle}, "
                f"peak F_T = {m['peak_thrust']:.0f} N")
-    fig.suptitle(f"{title}\n{sub}")
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, f"{title}\n{sub}")
 
 
 def plot_batch_theta(result: Any, path: str | None = None, *, max_runs: int = 50, title: str | None = None) -> Any:
@@ -89,6 +87,5 @@ def plot_batch_theta(result: Any, path: str | None = None, *, max_runs: int = 50
     ax.axhline(-np.pi / 2, color="0.5", lw=0.8, ls=":")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("theta (rad)")
-    ax.set_title(title or f"{result.controller}: {result.n} runs, {100 * result.upright_fraction:.1f}% upright")
-    fig.tight_layout()
-    return save(fig, path)
+    default = f"{result.controller}: {result.n} runs, {100 * result.upright_fraction:.1f}% upright"
+    return finish(fig, path, title or default, ax=ax)

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from segctrl.plotting.style import COLORS, LINESTYLES, pyplot, save
+from segctrl.plotting.style import COLORS, LINESTYLES, finish, pyplot
 
 __all__ = ["frequency_response", "plot_bode", "plot_nyquist", "plot_root_locus"]
 
@@ -114,9 +114,7 @@ def plot_bode(w: ArrayLike, L: ArrayLike, margins: Mapping[str, Any] | None = No
         a1.text(np.pi / dt, a1.get_ylim()[1], " Nyquist", fontsize=7, color="0.4", va="top", ha="right")
     a1.legend(loc="best")
     a2.legend(loc="best")
-    fig.suptitle((title + "\n" if title else "") + (_margin_text(margins) if margins else ""), fontsize=9)
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, (title + "\n" if title else "") + (_margin_text(margins) if margins else ""), fontsize=9)
 
 
 def plot_nyquist(L: ArrayLike, margins: Mapping[str, Any] | None = None, *, title: str = "",
@@ -154,10 +152,7 @@ def plot_nyquist(L: ArrayLike, margins: Mapping[str, Any] | None = None, *, titl
     ax.set_xlabel("Re L")
     ax.set_ylabel("Im L")
     ax.legend(loc="best", fontsize=7)
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, title, ax=ax)
 
 
 def plot_root_locus(gains: ArrayLike, poles: ArrayLike, *, nominal: ArrayLike | None = None,
@@ -213,7 +208,4 @@ def plot_root_locus(gains: ArrayLike, poles: ArrayLike, *, nominal: ArrayLike | 
     ax.set_xlabel("Re(s) (rad/s)")
     ax.set_ylabel("Im(s) (rad/s)")
     ax.legend(loc="best")
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, title, ax=ax)

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.plotting.style import pyplot, save
+from segctrl.plotting.style import finish, pyplot
 
 __all__ = ["plot_sweep"]
 
@@ -86,6 +86,4 @@ def plot_sweep(result: Any, path: str | None = None, *, metric: str = "distance"
         ax.grid(False)
         fig.colorbar(mesh, ax=ax, label=_LABELS[metric])
     fixed = ", ".join(f"{k} = {v:g}" for k, v in result.fixed.items())
-    fig.suptitle(f"open loop, {result.grid} sweep ({fixed}; t_end = {result.t_end:g} s)")
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, f"open loop, {result.grid} sweep ({fixed}; t_end = {result.t_end:g} s)")

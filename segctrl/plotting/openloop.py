@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from segctrl.plotting.style import COLORS, LINESTYLES, pyplot, save
+from segctrl.plotting.style import COLORS, LINESTYLES, finish, pyplot
 
 __all__ = ["plot_sensitivity_law", "plot_table2"]
 
@@ -40,9 +40,8 @@ def plot_table2(rows: Sequence[Any], equilibrium_thrust: float, *, path: str | N
         ax.set_xlabel("F_T \u2212 F* (N), symmetric log")
         ax.set_ylabel(f"{lab} ({unit})")
         ax.legend(loc="best")
-    fig.suptitle(f"Table 2 reproduced: beta = 0.1 rad, from rest, linearized model (F* = {equilibrium_thrust:.5f} N)")
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, "Table 2 reproduced: beta = 0.1 rad, from rest, linearized model "
+                             f"(F* = {equilibrium_thrust:.5f} N)")
 
 
 def plot_sensitivity_law(
@@ -87,6 +86,4 @@ def plot_sensitivity_law(
         ax.set_xlabel("|F_T \u2212 F*| (N)")
         ax.set_ylabel(lab)
         ax.legend(loc="best")
-    fig.suptitle("Open-loop thrust sensitivity: the saddle amplifies the thrust error at the unstable pole")
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, "Open-loop thrust sensitivity: the saddle amplifies the thrust error at the unstable pole")

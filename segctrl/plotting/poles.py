@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from segctrl.plotting.style import COLORS, pyplot, save
+from segctrl.plotting.style import COLORS, finish, pyplot
 
 __all__ = ["MARKERS", "plot_pole_map"]
 
@@ -61,7 +61,4 @@ def plot_pole_map(
     ax.set_xlim(-r, max(0.35 * r, 1.1 * float(np.max(allp.real)) if allp.size else 0.0))
     ax.set_ylim(-r, r)
     ax.legend(loc="best")
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, title, ax=ax)

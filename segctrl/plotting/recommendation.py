@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from segctrl.plotting.robustness import HATCHES
-from segctrl.plotting.style import COLORS, pyplot, save
+from segctrl.plotting.style import COLORS, finish, pyplot
 
 __all__ = ["plot_recommendation"]
 
@@ -52,7 +52,4 @@ def plot_recommendation(names: Sequence[str], metrics: Sequence[Mapping[str, Any
         ax.grid(axis="y", visible=False)
     for j in range(len(panels), nrow * ncol):
         axes[j // ncol][j % ncol].set_visible(False)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, title)

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.plotting.style import COLORS, LINESTYLES, pyplot, save
+from segctrl.plotting.style import COLORS, LINESTYLES, finish, pyplot
 
 __all__ = ["plot_responses", "plot_solve_times"]
 
@@ -76,10 +76,7 @@ def plot_responses(
     a_F.set_xlabel("t (s)")
     a_b.set_xlabel("t (s)")
     a_v.legend(loc="best", fontsize=7)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, title)
 
 
 def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, title: str = "", path: str | None = None) -> Any:
@@ -107,7 +104,4 @@ def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, title: str = "", pat
     ax.set_xlabel("solve time per control step (ms)")
     ax.set_ylabel("steps")
     ax.legend(loc="best", fontsize=7)
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, title, ax=ax)

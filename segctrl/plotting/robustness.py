@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.plotting.style import COLORS, LINESTYLES, pyplot, save
+from segctrl.plotting.style import COLORS, LINESTYLES, finish, pyplot
 
 __all__ = ["HATCHES", "plot_failure_vs_parameter", "plot_upright_fraction"]
 
@@ -46,10 +46,7 @@ def plot_upright_fraction(names: Sequence[str], fraction: Sequence[float], ci95:
     ax.set_xlim(0, 112)
     ax.set_xlabel("upright fraction of Monte Carlo samples (%)")
     ax.legend(loc="lower right", fontsize=7)
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, title, ax=ax)
 
 
 def plot_failure_vs_parameter(curves: Mapping[str, Mapping[str, Any]], *, xlabel: str, title: str = "",
@@ -79,7 +76,4 @@ def plot_failure_vs_parameter(curves: Mapping[str, Mapping[str, Any]], *, xlabel
     ax.set_ylabel("failure rate (%), band: 95 % interval")
     ax.set_ylim(-2, 102)
     ax.legend(loc="best", fontsize=7)
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, title, ax=ax)

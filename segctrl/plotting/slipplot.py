@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.plotting.style import COLORS, LINESTYLES, pyplot, save
+from segctrl.plotting.style import COLORS, LINESTYLES, finish, pyplot
 
 __all__ = ["plot_slip_open_loop"]
 
@@ -45,6 +45,4 @@ def plot_slip_open_loop(result: Any, plant: Any, path: str | None = None, title:
     sub = f"F_T = {F:g} N, beta = {beta:g} rad ({result.model} plant)"
     if result.tip is not None:
         sub += f": tips {result.tip.direction} at t = {result.tip.time:.2f} s, x = {result.tip.x:.3f} m"
-    fig.suptitle(title or sub)
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, title or sub)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["COLORS", "LINESTYLES", "pyplot", "save"]
+__all__ = ["COLORS", "LINESTYLES", "finish", "pyplot", "save"]
 
 #: Line styles cycled with colours so that curves stay distinct printed in grey.
 LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)))
@@ -38,3 +38,24 @@ def save(fig: Any, path: str | None) -> Any:
         with atomic_path(path) as tmp:
             fig.savefig(tmp, format=fmt, bbox_inches="tight", metadata={"Date": None} if fmt == "svg" else None)
     return fig
+
+
+def finish(fig: Any, path: str | None, title: str | None = None, *, ax: Any = None, **title_kw: Any) -> Any:
+    """The end of every plot function: the title (on ``ax``, else the figure's), tight layout, save.
+
+    Parameters
+    ----------
+    fig : matplotlib Figure
+    path : str or None
+        Where to save it (see :func:`save`); None keeps it in memory.
+    title : str, optional
+        Nothing is set when empty.
+    ax : matplotlib Axes, optional
+        Title this axes instead of the figure (``suptitle``).
+    **title_kw
+        Passed to ``set_title`` / ``suptitle`` (e.g. fontsize).
+    """
+    if title:
+        (ax.set_title if ax is not None else fig.suptitle)(title, **title_kw)
+    fig.tight_layout()
+    return save(fig, path)

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.plotting.style import COLORS, pyplot, save
+from segctrl.plotting.style import COLORS, finish, pyplot
 
 __all__ = ["plot_open_loop"]
 
@@ -35,6 +35,4 @@ def plot_open_loop(result: Any, path: str | None = None, title: str | None = Non
     sub = f"F_T = {F:g} N, beta = {beta:g} rad ({result.model})"
     if tip is not None:
         sub += f": tips {tip.direction} at t = {tip.time:.2f} s, x = {tip.x:.4f} m"
-    fig.suptitle(title or sub)
-    fig.tight_layout()
-    return save(fig, path)
+    return finish(fig, path, title or sub)
