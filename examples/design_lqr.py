@@ -5,7 +5,7 @@ import sys
 from segctrl import TransporterParams
 from segctrl.analysis import assert_stable, closed_loop_poles, input_loop, loop_margins
 from segctrl.controllers import LQR
-from segctrl.linearize import upright_closed_form
+from segctrl.linearization import upright_closed_form
 from segctrl.simulate.closedloop import Push, Scenario, simulate
 
 params = TransporterParams(rider_mass=70.0)

@@ -11,7 +11,7 @@ import sys
 from segctrl import TransporterParams
 from segctrl.analysis import input_loop, loop_margins
 from segctrl.controllers import PIDBeta
-from segctrl.linearize import upright_closed_form
+from segctrl.linearization import upright_closed_form
 from segctrl.simulate.closedloop import Scenario, simulate
 
 params = TransporterParams()

@@ -42,13 +42,13 @@ __all__ = [
 
 # Lazily resolved public names: name -> module.
 _LAZY: dict[str, str] = {
-    "LinearModel": "segctrl.linearize",
-    "linearize": "segctrl.linearize",
-    "upright_closed_form": "segctrl.linearize",
+    "LinearModel": "segctrl.linearization",
+    "linearize": "segctrl.linearization",
+    "upright_closed_form": "segctrl.linearization",
     "simulate_open_loop": "segctrl.simulate.openloop",
     "reproduce_table2": "segctrl.reproduce",
-    "lqr": "segctrl.controllers.lqr",
-    "dlqr": "segctrl.controllers.lqr",
+    "lqr": "segctrl.controllers.lq",
+    "dlqr": "segctrl.controllers.lq",
     "controller_from_design": "segctrl.controllers.registry",
     "assert_stable": "segctrl.analysis",
 }

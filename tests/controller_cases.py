@@ -14,7 +14,7 @@ from segctrl.params import TransporterParams
 
 def _lqr(**kw: Any) -> Callable[[], Any]:
     def make() -> Any:
-        from segctrl.controllers.lqr import LQR
+        from segctrl.controllers.lq import LQR
 
         return LQR(TransporterParams(), **kw)
 

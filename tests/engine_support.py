@@ -10,7 +10,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
-from segctrl.linearize import linearize
+from segctrl.linearization import linearize
 from segctrl.params import TransporterParams
 
 Q_DEFAULT = np.diag([1.0, 1.0, 100.0, 10.0])

@@ -55,12 +55,12 @@ class StepLQR:
 
     name = "lqr_step"
 
-    from segctrl.controllers.lqr import LQR as _LQR
+    from segctrl.controllers.lq import LQR as _LQR
 
     SETTINGS = _LQR.SETTINGS
 
     def __init__(self, plant: Any = None, **settings: Any) -> None:
-        from segctrl.controllers.lqr import LQR
+        from segctrl.controllers.lq import LQR
 
         self.inner = LQR(plant, **settings)
         self.dt, self.limits = self.inner.dt, self.inner.limits

@@ -6,7 +6,7 @@ import pytest
 import segctrl
 from segctrl.analysis import StabilityAssertionError, assert_stable, closed_loop_poles, modes
 from segctrl.errors import ParameterError
-from segctrl.linearize import linearize
+from segctrl.linearization import linearize
 
 
 def test_continuous_pass_and_fail(params):

@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from segctrl.analysis import controllability, observability
-from segctrl.analysis.controllability import finite_gramian
+from segctrl.analysis.ctrb_obsv import finite_gramian
 from segctrl.errors import ParameterError
-from segctrl.linearize import LinearModel, linearize
+from segctrl.linearization import LinearModel, linearize
 
 
 def test_double_integrator_textbook():

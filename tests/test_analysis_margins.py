@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from segctrl.analysis import closed_loop_poles, input_loop, loop_margins, output_loop, state_feedback_loop
 from segctrl.controllers.base import DiscreteLinearForm
 from segctrl.errors import ParameterError
-from segctrl.linearize import linearize
+from segctrl.linearization import linearize
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from segctrl.analysis import closed_loop_poles, damping, modes
-from segctrl.linearize import LinearModel, linearize
+from segctrl.linearization import LinearModel, linearize
 
 
 def test_transporter_modes_saddle_and_double_integrator(params):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from segctrl.analysis.transfer import transfer_function, transporter_transfers
-from segctrl.linearize import LinearModel, linearize
+from segctrl.linearization import LinearModel, linearize
 
 
 def test_transporter_channels_hand_derived(params):

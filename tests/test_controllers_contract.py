@@ -99,7 +99,7 @@ def test_feedback_closed_loop_is_stable(case):
     from segctrl.analysis import assert_stable, closed_loop_poles
     from segctrl.analysis.assertions import StabilityAssertionError
     from segctrl.controllers.common import regulated_loop
-    from segctrl.linearize import upright_closed_form
+    from segctrl.linearization import upright_closed_form
 
     plant = upright_closed_form()
     reg, dropped = regulated_loop(plant.discretize(form.dt), form)

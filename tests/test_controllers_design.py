@@ -41,7 +41,7 @@ def test_open_loop_design_is_the_reports_setting():
 
 
 def test_lqr_design_matches_class():
-    from segctrl.controllers.lqr import LQR
+    from segctrl.controllers.lq import LQR
 
     ctrl = controller_from_design(load_design(ROOT / "designs" / "lqr.toml"))
     np.testing.assert_allclose(ctrl.K_, LQR(max_state=[1, 1, 0.1, 0.5], max_input=[100]).K_)
@@ -49,7 +49,7 @@ def test_lqr_design_matches_class():
 
 def test_design_uses_the_files_transporter():
     d = parse_design('[transporter]\nrider_mass = 100\n[controller]\ntype = "lqr"\n', "heavy.toml")
-    from segctrl.controllers.lqr import LQR
+    from segctrl.controllers.lq import LQR
     from segctrl.params import TransporterParams
 
     np.testing.assert_allclose(controller_from_design(d).K_, LQR(TransporterParams(rider_mass=100)).K_)
@@ -104,7 +104,7 @@ def test_cli_design_json(capsys):
     assert len(out["gains"]["K"][0]) == 4
     poles = [complex(p["re"], p["im"]) for p in out["closed_loop_poles"]]
     assert len(poles) == 4 and max(abs(p) for p in poles) < 1
-    from segctrl.controllers.lqr import LQR
+    from segctrl.controllers.lq import LQR
 
     np.testing.assert_allclose(sorted(np.abs(poles)), sorted(np.abs(LQR().poles_)), rtol=1e-9)
 

@@ -10,7 +10,7 @@ from segctrl.controllers.cascade import CascadePID
 from segctrl.controllers.lqi import LQI
 from segctrl.controllers.placement import PolePlacement
 from segctrl.errors import ControllerError
-from segctrl.linearize import upright_closed_form
+from segctrl.linearization import upright_closed_form
 
 
 def speed_profile(t: float) -> float:
@@ -48,7 +48,7 @@ def test_lqi_reduces_to_the_lqr_gain_with_matching_weights():
     """Same Bryson weights on (x_dot, theta, theta_dot, integral of speed error) as on (x_dot, theta,
     theta_dot, x): the integral of speed error is the position error, so the gains coincide -- up to
     O(dt), since the LQI integrates forward-Euler (xi+ = xi + dt x_dot) where the ZOH position does not."""
-    from segctrl.controllers.lqr import LQR
+    from segctrl.controllers.lq import LQR
 
     K_lqr = LQR().K_[0]
     K_lqi = LQI().K_[0]

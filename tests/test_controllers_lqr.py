@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import segctrl
-from segctrl.controllers.lqr import LQR, bryson_weights, dlqr, lqr
+from segctrl.controllers.lq import LQR, bryson_weights, dlqr, lqr
 from segctrl.errors import ControllerError
-from segctrl.linearize import linearize, upright_closed_form
+from segctrl.linearization import linearize, upright_closed_form
 
 
 def test_double_integrator_textbook():

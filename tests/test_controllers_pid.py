@@ -11,7 +11,7 @@ from controller_cases import run_closed_loop
 from segctrl.controllers.cascade import CascadePID
 from segctrl.controllers.pid import PIDBeta, PIDGains, pid_block
 from segctrl.errors import ControllerError
-from segctrl.linearize import upright_closed_form
+from segctrl.linearization import upright_closed_form
 from segctrl.params import TransporterParams
 
 REPORT_THRUST = 86.07374

@@ -4,7 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from segctrl.errors import ParameterError
-from segctrl.linearize import (
+from segctrl.linearization import (
     REPORT_ERRATA,
     LinearModel,
     errata_table,

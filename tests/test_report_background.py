@@ -119,7 +119,7 @@ def _alive(pid: int) -> bool:
 
 
 def test_tilt_probe_is_the_static_bound(params):
-    from segctrl.controllers.lqr import LQR
+    from segctrl.controllers.lq import LQR
     from segctrl.controllers.registry import controller_from_design
     from segctrl.design import load_design
     from segctrl.report.sections.recovery import THETA_MAX, tilt_probe

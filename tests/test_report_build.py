@@ -39,7 +39,7 @@ def test_files_written(quick_report):
 
 
 def test_summary_numbers_are_computed(quick_report, params):
-    from segctrl.linearize import linearize
+    from segctrl.linearization import linearize
 
     s = json.loads((quick_report.out_dir / "summary.json").read_text())
     secs = s["sections"]

@@ -24,8 +24,8 @@ def report(tmp_path_factory):
 
 
 def test_lqr_closed_loop_poles_are_the_sampled_loop_eigenvalues(report):
-    from segctrl.controllers.lqr import LQR
-    from segctrl.linearize import linearize
+    from segctrl.controllers.lq import LQR
+    from segctrl.linearization import linearize
 
     _, s = report
     c = LQR()
@@ -74,7 +74,7 @@ def test_recommendation_numbers_come_from_the_runs(report):
 
 def test_largest_recoverable_tilt_is_bracketed(report):
     """Re-run the bracket ends alone: the lower recovers, the upper does not."""
-    from segctrl.controllers.lqr import LQR
+    from segctrl.controllers.lq import LQR
     from segctrl.report.sections.recovery import T_RECOVER
     from segctrl.simulate.closedloop import Scenario, simulate
 

@@ -2,22 +2,22 @@
 
 Every result has a readable text form (``str(result)`` / ``.to_text()``) and a JSON form
 (``.to_dict()``), and every function takes any linear model: a
-:class:`~segctrl.linearize.LinearModel`, a python-control system, or a tuple
+:class:`~segctrl.linearization.LinearModel`, a python-control system, or a tuple
 ``(A, B[, C[, D]])``, so textbook cases can be checked with it.
 """
 
 from __future__ import annotations
 
 from segctrl.analysis.assertions import StabilityAssertionError, assert_stable
-from segctrl.analysis.controllability import (
+from segctrl.analysis.ctrb_obsv import (
     ControllabilityResult,
     ObservabilityResult,
     controllability,
     observability,
 )
+from segctrl.analysis.eigen import ModesResult, damping, modes
 from segctrl.analysis.loops import PolesResult, closed_loop_poles, input_loop, output_loop, state_feedback_loop
 from segctrl.analysis.margins import MarginsResult, loop_margins
-from segctrl.analysis.modes import ModesResult, damping, modes
 from segctrl.analysis.sensitivity import SensitivityLaw, derive_law, sensitivity_check, sensitivity_law
 from segctrl.analysis.transfer import TransferResult, transfer_function, transporter_transfers
 from segctrl.analysis.tuning import ThrustTuning, tune_thrust

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.errors import ParameterError
-from segctrl.linearize import LinearModel
+from segctrl.linearization import LinearModel
 
 __all__ = [
     "as_model",
@@ -25,7 +25,7 @@ _REAL_TOL = 1e-10
 
 
 def as_model(system: Any, *, dt: float | None = None) -> LinearModel:
-    """Coerce a system to a :class:`~segctrl.linearize.LinearModel`.
+    """Coerce a system to a :class:`~segctrl.linearization.LinearModel`.
 
     Parameters
     ----------

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.analysis._common import as_model, fmt_complex
-from segctrl.analysis.modes import damping
+from segctrl.analysis.eigen import damping
 from segctrl.errors import ParameterError
 
 __all__ = ["StabilityAssertionError", "assert_stable", "stability_violations"]

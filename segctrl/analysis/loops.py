@@ -40,9 +40,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.analysis._common import as_model, continuous_equivalent, fmt_complex
-from segctrl.analysis.modes import damping
+from segctrl.analysis.eigen import damping
 from segctrl.errors import ParameterError
-from segctrl.linearize import LinearModel
+from segctrl.linearization import LinearModel
 
 __all__ = ["PolesResult", "closed_loop_poles", "input_loop", "output_loop", "sampled_closed_loop",
            "state_feedback_loop"]

@@ -95,13 +95,13 @@ def minimal_realization(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArr
     """Drop uncontrollable, then unobservable, modes by orthogonal projection (same transfer).
 
     The controllable subspace (range of the scaled Kalman matrix, rank by SVD as in
-    :mod:`segctrl.analysis.controllability`) is A-invariant, so restricting to it is exact;
+    :mod:`segctrl.analysis.ctrb_obsv`) is A-invariant, so restricting to it is exact;
     the unobservable subspace of the remainder is A-invariant and in the null space of C, so
     projecting on its orthogonal complement keeps ``C (sI - A)^-1 B``. Hidden modes on the
     stability boundary (e.g. an unreferenced position at z = 1) would otherwise make the
     frequency response singular where the true L is finite (omega = 0).
     """
-    from segctrl.analysis.controllability import kalman_matrix
+    from segctrl.analysis.ctrb_obsv import kalman_matrix
 
     def basis(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
         if a.shape[0] == 0 or not np.any(b):
@@ -275,7 +275,7 @@ class MarginsResult:
 def _closed_loop_stability(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64],
                            D: NDArray[np.float64], dt: float | None) -> tuple[bool, bool, list[dict[str, Any]]]:
     """(loop's own poles stable, all poles stable, hidden modes) of negative unity feedback."""
-    from segctrl.analysis.modes import classify
+    from segctrl.analysis.eigen import classify
     from segctrl.analysis.transfer import _cancel
 
     d = float(D[0, 0])

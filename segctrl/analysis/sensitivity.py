@@ -201,7 +201,7 @@ def derive_law(params: TransporterParams | None = None, beta: float = 0.1, model
                               {"backward": swing, "forward": -swing}, p,
                               notes="exact closed form of the linear model (arccosh); c = pi a1 g, "
                                     "swing = (pi/2) Mu Lg / a1")
-    from segctrl.linearize import linearize
+    from segctrl.linearization import linearize
     from segctrl.simulate.openloop import simulate_open_loop
 
     f_star = float(p.a1 * p.gravity * math.tan(beta))

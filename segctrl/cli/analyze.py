@@ -33,7 +33,7 @@ def register(sub: Any) -> None:
 
 def analysis_summary(design: Design) -> dict[str, Any]:
     """Everything ``analyze --json`` prints, as a dict."""
-    from segctrl.linearize import REPORT_ERRATA, errata_table, linearize
+    from segctrl.linearization import REPORT_ERRATA, errata_table, linearize
 
     lin = linearize(design.params)
     poles = lin.poles()

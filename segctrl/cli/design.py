@@ -38,7 +38,7 @@ def design_report(design: Any) -> dict[str, Any]:
     """The JSON-ready report of ``segctrl design`` for a parsed design."""
     from segctrl.controllers.common import driven_inputs, regulated_loop, sampled_closed_loop_matrix
     from segctrl.controllers.registry import controller_from_design
-    from segctrl.linearize import upright_closed_form
+    from segctrl.linearization import upright_closed_form
 
     ctrl = controller_from_design(design)
     summary = ctrl.summary()

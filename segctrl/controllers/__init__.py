@@ -30,9 +30,9 @@ __all__ = [
 ]
 
 _LAZY: dict[str, str] = {
-    "LQR": "segctrl.controllers.lqr",
-    "lqr": "segctrl.controllers.lqr",
-    "dlqr": "segctrl.controllers.lqr",
+    "LQR": "segctrl.controllers.lq",
+    "lqr": "segctrl.controllers.lq",
+    "dlqr": "segctrl.controllers.lq",
     "OpenLoop": "segctrl.controllers.open_loop",
     "LQI": "segctrl.controllers.lqi",
     "PolePlacement": "segctrl.controllers.placement",

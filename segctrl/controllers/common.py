@@ -2,8 +2,8 @@ r"""Helpers shared by the controllers: the plant a design starts from, checked s
 
 Every transporter controller is designed from a *plant*: a :class:`~segctrl.params.TransporterParams`
 (linearized here in closed form at the upright point), or a continuous-time
-:class:`~segctrl.linearize.LinearModel` with the four states ``x, x_dot, theta, theta_dot``
-and the two inputs ``F_T, beta`` (e.g. from :func:`segctrl.linearize` at another operating
+:class:`~segctrl.linearization.LinearModel` with the four states ``x, x_dot, theta, theta_dot``
+and the two inputs ``F_T, beta`` (e.g. from :func:`segctrl.linearization` at another operating
 point). Settings are validated here in one place and every failure is a
 :class:`~segctrl.errors.ControllerError` naming the field, the value and what is allowed.
 """
@@ -56,7 +56,7 @@ def plant_model(plant: Any = None) -> tuple[Any, TransporterParams | None]:
     params : TransporterParams or None
         The parameters, when known.
     """
-    from segctrl.linearize import LinearModel, upright_closed_form
+    from segctrl.linearization import LinearModel, upright_closed_form
 
     if plant is None or isinstance(plant, TransporterParams):
         return upright_closed_form(plant), plant if plant is not None else TransporterParams()

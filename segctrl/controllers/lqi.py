@@ -38,7 +38,7 @@ from segctrl.controllers.common import (
     regulated_loop,
     sampled_closed_loop_matrix,
 )
-from segctrl.controllers.lqr import DEFAULT_MAX_INPUT, _weights, bryson_weights, check_input_set, dlqr
+from segctrl.controllers.lq import DEFAULT_MAX_INPUT, _weights, bryson_weights, check_input_set, dlqr
 from segctrl.errors import ControllerError
 
 __all__ = ["DEFAULT_LQI_MAX_STATE", "LQI"]

@@ -102,7 +102,7 @@ class MPCModel:
     """
 
     def __init__(self, params: TransporterParams, settings: MPCSettings) -> None:
-        from segctrl.linearize import linearize
+        from segctrl.linearization import linearize
 
         self.params = params
         self.settings = settings

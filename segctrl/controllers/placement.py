@@ -5,7 +5,7 @@ or directly in the z-plane; K is computed on the ZOH-discretized model with scip
 ``place_poles`` (exact for a single input; the robust Kautsky-Nichols-Van Dooren / Tits-Yang
 method for two), so the *sampled* loop has exactly these poles. A single input needs
 distinct poles; complex poles come in conjugate pairs. The same input-set check as
-:class:`~segctrl.controllers.lqr.LQR` applies (beta alone cannot move the x, x_dot modes).
+:class:`~segctrl.controllers.lq.LQR` applies (beta alone cannot move the x, x_dot modes).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from segctrl.controllers.common import (
     check_number,
     plant_model,
 )
-from segctrl.controllers.lqr import check_input_set, state_feedback_form
+from segctrl.controllers.lq import check_input_set, state_feedback_form
 from segctrl.errors import ControllerError
 
 __all__ = ["DEFAULT_POLES", "PolePlacement"]

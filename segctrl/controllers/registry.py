@@ -26,7 +26,7 @@ __all__ = ["CONTROLLER_TYPES", "controller_class", "controller_from_design"]
 
 #: design-file type -> "module:Class".
 CONTROLLER_TYPES: dict[str, str] = {
-    "lqr": "segctrl.controllers.lqr:LQR",
+    "lqr": "segctrl.controllers.lq:LQR",
     "lqi": "segctrl.controllers.lqi:LQI",
     "pole_placement": "segctrl.controllers.placement:PolePlacement",
     "pid_beta": "segctrl.controllers.pid:PIDBeta",

@@ -53,7 +53,7 @@ def gains_rows(summary: dict[str, Any], prefix: str = "") -> list[list[str]]:
 
 
 def _plant(entry: ControllerEntry) -> Any:
-    from segctrl.linearize import linearize
+    from segctrl.linearization import linearize
 
     return linearize(entry.params)
 

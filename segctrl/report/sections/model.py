@@ -65,7 +65,7 @@ def _matrix_table(name: str, m: np.ndarray, rows: tuple[str, ...], cols: tuple[s
 
 def linearization_section(ctx: ReportContext) -> Section:
     """A and B at the upright (casadi AD), cross-checked with the closed form; errata."""
-    from segctrl.linearize import REPORT_ERRATA, errata_table, linearize, upright_closed_form
+    from segctrl.linearization import REPORT_ERRATA, errata_table, linearize, upright_closed_form
 
     p = ctx.params
     lin = linearize(p)

@@ -33,7 +33,7 @@ def _pole_rows(poles: np.ndarray) -> list[list[Any]]:
 
 def poles_section(ctx: ReportContext) -> Section:
     """Open-loop poles, modes, controllability and observability tables."""
-    from segctrl.linearize import linearize
+    from segctrl.linearization import linearize
     from segctrl.plotting.poles import plot_pole_map
 
     strict = ctx.options.strict
@@ -114,7 +114,7 @@ def _modes(ctx: ReportContext, sec: Section, lin: Any) -> None:
                      d["time_constant_s"], d["doubling_time_s"], _direction(d["direction"])])
     sec.add(Table(["eigenvalue (rad/s)", "class", "mult.", "Jordan block", "time constant (s)",
                    "doubling time (s)", "direction (state names)"], rows,
-                  caption="Modes of the open loop (segctrl.analysis.modes)"))
+                  caption="Modes of the open loop (segctrl.analysis.eigen)"))
     sec.summary["modes"] = [m.to_dict() for m in res.modes]
 
 

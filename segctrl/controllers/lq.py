@@ -65,7 +65,7 @@ DEFAULT_MAX_INPUT: tuple[float, ...] = (100.0, 0.1)
 
 
 def _unpack(A: Any, B: Any, Q: Any, R: Any, N: Any) -> tuple[Any, ...]:
-    from segctrl.linearize import LinearModel
+    from segctrl.linearization import LinearModel
 
     if isinstance(A, LinearModel):
         model = A

@@ -48,9 +48,9 @@ from segctrl.analysis._common import (
     direction_text,
     fmt_complex,
 )
-from segctrl.analysis.modes import classify
+from segctrl.analysis.eigen import classify
 from segctrl.errors import ParameterError
-from segctrl.linearize import LinearModel
+from segctrl.linearization import LinearModel
 
 __all__ = [
     "ControllabilityResult",
