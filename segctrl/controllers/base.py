@@ -38,6 +38,7 @@ directly must add ``bz``, call :meth:`DiscreteLinearForm.update`, or run
 
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any
@@ -165,11 +166,28 @@ class DiscreteLinearForm:
         return z @ self.Ac.T + w @ self.Bc.T + (u_sat - u) @ self.Aw.T + self.bz
 
 
+def _rebuild(cls: type, params: dict[str, Any]) -> Controller:
+    """Unpickle a controller: design it again from its parameters (see :meth:`Controller.__reduce__`)."""
+    return cls(**params)
+
+
 class Controller(ABC):
     """Base class of every controller: design in ``__init__``, ``reset``, ``step``.
 
-    Subclasses store keyword-only settings in ``__init__`` and mark what they learned
-    (gains, solvers) with a trailing underscore, e.g. ``K_``.
+    The one convention (scikit-learn's estimator pattern)::
+
+        Controller(plant=None, *, dt=..., limits=..., **keyword-only settings)
+
+    ``plant`` is what the design starts from (TransporterParams, a LinearModel, or None
+    for the report's transporter); every other parameter is keyword-only. ``__init__``
+    stores each parameter under its own name (validated, but not otherwise changed) and
+    marks what it learned (gains, forms, solvers) with a trailing underscore, e.g. ``K_``.
+    :meth:`get_params` reads the parameters back by the ``__init__`` signature, so
+    :meth:`clone` rebuilds an identical controller, and a pickled controller travels as
+    its class and parameters (it is designed again when unpickled; the copy starts reset).
+
+    Optional hooks have defaults here, so callers never probe for them:
+    :meth:`set_rider_lean` (no-op), :meth:`design_extras` (empty), :meth:`linear_form` (None).
 
     Attributes
     ----------
@@ -206,6 +224,84 @@ class Controller(ABC):
     def linear_form(self) -> DiscreteLinearForm | None:
         """The discrete state-space form of a linear controller; None for nonlinear ones."""
         return None
+
+    def set_rider_lean(self, lean: float) -> None:
+        """Measured rider lean (rad) before the next step; ignored unless the controller uses it (the MPCs)."""
+
+    def design_extras(self) -> dict[str, Any]:
+        """Extra results ``segctrl design`` reports (e.g. an MPC's local poles and solve times); empty by default."""
+        return {}
+
+    # ---------------------------------------------------------- parameters
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        """The ``__init__`` parameters, in signature order (no ``*args`` / ``**kwargs``)."""
+        sig = inspect.signature(cls.__init__)
+        return [p.name for p in sig.parameters.values()
+                if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+
+    def _param_value(self, name: str) -> Any:
+        """The stored value of the ``__init__`` parameter ``name`` (the attribute of that name)."""
+        try:
+            return getattr(self, name)
+        except AttributeError:
+            raise AttributeError(f"{type(self).__name__} does not store its __init__ parameter {name!r} "
+                                 f"as self.{name}: get_params and clone need it") from None
+
+    def get_params(self, deep: bool = False) -> dict[str, Any]:
+        """The ``__init__`` parameters of this controller, read back by the signature.
+
+        Parameters
+        ----------
+        deep : bool
+            Also list the parameters of parameters that have ``get_params`` themselves,
+            as ``"name__sub"`` (scikit-learn's convention); controllers have none today.
+
+        Returns
+        -------
+        dict
+            ``{name: value}`` for every parameter of ``__init__``: ``type(self)(**params)``
+            designs the same controller.
+        """
+        out: dict[str, Any] = {}
+        for name in self._param_names():
+            value = self._param_value(name)
+            if deep and not isinstance(value, type) and callable(getattr(value, "get_params", None)):
+                out.update({f"{name}__{k}": v for k, v in value.get_params(deep=True).items()})
+            out[name] = value
+        return out
+
+    def clone(self, **overrides: Any) -> Controller:
+        """A new controller of the same class, designed from :meth:`get_params` with ``overrides``.
+
+        Parameters
+        ----------
+        **overrides
+            Parameters to change (names of ``__init__``).
+
+        Returns
+        -------
+        Controller
+            Unfitted copy in the sense of scikit-learn: same parameters, designed again
+            (identical gains), reset.
+
+        Raises
+        ------
+        ControllerError
+            An override that is not a parameter of ``__init__``.
+        """
+        from segctrl.errors import ControllerError, suggest
+
+        valid = self._param_names()
+        for key in overrides:
+            if key not in valid:
+                raise ControllerError(f"{key} = {overrides[key]!r}: not a parameter of {type(self).__name__}"
+                                      f"{suggest(key, valid)}; valid: {', '.join(valid)}")
+        return type(self)(**{**self.get_params(), **overrides})
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as (class, parameters): solvers (OSQP, casadi) are rebuilt on unpickling."""
+        return (_rebuild, (type(self), self.get_params()))
 
     @property
     def is_linear(self) -> bool:

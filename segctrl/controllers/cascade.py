@@ -105,6 +105,13 @@ class CascadePID(LinearController):
                  inner_derivative_weight: float = 0.0, outer_setpoint_weight: float = 0.3,
                  inner_derivative: str = "rate", tracking_time: float | None = None, beta: float = 0.0,
                  dt: float = 0.01, limits: InputLimits | dict[str, float] | None = None) -> None:
+        self.plant = plant
+        self.inner_crossover, self.inner_phase_margin = inner_crossover, inner_phase_margin
+        self.outer_crossover, self.outer_phase_margin = outer_crossover, outer_phase_margin
+        self.inner_kp, self.inner_kd, self.outer_kp, self.outer_ki = inner_kp, inner_kd, outer_kp, outer_ki
+        self.inner_filter, self.tracking_time = inner_filter, tracking_time
+        self.inner_setpoint_weight, self.inner_derivative_weight = inner_setpoint_weight, inner_derivative_weight
+        self.outer_setpoint_weight = outer_setpoint_weight
         self.dt = check_dt(dt)
         self.inner_derivative = check_choice("inner_derivative", inner_derivative, ("rate", "error"))
         self.limits = as_limits(limits)

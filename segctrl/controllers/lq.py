@@ -261,6 +261,8 @@ class LQR(LinearController):
                  R: ArrayLike | None = None, N: ArrayLike | None = None, max_state: ArrayLike | None = None,
                  max_input: ArrayLike | None = None, discrete: bool = True, dt: float = 0.01, beta: float = 0.0,
                  limits: InputLimits | dict[str, float] | None = None) -> None:
+        self.plant, self.Q, self.R, self.N = plant, Q, R, N
+        self.max_state, self.max_input = max_state, max_input
         self.inputs = check_choice("inputs", inputs, INPUT_SETS)
         self.dt = check_dt(dt)
         if not isinstance(discrete, bool):

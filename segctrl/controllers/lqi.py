@@ -91,6 +91,7 @@ class LQI(LinearController):
                  R: ArrayLike | None = None, max_state: ArrayLike | None = None, max_input: ArrayLike | None = None,
                  speed_weight: float = 0.5, tracking_time: float = 0.5, beta: float = 0.0, dt: float = 0.01,
                  limits: InputLimits | dict[str, float] | None = None) -> None:
+        self.plant, self.Q, self.R, self.max_state, self.max_input = plant, Q, R, max_state, max_input
         self.inputs = check_choice("inputs", inputs, INPUT_SETS)
         self.dt = check_dt(dt)
         self.limits = as_limits(limits)

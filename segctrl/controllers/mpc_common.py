@@ -24,9 +24,11 @@ move equals it exactly (the DARE makes the horizon-N cost the infinite-horizon o
 
 from __future__ import annotations
 
+import inspect
 import math
 import time
 from collections import Counter
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -51,6 +53,16 @@ def _params_of(plant: Any) -> TransporterParams:
         return params
     raise ControllerError(f"plant = {type(plant).__name__}: an MPC is designed from the transporter "
                           "(TransporterParams or IdealPlant), whose nonlinear model it predicts with")
+
+
+def _is_default(value: Any, default: Any) -> bool:
+    """True if a keyword was left at its signature default (for merging with a settings object)."""
+    if value is default:
+        return True
+    try:
+        return bool(type(value) is type(default) and value == default)
+    except (TypeError, ValueError):  # arrays: compared elementwise, so not "the default"
+        return False
 
 
 def dare_gain(A: NDArray[np.float64], B: NDArray[np.float64], Q: NDArray[np.float64],
@@ -176,6 +188,7 @@ class FallbackLQR(LinearController):
     name = "dlqr"
 
     def __init__(self, K: NDArray[np.float64], input_index: list[int], dt: float, limits: InputLimits) -> None:
+        self.K, self.input_index = K, input_index
         K = np.atleast_2d(np.asarray(K, dtype=float))
         Kfull = np.zeros((2, 4))
         Kfull[input_index] = K
@@ -221,12 +234,14 @@ class MPCBase(Controller):
         from segctrl.controllers.mpc_settings import settings_from_overrides
 
         if settings is None:
-            settings = settings_from_overrides(cls.settings_class, overrides)
-        elif overrides:
-            settings = settings.with_changes(**overrides)
+            return settings_from_overrides(cls.settings_class, overrides)
         if not isinstance(settings, cls.settings_class):
             raise ControllerError(f"settings = {settings!r}: expected {cls.settings_class.__name__}")
-        return settings
+        base = {f.name: getattr(settings, f.name) for f in fields(settings)}
+        for key, weight in (("max_state", "Q"), ("max_input", "R")):
+            if key in overrides and weight not in overrides:
+                base.pop(weight)
+        return settings_from_overrides(cls.settings_class, {**base, **overrides})
 
     @classmethod
     def settings_from_table(cls, table: dict[str, Any], ctx: Any) -> dict[str, Any]:
@@ -235,16 +250,45 @@ class MPCBase(Controller):
 
         return parse_mpc_table(cls.settings_class, table, ctx)
 
-    def __init__(self, params: TransporterParams, settings: MPCSettings) -> None:
-        self.params = params
-        self.settings = settings
-        self.dt = float(settings.dt)
-        self.limits = settings.limits
-        self.model_ = MPCModel(self.params, settings)
+    def _design(self, plant: Any, settings: MPCSettings | None, given: dict[str, Any]) -> None:
+        """Store the parameters, resolve the settings, build the model and the solver.
+
+        Without ``settings`` every keyword is stored as given (None: the settings class's
+        default; ``max_state`` / ``max_input``: Bryson's rule for Q / R). With a settings
+        object (compatibility), the keywords that differ from their defaults override its
+        fields, and the resolved fields are stored as the parameters (``max_state`` and
+        ``max_input`` then None, folded into Q and R), so :meth:`get_params` reports them
+        and ``settings = None``.
+        """
+        sig = inspect.signature(type(self).__init__).parameters
+        if settings is None:
+            resolved = self.resolve_settings(None, {k: v for k, v in given.items() if v is not None})
+            stored = dict(given)
+        else:
+            overrides = {k: v for k, v in given.items() if not _is_default(v, sig[k].default)}
+            resolved = self.resolve_settings(settings, overrides)
+            stored = {k: (getattr(resolved, k) if hasattr(resolved, k) else None) for k in given}
+        for key, value in stored.items():
+            setattr(self, key, value)
+        self.plant = plant
+        self.params_ = _params_of(plant)
+        self.settings = resolved
+        self.dt = float(resolved.dt)
+        self.limits = resolved.limits
+        self.model_ = MPCModel(self.params_, resolved)
         self.K_ = self.model_.K
         self._rider_lean = 0.0
         self._build()
         self.reset()
+
+    def _param_value(self, name: str) -> Any:
+        # ``settings`` is consumed: its fields are stored as the individual parameters
+        return None if name == "settings" else super()._param_value(name)
+
+    @property
+    def params(self) -> TransporterParams:
+        """The transporter the MPC predicts with (``params_``; kept for compatibility)."""
+        return self.params_
 
     # ------------------------------------------------------------ subclass API
     def _build(self) -> None:  # pragma: no cover - abstract in spirit
@@ -387,7 +431,7 @@ class MPCBase(Controller):
 
         poles = self.local_closed_loop_poles()
         poles = poles[np.lexsort((poles.imag, -np.abs(poles)))]
-        _, states, _, tipped = closed_loop(self, self.params, theta0, t_end)
+        _, states, _, tipped = closed_loop(self, self.params_, theta0, t_end)
         s = self.summary()
         out = {
             "closed_loop_poles": [{"re": float(p.real), "im": float(p.imag)} for p in poles],

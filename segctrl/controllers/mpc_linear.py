@@ -31,9 +31,10 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from segctrl.controllers.mpc_common import MPCBase, _params_of
+from segctrl.controllers.base import InputLimits
+from segctrl.controllers.mpc_common import MPCBase
 from segctrl.controllers.mpc_settings import LinearMPCSettings
 
 __all__ = ["STATE_SCALE", "LinearMPC"]
@@ -49,15 +50,66 @@ class LinearMPC(MPCBase):
 
     Parameters
     ----------
-    params : TransporterParams, optional
+    plant : TransporterParams, IdealPlant or None
         The transporter the model is linearized from (the report's by default).
+    horizon : int
+        Prediction horizon N (samples), >= 1; default 50.
+    dt : float
+        Sample time (s), > 0; default 0.02 s.
+    inputs : {"F_T", "F_T+beta"}
+        Inputs driven: thrust alone (beta is then only the measured rider lean), or thrust
+        and lean offset (default).
+    Q : array_like of shape (4,) or (4, 4), optional
+        State weight on [x, x_dot, theta, theta_dot] (1/m^2, s^2/m^2, 1/rad^2, s^2/rad^2),
+        symmetric PSD; default (1, 1, 100, 1), or Bryson's rule from ``max_state``.
+    R : array_like of shape (m,) or (m, m), optional
+        Input weight on the driven inputs (1/N^2, 1/rad^2), symmetric PD; default Bryson's
+        rule on the input bounds (or on ``max_input``).
+    terminal : {"dare", "Q"}
+        Terminal weight: the DARE solution (default) or the stage weight Q.
+    theta_max : float
+        Soft pitch bound |theta| <= theta_max (rad), default 0.3.
+    slack_l1 : float
+        Exact-penalty weight of the pitch slack (scaled units), >= 0; default 1000.
+    slack_l2 : float
+        Quadratic slack weight (scaled units), > 0; default 10.
+    limits : InputLimits or dict, optional
+        Actuator limits (N, rad, N/s, rad/s); finite magnitude bounds.
+    slip_mu : float, optional
+        Wheel-slip limit |F_T| <= slip_mu (M + Mu) g (N); None for none.
+    position_error_max : float
+        Largest distance (m) of the moving position reference from the measured position; default 1.
+    max_state : array_like of shape (4,), optional
+        Bryson's rule instead of Q: maximum deviations of [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s).
+    max_input : array_like of shape (m,), optional
+        Bryson's rule instead of R: maximum deviations of the driven inputs (N, rad).
+    eps_abs, eps_rel : float
+        OSQP absolute and relative tolerances on the scaled QP; default 1e-5.
+    max_iter : int
+        OSQP iteration limit (reaching it is a solver failure: LQR fallback); default 4000.
+    time_limit : float, optional
+        Wall-time limit per solve (s); None or 0 (default): none.
+    polish : bool
+        Let OSQP polish the solution (default True).
+    rho : float
+        OSQP's initial ADMM step, default 0.1.
+    adaptive_rho_interval : int
+        OSQP iterations between step-size updates (0: automatic); default 25.
+    warm_start : {"shift", "last", "none"}
+        Warm start from the last solution shifted one sample (default), as is, or none.
+    accept_inaccurate : bool
+        Use a "solved inaccurate" OSQP solution instead of falling back (default True).
+    unconstrained_shortcut : bool
+        Skip OSQP when the LQR plan meets every constraint (it is then the QP's optimum);
+        default True.
     settings : LinearMPCSettings, optional
-        Horizon, weights, bounds and solver settings; built from ``**overrides`` if omitted.
-    **overrides
-        Individual settings (``horizon=50, dt=0.02, Q=..., ...``), checked.
+        Compatibility: a settings object; keywords that differ from their defaults override
+        its fields (see :class:`~segctrl.controllers.mpc_settings.LinearMPCSettings`).
 
     Attributes
     ----------
+    settings : LinearMPCSettings
+        The resolved settings.
     model_ : MPCModel
         Discrete model, DARE terminal weight, fallback gain ``K_``.
     qp_size_ : dict
@@ -76,8 +128,17 @@ class LinearMPC(MPCBase):
 
     settings_class = LinearMPCSettings
 
-    def __init__(self, params: Any = None, settings: LinearMPCSettings | None = None, **overrides: Any) -> None:
-        super().__init__(_params_of(params), self.resolve_settings(settings, overrides))
+    def __init__(self, plant: Any = None, *, horizon: int = 50, dt: float = 0.02, inputs: str = "F_T+beta",
+                 Q: ArrayLike | None = None, R: ArrayLike | None = None, terminal: str = "dare",
+                 theta_max: float = 0.3, slack_l1: float = 1000.0, slack_l2: float = 10.0,
+                 limits: InputLimits | dict[str, float] | None = None, slip_mu: float | None = None,
+                 position_error_max: float = 1.0, eps_abs: float = 1e-5, eps_rel: float = 1e-5,
+                 max_iter: int = 4000, time_limit: float | None = None, polish: bool = True, rho: float = 0.1,
+                 adaptive_rho_interval: int = 25, warm_start: str = "shift", accept_inaccurate: bool = True,
+                 unconstrained_shortcut: bool = True, max_state: ArrayLike | None = None,
+                 max_input: ArrayLike | None = None, settings: LinearMPCSettings | None = None) -> None:
+        given = dict(locals())
+        self._design(plant, settings, {k: given[k] for k in self._param_names() if k not in ("plant", "settings")})
 
     # ----------------------------------------------------------------- build
     def _build(self) -> None:

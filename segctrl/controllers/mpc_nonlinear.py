@@ -36,9 +36,10 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from segctrl.controllers.mpc_common import MPCBase, _params_of
+from segctrl.controllers.base import InputLimits
+from segctrl.controllers.mpc_common import MPCBase
 from segctrl.controllers.mpc_linear import STATE_SCALE
 from segctrl.controllers.mpc_settings import NonlinearMPCSettings
 
@@ -59,15 +60,59 @@ class NonlinearMPC(MPCBase):
 
     Parameters
     ----------
-    params : TransporterParams, optional
+    plant : TransporterParams, IdealPlant or None
         The transporter (the report's by default); the prediction model is its nonlinear plant.
+    horizon : int
+        Prediction horizon N (samples), >= 1; default 30.
+    dt : float
+        Sample time (s), > 0; default 0.02 s.
+    inputs : {"F_T", "F_T+beta"}
+        Inputs driven: thrust alone (beta is then only the measured rider lean), or thrust
+        and lean offset (default).
+    Q : array_like of shape (4,) or (4, 4), optional
+        State weight on [x, x_dot, theta, theta_dot] (1/m^2, s^2/m^2, 1/rad^2, s^2/rad^2),
+        symmetric PSD; default (1, 1, 100, 1), or Bryson's rule from ``max_state``.
+    R : array_like of shape (m,) or (m, m), optional
+        Input weight on the driven inputs (1/N^2, 1/rad^2), symmetric PD; default Bryson's
+        rule on the input bounds (or on ``max_input``).
+    terminal : {"dare", "Q"}
+        Terminal weight: the DARE solution (default) or the stage weight Q.
+    theta_max : float
+        Soft pitch bound |theta| <= theta_max (rad), default 0.3.
+    slack_l1 : float
+        Exact-penalty weight of the pitch slack (scaled units), >= 0; default 1000.
+    slack_l2 : float
+        Quadratic slack weight (scaled units), > 0; default 10.
+    limits : InputLimits or dict, optional
+        Actuator limits (N, rad, N/s, rad/s); finite magnitude bounds.
+    slip_mu : float, optional
+        Wheel-slip limit |F_T| <= slip_mu (M + Mu) g (N); None for none.
+    position_error_max : float
+        Largest distance (m) of the moving position reference from the measured position; default 1.
+    max_state : array_like of shape (4,), optional
+        Bryson's rule instead of Q: maximum deviations of [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s).
+    max_input : array_like of shape (m,), optional
+        Bryson's rule instead of R: maximum deviations of the driven inputs (N, rad).
+    solver : {"sqpmethod", "ipopt", "rti"}
+        casadi SQP with qrqp (default, the fast path), IPOPT (the reference), or one SQP
+        step per sample (real-time iteration).
+    rk4_steps : int
+        RK4 steps per shooting interval, >= 1; default 1.
+    tol : float
+        Optimality/feasibility tolerance of the NLP solver, > 0; default 1e-8.
+    max_iter : int
+        SQP or IPOPT iteration limit, >= 1 (ignored by "rti"); default 20.
+    time_limit : float, optional
+        Wall-time per solve (s) beyond which the result is rejected (LQR fallback); None
+        or 0 (default): none.
     settings : NonlinearMPCSettings, optional
-        Horizon, weights, bounds, solver; built from ``**overrides`` if omitted.
-    **overrides
-        Individual settings (``horizon=30, solver="sqpmethod", ...``), checked.
+        Compatibility: a settings object; keywords that differ from their defaults override
+        its fields (see :class:`~segctrl.controllers.mpc_settings.NonlinearMPCSettings`).
 
     Attributes
     ----------
+    settings : NonlinearMPCSettings
+        The resolved settings.
     solver_ : casadi.Function
         The NLP solver, built once.
     iterations_ : list of int
@@ -78,8 +123,16 @@ class NonlinearMPC(MPCBase):
 
     settings_class = NonlinearMPCSettings
 
-    def __init__(self, params: Any = None, settings: NonlinearMPCSettings | None = None, **overrides: Any) -> None:
-        super().__init__(_params_of(params), self.resolve_settings(settings, overrides))
+    def __init__(self, plant: Any = None, *, horizon: int = 30, dt: float = 0.02, inputs: str = "F_T+beta",
+                 Q: ArrayLike | None = None, R: ArrayLike | None = None, terminal: str = "dare",
+                 theta_max: float = 0.3, slack_l1: float = 1000.0, slack_l2: float = 10.0,
+                 limits: InputLimits | dict[str, float] | None = None, slip_mu: float | None = None,
+                 position_error_max: float = 1.0, solver: str = "sqpmethod", rk4_steps: int = 1,
+                 tol: float = 1e-8, max_iter: int = 20, time_limit: float | None = None,
+                 max_state: ArrayLike | None = None, max_input: ArrayLike | None = None,
+                 settings: NonlinearMPCSettings | None = None) -> None:
+        given = dict(locals())
+        self._design(plant, settings, {k: given[k] for k in self._param_names() if k not in ("plant", "settings")})
 
     # ----------------------------------------------------------------- build
     def _build(self) -> None:
@@ -94,7 +147,7 @@ class NonlinearMPC(MPCBase):
         su = mdl.u_bound.copy()
         self._sx, self._su = sx, su
         self._Kb = (mdl.K * sx[None, :]) / su[:, None]
-        f = IdealPlant(self.params).casadi_rhs()
+        f = IdealPlant(self.params_).casadi_rhs()
 
         # one shooting interval: RK4 on the scaled state
         xb = ca.SX.sym("x", nx)

@@ -50,6 +50,7 @@ class OpenLoop(LinearController):
 
     def __init__(self, plant: Any = None, *, thrust: float = REPORT_THRUST, beta: float = REPORT_BETA,
                  dt: float = 0.01, limits: InputLimits | dict[str, float] | None = None) -> None:
+        self.plant = plant
         self.dt = check_dt(dt)
         self.limits = as_limits(limits)
         self.thrust = check_number("thrust", thrust, minimum=-self.limits.thrust_max, maximum=self.limits.thrust_max)

@@ -286,6 +286,10 @@ class PIDBeta(LinearController):
                  setpoint_weight: float = 1.0, derivative_weight: float = 0.0, derivative: str = "rate",
                  tracking_time: float | None = None, feedforward: bool = True, dt: float = 0.01,
                  limits: InputLimits | dict[str, float] | None = None) -> None:
+        self.plant, self.kp, self.ki, self.kd, self.derivative_filter = plant, kp, ki, kd, derivative_filter
+        self.crossover, self.phase_margin, self.integral_ratio = crossover, phase_margin, integral_ratio
+        self.setpoint_weight, self.derivative_weight = setpoint_weight, derivative_weight
+        self.tracking_time, self.feedforward = tracking_time, feedforward
         self.dt = check_dt(dt)
         self.derivative = check_choice("derivative", derivative, ("rate", "error"))
         self.limits = as_limits(limits)

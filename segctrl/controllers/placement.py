@@ -82,6 +82,7 @@ class PolePlacement(LinearController):
                  limits: InputLimits | dict[str, float] | None = None) -> None:
         from scipy.signal import place_poles
 
+        self.plant, self.poles = plant, poles
         self.inputs = check_choice("inputs", inputs, INPUT_SETS)
         self.domain = check_choice("domain", domain, ("s", "z"))
         self.dt = check_dt(dt)
