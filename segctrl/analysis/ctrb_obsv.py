@@ -59,6 +59,7 @@ __all__ = [
     "finite_gramian",
     "kalman_matrix",
     "observability",
+    "uncontrollable_modes",
 ]
 
 #: Default horizon (s) of the finite-horizon Gramian.
@@ -331,6 +332,51 @@ def _analyse(A: NDArray[np.float64], B: NDArray[np.float64], *, tol: float | Non
     return {"rank": rank, "n_states": n, "singular_values": [float(s) for s in sv], "tol": float(tol),
             "pbh": pbh, "hidden_modes": hidden, "stabilizable_flag": stabilizable, "gramian": gram,
             "hidden_vectors": vectors, "hidden_subspace": subspace}
+
+
+def uncontrollable_modes(A: ArrayLike, B: ArrayLike, *, discrete: bool = False,
+                         tol: float | None = None) -> list[dict[str, Any]]:
+    """The eigenvalues of (A, B) the inputs cannot move: the routine behind :func:`controllability`.
+
+    The controllers' input-set check uses it too, so a design refuses exactly the modes
+    the analysis reports (module docstring: the Kalman decomposition of the scaled Kalman
+    matrix).
+
+    Parameters
+    ----------
+    A : array_like of shape (n, n)
+    B : array_like of shape (n, m)
+    discrete : bool
+        z-plane stability (|z| < 1) instead of s-plane (Re < 0).
+    tol : float, optional
+        Rank tolerance on the singular values of the scaled Kalman matrix; default
+        ``max(n, n m) * eps * sigma_max`` (numpy's ``matrix_rank`` rule). The stability
+        tolerance is ``1e-9 * max(1, ||A||_2)`` (continuous) or ``1e-9`` (discrete): a mode
+        on the imaginary axis (unit circle) is not stable.
+
+    Returns
+    -------
+    list of dict
+        One per distinct eigenvalue: ``{"eigenvalue": complex, "multiplicity": int,
+        "stable": bool, "kind": str, "direction": ndarray (n,)}``, the direction a left
+        eigenvector w (w^H A = lambda w^H, w^H B = 0) scaled so that its largest entry is 1.
+    """
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
+    names = tuple(f"x{i}" for i in range(A.shape[0]))
+    body = _analyse(A, B, tol=tol, dt=1.0 if discrete else None, horizon=None, state_names=names)
+    out: list[dict[str, Any]] = []
+    seen: set[complex] = set()
+    for mode, vec in zip(body["hidden_modes"], body["hidden_vectors"], strict=True):
+        lam = complex(mode["re"], mode["im"])
+        if lam in seen:
+            continue
+        seen.add(lam)
+        w = np.asarray(vec, dtype=complex)
+        w = w / w[np.argmax(np.abs(w))]
+        out.append({"eigenvalue": lam, "multiplicity": int(mode["multiplicity"]), "stable": mode["kind"] == "stable",
+                    "kind": mode["kind"], "direction": np.real_if_close(w, tol=1e6)})
+    return out
 
 
 def _resolve_inputs(model: LinearModel, inputs: Any) -> LinearModel:

@@ -50,9 +50,7 @@ def design_report(design: Any) -> dict[str, Any]:
     form = ctrl.linear_form()
     if form is None:
         out.update(closed_loop_poles=[], stable=None, margins=None, linear=False)
-        extras = getattr(ctrl, "design_extras", None)  # e.g. the MPCs: local poles, solve times
-        if extras is not None:
-            out.update(extras())
+        out.update(ctrl.design_extras())  # e.g. the MPCs: local poles, solve times
         return out
     plant = upright_closed_form(design.params)
     try:

@@ -203,6 +203,18 @@ class Controller(ABC):
     dt: float = 0.01
     limits: InputLimits = InputLimits()
 
+    def __new__(cls, *args: Any, **kwargs: Any) -> Controller:
+        # an unknown keyword is a ControllerError naming the closest setting, not a bare TypeError
+        if kwargs:
+            valid = cls._param_names()
+            for key in kwargs:
+                if valid and key not in valid:
+                    from segctrl.errors import ControllerError, suggest
+
+                    raise ControllerError(f"unknown setting '{key}' of {cls.__name__}{suggest(key, valid)}; "
+                                          f"valid: {', '.join(valid)}")
+        return super().__new__(cls)
+
     @abstractmethod
     def reset(self) -> None:
         """Forget the state of the previous run."""

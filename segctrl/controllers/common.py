@@ -168,48 +168,21 @@ def as_limits(limits: Any) -> InputLimits:
 
 
 def uncontrollable_modes(A: NDArray[np.float64], B: NDArray[np.float64], *, discrete: bool = False,
-                         tol: float = 1e-9) -> list[dict[str, Any]]:
-    """Eigenvalues of (A, B) the input cannot move, each with its stability and direction.
+                         tol: float | None = None) -> list[dict[str, Any]]:
+    """Eigenvalues of (A, B) the input cannot move: :func:`segctrl.analysis.ctrb_obsv.uncontrollable_modes`.
 
-    The controllable subspace is the range of the Kalman matrix [B, AB, ..., A^(n-1) B]
-    (rank by SVD, singular values below ``tol * s_max`` count as zero); the
-    uncontrollable eigenvalues are those of A on its orthogonal complement (Kalman
-    decomposition), each listed once with its multiplicity and a PBH left direction
-    w (w^H A = lambda w^H, w^H B = 0), scaled so that its largest entry is 1.
+    The one routine (and tolerance) of the analysis layer, so the controllers refuse
+    exactly the modes ``segctrl analyze`` reports.
 
     Returns
     -------
     list of dict
-        ``{"eigenvalue": complex, "multiplicity": int, "stable": bool, "direction": ndarray (n,)}``;
-        "stable" means Re < 0 (continuous) or |z| < 1 (discrete), strictly.
+        ``{"eigenvalue": complex, "multiplicity": int, "stable": bool, "kind": str,
+        "direction": ndarray (n,)}``.
     """
-    n = A.shape[0]
-    blocks = [B]
-    for _ in range(n - 1):
-        blocks.append(A @ blocks[-1])
-    ctrb = np.hstack(blocks)
-    U, s, _ = np.linalg.svd(ctrb)
-    rank = int(np.sum(s > tol * max(s[0], 1e-300))) if s.size else 0
-    if rank == n:
-        return []
-    Vu = U[:, rank:]
-    ev_u = np.linalg.eigvals(Vu.T @ A @ Vu)
-    out: list[dict[str, Any]] = []
-    scale = max(1.0, float(np.abs(ev_u).max()))
-    for lam in ev_u:
-        for mode in out:
-            if abs(mode["eigenvalue"] - lam) < 1e-6 * scale:
-                mode["multiplicity"] += 1
-                break
-        else:
-            M = np.hstack((A - lam * np.eye(n), B.astype(complex)))
-            Ul, _, _ = np.linalg.svd(M)
-            w = Ul[:, -1].conj()
-            w = w / w[np.argmax(np.abs(w))]
-            stable = abs(lam) < 1 - 1e-12 if discrete else lam.real < -1e-12
-            out.append({"eigenvalue": complex(lam), "multiplicity": 1, "stable": bool(stable),
-                        "direction": np.real_if_close(w, tol=1e6)})
-    return out
+    from segctrl.analysis.ctrb_obsv import uncontrollable_modes as modes
+
+    return modes(A, B, discrete=discrete, tol=tol)
 
 
 def describe_mode(mode: dict[str, Any], names: tuple[str, ...] = STATE_NAMES) -> str:
