@@ -206,7 +206,7 @@ def test_cli_errors_are_one_line(design, tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "did you mean 'lqr'" in err
     assert main(["montecarlo", design.source, "--executor", "serial", "--scheduler", "tcp://x:1"]) == 2
-    assert "--scheduler needs --executor dask" in capsys.readouterr().err
+    assert "scheduler = 'tcp://x:1': needs the dask executor" in capsys.readouterr().err
     assert main(["montecarlo", design.source, "--samples", "0"]) == 2
 
 

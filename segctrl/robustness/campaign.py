@@ -103,41 +103,97 @@ class ControllerChoice:
     label : str
         Name in tables, JSON and the store ("lqr", "open_loop", ...).
     type : str
-        Registered controller type (segctrl.controllers.CONTROLLER_TYPES).
+        Registered controller type (segctrl.controllers.CONTROLLER_TYPES), or the ``name``
+        of a controller object.
     settings : dict
         Keyword settings (from a ``[controller]`` table), empty for the type's defaults.
     source : str or None
         Design file the settings came from (for the re-run command line).
+    cls : str or None
+        ``"module:Class"`` of a controller object given in Python (None for a name or a
+        design file): the worker designs ``Class(**params)``.
+    params : dict or None
+        That object's :meth:`~segctrl.controllers.base.Controller.get_params`.
+    digest : str or None
+        Hash of (cls, params): the worker's cache key.
     """
 
     label: str
     type: str
     settings: dict[str, Any] = field(default_factory=dict)
     source: str | None = None
+    cls: str | None = None
+    params: dict[str, Any] | None = None
+    digest: str | None = None
+
+    @classmethod
+    def of(cls, controller: Any, label: str | None = None) -> ControllerChoice:
+        """The choice of a controller object (it travels to workers as its class and parameters)."""
+        import pickle
+
+        klass = type(controller)
+        path = f"{klass.__module__}:{klass.__qualname__}"
+        params = controller.get_params()
+        digest = hashlib.sha256(pickle.dumps((path, params))).hexdigest()
+        name = str(getattr(controller, "name", klass.__name__))
+        return cls(label or name, name, {}, None, path, params, digest)
 
     def build(self, params: Any) -> Any:
+        """The controller: designed for ``params`` (the nominal transporter), or the object's own design."""
+        if self.cls is not None:
+            module, _, name = self.cls.partition(":")
+            klass = importlib.import_module(module)
+            for part in name.split("."):
+                klass = getattr(klass, part)
+            return klass(**(self.params or {}))
         from segctrl.controllers.settings import ControllerSpec
 
         return ControllerSpec(self.type, dict(self.settings)).build(params)
 
+    def cache_key(self) -> str:
+        """Identifies the controller a worker designs (with the design text's hash)."""
+        if self.digest is not None:
+            return "object:" + self.digest
+        return json.dumps({"label": self.label, "type": self.type, "settings": self.settings,
+                           "source": self.source}, sort_keys=True, default=str)
 
-def resolve_controllers(design: Design, names: Sequence[str]) -> list[ControllerChoice]:
-    """Turn ``--controllers`` names into :class:`ControllerChoice` objects.
+    def task(self) -> dict[str, Any]:
+        """The picklable form sent in a task (``ControllerChoice(**task)`` rebuilds it)."""
+        return {f: getattr(self, f) for f in self.__dataclass_fields__}
+
+
+def _is_controller(obj: Any) -> bool:
+    from segctrl.controllers.base import Controller
+
+    return isinstance(obj, Controller)
+
+
+def resolve_controllers(design: Design, names: Sequence[Any]) -> list[ControllerChoice]:
+    """Turn ``--controllers`` names (and controller objects) into :class:`ControllerChoice` objects.
 
     A name is ``design`` (the design's own ``[controller]`` table, labelled by its type),
     a registered controller type (built with that type's default settings; ``open_loop``
     is the report's F_T = 86.07374 N, beta = 0.1 rad), or a path to another design file
-    ending in ``.toml`` whose ``[controller]`` table is used (labelled by its name).
+    ending in ``.toml`` whose ``[controller]`` table is used (labelled by its name). An
+    entry may also be a :class:`~segctrl.controllers.base.Controller` built in Python
+    (labelled by its ``name``) or a ``(label, controller)`` pair; it runs as designed.
     """
     from segctrl.controllers.registry import CONTROLLER_TYPES
 
     out: list[ControllerChoice] = []
     own = design.section("controller")
     for name in names or ["design"]:
-        if name == "design" or (own is not None and name == own.type):
+        if _is_controller(name):
+            out.append(ControllerChoice.of(name))
+        elif isinstance(name, tuple) and len(name) == 2 and isinstance(name[0], str) and _is_controller(name[1]):
+            out.append(ControllerChoice.of(name[1], name[0]))
+        elif not isinstance(name, str):
+            raise DesignError(f"controllers: {name!r} is neither a name, a design file, a Controller nor a "
+                              "(label, Controller) pair")
+        elif name == "design" or (own is not None and name == own.type):
             if own is None:
-                raise DesignError(f"{design.source}: no [controller] table; name controllers with --controllers "
-                                  f"(types: {', '.join(CONTROLLER_TYPES)})")
+                raise DesignError(f"{design.source}: no [controller] table; name the controllers to run in "
+                                  f"controllers (types: {', '.join(CONTROLLER_TYPES)})")
             out.append(ControllerChoice(own.type, own.type, dict(own.settings), design.source))
         elif name.endswith(".toml"):
             from segctrl.design import load_design
@@ -145,7 +201,7 @@ def resolve_controllers(design: Design, names: Sequence[str]) -> list[Controller
             other = load_design(name)
             spec = other.section("controller")
             if spec is None:
-                raise DesignError(f"--controllers {name}: that design has no [controller] table")
+                raise DesignError(f"controllers: {name}: that design has no [controller] table")
             out.append(ControllerChoice(other.name, spec.type, dict(spec.settings), str(name)))
         elif name in CONTROLLER_TYPES:
             out.append(ControllerChoice(name, name))
@@ -153,11 +209,11 @@ def resolve_controllers(design: Design, names: Sequence[str]) -> list[Controller
             from segctrl.errors import suggest
 
             valid = ["design", *CONTROLLER_TYPES]
-            raise DesignError(f"--controllers: unknown controller '{name}'{suggest(name, valid)}; valid: "
+            raise DesignError(f"controllers: unknown controller '{name}'{suggest(name, valid)}; valid: "
                               f"{', '.join(valid)}, or a design file PATH.toml")
     labels = [c.label for c in out]
     if len(set(labels)) != len(labels):
-        raise DesignError(f"--controllers: duplicate controller in {labels}")
+        raise DesignError(f"controllers: duplicate controller in {labels}")
     return out
 
 
@@ -287,7 +343,7 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     design = _cached("design:" + dkey, lambda: parse_design(text, source=source))
     spec = design.section("uncertainty") or UncertaintySpec()
     choice = ControllerChoice(**task["controller"])
-    ckey = f"ctrl:{dkey}:{json.dumps(task['controller'], sort_keys=True, default=str)}"
+    ckey = f"ctrl:{dkey}:{choice.cache_key()}"
     controller = _cached(ckey, lambda: choice.build(design.params))
     samples = draw_samples(spec, design.params, int(task["seed"]), np.asarray(task["indices"], dtype=np.int64))
     module, _, func = task.get("evaluator", DEFAULT_EVALUATOR).partition(":")
@@ -318,7 +374,7 @@ def rerun_sample(design: Design, index: int, controller: str | None = None, *, s
     spec = design.section("uncertainty") or UncertaintySpec()
     seed = int(settings.seed if seed is None else seed)
     if index < 0:
-        raise SegctrlError(f"--rerun {index}: a sample index is >= 0")
+        raise SegctrlError(f"index = {index}: a sample index must be >= 0")
     names = [controller] if controller else list(settings.controllers or ["design"])[:1]
     choice = resolve_controllers(design, names)[0]
     ctrl = choice.build(design.params)
@@ -354,6 +410,16 @@ class CampaignResult:
         return d
 
 
+def describe_controller(controller: Any) -> dict[str, Any]:
+    """What the store records of a controller: its class and parameters (JSON-ready)."""
+    from segctrl.robustness.store import jsonable
+
+    klass = type(controller)
+    get_params = getattr(controller, "get_params", None)  # duck-typed controllers may have none
+    return {"class": f"{klass.__module__}:{klass.__qualname__}",
+            "params": jsonable(get_params()) if callable(get_params) else None}
+
+
 def fingerprint(design: Design, seed: int, t_end: float, evaluator: str) -> dict[str, Any]:
     """What a resumed campaign must share with the stored one."""
     return {"design_sha256": hashlib.sha256(design.text.encode()).hexdigest(), "seed": int(seed),
@@ -371,7 +437,7 @@ def _open_store(path: Path, resume: bool, design: Design, fp: dict[str, Any], sp
         if diff:
             store.close()
             what = ", ".join(f"{k} (stored {stored.get(k)!r}, now {fp[k]!r})" for k in diff)
-            raise StoreError(f"--resume: store '{path}' belongs to another campaign: {what}")
+            raise StoreError(f"resume = True: store '{path}' belongs to another campaign: {what}")
         return store
     return ResultStore.create(path, meta={
         "design_text": design.text, "design_source": design.source, "design_name": design.name,
@@ -404,7 +470,7 @@ def run_campaign(
     *,
     samples: int | None = None,
     seed: int | None = None,
-    controllers: Sequence[str] | None = None,
+    controllers: Sequence[Any] | None = None,
     executor: Any = None,
     store: str | Path | None = None,
     resume: bool = False,
@@ -422,8 +488,11 @@ def run_campaign(
         noise seed) and optionally ``[montecarlo]`` and ``[controller]``.
     samples, seed, chunk_size : int, optional
         Override ``[montecarlo]``.
-    controllers : list of str, optional
-        See :func:`resolve_controllers`; default ``[montecarlo] controllers`` or "design".
+    controllers : list of str, Controller or (label, Controller), optional
+        Names, design files or controller objects built in Python (see
+        :func:`resolve_controllers`); default ``[montecarlo] controllers`` or "design". An
+        object travels to the workers as its class and ``get_params()`` and is designed
+        there once per process, so every executor gives the results of this process.
     executor : Executor, optional
         Default :class:`~segctrl.robustness.executors.SerialExecutor`.
     store : path, optional
@@ -457,15 +526,17 @@ def run_campaign(
     seed = int(seed if seed is not None else settings.seed)
     cs = int(chunk_size if chunk_size is not None else settings.chunk_size)
     if n < 1:
-        raise SegctrlError(f"--samples {n}: must be >= 1")
+        raise SegctrlError(f"samples = {n}: must be >= 1")
     if seed < 0:
-        raise SegctrlError(f"--seed {seed}: must be >= 0")
+        raise SegctrlError(f"seed = {seed}: must be >= 0")
     if cs < 1:
-        raise SegctrlError(f"chunk_size {cs}: must be >= 1")
+        raise SegctrlError(f"chunk_size = {cs}: must be >= 1")
     choices = resolve_controllers(design, list(controllers or settings.controllers))
-    linear = {}
+    linear, described = {}, {}
     for c in choices:  # design each once here: bad settings fail before any work starts
-        linear[c.label] = bool(c.build(design.params).is_linear)
+        built = c.build(design.params)
+        linear[c.label] = bool(built.is_linear)
+        described[c.label] = describe_controller(built)
     path = Path(store) if store is not None else Path(f"{design.name}-seed{seed}.mc.sqlite")
     fp = fingerprint(design, seed, settings.t_end, evaluator)
     ex = executor if executor is not None else SerialExecutor()
@@ -473,6 +544,7 @@ def run_campaign(
     db = _open_store(path, resume, design, fp, spec)
     resumed = resume and db.count() > 0
     try:
+        db.record_controllers(described)  # a resume must run the same controllers under the same labels
         db.set_meta("samples", str(max(n, int(db.meta.get("samples", 0)))))
         todo = {c.label: int((~db.done_mask(c.label, n)).sum()) for c in choices}
         total = sum(todo.values())
@@ -482,7 +554,7 @@ def run_campaign(
                 size = cs if linear[c.label] else min(cs, NONLINEAR_CHUNK)
                 for idx in db.missing(c.label, n, size):
                     yield {"design_text": design.text, "design_source": design.source,
-                           "controller": asdict(c), "seed": seed, "t_end": settings.t_end,
+                           "controller": c.task(), "seed": seed, "t_end": settings.t_end,
                            "indices": idx, "evaluator": evaluator, "threads": ex.task_threads}
 
         done = 0

@@ -108,7 +108,7 @@ class ProcessExecutor(Executor):
     def __init__(self, workers: int | None = None, max_pending: int | None = None) -> None:
         self.workers = int(workers or os.cpu_count() or 1)
         if self.workers < 1:
-            raise ExecutorError(f"--workers {workers}: must be >= 1")
+            raise ExecutorError(f"workers = {workers}: must be >= 1")
         self.max_pending = max_pending or 2 * self.workers
         self._pool: Any = None
 
@@ -177,7 +177,7 @@ class DaskExecutor(Executor):
         try:
             import distributed
         except ImportError:
-            raise ExecutorError("--executor dask needs dask.distributed: pip install 'segctrl[montecarlo]'") from None
+            raise ExecutorError("name = 'dask': the Dask executor needs dask.distributed: pip install 'segctrl[montecarlo]'") from None
         self._own = client is None
         self._cluster = None
         if client is None:
@@ -185,7 +185,7 @@ class DaskExecutor(Executor):
                 try:
                     client = distributed.Client(scheduler, timeout="20s")
                 except (OSError, TimeoutError) as exc:
-                    raise ExecutorError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+                    raise ExecutorError(f"scheduler = {scheduler!r}: cannot connect ({exc})") from None
             else:
                 n = int(workers or os.cpu_count() or 1)
                 self._cluster = distributed.LocalCluster(
@@ -244,9 +244,9 @@ def make_executor(name: str, *, workers: int | None = None, scheduler: str | Non
 
         raise ExecutorError(f"unknown executor '{name}'{suggest(name, EXECUTORS)}; valid: {', '.join(EXECUTORS)}")
     if workers is not None and workers < 1:
-        raise ExecutorError(f"--workers {workers}: must be >= 1")
+        raise ExecutorError(f"workers = {workers}: must be >= 1")
     if scheduler and name != "dask":
-        raise ExecutorError("--scheduler needs --executor dask")
+        raise ExecutorError(f"scheduler = {scheduler!r}: needs the dask executor (name = 'dask', got {name!r})")
     if name == "serial":
         return SerialExecutor()
     if name == "processes":

@@ -5,7 +5,8 @@ Tables:
 ``meta(key, value)``
     ``format``, ``design_text`` (the design file verbatim), ``design_source``, ``design_name``,
     ``seed``, ``segctrl_version``, ``created_utc``, ``columns`` and ``metrics`` (JSON lists),
-    ``settings`` (JSON: t_end, uncertainty spec) -- what a resume must match.
+    ``settings`` (JSON: t_end, uncertainty spec), ``controllers`` (JSON: label -> class and
+    parameters of the controller that ran under it) -- what a resume must match.
 ``samples(idx, <parameter columns>)``
     One row per sample index: the sampled parameters (shared by every controller).
 ``results(controller, idx, <metric columns>)``
@@ -20,7 +21,9 @@ is bit-identical to what was computed.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import sqlite3
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -32,13 +35,41 @@ from numpy.typing import NDArray
 
 from segctrl.errors import SegctrlError
 
-__all__ = ["FORMAT", "ResultStore", "StoreError"]
+__all__ = ["FORMAT", "ResultStore", "StoreError", "jsonable"]
 
 FORMAT = "segctrl-montecarlo-1"
 
 
 class StoreError(SegctrlError, ValueError):
     """A results store is missing, of another campaign, or corrupt."""
+
+
+def jsonable(value: Any) -> Any:
+    """A JSON-ready, comparable form of a controller parameter (numbers, arrays, dataclasses, ...).
+
+    Non-finite floats become "inf" / "-inf" / "nan", complex numbers ``[re, im]``, arrays
+    and tuples lists, dataclasses (TransporterParams, InputLimits, settings objects)
+    ``{"__class__": name, field: value, ...}``; anything else its ``repr``.
+    """
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else str(v)
+    if isinstance(value, (complex, np.complexfloating)):
+        return [jsonable(value.real), jsonable(value.imag)]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {"__class__": type(value).__name__,
+                **{f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}}
+    return repr(value)
 
 
 def _ident(name: str) -> str:
@@ -139,6 +170,37 @@ class ResultStore:
         """Update one meta entry (e.g. the sample count when a resume extends a campaign)."""
         self.conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, str(value)))
         self.meta[key] = str(value)
+
+    def record_controllers(self, described: Mapping[str, Any]) -> None:
+        """Record which controller runs under each label; refuse a label that ran another one.
+
+        Parameters
+        ----------
+        described : mapping of str to dict
+            label -> ``{"class": "module:Class", "params": {...}}`` (JSON-ready).
+
+        Raises
+        ------
+        StoreError
+            A label already in the store with results from a different class or parameters
+            (a resume must continue the same controller). New labels are added.
+        """
+        stored = json.loads(self.meta.get("controllers", "{}"))
+        for label, desc in described.items():
+            old = stored.get(label)
+            if old is not None and self.count(label) > 0 and \
+                    json.dumps(old, sort_keys=True) != json.dumps(desc, sort_keys=True):
+                diff = sorted(k for k in {*old.get("params", {}), *desc.get("params", {})}
+                              if old.get("params", {}).get(k) != desc.get("params", {}).get(k))
+                what = f"class {old.get('class')} -> {desc.get('class')}" if old.get("class") != desc.get("class") \
+                    else f"parameters {', '.join(diff)}"
+                raise StoreError(f"store '{self.path}': controller '{label}' was run with other settings ({what}); "
+                                 "resume with the same controller, or choose another store")
+        self.set_meta("controllers", json.dumps({**stored, **described}, sort_keys=True))
+
+    def controllers_run(self) -> dict[str, Any]:
+        """label -> class and parameters of the controller recorded under it (empty for old stores)."""
+        return dict(json.loads(self.meta.get("controllers", "{}")))
 
     # ------------------------------------------------------------------ writing
     def write_chunk(self, controller: str, indices: NDArray[np.int64], columns: Mapping[str, NDArray],
