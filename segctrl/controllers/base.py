@@ -239,6 +239,7 @@ class Controller(ABC):
 
     def set_rider_lean(self, lean: float) -> None:
         """Measured rider lean (rad) before the next step; ignored unless the controller uses it (the MPCs)."""
+        return None
 
     def design_extras(self) -> dict[str, Any]:
         """Extra results ``segctrl design`` reports (e.g. an MPC's local poles and solve times); empty by default."""

@@ -19,7 +19,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -146,6 +146,7 @@ def build_report(
     quiet: bool = False,
     stream: TextIO | None = None,
     sections: Sequence[tuple[str, str]] | None = None,
+    controllers: Sequence[Any] | None = None,
 ) -> ReportResult:
     """Build the report of ``designs`` into ``out_dir``.
 
@@ -163,6 +164,10 @@ def build_report(
         Where the progress goes (stderr by default).
     sections : sequence of (title, "module:function"), optional
         Build only these sections (default :data:`SECTIONS`).
+    controllers : sequence of str, Controller or (label, Controller), optional
+        Replaces ``options.controllers``: names of the default controllers, and controller
+        objects built in Python (always included, run as designed; they reach the worker
+        processes as their class and ``get_params()``).
 
     Returns
     -------
@@ -180,6 +185,8 @@ def build_report(
 
     designs = list(designs) if designs else [default_design()]
     options = options or ReportOptions()
+    if controllers is not None:
+        options = replace(options, controllers=tuple(controllers))
     out = Path(out_dir) if out_dir is not None else default_out_dir(designs)
     out.parent.mkdir(parents=True, exist_ok=True)
     plan = list(sections if sections is not None else SECTIONS)
@@ -212,7 +219,7 @@ def build_report(
             "report": name,
             "segctrl_version": __version__,
             "designs": [{"name": d.name, "source": d.source} for d in designs],
-            "options": asdict(options),
+            "options": options.described(),
             "elapsed_s": elapsed,
             "section_timings_s": progress.timings,
             "sections": {s.id: {"title": s.title, "status": s.status, **s.summary} for s in all_secs},

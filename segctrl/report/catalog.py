@@ -17,7 +17,13 @@ from pathlib import Path
 from typing import Any
 
 from segctrl.design import Design
-from segctrl.report.context import DEFAULT_CONTROLLERS, ReportContext
+from segctrl.report.context import (
+    DEFAULT_CONTROLLERS,
+    ReportContext,
+    is_controller_entry,
+    object_controller,
+    object_label,
+)
 
 __all__ = ["DESIGN_FILES", "ControllerEntry", "controller_entries", "designs_dir", "rebuild_args", "rebuild_controller"]
 
@@ -57,6 +63,8 @@ class ControllerEntry:
         Why it is not available.
     error : str or None
         The design or build error, if building it failed.
+    from_object : bool
+        A controller object given in Python (no design file holds it).
     """
 
     key: str
@@ -66,6 +74,7 @@ class ControllerEntry:
     params: Any
     unavailable: str | None = None
     error: str | None = None
+    from_object: bool = False
 
     @property
     def ok(self) -> bool:
@@ -127,17 +136,29 @@ def _from_file(name: str, path: Path, params: Any) -> ControllerEntry:
     return _build(name, label, design, params)
 
 
+def _object_entry(entry: Any, ctx: ReportContext) -> ControllerEntry:
+    """A controller object given in Python: used as designed, evaluated on the report's transporter."""
+    ctrl = object_controller(entry)
+    key = object_label(entry)
+    label = key if isinstance(entry, tuple) else LABELS.get(key, key)
+    return ControllerEntry(key, label, None, ctrl, ctx.params, from_object=True)
+
+
 def _entries(ctx: ReportContext) -> list[ControllerEntry]:
+    given = ctx.options.controllers or ()
+    objects = [_object_entry(c, ctx) for c in given if is_controller_entry(c)]
+    named = tuple(c for c in given if isinstance(c, str))
     user = [d for d in ctx.designs if d.section("controller") is not None]
-    if user:
+    if user or (objects and not named):
         out = []
         for d in user:
             kind = d.section("controller").type
             out.append(_build(d.name, f"{d.name} ({kind})", d, d.params))
+        out += objects
         if not any(e.type == "open_loop" for e in out):
             out.insert(0, _baseline(ctx))
-        return out
-    names = ctx.options.controllers or DEFAULT_CONTROLLERS
+        return _unique(out)
+    names = named or DEFAULT_CONTROLLERS
     folder = designs_dir()
     out = []
     for name in names:
@@ -154,7 +175,18 @@ def _entries(ctx: ReportContext) -> list[ControllerEntry]:
                                        unavailable="no designs/ folder found beside the package or here"))
             continue
         out.append(_from_file(name, folder / DESIGN_FILES[name], ctx.params))
-    return out
+    return _unique(out + objects)
+
+
+def _unique(entries: list[ControllerEntry]) -> list[ControllerEntry]:
+    keys = [e.key for e in entries]
+    dup = sorted({k for k in keys if keys.count(k) > 1})
+    if dup:
+        from segctrl.errors import ParameterError
+
+        raise ParameterError(f"controllers: two controllers named {', '.join(map(repr, dup))}; give a controller "
+                             "object its own label as a (label, controller) pair")
+    return entries
 
 
 def _baseline(ctx: ReportContext) -> ControllerEntry:
@@ -172,18 +204,33 @@ def controller_entries(ctx: ReportContext) -> list[ControllerEntry]:
     return ctx.cached("controller_entries", lambda: _entries(ctx))
 
 
-def rebuild_args(e: ControllerEntry) -> tuple[str, str, str, Any] | None:
+def rebuild_args(e: ControllerEntry) -> tuple[Any, str, str, Any] | None:
     """What a worker process needs to build ``e``'s controller again: (design text, source, name,
-    params), or None for a controller that no design holds (e.g. the class-default open loop)."""
-    if e.design is None or not e.ok:
+    params); for a controller object ({"class": "module:Class", "params": get_params()}, "python",
+    key, params); None for a controller that no design holds (e.g. the class-default open loop)."""
+    if not e.ok:
+        return None
+    if e.from_object:
+        klass = type(e.controller)
+        spec = {"class": f"{klass.__module__}:{klass.__qualname__}", "params": e.controller.get_params()}
+        return (spec, "python", e.key, e.params)
+    if e.design is None:
         return None
     return (e.design.text, e.design.source, e.design.name, e.params)
 
 
-def rebuild_controller(args: tuple[str, str, str, Any]) -> Any:
-    """The controller of :func:`rebuild_args`, built in this process."""
+def rebuild_controller(args: tuple[Any, str, str, Any]) -> Any:
+    """The controller of :func:`rebuild_args`, built in this process (a new one, reset)."""
+    text, source, name, params = args
+    if isinstance(text, dict):  # a controller object: its class and parameters
+        import importlib
+
+        module, _, qualname = text["class"].partition(":")
+        klass: Any = importlib.import_module(module)
+        for part in qualname.split("."):
+            klass = getattr(klass, part)
+        return klass(**text["params"])
     from segctrl.controllers.registry import controller_from_design
     from segctrl.design import parse_design
 
-    text, source, name, params = args
     return controller_from_design(parse_design(text, source=source, name=name), params)

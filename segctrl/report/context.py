@@ -12,7 +12,7 @@ from segctrl.design import Design
 from segctrl.errors import ParameterError
 from segctrl.report.document import Animation, Figure
 
-__all__ = ["ReportContext", "ReportOptions"]
+__all__ = ["ReportContext", "ReportOptions", "is_controller_entry", "object_controller", "object_label"]
 
 #: The controllers of the full report, in the order of the recommendation table.
 DEFAULT_CONTROLLERS: tuple[str, ...] = (
@@ -33,9 +33,12 @@ class ReportOptions:
         the first ones of the same samples.
     seed : int
         Campaign seed of the Monte Carlo and of every noisy scenario.
-    controllers : tuple of str or None
-        Controller names to include when no design names its own (None: all of
-        :data:`DEFAULT_CONTROLLERS`).
+    controllers : tuple or None
+        Controllers to include: names (of :data:`DEFAULT_CONTROLLERS`, used when no design
+        names its own; None: all of them), and controller objects built in Python
+        (:class:`~segctrl.controllers.base.Controller`, or ``(label, controller)`` pairs),
+        which are always included and run as designed (on the worker processes too: they
+        travel as their class and ``get_params()``).
     plant : str
         "ideal" or "slip": the plant closed loops are evaluated on.
     svg : bool
@@ -55,7 +58,7 @@ class ReportOptions:
     samples: int = 1000
     nonlinear_samples: int = 20
     seed: int = 7
-    controllers: tuple[str, ...] | None = None
+    controllers: tuple[Any, ...] | None = None
     plant: str = "ideal"
     svg: bool = True
     animation: bool = True
@@ -70,6 +73,44 @@ class ReportOptions:
                 raise ParameterError(f"{name} = {v!r}: must be an integer >= 0")
         if self.plant not in ("ideal", "slip"):
             raise ParameterError(f"plant = {self.plant!r}: must be 'ideal' or 'slip'")
+        if self.controllers is not None:
+            if isinstance(self.controllers, str) or not isinstance(self.controllers, (tuple, list)):
+                raise ParameterError(f"controllers = {self.controllers!r}: must be a tuple of names and "
+                                     "Controller objects")
+            object.__setattr__(self, "controllers", tuple(self.controllers))
+            for c in self.controllers:
+                if not (isinstance(c, str) or is_controller_entry(c)):
+                    raise ParameterError(f"controllers: {c!r} is neither a controller name, a Controller nor a "
+                                         "(label, Controller) pair")
+
+    def described(self) -> dict[str, Any]:
+        """JSON-ready options (a controller object by its label and class)."""
+        from dataclasses import asdict, replace
+
+        out = asdict(replace(self, controllers=None))
+        if self.controllers is not None:
+            out["controllers"] = [c if isinstance(c, str) else
+                                  {"label": object_label(c), "class": type(object_controller(c)).__qualname__}
+                                  for c in self.controllers]
+        return out
+
+
+def is_controller_entry(entry: Any) -> bool:
+    """True for a Controller object or a (label, Controller) pair."""
+    from segctrl.controllers.base import Controller
+
+    return isinstance(entry, Controller) or (isinstance(entry, tuple) and len(entry) == 2
+                                             and isinstance(entry[0], str) and isinstance(entry[1], Controller))
+
+
+def object_controller(entry: Any) -> Any:
+    """The controller of a Controller / (label, Controller) entry."""
+    return entry[1] if isinstance(entry, tuple) else entry
+
+
+def object_label(entry: Any) -> str:
+    """The key of a Controller / (label, Controller) entry: the label, or the controller's name."""
+    return entry[0] if isinstance(entry, tuple) else str(entry.name)
 
 
 @dataclass

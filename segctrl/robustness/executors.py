@@ -177,7 +177,8 @@ class DaskExecutor(Executor):
         try:
             import distributed
         except ImportError:
-            raise ExecutorError("name = 'dask': the Dask executor needs dask.distributed: pip install 'segctrl[montecarlo]'") from None
+            raise ExecutorError("name = 'dask': the Dask executor needs dask.distributed: "
+                                "pip install 'segctrl[montecarlo]'") from None
         self._own = client is None
         self._cluster = None
         if client is None:

@@ -38,8 +38,10 @@ def campaign_design(ctx: ReportContext) -> Any:
     return load_design(folder / "robust.toml")
 
 
-def _choice(e: ControllerEntry) -> str | None:
-    """How run_campaign names this controller: a design file path, or a type name."""
+def _choice(e: ControllerEntry) -> Any:
+    """How run_campaign names this controller: a design file path, a type name, or (key, object)."""
+    if e.from_object:
+        return (e.key, e.controller)
     if e.design is not None and e.design.source.endswith(".toml") and Path(e.design.source).is_file():
         return e.design.source
     if e.type == "open_loop":
@@ -136,7 +138,9 @@ def campaign(ctx: ReportContext) -> dict[str, Any]:
     return ctx.cached("montecarlo", lambda: _campaign(ctx))
 
 
-def _label_of(summaries: dict[str, Any], name: str, e: ControllerEntry) -> str:
+def _label_of(summaries: dict[str, Any], name: Any, e: ControllerEntry) -> str:
+    if not isinstance(name, str):  # a (key, object) pair: run under its key
+        return name[0]
     for cand in (Path(name).stem if name.endswith(".toml") else name, e.design.name if e.design else None, e.type):
         if cand in summaries:
             return cand
