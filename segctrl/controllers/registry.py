@@ -5,14 +5,18 @@
 ``"mpc_linear"`` / ``"mpc_nonlinear"``), add one line here, and give the class
 
 - ``name`` (the type string), and the protocol of :class:`segctrl.controllers.base.Controller`;
-- an ``__init__(self, plant=None, *, dt=0.01, limits=None, **settings)``, validating
-  every setting and raising :class:`~segctrl.errors.ControllerError` naming the field;
+- an ``__init__(self, plant=None, *, dt=..., limits=None, <every setting as a keyword>)``,
+  storing each parameter under its own name (``get_params`` / ``clone`` / pickling read
+  them back by the signature), validating every setting and raising
+  :class:`~segctrl.errors.ControllerError` naming the field; learned state ends in ``_``;
 - either a class attribute ``SETTINGS = {"key": (kind, "description"), ...}`` (kinds in
   :mod:`segctrl.controllers.settings`), or a classmethod
-  ``settings_from_table(table, ctx) -> dict`` for settings that scheme cannot express.
+  ``settings_from_table(table, ctx) -> dict`` for settings that scheme cannot express;
+- a numpydoc "Parameters" section listing ``plant`` and every keyword.
 
-The contract tests (tests/test_controllers_contract.py) then run over the new type
-as soon as it is listed in their ``CASES``.
+The contract tests (tests/test_controllers_contract.py, tests/test_controllers_params.py)
+then run over the new type as soon as it is listed in ``CASES``; the signature, the
+settings table and the docstring must name the same settings.
 """
 
 from __future__ import annotations
