@@ -11,6 +11,8 @@ import pickle
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from segctrl.errors import ControllerError
 from tests.controller_cases import CASES, run_closed_loop
@@ -254,3 +256,38 @@ def test_uncontrollable_modes_agree_on_a_textbook_case():
     assert mine == ana == {(1.5, 0.0, 1, False)}
     # controllable: nothing hidden
     assert _both([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]]) == (set(), set())
+
+
+# ----------------------------------------------------------------------------- laws over valid settings
+_dev = st.floats(min_value=0.05, max_value=5.0, allow_nan=False)
+
+
+@settings(max_examples=25, deadline=None)
+@given(max_state=st.lists(_dev, min_size=4, max_size=4), max_input=_dev,
+       dt=st.sampled_from([0.005, 0.01, 0.02]), beta=st.floats(min_value=-0.2, max_value=0.2))
+def test_clone_and_pickle_reproduce_any_lqr_design(max_state, max_input, dt, beta):
+    """For every valid setting: get_params returns what was given, and clone / pickle give the same gain."""
+    from segctrl.controllers import LQR
+
+    kw = {"max_state": max_state, "max_input": [100.0 * max_input], "dt": dt, "beta": beta}
+    ctrl = LQR(**kw)
+    params = ctrl.get_params()
+    assert all(params[k] == v for k, v in kw.items())
+    assert np.array_equal(ctrl.clone().K_, ctrl.K_)
+    assert np.array_equal(pickle.loads(pickle.dumps(ctrl)).K_, ctrl.K_)
+    assert ctrl.clone(**params).get_params().keys() == params.keys()
+
+
+@settings(max_examples=15, deadline=None)
+@given(crossover=st.floats(min_value=8.0, max_value=20.0), phase_margin=st.floats(min_value=35.0, max_value=60.0))
+def test_clone_reproduces_any_tuned_pid(crossover, phase_margin):
+    from segctrl.controllers import PIDBeta
+
+    try:
+        ctrl = PIDBeta(crossover=crossover, phase_margin=phase_margin)
+    except ControllerError:  # a target the structure cannot reach is refused, not cloned
+        return
+    twin = ctrl.clone()
+    assert twin.gains_ == ctrl.gains_
+    form, form2 = ctrl.linear_form(), twin.linear_form()
+    assert all(np.array_equal(getattr(form, k), getattr(form2, k)) for k in ("Ac", "Bc", "Cc", "Dc", "u0", "Aw"))
