@@ -13,17 +13,13 @@ KEEP = ("controller_sections", "montecarlo_section", "recommendation_section")
 
 
 def _from_design_file(name: str):
+    """The controller of designs/<file>.toml, built in Python for the report's transporter."""
     from segctrl.controllers.registry import controller_class
-    from segctrl.design import load_design
+    from segctrl.design import default_design, load_design
     from segctrl.report.catalog import DESIGN_FILES, designs_dir
-    from segctrl.report.context import ReportContext
 
-    design = load_design(designs_dir() / DESIGN_FILES[name])
-    spec = design.section("controller")
-    # the report designs its controllers for the report's transporter (the default design's)
-    ctx = ReportContext(designs=[__import__("segctrl.design", fromlist=["default_design"]).default_design()],
-                        options=ReportOptions(), out_dir=None)  # type: ignore[arg-type]
-    return controller_class(spec.type)(ctx.params, **spec.settings)
+    spec = load_design(designs_dir() / DESIGN_FILES[name]).section("controller")
+    return controller_class(spec.type)(default_design().params, **spec.settings)
 
 
 def _build(tmp_path, controllers, workers: int) -> dict:
