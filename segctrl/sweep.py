@@ -154,11 +154,41 @@ class SweepResult:
                     lines.append(",".join((name, repr(float(xv)), repr(float(yv)), *vals)))
         atomic_write_text(path, "\n".join(lines) + "\n")
 
-    def plot(self, path: str | None = None, metric: str = "distance") -> Any:
-        """Heat maps, one panel per plant (see :func:`segctrl.plotting.heatmap.plot_sweep`)."""
+    def plot(self, path: str | None = None, *, metric: str = "distance", ax: Any = None,
+             title: str | None = None) -> Any:
+        """Heat maps of ``metric``, one panel per plant (:func:`segctrl.plotting.heatmap.plot_sweep`).
+
+        On the thrust-beta grid the ideal plant's equilibrium thrust
+        :math:`F^* = a_1 g \\tan(\\beta + \\theta_0)` is drawn.
+
+        Parameters
+        ----------
+        path : str, optional
+            Where to save (PNG/SVG from the suffix), atomically.
+        metric : {"distance", "tip_time", "max_slip_speed", "slip_time"}
+        ax : Axes or sequence of Axes (one per plant), optional
+            One Axes draws the first plant's map only.
+        title : str, optional
+            The grid and the fixed values by default.
+
+        Returns
+        -------
+        Figure, or the Axes when one Axes is given
+        """
         from segctrl.plotting.heatmap import plot_sweep
 
-        return plot_sweep(self, path, metric=metric)
+        curves = {}
+        if self.grid == "thrust-beta" and "ideal" in self.plants:
+            from segctrl.plant.ideal import equilibrium_thrust
+
+            beta = np.linspace(self.y[0], self.y[-1], 100)
+            f_star = equilibrium_thrust(beta + self.fixed.get("theta0", 0.0), self.params or TransporterParams())
+            curves["ideal"] = (f_star, beta, "F* = a1 g tan(beta + theta0)")
+        fixed = ", ".join(f"{k} = {v:g}" for k, v in self.fixed.items())
+        return plot_sweep(self.x, self.y, self.plants, metric=metric,
+                          x_label=f"{self.x_name} ({AXES[self.x_name][0]})",
+                          y_label=f"{self.y_name} ({AXES[self.y_name][0]})", curves=curves, ax=ax, path=path,
+                          title=title or f"open loop, {self.grid} sweep ({fixed}; t_end = {self.t_end:g} s)")
 
 
 def run_sweep(

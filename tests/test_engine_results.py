@@ -53,7 +53,7 @@ def test_batch_result_exports_and_run_reconstruction(lqr, tmp_path):
     assert res.run(2).scenario.pushes == (Push(60.0, 0.1, 0.5),)
     from segctrl.plotting.closedloop import plot_batch_theta
 
-    plot_batch_theta(res, str(tmp_path / "b.png"))
+    plot_batch_theta(res, path=str(tmp_path / "b.png"))
     assert (tmp_path / "b.png").stat().st_size > 5_000
     no_traj = simulate_batch(lqr, params, bs, engine="numpy")
     with pytest.raises(SegctrlError, match="keep_trajectories"):

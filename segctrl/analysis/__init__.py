@@ -17,7 +17,7 @@ from segctrl.analysis.ctrb_obsv import (
 )
 from segctrl.analysis.eigen import ModesResult, damping, modes
 from segctrl.analysis.loops import PolesResult, closed_loop_poles, input_loop, output_loop, state_feedback_loop
-from segctrl.analysis.margins import MarginsResult, loop_margins
+from segctrl.analysis.margins import MarginsResult, frequency_response, loop_margins
 from segctrl.analysis.sensitivity import SensitivityLaw, derive_law, sensitivity_check, sensitivity_law
 from segctrl.analysis.transfer import TransferResult, transfer_function, transporter_transfers
 from segctrl.analysis.tuning import ThrustTuning, tune_thrust
@@ -37,6 +37,7 @@ __all__ = [
     "controllability",
     "damping",
     "derive_law",
+    "frequency_response",
     "input_loop",
     "loop_margins",
     "modes",

@@ -62,32 +62,83 @@ def _siso(L: Any, discrete_dt: float | None) -> tuple[NDArray[np.float64], ...]:
     return m.A, m.B, m.C, m.D, dt  # type: ignore[return-value]
 
 
-def frequency_response(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64],
-                       D: NDArray[np.float64], omega: NDArray[np.float64], dt: float | None = None
-                       ) -> NDArray[np.complex128]:
-    """SISO ``L(j omega)`` (or ``L(exp(j omega dt))``) for omega (rad/s) of shape (k,).
+#: A point where cond(s I - A) reaches this is treated as singular (a pole on the axis, within rounding).
+SINGULAR_COND = 1e14
 
-    omega = inf gives D (continuous). A singular point (a pole on the axis) gives inf.
-    """
-    omega = np.asarray(omega, dtype=float)
-    out = np.empty(omega.shape, dtype=complex)
+
+def _siso_arrays(A: Any, B: Any, C: Any, D: Any) -> tuple[NDArray[np.float64], ...]:
+    """A (n, n), B (n, 1), C (1, n) and d of a SISO realization, with the shapes checked."""
+    A = np.atleast_2d(np.asarray(A, dtype=float)) if np.size(A) else np.zeros((0, 0))
     n = A.shape[0]
+    if A.ndim != 2 or A.shape[1] != n:
+        raise ParameterError(f"A: shape {A.shape}: must be square (n, n)")
+    B = np.asarray(B, dtype=float)
+    C = np.asarray(C, dtype=float)
+    D = np.asarray(D, dtype=float)
+    if B.size != n or (B.ndim == 2 and B.shape[1] != 1):
+        raise ParameterError(f"B: shape {B.shape}: must be ({n}, 1) for A of shape {A.shape} (one input)")
+    if C.size != n or (C.ndim == 2 and C.shape[0] != 1):
+        raise ParameterError(f"C: shape {C.shape}: must be (1, {n}) for A of shape {A.shape} (one output)")
+    if D.size != 1:
+        raise ParameterError(f"D: shape {D.shape}: must be (1, 1) (one input, one output)")
+    return A, B.reshape(n, 1), C.reshape(1, n), D.reshape(1, 1)
+
+
+def frequency_response(A: Any, B: Any, C: Any, D: Any, omega: Any, dt: float | None = None
+                       ) -> NDArray[np.complex128]:
+    r"""SISO frequency response :math:`L(j\omega)`, or :math:`L(e^{j\omega\,dt})` when discrete.
+
+    :math:`L(s) = C (sI - A)^{-1} B + D`, evaluated by solving :math:`(sI - A)x = B` at each
+    point (no inverse).
+
+    Parameters
+    ----------
+    A, B, C, D : array_like of shapes (n, n), (n, 1), (1, n), (1, 1)
+        A SISO state-space realization (B and C may be flat, D a scalar).
+    omega : array_like of shape (k,), or float
+        Frequencies (rad/s); ``inf`` is allowed.
+    dt : float, optional
+        Sample time (s) of a discrete system; None for a continuous one.
+
+    Returns
+    -------
+    ndarray of omega's shape, complex
+        The response. At omega = inf a continuous system gives D (the limit of L as
+        omega -> inf), a discrete one NaN (:math:`e^{j\omega dt}` has no limit). Where
+        :math:`sI - A` is singular or ill-conditioned (condition number >= 1e14: a pole
+        on the axis, or a mode that cancels with a zero there), the value is NaN.
+
+    Raises
+    ------
+    ParameterError
+        Mismatched shapes, or dt not a finite number > 0.
+    """
+    A, B, C, D = _siso_arrays(A, B, C, D)
+    if dt is not None and not (np.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt = {dt!r}: must be a sample time > 0 s, or None for a continuous system")
+    omega = np.asarray(omega, dtype=float)
+    shape = omega.shape
+    omega = omega.reshape(-1)
+    out = np.full(omega.shape, complex(np.nan, np.nan))
+    n = A.shape[0]
+    d = D[0, 0]
+    if dt is None:
+        out[np.isposinf(omega) | np.isneginf(omega)] = d
     fin = np.isfinite(omega)
-    out[~fin] = D[0, 0]
     if n == 0:
-        out[fin] = D[0, 0]
-        return out
+        out[fin] = d
+        return out.reshape(shape)
     s = np.exp(1j * omega[fin] * dt) if dt is not None else 1j * omega[fin]
     M = s[:, None, None] * np.eye(n) - A
-    vals = np.empty(s.shape, dtype=complex)
-    cond = np.linalg.cond(M)
-    ok = np.isfinite(cond) & (cond < 1e14)
+    vals = np.full(s.shape, complex(np.nan, np.nan))
+    with np.errstate(all="ignore"):
+        cond = np.linalg.cond(M) if len(s) else np.zeros(0)
+    ok = np.isfinite(cond) & (cond < SINGULAR_COND)
     if np.any(ok):
         x = np.linalg.solve(M[ok], np.broadcast_to(B.astype(complex), (int(ok.sum()), n, 1)))
-        vals[ok] = (C @ x)[:, 0, 0] + D[0, 0]
-    vals[~ok] = np.inf
+        vals[ok] = (C @ x)[:, 0, 0] + d
     out[fin] = vals
-    return out
+    return out.reshape(shape)
 
 
 def minimal_realization(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64]
@@ -372,7 +423,8 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0)
 
     # sensitivity peaks and disk margin
     def S_mag(x: float) -> float:
-        return float(abs(1.0 / (1.0 + Lw(x)[0])))
+        v = Lw(x)[0]
+        return 0.0 if not np.isfinite(v) else float(abs(1.0 / (1.0 + v)))
 
     def T_mag(x: float) -> float:
         v = Lw(x)[0]

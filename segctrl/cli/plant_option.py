@@ -43,9 +43,11 @@ def run_open_loop_on_plant(args: argparse.Namespace, design: Any, *, theta0: flo
     if args.save_trajectory:
         res.to_csv(args.save_trajectory)
     if args.plot:
+        import numpy as np
+
         from segctrl.plotting.slipplot import plot_slip_open_loop
 
-        plot_slip_open_loop(res, plant, args.plot)
+        plot_slip_open_loop(res, wheel_radius=float(np.mean(plant.params.wheel_radius)), path=args.plot)
     summary = {"design": design.name, "controller": "open_loop", "plant": name, "thrust": args.thrust,
                "beta": args.beta, "theta0": theta0, **res.summary(), **row, "step": step,
                "plant_params": {**plant_spec(design).to_dict(), "type": name} if name == "slip" else None}

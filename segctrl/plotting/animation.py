@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.plotting.style import COLORS, pyplot
+from segctrl.plotting.style import COLORS, new_figure, plot_function
 
 __all__ = ["animate_runs"]
 
@@ -22,6 +22,7 @@ def _resample(t: np.ndarray, y: np.ndarray, tq: np.ndarray) -> np.ndarray:
     return out
 
 
+@plot_function
 def animate_runs(runs: Sequence[Mapping[str, Any]], *, wheel_radius: float, com_height: float,
                  fps: int = 10, t_end: float | None = None, dpi: int = 80, title: str = "") -> bytes:
     """Render runs side by side as an animated GIF.
@@ -42,9 +43,10 @@ def animate_runs(runs: Sequence[Mapping[str, Any]], *, wheel_radius: float, com_
     Returns
     -------
     bytes
-        The GIF file.
+        The GIF file (drawn on a figure of its own, which is not kept).
     """
-    plt = pyplot()
+    from matplotlib.patches import Circle
+
     t_end = float(t_end if t_end is not None else max(float(np.asarray(r["t"])[-1]) for r in runs))
     tq = np.arange(0.0, t_end + 1e-9, 1.0 / fps)
     data = []
@@ -54,7 +56,7 @@ def animate_runs(runs: Sequence[Mapping[str, Any]], *, wheel_radius: float, com_
         u = np.asarray(r["inputs"], dtype=float)
         b = _resample(t[: len(u)], u, tq)[:, 1]
         data.append((r["label"], s, b, float(t[-1]), bool(r.get("tipped", False))))
-    fig, axes = plt.subplots(1, len(runs), figsize=(3.4 * len(runs), 2.9), squeeze=False, dpi=dpi)
+    fig, axes = new_figure(1, len(runs), figsize=(3.4 * len(runs), 2.9), squeeze=False, dpi=dpi)
     axes = axes[0]
     R, Lg = float(wheel_radius), float(com_height)
     artists = []
@@ -69,7 +71,7 @@ def animate_runs(runs: Sequence[Mapping[str, Any]], *, wheel_radius: float, com_
         ax.grid(False)
         ground, = ax.plot([], [], color="0.2", lw=1.5)
         ticks, = ax.plot([], [], color="0.4", lw=0, marker="|", ms=8)
-        wheel = plt.Circle((0, R), R, fill=False, lw=2.0, color=COLORS[0])
+        wheel = Circle((0, R), R, fill=False, lw=2.0, color=COLORS[0])
         ax.add_patch(wheel)
         spoke, = ax.plot([], [], color=COLORS[0], lw=1.0)
         body, = ax.plot([], [], color=COLORS[1], lw=4.0, solid_capstyle="round")
@@ -123,7 +125,6 @@ def animate_runs(runs: Sequence[Mapping[str, Any]], *, wheel_radius: float, com_
             gif = fh.read()
     finally:
         os.unlink(tmp)
-        plt.close(fig)
     return gif
 
 

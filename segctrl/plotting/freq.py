@@ -1,4 +1,9 @@
-"""Frequency-domain figures: Bode with the margins marked, Nyquist, root loci."""
+"""Frequency-domain figures: Bode with the margins marked, Nyquist, root loci.
+
+These draw arrays: compute the response with :func:`segctrl.analysis.frequency_response`
+and the margins with :func:`segctrl.analysis.loop_margins` (the same evaluation), then
+pass ``w``, ``L`` and ``margins.to_dict()`` here.
+"""
 
 from __future__ import annotations
 
@@ -8,39 +13,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from segctrl.plotting.style import COLORS, LINESTYLES, finish, pyplot
+from segctrl.plotting.style import (
+    COLORS,
+    LINESTYLES,
+    finish_axes,
+    finish_panels,
+    panel_axes,
+    plot_function,
+    single_axes,
+)
 
-__all__ = ["frequency_response", "plot_bode", "plot_nyquist", "plot_root_locus"]
-
-
-def frequency_response(A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike, w: ArrayLike,
-                       dt: float | None = None) -> np.ndarray:
-    """SISO response L(jw) (continuous) or L(e^{jw dt}) (discrete) on the grid w (rad/s).
-
-    Parameters
-    ----------
-    A, B, C, D : array_like of shapes (n, n), (n, 1), (1, n), (1, 1)
-    w : array_like of shape (k,)
-        Frequencies (rad/s).
-    dt : float, optional
-        Sample time (s) of a discrete loop.
-
-    Returns
-    -------
-    ndarray of shape (k,), complex
-    """
-    A = np.atleast_2d(np.asarray(A, dtype=float))
-    B = np.asarray(B, dtype=float).reshape(-1, 1)
-    C = np.asarray(C, dtype=float).reshape(1, -1)
-    d = float(np.asarray(D, dtype=float).reshape(-1)[0])
-    w = np.asarray(w, dtype=float)
-    s = np.exp(1j * w * dt) if dt else 1j * w
-    n = A.shape[0]
-    if n == 0:
-        return np.full(w.shape, d, dtype=complex)
-    M = s[:, None, None] * np.eye(n)[None] - A[None]
-    x = np.linalg.solve(M, np.broadcast_to(B, (len(w), n, 1)))
-    return (C[None] @ x).reshape(-1) + d
+__all__ = ["plot_bode", "plot_nyquist", "plot_root_locus"]
 
 
 def _margin_text(m: Mapping[str, Any]) -> str:
@@ -58,8 +41,17 @@ def _margin_text(m: Mapping[str, Any]) -> str:
             f"+-{f(disk.get('phase_margin_deg'), ' deg')}, Ms {f(m.get('Ms'), '')}")
 
 
+def _phase_deg(L: np.ndarray) -> np.ndarray:
+    """Unwrapped phase (deg); NaN where L is not finite (the unwrapping skips those points)."""
+    ph = np.full(L.shape, np.nan)
+    ok = np.isfinite(L)
+    ph[ok] = np.degrees(np.unwrap(np.angle(L[ok])))
+    return ph
+
+
+@plot_function
 def plot_bode(w: ArrayLike, L: ArrayLike, margins: Mapping[str, Any] | None = None, *, dt: float | None = None,
-              title: str = "", path: str | None = None) -> Any:
+              ax: Any = None, path: str | None = None, title: str | None = None) -> Any:
     """Bode plot of a loop L with gain/phase crossovers and margins marked.
 
     Parameters
@@ -67,58 +59,81 @@ def plot_bode(w: ArrayLike, L: ArrayLike, margins: Mapping[str, Any] | None = No
     w : array_like of shape (k,)
         Frequencies (rad/s).
     L : array_like of shape (k,), complex
-        Loop response.
+        Loop response (:func:`segctrl.analysis.frequency_response`); non-finite points
+        (singular ones are NaN) are left as gaps.
     margins : mapping, optional
         ``MarginsResult.to_dict()``: gain_margin_db, phase_margin_deg,
         gain_crossover_rad_s, phase_crossover_rad_s, delay_margin_s, disk_margin, Ms.
     dt : float, optional
         Sample time (s); the Nyquist frequency pi/dt is drawn.
+    ax : Axes or sequence of 2 Axes, optional
+        Panels [magnitude (dB), phase (deg)]; one Axes draws the magnitude only.
+    path : str, optional
+        Save to this file (PNG/SVG from the suffix), atomically.
+    title : str, optional
+        Drawn above the margins' summary line.
+
+    Returns
+    -------
+    Figure, or the Axes when one Axes is given
     """
-    plt = pyplot()
     w = np.asarray(w, dtype=float)
     L = np.asarray(L, dtype=complex)
-    mag = 20 * np.log10(np.maximum(np.abs(L), 1e-300))
-    ph = np.degrees(np.unwrap(np.angle(L)))
+    with np.errstate(invalid="ignore"):
+        mag = 20 * np.log10(np.maximum(np.abs(L), 1e-300))
+    ph = _phase_deg(L)
     # Shift the unwrapped phase so that it is read against -180 deg near the crossover.
     if margins and margins.get("gain_crossover_rad_s"):
         k = int(np.argmin(np.abs(w - float(margins["gain_crossover_rad_s"]))))
-        ph = ph - 360.0 * np.round((ph[k] + 180.0 - float(margins.get("phase_margin_deg") or 0.0)) / 360.0)
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
-    a1.semilogx(w, mag, color=COLORS[0], label="|L|")
-    a1.axhline(0.0, color="0.4", lw=0.8, ls=":")
-    a1.set_ylabel("magnitude (dB)")
-    a2.semilogx(w, ph, color=COLORS[1], ls=LINESTYLES[1], label="arg L")
-    a2.axhline(-180.0, color="0.4", lw=0.8, ls=":", label="-180 deg")
-    a2.set_ylabel("phase (deg)")
-    a2.set_xlabel("frequency (rad/s)")
+        if np.isfinite(ph[k]):
+            ph = ph - 360.0 * np.round((ph[k] + 180.0 - float(margins.get("phase_margin_deg") or 0.0)) / 360.0)
+    fig, (a1, a2), mode = panel_axes(ax, 2, headline=0, figsize=(6.4, 5.0), sharex=True)
+    drawn = [a for a in (a1, a2) if a is not None]
+    if a1 is not None:
+        a1.semilogx(w, mag, color=COLORS[0], label="|L|")
+        a1.axhline(0.0, color="0.4", lw=0.8, ls=":")
+        a1.set_ylabel("magnitude (dB)")
+    if a2 is not None:
+        a2.semilogx(w, ph, color=COLORS[1], ls=LINESTYLES[1], label="arg L")
+        a2.axhline(-180.0, color="0.4", lw=0.8, ls=":", label="-180 deg")
+        a2.set_ylabel("phase (deg)")
+        a2.set_xlabel("frequency (rad/s)")
+    if mode == "one":
+        a1.set_xlabel("frequency (rad/s)")
     if margins:
         wc = margins.get("gain_crossover_rad_s")
         pm = margins.get("phase_margin_deg")
         if wc and pm is not None and np.isfinite(pm):
-            for ax in (a1, a2):
-                ax.axvline(float(wc), color=COLORS[2], ls="--", lw=0.9)
-            a2.annotate("", xy=(float(wc), -180.0 + float(pm)), xytext=(float(wc), -180.0),
-                        arrowprops={"arrowstyle": "<->", "color": COLORS[2]})
-            a2.text(float(wc) * 1.1, -180.0 + float(pm) / 2, f"PM {float(pm):.1f} deg", color=COLORS[2], fontsize=8)
+            for a in drawn:
+                a.axvline(float(wc), color=COLORS[2], ls="--", lw=0.9)
+            if a2 is not None:
+                a2.annotate("", xy=(float(wc), -180.0 + float(pm)), xytext=(float(wc), -180.0),
+                            arrowprops={"arrowstyle": "<->", "color": COLORS[2]})
+                a2.text(float(wc) * 1.1, -180.0 + float(pm) / 2, f"PM {float(pm):.1f} deg", color=COLORS[2],
+                        fontsize=8)
         wp = margins.get("phase_crossover_rad_s")
         gm = margins.get("gain_margin_db")
         if wp and gm is not None and np.isfinite(gm):
-            for ax in (a1, a2):
-                ax.axvline(float(wp), color=COLORS[3], ls="-.", lw=0.9)
-            a1.annotate("", xy=(float(wp), 0.0), xytext=(float(wp), -float(gm)),
-                        arrowprops={"arrowstyle": "<->", "color": COLORS[3]})
-            a1.text(float(wp) * 1.1, -float(gm) / 2, f"GM {float(gm):.1f} dB", color=COLORS[3], fontsize=8)
+            for a in drawn:
+                a.axvline(float(wp), color=COLORS[3], ls="-.", lw=0.9)
+            if a1 is not None:
+                a1.annotate("", xy=(float(wp), 0.0), xytext=(float(wp), -float(gm)),
+                            arrowprops={"arrowstyle": "<->", "color": COLORS[3]})
+                a1.text(float(wp) * 1.1, -float(gm) / 2, f"GM {float(gm):.1f} dB", color=COLORS[3], fontsize=8)
     if dt:
-        for ax in (a1, a2):
-            ax.axvline(np.pi / dt, color="0.5", lw=0.8, ls=(0, (1, 2)))
-        a1.text(np.pi / dt, a1.get_ylim()[1], " Nyquist", fontsize=7, color="0.4", va="top", ha="right")
-    a1.legend(loc="best")
-    a2.legend(loc="best")
-    return finish(fig, path, (title + "\n" if title else "") + (_margin_text(margins) if margins else ""), fontsize=9)
+        for a in drawn:
+            a.axvline(np.pi / dt, color="0.5", lw=0.8, ls=(0, (1, 2)))
+        if a1 is not None:
+            a1.text(np.pi / dt, a1.get_ylim()[1], " Nyquist", fontsize=7, color="0.4", va="top", ha="right")
+    for a in drawn:
+        a.legend(loc="best")
+    head = (title + "\n" if title else "") + (_margin_text(margins) if margins else "")
+    return finish_panels(fig, [a1, a2], mode, path, head, fontsize=9)
 
 
-def plot_nyquist(L: ArrayLike, margins: Mapping[str, Any] | None = None, *, title: str = "",
-                 radius: float = 4.0, path: str | None = None) -> Any:
+@plot_function
+def plot_nyquist(L: ArrayLike, margins: Mapping[str, Any] | None = None, *, radius: float = 4.0, ax: Any = None,
+                 path: str | None = None, title: str | None = None) -> Any:
     """Nyquist plot of L (positive frequencies solid, mirror dashed), -1 and min |1 + L| marked.
 
     Parameters
@@ -129,10 +144,18 @@ def plot_nyquist(L: ArrayLike, margins: Mapping[str, Any] | None = None, *, titl
         With "stability_margin" (min |1 + L|) drawn as a circle around -1.
     radius : float
         Half-width of the view around the origin (the curve is clipped there).
+    ax : Axes, optional
+        Draw into this Axes instead of a new Figure.
+    path : str, optional
+        Save to this file (PNG/SVG from the suffix), atomically.
+    title : str, optional
+
+    Returns
+    -------
+    Axes
     """
-    plt = pyplot()
     L = np.asarray(L, dtype=complex)
-    fig, ax = plt.subplots(figsize=(5.2, 4.6))
+    fig, ax, owned = single_axes(ax, figsize=(5.2, 4.6))
     Lc = np.where(np.abs(L) > 50 * radius, np.nan, L)
     ax.plot(Lc.real, Lc.imag, color=COLORS[0], label="L(jw), w > 0")
     ax.plot(Lc.real, -Lc.imag, color=COLORS[1], ls=LINESTYLES[1], label="w < 0 (mirror)")
@@ -152,13 +175,14 @@ def plot_nyquist(L: ArrayLike, margins: Mapping[str, Any] | None = None, *, titl
     ax.set_xlabel("Re L")
     ax.set_ylabel("Im L")
     ax.legend(loc="best", fontsize=7)
-    return finish(fig, path, title, ax=ax)
+    return finish_axes(fig, ax, owned, path, title)
 
 
+@plot_function
 def plot_root_locus(gains: ArrayLike, poles: ArrayLike, *, nominal: ArrayLike | None = None,
                     open_loop: ArrayLike | None = None, gain_label: str = "gain factor k",
-                    title: str = "", path: str | None = None, xlim: Sequence[float] | None = None,
-                    view_radius: float | None = None) -> Any:
+                    xlim: Sequence[float] | None = None, view_radius: float | None = None, ax: Any = None,
+                    path: str | None = None, title: str | None = None) -> Any:
     """Closed-loop poles (rad/s) as a gain (or weight) varies.
 
     Parameters
@@ -171,16 +195,28 @@ def plot_root_locus(gains: ArrayLike, poles: ArrayLike, *, nominal: ArrayLike | 
         The design's poles (factor 1), drawn as large open circles.
     open_loop : array_like of complex, optional
         Open-loop poles (crosses).
+    gain_label : str
+        Name of the swept factor, for the colour bar.
+    xlim : (float, float), optional
+        Real-axis limits (rad/s), overriding the view.
     view_radius : float, optional
         Show |s| <= this (rad/s); 3x the largest design/open-loop pole by default.
+    ax : Axes, optional
+        Draw into this Axes (its figure gets the colour bar) instead of a new Figure.
+    path : str, optional
+        Save to this file (PNG/SVG from the suffix), atomically.
+    title : str, optional
+
+    Returns
+    -------
+    Axes
     """
-    plt = pyplot()
     g = np.asarray(gains, dtype=float)
     P = np.asarray(poles, dtype=complex)
     ref = [np.abs(np.asarray(z, dtype=complex)) for z in (nominal, open_loop) if z is not None]
     ref_max = max((float(np.max(r[np.isfinite(r)])) for r in ref if np.isfinite(r).any()), default=1.0)
     R = float(view_radius) if view_radius is not None else 3.0 * max(ref_max, 1.0)
-    fig, ax = plt.subplots(figsize=(5.8, 4.4))
+    fig, ax, owned = single_axes(ax, figsize=(5.8, 4.4))
     gg = np.repeat(np.log10(g), P.shape[1])
     pr, pi = P.real.ravel(), P.imag.ravel()
     inside = np.isfinite(pr) & (np.abs(pr + 1j * pi) <= R)
@@ -208,4 +244,4 @@ def plot_root_locus(gains: ArrayLike, poles: ArrayLike, *, nominal: ArrayLike | 
     ax.set_xlabel("Re(s) (rad/s)")
     ax.set_ylabel("Im(s) (rad/s)")
     ax.legend(loc="best")
-    return finish(fig, path, title, ax=ax)
+    return finish_axes(fig, ax, owned, path, title)

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from segctrl.plotting.style import COLORS, finish, pyplot
+from segctrl.plotting.style import COLORS, finish_axes, plot_function, single_axes
 
 __all__ = ["MARKERS", "plot_pole_map"]
 
@@ -16,12 +16,14 @@ __all__ = ["MARKERS", "plot_pole_map"]
 MARKERS = ("x", "o", "s", "^", "D", "v", "P")
 
 
+@plot_function
 def plot_pole_map(
     sets: Sequence[tuple[str, ArrayLike]],
     *,
-    title: str = "",
-    path: str | None = None,
     damping_lines: Sequence[float] = (0.3, 0.7),
+    ax: Any = None,
+    path: str | None = None,
+    title: str | None = None,
 ) -> Any:
     """Poles of several systems on one s-plane.
 
@@ -30,14 +32,19 @@ def plot_pole_map(
     sets : sequence of (label, poles)
         Each a label and an array of complex poles (rad/s); the first set is drawn
         with crosses (open loop, by convention), the others with open markers.
-    title : str, optional
-    path : str, optional
-        Save to this file (PNG/SVG from the suffix).
     damping_lines : sequence of float
         Constant damping-ratio rays to draw (grey, dotted).
+    ax : Axes, optional
+        Draw into this Axes instead of a new Figure.
+    path : str, optional
+        Save to this file (PNG/SVG from the suffix), atomically.
+    title : str, optional
+
+    Returns
+    -------
+    Axes
     """
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(5.6, 4.2))
+    fig, ax, owned = single_axes(ax, figsize=(5.6, 4.2))
     allp = np.concatenate([np.atleast_1d(np.asarray(p, dtype=complex)) for _, p in sets] or [np.zeros(1)])
     span = float(np.max(np.abs(allp))) if allp.size else 1.0
     span = span if span > 0 else 1.0
@@ -61,4 +68,4 @@ def plot_pole_map(
     ax.set_xlim(-r, max(0.35 * r, 1.1 * float(np.max(allp.real)) if allp.size else 0.0))
     ax.set_ylim(-r, r)
     ax.legend(loc="best")
-    return finish(fig, path, title, ax=ax)
+    return finish_axes(fig, ax, owned, path, title)

@@ -8,13 +8,15 @@ from typing import Any
 import numpy as np
 
 from segctrl.plotting.robustness import HATCHES
-from segctrl.plotting.style import COLORS, finish, pyplot
+from segctrl.plotting.style import COLORS, finish_panels, panel_axes, plot_function
 
 __all__ = ["plot_recommendation"]
 
 
+@plot_function
 def plot_recommendation(names: Sequence[str], metrics: Sequence[Mapping[str, Any]],
-                        panels: Sequence[tuple[str, str]], *, title: str = "", path: str | None = None) -> Any:
+                        panels: Sequence[tuple[str, str]], *, ax: Any = None, path: str | None = None,
+                        title: str | None = None) -> Any:
     """One horizontal bar panel per metric, one bar per controller.
 
     Parameters
@@ -25,14 +27,26 @@ def plot_recommendation(names: Sequence[str], metrics: Sequence[Mapping[str, Any
         Per controller: metric key -> value (float, None for not available), and
         optionally ``key + "_ci"`` -> (lo, hi) drawn as an error bar.
     panels : sequence of (key, axis label with unit)
+    ax : Axes or sequence of len(panels) Axes, optional
+        One Axes per panel (a single Axes draws the first panel); a new Figure with
+        three panels a row by default.
+    path : str, optional
+        Where to save (PNG/SVG from the suffix), atomically.
+    title : str, optional
+
+    Returns
+    -------
+    Figure, or the Axes when one Axes is given
     """
-    plt = pyplot()
     ncol = 3
     nrow = int(np.ceil(len(panels) / ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(11.0, 1.2 + nrow * (0.32 * len(names) + 1.0)), squeeze=False)
+    fig, axes, mode = panel_axes(ax, len(panels), headline=0, ncols=ncol,
+                                 figsize=(11.0, 1.2 + nrow * (0.32 * len(names) + 1.0)))
     y = np.arange(len(names))[::-1]
     for i, (key, label) in enumerate(panels):
-        ax = axes[i // ncol][i % ncol]
+        ax = axes[i]
+        if ax is None:
+            continue
         vals = [m.get(key) for m in metrics]
         finite = [float(v) for v in vals if v is not None and np.isfinite(float(v))]
         top = max(finite, default=1.0) or 1.0
@@ -46,10 +60,8 @@ def plot_recommendation(names: Sequence[str], metrics: Sequence[Mapping[str, Any
                 ax.errorbar([float(v)], [y[k]], xerr=[[float(v) - ci[0]], [ci[1] - float(v)]], fmt="none",
                             color=COLORS[2], capsize=3)
             ax.text(float(v) + 0.02 * top, y[k], f"{float(v):.4g}", va="center", fontsize=7)
-        ax.set_yticks(y, names if i % ncol == 0 else [""] * len(names))
+        ax.set_yticks(y, names if i % ncol == 0 or mode != "own" else [""] * len(names))
         ax.set_xlim(0, 1.25 * top)
         ax.set_xlabel(label)
         ax.grid(axis="y", visible=False)
-    for j in range(len(panels), nrow * ncol):
-        axes[j // ncol][j % ncol].set_visible(False)
-    return finish(fig, path, title)
+    return finish_panels(fig, axes, mode, path, title)

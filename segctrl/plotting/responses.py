@@ -7,19 +7,29 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.plotting.style import COLORS, LINESTYLES, finish, pyplot
+from segctrl.plotting.style import (
+    COLORS,
+    LINESTYLES,
+    finish_axes,
+    finish_panels,
+    panel_axes,
+    plot_function,
+    single_axes,
+)
 
 __all__ = ["plot_responses", "plot_solve_times"]
 
 
+@plot_function
 def plot_responses(
     runs: Sequence[Mapping[str, Any]],
     *,
     limits: Mapping[str, float] | None = None,
     speed_command: tuple[np.ndarray, np.ndarray] | None = None,
-    title: str = "",
     tip_lines: bool = False,
+    ax: Any = None,
     path: str | None = None,
+    title: str | None = None,
 ) -> Any:
     """Speed, pitch, thrust and lean of one or more runs.
 
@@ -34,30 +44,37 @@ def plot_responses(
         The speed command (s, m/s), drawn on the speed panel.
     tip_lines : bool
         Draw the tip angle |theta| = pi/2 on the pitch panel.
+    ax : Axes or sequence of 4 Axes, optional
+        Panels [speed (m/s), pitch (rad), thrust (N), lean (rad)] against t (s); one Axes
+        draws the pitch only.
+    path : str, optional
+        Where to save (PNG/SVG from the suffix), atomically.
+    title : str, optional
+
+    Returns
+    -------
+    Figure, or the Axes when one Axes is given
     """
-    plt = pyplot()
-    fig, axes = plt.subplots(2, 2, figsize=(9.0, 5.6), sharex=True)
-    (a_v, a_th), (a_F, a_b) = axes
+    fig, (a_v, a_th, a_F, a_b), mode = panel_axes(ax, 4, headline=1, figsize=(9.0, 5.6), ncols=2, sharex=True)
     for k, run in enumerate(runs):
         t, s, u = np.asarray(run["t"]), np.asarray(run["states"]), np.asarray(run["inputs"])
         kw = {"color": COLORS[k % len(COLORS)], "ls": LINESTYLES[k % len(LINESTYLES)], "label": run["label"]}
-        a_v.plot(t, s[:, 1], **kw)
-        a_th.plot(t, s[:, 2], **kw)
-        if len(u) == len(t):
-            a_F.plot(t, u[:, 0], drawstyle="steps-post", **kw)
-            a_b.plot(t, u[:, 1], drawstyle="steps-post", **kw)
-        else:
-            a_F.plot(t[: len(u)], u[:, 0], drawstyle="steps-post", **kw)
-            a_b.plot(t[: len(u)], u[:, 1], drawstyle="steps-post", **kw)
-    if speed_command is not None:
+        n = len(t) if len(u) == len(t) else len(u)
+        for a, y in ((a_v, s[:, 1]), (a_th, s[:, 2])):
+            if a is not None:
+                a.plot(t, y, **kw)
+        for a, y in ((a_F, u[:, 0]), (a_b, u[:, 1])):
+            if a is not None:
+                a.plot(t if n == len(t) else t[:n], y, drawstyle="steps-post", **kw)
+    if speed_command is not None and a_v is not None:
         a_v.plot(speed_command[0], speed_command[1], color="0.5", ls=":", lw=1.2, label="speed command")
-    if tip_lines:
+    if tip_lines and a_th is not None:
         for sgn in (1, -1):
             a_th.axhline(sgn * np.pi / 2, color="0.5", ls=":", lw=0.8)
     if limits:
         for ax, key, col, unit in ((a_F, "thrust_max", 0, "N"), (a_b, "beta_max", 1, "rad")):
             v = limits.get(key)
-            if v is None or not np.isfinite(v) or v <= 0:
+            if ax is None or v is None or not np.isfinite(v) or v <= 0:
                 continue
             peak = max((float(np.nanmax(np.abs(np.asarray(r["inputs"])[:, col]))) for r in runs), default=0.0)
             if peak >= 0.5 * v:
@@ -69,26 +86,37 @@ def plot_responses(
             else:
                 note = f"limit +-{v:g} {unit} off scale (peak {100 * peak / v:.0f} % of it)"
             ax.text(0.99, 0.02, note, transform=ax.transAxes, ha="right", va="bottom", fontsize=7, color="0.3")
-    a_v.set_ylabel("speed x_dot (m/s)")
-    a_th.set_ylabel("pitch theta (rad)")
-    a_F.set_ylabel("thrust F_T (N)")
-    a_b.set_ylabel("lean beta (rad)")
-    a_F.set_xlabel("t (s)")
-    a_b.set_xlabel("t (s)")
-    a_v.legend(loc="best", fontsize=7)
-    return finish(fig, path, title)
+    for a, label in ((a_v, "speed x_dot (m/s)"), (a_th, "pitch theta (rad)"), (a_F, "thrust F_T (N)"),
+                     (a_b, "lean beta (rad)")):
+        if a is not None:
+            a.set_ylabel(label)
+    for a in (a_F, a_b) if mode == "own" else (a_v, a_th, a_F, a_b):
+        if a is not None:
+            a.set_xlabel("t (s)")
+    (a_v if a_v is not None else a_th).legend(loc="best", fontsize=7)
+    return finish_panels(fig, [a_v, a_th, a_F, a_b], mode, path, title)
 
 
-def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, title: str = "", path: str | None = None) -> Any:
+@plot_function
+def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, ax: Any = None, path: str | None = None,
+                     title: str | None = None) -> Any:
     """Histogram of per-step solve times (ms) with median and p95 marked.
 
     Parameters
     ----------
     times_ms : mapping label -> array of shape (k,)
         Solve times in milliseconds.
+    ax : Axes, optional
+        Draw into this Axes instead of a new Figure.
+    path : str, optional
+        Where to save (PNG/SVG from the suffix), atomically.
+    title : str, optional
+
+    Returns
+    -------
+    Axes
     """
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6.0, 3.6))
+    fig, ax, owned = single_axes(ax, figsize=(6.0, 3.6))
     hatches = ("", "//", "..", "xx")
     for k, (label, t) in enumerate(times_ms.items()):
         t = np.asarray(t, dtype=float)
@@ -104,4 +132,4 @@ def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, title: str = "", pat
     ax.set_xlabel("solve time per control step (ms)")
     ax.set_ylabel("steps")
     ax.legend(loc="best", fontsize=7)
-    return finish(fig, path, title, ax=ax)
+    return finish_axes(fig, ax, owned, path, title)

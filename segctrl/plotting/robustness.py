@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.plotting.style import COLORS, LINESTYLES, finish, pyplot
+from segctrl.plotting.style import COLORS, LINESTYLES, finish_axes, plot_function, single_axes
 
 __all__ = ["HATCHES", "plot_failure_vs_parameter", "plot_upright_fraction"]
 
@@ -15,9 +15,10 @@ __all__ = ["HATCHES", "plot_failure_vs_parameter", "plot_upright_fraction"]
 HATCHES = ("", "//", "\\\\", "..", "xx", "--", "++", "oo")
 
 
+@plot_function
 def plot_upright_fraction(names: Sequence[str], fraction: Sequence[float], ci95: Sequence[Sequence[float]],
-                          *, samples: Sequence[int] | None = None, title: str = "",
-                          path: str | None = None) -> Any:
+                          *, samples: Sequence[int] | None = None, ax: Any = None, path: str | None = None,
+                          title: str | None = None) -> Any:
     """Upright fraction per controller with its 95 % interval (Wilson).
 
     Parameters
@@ -29,11 +30,19 @@ def plot_upright_fraction(names: Sequence[str], fraction: Sequence[float], ci95:
         Interval bounds in [0, 1].
     samples : sequence of int, optional
         Samples per controller (shown in the labels).
+    ax : Axes, optional
+        Draw into this Axes instead of a new Figure.
+    path : str, optional
+        Where to save (PNG/SVG from the suffix), atomically.
+    title : str, optional
+
+    Returns
+    -------
+    Axes
     """
-    plt = pyplot()
     f = np.asarray(fraction, dtype=float)
     ci = np.asarray(ci95, dtype=float).reshape(-1, 2)
-    fig, ax = plt.subplots(figsize=(7.0, 0.5 + 0.45 * len(names) + 1.0))
+    fig, ax, owned = single_axes(ax, figsize=(7.0, 0.5 + 0.45 * len(names) + 1.0))
     y = np.arange(len(names))[::-1]
     for k in range(len(names)):
         ax.barh(y[k], 100 * f[k], color="white", edgecolor=COLORS[0], hatch=HATCHES[k % len(HATCHES)])
@@ -46,11 +55,12 @@ def plot_upright_fraction(names: Sequence[str], fraction: Sequence[float], ci95:
     ax.set_xlim(0, 112)
     ax.set_xlabel("upright fraction of Monte Carlo samples (%)")
     ax.legend(loc="lower right", fontsize=7)
-    return finish(fig, path, title, ax=ax)
+    return finish_axes(fig, ax, owned, path, title)
 
 
-def plot_failure_vs_parameter(curves: Mapping[str, Mapping[str, Any]], *, xlabel: str, title: str = "",
-                              path: str | None = None) -> Any:
+@plot_function
+def plot_failure_vs_parameter(curves: Mapping[str, Mapping[str, Any]], *, xlabel: str, ax: Any = None,
+                              path: str | None = None, title: str | None = None) -> Any:
     """Failure rate per bin of one uncertain parameter, one curve per controller.
 
     Parameters
@@ -59,9 +69,17 @@ def plot_failure_vs_parameter(curves: Mapping[str, Mapping[str, Any]], *, xlabel
         Bin centres (parameter units), failure rate in [0, 1] and its 95 % interval.
     xlabel : str
         Parameter name with unit, e.g. "rider mass (kg)".
+    ax : Axes, optional
+        Draw into this Axes instead of a new Figure.
+    path : str, optional
+        Where to save (PNG/SVG from the suffix), atomically.
+    title : str, optional
+
+    Returns
+    -------
+    Axes
     """
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax, owned = single_axes(ax, figsize=(6.4, 4.0))
     markers = "osD^vP*X"
     for k, (name, c) in enumerate(curves.items()):
         x = np.asarray(c["centers"], dtype=float)
@@ -76,4 +94,4 @@ def plot_failure_vs_parameter(curves: Mapping[str, Mapping[str, Any]], *, xlabel
     ax.set_ylabel("failure rate (%), band: 95 % interval")
     ax.set_ylim(-2, 102)
     ax.legend(loc="best", fontsize=7)
-    return finish(fig, path, title, ax=ax)
+    return finish_axes(fig, ax, owned, path, title)

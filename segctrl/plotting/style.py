@@ -1,47 +1,217 @@
-"""One consistent, grey-scale-readable style for every segctrl figure."""
+"""One consistent, grey-scale-readable style for every segctrl figure, without global state.
+
+Every plot function draws (and saves) inside ``matplotlib.rc_context(STYLE)``
+(:func:`plot_function`), on a :class:`matplotlib.figure.Figure` with an Agg canvas of its
+own (:func:`new_figure`) or on the Axes it is given: it never selects a backend, never
+changes ``matplotlib.rcParams`` and never registers a figure with pyplot, so calling it
+in a notebook leaves the notebook as it was.
+
+The ``ax`` convention (:func:`single_axes`, :func:`panel_axes`):
+
+* ``ax=None``: the function makes its own Figure; a multi-panel function returns the
+  Figure, a single-panel one its Axes;
+* one Axes: the headline panel (a time response: pitch against time) is drawn into it
+  and that Axes is returned;
+* a sequence of Axes (as many as the function has panels, in its documented order): one
+  panel each, and the Figure of the first is returned.
+"""
 
 from __future__ import annotations
 
-from typing import Any
+import functools
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any, TypeVar
 
-__all__ = ["COLORS", "LINESTYLES", "finish", "pyplot", "save"]
+__all__ = ["COLORS", "LINESTYLES", "STYLE", "finish", "finish_axes", "finish_panels", "new_figure", "panel_axes",
+           "plot_function", "render", "save", "single_axes", "styled"]
 
 #: Line styles cycled with colours so that curves stay distinct printed in grey.
 LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)))
 #: Colour-blind-safe palette (Okabe-Ito) with distinct lightness.
 COLORS = ("#000000", "#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9")
+#: rc settings applied (with ``matplotlib.rc_context``) while a segctrl figure is drawn and saved.
+STYLE: dict[str, Any] = {
+    "figure.dpi": 100, "savefig.dpi": 120, "axes.grid": True, "grid.alpha": 0.35,
+    "axes.spines.top": False, "axes.spines.right": False, "font.size": 9,
+    "legend.fontsize": 8, "lines.linewidth": 1.5, "svg.hashsalt": "segctrl",
+}
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 
-def pyplot() -> Any:
-    """matplotlib.pyplot on the Agg backend with segctrl's rc settings."""
+@contextmanager
+def styled() -> Iterator[None]:
+    """``matplotlib.rc_context(STYLE)``: segctrl's style for the duration, rcParams restored after."""
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    with matplotlib.rc_context(STYLE):
+        yield
 
-    plt.rcParams.update({
-        "figure.dpi": 100, "savefig.dpi": 120, "axes.grid": True, "grid.alpha": 0.35,
-        "axes.spines.top": False, "axes.spines.right": False, "font.size": 9,
-        "legend.fontsize": 8, "lines.linewidth": 1.5, "svg.hashsalt": "segctrl",
-    })
-    return plt
+
+def plot_function(fn: F) -> F:
+    """Decorator: run a plot function inside :func:`styled` (drawing and saving)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with styled():
+            return fn(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
+
+
+def new_figure(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float], dpi: float | None = None,
+               **subplots_kw: Any) -> tuple[Any, Any]:
+    """A Figure with its own Agg canvas (no pyplot, no backend switch) and its subplots.
+
+    Parameters
+    ----------
+    nrows, ncols : int
+        Grid of subplots, as :meth:`matplotlib.figure.Figure.subplots`.
+    figsize : (float, float)
+        Width and height (inches).
+    dpi : float, optional
+        Figure resolution (dots per inch); the style's by default.
+    **subplots_kw
+        Passed to ``Figure.subplots`` (sharex, squeeze, ...).
+
+    Returns
+    -------
+    (Figure, Axes or array of Axes)
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(nrows, ncols, **subplots_kw)
+
+
+def _is_axes(ax: Any) -> bool:
+    from matplotlib.axes import Axes
+
+    return isinstance(ax, Axes)
+
+
+def _bad_ax(ax: Any, allowed: str) -> Exception:
+    from segctrl.errors import ParameterError
+
+    got = f"a {type(ax).__name__} of {len(ax)} items" if isinstance(ax, Sequence) else repr(ax)
+    return ParameterError(f"ax = {got}: must be {allowed}")
+
+
+def single_axes(ax: Any, *, figsize: tuple[float, float]) -> tuple[Any, Any, bool]:
+    """The Axes a single-panel plot function draws into.
+
+    Parameters
+    ----------
+    ax : Axes, sequence of one Axes, or None
+        None: a new Figure (:func:`new_figure`) with one Axes.
+    figsize : (float, float)
+        Size (inches) of the new Figure.
+
+    Returns
+    -------
+    (Figure, Axes, owned)
+        ``owned`` is True when the Figure was made here.
+    """
+    if ax is None:
+        fig, a = new_figure(figsize=figsize)
+        return fig, a, True
+    if not _is_axes(ax) and isinstance(ax, Sequence) and len(ax) == 1:
+        ax = ax[0]
+    if not _is_axes(ax):
+        raise _bad_ax(ax, "a matplotlib Axes (or a sequence of one Axes) or None")
+    return ax.figure, ax, False
+
+
+def panel_axes(ax: Any, n: int, *, headline: int, figsize: tuple[float, float], nrows: int | None = None,
+               ncols: int = 1, **subplots_kw: Any) -> tuple[Any, list[Any], str]:
+    """The Axes of the n panels a multi-panel plot function draws (None for a panel not drawn).
+
+    Parameters
+    ----------
+    ax : Axes, sequence of n Axes, or None
+        None: a new Figure with ``nrows x ncols`` subplots (the first n used, the rest hidden);
+        one Axes: only the ``headline`` panel, drawn into it; n Axes: one panel each.
+    n : int
+        Number of panels.
+    headline : int
+        Index of the panel drawn into a single Axes.
+    figsize : (float, float)
+        Size (inches) of a new Figure.
+    nrows, ncols : int
+        Grid of a new Figure (``nrows`` defaults to ``ceil(n / ncols)``).
+    **subplots_kw
+        Passed to ``Figure.subplots`` (e.g. sharex).
+
+    Returns
+    -------
+    (Figure, list of Axes or None, mode)
+        ``mode`` is "own" (a new Figure), "one" (a single Axes given) or "many".
+    """
+    if ax is None:
+        rows = nrows if nrows is not None else -(-n // ncols)
+        fig, axes = new_figure(rows, ncols, figsize=figsize, squeeze=False, **subplots_kw)
+        flat = list(axes.ravel())
+        for extra in flat[n:]:
+            extra.set_visible(False)
+        return fig, flat[:n], "own"
+    if _is_axes(ax):
+        panels: list[Any] = [None] * n
+        panels[headline] = ax
+        return ax.figure, panels, "one"
+    if isinstance(ax, Sequence) and len(ax) == n and all(_is_axes(a) for a in ax):
+        return ax[0].figure, list(ax), "many"
+    raise _bad_ax(ax, f"None, one matplotlib Axes (the headline panel) or a sequence of {n} Axes (one per panel)")
 
 
 def save(fig: Any, path: str | None) -> Any:
-    """Save a figure atomically (format from the suffix) if ``path`` is given; return it."""
+    """Save a figure atomically (format from the suffix) if ``path`` is given; return it.
+
+    Parameters
+    ----------
+    fig : matplotlib Figure
+    path : str or None
+        Target file (PNG, SVG, PDF ... from the suffix; PNG without one). The figure is
+        written to a temporary file beside it and renamed, so a reader never sees half a file.
+    """
     if path is not None:
         from pathlib import Path
 
         from segctrl.io import atomic_path
 
         fmt = Path(path).suffix.lstrip(".") or "png"
-        with atomic_path(path) as tmp:
+        with styled(), atomic_path(path) as tmp:
             fig.savefig(tmp, format=fmt, bbox_inches="tight", metadata={"Date": None} if fmt == "svg" else None)
     return fig
 
 
+def render(fig: Any, fmt: str = "png") -> bytes:
+    """The figure (or an Axes' figure) as image bytes, rendered in the segctrl style.
+
+    Parameters
+    ----------
+    fig : matplotlib Figure or Axes
+    fmt : str
+        Image format ("png", "svg", ...); an SVG carries no date.
+
+    Returns
+    -------
+    bytes
+    """
+    import io
+
+    if _is_axes(fig):
+        fig = fig.figure
+    buf = io.BytesIO()
+    with styled():
+        fig.savefig(buf, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
+    return buf.getvalue()
+
+
 def finish(fig: Any, path: str | None, title: str | None = None, *, ax: Any = None, **title_kw: Any) -> Any:
-    """The end of every plot function: the title (on ``ax``, else the figure's), tight layout, save.
+    """The end of a plot function that made its own figure: title, tight layout, save.
 
     Parameters
     ----------
@@ -54,8 +224,48 @@ def finish(fig: Any, path: str | None, title: str | None = None, *, ax: Any = No
         Title this axes instead of the figure (``suptitle``).
     **title_kw
         Passed to ``set_title`` / ``suptitle`` (e.g. fontsize).
+
+    Returns
+    -------
+    Figure
     """
     if title:
         (ax.set_title if ax is not None else fig.suptitle)(title, **title_kw)
     fig.tight_layout()
     return save(fig, path)
+
+
+def finish_axes(fig: Any, ax: Any, owned: bool, path: str | None, title: str | None, **title_kw: Any) -> Any:
+    """The end of a single-panel plot function: title on the Axes, layout if the figure is ours, save.
+
+    Returns
+    -------
+    Axes
+    """
+    if owned:
+        finish(fig, path, title, ax=ax, **title_kw)
+    else:
+        if title:
+            ax.set_title(title, **title_kw)
+        save(fig, path)
+    return ax
+
+
+def finish_panels(fig: Any, panels: Sequence[Any], mode: str, path: str | None, title: str | None,
+                  **title_kw: Any) -> Any:
+    """The end of a multi-panel plot function (see :func:`panel_axes` for ``mode``).
+
+    A figure of our own gets the title as ``suptitle``, a tight layout and is returned; with
+    the caller's Axes the title goes on the first drawn Axes and the layout is left alone.
+
+    Returns
+    -------
+    Figure (modes "own" and "many") or the single Axes (mode "one")
+    """
+    if mode == "own":
+        return finish(fig, path, title, **title_kw)
+    drawn = [a for a in panels if a is not None]
+    if title:
+        drawn[0].set_title(title, **title_kw)
+    save(fig, path)
+    return drawn[0] if mode == "one" else fig

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -130,24 +129,22 @@ class ReportContext:
         return stem
 
     def figure(self, fig: Any, key: str, caption: str) -> Figure:
-        """Write a matplotlib figure as PNG (and SVG), close it, return the block."""
-        from segctrl.plotting.style import pyplot
+        """Write a matplotlib figure (or an Axes' figure) as PNG (and SVG), return the block.
 
-        plt = pyplot()
+        Rendered in segctrl's style (:func:`segctrl.plotting.style.render`); the plot
+        functions' figures are not registered with pyplot, so there is nothing to close.
+        """
+        from segctrl.plotting.style import render
+
         stem = self._unique(key)
         fig_dir = self.out_dir / "figures"
         fig_dir.mkdir(parents=True, exist_ok=True)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png")
-        png = buf.getvalue()
+        png = render(fig, "png")
         (fig_dir / f"{stem}.png").write_bytes(png)
         files = [f"figures/{stem}.png"]
         if self.options.svg:
-            buf = io.BytesIO()
-            fig.savefig(buf, format="svg", metadata={"Date": None})
-            (fig_dir / f"{stem}.svg").write_bytes(buf.getvalue())
+            (fig_dir / f"{stem}.svg").write_bytes(render(fig, "svg"))
             files.append(f"figures/{stem}.svg")
-        plt.close(fig)
         return Figure(stem, caption, png, tuple(files))
 
     def animation(self, gif: bytes, key: str, caption: str) -> Animation:

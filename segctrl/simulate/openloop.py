@@ -120,11 +120,25 @@ class OpenLoopResult:
         lines = [header] + [",".join(repr(float(v)) for v in row) for row in cols]
         atomic_write_text(path, "\n".join(lines) + "\n")
 
-    def plot(self, path: str | None = None) -> Any:
-        """x(t) and theta(t), as the report's Figure 16; saved to ``path`` if given."""
+    def plot(self, path: str | None = None, *, ax: Any = None, title: str | None = None) -> Any:
+        """x(t) and theta(t), as the report's Figure 16 (:func:`segctrl.plotting.timeplot.plot_open_loop`).
+
+        Parameters
+        ----------
+        path : str, optional
+            Where to save (PNG/SVG from the suffix), atomically.
+        ax : Axes or sequence of 2 Axes, optional
+            Panels [x (m), theta (rad)]; one Axes draws theta(t) only.
+        title : str, optional
+            The inputs and the tip by default.
+
+        Returns
+        -------
+        Figure, or the Axes when one Axes is given
+        """
         from segctrl.plotting.timeplot import plot_open_loop
 
-        return plot_open_loop(self, path)
+        return plot_open_loop(self, ax=ax, path=path, title=title)
 
 
 def _linear_rhs(p: TransporterParams, thrust: float, beta: float) -> Any:

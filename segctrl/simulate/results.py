@@ -108,11 +108,25 @@ class ClosedLoopResult:
         lines = [",".join(data)] + [",".join(repr(float(v)) for v in row) for row in cols]
         atomic_write_text(path, "\n".join(lines) + "\n")
 
-    def plot(self, path: str | None = None, title: str | None = None) -> Any:
-        """Time responses with the actuator limits drawn; saved to ``path`` if given."""
+    def plot(self, path: str | None = None, *, ax: Any = None, title: str | None = None) -> Any:
+        """Time responses with the actuator limits drawn (:func:`segctrl.plotting.closedloop.plot_closed_loop`).
+
+        Parameters
+        ----------
+        path : str, optional
+            Where to save (PNG/SVG from the suffix), atomically.
+        ax : Axes or sequence of 4 Axes, optional
+            Panels [theta (rad), speed (m/s), F_T (N), beta (rad)]; one Axes draws theta(t) only.
+        title : str, optional
+            The controller by default.
+
+        Returns
+        -------
+        Figure, or the Axes when one Axes is given
+        """
         from segctrl.plotting.closedloop import plot_closed_loop
 
-        return plot_closed_loop(self, path, title=title)
+        return plot_closed_loop(self, ax=ax, path=path, title=title)
 
 
 @dataclass

@@ -131,8 +131,9 @@ def _grid(dt: float) -> np.ndarray:
 
 
 def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
-    input_loop, loop_margins = require("segctrl.analysis", "input_loop", "loop_margins", issue=ANALYSIS)
-    from segctrl.plotting.freq import frequency_response, plot_bode, plot_nyquist
+    input_loop, loop_margins, frequency_response = require("segctrl.analysis", "input_loop", "loop_margins",
+                                                           "frequency_response", issue=ANALYSIS)
+    from segctrl.plotting.freq import plot_bode, plot_nyquist
 
     form = _form(e)
     names = _driven(form)
