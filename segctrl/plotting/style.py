@@ -93,10 +93,14 @@ def _is_axes(ax: Any) -> bool:
     return isinstance(ax, Axes)
 
 
+def _is_seq(ax: Any) -> bool:
+    return isinstance(ax, Sequence) and not isinstance(ax, str)
+
+
 def _bad_ax(ax: Any, allowed: str) -> Exception:
     from segctrl.errors import ParameterError
 
-    got = f"a {type(ax).__name__} of {len(ax)} items" if isinstance(ax, Sequence) else repr(ax)
+    got = f"a {type(ax).__name__} of {len(ax)} items" if _is_seq(ax) else repr(ax)
     return ParameterError(f"ax = {got}: must be {allowed}")
 
 
@@ -118,7 +122,7 @@ def single_axes(ax: Any, *, figsize: tuple[float, float]) -> tuple[Any, Any, boo
     if ax is None:
         fig, a = new_figure(figsize=figsize)
         return fig, a, True
-    if not _is_axes(ax) and isinstance(ax, Sequence) and len(ax) == 1:
+    if _is_seq(ax) and len(ax) == 1:
         ax = ax[0]
     if not _is_axes(ax):
         raise _bad_ax(ax, "a matplotlib Axes (or a sequence of one Axes) or None")
@@ -161,7 +165,7 @@ def panel_axes(ax: Any, n: int, *, headline: int, figsize: tuple[float, float], 
         panels: list[Any] = [None] * n
         panels[headline] = ax
         return ax.figure, panels, "one"
-    if isinstance(ax, Sequence) and len(ax) == n and all(_is_axes(a) for a in ax):
+    if _is_seq(ax) and len(ax) == n and all(_is_axes(a) for a in ax):
         return ax[0].figure, list(ax), "many"
     raise _bad_ax(ax, f"None, one matplotlib Axes (the headline panel) or a sequence of {n} Axes (one per panel)")
 

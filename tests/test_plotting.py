@@ -1,0 +1,383 @@
+"""Plot functions and ``.plot()`` methods are polite: no global matplotlib state is changed,
+``ax=`` draws into the caller's Axes (one Axes: the headline panel; a sequence: one panel
+each), ``path=`` saves atomically, and segctrl.plotting imports nothing that imports it.
+
+Every callable in ``segctrl.plotting.__all__`` and every class with a ``plot`` method in
+segctrl must have a case below, so a new one is covered.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+import types
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+import numpy as np
+import pytest
+
+import segctrl
+import segctrl.plotting
+from segctrl.errors import ParameterError
+
+ROOT = Path(segctrl.__file__).parent
+
+
+@dataclass
+class Case:
+    """How to call one plot function: ``call(data, **kw)``; ``panels`` Axes; ``headline`` check."""
+
+    call: Callable[..., Any]
+    panels: int
+    #: Given the one Axes the headline was drawn into, assert what it shows.
+    headline: Callable[[Any], None] | None = None
+
+
+@pytest.fixture(scope="module")
+def data() -> dict[str, Any]:
+    from engine_support import StateFeedback, dlqr_gain
+
+    from segctrl.analysis import frequency_response, loop_margins
+    from segctrl.params import BatchParams, TransporterParams
+    from segctrl.plant.registry import make_plant
+    from segctrl.plant.slip_params import SlipParams
+    from segctrl.simulate import simulate_open_loop
+    from segctrl.simulate.closedloop import BatchScenario, Scenario, simulate, simulate_batch
+    from segctrl.simulate.plant_openloop import simulate_open_loop_plant
+    from segctrl.sweep import run_sweep
+
+    p = TransporterParams()
+    ctrl = StateFeedback(dlqr_gain())
+    closed = simulate(ctrl, scenario=Scenario(t_end=1.0, theta0=0.05, noise_std=(0, 0, 0.001, 0)))
+    batch = simulate_batch(ctrl, BatchParams.stack([p, p]), BatchScenario(n=2, t_end=1.0, theta0=[0.1, 0.9]),
+                           keep_trajectories=True, engine="numpy")
+    plant = make_plant("slip", p, SlipParams(friction_kinetic=0.05, friction_static=0.0625))
+    slip, _ = simulate_open_loop_plant(plant, thrust=80.0, beta=-0.08, theta0=0.05, t_end=1.0,
+                                       step=float(plant.max_step))
+    sweep = run_sweep("thrust-beta", p, axes={"thrust": np.array([80.0, 86.0, 90.0]), "beta": np.array([0.05, 0.1])},
+                      t_end=1.0)
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, -2.0, -3.0]])
+    B, C, D = np.array([[0.0], [0.0], [1.0]]), np.array([[8.0, 1.0, 0.3]]), np.array([[0.0]])
+    w = np.logspace(-2, 2, 200)
+    run = {"label": "lqr", "t": closed.t, "states": closed.states, "inputs": closed.inputs}
+    return {
+        "p": p, "closed": closed, "batch": batch, "open": simulate_open_loop(p, thrust=100.0, beta=0.1),
+        "slip": slip, "R": float(np.mean(plant.params.wheel_radius)), "sweep": sweep,
+        "loop": (A, B, C, D), "w": w, "L": frequency_response(A, B, C, D, w), "margins": loop_margins((A, B, C, D)),
+        "runs": [run, {**run, "label": "half", "states": 0.5 * closed.states}],
+    }
+
+
+def _lines_y(ax: Any) -> list[np.ndarray]:
+    return [np.asarray(line.get_ydata(), dtype=float) for line in ax.lines]
+
+
+def _shows(y: np.ndarray) -> Callable[[Any], None]:
+    def check(ax: Any) -> None:
+        assert any(len(v) == len(y) and np.array_equal(v, y) for v in _lines_y(ax)), "headline trace not drawn"
+
+    return check
+
+
+def cases(d: dict[str, Any]) -> dict[str, Case]:
+    """One case per plot function of segctrl.plotting.__all__ and per ``.plot()`` method."""
+    P = segctrl.plotting
+    rows = [types.SimpleNamespace(thrust=86.07374 + e, report_x=abs(e) + 1, x=abs(e) + 1.1, report_time=3 + e,
+                                  time=3.1 + e) for e in (-1.0, -0.01, 0.0001, 0.01, 1.0)]
+    dF = np.array([-1.0, -0.1, 0.1, 1.0])
+    A, B, C, _ = d["loop"]
+    gains = np.logspace(-1, 1, 12)
+    names = ["a", "b", "c"]
+    metrics = [{"k1": 1.0, "k2": 0.5, "k2_ci": (0.4, 0.6)}, {"k1": 2.0, "k2": None}, {"k1": 0.3, "k2": 0.2}]
+    th = d["closed"].states[:, 2]
+    return {
+        "plot_closed_loop": Case(lambda **kw: P.plot_closed_loop(d["closed"], **kw), 4, _shows(th)),
+        "ClosedLoopResult.plot": Case(lambda **kw: d["closed"].plot(**kw), 4, _shows(th)),
+        "plot_batch_theta": Case(lambda **kw: P.plot_batch_theta(d["batch"], **kw), 1,
+                                 _shows(d["batch"].states[0, :, 2])),
+        "plot_open_loop": Case(lambda **kw: P.plot_open_loop(d["open"], **kw), 2, _shows(d["open"].states[:, 2])),
+        "OpenLoopResult.plot": Case(lambda **kw: d["open"].plot(**kw), 2, _shows(d["open"].states[:, 2])),
+        "plot_slip_open_loop": Case(lambda **kw: P.plot_slip_open_loop(d["slip"], wheel_radius=d["R"], **kw), 3,
+                                    _shows(d["slip"].states[:, 2])),
+        "plot_sweep": Case(lambda **kw: P.plot_sweep(d["sweep"].x, d["sweep"].y, d["sweep"].plants,
+                                                     x_label="thrust (N)", y_label="beta (rad)", **kw), 2),
+        "SweepResult.plot": Case(lambda **kw: d["sweep"].plot(**kw), 2),
+        "plot_table2": Case(lambda **kw: P.plot_table2(rows, 86.07374, **kw), 2),
+        "plot_sensitivity_law": Case(lambda **kw: P.plot_sensitivity_law(
+            dF, np.array([1.0, 2.0, 2.1, 1.1]), np.array([0.1, 0.2, 0.3, 0.4]), law_dF=np.logspace(-2, 0, 9),
+            law_t=np.linspace(3, 1, 9), law_x=np.linspace(0, 1, 9), **kw), 2),
+        "plot_pole_map": Case(lambda **kw: P.plot_pole_map([("open", np.linalg.eigvals(A)),
+                                                            ("closed", np.linalg.eigvals(A - B @ C))], **kw), 1),
+        "plot_bode": Case(lambda **kw: P.plot_bode(d["w"], d["L"], d["margins"].to_dict(), **kw), 2,
+                          _shows(20 * np.log10(np.abs(d["L"])))),
+        "plot_nyquist": Case(lambda **kw: P.plot_nyquist(d["L"], d["margins"].to_dict(), **kw), 1),
+        "plot_root_locus": Case(lambda **kw: P.plot_root_locus(
+            gains, np.array([np.linalg.eigvals(A - k * B @ C) for k in gains]), nominal=np.linalg.eigvals(A - B @ C),
+            open_loop=np.linalg.eigvals(A), **kw), 1),
+        "plot_recommendation": Case(lambda **kw: P.plot_recommendation(names, metrics, [("k1", "one (s)"),
+                                                                                       ("k2", "two (m)")], **kw), 2),
+        "plot_upright_fraction": Case(lambda **kw: P.plot_upright_fraction(
+            names, [0.9, 0.5, 0.1], [(0.85, 0.95), (0.4, 0.6), (0.05, 0.2)], samples=[10, 10, 10], **kw), 1),
+        "plot_failure_vs_parameter": Case(lambda **kw: P.plot_failure_vs_parameter(
+            {"a": {"centers": [50, 70, 90], "rate": [0.1, 0.2, 0.5], "lo": [0, 0.1, 0.4], "hi": [0.2, 0.3, 0.6]}},
+            xlabel="mass (kg)", **kw), 1),
+        "plot_responses": Case(lambda **kw: P.plot_responses(d["runs"], limits={"thrust_max": 400.0, "beta_max": 0.3},
+                                                             tip_lines=True, **kw), 4, _shows(th)),
+        "plot_solve_times": Case(lambda **kw: P.plot_solve_times(
+            {"tilt": np.random.default_rng(0).gamma(2.0, 1.0, 50)}, **kw), 1),
+    }
+
+
+#: Not plot functions in the ax= sense: they return something else (GIF bytes), or are the style.
+NOT_PLOTS = {"animate_runs", "STYLE", "styled"}
+CASES = sorted([
+    "plot_closed_loop", "ClosedLoopResult.plot", "plot_batch_theta", "plot_open_loop", "OpenLoopResult.plot",
+    "plot_slip_open_loop", "plot_sweep", "SweepResult.plot", "plot_table2", "plot_sensitivity_law", "plot_pole_map",
+    "plot_bode", "plot_nyquist", "plot_root_locus", "plot_recommendation", "plot_upright_fraction",
+    "plot_failure_vs_parameter", "plot_responses", "plot_solve_times"])
+#: The single-panel ones (they return their Axes).
+SINGLE = ["plot_batch_theta", "plot_pole_map", "plot_nyquist", "plot_root_locus", "plot_upright_fraction",
+          "plot_failure_vs_parameter", "plot_solve_times"]
+
+
+def _plot_methods() -> set[str]:
+    """``Class.plot`` for every class in segctrl's sources that defines a plot method."""
+    out = set()
+    for f in ROOT.rglob("*.py"):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ClassDef) and any(isinstance(b, ast.FunctionDef) and b.name == "plot"
+                                                      for b in node.body):
+                out.add(f"{node.name}.plot")
+    return out
+
+
+def test_every_plot_function_and_method_has_a_case(data):
+    functions = {n for n in segctrl.plotting.__all__ if n not in NOT_PLOTS}
+    expected = functions | _plot_methods()
+    assert set(cases(data)) == expected
+    assert set(CASES) == expected
+    assert set(SINGLE) == {n for n, c in cases(data).items() if c.panels == 1}
+
+
+def test_signatures_follow_the_convention():
+    import inspect
+
+    for name in sorted(set(segctrl.plotting.__all__) - NOT_PLOTS):
+        sig = inspect.signature(getattr(segctrl.plotting, name))
+        for kw in ("ax", "path", "title"):
+            assert kw in sig.parameters, (name, kw)
+            assert sig.parameters[kw].kind is inspect.Parameter.KEYWORD_ONLY, (name, kw)
+            assert sig.parameters[kw].default is None, (name, kw)
+        assert "Returns" in (inspect.getdoc(getattr(segctrl.plotting, name)) or ""), name
+
+
+@pytest.fixture
+def user_state():
+    """A user's matplotlib session: a non-Agg backend preference and their own rc settings."""
+    import matplotlib.pyplot as plt
+
+    saved = dict(matplotlib.rcParams)
+    matplotlib.rcParams["backend"] = "pdf"
+    matplotlib.rcParams["font.size"] = 13.0
+    matplotlib.rcParams["lines.linewidth"] = 3.0
+    matplotlib.rcParams["axes.grid"] = False
+    yield plt
+    plt.close("all")
+    matplotlib.rcParams.update(saved)
+
+
+@pytest.fixture
+def count_figures(monkeypatch):
+    """Counts matplotlib Figures created from here on."""
+    from matplotlib.figure import Figure
+
+    made = []
+    init = Figure.__init__
+
+    def counting(self, *args, **kwargs):
+        made.append(self)
+        init(self, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "__init__", counting)
+    return made
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_no_global_state_changed(name, data, user_state, tmp_path):
+    plt = user_state
+    before, fignums = dict(matplotlib.rcParams), plt.get_fignums()
+    out = cases(data)[name].call(path=str(tmp_path / "f.png"), title="t")
+    assert dict(matplotlib.rcParams) == before
+    assert matplotlib.get_backend() == "pdf"
+    assert plt.get_fignums() == fignums  # nothing registered with pyplot
+    fig = getattr(out, "figure", out)
+    # the style was applied while drawing, not left behind
+    assert any(t.get_fontsize() == 9 for a in fig.axes for t in a.get_yticklabels())
+
+
+def test_animation_changes_no_global_state(data, user_state):
+    plt = user_state
+    before = dict(matplotlib.rcParams)
+    gif = segctrl.plotting.animate_runs(data["runs"], wheel_radius=data["p"].wheel_radius,
+                                        com_height=data["p"].com_height, fps=5, t_end=0.4)
+    assert gif[:6] in (b"GIF87a", b"GIF89a")
+    assert dict(matplotlib.rcParams) == before and matplotlib.get_backend() == "pdf" and plt.get_fignums() == []
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_own_figure_when_ax_is_none(name, data, count_figures):
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    case = cases(data)[name]
+    out = case.call()
+    assert len(count_figures) == 1
+    if case.panels == 1:
+        assert isinstance(out, Axes) and out.figure is count_figures[0]
+    else:
+        assert isinstance(out, Figure) and out is count_figures[0]
+        assert len([a for a in out.axes if a.get_visible() and a.get_label() != "<colorbar>"]) == case.panels
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_one_axes_draws_the_headline_into_it(name, data, user_state, count_figures):
+    plt = user_state
+    _fig, (ax, other) = plt.subplots(1, 2)
+    nums = plt.get_fignums()
+    n = len(count_figures)
+    case = cases(data)[name]
+    out = case.call(ax=ax, title="mine")
+    assert out is ax
+    assert len(count_figures) == n and plt.get_fignums() == nums
+    assert ax.lines or ax.collections or ax.patches
+    assert not (other.lines or other.collections or other.patches)
+    assert "mine" in ax.get_title()
+    if case.headline is not None:
+        case.headline(ax)
+
+
+@pytest.mark.parametrize("name", [n for n in CASES if n.endswith(".plot") or n in ("plot_bode", "plot_responses",
+                                                                                      "plot_recommendation")])
+def test_a_sequence_of_axes_gets_one_panel_each(name, data, count_figures):
+    from segctrl.plotting.style import new_figure
+
+    case = cases(data)[name]
+    fig, axes = new_figure(1, case.panels, figsize=(4.0 * case.panels, 3.0), squeeze=False)
+    n = len(count_figures)
+    out = case.call(ax=list(axes[0]))
+    assert out is fig and len(count_figures) == n
+    for a in axes[0]:
+        assert a.lines or a.collections or a.patches or a.texts, a.get_ylabel()
+
+
+@pytest.mark.parametrize("name", SINGLE)
+def test_single_panel_functions_take_one_axes_in_a_list(name, data):
+    from segctrl.plotting.style import new_figure
+
+    _fig, ax = new_figure(figsize=(4.0, 3.0))
+    assert cases(data)[name].call(ax=[ax]) is ax
+
+
+def test_wrong_ax_names_the_parameter(data):
+    from segctrl.plotting.style import new_figure
+
+    _fig, axes = new_figure(1, 3, figsize=(6.0, 2.0))
+    with pytest.raises(ParameterError, match=r"ax = a list of 3 items: .*sequence of 4 Axes"):
+        data["closed"].plot(ax=list(axes))
+    with pytest.raises(ParameterError, match=r"ax = 'left': must be a matplotlib Axes"):
+        segctrl.plotting.plot_nyquist(data["L"], ax="left")
+
+
+@pytest.mark.parametrize("name, suffix, magic", [(n, ".png", b"\x89PNG") for n in CASES]
+                         + [(n, ".svg", b"<?xml") for n in ("plot_closed_loop", "plot_bode", "SweepResult.plot")])
+def test_path_saves_the_figure(name, suffix, magic, data, tmp_path):
+    f = tmp_path / f"fig{suffix}"
+    cases(data)[name].call(path=str(f))
+    assert f.read_bytes().startswith(magic) and f.stat().st_size > 1000
+    assert os.listdir(tmp_path) == [f.name]
+
+
+def test_svg_is_reproducible(data, tmp_path):
+    a, b = tmp_path / "a.svg", tmp_path / "b.svg"
+    data["closed"].plot(str(a))
+    data["closed"].plot(str(b))
+    assert a.read_bytes() == b.read_bytes()
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_save_is_atomic(name, data, tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    f = tmp_path / "fig.png"
+    f.write_bytes(b"previous figure")
+
+    def broken(self, fname, **kwargs):
+        Path(fname).write_bytes(b"half a")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(Figure, "savefig", broken)
+    with pytest.raises(OSError, match="disk full"):
+        cases(data)[name].call(path=str(f))
+    assert f.read_bytes() == b"previous figure"
+    assert os.listdir(tmp_path) == ["fig.png"]
+
+
+def test_user_axes_keep_their_layout_and_path_saves_their_figure(data, tmp_path):
+    from segctrl.plotting.style import new_figure
+
+    _fig, ax = new_figure(figsize=(4.0, 3.0))
+    pos = ax.get_position().bounds
+    data["open"].plot(str(tmp_path / "o.png"), ax=ax)
+    assert ax.get_position().bounds == pos  # no tight_layout on the caller's figure
+    assert (tmp_path / "o.png").stat().st_size > 1000
+
+
+def test_sweep_metric_is_checked(data):
+    with pytest.raises(ParameterError, match=r"metric = 'distanse': must be one of distance, tip_time"):
+        data["sweep"].plot(metric="distanse")
+
+
+def test_slip_plot_needs_the_wheel_radius(data):
+    with pytest.raises(ParameterError, match="wheel_radius = None"):
+        segctrl.plotting.plot_slip_open_loop(data["slip"])
+
+
+def _imports(path: Path) -> list[str]:
+    mods = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            mods += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            mods.append(node.module)
+    return mods
+
+
+def test_plotting_imports_nothing_that_imports_it():
+    """No import cycle: plotting (even lazily, inside functions) imports no sweep, report, cli
+    or simulate module, and never pyplot."""
+    forbidden = ("segctrl.sweep", "segctrl.report", "segctrl.cli", "segctrl.simulate", "matplotlib.pyplot")
+    bad = [(f.name, m) for f in sorted((ROOT / "plotting").glob("*.py")) for m in _imports(f)
+           if m.startswith(forbidden)]
+    assert bad == []
+
+
+def test_plotting_sources_never_switch_backend_or_set_rcparams():
+    bad = []
+    for f in sorted((ROOT / "plotting").glob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Attribute) and node.attr in ("use", "rcParams", "rc", "switch_backend"):
+                bad.append((f.name, node.lineno, node.attr))
+    assert bad == []
+
+
+def test_no_frequency_response_in_plotting():
+    import segctrl.plotting.freq as freq
+
+    assert not hasattr(freq, "frequency_response")
+    import segctrl.analysis
+
+    assert "frequency_response" in segctrl.analysis.__all__
