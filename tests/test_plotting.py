@@ -381,3 +381,28 @@ def test_no_frequency_response_in_plotting():
     import segctrl.analysis
 
     assert "frequency_response" in segctrl.analysis.__all__
+
+
+def test_a_fresh_session_keeps_its_backend_and_never_loads_pyplot(tmp_path):
+    """In a new interpreter with a backend chosen by the user (MPLBACKEND=svg), a result's
+    .plot() and the animation neither switch it nor import matplotlib.pyplot."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(f"""
+        import sys, numpy as np, matplotlib
+        from segctrl.params import TransporterParams
+        from segctrl.simulate import simulate_open_loop
+        import segctrl.plotting as P
+        p = TransporterParams()
+        r = simulate_open_loop(p, thrust=100.0, beta=0.1)
+        r.plot({str(tmp_path / "o.png")!r})
+        run = {{"label": "a", "t": r.t, "states": r.states, "inputs": np.tile(r.inputs[0], (len(r.t), 1))}}
+        P.animate_runs([run], wheel_radius=p.wheel_radius, com_height=p.com_height, fps=2, t_end=0.5)
+        print("matplotlib.pyplot" in sys.modules, matplotlib.get_backend())
+    """)
+    env = {**os.environ, "MPLBACKEND": "svg"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.split() == ["False", "svg"], out.stderr
+    assert (tmp_path / "o.png").stat().st_size > 1000
