@@ -274,6 +274,14 @@ def test_a_sequence_of_axes_gets_one_panel_each(name, data, count_figures):
         assert a.lines or a.collections or a.patches or a.texts, a.get_ylabel()
 
 
+def test_an_array_of_axes_from_subplots_is_read_row_by_row(data, user_state):
+    plt = user_state
+    fig, axes = plt.subplots(2, 2)
+    assert segctrl.plotting.plot_responses(data["runs"], ax=axes) is fig
+    assert axes[0, 1].get_ylabel() == "pitch theta (rad)" and axes[1, 0].get_ylabel() == "thrust F_T (N)"
+    assert plt.get_fignums() == [fig.number]
+
+
 @pytest.mark.parametrize("name", SINGLE)
 def test_single_panel_functions_take_one_axes_in_a_list(name, data):
     from segctrl.plotting.style import new_figure

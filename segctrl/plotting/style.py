@@ -94,13 +94,22 @@ def _is_axes(ax: Any) -> bool:
 
 
 def _is_seq(ax: Any) -> bool:
-    return isinstance(ax, Sequence) and not isinstance(ax, str)
+    import numpy as np
+
+    return (isinstance(ax, Sequence) and not isinstance(ax, str)) or isinstance(ax, np.ndarray)
+
+
+def _flat(ax: Any) -> list[Any]:
+    """A list, tuple or array of Axes (e.g. from ``plt.subplots(2, 2)``) as a flat list, row by row."""
+    import numpy as np
+
+    return list(np.ravel(np.asarray(ax, dtype=object))) if isinstance(ax, np.ndarray) else list(ax)
 
 
 def _bad_ax(ax: Any, allowed: str) -> Exception:
     from segctrl.errors import ParameterError
 
-    got = f"a {type(ax).__name__} of {len(ax)} items" if _is_seq(ax) else repr(ax)
+    got = f"a {type(ax).__name__} of {len(_flat(ax))} items" if _is_seq(ax) else repr(ax)
     return ParameterError(f"ax = {got}: must be {allowed}")
 
 
@@ -122,8 +131,8 @@ def single_axes(ax: Any, *, figsize: tuple[float, float]) -> tuple[Any, Any, boo
     if ax is None:
         fig, a = new_figure(figsize=figsize)
         return fig, a, True
-    if _is_seq(ax) and len(ax) == 1:
-        ax = ax[0]
+    if _is_seq(ax) and len(_flat(ax)) == 1:
+        ax = _flat(ax)[0]
     if not _is_axes(ax):
         raise _bad_ax(ax, "a matplotlib Axes (or a sequence of one Axes) or None")
     return ax.figure, ax, False
@@ -135,9 +144,10 @@ def panel_axes(ax: Any, n: int, *, headline: int, figsize: tuple[float, float], 
 
     Parameters
     ----------
-    ax : Axes, sequence of n Axes, or None
+    ax : Axes, sequence or array of n Axes, or None
         None: a new Figure with ``nrows x ncols`` subplots (the first n used, the rest hidden);
-        one Axes: only the ``headline`` panel, drawn into it; n Axes: one panel each.
+        one Axes: only the ``headline`` panel, drawn into it; n Axes (a 2-D array is read row
+        by row): one panel each.
     n : int
         Number of panels.
     headline : int
@@ -165,8 +175,8 @@ def panel_axes(ax: Any, n: int, *, headline: int, figsize: tuple[float, float], 
         panels: list[Any] = [None] * n
         panels[headline] = ax
         return ax.figure, panels, "one"
-    if _is_seq(ax) and len(ax) == n and all(_is_axes(a) for a in ax):
-        return ax[0].figure, list(ax), "many"
+    if _is_seq(ax) and len(_flat(ax)) == n and all(_is_axes(a) for a in _flat(ax)):
+        return _flat(ax)[0].figure, _flat(ax), "many"
     raise _bad_ax(ax, f"None, one matplotlib Axes (the headline panel) or a sequence of {n} Axes (one per panel)")
 
 
