@@ -41,7 +41,7 @@ def _baseline(plant_name: str, points: list[tuple[float, float]], t_end: float) 
     t0 = time.perf_counter()
     for f, b in points:
         u = np.array([f, b])
-        solve_ivp(lambda t, s, u=u: plant._rhs(s, u), (0.0, t_end), plant.initial_state(), method=method,
+        solve_ivp(lambda t, s, u=u: plant.rhs(s, u), (0.0, t_end), plant.initial_state(), method=method,
                   rtol=rtol, atol=1e-9, events=tip)
     return (time.perf_counter() - t0) / len(points)
 

@@ -76,6 +76,26 @@ class _Derived:
         return self.rider_mass * self.com_height * self.gravity
 
     @property
+    def axle_pitch_inertia(self) -> float:
+        """Mass-matrix entry c = (Mu*Lg)*Lg + Ig_u (kg m^2) of the nonlinear plants.
+
+        The same quantity as :attr:`pitch_inertia`, in the order the simulators have always
+        computed it (it may differ from it in the last bit; kept so that simulations stay
+        bit-identical).
+        """
+        return self.coupling * self.com_height + self.rider_inertia
+
+    @property
+    def total_mass(self) -> float:
+        """M + Mu, base and rider (kg)."""
+        return self.base_mass + self.rider_mass
+
+    @property
+    def total_weight(self) -> float:
+        """(M + Mu)*g, weight of base and rider (N)."""
+        return self.total_mass * self.gravity
+
+    @property
     def mass_matrix_det(self) -> float:
         """Determinant a1*C - (Mu*Lg)^2 of the upright mass matrix (kg^2 m^2)."""
         return self.a1 * self.pitch_inertia - self.coupling**2

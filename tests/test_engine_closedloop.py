@@ -10,6 +10,7 @@ from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearCont
 from segctrl.errors import ParameterError
 from segctrl.params import BatchParams, TransporterParams
 from segctrl.plant.ideal import IdealPlant
+from segctrl.plant.protocol import PlantBase
 from segctrl.simulate.closedloop import BatchScenario, Push, Scenario, simulate, simulate_batch
 from segctrl.simulate.openloop import simulate_open_loop
 
@@ -189,16 +190,17 @@ def test_metrics_match_their_definitions(lqr):
 
 
 def test_other_plant_through_numpy_path(lqr):
-    class Augmented:
+    class Augmented(PlantBase):
         """The ideal plant plus a fifth state integrating |F_T| (exercises a non-canonical plant state)."""
 
         n_states = 5
 
         def __init__(self) -> None:
             self.inner = IdealPlant()
+            self.params = self.inner.params
 
-        def _rhs(self, s, u, push=0.0):
-            return np.column_stack((self.inner._rhs(s[:, :4], u, push), np.abs(u[:, 0])))
+        def rhs(self, s, u, push=0.0):
+            return np.column_stack((self.inner.rhs(s[:, :4], u, push), np.abs(u[:, 0])))
 
         def measure(self, s):
             return s[:, :4]
@@ -228,5 +230,5 @@ def test_bad_arguments_raise_clear_errors(lqr):
         simulate_batch(lqr, None, None, chunk_size=0)
     with pytest.raises(ParameterError, match="engine"):
         simulate_batch(lqr, None, None, engine="gpu")
-    with pytest.raises(ParameterError, match="slope"):
+    with pytest.raises(ParameterError, match="Plant protocol"):
         simulate(lqr, scenario=Scenario(slope=0.1), plant=object())

@@ -64,7 +64,7 @@ def test_unforced_plant_conserves_energy_until_tip(params, beta):
         return abs(s[2]) - np.pi / 2
 
     tip.terminal = True
-    sol = solve_ivp(lambda t, s: plant._rhs(s, u), (0, 20), [0, 0.2, 0.01, 0.0], method="DOP853",
+    sol = solve_ivp(lambda t, s: plant.rhs(s, u), (0, 20), [0, 0.2, 0.01, 0.0], method="DOP853",
                     rtol=1e-12, atol=1e-12, events=tip)
     assert sol.t_events[0].size == 1  # it does tip
     e = energy(sol.y.T, np.tile(u, (sol.y.shape[1], 1)), params)
@@ -74,7 +74,7 @@ def test_unforced_plant_conserves_energy_until_tip(params, beta):
 def test_energy_balance_with_slope(params):
     plant = IdealPlant(params, slope=0.05)
     u = np.array([0.0, 0.0])
-    sol = solve_ivp(lambda t, s: plant._rhs(s, u), (0, 1.0), [0, 1.0, 0.05, 0.0], method="DOP853",
+    sol = solve_ivp(lambda t, s: plant.rhs(s, u), (0, 1.0), [0, 1.0, 0.05, 0.0], method="DOP853",
                     rtol=1e-12, atol=1e-12)
     e = plant.energy(sol.y.T, np.tile(u, (sol.y.shape[1], 1)))
     assert np.max(np.abs(e - e[0])) / abs(e[0]) < 1e-8

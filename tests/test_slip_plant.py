@@ -59,7 +59,7 @@ def test_rolling_rhs_equals_ideal_in_the_limit(params):
     for _ in range(20):
         s4 = rng.normal(0, [1, 1, 0.3, 0.5])
         u = np.array([rng.uniform(-150, 150), rng.uniform(-0.2, 0.2)])
-        xdd, thdd = ideal._rhs(s4, u)[[1, 3]]
+        xdd, thdd = ideal.rhs(s4, u)[[1, 3]]
         f_contact = u[0] - params.wheel_inertia / params.wheel_radius**2 * xdd
         s6 = np.r_[s4, 0.0, s4[1] / params.wheel_radius]
         for _ in range(30):  # the normal force depends on the friction: iterate to the fixed point
@@ -67,7 +67,7 @@ def test_rolling_rhs_equals_ideal_in_the_limit(params):
             # micro-slip v_s with -mu tanh(v_s / v_reg) N = f_contact
             v_s = -q.regularization_speed * np.arctanh(f_contact / (1.5 * n))
             s6 = np.r_[s4, 0.0, (s4[1] - v_s) / params.wheel_radius]
-        d = plant._rhs(s6, u)
+        d = plant.rhs(s6, u)
         assert d[1] == pytest.approx(xdd, rel=1e-6, abs=1e-9)
         assert d[3] == pytest.approx(thdd, rel=1e-6, abs=1e-9)
         assert d[5] * params.wheel_radius == pytest.approx(xdd, rel=1e-4, abs=1e-6)
@@ -78,7 +78,7 @@ def test_normal_and_contact_force_obey_newton(params):
     q = SlipParams(friction_kinetic=0.1, friction_static=0.125)
     plant = SlipPlant(params, q)
     u = np.array([SIMX["thrust"], SIMX["beta"]])
-    sol = solve_ivp(lambda t, s: plant._rhs(s, u), (0, 1.0), plant.initial_state(SIMX["theta0"]),
+    sol = solve_ivp(lambda t, s: plant.rhs(s, u), (0, 1.0), plant.initial_state(SIMX["theta0"]),
                     method="Radau", rtol=1e-10, atol=1e-10, dense_output=True)
     t = np.linspace(0.05, 0.95, 181)
     h = 1e-4
@@ -122,7 +122,7 @@ def test_step_refinement_and_radau(params, mu_k, mu_s):
     plant = SlipPlant(params, SlipParams(friction_kinetic=mu_k, friction_static=mu_s))
     u = np.array([SIMX["thrust"], SIMX["beta"]])
     s0 = plant.initial_state(SIMX["theta0"])
-    sol = solve_ivp(lambda t, s: plant._rhs(s, u), (0, 1.0), s0, method="Radau",
+    sol = solve_ivp(lambda t, s: plant.rhs(s, u), (0, 1.0), s0, method="Radau",
                     rtol=1e-10, atol=1e-10, dense_output=True)
     t1, s1 = _fixed(plant, u, s0, 1.0, 1e-3)
     _, s2 = _fixed(plant, u, s0, 1.0, 2.5e-4)
@@ -149,7 +149,7 @@ def test_second_order_while_rolling(params):
     plant = SlipPlant(params, SlipParams())
     u = np.array([SIMX["thrust"], SIMX["beta"]])
     s0 = plant.initial_state(SIMX["theta0"])
-    sol = solve_ivp(lambda t, s: plant._rhs(s, u), (0, 0.8), s0, method="Radau",
+    sol = solve_ivp(lambda t, s: plant.rhs(s, u), (0, 0.8), s0, method="Radau",
                     rtol=1e-11, atol=1e-12, dense_output=True)
     errs = []
     for h in (4e-3, 2e-3, 1e-3):
@@ -197,7 +197,7 @@ def test_interface_shapes_and_checks(params):
     s0 = plant.initial_state(0.1, 2.0)
     assert s0[5] * params.wheel_radius == pytest.approx(2.0)
     batch = np.tile(s0, (5, 1))
-    assert plant._rhs(batch, np.zeros((5, 2))).shape == (5, 6)
+    assert plant.rhs(batch, np.zeros((5, 2))).shape == (5, 6)
     assert plant.step(batch, np.zeros((5, 2)), 0.0, 1e-3).shape == (5, 6)
     assert plant.dynamics(0.0, s0, [0.0, 0.0]).shape == (6,)
     with pytest.raises(ValueError, match="state has shape"):

@@ -11,6 +11,7 @@ from segctrl.plant.ideal import (
     equilibrium_thrust,
     ideal_rhs,
 )
+from segctrl.plant.protocol import NullMonitor, Plant, PlantBase, RunMonitor, rk4_step
 from segctrl.plant.registry import PLANT_TYPES, make_plant
 from segctrl.plant.slip import SlipPlant
 from segctrl.plant.slip_params import SlipParams
@@ -22,6 +23,10 @@ __all__ = [
     "STATE_NAMES",
     "STATE_UNITS",
     "IdealPlant",
+    "NullMonitor",
+    "Plant",
+    "PlantBase",
+    "RunMonitor",
     "SlipParams",
     "SlipPlant",
     "accelerations",
@@ -29,4 +34,5 @@ __all__ = [
     "equilibrium_thrust",
     "ideal_rhs",
     "make_plant",
+    "rk4_step",
 ]

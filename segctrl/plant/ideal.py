@@ -37,8 +37,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from segctrl.constants import MAX_SLOPE
 from segctrl.errors import ParameterError
 from segctrl.params import BatchParams, TransporterParams
+from segctrl.plant.equations import ideal_accel
+from segctrl.plant.protocol import PlantBase
 
 __all__ = [
     "INPUT_NAMES",
@@ -75,13 +78,14 @@ def accelerations(
 ) -> tuple[Any, Any]:
     """Solve the 2x2 mass matrix of eqs. (1)-(2) for (x_ddot, theta_ddot).
 
-    Written with plain arithmetic so that it serves numpy arrays (any common
-    broadcast shape) and casadi symbols alike (pass ``sin=ca.sin, cos=ca.cos``).
+    A wrapper of :func:`segctrl.plant.equations.ideal_accel` (the one source of the
+    equations) for numpy arrays (any common broadcast shape) and casadi symbols alike
+    (pass ``sin=ca.sin, cos=ca.cos``).
 
     Parameters
     ----------
     x_dot, theta, theta_dot : array_like or casadi symbol
-        Speed (m/s), pitch (rad) and pitch rate (rad/s).
+        Speed (m/s; the accelerations do not depend on it), pitch (rad) and pitch rate (rad/s).
     thrust, beta : array_like or casadi symbol
         Thrust F_T (N) and lean offset beta (rad).
     p : TransporterParams or BatchParams
@@ -97,19 +101,14 @@ def accelerations(
         Accelerations (m/s^2, rad/s^2).
     """
     phi = theta + beta
-    b = p.rider_mass * p.com_height
-    a1 = p.base_mass + p.wheel_inertia / p.wheel_radius**2 + p.rider_mass
-    c = b * p.com_height + p.rider_inertia
-    m12 = b * cos(phi + slope)
-    f1 = (
-        thrust
-        + push * cos(slope)
-        + b * sin(phi + slope) * theta_dot**2
-        - (p.base_mass + p.rider_mass) * p.gravity * sin(slope)
-    )
-    f2 = b * p.gravity * sin(phi) + push * p.com_height * cos(phi)
-    det = a1 * c - m12 * m12
-    return (c * f1 - m12 * f2) / det, (a1 * f2 - m12 * f1) / det
+    sa, ca = np.sin(slope), np.cos(slope)
+    return ideal_accel(sin(phi), cos(phi), theta_dot, thrust, push, *_constants(p, sa, ca))
+
+
+def _constants(p: Params, sa: Any, ca: Any) -> tuple[Any, ...]:
+    """The constants of :func:`ideal_accel` after (sp, cp, theta_dot, thrust, push), from params."""
+    return (p.coupling, p.a1, p.axle_pitch_inertia, p.gravity_torque, p.com_height, sa, ca,
+            p.total_weight * sa)
 
 
 def ideal_rhs(
@@ -143,9 +142,9 @@ def energy(s: ArrayLike, u: ArrayLike, p: Params, slope: ArrayLike = 0.0) -> NDA
     u = np.asarray(u, dtype=float)
     x, xd, th, thd = (s[..., i] for i in range(4))
     phi = th + u[..., 1]
-    b = p.rider_mass * p.com_height
+    b = p.coupling
     kinetic = 0.5 * p.a1 * xd**2 + b * np.cos(phi + slope) * xd * thd + 0.5 * p.pitch_inertia * thd**2
-    potential = (p.base_mass + p.rider_mass) * p.gravity * x * np.sin(slope) + b * p.gravity * np.cos(phi)
+    potential = p.total_weight * x * np.sin(slope) + b * p.gravity * np.cos(phi)
     return kinetic + potential
 
 
@@ -160,7 +159,7 @@ def equilibrium_thrust(phi: ArrayLike, p: Params, *, linear: bool = False) -> ND
     return p.a1 * p.gravity * (phi if linear else np.tan(phi))
 
 
-class IdealPlant:
+class IdealPlant(PlantBase):
     """The report's rigid, no-slip plant with the checked/fast entry pair.
 
     Parameters
@@ -180,7 +179,7 @@ class IdealPlant:
 
     def __init__(self, params: TransporterParams | None = None, *, slope: float = 0.0) -> None:
         self.params = params if params is not None else TransporterParams()
-        if not np.isfinite(slope) or abs(slope) >= np.pi / 4:
+        if not np.isfinite(slope) or abs(slope) >= MAX_SLOPE:
             raise ParameterError(f"slope = {slope!r} rad: must be finite with |slope| < pi/4")
         self.slope = float(slope)
 
@@ -213,8 +212,18 @@ class IdealPlant:
             raise ValueError(f"input has shape {u.shape}: expected (2,) or (n, 2)")
         return ideal_rhs(s, u, self.params, push, self.slope)
 
-    def _rhs(self, s: NDArray[np.float64], u: NDArray[np.float64], push: ArrayLike = 0.0) -> NDArray[np.float64]:
+    def rhs(self, s: NDArray[np.float64], u: NDArray[np.float64], push: ArrayLike = 0.0) -> NDArray[np.float64]:
+        """Fast, unchecked state derivative of states (..., 4), inputs (..., 2) (see :func:`ideal_rhs`)."""
         return ideal_rhs(s, u, self.params, push, self.slope)
+
+    def kernel_form(self, slope: Any = None) -> Any:
+        """The engine's fast batch form (:class:`~segctrl.simulate.kernel.IdealBatchRHS`) at ``slope``.
+
+        ``slope`` (rad, scalar or per run) defaults to the plant's own.
+        """
+        from segctrl.simulate.kernel import IdealBatchRHS
+
+        return IdealBatchRHS(self.params, self.slope if slope is None else slope)
 
     def energy(self, s: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
         """Total mechanical energy (J); see :func:`energy`."""
@@ -234,7 +243,9 @@ class IdealPlant:
 
         s = ca.SX.sym("s", 4)
         u = ca.SX.sym("u", 2)
-        xdd, thdd = accelerations(s[1], s[2], s[3], u[0], u[1], self.params,
-                                  slope=self.slope, sin=ca.sin, cos=ca.cos)
+        sa, cs = np.sin(self.slope), np.cos(self.slope)
+        phi = s[2] + u[1]
+        xdd, thdd = ideal_accel(ca.sin(phi), ca.cos(phi), s[3], u[0], 0.0,
+                                *(float(v) for v in _constants(self.params, sa, cs)))
         return ca.Function("ideal_rhs", [s, u], [ca.vertcat(s[1], xdd, s[3], thdd)],
                            ["s", "u"], ["s_dot"])

@@ -93,9 +93,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from segctrl.constants import MAX_SLOPE
 from segctrl.errors import ParameterError
 from segctrl.params import BatchParams, TransporterParams
 from segctrl.plant.ideal import INPUT_NAMES, INPUT_UNITS
+from segctrl.plant.protocol import PlantBase, _take_params
 from segctrl.plant.slip_params import BatchSlipParams, SlipParams
 
 __all__ = [
@@ -184,9 +186,9 @@ def _core(s: NDArray[np.float64], u: NDArray[np.float64], p: Params, q: Slip,
     xd, th, thd, om = s[..., 1], s[..., 2], s[..., 3], s[..., 5]
     thrust, beta = u[..., 0], u[..., 1]
     R = p.wheel_radius
-    m = p.base_mass + p.rider_mass
-    b = p.rider_mass * p.com_height
-    c = b * p.com_height + p.rider_inertia
+    m = p.total_mass
+    b = p.coupling
+    c = p.axle_pitch_inertia
     alpha = q.slope
     phi = th + beta
     sa, ca = np.sin(alpha), np.cos(alpha)
@@ -342,7 +344,7 @@ def ros2_step(s: NDArray[np.float64], u: NDArray[np.float64], p: Params, q: Slip
     return s_new
 
 
-class SlipPlant:
+class SlipPlant(PlantBase):
     """Wheel-slip plant with the checked/fast entry pair of :class:`IdealPlant`.
 
     Parameters
@@ -372,7 +374,7 @@ class SlipPlant:
         q = slip if slip is not None else SlipParams()
         if slope is not None:
             arr = np.asarray(slope, dtype=float)
-            if not np.all(np.isfinite(arr) & (np.abs(arr) < np.pi / 4)):
+            if not np.all(np.isfinite(arr) & (np.abs(arr) < MAX_SLOPE)):
                 raise ParameterError(f"slope = {slope!r} rad: must be finite with |slope| < pi/4")
             if arr.ndim == 0 and isinstance(q, SlipParams):
                 q = q.replace(slope=float(arr))
@@ -410,7 +412,8 @@ class SlipPlant:
         s, u = self._check(s, u)
         return slip_rhs(s, u, self.params, self.slip, push)
 
-    def _rhs(self, s: NDArray[np.float64], u: NDArray[np.float64], push: ArrayLike = 0.0) -> NDArray[np.float64]:
+    def rhs(self, s: NDArray[np.float64], u: NDArray[np.float64], push: ArrayLike = 0.0) -> NDArray[np.float64]:
+        """Fast, unchecked state derivative of states (..., 6), inputs (..., 2) (see :func:`slip_rhs`)."""
         return slip_rhs(s, u, self.params, self.slip, push)
 
     def step(self, s: NDArray[np.float64], u: NDArray[np.float64], push: ArrayLike, h: float) -> NDArray[np.float64]:
@@ -451,6 +454,22 @@ class SlipPlant:
         """A :class:`SlipMonitor` for n runs (the engine calls it once per batch chunk)."""
         return SlipMonitor(self, n)
 
+    def take(self, idx: NDArray[np.int64]) -> SlipPlant:
+        """The plant restricted to runs ``idx``: per-run transporter and slip parameters sliced."""
+        from segctrl.params import BatchParams
+
+        p = _take_params(self.params, idx) if isinstance(self.params, BatchParams) else self.params
+        q = self.slip
+        if isinstance(q, BatchSlipParams):
+            from segctrl.plant.slip_params import SLIP_PARAMETER_DOCS
+
+            n = len(q)
+            q = BatchSlipParams.__new__(BatchSlipParams)
+            for name in SLIP_PARAMETER_DOCS:  # already validated: slice without re-checking
+                value = getattr(self.slip, name)
+                object.__setattr__(q, name, np.broadcast_to(value, (n,))[idx] if np.ndim(value) else value)
+        return SlipPlant(p, q)
+
     def initial_state(self, theta0: float = 0.0, x_dot0: float = 0.0) -> NDArray[np.float64]:
         """At rest except for tilt theta0 (rad) and speed x_dot0 (m/s), the wheel rolling."""
         return np.array([0.0, x_dot0, theta0, 0.0, 0.0, x_dot0 / float(np.mean(self.params.wheel_radius))])
@@ -459,10 +478,21 @@ class SlipPlant:
 class SlipMonitor:
     """Slip metrics of n runs, accumulated step by step (no trajectory needed).
 
-    ``max_slip_speed`` (m/s): max of ``|R*wheel_rate - x_dot|``; ``slip_time`` (s): time with
-    it above :data:`SLIP_SPEED_THRESHOLD`; ``slip_events``: number of separate slip intervals;
-    ``ground_x`` (m) and ``ground_speed`` (m/s): the true base position and speed at the end
-    (or the tip) -- the engine's ``final_x``/``final_speed`` are what the wheel encoder says.
+    The one place the slip metrics are computed, for the closed loop and the open loop alike
+    (the engine feeds it after every substep):
+
+    * ``max_slip_speed`` (m/s): max of ``|R*wheel_rate - x_dot|``;
+    * ``slip_time`` (s): time with it above :data:`SLIP_SPEED_THRESHOLD`. A step counts with
+      the time the run spent in it: the full step, or, for the step in which the rider
+      tipped, the part up to the interpolated tip (so ``slip_time`` never exceeds the time
+      upright);
+    * ``slip_events``: number of separate slip intervals;
+    * ``ground_x`` (m) and ``ground_speed`` (m/s): the true base position and speed at the
+      end (or the tip) -- the engine's ``final_x``/``final_speed`` are what the wheel encoder
+      says;
+    * with ``result(onset=True)`` also ``slip_onset_time`` (s) and ``slip_onset_theta`` (rad):
+      when the wheels first slipped (the end of that step) and the pitch then; NaN if never.
+
     Only runs marked alive (upright) are updated.
     """
 
@@ -473,20 +503,36 @@ class SlipMonitor:
         self.events = np.zeros(n, dtype=np.int64)
         self._was = np.zeros(n, dtype=bool)
         self.ground = np.zeros((n, 2))
+        self.onset_time = np.full(n, np.nan)
+        self.onset_theta = np.full(n, np.nan)
 
-    def update(self, s: NDArray[np.float64], alive: NDArray[np.bool_], h: float) -> None:
-        """Account one step of length h (s) ending at states s (n, 6)."""
+    def update(self, s: NDArray[np.float64], alive: NDArray[np.bool_], h: Any, t: Any) -> None:
+        """Account one step ending at states s (n, 6) at time(s) t (s).
+
+        ``h`` (s, scalar or (n,)): how long each run was in the step (less than the step
+        for a run that tipped inside it).
+        """
         v = np.abs(self.plant.slip_speed(s))
         v = np.where(np.isfinite(v), v, 0.0)
         self.max_slip = np.where(alive, np.maximum(self.max_slip, v), self.max_slip)
         slipping = alive & (v > SLIP_SPEED_THRESHOLD)
         self.slip_time += np.where(slipping, h, 0.0)
         self.events += slipping & ~self._was
+        first = slipping & np.isnan(self.onset_time)
+        if first.any():
+            self.onset_time[first] = np.broadcast_to(t, first.shape)[first]
+            self.onset_theta[first] = s[first, 2]
         self._was = np.where(alive, slipping, self._was)
         self.ground = np.where(alive[:, None], s[:, :2], self.ground)
 
-    def result(self) -> dict[str, NDArray[Any]]:
-        """``{"max_slip_speed", "slip_time", "slip_events", "ground_x", "ground_speed"}``, shape (n,)."""
-        return {"max_slip_speed": self.max_slip.copy(), "slip_time": self.slip_time.copy(),
-                "slip_events": self.events.copy(), "ground_x": self.ground[:, 0].copy(),
-                "ground_speed": self.ground[:, 1].copy()}
+    def result(self, *, onset: bool = False) -> dict[str, NDArray[Any]]:
+        """``{"max_slip_speed", "slip_time", "slip_events", "ground_x", "ground_speed"}``, shape (n,).
+
+        With ``onset``, also ``slip_onset_time`` and ``slip_onset_theta``.
+        """
+        out = {"max_slip_speed": self.max_slip.copy(), "slip_time": self.slip_time.copy(),
+               "slip_events": self.events.copy(), "ground_x": self.ground[:, 0].copy(),
+               "ground_speed": self.ground[:, 1].copy()}
+        if onset:
+            out.update(slip_onset_time=self.onset_time.copy(), slip_onset_theta=self.onset_theta.copy())
+        return out

@@ -17,9 +17,9 @@ Python loop over runs. Controllers without a linear form (the MPCs) go through
 ``controller.step`` one run at a time. :func:`simulate` is a batch of one (numpy path, no
 compilation) with its trajectory.
 
-Any plant with ``n_states``, ``_rhs(s, u, push)`` on batches, ``measure(s)`` (the four
-canonical states) and ``initial_state(theta0, x_dot0)`` can be passed (``plant=`` for one
-run, ``plant_factory(params, slope)`` for a batch); it runs through the numpy kernel.
+Any :class:`~segctrl.plant.protocol.Plant` can be passed (``plant=`` for one run,
+``plant_factory(params, slope)`` for a batch); it runs through the numpy kernel, or its
+``kernel_form`` (the ideal plant's precomputed constants) does.
 """
 
 from __future__ import annotations
@@ -36,8 +36,9 @@ from segctrl.controllers.base import Controller, InputLimits
 from segctrl.errors import ParameterError
 from segctrl.params import PARAMETER_DOCS, BatchParams, TransporterParams
 from segctrl.plant.ideal import IdealPlant
+from segctrl.plant.protocol import Plant
 from segctrl.simulate import metrics as M
-from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup, LinearPolicy, PlantAdapter, StepPolicy, run_numpy
+from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup, LinearPolicy, StepPolicy, run_numpy
 from segctrl.simulate.results import BatchResult, ClosedLoopResult
 from segctrl.simulate.scenario import BatchScenario, Push, Scenario
 
@@ -99,7 +100,7 @@ def _as_batch_scenario(scenarios: Any) -> BatchScenario:
 
 def _initial_states(plant: Any, theta0: NDArray[np.float64], x_dot0: NDArray[np.float64]) -> NDArray[np.float64]:
     n = theta0.shape[0]
-    ns = int(getattr(plant, "n_states", 4))
+    ns = int(plant.n_states)
     return np.array([np.asarray(plant.initial_state(float(a), float(b)), dtype=float).reshape(ns)
                      for a, b in zip(theta0, x_dot0, strict=True)]).reshape(n, ns)
 
@@ -175,7 +176,7 @@ def simulate(
         setup = _setup(bs, s0, dt, n_sub, n_steps, limits)
         out = run_solve_ivp(setup, model, controller, form, rtol=rtol, atol=atol)
     else:
-        kplant = IdealBatchRHS(model.params, slope) if isinstance(model, IdealPlant) else PlantAdapter(model)
+        kplant = _kernel_plant(model, slope)
         s0 = _initial_states(model, bs.theta0, bs.x_dot0)
         setup = _setup(bs, s0, dt, n_sub, n_steps, limits)
         policy = LinearPolicy(form) if form is not None else StepPolicy(controller)
@@ -186,20 +187,26 @@ def simulate(
 def _single_plant(plant: Any, p: TransporterParams, scenario: Scenario) -> tuple[Any, float]:
     if plant is None:
         return IdealPlant(p, slope=scenario.slope), scenario.slope
-    plant_slope = float(getattr(plant, "slope", 0.0))
+    if not isinstance(plant, Plant):
+        raise ParameterError(f"plant {type(plant).__name__}: does not implement the Plant protocol "
+                             "(segctrl.plant.Plant: n_states, rhs, step, measure, initial_state, monitor, "
+                             "take, kernel_form, ...; inherit segctrl.plant.PlantBase for the defaults)")
+    plant_slope = float(plant.slope)
     if scenario.slope != 0.0 and plant_slope != 0.0 and scenario.slope != plant_slope:
         raise ParameterError(f"scenario slope = {scenario.slope} rad conflicts with the plant's slope = "
                              f"{plant_slope} rad: set it in one place")
-    if isinstance(plant, IdealPlant):
+    if plant.kernel_form(plant_slope) is not None:  # a plant whose engine form takes the scenario's slope
         return plant, scenario.slope or plant_slope
     if scenario.slope != 0.0:
         raise ParameterError(f"scenario slope = {scenario.slope} rad: give the slope to the plant "
                              f"{type(plant).__name__} instead")
-    for attr in ("_rhs", "measure", "initial_state"):
-        if not hasattr(plant, attr):
-            raise ParameterError(f"plant {type(plant).__name__}: has no '{attr}' (a plant needs n_states, "
-                                 "_rhs(s, u, push), measure(s), initial_state(theta0, x_dot0))")
     return plant, 0.0
+
+
+def _kernel_plant(model: Any, slope: Any) -> Any:
+    """What the kernel integrates: the plant's fast form at ``slope``, or the plant itself."""
+    form = model.kernel_form(slope)
+    return model if form is None else form
 
 
 def _single_result(out: dict[str, Any], setup: KernelSetup, name: str, method: str,
@@ -306,8 +313,7 @@ def simulate_batch(
         pc = _slice_params(params, sl)
         if plant_factory is not None:
             model = plant_factory(pc, bsc.slope)
-            kplant: Any = (IdealBatchRHS(model.params, bsc.slope) if isinstance(model, IdealPlant)
-                           else PlantAdapter(model))
+            kplant: Any = _kernel_plant(model, bsc.slope)
         else:
             model = IdealPlant(pc if isinstance(pc, TransporterParams) else pc[0])
             kplant = IdealBatchRHS(pc, bsc.slope)
@@ -351,8 +357,7 @@ def _run_per_run(setup: KernelSetup, controller: Any, record: bool, params: Any,
         p_i = _slice_params(params, sl)
         if plant_factory is not None:
             model = plant_factory(p_i, bs.slope[sl])
-            kplant: Any = (IdealBatchRHS(model.params, bs.slope[sl]) if isinstance(model, IdealPlant)
-                           else PlantAdapter(model))
+            kplant: Any = _kernel_plant(model, bs.slope[sl])
         else:
             kplant = IdealBatchRHS(p_i, bs.slope[sl])
         sub = KernelSetup(

@@ -20,23 +20,22 @@ import math
 import numba
 import numpy as np
 
+from segctrl.constants import TIP_ANGLE
+from segctrl.plant.equations import ideal_accel
+
 __all__ = ["ideal_interval"]
 
-_TIP = math.pi / 2
+_TIP = TIP_ANGLE
+#: The ideal plant's accelerations (segctrl.plant.equations), the numpy path's own function, inlined.
+_accel = numba.njit(inline="always")(ideal_accel)
 
 
 @numba.njit(cache=True)
 def _rhs(x_d: float, th: float, th_d: float, F: float, beta: float, push: float,
          k: np.ndarray) -> tuple[float, float, float, float]:  # pragma: no cover - compiled
-    b, a1, c, bg, lg, sa, ca, mg_sa = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7]
     phi = th + beta
-    sp, cp = math.sin(phi), math.cos(phi)
-    s_pa = sp * ca + cp * sa
-    m12 = b * (cp * ca - sp * sa)
-    f1 = F + push * ca + b * s_pa * th_d * th_d - mg_sa
-    f2 = bg * sp + push * lg * cp
-    inv = 1.0 / (a1 * c - m12 * m12)
-    return x_d, (c * f1 - m12 * f2) * inv, th_d, (a1 * f2 - m12 * f1) * inv
+    xdd, thdd = _accel(math.sin(phi), math.cos(phi), th_d, F, push, k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
+    return x_d, xdd, th_d, thdd
 
 
 @numba.njit(cache=True)

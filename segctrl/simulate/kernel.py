@@ -15,10 +15,12 @@ of a chunk -- no Python loop over runs. Each controller interval of length ``dt`
 5. after every substep, a run whose |theta| reached pi/2 is marked tipped at the
    interpolated crossing time and frozen there.
 
-The same loop serves any plant with ``rhs(s, u, push)`` on batches and ``measure(s)``;
-:class:`IdealBatchRHS` is the ideal plant's fast form with its constants precomputed.
-The numba kernel (:mod:`segctrl.simulate.kernel_numba`) implements exactly this loop for
-the ideal plant and linear controllers.
+The same loop serves any :class:`~segctrl.plant.protocol.Plant` (its ``rhs``, ``step``,
+``measure`` and ``monitor``); :class:`IdealBatchRHS` is the ideal plant's fast form with its
+constants precomputed (``IdealPlant.kernel_form``). The numba kernel
+(:mod:`segctrl.simulate.kernel_numba`) implements exactly this loop for the ideal plant and
+linear controllers. Tip detection (the interpolated crossing of |theta| = TIP_ANGLE inside a
+substep, then the run frozen) is :func:`tip_crossing`, the one numpy copy of it.
 """
 
 from __future__ import annotations
@@ -29,12 +31,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.constants import TIP_ANGLE
+from segctrl.plant.equations import ideal_accel
+from segctrl.plant.protocol import NullMonitor, RunMonitor, rk4_step
 from segctrl.simulate import metrics as M
 from segctrl.simulate.noise import normal_noise
 
-__all__ = ["IdealBatchRHS", "KernelSetup", "LinearPolicy", "PlantAdapter", "StepPolicy", "run_numpy"]
-
-TIP_ANGLE = float(np.pi / 2)
+__all__ = ["ConstantPolicy", "IdealBatchRHS", "KernelSetup", "LinearPolicy", "StepPolicy", "run_numpy",
+           "tip_crossing"]
 
 
 @dataclass
@@ -87,8 +91,9 @@ class KernelSetup:
 class IdealBatchRHS:
     """The ideal plant's right-hand side with its constants precomputed per run.
 
-    Same equations as :func:`segctrl.plant.ideal.accelerations`, with one sine and one
-    cosine per evaluation (the slope enters through its precomputed sine and cosine).
+    The equations are :func:`segctrl.plant.equations.ideal_accel`, with one sine and one
+    cosine per evaluation (the slope enters through its precomputed sine and cosine); the
+    constants are the parameters' own derived values.
 
     Parameters
     ----------
@@ -102,14 +107,15 @@ class IdealBatchRHS:
 
     def __init__(self, params: Any, slope: Any) -> None:
         p = params
-        self.b = np.asarray(p.rider_mass * p.com_height, dtype=float)
-        self.a1 = np.asarray(p.base_mass + p.wheel_inertia / p.wheel_radius**2 + p.rider_mass, dtype=float)
-        self.c = np.asarray(self.b * p.com_height + p.rider_inertia, dtype=float)
-        self.bg = np.asarray(self.b * p.gravity, dtype=float)
+        self.params = params
+        self.b = np.asarray(p.coupling, dtype=float)
+        self.a1 = np.asarray(p.a1, dtype=float)
+        self.c = np.asarray(p.axle_pitch_inertia, dtype=float)
+        self.bg = np.asarray(p.gravity_torque, dtype=float)
         self.lg = np.asarray(p.com_height, dtype=float)
         slope = np.asarray(slope, dtype=float)
         self.sa, self.ca = np.sin(slope), np.cos(slope)
-        self.mg_sa = np.asarray((p.base_mass + p.rider_mass) * p.gravity, dtype=float) * self.sa
+        self.mg_sa = np.asarray(p.total_weight, dtype=float) * self.sa
 
     def constants(self, n: int) -> NDArray[np.float64]:
         """Per-run constants (n, 8): b, a1, c, bg, lg, sin(slope), cos(slope), (M+Mu) g sin(slope)."""
@@ -120,40 +126,34 @@ class IdealBatchRHS:
         """State derivative (n, 4) for states (n, 4), inputs (n, 2), push (n,) or scalar (N)."""
         thd = s[:, 3]
         phi = s[:, 2] + u[:, 1]
-        sp, cp = np.sin(phi), np.cos(phi)
-        s_pa = sp * self.ca + cp * self.sa
-        m12 = self.b * (cp * self.ca - sp * self.sa)
-        f1 = u[:, 0] + push * self.ca + self.b * s_pa * thd * thd - self.mg_sa
-        f2 = self.bg * sp + push * self.lg * cp
-        inv = 1.0 / (self.a1 * self.c - m12 * m12)
         out = np.empty_like(s)
         out[:, 0] = s[:, 1]
-        out[:, 1] = (self.c * f1 - m12 * f2) * inv
+        out[:, 1], out[:, 3] = ideal_accel(np.sin(phi), np.cos(phi), thd, u[:, 0], push, self.b, self.a1, self.c,
+                                           self.bg, self.lg, self.sa, self.ca, self.mg_sa)
         out[:, 2] = thd
-        out[:, 3] = (self.a1 * f2 - m12 * f1) * inv
         return out
+
+    def step(self, s: NDArray[np.float64], u: NDArray[np.float64], push: Any, h: float) -> NDArray[np.float64]:
+        """One RK4 substep of h (s)."""
+        return rk4_step(self.rhs, s, u, push, h)
 
     @staticmethod
     def measure(s: NDArray[np.float64]) -> NDArray[np.float64]:
         return s
 
+    @staticmethod
+    def monitor(n: int) -> RunMonitor:
+        """No extra metrics."""
+        return NullMonitor()
 
-class PlantAdapter:
-    """Any plant with ``_rhs(s, u, push)`` on batches and ``measure(s)`` (4 canonical states)."""
-
-    def __init__(self, plant: Any) -> None:
-        self.plant = plant
-        self.n_states = int(getattr(plant, "n_states", 4))
-        #: the plant's own fixed-step integrator (e.g. the stiff slip plant's ROS2), replacing RK4
-        self.step = getattr(plant, "step", None)
-        #: per-run extra metrics (e.g. the slip plant's SlipMonitor), or None
-        self.monitor = getattr(plant, "monitor", None)
-
-    def rhs(self, s: NDArray[np.float64], u: NDArray[np.float64], push: Any) -> NDArray[np.float64]:
-        return np.asarray(self.plant._rhs(s, u, push), dtype=float)
-
-    def measure(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.asarray(self.plant.measure(s), dtype=float)
+    def take(self, idx: NDArray[np.int64]) -> IdealBatchRHS:
+        """The constants of runs ``idx`` (per-run arrays sliced)."""
+        out = IdealBatchRHS.__new__(IdealBatchRHS)
+        out.params = self.params
+        for name in ("b", "a1", "c", "bg", "lg", "sa", "ca", "mg_sa"):
+            value = getattr(self, name)
+            setattr(out, name, value[idx] if value.ndim else value)
+        return out
 
 
 class LinearPolicy:
@@ -186,6 +186,23 @@ class LinearPolicy:
             self.z = z
 
 
+class ConstantPolicy:
+    """A constant input per run, u (n, 2) = [F_T, beta] (N, rad): the open loop of n runs."""
+
+    def __init__(self, u: NDArray[np.float64]) -> None:
+        self.u = np.array(u, dtype=float).reshape(-1, 2)
+
+    def reset(self, n: int) -> None:
+        if n != self.u.shape[0]:
+            raise ValueError(f"ConstantPolicy holds {self.u.shape[0]} inputs, not {n}")
+
+    def command(self, w: NDArray[np.float64], t: float) -> NDArray[np.float64]:
+        return self.u.copy()
+
+    def update(self, w: NDArray[np.float64], u: NDArray[np.float64], u_sat: NDArray[np.float64]) -> None:
+        pass
+
+
 class StepPolicy:
     """Calls ``controller.step(y, t, r)`` (one run: n must be 1)."""
 
@@ -216,6 +233,34 @@ def _push_average(setup: KernelSetup, ts: float, h: float) -> NDArray[np.float64
     return np.sum(setup.push_force * np.clip(overlap, 0.0, None), axis=1) / h
 
 
+def tip_crossing(s: NDArray[np.float64], s_new: NDArray[np.float64], th_new: NDArray[np.float64],
+                 abs_old: NDArray[np.float64], alive: NDArray[np.bool_]) -> tuple[NDArray[np.int64], Any]:
+    """Runs whose step from s to s_new crossed |theta| = TIP_ANGLE, and where.
+
+    A run crossed when ``|th_new| >= TIP_ANGLE`` (NaN counts as tipped). Its crossing is
+    located by linear interpolation of |theta| between ``abs_old`` and ``|th_new|``, at the
+    fraction ``frac`` in [0, 1] of the step, and its row of ``s_new`` is replaced by the
+    state interpolated there (in place).
+
+    Returns
+    -------
+    idx : ndarray of int
+        The runs that crossed (alive ones only).
+    frac : ndarray of shape idx.shape
+        Fraction of the step at the crossing.
+    """
+    crossed = alive & ~(np.abs(th_new) < TIP_ANGLE)
+    if not crossed.any():
+        return np.empty(0, dtype=np.int64), np.empty(0)
+    idx = np.flatnonzero(crossed)
+    denom = np.abs(th_new[idx]) - abs_old[idx]
+    frac = np.where(np.isfinite(denom) & (denom > 0), (TIP_ANGLE - abs_old[idx]) / np.where(
+        denom > 0, denom, 1.0), 1.0)
+    frac = np.clip(frac, 0.0, 1.0)
+    s_new[idx] = s[idx] + frac[:, None] * (s_new[idx] - s[idx])
+    return idx, frac
+
+
 def _single_run_interval(plant: Any, policy: Any, n: int) -> Any:
     """The compiled one-interval integrator for one stepped run on the ideal plant, or None."""
     if n != 1 or not isinstance(plant, IdealBatchRHS) or not isinstance(policy, StepPolicy):
@@ -233,7 +278,8 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     Parameters
     ----------
     setup : KernelSetup
-    plant : IdealBatchRHS or PlantAdapter
+    plant : IdealBatchRHS or Plant
+        Anything with ``step(s, u, push, h)``, ``measure(s)`` and ``monitor(n)``.
     policy : LinearPolicy or StepPolicy
     record : bool
         Keep trajectories at the controller samples (NaN after a tip).
@@ -242,7 +288,8 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     -------
     dict
         ``raw`` (n, N_RAW), ``s_final`` (n, ns), and with ``record``: ``states`` (n, K+1, 4),
-        ``inputs`` (n, K+1, 2), ``measurements`` (n, K+1, 4), ``plant_states`` (n, K+1, ns).
+        ``inputs`` (n, K+1, 2), ``measurements`` (n, K+1, 4), ``plant_states`` (n, K+1, ns);
+        ``extra``: the plant monitor's metrics, ``monitor``: the monitor itself.
     """
     n, K, dt, n_sub = setup.n, setup.n_steps, setup.dt, setup.n_sub
     h = dt / n_sub
@@ -259,7 +306,6 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     has_rate = bool(np.any(np.isfinite(rate_step)))
     has_push = setup.push_force.size > 0 and bool(np.any(setup.push_force != 0))
     push_end = setup.push_time + setup.push_duration
-    ideal = isinstance(plant, IdealBatchRHS)
     policy.reset(n)
     # a controller that measures the rider's lean (the MPCs) is told it before each step
     lean_hook = getattr(getattr(policy, "controller", None), "set_rider_lean", None)
@@ -273,10 +319,9 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     y_true = plant.measure(s)
     abs_old = np.abs(y_true[:, 2])
     raw[:, M.MAX_THETA] = abs_old
-    half_h, sixth_h = 0.5 * h, h / 6.0
-    rhs = plant.rhs
-    stepper = getattr(plant, "step", None)
-    monitor = plant.monitor(n) if getattr(plant, "monitor", None) is not None else None
+    stepper = plant.step
+    monitor = plant.monitor(n)
+    h_run = np.full(n, h)
     fast = _single_run_interval(plant, policy, n)
     if fast is not None:
         consts = plant.constants(1)[0]
@@ -336,39 +381,28 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
             ts = t + j * h
             if push_on:
                 push = _push_average(setup, ts, h)
-            if stepper is not None:
-                s_new = stepper(s, u_plant, push, h)
-            else:
-                k1 = rhs(s, u_plant, push)
-                k2 = rhs(s + half_h * k1, u_plant, push)
-                k3 = rhs(s + half_h * k2, u_plant, push)
-                k4 = rhs(s + h * k3, u_plant, push)
-                s_new = s + sixth_h * (k1 + 2.0 * (k2 + k3) + k4)
-            th_new = s_new[:, 2] if ideal else plant.measure(s_new)[:, 2]
+            s_new = stepper(s, u_plant, push, h)
+            th_new = plant.measure(s_new)[:, 2]
             abs_new = np.abs(th_new)
-            crossed = alive & ~(abs_new < TIP_ANGLE)  # NaN counts as tipped
-            if crossed.any():
-                idx = np.flatnonzero(crossed)
-                denom = abs_new[idx] - abs_old[idx]
-                frac = np.where(np.isfinite(denom) & (denom > 0), (TIP_ANGLE - abs_old[idx]) / np.where(
-                    denom > 0, denom, 1.0), 1.0)
-                frac = np.clip(frac, 0.0, 1.0)
-                s_new[idx] = s[idx] + frac[:, None] * (s_new[idx] - s[idx])
+            idx, frac = tip_crossing(s, s_new, th_new, abs_old, alive)
+            h_step: Any = h
+            if idx.size:
                 raw[idx, M.TIPPED] = 1.0
                 raw[idx, M.TIP_TIME] = ts + frac * h
                 raw[idx, M.TIP_DIR] = np.where(th_new[idx] > 0, 1.0, -1.0)
                 abs_new[idx] = TIP_ANGLE
+                h_step = h_run.copy()
+                h_step[idx] = frac * h  # a run that tipped was upright for part of the step only
             raw[:, M.MAX_THETA] = np.maximum(raw[:, M.MAX_THETA], np.where(alive, abs_new, 0.0))
             s = np.where(alive[:, None], s_new, s)
-            if monitor is not None:
-                monitor.update(s, alive, h)
+            monitor.update(s, alive, h_step, ts + h_step)
             abs_old = np.where(alive, abs_new, abs_old)
-            if crossed.any():
-                alive = alive & ~crossed
+            if idx.size:
+                alive = alive.copy()
+                alive[idx] = False
         if not alive.any():
             break
     y_fin = plant.measure(s)
     raw[:, M.FINAL_X] = y_fin[:, 0]
     raw[:, M.FINAL_V] = y_fin[:, 1]
-    extra = monitor.result() if monitor is not None else {}
-    return {"raw": raw, "s_final": s, "y_final": y_fin, "extra": extra, **traj}
+    return {"raw": raw, "s_final": s, "y_final": y_fin, "extra": monitor.result(), "monitor": monitor, **traj}

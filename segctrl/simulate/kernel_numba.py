@@ -29,24 +29,28 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.constants import TIP_ANGLE
+from segctrl.plant.equations import ideal_accel
 from segctrl.simulate import metrics as M
 from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup
+from segctrl.simulate.noise import GOLDEN, M1, M2, TWO_M53
 
 __all__ = ["run_numba"]
 
 
-_TIP = math.pi / 2
+_TIP = TIP_ANGLE
 #: LLVM fast-math flags: contraction to FMA, reciprocal, no signed zeros, approximate functions -- but
 #: NOT 'nnan'/'ninf': NaN marks a blown-up run as tipped and inf is a valid rate limit -- and NOT
 #: 'reassoc': with it, the code compiled fresh in a process and the same code loaded from the on-disk
 #: cache gave different sums (control_energy, final_x, ... at 1e-12), so a Monte Carlo worker that
 #: compiled for itself disagreed bit-wise with one that loaded the cache (issue 6 notes).
 _FASTMATH = {"contract", "arcp", "nsz", "afn"}
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
-_TWO_M53 = 2.0 ** -53
+# the noise generator's constants are segctrl.simulate.noise's (one definition)
+_GOLDEN, _M1, _M2, _TWO_M53 = GOLDEN, M1, M2, TWO_M53
 _TWO_PI = 2.0 * math.pi
+#: The ideal plant's accelerations (segctrl.plant.equations), inlined into the lane loop under the
+#: kernel's fast-math flags: the same Python function as the numpy and casadi paths.
+_accel = numba.njit(inline="always", fastmath=_FASTMATH)(ideal_accel)
 
 TIPPED, TIP_TIME, TIP_DIR, MAX_THETA, LAST_OUT = M.TIPPED, M.TIP_TIME, M.TIP_DIR, M.MAX_THETA, M.LAST_OUT
 PEAK_F, PEAK_B, N_SAT, N_APPLIED, SPEED_SQ, ENERGY = M.PEAK_F, M.PEAK_B, M.N_SAT, M.N_APPLIED, M.SPEED_SQ, M.ENERGY
@@ -115,15 +119,11 @@ def _stage(L, v, th, w, dv, dth, dw, hh, F, beta, push, b, a1, c, bg, lg, sa, ca
         ts = th[q] + hh * dth[q]
         ws = w[q] + hh * dw[q]
         sp, cp = _sincos_lane(ts + beta[q])
-        s_pa = sp * ca[q] + cp * sa[q]
-        m12 = b[q] * (cp * ca[q] - sp * sa[q])
-        f1 = F[q] + push[q] * ca[q] + b[q] * s_pa * ws * ws - mgsa[q]
-        f2 = bg[q] * sp + push[q] * lg[q] * cp
-        inv = 1.0 / (a1[q] * c[q] - m12 * m12)
+        xdd, thdd = _accel(sp, cp, ws, F[q], push[q], b[q], a1[q], c[q], bg[q], lg[q], sa[q], ca[q], mgsa[q])
         ov[q] = vs
         ow[q] = ws
-        oa[q] = (c[q] * f1 - m12 * f2) * inv
-        ob[q] = (a1[q] * f2 - m12 * f1) * inv
+        oa[q] = xdd
+        ob[q] = thdd
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=_FASTMATH)

@@ -14,13 +14,17 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["GOLDEN", "normal_noise", "splitmix64"]
+__all__ = ["GOLDEN", "M1", "M2", "TWO_M53", "normal_noise", "splitmix64"]
 
+#: SplitMix64's increment (the golden ratio in 64 bits) and its two multipliers; the compiled
+#: kernel (segctrl.simulate.kernel_numba) imports these.
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
+M1 = np.uint64(0xBF58476D1CE4E5B9)
+M2 = np.uint64(0x94D049BB133111EB)
+#: 2^-53: a 53-bit integer times this is a uniform double in [0, 1).
+TWO_M53 = 2.0 ** -53
+_M1, _M2, _TWO_M53 = M1, M2, TWO_M53
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
-_TWO_M53 = 2.0 ** -53
 
 
 def splitmix64(x: NDArray[np.uint64]) -> NDArray[np.uint64]:

@@ -23,14 +23,13 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.constants import TIP_ANGLE
 from segctrl.errors import ParameterError
 from segctrl.params import TransporterParams
 from segctrl.plant.ideal import INPUT_NAMES, STATE_NAMES, IdealPlant
 
 __all__ = ["TIP_ANGLE", "OpenLoopResult", "TipEvent", "simulate_open_loop"]
 
-#: The report's tip criterion (rad): |theta| >= pi/2.
-TIP_ANGLE = float(np.pi / 2)
 
 Model = Literal["nonlinear", "linear"]
 
@@ -199,7 +198,7 @@ def simulate_open_loop(
         u = np.array([float(thrust), float(beta)])
 
         def rhs(t: float, s: NDArray[np.float64]) -> NDArray[np.float64]:
-            return plant._rhs(s, u)
+            return plant.rhs(s, u)
 
     def tip_forward(t: float, s: NDArray[np.float64]) -> float:
         return s[2] - TIP_ANGLE

@@ -16,13 +16,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.constants import TIP_ANGLE
 from segctrl.simulate import metrics as M
 from segctrl.simulate.kernel import KernelSetup
 from segctrl.simulate.noise import normal_noise
 
 __all__ = ["run_solve_ivp"]
 
-TIP_ANGLE = float(np.pi / 2)
 
 
 def _segments(setup: KernelSetup, t0: float, t1: float) -> list[tuple[float, float, float]]:
@@ -50,7 +50,8 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
     ----------
     setup : KernelSetup
         A batch of one.
-    plant : IdealPlant or another plant (``_rhs``, ``measure``)
+    plant : Plant
+        Any :class:`~segctrl.plant.protocol.Plant` (``rhs``, ``measure``, ``ivp_method``).
     controller : Controller
         Stepped through its linear form if it has one (as the batch kernel does), else ``step``.
     form : DiscreteLinearForm or None
@@ -119,10 +120,10 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
         for a, b, force in _segments(setup, t, t + dt):
             def rhs(tt: float, st: NDArray[np.float64], f: float = force,
                     uu: NDArray[np.float64] = u_plant) -> NDArray[np.float64]:
-                return np.asarray(plant._rhs(st[None, :], uu[None, :], f), dtype=float)[0]
+                return np.asarray(plant.rhs(st[None, :], uu[None, :], f), dtype=float)[0]
 
             n_dense = max(2, round((b - a) / (dt / setup.n_sub)) + 1)
-            ivp = getattr(plant, "ivp_method", "DOP853")  # Radau for the stiff slip plant
+            ivp = plant.ivp_method  # Radau for the stiff slip plant
             sol = solve_ivp(rhs, (a, b), s, method=ivp, rtol=rtol, atol=atol, events=(tip_pos, tip_neg),
                             dense_output=True)
             if sol.status < 0:  # pragma: no cover - solver failure

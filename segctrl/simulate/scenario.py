@@ -35,12 +35,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from segctrl.constants import TIP_ANGLE
 from segctrl.controllers.base import InputLimits
 from segctrl.errors import ParameterError
 
 __all__ = ["BatchScenario", "Push", "Scenario", "speed_schedule"]
 
-TIP_ANGLE = math.pi / 2
 
 
 @dataclass(frozen=True)
