@@ -170,6 +170,11 @@ class LinearPolicy:
     def reset(self, n: int) -> None:
         self.z = np.tile(self.form.z0, (n, 1))
 
+    def take(self, idx: NDArray[np.int64]) -> LinearPolicy:
+        out = LinearPolicy(self.form)
+        out.z = self.z[idx]
+        return out
+
     def command(self, w: NDArray[np.float64], t: float) -> NDArray[np.float64]:
         u = w @ self.DcT + self.u0
         if self.z.shape[1]:
@@ -199,6 +204,9 @@ class ConstantPolicy:
     def command(self, w: NDArray[np.float64], t: float) -> NDArray[np.float64]:
         return self.u.copy()
 
+    def take(self, idx: NDArray[np.int64]) -> ConstantPolicy:
+        return ConstantPolicy(self.u[idx])
+
     def update(self, w: NDArray[np.float64], u: NDArray[np.float64], u_sat: NDArray[np.float64]) -> None:
         pass
 
@@ -213,6 +221,9 @@ class StepPolicy:
         if n != 1:
             raise ValueError("StepPolicy runs one closed loop at a time")
         self.controller.reset()
+
+    def take(self, idx: NDArray[np.int64]) -> StepPolicy:
+        return self
 
     def command(self, w: NDArray[np.float64], t: float) -> NDArray[np.float64]:
         u = np.asarray(self.controller.step(w[0, :4].copy(), t, float(w[0, 4])), dtype=float).reshape(1, 2)
@@ -272,7 +283,13 @@ def _single_run_interval(plant: Any, policy: Any, n: int) -> Any:
     return ideal_interval
 
 
-def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = False) -> dict[str, Any]:
+#: With ``compact``, every COMPACT_EVERY samples the runs still upright are gathered when fewer
+#: than COMPACT_FRACTION of the working set are (tipped runs then cost nothing).
+COMPACT_EVERY, COMPACT_FRACTION = 200, 0.6
+
+
+def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = False,
+              compact: bool = False) -> dict[str, Any]:
     """Run n closed loops; returns ``raw`` accumulators, final states and optional trajectories.
 
     Parameters
@@ -283,6 +300,10 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     policy : LinearPolicy or StepPolicy
     record : bool
         Keep trajectories at the controller samples (NaN after a tip).
+    compact : bool
+        Drop tipped runs from the working set now and then (plant and policy ``take``);
+        for long runs of which many tip (the open-loop sweeps). Applies only without
+        ``record``, noise, delay and pushes.
 
     Returns
     -------
@@ -322,6 +343,10 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     stepper = plant.step
     monitor = plant.monitor(n)
     h_run = np.full(n, h)
+    # the working set: rows act of the n runs (all of them until the first compaction)
+    compact = compact and not record and ring is None and not any_noise and not has_push
+    act = rows
+    plant_all, s_all, raw_all, alive_all = plant, s, raw, alive
     fast = _single_run_interval(plant, policy, n)
     if fast is not None:
         consts = plant.constants(1)[0]
@@ -329,6 +354,18 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
                          (setup.push_force, setup.push_duration, setup.push_time))
     for k in range(K + 1):
         t = k * dt
+        if compact and k % COMPACT_EVERY == COMPACT_EVERY - 1 and alive.sum() < COMPACT_FRACTION * alive.size:
+            keep = np.flatnonzero(alive)
+            if act is rows:
+                s_all, raw_all = s.copy(), raw
+            s_all[act], raw_all[act] = s, raw
+            act = act[keep]
+            s, raw, alive, abs_old, h_run = s[keep], raw[keep], alive[keep], abs_old[keep], h_run[keep]
+            lim_mag, rate_step = lim_mag[keep], rate_step[keep]
+            u_prev = None if u_prev is None else u_prev[keep]
+            plant, policy = plant.take(keep), policy.take(keep)
+            stepper = plant.step
+            alive_all = np.zeros(n, dtype=bool)
         y_true = plant.measure(s)
         out = alive & (np.abs(y_true[:, 2]) > setup.band)
         raw[out, M.LAST_OUT] = k
@@ -336,8 +373,8 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
         if ring is not None:
             ring[:, k % (D + 1)] = y
             y = ring[rows, np.maximum(k - setup.delay, 0) % (D + 1)]
-        r = setup.r_grid[:, k]
-        w = np.empty((n, 5))
+        r = setup.r_grid[:, k] if act is rows else setup.r_grid[act, k]
+        w = np.empty((s.shape[0], 5))
         w[:, :4] = y
         w[:, 4] = r
         if lean_hook is not None:
@@ -395,13 +432,23 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
                 h_step[idx] = frac * h  # a run that tipped was upright for part of the step only
             raw[:, M.MAX_THETA] = np.maximum(raw[:, M.MAX_THETA], np.where(alive, abs_new, 0.0))
             s = np.where(alive[:, None], s_new, s)
-            monitor.update(s, alive, h_step, ts + h_step)
+            if act is rows:
+                monitor.update(s, alive, h_step, ts + h_step)
+            else:  # the monitor keeps all n runs: it sees the working set at its rows
+                s_all[act] = s
+                alive_all[act] = alive
+                h_all = np.full(n, h)
+                h_all[act] = h_step
+                monitor.update(s_all, alive_all, h_all, ts + h_all)
             abs_old = np.where(alive, abs_new, abs_old)
             if idx.size:
                 alive = alive.copy()
                 alive[idx] = False
         if not alive.any():
             break
+    if act is not rows:
+        s_all[act], raw_all[act] = s, raw
+        s, raw, plant = s_all, raw_all, plant_all
     y_fin = plant.measure(s)
     raw[:, M.FINAL_X] = y_fin[:, 0]
     raw[:, M.FINAL_V] = y_fin[:, 1]

@@ -1,18 +1,21 @@
-"""Open loop (constant F_T, beta) on any plant with a fixed-step integrator, batch-first.
+"""Open loop (constant F_T, beta) on any plant, batch-first, through the closed-loop engine.
 
-The report's open-loop experiment on the ideal *or* the slip plant, for n runs at
-once (different thrusts, leans, tilts, parameters): the grid sweeps and the CLI's
-``simulate --open-loop --plant slip`` both run through :func:`open_loop_batch`.
-A plant with a ``step(s, u, push, h)`` method (the slip plant's ROS2) is stepped
-with it, any other with classical RK4 on its ``_rhs``. Tip detection is the
-report's ``|theta| >= pi/2``, located by linear interpolation inside the step
-(as the closed-loop engine does); tipped runs are frozen, and the loop stops
-when every run has tipped.
+The report's open-loop experiment on the ideal *or* the slip plant (or any
+:class:`~segctrl.plant.protocol.Plant`), for n runs at once (different thrusts, leans,
+tilts, parameters): the grid sweeps and the CLI's ``simulate --open-loop --plant slip``
+both run through :func:`open_loop_batch`. It is the engine's loop
+(:func:`~segctrl.simulate.kernel.run_numpy`) with a constant input per run
+(:class:`~segctrl.simulate.kernel.ConstantPolicy`), no actuator limits, and one plant
+step per sample: the plant's own ``step`` (the slip plant's ROS2, RK4 otherwise). Tip
+detection is the engine's (``|theta| >= pi/2``, located by linear interpolation inside
+the step, the run frozen there), and the loop stops when every run has tipped.
 
-Slip metrics, for plants with a wheel state (``slip_speed(s)``):
+Slip metrics come from the plant's monitor (:class:`~segctrl.plant.slip.SlipMonitor`,
+the one source for the closed loop too); zeros / NaN on a plant without one:
 
 * ``max_slip_speed`` (m/s): max over the run of ``|R*wheel_rate - x_dot|``;
-* ``slip_time`` (s): time with ``|R*wheel_rate - x_dot| > SLIP_SPEED_THRESHOLD``;
+* ``slip_time`` (s): time with ``|R*wheel_rate - x_dot| > SLIP_SPEED_THRESHOLD``
+  (the step in which the rider tips counts up to the tip only);
 * ``slip_onset_time`` (s) and ``slip_onset_theta`` (rad): when the wheels first
   slipped, and the pitch then (NaN if they never did);
 * ``slip_events``: number of separate slip intervals.
@@ -26,49 +29,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from segctrl.constants import TIP_ANGLE
 from segctrl.errors import ParameterError
-from segctrl.simulate.openloop import TIP_ANGLE, OpenLoopResult, TipEvent
+from segctrl.simulate import metrics as M
+from segctrl.simulate.openloop import OpenLoopResult, TipEvent
 
 __all__ = ["OpenLoopBatch", "open_loop_batch", "plant_step", "simulate_open_loop_plant"]
 
 
 def plant_step(plant: Any, s: NDArray[np.float64], u: NDArray[np.float64], push: Any,
                h: float) -> NDArray[np.float64]:
-    """One fixed step h (s): the plant's own ``step`` if it has one, else RK4 on ``_rhs``."""
-    step = getattr(plant, "step", None)
-    if step is not None:
-        return step(s, u, push, h)
-    k1 = plant._rhs(s, u, push)
-    k2 = plant._rhs(s + 0.5 * h * k1, u, push)
-    k3 = plant._rhs(s + 0.5 * h * k2, u, push)
-    k4 = plant._rhs(s + h * k3, u, push)
-    return s + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-
-
-def _take_plant(plant: Any, idx: NDArray[np.int64]) -> Any:
-    """The plant restricted to runs ``idx`` (per-run parameters sliced), or None if unknown."""
-    from segctrl.params import PARAMETER_DOCS, BatchParams
-    from segctrl.plant.ideal import IdealPlant
-    from segctrl.plant.slip import SlipPlant
-    from segctrl.plant.slip_params import SLIP_PARAMETER_DOCS, BatchSlipParams
-
-    p = plant.params
-    if isinstance(p, BatchParams):
-        p = BatchParams.__new__(BatchParams)
-        for name in PARAMETER_DOCS:  # already validated: slice without re-checking
-            object.__setattr__(p, name, getattr(plant.params, name)[idx])
-    if type(plant) is SlipPlant:
-        q = plant.slip
-        if isinstance(q, BatchSlipParams):
-            n = len(q)
-            q = BatchSlipParams.__new__(BatchSlipParams)
-            for name in SLIP_PARAMETER_DOCS:
-                value = getattr(plant.slip, name)
-                object.__setattr__(q, name, np.broadcast_to(value, (n,))[idx] if np.ndim(value) else value)
-        return SlipPlant(p, q)
-    if type(plant) is IdealPlant:
-        return IdealPlant(p, slope=plant.slope)
-    return None
+    """One fixed step h (s) of ``plant`` with u and push held: ``plant.step`` (RK4 by default)."""
+    return plant.step(s, u, push, h)
 
 
 @dataclass(frozen=True)
@@ -149,23 +121,26 @@ def open_loop_batch(
 
     Parameters
     ----------
-    plant : IdealPlant or SlipPlant
+    plant : Plant
         May carry per-run parameters (BatchParams, BatchSlipParams) of length n.
     thrust, beta, theta0 : float or array of shape (n,)
         Thrust F_T (N), lean offset beta (rad), initial pitch (rad).
     t_end : float
         Final time (s) for runs that do not tip.
     step : float
-        Fixed integration step (s).
+        Fixed integration step (s); t_end is split into ceil(t_end / step) equal steps.
     n : int, optional
         Number of runs, if every input is a scalar and the plant's parameters are arrays.
     record : bool
-        Also return the trajectories (all steps): ``{"t": (K+1,), "states": (n, K+1, ns)}``.
+        Also return the trajectories (all steps): ``{"t": (K+1,), "states": (n, K+1, ns)}``,
+        the interpolated tip state in the step of the tip, NaN after it.
 
     Returns
     -------
     OpenLoopBatch, dict
     """
+    from segctrl.simulate.kernel import ConstantPolicy, KernelSetup, run_numpy
+
     if not (np.isfinite(t_end) and t_end > 0):
         raise ParameterError(f"t_end = {t_end!r} s: must be finite and > 0")
     if not (np.isfinite(step) and 0 < step <= 0.05):
@@ -177,83 +152,39 @@ def open_loop_batch(
     th0 = _as_column(theta0, n_runs, "theta0")
     if np.any(np.abs(th0) >= TIP_ANGLE):
         raise ParameterError("theta0: must satisfy |theta0| < pi/2 rad")
-    ns = int(getattr(plant, "n_states", 4))
-    s = np.array([np.asarray(plant.initial_state(float(a), 0.0), dtype=float) for a in th0]).reshape(n_runs, ns)
-    u = np.column_stack((F, B))
-    has_slip = hasattr(plant, "slip_speed") and ns > 4
-    if has_slip:
-        from segctrl.plant.slip import SLIP_SPEED_THRESHOLD
+    ns = int(plant.n_states)
+    s0 = np.array([np.asarray(plant.initial_state(float(a), 0.0), dtype=float) for a in th0]).reshape(n_runs, ns)
     K = int(np.ceil(t_end / step - 1e-9))
     h = t_end / K
-    tip_time = np.full(n_runs, np.nan)
-    direction = np.zeros(n_runs, dtype=np.int64)
-    max_slip = np.zeros(n_runs)
-    slip_time = np.zeros(n_runs)
-    onset_t = np.full(n_runs, np.nan)
-    onset_th = np.full(n_runs, np.nan)
-    events = np.zeros(n_runs, dtype=np.int64)
-    traj = np.full((n_runs, K + 1, ns), np.nan) if record else None
-    if traj is not None:
-        traj[:, 0] = s
-    # working set: the rows still upright (compacted now and then so that tipped runs cost nothing)
-    act = np.arange(n_runs)
-    s_final = s.copy()
-    plant_w, s_w, u_w = plant, s, u
-    alive_w = np.ones(n_runs, dtype=bool)
-    was_w = np.zeros(n_runs, dtype=bool)
-    abs_old = np.abs(s_w[:, 2])
-    for k in range(K):
-        if k % 200 == 199 and traj is None and alive_w.sum() < 0.6 * len(act):
-            sub = _take_plant(plant_w, np.flatnonzero(alive_w))
-            if sub is not None:
-                keep = np.flatnonzero(alive_w)
-                s_final[act] = s_w
-                act, plant_w, s_w, u_w = act[keep], sub, s_w[keep], u_w[keep]
-                alive_w, was_w, abs_old = alive_w[keep], was_w[keep], abs_old[keep]
-        s_new = plant_step(plant_w, s_w, u_w, 0.0, h)
-        abs_new = np.abs(s_new[:, 2])
-        crossed = alive_w & ~(abs_new < TIP_ANGLE)  # NaN counts as tipped
-        frac = np.ones(len(act))
-        if crossed.any():
-            idx = np.flatnonzero(crossed)
-            denom = abs_new[idx] - abs_old[idx]
-            ok = np.isfinite(denom) & (denom > 0)
-            f = np.where(ok, (TIP_ANGLE - abs_old[idx]) / np.where(ok, denom, 1.0), 1.0)
-            frac[idx] = np.clip(f, 0.0, 1.0)
-            s_new[idx] = s_w[idx] + frac[idx, None] * (s_new[idx] - s_w[idx])
-            tip_time[act[idx]] = (k + frac[idx]) * h
-            direction[act[idx]] = np.where(s_new[idx, 2] > 0, 1, -1)
-        if has_slip:
-            vs = np.abs(plant_w.slip_speed(s_new))
-            vs = np.where(np.isfinite(vs), vs, 0.0)
-            max_slip[act] = np.where(alive_w, np.maximum(max_slip[act], vs), max_slip[act])
-            slipping = alive_w & (vs > SLIP_SPEED_THRESHOLD)
-            slip_time[act] += np.where(slipping, h * frac, 0.0)
-            first = slipping & np.isnan(onset_t[act])
-            onset_t[act[first]] = (k + 1) * h
-            onset_th[act[first]] = s_new[first, 2]
-            events[act] += slipping & ~was_w
-            was_w = np.where(alive_w, slipping, was_w)
-        s_w = np.where(alive_w[:, None], s_new, s_w)
-        abs_old = np.where(alive_w, abs_new, abs_old)
-        if traj is not None:
-            traj[act[alive_w], k + 1] = s_w[alive_w]
-        alive_w &= ~crossed
-        if not alive_w.any():
-            if traj is not None:
-                traj = traj[:, : k + 2]
-            break
-    s_final[act] = s_w
-    s = s_final
-    tipped = ~np.isnan(tip_time)
-    out = OpenLoopBatch(
-        tipped=tipped, tip_time=tip_time, distance=s[:, 0].copy(), direction=direction,
-        t_stop=np.where(tipped, tip_time, K * h), max_slip_speed=max_slip, slip_time=slip_time,
-        slip_onset_time=onset_t, slip_onset_theta=onset_th, slip_events=events, final_state=s)
+    no_push = np.zeros((n_runs, 0))
+    setup = KernelSetup(
+        dt=h, n_sub=1, n_steps=K, s0=s0, r_grid=np.broadcast_to(np.zeros(1), (n_runs, K + 1)),
+        lean_grid=np.broadcast_to(np.zeros(1), (K + 1,)), push_force=no_push, push_duration=no_push,
+        push_time=no_push, noise_std=np.zeros((n_runs, 4)), noise_seed=np.zeros(n_runs, dtype=np.int64),
+        delay=np.zeros(n_runs, dtype=np.int64), limits=np.full((n_runs, 4), np.inf), band=TIP_ANGLE)
+    out = run_numpy(setup, plant, ConstantPolicy(np.column_stack((F, B))), record=record, compact=not record)
+    raw, s = out["raw"], out["s_final"]
+    tipped = raw[:, M.TIPPED] > 0
+    tip_time = np.where(tipped, raw[:, M.TIP_TIME], np.nan)
+    slip = out["monitor"].result(onset=True)
+    zeros, nans = np.zeros(n_runs), np.full(n_runs, np.nan)
+    res = OpenLoopBatch(
+        tipped=tipped, tip_time=tip_time, distance=s[:, 0].copy(), direction=raw[:, M.TIP_DIR].astype(np.int64),
+        t_stop=np.where(tipped, tip_time, K * h), max_slip_speed=slip.get("max_slip_speed", zeros),
+        slip_time=slip.get("slip_time", zeros), slip_onset_time=slip.get("slip_onset_time", nans),
+        slip_onset_theta=slip.get("slip_onset_theta", nans),
+        slip_events=np.asarray(slip.get("slip_events", zeros), dtype=np.int64), final_state=s)
     extra: dict[str, NDArray[np.float64]] = {}
-    if traj is not None:
-        extra = {"t": np.arange(traj.shape[1]) * h, "states": traj}
-    return out, extra
+    if record:
+        traj = out["plant_states"] if ns != 4 else out["states"]
+        traj = np.concatenate((traj, np.full((n_runs, 1, ns), np.nan)), axis=1)
+        last = np.sum(np.isfinite(traj[:, :, 0]), axis=1)  # samples kept before the tip (or K + 1)
+        for i in np.flatnonzero(tipped):
+            traj[i, last[i]] = s[i]  # the interpolated tip state, in the step of the tip
+        width = int(np.max(last + tipped))
+        traj = traj[:, :width]
+        extra = {"t": np.arange(width) * h, "states": traj}
+    return res, extra
 
 
 def simulate_open_loop_plant(
@@ -286,7 +217,6 @@ def simulate_open_loop_plant(
         tip = TipEvent(float(res.tip_time[0]), float(states[-1, 0]), float(states[-1, 2]),
                        "forward" if res.direction[0] > 0 else "backward")
     inputs = np.tile([float(thrust), float(beta)], (len(t), 1))
-    names = tuple(getattr(plant, "state_names", ("x", "x_dot", "theta", "theta_dot")))
-    result = OpenLoopResult(t=t, states=states, inputs=inputs, tip=tip,
-                            model=str(getattr(plant, "name", "nonlinear")), state_names=names)
+    result = OpenLoopResult(t=t, states=states, inputs=inputs, tip=tip, model=str(plant.name),
+                            state_names=tuple(plant.state_names))
     return result, res.row(0)
