@@ -73,37 +73,40 @@ def run_closed_loop(ctrl: Any, *, theta0: float = 0.1, t_end: float = 30.0,
                     params: TransporterParams | None = None) -> dict[str, Any]:
     """Sampled-data loop on the NONLINEAR plant: controller at dt, ZOH, RK4 substeps.
 
-    A plain reference loop over ``ctrl.step`` (independent of the closed-loop engine).
-    push = (force N, duration s, start time s) on the rider's COM.
+    One run of the closed-loop engine through ``ctrl.step`` (the controller's own step,
+    not its linear form), with the controller's own limits. The engine is checked against
+    an independent integrator elsewhere (solve_ivp: ``simulate(..., method="solve_ivp")``).
+    push = (force N, duration s, start time s) on the rider's COM; ``speed(t)`` is sampled
+    at the controller's samples. Rows k of ``states`` / ``inputs``: the state after
+    interval k, the input applied over it; after a tip the last state is the tip state.
     """
-    import numpy as np
 
-    from segctrl.plant.ideal import ideal_rhs
+    from segctrl.simulate.closedloop import Push, Scenario, simulate
 
     p = params or TransporterParams()
-    s = np.array([0.0, 0.0, theta0, 0.0])
-    ctrl.reset()
-    n = round(t_end / ctrl.dt)
-    h = ctrl.dt / substeps
+    dt = float(ctrl.dt)
+    n = round(t_end / dt)
     force, duration, start = push
-    xs, us = [], []
-    for k in range(n):
-        t = k * ctrl.dt
-        r = 0.0 if speed is None else speed(t)
-        u = np.asarray(ctrl.step(s, t, r), dtype=float)
-        u = np.clip(u, -ctrl.limits.upper, ctrl.limits.upper)
-        for j in range(substeps):
-            tt = t + j * h
-            f = force if start <= tt + 0.5 * h < start + duration else 0.0
-            k1 = ideal_rhs(s, u, p, f)
-            k2 = ideal_rhs(s + 0.5 * h * k1, u, p, f)
-            k3 = ideal_rhs(s + 0.5 * h * k2, u, p, f)
-            k4 = ideal_rhs(s + h * k3, u, p, f)
-            s = s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        xs.append(s)
-        us.append(u)
-        if abs(s[2]) >= np.pi / 2:
-            break
-    X = np.array(xs)
-    return {"t": ctrl.dt * (1 + np.arange(len(X))), "states": X, "inputs": np.array(us),
-            "tipped": bool(abs(X[-1, 2]) >= np.pi / 2), "time_upright": len(X) * ctrl.dt}
+    pushes = (Push(float(force), float(duration), float(start)),) if force else ()
+    command: Any = 0.0 if speed is None else [(k * dt, float(speed(k * dt))) for k in range(n + 1)]
+    scenario = Scenario(t_end=n * dt, theta0=theta0, pushes=pushes, speed_command=command)
+    res = simulate(_Stepped(ctrl), p, scenario, substep=dt / substeps)
+    X = res.states[1:]
+    return {"t": res.t[1:], "states": X, "inputs": res.inputs[:-1], "tipped": bool(res.metrics["tipped"]),
+            "time_upright": float(res.metrics["time_upright"])}
+
+
+class _Stepped:
+    """A controller seen through ``reset``/``step`` only (no linear form): the engine steps it."""
+
+    def __init__(self, ctrl: Any) -> None:
+        self._ctrl = ctrl
+        self.dt = ctrl.dt
+        self.limits = ctrl.limits
+        self.name = getattr(ctrl, "name", type(ctrl).__name__)
+
+    def reset(self) -> None:
+        self._ctrl.reset()
+
+    def step(self, y: Any, t: float, r: float) -> Any:
+        return self._ctrl.step(y, t, r)

@@ -177,8 +177,9 @@ def test_forced_solver_failure_falls_back_to_lqr(params):
     assert "maximum iterations" in next(iter(ctrl.fallback_reasons_))
     np.testing.assert_allclose(u, np.clip(-ctrl.K_ @ y, -ctrl.model_.u_bound, ctrl.model_.u_bound))
     _, _x, u, tipped = closed_loop(ctrl, params, 0.1, 5.0)
-    assert not tipped and ctrl.fallbacks_ == 250
-    assert ctrl.summary()["fallbacks"] == 250
+    # 250 samples in 5 s; the engine also computes (records, does not apply) the command at t_end
+    assert not tipped and ctrl.fallbacks_ == 251
+    assert ctrl.summary()["fallbacks"] == 251
 
 
 def test_non_finite_solution_and_measurement_fall_back(params, monkeypatch):
@@ -202,7 +203,7 @@ def test_summary_reports_timing_and_fallbacks(mpc, params):
     closed_loop(mpc, params, 0.05, 1.0)
     s = mpc.summary()
     assert s["controller"] == "mpc_linear" and s["fallbacks"] == 0
-    assert s["solve_time_median_ms"] > 0 and s["steps"] == 50
+    assert s["solve_time_median_ms"] > 0 and s["steps"] == 51  # 50 samples + the command at t_end
     assert s["tolerances"]["eps_abs"] == mpc.settings.eps_abs
 
 

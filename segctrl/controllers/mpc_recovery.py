@@ -2,7 +2,8 @@ r"""Largest recoverable initial tilt of a controller on the nonlinear plant.
 
 :func:`max_recoverable_theta0` bisects on the initial pitch theta0 (rad, from rest) for
 the largest value from which a controller brings the rider back upright within
-``t_end`` seconds, on the nonlinear plant with the actuator limits applied (sampled data,
+``t_end`` seconds, on the nonlinear plant with the actuator limits applied: each trial is
+one run of the closed-loop engine (:func:`segctrl.simulate.simulate`; sampled data,
 zero-order hold, RK4 substeps). "Recovered" means: never tipped (|theta| < pi/2) and, at
 ``t_end``, |theta| < ``theta_tol`` and |theta_dot| < ``rate_tol``. Bisection assumes that
 recoverability is monotone in theta0; :func:`is_recovered` on a grid checks that where it
@@ -14,29 +15,46 @@ Used to compare LQR, linear MPC and nonlinear MPC at the same thrust limit F_max
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.constants import TIP_ANGLE
 from segctrl.controllers.base import Controller, InputLimits
 from segctrl.errors import ControllerError
 from segctrl.params import TransporterParams
 
 __all__ = ["RecoveryResult", "closed_loop", "is_recovered", "max_recoverable_theta0"]
 
-TIP_ANGLE = math.pi / 2
-
 
 Trajectory = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], bool]
+
+
+def _run(controller: Controller, params: TransporterParams, theta0: float, t_end: float, *,
+         substep: float, limits: InputLimits | None, push: tuple[float, float, float] | None,
+         speed_command: float) -> Any:
+    """The closed loop as one run of the engine (:func:`segctrl.simulate.simulate`)."""
+    from segctrl.simulate.closedloop import simulate
+    from segctrl.simulate.scenario import Push, Scenario
+
+    dt = float(controller.dt)
+    nsub = max(1, round(dt / substep))
+    pushes = () if push is None else (Push(float(push[0]), float(push[1]), float(push[2])),)
+    scenario = Scenario(t_end=t_end, theta0=float(theta0), speed_command=float(speed_command), pushes=pushes,
+                        limits=limits)
+    return simulate(controller, params, scenario, substep=dt / nsub)
 
 
 def closed_loop(controller: Controller, params: TransporterParams, theta0: float, t_end: float, *,
                 substep: float = 1e-3, limits: InputLimits | None = None,
                 push: tuple[float, float, float] | None = None, speed_command: float = 0.0) -> Trajectory:
-    """One sampled-data closed loop on the nonlinear plant (RK4 substeps, ZOH input).
+    """One sampled-data closed loop on the nonlinear plant, run by the engine.
+
+    The engine's loop (:func:`segctrl.simulate.simulate`): the controller stepped every
+    ``controller.dt`` seconds, its output held through the limited actuator, RK4 substeps,
+    a tip located inside the substep where |theta| crosses pi/2.
 
     Parameters
     ----------
@@ -58,42 +76,17 @@ def closed_loop(controller: Controller, params: TransporterParams, theta0: float
 
     Returns
     -------
-    t : ndarray (n + 1,); states : ndarray (n + 1, 4); inputs : ndarray (n, 2); tipped : bool
+    t : ndarray (m + 1,)
+        Sample times (s); after a tip the last entry is the tip time.
+    states : ndarray (m + 1, 4)
+        States at those times (the interpolated tip state last, after a tip).
+    inputs : ndarray (m, 2)
+        The inputs applied over each interval.
+    tipped : bool
     """
-    from segctrl.plant.ideal import ideal_rhs
-
-    lim = limits if limits is not None else controller.limits
-    dt = float(controller.dt)
-    nsub = max(1, round(dt / substep))
-    h = dt / nsub
-    n = round(t_end / dt)
-    s = np.array([0.0, 0.0, float(theta0), 0.0])
-    states = np.empty((n + 1, 4))
-    inputs = np.zeros((n, 2))
-    states[0] = s
-    controller.reset()
-    umax = lim.upper
-    tipped = False
-    k_end = n
-    for k in range(n):
-        t = k * dt
-        u = np.clip(np.asarray(controller.step(s, t, speed_command), dtype=float), -umax, umax)
-        inputs[k] = u
-        for j in range(nsub):
-            tj = t + j * h
-            f = push[0] if push is not None and push[2] <= tj < push[2] + push[1] else 0.0
-            k1 = ideal_rhs(s, u, params, f)
-            k2 = ideal_rhs(s + 0.5 * h * k1, u, params, f)
-            k3 = ideal_rhs(s + 0.5 * h * k2, u, params, f)
-            k4 = ideal_rhs(s + h * k3, u, params, f)
-            s = s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        states[k + 1] = s
-        if not np.all(np.isfinite(s)) or abs(s[2]) >= TIP_ANGLE:
-            tipped = True
-            k_end = k + 1
-            break
-    t = np.arange(k_end + 1) * dt
-    return t, states[: k_end + 1], inputs[:k_end], tipped
+    res = _run(controller, params, theta0, t_end, substep=substep, limits=limits, push=push,
+               speed_command=speed_command)
+    return res.t, res.states, res.inputs[:-1], bool(res.metrics["tipped"])
 
 
 def is_recovered(controller: Controller, params: TransporterParams, theta0: float, *, t_end: float = 5.0,
