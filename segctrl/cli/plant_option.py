@@ -37,7 +37,7 @@ def run_open_loop_on_plant(args: argparse.Namespace, design: Any, *, theta0: flo
         raise UsageError("simulate: --model linear is the ideal plant's linearization; drop it with --plant slip")
     name = plant_name(args, design)
     plant = plant_from_design(design, name)
-    step = float(getattr(plant, "max_step", 1e-3))
+    step = float(plant.max_step or 1e-3)
     res, row = simulate_open_loop_plant(plant, thrust=args.thrust, beta=args.beta, theta0=theta0,
                                         t_end=t_end, step=step)
     if args.save_trajectory:
