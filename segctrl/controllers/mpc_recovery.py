@@ -9,8 +9,8 @@ zero-order hold, RK4 substeps). "Recovered" means: never tipped (|theta| < pi/2)
 recoverability is monotone in theta0; :func:`is_recovered` on a grid checks that where it
 matters.
 
-Used to compare LQR, linear MPC and nonlinear MPC at the same thrust limit F_max
-(issue 5); the report layer calls it.
+Used to compare LQR, linear MPC and nonlinear MPC at the same thrust limit F_max;
+the report layer calls it.
 """
 
 from __future__ import annotations

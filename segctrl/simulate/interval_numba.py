@@ -27,6 +27,7 @@ __all__ = ["ideal_interval"]
 
 _TIP = TIP_ANGLE
 #: The ideal plant's accelerations (segctrl.plant.equations), the numpy path's own function, inlined.
+#: (The on-disk cache is keyed on this file's timestamp: touch it after editing equations.py.)
 _accel = numba.njit(inline="always")(ideal_accel)
 
 

@@ -43,13 +43,15 @@ _TIP = TIP_ANGLE
 #: NOT 'nnan'/'ninf': NaN marks a blown-up run as tipped and inf is a valid rate limit -- and NOT
 #: 'reassoc': with it, the code compiled fresh in a process and the same code loaded from the on-disk
 #: cache gave different sums (control_energy, final_x, ... at 1e-12), so a Monte Carlo worker that
-#: compiled for itself disagreed bit-wise with one that loaded the cache (issue 6 notes).
+#: compiled for itself disagreed bit-wise with one that loaded the cache.
 _FASTMATH = {"contract", "arcp", "nsz", "afn"}
 # the noise generator's constants are segctrl.simulate.noise's (one definition)
 _GOLDEN, _M1, _M2, _TWO_M53 = GOLDEN, M1, M2, TWO_M53
 _TWO_PI = 2.0 * math.pi
 #: The ideal plant's accelerations (segctrl.plant.equations), inlined into the lane loop under the
-#: kernel's fast-math flags: the same Python function as the numpy and casadi paths.
+#: kernel's fast-math flags: the same Python function as the numpy and casadi paths. numba's on-disk
+#: cache is keyed on THIS file's timestamp only: after editing segctrl/plant/equations.py, touch this
+#: file (and interval_numba.py) or clear __pycache__, or a stale compiled kernel is loaded.
 _accel = numba.njit(inline="always", fastmath=_FASTMATH)(ideal_accel)
 
 TIPPED, TIP_TIME, TIP_DIR, MAX_THETA, LAST_OUT = M.TIPPED, M.TIP_TIME, M.TIP_DIR, M.MAX_THETA, M.LAST_OUT

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from segctrl.constants import TIP_ANGLE
+from segctrl.constants import MAX_SLOPE, TIP_ANGLE
 from segctrl.controllers.base import InputLimits
 from segctrl.errors import ParameterError
 
@@ -245,7 +245,7 @@ class Scenario:
         object.__setattr__(self, "theta0", theta0)
         object.__setattr__(self, "x_dot0", _finite("x_dot0", self.x_dot0, unit="m/s"))
         slope = _finite("slope", self.slope, unit="rad")
-        if abs(slope) >= math.pi / 4:
+        if abs(slope) >= MAX_SLOPE:
             raise ParameterError(f"slope = {slope!r} rad: must satisfy |slope| < pi/4")
         object.__setattr__(self, "slope", slope)
         speed_schedule(self.speed_command)  # validates
@@ -378,7 +378,7 @@ class BatchScenario:
         self.x_dot0 = _per_run("x_dot0", self.x_dot0, n)
         self.slope = _per_run("slope", self.slope, n)
         for name, arr, lim, unit in (("theta0", self.theta0, TIP_ANGLE, "rad"),
-                                     ("slope", self.slope, math.pi / 4, "rad")):
+                                     ("slope", self.slope, MAX_SLOPE, "rad")):
             bad = ~(np.isfinite(arr) & (np.abs(arr) < lim))
             if bad.any():
                 raise ParameterError(f"BatchScenario {name}[{int(np.argmax(bad))}] = {arr[bad][0]!r} {unit}: "
