@@ -44,7 +44,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["NullMonitor", "Plant", "PlantBase", "RunMonitor", "rk4_step"]
+__all__ = ["NullMonitor", "Plant", "PlantBase", "RunMonitor", "rk4_step", "take_params"]
 
 
 @runtime_checkable
@@ -189,7 +189,7 @@ class PlantBase:
 
         out = copy.copy(self)
         if isinstance(self.params, BatchParams):
-            out.params = _take_params(self.params, idx)
+            out.params = take_params(self.params, idx)
         return out
 
     def kernel_form(self, slope: Any) -> Any:
@@ -197,7 +197,7 @@ class PlantBase:
         return None
 
 
-def _take_params(p: Any, idx: NDArray[np.int64]) -> Any:
+def take_params(p: Any, idx: NDArray[np.int64]) -> Any:
     """Rows idx of BatchParams (already validated: sliced without re-checking)."""
     from segctrl.params import PARAMETER_DOCS, BatchParams
 

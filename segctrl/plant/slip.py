@@ -97,7 +97,7 @@ from segctrl.constants import MAX_SLOPE
 from segctrl.errors import ParameterError
 from segctrl.params import BatchParams, TransporterParams
 from segctrl.plant.ideal import INPUT_NAMES, INPUT_UNITS
-from segctrl.plant.protocol import PlantBase, _take_params
+from segctrl.plant.protocol import PlantBase, take_params
 from segctrl.plant.slip_params import BatchSlipParams, SlipParams
 
 __all__ = [
@@ -458,7 +458,7 @@ class SlipPlant(PlantBase):
         """The plant restricted to runs ``idx``: per-run transporter and slip parameters sliced."""
         from segctrl.params import BatchParams
 
-        p = _take_params(self.params, idx) if isinstance(self.params, BatchParams) else self.params
+        p = take_params(self.params, idx) if isinstance(self.params, BatchParams) else self.params
         q = self.slip
         if isinstance(q, BatchSlipParams):
             from segctrl.plant.slip_params import SLIP_PARAMETER_DOCS

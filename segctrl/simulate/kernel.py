@@ -148,8 +148,11 @@ class IdealBatchRHS:
 
     def take(self, idx: NDArray[np.int64]) -> IdealBatchRHS:
         """The constants of runs ``idx`` (per-run arrays sliced)."""
+        from segctrl.params import BatchParams
+        from segctrl.plant.protocol import take_params
+
         out = IdealBatchRHS.__new__(IdealBatchRHS)
-        out.params = self.params
+        out.params = take_params(self.params, idx) if isinstance(self.params, BatchParams) else self.params
         for name in ("b", "a1", "c", "bg", "lg", "sa", "ca", "mg_sa"):
             value = getattr(self, name)
             setattr(out, name, value[idx] if value.ndim else value)
