@@ -218,3 +218,20 @@ def test_ideal_plant_has_no_slip_metrics_in_the_open_loop():
     assert np.all(res.slip_time == 0) and np.all(np.isnan(res.slip_onset_time))
     assert list(res.direction) == [1, -1]  # too little thrust tips forward, too much backward
     assert np.all(np.abs(res.final_state[:, 2]) == pytest.approx(TIP_ANGLE))
+
+
+@settings(max_examples=80, deadline=None)
+@given(old=st.floats(0.0, TIP_ANGLE * (1 - 1e-9)), over=st.floats(1e-9, 2.0), sign=st.sampled_from([-1.0, 1.0]),
+       x=st.floats(-10, 10), dx=st.floats(-1, 1))
+def test_tip_crossing_lands_on_the_tip_angle(old, over, sign, x, dx):
+    """Law: a step from |theta| < pi/2 to |theta| >= pi/2 (same side) is cut where |theta| = pi/2."""
+    from segctrl.simulate.kernel import tip_crossing
+
+    s = np.array([[x, 0.0, sign * old, 0.0]])
+    s_new = np.array([[x + dx, 1.0, sign * (TIP_ANGLE + over), 2.0]])
+    idx, frac = tip_crossing(s, s_new, s_new[:, 2].copy(), np.array([old]), np.array([True]))
+    assert list(idx) == [0] and 0.0 <= frac[0] <= 1.0
+    assert abs(s_new[0, 2]) == pytest.approx(TIP_ANGLE, rel=1e-12)
+    assert s_new[0, 0] == pytest.approx(x + frac[0] * dx, abs=1e-12)
+    upright, _ = tip_crossing(s, s.copy(), s[:, 2].copy(), np.array([old]), np.array([True]))
+    assert upright.size == 0
