@@ -81,6 +81,8 @@ def run_closed_loop(ctrl: Any, *, theta0: float = 0.1, t_end: float = 30.0,
     interval k, the input applied over it; after a tip the last state is the tip state.
     """
 
+    from engine_support import StepOnly
+
     from segctrl.simulate.closedloop import Push, Scenario, simulate
 
     p = params or TransporterParams()
@@ -90,23 +92,8 @@ def run_closed_loop(ctrl: Any, *, theta0: float = 0.1, t_end: float = 30.0,
     pushes = (Push(float(force), float(duration), float(start)),) if force else ()
     command: Any = 0.0 if speed is None else [(k * dt, float(speed(k * dt))) for k in range(n + 1)]
     scenario = Scenario(t_end=n * dt, theta0=theta0, pushes=pushes, speed_command=command)
-    res = simulate(_Stepped(ctrl), p, scenario, substep=dt / substeps)
+    res = simulate(StepOnly(ctrl, name=ctrl.name), p, scenario, substep=dt / substeps)
     X = res.states[1:]
     return {"t": res.t[1:], "states": X, "inputs": res.inputs[:-1], "tipped": bool(res.metrics["tipped"]),
             "time_upright": float(res.metrics["time_upright"])}
 
-
-class _Stepped:
-    """A controller seen through ``reset``/``step`` only (no linear form): the engine steps it."""
-
-    def __init__(self, ctrl: Any) -> None:
-        self._ctrl = ctrl
-        self.dt = ctrl.dt
-        self.limits = ctrl.limits
-        self.name = getattr(ctrl, "name", type(ctrl).__name__)
-
-    def reset(self) -> None:
-        self._ctrl.reset()
-
-    def step(self, y: Any, t: float, r: float) -> Any:
-        return self._ctrl.step(y, t, r)

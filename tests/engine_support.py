@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
+from segctrl.controllers.base import Controller, DiscreteLinearForm, InputLimits, LinearController
 from segctrl.linearization import linearize
 from segctrl.params import TransporterParams
 
@@ -64,12 +64,15 @@ class SpeedPI(LinearController):
                                         bz=np.array([bz]))
 
 
-class StepOnly:
-    """Wraps a LinearController so that the engine sees no linear form (the per-run step path)."""
+class StepOnly(Controller):
+    """A controller seen through ``reset``/``step`` only (no linear form): the engine steps it run by run.
 
-    def __init__(self, inner: LinearController) -> None:
+    The one wrapper the tests use to drive the engine's per-run (MPC) path with a linear controller.
+    """
+
+    def __init__(self, inner: Controller, *, name: str = "step_only") -> None:
         self.inner = inner
-        self.name = "step_only"
+        self.name = name
         self.dt = inner.dt
         self.limits = inner.limits
 
@@ -79,5 +82,5 @@ class StepOnly:
     def step(self, y, t, r=0.0):
         return self.inner.step(y, t, r)
 
-    def linear_form(self):
-        return None
+    def set_rider_lean(self, lean: float) -> None:
+        self.inner.set_rider_lean(lean)

@@ -9,6 +9,8 @@ import os
 import time
 from typing import Any
 
+from engine_support import StepOnly
+
 #: A small campaign: 3 s runs, anthropometric riders, a push, noise and delay, dLQR on F_T.
 DESIGN = """
 name = "mc_test"
@@ -50,7 +52,7 @@ def slow_evaluate(*args: Any) -> Any:
     return out
 
 
-class StepLQR:
+class StepLQR(StepOnly):
     """The dLQR seen only through ``step`` (no linear form): stands in for the non-vectorizable MPCs."""
 
     name = "lqr_step"
@@ -59,17 +61,14 @@ class StepLQR:
 
     SETTINGS = _LQR.SETTINGS
 
-    def __init__(self, plant: Any = None, **settings: Any) -> None:
+    def __init__(self, plant: Any = None, *, inputs: str = "F_T", discrete: bool = True, dt: float = 0.01,
+                 max_state: Any = None, max_input: Any = None) -> None:
         from segctrl.controllers.lq import LQR
 
-        self.inner = LQR(plant, **settings)
-        self.dt, self.limits = self.inner.dt, self.inner.limits
-
-    def reset(self) -> None:
-        self.inner.reset()
-
-    def step(self, y: Any, t: float, r: float = 0.0) -> Any:
-        return self.inner.step(y, t, r)
+        self.plant, self.inputs, self.discrete, self.max_state, self.max_input = (plant, inputs, discrete,
+                                                                                  max_state, max_input)
+        super().__init__(LQR(plant, inputs=inputs, discrete=discrete, dt=dt, max_state=max_state,
+                             max_input=max_input), name="lqr_step")
 
     def linear_form(self) -> None:
         return None

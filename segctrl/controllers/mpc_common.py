@@ -48,9 +48,10 @@ def _params_of(plant: Any) -> TransporterParams:
         return TransporterParams()
     if isinstance(plant, TransporterParams):
         return plant
-    params = getattr(plant, "params", None)
-    if isinstance(params, TransporterParams):
-        return params
+    from segctrl.plant.protocol import Plant
+
+    if isinstance(plant, Plant) and isinstance(plant.params, TransporterParams):
+        return plant.params
     raise ControllerError(f"plant = {type(plant).__name__}: an MPC is designed from the transporter "
                           "(TransporterParams or IdealPlant), whose nonlinear model it predicts with")
 

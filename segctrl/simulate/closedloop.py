@@ -50,14 +50,15 @@ DEFAULT_CHUNK = 4096
 
 # ----------------------------------------------------------------------------- helpers
 def _controller_timing(controller: Any) -> tuple[Any, float, InputLimits, str]:
-    if not isinstance(controller, Controller) and not hasattr(controller, "step"):
-        raise ParameterError(f"controller {controller!r}: expected a segctrl Controller (reset/step)")
-    form = controller.linear_form() if hasattr(controller, "linear_form") else None
+    if not isinstance(controller, Controller):
+        raise ParameterError(f"controller = {controller!r}: expected a segctrl Controller (a subclass of "
+                             "segctrl.controllers.Controller: reset, step and the optional hooks it declares)")
+    form = controller.linear_form()
     dt = float(form.dt if form is not None else controller.dt)
     if not (math.isfinite(dt) and dt > 0):
         raise ParameterError(f"controller dt = {dt!r} s: must be finite and > 0")
-    limits = getattr(controller, "limits", None) or InputLimits()
-    return form, dt, limits, str(getattr(controller, "name", type(controller).__name__))
+    limits = controller.limits or InputLimits()
+    return form, dt, limits, str(controller.name)
 
 
 def _grid(t_end: float, dt: float, substep: float) -> tuple[int, int]:

@@ -37,7 +37,7 @@ from segctrl.plant.protocol import NullMonitor, RunMonitor, rk4_step
 from segctrl.simulate import metrics as M
 from segctrl.simulate.noise import normal_noise
 
-__all__ = ["ConstantPolicy", "IdealBatchRHS", "KernelSetup", "LinearPolicy", "StepPolicy", "run_numpy",
+__all__ = ["ConstantPolicy", "IdealBatchRHS", "KernelSetup", "LinearPolicy", "Policy", "StepPolicy", "run_numpy",
            "tip_crossing"]
 
 
@@ -159,7 +159,33 @@ class IdealBatchRHS:
         return out
 
 
-class LinearPolicy:
+class Policy:
+    """What the kernel's loop asks of a controller policy for n runs; the optional steps default to nothing.
+
+    A policy gives the command of every run (:meth:`command`) after :meth:`reset`; the
+    defaults below make :meth:`update` (controller state after the actuator), :meth:`take`
+    (restrict to some runs) and :meth:`set_rider_lean` (a measured disturbance) optional.
+    """
+
+    def reset(self, n: int) -> None:
+        """Start n runs."""
+
+    def command(self, w: NDArray[np.float64], t: float) -> NDArray[np.float64]:  # pragma: no cover - abstract
+        """Commands u (n, 2) from w = [y, r] (n, 5) at time t (s)."""
+        raise NotImplementedError
+
+    def update(self, w: NDArray[np.float64], u: NDArray[np.float64], u_sat: NDArray[np.float64]) -> None:
+        """Advance the controller state(s) after the actuator limited u to u_sat."""
+
+    def take(self, idx: NDArray[np.int64]) -> Policy:
+        """The policy of runs ``idx`` only."""
+        return self
+
+    def set_rider_lean(self, lean: float) -> None:
+        """The rider's lean (rad) at this sample, before :meth:`command`."""
+
+
+class LinearPolicy(Policy):
     """Runs a :class:`DiscreteLinearForm` on n controller states at once."""
 
     def __init__(self, form: Any) -> None:
@@ -194,7 +220,7 @@ class LinearPolicy:
             self.z = z
 
 
-class ConstantPolicy:
+class ConstantPolicy(Policy):
     """A constant input per run, u (n, 2) = [F_T, beta] (N, rad): the open loop of n runs."""
 
     def __init__(self, u: NDArray[np.float64]) -> None:
@@ -210,11 +236,8 @@ class ConstantPolicy:
     def take(self, idx: NDArray[np.int64]) -> ConstantPolicy:
         return ConstantPolicy(self.u[idx])
 
-    def update(self, w: NDArray[np.float64], u: NDArray[np.float64], u_sat: NDArray[np.float64]) -> None:
-        pass
 
-
-class StepPolicy:
+class StepPolicy(Policy):
     """Calls ``controller.step(y, t, r)`` (one run: n must be 1)."""
 
     def __init__(self, controller: Any) -> None:
@@ -225,8 +248,9 @@ class StepPolicy:
             raise ValueError("StepPolicy runs one closed loop at a time")
         self.controller.reset()
 
-    def take(self, idx: NDArray[np.int64]) -> StepPolicy:
-        return self
+    def set_rider_lean(self, lean: float) -> None:
+        """Tell the controller the rider's lean (rad) before its step (a measured disturbance)."""
+        self.controller.set_rider_lean(lean)
 
     def command(self, w: NDArray[np.float64], t: float) -> NDArray[np.float64]:
         u = np.asarray(self.controller.step(w[0, :4].copy(), t, float(w[0, 4])), dtype=float).reshape(1, 2)
@@ -236,9 +260,6 @@ class StepPolicy:
             raise ControllerError(f"controller {getattr(self.controller, 'name', '?')!r} returned a non-finite "
                                   f"input {u[0].tolist()} at t = {t:.4f} s")
         return u
-
-    def update(self, w: NDArray[np.float64], u: NDArray[np.float64], u_sat: NDArray[np.float64]) -> None:
-        pass
 
 
 def _push_average(setup: KernelSetup, ts: float, h: float) -> NDArray[np.float64]:
@@ -332,7 +353,6 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     push_end = setup.push_time + setup.push_duration
     policy.reset(n)
     # a controller that measures the rider's lean (the MPCs) is told it before each step
-    lean_hook = getattr(getattr(policy, "controller", None), "set_rider_lean", None)
     u_prev: NDArray[np.float64] | None = None
     traj: dict[str, NDArray[np.float64]] = {}
     if record:
@@ -380,8 +400,7 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
         w = np.empty((s.shape[0], 5))
         w[:, :4] = y
         w[:, 4] = r
-        if lean_hook is not None:
-            lean_hook(float(setup.lean_grid[k]))
+        policy.set_rider_lean(float(setup.lean_grid[k]))
         u = policy.command(w, t)
         u_r = np.clip(u, u_prev - rate_step, u_prev + rate_step) if (has_rate and u_prev is not None) else u
         u_sat = np.clip(u_r, -lim_mag, lim_mag)
