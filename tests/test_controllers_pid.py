@@ -147,7 +147,7 @@ def test_pid_beta_bad_settings(kwargs, match):
 @pytest.mark.parametrize("kwargs,match", [
     ({"inner_kp": -3000.0}, "inner_kp, inner_kd: give both"),
     ({"outer_ki": 0.01}, "outer_kp, outer_ki: give both"),
-    ({"outer_crossover": 5.0}, r"outer_crossover = 5.0.*<= 3.33"),
+    ({"outer_crossover": 5.0}, r"outer_crossover = 5.0: must be in \(0, 3.33"),
     ({"inner_crossover": 3.0, "outer_crossover": 0.5}, "does not stabilize"),
     ({"inner_setpoint_weight": 0.0}, "inner_setpoint_weight = 0.0"),
 ])

@@ -75,33 +75,27 @@ def plant_model(plant: Any = None) -> tuple[Any, TransporterParams | None]:
 
 def check_dt(dt: Any) -> float:
     """A sample time (s): finite and in (0, 1]."""
-    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating)) or not np.isfinite(dt) \
-            or not 0 < dt <= 1.0:
-        raise ControllerError(f"dt = {dt!r}: the sample time must be a number in (0, 1] s")
-    return float(dt)
+    from segctrl.validation import Interval
+
+    return Interval(0.0, 1.0, closed="right", unit="s", error=ControllerError).check("dt", dt)
 
 
 def check_choice(field: str, value: Any, valid: tuple[str, ...]) -> str:
     """A string setting that must be one of ``valid``."""
-    if not isinstance(value, str) or value not in valid:
-        hint = suggest(value, valid) if isinstance(value, str) else ""
-        raise ControllerError(f"{field} = {value!r}{hint}: must be one of {', '.join(valid)}")
-    return value
+    from segctrl.validation import Choice
+
+    return Choice(tuple(valid), error=ControllerError).check(field, value)
 
 
 def check_number(field: str, value: Any, *, minimum: float | None = None, strict: bool = False,
                  maximum: float | None = None, allow_inf: bool = False) -> float:
-    """A real number setting, optionally bounded."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ControllerError(f"{field} = {value!r}: expected a number")
-    v = float(value)
-    if np.isnan(v) or (np.isinf(v) and not allow_inf):
-        raise ControllerError(f"{field} = {value!r}: must be finite")
-    if minimum is not None and (v <= minimum if strict else v < minimum):
-        raise ControllerError(f"{field} = {value!r}: must be {'>' if strict else '>='} {minimum}")
-    if maximum is not None and v > maximum:
-        raise ControllerError(f"{field} = {value!r}: must be <= {maximum}")
-    return v
+    """A real number setting, optionally bounded (``strict``: the minimum itself is excluded)."""
+    from segctrl.validation import Interval
+
+    low = -float("inf") if minimum is None else minimum
+    high = float("inf") if maximum is None else maximum
+    return Interval(low, high, closed="right" if strict else "both", finite=not allow_inf,
+                    error=ControllerError).check(field, value)
 
 
 def as_matrix(field: str, value: ArrayLike, shape: tuple[int, int], *, diag_ok: bool = True) -> NDArray[np.float64]:
