@@ -177,14 +177,10 @@ def _limit_value(limits: Any, name: str) -> float:
 
 
 def _finite(name: str, value: Any, *, minimum: float | None = None, unit: str = "") -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ParameterError(f"{name} = {value!r}: must be a number{' (' + unit + ')' if unit else ''}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ParameterError(f"{name} = {value!r}: must be finite")
-    if minimum is not None and v < minimum:
-        raise ParameterError(f"{name} = {value!r}{' ' + unit if unit else ''}: must be >= {minimum}")
-    return v
+    from segctrl.validation import Interval
+
+    low = -math.inf if minimum is None else minimum
+    return Interval(low, math.inf, unit=unit).check(name, value)
 
 
 @dataclass(frozen=True)
