@@ -28,8 +28,9 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from segctrl.errors import ParameterError, suggest
+from segctrl.validation import Interval, check_known
 
-__all__ = ["PARAMETER_DOCS", "BatchParams", "TransporterParams", "parse_assignments"]
+__all__ = ["PARAMETER_CONSTRAINTS", "PARAMETER_DOCS", "BatchParams", "TransporterParams", "parse_assignments"]
 
 #: Per-field documentation: (report symbol, unit, description).
 PARAMETER_DOCS: dict[str, tuple[str, str, str]] = {
@@ -40,6 +41,11 @@ PARAMETER_DOCS: dict[str, tuple[str, str, str]] = {
     "wheel_radius": ("R", "m", "wheel radius"),
     "gravity": ("g", "m/s^2", "gravitational acceleration"),
     "com_height": ("Lg", "m", "axle-to-rider-COM distance"),
+}
+
+#: The allowed range of each field: every one is a finite number > 0 in its unit.
+PARAMETER_CONSTRAINTS: dict[str, Interval] = {
+    name: Interval(0.0, math.inf, closed="neither", unit=unit) for name, (_, unit, _) in PARAMETER_DOCS.items()
 }
 
 
@@ -159,18 +165,7 @@ class TransporterParams(ValueFields, _Derived):
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(
-                    f"parameter '{f.name}' = {value!r}: must be a number "
-                    f"(finite and > 0, in {PARAMETER_DOCS[f.name][1]})"
-                )
-            if not math.isfinite(value) or value <= 0:
-                raise ParameterError(
-                    f"parameter '{f.name}' = {value!r}: must be finite and > 0 "
-                    f"(in {PARAMETER_DOCS[f.name][1]})"
-                )
-            object.__setattr__(self, f.name, float(value))
+            object.__setattr__(self, f.name, PARAMETER_CONSTRAINTS[f.name].check(f.name, getattr(self, f.name)))
 
 
 def parse_assignments(items: list[str] | tuple[str, ...]) -> dict[str, float]:
@@ -184,15 +179,10 @@ def parse_assignments(items: list[str] | tuple[str, ...]) -> dict[str, float]:
     out: dict[str, float] = {}
     for item in items:
         if "=" not in item:
-            raise ParameterError(f"--set '{item}': expected NAME=VALUE, e.g. rider_mass=80")
+            raise ParameterError(f"assignment '{item}': expected NAME=VALUE, e.g. rider_mass=80")
         name, _, text = item.partition("=")
         name = name.strip()
-        try:
-            out[name] = float(text)
-        except ValueError:
-            raise ParameterError(
-                f"--set {name}: value '{text}' is not a number"
-            ) from None
+        out[name] = Interval(finite=False).parse(name, text.strip())
     return out
 
 
@@ -217,13 +207,11 @@ com_height : ndarray of shape (n,)
         missing = set(PARAMETER_DOCS) - set(arrays)
         if missing:
             raise ParameterError(f"BatchParams: missing fields {sorted(missing)}")
+        check_known(arrays, PARAMETER_DOCS, what="parameter")
         for name, value in arrays.items():
-            if name not in PARAMETER_DOCS:
-                raise ParameterError(f"unknown parameter '{name}'{suggest(name, PARAMETER_DOCS)}")
             arr = np.asarray(value, dtype=float)
-            if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-                bad = arr[~(np.isfinite(arr) & (arr > 0))].ravel()[0]
-                raise ParameterError(f"parameter '{name}' = {bad!r}: must be finite and > 0")
+            if not np.all(np.isfinite(arr)) or np.any(arr <= 0):  # whole-array test first: batches are large
+                PARAMETER_CONSTRAINTS[name].check(name, arr[~(np.isfinite(arr) & (arr > 0))].ravel()[0].item())
             object.__setattr__(self, name, arr)
 
     @classmethod

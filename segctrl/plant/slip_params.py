@@ -47,10 +47,11 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
-from segctrl.errors import ParameterError, suggest
+from segctrl.errors import ParameterError
 from segctrl.params import ValueFields
+from segctrl.validation import Interval, check_known
 
-__all__ = ["SLIP_PARAMETER_DOCS", "BatchSlipParams", "SlipParams"]
+__all__ = ["SLIP_CONSTRAINTS", "SLIP_PARAMETER_DOCS", "BatchSlipParams", "SlipParams"]
 
 #: Per-field documentation: (unit, description).
 SLIP_PARAMETER_DOCS: dict[str, tuple[str, str]] = {
@@ -67,6 +68,19 @@ SLIP_PARAMETER_DOCS: dict[str, tuple[str, str]] = {
 #: Largest friction coefficient accepted: beyond it the slip plant's mass matrix
 #: with the friction-normal-force coupling can become singular for light bases.
 FRICTION_MAX = 1.5
+
+_INF = math.inf
+#: The allowed range of each field (friction_kinetic is also <= friction_static).
+SLIP_CONSTRAINTS: dict[str, Interval] = {
+    "friction_static": Interval(0.0, FRICTION_MAX, closed="right"),
+    "friction_kinetic": Interval(0.0, FRICTION_MAX, closed="right"),
+    "rolling_resistance": Interval(0.0, 0.5, closed="left"),
+    "motor_stall_torque": Interval(0.0, _INF, closed="neither", finite=False, unit="N*m"),
+    "motor_no_load_speed": Interval(0.0, _INF, closed="neither", finite=False, unit="rad/s"),
+    "slope": Interval(-math.pi / 4, math.pi / 4, closed="neither", unit="rad", low_text="-pi/4", high_text="pi/4"),
+    "regularization_speed": Interval(0.0, _INF, closed="neither", unit="m/s"),
+    "stribeck_speed": Interval(0.0, _INF, closed="neither", unit="m/s"),
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,11 +126,7 @@ class SlipParams(ValueFields):
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            unit = SLIP_PARAMETER_DOCS[f.name][0]
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(f"parameter '{f.name}' = {value!r}: must be a number (in {unit})")
-            object.__setattr__(self, f.name, float(value))
+            object.__setattr__(self, f.name, SLIP_CONSTRAINTS[f.name].check(f.name, getattr(self, f.name)))
         _check_ranges(self)
 
     @property
@@ -126,30 +136,11 @@ class SlipParams(ValueFields):
 
 
 def _check_ranges(p: Any) -> None:
-    def bad(name: str, allowed: str) -> ParameterError:
-        unit = SLIP_PARAMETER_DOCS[name][0]
-        return ParameterError(f"parameter '{name}' = {getattr(p, name)!r}: must be {allowed} (in {unit})")
-
-    for name in ("friction_static", "friction_kinetic"):
-        v = getattr(p, name)
-        if not (math.isfinite(v) and 0 < v <= FRICTION_MAX):
-            raise bad(name, f"finite, > 0 and <= {FRICTION_MAX}")
+    """The constraint between fields: sliding friction does not exceed static friction."""
     if p.friction_kinetic > p.friction_static:
         raise ParameterError(
-            f"parameter 'friction_kinetic' = {p.friction_kinetic!r}: must be <= friction_static "
-            f"= {p.friction_static!r} (sliding friction does not exceed static friction)")
-    if not (math.isfinite(p.rolling_resistance) and 0 <= p.rolling_resistance < 0.5):
-        raise bad("rolling_resistance", "finite, >= 0 and < 0.5")
-    for name in ("motor_stall_torque", "motor_no_load_speed"):
-        v = getattr(p, name)
-        if math.isnan(v) or v <= 0:
-            raise bad(name, "> 0 (inf for no limit)")
-    if not (math.isfinite(p.slope) and abs(p.slope) < math.pi / 4):
-        raise bad("slope", "finite with |slope| < pi/4")
-    for name in ("regularization_speed", "stribeck_speed"):
-        v = getattr(p, name)
-        if not (math.isfinite(v) and v > 0):
-            raise bad(name, "finite and > 0")
+            f"friction_kinetic = {p.friction_kinetic!r}: must be <= friction_static = {p.friction_static!r} "
+            "(sliding friction does not exceed static friction)")
 
 
 class BatchSlipParams:
@@ -168,8 +159,7 @@ class BatchSlipParams:
         if missing:
             raise ParameterError(f"BatchSlipParams: missing fields {sorted(missing)}")
         for name, value in arrays.items():
-            if name not in SLIP_PARAMETER_DOCS:
-                raise ParameterError(f"unknown slip parameter '{name}'{suggest(name, SLIP_PARAMETER_DOCS)}")
+            check_known([name], SLIP_PARAMETER_DOCS, what="slip parameter")
             object.__setattr__(self, name, np.asarray(value, dtype=float))
         # validate row by row (a few microseconds each; batches are thousands at most)
         for i in range(len(self)):
@@ -186,9 +176,7 @@ class BatchSlipParams:
     def broadcast(cls, base: SlipParams, **arrays: Any) -> BatchSlipParams:
         """``base`` with some fields replaced by arrays (validated)."""
         values: dict[str, Any] = base.to_dict()
-        for key in arrays:
-            if key not in values:
-                raise ParameterError(f"unknown slip parameter '{key}'{suggest(key, values)}")
+        check_known(arrays, values, what="slip parameter")
         values.update(arrays)
         return cls(**values)
 
