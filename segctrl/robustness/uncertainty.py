@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 
 from segctrl.design import DesignContext, check_keys
 from segctrl.robustness.anthropometry import Anthropometry
+from segctrl.validation import Interval, shown
 
 __all__ = ["DISTRIBUTIONS", "KEYS", "MAX_PUSHES", "Dist", "KeyInfo", "UncertaintySpec", "parse_uncertainty"]
 
@@ -53,57 +54,85 @@ HALF_PI = math.pi / 2
 
 @dataclass(frozen=True)
 class KeyInfo:
-    """What an uncertain key means and which values it may take."""
+    """What an uncertain key means and which values it may take (its :class:`Interval`)."""
 
     slot: int
-    unit: str
-    low: float
-    high: float
-    low_open: bool = True
-    high_open: bool = True
-    integer: bool = False
+    range: Interval
     doc: str = ""
+
+    @property
+    def unit(self) -> str:
+        return self.range.unit
+
+    @property
+    def low(self) -> float:
+        return self.range.low
+
+    @property
+    def high(self) -> float:
+        return self.range.high
+
+    @property
+    def low_open(self) -> bool:
+        return self.range.low_open
+
+    @property
+    def high_open(self) -> bool:
+        return self.range.high_open
+
+    @property
+    def integer(self) -> bool:
+        return self.range.integer
 
     def contains(self, lo: float, hi: float) -> bool:
         """True if the closed interval [lo, hi] lies in the valid range."""
-        ok_lo = lo > self.low if self.low_open else lo >= self.low
-        ok_hi = hi < self.high if self.high_open else hi <= self.high
-        return ok_lo and ok_hi
+        return self.range.contains_range(lo, hi)
 
     def describe(self) -> str:
         """The valid range as text, e.g. ``(0, inf) kg``."""
-        return (f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}{')' if self.high_open else ']'}"
-                f" {self.unit}").strip()
+        return self.range.interval_text()
 
 
 _INF = math.inf
+
+
+def _open(unit: str, low: float = 0.0, high: float = _INF) -> Interval:
+    return Interval(low, high, closed="neither", unit=unit)
+
+
+def _from_zero(unit: str) -> Interval:
+    return Interval(0.0, _INF, closed="left", unit=unit)
+
+
 #: Every key [uncertainty] accepts. Slots are fixed forever (append only): they pin each key's
 #: random stream, so results stay reproducible across versions and designs.
 KEYS: dict[str, KeyInfo] = {
-    "base_mass": KeyInfo(0, "kg", 0, _INF, doc="wheel-base mass M"),
-    "rider_mass": KeyInfo(1, "kg", 0, _INF, doc="rider + handlebar mass Mu"),
-    "wheel_inertia": KeyInfo(2, "kg*m^2", 0, _INF, doc="wheel inertia about the axle"),
-    "rider_inertia": KeyInfo(3, "kg*m^2", 0, _INF, doc="rider inertia about its COM"),
-    "wheel_radius": KeyInfo(4, "m", 0, _INF, doc="wheel radius R"),
-    "gravity": KeyInfo(5, "m/s^2", 0, _INF, doc="gravity g"),
-    "com_height": KeyInfo(6, "m", 0, _INF, doc="axle-to-COM distance L_G"),
-    "rider_height": KeyInfo(7, "m", *Anthropometry.HEIGHT_RANGE, False, False,
+    "base_mass": KeyInfo(0, _open("kg"), doc="wheel-base mass M"),
+    "rider_mass": KeyInfo(1, _open("kg"), doc="rider + handlebar mass Mu"),
+    "wheel_inertia": KeyInfo(2, _open("kg*m^2"), doc="wheel inertia about the axle"),
+    "rider_inertia": KeyInfo(3, _open("kg*m^2"), doc="rider inertia about its COM"),
+    "wheel_radius": KeyInfo(4, _open("m"), doc="wheel radius R"),
+    "gravity": KeyInfo(5, _open("m/s^2"), doc="gravity g"),
+    "com_height": KeyInfo(6, _open("m"), doc="axle-to-COM distance L_G"),
+    "rider_height": KeyInfo(7, Interval(*Anthropometry.HEIGHT_RANGE, unit="m"),
                             doc="rider stature (derives com_height and rider_inertia)"),
-    "theta0": KeyInfo(8, "rad", -HALF_PI, HALF_PI, doc="initial pitch"),
-    "x_dot0": KeyInfo(9, "m/s", -_INF, _INF, doc="initial forward speed"),
-    "speed_command": KeyInfo(10, "m/s", -_INF, _INF, doc="commanded speed"),
-    "slope": KeyInfo(11, "rad", -math.pi / 4, math.pi / 4, doc="road slope, uphill positive"),
-    "noise_theta": KeyInfo(12, "rad", 0, _INF, low_open=False, doc="pitch measurement noise std"),
-    "delay_steps": KeyInfo(13, "samples", 0, 100, False, False, integer=True, doc="measurement delay"),
-    "thrust_max": KeyInfo(14, "N", 0, _INF, doc="actuator thrust limit |F_T|"),
-    "beta_max": KeyInfo(15, "rad", 0, HALF_PI, doc="lean limit |beta|"),
-    "push_force": KeyInfo(16, "N", -_INF, _INF, doc="push force on the rider's COM"),
-    "push_duration": KeyInfo(17, "s", 0, _INF, low_open=False, doc="push duration"),
-    "push_time": KeyInfo(18, "s", 0, _INF, low_open=False, doc="push start time"),
-    "noise_theta_dot": KeyInfo(19, "rad/s", 0, _INF, low_open=False, doc="pitch-rate measurement noise std"),
-    "noise_x": KeyInfo(20, "m", 0, _INF, low_open=False, doc="position measurement noise std"),
-    "noise_x_dot": KeyInfo(21, "m/s", 0, _INF, low_open=False, doc="speed measurement noise std"),
+    "theta0": KeyInfo(8, _open("rad", -HALF_PI, HALF_PI), doc="initial pitch"),
+    "x_dot0": KeyInfo(9, Interval(unit="m/s"), doc="initial forward speed"),
+    "speed_command": KeyInfo(10, Interval(unit="m/s"), doc="commanded speed"),
+    "slope": KeyInfo(11, _open("rad", -math.pi / 4, math.pi / 4), doc="road slope, uphill positive"),
+    "noise_theta": KeyInfo(12, _from_zero("rad"), doc="pitch measurement noise std"),
+    "delay_steps": KeyInfo(13, Interval(0, 100, integer=True, unit="samples"), doc="measurement delay"),
+    "thrust_max": KeyInfo(14, _open("N"), doc="actuator thrust limit |F_T|"),
+    "beta_max": KeyInfo(15, _open("rad", 0.0, HALF_PI), doc="lean limit |beta|"),
+    "push_force": KeyInfo(16, Interval(unit="N"), doc="push force on the rider's COM"),
+    "push_duration": KeyInfo(17, _from_zero("s"), doc="push duration"),
+    "push_time": KeyInfo(18, _from_zero("s"), doc="push start time"),
+    "noise_theta_dot": KeyInfo(19, _from_zero("rad/s"), doc="pitch-rate measurement noise std"),
+    "noise_x": KeyInfo(20, _from_zero("m"), doc="position measurement noise std"),
+    "noise_x_dot": KeyInfo(21, _from_zero("m/s"), doc="speed measurement noise std"),
 }
+#: How many random pushes a run may have.
+PUSH_COUNT = Interval(0, MAX_PUSHES, integer=True)
 NOISE_KEYS = ("noise_x", "noise_x_dot", "noise_theta", "noise_theta_dot")
 #: push_* keys use slots PUSH_SLOT0 + 3*j + (0, 1, 2) for push j >= 1 (push 0 uses 16..18).
 PUSH_SLOT0 = 22
@@ -200,12 +229,10 @@ class UncertaintySpec:
 
 def _num(spec: Mapping[str, Any], name: str, key: str, ctx: DesignContext) -> float:
     value = spec[name]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ctx.error(key, f"'{name}' must be a number, got {value!r}")
-    value = float(value)
-    if math.isnan(value):
-        raise ctx.error(key, f"'{name}' is NaN")
-    return value
+    reason = Interval(finite=False).problem(value)
+    if reason is not None:
+        raise ctx.error(key, f"'{name}' = {shown(value)}: {reason}")
+    return float(value)
 
 
 def parse_dist(key: str, spec: Any, ctx: DesignContext) -> Dist:
@@ -313,8 +340,9 @@ def parse_uncertainty(table: Mapping[str, Any], ctx: DesignContext) -> Uncertain
     check_keys(table, valid, ctx)
     dists = {key: parse_dist(key, spec, ctx) for key, spec in table.items() if key in KEYS}
     pushes = table.get("pushes", 1 if any(k in dists for k in PUSH_KEYS) else 0)
-    if isinstance(pushes, bool) or not isinstance(pushes, int) or not 0 <= pushes <= MAX_PUSHES:
-        raise ctx.error("pushes", f"{pushes!r} must be an integer in [0, {MAX_PUSHES}]")
+    reason = PUSH_COUNT.problem(pushes)
+    if reason is not None:
+        raise ctx.error("pushes", f"{shown(pushes)} {reason}")
     if pushes and not all(k in dists for k in PUSH_KEYS):
         missing = [k for k in PUSH_KEYS if k not in dists]
         raise ctx.error("pushes", f"{pushes} push(es) per run need {', '.join(missing)} as well")
