@@ -22,6 +22,7 @@ the file, the key and the problem.
 from __future__ import annotations
 
 import importlib
+import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -30,13 +31,15 @@ from pathlib import Path
 from typing import Any
 
 from segctrl.errors import DesignError, ParameterError, suggest
-from segctrl.params import PARAMETER_DOCS, TransporterParams
+from segctrl.params import PARAMETER_CONSTRAINTS, PARAMETER_DOCS, TransporterParams
+from segctrl.validation import Interval, shown
 
 __all__ = [
     "SECTION_PARSERS",
     "Design",
     "DesignContext",
     "check_keys",
+    "check_value",
     "default_design",
     "get_number",
     "load_design",
@@ -80,27 +83,35 @@ def get_number(
     table: Mapping[str, Any], key: str, ctx: DesignContext, default: float | None = None,
     *, minimum: float | None = None, maximum: float | None = None, strict: bool = False,
 ) -> float | None:
-    """Read a number from a table, checking type and range; ``default`` if absent."""
+    """Read a number from a table, checking type and range; ``default`` if absent.
+
+    ``strict`` excludes the minimum itself; the value must be finite.
+    """
     if key not in table:
         return default
+    low = -math.inf if minimum is None else minimum
+    high = math.inf if maximum is None else maximum
+    return check_value(table, key, Interval(low, high, closed="right" if strict else "both"), ctx)
+
+
+def check_value(table: Mapping[str, Any], key: str, constraint: Interval, ctx: DesignContext) -> Any:
+    """``table[key]`` checked against ``constraint``; a DesignError naming the file, table and key."""
     value = table[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ctx.error(key, f"expected a number, got {type(value).__name__} {value!r}")
-    value = float(value)
-    if value != value or value in (float("inf"), float("-inf")):
-        raise ctx.error(key, f"{value!r} is not finite")
-    if minimum is not None and (value <= minimum if strict else value < minimum):
-        raise ctx.error(key, f"{value!r} must be {'>' if strict else '>='} {minimum}")
-    if maximum is not None and value > maximum:
-        raise ctx.error(key, f"{value!r} must be <= {maximum}")
-    return value
+    reason = constraint.problem(value)
+    if reason is not None:
+        if not _is_number(value):
+            raise ctx.error(key, f"{reason}, got {type(value).__name__} {shown(value)}")
+        raise ctx.error(key, f"{shown(value if constraint.integer else float(value))} {reason}")
+    return constraint.check(key, value)
+
+
+def _is_number(value: Any) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float))
 
 
 def _parse_transporter(table: Mapping[str, Any], ctx: DesignContext) -> TransporterParams:
     check_keys(table, list(PARAMETER_DOCS), ctx)
-    values = {}
-    for key in table:
-        values[key] = get_number(table, key, ctx)
+    values = {key: check_value(table, key, PARAMETER_CONSTRAINTS[key], ctx) for key in table}
     try:
         return TransporterParams(**values)
     except ParameterError as exc:
