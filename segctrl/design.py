@@ -41,9 +41,13 @@ __all__ = [
     "check_keys",
     "check_value",
     "default_design",
+    "describe_design",
+    "design_catalog",
     "get_number",
     "load_design",
     "parse_design",
+    "shipped_designs",
+    "shipped_designs_folder",
 ]
 
 TOP_LEVEL_KEYS = ("name", "description")
@@ -190,19 +194,90 @@ def parse_design(text: str, source: str = "<string>", name: str | None = None) -
                   source=source, description=raw.get("description", ""))
 
 
+def shipped_designs() -> dict[str, Any]:
+    """The design files shipped with segctrl, by name (file stem), in name order.
+
+    They are the repository's ``designs/`` folder, installed as the package data
+    ``segctrl.designs`` (read with :mod:`importlib.resources`, so a wheel installed anywhere
+    has them). Values are :class:`importlib.resources.abc.Traversable` files.
+    """
+    folder = shipped_designs_folder()
+    files = [f for f in folder.iterdir() if f.name.endswith(".toml") and f.is_file()]
+    return {f.name.removesuffix(".toml"): f for f in sorted(files, key=lambda f: f.name)}
+
+
+def shipped_designs_folder() -> Any:
+    """The folder of the shipped designs (a :class:`~importlib.resources.abc.Traversable`)."""
+    try:
+        return resources.files("segctrl.designs")
+    except ModuleNotFoundError:
+        # segctrl imported from a source checkout that is not installed (PYTHONPATH): the folder
+        # the installed package data is built from
+        return Path(__file__).resolve().parents[1] / "designs"
+
+
+def _shipped_design(name: str) -> Design | None:
+    stem = name.removesuffix(".toml")
+    if "/" in stem or "\\" in stem:
+        return None
+    file = shipped_designs().get(stem)
+    if file is None:
+        return None
+    return parse_design(file.read_text(encoding="utf-8"), source=str(file), name=stem)
+
+
+def describe_design(text: str) -> str:
+    """A design's one-line description: its ``description`` key, else its first comment line."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        raw = {}
+    if isinstance(raw.get("description"), str) and raw["description"].strip():
+        return raw["description"].strip()
+    for line in text.splitlines():
+        if line.strip().startswith("#"):
+            return line.strip().lstrip("#").strip()
+    return ""
+
+
+def design_catalog() -> list[dict[str, str]]:
+    """Name, controller type ("" if none) and description of every shipped design."""
+    out = []
+    for name, file in shipped_designs().items():
+        text = file.read_text(encoding="utf-8")
+        try:
+            controller = tomllib.loads(text).get("controller", {}).get("type", "")
+        except (tomllib.TOMLDecodeError, AttributeError):
+            controller = ""
+        out.append({"name": name, "controller": str(controller or ""), "description": describe_design(text)})
+    return out
+
+
 def load_design(path: str | Path | None = None) -> Design:
-    """Load a design file, or the built-in default transporter if ``path`` is None.
+    """Load a design file, a shipped design by name, or the built-in default if ``path`` is None.
+
+    Parameters
+    ----------
+    path : str, Path or None
+        A design file; or the name of a shipped design (``"lqr"``, ``"mpc_linear"``; see
+        :func:`shipped_designs`) -- an existing file of that name wins.
 
     Raises
     ------
     DesignError
-        Missing or unreadable file, or any problem :func:`parse_design` finds.
+        Neither a file nor a shipped design, an unreadable file, or any problem
+        :func:`parse_design` finds.
     """
     if path is None:
         return default_design()
     p = Path(path)
     if not p.exists():
-        raise DesignError(f"design file '{path}' does not exist")
+        shipped = _shipped_design(str(path))
+        if shipped is not None:
+            return shipped
+        names = list(shipped_designs())
+        raise DesignError(f"design file '{path}' does not exist and is not a shipped design"
+                          f"{suggest(str(path).removesuffix('.toml'), names)}; shipped: {', '.join(names)}")
     if p.is_dir():
         raise DesignError(f"design file '{path}' is a directory")
     try:
@@ -213,6 +288,6 @@ def load_design(path: str | Path | None = None) -> Design:
 
 
 def default_design() -> Design:
-    """The report's transporter, from the design file built into the package."""
-    text = resources.files("segctrl.data").joinpath("default.toml").read_text(encoding="utf-8")
+    """The report's transporter, from the shipped design ``default``."""
+    text = shipped_designs()["default"].read_text(encoding="utf-8")
     return parse_design(text, source="<builtin default>", name="default")

@@ -1,8 +1,9 @@
 """Exception hierarchy of segctrl.
 
 Every error a user can provoke with bad input derives from :class:`SegctrlError`
-and names the field, the value and what is allowed. The CLI turns these into one
-line on stderr and exit code 2.
+and names the field, the value and what is allowed (see :mod:`segctrl.validation`).
+The CLI turns these into one line on stderr and exit code 2; any other exception is
+a bug in segctrl and the CLI shows its traceback (exit code 1).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from collections.abc import Iterable
 __all__ = [
     "ControllerError",
     "DesignError",
+    "FileAccessError",
     "ParameterError",
     "SegctrlError",
     "suggest",
@@ -33,6 +35,10 @@ class DesignError(SegctrlError, ValueError):
 
 class ControllerError(SegctrlError, ValueError):
     """Controller settings are invalid or the requested design is impossible."""
+
+
+class FileAccessError(SegctrlError, OSError):
+    """A file or folder the user named cannot be read or written; the message names the path."""
 
 
 def suggest(name: str, valid: Iterable[str]) -> str:

@@ -1,15 +1,22 @@
 """The ``segctrl`` command line.
 
 Each subcommand is a module of this package with ``register(subparsers)`` and
-``run(args) -> int``; :data:`COMMANDS` lists them. Bad input of any kind prints one
-line on stderr and exits with code 2, never a traceback.
+``run(args) -> int``; :data:`COMMANDS` lists them.
+
+Exit codes: 0 success; 2 a user error -- a :class:`~segctrl.errors.SegctrlError` (bad
+option, value, design file, or a file the user named that cannot be read or written),
+printed as one line on stderr; 1 anything else, which is a bug in segctrl, shown with its
+traceback; 130 interrupted. ``segctrl --debug COMMAND ...`` shows the traceback of a user
+error too.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import traceback
 from collections.abc import Sequence
 
 from segctrl.errors import SegctrlError
@@ -17,7 +24,7 @@ from segctrl.errors import SegctrlError
 __all__ = ["COMMANDS", "UsageError", "main"]
 
 #: Subcommand modules, in the order --help lists them.
-COMMANDS: tuple[str, ...] = ("analyze", "design", "simulate", "reproduce", "report", "montecarlo",
+COMMANDS: tuple[str, ...] = ("analyze", "design", "designs", "simulate", "reproduce", "report", "montecarlo",
                              "tune_thrust", "sweep")
 
 
@@ -38,30 +45,61 @@ def build_parser() -> Parser:
 
     parser = Parser(prog="segctrl", description="Control design for two-wheeled self-balancing transporters.")
     parser.add_argument("--version", action="version", version=f"segctrl {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of every error, user errors included")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for name in COMMANDS:
         importlib.import_module(f"segctrl.cli.{name}").register(sub)
     return parser
 
 
+def _names_user_path(exc: OSError, argv: Sequence[str]) -> bool:
+    """True if ``exc`` is about a file or folder named on the command line."""
+    names = [n for n in (exc.filename, exc.filename2) if n is not None]
+    if not names:
+        return False
+    given = set()
+    for arg in argv:
+        given.add(arg)
+        if "=" in arg:
+            given.add(arg.partition("=")[2])
+    for name in names:
+        path = os.path.abspath(os.fspath(name))
+        for arg in given:
+            if arg and os.path.abspath(arg) in (path, os.path.dirname(path)):
+                return True
+    return False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``segctrl`` console script; returns the exit code."""
+    """Entry point of the ``segctrl`` console script; returns the exit code.
+
+    See the module docstring for the exit codes and ``--debug``.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
+    debug = "--debug" in argv[: next((i for i, a in enumerate(argv) if a in COMMANDS), len(argv))]
     try:
         args = parser.parse_args(argv)
+        debug = debug or bool(args.debug)
         if args.command is None:
             parser.print_help()
             return 2
         return int(args.run(args) or 0)
-    except SegctrlError as exc:
-        print(f"segctrl: error: {exc}", file=sys.stderr)
-        return 2
-    except (OSError, ValueError) as exc:
-        print(f"segctrl: error: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("segctrl: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        user = isinstance(exc, SegctrlError) or (isinstance(exc, OSError) and _names_user_path(exc, argv))
+        if not user:
+            traceback.print_exc()
+            print(f"segctrl: internal error (a bug in segctrl, not in your input): {type(exc).__name__}: {exc}",
+                  file=sys.stderr)
+            return 1
+        if debug:
+            traceback.print_exc()
+        print(f"segctrl: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,4 +1,8 @@
-"""Helpers shared by the subcommands: design loading, --set, JSON output."""
+"""Helpers shared by the subcommands: design loading, --set, option types, JSON output.
+
+Option types are thin wrappers over :mod:`segctrl.validation`: the constraint and its
+message are the library's, argparse adds the option's name.
+"""
 
 from __future__ import annotations
 
@@ -8,10 +12,11 @@ import math
 import sys
 from typing import Any
 
-import numpy as np
-
 from segctrl.design import Design, load_design
+from segctrl.errors import ParameterError, SegctrlError
+from segctrl.io import to_jsonable
 from segctrl.params import parse_assignments
+from segctrl.validation import Interval
 
 __all__ = ["add_design_args", "count_arg", "design_from_args", "emit_json", "float_arg", "to_jsonable"]
 
@@ -19,7 +24,8 @@ __all__ = ["add_design_args", "count_arg", "design_from_args", "emit_json", "flo
 def add_design_args(parser: argparse.ArgumentParser, *, optional: bool = True) -> None:
     """Add the DESIGN positional (optional: the built-in default) and ``--set``."""
     parser.add_argument("design", nargs="?" if optional else None, metavar="DESIGN",
-                        help="design file (TOML); the report's transporter if omitted")
+                        help="design file (TOML) or the name of a shipped design (segctrl designs); "
+                             "the report's transporter if omitted")
     parser.add_argument("--set", dest="set_", action="append", default=[], metavar="NAME=VALUE",
                         help="override a transporter or slip-plant parameter, e.g. --set rider_mass=80 (kg), "
                              "--set friction_kinetic=0.05")
@@ -28,36 +34,15 @@ def add_design_args(parser: argparse.ArgumentParser, *, optional: bool = True) -
 def design_from_args(args: argparse.Namespace) -> Design:
     """Load the design named on the command line and apply ``--set`` overrides."""
     design = load_design(getattr(args, "design", None))
-    changes = parse_assignments(getattr(args, "set_", []) or [])
+    try:
+        changes = parse_assignments(getattr(args, "set_", []) or [])
+    except ParameterError as exc:
+        raise ParameterError(f"--set: {exc}") from None
     if not changes:
         return design
     from segctrl.plant.registry import apply_assignments  # transporter and slip-plant names
 
     return apply_assignments(design, changes)
-
-
-def to_jsonable(obj: Any) -> Any:
-    """Convert numpy scalars/arrays, complex numbers and non-finite floats for JSON."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (complex, np.complexfloating)):
-        return {"re": to_jsonable(float(obj.real)), "im": to_jsonable(float(obj.imag))}
-    if isinstance(obj, (float, np.floating)):
-        value = float(obj)
-        if math.isnan(value):
-            return None
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return value
-    return obj
 
 
 def emit_json(obj: Any) -> None:
@@ -66,31 +51,27 @@ def emit_json(obj: Any) -> None:
     sys.stdout.write("\n")
 
 
-def count_arg(name: str) -> Any:
-    """argparse type: an integer >= 0, with an error naming the option."""
+def _option_type(flag: str, constraint: Interval) -> Any:
+    """argparse type: ``constraint.parse`` with the parameter named after the option."""
+    name = flag.lstrip("-").replace("-", "_")
 
-    def parse(text: str) -> int:
+    def parse(text: str) -> Any:
         try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} '{text}' is not an integer") from None
-        if value < 0:
-            raise argparse.ArgumentTypeError(f"{name} {value} must be >= 0")
-        return value
+            return constraint.parse(name, text)
+        except SegctrlError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
 
     return parse
+
+
+def count_arg(name: str, minimum: int = 0) -> Any:
+    """argparse type: an integer >= ``minimum`` (default 0) for the option ``name`` (``--samples``).
+
+    argparse names the option in its message: ``argument --samples: samples = -1: must be >= 0``.
+    """
+    return _option_type(name, Interval(minimum, math.inf, integer=True))
 
 
 def float_arg(name: str) -> Any:
-    """argparse type: a finite float, with an error naming the option."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} '{text}' is not a number") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{name} '{text}' is not finite")
-        return value
-
-    return parse
+    """argparse type: a finite float for the option ``name`` (``--theta0``)."""
+    return _option_type(name, Interval())

@@ -7,22 +7,14 @@ import math
 import sys
 from typing import Any
 
-from segctrl.cli.common import emit_json
+from segctrl.cli.common import count_arg, emit_json
 
 __all__ = ["register", "run"]
 
 
 def _positive_int(name: str, minimum: int = 1) -> Any:
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} '{text}' is not an integer") from None
-        if v < minimum:
-            raise argparse.ArgumentTypeError(f"{name} {v} must be >= {minimum}")
-        return v
-
-    return parse
+    """argparse type: an integer >= ``minimum`` (default 1) for the option ``name``."""
+    return count_arg(name, minimum)
 
 
 def register(sub: Any) -> None:

@@ -217,7 +217,7 @@ def build_report(
             "section_timings_s": progress.timings,
             "sections": {s.id: {"title": s.title, "status": s.status, **s.summary} for s in all_secs},
         }
-        from segctrl.cli.common import to_jsonable
+        from segctrl.io import to_jsonable
 
         summary = to_jsonable(summary)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")

@@ -4,9 +4,9 @@ With design files named on the command line, the report covers each design that 
 ``[controller]`` table, plus the report's open loop (F_T = 86.07374 N, beta = 0.1 rad)
 as the baseline when none of them is an open loop. With none, it covers every
 controller of :data:`~segctrl.report.context.DEFAULT_CONTROLLERS`, read from the
-repository's ``designs/`` folder (``designs/<file>.toml``). A controller whose design
-file is missing, or whose type is not registered on this build, is listed with the
-reason and rendered as "not available".
+shipped designs (the package data ``segctrl.designs``, built from the repository's
+``designs/`` folder). A controller whose design file is missing, or whose type is not
+registered on this build, is listed with the reason and rendered as "not available".
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from segctrl.report.context import DEFAULT_CONTROLLERS, ReportContext
 
 __all__ = ["DESIGN_FILES", "ControllerEntry", "controller_entries", "designs_dir", "rebuild_args", "rebuild_controller"]
 
-#: Controller name -> design file under designs/ (issue 4, 5 contracts).
+#: Controller name -> its shipped design file.
 DESIGN_FILES: dict[str, str] = {
     "open_loop": "open_loop.toml",
     "pid_beta": "pid_beta.toml",
@@ -31,8 +31,6 @@ DESIGN_FILES: dict[str, str] = {
     "mpc_linear": "mpc_linear.toml",
     "mpc_nonlinear": "mpc_nonlinear.toml",
 }
-#: Which issue provides each controller (for "not available" messages).
-PROVIDER = {"mpc_linear": "issue 5: MPC", "mpc_nonlinear": "issue 5: MPC"}
 #: Labels used in tables and figures.
 LABELS = {"open_loop": "open loop (report)", "pid_beta": "PID on beta", "pid_cascade": "cascade PID",
           "lqr": "LQR", "lqi": "LQI (speed)", "mpc_linear": "linear MPC", "mpc_nonlinear": "nonlinear MPC"}
@@ -81,20 +79,16 @@ class ControllerEntry:
 
 
 def designs_dir() -> Path | None:
-    """The repository's designs/ folder (beside the package), or ./designs, or None."""
-    import segctrl
+    """The folder of the shipped designs (package data ``segctrl.designs``), or None if missing."""
+    from segctrl.design import shipped_designs_folder
 
-    for cand in (Path(segctrl.__file__).resolve().parents[1] / "designs", Path.cwd() / "designs"):
-        if cand.is_dir():
-            return cand
-    return None
+    folder = Path(str(shipped_designs_folder()))
+    return folder if folder.is_dir() else None
 
 
 def _registered(kind: str) -> bool:
-    try:
-        from segctrl.controllers.registry import CONTROLLER_TYPES
-    except ImportError:
-        return False
+    from segctrl.controllers.registry import CONTROLLER_TYPES
+
     return kind in CONTROLLER_TYPES
 
 
@@ -112,17 +106,16 @@ def _from_file(name: str, path: Path, params: Any) -> ControllerEntry:
     from segctrl.design import load_design
 
     label = LABELS.get(name, name)
-    issue = PROVIDER.get(name, "issue 4: controllers")
     if not path.is_file():
         return ControllerEntry(name, label, None, None, params,
-                               unavailable=f"design file designs/{path.name} is not on this build yet ({issue})")
+                               unavailable=f"the shipped design {path.name} is missing from this installation")
     try:
         kind = tomllib.loads(path.read_text(encoding="utf-8")).get("controller", {}).get("type")
     except (OSError, tomllib.TOMLDecodeError) as exc:
         return ControllerEntry(name, label, None, None, params, error=f"{path}: {exc}")
     if kind is not None and not _registered(str(kind)):
         return ControllerEntry(name, label, None, None, params,
-                               unavailable=f"controller type '{kind}' is not registered on this build yet ({issue})")
+                               unavailable=f"controller type '{kind}' is not registered on this build")
     design = load_design(path)
     return _build(name, label, design, params)
 
@@ -151,7 +144,7 @@ def _entries(ctx: ReportContext) -> list[ControllerEntry]:
                                  f"valid: {', '.join(DESIGN_FILES)}")
         if folder is None:
             out.append(ControllerEntry(name, LABELS.get(name, name), None, None, ctx.params,
-                                       unavailable="no designs/ folder found beside the package or here"))
+                                       unavailable="the shipped designs (segctrl.designs) are missing"))
             continue
         out.append(_from_file(name, folder / DESIGN_FILES[name], ctx.params))
     return out
@@ -159,11 +152,8 @@ def _entries(ctx: ReportContext) -> list[ControllerEntry]:
 
 def _baseline(ctx: ReportContext) -> ControllerEntry:
     """The report's open loop with the class defaults (its best setting)."""
-    try:
-        from segctrl.controllers.open_loop import OpenLoop
-    except ImportError:
-        return ControllerEntry("open_loop", LABELS["open_loop"], None, None, ctx.params,
-                               unavailable="segctrl.controllers.open_loop is not on this build yet (issue 4)")
+    from segctrl.controllers.open_loop import OpenLoop
+
     return ControllerEntry("open_loop", LABELS["open_loop"], None, OpenLoop(ctx.params), ctx.params)
 
 
