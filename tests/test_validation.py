@@ -66,7 +66,7 @@ def test_interval_accepts_exactly_the_values_in_range(iv, data, name):
 @given(intervals(), st.one_of(st.text(max_size=5), st.none(), st.booleans(), st.lists(st.integers(), max_size=2)),
        names)
 def test_interval_rejects_non_numbers_naming_them(iv, value, name):
-    with pytest.raises(ParameterError, match="expected (a number|an integer)") as info:
+    with pytest.raises(ParameterError, match=r"expected (a number|an integer)") as info:
         iv.check(name, value)
     assert str(info.value).startswith(f"{name} = {value!r}")
 
@@ -127,7 +127,8 @@ def test_bad_interval_is_a_programming_error():
 def test_choice_and_did_you_mean():
     c = Choice(("rate", "error"))
     assert c.check("derivative", "rate") == "rate"
-    with pytest.raises(ParameterError, match=r"^derivative = 'rat' \(did you mean 'rate'\?\): must be one of rate, error$"):
+    with pytest.raises(ParameterError,
+                       match=r"^derivative = 'rat' \(did you mean 'rate'\?\): must be one of rate, error$"):
         c.check("derivative", "rat")
     with pytest.raises(ParameterError, match="derivative = 3: must be one of"):
         c.check("derivative", 3)
