@@ -84,3 +84,92 @@ def test_malformed_design_file(tmp_path):
 def test_help(cmd):
     r = run_cli(cmd, "--help")
     assert r.returncode == 0 and "usage" in r.stdout
+
+
+# --- user errors (exit 2, one line) versus bugs (exit 1, traceback) -------------------------------------------
+
+def test_foreign_error_inside_a_command_is_a_bug_with_traceback(monkeypatch, capsys):
+    import segctrl.reproduce
+
+    def broken(*args, **kwargs):
+        raise ValueError("operands could not be broadcast together with shapes (4,) (5,)")
+
+    monkeypatch.setattr(segctrl.reproduce, "reproduce_table2", broken)
+    assert main(["reproduce", "--json"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last)" in err and "operands could not be broadcast" in err
+    assert "internal error" in err
+
+
+def test_bad_value_is_one_line_exit_2(capsys):
+    assert main(["simulate", "--open-loop", "--thrust", "1", "--beta", "0.1", "--theta0", "3"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "theta0 = 3.0 rad" in err and "Traceback" not in err
+
+
+def test_bad_option_value_names_option_and_parameter(capsys):
+    assert main(["report", "--samples", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--samples" in err and "samples = -1: must be >= 0" in err
+
+
+def test_debug_shows_the_traceback_of_a_user_error(capsys):
+    assert main(["--debug", "simulate", "--open-loop", "--thrust", "1", "--beta", "0.1", "--theta0", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last)" in err and "ParameterError" in err
+    assert err.strip().splitlines()[-1].startswith("segctrl: error: theta0 = 3.0 rad")
+
+
+def test_unwritable_output_path_is_a_user_error(tmp_path, capsys):
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    target = blocker / "run.csv"
+    assert main(["simulate", "--open-loop", "--thrust", "86.07374", "--beta", "0.1", "--model", "linear",
+                 "--save-trajectory", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(target) in err and "cannot be written" in err
+
+
+def test_oserror_about_a_path_the_user_gave_is_a_user_error(monkeypatch, tmp_path, capsys):
+    import segctrl.reproduce
+    from segctrl.cli import _names_user_path
+
+    path = str(tmp_path / "x.csv")
+
+    def unreadable(*args, **kwargs):
+        raise PermissionError(13, "Permission denied", path)
+
+    monkeypatch.setattr(segctrl.reproduce, "reproduce_table2", unreadable)
+    # an OSError about a file the user never named is a bug
+    assert main(["reproduce", "--json"]) == 1
+    assert "Traceback" in capsys.readouterr().err
+    denied = PermissionError(13, "Permission denied", path)
+    assert _names_user_path(denied, ["simulate", "--plot", path])
+    assert _names_user_path(denied, [f"--store={path}"])
+    assert _names_user_path(denied, ["--out", str(tmp_path)])  # a file in a folder the user named
+    assert not _names_user_path(denied, ["simulate", "lqr"])
+    assert not _names_user_path(OSError("no filename"), [path])
+
+
+# --- shipped designs by name ------------------------------------------------------------------------------------
+
+def test_designs_json_lists_every_shipped_design(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["designs", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert all(set(r) == {"name", "controller", "description"} for r in rows)
+    by_name = {r["name"]: r for r in rows}
+    assert {"default", "lqr", "mpc_linear", "open_loop", "pid_beta"} <= set(by_name)
+    assert by_name["lqr"]["controller"] == "lqr" and by_name["default"]["controller"] == ""
+    assert all(r["description"] for r in rows)
+    assert main(["designs"]) == 0
+    assert "mpc_linear" in capsys.readouterr().out
+
+
+def test_design_argument_takes_a_shipped_name(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["design", "lqr", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["controller"] == "lqr"
+    assert main(["design", "lqrr"]) == 2
+    err = capsys.readouterr().err
+    assert "did you mean 'lqr'" in err and err.count("\n") == 1
