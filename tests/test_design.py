@@ -39,3 +39,36 @@ def test_name_and_overrides(tmp_path):
     assert d.name == "heavy" and d.params.rider_mass == 90
     assert d.with_params(com_height=0.9).params.com_height == 0.9
     assert d.text.startswith("[transporter]")
+
+
+def test_shipped_design_by_name_and_a_path_wins(tmp_path, monkeypatch):
+    from segctrl.design import shipped_designs
+
+    monkeypatch.chdir(tmp_path)
+    assert {"default", "lqr", "mpc_linear", "robust"} <= set(shipped_designs())
+    d = load_design("lqr")
+    assert d.name == "lqr" and d.section("controller").type == "lqr"
+    assert load_design("lqr.toml").text == d.text
+    # an existing file of that name is read instead
+    (tmp_path / "lqr").write_text("[transporter]\nrider_mass = 90\n")
+    assert load_design("lqr").params.rider_mass == 90
+    with pytest.raises(DesignError, match=r"'lqrr' does not exist and is not a shipped design \(did you mean 'lqr'"):
+        load_design("lqrr")
+
+
+def test_description_from_key_or_first_comment():
+    from segctrl.design import describe_design
+
+    assert describe_design('# first line\n# second\ndescription = "the key"\n') == "the key"
+    assert describe_design("# first line\n# second\n[transporter]\n") == "first line"
+    assert describe_design("[transporter]\n") == ""
+
+
+def test_one_copy_of_the_default_design():
+    from pathlib import Path
+
+    import segctrl
+
+    pkg = Path(segctrl.__file__).parent
+    assert not list(pkg.rglob("*.toml")), "design files live only in the top-level designs/ folder"
+    assert default_design().params == TransporterParams()
