@@ -14,7 +14,8 @@ from segctrl.report.document import (
     SectionUnavailable,
     Table,
     Unavailable,
-    require,
+    missing_optional,
+    optional_import,
 )
 from segctrl.report.html import format_cell, render_html
 
@@ -47,15 +48,30 @@ def test_format_cell(value, text):
     assert format_cell(value) == text
 
 
-def test_part_turns_missing_dependency_into_labelled_gap():
+def test_part_turns_missing_optional_package_into_labelled_gap():
     sec = Section("s", "t")
-    sec.part("analysis", lambda: require("segctrl.not_a_module_xyz", issue="issue 99"))
-    sec.part("attr", lambda: require("segctrl.io", "no_such_function"))
-    assert [type(b) for b in sec.blocks] == [Unavailable, Unavailable]
-    assert "segctrl.not_a_module_xyz is not on this build yet (issue 99)" in sec.blocks[0].reason
-    assert "no_such_function" in sec.blocks[1].reason
+    sec.part("gif", lambda: optional_import("not_a_package_xyz.sub"))
+    sec.part("raised", lambda: (_ for _ in ()).throw(ModuleNotFoundError("no", name="imageio_xyz")))
+    sec.part("data", lambda: (_ for _ in ()).throw(SectionUnavailable("samples = 0: skipped")))
+    assert [type(b) for b in sec.blocks] == [Unavailable, Unavailable, Unavailable]
+    assert "optional package 'not_a_package_xyz'" in sec.blocks[0].reason
+    assert "optional package 'imageio_xyz'" in sec.blocks[1].reason
     assert sec.status == "unavailable"
-    assert set(sec.summary["not_available"]) == {"analysis", "attr"}
+    assert set(sec.summary["not_available"]) == {"gif", "raised", "data"}
+
+
+def test_part_fails_on_a_missing_part_of_segctrl():
+    def renamed():
+        from segctrl.io import no_such_function  # noqa: F401
+
+    sec = Section("s", "t")
+    sec.part("renamed", renamed)
+    sec.part("module", lambda: __import__("segctrl.not_a_module_xyz"))
+    assert [type(b) for b in sec.blocks] == [Failed, Failed]
+    assert "no_such_function" in sec.blocks[0].error and "not_a_module_xyz" in sec.blocks[1].error
+    assert sec.status == "failed" and "not_available" not in sec.summary
+    with pytest.raises(ImportError):
+        Section("s", "t").part("renamed", renamed, strict=True)
 
 
 def test_part_renders_errors_and_strict_reraises():
@@ -67,10 +83,13 @@ def test_part_renders_errors_and_strict_reraises():
         Section("s", "t").part("broken", lambda: 1 / 0, strict=True)
 
 
-def test_require_returns_attributes():
-    import segctrl.io as io
+def test_optional_import():
+    import json
 
-    assert require("segctrl.io") is io
-    assert require("segctrl.io", "atomic_path") is io.atomic_path
-    with pytest.raises(SectionUnavailable):
-        require("segctrl.io", "atomic_path", "missing_thing")
+    assert optional_import("json") is json
+    with pytest.raises(SectionUnavailable, match="optional package 'not_a_package_xyz'"):
+        optional_import("not_a_package_xyz")
+    with pytest.raises(ValueError, match="import segctrl's own modules plainly"):
+        optional_import("segctrl.io")
+    assert missing_optional(ImportError("x", name="segctrl.analysis")) is None
+    assert missing_optional(ZeroDivisionError()) is None

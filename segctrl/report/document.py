@@ -3,8 +3,9 @@
 A section function returns a :class:`Section`; it never writes HTML. Each block is a
 small value: a paragraph, a table, a figure (PNG bytes plus the names of its PNG and
 SVG files), an animation, or a labelled *not available* block that says why a result
-is missing (a dependency not on this build, a controller without a linear form), so a
-report never shows a number that was not computed.
+is missing (an optional package that is not installed, a controller without a linear form,
+no Monte Carlo samples), so a report never shows a number that was not computed. A failure
+of segctrl itself is shown as a failure, never as "not available".
 """
 
 from __future__ import annotations
@@ -24,49 +25,54 @@ __all__ = [
     "SectionUnavailable",
     "Table",
     "Unavailable",
-    "require",
+    "missing_optional",
+    "optional_import",
 ]
 
 
 class SectionUnavailable(Exception):
-    """Raised by a section (or one of its parts) whose dependency is not available.
+    """Raised by a section (or one of its parts) when a result cannot be computed on this build.
 
-    The builder renders it as a labelled "not available: <reason>" block.
+    Only for an optional third-party package that is not installed, or a gap in the data
+    (``samples = 0``, a controller without a linear form). A missing or renamed part of segctrl
+    itself is a bug and fails the section (:class:`Failed`; raised with ``strict``). The builder
+    renders it as a labelled "not available: <reason>" block.
     """
 
 
-def require(module: str, *names: str, issue: str = "") -> Any:
-    """Import ``module`` and return it (or the named attributes), else raise SectionUnavailable.
+def missing_optional(exc: BaseException) -> str | None:
+    """The reason to show if ``exc`` says an optional third-party package is missing, else None.
+
+    An :class:`ImportError` whose ``name`` is a module outside segctrl; an ImportError from
+    segctrl's own modules (a renamed function, a missing submodule) is a bug, not a gap.
+    """
+    if not isinstance(exc, ImportError) or not exc.name:
+        return None
+    top = exc.name.partition(".")[0]
+    if top == "segctrl":
+        return None
+    return f"needs the optional package '{top}', which is not installed"
+
+
+def optional_import(module: str) -> Any:
+    """Import an optional third-party ``module``, or raise SectionUnavailable saying it is missing.
 
     Parameters
     ----------
     module : str
-        Dotted module name, e.g. ``"segctrl.analysis"``.
-    *names : str
-        Attributes that must exist in it.
-    issue : str, optional
-        Which issue provides it, for the message ("issue 3: analysis").
-
-    Returns
-    -------
-    module, or the attribute if one name is given, or a tuple of attributes.
+        Dotted name of a third-party module (never one of segctrl's: import those plainly).
     """
     import importlib
 
-    where = f" ({issue})" if issue else ""
+    if module.partition(".")[0] == "segctrl":
+        raise ValueError(f"module = {module!r}: import segctrl's own modules plainly, not as optional")
     try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name and (module == exc.name or module.startswith(exc.name + ".")):
-            raise SectionUnavailable(f"{module} is not on this build yet{where}") from None
-        raise
-    missing = [n for n in names if not hasattr(mod, n)]
-    if missing:
-        raise SectionUnavailable(f"{module} has no {', '.join(missing)} on this build yet{where}")
-    if not names:
-        return mod
-    values = tuple(getattr(mod, n) for n in names)
-    return values[0] if len(values) == 1 else values
+        return importlib.import_module(module)
+    except ImportError as exc:
+        reason = missing_optional(exc)
+        if reason is None:
+            raise
+        raise SectionUnavailable(reason) from None
 
 
 @dataclass(frozen=True)
@@ -189,7 +195,8 @@ class Section:
     def part(self, what: str, fn: Callable[[], Any], *, strict: bool = False) -> Any:
         """Run ``fn`` (which adds blocks/summary itself); render a gap if it cannot.
 
-        A :class:`SectionUnavailable` becomes an :class:`Unavailable` block; any other
+        A :class:`SectionUnavailable`, or an ImportError of an optional third-party
+        package (:func:`missing_optional`), becomes an :class:`Unavailable` block; any other
         exception a :class:`Failed` block (re-raised when ``strict``). Returns what
         ``fn`` returns, or None.
         """
@@ -202,6 +209,11 @@ class Section:
             self.add(Unavailable(what, str(exc)))
             self.summary.setdefault("not_available", {})[what] = str(exc)
         except Exception as exc:
+            reason = missing_optional(exc)
+            if reason is not None:
+                self.add(Unavailable(what, reason))
+                self.summary.setdefault("not_available", {})[what] = reason
+                return None
             if strict:
                 raise
             self.add(Failed(what, f"{type(exc).__name__}: {exc}"))

@@ -13,11 +13,10 @@ import numpy as np
 
 from segctrl.report.catalog import ControllerEntry, controller_entries
 from segctrl.report.context import ReportContext
-from segctrl.report.document import Failed, Section, SectionUnavailable, Table, Unavailable, require
+from segctrl.report.document import Failed, Section, SectionUnavailable, Table, Unavailable
 
 __all__ = ["controller_sections", "gains_rows"]
 
-ANALYSIS = "issue 3: analysis"
 
 
 def _fmt_value(v: Any) -> str:
@@ -83,7 +82,7 @@ def _part_gains(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
 
 
 def _part_poles(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
-    closed_loop_poles = require("segctrl.analysis", "closed_loop_poles", issue=ANALYSIS)
+    from segctrl.analysis import closed_loop_poles
     from segctrl.plotting.poles import plot_pole_map
 
     form = _form(e)
@@ -92,14 +91,10 @@ def _part_poles(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     d = res.to_dict()
     rows = [[complex(p["re"], p["im"]), p.get("abs"), complex(p["s_re"], p["s_im"]), p["natural_frequency_rad_s"],
              p["damping"]] for p in d["poles"]]
-    stable, dropped = d["stable"], []
-    try:
-        from segctrl.controllers.common import regulated_loop
-    except ImportError:  # pragma: no cover - older controllers layer
-        regulated_loop = None
-    if regulated_loop is not None:
-        reg, dropped = regulated_loop(plant.discretize(form.dt), form)
-        stable = bool(np.max(np.abs(np.linalg.eigvals(reg)), initial=0.0) < 1.0)
+    from segctrl.controllers.common import regulated_loop
+
+    reg, dropped = regulated_loop(plant.discretize(form.dt), form)
+    stable = bool(np.max(np.abs(np.linalg.eigvals(reg)), initial=0.0) < 1.0)
     verdict = "stable" if stable else "UNSTABLE"
     if dropped:
         verdict += (f" (regulated loop: the controller does not feed back {' and '.join(dropped)}; "
@@ -131,7 +126,7 @@ def _grid(dt: float) -> np.ndarray:
 
 
 def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
-    input_loop, loop_margins = require("segctrl.analysis", "input_loop", "loop_margins", issue=ANALYSIS)
+    from segctrl.analysis import input_loop, loop_margins
     from segctrl.plotting.freq import frequency_response, plot_bode, plot_nyquist
 
     form = _form(e)
@@ -168,7 +163,6 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
 
 def _part_root_locus(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     """Locus of the closed-loop poles as the loop gain at the plant input is scaled."""
-    require("segctrl.analysis", "input_loop", issue=ANALYSIS)
     from segctrl.plotting.freq import plot_root_locus
 
     form = _form(e)

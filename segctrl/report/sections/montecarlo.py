@@ -17,11 +17,9 @@ from typing import Any
 
 from segctrl.report.catalog import ControllerEntry, controller_entries, designs_dir
 from segctrl.report.context import ReportContext
-from segctrl.report.document import Section, SectionUnavailable, Table, require
+from segctrl.report.document import Section, SectionUnavailable, Table
 
 __all__ = ["campaign", "campaign_design", "montecarlo_section", "start_campaign"]
-
-MC = "issue 6: Monte Carlo"
 
 
 def campaign_design(ctx: ReportContext) -> Any:
@@ -31,8 +29,8 @@ def campaign_design(ctx: ReportContext) -> Any:
             return d
     folder = designs_dir()
     if folder is None or not (folder / "robust.toml").is_file():
-        raise SectionUnavailable("no design with an [uncertainty] table, and designs/robust.toml is not on this "
-                                 f"build yet ({MC})")
+        raise SectionUnavailable("no design with an [uncertainty] table, and the shipped design robust.toml "
+                                 "is missing")
     from segctrl.design import load_design
 
     return load_design(folder / "robust.toml")
@@ -49,15 +47,13 @@ def _choice(e: ControllerEntry) -> str | None:
 
 def _campaign_groups(ctx: ReportContext) -> tuple[Any, dict[str, Any], list[tuple[list[ControllerEntry], int]]]:
     """The campaign design, the result skeleton, and the (entries, samples) groups: linear, nonlinear."""
-    require("segctrl.robustness", "run_campaign", issue=MC)
     design = campaign_design(ctx)
     n = ctx.options.samples
     if n < 1:
-        raise SectionUnavailable("--samples 0: the Monte Carlo was skipped")
+        raise SectionUnavailable("samples = 0: the Monte Carlo was skipped")
     if ctx.options.plant != "ideal":
         # Campaign workers re-parse the design text: the plant must be written into it.
-        design_with_plant = require("segctrl.plant.registry", "design_with_plant",
-                                    issue="issue 8: slip plant in Monte Carlo")
+        from segctrl.plant.registry import design_with_plant
         design = design_with_plant(design, ctx.options.plant)
     entries = [e for e in controller_entries(ctx) if e.ok and _choice(e) is not None]
     linear = [e for e in entries if e.controller.linear_form() is not None]
@@ -72,7 +68,7 @@ def _campaign_groups(ctx: ReportContext) -> tuple[Any, dict[str, Any], list[tupl
 def _run_group(ctx: ReportContext, design: Any, out: dict[str, Any], group: list[ControllerEntry], count: int,
                resume: bool, executor: Any) -> None:
     """Run one group of controllers on the first ``count`` samples into the build's store."""
-    run_campaign = require("segctrl.robustness", "run_campaign", issue=MC)
+    from segctrl.robustness import run_campaign
     names = [_choice(e) for e in group]
     res = run_campaign(design, samples=count, seed=ctx.options.seed, controllers=names,
                        store=ctx.out_dir / "montecarlo.sqlite", resume=resume, executor=executor)

@@ -8,12 +8,11 @@ from typing import Any
 import numpy as np
 
 from segctrl.report.context import ReportContext
-from segctrl.report.document import Section, Table, require
+from segctrl.report.document import Section, Table
 
 __all__ = ["poles_section", "sensitivity_section", "table2_section"]
 
-ANALYSIS = "issue 3: analysis"
-#: Thrust errors |F_T - F*| (N) of the sensitivity check, as issue 3 states it.
+#: Thrust errors |F_T - F*| (N) of the sensitivity check.
 SENSITIVITY_ERRORS = tuple(10.0 ** -k for k in range(1, 10))
 #: The report's Task: 10 m before tipping at beta = 0.1 rad on the linear model.
 TASK_DISTANCE = 10.0
@@ -60,7 +59,7 @@ def poles_section(ctx: ReportContext) -> Section:
 
 def _transfers(ctx: ReportContext, sec: Section, lin: Any) -> None:
     """The SISO channels F_T/beta -> theta/x: G(s), poles, zeros, DC gain, what an RHP zero implies."""
-    transporter_transfers = require("segctrl.analysis", "transporter_transfers", issue="issue 3: analysis")
+    from segctrl.analysis import transporter_transfers
     from segctrl.analysis._common import fmt_complex
 
     def zs(v: list[complex]) -> str:
@@ -105,7 +104,7 @@ def _hidden(modes: list[dict[str, Any]]) -> str:
 
 
 def _modes(ctx: ReportContext, sec: Section, lin: Any) -> None:
-    modes = require("segctrl.analysis", "modes", issue=ANALYSIS)
+    from segctrl.analysis import modes
     res = modes(lin)
     rows = []
     for m in res.modes:
@@ -119,7 +118,7 @@ def _modes(ctx: ReportContext, sec: Section, lin: Any) -> None:
 
 
 def _controllability(ctx: ReportContext, sec: Section, lin: Any) -> None:
-    controllability = require("segctrl.analysis", "controllability", issue=ANALYSIS)
+    from segctrl.analysis import controllability
     rows, verdicts, out = [], [], {}
     for inputs in INPUT_SETS:
         r = controllability(lin, inputs)
@@ -144,7 +143,7 @@ def _controllability(ctx: ReportContext, sec: Section, lin: Any) -> None:
 
 
 def _observability(ctx: ReportContext, sec: Section, lin: Any) -> None:
-    observability = require("segctrl.analysis", "observability", issue=ANALYSIS)
+    from segctrl.analysis import observability
     rows, out = [], {}
     for sensors in SENSOR_SETS:
         d = observability(lin, sensors).to_dict()
@@ -252,7 +251,7 @@ def sensitivity_section(ctx: ReportContext) -> Section:
 
 
 def _law(ctx: ReportContext, sec: Section) -> dict[str, Any]:
-    sensitivity_law = require("segctrl.analysis", "sensitivity_law", issue=ANALYSIS)
+    from segctrl.analysis import sensitivity_law
     grid = np.logspace(-10, 0, 200)
     pos = sensitivity_law(ctx.params, TASK_BETA, grid)
     neg = sensitivity_law(ctx.params, TASK_BETA, -grid)
@@ -281,7 +280,7 @@ def _law(ctx: ReportContext, sec: Section) -> dict[str, Any]:
 
 
 def _tuned(ctx: ReportContext, sec: Section) -> None:
-    tune_thrust = require("segctrl.analysis", "tune_thrust", issue=ANALYSIS)
+    from segctrl.analysis import tune_thrust
     r = tune_thrust(ctx.params, TASK_DISTANCE, TASK_BETA, "linear")
     d = r.to_dict()
     pr = d["precision"]

@@ -16,7 +16,7 @@ from typing import Any
 
 from segctrl.report.catalog import controller_entries
 from segctrl.report.context import ReportContext
-from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable, require
+from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable
 
 __all__ = ["conclusion_section", "recommendation_rows", "recommendation_section"]
 
@@ -38,7 +38,6 @@ def recommendation_rows(ctx: ReportContext) -> list[dict[str, Any]]:
     from segctrl.report.sections.recovery import recovery
     from segctrl.report.sections.responses import controller_runs
 
-    require("segctrl.simulate.closedloop", "simulate_batch", issue="issue 4: closed-loop engine")
     mc: dict[str, Any] | None
     mc_reason = None
     try:

@@ -22,11 +22,9 @@ import numpy as np
 
 from segctrl.report.catalog import ControllerEntry
 from segctrl.report.context import ReportContext
-from segctrl.report.document import require
 
 __all__ = ["PUSH_DURATION", "PUSH_TIME", "T_RECOVER", "bisect_one", "prefetch_recovery", "recovery", "tilt_probe"]
 
-ENGINE = "issue 4: closed-loop engine"
 T_RECOVER = 6.0
 PUSH_DURATION = 0.2
 PUSH_TIME = 1.0
@@ -42,7 +40,7 @@ def _recovered(metrics: dict[str, Any]) -> np.ndarray:
 
 
 def _scenario(kind: str, value: float) -> Any:
-    Scenario, Push = require("segctrl.simulate.closedloop", "Scenario", "Push", issue=ENGINE)
+    from segctrl.simulate.closedloop import Push, Scenario
     if kind == "tilt":
         return Scenario(t_end=T_RECOVER, theta0=float(value))
     return Scenario(t_end=T_RECOVER, pushes=(Push(float(value), PUSH_DURATION, PUSH_TIME),))
@@ -56,7 +54,7 @@ def _largest(values: np.ndarray, ok: np.ndarray) -> tuple[float, int]:
 
 
 def _grid_search(ctx: ReportContext, e: ControllerEntry, factory: Any) -> dict[str, Any]:
-    simulate_batch = require("segctrl.simulate.closedloop", "simulate_batch", issue=ENGINE)
+    from segctrl.simulate.closedloop import simulate_batch
     n1, n2 = (21, 11) if ctx.options.fast else (61, 41)
     grids = {"tilt": np.linspace(0.0, THETA_MAX, n1), "push": np.linspace(0.0, PUSH_MAX, n1)}
     out: dict[str, Any] = {}
@@ -89,7 +87,7 @@ def tilt_probe(controller: Any, params: Any) -> float:
     ``beta_max`` when the controller drives beta, capped at :data:`THETA_MAX`.
 
     Beyond it no admissible constant input holds the rider's lean (the equilibrium needs
-    ``F_T = a1 g tan(theta + beta)``, issue 2), so that is where recoverability usually ends;
+    ``F_T = a1 g tan(theta + beta)``), so that is where recoverability usually ends;
     the first run checks it and the search continues on whichever side it found.
     """
     lim = controller.limits
@@ -112,7 +110,7 @@ def bisect_one(controller: Any, params: Any, kind: str, iters: int, plant: Any =
     The tilt search probes :func:`tilt_probe` first and bisects the side that contains the
     boundary; the push search bisects [0, :data:`PUSH_MAX`].
     """
-    simulate = require("segctrl.simulate.closedloop", "simulate", issue=ENGINE)
+    from segctrl.simulate.closedloop import simulate
 
     def ok(v: float) -> bool:
         controller.reset()

@@ -20,12 +20,11 @@ import numpy as np
 
 from segctrl.report.catalog import ControllerEntry
 from segctrl.report.context import ReportContext
-from segctrl.report.document import Section, SectionUnavailable, Table, require
+from segctrl.report.document import Section, SectionUnavailable, Table
 
 __all__ = ["METRIC_COLUMNS", "T_END", "controller_runs", "factory_for", "plant_for", "prefetch_runs",
            "responses_part", "run_dict", "scenarios", "solve_times_part", "stepped_run"]
 
-ENGINE = "issue 4: closed-loop engine"
 #: Length of every report scenario (s).
 T_END = 16.0
 #: The step-response figures show the first seconds only.
@@ -41,7 +40,7 @@ METRIC_COLUMNS = (
 
 def scenarios() -> dict[str, Any]:
     """The report's named scenarios (engine Scenario objects)."""
-    Scenario, Push = require("segctrl.simulate.closedloop", "Scenario", "Push", issue=ENGINE)
+    from segctrl.simulate.closedloop import Push, Scenario
     return {
         "speed_step": Scenario(t_end=T_END, speed_command=[(0.0, 0.0), (0.5, 1.0)]),
         "push_step": Scenario(t_end=T_END, pushes=(Push(30.0, 0.2, 0.5),)),
@@ -60,7 +59,7 @@ SCENARIO_LABELS = {
 
 
 def _slip_params(ctx: ReportContext) -> Any:
-    plant_spec = require("segctrl.plant.registry", "plant_spec", issue="issue 8: slip plant")
+    from segctrl.plant.registry import plant_spec
     return plant_spec(ctx.design).slip
 
 
@@ -68,7 +67,7 @@ def plant_for(ctx: ReportContext, params: Any) -> Any:
     """The plant of single runs: None (the engine's ideal plant) or the slip plant."""
     if ctx.options.plant == "ideal":
         return None
-    make_plant = require("segctrl.plant.registry", "make_plant", issue="issue 8: slip plant")
+    from segctrl.plant.registry import make_plant
     return make_plant("slip", params, _slip_params(ctx))
 
 
@@ -76,7 +75,7 @@ def factory_for(ctx: ReportContext) -> Any:
     """The batch engine's ``plant_factory``: None (ideal, compiled kernel) or the slip plant's."""
     if ctx.options.plant == "ideal":
         return None
-    plant_factory = require("segctrl.plant.registry", "plant_factory", issue="issue 8: slip plant")
+    from segctrl.plant.registry import plant_factory
     return plant_factory("slip", _slip_params(ctx))
 
 
@@ -88,7 +87,7 @@ def run_dict(label: str, res: Any) -> dict[str, Any]:
 
 def stepped_run(controller: Any, params: Any, name: str, plant: Any = None) -> tuple[Any, np.ndarray, dict]:
     """One report scenario, stepped: (ClosedLoopResult, solve times ms, controller summary after it)."""
-    simulate = require("segctrl.simulate.closedloop", "simulate", issue=ENGINE)
+    from segctrl.simulate.closedloop import simulate
     controller.reset()
     res = simulate(controller, params, scenarios()[name], plant=plant)
     times = np.asarray(list(getattr(controller, "solve_times_", []) or []), dtype=float) * 1e3
@@ -127,7 +126,7 @@ def prefetch_runs(ctx: ReportContext, e: ControllerEntry) -> None:
 def controller_runs(ctx: ReportContext, e: ControllerEntry) -> dict[str, tuple[Any, np.ndarray]]:
     """Every report scenario for one controller: name -> (ClosedLoopResult, solve times ms)."""
     def go() -> dict[str, tuple[Any, np.ndarray]]:
-        simulate_batch = require("segctrl.simulate.closedloop", "simulate_batch", issue=ENGINE)
+        from segctrl.simulate.closedloop import simulate_batch
         scen = scenarios()
         plant = plant_for(ctx, e.params)
         linear = e.controller.linear_form() is not None if hasattr(e.controller, "linear_form") else False

@@ -6,7 +6,7 @@ import numpy as np
 
 from segctrl.report.catalog import controller_entries
 from segctrl.report.context import ReportContext
-from segctrl.report.document import Section, Table, require
+from segctrl.report.document import Section, Table
 
 __all__ = ["slip_section"]
 
@@ -15,10 +15,9 @@ def slip_section(ctx: ReportContext) -> list[Section]:
     """Slip parameters and max |R wheel_rate - x_dot| / slip time per controller and scenario."""
     if ctx.options.plant != "slip":
         return []
+    from segctrl.plant.slip import SLIP_SPEED_THRESHOLD as threshold
+    from segctrl.plant.slip_params import SLIP_PARAMETER_DOCS as docs
     from segctrl.report.sections.responses import SCENARIO_LABELS, _slip_params, controller_runs
-
-    docs = require("segctrl.plant.slip_params", "SLIP_PARAMETER_DOCS", issue="issue 8: slip plant")
-    threshold = require("segctrl.plant.slip", "SLIP_SPEED_THRESHOLD", issue="issue 8: slip plant")
     sec = Section("slip", "The slip plant: wheel slip in the closed loops")
     q = _slip_params(ctx)
     values = q.to_dict()
