@@ -194,26 +194,34 @@ def parse_design(text: str, source: str = "<string>", name: str | None = None) -
                   source=source, description=raw.get("description", ""))
 
 
-def shipped_designs() -> dict[str, Any]:
+def shipped_designs() -> dict[str, Path]:
     """The design files shipped with segctrl, by name (file stem), in name order.
 
     They are the repository's ``designs/`` folder, installed as the package data
-    ``segctrl.designs`` (read with :mod:`importlib.resources`, so a wheel installed anywhere
-    has them). Values are :class:`importlib.resources.abc.Traversable` files.
+    ``segctrl.designs`` (found with :mod:`importlib.resources`, so a wheel installed anywhere
+    has them). Values are the files' paths.
     """
     folder = shipped_designs_folder()
     files = [f for f in folder.iterdir() if f.name.endswith(".toml") and f.is_file()]
     return {f.name.removesuffix(".toml"): f for f in sorted(files, key=lambda f: f.name)}
 
 
-def shipped_designs_folder() -> Any:
-    """The folder of the shipped designs (a :class:`~importlib.resources.abc.Traversable`)."""
+def shipped_designs_folder() -> Path:
+    """The folder of the shipped designs: the package data ``segctrl.designs``."""
     try:
-        return resources.files("segctrl.designs")
+        folder = resources.files("segctrl.designs")
     except ModuleNotFoundError:
         # segctrl imported from a source checkout that is not installed (PYTHONPATH): the folder
         # the installed package data is built from
         return Path(__file__).resolve().parents[1] / "designs"
+    if isinstance(folder, Path):
+        return folder
+    # segctrl.designs holds no Python module, so it is a namespace package: a MultiplexedPath whose
+    # files are real paths in the installed folder
+    for child in folder.iterdir():
+        if isinstance(child, Path) and child.name.endswith(".toml"):
+            return child.parent
+    raise DesignError("the shipped designs (package data segctrl.designs) hold no design file")
 
 
 def _shipped_design(name: str) -> Design | None:

@@ -82,7 +82,7 @@ def designs_dir() -> Path | None:
     """The folder of the shipped designs (package data ``segctrl.designs``), or None if missing."""
     from segctrl.design import shipped_designs_folder
 
-    folder = Path(str(shipped_designs_folder()))
+    folder = shipped_designs_folder()
     return folder if folder.is_dir() else None
 
 

@@ -1,0 +1,94 @@
+"""Packaging: the wheel holds every package and the shipped designs, and works outside the checkout."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _pyproject() -> dict:
+    return tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+
+
+def test_package_list_holds_every_package_and_the_designs():
+    tool = _pyproject()["tool"]["setuptools"]
+    found = sorted(".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "segctrl").rglob("__init__.py")
+                   if "__pycache__" not in p.parts)
+    assert sorted(set(tool["packages"]) - {"segctrl.designs"}) == found
+    assert tool["package-dir"] == {"segctrl.designs": "designs"}
+    assert tool["package-data"]["segctrl.designs"] == ["*.toml"]
+    assert "numba" in " ".join(_pyproject()["project"]["dependencies"])
+
+
+def _can_build_wheels() -> bool:
+    import setuptools
+
+    major, minor = (int(x) for x in setuptools.__version__.split(".")[:2])
+    return (major, minor) >= (70, 1) or importlib.util.find_spec("wheel") is not None
+
+
+def _run(args: list[str], cwd: Path, env: dict[str, str], timeout: float = 300) -> subprocess.CompletedProcess:
+    r = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    assert r.returncode == 0, f"{args}\nstdout:\n{r.stdout[-3000:]}\nstderr:\n{r.stderr[-3000:]}"
+    return r
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _can_build_wheels(), reason="building a wheel needs setuptools >= 70.1 or the wheel "
+                                                   "package (both in the test extra)")
+def test_installed_wheel_reports_every_controller_from_an_empty_folder(tmp_path):
+    # build from a copy of the sources, so the checkout gets no build/ folder and no stale files go in
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    shutil.copytree(ROOT / "segctrl", src / "segctrl", ignore=ignore)
+    shutil.copytree(ROOT / "designs", src / "designs", ignore=ignore)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    if os.environ.get("PYTHONPATH"):  # keep build tools given on the path, but never the checkout itself
+        keep = [p for p in os.environ["PYTHONPATH"].split(os.pathsep)
+                if p and Path(p).resolve() != ROOT]
+        if keep:
+            env["PYTHONPATH"] = os.pathsep.join(keep)
+    wheels = tmp_path / "wheels"
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-q",
+          "-w", str(wheels), str(src)], cwd=tmp_path, env=env)
+    (wheel,) = wheels.glob("segctrl-*.whl")
+    site = tmp_path / "site"
+    _run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "-q", "--target", str(site),
+          str(wheel)], cwd=tmp_path, env=env)
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    run_env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    run_env["PYTHONPATH"] = str(site)
+    where = _run([sys.executable, "-c", "import segctrl; print(segctrl.__file__)"], cwd=empty, env=run_env)
+    assert Path(where.stdout.strip()).resolve().is_relative_to(site.resolve())
+
+    listed = json.loads(_run([sys.executable, "-m", "segctrl", "designs", "--json"], cwd=empty, env=run_env).stdout)
+    assert {"default", "lqr", "mpc_linear", "mpc_nonlinear", "open_loop", "robust"} <= {d["name"] for d in listed}
+
+    r = _run([sys.executable, "-m", "segctrl", "report", "--samples", "20", "--nonlinear-samples", "1", "--fast",
+              "--no-svg", "--no-animation", "--workers", "0", "--json"], cwd=empty, env=run_env)
+    summary = json.loads(r.stdout)
+    from segctrl.report.context import DEFAULT_CONTROLLERS
+
+    built = {c["key"]: c for c in summary["sections"]["controllers"]["controllers"]}
+    assert set(built) == set(DEFAULT_CONTROLLERS)
+    for key, c in built.items():
+        assert c["ok"] and c["unavailable"] is None and c["error"] is None, (key, c)
+    assert set(summary["sections"]["montecarlo"]["controllers"]) == set(DEFAULT_CONTROLLERS)
+    for sid, sec in summary["sections"].items():
+        assert sec["status"] != "failed", (sid, sec.get("failed"))
+    assert (empty / "reports").is_dir()
