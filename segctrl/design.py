@@ -216,8 +216,7 @@ def shipped_designs_folder() -> Path:
         return Path(__file__).resolve().parents[1] / "designs"
     if isinstance(folder, Path):
         return folder
-    # segctrl.designs holds no Python module, so it is a namespace package: a MultiplexedPath whose
-    # files are real paths in the installed folder
+    # not a plain folder (e.g. a namespace package's MultiplexedPath): its files are real paths
     for child in folder.iterdir():
         if isinstance(child, Path) and child.name.endswith(".toml"):
             return child.parent
