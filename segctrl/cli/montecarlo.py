@@ -24,7 +24,8 @@ def register(sub: Any) -> None:
                     "pushes, noise, delay, limits...) through several controllers on the nonlinear plant, "
                     "store every sample in SQLite (resumable) and tabulate the upright fraction with its "
                     "Wilson 95% interval, percentiles and the worst samples.")
-    p.add_argument("design", metavar="DESIGN", help="design file (TOML) with [uncertainty] (and [montecarlo])")
+    p.add_argument("design", metavar="DESIGN", help="design file (TOML) or shipped design name (robust) with "
+                                                    "[uncertainty] (and [montecarlo])")
     p.add_argument("--samples", type=_positive_int("--samples"), metavar="N",
                    help="number of samples (default [montecarlo])")
     p.add_argument("--seed", type=_positive_int("--seed", 0), metavar="S", help="campaign seed (default [montecarlo])")

@@ -22,7 +22,8 @@ def register(sub: Any) -> None:
                     "Carlo robustness and the quantified recommendation. Writes index.html (figures "
                     "embedded, opens offline), figures/*.png and *.svg and summary.json.")
     p.add_argument("designs", nargs="*", metavar="DESIGN",
-                   help="design files (TOML); none: the report's transporter with every controller")
+                   help="design files (TOML) or shipped design names (segctrl designs); none: the report's "
+                        "transporter with every controller")
     p.add_argument("--out", metavar="DIR", help="report directory (default reports/<name>/)")
     p.add_argument("--samples", type=_samples, default=1000, metavar="N",
                    help="Monte Carlo samples per controller (default 1000; 0 skips the Monte Carlo)")
