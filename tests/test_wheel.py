@@ -43,11 +43,8 @@ def _run(args: list[str], cwd: Path, env: dict[str, str], timeout: float = 300) 
     return r
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(not _can_build_wheels(), reason="building a wheel needs setuptools >= 70.1 or the wheel "
-                                                   "package (both in the test extra)")
-def test_installed_wheel_reports_every_controller_from_an_empty_folder(tmp_path):
-    # build from a copy of the sources, so the checkout gets no build/ folder and no stale files go in
+def _source_copy(tmp_path: Path) -> Path:
+    """The files a build reads, copied, so the checkout gets no build/ folder and no stale files go in."""
     src = tmp_path / "src"
     src.mkdir()
     for name in ("pyproject.toml", "README.md"):
@@ -55,12 +52,24 @@ def test_installed_wheel_reports_every_controller_from_an_empty_folder(tmp_path)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
     shutil.copytree(ROOT / "segctrl", src / "segctrl", ignore=ignore)
     shutil.copytree(ROOT / "designs", src / "designs", ignore=ignore)
+    return src
+
+
+def _build_env() -> dict[str, str]:
+    """This environment without the checkout on PYTHONPATH (build tools given there are kept)."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    if os.environ.get("PYTHONPATH"):  # keep build tools given on the path, but never the checkout itself
-        keep = [p for p in os.environ["PYTHONPATH"].split(os.pathsep)
-                if p and Path(p).resolve() != ROOT]
-        if keep:
-            env["PYTHONPATH"] = os.pathsep.join(keep)
+    keep = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p and Path(p).resolve() != ROOT]
+    if keep:
+        env["PYTHONPATH"] = os.pathsep.join(keep)
+    return env
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _can_build_wheels(), reason="building a wheel needs setuptools >= 70.1 or the wheel "
+                                                   "package (both in the test extra)")
+def test_installed_wheel_reports_every_controller_from_an_empty_folder(tmp_path):
+    src = _source_copy(tmp_path)
+    env = _build_env()
     wheels = tmp_path / "wheels"
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-q",
           "-w", str(wheels), str(src)], cwd=tmp_path, env=env)
@@ -92,3 +101,26 @@ def test_installed_wheel_reports_every_controller_from_an_empty_folder(tmp_path)
     for sid, sec in summary["sections"].items():
         assert sec["status"] != "failed", (sid, sec.get("failed"))
     assert (empty / "reports").is_dir()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _can_build_wheels(), reason="an editable install needs setuptools >= 70.1 or the wheel "
+                                                   "package (both in the test extra)")
+def test_editable_install_maps_the_designs_folder(tmp_path):
+    src = _source_copy(tmp_path)
+    venv = tmp_path / "venv"
+    env = _build_env()
+    _run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)], cwd=tmp_path, env=env)
+    python = venv / "bin" / "python"
+    _run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "--no-build-isolation",
+          "--no-index", "-q", "-e", str(src)], cwd=tmp_path, env=env)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    run_env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    r = _run([str(python), "-c", "import importlib.resources, segctrl, segctrl.design as d; print(segctrl.__file__); "
+              "print(importlib.resources.files('segctrl.designs')); print(d.load_design('lqr').source)"],
+             cwd=empty, env=run_env)
+    pkg, folder, source = r.stdout.split()
+    assert Path(pkg).resolve().is_relative_to(src.resolve())
+    assert Path(folder).resolve() == (src / "designs").resolve()  # the package data, not a fallback
+    assert Path(source).resolve() == (src / "designs" / "lqr.toml").resolve()
