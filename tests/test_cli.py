@@ -173,3 +173,12 @@ def test_design_argument_takes_a_shipped_name(capsys, tmp_path, monkeypatch):
     assert main(["design", "lqrr"]) == 2
     err = capsys.readouterr().err
     assert "did you mean 'lqr'" in err and err.count("\n") == 1
+
+
+def test_unwritable_report_folder_is_a_user_error(tmp_path, capsys):
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    assert main(["report", "--samples", "0", "--fast", "--no-svg", "--no-animation", "--out",
+                 str(blocker / "r")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "report folder" in err and str(blocker / "r") in err

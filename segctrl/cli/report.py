@@ -45,6 +45,19 @@ def register(sub: Any) -> None:
     p.set_defaults(run=run)
 
 
+def _inside(exc: OSError, folder: Any) -> bool:
+    """True if ``exc`` is about ``folder``, its parent (where the report is assembled) or a file in them."""
+    from pathlib import Path
+
+    base = Path(folder).resolve()
+    for name in (exc.filename, exc.filename2):
+        if name is not None:
+            path = Path(name).resolve()
+            if path == base or base.parent in (path, *path.parents):
+                return True
+    return False
+
+
 def run(args: argparse.Namespace) -> int:
     from segctrl.design import load_design
     from segctrl.report import ReportOptions, build_report
@@ -57,7 +70,17 @@ def run(args: argparse.Namespace) -> int:
                             controllers=controllers, plant=args.plant,
                             svg=not args.no_svg, animation=not args.no_animation, fast=args.fast,
                             workers=args.workers)
-    result = build_report(designs, out_dir=args.out, options=options, quiet=args.json)
+    from segctrl.io import writable
+    from segctrl.report.builder import default_out_dir
+
+    out = args.out if args.out is not None else default_out_dir(designs)
+    try:
+        result = build_report(designs, out_dir=out, options=options, quiet=args.json)
+    except OSError as exc:
+        if not _inside(exc, out):
+            raise
+        with writable(out, "report folder"):
+            raise
     if args.json:
         emit_json(result.summary)
     if result.failed:
