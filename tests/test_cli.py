@@ -147,6 +147,8 @@ def test_oserror_about_a_path_the_user_gave_is_a_user_error(monkeypatch, tmp_pat
     assert _names_user_path(denied, ["simulate", "--plot", path])
     assert _names_user_path(denied, [f"--store={path}"])
     assert _names_user_path(denied, ["--out", str(tmp_path)])  # a file in a folder the user named
+    missing = FileNotFoundError(2, "No such file or directory", str(tmp_path / "a"))
+    assert _names_user_path(missing, ["--store", str(tmp_path / "a" / "b.sqlite")])  # its folder being made
     assert not _names_user_path(denied, ["simulate", "lqr"])
     assert not _names_user_path(OSError("no filename"), [path])
 

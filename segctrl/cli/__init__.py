@@ -19,6 +19,7 @@ import os
 import sys
 import traceback
 from collections.abc import Sequence
+from pathlib import Path
 
 from segctrl.errors import SegctrlError
 
@@ -55,7 +56,8 @@ def build_parser() -> Parser:
 
 
 def _names_user_path(exc: OSError, argv: Sequence[str]) -> bool:
-    """True if ``exc`` is about a file or folder named on the command line."""
+    """True if ``exc`` is about a path named on the command line: that path, a folder above it
+    (being created) or a file inside it."""
     names = [n for n in (exc.filename, exc.filename2) if n is not None]
     if not names:
         return False
@@ -64,10 +66,12 @@ def _names_user_path(exc: OSError, argv: Sequence[str]) -> bool:
         given.add(arg)
         if "=" in arg:
             given.add(arg.partition("=")[2])
+    given.discard("")
     for name in names:
-        path = os.path.abspath(os.fspath(name))
+        path = Path(os.path.abspath(os.fspath(name)))
         for arg in given:
-            if arg and os.path.abspath(arg) in (path, os.path.dirname(path)):
+            target = Path(os.path.abspath(arg))
+            if path == target or path in target.parents or target in path.parents:
                 return True
     return False
 
