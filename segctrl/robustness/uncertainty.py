@@ -43,6 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.design import DesignContext, check_keys
+from segctrl.params import PARAMETER_CONSTRAINTS
 from segctrl.robustness.anthropometry import Anthropometry
 from segctrl.validation import Interval, shown
 
@@ -96,8 +97,8 @@ class KeyInfo:
 _INF = math.inf
 
 
-def _open(unit: str, low: float = 0.0, high: float = _INF) -> Interval:
-    return Interval(low, high, closed="neither", unit=unit)
+def _open(unit: str, low: float = 0.0, high: float = _INF, low_text: str = "", high_text: str = "") -> Interval:
+    return Interval(low, high, closed="neither", unit=unit, low_text=low_text, high_text=high_text)
 
 
 def _from_zero(unit: str) -> Interval:
@@ -107,23 +108,24 @@ def _from_zero(unit: str) -> Interval:
 #: Every key [uncertainty] accepts. Slots are fixed forever (append only): they pin each key's
 #: random stream, so results stay reproducible across versions and designs.
 KEYS: dict[str, KeyInfo] = {
-    "base_mass": KeyInfo(0, _open("kg"), doc="wheel-base mass M"),
-    "rider_mass": KeyInfo(1, _open("kg"), doc="rider + handlebar mass Mu"),
-    "wheel_inertia": KeyInfo(2, _open("kg*m^2"), doc="wheel inertia about the axle"),
-    "rider_inertia": KeyInfo(3, _open("kg*m^2"), doc="rider inertia about its COM"),
-    "wheel_radius": KeyInfo(4, _open("m"), doc="wheel radius R"),
-    "gravity": KeyInfo(5, _open("m/s^2"), doc="gravity g"),
-    "com_height": KeyInfo(6, _open("m"), doc="axle-to-COM distance L_G"),
+    # the transporter's fields keep the range TransporterParams declares
+    "base_mass": KeyInfo(0, PARAMETER_CONSTRAINTS["base_mass"], doc="wheel-base mass M"),
+    "rider_mass": KeyInfo(1, PARAMETER_CONSTRAINTS["rider_mass"], doc="rider + handlebar mass Mu"),
+    "wheel_inertia": KeyInfo(2, PARAMETER_CONSTRAINTS["wheel_inertia"], doc="wheel inertia about the axle"),
+    "rider_inertia": KeyInfo(3, PARAMETER_CONSTRAINTS["rider_inertia"], doc="rider inertia about its COM"),
+    "wheel_radius": KeyInfo(4, PARAMETER_CONSTRAINTS["wheel_radius"], doc="wheel radius R"),
+    "gravity": KeyInfo(5, PARAMETER_CONSTRAINTS["gravity"], doc="gravity g"),
+    "com_height": KeyInfo(6, PARAMETER_CONSTRAINTS["com_height"], doc="axle-to-COM distance L_G"),
     "rider_height": KeyInfo(7, Interval(*Anthropometry.HEIGHT_RANGE, unit="m"),
                             doc="rider stature (derives com_height and rider_inertia)"),
-    "theta0": KeyInfo(8, _open("rad", -HALF_PI, HALF_PI), doc="initial pitch"),
+    "theta0": KeyInfo(8, _open("rad", -HALF_PI, HALF_PI, "-pi/2", "pi/2"), doc="initial pitch"),
     "x_dot0": KeyInfo(9, Interval(unit="m/s"), doc="initial forward speed"),
     "speed_command": KeyInfo(10, Interval(unit="m/s"), doc="commanded speed"),
-    "slope": KeyInfo(11, _open("rad", -math.pi / 4, math.pi / 4), doc="road slope, uphill positive"),
+    "slope": KeyInfo(11, _open("rad", -math.pi / 4, math.pi / 4, "-pi/4", "pi/4"), doc="road slope, uphill positive"),
     "noise_theta": KeyInfo(12, _from_zero("rad"), doc="pitch measurement noise std"),
     "delay_steps": KeyInfo(13, Interval(0, 100, integer=True, unit="samples"), doc="measurement delay"),
     "thrust_max": KeyInfo(14, _open("N"), doc="actuator thrust limit |F_T|"),
-    "beta_max": KeyInfo(15, _open("rad", 0.0, HALF_PI), doc="lean limit |beta|"),
+    "beta_max": KeyInfo(15, _open("rad", 0.0, HALF_PI, high_text="pi/2"), doc="lean limit |beta|"),
     "push_force": KeyInfo(16, Interval(unit="N"), doc="push force on the rider's COM"),
     "push_duration": KeyInfo(17, _from_zero("s"), doc="push duration"),
     "push_time": KeyInfo(18, _from_zero("s"), doc="push start time"),
