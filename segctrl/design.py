@@ -32,7 +32,7 @@ from typing import Any
 
 from segctrl.errors import DesignError, ParameterError, suggest
 from segctrl.params import PARAMETER_CONSTRAINTS, PARAMETER_DOCS, TransporterParams
-from segctrl.validation import Interval, shown
+from segctrl.validation import Interval, is_number, shown
 
 __all__ = [
     "SECTION_PARSERS",
@@ -103,14 +103,10 @@ def check_value(table: Mapping[str, Any], key: str, constraint: Interval, ctx: D
     value = table[key]
     reason = constraint.problem(value)
     if reason is not None:
-        if not _is_number(value):
+        if not is_number(value):
             raise ctx.error(key, f"{reason}, got {type(value).__name__} {shown(value)}")
         raise ctx.error(key, f"{shown(value if constraint.integer else float(value))} {reason}")
     return constraint.check(key, value)
-
-
-def _is_number(value: Any) -> bool:
-    return not isinstance(value, bool) and isinstance(value, (int, float))
 
 
 def _parse_transporter(table: Mapping[str, Any], ctx: DesignContext) -> TransporterParams:

@@ -26,12 +26,11 @@ from typing import Any
 from segctrl.errors import ParameterError, SegctrlError, suggest
 
 __all__ = [
-    "NONNEGATIVE",
-    "POSITIVE",
     "Choice",
     "Interval",
     "check_known",
     "format_number",
+    "is_number",
     "shown",
 ]
 
@@ -55,8 +54,8 @@ def shown(value: Any) -> str:
     return repr(value)
 
 
-def _is_number(value: Any) -> bool:
-    # numbers.Real covers int, float and the numpy scalar types; bool is an int but not a number here
+def is_number(value: Any) -> bool:
+    """True for a real number: int, float or a numpy scalar, but not a bool."""
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
@@ -153,7 +152,7 @@ class Interval:
     def problem(self, value: Any) -> str | None:
         """What is wrong with ``value`` (``"must be > 0 kg"``), or None if it is allowed."""
         kind = "an integer" if self.integer else "a number"
-        if not _is_number(value):
+        if not is_number(value):
             bounded = not (math.isinf(self.low) and math.isinf(self.high))
             return f"expected {kind}" + (f" {self.describe()}" if bounded else self._unit_paren())
         v = float(value)
@@ -171,7 +170,7 @@ class Interval:
 
     def message(self, name: str, value: Any) -> str:
         """The error message for ``name = value`` (assumes :meth:`problem` is not None)."""
-        unit = self._unit() if _is_number(value) else ""
+        unit = self._unit() if is_number(value) else ""
         return f"{name} = {shown(value)}{unit}: {self.problem(value)}"
 
     def check(self, name: str, value: Any, *, error: type[SegctrlError] | None = None) -> Any:
@@ -215,11 +214,6 @@ class Interval:
                       + (f" (expected {kind} {self.describe()})"
                          if not (math.isinf(self.low) and math.isinf(self.high)) else "")) from None
         return self.check(name, value, error=error)
-
-
-#: A number > 0 and a number >= 0 (finite, no unit).
-POSITIVE = Interval(0.0, math.inf, closed="neither")
-NONNEGATIVE = Interval(0.0, math.inf, closed="left")
 
 
 @dataclass(frozen=True)
