@@ -65,8 +65,8 @@ def _build_env() -> dict[str, str]:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not _can_build_wheels(), reason="building a wheel needs setuptools >= 70.1 or the wheel "
-                                                   "package (both in the test extra)")
+@pytest.mark.skipif(not _can_build_wheels(), reason="building a wheel needs setuptools >= 70.1 (test extra) or "
+                                                   "the wheel package")
 def test_installed_wheel_reports_every_controller_from_an_empty_folder(tmp_path):
     src = _source_copy(tmp_path)
     env = _build_env()
@@ -104,8 +104,8 @@ def test_installed_wheel_reports_every_controller_from_an_empty_folder(tmp_path)
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not _can_build_wheels(), reason="an editable install needs setuptools >= 70.1 or the wheel "
-                                                   "package (both in the test extra)")
+@pytest.mark.skipif(not _can_build_wheels(), reason="an editable install needs setuptools >= 70.1 (test extra) or "
+                                                   "the wheel package")
 def test_editable_install_maps_the_designs_folder(tmp_path):
     src = _source_copy(tmp_path)
     venv = tmp_path / "venv"
