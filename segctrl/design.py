@@ -22,6 +22,7 @@ the file, the key and the problem.
 from __future__ import annotations
 
 import importlib
+import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -30,17 +31,23 @@ from pathlib import Path
 from typing import Any
 
 from segctrl.errors import DesignError, ParameterError, suggest
-from segctrl.params import PARAMETER_DOCS, TransporterParams
+from segctrl.params import PARAMETER_CONSTRAINTS, PARAMETER_DOCS, TransporterParams
+from segctrl.validation import Interval, is_number, shown
 
 __all__ = [
     "SECTION_PARSERS",
     "Design",
     "DesignContext",
     "check_keys",
+    "check_value",
     "default_design",
+    "describe_design",
+    "design_catalog",
     "get_number",
     "load_design",
     "parse_design",
+    "shipped_designs",
+    "shipped_designs_folder",
 ]
 
 TOP_LEVEL_KEYS = ("name", "description")
@@ -80,27 +87,31 @@ def get_number(
     table: Mapping[str, Any], key: str, ctx: DesignContext, default: float | None = None,
     *, minimum: float | None = None, maximum: float | None = None, strict: bool = False,
 ) -> float | None:
-    """Read a number from a table, checking type and range; ``default`` if absent."""
+    """Read a number from a table, checking type and range; ``default`` if absent.
+
+    ``strict`` excludes the minimum itself; the value must be finite.
+    """
     if key not in table:
         return default
+    low = -math.inf if minimum is None else minimum
+    high = math.inf if maximum is None else maximum
+    return check_value(table, key, Interval(low, high, closed="right" if strict else "both"), ctx)
+
+
+def check_value(table: Mapping[str, Any], key: str, constraint: Interval, ctx: DesignContext) -> Any:
+    """``table[key]`` checked against ``constraint``; a DesignError naming the file, table and key."""
     value = table[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ctx.error(key, f"expected a number, got {type(value).__name__} {value!r}")
-    value = float(value)
-    if value != value or value in (float("inf"), float("-inf")):
-        raise ctx.error(key, f"{value!r} is not finite")
-    if minimum is not None and (value <= minimum if strict else value < minimum):
-        raise ctx.error(key, f"{value!r} must be {'>' if strict else '>='} {minimum}")
-    if maximum is not None and value > maximum:
-        raise ctx.error(key, f"{value!r} must be <= {maximum}")
-    return value
+    reason = constraint.problem(value)
+    if reason is not None:
+        if not is_number(value):
+            raise ctx.error(key, f"{reason}, got {type(value).__name__} {shown(value)}")
+        raise ctx.error(key, f"{shown(value if constraint.integer else float(value))} {reason}")
+    return constraint.check(key, value)
 
 
 def _parse_transporter(table: Mapping[str, Any], ctx: DesignContext) -> TransporterParams:
     check_keys(table, list(PARAMETER_DOCS), ctx)
-    values = {}
-    for key in table:
-        values[key] = get_number(table, key, ctx)
+    values = {key: check_value(table, key, PARAMETER_CONSTRAINTS[key], ctx) for key in table}
     try:
         return TransporterParams(**values)
     except ParameterError as exc:
@@ -179,19 +190,97 @@ def parse_design(text: str, source: str = "<string>", name: str | None = None) -
                   source=source, description=raw.get("description", ""))
 
 
+def shipped_designs() -> dict[str, Path]:
+    """The design files shipped with segctrl, by name (file stem), in name order.
+
+    They are the repository's ``designs/`` folder, installed as the package data
+    ``segctrl.designs`` (found with :mod:`importlib.resources`, so a wheel installed anywhere
+    has them). Values are the files' paths.
+    """
+    folder = shipped_designs_folder()
+    files = [f for f in folder.iterdir() if f.name.endswith(".toml") and f.is_file()]
+    return {f.name.removesuffix(".toml"): f for f in sorted(files, key=lambda f: f.name)}
+
+
+def shipped_designs_folder() -> Path:
+    """The folder of the shipped designs: the package data ``segctrl.designs``."""
+    try:
+        folder = resources.files("segctrl.designs")
+    except ModuleNotFoundError:
+        # segctrl imported from a source checkout that is not installed (PYTHONPATH): the folder
+        # the installed package data is built from
+        return Path(__file__).resolve().parents[1] / "designs"
+    if isinstance(folder, Path):
+        return folder
+    # not a plain folder (e.g. a namespace package's MultiplexedPath): its files are real paths
+    for child in folder.iterdir():
+        if isinstance(child, Path) and child.name.endswith(".toml"):
+            return child.parent
+    raise DesignError("the shipped designs (package data segctrl.designs) hold no design file")
+
+
+def _shipped_design(name: str) -> Design | None:
+    stem = name.removesuffix(".toml")
+    if "/" in stem or "\\" in stem:
+        return None
+    file = shipped_designs().get(stem)
+    if file is None:
+        return None
+    return parse_design(file.read_text(encoding="utf-8"), source=str(file), name=stem)
+
+
+def describe_design(text: str) -> str:
+    """A design's one-line description: its ``description`` key, else its first comment line."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        raw = {}
+    if isinstance(raw.get("description"), str) and raw["description"].strip():
+        return raw["description"].strip()
+    for line in text.splitlines():
+        if line.strip().startswith("#"):
+            return line.strip().lstrip("#").strip()
+    return ""
+
+
+def design_catalog() -> list[dict[str, str]]:
+    """Name, controller type ("" if none) and description of every shipped design."""
+    out = []
+    for name, file in shipped_designs().items():
+        text = file.read_text(encoding="utf-8")
+        try:
+            controller = tomllib.loads(text).get("controller", {}).get("type", "")
+        except (tomllib.TOMLDecodeError, AttributeError):
+            controller = ""
+        out.append({"name": name, "controller": str(controller or ""), "description": describe_design(text)})
+    return out
+
+
 def load_design(path: str | Path | None = None) -> Design:
-    """Load a design file, or the built-in default transporter if ``path`` is None.
+    """Load a design file, a shipped design by name, or the built-in default if ``path`` is None.
+
+    Parameters
+    ----------
+    path : str, Path or None
+        A design file; or the name of a shipped design (``"lqr"``, ``"mpc_linear"``; see
+        :func:`shipped_designs`) -- an existing file of that name wins.
 
     Raises
     ------
     DesignError
-        Missing or unreadable file, or any problem :func:`parse_design` finds.
+        Neither a file nor a shipped design, an unreadable file, or any problem
+        :func:`parse_design` finds.
     """
     if path is None:
         return default_design()
     p = Path(path)
     if not p.exists():
-        raise DesignError(f"design file '{path}' does not exist")
+        shipped = _shipped_design(str(path))
+        if shipped is not None:
+            return shipped
+        names = list(shipped_designs())
+        raise DesignError(f"design file '{path}' does not exist and is not a shipped design"
+                          f"{suggest(str(path).removesuffix('.toml'), names)}; shipped: {', '.join(names)}")
     if p.is_dir():
         raise DesignError(f"design file '{path}' is a directory")
     try:
@@ -202,6 +291,6 @@ def load_design(path: str | Path | None = None) -> Design:
 
 
 def default_design() -> Design:
-    """The report's transporter, from the design file built into the package."""
-    text = resources.files("segctrl.data").joinpath("default.toml").read_text(encoding="utf-8")
+    """The report's transporter, from the shipped design ``default``."""
+    text = shipped_designs()["default"].read_text(encoding="utf-8")
     return parse_design(text, source="<builtin default>", name="default")
