@@ -6,7 +6,7 @@ The thrust-beta grid (31 x 26 = 806 open-loop runs, t_end 10 s, fixed step 1 ms:
 ideal plant, ROS2 on the slip plant) through :func:`segctrl.sweep.run_sweep`. In the same run,
 the baseline a user would write -- a Python loop of single runs with scipy's solve_ivp
 (DOP853 rtol 1e-8 on the ideal plant, with the tip event; Radau rtol 1e-6 on the stiff slip
-plant) -- over a sample of the grid points, timed per run. No target is set by the issue; the
+plant) -- over a sample of the grid points, timed per run. No speed target is set; the
 numbers are recorded. The 1-minute load average is printed: on a shared machine wall-clock
 rates are lower bounds.
 """

@@ -1,6 +1,6 @@
 """The controllers every contract test runs over: (id, factory) pairs.
 
-Add a new controller type here (the MPC issue appends its own) and the whole contract
+Add a new controller type here and the whole contract
 suite in tests/test_controllers_contract.py runs over it.
 """
 

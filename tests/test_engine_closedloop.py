@@ -33,7 +33,7 @@ class ConstantInput(LinearController):
 
 
 def test_rk4_agrees_with_solve_ivp_10s(lqr):
-    # The check: max |theta| difference < 1e-6 rad over 10 s (with a push whose edges fall on the grid).
+    # The requirement: max |theta| difference < 1e-6 rad over 10 s (with a push whose edges fall on the grid).
     sc = Scenario(t_end=10.0, theta0=0.1, pushes=[Push(120.0, 0.2, 4.0)])
     a = simulate(lqr, scenario=sc)
     b = simulate(lqr, scenario=sc, method="solve_ivp")

@@ -56,7 +56,7 @@ def test_dare_gain_matches_python_control_dlqr(params):
 
 
 def test_terminal_weight_q_does_not_stabilize_but_dare_does(params):
-    # the measurement: Q = I, R = 1e-4, N = 50, thrust only, P_N = Q -> |eig| = 1.007
+    # the measured case: Q = I, R = 1e-4, N = 50, thrust only, P_N = Q -> |eig| = 1.007
     kw = dict(inputs="F_T", Q=[1.0, 1.0, 1.0, 1.0], R=[1e-4], time_limit=0,
               limits=InputLimits(thrust_max=1e6))
     A, B = LinearMPC(params, **kw).model_.A, LinearMPC(params, **kw).model_.B

@@ -1,4 +1,4 @@
-"""Issue 8's MPC demonstration: on ice the slip constraint prevents the skid an unconstrained design has."""
+"""The slip-limited MPC's demonstration: on ice the slip constraint prevents the skid an unconstrained design has."""
 
 from __future__ import annotations
 

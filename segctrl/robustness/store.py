@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import sqlite3
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -124,7 +125,10 @@ class ResultStore:
             raise StoreError(f"store '{p}' already exists: pass --resume to continue that campaign, "
                              "or choose another --store")
         p.parent.mkdir(parents=True, exist_ok=True)
-        conn = cls._connect(p)
+        # built under a temporary name and linked into place complete: a reader (a progress watcher,
+        # a second campaign) never sees a half-created store, nor locks it while it is set up
+        tmp = p.with_name(f".{p.name}.{os.getpid()}.creating")
+        conn = cls._connect(tmp)
         try:
             conn.execute("BEGIN")
             conn.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
@@ -138,11 +142,19 @@ class ResultStore:
                     "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
             conn.executemany("INSERT INTO meta VALUES (?, ?)", [(k, str(v)) for k, v in rows.items()])
             conn.execute("COMMIT")
-        except BaseException:
+            conn.close()  # checkpoints the WAL into the file: nothing is left beside it
+            try:
+                os.link(tmp, p)  # atomic, and never replaces a store that appeared meanwhile
+            except FileExistsError:
+                raise StoreError(f"store '{p}' already exists: pass --resume to continue that campaign, "
+                                 "or choose another --store") from None
+            except OSError:  # a file system without hard links: the rename is still atomic
+                os.replace(tmp, p)
+        finally:
             conn.close()
-            p.unlink(missing_ok=True)
-            raise
-        return cls(p, conn)
+            for leftover in (tmp, tmp.with_name(tmp.name + "-wal"), tmp.with_name(tmp.name + "-shm")):
+                leftover.unlink(missing_ok=True)
+        return cls(p, cls._connect(p))
 
     @classmethod
     def open(cls, path: str | Path) -> ResultStore:
