@@ -27,6 +27,7 @@ from segctrl.constants import TIP_ANGLE
 from segctrl.errors import ParameterError
 from segctrl.params import TransporterParams
 from segctrl.plant.ideal import INPUT_NAMES, STATE_NAMES, IdealPlant
+from segctrl.simulate.timeseries import TimeSeriesTable
 
 __all__ = ["TIP_ANGLE", "OpenLoopResult", "TipEvent", "simulate_open_loop"]
 
@@ -57,7 +58,7 @@ class TipEvent:
 
 
 @dataclass(frozen=True)
-class OpenLoopResult:
+class OpenLoopResult(TimeSeriesTable):
     """Trajectory of an open-loop run.
 
     Attributes
@@ -100,24 +101,6 @@ class OpenLoopResult:
             "final_x": float(self.states[-1, 0]),
             "model": self.model,
         }
-
-    def to_pandas(self) -> Any:
-        """DataFrame with columns t, x, x_dot, theta, theta_dot, F_T, beta."""
-        import pandas as pd
-
-        data = {"t": self.t}
-        data.update({n: self.states[:, i] for i, n in enumerate(self.state_names)})
-        data.update({n: self.inputs[:, i] for i, n in enumerate(self.input_names)})
-        return pd.DataFrame(data)
-
-    def to_csv(self, path: str) -> None:
-        """Write the trajectory as CSV (header t, x, x_dot, theta, theta_dot, F_T, beta), atomically."""
-        from segctrl.io import atomic_write_text
-
-        cols = np.column_stack((self.t, self.states, self.inputs))
-        header = ",".join(("t", *self.state_names, *self.input_names))
-        lines = [header] + [",".join(repr(float(v)) for v in row) for row in cols]
-        atomic_write_text(path, "\n".join(lines) + "\n")
 
     def plot(self, path: str | None = None, *, ax: Any = None, title: str | None = None) -> Any:
         """x(t) and theta(t), as the report's Figure 16 (:func:`segctrl.plotting.timeplot.plot_open_loop`).

@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from segctrl.plant.ideal import INPUT_NAMES, STATE_NAMES
 from segctrl.simulate.metrics import METRIC_NAMES
+from segctrl.simulate.timeseries import TimeSeriesTable
 
 __all__ = ["BatchResult", "ClosedLoopResult"]
 
@@ -25,7 +26,7 @@ def _metric_value(v: Any) -> Any:
 
 
 @dataclass(frozen=True)
-class ClosedLoopResult:
+class ClosedLoopResult(TimeSeriesTable):
     """One closed-loop run on the plant, sampled at the controller instants.
 
     Attributes
@@ -84,29 +85,13 @@ class ClosedLoopResult:
         out["t_end"] = float(self.t[-1])
         return out
 
-    def to_pandas(self) -> Any:
-        """DataFrame: t, states, inputs (F_T, beta), lean, speed_command, measurements."""
-        import pandas as pd
-
-        return pd.DataFrame(self._columns())
-
     def _columns(self) -> dict[str, NDArray[np.float64]]:
-        data: dict[str, NDArray[np.float64]] = {"t": self.t}
-        data.update({n: self.states[:, i] for i, n in enumerate(self.state_names)})
-        data.update({n: self.inputs[:, i] for i, n in enumerate(self.input_names)})
+        """t, states, inputs, then rider_lean, speed_command and the measurements (``theta_meas``, ...)."""
+        data = super()._columns()
         data["rider_lean"] = self.lean
         data["speed_command"] = self.reference
         data.update({n: self.measurements[:, i] for i, n in enumerate(self.measurement_names)})
         return data
-
-    def to_csv(self, path: str) -> None:
-        """Write the columns of :meth:`to_pandas` as CSV, atomically."""
-        from segctrl.io import atomic_write_text
-
-        data = self._columns()
-        cols = np.column_stack(list(data.values()))
-        lines = [",".join(data)] + [",".join(repr(float(v)) for v in row) for row in cols]
-        atomic_write_text(path, "\n".join(lines) + "\n")
 
     def plot(self, path: str | None = None, *, ax: Any = None, title: str | None = None) -> Any:
         """Time responses with the actuator limits drawn (:func:`segctrl.plotting.closedloop.plot_closed_loop`).
