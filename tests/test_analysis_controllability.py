@@ -113,6 +113,8 @@ def test_bad_inputs_are_named(params):
         controllability(lin, "beat")
     with pytest.raises(ParameterError, match="horizon"):
         controllability(lin, "F_T", horizon=-1)
+    with pytest.raises(ParameterError, match="horizon = nan"):
+        observability(lin, "theta", horizon=float("nan"))
     with pytest.raises(ParameterError, match="columns"):
         observability(lin, np.ones((1, 3)))
 

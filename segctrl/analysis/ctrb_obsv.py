@@ -35,8 +35,9 @@ mode's direction is a right eigenvector of A that C does not see.
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -122,6 +123,11 @@ def finite_gramian(A: ArrayLike, B: ArrayLike, horizon: float, dt: float | None 
     return 0.5 * (W + W.T)
 
 
+def _alias(name: str, doc: str) -> Any:
+    """A read-only property that reads the shared field ``name`` under the dual's own word."""
+    return property(operator.attrgetter(name), doc=doc)
+
+
 @dataclass(frozen=True)
 class _RankResult:
     """Shared body of controllability and observability results."""
@@ -140,28 +146,35 @@ class _RankResult:
     label: str
     hidden_vectors: list[NDArray[np.complex128]] = field(default_factory=list)
     hidden_subspace: list[dict[str, float]] = field(default_factory=list)
+    #: Each dual's words, set by the subclass: (full rank, every hidden mode stable, hidden-mode
+    #: adjective, channel key), e.g. ("controllable", "stabilizable", "uncontrollable", "inputs").
+    _words: ClassVar[tuple[str, str, str, str]]
 
     @property
     def full_rank(self) -> bool:
         """rank == n."""
         return self.rank == self.n_states
 
-    def _dict(self, full: str, weak: str, modes_key: str, chan_key: str) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        full, weak, what, chan_key = self._words
         return {
             chan_key: list(self.channels),
             "rank": int(self.rank),
             "n_states": int(self.n_states),
             full: bool(self.full_rank),
             weak: bool(self.stabilizable_flag),
-            modes_key: [dict(m) for m in self.hidden_modes],
-            modes_key.replace("_modes", "_subspace"): [dict(v) for v in self.hidden_subspace],
+            f"{what}_modes": [dict(m) for m in self.hidden_modes],
+            f"{what}_subspace": [dict(v) for v in self.hidden_subspace],
             "singular_values": list(self.singular_values),
             "rank_tol": self.tol,
             "pbh": [dict(p) for p in self.pbh],
             "gramian": dict(self.gramian),
         }
 
-    def _text(self, full: str, weak: str, what: str) -> str:
+    def to_text(self) -> str:
+        """Readable summary."""
+        full, weak, what, _ = self._words
         lines = [f"{self.label} [{'+'.join(self.channels)}]: rank {self.rank}/{self.n_states} "
                  f"({'' if self.full_rank else 'not '}{full}; {'' if self.stabilizable_flag else 'not '}{weak})"]
         sv = ", ".join(f"{s:.3g}" for s in self.singular_values)
@@ -179,6 +192,8 @@ class _RankResult:
                          f"{'inf' if not math.isfinite(cond) else f'{cond:.3g}'}, "
                          f"eigenvalues {', '.join(f'{e:.3g}' for e in g['eigenvalues'])}")
         return "\n".join(lines)
+
+    __str__ = to_text
 
 
 class ControllabilityResult(_RankResult):
@@ -199,35 +214,11 @@ class ControllabilityResult(_RankResult):
         "min_energy_unit_step"}``.
     """
 
-    @property
-    def controllable(self) -> bool:
-        """Kalman rank == n."""
-        return self.full_rank
-
-    @property
-    def stabilizable(self) -> bool:
-        """All uncontrollable modes strictly stable."""
-        return self.stabilizable_flag
-
-    @property
-    def uncontrollable_modes(self) -> list[dict[str, Any]]:
-        """See the class docstring."""
-        return self.hidden_modes
-
-    @property
-    def inputs(self) -> tuple[str, ...]:
-        """The input names analysed."""
-        return self.channels
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return self._dict("controllable", "stabilizable", "uncontrollable_modes", "inputs")
-
-    def to_text(self) -> str:
-        """Readable summary."""
-        return self._text("controllable", "stabilizable", "uncontrollable")
-
-    __str__ = to_text
+    _words = ("controllable", "stabilizable", "uncontrollable", "inputs")
+    controllable = _alias("full_rank", "Kalman rank == n.")
+    stabilizable = _alias("stabilizable_flag", "All uncontrollable modes strictly stable.")
+    uncontrollable_modes = _alias("hidden_modes", "See the class docstring.")
+    inputs = _alias("channels", "The input names analysed.")
 
 
 class ObservabilityResult(_RankResult):
@@ -242,39 +233,17 @@ class ObservabilityResult(_RankResult):
         do not see (a right eigenvector of A in the null space of C).
     """
 
-    @property
-    def observable(self) -> bool:
-        """Observability rank == n."""
-        return self.full_rank
-
-    @property
-    def detectable(self) -> bool:
-        """All unobservable modes strictly stable."""
-        return self.stabilizable_flag
-
-    @property
-    def unobservable_modes(self) -> list[dict[str, Any]]:
-        """See the class docstring."""
-        return self.hidden_modes
-
-    @property
-    def outputs(self) -> tuple[str, ...]:
-        """The output names analysed."""
-        return self.channels
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return self._dict("observable", "detectable", "unobservable_modes", "outputs")
-
-    def to_text(self) -> str:
-        """Readable summary."""
-        return self._text("observable", "detectable", "unobservable")
-
-    __str__ = to_text
+    _words = ("observable", "detectable", "unobservable", "outputs")
+    observable = _alias("full_rank", "Observability rank == n.")
+    detectable = _alias("stabilizable_flag", "All unobservable modes strictly stable.")
+    unobservable_modes = _alias("hidden_modes", "See the class docstring.")
+    outputs = _alias("channels", "The output names analysed.")
 
 
 def _analyse(A: NDArray[np.float64], B: NDArray[np.float64], *, tol: float | None, dt: float | None,
              horizon: float | None, state_names: tuple[str, ...]) -> dict[str, Any]:
+    if horizon is not None and not (np.isfinite(horizon) and horizon > 0):
+        raise ParameterError(f"horizon = {horizon!r} s: must be finite and > 0")
     n, m = B.shape
     if m == 0:
         raise ParameterError("no inputs/outputs selected: at least one channel is needed")
@@ -414,8 +383,6 @@ def controllability(model: Any, inputs: Any = None, *, tol: float | None = None,
     ControllabilityResult
     """
     m = _resolve_inputs(as_model(model), inputs)
-    if horizon is not None and not (np.isfinite(horizon) and horizon > 0):
-        raise ParameterError(f"horizon = {horizon!r} s: must be finite and > 0")
     body = _analyse(m.A, m.B, tol=tol, dt=m.dt, horizon=horizon, state_names=m.state_names)
     return ControllabilityResult(state_names=m.state_names, channels=m.input_names, dt=m.dt,
                                  label="Controllability", **body)
@@ -453,8 +420,6 @@ def observability(model: Any, outputs: Any = None, *, tol: float | None = None,
     """
     m = as_model(model)
     C, names = _resolve_outputs(m, outputs)
-    if horizon is not None and not (np.isfinite(horizon) and horizon > 0):
-        raise ParameterError(f"horizon = {horizon!r} s: must be finite and > 0")
     body = _analyse(m.A.T, C.T, tol=tol, dt=m.dt, horizon=horizon, state_names=m.state_names)
     return ObservabilityResult(state_names=m.state_names, channels=names, dt=m.dt,
                                label="Observability", **body)
