@@ -7,11 +7,15 @@ import tracemalloc
 import numpy as np
 import pytest
 from engine_support import StateFeedback, StepOnly, dlqr_gain
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from segctrl.errors import SegctrlError
 from segctrl.params import BatchParams, TransporterParams
 from segctrl.simulate.closedloop import BatchScenario, Push, Scenario, simulate, simulate_batch
 from segctrl.simulate.metrics import METRIC_NAMES
+from segctrl.simulate.openloop import OpenLoopResult
+from segctrl.simulate.results import ClosedLoopResult
 
 
 @pytest.fixture(scope="module")
@@ -85,3 +89,28 @@ def test_memory_is_bounded_by_the_chunk_not_by_n(lqr, engine):
     small, large = peak(512), peak(8192)
     # 16x the runs: only the per-run metric arrays grow (~100 bytes a run), not the working set
     assert large < small + 8192 * 400
+
+
+@settings(max_examples=25, deadline=None)
+@given(k=st.integers(1, 6), n_states=st.sampled_from([4, 6]), seed=st.integers(0, 2**32 - 1),
+       scale=st.sampled_from([1e-300, 1e-12, 1.0, 1e12, 1e300]))
+def test_time_series_csv_is_the_dataframe_to_the_last_bit(tmp_path_factory, k, n_states, seed, scale):
+    """Open and closed loop: to_csv writes exactly the columns and values of to_pandas."""
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.0, 1.0, k))
+    names = tuple(f"s{i}" for i in range(n_states))
+    results = [
+        OpenLoopResult(t=t, states=scale * rng.standard_normal((k, n_states)), inputs=rng.standard_normal((k, 2)),
+                       tip=None, model="nonlinear", state_names=names),
+        ClosedLoopResult(t=t, states=scale * rng.standard_normal((k, 4)), inputs=rng.standard_normal((k, 2)),
+                         measurements=rng.standard_normal((k, 4)), reference=rng.standard_normal(k),
+                         lean=rng.standard_normal(k), metrics={"tipped": False}),
+    ]
+    path = tmp_path_factory.mktemp("csv") / "r.csv"
+    for r in results:
+        r.to_csv(str(path))
+        header, *rows = path.read_text().splitlines()
+        df = r.to_pandas()
+        assert header.split(",") == list(df.columns)
+        back = np.array([[float(v) for v in row.split(",")] for row in rows])
+        np.testing.assert_array_equal(back, df.to_numpy())
