@@ -66,16 +66,17 @@ def parse_axis(name: str, text: str) -> NDArray[np.float64]:
         if ":" in text:
             lo, hi, num = text.split(":")
             n = int(num)
-            if not 1 <= n <= 500:
-                raise ParameterError(f"--{name.replace('_', '-')} '{text}': N = {n} must be in 1..500")
-            values = np.linspace(float(lo), float(hi), n)
+            values = np.linspace(float(lo), float(hi), max(n, 0))
         else:
+            n = None
             values = np.array([float(v) for v in text.split(",")])
     except ValueError:
-        raise ParameterError(f"--{name.replace('_', '-')} '{text}': expected LO:HI:N, a list V1,V2,... "
+        raise ParameterError(f"{name} = '{text}': expected LO:HI:N, a list V1,V2,... "
                              f"or one value (in {AXES[name][0]})") from None
+    if n is not None and not 1 <= n <= 500:
+        raise ParameterError(f"{name} = '{text}': N = {n} must be in 1..500")
     if values.size == 0 or not np.all(np.isfinite(values)):
-        raise ParameterError(f"--{name.replace('_', '-')} '{text}': values must be finite")
+        raise ParameterError(f"{name} = '{text}': values must be finite")
     return values
 
 

@@ -96,8 +96,13 @@ def test_parse_axis(text, n):
 
 @pytest.mark.parametrize("text", ["a:b:c", "0:1:0", "0:1:9999", "nan", ""])
 def test_parse_axis_errors(text):
-    with pytest.raises(ParameterError, match="--thrust"):
+    with pytest.raises(ParameterError, match="thrust = "):
         parse_axis("thrust", text)
+
+
+def test_parse_axis_says_the_count_is_out_of_range():
+    with pytest.raises(ParameterError, match=r"N = 0 must be in 1\.\.500"):
+        parse_axis("thrust", "80:90:0")
 
 
 def test_default_params_unchanged():

@@ -42,6 +42,7 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from segctrl.cli import UsageError
+    from segctrl.errors import ParameterError
     from segctrl.plant.registry import plant_spec
     from segctrl.sweep import AXES, GRIDS, parse_axis, run_sweep
 
@@ -53,7 +54,10 @@ def run(args: argparse.Namespace) -> int:
         text = getattr(args, name)
         if text is None:
             continue
-        values = parse_axis(name, text)
+        try:
+            values = parse_axis(name, text)
+        except ParameterError as exc:
+            raise UsageError(f"--{name.replace('_', '-')}: {exc}") from None
         if name in on_grid:
             axes[name] = values
         elif name in ("thrust", "beta") and values.size == 1:
