@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import inspect
 import math
+import re
+import textwrap
 import time
 from collections import Counter
 from dataclasses import fields
@@ -39,7 +41,60 @@ from segctrl.controllers.mpc_settings import MPCSettings
 from segctrl.errors import ControllerError
 from segctrl.params import TransporterParams
 
-__all__ = ["FallbackLQR", "MPCBase", "MPCModel", "dare_gain"]
+__all__ = ["STATE_SCALE", "FallbackLQR", "MPCBase", "MPCModel", "dare_gain"]
+
+#: State scaling [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s) of both MPCs' optimization
+#: variables (inputs are scaled by their bounds).
+STATE_SCALE: NDArray[np.float64] = np.array([1.0, 1.0, 0.1, 0.5])
+
+
+#: The numpydoc entries of the settings both MPCs take (``dt`` to ``max_input``), written once:
+#: a concrete MPC's docstring has a line ``{shared_parameters}`` where they go, and one
+#: ``{settings_parameter}`` for its ``settings`` keyword (filled by ``MPCBase.__init_subclass__``).
+SHARED_PARAMETERS_DOC = """\
+dt : float
+    Sample time (s), > 0; default 0.02 s.
+inputs : {"F_T", "F_T+beta"}
+    Inputs driven: thrust alone (beta is then only the measured rider lean), or thrust
+    and lean offset (default).
+Q : array_like of shape (4,) or (4, 4), optional
+    State weight on [x, x_dot, theta, theta_dot] (1/m^2, s^2/m^2, 1/rad^2, s^2/rad^2),
+    symmetric PSD; default (1, 1, 100, 1), or Bryson's rule from ``max_state``.
+R : array_like of shape (m,) or (m, m), optional
+    Input weight on the driven inputs (1/N^2, 1/rad^2), symmetric PD; default Bryson's
+    rule on the input bounds (or on ``max_input``).
+terminal : {"dare", "Q"}
+    Terminal weight: the DARE solution (default) or the stage weight Q.
+theta_max : float
+    Soft pitch bound |theta| <= theta_max (rad), default 0.3.
+slack_l1 : float
+    Exact-penalty weight of the pitch slack (scaled units), >= 0; default 1000.
+slack_l2 : float
+    Quadratic slack weight (scaled units), > 0; default 10.
+limits : InputLimits or dict, optional
+    Actuator limits (N, rad, N/s, rad/s); finite magnitude bounds.
+slip_mu : float, optional
+    Wheel-slip limit |F_T| <= slip_mu (M + Mu) g (N); None for none.
+position_error_max : float
+    Largest distance (m) of the moving position reference from the measured position; default 1.
+max_state : array_like of shape (4,), optional
+    Bryson's rule instead of Q: maximum deviations of [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s).
+max_input : array_like of shape (m,), optional
+    Bryson's rule instead of R: maximum deviations of the driven inputs (N, rad).
+"""
+SETTINGS_PARAMETER_DOC = """\
+settings : {name}, optional
+    Compatibility: a settings object; keywords that differ from their defaults override
+    its fields (see :class:`~segctrl.controllers.mpc_settings.{name}`).
+"""
+
+
+def _fill_parameters_doc(doc: str, settings_class: type) -> str:
+    """``doc`` with the placeholder lines replaced by the shared entries, at their indentation."""
+    texts = {"shared_parameters": SHARED_PARAMETERS_DOC,
+             "settings_parameter": SETTINGS_PARAMETER_DOC.format(name=settings_class.__name__)}
+    return re.sub(r"^([ \t]*)\{(shared_parameters|settings_parameter)\}\n",
+                  lambda m: textwrap.indent(texts[m.group(2)], m.group(1)), doc, flags=re.M)
 
 
 def _params_of(plant: Any) -> TransporterParams:
@@ -229,6 +284,12 @@ class MPCBase(Controller):
     #: The settings dataclass of the concrete MPC.
     settings_class: type[MPCSettings] = MPCSettings
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """Fill the shared entries into a concrete MPC's "Parameters" section (one text for both)."""
+        super().__init_subclass__(**kwargs)
+        if cls.__doc__:  # None under python -OO
+            cls.__doc__ = _fill_parameters_doc(cls.__doc__, cls.settings_class)
+
     @classmethod
     def resolve_settings(cls, settings: MPCSettings | None, overrides: dict[str, Any]) -> MPCSettings:
         """Settings from a settings object and/or keyword overrides, checked for the right class."""
@@ -251,8 +312,11 @@ class MPCBase(Controller):
 
         return parse_mpc_table(cls.settings_class, table, ctx)
 
-    def _design(self, plant: Any, settings: MPCSettings | None, given: dict[str, Any]) -> None:
+    def _design(self, arguments: dict[str, Any]) -> None:
         """Store the parameters, resolve the settings, build the model and the solver.
+
+        ``arguments`` are the concrete ``__init__``'s ``locals()``: ``plant``, ``settings``
+        and every keyword setting.
 
         Without ``settings`` every keyword is stored as given (None: the settings class's
         default; ``max_state`` / ``max_input``: Bryson's rule for Q / R). With a settings
@@ -262,6 +326,8 @@ class MPCBase(Controller):
         and ``settings = None``.
         """
         sig = inspect.signature(type(self).__init__).parameters
+        plant, settings = arguments["plant"], arguments["settings"]
+        given = {k: arguments[k] for k in self._param_names() if k not in ("plant", "settings")}
         if settings is None:
             resolved = self.resolve_settings(None, {k: v for k, v in given.items() if v is not None})
             stored = dict(given)
@@ -301,6 +367,15 @@ class MPCBase(Controller):
 
     def _reset_solver(self) -> None:
         """Forget warm-start data."""
+
+    def _scale(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """State and input scales (:data:`STATE_SCALE`, the input bounds), kept as ``_sx``, ``_su``,
+        and the fallback gain in scaled units ``_Kb``; for ``_build``."""
+        sx = STATE_SCALE
+        su = self.model_.u_bound.copy()
+        self._sx, self._su = sx, su
+        self._Kb = (self.model_.K * sx[None, :]) / su[:, None]
+        return sx, su
 
     # -------------------------------------------------------------- protocol
     def reset(self) -> None:

@@ -34,13 +34,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import InputLimits
-from segctrl.controllers.mpc_common import MPCBase
+from segctrl.controllers.mpc_common import STATE_SCALE, MPCBase
 from segctrl.controllers.mpc_settings import LinearMPCSettings
 
 __all__ = ["STATE_SCALE", "LinearMPC"]
 
-#: State scaling [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s) for the QP.
-STATE_SCALE: NDArray[np.float64] = np.array([1.0, 1.0, 0.1, 0.5])
 _INF = 1e30
 _SOLVED, _SOLVED_INACCURATE = 1, 2  # OSQP status values
 
@@ -54,35 +52,7 @@ class LinearMPC(MPCBase):
         The transporter the model is linearized from (the report's by default).
     horizon : int
         Prediction horizon N (samples), >= 1; default 50.
-    dt : float
-        Sample time (s), > 0; default 0.02 s.
-    inputs : {"F_T", "F_T+beta"}
-        Inputs driven: thrust alone (beta is then only the measured rider lean), or thrust
-        and lean offset (default).
-    Q : array_like of shape (4,) or (4, 4), optional
-        State weight on [x, x_dot, theta, theta_dot] (1/m^2, s^2/m^2, 1/rad^2, s^2/rad^2),
-        symmetric PSD; default (1, 1, 100, 1), or Bryson's rule from ``max_state``.
-    R : array_like of shape (m,) or (m, m), optional
-        Input weight on the driven inputs (1/N^2, 1/rad^2), symmetric PD; default Bryson's
-        rule on the input bounds (or on ``max_input``).
-    terminal : {"dare", "Q"}
-        Terminal weight: the DARE solution (default) or the stage weight Q.
-    theta_max : float
-        Soft pitch bound |theta| <= theta_max (rad), default 0.3.
-    slack_l1 : float
-        Exact-penalty weight of the pitch slack (scaled units), >= 0; default 1000.
-    slack_l2 : float
-        Quadratic slack weight (scaled units), > 0; default 10.
-    limits : InputLimits or dict, optional
-        Actuator limits (N, rad, N/s, rad/s); finite magnitude bounds.
-    slip_mu : float, optional
-        Wheel-slip limit |F_T| <= slip_mu (M + Mu) g (N); None for none.
-    position_error_max : float
-        Largest distance (m) of the moving position reference from the measured position; default 1.
-    max_state : array_like of shape (4,), optional
-        Bryson's rule instead of Q: maximum deviations of [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s).
-    max_input : array_like of shape (m,), optional
-        Bryson's rule instead of R: maximum deviations of the driven inputs (N, rad).
+    {shared_parameters}
     eps_abs, eps_rel : float
         OSQP absolute and relative tolerances on the scaled QP; default 1e-5.
     max_iter : int
@@ -102,9 +72,7 @@ class LinearMPC(MPCBase):
     unconstrained_shortcut : bool
         Skip OSQP when the LQR plan meets every constraint (it is then the QP's optimum);
         default True.
-    settings : LinearMPCSettings, optional
-        Compatibility: a settings object; keywords that differ from their defaults override
-        its fields (see :class:`~segctrl.controllers.mpc_settings.LinearMPCSettings`).
+    {settings_parameter}
 
     Attributes
     ----------
@@ -137,8 +105,7 @@ class LinearMPC(MPCBase):
                  adaptive_rho_interval: int = 25, warm_start: str = "shift", accept_inaccurate: bool = True,
                  unconstrained_shortcut: bool = True, max_state: ArrayLike | None = None,
                  max_input: ArrayLike | None = None, settings: LinearMPCSettings | None = None) -> None:
-        given = dict(locals())
-        self._design(plant, settings, {k: given[k] for k in self._param_names() if k not in ("plant", "settings")})
+        self._design(locals())
 
     # ----------------------------------------------------------------- build
     def _build(self) -> None:
@@ -148,15 +115,12 @@ class LinearMPC(MPCBase):
         s: LinearMPCSettings = self.settings  # type: ignore[assignment]
         mdl = self.model_
         N, nx, nu = s.horizon, 4, s.n_inputs
-        sx = STATE_SCALE
-        su = mdl.u_bound.copy()
-        self._sx, self._su = sx, su
+        sx, su = self._scale()
         Ab = (mdl.A * sx[None, :]) / sx[:, None]
         Bb = (mdl.B * su[None, :]) / sx[:, None]
         Qb = mdl.Q * np.outer(sx, sx)
         Pb = mdl.P * np.outer(sx, sx)
         Rb = mdl.R * np.outer(su, su)
-        self._Kb = (mdl.K * sx[None, :]) / su[:, None]   # scaled fallback gain
         self._Ab, self._Bb = Ab, Bb
         nxv, nuv, nev = nx * (N + 1), nu * N, N
         nz = nxv + nuv + nev

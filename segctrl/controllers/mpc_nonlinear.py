@@ -17,7 +17,7 @@ linearization (a local control-Lyapunov function), the same as the linear MPC's,
 the upright both MPCs solve nearly the same problem.
 
 Variables are scaled as in the linear MPC (inputs by their bounds, states by
-:data:`~segctrl.controllers.mpc_linear.STATE_SCALE`). Each step starts from the last
+:data:`~segctrl.controllers.mpc_common.STATE_SCALE`). Each step starts from the last
 solution shifted by one sample (primal and multipliers), the new last stage from the LQR law.
 
 Solvers (``solver`` setting):
@@ -40,7 +40,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import InputLimits
 from segctrl.controllers.mpc_common import MPCBase
-from segctrl.controllers.mpc_linear import STATE_SCALE
 from segctrl.controllers.mpc_settings import NonlinearMPCSettings
 
 __all__ = ["NonlinearMPC"]
@@ -64,35 +63,7 @@ class NonlinearMPC(MPCBase):
         The transporter (the report's by default); the prediction model is its nonlinear plant.
     horizon : int
         Prediction horizon N (samples), >= 1; default 30.
-    dt : float
-        Sample time (s), > 0; default 0.02 s.
-    inputs : {"F_T", "F_T+beta"}
-        Inputs driven: thrust alone (beta is then only the measured rider lean), or thrust
-        and lean offset (default).
-    Q : array_like of shape (4,) or (4, 4), optional
-        State weight on [x, x_dot, theta, theta_dot] (1/m^2, s^2/m^2, 1/rad^2, s^2/rad^2),
-        symmetric PSD; default (1, 1, 100, 1), or Bryson's rule from ``max_state``.
-    R : array_like of shape (m,) or (m, m), optional
-        Input weight on the driven inputs (1/N^2, 1/rad^2), symmetric PD; default Bryson's
-        rule on the input bounds (or on ``max_input``).
-    terminal : {"dare", "Q"}
-        Terminal weight: the DARE solution (default) or the stage weight Q.
-    theta_max : float
-        Soft pitch bound |theta| <= theta_max (rad), default 0.3.
-    slack_l1 : float
-        Exact-penalty weight of the pitch slack (scaled units), >= 0; default 1000.
-    slack_l2 : float
-        Quadratic slack weight (scaled units), > 0; default 10.
-    limits : InputLimits or dict, optional
-        Actuator limits (N, rad, N/s, rad/s); finite magnitude bounds.
-    slip_mu : float, optional
-        Wheel-slip limit |F_T| <= slip_mu (M + Mu) g (N); None for none.
-    position_error_max : float
-        Largest distance (m) of the moving position reference from the measured position; default 1.
-    max_state : array_like of shape (4,), optional
-        Bryson's rule instead of Q: maximum deviations of [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s).
-    max_input : array_like of shape (m,), optional
-        Bryson's rule instead of R: maximum deviations of the driven inputs (N, rad).
+    {shared_parameters}
     solver : {"sqpmethod", "ipopt", "rti"}
         casadi SQP with qrqp (default, the fast path), IPOPT (the reference), or one SQP
         step per sample (real-time iteration).
@@ -105,9 +76,7 @@ class NonlinearMPC(MPCBase):
     time_limit : float, optional
         Wall-time per solve (s) beyond which the result is rejected (LQR fallback); None
         or 0 (default): none.
-    settings : NonlinearMPCSettings, optional
-        Compatibility: a settings object; keywords that differ from their defaults override
-        its fields (see :class:`~segctrl.controllers.mpc_settings.NonlinearMPCSettings`).
+    {settings_parameter}
 
     Attributes
     ----------
@@ -131,8 +100,7 @@ class NonlinearMPC(MPCBase):
                  tol: float = 1e-8, max_iter: int = 20, time_limit: float | None = None,
                  max_state: ArrayLike | None = None, max_input: ArrayLike | None = None,
                  settings: NonlinearMPCSettings | None = None) -> None:
-        given = dict(locals())
-        self._design(plant, settings, {k: given[k] for k in self._param_names() if k not in ("plant", "settings")})
+        self._design(locals())
 
     # ----------------------------------------------------------------- build
     def _build(self) -> None:
@@ -143,10 +111,7 @@ class NonlinearMPC(MPCBase):
         s: NonlinearMPCSettings = self.settings  # type: ignore[assignment]
         mdl = self.model_
         N, nx, nu = s.horizon, 4, s.n_inputs
-        sx = STATE_SCALE
-        su = mdl.u_bound.copy()
-        self._sx, self._su = sx, su
-        self._Kb = (mdl.K * sx[None, :]) / su[:, None]
+        sx, su = self._scale()
         f = IdealPlant(self.params_).casadi_rhs()
 
         # one shooting interval: RK4 on the scaled state
