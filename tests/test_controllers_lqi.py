@@ -89,3 +89,28 @@ def test_pole_placement_z_domain_and_two_inputs():
 def test_pole_placement_bad_settings(kwargs, match):
     with pytest.raises(ControllerError, match=match):
         PolePlacement(**kwargs)
+
+
+def test_lqi_bryson_errors_name_its_own_states():
+    with pytest.raises(ControllerError, match=r"max_state has 3 entries: expected 4 \(x_dot, theta, theta_dot, "
+                                              r"speed-error integral\)"):
+        LQI(max_state=[1.0, 0.1, 0.5])
+    with pytest.raises(ControllerError, match=r"max_input has 2 entries: expected 1 \(F_T\)"):
+        LQI(max_input=[100.0, 0.1])
+    with pytest.raises(ControllerError, match="Q and R: give both"):
+        LQI(Q=[1, 1, 1, 1])
+
+
+@pytest.mark.parametrize("make", [LQI, CascadePID, PolePlacement])
+def test_loop_poles_are_the_sampled_and_regulated_loops(make):
+    from segctrl.controllers.common import loop_poles, regulated_loop, sampled_closed_loop_matrix
+
+    ctrl = make()
+    disc = upright_closed_form().discretize(ctrl.dt)
+    poles, reg_poles, dropped = loop_poles(disc, ctrl.linear_form())
+    np.testing.assert_allclose(np.sort_complex(poles),
+                               np.sort_complex(np.linalg.eigvals(sampled_closed_loop_matrix(disc, ctrl.form_))))
+    reg, expected_dropped = regulated_loop(disc, ctrl.form_)
+    np.testing.assert_allclose(np.sort_complex(reg_poles), np.sort_complex(np.linalg.eigvals(reg)))
+    assert dropped == expected_dropped
+    assert len(poles) == len(reg_poles) + len(dropped)

@@ -36,11 +36,10 @@ from segctrl.controllers.common import (
     check_choice,
     check_dt,
     check_number,
+    loop_poles,
     plant_model,
-    regulated_loop,
-    sampled_closed_loop_matrix,
 )
-from segctrl.controllers.pid import PIDGains, discrete_siso_response, pid_block, tune_pid
+from segctrl.controllers.pid import PIDGains, discrete_siso_response, pid_block, tune_pid, tune_pitch_loop
 from segctrl.errors import ControllerError
 
 __all__ = ["CascadePID"]
@@ -133,12 +132,7 @@ class CascadePID(LinearController):
             raise ControllerError("inner_kp, inner_kd: give both (manual inner PD) or neither (auto-tune)")
         if inner_kp is None:
             pmi = check_number("inner_phase_margin", inner_phase_margin, minimum=0.0, strict=True, maximum=89.0)
-            z = complex(math.cos(wi * self.dt), math.sin(wi * self.dt))
-            G = discrete_siso_response(disc.A, disc.B[:, 0], np.eye(4)[2], z)
-            ratio = None
-            if self.inner_derivative == "rate":
-                ratio = discrete_siso_response(disc.A, disc.B[:, 0], np.eye(4)[3], z) / G
-            g = tune_pid(G, wi, pmi, self.dt, kind="pd", tf=tf, rate_ratio=ratio)
+            g = tune_pitch_loop(disc, "F_T", wi, pmi, self.dt, kind="pd", derivative=self.inner_derivative, tf=tf)
             tuning["inner"] = {"crossover_rad_s": wi, "phase_margin_deg": pmi}
         else:
             g = PIDGains(check_number("inner_kp", inner_kp), 0.0, check_number("inner_kd", inner_kd), tf)
@@ -162,9 +156,7 @@ class CascadePID(LinearController):
         self.outer_ = PIDGains(go.kp, go.ki, 0.0, 1.0, bo, 0.0, tt)
         self.tuning_ = tuning
         self.form_ = self._form()
-        self.poles_ = np.linalg.eigvals(sampled_closed_loop_matrix(disc, self.form_))
-        reg, self.unregulated_ = regulated_loop(disc, self.form_)
-        self.regulated_poles_ = np.linalg.eigvals(reg)
+        self.poles_, self.regulated_poles_, self.unregulated_ = loop_poles(disc, self.form_)
         self.stable_ = bool(np.max(np.abs(self.regulated_poles_)) < 1)
         if not self.stable_ and (inner_kp is None or outer_kp is None):
             raise ControllerError(f"inner_crossover = {inner_crossover}, outer_crossover = {outer_crossover} rad/s: "

@@ -28,6 +28,7 @@ __all__ = [
     "check_psd",
     "describe_mode",
     "driven_inputs",
+    "loop_poles",
     "plant_model",
     "regulated_loop",
     "sampled_closed_loop_matrix",
@@ -240,3 +241,19 @@ def regulated_loop(plant_d: Any, form: Any) -> tuple[NDArray[np.float64], list[s
     if form.n_states == 0:
         return top, dropped
     return np.vstack((top, np.hstack((Bw, form.Ac)))), dropped
+
+
+def loop_poles(plant_d: Any, form: Any) -> tuple[NDArray[np.complex128], NDArray[np.complex128], list[str]]:
+    """Poles of a designed loop: plant (ZOH-discrete) + controller form.
+
+    Returns
+    -------
+    poles : ndarray
+        Eigenvalues of :func:`sampled_closed_loop_matrix` (z).
+    regulated_poles : ndarray
+        Those of :func:`regulated_loop`: without the plant states nothing regulates.
+    unregulated : list of str
+        The dropped plant states ("x", or "x" and "x_dot").
+    """
+    reg, dropped = regulated_loop(plant_d, form)
+    return np.linalg.eigvals(sampled_closed_loop_matrix(plant_d, form)), np.linalg.eigvals(reg), dropped

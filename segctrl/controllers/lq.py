@@ -53,7 +53,9 @@ __all__ = [
     "LQR",
     "bryson_weights",
     "check_input_set",
+    "design_weights",
     "dlqr",
+    "driven_model",
     "lqr",
     "state_feedback_form",
 ]
@@ -98,6 +100,16 @@ def _weights(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, N: ArrayLik
     return A, B, Qm, Rm, Nm
 
 
+def _riccati(solve: Any, A: NDArray[np.float64], B: NDArray[np.float64], Q: NDArray[np.float64],
+             R: NDArray[np.float64], N: NDArray[np.float64], *, who: str, boundary: str) -> NDArray[np.float64]:
+    """P from scipy's ``solve_continuous_are`` or ``solve_discrete_are``; its failure as a ControllerError."""
+    try:
+        return solve(A, B, Q, R, s=N)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ControllerError(f"{who}: no stabilizing Riccati solution ({exc}); check that (A, B) is "
+                              f"stabilizable and that Q observes every mode on {boundary}") from None
+
+
 def lqr(A: Any, B: Any = None, Q: Any = None, R: Any = None, N: Any = None) -> NDArray[np.float64]:
     """Continuous-time LQR gain K (u = -K x); a discrete LinearModel gets :func:`dlqr`.
 
@@ -131,11 +143,7 @@ def lqr(A: Any, B: Any = None, Q: Any = None, R: Any = None, N: Any = None) -> N
     if dt is not None:
         return dlqr(A, B, Q, R, N)
     A, B, Q, R, N = _weights(A, B, Q, R, N)
-    try:
-        P = solve_continuous_are(A, B, Q, R, s=N)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise ControllerError(f"lqr: no stabilizing Riccati solution ({exc}); check that (A, B) is "
-                              "stabilizable and that Q observes every mode on the imaginary axis") from None
+    P = _riccati(solve_continuous_are, A, B, Q, R, N, who="lqr", boundary="the imaginary axis")
     K = np.linalg.solve(R, B.T @ P + N.T)
     if np.max(np.linalg.eigvals(A - B @ K).real) >= 0:
         raise ControllerError("lqr: the Riccati solution does not stabilize (A, B): some closed-loop pole has "
@@ -149,11 +157,7 @@ def dlqr(A: Any, B: Any = None, Q: Any = None, R: Any = None, N: Any = None) -> 
 
     A, B, Q, R, N, _ = _unpack(A, B, Q, R, N)
     A, B, Q, R, N = _weights(A, B, Q, R, N)
-    try:
-        P = solve_discrete_are(A, B, Q, R, s=N)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise ControllerError(f"dlqr: no stabilizing Riccati solution ({exc}); check that (A, B) is "
-                              "stabilizable and that Q observes every mode on the unit circle") from None
+    P = _riccati(solve_discrete_are, A, B, Q, R, N, who="dlqr", boundary="the unit circle")
     K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A + N.T)
     if np.max(np.abs(np.linalg.eigvals(A - B @ K))) >= 1:
         raise ControllerError("dlqr: the Riccati solution does not stabilize (A, B): some closed-loop pole "
@@ -190,6 +194,60 @@ def check_input_set(inputs: str, A: NDArray[np.float64], B: NDArray[np.float64],
                 if inputs == "beta" else "")
         raise ControllerError(f"inputs = {inputs!r}: {what} impossible, uncontrollable modes that are not "
                               f"stable: {modes}.{hint}")
+
+
+def driven_model(model: Any, inputs: str, *, what: str) -> tuple[list[int], Any]:
+    """The driven inputs' indices in [F_T, beta] and the continuous model restricted to them.
+
+    Raises
+    ------
+    ControllerError
+        From :func:`check_input_set`: the input set leaves a mode that is not stable
+        uncontrollable (``what`` names the design in the message).
+    """
+    idx = [INPUT_NAMES.index(n) for n in inputs.split("+")]
+    cont = model.select_inputs(inputs)
+    check_input_set(inputs, cont.A, cont.B, what=what)
+    return idx, cont
+
+
+def design_weights(Q: ArrayLike | None, R: ArrayLike | None, max_state: ArrayLike | None,
+                   max_input: ArrayLike | None, *, default_max_state: tuple[float, ...], idx: list[int],
+                   inputs: str, states: str) -> tuple[Any, Any, str]:
+    """The weights (Q, R) of an LQ design: as given, or Bryson's rule from maximum deviations.
+
+    Parameters
+    ----------
+    Q, R : array_like or None
+        Explicit weights: both or neither.
+    max_state, max_input : array_like or None
+        Bryson's rule maximum deviations (of the design's 4 states; of the driven inputs),
+        instead of Q and R; None for ``default_max_state`` and :data:`DEFAULT_MAX_INPUT`.
+    idx : list of int
+        The driven inputs (indices in [F_T, beta]); ``inputs`` their name.
+    states : str
+        The design states, for messages ("x, x_dot, theta, theta_dot").
+
+    Returns
+    -------
+    Q, R
+        The weights (not yet checked: :func:`dlqr` does).
+    source : {"explicit", "bryson"}
+    """
+    if (Q is None) != (R is None):
+        raise ControllerError("Q and R: give both, or neither (then Bryson's rule from max_state/max_input)")
+    if Q is not None and (max_state is not None or max_input is not None):
+        raise ControllerError("max_state/max_input: give either Q and R or Bryson's maximum deviations, not both")
+    if Q is not None:
+        return Q, R, "explicit"
+    xs = default_max_state if max_state is None else max_state
+    us = [DEFAULT_MAX_INPUT[i] for i in idx] if max_input is None else max_input
+    if np.size(xs) != 4:
+        raise ControllerError(f"max_state has {np.size(xs)} entries: expected 4 ({states})")
+    if np.size(us) != len(idx):
+        raise ControllerError(f"max_input has {np.size(us)} entries: expected {len(idx)} ({inputs})")
+    Q, R = bryson_weights(xs, us)
+    return Q, R, "bryson"
 
 
 def state_feedback_form(K: NDArray[np.float64], idx: list[int], dt: float, *, beta0: float = 0.0,
@@ -271,26 +329,11 @@ class LQR(LinearController):
         self.beta = check_number("beta", beta, minimum=-0.5, maximum=0.5)
         self.limits = as_limits(limits)
         model, self.params_ = plant_model(plant)
-        self.idx_ = [INPUT_NAMES.index(n) for n in self.inputs.split("+")]
-        m = len(self.idx_)
-        cont = model.select_inputs(self.inputs)
+        self.idx_, cont = driven_model(model, self.inputs, what="LQR")
         disc = cont.discretize(self.dt)
-        check_input_set(self.inputs, cont.A, cont.B, what="LQR")
-        if (Q is None) != (R is None):
-            raise ControllerError("Q and R: give both, or neither (then Bryson's rule from max_state/max_input)")
-        if Q is not None and (max_state is not None or max_input is not None):
-            raise ControllerError("max_state/max_input: give either Q and R or Bryson's maximum deviations, not both")
-        if Q is None:
-            xs = DEFAULT_MAX_STATE if max_state is None else max_state
-            us = [DEFAULT_MAX_INPUT[i] for i in self.idx_] if max_input is None else max_input
-            if np.size(xs) != 4:
-                raise ControllerError(f"max_state has {np.size(xs)} entries: expected 4 (x, x_dot, theta, theta_dot)")
-            if np.size(us) != m:
-                raise ControllerError(f"max_input has {np.size(us)} entries: expected {m} ({self.inputs})")
-            Q, R = bryson_weights(xs, us)
-            self.weights_from_ = "bryson"
-        else:
-            self.weights_from_ = "explicit"
+        Q, R, self.weights_from_ = design_weights(Q, R, max_state, max_input, default_max_state=DEFAULT_MAX_STATE,
+                                                  idx=self.idx_, inputs=self.inputs,
+                                                  states="x, x_dot, theta, theta_dot")
         _, _, self.Q_, self.R_, self.N_ = _weights(cont.A, cont.B, Q, R, N)
         self.K_ = dlqr(disc.A, disc.B, self.Q_, self.R_, self.N_) if discrete else \
             lqr(cont.A, cont.B, self.Q_, self.R_, self.N_)

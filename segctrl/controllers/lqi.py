@@ -28,18 +28,15 @@ from numpy.typing import ArrayLike
 
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
 from segctrl.controllers.common import (
-    INPUT_NAMES,
     INPUT_SETS,
     as_limits,
     check_choice,
     check_dt,
     check_number,
+    loop_poles,
     plant_model,
-    regulated_loop,
-    sampled_closed_loop_matrix,
 )
-from segctrl.controllers.lq import DEFAULT_MAX_INPUT, _weights, bryson_weights, check_input_set, dlqr
-from segctrl.errors import ControllerError
+from segctrl.controllers.lq import _weights, design_weights, dlqr, driven_model
 
 __all__ = ["DEFAULT_LQI_MAX_STATE", "LQI"]
 
@@ -99,10 +96,8 @@ class LQI(LinearController):
         self.tracking_time = check_number("tracking_time", tracking_time, minimum=0.0, strict=True)
         self.beta = check_number("beta", beta, minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
         model, _ = plant_model(plant)
-        self.idx_ = [INPUT_NAMES.index(n) for n in self.inputs.split("+")]
+        self.idx_, _ = driven_model(model, self.inputs, what="LQI (speed tracking)")
         m = len(self.idx_)
-        cont = model.select_inputs(self.inputs)
-        check_input_set(self.inputs, cont.A, cont.B, what="LQI (speed tracking)")
         disc = model.discretize(self.dt)
         self.plant_d_ = disc
         sel = disc.select_inputs(self.inputs)
@@ -112,25 +107,12 @@ class LQI(LinearController):
         A[3, 3] = 1.0
         B = np.zeros((4, m))
         B[:3] = sel.B[1:]
-        if (Q is None) != (R is None):
-            raise ControllerError("Q and R: give both, or neither (then Bryson's rule from max_state/max_input)")
-        if Q is not None and (max_state is not None or max_input is not None):
-            raise ControllerError("max_state/max_input: give either Q and R or Bryson's maximum deviations, not both")
-        if Q is None:
-            xs = DEFAULT_LQI_MAX_STATE if max_state is None else max_state
-            us = [DEFAULT_MAX_INPUT[i] for i in self.idx_] if max_input is None else max_input
-            if np.size(xs) != 4:
-                raise ControllerError(f"max_state has {np.size(xs)} entries: expected 4 "
-                                      "(x_dot, theta, theta_dot, speed-error integral)")
-            if np.size(us) != m:
-                raise ControllerError(f"max_input has {np.size(us)} entries: expected {m} ({self.inputs})")
-            Q, R = bryson_weights(xs, us)
+        Q, R, _ = design_weights(Q, R, max_state, max_input, default_max_state=DEFAULT_LQI_MAX_STATE, idx=self.idx_,
+                                 inputs=self.inputs, states="x_dot, theta, theta_dot, speed-error integral")
         _, _, self.Q_, self.R_, _ = _weights(A, B, Q, R, None)
         self.K_ = dlqr(A, B, self.Q_, self.R_)
         self.form_ = self._form()
-        self.poles_ = np.linalg.eigvals(sampled_closed_loop_matrix(disc, self.form_))
-        reg, self.unregulated_ = regulated_loop(disc, self.form_)
-        self.regulated_poles_ = np.linalg.eigvals(reg)
+        self.poles_, self.regulated_poles_, self.unregulated_ = loop_poles(disc, self.form_)
         self.reset()
 
     def _form(self) -> DiscreteLinearForm:

@@ -50,17 +50,17 @@ from numpy.typing import NDArray
 
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
 from segctrl.controllers.common import (
+    INPUT_NAMES,
     as_limits,
     check_choice,
     check_dt,
     check_number,
+    loop_poles,
     plant_model,
-    regulated_loop,
-    sampled_closed_loop_matrix,
 )
 from segctrl.errors import ControllerError
 
-__all__ = ["PIDBeta", "PIDGains", "discrete_siso_response", "pid_block", "tune_pid"]
+__all__ = ["PIDBeta", "PIDGains", "discrete_siso_response", "pid_block", "tune_pid", "tune_pitch_loop"]
 
 
 @dataclass(frozen=True)
@@ -210,6 +210,30 @@ def tune_pid(G: complex, wc: float, pm_deg: float, dt: float, *, kind: str = "pi
                     "error" if rate_ratio is None else "rate")
 
 
+def tune_pitch_loop(plant_d: Any, input_name: str, wc: float, pm_deg: float, dt: float, *, kind: str,
+                    derivative: str, tf: float | None = None, ni: float = 5.0) -> PIDGains:
+    """:func:`tune_pid` on the sampled loop from one plant input to the pitch theta.
+
+    Parameters
+    ----------
+    plant_d : LinearModel
+        The transporter ZOH-discretized at dt (inputs [F_T, beta]).
+    input_name : {"F_T", "beta"}
+        The input the PID block drives.
+    wc, pm_deg, dt, kind, tf, ni
+        As for :func:`tune_pid`.
+    derivative : {"rate", "error"}
+        "rate": the derivative acts on the measured pitch rate theta_dot; "error": on the error.
+    """
+    col = INPUT_NAMES.index(input_name)
+    z = complex(math.cos(wc * dt), math.sin(wc * dt))
+    G = discrete_siso_response(plant_d.A, plant_d.B[:, col], np.eye(4)[2], z)
+    ratio = None
+    if derivative == "rate":
+        ratio = discrete_siso_response(plant_d.A, plant_d.B[:, col], np.eye(4)[3], z) / G
+    return tune_pid(G, wc, pm_deg, dt, kind=kind, tf=tf, ni=ni, rate_ratio=ratio)
+
+
 def equilibrium_lean(model: Any, params: Any, thrust: float) -> float:
     """Rider lean phi* (rad) that balances a constant thrust: tan phi* = F / (a1 g)."""
     if params is not None:
@@ -309,12 +333,7 @@ class PIDBeta(LinearController):
             ni = check_number("integral_ratio", integral_ratio, minimum=0.0, strict=True)
             tf = None if derivative_filter is None else check_number("derivative_filter", derivative_filter,
                                                                      minimum=0.0, strict=True)
-            z = complex(math.cos(wc * self.dt), math.sin(wc * self.dt))
-            G = discrete_siso_response(disc.A, disc.B[:, 1], np.eye(4)[2], z)
-            ratio = None
-            if self.derivative == "rate":
-                ratio = discrete_siso_response(disc.A, disc.B[:, 1], np.eye(4)[3], z) / G
-            g = tune_pid(G, wc, pm, self.dt, kind="pid", tf=tf, ni=ni, rate_ratio=ratio)
+            g = tune_pitch_loop(disc, "beta", wc, pm, self.dt, kind="pid", derivative=self.derivative, tf=tf, ni=ni)
             self.tuning_ = {"method": "exact single-frequency loop shaping on the sampled loop (ZOH plant)",
                             "crossover_rad_s": wc, "phase_margin_deg": pm, "integral_ratio": ni}
         else:
@@ -336,9 +355,7 @@ class PIDBeta(LinearController):
             raise ControllerError(f"thrust = {self.thrust} N needs a lean of {self.beta_ff_:.4f} rad to balance, "
                                   f"beyond beta_max = {self.limits.beta_max} rad")
         self.form_ = self._form()
-        self.poles_ = np.linalg.eigvals(sampled_closed_loop_matrix(disc, self.form_))
-        reg, self.unregulated_ = regulated_loop(disc, self.form_)  # x, x_dot: stay at z = 1
-        self.pitch_poles_ = np.linalg.eigvals(reg)
+        self.poles_, self.pitch_poles_, self.unregulated_ = loop_poles(disc, self.form_)  # x, x_dot: stay at z = 1
         self.stable_ = bool(np.max(np.abs(self.pitch_poles_)) < 1)  # balances
         if not self.stable_ and self.tuning_["method"] != "manual gains":
             raise ControllerError(f"crossover = {crossover} rad/s, phase_margin = {phase_margin} deg: the tuned PID "

@@ -17,7 +17,6 @@ from numpy.typing import ArrayLike
 
 from segctrl.controllers.base import InputLimits, LinearController
 from segctrl.controllers.common import (
-    INPUT_NAMES,
     INPUT_SETS,
     STATE_NAMES,
     as_limits,
@@ -26,7 +25,7 @@ from segctrl.controllers.common import (
     check_number,
     plant_model,
 )
-from segctrl.controllers.lq import check_input_set, state_feedback_form
+from segctrl.controllers.lq import driven_model, state_feedback_form
 from segctrl.errors import ControllerError
 
 __all__ = ["DEFAULT_POLES", "PolePlacement"]
@@ -96,9 +95,7 @@ class PolePlacement(LinearController):
             raise ControllerError(f"poles {bad.tolist()}: not stable ({why})")
         self.requested_ = p
         model, _ = plant_model(plant)
-        self.idx_ = [INPUT_NAMES.index(n) for n in self.inputs.split("+")]
-        cont = model.select_inputs(self.inputs)
-        check_input_set(self.inputs, cont.A, cont.B, what="pole placement")
+        self.idx_, _ = driven_model(model, self.inputs, what="pole placement")
         disc = model.discretize(self.dt)
         self.plant_d_ = disc
         sel = disc.select_inputs(self.inputs)
