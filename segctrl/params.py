@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, Self
 
 from segctrl.errors import ParameterError, suggest
 from segctrl.validation import Interval, check_known
@@ -108,13 +108,25 @@ class _Derived:
 
 
 class ValueFields:
-    """Variants and plain-dict views shared by the frozen parameter dataclasses.
+    """Validation, variants and plain-dict views shared by the frozen parameter dataclasses.
 
-    Subclasses are frozen dataclasses; ``_kind`` names them in error messages.
+    Subclasses are frozen dataclasses; ``_kind`` names them in error messages and
+    ``_constraints`` maps every field to the :class:`~segctrl.validation.Interval` its
+    value must lie in (checked, and stored as the checked float, at construction).
+    Constraints between fields go in :meth:`_check_relations`.
     """
 
     __slots__ = ()
     _kind = "parameter"
+    _constraints: Mapping[str, Interval] = {}
+
+    def __post_init__(self) -> None:
+        for f in fields(self):  # type: ignore[arg-type]
+            object.__setattr__(self, f.name, self._constraints[f.name].check(f.name, getattr(self, f.name)))
+        self._check_relations()
+
+    def _check_relations(self) -> None:
+        """Constraints between fields (none by default); raise ParameterError naming them."""
 
     def replace(self, **changes: Any) -> Any:
         """Return a validated copy with some fields changed.
@@ -183,9 +195,7 @@ class TransporterParams(ValueFields, _Derived):
     gravity: float = 9.81
     com_height: float = 1.0
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            object.__setattr__(self, f.name, PARAMETER_CONSTRAINTS[f.name].check(f.name, getattr(self, f.name)))
+    _constraints = PARAMETER_CONSTRAINTS
 
 
 def parse_assignments(items: list[str] | tuple[str, ...]) -> dict[str, float]:
@@ -206,7 +216,34 @@ def parse_assignments(items: list[str] | tuple[str, ...]) -> dict[str, float]:
     return out
 
 
-class BatchParams(_Derived):
+class BatchFields:
+    """What the batch parameter classes share: one array of shape (n,) per field of ``_item``.
+
+    ``_item`` is the scalar parameter class (a :class:`ValueFields` dataclass) whose fields
+    the batch holds.
+    """
+
+    __slots__ = ()
+    _item: type[ValueFields]
+
+    @classmethod
+    def _check_names(cls, arrays: Mapping[str, Any]) -> None:
+        """Every field of ``_item`` given, and nothing else (the closest name suggested)."""
+        names = cls._item.names()
+        missing = set(names) - set(arrays)
+        if missing:
+            raise ParameterError(f"{cls.__name__}: missing fields {sorted(missing)}")
+        check_known(arrays, names, what=cls._item._kind)
+
+    @classmethod
+    def stack(cls, items: Sequence[Any]) -> Self:
+        """Stack a sequence of ``_item`` values into arrays of shape (n,)."""
+        import numpy as np
+
+        return cls(**{n: np.array([getattr(p, n) for p in items]) for n in cls._item.names()})
+
+
+class BatchParams(BatchFields, _Derived):
     """Parameters of a batch of transporters, each field an array of shape (n,).
 
     Built with :meth:`stack`; the plant's fast path broadcasts over it exactly as
@@ -220,26 +257,17 @@ com_height : ndarray of shape (n,)
     """
 
     __slots__ = tuple(PARAMETER_DOCS)
+    _item = TransporterParams
 
     def __init__(self, **arrays: Any) -> None:
         import numpy as np
 
-        missing = set(PARAMETER_DOCS) - set(arrays)
-        if missing:
-            raise ParameterError(f"BatchParams: missing fields {sorted(missing)}")
-        check_known(arrays, PARAMETER_DOCS, what="parameter")
+        self._check_names(arrays)
         for name, value in arrays.items():
             arr = np.asarray(value, dtype=float)
             if not np.all(np.isfinite(arr)) or np.any(arr <= 0):  # whole-array test first: batches are large
                 PARAMETER_CONSTRAINTS[name].check(name, arr[~(np.isfinite(arr) & (arr > 0))].ravel()[0].item())
             object.__setattr__(self, name, arr)
-
-    @classmethod
-    def stack(cls, items: list[TransporterParams] | tuple[TransporterParams, ...]) -> BatchParams:
-        """Stack a sequence of :class:`TransporterParams` into arrays of shape (n,)."""
-        import numpy as np
-
-        return cls(**{n: np.array([getattr(p, n) for p in items]) for n in PARAMETER_DOCS})
 
     def __len__(self) -> int:
         return int(self.base_mass.shape[0]) if self.base_mass.ndim else 1

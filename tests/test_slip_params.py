@@ -102,3 +102,22 @@ def test_make_plant_and_factory(params):
     assert f(params, np.zeros(3)).slope == 0.03        # no scenario slope: the plant's own
     assert np.allclose(f(params, np.array([0.0, 0.1])).slope, [0.0, 0.1])
     assert PlantSpec("slip").to_dict()["type"] == "slip"
+
+
+@pytest.mark.parametrize("batch, item", [("BatchParams", "TransporterParams"), ("BatchSlipParams", "SlipParams")])
+def test_both_batch_classes_check_names_and_stack_the_same_way(batch, item):
+    import segctrl.params as params_mod
+    import segctrl.plant.slip_params as slip_mod
+
+    mod = params_mod if batch == "BatchParams" else slip_mod
+    B, P = getattr(mod, batch), getattr(mod, item)
+    first = P.names()[0]
+    values = P().to_dict()
+    stacked = B.stack([P(), P(**{first: values[first] * 1.2})])
+    assert len(stacked) == 2 and stacked[1] == P(**{first: values[first] * 1.2})
+    with pytest.raises(ParameterError, match=rf"{batch}: missing fields \['{first}'\]"):
+        B(**{k: v for k, v in values.items() if k != first})
+    with pytest.raises(ParameterError, match=rf"unknown {P._kind} '{first}x' \(did you mean '{first}'\?\)"):
+        B(**values, **{first + "x": 1.0})
+    with pytest.raises(ParameterError, match=first):  # each row checked against the field's range
+        B(**{**values, first: [values[first], -1.0]})

@@ -44,11 +44,11 @@ Reasoning for the defaults
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 from segctrl.errors import ParameterError
-from segctrl.params import ValueFields
+from segctrl.params import BatchFields, ValueFields
 from segctrl.validation import Interval, check_known
 
 __all__ = ["SLIP_CONSTRAINTS", "SLIP_PARAMETER_DOCS", "BatchSlipParams", "SlipParams"]
@@ -124,10 +124,14 @@ class SlipParams(ValueFields):
     regularization_speed: float = 0.005
     stribeck_speed: float = 0.05
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            object.__setattr__(self, f.name, SLIP_CONSTRAINTS[f.name].check(f.name, getattr(self, f.name)))
-        _check_ranges(self)
+    _constraints = SLIP_CONSTRAINTS
+
+    def _check_relations(self) -> None:
+        """The constraint between fields: sliding friction does not exceed static friction."""
+        if self.friction_kinetic > self.friction_static:
+            raise ParameterError(
+                f"friction_kinetic = {self.friction_kinetic!r}: must be <= friction_static = "
+                f"{self.friction_static!r} (sliding friction does not exceed static friction)")
 
     @property
     def motor_limited(self) -> bool:
@@ -135,15 +139,7 @@ class SlipParams(ValueFields):
         return math.isfinite(self.motor_stall_torque)
 
 
-def _check_ranges(p: Any) -> None:
-    """The constraint between fields: sliding friction does not exceed static friction."""
-    if p.friction_kinetic > p.friction_static:
-        raise ParameterError(
-            f"friction_kinetic = {p.friction_kinetic!r}: must be <= friction_static = {p.friction_static!r} "
-            "(sliding friction does not exceed static friction)")
-
-
-class BatchSlipParams:
+class BatchSlipParams(BatchFields):
     """Slip parameters of a batch, each field an array of shape (n,) (or a scalar).
 
     Built with :meth:`stack` or :meth:`broadcast`; the slip plant's fast path
@@ -151,26 +147,17 @@ class BatchSlipParams:
     """
 
     __slots__ = tuple(SLIP_PARAMETER_DOCS)
+    _item = SlipParams
 
     def __init__(self, **arrays: Any) -> None:
         import numpy as np
 
-        missing = set(SLIP_PARAMETER_DOCS) - set(arrays)
-        if missing:
-            raise ParameterError(f"BatchSlipParams: missing fields {sorted(missing)}")
+        self._check_names(arrays)
         for name, value in arrays.items():
-            check_known([name], SLIP_PARAMETER_DOCS, what="slip parameter")
             object.__setattr__(self, name, np.asarray(value, dtype=float))
         # validate row by row (a few microseconds each; batches are thousands at most)
         for i in range(len(self)):
             self[i]
-
-    @classmethod
-    def stack(cls, items: list[SlipParams] | tuple[SlipParams, ...]) -> BatchSlipParams:
-        """Stack a sequence of :class:`SlipParams` into arrays of shape (n,)."""
-        import numpy as np
-
-        return cls(**{n: np.array([getattr(p, n) for p in items]) for n in SLIP_PARAMETER_DOCS})
 
     @classmethod
     def broadcast(cls, base: SlipParams, **arrays: Any) -> BatchSlipParams:
