@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.cli.common import add_design_args, design_from_args, emit_json
+from segctrl.cli.common import add_command, add_json_arg, design_from_args, emit_json
 from segctrl.design import Design
 
 __all__ = ["INPUT_SETS", "SENSOR_SETS", "analysis_summary", "format_text", "register", "run"]
@@ -21,14 +21,14 @@ SENSITIVITY_BETA = 0.1
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("analyze", help="linear model, modes, controllability, observability, transfer functions",
-                       description="Linearize the transporter at the upright point (casadi AD) "
-                                   "and analyse the linear model: modes, controllability per input set, "
-                                   "observability per sensor set, transfer functions, the open-loop "
-                                   "thrust-sensitivity law and what follows for design.")
-    add_design_args(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(run=run)
+    p = add_command(
+        sub, "analyze",
+        help="linear model, modes, controllability, observability, transfer functions",
+        description="Linearize the transporter at the upright point (casadi AD) "
+                    "and analyse the linear model: modes, controllability per input set, "
+                    "observability per sensor set, transfer functions, the open-loop "
+                    "thrust-sensitivity law and what follows for design.")
+    add_json_arg(p, run)
 
 
 def analysis_summary(design: Design) -> dict[str, Any]:

@@ -18,7 +18,16 @@ from segctrl.io import to_jsonable
 from segctrl.params import parse_assignments
 from segctrl.validation import Interval
 
-__all__ = ["add_design_args", "count_arg", "design_from_args", "emit_json", "float_arg", "to_jsonable"]
+__all__ = [
+    "add_command",
+    "add_design_args",
+    "add_json_arg",
+    "count_arg",
+    "design_from_args",
+    "emit_json",
+    "float_arg",
+    "to_jsonable",
+]
 
 
 def add_design_args(parser: argparse.ArgumentParser, *, optional: bool = True) -> None:
@@ -29,6 +38,34 @@ def add_design_args(parser: argparse.ArgumentParser, *, optional: bool = True) -
     parser.add_argument("--set", dest="set_", action="append", default=[], metavar="NAME=VALUE",
                         help="override a transporter or slip-plant parameter, e.g. --set rider_mass=80 (kg), "
                              "--set friction_kinetic=0.05")
+
+
+def add_command(sub: Any, name: str, *, help: str, description: str,
+                design: str | None = "optional") -> argparse.ArgumentParser:
+    """A subcommand's parser, with the DESIGN positional and ``--set`` (:func:`add_design_args`).
+
+    Parameters
+    ----------
+    sub
+        The subparsers action of the top-level parser.
+    name, help, description
+        As for ``add_parser``.
+    design : {"optional", "required"} or None
+        Whether DESIGN may be omitted (the built-in default); None: the subcommand takes
+        no design (then neither DESIGN nor ``--set``).
+    """
+    if design not in ("optional", "required", None):
+        raise ValueError(f"design = {design!r}: expected 'optional', 'required' or None")
+    p = sub.add_parser(name, help=help, description=description)
+    if design is not None:
+        add_design_args(p, optional=design == "optional")
+    return p
+
+
+def add_json_arg(parser: argparse.ArgumentParser, run: Any, *, help: str = "print one JSON object") -> None:
+    """The ``--json`` switch every subcommand has, and the subcommand's ``run(args) -> int``."""
+    parser.add_argument("--json", action="store_true", help=help)
+    parser.set_defaults(run=run)
 
 
 def design_from_args(args: argparse.Namespace) -> Design:

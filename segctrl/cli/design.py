@@ -7,20 +7,20 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.cli.common import add_design_args, design_from_args, emit_json
+from segctrl.cli.common import add_command, add_json_arg, design_from_args, emit_json
 
 __all__ = ["design_report", "register", "run"]
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("design", help="design a file's [controller]: gains, closed-loop poles, margins",
-                       description="Build the controller of the design file's [controller] table on the "
-                                   "transporter's linear model and report its gains, the closed-loop poles "
-                                   "of the sampled loop (plant ZOH at the controller's dt) and the loop "
-                                   "margins at the plant input (gain dB, phase deg, disk, delay s).")
-    add_design_args(p, optional=False)
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(run=run)
+    p = add_command(
+        sub, "design", design="required",
+        help="design a file's [controller]: gains, closed-loop poles, margins",
+        description="Build the controller of the design file's [controller] table on the "
+                    "transporter's linear model and report its gains, the closed-loop poles "
+                    "of the sampled loop (plant ZOH at the controller's dt) and the loop "
+                    "margins at the plant input (gain dB, phase deg, disk, delay s).")
+    add_json_arg(p, run)
 
 
 def _margins(plant: Any, form: Any, names: list[str]) -> dict[str, Any] | None:

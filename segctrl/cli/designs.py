@@ -5,19 +5,19 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from segctrl.cli.common import emit_json
+from segctrl.cli.common import add_command, add_json_arg, emit_json
 
 __all__ = ["register", "run"]
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("designs", help="list the shipped designs (usable by name wherever a DESIGN is asked)",
-                       description="List the design files shipped with segctrl: name, controller type and "
-                                   "description. Any DESIGN argument accepts one of these names "
-                                   "(segctrl design lqr); an existing file of that name wins.")
-    p.add_argument("--json", action="store_true",
-                   help='print a JSON list of {"name", "controller", "description"} objects')
-    p.set_defaults(run=run)
+    p = add_command(
+        sub, "designs", design=None,
+        help="list the shipped designs (usable by name wherever a DESIGN is asked)",
+        description="List the design files shipped with segctrl: name, controller type and "
+                    "description. Any DESIGN argument accepts one of these names "
+                    "(segctrl design lqr); an existing file of that name wins.")
+    add_json_arg(p, run, help='print a JSON list of {"name", "controller", "description"} objects')
 
 
 def run(args: argparse.Namespace) -> int:

@@ -7,7 +7,7 @@ import math
 import sys
 from typing import Any
 
-from segctrl.cli.common import count_arg, emit_json
+from segctrl.cli.common import add_command, add_json_arg, count_arg, emit_json
 
 __all__ = ["register", "run"]
 
@@ -18,8 +18,9 @@ def _positive_int(name: str, minimum: int = 1) -> Any:
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser(
-        "montecarlo", help="robustness Monte Carlo: upright fraction per controller over uncertain riders",
+    p = add_command(
+        sub, "montecarlo", design=None,
+        help="robustness Monte Carlo: upright fraction per controller over uncertain riders",
         description="Run the same random samples of a design's [uncertainty] (rider mass and height, "
                     "pushes, noise, delay, limits...) through several controllers on the nonlinear plant, "
                     "store every sample in SQLite (resumable) and tabulate the upright fraction with its "
@@ -47,11 +48,10 @@ def register(sub: Any) -> None:
                    help="re-run sample IDX alone (redrawn from --seed; first of --controllers) and compare "
                         "with --store if given")
     p.add_argument("--plot", metavar="FILE.png", help="with --rerun: save the run's time responses")
-    p.add_argument("--json", action="store_true", help="print one JSON object (no progress bar)")
+    add_json_arg(p, run, help="print one JSON object (no progress bar)")
     from segctrl.cli.plant_option import add_plant_arg
 
     add_plant_arg(p)
-    p.set_defaults(run=run)
 
 
 def _fmt(v: float, scale: float = 1.0, digits: int = 3) -> str:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from segctrl.cli.common import count_arg, emit_json
+from segctrl.cli.common import add_command, add_json_arg, count_arg, emit_json
 
 __all__ = ["register", "run"]
 
@@ -15,8 +15,9 @@ _samples = count_arg("--samples")
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser(
-        "report", help="the design report: one self-contained HTML page, figures, JSON summary",
+    p = add_command(
+        sub, "report", design=None,
+        help="the design report: one self-contained HTML page, figures, JSON summary",
         description="Build the design report of one or more designs: model, errata, open-loop analysis, "
                     "Table 2, the sensitivity law, every controller's loop analysis and responses, Monte "
                     "Carlo robustness and the quantified recommendation. Writes index.html (figures "
@@ -41,8 +42,7 @@ def register(sub: Any) -> None:
     p.add_argument("--workers", type=count_arg("--workers"), default=2, metavar="N",
                    help="worker processes running the controllers without a linear form (the MPCs) while "
                         "the figures render (default 2; 0: all in this process; results do not depend on it)")
-    p.add_argument("--json", action="store_true", help="print summary.json on stdout (no progress display)")
-    p.set_defaults(run=run)
+    add_json_arg(p, run, help="print summary.json on stdout (no progress display)")
 
 
 def _inside(exc: OSError, folder: Any) -> bool:

@@ -5,17 +5,18 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from segctrl.cli.common import emit_json
+from segctrl.cli.common import add_command, add_json_arg, emit_json
 
 __all__ = ["register", "run"]
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("reproduce", help="reproduce the report's Table 2 (open-loop tipping)",
-                       description="Run every thrust of the report's Table 2 (beta = 0.1 rad, "
-                                   "from rest, linearized model of section 3.4) and compare.")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(run=run)
+    p = add_command(
+        sub, "reproduce", design=None,
+        help="reproduce the report's Table 2 (open-loop tipping)",
+        description="Run every thrust of the report's Table 2 (beta = 0.1 rad, "
+                    "from rest, linearized model of section 3.4) and compare.")
+    add_json_arg(p, run)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -12,20 +12,21 @@ import argparse
 from typing import Any
 
 from segctrl.cli import UsageError
-from segctrl.cli.common import add_design_args, design_from_args, emit_json, float_arg
+from segctrl.cli.common import add_command, add_json_arg, design_from_args, emit_json, float_arg
 from segctrl.cli.plant_option import add_plant_arg, plant_name, run_open_loop_on_plant
 
 __all__ = ["register", "run"]
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("simulate", help="simulate one run: a design's controller in closed loop, or --open-loop",
-                       description="Simulate the transporter on the nonlinear plant. With a design that has a "
-                                   "[controller] table: one closed loop (controller at its dt with zero-order "
-                                   "hold, RK4 at --substep), scenario from the design's [scenario] table and the "
-                                   "options below. With --open-loop: constant thrust F_T (N) and lean beta (rad) "
-                                   "from rest until the rider tips (|theta| >= pi/2) or --t-end.")
-    add_design_args(p)
+    p = add_command(
+        sub, "simulate",
+        help="simulate one run: a design's controller in closed loop, or --open-loop",
+        description="Simulate the transporter on the nonlinear plant. With a design that has a "
+                    "[controller] table: one closed loop (controller at its dt with zero-order "
+                    "hold, RK4 at --substep), scenario from the design's [scenario] table and the "
+                    "options below. With --open-loop: constant thrust F_T (N) and lean beta (rad) "
+                    "from rest until the rider tips (|theta| >= pi/2) or --t-end.")
     p.add_argument("--open-loop", action="store_true", help="constant thrust and lean, no feedback")
     p.add_argument("--thrust", type=float_arg("--thrust"), help="constant thrust F_T (N), with --open-loop")
     p.add_argument("--beta", type=float_arg("--beta"), help="constant lean offset beta (rad), with --open-loop")
@@ -51,8 +52,7 @@ def register(sub: Any) -> None:
     add_plant_arg(p)
     p.add_argument("--save-trajectory", metavar="FILE.csv", help="write t, states and inputs as CSV")
     p.add_argument("--plot", metavar="FILE.png", help="save the time responses (PNG or SVG)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(run=run)
+    add_json_arg(p, run)
 
 
 def run(args: argparse.Namespace) -> int:

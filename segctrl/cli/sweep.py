@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from segctrl.cli.common import add_design_args, design_from_args, emit_json, float_arg
+from segctrl.cli.common import add_command, add_json_arg, design_from_args, emit_json, float_arg
 
 __all__ = ["register", "run"]
 
@@ -13,12 +13,11 @@ __all__ = ["register", "run"]
 def register(sub: Any) -> None:
     from segctrl.sweep import AXES, DEFAULT_FIXED, GRIDS
 
-    p = sub.add_parser(
-        "sweep", help="open-loop parameter sweep: distance before tipping as heat maps",
+    p = add_command(
+        sub, "sweep", help="open-loop parameter sweep: distance before tipping as heat maps",
         description="Run the report's open loop (constant F_T, beta) over a 2-D grid, like its SimulationX "
                     "Variant Wizard, on the ideal and/or slip plant, all grid points as one batch. "
                     "Axis options take LO:HI:N, a list V1,V2,... or (off the grid) one value.")
-    add_design_args(p)
     p.add_argument("--grid", choices=tuple(GRIDS), default="thrust-beta",
                    help="which two quantities to vary (default thrust-beta)")
     for name, (unit, (lo, hi, n), text) in AXES.items():
@@ -36,8 +35,7 @@ def register(sub: Any) -> None:
                    default="distance", help="heat-map quantity (default distance)")
     p.add_argument("--plot", metavar="FILE.png", help="save the heat maps (PNG or SVG)")
     p.add_argument("--csv", metavar="FILE.csv", help="write one row per plant and grid point")
-    p.add_argument("--json", action="store_true", help="print one JSON object (grids and summary)")
-    p.set_defaults(run=run)
+    add_json_arg(p, run, help="print one JSON object (grids and summary)")
 
 
 def run(args: argparse.Namespace) -> int:

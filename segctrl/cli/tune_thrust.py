@@ -5,18 +5,19 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from segctrl.cli.common import add_design_args, design_from_args, emit_json, float_arg
+from segctrl.cli.common import add_command, add_json_arg, design_from_args, emit_json, float_arg
 
 __all__ = ["register", "run"]
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("tune-thrust", help="find the open-loop F_T (N) that tips the rider after a distance",
-                       description="Root-find the constant thrust F_T (N) at constant lean beta (rad) "
-                                   "whose open-loop run tips after --target-distance metres (the "
-                                   "report's hand tuning of Table 2), and state the precision the "
-                                   "integrator supports.")
-    add_design_args(p)
+    p = add_command(
+        sub, "tune-thrust",
+        help="find the open-loop F_T (N) that tips the rider after a distance",
+        description="Root-find the constant thrust F_T (N) at constant lean beta (rad) "
+                    "whose open-loop run tips after --target-distance metres (the "
+                    "report's hand tuning of Table 2), and state the precision the "
+                    "integrator supports.")
     p.add_argument("--target-distance", type=float_arg("--target-distance"), required=True, metavar="METRES",
                    help="distance travelled before the tip (m), > 0")
     p.add_argument("--beta", type=float_arg("--beta"), required=True, metavar="RAD",
@@ -25,8 +26,7 @@ def register(sub: Any) -> None:
                    help="linearized section 3.4 model (default, the report's Task) or nonlinear eqs. 1-2")
     p.add_argument("--side", choices=("backward", "forward"), default="backward",
                    help="F_T above F* (tips backward, default, as Table 2) or below (tips forward)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(run=run)
+    add_json_arg(p, run)
 
 
 def run(args: argparse.Namespace) -> int:
