@@ -6,7 +6,7 @@ dask, python-control) are imported only by the functions that need them.
 
 from __future__ import annotations
 
-from typing import Any
+from segctrl._lazy import lazy_getattr as _lazy_getattr
 
 __version__ = "0.1.0"
 
@@ -54,9 +54,4 @@ _LAZY: dict[str, str] = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'segctrl' has no attribute {name!r}")
+__getattr__ = _lazy_getattr(__name__, _LAZY)

@@ -6,8 +6,7 @@ importing the package stays light.
 
 from __future__ import annotations
 
-from typing import Any
-
+from segctrl._lazy import lazy_getattr as _lazy_getattr
 from segctrl.controllers.base import Controller, DiscreteLinearForm, InputLimits, LinearController
 
 __all__ = [
@@ -45,9 +44,4 @@ _LAZY: dict[str, str] = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'segctrl.controllers' has no attribute {name!r}")
+__getattr__ = _lazy_getattr(__name__, _LAZY)

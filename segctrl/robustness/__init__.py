@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from segctrl._lazy import lazy_getattr as _lazy_getattr
+
 __all__ = [
     "Anthropometry",
     "CampaignResult",
@@ -65,9 +67,4 @@ def open_store(path: Any) -> Any:
     return ResultStore.open(path)
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'segctrl.robustness' has no attribute {name!r}")
+__getattr__ = _lazy_getattr(__name__, _LAZY)
