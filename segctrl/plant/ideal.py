@@ -204,12 +204,7 @@ class IdealPlant(PlantBase):
         -------
         ndarray of the shape of s
         """
-        s = np.asarray(s, dtype=float)
-        u = np.asarray(u, dtype=float)
-        if s.shape[-1:] != (4,) or s.ndim > 2:
-            raise ValueError(f"state has shape {s.shape}: expected (4,) or (n, 4)")
-        if u.shape[-1:] != (2,) or u.ndim > 2:
-            raise ValueError(f"input has shape {u.shape}: expected (2,) or (n, 2)")
+        s, u = self._checked(s, u)
         return ideal_rhs(s, u, self.params, push, self.slope)
 
     def rhs(self, s: NDArray[np.float64], u: NDArray[np.float64], push: ArrayLike = 0.0) -> NDArray[np.float64]:

@@ -164,6 +164,14 @@ class PlantBase:
         push : array_like, optional
             Horizontal force on the rider's COM (N), scalar or shape (n,).
         """
+        s, u = self._checked(s, u)
+        ns = int(self.n_states)
+        n = max(s.shape[0] if s.ndim == 2 else 1, u.shape[0] if u.ndim == 2 else 1)
+        out = np.asarray(self.rhs(np.broadcast_to(s, (n, ns)), np.broadcast_to(u, (n, 2)), push), dtype=float)
+        return out[0] if s.ndim == 1 and u.ndim == 1 else out
+
+    def _checked(self, s: ArrayLike, u: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """State(s) (ns,) or (n, ns) and input(s) (2,) or (n, 2) as float arrays; ValueError naming a bad shape."""
         s = np.asarray(s, dtype=float)
         u = np.asarray(u, dtype=float)
         ns = int(self.n_states)
@@ -171,9 +179,7 @@ class PlantBase:
             raise ValueError(f"state has shape {s.shape}: expected ({ns},) or (n, {ns})")
         if u.shape[-1:] != (2,) or u.ndim > 2:
             raise ValueError(f"input has shape {u.shape}: expected (2,) or (n, 2)")
-        n = max(s.shape[0] if s.ndim == 2 else 1, u.shape[0] if u.ndim == 2 else 1)
-        out = np.asarray(self.rhs(np.broadcast_to(s, (n, ns)), np.broadcast_to(u, (n, 2)), push), dtype=float)
-        return out[0] if s.ndim == 1 and u.ndim == 1 else out
+        return s, u
 
     def step(self, s: NDArray[np.float64], u: NDArray[np.float64], push: Any, h: float) -> NDArray[np.float64]:
         """Advance states (n, ns) by one fixed step h (s), u and push held: classical RK4."""

@@ -409,7 +409,7 @@ class SlipPlant(PlantBase):
         push : array_like, optional
             Horizontal force on the rider's COM (N), scalar or shape (n,).
         """
-        s, u = self._check(s, u)
+        s, u = self._checked(s, u)
         return slip_rhs(s, u, self.params, self.slip, push)
 
     def rhs(self, s: NDArray[np.float64], u: NDArray[np.float64], push: ArrayLike = 0.0) -> NDArray[np.float64]:
@@ -422,19 +422,10 @@ class SlipPlant(PlantBase):
 
     def forces(self, s: ArrayLike, u: ArrayLike, push: ArrayLike = 0.0) -> dict[str, NDArray[np.float64]]:
         """Normal force N, contact force F_f, motor torque (N, N, N m) and slip speed (m/s)."""
-        s, u = self._check(s, u)
+        s, u = self._checked(s, u)
         aux = _core(s, u, self.params, self.slip, push)[1]
         return {"normal": aux["normal"], "friction": aux["friction"], "torque": aux["torque"],
                 "slip_speed": -aux["v_slip"]}
-
-    def _check(self, s: ArrayLike, u: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        s = np.asarray(s, dtype=float)
-        u = np.asarray(u, dtype=float)
-        if s.shape[-1:] != (6,) or s.ndim > 2:
-            raise ValueError(f"state has shape {s.shape}: expected (6,) or (n, 6)")
-        if u.shape[-1:] != (2,) or u.ndim > 2:
-            raise ValueError(f"input has shape {u.shape}: expected (2,) or (n, 2)")
-        return s, u
 
     # ------------------------------------------------------------------ sensors
     def measure(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
