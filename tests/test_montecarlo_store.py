@@ -153,3 +153,22 @@ def test_progress_bar_only_when_enabled():
     out = tty.getvalue()
     assert "10/10" in out and "samples/s" in out and "ETA" in out and out.endswith("\n")
     assert Progress(enabled=False, stream=Tty()).enabled is False
+
+
+def test_readers_restrict_to_the_first_samples_and_name_unknown_fields(tmp_path):
+    rng = np.random.default_rng(1)
+    with make_store(tmp_path / "n.sqlite") as db:
+        cols, mets = chunk(range(8), rng)
+        db.write_chunk("lqr", np.arange(8), cols, mets)
+        assert np.array_equal(db.metric("lqr", "max_abs_theta", n_samples=5), mets["max_abs_theta"][:5])
+        assert np.array_equal(db.column("rider_mass", n_samples=3), cols["rider_mass"][:3])
+        assert db.column("idx").tolist() == list(range(8))
+        assert np.array_equal(db.sample_column("lqr", "noise_seed", n_samples=4), cols["noise_seed"][:4])
+        assert [r["idx"] for r in db.rows("lqr", n_samples=6, limit=4)] == [0, 1, 2, 3]
+        assert len(db.rows("lqr")) == 8
+        with pytest.raises(StoreError, match="unknown metric 'tip'; stored: tipped, max_abs_theta"):
+            db.metric("lqr", "tip")
+        with pytest.raises(StoreError, match="unknown column 'mass'; stored: rider_mass"):
+            db.column("mass")
+        with pytest.raises(StoreError, match="unknown column 'idx'"):
+            db.sample_column("lqr", "idx")

@@ -72,6 +72,19 @@ def jsonable(value: Any) -> Any:
     return repr(value)
 
 
+def _check_stored(kind: str, name: str, stored: Sequence[str]) -> None:
+    """StoreError unless ``name`` is one of the ``stored`` metrics or columns."""
+    if name not in stored:
+        raise StoreError(f"unknown {kind} '{name}'; stored: {', '.join(stored)}")
+
+
+def _first_samples(query: str, args: list[Any], n_samples: int | None, idx: str) -> tuple[str, list[Any]]:
+    """``query`` (and its ``args``) restricted to the samples ``idx < n_samples``; as is for None."""
+    if n_samples is None:
+        return query, args
+    return f"{query} {'AND' if ' WHERE ' in query else 'WHERE'} {idx} < ?", [*args, n_samples]
+
+
 def _ident(name: str) -> str:
     if not name.replace("_", "").isalnum():
         raise StoreError(f"bad column name {name!r}")
@@ -262,38 +275,26 @@ class ResultStore:
 
     def metric(self, controller: str, name: str, n_samples: int | None = None) -> NDArray:
         """One metric column for ``controller`` ordered by sample index."""
-        if name not in self.metrics:
-            raise StoreError(f"unknown metric '{name}'; stored: {', '.join(self.metrics)}")
-        q = f"SELECT {_ident(name)} FROM results WHERE controller = ?"
-        args: tuple[Any, ...] = (controller,)
-        if n_samples is not None:
-            q += " AND idx < ?"
-            args += (n_samples,)
+        _check_stored("metric", name, self.metrics)
+        q, args = _first_samples(f"SELECT {_ident(name)} FROM results WHERE controller = ?", [controller],
+                                 n_samples, "idx")
         cur = self.conn.execute(q + " ORDER BY idx", args)  # streamed: no Python list of n rows
         return np.fromiter((np.nan if r[0] is None else r[0] for r in cur), dtype=float)
 
     def column(self, name: str, n_samples: int | None = None) -> NDArray:
         """One sample-parameter column ordered by index (all samples, or those < n_samples)."""
-        if name not in self.columns and name != "idx":
-            raise StoreError(f"unknown column '{name}'; stored: {', '.join(self.columns)}")
-        q = f"SELECT {_ident(name)} FROM samples"
-        args: tuple[Any, ...] = ()
-        if n_samples is not None:
-            q += " WHERE idx < ?"
-            args = (n_samples,)
+        if name != "idx":
+            _check_stored("column", name, self.columns)
+        q, args = _first_samples(f"SELECT {_ident(name)} FROM samples", [], n_samples, "idx")
         rows = self.conn.execute(q + " ORDER BY idx", args).fetchall()
         return np.array([r[0] for r in rows])
 
     def sample_column(self, controller: str, name: str, n_samples: int | None = None) -> NDArray:
         """A parameter column over the samples ``controller`` has results for, ordered by index
         (aligned with :meth:`metric`)."""
-        if name not in self.columns:
-            raise StoreError(f"unknown column '{name}'; stored: {', '.join(self.columns)}")
-        q = f"SELECT s.{_ident(name)} FROM results r JOIN samples s ON s.idx = r.idx WHERE r.controller = ?"
-        args: tuple[Any, ...] = (controller,)
-        if n_samples is not None:
-            q += " AND r.idx < ?"
-            args += (n_samples,)
+        _check_stored("column", name, self.columns)
+        q, args = _first_samples(f"SELECT s.{_ident(name)} FROM results r JOIN samples s ON s.idx = r.idx "
+                                 "WHERE r.controller = ?", [controller], n_samples, "r.idx")
         cur = self.conn.execute(q + " ORDER BY r.idx", args)
         dtype = np.int64 if _sql_type(name) == "INTEGER" else float
         return np.fromiter((r[0] for r in cur), dtype=dtype)
@@ -311,12 +312,8 @@ class ResultStore:
             parts.append(f"{'s.idx' if k == 'idx' else _ident(k)} {'DESC' if desc else 'ASC'}")
         cols = ", ".join(f"s.{_ident(c)}" for c in self.columns)
         mets = ", ".join(f"r.{_ident(m)}" for m in self.metrics)
-        q = (f"SELECT s.idx, {cols}, {mets} FROM results r JOIN samples s ON s.idx = r.idx "
-             f"WHERE r.controller = ?")
-        args: list[Any] = [controller]
-        if n_samples is not None:
-            q += " AND s.idx < ?"
-            args.append(n_samples)
+        q, args = _first_samples(f"SELECT s.idx, {cols}, {mets} FROM results r JOIN samples s ON s.idx = r.idx "
+                                 "WHERE r.controller = ?", [controller], n_samples, "s.idx")
         q += f" ORDER BY {', '.join(parts)}, s.idx ASC"
         if limit is not None:
             q += " LIMIT ?"
