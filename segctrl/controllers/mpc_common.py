@@ -462,7 +462,7 @@ class MPCBase(Controller):
             elapsed = time.perf_counter() - t0
             self.solve_cpu_times_.append(time.thread_time() - c0)
             self.solve_times_.append(elapsed)
-            limit = self.settings.time_limit_s if hasattr(self.settings, "time_limit_s") else 0.0
+            limit = self.settings.time_limit_s
             failed = u_opt is None
             if u_opt is not None and not np.all(np.isfinite(u_opt)):
                 u_opt, status, failed = None, "non-finite solution", True

@@ -207,6 +207,12 @@ class MPCSettings:
             return np.diag([1.0 / lim.thrust_max**2, 1.0 / lim.beta_max**2][: self.n_inputs])
         return _vector(self.R, self.n_inputs, "R")
 
+    @property
+    def time_limit_s(self) -> float:
+        """The per-solve wall-time limit actually used (s), from a ``time_limit`` field; 0 means none."""
+        limit = getattr(self, "time_limit", None)
+        return 0.0 if limit is None else float(limit)
+
     def thrust_bound(self, normal_force: float) -> float:
         """The thrust bound (N): thrust_max, tightened by slip_mu * normal_force if set."""
         bound = float(self.limits.thrust_max)
@@ -303,11 +309,6 @@ class LinearMPCSettings(MPCSettings):
         if self.warm_start not in ("shift", "last", "none"):
             raise ControllerError(f"warm_start = {self.warm_start!r}: valid: shift, last, none")
 
-    @property
-    def time_limit_s(self) -> float:
-        """The per-solve wall-time limit actually used (s); 0 means none."""
-        return 0.0 if self.time_limit is None else float(self.time_limit)
-
 
 @dataclass(frozen=True)
 class NonlinearMPCSettings(MPCSettings):
@@ -351,11 +352,6 @@ class NonlinearMPCSettings(MPCSettings):
         self._check_number("tol", minimum=0.0, strict=True)
         if self.time_limit is not None:
             self._check_number("time_limit", minimum=0.0)
-
-    @property
-    def time_limit_s(self) -> float:
-        """The per-solve wall-time limit actually used (s); 0 means none."""
-        return 0.0 if self.time_limit is None else float(self.time_limit)
 
 
 #: Integer-valued settings (a TOML float like 50.0 is accepted only if integral).
