@@ -27,7 +27,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any, Self
 
-from segctrl.errors import ParameterError, suggest
+from segctrl.errors import ParameterError
 from segctrl.validation import Interval, check_known
 
 __all__ = ["PARAMETER_CONSTRAINTS", "PARAMETER_DOCS", "BatchParams", "TransporterParams", "parse_assignments"]
@@ -136,13 +136,7 @@ class ValueFields:
         ParameterError
             For an unknown field name (with the closest valid one) or a bad value.
         """
-        names = self.names()
-        for key in changes:
-            if key not in names:
-                raise ParameterError(
-                    f"unknown {self._kind} '{key}'{suggest(key, names)}; "
-                    f"valid: {', '.join(names)}"
-                )
+        check_known(changes, self.names(), what=self._kind)
         return dataclasses.replace(self, **changes)  # type: ignore[type-var]
 
     @classmethod

@@ -267,3 +267,16 @@ def test_shortcut_off_with_a_terminal_weight_other_than_dare(params):
     ctrl.reset()
     ctrl.step(np.array([0.0, 0.0, 0.01, 0.0]), 0.0)
     assert ctrl.unconstrained_steps_ == 0  # with P = Q the unconstrained optimum is not the LQR plan
+
+
+def test_settings_with_changes_validates_and_names_unknown_settings():
+    from segctrl.controllers.mpc_settings import LinearMPCSettings, NonlinearMPCSettings
+
+    s = LinearMPCSettings()
+    assert s.with_changes(horizon=10).horizon == 10 and s.horizon == 50
+    with pytest.raises(ControllerError, match=r"unknown MPC setting 'horizn' \(did you mean 'horizon'\?\)"):
+        s.with_changes(horizn=10)
+    with pytest.raises(ControllerError, match="horizon = 0"):
+        s.with_changes(horizon=0)
+    assert s.time_limit_s == 0.0 and s.with_changes(time_limit=0.02).time_limit_s == 0.02
+    assert NonlinearMPCSettings(time_limit=0.5).time_limit_s == 0.5

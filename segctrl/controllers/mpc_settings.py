@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from segctrl.controllers.base import InputLimits
 from segctrl.errors import ControllerError, suggest
+from segctrl.validation import check_known
 
 __all__ = [
     "INPUT_SETS",
@@ -222,10 +223,7 @@ class MPCSettings:
 
     def with_changes(self, **changes: Any) -> MPCSettings:
         """A validated copy with some fields replaced; unknown names are rejected."""
-        valid = [f.name for f in fields(self)]
-        for key in changes:
-            if key not in valid:
-                raise ControllerError(f"unknown MPC setting '{key}'{suggest(key, valid)}; valid: {', '.join(valid)}")
+        check_known(changes, [f.name for f in fields(self)], what="MPC setting", error=ControllerError)
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
