@@ -269,3 +269,15 @@ def test_non_vectorizable_controller_runs_per_sample(design, reference, tmp_path
         assert a["tipped"] == b["tipped"]
         for k in ("time_upright", "max_abs_theta", "peak_thrust", "control_energy"):
             assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-12)
+
+
+def test_spawned_workers_set_their_thread_variables_to_one():
+    from segctrl.robustness.executors import spawn_pool
+
+    assert "SEGCTRL_TEST_THREADS" not in os.environ
+    pool = spawn_pool(1, ("SEGCTRL_TEST_THREADS",))
+    try:
+        assert pool.submit(os.getenv, "SEGCTRL_TEST_THREADS").result(timeout=60) == "1"
+        assert pool.submit(os.getenv, "NUMBA_NUM_THREADS").result(timeout=60) == os.environ.get("NUMBA_NUM_THREADS")
+    finally:
+        pool.shutdown()

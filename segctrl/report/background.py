@@ -14,21 +14,17 @@ lost worker costs time, never a section.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
 
-from segctrl.robustness.executors import ProcessExecutor, exit_with_parent
+from segctrl.robustness.executors import ProcessExecutor, spawn_pool
 
 __all__ = ["Background", "Gathered", "Pending", "PoolExecutor"]
 
 
-def _worker_init(parent: int) -> None:
-    # one thread per worker: the workers and the main process share the machine's cores
-    for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    exit_with_parent(parent)
+#: One thread per worker: the workers and the main process share the machine's cores.
+_THREAD_VARS = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class Pending:
@@ -99,11 +95,7 @@ class Background:
     def pool(self) -> Any:
         """The process pool, started on first use."""
         if self._pool is None:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
-                                             initializer=_worker_init, initargs=(os.getpid(),))
+            self._pool = spawn_pool(self.workers, _THREAD_VARS)
         return self._pool
 
     def submit(self, fn: Callable[..., Any], *args: Any, fallback: bool = True) -> Pending:

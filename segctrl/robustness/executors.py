@@ -94,10 +94,27 @@ def exit_with_parent(parent: int, period: float = 0.5) -> None:
     threading.Thread(target=watch, name="segctrl-exit-with-parent", daemon=True).start()
 
 
-def _worker_init(parent: int) -> None:
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+#: Thread-count variables a Monte Carlo worker sets to 1 (one thread per worker process).
+WORKER_THREAD_VARS: tuple[str, ...] = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+def _worker_init(parent: int, thread_vars: tuple[str, ...]) -> None:
+    for var in thread_vars:
+        os.environ.setdefault(var, "1")
     exit_with_parent(parent)
+
+
+def spawn_pool(workers: int, thread_vars: tuple[str, ...] = WORKER_THREAD_VARS) -> Any:
+    """A ``ProcessPoolExecutor`` of ``workers`` spawned processes (each starts clean).
+
+    Each worker sets the ``thread_vars`` to 1 unless they are set, and exits when this
+    process does (:func:`exit_with_parent`).
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(), tuple(thread_vars)))
 
 
 class ProcessExecutor(Executor):
@@ -114,11 +131,7 @@ class ProcessExecutor(Executor):
 
     def _ensure(self) -> Any:
         if self._pool is None:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
-                                             initializer=_worker_init, initargs=(os.getpid(),))
+            self._pool = spawn_pool(self.workers)
         return self._pool
 
     def imap_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
