@@ -144,3 +144,24 @@ def test_slip_plant_campaign_runs_the_mpc_on_the_workers(tmp_path):
         "sections"]["montecarlo"]
     assert {k: v["samples"] for k, v in mc["controllers"].items()} == {"open_loop": 2, "lqr": 2, "mpc_linear": 1}
     assert mc["controllers"]["open_loop"]["upright"] == 0 and mc["controllers"]["lqr"]["upright"] == 2
+
+
+def test_submit_per_key_sends_args_key_extras_and_plant(monkeypatch):
+    from types import SimpleNamespace
+
+    import segctrl.report.catalog as catalog
+    from segctrl.report.sections.responses import submit_per_key
+
+    sent = []
+    bg = SimpleNamespace(submit=lambda fn, *a: sent.append((fn, a)) or len(sent))
+    ctx = SimpleNamespace(background=bg, options=SimpleNamespace(plant="ideal"))
+    monkeypatch.setattr(catalog, "rebuild_args", lambda e: ("text", "src", "name", e.params))
+    e = SimpleNamespace(params="P")
+    parts = submit_per_key(ctx, e, max, ("tilt", "push"), lambda k: (len(k),))
+    assert parts == {"tilt": 1, "push": 2}
+    assert sent == [(max, (("text", "src", "name", "P"), "tilt", 4, None)),
+                    (max, (("text", "src", "name", "P"), "push", 4, None))]
+    assert submit_per_key(ctx, e, max, ("a",)) == {"a": 3} and sent[-1][1][1:] == ("a", None)
+    assert submit_per_key(SimpleNamespace(background=None, options=ctx.options), e, max, ("a",)) is None
+    monkeypatch.setattr(catalog, "rebuild_args", lambda e: None)
+    assert submit_per_key(ctx, e, max, ("a",)) is None

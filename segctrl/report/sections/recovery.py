@@ -160,14 +160,11 @@ def _iters(ctx: ReportContext, kind: str) -> int:
 def prefetch_recovery(ctx: ReportContext, e: ControllerEntry) -> None:
     """Submit a stepped controller's two searches to the build's workers (the plant travels with them)."""
     from segctrl.report.background import Gathered
-    from segctrl.report.catalog import rebuild_args
-    from segctrl.report.sections.responses import plant_for
+    from segctrl.report.sections.responses import submit_per_key
 
-    args = rebuild_args(e)
-    if ctx.background is None or args is None:
+    parts = submit_per_key(ctx, e, bisect_job, KINDS, lambda k: (_iters(ctx, k),))
+    if parts is None:
         return
-    plant = plant_for(ctx, e.params)
-    parts = {k: ctx.background.submit(bisect_job, args, k, _iters(ctx, k), plant) for k in KINDS}
     ctx.cache[f"recovery:{e.key}"] = Gathered(parts, lambda d: {**d, "criterion": CRITERION})
 
 

@@ -109,16 +109,31 @@ def _last_summary(parts: dict[str, tuple[Any, np.ndarray, dict]]) -> dict[str, A
     return parts[list(parts)[-1]][2]
 
 
-def prefetch_runs(ctx: ReportContext, e: ControllerEntry) -> None:
-    """Submit a stepped controller's scenario runs to the build's workers (the plant travels with them)."""
-    from segctrl.report.background import Gathered
+def submit_per_key(ctx: ReportContext, e: ControllerEntry, job: Any, keys: Any,
+                   extra: Any = None) -> dict[str, Any] | None:
+    """Submit ``job(args, key, *extra(key), plant)`` per key to the build's workers.
+
+    ``args`` rebuild the stepped controller in the worker and the plant of single runs
+    travels with the job. Returns the pending results by key, or None when there are no
+    workers or the controller cannot be rebuilt there (then the sections compute in
+    this process).
+    """
     from segctrl.report.catalog import rebuild_args
 
     args = rebuild_args(e)
     if ctx.background is None or args is None:
-        return
+        return None
     plant = plant_for(ctx, e.params)
-    parts = {name: ctx.background.submit(stepped_run_job, args, name, plant) for name in scenarios()}
+    return {k: ctx.background.submit(job, args, k, *(extra(k) if extra else ()), plant) for k in keys}
+
+
+def prefetch_runs(ctx: ReportContext, e: ControllerEntry) -> None:
+    """Submit a stepped controller's scenario runs to the build's workers (the plant travels with them)."""
+    from segctrl.report.background import Gathered
+
+    parts = submit_per_key(ctx, e, stepped_run_job, scenarios())
+    if parts is None:
+        return
     ctx.cache[f"runs:{e.key}"] = Gathered(parts, _runs_of)
     ctx.cache[f"runs_summary:{e.key}"] = Gathered(parts, _last_summary)
 
