@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import importlib
 import os
+import re
 import sys
 import traceback
 from collections.abc import Sequence
@@ -76,12 +77,34 @@ def _names_user_path(exc: OSError, argv: Sequence[str]) -> bool:
     return False
 
 
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)")
+
+
+def attach_negative_values(argv: Sequence[str]) -> list[str]:
+    """``--opt -0.05:0.2:26`` -> ``--opt=-0.05:0.2:26``: a value that starts with a minus sign.
+
+    argparse takes a token that starts with '-' for an option unless it is a plain negative
+    number, so a negative range (``--beta -0.05:0.2:26``, the sweep's documented default) or list
+    (``--beta -0.1,0.1``) was refused as "expected one argument". A token that starts with a
+    minus and a digit and follows a long option without ``=`` is that option's value (segctrl's
+    positional arguments are design names, never negative numbers).
+    """
+    out: list[str] = []
+    for tok in argv:
+        prev = out[-1] if out else ""
+        if prev.startswith("--") and "=" not in prev and prev != "--" and _NEGATIVE_VALUE.match(tok):
+            out[-1] = f"{prev}={tok}"
+        else:
+            out.append(tok)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``segctrl`` console script; returns the exit code.
 
     See the module docstring for the exit codes and ``--debug``.
     """
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = attach_negative_values(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     debug = "--debug" in argv[: next((i for i, a in enumerate(argv) if a in COMMANDS), len(argv))]
     try:
