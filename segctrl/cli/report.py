@@ -84,6 +84,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(result.summary)
     if result.failed:
+        sections = result.summary.get("sections", {})
+        for key in result.failed:  # why each one failed, one line each
+            why = sections.get(key, {}).get("failed") if isinstance(sections.get(key), dict) else None
+            print(f"segctrl: section {key} failed: {why or 'see the page'}", file=sys.stderr)
         print(f"segctrl: error: report sections failed: {', '.join(result.failed)} (see {result.index})",
               file=sys.stderr)
         return 1

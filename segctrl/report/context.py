@@ -81,6 +81,12 @@ class ReportOptions:
                 if not (isinstance(c, str) or is_controller_entry(c)):
                     raise ParameterError(f"controllers: {c!r} is neither a controller name, a Controller nor a "
                                          "(label, Controller) pair")
+            from segctrl.report.catalog import DESIGN_FILES  # (catalog imports this module)
+            from segctrl.validation import Choice
+
+            for c in self.controllers:  # an unknown name is bad input, refused before any work
+                if isinstance(c, str):
+                    Choice(tuple(DESIGN_FILES)).check("controllers", c)
 
     def described(self) -> dict[str, Any]:
         """JSON-ready options (a controller object by its label and class)."""
