@@ -13,7 +13,7 @@ from typing import Any
 
 from segctrl.errors import FileAccessError
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "to_jsonable", "writable"]
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "current_umask", "to_jsonable", "writable"]
 
 
 @contextlib.contextmanager
@@ -47,10 +47,31 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         with writable(target):
             with open(tmp_path, "rb") as fh:
                 os.fsync(fh.fileno())
+            # mkstemp makes the file 0600; the result gets the mode a plain open() would give it:
+            # the existing file's, else 0666 less the umask
+            os.chmod(tmp_path, _mode_for(target))
             os.replace(tmp_path, target)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def current_umask() -> int:
+    """The process's umask (read without changing it where the system tells it, Linux's /proc)."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    mask = os.umask(0o022)  # elsewhere: set and restore at once
+    os.umask(mask)
+    return mask
+
+
+def _mode_for(target: Path) -> int:
+    try:
+        return target.stat().st_mode & 0o7777
+    except OSError:
+        return 0o666 & ~current_umask()
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:

@@ -175,12 +175,15 @@ class ResultStore:
         p = Path(path)
         if not p.is_file():
             raise StoreError(f"store '{p}' does not exist")
-        conn = cls._connect(p)
+        conn = None
         try:
+            conn = cls._connect(p)
             return cls(p, conn)
-        except sqlite3.DatabaseError as exc:
-            conn.close()
-            raise StoreError(f"{p}: not a readable SQLite store ({exc})") from None
+        except sqlite3.DatabaseError as exc:  # not SQLite at all, or not a segctrl store
+            if conn is not None:
+                conn.close()
+            raise StoreError(f"store '{p}' is not a readable SQLite store ({exc}): give the store of a "
+                             "campaign, or another --store for a new one") from None
 
     def close(self) -> None:
         self.conn.close()
