@@ -22,7 +22,6 @@ A variant (one Monte Carlo sample, one ``--set``) is made with
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any, Self
@@ -30,7 +29,8 @@ from typing import Any, Self
 from segctrl.errors import ParameterError
 from segctrl.validation import Interval, check_known
 
-__all__ = ["PARAMETER_CONSTRAINTS", "PARAMETER_DOCS", "BatchParams", "TransporterParams", "parse_assignments"]
+__all__ = ["PARAMETER_BOUNDS", "PARAMETER_CONSTRAINTS", "PARAMETER_DOCS", "BatchParams", "TransporterParams",
+           "parse_assignments"]
 
 #: Per-field documentation: (report symbol, unit, description).
 PARAMETER_DOCS: dict[str, tuple[str, str, str]] = {
@@ -43,9 +43,31 @@ PARAMETER_DOCS: dict[str, tuple[str, str, str]] = {
     "com_height": ("Lg", "m", "axle-to-rider-COM distance"),
 }
 
-#: The allowed range of each field: every one is a finite number > 0 in its unit.
+#: Physical range of each field: (low, high) in its unit, both included. Wide enough for every
+#: transporter of this class and for textbook variants, narrow enough to refuse a value that cannot
+#: be a transporter (``rider_mass = 1e-300`` or ``1e308``: the dynamics then overflow):
+#:
+#: - base_mass 1-500 kg: a Ninebot S Max is about 22 kg, a Segway PT i2 about 48 kg;
+#: - rider_mass 0.1-500 kg: from the handlebar alone (the report's 1.5 kg) to beyond any rider
+#:   (transporters carry 100-120 kg);
+#: - wheel_inertia 1e-6-10 kg m^2 and rider_inertia 1e-3-200 kg m^2: the report's 0.02 and 20 kg m^2,
+#:   three or more decades either way;
+#: - wheel_radius 0.02-1 m: hub-motor wheels are 0.1-0.25 m (the report's 0.127 m);
+#: - gravity 0.1-30 m/s^2: from small moons to beyond Jupiter's 24.8 m/s^2;
+#: - com_height 0.05-3 m: the rider's COM above the axle (the report's 1.0 m).
+PARAMETER_BOUNDS: dict[str, tuple[float, float]] = {
+    "base_mass": (1.0, 500.0),
+    "rider_mass": (0.1, 500.0),
+    "wheel_inertia": (1e-6, 10.0),
+    "rider_inertia": (1e-3, 200.0),
+    "wheel_radius": (0.02, 1.0),
+    "gravity": (0.1, 30.0),
+    "com_height": (0.05, 3.0),
+}
+
+#: The allowed range of each field (:data:`PARAMETER_BOUNDS`, in its unit).
 PARAMETER_CONSTRAINTS: dict[str, Interval] = {
-    name: Interval(0.0, math.inf, closed="neither", unit=unit) for name, (_, unit, _) in PARAMETER_DOCS.items()
+    name: Interval(*PARAMETER_BOUNDS[name], unit=unit) for name, (_, unit, _) in PARAMETER_DOCS.items()
 }
 
 

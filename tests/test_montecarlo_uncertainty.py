@@ -28,7 +28,7 @@ def spec_of(**table):
     ({"theta0": {"dist": "cauchy", "loc": 0.0}}, "theta0", "unknown distribution 'cauchy'"),
     ({"rider_mass": {"dist": "uniform", "low": -10.0, "high": 80.0}}, "rider_mass", "outside its valid range"),
     ({"theta0": {"dist": "uniform", "low": -2.0, "high": 0.1}}, "theta0", "outside its valid range"),
-    ({"theta0": {"dist": "lognormal", "median": 0.1, "sigma": 1.0}}, "theta0", "leaves the valid range"),
+    ({"theta0": {"dist": "lognormal", "median": 0.1, "sigma": 2.0}}, "theta0", "of its probability outside"),
     ({"rider_mass": {"dist": "normal", "mean": -500.0, "std": 1.0}}, "rider_mass", "almost no probability"),
     ({"delay_steps": {"dist": "uniform", "low": 0, "high": 2}}, "delay_steps", "integer"),
     ({"rider_mass": {"dist": "normal", "mean": 70.0}}, "rider_mass", "needs 'std'"),
@@ -73,11 +73,22 @@ def test_distributions_match_scipy():
     assert counts.size == 4 and stats.chisquare(counts).pvalue > 1e-3
 
 
-def test_normal_is_truncated_to_the_valid_range():
-    spec = spec_of(com_height={"dist": "normal", "mean": 0.05, "std": 0.5})
+def test_normal_cut_by_the_valid_range_must_be_truncated_explicitly():
+    # most of this normal lies below the valid com_height: not what the user meant, unless said so
+    with pytest.raises(DesignError, match=r"com_height: normal\(mean=0.05, std=0.5\) puts 50\.0% of its "
+                                          r"probability outside the valid range"):
+        spec_of(com_height={"dist": "normal", "mean": 0.05, "std": 0.5})
+    spec = spec_of(com_height={"dist": "normal", "mean": 0.05, "std": 0.5, "low": 0.1})
     x = draw_samples(spec, TransporterParams(), 3, range(3000)).columns["com_height"]
-    assert x.min() > 0.0 and x.mean() > 0.05
+    assert x.min() >= 0.1 and x.mean() > 0.1
     TransporterParams(com_height=float(x.min()))  # every sample is a valid transporter
+
+
+def test_a_small_cut_by_the_valid_range_is_accepted_and_truncated():
+    # a log-normal tilt: 0.3 % of it lies beyond the tip angle, which the valid range cuts off
+    spec = spec_of(theta0={"dist": "lognormal", "median": 0.1, "sigma": 1.0})
+    x = draw_samples(spec, TransporterParams(), 5, range(3000)).columns["theta0"]
+    assert x.max() < np.pi / 2
 
 
 @settings(max_examples=30, deadline=None)

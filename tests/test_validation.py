@@ -146,8 +146,10 @@ def test_declared_constraints_drive_the_parameter_errors():
 
     assert set(PARAMETER_CONSTRAINTS) == set(TransporterParams.names())
     assert set(SLIP_CONSTRAINTS) == set(SlipParams.names())
-    with pytest.raises(ParameterError, match=r"^rider_mass = -3 kg: must be > 0 kg$"):
+    with pytest.raises(ParameterError, match=r"^rider_mass = -3 kg: must be in \[0.1, 500\] kg$"):
         TransporterParams(rider_mass=-3)
+    with pytest.raises(ParameterError, match=r"^rider_mass = 1e\+308 kg: must be in \[0.1, 500\] kg$"):
+        TransporterParams(rider_mass=1e308)  # overflowed the dynamics before it had a bound
     with pytest.raises(ParameterError, match=r"^rolling_resistance = 0.5: must be in \[0, 0.5\)$"):
         SlipParams(rolling_resistance=0.5)
     assert SlipParams(motor_stall_torque=math.inf).motor_limited is False

@@ -21,13 +21,14 @@ Distributions (all optionally truncated with ``low``/``high`` except ``uniform``
 
 ``uniform``   ``low`` < ``high``.
 ``normal``    ``mean``, ``std`` > 0; truncated to [low, high] intersected with the key's
-              valid range (inverse-CDF sampling, so truncation keeps the stream aligned).
-``lognormal`` ``median`` > 0 (or ``mu`` = ln median) and ``sigma`` > 0.
+              valid range (inverse-CDF sampling, so truncation keeps the stream aligned); the
+              valid range may cut off at most 1 % that ``low``/``high`` did not ask to cut.
+``lognormal`` ``median`` > 0 (or ``mu`` = ln median) and ``sigma`` > 0; truncated like the normal.
 ``integers``  inclusive ``low`` <= ``high`` (integer keys only: ``delay_steps``).
 
-A spec whose support leaves the key's valid range (e.g. a uniform rider mass reaching
-0 kg, a log-normal tilt that can exceed pi/2) is rejected naming the key; so is a normal
-whose valid part holds less than 1e-6 of its probability. Each key draws from its own
+A uniform or integer spec that leaves the key's valid range (e.g. a uniform rider mass
+reaching 0 kg) is rejected naming the key; so is a normal or log-normal whose valid part
+holds less than 1e-6 of its probability. Each key draws from its own
 fixed slot of the sample's uniform stream (:mod:`segctrl.robustness.sampling`), so making
 one more key uncertain leaves every other key's values unchanged.
 """
@@ -289,10 +290,15 @@ def parse_dist(key: str, spec: Any, ctx: DesignContext) -> Dist:
                    else info.high)
         from scipy.special import ndtr
 
-        mass = float(ndtr((hi - a["mean"]) / a["std"]) - ndtr((lo - a["mean"]) / a["std"]))
+        def ncdf(x: float) -> float:
+            return float(ndtr((x - a["mean"]) / a["std"]))
+
+        mass = ncdf(hi) - ncdf(lo)
         if mass < 1e-6:
             raise ctx.error(key, f"normal(mean={a['mean']:g}, std={a['std']:g}) puts almost no probability "
                                  f"({mass:.2g}) inside [{lo:g}, {hi:g}] (valid range {info.describe()})")
+        _check_implicit_cut(key, f"normal(mean={a['mean']:g}, std={a['std']:g})", mass,
+                            ncdf(a.get("high", _INF)) - ncdf(a.get("low", -_INF)), info, ctx)
         a["low"], a["high"] = float(lo), float(hi)
     elif kind == "lognormal":
         if not a["sigma"] > 0:
@@ -306,17 +312,45 @@ def parse_dist(key: str, spec: Any, ctx: DesignContext) -> Dist:
         if "low" in a and "high" in a and a["low"] >= a["high"]:
             raise ctx.error(key, f"lower bound low = {a['low']!r} must be < upper bound high = {a['high']!r}")
         _check_explicit_bounds(key, a, info, ctx)
-        lo, hi = max(a.get("low", 0.0), 0.0), a.get("high", _INF)
-        # a log-normal is > 0 and unbounded above unless truncated with 'high'
-        if lo < info.low or (lo == info.low and lo > 0 and info.low_open) or hi > info.high or (
-                hi == info.high and math.isfinite(hi) and info.high_open):
-            raise ctx.error(key, f"lognormal support ({lo:g}, {hi:g}) leaves the valid range {info.describe()}; "
-                                 f"truncate it with 'low'/'high' inside that range")
+        # as for the normal: the tails beyond the valid range are cut off (a log-normal is > 0 anyway)
+        lo = a.get("low", np.nextafter(info.low, _INF) if info.low_open and math.isfinite(info.low) else info.low)
+        hi = a.get("high", np.nextafter(info.high, -_INF) if info.high_open and math.isfinite(info.high)
+                   else info.high)
+        lo = max(float(lo), 0.0)
+        from scipy.special import ndtr
+
+        def cdf(x: float) -> float:
+            return 0.0 if x <= 0 else float(ndtr((math.log(x) - a["mu"]) / a["sigma"]))
+
+        mass = cdf(hi) - cdf(lo)
+        what = f"lognormal(median={math.exp(a['mu']):g}, sigma={a['sigma']:g})"
+        if mass < 1e-6:
+            raise ctx.error(key, f"{what} puts almost no probability ({mass:.2g}) inside [{lo:g}, {hi:g}] "
+                                 f"(valid range {info.describe()})")
+        _check_implicit_cut(key, what, mass, cdf(a.get("high", _INF)) - cdf(a.get("low", 0.0)), info, ctx)
         a["low"], a["high"] = float(lo), float(hi)
     if kind in ("uniform", "integers") and not info.contains(a["low"], a["high"]):
         raise ctx.error(key, f"{kind}[{a['low']:g}, {a['high']:g}] puts '{key}' outside its valid range "
                              f"{info.describe()}")
     return Dist(kind, a)
+
+
+#: The largest share of a distribution's probability the key's valid range may cut off without
+#: the user truncating it explicitly (1 %): more is a spec that does not mean what it says.
+IMPLICIT_CUT_MAX = 0.01
+
+
+def _check_implicit_cut(key: str, what: str, kept: float, asked: float, info: KeyInfo,
+                        ctx: DesignContext) -> None:
+    """Refuse a spec whose valid range silently cuts off more than :data:`IMPLICIT_CUT_MAX` of it.
+
+    ``asked`` is the probability inside the user's own bounds (1 without any), ``kept`` inside
+    those and the key's valid range.
+    """
+    cut = 1.0 - kept / asked if asked > 0 else 1.0
+    if cut > IMPLICIT_CUT_MAX:
+        raise ctx.error(key, f"{what} puts {cut:.1%} of its probability outside the valid range "
+                             f"{info.describe()}; give 'low'/'high' to truncate it explicitly, or change it")
 
 
 def _check_explicit_bounds(key: str, a: dict[str, float], info: KeyInfo, ctx: DesignContext) -> None:
