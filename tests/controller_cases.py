@@ -78,7 +78,10 @@ def run_closed_loop(ctrl: Any, *, theta0: float = 0.1, t_end: float = 30.0,
     an independent integrator elsewhere (solve_ivp: ``simulate(..., method="solve_ivp")``).
     push = (force N, duration s, start time s) on the rider's COM; ``speed(t)`` is sampled
     at the controller's samples. Rows k of ``states`` / ``inputs``: the state after
-    interval k, the input applied over it; after a tip the last state is the tip state.
+    interval k, the input applied over it (after the actuator limits); after a tip the last
+    state is the tip state. ``outputs`` is what ``ctrl.step`` itself returned, sample by sample
+    (rows k align with ``inputs``; one row more, the command at t_end, when it did not tip):
+    assert input bounds on ``outputs``, which the engine's clipping cannot hide.
     """
 
     from engine_support import StepOnly
@@ -92,8 +95,43 @@ def run_closed_loop(ctrl: Any, *, theta0: float = 0.1, t_end: float = 30.0,
     pushes = (Push(float(force), float(duration), float(start)),) if force else ()
     command: Any = 0.0 if speed is None else [(k * dt, float(speed(k * dt))) for k in range(n + 1)]
     scenario = Scenario(t_end=n * dt, theta0=theta0, pushes=pushes, speed_command=command)
-    res = simulate(StepOnly(ctrl, name=ctrl.name), p, scenario, substep=dt / substeps)
+    recorder = StepOnly(ctrl, name=ctrl.name)
+    res = simulate(recorder, p, scenario, substep=dt / substeps)
     X = res.states[1:]
-    return {"t": res.t[1:], "states": X, "inputs": res.inputs[:-1], "tipped": bool(res.metrics["tipped"]),
-            "time_upright": float(res.metrics["time_upright"])}
+    return {"t": res.t[1:], "states": X, "inputs": res.inputs[:-1], "outputs": recorder.outputs(),
+            "tipped": bool(res.metrics["tipped"]), "time_upright": float(res.metrics["time_upright"]),
+            "metrics": res.metrics}
+
+
+def replay_step(ctrl: Any, measurements: Any, reference: Any, lean: Any = None) -> Any:
+    """The controller's own outputs on recorded measurements: reset, then ``ctrl.step`` row by row.
+
+    For the runs only the engine's record exists of (batch runs, the CLI, the report): the
+    engine clips the inputs it records, the controller's step on the same measurements shows
+    what the controller asked for. Row k: ``ctrl.step(measurements[k], k dt, reference[k])``,
+    after ``ctrl.set_rider_lean(lean[k])`` (zero by default), shape (len(measurements), 2).
+    """
+    import numpy as np
+
+    y = np.asarray(measurements, dtype=float).reshape(-1, 4)
+    r = np.broadcast_to(np.asarray(reference, dtype=float), (len(y),))
+    lean_k = np.zeros(len(y)) if lean is None else np.broadcast_to(np.asarray(lean, dtype=float), (len(y),))
+    ctrl.reset()
+    out = np.empty((len(y), 2))
+    for k in range(len(y)):
+        ctrl.set_rider_lean(float(lean_k[k]))
+        out[k] = ctrl.step(y[k].copy(), k * float(ctrl.dt), float(r[k]))
+    return out
+
+
+def assert_within_limits(u: Any, limits: Any, *, atol: float = 1e-9) -> None:
+    """Every row [F_T, beta] of ``u`` within +-thrust_max (N) and +-beta_max (rad) of ``limits``."""
+    import numpy as np
+
+    u = np.asarray(u, dtype=float).reshape(-1, 2)
+    assert u.size, "no controller outputs recorded"
+    assert np.all(np.isfinite(u)), "non-finite controller output"
+    worst = np.abs(u).max(axis=0)
+    assert worst[0] <= limits.thrust_max + atol, f"controller asked for |F_T| = {worst[0]:g} N > {limits.thrust_max:g}"
+    assert worst[1] <= limits.beta_max + atol, f"controller asked for |beta| = {worst[1]:g} rad > {limits.beta_max:g}"
 

@@ -68,6 +68,15 @@ class StepOnly(Controller):
     """A controller seen through ``reset``/``step`` only (no linear form): the engine steps it run by run.
 
     The one wrapper the tests use to drive the engine's per-run (MPC) path with a linear controller.
+    It also records what the controller itself returned: the engine clips its inputs to the
+    actuator limits before it records them, so a bound asserted on the engine's record holds
+    whatever the controller does; assert bounds on :meth:`outputs` instead.
+
+    Attributes
+    ----------
+    runs_ : list of list of ndarray
+        Per run (each :meth:`reset` starts one), a copy of every ``inner.step`` return value
+        [F_T, beta] (N, rad), in order.
     """
 
     def __init__(self, inner: Controller, *, name: str = "step_only") -> None:
@@ -75,12 +84,23 @@ class StepOnly(Controller):
         self.name = name
         self.dt = inner.dt
         self.limits = inner.limits
+        self.runs_: list[list[np.ndarray]] = []
 
     def reset(self) -> None:
         self.inner.reset()
+        self.runs_.append([])
 
     def step(self, y, t, r=0.0):
-        return self.inner.step(y, t, r)
+        u = self.inner.step(y, t, r)
+        if not self.runs_:
+            self.runs_.append([])
+        self.runs_[-1].append(np.array(u, dtype=float, copy=True).reshape(2))
+        return u
 
     def set_rider_lean(self, lean: float) -> None:
         self.inner.set_rider_lean(lean)
+
+    def outputs(self, run: int = -1) -> np.ndarray:
+        """The controller's own outputs of one run (the last by default), shape (steps, 2)."""
+        rows = self.runs_[run] if self.runs_ else []
+        return np.array(rows, dtype=float).reshape(-1, 2)

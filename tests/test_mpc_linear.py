@@ -5,14 +5,25 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controller_cases import assert_within_limits, run_closed_loop
+
 from segctrl.controllers.base import InputLimits
 from segctrl.controllers.mpc_linear import LinearMPC
-from segctrl.controllers.mpc_recovery import closed_loop
 from segctrl.errors import ControllerError
 
 pytest.importorskip("osqp")
 
 F_MAX = 400.0
+
+
+def closed_loop(ctrl, params, theta0, t_end, *, push=(0.0, 0.0, 0.0), speed_command=None):
+    """One engine run at 1 ms RK4 substeps: (states after each sample, applied inputs, the
+    controller's own outputs, tipped). Bounds are asserted on the own outputs: the engine
+    clips what it applies and records."""
+    speed = None if speed_command is None else (lambda t: speed_command)
+    res = run_closed_loop(ctrl, theta0=theta0, t_end=t_end, push=push, speed=speed,
+                          substeps=round(ctrl.dt / 1e-3), params=params)
+    return res["states"], res["inputs"], res["outputs"], res["tipped"]
 
 
 @pytest.fixture(scope="module")
@@ -67,21 +78,22 @@ def test_terminal_weight_q_does_not_stabilize_but_dare_does(params):
 
 
 def test_upright_30s_from_0p15_thrust_bound_exact(mpc, params):
-    _t, x, u, tipped = closed_loop(mpc, params, 0.15, 30.0)
+    x, u, own, tipped = closed_loop(mpc, params, 0.15, 30.0)
     assert not tipped
-    assert np.all(np.abs(u[:, 0]) <= F_MAX)
-    assert np.abs(u[:, 0]).max() > 0.9 * F_MAX  # the bound is reached, not avoided
-    assert np.all(np.abs(u[:, 1]) <= mpc.limits.beta_max)
+    assert_within_limits(own, mpc.limits)  # F_MAX and beta_max, as the MPC returned them
+    assert mpc.limits.thrust_max == F_MAX
+    assert np.abs(own[:, 0]).max() > 0.9 * F_MAX  # the bound is reached, not avoided
+    np.testing.assert_array_equal(u, own[:len(u)])  # nothing left for the actuator limits to clip
     assert abs(x[-1, 2]) < 1e-3 and abs(x[-1, 0]) < 0.05
     assert mpc.fallbacks_ == 0
 
 
 def test_upright_through_push(mpc, params):
-    _, x, u, tipped = closed_loop(mpc, params, 0.0, 10.0, push=(300.0, 0.2, 1.0))
+    x, _u, own, tipped = closed_loop(mpc, params, 0.0, 10.0, push=(300.0, 0.2, 1.0))
     assert not tipped
     assert np.abs(x[:, 2]).max() > 0.02  # the push did something
     assert abs(x[-1, 2]) < 1e-3
-    assert np.all(np.abs(u[:, 0]) <= F_MAX)
+    assert_within_limits(own, mpc.limits)
 
 
 def test_soft_theta_bound_held_within_margin(params):
@@ -90,11 +102,11 @@ def test_soft_theta_bound_held_within_margin(params):
     push = (400.0, 0.3, 0.5)
     ctrl = LinearMPC(params, inputs="F_T", theta_max=0.1, time_limit=0)
     free = LinearMPC(params, inputs="F_T", theta_max=1.5, time_limit=0)
-    _, x, u, _ = closed_loop(ctrl, params, 0.0, 5.0, push=push)
-    _, xf, _, _ = closed_loop(free, params, 0.0, 5.0, push=push)
+    x, _u, own, _ = closed_loop(ctrl, params, 0.0, 5.0, push=push)
+    xf, _, _, _ = closed_loop(free, params, 0.0, 5.0, push=push)
     assert np.abs(xf[:, 2]).max() > 0.3          # without the bound theta goes much further
     assert np.abs(x[:, 2]).max() <= 0.1 + 0.005
-    assert np.all(np.abs(u[:, 0]) <= F_MAX)
+    assert_within_limits(own, ctrl.limits)
     assert ctrl.fallbacks_ == 0
 
 
@@ -105,21 +117,21 @@ def test_infeasible_start_beyond_soft_bound(params):
     ctrl.step(np.array([0.0, 0.0, 0.2, 0.0]), 0.0)
     assert ctrl.fallbacks_ == 0
     assert ctrl.predicted()["slack"].max() > 0.05
-    _, x, _u, tipped = closed_loop(ctrl, params, 0.2, 8.0)
+    x, _u, _own, tipped = closed_loop(ctrl, params, 0.2, 8.0)
     assert not tipped and abs(x[-1, 2]) < 1e-3
     assert ctrl.fallbacks_ == 0
 
 
 def test_unrecoverable_start_gives_bounded_finite_inputs(params):
     ctrl = LinearMPC(params, inputs="F_T", time_limit=0)
-    _, _, u, tipped = closed_loop(ctrl, params, 1.0, 3.0)
+    _, _, own, tipped = closed_loop(ctrl, params, 1.0, 3.0)
     assert tipped
-    assert np.all(np.isfinite(u)) and np.all(np.abs(u[:, 0]) <= F_MAX)
+    assert_within_limits(own, ctrl.limits)  # finite, and within F_MAX as the MPC returned them
 
 
 def test_speed_tracking(params):
     ctrl = LinearMPC(params, time_limit=0)
-    _, x, _u, tipped = closed_loop(ctrl, params, 0.0, 15.0, speed_command=3.0)
+    x, _u, _own, tipped = closed_loop(ctrl, params, 0.0, 15.0, speed_command=3.0)
     assert not tipped
     assert x[-1, 1] == pytest.approx(3.0, abs=0.01)
     assert abs(x[-1, 2]) < 1e-3
@@ -150,9 +162,9 @@ def test_rider_lean_as_measured_disturbance(params):
 def test_rate_limits_respected(params):
     lim = InputLimits(thrust_rate_max=2000.0, beta_rate_max=1.0)
     ctrl = LinearMPC(params, limits=lim, time_limit=0)
-    _, _x, u, tipped = closed_loop(ctrl, params, 0.1, 5.0)
+    _x, _u, own, tipped = closed_loop(ctrl, params, 0.1, 5.0)
     assert not tipped
-    du = np.abs(np.diff(u, axis=0))
+    du = np.abs(np.diff(own, axis=0))  # the MPC's own moves, before the engine's rate clipping
     assert du[:, 0].max() <= 2000.0 * ctrl.dt + 1e-9
     assert du[:, 1].max() <= 1.0 * ctrl.dt + 1e-9
     assert ctrl.fallbacks_ == 0
@@ -162,9 +174,9 @@ def test_slip_limit_tightens_thrust_bound(params):
     ctrl = LinearMPC(params, slip_mu=0.2, time_limit=0)
     bound = 0.2 * (params.base_mass + params.rider_mass) * params.gravity
     assert ctrl.model_.u_bound[0] == pytest.approx(bound)
-    _, _, u, _ = closed_loop(ctrl, params, 0.15, 2.0)
-    assert np.abs(u[:, 0]).max() <= bound
-    assert np.abs(u[:, 0]).max() > 0.9 * bound
+    _, _, own, _ = closed_loop(ctrl, params, 0.15, 2.0)
+    assert np.abs(own[:, 0]).max() <= bound + 1e-9
+    assert np.abs(own[:, 0]).max() > 0.9 * bound
 
 
 def test_forced_solver_failure_falls_back_to_lqr(params):
@@ -176,7 +188,7 @@ def test_forced_solver_failure_falls_back_to_lqr(params):
     assert ctrl.fallbacks_ == 1
     assert "maximum iterations" in next(iter(ctrl.fallback_reasons_))
     np.testing.assert_allclose(u, np.clip(-ctrl.K_ @ y, -ctrl.model_.u_bound, ctrl.model_.u_bound))
-    _, _x, u, tipped = closed_loop(ctrl, params, 0.1, 5.0)
+    _x, _u, _own, tipped = closed_loop(ctrl, params, 0.1, 5.0)
     # 250 samples in 5 s; the engine also computes (records, does not apply) the command at t_end
     assert not tipped and ctrl.fallbacks_ == 251
     assert ctrl.summary()["fallbacks"] == 251
