@@ -7,12 +7,23 @@ import pytest
 
 pytest.importorskip("casadi")
 
+from controller_cases import assert_within_limits, run_closed_loop
+
 from segctrl.controllers.mpc_linear import LinearMPC
 from segctrl.controllers.mpc_nonlinear import NonlinearMPC
-from segctrl.controllers.mpc_recovery import closed_loop, is_recovered, max_recoverable_theta0
+from segctrl.controllers.mpc_recovery import is_recovered, max_recoverable_theta0
 from segctrl.errors import ControllerError
 
 F_MAX = 400.0
+
+
+def closed_loop(ctrl, params, theta0, t_end, *, push=(0.0, 0.0, 0.0)):
+    """One engine run at 1 ms RK4 substeps: (states after each sample, applied inputs, the
+    controller's own outputs, tipped). Bounds are asserted on the own outputs: the engine
+    clips what it applies and records."""
+    res = run_closed_loop(ctrl, theta0=theta0, t_end=t_end, push=push, substeps=round(ctrl.dt / 1e-3),
+                          params=params)
+    return res["states"], res["inputs"], res["outputs"], res["tipped"]
 
 
 @pytest.fixture(scope="module")
@@ -21,19 +32,21 @@ def nmpc() -> NonlinearMPC:
 
 
 def test_upright_30s_from_0p15_thrust_bound_exact(nmpc, params):
-    _, x, u, tipped = closed_loop(nmpc, params, 0.15, 30.0)
+    x, u, own, tipped = closed_loop(nmpc, params, 0.15, 30.0)
     assert not tipped
-    assert np.all(np.abs(u[:, 0]) <= F_MAX) and np.abs(u[:, 0]).max() > 0.9 * F_MAX
-    assert np.all(np.abs(u[:, 1]) <= nmpc.limits.beta_max)
+    assert nmpc.limits.thrust_max == F_MAX
+    assert_within_limits(own, nmpc.limits)  # F_MAX and beta_max, as the MPC returned them
+    assert np.abs(own[:, 0]).max() > 0.9 * F_MAX
+    np.testing.assert_array_equal(u, own[:len(u)])  # nothing left for the actuator limits to clip
     assert np.abs(x[:, 2]).max() <= nmpc.settings.theta_max
     assert abs(x[-1, 2]) < 1e-3 and abs(x[-1, 0]) < 0.05
     assert nmpc.fallbacks_ == 0
 
 
 def test_upright_through_push(nmpc, params):
-    _, x, u, tipped = closed_loop(nmpc, params, 0.0, 8.0, push=(300.0, 0.2, 1.0))
+    x, _u, own, tipped = closed_loop(nmpc, params, 0.0, 8.0, push=(300.0, 0.2, 1.0))
     assert not tipped and abs(x[-1, 2]) < 1e-3
-    assert np.all(np.abs(u[:, 0]) <= F_MAX)
+    assert_within_limits(own, nmpc.limits)
 
 
 def test_soft_theta_bound_held_within_margin(params):
@@ -41,10 +54,10 @@ def test_soft_theta_bound_held_within_margin(params):
     # t = 0.9 s fails or not depending on the last bits of the plant integration (then the LQR
     # fallback, not the MPC, overshoots the bound)
     ctrl = NonlinearMPC(params, inputs="F_T", theta_max=0.1, time_limit=0)
-    _, x, u, tipped = closed_loop(ctrl, params, 0.0, 4.0, push=(350.0, 0.3, 0.5))
+    x, _u, own, tipped = closed_loop(ctrl, params, 0.0, 4.0, push=(350.0, 0.3, 0.5))
     assert not tipped and ctrl.fallbacks_ == 0
     assert np.abs(x[:, 2]).max() <= 0.1 + 0.005
-    assert np.all(np.abs(u[:, 0]) <= F_MAX)
+    assert_within_limits(own, ctrl.limits)
 
 
 @pytest.mark.parametrize("inputs", ["F_T", "F_T+beta"])
@@ -58,17 +71,17 @@ def test_agrees_with_linear_mpc_near_upright(inputs, params):
         # O(|x|^2) model difference: agree to 1 % of the move (and 0.05 N)
         np.testing.assert_allclose(un[0], ul[0], rtol=1e-2, atol=0.05)
         np.testing.assert_allclose(un[1], ul[1], rtol=1e-2, atol=1e-4)
-    _, xl, _, _ = closed_loop(lin, params, 0.02, 3.0)
-    _, xn, _, _ = closed_loop(non, params, 0.02, 3.0)
+    xl, _, _, _ = closed_loop(lin, params, 0.02, 3.0)
+    xn, _, _, _ = closed_loop(non, params, 0.02, 3.0)
     assert np.abs(xl[:, 2] - xn[:, 2]).max() < 2e-4
 
 
 @pytest.mark.parametrize("solver", ["rti", "ipopt"])
 def test_other_solvers_stabilize(solver, params):
     ctrl = NonlinearMPC(params, solver=solver, time_limit=0, max_iter=100)
-    _, x, u, tipped = closed_loop(ctrl, params, 0.15, 3.0)
+    x, _u, own, tipped = closed_loop(ctrl, params, 0.15, 3.0)
     assert not tipped and abs(x[-1, 2]) < 5e-3
-    assert np.all(np.abs(u[:, 0]) <= F_MAX)
+    assert_within_limits(own, ctrl.limits)
     assert ctrl.fallbacks_ == 0
 
 
@@ -120,7 +133,7 @@ def test_forced_solver_failure_falls_back_to_lqr(params):
     u = ctrl.step(y, 0.0)
     np.testing.assert_allclose(u, np.clip(-ctrl.K_ @ y, -ctrl.model_.u_bound, ctrl.model_.u_bound))
     assert ctrl.fallbacks_ == 1 and ctrl.fallback_reasons_["non-finite solution"] == 1
-    _, _x, u, tipped = closed_loop(ctrl, params, 0.1, 3.0)
+    _x, _u, _own, tipped = closed_loop(ctrl, params, 0.1, 3.0)
     # 150 samples in 3 s; the engine also computes (records, does not apply) the command at t_end
     assert not tipped and ctrl.summary()["fallbacks"] == 151
 
@@ -135,7 +148,7 @@ def test_sqp_failure_status_falls_back(params):
 
 def test_infeasible_start_beyond_soft_bound(params):
     ctrl = NonlinearMPC(params, theta_max=0.1, time_limit=0)
-    _, x, _, tipped = closed_loop(ctrl, params, 0.2, 5.0)
+    x, _, _, tipped = closed_loop(ctrl, params, 0.2, 5.0)
     assert not tipped and abs(x[-1, 2]) < 1e-3
     assert ctrl.fallbacks_ == 0
 
