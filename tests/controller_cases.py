@@ -100,7 +100,30 @@ def run_closed_loop(ctrl: Any, *, theta0: float = 0.1, t_end: float = 30.0,
     X = res.states[1:]
     return {"t": res.t[1:], "states": X, "inputs": res.inputs[:-1], "outputs": recorder.outputs(),
             "tipped": bool(res.metrics["tipped"]), "time_upright": float(res.metrics["time_upright"]),
-            "metrics": res.metrics}
+            "metrics": res.metrics, "measurements": res.measurements, "reference": res.reference}
+
+
+def replay_form(ctrl: Any, run: dict[str, Any]) -> Any:
+    """A linear controller's unsaturated demand u = Cc z + Dc w + u0 along a run of :func:`run_closed_loop`.
+
+    The form is run by hand on the run's measurements and speed commands, its state updated
+    with the input clipped to ``ctrl.limits`` (anti-windup as in the engine): row k is what
+    the controller's linear law asked for at sample k, before any limit (rows of ``outputs``).
+    """
+    import numpy as np
+
+    form = ctrl.linear_form()
+    y = np.asarray(run["measurements"], dtype=float)[: len(run["outputs"])]
+    r = np.asarray(run["reference"], dtype=float)[: len(y)]
+    upper = ctrl.limits.upper
+    z = form.z0.copy()
+    out = np.empty((len(y), 2))
+    for k in range(len(y)):
+        w = np.concatenate((y[k], [r[k]]))
+        u = form.output(z, w)
+        out[k] = u
+        z = form.update(z, w, u, np.clip(u, -upper, upper))
+    return out
 
 
 def replay_step(ctrl: Any, measurements: Any, reference: Any, lean: Any = None) -> Any:

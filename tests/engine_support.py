@@ -101,6 +101,10 @@ class StepOnly(Controller):
         self.inner.set_rider_lean(lean)
 
     def outputs(self, run: int = -1) -> np.ndarray:
-        """The controller's own outputs of one run (the last by default), shape (steps, 2)."""
-        rows = self.runs_[run] if self.runs_ else []
+        """The controller's own outputs of one run (the last by default), shape (steps, 2).
+
+        Runs are counted among those with at least one step (a reset without a step is none).
+        """
+        runs = [r for r in self.runs_ if r]
+        rows = runs[run] if runs else []
         return np.array(rows, dtype=float).reshape(-1, 2)

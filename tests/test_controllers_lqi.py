@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from controller_cases import run_closed_loop
+from controller_cases import assert_within_limits, replay_form, run_closed_loop
 
 from segctrl.controllers.cascade import CascadePID
 from segctrl.controllers.lqi import LQI
@@ -23,11 +23,14 @@ def test_tracks_speed_steps_with_zero_steady_state_error(make):
     ctrl = make()
     res = run_closed_loop(ctrl, theta0=0.0, t_end=40.0, speed=speed_profile)
     assert not res["tipped"]
-    t, X, U = res["t"], res["states"], res["inputs"]
+    t, X, own = res["t"], res["states"], res["outputs"]
     for t_end_segment, target in ((20.0, 3.0), (40.0, 5.5)):
         k = np.searchsorted(t, t_end_segment - 0.01) - 1
         assert X[k, 1] == pytest.approx(target, abs=0.02 if make is CascadePID else 1e-3)
-    assert np.max(np.abs(U[:, 0])) < ctrl.limits.thrust_max  # no saturation at the defaults
+    # no saturation at the defaults: what the controller asked for, before any clipping
+    demand = replay_form(ctrl, res)
+    assert np.max(np.abs(demand[:, 0])) < ctrl.limits.thrust_max
+    np.testing.assert_allclose(own, demand, rtol=1e-12, atol=1e-9)  # step returned the unclipped demand
 
 
 def test_lqi_steady_state_error_vanishes_on_the_nonlinear_plant():
@@ -39,9 +42,13 @@ def test_full_setpoint_weight_saturates_and_anti_windup_limits_the_damage():
     """speed_weight = 1 on a 3 m/s step asks for more than 400 N: the input sits exactly at the limit."""
     ctrl = LQI(speed_weight=1.0)
     res = run_closed_loop(ctrl, theta0=0.0, t_end=3.0, speed=lambda t: 3.0 if t >= 1.0 else 0.0)
-    U = res["inputs"]
-    assert np.max(np.abs(U[:, 0])) == pytest.approx(400.0)
-    assert np.all(np.abs(U[:, 0]) <= 400.0)
+    own = res["outputs"]  # what LQI.step returned, not the engine's clipped record
+    assert ctrl.limits.thrust_max == 400.0
+    assert_within_limits(own, ctrl.limits)
+    assert np.max(np.abs(own[:, 0])) == pytest.approx(400.0)
+    demand = replay_form(ctrl, res)  # its linear law before the limit: it does ask for more than 400 N
+    assert np.max(np.abs(demand[:, 0])) > 400.0
+    np.testing.assert_allclose(own, np.clip(demand, -ctrl.limits.upper, ctrl.limits.upper), rtol=1e-12, atol=1e-9)
 
 
 def test_lqi_reduces_to_the_lqr_gain_with_matching_weights():
