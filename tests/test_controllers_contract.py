@@ -33,13 +33,23 @@ def test_is_a_controller_with_dt_and_limits(case):
 
 
 def test_step_returns_finite_pair_within_limits(case):
-    _, ctrl, _ = case
+    """The controller's own step output, small and large measurements: large ones drive every
+    feedback controller to a bound, so a step that returns more than its limits is seen."""
+    from controller_cases import assert_within_limits
+
+    _, ctrl, feedback = case
     ctrl.reset()
-    for k, y in enumerate(_measurements()):
+    outs = []
+    ys = np.vstack((_measurements(), 10 * _measurements(seed=3)))
+    for k, y in enumerate(ys):
         u = ctrl.step(y, k * ctrl.dt, 0.5)
         assert isinstance(u, np.ndarray) and u.shape == (2,)
-        assert np.all(np.isfinite(u))
-        assert abs(u[0]) <= ctrl.limits.thrust_max + 1e-9 and abs(u[1]) <= ctrl.limits.beta_max + 1e-9
+        outs.append(u.copy())
+    outs = np.array(outs)
+    assert_within_limits(outs, ctrl.limits)
+    if feedback:  # some input reaches its bound: the limits were exercised, not avoided
+        reach = np.abs(outs).max(axis=0) / np.array([ctrl.limits.thrust_max, ctrl.limits.beta_max])
+        assert reach.max() >= 1.0 - 1e-6
 
 
 def test_reset_makes_runs_repeatable(case):
@@ -122,18 +132,31 @@ def test_feedback_stays_upright_30s_on_nonlinear_plant(case):
     RK4 at 5 ms instead of the engine's 1 ms default to keep the suite fast: the closed loops'
     fastest plant modes are ~10 rad/s, where RK4 at 5 ms is accurate to ~1e-6 rad
     (test_rk4_step_does_not_matter checks it on the LQR)."""
+    from controller_cases import assert_within_limits, replay_step
+    from engine_support import StepOnly
+
     from segctrl.simulate.closedloop import Push, Scenario, simulate_batch
 
     _, ctrl, feedback = case
     scenarios = [Scenario(t_end=30.0, theta0=0.1),
                  Scenario(t_end=30.0, theta0=0.1, pushes=(Push(150.0, 0.2, 5.0),))]
-    res = simulate_batch(ctrl, scenarios=scenarios, keep_trajectories=True, engine="numpy", substep=5e-3)
+    # a stepped controller (no linear form) runs through a recorder of its own outputs (the same
+    # per-run engine path); a linear one runs in the batch kernel and is stepped afterwards on the
+    # recorded measurements
+    stepped = ctrl.linear_form() is None
+    runner = StepOnly(ctrl, name=ctrl.name) if stepped else ctrl
+    res = simulate_batch(runner, scenarios=scenarios, keep_trajectories=True, engine="numpy", substep=5e-3)
     if feedback:
         assert not np.any(res.metrics["tipped"]) and np.allclose(res.metrics["time_upright"], 30.0)
         tail = res.states[:, -100:]  # settled at its equilibrium pitch by the end
         assert np.all(np.ptp(tail[..., 2], axis=1) < 1e-3) and np.max(np.abs(tail[..., 3])) < 1e-2
         assert np.max(np.abs(tail[..., 2])) < 0.06
-        assert np.all(res.metrics["peak_thrust"] <= ctrl.limits.thrust_max + 1e-9)
+        for i in range(len(scenarios)):
+            own = runner.outputs(i) if stepped else replay_step(ctrl, res.measurements[i], res.reference[i])
+            assert len(own) == res.inputs.shape[1]
+            assert_within_limits(own, ctrl.limits)  # what the controller asked for, not the clipped record
+            np.testing.assert_allclose(res.inputs[i], own, rtol=1e-7, atol=1e-9)  # nothing was clipped away
+            assert res.metrics["peak_thrust"][i] == pytest.approx(np.abs(own[:-1, 0]).max(), rel=1e-7)
     else:
         assert np.all(res.metrics["tipped"])
 
