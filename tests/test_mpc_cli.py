@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
+from controller_cases import assert_within_limits
 
 from segctrl.cli import main
 from segctrl.controllers.registry import controller_from_design
@@ -26,13 +28,36 @@ def test_design_json_reports_local_poles_solve_time_and_fallbacks(kind, capsys):
     assert out["gains"]["K_fallback"]
 
 
+def _record_steps(monkeypatch, kind: str) -> list[np.ndarray]:
+    """Record every output of the design's controller class's own ``step`` (the engine clips what it records)."""
+    from segctrl.controllers.registry import controller_class
+
+    cls = controller_class(kind)
+    real = cls.step
+    own: list[np.ndarray] = []
+
+    def step(self, *args, **kwargs):
+        u = real(self, *args, **kwargs)
+        own.append(np.array(u, dtype=float, copy=True))
+        return u
+
+    monkeypatch.setattr(cls, "step", step)
+    return own
+
+
 @pytest.mark.parametrize("kind", list(DESIGNS))
-def test_simulate_json_adds_solve_time_and_fallbacks(kind, capsys):
+def test_simulate_json_adds_solve_time_and_fallbacks(kind, capsys, monkeypatch):
+    own = _record_steps(monkeypatch, kind)
     args = ["simulate", str(DESIGNS[kind]), "--theta0", "0.15", "--t-end", "4", "--push", "200,0.2,2", "--json"]
     assert main(args) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["controller"] == kind and out["tipped"] is False
-    assert out["peak_thrust"] <= 400.0
+    limits = controller_from_design(load_design(DESIGNS[kind])).limits
+    assert limits.thrust_max == 400.0
+    assert len(own) == 201  # 200 samples in 4 s and the command at t_end
+    assert_within_limits(own, limits)  # what the MPC asked for, not the engine's clipped record
+    # the JSON's peak thrust is the controller's own: nothing above 400 N was clipped away
+    assert out["peak_thrust"] == pytest.approx(np.abs(np.array(own)[:-1, 0]).max(), rel=1e-9)
     assert out["solve_time_median_ms"] > 0 and out["fallbacks"] == 0
 
 
