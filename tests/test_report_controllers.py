@@ -66,10 +66,37 @@ def test_recommendation_numbers_come_from_the_runs(report):
     assert ol["ride_tipped"] and ol["tilt_tipped"] and ol["ride_time_upright"] < 5.0
     assert ol["max_theta0"] == 0.0 and ol["max_push"] == 0.0
     assert not lqr["ride_tipped"] and lqr["ride_time_upright"] == pytest.approx(T_END)
-    assert lqr["peak_thrust"] <= 400.0 + 1e-9
     scen = s["sections"]["controller-lqr"]["scenarios"]
     assert lqr["tilt_time_upright"] == scen["tilt"]["time_upright"]
     assert any("feedback controllers keep the rider upright" in v for v in s["sections"]["recommendation"]["verdict"])
+
+
+def test_recommendation_peak_thrust_is_what_the_lqr_itself_asked_for(report):
+    """The report's runs record inputs after the actuator limits, so their peak |F_T| is at most
+    F_max whatever the controller does. Run the report's scenarios again, stepping the LQR
+    through a recorder of its own outputs: those stay within its limits, and their peak is the
+    report's number (nothing above F_max was clipped away)."""
+    from controller_cases import assert_within_limits
+    from engine_support import StepOnly
+
+    from segctrl.controllers.lq import LQR
+    from segctrl.report.sections.responses import scenarios
+    from segctrl.simulate.closedloop import simulate
+
+    _, s = report
+    lqr = LQR()
+    peaks = {}
+    for name, scenario in scenarios().items():
+        rec = StepOnly(lqr, name="lqr")
+        res = simulate(rec, None, scenario)
+        own = rec.outputs()
+        assert_within_limits(own, lqr.limits)
+        applied = own[: len(res.inputs) - 1]  # the last is the command at t_end (or the tip), not applied
+        peaks[name] = float(np.abs(applied[:, 0]).max())
+        assert s["sections"]["controller-lqr"]["scenarios"][name]["peak_thrust"] == pytest.approx(peaks[name],
+                                                                                                   rel=1e-7)
+    assert s["sections"]["recommendation"]["controllers"]["lqr"]["peak_thrust"] == pytest.approx(
+        max(peaks.values()), rel=1e-7)
 
 
 def test_largest_recoverable_tilt_is_bracketed(report):
