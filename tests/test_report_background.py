@@ -44,16 +44,27 @@ def test_worker_results_equal_in_process_results(both):
     assert bg["controller-mpc_linear"]["solve_time_ms"]["steps"] > 0
 
 
-def test_lost_worker_is_recomputed_here():
-    from segctrl.report.background import Background
+def test_lost_worker_is_recomputed_here_once(monkeypatch):
+    from segctrl.report.background import Background, Gathered
 
+    computed: list[int] = []  # the computations in this process, counted
+    monkeypatch.setattr(sys.modules[__name__], "_COMPUTED_HERE", computed)
     bg = Background(1)
     try:
         job = bg.submit(_dies_in_a_worker, 21)
         assert job.resolve() == 42
-        assert job.resolve() == 42  # computed once (a job shared by two results is not recomputed)
+        assert computed == [21]  # the worker died: recomputed here
+        assert job.resolve() == 42
+        # a job shared by two results (as the report's runs and their summary share their parts)
+        both = [Gathered({"a": job}, lambda d: d["a"] + 1), Gathered({"a": job}, lambda d: d["a"] - 1)]
+        assert [g.resolve() for g in both] == [43, 41]
+        assert computed == [21]  # computed exactly once
     finally:
         bg.close()
+
+
+#: Arguments of the computations of :func:`_dies_in_a_worker` in the test process (replaced per test).
+_COMPUTED_HERE: list[int] = []
 
 
 def _dies_in_a_worker(x: int) -> int:
@@ -61,6 +72,7 @@ def _dies_in_a_worker(x: int) -> int:
 
     if multiprocessing.parent_process() is not None:
         os._exit(3)  # the worker dies as if killed
+    _COMPUTED_HERE.append(x)
     return 2 * x
 
 
