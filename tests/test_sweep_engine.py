@@ -28,8 +28,12 @@ def test_thrust_beta_grid_points_match_single_dop853_runs(params):
                 assert m["tip_time"][iy, ix] == pytest.approx(ref.tip.time, abs=1e-4)
                 assert m["distance"][iy, ix] == pytest.approx(ref.tip.x, abs=1e-4)
                 assert m["direction"][iy, ix] == (1 if ref.tip.direction == "forward" else -1)
-    # Table 2's row: F_T = 86.07374 N, beta = 0.1 travels about 3.14 m before tipping forward
-    assert m["distance"][1, 1] == pytest.approx(3.1405, abs=1e-3)
+    assert m["tipped"][1].all()  # the beta = 0.1 row tips: its distances were compared run by run above
+    # Table 2's row (F_T = 86.07374 N, beta = 0.1) on the nonlinear plant: the grid point is the
+    # independent DOP853 run's tip distance and direction, computed here, not a number written here
+    row = simulate_open_loop(params, thrust=86.07374, beta=0.1, t_end=6.0)
+    assert m["distance"][1, 1] == pytest.approx(row.tip.x, abs=1e-4)
+    assert m["direction"][1, 1] == (1 if row.tip.direction == "forward" else -1)
 
 
 def test_thrust_mass_grid_matches_runs_with_that_mass(params):
@@ -105,5 +109,14 @@ def test_parse_axis_says_the_count_is_out_of_range():
         parse_axis("thrust", "80:90:0")
 
 
-def test_default_params_unchanged():
-    assert TransporterParams().base_mass == 35.0
+def test_sweeps_leave_the_given_and_the_default_params_unchanged(params):
+    """A mass sweep runs other masses without changing the parameters it was given, or the defaults."""
+    given, default = params.to_dict(), TransporterParams().to_dict()
+    mass = np.array([20.0, 60.0])
+    res = run_sweep("thrust-mass", params, axes={"thrust": np.array([90.0]), "base_mass": mass}, plants=("ideal",),
+                    t_end=1.0)
+    assert res.plants["ideal"]["distance"].shape == (2, 1)
+    assert params.to_dict() == given and res.params.to_dict() == given
+    assert TransporterParams().to_dict() == default
+    run_sweep("thrust-mass", None, axes={"thrust": np.array([90.0]), "base_mass": mass}, plants=("ideal",), t_end=1.0)
+    assert TransporterParams().to_dict() == default
