@@ -202,3 +202,29 @@ def test_numba_engine_runs_a_nonzero_setpoint_like_numpy():
     b = simulate_batch(ctrl, scenarios=sc, keep_trajectories=True, engine="numba", substep=5e-3)
     np.testing.assert_allclose(b.states, a.states, rtol=1e-9, atol=1e-12)
     assert abs(a.states[0, -1, 2] - 0.03) < 1e-3
+
+
+_LINEAR_CASES = [c for c in CASES if c[0] not in ("mpc_linear", "mpc_nonlinear")]
+
+
+@pytest.mark.parametrize(("name", "make"), [(c[0], c[1]) for c in _LINEAR_CASES], ids=[c[0] for c in _LINEAR_CASES])
+def test_step_stays_within_limits_for_any_measurement(name, make):
+    """The law for every finite measurement and speed command: the controller's own step output is
+    finite and within its limits, along a whole sequence (integrators and anti-windup included)."""
+    from controller_cases import assert_within_limits
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+    from hypothesis.extra.numpy import arrays
+
+    ctrl = make()
+    scale = np.array([50.0, 20.0, 1.5, 20.0])  # m, m/s, rad (|theta| < pi/2), rad/s
+    rows = arrays(np.float64, st.tuples(st.integers(1, 30), st.just(4)),
+                  elements=st.floats(-1.0, 1.0, allow_nan=False))
+
+    @settings(max_examples=40, deadline=None, derandomize=True)
+    @given(ys=rows, r=st.floats(-10.0, 10.0, allow_nan=False))
+    def law(ys, r):
+        ctrl.reset()
+        assert_within_limits([ctrl.step(y * scale, k * ctrl.dt, r) for k, y in enumerate(ys)], ctrl.limits)
+
+    law()

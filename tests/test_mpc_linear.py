@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from controller_cases import assert_within_limits, run_closed_loop
 
 from segctrl.controllers.base import InputLimits
