@@ -6,6 +6,8 @@ the engine is tested on its own.
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
@@ -74,17 +76,20 @@ class StepOnly(Controller):
 
     Attributes
     ----------
-    runs_ : list of list of ndarray
+    runs_ : deque of list of ndarray
         Per run (each :meth:`reset` starts one), a copy of every ``inner.step`` return value
-        [F_T, beta] (N, rad), in order.
+        [F_T, beta] (N, rad), in order; the last :data:`KEEP_RUNS` runs only (a Monte Carlo
+        campaign through this wrapper does not pile up every sample's outputs).
     """
+
+    KEEP_RUNS = 64
 
     def __init__(self, inner: Controller, *, name: str = "step_only") -> None:
         self.inner = inner
         self.name = name
         self.dt = inner.dt
         self.limits = inner.limits
-        self.runs_: list[list[np.ndarray]] = []
+        self.runs_: deque[list[np.ndarray]] = deque(maxlen=self.KEEP_RUNS)
 
     def reset(self) -> None:
         self.inner.reset()
