@@ -124,6 +124,10 @@ def _run_closed_loop(args: argparse.Namespace, design: Any) -> int:
                "scenario": scenario.to_dict()}
     ctrl_summary = controller.summary()  # per-run solver statistics of optimizing controllers (MPC)
     summary.update({k: ctrl_summary[k] for k in ("solve_time_median_ms", "fallbacks") if k in ctrl_summary})
+    import sys
+
+    for line in summary["warnings"]:
+        print(line, file=sys.stderr)
     if args.json:
         emit_json(summary)
     else:
@@ -137,6 +141,7 @@ def _run_closed_loop(args: argparse.Namespace, design: Any) -> int:
                   f"max |theta| = {m['max_abs_theta']:.4f} rad, "
                   f"settling time = {m['settling_time']:.2f} s, peak F_T = {m['peak_thrust']:.1f} N, "
                   f"saturated {100 * m['time_saturated']:.1f}% of the time")
+        print(_verdict_line(summary, scenario))
         if "slip_time" in m:
             print(f"wheels slipped for {m['slip_time']:.3f} s ({int(m['slip_events'])} events), "
                   f"max slip speed {m['max_slip_speed']:.3f} m/s; ground x = {m['ground_x']:.3f} m")
@@ -144,6 +149,17 @@ def _run_closed_loop(args: argparse.Namespace, design: Any) -> int:
             print(f"solver: median {summary['solve_time_median_ms']:.3f} ms per step, "
                   f"{summary['fallbacks']} fallbacks to the LQR input")
     return 0
+
+
+def _verdict_line(summary: dict[str, Any], scenario: Any) -> str:
+    """The run's verdict in one line."""
+    rms = summary["speed_tracking_rms"]
+    tracking = "no speed command" if rms is None else f"speed tracking RMS {rms:.3f} m/s (tolerance " \
+        f"{scenario.tracking_tolerance:g} m/s)"
+    head = "ok" if summary["ok"] else f"NOT ok (failed: {', '.join(summary['failed'])})"
+    return (f"verdict: {head}; max |x_dot| = {summary['max_speed']:.3f} m/s (top speed {scenario.speed_max:.3f} "
+            f"m/s + {100 * scenario.speed_overshoot:g} %), {tracking}; saturation beside it: "
+            f"{100 * summary['time_saturated']:.1f}% of the time")
 
 
 def _run_open_loop(args: argparse.Namespace, design: Any) -> int:

@@ -197,11 +197,19 @@ class Controller(ABC):
         Sample time (s).
     limits : InputLimits
         The actuator limits it was designed for (the engine applies them).
+    tracks_speed : bool
+        Whether it follows a speed command r (m/s); False (the default) for a controller
+        that regulates position or cannot regulate speed. A run with a speed command on
+        such a controller fails the verdict's speed tracking (:mod:`segctrl.simulate.verdict`).
+    speed_note : str
+        One line saying why it does or does not track a speed command.
     """
 
     name: str = "controller"
     dt: float = 0.01
     limits: InputLimits = InputLimits()
+    tracks_speed: bool = False
+    speed_note: str = "does not declare that it follows a speed command"
 
     def __new__(cls, *args: Any, **kwargs: Any) -> Controller:
         # an unknown keyword is a ControllerError naming the closest setting, not a bare TypeError

@@ -79,6 +79,8 @@ class CascadePID(LinearController):
     """
 
     name = "pid_cascade"
+    tracks_speed = True
+    speed_note = "its outer loop regulates x_dot to r"
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {
         "inner_crossover": ("number", "pitch loop target crossover (rad/s)"),
         "inner_phase_margin": ("number", "pitch loop target phase margin (deg)"),

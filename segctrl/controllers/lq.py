@@ -304,6 +304,8 @@ class LQR(LinearController):
     """
 
     name = "lqr"
+    tracks_speed = False
+    speed_note = "regulates position x to 0: a speed command is ignored"
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {
         "inputs": ("str", "input set: F_T, beta or F_T+beta"),
         "Q": ("array", "state weight (4x4 or its diagonal)"),

@@ -73,6 +73,8 @@ class LQI(LinearController):
     """
 
     name = "lqi"
+    tracks_speed = True
+    speed_note = "integral action on x_dot - r"
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {
         "inputs": ("str", "input set: F_T or F_T+beta"),
         "Q": ("array", "weight of x_dot, theta, theta_dot, speed-error integral"),

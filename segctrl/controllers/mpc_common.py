@@ -280,6 +280,8 @@ class MPCBase(Controller):
     """
 
     name = "mpc"
+    tracks_speed = True
+    speed_note = "its cost weighs x_dot - r over the horizon"
     measures_rider_lean = True
     #: The settings dataclass of the concrete MPC.
     settings_class: type[MPCSettings] = MPCSettings

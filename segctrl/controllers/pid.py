@@ -287,6 +287,8 @@ class PIDBeta(LinearController):
     """
 
     name = "pid_beta"
+    tracks_speed = False
+    speed_note = "beta alone balances but cannot regulate speed: it needs a speed loop on F_T"
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {
         "thrust": ("number", "constant thrust F_T held (N)"),
         "kp": ("number", "proportional gain (rad/rad)"),

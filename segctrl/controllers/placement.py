@@ -69,6 +69,8 @@ class PolePlacement(LinearController):
     """
 
     name = "pole_placement"
+    tracks_speed = False
+    speed_note = "state feedback regulating position x to 0"
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {
         "poles": ("poles", "desired poles: numbers or [re, im] pairs (rad/s, or z with domain = 'z')"),
         "domain": ("str", "s (rad/s, mapped z = exp(s dt)) or z"),

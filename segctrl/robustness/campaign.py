@@ -275,7 +275,8 @@ def batch_inputs(samples: SampleSet, spec: UncertaintySpec, base: Any) -> tuple[
         n=n, t_end=base.t_end, theta0=cols.get("theta0", base.theta0), x_dot0=cols.get("x_dot0", base.x_dot0),
         slope=cols.get("slope", base.slope), push_force=stack(pf), push_duration=stack(pd), push_time=stack(pt),
         noise_std=noise, noise_seed=cols["noise_seed"], delay_steps=cols.get("delay_steps", base.delay_steps),
-        speed_times=times, speed_values=speed, rider_lean=base.rider_lean, settle_band=base.settle_band, **kw)
+        speed_times=times, speed_values=speed, rider_lean=base.rider_lean, settle_band=base.settle_band, **kw,
+        **base.verdict_settings())
     return params, bs
 
 

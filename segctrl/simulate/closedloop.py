@@ -113,7 +113,7 @@ def _setup(bs: BatchScenario, s0: NDArray[np.float64], dt: float, n_sub: int, n_
         dt=dt, n_sub=n_sub, n_steps=n_steps, s0=s0, r_grid=bs.speed_on_grid(t), lean_grid=bs.lean_on_grid(t),
         push_force=bs.push_force, push_duration=bs.push_duration, push_time=bs.push_time,
         noise_std=bs.noise_std, noise_seed=bs.noise_seed, delay=bs.delay_steps,
-        limits=bs.limits_for(limits), band=bs.settle_band)
+        limits=bs.limits_for(limits), band=bs.settle_band, track_start=bs.track_start(dt, n_steps))
 
 
 def _numba_available() -> bool:
@@ -182,7 +182,10 @@ def simulate(
         setup = _setup(bs, s0, dt, n_sub, n_steps, limits)
         policy = LinearPolicy(form) if form is not None else StepPolicy(controller)
         out = run_numpy(setup, kplant, policy, record=True)
-    return _single_result(out, setup, name, method, scenario)
+    res = _single_result(out, setup, name, method, scenario)
+    object.__setattr__(res, "tracks_speed", bool(controller.tracks_speed))
+    object.__setattr__(res, "speed_note", str(controller.speed_note))
+    return res
 
 
 def _single_plant(plant: Any, p: TransporterParams, scenario: Scenario) -> tuple[Any, float]:
@@ -334,7 +337,8 @@ def simulate_batch(
             trajs.append(out)
     raw = np.concatenate(raws)
     result = BatchResult(metrics=M.finalize(raw, dt, n_steps * dt, n_steps), scenario=bs, params=params,
-                         controller=name, engine=engine_used, dt=dt, limits=bs.limits_for(limits))
+                         controller=name, engine=engine_used, dt=dt, limits=bs.limits_for(limits),
+                         tracks_speed=bool(controller.tracks_speed))
     for key in extras[0] if extras else ():  # plant metrics (slip): same keys in every chunk
         result.metrics[key] = np.concatenate([e[key] for e in extras])
     if keep_trajectories:
@@ -366,7 +370,8 @@ def _run_per_run(setup: KernelSetup, controller: Any, record: bool, params: Any,
             r_grid=setup.r_grid[sl], lean_grid=setup.lean_grid, push_force=setup.push_force[sl],
             push_duration=setup.push_duration[sl], push_time=setup.push_time[sl],
             noise_std=setup.noise_std[sl], noise_seed=setup.noise_seed[sl],
-            delay=setup.delay[sl], limits=setup.limits[sl], band=setup.band)
+            delay=setup.delay[sl], limits=setup.limits[sl], band=setup.band,
+            track_start=setup.track_start_or_never()[sl])
         outs.append(run_numpy(sub, kplant, StepPolicy(controller), record=record))
     merged = {key: np.concatenate([o[key] for o in outs]) for key in ("raw", "s_final", "y_final")}
     merged["extra"] = {key: np.concatenate([o["extra"][key] for o in outs]) for key in outs[0].get("extra", {})}

@@ -66,6 +66,10 @@ class KernelSetup:
         [thrust_max, beta_max, thrust_rate_max, beta_rate_max] (N, rad, N/s, rad/s).
     band : float
         Settling band on |theta| (rad).
+    track_start : ndarray of int of shape (n,), optional
+        First sample of each run counted in the speed-tracking error (the last change of the
+        speed command plus the tracking settle time); ``n_steps + 1`` (never) for a run without
+        a speed command. None: no run is tracked.
     """
 
     dt: float
@@ -82,6 +86,13 @@ class KernelSetup:
     delay: NDArray[np.int64]
     limits: NDArray[np.float64]
     band: float
+    track_start: NDArray[np.int64] | None = None
+
+    def track_start_or_never(self) -> NDArray[np.int64]:
+        """``track_start``, or ``n_steps + 1`` for every run when it is None."""
+        if self.track_start is None:
+            return np.full(self.n, self.n_steps + 1, dtype=np.int64)
+        return np.asarray(self.track_start, dtype=np.int64)
 
     @property
     def n(self) -> int:
@@ -351,6 +362,7 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     has_rate = bool(np.any(np.isfinite(rate_step)))
     has_push = setup.push_force.size > 0 and bool(np.any(setup.push_force != 0))
     push_end = setup.push_time + setup.push_duration
+    track_start = setup.track_start_or_never()
     policy.reset(n)
     # a controller that measures the rider's lean (the MPCs) is told it before each step
     u_prev: NDArray[np.float64] | None = None
@@ -420,6 +432,10 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
         raw[:, M.PEAK_B] = np.maximum(raw[:, M.PEAK_B], a * np.abs(u_sat[:, 1]))
         raw[:, M.SPEED_SQ] += a * (y_true[:, 1] - r) ** 2
         raw[:, M.ENERGY] += a * u_sat[:, 0] ** 2 * dt
+        raw[:, M.MAX_SPEED] = np.maximum(raw[:, M.MAX_SPEED], a * np.abs(y_true[:, 1]))
+        tr = a * ((track_start if act is rows else track_start[act]) <= k)
+        raw[:, M.TRACK_SQ] += tr * (y_true[:, 1] - r) ** 2
+        raw[:, M.TRACK_N] += tr
         u_prev = u_sat
         u_plant = u_sat.copy()
         u_plant[:, 1] += setup.lean_grid[k]

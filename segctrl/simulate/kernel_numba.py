@@ -57,6 +57,7 @@ _accel = numba.njit(inline="always", fastmath=_FASTMATH)(ideal_accel)
 TIPPED, TIP_TIME, TIP_DIR, MAX_THETA, LAST_OUT = M.TIPPED, M.TIP_TIME, M.TIP_DIR, M.MAX_THETA, M.LAST_OUT
 PEAK_F, PEAK_B, N_SAT, N_APPLIED, SPEED_SQ, ENERGY = M.PEAK_F, M.PEAK_B, M.N_SAT, M.N_APPLIED, M.SPEED_SQ, M.ENERGY
 FINAL_X, FINAL_V = M.FINAL_X, M.FINAL_V
+MAX_SPEED, TRACK_SQ, TRACK_N = M.MAX_SPEED, M.TRACK_SQ, M.TRACK_N
 
 
 @numba.njit(cache=True, inline="always")
@@ -130,7 +131,8 @@ def _stage(L, v, th, w, dv, dth, dw, hh, F, beta, push, b, a1, c, bg, lg, sa, ca
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=_FASTMATH)
 def _kernel_lanes(blk_lo, blk_hi, consts, s0, Ac, Bc, Cc, Dc, u0, Aw, bz, z0, r_grid, lean, pf, pd, pt, noise_std,
-                  seeds, delay, limits, band, dt, n_sub, K, record, raw, s_fin, tr_s, tr_u, tr_y):  # pragma: no cover
+                  seeds, delay, limits, band, dt, n_sub, K, record, track_start, raw, s_fin, tr_s, tr_u,
+                  tr_y):  # pragma: no cover
     n = s0.shape[0]
     nz = Ac.shape[0]
     n_push = pf.shape[1]
@@ -180,6 +182,7 @@ def _kernel_lanes(blk_lo, blk_hi, consts, s0, Ac, Bc, Cc, Dc, u0, Aw, bz, z0, r_
         tipped, tip_time, tip_dir = np.zeros(L), np.full(L, math.inf), np.zeros(L)
         peak_f, peak_b, n_sat, n_app = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
         sp_sq, energy = np.zeros(L), np.zeros(L)
+        v_max, tr_sq, tr_n = np.zeros(L), np.zeros(L), np.zeros(L)
         for q in range(L):
             abs_old[q] = abs(th[q])
             r_max[q] = abs_old[q]
@@ -251,6 +254,10 @@ def _kernel_lanes(blk_lo, blk_hi, consts, s0, Ac, Bc, Cc, Dc, u0, Aw, bz, z0, r_
                 peak_b[q] = max(peak_b[q], abs(us[1]))
                 sp_sq[q] += (v[q] - r) ** 2
                 energy[q] += us[0] * us[0] * dt
+                v_max[q] = max(v_max[q], abs(v[q]))
+                if k >= track_start[i]:
+                    tr_sq[q] += (v[q] - r) ** 2
+                    tr_n[q] += 1.0
                 up[q, 0], up[q, 1] = us[0], us[1]
                 F[q] = us[0]
                 beta[q] = us[1] + lean[k]
@@ -320,6 +327,7 @@ def _kernel_lanes(blk_lo, blk_hi, consts, s0, Ac, Bc, Cc, Dc, u0, Aw, bz, z0, r_
             raw[i, MAX_THETA], raw[i, LAST_OUT] = r_max[q], last_out[q]
             raw[i, PEAK_F], raw[i, PEAK_B], raw[i, N_SAT], raw[i, N_APPLIED] = peak_f[q], peak_b[q], n_sat[q], n_app[q]
             raw[i, SPEED_SQ], raw[i, ENERGY], raw[i, FINAL_X], raw[i, FINAL_V] = sp_sq[q], energy[q], x[q], v[q]
+            raw[i, MAX_SPEED], raw[i, TRACK_SQ], raw[i, TRACK_N] = v_max[q], tr_sq[q], tr_n[q]
             s_fin[i, 0], s_fin[i, 1], s_fin[i, 2], s_fin[i, 3] = x[q], v[q], th[q], w[q]
 
 
@@ -375,7 +383,8 @@ def run_numba(setup: KernelSetup, plant: IdealBatchRHS, form: Any, *, record: bo
             np.ascontiguousarray(setup.push_duration, dtype=f64), np.ascontiguousarray(setup.push_time, dtype=f64),
             np.ascontiguousarray(setup.noise_std, dtype=f64), np.ascontiguousarray(setup.noise_seed, dtype=np.int64),
             np.ascontiguousarray(setup.delay, dtype=np.int64), np.ascontiguousarray(setup.limits, dtype=f64),
-            float(setup.band), float(setup.dt), int(setup.n_sub), int(K), bool(record), raw, s_fin, tr_s, tr_u, tr_y)
+            float(setup.band), float(setup.dt), int(setup.n_sub), int(K), bool(record),
+            np.ascontiguousarray(setup.track_start_or_never(), dtype=np.int64), raw, s_fin, tr_s, tr_u, tr_y)
     _run_blocks(n, args)
     out: dict[str, Any] = {"raw": raw, "s_final": s_fin, "y_final": s_fin}
     if record:

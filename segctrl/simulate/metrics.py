@@ -26,7 +26,15 @@ metric                    unit     definition
 ``control_energy``        N^2 s    :math:`\sum_k F_{T,k}^2\,dt`, the integral of F_T^2 under ZOH
 ``final_x``               m        base position at the end (or at the tip)
 ``final_speed``           m/s      x_dot at the end (or at the tip)
+``max_speed``             m/s      max |x_dot| at the samples while upright and at the end
+``speed_tracking_rms``    m/s      RMS of x_dot - r over the applied samples from the run's
+                                   tracking start (the last change of the speed command plus
+                                   the scenario's ``tracking_settle_time``) on; NaN when no
+                                   sample counts (no command, or the run too short)
 ========================  =======  ==========================================================
+
+The verdict built on these (upright, runaway, speed tracking) is
+:mod:`segctrl.simulate.verdict`.
 """
 
 from __future__ import annotations
@@ -38,12 +46,13 @@ __all__ = ["METRIC_NAMES", "N_RAW", "finalize", "new_raw"]
 
 #: Raw accumulator columns.
 TIPPED, TIP_TIME, TIP_DIR, MAX_THETA, LAST_OUT, PEAK_F, PEAK_B, N_SAT, N_APPLIED, SPEED_SQ, ENERGY, \
-    FINAL_X, FINAL_V = range(13)
-N_RAW = 13
+    FINAL_X, FINAL_V, MAX_SPEED, TRACK_SQ, TRACK_N = range(16)
+N_RAW = 16
 
 METRIC_NAMES: tuple[str, ...] = (
     "tipped", "time_upright", "tip_direction", "max_abs_theta", "settling_time", "peak_thrust",
     "peak_beta", "time_saturated", "speed_error", "control_energy", "final_x", "final_speed",
+    "max_speed", "speed_tracking_rms",
 )
 
 
@@ -86,4 +95,7 @@ def finalize(raw: NDArray[np.float64], dt: float, t_end: float, n_steps: int) ->
         "control_energy": raw[:, ENERGY].copy(),
         "final_x": raw[:, FINAL_X].copy(),
         "final_speed": raw[:, FINAL_V].copy(),
+        "max_speed": np.maximum(raw[:, MAX_SPEED], np.abs(raw[:, FINAL_V])),
+        "speed_tracking_rms": np.where(raw[:, TRACK_N] > 0, np.sqrt(raw[:, TRACK_SQ] / np.maximum(
+            raw[:, TRACK_N], 1.0)), np.nan),
     }

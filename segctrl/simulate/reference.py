@@ -88,6 +88,7 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
         ev.terminal = True  # type: ignore[attr-defined]
 
     raw[0, M.MAX_THETA] = abs(measure(s)[2])
+    track_start = int(setup.track_start_or_never()[0])
     alive = True
     for k in range(K + 1):
         t = k * dt
@@ -114,6 +115,10 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
         raw[0, M.PEAK_B] = max(raw[0, M.PEAK_B], abs(u_sat[1]))
         raw[0, M.SPEED_SQ] += (y_true[1] - r) ** 2
         raw[0, M.ENERGY] += u_sat[0] ** 2 * dt
+        raw[0, M.MAX_SPEED] = max(raw[0, M.MAX_SPEED], abs(y_true[1]))
+        if k >= track_start:
+            raw[0, M.TRACK_SQ] += (y_true[1] - r) ** 2
+            raw[0, M.TRACK_N] += 1.0
         u_prev = u_sat
         u_plant = u_sat.copy()
         u_plant[1] += setup.lean_grid[k]

@@ -72,16 +72,37 @@ class ClosedLoopResult(TimeSeriesTable):
     input_names: tuple[str, ...] = INPUT_NAMES
     measurement_names: tuple[str, ...] = MEASUREMENT_NAMES
     scenario: Any = None
+    tracks_speed: bool = True
+    speed_note: str = ""
 
     @property
     def tipped(self) -> bool:
         """True if the rider tipped."""
         return bool(self.metrics["tipped"])
 
+    def verdict(self) -> dict[str, Any]:
+        """The run's verdict (:func:`segctrl.simulate.verdict.verdict`): ``upright``, ``runaway``,
+        ``speed_tracking_rms``, ``ok``, ``failed`` and ``warnings``."""
+        from segctrl.simulate.scenario import BatchScenario, Scenario
+        from segctrl.simulate.verdict import VerdictCriteria, verdict
+
+        scenario = self.scenario if self.scenario is not None else Scenario()
+        commanded = bool(BatchScenario.from_scenario(scenario).commanded[0])
+        return verdict(self.metrics, VerdictCriteria.of(scenario), commanded=commanded,
+                       tracks_speed=self.tracks_speed, controller=self.controller, note=self.speed_note)
+
+    @property
+    def ok(self) -> bool:
+        """The whole verdict: upright, no runaway, and tracking the speed command if one is given."""
+        return bool(self.verdict()["ok"])
+
     def summary(self) -> dict[str, Any]:
-        """JSON-ready metrics plus controller, method and t_end."""
+        """JSON-ready metrics (NaN as None), the verdict, controller, method and t_end."""
         out: dict[str, Any] = {"controller": self.controller, "method": self.method}
         out.update({k: _metric_value(v) for k, v in self.metrics.items()})
+        if isinstance(out.get("speed_tracking_rms"), float) and np.isnan(out["speed_tracking_rms"]):
+            out["speed_tracking_rms"] = None
+        out.update(self.verdict())
         out["t_end"] = float(self.t[-1])
         return out
 
@@ -154,6 +175,20 @@ class BatchResult:
     lean: NDArray[np.float64] | None = None
     limits: NDArray[np.float64] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    tracks_speed: bool = True
+
+    def verdict(self) -> dict[str, NDArray[np.bool_]]:
+        """Per-run verdict arrays (n,): ``upright``, ``runaway``, ``tracking_failed``, ``ok``
+        (:func:`segctrl.simulate.verdict.verdict_arrays`)."""
+        from segctrl.simulate.verdict import VerdictCriteria, verdict_arrays
+
+        return verdict_arrays(self.metrics, VerdictCriteria.of(self.scenario), self.scenario.commanded,
+                              self.tracks_speed)
+
+    @property
+    def ok_fraction(self) -> float:
+        """Fraction of runs whose whole verdict is ok."""
+        return float(np.mean(self.verdict()["ok"]))
 
     @property
     def n(self) -> int:
@@ -202,4 +237,4 @@ class BatchResult:
             measurements=self.measurements[i, keep], reference=self.reference[i, keep],
             lean=self.lean[keep], metrics={k: v[i] for k, v in self.metrics.items()},
             controller=self.controller, limits=tuple(float(x) for x in lim), dt=self.dt,
-            scenario=self.scenario.scenario(i))
+            scenario=self.scenario.scenario(i), tracks_speed=self.tracks_speed)

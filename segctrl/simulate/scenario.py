@@ -38,6 +38,10 @@ from numpy.typing import ArrayLike, NDArray
 from segctrl.constants import MAX_SLOPE, TIP_ANGLE
 from segctrl.controllers.base import InputLimits
 from segctrl.errors import ParameterError
+from segctrl.simulate.verdict import SPEED_MAX, VerdictCriteria
+
+#: The Scenario fields that set the run's verdict (:mod:`segctrl.simulate.verdict`).
+VERDICT_FIELDS: tuple[str, ...] = ("speed_max", "speed_overshoot", "tracking_settle_time", "tracking_tolerance")
 
 __all__ = ["BatchScenario", "Push", "Scenario", "speed_schedule"]
 
@@ -215,6 +219,16 @@ class Scenario:
         some of thrust_max (N), beta_max (rad), thrust_rate_max (N/s), beta_rate_max (rad/s).
     settle_band : float
         |theta| band (rad) for the settling time; default 0.01 rad.
+    speed_max : float
+        Top speed (m/s) of the verdict's runaway criterion; default 20 km/h = 5.556 m/s.
+    speed_overshoot : float
+        Allowed overshoot of ``speed_max`` during the run (fraction); default 0.15.
+    tracking_settle_time : float
+        Time (s) after the last change of the speed command before the tracking error
+        counts; default 3 s.
+    tracking_tolerance : float
+        Largest RMS speed-tracking error (m/s) of an ok run; default 0.5 m/s.
+        (The four verdict settings: :mod:`segctrl.simulate.verdict`.)
     """
 
     t_end: float = 10.0
@@ -229,8 +243,13 @@ class Scenario:
     delay_steps: int = 0
     limits: InputLimits | dict[str, float] | None = None
     settle_band: float = 0.01
+    speed_max: float = SPEED_MAX
+    speed_overshoot: float = 0.15
+    tracking_settle_time: float = 3.0
+    tracking_tolerance: float = 0.5
 
     def __post_init__(self) -> None:
+        _check_verdict_fields(self)
         t_end = _finite("t_end", self.t_end, unit="s")
         if t_end <= 0:
             raise ParameterError(f"t_end = {self.t_end!r} s: must be > 0")
@@ -282,6 +301,10 @@ class Scenario:
                 raise ParameterError(f"unknown scenario field '{key}'{suggest(key, valid)}; valid: {', '.join(valid)}")
         return replace(self, **changes)
 
+    def verdict_settings(self) -> dict[str, float]:
+        """The four verdict settings, by name."""
+        return {name: getattr(self, name) for name in VERDICT_FIELDS}
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description (a callable rider lean is shown as its repr)."""
         lean = self.rider_lean
@@ -300,7 +323,15 @@ class Scenario:
                 name: _limit_value(self.limits, name) for name in LIMIT_NAMES
                 if not math.isnan(_limit_value(self.limits, name))},
             "settle_band": self.settle_band,
+            **{name: getattr(self, name) for name in VERDICT_FIELDS},
         }
+
+
+def _check_verdict_fields(obj: Any) -> None:
+    """Validate (and store as floats) the four verdict settings of a Scenario or BatchScenario."""
+    crit = VerdictCriteria(**{name: getattr(obj, name) for name in VERDICT_FIELDS})
+    for name in VERDICT_FIELDS:
+        object.__setattr__(obj, name, getattr(crit, name))
 
 
 def _per_run(name: str, value: Any, n: int, shape: tuple[int, ...] = (), dtype: Any = float) -> NDArray[Any]:
@@ -339,6 +370,8 @@ class BatchScenario:
         Per-run actuator limits (N, rad, N/s, rad/s); None (or NaN in a run): the controller's.
     settle_band : float
         Settling band on |theta| (rad).
+    speed_max, speed_overshoot, tracking_settle_time, tracking_tolerance : float
+        The verdict's settings, one per batch (see :class:`Scenario`).
     """
 
     n: int
@@ -360,6 +393,10 @@ class BatchScenario:
     thrust_rate_max: Any = None
     beta_rate_max: Any = None
     settle_band: float = 0.01
+    speed_max: float = SPEED_MAX
+    speed_overshoot: float = 0.15
+    tracking_settle_time: float = 3.0
+    tracking_tolerance: float = 0.5
     _extra: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -368,6 +405,7 @@ class BatchScenario:
             raise ParameterError(f"BatchScenario n = {n!r}: must be an integer >= 1")
         self.n = n = int(n)
         Scenario(t_end=self.t_end, settle_band=self.settle_band)  # validates the scalars
+        _check_verdict_fields(self)
         self.t_end = float(self.t_end)
         self.settle_band = float(self.settle_band)
         self.theta0 = _per_run("theta0", self.theta0, n)
@@ -454,6 +492,9 @@ class BatchScenario:
                 raise ParameterError(f"scenario {i}: a batch has one rider_lean profile")
             if s.settle_band != first.settle_band:
                 raise ParameterError(f"scenario {i}: a batch has one settle_band")
+            for name in VERDICT_FIELDS:
+                if getattr(s, name) != getattr(first, name):
+                    raise ParameterError(f"scenario {i}: a batch has one {name}")
             for j, p in enumerate(s.pushes):
                 pf[i, j], pd[i, j], pt[i, j] = p.force, p.duration, p.time
         lim_kw: dict[str, Any] = {}
@@ -470,7 +511,7 @@ class BatchScenario:
             noise_seed=np.array([s.noise_seed for s in scenarios], dtype=np.int64),
             delay_steps=np.array([s.delay_steps for s in scenarios], dtype=np.int64),
             speed_times=times, speed_values=values, rider_lean=first.rider_lean,
-            settle_band=first.settle_band, **lim_kw,
+            settle_band=first.settle_band, **lim_kw, **first.verdict_settings(),
         )
 
     def take(self, idx: slice | NDArray[np.int64]) -> BatchScenario:
@@ -487,7 +528,7 @@ class BatchScenario:
             speed_values=self.speed_values[idx], rider_lean=self.rider_lean,
             thrust_max=sel(self.thrust_max), beta_max=sel(self.beta_max),
             thrust_rate_max=sel(self.thrust_rate_max), beta_rate_max=sel(self.beta_rate_max),
-            settle_band=self.settle_band,
+            settle_band=self.settle_band, **self.verdict_settings(),
         )
 
     def scenario(self, i: int) -> Scenario:
@@ -502,7 +543,30 @@ class BatchScenario:
                         speed_command=steps, pushes=pushes, slope=float(self.slope[i]),
                         rider_lean=self.rider_lean, noise_std=tuple(self.noise_std[i]),
                         noise_seed=int(self.noise_seed[i]), delay_steps=int(self.delay_steps[i]),
-                        limits=limits, settle_band=self.settle_band)
+                        limits=limits, settle_band=self.settle_band, **self.verdict_settings())
+
+    def verdict_settings(self) -> dict[str, float]:
+        """The four verdict settings, by name."""
+        return {name: getattr(self, name) for name in VERDICT_FIELDS}
+
+    @property
+    def commanded(self) -> NDArray[np.bool_]:
+        """Per run (n,): whether the speed command is nonzero anywhere."""
+        return np.any(self.speed_values != 0.0, axis=1)
+
+    def track_start(self, dt: float, n_steps: int) -> NDArray[np.int64]:
+        """Per run (n,): the first sample counted in the speed-tracking error.
+
+        The last change of the run's speed command (from 0 before the first step) plus
+        ``tracking_settle_time``, in samples of ``dt`` (s); ``n_steps + 1`` (never) for a run
+        without a speed command.
+        """
+        vals = np.concatenate((np.zeros((self.n, 1)), self.speed_values), axis=1)
+        changed = np.diff(vals, axis=1) != 0.0
+        last = np.where(changed.any(axis=1), self.speed_times[np.where(
+            changed, np.arange(changed.shape[1]), -1).max(axis=1).clip(0)], 0.0)
+        start = np.ceil((last + self.tracking_settle_time) / dt - 1e-9).astype(np.int64)
+        return np.where(self.commanded, start, n_steps + 1)
 
     # ---------------------------------------------------------------- sampling
     def speed_on_grid(self, t: NDArray[np.float64]) -> NDArray[np.float64]:

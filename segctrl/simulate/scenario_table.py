@@ -18,6 +18,10 @@
     thrust_rate_max = 4000.0         # N/s
     beta_rate_max = 1.0              # rad/s
     settle_band = 0.01               # rad
+    speed_max = 5.556                # m/s   (the verdict: top speed, default 20 km/h)
+    speed_overshoot = 0.15           # -     (allowed overshoot of speed_max during the run)
+    tracking_settle_time = 3.0       # s     (after the last command change)
+    tracking_tolerance = 0.5         # m/s   (RMS speed-tracking error)
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ __all__ = ["SCENARIO_KEYS", "parse_scenario_table"]
 SCENARIO_KEYS: tuple[str, ...] = (
     "t_end", "theta0", "x_dot0", "speed_command", "pushes", "slope", "rider_lean", "noise_std",
     "noise_seed", "delay_steps", *LIMIT_NAMES, "settle_band",
+    "speed_max", "speed_overshoot", "tracking_settle_time", "tracking_tolerance",
 )
 
 
@@ -72,8 +77,12 @@ def parse_scenario_table(table: Mapping[str, Any], ctx: DesignContext) -> Scenar
     """Parse a ``[scenario]`` table (see the module docstring); errors name file and key."""
     check_keys(table, SCENARIO_KEYS, ctx)
     kw: dict[str, Any] = {}
-    for key in ("t_end", "settle_band"):
+    for key in ("t_end", "settle_band", "speed_max", "tracking_tolerance"):
         v = get_number(table, key, ctx, minimum=0.0, strict=True)
+        if v is not None:
+            kw[key] = v
+    for key in ("speed_overshoot", "tracking_settle_time"):
+        v = get_number(table, key, ctx, minimum=0.0)
         if v is not None:
             kw[key] = v
     for key in ("theta0", "x_dot0", "slope"):
