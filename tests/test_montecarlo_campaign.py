@@ -47,7 +47,7 @@ def reference(design, tmp_path_factory):
 def test_metric_columns_are_the_engines():
     from segctrl.simulate.metrics import METRIC_NAMES
 
-    assert METRIC_COLUMNS == METRIC_NAMES
+    assert METRIC_COLUMNS == (*METRIC_NAMES, "runaway", "ok")
 
 
 def test_reference_campaign_is_plausible(reference):

@@ -62,9 +62,17 @@ def _fmt(v: float, scale: float = 1.0, digits: int = 3) -> str:
     return f"{v * scale:.{digits}g}"
 
 
+def _ok_cells(s: dict[str, Any]) -> list[str]:
+    """The ok fraction and its Wilson interval (a run upright, without runaway, tracking its command)."""
+    if s.get("ok_fraction") is None:
+        return ["-", "-"]
+    lo, hi = s["ok_ci95"]
+    return [f"{100 * s['ok_fraction']:.2f}%", f"[{100 * lo:.2f}, {100 * hi:.2f}]%"]
+
+
 def _table(result: Any) -> str:
     head = ["controller", "upright", "95% CI", "|theta| p95 (rad)", "settle p95 (s)", "F_T p95 (N)",
-            "sat. p95", "speed err p95 (m/s)"]
+            "sat. p95", "speed err p95 (m/s)", "ok", "ok 95% CI"]
     rows = [head]
     for name, s in result.controllers.items():
         pc = s["percentiles"]
@@ -72,7 +80,7 @@ def _table(result: Any) -> str:
         rows.append([name, f"{100 * s['upright_fraction']:.2f}%", f"[{100 * lo:.2f}, {100 * hi:.2f}]%",
                      _fmt(pc["max_abs_theta"]["p95"]), _fmt(pc["settling_time"]["p95"]),
                      _fmt(pc["peak_thrust"]["p95"]), _fmt(pc["time_saturated"]["p95"]),
-                     _fmt(pc["speed_error"]["p95"])])
+                     _fmt(pc["speed_error"]["p95"]), *_ok_cells(s)])
     widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows)
 

@@ -46,11 +46,15 @@ from segctrl.robustness.uncertainty import NOISE_KEYS, UncertaintySpec
 __all__ = ["METRIC_COLUMNS", "CampaignResult", "ControllerChoice", "MonteCarloSettings", "parse_montecarlo",
            "resolve_controllers", "run_campaign", "run_task"]
 
-#: Per-run metrics stored for every (controller, sample): the engine's METRIC_NAMES.
+#: Per-run metrics stored for every (controller, sample): the engine's METRIC_NAMES, then the
+#: run's verdict (segctrl.simulate.verdict): ``runaway`` and ``ok`` (0/1).
 METRIC_COLUMNS: tuple[str, ...] = (
     "tipped", "time_upright", "tip_direction", "max_abs_theta", "settling_time", "peak_thrust",
     "peak_beta", "time_saturated", "speed_error", "control_energy", "final_x", "final_speed",
+    "max_speed", "speed_tracking_rms", "runaway", "ok",
 )
+#: The verdict columns a store must have to be resumed (a store from before them is refused).
+VERDICT_COLUMNS: tuple[str, ...] = ("max_speed", "speed_tracking_rms", "runaway", "ok")
 DEFAULT_EVALUATOR = "segctrl.robustness.campaign:evaluate_chunk"
 #: chunk size for controllers without a linear form (MPC): one task per few runs spreads them
 NONLINEAR_CHUNK = 4
@@ -290,7 +294,9 @@ def evaluate_chunk(controller: Any, design: Design, samples: SampleSet, spec: Un
     plant = plant_spec(design)  # [plant] type = "slip": the slip plant, with its slip metrics
     kw = {"plant_factory": plant_factory("slip", plant.slip)} if plant.type == "slip" else {}
     res = simulate_batch(controller, params, bs, chunk_size=max(1, len(samples)), **kw)
-    return {k: np.asarray(res.metrics[k]) for k in metric_columns(design)}
+    verdict = res.verdict()
+    out = {**res.metrics, "runaway": verdict["runaway"].astype(np.int64), "ok": verdict["ok"].astype(np.int64)}
+    return {k: np.asarray(out[k]) for k in metric_columns(design)}
 
 
 def make_slip_plant(params: Any, slip: Any, slope: float) -> Any:
@@ -439,6 +445,11 @@ def _open_store(path: Path, resume: bool, design: Design, fp: dict[str, Any], sp
             store.close()
             what = ", ".join(f"{k} (stored {stored.get(k)!r}, now {fp[k]!r})" for k in diff)
             raise StoreError(f"resume = True: store '{path}' belongs to another campaign: {what}")
+        lacking = [m for m in VERDICT_COLUMNS if m not in store.metrics]
+        if lacking:
+            store.close()
+            raise StoreError(f"resume = True: store '{path}' was made before the run verdict was stored (it lacks "
+                             f"{', '.join(lacking)}); start a new store to get ok fractions")
         return store
     return ResultStore.create(path, meta={
         "design_text": design.text, "design_source": design.source, "design_name": design.name,

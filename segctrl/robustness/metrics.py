@@ -121,6 +121,15 @@ def _bool(x: NDArray) -> NDArray[np.bool_]:
     return np.asarray(x, dtype=float) > 0.5
 
 
+def _ok_summary(store: Any, controller: str, n_samples: int) -> dict[str, Any]:
+    """``ok``, ``ok_fraction`` and ``ok_ci95`` (Wilson) of the stored verdicts; None without them."""
+    if "ok" not in store.metrics:
+        return {"ok": None, "ok_fraction": None, "ok_ci95": None}
+    ok = _bool(store.metric(controller, "ok", n_samples))
+    n, k = int(ok.size), int(ok.sum())
+    return {"ok": k, "ok_fraction": k / n if n else math.nan, "ok_ci95": list(wilson_interval(k, n))}
+
+
 def summarize(store: Any, controller: str, n_samples: int, spec: UncertaintySpec, *, worst: int = 10,
               bins: int = 10, campaign_path: str = "DESIGN", controller_arg: str | None = None,
               seed: int = 0) -> dict[str, Any]:
@@ -130,6 +139,9 @@ def summarize(store: Any, controller: str, n_samples: int, spec: UncertaintySpec
     -------
     dict
         ``samples`` (stored count), ``upright``, ``upright_fraction``, ``ci95`` ([lo, hi]),
+        ``ok`` (runs whose whole verdict is ok: upright, no runaway, tracking the speed command;
+        :mod:`segctrl.simulate.verdict`), ``ok_fraction`` and ``ok_ci95`` (the same Wilson interval;
+        None for a store made before the verdict was stored),
         ``percentiles`` (per metric), ``worst`` (rows with parameters, metrics, the exact
         ``rerun`` command -- ``segctrl montecarlo DESIGN --rerun IDX`` -- and the nearest
         ``simulate`` command line) and ``failure_by_parameter`` (per uncertain column, bins).
@@ -141,6 +153,7 @@ def summarize(store: Any, controller: str, n_samples: int, spec: UncertaintySpec
     out: dict[str, Any] = {
         "samples": n, "upright": k, "tipped": n - k, "upright_fraction": k / n if n else math.nan,
         "ci95": [lo, hi],
+        **_ok_summary(store, controller, n_samples),
         "percentiles": {m: percentiles(store.metric(controller, m, n_samples)) for m in SUMMARY_METRICS},
     }
     order = (("tipped", True), ("time_upright", False), ("max_abs_theta", True))

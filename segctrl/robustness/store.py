@@ -93,7 +93,7 @@ def _ident(name: str) -> str:
 
 
 def _sql_type(name: str) -> str:
-    return "INTEGER" if name in ("noise_seed", "delay_steps", "tipped", "tip_direction") else "REAL"
+    return "INTEGER" if name in ("noise_seed", "delay_steps", "tipped", "tip_direction", "runaway", "ok") else "REAL"
 
 
 class ResultStore:
