@@ -307,6 +307,13 @@ def tip_crossing(s: NDArray[np.float64], s_new: NDArray[np.float64], th_new: NDA
     return idx, frac
 
 
+def true_state(plant: Any, s: NDArray[np.float64], measured: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The true [x, x_dot, theta, theta_dot] of states s: the plant's ``canonical`` view where it has
+    one (the slip plant: the base on the ground, not the wheel encoder), else what it measures."""
+    canonical = getattr(plant, "canonical", None)
+    return measured if canonical is None else np.asarray(canonical(s), dtype=float)
+
+
 def _single_run_interval(plant: Any, policy: Any, n: int) -> Any:
     """The compiled one-interval integrator for one stepped run on the ideal plant, or None."""
     if n != 1 or not isinstance(plant, IdealBatchRHS) or not isinstance(policy, StepPolicy):
@@ -345,7 +352,11 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     dict
         ``raw`` (n, N_RAW), ``s_final`` (n, ns), and with ``record``: ``states`` (n, K+1, 4),
         ``inputs`` (n, K+1, 2), ``measurements`` (n, K+1, 4), ``plant_states`` (n, K+1, ns);
-        ``extra``: the plant monitor's metrics, ``monitor``: the monitor itself.
+        ``extra``: the plant monitor's metrics (and, for a plant whose sensors are not its true
+        state, ``final_x_meas``/``final_speed_meas``: what they read at the end), ``monitor``: the
+        monitor itself. ``states``, ``final_x``, ``final_speed`` and ``max_speed`` are the true
+        state (:func:`true_state`); ``measurements`` and the other metrics are what the plant
+        measures.
     """
     n, K, dt, n_sub = setup.n, setup.n_steps, setup.dt, setup.n_sub
     h = dt / n_sub
@@ -402,6 +413,7 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
             stepper = plant.step
             alive_all = np.zeros(n, dtype=bool)
         y_true = plant.measure(s)
+        y_can = true_state(plant, s, y_true)
         out = alive & (np.abs(y_true[:, 2]) > setup.band)
         raw[out, M.LAST_OUT] = k
         y = y_true + normal_noise(setup.noise_seed, k, setup.noise_std) if any_noise else y_true
@@ -418,7 +430,7 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
         u_sat = np.clip(u_r, -lim_mag, lim_mag)
         policy.update(w, u, u_sat)
         if record:
-            traj["states"][alive, k] = y_true[alive]
+            traj["states"][alive, k] = y_can[alive]
             traj["inputs"][alive, k] = u_sat[alive]
             traj["measurements"][alive, k] = y[alive]
             if ns != 4:
@@ -432,9 +444,9 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
         raw[:, M.PEAK_B] = np.maximum(raw[:, M.PEAK_B], a * np.abs(u_sat[:, 1]))
         raw[:, M.SPEED_SQ] += a * (y_true[:, 1] - r) ** 2
         raw[:, M.ENERGY] += a * u_sat[:, 0] ** 2 * dt
-        raw[:, M.MAX_SPEED] = np.maximum(raw[:, M.MAX_SPEED], a * np.abs(y_true[:, 1]))
+        raw[:, M.MAX_SPEED] = np.maximum(raw[:, M.MAX_SPEED], a * np.abs(y_can[:, 1]))
         tr = a * ((track_start if act is rows else track_start[act]) <= k)
-        raw[:, M.TRACK_SQ] += tr * (y_true[:, 1] - r) ** 2
+        raw[:, M.TRACK_SQ] += tr * (y_can[:, 1] - r) ** 2
         raw[:, M.TRACK_N] += tr
         u_prev = u_sat
         u_plant = u_sat.copy()
@@ -487,7 +499,11 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     if act is not rows:
         s_all[act], raw_all[act] = s, raw
         s, raw, plant = s_all, raw_all, plant_all
-    y_fin = plant.measure(s)
+    y_meas = plant.measure(s)
+    y_fin = true_state(plant, s, y_meas)
     raw[:, M.FINAL_X] = y_fin[:, 0]
     raw[:, M.FINAL_V] = y_fin[:, 1]
-    return {"raw": raw, "s_final": s, "y_final": y_fin, "extra": monitor.result(), "monitor": monitor, **traj}
+    extra = monitor.result()
+    if y_fin is not y_meas:
+        extra = {**extra, "final_x_meas": y_meas[:, 0].copy(), "final_speed_meas": y_meas[:, 1].copy()}
+    return {"raw": raw, "s_final": s, "y_final": y_fin, "extra": extra, "monitor": monitor, **traj}

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from segctrl.constants import TIP_ANGLE
 from segctrl.simulate import metrics as M
-from segctrl.simulate.kernel import KernelSetup
+from segctrl.simulate.kernel import KernelSetup, true_state
 from segctrl.simulate.noise import normal_noise
 
 __all__ = ["run_solve_ivp"]
@@ -87,12 +87,18 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
     for ev in (tip_pos, tip_neg):
         ev.terminal = True  # type: ignore[attr-defined]
 
+    def truth(state: NDArray[np.float64], measured: NDArray[np.float64]) -> NDArray[np.float64]:
+        return true_state(plant, state[None, :], measured[None, :])[0]
+
+    monitor = plant.monitor(1)  # the plant's own metrics (slip), fed at the dense points of each segment
+    upright = np.ones(1, dtype=bool)
     raw[0, M.MAX_THETA] = abs(measure(s)[2])
     track_start = int(setup.track_start_or_never()[0])
     alive = True
     for k in range(K + 1):
         t = k * dt
         y_true = measure(s)
+        y_can = truth(s, y_true)
         if abs(y_true[2]) > setup.band:
             raw[0, M.LAST_OUT] = k
         y = y_true + normal_noise(setup.noise_seed, k, setup.noise_std)[0] if np.any(setup.noise_std > 0) else y_true
@@ -104,7 +110,7 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
         u_r = np.clip(u, u_prev - rate_step, u_prev + rate_step) if u_prev is not None else u
         u_sat = np.clip(u_r, -lim_mag, lim_mag)
         policy.update(w, u[None, :], u_sat[None, :])
-        traj["states"][0, k], traj["inputs"][0, k], traj["measurements"][0, k] = y_true, u_sat, y
+        traj["states"][0, k], traj["inputs"][0, k], traj["measurements"][0, k] = y_can, u_sat, y
         if ns != 4:
             traj["plant_states"][0, k] = s
         if k == K:
@@ -115,9 +121,9 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
         raw[0, M.PEAK_B] = max(raw[0, M.PEAK_B], abs(u_sat[1]))
         raw[0, M.SPEED_SQ] += (y_true[1] - r) ** 2
         raw[0, M.ENERGY] += u_sat[0] ** 2 * dt
-        raw[0, M.MAX_SPEED] = max(raw[0, M.MAX_SPEED], abs(y_true[1]))
+        raw[0, M.MAX_SPEED] = max(raw[0, M.MAX_SPEED], abs(y_can[1]))
         if k >= track_start:
-            raw[0, M.TRACK_SQ] += (y_true[1] - r) ** 2
+            raw[0, M.TRACK_SQ] += (y_can[1] - r) ** 2
             raw[0, M.TRACK_N] += 1.0
         u_prev = u_sat
         u_plant = u_sat.copy()
@@ -134,7 +140,11 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
             if sol.status < 0:  # pragma: no cover - solver failure
                 raise RuntimeError(f"solve_ivp failed at t = {a:.4f} s: {sol.message}")
             t_hi = float(sol.t[-1])
-            dense = sol.sol(np.linspace(a, t_hi, n_dense))
+            t_dense = np.linspace(a, t_hi, n_dense)
+            dense = sol.sol(t_dense)
+            h_dense = (t_hi - a) / (n_dense - 1)  # the dense points cover [a, t_hi]: to the tip at most
+            for j in range(1, n_dense):
+                monitor.update(dense[:, j][None, :], upright, h_dense, float(t_dense[j]))
             thetas = np.array([measure(col)[2] for col in dense.T])
             raw[0, M.MAX_THETA] = max(raw[0, M.MAX_THETA], float(np.max(np.abs(thetas))))
             s = sol.y[:, -1].copy()
@@ -149,6 +159,10 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
                 break
         if not alive:
             break
-    y_fin = measure(s)
+    y_meas = measure(s)
+    y_fin = truth(s, y_meas)
     raw[0, M.FINAL_X], raw[0, M.FINAL_V] = y_fin[0], y_fin[1]
-    return {"raw": raw, "s_final": s[None, :], "y_final": y_fin[None, :], **traj}
+    extra = monitor.result()
+    if getattr(plant, "canonical", None) is not None:
+        extra = {**extra, "final_x_meas": y_meas[None, 0].copy(), "final_speed_meas": y_meas[None, 1].copy()}
+    return {"raw": raw, "s_final": s[None, :], "y_final": y_fin[None, :], "extra": extra, **traj}

@@ -171,12 +171,17 @@ def montecarlo_section(ctx: ReportContext) -> Section:
         frac.append(s["upright_fraction"])
         ci.append(s["ci95"])
         counts.append(s["samples"])
+        ok_ci = s.get("ok_ci95") or [None, None]
         rows.append([label, s["samples"], s["upright"], s["upright_fraction"], s["ci95"][0], s["ci95"][1],
                      _pct(s, "max_abs_theta", "p50"), _pct(s, "max_abs_theta", "p95"),
-                     _pct(s, "peak_thrust", "p95"), _pct(s, "time_upright", "p50")])
+                     _pct(s, "peak_thrust", "p95"), _pct(s, "time_upright", "p50"),
+                     s.get("ok_fraction"), ok_ci[0], ok_ci[1]])
     sec.add(Table(["controller", "samples", "upright", "upright fraction", "95% lo", "95% hi",
-                   "max |theta| p50 (rad)", "max |theta| p95 (rad)", "peak |F_T| p95 (N)", "time upright p50 (s)"],
-                  rows, caption="Upright fraction with the Wilson 95 % interval, on the same samples"))
+                   "max |theta| p50 (rad)", "max |theta| p95 (rad)", "peak |F_T| p95 (N)", "time upright p50 (s)",
+                   "ok fraction", "ok 95% lo", "ok 95% hi"],
+                  rows, caption="Upright fraction, and the fraction of runs whose whole verdict is ok (upright, no "
+                                "runaway beyond the top speed, tracking a speed command where one is given), each "
+                                "with its Wilson 95 % interval, on the same samples"))
     sec.add(ctx.figure(plot_upright_fraction(names, frac, ci, samples=counts,
                                              title="Upright fraction per controller"),
                        "mc_upright", "Upright fraction per controller with its 95 % Wilson interval"))
@@ -207,7 +212,8 @@ def montecarlo_section(ctx: ReportContext) -> Section:
     sec.summary.update({k: v for k, v in mc.items() if k != "controllers"})
     sec.summary["controllers"] = {
         k: {"upright_fraction": s["upright_fraction"], "ci95": s["ci95"], "samples": s["samples"],
-            "upright": s["upright"]} for k, s in mc["controllers"].items()}
+            "upright": s["upright"], "ok_fraction": s.get("ok_fraction"), "ok_ci95": s.get("ok_ci95")}
+        for k, s in mc["controllers"].items()}
     return sec
 
 

@@ -27,10 +27,32 @@ PANELS = (
     ("ride_speed_error", "ride: speed-tracking error RMS (m/s)"),
     ("tilt_time_upright", "0.2 rad tilt: time upright (s)"),
     ("upright_fraction", "Monte Carlo upright fraction"),
+    ("ok_fraction", "Monte Carlo ok fraction (whole verdict)"),
     ("peak_thrust", "peak |F_T| over the scenarios (N)"),
     ("max_theta0", "largest recoverable tilt (rad)"),
     ("max_push", "largest recoverable push (N, 0.2 s)"),
 )
+
+
+def run_verdict(run: Any, controller: Any) -> dict[str, Any]:
+    """A report run's verdict (:func:`segctrl.simulate.verdict.verdict`) with the controller's capability."""
+    from segctrl.simulate.scenario import BatchScenario, Scenario
+    from segctrl.simulate.verdict import VerdictCriteria, verdict
+
+    scenario = run.scenario if run.scenario is not None else Scenario()
+    commanded = bool(BatchScenario.from_scenario(scenario).commanded[0])
+    return verdict(run.metrics, VerdictCriteria.of(scenario), commanded=commanded,
+                   tracks_speed=bool(getattr(controller, "tracks_speed", False)),
+                   controller=str(getattr(controller, "name", "controller")),
+                   note=str(getattr(controller, "speed_note", "")))
+
+
+def capability(controller: Any) -> str:
+    """What a controller can and cannot do with a speed command, in words."""
+    note = str(getattr(controller, "speed_note", ""))
+    if getattr(controller, "tracks_speed", False):
+        return f"follows a speed command ({note})" if note else "follows a speed command"
+    return f"does not follow a speed command ({note})" if note else "does not follow a speed command"
 
 
 def recommendation_rows(ctx: ReportContext) -> list[dict[str, Any]]:
@@ -52,6 +74,7 @@ def recommendation_rows(ctx: ReportContext) -> list[dict[str, Any]]:
             continue
         runs = controller_runs(ctx, e)
         ride, tilt = runs["ride"][0].metrics, runs["tilt"][0].metrics
+        ride_v, tilt_v = run_verdict(runs["ride"][0], e.controller), run_verdict(runs["tilt"][0], e.controller)
         peak = max(float(r.metrics["peak_thrust"]) for r, _ in runs.values())
         rec = recovery(ctx, e)
         row: dict[str, Any] = {
@@ -63,14 +86,20 @@ def recommendation_rows(ctx: ReportContext) -> list[dict[str, Any]]:
             "max_theta0": rec["tilt"]["value"], "max_theta0_bracket": rec["tilt"]["bracket"],
             "max_push": rec["push"]["value"], "max_push_bracket": rec["push"]["bracket"],
             "recovery_criterion": rec["criterion"],
+            "ride_ok": ride_v["ok"], "ride_failed": ride_v["failed"], "ride_max_speed": float(ride["max_speed"]),
+            "ride_speed_tracking_rms": ride_v["speed_tracking_rms"],
+            "tilt_ok": tilt_v["ok"], "tilt_failed": tilt_v["failed"],
+            "tracks_speed": bool(getattr(e.controller, "tracks_speed", False)),
+            "capability": capability(e.controller),
         }
         s = (mc or {}).get("controllers", {}).get(e.key)
         if s is not None:
             row.update(upright_fraction=s["upright_fraction"], upright_fraction_ci=list(s["ci95"]),
-                       mc_samples=s["samples"])
+                       mc_samples=s["samples"], ok_fraction=s.get("ok_fraction"),
+                       ok_fraction_ci=None if s.get("ok_ci95") is None else list(s["ok_ci95"]))
         else:
             row.update(upright_fraction=None, upright_fraction_ci=None, mc_samples=0,
-                       mc_missing=mc_reason or "not in the campaign")
+                       mc_missing=mc_reason or "not in the campaign", ok_fraction=None, ok_fraction_ci=None)
         rows.append(row)
     return rows
 
@@ -93,21 +122,49 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
     if fb:
         out.append(f"{len(upright_all)} of {len(fb)} feedback controllers keep the rider upright through both "
                    "the ride and the 0.2 rad tilt: " + (", ".join(r["label"] for r in upright_all) or "none") + ".")
+        ok_all = [r for r in fb if r["ride_ok"] and r["tilt_ok"]]
+        out.append(f"{len(ok_all)} of {len(fb)} pass the whole verdict on both (upright; speed within the "
+                   "top speed of 20 km/h plus 15 % and at most the top speed at the end; on the ride, tracking "
+                   "its speed command to 0.5 m/s RMS from 3 s after its last change): "
+                   + (", ".join(r["label"] for r in ok_all) or "none") + ".")
+        for r in fb:
+            if r in ok_all:
+                continue
+            fails = [f"ride: {', '.join(r['ride_failed'])}" if r["ride_failed"] else "",
+                     f"tilt: {', '.join(r['tilt_failed'])}" if r["tilt_failed"] else ""]
+            rms = r.get("ride_speed_tracking_rms")
+            out.append(f"{r['label']} balances" if not (r["ride_tipped"] or r["tilt_tipped"]) else r["label"])
+            out[-1] += (f" but fails {'; '.join(f for f in fails if f)} (max |x_dot| on the ride "
+                        f"{r['ride_max_speed']:.2f} m/s" + (f", tracking error {rms:.2f} m/s RMS" if rms is not None
+                                                          else "") + f"); it {r['capability']}.")
     with_mc = [r for r in fb if r.get("upright_fraction") is not None]
     if with_mc:
-        # Ranked by the lower end of the 95 % interval: 20 of 20 upright is weaker evidence than 999 of 1000.
-        best = max(with_mc, key=lambda r: (r["upright_fraction_ci"][0], r["max_theta0"]))
-        lo, hi = best["upright_fraction_ci"]
-        out.append(f"Most robust on the Monte Carlo samples (by the lower end of the 95 % interval): "
-                   f"{best['label']}, {100 * best['upright_fraction']:.1f} % "
-                   f"upright (95 % interval {100 * lo:.1f}-{100 * hi:.1f} %, {best['mc_samples']} samples); "
+        # Ranked by the full verdict: the scenario runs first, then the lower end of the 95 % interval of the
+        # ok fraction (20 of 20 is weaker evidence than 999 of 1000); the upright fraction where no ok is stored.
+        def frac(r: dict[str, Any]) -> tuple[float, list[float]]:
+            if r.get("ok_fraction") is not None:
+                return r["ok_fraction"], r["ok_fraction_ci"]
+            return r["upright_fraction"], r["upright_fraction_ci"]
+
+        best = max(with_mc, key=lambda r: (r["ride_ok"] and r["tilt_ok"], frac(r)[1][0], r["max_theta0"]))
+        f, (lo, hi) = frac(best)
+        what = "ok" if best.get("ok_fraction") is not None else "upright"
+        out.append(f"Most robust by the full verdict (ok on the ride and the tilt, then the lower end of the 95 % "
+                   f"interval of the Monte Carlo ok fraction): {best['label']}, {100 * f:.1f} % {what} "
+                   f"(95 % interval {100 * lo:.1f}-{100 * hi:.1f} %, {best['mc_samples']} samples; "
+                   f"{100 * best['upright_fraction']:.1f} % upright); "
                    f"it recovers from tilts up to {best['max_theta0']:.3f} rad and pushes up to "
-                   f"{best['max_push']:.0f} N for 0.2 s.")
+                   f"{best['max_push']:.0f} N for 0.2 s, and {best['capability']}.")
         if ol is not None and ol.get("upright_fraction") is not None:
-            sep = best["upright_fraction_ci"][0] > ol["upright_fraction_ci"][1]
+            sep = frac(best)[1][0] > frac(ol)[1][1]
             out.append("The intervals do not overlap: the difference from the open loop is not sampling noise."
                        if sep else "The intervals overlap: more samples are needed to separate them.")
     return out
+
+
+def _verdict_cell(ok: bool, failed: list[str]) -> str:
+    """``ok`` or ``failed: runaway, speed_tracking``."""
+    return "ok" if ok else "failed: " + ", ".join(failed)
 
 
 def _bracket(value: float, bracket: Any, digits: int) -> str:
@@ -139,21 +196,28 @@ def recommendation_section(ctx: ReportContext) -> Section:
                       None if r["upright_fraction"] is None else f"{100 * r['upright_fraction']:.1f} %",
                       None if ci is None else f"{100 * ci[0]:.1f}-{100 * ci[1]:.1f} %", r["mc_samples"],
                       r["peak_thrust"], _bracket(r["max_theta0"], r["max_theta0_bracket"], 4),
-                      _bracket(r["max_push"], r["max_push_bracket"], 0)])
+                      _bracket(r["max_push"], r["max_push_bracket"], 0),
+                      _verdict_cell(r["ride_ok"], r["ride_failed"]), _verdict_cell(r["tilt_ok"], r["tilt_failed"]),
+                      None if r.get("ok_fraction") is None else f"{100 * r['ok_fraction']:.1f} %",
+                      None if r.get("ok_fraction_ci") is None else
+                      f"{100 * r['ok_fraction_ci'][0]:.1f}-{100 * r['ok_fraction_ci'][1]:.1f} %", r["capability"]])
     sec.add(Table(["controller", "ride: time upright (s)", "ride: distance (m)", "ride: speed error RMS (m/s)",
                    "tilt: time upright (s)",
                    "upright fraction", "95 % interval", "MC samples", "peak |F_T| (N)",
                    "largest recoverable tilt (rad) [first failure]",
-                   "largest recoverable push (N) [first failure]"], table,
+                   "largest recoverable push (N) [first failure]", "ride verdict", "tilt verdict",
+                   "ok fraction", "ok 95 % interval", "speed command"], table,
                   caption="Side by side: the report's open loop vs active feedback"))
     for v in _verdict(rows):
         sec.text(v, kind="note")
     for e in missing:
         sec.add(Unavailable(e.label, e.unavailable or str(e.error)))
-    metrics = [{**r, "upright_fraction_ci": None} for r in rows]
+    metrics = [{**r, "upright_fraction_ci": None, "ok_fraction_ci": None} for r in rows]
     for m, r in zip(metrics, rows, strict=True):
         if r.get("upright_fraction") is not None:
             m["upright_fraction_ci"] = r["upright_fraction_ci"]
+        if r.get("ok_fraction") is not None:
+            m["ok_fraction_ci"] = r["ok_fraction_ci"]
     sec.add(ctx.figure(plot_recommendation([r["label"] for r in rows], metrics, PANELS,
                                            title="The case for active feedback, side by side"),
                        "recommendation", "Every controller on the same scenarios and Monte Carlo samples "
@@ -194,8 +258,14 @@ def conclusion_section(ctx: ReportContext) -> Section:
             uf = r.get("upright_fraction")
             ci = r.get("upright_fraction_ci")
             value = (f"{100 * uf:.1f} % upright" if uf is not None else "Monte Carlo not run")
+            okf, okci = r.get("ok_fraction"), r.get("ok_fraction_ci")
+            if okf is not None:
+                value += f", {100 * okf:.1f} % ok"
             meaning = (f"95 % interval {100 * ci[0]:.1f}-{100 * ci[1]:.1f} %; " if ci else "") + \
-                      f"recovers tilts up to {r['max_theta0']:.3f} rad, pushes up to {r['max_push']:.0f} N"
+                      (f"ok 95 % interval {100 * okci[0]:.1f}-{100 * okci[1]:.1f} %; " if okci else "") + \
+                      f"recovers tilts up to {r['max_theta0']:.3f} rad, pushes up to {r['max_push']:.0f} N; " + \
+                      ("ride ok" if r.get("ride_ok") else f"ride failed: {', '.join(r.get('ride_failed') or [])}") + \
+                      f"; {r.get('capability', '')}"
             rows.append([r["label"], value, meaning])
     sec.add(Table(["finding", "value", "meaning"], rows, caption="Computed in this build"))
     if rec is not None and rec.summary.get("verdict"):
