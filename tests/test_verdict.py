@@ -266,3 +266,36 @@ def test_summary_ok_fraction_uses_wilson(tmp_path):
     assert s["upright_fraction"] == 1.0
     old = ResultStore.create(tmp_path / "old.sqlite", meta={}, columns=["noise_seed"], metrics=metrics[:-1])
     assert summarize(old, "c", 0, UncertaintySpec(), worst=0)["ok_fraction"] is None
+
+
+# ----------------------------------------------------------------------------- the report's ranking
+def _row(label, *, ride_failed=(), tilt_failed=(), ok=1.0, ok_ci=(0.98, 1.0), up=1.0, n=200, theta=0.3,
+         tracks=True, kind="lqr"):
+    return {"key": label, "label": label, "type": kind, "ride_time_upright": 16.0, "ride_distance": 50.0,
+            "tilt_time_upright": 16.0, "ride_tipped": "tipped" in ride_failed, "tilt_tipped": "tipped" in tilt_failed,
+            "ride_ok": not ride_failed, "ride_failed": list(ride_failed), "tilt_ok": not tilt_failed,
+            "tilt_failed": list(tilt_failed), "ride_max_speed": 5.6, "ride_speed_tracking_rms": 0.1,
+            "upright_fraction": up, "upright_fraction_ci": [0.98, 1.0], "ok_fraction": ok, "ok_fraction_ci": list(ok_ci),
+            "mc_samples": n, "max_theta0": theta, "max_push": 200.0, "tracks_speed": tracks,
+            "capability": "follows a speed command" if tracks else "does not follow a speed command"}
+
+
+def test_recommendation_ranks_by_the_verdict():
+    from segctrl.report.sections.recommendation import _verdict
+
+    rows = [_row("pid", ride_failed=["runaway", "speed_tracking"], ok=0.03, ok_ci=(0.01, 0.06), up=0.995,
+                 tracks=False),
+            _row("lqr", ride_failed=["speed_tracking"], theta=0.4, tracks=False),
+            _row("mpc", ok_ci=(0.44, 1.0), n=3)]
+    text = " ".join(_verdict(rows))
+    assert "3 of 3 feedback controllers keep the rider upright" in text
+    assert "1 of 3 pass the whole verdict on both" in text and "mpc." in text
+    assert "pid balances but fails ride: runaway, speed_tracking" in text and "does not follow" in text
+    assert "Most robust on the Monte Carlo samples by the full verdict" in text
+    most = text.split("Most robust")[1]
+    assert most.split(",")[0].endswith("lqr") and "it fails the ride (speed_tracking)" in most
+    assert "also pass the ride and the tilt, the most robust is mpc" in most
+    # by the upright fraction the PID would win; by the ok fraction the LQR does
+    rows[0]["upright_fraction_ci"], rows[1]["upright_fraction_ci"], rows[1]["ok_fraction_ci"] = [0.99, 1], [0.5, 1], [0.3, 1]
+    assert "by the full verdict (the lower end of the 95 % interval of the ok fraction): lqr" in " ".join(
+        _verdict(rows[:2]))

@@ -139,22 +139,37 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
                                                           else "") + f"); it {r['capability']}.")
     with_mc = [r for r in fb if r.get("upright_fraction") is not None]
     if with_mc:
-        # Ranked by the full verdict: the scenario runs first, then the lower end of the 95 % interval of the
-        # ok fraction (20 of 20 is weaker evidence than 999 of 1000); the upright fraction where no ok is stored.
+        # Ranked by the lower end of the 95 % interval of the ok fraction (20 of 20 is weaker evidence than
+        # 999 of 1000; the upright fraction where no ok is stored), then the scenario verdicts.
         def frac(r: dict[str, Any]) -> tuple[float, list[float]]:
             if r.get("ok_fraction") is not None:
                 return r["ok_fraction"], r["ok_fraction_ci"]
             return r["upright_fraction"], r["upright_fraction_ci"]
 
-        best = max(with_mc, key=lambda r: (r["ride_ok"] and r["tilt_ok"], frac(r)[1][0], r["max_theta0"]))
-        f, (lo, hi) = frac(best)
-        what = "ok" if best.get("ok_fraction") is not None else "upright"
-        out.append(f"Most robust by the full verdict (ok on the ride and the tilt, then the lower end of the 95 % "
-                   f"interval of the Monte Carlo ok fraction): {best['label']}, {100 * f:.1f} % {what} "
-                   f"(95 % interval {100 * lo:.1f}-{100 * hi:.1f} %, {best['mc_samples']} samples; "
-                   f"{100 * best['upright_fraction']:.1f} % upright); "
-                   f"it recovers from tilts up to {best['max_theta0']:.3f} rad and pushes up to "
-                   f"{best['max_push']:.0f} N for 0.2 s, and {best['capability']}.")
+        def rank(r: dict[str, Any]) -> tuple[float, bool, float]:
+            return frac(r)[1][0], bool(r["ride_ok"] and r["tilt_ok"]), r["max_theta0"]
+
+        def described(r: dict[str, Any]) -> str:
+            f, (lo, hi) = frac(r)
+            what = "ok" if r.get("ok_fraction") is not None else "upright"
+            return (f"{r['label']}, {100 * f:.1f} % {what} (95 % interval {100 * lo:.1f}-{100 * hi:.1f} %, "
+                    f"{r['mc_samples']} samples; {100 * r['upright_fraction']:.1f} % upright)")
+
+        best = max(with_mc, key=rank)
+        text = (f"Most robust on the Monte Carlo samples by the full verdict (the lower end of the 95 % interval "
+                f"of the ok fraction): {described(best)}; it recovers from tilts up to {best['max_theta0']:.3f} "
+                f"rad and pushes up to {best['max_push']:.0f} N for 0.2 s, and {best['capability']}.")
+        if not (best["ride_ok"] and best["tilt_ok"]):
+            fails = [f"the ride ({', '.join(best['ride_failed'])})" if best["ride_failed"] else "",
+                     f"the tilt ({', '.join(best['tilt_failed'])})" if best["tilt_failed"] else ""]
+            text += f" On the report's scenarios it fails {' and '.join(f for f in fails if f)}."
+            passing = [r for r in with_mc if r["ride_ok"] and r["tilt_ok"]]
+            if passing:
+                text += (" Of the controllers that also pass the ride and the tilt, the most robust is "
+                         f"{described(max(passing, key=rank))}.")
+            else:
+                text += " No controller with Monte Carlo results passes both the ride and the tilt."
+        out.append(text)
         if ol is not None and ol.get("upright_fraction") is not None:
             sep = frac(best)[1][0] > frac(ol)[1][1]
             out.append("The intervals do not overlap: the difference from the open loop is not sampling noise."
