@@ -275,7 +275,8 @@ def _row(label, *, ride_failed=(), tilt_failed=(), ok=1.0, ok_ci=(0.98, 1.0), up
             "tilt_time_upright": 16.0, "ride_tipped": "tipped" in ride_failed, "tilt_tipped": "tipped" in tilt_failed,
             "ride_ok": not ride_failed, "ride_failed": list(ride_failed), "tilt_ok": not tilt_failed,
             "tilt_failed": list(tilt_failed), "ride_max_speed": 5.6, "ride_speed_tracking_rms": 0.1,
-            "upright_fraction": up, "upright_fraction_ci": [0.98, 1.0], "ok_fraction": ok, "ok_fraction_ci": list(ok_ci),
+            "upright_fraction": up, "upright_fraction_ci": [0.98, 1.0], "ok_fraction": ok,
+            "ok_fraction_ci": list(ok_ci),
             "mc_samples": n, "max_theta0": theta, "max_push": 200.0, "tracks_speed": tracks,
             "capability": "follows a speed command" if tracks else "does not follow a speed command"}
 
@@ -296,6 +297,7 @@ def test_recommendation_ranks_by_the_verdict():
     assert most.split(",")[0].endswith("lqr") and "it fails the ride (speed_tracking)" in most
     assert "also pass the ride and the tilt, the most robust is mpc" in most
     # by the upright fraction the PID would win; by the ok fraction the LQR does
-    rows[0]["upright_fraction_ci"], rows[1]["upright_fraction_ci"], rows[1]["ok_fraction_ci"] = [0.99, 1], [0.5, 1], [0.3, 1]
+    rows[0]["upright_fraction_ci"], rows[1]["upright_fraction_ci"] = [0.99, 1.0], [0.5, 1.0]
+    rows[1]["ok_fraction_ci"] = [0.3, 1.0]
     assert "by the full verdict (the lower end of the 95 % interval of the ok fraction): lqr" in " ".join(
         _verdict(rows[:2]))
