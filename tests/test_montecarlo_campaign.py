@@ -281,3 +281,26 @@ def test_spawned_workers_set_their_thread_variables_to_one():
         assert pool.submit(os.getenv, "NUMBA_NUM_THREADS").result(timeout=60) == os.environ.get("NUMBA_NUM_THREADS")
     finally:
         pool.shutdown()
+
+
+def test_ok_fraction_beside_upright_fraction(reference):
+    from segctrl.robustness.metrics import wilson_interval
+
+    path, res = reference
+    s = res.controllers["lqr"]
+    ok = sum(r["ok"] for r in rows_of(path))
+    assert s["ok"] == ok and s["ok_fraction"] == ok / s["samples"]
+    assert s["ok_ci95"] == list(wilson_interval(ok, s["samples"]))
+    assert s["ok_fraction"] <= s["upright_fraction"]
+
+
+def test_a_store_from_before_the_verdict_is_not_resumed(design, reference, tmp_path):
+    import shutil
+
+    path, _ = reference
+    old = tmp_path / "old.sqlite"
+    shutil.copy(path, old)
+    with ResultStore.open(old) as db:  # as a store written before the verdict columns were stored
+        db.set_meta("metrics", json.dumps([m for m in db.metrics if m not in ("ok", "runaway")]))
+    with pytest.raises(StoreError, match=r"before the run verdict.*lacks runaway, ok"):
+        run_campaign(design, store=old, chunk_size=24, resume=True)

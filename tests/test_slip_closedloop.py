@@ -55,7 +55,8 @@ def test_lqr_on_ice_skids_and_tips(lqr):
     res = simulate(c, d.params, Scenario(theta0=0.1, t_end=3.0), plant=make_plant("slip", d.params, ICE))
     m = res.metrics
     assert m["tipped"] and m["slip_time"] > 0.9 * m["time_upright"] and m["max_slip_speed"] > 3.0
-    assert m["final_x"] > 5 * abs(m["ground_x"])  # the encoder thinks the vehicle drove away
+    assert m["final_x_meas"] > 5 * abs(m["ground_x"])  # the encoder thinks the vehicle drove away
+    assert m["final_x"] == m["ground_x"]  # final_x is the true base position
 
 
 def test_batch_with_plant_factory_has_slip_metrics(lqr):

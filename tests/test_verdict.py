@@ -301,3 +301,10 @@ def test_recommendation_ranks_by_the_verdict():
     rows[1]["ok_fraction_ci"] = [0.3, 1.0]
     assert "by the full verdict (the lower end of the 95 % interval of the ok fraction): lqr" in " ".join(
         _verdict(rows[:2]))
+
+
+def test_cli_speed_max_option(capsys):
+    d, _ = _cli_json(capsys, "designs/lqi_speed.toml", "--speed-command", "3", "--t-end", "15", "--speed-max", "2.5")
+    assert d["scenario"]["speed_max"] == 2.5 and d["runaway"] and not d["ok"]
+    assert main(["simulate", "designs/lqr.toml", "--speed-max", "-1"]) != 0
+    assert "speed_max" in capsys.readouterr().err

@@ -38,6 +38,9 @@ def register(sub: Any) -> None:
                         "replaces the design's pushes")
     p.add_argument("--speed-command", type=float_arg("--speed-command"), default=None, metavar="M_S",
                    help="constant speed command (m/s), replacing the design's")
+    p.add_argument("--speed-max", type=float_arg("--speed-max"), default=None, metavar="M_S",
+                   help="top speed (m/s) of the run's verdict (runaway above it, +15 %% during the run); "
+                        "default: the design's [scenario] speed_max, else 20 km/h = 5.556 m/s")
     p.add_argument("--plant-set", action="append", default=[], metavar="NAME=VALUE",
                    help="perturb the simulated plant only: the controller stays designed for the design's "
                         "transporter (how a Monte Carlo sample runs; --set redesigns it), e.g. rider_mass=95")
@@ -100,6 +103,8 @@ def _scenario(args: argparse.Namespace, design: Any) -> Any:
         changes["pushes"] = tuple(Push.parse(text) for text in args.push)
     if args.speed_command is not None:
         changes["speed_command"] = args.speed_command
+    if getattr(args, "speed_max", None) is not None:
+        changes["speed_max"] = args.speed_max
     return scenario.replace(**changes) if changes else scenario
 
 
