@@ -223,8 +223,9 @@ def test_rerun_alone_reproduces_the_stored_sample(design, reference, capsys):
     d = json.loads(capsys.readouterr().out)
     got, stored = d["metrics"], d["stored_metrics"]
     assert got["tipped"] == bool(stored["tipped"]) and got["tip_direction"] == stored["tip_direction"]
-    for k in ("time_upright", "max_abs_theta", "peak_thrust", "control_energy", "final_x"):
+    for k in ("time_upright", "max_abs_theta", "peak_thrust", "control_energy", "final_x", "max_speed"):
         assert got[k] == pytest.approx(stored[k], rel=1e-9, abs=1e-12), k
+    assert got["ok"] == stored["ok"] and got["runaway"] == stored["runaway"]
     assert d["parameters"]["rider_mass"] == worst["rider_mass"]
 
 

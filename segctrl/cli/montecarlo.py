@@ -129,6 +129,8 @@ def _rerun(args: argparse.Namespace, design: Any) -> int:
     if args.plot:
         res.plot(args.plot, title=f"{design.name} sample {args.rerun}: {choice.label}")
     metrics = {k: (v.item() if hasattr(v, "item") else v) for k, v in res.metrics.items()}
+    verdict = res.verdict()  # stored as 0/1 like the campaign's columns
+    metrics.update(runaway=int(verdict["runaway"]), ok=int(verdict["ok"]))
     if args.json:
         emit_json({"sample": args.rerun, "controller": choice.label, "parameters": sample, "metrics": metrics,
                    "stored_metrics": stored})
