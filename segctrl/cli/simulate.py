@@ -38,6 +38,9 @@ def register(sub: Any) -> None:
                         "replaces the design's pushes")
     p.add_argument("--speed-command", type=float_arg("--speed-command"), default=None, metavar="M_S",
                    help="constant speed command (m/s), replacing the design's")
+    p.add_argument("--speed-max", type=float_arg("--speed-max"), default=None, metavar="M_S",
+                   help="top speed (m/s) of the run's verdict (runaway above it, +15 %% during the run); "
+                        "default: the design's [scenario] speed_max, else 20 km/h = 5.556 m/s")
     p.add_argument("--plant-set", action="append", default=[], metavar="NAME=VALUE",
                    help="perturb the simulated plant only: the controller stays designed for the design's "
                         "transporter (how a Monte Carlo sample runs; --set redesigns it), e.g. rider_mass=95")
@@ -100,6 +103,8 @@ def _scenario(args: argparse.Namespace, design: Any) -> Any:
         changes["pushes"] = tuple(Push.parse(text) for text in args.push)
     if args.speed_command is not None:
         changes["speed_command"] = args.speed_command
+    if getattr(args, "speed_max", None) is not None:
+        changes["speed_max"] = args.speed_max
     return scenario.replace(**changes) if changes else scenario
 
 
@@ -124,6 +129,10 @@ def _run_closed_loop(args: argparse.Namespace, design: Any) -> int:
                "scenario": scenario.to_dict()}
     ctrl_summary = controller.summary()  # per-run solver statistics of optimizing controllers (MPC)
     summary.update({k: ctrl_summary[k] for k in ("solve_time_median_ms", "fallbacks") if k in ctrl_summary})
+    import sys
+
+    for line in summary["warnings"]:
+        print(line, file=sys.stderr)
     if args.json:
         emit_json(summary)
     else:
@@ -137,6 +146,7 @@ def _run_closed_loop(args: argparse.Namespace, design: Any) -> int:
                   f"max |theta| = {m['max_abs_theta']:.4f} rad, "
                   f"settling time = {m['settling_time']:.2f} s, peak F_T = {m['peak_thrust']:.1f} N, "
                   f"saturated {100 * m['time_saturated']:.1f}% of the time")
+        print(_verdict_line(summary, scenario))
         if "slip_time" in m:
             print(f"wheels slipped for {m['slip_time']:.3f} s ({int(m['slip_events'])} events), "
                   f"max slip speed {m['max_slip_speed']:.3f} m/s; ground x = {m['ground_x']:.3f} m")
@@ -144,6 +154,17 @@ def _run_closed_loop(args: argparse.Namespace, design: Any) -> int:
             print(f"solver: median {summary['solve_time_median_ms']:.3f} ms per step, "
                   f"{summary['fallbacks']} fallbacks to the LQR input")
     return 0
+
+
+def _verdict_line(summary: dict[str, Any], scenario: Any) -> str:
+    """The run's verdict in one line."""
+    rms = summary["speed_tracking_rms"]
+    tracking = "no speed command" if rms is None else f"speed tracking RMS {rms:.3f} m/s (tolerance " \
+        f"{scenario.tracking_tolerance:g} m/s)"
+    head = "ok" if summary["ok"] else f"NOT ok (failed: {', '.join(summary['failed'])})"
+    return (f"verdict: {head}; max |x_dot| = {summary['max_speed']:.3f} m/s (top speed {scenario.speed_max:.3f} "
+            f"m/s + {100 * scenario.speed_overshoot:g} %), {tracking}; saturation beside it: "
+            f"{100 * summary['time_saturated']:.1f}% of the time")
 
 
 def _run_open_loop(args: argparse.Namespace, design: Any) -> int:
