@@ -1,21 +1,19 @@
-r"""Largest recoverable initial tilt of a controller on the nonlinear plant.
+r"""Closed loops of a stepped controller (an MPC), and its largest recoverable tilt.
 
-:func:`max_recoverable_theta0` bisects on the initial pitch theta0 (rad, from rest) for
-the largest value from which a controller brings the rider back upright within
-``t_end`` seconds, on the nonlinear plant with the actuator limits applied: each trial is
-one run of the closed-loop engine (:func:`segctrl.simulate.simulate`; sampled data,
-zero-order hold, RK4 substeps). "Recovered" means: never tipped (|theta| < pi/2) and, at
-``t_end``, |theta| < ``theta_tol`` and |theta_dot| < ``rate_tol``. Bisection assumes that
-recoverability is monotone in theta0; :func:`is_recovered` on a grid checks that where it
-matters.
-
-Used to compare LQR, linear MPC and nonlinear MPC at the same thrust limit F_max;
-the report layer calls it.
+:func:`closed_loop` is one run of the closed-loop engine (:func:`segctrl.simulate.simulate`;
+sampled data, zero-order hold, RK4 substeps) as arrays. :func:`is_recovered` and
+:func:`max_recoverable_theta0` are thin wrappers of :mod:`segctrl.recovery`, the one
+definition of "recovered" (upright for the whole run, bounded speed, and back within a
+band of upright by a stated time) and of the boundary (a grid, refined by bisection only
+while every probe is monotone). Used to compare LQR, linear MPC and nonlinear MPC at the
+same thrust limit F_max.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import warnings
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -89,11 +87,36 @@ def closed_loop(controller: Controller, params: TransporterParams, theta0: float
     return res.t, res.states, res.inputs[:-1], bool(res.metrics["tipped"])
 
 
-def is_recovered(controller: Controller, params: TransporterParams, theta0: float, *, t_end: float = 5.0,
-                 theta_tol: float = 0.02, rate_tol: float = 0.1, substep: float = 1e-3) -> bool:
-    """True if the controller brings the rider upright from theta0 (rad) within t_end (s)."""
-    _, states, _, tipped = closed_loop(controller, params, theta0, t_end, substep=substep)
-    return (not tipped) and abs(states[-1, 2]) < theta_tol and abs(states[-1, 3]) < rate_tol
+def _legacy_criterion(criterion: Any, t_end: float | None, theta_tol: float | None,
+                      rate_tol: float | None) -> Any:
+    """The criterion, with the old keywords mapped onto it (deprecated)."""
+    from segctrl.recovery import RecoveryCriterion
+
+    crit = criterion if criterion is not None else RecoveryCriterion()
+    old = {"time": t_end, "theta_band": theta_tol, "rate_band": rate_tol}
+    changes = {k: v for k, v in old.items() if v is not None}
+    if changes:
+        warnings.warn("t_end, theta_tol and rate_tol are deprecated: pass criterion=RecoveryCriterion(time=..., "
+                      "theta_band=..., rate_band=...) (segctrl.recovery)", DeprecationWarning, stacklevel=3)
+        crit = replace(crit, **changes)
+    return crit
+
+
+def is_recovered(controller: Controller, params: TransporterParams, theta0: float, *, criterion: Any = None,
+                 substep: float = 1e-3, t_end: float | None = None, theta_tol: float | None = None,
+                 rate_tol: float | None = None) -> bool:
+    """True if the controller recovers from the tilt theta0 (rad) at rest, by the one definition.
+
+    See :class:`segctrl.recovery.RecoveryCriterion` (``criterion``; the default one if
+    omitted). ``t_end``, ``theta_tol`` and ``rate_tol`` are deprecated aliases of its
+    ``time``, ``theta_band`` and ``rate_band``. ``substep`` is kept for compatibility:
+    the engine's 1 ms RK4 step is used.
+    """
+    from segctrl.recovery import evaluate
+
+    del substep
+    crit = _legacy_criterion(criterion, t_end, theta_tol, rate_tol)
+    return evaluate(controller, params, "tilt", [float(theta0)], crit)[0].recovered
 
 
 @dataclass(frozen=True)
@@ -104,13 +127,17 @@ class RecoveryResult:
     ----------
     controller : str
     theta0_max : float
-        Largest recoverable initial tilt found (rad), within ``tolerance``.
+        Largest tilt (rad) with every probe up to it recovered (0 if none did).
     tolerance : float
-        Bisection bracket width (rad).
+        first failure - theta0_max (rad); 0 when no probe failed.
     thrust_max : float
         F_max the controller ran with (N).
     evaluations : int
         Closed loops run.
+    first_failure : float or None
+        Smallest probed tilt that did not recover (rad).
+    monotone : bool
+        No probe above the first failure recovered.
     """
 
     controller: str
@@ -118,17 +145,25 @@ class RecoveryResult:
     tolerance: float
     thrust_max: float
     evaluations: int
+    first_failure: float | None = None
+    monotone: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
         return {"controller": self.controller, "theta0_max": self.theta0_max, "tolerance": self.tolerance,
-                "thrust_max": self.thrust_max, "evaluations": self.evaluations}
+                "thrust_max": self.thrust_max, "evaluations": self.evaluations,
+                "first_failure": self.first_failure, "monotone": self.monotone}
 
 
 def max_recoverable_theta0(controller: Controller, params: TransporterParams | None = None, *,
-                           lo: float = 0.0, hi: float = 1.5, tolerance: float = 2e-3, t_end: float = 5.0,
-                           substep: float = 1e-3) -> RecoveryResult:
-    """Largest initial tilt (rad) from which ``controller`` recovers, by bisection.
+                           lo: float = 0.0, hi: float = 1.5, tolerance: float = 2e-3, criterion: Any = None,
+                           steps: int = 8, substep: float = 1e-3, t_end: float | None = None) -> RecoveryResult:
+    """Largest initial tilt (rad) from which ``controller`` recovers, on a grid refined by bisection.
+
+    A thin wrapper of :func:`segctrl.recovery.find_boundary`: ``steps`` + 1 tilts from
+    ``lo`` to ``hi``, then bisection between the last recovered and the first failed
+    tilt while every probe is monotone, until the bracket is narrower than
+    ``tolerance``.
 
     Parameters
     ----------
@@ -137,42 +172,37 @@ def max_recoverable_theta0(controller: Controller, params: TransporterParams | N
     params : TransporterParams, optional
         The plant (the report's transporter by default).
     lo, hi : float
-        Initial bracket (rad); ``lo`` must be recoverable (0 always is for a stabilizing
-        controller), ``hi`` < pi/2.
+        Grid range (rad), 0 <= lo < hi < pi/2.
     tolerance : float
-        Stop when the bracket is narrower (rad).
-    t_end : float
-        Time allowed to recover (s).
+        Refine until the bracket is narrower (rad).
+    criterion : RecoveryCriterion, optional
+        What counts as recovered (the default one if omitted).
+    steps : int
+        Grid steps.
+    substep : float
+        Kept for compatibility (the engine's 1 ms RK4 step is used).
+    t_end : float, optional
+        Deprecated alias of ``criterion.time`` (s).
 
     Raises
     ------
     ControllerError
-        If the bracket is invalid or ``lo`` is not recoverable.
+        If the range or the tolerance is invalid.
     """
+    from segctrl.recovery import controller_tilt_bound, evaluate, find_boundary
+
+    del substep
     p = params if params is not None else TransporterParams()
     if not (0.0 <= lo < hi < TIP_ANGLE):
         raise ControllerError(f"bracket lo = {lo!r}, hi = {hi!r} rad: need 0 <= lo < hi < pi/2")
     if not tolerance > 0:
         raise ControllerError(f"tolerance = {tolerance!r} rad: must be > 0")
-    evals = 0
-
-    def ok(theta0: float) -> bool:
-        nonlocal evals
-        evals += 1
-        return is_recovered(controller, p, theta0, t_end=t_end, substep=substep)
-
-    if not ok(lo):
-        raise ControllerError(f"{controller.name} does not recover from theta0 = lo = {lo} rad")
-    if ok(hi):
-        a = hi
-        b = hi
-    else:
-        a, b = lo, hi
-        while b - a > tolerance:
-            mid = 0.5 * (a + b)
-            if ok(mid):
-                a = mid
-            else:
-                b = mid
-    return RecoveryResult(controller=controller.name, theta0_max=a, tolerance=b - a if b > a else 0.0,
-                          thrust_max=float(controller.limits.thrust_max), evaluations=evals)
+    crit = _legacy_criterion(criterion, t_end, None, None)
+    rounds = max(0, math.ceil(math.log2((hi - lo) / steps / tolerance)))
+    res = find_boundary(lambda v: evaluate(controller, p, "tilt", v, crit), np.linspace(lo, hi, steps + 1),
+                        refine_points=1, refine_rounds=rounds, kind="tilt", criterion=crit,
+                        bound=controller_tilt_bound(controller, p))
+    best = res.max_recovered if res.max_recovered is not None else 0.0
+    return RecoveryResult(controller=controller.name, theta0_max=best, tolerance=res.resolution or 0.0,
+                          thrust_max=float(controller.limits.thrust_max), evaluations=res.runs,
+                          first_failure=res.first_failure, monotone=res.monotone)

@@ -46,6 +46,7 @@ def _sections() -> list[tuple[str, str]]:
         ("Open loop: the thrust-sensitivity law and the tuned thrust", base + "openloop:sensitivity_section"),
         ("Controllers", base + "controllers:controller_sections"),
         ("Monte Carlo robustness", base + "montecarlo:montecarlo_section"),
+        ("Recovery from a tilt and a push", base + "recovery:recovery_section"),
         ("The slip plant (with --plant slip)", base + "slip:slip_section"),
         ("The quantified recommendation", base + "recommendation:recommendation_section"),
         ("Animation: open loop beside closed loop", base + "animation:animation_section"),

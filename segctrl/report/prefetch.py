@@ -21,7 +21,7 @@ def _needs(plan: Sequence[str]) -> dict[str, bool]:
     fns = {spec.rsplit(":", 1)[-1] for spec in plan}
     rec = "recommendation_section" in fns
     return {"runs": rec or "controller_sections" in fns, "montecarlo": rec or "montecarlo_section" in fns,
-            "recovery": rec}
+            "recovery": rec or "recovery_section" in fns}
 
 
 def prefetch(ctx: ReportContext, plan: Sequence[str], announce: Callable[[str], None] | None = None) -> None:

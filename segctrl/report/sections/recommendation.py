@@ -119,7 +119,7 @@ def _bracket(value: float, bracket: Any, digits: int) -> str:
 def recommendation_section(ctx: ReportContext) -> Section:
     """Open loop vs every feedback controller on the same scenarios and samples."""
     from segctrl.plotting.recommendation import plot_recommendation
-    from segctrl.report.sections.recovery import PUSH_DURATION, PUSH_TIME, T_RECOVER
+    from segctrl.report.sections.recovery import CRITERION
 
     sec = Section("recommendation", "The quantified recommendation")
     rows = recommendation_rows(ctx)
@@ -129,8 +129,7 @@ def recommendation_section(ctx: ReportContext) -> Section:
     sec.text("Every controller of this report on the same scenarios (16 s each, nonlinear plant, actuator "
              "limits) and the same Monte Carlo samples. Ride: speed command 0 -> 3 m/s (1 s) -> 5.5 m/s (7 s) "
              "with a 120 N push for 0.3 s at 12 s; tilt: from theta0 = 0.2 rad at rest. Largest recoverable "
-             f"tilt and push: no tip within {T_RECOVER:g} s and settled; the push is forward, {PUSH_DURATION:g} s "
-             f"at t = {PUSH_TIME:g} s.")
+             f"tilt and push (see the recovery section): {CRITERION}.")
     table = []
     for r in rows:
         ci = r.get("upright_fraction_ci")

@@ -1,160 +1,83 @@
-"""The largest recoverable initial tilt and push of a controller, on the nonlinear plant.
+r"""Recovery from a tilt and a push, per controller, by the one definition of :mod:`segctrl.recovery`.
 
-"Recovered" means: the rider never tips (|theta| < pi/2) within ``T_RECOVER`` seconds
-and is settled by then (|theta| back within the engine's 0.01 rad band for good). The
-tilt test starts at rest from theta0; the push test starts upright at rest and pushes
-the rider's COM forward with a force held for ``PUSH_DURATION`` seconds at
-``PUSH_TIME``.
+A probe recovered when the rider is upright for the whole run, the speed stays within the
+transporter's top speed, and the rider is back within a band of upright by a stated time
+after the disturbance (position drift does not count): :class:`~segctrl.recovery.RecoveryCriterion`.
+Each controller's boundary is found on a grid (:func:`~segctrl.recovery.find_boundary`),
+which reports the largest value below which every probe recovered, the first failure, and
+whether every probe above it failed too (monotone); the interval between the two is
+refined only while that holds.
 
-Linear controllers are evaluated on a grid in one call of the batch engine, then on a
-finer grid between the last recovered and the first failed value; the result is the
-largest value below which *every* grid point recovered (so a non-monotone region is not
-skipped over). Controllers without a linear form (the MPCs) are stepped run by run, so
-they are bisected (which assumes monotone recoverability) with fewer runs, on the build's
-worker processes when it has them; the tilt search probes the static bound first.
+Cost: a linear controller runs its probes in batch calls (tilt: 0 .. the dynamic bound
+in 40 steps and one step past it, push: 0 .. 2000 N in 40 steps, each refined once by a
+sub-grid of 19; ``fast``: 20 steps and 9), well under a second per controller. A stepped
+controller (the MPCs) runs one probe at a time, on the build's worker processes when it has
+them: 8 steps and 3 bisections (12-13 runs per kind, resolution ~0.012 rad and ~31 N;
+``fast``: 5 steps and 2 bisections, 8-9 runs).
+
+The tilt grid ends one step past the dynamic bound ``atan(F_max/(a1 g))`` (+ ``beta_max``
+with the lean), beyond which no admissible input can bring the rider back: see
+:data:`BOUND_ARGUMENT` (shown in the section) and :mod:`segctrl.recovery`.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
-from segctrl.report.catalog import ControllerEntry
+from segctrl.recovery import KINDS, RecoveryCriterion, controller_tilt_bound, recovery_boundary
+from segctrl.report.catalog import ControllerEntry, controller_entries
 from segctrl.report.context import ReportContext
+from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable
 
-__all__ = ["PUSH_DURATION", "PUSH_TIME", "T_RECOVER", "bisect_one", "prefetch_recovery", "recovery", "tilt_probe"]
+__all__ = ["BOUND_ARGUMENT", "CRITERION", "PUSH_DURATION", "PUSH_TIME", "T_RECOVER", "THETA_MAX",
+           "prefetch_recovery", "recovery", "recovery_job", "recovery_section", "tilt_probe"]
 
-T_RECOVER = 6.0
-PUSH_DURATION = 0.2
-PUSH_TIME = 1.0
-#: Search ranges: theta0 (rad) and push force (N).
+#: The report's criterion (the library's defaults).
+CRITERION_DEFAULT = RecoveryCriterion()
+#: Seconds after the disturbance by which the rider must be balanced again.
+T_RECOVER = CRITERION_DEFAULT.time
+PUSH_DURATION = CRITERION_DEFAULT.push_duration
+PUSH_TIME = CRITERION_DEFAULT.push_time
+#: The criterion in words.
+CRITERION = CRITERION_DEFAULT.describe()
+#: Cap of the tilt bound shown (rad).
 THETA_MAX = 1.5
-PUSH_MAX = 2000.0
 
-
-def _recovered(metrics: dict[str, Any]) -> np.ndarray:
-    tipped = np.asarray(metrics["tipped"], dtype=bool)
-    settled = np.isfinite(np.asarray(metrics["settling_time"], dtype=float))
-    return ~tipped & settled
-
-
-def _scenario(kind: str, value: float) -> Any:
-    from segctrl.simulate.closedloop import Push, Scenario
-    if kind == "tilt":
-        return Scenario(t_end=T_RECOVER, theta0=float(value))
-    return Scenario(t_end=T_RECOVER, pushes=(Push(float(value), PUSH_DURATION, PUSH_TIME),))
-
-
-def _largest(values: np.ndarray, ok: np.ndarray) -> tuple[float, int]:
-    """Largest value with every grid point up to it recovered; index of the first failure."""
-    bad = np.nonzero(~ok)[0]
-    first_bad = int(bad[0]) if bad.size else len(values)
-    return (float(values[first_bad - 1]) if first_bad > 0 else 0.0), first_bad
-
-
-def _grid_search(ctx: ReportContext, e: ControllerEntry, factory: Any) -> dict[str, Any]:
-    from segctrl.simulate.closedloop import simulate_batch
-    n1, n2 = (21, 11) if ctx.options.fast else (61, 41)
-    grids = {"tilt": np.linspace(0.0, THETA_MAX, n1), "push": np.linspace(0.0, PUSH_MAX, n1)}
-    out: dict[str, Any] = {}
-    for stage in (1, 2):
-        scen, owners = [], []
-        for kind, g in grids.items():
-            scen += [_scenario(kind, v) for v in g]
-            owners += [kind] * len(g)
-        kw = {} if factory is None else {"plant_factory": factory}
-        b = simulate_batch(e.controller, e.params, scen, **kw)
-        ok = _recovered(b.metrics)
-        owners_a = np.array(owners)
-        new = {}
-        for kind, g in grids.items():
-            best, first_bad = _largest(g, ok[owners_a == kind])
-            out[kind] = {"value": best, "resolution": float(g[1] - g[0]) if len(g) > 1 else 0.0,
-                         "bracket": [best, float(g[first_bad]) if first_bad < len(g) else None],
-                         "runs": out.get(kind, {}).get("runs", 0) + len(g)}
-            if stage == 1 and first_bad < len(g):
-                lo = g[first_bad - 1] if first_bad > 0 else g[0]
-                new[kind] = np.linspace(lo, g[first_bad], n2)
-        if not new:
-            break
-        grids = new
-    return out
+BOUND_ARGUMENT = (
+    "The tilt bound atan(F_max/(a1 g)), plus beta_max for a controller that moves the lean, is a dynamic "
+    "upper bound, not only a static one. With phi = theta + beta, the pitch equation of the plant gives "
+    "theta_dd = b (a1 g sin(phi) - cos(phi) (F_T + b sin(phi) theta_dot^2)) / (a1 c - b^2 cos^2(phi)), so at "
+    "theta_dot = 0 theta_dd = b cos(phi) (a1 g tan(phi) - F_T) / (a1 c - b^2 cos^2(phi)). Beyond the bound, "
+    "tan(phi) > F_max/(a1 g) for every |beta| <= beta_max, hence theta_dd > 0 for every admissible "
+    "|F_T| <= F_max: wherever the pitch rate would turn back towards upright it accelerates away instead, so "
+    "from rest beyond the bound every controller tips. The tilt grid ends one step past it.")
 
 
 def tilt_probe(controller: Any, params: Any) -> float:
-    """Where the tilt bisection probes first (rad): the static bound ``atan(F_max/(a1 g))``, plus
-    ``beta_max`` when the controller drives beta, capped at :data:`THETA_MAX`.
-
-    Beyond it no admissible constant input holds the rider's lean (the equilibrium needs
-    ``F_T = a1 g tan(theta + beta)``), so that is where recoverability usually ends;
-    the first run checks it and the search continues on whichever side it found.
-    """
-    lim = controller.limits
-    a1 = params.base_mass + params.wheel_inertia / params.wheel_radius**2 + params.rider_mass
-    if not np.isfinite(lim.thrust_max):
-        return THETA_MAX
-    bound = float(np.arctan(lim.thrust_max / (a1 * params.gravity)))
-    try:
-        inputs = str(controller.summary().get("inputs", "F_T"))
-    except Exception:  # a controller without a summary: F_T only
-        inputs = "F_T"
-    if "beta" in inputs and np.isfinite(lim.beta_max):
-        bound += float(lim.beta_max)
-    return min(bound, THETA_MAX)
+    """The dynamic tilt bound of ``controller`` (rad), capped at :data:`THETA_MAX`."""
+    return min(controller_tilt_bound(controller, params), THETA_MAX)
 
 
-def bisect_one(controller: Any, params: Any, kind: str, iters: int, plant: Any = None) -> dict[str, Any]:
-    """Bisect the largest recoverable value of one kind ("tilt" or "push") for one controller.
-
-    The tilt search probes :func:`tilt_probe` first and bisects the side that contains the
-    boundary; the push search bisects [0, :data:`PUSH_MAX`].
-    """
-    from segctrl.simulate.closedloop import simulate
-
-    def ok(v: float) -> bool:
-        controller.reset()
-        r = simulate(controller, params, _scenario(kind, v), plant=plant)
-        return bool(_recovered({k: np.atleast_1d(r.metrics[k]) for k in ("tipped", "settling_time")})[0])
-
-    if not ok(0.0):
-        return {"value": 0.0, "resolution": None, "bracket": [0.0, 0.0], "runs": 1}
-    lo, hi, runs = 0.0, (THETA_MAX if kind == "tilt" else PUSH_MAX), 1
-    if kind == "tilt":
-        probe = tilt_probe(controller, params)
-        runs += 1
-        if ok(probe):
-            lo = probe
-        else:
-            hi = probe
-    if lo == hi:  # recovered at the top of the range
-        return {"value": lo, "resolution": 0.0, "bracket": [lo, None], "runs": runs,
-                "method": "bisection (assumes monotone recoverability)"}
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        runs += 1
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return {"value": lo, "resolution": hi - lo, "bracket": [lo, hi], "runs": runs,
-            "method": "bisection (assumes monotone recoverability)"}
+def _settings(ctx: ReportContext, linear: bool) -> dict[str, int]:
+    fast = ctx.options.fast
+    if linear:
+        return {"steps": 20 if fast else 40, "refine_points": 9 if fast else 19, "refine_rounds": 1}
+    return {"steps": 5 if fast else 8, "refine_points": 1, "refine_rounds": 2 if fast else 3}
 
 
-def bisect_job(args: tuple[str, str, str, Any], kind: str, iters: int, plant: Any = None) -> dict[str, Any]:
-    """Worker-process job: rebuild the controller from its design and bisect one kind (on ``plant``)."""
+def _one(controller: Any, params: Any, kind: str, settings: dict[str, int], plant: Any = None,
+         plant_factory: Any = None) -> dict[str, Any]:
+    res = recovery_boundary(controller, params, kind, CRITERION_DEFAULT, plant=plant, plant_factory=plant_factory,
+                            **settings)
+    return res.to_dict()
+
+
+def recovery_job(args: tuple[str, str, str, Any], kind: str, settings: dict[str, int],
+                 plant: Any = None) -> dict[str, Any]:
+    """Worker-process job: rebuild the controller from its design and find one kind's boundary."""
     from segctrl.report.catalog import rebuild_controller
 
-    return bisect_one(rebuild_controller(args), args[3], kind, iters, plant)
-
-
-CRITERION = (f"no tip within {T_RECOVER:g} s and settled (|theta| within 0.01 rad for good); "
-             f"push: forward, {PUSH_DURATION:g} s at t = {PUSH_TIME:g} s, from upright rest")
-KINDS = ("tilt", "push")
-
-
-def _iters(ctx: ReportContext, kind: str) -> int:
-    """Halvings of a stepped controller's search: the tilt's bracket [0, probe] is about half the
-    push's relative range, so one fewer gives it the same resolution (~0.025 rad; push 31 N)."""
-    n = 4 if ctx.options.fast else 6
-    return n - 1 if kind == "tilt" else n
+    return _one(rebuild_controller(args), args[3], kind, settings, plant)
 
 
 def prefetch_recovery(ctx: ReportContext, e: ControllerEntry) -> None:
@@ -162,26 +85,86 @@ def prefetch_recovery(ctx: ReportContext, e: ControllerEntry) -> None:
     from segctrl.report.background import Gathered
     from segctrl.report.sections.responses import submit_per_key
 
-    parts = submit_per_key(ctx, e, bisect_job, KINDS, lambda k: (_iters(ctx, k),))
+    parts = submit_per_key(ctx, e, recovery_job, KINDS, lambda k: (_settings(ctx, False),))
     if parts is None:
         return
     ctx.cache[f"recovery:{e.key}"] = Gathered(parts, lambda d: {**d, "criterion": CRITERION})
 
 
 def recovery(ctx: ReportContext, e: ControllerEntry) -> dict[str, Any]:
-    """``{"tilt": {...}, "push": {...}}`` for one controller, computed once per build.
+    """``{"tilt": {...}, "push": {...}, "criterion": str}`` for one controller, computed once per build.
 
-    Each entry has ``value`` (rad or N), ``resolution``, ``bracket`` [recovered, failed]
-    and ``runs`` (closed-loop runs spent).
+    Each kind holds :meth:`segctrl.recovery.RecoveryBoundary.to_dict`: ``max_recovered``,
+    ``first_failure``, ``monotone``, ``probes``, ``bound`` (tilt), ``runs``, and
+    ``value`` / ``bracket`` (the same boundary, 0 for "nothing recovered") for older readers.
     """
     from segctrl.report.sections.responses import factory_for, plant_for
 
     def go() -> dict[str, Any]:
-        if e.controller.linear_form() is not None:
-            res = _grid_search(ctx, e, factory_for(ctx))
+        linear = e.controller.linear_form() is not None
+        st = _settings(ctx, linear)
+        if linear:
+            res = {k: _one(e.controller, e.params, k, st, plant_factory=factory_for(ctx)) for k in KINDS}
         else:
             plant = plant_for(ctx, e.params)
-            res = {k: bisect_one(e.controller, e.params, k, _iters(ctx, k), plant) for k in KINDS}
+            res = {k: _one(e.controller, e.params, k, st, plant=plant) for k in KINDS}
         res["criterion"] = CRITERION
         return res
     return ctx.cached(f"recovery:{e.key}", go)
+
+
+def _fmt(v: Any, digits: int) -> str:
+    return "none" if v is None else f"{v:.{digits}f}"
+
+
+def _row(label: str, rec: dict[str, Any]) -> list[Any]:
+    t, p = rec["tilt"], rec["push"]
+    mono = "yes" if t["monotone"] and p["monotone"] else "no: " + "; ".join(
+        f"{k} recovers again above its first failure" for k in KINDS if not rec[k]["monotone"])
+    return [label, _fmt(t["bound"], 4), _fmt(t["max_recovered"], 4), _fmt(t["first_failure"], 4),
+            _fmt(p["max_recovered"], 1), _fmt(p["first_failure"], 1), mono, t["runs"] + p["runs"]]
+
+
+def _why(rec: dict[str, Any], kind: str) -> str:
+    ff = rec[kind]["first_failure"]
+    probe = next((q for q in rec[kind]["probes"] if q["value"] == ff), None)
+    if probe is None:
+        return ""
+    words = {"tipped": "tips", "speed": f"exceeds {CRITERION_DEFAULT.speed_max:.2f} m/s",
+             "band": "is not back in the band in time"}
+    return ", ".join(words.get(f, f) for f in probe.get("failed", []))
+
+
+def recovery_section(ctx: ReportContext) -> Section:
+    """Largest recovered tilt and push, and the first failure, for every built controller."""
+    sec = Section("recovery", "Recovery from a tilt and a push")
+    entries = [e for e in controller_entries(ctx) if e.ok]
+    if not entries:
+        raise SectionUnavailable("no controller was built")
+    sec.text(f"Recovered means: {CRITERION}. Each boundary is found on a grid of probes, nonlinear plant, "
+             "actuator limits applied: 'largest recovered' is the largest probe below which every probe "
+             "recovered, 'first failure' the smallest probe that did not; the interval between them is refined "
+             "only while no probe above a failure recovers (monotone).")
+    sec.text(BOUND_ARGUMENT, kind="note")
+    rows, summary, why = [], {}, []
+    for e in entries:
+        rec = recovery(ctx, e)
+        rows.append(_row(e.label, rec))
+        summary[e.key] = rec
+        for k in KINDS:
+            w = _why(rec, k)
+            if w:
+                unit = "rad" if k == "tilt" else "N"
+                why.append(f"{e.label}, {k} {rec[k]['first_failure']:.4g} {unit}: {w}")
+    sec.add(Table(["controller", "tilt bound (rad)", "largest recovered tilt (rad)", "first failed tilt (rad)",
+                   f"largest recovered push (N, {PUSH_DURATION:g} s)", "first failed push (N)", "monotone",
+                   "runs"], rows, caption="Recovery boundaries (grid of probes, refined while monotone)"))
+    if why:
+        sec.text("The first failures: " + "; ".join(why) + ".", kind="note")
+    for e in controller_entries(ctx):
+        if not e.ok:
+            sec.add(Unavailable(e.label, e.unavailable or str(e.error)))
+    sec.summary["criterion"] = CRITERION_DEFAULT.to_dict()
+    sec.summary["bound_argument"] = BOUND_ARGUMENT
+    sec.summary["controllers"] = summary
+    return sec
