@@ -205,8 +205,9 @@ class RecoveryCriterion:
             band_ok = np.all((np.abs(w[:, :, 2]) <= self.theta_band) & (np.abs(w[:, :, 3]) <= self.rate_band),
                              axis=1) & bool(window.any())
         band_ok &= ~tip
-        failed = [["tipped"] if tip[i] else [name for name, bad in (("speed", not speed_ok[i]), ("band", not band_ok[i]))
-                                             if bad] for i in range(tip.size)]
+        failed = [["tipped"] if tip[i] else
+                  [name for name, bad in (("speed", not speed_ok[i]), ("band", not band_ok[i])) if bad]
+                  for i in range(tip.size)]
         return ~tip & speed_ok & band_ok, failed
 
     def to_dict(self, kind: str | None = None) -> dict[str, Any]:
@@ -398,7 +399,7 @@ def drives_beta(controller: Any) -> bool:
         return bool(np.any(form.Cc[1] != 0) or np.any(form.Dc[1] != 0) or form.u0[1] != 0)
     try:
         inputs = controller.summary().get("inputs")
-    except Exception:  # noqa: BLE001 - a controller without a summary: assume the looser bound
+    except Exception:  # a controller without a summary: assume the looser bound
         return True
     return True if inputs is None else "beta" in str(inputs)
 

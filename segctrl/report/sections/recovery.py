@@ -29,8 +29,19 @@ from segctrl.report.catalog import ControllerEntry, controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable
 
-__all__ = ["BOUND_ARGUMENT", "CRITERION", "PUSH_DURATION", "PUSH_TIME", "T_RECOVER", "THETA_MAX",
-           "prefetch_recovery", "recovery", "recovery_job", "recovery_section", "tilt_probe"]
+__all__ = [
+    "BOUND_ARGUMENT",
+    "CRITERION",
+    "PUSH_DURATION",
+    "PUSH_TIME",
+    "THETA_MAX",
+    "T_RECOVER",
+    "prefetch_recovery",
+    "recovery",
+    "recovery_job",
+    "recovery_section",
+    "tilt_probe",
+]
 
 #: The report's criterion (the library's defaults).
 CRITERION_DEFAULT = RecoveryCriterion()
