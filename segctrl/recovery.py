@@ -77,8 +77,9 @@ from numpy.typing import NDArray
 from segctrl.constants import TIP_ANGLE
 from segctrl.errors import ParameterError
 
-__all__ = ["KINDS", "SPEED_MAX", "Probe", "RecoveryBoundary", "RecoveryCriterion", "drives_beta", "evaluate",
-           "find_boundary", "probe_grid", "recovery_boundary", "tilt_bound"]
+__all__ = ["KINDS", "PUSH_MAX", "SPEED_MAX", "Probe", "RecoveryBoundary", "RecoveryCriterion",
+           "controller_tilt_bound", "drives_beta", "evaluate", "find_boundary", "probe_grid", "recovery_boundary",
+           "tilt_bound"]
 
 #: Probe kinds: an initial tilt (rad) or a push (N).
 KINDS: tuple[str, ...] = ("tilt", "push")
