@@ -1,0 +1,85 @@
+"""``segctrl recovery``: JSON keys, the text table, one-line errors (exit 2); the MPC tools' wrappers."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import pytest
+
+from segctrl.cli import main
+
+
+def _json(capsys, *argv):
+    assert main(["recovery", *argv, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_tilt_json_keys_and_values(capsys):
+    d = _json(capsys, "lqr", "--steps", "10")
+    assert {"kind", "max_recovered", "first_failure", "criterion", "probes"} <= d.keys()
+    assert d["kind"] == "tilt" and d["monotone"] is True
+    c = d["criterion"]
+    assert (c["time"], c["theta_band"], c["rate_band"]) == (4.0, 0.05, 0.2)
+    assert c["speed_max"] == pytest.approx(20 / 3.6) and "push_duration" not in c
+    probes = d["probes"]
+    assert all({"value", "recovered", "tipped"} <= p.keys() for p in probes)
+    values = [p["value"] for p in probes]
+    assert values == sorted(values) and values[0] == 0.0
+    # the definition: every probe up to max_recovered recovered, first_failure did not
+    assert all(p["recovered"] for p in probes if p["value"] <= d["max_recovered"])
+    assert not next(p for p in probes if p["value"] == d["first_failure"])["recovered"]
+    assert d["max_recovered"] < d["first_failure"] <= d["bound"] * 1.1 + 1e-12
+
+
+def test_push_json_carries_the_push(capsys):
+    d = _json(capsys, "lqr", "--kind", "push", "--steps", "8", "--push-duration", "0.3", "--push-time", "0.5")
+    assert d["kind"] == "push" and d["criterion"]["push_duration"] == 0.3 and d["criterion"]["push_time"] == 0.5
+    assert d["criterion"]["t_end"] == pytest.approx(0.5 + 0.3 + 4.0 + 1.0)
+    assert d["probes"][-1]["value"] == 2000.0 and d["bound"] is None
+
+
+def test_criterion_options_change_the_verdict(capsys):
+    loose = _json(capsys, "lqr", "--steps", "10", "--theta-band", "0.2", "--rate-band", "1.0")
+    strict = _json(capsys, "lqr", "--steps", "10", "--theta-band", "0.001")
+    assert strict["max_recovered"] < loose["max_recovered"]
+
+
+def test_text_output_is_one_table(capsys):
+    assert main(["recovery", "lqr", "--steps", "4"]) == 0
+    out = capsys.readouterr().out
+    assert "largest recovered:" in out and "first failure:" in out and "dynamic tilt bound" in out
+    assert "value (rad)" in out and "recovered" in out
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["recovery", "lqr", "--time", "-1"], "time = -1.0 s: must be a finite number > 0"),
+    (["recovery", "lqr", "--kind", "spin"], "invalid choice"),
+    (["recovery", "no_such_design"], "no_such_design"),
+    (["recovery", "lqr", "--steps", "0"], "steps"),
+])
+def test_errors_are_one_line_exit_2(capsys, argv, fragment):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert fragment in err and len(err.splitlines()) == 1 and err.startswith("segctrl")
+
+
+def test_is_recovered_and_max_recoverable_theta0_use_the_one_definition(params):
+    from segctrl.controllers.lq import LQR
+    from segctrl.controllers.mpc_recovery import is_recovered, max_recoverable_theta0
+    from segctrl.recovery import RecoveryCriterion, evaluate
+
+    lqr = LQR(params)
+    for theta0 in (0.2, 0.38, 0.4):
+        assert is_recovered(lqr, params, theta0) == evaluate(lqr, params, "tilt", [theta0])[0].recovered
+    res = max_recoverable_theta0(lqr, params, lo=0.2, hi=0.5, tolerance=4e-3)
+    assert res.monotone and 0 < res.tolerance < 4e-3
+    assert res.first_failure == pytest.approx(res.theta0_max + res.tolerance)
+    assert is_recovered(lqr, params, res.theta0_max) and not is_recovered(lqr, params, res.first_failure)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(DeprecationWarning, match="criterion"):
+            is_recovered(lqr, params, 0.2, theta_tol=0.02)
+    with pytest.warns(DeprecationWarning):
+        assert is_recovered(lqr, params, 0.2, t_end=4.0, theta_tol=0.05, rate_tol=0.2) == \
+            is_recovered(lqr, params, 0.2, criterion=RecoveryCriterion())
