@@ -12,7 +12,7 @@ import pytest
 from segctrl.report import ReportOptions, build_report
 from segctrl.report.builder import SECTIONS
 
-KEEP = ("controller_sections", "recommendation_section", "animation_section", "conclusion_section")
+KEEP = ("controller_sections", "recovery_section", "recommendation_section", "animation_section", "conclusion_section")
 
 
 @pytest.fixture(scope="module")
@@ -73,18 +73,17 @@ def test_recommendation_numbers_come_from_the_runs(report):
 
 
 def test_largest_recoverable_tilt_is_bracketed(report):
-    """Re-run the bracket ends alone: the lower recovers, the upper does not."""
+    """Re-run the bracket ends alone, by the one definition: the lower recovers, the upper does not."""
     from segctrl.controllers.lq import LQR
-    from segctrl.report.sections.recovery import T_RECOVER
-    from segctrl.simulate.closedloop import Scenario, simulate
+    from segctrl.recovery import evaluate
 
     _, s = report
     lo, hi = s["sections"]["recommendation"]["controllers"]["lqr"]["max_theta0_bracket"]
     assert 0.05 < lo < hi < 1.5
-    ok = simulate(LQR(), None, Scenario(t_end=T_RECOVER, theta0=lo)).metrics
-    bad = simulate(LQR(), None, Scenario(t_end=T_RECOVER, theta0=hi)).metrics
-    assert not ok["tipped"] and np.isfinite(ok["settling_time"])
-    assert bad["tipped"] or not np.isfinite(bad["settling_time"])
+    ok, bad = evaluate(LQR(), None, "tilt", [lo, hi])
+    assert ok.recovered and not bad.recovered
+    rec = s["sections"]["recovery"]["controllers"]["lqr"]["tilt"]
+    assert (rec["max_recovered"], rec["first_failure"]) == (lo, hi) and rec["monotone"]
 
 
 def test_animation_is_a_real_gif(report):
