@@ -15,7 +15,10 @@ The probe **recovered** (:meth:`RecoveryCriterion.judge`) when
 
 1. the rider is upright for the whole run (|theta| < pi/2 at every RK4 substep), and
 2. the speed stays bounded: |x_dot| <= :attr:`RecoveryCriterion.speed_max` at every sample
-   (the transporter's top speed, so no runaway), and
+   (the transporter's top speed), and is not running away at the end: over the last
+   ``hold`` s, |x_dot| grows by at most ``accel_max`` * ``hold`` (a controller that balances
+   the rider while the vehicle keeps accelerating, such as PID on beta at a constant
+   thrust, would reach any speed bound given a longer run), and
 3. by :attr:`RecoveryCriterion.time` s after the disturbance ends the rider is balanced
    again -- |theta| <= ``theta_band`` and |theta_dot| <= ``rate_band`` -- and stays so at
    every sample through the end of the run, ``hold`` s later.
@@ -130,6 +133,11 @@ class RecoveryCriterion:
     hold : float
         Seconds the balanced state must last after ``time`` (default 1 s); the run ends
         then, at (end of disturbance) + ``time`` + ``hold``.
+    accel_max : float
+        Largest growth rate of |x_dot| (m/s^2) allowed over the hold (default 0.2 m/s^2: at
+        that rate the top speed is half a minute away; the position loops of the shipped
+        controllers only ever slow the base down there, while a constant-thrust runaway
+        grows at F_T / a1, about 1 m/s^2).
     push_duration : float
         Duration of the push of the push test (s); default 0.2 s.
     push_time : float
@@ -141,12 +149,13 @@ class RecoveryCriterion:
     rate_band: float = 0.2
     speed_max: float = SPEED_MAX
     hold: float = 1.0
+    accel_max: float = 0.2
     push_duration: float = 0.2
     push_time: float = 1.0
 
     def __post_init__(self) -> None:
         for name, unit in (("time", "s"), ("theta_band", "rad"), ("rate_band", "rad/s"), ("speed_max", "m/s"),
-                           ("hold", "s"), ("push_duration", "s")):
+                           ("hold", "s"), ("accel_max", "m/s^2"), ("push_duration", "s")):
             object.__setattr__(self, name, _positive(name, getattr(self, name), unit))
         if self.theta_band >= TIP_ANGLE:
             raise ParameterError(f"theta_band = {self.theta_band!r} rad: must be < pi/2")
@@ -191,8 +200,9 @@ class RecoveryCriterion:
         -------
         recovered : bool array of shape (n,)
         failed : list of n lists of str
-            ["tipped"] for a run that tipped; else a subset of ("speed", "band"): the speed
-            bound or the band was broken; empty when recovered.
+            ["tipped"] for a run that tipped; else a subset of ("speed", "runaway", "band"):
+            the speed bound, the speed growth over the hold or the band was broken; empty
+            when recovered.
         """
         t = np.asarray(t, dtype=float)
         s = np.asarray(states, dtype=float)
@@ -201,15 +211,20 @@ class RecoveryCriterion:
             raise ParameterError(f"states: expected shape (n, {t.size}, 4) with n = {tip.size}, got {s.shape}")
         with np.errstate(invalid="ignore"):
             speed_ok = ~np.any(np.abs(s[:, :, 1]) > self.speed_max, axis=1)
+            hold = t >= t[-1] - self.hold - 1e-9
+            v_hold = np.abs(s[:, hold, 1])
+            growth = (v_hold[:, -1] - v_hold[:, 0]) / max(float(t[-1] - t[hold][0]), 1e-12)
+            steady_ok = ~(growth > self.accel_max)
             window = t >= self.disturbance_end(kind) + self.time - 1e-9
             w = s[:, window]
             band_ok = np.all((np.abs(w[:, :, 2]) <= self.theta_band) & (np.abs(w[:, :, 3]) <= self.rate_band),
                              axis=1) & bool(window.any())
         band_ok &= ~tip
         failed = [["tipped"] if tip[i] else
-                  [name for name, bad in (("speed", not speed_ok[i]), ("band", not band_ok[i])) if bad]
+                  [name for name, bad in (("speed", not speed_ok[i]), ("runaway", not steady_ok[i]),
+                                          ("band", not band_ok[i])) if bad]
                   for i in range(tip.size)]
-        return ~tip & speed_ok & band_ok, failed
+        return ~tip & speed_ok & steady_ok & band_ok, failed
 
     def to_dict(self, kind: str | None = None) -> dict[str, Any]:
         """JSON-ready form; a tilt's omits the push fields."""
@@ -224,7 +239,8 @@ class RecoveryCriterion:
 
     def describe(self, kind: str | None = None) -> str:
         """The criterion in words."""
-        text = (f"upright for the whole run, |x_dot| <= {self.speed_max:.2f} m/s throughout, and "
+        text = (f"upright for the whole run, |x_dot| <= {self.speed_max:.2f} m/s throughout and not growing by "
+                f"more than {self.accel_max:g} m/s^2 over the last {self.hold:g} s, and "
                 f"{self.time:g} s after the disturbance back within |theta| <= {self.theta_band:g} rad and "
                 f"|theta_dot| <= {self.rate_band:g} rad/s for the remaining {self.hold:g} s (position drift does "
                 "not count)")
@@ -239,7 +255,7 @@ class RecoveryCriterion:
 @dataclass(frozen=True)
 class Probe:
     """One evaluated probe: ``value`` (rad for a tilt, N for a push), whether it recovered,
-    whether it tipped, and the conditions it failed ("tipped", "speed", "band")."""
+    whether it tipped, and the conditions it failed ("tipped", "speed", "runaway", "band")."""
 
     value: float
     recovered: bool

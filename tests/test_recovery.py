@@ -65,7 +65,14 @@ def test_runaway_and_tip_fail_with_their_names():
     crit = RecoveryCriterion()
     t, s = _traj(lambda t: 0.0 * t, x_dot=lambda t: 1.5 * t)  # balanced, 7.5 m/s at the end
     ok, failed = crit.judge("tilt", t, s, np.array([False]))
-    assert not ok[0] and failed == [["speed"]]
+    assert not ok[0] and failed == [["speed", "runaway"]]
+    # balanced and below top speed, but accelerating at 1 m/s^2 (PID on beta at a constant thrust)
+    t, s = _traj(lambda t: 0.0 * t, x_dot=lambda t: 1.0 * t)
+    ok, failed = crit.judge("tilt", t, s, np.array([False]))
+    assert not ok[0] and failed == [["runaway"]]
+    # braking back towards rest at 1 m/s^2 is the position loop, not a runaway
+    t, s = _traj(lambda t: 0.0 * t, x_dot=lambda t: -np.maximum(4.0 - t, 0.5))
+    assert crit.judge("tilt", t, s, np.array([False]))[0][0]
     ok, failed = crit.judge("tilt", t, s * np.nan, np.array([True]))
     assert not ok[0] and failed == [["tipped"]]
 
@@ -82,6 +89,7 @@ def test_push_window_starts_after_the_push():
 
 @pytest.mark.parametrize("field, value", [("time", 0.0), ("theta_band", -0.1), ("rate_band", math.nan),
                                           ("speed_max", math.inf), ("hold", "1"), ("push_time", -1.0),
+                                          ("accel_max", 0.0),
                                           ("theta_band", 2.0)])
 def test_criterion_rejects_bad_values_naming_them(field, value):
     with pytest.raises(ParameterError, match=field):

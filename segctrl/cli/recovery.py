@@ -17,7 +17,8 @@ def register(sub: Any) -> None:
         description="Probe a grid of initial tilts (rad, from rest: 0 to the dynamic bound atan(F_max/(a1 g)) "
                     "(+ beta_max with the lean) and one step past it) or pushes (N, forward on the rider's "
                     "COM) on the nonlinear plant with the actuator limits. A probe recovered when the rider "
-                    "stays upright, |x_dot| stays within the top speed, and by TIME s after the disturbance "
+                    "stays upright, |x_dot| stays within the top speed and does not keep growing (no "
+                    "runaway), and by TIME s after the disturbance "
                     "|theta| and |theta_dot| are back within their bands for the last HOLD s of the run "
                     "(position drift does not count). Prints the largest value below which every probe "
                     "recovered, the first failure, and every probe; the interval between them is refined "
@@ -32,6 +33,10 @@ def register(sub: Any) -> None:
                    help="|theta_dot| band of 'balanced' (rad/s; default 0.2)")
     p.add_argument("--speed-max", type=float_arg("--speed-max"), default=None,
                    help="bound on |x_dot| over the run (m/s; default 5.556, 20 km/h)")
+    p.add_argument("--accel-max", type=float_arg("--accel-max"), default=None,
+                   help="largest growth of |x_dot| over the last HOLD s (m/s^2; default 0.2): no runaway")
+    p.add_argument("--hold", type=float_arg("--hold"), default=None,
+                   help="seconds the balanced state must last after TIME (default 1)")
     p.add_argument("--push-duration", type=float_arg("--push-duration"), default=None,
                    help="duration of the push (s; default 0.2)")
     p.add_argument("--push-time", type=float_arg("--push-time"), default=None,
@@ -48,7 +53,7 @@ def _criterion(args: argparse.Namespace) -> Any:
     from segctrl.recovery import RecoveryCriterion
 
     names = {"time": "time", "theta_band": "theta_band", "rate_band": "rate_band", "speed_max": "speed_max",
-             "push_duration": "push_duration", "push_time": "push_time"}
+             "accel_max": "accel_max", "hold": "hold", "push_duration": "push_duration", "push_time": "push_time"}
     given = {field: getattr(args, attr) for attr, field in names.items() if getattr(args, attr) is not None}
     return RecoveryCriterion(**given)
 

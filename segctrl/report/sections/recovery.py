@@ -1,7 +1,7 @@
 r"""Recovery from a tilt and a push, per controller, by the one definition of :mod:`segctrl.recovery`.
 
 A probe recovered when the rider is upright for the whole run, the speed stays within the
-transporter's top speed, and the rider is back within a band of upright by a stated time
+transporter's top speed and is not running away, and the rider is back within a band of upright by a stated time
 after the disturbance (position drift does not count): :class:`~segctrl.recovery.RecoveryCriterion`.
 Each controller's boundary is found on a grid (:func:`~segctrl.recovery.find_boundary`),
 which reports the largest value below which every probe recovered, the first failure, and
@@ -142,6 +142,7 @@ def _why(rec: dict[str, Any], kind: str) -> str:
     if probe is None:
         return ""
     words = {"tipped": "tips", "speed": f"exceeds {CRITERION_DEFAULT.speed_max:.2f} m/s",
+             "runaway": f"keeps accelerating (|x_dot| growing faster than {CRITERION_DEFAULT.accel_max:g} m/s^2)",
              "band": "is not back in the band in time"}
     return ", ".join(words.get(f, f) for f in probe.get("failed", []))
 
