@@ -66,6 +66,10 @@ def test_runaway_and_tip_fail_with_their_names():
     t, s = _traj(lambda t: 0.0 * t, x_dot=lambda t: 1.5 * t)  # balanced, 7.5 m/s at the end
     ok, failed = crit.judge("tilt", t, s, np.array([False]))
     assert not ok[0] and failed == [["speed", "runaway"]]
+    # beyond the top speed early on, at rest by the end: still not recovered
+    t, s = _traj(lambda t: 0.0 * t, x_dot=lambda t: 7.0 * np.exp(-t))
+    ok, failed = crit.judge("tilt", t, s, np.array([False]))
+    assert not ok[0] and failed == [["speed"]]
     # balanced and below top speed, but accelerating at 1 m/s^2 (PID on beta at a constant thrust)
     t, s = _traj(lambda t: 0.0 * t, x_dot=lambda t: 1.0 * t)
     ok, failed = crit.judge("tilt", t, s, np.array([False]))
