@@ -56,12 +56,14 @@ THETA_MAX = 1.5
 
 BOUND_ARGUMENT = (
     "The tilt bound atan(F_max/(a1 g)), plus beta_max for a controller that moves the lean, is a dynamic "
-    "upper bound, not only a static one. With phi = theta + beta, the pitch equation of the plant gives "
+    "upper bound, not only a static one. With phi = theta + beta, on level ground without a push, the pitch "
+    "equation of the plant gives "
     "theta_dd = b (a1 g sin(phi) - cos(phi) (F_T + b sin(phi) theta_dot^2)) / (a1 c - b^2 cos^2(phi)), so at "
     "theta_dot = 0 theta_dd = b cos(phi) (a1 g tan(phi) - F_T) / (a1 c - b^2 cos^2(phi)). Beyond the bound, "
     "tan(phi) > F_max/(a1 g) for every |beta| <= beta_max, hence theta_dd > 0 for every admissible "
     "|F_T| <= F_max: wherever the pitch rate would turn back towards upright it accelerates away instead, so "
-    "from rest beyond the bound every controller tips. The tilt grid ends one step past it.")
+    "theta_dot never turns back, theta only grows and cannot come to rest below pi/2: from rest beyond the "
+    "bound every controller tips. The tilt grid ends one step past it.")
 
 
 def tilt_probe(controller: Any, params: Any) -> float:
