@@ -106,3 +106,32 @@ def test_gains_rows_flatten_nested_summaries():
     assert rows[0] == ["dt", "0.01"]
     assert rows[1][0] == "gains.K (u from a, b)" and "1" in rows[1][1]
     assert rows[2] == ["pid.kp", "2"]
+
+
+@pytest.mark.parametrize("design", ["pid_beta", "pid_cascade", "lqi_speed"])
+def test_root_locus_of_loops_with_unregulated_position_is_stable_where_the_margins_say(design):
+    """The integrators at z = 1 of the unregulated position are not counted: the locus's
+    stable gain range contains k = 1 and its lower end is the frequency-domain lower margin."""
+    from segctrl.analysis import input_loop, loop_margins
+    from segctrl.controllers.registry import controller_from_design
+    from segctrl.design import load_design, shipped_designs
+    from segctrl.linearization import linearize
+    from segctrl.report.sections.controllers import root_locus_poles
+
+    d = load_design(shipped_designs()[design])
+    form = controller_from_design(d).linear_form()
+    name = "beta" if design == "pid_beta" else "F_T"
+    L = input_loop(linearize(d.params), form, name)
+    m = loop_margins(L, discrete_dt=form.dt).to_dict()
+    assert m["closed_loop_stable"]
+    gains = np.logspace(-1.5, 1.5, 241)
+    P, nominal, dropped = root_locus_poles(L, form, gains)
+    assert dropped and np.max(np.abs(nominal)) < 1.0
+    stable = np.all(np.abs(P) < 1, axis=1)
+    assert stable[np.argmin(np.abs(gains - 1.0))]
+    step_db = 20 * np.log10(10 ** (3.0 / 240))
+    assert 20 * np.log10(gains[stable].min()) == pytest.approx(m["gain_margin_lower_db"], abs=step_db)
+    # every dropped state is a pole at z = 1 of the full loop, and nothing else is removed
+    full = np.linalg.eigvals(np.asarray(L.A) - np.asarray(L.B) @ np.asarray(L.C))
+    assert np.sum(np.abs(full - 1.0) < 1e-9) >= len(dropped)
+    assert full.size == nominal.size + len(dropped)

@@ -15,7 +15,7 @@ from segctrl.report.catalog import ControllerEntry, controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Failed, Section, SectionUnavailable, Table, Unavailable
 
-__all__ = ["controller_sections", "gains_rows"]
+__all__ = ["controller_sections", "gains_rows", "root_locus_poles"]
 
 
 
@@ -161,8 +161,48 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     sec.summary["margins"] = out
 
 
+def root_locus_poles(L: Any, form: Any, gains: Any) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Poles (z) of the regulated loop as the loop gain at the broken plant input is scaled.
+
+    The loop L (plant states first, then the controller's) is closed with gain k; the plant
+    states the controller neither reads nor needs (the unregulated position, or position
+    and speed, see :func:`segctrl.controllers.common.regulated_loop`) keep their open-loop
+    pole at z = 1 for every k and are dropped, so the verdict is that of the regulated loop.
+
+    Parameters
+    ----------
+    L : control.StateSpace
+        SISO discrete loop broken at a plant input (segctrl.analysis.input_loop).
+    form : DiscreteLinearForm
+        The controller form L was built from.
+    gains : array_like
+        Gain factors k (dimensionless, > 0).
+
+    Returns
+    -------
+    poles : ndarray
+        Shape (len(gains), n_regulated): closed-loop poles z at each k.
+    nominal : ndarray
+        The regulated closed-loop poles z at k = 1.
+    dropped : list of str
+        The dropped plant states ("x", or "x" and "x_dot").
+    """
+    A, B, C, D = (np.asarray(M, dtype=float) for M in (L.A, L.B, L.C, L.D))
+    reads = [bool(np.any(form.Dc[:, i] != 0) or np.any(form.Bc[:, i] != 0)) for i in range(4)]
+    dropped: list[str] = []
+    if not reads[0]:
+        dropped.append("x")
+        if not reads[1]:
+            dropped.append("x_dot")
+    keep = list(range(len(dropped), A.shape[0]))
+    A, B, C = A[np.ix_(keep, keep)], B[keep], C[:, keep]
+    d = float(D[0, 0])
+    P = np.array([np.linalg.eigvals(A - k * B @ C / (1 + k * d)) for k in np.asarray(gains, dtype=float)])
+    return P, np.linalg.eigvals(A - B @ C / (1 + d)), dropped
+
+
 def _part_root_locus(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
-    """Locus of the closed-loop poles as the loop gain at the plant input is scaled."""
+    """Locus of the regulated closed-loop poles as the loop gain at the plant input is scaled."""
     from segctrl.plotting.freq import plot_root_locus
 
     form = _form(e)
@@ -172,24 +212,26 @@ def _part_root_locus(ctx: ReportContext, sec: Section, e: ControllerEntry) -> No
     name, L = loops[e.key]
     n = 60 if ctx.options.fast else 240
     gains = np.logspace(-1.5, 1.5, n)
-    A, B, C, D = (np.asarray(M, dtype=float) for M in (L.A, L.B, L.C, L.D))
-    d = float(D[0, 0])
-    P = np.array([np.linalg.eigvals(A - k * B @ C / (1 + k * d)) for k in gains])
+    P, nominal_z, dropped = root_locus_poles(L, form, gains)
     S = continuous_equivalent(P, form.dt)
-    nominal = continuous_equivalent(np.linalg.eigvals(A - B @ C / (1 + d)), form.dt)
+    nominal = continuous_equivalent(nominal_z, form.dt)
     kind = "PID gain" if e.type.startswith("pid") else "loop gain"
+    without = (f"; regulated loop, without the unregulated {' and '.join(dropped)} (open-loop pole at z = 1 "
+               "for every k)" if dropped else "")
     sec.add(ctx.figure(plot_root_locus(gains, S, nominal=nominal, open_loop=_plant(e).poles(),
                                        gain_label=f"{kind} factor k at {name}",
                                        title=f"{e.label}: root locus, controller gain x k at {name}"),
                        f"rootlocus_{e.key}", f"{e.label}: root locus as the controller's {kind} at {name} is "
-                                             "scaled by k from 0.03 to 30 (s = ln z / dt, rad/s)"))
+                                             f"scaled by k from 0.03 to 30 (s = ln z / dt, rad/s){without}"))
     stable = np.all(np.abs(P) < 1, axis=1)
     lo = float(gains[stable].min()) if stable.any() else None
     hi = float(gains[stable].max()) if stable.any() else None
-    sec.text(f"Stable for gain factors k in [{lo:.3g}, {hi:.3g}] of the swept range [0.0316, 31.6] "
+    sec.text((f"The regulated loop (without the unregulated {' and '.join(dropped)}) is s" if dropped else "S")
+             + f"table for gain factors k in [{lo:.3g}, {hi:.3g}] of the swept range [0.0316, 31.6] "
              f"(gain margin down {20 * np.log10(lo):.1f} dB, up {20 * np.log10(hi):.1f} dB on this grid)."
              if lo is not None else "No gain factor in the swept range stabilizes the loop.")
     sec.summary["root_locus_stable_gain_range"] = [lo, hi]
+    sec.summary["root_locus_unregulated_states"] = list(dropped)
 
 
 def _part_lqr_sweep(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
