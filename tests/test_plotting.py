@@ -414,3 +414,31 @@ def test_a_fresh_session_keeps_its_backend_and_never_loads_pyplot(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     assert out.stdout.split() == ["False", "svg"], out.stderr
     assert (tmp_path / "o.png").stat().st_size > 1000
+
+
+def test_bode_marks_both_the_lower_and_the_upper_gain_margin():
+    """Both gain margins (the upper one is the sampled loop's limit) appear as labels, with the
+    values of the margins, at their phase crossovers."""
+    import re
+
+    from segctrl.analysis import frequency_response, input_loop, loop_margins
+    from segctrl.controllers.lq import LQR
+    from segctrl.linearization import linearize
+    from segctrl.plotting.freq import plot_bode
+
+    c = LQR()
+    L = input_loop(linearize(), c.linear_form(), "F_T")
+    m = loop_margins(L, discrete_dt=c.dt).to_dict()
+    w = np.logspace(-2, np.log10(0.999 * np.pi / c.dt), 300)
+    fig = plot_bode(w, frequency_response(L.A, L.B, L.C, L.D, w, dt=c.dt), m, dt=c.dt)
+    texts = [t.get_text() for a in fig.axes for t in a.texts]
+    found = {}
+    for t in texts:
+        hit = re.match(r"GM (down|up) ([-+][0-9.]+) dB", t)
+        if hit:
+            found[hit.group(1)] = float(hit.group(2))
+    assert found.get("down") == pytest.approx(m["gain_margin_lower_db"], abs=0.05)
+    assert found.get("up") == pytest.approx(m["gain_margin_upper_db"], abs=0.05)
+    lines = {round(float(ln.get_xdata()[0]), 6) for ln in fig.axes[0].lines if len(ln.get_xdata()) == 2}
+    for c_ in m["crossovers"]["phase"]:
+        assert round(float(c_["omega"]), 6) in lines

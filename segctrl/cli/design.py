@@ -81,12 +81,12 @@ def design_report(design: Any) -> dict[str, Any]:
     return out
 
 
-def _fmt(v: Any, unit: str = "") -> str:
+def _fmt(v: Any, unit: str = "", spec: str = ".4g") -> str:
     if v is None:
         return "-"
     if isinstance(v, float) and not np.isfinite(v):
         return "inf" if v > 0 else "-inf"
-    return f"{v:.4g}{unit}"
+    return f"{v:{spec}}{unit}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -121,7 +121,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             for name, mm in m["per_input"].items():
                 disk = mm["disk_margin"]
-                print(f"margins at plant input {name}: gain {_fmt(mm['gain_margin_db'], ' dB')}, "
+                print(f"margins at plant input {name}: gain {_fmt(mm['gain_margin_db'], ' dB')} "
+                      f"(down {_fmt(mm['gain_margin_lower_db'], ' dB', '+.4g')}, "
+                      f"up {_fmt(mm['gain_margin_upper_db'], ' dB', '+.4g')}), "
                       f"phase {_fmt(mm['phase_margin_deg'], ' deg')}, delay {_fmt(mm['delay_margin_s'], ' s')}, "
                       f"disk alpha {_fmt(disk['alpha'])} (+-{_fmt(disk['gain_margin_db'], ' dB')}, "
                       f"+-{_fmt(disk['phase_margin_deg'], ' deg')})")

@@ -36,7 +36,12 @@ def _margin_text(m: Mapping[str, Any]) -> str:
         return f"{v:{digits}}{unit}"
 
     disk = m.get("disk_margin") or {}
-    return (f"GM {f(m.get('gain_margin_db'), ' dB')}, PM {f(m.get('phase_margin_deg'), ' deg')}, "
+    if m.get("gain_margin_lower_db") is not None or m.get("gain_margin_upper_db") is not None:
+        gm = (f"GM down {f(m.get('gain_margin_lower_db'), ' dB', '+.3g')} / "
+              f"up {f(m.get('gain_margin_upper_db'), ' dB', '+.3g')}")
+    else:
+        gm = f"GM {f(m.get('gain_margin_db'), ' dB')}"
+    return (f"{gm}, PM {f(m.get('phase_margin_deg'), ' deg')}, "
             f"delay {f(m.get('delay_margin_s'), ' s')}, disk +-{f(disk.get('gain_margin_db'), ' dB')} / "
             f"+-{f(disk.get('phase_margin_deg'), ' deg')}, Ms {f(m.get('Ms'), '')}")
 
@@ -47,6 +52,31 @@ def _phase_deg(L: np.ndarray) -> np.ndarray:
     ok = np.isfinite(L)
     ph[ok] = np.degrees(np.unwrap(np.angle(L[ok])))
     return ph
+
+
+def _gain_margin_marks(m: Mapping[str, Any]) -> list[tuple[float, float, str, str]]:
+    """(phase crossover rad/s, gain margin dB, label, colour) of the lower and upper gain margins.
+
+    The crossovers' "gain" is the critical gain factor k at which 1 + k L = 0 there; the
+    lower margin (gain may drop by) and the upper one (gain may rise by, e.g. the limit the
+    sampling sets) are each matched to the crossover whose 20 log10 k is nearest. Without a
+    crossover list the nearest margin is drawn at ``phase_crossover_rad_s``.
+    """
+    out: list[tuple[float, float, str, str]] = []
+    cross = [c for c in ((m.get("crossovers") or {}).get("phase") or [])
+             if c.get("gain") is not None and float(c["gain"]) > 0 and np.isfinite(float(c["gain"]))]
+    pairs = (("gain_margin_lower_db", "GM down", COLORS[3]), ("gain_margin_upper_db", "GM up", COLORS[4]))
+    for key, label, color in pairs:
+        gm = m.get(key)
+        if gm is None or not np.isfinite(float(gm)) or not cross:
+            continue
+        c = min(cross, key=lambda c: abs(20 * np.log10(float(c["gain"])) - float(gm)))
+        out.append((float(c["omega"]), float(gm), label, color))
+    if not out:
+        wp, gm = m.get("phase_crossover_rad_s"), m.get("gain_margin_db")
+        if wp and gm is not None and np.isfinite(float(gm)):
+            out.append((float(wp), float(gm), "GM", COLORS[3]))
+    return out
 
 
 @plot_function
@@ -62,8 +92,10 @@ def plot_bode(w: ArrayLike, L: ArrayLike, margins: Mapping[str, Any] | None = No
         Loop response (:func:`segctrl.analysis.frequency_response`); non-finite points
         (singular ones are NaN) are left as gaps.
     margins : mapping, optional
-        ``MarginsResult.to_dict()``: gain_margin_db, phase_margin_deg,
-        gain_crossover_rad_s, phase_crossover_rad_s, delay_margin_s, disk_margin, Ms.
+        ``MarginsResult.to_dict()``: gain_margin_db, gain_margin_lower_db,
+        gain_margin_upper_db, crossovers, phase_margin_deg, gain_crossover_rad_s,
+        phase_crossover_rad_s, delay_margin_s, disk_margin, Ms. Both the lower and the
+        upper gain margin are marked at their phase crossovers.
     dt : float, optional
         Sample time (s); the Nyquist frequency pi/dt is drawn.
     ax : Axes or sequence of 2 Axes, optional
@@ -111,15 +143,14 @@ def plot_bode(w: ArrayLike, L: ArrayLike, margins: Mapping[str, Any] | None = No
                             arrowprops={"arrowstyle": "<->", "color": COLORS[2]})
                 a2.text(float(wc) * 1.1, -180.0 + float(pm) / 2, f"PM {float(pm):.1f} deg", color=COLORS[2],
                         fontsize=8)
-        wp = margins.get("phase_crossover_rad_s")
-        gm = margins.get("gain_margin_db")
-        if wp and gm is not None and np.isfinite(gm):
+        for wp, gm, label, color in _gain_margin_marks(margins):
             for a in drawn:
-                a.axvline(float(wp), color=COLORS[3], ls="-.", lw=0.9)
+                a.axvline(wp, color=color, ls="-.", lw=0.9)
             if a1 is not None:
-                a1.annotate("", xy=(float(wp), 0.0), xytext=(float(wp), -float(gm)),
-                            arrowprops={"arrowstyle": "<->", "color": COLORS[3]})
-                a1.text(float(wp) * 1.1, -float(gm) / 2, f"GM {float(gm):.1f} dB", color=COLORS[3], fontsize=8)
+                a1.annotate("", xy=(wp, 0.0), xytext=(wp, -gm),
+                            arrowprops={"arrowstyle": "<->", "color": color})
+                a1.text(wp / 1.1 if wp * 1.2 > w[-1] else wp * 1.1, -gm / 2, f"{label} {gm:+.1f} dB", color=color,
+                        fontsize=8, ha="right" if wp * 1.2 > w[-1] else "left")
     if dt:
         for a in drawn:
             a.axvline(np.pi / dt, color="0.5", lw=0.8, ls=(0, (1, 2)))
