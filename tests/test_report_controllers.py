@@ -135,3 +135,14 @@ def test_root_locus_of_loops_with_unregulated_position_is_stable_where_the_margi
     full = np.linalg.eigvals(np.asarray(L.A) - np.asarray(L.B) @ np.asarray(L.C))
     assert np.sum(np.abs(full - 1.0) < 1e-9) >= len(dropped)
     assert full.size == nominal.size + len(dropped)
+
+
+def test_result_repr_is_short_and_names_the_folder(report):
+    """The report embeds its figures and GIF: printing the result must not dump them."""
+    res, _ = report
+    assert any(len(b.gif) > 10_000 for s in res.sections for b in s.blocks if hasattr(b, "gif"))
+    text = repr(res)
+    assert len(text) < 500, text[:200]
+    assert str(res.out_dir) in text and f"sections={len(res.sections)}" in text and res.status in text
+    assert all(len(repr(s)) < 500 for s in res.sections)
+    assert len(repr(res.sections)) < 500 * len(res.sections)

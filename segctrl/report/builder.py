@@ -87,6 +87,19 @@ class ReportResult:
         """Ids of sections with a failed part."""
         return [s.id for s in self.sections if s.status == "failed"]
 
+    @property
+    def status(self) -> str:
+        """"failed" if a section has a failed part, "partial" if some are not available, else "ok"."""
+        kinds = {s.status for s in self.sections}
+        return "failed" if "failed" in kinds else "partial" if kinds - {"ok"} else "ok"
+
+    def __repr__(self) -> str:
+        """Short: the folder, the section count and the status (never the embedded figures)."""
+        failed = self.failed
+        extra = f", failed={failed[:5]!r}{'...' if len(failed) > 5 else ''}" if failed else ""
+        return (f"ReportResult(out_dir={str(self.out_dir)!r}, sections={len(self.sections)}, "
+                f"status={self.status!r}{extra})")
+
 
 def report_name(designs: Sequence[Design]) -> str:
     """The report's name: the design names joined by "+", made safe for a folder name."""

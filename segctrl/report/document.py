@@ -134,6 +134,9 @@ class Figure(Block):
     png: bytes
     files: tuple[str, ...] = ()
 
+    def __repr__(self) -> str:
+        return f"Figure(key={self.key!r}, png={len(self.png)} bytes, files={self.files!r})"
+
 
 @dataclass(frozen=True)
 class Animation(Block):
@@ -143,6 +146,9 @@ class Animation(Block):
     caption: str
     gif: bytes
     files: tuple[str, ...] = ()
+
+    def __repr__(self) -> str:
+        return f"Animation(key={self.key!r}, gif={len(self.gif)} bytes, files={self.files!r})"
 
 
 @dataclass(frozen=True)
@@ -221,6 +227,9 @@ class Section:
         finally:
             self.summary.setdefault("timings_s", {})[what] = time.perf_counter() - t0
         return None
+
+    def __repr__(self) -> str:
+        return f"Section(id={self.id!r}, title={self.title!r}, blocks={len(self.blocks)}, status={self.status!r})"
 
     @property
     def status(self) -> str:
