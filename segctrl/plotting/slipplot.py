@@ -64,7 +64,7 @@ def plot_slip_open_loop(result: Any, *, wheel_radius: float | None = None, ax: A
         if a is not None:
             a.set_xlabel("t (s)")
     F, beta = result.inputs[0]
-    sub = f"F_T = {F:g} N, beta = {beta:g} rad ({result.model} plant)"
+    sub = f"F_T = {F:.5f} N, beta = {beta:g} rad ({result.model} plant)"
     if result.tip is not None:
         sub += f": tips {result.tip.direction} at t = {result.tip.time:.2f} s, x = {result.tip.x:.3f} m"
     return finish_panels(fig, [ax1, ax2, ax3], mode, path, title or sub)

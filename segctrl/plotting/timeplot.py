@@ -44,7 +44,7 @@ def plot_open_loop(result: Any, *, ax: Any = None, path: str | None = None, titl
         ax2.legend(loc="best")
     F, beta = result.inputs[0]
     tip = result.tip
-    sub = f"F_T = {F:g} N, beta = {beta:g} rad ({result.model})"
+    sub = f"F_T = {F:.5f} N, beta = {beta:g} rad ({result.model} model)"
     if tip is not None:
         sub += f": tips {tip.direction} at t = {tip.time:.2f} s, x = {tip.x:.4f} m"
     return finish_panels(fig, [ax1, ax2], mode, path, title or sub)

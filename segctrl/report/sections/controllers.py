@@ -19,7 +19,17 @@ __all__ = ["controller_sections", "gains_rows", "root_locus_poles"]
 
 
 
-def _fmt_value(v: Any) -> str:
+#: Thrusts (N) are printed with the report's precision: its Table 2 differs in the fifth decimal.
+THRUST_DECIMALS = 5
+
+
+def _is_thrust(key: str) -> bool:
+    return key.rsplit(".", 1)[-1] in ("thrust", "F_T", "equilibrium_thrust", "thrust_eq")
+
+
+def _fmt_value(v: Any, thrust: bool = False) -> str:
+    if thrust and isinstance(v, (int, float)) and not isinstance(v, bool):
+        return f"{float(v):.{THRUST_DECIMALS}f}"
     a = np.asarray(v)
     if a.dtype.kind in "biuf" and a.ndim >= 1:
         if a.size > 24:
@@ -47,7 +57,7 @@ def gains_rows(summary: dict[str, Any], prefix: str = "") -> list[list[str]]:
             else:
                 rows += gains_rows(v, prefix=key + ".")
         else:
-            rows.append([key, _fmt_value(v)])
+            rows.append([key, _fmt_value(v, thrust=_is_thrust(key))])
     return rows
 
 

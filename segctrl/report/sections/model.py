@@ -9,6 +9,9 @@ from segctrl.report.document import Preformatted, Section, Table
 
 __all__ = ["linearization_section", "model_section"]
 
+#: The report's open-loop lean (rad) at which both balance thrusts are shown.
+BALANCE_BETA = 0.1
+
 EQUATIONS = """\
 State s = [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s), input u = [F_T, beta] (N, rad).
 Rider angle from the vertical phi = theta + beta; rider COM G at x + Lg sin(phi), Lg cos(phi).
@@ -43,18 +46,28 @@ def model_section(ctx: ReportContext) -> Section:
     sec.add(Table(["parameter", "symbol", "value", "unit", "meaning"], rows,
                   caption="Transporter parameters (report Figure 12 unless the design overrides them)",
                   fmt="{:.6g}"))
+    from segctrl.plant.ideal import equilibrium_thrust
+
+    f_lin = float(equilibrium_thrust(BALANCE_BETA, p, linear=True))
+    f_non = float(equilibrium_thrust(BALANCE_BETA, p, linear=False))
     derived = [
         ["a1 = M + Io_w/R^2 + Mu", p.a1, "kg", "effective translational mass"],
         ["b = Mu Lg", p.coupling, "kg m", "rider coupling"],
         ["c = Mu Lg^2 + Ig_u", p.pitch_inertia, "kg m^2", "rider inertia about the axle"],
         ["E = Mu Lg g", p.gravity_torque, "N m/rad", "gravity torque per radian"],
         ["det = a1 c - b^2", p.mass_matrix_det, "kg^2 m^2", "upright mass-matrix determinant"],
+        [f"F* = a1 g beta, beta = {BALANCE_BETA:g} rad", f"{f_lin:.5f}", "N",
+         "balance thrust of the linear model (section 3.4: Table 2, sensitivity law)"],
+        [f"F* = a1 g tan(beta), beta = {BALANCE_BETA:g} rad", f"{f_non:.5f}", "N",
+         "balance thrust of the nonlinear plant (closed-loop runs, Monte Carlo)"],
     ]
     sec.add(Table(["derived constant", "value", "unit", "meaning"], derived,
                   caption="Derived constants (computed from the parameters)", fmt="{:.6g}"))
     sec.summary["parameters"] = values
     sec.summary["derived"] = {"a1": p.a1, "coupling": p.coupling, "pitch_inertia": p.pitch_inertia,
-                              "gravity_torque": p.gravity_torque, "mass_matrix_det": p.mass_matrix_det}
+                              "gravity_torque": p.gravity_torque, "mass_matrix_det": p.mass_matrix_det,
+                              "balance_thrust_linear": f_lin, "balance_thrust_nonlinear": f_non,
+                              "balance_beta": BALANCE_BETA}
     return sec
 
 

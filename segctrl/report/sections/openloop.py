@@ -180,11 +180,12 @@ def table2_section(ctx: ReportContext) -> Section:
 
         p = TransporterParams()
     rows = reproduce_table2(p)
-    table = [[r.thrust, r.report_x, r.x, f"{100 * r.rel_x:+.2f} %", f"{100 * row_tolerance(r.thrust):.0f} %",
+    table = [[f"{r.thrust:.5f}", r.report_x, r.x, f"{100 * r.rel_x:+.2f} %", f"{100 * row_tolerance(r.thrust):.0f} %",
               r.report_time, r.time, r.report_theta, r.theta, r.direction, r.ok] for r in rows]
     sec.add(Table(["F_T (N)", "x report (m)", "x segctrl (m)", "diff", "tol", "t report (s)", "t segctrl (s)",
                    "theta report (rad)", "theta segctrl (rad)", "tips", "within tol"], table,
-                  caption=f"Table 2: constant thrust, beta = {TABLE2_BETA} rad, from rest, until |theta| = pi/2",
+                  caption=f"Table 2: constant thrust, beta = {TABLE2_BETA} rad, from rest, until |theta| = pi/2; "
+                          "every number from the linear model (section 3.4), as in the report",
                   fmt="{:.6g}"))
     n_ok = sum(r.ok for r in rows)
     worst_x = max(abs(r.rel_x) for r in rows)
@@ -198,7 +199,7 @@ def table2_section(ctx: ReportContext) -> Section:
                        "Table 2, report (circles) vs segctrl (crosses): tip distance and time vs thrust error"))
     best = simulate_open_loop(p, thrust=86.07374, beta=TABLE2_BETA, model="linear", n_points=600)
     sec.add(ctx.figure(plot_open_loop(best), "openloop_best",
-                       "The report's best setting, F_T = 86.07374 N, beta = 0.1 rad (its Figure 16)"))
+                       "The report's best setting, F_T = 86.07374 N, beta = 0.1 rad (its Figure 16), linear model"))
     sec.summary.update({"rows": [r.to_dict() for r in rows], "rows_ok": n_ok, "rows_total": len(rows),
                         "all_ok": n_ok == len(rows), "max_rel_x": worst_x, "max_abs_d_time": worst_t,
                         "equilibrium_thrust_linear": f_star})
@@ -227,8 +228,9 @@ def sensitivity_section(ctx: ReportContext) -> Section:
     dF_a, t_a, x_a = np.array(dF), np.array(t_tip), np.array(x_tip)
     # Slope of t_tip vs ln|dF|: the law predicts -1/lambda.
     slope = float(np.polyfit(np.log(np.abs(dF_a)), t_a, 1)[0])
-    sec.text(f"Open loop at beta = {TASK_BETA} rad on the section 3.4 model, thrust F* + dF with "
-             f"F* = {f_star:.6f} N (steady lean). Each factor 10 in |dF| buys {abs(slope) * math.log(10):.3f} s "
+    sec.text(f"Open loop at beta = {TASK_BETA} rad on the linear model (section 3.4), thrust F* + dF with "
+             f"F* = a1 g beta = {f_star:.5f} N (steady lean of the linear model). Each factor 10 in |dF| buys "
+             f"{abs(slope) * math.log(10):.3f} s "
              f"of upright time (fitted slope {slope:.4f} s per e-fold of |dF|): the thrust error grows "
              "through the unstable pole, so every extra metre costs a further decimal of thrust.")
     sec.summary.update({"equilibrium_thrust": f_star, "beta": TASK_BETA,
@@ -247,7 +249,81 @@ def sensitivity_section(ctx: ReportContext) -> Section:
                   caption="Simulator points (linear model, DOP853 rtol 1e-11, atol 1e-15, tip as an integrator event)",
                   fmt="{:.6g}"))
     sec.part("Tuned thrust for the report's 10 m Task", lambda: _tuned(ctx, sec), strict=ctx.options.strict)
+    sec.part("The open loop on the linear model and on the nonlinear plant", lambda: _two_models(ctx, sec),
+             strict=ctx.options.strict)
     return sec
+
+
+#: The report's open-loop setting (its Table 2 best row and Figure 16).
+REPORT_THRUST = 86.07374
+
+
+def open_loop_on_both_models(params: Any, thrust: float = REPORT_THRUST, beta: float = TASK_BETA,
+                             distance: float = TASK_DISTANCE) -> dict[str, dict[str, Any]]:
+    """The open loop's numbers on the linear model and on the nonlinear plant, named by model.
+
+    Parameters
+    ----------
+    params : TransporterParams
+    thrust : float
+        Constant thrust F_T (N) of the run from rest.
+    beta : float
+        Constant lean (rad).
+    distance : float
+        Target distance (m) of the tuned thrust (tips backward after this far).
+
+    Returns
+    -------
+    dict
+        ``{"linear": {...}, "nonlinear": {...}}``, each with "balance_thrust" (N; a1 g beta for
+        the linear model, a1 g tan(beta) for the nonlinear plant), "tuned_thrust" (N, from
+        :func:`segctrl.analysis.tune_thrust` for that model), "tuned_tip_time" (s), and the run of
+        ``thrust``: "tip_time" (s), "tip_x" (m), "direction".
+    """
+    from segctrl.analysis import tune_thrust
+    from segctrl.plant.ideal import equilibrium_thrust
+    from segctrl.simulate.openloop import simulate_open_loop
+
+    out: dict[str, dict[str, Any]] = {}
+    for model in ("linear", "nonlinear"):
+        tuned = tune_thrust(params, distance, beta, model).to_dict()
+        run = simulate_open_loop(params, thrust=thrust, beta=beta, model=model)
+        tip = run.tip
+        out[model] = {"balance_thrust": float(equilibrium_thrust(beta, params, linear=model == "linear")),
+                      "tuned_thrust": float(tuned["thrust"]), "tuned_tip_time": float(tuned["tip_time"]),
+                      "thrust": float(thrust), "beta": float(beta),
+                      "tip_time": None if tip is None else float(tip.time),
+                      "tip_x": None if tip is None else float(tip.x),
+                      "direction": None if tip is None else tip.direction}
+    return out
+
+
+def _two_models(ctx: ReportContext, sec: Section) -> None:
+    d = open_loop_on_both_models(ctx.params)
+    lin, non = d["linear"], d["nonlinear"]
+
+    def tip(r: dict[str, Any]) -> str:
+        if r["tip_time"] is None:
+            return "does not tip"
+        return f"tips {r['direction']} at {r['tip_time']:.2f} s after {abs(r['tip_x']):.2f} m"
+
+    sec.add(Table(["quantity", "linear model (section 3.4)", "nonlinear plant"], [
+        ["balance thrust F* (N)", f"a1 g beta = {lin['balance_thrust']:.5f}",
+         f"a1 g tan(beta) = {non['balance_thrust']:.5f}"],
+        [f"thrust for {TASK_DISTANCE:g} m, tipping backward (N)", f"{lin['tuned_thrust']:.5f}",
+         f"{non['tuned_thrust']:.5f}"],
+        [f"F_T = {REPORT_THRUST:.5f} N from rest", tip(lin), tip(non)],
+    ], caption=f"The open loop at beta = {TASK_BETA} rad on both models (tuned thrusts from "
+               "segctrl.analysis.tune_thrust for each model)"))
+    sec.text(f"Which model: Table 2, the sensitivity law and the tuned thrust above are the linear model's, "
+             f"as in the report. The nonlinear plant balances at a1 g tan(beta) = {non['balance_thrust']:.5f} N, "
+             f"{non['balance_thrust'] - lin['balance_thrust']:.3f} N above the linear model's "
+             f"{lin['balance_thrust']:.5f} N; the report's {REPORT_THRUST:.5f} N is therefore "
+             f"{non['balance_thrust'] - REPORT_THRUST:.3f} N short of it on the nonlinear plant, which "
+             f"{tip(non)} instead of the linear model's {tip(lin).removeprefix('tips ')}. "
+             "The controller sections, the Monte Carlo and the recommendation run the nonlinear plant: "
+             "their open-loop numbers are the nonlinear plant's.")
+    sec.summary["models"] = d
 
 
 def _law(ctx: ReportContext, sec: Section) -> dict[str, Any]:
