@@ -104,6 +104,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"local closed-loop poles (inactive constraints): max |z| = {rep['closed_loop_poles_abs_max']:.5f} "
               f"({'stable' if rep['stable'] else 'UNSTABLE'}); solve time median "
               f"{rep['solve_time_median_ms']:.3f} ms per step, {rep['fallbacks']} fallbacks in a short run")
+        if rep.get("solve_time_max_ms") is not None:
+            print(f"solve time vs the sample period dt = {rep['solve_time_budget_ms']:g} ms: median "
+                  f"{rep['solve_time_median_ms']:.3f} ms, p95 {rep['solve_time_p95_ms']:.3f} ms, max "
+                  f"{rep['solve_time_max_ms']:.3f} ms; {100 * rep['steps_over_budget']:.1f} % of "
+                  f"{rep['solve_steps']} steps over budget (this machine, a short run)")
     if rep.get("linear"):
         verdict = "stable" if rep["stable"] else (
             "marginal: unregulated states at z = 1" if rep["regulated_loop_stable"] else "UNSTABLE")

@@ -41,7 +41,7 @@ from segctrl.controllers.mpc_settings import MPCSettings
 from segctrl.errors import ControllerError
 from segctrl.params import TransporterParams
 
-__all__ = ["STATE_SCALE", "FallbackLQR", "MPCBase", "MPCModel", "dare_gain"]
+__all__ = ["STATE_SCALE", "FallbackLQR", "MPCBase", "MPCModel", "dare_gain", "solve_time_budget"]
 
 #: State scaling [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s) of both MPCs' optimization
 #: variables (inputs are scaled by their bounds).
@@ -119,6 +119,33 @@ def _is_default(value: Any, default: Any) -> bool:
         return bool(type(value) is type(default) and value == default)
     except (TypeError, ValueError):  # arrays: compared elementwise, so not "the default"
         return False
+
+
+def solve_time_budget(times_s: Any, dt: float) -> dict[str, Any]:
+    """Per-step solve times against the sample period: the MPC's real-time verdict.
+
+    Parameters
+    ----------
+    times_s : array_like
+        Per-step solve times (s), e.g. ``MPCBase.solve_times_``.
+    dt : float
+        Sample period (s): the time budget of one step.
+
+    Returns
+    -------
+    dict
+        "solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms" (ms, None without
+        steps), "solve_time_budget_ms" (dt in ms), "steps_over_budget" (fraction 0-1 of the
+        steps whose solve time exceeded dt, None without steps) and "solve_steps".
+    """
+    t = np.asarray(times_s, dtype=float).reshape(-1) * 1e3
+    budget = float(dt) * 1e3
+    if t.size == 0:
+        return {"solve_time_median_ms": None, "solve_time_p95_ms": None, "solve_time_max_ms": None,
+                "solve_time_budget_ms": budget, "steps_over_budget": None, "solve_steps": 0}
+    return {"solve_time_median_ms": float(np.median(t)), "solve_time_p95_ms": float(np.percentile(t, 95)),
+            "solve_time_max_ms": float(np.max(t)), "solve_time_budget_ms": budget,
+            "steps_over_budget": float(np.mean(t > budget)), "solve_steps": int(t.size)}
 
 
 def dare_gain(A: NDArray[np.float64], B: NDArray[np.float64], Q: NDArray[np.float64],
@@ -501,7 +528,8 @@ class MPCBase(Controller):
         """What ``segctrl design`` reports for an MPC: local poles, and solve times of a short run.
 
         Runs one closed loop on the nonlinear plant (theta0 rad from rest, t_end s) to
-        measure the per-step solve time and count fallbacks, then resets.
+        measure the per-step solve time against the sample period (median, p95, max, the
+        fraction of steps over dt: :func:`solve_time_budget`) and count fallbacks, then resets.
         """
         from segctrl.controllers.mpc_recovery import closed_loop
 
@@ -509,6 +537,7 @@ class MPCBase(Controller):
         poles = poles[np.lexsort((poles.imag, -np.abs(poles)))]
         _, states, _, tipped = closed_loop(self, self.params_, theta0, t_end)
         s = self.summary()
+        budget = solve_time_budget(self.solve_times_, self.dt)
         out = {
             "closed_loop_poles": [{"re": float(p.real), "im": float(p.imag)} for p in poles],
             "closed_loop_poles_abs_max": float(np.max(np.abs(poles))),
@@ -517,6 +546,10 @@ class MPCBase(Controller):
             "stable": bool(np.max(np.abs(poles)) < 1.0),
             "solve_time_median_ms": s["solve_time_median_ms"],
             "solve_time_p95_ms": s["solve_time_p95_ms"],
+            "solve_time_max_ms": budget["solve_time_max_ms"],
+            "steps_over_budget": budget["steps_over_budget"],
+            "solve_time_budget_ms": budget["solve_time_budget_ms"],
+            "solve_steps": budget["solve_steps"],
             "fallbacks": s["fallbacks"],
             "characterization_run": {"theta0": theta0, "t_end": t_end, "tipped": bool(tipped),
                                      "final_theta": float(states[-1, 2])},

@@ -12,6 +12,7 @@ from segctrl.plotting.style import (
     LINESTYLES,
     finish_axes,
     finish_panels,
+    outside_legend,
     panel_axes,
     plot_function,
     single_axes,
@@ -55,7 +56,7 @@ def plot_responses(
     -------
     Figure, or the Axes when one Axes is given
     """
-    fig, (a_v, a_th, a_F, a_b), mode = panel_axes(ax, 4, headline=1, figsize=(9.0, 5.6), ncols=2, sharex=True)
+    fig, (a_v, a_th, a_F, a_b), mode = panel_axes(ax, 4, headline=1, figsize=(11.5, 5.6), ncols=2, sharex=True)
     for k, run in enumerate(runs):
         t, s, u = np.asarray(run["t"]), np.asarray(run["states"]), np.asarray(run["inputs"])
         kw = {"color": COLORS[k % len(COLORS)], "ls": LINESTYLES[k % len(LINESTYLES)], "label": run["label"]}
@@ -93,19 +94,26 @@ def plot_responses(
     for a in (a_F, a_b) if mode == "own" else (a_v, a_th, a_F, a_b):
         if a is not None:
             a.set_xlabel("t (s)")
-    (a_v if a_v is not None else a_th).legend(loc="best", fontsize=7)
+    # The legend goes outside the data: right of the top-right panel (with the speed panel's entries).
+    src = a_v if a_v is not None else a_th
+    handles, labels = src.get_legend_handles_labels()
+    dest = a_th if a_th is not None and mode != "one" else src
+    outside_legend(dest, handles, labels, width=34)
     return finish_panels(fig, [a_v, a_th, a_F, a_b], mode, path, title)
 
 
 @plot_function
-def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, ax: Any = None, path: str | None = None,
-                     title: str | None = None) -> Any:
+def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, budget_ms: float | None = None, ax: Any = None,
+                     path: str | None = None, title: str | None = None) -> Any:
     """Histogram of per-step solve times (ms) with median and p95 marked.
 
     Parameters
     ----------
     times_ms : mapping label -> array of shape (k,)
         Solve times in milliseconds.
+    budget_ms : float, optional
+        The sample period (ms): stated in the figure with the largest time as a share of it,
+        and drawn as a line when the times reach half of it.
     ax : Axes, optional
         Draw into this Axes instead of a new Figure.
     path : str, optional
@@ -116,7 +124,7 @@ def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, ax: Any = None, path
     -------
     Axes
     """
-    fig, ax, owned = single_axes(ax, figsize=(6.0, 3.6))
+    fig, ax, owned = single_axes(ax, figsize=(9.0, 3.8))
     hatches = ("", "//", "..", "xx")
     for k, (label, t) in enumerate(times_ms.items()):
         t = np.asarray(t, dtype=float)
@@ -129,7 +137,17 @@ def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, ax: Any = None, path
                 label=f"{label}: median {med:.3f} ms, p95 {p95:.3f} ms")
         ax.axvline(med, color=COLORS[(k + 1) % len(COLORS)], ls="--", lw=1)
         ax.axvline(p95, color=COLORS[(k + 1) % len(COLORS)], ls=":", lw=1)
-    ax.set_xlabel("solve time per control step (ms)")
+    xlabel = "solve time per control step (ms)"
     ax.set_ylabel("steps")
-    ax.legend(loc="best", fontsize=7)
+    finite = [np.asarray(t, float)[np.isfinite(np.asarray(t, float))] for t in times_ms.values()]
+    finite = [t for t in finite if t.size]
+    if budget_ms is not None and finite:
+        allt = np.concatenate(finite)
+        top, over = float(np.max(allt)), float(np.mean(allt > budget_ms))
+        if top >= 0.5 * budget_ms:
+            ax.axvline(budget_ms, color="0.2", lw=1.2, ls="-", label=f"sample period dt = {budget_ms:g} ms")
+        xlabel += (f"\nsample period dt = {budget_ms:g} ms: max {top:.3f} ms ({100 * top / budget_ms:.1f} % of dt), "
+                   f"{100 * over:.2f} % of steps over dt")
+    ax.set_xlabel(xlabel)
+    outside_legend(ax)
     return finish_axes(fig, ax, owned, path, title)

@@ -7,9 +7,13 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.plotting.style import COLORS, LINESTYLES, finish_axes, plot_function, single_axes
+from segctrl.plotting.style import COLORS, LINESTYLES, finish_axes, outside_legend, plot_function, single_axes
 
-__all__ = ["HATCHES", "plot_failure_vs_parameter", "plot_upright_fraction"]
+__all__ = ["BAND_MAX_WIDTH", "HATCHES", "plot_failure_vs_parameter", "plot_upright_fraction"]
+
+#: Widest 95 % interval (fraction, 0-1) drawn as a band in :func:`plot_failure_vs_parameter`: a
+#: wider one (a bin with few samples) says little and would hide the other curves.
+BAND_MAX_WIDTH = 0.35
 
 #: Bar hatches, so that bars stay distinct printed in grey.
 HATCHES = ("", "//", "\\\\", "..", "xx", "--", "++", "oo")
@@ -66,7 +70,10 @@ def plot_failure_vs_parameter(curves: Mapping[str, Mapping[str, Any]], *, xlabel
     Parameters
     ----------
     curves : mapping name -> {"centers": (b,), "rate": (b,), "lo": (b,), "hi": (b,)}
-        Bin centres (parameter units), failure rate in [0, 1] and its 95 % interval.
+        Bin centres (parameter units), failure rate in [0, 1] and its 95 % interval; an
+        optional "n" (b,) (samples per bin) is shown in the legend. The interval is drawn as
+        a band only in the bins where it is informative (narrower than
+        :data:`BAND_MAX_WIDTH`); the legend says when a curve's band is left out.
     xlabel : str
         Parameter name with unit, e.g. "rider mass (kg)".
     ax : Axes, optional
@@ -79,19 +86,30 @@ def plot_failure_vs_parameter(curves: Mapping[str, Mapping[str, Any]], *, xlabel
     -------
     Axes
     """
-    fig, ax, owned = single_axes(ax, figsize=(6.4, 4.0))
+    fig, ax, owned = single_axes(ax, figsize=(8.8, 4.0))
     markers = "osD^vP*X"
     for k, (name, c) in enumerate(curves.items()):
         x = np.asarray(c["centers"], dtype=float)
         r = 100 * np.asarray(c["rate"], dtype=float)
         color = COLORS[k % len(COLORS)]
-        ax.plot(x, r, color=color, ls=LINESTYLES[k % len(LINESTYLES)], marker=markers[k % len(markers)],
-                ms=4, mfc="white", label=name)
+        label = name
+        if "n" in c:
+            n = np.asarray(c["n"], dtype=int)
+            label += f" (n per bin {n.min()}-{n.max()})" if n.size and n.min() != n.max() else \
+                f" (n per bin {n[0] if n.size else 0})"
         if "lo" in c and "hi" in c:
-            ax.fill_between(x, 100 * np.asarray(c["lo"], float), 100 * np.asarray(c["hi"], float),
-                            color=color, alpha=0.12, lw=0)
+            lo, hi = np.asarray(c["lo"], float), np.asarray(c["hi"], float)
+            informative = (hi - lo) <= BAND_MAX_WIDTH
+            if informative.any():
+                ax.fill_between(x, 100 * lo, 100 * hi, where=informative, interpolate=False, color=color,
+                                alpha=0.12, lw=0)
+            if not informative.all():
+                label += ("; no band: 95 % interval too wide" if not informative.any()
+                          else f"; band only where the interval is < {100 * BAND_MAX_WIDTH:.0f} points")
+        ax.plot(x, r, color=color, ls=LINESTYLES[k % len(LINESTYLES)], marker=markers[k % len(markers)],
+                ms=4, mfc="white", label=label)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("failure rate (%), band: 95 % interval")
     ax.set_ylim(-2, 102)
-    ax.legend(loc="best", fontsize=7)
+    outside_legend(ax, width=34)
     return finish_axes(fig, ax, owned, path, title)

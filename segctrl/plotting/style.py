@@ -23,8 +23,8 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
-__all__ = ["COLORS", "LINESTYLES", "STYLE", "finish", "finish_axes", "finish_panels", "new_figure", "panel_axes",
-           "plot_function", "render", "save", "single_axes", "styled"]
+__all__ = ["COLORS", "LINESTYLES", "STYLE", "finish", "finish_axes", "finish_panels", "new_figure",
+           "outside_legend", "panel_axes", "plot_function", "render", "save", "single_axes", "styled"]
 
 #: Line styles cycled with colours so that curves stay distinct printed in grey.
 LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)))
@@ -222,6 +222,41 @@ def render(fig: Any, fmt: str = "png") -> bytes:
     with styled():
         fig.savefig(buf, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
     return buf.getvalue()
+
+
+def outside_legend(ax: Any, handles: Sequence[Any] | None = None, labels: Sequence[str] | None = None, *,
+                   width: int = 38, fontsize: float = 8, **legend_kw: Any) -> Any:
+    """A legend to the right of ``ax``, outside its data area, labels wrapped to ``width`` characters.
+
+    The tight layout of :func:`finish` makes room for it (the Axes shrinks), so it never
+    covers a curve.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    handles, labels : sequence, optional
+        The entries; the Axes' own by default.
+    width : int
+        Wrap labels longer than this (characters).
+    fontsize : float
+        Legend font size (pt).
+    **legend_kw
+        Passed to ``Axes.legend``.
+
+    Returns
+    -------
+    Legend or None (nothing to show)
+    """
+    import textwrap
+
+    if handles is None or labels is None:
+        handles, labels = ax.get_legend_handles_labels()
+    if not handles:
+        return None
+    labels = ["\n".join(textwrap.wrap(str(lab), width)) or str(lab) for lab in labels]
+    kw = {"loc": "upper left", "bbox_to_anchor": (1.02, 1.0), "borderaxespad": 0.0, "fontsize": fontsize}
+    kw.update(legend_kw)
+    return ax.legend(handles, labels, **kw)
 
 
 def finish(fig: Any, path: str | None, title: str | None = None, *, ax: Any = None, **title_kw: Any) -> Any:

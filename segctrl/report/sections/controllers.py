@@ -81,11 +81,31 @@ def _driven(form: Any) -> list[str]:
     return [n for i, n in enumerate(INPUT_NAMES) if np.any(form.Dc[i, :4] != 0) or np.any(form.Cc[i] != 0)]
 
 
+#: Run statistics of an optimizing controller's summary: empty (None, 0) before it has run, so the
+#: settings table leaves them out; the solve-time part shows them from the controller's runs.
+RUN_STATISTICS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_cpu_time_median_ms", "steps", "fallbacks",
+                  "fallback_reasons", "osqp_iterations_median", "polish_failures", "inaccurate_solves",
+                  "unconstrained_steps", "iterations_median", "cold_retries")
+
+
+def settings_summary(summary: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+    """The controller summary without the run statistics of a controller that has not run yet.
+
+    Returns the (possibly reduced) summary and whether statistics were left out.
+    """
+    if "solve_time_median_ms" not in summary or summary.get("steps"):
+        return summary, False
+    return {k: v for k, v in summary.items() if k not in RUN_STATISTICS}, True
+
+
 def _part_gains(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     summary = e.controller.summary()
+    shown, dropped = settings_summary(summary)
     lim = e.controller.limits
-    sec.add(Table(["setting / gain", "value"], gains_rows(summary),
-                  caption=f"{e.label}: design settings and gains (controller.summary())"))
+    sec.add(Table(["setting / gain", "value"], gains_rows(shown),
+                  caption=f"{e.label}: design settings and gains (controller.summary())"
+                          + ("; solve-time statistics are under 'Solve times', from the report's runs"
+                             if dropped else "")))
     sec.text(f"Sample time {e.controller.dt:g} s; actuator limits |F_T| <= {lim.thrust_max:g} N, "
              f"|beta| <= {lim.beta_max:g} rad; rate limits {lim.thrust_rate_max:g} N/s, {lim.beta_rate_max:g} rad/s.")
     sec.summary["settings"] = summary

@@ -215,11 +215,34 @@ def solve_times_part(ctx: ReportContext, sec: Section, e: ControllerEntry) -> No
             times[SCENARIO_LABELS[name]] = t_ms
     if not times:
         raise SectionUnavailable(f"{e.label} records no solve times (solve_times_)")
-    sec.add(ctx.figure(plot_solve_times(times, title=f"{e.label}: solve time per step"),
+    from segctrl.controllers.mpc_common import solve_time_budget
+
+    dt = float(e.controller.dt)
+    sec.add(ctx.figure(plot_solve_times(times, budget_ms=1e3 * dt, title=f"{e.label}: solve time per step"),
                        f"solve_times_{e.key}", f"{e.label}: per-step solve times (ms) on the nonlinear runs, "
-                                               "median dashed, p95 dotted (this machine, during the report build)"))
+                                               "median dashed, p95 dotted, against the sample period dt "
+                                               "(this machine, during the report build)"))
     allt = np.concatenate(list(times.values()))
+    rows = []
+    for label, t_ms in [*times.items(), ("all nonlinear runs", allt)]:
+        b = solve_time_budget(np.asarray(t_ms) / 1e3, dt)
+        rows.append([label, b["solve_steps"], f"{b['solve_time_median_ms']:.3f}", f"{b['solve_time_p95_ms']:.3f}",
+                     f"{b['solve_time_max_ms']:.3f}", f"{b['solve_time_budget_ms']:g}",
+                     f"{100 * b['solve_time_max_ms'] / b['solve_time_budget_ms']:.1f} %",
+                     f"{100 * b['steps_over_budget']:.2f} %"])
+    total = solve_time_budget(allt / 1e3, dt)
+    sec.add(Table(["run", "steps", "median (ms)", "p95 (ms)", "max (ms)", "dt (ms)", "max / dt", "steps over dt"],
+                  rows, caption=f"{e.label}: real-time check, per-step solve time against the sample period "
+                                f"dt = {1e3 * dt:g} ms (wall clock on this machine, during the report build)"))
+    verdict = ("every step solved within the sample period" if total["steps_over_budget"] == 0 else
+               f"{100 * total['steps_over_budget']:.2f} % of the steps took longer than the sample period")
+    sec.text(f"Real time: {verdict} (max {total['solve_time_max_ms']:.3f} ms, "
+             f"{100 * total['solve_time_max_ms'] / total['solve_time_budget_ms']:.1f} % of dt = "
+             f"{total['solve_time_budget_ms']:g} ms; median {total['solve_time_median_ms']:.3f} ms, "
+             f"p95 {total['solve_time_p95_ms']:.3f} ms). Measured on this machine, not the vehicle's computer.")
     summ = ctx.cached(f"runs_summary:{e.key}", e.controller.summary)
     sec.summary["solve_time_ms"] = {"median": float(np.median(allt)), "p95": float(np.percentile(allt, 95)),
                                     "max": float(np.max(allt)), "steps": int(allt.size),
-                                    "fallbacks_last_run": summ.get("fallbacks")}
+                                    "fallbacks_last_run": summ.get("fallbacks"),
+                                    "budget": total["solve_time_budget_ms"],
+                                    "steps_over_budget": total["steps_over_budget"]}
