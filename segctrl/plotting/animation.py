@@ -11,7 +11,13 @@ import numpy as np
 
 from segctrl.plotting.style import COLORS, new_figure, plot_function
 
-__all__ = ["animate_runs"]
+__all__ = ["FONT_PT", "PANEL_SIZE_IN", "animate_runs"]
+
+#: Smallest font (pt) of the animation: its frames are shown at their pixel size, at the
+#: default dpi 100 a 10 pt glyph is about 14 px tall.
+FONT_PT = 10.0
+#: Size (inches) of one run's panel: 4.8 in x 100 dpi = 480 px, two runs are 960 px wide.
+PANEL_SIZE_IN = (4.8, 3.9)
 
 
 def _resample(t: np.ndarray, y: np.ndarray, tq: np.ndarray) -> np.ndarray:
@@ -24,7 +30,7 @@ def _resample(t: np.ndarray, y: np.ndarray, tq: np.ndarray) -> np.ndarray:
 
 @plot_function
 def animate_runs(runs: Sequence[Mapping[str, Any]], *, wheel_radius: float, com_height: float,
-                 fps: int = 10, t_end: float | None = None, dpi: int = 80, title: str = "") -> bytes:
+                 fps: int = 10, t_end: float | None = None, dpi: int = 100, title: str = "") -> bytes:
     """Render runs side by side as an animated GIF.
 
     Parameters
@@ -39,14 +45,17 @@ def animate_runs(runs: Sequence[Mapping[str, Any]], *, wheel_radius: float, com_
         Frames per second of simulated time (the GIF plays in real time).
     t_end : float, optional
         Length (s); the longest run otherwise.
+    dpi : int
+        Pixels per inch of the frames: each run's panel is :data:`PANEL_SIZE_IN` inches,
+        every text at least :data:`FONT_PT` pt.
+    title : str
+        Drawn above the panels.
 
     Returns
     -------
     bytes
         The GIF file (drawn on a figure of its own, which is not kept).
     """
-    from matplotlib.patches import Circle
-
     t_end = float(t_end if t_end is not None else max(float(np.asarray(r["t"])[-1]) for r in runs))
     tq = np.arange(0.0, t_end + 1e-9, 1.0 / fps)
     data = []
@@ -56,28 +65,8 @@ def animate_runs(runs: Sequence[Mapping[str, Any]], *, wheel_radius: float, com_
         u = np.asarray(r["inputs"], dtype=float)
         b = _resample(t[: len(u)], u, tq)[:, 1]
         data.append((r["label"], s, b, float(t[-1]), bool(r.get("tipped", False))))
-    fig, axes = new_figure(1, len(runs), figsize=(3.4 * len(runs), 2.9), squeeze=False, dpi=dpi)
-    axes = axes[0]
     R, Lg = float(wheel_radius), float(com_height)
-    artists = []
-    for ax, (label, _s, _b, _te, _tip) in zip(axes, data, strict=True):
-        ax.set_aspect("equal")
-        ax.set_ylim(-0.25, 2.35)
-        ax.set_xlim(-1.6, 1.6)
-        ax.set_xticks([-1.0, 0.0, 1.0])
-        ax.set_xlabel("x \u2212 x_axle (m)")
-        ax.set_ylabel("height (m)")
-        ax.set_title(label, fontsize=9)
-        ax.grid(False)
-        ground, = ax.plot([], [], color="0.2", lw=1.5)
-        ticks, = ax.plot([], [], color="0.4", lw=0, marker="|", ms=8)
-        wheel = Circle((0, R), R, fill=False, lw=2.0, color=COLORS[0])
-        ax.add_patch(wheel)
-        spoke, = ax.plot([], [], color=COLORS[0], lw=1.0)
-        body, = ax.plot([], [], color=COLORS[1], lw=4.0, solid_capstyle="round")
-        com, = ax.plot([], [], "o", color=COLORS[2], ms=7)
-        text = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=7)
-        artists.append((ground, ticks, wheel, spoke, body, com, text))
+    fig, artists = _figure([d[0] for d in data], R, dpi, title)
 
     def frame(i: int) -> list[Any]:
         out: list[Any] = []
@@ -100,9 +89,6 @@ def animate_runs(runs: Sequence[Mapping[str, Any]], *, wheel_radius: float, com_
             out += [ground, ticks, wheel, spoke, body, com, text]
         return out
 
-    if title:
-        fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
     # Blitting by hand: the static axes are rendered once, each frame redraws only the
     # moving artists onto that background and hands the canvas pixels to PillowWriter
     # (a full savefig per frame costs ~50x more, all of it in tick labels).
@@ -126,6 +112,40 @@ def animate_runs(runs: Sequence[Mapping[str, Any]], *, wheel_radius: float, com_
     finally:
         os.unlink(tmp)
     return gif
+
+
+def _figure(labels: Sequence[str], R: float, dpi: int, title: str) -> tuple[Any, list[tuple[Any, ...]]]:
+    """The animation's figure, one panel per run, laid out; and each panel's moving artists."""
+    import textwrap
+
+    from matplotlib.patches import Circle
+
+    w, h = PANEL_SIZE_IN
+    fig, axes = new_figure(1, len(labels), figsize=(w * len(labels), h), squeeze=False, dpi=dpi)
+    artists = []
+    for ax, label in zip(axes[0], labels, strict=True):
+        ax.set_aspect("equal")
+        ax.set_ylim(-0.25, 2.35)
+        ax.set_xlim(-1.6, 1.6)
+        ax.set_xticks([-1.0, 0.0, 1.0])
+        ax.tick_params(labelsize=FONT_PT)
+        ax.set_xlabel("x \u2212 x_axle (m)", fontsize=FONT_PT)
+        ax.set_ylabel("height (m)", fontsize=FONT_PT)
+        ax.set_title(label, fontsize=FONT_PT + 1)
+        ax.grid(False)
+        ground, = ax.plot([], [], color="0.2", lw=1.5)
+        ticks, = ax.plot([], [], color="0.4", lw=0, marker="|", ms=8)
+        wheel = Circle((0, R), R, fill=False, lw=2.0, color=COLORS[0])
+        ax.add_patch(wheel)
+        spoke, = ax.plot([], [], color=COLORS[0], lw=1.0)
+        body, = ax.plot([], [], color=COLORS[1], lw=4.0, solid_capstyle="round")
+        com, = ax.plot([], [], "o", color=COLORS[2], ms=7)
+        text = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=FONT_PT, family="monospace")
+        artists.append((ground, ticks, wheel, spoke, body, com, text))
+    if title:
+        fig.suptitle("\n".join(textwrap.wrap(title, int(11 * w * len(labels)))), fontsize=FONT_PT + 1)
+    fig.tight_layout()
+    return fig, artists
 
 
 def _writer_class() -> Any:

@@ -28,6 +28,8 @@ def _is_thrust(key: str) -> bool:
 
 
 def _fmt_value(v: Any, thrust: bool = False) -> str:
+    if v is None:
+        return "not set"
     if thrust and isinstance(v, (int, float)) and not isinstance(v, bool):
         return f"{float(v):.{THRUST_DECIMALS}f}"
     a = np.asarray(v)
