@@ -82,3 +82,24 @@ def test_thrust_settings_rows_and_plot_titles_keep_five_decimals():
     assert rows["thrust"] == "86.07374" and rows["limits.thrust_max"] == "400"
     fig = plot_open_loop(simulate_open_loop(None, thrust=86.07375, beta=0.1, model="linear", n_points=50))
     assert "F_T = 86.07375 N" in fig._suptitle.get_text() and "linear" in fig._suptitle.get_text()
+
+
+def test_readme_open_loop_text_names_the_model_of_each_number(params):
+    """The README's open-loop numbers are the ones the code computes, each beside its model."""
+    from pathlib import Path
+
+    from segctrl.analysis import tune_thrust
+    from segctrl.plant.ideal import equilibrium_thrust
+    from segctrl.simulate.openloop import simulate_open_loop
+
+    text = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8").split())
+    start = text.index("**Which model an open-loop number comes from.**")
+    para = text[start:text.index("Bad input", start)]
+    assert f"{float(equilibrium_thrust(0.1, params, linear=True)):.5f} N" in para
+    assert f"{float(equilibrium_thrust(0.1, params, linear=False)):.5f} N" in para
+    non = simulate_open_loop(params, thrust=86.07374, beta=0.1).tip
+    lin = simulate_open_loop(params, thrust=86.07374, beta=0.1, model="linear").tip
+    assert f"**{non.direction}** after {non.x:.2f} m at {non.time:.2f} s" in para
+    assert f"**{lin.direction}** after {abs(lin.x):.2f} m at {lin.time:.2f} s" in para
+    for model in ("linear", "nonlinear"):
+        assert f"{tune_thrust(params, 10.0, 0.1, model).thrust:.5f} N" in para

@@ -167,7 +167,11 @@ def _window(run: dict[str, Any], t_max: float) -> dict[str, Any]:
 
 
 def _metric_row(name: str, m: dict[str, Any]) -> list[Any]:
-    return [SCENARIO_LABELS[name]] + [m.get(k) for k, _ in METRIC_COLUMNS]
+    """A table row; thrusts with the report's five decimals (a constant F_T of 86.07374 N stays legible)."""
+    def cell(k: str) -> Any:
+        v = m.get(k)
+        return f"{float(v):.5f}" if k == "peak_thrust" and v is not None and np.isfinite(v) else v
+    return [SCENARIO_LABELS[name]] + [cell(k) for k, _ in METRIC_COLUMNS]
 
 
 def responses_part(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
