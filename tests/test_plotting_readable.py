@@ -113,3 +113,13 @@ def test_animation_width_grows_with_the_runs(n_runs):
 
     fig, _ = A._figure([f"r{k}" for k in range(n_runs)], 0.2, 100, "")
     assert fig.get_figwidth() == pytest.approx(A.PANEL_SIZE_IN[0] * n_runs)
+
+
+def test_recommendation_bars_print_thrusts_with_five_decimals():
+    from segctrl.plotting.recommendation import plot_recommendation
+
+    fig = plot_recommendation(["open loop", "LQR"], [{"peak_thrust": 86.07374, "ride_distance": 3.1405},
+                                                     {"peak_thrust": 400.0, "ride_distance": 0.2117}],
+                              [("peak_thrust", "peak |F_T| (N)"), ("ride_distance", "distance (m)")])
+    texts = {t.get_text() for a in fig.axes for t in a.texts}
+    assert {"86.07374", "400.00000", "3.14", "0.2117"} <= texts
