@@ -146,3 +146,19 @@ def test_result_repr_is_short_and_names_the_folder(report):
     assert str(res.out_dir) in text and f"sections={len(res.sections)}" in text and res.status in text
     assert all(len(repr(s)) < 500 for s in res.sections)
     assert len(repr(res.sections)) < 500 * len(res.sections)
+
+
+def test_report_root_locus_of_pid_on_beta_agrees_with_its_margins_table(tmp_path):
+    """The section under the margins table (which says: stable) finds the stable gain range."""
+    out = tmp_path / "r"
+    opts = ReportOptions(samples=0, controllers=("pid_beta",), fast=True, svg=False, strict=True, animation=False)
+    res = build_report(out_dir=out, options=opts, quiet=True,
+                       sections=[s for s in SECTIONS if s[1].endswith("controller_sections")])
+    sec = json.loads((out / "summary.json").read_text())["sections"]["controller-pid_beta"]
+    assert sec["margins"]["beta"]["closed_loop_stable"] is True
+    lo, hi = sec["root_locus_stable_gain_range"]
+    assert lo is not None and lo < 1.0 < hi
+    assert sec["root_locus_unregulated_states"] == ["x", "x_dot"]
+    step_db = 20 * np.log10(10 ** (3.0 / 59))
+    assert 20 * np.log10(lo) == pytest.approx(sec["margins"]["beta"]["gain_margin_lower_db"], abs=step_db)
+    assert "No gain factor" not in res.index.read_text()
