@@ -132,3 +132,59 @@ def test_gains_rows_flatten_nested_summaries():
     assert rows[0] == ["dt", "0.01"]
     assert rows[1][0] == "gains.K (u from a, b)" and "1" in rows[1][1]
     assert rows[2] == ["pid.kp", "2"]
+
+
+@pytest.mark.parametrize("design", ["pid_beta", "pid_cascade", "lqi_speed"])
+def test_root_locus_of_loops_with_unregulated_position_is_stable_where_the_margins_say(design):
+    """The integrators at z = 1 of the unregulated position are not counted: the locus's
+    stable gain range contains k = 1 and its lower end is the frequency-domain lower margin."""
+    from segctrl.analysis import input_loop, loop_margins
+    from segctrl.controllers.registry import controller_from_design
+    from segctrl.design import load_design, shipped_designs
+    from segctrl.linearization import linearize
+    from segctrl.report.sections.controllers import root_locus_poles
+
+    d = load_design(shipped_designs()[design])
+    form = controller_from_design(d).linear_form()
+    name = "beta" if design == "pid_beta" else "F_T"
+    L = input_loop(linearize(d.params), form, name)
+    m = loop_margins(L, discrete_dt=form.dt).to_dict()
+    assert m["closed_loop_stable"]
+    gains = np.logspace(-1.5, 1.5, 241)
+    P, nominal, dropped = root_locus_poles(L, form, gains)
+    assert dropped and np.max(np.abs(nominal)) < 1.0
+    stable = np.all(np.abs(P) < 1, axis=1)
+    assert stable[np.argmin(np.abs(gains - 1.0))]
+    step_db = 20 * np.log10(10 ** (3.0 / 240))
+    assert 20 * np.log10(gains[stable].min()) == pytest.approx(m["gain_margin_lower_db"], abs=step_db)
+    # every dropped state is a pole at z = 1 of the full loop, and nothing else is removed
+    full = np.linalg.eigvals(np.asarray(L.A) - np.asarray(L.B) @ np.asarray(L.C))
+    assert np.sum(np.abs(full - 1.0) < 1e-9) >= len(dropped)
+    assert full.size == nominal.size + len(dropped)
+
+
+def test_result_repr_is_short_and_names_the_folder(report):
+    """The report embeds its figures and GIF: printing the result must not dump them."""
+    res, _ = report
+    assert any(len(b.gif) > 10_000 for s in res.sections for b in s.blocks if hasattr(b, "gif"))
+    text = repr(res)
+    assert len(text) < 500, text[:200]
+    assert str(res.out_dir) in text and f"sections={len(res.sections)}" in text and res.status in text
+    assert all(len(repr(s)) < 500 for s in res.sections)
+    assert len(repr(res.sections)) < 500 * len(res.sections)
+
+
+def test_report_root_locus_of_pid_on_beta_agrees_with_its_margins_table(tmp_path):
+    """The section under the margins table (which says: stable) finds the stable gain range."""
+    out = tmp_path / "r"
+    opts = ReportOptions(samples=0, controllers=("pid_beta",), fast=True, svg=False, strict=True, animation=False)
+    res = build_report(out_dir=out, options=opts, quiet=True,
+                       sections=[s for s in SECTIONS if s[1].endswith("controller_sections")])
+    sec = json.loads((out / "summary.json").read_text())["sections"]["controller-pid_beta"]
+    assert sec["margins"]["beta"]["closed_loop_stable"] is True
+    lo, hi = sec["root_locus_stable_gain_range"]
+    assert lo is not None and lo < 1.0 < hi
+    assert sec["root_locus_unregulated_states"] == ["x", "x_dot"]
+    step_db = 20 * np.log10(10 ** (3.0 / 59))
+    assert 20 * np.log10(lo) == pytest.approx(sec["margins"]["beta"]["gain_margin_lower_db"], abs=step_db)
+    assert "No gain factor" not in res.index.read_text()

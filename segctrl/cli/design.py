@@ -81,12 +81,12 @@ def design_report(design: Any) -> dict[str, Any]:
     return out
 
 
-def _fmt(v: Any, unit: str = "") -> str:
+def _fmt(v: Any, unit: str = "", spec: str = ".4g") -> str:
     if v is None:
         return "-"
     if isinstance(v, float) and not np.isfinite(v):
         return "inf" if v > 0 else "-inf"
-    return f"{v:.4g}{unit}"
+    return f"{v:{spec}}{unit}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -104,6 +104,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"local closed-loop poles (inactive constraints): max |z| = {rep['closed_loop_poles_abs_max']:.5f} "
               f"({'stable' if rep['stable'] else 'UNSTABLE'}); solve time median "
               f"{rep['solve_time_median_ms']:.3f} ms per step, {rep['fallbacks']} fallbacks in a short run")
+        if rep.get("solve_time_max_ms") is not None:
+            print(f"solve time vs the sample period dt = {rep['solve_time_budget_ms']:g} ms: median "
+                  f"{rep['solve_time_median_ms']:.3f} ms, p95 {rep['solve_time_p95_ms']:.3f} ms, max "
+                  f"{rep['solve_time_max_ms']:.3f} ms; {100 * rep['steps_over_budget']:.1f} % of "
+                  f"{rep['solve_steps']} steps over budget (this machine, a short run)")
     if rep.get("linear"):
         verdict = "stable" if rep["stable"] else (
             "marginal: unregulated states at z = 1" if rep["regulated_loop_stable"] else "UNSTABLE")
@@ -121,7 +126,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             for name, mm in m["per_input"].items():
                 disk = mm["disk_margin"]
-                print(f"margins at plant input {name}: gain {_fmt(mm['gain_margin_db'], ' dB')}, "
+                print(f"margins at plant input {name}: gain {_fmt(mm['gain_margin_db'], ' dB')} "
+                      f"(down {_fmt(mm['gain_margin_lower_db'], ' dB', '+.4g')}, "
+                      f"up {_fmt(mm['gain_margin_upper_db'], ' dB', '+.4g')}), "
                       f"phase {_fmt(mm['phase_margin_deg'], ' deg')}, delay {_fmt(mm['delay_margin_s'], ' s')}, "
                       f"disk alpha {_fmt(disk['alpha'])} (+-{_fmt(disk['gain_margin_db'], ' dB')}, "
                       f"+-{_fmt(disk['phase_margin_deg'], ' deg')})")

@@ -15,11 +15,23 @@ from segctrl.report.catalog import ControllerEntry, controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Failed, Section, SectionUnavailable, Table, Unavailable
 
-__all__ = ["controller_sections", "gains_rows"]
+__all__ = ["controller_sections", "gains_rows", "root_locus_poles"]
 
 
 
-def _fmt_value(v: Any) -> str:
+#: Thrusts (N) are printed with the report's precision: its Table 2 differs in the fifth decimal.
+THRUST_DECIMALS = 5
+
+
+def _is_thrust(key: str) -> bool:
+    return key.rsplit(".", 1)[-1] in ("thrust", "F_T", "equilibrium_thrust", "thrust_eq")
+
+
+def _fmt_value(v: Any, thrust: bool = False) -> str:
+    if v is None:
+        return "not set"
+    if thrust and isinstance(v, (int, float)) and not isinstance(v, bool):
+        return f"{float(v):.{THRUST_DECIMALS}f}"
     a = np.asarray(v)
     if a.dtype.kind in "biuf" and a.ndim >= 1:
         if a.size > 24:
@@ -47,7 +59,7 @@ def gains_rows(summary: dict[str, Any], prefix: str = "") -> list[list[str]]:
             else:
                 rows += gains_rows(v, prefix=key + ".")
         else:
-            rows.append([key, _fmt_value(v)])
+            rows.append([key, _fmt_value(v, thrust=_is_thrust(key))])
     return rows
 
 
@@ -71,11 +83,31 @@ def _driven(form: Any) -> list[str]:
     return [n for i, n in enumerate(INPUT_NAMES) if np.any(form.Dc[i, :4] != 0) or np.any(form.Cc[i] != 0)]
 
 
+#: Run statistics of an optimizing controller's summary: empty (None, 0) before it has run, so the
+#: settings table leaves them out; the solve-time part shows them from the controller's runs.
+RUN_STATISTICS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_cpu_time_median_ms", "steps", "fallbacks",
+                  "fallback_reasons", "osqp_iterations_median", "polish_failures", "inaccurate_solves",
+                  "unconstrained_steps", "iterations_median", "cold_retries")
+
+
+def settings_summary(summary: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+    """The controller summary without the run statistics of a controller that has not run yet.
+
+    Returns the (possibly reduced) summary and whether statistics were left out.
+    """
+    if "solve_time_median_ms" not in summary or summary.get("steps"):
+        return summary, False
+    return {k: v for k, v in summary.items() if k not in RUN_STATISTICS}, True
+
+
 def _part_gains(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     summary = e.controller.summary()
+    shown, dropped = settings_summary(summary)
     lim = e.controller.limits
-    sec.add(Table(["setting / gain", "value"], gains_rows(summary),
-                  caption=f"{e.label}: design settings and gains (controller.summary())"))
+    sec.add(Table(["setting / gain", "value"], gains_rows(shown),
+                  caption=f"{e.label}: design settings and gains (controller.summary())"
+                          + ("; solve-time statistics are under 'Solve times', from the report's runs"
+                             if dropped else "")))
     sec.text(f"Sample time {e.controller.dt:g} s; actuator limits |F_T| <= {lim.thrust_max:g} N, "
              f"|beta| <= {lim.beta_max:g} rad; rate limits {lim.thrust_rate_max:g} N/s, {lim.beta_rate_max:g} rad/s.")
     sec.summary["settings"] = summary
@@ -161,8 +193,48 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     sec.summary["margins"] = out
 
 
+def root_locus_poles(L: Any, form: Any, gains: Any) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Poles (z) of the regulated loop as the loop gain at the broken plant input is scaled.
+
+    The loop L (plant states first, then the controller's) is closed with gain k; the plant
+    states the controller neither reads nor needs (the unregulated position, or position
+    and speed, see :func:`segctrl.controllers.common.regulated_loop`) keep their open-loop
+    pole at z = 1 for every k and are dropped, so the verdict is that of the regulated loop.
+
+    Parameters
+    ----------
+    L : control.StateSpace
+        SISO discrete loop broken at a plant input (segctrl.analysis.input_loop).
+    form : DiscreteLinearForm
+        The controller form L was built from.
+    gains : array_like
+        Gain factors k (dimensionless, > 0).
+
+    Returns
+    -------
+    poles : ndarray
+        Shape (len(gains), n_regulated): closed-loop poles z at each k.
+    nominal : ndarray
+        The regulated closed-loop poles z at k = 1.
+    dropped : list of str
+        The dropped plant states ("x", or "x" and "x_dot").
+    """
+    A, B, C, D = (np.asarray(M, dtype=float) for M in (L.A, L.B, L.C, L.D))
+    reads = [bool(np.any(form.Dc[:, i] != 0) or np.any(form.Bc[:, i] != 0)) for i in range(4)]
+    dropped: list[str] = []
+    if not reads[0]:
+        dropped.append("x")
+        if not reads[1]:
+            dropped.append("x_dot")
+    keep = list(range(len(dropped), A.shape[0]))
+    A, B, C = A[np.ix_(keep, keep)], B[keep], C[:, keep]
+    d = float(D[0, 0])
+    P = np.array([np.linalg.eigvals(A - k * B @ C / (1 + k * d)) for k in np.asarray(gains, dtype=float)])
+    return P, np.linalg.eigvals(A - B @ C / (1 + d)), dropped
+
+
 def _part_root_locus(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
-    """Locus of the closed-loop poles as the loop gain at the plant input is scaled."""
+    """Locus of the regulated closed-loop poles as the loop gain at the plant input is scaled."""
     from segctrl.plotting.freq import plot_root_locus
 
     form = _form(e)
@@ -172,24 +244,26 @@ def _part_root_locus(ctx: ReportContext, sec: Section, e: ControllerEntry) -> No
     name, L = loops[e.key]
     n = 60 if ctx.options.fast else 240
     gains = np.logspace(-1.5, 1.5, n)
-    A, B, C, D = (np.asarray(M, dtype=float) for M in (L.A, L.B, L.C, L.D))
-    d = float(D[0, 0])
-    P = np.array([np.linalg.eigvals(A - k * B @ C / (1 + k * d)) for k in gains])
+    P, nominal_z, dropped = root_locus_poles(L, form, gains)
     S = continuous_equivalent(P, form.dt)
-    nominal = continuous_equivalent(np.linalg.eigvals(A - B @ C / (1 + d)), form.dt)
+    nominal = continuous_equivalent(nominal_z, form.dt)
     kind = "PID gain" if e.type.startswith("pid") else "loop gain"
+    without = (f"; regulated loop, without the unregulated {' and '.join(dropped)} (open-loop pole at z = 1 "
+               "for every k)" if dropped else "")
     sec.add(ctx.figure(plot_root_locus(gains, S, nominal=nominal, open_loop=_plant(e).poles(),
                                        gain_label=f"{kind} factor k at {name}",
                                        title=f"{e.label}: root locus, controller gain x k at {name}"),
                        f"rootlocus_{e.key}", f"{e.label}: root locus as the controller's {kind} at {name} is "
-                                             "scaled by k from 0.03 to 30 (s = ln z / dt, rad/s)"))
+                                             f"scaled by k from 0.03 to 30 (s = ln z / dt, rad/s){without}"))
     stable = np.all(np.abs(P) < 1, axis=1)
     lo = float(gains[stable].min()) if stable.any() else None
     hi = float(gains[stable].max()) if stable.any() else None
-    sec.text(f"Stable for gain factors k in [{lo:.3g}, {hi:.3g}] of the swept range [0.0316, 31.6] "
+    sec.text((f"The regulated loop (without the unregulated {' and '.join(dropped)}) is s" if dropped else "S")
+             + f"table for gain factors k in [{lo:.3g}, {hi:.3g}] of the swept range [0.0316, 31.6] "
              f"(gain margin down {20 * np.log10(lo):.1f} dB, up {20 * np.log10(hi):.1f} dB on this grid)."
              if lo is not None else "No gain factor in the swept range stabilizes the loop.")
     sec.summary["root_locus_stable_gain_range"] = [lo, hi]
+    sec.summary["root_locus_unregulated_states"] = list(dropped)
 
 
 def _part_lqr_sweep(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
