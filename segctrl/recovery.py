@@ -77,7 +77,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.constants import TIP_ANGLE
+from segctrl.constants import SPEED_MAX, TIP_ANGLE
 from segctrl.errors import ParameterError
 
 __all__ = ["KINDS", "PUSH_MAX", "SPEED_MAX", "Probe", "RecoveryBoundary", "RecoveryCriterion",
@@ -86,9 +86,6 @@ __all__ = ["KINDS", "PUSH_MAX", "SPEED_MAX", "Probe", "RecoveryBoundary", "Recov
 
 #: Probe kinds: an initial tilt (rad) or a push (N).
 KINDS: tuple[str, ...] = ("tilt", "push")
-#: The transporter's top speed (m/s): 20 km/h, the governed top speed of the Segway PT
-#: class (12.5 mph) and the usual limit for personal light electric vehicles.
-SPEED_MAX: float = 20.0 / 3.6
 #: Default largest push probed (N, for the default 0.2 s).
 PUSH_MAX: float = 2000.0
 #: Units of a probe value, by kind.

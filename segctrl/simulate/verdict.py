@@ -45,11 +45,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.constants import SPEED_MAX
+
 __all__ = ["FAILURES", "SPEED_MAX", "VERDICT_KEYS", "VerdictCriteria", "tracking_warning", "verdict",
            "verdict_arrays"]
 
-#: Top speed of the class (m/s): 20 km/h (Ninebot S Max, Segway i2/x2 specifications).
-SPEED_MAX = 20.0 / 3.6
 #: Names of the criteria as listed in ``failed``.
 FAILURES = ("tipped", "runaway", "speed_tracking")
 #: Keys :func:`verdict` adds to a run's summary.
