@@ -32,9 +32,10 @@ __all__ = [
 
 def add_design_args(parser: argparse.ArgumentParser, *, optional: bool = True) -> None:
     """Add the DESIGN positional (optional: the built-in default) and ``--set``."""
+    where = "design file (TOML) or the name of a shipped design (segctrl designs)"
     parser.add_argument("design", nargs="?" if optional else None, metavar="DESIGN",
-                        help="design file (TOML) or the name of a shipped design (segctrl designs); "
-                             "the report's transporter if omitted")
+                        help=f"{where}; the report's transporter if omitted" if optional else
+                        f"{where} with a [controller] table (required)")
     parser.add_argument("--set", dest="set_", action="append", default=[], metavar="NAME=VALUE",
                         help="override a transporter or slip-plant parameter, e.g. --set rider_mass=80 (kg), "
                              "--set friction_kinetic=0.05")

@@ -1,4 +1,4 @@
-"""A value that starts with a minus sign is the option's value, not an unknown option."""
+"""Command-line parsing: values that start with a minus sign, and help that says what is required."""
 
 from __future__ import annotations
 
@@ -35,3 +35,10 @@ def test_only_a_minus_digit_token_after_a_long_option_is_attached(argv):
         if "=-" in tok and tok.startswith("--"):
             opt, val = tok.split("=", 1)
             assert opt != "--" and val[1] in "0123456789."
+
+
+def test_help_says_a_required_design_is_required(capsys):
+    with pytest.raises(SystemExit):
+        main(["design", "--help"])
+    text = capsys.readouterr().out
+    assert "(required)" in text and "if omitted" not in text
