@@ -36,7 +36,7 @@ def animation_section(ctx: ReportContext) -> Section:
         res, _ = controller_runs(ctx, e)[ANIMATION_SCENARIO]
         runs.append(run_dict(e.label, res))
     p = ctx.params
-    fps = 5 if ctx.options.fast else 10
+    fps = 5 if ctx.options.fast else 8  # 8 frames per simulated second: smooth, and the report's budget
     gif = animate_runs(runs, wheel_radius=p.wheel_radius, com_height=p.com_height, fps=fps,
                        title=f"{SCENARIO_LABELS[ANIMATION_SCENARIO]}: {ol.label} vs {fb.label}")
     sec.text(f"Scenario: {SCENARIO_LABELS[ANIMATION_SCENARIO]}, on the nonlinear plant. The view follows each "

@@ -12,8 +12,9 @@ Cost: a linear controller runs its probes in batch calls (tilt: 0 .. the dynamic
 in 40 steps and one step past it, push: 0 .. 2000 N in 40 steps, each refined once by a
 sub-grid of 19; ``fast``: 20 steps and 9), well under a second per controller. A stepped
 controller (the MPCs) runs one probe at a time, on the build's worker processes when it has
-them: 8 steps and 3 bisections (12-13 runs per kind, resolution ~0.012 rad and ~31 N;
-``fast``: 5 steps and 2 bisections, 8-9 runs).
+them: 6 steps and 3 bisections (10-11 runs per kind, resolution ~0.016 rad and ~42 N, so
+that the default report stays within its 60 s on 2 cores; ``fast``: 5 steps and 2
+bisections, 8-9 runs).
 
 The tilt grid ends one step past the dynamic bound ``atan(F_max/(a1 g))`` (+ ``beta_max``
 with the lean), beyond which no admissible input can bring the rider back: see
@@ -75,7 +76,7 @@ def _settings(ctx: ReportContext, linear: bool) -> dict[str, int]:
     fast = ctx.options.fast
     if linear:
         return {"steps": 20 if fast else 40, "refine_points": 9 if fast else 19, "refine_rounds": 1}
-    return {"steps": 5 if fast else 8, "refine_points": 1, "refine_rounds": 2 if fast else 3}
+    return {"steps": 5 if fast else 6, "refine_points": 1, "refine_rounds": 2 if fast else 3}
 
 
 def _one(controller: Any, params: Any, kind: str, settings: dict[str, int], plant: Any = None,
