@@ -122,4 +122,4 @@ def test_recommendation_bars_print_thrusts_with_five_decimals():
                                                      {"peak_thrust": 400.0, "ride_distance": 0.2117}],
                               [("peak_thrust", "peak |F_T| (N)"), ("ride_distance", "distance (m)")])
     texts = {t.get_text() for a in fig.axes for t in a.texts}
-    assert {"86.07374", "400.00000", "3.14", "0.2117"} <= texts
+    assert {"86.07374", "400", "3.14", "0.2117"} <= texts

@@ -59,8 +59,8 @@ def plot_recommendation(names: Sequence[str], metrics: Sequence[Mapping[str, Any
             if ci is not None:
                 ax.errorbar([float(v)], [y[k]], xerr=[[float(v) - ci[0]], [ci[1] - float(v)]], fmt="none",
                             color=COLORS[2], capsize=3)
-            # thrusts (N) with the report's five decimals: 86.07374 N must not read as 86.07
-            shown = f"{float(v):.5f}" if "thrust" in key else f"{float(v):.4g}"
+            # thrusts (N) to the report's fifth decimal (86.07374 N must not read as 86.07), no trailing zeros
+            shown = (f"{float(v):.5f}".rstrip("0").rstrip(".") if "thrust" in key else f"{float(v):.4g}")
             ax.text(float(v) + 0.02 * top, y[k], shown, va="center", fontsize=7)
         ax.set_yticks(y, names if i % ncol == 0 or mode != "own" else [""] * len(names))
         ax.set_xlim(0, 1.25 * top)
