@@ -1,8 +1,8 @@
 """The registry of controller types, and building a controller from a design file.
 
 :data:`CONTROLLER_TYPES` maps a design file's ``[controller] type`` to the class, as
-``"module:Class"`` imported only when used. To add a type (e.g. the MPC issue's
-``"mpc_linear"`` / ``"mpc_nonlinear"``), add one line here, and give the class
+``"module:Class"`` imported only when used. To add a type (as ``"mpc_linear"`` /
+``"mpc_nonlinear"`` were added), add one line here, and give the class
 
 - ``name`` (the type string), and the protocol of :class:`segctrl.controllers.base.Controller`;
 - an ``__init__(self, plant=None, *, dt=..., limits=None, <every setting as a keyword>)``,

@@ -42,8 +42,8 @@ measured whole-body sagittal inertias (about 11-13 kg m²). The handlebar (repor
 platform and 0.167 kg m² about it) is combined with the body, and the platform is
 ``platform_height`` above the axle. For the report's rider (50 kg body, 1.65 m, the
 average Canadian woman it cites) this gives ``com_height`` = 1.001 m -- the report's
-1.0 m -- but ``rider_inertia`` = 8.0 kg m², not the report's 20 kg m² (see the issue
-notes: the report's own SimulationX rider, Table 1, has about 11 kg m²).
+1.0 m -- but ``rider_inertia`` = 8.0 kg m², not the report's 20 kg m² (the report's own
+SimulationX rider, its Table 1, has about 11 kg m²).
 
 In a design, ``rider_mass`` keeps its model meaning (Mu, rider *plus handlebar*), so a
 sampled rider_mass can be fed back with ``--set``; the body mass is
