@@ -88,6 +88,7 @@ class Plant(Protocol):
     input_units: tuple[str, ...]
     max_step: float | None
     ivp_method: str
+    measures_truth: bool
 
     @property
     def params(self) -> Any: ...
@@ -100,6 +101,8 @@ class Plant(Protocol):
     def rhs(self, s: NDArray[np.float64], u: NDArray[np.float64], push: ArrayLike = 0.0) -> NDArray[np.float64]: ...
 
     def measure(self, s: NDArray[np.float64]) -> NDArray[np.float64]: ...
+
+    def canonical(self, s: NDArray[np.float64]) -> NDArray[np.float64]: ...
 
     def initial_state(self, theta0: float = 0.0, x_dot0: float = 0.0) -> NDArray[np.float64]: ...
 
@@ -139,6 +142,9 @@ class PlantBase:
     state_units: tuple[str, ...] = ("m", "m/s", "rad", "rad/s")
     input_names: tuple[str, ...] = ("F_T", "beta")
     input_units: tuple[str, ...] = ("N", "rad")
+    #: True when :meth:`measure` reads the true state (then :meth:`canonical` is the measurement);
+    #: False for a plant whose sensors can lie (the slip plant's encoder while the wheel skids).
+    measures_truth: bool = True
     #: No bound on the fixed step (the engine's substep decides).
     max_step: float | None = None
     #: Non-stiff: an explicit high-order reference integrator.
@@ -180,6 +186,15 @@ class PlantBase:
         if u.shape[-1:] != (2,) or u.ndim > 2:
             raise ValueError(f"input has shape {u.shape}: expected (2,) or (n, 2)")
         return s, u
+
+    def canonical(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The true [x, x_dot, theta, theta_dot] of states s; by default what :meth:`measure` reads.
+
+        A plant whose sensors can lie (the slip plant's wheel encoder while the wheel skids)
+        returns the ground truth here; the engine's trajectories, final state and speed metrics
+        use it, its measurements what ``measure`` reads.
+        """
+        return self.measure(s)
 
     def step(self, s: NDArray[np.float64], u: NDArray[np.float64], push: Any, h: float) -> NDArray[np.float64]:
         """Advance states (n, ns) by one fixed step h (s), u and push held: classical RK4."""

@@ -358,6 +358,8 @@ class SlipPlant(PlantBase):
     """
 
     name = "slip"
+    #: the wheel encoder reads R * wheel angle, which is not the base's position while the wheel skids
+    measures_truth = False
     state_names = SLIP_STATE_NAMES
     state_units = SLIP_STATE_UNITS
     input_names = INPUT_NAMES

@@ -115,6 +115,7 @@ class IdealBatchRHS:
     """
 
     n_states = 4
+    measures_truth = True
 
     def __init__(self, params: Any, slope: Any) -> None:
         p = params
@@ -308,10 +309,10 @@ def tip_crossing(s: NDArray[np.float64], s_new: NDArray[np.float64], th_new: NDA
 
 
 def true_state(plant: Any, s: NDArray[np.float64], measured: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The true [x, x_dot, theta, theta_dot] of states s: the plant's ``canonical`` view where it has
-    one (the slip plant: the base on the ground, not the wheel encoder), else what it measures."""
-    canonical = getattr(plant, "canonical", None)
-    return measured if canonical is None else np.asarray(canonical(s), dtype=float)
+    """The true [x, x_dot, theta, theta_dot] of states s (:meth:`Plant.canonical`: for the slip plant
+    the base on the ground, not the wheel encoder); ``measured`` itself when the plant measures the
+    truth (``measures_truth``), so that no copy is made."""
+    return measured if plant.measures_truth else np.asarray(plant.canonical(s), dtype=float)
 
 
 def _single_run_interval(plant: Any, policy: Any, n: int) -> Any:
@@ -442,7 +443,7 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
         raw[:, M.N_APPLIED] += a
         raw[:, M.PEAK_F] = np.maximum(raw[:, M.PEAK_F], a * np.abs(u_sat[:, 0]))
         raw[:, M.PEAK_B] = np.maximum(raw[:, M.PEAK_B], a * np.abs(u_sat[:, 1]))
-        raw[:, M.SPEED_SQ] += a * (y_true[:, 1] - r) ** 2
+        raw[:, M.SPEED_SQ] += a * (y_can[:, 1] - r) ** 2  # the true speed (the slip plant's ground speed)
         raw[:, M.ENERGY] += a * u_sat[:, 0] ** 2 * dt
         raw[:, M.MAX_SPEED] = np.maximum(raw[:, M.MAX_SPEED], a * np.abs(y_can[:, 1]))
         tr = a * ((track_start if act is rows else track_start[act]) <= k)
@@ -504,6 +505,6 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     raw[:, M.FINAL_X] = y_fin[:, 0]
     raw[:, M.FINAL_V] = y_fin[:, 1]
     extra = monitor.result()
-    if y_fin is not y_meas:
+    if not plant.measures_truth:
         extra = {**extra, "final_x_meas": y_meas[:, 0].copy(), "final_speed_meas": y_meas[:, 1].copy()}
     return {"raw": raw, "s_final": s, "y_final": y_fin, "extra": extra, "monitor": monitor, **traj}

@@ -119,7 +119,7 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
         raw[0, M.N_APPLIED] += 1
         raw[0, M.PEAK_F] = max(raw[0, M.PEAK_F], abs(u_sat[0]))
         raw[0, M.PEAK_B] = max(raw[0, M.PEAK_B], abs(u_sat[1]))
-        raw[0, M.SPEED_SQ] += (y_true[1] - r) ** 2
+        raw[0, M.SPEED_SQ] += (y_can[1] - r) ** 2  # the true speed
         raw[0, M.ENERGY] += u_sat[0] ** 2 * dt
         raw[0, M.MAX_SPEED] = max(raw[0, M.MAX_SPEED], abs(y_can[1]))
         if k >= track_start:
@@ -163,6 +163,6 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
     y_fin = truth(s, y_meas)
     raw[0, M.FINAL_X], raw[0, M.FINAL_V] = y_fin[0], y_fin[1]
     extra = monitor.result()
-    if getattr(plant, "canonical", None) is not None:
+    if not plant.measures_truth:
         extra = {**extra, "final_x_meas": y_meas[None, 0].copy(), "final_speed_meas": y_meas[None, 1].copy()}
     return {"raw": raw, "s_final": s[None, :], "y_final": y_fin[None, :], "extra": extra, **traj}
