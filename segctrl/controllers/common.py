@@ -33,6 +33,7 @@ __all__ = [
     "regulated_loop",
     "sampled_closed_loop_matrix",
     "uncontrollable_modes",
+    "unread_states",
 ]
 
 #: The input sets a transporter controller may drive.
@@ -212,6 +213,21 @@ def driven_inputs(form: Any) -> list[str]:
             if np.any(form.Dc[i, :4] != 0) or np.any(form.Cc[i] != 0)]
 
 
+def unread_states(form: Any) -> list[str]:
+    """The leading plant states a linear controller does not read and nothing needs: "x", or "x" and
+    "x_dot" (a controller that reads neither position nor speed, as PID on beta), else none.
+
+    Parameters
+    ----------
+    form : DiscreteLinearForm
+        The controller (its Dc and Bc columns of x and x_dot are all zero when it ignores them).
+    """
+    reads = [bool(np.any(form.Dc[:, i] != 0) or np.any(form.Bc[:, i] != 0)) for i in range(2)]
+    if reads[0]:
+        return []
+    return ["x"] if reads[1] else ["x", "x_dot"]
+
+
 def regulated_loop(plant_d: Any, form: Any) -> tuple[NDArray[np.float64], list[str]]:
     """The sampled closed loop without the plant states the controller ignores and nothing needs.
 
@@ -228,12 +244,7 @@ def regulated_loop(plant_d: Any, form: Any) -> tuple[NDArray[np.float64], list[s
     dropped : list of str
         The dropped plant states ("x", or "x" and "x_dot"), empty if none.
     """
-    reads = [bool(np.any(form.Dc[:, i] != 0) or np.any(form.Bc[:, i] != 0)) for i in range(4)]
-    dropped: list[str] = []
-    if not reads[0]:
-        dropped.append("x")
-        if not reads[1]:
-            dropped.append("x_dot")
+    dropped = unread_states(form)
     keep = list(range(len(dropped), 4))
     Ad, Bd = plant_d.A[np.ix_(keep, keep)], plant_d.B[keep]
     D, Bw = form.Dc[:, keep], form.Bc[:, keep]

@@ -220,12 +220,9 @@ def root_locus_poles(L: Any, form: Any, gains: Any) -> tuple[np.ndarray, np.ndar
         The dropped plant states ("x", or "x" and "x_dot").
     """
     A, B, C, D = (np.asarray(M, dtype=float) for M in (L.A, L.B, L.C, L.D))
-    reads = [bool(np.any(form.Dc[:, i] != 0) or np.any(form.Bc[:, i] != 0)) for i in range(4)]
-    dropped: list[str] = []
-    if not reads[0]:
-        dropped.append("x")
-        if not reads[1]:
-            dropped.append("x_dot")
+    from segctrl.controllers.common import unread_states
+
+    dropped = unread_states(form)
     keep = list(range(len(dropped), A.shape[0]))
     A, B, C = A[np.ix_(keep, keep)], B[keep], C[:, keep]
     d = float(D[0, 0])
