@@ -7,7 +7,7 @@ import pytest
 
 from segctrl.controllers.lq import LQR
 from segctrl.params import TransporterParams
-from segctrl.plant import SlipPlant, SlipParams
+from segctrl.plant import SlipParams, SlipPlant
 from segctrl.simulate import Push, Scenario, simulate
 
 
