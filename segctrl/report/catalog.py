@@ -19,6 +19,7 @@ from typing import Any
 from segctrl.design import Design
 from segctrl.report.context import (
     DEFAULT_CONTROLLERS,
+    DESIGN_FILES,
     ReportContext,
     is_controller_entry,
     object_controller,
@@ -27,16 +28,6 @@ from segctrl.report.context import (
 
 __all__ = ["DESIGN_FILES", "ControllerEntry", "controller_entries", "designs_dir", "rebuild_args", "rebuild_controller"]
 
-#: Controller name -> its shipped design file.
-DESIGN_FILES: dict[str, str] = {
-    "open_loop": "open_loop.toml",
-    "pid_beta": "pid_beta.toml",
-    "pid_cascade": "pid_cascade.toml",
-    "lqr": "lqr.toml",
-    "lqi": "lqi_speed.toml",
-    "mpc_linear": "mpc_linear.toml",
-    "mpc_nonlinear": "mpc_nonlinear.toml",
-}
 #: Labels used in tables and figures.
 LABELS = {"open_loop": "open loop (report)", "pid_beta": "PID on beta", "pid_cascade": "cascade PID",
           "lqr": "LQR", "lqi": "LQI (speed)", "mpc_linear": "linear MPC", "mpc_nonlinear": "nonlinear MPC"}

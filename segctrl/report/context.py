@@ -11,9 +11,20 @@ from segctrl.design import Design
 from segctrl.errors import ParameterError
 from segctrl.report.document import Animation, Figure
 
-__all__ = ["ReportContext", "ReportOptions", "is_controller_entry", "object_controller", "object_label"]
+__all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "ReportContext", "ReportOptions", "is_controller_entry",
+           "object_controller", "object_label"]
 
 #: The controllers of the full report, in the order of the recommendation table.
+#: Controller name -> its shipped design file.
+DESIGN_FILES: dict[str, str] = {
+    "open_loop": "open_loop.toml",
+    "pid_beta": "pid_beta.toml",
+    "pid_cascade": "pid_cascade.toml",
+    "lqr": "lqr.toml",
+    "lqi": "lqi_speed.toml",
+    "mpc_linear": "mpc_linear.toml",
+    "mpc_nonlinear": "mpc_nonlinear.toml",
+}
 DEFAULT_CONTROLLERS: tuple[str, ...] = (
     "open_loop", "pid_beta", "pid_cascade", "lqr", "lqi", "mpc_linear", "mpc_nonlinear",
 )
@@ -81,7 +92,6 @@ class ReportOptions:
                 if not (isinstance(c, str) or is_controller_entry(c)):
                     raise ParameterError(f"controllers: {c!r} is neither a controller name, a Controller nor a "
                                          "(label, Controller) pair")
-            from segctrl.report.catalog import DESIGN_FILES  # (catalog imports this module)
             from segctrl.validation import Choice
 
             for c in self.controllers:  # an unknown name is bad input, refused before any work
