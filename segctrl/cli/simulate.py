@@ -187,9 +187,11 @@ def _run_open_loop(args: argparse.Namespace, design: Any) -> int:
     if args.json:
         emit_json(summary)
     else:
+        model = "linearized model (the report's section 3.4)" if args.model == "linear" else "nonlinear plant"
+        head = f"open loop, F_T = {args.thrust:.5f} N, beta = {args.beta:g} rad, {model}: "
         if res.tip is None:
-            print(f"upright until t = {summary['t_end']:.3f} s, x = {summary['final_x']:.4f} m")
+            print(head + f"upright until t = {summary['t_end']:.3f} s, x = {summary['final_x']:.4f} m")
         else:
             t = res.tip
-            print(f"tipped {t.direction} at t = {t.time:.4f} s, x = {t.x:.4f} m, theta = {t.theta:+.4f} rad")
+            print(head + f"tipped {t.direction} at t = {t.time:.4f} s, x = {t.x:.4f} m, theta = {t.theta:+.4f} rad")
     return 0

@@ -27,8 +27,19 @@ __all__ = [
     "Unavailable",
     "missing_optional",
     "optional_import",
+    "thrust_text",
 ]
 
+
+
+def thrust_text(value: float | None) -> str | None:
+    """A thrust (N) to the report's fifth decimal, without trailing zeros: 86.07374, 400.
+
+    The open-loop experiment turns on the fifth decimal of F_T, so no table rounds it away.
+    """
+    if value is None:
+        return None
+    return f"{float(value):.5f}".rstrip("0").rstrip(".")
 
 class SectionUnavailable(Exception):
     """Raised by a section (or one of its parts) when a result cannot be computed on this build.

@@ -17,7 +17,7 @@ from typing import Any
 
 from segctrl.report.catalog import ControllerEntry, controller_entries, designs_dir
 from segctrl.report.context import ReportContext
-from segctrl.report.document import Section, SectionUnavailable, Table
+from segctrl.report.document import Section, SectionUnavailable, Table, thrust_text
 
 __all__ = ["campaign", "campaign_design", "montecarlo_section", "start_campaign"]
 
@@ -174,7 +174,7 @@ def montecarlo_section(ctx: ReportContext) -> Section:
         ok_ci = s.get("ok_ci95") or [None, None]
         rows.append([label, s["samples"], s["upright"], s["upright_fraction"], s["ci95"][0], s["ci95"][1],
                      _pct(s, "max_abs_theta", "p50"), _pct(s, "max_abs_theta", "p95"),
-                     _pct(s, "peak_thrust", "p95"), _pct(s, "time_upright", "p50"),
+                     thrust_text(_pct(s, "peak_thrust", "p95")), _pct(s, "time_upright", "p50"),
                      s.get("ok_fraction"), ok_ci[0], ok_ci[1]])
     sec.add(Table(["controller", "samples", "upright", "upright fraction", "95% lo", "95% hi",
                    "max |theta| p50 (rad)", "max |theta| p95 (rad)", "peak |F_T| p95 (N)", "time upright p50 (s)",

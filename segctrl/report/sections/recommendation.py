@@ -16,7 +16,7 @@ from typing import Any
 
 from segctrl.report.catalog import controller_entries
 from segctrl.report.context import ReportContext
-from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable
+from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable, thrust_text
 
 __all__ = ["conclusion_section", "recommendation_rows", "recommendation_section"]
 
@@ -110,7 +110,8 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
     ol = next((r for r in rows if r["type"] == "open_loop"), None)
     fb = [r for r in rows if r["type"] != "open_loop"]
     if ol is not None:
-        text = (f"The report's open loop tips after {ol['ride_time_upright']:.2f} s on the ride scenario "
+        text = (f"On the nonlinear plant, the report's open loop tips after {ol['ride_time_upright']:.2f} s on "
+                "the ride scenario "
                 f"({ol['ride_distance']:.2f} m travelled) and after {ol['tilt_time_upright']:.2f} s from a "
                 "0.2 rad tilt")
         if ol.get("upright_fraction") is not None:
@@ -209,7 +210,7 @@ def recommendation_section(ctx: ReportContext) -> Section:
                       r["tilt_time_upright"],
                       None if r["upright_fraction"] is None else f"{100 * r['upright_fraction']:.1f} %",
                       None if ci is None else f"{100 * ci[0]:.1f}-{100 * ci[1]:.1f} %", r["mc_samples"],
-                      r["peak_thrust"], _bracket(r["max_theta0"], r["max_theta0_bracket"], 4),
+                      thrust_text(r["peak_thrust"]), _bracket(r["max_theta0"], r["max_theta0_bracket"], 4),
                       _bracket(r["max_push"], r["max_push_bracket"], 0),
                       _verdict_cell(r["ride_ok"], r["ride_failed"]), _verdict_cell(r["tilt_ok"], r["tilt_failed"]),
                       None if r.get("ok_fraction") is None else f"{100 * r['ok_fraction']:.1f} %",
