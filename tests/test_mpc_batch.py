@@ -51,12 +51,18 @@ chunk_size = 3
 """
 
 
-def _policy_vs_controllers(mpc_kwargs: dict, n: int = 6, steps: int = 12, seed: int = 3):
-    """Step a BatchLinearMPC and n independent LinearMPCs on the same measurements; both outputs."""
+#: OSQP solved tightly: the per-run reference of the exact (active-set) batched solver
+TIGHT_OSQP = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 200000}
+
+
+def _policy_vs_controllers(mpc_kwargs: dict, n: int = 6, steps: int = 12, seed: int = 3,
+                           single_kwargs: dict | None = None):
+    """Step a BatchLinearMPC and n independent LinearMPCs (``mpc_kwargs`` updated by ``single_kwargs``)
+    on the same measurements; both outputs."""
     params = TransporterParams()
     template = LinearMPC(params, time_limit=0, **mpc_kwargs)
     policy = template.batch_policy()
-    singles = [LinearMPC(params, time_limit=0, **mpc_kwargs) for _ in range(n)]
+    singles = [LinearMPC(params, time_limit=0, **{**mpc_kwargs, **(single_kwargs or {})}) for _ in range(n)]
     rng = np.random.default_rng(seed)
     policy.reset(n)
     for c in singles:
@@ -83,7 +89,8 @@ def _policy_vs_controllers(mpc_kwargs: dict, n: int = 6, steps: int = 12, seed: 
 @pytest.mark.parametrize("kwargs", [{}, {"inputs": "F_T"}, {"limits": {"thrust_rate_max": 2000.0}}],
                          ids=["F_T+beta", "F_T", "rate-bound"])
 def test_batched_first_moves_equal_the_per_run_path(kwargs):
-    policy, singles, got, want = _policy_vs_controllers(kwargs)
+    policy, singles, got, want = _policy_vs_controllers({**kwargs, "batch_qp": "osqp"})
+    assert policy.summary()["qp_solver"] == "osqp"
     # both solve the same QPs from the same warm starts: equal to far below the solver tolerance
     np.testing.assert_allclose(got[..., 0], want[..., 0], atol=1e-6, rtol=0)   # N
     np.testing.assert_allclose(got[..., 1], want[..., 1], atol=1e-9, rtol=0)   # rad
@@ -93,13 +100,52 @@ def test_batched_first_moves_equal_the_per_run_path(kwargs):
     assert policy.fallback_reasons_ == sum((c.fallback_reasons_ for c in singles), Counter())
 
 
+@pytest.mark.parametrize("kwargs", [{}, {"inputs": "F_T"}, {"limits": {"thrust_rate_max": 2000.0}},
+                                    {"terminal": "Q"}], ids=["F_T+beta", "F_T", "rate-bound", "no-shortcut"])
+def test_compiled_active_set_first_moves_equal_the_per_run_path(kwargs):
+    """The default batched solver (the condensed QP, dual active set) against per-run OSQP."""
+    policy, singles, got, want = _policy_vs_controllers(kwargs)
+    assert policy.summary()["qp_solver"] == "active_set" and policy.qp_steps_ > 0
+    # against the per-run path at its own tolerances (eps 1e-5 scaled, polish): within them
+    np.testing.assert_allclose(got[..., 0], want[..., 0], atol=0.01, rtol=0)   # N
+    np.testing.assert_allclose(got[..., 1], want[..., 1], atol=1e-4, rtol=0)   # rad
+    assert policy.fallbacks_ == sum(c.fallbacks_ for c in singles) == 1
+    assert policy.fallback_reasons_ == sum((c.fallback_reasons_ for c in singles), Counter())
+    # against OSQP solved tightly: the active-set solution is exact (where OSQP's polish can fail)
+    _, tight, _, exact = _policy_vs_controllers(kwargs, single_kwargs=TIGHT_OSQP)
+    np.testing.assert_allclose(got[..., 0], exact[..., 0], atol=1e-7, rtol=0)   # N
+    np.testing.assert_allclose(got[..., 1], exact[..., 1], atol=1e-10, rtol=0)  # rad
+    assert sum(c.fallbacks_ for c in tight) == 1
+    if "terminal" in kwargs:
+        assert policy.unconstrained_steps_ == 0  # no LQR-plan shortcut: every finite step is a QP
+
+
 def test_batched_solver_failures_fall_back_like_the_per_run_path():
     # one OSQP iteration, no warm start: every QP fails "maximum iterations reached"
-    policy, singles, got, want = _policy_vs_controllers({"max_iter": 1, "warm_start": "none"})
+    policy, singles, got, want = _policy_vs_controllers({"max_iter": 1, "warm_start": "none", "batch_qp": "osqp"})
     np.testing.assert_allclose(got, want, atol=1e-9, rtol=0)
     assert policy.fallbacks_ == sum(c.fallbacks_ for c in singles) > 1
     assert policy.fallback_reasons_ == sum((c.fallback_reasons_ for c in singles), Counter())
     assert any("maximum iterations" in k for k in policy.fallback_reasons_)
+
+
+def test_compiled_solver_failures_fall_back_like_the_per_run_path(monkeypatch):
+    """An active-set solve that stops at its iteration limit gives the LQR fallback, counted, as OSQP's does."""
+    from segctrl.controllers import mpc_batch
+
+    real = mpc_batch.condensed_qp
+
+    def limited(mpc):
+        cq = real(mpc)
+        cq.qp.max_iter = 0  # no iteration allowed: every QP with a violated constraint stops
+        return cq
+
+    monkeypatch.setattr(mpc_batch, "condensed_qp", limited)
+    policy, singles, got, want = _policy_vs_controllers({"max_iter": 1, "warm_start": "none"})
+    assert policy.summary()["qp_solver"] == "active_set"
+    np.testing.assert_allclose(got, want, atol=1e-9, rtol=0)
+    assert policy.fallbacks_ == sum(c.fallbacks_ for c in singles) == policy.qp_steps_ + 1 > 2
+    assert policy.fallback_reasons_ == sum((c.fallback_reasons_ for c in singles), Counter())
 
 
 def test_time_limited_mpc_is_not_batched():
@@ -116,19 +162,27 @@ def _batch_inputs(design, indices):
     return batch_inputs(samples, spec, base_scenario(design, 2.0))
 
 
-def test_engine_batches_the_linear_mpc_and_matches_single_runs():
+@pytest.mark.parametrize("batch_qp", ["active_set", "osqp"])
+def test_engine_batches_the_linear_mpc_and_matches_single_runs(batch_qp):
+    from segctrl.controllers.mpc_linear import LinearMPC
     from segctrl.simulate.closedloop import simulate, simulate_batch
 
-    design = parse_design(MPC_DESIGN, source="mc_mpc.toml")
+    design = parse_design(MPC_DESIGN.replace('inputs = "F_T+beta"', f'inputs = "F_T+beta"\nbatch_qp = "{batch_qp}"'),
+                          source="mc_mpc.toml")
     ctrl = design.section("controller").build(design.params)
+    assert ctrl.settings.batch_qp == batch_qp
+    # the exact active-set solver's closed loops are the per-run path's with OSQP solved tightly (at its
+    # default tolerances OSQP's polish fails on a few steps of run 3, 0.9 N off the exact first move)
+    single = ctrl if batch_qp == "osqp" else LinearMPC(**{**ctrl.get_params(), **TIGHT_OSQP})
     params, bs = _batch_inputs(design, range(4))
     res = simulate_batch(ctrl, params, bs, chunk_size=4, keep_trajectories=True)
     assert res.engine == "batch"
     for i in range(4):
-        one = simulate(ctrl, params[i], bs.scenario(i))  # the per-run path (controller.step)
+        one = simulate(single, params[i], bs.scenario(i))  # the per-run path (controller.step)
         assert bool(res.metrics["tipped"][i]) == bool(one.metrics["tipped"])
         k = len(one.t) - int(one.metrics["tipped"])
-        np.testing.assert_allclose(res.inputs[i, :k, 0], one.inputs[:k, 0], atol=1e-3, rtol=0)
+        np.testing.assert_allclose(res.inputs[i, :k, 0], one.inputs[:k, 0], atol=1e-3 if batch_qp == "osqp" else 1e-6,
+                                   rtol=0)
         np.testing.assert_allclose(res.metrics["max_abs_theta"][i], one.metrics["max_abs_theta"], atol=1e-8)
     # a run's result does not depend on the other runs of its chunk
     again = simulate_batch(ctrl, _slice(params, 2, 4), bs.take(slice(2, 4)), chunk_size=2)

@@ -3,7 +3,8 @@ r"""The linear MPC stepped for all runs of a chunk at once: a kernel policy.
 :class:`BatchLinearMPC` is the :class:`~segctrl.simulate.kernel.Policy` the engine's loop
 (:func:`~segctrl.simulate.kernel.run_numpy`) uses for a
 :class:`~segctrl.controllers.mpc_linear.LinearMPC` on a chunk of n runs. Each sample it
-does, for every run at once and vectorized over runs, what ``LinearMPC.step`` does for one:
+does, for every run at once, what ``LinearMPC.step`` does for one -- in compiled code
+(:mod:`segctrl.controllers.mpc_batch_kernel`, one call per sample and stage below):
 
 1. the steady-state target of the speed command and the measured rider lean, the moving
    position reference kept within ``position_error_max`` of the measured position
@@ -12,19 +13,25 @@ does, for every run at once and vectorized over runs, what ``LinearMPC.step`` do
    is the QP's unconstrained optimum, see ``LinearMPC._unconstrained_plan``) and the check,
    for all runs, that it meets the input, input-rate and soft pitch bounds -- where it
    does, its first move *is* the QP's solution and no solver runs;
-3. only for the runs where a constraint binds, the per-run solve: each such run has its own
-   copy of the controller (sharing the QP matrices) with its own OSQP solver, warm started
+3. only for the runs where a constraint binds, the QP. By default (setting ``batch_qp =
+   "active_set"``) the *condensed* QP (:class:`CondensedQP`: the states eliminated through
+   the dynamics, variables the scaled input moves and the pitch slacks, the same cost and
+   inequality rows as the OSQP problem) for all those runs in one compiled call of the dual
+   active-set method (:class:`~segctrl.controllers.qp_batch.DenseQP`), each run started from
+   its previous sample's active set moved one stage ahead; it is exact to rounding where OSQP
+   is exact to its tolerance. With ``batch_qp = "osqp"`` (the reference): each such run has its
+   own copy of the controller (sharing the QP matrices) with its own OSQP solver, warm started
    from that run's last solution exactly as the per-run path (``LinearMPC._solve``);
 4. the same fallbacks as ``MPCBase.step`` (a failed solve or non-finite solution: the
    saturated LQR law, that run's warm start forgotten; a non-finite measurement: the
    target input), counted per reason in :attr:`BatchLinearMPC.fallback_reasons_`;
 5. the MPC's own rate and magnitude saturation of the command.
 
-Each run's arithmetic involves only its own row (sums written out over the four states,
-no matrix product over runs), so a run's command does not depend on the other runs of
-its chunk. A controller with a per-solve wall-time limit (``time_limit``) is not batched
-(its verdict depends on the wall time of each run's own solve): ``batch_policy`` returns
-None and the engine steps it run by run.
+Each run's arithmetic involves only its own row (loops over runs, no matrix product over
+runs), so a run's command does not depend on the other runs of its chunk. A controller with
+a per-solve wall-time limit (``time_limit``) is not batched (its verdict depends on the
+wall time of each run's own solve): ``batch_policy`` returns None and the engine steps it
+run by run.
 """
 
 from __future__ import annotations
@@ -39,15 +46,83 @@ from numpy.typing import NDArray
 
 from segctrl.simulate.kernel import Policy
 
-__all__ = ["BatchLinearMPC"]
+__all__ = ["BatchLinearMPC", "CondensedQP", "condensed_qp"]
 
 
-def _rowdot(M: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``v @ M.T`` for v (n, c), M (..., c), as a written-out sum over c: row by row independent of n."""
-    out = v[:, 0].reshape((-1,) + (1,) * (M.ndim - 1)) * M[..., 0]
-    for c in range(1, M.shape[-1]):
-        out = out + v[:, c].reshape((-1,) + (1,) * (M.ndim - 1)) * M[..., c]
-    return out
+class CondensedQP:
+    r"""The linear MPC's QP with the states eliminated: variables ``zr = [du (N m), eps (N)]`` (scaled).
+
+    Built from the OSQP problem of :class:`~segctrl.controllers.mpc_linear.LinearMPC` itself
+    (its ``_H``, ``_q``, ``_Acon`` and bound rows), so both solve the same QP: the equality rows
+    (initial state and dynamics) give the states as ``x = X0 dx0 + Xu du``, i.e. the full
+    variable ``z = T zr + T0 dx0``; then the Hessian is ``T' H T``, the centre (unconstrained
+    optimum) ``zr0 = Z dx0 + zc``, and the inequality rows ``A_in z`` become ``C zr + D dx0``
+    with ``C = A_in T``, ``D = A_in T0``.
+
+    Parameters
+    ----------
+    mpc : LinearMPC
+        A designed controller (not modified).
+
+    Attributes
+    ----------
+    qp : DenseQP
+        The condensed problem, ``n = N m + N`` variables, ``m`` = the OSQP inequality rows.
+    Z : ndarray of shape (n, 4)
+    zc : ndarray of shape (n,)
+        The centre is ``dx0 @ Z.T + zc`` for scaled initial deviations dx0 (B, 4).
+    D : ndarray of shape (m, 4)
+        The inequality rows' dependence on dx0 (the pitch rows).
+    shift : ndarray of int of shape (m,)
+        The rows moved one stage ahead (row i of the next sample is row ``shift[i]`` of this one).
+    eps_rows : slice
+        The rows ``eps_k >= 0``.
+    """
+
+    def __init__(self, mpc: Any) -> None:
+        import scipy.sparse.linalg as spla
+
+        from segctrl.controllers.qp_batch import DenseQP, matmul
+
+        H, A = mpc._H, mpc._Acon.tocsr()
+        N = int(mpc.settings.horizon)
+        nxv, nuv, nz = mpc._nxv, mpc._nuv, mpc._nz
+        neq = nxv  # initial state and dynamics rows come first
+        nr = nz - nxv
+        Ax = A[:neq, :nxv].tocsc()
+        Bu = A[:neq, nxv:nxv + nuv].toarray()
+        # Ax x + Bu du = [-dx0; 0]:  x = X0 dx0 + Xu du
+        lu = spla.splu(Ax)
+        e0 = np.zeros((neq, 4))
+        e0[:4] = -np.eye(4)
+        T = np.zeros((nz, nr))
+        T[:nxv, :nuv] = -lu.solve(Bu)
+        T[nxv:, :] = np.eye(nr)
+        T0 = np.zeros((nz, 4))
+        T0[:nxv] = lu.solve(e0)
+        Ain = A[neq:]
+        # dense products in compiled loops (qp_batch.matmul): BLAS's bits depend on its thread count
+        Tt = np.ascontiguousarray(T.T)
+        self.qp = DenseQP(matmul(Tt, np.asarray(H @ T)), np.asarray(Ain @ T))
+        self.Z = -matmul(self.qp.G_inv, matmul(Tt, np.asarray(H @ T0)))
+        self.zc = -matmul(self.qp.G_inv, matmul(Tt, np.asarray(mpc._q, dtype=float).reshape(-1, 1)))[:, 0]
+        self.D = np.ascontiguousarray(Ain @ T0)
+        self.lo0 = np.ascontiguousarray(mpc._l[neq:], dtype=float)
+        self.hi0 = np.ascontiguousarray(mpc._u[neq:], dtype=float)
+        m = self.qp.m
+        self.eps_rows = slice(m - N, m)
+        rate = mpc._r_rate.start - neq if mpc._has_rate else -1
+        self.rows = np.array([mpc._r_ubound.start - neq, rate, mpc._r_theta_lo.start - neq,
+                              mpc._r_theta_hi.start - neq, m - N], dtype=np.int64)
+        self.shift = mpc._shift_dual(np.arange(mpc._Acon.shape[0], dtype=float))[neq:].astype(np.int64) - neq
+
+
+def condensed_qp(mpc: Any) -> CondensedQP:
+    """The design's :class:`CondensedQP`, built once per controller object (it is design data)."""
+    cq = mpc.__dict__.get("_condensed_qp")
+    if cq is None:
+        cq = mpc.__dict__["_condensed_qp"] = CondensedQP(mpc)
+    return cq
 
 
 class BatchLinearMPC(Policy):
@@ -56,7 +131,8 @@ class BatchLinearMPC(Policy):
     Parameters
     ----------
     mpc : LinearMPC
-        The designed controller (not modified: each run that needs a QP gets its own copy).
+        The designed controller (not modified; with ``batch_qp = "osqp"`` each run that needs a
+        QP gets its own copy).
 
     Attributes
     ----------
@@ -65,13 +141,13 @@ class BatchLinearMPC(Policy):
     unconstrained_steps_ : int
         Run-steps whose LQR plan met every constraint (no QP).
     qp_steps_ : int
-        Run-steps solved by OSQP.
+        Run-steps solved by the QP solver (``batch_qp``: the compiled active-set method or OSQP).
     fallbacks_ : int
         Run-steps whose input came from the fallback.
     fallback_reasons_ : Counter
         Why (solver status, "non-finite solution", "non-finite measurement").
     iterations_ : list of int
-        OSQP iterations of each QP step.
+        Solver iterations of each QP step (OSQP's, or the active-set method's additions and drops).
     batch_times_ : list of float
         Wall time (s) of each sample's command for all n runs.
     """
@@ -84,21 +160,23 @@ class BatchLinearMPC(Policy):
         m = mpc.model_
         self.mpc = mpc
         self.nu = int(s.n_inputs)
-        self.index = list(s.input_index)
+        self.index = np.asarray(s.input_index, dtype=np.int64)
         self.N = int(s.horizon)
         self.dt = float(mpc.dt)
-        self.target_map = m.target_map
-        self.K = mpc.K_
-        self.u_bound = m.u_bound
-        self.rate_bound = m.rate_bound
-        self.sx, self.su = mpc._sx, mpc._su
+        self.target_map = np.ascontiguousarray(m.target_map, dtype=float)
+        self.K = np.ascontiguousarray(mpc.K_, dtype=float)
+        self.u_bound = np.ascontiguousarray(m.u_bound, dtype=float)
+        self.rate_bound = np.ascontiguousarray(m.rate_bound, dtype=float)
+        self.sx, self.su = np.ascontiguousarray(mpc._sx, dtype=float), np.ascontiguousarray(mpc._su, dtype=float)
         self.emax = float(s.position_error_max)
         self.shortcut = bool(mpc._shortcut)
-        self.plan_u = mpc._plan_u.reshape(self.N, self.nu, 4)  # du[k, j] = plan_u[k, j] . dx0
-        self.plan_theta = mpc._plan_x[6::4]                    # theta_k, k = 1..N, from dx0
+        self.plan_u = np.ascontiguousarray(mpc._plan_u.reshape(self.N, self.nu, 4))  # du[k, j] = plan_u[k, j] . dx0
+        self.plan_theta = np.ascontiguousarray(mpc._plan_x[6::4])                    # theta_k, k = 1..N, from dx0
         self.has_rate = bool(mpc._has_rate)
-        self.rate_scaled = mpc._rate_scaled
+        self.rate_scaled = np.ascontiguousarray(mpc._rate_scaled, dtype=float)
         self.tmax = float(mpc._tmax_scaled)
+        self.solver = str(getattr(s, "batch_qp", "active_set"))
+        self.condensed = condensed_qp(mpc) if self.solver == "active_set" else None
         self.lean = 0.0
         self.reset(0)
 
@@ -119,6 +197,14 @@ class BatchLinearMPC(Policy):
         self.fallback_reasons_: Counter[str] = Counter()
         self.iterations_: list[int] = []
         self.batch_times_: list[float] = []
+        # each run's last active set of the condensed QP (its next start set, moved one stage)
+        m = 0 if self.condensed is None else self.condensed.qp.m
+        self.active = np.zeros((n, m), dtype=np.int8)
+        self._xs = np.zeros((n, 4))
+        self._us = np.zeros((n, self.nu))
+        self._dx0 = np.zeros((n, 4))
+        self._code = np.zeros(n, dtype=np.int64)
+        self._iters = np.zeros(n, dtype=np.int64)
 
     def set_rider_lean(self, lean: float) -> None:
         """Measured rider lean (rad), the same for every run (as ``MPCBase.set_rider_lean``)."""
@@ -146,61 +232,49 @@ class BatchLinearMPC(Policy):
             self.plan_dx0[i] = np.nan
         return slot
 
-    def _saturate(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
-        if not self.first:
-            u = np.clip(u, self.u_prev - self.rate_bound, self.u_prev + self.rate_bound)
-        return np.clip(u, -self.u_bound, self.u_bound)
-
     def _fallback(self, rows: NDArray[np.intp], reason: str) -> None:
         self.fallbacks_ += int(rows.size)
         self.fallback_reasons_[reason] += int(rows.size)
 
     def command(self, w: NDArray[np.float64], t: float) -> NDArray[np.float64]:
+        from segctrl.controllers import mpc_batch_kernel as kb
+
         t0 = time.perf_counter()
         n = w.shape[0]
-        y = w[:, :4]
-        r = np.where(np.isfinite(w[:, 4]), w[:, 4], 0.0)
+        w = np.ascontiguousarray(w, dtype=float)
         live = self.upright if self.upright.shape == (n,) else np.ones(n, dtype=bool)
-        self.steps_ += int(live.sum())
-        tm = self.target_map
-        v = tm[None, :, 0] * r[:, None] + tm[None, :, 1] * self.lean      # [x_s, u_s] per run
-        xs = v[:, :4].copy()
-        us = np.clip(v[:, 4:], -self.u_bound, self.u_bound)
-        finite = np.all(np.isfinite(y), axis=1)
-        u = us.copy()  # a non-finite measurement holds the target input
-        u[~live] = self.u_prev[~live]  # a tipped run holds its last input (not applied)
-        bad = np.flatnonzero(~finite & live)
-        finite &= live
-        if bad.size:
-            self._fallback(bad, "non-finite measurement")
-        good = np.flatnonzero(finite)
-        if good.size:
-            self.x_ref[good] = np.clip(self.x_ref[good], y[good, 0] - self.emax, y[good, 0] + self.emax)
-            xs[:, 0] = self.x_ref
-            dx0 = (y - xs) / self.sx
-            ok = np.zeros(n, dtype=bool)
-            if self.shortcut:
-                du = _rowdot(self.plan_u, dx0)                                # (n, N, m) scaled
-                usb = us / self.su
-                ok = ~np.any(np.abs(usb[:, None, :] + du) > 1.0, axis=(1, 2))
-                if self.has_rate:
-                    ok &= ~np.any(np.abs(np.diff(du, axis=1)) > self.rate_scaled, axis=(1, 2))
-                    if not self.first:
-                        dprev = (self.u_prev - us) / self.su
-                        ok &= ~np.any(np.abs(du[:, 0] - dprev) > self.rate_scaled, axis=1)
-                theta = _rowdot(self.plan_theta, dx0) + (xs[:, 2] / self.sx[2])[:, None]
-                ok &= ~np.any(np.abs(theta) > self.tmax, axis=1)
-                ok &= finite
-                rows = np.flatnonzero(ok)
-                u[rows] = us[rows] + du[rows, 0] * self.su
-                self.plan_dx0[rows] = dx0[rows]
-                self.unconstrained_steps_ += int(rows.size)
-            for i in np.flatnonzero(finite & ~ok):
-                self._qp(int(i), y[i], xs[i], us[i], u)
+        u = np.zeros((n, self.nu))
+        xs, us, dx0, code = self._xs, self._us, self._dx0, self._code
+        kb.mpc_pre(w, self.lean, live, self.x_ref, self.u_prev, self.first, self.target_map, self.u_bound, self.sx,
+                   self.su, self.emax, self.shortcut, self.plan_u, self.plan_theta, self.has_rate, self.rate_scaled,
+                   self.tmax, u, xs, us, dx0, code)
+        counts = np.bincount(code, minlength=len(kb.CODE_NAMES))
+        self.steps_ += n - int(counts[kb.TIPPED])
+        self.unconstrained_steps_ += int(counts[kb.PLAN])
+        if counts[kb.NONFINITE_Y]:
+            self._fallback(np.flatnonzero(code == kb.NONFINITE_Y), "non-finite measurement")
+        n_qp = int(counts[kb.NEED_QP])
+        self.qp_steps_ += n_qp
+        cq = self.condensed
+        if cq is not None:
+            if n_qp:
+                need = np.flatnonzero(code == kb.NEED_QP)
+                kb.mpc_qp(w, self.u_prev, self.first, xs, us, dx0, code, self.su, self.sx, self.K, self.rate_scaled,
+                          self.tmax, cq.qp.C, cq.qp.M, cq.qp.S, cq.Z, cq.zc, cq.D, cq.lo0, cq.hi0, cq.rows, cq.shift,
+                          cq.qp.tol, cq.qp.max_iter, self.active, u, self._iters)
+                self.iterations_.extend(self._iters[need].tolist())
+                for c in (kb.QP_MAX_ITER, kb.QP_INFEASIBLE, kb.QP_NONFINITE):
+                    bad = np.flatnonzero(code == c)
+                    if bad.size:
+                        self._fallback(bad, kb.CODE_NAMES[c])
+        else:
+            plan = np.flatnonzero(code == kb.PLAN)
+            self.plan_dx0[plan] = dx0[plan]
+            for i in np.flatnonzero(code == kb.NEED_QP):
+                self._qp(int(i), w[i, :4], xs[i], us[i], u)
         out = np.zeros((n, 2))
-        out[:, self.index] = self._saturate(u)
-        self.x_ref += r * self.dt
-        self.u_prev = out[:, self.index].copy()
+        kb.mpc_post(w, u, self.u_prev, self.first, self.u_bound, self.rate_bound, self.x_ref, self.dt, self.index,
+                    out)
         self.first = False
         self.batch_times_.append(time.perf_counter() - t0)
         return out
@@ -212,7 +286,6 @@ class BatchLinearMPC(Policy):
         n_it = len(slot.iterations_)
         u_opt, status = slot._solve(y.copy(), xs.copy(), us.copy(), None if self.first else self.u_prev[i].copy())
         self.iterations_.extend(slot.iterations_[n_it:])
-        self.qp_steps_ += 1
         if u_opt is not None and not np.all(np.isfinite(u_opt)):
             u_opt, status = None, "non-finite solution"
         if u_opt is None:
@@ -225,7 +298,9 @@ class BatchLinearMPC(Policy):
     def summary(self) -> dict[str, Any]:
         """Counts of the batch: steps, unconstrained (no QP) and QP steps, fallbacks by reason."""
         it = np.asarray(self.iterations_)
-        return {"steps": int(self.steps_), "unconstrained_steps": int(self.unconstrained_steps_),
-                "qp_steps": int(self.qp_steps_), "fallbacks": int(self.fallbacks_),
-                "fallback_reasons": dict(self.fallback_reasons_),
-                "osqp_iterations_median": float(np.median(it)) if it.size else None}
+        out = {"steps": int(self.steps_), "unconstrained_steps": int(self.unconstrained_steps_),
+               "qp_steps": int(self.qp_steps_), "fallbacks": int(self.fallbacks_),
+               "fallback_reasons": dict(self.fallback_reasons_), "qp_solver": self.solver}
+        key = "osqp_iterations_median" if self.solver == "osqp" else "qp_iterations_median"
+        out[key] = float(np.median(it)) if it.size else None
+        return out

@@ -72,6 +72,9 @@ class LinearMPC(MPCBase):
     unconstrained_shortcut : bool
         Skip OSQP when the LQR plan meets every constraint (it is then the QP's optimum);
         default True.
+    batch_qp : {"active_set", "osqp"}
+        QP solver of the batched Monte Carlo path (:mod:`segctrl.controllers.mpc_batch`): the
+        compiled dual active-set method (default) or OSQP per run (the reference).
     {settings_parameter}
 
     Attributes
@@ -103,8 +106,9 @@ class LinearMPC(MPCBase):
                  position_error_max: float = 1.0, eps_abs: float = 1e-5, eps_rel: float = 1e-5,
                  max_iter: int = 4000, time_limit: float | None = None, polish: bool = True, rho: float = 0.1,
                  adaptive_rho_interval: int = 25, warm_start: str = "shift", accept_inaccurate: bool = True,
-                 unconstrained_shortcut: bool = True, max_state: ArrayLike | None = None,
-                 max_input: ArrayLike | None = None, settings: LinearMPCSettings | None = None) -> None:
+                 unconstrained_shortcut: bool = True, batch_qp: str = "active_set",
+                 max_state: ArrayLike | None = None, max_input: ArrayLike | None = None,
+                 settings: LinearMPCSettings | None = None) -> None:
         self._design(locals())
 
     # ----------------------------------------------------------------- build

@@ -32,6 +32,7 @@ from segctrl.errors import ControllerError, suggest
 from segctrl.validation import check_known
 
 __all__ = [
+    "BATCH_QP_SOLVERS",
     "INPUT_SETS",
     "NONLINEAR_SOLVERS",
     "LinearMPCSettings",
@@ -46,6 +47,8 @@ INPUT_SETS: tuple[str, ...] = ("F_T", "F_T+beta")
 #: Solvers of the nonlinear MPC.
 NONLINEAR_SOLVERS: tuple[str, ...] = ("sqpmethod", "ipopt", "rti")
 TERMINAL_COSTS: tuple[str, ...] = ("dare", "Q")
+#: QP solvers of the batched linear MPC: the compiled dual active-set method, or OSQP per run (the reference).
+BATCH_QP_SOLVERS: tuple[str, ...] = ("active_set", "osqp")
 
 
 def _vector(value: Any, n: int, name: str) -> NDArray[np.float64]:
@@ -279,6 +282,12 @@ class LinearMPCSettings(MPCSettings):
         ``unconstrained_steps``). Used only with ``terminal = "dare"``: with another terminal
         weight the unconstrained optimum is not the LQR plan. False: OSQP on every step (the
         solver benchmark).
+    batch_qp : str
+        The QP solver of the batched path (all runs of a Monte Carlo chunk stepped together,
+        :mod:`segctrl.controllers.mpc_batch`): ``"active_set"`` (default: the condensed QP by
+        the compiled dual active-set method of :mod:`segctrl.controllers.qp_batch`, exact to
+        rounding) or ``"osqp"`` (each run's own OSQP solver, as the per-run path: the
+        reference). The per-run path (``step``) always uses OSQP.
     """
 
     eps_abs: float = 1e-5
@@ -291,6 +300,7 @@ class LinearMPCSettings(MPCSettings):
     warm_start: str = "shift"
     accept_inaccurate: bool = True
     unconstrained_shortcut: bool = True
+    batch_qp: str = "active_set"
 
     def validate(self) -> None:
         super().validate()
@@ -306,6 +316,8 @@ class LinearMPCSettings(MPCSettings):
             self._check_number("time_limit", minimum=0.0)
         if self.warm_start not in ("shift", "last", "none"):
             raise ControllerError(f"warm_start = {self.warm_start!r}: valid: shift, last, none")
+        if self.batch_qp not in BATCH_QP_SOLVERS:
+            raise ControllerError(f"batch_qp = {self.batch_qp!r}: valid: {', '.join(BATCH_QP_SOLVERS)}")
 
 
 @dataclass(frozen=True)
