@@ -273,3 +273,55 @@ def test_tipped_runs_are_not_solved(monkeypatch):
     K = round(2.0 / ctrl.dt)
     tipped_steps = int(res.metrics["time_upright"][1] // ctrl.dt) + 1  # commands before the tip
     assert made[-1].steps_ == 2 * (K + 1) + tipped_steps
+
+
+class _Shadow(BatchLinearMPC):
+    """The compiled active-set policy, with per-run OSQP (the reference) stepped on the same samples."""
+
+    def __init__(self, mpc):
+        super().__init__(mpc)
+        self.ref = BatchLinearMPC(LinearMPC(**{**mpc.get_params(), "batch_qp": "osqp", **TIGHT_OSQP}))
+        self.diffs: list = []
+
+    def reset(self, n):
+        super().reset(n)
+        if hasattr(self, "ref"):
+            self.ref.reset(n)
+
+    def set_rider_lean(self, lean):
+        super().set_rider_lean(lean)
+        self.ref.set_rider_lean(lean)
+
+    def set_upright(self, alive):
+        super().set_upright(alive)
+        self.ref.set_upright(alive)
+
+    def command(self, w, t):
+        qp_before = self.qp_steps_
+        out = super().command(w, t)
+        ref = self.ref.command(w, t)
+        live = self.upright
+        if self.qp_steps_ > qp_before:
+            self.diffs.append(np.abs(out - ref)[live].max(axis=0))
+        return out
+
+
+def test_compiled_solver_equals_per_run_osqp_on_every_step_of_a_campaign(monkeypatch):
+    """Every sample of a small MPC campaign: the compiled QP's commands against per-run OSQP's (solved
+    tightly) on the same measurements; the same steps solved, the same fallbacks. (At OSQP's default
+    eps 1e-5 its polish fails on a few steps, up to 1 N off the exact first move.)"""
+    from segctrl.simulate.closedloop import simulate_batch
+
+    design = parse_design(MPC_DESIGN, source="mc_mpc.toml")
+    ctrl = design.section("controller").build(design.params)
+    made = []
+    monkeypatch.setattr(type(ctrl), "batch_policy", lambda self: made.append(_Shadow(self)) or made[-1])
+    params, bs = _batch_inputs(design, range(6))
+    simulate_batch(ctrl, params, bs, chunk_size=6)
+    policy = made[-1]
+    assert policy.qp_steps_ > 20 and len(policy.diffs) > 10
+    worst = np.max(policy.diffs, axis=0)
+    assert worst[0] < 1e-6 and worst[1] < 1e-9, worst  # N, rad
+    assert policy.summary()["qp_solver"] == "active_set" and policy.ref.summary()["qp_solver"] == "osqp"
+    for key in ("steps", "unconstrained_steps", "qp_steps", "fallbacks", "fallback_reasons"):
+        assert policy.summary()[key] == policy.ref.summary()[key], key
