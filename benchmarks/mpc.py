@@ -32,7 +32,11 @@ started and warmed up first), the MPCs of ``designs/mpc_linear.toml`` and
 ``designs/mpc_nonlinear.toml``; the same samples through the per-run path (``controller.step``
 one run at a time, ``per_run_evaluate``) in the same run give "linear_mc_speedup" and
 "nonlinear_mc_speedup". Targets: >= 200 and >= 60 samples/s. ``--mc-samples N`` sets the
-batched linear MPC's count (default 1000; 100 with --quick).
+batched linear MPC's count (default 1000; 100 with --quick). The batched linear MPC solves its
+QPs with the compiled active-set method (``batch_qp = "active_set"``, the default; its numba
+code loaded in the warm-up); "linear_mc_osqp_samples_per_s" is the same batched path with OSQP
+per run (``batch_qp = "osqp"``, the reference) on the same samples, "linear_mc_qp_speedup" the
+ratio.
 
 ``--recovery`` adds the largest recoverable initial tilt (rad) of LQR, linear MPC and
 nonlinear MPC at F_max = 400 N (thrust only, and thrust + beta), by bisection
@@ -83,8 +87,9 @@ def mc_rate(executor: Any, controller: str, samples: int, *, per_run: bool, tmp:
     evaluator = "mpc:per_run_evaluate" if per_run else DEFAULT_EVALUATOR
     chunk = max(1, min(BATCH_CHUNK, -(-samples // (2 * MC_WORKERS))))  # at least two tasks per worker
     path = tmp / f"{Path(controller).stem}-{'per_run' if per_run else 'batch'}.sqlite"
+    source = ROOT / "designs" / controller  # a bare name: a shipped design; a path: that file
     t0 = time.perf_counter()
-    res = run_campaign(design, samples=samples, controllers=[str(ROOT / "designs" / controller)], executor=executor,
+    res = run_campaign(design, samples=samples, controllers=[str(source)], executor=executor,
                        store=path, chunk_size=chunk, evaluator=evaluator)
     elapsed = time.perf_counter() - t0
     summary = next(iter(res.controllers.values()))
@@ -109,12 +114,21 @@ def mc_throughput(quick: bool, mc_samples: int | None) -> dict[str, Any]:
         # warm-up: spawn the workers, import segctrl, casadi and osqp, design both MPCs
         for ctrl in ("mpc_linear.toml", "mpc_nonlinear.toml"):
             mc_rate(ex, ctrl, 2 * MC_WORKERS, per_run=True, tmp=tmpd / "warm")
+        # the batched linear MPC with OSQP per run (the reference solver): the same design, batch_qp = "osqp"
+        osqp_design = tmpd / "mpc_linear_osqp.toml"
+        osqp_design.write_text((ROOT / "designs" / "mpc_linear.toml").read_text().replace(
+            "[controller]\n", '[controller]\nbatch_qp = "osqp"\n', 1))
+        for ctrl in ("mpc_linear.toml", str(osqp_design)):  # load the compiled QP kernels, design both
+            mc_rate(ex, ctrl, 2 * MC_WORKERS, per_run=False, tmp=tmpd / "warm")
         out["linear_batched"] = mc_rate(ex, "mpc_linear.toml", n_lin, per_run=False, tmp=tmpd)
+        out["linear_batched_osqp"] = mc_rate(ex, str(osqp_design), n_lin, per_run=False, tmp=tmpd)
         out["linear_per_run"] = mc_rate(ex, "mpc_linear.toml", n_base, per_run=True, tmp=tmpd)
         # the nonlinear MPC has no batched path: the campaign steps it run by run
         out["nonlinear_per_run"] = mc_rate(ex, "mpc_nonlinear.toml", n_nl, per_run=True, tmp=tmpd)
     out["linear_mc_samples_per_s"] = out["linear_batched"]["samples_per_s"]
     out["linear_mc_speedup"] = out["linear_mc_samples_per_s"] / out["linear_per_run"]["samples_per_s"]
+    out["linear_mc_osqp_samples_per_s"] = out["linear_batched_osqp"]["samples_per_s"]
+    out["linear_mc_qp_speedup"] = out["linear_mc_samples_per_s"] / out["linear_mc_osqp_samples_per_s"]
     out["nonlinear_mc_samples_per_s"] = out["nonlinear_per_run"]["samples_per_s"]
     out["nonlinear_mc_speedup"] = 1.0
     return out
@@ -342,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
         mc = mc_throughput(args.quick, args.mc_samples)
         out["monte_carlo"] = mc
         for key in ("linear_mc_samples_per_s", "nonlinear_mc_samples_per_s", "linear_mc_speedup",
-                    "nonlinear_mc_speedup"):
+                    "nonlinear_mc_speedup", "linear_mc_osqp_samples_per_s", "linear_mc_qp_speedup"):
             out[key] = mc[key]
     load_after = os.getloadavg()[0]
 

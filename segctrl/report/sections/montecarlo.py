@@ -31,11 +31,11 @@ __all__ = ["BATCHED_SAMPLE_BUDGET", "STEPPED_SAMPLE_BUDGET", "campaign", "campai
 #: what fits the default report's 60 s on 2 cores beside everything else. A fixed count, not a
 #: time limit, so that the results do not depend on the machine or the number of workers.
 STEPPED_SAMPLE_BUDGET = 20
-#: Monte Carlo samples of a controller the engine steps a chunk at a time (the linear MPC, about
-#: 28 ms of CPU per 10 s sample) when ``nonlinear_samples`` is not given. All 1,000 samples took
-#: the default report to 66 s on 2 cores, over its 60 s; 250 keep it within (250 of 250 ok is a
-#: 95 % interval of 98.5-100 %). A fixed count, like :data:`STEPPED_SAMPLE_BUDGET`.
-BATCHED_SAMPLE_BUDGET = 250
+#: Monte Carlo samples of a controller the engine steps a chunk at a time (the linear MPC: its QP
+#: by the compiled active-set method, about 5 ms of CPU per 10 s sample) when ``nonlinear_samples``
+#: is not given: all 1,000, as every linear controller (with OSQP per run, about 28 ms per sample,
+#: they took the default report to 66 s on 2 cores). A fixed count, like :data:`STEPPED_SAMPLE_BUDGET`.
+BATCHED_SAMPLE_BUDGET = 1000
 
 
 def _batched(controller: Any) -> bool:
