@@ -39,7 +39,7 @@ def _osqp(G, C, z0, lo, hi):
     s.setup(sp.csc_matrix(np.triu(G)), -G @ z0, sp.csc_matrix(C), np.where(np.isfinite(lo), lo, -1e30),
             np.where(np.isfinite(hi), hi, 1e30), eps_abs=1e-11, eps_rel=1e-11, polishing=True, verbose=False,
             max_iter=200000)
-    res = s.solve()
+    res = s.solve(raise_error=False)
     return res.x
 
 
@@ -124,3 +124,15 @@ def test_center_and_compiled_products():
     np.testing.assert_allclose(qp.G_inv, np.linalg.inv(G), atol=1e-12)
     g = rng.normal(size=(2, 5))
     np.testing.assert_allclose(qp.center(g), -np.linalg.solve(G, g.T).T, atol=1e-12)
+
+
+def test_more_active_constraints_than_variables():
+    # a box on 3 variables plus rows that repeat and combine its bounds: at the corner optimum more
+    # constraints are active than there are variables; the method keeps an independent set of them
+    C = np.vstack([np.eye(3), np.eye(3), np.ones((1, 3)), np.array([[1.0, -1.0, 0.0]])])
+    lo = np.array([[-1.0] * 6 + [-3.0, -2.0]])
+    hi = np.array([[1.0] * 6 + [3.0, 0.0]])
+    res = DenseQP(np.diag([1.0, 2.0, 3.0]), C).solve(np.array([[5.0, 5.0, 5.0]]), lo, hi)
+    assert res.status.tolist() == [SOLVED]
+    np.testing.assert_allclose(res.z[0], [1.0, 1.0, 1.0], atol=1e-12)
+    assert int(np.count_nonzero(res.active[0])) <= 3

@@ -381,7 +381,8 @@ def _solve_one(C: np.ndarray, M: np.ndarray, S: np.ndarray, z0: np.ndarray, lo: 
             it += 1
             for k in range(q):
                 b[k] = sg[k] * sp * S[W[k], p]
-            dependent = not _chol_append(L, q, b, S[p, p], piv_tol)[0]
+            # with n constraints active any further one is dependent (and the factor has no room for it)
+            dependent = not _chol_append(L, q, b, S[p, p], piv_tol)[0] or q >= n
             kappa = S[p, p]
             for k in range(q):
                 kappa -= L[q, k] * L[q, k]
