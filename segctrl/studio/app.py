@@ -7,8 +7,8 @@ views are updated when the result arrives (a newer change makes an older result 
 the quick Monte Carlo runs on a second worker once the user pauses; the report is a child
 process whose progress the page polls.
 
-Notebook: ``bokeh.io.output_notebook(); bokeh.io.show(studio_app("lqr"))`` runs the same
-app inside Jupyter (Bokeh starts a server in the kernel).
+Notebook: :func:`segctrl.studio.notebook` shows the same app in a Jupyter output cell (Bokeh
+starts a server in the kernel, on the loopback interface).
 """
 
 from __future__ import annotations
@@ -35,11 +35,15 @@ from segctrl.studio.model import (
     responses,
 )
 
-__all__ = ["StudioPage", "studio_app"]
+__all__ = ["StudioPage", "limit_range", "studio_app"]
 
 #: Pause after the last change before the quick Monte Carlo starts (ms).
 MC_PAUSE_MS = 700
 INPUT_COLORS = {"F_T": "#1f77b4", "beta": "#d62728"}
+#: The columns of a response's data source (``theta_hat``: the estimate, NaN on the states).
+RUN_COLUMNS = ("t", "theta", "beta", "F_T", "x_dot", "reference", "theta_hat")
+#: Margin of the response plots' y-range beyond the data and the actuator limits (fraction of the span).
+RANGE_PAD = 0.05
 
 
 def _fmt(v: Any, spec: str = ".4g", unit: str = "") -> str:
@@ -57,6 +61,31 @@ def css_class(name: str) -> str:
     """The CSS class of a widget's host element: ``studio-`` and its name, dots and colons as dashes
     (Bokeh draws each widget in a shadow root under that host)."""
     return "studio-" + name.replace(".", "-").replace(":", "-")
+
+
+def _margins_table(per_input: dict[str, Any]) -> str:
+    """A table of margins per plant input (the MarginsResult dicts), formatted as ``segctrl design`` prints."""
+    rows = ["<tr><th>at</th><th>GM (dB)</th><th>down</th><th>up</th><th>PM (deg)</th><th>disk alpha</th>"
+            "<th>disk GM (+-dB)</th><th>disk PM (+-deg)</th><th>delay (s)</th></tr>"]
+    for name, mm in per_input.items():
+        d = mm["disk_margin"]
+        cells = [_fmt(mm["gain_margin_db"]), _fmt(mm["gain_margin_lower_db"], "+.4g"),
+                 _fmt(mm["gain_margin_upper_db"], "+.4g"), _fmt(mm["phase_margin_deg"]), _fmt(d["alpha"]),
+                 _fmt(d["gain_margin_db"]), _fmt(d["phase_margin_deg"]), _fmt(mm["delay_margin_s"])]
+        rows.append(f"<tr class='margins-{name}'><td>{name}</td>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+    return "<table border='1' style='border-collapse:collapse'>" + "".join(rows) + "</table>"
+
+
+def limit_range(values: Sequence[float], limit: float, pad: float = RANGE_PAD) -> tuple[float, float]:
+    """A y-range (start, end) holding the finite ``values`` and, when finite, the actuator limit
+    lines at +-``limit``, with ``pad`` of the span beyond both ends."""
+    finite = [float(v) for v in values if math.isfinite(v)]
+    lo = min(finite, default=0.0)
+    hi = max(finite, default=0.0)
+    if math.isfinite(limit):
+        lo, hi = min(lo, -abs(limit)), max(hi, abs(limit))
+    span = hi - lo if hi > lo else max(1.0, abs(hi))
+    return lo - pad * span, hi + pad * span
 
 
 def _finite(values: Sequence[float]) -> list[float]:
@@ -110,6 +139,14 @@ class StudioPage:
                                   name="controller.type", width=300)
         self.type_select.on_change("value", lambda _a, _o, new: self._submit_type(new))
         self.type_error = Div(text="", name="error:controller.type", styles={"color": "#b00020"})
+        from segctrl.estimation.registry import ESTIMATOR_TYPES
+
+        self.estimator_select = Select(title="estimator on the sensors (none: the states fed back)",
+                                       value=s.estimator_type, options=list(ESTIMATOR_TYPES), name="estimator.type",
+                                       width=300, css_classes=[css_class("estimator.type")])
+        self.estimator_select.on_change("value", lambda _a, _o, new: self._submit_estimator(new))
+        self.estimator_error = Div(text="", name="error:estimator.type", styles={"color": "#b00020"},
+                                   css_classes=[css_class("error:estimator.type")])
         self.settings_box = column(name="settings")
         self.inputs: dict[str, Any] = {}
         self.errors: dict[str, Any] = {}
@@ -130,27 +167,28 @@ class StudioPage:
 
         self.gains = Div(text="", name="gains", css_classes=[css_class("gains")], width=560)
         self.margins = Div(text="", name="margins", css_classes=[css_class("margins")], width=560)
+        self.of_margins = Div(text="", name="output_feedback", css_classes=[css_class("output_feedback")], width=560)
         self.mc = Div(text="Monte Carlo: waiting for a pause", name="montecarlo", css_classes=[css_class("montecarlo")],
                       width=560)
         self.comparison = Div(text="", name="comparison", css_classes=[css_class("comparison")], width=560)
         self.toml_view = Div(text="", name="toml", css_classes=[css_class("toml")], width=560)
 
         self.src: dict[str, Any] = {name: ColumnDataSource(data=dict(s_re=[], s_im=[], z_re=[], z_im=[]), name=name)
-                                    for name in ("poles_source", "regulated_source", "baseline_poles_source")}
+                                    for name in ("poles_source", "regulated_source", "baseline_poles_source",
+                                                 "of_poles_source")}
         self.src["open_loop_source"] = ColumnDataSource(data=dict(re=[], im=[]), name="open_loop_source")
         for inp in INPUT_COLORS:
-            for kind in ("bode", "baseline_bode"):
+            for kind in ("bode", "baseline_bode", "of_bode"):
                 self.src[f"{kind}_{inp}"] = ColumnDataSource(data=dict(omega=[], mag_db=[], phase_deg=[], re=[],
                                                                        im=[]), name=f"{kind}_{inp}")
         for name in RESPONSE_SCENARIOS:
             for kind in ("run", "baseline_run"):
-                self.src[f"{kind}_{name}"] = ColumnDataSource(data=dict(t=[], theta=[], beta=[], F_T=[], x_dot=[],
-                                                                        reference=[]), name=f"{kind}_{name}")
+                self.src[f"{kind}_{name}"] = ColumnDataSource(data={k: [] for k in RUN_COLUMNS}, name=f"{kind}_{name}")
         self.src["limits"] = ColumnDataSource(data=dict(thrust_max=[400.0], beta_max=[0.35]), name="limits")
         self.verdicts = {name: Div(text="", name=f"verdict:{name}", width=280) for name in RESPONSE_SCENARIOS}
 
         linear_tab = column(row(self._pole_figure(), self._nyquist_figure()), row(*self._bode_figures()),
-                            row(self.margins, self.gains))
+                            row(self.margins, self.gains), self.of_margins)
         resp_rows = [row(Div(text=f"<b>{html.escape(label)}</b>", width=200), self.verdicts[name])
                      for name, label in RESPONSE_SCENARIOS.items()]
         resp_tab = column(*[column(resp_rows[i], row(*self._response_figures(name)))
@@ -159,7 +197,8 @@ class StudioPage:
                           TabPanel(child=resp_tab, title="nonlinear responses"),
                           TabPanel(child=column(self.mc, self.comparison, self.toml_view),
                                    title="Monte Carlo, baseline, TOML")])
-        controls = column(Div(text="<h2>segctrl studio</h2>"), self.type_select, self.type_error, self.settings_box,
+        controls = column(Div(text="<h2>segctrl studio</h2>"), self.type_select, self.type_error,
+                          self.estimator_select, self.estimator_error, self.settings_box,
                           self.save_path, self.save_confirm, row(self.save_button, self.report_button,
                                                                  self.baseline_button),
                           self.save_status, self.report_status, width=360)
@@ -197,6 +236,8 @@ class StudioPage:
                   line_width=2, legend_label="closed loop")
         f.scatter("s_re", "s_im", source=self.src["regulated_source"], size=5, color="#1f77b4",
                   legend_label="regulated loop")
+        f.scatter("s_re", "s_im", source=self.src["of_poles_source"], marker="triangle", size=8, fill_color=None,
+                  line_color="#ff7f0e", line_width=2, legend_label="with the estimator")
         f.legend.location = "bottom_left"
         f.legend.background_fill_alpha = 0.4
         f.legend.click_policy = "hide"
@@ -208,8 +249,8 @@ class StudioPage:
         ph = self._figure("", "omega (rad/s)", "phase (deg)", x_axis_type="log", x_range=mag.x_range,
                           name="bode_phase")
         for inp, color in INPUT_COLORS.items():
-            for kind, dash in (("bode", "solid"), ("baseline_bode", "dashed")):
-                label = inp if kind == "bode" else f"{inp} baseline"
+            for kind, dash in (("bode", "solid"), ("baseline_bode", "dashed"), ("of_bode", "dotted")):
+                label = {"bode": inp, "baseline_bode": f"{inp} baseline", "of_bode": f"{inp} with the estimator"}[kind]
                 mag.line("omega", "mag_db", source=self.src[f"{kind}_{inp}"], color=color, line_dash=dash,
                          legend_label=label)
                 ph.line("omega", "phase_deg", source=self.src[f"{kind}_{inp}"], color=color, line_dash=dash)
@@ -219,32 +260,40 @@ class StudioPage:
     def _nyquist_figure(self) -> Any:
         f = self._figure("Nyquist", "Re L", "Im L", name="nyquist", x_range=(-4, 2), y_range=(-3, 3))
         for inp, color in INPUT_COLORS.items():
-            for kind, dash in (("bode", "solid"), ("baseline_bode", "dashed")):
+            for kind, dash in (("bode", "solid"), ("baseline_bode", "dashed"), ("of_bode", "dotted")):
                 f.line("re", "im", source=self.src[f"{kind}_{inp}"], color=color, line_dash=dash)
         f.scatter([-1.0], [0.0], marker="cross", size=14, color="black")
         return f
 
     def _response_figures(self, name: str) -> list[Any]:
-        from bokeh.models import Span
+        from bokeh.models import Range1d, Span
 
-        pitch = self._figure("pitch theta and lean beta (rad)", "t (s)", "rad", width=330, height=220)
+        pitch = self._figure("pitch theta (estimate dotted), lean beta (rad); |beta| limit dashed", "t (s)", "rad",
+                             width=330, height=220, y_range=Range1d(-0.4, 0.4, name=f"range:pitch:{name}"),
+                             name=f"pitch:{name}")
         thrust = self._figure("thrust F_T (N), limits dashed", "t (s)", "N", width=330, height=220,
-                              x_range=pitch.x_range)
+                              x_range=pitch.x_range, y_range=Range1d(-420.0, 420.0, name=f"range:thrust:{name}"),
+                              name=f"thrust:{name}")
         speed = self._figure("speed x_dot and command (m/s)", "t (s)", "m/s", width=330, height=220,
                              x_range=pitch.x_range)
         for kind, alpha in (("baseline_run", 0.35), ("run", 1.0)):
             src = self.src[f"{kind}_{name}"]
             pitch.line("t", "theta", source=src, color="#1f77b4", alpha=alpha)
             pitch.line("t", "beta", source=src, color="#d62728", alpha=alpha)
+            pitch.line("t", "theta_hat", source=src, color="#1f77b4", alpha=alpha, line_dash="dotted")
             thrust.line("t", "F_T", source=src, color="#2ca02c", alpha=alpha)
             speed.line("t", "x_dot", source=src, color="#9467bd", alpha=alpha)
         speed.line("t", "reference", source=self.src[f"run_{name}"], color="black", line_dash="dotted")
         self.limit_spans = getattr(self, "limit_spans", [])
-        for fig, key in ((thrust, "thrust_max"), (pitch, "beta_max")):
+        self.limited_figures = getattr(self, "limited_figures", [])
+        for fig, key, columns in ((thrust, "thrust_max", ("F_T",)), (pitch, "beta_max", ("theta", "beta",
+                                                                                          "theta_hat"))):
             for sign in (1.0, -1.0):
-                span = Span(location=sign * 1.0, dimension="width", line_dash="dashed", line_color="#777777")
+                span = Span(location=sign * 1.0, dimension="width", line_dash="dashed", line_color="#777777",
+                            name=f"limit:{key}:{'+' if sign > 0 else '-'}")
                 fig.add_layout(span)
                 self.limit_spans.append((span, key, sign))
+            self.limited_figures.append((fig, key, name, columns))
         return [pitch, thrust, speed]
 
     # ------------------------------------------------------------------ events (IOLoop thread)
@@ -269,6 +318,14 @@ class StudioPage:
         self._set_status(f"switching to {kind} ...")
         self.pool.submit(self._apply, gen, lambda: self.session.switch_type(kind), "controller.type")
 
+    def _submit_estimator(self, kind: str) -> None:
+        if kind == self.session.estimator_type:
+            return
+        self.generation += 1
+        gen = self.generation
+        self._set_status(f"estimator {kind} ...")
+        self.pool.submit(self._apply, gen, lambda: self.session.switch_estimator(kind), "estimator.type")
+
     def _apply(self, gen: int, change: Callable[[], str | None], name: str) -> None:
         """Worker thread: apply a change, then recompute (stale results are dropped)."""
         try:
@@ -292,22 +349,24 @@ class StudioPage:
         """Worker thread: views, then responses, then (after a pause) the Monte Carlo."""
         try:
             s = self.session
-            design, ctrl = s.design, s.controller
+            design, ctrl, loop = s.design, s.controller, s.loop
             if self.baseline_views is None or self._baseline_is_stale():
                 self._baseline_design = s.baseline
                 self.baseline_views = linear_views(s.baseline)
                 self.baseline_responses = None
             if gen != self.generation:
                 return
-            if not ctrl.is_linear:
-                self._post(gen, self._set_status, "nonlinear controller: poles and solve times, then the responses "
+            if not loop.is_linear:
+                self._post(gen, self._set_status, "no linear form: poles and solve times, then the responses "
                                                   "run by run ...")
 
             def prog(done: int, total: int) -> None:
                 self._post(gen, self._set_status, f"responses: {done}/{total} runs")
                 if gen != self.generation:
                     raise _Stale
-            _, resp = recompute(design, ctrl, on_views=lambda v: self._post(gen, self._show_views, v), progress=prog)
+            _, resp = recompute(design, ctrl, loop, on_views=lambda v: self._post(gen, self._show_views, v),
+                                on_output_feedback=lambda of: self._post(gen, self._show_output_feedback, of),
+                                progress=prog)
             if self.baseline_responses is None:
                 self.baseline_responses = responses(s.baseline)
             self._post(gen, self._show_responses, resp)
@@ -335,7 +394,7 @@ class StudioPage:
         self.mc_timer = None
         if gen != self.generation:
             return
-        design, ctrl = self.session.design, self.session.controller
+        design, loop = self.session.design, self.session.loop
 
         def prog(done: int, total: int) -> None:
             self._post(gen, self._set_mc, f"Monte Carlo: {done}/{total} samples ...")
@@ -346,7 +405,7 @@ class StudioPage:
 
         def run() -> None:
             try:
-                res = quick_montecarlo(design, ctrl, progress=prog)
+                res = quick_montecarlo(design, loop, progress=prog)
                 if self.baseline_mc is None or self.baseline_mc.get("_design") is not baseline:
                     self.baseline_mc = {**quick_montecarlo(baseline), "_design": baseline}
             except _Stale:
@@ -365,9 +424,11 @@ class StudioPage:
         self.mc.text = text
 
     def _show_error(self, name: str, error: str | None) -> None:
-        target = self.type_error if name == "controller.type" else self.errors.get(name)
+        switches = {"controller.type": (self.type_error, self.type_select, "controller_type"),
+                    "estimator.type": (self.estimator_error, self.estimator_select, "estimator_type")}
+        target = switches[name][0] if name in switches else self.errors.get(name)
         if error is None:
-            if name == "controller.type":
+            if name in switches:
                 self._fill_settings()
             if target is not None:
                 target.text = ""
@@ -375,8 +436,9 @@ class StudioPage:
             return
         if target is not None:
             target.text = html.escape(error)
-        if name == "controller.type":
-            self.type_select.value = self.session.controller_type
+        if name in switches:
+            _, select, attr = switches[name]
+            select.value = getattr(self.session, attr)
 
     def _show_views(self, views: dict[str, Any]) -> None:
         self.views = views
@@ -414,16 +476,36 @@ class StudioPage:
         m = rep.get("margins")
         if m is None:
             return head + "<br>margins: none (no feedback)"
-        rows = ["<tr><th>at</th><th>GM (dB)</th><th>down</th><th>up</th><th>PM (deg)</th><th>disk alpha</th>"
-                "<th>disk GM (+-dB)</th><th>disk PM (+-deg)</th><th>delay (s)</th></tr>"]
-        for name, mm in m["per_input"].items():
-            d = mm["disk_margin"]
-            cells = [_fmt(mm["gain_margin_db"]), _fmt(mm["gain_margin_lower_db"], "+.4g"),
-                     _fmt(mm["gain_margin_upper_db"], "+.4g"), _fmt(mm["phase_margin_deg"]), _fmt(d["alpha"]),
-                     _fmt(d["gain_margin_db"]), _fmt(d["phase_margin_deg"]), _fmt(mm["delay_margin_s"])]
-            rows.append(f"<tr class='margins-{name}'><td>{name}</td>" + "".join(f"<td>{c}</td>" for c in cells)
-                        + "</tr>")
-        return head + "<table border='1' style='border-collapse:collapse'>" + "".join(rows) + "</table>"
+        return head + _margins_table(m["per_input"])
+
+    def _show_output_feedback(self, of: dict[str, Any] | None) -> None:
+        """The loop on the sensors: its poles, margins and Bode/Nyquist (as ``segctrl design``'s
+        ``"output_feedback"``), or nothing for a loop on the states."""
+        empty = dict(omega=[], mag_db=[], phase_deg=[], re=[], im=[])
+        self.src["of_poles_source"].data = ({k: _finite(v) for k, v in of["poles"].items()} if of and "poles" in of
+                                            else dict(s_re=[], s_im=[], z_re=[], z_im=[]))
+        for inp in INPUT_COLORS:
+            b, n = (of or {}).get("bode", {}).get(inp), (of or {}).get("nyquist", {}).get(inp)
+            self.src[f"of_bode_{inp}"].data = (dict(omega=b["omega"], mag_db=_finite(b["mag_db"]),
+                                                    phase_deg=_finite(b["phase_deg"]), re=_finite(n["re"]),
+                                                    im=_finite(n["im"])) if b else empty)
+        if of is None:
+            self.of_margins.text = ("<b>output feedback</b>: none, the states are fed back (choose an estimator "
+                                    "to close the loop on the sensors)")
+            return
+        est = html.escape(of["estimator"])
+        if "report" not in of:
+            self.of_margins.text = (f"<b>output feedback on the sensors</b> (estimator {est}): no linear form, "
+                                    "no poles or margins; the responses run on the sensors")
+            return
+        rep = of["report"]
+        zmax = max((abs(complex(*p)) for p in rep["closed_loop_poles"]), default=float("nan"))
+        self.of_margins.text = (
+            f"<b>output feedback on the sensors</b> (estimator {est}; "
+            f"{'stable' if rep['stable'] else 'UNSTABLE'}, max |z| = <span class='of-absz'>{_fmt(zmax, '.5f')}</span>"
+            f", {len(rep['closed_loop_poles'])} poles of controller and estimator: triangles; dotted in Bode and "
+            "Nyquist): margins at the plant input with the estimator in the loop"
+            + _margins_table(rep["margins"]))
 
     def _gains_html(self, rep: dict[str, Any]) -> str:
         lines = []
@@ -438,17 +520,31 @@ class StudioPage:
         for name in RESPONSE_SCENARIOS:
             for kind, r in (("run", resp), ("baseline_run", self.baseline_responses)):
                 run = (r or {}).get("runs", {}).get(name)
-                self.src[f"{kind}_{name}"].data = (
-                    {k: _finite(run[k]) for k in ("t", "theta", "beta", "F_T", "x_dot", "reference")} if run
-                    else dict(t=[], theta=[], beta=[], F_T=[], x_dot=[], reference=[]))
-            v = resp["runs"][name]["verdict"]
+                if run is None:
+                    self.src[f"{kind}_{name}"].data = {k: [] for k in RUN_COLUMNS}
+                    continue
+                data = {k: _finite(run[k]) for k in RUN_COLUMNS if k in run}
+                data.setdefault("theta_hat", [float("nan")] * len(data["t"]))   # on the states: no estimate
+                self.src[f"{kind}_{name}"].data = data
+            run = resp["runs"][name]
+            v = run["verdict"]
             text = "ok" if v["ok"] else "failed: " + ", ".join(v["failed"])
             color = "#006400" if v["ok"] else "#b00020"
-            self.verdicts[name].text = f"<b style='color:{color}'>verdict: {html.escape(text)}</b>"
+            est = run.get("estimation")
+            extra = (f"<br><small>estimator {html.escape(est['estimator'])}: pitch error RMS "
+                     f"{_fmt(est['estimation_rms_theta'])} rad, max {_fmt(est['estimation_max_theta'])} rad</small>"
+                     if est else "")
+            self.verdicts[name].text = f"<b style='color:{color}'>verdict: {html.escape(text)}</b>{extra}"
         lim = resp["limits"]
         self.src["limits"].data = dict(thrust_max=[lim["thrust_max"]], beta_max=[lim["beta_max"]])
         for span, key, sign in self.limit_spans:
-            span.location = sign * float(lim[key])
+            finite = math.isfinite(float(lim[key]))
+            span.visible = finite
+            span.location = sign * float(lim[key]) if finite else 0.0
+        for fig, key, name, columns in self.limited_figures:
+            values = [v for src in (f"run_{name}", f"baseline_run_{name}") for c in columns
+                      for v in self.src[src].data.get(c, [])]
+            fig.y_range.start, fig.y_range.end = limit_range(values, float(lim[key]))
         self._show_comparison()
 
     def _show_mc(self, res: dict[str, Any]) -> None:

@@ -3,8 +3,8 @@
 Framework-free (no web code): :class:`StudioSession` holds the current *valid* design as
 the TOML document a design file would hold. A change to one setting is written into a
 copy of that document, which goes through the design files' own parser and the
-controller's own checks (:func:`segctrl.design.parse_design`,
-:func:`segctrl.controllers.registry.controller_from_design`): a bad value is refused with
+controller's and the estimator's own checks (:func:`segctrl.design.parse_design`,
+:func:`segctrl.estimation.settings.loop_from_design`): a bad value is refused with
 the message the command line prints for the same file, and the previous design stays.
 
 The views are computed by the functions the command line and the report use, never a
@@ -14,6 +14,10 @@ second implementation:
   :func:`segctrl.cli.design.design_report`;
 - Bode and Nyquist: :func:`segctrl.analysis.frequency_response` of the loop broken at the
   plant input (:func:`segctrl.analysis.input_loop`), on the report's frequency grid;
+- with an ``[estimator]``, the loop on the sensors as ``segctrl design`` reports it under
+  ``"output_feedback"`` (poles of controller and estimator, margins at the plant input with
+  the estimator in the loop; :mod:`segctrl.studio.sensing`), and the responses run on the
+  sensors through the estimator;
 - the nonlinear responses: the report's scenarios (0.2 rad tilt, 30 N push, the
   0 -> 3 -> 5.5 m/s ride; :func:`segctrl.report.sections.responses.scenarios`) on the batch
   engine (:func:`segctrl.simulate.closedloop.simulate_batch`; the MPCs are stepped run by
@@ -41,7 +45,8 @@ from segctrl.errors import SegctrlError
 from segctrl.studio.toml_text import dumps, value_text
 
 __all__ = ["DEFAULT_DESIGN", "MC_NONLINEAR_SAMPLES", "MC_SAMPLES", "RESPONSE_SCENARIOS", "SaveError", "Setting",
-           "StudioSession", "compare", "linear_views", "quick_montecarlo", "recompute", "responses"]
+           "StudioSession", "compare", "linear_views", "quick_montecarlo", "recompute", "responses",
+           "state_feedback_views"]
 
 #: The design the studio starts from without one: the shipped LQR.
 DEFAULT_DESIGN = "lqr"
@@ -55,6 +60,8 @@ RESPONSE_SCENARIOS = {
     "push_step": "push 30 N for 0.2 s",
     "ride": "ride 0 -> 3 -> 5.5 m/s, 120 N push at 12 s",
 }
+#: The design tables whose settings the studio edits.
+SETTING_TABLES = ("controller", "transporter", "scenario", "estimator", "sensors")
 #: Transporter fields shown as settings (rider mass and height first).
 TRANSPORTER_KEYS = ("rider_mass", "com_height", "rider_inertia", "base_mass", "wheel_radius", "wheel_inertia",
                     "gravity")
@@ -73,6 +80,23 @@ LIMIT_DOCS = {
 }
 
 
+def _loop_of(design: Any) -> tuple[Any, Any]:
+    """``(loop, controller)``: the design's controller on its ``[estimator]``
+    (:func:`segctrl.estimation.settings.loop_from_design`; the controller itself without one)
+    and the state-feedback controller inside it."""
+    from segctrl.estimation.settings import loop_from_design
+
+    loop = loop_from_design(design)
+    return loop, loop.controller if loop.sensors() is not None else loop
+
+
+def _without_estimator(design: Any) -> Any:
+    """The design with its controller on the states (no ``[estimator]``)."""
+    if design.section("estimator") is None:
+        return design
+    return replace(design, sections={k: v for k, v in design.sections.items() if k != "estimator"})
+
+
 class SaveError(SegctrlError):
     """A save outside the studio's folder that the user did not confirm, or an unwritable path."""
 
@@ -85,7 +109,8 @@ class Setting:
     ----------
     name : str
         ``table.key`` (``controller.max_input``, ``controller.limits.thrust_max``,
-        ``transporter.rider_mass``, ``scenario.noise_std``).
+        ``transporter.rider_mass``, ``scenario.noise_std``, ``estimator.force_noise``,
+        ``sensors.gyro.bias``).
     kind : str
         The design file's kind: "number", "int", "bool", "str", "array", "poles".
     doc : str
@@ -174,23 +199,20 @@ class StudioSession:
 
     # ------------------------------------------------------------------ state
     def _set_design(self, design: Any, doc: dict[str, Any]) -> None:
-        from segctrl.controllers.registry import controller_from_design
-
-        self.controller = controller_from_design(design)
+        self.loop, self.controller = _loop_of(design)
         self.design, self.doc = design, doc
 
     def _try(self, doc: dict[str, Any]) -> str | None:
-        """Adopt ``doc`` if it parses and its controller builds; else the error message."""
-        from segctrl.controllers.registry import controller_from_design
+        """Adopt ``doc`` if it parses and its controller (on its estimator) builds; else the error message."""
         from segctrl.design import parse_design
 
         try:
             text = dumps(doc)
             design = parse_design(text, source=self.source, name=self.design.name)
-            controller = controller_from_design(design)
+            loop, controller = _loop_of(design)
         except (SegctrlError, TypeError, ValueError) as exc:
             return str(exc)
-        self.design, self.doc, self.controller = design, doc, controller
+        self.design, self.doc, self.controller, self.loop = design, doc, controller, loop
         return None
 
     @property
@@ -199,9 +221,14 @@ class StudioSession:
         return str(self.doc["controller"]["type"])
 
     @property
+    def estimator_type(self) -> str:
+        """The ``[estimator] type`` of the current design ("none" without the table)."""
+        return str(self.doc.get("estimator", {}).get("type", "none"))
+
+    @property
     def is_linear(self) -> bool:
-        """True if the controller has a linear form (poles, margins, batch engine)."""
-        return bool(self.controller.is_linear)
+        """True if the controller, on its estimator, has a linear form (poles, margins, batch engine)."""
+        return bool(self.loop.is_linear)
 
     def toml(self) -> str:
         """The current design as design-file text (what Save writes)."""
@@ -233,6 +260,15 @@ class StudioSession:
         for key in SCENARIO_KEYS:
             out.append(Setting(f"scenario.{key}", "int" if key != "noise_std" else "array", SCENARIO_DOCS[key],
                                value_text(scen[key]) if key in scen else ""))
+        if self.estimator_type != "none":  # the estimator's settings and the sensors it is designed on
+            from segctrl.studio.sensing import estimator_settings, sensor_settings
+
+            est = getattr(self.loop, "estimator", None)
+            for key, kind, doc, value in estimator_settings(self.estimator_type, _table_of(self.doc, ["estimator"]),
+                                                            est):
+                out.append(Setting(f"estimator.{key}", kind, doc, value))
+            for key, kind, doc, value in sensor_settings(self.design.section("sensors")):
+                out.append(Setting(f"sensors.{key}", kind, doc, value))
         return out
 
     def set(self, name: str, text: str) -> str | None:
@@ -253,8 +289,9 @@ class StudioSession:
         doc = copy.deepcopy(self.doc)
         for name, text in changes.items():
             *path, key = name.split(".")
-            if not path or path[0] not in ("controller", "transporter", "scenario"):
-                return f"{name}: not a setting of the studio (controller.*, transporter.*, scenario.*)"
+            if not path or path[0] not in SETTING_TABLES:
+                return (f"{name}: not a setting of the studio ("
+                        + ", ".join(f"{t}.*" for t in SETTING_TABLES) + ")")
             table: dict[str, Any] = doc
             for p in path:
                 table = table.setdefault(p, {})
@@ -280,6 +317,17 @@ class StudioSession:
         shipped = load_design(names[0])
         doc = copy.deepcopy(self.doc)
         doc["controller"] = copy.deepcopy(shipped.raw["controller"])
+        return self._try(doc)
+
+    def switch_estimator(self, kind: str) -> str | None:
+        """Put the controller on estimator ``kind`` (one of ``ESTIMATOR_TYPES``) with that
+        estimator's default settings; "none" removes the ``[estimator]`` table (the states fed
+        back). The ``[sensors]`` table stays."""
+        doc = copy.deepcopy(self.doc)
+        if kind == "none":
+            doc.pop("estimator", None)
+        else:
+            doc["estimator"] = {"type": kind}
         return self._try(doc)
 
     def set_baseline(self, design: Any = None) -> None:
@@ -331,7 +379,8 @@ def _poles_list(poles: list[dict[str, float]], dt: float) -> dict[str, list[floa
     from segctrl.report.sections.controllers import continuous_equivalent
 
     z = np.array([complex(p["re"], p["im"]) for p in poles], dtype=complex)
-    s = continuous_equivalent(z, dt) if z.size else np.zeros(0, dtype=complex)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a pole at z = 0 has no s: NaN, not drawn
+        s = continuous_equivalent(z, dt) if z.size else np.zeros(0, dtype=complex)
     return {"z_re": z.real.tolist(), "z_im": z.imag.tolist(), "s_re": s.real.tolist(), "s_im": s.imag.tolist()}
 
 
@@ -340,13 +389,48 @@ def frequency_grid(dt: float, n: int = 400) -> np.ndarray:
     return np.logspace(-2, np.log10(0.999 * np.pi / dt), n)
 
 
-def linear_views(design: Any, controller: Any = None) -> dict[str, Any]:
-    """Gains, poles, margins, Bode and Nyquist data of a design's controller.
+def linear_views(design: Any, controller: Any = None, loop: Any = None) -> dict[str, Any]:
+    """Gains, poles, margins, Bode and Nyquist data of a design's controller, on its estimator.
+
+    :func:`state_feedback_views`, and for a design with an ``[estimator]`` the loop on the
+    sensors (:func:`segctrl.studio.sensing.output_feedback_views`): ``output_feedback`` holds
+    those views and ``report["output_feedback"]`` what ``segctrl design --json`` reports
+    there, so ``report`` is that command's report of the design.
+
+    Parameters
+    ----------
+    controller : Controller, optional
+        The design's state-feedback controller, if already built.
+    loop : Controller, optional
+        The controller on the design's estimator (:func:`segctrl.estimation.settings.loop_from_design`).
+    """
+    views = state_feedback_views(design, controller)
+    if loop is None and design.section("estimator") is not None:
+        loop, _ = _loop_of(design)
+    of = None
+    if loop is not None:
+        from segctrl.studio.sensing import output_feedback_views
+
+        of = output_feedback_views(design, loop)
+    return _with_output_feedback(views, of)
+
+
+def _with_output_feedback(views: dict[str, Any], of: dict[str, Any] | None) -> dict[str, Any]:
+    """A new dict: ``views`` (not changed: it may be on its way to the page) with the loop on sensors."""
+    out = {**views, "output_feedback": of}
+    if of is not None and "report" in of:
+        out["report"] = {**views["report"], "output_feedback": of["report"]}
+    return out
+
+
+def state_feedback_views(design: Any, controller: Any = None) -> dict[str, Any]:
+    """Gains, poles, margins, Bode and Nyquist data of a design's controller on the states.
 
     The gains, poles (all, and those of the regulated loop) and margins are
     ``segctrl design``'s (:func:`segctrl.cli.design.design_report`), so the studio shows
     exactly what that command prints; ``bode`` / ``nyquist`` hold, per driven input, the
-    frequency response of the loop broken there.
+    frequency response of the loop broken there. An ``[estimator]`` is left out (see
+    :func:`linear_views`).
 
     Returns
     -------
@@ -359,7 +443,7 @@ def linear_views(design: Any, controller: Any = None) -> dict[str, Any]:
     from segctrl.cli.design import design_report
     from segctrl.linearization import upright_closed_form
 
-    rep = design_report(design, controller=controller)
+    rep = design_report(_without_estimator(design), controller=controller)
     plant = upright_closed_form(design.params)
     ol = plant.poles()
     out: dict[str, Any] = {"report": rep, "open_loop_poles": {"re": ol.real.tolist(), "im": ol.imag.tolist()},
@@ -369,9 +453,8 @@ def linear_views(design: Any, controller: Any = None) -> dict[str, Any]:
     if not rep.get("linear") or not rep.get("feedback_inputs"):
         return out
     from segctrl.analysis import frequency_response, input_loop
-    from segctrl.controllers.registry import controller_from_design
 
-    form = (controller if controller is not None else controller_from_design(design)).linear_form()
+    form = (controller if controller is not None else _loop_of(design)[1]).linear_form()
     w = frequency_grid(form.dt)
     for name in rep["feedback_inputs"]:
         L = input_loop(plant, form, name)
@@ -396,42 +479,49 @@ def _response_scenarios(design: Any) -> dict[str, Any]:
     return {name: allsc[name].replace(**extra) if extra else allsc[name] for name in RESPONSE_SCENARIOS}
 
 
-def _run_view(res: Any) -> dict[str, Any]:
+def _run_view(res: Any, loop: Any) -> dict[str, Any]:
     v = res.verdict()
-    return {"t": res.t.tolist(), "x_dot": res.states[:, 1].tolist(), "theta": res.states[:, 2].tolist(),
-            "F_T": res.inputs[:, 0].tolist(), "beta": res.inputs[:, 1].tolist(),
-            "reference": res.reference.tolist(), "verdict": v,
-            "metrics": {k: res.metrics.get(k) for k in ("tipped", "time_upright", "max_abs_theta", "settling_time",
-                                                        "peak_thrust", "peak_beta", "time_saturated")}}
+    out = {"t": res.t.tolist(), "x_dot": res.states[:, 1].tolist(), "theta": res.states[:, 2].tolist(),
+           "F_T": res.inputs[:, 0].tolist(), "beta": res.inputs[:, 1].tolist(),
+           "reference": res.reference.tolist(), "verdict": v,
+           "metrics": {k: res.metrics.get(k) for k in ("tipped", "time_upright", "max_abs_theta", "settling_time",
+                                                       "peak_thrust", "peak_beta", "time_saturated")}}
+    if loop.sensors() is not None:  # a run on sensors: what the estimator made of them
+        from segctrl.studio.sensing import estimation_view
+
+        out.update(estimation_view(res, loop))
+    return out
 
 
 def responses(design: Any, controller: Any = None,
               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """The three nonlinear responses (tilt, push, ride) with their verdicts and the limits.
 
-    A linear controller runs them in one call of the batch engine; one without a linear
-    form (the MPCs) is stepped run by run, calling ``progress(done, 3)`` after each.
+    ``controller`` is what runs: a controller on the states, or one on an estimator that
+    measures through the sensors (default: the design's controller on its ``[estimator]``).
+    A linear one runs them in one call of the batch engine; one without a linear form (the
+    MPCs, the EKF) is stepped run by run, calling ``progress(done, 3)`` after each.
 
     Returns
     -------
     dict
         ``runs``: name -> ``t``, ``x_dot``, ``theta``, ``F_T``, ``beta``, ``reference``,
-        ``verdict`` (:func:`segctrl.simulate.verdict.verdict`), ``metrics``; ``limits``
-        (``thrust_max`` N, ``beta_max`` rad); ``labels``.
+        ``verdict`` (:func:`segctrl.simulate.verdict.verdict`), ``metrics``, and on sensors
+        ``theta_hat``, ``x_dot_hat`` (the estimates) and ``estimation`` (their error metrics);
+        ``limits`` (``thrust_max`` N, ``beta_max`` rad); ``labels``.
     """
-    from segctrl.controllers.registry import controller_from_design
     from segctrl.simulate.closedloop import simulate, simulate_batch
 
-    ctrl = controller if controller is not None else controller_from_design(design)
+    ctrl = controller if controller is not None else _loop_of(design)[0]
     scen = _response_scenarios(design)
     runs: dict[str, Any] = {}
     if ctrl.is_linear:
         b = simulate_batch(ctrl, design.params, list(scen.values()), keep_trajectories=True)
-        runs = {name: _run_view(b.run(i)) for i, name in enumerate(scen)}
+        runs = {name: _run_view(b.run(i), ctrl) for i, name in enumerate(scen)}
     else:
         for i, (name, sc) in enumerate(scen.items()):
             ctrl.reset()
-            runs[name] = _run_view(simulate(ctrl, design.params, sc))
+            runs[name] = _run_view(simulate(ctrl, design.params, sc), ctrl)
             if progress:
                 progress(i + 1, len(scen))
     lim = ctrl.limits
@@ -439,35 +529,55 @@ def responses(design: Any, controller: Any = None,
             "labels": dict(RESPONSE_SCENARIOS)}
 
 
-def recompute(design: Any, controller: Any = None, *, on_views: Callable[[dict[str, Any]], None] | None = None,
+def recompute(design: Any, controller: Any = None, loop: Any = None, *,
+              on_views: Callable[[dict[str, Any]], None] | None = None,
+              on_output_feedback: Callable[[dict[str, Any] | None], None] | None = None,
               progress: Callable[[int, int], None] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """:func:`linear_views` and :func:`responses` of a design, the two side by side.
 
-    For a linear controller the responses run on a second thread while the views are
-    computed (the engine's compiled kernel releases the GIL, so two cores share the work);
-    an MPC's stepped runs follow the views. ``on_views(views)`` is called as soon as the
-    views are ready.
+    For a linear loop the responses run on a second thread while the views are computed
+    (the engine's compiled kernel releases the GIL, so two cores share the work); stepped
+    runs (an MPC, the EKF) follow the views. ``on_views(views)`` is called as soon as the
+    state-feedback views are ready (:func:`state_feedback_views`), then
+    ``on_output_feedback(of)`` with the loop on the sensors
+    (:func:`segctrl.studio.sensing.output_feedback_views`, None without an estimator).
+
+    Parameters
+    ----------
+    controller, loop : Controller, optional
+        The design's state-feedback controller and that controller on its estimator (see
+        :class:`StudioSession`); built from the design if omitted.
 
     Returns
     -------
     views, responses : dict
+        As :func:`linear_views` and :func:`responses` (of the loop).
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from segctrl.controllers.registry import controller_from_design
+    from segctrl.studio.sensing import output_feedback_views
 
-    ctrl = controller if controller is not None else controller_from_design(design)
-    if not ctrl.is_linear:
-        views = linear_views(design, ctrl)
+    if loop is None:
+        loop = controller if controller is not None and design.section("estimator") is None else _loop_of(design)[0]
+    if controller is None:
+        controller = loop.controller if loop.sensors() is not None else loop
+
+    def views_then_output_feedback() -> dict[str, Any]:
+        views = state_feedback_views(design, controller)
         if on_views:
             on_views(views)
-        return views, responses(design, ctrl, progress)
+        of = output_feedback_views(design, loop)
+        if on_output_feedback:
+            on_output_feedback(of)
+        return _with_output_feedback(views, of)
+
+    if not loop.is_linear:
+        views = views_then_output_feedback()
+        return views, responses(design, loop, progress)
     # the batch engine resets and steps its own copy of the form; the controller object is only read
     with ThreadPoolExecutor(1, thread_name_prefix="segctrl-studio-runs") as pool:
-        runs = pool.submit(responses, design, ctrl)
-        views = linear_views(design, ctrl)
-        if on_views:
-            on_views(views)
+        runs = pool.submit(responses, design, loop)
+        views = views_then_output_feedback()
         return views, runs.result()
 
 
@@ -488,7 +598,9 @@ def quick_montecarlo(design: Any, controller: Any = None, *, samples: int | None
                      chunk: int = 100, progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """A quick Monte Carlo of the design's uncertainty: verdict fraction and its interval.
 
-    The samples are the campaign's (``segctrl montecarlo`` with the same seed draws the
+    ``controller`` is what runs (default: the design's controller on its ``[estimator]``,
+    as ``segctrl montecarlo --estimator TYPE`` runs it, the sensors sampled per run). The
+    samples are the campaign's (``segctrl montecarlo`` with the same seed draws the
     same ones): :data:`MC_SAMPLES` by default, :data:`MC_NONLINEAR_SAMPLES` for a controller
     without a linear form, stepped run by run (slow), which reports ``progress(done, samples)``
     after each sample.
@@ -500,14 +612,13 @@ def quick_montecarlo(design: Any, controller: Any = None, *, samples: int | None
         ``ok_interval`` and ``upright_fraction``, ``upright_interval`` (Wilson 95 %),
         ``uncertainty`` (the design whose table was used), ``failed`` (criterion -> count).
     """
-    from segctrl.controllers.registry import controller_from_design
     from segctrl.robustness.campaign import MonteCarloSettings, evaluate_chunk
     from segctrl.robustness.metrics import wilson_interval
     from segctrl.robustness.sampling import draw_samples
     from segctrl.robustness.uncertainty import UncertaintySpec
 
     camp = campaign_of(design)
-    ctrl = controller if controller is not None else controller_from_design(design)
+    ctrl = controller if controller is not None else _loop_of(design)[0]
     settings = camp.section("montecarlo") or MonteCarloSettings()
     spec = camp.section("uncertainty") or UncertaintySpec()
     seed = int(settings.seed if seed is None else seed)
@@ -541,6 +652,13 @@ def _headline(views: Mapping[str, Any], resp: Mapping[str, Any] | None) -> dict[
                            "gain margin (dB)": m.get("gain_margin_db"), "phase margin (deg)": m.get("phase_margin_deg"),
                            "disk margin alpha": (m.get("disk_margin") or {}).get("alpha"),
                            "delay margin (s)": m.get("delay_margin_s")}
+    out["estimator"] = (views.get("output_feedback") or {}).get("estimator", "none")
+    of = rep.get("output_feedback")
+    if of is not None:
+        first = next(iter(of["margins"].values()), {})
+        out["with the estimator: max |z|"] = max((abs(complex(*p)) for p in of["closed_loop_poles"]), default=None)
+        out["with the estimator: phase margin (deg)"] = first.get("phase_margin_deg")
+        out["with the estimator: disk margin alpha"] = (first.get("disk_margin") or {}).get("alpha")
     if resp is not None:
         for name, run in resp["runs"].items():
             v = run["verdict"]

@@ -1,0 +1,149 @@
+"""The studio's estimator and sensor settings, and the views of the loop on sensors.
+
+The ``[estimator]`` table's settings (its ``type`` and that type's ``SETTINGS``) and the
+``[sensors]`` fields that shape an estimator's design (gyro noise, bias and bias walk,
+accelerometer noise, bias and height, encoder counts) are shown as settings with their unit
+and range; they are checked where the command line checks them: the design parser
+(:mod:`segctrl.estimation.settings`) and the estimator's own constructor, reached through
+:func:`segctrl.estimation.settings.loop_from_design`.
+
+The output-feedback views are those of ``segctrl design``: the ``"output_feedback"`` entry
+(closed-loop poles of controller and estimator, margins at the plant input with the
+estimator in the loop) is :func:`segctrl.estimation.analysis.output_feedback`, the function
+``segctrl design --json`` reports; Bode and Nyquist are the frequency response of
+:func:`segctrl.estimation.analysis.output_feedback_loop`, the loop those margins are
+computed on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ESTIMATOR_RANGES", "SENSOR_SETTINGS", "estimator_settings", "output_feedback_views",
+           "sensor_settings", "uses_sensors"]
+
+#: The allowed range of each estimator setting, as its constructor checks it (tested at the bounds).
+ESTIMATOR_RANGES: dict[str, dict[str, str]] = {
+    "first_order": {"crossover": "in (0, 1/dt]", "speed_bandwidth": "in (0, 1/dt]"},
+    "complementary": {"crossover": "in (0, 1/dt]", "bias_bandwidth": "in [0, crossover]",
+                      "speed_bandwidth": "in (0, 1/dt]", "compensate": "true or false"},
+    "kalman": {"form": "", "force_noise": ">= 0", "lean_noise": ">= 0",
+               "bias_walk": "> 0 (default: 20 x the gyro's bias_random_walk)", "recovery": ">= 0",
+               "channels": "a list of at least one"},
+    "ekf": {"force_noise": ">= 0", "lean_noise": ">= 0",
+            "bias_walk": "> 0 (default: 20 x the gyro's bias_random_walk)", "n_sub": "integer in [1, 100]"},
+}
+
+#: ``sensors.<sensor>.<field>`` -> (kind, what it is with its unit and range), the ranges the
+#: sensor dataclasses of :mod:`segctrl.sensors.model` check (tested at the bounds).
+SENSOR_SETTINGS: dict[str, tuple[str, str]] = {
+    "gyro.noise_density": ("number", "gyro rate noise density (rad/s/sqrt(Hz)), > 0"),
+    "gyro.bias": ("number", "gyro constant bias (rad/s), in [-1, 1]"),
+    "gyro.bias_random_walk": ("number", "gyro bias random walk (rad/s/sqrt(s)), >= 0"),
+    "accelerometer.noise_density": ("number", "accelerometer noise density (m/s^2/sqrt(Hz)), > 0"),
+    "accelerometer.bias": ("number", "accelerometer bias on both axes (m/s^2), in [-5, 5]"),
+    "accelerometer.height": ("number", "accelerometer height above the axle (m), in [-2, 2]"),
+    "encoder.counts_per_rev": ("int", "wheel encoder counts per revolution, integer >= 1"),
+}
+
+
+def _text(value: Any) -> str:
+    from segctrl.studio.toml_text import value_text
+
+    return value_text(list(value) if isinstance(value, tuple) else value)
+
+
+def estimator_settings(kind: str, table: Mapping[str, Any], estimator: Any = None) -> list[tuple[str, str, str, str]]:
+    """``(key, kind, doc, value text)`` of estimator type ``kind``'s settings.
+
+    ``table`` is the design's ``[estimator]`` table (a value set there is shown as typed, ""
+    otherwise); ``estimator``, the built estimator, gives the defaults named in the docs.
+    """
+    if kind == "none":
+        return []
+    from segctrl.estimation.registry import estimator_class
+
+    defaults = estimator.get_params() if estimator is not None else {}
+    out = []
+    for key, (skind, what) in estimator_class(kind).SETTINGS.items():
+        doc = f"{what}, {ESTIMATOR_RANGES[kind][key]}" if ESTIMATOR_RANGES[kind][key] else what
+        if key in defaults and defaults[key] is not None:
+            doc += f"; default {_text(defaults[key])}"
+        out.append((key, "array" if skind == "strs" else skind, doc, _text(table[key]) if key in table else ""))
+    return out
+
+
+def sensor_settings(sensors: Any) -> list[tuple[str, str, str, str]]:
+    """``(sensor.field, kind, doc, value text)`` of the sensor fields shown, valued from ``sensors``
+    (the design's :class:`~segctrl.sensors.model.SensorSet`, or None for the default set)."""
+    from segctrl.sensors.model import SensorSet
+
+    s = sensors if sensors is not None else SensorSet()
+    out = []
+    for name, (kind, doc) in SENSOR_SETTINGS.items():
+        part, key = name.split(".")
+        out.append((name, kind, doc, _text(getattr(getattr(s, part), key))))
+    return out
+
+
+def uses_sensors(loop: Any) -> bool:
+    """True for a loop that measures through sensors (a controller on an estimator)."""
+    return loop.sensors() is not None
+
+
+def output_feedback_views(design: Any, loop: Any) -> dict[str, Any] | None:
+    """The output-feedback loop of a controller on its estimator, as ``segctrl design`` reports it.
+
+    Returns
+    -------
+    dict or None
+        None for a loop on the states. Otherwise ``estimator`` (its name), ``linear``; for a
+        linear loop also ``report`` (``segctrl design --json``'s ``"output_feedback"``:
+        ``closed_loop_poles`` [re, im] pairs in z, ``stable``, ``margins`` per driven input),
+        ``poles`` (``z_re``, ``z_im``, ``s_re``, ``s_im``) and, per driven input, ``bode``
+        (``omega`` rad/s, ``mag_db``, ``phase_deg``) and ``nyquist`` (``re``, ``im``) of the loop
+        broken at that plant input with the estimator in the loop.
+    """
+    if not uses_sensors(loop):
+        return None
+    out: dict[str, Any] = {"estimator": loop.estimator.name, "linear": loop.linear_form() is not None,
+                           "bode": {}, "nyquist": {}}
+    if not out["linear"]:
+        return out
+    from segctrl.analysis import frequency_response
+    from segctrl.estimation.analysis import output_feedback, output_feedback_loop
+    from segctrl.linearization import upright_closed_form
+    from segctrl.studio.model import _poles_list, frequency_grid
+
+    plant = upright_closed_form(design.params)
+    rep = output_feedback(loop, plant, design.params)  # what segctrl design --json reports
+    form = loop.linear_form()
+    out["report"] = rep
+    out["poles"] = _poles_list([{"re": re, "im": im} for re, im in rep["closed_loop_poles"]], form.dt)
+    # the loop the margins are computed on, broken at each driven input
+    beta = float(getattr(loop.estimator, "beta", 0.0))
+    C, D, _ = loop.sensors().linear_output(plant, design.params.gravity, theta_star=-beta)
+    w = frequency_grid(form.dt)
+    for name in rep["margins"]:
+        L = output_feedback_loop(plant, C, D, form, ("F_T", "beta").index(name))
+        Lw = frequency_response(L.A, L.B, L.C, L.D, w, dt=form.dt)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out["bode"][name] = {"omega": w.tolist(), "mag_db": (20 * np.log10(np.abs(Lw))).tolist(),
+                                 "phase_deg": np.degrees(np.unwrap(np.angle(Lw))).tolist()}
+        out["nyquist"][name] = {"re": Lw.real.tolist(), "im": Lw.imag.tolist()}
+    return out
+
+
+def estimation_view(result: Any, loop: Any) -> dict[str, Any]:
+    """The estimated pitch of a run on sensors (replayed from the recorded sensor vectors,
+    :func:`segctrl.estimation.replay.replay_estimates`) and its error metrics
+    (:func:`segctrl.estimation.replay.estimation_metrics`, as ``segctrl simulate`` prints)."""
+    from segctrl.estimation.replay import estimation_metrics, replay_estimates
+
+    n = len(result.t)
+    est = replay_estimates(loop.estimator, result.measurements[:n], result.inputs[:n])
+    return {"theta_hat": est[:, 2].tolist(), "x_dot_hat": est[:, 1].tolist(),
+            "estimation": estimation_metrics(result, loop)}
