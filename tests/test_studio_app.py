@@ -51,3 +51,85 @@ def test_every_setting_has_a_control_with_its_unit_and_an_error_slot():
         assert w.value == "51.5" and "kg" in w.description and css_class(w.name) in w.css_classes
     finally:
         page.close()
+
+
+def _limit_spans(fig):
+    return {r.name: r.location for r in fig.center if (r.name or "").startswith("limit:") and r.visible}
+
+
+@pytest.mark.parametrize(("design", "changes"), [("lqr", {}), ("lqr", {"controller.limits.thrust_max": "150.0"}),
+                                                 ("pid_beta", {})])
+def test_the_actuator_limits_are_drawn_inside_every_response_plot(design, changes):
+    """Whatever the data's range (the LQR's push needs far less than 400 N; the PID on beta uses
+    no thrust at all), each response plot's y-range holds both limit lines and the data."""
+    from segctrl.studio.model import responses
+
+    session = StudioSession(design)
+    assert session.set_many(changes) is None
+    page = StudioPage(Document(), lambda: session)
+    try:
+        page.pool.submit(lambda: None).result(60)
+        resp = responses(session.design, session.loop)
+        page._show_responses(resp)
+        lim = resp["limits"]
+        assert len(page.limited_figures) == 2 * len(resp["runs"])
+        for fig, key, name, columns in page.limited_figures:
+            spans = _limit_spans(fig)
+            assert sorted(spans.values()) == [-lim[key], lim[key]], (name, key, spans)
+            lo, hi = fig.y_range.start, fig.y_range.end
+            assert lo < -lim[key] and lim[key] < hi, (name, key, lo, hi)
+            data = [v for src in (f"run_{name}", f"baseline_run_{name}") for c in columns
+                    for v in page.src[src].data[c] if v == v]          # the run and its baseline, NaN dropped
+            assert data and lo <= min(data) and max(data) <= hi
+    finally:
+        page.close()
+
+
+def test_limit_range_holds_data_and_limits():
+    from segctrl.studio.app import limit_range
+
+    assert limit_range([0.0, 10.0], 400.0, pad=0.0) == (-400.0, 400.0)
+    assert limit_range([-900.0, 10.0], 400.0, pad=0.0) == (-900.0, 400.0)
+    assert limit_range([1.0, 2.0], float("inf"), pad=0.0) == (1.0, 2.0)
+    assert limit_range([float("nan")], 0.35, pad=0.1) == pytest.approx((-0.35 - 0.07, 0.35 + 0.07))
+
+
+def test_the_estimator_switch_shows_its_settings_and_the_loop_on_sensors(capsys):
+    import json
+
+    from segctrl.cli import main
+    from segctrl.estimation.registry import ESTIMATOR_TYPES
+    from segctrl.studio.model import recompute
+
+    session = StudioSession("lqr")
+    page = StudioPage(Document(), lambda: session)
+    try:
+        assert page.estimator_select.options == list(ESTIMATOR_TYPES) and page.estimator_select.value == "none"
+        page.pool.submit(lambda: None).result(60)
+        page._show_output_feedback(None)
+        assert "states are fed back" in page.of_margins.text
+        page._submit_estimator("kalman")
+        page.pool.submit(lambda: None).result(120)
+        assert session.estimator_type == "kalman"
+        page._show_error("estimator.type", None)           # what the page thread runs next
+        assert {"estimator.force_noise", "sensors.gyro.bias"} <= set(page.inputs)
+        assert "rad/s" in page.inputs["sensors.gyro.bias"].description
+        views, resp = recompute(session.design, session.controller, session.loop)
+        page._show_output_feedback(views["output_feedback"])
+        page._show_responses(resp)
+        assert main(["design", "lqr", "--estimator", "kalman", "--json"]) == 0
+        of = json.loads(capsys.readouterr().out)["output_feedback"]
+        m = of["margins"]["F_T"]
+        for cell in (f"{m['gain_margin_lower_db']:+.4g}", f"{m['phase_margin_deg']:.4g}",
+                     f"{m['disk_margin']['alpha']:.4g}", f"{m['delay_margin_s']:.4g}"):
+            assert f"<td>{cell}</td>" in page.of_margins.text
+        assert len(page.src["of_poles_source"].data["z_re"]) == len(of["closed_loop_poles"])
+        assert "pitch error RMS" in page.verdicts["tilt"].text
+        hat = page.src["run_tilt"].data["theta_hat"]
+        assert len(hat) == len(page.src["run_tilt"].data["t"]) and all(v == v for v in hat[:10])
+        # a bad estimator type is refused next to the switch; the design stays
+        page._submit_estimator("kalmann")
+        page.pool.submit(lambda: None).result(60)
+        assert session.estimator_type == "kalman"
+    finally:
+        page.close()

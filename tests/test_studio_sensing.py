@@ -95,34 +95,33 @@ def test_every_estimator_shows_its_settings_with_units_and_ranges(kind):
     assert not any(n.startswith(("estimator.", "sensors.")) for n in (x.name for x in s.settings()))
 
 
-#: (estimator, setting, a value just outside the range its doc states, the bound itself or a value inside)
+#: (estimator, setting, the range its doc states, a value just outside it, the bound itself or a value inside)
 BOUNDS = [
-    ("kalman", "estimator.force_noise", "-1e-9", "0.0"),
-    ("kalman", "estimator.lean_noise", "-1e-9", "0.0"),
-    ("kalman", "estimator.bias_walk", "0.0", "1e-6"),
-    ("kalman", "estimator.recovery", "-1e-9", "0.0"),
-    ("kalman", "estimator.channels", "[]", '["encoder", "gyro"]'),
-    ("complementary", "estimator.crossover", "0.0", "100.0"),          # (0, 1/dt], dt = 0.01 s
-    ("complementary", "estimator.crossover", "100.5", "0.5"),
-    ("complementary", "estimator.bias_bandwidth", "1.01", "1.0"),      # [0, crossover = 1]
-    ("complementary", "estimator.speed_bandwidth", "100.5", "100.0"),
-    ("first_order", "estimator.crossover", "0.0", "100.0"),
-    ("ekf", "estimator.n_sub", "101", "1"),
-    ("kalman", "sensors.gyro.bias", "1.0001", "-1.0"),
-    ("kalman", "sensors.gyro.noise_density", "0.0", "1e-9"),
-    ("kalman", "sensors.gyro.bias_random_walk", "-1e-9", "0.0"),
-    ("kalman", "sensors.accelerometer.bias", "-5.0001", "5.0"),
-    ("kalman", "sensors.accelerometer.height", "2.0001", "-2.0"),
-    ("kalman", "sensors.encoder.counts_per_rev", "0", "1"),
+    ("kalman", "estimator.force_noise", "(N), >= 0", "-1e-9", "0.0"),
+    ("kalman", "estimator.lean_noise", "(rad), >= 0", "-1e-9", "0.0"),
+    ("kalman", "estimator.bias_walk", "(rad/s/sqrt(s)), > 0", "0.0", "1e-6"),
+    ("kalman", "estimator.recovery", ">= 0", "-1e-9", "0.0"),
+    ("kalman", "estimator.channels", "at least one", "[]", '["encoder", "gyro"]'),
+    ("complementary", "estimator.crossover", "(rad/s), in (0, 1/dt]", "0.0", "100.0"),       # dt = 0.01 s
+    ("complementary", "estimator.crossover", "(rad/s), in (0, 1/dt]", "100.5", "0.5"),
+    ("complementary", "estimator.bias_bandwidth", "(rad/s); 0: none, in [0, crossover]", "1.01", "1.0"),
+    ("complementary", "estimator.speed_bandwidth", "(rad/s), in (0, 1/dt]", "100.5", "100.0"),
+    ("first_order", "estimator.crossover", "(rad/s): alpha = tau / (tau + dt), in (0, 1/dt]", "0.0", "100.0"),
+    ("ekf", "estimator.n_sub", "integer in [1, 100]", "101", "1"),
+    ("kalman", "sensors.gyro.bias", "(rad/s), in [-1, 1]", "1.0001", "-1.0"),
+    ("kalman", "sensors.gyro.noise_density", "(rad/s/sqrt(Hz)), > 0", "0.0", "1e-9"),
+    ("kalman", "sensors.gyro.bias_random_walk", "(rad/s/sqrt(s)), >= 0", "-1e-9", "0.0"),
+    ("kalman", "sensors.accelerometer.bias", "(m/s^2), in [-5, 5]", "-5.0001", "5.0"),
+    ("kalman", "sensors.accelerometer.height", "(m), in [-2, 2]", "2.0001", "-2.0"),
+    ("kalman", "sensors.encoder.counts_per_rev", "integer >= 1", "0", "1"),
 ]
 
 
-@pytest.mark.parametrize(("kind", "name", "refused", "accepted"), BOUNDS)
-def test_the_stated_ranges_are_the_checked_ones(kind, name, refused, accepted):
+@pytest.mark.parametrize(("kind", "name", "stated", "refused", "accepted"), BOUNDS)
+def test_the_stated_ranges_are_the_checked_ones(kind, name, stated, refused, accepted):
     s = StudioSession("lqr")
     assert s.switch_estimator(kind) is None
-    doc = {x.name: x.doc for x in s.settings()}[name]
-    assert doc  # every setting states its range
+    assert stated in {x.name: x.doc for x in s.settings()}[name]
     text = s.toml()
     error = s.set(name, refused)
     assert error is not None and "\n" not in error and s.toml() == text
@@ -176,6 +175,9 @@ def test_responses_run_on_the_sensors_through_the_estimator():
     assert {k: tilt["estimation"][k] for k in want} == pytest.approx(want, rel=1e-9)
     assert tilt["theta"] != on_states["theta"]
     assert len(tilt["theta_hat"]) == len(tilt["t"])
+    # the estimate drawn is the one the loop used: its error is the metric segctrl simulate reports
+    err = np.array(tilt["theta"]) - np.array(tilt["theta_hat"])
+    assert np.sqrt(np.mean(err ** 2)) == pytest.approx(want["estimation_rms_theta"], rel=1e-9)
     assert 0 < tilt["estimation"]["estimation_rms_theta"] < 0.05
     # the gyro bias the filter does not see moves the loop
     assert s.set("sensors.gyro.bias", "0.1") is None
