@@ -1,7 +1,9 @@
 """The studio in a real browser: headless Chromium loads the page from ``segctrl studio`` on a
 free port, a weight typed into its control moves the pole map and the margins shown to the
 values ``segctrl design`` gives for that setting, Save writes that design, a bad value shows
-the command line's message next to the control. Skips, with the reason, without Chromium, its
+the command line's message next to the control; switched to a Kalman filter, the page shows
+the margins ``segctrl design --json`` gives under "output_feedback", and the saved file holds
+the [estimator] and [sensors] tables that reproduce them. Skips, with the reason, without Chromium, its
 driver, selenium or Bokeh (as tests/test_report_browser.py)."""
 
 from __future__ import annotations
@@ -96,15 +98,15 @@ def _type(browser, cls: str, text: str) -> None:
     box.send_keys(Keys.END + Keys.BACKSPACE * len(old) + text + Keys.ENTER)
 
 
-def _poles(browser) -> list[list[float]]:
-    return browser.execute_script("""
-        const d = Bokeh.documents[0].get_model_by_name('poles_source').data;
+def _poles(browser, source: str = "poles_source") -> list[list[float]]:
+    return browser.execute_script(f"""
+        const d = Bokeh.documents[0].get_model_by_name('{source}').data;
         const get = k => Array.from(d instanceof Map ? d.get(k) : d[k]);
         return [get('z_re'), get('z_im')];""")
 
 
-def _expected(capsys, tmp_path, max_input: float) -> dict:
-    """``segctrl design --json`` of the shipped LQR with that max_input."""
+def _expected(capsys, tmp_path, max_input: float, estimator: str | None = None) -> dict:
+    """``segctrl design --json`` of the shipped LQR with that max_input (on that estimator)."""
     from segctrl.cli import main
     from segctrl.design import shipped_designs
 
@@ -114,12 +116,24 @@ def _expected(capsys, tmp_path, max_input: float) -> dict:
 
     path = tmp_path / "expected.toml"
     path.write_text(dumps(doc))
-    assert main(["design", str(path), "--json"]) == 0
+    assert main(["design", str(path), "--json", *(["--estimator", estimator] if estimator else [])]) == 0
     return json.loads(capsys.readouterr().out)
 
 
+def _select(browser, cls: str, value: str) -> None:
+    """Choose ``value`` in a Select as a user does."""
+    from selenium.webdriver.support.ui import Select
+
+    box = browser.execute_script(DEEP + f"return deep(document, '.{cls}').shadowRoot.querySelector('select');")
+    Select(box).select_by_value(value)
+
+
 def _margin_cells(rep: dict) -> str:
-    m = rep["margins"]["per_input"]["F_T"]
+    return _cells(rep["margins"]["per_input"]["F_T"])
+
+
+def _cells(m: dict) -> str:
+    """The first cells of a margins table's F_T row, as the page prints them."""
     return (f"F_T{m['gain_margin_db']:.4g}{m['gain_margin_lower_db']:+.4g}{m['gain_margin_upper_db']:+.4g}"
             f"{m['phase_margin_deg']:.4g}{m['disk_margin']['alpha']:.4g}")
 
@@ -161,6 +175,35 @@ def test_change_a_weight_see_the_cli_values_and_save(browser, studio, capsys, tm
 
     assert main(["design", str(saved), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["gains"] == want["gains"]
+
+    # the estimator: switched to a Kalman filter, the loop on the sensors shows segctrl design's output_feedback
+    _select(browser, "studio-estimator-type", "kalman")
+    want_of = _expected(capsys, tmp_path, 40.0, "kalman")["output_feedback"]
+    cells = _cells(want_of["margins"]["F_T"])
+    assert wait_for(lambda: cells in (_text(browser, "studio-output_feedback") or ""), 60), \
+        (_text(browser, "studio-output_feedback"), _text(browser, "studio-status"))
+    zmax = max(abs(complex(*p)) for p in want_of["closed_loop_poles"])
+    assert f"max |z| = {zmax:.5f}" in _text(browser, "studio-output_feedback")
+    assert wait_for(lambda: _poles(browser, "of_poles_source")[0] == [p[0] for p in want_of["closed_loop_poles"]], 10)
+    # its settings appeared; a bad one is refused with the command line's message
+    _type(browser, "studio-estimator-force_noise", "-3")
+    assert wait_for(lambda: "must be >= 0" in (_text(browser, "studio-error-estimator-force_noise") or ""), 30)
+    assert "[estimator] kalman: force_noise = -3" in _text(browser, "studio-error-estimator-force_noise")
+    _type(browser, "studio-sensors-gyro-bias", "0.02")
+    _type(browser, "studio-estimator-force_noise", "30.0")
+    _type(browser, "studio-save-path", "tuned-kalman.toml")
+    assert wait_for(lambda: "force_noise = 30.0" in (_text(browser, "studio-toml") or ""), 60), \
+        (_text(browser, "studio-toml"), _text(browser, "studio-status"))
+    browser.execute_script(DEEP + "deep(document, '.studio-save').shadowRoot.querySelector('button').click();")
+    assert wait_for(lambda: "tuned-kalman.toml" in (_text(browser, "studio-save-status") or ""), 30)
+    saved = studio.folder / "tuned-kalman.toml"
+    doc = tomllib.loads(saved.read_text())
+    assert doc["estimator"] == {"type": "kalman", "force_noise": 30.0} and doc["sensors"] == {"gyro": {"bias": 0.02}}
+    assert main(["design", str(saved), "--json"]) == 0
+    tuned_of = json.loads(capsys.readouterr().out)["output_feedback"]
+    assert tuned_of != want_of
+    assert wait_for(lambda: _cells(tuned_of["margins"]["F_T"]) in (_text(browser, "studio-output_feedback") or ""),
+                    60), _text(browser, "studio-output_feedback")
 
     # every resource came from the studio's own server; the console has no error
     resources = browser.execute_script("return performance.getEntriesByType('resource').map(e => e.name);")
