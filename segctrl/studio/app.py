@@ -646,7 +646,8 @@ def studio_app(design: Any = None, *, start_dir: str | os.PathLike[str] | None =
     Returns
     -------
     callable
-        For ``bokeh.io.show`` in a notebook or a Bokeh ``FunctionHandler``.
+        For ``bokeh.io.show`` in a notebook (:func:`segctrl.studio.notebook`) or a Bokeh
+        ``FunctionHandler``; ``app.pages`` lists its pages, ``app.close_all()`` closes them.
     """
     start = Path(start_dir if start_dir is not None else os.getcwd()).resolve()
     StudioSession(design, start_dir=start, baseline=baseline)  # fail now on a bad design, not per tab
@@ -663,4 +664,5 @@ def studio_app(design: Any = None, *, start_dir: str | os.PathLike[str] | None =
         for page in pages:
             page.close()
     app.close_all = close_all  # type: ignore[attr-defined]
+    app.pages = pages  # type: ignore[attr-defined]
     return app
