@@ -7,9 +7,13 @@ is redesigned) is applied to a :class:`segctrl.studio.model.StudioSession` and e
 the page shows is recomputed and handed to the page's Bokeh models:
 
 - ``check``: the change through the design parser and the controller's checks (redesign);
-- ``views``: gains, poles, margins (``segctrl design``'s report), Bode and Nyquist data;
-- ``views+responses``: the views and the three nonlinear runs (tilt, push, ride) with their
-  verdicts, side by side on two threads as the page computes them
+- ``views``: gains, poles, margins (``segctrl design``'s report), Bode and Nyquist data of the
+  loop on the states (the page shows them as soon as they are ready);
+- ``output_feedback``: for a design on an estimator, the loop on the sensors as ``segctrl
+  design`` reports it (poles of controller and estimator, margins at the plant input with the
+  estimator in the loop, Bode and Nyquist), computed after the views;
+- ``views+responses``: the views, the loop on sensors and the three nonlinear runs (tilt, push,
+  ride) with their verdicts, side by side on two threads as the page computes them
   (:func:`segctrl.studio.model.recompute`);
 - ``page``: writing those results into the page's data sources (a Bokeh document, no browser).
 
@@ -17,9 +21,11 @@ the page shows is recomputed and handed to the page's Bokeh models:
 process's CPU time for it (both threads; less sensitive to the machine's load). The quick Monte Carlo
 (300 samples of the campaign ``robust``'s uncertainty) is timed on its own. Targets on 2
 cores: total <= 200 ms for a linear controller, Monte Carlo <= 2 s; the MPCs are reported
-without a target (the page shows their progress). Side by side, in the same run, the
-baseline the studio replaces: editing the TOML and rerunning ``segctrl design FILE --json``
-and ``segctrl simulate FILE --theta0 0.2 --json`` (two fresh processes).
+without a target (the page shows their progress). The estimator case ``lqg`` (the dLQR on a
+steady-state Kalman filter, the shipped design ``lqg``) is measured against the same 200 ms.
+Side by side, in the same run, the baseline the studio replaces: editing the TOML and
+rerunning ``segctrl design FILE --json`` and ``segctrl simulate FILE --theta0 0.2 --json``
+(two fresh processes).
 
 The 1-minute load average is printed with the numbers: on a shared machine the times are
 upper bounds of what an idle one gives.
@@ -43,6 +49,8 @@ sys.path.insert(0, str(ROOT))
 TARGET_LINEAR_S = 0.200
 TARGET_MC_S = 2.0
 LINEAR = ("lqr", "lqi_speed", "pole_placement", "pid_beta", "pid_cascade")
+#: Linear controllers on an estimator (the shipped design lqg: the dLQR on a Kalman filter).
+ESTIMATOR = ("lqg",)
 NONLINEAR = ("mpc_linear",)
 
 
@@ -67,12 +75,11 @@ def time_changes(design: str, repeats: int) -> dict:
 
     s = StudioSession(design)
     page = _page(s)
-    page_views, page_resp = (page._show_views, page._show_responses) if page is not None else (None, None)
     # warm-up: the engine's compiled kernel loads, caches fill
-    linear_views(s.design, s.controller)
-    responses(s.design, s.controller)
-    phases: dict[str, list[float]] = {"check": [], "views": [], "views+responses": [], "page": [], "total": [],
-                                      "total_cpu": []}
+    linear_views(s.design, s.controller, s.loop)
+    responses(s.design, s.loop)
+    phases: dict[str, list[float]] = {"check": [], "views": [], "output_feedback": [], "views+responses": [],
+                                      "page": [], "total": [], "total_cpu": []}
     for i in range(repeats):
         c0 = time.process_time()
         t0 = time.perf_counter()
@@ -80,15 +87,18 @@ def time_changes(design: str, repeats: int) -> dict:
         assert err is None, err
         t1 = time.perf_counter()
         marks: list[float] = []
-        views, resp = recompute(s.design, s.controller, on_views=lambda _v, m=marks: m.append(time.perf_counter()))
-        t2 = marks[0]
+        views, resp = recompute(s.design, s.controller, s.loop,
+                                on_views=lambda _v, m=marks: m.append(time.perf_counter()),
+                                on_output_feedback=lambda _of, m=marks: m.append(time.perf_counter()))
+        t2, t2b = marks
         t3 = time.perf_counter()
-        if page_views is not None:
-            page_views(views)
-            page_resp(resp)
+        if page is not None:
+            page._show_views(views)
+            page._show_output_feedback(views["output_feedback"])
+            page._show_responses(resp)
         t4 = time.perf_counter()
         c4 = time.process_time()
-        for k, v in zip(phases, (t1 - t0, t2 - t1, t3 - t1, t4 - t3, t4 - t0, c4 - c0), strict=True):
+        for k, v in zip(phases, (t1 - t0, t2 - t1, t2b - t2, t3 - t1, t4 - t3, t4 - t0, c4 - c0), strict=True):
             phases[k].append(v)
     if page is not None:
         page.close()
@@ -130,7 +140,7 @@ def time_cli_baseline(repeats: int) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer repeats, LQR and PID only (a smoke test)")
+    ap.add_argument("--quick", action="store_true", help="fewer repeats, LQR, PID and LQG only (a smoke test)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--repeats", type=int, default=None, help="changes per controller (default 20, quick 3)")
     args = ap.parse_args(argv)
@@ -140,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
                  "target_linear_s": TARGET_LINEAR_S, "target_montecarlo_s": TARGET_MC_S, "controllers": {}}
     for name in linear:
         out["controllers"][name] = {"linear": True, **time_changes(name, repeats)}
+    for name in ESTIMATOR:
+        out["controllers"][name] = {"linear": True, "estimator": "kalman", **time_changes(name, repeats)}
     for name in () if args.quick else NONLINEAR:
         out["controllers"][name] = {"linear": False, **time_changes(name, max(2, repeats // 5))}
     out["montecarlo"] = time_montecarlo(2 if args.quick else 5)
@@ -147,14 +159,20 @@ def main(argv: list[str] | None = None) -> int:
     worst = max(out["controllers"][n]["total"]["median_s"] for n in linear)
     out["linear_worst_median_s"] = worst
     out["meets_targets"] = bool(worst <= TARGET_LINEAR_S and out["montecarlo"]["median_s"] <= TARGET_MC_S)
+    est = max(out["controllers"][n]["total"]["median_s"] for n in ESTIMATOR)
+    out["estimator_worst_median_s"] = est
+    out["estimator_meets_linear_target"] = bool(est <= TARGET_LINEAR_S)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
     print(f"studio: settings change -> recomputed views (server side), {repeats} changes each; "
           f"load {out['load_avg_1min']:.2f} on {out['cpus']} CPUs")
     for name, r in out["controllers"].items():
-        parts = ", ".join(f"{k} {1e3 * r[k]['median_s']:.0f}" for k in ("check", "views", "views+responses", "page"))
+        parts = ", ".join(f"{k} {1e3 * r[k]['median_s']:.0f}" for k in ("check", "views", "output_feedback",
+                                                                         "views+responses", "page"))
         target = f" (target {1e3 * TARGET_LINEAR_S:.0f} ms)" if r["linear"] else " (no target: progress shown)"
+        if r.get("estimator"):
+            name = f"{name}+{r['estimator']}"
         print(f"  {name:15s} total median {1e3 * r['total']['median_s']:6.0f} ms, max {1e3 * r['total']['max_s']:6.0f}"
               f" ms{target}; {parts} ms; CPU {1e3 * r['total_cpu']['median_s']:.0f} ms (both threads)")
     mc = out["montecarlo"]
@@ -163,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     b = out["baseline_cli"]
     print(f"  baseline, edit the file and rerun {b['commands']}: median {b['median_s']:.2f} s")
     print("meets targets" if out["meets_targets"] else "MISSES a target")
+    print(f"on an estimator ({', '.join(ESTIMATOR)}): worst median {1e3 * est:.0f} ms, "
+          + ("meets the 200 ms target" if out["estimator_meets_linear_target"] else "MISSES the 200 ms target"))
     return 0
 
 

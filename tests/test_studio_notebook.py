@@ -1,5 +1,5 @@
 """The studio inside Jupyter, for real: a small notebook executed headlessly on an IPython kernel
-(nbclient) shows the app with :func:`segctrl.studio.notebook`, a client loads it as the cell's
+(nbclient) shows the app with :func:`segctrl.studio.jupyter.notebook`, a client loads it as the cell's
 output does, and the page's document is checked inside the kernel: its views are computed
 (the margins ``segctrl design`` prints), the server listens on the loopback interface only and
 nothing comes from a CDN. Skips, with the reason, without nbclient, ipykernel or Bokeh."""

@@ -19,7 +19,8 @@ def register(sub: Any) -> None:
         help="interactive design studio in the browser: poles, margins, responses, Monte Carlo as you edit",
         description="Start a local web app (Bokeh; pip install 'segctrl[studio]') on 127.0.0.1 and open it "
                     "in the default browser. The page shows the design's settings as controls (with units "
-                    "and ranges) and recomputes the closed-loop poles, margins, Bode and Nyquist, the "
+                    "and ranges; the estimator on the sensors and its settings too) and recomputes the "
+                    "closed-loop poles, margins (with the estimator in the loop), Bode and Nyquist, the "
                     "nonlinear responses (0.2 rad tilt, push, 0 -> 3 -> 5.5 m/s ride) with their verdicts and "
                     "a quick Monte Carlo at each change; Save writes the design as TOML (inside the current "
                     "folder unless confirmed), Report builds its report. Without a design it starts from the "

@@ -4,7 +4,7 @@
 view it shows, computed by the functions the command line and the report use);
 :mod:`segctrl.studio.app` the Bokeh page and :mod:`segctrl.studio.server` its server. Bokeh
 is the optional extra ``studio`` (``pip install "segctrl[studio]"``); only the app and the
-server import it. :func:`notebook` shows the same app in a Jupyter output cell.
+server import it. :func:`~segctrl.studio.jupyter.notebook` shows the same app in a Jupyter output cell.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ views are updated when the result arrives (a newer change makes an older result 
 the quick Monte Carlo runs on a second worker once the user pauses; the report is a child
 process whose progress the page polls.
 
-Notebook: :func:`segctrl.studio.notebook` shows the same app in a Jupyter output cell (Bokeh
+Notebook: :func:`segctrl.studio.jupyter.notebook` shows the same app in a Jupyter output cell (Bokeh
 starts a server in the kernel, on the loopback interface).
 """
 
@@ -646,7 +646,7 @@ def studio_app(design: Any = None, *, start_dir: str | os.PathLike[str] | None =
     Returns
     -------
     callable
-        For ``bokeh.io.show`` in a notebook (:func:`segctrl.studio.notebook`) or a Bokeh
+        For ``bokeh.io.show`` in a notebook (:func:`segctrl.studio.jupyter.notebook`) or a Bokeh
         ``FunctionHandler``; ``app.pages`` lists its pages, ``app.close_all()`` closes them.
     """
     start = Path(start_dir if start_dir is not None else os.getcwd()).resolve()

@@ -138,12 +138,20 @@ def output_feedback_views(design: Any, loop: Any) -> dict[str, Any] | None:
 
 
 def estimation_view(result: Any, loop: Any) -> dict[str, Any]:
-    """The estimated pitch of a run on sensors (replayed from the recorded sensor vectors,
-    :func:`segctrl.estimation.replay.replay_estimates`) and its error metrics
-    (:func:`segctrl.estimation.replay.estimation_metrics`, as ``segctrl simulate`` prints)."""
-    from segctrl.estimation.replay import estimation_metrics, replay_estimates
+    """The estimated pitch and speed of a run on sensors and the error metrics ``segctrl simulate``
+    prints (:func:`segctrl.estimation.replay.estimation_metrics`).
 
-    n = len(result.t)
-    est = replay_estimates(loop.estimator, result.measurements[:n], result.inputs[:n])
-    return {"theta_hat": est[:, 2].tolist(), "x_dot_hat": est[:, 1].tolist(),
-            "estimation": estimation_metrics(result, loop)}
+    The estimates are replayed once from the recorded sensor vectors and applied inputs
+    (:func:`segctrl.estimation.replay.replay_estimates`: exactly those the loop used); the
+    metrics are :func:`segctrl.estimation.replay.trajectory_metrics` of those estimates (handed
+    over as what the controller saw, so the replay is not run a second time).
+    """
+    from segctrl.estimation.replay import replay_estimates, trajectory_metrics
+
+    rows = len(result.t)
+    n = rows - 1 if result.metrics.get("tipped") else rows  # the controller's samples (a tip adds a row)
+    est = np.full((rows, 4), np.nan)
+    est[:n] = replay_estimates(loop.estimator, result.measurements[:n], result.inputs[:n])
+    metrics = trajectory_metrics(result.states[:n], est[:n], result.inputs[:n], None)
+    metrics["estimator"] = loop.estimator.name
+    return {"theta_hat": est[:, 2].tolist(), "x_dot_hat": est[:, 1].tolist(), "estimation": metrics}
