@@ -481,7 +481,7 @@ class StudioPage:
     def _show_output_feedback(self, of: dict[str, Any] | None) -> None:
         """The loop on the sensors: its poles, margins and Bode/Nyquist (as ``segctrl design``'s
         ``"output_feedback"``), or nothing for a loop on the states."""
-        empty = dict(omega=[], mag_db=[], phase_deg=[], re=[], im=[])
+        empty: dict[str, list[float]] = dict(omega=[], mag_db=[], phase_deg=[], re=[], im=[])
         self.src["of_poles_source"].data = ({k: _finite(v) for k, v in of["poles"].items()} if of and "poles" in of
                                             else dict(s_re=[], s_im=[], z_re=[], z_im=[]))
         for inp in INPUT_COLORS:

@@ -655,7 +655,7 @@ def _headline(views: Mapping[str, Any], resp: Mapping[str, Any] | None) -> dict[
     out["estimator"] = (views.get("output_feedback") or {}).get("estimator", "none")
     of = rep.get("output_feedback")
     if of is not None:
-        first = next(iter(of["margins"].values()), {})
+        first: dict[str, Any] = next(iter(of["margins"].values()), {})
         out["with the estimator: max |z|"] = max((abs(complex(*p)) for p in of["closed_loop_poles"]), default=None)
         out["with the estimator: phase margin (deg)"] = first.get("phase_margin_deg")
         out["with the estimator: disk margin alpha"] = (first.get("disk_margin") or {}).get("alpha")

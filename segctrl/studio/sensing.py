@@ -68,7 +68,9 @@ def estimator_settings(kind: str, table: Mapping[str, Any], estimator: Any = Non
 
     defaults = estimator.get_params() if estimator is not None else {}
     out = []
-    for key, (skind, what) in estimator_class(kind).SETTINGS.items():
+    cls: Any = estimator_class(kind)
+    schema: dict[str, tuple[str, str]] = cls.SETTINGS
+    for key, (skind, what) in schema.items():
         doc = f"{what}, {ESTIMATOR_RANGES[kind][key]}" if ESTIMATOR_RANGES[kind][key] else what
         if key in defaults and defaults[key] is not None:
             doc += f"; default {_text(defaults[key])}"
