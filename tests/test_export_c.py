@@ -28,7 +28,7 @@ def test_literals_read_back_exactly():
 
 @needs_cc
 @pytest.mark.parametrize("precision", ["double", "single"])
-@pytest.mark.parametrize("design", LINEAR)
+@pytest.mark.parametrize("design", [*LINEAR, "lqg", "complementary"])
 def test_export_compiles_strict_and_uses_only_libc(design, precision, tmp_path, capsys):
     assert main(["export", design, "--target", "c", "--out", str(tmp_path), "--precision", precision,
                  "--json"]) == 0
@@ -121,15 +121,48 @@ def test_linear_mpc_export_osqp_embedded(tmp_path, capsys):
     assert abs(float(out) - ref[0]) < 1e-2  # the first constrained move (C solved to 1e-9, Python polished)
 
 
-@pytest.mark.parametrize("argv", [["export", "lqg", "--target", "c", "--out", "OUT"],
-                                  ["export", "complementary", "--target", "matlab", "--out", "OUT"],
-                                  ["sil", "lqg"]])
-def test_a_loop_on_an_estimator_is_refused_not_exported_without_it(argv, tmp_path, capsys):
-    """The export writes the controller from the states: a design with an estimator would lose it."""
+def _ekf_design(tmp_path):
+    from pathlib import Path
+
+    from segctrl.design import load_design
+
+    text = (Path(load_design("lqg").source).read_text()
+            .replace('type = "kalman"', 'type = "ekf"').replace('form = "current"', ""))
+    path = tmp_path / "lqg_ekf.toml"
+    path.write_text(text.replace('name = "lqg"', 'name = "lqg_ekf"'))
+    return str(path)
+
+
+@pytest.mark.parametrize("argv", [["export", "EKF", "--target", "c", "--out", "OUT"], ["sil", "EKF"]])
+def test_a_loop_on_the_ekf_is_refused_naming_why(argv, tmp_path, capsys):
+    """The EKF relinearizes at every sample: no linear form, one line naming it, nothing written."""
     from segctrl.cli import main
 
-    argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv]
+    ekf = _ekf_design(tmp_path)
+    argv = [str(tmp_path / "out") if a == "OUT" else (ekf if a == "EKF" else a) for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "[estimator] type =" in err[0] and "cannot be exported" in err[0]
+    assert len(err) == 1 and "[estimator] type = 'ekf'" in err[0] and "not linear" in err[0], err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("design,states", [("lqg", (0, 7)), ("complementary", (2, 5))])
+def test_a_loop_on_a_linear_estimator_takes_the_sensor_readings(design, states, tmp_path, capsys):
+    """The C input is the sensor vector and the command, with units; the step is the loop's one linear form."""
+    from segctrl.design import load_design
+    from segctrl.estimation.settings import loop_from_design
+
+    assert main(["export", design, "--target", "c", "--out", str(tmp_path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["measurement"] == "sensors"
+    assert info["input_fields"] == ["encoder", "gyro", "accel_t", "accel_n", "speed_command"]
+    form = loop_from_design(load_design(design)).linear_form()
+    assert info["n_states"] == form.n_states == sum(states)
+    header = (tmp_path / f"{info['name']}.h").read_text()
+    struct = header[header.index("typedef struct"):header.index(f"}} {info['name']}_input;")]
+    assert re.findall(r"_real (\w+);", struct) == info["input_fields"]
+    for unit in ("(m)", "(rad/s)", "(m/s^2)", "(m/s)"):
+        assert unit in struct
+    assert f"{states[0]} controller, {states[1]} estimator" in header
+    readme = (tmp_path / "README.md").read_text()
+    assert "raw sensor readings" in readme and "w = [encoder, gyro, accel_t, accel_n, speed_command]" in readme

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import json
 import shutil
 
@@ -79,19 +80,81 @@ def test_nonlinear_mpc_sil_refused_with_reason(capsys):
 
 
 @needs_cc
-def test_linear_mpc_compiled_matches_the_qp_optimum():
-    """OSQP's embedded solver (solved to 1e-9, no polishing) in the loop: tilt and the ride's constrained phases.
+def test_linear_mpc_meets_1e_6_against_the_shipped_python_mpc():
+    """OSQP's embedded solver (solved to 1e-9, no polishing) in the loop against the design's own Python MPC.
 
-    Against the Python MPC solved to 1e-10 (the QP's optimum) the compiled MPC is within 1e-6 rad on every
-    scenario; against the shipped design's Python MPC too on the tilt. On the ride, the shipped Python MPC's
-    polishing fails on a few constrained steps and it applies its eps = 1e-5 iterate: the two then differ by
-    that solver's inaccuracy (measured 1.5e-5 rad, 0.17 N), stated here as a bound.
+    The Python MPC polishes; where the first polish fails (four constrained steps of the ride, t = 1.4-7.7 s,
+    with the shifted warm start and the adapted step size) it continues to a hundredth of its tolerance and
+    polishes again, so it applies the QP's optimum there too: equal to the MPC solved to 1e-10 (within 1e-9 rad),
+    and the compiled MPC within 1e-6 rad of it (measured 1.4e-8 rad; inputs 1.0e-4 N and 1e-7 rad).
     """
-    rep = run_sil(load_design("mpc_linear"), substep=5e-3, repeats=1, python_repeats=1, t_end=8.0,
-                  scenario_names=("tilt", "ride"))
+    rep = run_sil(load_design("mpc_linear"), substep=5e-3, repeats=1, python_repeats=1, t_end=8.0)
     assert rep["replay_max_input_diff"] == 0.0
+    assert rep["max_theta_diff"] <= 1e-6 and rep["passed"], rep
+    assert rep["targets"] == {"max_theta_diff": 1e-6, "max_input_diff": None, "input_diff_relative": False}
+    assert rep["max_input_diff_thrust"] <= 1e-3 and rep["max_input_diff_beta"] <= 1e-6, rep  # the stated difference
     for name, tight in rep["tight_python"].items():
+        assert tight["python_max_theta_diff"] <= 1e-9, (name, tight)  # the shipped MPC applies the optimum
         assert tight["max_theta_diff"] <= 1e-6, (name, tight)
-        assert tight["max_input_diff"] <= 1e-3, (name, tight)
-    assert rep["per_scenario"]["tilt"]["max_theta_diff"] <= 1e-6
-    assert rep["max_theta_diff"] <= 1e-4 and rep["max_input_diff_thrust"] <= 0.5
+
+
+def test_python_mpc_repolishes_where_the_first_polish_fails():
+    """The ride's constrained steps: every failed polish is followed by one that succeeds."""
+    from segctrl.controllers.registry import controller_from_design
+    from segctrl.export.sil import sil_scenarios
+    from segctrl.simulate.closedloop import simulate
+
+    mpc = controller_from_design(load_design("mpc_linear"))
+    simulate(mpc, load_design("mpc_linear").params, sil_scenarios()["ride"].replace(t_end=8.0), substep=5e-3)
+    summary = mpc.summary()
+    assert summary["repolished"] >= 1 and summary["polish_failures"] == 0, summary
+
+
+@needs_cc
+@pytest.mark.parametrize("design", ["lqg", "complementary"])
+def test_loop_on_a_linear_estimator_meets_the_linear_targets(design):
+    """The Kalman / complementary filter joined with its controller, the design's sensors in the loop."""
+    rep = run_sil(load_design(design), substep=5e-3, repeats=3, python_repeats=1)
+    assert rep["measurement"] == "sensors" and rep["passed"], rep
+    assert rep["max_theta_diff"] <= 1e-9, rep
+    assert rep["max_input_diff_relative"] <= 1e-9 and rep["targets"]["input_diff_relative"] is True
+    # absolute, stated: lqg 8e-13 N; complementary 6e-9 N (gains of 5.6e3 N/m on 50 m of encoder travel)
+    assert rep["max_input_diff"] <= 1e-7, rep
+    assert rep["replay_max_input_diff"] == 0.0
+    assert all(p["encoder_diff_samples"] == 0 for p in rep["per_scenario"].values())
+
+
+@needs_cc
+def test_loop_on_sensors_in_single_precision_is_stated():
+    """Float rounding moves the wheel by ~1e-7 m and an encoder edge is crossed a sample apart: the loop's answer
+    to that one count bounds the difference (measured 1.2e-4 rad lqg, 1.7e-3 rad complementary)."""
+    rep = run_sil(load_design("lqg"), precision="single", substep=5e-3, repeats=1, python_repeats=1)
+    assert rep["max_theta_diff"] <= 1e-3, rep
+    assert sum(p["encoder_diff_samples"] for p in rep["per_scenario"].values()) > 0
+    assert rep["passed"] is (rep["max_theta_diff"] <= 1e-4)
+
+
+@needs_cc
+def test_sensor_fields_bind_to_the_readings_they_name():
+    """Each C input field set by its name gives the Python loop's step on the sensor vector in its model order."""
+    from segctrl.estimation.settings import loop_from_design
+    from segctrl.export.build import CompiledController
+    from segctrl.export.c_export import c_files
+    from segctrl.export.c_linear import input_fields
+
+    loop = loop_from_design(load_design("complementary"))
+    compiled = CompiledController(c_files(loop, "bind"), "bind", "double", input_fields(loop.linear_form())[0])
+    try:
+        compiled.reset()
+        loop.reset()
+        rng = np.random.default_rng(5)
+        for k in range(50):
+            enc, gyro = 0.01 * k + rng.normal() * 1e-3, rng.normal() * 0.1
+            acc_t, acc_n = rng.normal(), 9.8 + rng.normal()
+            i, o = compiled.Input(), compiled.Output()
+            i.encoder, i.gyro, i.accel_t, i.accel_n, i.speed_command = enc, gyro, acc_t, acc_n, 0.5
+            compiled._step(ctypes.byref(i), ctypes.byref(o))
+            u = loop.step(np.array([enc, gyro, acc_t, acc_n]), 0.01 * k, 0.5)  # [encoder, gyro, accel_t, accel_n]
+            assert abs(o.F_T - np.clip(u[0], -400.0, 400.0)) <= 1e-9 * max(1.0, abs(u[0])), k
+    finally:
+        compiled.cleanup()

@@ -29,7 +29,10 @@ def register(sub: Any) -> None:
                     "closed loop on the nonlinear plant with it in place of the Python controller, on the "
                     "report's tilt, push and ride scenarios; report the largest input and pitch differences "
                     "and both step costs. Targets: double precision <= 1e-9 rad and inputs <= 1e-9; "
-                    "single precision <= 1e-4 rad.")
+                    "single precision <= 1e-4 rad; the linear MPC (OSQP's embedded solver) <= 1e-6 rad. A "
+                    "design with a linear [estimator] runs with the design's sensors in the loop, the C step "
+                    "reading them (inputs then to 1e-9 of the largest applied input); the EKF is refused (not "
+                    "linear).")
     p.add_argument("--precision", choices=("double", "single"), default="double",
                    help="C arithmetic (default double)")
     p.add_argument("--substep", type=_substep, default=1e-3, metavar="S",
@@ -50,8 +53,13 @@ def run(args: argparse.Namespace) -> int:
           f"{rep['compiler']}), .text {rep['text_bytes']} bytes")
     for name, p in rep["per_scenario"].items():
         print(f"  {name:<5} max |dtheta| {p['max_theta_diff']:.3g} rad, max |dF_T| {p['max_input_diff_thrust']:.3g} N, "
-              f"max |dbeta| {p['max_input_diff_beta']:.3g} rad{' (tipped in both)' if p['tipped'] else ''}")
+              f"max |dbeta| {p['max_input_diff_beta']:.3g} rad{' (tipped in both)' if p['tipped'] else ''}"
+              + (f", encoder readings differ at {p['encoder_diff_samples']} samples" if "encoder_diff_samples" in p
+                 else ""))
     limit = "stated" if t["max_input_diff"] is None else f"<= {t['max_input_diff']:g}"
+    if t.get("input_diff_relative"):
+        limit += (f" of the largest applied input; relative {rep['max_input_diff_relative']:.3g}, the loop on the "
+                  "sensors")
     print(f"max_theta_diff {rep['max_theta_diff']:.3g} rad (target <= {t['max_theta_diff']:g}), "
           f"max_input_diff {rep['max_input_diff']:.3g} (target {limit}): {'PASS' if rep['passed'] else 'FAIL'}")
     for name, tight in rep.get("tight_python", {}).items():

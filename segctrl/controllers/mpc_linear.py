@@ -41,6 +41,8 @@ __all__ = ["STATE_SCALE", "LinearMPC"]
 
 _INF = 1e30
 _SOLVED, _SOLVED_INACCURATE = 1, 2  # OSQP status values
+#: A solve whose polishing failed continues to this fraction of eps_abs, eps_rel and is polished again.
+REPOLISH_FACTOR = 1e-2
 
 
 class LinearMPC(MPCBase):
@@ -292,6 +294,7 @@ class LinearMPC(MPCBase):
         super().reset()
         self.iterations_ = []
         self.polish_failures_ = 0
+        self.repolished_ = 0
         self.inaccurate_solves_ = 0
         self.unconstrained_steps_ = 0
 
@@ -351,14 +354,43 @@ class LinearMPC(MPCBase):
             self.inaccurate_solves_ += 1
         elif info.status_val != _SOLVED:
             return None, str(info.status)
-        if self.settings.polish and info.status_polish != 1:
-            self.polish_failures_ += 1
+        if self.settings.polish and info.status_val == _SOLVED and info.status_polish != 1:
+            info, zsol, ysol = self._repolish(ext)
         self._z_prev = np.array(zsol, dtype=float)
         if self.settings.warm_start == "shift":
             self._y_prev = self._shift_dual(np.asarray(ysol, dtype=float))
         zsol = self._z_prev
         du = zsol[self._nxv: self._nxv + self.settings.n_inputs]
         return us + du * self._su, "solved"
+
+    def _repolish(self, ext: Any) -> tuple[Any, NDArray[np.float64], NDArray[np.float64]]:
+        """A solve whose polishing failed, continued to :data:`REPOLISH_FACTOR` times the tolerance
+        from where it stopped, and polished again; the settings restored.
+
+        Polishing guesses the active set from the ADMM iterate; stopped at eps with the step size
+        rho adapted on an earlier QP (warm start), the guess can be wrong and OSQP then returns the
+        unpolished iterate, up to ~0.2 N from the optimum. Continued a few tens of iterations, the
+        active set settles and polishing returns the optimum. Counted in ``polish_failures_`` only
+        when the second polish fails too (the tighter iterate is applied then).
+        """
+        s = self.settings
+        self.repolished_ += 1
+        tight = {"eps_abs": s.eps_abs * REPOLISH_FACTOR, "eps_rel": s.eps_rel * REPOLISH_FACTOR,
+                 "max_iter": int(s.max_iter)}
+        self._solver.update_settings(**tight)
+        try:
+            if ext is None:
+                res = self._solver.solve(raise_error=False)
+                info, zsol, ysol = res.info, res.x, res.y
+            else:
+                ext.solve()
+                info, zsol, ysol = ext.info, ext.solution.x, ext.solution.y
+        finally:
+            self._solver.update_settings(eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=int(s.max_iter))
+        self.iterations_[-1] += int(info.iter)
+        if info.status_val != _SOLVED or info.status_polish != 1:
+            self.polish_failures_ += 1
+        return info, zsol, ysol
 
     def _shift_primal(self, z: NDArray[np.float64], dx0: NDArray[np.float64]) -> NDArray[np.float64]:
         """The last plan moved one sample ahead; its new last stage from the LQR law."""
@@ -418,6 +450,7 @@ class LinearMPC(MPCBase):
         it = np.asarray(self.iterations_)
         out["osqp_iterations_median"] = float(np.median(it)) if it.size else None
         out["polish_failures"] = int(self.polish_failures_)
+        out["repolished"] = int(self.repolished_)
         out["inaccurate_solves"] = int(self.inaccurate_solves_)
         out["unconstrained_steps"] = int(self.unconstrained_steps_)
         out["tolerances"] = {"eps_abs": self.settings.eps_abs, "eps_rel": self.settings.eps_rel,

@@ -91,9 +91,13 @@ class CompiledController:
     name : str
         The library's prefix.
     precision : {"double", "single"}
+    input_fields : tuple of str, optional
+        The ``NAME_input`` fields in order (:func:`segctrl.export.c_linear.input_fields`); by default
+        the states and the speed command (and the rider's lean for the MPC).
     """
 
-    def __init__(self, files: dict[str, str], name: str, precision: str = "double") -> None:
+    def __init__(self, files: dict[str, str], name: str, precision: str = "double",
+                 input_fields: tuple[str, ...] | None = None) -> None:
         self.name, self.precision = name, precision
         self.folder = Path(tempfile.mkdtemp(prefix=f"segctrl-{name}-"))
         for fname, text in files.items():
@@ -103,7 +107,7 @@ class CompiledController:
         vendored = sorted(osqp.rglob("*.c")) if osqp.is_dir() else []
         includes = tuple(f"-I{d}" for d in (osqp, osqp / "inc" / "public", osqp / "inc" / "private")) \
             if vendored else ()
-        self.input_fields = MPC_W_FIELDS if vendored else W_FIELDS
+        self.input_fields = tuple(input_fields) if input_fields else (MPC_W_FIELDS if vendored else W_FIELDS)
         real = "double" if precision == "double" else "float"
         harness = self.folder / f"{name}_replay.c"
         harness.write_text(
@@ -149,10 +153,12 @@ class CompiledController:
         self._reset()
 
     def step(self, w: Any, lean: float = 0.0) -> tuple[float, float]:
-        """One ``NAME_step`` from w = [x, x_dot, theta, theta_dot, speed_command] (and the rider's lean,
-        rad, for a controller that reads it); returns (F_T, beta)."""
+        """One ``NAME_step`` from w = the measurement (the states, or the sensor vector of a loop on an
+        estimator) and the speed command (and the rider's lean, rad, for a controller that reads it);
+        returns (F_T, beta)."""
         i = self._in
-        i.x, i.x_dot, i.theta, i.theta_dot, i.speed_command = (float(v) for v in w[:5])
+        for f, v in zip(self.input_fields[:5], w[:5], strict=True):
+            setattr(i, f, float(v))
         if len(self.input_fields) > 5:
             i.rider_lean = float(lean)
         self._step(ctypes.byref(i), ctypes.byref(self._out))

@@ -50,7 +50,7 @@ def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", nam
     dict
         ``target``, ``name``, ``controller``, ``precision``, ``dt`` (s), ``n_states``, ``files``.
     """
-    from segctrl.export.common import exportable_controller
+    from segctrl.export.common import exportable_controller, is_sensor_loop
     from segctrl.io import atomic_write_text
 
     ctrl = exportable_controller(design, "c")
@@ -62,5 +62,15 @@ def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", nam
         atomic_write_text(out / fname, text)
         written.append(str(out / fname))
     form = ctrl.linear_form()
+    if form is not None:
+        from segctrl.export.c_linear import input_fields
+
+        fields = list(input_fields(form)[0])
+    else:
+        from segctrl.export.c_mpc import MPC_W_FIELDS
+
+        fields = list(MPC_W_FIELDS)
     return {"target": "c", "name": stem, "controller": ctrl.name, "precision": precision, "dt": float(ctrl.dt),
-            "n_states": form.n_states if form is not None else None, "files": written}
+            "n_states": form.n_states if form is not None else None,
+            "measurement": "sensors" if is_sensor_loop(ctrl) else "states", "input_fields": fields,
+            "files": written}

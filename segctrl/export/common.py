@@ -7,7 +7,8 @@ from typing import Any
 
 from segctrl.errors import SegctrlError
 
-__all__ = ["ExportError", "c_identifier", "exportable_controller", "linear_form_for_export"]
+__all__ = ["NONLINEAR_ESTIMATORS", "ExportError", "c_identifier", "exportable_controller", "is_sensor_loop",
+           "linear_form_for_export"]
 
 
 class ExportError(SegctrlError, ValueError):
@@ -37,18 +38,38 @@ def linear_form_for_export(controller: Any, target: str) -> Any:
     return form
 
 
+#: Why a loop on an estimator without a linear form has no export, by estimator type.
+NONLINEAR_ESTIMATORS: dict[str, str] = {
+    "ekf": "the extended Kalman filter is not linear: it integrates the nonlinear plant over each sample, "
+           "relinearizes it and the accelerometer's trigonometric model about every new estimate and "
+           "updates its covariance, so the loop has no fixed discrete state-space to write",
+}
+
+
+def is_sensor_loop(controller: Any) -> bool:
+    """Whether the controller measures through sensors (a loop on an estimator)."""
+    sensors = getattr(controller, "sensors", None)
+    return callable(sensors) and sensors() is not None
+
+
 def exportable_controller(design: Any, target: str) -> Any:
-    """The design's controller for export, or an ExportError when the design runs it on an estimator.
+    """The design's controller for export: with its ``[estimator]``, the loop on the sensors.
 
-    The export writes the controller's own discrete state-space from the states; a design whose
-    ``[estimator]`` (other than ``none``) puts an observer on the sensors between them would be
-    exported without its estimator, so it is refused rather than exported wrong.
+    A linear controller on a linear estimator (Kalman, complementary) is one
+    :class:`~segctrl.controllers.base.DiscreteLinearForm` on w = [encoder, gyro, accel_t, accel_n,
+    speed_command] and is exported as such; a loop that is not linear is refused with the reason
+    (an ExportError naming the design, the estimator and why).
     """
-    from segctrl.controllers.registry import controller_from_design
+    from segctrl.estimation.settings import loop_from_design
 
+    ctrl = loop_from_design(design)
+    if not is_sensor_loop(ctrl) or ctrl.linear_form() is not None:
+        return ctrl
     spec = design.section("estimator")
-    if spec is not None and spec.type != "none":
-        raise ExportError(f"design '{design.name}': [estimator] type = {spec.type!r}: export to {target} writes the "
-                          "controller from the states; a loop on the sensors with its estimator cannot be exported "
-                          "yet (set [estimator] type = \"none\" to export the state feedback alone)")
-    return controller_from_design(design)
+    kind = spec.type if spec is not None else "?"
+    why = NONLINEAR_ESTIMATORS.get(kind)
+    if why is None:  # a linear estimator: the controller is what is not linear
+        why = (f"controller {ctrl.name!r} has no discrete linear state-space, so the loop is not one linear "
+               "system; its C export takes the states, not the sensors")
+    raise ExportError(f"design '{design.name}': [estimator] type = {kind!r}: the loop on the sensors cannot be "
+                      f"exported to {target}: {why}")

@@ -19,9 +19,21 @@ the library replays the run's measurements in one C loop (no Python in between);
 Targets (:data:`TARGETS`): double precision max_theta_diff and inputs <= 1e-9;
 single precision max_theta_diff <= 1e-4 rad (the input difference is stated); the linear MPC
 (:mod:`segctrl.export.c_mpc`: OSQP's embedded solver, no polishing, solved to 1e-9 instead)
-max_theta_diff <= 1e-6 rad. Where the Python MPC's own polishing fails (it then applies its
-eps = 1e-5 iterate), the two differ by that solver's inaccuracy; ``tight_python`` compares both
-with the Python MPC solved to 1e-10, the QP's optimum.
+max_theta_diff <= 1e-6 rad, the input difference stated. The Python MPC polishes its solution
+(and, where a first polish fails, continues to a tighter tolerance and polishes again:
+:meth:`~segctrl.controllers.mpc_linear.LinearMPC._repolish`), so both apply the QP's optimum;
+``tight_python`` states both differences against the Python MPC solved to 1e-10.
+
+A loop on an estimator (a linear controller on a Kalman or complementary filter) is one
+:class:`~segctrl.controllers.base.DiscreteLinearForm` on the sensor vector: both runs measure
+through the design's sensors (the engine's sensor model, same seed), the compiled step takes the
+readings. Its realization multiplies readings of tens of metres (the encoder on the ride) by gains
+of thousands (N/m) whose products cancel, so double rounding alone differs by ~1e-10 N a sample and
+the filter's integrators accumulate it: its inputs are held to 1e-9 *relative* to the largest
+applied input (``max_input_diff_relative``), its pitch to the 1e-9 rad of every linear controller.
+``encoder_diff_samples`` counts the samples whose encoder readings differ between the runs: a
+quantized encoder turns a 1e-7 m difference of wheel travel into one count when it crosses an
+edge (in single precision it does, and the loop answers that count).
 
 The linear MPC runs through ``controller.step`` on the kernel's numpy substeps
 (:class:`PythonStepPolicy`) beside its compiled step, with the rider's lean passed to both.
@@ -45,7 +57,9 @@ SCENARIOS: dict[str, str] = {"tilt": "tilt", "push": "push_step", "ride": "ride"
 #: precision -> (max theta difference in rad, max input difference in N / rad or None: stated only);
 #: "mpc": the linear MPC (OSQP's embedded solver stops at its tolerance, no polishing).
 TARGETS: dict[str, tuple[float, float | None]] = {"double": (1e-9, 1e-9), "single": (1e-4, None),
-                                                  "mpc": (1e-6, None)}
+                                                  "mpc": (1e-6, None), "sensors": (1e-9, 1e-9)}
+#: The targets whose input bound is relative to the largest applied |input| (per channel, at least 1).
+RELATIVE_INPUT_TARGETS = ("sensors",)
 
 
 class CompiledPolicy(Policy):
@@ -102,7 +116,8 @@ def _setup(controller: Any, params: Any, scenario: Any, substep: float) -> tuple
     bs = BatchScenario.from_scenario(scenario)
     model, slope = cl._single_plant(None, params, scenario)
     s0 = cl._initial_states(model, bs.theta0, bs.x_dot0)
-    return cl._setup(bs, s0, dt, n_sub, n_steps, limits), cl._kernel_plant(model, slope)
+    sensors = cl._sensor_table(controller, 1, dt, model.params, slope)  # a loop on an estimator: its sensors
+    return cl._setup(bs, s0, dt, n_sub, n_steps, limits, sensors), cl._kernel_plant(model, slope)
 
 
 def _diff(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
@@ -154,7 +169,8 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     -------
     dict
         ``compiled`` (bool), ``max_input_diff``, ``max_input_diff_thrust`` (N),
-        ``max_input_diff_beta`` (rad), ``max_theta_diff`` (rad), ``step_ns_median``,
+        ``max_input_diff_beta`` (rad), ``max_input_diff_relative`` (each input's difference over its
+        largest applied magnitude, at least 1), ``max_theta_diff`` (rad), ``measurement``, ``step_ns_median``,
         ``python_step_ns_median``, ``replay_max_input_diff``, ``per_scenario``, ``targets``,
         ``passed``, ``text_bytes`` (.text of the object file), ``compiler``.
 
@@ -165,8 +181,8 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     """
     from segctrl.export.build import CompiledController, find_compiler
     from segctrl.export.c_export import c_files
-    from segctrl.export.c_linear import PRECISIONS
-    from segctrl.export.common import ExportError, c_identifier, exportable_controller
+    from segctrl.export.c_linear import PRECISIONS, input_fields
+    from segctrl.export.common import ExportError, c_identifier, exportable_controller, is_sensor_loop
 
     if precision not in PRECISIONS:
         raise ExportError(f"precision = {precision!r}: expected one of {', '.join(PRECISIONS)}")
@@ -174,8 +190,9 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     name = c_identifier(design.name)
     files = c_files(ctrl, name, precision)
     compiler = find_compiler()
-    compiled = CompiledController(files, name, precision)
     form = ctrl.linear_form()
+    sensed = is_sensor_loop(ctrl)
+    compiled = CompiledController(files, name, precision, None if form is None else input_fields(form)[0])
     names = tuple(SCENARIOS) if scenario_names is None else scenario_names
     scen = sil_scenarios()
     per: dict[str, Any] = {}
@@ -198,10 +215,16 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
                                      "max_input_diff": max(_diff(sil["inputs"][0, :, j], opt["inputs"][0, :, j])
                                                            for j in range(2)),
                                      "python_max_theta_diff": _diff(ref["states"][0, :, 2], opt["states"][0, :, 2])}
+            scale = [max(1.0, float(np.nanmax(np.abs(ref["inputs"][0, :, j])))) for j in range(2)]
             per[sname] = {"max_input_diff_thrust": du[0], "max_input_diff_beta": du[1],
+                          "max_input_diff_relative": max(du[0] / scale[0], du[1] / scale[1]),
                           "max_theta_diff": _diff(sil["states"][0, :, 2], ref["states"][0, :, 2]),
                           "tipped": bool(np.isnan(ref["states"][0, -1, 2])),
                           "samples": int(np.sum(np.isfinite(ref["states"][0, :, 2])))}
+            if sensed:
+                ea, eb = sil["measurements"][0, :, 0], ref["measurements"][0, :, 0]
+                both = np.isfinite(ea) & np.isfinite(eb)
+                per[sname]["encoder_diff_samples"] = int(np.sum(ea[both] != eb[both]))
             keep = np.isfinite(sil["measurements"][0, :, 0])
             W = np.column_stack((sil["measurements"][0, keep], setup.r_grid[0, keep], setup.lean_grid[keep]))
             W_all.append(W)
@@ -219,16 +242,23 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         py_ns = _python_step_ns(ctrl, W[: min(len(W), 3000 if form is not None else 600)], python_repeats)
     finally:
         compiled.cleanup()
-    theta_target, input_target = TARGETS[precision if form is not None else "mpc"]
+    kind = "mpc" if form is None else ("sensors" if sensed and precision == "double" else precision)
+    theta_target, input_target = TARGETS[kind]
+    relative = kind in RELATIVE_INPUT_TARGETS
     max_theta = max(p["max_theta_diff"] for p in per.values())
     du_f = max(p["max_input_diff_thrust"] for p in per.values())
     du_b = max(p["max_input_diff_beta"] for p in per.values())
-    passed = max_theta <= theta_target and (input_target is None or max(du_f, du_b) <= input_target)
+    du_rel = max(p["max_input_diff_relative"] for p in per.values())
+    du_checked = du_rel if relative else max(du_f, du_b)
+    passed = max_theta <= theta_target and (input_target is None or du_checked <= input_target)
     return {"design": design.name, "controller": ctrl.name, "precision": precision, "compiled": True,
             "compiler": compiler, "scenarios": list(names),
+            "measurement": "sensors" if sensed else "states",
             "max_input_diff": max(du_f, du_b), "max_input_diff_thrust": du_f, "max_input_diff_beta": du_b,
+            "max_input_diff_relative": du_rel,
             "max_theta_diff": max_theta, "step_ns_median": step_ns, "python_step_ns_median": py_ns,
             "replay_max_input_diff": replay_diff, "text_bytes": compiled.object_text_bytes,
-            "targets": {"max_theta_diff": theta_target, "max_input_diff": input_target},
+            "targets": {"max_theta_diff": theta_target, "max_input_diff": input_target,
+                        "input_diff_relative": relative},
             "passed": bool(passed), "per_scenario": per,
             **({"tight_python": tight_diff} if tight_diff else {})}
