@@ -11,6 +11,9 @@ The .mat file (``scipy.io.savemat``, MATLAB 5 format) holds, for a design ``NAME
 ``u0, Aw, bz, z0``       input offset [F_T, beta], anti-windup gain on u_sat - u, constant state
                          term, initial state
 ``closed_loop_poles``    the sampled closed loop's poles (z), as ``segctrl design`` reports them
+``measurement``          "states", or "sensors" for a loop on an estimator: then w = [encoder (m),
+                         gyro (rad/s), accel_t, accel_n (m/s^2); r] and ``sensor_C``, ``sensor_D``
+                         give the linearized sensors y_k = C s_k + D u_{k-1}
 ``state_names`` ...      signal names (``state_names``, ``input_names``, ``controller_inputs``)
 ``gains``                the controller's gains (a struct, as ``segctrl design --json`` lists them)
 ``limits``               struct thrust_max (N), beta_max (rad), thrust_rate_max (N/s), beta_rate_max (rad/s)
@@ -31,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.export.common import c_identifier, linear_form_for_export
+from segctrl.export.common import c_identifier, is_sensor_loop, linear_form_for_export
 
 __all__ = ["export_matlab", "matlab_data"]
 
@@ -65,9 +68,25 @@ def matlab_data(design: Any) -> dict[str, Any]:
     form = linear_form_for_export(ctrl, "matlab")
     plant = upright_closed_form(design.params)
     disc = plant.discretize(form.dt)
-    poles = np.linalg.eigvals(sampled_closed_loop_matrix(disc, form))
+    sensed = is_sensor_loop(ctrl)
+    extra: dict[str, Any] = {"measurement": "sensors" if sensed else "states"}
+    if sensed:  # the loop on the sensors: y_k = C s_k + D u_{k-1}, the estimator inside the controller
+        from segctrl.estimation.analysis import output_feedback_matrix
+        from segctrl.sensors.model import SENSOR_CHANNELS
+
+        beta = float(getattr(ctrl.estimator, "beta", 0.0))
+        C, D, _ = ctrl.sensors().linear_output(plant, design.params.gravity, theta_star=-beta)
+        poles = np.linalg.eigvals(output_feedback_matrix(plant, C, D, form))
+        names = [name for name, _ in SENSOR_CHANNELS]
+        extra.update(sensor_C=C, sensor_D=D, sensor_names=np.array(names, dtype=object),
+                     sensor_units=np.array([unit for _, unit in SENSOR_CHANNELS], dtype=object),
+                     estimator=str(ctrl.estimator.name))
+        w_names = [*names, CONTROLLER_INPUTS[-1]]
+    else:
+        poles = np.linalg.eigvals(sampled_closed_loop_matrix(disc, form))
+        w_names = list(CONTROLLER_INPUTS)
     lim = ctrl.limits
-    return {
+    return {**extra,
         "design": str(design.name), "controller": str(ctrl.name),
         "plant_A": plant.A, "plant_B": plant.B, "plant_C": plant.C, "plant_D": plant.D,
         "plant_Ad": disc.A, "plant_Bd": disc.B,
@@ -76,7 +95,7 @@ def matlab_data(design: Any) -> dict[str, Any]:
         "closed_loop_poles": poles.astype(complex),
         "state_names": np.array(list(plant.state_names), dtype=object),
         "input_names": np.array(list(plant.input_names), dtype=object),
-        "controller_inputs": np.array(list(CONTROLLER_INPUTS), dtype=object),
+        "controller_inputs": np.array(w_names, dtype=object),
         "gains": _matlab_value(ctrl.summary().get("gains", {})),
         "limits": {"thrust_max": lim.thrust_max, "beta_max": lim.beta_max, "thrust_rate_max": lim.thrust_rate_max,
                    "beta_rate_max": lim.beta_rate_max},
@@ -84,7 +103,22 @@ def matlab_data(design: Any) -> dict[str, Any]:
     }
 
 
-def _script(name: str, mat: str) -> str:
+_SENSOR_LOOP = """% the loop on the sensors: y_k = sensor_C s_k + sensor_D u_{k-1} (the accelerometer feels the input
+% held over the last interval), so the sampled plant carries the last input as two more states
+ns = size(Pd.A, 1); nu = size(Pd.B, 2);
+Pa = ss([Pd.A, zeros(ns, nu); zeros(nu, ns + nu)], [Pd.B; eye(nu)], [S.sensor_C, S.sensor_D], ...
+        zeros(size(S.sensor_C, 1), nu), S.dt, 'InputName', inputs, 'OutputName', cellstr(S.sensor_names));
+% u = K [y; r] (+ u0): the controller with its estimator, on the sensor readings; r stays an input
+CL = feedback(Pa, K(:, 1:4), +1);
+x0 = [0; 0; 0.1; 0; zeros(nu, 1); zeros(size(S.Ac, 1), 1)];
+"""
+_STATE_LOOP = """% u = K [y; r] (+ u0): positive feedback of the measured states, the speed command r stays an input
+CL = feedback(Pd, K(:, 1:4), +1);
+x0 = [0; 0; 0.1; 0; zeros(size(S.Ac, 1), 1)];
+"""
+
+
+def _script(name: str, mat: str, sensed: bool = False) -> str:
     return f"""% {name}_closed_loop.m -- written by segctrl export --target matlab
 % Rebuilds the plant and the controller of design '{name}' as ss objects and closes the loop.
 % Needs the Control System Toolbox. Units: m, m/s, rad, rad/s; F_T in N, beta in rad; dt in s.
@@ -94,13 +128,10 @@ P  = ss(S.plant_A, S.plant_B, S.plant_C, S.plant_D, 'StateName', states, 'InputN
         'OutputName', states);
 Pd = c2d(P, S.dt, 'zoh');                     % equals ss(S.plant_Ad, S.plant_Bd, ..., S.dt)
 K  = ss(S.Ac, S.Bc, S.Cc, S.Dc, S.dt, 'InputName', w, 'OutputName', inputs);
-% u = K [y; r] (+ u0): positive feedback of the measured states, the speed command r stays an input
-CL = feedback(Pd, K(:, 1:4), +1);
-p  = pole(CL);
+{_SENSOR_LOOP if sensed else _STATE_LOOP}p  = pole(CL);
 fprintf('closed-loop poles (z), max |z| = %.6f\\n', max(abs(p)));
 disp([sort(p), sort(S.closed_loop_poles(:))]);
 fprintf('limits: |F_T| <= %g N, |beta| <= %g rad\\n', S.limits.thrust_max, S.limits.beta_max);
-x0 = [0; 0; 0.1; 0; zeros(size(S.Ac, 1), 1)];
 initial(CL, x0, 5); title('{name}: linear closed loop from theta = 0.1 rad (no limits)');
 """
 
@@ -140,7 +171,7 @@ def export_matlab(design: Any, out_dir: str | Path, *, name: str | None = None) 
     out = Path(out_dir)
     mat, script = out / f"{stem}.mat", out / f"{stem}_closed_loop.m"
     atomic_write_bytes(mat, buf.getvalue())
-    atomic_write_text(script, _script(stem, mat.name))
+    atomic_write_text(script, _script(stem, mat.name, data["measurement"] == "sensors"))
     dt = float(data["dt"])
     return {"target": "matlab", "name": stem, "controller": data["controller"], "files": [str(mat), str(script)],
             "n_states": int(data["Ac"].shape[0]), "dt": dt,
