@@ -3,7 +3,9 @@
     python benchmarks/export.py [--quick] [--json]
 
 For every shipped design: the closed loop from the report's tilt (0.2 rad, 16 s) runs on the
-nonlinear plant with the Python controller; its measurements are then replayed through
+nonlinear plant with the Python controller (a design with a linear ``[estimator]``: the controller
+on its estimator, measuring through the design's sensors -- lqg, complementary); its measurements
+(the states, or the sensor readings) are then replayed through
 
 * the generated C library (``segctrl export --target c``, double and single precision,
   compiled with -O2 by the system compiler), one C loop over all samples (no Python in the
@@ -59,19 +61,22 @@ def _python_ns(ctrl: Any, W: np.ndarray, repeats: int) -> float:
 
 
 def bench_design(name: str, quick: bool) -> dict[str, Any]:
-    from segctrl.controllers.registry import controller_from_design
     from segctrl.design import load_design
     from segctrl.export.build import CompiledController
     from segctrl.export.c_export import c_files
-    from segctrl.export.common import ExportError, c_identifier
+    from segctrl.export.c_linear import input_fields
+    from segctrl.export.common import ExportError, c_identifier, exportable_controller, is_sensor_loop
 
     design = load_design(name)
-    ctrl = controller_from_design(design)
-    row: dict[str, Any] = {"design": name, "controller": ctrl.name}
+    row: dict[str, Any] = {"design": name}
     try:
+        ctrl = exportable_controller(design, "c")  # with its [estimator]: the loop on the sensors
+        row.update(controller=ctrl.name, measurement="sensors" if is_sensor_loop(ctrl) else "states")
         c_files(ctrl, "probe")
     except ExportError as exc:
         return {**row, "exported": False, "reason": str(exc)}
+    form = ctrl.linear_form()
+    fields = None if form is None else input_fields(form)[0]
     W = _measurements(ctrl, design.params, 4.0 if quick else 16.0)
     repeats = 5 if quick else 51
     row.update(exported=True, samples=len(W), python_step_ns=_python_ns(ctrl, W, max(1, repeats // 10)))
@@ -82,7 +87,7 @@ def bench_design(name: str, quick: bool) -> dict[str, Any]:
         except ExportError:  # the linear MPC: double precision only
             row[f"c_step_ns_{precision}"] = row[f"text_bytes_{precision}"] = None
             continue
-        comp = CompiledController(files, cname, precision)
+        comp = CompiledController(files, cname, precision, fields)
         try:
             costs = [comp.replay(W)[1] * 1e9 / len(W) for _ in range(repeats)]
         finally:

@@ -18,12 +18,16 @@ __all__ = ["NOT_EXPORTABLE", "c_files", "export_c"]
 #: Why a controller type without a linear form has no C export yet.
 NOT_EXPORTABLE: dict[str, str] = {
     "mpc_nonlinear": (
-        "its C step is not written yet. casadi can generate its default solver (sqpmethod with qrqp) as "
-        "self-contained C (Function.generate: about 2.3 MB of C needing only math.h and stdio.h, no malloc; "
-        "about a minute to compile), but the step around it -- the steady-state target, the shifted initial "
-        "guess of the multiple-shooting variables, the slack and bound vectors, the status acceptance and the "
-        "saturated LQR fallback -- has no C writer; solver = \"ipopt\" cannot be generated at all (IPOPT is a "
-        "library, not generated code)"),
+        "its C step is not written yet, and casadi's generated solver lacks what the step needs. casadi 3.8 "
+        "generates the default solver (sqpmethod with qrqp) as self-contained C (Function.generate: about 2.3 MB "
+        "at horizon 30 needing only math.h, stdarg.h and stdio.h, no malloc; about a minute to compile), but the "
+        "generated function returns 0 whether the SQP converged, stopped at max_iter or at a vanishing step, and "
+        "outputs neither the status nor the iteration count nor the Lagrangian's gradient (error_on_fail changes "
+        "nothing in the code) -- so the Python step's acceptance (converged, or a stationary feasible iterate), its "
+        "cold-start retry and its saturated LQR fallback cannot be decided in C without patching casadi's output; "
+        "the step around it -- the steady-state target, the shifted multiple-shooting guess with its LQR last "
+        "stage, the slack and bound vectors -- has no C writer; solver = \"ipopt\" cannot be generated at all "
+        "(IPOPT is a library, not generated code)"),
 }
 
 
