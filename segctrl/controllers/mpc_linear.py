@@ -23,7 +23,9 @@ new last stage from the LQR law), which halves the iterations against OSQP's own
 
 *Tolerances.* eps_abs = eps_rel = 1e-6 on the scaled QP, with solution polishing: the first
 move is then exact to about 1e-9 scaled, i.e. well under 0.01 N (``benchmarks/mpc.py``
-checks it against a tightly solved reference).
+checks it against a tightly solved reference). Where polishing fails (the active set guessed from
+an iterate stopped at eps, warm started, with a step size adapted on an earlier QP), the solve
+continues to ``REPOLISH_FACTOR`` times eps from where it stopped and is polished again.
 """
 
 from __future__ import annotations
