@@ -99,7 +99,7 @@ def _driven(form: Any) -> list[str]:
 #: settings table leaves them out; the solve-time part shows them from the controller's runs.
 RUN_STATISTICS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_cpu_time_median_ms", "steps", "fallbacks",
                   "fallback_reasons", "osqp_iterations_median", "polish_failures", "inaccurate_solves",
-                  "unconstrained_steps", "iterations_median", "cold_retries")
+                  "unconstrained_steps", "iterations_median", "cold_retries", "repolished")
 
 
 def settings_summary(summary: dict[str, Any]) -> tuple[dict[str, Any], bool]:
