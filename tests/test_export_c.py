@@ -70,7 +70,7 @@ def test_large_state_rate_limits_and_constant_term_compile(tmp_path):
 
 @pytest.mark.parametrize("args,fragment", [
     (["export", "mpc_linear", "--target", "c", "--precision", "single"], "double precision only"),
-    (["export", "mpc_nonlinear", "--target", "c"], "sqpmethod with qrqp"),
+    (["export", "mpc_nonlinear", "--target", "c", "--precision", "single"], "double precision only"),
     (["export", "mpc_linear", "--target", "matlab"], "cannot be exported to matlab"),
     (["export", "lqr", "--target", "fortran"], "invalid choice"),
     (["export", "lqr", "--target", "c", "--precision", "half"], "invalid choice"),
@@ -119,6 +119,28 @@ def test_linear_mpc_export_osqp_embedded(tmp_path, capsys):
 
     ref = controller_from_design(load_design("mpc_linear")).step(np.array([0, 0, 0.15, 0.0]), 0.0, 0.0)
     assert abs(float(out) - ref[0]) < 1e-2  # the first constrained move (C solved to 1e-9, Python polished)
+
+
+@needs_cc
+def test_nonlinear_mpc_export_casadi_generated(tmp_path, capsys):
+    """The shipped NMPC: casadi's solver and RK4 interval as C (libc and libm only, no malloc), its three SQP
+    exits setting the status the step reads; the wrapper compiles with the strict flags."""
+    assert main(["export", "mpc_nonlinear", "--target", "c", "--out", str(tmp_path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["controller"] == "mpc_nonlinear" and info["input_fields"][-1] == "rider_lean"
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted(["mpc_nonlinear.c", "mpc_nonlinear.h", "mpc_nonlinear_casadi.c", "mpc_nonlinear_casadi.h",
+                            "README.md"])
+    solver = (tmp_path / "mpc_nonlinear_casadi.c").read_text()
+    assert not re.search(r"\b(malloc|calloc|realloc)\s*\(", solver)
+    assert set(re.findall(r"#include\s+<(.*?)>", solver)) <= {"math.h", "stdarg.h", "stdio.h"}
+    for status in (1, 2, 3):
+        assert solver.count(f"{{ mpc_nonlinear_sqp_status = {status}; break; }}") == 1
+    src = (tmp_path / "mpc_nonlinear.c").read_text()
+    assert "nmpc(arg, res, iw, wk, mem)" in src and not re.search(r"\b(malloc|calloc|free)\b", src)
+    res = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", f"-I{tmp_path}", "-c", "-o",
+                          str(tmp_path / "w.o"), str(tmp_path / "mpc_nonlinear.c")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
 
 
 def _ekf_design(tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import re
 import shutil
 
 import numpy as np
@@ -73,10 +74,47 @@ def test_no_compiler_one_line_exit_2(monkeypatch, tmp_path, capsys):
     assert len(err) == 1 and "no C compiler found" in err[0]
 
 
-def test_nonlinear_mpc_sil_refused_with_reason(capsys):
-    assert main(["sil", "mpc_nonlinear"]) == 2
+def _short_nmpc(tmp_path, name, **changes):
+    """The shipped nonlinear MPC at horizon 8 (its generated solver compiles in seconds, the shipped one in ~90 s)."""
+    from pathlib import Path
+
+    text = Path(load_design("mpc_nonlinear").source).read_text()
+    for key, value in {"name": f'"{name}"', "horizon": 8, **changes}.items():
+        text, count = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, count=1, flags=re.M)
+        assert count == 1, key
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return load_design(path)
+
+
+@needs_cc
+@pytest.mark.parametrize("changes,paths", [({}, "converged"), ({"max_iter": 2}, "retries and fallbacks"),
+                                           ({"solver": '"rti"'}, "one SQP step")])
+def test_nonlinear_mpc_compiled_matches_python(changes, paths, tmp_path):
+    """casadi's generated SQP in the C step against the Python NMPC: the same iterates to rounding.
+
+    max_iter = 2 makes most constrained solves stop at the iteration limit: they are retried from the cold
+    guess and fall back to the LQR input, in C exactly as often as in Python.
+    """
+    rep = run_sil(_short_nmpc(tmp_path, "nmpc_short", **changes), substep=5e-3, repeats=1, python_repeats=1,
+                  t_end=4.0)
+    assert rep["controller"] == "mpc_nonlinear" and rep["replay_max_input_diff"] == 0.0
+    assert rep["passed"] and rep["max_theta_diff"] <= 1e-9 and rep["max_input_diff"] <= 1e-9, rep
+    for p in rep["per_scenario"].values():
+        assert p["fallbacks"]["python"] == p["fallbacks"]["c"] and p["cold_retries"]["python"] == p["cold_retries"]["c"]
+    fallbacks = sum(p["fallbacks"]["c"] for p in rep["per_scenario"].values())
+    retries = sum(p["cold_retries"]["c"] for p in rep["per_scenario"].values())
+    if paths == "retries and fallbacks":
+        assert fallbacks > 0 and retries > 0, rep["per_scenario"]
+    else:
+        assert fallbacks == 0, rep["per_scenario"]
+
+
+def test_nonlinear_mpc_on_ipopt_is_refused_with_reason(tmp_path, capsys):
+    design = _short_nmpc(tmp_path, "nmpc_ipopt", solver='"ipopt"')
+    assert main(["sil", str(design.source)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "cannot be exported to C" in err[0] and "no C writer" in err[0]
+    assert len(err) == 1 and "cannot be generated" in err[0] and "IPOPT is a library" in err[0], err
 
 
 @needs_cc

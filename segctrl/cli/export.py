@@ -16,7 +16,9 @@ def register(sub: Any) -> None:
         help="write the design's controller as C code (--target c) or MATLAB data (--target matlab)",
         description="--target c: a self-contained C99 library NAME.h/NAME.c with NAME_init, NAME_reset and "
                     "NAME_step (measurements and speed command in, [F_T, beta] out, limits and anti-windup as "
-                    "the engine applies them), an example main loop and a README; every linear controller. "
+                    "the engine applies them), an example main loop and a README; every linear controller (on its "
+                    "sensors with a linear [estimator]), the linear MPC (OSQP's embedded code) and the nonlinear "
+                    "MPC (casadi's generated SQP). "
                     "--target matlab: NAME.mat (plant, controller Ac, Bc, Cc, Dc, dt, gains, limits, "
                     "parameters) and NAME_closed_loop.m rebuilding them as ss objects.")
     p.add_argument("--target", choices=("c", "matlab"), required=True, help="what to write")

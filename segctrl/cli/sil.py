@@ -29,7 +29,7 @@ def register(sub: Any) -> None:
                     "closed loop on the nonlinear plant with it in place of the Python controller, on the "
                     "report's tilt, push and ride scenarios; report the largest input and pitch differences "
                     "and both step costs. Targets: double precision <= 1e-9 rad and inputs <= 1e-9; "
-                    "single precision <= 1e-4 rad; the linear MPC (OSQP's embedded solver) <= 1e-6 rad. A "
+                    "single precision <= 1e-4 rad; the MPCs (OSQP's embedded solver, casadi's SQP) <= 1e-6 rad. A "
                     "design with a linear [estimator] runs with the design's sensors in the loop, the C step "
                     "reading them (inputs then to 1e-9 of the largest applied input); the EKF is refused (not "
                     "linear).")
@@ -55,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {name:<5} max |dtheta| {p['max_theta_diff']:.3g} rad, max |dF_T| {p['max_input_diff_thrust']:.3g} N, "
               f"max |dbeta| {p['max_input_diff_beta']:.3g} rad{' (tipped in both)' if p['tipped'] else ''}"
               + (f", encoder readings differ at {p['encoder_diff_samples']} samples" if "encoder_diff_samples" in p
+                 else "")
+              + (f", LQR fallbacks Python {p['fallbacks']['python']} / C {p['fallbacks']['c']}" if "fallbacks" in p
                  else ""))
     limit = "stated" if t["max_input_diff"] is None else f"<= {t['max_input_diff']:g}"
     if t.get("input_diff_relative"):

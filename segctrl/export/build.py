@@ -64,7 +64,7 @@ def compile_shared(sources: list[Path], out: Path, *, compiler: str | None = Non
         obj = out.parent / f"{src.stem}.{len(objects)}.o"
         _run([cc, *flags, *FP_FLAGS, "-O2", "-fPIC", *extra, "-c", "-o", str(obj), str(src)], cc)
         objects.append(str(obj))
-    _run([cc, "-shared", "-o", str(out), *objects], cc)
+    _run([cc, "-shared", "-o", str(out), *objects, "-lm"], cc)
     return out
 
 
@@ -105,8 +105,9 @@ class CompiledController:
             (self.folder / fname).write_text(text, encoding="utf-8")
         osqp = self.folder / "osqp"
         vendored = sorted(osqp.rglob("*.c")) if osqp.is_dir() else []
+        vendored += sorted(self.folder.glob("*_casadi.c"))  # casadi's generated solver (the nonlinear MPC)
         includes = tuple(f"-I{d}" for d in (osqp, osqp / "inc" / "public", osqp / "inc" / "private")) \
-            if vendored else ()
+            if osqp.is_dir() else ()
         self.input_fields = tuple(input_fields) if input_fields else (MPC_W_FIELDS if vendored else W_FIELDS)
         real = "double" if precision == "double" else "float"
         harness = self.folder / f"{name}_replay.c"
@@ -147,6 +148,17 @@ class CompiledController:
         except (ExportError, OSError, subprocess.SubprocessError):
             return None
         return text_size(obj)
+
+    def counter(self, what: str) -> int | None:
+        """A counter the library exports as ``NAME_<what>()`` (the MPCs: ``fallbacks``, ``retries``), or None."""
+        import ctypes as _ct
+
+        try:
+            fn = getattr(self._lib, f"{self.name}_{what}")
+        except AttributeError:
+            return None
+        fn.restype = _ct.c_long
+        return int(fn())
 
     def reset(self) -> None:
         """The library's ``NAME_reset``."""

@@ -1,9 +1,10 @@
 """``segctrl export --target c``: the design's controller as a C99 library in a folder.
 
-Linear controllers (any :class:`~segctrl.controllers.base.DiscreteLinearForm`) go through
-:func:`segctrl.export.c_linear.generate_c`, the linear MPC through
-:func:`segctrl.export.c_mpc.generate_mpc_c` (OSQP's embedded code generation); the nonlinear MPC
-is refused with what is missing (:data:`NOT_EXPORTABLE`).
+Linear controllers (any :class:`~segctrl.controllers.base.DiscreteLinearForm`, a loop on a linear
+estimator included) go through :func:`segctrl.export.c_linear.generate_c`, the linear MPC through
+:func:`segctrl.export.c_mpc.generate_mpc_c` (OSQP's embedded code generation), the nonlinear MPC
+through :func:`segctrl.export.c_nmpc.generate_nmpc_c` (casadi's code generation of its SQP; not
+with IPOPT).
 """
 
 from __future__ import annotations
@@ -15,20 +16,9 @@ from segctrl.export.common import ExportError, c_identifier
 
 __all__ = ["NOT_EXPORTABLE", "c_files", "export_c"]
 
-#: Why a controller type without a linear form has no C export yet.
-NOT_EXPORTABLE: dict[str, str] = {
-    "mpc_nonlinear": (
-        "its C step is not written yet, and casadi's generated solver lacks what the step needs. casadi 3.8 "
-        "generates the default solver (sqpmethod with qrqp) as self-contained C (Function.generate: about 2.3 MB "
-        "at horizon 30 needing only math.h, stdarg.h and stdio.h, no malloc; about a minute to compile), but the "
-        "generated function returns 0 whether the SQP converged, stopped at max_iter or at a vanishing step, and "
-        "outputs neither the status nor the iteration count nor the Lagrangian's gradient (error_on_fail changes "
-        "nothing in the code) -- so the Python step's acceptance (converged, or a stationary feasible iterate), its "
-        "cold-start retry and its saturated LQR fallback cannot be decided in C without patching casadi's output; "
-        "the step around it -- the steady-state target, the shifted multiple-shooting guess with its LQR last "
-        "stage, the slack and bound vectors -- has no C writer; solver = \"ipopt\" cannot be generated at all "
-        "(IPOPT is a library, not generated code)"),
-}
+#: Why a controller type without a linear form has no C export (none left: the linear MPC goes through
+#: OSQP's code generation, the nonlinear MPC through casadi's; their own settings may still be refused).
+NOT_EXPORTABLE: dict[str, str] = {}
 
 
 def c_files(controller: Any, name: str, precision: str = "double", description: str = "") -> dict[str, str]:
@@ -40,6 +30,10 @@ def c_files(controller: Any, name: str, precision: str = "double", description: 
         from segctrl.export.c_mpc import generate_mpc_c
 
         return generate_mpc_c(controller, name, precision=precision)
+    if form is None and controller.name == "mpc_nonlinear":
+        from segctrl.export.c_nmpc import generate_nmpc_c
+
+        return generate_nmpc_c(controller, name, precision=precision)
     if form is None:
         why = NOT_EXPORTABLE.get(controller.name, "it has no discrete linear state-space")
         raise ExportError(f"controller {controller.name!r} cannot be exported to C: {why}")

@@ -35,7 +35,11 @@ applied input (``max_input_diff_relative``), its pitch to the 1e-9 rad of every 
 quantized encoder turns a 1e-7 m difference of wheel travel into one count when it crosses an
 edge (in single precision it does, and the loop answers that count).
 
-The linear MPC runs through ``controller.step`` on the kernel's numpy substeps
+The nonlinear MPC (:mod:`segctrl.export.c_nmpc`: casadi's generated SQP, the same algorithm as the
+Python solver) has the MPC target; ``fallbacks`` and ``cold_retries`` per scenario count the LQR
+fallbacks and cold-start retries of both (they must agree).
+
+The MPCs run through ``controller.step`` on the kernel's numpy substeps
 (:class:`PythonStepPolicy`) beside its compiled step, with the rider's lean passed to both.
 """
 
@@ -55,7 +59,7 @@ __all__ = ["SCENARIOS", "TARGETS", "CompiledPolicy", "run_sil", "sil_scenarios"]
 #: The report's scenarios SIL runs: our name -> the report's name.
 SCENARIOS: dict[str, str] = {"tilt": "tilt", "push": "push_step", "ride": "ride"}
 #: precision -> (max theta difference in rad, max input difference in N / rad or None: stated only);
-#: "mpc": the linear MPC (OSQP's embedded solver stops at its tolerance, no polishing).
+#: "mpc": the MPCs (OSQP's embedded solver stops at its tolerance, no polishing; casadi's SQP at its own).
 TARGETS: dict[str, tuple[float, float | None]] = {"double": (1e-9, 1e-9), "single": (1e-4, None),
                                                   "mpc": (1e-6, None), "sensors": (1e-9, 1e-9)}
 #: The targets whose input bound is relative to the largest applied |input| (per channel, at least 1).
@@ -198,7 +202,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     per: dict[str, Any] = {}
     tight_diff: dict[str, Any] = {}
     tight = None
-    if form is None and compare_tight:
+    if form is None and compare_tight and ctrl.name == "mpc_linear":
         tight = ctrl.clone(eps_abs=1e-10, eps_rel=1e-10, max_iter=100000)
     W_all, U_all = [], []
     try:
@@ -221,6 +225,10 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
                           "max_theta_diff": _diff(sil["states"][0, :, 2], ref["states"][0, :, 2]),
                           "tipped": bool(np.isnan(ref["states"][0, -1, 2])),
                           "samples": int(np.sum(np.isfinite(ref["states"][0, :, 2])))}
+            if form is None:  # the MPCs: how often each fell back to the LQR input (and retried cold)
+                per[sname]["fallbacks"] = {"python": int(ctrl.fallbacks_), "c": compiled.counter("fallbacks")}
+                if hasattr(ctrl, "retries_"):
+                    per[sname]["cold_retries"] = {"python": int(ctrl.retries_), "c": compiled.counter("retries")}
             if sensed:
                 ea, eb = sil["measurements"][0, :, 0], ref["measurements"][0, :, 0]
                 both = np.isfinite(ea) & np.isfinite(eb)
@@ -239,7 +247,8 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
             _, sec = compiled.replay(W)
             costs.append(sec * 1e9 / len(W))
         step_ns = float(statistics.median(costs))
-        py_ns = _python_step_ns(ctrl, W[: min(len(W), 3000 if form is not None else 600)], python_repeats)
+        rows = 3000 if form is not None else (600 if ctrl.name == "mpc_linear" else 150)
+        py_ns = _python_step_ns(ctrl, W[: min(len(W), rows)], python_repeats)
     finally:
         compiled.cleanup()
     kind = "mpc" if form is None else ("sensors" if sensed and precision == "double" else precision)
