@@ -16,8 +16,9 @@ on its estimator, measuring through the design's sensors -- lqg, complementary);
 microcontroller needs for the step (an x86-64 build here; a Cortex-M build is of that order).
 The linear MPC (OSQP's embedded solver, double precision only) is timed the same way (mean per
 step over the run: most steps take the LQR shortcut, a few solve the QP); its ``text_bytes`` is the
-wrapper's object, ``library_text_bytes`` the whole library with OSQP. The nonlinear MPC has no C
-export (``segctrl export`` says why); it is listed with the reason.
+wrapper's object, ``library_text_bytes`` the whole library with OSQP. The nonlinear MPC (casadi's
+generated SQP inside the same step) likewise, its ``library_text_bytes`` with casadi's solver; its
+2.3 MB of generated C take one to two minutes to compile, most of this benchmark's time.
 --quick: 5 repeats instead of 51 and 4 s instead of 16 s. On a shared machine the numbers are
 upper bounds of what an idle one gives; the 1-minute load average is printed with them.
 """
