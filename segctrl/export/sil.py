@@ -154,7 +154,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     Parameters
     ----------
     design : Design
-        A design with a linear controller.
+        A design with a linear controller (on its sensors with a linear ``[estimator]``) or an MPC.
     precision : {"double", "single"}
         Arithmetic of the generated code.
     substep : float
@@ -181,7 +181,8 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     Raises
     ------
     ExportError
-        The controller cannot be exported (the MPCs), or no C compiler (CompilerError).
+        The controller cannot be exported (a loop on the EKF, the nonlinear MPC on IPOPT, single
+        precision for an MPC), or no C compiler (CompilerError).
     """
     from segctrl.export.build import CompiledController, find_compiler
     from segctrl.export.c_export import c_files
