@@ -300,19 +300,31 @@ def batch_inputs(samples: SampleSet, spec: UncertaintySpec, base: Any) -> tuple[
 def evaluate_chunk(controller: Any, design: Design, samples: SampleSet, spec: UncertaintySpec,
                    t_end: float) -> dict[str, NDArray]:
     """Run one chunk through the closed-loop engine; metric arrays of shape (n,)."""
-    from segctrl.plant.registry import plant_factory, plant_spec
     from segctrl.simulate.closedloop import simulate_batch
 
     params, bs = batch_inputs(samples, spec, base_scenario(design, t_end))
+    res = simulate_batch(controller, params, bs, chunk_size=max(1, len(samples)),
+                         **batch_engine_inputs(controller, design, samples, params, bs))
+    verdict = res.verdict()
+    out = {**res.metrics, "runaway": verdict["runaway"].astype(np.int64), "ok": verdict["ok"].astype(np.int64)}
+    return {k: np.asarray(out[k]) for k in metric_columns(design)}
+
+
+def batch_engine_inputs(controller: Any, design: Design, samples: SampleSet, params: Any,
+                        bs: Any) -> dict[str, Any]:
+    """The keywords of :func:`~segctrl.simulate.closedloop.simulate_batch` for a chunk of samples.
+
+    The slip plant's factory for ``[plant] type = "slip"``, and for a loop on sensors (an
+    estimator) the per-run sensor table with the samples' sensor values and faults.
+    """
+    from segctrl.plant.registry import plant_factory, plant_spec
+
     plant = plant_spec(design)  # [plant] type = "slip": the slip plant, with its slip metrics
     kw: dict[str, Any] = {"plant_factory": plant_factory("slip", plant.slip)} if plant.type == "slip" else {}
     sensors = controller.sensors()
     if sensors is not None:  # a loop on sensors: the sampled sensor values and faults, per run
         kw["sensor_table"] = sensors.table(len(samples), controller.dt, params, bs.slope, samples.columns)
-    res = simulate_batch(controller, params, bs, chunk_size=max(1, len(samples)), **kw)
-    verdict = res.verdict()
-    out = {**res.metrics, "runaway": verdict["runaway"].astype(np.int64), "ok": verdict["ok"].astype(np.int64)}
-    return {k: np.asarray(out[k]) for k in metric_columns(design)}
+    return kw
 
 
 def make_slip_plant(params: Any, slip: Any, slope: float) -> Any:
@@ -376,6 +388,25 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
             "metrics": metrics, "elapsed_s": time.perf_counter() - t0}
 
 
+def estimator_entry(design: Design, name: Any) -> Any:
+    """A ``--controllers`` entry, with a label ``CONTROLLER+ESTIMATOR`` turned into its (label, loop) pair.
+
+    The pair is the one :func:`segctrl.estimation.settings.campaign_controllers` makes for a
+    campaign on estimators (the controller on that estimator and the design's sensors); any other
+    entry is returned as it is.
+    """
+    if not isinstance(name, str) or "+" not in name:
+        return name
+    base, _, est = name.rpartition("+")
+    from segctrl.estimation.registry import ESTIMATOR_TYPES
+
+    if not base or est not in ESTIMATOR_TYPES or est == "none":
+        return name
+    from segctrl.estimation.settings import campaign_controllers
+
+    return campaign_controllers(design, [base], [est])[0]
+
+
 def rerun_sample(design: Design, index: int, controller: str | None = None, *, seed: int | None = None,
                  method: str = "rk4", samples: int | None = None) -> tuple[Any, dict[str, Any], ControllerChoice]:
     """Re-run sample ``index`` of a campaign alone, with its trajectory.
@@ -385,7 +416,10 @@ def rerun_sample(design: Design, index: int, controller: str | None = None, *, s
 
     The sample is redrawn from (seed, index) -- no store needed -- and run through the
     engine's single-run :func:`segctrl.simulate.closedloop.simulate`, the controller
-    designed on the nominal transporter as in the campaign.
+    designed on the nominal transporter as in the campaign. ``controller`` may be a label
+    ``CONTROLLER+ESTIMATOR`` of a campaign on estimators (``--estimator``, e.g. ``lqr+kalman``):
+    such a loop on sensors runs as one run of the campaign's batch engine, with the sample's
+    sensor values and faults, so that its metrics equal the stored ones bit for bit.
 
     Returns
     -------
@@ -406,10 +440,18 @@ def rerun_sample(design: Design, index: int, controller: str | None = None, *, s
         raise SegctrlError(f"index = {index}: the campaign has {size} samples, indices 0..{size - 1} (a larger "
                            "campaign: give its sample count, --samples, or its --store)")
     names = [controller] if controller else list(settings.controllers or ["design"])[:1]
-    choice = resolve_controllers(design, names)[0]
+    choice = resolve_controllers(design, [estimator_entry(design, names[0])])[0]
     ctrl = choice.build(design.params)
     samples = draw_samples(spec, design.params, seed, np.array([index]))
     params, bs = batch_inputs(samples, spec, base_scenario(design, settings.t_end))
+    if ctrl.sensors() is not None:  # a loop on sensors: as the campaign ran it (a batch of one)
+        from segctrl.simulate.closedloop import simulate_batch
+
+        if method != "rk4":
+            raise SegctrlError(f"method = {method!r}: a loop on sensors re-runs with the engine's 'rk4'")
+        batch = simulate_batch(ctrl, params, bs, chunk_size=1, keep_trajectories=True,
+                               **batch_engine_inputs(ctrl, design, samples, params, bs))
+        return batch.run(0), samples.row(0), choice
     from segctrl.plant.registry import plant_spec
 
     plant = plant_spec(design)

@@ -50,7 +50,9 @@ def jsonable(value: Any) -> Any:
 
     Non-finite floats become "inf" / "-inf" / "nan", complex numbers ``[re, im]``, arrays
     and tuples lists, dataclasses (TransporterParams, InputLimits, settings objects)
-    ``{"__class__": name, field: value, ...}``; anything else its ``repr``.
+    ``{"__class__": name, field: value, ...}``, an object with ``get_params`` (a controller or an
+    estimator inside a loop on sensors) ``{"__class__": "module:Class", param: value, ...}``;
+    anything else its ``repr``.
     """
     if value is None or isinstance(value, (bool, str)):
         return value
@@ -70,6 +72,10 @@ def jsonable(value: Any) -> Any:
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {"__class__": type(value).__name__,
                 **{f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}}
+    get_params = getattr(value, "get_params", None)
+    if callable(get_params) and not isinstance(value, type):
+        klass = type(value)
+        return {"__class__": f"{klass.__module__}:{klass.__qualname__}", **jsonable(get_params())}
     return repr(value)
 
 
