@@ -134,6 +134,9 @@ def cases(d: dict[str, Any]) -> dict[str, Case]:
                                                              tip_lines=True, **kw), 4, _shows(th)),
         "plot_solve_times": Case(lambda **kw: P.plot_solve_times(
             {"tilt": np.random.default_rng(0).gamma(2.0, 1.0, 50)}, **kw), 1),
+        "plot_tilt_estimates": Case(lambda **kw: P.plot_tilt_estimates(
+            {"a": {"t": d["closed"].t, "theta": th, "theta_hat": 0.9 * th},
+             "b": {"t": d["closed"].t, "theta": th, "theta_hat": th + 0.01}}, **kw), 2, _shows(np.rad2deg(th))),
     }
 
 
@@ -143,7 +146,7 @@ CASES = sorted([
     "plot_closed_loop", "ClosedLoopResult.plot", "plot_batch_theta", "plot_open_loop", "OpenLoopResult.plot",
     "plot_slip_open_loop", "plot_sweep", "SweepResult.plot", "plot_table2", "plot_sensitivity_law", "plot_pole_map",
     "plot_bode", "plot_nyquist", "plot_root_locus", "plot_recommendation", "plot_upright_fraction",
-    "plot_failure_vs_parameter", "plot_responses", "plot_solve_times", "plot_gang_of_four"])
+    "plot_failure_vs_parameter", "plot_responses", "plot_solve_times", "plot_gang_of_four", "plot_tilt_estimates"])
 #: The single-panel ones (they return their Axes).
 SINGLE = ["plot_batch_theta", "plot_pole_map", "plot_nyquist", "plot_root_locus", "plot_upright_fraction",
           "plot_failure_vs_parameter", "plot_solve_times", "plot_gang_of_four"]

@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["accelerometer_tilt", "estimation_metrics", "replay_estimates", "trajectory_metrics"]
+__all__ = ["accelerometer_tilt", "error_metrics", "estimation_metrics", "replay_estimates", "sampled_estimates",
+           "trajectory_metrics"]
 
 
 def replay_estimates(estimator: Any, measurements: NDArray[np.float64], inputs: NDArray[np.float64]) -> NDArray[
@@ -56,13 +57,27 @@ def estimation_metrics(result: Any, loop: Any) -> dict[str, Any]:
 def trajectory_metrics(states: NDArray[np.float64], measurements: NDArray[np.float64], inputs: NDArray[np.float64],
                        loop: Any) -> dict[str, Any]:
     """:func:`estimation_metrics` from sampled trajectories (K, 4), (K, 4), (K, 2); rows after a tip (NaN) dropped."""
+    truth, est, name = sampled_estimates(states, measurements, inputs, loop)
+    return error_metrics(truth, est, name)
+
+
+def sampled_estimates(states: NDArray[np.float64], measurements: NDArray[np.float64], inputs: NDArray[np.float64],
+                      loop: Any) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
+    """(true states (K', 4), the estimates the loop used (K', 4), estimator name) of sampled trajectories.
+
+    Rows after a tip (NaN) are dropped; for a controller on the states ("none") the estimate is
+    what it measured (the states plus the scenario's noise).
+    """
     keep = np.isfinite(states[:, 2])
     truth, meas, u = states[keep], measurements[keep], inputs[keep]
     estimator = getattr(loop, "estimator", None)
     if estimator is None:
-        est, name = meas, "none"
-    else:
-        est, name = replay_estimates(estimator, meas, u), estimator.name
+        return truth, meas, "none"
+    return truth, replay_estimates(estimator, meas, u), estimator.name
+
+
+def error_metrics(truth: NDArray[np.float64], est: NDArray[np.float64], name: str) -> dict[str, Any]:
+    """``estimator`` and the RMS and max |true - estimated| pitch (rad) and speed (m/s) of (K, 4) arrays."""
     e_th = truth[:, 2] - est[:, 2]
     e_v = truth[:, 1] - est[:, 1]
     return {"estimator": name, "estimation_rms_theta": float(np.sqrt(np.mean(e_th ** 2))),

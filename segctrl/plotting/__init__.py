@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from segctrl.plotting.animation import animate_runs
 from segctrl.plotting.closedloop import plot_batch_theta, plot_closed_loop
+from segctrl.plotting.estimation import plot_tilt_estimates
 from segctrl.plotting.freq import plot_bode, plot_nyquist, plot_root_locus
 from segctrl.plotting.gang import plot_gang_of_four
 from segctrl.plotting.heatmap import plot_sweep
@@ -51,6 +52,7 @@ __all__ = [
     "plot_solve_times",
     "plot_sweep",
     "plot_table2",
+    "plot_tilt_estimates",
     "plot_upright_fraction",
     "styled",
 ]

@@ -6,7 +6,9 @@ Three cheap parts:
   16 s with its push) with a 1 deg/s gyro bias, for the accelerometer alone, the plain
   first-order filter, the complementary filter, the Kalman filter and the EKF, each feeding the
   speed-tracking LQI (``designs/lqi_speed.toml``): one run each (the linear ones in the batch
-  kernel, the EKF stepped; the Kalman filter runs before the EKF, whose table row reads its run);
+  kernel, the EKF stepped; the Kalman filter runs before the EKF, whose table row reads its run),
+  drawn (:func:`tilt_figure`: estimate and truth per estimator, the estimates replayed from the
+  runs' recorded sensors) and tabulated;
 * margins at the plant input of the dLQR (``designs/lqr.toml``) alone and on each linear
   estimator, with the loop-transfer-recovery knob of the Kalman filter;
 * Monte Carlo verdict fractions with the full state and with each linear estimator on the same
@@ -23,7 +25,8 @@ import numpy as np
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table
 
-__all__ = ["MC_SAMPLES", "RIDE_GYRO_BIAS", "prefetch_sensing", "ride_estimation", "sensing_section"]
+__all__ = ["MC_SAMPLES", "RIDE_GYRO_BIAS", "prefetch_sensing", "ride_estimation", "sensing_section",
+           "tilt_figure"]
 
 #: The gyro bias of the ride comparison (rad/s): 1 deg/s.
 RIDE_GYRO_BIAS = float(np.deg2rad(1.0))
@@ -53,11 +56,13 @@ def ride_estimation(estimators: tuple[str, ...] = RIDE_ESTIMATORS) -> dict[str, 
     """Tilt and speed estimation errors on the ride with a 1 deg/s gyro bias, per estimator (rad, m/s).
 
     The entry "accelerometer" is the accelerometer-only tilt atan2(-a_t, a_n) read on the Kalman
-    filter's run.
+    filter's run. Each entry also has ``trace``: the run's samples ``t`` (s), the true pitch
+    ``theta`` and the estimate ``theta_hat`` the loop used (rad), which the figure draws (and the
+    section's summary leaves out).
     """
     from segctrl.controllers.registry import controller_from_design
     from segctrl.estimation import with_estimator
-    from segctrl.estimation.replay import accelerometer_tilt, estimation_metrics, trajectory_metrics
+    from segctrl.estimation.replay import accelerometer_tilt, error_metrics, sampled_estimates
     from segctrl.report.sections.responses import scenarios
     from segctrl.sensors import SensorSet
     from segctrl.simulate.closedloop import simulate, simulate_batch
@@ -71,19 +76,35 @@ def ride_estimation(estimators: tuple[str, ...] = RIDE_ESTIMATORS) -> dict[str, 
         loop = with_estimator(ctrl, name, plant=d.params, sensors=sensors)
         if loop.linear_form() is not None:  # the batch kernel (compiled where numba is installed)
             res = simulate_batch(loop, d.params, ride, keep_trajectories=True)
-            states, meas, u = res.states[0], res.measurements[0], res.inputs[0]
-            m = trajectory_metrics(states, meas, u, loop)
+            t, states, meas, u = res.t, res.states[0], res.measurements[0], res.inputs[0]
             tipped = bool(res.metrics["tipped"][0])
-        else:  # the EKF, stepped
+        else:  # the EKF, stepped (a tipped run's extra row at the tip dropped: samples only)
             run = simulate(loop, d.params, ride)
-            m, tipped = estimation_metrics(run, loop), bool(run.metrics["tipped"])
-        out[name] = {**m, "tipped": tipped}
+            tipped = bool(run.metrics["tipped"])
+            n = len(run.t) - 1 if tipped else len(run.t)
+            t, states, meas, u = run.t[:n], run.states[:n], run.measurements[:n], run.inputs[:n]
+        keep = np.isfinite(states[:, 2])
+        truth, est, label = sampled_estimates(states, meas, u, loop)
+        out[name] = {**error_metrics(truth, est, label), "tipped": tipped,
+                     "trace": {"t": t[keep], "theta": truth[:, 2], "theta_hat": est[:, 2]}}
         if name == "kalman":
-            keep = np.isfinite(states[:, 2])
-            err = states[keep, 2] - accelerometer_tilt(meas[keep])
+            acc = accelerometer_tilt(meas[keep])
+            err = truth[:, 2] - acc
             out["accelerometer"] = {"estimator": "accelerometer", "estimation_rms_theta": float(np.sqrt(np.mean(
-                err ** 2))), "estimation_max_theta": float(np.max(np.abs(err))), "tipped": False}
+                err ** 2))), "estimation_max_theta": float(np.max(np.abs(err))), "tipped": False,
+                "trace": {"t": t[keep], "theta": truth[:, 2], "theta_hat": acc}}
     return out
+
+
+def tilt_figure(traces: dict[str, dict[str, Any]]) -> Any:
+    """The figure of the ride's tilt estimates (:func:`segctrl.plotting.plot_tilt_estimates`), titled."""
+    from segctrl.plotting import plot_tilt_estimates
+
+    labels = {"accelerometer": "accelerometer only", "first_order": "first-order filter",
+              "complementary": "complementary filter", "kalman": "Kalman filter", "ekf": "EKF"}
+    return plot_tilt_estimates({labels.get(k, k): v for k, v in traces.items()},
+                               title=f"Tilt estimate vs truth, ride with a {np.rad2deg(RIDE_GYRO_BIAS):g} deg/s "
+                                     "gyro bias")
 
 
 def _margins() -> list[dict[str, Any]]:
@@ -134,6 +155,12 @@ def sensing_section(ctx: ReportContext) -> Section:
              "estimator, instead of the true state plus noise.")
     ride = ride_estimation(tuple(e for e in RIDE_ESTIMATORS if e not in STEPPED))
     ride.update(ctx.cached("sensing:stepped_ride", lambda: ride_estimation(STEPPED)))
+    ride = {k: dict(v) for k, v in ride.items()}  # (the cached entries keep their traces)
+    traces = {k: ride[k].pop("trace") for k in ("accelerometer", *RIDE_ESTIMATORS)}
+    sec.add(ctx.figure(tilt_figure(traces), "sensing_tilt",
+                       "Tilt estimate against the truth on the ride 0 -> 3 -> 5.5 m/s with a 120 N push and a "
+                       "1 deg/s gyro bias, LQI on each estimate (the accelerometer alone read on the Kalman "
+                       "filter's run): the estimate each loop fed back, replayed from its recorded sensors"))
     rows = []
     for key in ("accelerometer", *RIDE_ESTIMATORS):
         m = ride[key]
