@@ -209,7 +209,17 @@ def _schema_cases():
     for key in LIMIT_KEYS:
         yield "controller.limits", key, "-1.0"
         yield "controller.limits", key, '"abc"'
-    for table in ("transporter", "scenario", "uncertainty", "montecarlo", "controller"):
+    from dataclasses import fields
+
+    from segctrl.estimation.settings import _SENSOR_TABLES
+
+    for sensor, cls in _SENSOR_TABLES.items():
+        for f in fields(cls):
+            yield f"sensors.{sensor}", f.name, '"abc"' if f.type != "str" else "1.5"
+    yield "sensors", "fitted", '"gyro"'
+    yield "sensors", "fitted", '["gyro", "sonar"]'
+    yield "sensors", "fitted", "[]"
+    for table in ("transporter", "scenario", "uncertainty", "montecarlo", "controller", "sensors"):
         yield table, "no_such_key", "1"
 
 
@@ -224,7 +234,7 @@ def _load_sections(text: str, source: str = "bad.toml"):
     from segctrl.design import parse_design
 
     d = parse_design(text, source)
-    for name in ("transporter", "scenario", "uncertainty", "montecarlo", "controller", "plant"):
+    for name in ("transporter", "scenario", "uncertainty", "montecarlo", "controller", "plant", "sensors"):
         d.section(name)
     return d
 

@@ -148,6 +148,14 @@ class Estimator(KeywordParams, ABC):
         """The estimator's linear form; None for a nonlinear estimator (runs stepped)."""
         return None
 
+    def estimated_states(self) -> tuple[bool, bool, bool, bool]:
+        """Which of [x, x_dot, theta, theta_dot] the estimate carries (all, unless a sensor for them is missing)."""
+        return (True, True, True, True)
+
+    def unestimated_reason(self) -> str:
+        """Why the states :meth:`estimated_states` leaves out are not estimated (for the refusal)."""
+        return "from the fitted sensors"
+
     def summary(self) -> dict[str, Any]:
         """JSON-ready description."""
         return {"estimator": self.name, "dt": self.dt}

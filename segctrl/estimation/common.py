@@ -10,7 +10,12 @@ from segctrl.errors import ControllerError
 from segctrl.params import TransporterParams
 from segctrl.sensors.model import SensorSet
 
-__all__ = ["design_inputs"]
+__all__ = ["SENSOR_NEEDS", "check_fitted", "design_inputs", "fitted_channels"]
+
+#: What each estimator needs of the fitted sensors ([sensors] fitted), as the refusal states it.
+SENSOR_NEEDS = ("complementary needs gyro, accelerometer and encoder; first_order needs gyro and accelerometer "
+                "(and the encoder for the position and speed it hands on); kalman and ekf run on any fitted "
+                "sensors from which [x, x_dot, theta, theta_dot, gyro_bias] is detectable")
 
 
 def design_inputs(plant: Any, sensors: Any, dt: Any, beta: Any) -> tuple[Any, TransporterParams, SensorSet, float,
@@ -43,3 +48,56 @@ def design_inputs(plant: Any, sensors: Any, dt: Any, beta: Any) -> tuple[Any, Tr
     if not math.isfinite(params.gravity):  # pragma: no cover - params are validated
         raise ControllerError("gravity must be finite")
     return model, params, sensors, dt, beta
+
+
+def check_fitted(estimator: str, sensors: SensorSet, required: tuple[str, ...]) -> None:
+    """ControllerError unless every sensor of ``required`` is fitted, naming the missing ones and what is allowed.
+
+    Parameters
+    ----------
+    estimator : str
+        The estimator's name ("complementary", ...).
+    sensors : SensorSet
+    required : tuple of str
+        Sensor names (:data:`~segctrl.sensors.model.SENSOR_NAMES`).
+    """
+    missing = sensors.missing(required)
+    if missing:
+        raise ControllerError(f"{estimator} needs the {' and the '.join(missing)}, which the transporter does not "
+                              f"have ([sensors] fitted = {list(sensors.fitted)}); {SENSOR_NEEDS}")
+
+
+def fitted_channels(estimator: str, sensors: SensorSet, channels: Any, allowed: tuple[str, ...]) -> tuple[str, ...]:
+    """The channels an observer uses, in the order of ``allowed``: ``channels`` checked, or the fitted sensors'.
+
+    Parameters
+    ----------
+    estimator : str
+        The estimator's name, for the messages.
+    sensors : SensorSet
+    channels : sequence of str or None
+        The ``channels`` setting; None: every channel of ``allowed`` whose sensor is fitted.
+    allowed : tuple of str
+        The channels the estimator can use (of :data:`~segctrl.sensors.model.CHANNEL_SENSOR`).
+
+    Raises
+    ------
+    ControllerError
+        An unknown or repeated channel, none at all, or a channel of a sensor that is not fitted.
+    """
+    from segctrl.controllers.common import check_choice
+    from segctrl.sensors.model import CHANNEL_SENSOR
+
+    if channels is None:
+        chosen = [ch for ch in allowed if sensors.has(CHANNEL_SENSOR[ch])]
+    else:
+        if isinstance(channels, str) or not isinstance(channels, (list, tuple)):
+            raise ControllerError(f"channels = {channels!r}: must be a list of channels, some of {', '.join(allowed)}")
+        chosen = [check_choice("channels", ch, allowed) for ch in channels]
+        if len(set(chosen)) != len(chosen):
+            raise ControllerError(f"channels = {list(channels)!r}: names a channel twice")
+        for ch in chosen:
+            check_fitted(estimator, sensors, (CHANNEL_SENSOR[ch],))
+    if not chosen:
+        raise ControllerError(f"channels: give at least one of {', '.join(allowed)} (of a fitted sensor)")
+    return tuple(ch for ch in allowed if ch in chosen)

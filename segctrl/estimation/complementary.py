@@ -33,6 +33,7 @@ The estimate handed to the controller is [encoder, filtered speed, tilt, gyro - 
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -40,7 +41,7 @@ import numpy as np
 from segctrl.controllers.common import check_number
 from segctrl.errors import ControllerError
 from segctrl.estimation.base import EstimatorForm, LinearEstimator
-from segctrl.estimation.common import design_inputs
+from segctrl.estimation.common import check_fitted, design_inputs
 
 __all__ = ["ComplementaryFilter", "FirstOrderFilter", "complementary_form"]
 
@@ -84,6 +85,8 @@ def complementary_form(dt: float, gravity: float, crossover: float, bias_bandwid
 class ComplementaryFilter(LinearEstimator):
     """Complementary tilt filter with acceleration compensation and a slow gyro-bias loop.
 
+    Needs the gyro, the accelerometer and the encoder (``[sensors] fitted``).
+
     Parameters
     ----------
     plant : TransporterParams, LinearModel or None
@@ -118,6 +121,7 @@ class ComplementaryFilter(LinearEstimator):
                  beta: float = 0.0) -> None:
         self.plant, self.sensors = plant, sensors
         _model, self.params_, self.sensors_, self.dt, self.beta = design_inputs(plant, sensors, dt, beta)
+        check_fitted(self.name, self.sensors_, ("gyro", "accelerometer", "encoder"))
         self.crossover = check_number("crossover", crossover, minimum=0.0, strict=True, maximum=1.0 / self.dt)
         self.bias_bandwidth = check_number("bias_bandwidth", bias_bandwidth, minimum=0.0, maximum=self.crossover)
         self.speed_bandwidth = check_number("speed_bandwidth", speed_bandwidth, minimum=0.0, strict=True,
@@ -138,6 +142,9 @@ class ComplementaryFilter(LinearEstimator):
 class FirstOrderFilter(LinearEstimator):
     """The plain first-order complementary filter (no compensation, no bias loop).
 
+    Needs the gyro and the accelerometer; without the encoder (``[sensors] fitted``) it hands on
+    zeros for the position and speed, and a controller that feeds them back is refused.
+
     Parameters
     ----------
     plant, sensors, dt, beta
@@ -157,15 +164,28 @@ class FirstOrderFilter(LinearEstimator):
                  speed_bandwidth: float = 20.0, beta: float = 0.0) -> None:
         self.plant, self.sensors = plant, sensors
         _model, self.params_, self.sensors_, self.dt, self.beta = design_inputs(plant, sensors, dt, beta)
+        check_fitted(self.name, self.sensors_, ("gyro", "accelerometer"))
         self.crossover = check_number("crossover", crossover, minimum=0.0, strict=True, maximum=1.0 / self.dt)
         self.speed_bandwidth = check_number("speed_bandwidth", speed_bandwidth, minimum=0.0, strict=True,
                                             maximum=1.0 / self.dt)
         tau = 1.0 / self.crossover
         self.alpha_ = tau / (tau + self.dt)
         # theta = alpha (theta + dt g) + (1 - alpha) theta_acc  <=>  kp dt = 1 - alpha
-        self.form_ = complementary_form(self.dt, self.params_.gravity, self.crossover, 0.0, self.speed_bandwidth,
-                                        False, kp=(1.0 - self.alpha_) / self.dt)
+        form = complementary_form(self.dt, self.params_.gravity, self.crossover, 0.0, self.speed_bandwidth,
+                                  False, kp=(1.0 - self.alpha_) / self.dt)
+        if not self.sensors_.has("encoder"):  # no position or speed: the estimate hands on zeros for them
+            Ce, De = form.Ce.copy(), form.De.copy()
+            Ce[:2], De[:2] = 0.0, 0.0
+            form = replace(form, Ce=Ce, De=De)
+        self.form_ = form
         self.reset()
+
+    def estimated_states(self) -> tuple[bool, bool, bool, bool]:
+        has = self.sensors_.has("encoder")
+        return (has, has, True, True)
+
+    def unestimated_reason(self) -> str:
+        return "without the encoder ([sensors] fitted leaves it out)"
 
     def summary(self) -> dict[str, Any]:
         return {"estimator": self.name, "dt": self.dt, "alpha": self.alpha_, "crossover": self.crossover}

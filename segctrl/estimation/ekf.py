@@ -19,7 +19,8 @@ from numpy.typing import NDArray
 
 from segctrl.controllers.common import check_number
 from segctrl.estimation.base import Estimator
-from segctrl.estimation.common import design_inputs
+from segctrl.estimation.common import design_inputs, fitted_channels
+from segctrl.estimation.kalman import KalmanFilter
 
 __all__ = ["ExtendedKalmanFilter"]
 
@@ -39,6 +40,10 @@ class ExtendedKalmanFilter(Estimator):
         Gyro-bias walk assumed (rad/s/sqrt(s)); default 20 times the sensors' own.
     n_sub : int
         RK4 steps per sample in the prediction, default 1 (one 10 ms step: the plant's poles are near +-4 rad/s).
+    channels : tuple of str, optional
+        Sensor channels used, of "encoder", "gyro", "accel_t"; default those of the fitted sensors
+        (checked as :class:`~segctrl.estimation.kalman.KalmanFilter` checks them: fitted, and the
+        linearized model detectable from them).
     beta : float
         Nominal rider lean (rad).
     """
@@ -48,10 +53,13 @@ class ExtendedKalmanFilter(Estimator):
         "force_noise": ("number", "process-noise force at the plant input (N)"),
                 "lean_noise": ("number", "process-noise lean (rad)"),
                 "bias_walk": ("number", "gyro bias random walk the filter assumes (rad/s/sqrt(s))"),
-                "n_sub": ("number", "RK4 steps per sample in the prediction")}
+                "n_sub": ("number", "RK4 steps per sample in the prediction"),
+                "channels": ("strs", "sensor channels used: encoder, gyro, accel_t (default: the fitted sensors')")}
+    CHANNELS = ("encoder", "gyro", "accel_t")
 
     def __init__(self, plant: Any = None, *, sensors: Any = None, dt: float = 0.01, force_noise: float = 20.0,
-                 lean_noise: float = 0.01, bias_walk: float | None = None, n_sub: int = 1, beta: float = 0.0) -> None:
+                 lean_noise: float = 0.01, bias_walk: float | None = None, n_sub: int = 1,
+                 channels: tuple[str, ...] | None = None, beta: float = 0.0) -> None:
         import casadi as ca
 
         from segctrl.plant.ideal import IdealPlant
@@ -65,6 +73,14 @@ class ExtendedKalmanFilter(Estimator):
         walk = 20.0 * self.sensors_.gyro.bias_random_walk if bias_walk is None else \
             check_number("bias_walk", bias_walk, minimum=0.0, strict=True)
         self.n_sub = int(check_number("n_sub", n_sub, minimum=1, maximum=100))
+        self.channels = channels
+        self.channels_ = fitted_channels(self.name, self.sensors_, channels, self.CHANNELS)
+        sel = [self.CHANNELS.index(ch) for ch in self.channels_]
+        self._sel = np.array(sel, dtype=np.int64)
+        # the linear filter of the same channels: its detectability check, and the covariance to start from
+        self.P0_ = KalmanFilter(plant, sensors=sensors, dt=self.dt, force_noise=self.force_noise,
+                                lean_noise=self.lean_noise, bias_walk=bias_walk, channels=self.channels_,
+                                beta=self.beta).P_
         f = IdealPlant(self.params_).casadi_rhs()
         xi, u, p = ca.SX.sym("xi", 5), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
         h = self.dt / self.n_sub
@@ -81,7 +97,7 @@ class ExtendedKalmanFilter(Estimator):
         g = self.params_.gravity
         acc = self.sensors_.accelerometer
         f_t, _ = specific_force(d[1], d[3], xi[3], ca.sin(th), ca.cos(th), 0.0, 1.0, acc.height, g, 0.0, 1.0)
-        meas = ca.vertcat(xi[0], xi[3] + xi[4], f_t)
+        meas = ca.vertcat(*[ca.vertcat(xi[0], xi[3] + xi[4], f_t)[i] for i in sel])
         # one dense output per call (value, then the Jacobian column-major): one conversion to numpy
         self._f = ca.Function("ekf_f", [xi, u], [ca.vertcat(nxt, ca.vec(ca.densify(ca.jacobian(nxt, xi))))])
         self._h = ca.Function("ekf_h", [xi, p], [ca.vertcat(meas, ca.vec(ca.densify(ca.jacobian(meas, xi))))])
@@ -90,27 +106,20 @@ class ExtendedKalmanFilter(Estimator):
         G[:4, :2] = disc.B
         G[4, 2] = 1.0
         self.Q_ = G @ np.diag([self.force_noise ** 2, self.lean_noise ** 2, walk ** 2 * self.dt]) @ G.T
-        self.R_ = np.diag(self.sensors_.measurement_variance(self.params_.wheel_radius)[:3])
+        self.R_ = np.diag(self.sensors_.measurement_variance(self.params_.wheel_radius)[:3][sel])
         self.u_star_ = np.array([0.0, self.beta])
         self.reset()
 
     def reset(self) -> None:
-        from segctrl.estimation.kalman import KalmanFilter
-
         self._xi = np.array([0.0, 0.0, -self.beta, 0.0, 0.0])
-        # start from the linear filter's steady-state covariance
-        kf = KalmanFilter(self.plant, sensors=self.sensors, dt=self.dt, force_noise=self.force_noise,
-                          lean_noise=self.lean_noise, bias_walk=self.bias_walk, beta=self.beta) \
-            if not hasattr(self, "P0_") else None
-        if kf is not None:
-            self.P0_ = kf.P_
-        self._P = self.P0_.copy()
+        self._P = self.P0_.copy()  # the linear filter's steady-state covariance
         self._p = self.u_star_.copy()
 
     def estimate(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        yv = np.asarray(y, dtype=float).reshape(4)[:3]
+        yv = np.asarray(y, dtype=float).reshape(4)[self._sel]
         out = np.array(self._h(self._xi, self._p).nonzeros())
-        hx, H = out[:3], out[3:].reshape(5, 3).T
+        p = len(self._sel)
+        hx, H = out[:p], out[p:].reshape(5, p).T
         S = H @ self._P @ H.T + self.R_
         K = np.linalg.solve(S, H @ self._P).T
         self._xi = self._xi + K @ (yv - hx)
@@ -127,4 +136,5 @@ class ExtendedKalmanFilter(Estimator):
         self._p = u
 
     def summary(self) -> dict[str, Any]:
-        return {"estimator": self.name, "dt": self.dt, "n_sub": self.n_sub, "jacobians": "casadi AD"}
+        return {"estimator": self.name, "dt": self.dt, "n_sub": self.n_sub, "jacobians": "casadi AD",
+                "channels": list(self.channels_)}

@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from segctrl.controllers.common import check_choice, check_number
 from segctrl.errors import ControllerError
 from segctrl.estimation.base import EstimatorForm, LinearEstimator
-from segctrl.estimation.common import design_inputs
+from segctrl.estimation.common import design_inputs, fitted_channels
 
 __all__ = ["KalmanFilter", "augmented_model", "current_gain", "dlqe", "unobservable_modes"]
 
@@ -132,8 +132,10 @@ class KalmanFilter(LinearEstimator):
         so that a bias left by the calibration is learnt in seconds.
     recovery : float
         Loop-transfer recovery q (N): q^2 added to the F_T process noise; default 0 (none).
-    channels : tuple of str
-        Sensor channels used, of "encoder", "gyro", "accel_t"; default all three.
+    channels : tuple of str, optional
+        Sensor channels used, of "encoder", "gyro", "accel_t"; default those of the fitted
+        sensors (all three with every sensor fitted). A channel of a sensor that is not fitted is
+        refused, and so is a set from which the model is not detectable (naming its modes).
     beta : float
         Nominal rider lean (rad).
     """
@@ -145,12 +147,12 @@ class KalmanFilter(LinearEstimator):
                 "lean_noise": ("number", "process-noise lean (rad)"),
                 "bias_walk": ("number", "gyro bias random walk the filter assumes (rad/s/sqrt(s))"),
                 "recovery": ("number", "loop-transfer recovery q (N); 0: none"),
-                "channels": ("strs", "sensor channels used: encoder, gyro, accel_t")}
+                "channels": ("strs", "sensor channels used: encoder, gyro, accel_t (default: the fitted sensors')")}
     CHANNELS = ("encoder", "gyro", "accel_t")
 
     def __init__(self, plant: Any = None, *, sensors: Any = None, dt: float = 0.01, form: str = "current",
                  force_noise: float = 20.0, lean_noise: float = 0.01, bias_walk: float | None = None,
-                 recovery: float = 0.0, channels: tuple[str, ...] = CHANNELS, beta: float = 0.0) -> None:
+                 recovery: float = 0.0, channels: tuple[str, ...] | None = None, beta: float = 0.0) -> None:
         self.plant, self.sensors = plant, sensors
         model, self.params_, self.sensors_, self.dt, self.beta = design_inputs(plant, sensors, dt, beta)
         self.form = check_choice("form", form, ("current", "predictor"))
@@ -160,12 +162,9 @@ class KalmanFilter(LinearEstimator):
         walk = 20.0 * self.sensors_.gyro.bias_random_walk if bias_walk is None else \
             check_number("bias_walk", bias_walk, minimum=0.0, strict=True)
         self.recovery = check_number("recovery", recovery, minimum=0.0)
-        self.channels = tuple(channels)
-        if not self.channels:
-            raise ControllerError("channels: give at least one of encoder, gyro, accel_t")
-        for ch in self.channels:
-            check_choice("channels", ch, self.CHANNELS)
-        sel = [self.CHANNELS.index(ch) for ch in self.CHANNELS if ch in self.channels]
+        self.channels = channels
+        self.channels_ = fitted_channels(self.name, self.sensors_, channels, self.CHANNELS)
+        sel = [self.CHANNELS.index(ch) for ch in self.channels_]
         theta_star = -self.beta
         C4, D4, y_star = self.sensors_.linear_output(model, self.params_.gravity, theta_star=theta_star)
         Phi, Gam = augmented_model(model, self.dt)
@@ -177,7 +176,7 @@ class KalmanFilter(LinearEstimator):
         ys = y_star[sel]
         unobs = unobservable_modes(Phi, Ca, STATE5)
         if unobs:
-            raise ControllerError(f"channels {', '.join(self.channels)}: the model [x, x_dot, theta, theta_dot, "
+            raise ControllerError(f"channels {', '.join(self.channels_)}: the model [x, x_dot, theta, theta_dot, "
                                   f"gyro_bias] is not detectable from them; unobservable modes: {'; '.join(unobs)}")
         G = np.zeros((5, 3))
         G[:, :2] = Gam
@@ -194,7 +193,7 @@ class KalmanFilter(LinearEstimator):
         self.reset()
 
     def summary(self) -> dict[str, Any]:
-        return {"estimator": self.name, "dt": self.dt, "form": self.form, "channels": list(self.channels),
+        return {"estimator": self.name, "dt": self.dt, "form": self.form, "channels": list(self.channels_),
                 "poles": [[float(z.real), float(z.imag)] for z in self.poles_], "recovery": self.recovery}
 
 

@@ -56,6 +56,7 @@ class OutputFeedback(Controller):
         self.tracks_speed = controller.tracks_speed
         self.speed_note = controller.speed_note
         inner, est = controller.linear_form(), estimator.linear_form()
+        _check_states_estimated(controller, inner, estimator)
         self.form_: DiscreteLinearForm | None = None if inner is None or est is None else est.combine(inner)
         self.reset()
 
@@ -84,3 +85,26 @@ class OutputFeedback(Controller):
 
     def summary(self) -> dict[str, Any]:
         return {**self.controller.summary(), "estimator": self.estimator.summary()}
+
+
+_STATES = ("x", "x_dot", "theta", "theta_dot")
+
+
+def _check_states_estimated(controller: Any, form: DiscreteLinearForm | None, estimator: Any) -> None:
+    """ControllerError if the controller feeds back a state the estimator does not estimate.
+
+    A linear controller uses the states whose columns of its form's Dc or Bc are nonzero; any
+    other controller (an MPC) is taken to use all four.
+    """
+    have = tuple(bool(v) for v in estimator.estimated_states())
+    if all(have):
+        return
+    if form is None:
+        used = [True] * 4
+    else:
+        used = list(np.any(form.Dc[:, :4] != 0.0, axis=0) | np.any(form.Bc[:, :4] != 0.0, axis=0))
+    lacking = [name for name, u, h in zip(_STATES, used, have, strict=True) if u and not h]
+    if lacking:
+        raise ControllerError(f"controller {controller.name} feeds back {', '.join(lacking)}, which the estimator "
+                              f"{estimator.name} cannot estimate {estimator.unestimated_reason()}; fit the sensor, "
+                              "or choose an estimator that estimates them")

@@ -10,12 +10,16 @@
     counts_per_rev = 90
     [sensors.faults]              # SensorFaults fields
 
+    [sensors]                     # or, for a transporter without some sensors:
+    fitted = ["gyro", "encoder"]  # the sensors it has (default all: gyro, accelerometer, encoder)
+
     [estimator]
     type = "kalman"               # one of ESTIMATOR_TYPES
     form = "current"              # then the type's SETTINGS
 
 A design without ``[sensors]`` uses the default sensor set whenever an estimator other than
-``none`` is chosen.
+``none`` is chosen. ``fitted`` lists the sensors the transporter has; a sensor left out has no
+table of its own, and an estimator that needs it is refused (naming it and what is allowed).
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from typing import Any
 from segctrl.design import DesignContext, check_keys
 from segctrl.errors import ControllerError, DesignError, SegctrlError
 from segctrl.estimation.registry import ESTIMATOR_TYPES, estimator_class, with_estimator
-from segctrl.sensors.model import Accelerometer, Gyro, SensorFaults, SensorSet, WheelEncoder
+from segctrl.sensors.model import SENSOR_NAMES, Accelerometer, Gyro, SensorFaults, SensorSet, WheelEncoder
 
 __all__ = ["EstimatorSpec", "loop_from_design", "parse_estimator_table", "parse_sensors_table"]
 
@@ -35,10 +39,25 @@ _SENSOR_TABLES = {"gyro": Gyro, "accelerometer": Accelerometer, "encoder": Wheel
 
 
 def parse_sensors_table(table: Mapping[str, Any], ctx: DesignContext) -> SensorSet:
-    """A :class:`SensorSet` from a ``[sensors]`` table (sub-tables per sensor)."""
-    check_keys(table, list(_SENSOR_TABLES), ctx)
+    """A :class:`SensorSet` from a ``[sensors]`` table (sub-tables per sensor, ``fitted`` the sensors it has)."""
+    check_keys(table, [*_SENSOR_TABLES, "fitted"], ctx)
     parts: dict[str, Any] = {}
+    if "fitted" in table:
+        fitted = table["fitted"]
+        if not isinstance(fitted, list):
+            raise ctx.error("fitted", f"{fitted!r} is not a list: give the sensors fitted, some of "
+                                      f"{', '.join(SENSOR_NAMES)} (e.g. fitted = [\"gyro\", \"encoder\"])")
+        try:
+            parts["fitted"] = SensorSet(fitted=tuple(fitted)).fitted
+        except SegctrlError as exc:
+            raise ctx.error("fitted", str(exc)) from None
+        for name in SENSOR_NAMES:
+            if name in table and name not in parts["fitted"]:
+                raise ctx.error(name, f"the {name} is not fitted (fitted = {list(parts['fitted'])}): remove "
+                                      f"[sensors.{name}] or add \"{name}\" to fitted")
     for name, sub in table.items():
+        if name == "fitted":
+            continue
         if not isinstance(sub, dict):
             raise ctx.error(name, f"must be a table ([sensors.{name}])")
         cls = _SENSOR_TABLES[name]

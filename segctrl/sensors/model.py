@@ -39,10 +39,12 @@ from segctrl.errors import ParameterError
 from segctrl.validation import Choice, Interval
 
 __all__ = [
+    "CHANNEL_SENSOR",
     "DEG",
     "SAMPLED_KEYS",
     "SENSOR_CHANNELS",
     "SENSOR_COLUMNS",
+    "SENSOR_NAMES",
     "Accelerometer",
     "Gyro",
     "SensorFaults",
@@ -201,6 +203,12 @@ class SensorFaults:
 SAMPLED_KEYS: tuple[str, ...] = ("gyro_bias", "gyro_noise_density", "accel_noise_density", "encoder_counts",
                                  "imu_tilt", "gyro_bias_step", "gyro_bias_step_time", "encoder_dropout_time",
                                  "encoder_dropout_length", "accel_full_scale")
+#: The sensors a transporter can have fitted (:attr:`SensorSet.fitted`), in the canonical order.
+SENSOR_NAMES: tuple[str, ...] = ("gyro", "accelerometer", "encoder")
+#: Which sensor each channel of the sensor vector comes from.
+CHANNEL_SENSOR: dict[str, str] = {"encoder": "encoder", "gyro": "gyro", "accel_t": "accelerometer",
+                                  "accel_n": "accelerometer"}
+
 #: The per-run parameter columns the kernels read (:meth:`SensorSet.table`), in order.
 SENSOR_COLUMNS: tuple[str, ...] = (
     "gyro_std", "gyro_bias", "gyro_rw_std", "gyro_scale", "gyro_max", "acc_std", "acc_bias", "acc_max",
@@ -218,12 +226,17 @@ class SensorSet:
     accelerometer : Accelerometer
     encoder : WheelEncoder
     faults : SensorFaults
+    fitted : tuple of str
+        The sensors the transporter has, of :data:`SENSOR_NAMES` (default all three; stored in
+        that order). The sensor vector keeps its four channels; an estimator uses only the
+        channels of fitted sensors and refuses to run without a sensor it needs.
     """
 
     gyro: Gyro = field(default_factory=Gyro)
     accelerometer: Accelerometer = field(default_factory=Accelerometer)
     encoder: WheelEncoder = field(default_factory=WheelEncoder)
     faults: SensorFaults = field(default_factory=SensorFaults)
+    fitted: tuple[str, ...] = SENSOR_NAMES
 
     def __post_init__(self) -> None:
         for name, cls in (("gyro", Gyro), ("accelerometer", Accelerometer), ("encoder", WheelEncoder),
@@ -231,6 +244,25 @@ class SensorSet:
             if not isinstance(getattr(self, name), cls):
                 raise ParameterError(f"sensors.{name}: expected a {cls.__name__}, got "
                                      f"{type(getattr(self, name)).__name__}")
+        fitted = self.fitted
+        if isinstance(fitted, str) or not isinstance(fitted, (list, tuple)):
+            raise ParameterError(f"sensors.fitted = {fitted!r}: must be a list of sensor names, some of "
+                                 f"{', '.join(SENSOR_NAMES)}")
+        choice = Choice(SENSOR_NAMES)
+        names = [choice.check("sensors.fitted", v) for v in fitted]
+        if not names:
+            raise ParameterError(f"sensors.fitted = []: name at least one sensor of {', '.join(SENSOR_NAMES)}")
+        if len(set(names)) != len(names):
+            raise ParameterError(f"sensors.fitted = {list(fitted)!r}: names a sensor twice")
+        object.__setattr__(self, "fitted", tuple(n for n in SENSOR_NAMES if n in names))
+
+    def has(self, sensor: str) -> bool:
+        """Whether ``sensor`` (one of :data:`SENSOR_NAMES`) is fitted."""
+        return sensor in self.fitted
+
+    def missing(self, required: tuple[str, ...] | list[str]) -> list[str]:
+        """The sensors of ``required`` that are not fitted, in the canonical order."""
+        return [n for n in SENSOR_NAMES if n in required and n not in self.fitted]
 
     def replace(self, **changes: Any) -> SensorSet:
         """A copy with some sensors replaced."""
