@@ -28,7 +28,7 @@ def test_literals_read_back_exactly():
 
 @needs_cc
 @pytest.mark.parametrize("precision", ["double", "single"])
-@pytest.mark.parametrize("design", LINEAR)
+@pytest.mark.parametrize("design", [*LINEAR, "lqg", "complementary"])
 def test_export_compiles_strict_and_uses_only_libc(design, precision, tmp_path, capsys):
     assert main(["export", design, "--target", "c", "--out", str(tmp_path), "--precision", precision,
                  "--json"]) == 0
@@ -70,7 +70,7 @@ def test_large_state_rate_limits_and_constant_term_compile(tmp_path):
 
 @pytest.mark.parametrize("args,fragment", [
     (["export", "mpc_linear", "--target", "c", "--precision", "single"], "double precision only"),
-    (["export", "mpc_nonlinear", "--target", "c"], "sqpmethod with qrqp"),
+    (["export", "mpc_nonlinear", "--target", "c", "--precision", "single"], "double precision only"),
     (["export", "mpc_linear", "--target", "matlab"], "cannot be exported to matlab"),
     (["export", "lqr", "--target", "fortran"], "invalid choice"),
     (["export", "lqr", "--target", "c", "--precision", "half"], "invalid choice"),
@@ -121,15 +121,70 @@ def test_linear_mpc_export_osqp_embedded(tmp_path, capsys):
     assert abs(float(out) - ref[0]) < 1e-2  # the first constrained move (C solved to 1e-9, Python polished)
 
 
-@pytest.mark.parametrize("argv", [["export", "lqg", "--target", "c", "--out", "OUT"],
-                                  ["export", "complementary", "--target", "matlab", "--out", "OUT"],
-                                  ["sil", "lqg"]])
-def test_a_loop_on_an_estimator_is_refused_not_exported_without_it(argv, tmp_path, capsys):
-    """The export writes the controller from the states: a design with an estimator would lose it."""
+@needs_cc
+def test_nonlinear_mpc_export_casadi_generated(tmp_path, capsys):
+    """The shipped NMPC: casadi's solver and RK4 interval as C (libc and libm only, no malloc), its three SQP
+    exits setting the status the step reads; the wrapper compiles with the strict flags."""
+    assert main(["export", "mpc_nonlinear", "--target", "c", "--out", str(tmp_path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["controller"] == "mpc_nonlinear" and info["input_fields"][-1] == "rider_lean"
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted(["mpc_nonlinear.c", "mpc_nonlinear.h", "mpc_nonlinear_casadi.c", "mpc_nonlinear_casadi.h",
+                            "README.md"])
+    solver = (tmp_path / "mpc_nonlinear_casadi.c").read_text()
+    assert not re.search(r"\b(malloc|calloc|realloc)\s*\(", solver)
+    assert set(re.findall(r"#include\s+<(.*?)>", solver)) <= {"math.h", "stdarg.h", "stdio.h"}
+    for status in (1, 2, 3):
+        assert solver.count(f"{{ mpc_nonlinear_sqp_status = {status}; break; }}") == 1
+    src = (tmp_path / "mpc_nonlinear.c").read_text()
+    assert "nmpc(arg, res, iw, wk, mem)" in src and not re.search(r"\b(malloc|calloc|free)\b", src)
+    res = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", f"-I{tmp_path}", "-c", "-o",
+                          str(tmp_path / "w.o"), str(tmp_path / "mpc_nonlinear.c")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+
+
+def _ekf_design(tmp_path):
+    from pathlib import Path
+
+    from segctrl.design import load_design
+
+    text = (Path(load_design("lqg").source).read_text()
+            .replace('type = "kalman"', 'type = "ekf"').replace('form = "current"', ""))
+    path = tmp_path / "lqg_ekf.toml"
+    path.write_text(text.replace('name = "lqg"', 'name = "lqg_ekf"'))
+    return str(path)
+
+
+@pytest.mark.parametrize("argv", [["export", "EKF", "--target", "c", "--out", "OUT"], ["sil", "EKF"]])
+def test_a_loop_on_the_ekf_is_refused_naming_why(argv, tmp_path, capsys):
+    """The EKF relinearizes at every sample: no linear form, one line naming it, nothing written."""
     from segctrl.cli import main
 
-    argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv]
+    ekf = _ekf_design(tmp_path)
+    argv = [str(tmp_path / "out") if a == "OUT" else (ekf if a == "EKF" else a) for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "[estimator] type =" in err[0] and "cannot be exported" in err[0]
+    assert len(err) == 1 and "[estimator] type = 'ekf'" in err[0] and "not linear" in err[0], err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("design,states", [("lqg", (0, 7)), ("complementary", (2, 5))])
+def test_a_loop_on_a_linear_estimator_takes_the_sensor_readings(design, states, tmp_path, capsys):
+    """The C input is the sensor vector and the command, with units; the step is the loop's one linear form."""
+    from segctrl.design import load_design
+    from segctrl.estimation.settings import loop_from_design
+
+    assert main(["export", design, "--target", "c", "--out", str(tmp_path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["measurement"] == "sensors"
+    assert info["input_fields"] == ["encoder", "gyro", "accel_t", "accel_n", "speed_command"]
+    form = loop_from_design(load_design(design)).linear_form()
+    assert info["n_states"] == form.n_states == sum(states)
+    header = (tmp_path / f"{info['name']}.h").read_text()
+    struct = header[header.index("typedef struct"):header.index(f"}} {info['name']}_input;")]
+    assert re.findall(r"_real (\w+);", struct) == info["input_fields"]
+    for unit in ("(m)", "(rad/s)", "(m/s^2)", "(m/s)"):
+        assert unit in struct
+    assert f"{states[0]} controller, {states[1]} estimator" in header
+    readme = (tmp_path / "README.md").read_text()
+    assert "raw sensor readings" in readme and "w = [encoder, gyro, accel_t, accel_n, speed_command]" in readme

@@ -1,9 +1,10 @@
 """``segctrl export --target c``: the design's controller as a C99 library in a folder.
 
-Linear controllers (any :class:`~segctrl.controllers.base.DiscreteLinearForm`) go through
-:func:`segctrl.export.c_linear.generate_c`, the linear MPC through
-:func:`segctrl.export.c_mpc.generate_mpc_c` (OSQP's embedded code generation); the nonlinear MPC
-is refused with what is missing (:data:`NOT_EXPORTABLE`).
+Linear controllers (any :class:`~segctrl.controllers.base.DiscreteLinearForm`, a loop on a linear
+estimator included) go through :func:`segctrl.export.c_linear.generate_c`, the linear MPC through
+:func:`segctrl.export.c_mpc.generate_mpc_c` (OSQP's embedded code generation), the nonlinear MPC
+through :func:`segctrl.export.c_nmpc.generate_nmpc_c` (casadi's code generation of its SQP; not
+with IPOPT).
 """
 
 from __future__ import annotations
@@ -15,16 +16,9 @@ from segctrl.export.common import ExportError, c_identifier
 
 __all__ = ["NOT_EXPORTABLE", "c_files", "export_c"]
 
-#: Why a controller type without a linear form has no C export yet.
-NOT_EXPORTABLE: dict[str, str] = {
-    "mpc_nonlinear": (
-        "its C step is not written yet. casadi can generate its default solver (sqpmethod with qrqp) as "
-        "self-contained C (Function.generate: about 2.3 MB of C needing only math.h and stdio.h, no malloc; "
-        "about a minute to compile), but the step around it -- the steady-state target, the shifted initial "
-        "guess of the multiple-shooting variables, the slack and bound vectors, the status acceptance and the "
-        "saturated LQR fallback -- has no C writer; solver = \"ipopt\" cannot be generated at all (IPOPT is a "
-        "library, not generated code)"),
-}
+#: Why a controller type without a linear form has no C export (none left: the linear MPC goes through
+#: OSQP's code generation, the nonlinear MPC through casadi's; their own settings may still be refused).
+NOT_EXPORTABLE: dict[str, str] = {}
 
 
 def c_files(controller: Any, name: str, precision: str = "double", description: str = "") -> dict[str, str]:
@@ -36,6 +30,10 @@ def c_files(controller: Any, name: str, precision: str = "double", description: 
         from segctrl.export.c_mpc import generate_mpc_c
 
         return generate_mpc_c(controller, name, precision=precision)
+    if form is None and controller.name == "mpc_nonlinear":
+        from segctrl.export.c_nmpc import generate_nmpc_c
+
+        return generate_nmpc_c(controller, name, precision=precision)
     if form is None:
         why = NOT_EXPORTABLE.get(controller.name, "it has no discrete linear state-space")
         raise ExportError(f"controller {controller.name!r} cannot be exported to C: {why}")
@@ -50,7 +48,7 @@ def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", nam
     dict
         ``target``, ``name``, ``controller``, ``precision``, ``dt`` (s), ``n_states``, ``files``.
     """
-    from segctrl.export.common import exportable_controller
+    from segctrl.export.common import exportable_controller, is_sensor_loop
     from segctrl.io import atomic_write_text
 
     ctrl = exportable_controller(design, "c")
@@ -62,5 +60,15 @@ def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", nam
         atomic_write_text(out / fname, text)
         written.append(str(out / fname))
     form = ctrl.linear_form()
+    if form is not None:
+        from segctrl.export.c_linear import input_fields
+
+        fields = list(input_fields(form)[0])
+    else:
+        from segctrl.export.c_mpc import MPC_W_FIELDS
+
+        fields = list(MPC_W_FIELDS)
     return {"target": "c", "name": stem, "controller": ctrl.name, "precision": precision, "dt": float(ctrl.dt),
-            "n_states": form.n_states if form is not None else None, "files": written}
+            "n_states": form.n_states if form is not None else None,
+            "measurement": "sensors" if is_sensor_loop(ctrl) else "states", "input_fields": fields,
+            "files": written}
