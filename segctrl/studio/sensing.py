@@ -34,7 +34,8 @@ ESTIMATOR_RANGES: dict[str, dict[str, str]] = {
                "bias_walk": "> 0 (default: 20 x the gyro's bias_random_walk)", "recovery": ">= 0",
                "channels": "a list of at least one"},
     "ekf": {"force_noise": ">= 0", "lean_noise": ">= 0",
-            "bias_walk": "> 0 (default: 20 x the gyro's bias_random_walk)", "n_sub": "integer in [1, 100]"},
+            "bias_walk": "> 0 (default: 20 x the gyro's bias_random_walk)", "n_sub": "integer in [1, 100]",
+            "channels": "a list of at least one"},
 }
 
 #: ``sensors.<sensor>.<field>`` -> (kind, what it is with its unit and range), the ranges the
