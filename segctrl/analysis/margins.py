@@ -68,7 +68,8 @@ def _siso(L: Any, discrete_dt: float | None) -> tuple[NDArray[np.float64], ...]:
     return m.A, m.B, m.C, m.D, dt  # type: ignore[return-value]
 
 
-#: A point where cond(s I - A) reaches this is treated as singular (a pole on the axis, within rounding).
+#: A point where the 1-norm condition number of (s I - A) reaches this is treated as singular
+#: (a pole on the axis, within rounding).
 SINGULAR_COND = 1e14
 #: Where cond(s I - A) reaches this (error bound cond * eps > 1e-8), the balanced realization is used.
 BALANCE_COND = 1e8
@@ -98,13 +99,30 @@ def _solve_points(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.
     n = A.shape[0]
     M = s[:, None, None] * np.eye(n) - A
     vals = np.full(s.shape, complex(np.nan, np.nan))
+    cond = np.full(s.shape, np.inf)
+    if not len(s):
+        return vals, cond
+    # the 1-norm condition number from the inverse (an LU per point, several times cheaper
+    # than the SVD of the 2-norm one, and the inverse gives the solution too); a point
+    # where the LU breaks down is singular
+    Minv = np.empty_like(M)
+    fine = np.ones(s.shape, dtype=bool)
     with np.errstate(all="ignore"):
-        cond = np.linalg.cond(M) if len(s) else np.zeros(0)
-    ok = np.isfinite(cond) & (cond < SINGULAR_COND)
+        try:
+            Minv[:] = np.linalg.inv(M)
+        except np.linalg.LinAlgError:
+            for i in range(len(s)):
+                try:
+                    Minv[i] = np.linalg.inv(M[i])
+                except np.linalg.LinAlgError:
+                    fine[i] = False
+        c1 = np.abs(M).sum(axis=1).max(axis=1) * np.abs(Minv).sum(axis=1).max(axis=1)
+    cond[fine] = c1[fine]
+    cond[~np.isfinite(cond)] = np.inf
+    ok = cond < SINGULAR_COND
     if np.any(ok):
-        x = np.linalg.solve(M[ok], np.broadcast_to(B.astype(complex), (int(ok.sum()), n, 1)))
-        vals[ok] = (C @ x)[:, 0, 0] + d
-    return vals, np.where(np.isfinite(cond), cond, np.inf)
+        vals[ok] = (C @ (Minv[ok] @ B.astype(complex)))[:, 0, 0] + d
+    return vals, cond
 
 
 def transfer_at(A: Any, B: Any, C: Any, D: Any, s: Any) -> NDArray[np.complex128]:
