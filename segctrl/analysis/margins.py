@@ -93,6 +93,21 @@ def _siso_arrays(A: Any, B: Any, C: Any, D: Any) -> tuple[NDArray[np.float64], .
     return A, B.reshape(n, 1), C.reshape(1, n), D.reshape(1, 1)
 
 
+def _invert_rows(M: NDArray[np.complex128], out: NDArray[np.complex128], fine: NDArray[np.bool_],
+                 lo: int, hi: int) -> None:
+    """``out[lo:hi] = inv(M[lo:hi])``; a row whose LU breaks down (exactly singular) is marked
+    False in ``fine``, found by halving the block (a few inversions per singular point)."""
+    try:
+        out[lo:hi] = np.linalg.inv(M[lo:hi])
+    except np.linalg.LinAlgError:
+        if hi - lo == 1:
+            fine[lo] = False
+            return
+        mid = (lo + hi) // 2
+        _invert_rows(M, out, fine, lo, mid)
+        _invert_rows(M, out, fine, mid, hi)
+
+
 def _solve_points(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64], d: complex,
                   s: NDArray[np.complex128]) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
     """``C (s I - A)^-1 B + d`` at complex points s, and cond(s I - A) there (NaN where >= SINGULAR_COND)."""
@@ -108,14 +123,7 @@ def _solve_points(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.
     Minv = np.empty_like(M)
     fine = np.ones(s.shape, dtype=bool)
     with np.errstate(all="ignore"):
-        try:
-            Minv[:] = np.linalg.inv(M)
-        except np.linalg.LinAlgError:
-            for i in range(len(s)):
-                try:
-                    Minv[i] = np.linalg.inv(M[i])
-                except np.linalg.LinAlgError:
-                    fine[i] = False
+        _invert_rows(M, Minv, fine, 0, len(s))
         c1 = np.abs(M).sum(axis=1).max(axis=1) * np.abs(Minv).sum(axis=1).max(axis=1)
     cond[fine] = c1[fine]
     cond[~np.isfinite(cond)] = np.inf
