@@ -153,11 +153,40 @@ class Design:
         """A parsed table, or ``default`` if the file has none."""
         return self.sections.get(name, default)
 
+    def text_differences(self) -> list[str]:
+        """What differs between this design and its own ``text`` parsed again.
+
+        A design changed in code (``dataclasses.replace`` of its sections or parameters,
+        :meth:`with_params`) keeps the text it was read from; anything that re-parses the text
+        (Monte Carlo workers, stores) would then run the text's design, not this one.
+
+        Returns
+        -------
+        list of str
+            ``"transporter"`` and the names of the tables whose values differ; empty if none.
+        """
+        try:
+            again = parse_design(self.text, source=self.source, name=self.name)
+        except Exception:  # text that no longer parses differs everywhere
+            return ["transporter", *sorted(self.sections)]
+        out = [] if _same(self.params, again.params) else ["transporter"]
+        out += [k for k in sorted(set(self.sections) | set(again.sections))
+                if not _same(self.sections.get(k), again.sections.get(k))]
+        return out
+
     def with_params(self, **changes: float) -> Design:
         """A copy with some transporter parameters replaced (the CLI's ``--set``)."""
         from dataclasses import replace
 
         return replace(self, params=self.params.replace(**changes))
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Value equality of two parsed tables (False where equality is undefined, e.g. arrays)."""
+    try:
+        return bool(a == b)
+    except Exception:
+        return False
 
 
 def parse_design(text: str, source: str = "<string>", name: str | None = None) -> Design:

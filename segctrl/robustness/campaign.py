@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.design import Design, DesignContext, check_keys, get_number, parse_design
-from segctrl.errors import DesignError, SegctrlError
+from segctrl.errors import DesignError, ParameterError, SegctrlError
 from segctrl.robustness.sampling import SampleSet, column_names, draw_samples
 from segctrl.robustness.uncertainty import NOISE_KEYS, UncertaintySpec
 
@@ -650,6 +650,12 @@ def run_campaign(
 
         design = design_with_plant(design, plant)
 
+    changed = design.text_differences()
+    if changed:
+        raise ParameterError(
+            f"design '{design.name}': {', '.join(changed)} differ from the design's text, which the campaign's "
+            "workers and its store use; write the change into the text (segctrl.design.parse_design) or use "
+            "run_campaign's own options (plant=...)")
     settings = design.section("montecarlo") or MonteCarloSettings()
     spec = design.section("uncertainty") or UncertaintySpec()
     n = int(samples if samples is not None else settings.samples)
