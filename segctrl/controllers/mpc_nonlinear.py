@@ -360,6 +360,19 @@ class NonlinearMPC(MPCBase):
         self._r_now = float(r) if np.isfinite(float(r)) else 0.0
         return super().step(y, t, r, lean=lean)
 
+    def batch_policy(self) -> Any:
+        """:class:`~segctrl.controllers.mpc_nonlinear_batch.BatchNonlinearMPC` on this design: the
+        compiled Gauss-Newton where no bound binds, this SQP elsewhere. None (the engine steps the
+        runs one by one) with a per-solve time limit, for the "ipopt" and "rti" solvers (the
+        shortcut's point is the converged SQP's), or without numba."""
+        if self.settings.time_limit_s > 0 or self.settings.solver != "sqpmethod":
+            return None
+        try:
+            from segctrl.controllers.mpc_nonlinear_batch import BatchNonlinearMPC
+        except ImportError:  # numba not installed
+            return None
+        return BatchNonlinearMPC(self)
+
     def summary(self) -> dict[str, Any]:
         out = super().summary()
         out["solver"] = self.settings.solver

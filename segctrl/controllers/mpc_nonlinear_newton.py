@@ -1,0 +1,427 @@
+r"""The nonlinear MPC's NLP solved where no inequality binds: Gauss-Newton on the equality problem, compiled.
+
+For one run the nonlinear MPC (:mod:`segctrl.controllers.mpc_nonlinear`) solves, in its
+scaled variables,
+
+.. math::
+
+    \min_{X, U}\ \sum_{k=0}^{N-1} \|X_k - X^{ref}_k\|^2_Q + \|U_k - u^{ref}\|^2_R
+    + \|X_N - X^{ref}_N\|^2_P \quad \text{s.t.}\quad X_0 = x_0,\ X_{k+1} = F(X_k, U_k, d)
+
+plus the input bounds, the input-rate bounds and the soft pitch bound. A point that solves
+this equality-constrained problem and meets every inequality *strictly* (with zero pitch
+slack) is a KKT point of the full NLP: the inequality multipliers are zero, the slack's
+bound multiplier is ``-slack_l1``. :func:`solve_unconstrained` finds that point for many
+runs in one compiled call, each run in its own loop iteration (a run's numbers depend on
+nothing but its own row):
+
+1. the initial guess of ``NonlinearMPC._initial_guess`` (the last solution shifted by one
+   sample with the LQR law for the new last stage, or the LQR rollout on the model);
+2. Gauss-Newton iterations: the RK4 interval F and its Jacobians (forward tangents through
+   the four RK4 stages; the right-hand side's derivatives by complex steps of
+   :func:`segctrl.plant.equations.ideal_accel`, the one source of the equations, exact to
+   rounding), then the LQ subproblem by a Riccati recursion (O(N), no QP), a full step;
+3. stop when the step is below ``step_tol`` (scaled units), else give up after
+   ``max_iter`` iterations;
+4. the check of every inequality; only then the run is "solved" and its multipliers
+   (dynamics costates, the fixed initial state's and the slacks' bound multipliers) are
+   written in casadi's sign convention, so that the casadi solver can warm start from them.
+
+A run that does not converge, or whose solution touches a bound, is left to the full SQP
+(casadi ``sqpmethod``), the reference: this module is an exact shortcut for the steps
+where the constraints do not bind, never an approximation of the others.
+
+This module imports numba at import time (``NonlinearMPC.batch_policy`` imports it only
+when numba is installed).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from segctrl.plant.equations import ideal_accel
+
+__all__ = ["solve_unconstrained"]
+
+#: The ideal plant's accelerations, the one source of the equations, inlined (real and complex).
+#: (The on-disk cache is keyed on this file's timestamp: touch it after editing equations.py.)
+_accel = numba.njit(inline="always")(ideal_accel)
+#: Complex-step size: derivative = Im f(a + i h) / h, exact to rounding for h this small.
+_H = 1e-30
+
+
+@numba.njit(cache=True)
+def _rhs_jac(x: np.ndarray, F: float, beta: float, k: np.ndarray,
+             out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Accelerations and their derivatives at state x (physical) and inputs F (N), beta (rad).
+
+    out[0] = x_ddot, out[1..3] = d x_ddot / d(phi, theta_dot, F);
+    out[4] = theta_ddot, out[5..7] = d theta_ddot / d(phi, theta_dot, F).
+    """
+    phi = x[2] + beta
+    sp, cp, td = math.sin(phi), math.cos(phi), x[3]
+    xdd, thdd = _accel(sp, cp, td, F, 0.0, k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
+    out[0], out[4] = xdd, thdd
+    # d/dphi: sin(phi + ih) = sp + i h cp, cos(phi + ih) = cp - i h sp (exact for this h)
+    a, b = _accel(complex(sp, _H * cp), complex(cp, -_H * sp), complex(td, 0.0), complex(F, 0.0), 0.0,
+                  k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
+    out[1], out[5] = a.imag / _H, b.imag / _H
+    a, b = _accel(complex(sp, 0.0), complex(cp, 0.0), complex(td, _H), complex(F, 0.0), 0.0,
+                  k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
+    out[2], out[6] = a.imag / _H, b.imag / _H
+    a, b = _accel(complex(sp, 0.0), complex(cp, 0.0), complex(td, 0.0), complex(F, _H), 0.0,
+                  k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
+    out[3], out[7] = a.imag / _H, b.imag / _H
+
+
+@numba.njit(cache=True)
+def _workspace(nu: int) -> tuple[np.ndarray, ...]:  # pragma: no cover - compiled
+    """Scratch arrays of :func:`_interval` (allocated once per call of the solver)."""
+    nz = 4 + nu
+    return (np.empty(4), np.empty((4, nz)), np.empty(nz), np.empty(nz), np.empty(8), np.empty((4, 4)),
+            np.empty((4, 4, nz)), np.empty(4), np.empty((4, nz)))
+
+
+@numba.njit(cache=True)
+def _interval(xb: np.ndarray, ub: np.ndarray, d: float, sx: np.ndarray, su: np.ndarray, nu: int, h: float,
+              n_rk4: int, k: np.ndarray, jac: bool, xout: np.ndarray, A: np.ndarray, B: np.ndarray,
+              ws: tuple[np.ndarray, ...]) -> None:  # pragma: no cover - compiled
+    """One shooting interval F(xb, ub, d) in scaled units (RK4, ``n_rk4`` steps of h s), with
+    its Jacobians A = dF/dxb (4, 4) and B = dF/dub (4, nu) if ``jac``; ``ws`` from :func:`_workspace`."""
+    nz = 4 + nu
+    F = ub[0] * su[0]
+    beta = d + (ub[1] * su[1] if nu == 2 else 0.0)
+    x, T, dF, dB, acc, ks, kt, xs, Ts = ws
+    for i in range(4):  # T = d x / d (xb, ub), x physical
+        x[i] = xb[i] * sx[i]
+        for j in range(nz):
+            T[i, j] = sx[i] if i == j else 0.0
+    for j in range(nz):
+        dF[j] = su[0] if j == 4 else 0.0
+        dB[j] = su[1] if (nu == 2 and j == 5) else 0.0
+    for _ in range(n_rk4):
+        for st in range(4):
+            c = 0.0 if st == 0 else (0.5 * h if st < 3 else h)
+            for i in range(4):
+                xs[i] = x[i] if st == 0 else x[i] + c * ks[st - 1, i]
+                if jac:
+                    for j in range(nz):
+                        Ts[i, j] = T[i, j] if st == 0 else T[i, j] + c * kt[st - 1, i, j]
+            if jac:
+                _rhs_jac(xs, F, beta, k, acc)
+            else:
+                phi = xs[2] + beta
+                acc[0], acc[4] = _accel(math.sin(phi), math.cos(phi), xs[3], F, 0.0,
+                                        k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
+            ks[st, 0] = xs[1]
+            ks[st, 1] = acc[0]
+            ks[st, 2] = xs[3]
+            ks[st, 3] = acc[4]
+            if jac:
+                for j in range(nz):
+                    dphi = Ts[2, j] + dB[j]
+                    kt[st, 0, j] = Ts[1, j]
+                    kt[st, 1, j] = acc[1] * dphi + acc[2] * Ts[3, j] + acc[3] * dF[j]
+                    kt[st, 2, j] = Ts[3, j]
+                    kt[st, 3, j] = acc[5] * dphi + acc[6] * Ts[3, j] + acc[7] * dF[j]
+        for i in range(4):
+            x[i] = x[i] + h / 6.0 * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
+            if jac:
+                for j in range(nz):
+                    T[i, j] = T[i, j] + h / 6.0 * (kt[0, i, j] + 2.0 * kt[1, i, j] + 2.0 * kt[2, i, j] + kt[3, i, j])
+    for i in range(4):
+        xout[i] = x[i] / sx[i]
+        if jac:
+            for j in range(4):
+                A[i, j] = T[i, j] / sx[i]
+            for j in range(nu):
+                B[i, j] = T[i, 4 + j] / sx[i]
+
+
+@numba.njit(cache=True)
+def _xref(xsb: np.ndarray, rb: float, k: int, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Scaled reference state of stage k: the target with the position moving at r."""
+    out[:] = xsb
+    out[0] = xsb[0] + rb * k
+
+
+@numba.njit(cache=True)
+def solve_unconstrained(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b: np.ndarray,
+                        xsb: np.ndarray, usb: np.ndarray, rb: np.ndarray, d: float, uprevb: np.ndarray,
+                        first: bool, ix: np.ndarray, iu: np.ndarray, ie: np.ndarray, Qb: np.ndarray,
+                        Rb: np.ndarray, Pb: np.ndarray, Kb: np.ndarray, sx: np.ndarray, su: np.ndarray,
+                        h: float, n_rk4: int, k: np.ndarray, tmax: float, rate: np.ndarray, slack_l1: float,
+                        step_tol: float, max_iter: int, w_out: np.ndarray, lam_g: np.ndarray,
+                        lam_x: np.ndarray, ok: np.ndarray,
+                        iters: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Gauss-Newton on the equality-constrained NLP for the runs ``rows`` (see the module docstring).
+
+    Parameters
+    ----------
+    w_prev : ndarray (n, nw)
+        Each run's last solution (casadi's decision-vector layout), used if ``has_prev``.
+    has_prev : ndarray (n,) of bool
+    rows : ndarray of int
+        The runs to solve.
+    x0b, xsb : ndarray (n, 4)
+        Measured and target state, scaled (the target's position is this sample's reference).
+    usb : ndarray (n, nu)
+        Target input, scaled.
+    rb : ndarray (n,)
+        Reference position advance per stage, scaled (r dt / sx[0]).
+    d : float
+        Measured rider lean (rad).
+    uprevb : ndarray (n, nu)
+        Last applied input, scaled (the first rate bound's centre unless ``first``).
+    first : bool
+    ix, iu, ie : ndarray
+        Index maps of states (N+1, 4), inputs (N, nu) and slacks (N,) in the decision vector.
+    Qb, Rb, Pb, Kb : ndarray
+        Scaled stage, input, terminal weights and LQR gain.
+    sx, su : ndarray
+        State and input scales.
+    h, n_rk4 : float, int
+        RK4 step (s) and steps per shooting interval.
+    k : ndarray (8,)
+        The prediction model's constants of ``ideal_accel``.
+    tmax : float
+        Scaled pitch bound.
+    rate : ndarray (nu,)
+        Scaled per-sample rate bounds (inf: none).
+    slack_l1 : float
+        The pitch slack's linear weight (its bound multiplier at a zero slack).
+    step_tol, max_iter : float, int
+        Convergence: largest step component (scaled), iteration limit.
+    w_out, lam_g, lam_x : ndarray (n, nw), (n, ng), (n, nw)
+        Solution and multipliers, written for the solved runs.
+    ok, iters : ndarray (n,)
+        Solved (converged, every inequality strictly met); iterations used.
+    """
+    N = iu.shape[0]
+    nu = iu.shape[1]
+    X = np.empty((N + 1, 4))
+    U = np.empty((N, nu))
+    A = np.empty((N, 4, 4))
+    B = np.empty((N, 4, nu))
+    c = np.empty((N, 4))
+    Kf = np.empty((N, nu, 4))
+    kf = np.empty((N, nu))
+    Ps = np.empty((N + 1, 4, 4))
+    ps = np.empty((N + 1, 4))
+    xr = np.empty(4)
+    fx = np.empty(4)
+    dX = np.empty((N + 1, 4))
+    dU = np.empty((N, nu))
+    PA = np.empty((4, 4))
+    PB = np.empty((4, nu))
+    pc = np.empty(4)
+    Huu = np.empty((nu, nu))
+    Hux = np.empty((nu, 4))
+    hu = np.empty(nu)
+    Ad = np.empty((4, 4))
+    Bd = np.empty((4, nu))
+    pi = np.empty((N, 4))
+    ws = _workspace(nu)
+    for q in range(rows.shape[0]):
+        i = rows[q]
+        ok[i] = False
+        # ---- initial guess (NonlinearMPC._initial_guess)
+        if has_prev[i]:
+            wp = w_prev[i]
+            for kk in range(N):
+                for j in range(4):
+                    X[kk, j] = wp[ix[kk + 1, j]]
+            for kk in range(N - 1):
+                for j in range(nu):
+                    U[kk, j] = wp[iu[kk + 1, j]]
+            for j in range(4):
+                X[N, j] = wp[ix[N, j]]
+            _xref(xsb[i], rb[i], N, xr)
+            for j in range(nu):
+                v = usb[i, j]
+                for m in range(4):
+                    v -= Kb[j, m] * (X[N, m] - xr[m])
+                U[N - 1, j] = min(max(v, -1.0), 1.0)
+            _interval(X[N], U[N - 1], d, sx, su, nu, h, n_rk4, k, False, fx, Ad, Bd, ws)
+            X[N, :] = fx
+            X[0, :] = x0b[i]
+        else:
+            X[0, :] = x0b[i]
+            for kk in range(N):
+                _xref(xsb[i], rb[i], kk, xr)
+                for j in range(nu):
+                    v = usb[i, j]
+                    for m in range(4):
+                        v -= Kb[j, m] * (X[kk, m] - xr[m])
+                    U[kk, j] = min(max(v, -1.0), 1.0)
+                _interval(X[kk], U[kk], d, sx, su, nu, h, n_rk4, k, False, fx, Ad, Bd, ws)
+                X[kk + 1, :] = fx
+        # ---- Gauss-Newton
+        converged = False
+        it = 0
+        while it < max_iter:
+            it += 1
+            for kk in range(N):
+                _interval(X[kk], U[kk], d, sx, su, nu, h, n_rk4, k, True, fx, A[kk], B[kk], ws)
+                for j in range(4):
+                    c[kk, j] = fx[j] - X[kk + 1, j]
+            # Riccati recursion of the LQ subproblem (cost halved: the same minimizer)
+            _xref(xsb[i], rb[i], N, xr)
+            for a in range(4):
+                v = 0.0
+                for b in range(4):
+                    Ps[N, a, b] = Pb[a, b]
+                    v += Pb[a, b] * (X[N, b] - xr[b])
+                ps[N, a] = v
+            for kk in range(N - 1, -1, -1):
+                P = Ps[kk + 1]
+                Ak = A[kk]
+                Bk = B[kk]
+                for a in range(4):
+                    v = ps[kk + 1, a]
+                    for b in range(4):
+                        v += P[a, b] * c[kk, b]
+                    pc[a] = v
+                    for b in range(4):
+                        v = 0.0
+                        for m in range(4):
+                            v += P[a, m] * Ak[m, b]
+                        PA[a, b] = v
+                    for b in range(nu):
+                        v = 0.0
+                        for m in range(4):
+                            v += P[a, m] * Bk[m, b]
+                        PB[a, b] = v
+                for a in range(nu):
+                    v = 0.0
+                    for m in range(nu):
+                        v += Rb[a, m] * (U[kk, m] - usb[i, m])
+                    for m in range(4):
+                        v += Bk[m, a] * pc[m]
+                    hu[a] = v
+                    for b in range(nu):
+                        v = Rb[a, b]
+                        for m in range(4):
+                            v += Bk[m, a] * PB[m, b]
+                        Huu[a, b] = v
+                    for b in range(4):
+                        v = 0.0
+                        for m in range(4):
+                            v += Bk[m, a] * PA[m, b]
+                        Hux[a, b] = v
+                # K = -Huu^-1 Hux, kf = -Huu^-1 hu (nu <= 2: closed form)
+                if nu == 1:
+                    inv = 1.0 / Huu[0, 0]
+                    for b in range(4):
+                        Kf[kk, 0, b] = -Hux[0, b] * inv
+                    kf[kk, 0] = -hu[0] * inv
+                else:
+                    det = Huu[0, 0] * Huu[1, 1] - Huu[0, 1] * Huu[1, 0]
+                    i00, i01 = Huu[1, 1] / det, -Huu[0, 1] / det
+                    i10, i11 = -Huu[1, 0] / det, Huu[0, 0] / det
+                    for b in range(4):
+                        Kf[kk, 0, b] = -(i00 * Hux[0, b] + i01 * Hux[1, b])
+                        Kf[kk, 1, b] = -(i10 * Hux[0, b] + i11 * Hux[1, b])
+                    kf[kk, 0] = -(i00 * hu[0] + i01 * hu[1])
+                    kf[kk, 1] = -(i10 * hu[0] + i11 * hu[1])
+                _xref(xsb[i], rb[i], kk, xr)
+                for a in range(4):
+                    v = 0.0
+                    for m in range(4):
+                        v += Qb[a, m] * (X[kk, m] - xr[m]) + Ak[m, a] * pc[m]
+                    for m in range(nu):
+                        v += Hux[m, a] * kf[kk, m]
+                    ps[kk, a] = v
+                    for b in range(a, 4):
+                        v = Qb[a, b]
+                        for m in range(4):
+                            v += Ak[m, a] * PA[m, b]
+                        for m in range(nu):
+                            v += Hux[m, a] * Kf[kk, m, b]
+                        Ps[kk, a, b] = v
+                        Ps[kk, b, a] = v
+            # forward: the step, and its size
+            big = 0.0
+            for j in range(4):
+                dX[0, j] = 0.0
+            for kk in range(N):
+                for a in range(nu):
+                    v = kf[kk, a]
+                    for m in range(4):
+                        v += Kf[kk, a, m] * dX[kk, m]
+                    dU[kk, a] = v
+                    big = max(big, abs(v))
+                for a in range(4):
+                    v = c[kk, a]
+                    for m in range(4):
+                        v += A[kk, a, m] * dX[kk, m]
+                    for m in range(nu):
+                        v += B[kk, a, m] * dU[kk, m]
+                    dX[kk + 1, a] = v
+                    big = max(big, abs(v))
+            for kk in range(N):
+                for a in range(nu):
+                    U[kk, a] += dU[kk, a]
+            for kk in range(N + 1):
+                for a in range(4):
+                    X[kk, a] += dX[kk, a]
+            if not math.isfinite(big):
+                break
+            if big <= step_tol:
+                converged = True
+                # costates of the dynamics at the solution: pi_k = dV_{k+1}/dX_{k+1}
+                for kk in range(N):
+                    for a in range(4):
+                        v = ps[kk + 1, a]
+                        for m in range(4):
+                            v += Ps[kk + 1, a, m] * dX[kk + 1, m]
+                        pi[kk, a] = v
+                break
+        iters[i] = it
+        if not converged:
+            continue
+        # ---- every inequality strictly met (a zero slack): a KKT point of the full NLP
+        feasible = True
+        for kk in range(N):
+            for a in range(nu):
+                if not abs(U[kk, a]) < 1.0:
+                    feasible = False
+                if kk >= 1:
+                    if not abs(U[kk, a] - U[kk - 1, a]) < rate[a]:
+                        feasible = False
+                elif not first:
+                    if not abs(U[0, a] - uprevb[i, a]) < rate[a]:
+                        feasible = False
+            if not abs(X[kk + 1, 2]) < tmax:
+                feasible = False
+        if not feasible:
+            continue
+        ok[i] = True
+        wo = w_out[i]
+        for kk in range(N + 1):
+            for a in range(4):
+                wo[ix[kk, a]] = X[kk, a]
+        for kk in range(N):
+            for a in range(nu):
+                wo[iu[kk, a]] = U[kk, a]
+            wo[ie[kk]] = 0.0
+        # multipliers, casadi's convention (L = f + lam_g' g + lam_x' w, g_k = X_{k+1} - F_k):
+        # lam_g_k = -2 pi_k (the cost is not halved); zero for the inequality rows
+        lg = lam_g[i]
+        lg[:] = 0.0
+        for kk in range(N):
+            for a in range(4):
+                lg[4 * kk + a] = -2.0 * pi[kk, a]
+        lx = lam_x[i]
+        lx[:] = 0.0
+        _xref(xsb[i], rb[i], 0, xr)
+        for a in range(4):
+            v = 0.0
+            for m in range(4):
+                v += 2.0 * Qb[a, m] * (X[0, m] - xr[m]) - A[0, m, a] * lg[m]
+            lx[ix[0, a]] = -v
+        for kk in range(N):
+            lx[ie[kk]] = -slack_l1
