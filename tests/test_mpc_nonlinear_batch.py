@@ -21,10 +21,13 @@ from segctrl.params import TransporterParams
 from segctrl.simulate.closedloop import simulate, simulate_batch
 from segctrl.simulate.scenario import Push, Scenario
 
+#: The shipped design's limits (designs/mpc_nonlinear.toml): with input-rate bounds.
+LIMITS = {"thrust_max": 400.0, "beta_max": 0.35, "thrust_rate_max": 10000.0, "beta_rate_max": 3.0}
+
 
 @pytest.fixture(scope="module")
 def nmpc() -> NonlinearMPC:
-    return NonlinearMPC(time_limit=0)
+    return NonlinearMPC(time_limit=0, limits=LIMITS)
 
 
 def _batch(mpc):
@@ -63,8 +66,43 @@ def test_newton_step_is_the_sqp_solution_with_its_multipliers(nmpc, w):
     assert np.abs(pol.lam_x[0] - lx_ref).max() < 1e-7 * scale
 
 
-def test_a_binding_bound_goes_to_the_sqp_bit_for_bit(nmpc):
-    w = np.array([0.0, 0.0, 0.25, 0.5, 0.0])  # the thrust bound binds
+def test_held_inputs_are_the_sqp_solution(nmpc):
+    w = np.array([0.0, 0.0, 0.25, 0.5, 0.0])  # the thrust and lean bounds bind
+    pol = _batch(nmpc)
+    pol.reset(1)
+    u = pol.command(w[None, :], 0.0)[0]
+    assert pol.newton_steps_ == 1 and pol.sqp_steps_ == 0
+    u_ref, w_ref, lg_ref, lx_ref = _reference_step(nmpc, w)
+    np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9)  # at the bounds
+    assert np.abs(pol.w[0] - w_ref).max() < 1e-8
+    held = np.flatnonzero(np.abs(lx_ref[nmpc._iu.ravel()]) > 1e-6)
+    assert held.size > 2  # several stages held at a bound, with their multipliers
+    scale = 1.0 + np.abs(lg_ref).max()
+    assert np.abs(pol.lam_g[0] - lg_ref).max() < 1e-7 * scale
+    assert np.abs(pol.lam_x[0] - lx_ref).max() < 1e-7 * scale
+
+
+def test_the_first_rate_bound_is_held_as_the_sqp_does(nmpc):
+    pol = _batch(nmpc)
+    pol.reset(1)
+    pol.first = False
+    pol.u_prev = np.array([[-100.0, -0.15]])  # 200 N per sample at most: the first thrust is held
+    w = np.array([0.0, 0.0, 0.05, 0.0, 0.0])
+    u = pol.command(w[None, :], 0.0)[0]
+    assert pol.newton_steps_ == 1
+    nmpc.reset()
+    nmpc._first = False
+    nmpc._u_prev = np.array([-100.0, -0.15])
+    u_ref = nmpc.step(w[:4], 0.0, 0.0)
+    assert u[0] == pytest.approx(100.0) and u_ref[0] == pytest.approx(100.0)
+    _assert_close(u, u_ref, 1e-6, 1e-9)
+    sl = slice(nmpc._g_rate0, nmpc._g_rate0 + 2)
+    np.testing.assert_allclose(pol.lam_g[0][sl], nmpc._lam_g[sl], rtol=1e-6, atol=1e-8)
+    assert nmpc._lam_g[nmpc._g_rate0] > 0  # the rate row, not the bound, holds it
+
+
+def test_a_binding_pitch_bound_goes_to_the_sqp_bit_for_bit(nmpc):
+    w = np.array([0.0, 0.0, 0.35, 0.5, 0.0])  # beyond the soft pitch bound: the slack is positive
     pol = _batch(nmpc)
     pol.reset(1)
     u = pol.command(w[None, :], 0.0)[0]
@@ -75,7 +113,7 @@ def test_a_binding_bound_goes_to_the_sqp_bit_for_bit(nmpc):
     np.testing.assert_array_equal(pol.lam_g[0], lg_ref)
 
 
-@pytest.mark.parametrize("kw", [{"inputs": "F_T"}, {"rk4_steps": 2}])
+@pytest.mark.parametrize("kw", [{"inputs": "F_T"}, {"rk4_steps": 2}, {"limits": None}])
 def test_newton_step_other_settings(kw):
     mpc = NonlinearMPC(time_limit=0, **kw)
     pol = _batch(mpc)
@@ -113,8 +151,9 @@ def _scenarios():
 def test_batched_closed_loop_is_the_per_run_sqp(name):
     p = TransporterParams()
     scenario = _scenarios()[name]
-    ref = simulate(NonlinearMPC(p, time_limit=0), p, scenario)  # per run: casadi's SQP every step
-    ctrl = NonlinearMPC(p, time_limit=0)
+    per_run = NonlinearMPC(p, time_limit=0, limits=LIMITS)
+    ref = simulate(per_run, p, scenario)  # per run: casadi's SQP every step
+    ctrl = NonlinearMPC(p, time_limit=0, limits=LIMITS)
     policies = []
     make = ctrl.batch_policy
     ctrl.batch_policy = lambda: policies.append(make()) or policies[-1]
@@ -125,8 +164,10 @@ def test_batched_closed_loop_is_the_per_run_sqp(name):
     assert run.states.shape == ref.states.shape
     assert np.abs(run.states[:, 2] - ref.states[:, 2]).max() < 1e-8  # rad; measured <= 4e-11
     summary = policies[0].summary()
-    assert summary["newton_steps"] > summary["sqp_steps"] > 0  # both paths ran
-    assert summary["fallbacks"] == 0
+    assert summary["newton_steps"] > 0.9 * summary["steps"]
+    assert summary["fallback_reasons"] == dict(per_run.fallback_reasons_)  # the same fallbacks, counted
+    if name == "tilt 0.4":
+        assert summary["sqp_steps"] > 0  # beyond the soft pitch bound: casadi's SQP, in the same loop
 
 
 def test_runs_do_not_depend_on_their_chunk(nmpc):
@@ -141,10 +182,10 @@ def test_runs_do_not_depend_on_their_chunk(nmpc):
 
 
 def test_fallbacks_counted_as_the_per_run_path(monkeypatch):
-    mpc = NonlinearMPC(time_limit=0)
+    mpc = NonlinearMPC(time_limit=0, limits=LIMITS)
     pol = _batch(mpc)
     pol.reset(3)
-    w = np.array([[0.0, 0.0, 0.25, 0.5, 0.0],      # a bound binds: the SQP, forced to fail
+    w = np.array([[0.0, 0.0, 0.35, 0.5, 0.0],      # the pitch bound binds: the SQP, forced to fail
                   [0.0, 0.0, np.nan, 0.0, 0.0],    # non-finite measurement
                   [0.0, 0.0, 0.02, 0.0, 0.0]])     # Newton
     monkeypatch.setattr(NonlinearMPC, "_solve_once", lambda self, *a: (None, "forced failure"))

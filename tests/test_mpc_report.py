@@ -1,4 +1,4 @@
-"""The report's Monte Carlo: the batched linear MPC and the stepped nonlinear MPC each on its sample budget."""
+"""The report's Monte Carlo: the batched linear and nonlinear MPCs each on its sample budget."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def _montecarlo(tmp_path, **options):
 def test_nonlinear_samples_default_to_samples_within_the_budget(tmp_path, monkeypatch):
     from segctrl.report.sections import montecarlo
 
-    monkeypatch.setattr(montecarlo, "STEPPED_SAMPLE_BUDGET", 1)
+    monkeypatch.setitem(montecarlo.SAMPLE_BUDGETS, "mpc_nonlinear", 1)
     mc, html = _montecarlo(tmp_path, samples=3)
     assert ReportOptions().nonlinear_samples is None
     assert mc["samples_run"] == {"lqr": 3, "mpc_linear": 3, "mpc_nonlinear": 1}
@@ -34,7 +34,7 @@ def test_nonlinear_samples_default_to_samples_within_the_budget(tmp_path, monkey
 def test_the_batched_mpc_has_its_own_budget(tmp_path, monkeypatch):
     from segctrl.report.sections import montecarlo
 
-    monkeypatch.setattr(montecarlo, "STEPPED_SAMPLE_BUDGET", 1)
+    monkeypatch.setitem(montecarlo.SAMPLE_BUDGETS, "mpc_nonlinear", 1)
     monkeypatch.setattr(montecarlo, "BATCHED_SAMPLE_BUDGET", 2)
     mc, html = _montecarlo(tmp_path, samples=3)
     assert mc["samples_run"] == {"lqr": 3, "mpc_linear": 2, "mpc_nonlinear": 1}

@@ -362,7 +362,7 @@ class NonlinearMPC(MPCBase):
 
     def batch_policy(self) -> Any:
         """:class:`~segctrl.controllers.mpc_nonlinear_batch.BatchNonlinearMPC` on this design: the
-        compiled Gauss-Newton where no bound binds, this SQP elsewhere. None (the engine steps the
+        compiled SQP where only input bounds bind, this SQP elsewhere. None (the engine steps the
         runs one by one) with a per-solve time limit, for the "ipopt" and "rti" solvers (the
         shortcut's point is the converged SQP's), or without numba."""
         if self.settings.time_limit_s > 0 or self.settings.solver != "sqpmethod":

@@ -8,11 +8,11 @@ Each sample it does, for every run, what ``NonlinearMPC.step`` does for one:
    position reference kept within ``position_error_max`` of the measured position
    (vectorized :meth:`~segctrl.controllers.mpc_common.MPCBase.references`);
 2. one compiled call for all runs
-   (:func:`~segctrl.controllers.mpc_nonlinear_newton.solve_unconstrained`): from each
-   run's warm start, Gauss-Newton on the NLP without its inequalities, accepted for a run
-   only if it converged and meets every inequality strictly -- then it *is* a KKT point
-   of the full NLP (inequality multipliers zero) and no casadi solver runs;
-3. only for the other runs (a bound binds, or no convergence), the full SQP: each such run
+   (:func:`~segctrl.controllers.mpc_nonlinear_newton.solve_newton`): from each run's warm
+   start, an SQP on the NLP with its input bounds only, accepted for a run only if it
+   converged and meets the other inequalities strictly -- then it *is* a KKT point of the
+   full NLP and no casadi solver runs;
+3. only for the other runs (a rate or pitch bound binds, or no convergence), the full SQP: each such run
    has its own copy of the controller (sharing the casadi solver), warm started from that
    run's last solution and multipliers, exactly ``NonlinearMPC._solve`` (with its cold
    retry);
@@ -40,15 +40,17 @@ from segctrl.simulate.kernel import Policy
 
 __all__ = ["BatchNonlinearMPC", "newton_problem"]
 
-#: Gauss-Newton stops when no step component exceeds this (scaled units; the SQP's
+#: The compiled SQP stops when no step component exceeds this (scaled units; casadi's SQP's
 #: tolerance is 1e-8 on the constraint violation and the Lagrangian's gradient).
-STEP_TOL = 1e-10
-#: Gauss-Newton iteration limit; a run that needs more goes to the full SQP.
-MAX_ITER = 12
+STEP_TOL = 1e-9
+#: Its iteration limit; a run that needs more goes to casadi's SQP.
+MAX_ITER = 30
+#: Active-set changes per QP; a QP that needs more goes to casadi's SQP.
+MAX_ACTIVE = 20
 
 
 def newton_problem(mpc: Any) -> dict[str, Any]:
-    """The fixed arguments of :func:`~segctrl.controllers.mpc_nonlinear_newton.solve_unconstrained`
+    """The fixed arguments of :func:`~segctrl.controllers.mpc_nonlinear_newton.solve_newton`
     for a designed :class:`~segctrl.controllers.mpc_nonlinear.NonlinearMPC`."""
     from segctrl.plant.ideal import _constants
 
@@ -64,8 +66,9 @@ def newton_problem(mpc: Any) -> dict[str, Any]:
             "Kb": np.ascontiguousarray(mpc._Kb, dtype=float), "sx": np.asarray(sx, dtype=float),
             "su": np.asarray(su, dtype=float), "h": float(s.dt) / int(s.rk4_steps), "n_rk4": int(s.rk4_steps),
             "k": np.array([float(v) for v in _constants(mpc.params_, 0.0, 1.0)]),
-            "tmax": float(s.theta_max) / float(sx[2]), "rate": rate, "slack_l1": float(s.slack_l1),
-            "step_tol": STEP_TOL, "max_iter": MAX_ITER}
+            "tmax": float(s.theta_max) / float(sx[2]), "rate": rate,
+            "rate0": int(mpc._g_rate0) if mpc._g_rate0 is not None else -1, "slack_l1": float(s.slack_l1),
+            "step_tol": STEP_TOL, "max_iter": MAX_ITER, "max_active": MAX_ACTIVE}
 
 
 class BatchNonlinearMPC(Policy):
@@ -81,9 +84,9 @@ class BatchNonlinearMPC(Policy):
     steps_ : int
         Run-steps commanded (upright runs x samples).
     newton_steps_ : int
-        Run-steps solved by the compiled Gauss-Newton (no bound binds).
+        Run-steps solved by the compiled SQP (no bound but the input bounds binds).
     sqp_steps_ : int
-        Run-steps solved by casadi's SQP (a bound binds, or Gauss-Newton did not converge).
+        Run-steps solved by casadi's SQP (a rate or pitch bound binds, or no convergence).
     fallbacks_ : int
         Run-steps whose input came from the fallback.
     fallback_reasons_ : Counter
@@ -96,9 +99,9 @@ class BatchNonlinearMPC(Policy):
     compiled_interval = True
 
     def __init__(self, mpc: Any) -> None:
-        from segctrl.controllers.mpc_nonlinear_newton import solve_unconstrained
+        from segctrl.controllers.mpc_nonlinear_newton import solve_newton
 
-        self._kernel = solve_unconstrained
+        self._kernel = solve_newton
         s = mpc.settings
         m = mpc.model_
         self.mpc = mpc
@@ -130,6 +133,9 @@ class BatchNonlinearMPC(Policy):
         self.lam_g = np.zeros((n, self.ng))
         self.lam_x = np.zeros((n, self.nw))
         self.has_prev = np.zeros(n, dtype=bool)
+        self.jac_prev = np.zeros(n, dtype=bool)  # the last solution's Jacobians are known (compiled SQP)
+        self.A_prev = np.zeros((n, self.N, 4, 4))
+        self.B_prev = np.zeros((n, self.N, 4, self.nu))
         self._w_new = np.zeros((n, self.nw))
         self._lg_new = np.zeros((n, self.ng))
         self._lx_new = np.zeros((n, self.nw))
@@ -210,8 +216,9 @@ class BatchNonlinearMPC(Policy):
                          np.ascontiguousarray(xs / self.sx), np.ascontiguousarray(us / self.su),
                          r * self.dt / self.sx[0], self.lean, np.ascontiguousarray(self.u_prev / self.su),
                          self.first, pr["ix"], pr["iu"], pr["ie"], pr["Qb"], pr["Rb"], pr["Pb"], pr["Kb"],
-                         pr["sx"], pr["su"], pr["h"], pr["n_rk4"], pr["k"], pr["tmax"], pr["rate"],
-                         pr["slack_l1"], pr["step_tol"], pr["max_iter"], self._w_new, self._lg_new,
+                         pr["sx"], pr["su"], pr["h"], pr["n_rk4"], pr["k"], pr["tmax"], pr["rate"], pr["rate0"],
+                         pr["slack_l1"], pr["step_tol"], pr["max_iter"], pr["max_active"], self.jac_prev,
+                         self.A_prev, self.B_prev, self._w_new, self._lg_new,
                          self._lx_new, ok, it)
             rows = good[ok[good]]
             self.newton_iterations_.extend(it[good].tolist())
@@ -219,6 +226,7 @@ class BatchNonlinearMPC(Policy):
             self.lam_g[rows] = self._lg_new[rows]
             self.lam_x[rows] = self._lx_new[rows]
             self.has_prev[rows] = True
+            self.jac_prev[good] = ok[good]
             u[rows] = self._w_new[rows][:, self.problem["iu"][0]] * self.su
             self.newton_steps_ += int(rows.size)
             for i in good[~ok[good]]:
@@ -253,7 +261,7 @@ class BatchNonlinearMPC(Policy):
             u[i] = u_opt
 
     def summary(self) -> dict[str, Any]:
-        """Counts of the batch: steps, Gauss-Newton and SQP steps, fallbacks by reason, cold retries."""
+        """Counts of the batch: steps, compiled and casadi SQP steps, fallbacks by reason, cold retries."""
         it = np.asarray(self.newton_iterations_)
         return {"steps": int(self.steps_), "newton_steps": int(self.newton_steps_),
                 "sqp_steps": int(self.sqp_steps_), "fallbacks": int(self.fallbacks_),

@@ -1,4 +1,4 @@
-r"""The nonlinear MPC's NLP solved where no inequality binds: Gauss-Newton on the equality problem, compiled.
+r"""The nonlinear MPC's NLP solved where only input bounds bind: a compiled SQP with a Riccati QP.
 
 For one run the nonlinear MPC (:mod:`segctrl.controllers.mpc_nonlinear`) solves, in its
 scaled variables,
@@ -8,28 +8,39 @@ scaled variables,
     \min_{X, U}\ \sum_{k=0}^{N-1} \|X_k - X^{ref}_k\|^2_Q + \|U_k - u^{ref}\|^2_R
     + \|X_N - X^{ref}_N\|^2_P \quad \text{s.t.}\quad X_0 = x_0,\ X_{k+1} = F(X_k, U_k, d)
 
-plus the input bounds, the input-rate bounds and the soft pitch bound. A point that solves
-this equality-constrained problem and meets every inequality *strictly* (with zero pitch
-slack) is a KKT point of the full NLP: the inequality multipliers are zero, the slack's
-bound multiplier is ``-slack_l1``. :func:`solve_unconstrained` finds that point for many
+plus the input bounds, the input-rate bounds and the soft pitch bound. The input bounds
+:math:`|U_k| \le 1`, with the first move's rate bound relative to the last applied input,
+are bounds on single inputs (boxes). A point that solves the problem with these boxes and
+meets the other inequalities (the rate bounds between stages, the pitch bound with a zero
+slack) *strictly* is a KKT point of the full NLP: the other multipliers are zero, the
+slack's bound multiplier is ``-slack_l1``. :func:`solve_newton` finds that point for many
 runs in one compiled call, each run in its own loop iteration (a run's numbers depend on
 nothing but its own row):
 
 1. the initial guess of ``NonlinearMPC._initial_guess`` (the last solution shifted by one
    sample with the LQR law for the new last stage, or the LQR rollout on the model);
-2. Gauss-Newton iterations: the RK4 interval F and its Jacobians (forward tangents through
-   the four RK4 stages; the right-hand side's derivatives by complex steps of
-   :func:`segctrl.plant.equations.ideal_accel`, the one source of the equations, exact to
-   rounding), then the LQ subproblem by a Riccati recursion (O(N), no QP), a full step;
-3. stop when the step is below ``step_tol`` (scaled units), else give up after
-   ``max_iter`` iterations;
-4. the check of every inequality; only then the run is "solved" and its multipliers
-   (dynamics costates, the fixed initial state's and the slacks' bound multipliers) are
-   written in casadi's sign convention, so that the casadi solver can warm start from them.
+2. SQP iterations with the Gauss-Newton Hessian (the cost is quadratic: exact but for the
+   dynamics' curvature, which changes the path, not the solution): the RK4 interval F and
+   its Jacobians (forward tangents through the RK4 stages; the right-hand side's
+   derivatives by complex steps of :func:`segctrl.plant.equations.ideal_accel`, the one
+   source of the equations, exact to rounding, and its thrust slope from the same function
+   at unit thrust: the accelerations are affine in it); the QP with the input boxes by a
+   primal-dual active set, each active set's equality QP by a Riccati recursion (O(N));
+   a full step (the first QP from a warm start reuses the last solution's Jacobians for the
+   stages it shifts);
+3. stop when the step is below ``step_tol`` (scaled units) with the active set unchanged,
+   or when it is so much smaller than the last one that the remaining distance to the
+   solution, estimated from the contraction (the method converges linearly, with a ratio
+   below :data:`RATIO_MAX`), is below ``step_tol``; else give up after ``max_iter``
+   iterations (or ``max_active`` active-set changes in one QP);
+4. the check of the other inequalities; only then the run is "solved" and its multipliers
+   (dynamics costates, the bound multipliers of the fixed initial state, the held inputs
+   and the slacks) are written in casadi's sign convention, so that the casadi solver can
+   warm start from them.
 
-A run that does not converge, or whose solution touches a bound, is left to the full SQP
-(casadi ``sqpmethod``), the reference: this module is an exact shortcut for the steps
-where the constraints do not bind, never an approximation of the others.
+A run that does not converge, or whose solution touches another bound, is left to the
+full SQP (casadi ``sqpmethod``), the reference: this module is an exact shortcut for the
+steps where only the input bounds bind, never an approximation of the others.
 
 This module imports numba at import time (``NonlinearMPC.batch_policy`` imports it only
 when numba is installed).
@@ -44,11 +55,13 @@ import numpy as np
 
 from segctrl.plant.equations import ideal_accel
 
-__all__ = ["solve_unconstrained"]
+__all__ = ["solve_newton"]
 
 #: The ideal plant's accelerations, the one source of the equations, inlined (real and complex).
 #: (The on-disk cache is keyed on this file's timestamp: touch it after editing equations.py.)
 _accel = numba.njit(inline="always")(ideal_accel)
+#: Largest step ratio (this step / the last) at which the remaining error is estimated from it.
+RATIO_MAX = 0.2
 #: Complex-step size: derivative = Im f(a + i h) / h, exact to rounding for h this small.
 _H = 1e-30
 
@@ -66,15 +79,14 @@ def _rhs_jac(x: np.ndarray, F: float, beta: float, k: np.ndarray,
     xdd, thdd = _accel(sp, cp, td, F, 0.0, k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
     out[0], out[4] = xdd, thdd
     # d/dphi: sin(phi + ih) = sp + i h cp, cos(phi + ih) = cp - i h sp (exact for this h)
-    a, b = _accel(complex(sp, _H * cp), complex(cp, -_H * sp), complex(td, 0.0), complex(F, 0.0), 0.0,
+    a, b = _accel(complex(sp, _H * cp), complex(cp, -_H * sp), td, F, 0.0,
                   k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
     out[1], out[5] = a.imag / _H, b.imag / _H
-    a, b = _accel(complex(sp, 0.0), complex(cp, 0.0), complex(td, _H), complex(F, 0.0), 0.0,
-                  k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
+    a, b = _accel(sp, cp, complex(td, _H), F, 0.0, k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
     out[2], out[6] = a.imag / _H, b.imag / _H
-    a, b = _accel(complex(sp, 0.0), complex(cp, 0.0), complex(td, 0.0), complex(F, _H), 0.0,
-                  k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
-    out[3], out[7] = a.imag / _H, b.imag / _H
+    # d/dF: the accelerations are affine in the thrust (the mass matrix does not depend on it), so
+    # their slope is the same function at unit thrust with every other force term zero
+    out[3], out[7] = _accel(sp, cp, 0.0, 1.0, 0.0, k[0], k[1], k[2], 0.0, k[4], k[5], k[6], 0.0)
 
 
 @numba.njit(cache=True)
@@ -102,13 +114,15 @@ def _interval(xb: np.ndarray, ub: np.ndarray, d: float, sx: np.ndarray, su: np.n
     for j in range(nz):
         dF[j] = su[0] if j == 4 else 0.0
         dB[j] = su[1] if (nu == 2 and j == 5) else 0.0
+    # the accelerations depend on neither x nor x_dot: the tangent's first two columns are
+    # exact below, the loops propagate the others (theta, theta_dot, the inputs)
     for _ in range(n_rk4):
         for st in range(4):
             c = 0.0 if st == 0 else (0.5 * h if st < 3 else h)
             for i in range(4):
                 xs[i] = x[i] if st == 0 else x[i] + c * ks[st - 1, i]
                 if jac:
-                    for j in range(nz):
+                    for j in range(2, nz):
                         Ts[i, j] = T[i, j] if st == 0 else T[i, j] + c * kt[st - 1, i, j]
             if jac:
                 _rhs_jac(xs, F, beta, k, acc)
@@ -121,7 +135,7 @@ def _interval(xb: np.ndarray, ub: np.ndarray, d: float, sx: np.ndarray, su: np.n
             ks[st, 2] = xs[3]
             ks[st, 3] = acc[4]
             if jac:
-                for j in range(nz):
+                for j in range(2, nz):
                     dphi = Ts[2, j] + dB[j]
                     kt[st, 0, j] = Ts[1, j]
                     kt[st, 1, j] = acc[1] * dphi + acc[2] * Ts[3, j] + acc[3] * dF[j]
@@ -130,8 +144,11 @@ def _interval(xb: np.ndarray, ub: np.ndarray, d: float, sx: np.ndarray, su: np.n
         for i in range(4):
             x[i] = x[i] + h / 6.0 * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
             if jac:
-                for j in range(nz):
+                for j in range(2, nz):
                     T[i, j] = T[i, j] + h / 6.0 * (kt[0, i, j] + 2.0 * kt[1, i, j] + 2.0 * kt[2, i, j] + kt[3, i, j])
+    if jac:  # x -> x; x_dot -> x (by its time) and x_dot
+        T[0, 1] = n_rk4 * h * sx[1]
+        T[1, 1] = sx[1]
     for i in range(4):
         xout[i] = x[i] / sx[i]
         if jac:
@@ -149,15 +166,149 @@ def _xref(xsb: np.ndarray, rb: float, k: int, out: np.ndarray) -> None:  # pragm
 
 
 @numba.njit(cache=True)
-def solve_unconstrained(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b: np.ndarray,
-                        xsb: np.ndarray, usb: np.ndarray, rb: np.ndarray, d: float, uprevb: np.ndarray,
-                        first: bool, ix: np.ndarray, iu: np.ndarray, ie: np.ndarray, Qb: np.ndarray,
-                        Rb: np.ndarray, Pb: np.ndarray, Kb: np.ndarray, sx: np.ndarray, su: np.ndarray,
-                        h: float, n_rk4: int, k: np.ndarray, tmax: float, rate: np.ndarray, slack_l1: float,
-                        step_tol: float, max_iter: int, w_out: np.ndarray, lam_g: np.ndarray,
-                        lam_x: np.ndarray, ok: np.ndarray,
-                        iters: np.ndarray) -> None:  # pragma: no cover - compiled
-    """Gauss-Newton on the equality-constrained NLP for the runs ``rows`` (see the module docstring).
+def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.ndarray, fixed: np.ndarray,
+              bnd: np.ndarray, xsb: np.ndarray, usb: np.ndarray, rb: float, Qb: np.ndarray, Rb: np.ndarray,
+              Pb: np.ndarray, Kf: np.ndarray, kf: np.ndarray, Ps: np.ndarray, ps: np.ndarray, Huu: np.ndarray,
+              Hux: np.ndarray, hu: np.ndarray, xr: np.ndarray, PA: np.ndarray, PB: np.ndarray,
+              pc: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Riccati recursion of the LQ subproblem (cost halved: the same minimizer) with the inputs
+    ``fixed[k, j] != 0`` held at ``bnd[k, j]`` (dU = bnd - U). Stores the policy dU = Kf dX + kf,
+    the value function (Ps, ps) and each stage's Q-function terms (Huu, Hux, hu); False if singular."""
+    N, nu = U.shape
+    _xref(xsb, rb, N, xr)
+    for a in range(4):
+        v = 0.0
+        for b in range(4):
+            Ps[N, a, b] = Pb[a, b]
+            v += Pb[a, b] * (X[N, b] - xr[b])
+        ps[N, a] = v
+    for kk in range(N - 1, -1, -1):
+        P = Ps[kk + 1]
+        Ak = A[kk]
+        Bk = B[kk]
+        for a in range(4):
+            v = ps[kk + 1, a]
+            for b in range(4):
+                v += P[a, b] * c[kk, b]
+            pc[a] = v
+            for b in range(4):
+                v = 0.0
+                for m in range(4):
+                    v += P[a, m] * Ak[m, b]
+                PA[a, b] = v
+            for b in range(nu):
+                v = 0.0
+                for m in range(4):
+                    v += P[a, m] * Bk[m, b]
+                PB[a, b] = v
+        H = Huu[kk]
+        G = Hux[kk]
+        g = hu[kk]
+        for a in range(nu):
+            v = 0.0
+            for m in range(nu):
+                v += Rb[a, m] * (U[kk, m] - usb[m])
+            for m in range(4):
+                v += Bk[m, a] * pc[m]
+            g[a] = v
+            for b in range(nu):
+                v = Rb[a, b]
+                for m in range(4):
+                    v += Bk[m, a] * PB[m, b]
+                H[a, b] = v
+            for b in range(4):
+                v = 0.0
+                for m in range(4):
+                    v += Bk[m, a] * PA[m, b]
+                G[a, b] = v
+        # the policy: a held input moves to its bound; the free ones minimize given it
+        n_free = 0
+        for a in range(nu):
+            if fixed[kk, a] != 0:
+                for b in range(4):
+                    Kf[kk, a, b] = 0.0
+                kf[kk, a] = bnd[kk, a] - U[kk, a]
+            else:
+                n_free += 1
+        if n_free == nu and nu == 2:
+            det = H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0]
+            if not det > 0.0:
+                return False
+            i00, i01 = H[1, 1] / det, -H[0, 1] / det
+            i10, i11 = -H[1, 0] / det, H[0, 0] / det
+            for b in range(4):
+                Kf[kk, 0, b] = -(i00 * G[0, b] + i01 * G[1, b])
+                Kf[kk, 1, b] = -(i10 * G[0, b] + i11 * G[1, b])
+            kf[kk, 0] = -(i00 * g[0] + i01 * g[1])
+            kf[kk, 1] = -(i10 * g[0] + i11 * g[1])
+        elif n_free >= 1:
+            for a in range(nu):
+                if fixed[kk, a] == 0:
+                    if not H[a, a] > 0.0:
+                        return False
+                    v = g[a]
+                    for m in range(nu):
+                        if m != a:
+                            v += H[a, m] * kf[kk, m]  # the held input's move
+                    for b in range(4):
+                        Kf[kk, a, b] = -G[a, b] / H[a, a]
+                    kf[kk, a] = -v / H[a, a]
+        # value function of this policy: Q + A'PA + K'Huu K + Hux'K + K'Hux, and its linear term
+        _xref(xsb, rb, kk, xr)
+        for a in range(4):
+            v = 0.0
+            for m in range(4):
+                v += Qb[a, m] * (X[kk, m] - xr[m]) + Ak[m, a] * pc[m]
+            for m in range(nu):
+                v += G[m, a] * kf[kk, m] + Kf[kk, m, a] * g[m]
+                for j in range(nu):
+                    v += Kf[kk, m, a] * H[m, j] * kf[kk, j]
+            ps[kk, a] = v
+            for b in range(a, 4):
+                v = Qb[a, b]
+                for m in range(4):
+                    v += Ak[m, a] * PA[m, b]
+                for m in range(nu):
+                    v += G[m, a] * Kf[kk, m, b] + Kf[kk, m, a] * G[m, b]
+                    for j in range(nu):
+                        v += Kf[kk, m, a] * H[m, j] * Kf[kk, j, b]
+                Ps[kk, a, b] = v
+                Ps[kk, b, a] = v
+    return True
+
+
+@numba.njit(cache=True)
+def _forward(A: np.ndarray, B: np.ndarray, c: np.ndarray, Kf: np.ndarray, kf: np.ndarray, dX: np.ndarray,
+             dU: np.ndarray) -> None:  # pragma: no cover - compiled
+    """The step from the policy: dX_0 = 0, dU_k = Kf dX_k + kf, dX_{k+1} = A dX_k + B dU_k + c_k."""
+    N, nu = dU.shape
+    for j in range(4):
+        dX[0, j] = 0.0
+    for kk in range(N):
+        for a in range(nu):
+            v = kf[kk, a]
+            for m in range(4):
+                v += Kf[kk, a, m] * dX[kk, m]
+            dU[kk, a] = v
+        for a in range(4):
+            v = c[kk, a]
+            for m in range(4):
+                v += A[kk, a, m] * dX[kk, m]
+            for m in range(nu):
+                v += B[kk, a, m] * dU[kk, m]
+            dX[kk + 1, a] = v
+
+
+@numba.njit(cache=True)
+def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b: np.ndarray, xsb: np.ndarray,
+                 usb: np.ndarray, rb: np.ndarray, d: float, uprevb: np.ndarray, first: bool, ix: np.ndarray,
+                 iu: np.ndarray, ie: np.ndarray, Qb: np.ndarray, Rb: np.ndarray, Pb: np.ndarray, Kb: np.ndarray,
+                 sx: np.ndarray, su: np.ndarray, h: float, n_rk4: int, k: np.ndarray, tmax: float,
+                 rate: np.ndarray, rate0: int, slack_l1: float, step_tol: float, max_iter: int,
+                 max_active: int, jac_prev: np.ndarray, A_prev: np.ndarray, B_prev: np.ndarray,
+                 w_out: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray, ok: np.ndarray,
+                 iters: np.ndarray) -> None:  # pragma: no cover - compiled
+    """SQP with the input bounds only, for the runs ``rows`` (see the module docstring).
 
     Parameters
     ----------
@@ -191,14 +342,22 @@ def solve_unconstrained(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarr
         Scaled pitch bound.
     rate : ndarray (nu,)
         Scaled per-sample rate bounds (inf: none).
+    rate0 : int
+        Row of the first rate constraint (on U_0) in casadi's g, -1 if none.
     slack_l1 : float
         The pitch slack's linear weight (its bound multiplier at a zero slack).
-    step_tol, max_iter : float, int
-        Convergence: largest step component (scaled), iteration limit.
+    step_tol, max_iter, max_active : float, int, int
+        Convergence: largest step component (scaled); SQP iteration limit; active-set
+        iterations per QP.
+    jac_prev : ndarray (n,) of bool
+        True where ``w_prev`` came from this function (then ``A_prev``, ``B_prev`` hold its
+        Jacobians and the first QP reuses them for the interior stages).
+    A_prev, B_prev : ndarray (n, N, 4, 4), (n, N, 4, nu)
+        The Jacobians of each run's last solution, written for the solved runs.
     w_out, lam_g, lam_x : ndarray (n, nw), (n, ng), (n, nw)
         Solution and multipliers, written for the solved runs.
     ok, iters : ndarray (n,)
-        Solved (converged, every inequality strictly met); iterations used.
+        Solved (converged, every other inequality strictly met); SQP iterations used.
     """
     N = iu.shape[0]
     nu = iu.shape[1]
@@ -211,6 +370,9 @@ def solve_unconstrained(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarr
     kf = np.empty((N, nu))
     Ps = np.empty((N + 1, 4, 4))
     ps = np.empty((N + 1, 4))
+    Huu = np.empty((N, nu, nu))
+    Hux = np.empty((N, nu, 4))
+    hu = np.empty((N, nu))
     xr = np.empty(4)
     fx = np.empty(4)
     dX = np.empty((N + 1, 4))
@@ -218,16 +380,27 @@ def solve_unconstrained(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarr
     PA = np.empty((4, 4))
     PB = np.empty((4, nu))
     pc = np.empty(4)
-    Huu = np.empty((nu, nu))
-    Hux = np.empty((nu, 4))
-    hu = np.empty(nu)
     Ad = np.empty((4, 4))
     Bd = np.empty((4, nu))
     pi = np.empty((N, 4))
+    lo = np.empty((N, nu))
+    hi = np.empty((N, nu))
+    fixed = np.zeros((N, nu), dtype=np.int64)
+    bnd = np.zeros((N, nu))
+    mult = np.zeros((N, nu))
     ws = _workspace(nu)
     for q in range(rows.shape[0]):
         i = rows[q]
         ok[i] = False
+        # ---- the input bounds: |U| <= 1, and the first move within the rate bound of the last input
+        for kk in range(N):
+            for a in range(nu):
+                lo[kk, a] = -1.0
+                hi[kk, a] = 1.0
+        if not first:
+            for a in range(nu):
+                lo[0, a] = max(-1.0, uprevb[i, a] - rate[a])
+                hi[0, a] = min(1.0, uprevb[i, a] + rate[a])
         # ---- initial guess (NonlinearMPC._initial_guess)
         if has_prev[i]:
             wp = w_prev[i]
@@ -259,118 +432,89 @@ def solve_unconstrained(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarr
                     U[kk, j] = min(max(v, -1.0), 1.0)
                 _interval(X[kk], U[kk], d, sx, su, nu, h, n_rk4, k, False, fx, Ad, Bd, ws)
                 X[kk + 1, :] = fx
-        # ---- Gauss-Newton
+        # the first active set: the inputs of the guess at or beyond a bound
+        for kk in range(N):
+            for a in range(nu):
+                fixed[kk, a] = 1 if U[kk, a] >= hi[kk, a] else (-1 if U[kk, a] <= lo[kk, a] else 0)
+        # ---- SQP: Gauss-Newton QPs with the input bounds, each by a primal-dual active set
         converged = False
         it = 0
-        while it < max_iter:
+        last = np.inf
+        while it < max_iter and not converged:
             it += 1
+            shifted = it == 1 and has_prev[i] and jac_prev[i]
             for kk in range(N):
+                if shifted and 1 <= kk < N - 1:
+                    # the first QP of a warm start: the interior stages are the last solution's,
+                    # whose Jacobians are known and whose defects are zero to rounding (this
+                    # QP only proposes a step; the later ones are exact)
+                    A[kk] = A_prev[i, kk + 1]
+                    B[kk] = B_prev[i, kk + 1]
+                    for j in range(4):
+                        c[kk, j] = 0.0
+                    continue
                 _interval(X[kk], U[kk], d, sx, su, nu, h, n_rk4, k, True, fx, A[kk], B[kk], ws)
                 for j in range(4):
                     c[kk, j] = fx[j] - X[kk + 1, j]
-            # Riccati recursion of the LQ subproblem (cost halved: the same minimizer)
-            _xref(xsb[i], rb[i], N, xr)
-            for a in range(4):
-                v = 0.0
-                for b in range(4):
-                    Ps[N, a, b] = Pb[a, b]
-                    v += Pb[a, b] * (X[N, b] - xr[b])
-                ps[N, a] = v
-            for kk in range(N - 1, -1, -1):
-                P = Ps[kk + 1]
-                Ak = A[kk]
-                Bk = B[kk]
-                for a in range(4):
-                    v = ps[kk + 1, a]
-                    for b in range(4):
-                        v += P[a, b] * c[kk, b]
-                    pc[a] = v
-                    for b in range(4):
-                        v = 0.0
-                        for m in range(4):
-                            v += P[a, m] * Ak[m, b]
-                        PA[a, b] = v
-                    for b in range(nu):
-                        v = 0.0
-                        for m in range(4):
-                            v += P[a, m] * Bk[m, b]
-                        PB[a, b] = v
-                for a in range(nu):
-                    v = 0.0
-                    for m in range(nu):
-                        v += Rb[a, m] * (U[kk, m] - usb[i, m])
-                    for m in range(4):
-                        v += Bk[m, a] * pc[m]
-                    hu[a] = v
-                    for b in range(nu):
-                        v = Rb[a, b]
-                        for m in range(4):
-                            v += Bk[m, a] * PB[m, b]
-                        Huu[a, b] = v
-                    for b in range(4):
-                        v = 0.0
-                        for m in range(4):
-                            v += Bk[m, a] * PA[m, b]
-                        Hux[a, b] = v
-                # K = -Huu^-1 Hux, kf = -Huu^-1 hu (nu <= 2: closed form)
-                if nu == 1:
-                    inv = 1.0 / Huu[0, 0]
-                    for b in range(4):
-                        Kf[kk, 0, b] = -Hux[0, b] * inv
-                    kf[kk, 0] = -hu[0] * inv
-                else:
-                    det = Huu[0, 0] * Huu[1, 1] - Huu[0, 1] * Huu[1, 0]
-                    i00, i01 = Huu[1, 1] / det, -Huu[0, 1] / det
-                    i10, i11 = -Huu[1, 0] / det, Huu[0, 0] / det
-                    for b in range(4):
-                        Kf[kk, 0, b] = -(i00 * Hux[0, b] + i01 * Hux[1, b])
-                        Kf[kk, 1, b] = -(i10 * Hux[0, b] + i11 * Hux[1, b])
-                    kf[kk, 0] = -(i00 * hu[0] + i01 * hu[1])
-                    kf[kk, 1] = -(i10 * hu[0] + i11 * hu[1])
-                _xref(xsb[i], rb[i], kk, xr)
-                for a in range(4):
-                    v = 0.0
-                    for m in range(4):
-                        v += Qb[a, m] * (X[kk, m] - xr[m]) + Ak[m, a] * pc[m]
-                    for m in range(nu):
-                        v += Hux[m, a] * kf[kk, m]
-                    ps[kk, a] = v
-                    for b in range(a, 4):
-                        v = Qb[a, b]
-                        for m in range(4):
-                            v += Ak[m, a] * PA[m, b]
-                        for m in range(nu):
-                            v += Hux[m, a] * Kf[kk, m, b]
-                        Ps[kk, a, b] = v
-                        Ps[kk, b, a] = v
-            # forward: the step, and its size
+            changed_any = False
+            solved = False
+            for _ in range(max_active):
+                for kk in range(N):
+                    for a in range(nu):
+                        bnd[kk, a] = hi[kk, a] if fixed[kk, a] > 0 else lo[kk, a]
+                if not _backward(X, U, A, B, c, fixed, bnd, xsb[i], usb[i], rb[i], Qb, Rb, Pb, Kf, kf, Ps, ps,
+                                 Huu, Hux, hu, xr, PA, PB, pc):
+                    break
+                _forward(A, B, c, Kf, kf, dX, dU)
+                changed = False
+                for kk in range(N):
+                    for a in range(nu):
+                        if fixed[kk, a] == 0:
+                            v = U[kk, a] + dU[kk, a]
+                            if v > hi[kk, a]:
+                                fixed[kk, a] = 1
+                                changed = True
+                            elif v < lo[kk, a]:
+                                fixed[kk, a] = -1
+                                changed = True
+                        else:
+                            # the Q-function's gradient in this input: the bound's multiplier
+                            v = hu[kk, a]
+                            for m in range(nu):
+                                v += Huu[kk, a, m] * dU[kk, m]
+                            for m in range(4):
+                                v += Hux[kk, a, m] * dX[kk, m]
+                            mult[kk, a] = v
+                            if v * fixed[kk, a] > 0.0:  # pulls back inside: release it
+                                fixed[kk, a] = 0
+                                changed = True
+                if not changed:
+                    solved = True
+                    break
+                changed_any = True
+            if not solved:
+                break
             big = 0.0
-            for j in range(4):
-                dX[0, j] = 0.0
             for kk in range(N):
                 for a in range(nu):
-                    v = kf[kk, a]
-                    for m in range(4):
-                        v += Kf[kk, a, m] * dX[kk, m]
-                    dU[kk, a] = v
-                    big = max(big, abs(v))
-                for a in range(4):
-                    v = c[kk, a]
-                    for m in range(4):
-                        v += A[kk, a, m] * dX[kk, m]
-                    for m in range(nu):
-                        v += B[kk, a, m] * dU[kk, m]
-                    dX[kk + 1, a] = v
-                    big = max(big, abs(v))
-            for kk in range(N):
-                for a in range(nu):
-                    U[kk, a] += dU[kk, a]
+                    if fixed[kk, a] != 0:
+                        big = max(big, abs(bnd[kk, a] - U[kk, a]))
+                        U[kk, a] = bnd[kk, a]
+                    else:
+                        big = max(big, abs(dU[kk, a]))
+                        U[kk, a] += dU[kk, a]
             for kk in range(N + 1):
                 for a in range(4):
+                    big = max(big, abs(dX[kk, a]))
                     X[kk, a] += dX[kk, a]
             if not math.isfinite(big):
                 break
-            if big <= step_tol:
+            # the remaining error after this step: at most ratio / (1 - ratio) x this step (a
+            # ratio needs a last step with the same active set)
+            ratio = big / last if math.isfinite(last) else 1.0
+            last = big if not changed_any else np.inf
+            small = big <= step_tol or (ratio <= RATIO_MAX and big * ratio / (1.0 - ratio) <= step_tol)
+            if small and not changed_any:
                 converged = True
                 # costates of the dynamics at the solution: pi_k = dV_{k+1}/dX_{k+1}
                 for kk in range(N):
@@ -379,27 +523,24 @@ def solve_unconstrained(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarr
                         for m in range(4):
                             v += Ps[kk + 1, a, m] * dX[kk + 1, m]
                         pi[kk, a] = v
-                break
         iters[i] = it
         if not converged:
             continue
-        # ---- every inequality strictly met (a zero slack): a KKT point of the full NLP
+        # ---- every other inequality strictly met (a zero slack): a KKT point of the full NLP
         feasible = True
         for kk in range(N):
             for a in range(nu):
-                if not abs(U[kk, a]) < 1.0:
+                if fixed[kk, a] == 0 and not (lo[kk, a] < U[kk, a] < hi[kk, a]):
                     feasible = False
-                if kk >= 1:
-                    if not abs(U[kk, a] - U[kk - 1, a]) < rate[a]:
-                        feasible = False
-                elif not first:
-                    if not abs(U[0, a] - uprevb[i, a]) < rate[a]:
-                        feasible = False
+                if kk >= 1 and not abs(U[kk, a] - U[kk - 1, a]) < rate[a]:
+                    feasible = False
             if not abs(X[kk + 1, 2]) < tmax:
                 feasible = False
         if not feasible:
             continue
         ok[i] = True
+        A_prev[i] = A
+        B_prev[i] = B
         wo = w_out[i]
         for kk in range(N + 1):
             for a in range(4):
@@ -409,7 +550,8 @@ def solve_unconstrained(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarr
                 wo[iu[kk, a]] = U[kk, a]
             wo[ie[kk]] = 0.0
         # multipliers, casadi's convention (L = f + lam_g' g + lam_x' w, g_k = X_{k+1} - F_k):
-        # lam_g_k = -2 pi_k (the cost is not halved); zero for the inequality rows
+        # lam_g_k = -2 pi_k (the cost is not halved); zero for the inequality rows but the
+        # first rate row where it holds U_0; lam_x of a held input -2 x its Q-gradient
         lg = lam_g[i]
         lg[:] = 0.0
         for kk in range(N):
@@ -425,3 +567,9 @@ def solve_unconstrained(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarr
             lx[ix[0, a]] = -v
         for kk in range(N):
             lx[ie[kk]] = -slack_l1
+            for a in range(nu):
+                if fixed[kk, a] != 0:
+                    if kk == 0 and rate0 >= 0 and not first and bnd[0, a] != (1.0 if fixed[0, a] > 0 else -1.0):
+                        lg[rate0 + a] = -2.0 * mult[0, a]  # the rate row holds it, not the bound
+                    else:
+                        lx[iu[kk, a]] = -2.0 * mult[kk, a]

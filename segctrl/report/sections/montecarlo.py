@@ -6,8 +6,9 @@ pushes, noise, delay). Every controller of the report runs the same samples (eac
 sample's random stream comes from the campaign seed and its index). Controllers
 without a linear form (the MPCs) run on the build's worker processes: the linear MPC,
 which the engine steps for a whole chunk of runs at once
-(:mod:`segctrl.controllers.mpc_batch`), the first :data:`BATCHED_SAMPLE_BUDGET` samples; a
-controller stepped run by run (the nonlinear MPC, about 1 s of CPU per 10 s sample) the first
+(:mod:`segctrl.controllers.mpc_batch`), the first :data:`BATCHED_SAMPLE_BUDGET` samples; the
+nonlinear MPC, also batched (:mod:`segctrl.controllers.mpc_nonlinear_batch`) but dearer, the
+first ``SAMPLE_BUDGETS["mpc_nonlinear"]``; a controller stepped run by run the first
 :data:`STEPPED_SAMPLE_BUDGET` of the same samples: what the report's time budget allows beside
 the rest. ``nonlinear_samples`` (``--nonlinear-samples``) given explicitly sets the
 count of both. The section says how many samples each controller ran.
@@ -23,11 +24,11 @@ from segctrl.report.catalog import ControllerEntry, controller_entries, designs_
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, thrust_text
 
-__all__ = ["BATCHED_SAMPLE_BUDGET", "STEPPED_SAMPLE_BUDGET", "campaign", "campaign_design", "montecarlo_section",
-           "start_campaign"]
+__all__ = ["BATCHED_SAMPLE_BUDGET", "SAMPLE_BUDGETS", "STEPPED_SAMPLE_BUDGET", "campaign", "campaign_design",
+           "montecarlo_section", "start_campaign"]
 
-#: Monte Carlo samples of a controller stepped run by run (no linear form, no batch policy: the
-#: nonlinear MPC) when ``nonlinear_samples`` is not given: at about 1 s of CPU per 10 s sample,
+#: Monte Carlo samples of a controller stepped run by run (no linear form, no batch policy: e.g.
+#: the nonlinear MPC with IPOPT) when ``nonlinear_samples`` is not given: at about 1 s of CPU per 10 s sample,
 #: what fits the default report's 60 s on 2 cores beside everything else. A fixed count, not a
 #: time limit, so that the results do not depend on the machine or the number of workers.
 STEPPED_SAMPLE_BUDGET = 20
@@ -36,6 +37,12 @@ STEPPED_SAMPLE_BUDGET = 20
 #: the default report to 66 s on 2 cores, over its 60 s; 250 keep it within (250 of 250 ok is a
 #: 95 % interval of 98.5-100 %). A fixed count, like :data:`STEPPED_SAMPLE_BUDGET`.
 BATCHED_SAMPLE_BUDGET = 250
+#: Monte Carlo samples of the controllers (by ``name``) with a budget of their own when
+#: ``nonlinear_samples`` is not given, before :data:`BATCHED_SAMPLE_BUDGET` and
+#: :data:`STEPPED_SAMPLE_BUDGET`: the nonlinear MPC, batched
+#: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) but at about 0.12 s of CPU per 10 s sample
+#: still far dearer than the linear MPC. A fixed count, like the others.
+SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 160}
 
 
 def _batched(controller: Any) -> bool:
@@ -83,17 +90,23 @@ def _campaign_groups(ctx: ReportContext) -> tuple[Any, dict[str, Any], list[tupl
     entries = [e for e in controller_entries(ctx) if e.ok and _choice(e) is not None]
     linear = [e for e in entries if e.controller.linear_form() is not None]
     nonlinear = [e for e in entries if e.controller.linear_form() is None]
+    own = {name: [e for e in nonlinear if e.controller.name == name] for name in SAMPLE_BUDGETS}
+    nonlinear = [e for e in nonlinear if e.controller.name not in SAMPLE_BUDGETS]
     batched = [e for e in nonlinear if _batched(e.controller)]
     stepped = [e for e in nonlinear if not _batched(e.controller)]
     asked = ctx.options.nonlinear_samples
     n_b = min(n, BATCHED_SAMPLE_BUDGET if asked is None else asked)
     n_s = min(n, STEPPED_SAMPLE_BUDGET if asked is None else asked)
-    groups = [(linear, n), (batched, n_b), (stepped, n_s)]
+    groups = [(linear, n), (batched, n_b)]
+    groups += [(group, min(n, SAMPLE_BUDGETS[name] if asked is None else asked)) for name, group in own.items()]
+    groups += [(stepped, n_s)]
+    counts = {e.key: count for group, count in groups for e in group}
     out: dict[str, Any] = {"design": design.name, "source": design.source, "seed": ctx.options.seed,
-                           "samples": n, "nonlinear_samples": n_s if stepped else n_b,
-                           "samples_run": {e.key: count for group, count in groups for e in group},
-                           "budget_limited": [e.key for e in stepped if asked is None and n_s < n]
-                           + [e.key for e in batched if asked is None and n_b < n],
+                           "samples": n, "nonlinear_samples": n_s if stepped else
+                           max((c for g, c in groups[1:] if g), default=n_b),
+                           "samples_run": counts,
+                           "budget_limited": [e.key for group, count in groups[1:] for e in group
+                                              if asked is None and count < n],
                            "controllers": {}, "labels": {}, "elapsed_s": 0.0}
     return design, out, groups
 
