@@ -32,7 +32,10 @@ started and warmed up first), the MPCs of ``designs/mpc_linear.toml`` and
 ``designs/mpc_nonlinear.toml``; the same samples through the per-run path (``controller.step``
 one run at a time, ``per_run_evaluate``) in the same run give "linear_mc_speedup" and
 "nonlinear_mc_speedup". Targets: >= 200 and >= 60 samples/s. ``--mc-samples N`` sets the
-batched linear MPC's count (default 1000; 100 with --quick).
+batched linear MPC's count, ``--nl-mc-samples N`` the batched nonlinear MPC's (default 1000
+each; 100 with --quick). The batched nonlinear MPC is
+:mod:`segctrl.controllers.mpc_nonlinear_batch` (a compiled SQP where only the input bounds
+bind, casadi's SQP elsewhere); its per-run baseline steps casadi's SQP on every step.
 
 ``--recovery`` adds the largest recoverable initial tilt (rad) of LQR, linear MPC and
 nonlinear MPC at F_max = 400 N (thrust only, and thrust + beta), by bisection
@@ -92,7 +95,7 @@ def mc_rate(executor: Any, controller: str, samples: int, *, per_run: bool, tmp:
             "upright_fraction": summary["upright_fraction"], "path": "per-run" if per_run else "batched"}
 
 
-def mc_throughput(quick: bool, mc_samples: int | None) -> dict[str, Any]:
+def mc_throughput(quick: bool, mc_samples: int | None, nl_samples: int | None = None) -> dict[str, Any]:
     """Both MPCs' Monte Carlo throughput on 2 worker processes, batched and per run."""
     import tempfile
 
@@ -102,21 +105,26 @@ def mc_throughput(quick: bool, mc_samples: int | None) -> dict[str, Any]:
     n_lin = mc_samples or (100 if quick else 1000)
     n_base = 8 if quick else 40
     n_nl = 4 if quick else 12
+    n_nl_batch = nl_samples or (100 if quick else 1000)
     out: dict[str, Any] = {"workers": MC_WORKERS}
     with tempfile.TemporaryDirectory() as tmp, ProcessExecutor(MC_WORKERS) as ex:
         tmpd = Path(tmp)
         (tmpd / "warm").mkdir()
-        # warm-up: spawn the workers, import segctrl, casadi and osqp, design both MPCs
+        # warm-up: spawn the workers, import segctrl, casadi and osqp, design both MPCs, load
+        # the compiled kernels (numba's on-disk cache)
         for ctrl in ("mpc_linear.toml", "mpc_nonlinear.toml"):
             mc_rate(ex, ctrl, 2 * MC_WORKERS, per_run=True, tmp=tmpd / "warm")
+            mc_rate(ex, ctrl, 2 * MC_WORKERS, per_run=False, tmp=tmpd / "warm")
         out["linear_batched"] = mc_rate(ex, "mpc_linear.toml", n_lin, per_run=False, tmp=tmpd)
         out["linear_per_run"] = mc_rate(ex, "mpc_linear.toml", n_base, per_run=True, tmp=tmpd)
-        # the nonlinear MPC has no batched path: the campaign steps it run by run
+        # the nonlinear MPC: batched (compiled SQP where only input bounds bind, casadi's SQP
+        # elsewhere), and stepped run by run with casadi's SQP on every step
+        out["nonlinear_batched"] = mc_rate(ex, "mpc_nonlinear.toml", n_nl_batch, per_run=False, tmp=tmpd)
         out["nonlinear_per_run"] = mc_rate(ex, "mpc_nonlinear.toml", n_nl, per_run=True, tmp=tmpd)
     out["linear_mc_samples_per_s"] = out["linear_batched"]["samples_per_s"]
     out["linear_mc_speedup"] = out["linear_mc_samples_per_s"] / out["linear_per_run"]["samples_per_s"]
-    out["nonlinear_mc_samples_per_s"] = out["nonlinear_per_run"]["samples_per_s"]
-    out["nonlinear_mc_speedup"] = 1.0
+    out["nonlinear_mc_samples_per_s"] = out["nonlinear_batched"]["samples_per_s"]
+    out["nonlinear_mc_speedup"] = out["nonlinear_mc_samples_per_s"] / out["nonlinear_per_run"]["samples_per_s"]
     return out
 
 
@@ -289,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--recovery", action="store_true", help="also bisect the largest recoverable theta0 (slow)")
     ap.add_argument("--mc-samples", type=int, default=None,
                     help="Monte Carlo samples of the batched linear MPC (default 1000; 100 with --quick)")
+    ap.add_argument("--nl-mc-samples", type=int, default=None,
+                    help="Monte Carlo samples of the batched nonlinear MPC (default 1000; 100 with --quick)")
     ap.add_argument("--no-mc", action="store_true", help="skip the Monte Carlo throughput")
     args = ap.parse_args(argv)
     steps = args.steps or (60 if args.quick else 200)
@@ -339,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
         out[key] = {**_stats(run), "fallbacks": run["fallbacks"],
                     "iterations_median": float(np.median(ctrl.iterations_))}
     if not args.no_mc:
-        mc = mc_throughput(args.quick, args.mc_samples)
+        mc = mc_throughput(args.quick, args.mc_samples, args.nl_mc_samples)
         out["monte_carlo"] = mc
         for key in ("linear_mc_samples_per_s", "nonlinear_mc_samples_per_s", "linear_mc_speedup",
                     "nonlinear_mc_speedup"):
@@ -423,8 +433,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"Monte Carlo on {mc['workers']} worker processes (10 s samples of robust.toml): linear MPC "
               f"{out['linear_mc_samples_per_s']:.1f} samples/s batched ({mc['linear_batched']['samples']} samples; "
               f"target >= 200), {mc['linear_per_run']['samples_per_s']:.1f} per run: "
-              f"{out['linear_mc_speedup']:.1f}x; nonlinear MPC {out['nonlinear_mc_samples_per_s']:.2f} samples/s "
-              f"(per run, no batched path; target >= 60)")
+              f"{out['linear_mc_speedup']:.1f}x; nonlinear MPC {out['nonlinear_mc_samples_per_s']:.1f} samples/s "
+              f"batched ({mc['nonlinear_batched']['samples']} samples; target >= 60), "
+              f"{mc['nonlinear_per_run']['samples_per_s']:.2f} per run: {out['nonlinear_mc_speedup']:.1f}x")
     for r in out.get("recovery", []):
         print(f"  recovery {r['inputs']:8s} {r['controller']:14s} theta0_max = {r['theta0_max']:.4f} rad")
     return 0
