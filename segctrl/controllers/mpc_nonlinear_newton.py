@@ -254,7 +254,25 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
                         Kf[kk, a, b] = -G[a, b] / H[a, a]
                     kf[kk, a] = -v / H[a, a]
         # value function of this policy: Q + A'PA + K'Huu K + Hux'K + K'Hux, and its linear term
+        # (with every input free K'Huu = -Hux and Huu kf = -hu: the usual Q + A'PA + Hux'K)
         _xref(xsb, rb, kk, xr)
+        if n_free == nu:
+            for a in range(4):
+                v = 0.0
+                for m in range(4):
+                    v += Qb[a, m] * (X[kk, m] - xr[m]) + Ak[m, a] * pc[m]
+                for m in range(nu):
+                    v += G[m, a] * kf[kk, m]
+                ps[kk, a] = v
+                for b in range(a, 4):
+                    v = Qb[a, b]
+                    for m in range(4):
+                        v += Ak[m, a] * PA[m, b]
+                    for m in range(nu):
+                        v += G[m, a] * Kf[kk, m, b]
+                    Ps[kk, a, b] = v
+                    Ps[kk, b, a] = v
+            continue
         for a in range(4):
             v = 0.0
             for m in range(4):
