@@ -203,3 +203,73 @@ def test_batch_policy_only_for_the_converged_sqp():
     assert NonlinearMPC(time_limit=0).batch_policy() is not None
     assert NonlinearMPC(time_limit=0, solver="rti").batch_policy() is None
     assert NonlinearMPC(time_limit=0.01).batch_policy() is None
+
+
+#: A small nonlinear-MPC campaign: 2 s runs, riders, pushes that make bounds bind, noise, delay.
+NMPC_DESIGN = """
+name = "mc_nmpc"
+[controller]
+type = "mpc_nonlinear"
+dt = 0.02
+horizon = 30
+inputs = "F_T+beta"
+Q = [1.0, 1.0, 100.0, 1.0]
+R = [6.25e-6, 8.163265306122449]
+
+[controller.limits]
+thrust_max = 400.0
+beta_max = 0.35
+thrust_rate_max = 10000.0
+beta_rate_max = 3.0
+
+[uncertainty]
+rider_mass = { dist = "uniform", low = 41.5, high = 111.5 }
+rider_height = { dist = "normal", mean = 1.72, std = 0.09, low = 1.5, high = 1.95 }
+theta0 = { dist = "uniform", low = -0.2, high = 0.2 }
+noise_theta = { dist = "uniform", low = 0.0, high = 0.005 }
+delay_steps = { dist = "integers", low = 0, high = 2 }
+thrust_max = { dist = "uniform", low = 250.0, high = 400.0 }
+pushes = 1
+push_force = { dist = "normal", mean = 0.0, std = 250.0, low = -450.0, high = 450.0 }
+push_duration = { dist = "uniform", low = 0.1, high = 0.4 }
+push_time = { dist = "uniform", low = 0.2, high = 1.0 }
+
+[montecarlo]
+samples = 6
+seed = 11
+t_end = 2.0
+chunk_size = 3
+"""
+
+
+def _rows(path, label):
+    from segctrl.robustness.store import ResultStore
+
+    with ResultStore.open(path) as db:
+        return db.rows(label)
+
+
+def test_campaign_is_batched_and_identical_on_every_executor(tmp_path):
+    from segctrl.design import parse_design
+    from segctrl.robustness.campaign import run_campaign
+    from segctrl.robustness.executors import ProcessExecutor
+
+    src = tmp_path / "mc_nmpc.toml"
+    src.write_text(NMPC_DESIGN)
+    design = parse_design(NMPC_DESIGN, source=str(src))
+    serial = run_campaign(design, store=tmp_path / "serial.sqlite")
+    assert serial.ran == 6
+    ref = _rows(tmp_path / "serial.sqlite", "mpc_nonlinear")
+    assert len(ref) == 6
+    run_campaign(design, store=tmp_path / "one_chunk.sqlite", chunk_size=6)
+    assert _rows(tmp_path / "one_chunk.sqlite", "mpc_nonlinear") == ref
+    with ProcessExecutor(2) as ex:
+        run_campaign(design, store=tmp_path / "proc.sqlite", executor=ex)
+    assert _rows(tmp_path / "proc.sqlite", "mpc_nonlinear") == ref
+    distributed = pytest.importorskip("distributed", reason="dask.distributed not installed")
+    from segctrl.robustness.executors import DaskExecutor
+
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        run_campaign(design, store=tmp_path / "dask.sqlite", executor=DaskExecutor(client=client))
+    assert _rows(tmp_path / "dask.sqlite", "mpc_nonlinear") == ref

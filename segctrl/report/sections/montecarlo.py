@@ -40,9 +40,11 @@ BATCHED_SAMPLE_BUDGET = 250
 #: Monte Carlo samples of the controllers (by ``name``) with a budget of their own when
 #: ``nonlinear_samples`` is not given, before :data:`BATCHED_SAMPLE_BUDGET` and
 #: :data:`STEPPED_SAMPLE_BUDGET`: the nonlinear MPC, batched
-#: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) but at about 0.12 s of CPU per 10 s sample
-#: still far dearer than the linear MPC. A fixed count, like the others.
-SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 160}
+#: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 42 ms of CPU per 10 s sample
+#: (measured on a loaded 2-core machine), 1.5x the linear MPC's. 400 samples take about the CPU
+#: the 20 samples stepped run by run took (20 s), so the report's time stays where it was; all
+#: 1,000 would add about 13 s of wall time on 2 workers. A fixed count, like the others.
+SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 400}
 
 
 def _batched(controller: Any) -> bool:
