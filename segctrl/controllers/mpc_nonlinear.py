@@ -30,6 +30,11 @@ Solvers (``solver`` setting):
   and recovering from 0.3 rad, but tips from 0.4 rad where the full SQP recovers: no
   substitute for it in robustness campaigns.
 
+In campaigns (many runs of one design) the engine steps the runs of a chunk together
+(:meth:`NonlinearMPC.batch_policy`, :mod:`segctrl.controllers.mpc_nonlinear_batch`): a
+compiled SQP solves the steps where only the input bounds bind, to the same KKT point,
+and this casadi SQP the others.
+
 (casadi's ``osqp`` plugin is not offered: it refactorizes the KKT matrix on every solve, and
 ``sqpmethod`` + ``osqp`` fails on this problem with "KKT matrix not quasidefinite".)
 """
