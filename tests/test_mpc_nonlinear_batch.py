@@ -1,8 +1,9 @@
 """The nonlinear MPC stepped for a chunk of runs at once, against the per-run SQP reference.
 
-Measured (nonlinear plant, the shipped design's settings): max |theta| difference of the
-batched closed loops from the per-run casadi SQP's on the report's ride 4e-11 rad, from
-0.3 rad 4e-12, from 0.4 rad 9e-13 rad (both recover), a 300 N x 0.3 s push 8e-12 rad.
+Measured (nonlinear plant, the shipped design's settings and limits): max |theta| difference
+of the batched closed loops from the per-run casadi SQP's on the report's ride 1.2e-10 rad,
+from 0.3 rad 2e-12, from 0.4 rad 8e-13 (both recover, with the same one LQR fallback), a
+300 N x 0.3 s push 2e-11 rad.
 """
 
 from __future__ import annotations
@@ -162,7 +163,7 @@ def test_batched_closed_loop_is_the_per_run_sqp(name):
     run = res.run(0)
     assert not ref.metrics["tipped"] and not run.metrics["tipped"]
     assert run.states.shape == ref.states.shape
-    assert np.abs(run.states[:, 2] - ref.states[:, 2]).max() < 1e-8  # rad; measured <= 4e-11
+    assert np.abs(run.states[:, 2] - ref.states[:, 2]).max() < 1e-8  # rad; measured <= 1.2e-10
     summary = policies[0].summary()
     assert summary["newton_steps"] > 0.9 * summary["steps"]
     assert summary["fallback_reasons"] == dict(per_run.fallback_reasons_)  # the same fallbacks, counted
