@@ -40,6 +40,8 @@ TOP = {"report", "export", "cli", "studio", "__main__"}
 #: the exceptions CONTRIBUTING.md names: a module that plugs into the engine's own classes
 EXCEPTIONS: dict[str, set[str]] = {
     "controllers/mpc_batch.py": {"simulate"},  # the batched MPC is an engine Policy
+    "controllers/mpc_nonlinear_batch.py": {"simulate"},  # so is the batched nonlinear MPC
+    "controllers/mpc_nonlinear_newton.py": {"plant"},  # its numba SQP inlines the plant's equations
     "sensors/reading.py": {"simulate"},        # reads the sensors inside the engine's loop
 }
 APPS = {"cli", "studio", "__main__"}

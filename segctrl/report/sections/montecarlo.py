@@ -37,7 +37,7 @@ STEPPED_SAMPLE_BUDGET = 20
 #: the default report to 66 s on 2 cores, over its 60 s; 250 keep it within (250 of 250 ok is a
 #: 95 % interval of 98.5-100 %). A fixed count, like :data:`STEPPED_SAMPLE_BUDGET`.
 BATCHED_SAMPLE_BUDGET = 250
-#: Monte Carlo samples of the controllers (by ``name``) with a budget of their own when
+#: Monte Carlo samples of the batched controllers (by ``name``) with a budget of their own when
 #: ``nonlinear_samples`` is not given, before :data:`BATCHED_SAMPLE_BUDGET` and
 #: :data:`STEPPED_SAMPLE_BUDGET`: the nonlinear MPC, batched
 #: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 42 ms of CPU per 10 s sample
@@ -92,8 +92,12 @@ def _campaign_groups(ctx: ReportContext) -> tuple[Any, dict[str, Any], list[tupl
     entries = [e for e in controller_entries(ctx) if e.ok and _choice(e) is not None]
     linear = [e for e in entries if e.controller.linear_form() is not None]
     nonlinear = [e for e in entries if e.controller.linear_form() is None]
-    own = {name: [e for e in nonlinear if e.controller.name == name] for name in SAMPLE_BUDGETS}
-    nonlinear = [e for e in nonlinear if e.controller.name not in SAMPLE_BUDGETS]
+    # a budget of its own only where the engine batches the controller (an IPOPT nonlinear MPC
+    # is stepped run by run: the stepped budget)
+    own = {name: [e for e in nonlinear if e.controller.name == name and _batched(e.controller)]
+           for name in SAMPLE_BUDGETS}
+    taken = {id(e) for group in own.values() for e in group}
+    nonlinear = [e for e in nonlinear if id(e) not in taken]
     batched = [e for e in nonlinear if _batched(e.controller)]
     stepped = [e for e in nonlinear if not _batched(e.controller)]
     asked = ctx.options.nonlinear_samples
