@@ -62,14 +62,11 @@ __all__ = ["solve_newton"]
 _accel = numba.njit(inline="always")(ideal_accel)
 #: Largest step ratio (this step / the last) at which the remaining error is estimated from it.
 RATIO_MAX = 0.2
-#: Floating-point licences of the derivative evaluations (reassociation, reciprocals, contraction;
-#: not "no NaN / no inf": a diverging iterate must still be seen). About 8 % off the run time.
-_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 #: Complex-step size: derivative = Im f(a + i h) / h, exact to rounding for h this small.
 _H = 1e-30
 
 
-@numba.njit(cache=True, fastmath=_FAST)
+@numba.njit(cache=True)  # no fastmath: contraction and reassociation would make the bits CPU-dependent
 def _rhs_jac(x: np.ndarray, F: float, beta: float, k: np.ndarray,
              out: np.ndarray) -> None:  # pragma: no cover - compiled
     """Accelerations and their derivatives at state x (physical) and inputs F (N), beta (rad).
