@@ -33,9 +33,12 @@ started and warmed up first), the MPCs of ``designs/mpc_linear.toml`` and
 one run at a time, ``per_run_evaluate``) in the same run give "linear_mc_speedup" and
 "nonlinear_mc_speedup". Targets: >= 200 and >= 60 samples/s. ``--mc-samples N`` sets the
 batched linear MPC's count, ``--nl-mc-samples N`` the batched nonlinear MPC's (default 1000
-each; 100 with --quick). The batched nonlinear MPC is
-:mod:`segctrl.controllers.mpc_nonlinear_batch` (a compiled SQP where only the input bounds
-bind, casadi's SQP elsewhere); its per-run baseline steps casadi's SQP on every step.
+each; 100 with --quick). The batched linear MPC solves its QPs with the compiled active-set
+method (``batch_qp = "active_set"``, the default; its numba code loaded in the warm-up);
+"linear_mc_osqp_samples_per_s" is the same batched path with OSQP per run (``batch_qp =
+"osqp"``, the reference) on the same samples, "linear_mc_qp_speedup" the ratio. The batched
+nonlinear MPC is :mod:`segctrl.controllers.mpc_nonlinear_batch` (a compiled SQP where only the
+input bounds bind, casadi's SQP elsewhere); its per-run baseline steps casadi's SQP on every step.
 
 ``--recovery`` adds the largest recoverable initial tilt (rad) of LQR, linear MPC and
 nonlinear MPC at F_max = 400 N (thrust only, and thrust + beta), by bisection
@@ -86,8 +89,9 @@ def mc_rate(executor: Any, controller: str, samples: int, *, per_run: bool, tmp:
     evaluator = "mpc:per_run_evaluate" if per_run else DEFAULT_EVALUATOR
     chunk = max(1, min(BATCH_CHUNK, -(-samples // (2 * MC_WORKERS))))  # at least two tasks per worker
     path = tmp / f"{Path(controller).stem}-{'per_run' if per_run else 'batch'}.sqlite"
+    source = ROOT / "designs" / controller  # a bare name: a shipped design; a path: that file
     t0 = time.perf_counter()
-    res = run_campaign(design, samples=samples, controllers=[str(ROOT / "designs" / controller)], executor=executor,
+    res = run_campaign(design, samples=samples, controllers=[str(source)], executor=executor,
                        store=path, chunk_size=chunk, evaluator=evaluator)
     elapsed = time.perf_counter() - t0
     summary = next(iter(res.controllers.values()))
@@ -114,8 +118,14 @@ def mc_throughput(quick: bool, mc_samples: int | None, nl_samples: int | None = 
         # the compiled kernels (numba's on-disk cache)
         for ctrl in ("mpc_linear.toml", "mpc_nonlinear.toml"):
             mc_rate(ex, ctrl, 2 * MC_WORKERS, per_run=True, tmp=tmpd / "warm")
+        # the batched linear MPC with OSQP per run (the reference solver): the same design, batch_qp = "osqp"
+        osqp_design = tmpd / "mpc_linear_osqp.toml"
+        osqp_design.write_text((ROOT / "designs" / "mpc_linear.toml").read_text().replace(
+            "[controller]\n", '[controller]\nbatch_qp = "osqp"\n', 1))
+        for ctrl in ("mpc_linear.toml", str(osqp_design), "mpc_nonlinear.toml"):  # load the compiled kernels
             mc_rate(ex, ctrl, 2 * MC_WORKERS, per_run=False, tmp=tmpd / "warm")
         out["linear_batched"] = mc_rate(ex, "mpc_linear.toml", n_lin, per_run=False, tmp=tmpd)
+        out["linear_batched_osqp"] = mc_rate(ex, str(osqp_design), n_lin, per_run=False, tmp=tmpd)
         out["linear_per_run"] = mc_rate(ex, "mpc_linear.toml", n_base, per_run=True, tmp=tmpd)
         # the nonlinear MPC: batched (compiled SQP where only input bounds bind, casadi's SQP
         # elsewhere), and stepped run by run with casadi's SQP on every step
@@ -123,6 +133,8 @@ def mc_throughput(quick: bool, mc_samples: int | None, nl_samples: int | None = 
         out["nonlinear_per_run"] = mc_rate(ex, "mpc_nonlinear.toml", n_nl, per_run=True, tmp=tmpd)
     out["linear_mc_samples_per_s"] = out["linear_batched"]["samples_per_s"]
     out["linear_mc_speedup"] = out["linear_mc_samples_per_s"] / out["linear_per_run"]["samples_per_s"]
+    out["linear_mc_osqp_samples_per_s"] = out["linear_batched_osqp"]["samples_per_s"]
+    out["linear_mc_qp_speedup"] = out["linear_mc_samples_per_s"] / out["linear_mc_osqp_samples_per_s"]
     out["nonlinear_mc_samples_per_s"] = out["nonlinear_batched"]["samples_per_s"]
     out["nonlinear_mc_speedup"] = out["nonlinear_mc_samples_per_s"] / out["nonlinear_per_run"]["samples_per_s"]
     return out
@@ -352,7 +364,7 @@ def main(argv: list[str] | None = None) -> int:
         mc = mc_throughput(args.quick, args.mc_samples, args.nl_mc_samples)
         out["monte_carlo"] = mc
         for key in ("linear_mc_samples_per_s", "nonlinear_mc_samples_per_s", "linear_mc_speedup",
-                    "nonlinear_mc_speedup"):
+                    "nonlinear_mc_speedup", "linear_mc_osqp_samples_per_s", "linear_mc_qp_speedup"):
             out[key] = mc[key]
     load_after = os.getloadavg()[0]
 

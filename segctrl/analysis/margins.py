@@ -68,7 +68,8 @@ def _siso(L: Any, discrete_dt: float | None) -> tuple[NDArray[np.float64], ...]:
     return m.A, m.B, m.C, m.D, dt  # type: ignore[return-value]
 
 
-#: A point where cond(s I - A) reaches this is treated as singular (a pole on the axis, within rounding).
+#: A point where the 1-norm condition number of (s I - A) reaches this is treated as singular
+#: (a pole on the axis, within rounding).
 SINGULAR_COND = 1e14
 #: Where cond(s I - A) reaches this (error bound cond * eps > 1e-8), the balanced realization is used.
 BALANCE_COND = 1e8
@@ -92,19 +93,44 @@ def _siso_arrays(A: Any, B: Any, C: Any, D: Any) -> tuple[NDArray[np.float64], .
     return A, B.reshape(n, 1), C.reshape(1, n), D.reshape(1, 1)
 
 
+def _invert_rows(M: NDArray[np.complex128], out: NDArray[np.complex128], fine: NDArray[np.bool_],
+                 lo: int, hi: int) -> None:
+    """``out[lo:hi] = inv(M[lo:hi])``; a row whose LU breaks down (exactly singular) is marked
+    False in ``fine``, found by halving the block (a few inversions per singular point)."""
+    try:
+        out[lo:hi] = np.linalg.inv(M[lo:hi])
+    except np.linalg.LinAlgError:
+        if hi - lo == 1:
+            fine[lo] = False
+            return
+        mid = (lo + hi) // 2
+        _invert_rows(M, out, fine, lo, mid)
+        _invert_rows(M, out, fine, mid, hi)
+
+
 def _solve_points(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64], d: complex,
                   s: NDArray[np.complex128]) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
     """``C (s I - A)^-1 B + d`` at complex points s, and cond(s I - A) there (NaN where >= SINGULAR_COND)."""
     n = A.shape[0]
     M = s[:, None, None] * np.eye(n) - A
     vals = np.full(s.shape, complex(np.nan, np.nan))
+    cond = np.full(s.shape, np.inf)
+    if not len(s):
+        return vals, cond
+    # the 1-norm condition number from the inverse (an LU per point, several times cheaper
+    # than the SVD of the 2-norm one, and the inverse gives the solution too); a point
+    # where the LU breaks down is singular
+    Minv = np.empty_like(M)
+    fine = np.ones(s.shape, dtype=bool)
     with np.errstate(all="ignore"):
-        cond = np.linalg.cond(M) if len(s) else np.zeros(0)
-    ok = np.isfinite(cond) & (cond < SINGULAR_COND)
+        _invert_rows(M, Minv, fine, 0, len(s))
+        c1 = np.abs(M).sum(axis=1).max(axis=1) * np.abs(Minv).sum(axis=1).max(axis=1)
+    cond[fine] = c1[fine]
+    cond[~np.isfinite(cond)] = np.inf
+    ok = cond < SINGULAR_COND
     if np.any(ok):
-        x = np.linalg.solve(M[ok], np.broadcast_to(B.astype(complex), (int(ok.sum()), n, 1)))
-        vals[ok] = (C @ x)[:, 0, 0] + d
-    return vals, np.where(np.isfinite(cond), cond, np.inf)
+        vals[ok] = (C @ (Minv[ok] @ B.astype(complex)))[:, 0, 0] + d
+    return vals, cond
 
 
 def transfer_at(A: Any, B: Any, C: Any, D: Any, s: Any) -> NDArray[np.complex128]:

@@ -32,18 +32,18 @@ __all__ = ["BATCHED_SAMPLE_BUDGET", "SAMPLE_BUDGETS", "STEPPED_SAMPLE_BUDGET", "
 #: what fits the default report's 60 s on 2 cores beside everything else. A fixed count, not a
 #: time limit, so that the results do not depend on the machine or the number of workers.
 STEPPED_SAMPLE_BUDGET = 20
-#: Monte Carlo samples of a controller the engine steps a chunk at a time (the linear MPC, about
-#: 28 ms of CPU per 10 s sample) when ``nonlinear_samples`` is not given. All 1,000 samples took
-#: the default report to 66 s on 2 cores, over its 60 s; 250 keep it within (250 of 250 ok is a
-#: 95 % interval of 98.5-100 %). A fixed count, like :data:`STEPPED_SAMPLE_BUDGET`.
-BATCHED_SAMPLE_BUDGET = 250
+#: Monte Carlo samples of a controller the engine steps a chunk at a time (the linear MPC: its QP
+#: by the compiled active-set method, about 5 ms of CPU per 10 s sample) when ``nonlinear_samples``
+#: is not given: all 1,000, as every linear controller (with OSQP per run, about 28 ms per sample,
+#: they took the default report to 66 s on 2 cores). A fixed count, like :data:`STEPPED_SAMPLE_BUDGET`.
+BATCHED_SAMPLE_BUDGET = 1000
 #: Monte Carlo samples of the batched controllers (by ``name``) with a budget of their own when
 #: ``nonlinear_samples`` is not given, before :data:`BATCHED_SAMPLE_BUDGET` and
 #: :data:`STEPPED_SAMPLE_BUDGET`: the nonlinear MPC, batched
 #: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 42 ms of CPU per 10 s sample
-#: (measured on a loaded 2-core machine), 1.5x the linear MPC's. 400 samples take about the CPU
-#: the 20 samples stepped run by run took (20 s), so the report's time stays where it was; all
-#: 1,000 would add about 13 s of wall time on 2 workers. A fixed count, like the others.
+#: (measured on a loaded 2-core machine). 400 samples take about the CPU the 20 samples stepped
+#: run by run took (20 s), so the report's time stays where it was; all 1,000 would add about
+#: 13 s of wall time on 2 workers. A fixed count, like the others.
 SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 400}
 
 
