@@ -40,10 +40,10 @@ BATCHED_SAMPLE_BUDGET = 1000
 #: Monte Carlo samples of the batched controllers (by ``name``) with a budget of their own when
 #: ``nonlinear_samples`` is not given, before :data:`BATCHED_SAMPLE_BUDGET` and
 #: :data:`STEPPED_SAMPLE_BUDGET`: the nonlinear MPC, batched
-#: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 42 ms of CPU per 10 s sample
-#: (measured on a loaded 2-core machine). 400 samples take about the CPU the 20 samples stepped
-#: run by run took (20 s), so the report's time stays where it was; all 1,000 would add about
-#: 13 s of wall time on 2 workers. A fixed count, like the others.
+#: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 40 ms of CPU per 10 s sample, 51
+#: samples/s on 2 workers (nearly idle machine). 400 samples take about the worker time the 20
+#: samples stepped run by run took (~8-10 s), so the report's time stays where it was; all 1,000
+#: would add about 12 s of wall time on 2 workers. A fixed count, like the others.
 SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 400}
 
 
