@@ -30,6 +30,11 @@ Solvers (``solver`` setting):
   and recovering from 0.3 rad, but tips from 0.4 rad where the full SQP recovers: no
   substitute for it in robustness campaigns.
 
+In campaigns (many runs of one design) the engine steps the runs of a chunk together
+(:meth:`NonlinearMPC.batch_policy`, :mod:`segctrl.controllers.mpc_nonlinear_batch`): a
+compiled SQP solves the steps where only the input bounds bind, to the same KKT point,
+and this casadi SQP the others.
+
 (casadi's ``osqp`` plugin is not offered: it refactorizes the KKT matrix on every solve, and
 ``sqpmethod`` + ``osqp`` fails on this problem with "KKT matrix not quasidefinite".)
 """
@@ -359,6 +364,19 @@ class NonlinearMPC(MPCBase):
              lean: float | None = None) -> NDArray[np.float64]:
         self._r_now = float(r) if np.isfinite(float(r)) else 0.0
         return super().step(y, t, r, lean=lean)
+
+    def batch_policy(self) -> Any:
+        """:class:`~segctrl.controllers.mpc_nonlinear_batch.BatchNonlinearMPC` on this design: the
+        compiled SQP where only input bounds bind, this SQP elsewhere. None (the engine steps the
+        runs one by one) with a per-solve time limit, for the "ipopt" and "rti" solvers (the
+        shortcut's point is the converged SQP's), or without numba."""
+        if self.settings.time_limit_s > 0 or self.settings.solver != "sqpmethod":
+            return None
+        try:
+            from segctrl.controllers.mpc_nonlinear_batch import BatchNonlinearMPC
+        except ImportError:  # numba not installed
+            return None
+        return BatchNonlinearMPC(self)
 
     def summary(self) -> dict[str, Any]:
         out = super().summary()
