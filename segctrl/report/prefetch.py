@@ -53,6 +53,10 @@ def prefetch(ctx: ReportContext, plan: Sequence[str], announce: Callable[[str], 
                  + ("; Monte Carlo of the linear controllers" if needs["montecarlo"] else ""))
     ctx.background = Background(ctx.options.workers)
     jobs = []
+    if needs["montecarlo"]:
+        from segctrl.report.sections.montecarlo import prefetch_kernels
+
+        jobs.append(lambda: prefetch_kernels(ctx))
     if needs["runs"]:
         from segctrl.report.sections.responses import prefetch_runs
 

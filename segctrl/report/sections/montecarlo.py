@@ -25,7 +25,7 @@ from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, thrust_text
 
 __all__ = ["BATCHED_SAMPLE_BUDGET", "SAMPLE_BUDGETS", "STEPPED_SAMPLE_BUDGET", "campaign", "campaign_design",
-           "montecarlo_section", "start_campaign"]
+           "montecarlo_section", "prefetch_kernels", "start_campaign", "warm_kernels"]
 
 #: Monte Carlo samples of a controller stepped run by run (no linear form, no batch policy: e.g.
 #: the nonlinear MPC with IPOPT) when ``nonlinear_samples`` is not given: at about 1 s of CPU per 10 s sample,
@@ -41,10 +41,10 @@ BATCHED_SAMPLE_BUDGET = 1000
 #: ``nonlinear_samples`` is not given, before :data:`BATCHED_SAMPLE_BUDGET` and
 #: :data:`STEPPED_SAMPLE_BUDGET`: the nonlinear MPC, batched
 #: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 40 ms of CPU per 10 s sample, 51
-#: samples/s on 2 workers (nearly idle machine). 400 samples take about the worker time the 20
-#: samples stepped run by run took (~8-10 s), so the report's time stays where it was; all 1,000
-#: would add about 12 s of wall time on 2 workers. A fixed count, like the others.
-SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 400}
+#: samples/s on 2 workers (nearly idle machine). Measured with ``benchmarks/report.py``: the
+#: default report took 59.3 s on a first run with an empty numba cache (41.6 s once cached)
+#: with 250; 400 would take it past 60 s on that first run. A fixed count, like the others.
+SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 250}
 
 
 def _batched(controller: Any) -> bool:
@@ -165,6 +165,40 @@ def _campaign(ctx: ReportContext, *, defer: bool = False) -> Any:
                 resume = True
         return out
     return rest if defer else rest()
+
+
+def warm_kernels(design_text: str, source: str, name: str, choice: Any) -> None:
+    """Compile (or load from numba's disk cache) a batched controller's kernels in this worker.
+
+    A one-sample campaign of ``choice`` in a temporary store: the build's campaign workers
+    then load the kernels from the cache instead of each compiling them at once.
+    """
+    import tempfile
+
+    from segctrl.design import parse_design
+    from segctrl.robustness import run_campaign
+
+    design = parse_design(design_text, source=source, name=name)
+    with tempfile.TemporaryDirectory() as tmp:
+        run_campaign(design, samples=1, controllers=[choice], store=Path(tmp) / "warm.sqlite")
+
+
+def prefetch_kernels(ctx: ReportContext) -> None:
+    """Submit one :func:`warm_kernels` job per batched controller of the campaign, first of
+    the build's background jobs: on a fresh install the workers compile different
+    controllers' kernels side by side (about 10 s of CPU each) instead of every worker
+    compiling every one."""
+    if ctx.background is None:
+        return
+    try:
+        design, _, (_, *others) = _campaign_groups(ctx)
+    except SectionUnavailable:
+        return
+    for group, count in others:
+        for e in group:
+            if count >= 1 and _batched(e.controller):
+                ctx.background.submit(warm_kernels, design.text, design.source, design.name, _choice(e),
+                                      fallback=False)
 
 
 def start_campaign(ctx: ReportContext) -> None:
