@@ -52,19 +52,27 @@ _EXITS = (
 _FEASIBILITY_TOL = 1e-4  # as NonlinearMPC's _FEASIBILITY_TOL
 
 
+def _casadi_version() -> str:
+    """casadi's version string, as the generated code's provenance."""
+    import casadi
+
+    return str(getattr(casadi, "__version__", "?"))
+
+
 def _patch_status(code: str, status_var: str) -> str:
     """casadi's generated solver with its loop exits setting ``status_var``."""
-    import casadi
 
     out = code
     for pattern, value in _EXITS:
         found = re.findall(pattern, out)
         if len(found) != 1:
-            raise ExportError(f"casadi {casadi.__version__}'s generated sqpmethod does not have the expected loop "
+            raise ExportError(f"casadi {_casadi_version()}'s generated sqpmethod does not have the expected loop "
                               f"exit /{pattern}/ exactly once (found {len(found)}); the C step cannot read the "
                               "solver's status")
-        out = re.sub(pattern, lambda m, v=value: m.group(0).replace("break;", f"{{ {status_var} = {v}; break; }}"),
-                     out)
+        def _set_status(m: re.Match[str], v: Any = value) -> str:
+            return m.group(0).replace("break;", f"{{ {status_var} = {v}; break; }}")
+
+        out = re.sub(pattern, _set_status, out)
     return out.replace('#include <math.h>\n', f'#include <math.h>\n\nint {status_var};\n', 1)
 
 
@@ -185,14 +193,13 @@ long {n}_fallbacks(void);
 
 
 def _readme(n: str, ctrl: Any) -> str:
-    import casadi
 
     s = ctrl.settings
     return f"""# {n}: generated C nonlinear MPC
 
 The design's nonlinear MPC (horizon {s.horizon}, sample time **{ctrl.dt:g} s**, inputs {s.inputs}, solver
 {s.solver}) as C: `{n}.h`/`{n}.c` (the step: targets, bounds, shifted guess, acceptance, cold retry, LQR
-fallback, limits) around casadi {casadi.__version__}'s generated solver and RK4 interval in `{n}_casadi.c`
+fallback, limits) around casadi {_casadi_version()}'s generated solver and RK4 interval in `{n}_casadi.c`
 (static memory, no malloc; math.h, stdarg.h, stdio.h).
 
 Build: `cc -std=c99 -O2 -c {n}.c {n}_casadi.c` and link both (and libm).
