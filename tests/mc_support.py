@@ -76,3 +76,46 @@ class StepLQR(StepOnly):
     @property
     def is_linear(self) -> bool:
         return False
+
+
+def mpc_campaign(kind: str, horizon: int, name: str) -> str:
+    """A small MPC campaign's design text: 2 s runs, riders, pushes strong enough to make the
+    bounds bind, noise, delay; ``kind`` "mpc_linear" or "mpc_nonlinear"."""
+    return (_MPC_CAMPAIGN.replace("@KIND@", kind).replace("@HORIZON@", str(int(horizon)))
+            .replace("@NAME@", name))
+
+
+_MPC_CAMPAIGN = """
+name = "@NAME@"
+[controller]
+type = "@KIND@"
+dt = 0.02
+horizon = @HORIZON@
+inputs = "F_T+beta"
+Q = [1.0, 1.0, 100.0, 1.0]
+R = [6.25e-6, 8.163265306122449]
+
+[controller.limits]
+thrust_max = 400.0
+beta_max = 0.35
+thrust_rate_max = 10000.0
+beta_rate_max = 3.0
+
+[uncertainty]
+rider_mass = { dist = "uniform", low = 41.5, high = 111.5 }
+rider_height = { dist = "normal", mean = 1.72, std = 0.09, low = 1.5, high = 1.95 }
+theta0 = { dist = "uniform", low = -0.2, high = 0.2 }
+noise_theta = { dist = "uniform", low = 0.0, high = 0.005 }
+delay_steps = { dist = "integers", low = 0, high = 2 }
+thrust_max = { dist = "uniform", low = 250.0, high = 400.0 }
+pushes = 1
+push_force = { dist = "normal", mean = 0.0, std = 250.0, low = -450.0, high = 450.0 }
+push_duration = { dist = "uniform", low = 0.1, high = 0.4 }
+push_time = { dist = "uniform", low = 0.2, high = 1.0 }
+
+[montecarlo]
+samples = 6
+seed = 11
+t_end = 2.0
+chunk_size = 3
+"""

@@ -16,6 +16,7 @@ pytest.importorskip("numba")
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from mc_support import mpc_campaign
 
 from segctrl.controllers.mpc_nonlinear import NonlinearMPC
 from segctrl.params import TransporterParams
@@ -207,40 +208,7 @@ def test_batch_policy_only_for_the_converged_sqp():
 
 
 #: A small nonlinear-MPC campaign: 2 s runs, riders, pushes that make bounds bind, noise, delay.
-NMPC_DESIGN = """
-name = "mc_nmpc"
-[controller]
-type = "mpc_nonlinear"
-dt = 0.02
-horizon = 30
-inputs = "F_T+beta"
-Q = [1.0, 1.0, 100.0, 1.0]
-R = [6.25e-6, 8.163265306122449]
-
-[controller.limits]
-thrust_max = 400.0
-beta_max = 0.35
-thrust_rate_max = 10000.0
-beta_rate_max = 3.0
-
-[uncertainty]
-rider_mass = { dist = "uniform", low = 41.5, high = 111.5 }
-rider_height = { dist = "normal", mean = 1.72, std = 0.09, low = 1.5, high = 1.95 }
-theta0 = { dist = "uniform", low = -0.2, high = 0.2 }
-noise_theta = { dist = "uniform", low = 0.0, high = 0.005 }
-delay_steps = { dist = "integers", low = 0, high = 2 }
-thrust_max = { dist = "uniform", low = 250.0, high = 400.0 }
-pushes = 1
-push_force = { dist = "normal", mean = 0.0, std = 250.0, low = -450.0, high = 450.0 }
-push_duration = { dist = "uniform", low = 0.1, high = 0.4 }
-push_time = { dist = "uniform", low = 0.2, high = 1.0 }
-
-[montecarlo]
-samples = 6
-seed = 11
-t_end = 2.0
-chunk_size = 3
-"""
+NMPC_DESIGN = mpc_campaign("mpc_nonlinear", 30, "mc_nmpc")
 
 
 def _rows(path, label):
