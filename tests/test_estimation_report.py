@@ -16,7 +16,10 @@ SENSING = [s for s in SECTIONS if s[1].endswith("sensing_section")]
 
 def test_sensing_section(tmp_path):
     assert SENSING and SENSING[0][0] == "Sensing and estimation"
-    opts = ReportOptions(samples=8, controllers=("lqr",), fast=True, svg=False, strict=True, workers=0)
+    from segctrl.report.sections.sensing import STEPPED_MC_SAMPLES
+
+    opts = ReportOptions(samples=STEPPED_MC_SAMPLES + 2, controllers=("lqr",), fast=True, svg=False, strict=True,
+                         workers=0)
     build_report(out_dir=tmp_path / "r", options=opts, quiet=True, sections=SENSING)
     sec = json.loads((tmp_path / "r" / "summary.json").read_text())["sections"]["sensing"]
     ride = sec["ride"]
@@ -27,8 +30,12 @@ def test_sensing_section(tmp_path):
     m = {row["loop"]: row for row in sec["margins"]}
     assert m["dLQR + Kalman filter (LQG)"]["disk_margin"]["alpha"] < m["dLQR, full state"]["disk_margin"]["alpha"]
     mc = sec["montecarlo"]
-    assert mc["samples"] == 8
-    assert set(mc["controllers"]) == {"lqr", "lqr+complementary", "lqr+kalman"}
+    # the linear estimators on all the report's samples, the stepped EKF on the first STEPPED_MC_SAMPLES
+    assert mc["samples"] == STEPPED_MC_SAMPLES + 2
+    n = STEPPED_MC_SAMPLES + 2
+    assert {k: v["samples"] for k, v in mc["controllers"].items()} == {
+        "lqr": n, "lqr+complementary": n, "lqr+kalman": n, "lqr+ekf": STEPPED_MC_SAMPLES}
+    assert 0.0 <= mc["controllers"]["lqr+ekf"]["ok_fraction"] <= 1.0
 
 
 def test_report_estimator_option_runs_the_controllers_on_sensors(tmp_path):

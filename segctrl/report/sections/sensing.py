@@ -11,9 +11,11 @@ Three cheap parts:
   runs' recorded sensors) and tabulated;
 * margins at the plant input of the dLQR (``designs/lqr.toml``) alone and on each linear
   estimator, with the loop-transfer-recovery knob of the Kalman filter;
-* Monte Carlo verdict fractions with the full state and with each linear estimator on the same
-  samples of the report's campaign (the batch kernel; at most :data:`MC_SAMPLES` samples so
-  that the default report keeps its time budget -- the table states the count).
+* Monte Carlo verdict fractions with the full state and with each estimator on the same
+  samples of the report's campaign: the linear estimators (:data:`LINEAR_MC`) on all of them in
+  the batch kernel, the EKF, stepped run by run on the build's workers, on the first
+  :data:`STEPPED_MC_SAMPLES` (what the default report's time budget allows; the table states
+  each loop's count).
 """
 
 from __future__ import annotations
@@ -25,21 +27,58 @@ import numpy as np
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table
 
-__all__ = ["MC_SAMPLES", "RIDE_GYRO_BIAS", "prefetch_sensing", "ride_estimation", "sensing_section",
-           "tilt_figure"]
+__all__ = ["LINEAR_MC", "RIDE_GYRO_BIAS", "STEPPED_MC_SAMPLES", "prefetch_sensing", "ride_estimation",
+           "sensing_section", "stepped_campaign", "tilt_figure"]
 
 #: The gyro bias of the ride comparison (rad/s): 1 deg/s.
 RIDE_GYRO_BIAS = float(np.deg2rad(1.0))
-#: Most Monte Carlo samples the section runs per estimator.
-MC_SAMPLES = 200
+#: The linear estimators of the section's Monte Carlo (beside the full state), in the batch kernel.
+LINEAR_MC = ("complementary", "kalman")
+#: Monte Carlo samples of the stepped estimators (:data:`STEPPED`): about 0.3 s of CPU per 10 s
+#: sample, what fits the default report's time budget beside the MPCs. A fixed count, so that
+#: the results do not depend on the machine.
+STEPPED_MC_SAMPLES = 10
 RIDE_ESTIMATORS = ("first_order", "complementary", "kalman", "ekf")
 #: The stepped estimators, whose ride runs on the build's worker processes when it has them.
 STEPPED = ("ekf",)
 
 
 def prefetch_sensing(ctx: ReportContext) -> None:
-    """Submit the EKF's ride (stepped, the section's slow part) to the build's workers."""
+    """Submit the EKF's ride and its Monte Carlo samples (stepped, the section's slow parts) to the
+    build's workers."""
     ctx.cache["sensing:stepped_ride"] = ctx.background.submit(ride_estimation, STEPPED)
+    try:
+        args = _stepped_campaign_args(ctx)
+    except SectionUnavailable:
+        return  # the section says why
+    ctx.cache["sensing:stepped_mc"] = ctx.background.submit(stepped_campaign, *args)
+
+
+def _stepped_campaign_args(ctx: ReportContext) -> tuple[Any, ...]:
+    """The arguments of :func:`stepped_campaign` for this build (its campaign design and samples)."""
+    from segctrl.report.sections.montecarlo import campaign_design
+
+    design = campaign_design(ctx)
+    if design.section("controller") is None:
+        raise SectionUnavailable(f"{design.source}: the campaign design has no [controller] table")
+    n = min(int(ctx.options.samples), STEPPED_MC_SAMPLES)
+    if n < 1:
+        raise SectionUnavailable("samples = 0: the Monte Carlo was skipped")
+    store = str(ctx.out_dir / "sensing_stepped.sqlite")
+    return design.text, design.source, design.name, n, int(ctx.options.seed), store
+
+
+def stepped_campaign(design_text: str, source: str, name: str, samples: int, seed: int,
+                     store: str) -> dict[str, Any]:
+    """The campaign design's controller on each stepped estimator (:data:`STEPPED`), run by run on
+    the first ``samples`` samples (the same samples as the linear estimators'): label -> summary."""
+    from segctrl.design import parse_design
+    from segctrl.estimation.settings import campaign_controllers
+    from segctrl.robustness import run_campaign
+
+    design = parse_design(design_text, source=source, name=name)
+    names = campaign_controllers(design, ["design"], list(STEPPED))
+    return run_campaign(design, samples=samples, seed=seed, controllers=names, store=store).controllers
 
 
 def _design(name: str) -> Any:
@@ -135,15 +174,17 @@ def _montecarlo(ctx: ReportContext) -> dict[str, Any]:
     from segctrl.robustness import run_campaign
 
     design = campaign_design(ctx)
-    n = min(int(ctx.options.samples), MC_SAMPLES)
+    n = int(ctx.options.samples)
     if n < 1:
         raise SectionUnavailable("samples = 0: the Monte Carlo was skipped")
     if design.section("controller") is None:
         raise SectionUnavailable(f"{design.source}: the campaign design has no [controller] table")
-    names = campaign_controllers(design, ["design"], ["none", "complementary", "kalman"])
+    names = campaign_controllers(design, ["design"], ["none", *LINEAR_MC])
     res = run_campaign(design, samples=n, seed=ctx.options.seed, controllers=names,
                        store=ctx.out_dir / "sensing.sqlite")
-    return {"design": design.name, "samples": n, "controllers": res.controllers}
+    controllers = dict(res.controllers)
+    controllers.update(ctx.cached("sensing:stepped_mc", lambda: stepped_campaign(*_stepped_campaign_args(ctx))))
+    return {"design": design.name, "samples": n, "controllers": controllers}
 
 
 def sensing_section(ctx: ReportContext) -> Section:
@@ -187,9 +228,11 @@ def sensing_section(ctx: ReportContext) -> Section:
 
 def _mc_part(ctx: ReportContext, sec: Section) -> None:
     mc = _montecarlo(ctx)
-    rows = [[label, s["upright_fraction"], s.get("ok_fraction", float("nan")), mc["samples"]]
+    rows = [[label, s["upright_fraction"], s.get("ok_fraction", float("nan")), s["samples"]]
             for label, s in mc["controllers"].items()]
     sec.add(Table(["loop", "upright fraction", "ok fraction", "samples"], rows,
                   caption=f"Monte Carlo verdict on the same samples of {mc['design']}: full state vs each estimator "
-                          f"(first {mc['samples']} samples, batch kernel)"))
+                          f"(the linear ones on {mc['samples']} samples in the batch kernel; the EKF, stepped run by "
+                          f"run, on the first {min(mc['samples'], STEPPED_MC_SAMPLES)}, what the report's time "
+                          "budget allows)"))
     sec.summary["montecarlo"] = mc
