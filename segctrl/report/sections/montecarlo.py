@@ -42,9 +42,9 @@ BATCHED_SAMPLE_BUDGET = 1000
 #: :data:`STEPPED_SAMPLE_BUDGET`: the nonlinear MPC, batched
 #: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 40 ms of CPU per 10 s sample, 51
 #: samples/s on 2 workers (nearly idle machine). Measured with ``benchmarks/report.py``: the
-#: default report took 59.3 s on a first run with an empty numba cache (41.6 s once cached)
-#: with 250; 400 would take it past 60 s on that first run. A fixed count, like the others.
-SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 250}
+#: default report took 59.8 s on a first run with an empty numba cache (43.5 s once cached)
+#: with 200; 400 took that first run past 60 s. A fixed count, like the others.
+SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 200}
 
 
 def _batched(controller: Any) -> bool:
