@@ -349,12 +349,7 @@ class LinearMPC(MPCBase):
             ext.update_data_vec(q=None, l=l, u=u)
         if self.settings.warm_start == "shift" and self._z_prev is not None:
             self._solver.warm_start(x=self._shift_primal(self._z_prev, -l[self._r_init]), y=self._y_prev)
-        if ext is None:
-            res = self._solver.solve(raise_error=False)
-            info, zsol, ysol = res.info, res.x, res.y
-        else:
-            ext.solve()
-            info, zsol, ysol = ext.info, ext.solution.x, ext.solution.y
+        info, zsol, ysol = self._run_solver(ext)
         self.iterations_.append(int(info.iter))
         if info.status_val == _SOLVED_INACCURATE and self.settings.accept_inaccurate:
             self.inaccurate_solves_ += 1
@@ -368,6 +363,14 @@ class LinearMPC(MPCBase):
         zsol = self._z_prev
         du = zsol[self._nxv: self._nxv + self.settings.n_inputs]
         return us + du * self._su, "solved"
+
+    def _run_solver(self, ext: Any) -> tuple[Any, Any, Any]:
+        """One OSQP solve from its current data and settings: (info, primal, dual)."""
+        if ext is None:
+            res = self._solver.solve(raise_error=False)
+            return res.info, res.x, res.y
+        ext.solve()
+        return ext.info, ext.solution.x, ext.solution.y
 
     def _repolish(self, ext: Any) -> tuple[Any, NDArray[np.float64], NDArray[np.float64]]:
         """A solve whose polishing failed, continued to :data:`REPOLISH_FACTOR` times the tolerance
@@ -385,12 +388,7 @@ class LinearMPC(MPCBase):
                  "max_iter": int(s.max_iter)}
         self._solver.update_settings(**tight)
         try:
-            if ext is None:
-                res = self._solver.solve(raise_error=False)
-                info, zsol, ysol = res.info, res.x, res.y
-            else:
-                ext.solve()
-                info, zsol, ysol = ext.info, ext.solution.x, ext.solution.y
+            info, zsol, ysol = self._run_solver(ext)
         finally:
             self._solver.update_settings(eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=int(s.max_iter))
         self.iterations_[-1] += int(info.iter)
