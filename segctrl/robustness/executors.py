@@ -181,6 +181,12 @@ class DaskExecutor(Executor):
         An existing client to use (tests, notebooks); not closed by :meth:`close`.
     max_pending : int or None
         Tasks in flight; default 2 per worker thread.
+
+    Notes
+    -----
+    A scheduler address is connected to at once (a wrong one is reported before any work);
+    the LocalCluster is started only when the first tasks are mapped, so a campaign that
+    its own checks refuse (bad input, too large) never pays for the cluster's start.
     """
 
     name = "dask"
@@ -193,28 +199,43 @@ class DaskExecutor(Executor):
             raise ExecutorError("name = 'dask': the Dask executor needs dask.distributed: "
                                 "pip install 'segctrl[montecarlo]'") from None
         self._own = client is None
-        self._cluster = None
-        if client is None:
-            if scheduler:
-                try:
-                    client = distributed.Client(scheduler, timeout="20s")
-                except (OSError, TimeoutError) as exc:
-                    raise ExecutorError(f"scheduler = {scheduler!r}: cannot connect ({exc})") from None
-            else:
-                n = int(workers or os.cpu_count() or 1)
-                self._cluster = distributed.LocalCluster(
-                    n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                    dashboard_address=None, env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
-                client = distributed.Client(self._cluster)
+        self._cluster: Any = None
+        self._max_pending = max_pending
+        self.client: Any = None
+        self.scheduler: str | None = scheduler
+        if client is None and scheduler:
+            try:
+                client = distributed.Client(scheduler, timeout="20s")
+            except (OSError, TimeoutError) as exc:
+                raise ExecutorError(f"scheduler = {scheduler!r}: cannot connect ({exc})") from None
+        if client is not None:
+            self._adopt(client)
+        else:  # a LocalCluster of this many single-threaded workers, started on first use
+            self.workers = int(workers or os.cpu_count() or 1)
+            self.max_pending = max_pending or 2 * self.workers
+
+    def _adopt(self, client: Any) -> None:
         self.client = client
-        self.scheduler = scheduler or client.scheduler.address
+        self.scheduler = self.scheduler or client.scheduler.address
         threads = sum(client.nthreads().values()) or 1
         self.workers = len(client.nthreads()) or 1
-        self.max_pending = max_pending or 2 * threads
+        self.max_pending = self._max_pending or 2 * threads
+
+    def _ensure(self) -> Any:
+        """The client, starting the LocalCluster if it is not running yet."""
+        if self.client is None:
+            import distributed
+
+            self._cluster = distributed.LocalCluster(
+                n_workers=self.workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                dashboard_address=None, env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+            self._adopt(distributed.Client(self._cluster))
+        return self.client
 
     def imap_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
         from distributed import as_completed
 
+        client = self._ensure()
         it = iter(tasks)
         ac = as_completed()
         n_pending = 0
@@ -224,7 +245,7 @@ class DaskExecutor(Executor):
                 task = next(it)
             except StopIteration:
                 return False
-            ac.add(self.client.submit(fn, task, pure=False, retries=1))
+            ac.add(client.submit(fn, task, pure=False, retries=1))
             return True
 
         while n_pending < self.max_pending and submit():
@@ -242,13 +263,15 @@ class DaskExecutor(Executor):
                 fut.cancel()
 
     def describe(self) -> dict[str, Any]:
-        return {"executor": self.name, "workers": self.workers, "scheduler": self.scheduler}
+        return {"executor": self.name, "workers": self.workers,
+                "scheduler": self.scheduler if self.scheduler else "local cluster (not started)"}
 
     def close(self) -> None:
-        if self._own:
+        if self._own and self.client is not None:
             self.client.close()
             if self._cluster is not None:
                 self._cluster.close()
+            self.client = self._cluster = None
 
 
 def make_executor(name: str, *, workers: int | None = None, scheduler: str | None = None) -> Executor:
