@@ -3,8 +3,9 @@ r"""Recovery from a tilt or a push: one definition, and the boundary found on a 
 What "recovered" means
 ----------------------
 A probe is one closed-loop run on the nonlinear plant with the actuator limits applied
-(:func:`segctrl.simulate.simulate_batch` for a linear controller, all probes in one call;
-:func:`segctrl.simulate.simulate` per probe for a stepped controller such as an MPC). It
+(:func:`segctrl.simulate.simulate_batch` for a linear controller, and on the ideal plant for
+one the engine steps a chunk of runs at a time, such as the MPCs: all probes in one call;
+:func:`segctrl.simulate.simulate` per probe for any other stepped controller). It
 starts at rest and upright except for the disturbance:
 
 * ``"tilt"``: an initial pitch theta0 (rad), the disturbance ends at t = 0;
@@ -464,17 +465,19 @@ def evaluate(controller: Any, params: Any, kind: str, values: Sequence[float],
     """Judge one probe per value (rad for a tilt, N for a push) by the one definition.
 
     A controller with a linear form runs every probe in one :func:`simulate_batch` call
-    (``plant_factory`` for another plant); a stepped controller runs one
-    :func:`simulate` per probe (on ``plant``), reset before each.
+    (``plant_factory`` for another plant); so does, on the ideal plant (``plant`` None), one
+    the engine steps a chunk of runs at a time (``batch_policy``: the MPCs), at a small part
+    of the cost of stepping it run by run; any other controller runs one :func:`simulate`
+    per probe (on ``plant``), reset before each.
     """
-    from segctrl.simulate.closedloop import simulate, simulate_batch
+    from segctrl.simulate.closedloop import is_batched, simulate, simulate_batch
 
     crit = criterion if criterion is not None else RecoveryCriterion()
     kind = _kind(kind)
     values = [float(v) for v in values]
     if not values:
         return []
-    if controller.linear_form() is not None:
+    if controller.linear_form() is not None or (plant is None and is_batched(controller)):
         kw = {} if plant_factory is None else {"plant_factory": plant_factory}
         b = simulate_batch(controller, params, [crit.scenario(kind, v) for v in values], keep_trajectories=True,
                            **kw)

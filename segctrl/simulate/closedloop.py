@@ -42,10 +42,20 @@ from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup, LinearPolicy, St
 from segctrl.simulate.results import BatchResult, ClosedLoopResult
 from segctrl.simulate.scenario import BatchScenario, Push, Scenario
 
-__all__ = ["BatchResult", "BatchScenario", "ClosedLoopResult", "Push", "Scenario", "simulate", "simulate_batch"]
+__all__ = ["BatchResult", "BatchScenario", "ClosedLoopResult", "Push", "Scenario", "is_batched", "simulate",
+           "simulate_batch"]
 
 Engine = Literal["auto", "numpy", "numba"]
 DEFAULT_CHUNK = 4096
+
+
+def is_batched(controller: Any) -> bool:
+    """Whether the engine steps ``controller`` for a whole chunk of runs at once: it has no linear
+    form and its ``batch_policy()`` gives a policy (the MPCs; :func:`simulate_batch`)."""
+    if controller.linear_form() is not None:
+        return False
+    make = getattr(controller, "batch_policy", None)
+    return callable(make) and make() is not None
 
 
 # ----------------------------------------------------------------------------- helpers

@@ -49,8 +49,9 @@ SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 200}
 
 def _batched(controller: Any) -> bool:
     """True if the engine steps this controller for a whole chunk of runs at once (``batch_policy``)."""
-    make = getattr(controller, "batch_policy", None)
-    return callable(make) and make() is not None
+    from segctrl.simulate.closedloop import is_batched
+
+    return is_batched(controller)
 
 
 def campaign_design(ctx: ReportContext) -> Any:
