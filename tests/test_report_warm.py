@@ -10,9 +10,12 @@ from segctrl.design import load_design
 
 def test_one_warm_job_per_batched_controller_with_samples(monkeypatch):
     design = load_design("designs/robust.toml")
-    batched = SimpleNamespace(controller=SimpleNamespace(batch_policy=lambda: object()), key="mpc_linear")
-    stepped = SimpleNamespace(controller=SimpleNamespace(), key="ipopt")
-    unbudgeted = SimpleNamespace(controller=SimpleNamespace(batch_policy=lambda: object()), key="nl")
+    def ctl(**kw):
+        return SimpleNamespace(linear_form=lambda: None, **kw)
+
+    batched = SimpleNamespace(controller=ctl(batch_policy=lambda: object()), key="mpc_linear")
+    stepped = SimpleNamespace(controller=ctl(), key="ipopt")
+    unbudgeted = SimpleNamespace(controller=ctl(batch_policy=lambda: object()), key="nl")
     groups = [([], 10), ([batched], 10), ([stepped], 10), ([unbudgeted], 0)]
     monkeypatch.setattr(mcsec, "_campaign_groups", lambda ctx: (design, {}, groups))
     monkeypatch.setattr(mcsec, "_choice", lambda e: e.key)
@@ -45,6 +48,10 @@ def test_the_warm_job_comes_first(monkeypatch):
     ctx = SimpleNamespace(options=SimpleNamespace(workers=2), background=None)
     prefetch(ctx, ["m:controller_sections", "m:montecarlo_section", "m:recovery_section"])
     assert order == ["kernels", "runs", "recovery", "campaign"]
+    # the jobs that need no batch kernel before those that do (recovery searches, Monte Carlo chunks)
+    order.clear()
+    prefetch(ctx, ["m:controller_sections", "m:montecarlo_section", "m:recovery_section", "m:sensing_section"])
+    assert order == ["kernels", "runs", "sensing", "recovery", "campaign"]
 
 
 def test_warm_kernels_runs_a_one_sample_campaign(monkeypatch, tmp_path):

@@ -52,15 +52,24 @@ def prefetch(ctx: ReportContext, plan: Sequence[str], announce: Callable[[str], 
         announce(f"{', '.join(e.label for e in stepped)}: runs start on {ctx.options.workers} worker processes"
                  + ("; Monte Carlo of the linear controllers" if needs["montecarlo"] else ""))
     ctx.background = Background(ctx.options.workers)
+    # Order (the pool runs jobs first come, first served): each batched controller's kernels first,
+    # then the jobs that need none of them, then those that do. On a first run (empty numba cache)
+    # a worker that finished compiling one controller's kernels then does not compile the other's
+    # a second time while the other worker is still at it: by the time a recovery search or a
+    # Monte Carlo chunk needs them, they are on disk.
     jobs = []
     if needs["montecarlo"]:
         from segctrl.report.sections.montecarlo import prefetch_kernels
 
         jobs.append(lambda: prefetch_kernels(ctx))
-    if needs["runs"]:
+    if needs["runs"]:  # stepped run by run: no batch kernel
         from segctrl.report.sections.responses import prefetch_runs
 
         jobs += [lambda e=e: prefetch_runs(ctx, e) for e in stepped]
+    if needs["sensing"]:
+        from segctrl.report.sections.sensing import prefetch_sensing
+
+        jobs.append(lambda: prefetch_sensing(ctx))
     if needs["recovery"]:
         from segctrl.report.sections.recovery import prefetch_recovery
 
@@ -69,10 +78,6 @@ def prefetch(ctx: ReportContext, plan: Sequence[str], announce: Callable[[str], 
         from segctrl.report.sections.montecarlo import start_campaign
 
         jobs.append(lambda: start_campaign(ctx))
-    if needs["sensing"]:
-        from segctrl.report.sections.sensing import prefetch_sensing
-
-        jobs.append(lambda: prefetch_sensing(ctx))
     for job in jobs:
         try:
             job()
