@@ -1,16 +1,19 @@
 """Benchmark: the default report (every controller, a 1,000-sample Monte Carlo per controller).
 
-    python benchmarks/report.py [--quick] [--samples N] [--nonlinear-samples N] [--workers N] [--json]
+    python benchmarks/report.py [--quick] [--cold] [--samples N] [--nonlinear-samples N] [--workers N] [--json]
 
 Builds the full default report -- what ``segctrl report`` with no arguments builds --
 into a temporary directory and reports the wall time, from before segctrl is imported to
-the published page. Target on a 2-core machine: <= 60 s. --json prints at least
-"elapsed_s", and "mc_samples_run", the Monte Carlo samples each controller ran: 1,000 for
-every linear controller (batch engine) and for the linear MPC (batched over the runs of a
-chunk); the nonlinear MPC, stepped run by run at about 1 s of CPU per 10 s sample, runs what
-the report's budget allows (``STEPPED_SAMPLE_BUDGET`` in
-``segctrl/report/sections/montecarlo.py``). The defaults follow the report's:
-``--nonlinear-samples`` defaults to that behaviour, a number sets both MPCs' count.
+the published page. Target on a 2-core machine: <= 60 s, first run on a fresh clone
+included: ``--cold`` points numba's on-disk cache at an empty temporary folder
+(``NUMBA_CACHE_DIR``) for this process and its workers, so every kernel is compiled as on a
+fresh clone. --json prints at least "elapsed_s", "cpu_s" (this process and its workers: on a
+busy machine the wall time grows, the CPU time much less; the load averages at the start and
+the end are beside them), and "mc_samples_run", the Monte Carlo samples each controller ran:
+1,000 for every linear controller (batch engine) and for the linear MPC (batched over the
+runs of a chunk); the nonlinear MPC, also batched but dearer, what the report's budget allows
+(``SAMPLE_BUDGETS`` in ``segctrl/report/sections/montecarlo.py``). The defaults follow the
+report's: ``--nonlinear-samples`` defaults to that behaviour, a number sets both MPCs' count.
 Baseline in the same run: ``--workers 0`` (everything in one process) with ``--baseline``.
 """
 
@@ -39,6 +42,8 @@ def main(argv: list[str] | None = None) -> int:
                          "nonlinear MPC its budget)")
     ap.add_argument("--workers", type=int, default=2, help="report worker processes (default 2)")
     ap.add_argument("--quick", action="store_true", help="100 samples, 4 for the MPCs, no SVG (a smoke run)")
+    ap.add_argument("--cold", action="store_true",
+                    help="an empty numba cache (a temporary NUMBA_CACHE_DIR): the first run on a fresh clone")
     ap.add_argument("--baseline", action="store_true",
                     help="also build with --workers 0 (all in one process) and report the speedup")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -48,6 +53,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.samples = min(args.samples, 100)
         args.nonlinear_samples = min(args.nonlinear_samples if args.nonlinear_samples is not None else 4, 4)
+    load_start = os.getloadavg()[0]
+    cold = tempfile.TemporaryDirectory(prefix="segctrl-numba-cold-") if args.cold else None
+    if cold is not None:  # before numba is imported here or in a worker (spawned: they inherit it)
+        os.environ["NUMBA_CACHE_DIR"] = cold.name
     t0 = time.perf_counter()
     from segctrl.report import ReportOptions, build_report
 
@@ -79,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         "complete": all(v["status"] in ("ok", "partial") for v in secs.values()),
         "cpus": os.cpu_count(),
         "cpu_s": cpu,
+        "cold_numba_cache": bool(args.cold),
+        "load_average_1min_at_start": load_start,
         "load_average_1min_at_end": os.getloadavg()[0],
         "index_html_bytes": size,
         "figure_files": n_fig,
@@ -94,9 +105,13 @@ def main(argv: list[str] | None = None) -> int:
             cmd += ["--nonlinear-samples", str(args.nonlinear_samples)]
         if args.quick:
             cmd.append("--quick")
+        if args.cold:
+            cmd.append("--cold")
         base = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
         out["baseline_workers_0"] = {k: base[k] for k in ("elapsed_s", "cpu_s", "meets_target")}
         out["speedup_vs_workers_0"] = base["elapsed_s"] / elapsed
+    if cold is not None:
+        cold.cleanup()
     if args.json:
         json.dump(out, sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -112,8 +127,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  baseline --workers 0 (one process): {b['elapsed_s']:.1f} s wall, {b['cpu_s']:.1f} s CPU; "
                   f"speedup {out['speedup_vs_workers_0']:.2f}x")
         load = out["load_average_1min_at_end"]
-        print(f"  CPU time {cpu:.1f} s (this process and its workers); load average {load:.1f} "
-              f"on {os.cpu_count()} CPUs at the end (other jobs slow the wall time)")
+        print(f"  CPU time {cpu:.1f} s (this process and its workers); load average {load_start:.1f} at the "
+              f"start, {load:.1f} at the end on {os.cpu_count()} CPUs (other jobs slow the wall time)"
+              + ("; numba cache empty at the start (--cold)" if args.cold else ""))
         for name, t in out["section_timings_s"].items():
             print(f"  {t:7.2f} s  {name}  [{secs_status(secs, name)}]")
     return 0
