@@ -67,34 +67,35 @@ _H = 1e-30
 
 
 @numba.njit(cache=True)  # no fastmath: contraction and reassociation would make the bits CPU-dependent
-def _rhs_jac(x: np.ndarray, F: float, beta: float, k: np.ndarray,
+def _rhs_jac(sp: float, cp: float, td: float, F: float, k: np.ndarray,
              out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """Accelerations and their derivatives at state x (physical) and inputs F (N), beta (rad).
+    """Accelerations and their derivatives at sin, cos of the rider's angle phi, theta_dot (rad/s)
+    and thrust F (N), all from :func:`segctrl.plant.equations.ideal_accel`.
 
     out[0] = x_ddot, out[1..3] = d x_ddot / d(phi, theta_dot, F);
     out[4] = theta_ddot, out[5..7] = d theta_ddot / d(phi, theta_dot, F).
     """
-    phi = x[2] + beta
-    sp, cp, td = math.sin(phi), math.cos(phi), x[3]
     xdd, thdd = _accel(sp, cp, td, F, 0.0, k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
     out[0], out[4] = xdd, thdd
-    # d/dphi: sin(phi + ih) = sp + i h cp, cos(phi + ih) = cp - i h sp (exact for this h)
+    # d/dphi by a complex step through the sine and cosine only: sin(phi + ih) = sp + i h cp,
+    # cos(phi + ih) = cp - i h sp (exact for this h)
     a, b = _accel(complex(sp, _H * cp), complex(cp, -_H * sp), td, F, 0.0,
                   k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
     out[1], out[5] = a.imag / _H, b.imag / _H
-    a, b = _accel(sp, cp, complex(td, _H), F, 0.0, k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
-    out[2], out[6] = a.imag / _H, b.imag / _H
-    # d/dF: the accelerations are affine in the thrust (the mass matrix does not depend on it), so
-    # their slope is the same function at unit thrust with every other force term zero
+    # d/dtheta_dot: the accelerations are affine in theta_dot^2 (it enters f1 only, times
+    # b sin(phi + alpha)), its coefficient is the same function with every other force zero
+    a, b = _accel(sp, cp, 1.0, 0.0, 0.0, k[0], k[1], k[2], 0.0, k[4], k[5], k[6], 0.0)
+    out[2], out[6] = 2.0 * td * a, 2.0 * td * b
+    # d/dF: affine in the thrust too (the mass matrix does not depend on it): the same
+    # function at unit thrust with every other force term zero
     out[3], out[7] = _accel(sp, cp, 0.0, 1.0, 0.0, k[0], k[1], k[2], 0.0, k[4], k[5], k[6], 0.0)
 
 
 @numba.njit(cache=True)
 def _workspace(nu: int) -> tuple[np.ndarray, ...]:  # pragma: no cover - compiled
     """Scratch arrays of :func:`_interval` (allocated once per call of the solver)."""
-    nz = 4 + nu
-    return (np.empty(4), np.empty((4, nz)), np.empty(nz), np.empty(nz), np.empty(8), np.empty((4, 4)),
-            np.empty((4, 4, nz)), np.empty(4), np.empty((4, nz)))
+    return (np.empty(4), np.empty((4, 3)), np.empty(8), np.empty((4, 4)), np.empty((4, 4, 3)), np.empty(4),
+            np.empty((4, 3)))
 
 
 @numba.njit(cache=True)
@@ -102,60 +103,69 @@ def _interval(xb: np.ndarray, ub: np.ndarray, d: float, sx: np.ndarray, su: np.n
               n_rk4: int, k: np.ndarray, jac: bool, xout: np.ndarray, A: np.ndarray, B: np.ndarray,
               ws: tuple[np.ndarray, ...]) -> None:  # pragma: no cover - compiled
     """One shooting interval F(xb, ub, d) in scaled units (RK4, ``n_rk4`` steps of h s), with
-    its Jacobians A = dF/dxb (4, 4) and B = dF/dub (4, nu) if ``jac``; ``ws`` from :func:`_workspace`."""
-    nz = 4 + nu
+    its Jacobians A = dF/dxb (4, 4) and B = dF/dub (4, nu) if ``jac``; ``ws`` from :func:`_workspace`.
+
+    The forward tangents propagate three columns: d/d(theta, theta_dot, F) (scaled). The
+    accelerations depend on neither x nor x_dot, so the first two columns of A are exact
+    without propagation; and they depend on theta and beta only through phi = theta + beta,
+    so the trajectory of (phi, theta_dot, x, x_dot) depends on beta only through phi_0:
+    d/dbeta is d/dtheta_0 less the unit change of theta itself (RK4 keeps this exactly).
+    """
     F = ub[0] * su[0]
     beta = d + (ub[1] * su[1] if nu == 2 else 0.0)
-    x, T, dF, dB, acc, ks, kt, xs, Ts = ws
-    for i in range(4):  # T = d x / d (xb, ub), x physical
+    x, T, acc, ks, kt, xs, Ts = ws
+    for i in range(4):  # T = d x / d (theta_b, theta_dot_b, F_b), x physical
         x[i] = xb[i] * sx[i]
-        for j in range(nz):
-            T[i, j] = sx[i] if i == j else 0.0
-    for j in range(nz):
-        dF[j] = su[0] if j == 4 else 0.0
-        dB[j] = su[1] if (nu == 2 and j == 5) else 0.0
-    # the accelerations depend on neither x nor x_dot: the tangent's first two columns are
-    # exact below, the loops propagate the others (theta, theta_dot, the inputs)
+    if jac:
+        for i in range(4):
+            for j in range(3):
+                T[i, j] = 0.0
+        T[2, 0] = sx[2]
+        T[3, 1] = sx[3]
     for _ in range(n_rk4):
         for st in range(4):
             c = 0.0 if st == 0 else (0.5 * h if st < 3 else h)
             for i in range(4):
                 xs[i] = x[i] if st == 0 else x[i] + c * ks[st - 1, i]
-                if jac:
-                    for j in range(2, nz):
-                        Ts[i, j] = T[i, j] if st == 0 else T[i, j] + c * kt[st - 1, i, j]
-            if jac:
-                _rhs_jac(xs, F, beta, k, acc)
-            else:
-                phi = xs[2] + beta
-                acc[0], acc[4] = _accel(math.sin(phi), math.cos(phi), xs[3], F, 0.0,
-                                        k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
+            phi = xs[2] + beta
+            sp, cp = math.sin(phi), math.cos(phi)
             ks[st, 0] = xs[1]
-            ks[st, 1] = acc[0]
             ks[st, 2] = xs[3]
-            ks[st, 3] = acc[4]
             if jac:
-                for j in range(2, nz):
-                    dphi = Ts[2, j] + dB[j]
+                for i in range(1, 4):  # the stage's tangent (its x row is never needed)
+                    for j in range(3):
+                        Ts[i, j] = T[i, j] if st == 0 else T[i, j] + c * kt[st - 1, i, j]
+                _rhs_jac(sp, cp, xs[3], F, k, acc)
+                ks[st, 1] = acc[0]
+                ks[st, 3] = acc[4]
+                for j in range(3):
+                    dF = su[0] if j == 2 else 0.0
                     kt[st, 0, j] = Ts[1, j]
-                    kt[st, 1, j] = acc[1] * dphi + acc[2] * Ts[3, j] + acc[3] * dF[j]
+                    kt[st, 1, j] = acc[1] * Ts[2, j] + acc[2] * Ts[3, j] + acc[3] * dF
                     kt[st, 2, j] = Ts[3, j]
-                    kt[st, 3, j] = acc[5] * dphi + acc[6] * Ts[3, j] + acc[7] * dF[j]
+                    kt[st, 3, j] = acc[5] * Ts[2, j] + acc[6] * Ts[3, j] + acc[7] * dF
+            else:
+                ks[st, 1], ks[st, 3] = _accel(sp, cp, xs[3], F, 0.0,
+                                              k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
         for i in range(4):
             x[i] = x[i] + h / 6.0 * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
             if jac:
-                for j in range(2, nz):
+                for j in range(3):
                     T[i, j] = T[i, j] + h / 6.0 * (kt[0, i, j] + 2.0 * kt[1, i, j] + 2.0 * kt[2, i, j] + kt[3, i, j])
-    if jac:  # x -> x; x_dot -> x (by its time) and x_dot
-        T[0, 1] = n_rk4 * h * sx[1]
-        T[1, 1] = sx[1]
     for i in range(4):
         xout[i] = x[i] / sx[i]
-        if jac:
+    if jac:
+        for i in range(4):
             for j in range(4):
-                A[i, j] = T[i, j] / sx[i]
-            for j in range(nu):
-                B[i, j] = T[i, 4 + j] / sx[i]
+                A[i, j] = 0.0
+            A[i, 2] = T[i, 0] / sx[i]
+            A[i, 3] = T[i, 1] / sx[i]
+            B[i, 0] = T[i, 2] / sx[i]
+            if nu == 2:  # d/dbeta = d/dtheta_0 (per unit phi) - d theta / d theta
+                B[i, 1] = (T[i, 0] * (su[1] / sx[2]) - (su[1] if i == 2 else 0.0)) / sx[i]
+        A[0, 0] = 1.0
+        A[1, 1] = 1.0
+        A[0, 1] = n_rk4 * h * sx[1] / sx[0]  # x -> x; x_dot -> x (by its time) and x_dot
 
 
 @numba.njit(cache=True)
@@ -163,6 +173,21 @@ def _xref(xsb: np.ndarray, rb: float, k: int, out: np.ndarray) -> None:  # pragm
     """Scaled reference state of stage k: the target with the position moving at r."""
     out[:] = xsb
     out[0] = xsb[0] + rb * k
+
+
+@numba.njit(cache=True, inline="always")
+def _qapa(Qb: np.ndarray, Ak: np.ndarray, PA: np.ndarray, a: int, b: int) -> float:  # pragma: no cover
+    """(Q + A' P A)[a, b] with A's first two columns (e_0) and (a01, 1, 0, 0) (see _interval):
+    the sum of Q[a, b] and the products in the order of the full sum, without its exact zeros."""
+    v = Qb[a, b]
+    if a == 0:
+        return v + PA[0, b]
+    if a == 1:
+        v += Ak[0, 1] * PA[0, b]
+        return v + PA[1, b]
+    for m in range(4):
+        v += Ak[m, a] * PA[m, b]
+    return v
 
 
 @numba.njit(cache=True)
@@ -191,7 +216,11 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
             for b in range(4):
                 v += P[a, b] * c[kk, b]
             pc[a] = v
-            for b in range(4):
+            # A's first two columns are (e_0) and (a01, 1, 0, 0) (see _interval): these products
+            # skip their exact zeros and ones (the same sums, the same bits)
+            PA[a, 0] = P[a, 0]
+            PA[a, 1] = P[a, 0] * Ak[0, 1] + P[a, 1]
+            for b in range(2, 4):
                 v = 0.0
                 for m in range(4):
                     v += P[a, m] * Ak[m, b]
@@ -265,9 +294,7 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
                     v += G[m, a] * kf[kk, m]
                 ps[kk, a] = v
                 for b in range(a, 4):
-                    v = Qb[a, b]
-                    for m in range(4):
-                        v += Ak[m, a] * PA[m, b]
+                    v = _qapa(Qb, Ak, PA, a, b)
                     for m in range(nu):
                         v += G[m, a] * Kf[kk, m, b]
                     Ps[kk, a, b] = v
@@ -283,9 +310,7 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
                     v += Kf[kk, m, a] * H[m, j] * kf[kk, j]
             ps[kk, a] = v
             for b in range(a, 4):
-                v = Qb[a, b]
-                for m in range(4):
-                    v += Ak[m, a] * PA[m, b]
+                v = _qapa(Qb, Ak, PA, a, b)
                 for m in range(nu):
                     v += G[m, a] * Kf[kk, m, b] + Kf[kk, m, a] * G[m, b]
                     for j in range(nu):
