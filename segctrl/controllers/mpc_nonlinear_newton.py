@@ -92,80 +92,95 @@ def _rhs_jac(sp: float, cp: float, td: float, F: float, k: np.ndarray,
 
 
 @numba.njit(cache=True)
-def _workspace(nu: int) -> tuple[np.ndarray, ...]:  # pragma: no cover - compiled
-    """Scratch arrays of :func:`_interval` (allocated once per call of the solver)."""
-    return (np.empty(4), np.empty((4, 3)), np.empty(8), np.empty((4, 4)), np.empty((4, 4, 3)), np.empty(4),
-            np.empty((4, 3)))
+def _workspace(N: int) -> tuple[np.ndarray, ...]:  # pragma: no cover - compiled
+    """Scratch arrays of :func:`_intervals` for up to N intervals (allocated once per solver call)."""
+    return (np.empty((N, 4)), np.empty((N, 4, 3)), np.empty((N, 8)), np.empty((N, 4, 4)), np.empty((N, 4, 4, 3)),
+            np.empty((N, 4)), np.empty((N, 4, 3)), np.empty((N, 2)))
 
 
 @numba.njit(cache=True)
-def _interval(xb: np.ndarray, ub: np.ndarray, d: float, sx: np.ndarray, su: np.ndarray, nu: int, h: float,
-              n_rk4: int, k: np.ndarray, jac: bool, xout: np.ndarray, A: np.ndarray, B: np.ndarray,
-              ws: tuple[np.ndarray, ...]) -> None:  # pragma: no cover - compiled
-    """One shooting interval F(xb, ub, d) in scaled units (RK4, ``n_rk4`` steps of h s), with
-    its Jacobians A = dF/dxb (4, 4) and B = dF/dub (4, nu) if ``jac``; ``ws`` from :func:`_workspace`.
+def _intervals(X: np.ndarray, U: np.ndarray, idx: np.ndarray, d: float, sx: np.ndarray, su: np.ndarray,
+               nu: int, h: float, n_rk4: int, k: np.ndarray, jac: bool, Xout: np.ndarray, A: np.ndarray,
+               B: np.ndarray, ws: tuple[np.ndarray, ...]) -> None:  # pragma: no cover - compiled
+    """Shooting intervals Xout[kk] = F(X[kk], U[kk], d) for kk in ``idx``, in scaled units
+    (RK4, ``n_rk4`` steps of h s), with their Jacobians A[kk] = dF/dX (4, 4) and
+    B[kk] = dF/dU (4, nu) if ``jac``; ``ws`` from :func:`_workspace`.
 
+    The intervals are independent: they are computed stage by stage across all of them, so
+    that their chains of dependent operations overlap in the processor (each interval's
+    arithmetic is the same as alone; ``Xout`` may be ``X``).
     The forward tangents propagate three columns: d/d(theta, theta_dot, F) (scaled). The
     accelerations depend on neither x nor x_dot, so the first two columns of A are exact
     without propagation; and they depend on theta and beta only through phi = theta + beta,
     so the trajectory of (phi, theta_dot, x, x_dot) depends on beta only through phi_0:
     d/dbeta is d/dtheta_0 less the unit change of theta itself (RK4 keeps this exactly).
     """
-    F = ub[0] * su[0]
-    beta = d + (ub[1] * su[1] if nu == 2 else 0.0)
-    x, T, acc, ks, kt, xs, Ts = ws
-    for i in range(4):  # T = d x / d (theta_b, theta_dot_b, F_b), x physical
-        x[i] = xb[i] * sx[i]
-    if jac:
-        for i in range(4):
-            for j in range(3):
-                T[i, j] = 0.0
-        T[2, 0] = sx[2]
-        T[3, 1] = sx[3]
+    x, T, acc, ks, kt, xs, Ts, fb = ws
+    nq = idx.shape[0]
+    for q in range(nq):
+        kk = idx[q]
+        fb[kk, 0] = U[kk, 0] * su[0]
+        fb[kk, 1] = d + (U[kk, 1] * su[1] if nu == 2 else 0.0)
+        for i in range(4):  # T = d x / d (theta_b, theta_dot_b, F_b), x physical
+            x[kk, i] = X[kk, i] * sx[i]
+        if jac:
+            for i in range(4):
+                for j in range(3):
+                    T[kk, i, j] = 0.0
+            T[kk, 2, 0] = sx[2]
+            T[kk, 3, 1] = sx[3]
     for _ in range(n_rk4):
         for st in range(4):
             c = 0.0 if st == 0 else (0.5 * h if st < 3 else h)
-            for i in range(4):
-                xs[i] = x[i] if st == 0 else x[i] + c * ks[st - 1, i]
-            phi = xs[2] + beta
-            sp, cp = math.sin(phi), math.cos(phi)
-            ks[st, 0] = xs[1]
-            ks[st, 2] = xs[3]
-            if jac:
-                for i in range(1, 4):  # the stage's tangent (its x row is never needed)
+            for q in range(nq):
+                kk = idx[q]
+                for i in range(4):
+                    xs[kk, i] = x[kk, i] if st == 0 else x[kk, i] + c * ks[kk, st - 1, i]
+                phi = xs[kk, 2] + fb[kk, 1]
+                sp, cp = math.sin(phi), math.cos(phi)
+                ks[kk, st, 0] = xs[kk, 1]
+                ks[kk, st, 2] = xs[kk, 3]
+                if jac:
+                    for i in range(1, 4):  # the stage's tangent (its x row is never needed)
+                        for j in range(3):
+                            Ts[kk, i, j] = T[kk, i, j] if st == 0 else T[kk, i, j] + c * kt[kk, st - 1, i, j]
+                    a = acc[kk]
+                    _rhs_jac(sp, cp, xs[kk, 3], fb[kk, 0], k, a)
+                    ks[kk, st, 1] = a[0]
+                    ks[kk, st, 3] = a[4]
                     for j in range(3):
-                        Ts[i, j] = T[i, j] if st == 0 else T[i, j] + c * kt[st - 1, i, j]
-                _rhs_jac(sp, cp, xs[3], F, k, acc)
-                ks[st, 1] = acc[0]
-                ks[st, 3] = acc[4]
-                for j in range(3):
-                    dF = su[0] if j == 2 else 0.0
-                    kt[st, 0, j] = Ts[1, j]
-                    kt[st, 1, j] = acc[1] * Ts[2, j] + acc[2] * Ts[3, j] + acc[3] * dF
-                    kt[st, 2, j] = Ts[3, j]
-                    kt[st, 3, j] = acc[5] * Ts[2, j] + acc[6] * Ts[3, j] + acc[7] * dF
-            else:
-                ks[st, 1], ks[st, 3] = _accel(sp, cp, xs[3], F, 0.0,
-                                              k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
+                        dF = su[0] if j == 2 else 0.0
+                        kt[kk, st, 0, j] = Ts[kk, 1, j]
+                        kt[kk, st, 1, j] = a[1] * Ts[kk, 2, j] + a[2] * Ts[kk, 3, j] + a[3] * dF
+                        kt[kk, st, 2, j] = Ts[kk, 3, j]
+                        kt[kk, st, 3, j] = a[5] * Ts[kk, 2, j] + a[6] * Ts[kk, 3, j] + a[7] * dF
+                else:
+                    ks[kk, st, 1], ks[kk, st, 3] = _accel(sp, cp, xs[kk, 3], fb[kk, 0], 0.0,
+                                                          k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
+        for q in range(nq):
+            kk = idx[q]
+            for i in range(4):
+                x[kk, i] = x[kk, i] + h / 6.0 * (ks[kk, 0, i] + 2.0 * ks[kk, 1, i] + 2.0 * ks[kk, 2, i] + ks[kk, 3, i])
+                if jac:
+                    for j in range(3):
+                        T[kk, i, j] = T[kk, i, j] + h / 6.0 * (kt[kk, 0, i, j] + 2.0 * kt[kk, 1, i, j]
+                                                               + 2.0 * kt[kk, 2, i, j] + kt[kk, 3, i, j])
+    for q in range(nq):
+        kk = idx[q]
         for i in range(4):
-            x[i] = x[i] + h / 6.0 * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
-            if jac:
-                for j in range(3):
-                    T[i, j] = T[i, j] + h / 6.0 * (kt[0, i, j] + 2.0 * kt[1, i, j] + 2.0 * kt[2, i, j] + kt[3, i, j])
-    for i in range(4):
-        xout[i] = x[i] / sx[i]
-    if jac:
-        for i in range(4):
-            for j in range(4):
-                A[i, j] = 0.0
-            A[i, 2] = T[i, 0] / sx[i]
-            A[i, 3] = T[i, 1] / sx[i]
-            B[i, 0] = T[i, 2] / sx[i]
-            if nu == 2:  # d/dbeta = d/dtheta_0 (per unit phi) - d theta / d theta
-                B[i, 1] = (T[i, 0] * (su[1] / sx[2]) - (su[1] if i == 2 else 0.0)) / sx[i]
-        A[0, 0] = 1.0
-        A[1, 1] = 1.0
-        A[0, 1] = n_rk4 * h * sx[1] / sx[0]  # x -> x; x_dot -> x (by its time) and x_dot
+            Xout[kk, i] = x[kk, i] / sx[i]
+        if jac:
+            for i in range(4):
+                for j in range(4):
+                    A[kk, i, j] = 0.0
+                A[kk, i, 2] = T[kk, i, 0] / sx[i]
+                A[kk, i, 3] = T[kk, i, 1] / sx[i]
+                B[kk, i, 0] = T[kk, i, 2] / sx[i]
+                if nu == 2:  # d/dbeta = d/dtheta_0 (per unit phi) - d theta / d theta
+                    B[kk, i, 1] = (T[kk, i, 0] * (su[1] / sx[2]) - (su[1] if i == 2 else 0.0)) / sx[i]
+            A[kk, 0, 0] = 1.0
+            A[kk, 1, 1] = 1.0
+            A[kk, 0, 1] = n_rk4 * h * sx[1] / sx[0]  # x -> x; x_dot -> x (by its time) and x_dot
 
 
 @numba.njit(cache=True)
@@ -177,7 +192,7 @@ def _xref(xsb: np.ndarray, rb: float, k: int, out: np.ndarray) -> None:  # pragm
 
 @numba.njit(cache=True, inline="always")
 def _qapa(Qb: np.ndarray, Ak: np.ndarray, PA: np.ndarray, a: int, b: int) -> float:  # pragma: no cover
-    """(Q + A' P A)[a, b] with A's first two columns (e_0) and (a01, 1, 0, 0) (see _interval):
+    """(Q + A' P A)[a, b] with A's first two columns (e_0) and (a01, 1, 0, 0) (see _intervals):
     the sum of Q[a, b] and the products in the order of the full sum, without its exact zeros."""
     v = Qb[a, b]
     if a == 0:
@@ -216,7 +231,7 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
             for b in range(4):
                 v += P[a, b] * c[kk, b]
             pc[a] = v
-            # A's first two columns are (e_0) and (a01, 1, 0, 0) (see _interval): these products
+            # A's first two columns are (e_0) and (a01, 1, 0, 0) (see _intervals): these products
             # skip their exact zeros and ones (the same sums, the same bits)
             PA[a, 0] = P[a, 0]
             PA[a, 1] = P[a, 0] * Ak[0, 1] + P[a, 1]
@@ -417,21 +432,20 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
     Hux = np.empty((N, nu, 4))
     hu = np.empty((N, nu))
     xr = np.empty(4)
-    fx = np.empty(4)
+    FX = np.empty((N, 4))
+    idx = np.empty(N, dtype=np.int64)
     dX = np.empty((N + 1, 4))
     dU = np.empty((N, nu))
     PA = np.empty((4, 4))
     PB = np.empty((4, nu))
     pc = np.empty(4)
-    Ad = np.empty((4, 4))
-    Bd = np.empty((4, nu))
     pi = np.empty((N, 4))
     lo = np.empty((N, nu))
     hi = np.empty((N, nu))
     fixed = np.zeros((N, nu), dtype=np.int64)
     bnd = np.zeros((N, nu))
     mult = np.zeros((N, nu))
-    ws = _workspace(nu)
+    ws = _workspace(N)
     for q in range(rows.shape[0]):
         i = rows[q]
         ok[i] = False
@@ -461,8 +475,10 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                 for m in range(4):
                     v -= Kb[j, m] * (X[N, m] - xr[m])
                 U[N - 1, j] = min(max(v, -1.0), 1.0)
-            _interval(X[N], U[N - 1], d, sx, su, nu, h, n_rk4, k, False, fx, Ad, Bd, ws)
-            X[N, :] = fx
+            idx[0] = N - 1  # X[N] = F(X[N], U[N - 1])
+            FX[N - 1, :] = X[N]
+            _intervals(FX, U, idx[:1], d, sx, su, nu, h, n_rk4, k, False, FX, A, B, ws)
+            X[N, :] = FX[N - 1]
             X[0, :] = x0b[i]
         else:
             X[0, :] = x0b[i]
@@ -473,8 +489,9 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                     for m in range(4):
                         v -= Kb[j, m] * (X[kk, m] - xr[m])
                     U[kk, j] = min(max(v, -1.0), 1.0)
-                _interval(X[kk], U[kk], d, sx, su, nu, h, n_rk4, k, False, fx, Ad, Bd, ws)
-                X[kk + 1, :] = fx
+                idx[0] = kk
+                _intervals(X, U, idx[:1], d, sx, su, nu, h, n_rk4, k, False, FX, A, B, ws)
+                X[kk + 1, :] = FX[kk]
         # the first active set: the inputs of the guess at or beyond a bound
         for kk in range(N):
             for a in range(nu):
@@ -486,6 +503,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
         while it < max_iter and not converged:
             it += 1
             shifted = it == 1 and has_prev[i] and jac_prev[i]
+            nq = 0
             for kk in range(N):
                 if shifted and 1 <= kk < N - 1:
                     # the first QP of a warm start: the interior stages are the last solution's,
@@ -496,9 +514,13 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                     for j in range(4):
                         c[kk, j] = 0.0
                     continue
-                _interval(X[kk], U[kk], d, sx, su, nu, h, n_rk4, k, True, fx, A[kk], B[kk], ws)
+                idx[nq] = kk
+                nq += 1
+            _intervals(X, U, idx[:nq], d, sx, su, nu, h, n_rk4, k, True, FX, A, B, ws)
+            for q in range(nq):
+                kk = idx[q]
                 for j in range(4):
-                    c[kk, j] = fx[j] - X[kk + 1, j]
+                    c[kk, j] = FX[kk, j] - X[kk + 1, j]
             changed_any = False
             solved = False
             for _ in range(max_active):
