@@ -64,6 +64,9 @@ _accel = numba.njit(inline="always")(ideal_accel)
 RATIO_MAX = 0.2
 #: Complex-step size: derivative = Im f(a + i h) / h, exact to rounding for h this small.
 _H = 1e-30
+#: Most inputs per stage (F_T, beta). The QP's loops over the inputs run over this constant
+#: count and stop at nu: the compiler unrolls them (one compiled version for nu = 1 and 2).
+_NU_MAX = 2
 
 
 @numba.njit(cache=True)  # no fastmath: contraction and reassociation would make the bits CPU-dependent
@@ -240,7 +243,9 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
                 for m in range(4):
                     v += P[a, m] * Ak[m, b]
                 PA[a, b] = v
-            for b in range(nu):
+            for b in range(_NU_MAX):
+                if b >= nu:
+                    break
                 v = 0.0
                 for m in range(4):
                     v += P[a, m] * Bk[m, b]
@@ -248,14 +253,20 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
         H = Huu[kk]
         G = Hux[kk]
         g = hu[kk]
-        for a in range(nu):
+        for a in range(_NU_MAX):
+            if a >= nu:
+                break
             v = 0.0
-            for m in range(nu):
+            for m in range(_NU_MAX):
+                if m >= nu:
+                    break
                 v += Rb[a, m] * (U[kk, m] - usb[m])
             for m in range(4):
                 v += Bk[m, a] * pc[m]
             g[a] = v
-            for b in range(nu):
+            for b in range(_NU_MAX):
+                if b >= nu:
+                    break
                 v = Rb[a, b]
                 for m in range(4):
                     v += Bk[m, a] * PB[m, b]
@@ -267,7 +278,9 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
                 G[a, b] = v
         # the policy: a held input moves to its bound; the free ones minimize given it
         n_free = 0
-        for a in range(nu):
+        for a in range(_NU_MAX):
+            if a >= nu:
+                break
             if fixed[kk, a] != 0:
                 for b in range(4):
                     Kf[kk, a, b] = 0.0
@@ -286,12 +299,16 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
             kf[kk, 0] = -(i00 * g[0] + i01 * g[1])
             kf[kk, 1] = -(i10 * g[0] + i11 * g[1])
         elif n_free >= 1:
-            for a in range(nu):
+            for a in range(_NU_MAX):
+                if a >= nu:
+                    break
                 if fixed[kk, a] == 0:
                     if not H[a, a] > 0.0:
                         return False
                     v = g[a]
-                    for m in range(nu):
+                    for m in range(_NU_MAX):
+                        if m >= nu:
+                            break
                         if m != a:
                             v += H[a, m] * kf[kk, m]  # the held input's move
                     for b in range(4):
@@ -305,12 +322,16 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
                 v = 0.0
                 for m in range(4):
                     v += Qb[a, m] * (X[kk, m] - xr[m]) + Ak[m, a] * pc[m]
-                for m in range(nu):
+                for m in range(_NU_MAX):
+                    if m >= nu:
+                        break
                     v += G[m, a] * kf[kk, m]
                 ps[kk, a] = v
                 for b in range(a, 4):
                     v = _qapa(Qb, Ak, PA, a, b)
-                    for m in range(nu):
+                    for m in range(_NU_MAX):
+                        if m >= nu:
+                            break
                         v += G[m, a] * Kf[kk, m, b]
                     Ps[kk, a, b] = v
                     Ps[kk, b, a] = v
@@ -319,16 +340,24 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
             v = 0.0
             for m in range(4):
                 v += Qb[a, m] * (X[kk, m] - xr[m]) + Ak[m, a] * pc[m]
-            for m in range(nu):
+            for m in range(_NU_MAX):
+                if m >= nu:
+                    break
                 v += G[m, a] * kf[kk, m] + Kf[kk, m, a] * g[m]
-                for j in range(nu):
+                for j in range(_NU_MAX):
+                    if j >= nu:
+                        break
                     v += Kf[kk, m, a] * H[m, j] * kf[kk, j]
             ps[kk, a] = v
             for b in range(a, 4):
                 v = _qapa(Qb, Ak, PA, a, b)
-                for m in range(nu):
+                for m in range(_NU_MAX):
+                    if m >= nu:
+                        break
                     v += G[m, a] * Kf[kk, m, b] + Kf[kk, m, a] * G[m, b]
-                    for j in range(nu):
+                    for j in range(_NU_MAX):
+                        if j >= nu:
+                            break
                         v += Kf[kk, m, a] * H[m, j] * Kf[kk, j, b]
                 Ps[kk, a, b] = v
                 Ps[kk, b, a] = v
@@ -343,7 +372,9 @@ def _forward(A: np.ndarray, B: np.ndarray, c: np.ndarray, Kf: np.ndarray, kf: np
     for j in range(4):
         dX[0, j] = 0.0
     for kk in range(N):
-        for a in range(nu):
+        for a in range(_NU_MAX):
+            if a >= nu:
+                break
             v = kf[kk, a]
             for m in range(4):
                 v += Kf[kk, a, m] * dX[kk, m]
@@ -352,7 +383,9 @@ def _forward(A: np.ndarray, B: np.ndarray, c: np.ndarray, Kf: np.ndarray, kf: np
             v = c[kk, a]
             for m in range(4):
                 v += A[kk, a, m] * dX[kk, m]
-            for m in range(nu):
+            for m in range(_NU_MAX):
+                if m >= nu:
+                    break
                 v += B[kk, a, m] * dU[kk, m]
             dX[kk + 1, a] = v
 
