@@ -38,7 +38,7 @@ def case(request):
 def _compiled(pr, X, U, d, idx):
     N, nu = U.shape
     FX, A, B = np.zeros((N, 4)), np.zeros((N, 4, 4)), np.zeros((N, 4, nu))
-    _intervals(X, U, idx, d, pr["sx"], pr["su"], nu, pr["h"], pr["n_rk4"], pr["k"], True, FX, A, B,
+    _intervals(X, U, idx, d, pr["sx"], pr["su"], nu, pr["h"], pr["n_rk4"], pr["k"], FX, A, B,
                _workspace(N))
     return FX, A, B
 

@@ -20,11 +20,14 @@ nothing but its own row):
 1. the initial guess of ``NonlinearMPC._initial_guess`` (the last solution shifted by one
    sample with the LQR law for the new last stage, or the LQR rollout on the model);
 2. SQP iterations with the Gauss-Newton Hessian (the cost is quadratic: exact but for the
-   dynamics' curvature, which changes the path, not the solution): the RK4 interval F and
-   its Jacobians (forward tangents through the RK4 stages; the right-hand side's
-   derivatives by complex steps of :func:`segctrl.plant.equations.ideal_accel`, the one
-   source of the equations, exact to rounding, and its thrust slope from the same function
-   at unit thrust: the accelerations are affine in it); the QP with the input boxes by a
+   dynamics' curvature, which changes the path, not the solution): the RK4 intervals F and
+   their Jacobians, all stages of the horizon at once (forward tangents through the RK4
+   stages in three columns, theta, theta_dot and thrust; the lean's column follows from
+   theta's, as the equations see theta and beta only through their sum; the right-hand
+   side's derivatives from :func:`segctrl.plant.equations.ideal_accel`, the one source of
+   the equations, exact to rounding: in the rider's angle by a complex step through its
+   sine and cosine, in theta_dot and the thrust from the same function at unit theta_dot^2
+   and unit thrust, as the accelerations are affine in both); the QP with the input boxes by a
    primal-dual active set, each active set's equality QP by a Riccati recursion (O(N));
    a full step (the first QP from a warm start reuses the last solution's Jacobians for the
    stages it shifts);
@@ -103,11 +106,12 @@ def _workspace(N: int) -> tuple[np.ndarray, ...]:  # pragma: no cover - compiled
 
 @numba.njit(cache=True)
 def _intervals(X: np.ndarray, U: np.ndarray, idx: np.ndarray, d: float, sx: np.ndarray, su: np.ndarray,
-               nu: int, h: float, n_rk4: int, k: np.ndarray, jac: bool, Xout: np.ndarray, A: np.ndarray,
+               nu: int, h: float, n_rk4: int, k: np.ndarray, Xout: np.ndarray, A: np.ndarray,
                B: np.ndarray, ws: tuple[np.ndarray, ...]) -> None:  # pragma: no cover - compiled
     """Shooting intervals Xout[kk] = F(X[kk], U[kk], d) for kk in ``idx``, in scaled units
-    (RK4, ``n_rk4`` steps of h s), with their Jacobians A[kk] = dF/dX (4, 4) and
-    B[kk] = dF/dU (4, nu) if ``jac``; ``ws`` from :func:`_workspace`.
+    (RK4, ``n_rk4`` steps of h s), and their Jacobians A[kk] = dF/dX (4, 4) and
+    B[kk] = dF/dU (4, nu); ``ws`` from :func:`_workspace`. (Always with the Jacobians: the
+    few intervals the solver needs without them cost less than a second compiled version.)
 
     The intervals are independent: they are computed stage by stage across all of them, so
     that their chains of dependent operations overlap in the processor (each interval's
@@ -126,12 +130,11 @@ def _intervals(X: np.ndarray, U: np.ndarray, idx: np.ndarray, d: float, sx: np.n
         fb[kk, 1] = d + (U[kk, 1] * su[1] if nu == 2 else 0.0)
         for i in range(4):  # T = d x / d (theta_b, theta_dot_b, F_b), x physical
             x[kk, i] = X[kk, i] * sx[i]
-        if jac:
-            for i in range(4):
-                for j in range(3):
-                    T[kk, i, j] = 0.0
-            T[kk, 2, 0] = sx[2]
-            T[kk, 3, 1] = sx[3]
+        for i in range(4):
+            for j in range(3):
+                T[kk, i, j] = 0.0
+        T[kk, 2, 0] = sx[2]
+        T[kk, 3, 1] = sx[3]
     for _ in range(n_rk4):
         for st in range(4):
             c = 0.0 if st == 0 else (0.5 * h if st < 3 else h)
@@ -143,47 +146,41 @@ def _intervals(X: np.ndarray, U: np.ndarray, idx: np.ndarray, d: float, sx: np.n
                 sp, cp = math.sin(phi), math.cos(phi)
                 ks[kk, st, 0] = xs[kk, 1]
                 ks[kk, st, 2] = xs[kk, 3]
-                if jac:
-                    for i in range(1, 4):  # the stage's tangent (its x row is never needed)
-                        for j in range(3):
-                            Ts[kk, i, j] = T[kk, i, j] if st == 0 else T[kk, i, j] + c * kt[kk, st - 1, i, j]
-                    a = acc[kk]
-                    _rhs_jac(sp, cp, xs[kk, 3], fb[kk, 0], k, a)
-                    ks[kk, st, 1] = a[0]
-                    ks[kk, st, 3] = a[4]
+                for i in range(1, 4):  # the stage's tangent (its x row is never needed)
                     for j in range(3):
-                        dF = su[0] if j == 2 else 0.0
-                        kt[kk, st, 0, j] = Ts[kk, 1, j]
-                        kt[kk, st, 1, j] = a[1] * Ts[kk, 2, j] + a[2] * Ts[kk, 3, j] + a[3] * dF
-                        kt[kk, st, 2, j] = Ts[kk, 3, j]
-                        kt[kk, st, 3, j] = a[5] * Ts[kk, 2, j] + a[6] * Ts[kk, 3, j] + a[7] * dF
-                else:
-                    ks[kk, st, 1], ks[kk, st, 3] = _accel(sp, cp, xs[kk, 3], fb[kk, 0], 0.0,
-                                                          k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
+                        Ts[kk, i, j] = T[kk, i, j] if st == 0 else T[kk, i, j] + c * kt[kk, st - 1, i, j]
+                a = acc[kk]
+                _rhs_jac(sp, cp, xs[kk, 3], fb[kk, 0], k, a)
+                ks[kk, st, 1] = a[0]
+                ks[kk, st, 3] = a[4]
+                for j in range(3):
+                    dF = su[0] if j == 2 else 0.0
+                    kt[kk, st, 0, j] = Ts[kk, 1, j]
+                    kt[kk, st, 1, j] = a[1] * Ts[kk, 2, j] + a[2] * Ts[kk, 3, j] + a[3] * dF
+                    kt[kk, st, 2, j] = Ts[kk, 3, j]
+                    kt[kk, st, 3, j] = a[5] * Ts[kk, 2, j] + a[6] * Ts[kk, 3, j] + a[7] * dF
         for q in range(nq):
             kk = idx[q]
             for i in range(4):
                 x[kk, i] = x[kk, i] + h / 6.0 * (ks[kk, 0, i] + 2.0 * ks[kk, 1, i] + 2.0 * ks[kk, 2, i] + ks[kk, 3, i])
-                if jac:
-                    for j in range(3):
-                        T[kk, i, j] = T[kk, i, j] + h / 6.0 * (kt[kk, 0, i, j] + 2.0 * kt[kk, 1, i, j]
-                                                               + 2.0 * kt[kk, 2, i, j] + kt[kk, 3, i, j])
+                for j in range(3):
+                    T[kk, i, j] = T[kk, i, j] + h / 6.0 * (kt[kk, 0, i, j] + 2.0 * kt[kk, 1, i, j]
+                                                           + 2.0 * kt[kk, 2, i, j] + kt[kk, 3, i, j])
     for q in range(nq):
         kk = idx[q]
         for i in range(4):
             Xout[kk, i] = x[kk, i] / sx[i]
-        if jac:
-            for i in range(4):
-                for j in range(4):
-                    A[kk, i, j] = 0.0
-                A[kk, i, 2] = T[kk, i, 0] / sx[i]
-                A[kk, i, 3] = T[kk, i, 1] / sx[i]
-                B[kk, i, 0] = T[kk, i, 2] / sx[i]
-                if nu == 2:  # d/dbeta = d/dtheta_0 (per unit phi) - d theta / d theta
-                    B[kk, i, 1] = (T[kk, i, 0] * (su[1] / sx[2]) - (su[1] if i == 2 else 0.0)) / sx[i]
-            A[kk, 0, 0] = 1.0
-            A[kk, 1, 1] = 1.0
-            A[kk, 0, 1] = n_rk4 * h * sx[1] / sx[0]  # x -> x; x_dot -> x (by its time) and x_dot
+        for i in range(4):
+            for j in range(4):
+                A[kk, i, j] = 0.0
+            A[kk, i, 2] = T[kk, i, 0] / sx[i]
+            A[kk, i, 3] = T[kk, i, 1] / sx[i]
+            B[kk, i, 0] = T[kk, i, 2] / sx[i]
+            if nu == 2:  # d/dbeta = d/dtheta_0 (per unit phi) - d theta / d theta
+                B[kk, i, 1] = (T[kk, i, 0] * (su[1] / sx[2]) - (su[1] if i == 2 else 0.0)) / sx[i]
+        A[kk, 0, 0] = 1.0
+        A[kk, 1, 1] = 1.0
+        A[kk, 0, 1] = n_rk4 * h * sx[1] / sx[0]  # x -> x; x_dot -> x (by its time) and x_dot
 
 
 @numba.njit(cache=True)
@@ -510,7 +507,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                 U[N - 1, j] = min(max(v, -1.0), 1.0)
             idx[0] = N - 1  # X[N] = F(X[N], U[N - 1])
             FX[N - 1, :] = X[N]
-            _intervals(FX, U, idx[:1], d, sx, su, nu, h, n_rk4, k, False, FX, A, B, ws)
+            _intervals(FX, U, idx[:1], d, sx, su, nu, h, n_rk4, k, FX, A, B, ws)
             X[N, :] = FX[N - 1]
             X[0, :] = x0b[i]
         else:
@@ -523,7 +520,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                         v -= Kb[j, m] * (X[kk, m] - xr[m])
                     U[kk, j] = min(max(v, -1.0), 1.0)
                 idx[0] = kk
-                _intervals(X, U, idx[:1], d, sx, su, nu, h, n_rk4, k, False, FX, A, B, ws)
+                _intervals(X, U, idx[:1], d, sx, su, nu, h, n_rk4, k, FX, A, B, ws)
                 X[kk + 1, :] = FX[kk]
         # the first active set: the inputs of the guess at or beyond a bound
         for kk in range(N):
@@ -549,7 +546,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                     continue
                 idx[nq] = kk
                 nq += 1
-            _intervals(X, U, idx[:nq], d, sx, su, nu, h, n_rk4, k, True, FX, A, B, ws)
+            _intervals(X, U, idx[:nq], d, sx, su, nu, h, n_rk4, k, FX, A, B, ws)
             for q in range(nq):
                 kk = idx[q]
                 for j in range(4):
