@@ -26,21 +26,22 @@ Targets on a 2-core machine: linear <= 0.3 ms median and >= 25x faster than do-m
 nonlinear <= 1 ms median and >= 3x faster than IPOPT. The machine's 1-minute load average is
 printed with the numbers: on a shared machine they are upper bounds of what an idle one gives.
 
-Monte Carlo throughput ("linear_mc_samples_per_s", "nonlinear_mc_samples_per_s"): 10 s
-samples of ``designs/robust.toml`` through ``run_campaign`` on 2 worker processes (pool
-started and warmed up first), the MPCs of ``designs/mpc_linear.toml`` and
-``designs/mpc_nonlinear.toml``; the same samples through the per-run path (``controller.step``
-one run at a time, ``per_run_evaluate``) in the same run give "linear_mc_speedup" and
-"nonlinear_mc_speedup". Targets: >= 200 and >= 60 samples/s. "nonlinear_kernel_compile_s": the
-batched nonlinear MPC's compiled SQP's first call in a fresh process with an empty numba cache
-(what a fresh clone's first report pays for it). ``--mc-samples N`` sets the
-batched linear MPC's count, ``--nl-mc-samples N`` the batched nonlinear MPC's (default 1000
-each; 100 with --quick). The batched linear MPC solves its QPs with the compiled active-set
-method (``batch_qp = "active_set"``, the default; its numba code loaded in the warm-up);
-"linear_mc_osqp_samples_per_s" is the same batched path with OSQP per run (``batch_qp =
-"osqp"``, the reference) on the same samples, "linear_mc_qp_speedup" the ratio. The batched
+Monte Carlo throughput ("linear_mc_samples_per_s", "nonlinear_mc_samples_per_s"): 10 s samples
+of ``designs/robust.toml`` through ``run_campaign`` on 2 worker processes (pool started and
+warmed up first), the MPCs of ``designs/mpc_linear.toml`` and ``designs/mpc_nonlinear.toml``;
+the same samples through the per-run path (``controller.step`` one run at a time,
+``per_run_evaluate``) in the same run give "linear_mc_speedup" and "nonlinear_mc_speedup".
+Targets: >= 200 and >= 60 samples/s. "nonlinear_kernel_compile_s": the batched nonlinear MPC's
+compiled SQP's first call in a fresh process with an empty numba cache (what a fresh clone's
+first report pays for it; "nonlinear_kernel_compile_cpu_s" its CPU time). ``--mc-samples N``
+sets the batched linear MPC's count, ``--nl-mc-samples N`` the batched nonlinear MPC's (default
+1000 each; 100 with --quick). The batched linear MPC solves its QPs with the compiled
+active-set method (``batch_qp = "active_set"``, the default; its numba code loaded in the
+warm-up); "linear_mc_osqp_samples_per_s" is the same batched path with OSQP per run
+(``batch_qp = "osqp"``, the reference) on the same samples, "linear_mc_qp_speedup" the ratio. The batched
 nonlinear MPC is :mod:`segctrl.controllers.mpc_nonlinear_batch` (a compiled SQP where only the
-input bounds bind, casadi's SQP elsewhere); its per-run baseline steps casadi's SQP on every step.
+input bounds bind, casadi's SQP elsewhere); its per-run baseline steps casadi's SQP on every
+step.
 
 ``--recovery`` adds the largest recoverable initial tilt (rad) of LQR, linear MPC and
 nonlinear MPC at F_max = 400 N (thrust only, and thrust + beta), by bisection
@@ -101,9 +102,9 @@ def mc_rate(executor: Any, controller: str, samples: int, *, per_run: bool, tmp:
             "upright_fraction": summary["upright_fraction"], "path": "per-run" if per_run else "batched"}
 
 
-def kernel_compile_s() -> float:
-    """Cold compile time (s) of the batched nonlinear MPC's compiled SQP: its first call in a
-    fresh process with an empty numba cache, as a fresh clone's first report pays it."""
+def kernel_compile_s() -> tuple[float, float]:
+    """Cold compile time (s, wall and CPU) of the batched nonlinear MPC's compiled SQP: its first
+    call in a fresh process with an empty numba cache, as a fresh clone's first report pays it."""
     import subprocess
     import tempfile
 
@@ -111,12 +112,14 @@ def kernel_compile_s() -> float:
             "from segctrl.controllers.mpc_nonlinear import NonlinearMPC\n"
             "pol = NonlinearMPC(time_limit=0).batch_policy()\npol.reset(1)\n"
             "w = np.array([[0.0, 0.0, 0.05, 0.0, 0.0]])\n"
-            "t = time.perf_counter()\npol.command(w, 0.0)\nprint(time.perf_counter() - t)\n")
+            "t, c = time.perf_counter(), time.process_time()\npol.command(w, 0.0)\n"
+            "print(time.perf_counter() - t, time.process_time() - c)\n")
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache,
                "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
         res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    return float(res.stdout.split()[-1])
+    wall, cpu = res.stdout.split()[-2:]
+    return float(wall), float(cpu)
 
 
 def mc_throughput(quick: bool, mc_samples: int | None, nl_samples: int | None = None) -> dict[str, Any]:
@@ -386,7 +389,7 @@ def main(argv: list[str] | None = None) -> int:
         for key in ("linear_mc_samples_per_s", "nonlinear_mc_samples_per_s", "linear_mc_speedup",
                     "nonlinear_mc_speedup", "linear_mc_osqp_samples_per_s", "linear_mc_qp_speedup"):
             out[key] = mc[key]
-        out["nonlinear_kernel_compile_s"] = kernel_compile_s()
+        out["nonlinear_kernel_compile_s"], out["nonlinear_kernel_compile_cpu_s"] = kernel_compile_s()
     load_after = os.getloadavg()[0]
 
     out["first_move_diffs"] = diffs
@@ -470,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
               f"batched ({mc['nonlinear_batched']['samples']} samples; target >= 60), "
               f"{mc['nonlinear_per_run']['samples_per_s']:.2f} per run: {out['nonlinear_mc_speedup']:.1f}x")
         print(f"nonlinear MPC's compiled SQP: cold compile {out['nonlinear_kernel_compile_s']:.1f} s "
-              "(first call, empty numba cache)")
+              f"({out['nonlinear_kernel_compile_cpu_s']:.1f} s CPU; first call, empty numba cache)")
     for r in out.get("recovery", []):
         print(f"  recovery {r['inputs']:8s} {r['controller']:14s} theta0_max = {r['theta0_max']:.4f} rad")
     return 0
