@@ -40,6 +40,7 @@ criterion for closed-loop stability (continuous), :math:`z^{-k}` states (discret
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -47,6 +48,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.analysis._common import as_model, fmt_complex
+from segctrl.analysis.pointwise import BALANCE_COND, SINGULAR_COND, TransferEvaluator  # noqa: F401 (re-exported)
 from segctrl.errors import ParameterError
 
 __all__ = ["MarginsResult", "disk_margin", "frequency_response", "loop_margins", "minimal_realization"]
@@ -68,13 +70,6 @@ def _siso(L: Any, discrete_dt: float | None) -> tuple[NDArray[np.float64], ...]:
     return m.A, m.B, m.C, m.D, dt  # type: ignore[return-value]
 
 
-#: A point where the 1-norm condition number of (s I - A) reaches this is treated as singular
-#: (a pole on the axis, within rounding).
-SINGULAR_COND = 1e14
-#: Where cond(s I - A) reaches this (error bound cond * eps > 1e-8), the balanced realization is used.
-BALANCE_COND = 1e8
-
-
 def _siso_arrays(A: Any, B: Any, C: Any, D: Any) -> tuple[NDArray[np.float64], ...]:
     """A (n, n), B (n, 1), C (1, n) and d of a SISO realization, with the shapes checked."""
     A = np.atleast_2d(np.asarray(A, dtype=float)) if np.size(A) else np.zeros((0, 0))
@@ -93,69 +88,20 @@ def _siso_arrays(A: Any, B: Any, C: Any, D: Any) -> tuple[NDArray[np.float64], .
     return A, B.reshape(n, 1), C.reshape(1, n), D.reshape(1, 1)
 
 
-def _invert_rows(M: NDArray[np.complex128], out: NDArray[np.complex128], fine: NDArray[np.bool_],
-                 lo: int, hi: int) -> None:
-    """``out[lo:hi] = inv(M[lo:hi])``; a row whose LU breaks down (exactly singular) is marked
-    False in ``fine``, found by halving the block (a few inversions per singular point)."""
-    try:
-        out[lo:hi] = np.linalg.inv(M[lo:hi])
-    except np.linalg.LinAlgError:
-        if hi - lo == 1:
-            fine[lo] = False
-            return
-        mid = (lo + hi) // 2
-        _invert_rows(M, out, fine, lo, mid)
-        _invert_rows(M, out, fine, mid, hi)
-
-
-def _solve_points(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64], d: complex,
-                  s: NDArray[np.complex128]) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
-    """``C (s I - A)^-1 B + d`` at complex points s, and cond(s I - A) there (NaN where >= SINGULAR_COND)."""
-    n = A.shape[0]
-    M = s[:, None, None] * np.eye(n) - A
-    vals = np.full(s.shape, complex(np.nan, np.nan))
-    cond = np.full(s.shape, np.inf)
-    if not len(s):
-        return vals, cond
-    # the 1-norm condition number from the inverse (an LU per point, several times cheaper
-    # than the SVD of the 2-norm one, and the inverse gives the solution too); a point
-    # where the LU breaks down is singular
-    Minv = np.empty_like(M)
-    fine = np.ones(s.shape, dtype=bool)
-    with np.errstate(all="ignore"):
-        _invert_rows(M, Minv, fine, 0, len(s))
-        c1 = np.abs(M).sum(axis=1).max(axis=1) * np.abs(Minv).sum(axis=1).max(axis=1)
-    cond[fine] = c1[fine]
-    cond[~np.isfinite(cond)] = np.inf
-    ok = cond < SINGULAR_COND
-    if np.any(ok):
-        vals[ok] = (C @ (Minv[ok] @ B.astype(complex)))[:, 0, 0] + d
-    return vals, cond
-
-
 def transfer_at(A: Any, B: Any, C: Any, D: Any, s: Any) -> NDArray[np.complex128]:
     """:math:`C (sI - A)^{-1} B + D` at complex points s (any shape), NaN where singular.
 
     Where the given realization is ill-conditioned (cond(sI - A) >= :data:`BALANCE_COND`)
     the point is evaluated again on the balanced realization
     (:func:`segctrl.analysis.reduction.balance`, the same transfer); it is NaN only where
-    that one too reaches :data:`SINGULAR_COND`.
+    that one too reaches :data:`SINGULAR_COND`. Evaluated by
+    :class:`segctrl.analysis.pointwise.TransferEvaluator` (O(n^2) per point).
     """
-    from segctrl.analysis.reduction import balance
-
     A, B, C, D = _siso_arrays(A, B, C, D)
     s = np.asarray(s, dtype=complex)
-    shape = s.shape
-    s = s.reshape(-1)
-    d = D[0, 0]
     if A.shape[0] == 0:
-        return np.full(shape, complex(d))
-    vals, cond = _solve_points(A, B, C, d, s)
-    poor = cond >= BALANCE_COND
-    if np.any(poor):
-        Ab, Bb, Cb, _ = balance(A, B, C)
-        vals[poor] = _solve_points(Ab, Bb, Cb, d, s[poor])[0]
-    return vals.reshape(shape)
+        return np.full(s.shape, complex(D[0, 0]))
+    return TransferEvaluator(A, B, C, float(D[0, 0]))(s)
 
 
 def delay_factor(omega: Any, delay: float) -> NDArray[np.complex128]:
@@ -218,21 +164,39 @@ def frequency_response(A: Any, B: Any, C: Any, D: Any, omega: Any, dt: float | N
     ParameterError
         Mismatched shapes, dt not a finite number > 0, or a bad delay.
     """
+    return response_function(A, B, C, D, dt, delay=delay)(omega)
+
+
+def response_function(A: Any, B: Any, C: Any, D: Any, dt: float | None = None, *,
+                      delay: float = 0.0) -> Callable[[Any], NDArray[np.complex128]]:
+    """:func:`frequency_response` of one realization as a function of omega, prepared once.
+
+    The checks run and the realization is reduced (:class:`segctrl.analysis.pointwise.TransferEvaluator`)
+    once; ``response_function(A, B, C, D, dt, delay=tau)(omega)`` equals
+    ``frequency_response(A, B, C, D, omega, dt, delay=tau)``. For many evaluations of one
+    loop (root finding, peak searches).
+    """
     A, B, C, D = _siso_arrays(A, B, C, D)
     if dt is not None and not (np.isfinite(dt) and dt > 0):
         raise ParameterError(f"dt = {dt!r}: must be a sample time > 0 s, or None for a continuous system")
     tau = check_delay(delay, dt)
-    omega = np.asarray(omega, dtype=float)
-    shape = omega.shape
-    omega = omega.reshape(-1)
-    out = np.full(omega.shape, complex(np.nan, np.nan))
-    d = D[0, 0]
-    if dt is None:
-        out[np.isposinf(omega) | np.isneginf(omega)] = d if (tau == 0 or d == 0) else complex(np.nan, np.nan)
-    fin = np.isfinite(omega)
-    s = np.exp(1j * omega[fin] * dt) if dt is not None else 1j * omega[fin]
-    out[fin] = transfer_at(A, B, C, D, s) * delay_factor(omega[fin], tau)
-    return out.reshape(shape)
+    d = float(D[0, 0])
+    ev = TransferEvaluator(A, B, C, d) if A.shape[0] else None
+
+    def Lw(omega: Any) -> NDArray[np.complex128]:
+        omega = np.asarray(omega, dtype=float)
+        shape = omega.shape
+        omega = omega.reshape(-1)
+        out = np.full(omega.shape, complex(np.nan, np.nan))
+        if dt is None:
+            out[np.isposinf(omega) | np.isneginf(omega)] = d if (tau == 0 or d == 0) else complex(np.nan, np.nan)
+        fin = np.isfinite(omega)
+        s = np.exp(1j * omega[fin] * dt) if dt is not None else 1j * omega[fin]
+        vals = ev(s) if ev is not None else np.full(s.shape, complex(d))
+        out[fin] = vals * delay_factor(omega[fin], tau)
+        return out.reshape(shape)
+
+    return Lw
 
 
 def minimal_realization(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64]
@@ -339,9 +303,20 @@ def _extend_to_asymptotic_crossings(w: NDArray[np.float64], Lw: Any, dt: float |
 
 
 def _brent(f: Any, a: float, b: float) -> float:
+    """The root of f in [a, b], bracketed by a sign change on the grid.
+
+    A single point's value may differ from the grid's in the last bits; if f(a) and f(b) then
+    share a sign (a root within rounding of an end), that end is the root.
+    """
     from scipy.optimize import brentq
 
-    return float(brentq(f, a, b, xtol=1e-14, rtol=1e-13, maxiter=200))
+    try:
+        return float(brentq(f, a, b, xtol=1e-14, rtol=1e-13, maxiter=200))
+    except ValueError:
+        fa, fb = f(a), f(b)
+        if not (np.isfinite(fa) and np.isfinite(fb)) or (fa < 0) != (fb < 0):
+            raise
+        return float(a if abs(fa) <= abs(fb) else b)
 
 
 def _peak(g: Any, w: NDArray[np.float64], vals: NDArray[np.float64]) -> tuple[float, float]:
@@ -560,9 +535,11 @@ def nyquist_unstable_count(A: NDArray[np.float64], B: NDArray[np.float64], C: ND
     if delay == 0 and n:
         hi = max(hi, 1e3 * float(np.max(np.abs(np.linalg.eigvals(A)))))
 
+    ev = TransferEvaluator(*_siso_arrays(A, B, C, D)[:3], d) if n else None
+
     def f(w: NDArray[np.float64]) -> NDArray[np.complex128]:
         s = -eps + 1j * w
-        return 1.0 + transfer_at(A, B, C, D, s) * np.exp(-s * delay)
+        return 1.0 + (ev(s) if ev is not None else d) * np.exp(-s * delay)
 
     w = np.concatenate(([0.0], np.logspace(math.log10(eps) - 3, math.log10(hi), 4000)))
     v = f(w)
@@ -605,35 +582,44 @@ def _delay_realization(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArra
     return Ad, Bd, Cd, np.zeros((1, 1))
 
 
-def _margins_on(Lw: Any, w: NDArray[np.float64], dt: float | None, skew: float) -> dict[str, Any]:
-    """Crossings, margins and peaks of the loop evaluated by Lw on the grid w (module docstring)."""
-    Lv = Lw(w)
+def _margins_on(Lw: Any, w: NDArray[np.float64], dt: float | None, skew: float,
+                Lv: NDArray[np.complex128] | None = None) -> dict[str, Any]:
+    """Crossings, margins and peaks of the loop evaluated by Lw on the grid w (module docstring).
+
+    ``Lv``: Lw(w) if already evaluated.
+    """
+    Lv = Lw(w) if Lv is None else Lv
     finite = np.isfinite(Lv)
     mag = np.abs(Lv)
 
-    # gain crossovers |L| = 1
+    # gain crossovers |L| = 1 (the grid intervals with a sign change of log|L|, in order)
     gc: list[dict[str, float]] = []
-    lm = np.where(finite, np.log(np.maximum(mag, 1e-300)), np.nan)
-    for i in range(len(w) - 1):
-        if not (np.isfinite(w[i + 1]) and finite[i] and finite[i + 1]):
-            continue
-        if lm[i] == 0 or lm[i] * lm[i + 1] < 0:
-            wc = float(w[i]) if lm[i] == 0 else _brent(lambda x: math.log(abs(Lw(x)[0])), w[i], w[i + 1])
-            val = Lw(wc)[0]
-            pm = (math.degrees(np.angle(val)) + 180.0 + 180.0) % 360.0 - 180.0
-            pm = 180.0 if pm == -180.0 else pm
-            gc.append({"omega": wc, "phase_margin_deg": pm,
-                       "delay_margin_s": math.radians(pm % 360.0) / wc if wc > 0 else math.inf})
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lm = np.where(finite, np.log(np.maximum(mag, 1e-300)), np.nan)
+    both = np.isfinite(w[1:]) & finite[:-1] & finite[1:]
+    with np.errstate(invalid="ignore"):
+        cross = both & ((lm[:-1] == 0) | (lm[:-1] * lm[1:] < 0))
+    for i in np.flatnonzero(cross):
+        wc = float(w[i]) if lm[i] == 0 else _brent(lambda x: math.log(abs(Lw(x)[0])), w[i], w[i + 1])
+        val = Lw(wc)[0]
+        pm = (math.degrees(np.angle(val)) + 180.0 + 180.0) % 360.0 - 180.0
+        pm = 180.0 if pm == -180.0 else pm
+        gc.append({"omega": wc, "phase_margin_deg": pm,
+                   "delay_margin_s": math.radians(pm % 360.0) / wc if wc > 0 else math.inf})
     # phase crossovers: L real and negative
     pc: list[dict[str, float]] = []
     im = Lv.imag
-    for i in range(len(w)):
-        if not finite[i]:
-            continue
-        at_end = w[i] == 0 or not np.isfinite(w[i]) or (dt is not None and i == len(w) - 1)
-        if at_end and Lv[i].real < 0 and abs(im[i]) <= 1e-12 * max(1.0, mag[i]):
+    # candidates in order: the ends (omega = 0, inf, pi/dt) and the sign changes of Im L
+    at_end = (w == 0) | ~np.isfinite(w)
+    if dt is not None:
+        at_end[-1] = True
+    change = np.zeros(len(w), dtype=bool)
+    with np.errstate(invalid="ignore"):
+        change[:-1] = both & (w[:-1] > 0) & (im[:-1] * im[1:] < 0)
+    for i in np.flatnonzero(finite & (at_end | change)):
+        if at_end[i] and Lv[i].real < 0 and abs(im[i]) <= 1e-12 * max(1.0, mag[i]):
             pc.append({"omega": float(w[i]), "gain": float(-1.0 / Lv[i].real)})
-        if i + 1 < len(w) and finite[i + 1] and np.isfinite(w[i + 1]) and w[i] > 0 and im[i] * im[i + 1] < 0:
+        if change[i]:
             wp = _brent(lambda x: float(Lw(x)[0].imag), w[i], w[i + 1])
             val = Lw(wp)[0]
             if np.isfinite(val) and val.real < 0 and abs(val.imag) <= 1e-6 * abs(val):
@@ -719,8 +705,10 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
     A, B, C = red.A, red.B, red.C
 
     def make(a: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64]) -> Any:
+        f = response_function(a, b, c, D, dt, delay=cont_tau)
+
         def Lw(w: Any) -> NDArray[np.complex128]:
-            return frequency_response(a, b, c, D, np.atleast_1d(np.asarray(w, dtype=float)), dt, delay=cont_tau)
+            return f(np.atleast_1d(np.asarray(w, dtype=float)))
         return Lw
 
     n = A_full.shape[0]
@@ -739,11 +727,11 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
     res = _margins_on(Lw, w, dt, skew)
     # cross-check the reduced loop against the unreduced one, on the grid and at the crossings
     full = make(A_full, B_full, C_full)
-    probe = np.concatenate((w, res["probes"]))
-    deviation = _deviation(np.concatenate((res["Lv"], Lw(res["probes"]))), full(probe))
+    full_v = full(np.concatenate((w, res["probes"])))
+    deviation = _deviation(np.concatenate((res["Lv"], Lw(res["probes"]))), full_v)
     rejected = deviation > REDUCTION_TOL
     if rejected:
-        res = _margins_on(full, w, dt, skew)
+        res = _margins_on(full, w, dt, skew, Lv=full_v[:len(w)])
         red_hidden: list[tuple[complex, str]] = []
     else:
         red_hidden = red.hidden
