@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from segctrl.errors import SegctrlError
+from segctrl.studio.blas import on_one_blas_thread
 from segctrl.studio.toml_text import dumps, value_text
 
 __all__ = ["DEFAULT_DESIGN", "MC_NONLINEAR_SAMPLES", "MC_SAMPLES", "RESPONSE_SCENARIOS", "SaveError", "Setting",
@@ -202,6 +203,7 @@ class StudioSession:
         self.loop, self.controller = _loop_of(design)
         self.design, self.doc = design, doc
 
+    @on_one_blas_thread
     def _try(self, doc: dict[str, Any]) -> str | None:
         """Adopt ``doc`` if it parses and its controller (on its estimator) builds; else the error message."""
         from segctrl.design import parse_design
@@ -389,6 +391,7 @@ def frequency_grid(dt: float, n: int = 400) -> np.ndarray:
     return np.logspace(-2, np.log10(0.999 * np.pi / dt), n)
 
 
+@on_one_blas_thread
 def linear_views(design: Any, controller: Any = None, loop: Any = None) -> dict[str, Any]:
     """Gains, poles, margins, Bode and Nyquist data of a design's controller, on its estimator.
 
@@ -423,6 +426,7 @@ def _with_output_feedback(views: dict[str, Any], of: dict[str, Any] | None) -> d
     return out
 
 
+@on_one_blas_thread
 def state_feedback_views(design: Any, controller: Any = None) -> dict[str, Any]:
     """Gains, poles, margins, Bode and Nyquist data of a design's controller on the states.
 
@@ -493,6 +497,7 @@ def _run_view(res: Any, loop: Any) -> dict[str, Any]:
     return out
 
 
+@on_one_blas_thread
 def responses(design: Any, controller: Any = None,
               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """The three nonlinear responses (tilt, push, ride) with their verdicts and the limits.
@@ -529,6 +534,7 @@ def responses(design: Any, controller: Any = None,
             "labels": dict(RESPONSE_SCENARIOS)}
 
 
+@on_one_blas_thread
 def recompute(design: Any, controller: Any = None, loop: Any = None, *,
               on_views: Callable[[dict[str, Any]], None] | None = None,
               on_output_feedback: Callable[[dict[str, Any] | None], None] | None = None,
@@ -594,6 +600,7 @@ def campaign_of(design: Any) -> Any:
     return replace(design, sections=sections)
 
 
+@on_one_blas_thread
 def quick_montecarlo(design: Any, controller: Any = None, *, samples: int | None = None, seed: int | None = None,
                      chunk: int = 100, progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """A quick Monte Carlo of the design's uncertainty: verdict fraction and its interval.

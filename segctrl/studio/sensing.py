@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.studio.blas import on_one_blas_thread
+
 __all__ = ["ESTIMATOR_RANGES", "SENSOR_SETTINGS", "estimator_settings", "output_feedback_views",
            "sensor_settings", "uses_sensors"]
 
@@ -97,6 +99,7 @@ def uses_sensors(loop: Any) -> bool:
     return loop.sensors() is not None
 
 
+@on_one_blas_thread
 def output_feedback_views(design: Any, loop: Any) -> dict[str, Any] | None:
     """The output-feedback loop of a controller on its estimator, as ``segctrl design`` reports it.
 
