@@ -1,0 +1,135 @@
+"""The O(n^2) transfer evaluator (segctrl.analysis.pointwise) against its definition (an LU
+and the inverse per point): the same values to rounding and the same NaN points, on the
+13-state loop of the shipped design lqg (a double pole at z = 1, cond(zI - A) up to 1e12 on
+the margin grid) and on random systems; its screening bound is a true upper bound."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from segctrl.analysis.margins import _brent, _grid, _s_features
+from segctrl.analysis.pointwise import SINGULAR_COND, TransferEvaluator, transfer_lu
+from segctrl.analysis.reduction import balance
+
+
+@pytest.fixture(scope="module")
+def lqg_loop():
+    """(A, B, C, d, dt) of the lqg design's loop on its sensors, broken at F_T."""
+    from segctrl.estimation.analysis import output_feedback_loop
+    from segctrl.linearization import upright_closed_form
+    from segctrl.studio.model import StudioSession
+
+    s = StudioSession("lqg")
+    plant = upright_closed_form(s.design.params)
+    C, D, _ = s.loop.sensors().linear_output(plant, s.design.params.gravity, theta_star=-s.loop.estimator.beta)
+    form = s.loop.linear_form()
+    L = output_feedback_loop(plant, C, D, form, 0)
+    return np.asarray(L.A), np.asarray(L.B), np.asarray(L.C), float(np.asarray(L.D)[0, 0]), form.dt
+
+
+def _cond1(M):
+    """cond_1 of each matrix in the stack (inf where singular)."""
+    out = np.full(M.shape[0], np.inf)
+    for k, m in enumerate(M):
+        try:
+            out[k] = np.abs(m).sum(axis=0).max() * np.abs(np.linalg.inv(m)).sum(axis=0).max()
+        except np.linalg.LinAlgError:
+            pass
+    return out
+
+
+def test_the_margin_grid_of_the_lqg_loop_equals_the_definition(lqg_loop):
+    A, B, C, d, dt = lqg_loop
+    poles = np.linalg.eigvals(A)
+    w = _grid(_s_features(poles, dt), np.zeros(0, dtype=complex), dt)
+    z = np.exp(1j * w * dt)
+    ours, ref = TransferEvaluator(A, B, C, d)(z), transfer_lu(A, B, C, d, z)
+    assert np.array_equal(np.isnan(ours), np.isnan(ref))
+    assert np.isnan(ours[0]) and w[0] == 0.0  # z = 1: the double pole
+    ok = np.isfinite(ref)
+    assert ok.sum() == len(w) - 1
+    np.testing.assert_allclose(ours[ok], ref[ok], rtol=1e-9, atol=0)
+    # where the realization is well conditioned, to a few ulps
+    good = ok & (w > 5.0)
+    np.testing.assert_allclose(ours[good], ref[good], rtol=1e-13, atol=0)
+
+
+def test_the_refinement_step_restores_the_lu_accuracy(lqg_loop):
+    """At 1e-3 rad/s cond(zI - A) ~ 7e12: the Schur form alone is 1.5e-7 off (normwise backward
+    stable only); one refinement step on A brings it to the definition's (an LU per point) and
+    python-control's value."""
+    import control
+
+    A, B, C, d, dt = lqg_loop
+    z = np.exp(1j * np.array([1e-3, 3e-3, 1e-2]) * dt)
+    ours = TransferEvaluator(A, B, C, d)(z)
+    np.testing.assert_allclose(ours, transfer_lu(A, B, C, d, z), rtol=1e-10)
+    pc = np.array([complex(control.evalfr(control.ss(A, B, C, d, dt), complex(v))) for v in z])
+    np.testing.assert_allclose(ours, pc, rtol=1e-10)
+
+
+def test_one_point_at_a_time_equals_the_batch(lqg_loop):
+    A, B, C, d, dt = lqg_loop
+    ev = TransferEvaluator(A, B, C, d)
+    z = np.exp(1j * np.logspace(-3, np.log10(np.pi / dt), 97) * dt)
+    batch = ev(z)
+    one = np.array([ev(z[i:i + 1])[0] for i in range(z.size)])
+    np.testing.assert_allclose(one, batch, rtol=1e-10)
+    assert ev(z[5]).shape == () and ev(z[5]) == pytest.approx(batch[5], rel=1e-10)
+
+
+def _system(entries, scales):
+    A = np.array(entries[:16], dtype=float).reshape(4, 4) * np.outer(scales, 1.0 / np.asarray(scales))
+    return A, np.array(entries[16:20], dtype=float).reshape(4, 1), np.array(entries[20:24], dtype=float).reshape(1, 4)
+
+
+_entries = st.lists(st.integers(-3, 3), min_size=24, max_size=24)
+_scales = st.lists(st.sampled_from([1e-4, 1e-2, 1.0, 1e2, 1e4]), min_size=4, max_size=4)
+_points = st.lists(st.floats(-3.0, 3.0), min_size=1, max_size=6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_entries, _scales, _points, st.booleans())
+def test_property_values_and_nan_points_are_the_definitions(entries, scales, logw, discrete):
+    """For every 4-state realization (integer entries, badly scaled by a state similarity): NaN
+    exactly where the definition is NaN, and the definition's value elsewhere (to the
+    accuracy cond * eps that both have)."""
+    A, B, C = _system(entries, scales)
+    w = 10.0 ** np.asarray(logw)
+    s = np.concatenate((np.exp(1j * w * 0.1), [1.0])) if discrete else np.concatenate((1j * w, [0.0]))
+    s = s.astype(complex)
+    ours, ref = TransferEvaluator(A, B, C, 0.5)(s), transfer_lu(A, B, C, 0.5, s)
+    assert np.array_equal(np.isnan(ours), np.isnan(ref))
+    Ab = balance(A, B, C)[0]
+    cond = _cond1(s[:, None, None] * np.eye(4) - Ab)
+    ok = np.isfinite(ref) & (cond < 1e6)
+    np.testing.assert_allclose(ours[ok], ref[ok], rtol=1e-8, atol=1e-12 * (1 + np.abs(ref[ok]).max(initial=0)))
+
+
+@settings(max_examples=80, deadline=None)
+@given(_entries, _scales, _points)
+def test_property_the_screening_bound_is_an_upper_bound(entries, scales, logw):
+    """The bound of cond_1(sI - A_b) that lets a point skip the definition is never below it."""
+    A, B, C = _system(entries, scales)
+    ev = TransferEvaluator(A, B, C, 0.0)
+    s = (1j * 10.0 ** np.asarray(logw)).astype(complex)
+    _, bound = ev._solve(s)
+    Ab = balance(A, B, C)[0]
+    exact = _cond1(s[:, None, None] * np.eye(4) - Ab)
+    fin = np.isfinite(exact) & (exact < SINGULAR_COND)
+    assert np.all(bound[fin] >= exact[fin] * (1 - 1e-12))
+    for k, si in enumerate(s):  # the one-point path's bound too
+        if fin[k]:
+            assert ev._solve_one(complex(si))[1] >= exact[k] * (1 - 1e-12)
+
+
+def test_a_root_on_a_bracket_end_within_rounding_is_that_end():
+    """A grid sign change that a re-evaluation puts on one end (f(a), f(b) of one sign) gives
+    that end, not an error; a bracket without a root still raises."""
+    assert _brent(lambda x: 1e-17 + (x - 1.0) ** 2, 1.0, 2.0) == 1.0
+    assert _brent(lambda x: x - 1.5, 1.0, 2.0) == pytest.approx(1.5, abs=1e-13)
+    with pytest.raises(ValueError):
+        _brent(lambda x: float("nan"), 1.0, 2.0)
