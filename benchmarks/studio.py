@@ -27,6 +27,7 @@ Side by side, in the same run, the baseline the studio replaces: editing the TOM
 rerunning ``segctrl design FILE --json`` and ``segctrl simulate FILE --theta0 0.2 --json``
 (two fresh processes).
 
+The studio computes on one BLAS thread (:mod:`segctrl.studio.blas`), as the page does.
 The 1-minute load average is printed with the numbers: on a shared machine the times are
 upper bounds of what an idle one gives.
 """

@@ -11,11 +11,13 @@ removed (uncontrollable or unobservable by the scale-invariant staircase of
 (at least 4000 points and 300 per decade, spanning two decades beyond every pole and zero,
 with extra points across lightly damped ones, plus omega = 0, the Nyquist frequency pi/dt
 of a discrete loop, and omega -> infinity), refined with Brent's method (crossings) and a
-bounded scalar search (peaks). The reduction is always cross-checked against the unreduced
-loop on the same grid and at every crossing and peak: if the sensitivities 1/(1 + L)
-differ by more than :data:`REDUCTION_TOL` (1e-6), the unreduced loop is used, nothing is
-reported hidden and ``reduction_rejected`` is True (``reduction`` holds the numbers). A pure
-delay (``delay=``) is exact: :math:`e^{-j\omega\tau}` in the response, the Nyquist
+bounded scalar search (peaks); the points are evaluated by
+:class:`segctrl.analysis.pointwise.TransferEvaluator`, prepared once per loop. The
+reduction is always cross-checked against the unreduced loop on the same grid and at
+every crossing and peak: if the sensitivities 1/(1 + L) differ by more than
+:data:`REDUCTION_TOL` (1e-6), the unreduced loop is used, nothing is reported hidden
+and ``reduction_rejected`` is True (``reduction`` holds the numbers). A pure delay
+(``delay=``) is exact: :math:`e^{-j\omega\tau}` in the response, the Nyquist
 criterion for closed-loop stability (continuous), :math:`z^{-k}` states (discrete):
 
 * gain margins: at every frequency where L is real and negative (``Im L = 0``,
@@ -135,8 +137,10 @@ def frequency_response(A: Any, B: Any, C: Any, D: Any, omega: Any, dt: float | N
     r"""SISO frequency response :math:`L(j\omega)`, or :math:`L(e^{j\omega\,dt})` when discrete.
 
     :math:`L(s) = C (sI - A)^{-1} B + D`, evaluated by solving :math:`(sI - A)x = B` at each
-    point (no inverse), times the exact delay factor :math:`e^{-j\omega\tau}` if a delay
-    is given (continuous: no Pade approximation; discrete: :math:`z^{-k}`, tau = k dt).
+    point (no inverse; a triangular solve on the realization's Schur form, refined on A
+    itself: :class:`segctrl.analysis.pointwise.TransferEvaluator`), times the exact delay
+    factor :math:`e^{-j\omega\tau}` if a delay is given (continuous: no Pade approximation;
+    discrete: :math:`z^{-k}`, tau = k dt).
 
     Parameters
     ----------
