@@ -539,7 +539,8 @@ def nyquist_unstable_count(A: NDArray[np.float64], B: NDArray[np.float64], C: ND
     if delay == 0 and n:
         hi = max(hi, 1e3 * float(np.max(np.abs(np.linalg.eigvals(A)))))
 
-    ev = TransferEvaluator(*_siso_arrays(A, B, C, D)[:3], d) if n else None
+    a_, b_, c_, _ = _siso_arrays(A, B, C, D)
+    ev = TransferEvaluator(a_, b_, c_, d) if n else None
 
     def f(w: NDArray[np.float64]) -> NDArray[np.complex128]:
         s = -eps + 1j * w
