@@ -66,7 +66,7 @@ def bench_design(name: str, quick: bool) -> dict[str, Any]:
     from segctrl.export.build import CompiledController
     from segctrl.export.c_export import c_files
     from segctrl.export.c_linear import input_fields
-    from segctrl.export.common import ExportError, c_identifier, exportable_controller, is_sensor_loop
+    from segctrl.export.common import ExportError, c_identifier, encoder_step, exportable_controller, is_sensor_loop
 
     design = load_design(name)
     row: dict[str, Any] = {"design": name}
@@ -88,7 +88,7 @@ def bench_design(name: str, quick: bool) -> dict[str, Any]:
         except ExportError:  # the linear MPC: double precision only
             row[f"c_step_ns_{precision}"] = row[f"text_bytes_{precision}"] = None
             continue
-        comp = CompiledController(files, cname, precision, fields)
+        comp = CompiledController(files, cname, precision, fields, encoder_step=encoder_step(ctrl))
         try:
             costs = [comp.replay(W)[1] * 1e9 / len(W) for _ in range(repeats)]
         finally:

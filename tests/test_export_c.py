@@ -177,14 +177,15 @@ def test_a_loop_on_a_linear_estimator_takes_the_sensor_readings(design, states, 
     assert main(["export", design, "--target", "c", "--out", str(tmp_path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["measurement"] == "sensors"
-    assert info["input_fields"] == ["encoder", "gyro", "accel_t", "accel_n", "speed_command"]
+    assert info["input_fields"] == ["encoder_counts", "gyro", "accel_t", "accel_n", "speed_command"]
     form = loop_from_design(load_design(design)).linear_form()
     assert info["n_states"] == form.n_states == sum(states)
     header = (tmp_path / f"{info['name']}.h").read_text()
     struct = header[header.index("typedef struct"):header.index(f"}} {info['name']}_input;")]
-    assert re.findall(r"_real (\w+);", struct) == info["input_fields"]
+    assert re.findall(r"(?:int32_t|_real) (\w+);", struct) == info["input_fields"]
+    assert "    int32_t encoder_counts;" in struct and f"#define {info['name'].upper()}_ENCODER_STEP " in header
     for unit in ("(m)", "(rad/s)", "(m/s^2)", "(m/s)"):
         assert unit in struct
     assert f"{states[0]} controller, {states[1]} estimator" in header
     readme = (tmp_path / "README.md").read_text()
-    assert "raw sensor readings" in readme and "w = [encoder, gyro, accel_t, accel_n, speed_command]" in readme
+    assert "raw sensor readings" in readme and "w = [encoder_counts, gyro, accel_t, accel_n, speed_command]" in readme

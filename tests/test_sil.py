@@ -27,16 +27,21 @@ def test_double_precision_meets_1e_9(design):
     assert KEYS <= set(rep) and rep["compiled"] is True
     assert set(rep["per_scenario"]) == {"tilt", "push", "ride"}
     assert rep["max_theta_diff"] <= 1e-9 and rep["max_input_diff"] <= 1e-9, rep
-    assert rep["replay_max_input_diff"] == 0.0  # the C loop replaying the run gives the same inputs
+    assert rep["harness_replay_diff"] == 0.0  # the C loop replaying the run gives the same inputs
+    assert rep["replay_max_input_diff"] <= 1e-9  # and on the Python loop's readings, open loop, the same as Python
     assert rep["passed"] and rep["step_ns_median"] > 0 and rep["python_step_ns_median"] > 0
 
 
 @needs_cc
 @pytest.mark.parametrize("design", ["lqi_speed", "pid_beta", "pid_cascade"])
 def test_single_precision_bounded(design):
+    """Float I/O and float arithmetic: measured 4e-9 rad (the compensated realization; a direct float
+    transcription gave 5e-7 rad), inputs within the float output's rounding on the Python loop's readings."""
     rep = run_sil(load_design(design), precision="single", substep=5e-3, repeats=3, python_repeats=1)
     assert rep["max_theta_diff"] <= 1e-4 and rep["passed"], rep
+    assert rep["max_theta_diff"] <= 1e-7, rep  # the stated bound
     assert rep["max_input_diff"] > 0  # float arithmetic really ran (a double build would give ~1e-13 N)
+    assert rep["replay_max_input_diff"] <= 1e-4, rep  # |F_T| <= 400 N: a float's half ulp is 1.5e-5 N
 
 
 @needs_cc
@@ -98,7 +103,7 @@ def test_nonlinear_mpc_compiled_matches_python(changes, paths, tmp_path):
     """
     rep = run_sil(_short_nmpc(tmp_path, "nmpc_short", **changes), substep=5e-3, repeats=1, python_repeats=1,
                   t_end=4.0)
-    assert rep["controller"] == "mpc_nonlinear" and rep["replay_max_input_diff"] == 0.0
+    assert rep["controller"] == "mpc_nonlinear" and rep["harness_replay_diff"] == 0.0
     assert rep["passed"] and rep["max_theta_diff"] <= 1e-9 and rep["max_input_diff"] <= 1e-9, rep
     for p in rep["per_scenario"].values():
         assert p["fallbacks"]["python"] == p["fallbacks"]["c"] and p["cold_retries"]["python"] == p["cold_retries"]["c"]
@@ -127,7 +132,7 @@ def test_linear_mpc_meets_1e_6_against_the_shipped_python_mpc():
     and the compiled MPC within 1e-6 rad of it (measured 1.4e-8 rad; inputs 1.0e-4 N and 1e-7 rad).
     """
     rep = run_sil(load_design("mpc_linear"), substep=5e-3, repeats=1, python_repeats=1, t_end=8.0)
-    assert rep["replay_max_input_diff"] == 0.0
+    assert rep["harness_replay_diff"] == 0.0
     assert rep["max_theta_diff"] <= 1e-6 and rep["passed"], rep
     assert rep["targets"] == {"max_theta_diff": 1e-6, "max_input_diff": None, "input_diff_relative": False}
     assert rep["max_input_diff_thrust"] <= 1e-3 and rep["max_input_diff_beta"] <= 1e-6, rep  # the stated difference
@@ -158,18 +163,40 @@ def test_loop_on_a_linear_estimator_meets_the_linear_targets(design):
     assert rep["max_input_diff_relative"] <= 1e-9 and rep["targets"]["input_diff_relative"] is True
     # absolute, stated: lqg 8e-13 N; complementary 6e-9 N (gains of 5.6e3 N/m on 50 m of encoder travel)
     assert rep["max_input_diff"] <= 1e-7, rep
-    assert rep["replay_max_input_diff"] == 0.0
+    assert rep["harness_replay_diff"] == 0.0
     assert all(p["encoder_diff_samples"] == 0 for p in rep["per_scenario"].values())
 
 
 @needs_cc
-def test_loop_on_sensors_in_single_precision_is_stated():
-    """Float rounding moves the wheel by ~1e-7 m and an encoder edge is crossed a sample apart: the loop's answer
-    to that one count bounds the difference (measured 1.2e-4 rad lqg, 1.7e-3 rad complementary)."""
-    rep = run_sil(load_design("lqg"), precision="single", substep=5e-3, repeats=1, python_repeats=1)
-    assert rep["max_theta_diff"] <= 1e-3, rep
-    assert sum(p["encoder_diff_samples"] for p in rep["per_scenario"].values()) > 0
-    assert rep["passed"] is (rep["max_theta_diff"] <= 1e-4)
+@pytest.mark.parametrize("design,bound", [("lqg", 1e-7), ("complementary", 1e-5)])
+def test_loop_on_sensors_in_single_precision_meets_1e_4(design, bound):
+    """Float only, the encoder as its integer count: no encoder edge is read a sample apart, the pitch within 1e-4.
+
+    Measured 3.2e-9 rad (lqg) and 1.3e-6 rad (complementary: its position is blind between counts, and the float
+    output's rounding alone -- the Python loop with float32 I/O -- moves it 1e-5 to 3e-5 m on the tilt, where the
+    wheel rests 3.3e-5 m from an edge). A direct float transcription read edges apart: 1.2e-4 and 1.7e-3 rad.
+    """
+    rep = run_sil(load_design(design), precision="single", substep=5e-3, repeats=1, python_repeats=1)
+    assert rep["passed"] and rep["max_theta_diff"] <= bound, rep
+    assert rep["targets"]["max_theta_diff"] == 1e-4
+    assert all(p["encoder_diff_samples"] == 0 for p in rep["per_scenario"].values()), rep["per_scenario"]
+    if design == "complementary":  # a stable controller: open loop on the Python loop's readings, the float output
+        assert rep["replay_max_input_diff"] <= 1e-4, rep
+    else:  # the LQG's controller is unstable by itself (|eig| 1.31): an open-loop replay diverges, in double too
+        assert rep["controller_spectral_radius"] > 1.0
+
+
+@needs_cc
+def test_a_direct_float_transcription_reads_encoder_edges_apart(monkeypatch):
+    """The guard of the realization: the same loop, written as a direct float transcription, misses 1e-4 rad."""
+    import functools
+
+    import segctrl.export.c_linear as c_linear
+
+    monkeypatch.setattr(c_linear, "generate_c", functools.partial(c_linear.generate_c, float_mode="plain"))
+    rep = run_sil(load_design("lqg"), precision="single", substep=5e-3, repeats=1, python_repeats=1,
+                  scenario_names=("tilt",))
+    assert rep["per_scenario"]["tilt"]["encoder_diff_samples"] > 0 and rep["max_theta_diff"] > 1e-5, rep
 
 
 @needs_cc
@@ -179,18 +206,22 @@ def test_sensor_fields_bind_to_the_readings_they_name():
     from segctrl.export.build import CompiledController
     from segctrl.export.c_export import c_files
     from segctrl.export.c_linear import input_fields
+    from segctrl.export.common import encoder_step
 
     loop = loop_from_design(load_design("complementary"))
-    compiled = CompiledController(c_files(loop, "bind"), "bind", "double", input_fields(loop.linear_form())[0])
+    q = encoder_step(loop)
+    compiled = CompiledController(c_files(loop, "bind"), "bind", "double", input_fields(loop.linear_form())[0],
+                                  encoder_step=q)
     try:
         compiled.reset()
         loop.reset()
         rng = np.random.default_rng(5)
         for k in range(50):
-            enc, gyro = 0.01 * k + rng.normal() * 1e-3, rng.normal() * 0.1
+            count = k + int(rng.integers(-2, 3))
+            enc, gyro = count * q, rng.normal() * 0.1
             acc_t, acc_n = rng.normal(), 9.8 + rng.normal()
             i, o = compiled.Input(), compiled.Output()
-            i.encoder, i.gyro, i.accel_t, i.accel_n, i.speed_command = enc, gyro, acc_t, acc_n, 0.5
+            i.encoder_counts, i.gyro, i.accel_t, i.accel_n, i.speed_command = count, gyro, acc_t, acc_n, 0.5
             compiled._step(ctypes.byref(i), ctypes.byref(o))
             u = loop.step(np.array([enc, gyro, acc_t, acc_n]), 0.01 * k, 0.5)  # [encoder, gyro, accel_t, accel_n]
             assert abs(o.F_T - np.clip(u[0], -400.0, 400.0)) <= 1e-9 * max(1.0, abs(u[0])), k

@@ -15,7 +15,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from segctrl.export.c_linear import U_FIELDS, W_FIELDS
+from segctrl.export.c_linear import INT_FIELDS, U_FIELDS, W_FIELDS
 from segctrl.export.c_mpc import MPC_W_FIELDS
 from segctrl.export.common import ExportError
 
@@ -94,11 +94,18 @@ class CompiledController:
     input_fields : tuple of str, optional
         The ``NAME_input`` fields in order (:func:`segctrl.export.c_linear.input_fields`); by default
         the states and the speed command (and the rider's lean for the MPC).
+    encoder_step : float, optional
+        Wheel travel per count (m) of a loop on the sensors, whose first field is the encoder's count:
+        :meth:`step` and :meth:`replay` take the sensor model's reading (m) and pass its count.
     """
 
     def __init__(self, files: dict[str, str], name: str, precision: str = "double",
-                 input_fields: tuple[str, ...] | None = None) -> None:
+                 input_fields: tuple[str, ...] | None = None, encoder_step: float | None = None) -> None:
         self.name, self.precision = name, precision
+        self.encoder_step = None if encoder_step is None else float(encoder_step)
+        if input_fields and set(input_fields) & set(INT_FIELDS) and self.encoder_step is None:
+            raise ExportError("encoder_step = None: the library reads the encoder's count; give the wheel travel "
+                              "per count (m)")
         self.folder = Path(tempfile.mkdtemp(prefix=f"segctrl-{name}-"))
         for fname, text in files.items():
             (self.folder / fname).parent.mkdir(parents=True, exist_ok=True)
@@ -126,7 +133,7 @@ class CompiledController:
         self.library_text_bytes = text_size(self.library)
         ctype = ctypes.c_double if real == "double" else ctypes.c_float
         self.Input = type(f"{name}_input", (ctypes.Structure,),
-                          {"_fields_": [(f, ctype) for f in self.input_fields]})
+                          {"_fields_": [(f, ctypes.c_int32 if f in INT_FIELDS else ctype) for f in self.input_fields]})
         self.Output = type(f"{name}_output", (ctypes.Structure,), {"_fields_": [(f, ctype) for f in U_FIELDS]})
         lib = ctypes.CDLL(str(self.library))
         self._lib = lib
@@ -170,17 +177,32 @@ class CompiledController:
         returns (F_T, beta)."""
         i = self._in
         for f, v in zip(self.input_fields[:5], w[:5], strict=True):
-            setattr(i, f, float(v))
+            setattr(i, f, self._count(v) if f in INT_FIELDS else float(v))
         if len(self.input_fields) > 5:
             i.rider_lean = float(lean)
         self._step(ctypes.byref(i), ctypes.byref(self._out))
         return self._out.F_T, self._out.beta
 
+    def _count(self, reading: Any) -> Any:
+        """The encoder count(s) of reading(s) in m: exact, or an ExportError (a reading off the count grid)."""
+        import numpy as np
+
+        q = self.encoder_step
+        r = np.asarray(reading, dtype=float)
+        counts = np.rint(r / q)
+        bad = np.isfinite(r) & (counts * q != r)
+        if np.any(bad) or np.any(np.abs(counts[np.isfinite(r)]) >= 2.0 ** 31):
+            first = float(r[bad][0]) if np.any(bad) else float(np.max(np.abs(r)))
+            raise ExportError(f"encoder reading {first!r} m: not a whole number of counts of {q!r} m within int32")
+        counts = np.where(np.isfinite(r), counts, 0.0).astype(np.int32)
+        return int(counts) if counts.ndim == 0 else counts
+
     def replay(self, W: Any) -> tuple[Any, float]:
         """Reset, then step through the rows of W (n, 5 or 6) in one C call; (outputs (n, 2), seconds).
 
         The rows, cut or padded with zeros to the input's fields (the rider's lean, column 5, only for
-        the MPC), are the ``NAME_input`` array itself (reals only, no padding).
+        the MPC), fill a ``NAME_input`` array in the struct's own layout (the encoder's column, in m,
+        as its count).
         """
         import time
 
@@ -192,7 +214,9 @@ class CompiledController:
         if W.shape[1] < nf:
             W = np.hstack((W, np.zeros((W.shape[0], nf - W.shape[1]))))
         W = W[:, :nf]  # a linear controller's input has no rider lean
-        ins = np.ascontiguousarray(W, dtype=dtype)
+        ins = np.zeros(W.shape[0], dtype=np.dtype(self.Input))  # the struct's layout (an int32 count, reals)
+        for j, f in enumerate(self.input_fields):
+            ins[f] = self._count(W[:, j]) if f in INT_FIELDS else W[:, j]
         outs = np.zeros((ins.shape[0], 2), dtype=dtype)
         t0 = time.perf_counter_ns()
         self._replay(ins.ctypes.data_as(ctypes.POINTER(self.Input)), outs.ctypes.data_as(ctypes.POINTER(self.Output)),

@@ -37,7 +37,10 @@ def c_files(controller: Any, name: str, precision: str = "double", description: 
     if form is None:
         why = NOT_EXPORTABLE.get(controller.name, "it has no discrete linear state-space")
         raise ExportError(f"controller {controller.name!r} cannot be exported to C: {why}")
-    return generate_c(form, controller.limits, name, precision=precision, description=description)
+    from segctrl.export.common import encoder_step
+
+    return generate_c(form, controller.limits, name, precision=precision, description=description,
+                      encoder_step=encoder_step(controller))
 
 
 def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", name: str | None = None) -> dict[str, Any]:

@@ -7,8 +7,8 @@ from typing import Any
 
 from segctrl.errors import SegctrlError
 
-__all__ = ["NONLINEAR_ESTIMATORS", "ExportError", "c_identifier", "exportable_controller", "is_sensor_loop",
-           "linear_form_for_export"]
+__all__ = ["NONLINEAR_ESTIMATORS", "ExportError", "c_identifier", "encoder_step", "exportable_controller",
+           "is_sensor_loop", "linear_form_for_export"]
 
 
 class ExportError(SegctrlError, ValueError):
@@ -50,6 +50,18 @@ def is_sensor_loop(controller: Any) -> bool:
     """Whether the controller measures through sensors (a loop on an estimator)."""
     sensors = getattr(controller, "sensors", None)
     return callable(sensors) and sensors() is not None
+
+
+def encoder_step(controller: Any) -> float | None:
+    """Wheel travel per encoder count (m) of a loop on the sensors (its sensors on its estimator's wheel); None
+    for a controller on the states."""
+    if not is_sensor_loop(controller):
+        return None
+    params = getattr(getattr(controller, "estimator", None), "params_", None)
+    if params is None or not hasattr(params, "wheel_radius"):
+        raise ExportError(f"controller {controller.name!r} measures through the sensors but its estimator names no "
+                          "wheel radius: the encoder's travel per count is unknown")
+    return float(controller.sensors().encoder.step(params.wheel_radius))
 
 
 def exportable_controller(design: Any, target: str) -> Any:

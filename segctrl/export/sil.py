@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.sensors.model import SENSOR_COLUMNS
 from segctrl.simulate.kernel import LinearPolicy, Policy, run_numpy
 
 __all__ = ["SCENARIOS", "TARGETS", "CompiledPolicy", "run_sil", "sil_scenarios"]
@@ -187,7 +188,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     from segctrl.export.build import CompiledController, find_compiler
     from segctrl.export.c_export import c_files
     from segctrl.export.c_linear import PRECISIONS, input_fields
-    from segctrl.export.common import ExportError, c_identifier, exportable_controller, is_sensor_loop
+    from segctrl.export.common import ExportError, c_identifier, encoder_step, exportable_controller, is_sensor_loop
 
     if precision not in PRECISIONS:
         raise ExportError(f"precision = {precision!r}: expected one of {', '.join(PRECISIONS)}")
@@ -197,7 +198,9 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     compiler = find_compiler()
     form = ctrl.linear_form()
     sensed = is_sensor_loop(ctrl)
-    compiled = CompiledController(files, name, precision, None if form is None else input_fields(form)[0])
+    step_m = encoder_step(ctrl)
+    compiled = CompiledController(files, name, precision, None if form is None else input_fields(form)[0],
+                                  encoder_step=step_m)
     names = tuple(SCENARIOS) if scenario_names is None else scenario_names
     scen = sil_scenarios()
     per: dict[str, Any] = {}
@@ -210,6 +213,9 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         for sname in names:
             scenario = scen[sname] if t_end is None else scen[sname].replace(t_end=t_end)
             setup, plant = _setup(ctrl, design.params, scenario, substep)
+            if step_m is not None and not np.all(setup.sensors[:, SENSOR_COLUMNS.index("enc_step")] == step_m):
+                raise ExportError(f"the loop's encoder travel per count {step_m!r} m differs from the sensors' "
+                                  "in the loop")
             ref = run_numpy(setup, plant, LinearPolicy(form) if form is not None else PythonStepPolicy(ctrl),
                             record=True)
             sil = run_numpy(setup, plant, CompiledPolicy(compiled), record=True)
@@ -238,11 +244,15 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
             W = np.column_stack((sil["measurements"][0, keep], setup.r_grid[0, keep], setup.lean_grid[keep]))
             W_all.append(W)
             U_all.append(sil["inputs"][0, keep])
+            # the compiled controller on the Python loop's own readings, open loop (one C loop from reset)
+            keep_ref = np.isfinite(ref["measurements"][0, :, 0])
+            out_ref, _ = compiled.replay(np.column_stack((ref["measurements"][0, keep_ref], setup.r_grid[0, keep_ref],
+                                                          setup.lean_grid[keep_ref])))
+            per[sname]["replay_max_input_diff"] = float(np.max(np.abs(out_ref - ref["inputs"][0, keep_ref])))
         W = np.vstack(W_all)
-        # the replay (one C loop) must reproduce the closed loop's inputs: the same code, the same inputs
-        first = W_all[0]
-        out, _ = compiled.replay(first)
-        replay_diff = float(np.max(np.abs(out - U_all[0])))
+        # the timing loop (one C loop) must reproduce the compiled run's inputs: the same code, the same inputs
+        out, _ = compiled.replay(W_all[0])
+        harness_diff = float(np.max(np.abs(out - U_all[0])))
         costs = []
         for _ in range(repeats):
             _, sec = compiled.replay(W)
@@ -252,6 +262,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         py_ns = _python_step_ns(ctrl, W[: min(len(W), rows)], python_repeats)
     finally:
         compiled.cleanup()
+    radius = None if form is None or form.n_states == 0 else float(np.max(np.abs(np.linalg.eigvals(form.Ac))))
     kind = "mpc" if form is None else ("sensors" if sensed and precision == "double" else precision)
     theta_target, input_target = TARGETS[kind]
     relative = kind in RELATIVE_INPUT_TARGETS
@@ -267,7 +278,9 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
             "max_input_diff": max(du_f, du_b), "max_input_diff_thrust": du_f, "max_input_diff_beta": du_b,
             "max_input_diff_relative": du_rel,
             "max_theta_diff": max_theta, "step_ns_median": step_ns, "python_step_ns_median": py_ns,
-            "replay_max_input_diff": replay_diff, "text_bytes": compiled.object_text_bytes,
+            "replay_max_input_diff": max(p["replay_max_input_diff"] for p in per.values()),
+            "harness_replay_diff": harness_diff, "controller_spectral_radius": radius,
+            "text_bytes": compiled.object_text_bytes,
             "targets": {"max_theta_diff": theta_target, "max_input_diff": input_target,
                         "input_diff_relative": relative},
             "passed": bool(passed), "per_scenario": per,
