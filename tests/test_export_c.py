@@ -6,6 +6,7 @@ import json
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -189,3 +190,42 @@ def test_a_loop_on_a_linear_estimator_takes_the_sensor_readings(design, states, 
     assert f"{states[0]} controller, {states[1]} estimator" in header
     readme = (tmp_path / "README.md").read_text()
     assert "raw sensor readings" in readme and "w = [encoder_counts, gyro, accel_t, accel_n, speed_command]" in readme
+
+
+@pytest.mark.parametrize("target", ["c", "matlab"])
+@pytest.mark.parametrize("case", ["file", "file_on_the_way", "no_permission"])
+def test_out_that_cannot_be_written_is_refused_before_any_work(target, case, tmp_path, capsys, monkeypatch):
+    """--out is checked up front (one line, exit 2, nothing written, the design not even loaded)."""
+    import os
+
+    import segctrl.cli.export as cli_export
+
+    (tmp_path / "a_file").write_text("x")
+    out = {"file": tmp_path / "a_file", "file_on_the_way": tmp_path / "a_file" / "sub",
+           "no_permission": tmp_path / "locked" / "sub"}[case]
+    if case == "no_permission":  # as root os.access always allows: refuse writing in the locked folder
+        (tmp_path / "locked").mkdir()
+        real = os.access
+        monkeypatch.setattr(os, "access", lambda p, mode, **kw: Path(p) != tmp_path / "locked" and real(p, mode, **kw))
+    loaded = []
+    monkeypatch.setattr(cli_export, "design_from_args", lambda args: loaded.append(args) or None)
+    assert main(["export", "lqr", "--target", target, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    why = {"file": "it is a file, not a folder", "file_on_the_way": "is a file, not a folder",
+           "no_permission": "no permission to write"}[case]
+    assert len(err) == 1 and "--out" in err[0] and why in err[0], err
+    assert not loaded and sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["a_file"] + (["locked"] if case == "no_permission" else []))
+    assert case != "no_permission" or not any((tmp_path / "locked").iterdir())
+
+
+@pytest.mark.parametrize("target", ["c", "matlab"])
+def test_library_export_checks_the_folder_first(target, tmp_path):
+    from segctrl.design import load_design
+    from segctrl.errors import FileAccessError
+    from segctrl.export.c_export import export_c
+    from segctrl.export.matlab import export_matlab
+
+    (tmp_path / "a_file").write_text("x")
+    with pytest.raises(FileAccessError, match=r"out_dir .* it is a file"):
+        (export_c if target == "c" else export_matlab)(load_design("lqr"), tmp_path / "a_file")

@@ -30,6 +30,9 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from segctrl.io import check_writable
+
+    check_writable(args.out, "--out", folder=True)  # before the design is even loaded
     design = design_from_args(args)
     if args.target == "c":
         from segctrl.export.c_export import export_c

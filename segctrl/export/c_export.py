@@ -50,10 +50,18 @@ def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", nam
     -------
     dict
         ``target``, ``name``, ``controller``, ``precision``, ``dt`` (s), ``n_states``, ``files``.
+
+    Raises
+    ------
+    FileAccessError
+        ``out_dir`` cannot be written (a file, a file on its way, no permission): before any work.
+    ExportError
+        The controller cannot be exported (which and why).
     """
     from segctrl.export.common import exportable_controller, is_sensor_loop
-    from segctrl.io import atomic_write_text
+    from segctrl.io import atomic_write_text, check_writable
 
+    check_writable(out_dir, "out_dir", folder=True)  # before any work
     ctrl = exportable_controller(design, "c")
     stem = c_identifier(name or design.name)
     files = c_files(ctrl, stem, precision, description=f"design '{design.name}', controller {ctrl.name}")

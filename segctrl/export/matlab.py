@@ -162,8 +162,9 @@ def export_matlab(design: Any, out_dir: str | Path, *, name: str | None = None) 
     """
     from scipy.io import savemat
 
-    from segctrl.io import atomic_write_bytes, atomic_write_text
+    from segctrl.io import atomic_write_bytes, atomic_write_text, check_writable
 
+    check_writable(out_dir, "out_dir", folder=True)  # before any work
     stem = c_identifier(name or design.name)
     data = matlab_data(design)
     buf = io.BytesIO()
