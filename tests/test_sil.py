@@ -115,6 +115,23 @@ def test_nonlinear_mpc_compiled_matches_python(changes, paths, tmp_path):
         assert fallbacks == 0, rep["per_scenario"]
 
 
+@needs_cc
+@pytest.mark.slow
+def test_nonlinear_mpc_compiled_first_moves_over_the_whole_ride(tmp_path):
+    """The whole 16-s ride (801 samples at 50 Hz: the speed steps, the push, the constrained moves), every first move
+    of casadi's generated SQP in C against the Python NMPC's: measured 2.4e-12 N and 1.9e-15 rad, pitch 5e-17 rad;
+    bound 1e-9 (the shipped horizon 30, measured through the CLI: 1.5e-13 rad and 1.6e-8 N; its 2.3 MB of C take
+    ~90 s to compile, so the suite runs horizon 8)."""
+    rep = run_sil(_short_nmpc(tmp_path, "nmpc_ride"), substep=5e-3, repeats=1, python_repeats=1,
+                  scenario_names=("ride",))
+    ride = rep["per_scenario"]["ride"]
+    assert ride["samples"] == 801 and not ride["tipped"], ride  # the whole scenario, every sample compared
+    assert ride["max_input_diff_thrust"] <= 1e-9 and ride["max_input_diff_beta"] <= 1e-9, ride
+    assert ride["max_theta_diff"] <= 1e-9 and rep["passed"], ride
+    assert ride["replay_max_input_diff"] <= 1e-9 and rep["harness_replay_diff"] == 0.0, rep
+    assert ride["fallbacks"]["python"] == ride["fallbacks"]["c"], ride
+
+
 def test_nonlinear_mpc_on_ipopt_is_refused_with_reason(tmp_path, capsys):
     design = _short_nmpc(tmp_path, "nmpc_ipopt", solver='"ipopt"')
     assert main(["sil", str(design.source)]) == 2
