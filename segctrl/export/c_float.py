@@ -244,7 +244,7 @@ def float_source(form: Any, limits: Any, n: str, *, sensed: bool, encoder_step: 
         add("    const real_t w[5] = {in->x, in->x_dot, in->theta, in->theta_dot, in->speed_command};")
     add("    real_t u[2], u_sat[2];")
     if pair:
-        add("    real_t s, c;")
+        add("    real_t u_lo[2], s, c;" if has_aw else "    real_t s, c;")
     if nz:
         add(f"    real_t z_next[{nz}];")
         if pair:
@@ -258,7 +258,7 @@ def float_source(form: Any, limits: Any, n: str, *, sensed: bool, encoder_step: 
         terms = list(u_w[i]) + [(Cc[i, j], f"z[{j}]") for j in range(nz)]
         if pair:
             terms += [(Cc[i, j], f"z_lo[{j}]") for j in range(nz)]
-        for line in rows.sum_lines(f"u[{i}]", None, terms, float(u0[i])):
+        for line in rows.sum_lines(f"u[{i}]", f"u_lo[{i}]" if has_aw else None, terms, float(u0[i])):
             add(f"    {line}")
     add("    /* 2. actuator: rate limit from the last applied input (none at the first sample), then magnitude */")
     for i in range(2):
@@ -275,9 +275,11 @@ def float_source(form: Any, limits: Any, n: str, *, sensed: bool, encoder_step: 
         add("    /* 3. z+ = Ac z + Bc w + Aw (u_sat - u) + bz */")
         if has_aw:
             # the limits' cut of the output, as the engine's u_sat - u: zero where no limit acts (the
-            # output's own float rounding, u_lo, is not a limit)
+            # output's own float rounding is not a limit), else measured from the pair u + u_lo
+            lo = " - u_lo[{j}]" if pair else ""
             add("    {")
-            add("        const real_t aw[2] = {" + ", ".join(f"u_sat[{j}] - u[{j}]" for j in range(2)) + "};")
+            add("        const real_t aw[2] = {" + ", ".join(
+                f"u_sat[{j}] != u[{j}] ? (u_sat[{j}] - u[{j}]){lo.format(j=j)} : {lit(0.0)}" for j in range(2)) + "};")
         ind = "        " if has_aw else "    "
         for i in range(nz):
             terms = [(Ac[i, j], f"z[{j}]") for j in range(nz)]
