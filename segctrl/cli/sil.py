@@ -29,7 +29,9 @@ def register(sub: Any) -> None:
                     "closed loop on the nonlinear plant with it in place of the Python controller, on the "
                     "report's tilt, push and ride scenarios; report the largest input and pitch differences "
                     "and both step costs. Targets: double precision <= 1e-9 rad and inputs <= 1e-9; "
-                    "single precision <= 1e-4 rad; the MPCs (OSQP's embedded solver, casadi's SQP) <= 1e-6 rad. A "
+                    "single precision (float only, compensated sums, the encoder as its int32 count) <= 1e-4 rad; "
+                    "replay_max_input_diff: the compiled controller on the Python loop's own readings; the MPCs "
+                    "(OSQP's embedded solver, casadi's SQP) <= 1e-6 rad. A "
                     "design with a linear [estimator] runs with the design's sensors in the loop, the C step "
                     "reading them (inputs then to 1e-9 of the largest applied input); the EKF is refused (not "
                     "linear).")
@@ -64,6 +66,11 @@ def run(args: argparse.Namespace) -> int:
                   "sensors")
     print(f"max_theta_diff {rep['max_theta_diff']:.3g} rad (target <= {t['max_theta_diff']:g}), "
           f"max_input_diff {rep['max_input_diff']:.3g} (target {limit}): {'PASS' if rep['passed'] else 'FAIL'}")
+    radius = rep.get("controller_spectral_radius")
+    unstable = radius is not None and radius > 1.0
+    print(f"replay_max_input_diff {rep['replay_max_input_diff']:.3g} (the compiled controller fed the Python loop's "
+          "readings, open loop)" + (f": diverges, the controller is unstable by itself (|eig(Ac)| {radius:.3g})"
+                                     if unstable else ""))
     for name, tight in rep.get("tight_python", {}).items():
         print(f"  {name:<5} against the Python MPC solved to 1e-10 (the QP's optimum): compiled max |dtheta| "
               f"{tight['max_theta_diff']:.3g} rad, max |du| {tight['max_input_diff']:.3g}; the design's Python MPC "

@@ -16,8 +16,16 @@ all samples of all scenarios), ``max_theta_diff`` (rad), and the step costs:
 the library replays the run's measurements in one C loop (no Python in between);
 ``python_step_ns_median`` the same for the controller's Python ``step`` on the same measurements.
 
+``replay_max_input_diff`` (per scenario and overall) is the compiled controller fed the Python
+loop's own measurement sequence, open loop (one C loop from reset), against the Python loop's
+inputs: what the compiled step does with exactly the readings the Python one had, whether or not
+the closed loops part (a controller unstable by itself -- ``controller_spectral_radius`` > 1, the
+LQG's -- diverges there in any precision). ``harness_replay_diff`` is the timing loop replaying
+the compiled run's own readings against that run's inputs: 0, the same code.
+
 Targets (:data:`TARGETS`): double precision max_theta_diff and inputs <= 1e-9;
-single precision max_theta_diff <= 1e-4 rad (the input difference is stated); the linear MPC
+single precision max_theta_diff <= 1e-4 rad (the input difference is stated; the step is the
+compensated float realization of :mod:`segctrl.export.c_float`); the linear MPC
 (:mod:`segctrl.export.c_mpc`: OSQP's embedded solver, no polishing, solved to 1e-9 instead)
 max_theta_diff <= 1e-6 rad, the input difference stated. The Python MPC polishes its solution
 (and, where a first polish fails, continues to a tighter tolerance and polishes again:
@@ -32,8 +40,10 @@ of thousands (N/m) whose products cancel, so double rounding alone differs by ~1
 the filter's integrators accumulate it: its inputs are held to 1e-9 *relative* to the largest
 applied input (``max_input_diff_relative``), its pitch to the 1e-9 rad of every linear controller.
 ``encoder_diff_samples`` counts the samples whose encoder readings differ between the runs: a
-quantized encoder turns a 1e-7 m difference of wheel travel into one count when it crosses an
-edge (in single precision it does, and the loop answers that count).
+quantized encoder turns a difference of wheel travel into one count when it crosses an edge (a
+direct float transcription drifted 1e-5 to 2e-4 m and did; the compensated one does not on these
+scenarios). The compiled step reads the encoder as its ``int32_t`` count (the readings' travel
+divided by the travel per count, checked exact).
 
 The nonlinear MPC (:mod:`segctrl.export.c_nmpc`: casadi's generated SQP, the same algorithm as the
 Python solver) has the MPC target; ``fallbacks`` and ``cold_retries`` per scenario count the LQR
@@ -176,8 +186,10 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         ``compiled`` (bool), ``max_input_diff``, ``max_input_diff_thrust`` (N),
         ``max_input_diff_beta`` (rad), ``max_input_diff_relative`` (each input's difference over its
         largest applied magnitude, at least 1), ``max_theta_diff`` (rad), ``measurement``, ``step_ns_median``,
-        ``python_step_ns_median``, ``replay_max_input_diff``, ``per_scenario``, ``targets``,
-        ``passed``, ``text_bytes`` (.text of the object file), ``compiler``.
+        ``python_step_ns_median``, ``replay_max_input_diff`` (N or rad: the compiled controller on the
+        Python loop's readings), ``harness_replay_diff``, ``controller_spectral_radius`` (None for the
+        MPCs and a stateless controller), ``per_scenario``, ``targets``, ``passed``, ``text_bytes``
+        (.text of the object file), ``compiler``.
 
     Raises
     ------
