@@ -6,6 +6,8 @@ import shutil
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from segctrl.design import load_design
 from segctrl.estimation.settings import loop_from_design
@@ -108,3 +110,40 @@ def test_float_step_is_as_accurate_as_its_output(design):
     (the guard)."""
     assert _float_error(design, "dot2") <= 1.0
     assert _float_error(design, "plain") > 2.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), nz=st.integers(1, 6), integrator=st.booleans(), invariant=st.booleans())
+def test_encoder_shift_identity_holds_for_any_form(seed, nz, integrator, invariant):
+    """For every form the shift exists for (and for none it refuses wrongly): the shifted realization gives the
+    form's inputs for any count sequence; an offset-invariant form (built so) is recognised as one."""
+    rng = np.random.default_rng(seed)
+    Ac = rng.normal(size=(nz, nz)) * 0.4 / np.sqrt(nz)
+    Cc = rng.normal(size=(2, nz)) * 10.0
+    b = rng.normal(size=nz)
+    if integrator:  # a unit eigenvalue: state 0 keeps its value
+        Ac[0] = 0.0
+        Ac[0, 0] = 1.0
+    if invariant:  # b and d from a chosen shift v: (Ac - I) v = -b, Cc v = -d
+        v = rng.normal(size=nz)
+        b = -(Ac - np.eye(nz)) @ v
+        d = -Cc @ v
+    else:
+        d = rng.normal(size=2) * 10.0
+    sh = encoder_shift(Ac, Cc, b, d)
+    if integrator and not invariant and abs(b[0]) > 1e-9:
+        assert sh is None  # the encoder drives the integrator itself
+        return
+    assert sh is not None
+    if invariant:
+        assert sh.invariant and np.all(sh.p_abs == 0.0)
+    counts = np.cumsum(rng.integers(-3, 4, 40)) + int(rng.integers(-2000, 2000))
+    e = counts * 0.01
+    z, zp, e_last = np.zeros(nz), np.zeros(nz), 0.0
+    for ek in e:
+        u = Cc @ z + d * ek
+        up = Cc @ zp + sh.d_diff * (ek - e_last) + sh.p_abs * e_last
+        assert np.allclose(up, u, rtol=1e-8, atol=1e-8 * (1.0 + np.max(np.abs(Cc)) * (1.0 + abs(ek))))
+        z = Ac @ z + b * ek
+        zp = Ac @ zp + sh.b_diff * (ek - e_last)
+        e_last = ek
