@@ -37,7 +37,10 @@ def c_files(controller: Any, name: str, precision: str = "double", description: 
     if form is None:
         why = NOT_EXPORTABLE.get(controller.name, "it has no discrete linear state-space")
         raise ExportError(f"controller {controller.name!r} cannot be exported to C: {why}")
-    return generate_c(form, controller.limits, name, precision=precision, description=description)
+    from segctrl.export.common import encoder_step
+
+    return generate_c(form, controller.limits, name, precision=precision, description=description,
+                      encoder_step=encoder_step(controller))
 
 
 def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", name: str | None = None) -> dict[str, Any]:
@@ -47,10 +50,18 @@ def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", nam
     -------
     dict
         ``target``, ``name``, ``controller``, ``precision``, ``dt`` (s), ``n_states``, ``files``.
+
+    Raises
+    ------
+    FileAccessError
+        ``out_dir`` cannot be written (a file, a file on its way, no permission): before any work.
+    ExportError
+        The controller cannot be exported (which and why).
     """
     from segctrl.export.common import exportable_controller, is_sensor_loop
-    from segctrl.io import atomic_write_text
+    from segctrl.io import atomic_write_text, check_writable
 
+    check_writable(out_dir, "out_dir", folder=True)  # before any work
     ctrl = exportable_controller(design, "c")
     stem = c_identifier(name or design.name)
     files = c_files(ctrl, stem, precision, description=f"design '{design.name}', controller {ctrl.name}")
