@@ -20,11 +20,14 @@ nothing but its own row):
 1. the initial guess of ``NonlinearMPC._initial_guess`` (the last solution shifted by one
    sample with the LQR law for the new last stage, or the LQR rollout on the model);
 2. SQP iterations with the Gauss-Newton Hessian (the cost is quadratic: exact but for the
-   dynamics' curvature, which changes the path, not the solution): the RK4 interval F and
-   its Jacobians (forward tangents through the RK4 stages; the right-hand side's
-   derivatives by complex steps of :func:`segctrl.plant.equations.ideal_accel`, the one
-   source of the equations, exact to rounding, and its thrust slope from the same function
-   at unit thrust: the accelerations are affine in it); the QP with the input boxes by a
+   dynamics' curvature, which changes the path, not the solution): the RK4 intervals F and
+   their Jacobians, all stages of the horizon at once (forward tangents through the RK4
+   stages in three columns, theta, theta_dot and thrust; the lean's column follows from
+   theta's, as the equations see theta and beta only through their sum; the right-hand
+   side's derivatives from :func:`segctrl.plant.equations.ideal_accel`, the one source of
+   the equations, exact to rounding: in the rider's angle by a complex step through its
+   sine and cosine, in theta_dot and the thrust from the same function at unit theta_dot^2
+   and unit thrust, as the accelerations are affine in both); the QP with the input boxes by a
    primal-dual active set, each active set's equality QP by a Riccati recursion (O(N));
    a full step (the first QP from a warm start reuses the last solution's Jacobians for the
    stages it shifts);
@@ -64,98 +67,120 @@ _accel = numba.njit(inline="always")(ideal_accel)
 RATIO_MAX = 0.2
 #: Complex-step size: derivative = Im f(a + i h) / h, exact to rounding for h this small.
 _H = 1e-30
+#: Most inputs per stage (F_T, beta). The QP's loops over the inputs run over this constant
+#: count and stop at nu: the compiler unrolls them (one compiled version for nu = 1 and 2).
+_NU_MAX = 2
 
 
 @numba.njit(cache=True)  # no fastmath: contraction and reassociation would make the bits CPU-dependent
-def _rhs_jac(x: np.ndarray, F: float, beta: float, k: np.ndarray,
+def _rhs_jac(sp: float, cp: float, td: float, F: float, k: np.ndarray,
              out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """Accelerations and their derivatives at state x (physical) and inputs F (N), beta (rad).
+    """Accelerations and their derivatives at sin, cos of the rider's angle phi, theta_dot (rad/s)
+    and thrust F (N), all from :func:`segctrl.plant.equations.ideal_accel`.
 
     out[0] = x_ddot, out[1..3] = d x_ddot / d(phi, theta_dot, F);
     out[4] = theta_ddot, out[5..7] = d theta_ddot / d(phi, theta_dot, F).
     """
-    phi = x[2] + beta
-    sp, cp, td = math.sin(phi), math.cos(phi), x[3]
     xdd, thdd = _accel(sp, cp, td, F, 0.0, k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
     out[0], out[4] = xdd, thdd
-    # d/dphi: sin(phi + ih) = sp + i h cp, cos(phi + ih) = cp - i h sp (exact for this h)
+    # d/dphi by a complex step through the sine and cosine only: sin(phi + ih) = sp + i h cp,
+    # cos(phi + ih) = cp - i h sp (exact for this h)
     a, b = _accel(complex(sp, _H * cp), complex(cp, -_H * sp), td, F, 0.0,
                   k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
     out[1], out[5] = a.imag / _H, b.imag / _H
-    a, b = _accel(sp, cp, complex(td, _H), F, 0.0, k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
-    out[2], out[6] = a.imag / _H, b.imag / _H
-    # d/dF: the accelerations are affine in the thrust (the mass matrix does not depend on it), so
-    # their slope is the same function at unit thrust with every other force term zero
+    # d/dtheta_dot: the accelerations are affine in theta_dot^2 (it enters f1 only, times
+    # b sin(phi + alpha)), its coefficient is the same function with every other force zero
+    a, b = _accel(sp, cp, 1.0, 0.0, 0.0, k[0], k[1], k[2], 0.0, k[4], k[5], k[6], 0.0)
+    out[2], out[6] = 2.0 * td * a, 2.0 * td * b
+    # d/dF: affine in the thrust too (the mass matrix does not depend on it): the same
+    # function at unit thrust with every other force term zero
     out[3], out[7] = _accel(sp, cp, 0.0, 1.0, 0.0, k[0], k[1], k[2], 0.0, k[4], k[5], k[6], 0.0)
 
 
 @numba.njit(cache=True)
-def _workspace(nu: int) -> tuple[np.ndarray, ...]:  # pragma: no cover - compiled
-    """Scratch arrays of :func:`_interval` (allocated once per call of the solver)."""
-    nz = 4 + nu
-    return (np.empty(4), np.empty((4, nz)), np.empty(nz), np.empty(nz), np.empty(8), np.empty((4, 4)),
-            np.empty((4, 4, nz)), np.empty(4), np.empty((4, nz)))
+def _workspace(N: int) -> tuple[np.ndarray, ...]:  # pragma: no cover - compiled
+    """Scratch arrays of :func:`_intervals` for up to N intervals (allocated once per solver call)."""
+    return (np.empty((N, 4)), np.empty((N, 4, 3)), np.empty((N, 8)), np.empty((N, 4, 4)), np.empty((N, 4, 4, 3)),
+            np.empty((N, 4)), np.empty((N, 4, 3)), np.empty((N, 2)))
 
 
 @numba.njit(cache=True)
-def _interval(xb: np.ndarray, ub: np.ndarray, d: float, sx: np.ndarray, su: np.ndarray, nu: int, h: float,
-              n_rk4: int, k: np.ndarray, jac: bool, xout: np.ndarray, A: np.ndarray, B: np.ndarray,
-              ws: tuple[np.ndarray, ...]) -> None:  # pragma: no cover - compiled
-    """One shooting interval F(xb, ub, d) in scaled units (RK4, ``n_rk4`` steps of h s), with
-    its Jacobians A = dF/dxb (4, 4) and B = dF/dub (4, nu) if ``jac``; ``ws`` from :func:`_workspace`."""
-    nz = 4 + nu
-    F = ub[0] * su[0]
-    beta = d + (ub[1] * su[1] if nu == 2 else 0.0)
-    x, T, dF, dB, acc, ks, kt, xs, Ts = ws
-    for i in range(4):  # T = d x / d (xb, ub), x physical
-        x[i] = xb[i] * sx[i]
-        for j in range(nz):
-            T[i, j] = sx[i] if i == j else 0.0
-    for j in range(nz):
-        dF[j] = su[0] if j == 4 else 0.0
-        dB[j] = su[1] if (nu == 2 and j == 5) else 0.0
-    # the accelerations depend on neither x nor x_dot: the tangent's first two columns are
-    # exact below, the loops propagate the others (theta, theta_dot, the inputs)
+def _intervals(X: np.ndarray, U: np.ndarray, idx: np.ndarray, d: float, sx: np.ndarray, su: np.ndarray,
+               nu: int, h: float, n_rk4: int, k: np.ndarray, Xout: np.ndarray, A: np.ndarray,
+               B: np.ndarray, ws: tuple[np.ndarray, ...]) -> None:  # pragma: no cover - compiled
+    """Shooting intervals Xout[kk] = F(X[kk], U[kk], d) for kk in ``idx``, in scaled units
+    (RK4, ``n_rk4`` steps of h s), and their Jacobians A[kk] = dF/dX (4, 4) and
+    B[kk] = dF/dU (4, nu); ``ws`` from :func:`_workspace`. (Always with the Jacobians: the
+    few intervals the solver needs without them cost less than a second compiled version.)
+
+    The intervals are independent: they are computed stage by stage across all of them, so
+    that their chains of dependent operations overlap in the processor (each interval's
+    arithmetic is the same as alone; ``Xout`` may be ``X``).
+    The forward tangents propagate three columns: d/d(theta, theta_dot, F) (scaled). The
+    accelerations depend on neither x nor x_dot, so the first two columns of A are exact
+    without propagation; and they depend on theta and beta only through phi = theta + beta,
+    so the trajectory of (phi, theta_dot, x, x_dot) depends on beta only through phi_0:
+    d/dbeta is d/dtheta_0 less the unit change of theta itself (RK4 keeps this exactly).
+    """
+    x, T, acc, ks, kt, xs, Ts, fb = ws
+    nq = idx.shape[0]
+    for q in range(nq):
+        kk = idx[q]
+        fb[kk, 0] = U[kk, 0] * su[0]
+        fb[kk, 1] = d + (U[kk, 1] * su[1] if nu == 2 else 0.0)
+        for i in range(4):  # T = d x / d (theta_b, theta_dot_b, F_b), x physical
+            x[kk, i] = X[kk, i] * sx[i]
+        for i in range(4):
+            for j in range(3):
+                T[kk, i, j] = 0.0
+        T[kk, 2, 0] = sx[2]
+        T[kk, 3, 1] = sx[3]
     for _ in range(n_rk4):
         for st in range(4):
             c = 0.0 if st == 0 else (0.5 * h if st < 3 else h)
+            for q in range(nq):
+                kk = idx[q]
+                for i in range(4):
+                    xs[kk, i] = x[kk, i] if st == 0 else x[kk, i] + c * ks[kk, st - 1, i]
+                phi = xs[kk, 2] + fb[kk, 1]
+                sp, cp = math.sin(phi), math.cos(phi)
+                ks[kk, st, 0] = xs[kk, 1]
+                ks[kk, st, 2] = xs[kk, 3]
+                for i in range(1, 4):  # the stage's tangent (its x row is never needed)
+                    for j in range(3):
+                        Ts[kk, i, j] = T[kk, i, j] if st == 0 else T[kk, i, j] + c * kt[kk, st - 1, i, j]
+                a = acc[kk]
+                _rhs_jac(sp, cp, xs[kk, 3], fb[kk, 0], k, a)
+                ks[kk, st, 1] = a[0]
+                ks[kk, st, 3] = a[4]
+                for j in range(3):
+                    dF = su[0] if j == 2 else 0.0
+                    kt[kk, st, 0, j] = Ts[kk, 1, j]
+                    kt[kk, st, 1, j] = a[1] * Ts[kk, 2, j] + a[2] * Ts[kk, 3, j] + a[3] * dF
+                    kt[kk, st, 2, j] = Ts[kk, 3, j]
+                    kt[kk, st, 3, j] = a[5] * Ts[kk, 2, j] + a[6] * Ts[kk, 3, j] + a[7] * dF
+        for q in range(nq):
+            kk = idx[q]
             for i in range(4):
-                xs[i] = x[i] if st == 0 else x[i] + c * ks[st - 1, i]
-                if jac:
-                    for j in range(2, nz):
-                        Ts[i, j] = T[i, j] if st == 0 else T[i, j] + c * kt[st - 1, i, j]
-            if jac:
-                _rhs_jac(xs, F, beta, k, acc)
-            else:
-                phi = xs[2] + beta
-                acc[0], acc[4] = _accel(math.sin(phi), math.cos(phi), xs[3], F, 0.0,
-                                        k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7])
-            ks[st, 0] = xs[1]
-            ks[st, 1] = acc[0]
-            ks[st, 2] = xs[3]
-            ks[st, 3] = acc[4]
-            if jac:
-                for j in range(2, nz):
-                    dphi = Ts[2, j] + dB[j]
-                    kt[st, 0, j] = Ts[1, j]
-                    kt[st, 1, j] = acc[1] * dphi + acc[2] * Ts[3, j] + acc[3] * dF[j]
-                    kt[st, 2, j] = Ts[3, j]
-                    kt[st, 3, j] = acc[5] * dphi + acc[6] * Ts[3, j] + acc[7] * dF[j]
+                x[kk, i] = x[kk, i] + h / 6.0 * (ks[kk, 0, i] + 2.0 * ks[kk, 1, i] + 2.0 * ks[kk, 2, i] + ks[kk, 3, i])
+                for j in range(3):
+                    T[kk, i, j] = T[kk, i, j] + h / 6.0 * (kt[kk, 0, i, j] + 2.0 * kt[kk, 1, i, j]
+                                                           + 2.0 * kt[kk, 2, i, j] + kt[kk, 3, i, j])
+    for q in range(nq):
+        kk = idx[q]
         for i in range(4):
-            x[i] = x[i] + h / 6.0 * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
-            if jac:
-                for j in range(2, nz):
-                    T[i, j] = T[i, j] + h / 6.0 * (kt[0, i, j] + 2.0 * kt[1, i, j] + 2.0 * kt[2, i, j] + kt[3, i, j])
-    if jac:  # x -> x; x_dot -> x (by its time) and x_dot
-        T[0, 1] = n_rk4 * h * sx[1]
-        T[1, 1] = sx[1]
-    for i in range(4):
-        xout[i] = x[i] / sx[i]
-        if jac:
+            Xout[kk, i] = x[kk, i] / sx[i]
+        for i in range(4):
             for j in range(4):
-                A[i, j] = T[i, j] / sx[i]
-            for j in range(nu):
-                B[i, j] = T[i, 4 + j] / sx[i]
+                A[kk, i, j] = 0.0
+            A[kk, i, 2] = T[kk, i, 0] / sx[i]
+            A[kk, i, 3] = T[kk, i, 1] / sx[i]
+            B[kk, i, 0] = T[kk, i, 2] / sx[i]
+            if nu == 2:  # d/dbeta = d/dtheta_0 (per unit phi) - d theta / d theta
+                B[kk, i, 1] = (T[kk, i, 0] * (su[1] / sx[2]) - (su[1] if i == 2 else 0.0)) / sx[i]
+        A[kk, 0, 0] = 1.0
+        A[kk, 1, 1] = 1.0
+        A[kk, 0, 1] = n_rk4 * h * sx[1] / sx[0]  # x -> x; x_dot -> x (by its time) and x_dot
 
 
 @numba.njit(cache=True)
@@ -163,6 +188,21 @@ def _xref(xsb: np.ndarray, rb: float, k: int, out: np.ndarray) -> None:  # pragm
     """Scaled reference state of stage k: the target with the position moving at r."""
     out[:] = xsb
     out[0] = xsb[0] + rb * k
+
+
+@numba.njit(cache=True, inline="always")
+def _qapa(Qb: np.ndarray, Ak: np.ndarray, PA: np.ndarray, a: int, b: int) -> float:  # pragma: no cover
+    """(Q + A' P A)[a, b] with A's first two columns (e_0) and (a01, 1, 0, 0) (see _intervals):
+    the sum of Q[a, b] and the products in the order of the full sum, without its exact zeros."""
+    v = Qb[a, b]
+    if a == 0:
+        return v + PA[0, b]
+    if a == 1:
+        v += Ak[0, 1] * PA[0, b]
+        return v + PA[1, b]
+    for m in range(4):
+        v += Ak[m, a] * PA[m, b]
+    return v
 
 
 @numba.njit(cache=True)
@@ -191,12 +231,18 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
             for b in range(4):
                 v += P[a, b] * c[kk, b]
             pc[a] = v
-            for b in range(4):
+            # A's first two columns are (e_0) and (a01, 1, 0, 0) (see _intervals): these products
+            # skip their exact zeros and ones (the same sums, the same bits)
+            PA[a, 0] = P[a, 0]
+            PA[a, 1] = P[a, 0] * Ak[0, 1] + P[a, 1]
+            for b in range(2, 4):
                 v = 0.0
                 for m in range(4):
                     v += P[a, m] * Ak[m, b]
                 PA[a, b] = v
-            for b in range(nu):
+            for b in range(_NU_MAX):
+                if b >= nu:
+                    break
                 v = 0.0
                 for m in range(4):
                     v += P[a, m] * Bk[m, b]
@@ -204,14 +250,20 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
         H = Huu[kk]
         G = Hux[kk]
         g = hu[kk]
-        for a in range(nu):
+        for a in range(_NU_MAX):
+            if a >= nu:
+                break
             v = 0.0
-            for m in range(nu):
+            for m in range(_NU_MAX):
+                if m >= nu:
+                    break
                 v += Rb[a, m] * (U[kk, m] - usb[m])
             for m in range(4):
                 v += Bk[m, a] * pc[m]
             g[a] = v
-            for b in range(nu):
+            for b in range(_NU_MAX):
+                if b >= nu:
+                    break
                 v = Rb[a, b]
                 for m in range(4):
                     v += Bk[m, a] * PB[m, b]
@@ -223,7 +275,9 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
                 G[a, b] = v
         # the policy: a held input moves to its bound; the free ones minimize given it
         n_free = 0
-        for a in range(nu):
+        for a in range(_NU_MAX):
+            if a >= nu:
+                break
             if fixed[kk, a] != 0:
                 for b in range(4):
                     Kf[kk, a, b] = 0.0
@@ -242,12 +296,16 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
             kf[kk, 0] = -(i00 * g[0] + i01 * g[1])
             kf[kk, 1] = -(i10 * g[0] + i11 * g[1])
         elif n_free >= 1:
-            for a in range(nu):
+            for a in range(_NU_MAX):
+                if a >= nu:
+                    break
                 if fixed[kk, a] == 0:
                     if not H[a, a] > 0.0:
                         return False
                     v = g[a]
-                    for m in range(nu):
+                    for m in range(_NU_MAX):
+                        if m >= nu:
+                            break
                         if m != a:
                             v += H[a, m] * kf[kk, m]  # the held input's move
                     for b in range(4):
@@ -261,14 +319,16 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
                 v = 0.0
                 for m in range(4):
                     v += Qb[a, m] * (X[kk, m] - xr[m]) + Ak[m, a] * pc[m]
-                for m in range(nu):
+                for m in range(_NU_MAX):
+                    if m >= nu:
+                        break
                     v += G[m, a] * kf[kk, m]
                 ps[kk, a] = v
                 for b in range(a, 4):
-                    v = Qb[a, b]
-                    for m in range(4):
-                        v += Ak[m, a] * PA[m, b]
-                    for m in range(nu):
+                    v = _qapa(Qb, Ak, PA, a, b)
+                    for m in range(_NU_MAX):
+                        if m >= nu:
+                            break
                         v += G[m, a] * Kf[kk, m, b]
                     Ps[kk, a, b] = v
                     Ps[kk, b, a] = v
@@ -277,18 +337,24 @@ def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.
             v = 0.0
             for m in range(4):
                 v += Qb[a, m] * (X[kk, m] - xr[m]) + Ak[m, a] * pc[m]
-            for m in range(nu):
+            for m in range(_NU_MAX):
+                if m >= nu:
+                    break
                 v += G[m, a] * kf[kk, m] + Kf[kk, m, a] * g[m]
-                for j in range(nu):
+                for j in range(_NU_MAX):
+                    if j >= nu:
+                        break
                     v += Kf[kk, m, a] * H[m, j] * kf[kk, j]
             ps[kk, a] = v
             for b in range(a, 4):
-                v = Qb[a, b]
-                for m in range(4):
-                    v += Ak[m, a] * PA[m, b]
-                for m in range(nu):
+                v = _qapa(Qb, Ak, PA, a, b)
+                for m in range(_NU_MAX):
+                    if m >= nu:
+                        break
                     v += G[m, a] * Kf[kk, m, b] + Kf[kk, m, a] * G[m, b]
-                    for j in range(nu):
+                    for j in range(_NU_MAX):
+                        if j >= nu:
+                            break
                         v += Kf[kk, m, a] * H[m, j] * Kf[kk, j, b]
                 Ps[kk, a, b] = v
                 Ps[kk, b, a] = v
@@ -303,7 +369,9 @@ def _forward(A: np.ndarray, B: np.ndarray, c: np.ndarray, Kf: np.ndarray, kf: np
     for j in range(4):
         dX[0, j] = 0.0
     for kk in range(N):
-        for a in range(nu):
+        for a in range(_NU_MAX):
+            if a >= nu:
+                break
             v = kf[kk, a]
             for m in range(4):
                 v += Kf[kk, a, m] * dX[kk, m]
@@ -312,7 +380,9 @@ def _forward(A: np.ndarray, B: np.ndarray, c: np.ndarray, Kf: np.ndarray, kf: np
             v = c[kk, a]
             for m in range(4):
                 v += A[kk, a, m] * dX[kk, m]
-            for m in range(nu):
+            for m in range(_NU_MAX):
+                if m >= nu:
+                    break
                 v += B[kk, a, m] * dU[kk, m]
             dX[kk + 1, a] = v
 
@@ -392,21 +462,20 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
     Hux = np.empty((N, nu, 4))
     hu = np.empty((N, nu))
     xr = np.empty(4)
-    fx = np.empty(4)
+    FX = np.empty((N, 4))
+    idx = np.empty(N, dtype=np.int64)
     dX = np.empty((N + 1, 4))
     dU = np.empty((N, nu))
     PA = np.empty((4, 4))
     PB = np.empty((4, nu))
     pc = np.empty(4)
-    Ad = np.empty((4, 4))
-    Bd = np.empty((4, nu))
     pi = np.empty((N, 4))
     lo = np.empty((N, nu))
     hi = np.empty((N, nu))
     fixed = np.zeros((N, nu), dtype=np.int64)
     bnd = np.zeros((N, nu))
     mult = np.zeros((N, nu))
-    ws = _workspace(nu)
+    ws = _workspace(N)
     for q in range(rows.shape[0]):
         i = rows[q]
         ok[i] = False
@@ -436,8 +505,10 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                 for m in range(4):
                     v -= Kb[j, m] * (X[N, m] - xr[m])
                 U[N - 1, j] = min(max(v, -1.0), 1.0)
-            _interval(X[N], U[N - 1], d, sx, su, nu, h, n_rk4, k, False, fx, Ad, Bd, ws)
-            X[N, :] = fx
+            idx[0] = N - 1  # X[N] = F(X[N], U[N - 1])
+            FX[N - 1, :] = X[N]
+            _intervals(FX, U, idx[:1], d, sx, su, nu, h, n_rk4, k, FX, A, B, ws)
+            X[N, :] = FX[N - 1]
             X[0, :] = x0b[i]
         else:
             X[0, :] = x0b[i]
@@ -448,8 +519,9 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                     for m in range(4):
                         v -= Kb[j, m] * (X[kk, m] - xr[m])
                     U[kk, j] = min(max(v, -1.0), 1.0)
-                _interval(X[kk], U[kk], d, sx, su, nu, h, n_rk4, k, False, fx, Ad, Bd, ws)
-                X[kk + 1, :] = fx
+                idx[0] = kk
+                _intervals(X, U, idx[:1], d, sx, su, nu, h, n_rk4, k, FX, A, B, ws)
+                X[kk + 1, :] = FX[kk]
         # the first active set: the inputs of the guess at or beyond a bound
         for kk in range(N):
             for a in range(nu):
@@ -461,6 +533,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
         while it < max_iter and not converged:
             it += 1
             shifted = it == 1 and has_prev[i] and jac_prev[i]
+            nq = 0
             for kk in range(N):
                 if shifted and 1 <= kk < N - 1:
                     # the first QP of a warm start: the interior stages are the last solution's,
@@ -471,9 +544,13 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                     for j in range(4):
                         c[kk, j] = 0.0
                     continue
-                _interval(X[kk], U[kk], d, sx, su, nu, h, n_rk4, k, True, fx, A[kk], B[kk], ws)
+                idx[nq] = kk
+                nq += 1
+            _intervals(X, U, idx[:nq], d, sx, su, nu, h, n_rk4, k, FX, A, B, ws)
+            for q in range(nq):
+                kk = idx[q]
                 for j in range(4):
-                    c[kk, j] = fx[j] - X[kk + 1, j]
+                    c[kk, j] = FX[kk, j] - X[kk + 1, j]
             changed_any = False
             solved = False
             for _ in range(max_active):

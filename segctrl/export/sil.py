@@ -16,8 +16,16 @@ all samples of all scenarios), ``max_theta_diff`` (rad), and the step costs:
 the library replays the run's measurements in one C loop (no Python in between);
 ``python_step_ns_median`` the same for the controller's Python ``step`` on the same measurements.
 
+``replay_max_input_diff`` (per scenario and overall) is the compiled controller fed the Python
+loop's own measurement sequence, open loop (one C loop from reset), against the Python loop's
+inputs: what the compiled step does with exactly the readings the Python one had, whether or not
+the closed loops part (a controller unstable by itself -- ``controller_spectral_radius`` > 1, the
+LQG's -- diverges there in any precision). ``harness_replay_diff`` is the timing loop replaying
+the compiled run's own readings against that run's inputs: 0, the same code.
+
 Targets (:data:`TARGETS`): double precision max_theta_diff and inputs <= 1e-9;
-single precision max_theta_diff <= 1e-4 rad (the input difference is stated); the linear MPC
+single precision max_theta_diff <= 1e-4 rad (the input difference is stated; the step is the
+compensated float realization of :mod:`segctrl.export.c_float`); the linear MPC
 (:mod:`segctrl.export.c_mpc`: OSQP's embedded solver, no polishing, solved to 1e-9 instead)
 max_theta_diff <= 1e-6 rad, the input difference stated. The Python MPC polishes its solution
 (and, where a first polish fails, continues to a tighter tolerance and polishes again:
@@ -32,8 +40,10 @@ of thousands (N/m) whose products cancel, so double rounding alone differs by ~1
 the filter's integrators accumulate it: its inputs are held to 1e-9 *relative* to the largest
 applied input (``max_input_diff_relative``), its pitch to the 1e-9 rad of every linear controller.
 ``encoder_diff_samples`` counts the samples whose encoder readings differ between the runs: a
-quantized encoder turns a 1e-7 m difference of wheel travel into one count when it crosses an
-edge (in single precision it does, and the loop answers that count).
+quantized encoder turns a difference of wheel travel into one count when it crosses an edge (a
+direct float transcription drifted 1e-5 to 2e-4 m and did; the compensated one does not on these
+scenarios). The compiled step reads the encoder as its ``int32_t`` count (the readings' travel
+divided by the travel per count, checked exact).
 
 The nonlinear MPC (:mod:`segctrl.export.c_nmpc`: casadi's generated SQP, the same algorithm as the
 Python solver) has the MPC target; ``fallbacks`` and ``cold_retries`` per scenario count the LQR
@@ -52,6 +62,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.sensors.model import SENSOR_COLUMNS
 from segctrl.simulate.kernel import LinearPolicy, Policy, run_numpy
 
 __all__ = ["SCENARIOS", "TARGETS", "CompiledPolicy", "run_sil", "sil_scenarios"]
@@ -175,8 +186,10 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         ``compiled`` (bool), ``max_input_diff``, ``max_input_diff_thrust`` (N),
         ``max_input_diff_beta`` (rad), ``max_input_diff_relative`` (each input's difference over its
         largest applied magnitude, at least 1), ``max_theta_diff`` (rad), ``measurement``, ``step_ns_median``,
-        ``python_step_ns_median``, ``replay_max_input_diff``, ``per_scenario``, ``targets``,
-        ``passed``, ``text_bytes`` (.text of the object file), ``compiler``.
+        ``python_step_ns_median``, ``replay_max_input_diff`` (N or rad: the compiled controller on the
+        Python loop's readings), ``harness_replay_diff``, ``controller_spectral_radius`` (None for the
+        MPCs and a stateless controller), ``per_scenario``, ``targets``, ``passed``, ``text_bytes``
+        (.text of the object file), ``compiler``.
 
     Raises
     ------
@@ -187,7 +200,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     from segctrl.export.build import CompiledController, find_compiler
     from segctrl.export.c_export import c_files
     from segctrl.export.c_linear import PRECISIONS, input_fields
-    from segctrl.export.common import ExportError, c_identifier, exportable_controller, is_sensor_loop
+    from segctrl.export.common import ExportError, c_identifier, encoder_step, exportable_controller, is_sensor_loop
 
     if precision not in PRECISIONS:
         raise ExportError(f"precision = {precision!r}: expected one of {', '.join(PRECISIONS)}")
@@ -197,7 +210,9 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     compiler = find_compiler()
     form = ctrl.linear_form()
     sensed = is_sensor_loop(ctrl)
-    compiled = CompiledController(files, name, precision, None if form is None else input_fields(form)[0])
+    step_m = encoder_step(ctrl)
+    compiled = CompiledController(files, name, precision, None if form is None else input_fields(form)[0],
+                                  encoder_step=step_m)
     names = tuple(SCENARIOS) if scenario_names is None else scenario_names
     scen = sil_scenarios()
     per: dict[str, Any] = {}
@@ -210,6 +225,9 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         for sname in names:
             scenario = scen[sname] if t_end is None else scen[sname].replace(t_end=t_end)
             setup, plant = _setup(ctrl, design.params, scenario, substep)
+            if step_m is not None and not np.all(setup.sensors[:, SENSOR_COLUMNS.index("enc_step")] == step_m):
+                raise ExportError(f"the loop's encoder travel per count {step_m!r} m differs from the sensors' "
+                                  "in the loop")
             ref = run_numpy(setup, plant, LinearPolicy(form) if form is not None else PythonStepPolicy(ctrl),
                             record=True)
             sil = run_numpy(setup, plant, CompiledPolicy(compiled), record=True)
@@ -238,11 +256,15 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
             W = np.column_stack((sil["measurements"][0, keep], setup.r_grid[0, keep], setup.lean_grid[keep]))
             W_all.append(W)
             U_all.append(sil["inputs"][0, keep])
+            # the compiled controller on the Python loop's own readings, open loop (one C loop from reset)
+            keep_ref = np.isfinite(ref["measurements"][0, :, 0])
+            out_ref, _ = compiled.replay(np.column_stack((ref["measurements"][0, keep_ref], setup.r_grid[0, keep_ref],
+                                                          setup.lean_grid[keep_ref])))
+            per[sname]["replay_max_input_diff"] = float(np.max(np.abs(out_ref - ref["inputs"][0, keep_ref])))
         W = np.vstack(W_all)
-        # the replay (one C loop) must reproduce the closed loop's inputs: the same code, the same inputs
-        first = W_all[0]
-        out, _ = compiled.replay(first)
-        replay_diff = float(np.max(np.abs(out - U_all[0])))
+        # the timing loop (one C loop) must reproduce the compiled run's inputs: the same code, the same inputs
+        out, _ = compiled.replay(W_all[0])
+        harness_diff = float(np.max(np.abs(out - U_all[0])))
         costs = []
         for _ in range(repeats):
             _, sec = compiled.replay(W)
@@ -252,6 +274,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         py_ns = _python_step_ns(ctrl, W[: min(len(W), rows)], python_repeats)
     finally:
         compiled.cleanup()
+    radius = None if form is None or form.n_states == 0 else float(np.max(np.abs(np.linalg.eigvals(form.Ac))))
     kind = "mpc" if form is None else ("sensors" if sensed and precision == "double" else precision)
     theta_target, input_target = TARGETS[kind]
     relative = kind in RELATIVE_INPUT_TARGETS
@@ -267,7 +290,9 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
             "max_input_diff": max(du_f, du_b), "max_input_diff_thrust": du_f, "max_input_diff_beta": du_b,
             "max_input_diff_relative": du_rel,
             "max_theta_diff": max_theta, "step_ns_median": step_ns, "python_step_ns_median": py_ns,
-            "replay_max_input_diff": replay_diff, "text_bytes": compiled.object_text_bytes,
+            "replay_max_input_diff": max(p["replay_max_input_diff"] for p in per.values()),
+            "harness_replay_diff": harness_diff, "controller_spectral_radius": radius,
+            "text_bytes": compiled.object_text_bytes,
             "targets": {"max_theta_diff": theta_target, "max_input_diff": input_target,
                         "input_diff_relative": relative},
             "passed": bool(passed), "per_scenario": per,
