@@ -1,6 +1,10 @@
 #!/usr/bin/env bash
 # Set up (editable install with the test extra; numba is a core dependency) and run the whole test suite.
+# The suite runs on two pytest-xdist worker processes (CI's two cores), each taking whole test files
+# (--dist loadfile: a file's module fixtures are built once), in the order tests/conftest.py gives:
+# the longest files first, so that neither worker is left with a long file at the end.
+# SEGCTRL_TEST_WORKERS=0 runs it in this one process; options after the script's name go to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python -m pip install --quiet --disable-pip-version-check -e ".[test,studio]"
-python -m pytest "$@"
+python -m pytest -n "${SEGCTRL_TEST_WORKERS:-2}" --dist loadfile --no-loadscope-reorder "$@"
