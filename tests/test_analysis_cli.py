@@ -1,8 +1,6 @@
 """`segctrl analyze` sections and `segctrl tune-thrust` through the CLI."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -44,11 +42,9 @@ def test_analyze_text_is_readable(capsys):
     assert max(len(line) for line in text.splitlines() if not line.startswith("      ")) < 400
 
 
-def test_tune_thrust_cli_json():
-    r = subprocess.run([sys.executable, "-m", "segctrl", "tune-thrust", "--target-distance", "10", "--beta", "0.1",
-                        "--json"], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
+def test_tune_thrust_cli_json(capsys):
+    assert main(["tune-thrust", "--target-distance", "10", "--beta", "0.1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
     assert out["thrust"] == pytest.approx(86.0737279, abs=1e-6)
     assert out["tip_x"] == pytest.approx(10.0, abs=1e-8) and out["tip_time"] == pytest.approx(4.302, abs=1e-3)
     assert out["equilibrium_thrust"] == pytest.approx(86.07294243, abs=1e-8)

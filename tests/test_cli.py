@@ -1,4 +1,5 @@
-"""The CLI through its console-script entry point (subprocess) and main()."""
+"""The CLI through its console-script entry point (subprocess: the version, and a command from another
+folder) and through main() in this process (the rest: the same parser, commands and exit codes)."""
 
 import json
 import subprocess
@@ -12,6 +13,18 @@ from segctrl.cli import main
 def run_cli(*args, cwd=None):
     return subprocess.run([sys.executable, "-m", "segctrl", *args], capture_output=True, text=True,
                           cwd=cwd, timeout=120)
+
+
+def run_main(capsys, *args) -> subprocess.CompletedProcess:
+    """``segctrl ARGS`` through main() in this process: exit code, stdout and stderr as a subprocess gives them
+    (``--help`` and ``--version`` leave argparse by SystemExit, as the console script does)."""
+    capsys.readouterr()
+    try:
+        rc = main(list(args))
+    except SystemExit as exc:
+        rc = exc.code if isinstance(exc.code, int) else 1
+    cap = capsys.readouterr()
+    return subprocess.CompletedProcess(list(args), rc, cap.out, cap.err)
 
 
 def test_version():
@@ -37,10 +50,10 @@ def test_analyze_set_changes_poles(capsys):
     assert abs(max(p["re"] for p in out["open_loop_poles"]) - 3.4988) > 0.1
 
 
-def test_simulate_open_loop_json_csv_plot(tmp_path):
+def test_simulate_open_loop_json_csv_plot(tmp_path, capsys):
     csv = tmp_path / "t.csv"
     png = tmp_path / "t.png"
-    r = run_cli("simulate", "--open-loop", "--thrust", "86.07374", "--beta", "0.1", "--model", "linear",
+    r = run_main(capsys, "simulate", "--open-loop", "--thrust", "86.07374", "--beta", "0.1", "--model", "linear",
                 "--save-trajectory", str(csv), "--plot", str(png), "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
@@ -65,24 +78,24 @@ def test_reproduce_json(capsys):
     (["analyze", "--frobnicate"], "unrecognized arguments"),
     (["simulate", "--open-loop", "--thrust", "1", "--beta", "0.1", "--theta0", "3"], "theta0"),
 ])
-def test_bad_input_one_line_exit_2(args, fragment):
-    r = run_cli(*args)
+def test_bad_input_one_line_exit_2(args, fragment, capsys):
+    r = run_main(capsys, *args)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and fragment in lines[0]
     assert "Traceback" not in r.stderr
 
 
-def test_malformed_design_file(tmp_path):
+def test_malformed_design_file(tmp_path, capsys):
     f = tmp_path / "bad.toml"
     f.write_text("[transporter\n")
-    r = run_cli("analyze", str(f))
+    r = run_main(capsys, "analyze", str(f))
     assert r.returncode == 2 and "malformed TOML" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("cmd", ["analyze", "simulate", "reproduce"])
-def test_help(cmd):
-    r = run_cli(cmd, "--help")
+def test_help(cmd, capsys):
+    r = run_main(capsys, cmd, "--help")
     assert r.returncode == 0 and "usage" in r.stdout
 
 

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -90,11 +88,6 @@ def test_no_controller_table():
         controller_from_design(load_design(None))
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "segctrl", *args], capture_output=True, text=True, cwd=ROOT,
-                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
-
-
 def test_cli_design_json(capsys):
     from segctrl.cli import main
 
@@ -117,9 +110,12 @@ def test_cli_design_text(capsys):
     assert "closed-loop poles" in out and "x and x_dot not fed back" in out and "margins at plant input beta" in out
 
 
-def test_cli_design_errors(tmp_path):
+def test_cli_design_errors(tmp_path, capsys):
+    from segctrl.cli import main
+
     bad = tmp_path / "bad.toml"
     bad.write_text('[controller]\ntype = "lqr"\ninputs = "beta"\n')
-    res = _cli("design", str(bad))
-    assert res.returncode == 2 and "Traceback" not in res.stderr
-    assert len(res.stderr.strip().splitlines()) == 1 and "F_T" in res.stderr
+    assert main(["design", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and "F_T" in err
