@@ -88,8 +88,10 @@ def test_installed_wheel_reports_every_controller_from_an_empty_folder(tmp_path)
     listed = json.loads(_run([sys.executable, "-m", "segctrl", "designs", "--json"], cwd=empty, env=run_env).stdout)
     assert {"default", "lqr", "mpc_linear", "mpc_nonlinear", "open_loop", "robust"} <= {d["name"] for d in listed}
 
+    # a guard against a hang, not a speed target: numba compiles every kernel afresh for this install (about
+    # 70 CPU s), and scripts/test.sh runs this beside the other worker's files
     r = _run([sys.executable, "-m", "segctrl", "report", "--samples", "20", "--nonlinear-samples", "1", "--fast",
-              "--no-svg", "--no-animation", "--workers", "0", "--json"], cwd=empty, env=run_env)
+              "--no-svg", "--no-animation", "--workers", "0", "--json"], cwd=empty, env=run_env, timeout=900)
     summary = json.loads(r.stdout)
     from segctrl.report.context import DEFAULT_CONTROLLERS
 
