@@ -40,11 +40,11 @@ BATCHED_SAMPLE_BUDGET = 1000
 #: Monte Carlo samples of the batched controllers (by ``name``) with a budget of their own when
 #: ``nonlinear_samples`` is not given, before :data:`BATCHED_SAMPLE_BUDGET` and
 #: :data:`STEPPED_SAMPLE_BUDGET`: the nonlinear MPC, batched
-#: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 40 ms of CPU per 10 s sample, 51
-#: samples/s on 2 workers (nearly idle machine). Measured with ``benchmarks/report.py``: the
-#: default report took 59.8 s on a first run with an empty numba cache (43.5 s once cached)
-#: with 200; 400 took that first run past 60 s. A fixed count, like the others.
-SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 200}
+#: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 27 ms of CPU per 10 s sample.
+#: Measured with ``benchmarks/report.py --cold`` (an empty numba cache, as a fresh clone):
+#: with all 1,000 samples a first run took 60.2 and 65.9 s on 2 cores (47 s once cached), so
+#: the budget stays below that: 500. A fixed count, like the others.
+SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 500}
 
 
 def _batched(controller: Any) -> bool:
