@@ -77,8 +77,8 @@ class _Rows:
             return [f"{target} = {' '.join(parts) if parts else lit(0.0)};"]
         out = [f"s = {lit(0.0)}; c = {lit(0.0)};"]
         if const != 0.0:
-            f = np.float32(const)
-            out.append(f"acc_const(&s, &c, {lit(float(f))}, {lit(float(np.float32(const - float(f))))});")
+            fc = np.float32(const)
+            out.append(f"acc_const(&s, &c, {lit(float(fc))}, {lit(float(np.float32(const - float(fc))))});")
         for k, x in terms:
             f, kh, kl, kr = _split(k)
             if "_lo[" in x:  # the low part of a state or input pair

@@ -236,6 +236,7 @@ def generate_c(form: Any, limits: Any, name: str, *, precision: str = "double",
     if sensed and not (encoder_step is not None and math.isfinite(float(encoder_step)) and float(encoder_step) > 0):
         raise ExportError(f"encoder_step = {encoder_step!r}: a loop on the sensors reads the encoder's count and "
                           "needs the wheel travel per count (m, > 0)")
+    step = float(encoder_step) if encoder_step is not None else math.nan  # used only when sensed
     what = (f"Linear controller with its estimator on the sensors, {nz} state(s) "
             f"({form.meta.get('controller_states', '?')} controller, {form.meta.get('estimator_states', '?')} "
             "estimator)") if sensed else f"Discrete linear controller, {nz} state(s)"
@@ -243,7 +244,7 @@ def generate_c(form: Any, limits: Any, name: str, *, precision: str = "double",
     limit_macros = "\n".join(
         f"#define {N}_{key} {lit(v)}   /* {what} */" if math.isfinite(v) else f"/* {what}: none */"
         for key, v, what in (("THRUST_MAX", mag[0], "|F_T| limit (N)"), ("BETA_MAX", mag[1], "|beta| limit (rad)")))
-    enc_macro = (f"\n#define {N}_ENCODER_STEP {lit(float(encoder_step))}   /* wheel travel per encoder count (m) */"
+    enc_macro = (f"\n#define {N}_ENCODER_STEP {lit(step)}   /* wheel travel per encoder count (m) */"
                  if sensed else "")
     stdint = "\n#include <stdint.h>\n" if sensed else ""
 
@@ -340,7 +341,7 @@ int main(void)
                    "encoder's count as a signed 32-bit integer -- a 16-bit hardware counter extended by its wrapped "
                    "differences --, the accelerometer as read), not estimated states. The estimator "
                    "is advanced with the input *after* the limits, so a saturated actuator does not corrupt the "
-                   f"estimate. The count's travel is `count * {N}_ENCODER_STEP` = count * {float(encoder_step):.9g} m"
+                   f"estimate. The count's travel is `count * {N}_ENCODER_STEP` = count * {step:.9g} m"
                    ".") if sensed else ""
     if precision == "single":
         build_note = ("\n\nSingle precision: every operation is a float operation (for an FPU without double). The "

@@ -85,8 +85,9 @@ def encoder_shift(Ac: NDArray[np.float64], Cc: NDArray[np.float64], b: NDArray[n
         vscale = max(1.0, float(np.max(np.abs(v))))
         if float(np.max(np.abs(M @ v + b))) > rtol * scale_b * vscale:
             return None
-    v = np.where(np.abs(v) <= 1e-12 * vscale, 0.0, v)  # lstsq's rounding where the shift is exactly zero
-    b_diff = b - v
+    # lstsq's rounding where the shift is exactly zero
+    vz = np.asarray(np.where(np.abs(v) <= 1e-12 * vscale, 0.0, v), dtype=np.float64)
+    b_diff = b - vz
     b_diff = np.where(np.abs(b_diff) <= 1e-12 * max(scale_b, vscale), 0.0, b_diff)
-    p_abs = np.zeros(2) if invariant else Cc @ v + d
-    return EncoderShift(v=v, b_diff=b_diff, d_diff=d.copy(), p_abs=p_abs, invariant=bool(invariant))
+    p_abs = np.zeros(2) if invariant else Cc @ vz + d
+    return EncoderShift(v=vz, b_diff=b_diff, d_diff=d.copy(), p_abs=p_abs, invariant=bool(invariant))
