@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.export.c_linear import c_literal
+from segctrl.export.c_linear import actuator_lines, c_literal
 from segctrl.export.c_realize import encoder_shift
 from segctrl.export.common import ExportError
 
@@ -260,17 +260,8 @@ def float_source(form: Any, limits: Any, n: str, *, sensed: bool, encoder_step: 
             terms += [(Cc[i, j], f"z_lo[{j}]") for j in range(nz)]
         for line in rows.sum_lines(f"u[{i}]", f"u_lo[{i}]" if has_aw else None, terms, float(u0[i])):
             add(f"    {line}")
-    add("    /* 2. actuator: rate limit from the last applied input (none at the first sample), then magnitude */")
-    for i in range(2):
-        src = f"u[{i}]"
-        if math.isfinite(rate_step[i]):
-            step = lit(rate_step[i])
-            add(f"    u_sat[{i}] = have_prev ? clip({src}, u_prev[{i}] - {step}, u_prev[{i}] + {step}) : {src};")
-            src = f"u_sat[{i}]"
-        if math.isfinite(mag[i]):
-            add(f"    u_sat[{i}] = clip({src}, -{lit(mag[i])}, {lit(mag[i])});")
-        elif src != f"u_sat[{i}]":
-            add(f"    u_sat[{i}] = {src};")
+    for line in actuator_lines(mag, rate_step, lit):
+        add(line)
     if nz:
         add("    /* 3. z+ = Ac z + Bc w + Aw (u_sat - u) + bz */")
         if has_aw:

@@ -29,7 +29,7 @@ import numpy as np
 from segctrl.export.common import ExportError, c_identifier
 from segctrl.sensors.model import SENSOR_CHANNELS
 
-__all__ = ["INT_FIELDS", "PRECISIONS", "SENSOR_W_FIELDS", "c_literal", "generate_c", "input_fields"]
+__all__ = ["INT_FIELDS", "PRECISIONS", "SENSOR_W_FIELDS", "actuator_lines", "c_literal", "generate_c", "input_fields"]
 
 PRECISIONS = ("double", "single")
 W_FIELDS = ("x", "x_dot", "theta", "theta_dot", "speed_command")
@@ -59,6 +59,38 @@ def c_literal(value: float, precision: str = "double") -> str:
         return (text if any(c in text for c in ".e") else text + ".0") + "f"
     return repr(v)
 
+
+
+def actuator_lines(mag: list[float], rate_step: list[float], lit: Any) -> list[str]:
+    """The C step's actuator block, as the engine applies it: the rate limit from the last applied
+    input (none at the first sample), then the magnitude limit, from ``u`` into ``u_sat``.
+
+    Parameters
+    ----------
+    mag : list of float
+        |F_T| (N) and |beta| (rad) limits; inf for none.
+    rate_step : list of float
+        The largest change per sample (N, rad): rate limit times dt; inf for none.
+    lit : callable
+        A float's C literal in the step's precision.
+
+    Returns
+    -------
+    list of str
+        Indented C lines.
+    """
+    out = ["    /* 2. actuator: rate limit from the last applied input (none at the first sample), then magnitude */"]
+    for i in range(2):
+        src = f"u[{i}]"
+        if math.isfinite(rate_step[i]):
+            step = lit(rate_step[i])
+            out.append(f"    u_sat[{i}] = have_prev ? clip({src}, u_prev[{i}] - {step}, u_prev[{i}] + {step}) : {src};")
+            src = f"u_sat[{i}]"
+        if math.isfinite(mag[i]):
+            out.append(f"    u_sat[{i}] = clip({src}, -{lit(mag[i])}, {lit(mag[i])});")
+        elif src != f"u_sat[{i}]":
+            out.append(f"    u_sat[{i}] = {src};")
+    return out
 
 def input_fields(form: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """The ``NAME_input`` fields of a form and their documentation (with units): the four states and the
@@ -156,17 +188,8 @@ def _double_source(form: Any, limits: Any, n: str, fields: tuple[str, ...], sens
         if nz and np.any(form.Cc[i] != 0):
             parts.append(_sum([(form.Cc[i, j], f"z[{j}]") for j in range(nz)], precision))
         add(f"    u[{i}] = {group(*parts)};")
-    add("    /* 2. actuator: rate limit from the last applied input (none at the first sample), then magnitude */")
-    for i in range(2):
-        src = f"u[{i}]"
-        if math.isfinite(rate_step[i]):
-            step = lit(rate_step[i])
-            add(f"    u_sat[{i}] = have_prev ? clip({src}, u_prev[{i}] - {step}, u_prev[{i}] + {step}) : {src};")
-            src = f"u_sat[{i}]"
-        if math.isfinite(mag[i]):
-            add(f"    u_sat[{i}] = clip({src}, -{lit(mag[i])}, {lit(mag[i])});")
-        elif src != f"u_sat[{i}]":
-            add(f"    u_sat[{i}] = {src};")
+    for line in actuator_lines(mag, rate_step, lit):
+        add(line)
     if nz:
         add("    /* 3. z+ = Ac z + Bc w + Aw (u_sat - u) + bz */")
         for i in range(nz):
