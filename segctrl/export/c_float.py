@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.export.c_linear import actuator_lines, c_literal
+from segctrl.export.c_linear import actuator_lines, c_literal, limit_steps
 from segctrl.export.c_realize import encoder_shift
 from segctrl.export.common import ExportError
 
@@ -159,8 +159,7 @@ def float_source(form: Any, limits: Any, n: str, *, sensed: bool, encoder_step: 
     pair = mode == "dot2"
     nz = form.n_states
     dt = float(form.dt)
-    mag = [float(limits.thrust_max), float(limits.beta_max)]
-    rate_step = [float(limits.thrust_rate_max) * dt, float(limits.beta_rate_max) * dt]
+    mag, rate_step = limit_steps(limits, dt)
     Ac, Bc, Cc, Dc = (np.asarray(M, dtype=float) for M in (form.Ac, form.Bc, form.Cc, form.Dc))
     Aw, bz, u0, z0 = (np.asarray(M, dtype=float) for M in (form.Aw, form.bz, form.u0, form.z0))
     has_aw = bool(np.any(Aw != 0))

@@ -29,7 +29,8 @@ import numpy as np
 from segctrl.export.common import ExportError, c_identifier
 from segctrl.sensors.model import SENSOR_CHANNELS
 
-__all__ = ["INT_FIELDS", "PRECISIONS", "SENSOR_W_FIELDS", "actuator_lines", "c_literal", "generate_c", "input_fields"]
+__all__ = ["INT_FIELDS", "PRECISIONS", "SENSOR_W_FIELDS", "actuator_lines", "c_literal", "generate_c", "input_fields",
+           "limit_steps"]
 
 PRECISIONS = ("double", "single")
 W_FIELDS = ("x", "x_dot", "theta", "theta_dot", "speed_command")
@@ -92,6 +93,27 @@ def actuator_lines(mag: list[float], rate_step: list[float], lit: Any) -> list[s
             out.append(f"    u_sat[{i}] = {src};")
     return out
 
+
+def limit_steps(limits: Any, dt: float) -> tuple[list[float], list[float]]:
+    """The input limits as the C step applies them: magnitudes and the largest change per sample.
+
+    Parameters
+    ----------
+    limits : InputLimits-like
+        ``thrust_max`` (N), ``beta_max`` (rad), ``thrust_rate_max`` (N/s), ``beta_rate_max``
+        (rad/s); inf for none.
+    dt : float
+        Sample time (s).
+
+    Returns
+    -------
+    mag, rate_step : list of float
+        [|F_T| (N), |beta| (rad)] and, as the engine, rate times dt [N, rad].
+    """
+    mag = [float(limits.thrust_max), float(limits.beta_max)]
+    rate_step = [float(limits.thrust_rate_max) * dt, float(limits.beta_rate_max) * dt]
+    return mag, rate_step
+
 def input_fields(form: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """The ``NAME_input`` fields of a form and their documentation (with units): the four states and the
     speed command, or for a loop on an estimator (``meta["measurement"] == "sensors"``) the sensor vector
@@ -133,8 +155,7 @@ def _double_source(form: Any, limits: Any, n: str, fields: tuple[str, ...], sens
     lit = lambda v: c_literal(v, precision)  # noqa: E731
     nz = form.n_states
     dt = float(form.dt)
-    mag = [float(limits.thrust_max), float(limits.beta_max)]
-    rate_step = [float(limits.thrust_rate_max) * dt, float(limits.beta_rate_max) * dt]  # as the engine: rate * dt
+    mag, rate_step = limit_steps(limits, dt)
     has_aw = bool(np.any(form.Aw != 0))
     has_bz = bool(np.any(form.bz != 0))
     lines: list[str] = []
@@ -250,8 +271,7 @@ def generate_c(form: Any, limits: Any, name: str, *, precision: str = "double",
     lit = lambda v: c_literal(v, precision)  # noqa: E731
     nz = form.n_states
     dt = float(form.dt)
-    mag = [float(limits.thrust_max), float(limits.beta_max)]
-    rate_step = [float(limits.thrust_rate_max) * dt, float(limits.beta_rate_max) * dt]  # as the engine: rate * dt
+    mag, rate_step = limit_steps(limits, dt)
     has_aw = bool(np.any(form.Aw != 0))
     fields, docs = input_fields(form)
     w_list = ", ".join(fields)
