@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.export.c_linear import actuator_lines, c_literal, limit_steps
+from segctrl.export.c_linear import actuator_lines, c_literal, lifecycle_lines, limit_steps
 from segctrl.export.c_realize import encoder_shift
 from segctrl.export.common import ExportError
 
@@ -211,27 +211,13 @@ def float_source(form: Any, limits: Any, n: str, *, sensed: bool, encoder_step: 
     add("}")
     helpers_at = len(out)
     add("")
-    add(f"void {n}_reset(void)")
-    add("{")
+    resets: list[str] = []
     for i in range(nz):
         hi = np.float32(z0_eff[i])
-        add(f"    z[{i}] = {lit(float(hi))};")
+        resets.append(f"    z[{i}] = {lit(float(hi))};")
         if pair:
-            add(f"    z_lo[{i}] = {lit(float(np.float32(z0_eff[i] - float(hi))))};")
-    add(f"    u_prev[0] = {lit(0.0)};")
-    add(f"    u_prev[1] = {lit(0.0)};")
-    add("    have_prev = 0;")
-    if sensed:
-        add("    n_prev = 0;")
-    add("}")
-    add("")
-    add(f"void {n}_init(void)")
-    add("{")
-    add(f"    {n}_reset();")
-    add("}")
-    add("")
-    add(f"void {n}_step(const {n}_input *in, {n}_output *out)")
-    add("{")
+            resets.append(f"    z_lo[{i}] = {lit(float(np.float32(z0_eff[i] - float(hi))))};")
+    out += lifecycle_lines(n, resets, lit, sensed=sensed)
     if sensed:
         add("    /* the encoder: the exact difference of counts, the last count (floats exact below 2^24 counts) */")
         add("    const int32_t n_now_i = in->encoder_counts;")

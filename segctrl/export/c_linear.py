@@ -30,7 +30,7 @@ from segctrl.export.common import ExportError, c_identifier
 from segctrl.sensors.model import SENSOR_CHANNELS
 
 __all__ = ["INT_FIELDS", "PRECISIONS", "SENSOR_W_FIELDS", "actuator_lines", "c_literal", "generate_c", "input_fields",
-           "limit_steps"]
+           "lifecycle_lines", "limit_steps"]
 
 PRECISIONS = ("double", "single")
 W_FIELDS = ("x", "x_dot", "theta", "theta_dot", "speed_command")
@@ -114,6 +114,32 @@ def limit_steps(limits: Any, dt: float) -> tuple[list[float], list[float]]:
     rate_step = [float(limits.thrust_rate_max) * dt, float(limits.beta_rate_max) * dt]
     return mag, rate_step
 
+
+def lifecycle_lines(n: str, state_resets: list[str], lit: Any, *, sensed: bool = False) -> list[str]:
+    """The C library's ``NAME_reset`` and ``NAME_init``, and the opening of ``NAME_step``.
+
+    Parameters
+    ----------
+    n : str
+        The C identifier (the functions' prefix).
+    state_resets : list of str
+        The indented lines that set the controller state to its initial value.
+    lit : callable
+        A float's C literal in the step's precision.
+    sensed : bool
+        The loop reads the encoder's count: the reset also clears the last count ``n_prev``.
+
+    Returns
+    -------
+    list of str
+    """
+    out = [f"void {n}_reset(void)", "{", *state_resets,
+           f"    u_prev[0] = {lit(0.0)};", f"    u_prev[1] = {lit(0.0)};", "    have_prev = 0;"]
+    if sensed:
+        out.append("    n_prev = 0;")
+    return [*out, "}", "", f"void {n}_init(void)", "{", f"    {n}_reset();", "}", "",
+            f"void {n}_step(const {n}_input *in, {n}_output *out)", "{"]
+
 def input_fields(form: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """The ``NAME_input`` fields of a form and their documentation (with units): the four states and the
     speed command, or for a loop on an estimator (``meta["measurement"] == "sensors"``) the sensor vector
@@ -171,22 +197,7 @@ def _double_source(form: Any, limits: Any, n: str, fields: tuple[str, ...], sens
     add("    return v < lo ? lo : (v > hi ? hi : v);")
     add("}")
     add("")
-    add(f"void {n}_reset(void)")
-    add("{")
-    for i in range(nz):
-        add(f"    z[{i}] = {lit(form.z0[i])};")
-    add(f"    u_prev[0] = {lit(0.0)};")
-    add(f"    u_prev[1] = {lit(0.0)};")
-    add("    have_prev = 0;")
-    add("}")
-    add("")
-    add(f"void {n}_init(void)")
-    add("{")
-    add(f"    {n}_reset();")
-    add("}")
-    add("")
-    add(f"void {n}_step(const {n}_input *in, {n}_output *out)")
-    add("{")
+    lines += lifecycle_lines(n, [f"    z[{i}] = {lit(form.z0[i])};" for i in range(nz)], lit)
     reads = [f"(double)in->{f} * {lit(float(encoder_step))}" if f in INT_FIELDS else f"in->{f}"  # type: ignore[arg-type]
              for f in fields]
     add(f"    const {n}_real w[5] = {{{', '.join(reads)}}};")
