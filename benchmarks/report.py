@@ -10,9 +10,9 @@ included: ``--cold`` points numba's on-disk cache at an empty temporary folder
 fresh clone. --json prints at least "elapsed_s", "cpu_s" (this process and its workers: on a
 busy machine the wall time grows, the CPU time much less; the load averages at the start and
 the end are beside them), and "mc_samples_run", the Monte Carlo samples each controller ran:
-1,000 for every linear controller (batch engine) and for the linear MPC (batched over the
-runs of a chunk); the nonlinear MPC, also batched but dearer, what the report's budget allows
-(``SAMPLE_BUDGETS`` in ``segctrl/report/sections/montecarlo.py``). The defaults follow the
+1,000 for every linear controller (batch engine) and for both MPCs (batched over the runs of
+a chunk), the report's budgets (``BATCHED_SAMPLE_BUDGET`` and ``SAMPLE_BUDGETS`` in
+``segctrl/report/sections/montecarlo.py``). The defaults follow the
 report's: ``--nonlinear-samples`` defaults to that behaviour, a number sets both MPCs' count.
 Baseline in the same run: ``--workers 0`` (everything in one process) with ``--baseline``.
 """
@@ -38,8 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--samples", type=int, default=1000, help="Monte Carlo samples per controller (default 1000)")
     ap.add_argument("--nonlinear-samples", type=int, default=None,
-                    help="Monte Carlo samples of the MPCs (default: the report's: --samples, the stepped "
-                         "nonlinear MPC its budget)")
+                    help="Monte Carlo samples of the MPCs (default: the report's: --samples, within the "
+                         "report's budgets)")
     ap.add_argument("--workers", type=int, default=2, help="report worker processes (default 2)")
     ap.add_argument("--quick", action="store_true", help="100 samples, 4 for the MPCs, no SVG (a smoke run)")
     ap.add_argument("--cold", action="store_true",

@@ -31,6 +31,18 @@ def test_nonlinear_samples_default_to_samples_within_the_budget(tmp_path, monkey
     assert "the first 1 of the same samples (what the report" in html
 
 
+def test_the_default_report_runs_every_sample_of_both_mpcs(tmp_path):
+    """The default budgets cover the default count: both MPCs on all 1,000 samples."""
+    from segctrl.report.sections import montecarlo
+
+    n = ReportOptions().samples
+    assert n == 1000
+    assert montecarlo.BATCHED_SAMPLE_BUDGET >= n and montecarlo.SAMPLE_BUDGETS["mpc_nonlinear"] >= n
+    mc, _ = _montecarlo(tmp_path, samples=3)
+    assert mc["samples_run"] == {"lqr": 3, "mpc_linear": 3, "mpc_nonlinear": 3}
+    assert mc["budget_limited"] == []
+
+
 def test_the_batched_mpc_has_its_own_budget(tmp_path, monkeypatch):
     from segctrl.report.sections import montecarlo
 

@@ -30,8 +30,9 @@ def register(sub: Any) -> None:
                    help="Monte Carlo samples per controller (default 1000; 0 skips the Monte Carlo)")
     p.add_argument("--nonlinear-samples", type=count_arg("--nonlinear-samples"), default=None, metavar="N",
                    help="Monte Carlo samples for controllers without a linear form (the MPCs): the first N of "
-                        "the same samples (default: --samples; a controller stepped run by run, the nonlinear "
-                        "MPC, as many as the report's time budget allows, and the report says how many)")
+                        "the same samples (default: --samples for both MPCs; a controller stepped run by run, "
+                        "such as an IPOPT nonlinear MPC, as many as the report's time budget allows, and the "
+                        "report says how many)")
     p.add_argument("--seed", type=int, default=7, help="campaign seed (default 7)")
     p.add_argument("--controllers", metavar="NAME,NAME", help="controllers of the default report "
                    "(default: every one)")

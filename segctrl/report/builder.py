@@ -159,8 +159,8 @@ def preflight(options: ReportOptions) -> None:
 
     The controllers are the options' (the default report's seven otherwise); those whose name
     starts with "mpc" are counted as stepped, on ``nonlinear_samples`` samples (all of them when it is
-    None, the default: an upper bound, as the batched linear MPC and the nonlinear MPC's sample budget
-    only run fewer or faster).
+    None, the default: an upper bound, as the batched MPCs run faster and a controller stepped run by
+    run fewer).
     """
     from segctrl.limits import check_campaign
     from segctrl.report.context import DEFAULT_CONTROLLERS

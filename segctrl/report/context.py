@@ -40,9 +40,10 @@ class ReportOptions:
         Monte Carlo samples per controller (the same samples for every controller).
     nonlinear_samples : int or None
         Samples for controllers without a linear form (the MPCs): the first ones of the
-        same samples. None (default): ``samples`` for a controller the engine steps for a
-        whole chunk of runs at once (the linear MPC), and for one stepped run by run (the
-        nonlinear MPC) as many as the report's time budget allows
+        same samples. None (default): ``samples`` (up to the budgets of
+        :mod:`segctrl.report.sections.montecarlo`, all 1,000) for a controller the engine steps
+        for a whole chunk of runs at once (both MPCs), and for one stepped run by run (an
+        IPOPT nonlinear MPC, say) as many as the report's time budget allows
         (:data:`~segctrl.report.sections.montecarlo.STEPPED_SAMPLE_BUDGET`); the Monte Carlo
         section says how many each ran.
     seed : int

@@ -6,9 +6,10 @@ pushes, noise, delay). Every controller of the report runs the same samples (eac
 sample's random stream comes from the campaign seed and its index). Controllers
 without a linear form (the MPCs) run on the build's worker processes: the linear MPC,
 which the engine steps for a whole chunk of runs at once
-(:mod:`segctrl.controllers.mpc_batch`), the first :data:`BATCHED_SAMPLE_BUDGET` samples; the
-nonlinear MPC, also batched (:mod:`segctrl.controllers.mpc_nonlinear_batch`) but dearer, the
-first ``SAMPLE_BUDGETS["mpc_nonlinear"]``; a controller stepped run by run the first
+(:mod:`segctrl.controllers.mpc_batch`), the first :data:`BATCHED_SAMPLE_BUDGET` samples (all
+1,000); the nonlinear MPC, also batched (:mod:`segctrl.controllers.mpc_nonlinear_batch`) but
+dearer, the first ``SAMPLE_BUDGETS["mpc_nonlinear"]`` (also all 1,000); a controller stepped
+run by run the first
 :data:`STEPPED_SAMPLE_BUDGET` of the same samples: what the report's time budget allows beside
 the rest. ``nonlinear_samples`` (``--nonlinear-samples``) given explicitly sets the
 count of both. The section says how many samples each controller ran.
@@ -40,11 +41,13 @@ BATCHED_SAMPLE_BUDGET = 1000
 #: Monte Carlo samples of the batched controllers (by ``name``) with a budget of their own when
 #: ``nonlinear_samples`` is not given, before :data:`BATCHED_SAMPLE_BUDGET` and
 #: :data:`STEPPED_SAMPLE_BUDGET`: the nonlinear MPC, batched
-#: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 27 ms of CPU per 10 s sample.
-#: Measured with ``benchmarks/report.py --cold`` (an empty numba cache, as a fresh clone):
-#: with all 1,000 samples a first run took 60.2 and 65.9 s on 2 cores (47 s once cached), so
-#: the budget stays below that: 500. A fixed count, like the others.
-SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 500}
+#: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 20-27 ms of CPU per 10 s sample.
+#: All 1,000, as every other controller: measured with ``benchmarks/report.py --cold`` (an
+#: empty numba cache, as a fresh clone), the default report with all 1,000 of its samples took
+#: 40.6 and 41.6 s on 2 cores (75-78 s of CPU). Kept as its own entry so that a slower
+#: controller of this kind can be given a smaller fixed count (a count, not a time limit: the
+#: results do not depend on the machine).
+SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 1000}
 
 
 def _batched(controller: Any) -> bool:
