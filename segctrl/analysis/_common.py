@@ -94,7 +94,12 @@ def continuous_equivalent(z: NDArray[np.complex128] | complex, dt: float) -> NDA
     """
     z = np.asarray(z, dtype=complex)
     with np.errstate(divide="ignore"):
-        return np.log(z) / dt
+        log = np.log(z)
+    # real and imaginary parts scaled apart: a complex division of -inf + 0j gives -inf + nan j
+    out = np.empty_like(log)
+    out.real = log.real / dt
+    out.imag = log.imag / dt
+    return out
 
 
 def normalize_vector(v: NDArray[Any]) -> NDArray[Any]:
