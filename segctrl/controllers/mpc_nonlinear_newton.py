@@ -46,7 +46,11 @@ full SQP (casadi ``sqpmethod``), the reference: this module is an exact shortcut
 steps where only the input bounds bind, never an approximation of the others.
 
 This module imports numba at import time (``NonlinearMPC.batch_policy`` imports it only
-when numba is installed).
+when numba is installed). Its kernels copy arrays element by element, never by a slice
+assignment (``a[:] = b``), and pass integers typed int64 to the other kernels, never a
+literal: numba compiles a slice assignment's shape-mismatch message (string formatting, about
+1 s per array rank on a first run) and a separate version of a kernel for each literal
+argument.
 """
 
 from __future__ import annotations
@@ -186,7 +190,8 @@ def _intervals(X: np.ndarray, U: np.ndarray, idx: np.ndarray, d: float, sx: np.n
 @numba.njit(cache=True)
 def _xref(xsb: np.ndarray, rb: float, k: int, out: np.ndarray) -> None:  # pragma: no cover - compiled
     """Scaled reference state of stage k: the target with the position moving at r."""
-    out[:] = xsb
+    for j in range(4):
+        out[j] = xsb[j]
     out[0] = xsb[0] + rb * k
 
 
@@ -506,12 +511,15 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                     v -= Kb[j, m] * (X[N, m] - xr[m])
                 U[N - 1, j] = min(max(v, -1.0), 1.0)
             idx[0] = N - 1  # X[N] = F(X[N], U[N - 1])
-            FX[N - 1, :] = X[N]
+            for j in range(4):
+                FX[N - 1, j] = X[N, j]
             _intervals(FX, U, idx[:1], d, sx, su, nu, h, n_rk4, k, FX, A, B, ws)
-            X[N, :] = FX[N - 1]
-            X[0, :] = x0b[i]
+            for j in range(4):
+                X[N, j] = FX[N - 1, j]
+                X[0, j] = x0b[i, j]
         else:
-            X[0, :] = x0b[i]
+            for j in range(4):
+                X[0, j] = x0b[i, j]
             for kk in range(N):
                 _xref(xsb[i], rb[i], kk, xr)
                 for j in range(nu):
@@ -521,7 +529,8 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                     U[kk, j] = min(max(v, -1.0), 1.0)
                 idx[0] = kk
                 _intervals(X, U, idx[:1], d, sx, su, nu, h, n_rk4, k, FX, A, B, ws)
-                X[kk + 1, :] = FX[kk]
+                for j in range(4):
+                    X[kk + 1, j] = FX[kk, j]
         # the first active set: the inputs of the guess at or beyond a bound
         for kk in range(N):
             for a in range(nu):
@@ -539,9 +548,11 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                     # the first QP of a warm start: the interior stages are the last solution's,
                     # whose Jacobians are known and whose defects are zero to rounding (this
                     # QP only proposes a step; the later ones are exact)
-                    A[kk] = A_prev[i, kk + 1]
-                    B[kk] = B_prev[i, kk + 1]
                     for j in range(4):
+                        for m in range(4):
+                            A[kk, j, m] = A_prev[i, kk + 1, j, m]
+                        for m in range(nu):
+                            B[kk, j, m] = B_prev[i, kk + 1, j, m]
                         c[kk, j] = 0.0
                     continue
                 idx[nq] = kk
@@ -634,8 +645,12 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
         if not feasible:
             continue
         ok[i] = True
-        A_prev[i] = A
-        B_prev[i] = B
+        for kk in range(N):
+            for j in range(4):
+                for m in range(4):
+                    A_prev[i, kk, j, m] = A[kk, j, m]
+                for m in range(nu):
+                    B_prev[i, kk, j, m] = B[kk, j, m]
         wo = w_out[i]
         for kk in range(N + 1):
             for a in range(4):
@@ -654,7 +669,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                 lg[4 * kk + a] = -2.0 * pi[kk, a]
         lx = lam_x[i]
         lx[:] = 0.0
-        _xref(xsb[i], rb[i], 0, xr)
+        _xref(xsb[i], rb[i], np.int64(0), xr)
         for a in range(4):
             v = 0.0
             for m in range(4):

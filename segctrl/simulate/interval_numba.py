@@ -145,6 +145,7 @@ def ideal_intervals(s: np.ndarray, F: np.ndarray, beta: np.ndarray, k: np.ndarra
             continue
         si, ai, mi, ti, tti, di = ideal_interval(s[i], F[i], beta[i], k[i], pf[i], pd[i], pt[i], t, h, n_sub,
                                                  push_on, abs_old[i])
-        s_out[i] = si
+        for j in range(4):  # element by element: a slice assignment compiles numba's shape-error message
+            s_out[i, j] = si[j]
         a_out[i], mx[i], tip[i], t_tip[i], d_tip[i] = ai, mi, ti, tti, di
     return s_out, a_out, mx, tip, t_tip, d_tip
