@@ -669,7 +669,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                 lg[4 * kk + a] = -2.0 * pi[kk, a]
         lx = lam_x[i]
         lx[:] = 0.0
-        _xref(xsb[i], rb[i], np.int64(0), xr)
+        _xref(xsb[i], rb[i], int(0), xr)  # noqa: UP018, RUF046 (numba: int64, not a literal: no second version)
         for a in range(4):
             v = 0.0
             for m in range(4):

@@ -316,9 +316,9 @@ def _solve_one(C: np.ndarray, M: np.ndarray, S: np.ndarray, z0: np.ndarray, lo: 
     v = np.empty(m)
     piv_tol = 1e-12
     # ---- start set: its constraints that are independent, then the multipliers, dropping wrong signs
-    # (the counters and indices passed to the helpers start as int64, not as literal ints: numba would
-    # first compile a helper for the literal, then again for int64)
-    q = np.int64(0)
+    # (the counters and indices passed to the helpers start as int(...), which numba types int64: from a
+    # literal int it would first compile each helper for the literal, then again for int64)
+    q = int(0)  # noqa: UP018, RUF046 (numba: int64)
     for i in range(m):
         sgi = float(act[i])
         if sgi == 0.0 or q >= qmax - 1:
@@ -342,7 +342,7 @@ def _solve_one(C: np.ndarray, M: np.ndarray, S: np.ndarray, z0: np.ndarray, lo: 
             i = W[k]
             b[k] = sg[k] * v0[i] - (hi[i] if sg[k] > 0 else -lo[i])
         _solve_l(L, q, b, mu)
-        worst, jw = 0.0, np.int64(-1)
+        worst, jw = 0.0, int(-1)  # noqa: UP018, RUF046 (numba: int64)
         for k in range(q):
             if mu[k] < worst:
                 worst, jw = mu[k], k
@@ -397,7 +397,7 @@ def _solve_one(C: np.ndarray, M: np.ndarray, S: np.ndarray, z0: np.ndarray, lo: 
                     s -= L[k, i] * r[k]
                 r[i] = s / L[i, i]
             t2 = viol / kappa if not dependent else math.inf
-            t1, jd = math.inf, np.int64(-1)
+            t1, jd = math.inf, int(-1)  # noqa: UP018, RUF046 (numba: int64)
             for k in range(q):
                 if r[k] > 0.0:
                     ratio = mu[k] / r[k]

@@ -155,8 +155,8 @@ def _sense(sens, i, seed, k, t, xw, th, thd, xdd, thdd, walk, enc_last, y):  # p
     returns the run's next (bias walk, last encoder reading)."""
     key = _splitmix(_splitmix(np.uint64(seed)) ^ np.uint64(k))
     bias = sens[i, _GBIAS] + walk + (sens[i, _BSTEP] if t >= sens[i, _BSTEP_T] else 0.0)
-    # np.int64: the literal channel would compile a second version of _gauss
-    y[1] = _gyro(thd, bias, sens[i, _GSCALE], sens[i, _GSTD] * _gauss(key, np.int64(_SENSE_CH)), sens[i, _GMAX],
+    # int(): typed int64; the literal channel would compile a second version of _gauss
+    y[1] = _gyro(thd, bias, sens[i, _GSCALE], sens[i, _GSTD] * _gauss(key, int(_SENSE_CH)), sens[i, _GMAX],
                  _clip)
     f_t, f_n = _force(xdd, thdd, thd, math.sin(th), math.cos(th), sens[i, _SSLOPE], sens[i, _CSLOPE], sens[i, _MH],
                       sens[i, _GRAV], sens[i, _STILT], sens[i, _CTILT])
