@@ -4,7 +4,7 @@ On a fresh clone (empty numba cache) every kernel is compiled, which is a large 
 report's CPU time. Two patterns cost compilation for nothing: a literal int passed to another
 kernel (numba compiles a version for ``Literal[int]`` beside the int64 one, also while it infers
 a counter's type that starts at a literal), and an array slice assignment ``a[...] = b`` (numba
-compiles its shape-mismatch message, string formatting, about 1 s per array rank). Each test
+compiles its shape-mismatch message, string formatting, 0.3 to 1 s per array rank). Each test
 compiles in a fresh process on an empty cache and lists what numba compiled.
 """
 

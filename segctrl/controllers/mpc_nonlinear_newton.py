@@ -48,9 +48,9 @@ steps where only the input bounds bind, never an approximation of the others.
 This module imports numba at import time (``NonlinearMPC.batch_policy`` imports it only
 when numba is installed). Its kernels copy arrays element by element, never by a slice
 assignment (``a[:] = b``), and pass integers typed int64 to the other kernels, never a
-literal: numba compiles a slice assignment's shape-mismatch message (string formatting, about
-1 s per array rank on a first run) and a separate version of a kernel for each literal
-argument.
+literal: numba compiles a slice assignment's shape-mismatch message (string formatting: 0.3
+to 1 s of a first run's compilation per array rank, 2.2 s here for ranks 1 to 3) and a
+separate version of a kernel for each literal argument.
 """
 
 from __future__ import annotations
