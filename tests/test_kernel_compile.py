@@ -72,6 +72,7 @@ qp.solve(np.array([[2.0, -0.5, 0.3]]), np.full((1, 6), -1.0), np.full((1, 6), 1.
 
 @pytest.mark.slow
 def test_nonlinear_mpc_batch_compiles_each_kernel_once(tmp_path):
+    pytest.importorskip("casadi")
     compiled = _compiled(tmp_path, """
 from segctrl.controllers.mpc_nonlinear import NonlinearMPC
 from segctrl.simulate.closedloop import simulate_batch
