@@ -190,8 +190,8 @@ def warm_kernels(design_text: str, source: str, name: str, choice: Any) -> None:
 def prefetch_kernels(ctx: ReportContext) -> None:
     """Submit one :func:`warm_kernels` job per batched controller of the campaign, first of
     the build's background jobs: on a fresh install the workers compile different
-    controllers' kernels side by side (about 10 s of CPU each) instead of every worker
-    compiling every one."""
+    controllers' kernels side by side (about 4 s of CPU for the linear MPC's, 6 s for the
+    nonlinear MPC's) instead of every worker compiling every one."""
     if ctx.background is None:
         return
     try:
