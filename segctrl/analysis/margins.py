@@ -544,7 +544,7 @@ def nyquist_unstable_count(A: NDArray[np.float64], B: NDArray[np.float64], C: ND
 
     def f(w: NDArray[np.float64]) -> NDArray[np.complex128]:
         s = -eps + 1j * w
-        return 1.0 + (ev(s) if ev is not None else d) * np.exp(-s * delay)
+        return np.asarray(1.0 + (ev(s) if ev is not None else d) * np.exp(-s * delay), dtype=complex)
 
     w = np.concatenate(([0.0], np.logspace(math.log10(eps) - 3, math.log10(hi), 4000)))
     v = f(w)
