@@ -145,3 +145,18 @@ def test_kalman_decomposition_recovers_hidden_part(nc, seed):
     for m in r.uncontrollable_modes:  # w' B = 0 and w' A = lambda w'
         w = np.array(list(m["direction"].values()))
         assert abs(w @ B).max() < 1e-9
+
+
+def test_an_exactly_rank_one_kalman_matrix_is_rank_one():
+    """A random 4-state system with one controllable mode (hypothesis found it): with OpenBLAS's
+    Haswell kernels the computed Kalman matrix keeps a rounding singular value of 9.5e-16, just
+    above numpy's matrix_rank rule (9.2e-16; below it with the SkylakeX kernels); the rank
+    tolerance allows for the n - 1 products that form the matrix."""
+    rng = np.random.default_rng(52)
+    Ac, Bc = rng.normal(size=(1, 1)), rng.normal(size=(1, 1))
+    Au = np.diag(rng.uniform(-3, 3, 3)) + np.triu(rng.normal(size=(3, 3)), 1)
+    Abar = np.vstack((np.hstack((Ac, rng.normal(size=(1, 3)))), np.hstack((np.zeros((3, 1)), Au))))
+    T, _ = np.linalg.qr(rng.normal(size=(4, 4)))
+    r = controllability((T @ Abar @ T.T, T @ np.vstack((Bc, np.zeros((3, 1))))))
+    assert r.rank == 1
+    assert np.allclose(np.sort([m["re"] for m in r.uncontrollable_modes]), np.sort(np.diag(Au)), atol=1e-9)

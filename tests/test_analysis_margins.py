@@ -104,14 +104,20 @@ def test_discrete_loop_against_sweeps_and_zoh_lag(lqr_loop):
     m = loop_margins(Ld)
     mc = loop_margins(L)
     assert m.dt == 0.01 and m.closed_loop_stable
-    # python-control 0.10.2 on this discrete loop: gm = 0.602 and pm = 1.0 deg at 0.409 rad/s,
-    # from spurious crossings near the double pole at z = 1 (|L| is 2.0 there, not 1). Its
-    # full list does hold the true crossover, which we must match:
-    gms, pms, _, _, wgcs, _ = control.stability_margins(Ld, returnall=True)
-    k = int(np.argmin(np.abs(wgcs - m.gain_crossover_rad_s)))
-    assert wgcs[k] == pytest.approx(m.gain_crossover_rad_s, rel=1e-5)
-    assert pms[k] == pytest.approx(m.phase_margin_deg, abs=1e-3)
-    assert min(pms) < 2 and np.min(gms) < 0.4  # the spurious values (documents the bug)
+    # python-control 0.10.2's polynomial margins of this discrete loop are not a reference: they
+    # report gm = 0.602 and pm = 1.0 deg at 0.409 rad/s from spurious crossings near the double
+    # pole at z = 1 (|L| is 2.0 there, not 1), and where the true crossover is in their list its
+    # frequency moves by 1e-4 relative with the BLAS kernels (OpenBLAS Haswell vs SkylakeX). The
+    # reference is its pointwise frequency response: the crossover |L| = 1 found by Brent's method.
+    from scipy.optimize import brentq
+
+    def resp(w: float) -> complex:
+        return complex(control.frequency_response(Ld, [w]).complex.ravel()[0])
+
+    wc = m.gain_crossover_rad_s
+    w_ref = brentq(lambda w: abs(resp(w)) - 1.0, 0.8 * wc, 1.25 * wc, xtol=1e-14, rtol=1e-14)
+    assert wc == pytest.approx(w_ref, rel=1e-8)
+    assert m.phase_margin_deg == pytest.approx(180.0 + math.degrees(np.angle(resp(w_ref))), abs=1e-6)
     # ZOH costs about omega_c dt / 2 of phase
     assert m.phase_margin_deg == pytest.approx(mc.phase_margin_deg - math.degrees(mc.gain_crossover_rad_s * 0.005),
                                                abs=0.05)

@@ -67,8 +67,18 @@ def test_the_refinement_step_restores_the_lu_accuracy(lqg_loop):
     z = np.exp(1j * np.array([1e-3, 3e-3, 1e-2]) * dt)
     ours = TransferEvaluator(A, B, C, d)(z)
     np.testing.assert_allclose(ours, transfer_lu(A, B, C, d, z), rtol=1e-10)
+    # the most accurate reference: an LU solve with five steps of iterative refinement
+    refined = []
+    for v in z:
+        M, b = v * np.eye(A.shape[0]) - A, B[:, 0].astype(complex)
+        x = np.linalg.solve(M, b)
+        for _ in range(5):
+            x = x + np.linalg.solve(M, b - M @ x)
+        refined.append(complex(C[0] @ x + d))
+    np.testing.assert_allclose(ours, refined, rtol=2e-11)  # measured 2e-12 to 1e-11 (two BLAS kernels)
+    # python-control's evalfr is itself off by up to 2.7e-10 here (cond(zI - A) ~ 7e12)
     pc = np.array([complex(control.evalfr(control.ss(A, B, C, d, dt), complex(v))) for v in z])
-    np.testing.assert_allclose(ours, pc, rtol=1e-10)
+    np.testing.assert_allclose(ours, pc, rtol=1e-9)
 
 
 def test_one_point_at_a_time_equals_the_batch(lqg_loop):

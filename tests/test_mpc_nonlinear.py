@@ -50,13 +50,15 @@ def test_upright_through_push(nmpc, params):
 
 
 def test_soft_theta_bound_held_within_margin(params):
-    # a 350 N push: at 400 N (= F_max) the bound is only just feasible and one SQP solve near
-    # t = 0.9 s fails or not depending on the last bits of the plant integration (then the LQR
-    # fallback, not the MPC, overshoots the bound)
+    # a 320 N push: the pitch reaches the bound (max |theta| = 0.1 rad) and the MPC holds it.
+    # At 350 N the bound is only just feasible at 400 N (= F_max): three SQP solves near
+    # t = 0.9 s fail or not depending on the last bits of the LQR gains and the plant
+    # integration (they fail with OpenBLAS's Haswell kernels, not with its SkylakeX ones), and
+    # then the LQR fallback, not the MPC, overshoots the bound
     ctrl = NonlinearMPC(params, inputs="F_T", theta_max=0.1, time_limit=0)
-    x, _u, own, tipped = closed_loop(ctrl, params, 0.0, 4.0, push=(350.0, 0.3, 0.5))
+    x, _u, own, tipped = closed_loop(ctrl, params, 0.0, 4.0, push=(320.0, 0.3, 0.5))
     assert not tipped and ctrl.fallbacks_ == 0
-    assert np.abs(x[:, 2]).max() <= 0.1 + 0.005
+    assert 0.1 - 1e-3 <= np.abs(x[:, 2]).max() <= 0.1 + 0.005  # the bound binds, and holds
     assert_within_limits(own, ctrl.limits)
 
 

@@ -6,8 +6,11 @@ Kalman rank
     Neither scaling changes the controllable subspace, but it keeps the powers of A
     from swamping the first block (the transporter's A has entries 1..12 and its F_T
     column of B is 0.02). Default tolerance: singular values above
-    ``tol = max(n, n m) * eps * sigma_max`` count (numpy's ``matrix_rank`` rule applied
-    to the scaled matrix); the singular values are returned so the gap can be seen.
+    ``tol = n * max(n, n m) * eps * sigma_max`` count: numpy's ``matrix_rank`` rule applied
+    to the scaled matrix, times n for the rounding of the n - 1 products that form it (with
+    the rule alone, an exactly rank-1 Kalman matrix of a random 4-state system kept a
+    "nonzero" singular value of 9.5e-16 against a tolerance of 9.2e-16). The singular values
+    are returned so the gap can be seen.
 Uncontrollable modes
     From the Kalman decomposition: with U1 an orthonormal basis of the controllable
     subspace and U2 of its complement, :math:`A_{22} = U_2^T A U_2` holds the
@@ -250,7 +253,7 @@ def _analyse(A: NDArray[np.float64], B: NDArray[np.float64], *, tol: float | Non
     W = kalman_matrix(A, B)
     U, sv, _ = np.linalg.svd(W)
     if tol is None:
-        tol = max(W.shape) * np.finfo(float).eps * (sv[0] if sv.size else 0.0)
+        tol = n * max(W.shape) * np.finfo(float).eps * (sv[0] if sv.size else 0.0)
     rank = int(np.sum(sv > tol))
     stab_tol = 1e-9 * max(1.0, float(np.linalg.norm(A, 2))) if dt is None else 1e-9
     hidden: list[dict[str, Any]] = []
@@ -319,7 +322,7 @@ def uncontrollable_modes(A: ArrayLike, B: ArrayLike, *, discrete: bool = False,
         z-plane stability (|z| < 1) instead of s-plane (Re < 0).
     tol : float, optional
         Rank tolerance on the singular values of the scaled Kalman matrix; default
-        ``max(n, n m) * eps * sigma_max`` (numpy's ``matrix_rank`` rule). The stability
+        ``n * max(n, n m) * eps * sigma_max`` (see the module docstring). The stability
         tolerance is ``1e-9 * max(1, ||A||_2)`` (continuous) or ``1e-9`` (discrete): a mode
         on the imaginary axis (unit circle) is not stable.
 
@@ -374,7 +377,7 @@ def controllability(model: Any, inputs: Any = None, *, tol: float | None = None,
         or None for all inputs of the model.
     tol : float, optional
         Rank tolerance on the singular values of the scaled Kalman matrix (module
-        docstring); default ``max(n, n m) * eps * sigma_max``.
+        docstring); default ``n * max(n, n m) * eps * sigma_max``.
     horizon : float or None
         Horizon T (s) of the finite-horizon Gramian (default 1 s); None skips it.
 

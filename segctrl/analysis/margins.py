@@ -224,6 +224,12 @@ def minimal_realization(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArr
 _POINTS_PER_DECADE = 300
 
 
+#: A discrete pole or zero within this distance of z = 1 is taken as one at s = 0 when the
+#: frequency grid is placed (:func:`_grid`): about 100 sqrt(eps), above the split of a
+#: defective double pole at z = 1 by the eigenvalue solver.
+_Z_ONE_TOL = 1e-6
+
+
 def _s_features(values: NDArray[np.complex128], dt: float | None) -> NDArray[np.complex128]:
     """s-plane equivalents (rad/s) of poles or zeros (discrete: ln z / dt), finite ones."""
     v = np.asarray(values, dtype=complex)
@@ -242,9 +248,16 @@ def _grid(poles: NDArray[np.complex128], zeros: NDArray[np.complex128], dt: floa
     and zeros (damping < 0.05) get extra points across their peak (omega_n (1 + k zeta),
     k = -4..4), where |L| rises and falls within a few zeta.
     """
+    # at s = 0 (an integrator): |s| below 1e-9 rad/s, or for a discrete loop |z - 1| below
+    # _Z_ONE_TOL (|s| dt): a defective pole at z = 1 (a double integrator) comes out of the
+    # eigenvalue solver split by up to about sqrt(eps) ||A||, and by how much depends on the
+    # LAPACK kernels (2e-15 with OpenBLAS's SkylakeX kernels, 1e-9 with its Haswell ones); such
+    # a split pair is no feature to widen the grid for.
+    at_zero = 1e-9 if dt is None else max(1e-9, _Z_ONE_TOL / dt)
+
     def span(values: NDArray[np.complex128]) -> tuple[float, float]:
         mags = np.abs(values)
-        mags = mags[mags > 1e-9]
+        mags = mags[mags > at_zero]
         return (float(mags.min()), float(mags.max())) if mags.size else (math.inf, 0.0)
 
     (p_lo, p_hi), (z_lo, z_hi) = span(poles), span(zeros)
@@ -260,7 +273,7 @@ def _grid(poles: NDArray[np.complex128], zeros: NDArray[np.complex128], dt: floa
     extra = []
     for f in np.concatenate((poles, zeros)):
         wn = abs(f)
-        if wn > 1e-9 and abs(f.imag) > 0 and abs(f.real) < 0.05 * wn:
+        if wn > at_zero and abs(f.imag) > 0 and abs(f.real) < 0.05 * wn:
             extra += [wn * (1 + k * abs(f.real) / wn) for k in range(-4, 5)]
     extra_a = np.asarray([x for x in extra if lo < x < hi], dtype=float)
     if extra_a.size:
