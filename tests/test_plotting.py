@@ -342,6 +342,68 @@ def test_save_is_atomic(name, data, tmp_path, monkeypatch):
     assert os.listdir(tmp_path) == ["fig.png"]
 
 
+def _savefig(fig: Any, fmt: str) -> bytes:
+    """The reference: a plain ``savefig`` in the style, with matplotlib's layout pass before the draw."""
+    import io
+
+    from segctrl.plotting.style import styled
+
+    buf = io.BytesIO()
+    with styled():
+        fig.savefig(buf, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
+    return buf.getvalue()
+
+
+def _pixels(png: bytes) -> np.ndarray:
+    import io
+
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)))
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_render_draws_each_format_once_and_matches_savefig(name, data, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from segctrl.plotting.style import render
+
+    ref = getattr(cases(data)[name].call(), "figure", None)
+    out = cases(data)[name].call()  # the same plot on a figure of its own
+    fig = getattr(out, "figure", out)
+    png_ref, svg_ref = _savefig(ref, "png"), _savefig(ref, "svg")
+    engine = fig.get_layout_engine()
+    draws = []
+    draw = Figure.draw
+    monkeypatch.setattr(Figure, "draw", lambda self, renderer: draws.append(1) or draw(self, renderer))
+    png, svg = render(out, "png"), render(out, "svg")
+    assert len(draws) == 2  # one draw per format, no layout pass before it
+    assert fig.get_layout_engine() is engine  # the figure's layout engine is given back
+    a, b = _pixels(png), _pixels(png_ref)
+    assert a.shape == b.shape and np.array_equal(a, b)
+    assert svg == svg_ref
+
+
+@pytest.mark.parametrize("layout", ["constrained", "tight"])
+def test_render_keeps_a_layout_engine_that_has_work_to_do(layout):
+    from segctrl.plotting.style import new_figure, render, styled
+
+    def figure() -> Any:
+        with styled():
+            fig, axes = new_figure(1, 2, figsize=(5.0, 2.5))
+            fig.set_layout_engine(layout)
+            for ax in axes:
+                ax.plot([0, 1], [0, 1e5], label="a long legend label")
+                ax.set_ylabel("a label that needs room (units)")
+                ax.legend()
+        return fig
+
+    ours, ref = figure(), figure()
+    a, b = _pixels(render(ours, "png")), _pixels(_savefig(ref, "png"))
+    assert a.shape == b.shape and np.array_equal(a, b)
+    assert render(ours, "svg") == _savefig(ref, "svg")
+
+
 def test_user_axes_keep_their_layout_and_path_saves_their_figure(data, tmp_path):
     from segctrl.plotting.style import new_figure
 

@@ -219,9 +219,32 @@ def render(fig: Any, fmt: str = "png") -> bytes:
     if _is_axes(fig):
         fig = fig.figure
     buf = io.BytesIO()
-    with styled():
+    with styled(), _laid_out(fig):
         fig.savefig(buf, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
     return buf.getvalue()
+
+
+@contextmanager
+def _laid_out(fig: Any) -> Iterator[None]:
+    """Save ``fig`` without the layout pass of a layout engine that has nothing left to do.
+
+    After :meth:`~matplotlib.figure.Figure.tight_layout` a figure keeps a placeholder layout
+    engine, whose layout step does nothing; ``savefig`` still draws such a figure once
+    (without rendering) to lay it out before drawing it for real, which costs as much as the
+    real draw. Without the engine for the duration of the save, the figure is drawn once;
+    the output is the same. Any other engine (tight, constrained) is left in place.
+    """
+    from matplotlib.layout_engine import PlaceHolderLayoutEngine
+
+    engine = fig.get_layout_engine()
+    if not isinstance(engine, PlaceHolderLayoutEngine):
+        yield
+        return
+    fig.set_layout_engine(None)
+    try:
+        yield
+    finally:
+        fig.set_layout_engine(engine)
 
 
 def outside_legend(ax: Any, handles: Sequence[Any] | None = None, labels: Sequence[str] | None = None, *,
