@@ -363,10 +363,13 @@ def _pixels(png: bytes) -> np.ndarray:
 
 
 @pytest.mark.parametrize("name", CASES)
-def test_render_draws_each_format_once_and_matches_savefig(name, data, monkeypatch):
+@pytest.mark.parametrize("autolayout", [False, True])
+def test_render_draws_each_format_once_and_matches_savefig(name, autolayout, data, monkeypatch):
     from matplotlib.figure import Figure
 
     from segctrl.plotting.style import render
+
+    monkeypatch.setitem(matplotlib.rcParams, "figure.autolayout", autolayout)  # a user's rc setting
 
     ref = getattr(cases(data)[name].call(), "figure", None)
     out = cases(data)[name].call()  # the same plot on a figure of its own

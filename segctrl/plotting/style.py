@@ -213,6 +213,11 @@ def render(fig: Any, fmt: str = "png") -> bytes:
     Returns
     -------
     bytes
+
+    Notes
+    -----
+    Each call draws the figure once: a figure laid out by :func:`finish` is not laid out again
+    (see :func:`_laid_out`), and the bytes equal those of a plain ``savefig`` in the style.
     """
     import io
 
@@ -234,13 +239,16 @@ def _laid_out(fig: Any) -> Iterator[None]:
     real draw. Without the engine for the duration of the save, the figure is drawn once;
     the output is the same. Any other engine (tight, constrained) is left in place.
     """
+    import matplotlib
     from matplotlib.layout_engine import PlaceHolderLayoutEngine
 
     engine = fig.get_layout_engine()
     if not isinstance(engine, PlaceHolderLayoutEngine):
         yield
         return
-    fig.set_layout_engine(None)
+    # None means "no engine" only while the rc settings ask for no automatic layout
+    with matplotlib.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+        fig.set_layout_engine(None)
     try:
         yield
     finally:
