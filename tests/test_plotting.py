@@ -515,3 +515,24 @@ def test_bode_marks_both_the_lower_and_the_upper_gain_margin():
     lines = {round(float(ln.get_xdata()[0]), 6) for ln in fig.axes[0].lines if len(ln.get_xdata()) == 2}
     for c_ in m["crossovers"]["phase"]:
         assert round(float(c_["omega"]), 6) in lines
+
+
+def test_the_bode_title_with_every_margin_fits_the_figure():
+    """The margin lines of a report's Bode figure (a loop with both gain margins, a delay and a disk
+    margin) stay inside the figure they title."""
+    from segctrl.analysis import frequency_response, input_loop, loop_margins
+    from segctrl.controllers.lqi import LQI
+    from segctrl.linearization import linearize
+    from segctrl.plotting.freq import plot_bode
+
+    c = LQI()
+    L = input_loop(linearize(), c.linear_form(), "F_T")
+    m = loop_margins(L, discrete_dt=c.dt).to_dict()
+    w = np.logspace(-2, np.log10(0.999 * np.pi / c.dt), 300)
+    fig = plot_bode(w, frequency_response(L.A, L.B, L.C, L.D, w, dt=c.dt), m, dt=c.dt,
+                    title="LQI (speed): loop broken at F_T")
+    fig.canvas.draw()
+    box = fig._suptitle.get_window_extent()
+    assert "disk" in fig.get_suptitle() and "Ms" in fig.get_suptitle()
+    # with a margin: on one line it took 638 of 640 pixels and the PNG (120 dpi) cut its first letter
+    assert box.width <= 0.95 * fig.bbox.width

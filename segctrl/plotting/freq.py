@@ -42,7 +42,7 @@ def _margin_text(m: Mapping[str, Any]) -> str:
     else:
         gm = f"GM {f(m.get('gain_margin_db'), ' dB')}"
     return (f"{gm}, PM {f(m.get('phase_margin_deg'), ' deg')}, "
-            f"delay {f(m.get('delay_margin_s'), ' s')}, disk +-{f(disk.get('gain_margin_db'), ' dB')} / "
+            f"delay {f(m.get('delay_margin_s'), ' s')},\ndisk +-{f(disk.get('gain_margin_db'), ' dB')} / "
             f"+-{f(disk.get('phase_margin_deg'), ' deg')}, Ms {f(m.get('Ms'), '')}")
 
 
