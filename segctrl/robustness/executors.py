@@ -117,6 +117,11 @@ def spawn_pool(workers: int, thread_vars: tuple[str, ...] = WORKER_THREAD_VARS) 
                                initializer=_worker_init, initargs=(os.getpid(), tuple(thread_vars)))
 
 
+#: How often (s) a process pool's waiting loop looks for chunks its pool cancelled.
+_POLL_S = 0.5
+_SHUT_DOWN = "the worker pool was shut down before every chunk ran; finished chunks are stored: continue with --resume"
+
+
 class ProcessExecutor(Executor):
     """A pool of ``workers`` local processes (spawned, so each starts clean), one thread each."""
 
@@ -148,10 +153,19 @@ class ProcessExecutor(Executor):
                         pending.add(pool.submit(fn, next(it)))
                     except StopIteration:
                         break
+                    except RuntimeError as exc:  # "cannot schedule new futures after shutdown"
+                        raise ExecutorError(_SHUT_DOWN) from exc
                 if not pending:
                     return
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                done, pending = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
+                if not done:
+                    # a future cancelled by the pool's shutdown(cancel_futures=True) is done but never
+                    # wakes wait(): look for it, or this loop waits forever on a closed pool
+                    done = {fut for fut in pending if fut.done()}
+                    pending -= done
                 for fut in done:
+                    if fut.cancelled():
+                        raise ExecutorError(_SHUT_DOWN)
                     try:
                         result = fut.result()
                     except BrokenProcessPool as exc:
