@@ -64,6 +64,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _machine import machine  # noqa: E402 (benchmarks/ is this script's folder)
+
 THETA0 = 0.15
 TARGETS = {"linear_median_ms": 0.3, "ratio_vs_dompc": 25.0, "nonlinear_median_ms": 1.0, "ratio_vs_ipopt": 3.0,
            "first_move_max_diff": 0.01, "linear_mc_samples_per_s": 200.0, "nonlinear_mc_samples_per_s": 60.0}
@@ -344,7 +346,8 @@ def main(argv: list[str] | None = None) -> int:
 
     params = TransporterParams()
     load_before = os.getloadavg()[0]
-    out: dict[str, Any] = {"steps": steps, "theta0": THETA0, "dt": 0.02, "cpu_count": os.cpu_count()}
+    out: dict[str, Any] = {"steps": steps, "theta0": THETA0, "dt": 0.02, "cpu_count": os.cpu_count(),
+                           "machine": machine()}
 
     # the solver comparison: OSQP on every step, as do-mpc solves every QP
     lin = LinearMPC(params, horizon=50, unconstrained_shortcut=False)

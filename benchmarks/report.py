@@ -31,6 +31,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _machine import machine  # benchmarks/ is this script's folder (sys.path[0])
+
 TARGET_S = 60.0
 
 
@@ -91,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         "cold_numba_cache": bool(args.cold),
         "load_average_1min_at_start": load_start,
         "load_average_1min_at_end": os.getloadavg()[0],
+        "machine": machine(),
         "index_html_bytes": size,
         "figure_files": n_fig,
         "sections": {k: v["status"] for k, v in secs.items()},
