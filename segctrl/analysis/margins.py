@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.analysis._common import as_model, fmt_complex
+from segctrl.analysis._common import as_model, continuous_equivalent, fmt_complex
 from segctrl.analysis.pointwise import BALANCE_COND, SINGULAR_COND, TransferEvaluator  # noqa: F401 (re-exported)
 from segctrl.errors import ParameterError
 
@@ -234,8 +234,7 @@ def _s_features(values: NDArray[np.complex128], dt: float | None) -> NDArray[np.
     """s-plane equivalents (rad/s) of poles or zeros (discrete: ln z / dt), finite ones."""
     v = np.asarray(values, dtype=complex)
     if dt is not None:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            v = np.log(v) / dt
+        v = continuous_equivalent(v, dt)
     return v[np.isfinite(v)]
 
 

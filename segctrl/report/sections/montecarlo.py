@@ -44,7 +44,7 @@ BATCHED_SAMPLE_BUDGET = 1000
 #: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 20-27 ms of CPU per 10 s sample.
 #: All 1,000, as every other controller: measured with ``benchmarks/report.py --cold`` (an
 #: empty numba cache, as a fresh clone), the default report with all 1,000 of its samples took
-#: 40.6 and 41.6 s on 2 cores (75-78 s of CPU). Kept as its own entry so that a slower
+#: 35.6 and 36.7 s on 2 cores (69-71 s of CPU; 33.8 s from a fresh clone). Kept as its own entry so that a slower
 #: controller of this kind can be given a smaller fixed count (a count, not a time limit: the
 #: results do not depend on the machine).
 SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 1000}
