@@ -440,7 +440,7 @@ def tilt_bound(thrust_max: float, params: Any, beta_max: float = 0.0) -> float:
 
 def controller_tilt_bound(controller: Any, params: Any) -> float:
     """:func:`tilt_bound` at the controller's own limits (rad)."""
-    lim = controller.limits
+    lim = controller.limits_
     return tilt_bound(float(lim.thrust_max), params, float(lim.beta_max) if drives_beta(controller) else 0.0)
 
 

@@ -125,7 +125,7 @@ def replay_form(ctrl: Any, run: dict[str, Any]) -> Any:
     """A linear controller's unsaturated demand u = Cc z + Dc w + u0 along a run of :func:`run_closed_loop`.
 
     The form is run by hand on the run's measurements and speed commands, its state updated
-    with the input clipped to ``ctrl.limits`` (anti-windup as in the engine): row k is what
+    with the input clipped to ``ctrl.limits_`` (anti-windup as in the engine): row k is what
     the controller's linear law asked for at sample k, before any limit (rows of ``outputs``).
     """
     import numpy as np
@@ -133,7 +133,7 @@ def replay_form(ctrl: Any, run: dict[str, Any]) -> Any:
     form = ctrl.linear_form()
     y = np.asarray(run["measurements"], dtype=float)[: len(run["outputs"])]
     r = np.asarray(run["reference"], dtype=float)[: len(y)]
-    upper = ctrl.limits.upper
+    upper = ctrl.limits_.upper
     z = form.z0.copy()
     out = np.empty((len(y), 2))
     for k in range(len(y)):

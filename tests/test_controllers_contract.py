@@ -29,7 +29,7 @@ def test_is_a_controller_with_dt_and_limits(case):
     assert isinstance(ctrl, Controller)
     assert isinstance(ctrl.name, str) and ctrl.name
     assert 0 < ctrl.dt <= 1
-    assert ctrl.limits.thrust_max > 0 and ctrl.limits.beta_max > 0
+    assert ctrl.limits_.thrust_max > 0 and ctrl.limits_.beta_max > 0
 
 
 def test_step_returns_finite_pair_within_limits(case):
@@ -46,9 +46,9 @@ def test_step_returns_finite_pair_within_limits(case):
         assert isinstance(u, np.ndarray) and u.shape == (2,)
         outs.append(u.copy())
     outs = np.array(outs)
-    assert_within_limits(outs, ctrl.limits)
+    assert_within_limits(outs, ctrl.limits_)
     if feedback:  # some input reaches its bound: the limits were exercised, not avoided
-        reach = np.abs(outs).max(axis=0) / np.array([ctrl.limits.thrust_max, ctrl.limits.beta_max])
+        reach = np.abs(outs).max(axis=0) / np.array([ctrl.limits_.thrust_max, ctrl.limits_.beta_max])
         assert reach.max() >= 1.0 - 1e-6
 
 
@@ -76,7 +76,7 @@ def test_linear_form_reproduces_step(case):
     ys = _measurements(seed=2) * 3  # large enough to saturate some inputs
     ctrl.reset()
     z = form.z0.copy()
-    upper = ctrl.limits.upper
+    upper = ctrl.limits_.upper
     for k, y in enumerate(ys):
         r = 1.0 if k > 10 else 0.0
         w = np.concatenate((y, [r]))
@@ -154,7 +154,7 @@ def test_feedback_stays_upright_30s_on_nonlinear_plant(case):
         for i in range(len(scenarios)):
             own = runner.outputs(i) if stepped else replay_step(ctrl, res.measurements[i], res.reference[i])
             assert len(own) == res.inputs.shape[1]
-            assert_within_limits(own, ctrl.limits)  # what the controller asked for, not the clipped record
+            assert_within_limits(own, ctrl.limits_)  # what the controller asked for, not the clipped record
             np.testing.assert_allclose(res.inputs[i], own, rtol=1e-7, atol=1e-9)  # nothing was clipped away
             assert res.metrics["peak_thrust"][i] == pytest.approx(np.abs(own[:-1, 0]).max(), rel=1e-7)
     else:
@@ -225,6 +225,88 @@ def test_step_stays_within_limits_for_any_measurement(name, make):
     @given(ys=rows, r=st.floats(-10.0, 10.0, allow_nan=False))
     def law(ys, r):
         ctrl.reset()
-        assert_within_limits([ctrl.step(y * scale, k * ctrl.dt, r) for k, y in enumerate(ys)], ctrl.limits)
+        assert_within_limits([ctrl.step(y * scale, k * ctrl.dt, r) for k, y in enumerate(ys)], ctrl.limits_)
 
     law()
+
+
+# ----------------------------------------------------------------------------- construction
+def _same(a, b) -> bool:
+    """Parameters equal as given: the same object, or equal values (arrays element-wise)."""
+    if a is b:
+        return True
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.shape(a) == np.shape(b) and bool(np.array_equal(a, b))
+    return type(a) is type(b) and bool(a == b)
+
+
+def _assert_round_trip(obj) -> None:
+    """scikit-learn's construction contract: clone and rebuild from get_params give back get_params."""
+    params = obj.get_params()
+    assert _same(obj.clone().get_params(), params)
+    assert _same(type(obj)(**params).get_params(), params)
+
+
+def _registered_controllers() -> list[tuple[str, str]]:
+    """(type, case id) of every case of a registered type (the cases are named after their type)."""
+    from segctrl.controllers.registry import CONTROLLER_TYPES
+
+    return [(kind, c[0]) for kind in CONTROLLER_TYPES for c in CASES if c[0] == kind or c[0].startswith(f"{kind}_")]
+
+
+def test_every_registered_controller_has_a_case():
+    from segctrl.controllers.registry import CONTROLLER_TYPES
+
+    assert {kind for kind, _ in _registered_controllers()} == set(CONTROLLER_TYPES)
+
+
+@pytest.mark.parametrize(("kind", "cid"), _registered_controllers(), ids=[c for _, c in _registered_controllers()])
+def test_construction_round_trips_the_parameters(kind, cid):
+    make = {c[0]: c[1] for c in CASES}[cid]
+    _assert_round_trip(make())
+
+
+@pytest.mark.parametrize("name", ["first_order", "complementary", "kalman", "ekf"])
+def test_every_registered_estimator_round_trips_its_parameters(name):
+    from segctrl.estimation.registry import ESTIMATOR_TYPES, estimator_class
+    from segctrl.params import TransporterParams
+
+    assert set(ESTIMATOR_TYPES) == {"none", "first_order", "complementary", "kalman", "ekf"}
+    est = estimator_class(name)(TransporterParams(), dt=0.01)
+    _assert_round_trip(est)
+    _assert_round_trip(est.clone(beta=0.02))
+
+
+@pytest.mark.parametrize("cid", ["lqr", "lqi", "pole_placement", "pid_beta", "pid_cascade", "open_loop",
+                                 "statespace", "mpc_linear", "mpc_nonlinear"])
+def test_limits_are_stored_as_given(cid):
+    """A limits dict stays that dict (get_params, clone, rebuild); the typed InputLimits is ``limits_``."""
+    from segctrl.controllers.base import InputLimits
+
+    given = {"thrust_max": 300.0}
+    ctrl = {c[0]: c[1] for c in CASES}[cid]().clone(limits=given)
+    assert ctrl.get_params()["limits"] is given and ctrl.limits is given
+    assert isinstance(ctrl.limits_, InputLimits) and ctrl.limits_.thrust_max == 300.0
+    _assert_round_trip(ctrl)
+
+
+def test_lqr_limits_dict_is_kept():
+    from segctrl.controllers.lq import LQR
+
+    assert LQR(limits={"thrust_max": 300.0}).get_params()["limits"] == {"thrust_max": 300.0}
+    assert LQR().get_params()["limits"] is None and LQR().limits_.thrust_max == 400.0
+
+
+def test_fallback_lqr_stores_its_parameters_as_given():
+    from segctrl.controllers.mpc_common import FallbackLQR
+
+    given = {"thrust_max": 300.0}
+    fb = FallbackLQR(np.array([[-10.0, -20.0, -300.0, -50.0]]), [0], 0.01, given)
+    assert fb.get_params()["limits"] is given and fb.limits_.thrust_max == 300.0
+    _assert_round_trip(fb)
+    ctrl = {c[0]: c[1] for c in CASES}["mpc_linear"]()
+    _assert_round_trip(ctrl.fallback_controller())

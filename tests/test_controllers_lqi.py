@@ -29,7 +29,7 @@ def test_tracks_speed_steps_with_zero_steady_state_error(make):
         assert X[k, 1] == pytest.approx(target, abs=0.02 if make is CascadePID else 1e-3)
     # no saturation at the defaults: what the controller asked for, before any clipping
     demand = replay_form(ctrl, res)
-    assert np.max(np.abs(demand[:, 0])) < ctrl.limits.thrust_max
+    assert np.max(np.abs(demand[:, 0])) < ctrl.limits_.thrust_max
     np.testing.assert_allclose(own, demand, rtol=1e-12, atol=1e-9)  # step returned the unclipped demand
 
 
@@ -43,12 +43,12 @@ def test_full_setpoint_weight_saturates_and_anti_windup_limits_the_damage():
     ctrl = LQI(speed_weight=1.0)
     res = run_closed_loop(ctrl, theta0=0.0, t_end=3.0, speed=lambda t: 3.0 if t >= 1.0 else 0.0)
     own = res["outputs"]  # what LQI.step returned, not the engine's clipped record
-    assert ctrl.limits.thrust_max == 400.0
-    assert_within_limits(own, ctrl.limits)
+    assert ctrl.limits_.thrust_max == 400.0
+    assert_within_limits(own, ctrl.limits_)
     assert np.max(np.abs(own[:, 0])) == pytest.approx(400.0)
     demand = replay_form(ctrl, res)  # its linear law before the limit: it does ask for more than 400 N
     assert np.max(np.abs(demand[:, 0])) > 400.0
-    np.testing.assert_allclose(own, np.clip(demand, -ctrl.limits.upper, ctrl.limits.upper), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(own, np.clip(demand, -ctrl.limits_.upper, ctrl.limits_.upper), rtol=1e-12, atol=1e-9)
 
 
 def test_lqi_reduces_to_the_lqr_gain_with_matching_weights():

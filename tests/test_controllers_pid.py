@@ -118,7 +118,7 @@ def test_pid_anti_windup_back_calculation():
         for k in range(300):
             c.step(y, k * c.dt)
             u = c.form_.output(c._z, np.r_[y, 0.0])
-            gaps.append(u[1] - c.limits.beta_max)
+            gaps.append(u[1] - c.limits_.beta_max)
         return np.array(gaps)
 
     with_aw, without = windup(None), windup(1e9)

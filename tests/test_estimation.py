@@ -144,7 +144,7 @@ def test_linear_form_runs_the_stepped_loop(name):
 
     bs = BatchScenario.from_scenario(Scenario(t_end=3.0, theta0=0.1, noise_seed=4))
     s0 = np.array([[0.0, 0.0, 0.1, 0.0]])
-    setup = _setup(bs, s0, 0.01, 10, 300, loop.limits, loop.sensors().table(1, 0.01, p))
+    setup = _setup(bs, s0, 0.01, 10, 300, loop.limits_, loop.sensors().table(1, 0.01, p))
     a = run_numpy(setup, IdealBatchRHS(p, 0.0), LinearPolicy(loop.linear_form()), record=True)
     b = run_numpy(setup, IdealBatchRHS(p, 0.0), StepPolicy(loop), record=True)
     assert np.nanmax(np.abs(a["inputs"][0, :, 0])) == pytest.approx(150.0)  # saturated for a while

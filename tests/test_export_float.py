@@ -79,7 +79,7 @@ def _float_error(design, mode):
     form = ctrl.linear_form()
     q = encoder_step(ctrl)
     fields = input_fields(form)[0]
-    files = generate_c(form, ctrl.limits, "fl", precision="single", encoder_step=q, float_mode=mode)
+    files = generate_c(form, ctrl.limits_, "fl", precision="single", encoder_step=q, float_mode=mode)
     comp = CompiledController(files, "fl", "single", fields, encoder_step=q)
     try:
         W = _readings(np.random.default_rng(11), 3000, q if q is not None else 0.01)
@@ -92,9 +92,9 @@ def _float_error(design, mode):
         u_c, _ = comp.replay(W)
     finally:
         comp.cleanup()
-    assert np.all(np.isinf([ctrl.limits.thrust_rate_max, ctrl.limits.beta_rate_max]))
-    u = _python_inputs(form, W32, ctrl.limits)[:, 0]
-    assert np.sum(np.abs(u) == ctrl.limits.thrust_max) < len(u) // 2  # mostly the linear form
+    assert np.all(np.isinf([ctrl.limits_.thrust_rate_max, ctrl.limits_.beta_rate_max]))
+    u = _python_inputs(form, W32, ctrl.limits_)[:, 0]
+    assert np.sum(np.abs(u) == ctrl.limits_.thrust_max) < len(u) // 2  # mostly the linear form
     # a float's spacing at |u|, at least at 1 N: the double reference itself is off by ~6e-9 N after thousands of
     # samples (its products of the absolute travel cancel), a float ulp at 0.1 N
     ulp = np.spacing(np.maximum(np.abs(u), 1.0).astype(np.float32)).astype(float)

@@ -36,7 +36,7 @@ def test_mat_round_trip(design, tmp_path, capsys):
     poles = np.linalg.eigvals(sampled_closed_loop_matrix(plant.discretize(form.dt), form))
     np.testing.assert_allclose(np.sort_complex(S["closed_loop_poles"].reshape(-1)), np.sort_complex(poles))
     lim = S["limits"][0, 0]
-    assert lim["thrust_max"].item() == ctrl.limits.thrust_max and lim["beta_max"].item() == ctrl.limits.beta_max
+    assert lim["thrust_max"].item() == ctrl.limits_.thrust_max and lim["beta_max"].item() == ctrl.limits_.beta_max
     par = S["parameters"][0, 0]
     for k, v in d.params.to_dict().items():
         assert par[k].item() == v

@@ -52,7 +52,7 @@ def test_simulate_json_adds_solve_time_and_fallbacks(kind, capsys, monkeypatch):
     assert main(args) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["controller"] == kind and out["tipped"] is False
-    limits = controller_from_design(load_design(DESIGNS[kind])).limits
+    limits = controller_from_design(load_design(DESIGNS[kind])).limits_
     assert limits.thrust_max == 400.0
     assert len(own) == 201  # 200 samples in 4 s and the command at t_end
     assert_within_limits(own, limits)  # what the MPC asked for, not the engine's clipped record
@@ -64,7 +64,7 @@ def test_simulate_json_adds_solve_time_and_fallbacks(kind, capsys, monkeypatch):
 def test_design_file_settings_reach_the_controller():
     ctrl = controller_from_design(load_design(DESIGNS["mpc_linear"]))
     assert ctrl.settings.horizon == 50 and isinstance(ctrl.settings.horizon, int)
-    assert ctrl.dt == 0.02 and ctrl.limits.thrust_rate_max == 10000.0
+    assert ctrl.dt == 0.02 and ctrl.limits_.thrust_rate_max == 10000.0
     d = parse_design('[controller]\ntype = "mpc_linear"\ninputs = "F_T"\nmax_state = [1, 1, 0.1, 0.5]\n'
                      'max_input = [400]\n', "bryson.toml")
     ctrl = controller_from_design(d)

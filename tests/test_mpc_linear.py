@@ -79,8 +79,8 @@ def test_terminal_weight_q_does_not_stabilize_but_dare_does(params):
 def test_upright_30s_from_0p15_thrust_bound_exact(mpc, params):
     x, u, own, tipped = closed_loop(mpc, params, 0.15, 30.0)
     assert not tipped
-    assert_within_limits(own, mpc.limits)  # F_MAX and beta_max, as the MPC returned them
-    assert mpc.limits.thrust_max == F_MAX
+    assert_within_limits(own, mpc.limits_)  # F_MAX and beta_max, as the MPC returned them
+    assert mpc.limits_.thrust_max == F_MAX
     assert np.abs(own[:, 0]).max() > 0.9 * F_MAX  # the bound is reached, not avoided
     np.testing.assert_array_equal(u, own[:len(u)])  # nothing left for the actuator limits to clip
     assert abs(x[-1, 2]) < 1e-3 and abs(x[-1, 0]) < 0.05
@@ -92,7 +92,7 @@ def test_upright_through_push(mpc, params):
     assert not tipped
     assert np.abs(x[:, 2]).max() > 0.02  # the push did something
     assert abs(x[-1, 2]) < 1e-3
-    assert_within_limits(own, mpc.limits)
+    assert_within_limits(own, mpc.limits_)
 
 
 def test_soft_theta_bound_held_within_margin(params):
@@ -105,7 +105,7 @@ def test_soft_theta_bound_held_within_margin(params):
     xf, _, _, _ = closed_loop(free, params, 0.0, 5.0, push=push)
     assert np.abs(xf[:, 2]).max() > 0.3          # without the bound theta goes much further
     assert np.abs(x[:, 2]).max() <= 0.1 + 0.005
-    assert_within_limits(own, ctrl.limits)
+    assert_within_limits(own, ctrl.limits_)
     assert ctrl.fallbacks_ == 0
 
 
@@ -125,7 +125,7 @@ def test_unrecoverable_start_gives_bounded_finite_inputs(params):
     ctrl = LinearMPC(params, inputs="F_T", time_limit=0)
     _, _, own, tipped = closed_loop(ctrl, params, 1.0, 3.0)
     assert tipped
-    assert_within_limits(own, ctrl.limits)  # finite, and within F_MAX as the MPC returned them
+    assert_within_limits(own, ctrl.limits_)  # finite, and within F_MAX as the MPC returned them
 
 
 def test_speed_tracking(params):

@@ -34,8 +34,8 @@ def nmpc() -> NonlinearMPC:
 def test_upright_30s_from_0p15_thrust_bound_exact(nmpc, params):
     x, u, own, tipped = closed_loop(nmpc, params, 0.15, 30.0)
     assert not tipped
-    assert nmpc.limits.thrust_max == F_MAX
-    assert_within_limits(own, nmpc.limits)  # F_MAX and beta_max, as the MPC returned them
+    assert nmpc.limits_.thrust_max == F_MAX
+    assert_within_limits(own, nmpc.limits_)  # F_MAX and beta_max, as the MPC returned them
     assert np.abs(own[:, 0]).max() > 0.9 * F_MAX
     np.testing.assert_array_equal(u, own[:len(u)])  # nothing left for the actuator limits to clip
     assert np.abs(x[:, 2]).max() <= nmpc.settings.theta_max
@@ -46,7 +46,7 @@ def test_upright_30s_from_0p15_thrust_bound_exact(nmpc, params):
 def test_upright_through_push(nmpc, params):
     x, _u, own, tipped = closed_loop(nmpc, params, 0.0, 8.0, push=(300.0, 0.2, 1.0))
     assert not tipped and abs(x[-1, 2]) < 1e-3
-    assert_within_limits(own, nmpc.limits)
+    assert_within_limits(own, nmpc.limits_)
 
 
 def test_soft_theta_bound_held_within_margin(params):
@@ -59,7 +59,7 @@ def test_soft_theta_bound_held_within_margin(params):
     x, _u, own, tipped = closed_loop(ctrl, params, 0.0, 4.0, push=(320.0, 0.3, 0.5))
     assert not tipped and ctrl.fallbacks_ == 0
     assert 0.1 - 1e-3 <= np.abs(x[:, 2]).max() <= 0.1 + 0.005  # the bound binds, and holds
-    assert_within_limits(own, ctrl.limits)
+    assert_within_limits(own, ctrl.limits_)
 
 
 @pytest.mark.parametrize("inputs", ["F_T", "F_T+beta"])
@@ -83,7 +83,7 @@ def test_other_solvers_stabilize(solver, params):
     ctrl = NonlinearMPC(params, solver=solver, time_limit=0, max_iter=100)
     x, _u, own, tipped = closed_loop(ctrl, params, 0.15, 3.0)
     assert not tipped and abs(x[-1, 2]) < 5e-3
-    assert_within_limits(own, ctrl.limits)
+    assert_within_limits(own, ctrl.limits_)
     assert ctrl.fallbacks_ == 0
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import warnings
 
 import pytest
 
@@ -76,13 +75,13 @@ def test_is_recovered_and_max_recoverable_theta0_use_the_one_definition(params):
     assert res.monotone and 0 < res.tolerance < 4e-3
     assert res.first_failure == pytest.approx(res.theta0_max + res.tolerance)
     assert is_recovered(lqr, params, res.theta0_max) and not is_recovered(lqr, params, res.first_failure)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        with pytest.raises(DeprecationWarning, match="criterion"):
-            is_recovered(lqr, params, 0.2, theta_tol=0.02)
-    with pytest.warns(DeprecationWarning):
-        assert is_recovered(lqr, params, 0.2, t_end=4.0, theta_tol=0.05, rate_tol=0.2) == \
-            is_recovered(lqr, params, 0.2, criterion=RecoveryCriterion())
+    assert is_recovered(lqr, params, 0.2, criterion=RecoveryCriterion()) == is_recovered(lqr, params, 0.2)
+    for removed in ("substep", "t_end", "theta_tol", "rate_tol"):  # the old aliases are gone, not ignored
+        with pytest.raises(TypeError, match=removed):
+            is_recovered(lqr, params, 0.2, **{removed: 1.0})
+    for removed in ("substep", "t_end"):
+        with pytest.raises(TypeError, match=removed):
+            max_recoverable_theta0(lqr, params, **{removed: 1.0})
 
 
 def test_plant_slip_runs_the_slip_plant(capsys):

@@ -142,7 +142,7 @@ def test_tilt_probe_is_the_static_bound(params):
     assert tilt_probe(lqr, params) == pytest.approx(np.arctan(lqr.limits.thrust_max / (a1 * params.gravity)))
     d = load_design(root / "designs" / "mpc_linear.toml")
     mpc = controller_from_design(d, params)  # F_T + beta
-    lim = mpc.limits
+    lim = mpc.limits_
     expect = np.arctan(lim.thrust_max / (a1 * params.gravity)) + lim.beta_max
     assert tilt_probe(mpc, params) == pytest.approx(min(expect, THETA_MAX))
 

@@ -85,9 +85,9 @@ def design_report(design: Any, delay: float | None = None, controller: Any = Non
     summary = ctrl.summary()
     out: dict[str, Any] = {"design": design.name, "controller": ctrl.name, "dt": ctrl.dt,
                            "gains": summary.get("gains", {}), "summary": summary,
-                           "limits": {"thrust_max": ctrl.limits.thrust_max, "beta_max": ctrl.limits.beta_max,
-                                      "thrust_rate_max": ctrl.limits.thrust_rate_max,
-                                      "beta_rate_max": ctrl.limits.beta_rate_max}}
+                           "limits": {"thrust_max": ctrl.limits_.thrust_max, "beta_max": ctrl.limits_.beta_max,
+                                      "thrust_rate_max": ctrl.limits_.thrust_rate_max,
+                                      "beta_rate_max": ctrl.limits_.beta_rate_max}}
     out["delays"] = _delays(design, delay, ctrl.dt)
     form = ctrl.linear_form()
     if form is None:

@@ -180,7 +180,7 @@ def input_warnings(scenario: Any, controller: Any, params: Any) -> list[str]:
     """
     out = [f"warning: push {p.force:g} N at t = {p.time:g} s starts after the run ends (t_end = "
            f"{scenario.t_end:g} s): it has no effect" for p in scenario.pushes if p.time >= scenario.t_end]
-    if getattr(controller, "limits", None) is not None and scenario.theta0:
+    if scenario.theta0:
         from segctrl.recovery import controller_tilt_bound
 
         bound = controller_tilt_bound(controller, params)

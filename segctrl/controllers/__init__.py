@@ -23,6 +23,7 @@ __all__ = [
     "OpenLoop",
     "PIDBeta",
     "PolePlacement",
+    "StateSpaceController",
     "controller_from_design",
     "dlqr",
     "lqr",
@@ -39,6 +40,7 @@ _LAZY: dict[str, str] = {
     "CascadePID": "segctrl.controllers.cascade",
     "LinearMPC": "segctrl.controllers.mpc_linear",
     "NonlinearMPC": "segctrl.controllers.mpc_nonlinear",
+    "StateSpaceController": "segctrl.controllers.statespace",
     "CONTROLLER_TYPES": "segctrl.controllers.registry",
     "controller_from_design": "segctrl.controllers.registry",
 }

@@ -40,8 +40,10 @@ from __future__ import annotations
 
 import inspect
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Self
+from functools import cached_property
+from typing import Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -315,9 +317,12 @@ class Controller(KeywordParams, ABC):
     :meth:`clone` rebuilds an identical controller, and a pickled controller travels as
     its class and parameters (it is designed again when unpickled; the copy starts reset).
 
-    Optional hooks have defaults here, so callers never probe for them:
+    Every optional hook has its default here, so callers call it and never probe for it
+    (``getattr`` / ``hasattr``; a test parses the package and fails on such a probe):
     :meth:`set_rider_lean` (no-op), :meth:`design_extras` (empty), :meth:`linear_form` (None),
-    :meth:`sensors` (None: the controller reads the states).
+    :meth:`batch_policy` (None: stepped one run at a time), :meth:`sensors` (None: the
+    controller reads the states), :attr:`SETTINGS` (none of its own) and
+    :meth:`settings_from_table` (the table parsed by :attr:`SETTINGS`).
 
     Attributes
     ----------
@@ -325,8 +330,10 @@ class Controller(KeywordParams, ABC):
         Short identifier used in designs, CLI and tables ("lqr", "pid_beta", ...).
     dt : float
         Sample time (s).
-    limits : InputLimits
-        The actuator limits it was designed for (the engine applies them).
+    limits : InputLimits, dict or None
+        The ``limits`` parameter exactly as given (None: the defaults of :class:`InputLimits`).
+    limits_ : InputLimits
+        The actuator limits it was designed for, typed and checked (the engine applies them).
     tracks_speed : bool
         Whether it follows a speed command r (m/s); False (the default) for a controller
         that regulates position or cannot regulate speed. A run with a speed command on
@@ -337,9 +344,45 @@ class Controller(KeywordParams, ABC):
 
     name: str = "controller"
     dt: float = 0.01
-    limits: InputLimits = InputLimits()
+    limits: InputLimits | Mapping[str, float] | None = None
     tracks_speed: bool = False
     speed_note: str = "does not declare that it follows a speed command"
+    #: The keyword settings of a design file's ``[controller]`` table: ``{key: (kind, description)}``
+    #: (kinds in :mod:`segctrl.controllers.settings`); none beyond the common ones by default.
+    SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {}
+
+    @cached_property
+    def limits_(self) -> InputLimits:
+        """The actuator limits as an :class:`InputLimits`, from the ``limits`` parameter as given.
+
+        A controller that designs with its limits sets ``self.limits_`` in ``__init__``; this
+        default converts ``self.limits`` on first use (and keeps the result).
+        """
+        from segctrl.controllers.common import as_limits
+
+        return as_limits(self.limits)
+
+    @classmethod
+    def settings_from_table(cls, table: Mapping[str, Any], ctx: Any) -> dict[str, Any]:
+        """Keyword settings from a design file's ``[controller]`` table (without ``type``).
+
+        Parameters
+        ----------
+        table : mapping
+            The table's keys and values.
+        ctx : DesignContext
+            Where the table is (for the messages).
+
+        Returns
+        -------
+        dict
+            ``{keyword: value}`` for ``__init__``. The default parses ``table`` by
+            :attr:`SETTINGS` (:func:`segctrl.controllers.settings.parse_settings`); a type with
+            settings that scheme cannot express (the MPCs) overrides it.
+        """
+        from segctrl.controllers.settings import parse_settings
+
+        return parse_settings(cls.SETTINGS, table, ctx)
 
     @abstractmethod
     def reset(self) -> None:
@@ -361,6 +404,11 @@ class Controller(KeywordParams, ABC):
 
     def linear_form(self) -> DiscreteLinearForm | None:
         """The discrete state-space form of a linear controller; None for nonlinear ones."""
+        return None
+
+    def batch_policy(self) -> Any:
+        """A policy that steps this controller for a whole chunk of runs at once; None (the default):
+        the engine steps it one run at a time. The MPCs return theirs (:func:`segctrl.simulate.simulate_batch`)."""
         return None
 
     def to_control(self) -> Any:
@@ -420,7 +468,8 @@ class LinearController(Controller):
             self.reset()
         w = np.concatenate((np.asarray(y, dtype=float).reshape(4), [float(r)]))
         u = self.form_.output(self._z, w)
-        u_sat = np.clip(u, -self.limits.upper, self.limits.upper)
+        upper = self.limits_.upper
+        u_sat = np.clip(u, -upper, upper)
         self._z = self.form_.update(self._z, w, u, u_sat)
         return u_sat
 

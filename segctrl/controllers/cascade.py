@@ -115,8 +115,9 @@ class CascadePID(LinearController):
         self.outer_setpoint_weight = outer_setpoint_weight
         self.dt = check_dt(dt)
         self.inner_derivative = check_choice("inner_derivative", inner_derivative, ("rate", "error"))
-        self.limits = as_limits(limits)
-        self.beta = check_number("beta", beta, minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
+        self.limits = limits
+        self.limits_ = as_limits(limits)
+        self.beta = check_number("beta", beta, minimum=-self.limits_.beta_max, maximum=self.limits_.beta_max)
         bi = check_number("inner_setpoint_weight", inner_setpoint_weight, minimum=0.0, strict=True, maximum=1.0)
         ci = check_number("inner_derivative_weight", inner_derivative_weight, minimum=0.0, maximum=1.0)
         bo = check_number("outer_setpoint_weight", outer_setpoint_weight, minimum=0.0, maximum=1.0)

@@ -329,7 +329,8 @@ class LQR(LinearController):
             raise ControllerError(f"discrete = {discrete!r}: expected true or false")
         self.discrete = discrete
         self.beta = check_number("beta", beta, minimum=-0.5, maximum=0.5)
-        self.limits = as_limits(limits)
+        self.limits = limits
+        self.limits_ = as_limits(limits)
         model, self.params_ = plant_model(plant)
         self.idx_, cont = driven_model(model, self.inputs, what="LQR")
         disc = cont.discretize(self.dt)

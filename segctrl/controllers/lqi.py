@@ -93,10 +93,11 @@ class LQI(LinearController):
         self.plant, self.Q, self.R, self.max_state, self.max_input = plant, Q, R, max_state, max_input
         self.inputs = check_choice("inputs", inputs, INPUT_SETS)
         self.dt = check_dt(dt)
-        self.limits = as_limits(limits)
+        self.limits = limits
+        self.limits_ = as_limits(limits)
         self.speed_weight = check_number("speed_weight", speed_weight, minimum=0.0, maximum=1.0)
         self.tracking_time = check_number("tracking_time", tracking_time, minimum=0.0, strict=True)
-        self.beta = check_number("beta", beta, minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
+        self.beta = check_number("beta", beta, minimum=-self.limits_.beta_max, maximum=self.limits_.beta_max)
         model, _ = plant_model(plant)
         self.idx_, _ = driven_model(model, self.inputs, what="LQI (speed tracking)")
         m = len(self.idx_)

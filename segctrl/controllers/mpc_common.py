@@ -265,13 +265,16 @@ class FallbackLQR(LinearController):
     input_index : list of int
         Plant inputs the rows of K drive ([0] or [0, 1]).
     dt : float
-    limits : InputLimits
+        Sample time (s).
+    limits : InputLimits or dict, optional
+        Actuator limits (kept as given; :attr:`limits_` is the typed form).
     """
 
     name = "dlqr"
 
-    def __init__(self, K: NDArray[np.float64], input_index: list[int], dt: float, limits: InputLimits) -> None:
-        self.K, self.input_index = K, input_index
+    def __init__(self, K: NDArray[np.float64], input_index: list[int], dt: float,
+                 limits: InputLimits | dict[str, float] | None = None) -> None:
+        self.K, self.input_index, self.dt, self.limits = K, input_index, dt, limits
         K = np.atleast_2d(np.asarray(K, dtype=float))
         Kfull = np.zeros((2, 4))
         Kfull[input_index] = K
@@ -281,8 +284,6 @@ class FallbackLQR(LinearController):
         Bc = np.zeros((1, 5))
         Bc[0, 4] = dt
         self.K_ = Kfull
-        self.dt = float(dt)
-        self.limits = limits
         self.form_ = DiscreteLinearForm(np.eye(1), Bc, Kfull[:, :1], Dc, np.zeros(2), float(dt))
         self.reset()
 
@@ -373,7 +374,7 @@ class MPCBase(Controller):
         check_holds_rider(resolved, self.params_)  # limits that cannot hold the rider: refused now
         self.settings = resolved
         self.dt = float(resolved.dt)
-        self.limits = resolved.limits
+        self.limits_ = resolved.limits
         self.model_ = MPCModel(self.params_, resolved)
         self.K_ = self.model_.K
         self._rider_lean = 0.0
@@ -428,7 +429,7 @@ class MPCBase(Controller):
 
     def fallback_controller(self) -> FallbackLQR:
         """The LQR law this MPC falls back to, as a linear controller (same K, dt, limits)."""
-        return FallbackLQR(self.K_, self.settings.input_index, self.dt, self.limits)
+        return FallbackLQR(self.K_, self.settings.input_index, self.dt, self.limits_)
 
     def lqr_input(self, y: NDArray[np.float64], xs: NDArray[np.float64],
                   us: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -12,8 +12,7 @@ same thrust limit F_max.
 from __future__ import annotations
 
 import math
-import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -87,36 +86,32 @@ def closed_loop(controller: Controller, params: TransporterParams, theta0: float
     return res.t, res.states, res.inputs[:-1], bool(res.metrics["tipped"])
 
 
-def _legacy_criterion(criterion: Any, t_end: float | None, theta_tol: float | None,
-                      rate_tol: float | None) -> Any:
-    """The criterion, with the old keywords mapped onto it (deprecated)."""
+def _criterion(criterion: Any) -> Any:
+    """The given :class:`~segctrl.recovery.RecoveryCriterion`, or the default one."""
     from segctrl.recovery import RecoveryCriterion
 
-    crit = criterion if criterion is not None else RecoveryCriterion()
-    old = {"time": t_end, "theta_band": theta_tol, "rate_band": rate_tol}
-    changes = {k: v for k, v in old.items() if v is not None}
-    if changes:
-        warnings.warn("t_end, theta_tol and rate_tol are deprecated: pass criterion=RecoveryCriterion(time=..., "
-                      "theta_band=..., rate_band=...) (segctrl.recovery)", DeprecationWarning, stacklevel=3)
-        crit = replace(crit, **changes)
-    return crit
+    return criterion if criterion is not None else RecoveryCriterion()
 
 
-def is_recovered(controller: Controller, params: TransporterParams, theta0: float, *, criterion: Any = None,
-                 substep: float = 1e-3, t_end: float | None = None, theta_tol: float | None = None,
-                 rate_tol: float | None = None) -> bool:
+def is_recovered(controller: Controller, params: TransporterParams, theta0: float, *,
+                 criterion: Any = None) -> bool:
     """True if the controller recovers from the tilt theta0 (rad) at rest, by the one definition.
 
-    See :class:`segctrl.recovery.RecoveryCriterion` (``criterion``; the default one if
-    omitted). ``t_end``, ``theta_tol`` and ``rate_tol`` are deprecated aliases of its
-    ``time``, ``theta_band`` and ``rate_band``. ``substep`` is kept for compatibility:
-    the engine's 1 ms RK4 step is used.
+    Parameters
+    ----------
+    controller : Controller
+        Any controller of the protocol; run by the engine (1 ms RK4 steps).
+    params : TransporterParams
+        The plant.
+    theta0 : float
+        Initial pitch (rad), from rest.
+    criterion : RecoveryCriterion, optional
+        What counts as recovered (:class:`segctrl.recovery.RecoveryCriterion`; the default one
+        if omitted): its ``time`` (s), ``theta_band`` (rad) and ``rate_band`` (rad/s).
     """
     from segctrl.recovery import evaluate
 
-    del substep
-    crit = _legacy_criterion(criterion, t_end, theta_tol, rate_tol)
-    return evaluate(controller, params, "tilt", [float(theta0)], crit)[0].recovered
+    return evaluate(controller, params, "tilt", [float(theta0)], _criterion(criterion))[0].recovered
 
 
 @dataclass(frozen=True)
@@ -157,7 +152,7 @@ class RecoveryResult:
 
 def max_recoverable_theta0(controller: Controller, params: TransporterParams | None = None, *,
                            lo: float = 0.0, hi: float = 1.5, tolerance: float = 2e-3, criterion: Any = None,
-                           steps: int = 8, substep: float = 1e-3, t_end: float | None = None) -> RecoveryResult:
+                           steps: int = 8) -> RecoveryResult:
     """Largest initial tilt (rad) from which ``controller`` recovers, on a grid refined by bisection.
 
     A thin wrapper of :func:`segctrl.recovery.find_boundary`: ``steps`` + 1 tilts from
@@ -176,13 +171,9 @@ def max_recoverable_theta0(controller: Controller, params: TransporterParams | N
     tolerance : float
         Refine until the bracket is narrower (rad).
     criterion : RecoveryCriterion, optional
-        What counts as recovered (the default one if omitted).
+        What counts as recovered (the default one if omitted; its ``time`` is the run's length).
     steps : int
         Grid steps.
-    substep : float
-        Kept for compatibility (the engine's 1 ms RK4 step is used).
-    t_end : float, optional
-        Deprecated alias of ``criterion.time`` (s).
 
     Raises
     ------
@@ -191,18 +182,17 @@ def max_recoverable_theta0(controller: Controller, params: TransporterParams | N
     """
     from segctrl.recovery import controller_tilt_bound, evaluate, find_boundary
 
-    del substep
     p = params if params is not None else TransporterParams()
     if not (0.0 <= lo < hi < TIP_ANGLE):
         raise ControllerError(f"bracket lo = {lo!r}, hi = {hi!r} rad: need 0 <= lo < hi < pi/2")
     if not tolerance > 0:
         raise ControllerError(f"tolerance = {tolerance!r} rad: must be > 0")
-    crit = _legacy_criterion(criterion, t_end, None, None)
+    crit = _criterion(criterion)
     rounds = max(0, math.ceil(math.log2((hi - lo) / steps / tolerance)))
     res = find_boundary(lambda v: evaluate(controller, p, "tilt", v, crit), np.linspace(lo, hi, steps + 1),
                         refine_points=1, refine_rounds=rounds, kind="tilt", criterion=crit,
                         bound=controller_tilt_bound(controller, p))
     best = res.max_recovered if res.max_recovered is not None else 0.0
     return RecoveryResult(controller=controller.name, theta0_max=best, tolerance=res.resolution or 0.0,
-                          thrust_max=float(controller.limits.thrust_max), evaluations=res.runs,
+                          thrust_max=float(controller.limits_.thrust_max), evaluations=res.runs,
                           first_failure=res.first_failure, monotone=res.monotone)

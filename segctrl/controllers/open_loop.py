@@ -53,9 +53,10 @@ class OpenLoop(LinearController):
                  dt: float = 0.01, limits: InputLimits | dict[str, float] | None = None) -> None:
         self.plant = plant
         self.dt = check_dt(dt)
-        self.limits = as_limits(limits)
-        self.thrust = check_number("thrust", thrust, minimum=-self.limits.thrust_max, maximum=self.limits.thrust_max)
-        self.beta = check_number("beta", beta, minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
+        self.limits = limits
+        self.limits_ = as_limits(limits)
+        self.thrust = check_number("thrust", thrust, minimum=-self.limits_.thrust_max, maximum=self.limits_.thrust_max)
+        self.beta = check_number("beta", beta, minimum=-self.limits_.beta_max, maximum=self.limits_.beta_max)
         self.form_ = DiscreteLinearForm(np.zeros((0, 0)), np.zeros((0, 5)), np.zeros((2, 0)), np.zeros((2, 5)),
                                         np.array([self.thrust, self.beta]), self.dt,
                                         meta={"controller": self.name})

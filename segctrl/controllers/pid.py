@@ -318,8 +318,9 @@ class PIDBeta(LinearController):
         self.tracking_time, self.feedforward = tracking_time, feedforward
         self.dt = check_dt(dt)
         self.derivative = check_choice("derivative", derivative, ("rate", "error"))
-        self.limits = as_limits(limits)
-        self.thrust = check_number("thrust", thrust, minimum=-self.limits.thrust_max, maximum=self.limits.thrust_max)
+        self.limits = limits
+        self.limits_ = as_limits(limits)
+        self.thrust = check_number("thrust", thrust, minimum=-self.limits_.thrust_max, maximum=self.limits_.thrust_max)
         self.setpoint = check_number("setpoint", setpoint, minimum=-0.5, maximum=0.5)
         b = check_number("setpoint_weight", setpoint_weight, minimum=0.0, maximum=1.0)
         c = check_number("derivative_weight", derivative_weight, minimum=0.0, maximum=1.0)
@@ -353,9 +354,9 @@ class PIDBeta(LinearController):
         self.gains_ = PIDGains(g.kp, g.ki, g.kd, g.tf, b, c, tt, self.derivative)
         phi = equilibrium_lean(model, params, self.thrust)
         self.beta_ff_ = phi - self.setpoint if feedforward else 0.0
-        if abs(self.beta_ff_) >= self.limits.beta_max:
+        if abs(self.beta_ff_) >= self.limits_.beta_max:
             raise ControllerError(f"thrust = {self.thrust} N needs a lean of {self.beta_ff_:.4f} rad to balance, "
-                                  f"beyond beta_max = {self.limits.beta_max} rad")
+                                  f"beyond beta_max = {self.limits_.beta_max} rad")
         self.form_ = self._form()
         self.poles_, self.pitch_poles_, self.unregulated_ = loop_poles(disc, self.form_)  # x, x_dot: stay at z = 1
         self.stable_ = bool(np.max(np.abs(self.pitch_poles_)) < 1)  # balances

@@ -87,8 +87,9 @@ class PolePlacement(LinearController):
         self.inputs = check_choice("inputs", inputs, INPUT_SETS)
         self.domain = check_choice("domain", domain, ("s", "z"))
         self.dt = check_dt(dt)
-        self.limits = as_limits(limits)
-        self.beta = check_number("beta", beta, minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
+        self.limits = limits
+        self.limits_ = as_limits(limits)
+        self.beta = check_number("beta", beta, minimum=-self.limits_.beta_max, maximum=self.limits_.beta_max)
         p = _as_poles(poles)
         z = np.exp(p * self.dt) if self.domain == "s" else p
         if np.max(np.abs(z)) >= 1:

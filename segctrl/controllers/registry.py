@@ -9,9 +9,10 @@
   storing each parameter under its own name (``get_params`` / ``clone`` / pickling read
   them back by the signature), validating every setting and raising
   :class:`~segctrl.errors.ControllerError` naming the field; learned state ends in ``_``;
-- either a class attribute ``SETTINGS = {"key": (kind, "description"), ...}`` (kinds in
-  :mod:`segctrl.controllers.settings`), or a classmethod
-  ``settings_from_table(table, ctx) -> dict`` for settings that scheme cannot express;
+- a class attribute ``SETTINGS = {"key": (kind, "description"), ...}`` (kinds in
+  :mod:`segctrl.controllers.settings`), or, for settings that scheme cannot express, an
+  override of the classmethod ``settings_from_table(table, ctx) -> dict`` (its default
+  on :class:`~segctrl.controllers.base.Controller` parses the table by ``SETTINGS``);
 - a numpydoc "Parameters" section listing ``plant`` and every keyword.
 
 The contract tests (tests/test_controllers_contract.py, tests/test_controllers_params.py)

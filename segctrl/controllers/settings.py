@@ -18,9 +18,10 @@ list of lists), ``"poles"`` (a list of numbers or ``[re, im]`` pairs) or ``"limi
 closest valid one) and types; the values themselves are checked by the controller's
 ``__init__`` when it is built (:func:`segctrl.controllers.controller_from_design`).
 
-A type with settings this scheme cannot express defines a classmethod
-``settings_from_table(table, ctx) -> dict`` instead (the MPC types may); it receives
-the table without ``type`` and a :class:`~segctrl.design.DesignContext`.
+The table is read by the class's ``settings_from_table(table, ctx) -> dict``
+(:meth:`segctrl.controllers.base.Controller.settings_from_table`: by ``SETTINGS``); a
+type with settings this scheme cannot express overrides it (the MPC types do); it
+receives the table without ``type`` and a :class:`~segctrl.design.DesignContext`.
 """
 
 from __future__ import annotations
@@ -150,10 +151,5 @@ def parse_controller_table(table: Mapping[str, Any], ctx: DesignContext) -> Cont
         raise _error(ctx, "type", f"unknown controller type {kind!r}{hint}; valid: {', '.join(CONTROLLER_TYPES)}")
     cls = controller_class(kind)
     rest = {k: v for k, v in table.items() if k != "type"}
-    custom = getattr(cls, "settings_from_table", None)
-    if custom is not None:
-        settings = custom(rest, ctx)
-    else:
-        settings = parse_settings(getattr(cls, "SETTINGS", {}), rest, ctx)
-    return ControllerSpec(kind, settings)
+    return ControllerSpec(kind, cls.settings_from_table(rest, ctx))
 

@@ -175,7 +175,8 @@ class StateSpaceController(LinearController):
         self.file, self.system, self.stable = file, system, stable
         self._dt_given = dt
         self.drives = check_choice("drives", drives, INPUT_SETS)
-        self.limits = as_limits(limits)
+        self.limits = limits
+        self.limits_ = as_limits(limits)
         if not isinstance(tracks_speed, bool):
             raise ControllerError(f"tracks_speed = {tracks_speed!r}: expected true or false")
         self.tracks_speed = tracks_speed
@@ -269,9 +270,9 @@ class StateSpaceController(LinearController):
     @classmethod
     def settings_from_table(cls, table: dict[str, Any], ctx: Any) -> dict[str, Any]:
         """The table's settings; ``file`` relative to the design file; ``system`` refused (Python only)."""
-        from segctrl.controllers.settings import ControllerSettingsError, parse_settings
+        from segctrl.controllers.settings import ControllerSettingsError
 
-        out = parse_settings(cls.SETTINGS, table, ctx)
+        out = super().settings_from_table(table, ctx)
         if "system" in out:
             raise ControllerSettingsError(str(ctx.error("system", "a python-control system is given from Python; "
                                                                   "in a design file use the matrices or file")))

@@ -52,7 +52,7 @@ class OutputFeedback(Controller):
             raise ControllerError(f"sensor_set: expected a SensorSet, got {type(self.sensors_).__name__}")
         self.name = controller.name
         self.dt = controller.dt
-        self.limits = controller.limits
+        self.limits, self.limits_ = controller.limits, controller.limits_
         self.tracks_speed = controller.tracks_speed
         self.speed_note = controller.speed_note
         inner, est = controller.linear_form(), estimator.linear_form()
@@ -71,7 +71,7 @@ class OutputFeedback(Controller):
     def step(self, y: NDArray[np.float64], t: float, r: float = 0.0) -> NDArray[np.float64]:
         self.x_hat_ = self.estimator.estimate(np.asarray(y, dtype=float))
         u = np.asarray(self.controller.step(self.x_hat_.copy(), t, r), dtype=float)
-        self.estimator.advance(np.clip(u, -self.limits.upper, self.limits.upper))
+        self.estimator.advance(np.clip(u, -self.limits_.upper, self.limits_.upper))
         return u
 
     def set_rider_lean(self, lean: float) -> None:

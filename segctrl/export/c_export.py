@@ -39,7 +39,7 @@ def c_files(controller: Any, name: str, precision: str = "double", description: 
         raise ExportError(f"controller {controller.name!r} cannot be exported to C: {why}")
     from segctrl.export.common import encoder_step
 
-    return generate_c(form, controller.limits, name, precision=precision, description=description,
+    return generate_c(form, controller.limits_, name, precision=precision, description=description,
                       encoder_step=encoder_step(controller))
 
 

@@ -48,8 +48,7 @@ NONLINEAR_ESTIMATORS: dict[str, str] = {
 
 def is_sensor_loop(controller: Any) -> bool:
     """Whether the controller measures through sensors (a loop on an estimator)."""
-    sensors = getattr(controller, "sensors", None)
-    return callable(sensors) and sensors() is not None
+    return controller.sensors() is not None
 
 
 def encoder_step(controller: Any) -> float | None:

@@ -85,7 +85,7 @@ def matlab_data(design: Any) -> dict[str, Any]:
     else:
         poles = np.linalg.eigvals(sampled_closed_loop_matrix(disc, form))
         w_names = list(CONTROLLER_INPUTS)
-    lim = ctrl.limits
+    lim = ctrl.limits_
     return {**extra,
         "design": str(design.name), "controller": str(ctrl.name),
         "plant_A": plant.A, "plant_B": plant.B, "plant_C": plant.C, "plant_D": plant.D,

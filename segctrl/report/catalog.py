@@ -74,7 +74,7 @@ class ControllerEntry:
     def type(self) -> str:
         """The controller's type name ("lqr", "open_loop", ...)."""
         if self.controller is not None:
-            return str(getattr(self.controller, "name", self.key))
+            return str(self.controller.name)
         return self.key
 
 

@@ -152,7 +152,7 @@ class ControllerChoice:
         path = f"{klass.__module__}:{klass.__qualname__}"
         params = controller.get_params()
         digest = hashlib.sha256(pickle.dumps((path, params))).hexdigest()
-        name = str(getattr(controller, "name", klass.__name__))
+        name = str(controller.name)
         return cls(label or name, name, {}, None, path, params, digest)
 
     def build(self, params: Any) -> Any:
@@ -494,9 +494,7 @@ def describe_controller(controller: Any) -> dict[str, Any]:
     from segctrl.robustness.store import jsonable
 
     klass = type(controller)
-    get_params = getattr(controller, "get_params", None)  # duck-typed controllers may have none
-    return {"class": f"{klass.__module__}:{klass.__qualname__}",
-            "params": jsonable(get_params()) if callable(get_params) else None}
+    return {"class": f"{klass.__module__}:{klass.__qualname__}", "params": jsonable(controller.get_params())}
 
 
 def fingerprint(design: Design, seed: int, t_end: float, evaluator: str) -> dict[str, Any]:
@@ -676,9 +674,8 @@ def run_campaign(
         built = c.build(design.params)
         linear[c.label] = bool(built.is_linear)
         described[c.label] = describe_controller(built)
-        dts.append(float(getattr(built, "dt", 0.01) or 0.01))
-        make_batch = getattr(built, "batch_policy", None)
-        batched = not linear[c.label] and callable(make_batch) and make_batch() is not None
+        dts.append(float(built.dt))
+        batched = not linear[c.label] and built.batch_policy() is not None
         chunk[c.label] = min(cs, cs if linear[c.label] else BATCH_CHUNK if batched else NONLINEAR_CHUNK)
     ex = executor if executor is not None else SerialExecutor()
     n_stepped = sum(1 for v in linear.values() if not v)

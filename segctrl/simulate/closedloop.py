@@ -54,8 +54,7 @@ def is_batched(controller: Any) -> bool:
     form and its ``batch_policy()`` gives a policy (the MPCs; :func:`simulate_batch`)."""
     if controller.linear_form() is not None:
         return False
-    make = getattr(controller, "batch_policy", None)
-    return callable(make) and make() is not None
+    return controller.batch_policy() is not None
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -67,7 +66,7 @@ def _controller_timing(controller: Any) -> tuple[Any, float, InputLimits, str]:
     dt = float(form.dt if form is not None else controller.dt)
     if not (math.isfinite(dt) and dt > 0):
         raise ParameterError(f"controller dt = {dt!r} s: must be finite and > 0")
-    limits = controller.limits or InputLimits()
+    limits = controller.limits_
     return form, dt, limits, str(controller.name)
 
 
@@ -346,8 +345,7 @@ def simulate_batch(
     elif engine == "numba":
         raise ParameterError("engine = 'numba' needs a linear controller on the ideal plant; "
                              "use engine='numpy' or 'auto'")
-    make_batch = getattr(controller, "batch_policy", None) if form is None else None
-    batch_policy = make_batch() if callable(make_batch) else None  # e.g. the linear MPC's, all runs at once
+    batch_policy = controller.batch_policy() if form is None else None  # e.g. the linear MPC's, all runs at once
     engine_used = "numba" if use_numba else ("numpy" if form is not None else
                                              ("batch" if batch_policy is not None else "step"))
     raws, trajs, extras = [], [], []

@@ -278,7 +278,7 @@ class StepPolicy(Policy):
         if not np.all(np.isfinite(u)):
             from segctrl.errors import ControllerError
 
-            raise ControllerError(f"controller {getattr(self.controller, 'name', '?')!r} returned a non-finite "
+            raise ControllerError(f"controller {self.controller.name!r} returned a non-finite "
                                   f"input {u[0].tolist()} at t = {t:.4f} s")
         return u
 

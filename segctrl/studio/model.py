@@ -152,7 +152,7 @@ def controller_schema(kind: str) -> dict[str, tuple[str, str]]:
     from segctrl.controllers.settings import COMMON_SETTINGS
 
     cls = controller_class(kind)
-    schema = dict(getattr(cls, "SETTINGS", {}) or {})
+    schema = dict(cls.SETTINGS)
     settings_class = getattr(cls, "settings_class", None)
     if not schema and settings_class is not None:  # the MPCs: the fields of their settings dataclass
         defaults = settings_class()
@@ -529,7 +529,7 @@ def responses(design: Any, controller: Any = None,
             runs[name] = _run_view(simulate(ctrl, design.params, sc), ctrl)
             if progress:
                 progress(i + 1, len(scen))
-    lim = ctrl.limits
+    lim = ctrl.limits_
     return {"runs": runs, "limits": {"thrust_max": lim.thrust_max, "beta_max": lim.beta_max},
             "labels": dict(RESPONSE_SCENARIOS)}
 

@@ -70,7 +70,7 @@ def _plant(entry: ControllerEntry) -> Any:
 
 
 def _form(entry: ControllerEntry, sensors_ok: bool = False) -> Any:
-    form = entry.controller.linear_form() if hasattr(entry.controller, "linear_form") else None
+    form = entry.controller.linear_form()
     if form is None:
         raise SectionUnavailable(f"{entry.label} is not linear (no linear form): loop analysis does not apply; "
                                  "its nonlinear responses and Monte Carlo results are below")
@@ -115,7 +115,7 @@ def settings_summary(summary: dict[str, Any]) -> tuple[dict[str, Any], bool]:
 def _part_gains(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     summary = e.controller.summary()
     shown, dropped = settings_summary(summary)
-    lim = e.controller.limits
+    lim = e.controller.limits_
     sec.add(Table(["setting / gain", "value"], gains_rows(shown),
                   caption=f"{e.label}: design settings and gains (controller.summary())"
                           + ("; solve-time statistics are under 'Solve times', from the report's runs"

@@ -38,8 +38,8 @@ PANELS = (
 
 def capability(controller: Any) -> str:
     """What a controller can and cannot do with a speed command, in words."""
-    note = str(getattr(controller, "speed_note", ""))
-    if getattr(controller, "tracks_speed", False):
+    note = str(controller.speed_note)
+    if controller.tracks_speed:
         return f"follows a speed command ({note})" if note else "follows a speed command"
     return f"does not follow a speed command ({note})" if note else "does not follow a speed command"
 
@@ -87,7 +87,7 @@ def recommendation_rows(ctx: ReportContext) -> list[dict[str, Any]]:
             "ride_push_time": t_push, "ride_max_speed_before_push": before,
             "ride_speed_tracking_rms": ride_v["speed_tracking_rms"],
             "tilt_ok": tilt_v["ok"], "tilt_failed": tilt_v["failed"],
-            "tracks_speed": bool(getattr(e.controller, "tracks_speed", False)),
+            "tracks_speed": bool(e.controller.tracks_speed),
             "capability": capability(e.controller),
         }
         s = (mc or {}).get("controllers", {}).get(e.key)

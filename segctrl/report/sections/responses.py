@@ -144,7 +144,7 @@ def controller_runs(ctx: ReportContext, e: ControllerEntry) -> dict[str, tuple[A
         from segctrl.simulate.closedloop import simulate_batch
         scen = scenarios()
         plant = plant_for(ctx, e.params)
-        linear = e.controller.linear_form() is not None if hasattr(e.controller, "linear_form") else False
+        linear = e.controller.linear_form() is not None
         if linear and plant is None:
             b = simulate_batch(e.controller, e.params, list(scen.values()), keep_trajectories=True)
             return {name: (b.run(i), np.zeros(0)) for i, name in enumerate(scen)}
@@ -174,9 +174,8 @@ def run_verdict(run: Any, controller: Any) -> dict[str, Any]:
     scenario = run.scenario if run.scenario is not None else Scenario()
     commanded = bool(BatchScenario.from_scenario(scenario).commanded[0])
     return verdict(run.metrics, VerdictCriteria.of(scenario), commanded=commanded,
-                   tracks_speed=bool(getattr(controller, "tracks_speed", False)),
-                   controller=str(getattr(controller, "name", "controller")),
-                   note=str(getattr(controller, "speed_note", "")))
+                   tracks_speed=bool(controller.tracks_speed), controller=str(controller.name),
+                   note=str(controller.speed_note))
 
 
 def _metric_row(name: str, m: dict[str, Any]) -> list[Any]:
@@ -191,7 +190,7 @@ def responses_part(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None
     """Small-signal steps and large nonlinear runs with limits, on the nonlinear plant."""
     from segctrl.plotting.responses import plot_responses
 
-    lim = e.controller.limits
+    lim = e.controller.limits_
     limits = {"thrust_max": lim.thrust_max, "beta_max": lim.beta_max}
     rows = []
     out = {}
