@@ -88,7 +88,7 @@ class StepOnly(Controller):
         self.inner = inner
         self.name = name
         self.dt = inner.dt
-        self.limits = inner.limits
+        self.limits, self.limits_ = inner.limits, inner.limits_
         self.runs_: deque[list[np.ndarray]] = deque(maxlen=self.KEEP_RUNS)
 
     def reset(self) -> None:

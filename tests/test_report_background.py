@@ -139,7 +139,7 @@ def test_tilt_probe_is_the_static_bound(params):
     root = Path(__file__).resolve().parents[1]
     a1 = params.base_mass + params.wheel_inertia / params.wheel_radius**2 + params.rider_mass
     lqr = LQR(params)  # F_T only
-    assert tilt_probe(lqr, params) == pytest.approx(np.arctan(lqr.limits.thrust_max / (a1 * params.gravity)))
+    assert tilt_probe(lqr, params) == pytest.approx(np.arctan(lqr.limits_.thrust_max / (a1 * params.gravity)))
     d = load_design(root / "designs" / "mpc_linear.toml")
     mpc = controller_from_design(d, params)  # F_T + beta
     lim = mpc.limits_

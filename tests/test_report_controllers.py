@@ -92,7 +92,7 @@ def test_recommendation_peak_thrust_is_what_the_lqr_itself_asked_for(report):
         rec = StepOnly(lqr, name="lqr")
         res = simulate(rec, None, scenario)
         own = rec.outputs()
-        assert_within_limits(own, lqr.limits)
+        assert_within_limits(own, lqr.limits_)
         applied = own[: len(res.inputs) - 1]  # the last is the command at t_end (or the tip), not applied
         peaks[name] = float(np.abs(applied[:, 0]).max())
         assert s["sections"]["controller-lqr"]["scenarios"][name]["peak_thrust"] == pytest.approx(peaks[name],

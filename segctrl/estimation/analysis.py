@@ -83,7 +83,7 @@ def output_feedback(loop: Any, model: Any, params: Any) -> dict[str, Any]:
     from segctrl.controllers.common import driven_inputs
 
     form = loop.linear_form()
-    beta = float(getattr(loop.estimator, "beta", 0.0))
+    beta = float(loop.estimator.beta)
     C, D, _ = loop.sensors().linear_output(model, params.gravity, theta_star=-beta)
     poles = np.linalg.eigvals(output_feedback_matrix(model, C, D, form))
     names = driven_inputs(loop.controller.linear_form())

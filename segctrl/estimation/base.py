@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -127,10 +127,18 @@ class Estimator(KeywordParams, ABC):
         Short identifier used in designs, CLI and tables ("kalman", "complementary", ...).
     dt : float
         Sample time (s).
+    beta : float
+        Nominal rider lean (rad) the estimator is designed at (the equilibrium pitch is -beta).
+
+    Every optional hook has its default here (:meth:`linear_form`, :meth:`estimated_states`,
+    :meth:`unestimated_reason`, :attr:`SETTINGS`), so callers call it and never probe for it.
     """
 
     name: str = "estimator"
     dt: float = 0.01
+    beta: float = 0.0
+    #: The keyword settings of a design file's ``[estimator]`` table: ``{key: (kind, description)}``.
+    SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {}
 
     @abstractmethod
     def reset(self) -> None:

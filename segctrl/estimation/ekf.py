@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.controllers.common import check_number
+from segctrl.errors import ControllerError
 from segctrl.estimation.base import Estimator
 from segctrl.estimation.common import design_inputs, fitted_channels
 from segctrl.estimation.kalman import KalmanFilter
@@ -72,7 +73,11 @@ class ExtendedKalmanFilter(Estimator):
         self.bias_walk = bias_walk
         walk = 20.0 * self.sensors_.gyro.bias_random_walk if bias_walk is None else \
             check_number("bias_walk", bias_walk, minimum=0.0, strict=True)
-        self.n_sub = int(check_number("n_sub", n_sub, minimum=1, maximum=100))
+        self.n_sub = n_sub
+        steps = check_number("n_sub", n_sub, minimum=1, maximum=100)
+        if steps != int(steps):
+            raise ControllerError(f"n_sub = {n_sub!r}: expected a whole number of RK4 steps, 1 to 100")
+        self.n_sub_ = int(steps)
         self.channels = channels
         self.channels_ = fitted_channels(self.name, self.sensors_, channels, self.CHANNELS)
         sel = [self.CHANNELS.index(ch) for ch in self.channels_]
@@ -83,9 +88,9 @@ class ExtendedKalmanFilter(Estimator):
                                 beta=self.beta).P_
         f = IdealPlant(self.params_).casadi_rhs()
         xi, u, p = ca.SX.sym("xi", 5), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
-        h = self.dt / self.n_sub
+        h = self.dt / self.n_sub_
         s = xi[:4]
-        for _ in range(self.n_sub):
+        for _ in range(self.n_sub_):
             k1 = f(s, u)
             k2 = f(s + 0.5 * h * k1, u)
             k3 = f(s + 0.5 * h * k2, u)
@@ -136,5 +141,5 @@ class ExtendedKalmanFilter(Estimator):
         self._p = u
 
     def summary(self) -> dict[str, Any]:
-        return {"estimator": self.name, "dt": self.dt, "n_sub": self.n_sub, "jacobians": "casadi AD",
+        return {"estimator": self.name, "dt": self.dt, "n_sub": self.n_sub_, "jacobians": "casadi AD",
                 "channels": list(self.channels_)}

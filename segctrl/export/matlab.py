@@ -74,7 +74,7 @@ def matlab_data(design: Any) -> dict[str, Any]:
         from segctrl.estimation.analysis import output_feedback_matrix
         from segctrl.sensors.model import SENSOR_CHANNELS
 
-        beta = float(getattr(ctrl.estimator, "beta", 0.0))
+        beta = float(ctrl.estimator.beta)
         C, D, _ = ctrl.sensors().linear_output(plant, design.params.gravity, theta_star=-beta)
         poles = np.linalg.eigvals(output_feedback_matrix(plant, C, D, form))
         names = [name for name, _ in SENSOR_CHANNELS]

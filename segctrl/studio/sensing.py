@@ -130,7 +130,7 @@ def output_feedback_views(design: Any, loop: Any) -> dict[str, Any] | None:
     out["report"] = rep
     out["poles"] = _poles_list([{"re": re, "im": im} for re, im in rep["closed_loop_poles"]], form.dt)
     # the loop the margins are computed on, broken at each driven input
-    beta = float(getattr(loop.estimator, "beta", 0.0))
+    beta = float(loop.estimator.beta)
     C, D, _ = loop.sensors().linear_output(plant, design.params.gravity, theta_star=-beta)
     w = frequency_grid(form.dt)
     for name in rep["margins"]:

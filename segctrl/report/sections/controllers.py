@@ -84,7 +84,7 @@ def _sensed(entry: ControllerEntry, plant: Any) -> tuple[Any, Any] | None:
     """(C, D) of the sensors linearized, for a loop on sensors; None for state feedback."""
     if entry.controller.sensors() is None:
         return None
-    beta = float(getattr(entry.controller.estimator, "beta", 0.0))
+    beta = float(entry.controller.estimator.beta)
     C, D, _ = entry.controller.sensors().linear_output(plant, entry.params.gravity, theta_star=-beta)
     return C, D
 
