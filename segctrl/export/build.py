@@ -12,11 +12,14 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
-from segctrl.export.c_linear import INT_FIELDS, U_FIELDS, W_FIELDS
+import numpy as np
+
 from segctrl.export.c_mpc import MPC_W_FIELDS
+from segctrl.export.c_parts import INT_FIELDS, U_FIELDS, W_FIELDS
 from segctrl.export.common import ExportError
 
 __all__ = ["STRICT_FLAGS", "CompiledController", "CompilerError", "compile_shared", "find_compiler"]
@@ -158,13 +161,11 @@ class CompiledController:
 
     def counter(self, what: str) -> int | None:
         """A counter the library exports as ``NAME_<what>()`` (the MPCs: ``fallbacks``, ``retries``), or None."""
-        import ctypes as _ct
-
         try:
             fn = getattr(self._lib, f"{self.name}_{what}")
         except AttributeError:
             return None
-        fn.restype = _ct.c_long
+        fn.restype = ctypes.c_long
         return int(fn())
 
     def reset(self) -> None:
@@ -185,8 +186,6 @@ class CompiledController:
 
     def _count(self, reading: Any) -> Any:
         """The encoder count(s) of reading(s) in m: exact, or an ExportError (a reading off the count grid)."""
-        import numpy as np
-
         q = self.encoder_step
         r = np.asarray(reading, dtype=float)
         counts = np.rint(r / q)
@@ -204,10 +203,6 @@ class CompiledController:
         the MPC), fill a ``NAME_input`` array in the struct's own layout (the encoder's column, in m,
         as its count).
         """
-        import time
-
-        import numpy as np
-
         dtype = np.float64 if self.precision == "double" else np.float32
         W = np.asarray(W, dtype=float)
         nf = len(self.input_fields)

@@ -12,7 +12,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from segctrl.export.common import ExportError, c_identifier
+from segctrl.export.c_linear import generate_c, input_fields
+from segctrl.export.c_mpc import MPC_W_FIELDS, generate_mpc_c
+from segctrl.export.c_nmpc import generate_nmpc_c
+from segctrl.export.common import ExportError, c_identifier, encoder_step, exportable_controller, is_sensor_loop
+from segctrl.io import atomic_write_text, check_writable
 
 __all__ = ["NOT_EXPORTABLE", "c_files", "export_c"]
 
@@ -23,22 +27,14 @@ NOT_EXPORTABLE: dict[str, str] = {}
 
 def c_files(controller: Any, name: str, precision: str = "double", description: str = "") -> dict[str, str]:
     """The generated files of a controller, or an ExportError saying which controller and why not."""
-    from segctrl.export.c_linear import generate_c
-
     form = controller.linear_form()
     if form is None and controller.name == "mpc_linear":
-        from segctrl.export.c_mpc import generate_mpc_c
-
         return generate_mpc_c(controller, name, precision=precision)
     if form is None and controller.name == "mpc_nonlinear":
-        from segctrl.export.c_nmpc import generate_nmpc_c
-
         return generate_nmpc_c(controller, name, precision=precision)
     if form is None:
         why = NOT_EXPORTABLE.get(controller.name, "it has no discrete linear state-space")
         raise ExportError(f"controller {controller.name!r} cannot be exported to C: {why}")
-    from segctrl.export.common import encoder_step
-
     return generate_c(form, controller.limits, name, precision=precision, description=description,
                       encoder_step=encoder_step(controller))
 
@@ -58,9 +54,6 @@ def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", nam
     ExportError
         The controller cannot be exported (which and why).
     """
-    from segctrl.export.common import exportable_controller, is_sensor_loop
-    from segctrl.io import atomic_write_text, check_writable
-
     check_writable(out_dir, "out_dir", folder=True)  # before any work
     ctrl = exportable_controller(design, "c")
     stem = c_identifier(name or design.name)
@@ -72,12 +65,8 @@ def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", nam
         written.append(str(out / fname))
     form = ctrl.linear_form()
     if form is not None:
-        from segctrl.export.c_linear import input_fields
-
         fields = list(input_fields(form)[0])
     else:
-        from segctrl.export.c_mpc import MPC_W_FIELDS
-
         fields = list(MPC_W_FIELDS)
     return {"target": "c", "name": stem, "controller": ctrl.name, "precision": precision, "dt": float(ctrl.dt),
             "n_states": form.n_states if form is not None else None,

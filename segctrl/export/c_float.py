@@ -34,14 +34,22 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.export.c_linear import actuator_lines, c_literal, lifecycle_lines, limit_steps
+from segctrl.export.c_parts import INT_FIELDS, SENSOR_W_FIELDS, W_FIELDS, actuator_lines, block, c_literal, limit_steps
 from segctrl.export.c_realize import encoder_shift
 from segctrl.export.common import ExportError
+from segctrl.export.template import render
 
-__all__ = ["MODES", "float_source"]
+__all__ = ["MODES", "float_body"]
 
 #: How rows are summed: "plain" (a direct float transcription), "dot2" (compensated, this module's).
 MODES = ("plain", "dot2")
+#: The exact transformations' C functions (templates ``linear_float_NAME.c.tmpl``), in their order in ``NAME.c``.
+HELPERS = ("acc", "acc_lo", "acc_small", "acc_const")
+#: The lines of a loop on the sensors that keep the last encoder count.
+COUNTER = {"counter_decl": "static int32_t n_prev;             /* last encoder count (0 after reset) */\n",
+           "counter_reset": "    n_prev = 0;\n", "counter_store": "    n_prev = n_now_i;\n",
+           "encoder_void": "    (void)dn; (void)n_last; (void)n_now;\n"}
+NO_COUNTER = dict.fromkeys(COUNTER, "")
 
 
 def _split(k: float) -> tuple[float, float, float, float]:
@@ -93,81 +101,17 @@ class _Rows:
         return out
 
 
-_HELPER_DOC = """
-/* Exact transformations: each rounding error recovered (float only; evaluated as written: no -ffast-math, no FMA
- * contraction).
- * The running sum is the pair s + c: each product's and each addition's rounding error goes to c. */"""
-_HELPERS = {
-    "acc": r"""static void acc(real_t *s, real_t *c, real_t k, real_t kh, real_t kl, real_t kr, real_t x)
-{
-    /* s + c += (k + kr) * x, with k = kh + kl split at generation (Dekker's TwoProduct) */
-    const real_t p = k * x;
-    const real_t t = SPLITTER * x;
-    const real_t xh = t - (t - x);
-    const real_t xl = x - xh;
-    const real_t ep = ((kh * xh - p) + kh * xl + kl * xh) + kl * xl;
-    const real_t sum = *s + p;          /* Knuth's TwoSum */
-    const real_t bb = sum - *s;
-    *c += ((*s - (sum - bb)) + (p - bb)) + (ep + kr * x);
-    *s = sum;
-}""",
-    "acc_lo": r"""static void acc_lo(real_t *s, real_t *c, real_t k, real_t x)
-{
-    *c += k * x;    /* a low part's term: a float's rounding below the sum's, summed with the errors */
-    (void)s;
-}""",
-    "acc_small": r"""static void acc_small(real_t *s, real_t *c, real_t kr, real_t x)
-{
-    *c += kr * x;   /* a gain below the float range: its residual is all there is */
-    (void)s;
-}""",
-    "acc_const": r"""static void acc_const(real_t *s, real_t *c, real_t k, real_t kr)
-{
-    const real_t sum = *s + k;          /* s + c += k + kr */
-    const real_t bb = sum - *s;
-    *c += ((*s - (sum - bb)) + (k - bb)) + kr;
-    *s = sum;
-}""",
-}
+Terms = list[tuple[float, str]]
 
 
-def float_source(form: Any, limits: Any, n: str, *, sensed: bool, encoder_step: float | None,
-                 mode: str = "dot2") -> list[str]:
-    """The lines of ``NAME.c`` after its ``#include`` (state, reset, init, step), all in float.
-
-    Parameters
-    ----------
-    form : DiscreteLinearForm
-    limits : InputLimits
-    n : str
-        The C prefix.
-    sensed : bool
-        A loop on the sensors: w[0] is the encoder's ``int32_t`` count ``in->encoder_counts``.
-    encoder_step : float, optional
-        Wheel travel per count (m); required with ``sensed``.
-    mode : {"plain", "dot2"}
-        "dot2": the compensated realization of the module docstring; "plain": a direct float
-        transcription (for comparison).
-    """
-    if mode not in MODES:
-        raise ExportError(f"mode = {mode!r}: expected one of {', '.join(MODES)}")
-    if sensed and not (encoder_step is not None and math.isfinite(encoder_step) and encoder_step > 0):
-        raise ExportError(f"encoder_step = {encoder_step!r}: a loop on the sensors needs the wheel travel per "
-                          "count (m, > 0)")
-    lit = lambda v: c_literal(v, "single")  # noqa: E731
-    rows = _Rows(mode)
-    pair = mode == "dot2"
-    nz = form.n_states
-    dt = float(form.dt)
-    mag, rate_step = limit_steps(limits, dt)
+def _w_terms(form: Any, sensed: bool, encoder_step: float | None) -> tuple[list[Terms], list[Terms]]:
+    """The operands of w and their gains in u and in the state update (for a loop on the sensors the encoder
+    goes by its count difference ``dn`` and last count ``n_last``, or by its count ``n_now``)."""
     Ac, Bc, Cc, Dc = (np.asarray(M, dtype=float) for M in (form.Ac, form.Bc, form.Cc, form.Dc))
-    Aw, bz, u0, z0 = (np.asarray(M, dtype=float) for M in (form.Aw, form.bz, form.u0, form.z0))
-    has_aw = bool(np.any(Aw != 0))
-    # the operands of w and their gains in u and in the state update
-    u_w: list[list[tuple[float, str]]] = [[], []]
-    z_w: list[list[tuple[float, str]]] = [[] for _ in range(nz)]
+    nz = form.n_states
+    u_w: list[Terms] = [[], []]
+    z_w: list[Terms] = [[] for _ in range(nz)]
     first = 0
-    shift = None
     if sensed:
         q = float(encoder_step)  # type: ignore[arg-type]
         shift = encoder_shift(Ac, Cc, Bc[:, 0], Dc[:, 0])
@@ -187,101 +131,129 @@ def float_source(form: Any, limits: Any, n: str, *, sensed: bool, encoder_step: 
             u_w[i].append((Dc[i, j], f"w[{j}]"))
         for i in range(nz):
             z_w[i].append((Bc[i, j], f"w[{j}]"))
-    z0_eff = z0  # the shift starts at n_{-1} = 0: the initial state is unchanged
+    return u_w, z_w
 
-    out: list[str] = []
-    add = out.append
-    add("")
-    add("typedef float real_t;")
+
+def _declarations(nz: int, pair: bool) -> dict[str, str]:
+    """The file's float type and its static state (a pair hi + lo in "dot2")."""
+    types = ["typedef float real_t;"]
+    state = []
     if pair:
-        add("#define SPLITTER 4097.0f   /* 2^12 + 1: Dekker's split of a float in two 12-bit halves */")
-    add("")
+        types.append("#define SPLITTER 4097.0f   /* 2^12 + 1: Dekker's split of a float in two 12-bit halves */")
     if nz:
-        add(f"static real_t z[{nz}];            /* controller state{' (hi)' if pair else ''} */")
+        state.append(f"static real_t z[{nz}];            /* controller state{' (hi)' if pair else ''} */")
         if pair:
-            add(f"static real_t z_lo[{nz}];         /* and its low part: the state is z + z_lo */")
-    add("static real_t u_prev[2];         /* last applied input (rate limit) */")
-    add("static int have_prev;              /* 0 until the first sample after reset */")
-    if sensed:
-        add("static int32_t n_prev;             /* last encoder count (0 after reset) */")
-    add("")
-    add("static real_t clip(real_t v, real_t lo, real_t hi)")
-    add("{")
-    add("    return v < lo ? lo : (v > hi ? hi : v);")
-    add("}")
-    helpers_at = len(out)
-    add("")
-    resets: list[str] = []
-    for i in range(nz):
-        hi = np.float32(z0_eff[i])
-        resets.append(f"    z[{i}] = {lit(float(hi))};")
+            state.append(f"static real_t z_lo[{nz}];         /* and its low part: the state is z + z_lo */")
+    return {"types": block([*types, ""]), "state": block(state)}
+
+
+def _resets(z0: Any, pair: bool) -> list[str]:
+    """The reset of the state to ``z0`` (the shift starts at n_{-1} = 0: the initial state is unchanged)."""
+    out = []
+    for i, v in enumerate(np.asarray(z0, dtype=float)):
+        hi = np.float32(v)
+        out.append(f"    z[{i}] = {c_literal(float(hi), 'single')};")
         if pair:
-            resets.append(f"    z_lo[{i}] = {lit(float(np.float32(z0_eff[i] - float(hi))))};")
-    out += lifecycle_lines(n, resets, lit, sensed=sensed)
-    if sensed:
-        add("    /* the encoder: the exact difference of counts, the last count (floats exact below 2^24 counts) */")
-        add("    const int32_t n_now_i = in->encoder_counts;")
-        add("    const real_t dn = (real_t)(n_now_i - n_prev);")
-        add("    const real_t n_last = (real_t)n_prev;")
-        add("    const real_t n_now = (real_t)n_now_i;")
-        add("    const real_t w[5] = {0.0f, in->gyro, in->accel_t, in->accel_n, in->speed_command};")
-    else:
-        add("    const real_t w[5] = {in->x, in->x_dot, in->theta, in->theta_dot, in->speed_command};")
-    add("    real_t u[2], u_sat[2];")
+            out.append(f"    z_lo[{i}] = {c_literal(float(np.float32(v - float(hi))), 'single')};")
+    return out
+
+
+def _locals(nz: int, pair: bool, has_aw: bool) -> list[str]:
+    """The step's local variables beside ``u`` and ``u_sat``."""
+    out = []
     if pair:
-        add("    real_t u_lo[2], s, c;" if has_aw else "    real_t s, c;")
+        out.append("    real_t u_lo[2], s, c;" if has_aw else "    real_t s, c;")
     if nz:
-        add(f"    real_t z_next[{nz}];")
+        out.append(f"    real_t z_next[{nz}];")
         if pair:
-            add(f"    real_t z_next_lo[{nz}];")
-        add("    int i;")
-    add("    (void)w;")
-    if sensed:
-        add("    (void)dn; (void)n_last; (void)n_now;")
-    add("    /* 1. u = Dc w + u0 + Cc z */")
+            out.append(f"    real_t z_next_lo[{nz}];")
+        out.append("    int i;")
+    return out
+
+
+def _u_rows(form: Any, rows: _Rows, u_w: list[Terms], has_aw: bool) -> list[str]:
+    """``u = Dc w + u0 + Cc z`` (the state as its pair in "dot2"; ``u_lo`` kept for the anti-windup)."""
+    nz = form.n_states
+    Cc, u0 = np.asarray(form.Cc, dtype=float), np.asarray(form.u0, dtype=float)
+    out = []
     for i in range(2):
         terms = list(u_w[i]) + [(Cc[i, j], f"z[{j}]") for j in range(nz)]
-        if pair:
+        if rows.mode == "dot2":
             terms += [(Cc[i, j], f"z_lo[{j}]") for j in range(nz)]
-        for line in rows.sum_lines(f"u[{i}]", f"u_lo[{i}]" if has_aw else None, terms, float(u0[i])):
-            add(f"    {line}")
-    for line in actuator_lines(mag, rate_step, lit):
-        add(line)
-    if nz:
-        add("    /* 3. z+ = Ac z + Bc w + Aw (u_sat - u) + bz */")
-        if has_aw:
-            # the limits' cut of the output, as the engine's u_sat - u: zero where no limit acts (the
-            # output's own float rounding is not a limit), else measured from the pair u + u_lo
-            lo = " - u_lo[{j}]" if pair else ""
-            add("    {")
-            add("        const real_t aw[2] = {" + ", ".join(
-                f"u_sat[{j}] != u[{j}] ? (u_sat[{j}] - u[{j}]){lo.format(j=j)} : {lit(0.0)}" for j in range(2)) + "};")
-        ind = "        " if has_aw else "    "
-        for i in range(nz):
-            terms = [(Ac[i, j], f"z[{j}]") for j in range(nz)]
-            if pair:
-                terms += [(Ac[i, j], f"z_lo[{j}]") for j in range(nz)]
-            terms += z_w[i]
-            if has_aw:
-                terms += [(Aw[i, j], f"aw[{j}]") for j in range(2)]
-            for line in rows.sum_lines(f"z_next[{i}]", f"z_next_lo[{i}]", terms, float(bz[i])):
-                add(f"{ind}{line}")
-        if has_aw:
-            add("    }")
-        add(f"    for (i = 0; i < {nz}; ++i) z[i] = z_next[i];")
-        if pair:
-            add(f"    for (i = 0; i < {nz}; ++i) z_lo[i] = z_next_lo[i];")
-    add("    /* 4. output */")
-    if sensed:
-        add("    n_prev = n_now_i;")
-    add("    u_prev[0] = u_sat[0];")
-    add("    u_prev[1] = u_sat[1];")
-    add("    have_prev = 1;")
-    add("    out->F_T = u_sat[0];")
-    add("    out->beta = u_sat[1];")
-    add("}")
-    body = "\n".join(out[helpers_at:])
-    used = [name for name in _HELPERS if f" {name}(&s" in body]
-    if used:
-        out[helpers_at:helpers_at] = [*_HELPER_DOC.splitlines(), *"\n\n".join(_HELPERS[k] for k in used).splitlines()]
+        out += [f"    {line}" for line in rows.sum_lines(f"u[{i}]", f"u_lo[{i}]" if has_aw else None, terms,
+                                                         float(u0[i]))]
     return out
+
+
+def _update(form: Any, rows: _Rows, z_w: list[Terms], has_aw: bool) -> str:
+    """The state update block ``z+ = Ac z + Bc w + Aw (u_sat - u) + bz`` (none without a state)."""
+    nz = form.n_states
+    if not nz:
+        return ""
+    Ac, Aw, bz = (np.asarray(M, dtype=float) for M in (form.Ac, form.Aw, form.bz))
+    pair = rows.mode == "dot2"
+    ind = "        " if has_aw else "    "
+    lines = []
+    for i in range(nz):
+        terms = [(Ac[i, j], f"z[{j}]") for j in range(nz)]
+        if pair:
+            terms += [(Ac[i, j], f"z_lo[{j}]") for j in range(nz)]
+        terms += z_w[i]
+        if has_aw:
+            terms += [(Aw[i, j], f"aw[{j}]") for j in range(2)]
+        lines += [f"{ind}{line}" for line in rows.sum_lines(f"z_next[{i}]", f"z_next_lo[{i}]", terms, float(bz[i]))]
+    state_rows = block(lines)
+    if has_aw:
+        # the limits' cut of the output, as the engine's u_sat - u: zero where no limit acts (the
+        # output's own float rounding is not a limit), else measured from the pair u + u_lo
+        lo = {f"lo_{j}": f" - u_lo[{j}]" if pair else "" for j in range(2)}
+        state_rows = render("linear_float_windup.c.tmpl", zero=rows.lit(0.0), rows=state_rows, **lo)
+    return render("linear_update_pair.c.tmpl" if pair else "linear_update.c.tmpl", rows=state_rows, nz=str(nz))
+
+
+def _helpers(step: str) -> str:
+    """The exact transformations the step calls, with their comment (none in "plain")."""
+    used = [name for name in HELPERS if f" {name}(&s" in step]
+    if not used:
+        return ""
+    return render("linear_float_helpers.c.tmpl") + "\n".join(render(f"linear_float_{name}.c.tmpl") for name in used)
+
+
+def float_body(form: Any, limits: Any, *, sensed: bool, encoder_step: float | None,
+               mode: str = "dot2") -> dict[str, str]:
+    """The fields of ``NAME.c``'s skeleton (:func:`segctrl.export.c_parts.c_source`) for the float step.
+
+    Parameters
+    ----------
+    form : DiscreteLinearForm
+    limits : InputLimits
+    sensed : bool
+        A loop on the sensors: w[0] is the encoder's ``int32_t`` count ``in->encoder_counts``.
+    encoder_step : float, optional
+        Wheel travel per count (m); required with ``sensed``.
+    mode : {"plain", "dot2"}
+        "dot2": the compensated realization of the module docstring; "plain": a direct float
+        transcription (for comparison).
+    """
+    if mode not in MODES:
+        raise ExportError(f"mode = {mode!r}: expected one of {', '.join(MODES)}")
+    if sensed and not (encoder_step is not None and math.isfinite(encoder_step) and encoder_step > 0):
+        raise ExportError(f"encoder_step = {encoder_step!r}: a loop on the sensors needs the wheel travel per "
+                          "count (m, > 0)")
+    rows = _Rows(mode)
+    lit = rows.lit
+    pair = mode == "dot2"
+    nz = form.n_states
+    mag, rate_step = limit_steps(limits, float(form.dt))
+    has_aw = bool(np.any(np.asarray(form.Aw, dtype=float) != 0))
+    u_w, z_w = _w_terms(form, sensed, encoder_step)
+    counter = COUNTER if sensed else NO_COUNTER
+    # the encoder's entry of w is not read: its count goes by dn, n_last or n_now
+    reads = [lit(0.0) if f in INT_FIELDS else f"in->{f}" for f in (SENSOR_W_FIELDS if sensed else W_FIELDS)]
+    step = render("linear_step_single.c.tmpl", encoder=render("linear_float_encoder.c.tmpl") if sensed else "",
+                  reads=", ".join(reads), locals=block(_locals(nz, pair, has_aw)),
+                  encoder_void=counter["encoder_void"], u_rows=block(_u_rows(form, rows, u_w, has_aw)),
+                  actuator=block(actuator_lines(mag, rate_step, lit)), update=_update(form, rows, z_w, has_aw))
+    return {"real": "real_t", "zero": lit(0.0), **_declarations(nz, pair), "helpers": _helpers(step),
+            "resets": block(_resets(form.z0, pair)), "step": step,
+            **{k: counter[k] for k in ("counter_decl", "counter_reset", "counter_store")}}

@@ -17,136 +17,45 @@ headers -- and not even libm), ``example_main.c`` (a minimal main loop) and ``RE
 terms (an exact simplification: adding ``0 * w`` changes no finite sum), with every
 constant written as the shortest decimal that reads back as the same double (or float with
 ``precision = "single"``, where the whole step then runs in float).
+
+The C text is in the template files ``templates/linear*.tmpl`` (:mod:`segctrl.export.template`);
+this module computes what fills them: the rows of the step, the I/O members, the limits.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from segctrl.export.c_float import float_body
+from segctrl.export.c_parts import (
+    INT_FIELDS,
+    PRECISIONS,
+    SENSOR_W_FIELDS,
+    U_DOCS,
+    U_FIELDS,
+    W_DOCS,
+    W_FIELDS,
+    actuator_lines,
+    block,
+    c_literal,
+    c_source,
+    input_fields,
+    limit_steps,
+    phrase,
+)
 from segctrl.export.common import ExportError, c_identifier
-from segctrl.sensors.model import SENSOR_CHANNELS
+from segctrl.export.template import render
 
-__all__ = ["INT_FIELDS", "PRECISIONS", "SENSOR_W_FIELDS", "actuator_lines", "c_literal", "generate_c", "input_fields",
-           "lifecycle_lines", "limit_steps"]
+__all__ = ["INT_FIELDS", "PRECISIONS", "SENSOR_W_FIELDS", "U_DOCS", "U_FIELDS", "W_DOCS", "W_FIELDS",
+           "actuator_lines", "c_literal", "generate_c", "input_fields", "limit_steps"]
 
-PRECISIONS = ("double", "single")
-W_FIELDS = ("x", "x_dot", "theta", "theta_dot", "speed_command")
-W_DOCS = ("position (m)", "forward speed (m/s)", "pitch, forward positive (rad)", "pitch rate (rad/s)",
-          "speed command (m/s)")
-#: The input of a loop on the sensors (a linear controller joined with its linear estimator).
-#: The encoder comes as its count (``int32_t``); the step's travel per count turns it into the sensor
-#: model's wheel travel (m).
-SENSOR_W_FIELDS = ("encoder_counts", *(name for name, _ in SENSOR_CHANNELS[1:]), "speed_command")
-SENSOR_W_DOCS = ("encoder count, signed 32 bit: wheel travel R * wheel angle = count * ENCODER_STEP (m)",
-                 "pitch rate from the gyro, as read: bias included (rad/s)",
-                 "accelerometer, specific force along the body's forward axis (m/s^2)",
-                 "accelerometer, specific force along the body axis (m/s^2)", "speed command (m/s)")
-#: The input fields that are integers (``int32_t``), not reals.
-INT_FIELDS = ("encoder_counts",)
-U_FIELDS = ("F_T", "beta")
-U_DOCS = ("thrust F_T (N), after the limits", "lean offset beta (rad), after the limits")
-
-
-def c_literal(value: float, precision: str = "double") -> str:
-    """``value`` as a C floating literal that reads back exactly (double) or as the same float (single)."""
-    v = float(value)
-    if not math.isfinite(v):
-        raise ExportError(f"constant {v!r}: only finite constants can be written to C")
-    if precision == "single":
-        text = str(np.float32(v))  # the shortest decimal that reads back as the same float
-        return (text if any(c in text for c in ".e") else text + ".0") + "f"
-    return repr(v)
-
-
-
-def actuator_lines(mag: list[float], rate_step: list[float], lit: Any) -> list[str]:
-    """The C step's actuator block, as the engine applies it: the rate limit from the last applied
-    input (none at the first sample), then the magnitude limit, from ``u`` into ``u_sat``.
-
-    Parameters
-    ----------
-    mag : list of float
-        |F_T| (N) and |beta| (rad) limits; inf for none.
-    rate_step : list of float
-        The largest change per sample (N, rad): rate limit times dt; inf for none.
-    lit : callable
-        A float's C literal in the step's precision.
-
-    Returns
-    -------
-    list of str
-        Indented C lines.
-    """
-    out = ["    /* 2. actuator: rate limit from the last applied input (none at the first sample), then magnitude */"]
-    for i in range(2):
-        src = f"u[{i}]"
-        if math.isfinite(rate_step[i]):
-            step = lit(rate_step[i])
-            out.append(f"    u_sat[{i}] = have_prev ? clip({src}, u_prev[{i}] - {step}, u_prev[{i}] + {step}) : {src};")
-            src = f"u_sat[{i}]"
-        if math.isfinite(mag[i]):
-            out.append(f"    u_sat[{i}] = clip({src}, -{lit(mag[i])}, {lit(mag[i])});")
-        elif src != f"u_sat[{i}]":
-            out.append(f"    u_sat[{i}] = {src};")
-    return out
-
-
-def limit_steps(limits: Any, dt: float) -> tuple[list[float], list[float]]:
-    """The input limits as the C step applies them: magnitudes and the largest change per sample.
-
-    Parameters
-    ----------
-    limits : InputLimits-like
-        ``thrust_max`` (N), ``beta_max`` (rad), ``thrust_rate_max`` (N/s), ``beta_rate_max``
-        (rad/s); inf for none.
-    dt : float
-        Sample time (s).
-
-    Returns
-    -------
-    mag, rate_step : list of float
-        [|F_T| (N), |beta| (rad)] and, as the engine, rate times dt [N, rad].
-    """
-    mag = [float(limits.thrust_max), float(limits.beta_max)]
-    rate_step = [float(limits.thrust_rate_max) * dt, float(limits.beta_rate_max) * dt]
-    return mag, rate_step
-
-
-def lifecycle_lines(n: str, state_resets: list[str], lit: Any, *, sensed: bool = False) -> list[str]:
-    """The C library's ``NAME_reset`` and ``NAME_init``, and the opening of ``NAME_step``.
-
-    Parameters
-    ----------
-    n : str
-        The C identifier (the functions' prefix).
-    state_resets : list of str
-        The indented lines that set the controller state to its initial value.
-    lit : callable
-        A float's C literal in the step's precision.
-    sensed : bool
-        The loop reads the encoder's count: the reset also clears the last count ``n_prev``.
-
-    Returns
-    -------
-    list of str
-    """
-    out = [f"void {n}_reset(void)", "{", *state_resets,
-           f"    u_prev[0] = {lit(0.0)};", f"    u_prev[1] = {lit(0.0)};", "    have_prev = 0;"]
-    if sensed:
-        out.append("    n_prev = 0;")
-    return [*out, "}", "", f"void {n}_init(void)", "{", f"    {n}_reset();", "}", "",
-            f"void {n}_step(const {n}_input *in, {n}_output *out)", "{"]
-
-def input_fields(form: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """The ``NAME_input`` fields of a form and their documentation (with units): the four states and the
-    speed command, or for a loop on an estimator (``meta["measurement"] == "sensors"``) the sensor vector
-    [encoder, gyro, accel_t, accel_n] and the speed command."""
-    if form.meta.get("measurement") == "sensors":
-        return SENSOR_W_FIELDS, SENSOR_W_DOCS
-    return W_FIELDS, W_DOCS
+#: The example's readings at sample k, by input field (a 0.1 rad tilt, or gyro rate, at the first sample).
+SAMPLE_READINGS = {"x": "0", "x_dot": "0", "theta": "(k == 0) ? 0.1 : 0.0", "theta_dot": "0", "speed_command": "0",
+                   "encoder_counts": "0", "gyro": "(k == 0) ? 0.1 : 0.0", "accel_t": "0", "accel_n": "9.81"}
 
 
 def _sum(terms: list[tuple[float, str]], precision: str, lead: str | None = None) -> str:
@@ -173,75 +82,161 @@ def _check(form: Any) -> None:
             raise ExportError(f"controller form: {name} has non-finite entries; it cannot be written to C")
 
 
-def _double_source(form: Any, limits: Any, n: str, fields: tuple[str, ...], sensed: bool,
-                   encoder_step: float | None) -> list[str]:
-    """The lines of the double-precision ``NAME.c`` after its ``#include``: numpy's operations in numpy's order
-    (the encoder's count times the travel per count is the sensor model's reading to the bit)."""
-    precision = "double"
-    lit = lambda v: c_literal(v, precision)  # noqa: E731
-    nz = form.n_states
-    dt = float(form.dt)
-    mag, rate_step = limit_steps(limits, dt)
-    has_aw = bool(np.any(form.Aw != 0))
-    has_bz = bool(np.any(form.bz != 0))
-    lines: list[str] = []
-    add = lines.append
-    add("")
-    if nz:
-        add(f"static {n}_real z[{nz}];            /* controller state */")
-    add(f"static {n}_real u_prev[2];         /* last applied input (rate limit) */")
-    add("static int have_prev;              /* 0 until the first sample after reset */")
-    add("")
-    add(f"static {n}_real clip({n}_real v, {n}_real lo, {n}_real hi)")
-    add("{")
-    add("    return v < lo ? lo : (v > hi ? hi : v);")
-    add("}")
-    add("")
-    lines += lifecycle_lines(n, [f"    z[{i}] = {lit(form.z0[i])};" for i in range(nz)], lit)
-    reads = [f"(double)in->{f} * {lit(float(encoder_step))}" if f in INT_FIELDS else f"in->{f}"  # type: ignore[arg-type]
-             for f in fields]
-    add(f"    const {n}_real w[5] = {{{', '.join(reads)}}};")
-    add(f"    {n}_real u[2], u_sat[2];")
-    if nz:
-        add(f"    {n}_real z_next[{nz}];")
-        add("    int i;")
-    add("    (void)w; /* a controller may read none of them (open loop) */")
-    add("    /* 1. u = Dc w + u0 + Cc z */")
-    def group(*sums: str) -> str:  # (((a) + (b)) + (c)): numpy's order, each product sum on its own
-        out = sums[0]
-        for s in sums[1:]:
-            out = f"({out}) + ({s})"
-        return out
+def _group(*sums: str) -> str:
+    """``((a) + (b)) + (c)``: numpy's order of a row's sums, each product sum on its own."""
+    out = sums[0]
+    for s in sums[1:]:
+        out = f"({out}) + ({s})"
+    return out
 
+
+def _u_rows(form: Any, lit: Any) -> list[str]:
+    """``u = Dc w + u0 + Cc z``, in numpy's order."""
+    nz = form.n_states
+    out = []
     for i in range(2):
-        parts = [_sum([(form.Dc[i, j], f"w[{j}]") for j in range(5)], precision)]
+        parts = [_sum([(form.Dc[i, j], f"w[{j}]") for j in range(5)], "double")]
         if form.u0[i] != 0:
             parts.append(lit(form.u0[i]))
         if nz and np.any(form.Cc[i] != 0):
-            parts.append(_sum([(form.Cc[i, j], f"z[{j}]") for j in range(nz)], precision))
-        add(f"    u[{i}] = {group(*parts)};")
-    for line in actuator_lines(mag, rate_step, lit):
-        add(line)
-    if nz:
-        add("    /* 3. z+ = Ac z + Bc w + Aw (u_sat - u) + bz */")
-        for i in range(nz):
-            parts = [_sum([(form.Ac[i, j], f"z[{j}]") for j in range(nz)], precision)]
-            if np.any(form.Bc[i] != 0):
-                parts.append(_sum([(form.Bc[i, j], f"w[{j}]") for j in range(5)], precision))
-            if has_aw and np.any(form.Aw[i] != 0):
-                parts.append(_sum([(form.Aw[i, j], f"(u_sat[{j}] - u[{j}])") for j in range(2)], precision))
-            if has_bz and form.bz[i] != 0:
-                parts.append(lit(form.bz[i]))
-            add(f"    z_next[{i}] = {group(*parts)};")
-        add(f"    for (i = 0; i < {nz}; ++i) z[i] = z_next[i];")
-    add("    /* 4. output */")
-    add("    u_prev[0] = u_sat[0];")
-    add("    u_prev[1] = u_sat[1];")
-    add("    have_prev = 1;")
-    add("    out->F_T = u_sat[0];")
-    add("    out->beta = u_sat[1];")
-    add("}")
-    return lines
+            parts.append(_sum([(form.Cc[i, j], f"z[{j}]") for j in range(nz)], "double"))
+        out.append(f"    u[{i}] = {_group(*parts)};")
+    return out
+
+
+def _update(form: Any, lit: Any) -> str:
+    """The state update block ``z+ = Ac z + Bc w + Aw (u_sat - u) + bz`` (none without a state)."""
+    nz = form.n_states
+    if not nz:
+        return ""
+    has_aw, has_bz = bool(np.any(form.Aw != 0)), bool(np.any(form.bz != 0))
+    rows = []
+    for i in range(nz):
+        parts = [_sum([(form.Ac[i, j], f"z[{j}]") for j in range(nz)], "double")]
+        if np.any(form.Bc[i] != 0):
+            parts.append(_sum([(form.Bc[i, j], f"w[{j}]") for j in range(5)], "double"))
+        if has_aw and np.any(form.Aw[i] != 0):
+            parts.append(_sum([(form.Aw[i, j], f"(u_sat[{j}] - u[{j}])") for j in range(2)], "double"))
+        if has_bz and form.bz[i] != 0:
+            parts.append(lit(form.bz[i]))
+        rows.append(f"    z_next[{i}] = {_group(*parts)};")
+    return render("linear_update.c.tmpl", rows=block(rows), nz=str(nz))
+
+
+def _double_body(form: Any, limits: Any, n: str, fields: tuple[str, ...], encoder_step: float | None) -> dict[str, str]:
+    """The fields of ``NAME.c``'s skeleton for the double step: numpy's operations in numpy's order (the
+    encoder's count times the travel per count is the sensor model's reading to the bit)."""
+    lit = lambda v: c_literal(v, "double")  # noqa: E731
+    nz = form.n_states
+    mag, rate_step = limit_steps(limits, float(form.dt))
+    reads = [f"(double)in->{f} * {lit(float(encoder_step))}" if f in INT_FIELDS else f"in->{f}"  # type: ignore[arg-type]
+             for f in fields]
+    local = [f"    {n}_real z_next[{nz}];", "    int i;"] if nz else []
+    step = render("linear_step_double.c.tmpl", n=n, reads=", ".join(reads), locals=block(local),
+                  u_rows=block(_u_rows(form, lit)), actuator=block(actuator_lines(mag, rate_step, lit)),
+                  update=_update(form, lit))
+    state = [f"static {n}_real z[{nz}];            /* controller state */"] if nz else []
+    return {"real": f"{n}_real", "zero": lit(0.0), "types": "", "state": block(state), "counter_decl": "",
+            "helpers": "", "resets": block(f"    z[{i}] = {lit(form.z0[i])};" for i in range(nz)),
+            "counter_reset": "", "step": step, "counter_store": ""}
+
+
+@dataclass(frozen=True)
+class _Library:
+    """What the header, the example and the README of one export say."""
+
+    n: str
+    precision: str
+    description: str
+    form: Any
+    mag: list[float]
+    rate_step: list[float]
+    fields: tuple[str, ...]
+    docs: tuple[str, ...]
+    encoder_step: float
+
+    @property
+    def N(self) -> str:
+        """The macros' prefix."""
+        return self.n.upper()
+
+    @property
+    def sensed(self) -> bool:
+        return self.fields == SENSOR_W_FIELDS
+
+    @property
+    def real(self) -> str:
+        return "double" if self.precision == "double" else "float"
+
+    @property
+    def dt(self) -> float:
+        return float(self.form.dt)
+
+    def lit(self, v: float) -> str:
+        return c_literal(v, self.precision)
+
+    @property
+    def what(self) -> str:
+        nz, meta = self.form.n_states, self.form.meta
+        if self.sensed:
+            return (f"Linear controller with its estimator on the sensors, {nz} state(s) "
+                    f"({meta.get('controller_states', '?')} controller, {meta.get('estimator_states', '?')} estimator)")
+        return f"Discrete linear controller, {nz} state(s)"
+
+
+def _macros(lib: _Library) -> list[str]:
+    """The header's limits (and the encoder's travel per count) as macros."""
+    out = [f"#define {lib.N}_{key} {lib.lit(v)}   /* {what} */" if math.isfinite(v) else f"/* {what}: none */"
+           for key, v, what in (("THRUST_MAX", lib.mag[0], "|F_T| limit (N)"),
+                                ("BETA_MAX", lib.mag[1], "|beta| limit (rad)"))]
+    if lib.sensed:
+        step = lib.lit(lib.encoder_step)
+        out.append(f"#define {lib.N}_ENCODER_STEP {step}   /* wheel travel per encoder count (m) */")
+    return out
+
+
+def _member(ctype: str, field: str, doc: str) -> str:
+    """A struct member with its documentation, the comments aligned."""
+    return f'    {ctype} {field};{" " * max(1, 14 - len(field))}/* {doc} */'
+
+
+def _header(lib: _Library) -> str:
+    n = lib.n
+    inputs = [_member("int32_t" if f in INT_FIELDS else f"{n}_real", f, d)
+              for f, d in zip(lib.fields, lib.docs, strict=True)]
+    outputs = [_member(f"{n}_real", f, d) for f, d in zip(U_FIELDS, U_DOCS, strict=True)]
+    return render("linear.h.tmpl", n=n, N=lib.N, precision=lib.precision,
+                  description=lib.description or "segctrl controller", what=lib.what, dt=repr(lib.dt),
+                  hz=f"{1.0 / lib.dt:g}", includes="#include <stdint.h>\n\n" if lib.sensed else "", real=lib.real,
+                  dt_literal=lib.lit(lib.dt), nz=str(lib.form.n_states), macros=block(_macros(lib)),
+                  input_kind="Sensor readings" if lib.sensed else "Measurements", input_members=block(inputs),
+                  output_members=block(outputs))
+
+
+def _example_main(lib: _Library) -> str:
+    sample_read = " ".join(f"in->{f} = {SAMPLE_READINGS[f]};" for f in lib.fields)
+    return render("linear_example_main.c.tmpl", n=lib.n, N=lib.N, sample_read=sample_read)
+
+
+def _table(fields: tuple[str, ...], docs: tuple[str, ...]) -> list[str]:
+    return [f"| `{f}` | {d} |" for f, d in zip(fields, docs, strict=True)]
+
+
+def _readme(lib: _Library) -> str:
+    dt, N = lib.dt, lib.N
+    rates = ", ".join(f"{u}: {'none' if not math.isfinite(r) else f'{r / dt:g} per s'}"
+                      for u, r in zip(U_FIELDS, lib.rate_step, strict=True))
+    relative = phrase("linear_README_relative.md.tmpl") if lib.sensed else ""
+    return render(
+        "linear_README.md.tmpl", n=lib.n, description=lib.description or "A segctrl controller",
+        precision=lib.precision, what=lib.what, dt=f"{dt:g}", hz=f"{1.0 / dt:g}",
+        sensor_note=render("linear_README_sensors.md.tmpl", N=N, step=f"{lib.encoder_step:.9g}") if lib.sensed else "",
+        build_note=render("linear_README_single.md.tmpl", relative=relative) if lib.precision == "single" else "",
+        real=lib.real, input_rows=block(_table(lib.fields, lib.docs)), output_rows=block(_table(U_FIELDS, U_DOCS)),
+        w_list=", ".join(lib.fields), encoder_note=phrase("linear_README_encoder.md.tmpl", N=N) if lib.sensed else "",
+        rates=rates, thrust_max=f"{lib.mag[0]:g}", beta_max=f"{lib.mag[1]:g}",
+        windup="with" if bool(np.any(lib.form.Aw != 0)) else "no",
+        units="m, rad/s, m/s^2, m/s^2" if lib.sensed else "m, m/s, rad, rad/s")
 
 
 def generate_c(form: Any, limits: Any, name: str, *, precision: str = "double",
@@ -277,192 +272,17 @@ def generate_c(form: Any, limits: Any, name: str, *, precision: str = "double",
         raise ExportError(f"precision = {precision!r}: expected one of {', '.join(PRECISIONS)}")
     _check(form)
     n = c_identifier(name)
-    N = n.upper()
-    real = "double" if precision == "double" else "float"
-    lit = lambda v: c_literal(v, precision)  # noqa: E731
-    nz = form.n_states
-    dt = float(form.dt)
-    mag, rate_step = limit_steps(limits, dt)
-    has_aw = bool(np.any(form.Aw != 0))
     fields, docs = input_fields(form)
-    w_list = ", ".join(fields)
     sensed = fields == SENSOR_W_FIELDS
     if sensed and not (encoder_step is not None and math.isfinite(float(encoder_step)) and float(encoder_step) > 0):
         raise ExportError(f"encoder_step = {encoder_step!r}: a loop on the sensors reads the encoder's count and "
                           "needs the wheel travel per count (m, > 0)")
-    step = float(encoder_step) if encoder_step is not None else math.nan  # used only when sensed
-    what = (f"Linear controller with its estimator on the sensors, {nz} state(s) "
-            f"({form.meta.get('controller_states', '?')} controller, {form.meta.get('estimator_states', '?')} "
-            "estimator)") if sensed else f"Discrete linear controller, {nz} state(s)"
-
-    limit_macros = "\n".join(
-        f"#define {N}_{key} {lit(v)}   /* {what} */" if math.isfinite(v) else f"/* {what}: none */"
-        for key, v, what in (("THRUST_MAX", mag[0], "|F_T| limit (N)"), ("BETA_MAX", mag[1], "|beta| limit (rad)")))
-    enc_macro = (f"\n#define {N}_ENCODER_STEP {lit(step)}   /* wheel travel per encoder count (m) */"
-                 if sensed else "")
-    stdint = "\n#include <stdint.h>\n" if sensed else ""
-
-    def field_line(f: str, d: str) -> str:
-        ctype = "int32_t" if f in INT_FIELDS else f"{n}_real"
-        return f'    {ctype} {f};{" " * max(1, 14 - len(f))}/* {d} */'
-
-    header = f"""/* {n}.h -- generated by segctrl export --target c ({precision} precision). Do not edit.
- * {description or 'segctrl controller'}
- * {what}, sample time {dt!r} s ({1.0 / dt:g} Hz).
- * Call {n}_init() once, {n}_reset() before a run, {n}_step() once per sample period.
- * C99, no dynamic memory, no dependencies beyond the C standard headers. Not reentrant:
- * the controller state is static in {n}.c (one controller per program). */
-#ifndef {N}_H
-#define {N}_H
-{stdint}
-#ifdef __cplusplus
-extern "C" {{
-#endif
-
-typedef {real} {n}_real;
-
-#define {N}_DT {lit(dt)}          /* sample time (s) */
-#define {N}_N_STATES {nz}
-{limit_macros}{enc_macro}
-
-/* {'Sensor readings' if sensed else 'Measurements'} and command at this sample. */
-typedef struct {{
-{chr(10).join(field_line(f, d) for f, d in zip(fields, docs, strict=True))}
-}} {n}_input;
-
-/* Plant input to apply (zero-order hold) until the next sample. */
-typedef struct {{
-{chr(10).join(f'    {n}_real {f};{" " * (14 - len(f))}/* {d} */' for f, d in zip(U_FIELDS, U_DOCS, strict=True))}
-}} {n}_output;
-
-void {n}_init(void);
-void {n}_reset(void);
-void {n}_step(const {n}_input *in, {n}_output *out);
-
-#ifdef __cplusplus
-}}
-#endif
-
-#endif /* {N}_H */
-"""
-    lines: list[str] = []
-    add = lines.append
-    add(f"/* {n}.c -- generated by segctrl export --target c ({precision} precision). Do not edit. */")
-    add(f'#include "{n}.h"')
+    mag, rate_step = limit_steps(limits, float(form.dt))
+    lib = _Library(n, precision, description, form, mag, rate_step, fields, docs,
+                   float(encoder_step) if encoder_step is not None else math.nan)  # the step: only when sensed
     if precision == "single":
-        from segctrl.export.c_float import float_source
-
-        lines += float_source(form, limits, n, sensed=sensed, encoder_step=encoder_step, mode=float_mode)
+        body = float_body(form, limits, sensed=sensed, encoder_step=encoder_step, mode=float_mode)
     else:
-        lines += _double_source(form, limits, n, fields, sensed, encoder_step)
-    source = "\n".join(lines) + "\n"
-    sample_read = ("in->encoder_counts = 0; in->gyro = (k == 0) ? 0.1 : 0.0; in->accel_t = 0; in->accel_n = 9.81; "
-                   "in->speed_command = 0;") if sensed else \
-        "in->x = 0; in->x_dot = 0; in->theta = (k == 0) ? 0.1 : 0.0; in->theta_dot = 0; in->speed_command = 0;"
-    main = f"""/* example_main.c -- a minimal main loop around {n}_step (generated by segctrl export). */
-#include <stdio.h>
-#include "{n}.h"
-
-/* Replace these two with the vehicle's sensor read-out and actuator commands. */
-static void read_sensors({n}_input *in, int k)
-{{
-    {sample_read}
-}}
-
-static void apply_inputs(const {n}_output *out, int k)
-{{
-    if (k < 3) printf("k = %d: F_T = %.6f N, beta = %.6f rad\\n", k, (double)out->F_T, (double)out->beta);
-}}
-
-int main(void)
-{{
-    {n}_input in;
-    {n}_output out;
-    int k;
-    {n}_init();
-    for (k = 0; k < 100; ++k) {{      /* on the vehicle: once per {N}_DT seconds, from a timer */
-        read_sensors(&in, k);
-        {n}_step(&in, &out);
-        apply_inputs(&out, k);
-    }}
-    return 0;
-}}
-"""
-    rates = ", ".join(f"{u}: {'none' if not math.isfinite(r) else f'{r / dt:g} per s'}"
-                      for u, r in zip(U_FIELDS, rate_step, strict=True))
-    units = "m, rad/s, m/s^2, m/s^2" if sensed else "m, m/s, rad, rad/s"
-    sensor_note = ("\nThe estimator runs inside the step: feed it the raw sensor readings (the gyro with its bias, the "
-                   "encoder's count as a signed 32-bit integer -- a 16-bit hardware counter extended by its wrapped "
-                   "differences --, the accelerometer as read), not estimated states. The estimator "
-                   "is advanced with the input *after* the limits, so a saturated actuator does not corrupt the "
-                   f"estimate. The count's travel is `count * {N}_ENCODER_STEP` = count * {step:.9g} m"
-                   ".") if sensed else ""
-    if precision == "single":
-        build_note = ("\n\nSingle precision: every operation is a float operation (for an FPU without double). The "
-                      "step is realized so that float rounding stays at the I/O's: each sum of products is "
-                      "compensated (TwoSum, Dekker's TwoProduct: each rounding error summed beside it), each state "
-                      "is a float pair (hi + lo)" + (", the state is kept relative to the last encoder count (the "
-                                                     "count difference is exact; the last count, a float, is exact "
-                                                     "within +-2^24 counts)" if sensed else "")
-                      + ". These need IEEE float arithmetic evaluated as written: **do not** build with "
-                      "`-ffast-math`, and keep fused multiply-add contraction off (`-ffp-contract=off`, the default "
-                      "under `-std=c99`; on GCC for ARM in GNU mode add it explicitly).")
-    else:
-        build_note = ""
-    enc_note = f" (the encoder's entry of w is the travel `encoder_counts * {N}_ENCODER_STEP`, m)" if sensed else ""
-    readme = f"""# {n}: generated C controller
-
-{description or 'A segctrl controller'}; generated by `segctrl export --target c --precision {precision}`.
-{what}, run at a fixed **sample time of {dt:g} s ({1.0 / dt:g} Hz)**.{sensor_note}
-
-## Files
-- `{n}.h`, `{n}.c`: the library (C99; no dynamic memory; no library beyond the C standard headers).
-- `example_main.c`: a minimal main loop.
-
-Build: `cc -std=c99 -O2 -c {n}.c` and link `{n}.o` into the firmware.{build_note}
-
-## I/O contract
-`void {n}_step(const {n}_input *in, {n}_output *out)`, once per sample period, with
-`{n}_real` = `{real}`:
-
-| input field | meaning |
-|---|---|
-{chr(10).join(f'| `{f}` | {d} |' for f, d in zip(fields, docs, strict=True))}
-
-| output field | meaning |
-|---|---|
-{chr(10).join(f'| `{f}` | {d} |' for f, d in zip(U_FIELDS, U_DOCS, strict=True))}
-
-Angles are measured from the vertical, forward positive (the rider leaning forward has theta > 0).
-Apply the outputs at once and hold them until the next sample (zero-order hold).
-
-`{n}_init()` once at start-up; `{n}_reset()` before every run (the state goes back to its initial value
-and the first sample after it has no rate limit).
-
-## What the step applies
-1. `u = Cc z + Dc w + u0`, `w = [{w_list}]`{enc_note};
-2. rate limits from the last applied input ({rates}; none at the first sample after reset), then
-   magnitude limits |F_T| <= {mag[0]:g} N, |beta| <= {mag[1]:g} rad;
-3. the state update `z+ = Ac z + Bc w + Aw (u_sat - u) + bz` ({'with' if has_aw else 'no'} anti-windup);
-4. the limited input is returned.
-
-This is, sample for sample, what segctrl's closed-loop engine applies; `segctrl sil` compiles this code and
-runs it on the nonlinear plant beside the Python controller.
-
-## Minimal main loop
-```c
-#include "{n}.h"
-int main(void) {{
-    {n}_input in; {n}_output out;
-    {n}_init();
-    for (;;) {{
-        wait_for_next_tick();              /* every {dt:g} s */
-        read_sensors(&in);                 /* {units}; speed command m/s */
-        {n}_step(&in, &out);
-        set_thrust(out.F_T);               /* N */
-        set_lean(out.beta);                /* rad */
-    }}
-}}
-```
-"""
-    return {f"{n}.h": header, f"{n}.c": source, "example_main.c": main, "README.md": readme}
+        body = _double_body(form, limits, n, fields, encoder_step)
+    return {f"{n}.h": _header(lib), f"{n}.c": c_source(n, precision, body), "example_main.c": _example_main(lib),
+            "README.md": _readme(lib)}

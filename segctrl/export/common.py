@@ -6,6 +6,7 @@ import re
 from typing import Any
 
 from segctrl.errors import SegctrlError
+from segctrl.estimation.settings import loop_from_design
 
 __all__ = ["NONLINEAR_ESTIMATORS", "ExportError", "c_identifier", "encoder_step", "exportable_controller",
            "is_sensor_loop", "linear_form_for_export"]
@@ -72,8 +73,6 @@ def exportable_controller(design: Any, target: str) -> Any:
     speed_command] and is exported as such; a loop that is not linear is refused with the reason
     (an ExportError naming the design, the estimator and why).
     """
-    from segctrl.estimation.settings import loop_from_design
-
     ctrl = loop_from_design(design)
     if not is_sensor_loop(ctrl) or ctrl.linear_form() is not None:
         return ctrl
