@@ -95,7 +95,7 @@ def _segctrl_imports(path: Path, *, module_level: bool) -> set[str]:
     found = set()
     for node in nodes:
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            found.add(node.module)
+            found |= {node.module, *(f"{node.module}.{a.name}" for a in node.names)}  # a module or a submodule
         elif isinstance(node, ast.Import):
             found |= {a.name for a in node.names}
     return {name for name in found if name.startswith("segctrl.")}

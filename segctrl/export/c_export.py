@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from segctrl.export.c_linear import generate_c, input_fields
+from segctrl.export import c_linear
 from segctrl.export.c_mpc import MPC_W_FIELDS, generate_mpc_c
 from segctrl.export.c_nmpc import generate_nmpc_c
 from segctrl.export.common import ExportError, c_identifier, encoder_step, exportable_controller, is_sensor_loop
@@ -35,8 +35,9 @@ def c_files(controller: Any, name: str, precision: str = "double", description: 
     if form is None:
         why = NOT_EXPORTABLE.get(controller.name, "it has no discrete linear state-space")
         raise ExportError(f"controller {controller.name!r} cannot be exported to C: {why}")
-    return generate_c(form, controller.limits, name, precision=precision, description=description,
-                      encoder_step=encoder_step(controller))
+    # looked up on its module when called, so a caller may swap it (the SIL compares a plain float step)
+    return c_linear.generate_c(form, controller.limits, name, precision=precision, description=description,
+                               encoder_step=encoder_step(controller))
 
 
 def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", name: str | None = None) -> dict[str, Any]:
@@ -65,7 +66,7 @@ def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", nam
         written.append(str(out / fname))
     form = ctrl.linear_form()
     if form is not None:
-        fields = list(input_fields(form)[0])
+        fields = list(c_linear.input_fields(form)[0])
     else:
         fields = list(MPC_W_FIELDS)
     return {"target": "c", "name": stem, "controller": ctrl.name, "precision": precision, "dt": float(ctrl.dt),
