@@ -25,6 +25,9 @@ This realization (all in float):
 The error-free transformations need IEEE float arithmetic evaluated as written: no fused
 multiply-add contraction (``-ffp-contract=off``, the default under ``-std=c99``) and no
 ``-ffast-math``. The cost is about ten float operations per term instead of two.
+
+The C text is in the templates ``templates/linear_step_single.c.tmpl`` and ``linear_float_*.c.tmpl``;
+this module computes the rows that fill them.
 """
 
 from __future__ import annotations
@@ -45,11 +48,11 @@ __all__ = ["MODES", "float_body"]
 MODES = ("plain", "dot2")
 #: The exact transformations' C functions (templates ``linear_float_NAME.c.tmpl``), in their order in ``NAME.c``.
 HELPERS = ("acc", "acc_lo", "acc_small", "acc_const")
-#: The lines of a loop on the sensors that keep the last encoder count.
-COUNTER = {"counter_decl": "static int32_t n_prev;             /* last encoder count (0 after reset) */\n",
+#: The lines only a loop on the sensors has: the last encoder count kept, its operands marked as used.
+ENCODER_LINES = {"counter_decl": "static int32_t n_prev;             /* last encoder count (0 after reset) */\n",
            "counter_reset": "    n_prev = 0;\n", "counter_store": "    n_prev = n_now_i;\n",
            "encoder_void": "    (void)dn; (void)n_last; (void)n_now;\n"}
-NO_COUNTER = dict.fromkeys(COUNTER, "")
+NO_ENCODER_LINES = dict.fromkeys(ENCODER_LINES, "")
 
 
 def _split(k: float) -> tuple[float, float, float, float]:
@@ -247,7 +250,7 @@ def float_body(form: Any, limits: Any, *, sensed: bool, encoder_step: float | No
     mag, rate_step = limit_steps(limits, float(form.dt))
     has_aw = bool(np.any(np.asarray(form.Aw, dtype=float) != 0))
     u_w, z_w = _w_terms(form, sensed, encoder_step)
-    counter = COUNTER if sensed else NO_COUNTER
+    counter = ENCODER_LINES if sensed else NO_ENCODER_LINES
     # the encoder's entry of w is not read: its count goes by dn, n_last or n_now
     reads = [lit(0.0) if f in INT_FIELDS else f"in->{f}" for f in (SENSOR_W_FIELDS if sensed else W_FIELDS)]
     step = render("linear_step_single.c.tmpl", encoder=render("linear_float_encoder.c.tmpl") if sensed else "",
