@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 import tomllib
 from pathlib import Path
 
@@ -105,6 +106,21 @@ def test_installed_wheel_reports_every_controller_from_an_empty_folder(tmp_path)
     assert (empty / "reports").is_dir()
 
 
+def _nested_venv(venv: Path, env: dict[str, str]) -> Path:
+    """A new venv that sees this environment's packages (the test extra's setuptools among them), not the
+    base interpreter's: ``--system-site-packages`` would give it the base interpreter's site-packages, whose
+    setuptools may be too old to build (setuptools 65 has no ``bdist_wheel``). The running interpreter's
+    site-packages go on the new venv's path by a ``.pth`` line, which adds a folder but runs none of that
+    folder's own ``.pth`` files, so this environment's editable install of segctrl stays out of it."""
+    _run([sys.executable, "-m", "venv", "--without-pip", str(venv)], cwd=venv.parent, env=env)
+    python = venv / "bin" / "python"
+    site = _run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                cwd=venv.parent, env=env).stdout.strip()
+    ours = {sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]}
+    (Path(site) / "_outer_environment.pth").write_text("\n".join(sorted(ours)) + "\n", encoding="utf-8")
+    return python
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not _can_build_wheels(), reason="an editable install needs setuptools >= 70.1 (test extra) or "
                                                    "the wheel package")
@@ -112,8 +128,7 @@ def test_editable_install_maps_the_designs_folder(tmp_path):
     src = _source_copy(tmp_path)
     venv = tmp_path / "venv"
     env = _build_env()
-    _run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)], cwd=tmp_path, env=env)
-    python = venv / "bin" / "python"
+    python = _nested_venv(venv, env)
     _run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "--no-build-isolation",
           "--no-index", "-q", "-e", str(src)], cwd=tmp_path, env=env)
     empty = tmp_path / "empty"
