@@ -363,12 +363,12 @@ class Controller(KeywordParams, ABC):
         return as_limits(self.limits)
 
     @classmethod
-    def settings_from_table(cls, table: Mapping[str, Any], ctx: Any) -> dict[str, Any]:
+    def settings_from_table(cls, table: dict[str, Any], ctx: Any) -> dict[str, Any]:
         """Keyword settings from a design file's ``[controller]`` table (without ``type``).
 
         Parameters
         ----------
-        table : mapping
+        table : dict
             The table's keys and values.
         ctx : DesignContext
             Where the table is (for the messages).
