@@ -175,7 +175,7 @@ def run_loop(ctrl: Any, params: Any, steps: int, theta0: float = THETA0, substep
     h = ctrl.dt / substeps
     problems, inputs, states = [], [], [s.copy()]
     for k in range(steps):
-        u = np.clip(np.asarray(ctrl.step(s, k * ctrl.dt, 0.0), dtype=float), -ctrl.limits.upper, ctrl.limits.upper)
+        u = np.clip(np.asarray(ctrl.step(s, k * ctrl.dt, 0.0), dtype=float), -ctrl.limits_.upper, ctrl.limits_.upper)
         problems.append(getattr(ctrl, "last_problem_", (s.copy(), None, None, None)))
         inputs.append(u)
         for _ in range(substeps):
@@ -272,7 +272,7 @@ class DoMPC:
         import casadi as ca
 
         self.dt = lin.dt
-        self.limits = lin.limits
+        self.limits, self.limits_ = lin.limits, lin.limits_
         s = lin.settings
         mdl = lin.model_
         model = do_mpc.model.Model("discrete", "SX")
