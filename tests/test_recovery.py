@@ -198,7 +198,7 @@ def test_tilt_grid_ends_one_step_past_the_bound(params):
     from segctrl.controllers.lq import LQR
 
     lqr = LQR(params)
-    bound = tilt_bound(lqr.limits.thrust_max, params)  # F_T only: no beta_max
+    bound = tilt_bound(lqr.limits_.thrust_max, params)  # F_T only: no beta_max
     g = probe_grid("tilt", lqr, params, steps=10)
     assert len(g) == 12 and g[10] == pytest.approx(bound) and g[11] == pytest.approx(1.1 * bound)
 
