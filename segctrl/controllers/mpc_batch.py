@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from collections import Counter
 from typing import Any
 
@@ -53,7 +54,8 @@ class CondensedQP:
     r"""The linear MPC's QP with the states eliminated: variables ``zr = [du (N m), eps (N)]`` (scaled).
 
     Built from the OSQP problem of :class:`~segctrl.controllers.mpc_linear.LinearMPC` itself
-    (its ``_H``, ``_q``, ``_Acon`` and bound rows), so both solve the same QP: the equality rows
+    (its :meth:`~segctrl.controllers.mpc_linear.LinearMPC.solver_problem`: H, q, A and the bound
+    rows), so both solve the same QP: the equality rows
     (initial state and dynamics) give the states as ``x = X0 dx0 + Xu du``, i.e. the full
     variable ``z = T zr + T0 dx0``; then the Hessian is ``T' H T``, the centre (unconstrained
     optimum) ``zr0 = Z dx0 + zc``, and the inequality rows ``A_in z`` become ``C zr + D dx0``
@@ -84,9 +86,10 @@ class CondensedQP:
 
         from segctrl.controllers.qp_batch import DenseQP, matmul
 
-        H, A = mpc._H, mpc._Acon.tocsr()
-        N = int(mpc.settings.horizon)
-        nxv, nuv, nz = mpc._nxv, mpc._nuv, mpc._nz
+        pb = mpc.solver_problem()
+        H, A = pb.H, pb.A.tocsr()
+        N = int(pb.horizon)
+        nxv, nuv, nz = pb.n_state_vars, pb.n_input_vars, pb.n_vars
         neq = nxv  # initial state and dynamics rows come first
         nr = nz - nxv
         Ax = A[:neq, :nxv].tocsc()
@@ -105,23 +108,28 @@ class CondensedQP:
         Tt = np.ascontiguousarray(T.T)
         self.qp = DenseQP(matmul(Tt, np.asarray(H @ T)), np.asarray(Ain @ T))
         self.Z = -matmul(self.qp.G_inv, matmul(Tt, np.asarray(H @ T0)))
-        self.zc = -matmul(self.qp.G_inv, matmul(Tt, np.asarray(mpc._q, dtype=float).reshape(-1, 1)))[:, 0]
+        self.zc = -matmul(self.qp.G_inv, matmul(Tt, np.asarray(pb.q, dtype=float).reshape(-1, 1)))[:, 0]
         self.D = np.ascontiguousarray(Ain @ T0)
-        self.lo0 = np.ascontiguousarray(mpc._l[neq:], dtype=float)
-        self.hi0 = np.ascontiguousarray(mpc._u[neq:], dtype=float)
+        self.lo0 = np.array(pb.l[neq:], dtype=float)
+        self.hi0 = np.array(pb.u[neq:], dtype=float)
         m = self.qp.m
         self.eps_rows = slice(m - N, m)
-        rate = mpc._r_rate.start - neq if mpc._has_rate else -1
-        self.rows = np.array([mpc._r_ubound.start - neq, rate, mpc._r_theta_lo.start - neq,
-                              mpc._r_theta_hi.start - neq, m - N], dtype=np.int64)
-        self.shift = mpc._shift_dual(np.arange(mpc._Acon.shape[0], dtype=float))[neq:].astype(np.int64) - neq
+        rate = pb.rows_rate.start - neq if pb.rows_rate is not None else -1
+        self.rows = np.array([pb.rows_input.start - neq, rate, pb.rows_theta_lo.start - neq,
+                              pb.rows_theta_hi.start - neq, m - N], dtype=np.int64)
+        self.shift = np.asarray(pb.shift_dual[neq:], dtype=np.int64) - neq
+
+
+#: The condensed QP of each problem (design data: built once per design, shared by its run copies).
+_CONDENSED: weakref.WeakKeyDictionary[Any, CondensedQP] = weakref.WeakKeyDictionary()
 
 
 def condensed_qp(mpc: Any) -> CondensedQP:
-    """The design's :class:`CondensedQP`, built once per controller object (it is design data)."""
-    cq = mpc.__dict__.get("_condensed_qp")
+    """The design's :class:`CondensedQP`, built once per design (its :meth:`solver_problem`)."""
+    pb = mpc.solver_problem()
+    cq = _CONDENSED.get(pb)
     if cq is None:
-        cq = mpc.__dict__["_condensed_qp"] = CondensedQP(mpc)
+        cq = _CONDENSED[pb] = CondensedQP(mpc)
     return cq
 
 
@@ -156,26 +164,25 @@ class BatchLinearMPC(Policy):
     compiled_interval = True
 
     def __init__(self, mpc: Any) -> None:
-        s = mpc.settings
-        m = mpc.model_
+        pb = mpc.solver_problem()
         self.mpc = mpc
-        self.nu = int(s.n_inputs)
-        self.index = np.asarray(s.input_index, dtype=np.int64)
-        self.N = int(s.horizon)
-        self.dt = float(mpc.dt)
-        self.target_map = np.ascontiguousarray(m.target_map, dtype=float)
-        self.K = np.ascontiguousarray(mpc.K_, dtype=float)
-        self.u_bound = np.ascontiguousarray(m.u_bound, dtype=float)
-        self.rate_bound = np.ascontiguousarray(m.rate_bound, dtype=float)
-        self.sx, self.su = np.ascontiguousarray(mpc._sx, dtype=float), np.ascontiguousarray(mpc._su, dtype=float)
-        self.emax = float(s.position_error_max)
-        self.shortcut = bool(mpc._shortcut)
-        self.plan_u = np.ascontiguousarray(mpc._plan_u.reshape(self.N, self.nu, 4))  # du[k, j] = plan_u[k, j] . dx0
-        self.plan_theta = np.ascontiguousarray(mpc._plan_x[6::4])                    # theta_k, k = 1..N, from dx0
-        self.has_rate = bool(mpc._has_rate)
-        self.rate_scaled = np.ascontiguousarray(mpc._rate_scaled, dtype=float)
-        self.tmax = float(mpc._tmax_scaled)
-        self.solver = str(getattr(s, "batch_qp", "active_set"))
+        self.nu = int(pb.n_inputs)
+        self.index = np.asarray(pb.input_index, dtype=np.int64)
+        self.N = int(pb.horizon)
+        self.dt = float(pb.dt)
+        self.target_map = np.array(pb.target_map, dtype=float)
+        self.K = np.array(pb.gain, dtype=float)
+        self.u_bound = np.array(pb.u_bound, dtype=float)
+        self.rate_bound = np.array(pb.rate_bound, dtype=float)
+        self.sx, self.su = np.array(pb.state_scale, dtype=float), np.array(pb.input_scale, dtype=float)
+        self.emax = float(pb.position_error_max)
+        self.shortcut = bool(pb.shortcut)
+        self.plan_u = np.array(pb.plan_u).reshape(self.N, self.nu, 4)  # du[k, j] = plan_u[k, j] . dx0
+        self.plan_theta = np.array(pb.plan_x[6::4])                    # theta_k, k = 1..N, from dx0
+        self.has_rate = bool(pb.has_rate)
+        self.rate_scaled = np.array(pb.rate_scaled, dtype=float)
+        self.tmax = float(pb.theta_max_scaled)
+        self.solver = str(mpc.settings.batch_qp)
         self.condensed = condensed_qp(mpc) if self.solver == "active_set" else None
         self.lean = 0.0
         self.reset(0)
@@ -223,9 +230,9 @@ class BatchLinearMPC(Policy):
         """Run i's own controller copy (its OSQP solver and warm start), made at its first QP."""
         slot = self.slots.get(i)
         if slot is None:
-            slot = object.__new__(type(self.mpc))  # shares the design's matrices (a copy would redesign)
-            slot.__dict__.update(self.mpc.__dict__)
-            slot.reset()  # its own fresh OSQP solver, as the per-run path's reset gives each run
+            # shares the design's matrices (a clone would redesign); reset: its own fresh OSQP solver,
+            # as the per-run path's reset gives each run
+            slot = self.mpc.run_copy()
             self.slots[i] = slot
         if np.isfinite(self.plan_dx0[i, 0]):  # its last step was the LQR plan: that is its warm start
             slot.adopt_plan(*slot.plan_solution(self.plan_dx0[i]))
@@ -281,16 +288,16 @@ class BatchLinearMPC(Policy):
 
     def _qp(self, i: int, y: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
             u: NDArray[np.float64]) -> None:
-        """Run i's QP step (``LinearMPC._solve`` on its own copy); writes its command into u[i]."""
+        """Run i's QP step (``LinearMPC.solve`` on its own copy); writes its command into u[i]."""
         slot = self._slot(i)
         n_it = len(slot.iterations_)
-        u_opt, status = slot._solve(y.copy(), xs.copy(), us.copy(), None if self.first else self.u_prev[i].copy())
+        u_opt, status = slot.solve(y.copy(), xs.copy(), us.copy(), None if self.first else self.u_prev[i].copy())
         self.iterations_.extend(slot.iterations_[n_it:])
         if u_opt is not None and not np.all(np.isfinite(u_opt)):
             u_opt, status = None, "non-finite solution"
         if u_opt is None:
             self._fallback(np.array([i]), status)
-            slot._reset_solver()
+            slot.forget_warm_start()
             u[i] = us - self.K @ (y - xs)
         else:
             u[i] = u_opt

@@ -30,8 +30,8 @@ import re
 import textwrap
 import time
 from collections import Counter
-from dataclasses import fields
-from typing import Any
+from dataclasses import dataclass, fields
+from typing import Any, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,11 +41,91 @@ from segctrl.controllers.mpc_settings import MPCSettings
 from segctrl.errors import ControllerError
 from segctrl.params import TransporterParams
 
-__all__ = ["STATE_SCALE", "FallbackLQR", "MPCBase", "MPCModel", "dare_gain", "solve_time_budget"]
+__all__ = ["STATE_SCALE", "FallbackLQR", "MPCBase", "MPCModel", "MPCProblem", "dare_gain", "readonly",
+           "solve_time_budget"]
 
 #: State scaling [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s) of both MPCs' optimization
 #: variables (inputs are scaled by their bounds).
 STATE_SCALE: NDArray[np.float64] = np.array([1.0, 1.0, 0.1, 0.5])
+
+
+
+def readonly(values: Any, dtype: Any = float) -> NDArray[Any]:
+    """A read-only copy of ``values`` as an array of ``dtype`` (the arrays of a frozen problem)."""
+    out = np.array(values, dtype=dtype, copy=True)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class MPCProblem:
+    """What a solver of either MPC needs besides its own problem: sizes, scalings, fallback, limits.
+
+    The common part of :class:`~segctrl.controllers.mpc_linear.LinearMPCProblem` and
+    :class:`~segctrl.controllers.mpc_nonlinear.NonlinearMPCProblem`, the frozen descriptions
+    an MPC gives by ``solver_problem()`` to the code that solves its problem elsewhere (the C
+    export, the batched policies). Arrays are read-only copies; equality is identity (a
+    problem is design data of one controller).
+
+    Attributes
+    ----------
+    horizon : int
+        Prediction horizon N (samples).
+    n_inputs : int
+        Driven inputs m (1: F_T; 2: F_T, beta).
+    input_index : tuple of int
+        The plant inputs driven ([0] or [0, 1]).
+    dt : float
+        Sample time (s).
+    position_error_max : float
+        Largest distance (m) of the moving position reference from the measured position.
+    state_scale : ndarray of shape (4,)
+        Scale of [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s): scaled = physical / scale.
+    input_scale : ndarray of shape (m,)
+        Scale of the driven inputs (N, rad): their bounds.
+    gain : ndarray of shape (m, 4)
+        The LQR fallback gain (physical units), u = u_ref - K (x - x_ref).
+    gain_scaled : ndarray of shape (m, 4)
+        The same gain on the scaled state and input.
+    target_map : ndarray of shape (4 + m, 2)
+        [x_s; u_s] = target_map @ [r, d] for speed command r (m/s) and rider lean d (rad).
+    u_bound : ndarray of shape (m,)
+        Input magnitude bounds (N, rad).
+    rate_bound : ndarray of shape (m,)
+        Per-sample input change bounds (N, rad); inf for none.
+    has_rate : bool
+        Some input-rate bound is finite (the problem then has input-rate rows).
+    rate_scaled : ndarray of shape (m,)
+        The per-sample rate bounds on the scaled inputs (the "no bound" value is the solver's:
+        see the concrete problem).
+    theta_max_scaled : float
+        The soft pitch bound on the scaled pitch.
+    Q_scaled, R_scaled, P_scaled : ndarray
+        Stage, input and terminal weights on the scaled variables (4, 4), (m, m), (4, 4).
+    slack_l1, slack_l2 : float
+        Linear and quadratic weights of the pitch slack (scaled units).
+    """
+
+    horizon: int
+    n_inputs: int
+    input_index: tuple[int, ...]
+    dt: float
+    position_error_max: float
+    state_scale: NDArray[np.float64]
+    input_scale: NDArray[np.float64]
+    gain: NDArray[np.float64]
+    gain_scaled: NDArray[np.float64]
+    target_map: NDArray[np.float64]
+    u_bound: NDArray[np.float64]
+    rate_bound: NDArray[np.float64]
+    has_rate: bool
+    rate_scaled: NDArray[np.float64]
+    theta_max_scaled: float
+    Q_scaled: NDArray[np.float64]
+    R_scaled: NDArray[np.float64]
+    P_scaled: NDArray[np.float64]
+    slack_l1: float
+    slack_l2: float
 
 
 #: The numpydoc entries of the settings both MPCs take (``dt`` to ``max_input``), written once:
@@ -377,17 +457,13 @@ class MPCBase(Controller):
         self.model_ = MPCModel(self.params_, resolved)
         self.K_ = self.model_.K
         self._rider_lean = 0.0
+        self._r_now = 0.0
         self._build()
         self.reset()
 
     def _param_value(self, name: str) -> Any:
         # ``settings`` is consumed: its fields are stored as the individual parameters
         return None if name == "settings" else super()._param_value(name)
-
-    @property
-    def params(self) -> TransporterParams:
-        """The transporter the MPC predicts with (``params_``; kept for compatibility)."""
-        return self.params_
 
     # ------------------------------------------------------------ subclass API
     def _build(self) -> None:  # pragma: no cover - abstract in spirit
@@ -399,6 +475,68 @@ class MPCBase(Controller):
 
     def _reset_solver(self) -> None:
         """Forget warm-start data."""
+
+    def solver_problem(self) -> MPCProblem:
+        """The frozen description of this design's optimization problem (built once, at design).
+
+        What the code that solves this MPC's problem outside :meth:`step` reads (the C export, the
+        batched policies): matrices, scalings, bounds, the warm-start layout. The concrete MPCs
+        return their subclass of :class:`MPCProblem`.
+        """
+        return self._problem
+
+    def _problem_fields(self, sx: NDArray[np.float64], su: NDArray[np.float64],
+                        has_rate: bool, rate_scaled: Any) -> dict[str, Any]:
+        """The fields of :class:`MPCProblem` of this design (for a concrete ``_build``)."""
+        s, mdl = self.settings, self.model_
+        return {"horizon": int(s.horizon), "n_inputs": int(s.n_inputs),
+                "input_index": tuple(int(i) for i in s.input_index), "dt": float(self.dt),
+                "position_error_max": float(s.position_error_max), "state_scale": readonly(sx),
+                "input_scale": readonly(su), "gain": readonly(mdl.K), "gain_scaled": readonly(self._Kb),
+                "target_map": readonly(mdl.target_map), "u_bound": readonly(mdl.u_bound),
+                "rate_bound": readonly(mdl.rate_bound), "has_rate": bool(has_rate),
+                "rate_scaled": readonly(rate_scaled), "theta_max_scaled": float(s.theta_max / sx[2]),
+                "Q_scaled": readonly(mdl.Q * np.outer(sx, sx)), "R_scaled": readonly(mdl.R * np.outer(su, su)),
+                "P_scaled": readonly(mdl.P * np.outer(sx, sx)), "slack_l1": float(s.slack_l1),
+                "slack_l2": float(s.slack_l2)}
+
+    def solve(self, x0: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
+              u_prev: NDArray[np.float64] | None, *, r: float = 0.0) -> tuple[NDArray[np.float64] | None, str]:
+        """One solve of the MPC's problem, as :meth:`step` makes it (no timing, fallback or saturation).
+
+        Parameters
+        ----------
+        x0 : ndarray of shape (4,)
+            Measured state (m, m/s, rad, rad/s), finite.
+        xs, us : ndarray of shape (4,), (m,)
+            Target state (with the moving position reference) and input (:meth:`references`).
+        u_prev : ndarray of shape (m,) or None
+            The last applied input (N, rad); None at the first sample.
+        r : float
+            Speed command (m/s), finite.
+
+        Returns
+        -------
+        u : ndarray of shape (m,) or None
+            The first move (driven inputs), or None when the solve failed.
+        status : str
+            "solved" or the solver's reason.
+        """
+        self._r_now = float(r)
+        return self._solve(x0, xs, us, u_prev)
+
+    def forget_warm_start(self) -> None:
+        """Drop the warm start (the next solve starts cold), as after a failed solve."""
+        self._reset_solver()
+
+    def run_copy(self) -> Self:
+        """A copy for another run of this design, reset: it shares the design (model, problem,
+        solver data) and has its own run state (references, warm start, counters); no redesign,
+        unlike :meth:`clone`."""
+        twin = object.__new__(type(self))
+        twin.__dict__.update(self.__dict__)
+        twin.reset()
+        return twin
 
     def _scale(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """State and input scales (:data:`STATE_SCALE`, the input bounds), kept as ``_sx``, ``_su``,
@@ -477,6 +615,7 @@ class MPCBase(Controller):
             self.set_rider_lean(lean)
         y = np.asarray(y, dtype=float).reshape(4)
         r = float(r) if math.isfinite(float(r)) else 0.0
+        self._r_now = r
         self.steps_ += 1
         if not np.all(np.isfinite(y)):
             # nothing sensible to optimise: hold the target input (never NaN)

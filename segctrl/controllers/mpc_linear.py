@@ -30,21 +30,102 @@ continues to ``REPOLISH_FACTOR`` times eps from where it stopped and is polished
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import InputLimits
-from segctrl.controllers.mpc_common import STATE_SCALE, MPCBase
+from segctrl.controllers.mpc_common import STATE_SCALE, MPCBase, MPCProblem, readonly
 from segctrl.controllers.mpc_settings import LinearMPCSettings
 
-__all__ = ["STATE_SCALE", "LinearMPC"]
+__all__ = ["NO_BOUND", "STATE_SCALE", "LinearMPC", "LinearMPCProblem"]
 
-_INF = 1e30
+#: OSQP's "no bound" in the QP's bound vectors (and in ``rate_scaled`` for an unlimited rate).
+NO_BOUND = 1e30
+_INF = NO_BOUND
 _SOLVED, _SOLVED_INACCURATE = 1, 2  # OSQP status values
 #: A solve whose polishing failed continues to this fraction of eps_abs, eps_rel and is polished again.
 REPOLISH_FACTOR = 1e-2
+
+
+def _readonly_csc(M: Any) -> Any:
+    """A copy of the sparse matrix ``M`` in CSC form whose data and index arrays are read-only."""
+    out = M.tocsc(copy=True)
+    for a in (out.data, out.indices, out.indptr):
+        a.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class LinearMPCProblem(MPCProblem):
+    r"""The linear MPC's QP as a solver needs it: :math:`\min \tfrac12 z^\top H z + q^\top z`
+    s.t. :math:`l \le A z \le u` on the scaled deviation variables (see :mod:`segctrl.controllers.mpc_linear`).
+
+    Given by :meth:`LinearMPC.solver_problem`; besides the fields of :class:`MPCProblem`:
+
+    Attributes
+    ----------
+    A_scaled, B_scaled : ndarray of shape (4, 4), (4, m)
+        The discrete model on the scaled state and input.
+    H : scipy.sparse.csc_matrix of shape (nz, nz)
+        The cost Hessian (both triangles; OSQP takes its upper one).
+    q : ndarray of shape (nz,)
+        The linear cost (the slacks' l1 weight).
+    A : scipy.sparse.csc_matrix of shape (nc, nz)
+        The constraint rows: initial state and dynamics, input bounds, input rates (if
+        ``has_rate``), the soft pitch bound (lower, upper, slack >= 0).
+    l, u : ndarray of shape (nc,)
+        The bound vectors as built (:data:`NO_BOUND` for none); per step the rows of the initial
+        state, the input bounds, the first input rate and the pitch bounds change.
+    n_state_vars, n_input_vars, n_vars, n_constraints : int
+        Sizes: 4 (N + 1) state, N m input variables; nz variables (with the N slacks); nc rows.
+    rows_init, rows_input, rows_theta_lo, rows_theta_hi : slice
+        Row blocks of A: initial state, input bounds, pitch lower and upper bounds.
+    rows_rate : slice or None
+        The input-rate rows (None without a finite rate bound); the first m are relative to the
+        last applied input.
+    shortcut : bool
+        The LQR plan is the QP's optimum when it meets every constraint (the DARE terminal cost
+        and the setting ``unconstrained_shortcut``).
+    plan_x, plan_u, plan_y : ndarray of shape (4 (N + 1), 4), (N m, 4), (4 (N + 1), 4)
+        The LQR plan from the scaled initial deviation dx0: states ``plan_x @ dx0``, inputs
+        ``plan_u @ dx0`` and the multipliers of the dynamics rows ``plan_y @ dx0``.
+    shift_primal : ndarray of int of shape (nz,)
+        The warm start's primal shift: entry i of the next sample's guess is entry
+        ``shift_primal[i]`` of this solution (stage k + 1 -> k, the last stage repeated).
+    shift_dual : ndarray of int of shape (nc,)
+        The same for the multipliers, block by block.
+    osqp_settings : Mapping
+        The OSQP settings of the design (read-only mapping).
+    """
+
+    A_scaled: NDArray[np.float64]
+    B_scaled: NDArray[np.float64]
+    H: Any
+    q: NDArray[np.float64]
+    A: Any
+    l: NDArray[np.float64]
+    u: NDArray[np.float64]
+    n_state_vars: int
+    n_input_vars: int
+    n_vars: int
+    n_constraints: int
+    rows_init: slice
+    rows_input: slice
+    rows_rate: slice | None
+    rows_theta_lo: slice
+    rows_theta_hi: slice
+    shortcut: bool
+    plan_x: NDArray[np.float64]
+    plan_u: NDArray[np.float64]
+    plan_y: NDArray[np.float64]
+    shift_primal: NDArray[np.intp]
+    shift_dual: NDArray[np.intp]
+    osqp_settings: Mapping[str, Any]
 
 
 class LinearMPC(MPCBase):
@@ -206,6 +287,18 @@ class LinearMPC(MPCBase):
         # shift permutations for warm start: stage k+1 -> k, last stage repeated
         self._shift_z = self._shift_index()
         self.iterations_: list[int] = []
+        nc = int(Acon.shape[0])
+        self._problem = LinearMPCProblem(
+            **self._problem_fields(sx, su, self._has_rate, self._rate_scaled),
+            A_scaled=readonly(Ab), B_scaled=readonly(Bb), H=_readonly_csc(H), q=readonly(q),
+            A=_readonly_csc(Acon), l=readonly(self._l), u=readonly(self._u), n_state_vars=nxv,
+            n_input_vars=nuv, n_vars=nz, n_constraints=nc, rows_init=self._r_init,
+            rows_input=self._r_ubound, rows_rate=self._r_rate if self._has_rate else None,
+            rows_theta_lo=self._r_theta_lo, rows_theta_hi=self._r_theta_hi, shortcut=self._shortcut,
+            plan_x=readonly(self._plan_x), plan_u=readonly(self._plan_u), plan_y=readonly(self._plan_y),
+            shift_primal=readonly(self._shift_z, np.intp),
+            shift_dual=readonly(self._shift_dual(np.arange(nc)), np.intp),
+            osqp_settings=MappingProxyType(dict(self._osqp_settings)))
 
     def _build_shortcut(self, Qb: NDArray[np.float64], Pb: NDArray[np.float64]) -> None:
         """Linear maps from the initial deviation dx0 (scaled) to the LQR plan over the horizon:
@@ -274,6 +367,16 @@ class LinearMPC(MPCBase):
         # new namespace on each call (about 0.1 ms here), so steps call the extension directly
         ext = getattr(self._solver, "_solver", None)
         self._ext = ext if all(hasattr(ext, a) for a in ("solve", "update_data_vec", "info", "solution")) else None
+
+    def solver_problem(self) -> LinearMPCProblem:
+        """The frozen description of this design's QP (:class:`LinearMPCProblem`)."""
+        return self._problem
+
+    def solver_rho(self) -> float | None:
+        """The ADMM step size OSQP uses now (adapted over the solves since the last reset), or None
+        where the compiled solver is not reachable (OSQP's public API does not report it)."""
+        ext = self._ext
+        return None if ext is None else float(ext.info.rho_estimate)
 
     def _shift_index(self) -> NDArray[np.intp]:
         s = self.settings

@@ -41,25 +41,80 @@ and this casadi SQP the others.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import InputLimits
-from segctrl.controllers.mpc_common import MPCBase
+from segctrl.controllers.mpc_common import MPCBase, MPCProblem, readonly
 from segctrl.controllers.mpc_settings import NonlinearMPCSettings
 
-__all__ = ["NonlinearMPC"]
+__all__ = ["FEASIBILITY_TOL", "NonlinearMPC", "NonlinearMPCProblem"]
 
 #: sqpmethod statuses that mean "stopped at a stationary point" (accepted if feasible).
 _STATIONARY = ("Search_Direction_Becomes_Too_Small",)
 #: Largest constraint violation (scaled units) of an accepted early-stopped iterate.
-_FEASIBILITY_TOL = 1e-4
+FEASIBILITY_TOL = 1e-4
 #: qrqp active-set iteration limit per QP: far from upright qrqp can otherwise spend
 #: seconds on one QP (measured: up to 14 s at theta0 = 0.75 rad); the step then fails over
 #: to the LQR input instead.
 _QP_MAX_ITER = 200
+
+
+@dataclass(frozen=True, eq=False)
+class NonlinearMPCProblem(MPCProblem):
+    """The nonlinear MPC's NLP as a solver needs it (see :mod:`segctrl.controllers.mpc_nonlinear`).
+
+    Given by :meth:`NonlinearMPC.solver_problem`; besides the fields of :class:`MPCProblem`
+    (whose ``rate_scaled`` is inf for an unlimited rate):
+
+    Attributes
+    ----------
+    solver : casadi.Function
+        The design's NLP solver ("nmpc"): inputs x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0.
+        The parameter p is [x0 (4), xs (4), us (m), r, d] in physical units.
+    interval : casadi.Function
+        One shooting interval, x+ = F(x, u, d), on the scaled state and input (RK4).
+    solver_name : str
+        The setting ``solver``: "sqpmethod", "ipopt" or "rti".
+    rk4_steps : int
+        RK4 steps per shooting interval.
+    n_vars, n_constraints : int
+        Sizes of the decision vector w and of the constraint vector g.
+    ix, iu : ndarray of int of shape (N + 1, 4), (N, m)
+        Where stage k's state and input sit in w.
+    ie : ndarray of int of shape (N,)
+        Where the pitch slacks of stages 1..N sit in w.
+    lbw, ubw, lbg, ubg : ndarray
+        The bounds as built (inf for none); per step the initial state (equal bounds on
+        ``ix[0]``) and the first input-rate rows change.
+    g_rate0 : int or None
+        The first input-rate row of g, relative to the last applied input (None without a
+        finite rate bound).
+    shift : ndarray of int of shape (n_vars,)
+        The warm start's shift: entry i of the next guess is entry ``shift[i]`` of this solution.
+    feasibility_tol : float
+        Largest constraint violation (scaled) of an accepted early-stopped iterate.
+    """
+
+    solver: Any
+    interval: Any
+    solver_name: str
+    rk4_steps: int
+    n_vars: int
+    n_constraints: int
+    ix: NDArray[np.intp]
+    iu: NDArray[np.intp]
+    ie: NDArray[np.intp]
+    lbw: NDArray[np.float64]
+    ubw: NDArray[np.float64]
+    lbg: NDArray[np.float64]
+    ubg: NDArray[np.float64]
+    g_rate0: int | None
+    shift: NDArray[np.intp]
+    feasibility_tol: float
 
 
 class NonlinearMPC(MPCBase):
@@ -225,6 +280,15 @@ class NonlinearMPC(MPCBase):
         self.solver_ = ca.nlpsol("nmpc", *self._solver_spec(s), nlp, self._solver_options(s))
         self._shift_w = self._shift_index()
         self.iterations_: list[int] = []
+        self._problem = NonlinearMPCProblem(
+            **self._problem_fields(sx, su, self._has_rate,
+                                   self._rate_scaled if self._has_rate else np.full(nu, np.inf)),
+            solver=self.solver_, interval=F, solver_name=str(s.solver), rk4_steps=int(s.rk4_steps),
+            n_vars=int(self._nw), n_constraints=int(self._lbg.size), ix=readonly(self._ix, np.intp),
+            iu=readonly(self._iu, np.intp), ie=readonly(self._ie, np.intp), lbw=readonly(self._lbw),
+            ubw=readonly(self._ubw), lbg=readonly(self._lbg), ubg=readonly(self._ubg),
+            g_rate0=None if self._g_rate0 is None else int(self._g_rate0), shift=readonly(self._shift_w, np.intp),
+            feasibility_tol=FEASIBILITY_TOL)
 
     @staticmethod
     def _solver_spec(s: NonlinearMPCSettings) -> tuple[str]:
@@ -248,6 +312,23 @@ class NonlinearMPC(MPCBase):
         else:
             opts["max_iter"] = int(s.max_iter)
         return opts
+
+    def solver_problem(self) -> NonlinearMPCProblem:
+        """The frozen description of this design's NLP (:class:`NonlinearMPCProblem`)."""
+        return self._problem
+
+    def warm_start(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
+        """The next solve's start: the last accepted solution w and its multipliers (lam_g, lam_x),
+        in the layout of :meth:`solver_problem`; None when the next solve starts cold."""
+        if self._w_prev is None:
+            return None
+        return self._w_prev, self._lam_g, self._lam_x
+
+    def set_warm_start(self, w: NDArray[np.float64], lam_g: NDArray[np.float64],
+                       lam_x: NDArray[np.float64]) -> None:
+        """Start the next solve from the solution ``w`` (n_vars,) and multipliers ``lam_g``
+        (n_constraints,), ``lam_x`` (n_vars,) of the previous sample (shifted by the solve)."""
+        self._w_prev, self._lam_g, self._lam_x = w, lam_g, lam_x
 
     def _shift_index(self) -> NDArray[np.intp]:
         """w index map: stage k+1 -> k (the last stage kept)."""
@@ -349,7 +430,7 @@ class NonlinearMPC(MPCBase):
             g = np.asarray(sol["g"]).ravel()
             viol = max(float(np.max(lbg - g, initial=0.0)), float(np.max(g - ubg, initial=0.0)),
                        float(np.max(lbw - w, initial=0.0)), float(np.max(w - ubw, initial=0.0)))
-            ok = viol <= _FEASIBILITY_TOL
+            ok = viol <= FEASIBILITY_TOL
             if not ok:
                 status = f"{status} (infeasible iterate)"
                 self.last_violation_ = viol
@@ -359,11 +440,6 @@ class NonlinearMPC(MPCBase):
         self._lam_g = np.asarray(sol["lam_g"]).ravel()
         self._lam_x = np.asarray(sol["lam_x"]).ravel()
         return w[self._iu[0]] * self._su, "solved"
-
-    def step(self, y: NDArray[np.float64], t: float, r: float = 0.0, *,
-             lean: float | None = None) -> NDArray[np.float64]:
-        self._r_now = float(r) if np.isfinite(float(r)) else 0.0
-        return super().step(y, t, r, lean=lean)
 
     def batch_policy(self) -> Any:
         """:class:`~segctrl.controllers.mpc_nonlinear_batch.BatchNonlinearMPC` on this design: the

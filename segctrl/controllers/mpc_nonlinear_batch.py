@@ -14,7 +14,7 @@ Each sample it does, for every run, what ``NonlinearMPC.step`` does for one:
    full NLP and no casadi solver runs;
 3. only for the other runs (a rate or pitch bound binds, or no convergence), the full SQP: each such run
    has its own copy of the controller (sharing the casadi solver), warm started from that
-   run's last solution and multipliers, exactly ``NonlinearMPC._solve`` (with its cold
+   run's last solution and multipliers, exactly ``NonlinearMPC.solve`` (with its cold
    retry);
 4. the same fallbacks as ``MPCBase.step`` (a failed solve: the saturated LQR law, that
    run's warm start forgotten; a non-finite measurement: the target input), counted per
@@ -51,23 +51,21 @@ MAX_ACTIVE = 20
 
 def newton_problem(mpc: Any) -> dict[str, Any]:
     """The fixed arguments of :func:`~segctrl.controllers.mpc_nonlinear_newton.solve_newton`
-    for a designed :class:`~segctrl.controllers.mpc_nonlinear.NonlinearMPC`."""
-    from segctrl.plant.ideal import _constants
+    for a designed :class:`~segctrl.controllers.mpc_nonlinear.NonlinearMPC` (from its
+    :meth:`~segctrl.controllers.mpc_nonlinear.NonlinearMPC.solver_problem`)."""
+    from segctrl.plant.ideal import accel_constants
 
-    s = mpc.settings
-    m = mpc.model_
-    sx, su = mpc._sx, mpc._su
-    nu = int(s.n_inputs)
-    rate = np.asarray(mpc._rate_scaled, dtype=float) if mpc._has_rate else np.full(nu, np.inf)
-    return {"ix": np.ascontiguousarray(mpc._ix, dtype=np.int64),
-            "iu": np.ascontiguousarray(mpc._iu, dtype=np.int64),
-            "ie": np.ascontiguousarray(mpc._ie, dtype=np.int64),
-            "Qb": m.Q * np.outer(sx, sx), "Rb": m.R * np.outer(su, su), "Pb": m.P * np.outer(sx, sx),
-            "Kb": np.ascontiguousarray(mpc._Kb, dtype=float), "sx": np.asarray(sx, dtype=float),
-            "su": np.asarray(su, dtype=float), "h": float(s.dt) / int(s.rk4_steps), "n_rk4": int(s.rk4_steps),
-            "k": np.array([float(v) for v in _constants(mpc.params_, 0.0, 1.0)]),
-            "tmax": float(s.theta_max) / float(sx[2]), "rate": rate,
-            "rate0": int(mpc._g_rate0) if mpc._g_rate0 is not None else -1, "slack_l1": float(s.slack_l1),
+    pb = mpc.solver_problem()
+    sx, su = pb.state_scale, pb.input_scale
+    return {"ix": np.ascontiguousarray(pb.ix, dtype=np.int64),
+            "iu": np.ascontiguousarray(pb.iu, dtype=np.int64),
+            "ie": np.ascontiguousarray(pb.ie, dtype=np.int64),
+            "Qb": np.array(pb.Q_scaled), "Rb": np.array(pb.R_scaled), "Pb": np.array(pb.P_scaled),
+            "Kb": np.array(pb.gain_scaled, dtype=float), "sx": np.array(sx, dtype=float),
+            "su": np.array(su, dtype=float), "h": float(pb.dt) / int(pb.rk4_steps), "n_rk4": int(pb.rk4_steps),
+            "k": np.array([float(v) for v in accel_constants(mpc.params_, 0.0, 1.0)]),
+            "tmax": float(pb.theta_max_scaled), "rate": np.array(pb.rate_scaled, dtype=float),
+            "rate0": int(pb.g_rate0) if pb.g_rate0 is not None else -1, "slack_l1": float(pb.slack_l1),
             "step_tol": STEP_TOL, "max_iter": MAX_ITER, "max_active": MAX_ACTIVE}
 
 
@@ -102,22 +100,21 @@ class BatchNonlinearMPC(Policy):
         from segctrl.controllers.mpc_nonlinear_newton import solve_newton
 
         self._kernel = solve_newton
-        s = mpc.settings
-        m = mpc.model_
+        pb = mpc.solver_problem()
         self.mpc = mpc
-        self.nu = int(s.n_inputs)
-        self.index = list(s.input_index)
-        self.N = int(s.horizon)
-        self.dt = float(mpc.dt)
-        self.target_map = m.target_map
-        self.K = mpc.K_
-        self.u_bound = m.u_bound
-        self.rate_bound = m.rate_bound
-        self.sx, self.su = mpc._sx, mpc._su
-        self.emax = float(s.position_error_max)
+        self.nu = int(pb.n_inputs)
+        self.index = list(pb.input_index)
+        self.N = int(pb.horizon)
+        self.dt = float(pb.dt)
+        self.target_map = pb.target_map
+        self.K = pb.gain
+        self.u_bound = pb.u_bound
+        self.rate_bound = pb.rate_bound
+        self.sx, self.su = pb.state_scale, pb.input_scale
+        self.emax = float(pb.position_error_max)
         self.problem = newton_problem(mpc)
-        self.nw = int(mpc._nw)
-        self.ng = int(mpc._lbg.size)
+        self.nw = int(pb.n_vars)
+        self.ng = int(pb.n_constraints)
         self.lean = 0.0
         self.reset(0)
 
@@ -166,16 +163,12 @@ class BatchNonlinearMPC(Policy):
         """Run i's own controller copy (sharing the casadi solver), with its warm start."""
         slot = self.slots.get(i)
         if slot is None:
-            slot = object.__new__(type(self.mpc))  # shares the design (a copy would rebuild the NLP)
-            slot.__dict__.update(self.mpc.__dict__)
-            slot.reset()
+            slot = self.mpc.run_copy()  # shares the design (a clone would rebuild the NLP)
             self.slots[i] = slot
         if self.has_prev[i]:
-            slot._w_prev = self.w[i].copy()
-            slot._lam_g = self.lam_g[i].copy()
-            slot._lam_x = self.lam_x[i].copy()
+            slot.set_warm_start(self.w[i].copy(), self.lam_g[i].copy(), self.lam_x[i].copy())
         else:
-            slot._reset_solver()
+            slot.forget_warm_start()
         return slot
 
     def _saturate(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -241,11 +234,11 @@ class BatchNonlinearMPC(Policy):
 
     def _sqp(self, i: int, y: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64], r: float,
              u: NDArray[np.float64]) -> None:
-        """Run i's SQP step (``NonlinearMPC._solve`` on its own copy); writes its command into u[i]."""
+        """Run i's SQP step (``NonlinearMPC.solve`` on its own copy); writes its command into u[i]."""
         slot = self._slot(i)
-        slot._r_now = r
-        slot._rider_lean = self.lean
-        u_opt, status = slot._solve(y.copy(), xs.copy(), us.copy(), None if self.first else self.u_prev[i].copy())
+        slot.set_rider_lean(self.lean)
+        u_opt, status = slot.solve(y.copy(), xs.copy(), us.copy(), None if self.first else self.u_prev[i].copy(),
+                                   r=r)
         self.sqp_steps_ += 1
         if u_opt is not None and not np.all(np.isfinite(u_opt)):
             u_opt, status = None, "non-finite solution"
@@ -254,9 +247,7 @@ class BatchNonlinearMPC(Policy):
             self.has_prev[i] = False
             u[i] = us - self.K @ (y - xs)
         else:
-            self.w[i] = slot._w_prev
-            self.lam_g[i] = slot._lam_g
-            self.lam_x[i] = slot._lam_x
+            self.w[i], self.lam_g[i], self.lam_x[i] = slot.warm_start()
             self.has_prev[i] = True
             u[i] = u_opt
 

@@ -49,6 +49,7 @@ __all__ = [
     "STATE_NAMES",
     "STATE_UNITS",
     "IdealPlant",
+    "accel_constants",
     "accelerations",
     "energy",
     "equilibrium_thrust",
@@ -109,6 +110,12 @@ def _constants(p: Params, sa: Any, ca: Any) -> tuple[Any, ...]:
     """The constants of :func:`ideal_accel` after (sp, cp, theta_dot, thrust, push), from params."""
     return (p.coupling, p.a1, p.axle_pitch_inertia, p.gravity_torque, p.com_height, sa, ca,
             p.total_weight * sa)
+
+
+def accel_constants(p: Params, sa: Any = 0.0, ca: Any = 1.0) -> tuple[Any, ...]:
+    """The constants of :func:`~segctrl.plant.equations.ideal_accel` after its first five arguments, for the
+    transporter ``p`` on a slope of sine ``sa``, cosine ``ca`` (level ground by default)."""
+    return _constants(p, sa, ca)
 
 
 def ideal_rhs(
