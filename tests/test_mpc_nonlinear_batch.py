@@ -48,7 +48,7 @@ def _reference_step(mpc, w):
     """One per-run step from a fresh reset: input, solution and multipliers of casadi's SQP."""
     mpc.reset()
     u = mpc.step(w[:4], 0.0, w[4])
-    return u, mpc._w_prev, mpc._lam_g, mpc._lam_x
+    return (u, *mpc.warm_start())
 
 
 @pytest.mark.parametrize("w", [[0.0, 0.0, 0.05, 0.0, 0.0], [0.1, 0.2, -0.03, 0.1, 0.5],
@@ -77,7 +77,7 @@ def test_held_inputs_are_the_sqp_solution(nmpc):
     u_ref, w_ref, lg_ref, lx_ref = _reference_step(nmpc, w)
     np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9)  # at the bounds
     assert np.abs(pol.w[0] - w_ref).max() < 1e-8
-    held = np.flatnonzero(np.abs(lx_ref[nmpc._iu.ravel()]) > 1e-6)
+    held = np.flatnonzero(np.abs(lx_ref[nmpc.solver_problem().iu.ravel()]) > 1e-6)
     assert held.size > 2  # several stages held at a bound, with their multipliers
     scale = 1.0 + np.abs(lg_ref).max()
     assert np.abs(pol.lam_g[0] - lg_ref).max() < 1e-7 * scale
@@ -98,9 +98,11 @@ def test_the_first_rate_bound_is_held_as_the_sqp_does(nmpc):
     u_ref = nmpc.step(w[:4], 0.0, 0.0)
     assert u[0] == pytest.approx(100.0) and u_ref[0] == pytest.approx(100.0)
     _assert_close(u, u_ref, 1e-6, 1e-9)
-    sl = slice(nmpc._g_rate0, nmpc._g_rate0 + 2)
-    np.testing.assert_allclose(pol.lam_g[0][sl], nmpc._lam_g[sl], rtol=1e-6, atol=1e-8)
-    assert nmpc._lam_g[nmpc._g_rate0] > 0  # the rate row, not the bound, holds it
+    rate0 = nmpc.solver_problem().g_rate0
+    sl = slice(rate0, rate0 + 2)
+    lam_g = nmpc.warm_start()[1]
+    np.testing.assert_allclose(pol.lam_g[0][sl], lam_g[sl], rtol=1e-6, atol=1e-8)
+    assert lam_g[rate0] > 0  # the rate row, not the bound, holds it
 
 
 def test_a_binding_pitch_bound_goes_to_the_sqp_bit_for_bit(nmpc):

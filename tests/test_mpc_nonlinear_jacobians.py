@@ -47,7 +47,7 @@ def _compiled(pr, X, U, d, idx):
 @given(seed=st.integers(0, 2**32 - 1), d=st.floats(-0.2, 0.2))
 def test_intervals_and_jacobians_are_casadis(case, seed, d):
     mpc, pr, jac = case
-    N, nu = mpc._iu.shape
+    N, nu = mpc.solver_problem().iu.shape
     rng = np.random.default_rng(seed)
     # scaled states and inputs over the NLP's range: |theta| up to 0.4 rad, inputs within bounds
     X = rng.uniform(-1.0, 1.0, (N, 4)) * np.array([2.0, 2.0, 0.4, 3.0]) / pr["sx"]
@@ -63,7 +63,7 @@ def test_intervals_and_jacobians_are_casadis(case, seed, d):
 def test_each_interval_is_the_same_alone_and_with_the_others(case):
     """Stage by stage across the horizon or alone: the same bits (a run's numbers are its own)."""
     mpc, pr, _ = case
-    N, nu = mpc._iu.shape
+    N, nu = mpc.solver_problem().iu.shape
     rng = np.random.default_rng(3)
     X = rng.uniform(-0.5, 0.5, (N, 4))
     U = rng.uniform(-1.0, 1.0, (N, nu))
