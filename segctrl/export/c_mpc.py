@@ -25,7 +25,7 @@ wrapper ``NAME.c`` compiles with the strict flags, OSQP's files with ``-std=c99 
 
 The C is kept in template files (``segctrl/export/templates/mpc_*``): ``mpc_step.c.tmpl`` is the
 step both MPCs share (targets, fallback, saturation, output), ``mpc_linear_solver.c.tmpl`` this
-MPC's solver around OSQP, ``mpc.h.tmpl`` the header of both. Everything the C needs from the
+MPC's solver around OSQP, ``mpc_header.h.tmpl`` the header of both. Everything the C needs from the
 design comes from :meth:`~segctrl.controllers.mpc_linear.LinearMPC.solver_problem`.
 """
 
@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from segctrl.controllers.mpc_linear import NO_BOUND
-from segctrl.export.c_linear import U_DOCS, U_FIELDS, W_DOCS, W_FIELDS, c_literal
+from segctrl.export.c_parts import U_DOCS, U_FIELDS, W_DOCS, W_FIELDS, c_literal
 from segctrl.export.common import ExportError, c_identifier
 from segctrl.export.template import c_array, render, template_text
 
@@ -181,7 +181,7 @@ def _header(n: str, ctrl: Any) -> str:
 
 
 def mpc_header(n: str, ctrl: Any, what: str, notes: str, counters_doc: str, counters: tuple[str, ...]) -> str:
-    """The header of a generated MPC step library ``n`` (``mpc.h.tmpl``).
+    """The header of a generated MPC step library ``n`` (``mpc_header.h.tmpl``).
 
     Parameters
     ----------
@@ -200,7 +200,7 @@ def mpc_header(n: str, ctrl: Any, what: str, notes: str, counters_doc: str, coun
                        for f, d in zip(MPC_W_FIELDS, MPC_W_DOCS, strict=True))
     outs = "\n".join(f"    double {f};{' ' * (14 - len(f))}/* {d} */" for f, d in zip(U_FIELDS, U_DOCS, strict=True))
     decls = "\n".join(f"long {n}_{c}(void);" for c in counters)
-    return render("mpc.h.tmpl", name=n, guard=n.upper(), what=what, notes=notes, dt=c_literal(ctrl.dt),
+    return render("mpc_header.h.tmpl", name=n, guard=n.upper(), what=what, notes=notes, dt=c_literal(ctrl.dt),
                   fields=fields, outs=outs, counters_doc=counters_doc, decls=decls)
 
 

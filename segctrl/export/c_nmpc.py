@@ -40,8 +40,8 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.export.c_linear import c_literal
 from segctrl.export.c_mpc import mpc_header, mpc_source
+from segctrl.export.c_parts import c_literal
 from segctrl.export.common import ExportError, c_identifier
 from segctrl.export.template import c_array, render
 
