@@ -7,4 +7,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python -m pip install --quiet --disable-pip-version-check -e ".[test,studio]"
+# One BLAS thread per test process (unless the caller sets it): two workers, each with a BLAS pool of
+# its own, would put four threads on two cores, and OpenBLAS's waiting threads then slow the many small
+# products of the analysis tests down by half (measured: 13 s of CPU on two threads, 7.5 s on one).
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" MKL_NUM_THREADS="${MKL_NUM_THREADS:-1}"
 python -m pytest -n "${SEGCTRL_TEST_WORKERS:-2}" --dist loadfile --no-loadscope-reorder "$@"
