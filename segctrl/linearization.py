@@ -26,12 +26,16 @@ from numpy.typing import ArrayLike, NDArray
 from segctrl.errors import ParameterError, suggest
 from segctrl.params import TransporterParams
 from segctrl.plant.ideal import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS, IdealPlant
+from segctrl.plant.registry import plant_from_design
 
 __all__ = [
     "REPORT_ERRATA",
     "LinearModel",
+    "design_linear_model",
+    "design_model",
     "errata_table",
     "linearize",
+    "numeric_jacobians",
     "report_printed_matrices",
     "upright_closed_form",
 ]
@@ -227,45 +231,123 @@ class LinearModel:
         }
 
 
+def numeric_jacobians(rhs: Any, s0: ArrayLike, u0: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    r"""A = df/ds, B = df/du of ``rhs(s, u)`` at (s0, u0) by central differences.
+
+    Each column is :math:`(f(x + h e_i) - f(x - h e_i)) / (2h)` with the step
+    :math:`h_i = \epsilon^{1/3} \max(1, |x_i|)` (:math:`\epsilon` the float64 machine epsilon,
+    :math:`\epsilon^{1/3} \approx 6\times10^{-6}`), which balances the truncation error
+    :math:`O(h^2)` against the rounding error :math:`O(\epsilon/h)`: about 1e-10 relative on
+    smooth equations. The steps are exact binary numbers (``(x + h) - x`` is used as h). All
+    columns are evaluated in one batch call of ``rhs`` (states (2(ns+nu), ns)).
+
+    Parameters
+    ----------
+    rhs : callable
+        ``rhs(s, u) -> s_dot`` on batches: states (n, ns), inputs (n, nu) -> (n, ns).
+    s0 : array_like of shape (ns,)
+        Operating state.
+    u0 : array_like of shape (nu,)
+        Operating input.
+
+    Returns
+    -------
+    A : ndarray of shape (ns, ns)
+    B : ndarray of shape (ns, nu)
+    """
+    s0 = np.asarray(s0, dtype=float).ravel()
+    u0 = np.asarray(u0, dtype=float).ravel()
+    x0 = np.concatenate((s0, u0))
+    ns, nx = s0.size, x0.size
+    h = np.cbrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(x0))
+    h = (x0 + h) - x0
+    X = np.tile(x0, (2 * nx, 1))
+    idx = np.arange(nx)
+    X[idx, idx] += h
+    X[nx + idx, idx] -= h
+    F = np.asarray(rhs(X[:, :ns], X[:, ns:]), dtype=float)
+    J = ((F[:nx] - F[nx:]) / (2.0 * h)[:, None]).T
+    return J[:, :ns] + 0.0, J[:, ns:] + 0.0
+
+
 def linearize(
     params: TransporterParams | None = None,
     state: ArrayLike | None = None,
     inputs: ArrayLike | None = None,
     *,
-    plant: IdealPlant | None = None,
+    plant: Any = None,
 ) -> LinearModel:
-    """Exact Jacobians A = df/ds, B = df/du of the nonlinear plant (casadi AD).
+    """Jacobians A = df/ds, B = df/du of the nonlinear plant.
+
+    Exact (casadi's automatic differentiation) for a plant with a casadi form
+    (:meth:`~segctrl.plant.protocol.PlantBase.casadi_rhs`), such as the ideal plant; by
+    central differences of the plant's own ``rhs`` otherwise (:func:`numeric_jacobians`).
 
     Parameters
     ----------
     params : TransporterParams, optional
         Physical parameters (the report's defaults if omitted).
-    state : array_like of shape (4,), optional
-        Operating state [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s); upright rest
-        if omitted.
+    state : array_like of shape (ns,), optional
+        Operating state, e.g. [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s); the
+        plant's upright rest state (``plant.initial_state()``) if omitted.
     inputs : array_like of shape (2,), optional
         Operating input [F_T, beta] (N, rad); zero if omitted.
-    plant : IdealPlant, optional
-        A plant to linearize instead (e.g. with a slope).
+    plant : Plant, optional
+        A plant to linearize instead (e.g. with a slope, or a user's plant).
 
     Returns
     -------
     LinearModel
-        With C = I, D = 0 and the state/input names and units.
+        With C = I, D = 0 and the plant's state/input names and units.
     """
-    import casadi as ca
-
     plant = plant if plant is not None else IdealPlant(params)
-    s0 = np.zeros(4) if state is None else np.asarray(state, dtype=float).reshape(4)
+    ns = int(plant.n_states)
+    s0 = np.asarray(plant.initial_state(), dtype=float) if state is None else \
+        np.asarray(state, dtype=float).reshape(ns)
     u0 = np.zeros(2) if inputs is None else np.asarray(inputs, dtype=float).reshape(2)
     f = plant.casadi_rhs()
-    s = ca.SX.sym("s", 4)
-    u = ca.SX.sym("u", 2)
-    jac = ca.Function("plant_jacobian", [s, u], [ca.jacobian(f(s, u), s), ca.jacobian(f(s, u), u)])
-    A, B = (np.array(m) + 0.0 for m in jac(s0, u0))  # + 0.0 clears casadi's -0
-    return LinearModel(A, B, state_names=STATE_NAMES, input_names=INPUT_NAMES,
-                       state_units=STATE_UNITS, input_units=INPUT_UNITS,
+    if f is None:
+        A, B = numeric_jacobians(plant.rhs, s0, u0)
+    else:
+        import casadi as ca
+
+        s = ca.SX.sym("s", ns)
+        u = ca.SX.sym("u", 2)
+        jac = ca.Function("plant_jacobian", [s, u], [ca.jacobian(f(s, u), s), ca.jacobian(f(s, u), u)])
+        A, B = (np.array(m) + 0.0 for m in jac(s0, u0))  # + 0.0 clears casadi's -0
+    return LinearModel(A, B, state_names=tuple(plant.state_names), input_names=tuple(plant.input_names),
+                       state_units=tuple(plant.state_units), input_units=tuple(plant.input_units),
                        operating_point={"state": s0.tolist(), "input": u0.tolist()})
+
+
+def design_model(design: Any) -> TransporterParams | LinearModel:
+    """What a design's controller is designed on: its plant's design model.
+
+    The transporter parameters (the closed form of eqs. 3-4 at the upright point) for a
+    plant that says so (:meth:`~segctrl.plant.protocol.PlantBase.design_params`: the ideal and
+    the slip plant), else the linearization of the plant's own ``rhs`` at its upright rest
+    state (:func:`linearize`). A plant with other than the four canonical states must give
+    its design parameters.
+
+    Raises
+    ------
+    ParameterError
+        For a plant whose linearization is not the transporter's four-state model.
+    """
+    plant = plant_from_design(design)
+    nominal = plant.design_params()
+    if nominal is not None:
+        return nominal  # type: ignore[no-any-return]
+    if int(plant.n_states) != 4:
+        raise ParameterError(f"plant {plant.name!r}: has {plant.n_states} states; a controller is designed on "
+                             "the four [x, x_dot, theta, theta_dot]: give the plant a design_params()")
+    return linearize(plant=plant)
+
+
+def design_linear_model(design: Any) -> LinearModel:
+    """The continuous linear model of :func:`design_model` (the closed form for parameters)."""
+    model = design_model(design)
+    return model if isinstance(model, LinearModel) else upright_closed_form(model)
 
 
 def upright_closed_form(params: TransporterParams | None = None) -> LinearModel:

@@ -230,6 +230,9 @@ def _is_nan(text: str) -> bool:
 def parse_assignments(items: list[str] | tuple[str, ...]) -> dict[str, float]:
     """Parse ``NAME=VALUE`` strings (the CLI's ``--set``) into a dict.
 
+    A NaN is refused here for a transporter parameter (with its range); for any other name it
+    is passed on, for the declaration of that name to refuse where the value is applied.
+
     Raises
     ------
     ParameterError
@@ -242,12 +245,14 @@ def parse_assignments(items: list[str] | tuple[str, ...]) -> dict[str, float]:
         name, _, text = item.partition("=")
         name = name.strip()
         text = text.strip()
-        if _is_nan(text):  # say the parameter's range, not only "must be finite"
-            from segctrl.plant.slip_params import SLIP_CONSTRAINTS
-
-            known = PARAMETER_CONSTRAINTS.get(name) or SLIP_CONSTRAINTS.get(name)
-            if known is not None:
+        if _is_nan(text):
+            known = PARAMETER_CONSTRAINTS.get(name)
+            if known is not None:  # say the parameter's range, not only "must be finite"
                 known.parse(name, text)
+            # another layer's name (a plant parameter): its own declaration refuses NaN with its
+            # range when the value is applied (segctrl.plant.registry.apply_assignments)
+            out[name] = math.nan
+            continue
         out[name] = Interval(finite=False).parse(name, text)
     return out
 

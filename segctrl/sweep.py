@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from segctrl.errors import ParameterError, suggest
 from segctrl.params import BatchParams, TransporterParams
-from segctrl.plant.registry import PLANT_TYPES, make_plant
+from segctrl.plant.registry import PLANT_TYPES, make_plant, plant_class
 from segctrl.plant.slip_params import FRICTION_MAX, BatchSlipParams, SlipParams
 
 __all__ = ["AXES", "GRIDS", "SweepResult", "parse_axis", "run_sweep"]
@@ -195,7 +195,7 @@ class SweepResult:
 def run_sweep(
     grid: str,
     params: TransporterParams | None = None,
-    slip: SlipParams | None = None,
+    plant_params: SlipParams | None = None,
     *,
     axes: dict[str, Any] | None = None,
     fixed: dict[str, float] | None = None,
@@ -211,15 +211,17 @@ def run_sweep(
     grid : {"thrust-beta", "thrust-mass", "friction-thrust"}
     params : TransporterParams, optional
         The transporter (report defaults).
-    slip : SlipParams, optional
-        Contact and motor parameters of the slip plant (defaults).
+    plant_params : SlipParams, optional
+        The plants' own parameters (defaults): each plant takes the ones it declares; the
+        friction axis varies ``friction_kinetic`` and ``friction_static``.
     axes : dict, optional
         Axis name -> values (array) for the grid's two axes; :data:`AXES` defaults otherwise.
     fixed : dict, optional
         Values of ``thrust`` (N) and ``beta`` (rad) when they are not on the grid.
     theta0 : float
         Initial pitch (rad).
-    plants : tuple of {"ideal", "slip"}
+    plants : tuple of str
+        Plant names (:data:`~segctrl.plant.registry.PLANT_TYPES`) or ``"package.module:Class"``.
     t_end, step : float
         Run length and fixed integration step (s).
 
@@ -232,10 +234,12 @@ def run_sweep(
     if grid not in GRIDS:
         raise ParameterError(f"grid = {grid!r}: must be one of {', '.join(GRIDS)}{suggest(grid, GRIDS)}")
     for name in plants:
-        if name not in PLANT_TYPES:
-            raise ParameterError(f"plant = {name!r}: must be one of {', '.join(PLANT_TYPES)}")
+        try:
+            plant_class(name)
+        except ParameterError as exc:
+            raise ParameterError(f"plant: {exc}") from None
     p = params if params is not None else TransporterParams()
-    q = slip if slip is not None else SlipParams()
+    q = plant_params if plant_params is not None else SlipParams()
     x_name, y_name = GRIDS[grid]
     axes = dict(axes or {})
     for key in axes:
@@ -278,7 +282,7 @@ def run_sweep(
                          t_end=t_end, step=step, params=p)
     for name in plants:
         t0 = time.perf_counter()
-        plant = make_plant(name, batch_p, batch_q if name == "slip" else None)
+        plant = make_plant(name, batch_p, batch_q)  # each plant takes the parameters it declares
         res, _ = open_loop_batch(plant, thrust, beta, theta0, t_end=t_end, step=step, n=n)
         shape = X.shape
         result.plants[name] = {

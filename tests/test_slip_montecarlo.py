@@ -55,7 +55,7 @@ def test_design_with_plant_rewrites_the_table(tmp_path):
                  'motor_stall_torque = "inf"\n')
     d = design_with_plant(load_design(str(f)), "slip")
     spec = plant_spec(d)
-    assert spec.type == "slip" and spec.slip.friction_kinetic == 0.05 and np.isinf(spec.slip.motor_stall_torque)
+    assert spec.type == "slip" and spec.params.friction_kinetic == 0.05 and np.isinf(spec.params.motor_stall_torque)
     assert d.text.count("[plant]") == 1 and d.section("montecarlo").samples == 12
 
 

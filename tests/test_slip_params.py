@@ -68,9 +68,9 @@ def test_plant_table_in_design_file():
     d = parse_design('[plant]\ntype = "slip"\nfriction_kinetic = 0.05\nfriction_static = 0.0625\n'
                      'motor_stall_torque = "inf"\n', source="t.toml")
     spec = plant_spec(d)
-    assert spec.type == "slip" and spec.slip.friction_kinetic == 0.05
-    assert math.isinf(spec.slip.motor_stall_torque)
-    assert isinstance(make_plant(spec.type, d.params, spec.slip), SlipPlant)
+    assert spec.type == "slip" and spec.params.friction_kinetic == 0.05
+    assert math.isinf(spec.params.motor_stall_torque)
+    assert isinstance(make_plant(spec.type, d.params, spec.params), SlipPlant)
 
 
 @pytest.mark.parametrize("text, match", [
@@ -88,7 +88,7 @@ def test_set_routes_slip_and_transporter_names():
     d = parse_design("", source="t.toml")
     d2 = apply_assignments(d, {"rider_mass": 80.0, "friction_kinetic": 0.05, "friction_static": 0.06})
     assert d2.params.rider_mass == 80.0
-    assert plant_spec(d2).slip.friction_kinetic == 0.05 and plant_spec(d2).type == "ideal"
+    assert plant_spec(d2).params_for("slip").friction_kinetic == 0.05 and plant_spec(d2).type == "ideal"
     with pytest.raises(ParameterError, match="did you mean 'rolling_resistance'"):
         apply_assignments(d, {"rolling_resistence": 0.0})
 

@@ -79,7 +79,7 @@ def design_report(design: Any, delay: float | None = None, controller: Any = Non
     """
     from segctrl.controllers.common import driven_inputs, regulated_loop, sampled_closed_loop_matrix
     from segctrl.controllers.registry import controller_from_design
-    from segctrl.linearization import upright_closed_form
+    from segctrl.linearization import design_linear_model
 
     ctrl = controller if controller is not None else controller_from_design(design)
     summary = ctrl.summary()
@@ -94,7 +94,7 @@ def design_report(design: Any, delay: float | None = None, controller: Any = Non
         out.update(closed_loop_poles=[], stable=None, margins=None, linear=False)
         out.update(ctrl.design_extras())  # e.g. the MPCs: local poles, solve times
         return out
-    plant = upright_closed_form(design.params)
+    plant = design_linear_model(design)  # the closed form of eqs. 3-4, or a user plant's linearization
     try:
         from segctrl.analysis import closed_loop_poles
 

@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     plant = factory = None
     if name != "ideal":  # the ideal plant is the engine's default (compiled kernel)
         plant = plant_from_design(design, name)
-        factory = plant_factory(name, plant_spec(design).slip)
+        factory = plant_factory(name, plant_spec(design))
     res = recovery_boundary(ctrl, design.params, args.kind, crit, steps=args.steps, push_max=push_max,
                             plant=plant, plant_factory=factory)
     out = {"design": design.name, "controller": ctrl.name, "plant": name, **res.to_dict(), "warnings": warnings}

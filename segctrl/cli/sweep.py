@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"sweep: --{name.replace('_', '-')} is not on the {args.grid} grid; "
                              f"give one value (thrust, beta) or choose another --grid")
     plants = ("ideal", "slip") if args.plant == "both" else (args.plant,)
-    res = run_sweep(args.grid, design.params, plant_spec(design).slip, axes=axes, fixed=fixed,
+    res = run_sweep(args.grid, design.params, plant_spec(design).params_for("slip"), axes=axes, fixed=fixed,
                     theta0=args.theta0, plants=plants, t_end=args.t_end, step=args.step)
     if args.plot:
         res.plot(args.plot, metric=args.metric)

@@ -25,6 +25,7 @@ import importlib
 from typing import Any
 
 from segctrl.errors import ControllerError, suggest
+from segctrl.linearization import design_model
 
 __all__ = ["CONTROLLER_TYPES", "controller_class", "controller_from_design"]
 
@@ -59,7 +60,8 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
     design : Design
         A parsed design file with a ``[controller]`` table.
     model : TransporterParams or LinearModel, optional
-        The plant to design for; the design's transporter if omitted.
+        The plant to design for; the design model of the design's plant if omitted
+        (:func:`~segctrl.linearization.design_model`: its transporter for the shipped plants).
 
     Returns
     -------
@@ -76,6 +78,6 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
         raise ControllerError(f"{design.source}: no [controller] table; add one with type = one of "
                               f"{', '.join(CONTROLLER_TYPES)}")
     try:
-        return spec.build(design.params if model is None else model)
+        return spec.build(design_model(design) if model is None else model)
     except ControllerError as exc:
         raise ControllerError(f"{design.source}: [controller] {exc}") from None

@@ -41,6 +41,7 @@ from segctrl.constants import MAX_SLOPE
 from segctrl.errors import ParameterError
 from segctrl.params import BatchParams, TransporterParams
 from segctrl.plant.equations import ideal_accel
+from segctrl.plant.ideal_batch import IdealBatchRHS
 from segctrl.plant.protocol import PlantBase
 
 __all__ = [
@@ -167,7 +168,13 @@ class IdealPlant(PlantBase):
     params : TransporterParams, optional
         Physical parameters; the report's defaults if omitted.
     slope : float, optional
-        Ground slope (rad), uphill positive.
+        Ground slope (rad), uphill positive; None for level ground.
+
+    A subclass that writes its own equations (overrides :meth:`rhs`) runs on them
+    everywhere: :meth:`kernel_form`, :meth:`casadi_rhs` and :meth:`design_params` give the
+    ideal plant's fast form, casadi form and closed-form design model only to a plant whose
+    equations are the ideal plant's (:meth:`has_ideal_equations`), so the engine integrates
+    the subclass's ``rhs`` and the design linearizes it.
     """
 
     name = "ideal"
@@ -177,8 +184,9 @@ class IdealPlant(PlantBase):
     input_units = INPUT_UNITS
     n_states = 4
 
-    def __init__(self, params: TransporterParams | None = None, *, slope: float = 0.0) -> None:
+    def __init__(self, params: TransporterParams | None = None, *, slope: float | None = 0.0) -> None:
         self.params = params if params is not None else TransporterParams()
+        slope = 0.0 if slope is None else slope
         if not np.isfinite(slope) or abs(slope) >= MAX_SLOPE:
             raise ParameterError(f"slope = {slope!r} rad: must be finite with |slope| < pi/4")
         self.slope = float(slope)
@@ -211,14 +219,34 @@ class IdealPlant(PlantBase):
         """Fast, unchecked state derivative of states (..., 4), inputs (..., 2) (see :func:`ideal_rhs`)."""
         return ideal_rhs(s, u, self.params, push, self.slope)
 
-    def kernel_form(self, slope: Any = None) -> Any:
-        """The engine's fast batch form (:class:`~segctrl.simulate.kernel.IdealBatchRHS`) at ``slope``.
+    def has_ideal_equations(self) -> bool:
+        """True if this plant's equations are the ideal plant's own (no subclass overrides them).
 
-        ``slope`` (rad, scalar or per run) defaults to the plant's own.
+        The members the engine's fast form replaces -- :meth:`rhs`, :meth:`step`,
+        :meth:`measure`, :meth:`canonical`, :meth:`monitor` -- must all be
+        :class:`IdealPlant`'s; a subclass overriding any of them gets the generic paths.
         """
-        from segctrl.simulate.kernel import IdealBatchRHS
+        cls = type(self)
+        return (cls.rhs is IdealPlant.rhs and cls.step is IdealPlant.step and cls.measure is IdealPlant.measure
+                and cls.canonical is IdealPlant.canonical and cls.monitor is IdealPlant.monitor)
 
+    def kernel_form(self, slope: Any = None) -> Any:
+        """The engine's fast batch form (:class:`~segctrl.plant.ideal_batch.IdealBatchRHS`) at ``slope``.
+
+        ``slope`` (rad, scalar or per run) defaults to the plant's own. None for a subclass
+        with its own equations (:meth:`has_ideal_equations`): the engine then integrates its
+        :meth:`rhs` with the generic RK4.
+        """
+        if not self.has_ideal_equations():
+            return None
         return IdealBatchRHS(self.params, self.slope if slope is None else slope)
+
+    def design_params(self) -> Any:
+        """The parameters whose closed-form upright model a controller is designed on.
+
+        None for a subclass with its own equations: its :meth:`rhs` is linearized instead.
+        """
+        return self.params if self.has_ideal_equations() else None
 
     def energy(self, s: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
         """Total mechanical energy (J); see :func:`energy`."""
@@ -233,7 +261,12 @@ class IdealPlant(PlantBase):
         return np.array([0.0, x_dot0, theta0, 0.0])
 
     def casadi_rhs(self) -> Any:
-        """casadi Function ``f(s[4], u[2]) -> s_dot[4]`` of the same equations."""
+        """casadi Function ``f(s[4], u[2]) -> s_dot[4]`` of the same equations.
+
+        None for a subclass with its own :meth:`rhs` (this form would not be its equations).
+        """
+        if type(self).rhs is not IdealPlant.rhs:
+            return None
         import casadi as ca
 
         s = ca.SX.sym("s", 4)

@@ -34,15 +34,39 @@ Members
 ``kernel_form(slope)``
     A faster batch form of the same equations for the engine (the ideal plant's
     precomputed constants), or None: the engine then calls the plant itself.
+``parameters``
+    The class of the plant's own parameters (a frozen dataclass deriving
+    :class:`~segctrl.params.ValueFields`, each field's range an
+    :class:`~segctrl.validation.Interval`), read from the rest of a design's ``[plant]``
+    table; None for a plant without any. A plant with parameters is built as
+    ``cls(params, plant_params, slope=slope)``, one without as ``cls(params, slope=slope)``.
+``per_run_slope``
+    True if ``slope`` may be an array of shape (n,) (one slope per run of a batch).
+``metric_columns``
+    Names of the per-run metrics its :meth:`monitor` adds (stored by Monte Carlo campaigns).
+``design_params()``
+    Transporter parameters whose closed-form upright model (eqs. 3-4) a controller is
+    designed on, or None: the design then linearizes :meth:`rhs` (casadi where
+    :meth:`casadi_rhs` gives a form, else numeric differences).
+``casadi_rhs()``
+    A casadi Function ``f(s, u) -> s_dot`` of the same equations, or None.
+``campaign_summary(metric)``
+    Extra blocks of a campaign's per-controller summary from the stored plant metrics
+    (``metric(name)`` gives one metric over the runs, shape (n,)); default none.
+``metrics_text(metrics)``
+    Lines the command line prints about the plant's own metrics of one run; default none.
 """
 
 from __future__ import annotations
 
 import copy
-from typing import Any, Protocol, runtime_checkable
+from collections.abc import Callable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from segctrl.params import PARAMETER_DOCS, BatchParams
 
 __all__ = ["NullMonitor", "Plant", "PlantBase", "RunMonitor", "rk4_step", "take_params"]
 
@@ -89,6 +113,9 @@ class Plant(Protocol):
     max_step: float | None
     ivp_method: str
     measures_truth: bool
+    parameters: Any
+    per_run_slope: bool
+    metric_columns: tuple[str, ...]
 
     @property
     def params(self) -> Any: ...
@@ -113,6 +140,14 @@ class Plant(Protocol):
     def take(self, idx: NDArray[np.int64]) -> Plant: ...
 
     def kernel_form(self, slope: Any) -> Any: ...
+
+    def design_params(self) -> Any: ...
+
+    def casadi_rhs(self) -> Any: ...
+
+    def campaign_summary(self, metric: Callable[[str], NDArray[Any]]) -> dict[str, Any]: ...
+
+    def metrics_text(self, metrics: dict[str, Any]) -> list[str]: ...
 
 
 def rk4_step(rhs: Any, s: NDArray[np.float64], u: NDArray[np.float64], push: Any, h: float) -> NDArray[np.float64]:
@@ -151,6 +186,12 @@ class PlantBase:
     ivp_method: str = "DOP853"
     params: Any = None
     slope: Any = 0.0
+    #: The plant's own parameter class (a frozen :class:`~segctrl.params.ValueFields` dataclass), or None.
+    parameters: ClassVar[type | None] = None
+    #: True if ``slope`` may be one value per run (array of shape (n,)).
+    per_run_slope: ClassVar[bool] = False
+    #: Metrics the plant's monitor adds to every closed-loop run (none by default).
+    metric_columns: ClassVar[tuple[str, ...]] = ()
 
     def rhs(self, s: NDArray[np.float64], u: NDArray[np.float64],
             push: ArrayLike = 0.0) -> NDArray[np.float64]:  # pragma: no cover - abstract
@@ -206,8 +247,6 @@ class PlantBase:
 
     def take(self, idx: NDArray[np.int64]) -> Any:
         """A copy restricted to runs ``idx``: per-run ``params`` (BatchParams) sliced."""
-        from segctrl.params import BatchParams
-
         out = copy.copy(self)
         if isinstance(self.params, BatchParams):
             out.params = take_params(self.params, idx)
@@ -217,11 +256,25 @@ class PlantBase:
         """No faster batch form: the engine calls :meth:`rhs` and :meth:`step`."""
         return None
 
+    def design_params(self) -> Any:
+        """None: a controller is designed on the linearization of :meth:`rhs` at the upright rest state."""
+        return None
+
+    def casadi_rhs(self) -> Any:
+        """None: no casadi form of the equations (linearized by numeric differences)."""
+        return None
+
+    def campaign_summary(self, metric: Callable[[str], NDArray[Any]]) -> dict[str, Any]:
+        """No extra summary blocks: ``{}``."""
+        return {}
+
+    def metrics_text(self, metrics: dict[str, Any]) -> list[str]:
+        """No lines about plant metrics: ``[]``."""
+        return []
+
 
 def take_params(p: Any, idx: NDArray[np.int64]) -> Any:
     """Rows idx of BatchParams (already validated: sliced without re-checking)."""
-    from segctrl.params import PARAMETER_DOCS, BatchParams
-
     out = BatchParams.__new__(BatchParams)
     for name in PARAMETER_DOCS:
         value = getattr(p, name)

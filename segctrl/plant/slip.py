@@ -88,20 +88,22 @@ theta and theta_dot.
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.constants import MAX_SLOPE
 from segctrl.errors import ParameterError
-from segctrl.params import BatchParams, TransporterParams
+from segctrl.params import PARAMETER_DOCS, BatchParams, TransporterParams
 from segctrl.plant.ideal import INPUT_NAMES, INPUT_UNITS
 from segctrl.plant.protocol import PlantBase, take_params
-from segctrl.plant.slip_params import BatchSlipParams, SlipParams
+from segctrl.plant.slip_params import SLIP_PARAMETER_DOCS, BatchSlipParams, SlipParams
 
 __all__ = [
     "DEFAULT_STEP",
+    "SLIP_METRIC_COLUMNS",
     "SLIP_SPEED_THRESHOLD",
     "SLIP_STATE_NAMES",
     "SLIP_STATE_UNITS",
@@ -121,6 +123,8 @@ DEFAULT_STEP = 1e-3
 #: ``|R*wheel_rate - x_dot|`` exceeds this (m/s): 4 regularization widths at the
 #: default, where the friction is 99.9 % mobilized.
 SLIP_SPEED_THRESHOLD = 0.02
+#: Metrics the slip plant adds to every closed-loop run (see :class:`SlipMonitor`).
+SLIP_METRIC_COLUMNS: tuple[str, ...] = ("max_slip_speed", "slip_time", "slip_events", "ground_x", "ground_speed")
 
 Params = TransporterParams | BatchParams
 Slip = SlipParams | BatchSlipParams
@@ -330,9 +334,6 @@ def ros2_step(s: NDArray[np.float64], u: NDArray[np.float64], p: Params, q: Slip
         for _ in range(REFINE):
             sub = ros2_step(sub, u, p, q, push, h / REFINE, _depth + 1)
         return sub
-    from segctrl.params import PARAMETER_DOCS
-    from segctrl.plant.slip_params import SLIP_PARAMETER_DOCS
-
     n = s.shape[0]
     idx = np.flatnonzero(bad)
     ps, qs = _subset(p, PARAMETER_DOCS, idx, n), _subset(q, SLIP_PARAMETER_DOCS, idx, n)
@@ -369,6 +370,10 @@ class SlipPlant(PlantBase):
     max_step = DEFAULT_STEP
     #: solve_ivp method for reference runs: implicit, because the friction law is stiff.
     ivp_method = "Radau"
+    #: The tire, ground and motor parameters of the ``[plant]`` table.
+    parameters: ClassVar[type | None] = SlipParams
+    per_run_slope: ClassVar[bool] = True
+    metric_columns: ClassVar[tuple[str, ...]] = SLIP_METRIC_COLUMNS
 
     def __init__(self, params: Params | None = None, slip: Slip | None = None, *,
                  slope: float | None = None) -> None:
@@ -449,13 +454,9 @@ class SlipPlant(PlantBase):
 
     def take(self, idx: NDArray[np.int64]) -> SlipPlant:
         """The plant restricted to runs ``idx``: per-run transporter and slip parameters sliced."""
-        from segctrl.params import BatchParams
-
         p = take_params(self.params, idx) if isinstance(self.params, BatchParams) else self.params
         q = self.slip
         if isinstance(q, BatchSlipParams):
-            from segctrl.plant.slip_params import SLIP_PARAMETER_DOCS
-
             n = len(q)
             q = BatchSlipParams.__new__(BatchSlipParams)
             for name in SLIP_PARAMETER_DOCS:  # already validated: slice without re-checking
@@ -466,6 +467,41 @@ class SlipPlant(PlantBase):
     def initial_state(self, theta0: float = 0.0, x_dot0: float = 0.0) -> NDArray[np.float64]:
         """At rest except for tilt theta0 (rad) and speed x_dot0 (m/s), the wheel rolling."""
         return np.array([0.0, x_dot0, theta0, 0.0, 0.0, x_dot0 / float(np.mean(self.params.wheel_radius))])
+
+    # ------------------------------------------------------------------ design, campaigns, CLI
+    def design_params(self) -> Any:
+        """The transporter parameters: controllers are designed on the report's ideal (no-slip) model."""
+        return self.params
+
+    def campaign_summary(self, metric: Callable[[str], NDArray[Any]]) -> dict[str, Any]:
+        """``{"slip": ...}``: slip statistics of a campaign's runs (``metric(name)``: one stored metric).
+
+        ``runs_with_slip`` / ``slip_fraction``: runs whose wheels slipped at least once;
+        ``upright_with_slip``: runs that slipped yet stayed up; ``mean_slip_time`` (s),
+        ``slip_time_p95`` (s), ``max_slip_speed_p95`` (m/s), ``slip_events_total``.
+        """
+        st = np.asarray(metric("slip_time"), dtype=float)
+        ms = np.asarray(metric("max_slip_speed"), dtype=float)
+        ev = np.asarray(metric("slip_events"), dtype=float)
+        tipped = np.asarray(metric("tipped")).astype(bool)
+        slipped = st > 0
+        n = int(st.size)
+        nan = float("nan")
+        return {"slip": {
+            "runs_with_slip": int(slipped.sum()), "slip_fraction": float(slipped.mean()) if n else nan,
+            "upright_with_slip": int((slipped & ~tipped).sum()),
+            "mean_slip_time": float(st.mean()) if n else nan,
+            "slip_time_p95": float(np.percentile(st, 95)) if n else nan,
+            "max_slip_speed_p95": float(np.percentile(ms, 95)) if n else nan,
+            "slip_events_total": int(ev.sum())}}
+
+    def metrics_text(self, metrics: dict[str, Any]) -> list[str]:
+        """The open loop's wheel-slip line (from the run's ``slip_*`` metrics)."""
+        if metrics["slip_time"] > 0:
+            return [f"wheels slipped for {metrics['slip_time']:.3f} s from t = {metrics['slip_onset_time']:.3f} s "
+                    f"(theta = {metrics['slip_onset_theta']:+.3f} rad); max slip speed "
+                    f"{metrics['max_slip_speed']:.3f} m/s"]
+        return [f"wheels rolled without slipping (max slip speed {metrics['max_slip_speed']:.4f} m/s)"]
 
 
 class SlipMonitor:

@@ -42,6 +42,8 @@ from numpy.typing import NDArray
 
 from segctrl.design import Design, DesignContext, check_keys, get_number, parse_design
 from segctrl.errors import DesignError, ParameterError, SegctrlError
+from segctrl.linearization import design_model
+from segctrl.plant.registry import design_with_plant, engine_plant_factory, plant_from_design, plant_spec
 from segctrl.robustness.sampling import SampleSet, column_names, draw_samples
 from segctrl.robustness.uncertainty import NOISE_KEYS, UncertaintySpec
 
@@ -314,31 +316,21 @@ def batch_engine_inputs(controller: Any, design: Design, samples: SampleSet, par
                         bs: Any) -> dict[str, Any]:
     """The keywords of :func:`~segctrl.simulate.closedloop.simulate_batch` for a chunk of samples.
 
-    The slip plant's factory for ``[plant] type = "slip"``, and for a loop on sensors (an
-    estimator) the per-run sensor table with the samples' sensor values and faults.
+    The factory of the design's plant unless it is the engine's own (the ideal plant, compiled
+    kernel), and for a loop on sensors (an estimator) the per-run sensor table with the samples'
+    sensor values and faults.
     """
-    from segctrl.plant.registry import plant_factory, plant_spec
-
-    plant = plant_spec(design)  # [plant] type = "slip": the slip plant, with its slip metrics
-    kw: dict[str, Any] = {"plant_factory": plant_factory("slip", plant.slip)} if plant.type == "slip" else {}
+    factory = engine_plant_factory(design)  # the design's plant, with its own metrics
+    kw: dict[str, Any] = {} if factory is None else {"plant_factory": factory}
     sensors = controller.sensors()
     if sensors is not None:  # a loop on sensors: the sampled sensor values and faults, per run
         kw["sensor_table"] = sensors.table(len(samples), controller.dt, params, bs.slope, samples.columns)
     return kw
 
 
-def make_slip_plant(params: Any, slip: Any, slope: float) -> Any:
-    """The slip plant for one re-run (the scenario's slope, if any, overriding the table's)."""
-    from segctrl.plant.slip import SlipPlant
-
-    return SlipPlant(params, slip, slope=slope if slope != 0.0 else None)
-
-
 def metric_columns(design: Design) -> tuple[str, ...]:
-    """Stored metrics: :data:`METRIC_COLUMNS`, plus the slip metrics on the slip plant."""
-    from segctrl.plant.registry import SLIP_METRIC_COLUMNS, plant_spec
-
-    return METRIC_COLUMNS + (SLIP_METRIC_COLUMNS if plant_spec(design).type == "slip" else ())
+    """Stored metrics: :data:`METRIC_COLUMNS`, plus the metrics the design's plant adds (``metric_columns``)."""
+    return METRIC_COLUMNS + tuple(plant_spec(design).plant_class.metric_columns)  # type: ignore[attr-defined]
 
 
 def _limit_threads(threads: int | None) -> None:
@@ -379,7 +371,7 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     spec = design.section("uncertainty") or UncertaintySpec()
     choice = ControllerChoice(**task["controller"])
     ckey = f"ctrl:{dkey}:{choice.cache_key()}"
-    controller = _cached(ckey, lambda: choice.build(design.params))
+    controller = _cached(ckey, lambda: choice.build(design_model(design)))
     samples = draw_samples(spec, design.params, int(task["seed"]), np.asarray(task["indices"], dtype=np.int64))
     module, _, func = task.get("evaluator", DEFAULT_EVALUATOR).partition(":")
     evaluate = getattr(importlib.import_module(module), func)
@@ -441,7 +433,7 @@ def rerun_sample(design: Design, index: int, controller: str | None = None, *, s
                            "campaign: give its sample count, --samples, or its --store)")
     names = [controller] if controller else list(settings.controllers or ["design"])[:1]
     choice = resolve_controllers(design, [estimator_entry(design, names[0])])[0]
-    ctrl = choice.build(design.params)
+    ctrl = choice.build(design_model(design))
     samples = draw_samples(spec, design.params, seed, np.array([index]))
     params, bs = batch_inputs(samples, spec, base_scenario(design, settings.t_end))
     if ctrl.sensors() is not None:  # a loop on sensors: as the campaign ran it (a batch of one)
@@ -452,10 +444,8 @@ def rerun_sample(design: Design, index: int, controller: str | None = None, *, s
         batch = simulate_batch(ctrl, params, bs, chunk_size=1, keep_trajectories=True,
                                **batch_engine_inputs(ctrl, design, samples, params, bs))
         return batch.run(0), samples.row(0), choice
-    from segctrl.plant.registry import plant_spec
-
-    plant = plant_spec(design)
-    model = None if plant.type == "ideal" else make_slip_plant(params[0], plant.slip, bs.scenario(0).slope)
+    factory = engine_plant_factory(design)  # the design's plant (the scenario's slope, if any, overriding its own)
+    model = None if factory is None else factory(params[0], np.array([bs.scenario(0).slope]))
     sc = bs.scenario(0) if model is None else bs.scenario(0).replace(slope=0.0)
     res = simulate(ctrl, params[0], sc, method=method, plant=model)  # type: ignore[arg-type]
     return res, samples.row(0), choice
@@ -634,9 +624,10 @@ def run_campaign(
         Called after each chunk is stored.
     evaluator : str
         "module:function" evaluating a chunk (the engine; tests may substitute).
-    plant : {"ideal", "slip"}, optional
-        Override the design's ``[plant]`` type (written into the design text, which the
-        workers re-parse); the slip plant adds slip metrics to the store and summary.
+    plant : str, optional
+        Override the design's ``[plant]`` type: a registered name or ``"package.module:Class"``
+        (written into the design text, which the workers re-parse); a plant's own metrics
+        (``metric_columns``) go into the store and its ``campaign_summary`` into the summary.
 
     Returns
     -------
@@ -646,8 +637,6 @@ def run_campaign(
     from segctrl.robustness.metrics import summarize
 
     if plant is not None:
-        from segctrl.plant.registry import design_with_plant
-
         design = design_with_plant(design, plant)
 
     changed = design.text_differences()
@@ -673,7 +662,7 @@ def run_campaign(
     choices = resolve_controllers(design, list(controllers or settings.controllers))
     linear, described, dts, chunk = {}, {}, [], {}
     for c in choices:  # design each once here: bad settings fail before any work starts
-        built = c.build(design.params)
+        built = c.build(design_model(design))
         linear[c.label] = bool(built.is_linear)
         described[c.label] = describe_controller(built)
         dts.append(float(getattr(built, "dt", 0.01) or 0.01))
@@ -728,11 +717,10 @@ def run_campaign(
                      for c in choices}
         for c in choices:
             _add_simulate_commands(summaries[c.label], c, design, spec, settings.t_end)
-        if "slip_time" in metric_columns(design):  # slip plant: slip events per controller
-            from segctrl.plant.registry import slip_summary
-
-            for c in choices:
-                summaries[c.label]["slip"] = slip_summary(db, c.label, n)
+        plant_model = plant_from_design(design)  # the plant's own summary blocks (none for most)
+        for c in choices:
+            summaries[c.label].update(plant_model.campaign_summary(
+                lambda name, label=c.label: db.metric(label, name, n)))
     finally:
         db.close()
     return CampaignResult(store=path, samples=n, seed=seed, elapsed_s=elapsed, ran=done, resumed=resumed,

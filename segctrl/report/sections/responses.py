@@ -60,7 +60,7 @@ SCENARIO_LABELS = {
 
 def _slip_params(ctx: ReportContext) -> Any:
     from segctrl.plant.registry import plant_spec
-    return plant_spec(ctx.design).slip
+    return plant_spec(ctx.design).params_for("slip")
 
 
 def plant_for(ctx: ReportContext, params: Any) -> Any:
