@@ -28,8 +28,10 @@ from numpy.typing import NDArray
 
 from segctrl.errors import ParameterError, suggest
 from segctrl.params import BatchParams, TransporterParams
-from segctrl.plant.registry import PLANT_TYPES, make_plant, plant_class
+from segctrl.plant.ideal import equilibrium_thrust
+from segctrl.plant.registry import DEFAULT_PLANT, PLANT_TYPES, make_plant, plant_class
 from segctrl.plant.slip_params import FRICTION_MAX, BatchSlipParams, SlipParams
+from segctrl.simulate.plant_openloop import open_loop_batch
 
 __all__ = ["AXES", "GRIDS", "SweepResult", "parse_axis", "run_sweep"]
 
@@ -179,12 +181,10 @@ class SweepResult:
         from segctrl.plotting.heatmap import plot_sweep
 
         curves = {}
-        if self.grid == "thrust-beta" and "ideal" in self.plants:
-            from segctrl.plant.ideal import equilibrium_thrust
-
+        if self.grid == "thrust-beta" and DEFAULT_PLANT in self.plants:  # the ideal plant's closed-form F*
             beta = np.linspace(self.y[0], self.y[-1], 100)
             f_star = equilibrium_thrust(beta + self.fixed.get("theta0", 0.0), self.params or TransporterParams())
-            curves["ideal"] = (f_star, beta, "F* = a1 g tan(beta + theta0)")
+            curves[DEFAULT_PLANT] = (f_star, beta, "F* = a1 g tan(beta + theta0)")
         fixed = ", ".join(f"{k} = {v:g}" for k, v in self.fixed.items())
         return plot_sweep(self.x, self.y, self.plants, metric=metric,
                           x_label=f"{self.x_name} ({AXES[self.x_name][0]})",
@@ -229,8 +229,6 @@ def run_sweep(
     -------
     SweepResult
     """
-    from segctrl.simulate.plant_openloop import open_loop_batch
-
     if grid not in GRIDS:
         raise ParameterError(f"grid = {grid!r}: must be one of {', '.join(GRIDS)}{suggest(grid, GRIDS)}")
     for name in plants:

@@ -25,7 +25,6 @@ import importlib
 from typing import Any
 
 from segctrl.errors import ControllerError, suggest
-from segctrl.linearization import design_model
 
 __all__ = ["CONTROLLER_TYPES", "controller_class", "controller_from_design"]
 
@@ -77,7 +76,12 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
     if spec is None:
         raise ControllerError(f"{design.source}: no [controller] table; add one with type = one of "
                               f"{', '.join(CONTROLLER_TYPES)}")
+    if model is None:
+        # the linearization layer sits above the controllers' module-level imports (CONTRIBUTING.md)
+        from segctrl.linearization import design_model
+
+        model = design_model(design)
     try:
-        return spec.build(design_model(design) if model is None else model)
+        return spec.build(model)
     except ControllerError as exc:
         raise ControllerError(f"{design.source}: [controller] {exc}") from None

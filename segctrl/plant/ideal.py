@@ -213,7 +213,7 @@ class IdealPlant(PlantBase):
         ndarray of the shape of s
         """
         s, u = self._checked(s, u)
-        return ideal_rhs(s, u, self.params, push, self.slope)
+        return self.rhs(s, u, push)  # a subclass's own equations
 
     def rhs(self, s: NDArray[np.float64], u: NDArray[np.float64], push: ArrayLike = 0.0) -> NDArray[np.float64]:
         """Fast, unchecked state derivative of states (..., 4), inputs (..., 2) (see :func:`ideal_rhs`)."""

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from segctrl.constants import MAX_SLOPE
+from segctrl.design import parse_design
 from segctrl.errors import ParameterError, SegctrlError, suggest
 from segctrl.params import TransporterParams, ValueFields
 from segctrl.plant.ideal import IdealPlant
@@ -454,8 +455,6 @@ def design_with_plant(design: Any, name: str | None = None) -> Any:
     cut out of the text and a table with ``type = name`` (or the current type) and the
     current values is appended; the rest of the text stays as written.
     """
-    from segctrl.design import parse_design
-
     spec = plant_spec(design)
     kind = name or spec.type
     spec = _spec(kind, spec.values, design.source)
