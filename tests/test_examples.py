@@ -13,6 +13,8 @@ EXPECT = {
     "design_lqr": ["K = ", "phase margin", "tipped: False"],
     "tune_pid_beta": ["beta cannot regulate speed", "False"],
     "bring_your_own_controller": ["segctrl closed loop: 8 poles", "(stable: True)", "lqg           False"],
+    "user_plant_friction": ["plant: ViscousPlant, friction = 8 N s/m", "d x_ddot / d x_dot = -0.1580",
+                            "viscous plant: tipped False", "Monte Carlo on the viscous plant: 4 runs"],
     "compare_controllers": ["open_loop          True", "lqr               False", "pid_cascade       False"],
 }
 
