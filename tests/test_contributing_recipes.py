@@ -77,9 +77,7 @@ def test_add_a_plant(folder, capsys):
     assert json.loads(run)["ok"] is True
     assert json.loads(mc)["samples"] == 4
     from segctrl.design import load_design
-    from segctrl.linearization import design_model
-
-    from segctrl.linearization import upright_closed_form
+    from segctrl.linearization import design_model, upright_closed_form
 
     model = design_model(load_design("my_plant.toml"))  # its rhs linearized: B scaled by the thrust gain
     closed = upright_closed_form()

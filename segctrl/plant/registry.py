@@ -199,7 +199,7 @@ class PlantSpec:
         self.plant_class  # noqa: B018 - the type must name a plant class
 
     @property
-    def plant_class(self) -> type:
+    def plant_class(self) -> Any:
         """The plant class of :attr:`type`."""
         return plant_class(self.type, where=self.source)
 
