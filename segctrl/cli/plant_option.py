@@ -12,7 +12,6 @@ from segctrl.cli.common import emit_json
 from segctrl.errors import ParameterError, suggest
 from segctrl.params import TransporterParams, parse_assignments
 from segctrl.plant.registry import (
-    PLANT_TYPES,
     PLANTS,
     apply_assignments,
     engine_plant_factory,
@@ -27,9 +26,10 @@ __all__ = ["add_plant_arg", "closed_loop_plant", "plant_name", "run_open_loop_on
 
 def _plant_type(text: str) -> str:
     """argparse type of ``--plant``: a registered name or ``package.module:Class``, checked."""
-    if ":" not in text and text not in PLANT_TYPES:
-        raise argparse.ArgumentTypeError(f"invalid choice: {text!r}{suggest(text, PLANT_TYPES)} (choose from "
-                                         f"{', '.join(map(repr, PLANT_TYPES))}, or 'package.module:Class')")
+    names = tuple(PLANTS)  # the registered names now (register_plant may have added some)
+    if ":" not in text and text not in names:
+        raise argparse.ArgumentTypeError(f"invalid choice: {text!r}{suggest(text, names)} (choose from "
+                                         f"{', '.join(map(repr, names))}, or 'package.module:Class')")
     try:
         plant_class(text)
     except ParameterError as exc:
@@ -40,7 +40,7 @@ def _plant_type(text: str) -> str:
 def add_plant_arg(parser: argparse.ArgumentParser) -> None:
     """Add ``--plant NAME`` (default: the design's ``[plant]`` type, else the ideal plant)."""
     parser.add_argument("--plant", type=_plant_type, default=None, metavar="PLANT",
-                        help=f"plant model: one of {', '.join(PLANT_TYPES)} (the report's no-slip eqs. 1-2 is "
+                        help=f"plant model: one of {', '.join(PLANTS)} (the report's no-slip eqs. 1-2 is "
                              "'ideal'), or a plant class 'package.module:Class'; default: the design's [plant] "
                              "type, else ideal")
 
