@@ -18,7 +18,7 @@ __all__ = ["render", "template_text"]
 
 @cache
 def template_text(name: str) -> str:
-    """The text of the template file ``name`` (e.g. ``"linear.c.in"``), as shipped in the package."""
+    """The text of the template file ``name`` (e.g. ``"linear.c.tmpl"``), as shipped in the package."""
     return (resources.files("segctrl.export") / "templates" / name).read_text(encoding="utf-8")
 
 
