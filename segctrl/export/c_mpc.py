@@ -39,9 +39,9 @@ from typing import Any
 import numpy as np
 
 from segctrl.controllers.mpc_linear import NO_BOUND
-from segctrl.export.c_parts import U_DOCS, U_FIELDS, W_DOCS, W_FIELDS, c_literal
+from segctrl.export.c_parts import U_DOCS, U_FIELDS, W_DOCS, W_FIELDS, c_array, c_literal
 from segctrl.export.common import ExportError, c_identifier
-from segctrl.export.template import c_array, render, template_text
+from segctrl.export.template import render, template_text
 
 __all__ = ["MPC_W_FIELDS", "generate_mpc_c", "mpc_header", "mpc_source"]
 

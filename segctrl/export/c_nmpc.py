@@ -41,9 +41,9 @@ from typing import Any
 import numpy as np
 
 from segctrl.export.c_mpc import mpc_header, mpc_source
-from segctrl.export.c_parts import c_literal
+from segctrl.export.c_parts import c_array, c_literal
 from segctrl.export.common import ExportError, c_identifier
-from segctrl.export.template import c_array, render
+from segctrl.export.template import render
 
 __all__ = ["generate_nmpc_c"]
 

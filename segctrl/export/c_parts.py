@@ -22,7 +22,8 @@ from segctrl.export.template import render
 from segctrl.sensors.model import SENSOR_CHANNELS
 
 __all__ = ["INT_FIELDS", "PRECISIONS", "SENSOR_W_DOCS", "SENSOR_W_FIELDS", "U_DOCS", "U_FIELDS", "W_DOCS",
-           "W_FIELDS", "actuator_lines", "block", "c_literal", "c_source", "input_fields", "limit_steps", "phrase"]
+           "W_FIELDS", "actuator_lines", "block", "c_array", "c_literal", "c_source", "input_fields", "limit_steps",
+           "phrase"]
 
 PRECISIONS = ("double", "single")
 W_FIELDS = ("x", "x_dot", "theta", "theta_dot", "speed_command")
@@ -54,6 +55,39 @@ def c_literal(value: float, precision: str = "double") -> str:
         text = str(np.float32(v))  # the shortest decimal that reads back as the same float
         return (text if any(c in text for c in ".e") else text + ".0") + "f"
     return repr(v)
+
+
+def c_array(name: str, values: Any, ctype: str = "double") -> str:
+    """A ``static const`` C array ``name`` of ``values`` (flattened), six per line, for a template's data block.
+
+    Parameters
+    ----------
+    name : str
+        The C name of the array.
+    values : array_like
+        Its values; an empty one gives a comment (C has no empty arrays).
+    ctype : {"double", "int"}
+        Element type: doubles as literals that read back exactly, or integers.
+
+    Returns
+    -------
+    str
+        ``static const <ctype> <name>[<size>] = {...};``.
+
+    Raises
+    ------
+    ExportError
+        A non-finite double (C has no literal for it).
+    """
+    flat = np.asarray(values).ravel()
+    if flat.size == 0:
+        return f"/* {name}: empty */"
+    if ctype == "double":
+        items = [c_literal(v) for v in flat.astype(float)]
+    else:
+        items = [str(int(v)) for v in flat]
+    body = ",\n    ".join(", ".join(items[i:i + 6]) for i in range(0, len(items), 6))
+    return f"static const {ctype} {name}[{flat.size}] = {{\n    {body}\n}};"
 
 
 def block(lines: Iterable[str]) -> str:

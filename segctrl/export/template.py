@@ -9,17 +9,11 @@ drift apart silently.
 
 from __future__ import annotations
 
-import math
 import string
 from functools import cache
 from importlib import resources
-from typing import Any
 
-import numpy as np
-
-from segctrl.export.common import ExportError
-
-__all__ = ["c_array", "render", "template_text"]
+__all__ = ["render", "template_text"]
 
 
 @cache
@@ -56,40 +50,3 @@ def render(name: str, /, **fields: str) -> str:
     if extra:
         raise ValueError(f"template {name}: no placeholder for {', '.join(extra)}")
     return tmpl.substitute(fields)
-
-
-def c_array(name: str, values: Any, ctype: str = "double") -> str:
-    """A ``static const`` C array ``name`` of ``values`` (flattened), six per line, for a template's data block.
-
-    Parameters
-    ----------
-    name : str
-        The C name of the array.
-    values : array_like
-        Its values; an empty one gives a comment (C has no empty arrays).
-    ctype : {"double", "int"}
-        Element type: doubles as literals that read back exactly, or integers.
-
-    Returns
-    -------
-    str
-        ``static const <ctype> <name>[<size>] = {...};``.
-
-    Raises
-    ------
-    ExportError
-        A non-finite double (C has no literal for it).
-    """
-    flat = np.asarray(values).ravel()
-    if flat.size == 0:
-        return f"/* {name}: empty */"
-    if ctype == "double":
-        items = []
-        for v in flat.astype(float):
-            if not math.isfinite(v):
-                raise ExportError(f"constant {float(v)!r}: only finite constants can be written to C")
-            items.append(repr(float(v)))
-    else:
-        items = [str(int(v)) for v in flat]
-    body = ",\n    ".join(", ".join(items[i:i + 6]) for i in range(0, len(items), 6))
-    return f"static const {ctype} {name}[{flat.size}] = {{\n    {body}\n}};"
