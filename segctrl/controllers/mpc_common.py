@@ -387,6 +387,7 @@ class MPCBase(Controller):
         Why (solver status, "time limit", "non-finite").
     """
 
+
     name = "mpc"
     tracks_speed = True
     speed_note = "its cost weighs x_dot - r over the horizon"
@@ -484,7 +485,7 @@ class MPCBase(Controller):
         batched policies): matrices, scalings, bounds, the warm-start layout. The concrete MPCs
         return their subclass of :class:`MPCProblem`.
         """
-        return self._problem
+        raise NotImplementedError
 
     def _problem_fields(self, sx: NDArray[np.float64], su: NDArray[np.float64],
                         has_rate: bool, rate_scaled: Any) -> dict[str, Any]:

@@ -180,6 +180,8 @@ class LinearMPC(MPCBase):
     >>> u = mpc.step([0.0, 0.0, 0.05, 0.0], 0.0)     # [F_T (N), beta (rad)]
     """
 
+    _problem: LinearMPCProblem
+
     name = "mpc_linear"
 
     settings_class = LinearMPCSettings
@@ -297,7 +299,7 @@ class LinearMPC(MPCBase):
             rows_theta_lo=self._r_theta_lo, rows_theta_hi=self._r_theta_hi, shortcut=self._shortcut,
             plan_x=readonly(self._plan_x), plan_u=readonly(self._plan_u), plan_y=readonly(self._plan_y),
             shift_primal=readonly(self._shift_z, np.intp),
-            shift_dual=readonly(self._shift_dual(np.arange(nc)), np.intp),
+            shift_dual=readonly(self._shift_dual(np.arange(nc, dtype=float)), np.intp),
             osqp_settings=MappingProxyType(dict(self._osqp_settings)))
 
     def _build_shortcut(self, Qb: NDArray[np.float64], Pb: NDArray[np.float64]) -> None:

@@ -151,6 +151,11 @@ class NonlinearMPC(MPCBase):
         Solver iterations of each step.
     """
 
+    _w_prev: NDArray[np.float64] | None
+    _lam_g: NDArray[np.float64] | None
+    _lam_x: NDArray[np.float64] | None
+    _problem: NonlinearMPCProblem
+
     name = "mpc_nonlinear"
 
     settings_class = NonlinearMPCSettings
@@ -320,7 +325,7 @@ class NonlinearMPC(MPCBase):
     def warm_start(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
         """The next solve's start: the last accepted solution w and its multipliers (lam_g, lam_x),
         in the layout of :meth:`solver_problem`; None when the next solve starts cold."""
-        if self._w_prev is None:
+        if self._w_prev is None or self._lam_g is None or self._lam_x is None:
             return None
         return self._w_prev, self._lam_g, self._lam_x
 
@@ -341,9 +346,9 @@ class NonlinearMPC(MPCBase):
         return out
 
     def _reset_solver(self) -> None:
-        self._w_prev: NDArray[np.float64] | None = None
-        self._lam_g: NDArray[np.float64] | None = None
-        self._lam_x: NDArray[np.float64] | None = None
+        self._w_prev = None
+        self._lam_g = None
+        self._lam_x = None
 
     def reset(self) -> None:
         super().reset()
