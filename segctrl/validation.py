@@ -23,18 +23,30 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from segctrl.errors import ParameterError, SegctrlError, suggest
+from segctrl.errors import ControllerError, ParameterError, SegctrlError, suggest
 
 __all__ = [
     "Choice",
+    "Flag",
     "Interval",
+    "SettingError",
     "check_known",
+    "check_setting",
     "format_number",
+    "invalid_examples",
     "is_number",
     "shown",
 ]
 
 _CLOSED = ("both", "left", "right", "neither")
+
+
+class SettingError(ControllerError, ParameterError):
+    """A controller's or an actuator limit's setting is out of its declared range.
+
+    Both a :class:`~segctrl.errors.ControllerError` (the controllers raise it) and a
+    :class:`~segctrl.errors.ParameterError` (every out-of-range value is one).
+    """
 
 
 def format_number(x: float) -> str:
@@ -217,6 +229,40 @@ class Interval:
 
 
 @dataclass(frozen=True)
+class Flag:
+    """A boolean setting: ``True`` or ``False`` only (not 0, 1 or ``"true"``).
+
+    Parameters
+    ----------
+    error : type of SegctrlError
+        Error raised by :meth:`check`.
+    """
+
+    error: type[SegctrlError] = ParameterError
+
+    def problem(self, value: Any) -> str | None:
+        """What is wrong with ``value``, or None if it is a bool."""
+        return None if isinstance(value, (bool, np_bool_types())) else "expected true or false"
+
+    def message(self, name: str, value: Any) -> str:
+        """The error message for ``name = value``."""
+        return f"{name} = {shown(value)}: expected true or false"
+
+    def check(self, name: str, value: Any, *, error: type[SegctrlError] | None = None) -> bool:
+        """Return ``value`` as a bool, else raise naming the setting."""
+        if self.problem(value) is not None:
+            raise (error or self.error)(self.message(name, value))
+        return bool(value)
+
+
+def np_bool_types() -> tuple[type, ...]:
+    """numpy's bool scalar type (imported lazily: this module does not need numpy otherwise)."""
+    import numpy as np
+
+    return (np.bool_,)
+
+
+@dataclass(frozen=True)
 class Choice:
     """A name that must be one of ``options``; a near miss gets a did-you-mean hint.
 
@@ -230,6 +276,12 @@ class Choice:
 
     options: tuple[str, ...]
     error: type[SegctrlError] = ParameterError
+
+    def problem(self, value: Any) -> str | None:
+        """What is wrong with ``value``, or None if it is one of the options."""
+        if isinstance(value, str) and value in self.options:
+            return None
+        return f"must be one of {', '.join(self.options)}"
 
     def message(self, name: str, value: Any) -> str:
         """The error message for ``name = value``."""
@@ -256,3 +308,61 @@ def check_known(keys: Iterable[str], valid: Iterable[str], *, what: str = "key",
     for key in keys:
         if key not in names:
             raise error(f"unknown {what} '{key}'{suggest(str(key), names)}; valid: {', '.join(names)}")
+
+
+#: A declared constraint of one setting.
+Constraint = Interval | Choice | Flag
+
+
+def check_setting(constraints: Any, name: str, value: Any, *, prefix: str = "",
+                  error: type[SegctrlError] | None = SettingError) -> Any:
+    """``value`` checked against ``constraints[name]`` (returned as is when none is declared).
+
+    Parameters
+    ----------
+    constraints : mapping of str to Interval, Choice or Flag
+        The declarations (a class's ``CONSTRAINTS``).
+    name : str
+        The setting.
+    value : object
+        Its value; ``None`` is passed through (the setting's "not given").
+    prefix : str
+        Put before the name in the message (``"limits."``).
+    error : type of SegctrlError, optional
+        The error class (default :class:`SettingError`).
+    """
+    constraint = constraints.get(name)
+    if constraint is None or value is None:
+        return value
+    return constraint.check(prefix + name, value, error=error)
+
+
+def invalid_examples(constraint: Constraint) -> list[tuple[str, Any]]:
+    """Values a constraint must refuse, each with what it tests: below, above, wrong type, NaN.
+
+    Generated from the declaration (for the contract tests): a value just outside each
+    finite bound (the bound itself when excluded), ``inf`` where the range is finite-only,
+    a string for a number, a number for a name or a bool, NaN for a number, and an integer
+    range's half-way value.
+    """
+    out: list[tuple[str, Any]] = []
+    if isinstance(constraint, Interval):
+        c = constraint
+        if math.isfinite(c.low):
+            out.append(("below", c.low if c.low_open else c.low - max(1.0, abs(c.low)) * 0.5))
+        if math.isfinite(c.high):
+            out.append(("above", c.high if c.high_open else c.high + max(1.0, abs(c.high)) * 0.5))
+        if c.finite:
+            out.append(("infinite", math.inf))
+        out.append(("wrong type", "1"))
+        out.append(("NaN", math.nan))
+        if c.integer:
+            mid = (max(c.low, 0.0) if math.isfinite(c.low) else 0.0) + 1.5
+            out.append(("not integral", mid))
+        return [(what, v) for what, v in out if not c.contains(v)]
+    if isinstance(constraint, Choice):
+        wrong = (constraint.options[0] + "x") if constraint.options else "x"
+        return [("not an option", wrong), ("wrong type", 1.0)]
+    if isinstance(constraint, Flag):
+        return [("wrong type", "true"), ("wrong type", 1)]
+    raise TypeError(f"not a constraint: {constraint!r}")  # pragma: no cover - a declaration bug

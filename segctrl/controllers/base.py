@@ -39,12 +39,15 @@ directly must add ``bz``, call :meth:`DiscreteLinearForm.update`, or run
 from __future__ import annotations
 
 import inspect
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any, Self
+from typing import Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import NDArray
+
+from segctrl.validation import Interval, SettingError, check_known
 
 __all__ = ["CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "Controller", "DiscreteLinearForm", "InputLimits",
            "KeywordParams"]
@@ -56,9 +59,29 @@ CONTROLLER_OUTPUTS: tuple[str, ...] = ("F_T", "beta")
 SENSOR_INPUTS: tuple[str, ...] = ("encoder", "gyro", "accel_t", "accel_n", "speed_command")
 
 
+#: The range of each actuator limit, declared once: :class:`InputLimits` checks itself against it, and
+#: so every path that gives a limit (a controller's ``limits=`` in Python, a design's
+#: ``[controller.limits]``, a scenario's override, the studio's form) accepts and refuses the same
+#: values with the same message. The magnitude bounds must be finite (a real actuator has one, and
+#: an MPC's constraints and its Bryson weights need it; give a large number for "practically
+#: none"); a rate limit may be ``inf``, meaning none.
+LIMIT_CONSTRAINTS: dict[str, Interval] = {
+    "thrust_max": Interval(0.0, math.inf, closed="neither", unit="N"),
+    "beta_max": Interval(0.0, math.pi / 2, closed="neither", unit="rad", high_text="pi/2"),
+    "thrust_rate_max": Interval(0.0, math.inf, closed="neither", finite=False, unit="N/s"),
+    "beta_rate_max": Interval(0.0, math.inf, closed="neither", finite=False, unit="rad/s"),
+}
+
+
 @dataclass(frozen=True)
 class InputLimits:
     """Actuator limits applied after the controller (and seen by its anti-windup).
+
+    Every field is checked on construction against :data:`LIMIT_CONSTRAINTS` (one rule for
+    every controller and scenario): ``thrust_max`` finite and > 0, ``beta_max`` in (0, pi/2),
+    the rate limits > 0 or ``inf`` (none). A bad value raises
+    :class:`~segctrl.validation.SettingError` (a ControllerError and a ParameterError)
+    ``limits.<field> = <value> <unit>: <what is allowed>``.
 
     Attributes
     ----------
@@ -77,6 +100,23 @@ class InputLimits:
     beta_max: float = 0.35
     thrust_rate_max: float = float("inf")
     beta_rate_max: float = float("inf")
+
+    def __post_init__(self) -> None:
+        for name, constraint in LIMIT_CONSTRAINTS.items():
+            value = constraint.check(f"limits.{name}", getattr(self, name), error=SettingError)
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_mapping(cls, table: Any) -> InputLimits:
+        """InputLimits from a mapping of some of its fields (the others at their defaults).
+
+        Raises
+        ------
+        SettingError
+            On an unknown key (with the closest valid one) or a value out of its range.
+        """
+        check_known(table, list(LIMIT_CONSTRAINTS), what="limit", error=SettingError)
+        return cls(**dict(table))
 
     @property
     def upper(self) -> NDArray[np.float64]:
@@ -338,6 +378,9 @@ class Controller(KeywordParams, ABC):
     name: str = "controller"
     dt: float = 0.01
     limits: InputLimits = InputLimits()
+    #: Range or choices of each keyword setting (an Interval, Choice or Flag of segctrl.validation),
+    #: declared once: the Python check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {}
     tracks_speed: bool = False
     speed_note: str = "does not declare that it follows a speed command"
 

@@ -41,6 +41,7 @@ from segctrl.controllers.common import (
 )
 from segctrl.controllers.pid import PIDGains, discrete_siso_response, pid_block, tune_pid, tune_pitch_loop
 from segctrl.errors import ControllerError
+from segctrl.validation import Choice, Interval
 
 __all__ = ["CascadePID"]
 
@@ -97,6 +98,25 @@ class CascadePID(LinearController):
         "outer_setpoint_weight": ("number", "outer b"),
         "tracking_time": ("number", "outer anti-windup tracking time (s)"),
         "beta": ("number", "rider lean offset held (rad)"),
+    }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "inner_crossover": Interval(0.0, math.inf, closed="neither", unit="rad/s"),
+        "inner_phase_margin": Interval(0.0, 89.0, closed="right", unit="deg"),
+        "outer_crossover": Interval(0.0, math.inf, closed="neither", unit="rad/s"),
+        "outer_phase_margin": Interval(0.0, 89.0, closed="right", unit="deg"),
+        "inner_kp": Interval(unit="N/rad"),
+        "inner_kd": Interval(unit="N s/rad"),
+        "outer_kp": Interval(unit="rad s/m"),
+        "outer_ki": Interval(unit="rad/m"),
+        "inner_filter": Interval(0.0, math.inf, closed="neither", unit="s"),
+        "inner_setpoint_weight": Interval(0.0, 1.0, closed="right"),
+        "inner_derivative_weight": Interval(0.0, 1.0),
+        "inner_derivative": Choice(("rate", "error")),
+        "outer_setpoint_weight": Interval(0.0, 1.0),
+        "tracking_time": Interval(0.0, math.inf, closed="neither", unit="s"),
+        "beta": Interval(-math.pi / 2, math.pi / 2, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
     }
 
     def __init__(self, plant: Any = None, *, inner_crossover: float = 10.0, inner_phase_margin: float = 65.0,

@@ -10,19 +10,24 @@ point). Settings are validated here in one place and every failure is a
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import InputLimits
-from segctrl.errors import ControllerError, suggest
+from segctrl.errors import ControllerError
 from segctrl.params import TransporterParams
+from segctrl.validation import Choice, Interval, SettingError, check_setting
 
 __all__ = [
+    "COMMON_CONSTRAINTS",
+    "DT_CONSTRAINT",
     "INPUT_SETS",
     "as_limits",
     "as_matrix",
+    "check_declared",
     "check_dt",
     "check_pd",
     "check_psd",
@@ -75,29 +80,46 @@ def plant_model(plant: Any = None) -> tuple[Any, TransporterParams | None]:
     raise ControllerError(f"plant: expected TransporterParams, a LinearModel or None, got {type(plant).__name__}")
 
 
-def check_dt(dt: Any) -> float:
-    """A sample time (s): finite and in (0, 1]."""
-    from segctrl.validation import Interval
+#: The sample time's range (s), every controller type's ``dt``.
+DT_CONSTRAINT: Interval = Interval(0.0, 1.0, closed="right", unit="s")
 
-    return Interval(0.0, 1.0, closed="right", unit="s", error=ControllerError).check("dt", dt)
+
+def check_dt(dt: Any) -> float:
+    """A sample time (s): finite and in (0, 1] (:data:`DT_CONSTRAINT`)."""
+    return DT_CONSTRAINT.check("dt", dt, error=SettingError)
 
 
 def check_choice(field: str, value: Any, valid: tuple[str, ...]) -> str:
     """A string setting that must be one of ``valid``."""
-    from segctrl.validation import Choice
-
-    return Choice(tuple(valid), error=ControllerError).check(field, value)
+    return Choice(tuple(valid)).check(field, value, error=SettingError)
 
 
 def check_number(field: str, value: Any, *, minimum: float | None = None, strict: bool = False,
                  maximum: float | None = None, allow_inf: bool = False) -> float:
     """A real number setting, optionally bounded (``strict``: the minimum itself is excluded)."""
-    from segctrl.validation import Interval
-
     low = -float("inf") if minimum is None else minimum
     high = float("inf") if maximum is None else maximum
-    return Interval(low, high, closed="right" if strict else "both", finite=not allow_inf,
-                    error=ControllerError).check(field, value)
+    return Interval(low, high, closed="right" if strict else "both", finite=not allow_inf).check(
+        field, value, error=SettingError)
+
+
+def check_declared(cls: Any, name: str, value: Any) -> Any:
+    """``value`` of the setting ``name`` checked against its declaration in ``cls.CONSTRAINTS``.
+
+    The one Python check of a declared setting: the same :class:`~segctrl.validation.Interval`,
+    :class:`~segctrl.validation.Choice` or :class:`~segctrl.validation.Flag` checks the design
+    file's value and drives the studio's form. ``None`` (not given) passes.
+
+    Raises
+    ------
+    SettingError
+        Naming the setting, its value and what is allowed.
+    """
+    return check_setting({**COMMON_CONSTRAINTS, **cls.CONSTRAINTS}, name, value)
+
+
+#: Constraints of the settings every controller type has (``limits``: :data:`LIMIT_CONSTRAINTS`).
+COMMON_CONSTRAINTS: dict[str, Any] = {"dt": DT_CONSTRAINT}
 
 
 def as_matrix(field: str, value: ArrayLike, shape: tuple[int, int], *, diag_ok: bool = True) -> NDArray[np.float64]:
@@ -143,24 +165,19 @@ def check_pd(field: str, M: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def as_limits(limits: Any) -> InputLimits:
-    """InputLimits from an InputLimits, a mapping of its fields, or None (defaults)."""
+    """InputLimits from an InputLimits, a mapping of its fields, or None (defaults).
+
+    The values are checked by :class:`InputLimits` itself (its ``LIMIT_CONSTRAINTS``): the
+    same rule and message for every controller, design file and scenario.
+    """
     if limits is None:
         return InputLimits()
     if isinstance(limits, InputLimits):
-        lim = limits
-    elif isinstance(limits, dict):
-        valid = ("thrust_max", "beta_max", "thrust_rate_max", "beta_rate_max")
-        for key in limits:
-            if key not in valid:
-                raise ControllerError(f"limits.{key}: unknown key{suggest(key, valid)}; valid: {', '.join(valid)}")
-        lim = InputLimits(**{k: float(v) for k, v in limits.items()})
-    else:
-        raise ControllerError(f"limits: expected InputLimits or a table, got {type(limits).__name__}")
-    for name in ("thrust_max", "beta_max", "thrust_rate_max", "beta_rate_max"):
-        check_number(f"limits.{name}", getattr(lim, name), minimum=0.0, strict=True, allow_inf=True)
-    if not np.isfinite(lim.thrust_max) or not np.isfinite(lim.beta_max):
-        pass  # an infinite bound means "no limit"; allowed
-    return lim
+        return limits
+    if isinstance(limits, Mapping):
+        return InputLimits.from_mapping(limits)
+    raise SettingError(f"limits = {limits!r}: expected InputLimits or a table of "
+                       "thrust_max, beta_max, thrust_rate_max, beta_rate_max")
 
 
 def uncontrollable_modes(A: NDArray[np.float64], B: NDArray[np.float64], *, discrete: bool = False,

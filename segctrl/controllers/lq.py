@@ -46,6 +46,7 @@ from segctrl.controllers.common import (
     uncontrollable_modes,
 )
 from segctrl.errors import ControllerError
+from segctrl.validation import Choice, Flag, Interval
 
 __all__ = [
     "DEFAULT_MAX_INPUT",
@@ -315,6 +316,13 @@ class LQR(LinearController):
         "max_input": ("array", "Bryson's rule maximum deviations of the driven inputs"),
         "discrete": ("bool", "true: dLQR on the ZOH model; false: continuous LQR"),
         "beta": ("number", "nominal rider lean offset (rad)"),
+    }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "inputs": Choice(INPUT_SETS),
+        "discrete": Flag(),
+        "beta": Interval(-0.5, 0.5, unit="rad"),
     }
 
     def __init__(self, plant: Any = None, *, inputs: str = "F_T", Q: ArrayLike | None = None,

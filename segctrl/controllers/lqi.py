@@ -21,6 +21,7 @@ saturates. The position is not regulated: its pole stays at z = 1.
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -37,6 +38,7 @@ from segctrl.controllers.common import (
     plant_model,
 )
 from segctrl.controllers.lq import _weights, design_weights, dlqr, driven_model
+from segctrl.validation import Choice, Interval
 
 __all__ = ["DEFAULT_LQI_MAX_STATE", "LQI"]
 
@@ -84,6 +86,14 @@ class LQI(LinearController):
         "speed_weight": ("number", "setpoint weight of the speed command in [0, 1]"),
         "tracking_time": ("number", "anti-windup tracking time (s)"),
         "beta": ("number", "rider lean offset held (rad)"),
+    }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "inputs": Choice(INPUT_SETS),
+        "speed_weight": Interval(0.0, 1.0),
+        "tracking_time": Interval(0.0, math.inf, closed="neither", unit="s"),
+        "beta": Interval(-math.pi / 2, math.pi / 2, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
     }
 
     def __init__(self, plant: Any = None, *, inputs: str = "F_T", Q: ArrayLike | None = None,

@@ -316,6 +316,7 @@ class MPCBase(Controller):
     def __init_subclass__(cls, **kwargs: Any) -> None:
         """Fill the shared entries into a concrete MPC's "Parameters" section (one text for both)."""
         super().__init_subclass__(**kwargs)
+        cls.CONSTRAINTS = cls.settings_class.CONSTRAINTS
         if cls.__doc__:  # None under python -OO
             cls.__doc__ = _fill_parameters_doc(cls.__doc__, cls.settings_class)
 

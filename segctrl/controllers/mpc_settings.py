@@ -14,22 +14,27 @@ solution, and :math:`\epsilon_k \ge 0` the slack of the soft pitch bound
 penalty exact (the bound holds whenever it can); the small :math:`\rho_2` keeps the QP
 strictly convex in the slack.
 
-Every field is checked by :meth:`MPCSettings.validate`, which raises
-:class:`~segctrl.errors.ControllerError` naming the field, its value and what is allowed.
+The range or choices of every scalar field is declared once, in the class's ``CONSTRAINTS``
+(:mod:`segctrl.validation`); :meth:`MPCSettings.validate` checks them (and the weights) and
+raises :class:`~segctrl.validation.SettingError` (a ControllerError and a ParameterError)
+naming the field, its value and what is allowed. The design file's check and the studio's
+form derive from the same declarations; the actuator limits check themselves
+(:class:`~segctrl.controllers.base.InputLimits`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.controllers.base import InputLimits
+from segctrl.controllers.common import DT_CONSTRAINT, as_limits
 from segctrl.errors import ControllerError, suggest
-from segctrl.validation import check_known
+from segctrl.validation import Choice, Flag, Interval, SettingError, check_known, check_setting
 
 __all__ = [
     "BATCH_QP_SOLVERS",
@@ -130,46 +135,29 @@ class MPCSettings:
     slip_mu: float | None = None
     position_error_max: float = 1.0
 
+    #: The range or choices of each scalar setting (``None`` passes for the optional ones).
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "horizon": Interval(1, math.inf, integer=True, unit="samples"),
+        "dt": DT_CONSTRAINT,
+        "inputs": Choice(INPUT_SETS),
+        "terminal": Choice(TERMINAL_COSTS),
+        "theta_max": Interval(0.0, math.pi / 2, closed="neither", unit="rad", high_text="pi/2"),
+        "slack_l1": Interval(0.0, math.inf),
+        "slack_l2": Interval(0.0, math.inf, closed="neither"),
+        "slip_mu": Interval(0.0, math.inf, closed="neither"),
+        "position_error_max": Interval(0.0, math.inf, closed="neither", unit="m"),
+    }
+
     def __post_init__(self) -> None:
         self.validate()
 
     # ------------------------------------------------------------------ checks
-    def _check_number(self, name: str, *, minimum: float | None = None, strict: bool = False,
-                      allow_inf: bool = False) -> None:
-        value = getattr(self, name)
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ControllerError(f"{name} = {value!r}: expected a number")
-        value = float(value)
-        if math.isnan(value) or (math.isinf(value) and not allow_inf):
-            raise ControllerError(f"{name} = {value!r}: must be finite")
-        if minimum is not None and (value <= minimum if strict else value < minimum):
-            raise ControllerError(f"{name} = {value!r}: must be {'>' if strict else '>='} {minimum}")
-
     def validate(self) -> None:
-        """Check every field; raise ControllerError naming the first bad one."""
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)):
-            raise ControllerError(f"horizon = {self.horizon!r}: expected an integer >= 1")
-        if self.horizon < 1:
-            raise ControllerError(f"horizon = {self.horizon!r}: must be >= 1 sample")
-        self._check_number("dt", minimum=0.0, strict=True)
-        if self.inputs not in INPUT_SETS:
-            raise ControllerError(f"inputs = {self.inputs!r}{suggest(str(self.inputs), INPUT_SETS)}; "
-                                  f"valid: {', '.join(INPUT_SETS)}")
-        if self.terminal not in TERMINAL_COSTS:
-            raise ControllerError(f"terminal = {self.terminal!r}{suggest(str(self.terminal), TERMINAL_COSTS)}; "
-                                  f"valid: {', '.join(TERMINAL_COSTS)}")
+        """Check every field; raise SettingError (a ControllerError) naming the first bad one."""
+        for name in self.CONSTRAINTS:
+            check_setting(self.CONSTRAINTS, name, getattr(self, name))
         if not isinstance(self.limits, InputLimits):
-            raise ControllerError(f"limits = {self.limits!r}: expected InputLimits")
-        lim = self.limits
-        for name in ("thrust_max", "beta_max", "thrust_rate_max", "beta_rate_max"):
-            value = getattr(lim, name)
-            if not isinstance(value, (int, float)) or math.isnan(value) or value <= 0:
-                raise ControllerError(f"limits.{name} = {value!r}: must be > 0")
-        if not math.isfinite(lim.thrust_max) or not math.isfinite(lim.beta_max):
-            raise ControllerError(f"limits thrust_max = {lim.thrust_max!r} N, beta_max = {lim.beta_max!r} rad: "
-                                  "an MPC needs finite input bounds")
-        if lim.beta_max >= math.pi / 2:
-            raise ControllerError(f"limits.beta_max = {lim.beta_max!r} rad: must be < pi/2")
+            raise SettingError(f"limits = {self.limits!r}: expected InputLimits")
         Q = _vector(self.Q, 4, "Q")
         if np.linalg.eigvalsh(Q).min() < -1e-12 * max(1.0, float(np.abs(Q).max())):
             raise ControllerError(f"Q = {np.asarray(self.Q).tolist()}: must be positive semidefinite "
@@ -178,14 +166,6 @@ class MPCSettings:
         if np.linalg.eigvalsh(R).min() <= 0:
             raise ControllerError(f"R = {np.asarray(self.R).tolist()}: must be positive definite "
                                   f"(every weight > 0) for inputs {self.inputs}")
-        self._check_number("theta_max", minimum=0.0, strict=True)
-        if self.theta_max >= math.pi / 2:
-            raise ControllerError(f"theta_max = {self.theta_max!r} rad: must be < pi/2 (the tip angle)")
-        self._check_number("slack_l1", minimum=0.0)
-        self._check_number("slack_l2", minimum=0.0, strict=True)
-        self._check_number("position_error_max", minimum=0.0, strict=True)
-        if self.slip_mu is not None:
-            self._check_number("slip_mu", minimum=0.0, strict=True)
 
     # --------------------------------------------------------------- derived
     @property
@@ -302,22 +282,20 @@ class LinearMPCSettings(MPCSettings):
     unconstrained_shortcut: bool = True
     batch_qp: str = "active_set"
 
-    def validate(self) -> None:
-        super().validate()
-        self._check_number("eps_abs", minimum=0.0, strict=True)
-        self._check_number("eps_rel", minimum=0.0)
-        self._check_number("rho", minimum=0.0, strict=True)
-        for name in ("max_iter", "adaptive_rho_interval"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < (
-                    1 if name == "max_iter" else 0):
-                raise ControllerError(f"{name} = {value!r}: expected an integer >= {1 if name == 'max_iter' else 0}")
-        if self.time_limit is not None:
-            self._check_number("time_limit", minimum=0.0)
-        if self.warm_start not in ("shift", "last", "none"):
-            raise ControllerError(f"warm_start = {self.warm_start!r}: valid: shift, last, none")
-        if self.batch_qp not in BATCH_QP_SOLVERS:
-            raise ControllerError(f"batch_qp = {self.batch_qp!r}: valid: {', '.join(BATCH_QP_SOLVERS)}")
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        **MPCSettings.CONSTRAINTS,
+        "eps_abs": Interval(0.0, math.inf, closed="neither"),
+        "eps_rel": Interval(0.0, math.inf),
+        "max_iter": Interval(1, math.inf, integer=True),
+        "time_limit": Interval(0.0, math.inf, unit="s"),
+        "polish": Flag(),
+        "rho": Interval(0.0, math.inf, closed="neither"),
+        "adaptive_rho_interval": Interval(0, math.inf, integer=True),
+        "warm_start": Choice(("shift", "last", "none")),
+        "accept_inaccurate": Flag(),
+        "unconstrained_shortcut": Flag(),
+        "batch_qp": Choice(BATCH_QP_SOLVERS),
+    }
 
 
 @dataclass(frozen=True)
@@ -350,18 +328,14 @@ class NonlinearMPCSettings(MPCSettings):
     max_iter: int = 20
     time_limit: float | None = None
 
-    def validate(self) -> None:
-        super().validate()
-        if self.solver not in NONLINEAR_SOLVERS:
-            raise ControllerError(f"solver = {self.solver!r}{suggest(str(self.solver), NONLINEAR_SOLVERS)}; "
-                                  f"valid: {', '.join(NONLINEAR_SOLVERS)}")
-        for name in ("rk4_steps", "max_iter"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ControllerError(f"{name} = {value!r}: expected an integer >= 1")
-        self._check_number("tol", minimum=0.0, strict=True)
-        if self.time_limit is not None:
-            self._check_number("time_limit", minimum=0.0)
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        **MPCSettings.CONSTRAINTS,
+        "solver": Choice(NONLINEAR_SOLVERS),
+        "rk4_steps": Interval(1, math.inf, integer=True),
+        "tol": Interval(0.0, math.inf, closed="neither"),
+        "max_iter": Interval(1, math.inf, integer=True),
+        "time_limit": Interval(0.0, math.inf, unit="s"),
+    }
 
 
 #: Integer-valued settings (a TOML float like 50.0 is accepted only if integral).
@@ -390,8 +364,6 @@ def settings_from_overrides(cls: type[MPCSettings], overrides: dict[str, Any]) -
             raise ControllerError(f"unknown setting '{key}' of {cls.__name__}{suggest(key, allowed)}; "
                                   f"valid: {', '.join(allowed)}")
     if "limits" in kw and isinstance(kw["limits"], dict):
-        from segctrl.controllers.common import as_limits
-
         kw["limits"] = as_limits(kw["limits"])
     for key in _INTEGER_FIELDS:
         value = kw.get(key)
@@ -417,24 +389,16 @@ def parse_mpc_table(cls: type[MPCSettings], table: dict[str, Any], ctx: Any) -> 
     Types are checked here (with the file, table and key in the message); values when the
     controller is built.
     """
-    from segctrl.controllers.settings import ControllerSettingsError, parse_settings
+    from segctrl.controllers.settings import ControllerSettingsError, parse_settings, setting_kind
 
     schema: dict[str, tuple[str, str]] = {}
     for f in fields(cls):
         if f.name in ("dt", "limits"):
             continue
-        if f.name in ("Q", "R"):
-            kind = "array"
-        elif f.type in ("bool",) or isinstance(f.default, bool):
-            kind = "bool"
-        elif isinstance(f.default, str) or f.name in ("inputs", "terminal", "solver", "warm_start"):
-            kind = "str"
-        else:
-            kind = "number"
-        schema[f.name] = (kind, f.name)
+        schema[f.name] = (setting_kind(cls.CONSTRAINTS.get(f.name)), f.name)
     schema["max_state"] = ("array", "Bryson's rule maximum deviations of x, x_dot, theta, theta_dot")
     schema["max_input"] = ("array", "Bryson's rule maximum deviations of the driven inputs")
-    out = parse_settings(schema, table, ctx)
+    out = parse_settings(schema, table, ctx, cls.CONSTRAINTS)
     for key in _INTEGER_FIELDS:
         value = out.get(key)
         if isinstance(value, float):

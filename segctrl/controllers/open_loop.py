@@ -10,12 +10,14 @@ no feedback (Dc = 0), so its "closed-loop" poles are the open-loop plant's.
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
 
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
 from segctrl.controllers.common import as_limits, check_dt, check_number
+from segctrl.validation import Interval
 
 __all__ = ["REPORT_BETA", "REPORT_THRUST", "OpenLoop"]
 
@@ -47,6 +49,12 @@ class OpenLoop(LinearController):
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {
         "thrust": ("number", "constant thrust F_T (N)"),
         "beta": ("number", "constant lean offset beta (rad)"),
+    }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "thrust": Interval(unit="N"),
+        "beta": Interval(-math.pi / 2, math.pi / 2, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
     }
 
     def __init__(self, plant: Any = None, *, thrust: float = REPORT_THRUST, beta: float = REPORT_BETA,

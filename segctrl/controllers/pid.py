@@ -59,6 +59,7 @@ from segctrl.controllers.common import (
     plant_model,
 )
 from segctrl.errors import ControllerError
+from segctrl.validation import Choice, Flag, Interval
 
 __all__ = ["PIDBeta", "PIDGains", "discrete_siso_response", "pid_block", "tune_pid", "tune_pitch_loop"]
 
@@ -304,6 +305,24 @@ class PIDBeta(LinearController):
         "derivative": ("str", "rate (filtered measured theta_dot) or error (filtered derivative of the error)"),
         "tracking_time": ("number", "anti-windup tracking time (s)"),
         "feedforward": ("bool", "start from the equilibrium lean"),
+    }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "thrust": Interval(unit="N"),
+        "kp": Interval(unit="rad/rad"),
+        "ki": Interval(unit="1/s"),
+        "kd": Interval(unit="s"),
+        "derivative_filter": Interval(0.0, math.inf, closed="neither", unit="s"),
+        "crossover": Interval(0.0, math.inf, closed="neither", unit="rad/s"),
+        "phase_margin": Interval(0.0, 89.0, closed="right", unit="deg"),
+        "integral_ratio": Interval(0.0, math.inf, closed="neither"),
+        "setpoint": Interval(-0.5, 0.5, unit="rad"),
+        "setpoint_weight": Interval(0.0, 1.0),
+        "derivative_weight": Interval(0.0, 1.0),
+        "derivative": Choice(("rate", "error")),
+        "tracking_time": Interval(0.0, math.inf, closed="neither", unit="s"),
+        "feedforward": Flag(),
     }
 
     def __init__(self, plant: Any = None, *, thrust: float = 0.0, kp: float | None = None, ki: float | None = None,

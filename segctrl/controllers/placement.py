@@ -10,6 +10,7 @@ distinct poles; complex poles come in conjugate pairs. The same input-set check 
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -27,6 +28,7 @@ from segctrl.controllers.common import (
 )
 from segctrl.controllers.lq import driven_model, state_feedback_form
 from segctrl.errors import ControllerError
+from segctrl.validation import Choice, Interval
 
 __all__ = ["DEFAULT_POLES", "PolePlacement"]
 
@@ -76,6 +78,13 @@ class PolePlacement(LinearController):
         "domain": ("str", "s (rad/s, mapped z = exp(s dt)) or z"),
         "inputs": ("str", "input set: F_T or F_T+beta"),
         "beta": ("number", "rider lean offset held (rad)"),
+    }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "domain": Choice(("s", "z")),
+        "inputs": Choice(INPUT_SETS),
+        "beta": Interval(-math.pi / 2, math.pi / 2, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
     }
 
     def __init__(self, plant: Any = None, *, poles: ArrayLike = DEFAULT_POLES, domain: str = "s",

@@ -14,9 +14,13 @@ The table is parsed by the controller class registered under ``type``: its class
 attribute ``SETTINGS`` maps each keyword to ``(kind, description)``, kind one of
 ``"number"``, ``"bool"``, ``"str"``, ``"array"`` (a number, a list of numbers or a
 list of lists), ``"poles"`` (a list of numbers or ``[re, im]`` pairs) or ``"limits"``
-(a table of InputLimits fields). :func:`parse_settings` checks keys (suggesting the
-closest valid one) and types; the values themselves are checked by the controller's
-``__init__`` when it is built (:func:`segctrl.controllers.controller_from_design`).
+(a table of InputLimits fields), and its class attribute ``CONSTRAINTS`` maps a scalar
+setting to its range or choices (an ``Interval``, ``Choice`` or ``Flag`` of
+:mod:`segctrl.validation`), declared once beside ``SETTINGS``. :func:`parse_settings`
+checks keys (suggesting the closest valid one), types, and each declared constraint (the
+message is the Python check's, after the file and table); the limits are checked by
+:class:`~segctrl.controllers.base.InputLimits`; the remaining values (matrices, poles) by
+the controller when it is built (:func:`segctrl.controllers.controller_from_design`).
 
 A type with settings this scheme cannot express defines a classmethod
 ``settings_from_table(table, ctx) -> dict`` instead (the MPC types may); it receives
@@ -29,8 +33,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from segctrl.controllers.base import LIMIT_CONSTRAINTS, InputLimits
+from segctrl.controllers.common import COMMON_CONSTRAINTS
 from segctrl.design import DesignContext, check_keys, get_number
 from segctrl.errors import ControllerError, DesignError, suggest
+from segctrl.validation import Choice, Flag, Interval, SettingError
 
 __all__ = ["COMMON_SETTINGS", "ControllerSettingsError", "ControllerSpec", "parse_controller_table",
            "parse_settings"]
@@ -41,7 +48,7 @@ COMMON_SETTINGS: dict[str, tuple[str, str]] = {
     "limits": ("limits", "actuator limits: thrust_max (N), beta_max (rad), thrust_rate_max (N/s), "
                          "beta_rate_max (rad/s)"),
 }
-LIMIT_KEYS = ("thrust_max", "beta_max", "thrust_rate_max", "beta_rate_max")
+LIMIT_KEYS = tuple(LIMIT_CONSTRAINTS)
 
 
 class ControllerSettingsError(ControllerError, DesignError):
@@ -96,10 +103,28 @@ def _poles(value: Any, key: str, ctx: DesignContext) -> list[complex]:
     return out
 
 
+def setting_kind(constraint: Any) -> str:
+    """The design-file kind a constraint implies: ``"bool"``, ``"str"`` or ``"number"`` (``"array"`` if none)."""
+    if isinstance(constraint, Flag):
+        return "bool"
+    if isinstance(constraint, Choice):
+        return "str"
+    if isinstance(constraint, Interval):
+        return "number"
+    return "array"
+
+
 def parse_settings(schema: Mapping[str, tuple[str, str]], table: Mapping[str, Any],
-                   ctx: DesignContext) -> dict[str, Any]:
-    """Check keys and types of ``table`` against ``schema`` (plus :data:`COMMON_SETTINGS`)."""
+                   ctx: DesignContext, constraints: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Check keys and types of ``table`` against ``schema`` (plus :data:`COMMON_SETTINGS`).
+
+    A setting with a declared constraint (``constraints``, the class's ``CONSTRAINTS``, plus
+    the common ``dt``) is also checked against it here, with the message the Python check
+    gives after the file and table; ``limits`` is checked by
+    :class:`~segctrl.controllers.base.InputLimits` itself.
+    """
     full = {**COMMON_SETTINGS, **schema}
+    declared = {**COMMON_CONSTRAINTS, **(constraints or {})}
     try:
         check_keys(table, list(full), ctx)
     except DesignError as exc:
@@ -107,7 +132,12 @@ def parse_settings(schema: Mapping[str, tuple[str, str]], table: Mapping[str, An
     out: dict[str, Any] = {}
     for key, value in table.items():
         kind = full[key][0]
-        if kind == "number":
+        constraint = declared.get(key)
+        if constraint is not None and kind in ("number", "bool", "str"):
+            if constraint.problem(value) is not None:
+                raise _error(ctx, None, constraint.message(key, value))
+            out[key] = constraint.check(key, value)
+        elif kind == "number":
             try:
                 out[key] = get_number(table, key, ctx)
             except DesignError as exc:
@@ -127,12 +157,11 @@ def parse_settings(schema: Mapping[str, tuple[str, str]], table: Mapping[str, An
         elif kind == "limits":
             if not isinstance(value, dict):
                 raise _error(ctx, key, "expected a table [controller.limits]")
-            sub = DesignContext(ctx.source, f"{ctx.table}.limits")
             try:
-                check_keys(value, LIMIT_KEYS, sub)
-                out[key] = {k: get_number(value, k, sub, minimum=0.0, strict=True) for k in value}
-            except DesignError as exc:
-                raise ControllerSettingsError(str(exc)) from None
+                InputLimits.from_mapping(value)
+            except SettingError as exc:
+                raise _error(ctx, None, str(exc)) from None
+            out[key] = {k: float(v) for k, v in value.items()}
         else:  # pragma: no cover - a schema bug, not user input
             raise TypeError(f"unknown setting kind {kind!r} for {key!r}")
     return out
@@ -154,6 +183,6 @@ def parse_controller_table(table: Mapping[str, Any], ctx: DesignContext) -> Cont
     if custom is not None:
         settings = custom(rest, ctx)
     else:
-        settings = parse_settings(getattr(cls, "SETTINGS", {}), rest, ctx)
+        settings = parse_settings(getattr(cls, "SETTINGS", {}), rest, ctx, cls.CONSTRAINTS)
     return ControllerSpec(kind, settings)
 

@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController, _rebuild
 from segctrl.controllers.common import INPUT_SETS, as_limits, check_choice, check_dt, loop_poles, plant_model
 from segctrl.errors import ControllerError
+from segctrl.validation import Choice, Flag
 
 __all__ = ["StateSpaceController", "SystemMatrices", "load_matrices"]
 
@@ -164,6 +165,13 @@ class StateSpaceController(LinearController):
         "system": ("str", "Python only: a discrete control.StateSpace"),
         "stable": ("bool", "declare the controller stable (checked)"),
         "tracks_speed": ("bool", "whether it follows the speed command"),
+    }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "drives": Choice(INPUT_SETS),
+        "stable": Flag(),
+        "tracks_speed": Flag(),
     }
 
     def __init__(self, plant: Any = None, *, Ac: ArrayLike | None = None, Bc: ArrayLike | None = None,
