@@ -366,7 +366,7 @@ VALUES = [
     (["report", "--workers", "100000"], ["--workers 100000", "256"]),
     (["montecarlo", "robust", "--workers", "100000", "--executor", "processes"], ["--workers 100000", "256"]),
     (["simulate", "lqr", "--speed-command", "1e308"], ["speed_command", "1e+308", "50 m/s"]),
-    (["simulate", "lqr", "--scenario-set", "x_dot0=1e308"], ["x_dot0", "1e+308", "50 m/s"]),
+    (["simulate", "lqr", "--scenario-set", "x_dot0=1e308"], ["x_dot0", "1e+308", "[-50, 50] m/s"]),
     (["simulate", "lqr", "--scenario-set", "speed_command=[[0, 1], [1, 1e9]]"], ["speed_command", "1e+09"]),
 ]
 
@@ -724,7 +724,7 @@ def test_a_killed_reports_partial_folder_is_cleaned_and_nothing_else(tmp_path):
 @pytest.mark.parametrize("argv, fragment", [
     (["simulate", "lqr", "--set", "rider_mass=nan"], "rider_mass = nan kg: must be finite and in [0.1, 500] kg"),
     (["simulate", "lqr", "--set", "friction_static=nan"], "friction_static = nan: must be finite and in (0, 1.5]"),
-    (["simulate", "lqr", "--scenario-set", "delay_steps=100000000"], "delay_steps = 100000000: must be an integer in "
+    (["simulate", "lqr", "--scenario-set", "delay_steps=100000000"], "delay_steps = 100000000 samples: must be in "
                                                                       "[0, 1000]"),
 ])
 def test_nan_names_the_range_and_delays_are_bounded(argv, fragment, capsys):

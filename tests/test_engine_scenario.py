@@ -70,7 +70,7 @@ def test_bad_scenario_table_names_the_key(text, match):
 def test_scenario_validation_and_round_trips():
     with pytest.raises(ParameterError, match="t_end"):
         Scenario(t_end=0)
-    with pytest.raises(ParameterError, match="limits: unknown key 'thrust_mx'"):
+    with pytest.raises(ParameterError, match="unknown limit 'thrust_mx'"):
         Scenario(limits={"thrust_mx": 1})
     with pytest.raises(ParameterError, match="unknown scenario field"):
         Scenario().replace(theta=1)

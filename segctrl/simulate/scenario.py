@@ -35,10 +35,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from segctrl.constants import MAX_DELAY_STEPS, MAX_SLOPE, TIP_ANGLE
-from segctrl.controllers.base import InputLimits
+from segctrl.constants import MAX_DELAY_STEPS, MAX_SLOPE, MAX_SPEED, MAX_T_END, TIP_ANGLE
+from segctrl.controllers.base import LIMIT_CONSTRAINTS, InputLimits
 from segctrl.errors import ParameterError
 from segctrl.simulate.verdict import SPEED_MAX, VerdictCriteria
+from segctrl.validation import Interval, SettingError, check_known
 
 #: The Scenario fields that set the run's verdict (:mod:`segctrl.simulate.verdict`).
 VERDICT_FIELDS: tuple[str, ...] = ("speed_max", "speed_overshoot", "tracking_settle_time", "tracking_tolerance")
@@ -101,7 +102,6 @@ RiderLean = Callable[[NDArray[np.float64]], Any] | tuple[ArrayLike, ArrayLike] |
 
 def _check_speed(name: str, value: Any) -> None:
     """Refuse a speed beyond :data:`segctrl.constants.MAX_SPEED` (50 m/s, and why: there)."""
-    from segctrl.constants import MAX_SPEED
 
     v = np.abs(np.asarray(value, dtype=float))
     if np.any(v > MAX_SPEED):
@@ -169,24 +169,14 @@ def _lean_on_grid(lean: Any, t: NDArray[np.float64]) -> NDArray[np.float64] | No
     return out
 
 
-LIMIT_NAMES = ("thrust_max", "beta_max", "thrust_rate_max", "beta_rate_max")
+LIMIT_NAMES = tuple(LIMIT_CONSTRAINTS)
 
 
 def _limit_overrides(d: dict[str, Any]) -> dict[str, float]:
-    from segctrl.errors import suggest
-
-    out = {}
-    for key, value in d.items():
-        if key not in LIMIT_NAMES:
-            raise ParameterError(f"limits: unknown key '{key}'{suggest(key, LIMIT_NAMES)}; valid: "
-                                 f"{', '.join(LIMIT_NAMES)}")
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
-                or not value > 0 or math.isnan(value):
-            raise ParameterError(f"limits {key} = {value!r}: must be a number > 0 (inf allowed)")
-        if key in ("thrust_max", "beta_max") and not math.isfinite(value):
-            raise ParameterError(f"limits {key} = {value!r}: must be finite")
-        out[key] = float(value)
-    return out
+    """Checked overrides: the same declarations, rule and message as :class:`InputLimits` itself."""
+    check_known(d, LIMIT_NAMES, what="limit", error=SettingError)
+    return {key: LIMIT_CONSTRAINTS[key].check(f"limits.{key}", value, error=SettingError)
+            for key, value in d.items()}
 
 
 def _limit_value(limits: Any, name: str) -> float:
@@ -198,11 +188,17 @@ def _limit_value(limits: Any, name: str) -> float:
     return float(getattr(limits, name))
 
 
-def _finite(name: str, value: Any, *, minimum: float | None = None, unit: str = "") -> float:
-    from segctrl.validation import Interval
-
-    low = -math.inf if minimum is None else minimum
-    return Interval(low, math.inf, unit=unit).check(name, value)
+#: The range of each scalar field of a :class:`Scenario`, declared once: the Python check, the
+#: ``[scenario]`` table's (which passes its values on) and the message come from it.
+SCENARIO_CONSTRAINTS: dict[str, Interval] = {
+    "t_end": Interval(0.0, MAX_T_END, closed="right", unit="s"),
+    "theta0": Interval(-TIP_ANGLE, TIP_ANGLE, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
+    "x_dot0": Interval(-MAX_SPEED, MAX_SPEED, unit="m/s"),
+    "slope": Interval(-MAX_SLOPE, MAX_SLOPE, closed="neither", unit="rad", low_text="-pi/4", high_text="pi/4"),
+    "noise_seed": Interval(0, math.inf, integer=True),
+    "delay_steps": Interval(0, MAX_DELAY_STEPS, integer=True, unit="samples"),
+    "settle_band": Interval(0.0, math.inf, closed="neither", unit="rad"),
+}
 
 
 @dataclass(frozen=True)
@@ -268,23 +264,9 @@ class Scenario:
 
     def __post_init__(self) -> None:
         _check_verdict_fields(self)
-        t_end = _finite("t_end", self.t_end, unit="s")
-        from segctrl.constants import MAX_T_END
-
-        if not 0 < t_end <= MAX_T_END:
-            raise ParameterError(f"t_end = {self.t_end!r} s: must be in (0, {MAX_T_END:g}] s (the longest run, "
-                                 "segctrl.limits)")
-        object.__setattr__(self, "t_end", t_end)
-        theta0 = _finite("theta0", self.theta0, unit="rad")
-        if abs(theta0) >= TIP_ANGLE:
-            raise ParameterError(f"theta0 = {theta0!r} rad: must satisfy |theta0| < pi/2")
-        object.__setattr__(self, "theta0", theta0)
-        object.__setattr__(self, "x_dot0", _finite("x_dot0", self.x_dot0, unit="m/s"))
-        _check_speed("x_dot0", self.x_dot0)
-        slope = _finite("slope", self.slope, unit="rad")
-        if abs(slope) >= MAX_SLOPE:
-            raise ParameterError(f"slope = {slope!r} rad: must satisfy |slope| < pi/4")
-        object.__setattr__(self, "slope", slope)
+        for name, constraint in SCENARIO_CONSTRAINTS.items():
+            object.__setattr__(self, name, constraint.check(name, getattr(self, name)))
+        t_end = self.t_end
         speed_schedule(self.speed_command)  # validates
         pushes = tuple(p if isinstance(p, Push) else Push(*p) for p in (self.pushes or ()))
         object.__setattr__(self, "pushes", pushes)
@@ -297,24 +279,12 @@ class Scenario:
             raise ParameterError(f"noise_std = {self.noise_std!r}: expected 4 finite values >= 0 "
                                  "(m, m/s, rad, rad/s)")
         object.__setattr__(self, "noise_std", tuple(float(v) for v in std))
-        for name in ("noise_seed", "delay_steps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ParameterError(f"{name} = {v!r}: must be an integer >= 0")
-            if name == "delay_steps" and v > MAX_DELAY_STEPS:
-                raise ParameterError(f"delay_steps = {v!r}: must be an integer in [0, {MAX_DELAY_STEPS}] (samples of "
-                                     "measurement delay; segctrl.constants.MAX_DELAY_STEPS)")
-            object.__setattr__(self, name, int(v))
         if self.limits is not None:
             if isinstance(self.limits, dict):
                 object.__setattr__(self, "limits", _limit_overrides(self.limits))
             elif not isinstance(self.limits, InputLimits):
                 raise ParameterError(f"limits = {self.limits!r}: must be an InputLimits, a dict of overrides "
                                      f"({', '.join(LIMIT_NAMES)}) or None")
-        band = _finite("settle_band", self.settle_band, unit="rad")
-        if band <= 0:
-            raise ParameterError(f"settle_band = {band!r} rad: must be > 0")
-        object.__setattr__(self, "settle_band", band)
         if self.rider_lean is not None:
             _lean_on_grid(self.rider_lean, np.array([0.0, t_end]))
 

@@ -13,7 +13,7 @@
     noise_std = [0.0, 0.01, 0.002, 0.01]   # m, m/s, rad, rad/s
     noise_seed = 1
     delay_steps = 0                  # controller samples
-    thrust_max = 400.0               # N      (actuator-limit overrides, optional)
+    thrust_max = 400.0               # N      (actuator-limit overrides, optional; the rules of InputLimits)
     beta_max = 0.35                  # rad
     thrust_rate_max = 4000.0         # N/s
     beta_rate_max = 1.0              # rad/s
@@ -31,7 +31,7 @@ from typing import Any
 
 from segctrl.design import DesignContext, check_keys, get_number
 from segctrl.errors import ParameterError
-from segctrl.simulate.scenario import LIMIT_NAMES, Push, Scenario
+from segctrl.simulate.scenario import LIMIT_NAMES, SCENARIO_CONSTRAINTS, Push, Scenario
 
 __all__ = ["SCENARIO_KEYS", "parse_scenario_table"]
 
@@ -40,15 +40,6 @@ SCENARIO_KEYS: tuple[str, ...] = (
     "noise_seed", "delay_steps", *LIMIT_NAMES, "settle_band",
     "speed_max", "speed_overshoot", "tracking_settle_time", "tracking_tolerance",
 )
-
-
-def _int(table: Mapping[str, Any], key: str, ctx: DesignContext) -> int | None:
-    if key not in table:
-        return None
-    v = table[key]
-    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-        raise ctx.error(key, f"expected an integer >= 0, got {v!r}")
-    return v
 
 
 def _pushes(value: Any, ctx: DesignContext) -> tuple[Push, ...]:
@@ -77,7 +68,9 @@ def parse_scenario_table(table: Mapping[str, Any], ctx: DesignContext) -> Scenar
     """Parse a ``[scenario]`` table (see the module docstring); errors name file and key."""
     check_keys(table, SCENARIO_KEYS, ctx)
     kw: dict[str, Any] = {}
-    for key in ("t_end", "settle_band", "speed_max", "tracking_tolerance"):
+    # values are checked once, by Scenario (its SCENARIO_CONSTRAINTS, the limits' own declarations);
+    # a bad one is reported after the file and table with the Python message
+    for key in ("speed_max", "tracking_tolerance"):
         v = get_number(table, key, ctx, minimum=0.0, strict=True)
         if v is not None:
             kw[key] = v
@@ -85,14 +78,7 @@ def parse_scenario_table(table: Mapping[str, Any], ctx: DesignContext) -> Scenar
         v = get_number(table, key, ctx, minimum=0.0)
         if v is not None:
             kw[key] = v
-    for key in ("theta0", "x_dot0", "slope"):
-        v = get_number(table, key, ctx)
-        if v is not None:
-            kw[key] = v
-    for key in ("noise_seed", "delay_steps"):
-        v = _int(table, key, ctx)
-        if v is not None:
-            kw[key] = v
+    kw.update({key: table[key] for key in SCENARIO_CONSTRAINTS if key in table})
     if "speed_command" in table:
         sc = table["speed_command"]
         kw["speed_command"] = sc if isinstance(sc, (int, float)) and not isinstance(sc, bool) else \
@@ -106,13 +92,7 @@ def parse_scenario_table(table: Mapping[str, Any], ctx: DesignContext) -> Scenar
         if not isinstance(lean, dict) or set(lean) != {"times", "beta"}:
             raise ctx.error("rider_lean", "expected a table {times = [s...], beta = [rad...]}")
         kw["rider_lean"] = (lean["times"], lean["beta"])
-    limits = {}
-    for key in LIMIT_NAMES:
-        if key in table:
-            v = table[key]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-                raise ctx.error(key, f"expected a number > 0 (inf allowed for rates), got {v!r}")
-            limits[key] = float(v)
+    limits = {key: table[key] for key in LIMIT_NAMES if key in table}
     if limits:
         kw["limits"] = limits
     try:
