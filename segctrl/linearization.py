@@ -17,6 +17,7 @@ and :data:`REPORT_ERRATA` lists where it differs.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -26,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from segctrl.errors import ParameterError, suggest
 from segctrl.params import TransporterParams
 from segctrl.plant.ideal import INPUT_NAMES, INPUT_UNITS, STATE_NAMES, STATE_UNITS, IdealPlant
+from segctrl.validation import Interval
 
 __all__ = [
     "REPORT_ERRATA",
@@ -35,6 +37,9 @@ __all__ = [
     "report_printed_matrices",
     "upright_closed_form",
 ]
+
+#: A model's sample time (s): finite and > 0 (None, continuous time, is checked apart).
+SAMPLE_TIME: Interval = Interval(0.0, math.inf, closed="neither", unit="s")
 
 
 @dataclass(frozen=True)
@@ -108,8 +113,8 @@ class LinearModel:
             if len(value) != sizes[attr]:
                 raise ParameterError(f"{attr} has {len(value)} entries: expected {sizes[attr]}")
             object.__setattr__(self, attr, value)
-        if self.dt is not None and not (np.isfinite(self.dt) and self.dt > 0):
-            raise ParameterError(f"dt = {self.dt!r}: must be None (continuous) or > 0 s")
+        if self.dt is not None:
+            object.__setattr__(self, "dt", SAMPLE_TIME.check("dt", self.dt))
 
     # ---------------------------------------------------------------- shape
     @property
@@ -197,8 +202,7 @@ class LinearModel:
 
         if self.dt is not None:
             raise ParameterError("model is already discrete")
-        if not (np.isfinite(dt) and dt > 0):
-            raise ParameterError(f"dt = {dt!r}: must be > 0 s")
+        dt = SAMPLE_TIME.check("dt", dt)
         n, m = self.n_states, self.n_inputs
         blk = np.zeros((n + m, n + m))
         blk[:n, :n] = self.A * dt

@@ -23,6 +23,7 @@ the one source for the closed loop too); zeros / NaN on a plant without one:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,6 +34,7 @@ from segctrl.constants import TIP_ANGLE
 from segctrl.errors import ParameterError
 from segctrl.simulate import metrics as M
 from segctrl.simulate.openloop import OpenLoopResult, TipEvent
+from segctrl.validation import Interval
 
 __all__ = ["OpenLoopBatch", "open_loop_batch", "plant_step", "simulate_open_loop_plant"]
 
@@ -95,6 +97,15 @@ class OpenLoopBatch:
         }
 
 
+#: Ranges of an open-loop batch's scalar settings, declared once (the thrust and lean:
+#: :func:`segctrl.simulate.openloop.check_open_loop_inputs`).
+OPEN_LOOP_CONSTRAINTS: dict[str, Interval] = {
+    "t_end": Interval(0.0, math.inf, closed="neither", unit="s"),  # its upper limit: segctrl.limits.check_run
+    "step": Interval(0.0, 0.05, closed="right", unit="s"),
+    "theta0": Interval(-TIP_ANGLE, TIP_ANGLE, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
+}
+
+
 def _as_column(value: ArrayLike, n: int, name: str) -> NDArray[np.float64]:
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
@@ -141,17 +152,15 @@ def open_loop_batch(
     """
     from segctrl.simulate.kernel import ConstantPolicy, KernelSetup, run_numpy
 
-    if not (np.isfinite(t_end) and t_end > 0):
-        raise ParameterError(f"t_end = {t_end!r} s: must be finite and > 0")
-    if not (np.isfinite(step) and 0 < step <= 0.05):
-        raise ParameterError(f"step = {step!r} s: must be finite, > 0 and <= 0.05")
+    t_end = OPEN_LOOP_CONSTRAINTS["t_end"].check("t_end", t_end)
+    step = OPEN_LOOP_CONSTRAINTS["step"].check("step", step)
     sizes = [np.size(v) for v in (thrust, beta, theta0)]
     n_runs = int(n if n is not None else max(sizes))
     F = _as_column(thrust, n_runs, "thrust")
     B = _as_column(beta, n_runs, "beta")
     th0 = _as_column(theta0, n_runs, "theta0")
-    if np.any(np.abs(th0) >= TIP_ANGLE):
-        raise ParameterError("theta0: must satisfy |theta0| < pi/2 rad")
+    for i in np.flatnonzero(np.abs(th0) >= TIP_ANGLE)[:1]:
+        OPEN_LOOP_CONSTRAINTS["theta0"].check("theta0" if np.ndim(theta0) == 0 else f"theta0[{i}]", float(th0[i]))
     from segctrl.limits import check_run
     from segctrl.simulate.openloop import check_open_loop_inputs
 
