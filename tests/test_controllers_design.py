@@ -58,13 +58,13 @@ def test_design_uses_the_files_transporter():
     ('[controller]\ntype = "lqrr"', r"unknown controller type 'lqrr' \(did you mean 'lqr'\?\)"),
     ('[controller]\ntype = 3', "unknown controller type 3"),
     ('[controller]\ntype = "lqr"\nQQ = [1, 1, 1, 1]', r"QQ: unknown key \(did you mean 'Q'\?\)"),
-    ('[controller]\ntype = "lqr"\ninputs = 3', r"inputs: expected a string"),
-    ('[controller]\ntype = "lqr"\ndt = "x"', r"dt: expected a number"),
+    ('[controller]\ntype = "lqr"\ninputs = 3', r"inputs = 3: must be one of F_T, beta, F_T\+beta"),
+    ('[controller]\ntype = "lqr"\ndt = "x"', r"dt = 'x': expected a number in \(0, 1\] s"),
     ('[controller]\ntype = "lqr"\nQ = [[1, 2], [1]]', r"Q: rows of a matrix"),
     ('[controller]\ntype = "lqr"\nQ = "diag"', r"Q: expected a number"),
-    ('[controller]\ntype = "lqr"\ndiscrete = 1', r"discrete: expected true or false"),
+    ('[controller]\ntype = "lqr"\ndiscrete = 1', r"discrete = 1: expected true or false"),
     ('[controller]\ntype = "lqr"\n[controller.limits]\nthrust_mx = 3', r"did you mean 'thrust_max'"),
-    ('[controller]\ntype = "lqr"\n[controller.limits]\nthrust_max = -3', r"thrust_max: -3.0 must be > 0"),
+    ('[controller]\ntype = "lqr"\n[controller.limits]\nthrust_max = -3', r"limits.thrust_max = -3 N: must be > 0 N"),
 ])
 def test_bad_controller_table(text, match):
     with pytest.raises(ControllerError, match=match) as info:

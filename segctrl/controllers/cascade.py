@@ -33,7 +33,7 @@ import numpy as np
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
 from segctrl.controllers.common import (
     as_limits,
-    check_choice,
+    check_declared,
     check_dt,
     check_number,
     loop_poles,
@@ -134,47 +134,51 @@ class CascadePID(LinearController):
         self.inner_setpoint_weight, self.inner_derivative_weight = inner_setpoint_weight, inner_derivative_weight
         self.outer_setpoint_weight = outer_setpoint_weight
         self.dt = check_dt(dt)
-        self.inner_derivative = check_choice("inner_derivative", inner_derivative, ("rate", "error"))
+        self.inner_derivative = check_declared(self, "inner_derivative", inner_derivative)
         self.limits = as_limits(limits)
-        self.beta = check_number("beta", beta, minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
-        bi = check_number("inner_setpoint_weight", inner_setpoint_weight, minimum=0.0, strict=True, maximum=1.0)
-        ci = check_number("inner_derivative_weight", inner_derivative_weight, minimum=0.0, maximum=1.0)
-        bo = check_number("outer_setpoint_weight", outer_setpoint_weight, minimum=0.0, maximum=1.0)
+        self.beta = check_number("beta", check_declared(self, "beta", beta),
+                                 minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
+        bi = check_declared(self, "inner_setpoint_weight", inner_setpoint_weight)
+        ci = check_declared(self, "inner_derivative_weight", inner_derivative_weight)
+        bo = check_declared(self, "outer_setpoint_weight", outer_setpoint_weight)
         model, _ = plant_model(plant)
         self.plant_ = model
         disc = model.discretize(self.dt)
         self.plant_d_ = disc
         nyq = 0.8 * math.pi / self.dt
-        wi = check_number("inner_crossover", inner_crossover, minimum=0.0, strict=True, maximum=nyq)
-        tf = 1.0 / (10.0 * wi) if inner_filter is None else check_number("inner_filter", inner_filter, minimum=0.0,
-                                                                         strict=True)
+        wi = check_number("inner_crossover", check_declared(self, "inner_crossover", inner_crossover),
+                          minimum=0.0, strict=True, maximum=nyq)
+        tf = 1.0 / (10.0 * wi) if inner_filter is None else check_declared(self, "inner_filter", inner_filter)
         tf = max(tf, 0.5 * self.dt)
         tuning: dict[str, Any] = {"method": "exact single-frequency loop shaping on the sampled loop (ZOH plant)"}
         if (inner_kp is None) != (inner_kd is None):
             raise ControllerError("inner_kp, inner_kd: give both (manual inner PD) or neither (auto-tune)")
         if inner_kp is None:
-            pmi = check_number("inner_phase_margin", inner_phase_margin, minimum=0.0, strict=True, maximum=89.0)
+            pmi = check_declared(self, "inner_phase_margin", inner_phase_margin)
             g = tune_pitch_loop(disc, "F_T", wi, pmi, self.dt, kind="pd", derivative=self.inner_derivative, tf=tf)
             tuning["inner"] = {"crossover_rad_s": wi, "phase_margin_deg": pmi}
         else:
-            g = PIDGains(check_number("inner_kp", inner_kp), 0.0, check_number("inner_kd", inner_kd), tf)
+            g = PIDGains(check_declared(self, "inner_kp", inner_kp),
+                         0.0, check_declared(self, "inner_kd", inner_kd), tf)
             tuning["inner"] = "manual"
         self.inner_ = PIDGains(g.kp, 0.0, g.kd, g.tf, bi, ci, 1.0, self.inner_derivative)
         if (outer_kp is None) != (outer_ki is None):
             raise ControllerError("outer_kp, outer_ki: give both (manual outer PI) or neither (auto-tune)")
         if outer_kp is None:
-            wo = check_number("outer_crossover", outer_crossover, minimum=0.0, strict=True, maximum=wi / 3)
-            pmo = check_number("outer_phase_margin", outer_phase_margin, minimum=0.0, strict=True, maximum=89.0)
+            wo = check_number("outer_crossover", check_declared(self, "outer_crossover", outer_crossover),
+                              minimum=0.0, strict=True, maximum=wi / 3)
+            pmo = check_declared(self, "outer_phase_margin", outer_phase_margin)
             z = complex(math.cos(wo * self.dt), math.sin(wo * self.dt))
             M, b_ref = self._inner_closed_loop()
             G = discrete_siso_response(M, b_ref, np.eye(M.shape[0])[1], z)
             go = tune_pid(G, wo, pmo, self.dt, kind="pi")
             tuning["outer"] = {"crossover_rad_s": wo, "phase_margin_deg": pmo}
         else:
-            go = PIDGains(check_number("outer_kp", outer_kp), check_number("outer_ki", outer_ki), 0.0, 1.0)
+            go = PIDGains(check_declared(self, "outer_kp", outer_kp),
+                          check_declared(self, "outer_ki", outer_ki), 0.0, 1.0)
             go = PIDGains(go.kp, go.ki, 0.0, 1.0, 1.0, 0.0, abs(go.kp / go.ki) if go.ki else 1.0)
             tuning["outer"] = "manual"
-        tt = go.tt if tracking_time is None else check_number("tracking_time", tracking_time, minimum=0.0, strict=True)
+        tt = go.tt if tracking_time is None else check_declared(self, "tracking_time", tracking_time)
         self.outer_ = PIDGains(go.kp, go.ki, 0.0, 1.0, bo, 0.0, tt)
         self.tuning_ = tuning
         self.form_ = self._form()

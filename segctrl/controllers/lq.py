@@ -36,7 +36,7 @@ from segctrl.controllers.common import (
     STATE_NAMES,
     as_limits,
     as_matrix,
-    check_choice,
+    check_declared,
     check_dt,
     check_number,
     check_pd,
@@ -331,12 +331,10 @@ class LQR(LinearController):
                  limits: InputLimits | dict[str, float] | None = None) -> None:
         self.plant, self.Q, self.R, self.N = plant, Q, R, N
         self.max_state, self.max_input = max_state, max_input
-        self.inputs = check_choice("inputs", inputs, INPUT_SETS)
+        self.inputs = check_declared(self, "inputs", inputs)
         self.dt = check_dt(dt)
-        if not isinstance(discrete, bool):
-            raise ControllerError(f"discrete = {discrete!r}: expected true or false")
-        self.discrete = discrete
-        self.beta = check_number("beta", beta, minimum=-0.5, maximum=0.5)
+        self.discrete = check_declared(self, "discrete", discrete)
+        self.beta = check_declared(self, "beta", beta)
         self.limits = as_limits(limits)
         model, self.params_ = plant_model(plant)
         self.idx_, cont = driven_model(model, self.inputs, what="LQR")

@@ -31,7 +31,7 @@ from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearCont
 from segctrl.controllers.common import (
     INPUT_SETS,
     as_limits,
-    check_choice,
+    check_declared,
     check_dt,
     check_number,
     loop_poles,
@@ -101,12 +101,13 @@ class LQI(LinearController):
                  speed_weight: float = 0.5, tracking_time: float = 0.5, beta: float = 0.0, dt: float = 0.01,
                  limits: InputLimits | dict[str, float] | None = None) -> None:
         self.plant, self.Q, self.R, self.max_state, self.max_input = plant, Q, R, max_state, max_input
-        self.inputs = check_choice("inputs", inputs, INPUT_SETS)
+        self.inputs = check_declared(self, "inputs", inputs)
         self.dt = check_dt(dt)
         self.limits = as_limits(limits)
-        self.speed_weight = check_number("speed_weight", speed_weight, minimum=0.0, maximum=1.0)
-        self.tracking_time = check_number("tracking_time", tracking_time, minimum=0.0, strict=True)
-        self.beta = check_number("beta", beta, minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
+        self.speed_weight = check_declared(self, "speed_weight", speed_weight)
+        self.tracking_time = check_declared(self, "tracking_time", tracking_time)
+        self.beta = check_number("beta", check_declared(self, "beta", beta),
+                                 minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
         model, _ = plant_model(plant)
         self.idx_, _ = driven_model(model, self.inputs, what="LQI (speed tracking)")
         m = len(self.idx_)

@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
-from segctrl.controllers.common import as_limits, check_dt, check_number
+from segctrl.controllers.common import as_limits, check_declared, check_dt, check_number
 from segctrl.validation import Interval
 
 __all__ = ["REPORT_BETA", "REPORT_THRUST", "OpenLoop"]
@@ -62,8 +62,10 @@ class OpenLoop(LinearController):
         self.plant = plant
         self.dt = check_dt(dt)
         self.limits = as_limits(limits)
-        self.thrust = check_number("thrust", thrust, minimum=-self.limits.thrust_max, maximum=self.limits.thrust_max)
-        self.beta = check_number("beta", beta, minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
+        self.thrust = check_number("thrust", check_declared(self, "thrust", thrust),
+                                   minimum=-self.limits.thrust_max, maximum=self.limits.thrust_max)
+        self.beta = check_number("beta", check_declared(self, "beta", beta),
+                                 minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
         self.form_ = DiscreteLinearForm(np.zeros((0, 0)), np.zeros((0, 5)), np.zeros((2, 0)), np.zeros((2, 5)),
                                         np.array([self.thrust, self.beta]), self.dt,
                                         meta={"controller": self.name})

@@ -52,7 +52,7 @@ from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearCont
 from segctrl.controllers.common import (
     INPUT_NAMES,
     as_limits,
-    check_choice,
+    check_declared,
     check_dt,
     check_number,
     loop_poles,
@@ -336,39 +336,39 @@ class PIDBeta(LinearController):
         self.setpoint_weight, self.derivative_weight = setpoint_weight, derivative_weight
         self.tracking_time, self.feedforward = tracking_time, feedforward
         self.dt = check_dt(dt)
-        self.derivative = check_choice("derivative", derivative, ("rate", "error"))
+        self.derivative = check_declared(self, "derivative", derivative)
         self.limits = as_limits(limits)
-        self.thrust = check_number("thrust", thrust, minimum=-self.limits.thrust_max, maximum=self.limits.thrust_max)
-        self.setpoint = check_number("setpoint", setpoint, minimum=-0.5, maximum=0.5)
-        b = check_number("setpoint_weight", setpoint_weight, minimum=0.0, maximum=1.0)
-        c = check_number("derivative_weight", derivative_weight, minimum=0.0, maximum=1.0)
-        if not isinstance(feedforward, bool):
-            raise ControllerError(f"feedforward = {feedforward!r}: expected true or false")
+        self.thrust = check_number("thrust", check_declared(self, "thrust", thrust),
+                                   minimum=-self.limits.thrust_max, maximum=self.limits.thrust_max)
+        self.setpoint = check_declared(self, "setpoint", setpoint)
+        b = check_declared(self, "setpoint_weight", setpoint_weight)
+        c = check_declared(self, "derivative_weight", derivative_weight)
+        check_declared(self, "feedforward", feedforward)
         model, params = plant_model(plant)
         self.plant_ = model
         disc = model.discretize(self.dt)
         self.plant_d_ = disc
         if kp is None and ki is None and kd is None:
-            wc = check_number("crossover", crossover, minimum=0.0, strict=True, maximum=0.8 * math.pi / self.dt)
-            pm = check_number("phase_margin", phase_margin, minimum=0.0, strict=True, maximum=89.0)
-            ni = check_number("integral_ratio", integral_ratio, minimum=0.0, strict=True)
-            tf = None if derivative_filter is None else check_number("derivative_filter", derivative_filter,
-                                                                     minimum=0.0, strict=True)
+            wc = check_number("crossover", check_declared(self, "crossover", crossover),
+                              minimum=0.0, strict=True, maximum=0.8 * math.pi / self.dt)
+            pm = check_declared(self, "phase_margin", phase_margin)
+            ni = check_declared(self, "integral_ratio", integral_ratio)
+            tf = None if derivative_filter is None else check_declared(self, "derivative_filter", derivative_filter)
             g = tune_pitch_loop(disc, "beta", wc, pm, self.dt, kind="pid", derivative=self.derivative, tf=tf, ni=ni)
             self.tuning_ = {"method": "exact single-frequency loop shaping on the sampled loop (ZOH plant)",
                             "crossover_rad_s": wc, "phase_margin_deg": pm, "integral_ratio": ni}
         else:
             if kp is None or kd is None:
                 raise ControllerError("kp, kd: give both for manual gains (ki optional), or none to auto-tune")
-            kp = check_number("kp", kp)
-            kd = check_number("kd", kd)
-            ki = 0.0 if ki is None else check_number("ki", ki)
+            kp = check_declared(self, "kp", kp)
+            kd = check_declared(self, "kd", kd)
+            ki = 0.0 if ki is None else check_declared(self, "ki", ki)
             tf = check_number("derivative_filter", 0.1 / crossover if derivative_filter is None else derivative_filter,
                               minimum=0.0, strict=True)
             tt = math.sqrt(abs(kp / ki) * abs(kd / kp)) if ki and kd and kp else 1.0
             g = PIDGains(kp, ki, kd, tf, 1.0, 0.0, tt)
             self.tuning_ = {"method": "manual gains"}
-        tt = g.tt if tracking_time is None else check_number("tracking_time", tracking_time, minimum=0.0, strict=True)
+        tt = g.tt if tracking_time is None else check_declared(self, "tracking_time", tracking_time)
         self.gains_ = PIDGains(g.kp, g.ki, g.kd, g.tf, b, c, tt, self.derivative)
         phi = equilibrium_lean(model, params, self.thrust)
         self.beta_ff_ = phi - self.setpoint if feedforward else 0.0

@@ -21,7 +21,7 @@ from segctrl.controllers.common import (
     INPUT_SETS,
     STATE_NAMES,
     as_limits,
-    check_choice,
+    check_declared,
     check_dt,
     check_number,
     plant_model,
@@ -93,11 +93,12 @@ class PolePlacement(LinearController):
         from scipy.signal import place_poles
 
         self.plant, self.poles = plant, poles
-        self.inputs = check_choice("inputs", inputs, INPUT_SETS)
-        self.domain = check_choice("domain", domain, ("s", "z"))
+        self.inputs = check_declared(self, "inputs", inputs)
+        self.domain = check_declared(self, "domain", domain)
         self.dt = check_dt(dt)
         self.limits = as_limits(limits)
-        self.beta = check_number("beta", beta, minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
+        self.beta = check_number("beta", check_declared(self, "beta", beta),
+                                 minimum=-self.limits.beta_max, maximum=self.limits.beta_max)
         p = _as_poles(poles)
         z = np.exp(p * self.dt) if self.domain == "s" else p
         if np.max(np.abs(z)) >= 1:

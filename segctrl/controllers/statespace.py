@@ -43,7 +43,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController, _rebuild
-from segctrl.controllers.common import INPUT_SETS, as_limits, check_choice, check_dt, loop_poles, plant_model
+from segctrl.controllers.common import (
+    INPUT_SETS,
+    as_limits,
+    check_declared,
+    check_dt,
+    loop_poles,
+    plant_model,
+)
 from segctrl.errors import ControllerError
 from segctrl.validation import Choice, Flag
 
@@ -182,15 +189,13 @@ class StateSpaceController(LinearController):
         self.plant, self.Ac, self.Bc, self.Cc, self.Dc, self.u0, self.Aw = plant, Ac, Bc, Cc, Dc, u0, Aw
         self.file, self.system, self.stable = file, system, stable
         self._dt_given = dt
-        self.drives = check_choice("drives", drives, INPUT_SETS)
+        self.drives = check_declared(self, "drives", drives)
         self.limits = as_limits(limits)
-        if not isinstance(tracks_speed, bool):
-            raise ControllerError(f"tracks_speed = {tracks_speed!r}: expected true or false")
+        check_declared(self, "tracks_speed", tracks_speed)
         self.tracks_speed = tracks_speed
         self.speed_note = ("declared by its design (tracks_speed = true)" if tracks_speed
                            else "not declared to follow a speed command (tracks_speed = false)")
-        if stable is not None and not isinstance(stable, bool):
-            raise ControllerError(f"stable = {stable!r}: expected true or false")
+        check_declared(self, "stable", stable)
         mats, given_dt = self._source()
         self.dt = check_dt(given_dt if given_dt is not None else 0.01)  # stored resolved: get_params gives it
         self.form_ = self._form(mats)
@@ -279,7 +284,7 @@ class StateSpaceController(LinearController):
         """The table's settings; ``file`` relative to the design file; ``system`` refused (Python only)."""
         from segctrl.controllers.settings import ControllerSettingsError, parse_settings
 
-        out = parse_settings(cls.SETTINGS, table, ctx)
+        out = parse_settings(cls.SETTINGS, table, ctx, cls.CONSTRAINTS)
         if "system" in out:
             raise ControllerSettingsError(str(ctx.error("system", "a python-control system is given from Python; "
                                                                   "in a design file use the matrices or file")))
