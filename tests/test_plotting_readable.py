@@ -123,3 +123,17 @@ def test_recommendation_bars_print_thrusts_with_five_decimals():
                               [("peak_thrust", "peak |F_T| (N)"), ("ride_distance", "distance (m)")])
     texts = {t.get_text() for a in fig.axes for t in a.texts}
     assert {"86.07374", "400", "3.14", "0.2117"} <= texts
+
+
+def test_pole_map_and_bode_legends_are_outside_the_data():
+    """The pole map's and the Bode plot's legends stand beside the axes, not over the poles and curves."""
+    from segctrl.plotting.freq import plot_bode
+    from segctrl.plotting.poles import plot_pole_map
+
+    ax = plot_pole_map([("open loop", [2.0, -2.0, 0.0]), ("closed loop", [-1 + 1j, -1 - 1j, -3.0, -0.5])])
+    _legend_outside_every_axes(ax.figure)
+    w = np.logspace(-1, 2, 200)
+    L = 20.0 / ((1j * w) * (1j * w + 5.0))
+    out = plot_bode(w, L, {"gain_margin_db": 12.0, "phase_margin_deg": 40.0, "crossover_rad_s": 3.0})
+    fig = out.figure if hasattr(out, "figure") else out[0].figure if isinstance(out, (list, tuple)) else out
+    _legend_outside_every_axes(fig)

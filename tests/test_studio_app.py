@@ -48,7 +48,7 @@ def test_every_setting_has_a_control_with_its_unit_and_an_error_slot():
         names = [s.name for s in page.session.settings()]
         assert list(page.inputs) == names and list(page.errors) == names
         w = page.inputs["transporter.rider_mass"]
-        assert w.value == "51.5" and "kg" in w.description and css_class(w.name) in w.css_classes
+        assert w.value == 51.5 and "kg" in w.description and "kg" in w.title and css_class(w.name) in w.css_classes
     finally:
         page.close()
 

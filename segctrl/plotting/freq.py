@@ -18,6 +18,7 @@ from segctrl.plotting.style import (
     LINESTYLES,
     finish_axes,
     finish_panels,
+    outside_legend,
     panel_axes,
     plot_function,
     single_axes,
@@ -157,7 +158,7 @@ def plot_bode(w: ArrayLike, L: ArrayLike, margins: Mapping[str, Any] | None = No
         if a1 is not None:
             a1.text(np.pi / dt, a1.get_ylim()[1], " Nyquist", fontsize=7, color="0.4", va="top", ha="right")
     for a in drawn:
-        a.legend(loc="best")
+        outside_legend(a)
     head = (title + "\n" if title else "") + (_margin_text(margins) if margins else "")
     return finish_panels(fig, [a1, a2], mode, path, head, fontsize=9)
 
@@ -205,7 +206,7 @@ def plot_nyquist(L: ArrayLike, margins: Mapping[str, Any] | None = None, *, radi
     ax.set_aspect("equal")
     ax.set_xlabel("Re L")
     ax.set_ylabel("Im L")
-    ax.legend(loc="best", fontsize=7)
+    outside_legend(ax, fontsize=7)
     return finish_axes(fig, ax, owned, path, title)
 
 
@@ -274,5 +275,5 @@ def plot_root_locus(gains: ArrayLike, poles: ArrayLike, *, nominal: ArrayLike | 
         ax.set_xlim(*xlim)
     ax.set_xlabel("Re(s) (rad/s)")
     ax.set_ylabel("Im(s) (rad/s)")
-    ax.legend(loc="best")
+    outside_legend(ax)
     return finish_axes(fig, ax, owned, path, title)

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from segctrl.plotting.style import COLORS, finish_axes, plot_function, single_axes
+from segctrl.plotting.style import COLORS, finish_axes, outside_legend, plot_function, single_axes
 
 __all__ = ["MARKERS", "plot_pole_map"]
 
@@ -67,5 +67,5 @@ def plot_pole_map(
     ax.set_ylabel("Im(s) (rad/s)")
     ax.set_xlim(-r, max(0.35 * r, 1.1 * float(np.max(allp.real)) if allp.size else 0.0))
     ax.set_ylim(-r, r)
-    ax.legend(loc="best")
+    outside_legend(ax)
     return finish_axes(fig, ax, owned, path, title)

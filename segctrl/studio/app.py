@@ -25,8 +25,15 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.controllers.base import LIMIT_CONSTRAINTS
+from segctrl.controllers.common import COMMON_CONSTRAINTS
+from segctrl.controllers.mpc_settings import MPCSettings
+from segctrl.controllers.registry import controller_class
+from segctrl.params import PARAMETER_CONSTRAINTS
+from segctrl.simulate.scenario import SCENARIO_CONSTRAINTS
 from segctrl.studio.model import (
     RESPONSE_SCENARIOS,
+    Setting,
     StudioSession,
     compare,
     linear_views,
@@ -34,8 +41,9 @@ from segctrl.studio.model import (
     recompute,
     responses,
 )
+from segctrl.validation import Choice, Flag, Interval, is_number
 
-__all__ = ["StudioPage", "limit_range", "studio_app"]
+__all__ = ["StudioPage", "current_value", "limit_range", "setting_constraint", "setting_widget", "studio_app"]
 
 #: Pause after the last change before the quick Monte Carlo starts (ms).
 MC_PAUSE_MS = 700
@@ -86,6 +94,127 @@ def limit_range(values: Sequence[float], limit: float, pad: float = RANGE_PAD) -
         lo, hi = min(lo, -abs(limit)), max(hi, abs(limit))
     span = hi - lo if hi > lo else max(1.0, abs(hi))
     return lo - pad * span, hi + pad * span
+
+
+def outside_legend(fig: Any, items: Sequence[tuple[str, Any]]) -> Any:
+    """A legend of ``(label, renderer)`` items beside the plot area (right), never over the data.
+
+    Clicking an item hides its curve.
+    """
+    from bokeh.models import Legend, LegendItem
+
+    legend = Legend(items=[LegendItem(label=label, renderers=[r]) for label, r in items], location="top_left",
+                    click_policy="hide", name="legend")
+    fig.add_layout(legend, "right")
+    return legend
+
+
+def setting_constraint(session: StudioSession, name: str) -> Any:
+    """The declared constraint of a form setting (``table.key``), or None (arrays, free text).
+
+    The same declarations the Python and design-file checks use: a controller type's
+    ``CONSTRAINTS`` (and the common ``dt``), :data:`~segctrl.controllers.base.LIMIT_CONSTRAINTS`,
+    the transporter's :data:`~segctrl.params.PARAMETER_CONSTRAINTS`, and the scenario's
+    :data:`~segctrl.simulate.scenario.SCENARIO_CONSTRAINTS`.
+    """
+    table, _, key = name.partition(".")
+    if table == "controller":
+        if key.startswith("limits."):
+            return LIMIT_CONSTRAINTS.get(key.removeprefix("limits."))
+        return {**COMMON_CONSTRAINTS, **controller_class(session.controller_type).CONSTRAINTS}.get(key)
+    if table == "transporter":
+        return PARAMETER_CONSTRAINTS.get(key)
+    if table == "scenario":
+        return SCENARIO_CONSTRAINTS.get(key)
+    return None
+
+
+def current_value(session: StudioSession, name: str) -> Any:
+    """The value the current design runs with (its default when the file leaves it out), or None."""
+    table, _, key = name.partition(".")
+    if table != "controller":
+        return None
+    ctrl = session.controller
+    if key.startswith("limits."):
+        return getattr(ctrl.limits, key.removeprefix("limits."), None)
+    value = ctrl.get_params().get(key)
+    settings = vars(ctrl).get("settings")
+    if value is None and isinstance(settings, MPCSettings):
+        value = getattr(settings, key, None)
+    return value
+
+
+def _number_text(value: Any, integer: bool) -> str:
+    if value is None or (isinstance(value, str) and not value.strip()):
+        return ""
+    v = float(value)
+    return str(int(v)) if integer and v.is_integer() else repr(v)
+
+
+def _label(key: str, unit: str = "") -> str:
+    return f"{key} ({unit})" if unit and unit != "-" else key
+
+
+def setting_widget(st: Setting, constraint: Any, current: Any = None) -> tuple[Any, str, Callable[[Any], str]]:
+    """The form control of one setting, from its declared constraint.
+
+    A bounded or unbounded number (an :class:`~segctrl.validation.Interval`) gets a spinner
+    with its finite bounds, unit and range in the title; a choice a dropdown; a boolean a
+    checkbox; anything else (arrays, poles, paths, a limit that may be ``inf``) a text box of
+    design-file text.
+
+    Returns
+    -------
+    widget : bokeh widget
+    attr : str
+        Its property that holds the value (``"value"`` or ``"active"``).
+    to_text : callable
+        Converts that property's value to design-file text ("" for the default).
+    """
+    from bokeh.models import Checkbox, Select, Spinner, TextInput
+
+    key = st.name.split(".", 1)[1]
+    css = [css_class(st.name)]
+    given = _parse_text(st.value)
+    if isinstance(constraint, Flag):
+        active = given if isinstance(given, bool) else bool(current)
+        w = Checkbox(label=key, active=active, name=st.name, css_classes=css, width=330)
+        return w, "active", lambda v: "true" if v else "false"
+    if isinstance(constraint, Choice):
+        value = given if isinstance(given, str) and given in constraint.options else \
+            (current if current in constraint.options else constraint.options[0])
+        w = Select(title=key, value=value, options=list(constraint.options), name=st.name, description=st.doc,
+                   css_classes=css, width=330)
+        return w, "value", lambda v: "" if v is None else str(v)
+    if isinstance(constraint, Interval) and constraint.finite:
+        value = given if is_number(given) and math.isfinite(float(given)) else None
+        if value is None and is_number(current) and math.isfinite(float(current)):
+            value = current
+        bounds = {k: v for k, v in (("low", constraint.low), ("high", constraint.high)) if math.isfinite(v)}
+        span = constraint.high - constraint.low
+        step = 1 if constraint.integer else (span / 100 if math.isfinite(span) and span > 0 else
+                                             10.0 ** math.floor(math.log10(abs(float(value)))) / 10
+                                             if value else 0.01)
+        w = Spinner(title=f"{_label(key, constraint.unit)} {constraint.describe()}", value=value, step=step,
+                    mode="int" if constraint.integer else "float", placeholder="default", name=st.name,
+                    description=st.doc, css_classes=css, width=330, **bounds)
+        return w, "value", partial(_number_text, integer=constraint.integer)
+    unit = constraint.unit if isinstance(constraint, Interval) else ""
+    w = TextInput(title=_label(key, unit), value=st.value, name=st.name, description=st.doc,
+                  placeholder="default", width=330, css_classes=css)
+    return w, "value", lambda v: "" if v is None else str(v)
+
+
+def _parse_text(text: str) -> Any:
+    """A setting's design-file text as a value (None if empty, the text itself if not TOML)."""
+    import tomllib
+
+    if not text.strip():
+        return None
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
 
 
 def _finite(values: Sequence[float]) -> list[float]:
@@ -205,20 +334,24 @@ class StudioPage:
         self.layout = column(self.status, row(controls, tabs))
 
     def _fill_settings(self) -> None:
-        from bokeh.models import Div, TextInput
+        from bokeh.models import Div
 
         widgets = []
         self.inputs, self.errors = {}, {}
         for st in self.session.settings():
-            w = TextInput(title=st.name.split(".", 1)[1], value=st.value, name=st.name, description=st.doc,
-                          placeholder="default", width=330, css_classes=[css_class(st.name)])
-            w.on_change("value", partial(self._on_value, st.name))
+            constraint = setting_constraint(self.session, st.name)
+            w, attr, to_text = setting_widget(st, constraint, current_value(self.session, st.name))
+            w.on_change(attr, partial(self._on_widget, st.name, to_text))
             err = Div(text="", name=f"error:{st.name}", styles={"color": "#b00020"}, width=330,
                       css_classes=[css_class(f"error:{st.name}")])
             unit = Div(text=f"<small>{html.escape(st.doc)}</small>", width=330)
             self.inputs[st.name], self.errors[st.name] = w, err
             widgets += [w, unit, err]
         self.settings_box.children = widgets
+
+    def _on_widget(self, name: str, to_text: Callable[[Any], str], attr: str, old: Any, new: Any) -> None:
+        """A form control changed: its value as design-file text, then as a typed change."""
+        self._on_value(name, attr, to_text(old), to_text(new))
 
     def _figure(self, title: str, x: str, y: str, **kw: Any) -> Any:
         from bokeh.plotting import figure
@@ -227,34 +360,36 @@ class StudioPage:
                       height=kw.pop("height", 300), tools="pan,wheel_zoom,box_zoom,reset,hover", **kw)
 
     def _pole_figure(self) -> Any:
-        f = self._figure("closed-loop poles, s = ln(z)/dt (rad/s)", "Re s (rad/s)", "Im s (rad/s)", name="poles")
-        f.scatter("re", "im", source=self.src["open_loop_source"], marker="x", size=10, color="black",
-                  legend_label="open loop")
-        f.scatter("s_re", "s_im", source=self.src["baseline_poles_source"], size=7, color="#aaaaaa",
-                  legend_label="baseline")
-        f.scatter("s_re", "s_im", source=self.src["poles_source"], size=9, fill_color=None, line_color="#1f77b4",
-                  line_width=2, legend_label="closed loop")
-        f.scatter("s_re", "s_im", source=self.src["regulated_source"], size=5, color="#1f77b4",
-                  legend_label="regulated loop")
-        f.scatter("s_re", "s_im", source=self.src["of_poles_source"], marker="triangle", size=8, fill_color=None,
-                  line_color="#ff7f0e", line_width=2, legend_label="with the estimator")
-        f.legend.location = "bottom_left"
-        f.legend.background_fill_alpha = 0.4
-        f.legend.click_policy = "hide"
+        f = self._figure("closed-loop poles, s = ln(z)/dt (rad/s)", "Re s (rad/s)", "Im s (rad/s)", name="poles",
+                         width=560)
+        items = [
+            ("open loop", f.scatter("re", "im", source=self.src["open_loop_source"], marker="x", size=10,
+                                    color="black")),
+            ("baseline", f.scatter("s_re", "s_im", source=self.src["baseline_poles_source"], size=7,
+                                   color="#aaaaaa")),
+            ("closed loop", f.scatter("s_re", "s_im", source=self.src["poles_source"], size=9, fill_color=None,
+                                      line_color="#1f77b4", line_width=2)),
+            ("regulated loop", f.scatter("s_re", "s_im", source=self.src["regulated_source"], size=5,
+                                         color="#1f77b4")),
+            ("with the estimator", f.scatter("s_re", "s_im", source=self.src["of_poles_source"], marker="triangle",
+                                             size=8, fill_color=None, line_color="#ff7f0e", line_width=2)),
+        ]
+        outside_legend(f, items)
         return f
 
     def _bode_figures(self) -> list[Any]:
         mag = self._figure("Bode: loop broken at the plant input", "omega (rad/s)", "|L| (dB)", x_axis_type="log",
-                           name="bode_mag")
+                           name="bode_mag", width=560)
         ph = self._figure("", "omega (rad/s)", "phase (deg)", x_axis_type="log", x_range=mag.x_range,
                           name="bode_phase")
+        items = []
         for inp, color in INPUT_COLORS.items():
             for kind, dash in (("bode", "solid"), ("baseline_bode", "dashed"), ("of_bode", "dotted")):
                 label = {"bode": inp, "baseline_bode": f"{inp} baseline", "of_bode": f"{inp} with the estimator"}[kind]
-                mag.line("omega", "mag_db", source=self.src[f"{kind}_{inp}"], color=color, line_dash=dash,
-                         legend_label=label)
+                items.append((label, mag.line("omega", "mag_db", source=self.src[f"{kind}_{inp}"], color=color,
+                                              line_dash=dash)))
                 ph.line("omega", "phase_deg", source=self.src[f"{kind}_{inp}"], color=color, line_dash=dash)
-        mag.legend.location = "bottom_left"
+        outside_legend(mag, items)
         return [mag, ph]
 
     def _nyquist_figure(self) -> Any:
