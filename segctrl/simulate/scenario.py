@@ -456,13 +456,14 @@ class BatchScenario:
         self.speed_values = _per_run("speed_values", self.speed_values, n, (m,))
         if not np.all(np.isfinite(self.speed_values)):
             raise ParameterError("BatchScenario speed_values: must be finite")
-        for name in ("thrust_max", "beta_max", "thrust_rate_max", "beta_rate_max"):
+        for name, constraint in LIMIT_CONSTRAINTS.items():
             v = getattr(self, name)
             if v is not None:
                 arr = _per_run(name, v, n)
-                if np.any(arr <= 0):
-                    raise ParameterError(f"BatchScenario {name}: must be > 0 (inf allowed for rates, "
-                                         "NaN for the controller's own)")
+                given = arr[~np.isnan(arr)]  # NaN: the controller's own limit in that run
+                if given.size:  # the range is an interval: its extremes decide
+                    for extreme in (float(given.min()), float(given.max())):
+                        constraint.check(f"limits.{name}", extreme, error=SettingError)
                 setattr(self, name, arr)
         if self.rider_lean is not None:
             _lean_on_grid(self.rider_lean, np.array([0.0, self.t_end]))

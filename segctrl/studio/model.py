@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.controllers.base import LIMIT_CONSTRAINTS
 from segctrl.errors import SegctrlError
 from segctrl.studio.blas import on_one_blas_thread
 from segctrl.studio.toml_text import dumps, value_text
@@ -74,10 +75,10 @@ SCENARIO_DOCS = {
     "noise_seed": "seed of the sensor noise, integer >= 0",
 }
 LIMIT_DOCS = {
-    "thrust_max": "|F_T| limit (N), > 0",
-    "beta_max": "|beta| limit (rad), > 0",
-    "thrust_rate_max": "|dF_T/dt| limit (N/s), > 0 (inf: none)",
-    "beta_rate_max": "|dbeta/dt| limit (rad/s), > 0 (inf: none)",
+    "thrust_max": f"|F_T| limit (N), {LIMIT_CONSTRAINTS['thrust_max'].describe()}",
+    "beta_max": f"|beta| limit (rad), {LIMIT_CONSTRAINTS['beta_max'].describe()}",
+    "thrust_rate_max": f"|dF_T/dt| limit (N/s), {LIMIT_CONSTRAINTS['thrust_rate_max'].describe()} (inf: none)",
+    "beta_rate_max": f"|dbeta/dt| limit (rad/s), {LIMIT_CONSTRAINTS['beta_rate_max'].describe()} (inf: none)",
 }
 
 
