@@ -158,8 +158,8 @@ def test_infeasible_start_beyond_soft_bound(params):
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"horizon": 0}, "horizon = 0: must be >= 1"),
-        ({"solver": "osqp"}, "solver = 'osqp'.*valid: sqpmethod, ipopt, rti"),
+        ({"horizon": 0}, "horizon = 0 samples: must be >= 1"),
+        ({"solver": "osqp"}, "solver = 'osqp'.*must be one of sqpmethod, ipopt, rti"),
         ({"rk4_steps": 0}, "rk4_steps = 0"),
         ({"Q": [1.0, 1.0, -5.0, 1.0]}, "positive semidefinite"),
         ({"tol": -1.0}, "tol = -1.0: must be > 0"),
