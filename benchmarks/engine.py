@@ -58,7 +58,7 @@ def _python_control(controller, params, theta0: float, t_end: float = 10.0):
 
     form = controller.linear_form()
     gain = form.Dc[0, :4]  # u_F = gain @ x  (static state feedback, no controller state)
-    f_max = controller.limits.thrust_max
+    f_max = controller.limits_.thrust_max
 
     def updfcn(t, x, u, p):
         F = np.clip(gain @ x, -f_max, f_max)

@@ -36,7 +36,7 @@ from segctrl.controllers.common import (
     STATE_NAMES,
     as_limits,
     as_matrix,
-    check_choice,
+    check_declared,
     check_dt,
     check_number,
     check_pd,
@@ -46,6 +46,7 @@ from segctrl.controllers.common import (
     uncontrollable_modes,
 )
 from segctrl.errors import ControllerError
+from segctrl.validation import Choice, Flag, Interval
 
 __all__ = [
     "DEFAULT_MAX_INPUT",
@@ -316,6 +317,13 @@ class LQR(LinearController):
         "discrete": ("bool", "true: dLQR on the ZOH model; false: continuous LQR"),
         "beta": ("number", "nominal rider lean offset (rad)"),
     }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "inputs": Choice(INPUT_SETS),
+        "discrete": Flag(),
+        "beta": Interval(-0.5, 0.5, unit="rad"),
+    }
 
     def __init__(self, plant: Any = None, *, inputs: str = "F_T", Q: ArrayLike | None = None,
                  R: ArrayLike | None = None, N: ArrayLike | None = None, max_state: ArrayLike | None = None,
@@ -323,12 +331,10 @@ class LQR(LinearController):
                  limits: InputLimits | dict[str, float] | None = None) -> None:
         self.plant, self.Q, self.R, self.N = plant, Q, R, N
         self.max_state, self.max_input = max_state, max_input
-        self.inputs = check_choice("inputs", inputs, INPUT_SETS)
+        self.inputs = check_declared(self, "inputs", inputs)
         self.dt = check_dt(dt)
-        if not isinstance(discrete, bool):
-            raise ControllerError(f"discrete = {discrete!r}: expected true or false")
-        self.discrete = discrete
-        self.beta = check_number("beta", beta, minimum=-0.5, maximum=0.5)
+        self.discrete = check_declared(self, "discrete", discrete)
+        self.beta = check_declared(self, "beta", beta)
         self.limits = limits
         self.limits_ = as_limits(limits)
         model, self.params_ = plant_model(plant)

@@ -21,6 +21,7 @@ saturates. The position is not regulated: its pole stays at z = 1.
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -30,13 +31,14 @@ from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearCont
 from segctrl.controllers.common import (
     INPUT_SETS,
     as_limits,
-    check_choice,
+    check_declared,
     check_dt,
     check_number,
     loop_poles,
     plant_model,
 )
 from segctrl.controllers.lq import _weights, design_weights, dlqr, driven_model
+from segctrl.validation import Choice, Interval
 
 __all__ = ["DEFAULT_LQI_MAX_STATE", "LQI"]
 
@@ -85,19 +87,28 @@ class LQI(LinearController):
         "tracking_time": ("number", "anti-windup tracking time (s)"),
         "beta": ("number", "rider lean offset held (rad)"),
     }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "inputs": Choice(INPUT_SETS),
+        "speed_weight": Interval(0.0, 1.0),
+        "tracking_time": Interval(0.0, math.inf, closed="neither", unit="s"),
+        "beta": Interval(-math.pi / 2, math.pi / 2, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
+    }
 
     def __init__(self, plant: Any = None, *, inputs: str = "F_T", Q: ArrayLike | None = None,
                  R: ArrayLike | None = None, max_state: ArrayLike | None = None, max_input: ArrayLike | None = None,
                  speed_weight: float = 0.5, tracking_time: float = 0.5, beta: float = 0.0, dt: float = 0.01,
                  limits: InputLimits | dict[str, float] | None = None) -> None:
         self.plant, self.Q, self.R, self.max_state, self.max_input = plant, Q, R, max_state, max_input
-        self.inputs = check_choice("inputs", inputs, INPUT_SETS)
+        self.inputs = check_declared(self, "inputs", inputs)
         self.dt = check_dt(dt)
         self.limits = limits
         self.limits_ = as_limits(limits)
-        self.speed_weight = check_number("speed_weight", speed_weight, minimum=0.0, maximum=1.0)
-        self.tracking_time = check_number("tracking_time", tracking_time, minimum=0.0, strict=True)
-        self.beta = check_number("beta", beta, minimum=-self.limits_.beta_max, maximum=self.limits_.beta_max)
+        self.speed_weight = check_declared(self, "speed_weight", speed_weight)
+        self.tracking_time = check_declared(self, "tracking_time", tracking_time)
+        self.beta = check_number("beta", check_declared(self, "beta", beta),
+                                 minimum=-self.limits_.beta_max, maximum=self.limits_.beta_max)
         model, _ = plant_model(plant)
         self.idx_, _ = driven_model(model, self.inputs, what="LQI (speed tracking)")
         m = len(self.idx_)

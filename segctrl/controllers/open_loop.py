@@ -10,12 +10,14 @@ no feedback (Dc = 0), so its "closed-loop" poles are the open-loop plant's.
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
 
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
-from segctrl.controllers.common import as_limits, check_dt, check_number
+from segctrl.controllers.common import as_limits, check_declared, check_dt, check_number
+from segctrl.validation import Interval
 
 __all__ = ["REPORT_BETA", "REPORT_THRUST", "OpenLoop"]
 
@@ -48,6 +50,12 @@ class OpenLoop(LinearController):
         "thrust": ("number", "constant thrust F_T (N)"),
         "beta": ("number", "constant lean offset beta (rad)"),
     }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "thrust": Interval(unit="N"),
+        "beta": Interval(-math.pi / 2, math.pi / 2, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
+    }
 
     def __init__(self, plant: Any = None, *, thrust: float = REPORT_THRUST, beta: float = REPORT_BETA,
                  dt: float = 0.01, limits: InputLimits | dict[str, float] | None = None) -> None:
@@ -55,8 +63,10 @@ class OpenLoop(LinearController):
         self.dt = check_dt(dt)
         self.limits = limits
         self.limits_ = as_limits(limits)
-        self.thrust = check_number("thrust", thrust, minimum=-self.limits_.thrust_max, maximum=self.limits_.thrust_max)
-        self.beta = check_number("beta", beta, minimum=-self.limits_.beta_max, maximum=self.limits_.beta_max)
+        self.thrust = check_number("thrust", check_declared(self, "thrust", thrust),
+                                   minimum=-self.limits_.thrust_max, maximum=self.limits_.thrust_max)
+        self.beta = check_number("beta", check_declared(self, "beta", beta),
+                                 minimum=-self.limits_.beta_max, maximum=self.limits_.beta_max)
         self.form_ = DiscreteLinearForm(np.zeros((0, 0)), np.zeros((0, 5)), np.zeros((2, 0)), np.zeros((2, 5)),
                                         np.array([self.thrust, self.beta]), self.dt,
                                         meta={"controller": self.name})

@@ -10,6 +10,7 @@ distinct poles; complex poles come in conjugate pairs. The same input-set check 
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -20,13 +21,14 @@ from segctrl.controllers.common import (
     INPUT_SETS,
     STATE_NAMES,
     as_limits,
-    check_choice,
+    check_declared,
     check_dt,
     check_number,
     plant_model,
 )
 from segctrl.controllers.lq import driven_model, state_feedback_form
 from segctrl.errors import ControllerError
+from segctrl.validation import Choice, Interval
 
 __all__ = ["DEFAULT_POLES", "PolePlacement"]
 
@@ -77,6 +79,13 @@ class PolePlacement(LinearController):
         "inputs": ("str", "input set: F_T or F_T+beta"),
         "beta": ("number", "rider lean offset held (rad)"),
     }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "domain": Choice(("s", "z")),
+        "inputs": Choice(INPUT_SETS),
+        "beta": Interval(-math.pi / 2, math.pi / 2, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
+    }
 
     def __init__(self, plant: Any = None, *, poles: ArrayLike = DEFAULT_POLES, domain: str = "s",
                  inputs: str = "F_T", beta: float = 0.0, dt: float = 0.01,
@@ -84,12 +93,13 @@ class PolePlacement(LinearController):
         from scipy.signal import place_poles
 
         self.plant, self.poles = plant, poles
-        self.inputs = check_choice("inputs", inputs, INPUT_SETS)
-        self.domain = check_choice("domain", domain, ("s", "z"))
+        self.inputs = check_declared(self, "inputs", inputs)
+        self.domain = check_declared(self, "domain", domain)
         self.dt = check_dt(dt)
         self.limits = limits
         self.limits_ = as_limits(limits)
-        self.beta = check_number("beta", beta, minimum=-self.limits_.beta_max, maximum=self.limits_.beta_max)
+        self.beta = check_number("beta", check_declared(self, "beta", beta),
+                                 minimum=-self.limits_.beta_max, maximum=self.limits_.beta_max)
         p = _as_poles(poles)
         z = np.exp(p * self.dt) if self.domain == "s" else p
         if np.max(np.abs(z)) >= 1:

@@ -43,8 +43,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController, _rebuild
-from segctrl.controllers.common import INPUT_SETS, as_limits, check_choice, check_dt, loop_poles, plant_model
+from segctrl.controllers.common import (
+    INPUT_SETS,
+    as_limits,
+    check_declared,
+    check_dt,
+    loop_poles,
+    plant_model,
+)
 from segctrl.errors import ControllerError
+from segctrl.validation import Choice, Flag
 
 __all__ = ["StateSpaceController", "SystemMatrices", "load_matrices"]
 
@@ -165,6 +173,13 @@ class StateSpaceController(LinearController):
         "stable": ("bool", "declare the controller stable (checked)"),
         "tracks_speed": ("bool", "whether it follows the speed command"),
     }
+    #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
+    #: check, the design file's and the studio's form derive from it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "drives": Choice(INPUT_SETS),
+        "stable": Flag(),
+        "tracks_speed": Flag(),
+    }
 
     def __init__(self, plant: Any = None, *, Ac: ArrayLike | None = None, Bc: ArrayLike | None = None,
                  Cc: ArrayLike | None = None, Dc: ArrayLike | None = None, u0: ArrayLike | None = None,
@@ -174,16 +189,14 @@ class StateSpaceController(LinearController):
         self.plant, self.Ac, self.Bc, self.Cc, self.Dc, self.u0, self.Aw = plant, Ac, Bc, Cc, Dc, u0, Aw
         self.file, self.system, self.stable = file, system, stable
         self._dt_given = dt
-        self.drives = check_choice("drives", drives, INPUT_SETS)
+        self.drives = check_declared(self, "drives", drives)
         self.limits = limits
         self.limits_ = as_limits(limits)
-        if not isinstance(tracks_speed, bool):
-            raise ControllerError(f"tracks_speed = {tracks_speed!r}: expected true or false")
+        check_declared(self, "tracks_speed", tracks_speed)
         self.tracks_speed = tracks_speed
         self.speed_note = ("declared by its design (tracks_speed = true)" if tracks_speed
                            else "not declared to follow a speed command (tracks_speed = false)")
-        if stable is not None and not isinstance(stable, bool):
-            raise ControllerError(f"stable = {stable!r}: expected true or false")
+        check_declared(self, "stable", stable)
         mats, given_dt = self._source()
         self.dt = check_dt(given_dt if given_dt is not None else 0.01)  # stored resolved: get_params gives it
         self.form_ = self._form(mats)
