@@ -13,8 +13,8 @@ from typing import Any
 
 from segctrl.errors import FileAccessError
 
-__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "check_writable", "current_umask", "to_jsonable",
-           "writable"]
+__all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "check_writable", "complex_json",
+           "complex_list_json", "current_umask", "to_jsonable", "writable"]
 
 
 def _blocking_file(path: Path) -> Path | None:
@@ -143,6 +143,16 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def complex_json(value: complex) -> dict[str, float]:
+    """The one JSON form of a complex number in every output: ``{"re": .., "im": ..}`` (floats)."""
+    return {"re": float(value.real), "im": float(value.imag)}
+
+
+def complex_list_json(values: Any) -> list[dict[str, float]]:
+    """:func:`complex_json` of each value, in the given order (poles, zeros)."""
+    return [complex_json(complex(v)) for v in values]
+
+
 def to_jsonable(obj: Any) -> Any:
     """Convert numpy scalars/arrays, complex numbers and non-finite floats for JSON.
 
@@ -161,7 +171,7 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, (np.integer,)):
         return int(obj)
     if isinstance(obj, (complex, np.complexfloating)):
-        return {"re": to_jsonable(float(obj.real)), "im": to_jsonable(float(obj.imag))}
+        return {key: to_jsonable(part) for key, part in complex_json(obj).items()}
     if isinstance(obj, (float, np.floating)):
         value = float(obj)
         if math.isnan(value):

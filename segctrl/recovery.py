@@ -78,6 +78,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.balance import BALANCED_THETA_BAND, controller_tilt_bound, drives_beta, tilt_bound
 from segctrl.constants import SPEED_MAX, TIP_ANGLE
 from segctrl.errors import ParameterError
 
@@ -143,7 +144,7 @@ class RecoveryCriterion:
     """
 
     time: float = 4.0
-    theta_band: float = 0.05
+    theta_band: float = BALANCED_THETA_BAND
     rate_band: float = 0.2
     speed_max: float = SPEED_MAX
     hold: float = 1.0
@@ -400,48 +401,6 @@ def _checked(evaluate_values: Evaluator, values: list[float]) -> list[Probe]:
     if len(out) != len(values):
         raise ParameterError(f"evaluate_values returned {len(out)} probes for {len(values)} values")
     return out
-
-
-def drives_beta(controller: Any) -> bool:
-    """Whether the controller may move the lean beta (so the tilt bound adds beta_max).
-
-    A linear controller drives beta when its beta output row (offset, state and input
-    gains) is not zero; a stepped one when its summary's ``inputs`` name beta. Unknown:
-    True (the looser bound is still an upper bound).
-    """
-    form = controller.linear_form()
-    if form is not None:
-        return bool(np.any(form.Cc[1] != 0) or np.any(form.Dc[1] != 0) or form.u0[1] != 0)
-    try:
-        inputs = controller.summary().get("inputs")
-    except Exception:  # a controller without a summary: assume the looser bound
-        return True
-    return True if inputs is None else "beta" in str(inputs)
-
-
-def tilt_bound(thrust_max: float, params: Any, beta_max: float = 0.0) -> float:
-    """The dynamic tilt bound ``atan(F_max / (a1 g)) + beta_max`` (rad), at most pi/2.
-
-    No tilt beyond it, from rest, can be recovered by any input with |F_T| <= F_max and
-    |beta| <= beta_max (see the module docstring for the argument).
-
-    Parameters
-    ----------
-    thrust_max : float
-        F_max (N); inf gives pi/2.
-    params : TransporterParams
-    beta_max : float
-        |beta| bound (rad) of a controller that drives the lean; 0 for one that does not.
-    """
-    if not math.isfinite(thrust_max):
-        return TIP_ANGLE
-    return min(TIP_ANGLE, math.atan(float(thrust_max) / (float(params.a1) * float(params.gravity))) + float(beta_max))
-
-
-def controller_tilt_bound(controller: Any, params: Any) -> float:
-    """:func:`tilt_bound` at the controller's own limits (rad)."""
-    lim = controller.limits
-    return tilt_bound(float(lim.thrust_max), params, float(lim.beta_max) if drives_beta(controller) else 0.0)
 
 
 def probe_grid(kind: str, controller: Any, params: Any, *, steps: int = 40, push_max: float = PUSH_MAX) -> list[float]:

@@ -144,10 +144,10 @@ def test_optional_hooks_are_declared_with_defaults():
     assert MPCBase.design_extras is not Controller.design_extras
 
 
-def test_design_cli_uses_the_hook_not_a_probe():
-    import segctrl.cli.design as design_cli
+def test_design_analysis_uses_the_hook_not_a_probe():
+    import segctrl.design_analysis as design_analysis
 
-    src = inspect.getsource(design_cli)
+    src = inspect.getsource(design_analysis)
     assert 'getattr(ctrl, "design_extras"' not in src
     assert "ctrl.design_extras()" in src
 

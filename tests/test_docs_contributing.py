@@ -16,8 +16,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "segctrl"
 
-BASE = {"errors", "validation", "constants", "params", "design", "io", "_lazy"}
-BELOW_STUDIES = BASE | {"plant", "linearization", "analysis", "controllers", "simulate"}
+BASE = {"errors", "validation", "constants", "params", "design", "io", "_lazy", "balance"}
+BELOW_STUDIES = BASE | {"plant", "sensors", "linearization", "analysis", "controllers", "estimation", "simulate"}
 #: layer -> the layers it may import at module level (CONTRIBUTING.md, "The layers")
 ALLOWED: dict[str, set[str]] = {
     **{name: BASE for name in BASE},
@@ -30,6 +30,7 @@ ALLOWED: dict[str, set[str]] = {
     "estimation": BASE | {"controllers", "sensors"},
     "simulate": BASE | {"plant", "sensors", "controllers"},
     "recovery": BELOW_STUDIES,
+    "design_analysis": BELOW_STUDIES,
     "robustness": BELOW_STUDIES | {"recovery"},
     "sweep": BELOW_STUDIES,
     "reproduce": BELOW_STUDIES,

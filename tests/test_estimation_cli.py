@@ -50,7 +50,7 @@ def test_design_json_output_feedback(capsys):
     lqg = of["margins"]["F_T"]
     assert lqg["disk_margin"]["alpha"] < lqr["disk_margin"]["alpha"]
     assert lqg["gain_margin_upper_db"] < lqr["gain_margin_upper_db"]
-    assert max(abs(complex(*p)) for p in of["closed_loop_poles"]) < 1.0
+    assert max(abs(complex(p["re"], p["im"])) for p in of["closed_loop_poles"]) < 1.0
 
 
 def test_loop_transfer_recovery_knob():
@@ -95,9 +95,9 @@ def test_ride_with_gyro_bias_accuracy():
     from segctrl.design import load_design
     from segctrl.estimation import with_estimator
     from segctrl.estimation.replay import accelerometer_tilt, estimation_metrics
-    from segctrl.report.sections.responses import scenarios
     from segctrl.sensors import SensorSet
     from segctrl.simulate.closedloop import simulate
+    from segctrl.simulate.named_scenarios import named_scenarios as scenarios
 
     d = load_design(str(ROOT / "designs" / "lqi_speed.toml"))
     ctrl = controller_from_design(d)

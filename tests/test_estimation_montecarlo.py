@@ -45,8 +45,7 @@ def test_sampled_sensor_values_reach_the_kernel_table():
 
 
 def test_campaign_per_estimator(tmp_path):
-    from segctrl.estimation.settings import campaign_controllers
-    from segctrl.robustness.campaign import run_campaign
+    from segctrl.robustness.campaign import campaign_controllers, run_campaign
 
     text = """
 [controller]

@@ -7,9 +7,9 @@ import pytest
 
 control = pytest.importorskip("control")
 
-from segctrl.cli.design import design_report  # noqa: E402
 from segctrl.controllers.registry import controller_from_design  # noqa: E402
 from segctrl.design import load_design  # noqa: E402
+from segctrl.design_analysis import analyze_design  # noqa: E402
 from segctrl.errors import ControllerError  # noqa: E402
 from segctrl.linearization import upright_closed_form  # noqa: E402
 
@@ -55,7 +55,7 @@ def test_closed_loop_poles_match_design(name):
     plant = upright_closed_form(design.params).discretize(ctrl.dt).to_control("plant")
     loop = control.interconnect([plant, ctrl.to_control()], inplist=["speed_command"],
                                 outlist=["x", "x_dot", "theta", "theta_dot"])
-    ours = np.array([complex(p["re"], p["im"]) for p in design_report(design)["closed_loop_poles"]])
+    ours = np.array([complex(p["re"], p["im"]) for p in analyze_design(design).to_json()["closed_loop_poles"]])
     theirs = np.linalg.eigvals(loop.A)
     assert match_poles(theirs, ours) < 1e-9
 

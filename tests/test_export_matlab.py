@@ -80,7 +80,8 @@ def test_loop_on_sensors_mat_round_trip_and_poles(design, tmp_path, capsys):
     stored = np.sort_complex(S["closed_loop_poles"].reshape(-1))
     assert main(["design", design, "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
-    designed = np.sort_complex(np.array([complex(*p) for p in rep["output_feedback"]["closed_loop_poles"]]))
+    of_poles = rep["output_feedback"]["closed_loop_poles"]
+    designed = np.sort_complex(np.array([complex(p["re"], p["im"]) for p in of_poles]))
     np.testing.assert_allclose(stored, designed, atol=1e-12)
     # as the .m script: the sampled plant with the last input as two more states, closed through K(:, 1:4)
     Pd = plant.discretize(form.dt)

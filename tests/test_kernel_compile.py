@@ -67,7 +67,7 @@ qp = DenseQP(np.eye(3), np.vstack([np.eye(3), -np.eye(3)]))
 qp.solve(np.array([[2.0, -0.5, 0.3]]), np.full((1, 6), -1.0), np.full((1, 6), 1.0))
 """)
     q = "segctrl.controllers.qp_batch."
-    _assert_lean(compiled, {q + "_solve_one", q + "_chol_append", q + "_chol_delete", q + "_solve_l"})
+    _assert_lean(compiled, {q + "solve_one", q + "_chol_append", q + "_chol_delete", q + "_solve_l"})
 
 
 @pytest.mark.slow

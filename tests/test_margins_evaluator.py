@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from segctrl.analysis.margins import _brent, _grid, _s_features
+from segctrl.analysis.margins import _brent, margin_grid, s_features
 from segctrl.analysis.pointwise import SINGULAR_COND, TransferEvaluator, transfer_lu
 from segctrl.analysis.reduction import balance
 
@@ -44,7 +44,7 @@ def _cond1(M):
 def test_the_margin_grid_of_the_lqg_loop_equals_the_definition(lqg_loop):
     A, B, C, d, dt = lqg_loop
     poles = np.linalg.eigvals(A)
-    w = _grid(_s_features(poles, dt), np.zeros(0, dtype=complex), dt)
+    w = margin_grid(s_features(poles, dt), np.zeros(0, dtype=complex), dt)
     z = np.exp(1j * w * dt)
     ours, ref = TransferEvaluator(A, B, C, d)(z), transfer_lu(A, B, C, d, z)
     assert np.array_equal(np.isnan(ours), np.isnan(ref))

@@ -142,7 +142,7 @@ def test_any_state_newton_solves_is_the_sqp_first_move(nmpc, theta, theta_dot, x
 
 
 def _scenarios():
-    from segctrl.report.sections.responses import scenarios
+    from segctrl.simulate.named_scenarios import named_scenarios as scenarios
 
     return {"ride": scenarios()["ride"], "tilt 0.3": Scenario(t_end=3.0, theta0=0.3),
             "tilt 0.4": Scenario(t_end=3.0, theta0=0.4),

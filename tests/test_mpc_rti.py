@@ -31,7 +31,7 @@ def _theta_pair(scenario, **kw):
 
 
 def test_rti_follows_the_full_sqp_on_the_ride():
-    from segctrl.report.sections.responses import scenarios
+    from segctrl.simulate.named_scenarios import named_scenarios as scenarios
 
     sqp, rti = _theta_pair(scenarios()["ride"])
     assert not sqp.metrics["tipped"] and not rti.metrics["tipped"]

@@ -82,8 +82,8 @@ def test_recommendation_peak_thrust_is_what_the_lqr_itself_asked_for(report):
     from engine_support import StepOnly
 
     from segctrl.controllers.lq import LQR
-    from segctrl.report.sections.responses import scenarios
     from segctrl.simulate.closedloop import simulate
+    from segctrl.simulate.named_scenarios import named_scenarios as scenarios
 
     _, s = report
     lqr = LQR()
@@ -195,8 +195,8 @@ def test_report_root_locus_of_pid_on_beta_agrees_with_its_margins_table(tmp_path
 def test_scenario_tables_carry_each_run_verdict(report):
     """The per-scenario verdict is the engine's own: the LQR ignores the speed command, the open loop tips."""
     from segctrl.controllers.lq import LQR
-    from segctrl.report.sections.responses import scenarios
     from segctrl.simulate.closedloop import simulate
+    from segctrl.simulate.named_scenarios import named_scenarios as scenarios
     from segctrl.simulate.verdict import VerdictCriteria, verdict
 
     res, s = report

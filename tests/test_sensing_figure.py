@@ -49,9 +49,9 @@ def _direct(name):
     from segctrl.controllers.registry import controller_from_design
     from segctrl.design import load_design
     from segctrl.estimation import with_estimator
-    from segctrl.report.sections.responses import scenarios
     from segctrl.sensors import SensorSet
     from segctrl.simulate.closedloop import simulate
+    from segctrl.simulate.named_scenarios import named_scenarios as scenarios
 
     d = load_design("lqi_speed")
     loop = with_estimator(controller_from_design(d), name, plant=d.params,

@@ -89,8 +89,7 @@ def test_the_printed_rerun_line_of_a_loop_on_an_estimator_works(campaign, capsys
 def test_the_samples_differ_in_their_sensors(campaign):
     """The rows depend on the sampled sensors: a re-run on the nominal sensors would not match them."""
     from segctrl.design import load_design
-    from segctrl.estimation.settings import campaign_controllers
-    from segctrl.robustness.campaign import base_scenario, batch_inputs, rerun_sample
+    from segctrl.robustness.campaign import base_scenario, batch_inputs, campaign_controllers, rerun_sample
     from segctrl.robustness.sampling import draw_samples
     from segctrl.simulate.closedloop import simulate_batch
 

@@ -182,9 +182,10 @@ def test_change_a_weight_see_the_cli_values_and_save(browser, studio, capsys, tm
     cells = _cells(want_of["margins"]["F_T"])
     assert wait_for(lambda: cells in (_text(browser, "studio-output_feedback") or ""), 60), \
         (_text(browser, "studio-output_feedback"), _text(browser, "studio-status"))
-    zmax = max(abs(complex(*p)) for p in want_of["closed_loop_poles"])
+    zmax = max(abs(complex(p["re"], p["im"])) for p in want_of["closed_loop_poles"])
     assert f"max |z| = {zmax:.5f}" in _text(browser, "studio-output_feedback")
-    assert wait_for(lambda: _poles(browser, "of_poles_source")[0] == [p[0] for p in want_of["closed_loop_poles"]], 10)
+    want_re = [p["re"] for p in want_of["closed_loop_poles"]]
+    assert wait_for(lambda: _poles(browser, "of_poles_source")[0] == want_re, 10)
     # its settings appeared; a bad one is refused with the command line's message
     _type(browser, "studio-estimator-force_noise", "-3")
     assert wait_for(lambda: "must be >= 0" in (_text(browser, "studio-error-estimator-force_noise") or ""), 30)

@@ -173,8 +173,8 @@ def test_save_stays_inside_the_start_folder_unless_confirmed(tmp_path):
 
 
 def test_responses_carry_the_engine_verdicts_and_limits():
-    from segctrl.report.sections.responses import scenarios
     from segctrl.simulate.closedloop import simulate
+    from segctrl.simulate.named_scenarios import named_scenarios as scenarios
 
     s = StudioSession("lqr")
     r = responses(s.design, s.controller)

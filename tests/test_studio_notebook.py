@@ -59,8 +59,8 @@ def test_the_studio_runs_in_a_jupyter_kernel(tmp_path, monkeypatch):
     from nbclient import NotebookClient
     from studio_support import SOURCE_ROOT
 
-    from segctrl.cli.design import design_report
     from segctrl.design import load_design
+    from segctrl.design_analysis import analyze_design
 
     if "python3" not in find_kernel_specs():
         pytest.skip("no python3 Jupyter kernel spec (python -m ipykernel install --user)")
@@ -88,7 +88,7 @@ def test_the_studio_runs_in_a_jupyter_kernel(tmp_path, monkeypatch):
 
     # the page was built in the kernel and computed its views: segctrl design's margins
     assert all(result["models"].values()), result["models"]
-    m = design_report(load_design("lqr"))["margins"]["per_input"]["F_T"]
+    m = analyze_design(load_design("lqr")).margins["per_input"]["F_T"]
     assert f"<td>{m['phase_margin_deg']:.4g}</td>" in result["margins"], (result["margins"], result["status"])
     assert f"<td>{m['gain_margin_lower_db']:+.4g}</td>" in result["margins"]
     assert _stdout(stop).strip() == "STOPPED 1"

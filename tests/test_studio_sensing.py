@@ -47,7 +47,7 @@ def test_kalman_views_are_segctrl_design_output_feedback_and_save_reproduces_the
     assert cli["margins"] == _json(views["report"]["margins"])      # the state-feedback margins beside them
     # the page's data: poles in z and s of the same loop, Bode of each driven input
     ofv = views["output_feedback"]
-    assert ofv["poles"]["z_re"] == [p[0] for p in of2["closed_loop_poles"]]
+    assert ofv["poles"]["z_re"] == [p["re"] for p in of2["closed_loop_poles"]]
     assert set(ofv["bode"]) == set(of2["margins"]) == {"F_T"}
 
 
@@ -69,7 +69,7 @@ def test_the_output_feedback_loop_agrees_with_python_control():
                                method="zoh")
     K, _, _ = control.dlqr(Ad, Bd, np.diag(1 / np.array([1.0, 1.0, 0.1, 0.5]) ** 2), np.array([[1 / 100.0**2]]))
     lqr_poles = np.linalg.eigvals(Ad - Bd @ K)
-    of_poles = np.array([complex(*p) for p in views["report"]["output_feedback"]["closed_loop_poles"]])
+    of_poles = np.array([complex(p["re"], p["im"]) for p in views["report"]["output_feedback"]["closed_loop_poles"]])
     for p in lqr_poles:
         assert np.min(np.abs(of_poles - p)) < 1e-6, (p, of_poles)
     C, D, _ = s.loop.sensors().linear_output(lin, s.design.params.gravity, theta_star=0.0)
@@ -159,8 +159,8 @@ def test_a_bad_estimator_or_sensor_value_is_the_cli_message(tmp_path, capsys):
 
 def test_responses_run_on_the_sensors_through_the_estimator():
     from segctrl.estimation.replay import estimation_metrics
-    from segctrl.report.sections.responses import scenarios
     from segctrl.simulate.closedloop import simulate
+    from segctrl.simulate.named_scenarios import named_scenarios as scenarios
 
     s = StudioSession("lqr")
     on_states = responses(s.design, s.loop)["runs"]["tilt"]
@@ -197,8 +197,8 @@ def test_recompute_hands_the_state_feedback_views_before_the_output_feedback():
 
 def test_quick_montecarlo_on_the_estimator_is_the_campaign_with_that_estimator(tmp_path):
     from segctrl.design import load_design
-    from segctrl.estimation.settings import campaign_controllers
     from segctrl.robustness import run_campaign
+    from segctrl.robustness.campaign import campaign_controllers
 
     s = StudioSession("robust")
     assert s.switch_estimator("kalman") is None

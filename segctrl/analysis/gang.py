@@ -35,8 +35,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.analysis._common import as_model
-from segctrl.analysis.loops import MEASUREMENTS
-from segctrl.analysis.margins import _grid, _peak, _s_features, check_delay, frequency_response
+from segctrl.analysis.loops import MEASUREMENTS, channel_index, form_blocks
+from segctrl.analysis.margins import check_delay, frequency_response, margin_grid, refine_peak, s_features
 from segctrl.errors import ParameterError
 
 __all__ = ["GANG", "GangOfFourResult", "gang_of_four", "loop_gang_of_four"]
@@ -145,7 +145,7 @@ def _result(omega: NDArray[np.float64], all_at: Any, dt: float | None, rms: floa
     for k in GANG:
         vals = np.abs(on_ref[k])
         vals = np.where(np.isfinite(vals), vals, 0.0)
-        pk, wpk = _peak(lambda x, k=k: float(np.nan_to_num(abs(all_at(np.array([x]))[k][0]))), w_ref, vals)
+        pk, wpk = refine_peak(lambda x, k=k: float(np.nan_to_num(abs(all_at(np.array([x]))[k][0]))), w_ref, vals)
         peaks[k] = {"peak": pk, "omega": wpk}
     noise = {"peak": peaks["CS"]["peak"], "omega": peaks["CS"]["omega"], "rms": rms}
     return GangOfFourResult(omega, resp, peaks, noise, dt, channels)
@@ -191,8 +191,8 @@ def gang_of_four(P: Any, C: Any, omega: Any = None) -> GangOfFourResult:
     sysC = control.ss(Ak, Bk, Ck, Dk, 0 if dt is None else dt)
     cs = control.feedback(sysC, sysP)
     rms = _rms_gain(np.asarray(cs.A), np.asarray(cs.B), np.asarray(cs.C), float(np.asarray(cs.D)[0, 0]), dt)
-    feats = np.concatenate([_s_features(np.linalg.eigvals(a), dt) for a in (Ap, Ak) if a.size] or [np.zeros(0)])
-    grid = _grid(feats, np.zeros(0, dtype=complex), dt)[1:]
+    feats = np.concatenate([s_features(np.linalg.eigvals(a), dt) for a in (Ap, Ak) if a.size] or [np.zeros(0)])
+    grid = margin_grid(feats, np.zeros(0, dtype=complex), dt)[1:]
     w = grid if omega is None else np.asarray(omega, dtype=float)
     return _result(w, all_at, dt, rms, {"input": "u", "output": "y"}, refine=_with_dc(grid))
 
@@ -227,16 +227,15 @@ def loop_gang_of_four(plant_lin: Any, form: Any, input_index: int | str | None =
     -------
     GangOfFourResult
     """
-    from segctrl.analysis.loops import _channel, _form_blocks
 
-    Ad, Bd, W = _form_blocks(plant_lin, form, check_delay(delay, None))
+    Ad, Bd, W = form_blocks(plant_lin, form, check_delay(delay, None))
     if input_index is None:
         active = [j for j in range(2) if np.any(form.Cc[j]) or np.any(form.Dc[j, :4])]
         if not active:
             raise ParameterError("the controller form has no feedback on either input: no loop")
         i = active[0]
     else:
-        i = _channel(input_index, 2, plant_lin.input_names)
+        i = channel_index(input_index, 2, plant_lin.input_names)
     if isinstance(output, str):
         if output not in MEASUREMENTS:
             raise ParameterError(f"output '{output}' is not a measurement; valid: {', '.join(MEASUREMENTS)}")
@@ -278,7 +277,7 @@ def loop_gang_of_four(plant_lin: Any, form: Any, input_index: int | str | None =
         Y = at(w)
         return {"S": 1.0 + Y[:, 0, 0], "T": -Y[:, 0, 0], "PS": Y[:, 1, 0], "CS": -Y[:, 0, 1]}
 
-    grid = _grid(_s_features(np.linalg.eigvals(A), dt), np.zeros(0, dtype=complex), dt)[1:]
+    grid = margin_grid(s_features(np.linalg.eigvals(A), dt), np.zeros(0, dtype=complex), dt)[1:]
     w = grid if omega is None else np.asarray(omega, dtype=float)
     rms = _rms_gain(A, B_n, C_u, D_un, dt)
     names = {"input": plant_lin.input_names[i], "output": MEASUREMENTS[j], "states": f"{nx} plant + {nz} controller"}

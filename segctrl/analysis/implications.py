@@ -13,10 +13,11 @@ from typing import Any
 
 from segctrl.analysis._common import fmt_complex
 
-__all__ = ["design_implications"]
+__all__ = ["design_implications", "modes_text", "subspace_text"]
 
 
-def _modes_text(modes: list[dict[str, Any]]) -> str:
+def modes_text(modes: list[dict[str, Any]]) -> str:
+    """``"eigenvalue (direction); ..."`` of hidden modes (``re``, ``im``, ``direction``, ``multiplicity``)."""
     seen: dict[str, str] = {}
     for m in modes:
         key = fmt_complex(complex(m["re"], m["im"]), 5) + (f" x{m['multiplicity']}" if m.get("multiplicity", 1) > 1
@@ -26,7 +27,7 @@ def _modes_text(modes: list[dict[str, Any]]) -> str:
     return "; ".join(f"{k} ({v})" for k, v in seen.items())
 
 
-def _subspace_text(basis: list[dict[str, float]]) -> str:
+def subspace_text(basis: list[dict[str, float]]) -> str:
     """``span{x, x_dot}`` if the hidden subspace is spanned by state axes, else ``""``."""
     if not basis:
         return ""
@@ -46,27 +47,27 @@ def design_implications(controllability: dict[str, Any], observability: dict[str
                        "and also regulate speed and position.")
         elif not unstable_hidden and c["stabilizable"]:
             out.append(f"Inputs {name}: stabilizable (rank {c['rank']}): can balance and regulate; the "
-                       f"uncontrollable modes {_modes_text(hidden)} decay by themselves.")
+                       f"uncontrollable modes {modes_text(hidden)} decay by themselves.")
         elif not unstable_hidden:
             out.append(f"Inputs {name}: rank {c['rank']}/{c['n_states']}, not stabilizable. The unstable mode is "
                        f"controllable, so {name} can balance the rider, but it cannot reach "
-                       f"{_modes_text(hidden)}: it cannot regulate speed or position (that combination keeps "
+                       f"{modes_text(hidden)}: it cannot regulate speed or position (that combination keeps "
                        "whatever value it has, so the base keeps rolling).")
         else:
-            out.append(f"Inputs {name}: cannot even balance: unstable mode(s) {_modes_text(unstable_hidden)} "
+            out.append(f"Inputs {name}: cannot even balance: unstable mode(s) {modes_text(unstable_hidden)} "
                        "are uncontrollable.")
     for name, o in observability.items():
         hidden = o["unobservable_modes"]
         if o["observable"]:
             out.append(f"Sensors {name}: observable: an observer can estimate the full state.")
         elif o["detectable"]:
-            out.append(f"Sensors {name}: detectable: the unseen modes {_modes_text(hidden)} are stable.")
+            out.append(f"Sensors {name}: detectable: the unseen modes {modes_text(hidden)} are stable.")
         else:
             unstable = [m for m in hidden if m["kind"] == "unstable"]
             what = ("cannot even detect the fall" if unstable else
                     "enough to balance (the pendulum modes are seen), not to regulate speed or position")
-            span = _subspace_text(o.get("unobservable_subspace", []))
-            out.append(f"Sensors {name}: not detectable, blind to {_modes_text(hidden)}{span}: {what}.")
+            span = subspace_text(o.get("unobservable_subspace", []))
+            out.append(f"Sensors {name}: not detectable, blind to {modes_text(hidden)}{span}: {what}.")
     for key, t in (transfers or {}).items():
         if t.get("non_minimum_phase"):
             out.append(f"{key} is non-minimum phase: " + " ".join(t["limits"]))

@@ -45,8 +45,8 @@ from segctrl.analysis.eigen import damping
 from segctrl.errors import ParameterError
 from segctrl.linearization import LinearModel
 
-__all__ = ["PolesResult", "closed_loop_poles", "delayed_zoh", "input_loop", "output_loop", "sampled_closed_loop",
-           "state_feedback_loop"]
+__all__ = ["PolesResult", "channel_index", "closed_loop_poles", "delayed_zoh", "form_blocks", "input_loop",
+           "output_loop", "sampled_closed_loop", "state_feedback_loop"]
 
 #: Measurement channels of a DiscreteLinearForm (w without the speed command).
 MEASUREMENTS: tuple[str, ...] = ("x", "x_dot", "theta", "theta_dot")
@@ -60,7 +60,8 @@ def _gain(model: LinearModel, K: Any) -> NDArray[np.float64]:
     return K
 
 
-def _channel(index: Any, m: int, names: tuple[str, ...]) -> int:
+def channel_index(index: Any, m: int, names: tuple[str, ...]) -> int:
+    """The index of channel ``index`` (a name of ``names`` or an integer 0..m-1); ParameterError otherwise."""
     if isinstance(index, str):
         if index not in names:
             raise ParameterError(f"input_index '{index}' is not an input; valid: {', '.join(names)}")
@@ -91,7 +92,7 @@ def state_feedback_loop(model: Any, K: Any, input_index: int | str = 0) -> Any:
 
     m = as_model(model)
     K = _gain(m, K)
-    i = _channel(input_index, m.n_inputs, m.input_names)
+    i = channel_index(input_index, m.n_inputs, m.input_names)
     others = [j for j in range(m.n_inputs) if j != i]
     A = m.A - m.B[:, others] @ K[others] if others else m.A
     return control.ss(A, m.B[:, [i]], K[[i]], [[0.0]], 0 if m.dt is None else m.dt)
@@ -158,7 +159,10 @@ def delayed_zoh(A: Any, B: Any, dt: float, delay: float) -> tuple[NDArray[np.flo
     return Ad, Bd
 
 
-def _form_blocks(plant: LinearModel, form: Any, delay: float = 0.0) -> tuple[NDArray[np.float64], ...]:
+def form_blocks(plant: LinearModel, form: Any, delay: float = 0.0) -> tuple[NDArray[np.float64], ...]:
+    """``(Ad, Bd, W)`` of the sampled loop: the plant ZOH at the form's dt (with ``delay`` s at its
+    input: the delayed ZOH, its extra states after the four of the plant) and ``W``, which maps the
+    plant state to the form's input w = [s; r] (speed command r = 0)."""
     if plant.n_states != 4 or plant.n_inputs != 2:
         raise ParameterError(f"input_loop needs the transporter plant (4 states x 2 inputs), got "
                              f"{plant.n_states} x {plant.n_inputs}")
@@ -183,7 +187,7 @@ def sampled_closed_loop(plant: LinearModel, form: Any) -> Any:
     """The discrete closed loop [x; z] of plant (ZOH at form.dt) and controller form."""
     import control
 
-    Ad, Bd, W = _form_blocks(plant, form)
+    Ad, Bd, W = form_blocks(plant, form)
     nz = form.n_states
     top = np.hstack((Ad + Bd @ form.Dc @ W, Bd @ form.Cc))
     bot = np.hstack((form.Bc @ W, form.Ac)) if nz else np.zeros((0, 4))
@@ -220,14 +224,14 @@ def input_loop(plant_lin: LinearModel, form: Any, input_index: int | str | None 
 
     from segctrl.analysis.margins import check_delay
 
-    Ad, Bd, W = _form_blocks(plant_lin, form, check_delay(delay, None))
+    Ad, Bd, W = form_blocks(plant_lin, form, check_delay(delay, None))
     if input_index is None:
         active = [j for j in range(2) if np.any(form.Cc[j]) or np.any(form.Dc[j, :4])]
         if not active:
             raise ParameterError("the controller form has no feedback on either input: no loop to break")
         i = active[0]
     else:
-        i = _channel(input_index, 2, plant_lin.input_names)
+        i = channel_index(input_index, 2, plant_lin.input_names)
     P = np.eye(2)
     P[i, i] = 0.0
     e = np.zeros((2, 1))
@@ -262,7 +266,7 @@ def output_loop(plant_lin: LinearModel, form: Any, output_index: int | str = "th
     """
     import control
 
-    Ad, Bd, W = _form_blocks(plant_lin, form)
+    Ad, Bd, W = form_blocks(plant_lin, form)
     if isinstance(output_index, str):
         if output_index not in MEASUREMENTS:
             raise ParameterError(f"output_index '{output_index}' is not a measurement; valid: "

@@ -53,9 +53,19 @@ from segctrl.analysis._common import as_model, continuous_equivalent, fmt_comple
 from segctrl.analysis.pointwise import BALANCE_COND, SINGULAR_COND, TransferEvaluator  # noqa: F401 (re-exported)
 from segctrl.errors import ParameterError
 
-__all__ = ["MarginsResult", "disk_margin", "frequency_response", "loop_margins", "minimal_realization"]
+__all__ = ["BODE_GRID_POINTS", "MarginsResult", "bode_grid", "disk_margin", "frequency_response", "loop_margins",
+           "margin_grid", "minimal_realization", "refine_peak", "s_features"]
 
 _GRID_POINTS = 4000
+
+#: Points of the Bode and Nyquist figures' grid (:func:`bode_grid`), the report's and the studio's.
+BODE_GRID_POINTS = 500
+
+
+def bode_grid(dt: float, n: int = BODE_GRID_POINTS) -> NDArray[np.float64]:
+    """The Bode and Nyquist figures' frequency grid (rad/s): ``n`` points, log-spaced from
+    0.01 rad/s to just below the Nyquist frequency pi/dt (``dt`` in s)."""
+    return np.logspace(-2, np.log10(0.999 * np.pi / dt), n)
 
 
 def _siso(L: Any, discrete_dt: float | None) -> tuple[NDArray[np.float64], ...]:
@@ -88,22 +98,6 @@ def _siso_arrays(A: Any, B: Any, C: Any, D: Any) -> tuple[NDArray[np.float64], .
     if D.size != 1:
         raise ParameterError(f"D: shape {D.shape}: must be (1, 1) (one input, one output)")
     return A, B.reshape(n, 1), C.reshape(1, n), D.reshape(1, 1)
-
-
-def transfer_at(A: Any, B: Any, C: Any, D: Any, s: Any) -> NDArray[np.complex128]:
-    """:math:`C (sI - A)^{-1} B + D` at complex points s (any shape), NaN where singular.
-
-    Where the given realization is ill-conditioned (cond(sI - A) >= :data:`BALANCE_COND`)
-    the point is evaluated again on the balanced realization
-    (:func:`segctrl.analysis.reduction.balance`, the same transfer); it is NaN only where
-    that one too reaches :data:`SINGULAR_COND`. Evaluated by
-    :class:`segctrl.analysis.pointwise.TransferEvaluator` (O(n^2) per point).
-    """
-    A, B, C, D = _siso_arrays(A, B, C, D)
-    s = np.asarray(s, dtype=complex)
-    if A.shape[0] == 0:
-        return np.full(s.shape, complex(D[0, 0]))
-    return TransferEvaluator(A, B, C, float(D[0, 0]))(s)
 
 
 def delay_factor(omega: Any, delay: float) -> NDArray[np.complex128]:
@@ -225,12 +219,12 @@ _POINTS_PER_DECADE = 300
 
 
 #: A discrete pole or zero within this distance of z = 1 is taken as one at s = 0 when the
-#: frequency grid is placed (:func:`_grid`): about 100 sqrt(eps), above the split of a
+#: frequency grid is placed (:func:`margin_grid`): about 100 sqrt(eps), above the split of a
 #: defective double pole at z = 1 by the eigenvalue solver.
 _Z_ONE_TOL = 1e-6
 
 
-def _s_features(values: NDArray[np.complex128], dt: float | None) -> NDArray[np.complex128]:
+def s_features(values: NDArray[np.complex128], dt: float | None) -> NDArray[np.complex128]:
     """s-plane equivalents (rad/s) of poles or zeros (discrete: ln z / dt), finite ones."""
     v = np.asarray(values, dtype=complex)
     if dt is not None:
@@ -238,10 +232,10 @@ def _s_features(values: NDArray[np.complex128], dt: float | None) -> NDArray[np.
     return v[np.isfinite(v)]
 
 
-def _grid(poles: NDArray[np.complex128], zeros: NDArray[np.complex128], dt: float | None) -> NDArray[np.float64]:
+def margin_grid(poles: NDArray[np.complex128], zeros: NDArray[np.complex128], dt: float | None) -> NDArray[np.float64]:
     """omega = 0 and a log grid two decades beyond the slowest and fastest pole or zero (rad/s).
 
-    ``poles`` and ``zeros`` are s-plane values (:func:`_s_features`). At least
+    ``poles`` and ``zeros`` are s-plane values (:func:`s_features`). At least
     :data:`_GRID_POINTS` points and :data:`_POINTS_PER_DECADE` per decade; a discrete grid
     ends at the Nyquist frequency pi/dt (and spans at least 4 decades). Lightly damped poles
     and zeros (damping < 0.05) get extra points across their peak (omega_n (1 + k zeta),
@@ -335,7 +329,7 @@ def _brent(f: Any, a: float, b: float) -> float:
         return float(a if abs(fa) <= abs(fb) else b)
 
 
-def _peak(g: Any, w: NDArray[np.float64], vals: NDArray[np.float64]) -> tuple[float, float]:
+def refine_peak(g: Any, w: NDArray[np.float64], vals: NDArray[np.float64]) -> tuple[float, float]:
     """Refine the maximum of g(omega) near its grid maximum; returns (value, omega)."""
     from scipy.optimize import minimize_scalar
 
@@ -676,9 +670,9 @@ def _margins_on(Lw: Any, w: NDArray[np.float64], dt: float | None, skew: float,
         S = np.where(finite, 1.0 / (1.0 + Lv), 0.0)
         T = np.where(finite, Lv / (1.0 + Lv), 1.0)
     Sm, Tm, STm = np.abs(S), np.abs(T), np.abs(S + 0.5 * (skew - 1.0))
-    Ms, w_ms = _peak(S_mag, w, np.where(np.isfinite(Sm), Sm, np.inf))
-    Mt, w_mt = _peak(T_mag, w, np.where(np.isfinite(Tm), Tm, np.inf))
-    st_peak, w_st = _peak(ST_mag, w, np.where(np.isfinite(STm), STm, np.inf))
+    Ms, w_ms = refine_peak(S_mag, w, np.where(np.isfinite(Sm), Sm, np.inf))
+    Mt, w_mt = refine_peak(T_mag, w, np.where(np.isfinite(Tm), Tm, np.inf))
+    st_peak, w_st = refine_peak(ST_mag, w, np.where(np.isfinite(STm), STm, np.inf))
     alpha = 1.0 / st_peak if st_peak > 0 else math.inf
     _, _, dgm, dpm = disk_margin(alpha, skew)
     probes = [c["omega"] for c in gc + pc] + [w_ms, w_mt, w_st]
@@ -716,7 +710,7 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
         A_full, B_full, C_full, D = _delay_realization(A_full, B_full, C_full, D, round(tau / dt))
     cont_tau = tau if dt is None else 0.0
     from segctrl.analysis.reduction import reduce_loop
-    from segctrl.analysis.transfer import _invariant_zeros
+    from segctrl.analysis.transfer import invariant_zeros
 
     red = reduce_loop(A_full, B_full, C_full)
     A, B, C = red.A, red.B, red.C
@@ -731,8 +725,8 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
     n = A_full.shape[0]
     ol = np.linalg.eigvals(A_full) if n else np.zeros(0, dtype=complex)
     poles = np.linalg.eigvals(A) if A.size else np.zeros(0, dtype=complex)
-    zeros = _invariant_zeros(A, B[:, 0], C[0], float(D[0, 0])) if A.size else np.zeros(0, dtype=complex)
-    w = _grid(_s_features(poles, dt), _s_features(zeros, dt), dt)
+    zeros = invariant_zeros(A, B[:, 0], C[0], float(D[0, 0])) if A.size else np.zeros(0, dtype=complex)
+    w = margin_grid(s_features(poles, dt), s_features(zeros, dt), dt)
     w = _extend_to_asymptotic_crossings(w, make(A, B, C), dt)
     if cont_tau > 0:
         # resolve the delay's phase: at most pi/8 per step up to the grid's end

@@ -33,15 +33,17 @@ from numpy.typing import NDArray
 from segctrl.analysis._common import as_model, fmt_complex
 from segctrl.errors import ParameterError
 
-__all__ = ["TRANSPORTER_CHANNELS", "TransferResult", "transfer_function", "transporter_transfers"]
+__all__ = ["TRANSPORTER_CHANNELS", "TransferResult", "invariant_zeros", "transfer_function", "transporter_transfers"]
 
 #: The four channels the analysis reports for the transporter: (input, output).
 TRANSPORTER_CHANNELS: tuple[tuple[str, str], ...] = (("F_T", "theta"), ("F_T", "x"), ("beta", "theta"),
                                                      ("beta", "x"))
 
 
-def _invariant_zeros(A: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64],
+def invariant_zeros(A: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64],
                      d: float) -> NDArray[np.complex128]:
+    """Invariant zeros of the SISO realization (A, b, c, d): the finite generalized eigenvalues of
+    the Rosenbrock pencil [[A, b], [c, d]] - s [[I, 0], [0, 0]] (moduli above 1e12 dropped)."""
     from scipy.linalg import eig
 
     n = A.shape[0]
@@ -178,7 +180,7 @@ def transfer_function(model: Any, input: str | int, output: str | int) -> Transf
     A = m.A
     scale = max(1.0, float(np.linalg.norm(A, 2)))
     poles = np.linalg.eigvals(A)
-    zeros = _invariant_zeros(A, b, c, d)
+    zeros = invariant_zeros(A, b, c, d)
     ps, zs, gone = _cancel(poles, zeros, scale)
     ps = sorted((_clean(p, scale) for p in ps), key=lambda v: (v.real, v.imag))
     zs = sorted((_clean(z, scale) for z in zs), key=lambda v: (v.real, v.imag))

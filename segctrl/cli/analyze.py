@@ -9,6 +9,7 @@ import numpy as np
 
 from segctrl.cli.common import add_command, add_json_arg, design_from_args, emit_json
 from segctrl.design import Design
+from segctrl.io import complex_list_json
 
 __all__ = ["INPUT_SETS", "SENSOR_SETS", "analysis_summary", "format_text", "register", "run"]
 
@@ -60,7 +61,7 @@ def analysis_summary(design: Design) -> dict[str, Any]:
         "input_units": list(lin.input_units),
         "A": lin.A.tolist(),
         "B": lin.B.tolist(),
-        "open_loop_poles": [{"re": float(z.real), "im": float(z.imag)} for z in poles],
+        "open_loop_poles": complex_list_json(poles),
         "report_errata": errata,
         "modes": modes(lin).to_dict(),
         "controllability": ctrl,
@@ -101,11 +102,11 @@ def format_text(s: dict[str, Any]) -> str:
 
 
 def _hidden(entry: dict[str, Any], key: str) -> str:
-    from segctrl.analysis.implications import _modes_text, _subspace_text
+    from segctrl.analysis.implications import modes_text, subspace_text
 
     if not entry[key]:
         return "-"
-    return _modes_text(entry[key]) + _subspace_text(entry.get(key.replace("_modes", "_subspace"), []))
+    return modes_text(entry[key]) + subspace_text(entry.get(key.replace("_modes", "_subspace"), []))
 
 
 def _analysis_text(s: dict[str, Any]) -> list[str]:

@@ -43,92 +43,12 @@ def _delay_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _margins(plant: Any, form: Any, names: list[str], delay: float = 0.0) -> dict[str, Any] | None:
-    """Margins per driven input (loop broken there, others closed, ``delay`` s at the plant input)."""
-    if not names:
-        return None
-    from segctrl.analysis import input_loop, loop_margins
-
-    per = {name: loop_margins(input_loop(plant, form, name, **({"delay": delay} if delay else {})),
-                              discrete_dt=form.dt).to_dict() for name in names}
-    first = per[names[0]]
-    return {**first, "input": names[0], "per_input": per}
-
-
-def _delays(design: Any, delay: float | None, dt: float) -> dict[str, Any]:
-    """The analysed delay (s; --delay, else [analysis] delay) beside the simulations' delay_steps."""
-    from segctrl.analysis.settings import analysis_settings
-
-    scenario = design.section("scenario")
-    steps = int(getattr(scenario, "delay_steps", 0) or 0)
-    analysed = float(delay) if delay is not None else analysis_settings(design).delay
-    return {"analysis_delay_s": analysed, "analysis_delay_samples": analysed / dt,
-            "source": "--delay" if delay is not None else "[analysis] delay",
-            "simulation_delay_steps": steps, "simulation_delay_s": steps * dt}
-
-
 def design_report(design: Any, delay: float | None = None, controller: Any = None,
                   estimator: str | None = None) -> dict[str, Any]:
-    """The JSON-ready report of ``segctrl design`` for a parsed design.
+    """The JSON-ready report of ``segctrl design``: :func:`segctrl.design_analysis.analyze_design`'s ``to_json()``."""
+    from segctrl.design_analysis import analyze_design
 
-    ``controller``: the design's controller if already built (e.g. by the studio); built from
-    the design otherwise. ``delay`` (s) overrides the design's ``[analysis] delay``: a pure delay at the plant
-    input added to the analysed loop (margins only; ``"delays"`` shows it beside the
-    simulations' ``delay_steps``). ``estimator`` overrides the design's ``[estimator]``: the report then
-    adds ``"output_feedback"``, the loop on the sensors through it.
-    """
-    from segctrl.controllers.common import driven_inputs, regulated_loop, sampled_closed_loop_matrix
-    from segctrl.controllers.registry import controller_from_design
-    from segctrl.linearization import upright_closed_form
-
-    ctrl = controller if controller is not None else controller_from_design(design)
-    summary = ctrl.summary()
-    out: dict[str, Any] = {"design": design.name, "controller": ctrl.name, "dt": ctrl.dt,
-                           "gains": summary.get("gains", {}), "summary": summary,
-                           "limits": {"thrust_max": ctrl.limits.thrust_max, "beta_max": ctrl.limits.beta_max,
-                                      "thrust_rate_max": ctrl.limits.thrust_rate_max,
-                                      "beta_rate_max": ctrl.limits.beta_rate_max}}
-    out["delays"] = _delays(design, delay, ctrl.dt)
-    form = ctrl.linear_form()
-    if form is None:
-        out.update(closed_loop_poles=[], stable=None, margins=None, linear=False)
-        out.update(ctrl.design_extras())  # e.g. the MPCs: local poles, solve times
-        return out
-    plant = upright_closed_form(design.params)
-    try:
-        from segctrl.analysis import closed_loop_poles
-
-        poles = np.asarray(closed_loop_poles(plant, form).poles)
-    except ImportError:  # the analysis layer is not installed in this checkout
-        poles = np.linalg.eigvals(sampled_closed_loop_matrix(plant.discretize(form.dt), form))
-    poles = poles[np.lexsort((poles.imag, -np.abs(poles)))]
-    names = driven_inputs(form)
-    try:
-        margins = _margins(plant, form, names, out["delays"]["analysis_delay_s"])
-    except ImportError:
-        margins = None
-    reg, dropped = regulated_loop(plant.discretize(form.dt), form)
-    reg_poles = np.linalg.eigvals(reg)
-    reg_poles = reg_poles[np.lexsort((reg_poles.imag, -np.abs(reg_poles)))]
-    out.update(linear=True, closed_loop_poles=[{"re": float(p.real), "im": float(p.imag)} for p in poles],
-               closed_loop_poles_abs_max=float(np.max(np.abs(poles))), domain="z",
-               stable=bool(np.max(np.abs(poles)) < 1.0), feedback_inputs=names, margins=margins,
-               unregulated_states=dropped,
-               regulated_loop_poles=[{"re": float(p.real), "im": float(p.imag)} for p in reg_poles],
-               regulated_loop_stable=bool(np.max(np.abs(reg_poles)) < 1.0))
-    if dropped:
-        out["note"] = (f"{' and '.join(dropped)} not fed back: {len(dropped)} pole(s) stay at z = 1 "
-                       f"({'position' if dropped == ['x'] else 'position and speed'} not regulated); "
-                       "the regulated loop excludes them")
-    if estimator is not None or design.section("estimator") is not None:
-        from segctrl.estimation.settings import loop_from_design
-
-        loop = loop_from_design(design, estimator)
-        if loop.sensors() is not None and loop.linear_form() is not None:
-            from segctrl.estimation.analysis import output_feedback
-
-            out["output_feedback"] = output_feedback(loop, plant, design.params)
-    return out
+    return analyze_design(design, delay, controller=controller, estimator=estimator).to_json()
 
 
 def _fmt(v: Any, unit: str = "", spec: str = ".4g") -> str:
@@ -140,6 +60,8 @@ def _fmt(v: Any, unit: str = "", spec: str = ".4g") -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from segctrl.analysis import continuous_equivalent
+
     design = design_from_args(args)
     rep = design_report(design, getattr(args, "delay", None), estimator=args.estimator)
     if args.json:
@@ -165,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"closed-loop poles (z, sampled loop; {verdict}, max |z| = {rep['closed_loop_poles_abs_max']:.5f}):")
         for p in rep["closed_loop_poles"]:
             z = complex(p["re"], p["im"])
-            s = np.log(z) / rep["dt"] if z != 0 else complex(-np.inf)
+            s = complex(continuous_equivalent(z, rep["dt"]))
             print(f"  {z.real:+.5f} {z.imag:+.5f}j   |z| {abs(z):.5f}   s = {s.real:+.4f} {s.imag:+.4f}j rad/s")
         if rep["unregulated_states"]:
             verdict = "stable" if rep["regulated_loop_stable"] else "UNSTABLE"
@@ -189,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
                       f"+-{_fmt(disk['phase_margin_deg'], ' deg')})")
     of = rep.get("output_feedback")
     if of is not None:
-        zmax = max(abs(complex(*p)) for p in of["closed_loop_poles"])
+        zmax = max(abs(complex(p["re"], p["im"])) for p in of["closed_loop_poles"])
         print(f"output feedback on the sensors, estimator {of['estimator']}: "
               f"{'stable' if of['stable'] else 'UNSTABLE'}, max |z| = {zmax:.5f}")
         for name, mm in of["margins"].items():

@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
                         "transporter")  # printed with the campaign's own warnings, once it ran
     controllers: Any = [c.strip() for c in args.controllers.split(",") if c.strip()] if args.controllers else None
     if getattr(args, "estimator", None):
-        from segctrl.estimation.settings import campaign_controllers
+        from segctrl.robustness.campaign import campaign_controllers
 
         estimators = [e.strip() for e in args.estimator.split(",") if e.strip()]
         if controllers is None and design.section("montecarlo") is not None:

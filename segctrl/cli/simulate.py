@@ -114,12 +114,9 @@ def _scenario(args: argparse.Namespace, design: Any) -> Any:
 
 
 def _run_closed_loop(args: argparse.Namespace, design: Any) -> int:
-    import segctrl.controllers as controllers
     from segctrl.simulate.closedloop import simulate
 
     scenario = _scenario(args, design)
-    if getattr(controllers, "controller_from_design", None) is None:  # pragma: no cover
-        raise UsageError("simulate: this segctrl has no controller_from_design yet")
     from segctrl.estimation.settings import loop_from_design
 
     controller = loop_from_design(design, args.estimator)

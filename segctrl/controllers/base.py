@@ -199,7 +199,7 @@ class DiscreteLinearForm:
         return z @ self.Ac.T + w @ self.Bc.T + (u_sat - u) @ self.Aw.T + self.bz
 
 
-def _rebuild(cls: type, params: dict[str, Any]) -> Any:
+def rebuild(cls: type, params: dict[str, Any]) -> Any:
     """Unpickle a controller or an estimator: design it again from its parameters
     (see :meth:`KeywordParams.__reduce__`)."""
     return cls(**params)
@@ -296,7 +296,7 @@ class KeywordParams:
 
     def __reduce__(self) -> tuple[Any, ...]:
         """Pickle as (class, parameters): solvers (OSQP, casadi) are rebuilt on unpickling."""
-        return (_rebuild, (type(self), self.get_params()))
+        return (rebuild, (type(self), self.get_params()))
 
 
 

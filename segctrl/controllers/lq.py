@@ -53,6 +53,7 @@ __all__ = [
     "LQR",
     "bryson_weights",
     "check_input_set",
+    "checked_weights",
     "design_weights",
     "dlqr",
     "driven_model",
@@ -79,7 +80,8 @@ def _unpack(A: Any, B: Any, Q: Any, R: Any, N: Any) -> tuple[Any, ...]:
     return A, B, Q, R, N, None
 
 
-def _weights(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, N: ArrayLike | None) -> tuple[NDArray, ...]:
+def checked_weights(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, N: ArrayLike | None) -> tuple[NDArray, ...]:
+    """``(A, B, Q, R, N)`` as float arrays with their shapes checked (ControllerError naming the bad one)."""
     A = np.atleast_2d(np.asarray(A, dtype=float))
     n = A.shape[0]
     if A.shape != (n, n):
@@ -142,7 +144,7 @@ def lqr(A: Any, B: Any = None, Q: Any = None, R: Any = None, N: Any = None) -> N
     A, B, Q, R, N, dt = _unpack(A, B, Q, R, N)
     if dt is not None:
         return dlqr(A, B, Q, R, N)
-    A, B, Q, R, N = _weights(A, B, Q, R, N)
+    A, B, Q, R, N = checked_weights(A, B, Q, R, N)
     P = _riccati(solve_continuous_are, A, B, Q, R, N, who="lqr", boundary="the imaginary axis")
     K = np.linalg.solve(R, B.T @ P + N.T)
     if np.max(np.linalg.eigvals(A - B @ K).real) >= 0:
@@ -156,7 +158,7 @@ def dlqr(A: Any, B: Any = None, Q: Any = None, R: Any = None, N: Any = None) -> 
     from scipy.linalg import solve_discrete_are
 
     A, B, Q, R, N, _ = _unpack(A, B, Q, R, N)
-    A, B, Q, R, N = _weights(A, B, Q, R, N)
+    A, B, Q, R, N = checked_weights(A, B, Q, R, N)
     P = _riccati(solve_discrete_are, A, B, Q, R, N, who="dlqr", boundary="the unit circle")
     K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A + N.T)
     if np.max(np.abs(np.linalg.eigvals(A - B @ K))) >= 1:
@@ -336,7 +338,7 @@ class LQR(LinearController):
         Q, R, self.weights_from_ = design_weights(Q, R, max_state, max_input, default_max_state=DEFAULT_MAX_STATE,
                                                   idx=self.idx_, inputs=self.inputs,
                                                   states="x, x_dot, theta, theta_dot")
-        _, _, self.Q_, self.R_, self.N_ = _weights(cont.A, cont.B, Q, R, N)
+        _, _, self.Q_, self.R_, self.N_ = checked_weights(cont.A, cont.B, Q, R, N)
         self.K_ = dlqr(disc.A, disc.B, self.Q_, self.R_, self.N_) if discrete else \
             lqr(cont.A, cont.B, self.Q_, self.R_, self.N_)
         self.plant_ = model

@@ -36,7 +36,7 @@ from segctrl.controllers.common import (
     loop_poles,
     plant_model,
 )
-from segctrl.controllers.lq import _weights, design_weights, dlqr, driven_model
+from segctrl.controllers.lq import checked_weights, design_weights, dlqr, driven_model
 
 __all__ = ["DEFAULT_LQI_MAX_STATE", "LQI"]
 
@@ -111,7 +111,7 @@ class LQI(LinearController):
         B[:3] = sel.B[1:]
         Q, R, _ = design_weights(Q, R, max_state, max_input, default_max_state=DEFAULT_LQI_MAX_STATE, idx=self.idx_,
                                  inputs=self.inputs, states="x_dot, theta, theta_dot, speed-error integral")
-        _, _, self.Q_, self.R_, _ = _weights(A, B, Q, R, None)
+        _, _, self.Q_, self.R_, _ = checked_weights(A, B, Q, R, None)
         self.K_ = dlqr(A, B, self.Q_, self.R_)
         self.form_ = self._form()
         self.poles_, self.regulated_poles_, self.unregulated_ = loop_poles(disc, self.form_)

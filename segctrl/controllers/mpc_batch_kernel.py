@@ -23,7 +23,7 @@ import math
 import numba
 import numpy as np
 
-from segctrl.controllers.qp_batch import MAX_ITER, SOLVED, _solve_one
+from segctrl.controllers.qp_batch import MAX_ITER, SOLVED, solve_one
 
 __all__ = [
     "CODE_NAMES",
@@ -178,7 +178,7 @@ def mpc_qp(w: np.ndarray, u_prev: np.ndarray, first: bool, xs: np.ndarray, us: n
             lo[k] -= sh
             hi[k] -= sh
             start[k] = -1 if k >= r_eps else active[i, shift[k]]
-        st, it = _solve_one(C, M, S, z0, lo, hi, start, tol, max_iter, z, y, act_out)
+        st, it = solve_one(C, M, S, z0, lo, hi, start, tol, max_iter, z, y, act_out)
         iters[i] = it
         finite = True
         for j in range(nu):

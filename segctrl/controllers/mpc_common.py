@@ -539,7 +539,8 @@ class MPCBase(Controller):
 
         Runs one closed loop on the nonlinear plant (theta0 rad from rest, t_end s) to
         measure the per-step solve time against the sample period (median, p95, max, the
-        fraction of steps over dt: :func:`solve_time_budget`) and count fallbacks, then resets.
+        fraction of steps over dt: :func:`solve_time_budget`) and count fallbacks, then resets;
+        ``summary`` is the summary after that run (before the reset).
         """
         from segctrl.controllers.mpc_recovery import closed_loop
 
@@ -563,6 +564,7 @@ class MPCBase(Controller):
             "fallbacks": s["fallbacks"],
             "characterization_run": {"theta0": theta0, "t_end": t_end, "tipped": bool(tipped),
                                      "final_theta": float(states[-1, 2])},
+            "summary": s,  # the summary after this run, beside the times measured in it
         }
         self.reset()
         return out

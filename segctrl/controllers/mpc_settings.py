@@ -451,9 +451,9 @@ def check_holds_rider(settings: MPCSettings, params: Any) -> None:
     theta_ddot = b cos(phi) (a1 g tan(phi) - F_T) / D with phi = theta + beta: at a tilt theta
     the rider is held or brought back only if some admissible input gives
     F_T >= a1 g tan(theta - beta), i.e. theta <= atan(F_max / (a1 g)) (+ beta_max when the
-    MPC drives beta) -- :func:`segctrl.recovery.tilt_bound`. A balanced rider is one within
+    MPC drives beta) -- :func:`segctrl.balance.tilt_bound`. A balanced rider is one within
     the recovery criterion's band |theta| <= theta_band (0.05 rad,
-    :class:`segctrl.recovery.RecoveryCriterion`), or within the MPC's own soft bound
+    :data:`segctrl.balance.BALANCED_THETA_BAND`), or within the MPC's own soft bound
     ``theta_max`` if that is tighter: the limits must hold every such tilt. F_max is
     ``thrust_max``, tightened by ``slip_mu`` (M + Mu) g when set.
 
@@ -468,9 +468,9 @@ def check_holds_rider(settings: MPCSettings, params: Any) -> None:
     ControllerError
         Naming ``limits.thrust_max``, its value and the required minimum (N).
     """
-    from segctrl.recovery import RecoveryCriterion, tilt_bound
+    from segctrl.balance import BALANCED_THETA_BAND, tilt_bound
 
-    band = RecoveryCriterion().theta_band
+    band = BALANCED_THETA_BAND
     hold = min(float(settings.theta_max), band)
     drives_beta = "beta" in settings.inputs
     beta_part = float(settings.limits.beta_max) if drives_beta else 0.0

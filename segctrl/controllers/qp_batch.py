@@ -294,7 +294,7 @@ def _chol_delete(L: np.ndarray, q: int, j: int, x: np.ndarray) -> None:  # pragm
 
 
 @numba.njit(cache=True)
-def _solve_one(C: np.ndarray, M: np.ndarray, S: np.ndarray, z0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+def solve_one(C: np.ndarray, M: np.ndarray, S: np.ndarray, z0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                act: np.ndarray, tol: float, max_iter: int, z: np.ndarray, y: np.ndarray,
                act_out: np.ndarray) -> tuple[int, int]:  # pragma: no cover - compiled
     m, n = C.shape
@@ -453,6 +453,6 @@ def _solve_batch(C: np.ndarray, M: np.ndarray, S: np.ndarray, Z0: np.ndarray, LO
                  ACT: np.ndarray, tol: float, max_iter: int, Z: np.ndarray, Y: np.ndarray, ACT_OUT: np.ndarray,
                  ST: np.ndarray, IT: np.ndarray) -> None:  # pragma: no cover - compiled
     for b in range(Z0.shape[0]):
-        st, it = _solve_one(C, M, S, Z0[b], LO[b], HI[b], ACT[b], tol, max_iter, Z[b], Y[b], ACT_OUT[b])
+        st, it = solve_one(C, M, S, Z0[b], LO[b], HI[b], ACT[b], tol, max_iter, Z[b], Y[b], ACT_OUT[b])
         ST[b] = st
         IT[b] = it

@@ -42,7 +42,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController, _rebuild
+from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController, rebuild
 from segctrl.controllers.common import INPUT_SETS, as_limits, check_choice, check_dt, loop_poles, plant_model
 from segctrl.errors import ControllerError
 
@@ -264,7 +264,7 @@ class StateSpaceController(LinearController):
         if sys is not None and not isinstance(sys, SystemMatrices):
             params["system"] = SystemMatrices(np.array(sys.A), np.array(sys.B), np.array(sys.C), np.array(sys.D),
                                               float(sys.dt))
-        return (_rebuild, (type(self), params))
+        return (rebuild, (type(self), params))
 
     @classmethod
     def settings_from_table(cls, table: dict[str, Any], ctx: Any) -> dict[str, Any]:

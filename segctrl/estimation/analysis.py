@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.errors import ParameterError
+from segctrl.io import complex_list_json
 
 __all__ = ["output_feedback", "output_feedback_loop", "output_feedback_matrix"]
 
@@ -76,7 +77,7 @@ def output_feedback(loop: Any, model: Any, params: Any) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``closed_loop_poles`` ([re, im] pairs, z), ``stable``, ``margins`` (per driven input, the
+        ``closed_loop_poles`` (``{"re", "im"}`` objects, z), ``stable``, ``margins`` (per driven input, the
         :class:`~segctrl.analysis.margins.MarginsResult` dict), ``estimator``.
     """
     from segctrl.analysis import loop_margins
@@ -90,5 +91,5 @@ def output_feedback(loop: Any, model: Any, params: Any) -> dict[str, Any]:
     margins = {name: loop_margins(output_feedback_loop(model, C, D, form, ("F_T", "beta").index(name)),
                                   discrete_dt=form.dt).to_dict() for name in names}
     return {"estimator": loop.estimator.name,
-            "closed_loop_poles": [[float(p.real), float(p.imag)] for p in sorted(poles, key=lambda p: -abs(p))],
+            "closed_loop_poles": complex_list_json(sorted(poles, key=lambda p: -abs(p))),
             "stable": bool(np.max(np.abs(poles)) < 1.0), "margins": margins}

@@ -37,6 +37,7 @@ from segctrl.controllers.common import check_choice, check_number
 from segctrl.errors import ControllerError
 from segctrl.estimation.base import EstimatorForm, LinearEstimator
 from segctrl.estimation.common import design_inputs, fitted_channels
+from segctrl.io import complex_list_json
 
 __all__ = ["KalmanFilter", "augmented_model", "current_gain", "dlqe", "unobservable_modes"]
 
@@ -194,7 +195,7 @@ class KalmanFilter(LinearEstimator):
 
     def summary(self) -> dict[str, Any]:
         return {"estimator": self.name, "dt": self.dt, "form": self.form, "channels": list(self.channels_),
-                "poles": [[float(z.real), float(z.imag)] for z in self.poles_], "recovery": self.recovery}
+                "poles": complex_list_json(self.poles_), "recovery": self.recovery}
 
 
 def _kalman_form(Phi: NDArray[np.float64], Gam: NDArray[np.float64], Ca: NDArray[np.float64],

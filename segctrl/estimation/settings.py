@@ -123,34 +123,3 @@ def loop_from_design(design: Any, estimator: str | None = None) -> Any:
                               settings=settings)
     except (ControllerError, DesignError) as exc:
         raise ControllerError(f"{design.source}: [estimator] {name}: {exc}") from None
-
-
-def campaign_controllers(design: Any, controllers: list[Any] | None, estimators: list[str]) -> list[Any]:
-    """The ``controllers`` of a Monte Carlo campaign, each on every estimator in ``estimators``.
-
-    "none" keeps a controller as named (its results are those of the campaign without
-    estimators); any other estimator adds ``(label + "+" + estimator, loop)`` -- the controller on
-    that estimator and the design's sensors -- so the summaries come per estimator, on the same
-    samples (common random numbers).
-    """
-    from segctrl.robustness.campaign import resolve_controllers
-
-    names = controllers or ["design"]
-    out: list[Any] = []
-    spec = design.section("estimator")
-    for est in estimators:
-        if est not in ESTIMATOR_TYPES:
-            from segctrl.errors import suggest
-
-            raise ControllerError(f"estimator '{est}'{suggest(str(est), ESTIMATOR_TYPES)}: must be one of "
-                                  f"{', '.join(ESTIMATOR_TYPES)}")
-    for choice, name in zip(resolve_controllers(design, names), names, strict=True):
-        for est in estimators:
-            if est == "none":
-                out.append(name)
-                continue
-            settings = spec.settings if spec is not None and spec.type == est else {}
-            loop = with_estimator(choice.build(design.params), est, plant=design.params,
-                                  sensors=design.section("sensors"), settings=settings)
-            out.append((f"{choice.label}+{est}", loop))
-    return out

@@ -115,9 +115,9 @@ class PythonStepPolicy(Policy):
 
 def sil_scenarios() -> dict[str, Any]:
     """The report's tilt, push and ride scenarios (engine Scenario objects)."""
-    from segctrl.report.sections.responses import scenarios
+    from segctrl.simulate.named_scenarios import named_scenarios
 
-    report = scenarios()
+    report = named_scenarios()
     return {ours: report[theirs] for ours, theirs in SCENARIOS.items()}
 
 

@@ -172,8 +172,8 @@ def preflight(options: ReportOptions) -> None:
                    min(options.samples, options.nonlinear_samples), workers=max(1, options.workers))
 
 
-#: A partial folder older than this (s) belongs to a build that was killed (a build of the full
-#: report takes about a minute; the slowest measured, a few minutes).
+#: A partial folder older than this (s) belongs to a build that was killed: far longer than any
+#: build of the full report takes.
 STALE_PARTIAL_S: float = 6 * 3600.0
 
 

@@ -41,12 +41,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.design import Design, DesignContext, check_keys, get_number, parse_design
-from segctrl.errors import DesignError, ParameterError, SegctrlError
+from segctrl.errors import ControllerError, DesignError, ParameterError, SegctrlError, suggest
+from segctrl.estimation.registry import ESTIMATOR_TYPES, with_estimator
 from segctrl.robustness.sampling import SampleSet, column_names, draw_samples
 from segctrl.robustness.uncertainty import NOISE_KEYS, UncertaintySpec
 
-__all__ = ["METRIC_COLUMNS", "CampaignResult", "ControllerChoice", "MonteCarloSettings", "parse_montecarlo",
-           "resolve_controllers", "run_campaign", "run_task"]
+__all__ = [
+    "METRIC_COLUMNS",
+    "CampaignResult",
+    "ControllerChoice",
+    "MonteCarloSettings",
+    "campaign_controllers",
+    "estimator_entry",
+    "parse_montecarlo",
+    "resolve_controllers",
+    "run_campaign",
+    "run_task",
+]
 
 #: Per-run metrics stored for every (controller, sample): the engine's METRIC_NAMES, then the
 #: run's verdict (segctrl.simulate.verdict): ``runaway`` and ``ok`` (0/1).
@@ -223,8 +234,6 @@ def resolve_controllers(design: Design, names: Sequence[Any]) -> list[Controller
         elif name in CONTROLLER_TYPES:
             out.append(ControllerChoice(name, name))
         else:
-            from segctrl.errors import suggest
-
             valid = ["design", *CONTROLLER_TYPES]
             raise DesignError(f"controllers: unknown controller '{name}'{suggest(name, valid)}; valid: "
                               f"{', '.join(valid)}, or a design file PATH.toml")
@@ -388,22 +397,45 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
             "metrics": metrics, "elapsed_s": time.perf_counter() - t0}
 
 
+def campaign_controllers(design: Any, controllers: list[Any] | None, estimators: list[str]) -> list[Any]:
+    """The ``controllers`` of a Monte Carlo campaign, each on every estimator in ``estimators``.
+
+    "none" keeps a controller as named (its results are those of the campaign without
+    estimators); any other estimator adds ``(label + "+" + estimator, loop)`` -- the controller on
+    that estimator and the design's sensors -- so the summaries come per estimator, on the same
+    samples (common random numbers).
+    """
+    names = controllers or ["design"]
+    out: list[Any] = []
+    spec = design.section("estimator")
+    for est in estimators:
+        if est not in ESTIMATOR_TYPES:
+            raise ControllerError(f"estimator '{est}'{suggest(str(est), ESTIMATOR_TYPES)}: must be one of "
+                                  f"{', '.join(ESTIMATOR_TYPES)}")
+    for choice, name in zip(resolve_controllers(design, names), names, strict=True):
+        for est in estimators:
+            if est == "none":
+                out.append(name)
+                continue
+            settings = spec.settings if spec is not None and spec.type == est else {}
+            loop = with_estimator(choice.build(design.params), est, plant=design.params,
+                                  sensors=design.section("sensors"), settings=settings)
+            out.append((f"{choice.label}+{est}", loop))
+    return out
+
+
 def estimator_entry(design: Design, name: Any) -> Any:
     """A ``--controllers`` entry, with a label ``CONTROLLER+ESTIMATOR`` turned into its (label, loop) pair.
 
-    The pair is the one :func:`segctrl.estimation.settings.campaign_controllers` makes for a
+    The pair is the one :func:`campaign_controllers` makes for a
     campaign on estimators (the controller on that estimator and the design's sensors); any other
     entry is returned as it is.
     """
     if not isinstance(name, str) or "+" not in name:
         return name
     base, _, est = name.rpartition("+")
-    from segctrl.estimation.registry import ESTIMATOR_TYPES
-
     if not base or est not in ESTIMATOR_TYPES or est == "none":
         return name
-    from segctrl.estimation.settings import campaign_controllers
-
     return campaign_controllers(design, [base], [est])[0]
 
 

@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.errors import SegctrlError
+from segctrl.io import complex_json
 
 __all__ = ["FORMAT", "ResultStore", "StoreError", "jsonable"]
 
@@ -48,8 +49,9 @@ class StoreError(SegctrlError, ValueError):
 def jsonable(value: Any) -> Any:
     """A JSON-ready, comparable form of a controller parameter (numbers, arrays, dataclasses, ...).
 
-    Non-finite floats become "inf" / "-inf" / "nan", complex numbers ``[re, im]``, arrays
-    and tuples lists, dataclasses (TransporterParams, InputLimits, settings objects)
+    Non-finite floats become "inf" / "-inf" / "nan", complex numbers ``{"re", "im"}``
+    (:func:`segctrl.io.complex_json`), arrays and tuples lists, dataclasses (TransporterParams,
+    InputLimits, settings objects)
     ``{"__class__": name, field: value, ...}``, an object with ``get_params`` (a controller or an
     estimator inside a loop on sensors) ``{"__class__": "module:Class", param: value, ...}``;
     anything else its ``repr``.
@@ -62,7 +64,7 @@ def jsonable(value: Any) -> Any:
         v = float(value)
         return v if math.isfinite(v) else str(v)
     if isinstance(value, (complex, np.complexfloating)):
-        return [jsonable(value.real), jsonable(value.imag)]
+        return jsonable(complex_json(value))
     if isinstance(value, np.ndarray):
         return jsonable(value.tolist())
     if isinstance(value, (list, tuple)):

@@ -499,7 +499,7 @@ class StudioPage:
                                     "no poles or margins; the responses run on the sensors")
             return
         rep = of["report"]
-        zmax = max((abs(complex(*p)) for p in rep["closed_loop_poles"]), default=float("nan"))
+        zmax = max((abs(complex(p["re"], p["im"])) for p in rep["closed_loop_poles"]), default=float("nan"))
         self.of_margins.text = (
             f"<b>output feedback on the sensors</b> (estimator {est}; "
             f"{'stable' if rep['stable'] else 'UNSTABLE'}, max |z| = <span class='of-absz'>{_fmt(zmax, '.5f')}</span>"

@@ -11,15 +11,16 @@ The views are computed by the functions the command line and the report use, nev
 second implementation:
 
 - gains, closed-loop poles (the regulated loop marked) and margins: ``segctrl design``'s
-  :func:`segctrl.cli.design.design_report`;
+  analysis (:func:`segctrl.design_analysis.analyze_design`);
 - Bode and Nyquist: :func:`segctrl.analysis.frequency_response` of the loop broken at the
-  plant input (:func:`segctrl.analysis.input_loop`), on the report's frequency grid;
+  plant input (:func:`segctrl.analysis.input_loop`), on the report's frequency grid
+  (:func:`segctrl.analysis.bode_grid`);
 - with an ``[estimator]``, the loop on the sensors as ``segctrl design`` reports it under
   ``"output_feedback"`` (poles of controller and estimator, margins at the plant input with
   the estimator in the loop; :mod:`segctrl.studio.sensing`), and the responses run on the
   sensors through the estimator;
 - the nonlinear responses: the report's scenarios (0.2 rad tilt, 30 N push, the
-  0 -> 3 -> 5.5 m/s ride; :func:`segctrl.report.sections.responses.scenarios`) on the batch
+  0 -> 3 -> 5.5 m/s ride; :func:`segctrl.simulate.named_scenarios.named_scenarios`) on the batch
   engine (:func:`segctrl.simulate.closedloop.simulate_batch`; the MPCs are stepped run by
   run), each with its verdict (:mod:`segctrl.simulate.verdict`);
 - a quick Monte Carlo: the campaign's own sampling and chunk evaluation
@@ -41,9 +42,16 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.analysis import bode_grid, frequency_response, input_loop
+from segctrl.design_analysis import analyze_design
 from segctrl.errors import SegctrlError
+from segctrl.linearization import upright_closed_form
+from segctrl.simulate.named_scenarios import named_scenarios
+from segctrl.simulate.scenario import Scenario
 from segctrl.studio.blas import on_one_blas_thread
+from segctrl.studio.sensing import estimation_view, estimator_settings, output_feedback_views, sensor_settings
 from segctrl.studio.toml_text import dumps, value_text
+from segctrl.studio.views import poles_view
 
 __all__ = ["DEFAULT_DESIGN", "MC_NONLINEAR_SAMPLES", "MC_SAMPLES", "RESPONSE_SCENARIOS", "SaveError", "Setting",
            "StudioSession", "compare", "linear_views", "quick_montecarlo", "recompute", "responses",
@@ -263,7 +271,6 @@ class StudioSession:
             out.append(Setting(f"scenario.{key}", "int" if key != "noise_std" else "array", SCENARIO_DOCS[key],
                                value_text(scen[key]) if key in scen else ""))
         if self.estimator_type != "none":  # the estimator's settings and the sensors it is designed on
-            from segctrl.studio.sensing import estimator_settings, sensor_settings
 
             est = getattr(self.loop, "estimator", None)
             for key, kind, doc, value in estimator_settings(self.estimator_type, _table_of(self.doc, ["estimator"]),
@@ -377,20 +384,6 @@ class StudioSession:
 
 
 # ---------------------------------------------------------------------- views
-def _poles_list(poles: list[dict[str, float]], dt: float) -> dict[str, list[float]]:
-    from segctrl.report.sections.controllers import continuous_equivalent
-
-    z = np.array([complex(p["re"], p["im"]) for p in poles], dtype=complex)
-    with np.errstate(divide="ignore", invalid="ignore"):  # a pole at z = 0 has no s: NaN, not drawn
-        s = continuous_equivalent(z, dt) if z.size else np.zeros(0, dtype=complex)
-    return {"z_re": z.real.tolist(), "z_im": z.imag.tolist(), "s_re": s.real.tolist(), "s_im": s.imag.tolist()}
-
-
-def frequency_grid(dt: float, n: int = 400) -> np.ndarray:
-    """The report's Bode grid: 0.01 rad/s to just below the Nyquist frequency pi/dt."""
-    return np.logspace(-2, np.log10(0.999 * np.pi / dt), n)
-
-
 @on_one_blas_thread
 def linear_views(design: Any, controller: Any = None, loop: Any = None) -> dict[str, Any]:
     """Gains, poles, margins, Bode and Nyquist data of a design's controller, on its estimator.
@@ -412,8 +405,6 @@ def linear_views(design: Any, controller: Any = None, loop: Any = None) -> dict[
         loop, _ = _loop_of(design)
     of = None
     if loop is not None:
-        from segctrl.studio.sensing import output_feedback_views
-
         of = output_feedback_views(design, loop)
     return _with_output_feedback(views, of)
 
@@ -431,7 +422,7 @@ def state_feedback_views(design: Any, controller: Any = None) -> dict[str, Any]:
     """Gains, poles, margins, Bode and Nyquist data of a design's controller on the states.
 
     The gains, poles (all, and those of the regulated loop) and margins are
-    ``segctrl design``'s (:func:`segctrl.cli.design.design_report`), so the studio shows
+    ``segctrl design``'s (:func:`segctrl.design_analysis.analyze_design`), so the studio shows
     exactly what that command prints; ``bode`` / ``nyquist`` hold, per driven input, the
     frequency response of the loop broken there. An ``[estimator]`` is left out (see
     :func:`linear_views`).
@@ -444,22 +435,17 @@ def state_feedback_views(design: Any, controller: Any = None) -> dict[str, Any]:
         (input -> ``omega`` rad/s, ``mag_db``, ``phase_deg``) and ``nyquist`` (input ->
         ``re``, ``im``); the last four empty for a controller without a linear form.
     """
-    from segctrl.cli.design import design_report
-    from segctrl.linearization import upright_closed_form
-
-    rep = design_report(_without_estimator(design), controller=controller)
+    rep = analyze_design(_without_estimator(design), controller=controller).to_json()
     plant = upright_closed_form(design.params)
     ol = plant.poles()
     out: dict[str, Any] = {"report": rep, "open_loop_poles": {"re": ol.real.tolist(), "im": ol.imag.tolist()},
-                           "poles": _poles_list(rep.get("closed_loop_poles", []), rep["dt"]),
-                           "regulated_poles": _poles_list(rep.get("regulated_loop_poles", []), rep["dt"]),
+                           "poles": poles_view(rep.get("closed_loop_poles", []), rep["dt"]),
+                           "regulated_poles": poles_view(rep.get("regulated_loop_poles", []), rep["dt"]),
                            "bode": {}, "nyquist": {}}
     if not rep.get("linear") or not rep.get("feedback_inputs"):
         return out
-    from segctrl.analysis import frequency_response, input_loop
-
     form = (controller if controller is not None else _loop_of(design)[1]).linear_form()
-    w = frequency_grid(form.dt)
+    w = bode_grid(form.dt)
     for name in rep["feedback_inputs"]:
         L = input_loop(plant, form, name)
         Lw = frequency_response(L.A, L.B, L.C, L.D, w, dt=form.dt)
@@ -472,14 +458,11 @@ def state_feedback_views(design: Any, controller: Any = None) -> dict[str, Any]:
 
 def _response_scenarios(design: Any) -> dict[str, Any]:
     """The report's scenarios shown, with the design's sensor noise and delay."""
-    from segctrl.report.sections.responses import scenarios
-    from segctrl.simulate.scenario import Scenario
-
     sc = design.section("scenario")
     extra = {}
     if isinstance(sc, Scenario):
         extra = {"noise_std": sc.noise_std, "noise_seed": sc.noise_seed, "delay_steps": sc.delay_steps}
-    allsc = scenarios()
+    allsc = named_scenarios()
     return {name: allsc[name].replace(**extra) if extra else allsc[name] for name in RESPONSE_SCENARIOS}
 
 
@@ -491,8 +474,6 @@ def _run_view(res: Any, loop: Any) -> dict[str, Any]:
            "metrics": {k: res.metrics.get(k) for k in ("tipped", "time_upright", "max_abs_theta", "settling_time",
                                                        "peak_thrust", "peak_beta", "time_saturated")}}
     if loop.sensors() is not None:  # a run on sensors: what the estimator made of them
-        from segctrl.studio.sensing import estimation_view
-
         out.update(estimation_view(res, loop))
     return out
 
@@ -561,7 +542,6 @@ def recompute(design: Any, controller: Any = None, loop: Any = None, *,
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from segctrl.studio.sensing import output_feedback_views
 
     if loop is None:
         loop = controller if controller is not None and design.section("estimator") is None else _loop_of(design)[0]
@@ -663,7 +643,8 @@ def _headline(views: Mapping[str, Any], resp: Mapping[str, Any] | None) -> dict[
     of = rep.get("output_feedback")
     if of is not None:
         first: dict[str, Any] = next(iter(of["margins"].values()), {})
-        out["with the estimator: max |z|"] = max((abs(complex(*p)) for p in of["closed_loop_poles"]), default=None)
+        out["with the estimator: max |z|"] = max((abs(complex(p["re"], p["im"])) for p in of["closed_loop_poles"]),
+                                                 default=None)
         out["with the estimator: phase margin (deg)"] = first.get("phase_margin_deg")
         out["with the estimator: disk margin alpha"] = (first.get("disk_margin") or {}).get("alpha")
     if resp is not None:

@@ -22,7 +22,11 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.analysis import bode_grid, frequency_response
+from segctrl.estimation.analysis import output_feedback, output_feedback_loop
+from segctrl.linearization import upright_closed_form
 from segctrl.studio.blas import on_one_blas_thread
+from segctrl.studio.views import poles_view
 
 __all__ = ["ESTIMATOR_RANGES", "SENSOR_SETTINGS", "estimator_settings", "output_feedback_views",
            "sensor_settings", "uses_sensors"]
@@ -108,7 +112,7 @@ def output_feedback_views(design: Any, loop: Any) -> dict[str, Any] | None:
     dict or None
         None for a loop on the states. Otherwise ``estimator`` (its name), ``linear``; for a
         linear loop also ``report`` (``segctrl design --json``'s ``"output_feedback"``:
-        ``closed_loop_poles`` [re, im] pairs in z, ``stable``, ``margins`` per driven input),
+        ``closed_loop_poles`` ``{"re", "im"}`` objects in z, ``stable``, ``margins`` per driven input),
         ``poles`` (``z_re``, ``z_im``, ``s_re``, ``s_im``) and, per driven input, ``bode``
         (``omega`` rad/s, ``mag_db``, ``phase_deg``) and ``nyquist`` (``re``, ``im``) of the loop
         broken at that plant input with the estimator in the loop.
@@ -119,20 +123,15 @@ def output_feedback_views(design: Any, loop: Any) -> dict[str, Any] | None:
                            "bode": {}, "nyquist": {}}
     if not out["linear"]:
         return out
-    from segctrl.analysis import frequency_response
-    from segctrl.estimation.analysis import output_feedback, output_feedback_loop
-    from segctrl.linearization import upright_closed_form
-    from segctrl.studio.model import _poles_list, frequency_grid
-
     plant = upright_closed_form(design.params)
     rep = output_feedback(loop, plant, design.params)  # what segctrl design --json reports
     form = loop.linear_form()
     out["report"] = rep
-    out["poles"] = _poles_list([{"re": re, "im": im} for re, im in rep["closed_loop_poles"]], form.dt)
+    out["poles"] = poles_view(rep["closed_loop_poles"], form.dt)
     # the loop the margins are computed on, broken at each driven input
     beta = float(getattr(loop.estimator, "beta", 0.0))
     C, D, _ = loop.sensors().linear_output(plant, design.params.gravity, theta_star=-beta)
-    w = frequency_grid(form.dt)
+    w = bode_grid(form.dt)
     for name in rep["margins"]:
         L = output_feedback_loop(plant, C, D, form, ("F_T", "beta").index(name))
         Lw = frequency_response(L.A, L.B, L.C, L.D, w, dt=form.dt)

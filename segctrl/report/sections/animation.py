@@ -8,7 +8,7 @@ from segctrl.report.document import Section, SectionUnavailable
 
 __all__ = ["ANIMATION_SCENARIO", "animation_section"]
 
-#: The animated scenario (one of segctrl.report.sections.responses.scenarios()).
+#: The animated scenario (one of segctrl.simulate.named_scenarios.named_scenarios()).
 ANIMATION_SCENARIO = "ride"
 #: Feedback controller shown beside the open loop: the first of these that was built.
 PREFERENCE = ("lqi", "pid_cascade", "lqr", "mpc_nonlinear", "mpc_linear", "pid_beta")

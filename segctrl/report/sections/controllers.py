@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.analysis import bode_grid, continuous_equivalent
 from segctrl.report.catalog import ControllerEntry, controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Failed, Section, SectionUnavailable, Table, Unavailable
@@ -167,17 +168,6 @@ def _part_poles(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     sec.summary["unregulated_states"] = list(dropped)
 
 
-def continuous_equivalent(z: Any, dt: float) -> np.ndarray:
-    """s = ln(z)/dt (rad/s) of discrete poles; a pole at z = 0 maps to -inf."""
-    z = np.asarray(z, dtype=complex)
-    with np.errstate(divide="ignore"):
-        return np.log(z) / dt
-
-
-def _grid(dt: float) -> np.ndarray:
-    return np.logspace(-2, np.log10(0.999 * np.pi / dt), 500)
-
-
 def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     from segctrl.analysis import frequency_response, input_loop, loop_margins
     from segctrl.plotting.freq import plot_bode, plot_nyquist
@@ -207,7 +197,7 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
         rows.append([name, m["gain_margin_db"], m["gain_margin_lower_db"], m["gain_margin_upper_db"],
                      m["phase_margin_deg"], m["gain_crossover_rad_s"], disk["alpha"], disk["gain_margin_db"],
                      disk["phase_margin_deg"], m["delay_margin_s"], m["Ms"], m["Mt"], m["closed_loop_stable"]])
-        w = _grid(form.dt)
+        w = bode_grid(form.dt)
         Lw = frequency_response(L.A, L.B, L.C, L.D, w, dt=form.dt)
         sec.add(ctx.figure(plot_bode(w, Lw, m, dt=form.dt, title=f"{e.label}: loop broken at {name}"),
                            f"bode_{e.key}_{name}", f"{e.label}: Bode plot of the loop broken at the plant input "
@@ -237,7 +227,7 @@ def _part_gang(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     if not names:
         raise SectionUnavailable(f"{e.label} has no feedback: there is no loop")
     delay = analysis_settings(e.design).delay
-    g = loop_gang_of_four(_plant(e), form, names[0], "theta", _grid(form.dt), delay=delay)
+    g = loop_gang_of_four(_plant(e), form, names[0], "theta", bode_grid(form.dt), delay=delay)
     unit = "N" if names[0] == "F_T" else "rad"
     units = {"PS": f"rad/{unit}", "CS": f"{unit}/rad"}
     sec.add(ctx.figure(plot_gang_of_four(g.omega, g.responses, g.peaks, units=units, dt=form.dt,

@@ -29,25 +29,21 @@ __all__ = ["BATCHED_SAMPLE_BUDGET", "SAMPLE_BUDGETS", "STEPPED_SAMPLE_BUDGET", "
            "montecarlo_section", "prefetch_kernels", "start_campaign", "warm_kernels"]
 
 #: Monte Carlo samples of a controller stepped run by run (no linear form, no batch policy: e.g.
-#: the nonlinear MPC with IPOPT) when ``nonlinear_samples`` is not given: at about 1 s of CPU per 10 s sample,
-#: what fits the default report's 60 s on 2 cores beside everything else. A fixed count, not a
-#: time limit, so that the results do not depend on the machine or the number of workers.
+#: the nonlinear MPC with IPOPT) when ``nonlinear_samples`` is not given: what the default
+#: report's time budget (``benchmarks/report.py``) allows beside everything else. A fixed count,
+#: not a time limit, so that the results do not depend on the machine or the number of workers.
 STEPPED_SAMPLE_BUDGET = 20
 #: Monte Carlo samples of a controller the engine steps a chunk at a time (the linear MPC: its QP
-#: by the compiled active-set method, about 5 ms of CPU per 10 s sample) when ``nonlinear_samples``
-#: is not given: all 1,000, as every linear controller (with OSQP per run, about 28 ms per sample,
-#: they took the default report to 66 s on 2 cores). A fixed count, like :data:`STEPPED_SAMPLE_BUDGET`.
+#: by the compiled active-set method) when ``nonlinear_samples`` is not given: all 1,000, as every
+#: linear controller. A fixed count, like :data:`STEPPED_SAMPLE_BUDGET`.
 BATCHED_SAMPLE_BUDGET = 1000
 #: Monte Carlo samples of the batched controllers (by ``name``) with a budget of their own when
 #: ``nonlinear_samples`` is not given, before :data:`BATCHED_SAMPLE_BUDGET` and
 #: :data:`STEPPED_SAMPLE_BUDGET`: the nonlinear MPC, batched
-#: (:mod:`segctrl.controllers.mpc_nonlinear_batch`) at about 20-27 ms of CPU per 10 s sample.
-#: All 1,000, as every other controller: measured with ``benchmarks/report.py --cold`` (an
-#: empty numba cache, as a fresh clone), the default report with all 1,000 of its samples took
-#: 35.6 and 36.7 s on 2 cores (69-71 s of CPU; 33.8 s from a fresh clone). Kept as its own entry so that a slower
-#: controller of this kind can be given a smaller fixed count (a count, not a time limit: the
-#: results do not depend on the machine).
-SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": 1000}
+#: (:mod:`segctrl.controllers.mpc_nonlinear_batch`), dearer per sample than the linear MPC, runs
+#: the batched budget too. Kept as its own entry so that a slower controller of this kind can be
+#: given a smaller fixed count (a count, not a time limit: the results do not depend on the machine).
+SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": BATCHED_SAMPLE_BUDGET}
 
 
 def _batched(controller: Any) -> bool:
@@ -190,8 +186,7 @@ def warm_kernels(design_text: str, source: str, name: str, choice: Any) -> None:
 def prefetch_kernels(ctx: ReportContext) -> None:
     """Submit one :func:`warm_kernels` job per batched controller of the campaign, first of
     the build's background jobs: on a fresh install the workers compile different
-    controllers' kernels side by side (about 4 s of CPU for the linear MPC's, 6 s for the
-    nonlinear MPC's) instead of every worker compiling every one."""
+    controllers' kernels side by side instead of every worker compiling every one."""
     if ctx.background is None:
         return
     try:

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.controllers.open_loop import REPORT_THRUST
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, Table
 
@@ -197,9 +198,10 @@ def table2_section(ctx: ReportContext) -> Section:
     f_star = float(equilibrium_thrust(TABLE2_BETA, p, linear=True))
     sec.add(ctx.figure(plot_table2(rows, f_star), "table2",
                        "Table 2, report (circles) vs segctrl (crosses): tip distance and time vs thrust error"))
-    best = simulate_open_loop(p, thrust=86.07374, beta=TABLE2_BETA, model="linear", n_points=600)
+    best = simulate_open_loop(p, thrust=REPORT_THRUST, beta=TABLE2_BETA, model="linear", n_points=600)
     sec.add(ctx.figure(plot_open_loop(best), "openloop_best",
-                       "The report's best setting, F_T = 86.07374 N, beta = 0.1 rad (its Figure 16), linear model"))
+                       f"The report's best setting, F_T = {REPORT_THRUST:.5f} N, beta = 0.1 rad (its Figure 16), "
+                       "linear model"))
     sec.summary.update({"rows": [r.to_dict() for r in rows], "rows_ok": n_ok, "rows_total": len(rows),
                         "all_ok": n_ok == len(rows), "max_rel_x": worst_x, "max_abs_d_time": worst_t,
                         "equilibrium_thrust_linear": f_star})
@@ -252,10 +254,6 @@ def sensitivity_section(ctx: ReportContext) -> Section:
     sec.part("The open loop on the linear model and on the nonlinear plant", lambda: _two_models(ctx, sec),
              strict=ctx.options.strict)
     return sec
-
-
-#: The report's open-loop setting (its Table 2 best row and Figure 16).
-REPORT_THRUST = 86.07374
 
 
 def open_loop_on_both_models(params: Any, thrust: float = REPORT_THRUST, beta: float = TASK_BETA,
@@ -366,10 +364,10 @@ def _tuned(ctx: ReportContext, sec: Section) -> None:
         ["law's thrust (N)", f"{d['law_thrust']:.12f}"], ["dx_tip/dF (m/N)", f"{pr['dx_dF_m_per_N']:.5g}"],
         ["thrust precision (N)", f"{pr['thrust_N']:.2g}"], ["tip-x precision (m)", f"{pr['tip_x_m']:.2g}"],
         ["simulations", d["evaluations"]],
-        ["report's 86.07374 N minus tuned (N)", f"{86.07374 - d['thrust']:+.3e}"],
+        [f"report's {REPORT_THRUST:.5f} N minus tuned (N)", f"{REPORT_THRUST - d['thrust']:+.3e}"],
     ], caption=f"Tuned thrust for the report's Task: {TASK_DISTANCE:g} m before tipping at beta = {TASK_BETA} rad, "
                "linear model (segctrl.analysis.tune_thrust, Brent on the simulator)"))
     sec.text(f"The report's five decimals (1e-5 N) move the tip by {abs(pr['dx_dF_m_per_N']) * 1e-5:.3f} m: "
-             f"its 86.07374 N is {86.07374 - d['thrust']:+.2e} N from the thrust that gives exactly "
+             f"its {REPORT_THRUST:.5f} N is {REPORT_THRUST - d['thrust']:+.2e} N from the thrust that gives exactly "
              f"{TASK_DISTANCE:g} m.")
     sec.summary["tuned_thrust"] = d

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.controllers.open_loop import REPORT_BETA, REPORT_THRUST
 from segctrl.report.catalog import controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable, thrust_text
@@ -271,11 +272,12 @@ def conclusion_section(ctx: ReportContext) -> Section:
                      f"errors double every {math.log(2.0) / lam:.3f} s"])
     t2 = sections.get("table2")
     if t2 is not None and "rows" in t2.summary:
-        best = next((r for r in t2.summary["rows"] if r["thrust"] == 86.07374), None)
+        best = next((r for r in t2.summary["rows"] if r["thrust"] == REPORT_THRUST), None)
         rows.append(["Table 2 reproduced", f"{t2.summary['rows_ok']}/{t2.summary['rows_total']} rows",
                      f"largest tip-distance difference {100 * t2.summary['max_rel_x']:.2f} %"])
         if best is not None:
-            rows.append(["report's best open loop (86.07374 N, 0.1 rad), linear model", f"tips at {best['time']:.2f} s",
+            rows.append([f"report's best open loop ({REPORT_THRUST:.5f} N, {REPORT_BETA:g} rad), linear model",
+                         f"tips at {best['time']:.2f} s",
                          f"after {best['x']:.2f} m ({best['direction']})"])
     sens = sections.get("sensitivity")
     if sens is not None and "fitted_dt_per_efold" in sens.summary:

@@ -14,8 +14,8 @@ sub-grid of 19; ``fast``: 20 steps and 9), well under a second per controller. A
 without a linear form (the MPCs) is searched on the build's worker processes when it has
 them, 6 steps and 3 bisections (10-11 runs per kind, resolution ~0.016 rad and ~42 N;
 ``fast``: 5 steps and 2 bisections, 8-9 runs), each round of probes in one batch call where
-the engine batches it (:func:`segctrl.recovery.evaluate`; the MPCs on the ideal plant, about
-1 s of CPU for the linear MPC's two searches instead of 13 s run by run), else one probe at a time.
+the engine batches it (:func:`segctrl.recovery.evaluate`; the MPCs on the ideal plant), else one
+probe at a time.
 
 The tilt grid ends one step past the dynamic bound ``atan(F_max/(a1 g))`` (+ ``beta_max``
 with the lean), beyond which no admissible input can bring the rider back: see

@@ -1,10 +1,8 @@
 """Parts of a controller section that run the closed-loop engine on the nonlinear plant.
 
-The scenarios are the report's, the same for every controller, each 16 s long:
-
-- small-signal steps: a 1 m/s speed-command step, and a 30 N push for 0.2 s;
-- large nonlinear runs with the actuator limits drawn: recovery from a 0.2 rad tilt,
-  and a ride 0 -> 3 -> 5.5 m/s (the S Max tops out near 20 km/h) with a 120 N push.
+The scenarios are the named ones of :mod:`segctrl.simulate.named_scenarios`, the same for
+every controller, each 16 s long: two small-signal steps (speed command, push) and two large
+nonlinear runs drawn with the actuator limits (0.2 rad tilt, the 0 -> 3 -> 5.5 m/s ride).
 
 A linear controller runs all four in one call of the batch engine; a nonlinear one
 (the MPCs) runs them one by one, so that its per-step solve times are recorded (on the
@@ -21,12 +19,23 @@ import numpy as np
 from segctrl.report.catalog import ControllerEntry
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table
+from segctrl.simulate.named_scenarios import SCENARIO_LABELS, T_END, named_scenarios
 
-__all__ = ["METRIC_COLUMNS", "T_END", "controller_runs", "factory_for", "plant_for", "prefetch_runs",
-           "responses_part", "run_dict", "run_verdict", "scenarios", "solve_times_part", "stepped_run"]
+__all__ = [
+    "METRIC_COLUMNS",
+    "T_END",
+    "controller_runs",
+    "factory_for",
+    "plant_for",
+    "prefetch_runs",
+    "responses_part",
+    "run_dict",
+    "run_verdict",
+    "slip_params_of",
+    "solve_times_part",
+    "stepped_run",
+]
 
-#: Length of every report scenario (s).
-T_END = 16.0
 #: The step-response figures show the first seconds only.
 STEP_WINDOW = 6.0
 
@@ -38,27 +47,8 @@ METRIC_COLUMNS = (
 )
 
 
-def scenarios() -> dict[str, Any]:
-    """The report's named scenarios (engine Scenario objects)."""
-    from segctrl.simulate.closedloop import Push, Scenario
-    return {
-        "speed_step": Scenario(t_end=T_END, speed_command=[(0.0, 0.0), (0.5, 1.0)]),
-        "push_step": Scenario(t_end=T_END, pushes=(Push(30.0, 0.2, 0.5),)),
-        "tilt": Scenario(t_end=T_END, theta0=0.2),
-        "ride": Scenario(t_end=T_END, speed_command=[(0.0, 0.0), (1.0, 3.0), (7.0, 5.5)],
-                         pushes=(Push(120.0, 0.3, 12.0),)),
-    }
-
-
-SCENARIO_LABELS = {
-    "speed_step": "speed command step 0 -> 1 m/s at 0.5 s",
-    "push_step": "push 30 N for 0.2 s at 0.5 s",
-    "tilt": "from theta0 = 0.2 rad, at rest",
-    "ride": "ride 0 -> 3 m/s (1 s) -> 5.5 m/s (7 s), push 120 N x 0.3 s at 12 s",
-}
-
-
-def _slip_params(ctx: ReportContext) -> Any:
+def slip_params_of(ctx: ReportContext) -> Any:
+    """The slip plant's parameters of the report's design (its ``[plant]`` table)."""
     from segctrl.plant.registry import plant_spec
     return plant_spec(ctx.design).slip
 
@@ -68,7 +58,7 @@ def plant_for(ctx: ReportContext, params: Any) -> Any:
     if ctx.options.plant == "ideal":
         return None
     from segctrl.plant.registry import make_plant
-    return make_plant("slip", params, _slip_params(ctx))
+    return make_plant("slip", params, slip_params_of(ctx))
 
 
 def factory_for(ctx: ReportContext) -> Any:
@@ -76,7 +66,7 @@ def factory_for(ctx: ReportContext) -> Any:
     if ctx.options.plant == "ideal":
         return None
     from segctrl.plant.registry import plant_factory
-    return plant_factory("slip", _slip_params(ctx))
+    return plant_factory("slip", slip_params_of(ctx))
 
 
 def run_dict(label: str, res: Any) -> dict[str, Any]:
@@ -89,7 +79,7 @@ def stepped_run(controller: Any, params: Any, name: str, plant: Any = None) -> t
     """One report scenario, stepped: (ClosedLoopResult, solve times ms, controller summary after it)."""
     from segctrl.simulate.closedloop import simulate
     controller.reset()
-    res = simulate(controller, params, scenarios()[name], plant=plant)
+    res = simulate(controller, params, named_scenarios()[name], plant=plant)
     times = np.asarray(list(getattr(controller, "solve_times_", []) or []), dtype=float) * 1e3
     return res, times, controller.summary()
 
@@ -131,7 +121,7 @@ def prefetch_runs(ctx: ReportContext, e: ControllerEntry) -> None:
     """Submit a stepped controller's scenario runs to the build's workers (the plant travels with them)."""
     from segctrl.report.background import Gathered
 
-    parts = submit_per_key(ctx, e, stepped_run_job, scenarios())
+    parts = submit_per_key(ctx, e, stepped_run_job, named_scenarios())
     if parts is None:
         return
     ctx.cache[f"runs:{e.key}"] = Gathered(parts, _runs_of)
@@ -142,7 +132,7 @@ def controller_runs(ctx: ReportContext, e: ControllerEntry) -> dict[str, tuple[A
     """Every report scenario for one controller: name -> (ClosedLoopResult, solve times ms)."""
     def go() -> dict[str, tuple[Any, np.ndarray]]:
         from segctrl.simulate.closedloop import simulate_batch
-        scen = scenarios()
+        scen = named_scenarios()
         plant = plant_for(ctx, e.params)
         linear = e.controller.linear_form() is not None if hasattr(e.controller, "linear_form") else False
         if linear and plant is None:

@@ -34,9 +34,8 @@ __all__ = ["LINEAR_MC", "RIDE_GYRO_BIAS", "STEPPED_MC_SAMPLES", "prefetch_sensin
 RIDE_GYRO_BIAS = float(np.deg2rad(1.0))
 #: The linear estimators of the section's Monte Carlo (beside the full state), in the batch kernel.
 LINEAR_MC = ("complementary", "kalman")
-#: Monte Carlo samples of the stepped estimators (:data:`STEPPED`): about 0.3 s of CPU per 10 s
-#: sample, what fits the default report's time budget beside the MPCs. A fixed count, so that
-#: the results do not depend on the machine.
+#: Monte Carlo samples of the stepped estimators (:data:`STEPPED`): what fits the default report's
+#: time budget beside the MPCs. A fixed count, so that the results do not depend on the machine.
 STEPPED_MC_SAMPLES = 10
 RIDE_ESTIMATORS = ("first_order", "complementary", "kalman", "ekf")
 #: The stepped estimators, whose ride runs on the build's worker processes when it has them.
@@ -73,8 +72,8 @@ def stepped_campaign(design_text: str, source: str, name: str, samples: int, see
     """The campaign design's controller on each stepped estimator (:data:`STEPPED`), run by run on
     the first ``samples`` samples (the same samples as the linear estimators'): label -> summary."""
     from segctrl.design import parse_design
-    from segctrl.estimation.settings import campaign_controllers
     from segctrl.robustness import run_campaign
+    from segctrl.robustness.campaign import campaign_controllers
 
     design = parse_design(design_text, source=source, name=name)
     names = campaign_controllers(design, ["design"], list(STEPPED))
@@ -102,14 +101,14 @@ def ride_estimation(estimators: tuple[str, ...] = RIDE_ESTIMATORS) -> dict[str, 
     from segctrl.controllers.registry import controller_from_design
     from segctrl.estimation import with_estimator
     from segctrl.estimation.replay import accelerometer_tilt, error_metrics, sampled_estimates
-    from segctrl.report.sections.responses import scenarios
     from segctrl.sensors import SensorSet
     from segctrl.simulate.closedloop import simulate, simulate_batch
+    from segctrl.simulate.named_scenarios import named_scenarios
 
     d = _design("lqi_speed")
     ctrl = controller_from_design(d)
     sensors = SensorSet().with_gyro_bias(RIDE_GYRO_BIAS)
-    ride = scenarios()["ride"]
+    ride = named_scenarios()["ride"]
     out: dict[str, dict[str, Any]] = {}
     for name in estimators:
         loop = with_estimator(ctrl, name, plant=d.params, sensors=sensors)
@@ -169,9 +168,9 @@ def _margins() -> list[dict[str, Any]]:
 
 
 def _montecarlo(ctx: ReportContext) -> dict[str, Any]:
-    from segctrl.estimation.settings import campaign_controllers
     from segctrl.report.sections.montecarlo import campaign_design
     from segctrl.robustness import run_campaign
+    from segctrl.robustness.campaign import campaign_controllers
 
     design = campaign_design(ctx)
     n = int(ctx.options.samples)

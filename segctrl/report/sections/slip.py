@@ -17,9 +17,9 @@ def slip_section(ctx: ReportContext) -> list[Section]:
         return []
     from segctrl.plant.slip import SLIP_SPEED_THRESHOLD as threshold
     from segctrl.plant.slip_params import SLIP_PARAMETER_DOCS as docs
-    from segctrl.report.sections.responses import SCENARIO_LABELS, _slip_params, controller_runs
+    from segctrl.report.sections.responses import SCENARIO_LABELS, controller_runs, slip_params_of
     sec = Section("slip", "The slip plant: wheel slip in the closed loops")
-    q = _slip_params(ctx)
+    q = slip_params_of(ctx)
     values = q.to_dict()
     sec.add(Table(["parameter", "value", "unit", "meaning"],
                   [[k, values.get(k), unit, meaning] for k, (unit, meaning) in docs.items()],
