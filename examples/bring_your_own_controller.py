@@ -25,10 +25,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from segctrl.cli import main
-from segctrl.cli.design import design_report
 from segctrl.controllers import controller_from_design
 from segctrl.controllers.statespace import StateSpaceController
 from segctrl.design import load_design
+from segctrl.design_analysis import analyze_design
 from segctrl.linearization import upright_closed_form
 from segctrl.simulate.closedloop import Push, Scenario, simulate
 
@@ -61,9 +61,9 @@ np.savez(out / "lqg.npz", Ac=lqg.A, Bc=lqg.B, Cc=lqg.C, Dc=lqg.D, dt=DT)
 (out / "lqg.toml").write_text('name = "lqg"\ndescription = "python-control dlqr + dlqe (x, theta measured)"\n\n'
                               '[controller]\ntype = "statespace"\nfile = "lqg.npz"\ndrives = "F_T"\n'
                               'stable = true\n', encoding="utf-8")
-rep = design_report(load_design(out / "lqg.toml"))
-m = rep["margins"]
-print(f"segctrl design lqg.toml: stable {rep['stable']}, phase margin {m['phase_margin_deg']:.1f} deg, "
+rep = analyze_design(load_design(out / "lqg.toml"))
+m = rep.margins
+print(f"segctrl design lqg.toml: stable {rep.stable}, phase margin {m['phase_margin_deg']:.1f} deg, "
       f"gain margin {m['gain_margin_db']:.1f} dB, delay margin {m['delay_margin_s']:.3f} s")
 
 scenario = Scenario(t_end=5.0 if QUICK else 20.0, theta0=0.1, pushes=(Push(100.0, 0.2, 2.0),))
