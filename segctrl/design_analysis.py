@@ -167,7 +167,7 @@ class DesignAnalysis:
         return out
 
 
-def _largest_first(poles: NDArray[np.complex128]) -> NDArray[np.complex128]:
+def _largest_first(poles: Any) -> NDArray[np.complex128]:
     """Poles by decreasing modulus, ties by increasing imaginary part."""
     poles = np.asarray(poles, dtype=complex)
     return poles[np.lexsort((poles.imag, -np.abs(poles)))]

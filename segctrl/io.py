@@ -143,8 +143,8 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def complex_json(value: complex) -> dict[str, float]:
-    """The one JSON form of a complex number in every output: ``{"re": .., "im": ..}`` (floats)."""
+def complex_json(value: Any) -> dict[str, float]:
+    """The one JSON form of a complex number (python or numpy) in every output: ``{"re": .., "im": ..}``."""
     return {"re": float(value.real), "im": float(value.imag)}
 
 
