@@ -78,9 +78,6 @@ PENDING: tuple[Pending, ...] = (
             edges=frozenset({("segctrl.params", "segctrl.plant.slip_params")})),
     Pending("the ideal plant builds the engine's batch right-hand side (plant/ideal -> simulate/kernel)",
             edges=frozenset({("segctrl.plant.ideal", "segctrl.simulate.kernel")})),
-    Pending("the float and the fixed C writers import each other (export/c_float <-> export/c_linear)",
-            edges=frozenset({("segctrl.export.c_float", "segctrl.export.c_linear"),
-                             ("segctrl.export.c_linear", "segctrl.export.c_float")})),
     Pending("the MPCs' recovery wrappers run the recovery study from the controllers' layer "
             "(controllers/mpc_recovery -> recovery, simulate)",
             edges=frozenset({("segctrl.controllers.mpc_recovery", "segctrl.recovery"),
