@@ -29,7 +29,7 @@ from segctrl.controllers.registry import controller_from_design
 from segctrl.estimation.analysis import output_feedback
 from segctrl.estimation.settings import loop_from_design
 from segctrl.io import complex_list_json
-from segctrl.linearization import upright_closed_form
+from segctrl.linearization import design_linear_model
 
 __all__ = ["DelayAnalysis", "DesignAnalysis", "analyze_design"]
 
@@ -229,7 +229,7 @@ def analyze_design(design: Any, delay: float | None = None, controller: Any = No
         run_summary = extras.pop("summary", None)
         return DesignAnalysis(**head, summary=run_summary if run_summary is not None else summary,
                               linear=False, extras=extras)
-    plant = upright_closed_form(design.params)
+    plant = design_linear_model(design)  # the closed form of eqs. 3-4, or a user plant's linearization
     poles = _largest_first(np.asarray(closed_loop_poles(plant, form).poles))
     names = driven_inputs(form)
     margins = _margins(plant, form, names, head["delays"].analysis_delay_s)

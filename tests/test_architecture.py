@@ -74,10 +74,6 @@ class Pending:
 
 #: The known violations, each to be struck out when fixed (the list only shrinks).
 PENDING: tuple[Pending, ...] = (
-    Pending("the parameters read the slip plant's parameters (params <-> plant/slip_params)",
-            edges=frozenset({("segctrl.params", "segctrl.plant.slip_params")})),
-    Pending("the ideal plant builds the engine's batch right-hand side (plant/ideal -> simulate/kernel)",
-            edges=frozenset({("segctrl.plant.ideal", "segctrl.simulate.kernel")})),
     Pending("the MPCs' recovery wrappers run the recovery study from the controllers' layer "
             "(controllers/mpc_recovery -> recovery, simulate)",
             edges=frozenset({("segctrl.controllers.mpc_recovery", "segctrl.recovery"),

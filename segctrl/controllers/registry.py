@@ -59,7 +59,8 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
     design : Design
         A parsed design file with a ``[controller]`` table.
     model : TransporterParams or LinearModel, optional
-        The plant to design for; the design's transporter if omitted.
+        The plant to design for; the design model of the design's plant if omitted
+        (:func:`~segctrl.linearization.design_model`: its transporter for the shipped plants).
 
     Returns
     -------
@@ -75,7 +76,12 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
     if spec is None:
         raise ControllerError(f"{design.source}: no [controller] table; add one with type = one of "
                               f"{', '.join(CONTROLLER_TYPES)}")
+    if model is None:
+        # the linearization layer sits above the controllers' module-level imports (CONTRIBUTING.md)
+        from segctrl.linearization import design_model
+
+        model = design_model(design)
     try:
-        return spec.build(design.params if model is None else model)
+        return spec.build(model)
     except ControllerError as exc:
         raise ControllerError(f"{design.source}: [controller] {exc}") from None

@@ -45,7 +45,7 @@ import numpy as np
 from segctrl.analysis import bode_grid, frequency_response, input_loop
 from segctrl.design_analysis import analyze_design
 from segctrl.errors import SegctrlError
-from segctrl.linearization import upright_closed_form
+from segctrl.linearization import design_linear_model
 from segctrl.simulate.named_scenarios import named_scenarios
 from segctrl.simulate.scenario import Scenario
 from segctrl.studio.blas import on_one_blas_thread
@@ -436,7 +436,7 @@ def state_feedback_views(design: Any, controller: Any = None) -> dict[str, Any]:
         ``re``, ``im``); the last four empty for a controller without a linear form.
     """
     rep = analyze_design(_without_estimator(design), controller=controller).to_json()
-    plant = upright_closed_form(design.params)
+    plant = design_linear_model(design)
     ol = plant.poles()
     out: dict[str, Any] = {"report": rep, "open_loop_poles": {"re": ol.real.tolist(), "im": ol.imag.tolist()},
                            "poles": poles_view(rep.get("closed_loop_poles", []), rep["dt"]),

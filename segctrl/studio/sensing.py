@@ -24,7 +24,7 @@ import numpy as np
 
 from segctrl.analysis import bode_grid, frequency_response
 from segctrl.estimation.analysis import output_feedback, output_feedback_loop
-from segctrl.linearization import upright_closed_form
+from segctrl.linearization import design_linear_model
 from segctrl.studio.blas import on_one_blas_thread
 from segctrl.studio.views import poles_view
 
@@ -123,7 +123,7 @@ def output_feedback_views(design: Any, loop: Any) -> dict[str, Any] | None:
                            "bode": {}, "nyquist": {}}
     if not out["linear"]:
         return out
-    plant = upright_closed_form(design.params)
+    plant = design_linear_model(design)
     rep = output_feedback(loop, plant, design.params)  # what segctrl design --json reports
     form = loop.linear_form()
     out["report"] = rep

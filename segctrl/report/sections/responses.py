@@ -50,7 +50,7 @@ METRIC_COLUMNS = (
 def slip_params_of(ctx: ReportContext) -> Any:
     """The slip plant's parameters of the report's design (its ``[plant]`` table)."""
     from segctrl.plant.registry import plant_spec
-    return plant_spec(ctx.design).slip
+    return plant_spec(ctx.design).params_for("slip")
 
 
 def plant_for(ctx: ReportContext, params: Any) -> Any:
