@@ -79,10 +79,6 @@ PENDING: tuple[Pending, ...] = (
             edges=frozenset({("segctrl.controllers.mpc_recovery", "segctrl.recovery"),
                              ("segctrl.controllers.mpc_recovery", "segctrl.simulate.closedloop"),
                              ("segctrl.controllers.mpc_recovery", "segctrl.simulate.scenario")})),
-    Pending("the nonlinear MPC's C reads the linear MPC's array writer (export/c_nmpc -> c_mpc._array)",
-            private=frozenset({("segctrl.export.c_nmpc", "segctrl.export.c_mpc:_array")})),
-    Pending("the batched nonlinear MPC reads the ideal plant's constants (plant/ideal._constants)",
-            private=frozenset({("segctrl.controllers.mpc_nonlinear_batch", "segctrl.plant.ideal:_constants")})),
 )
 PENDING_EDGES = frozenset(e for p in PENDING for e in p.edges)
 PENDING_PRIVATE = frozenset(e for p in PENDING for e in p.private)
