@@ -14,8 +14,8 @@ from typing import Any
 
 import pytest
 
-from segctrl.controllers.base import LIMIT_CONSTRAINTS, InputLimits
 from segctrl.controllers.common import COMMON_CONSTRAINTS
+from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS, InputLimits
 from segctrl.controllers.registry import CONTROLLER_TYPES, controller_class
 from segctrl.controllers.settings import COMMON_SETTINGS, parse_controller_table
 from segctrl.design import DesignContext

@@ -11,8 +11,8 @@ pytest.importorskip("bokeh", reason="the studio extra is not installed: pip inst
 from bokeh.document import Document
 from bokeh.models import Checkbox, Legend, Select, Spinner, TextInput
 
-from segctrl.controllers.base import LIMIT_CONSTRAINTS
 from segctrl.controllers.common import INPUT_SETS
+from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS
 from segctrl.params import PARAMETER_CONSTRAINTS
 from segctrl.studio.app import StudioPage, setting_constraint
 from segctrl.studio.model import StudioSession

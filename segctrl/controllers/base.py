@@ -39,7 +39,6 @@ directly must add ``bz``, call :meth:`DiscreteLinearForm.update`, or run
 from __future__ import annotations
 
 import inspect
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -49,7 +48,8 @@ from typing import Any, ClassVar, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.validation import Interval, SettingError, check_known
+from segctrl.controllers.input_limits import InputLimits, as_limits
+from segctrl.controllers.settings import parse_settings
 
 __all__ = ["CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "Controller", "DiscreteLinearForm", "InputLimits",
            "KeywordParams"]
@@ -59,76 +59,6 @@ CONTROLLER_INPUTS: tuple[str, ...] = ("x", "x_dot", "theta", "theta_dot", "speed
 CONTROLLER_OUTPUTS: tuple[str, ...] = ("F_T", "beta")
 #: The inputs of a form whose ``meta["measurement"]`` is "sensors" (segctrl.sensors.SENSOR_CHANNELS, then r).
 SENSOR_INPUTS: tuple[str, ...] = ("encoder", "gyro", "accel_t", "accel_n", "speed_command")
-
-
-#: The range of each actuator limit, declared once: :class:`InputLimits` checks itself against it, and
-#: so every path that gives a limit (a controller's ``limits=`` in Python, a design's
-#: ``[controller.limits]``, a scenario's override, the studio's form) accepts and refuses the same
-#: values with the same message. The magnitude bounds must be finite (a real actuator has one, and
-#: an MPC's constraints and its Bryson weights need it; give a large number for "practically
-#: none"); a rate limit may be ``inf``, meaning none.
-LIMIT_CONSTRAINTS: dict[str, Interval] = {
-    "thrust_max": Interval(0.0, math.inf, closed="neither", unit="N"),
-    "beta_max": Interval(0.0, math.pi / 2, closed="neither", unit="rad", high_text="pi/2"),
-    "thrust_rate_max": Interval(0.0, math.inf, closed="neither", finite=False, unit="N/s"),
-    "beta_rate_max": Interval(0.0, math.inf, closed="neither", finite=False, unit="rad/s"),
-}
-
-
-@dataclass(frozen=True)
-class InputLimits:
-    """Actuator limits applied after the controller (and seen by its anti-windup).
-
-    Every field is checked on construction against :data:`LIMIT_CONSTRAINTS` (one rule for
-    every controller and scenario): ``thrust_max`` finite and > 0, ``beta_max`` in (0, pi/2),
-    the rate limits > 0 or ``inf`` (none). A bad value raises
-    :class:`~segctrl.validation.SettingError` (a ControllerError and a ParameterError)
-    ``limits.<field> = <value> <unit>: <what is allowed>``.
-
-    Attributes
-    ----------
-    thrust_max : float
-        |F_T| <= thrust_max (N); default 400 N.
-    beta_max : float
-        |beta| <= beta_max (rad). Default 0.35 rad (about 20 degrees): a rider leaning or a
-        handlebar tilting further than that is no longer standing on the platform.
-    thrust_rate_max : float
-        |dF_T/dt| <= thrust_rate_max (N/s); inf for none.
-    beta_rate_max : float
-        |dbeta/dt| <= beta_rate_max (rad/s); inf for none.
-    """
-
-    thrust_max: float = 400.0
-    beta_max: float = 0.35
-    thrust_rate_max: float = float("inf")
-    beta_rate_max: float = float("inf")
-
-    def __post_init__(self) -> None:
-        for name, constraint in LIMIT_CONSTRAINTS.items():
-            value = constraint.check(f"limits.{name}", getattr(self, name), error=SettingError)
-            object.__setattr__(self, name, value)
-
-    @classmethod
-    def from_mapping(cls, table: Any) -> InputLimits:
-        """InputLimits from a mapping of some of its fields (the others at their defaults).
-
-        Raises
-        ------
-        SettingError
-            On an unknown key (with the closest valid one) or a value out of its range.
-        """
-        check_known(table, list(LIMIT_CONSTRAINTS), what="limit", error=SettingError)
-        return cls(**dict(table))
-
-    @property
-    def upper(self) -> NDArray[np.float64]:
-        """Upper bounds [F_T, beta]."""
-        return np.array([self.thrust_max, self.beta_max])
-
-    @property
-    def rate(self) -> NDArray[np.float64]:
-        """Rate bounds [dF_T/dt, dbeta/dt] (N/s, rad/s)."""
-        return np.array([self.thrust_rate_max, self.beta_rate_max])
 
 
 @dataclass(frozen=True)
@@ -241,7 +171,7 @@ class DiscreteLinearForm:
         return z @ self.Ac.T + w @ self.Bc.T + (u_sat - u) @ self.Aw.T + self.bz
 
 
-def _rebuild(cls: type, params: dict[str, Any]) -> Any:
+def rebuild(cls: type, params: dict[str, Any]) -> Any:
     """Unpickle a controller or an estimator: design it again from its parameters
     (see :meth:`KeywordParams.__reduce__`)."""
     return cls(**params)
@@ -338,7 +268,7 @@ class KeywordParams:
 
     def __reduce__(self) -> tuple[Any, ...]:
         """Pickle as (class, parameters): solvers (OSQP, casadi) are rebuilt on unpickling."""
-        return (_rebuild, (type(self), self.get_params()))
+        return (rebuild, (type(self), self.get_params()))
 
 
 
@@ -401,8 +331,6 @@ class Controller(KeywordParams, ABC):
         A controller that designs with its limits sets ``self.limits_`` in ``__init__``; this
         default converts ``self.limits`` on first use (and keeps the result).
         """
-        from segctrl.controllers.common import as_limits
-
         return as_limits(self.limits)
 
     @classmethod
@@ -423,8 +351,6 @@ class Controller(KeywordParams, ABC):
             :attr:`SETTINGS` (:func:`segctrl.controllers.settings.parse_settings`); a type with
             settings that scheme cannot express (the MPCs) overrides it.
         """
-        from segctrl.controllers.settings import parse_settings
-
         return parse_settings(cls.SETTINGS, table, ctx, cls.CONSTRAINTS)
 
     @abstractmethod

@@ -10,13 +10,12 @@ point). Settings are validated here in one place and every failure is a
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from segctrl.controllers.base import InputLimits
+from segctrl.controllers.input_limits import as_limits
 from segctrl.errors import ControllerError
 from segctrl.params import TransporterParams
 from segctrl.validation import Choice, Interval, SettingError, check_setting
@@ -162,22 +161,6 @@ def check_pd(field: str, M: NDArray[np.float64]) -> NDArray[np.float64]:
     if ev.min() <= 1e-14 * max(1.0, float(np.abs(ev).max())):
         raise ControllerError(f"{field} is not positive definite: smallest eigenvalue {ev.min():.6g} <= 0")
     return 0.5 * (M + M.T)
-
-
-def as_limits(limits: Any) -> InputLimits:
-    """InputLimits from an InputLimits, a mapping of its fields, or None (defaults).
-
-    The values are checked by :class:`InputLimits` itself (its ``LIMIT_CONSTRAINTS``): the
-    same rule and message for every controller, design file and scenario.
-    """
-    if limits is None:
-        return InputLimits()
-    if isinstance(limits, InputLimits):
-        return limits
-    if isinstance(limits, Mapping):
-        return InputLimits.from_mapping(limits)
-    raise SettingError(f"limits = {limits!r}: expected InputLimits or a table of "
-                       "thrust_max, beta_max, thrust_rate_max, beta_rate_max")
 
 
 def uncontrollable_modes(A: NDArray[np.float64], B: NDArray[np.float64], *, discrete: bool = False,

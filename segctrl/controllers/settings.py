@@ -34,8 +34,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from segctrl.controllers.base import LIMIT_CONSTRAINTS, InputLimits
 from segctrl.controllers.common import COMMON_CONSTRAINTS
+from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS, InputLimits
 from segctrl.design import DesignContext, check_keys, get_number
 from segctrl.errors import ControllerError, DesignError, suggest
 from segctrl.validation import Choice, Flag, Interval, SettingError

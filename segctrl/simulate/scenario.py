@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.constants import MAX_DELAY_STEPS, MAX_SLOPE, MAX_SPEED, MAX_T_END, TIP_ANGLE
-from segctrl.controllers.base import LIMIT_CONSTRAINTS, InputLimits
+from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS, InputLimits
 from segctrl.errors import ParameterError
 from segctrl.simulate.verdict import SPEED_MAX, VerdictCriteria
 from segctrl.validation import Interval, SettingError, check_known

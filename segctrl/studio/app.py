@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.controllers.base import LIMIT_CONSTRAINTS
 from segctrl.controllers.common import COMMON_CONSTRAINTS
+from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS
 from segctrl.controllers.mpc_settings import MPCSettings
 from segctrl.controllers.registry import controller_class
 from segctrl.params import PARAMETER_CONSTRAINTS
@@ -634,7 +634,7 @@ class StudioPage:
                                     "no poles or margins; the responses run on the sensors")
             return
         rep = of["report"]
-        zmax = max((abs(complex(*p)) for p in rep["closed_loop_poles"]), default=float("nan"))
+        zmax = max((abs(complex(p["re"], p["im"])) for p in rep["closed_loop_poles"]), default=float("nan"))
         self.of_margins.text = (
             f"<b>output feedback on the sensors</b> (estimator {est}; "
             f"{'stable' if rep['stable'] else 'UNSTABLE'}, max |z| = <span class='of-absz'>{_fmt(zmax, '.5f')}</span>"
