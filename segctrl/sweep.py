@@ -27,10 +27,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.errors import ParameterError, suggest
+from segctrl.io import atomic_write_text
+from segctrl.limits import check_batch
 from segctrl.params import BatchParams, TransporterParams
 from segctrl.plant.ideal import equilibrium_thrust
 from segctrl.plant.registry import DEFAULT_PLANT, PLANT_TYPES, make_plant, plant_class
 from segctrl.plant.slip_params import FRICTION_MAX, BatchSlipParams, SlipParams
+from segctrl.plotting.heatmap import plot_sweep
 from segctrl.simulate.plant_openloop import open_loop_batch
 
 __all__ = ["AXES", "GRIDS", "SweepResult", "parse_axis", "run_sweep"]
@@ -147,8 +150,6 @@ class SweepResult:
 
     def to_csv(self, path: str) -> None:
         """Long-format CSV (one row per plant and grid point), written atomically."""
-        from segctrl.io import atomic_write_text
-
         lines = [",".join(("plant", self.x_name, self.y_name, *METRICS))]
         for name, m in self.plants.items():
             for iy, yv in enumerate(self.y):
@@ -178,8 +179,6 @@ class SweepResult:
         -------
         Figure, or the Axes when one Axes is given
         """
-        from segctrl.plotting.heatmap import plot_sweep
-
         curves = {}
         if self.grid == "thrust-beta" and DEFAULT_PLANT in self.plants:  # the ideal plant's closed-form F*
             beta = np.linspace(self.y[0], self.y[-1], 100)
@@ -251,7 +250,6 @@ def run_sweep(
     for key in fix:
         if key not in DEFAULT_FIXED:
             raise ParameterError(f"fixed '{key}': only {', '.join(DEFAULT_FIXED)} can be fixed")
-    from segctrl.limits import check_batch
 
     size = values[x_name].size * values[y_name].size
     check_batch("grid", f"{values[x_name].size}x{values[y_name].size} on {len(plants)} plant(s)",

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from segctrl.analysis._common import as_model
 from segctrl.analysis.loops import MEASUREMENTS, channel_index, form_blocks
 from segctrl.analysis.margins import check_delay, frequency_response, margin_grid, refine_peak, s_features
+from segctrl.analysis.reduction import reduce_loop
 from segctrl.errors import ParameterError
 
 __all__ = ["GANG", "GangOfFourResult", "gang_of_four", "loop_gang_of_four"]
@@ -110,8 +111,6 @@ def _rms_gain(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.floa
               dt: float | None) -> float:
     """H2 gain of one channel: discrete RMS per unit-variance white input; continuous H2 norm."""
     from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov
-
-    from segctrl.analysis.reduction import reduce_loop
 
     r = reduce_loop(A, B, C)
     a, b, c = r.A, r.B, r.C

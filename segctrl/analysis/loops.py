@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 
 from segctrl.analysis._common import as_model, continuous_equivalent, fmt_complex
 from segctrl.analysis.eigen import damping
+from segctrl.analysis.margins import check_delay
 from segctrl.errors import ParameterError
 from segctrl.linearization import LinearModel
 
@@ -221,8 +222,6 @@ def input_loop(plant_lin: LinearModel, form: Any, input_index: int | str | None 
         SISO discrete L (dt = form.dt), see the module docstring.
     """
     import control
-
-    from segctrl.analysis.margins import check_delay
 
     Ad, Bd, W = form_blocks(plant_lin, form, check_delay(delay, None))
     if input_index is None:

@@ -50,7 +50,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.analysis._common import as_model, continuous_equivalent, fmt_complex
+from segctrl.analysis.eigen import classify
 from segctrl.analysis.pointwise import BALANCE_COND, SINGULAR_COND, TransferEvaluator  # noqa: F401 (re-exported)
+from segctrl.analysis.reduction import reduce_loop
+from segctrl.analysis.transfer import invariant_zeros
 from segctrl.errors import ParameterError
 
 __all__ = ["BODE_GRID_POINTS", "MarginsResult", "bode_grid", "disk_margin", "frequency_response", "loop_margins",
@@ -208,8 +211,6 @@ def minimal_realization(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArr
     an unreferenced position at z = 1) would otherwise make the frequency response
     singular where the true L is finite (omega = 0).
     """
-    from segctrl.analysis.reduction import reduce_loop
-
     r = reduce_loop(np.asarray(A, dtype=float), np.asarray(B, dtype=float), np.asarray(C, dtype=float))
     return r.A, r.B, r.C
 
@@ -491,8 +492,6 @@ def _stable(p: NDArray[np.complex128], dt: float | None) -> bool:
 def _hidden_modes(ol: NDArray[np.complex128], hidden: list[tuple[complex, str]], dt: float | None
                   ) -> list[dict[str, Any]]:
     """The open-loop eigenvalues (of the unreduced A) nearest to the removed ones, classified."""
-    from segctrl.analysis.eigen import classify
-
     left = list(np.asarray(ol, dtype=complex))
     out = []
     for lam, why in hidden:
@@ -709,8 +708,6 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
     if dt is not None and tau > 0:
         A_full, B_full, C_full, D = _delay_realization(A_full, B_full, C_full, D, round(tau / dt))
     cont_tau = tau if dt is None else 0.0
-    from segctrl.analysis.reduction import reduce_loop
-    from segctrl.analysis.transfer import invariant_zeros
 
     red = reduce_loop(A_full, B_full, C_full)
     A, B, C = red.A, red.B, red.C

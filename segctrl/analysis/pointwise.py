@@ -33,6 +33,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.analysis.reduction import balance
+
 __all__ = ["BALANCE_COND", "SINGULAR_COND", "TransferEvaluator", "transfer_lu"]
 
 #: A point where the 1-norm condition number of (s I - A) reaches this is treated as singular
@@ -98,8 +100,6 @@ def transfer_lu(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.fl
     ``A`` (n, n), ``B`` (n, 1), ``C`` (1, n), n >= 1; ``s`` flat; ``balanced``: the
     balanced ``(A, B, C)`` if already at hand.
     """
-    from segctrl.analysis.reduction import balance
-
     vals, cond = _solve_points(A, B, C, d, s)
     poor = cond >= BALANCE_COND
     if np.any(poor):
@@ -127,8 +127,6 @@ class TransferEvaluator:
 
     def __init__(self, A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64], d: float) -> None:
         from scipy.linalg import schur
-
-        from segctrl.analysis.reduction import balance
 
         self.A, self.B, self.C, self.d = A, B, C, d
         Ab, Bb, Cb, _ = balance(A, B, C)

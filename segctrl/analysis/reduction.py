@@ -35,6 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.analysis.ctrb_obsv import kalman_matrix
+
 __all__ = ["Reduction", "balance", "reduce_loop", "staircase_dimension"]
 
 #: The staircase's rank tolerance is ``n * STAIRCASE_RTOL * ||block||_1`` (``n * eps * norm``, ctrbf's rule).
@@ -116,8 +118,6 @@ class Reduction:
 
 
 def _kalman_basis(a: NDArray[np.float64], b: NDArray[np.float64], r: int) -> NDArray[np.float64]:
-    from segctrl.analysis.ctrb_obsv import kalman_matrix
-
     if r == 0 or a.shape[0] == 0 or not np.any(b):
         return np.zeros((a.shape[0], 0))
     U, _, _ = np.linalg.svd(kalman_matrix(a, b))

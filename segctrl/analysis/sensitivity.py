@@ -49,7 +49,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.errors import ParameterError
+from segctrl.linearization import linearize
 from segctrl.params import TransporterParams
+from segctrl.simulate.openloop import simulate_open_loop
 
 __all__ = ["SensitivityLaw", "SensitivityPrediction", "derive_law", "sensitivity_check", "sensitivity_law"]
 
@@ -201,8 +203,6 @@ def derive_law(params: TransporterParams | None = None, beta: float = 0.1, model
                               {"backward": swing, "forward": -swing}, p,
                               notes="exact closed form of the linear model (arccosh); c = pi a1 g, "
                                     "swing = (pi/2) Mu Lg / a1")
-    from segctrl.linearization import linearize
-    from segctrl.simulate.openloop import simulate_open_loop
 
     f_star = float(p.a1 * p.gravity * math.tan(beta))
     lin = linearize(p, inputs=[f_star, beta])
@@ -244,8 +244,6 @@ def sensitivity_check(params: TransporterParams | None = None, beta: float = 0.1
     differences, and ``dF_equiv`` (N), the thrust error that would explain the time
     difference, ``|dF| (1 - exp(-lambda dt))``: the simulator's effective thrust resolution.
     """
-    from segctrl.simulate.openloop import simulate_open_loop
-
     law = derive_law(params, beta, model)
     p = law.params
     d = np.asarray(dFs if dFs is not None else [s * 10.0**-k for k in range(1, 10) for s in (1, -1)], dtype=float)

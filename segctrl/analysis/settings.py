@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from segctrl.design import check_keys, check_value
 from segctrl.validation import Interval
 
 __all__ = ["ANALYSIS_KEYS", "DELAY_RANGE", "AnalysisSettings", "analysis_settings", "parse_analysis_table"]
@@ -47,8 +48,6 @@ class AnalysisSettings:
 
 def parse_analysis_table(table: Mapping[str, Any], ctx: Any) -> AnalysisSettings:
     """Parser of the ``[analysis]`` table (registered in :data:`segctrl.design.SECTION_PARSERS`)."""
-    from segctrl.design import check_keys, check_value
-
     check_keys(table, ANALYSIS_KEYS, ctx)
     delay = float(check_value(table, "delay", DELAY_RANGE, ctx)) if "delay" in table else 0.0
     return AnalysisSettings(delay=delay)

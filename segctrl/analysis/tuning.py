@@ -35,6 +35,7 @@ import numpy as np
 from segctrl.analysis.sensitivity import derive_law
 from segctrl.errors import ParameterError
 from segctrl.params import TransporterParams
+from segctrl.simulate.openloop import simulate_open_loop
 
 __all__ = ["ThrustTuning", "tune_thrust"]
 
@@ -135,8 +136,6 @@ def tune_thrust(params: TransporterParams | None, target_distance: float, beta: 
         For a bad argument, or a target the open loop cannot reach on that side.
     """
     from scipy.optimize import brentq
-
-    from segctrl.simulate.openloop import simulate_open_loop
 
     if model not in ("linear", "nonlinear"):
         raise ParameterError(f"model = {model!r}: must be 'linear' or 'nonlinear'")

@@ -15,8 +15,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from segctrl.analysis.ctrb_obsv import uncontrollable_modes as modes
 from segctrl.controllers.input_limits import as_limits
 from segctrl.errors import ControllerError
+from segctrl.linearization import LinearModel, upright_closed_form
 from segctrl.params import TransporterParams
 from segctrl.validation import Choice, Interval, SettingError, check_setting
 
@@ -62,8 +64,6 @@ def plant_model(plant: Any = None) -> tuple[Any, TransporterParams | None]:
     params : TransporterParams or None
         The parameters, when known.
     """
-    from segctrl.linearization import LinearModel, upright_closed_form
-
     if plant is None or isinstance(plant, TransporterParams):
         return upright_closed_form(plant), plant if plant is not None else TransporterParams()
     if isinstance(plant, LinearModel):
@@ -176,8 +176,6 @@ def uncontrollable_modes(A: NDArray[np.float64], B: NDArray[np.float64], *, disc
         ``{"eigenvalue": complex, "multiplicity": int, "stable": bool, "kind": str,
         "direction": ndarray (n,)}``.
     """
-    from segctrl.analysis.ctrb_obsv import uncontrollable_modes as modes
-
     return modes(A, B, discrete=discrete, tol=tol)
 
 

@@ -46,6 +46,7 @@ from segctrl.controllers.common import (
     uncontrollable_modes,
 )
 from segctrl.errors import ControllerError
+from segctrl.linearization import LinearModel
 from segctrl.validation import Choice, Flag, Interval
 
 __all__ = [
@@ -69,8 +70,6 @@ DEFAULT_MAX_INPUT: tuple[float, ...] = (100.0, 0.1)
 
 
 def _unpack(A: Any, B: Any, Q: Any, R: Any, N: Any) -> tuple[Any, ...]:
-    from segctrl.linearization import LinearModel
-
     if isinstance(A, LinearModel):
         model = A
         if B is not None:  # lqr(model, Q, R[, N]) positionally

@@ -45,6 +45,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.controllers import mpc_batch_kernel as kb
+from segctrl.controllers.qp_batch import DenseQP, matmul
 from segctrl.simulate.kernel import Policy
 
 __all__ = ["BatchLinearMPC", "CondensedQP", "condensed_qp"]
@@ -83,8 +85,6 @@ class CondensedQP:
 
     def __init__(self, mpc: Any) -> None:
         import scipy.sparse.linalg as spla
-
-        from segctrl.controllers.qp_batch import DenseQP, matmul
 
         pb = mpc.solver_problem()
         H, A = pb.H, pb.A.tocsr()
@@ -244,8 +244,6 @@ class BatchLinearMPC(Policy):
         self.fallback_reasons_[reason] += int(rows.size)
 
     def command(self, w: NDArray[np.float64], t: float) -> NDArray[np.float64]:
-        from segctrl.controllers import mpc_batch_kernel as kb
-
         t0 = time.perf_counter()
         n = w.shape[0]
         w = np.ascontiguousarray(w, dtype=float)

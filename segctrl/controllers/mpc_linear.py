@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import InputLimits
+from segctrl.controllers.mpc_batch import BatchLinearMPC
 from segctrl.controllers.mpc_common import STATE_SCALE, MPCBase, MPCProblem, readonly
 from segctrl.controllers.mpc_settings import LinearMPCSettings
 
@@ -538,7 +539,6 @@ class LinearMPC(MPCBase):
         per-solve time limit, whose verdict depends on each run's own solve time)."""
         if self.settings.time_limit_s > 0:
             return None
-        from segctrl.controllers.mpc_batch import BatchLinearMPC
 
         return BatchLinearMPC(self)
 

@@ -50,6 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 from segctrl.controllers.base import InputLimits
 from segctrl.controllers.mpc_common import MPCBase, MPCProblem, readonly
 from segctrl.controllers.mpc_settings import NonlinearMPCSettings
+from segctrl.plant.ideal import IdealPlant
 
 __all__ = ["FEASIBILITY_TOL", "NonlinearMPC", "NonlinearMPCProblem"]
 
@@ -173,8 +174,6 @@ class NonlinearMPC(MPCBase):
     # ----------------------------------------------------------------- build
     def _build(self) -> None:
         import casadi as ca
-
-        from segctrl.plant.ideal import IdealPlant
 
         s: NonlinearMPCSettings = self.settings  # type: ignore[assignment]
         mdl = self.model_

@@ -36,6 +36,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.controllers.mpc_nonlinear_newton import solve_newton
+from segctrl.plant.ideal import accel_constants
 from segctrl.simulate.kernel import Policy
 
 __all__ = ["BatchNonlinearMPC", "newton_problem"]
@@ -53,8 +55,6 @@ def newton_problem(mpc: Any) -> dict[str, Any]:
     """The fixed arguments of :func:`~segctrl.controllers.mpc_nonlinear_newton.solve_newton`
     for a designed :class:`~segctrl.controllers.mpc_nonlinear.NonlinearMPC` (from its
     :meth:`~segctrl.controllers.mpc_nonlinear.NonlinearMPC.solver_problem`)."""
-    from segctrl.plant.ideal import accel_constants
-
     pb = mpc.solver_problem()
     sx, su = pb.state_scale, pb.input_scale
     return {"ix": np.ascontiguousarray(pb.ix, dtype=np.int64),
@@ -97,8 +97,6 @@ class BatchNonlinearMPC(Policy):
     compiled_interval = True
 
     def __init__(self, mpc: Any) -> None:
-        from segctrl.controllers.mpc_nonlinear_newton import solve_newton
-
         self._kernel = solve_newton
         pb = mpc.solver_problem()
         self.mpc = mpc

@@ -31,8 +31,10 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.balance import BALANCED_THETA_BAND, tilt_bound
 from segctrl.controllers.base import InputLimits
 from segctrl.controllers.common import DT_CONSTRAINT, as_limits
+from segctrl.controllers.settings import ControllerSettingsError, parse_settings, setting_kind
 from segctrl.errors import ControllerError, suggest
 from segctrl.validation import Choice, Flag, Interval, SettingError, check_known, check_setting
 
@@ -389,8 +391,6 @@ def parse_mpc_table(cls: type[MPCSettings], table: dict[str, Any], ctx: Any) -> 
     Types are checked here (with the file, table and key in the message); values when the
     controller is built.
     """
-    from segctrl.controllers.settings import ControllerSettingsError, parse_settings, setting_kind
-
     schema: dict[str, tuple[str, str]] = {}
     for f in fields(cls):
         if f.name in ("dt", "limits"):
@@ -432,8 +432,6 @@ def check_holds_rider(settings: MPCSettings, params: Any) -> None:
     ControllerError
         Naming ``limits.thrust_max``, its value and the required minimum (N).
     """
-    from segctrl.balance import BALANCED_THETA_BAND, tilt_bound
-
     band = BALANCED_THETA_BAND
     hold = min(float(settings.theta_max), band)
     drives_beta = "beta" in settings.inputs

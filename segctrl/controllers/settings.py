@@ -36,6 +36,7 @@ from typing import Any
 
 from segctrl.controllers.common import COMMON_CONSTRAINTS
 from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS, InputLimits
+from segctrl.controllers.registry import CONTROLLER_TYPES, controller_class
 from segctrl.design import DesignContext, check_keys, get_number
 from segctrl.errors import ControllerError, DesignError, suggest
 from segctrl.validation import Choice, Flag, Interval, SettingError
@@ -65,8 +66,6 @@ class ControllerSpec:
 
     def build(self, plant: Any = None) -> Any:
         """The controller, designed for ``plant`` (TransporterParams, LinearModel or None)."""
-        from segctrl.controllers.registry import controller_class
-
         return controller_class(self.type)(plant, **self.settings)
 
 
@@ -170,8 +169,6 @@ def parse_settings(schema: Mapping[str, tuple[str, str]], table: Mapping[str, An
 
 def parse_controller_table(table: Mapping[str, Any], ctx: DesignContext) -> ControllerSpec:
     """Parser of the ``[controller]`` table (registered in :data:`segctrl.design.SECTION_PARSERS`)."""
-    from segctrl.controllers.registry import CONTROLLER_TYPES, controller_class
-
     if "type" not in table:
         raise _error(ctx, "type", f"missing; one of {', '.join(CONTROLLER_TYPES)}")
     kind = table["type"]

@@ -51,6 +51,7 @@ from segctrl.controllers.common import (
     loop_poles,
     plant_model,
 )
+from segctrl.controllers.settings import ControllerSettingsError
 from segctrl.errors import ControllerError
 from segctrl.validation import Choice, Flag
 
@@ -283,8 +284,6 @@ class StateSpaceController(LinearController):
     @classmethod
     def settings_from_table(cls, table: dict[str, Any], ctx: Any) -> dict[str, Any]:
         """The table's settings; ``file`` relative to the design file; ``system`` refused (Python only)."""
-        from segctrl.controllers.settings import ControllerSettingsError
-
         out = super().settings_from_table(table, ctx)
         if "system" in out:
             raise ControllerSettingsError(str(ctx.error("system", "a python-control system is given from Python; "

@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.analysis import loop_margins
+from segctrl.controllers.common import driven_inputs
 from segctrl.errors import ParameterError
 from segctrl.io import complex_list_json
 
@@ -80,9 +82,6 @@ def output_feedback(loop: Any, model: Any, params: Any) -> dict[str, Any]:
         ``closed_loop_poles`` (``{"re", "im"}`` objects, z), ``stable``, ``margins`` (per driven input, the
         :class:`~segctrl.analysis.margins.MarginsResult` dict), ``estimator``.
     """
-    from segctrl.analysis import loop_margins
-    from segctrl.controllers.common import driven_inputs
-
     form = loop.linear_form()
     beta = float(loop.estimator.beta)
     C, D, _ = loop.sensors().linear_output(model, params.gravity, theta_star=-beta)

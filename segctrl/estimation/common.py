@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from segctrl.controllers.common import check_dt, check_number, plant_model
+from segctrl.controllers.common import check_choice, check_dt, check_number, plant_model
 from segctrl.errors import ControllerError
 from segctrl.params import TransporterParams
-from segctrl.sensors.model import SensorSet
+from segctrl.sensors.model import CHANNEL_SENSOR, SensorSet
 
 __all__ = ["SENSOR_NEEDS", "check_fitted", "design_inputs", "fitted_channels"]
 
@@ -85,9 +85,6 @@ def fitted_channels(estimator: str, sensors: SensorSet, channels: Any, allowed: 
     ControllerError
         An unknown or repeated channel, none at all, or a channel of a sensor that is not fitted.
     """
-    from segctrl.controllers.common import check_choice
-    from segctrl.sensors.model import CHANNEL_SENSOR
-
     if channels is None:
         chosen = [ch for ch in allowed if sensors.has(CHANNEL_SENSOR[ch])]
     else:

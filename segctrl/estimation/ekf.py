@@ -22,6 +22,8 @@ from segctrl.errors import ControllerError
 from segctrl.estimation.base import Estimator
 from segctrl.estimation.common import design_inputs, fitted_channels
 from segctrl.estimation.kalman import KalmanFilter
+from segctrl.plant.ideal import IdealPlant
+from segctrl.sensors.law import specific_force
 
 __all__ = ["ExtendedKalmanFilter"]
 
@@ -62,9 +64,6 @@ class ExtendedKalmanFilter(Estimator):
                  lean_noise: float = 0.01, bias_walk: float | None = None, n_sub: int = 1,
                  channels: tuple[str, ...] | None = None, beta: float = 0.0) -> None:
         import casadi as ca
-
-        from segctrl.plant.ideal import IdealPlant
-        from segctrl.sensors.law import specific_force
 
         self.plant, self.sensors = plant, sensors
         model, self.params_, self.sensors_, self.dt, self.beta = design_inputs(plant, sensors, dt, beta)

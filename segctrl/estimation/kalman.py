@@ -33,7 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from segctrl.controllers.common import check_choice, check_number
+from segctrl.controllers.common import check_choice, check_number, describe_mode, uncontrollable_modes
 from segctrl.errors import ControllerError
 from segctrl.estimation.base import EstimatorForm, LinearEstimator
 from segctrl.estimation.common import design_inputs, fitted_channels
@@ -98,8 +98,6 @@ def unobservable_modes(A: NDArray[np.float64], C: NDArray[np.float64], names: tu
     By duality: the uncontrollable modes of (A^T, C^T), with the analysis layer's one routine
     (:func:`segctrl.analysis.ctrb_obsv.uncontrollable_modes`) and tolerance, as ``analyze`` reports.
     """
-    from segctrl.controllers.common import describe_mode, uncontrollable_modes
-
     return [describe_mode(m, names) for m in uncontrollable_modes(A.T, C.T, discrete=True) if not m["stable"]]
 
 

@@ -34,7 +34,13 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.export.common import c_identifier, is_sensor_loop, linear_form_for_export
+from segctrl.controllers.base import CONTROLLER_INPUTS
+from segctrl.controllers.common import sampled_closed_loop_matrix
+from segctrl.estimation.analysis import output_feedback_matrix
+from segctrl.export.common import c_identifier, exportable_controller, is_sensor_loop, linear_form_for_export
+from segctrl.io import atomic_write_bytes, atomic_write_text, check_writable
+from segctrl.linearization import upright_closed_form
+from segctrl.sensors.model import SENSOR_CHANNELS
 
 __all__ = ["export_matlab", "matlab_data"]
 
@@ -59,11 +65,6 @@ def _matlab_value(value: Any) -> Any:
 
 def matlab_data(design: Any) -> dict[str, Any]:
     """The variables of the .mat file for a parsed design (see the module docstring)."""
-    from segctrl.controllers.base import CONTROLLER_INPUTS
-    from segctrl.controllers.common import sampled_closed_loop_matrix
-    from segctrl.export.common import exportable_controller
-    from segctrl.linearization import upright_closed_form
-
     ctrl = exportable_controller(design, "matlab")
     form = linear_form_for_export(ctrl, "matlab")
     plant = upright_closed_form(design.params)
@@ -71,8 +72,6 @@ def matlab_data(design: Any) -> dict[str, Any]:
     sensed = is_sensor_loop(ctrl)
     extra: dict[str, Any] = {"measurement": "sensors" if sensed else "states"}
     if sensed:  # the loop on the sensors: y_k = C s_k + D u_{k-1}, the estimator inside the controller
-        from segctrl.estimation.analysis import output_feedback_matrix
-        from segctrl.sensors.model import SENSOR_CHANNELS
 
         beta = float(ctrl.estimator.beta)
         C, D, _ = ctrl.sensors().linear_output(plant, design.params.gravity, theta_star=-beta)
@@ -161,8 +160,6 @@ def export_matlab(design: Any, out_dir: str | Path, *, name: str | None = None) 
         The folder cannot be written.
     """
     from scipy.io import savemat
-
-    from segctrl.io import atomic_write_bytes, atomic_write_text, check_writable
 
     check_writable(out_dir, "out_dir", folder=True)  # before any work
     stem = c_identifier(name or design.name)

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.errors import SegctrlError
 from segctrl.plotting.style import (
     COLORS,
     LINESTYLES,
@@ -109,8 +110,6 @@ def plot_batch_theta(result: Any, *, max_runs: int = 50, ax: Any = None, path: s
     Axes
     """
     if result.states is None:
-        from segctrl.errors import SegctrlError
-
         raise SegctrlError("plot_batch_theta: the batch was run without keep_trajectories=True")
     fig, ax, owned = single_axes(ax, figsize=(6.4, 3.6))
     for i in range(min(result.n, max_runs)):

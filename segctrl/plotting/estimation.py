@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.errors import ParameterError
 from segctrl.plotting.style import COLORS, LINESTYLES, finish_panels, panel_axes, plot_function
 
 __all__ = ["plot_tilt_estimates"]
@@ -39,8 +40,6 @@ def plot_tilt_estimates(traces: Mapping[str, Mapping[str, Any]], *, ax: Any = No
     panel's title states the tilt error RMS (deg).
     """
     if not traces:
-        from segctrl.errors import ParameterError
-
         raise ParameterError("traces: give at least one estimator's {t, theta, theta_hat}")
     n = len(traces)
     fig, panels, mode = panel_axes(ax, n, headline=0, figsize=(11.5, 2.1 * -(-n // 2) + 0.6), ncols=2,

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from segctrl.errors import ParameterError
 from segctrl.plotting.style import finish_panels, panel_axes, plot_function
 
 __all__ = ["METRIC_LABELS", "plot_sweep"]
@@ -66,8 +67,6 @@ def plot_sweep(x: ArrayLike, y: ArrayLike, plants: Mapping[str, Mapping[str, Arr
     Figure, or the Axes when one Axes is given
     """
     if metric not in METRIC_LABELS:
-        from segctrl.errors import ParameterError
-
         raise ParameterError(f"metric = {metric!r}: must be one of {', '.join(METRIC_LABELS)}")
     xv, yv = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     names = list(plants)

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.errors import ParameterError
 from segctrl.plotting.style import COLORS, LINESTYLES, finish_panels, panel_axes, plot_function
 
 __all__ = ["plot_slip_open_loop"]
@@ -37,8 +38,6 @@ def plot_slip_open_loop(result: Any, *, wheel_radius: float | None = None, ax: A
     fig, (ax1, ax2, ax3), mode = panel_axes(ax, 3, headline=1, figsize=(6.4, 6.4), sharex=True)
     t, s = result.t, result.states
     if s.shape[1] > 4 and wheel_radius is None:
-        from segctrl.errors import ParameterError
-
         raise ParameterError("wheel_radius = None: a slip-plant run (six states) needs the wheel radius R (m) "
                              "to draw R * wheel angle and R * wheel rate")
     R = float(wheel_radius) if wheel_radius is not None else float("nan")

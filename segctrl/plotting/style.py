@@ -23,6 +23,9 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
+from segctrl.errors import ParameterError
+from segctrl.io import atomic_path
+
 __all__ = ["COLORS", "LINESTYLES", "STYLE", "finish", "finish_axes", "finish_panels", "new_figure",
            "outside_legend", "panel_axes", "plot_function", "render", "save", "single_axes", "styled"]
 
@@ -107,8 +110,6 @@ def _flat(ax: Any) -> list[Any]:
 
 
 def _bad_ax(ax: Any, allowed: str) -> Exception:
-    from segctrl.errors import ParameterError
-
     got = f"a {type(ax).__name__} of {len(_flat(ax))} items" if _is_seq(ax) else repr(ax)
     return ParameterError(f"ax = {got}: must be {allowed}")
 
@@ -192,8 +193,6 @@ def save(fig: Any, path: str | None) -> Any:
     """
     if path is not None:
         from pathlib import Path
-
-        from segctrl.io import atomic_path
 
         fmt = Path(path).suffix.lstrip(".") or "png"
         with styled(), atomic_path(path) as tmp:

@@ -40,13 +40,24 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.design import Design, DesignContext, check_keys, get_number, parse_design
+from segctrl import __version__
+from segctrl.controllers.base import Controller
+from segctrl.controllers.registry import CONTROLLER_TYPES
+from segctrl.controllers.settings import ControllerSpec
+from segctrl.design import Design, DesignContext, check_keys, get_number, load_design, parse_design
 from segctrl.errors import ControllerError, DesignError, ParameterError, SegctrlError, suggest
 from segctrl.estimation.registry import ESTIMATOR_TYPES, with_estimator
+from segctrl.limits import MAX_SAMPLES, MAX_T_END, check_campaign, check_count
 from segctrl.linearization import design_model
+from segctrl.params import BatchParams, TransporterParams
 from segctrl.plant.registry import design_with_plant, engine_plant_factory, plant_from_design, plant_spec
+from segctrl.robustness.executors import SerialExecutor
+from segctrl.robustness.metrics import simulate_command, summarize
 from segctrl.robustness.sampling import SampleSet, column_names, draw_samples
+from segctrl.robustness.store import ResultStore, StoreError, jsonable
 from segctrl.robustness.uncertainty import NOISE_KEYS, UncertaintySpec
+from segctrl.simulate.closedloop import simulate, simulate_batch
+from segctrl.simulate.scenario import BatchScenario, Scenario, speed_schedule
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -109,7 +120,6 @@ def parse_montecarlo(table: Mapping[str, Any], ctx: DesignContext) -> MonteCarlo
         ctrl = [c.strip() for c in ctrl.split(",") if c.strip()]
     if not isinstance(ctrl, list) or not all(isinstance(c, str) and c for c in ctrl):
         raise ctx.error("controllers", f"{ctrl!r} must be a list of controller names")
-    from segctrl.limits import MAX_SAMPLES, MAX_T_END
 
     samples = _int(table, "samples", ctx, 1000, 1)
     if samples > MAX_SAMPLES:
@@ -176,7 +186,6 @@ class ControllerChoice:
             for part in name.split("."):
                 klass = getattr(klass, part)
             return klass(**(self.params or {}))
-        from segctrl.controllers.settings import ControllerSpec
 
         return ControllerSpec(self.type, dict(self.settings)).build(params)
 
@@ -193,8 +202,6 @@ class ControllerChoice:
 
 
 def _is_controller(obj: Any) -> bool:
-    from segctrl.controllers.base import Controller
-
     return isinstance(obj, Controller)
 
 
@@ -208,8 +215,6 @@ def resolve_controllers(design: Design, names: Sequence[Any]) -> list[Controller
     entry may also be a :class:`~segctrl.controllers.base.Controller` built in Python
     (labelled by its ``name``) or a ``(label, controller)`` pair; it runs as designed.
     """
-    from segctrl.controllers.registry import CONTROLLER_TYPES
-
     out: list[ControllerChoice] = []
     own = design.section("controller")
     for name in names or ["design"]:
@@ -226,8 +231,6 @@ def resolve_controllers(design: Design, names: Sequence[Any]) -> list[Controller
                                   f"controllers (types: {', '.join(CONTROLLER_TYPES)})")
             out.append(ControllerChoice(own.type, own.type, dict(own.settings), design.source))
         elif name.endswith(".toml"):
-            from segctrl.design import load_design
-
             other = load_design(name)
             spec = other.section("controller")
             if spec is None:
@@ -259,8 +262,6 @@ def _cached(key: str, make: Callable[[], Any]) -> Any:
 
 def base_scenario(design: Design, t_end: float) -> Any:
     """The design's ``[scenario]`` (if the engine parsed one) with the campaign's t_end."""
-    from segctrl.simulate.scenario import Scenario
-
     sc = design.section("scenario")
     sc = sc if isinstance(sc, Scenario) else Scenario()
     return sc.replace(t_end=t_end)
@@ -268,9 +269,6 @@ def base_scenario(design: Design, t_end: float) -> Any:
 
 def batch_inputs(samples: SampleSet, spec: UncertaintySpec, base: Any) -> tuple[Any, Any]:
     """BatchParams and BatchScenario of a chunk of samples on top of the base scenario."""
-    from segctrl.params import BatchParams
-    from segctrl.simulate.scenario import BatchScenario, speed_schedule
-
     cols, n = samples.columns, len(samples)
     params = BatchParams(**{k: cols[k] for k in ("base_mass", "rider_mass", "wheel_inertia", "rider_inertia",
                                                   "wheel_radius", "gravity", "com_height")})
@@ -311,8 +309,6 @@ def batch_inputs(samples: SampleSet, spec: UncertaintySpec, base: Any) -> tuple[
 def evaluate_chunk(controller: Any, design: Design, samples: SampleSet, spec: UncertaintySpec,
                    t_end: float) -> dict[str, NDArray]:
     """Run one chunk through the closed-loop engine; metric arrays of shape (n,)."""
-    from segctrl.simulate.closedloop import simulate_batch
-
     params, bs = batch_inputs(samples, spec, base_scenario(design, t_end))
     res = simulate_batch(controller, params, bs, chunk_size=max(1, len(samples)),
                          **batch_engine_inputs(controller, design, samples, params, bs))
@@ -452,8 +448,6 @@ def rerun_sample(design: Design, index: int, controller: str | None = None, *, s
         The sample's parameters.
     choice : ControllerChoice
     """
-    from segctrl.simulate.closedloop import simulate
-
     settings = design.section("montecarlo") or MonteCarloSettings()
     spec = design.section("uncertainty") or UncertaintySpec()
     seed = int(settings.seed if seed is None else seed)
@@ -469,7 +463,6 @@ def rerun_sample(design: Design, index: int, controller: str | None = None, *, s
     samples = draw_samples(spec, design.params, seed, np.array([index]))
     params, bs = batch_inputs(samples, spec, base_scenario(design, settings.t_end))
     if ctrl.sensors() is not None:  # a loop on sensors: as the campaign ran it (a batch of one)
-        from segctrl.simulate.closedloop import simulate_batch
 
         if method != "rk4":
             raise SegctrlError(f"method = {method!r}: a loop on sensors re-runs with the engine's 'rk4'")
@@ -513,8 +506,6 @@ class CampaignResult:
 
 def describe_controller(controller: Any) -> dict[str, Any]:
     """What the store records of a controller: its class and parameters (JSON-ready)."""
-    from segctrl.robustness.store import jsonable
-
     klass = type(controller)
     return {"class": f"{klass.__module__}:{klass.__qualname__}", "params": jsonable(controller.get_params())}
 
@@ -535,8 +526,6 @@ def stored_result(path: Path, resume: bool, design: Design, fp: dict[str, Any], 
     more samples, a new controller or an unfinished campaign need ``--resume``. With ``resume``
     only the complete identical campaign is returned here (the rest resumes as before).
     """
-    from segctrl.robustness.store import ResultStore, StoreError
-
     if not path.exists():
         return None
     store = ResultStore.open(path)
@@ -572,9 +561,6 @@ def stored_result(path: Path, resume: bool, design: Design, fp: dict[str, Any], 
 
 
 def _open_store(path: Path, resume: bool, design: Design, fp: dict[str, Any], spec: UncertaintySpec) -> Any:
-    from segctrl import __version__
-    from segctrl.robustness.store import ResultStore, StoreError
-
     if resume and path.exists():
         store = ResultStore.open(path)
         stored = json.loads(store.meta.get("fingerprint", "{}"))
@@ -600,9 +586,6 @@ def _add_simulate_commands(summary: dict[str, Any], choice: ControllerChoice, de
                            spec: UncertaintySpec, t_end: float) -> None:
     """Give each worst sample the ``segctrl simulate`` line re-running it alone (None for a controller
     that is a type's defaults: no design file holds it)."""
-    from segctrl.params import TransporterParams
-    from segctrl.robustness.metrics import simulate_command
-
     cols = column_names(spec)
     base = base_scenario(design, t_end)
     for row in summary["worst"]:
@@ -663,9 +646,6 @@ def run_campaign(
     -------
     CampaignResult
     """
-    from segctrl.robustness.executors import SerialExecutor
-    from segctrl.robustness.metrics import summarize
-
     if plant is not None:
         design = design_with_plant(design, plant)
 
@@ -686,7 +666,6 @@ def run_campaign(
         raise SegctrlError(f"seed = {seed}: must be >= 0")
     if cs < 1:
         raise SegctrlError(f"chunk_size = {cs}: must be >= 1")
-    from segctrl.limits import MAX_SAMPLES, check_campaign, check_count
 
     check_count("samples", n, MAX_SAMPLES, "samples")  # before any controller is designed
     choices = resolve_controllers(design, list(controllers or settings.controllers))

@@ -19,7 +19,7 @@ import os
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-from segctrl.errors import SegctrlError
+from segctrl.errors import SegctrlError, suggest
 
 __all__ = ["EXECUTORS", "DaskExecutor", "Executor", "ExecutorError", "ProcessExecutor", "SerialExecutor",
            "make_executor"]
@@ -291,8 +291,6 @@ class DaskExecutor(Executor):
 def make_executor(name: str, *, workers: int | None = None, scheduler: str | None = None) -> Executor:
     """An executor by name: "serial", "processes" or "dask"."""
     if name not in EXECUTORS:
-        from segctrl.errors import suggest
-
         raise ExecutorError(f"unknown executor '{name}'{suggest(name, EXECUTORS)}; valid: {', '.join(EXECUTORS)}")
     if workers is not None and workers < 1:
         raise ExecutorError(f"workers = {workers}: must be >= 1")

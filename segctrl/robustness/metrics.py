@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.io import atomic_path
 from segctrl.robustness.uncertainty import KEYS, TRANSPORTER_KEYS, UncertaintySpec
 
 __all__ = ["PERCENTILES", "SUMMARY_METRICS", "binned_failure_rate", "percentiles", "simulate_command",
@@ -193,8 +194,6 @@ def to_csv(store: Any, path: str | Path) -> None:
     """Write every row to CSV, streamed in batches (memory bounded), atomically."""
     import csv
 
-    from segctrl.io import atomic_path
-
     with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(store.field_names)
@@ -211,7 +210,6 @@ def to_parquet(store: Any, path: str | Path) -> None:
         from segctrl.errors import SegctrlError
 
         raise SegctrlError("Parquet export needs pyarrow: pip install 'segctrl[montecarlo]'") from None
-    from segctrl.io import atomic_path
 
     names = store.field_names
     with atomic_path(path) as tmp:

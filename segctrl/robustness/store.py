@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.errors import SegctrlError
-from segctrl.io import complex_json
+from segctrl.io import complex_json, writable
 
 __all__ = ["FORMAT", "ResultStore", "StoreError", "jsonable"]
 
@@ -145,7 +145,6 @@ class ResultStore:
         if p.exists():
             raise StoreError(f"store '{p}' already exists: pass --resume to continue that campaign, "
                              "or choose another --store")
-        from segctrl.io import writable
 
         with writable(p, "store"):
             p.parent.mkdir(parents=True, exist_ok=True)

@@ -47,7 +47,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.design import DesignContext, check_keys
+from segctrl.design import DesignContext, check_keys, get_number
+from segctrl.errors import suggest
 from segctrl.params import PARAMETER_CONSTRAINTS
 from segctrl.robustness.anthropometry import Anthropometry
 from segctrl.validation import Interval, shown
@@ -274,8 +275,6 @@ def parse_dist(key: str, spec: Any, ctx: DesignContext) -> Dist:
         return Dist("fixed", {"value": value})
     kind = spec.get("dist")
     if not isinstance(kind, str) or kind not in DISTRIBUTIONS:
-        from segctrl.errors import suggest
-
         hint = suggest(kind, DISTRIBUTIONS) if isinstance(kind, str) else ""
         raise ctx.error(key, f"unknown distribution {kind!r}{hint}; valid: {', '.join(DISTRIBUTIONS)}")
     required, optional = DISTRIBUTIONS[kind]
@@ -414,7 +413,6 @@ def parse_uncertainty(table: Mapping[str, Any], ctx: DesignContext) -> Uncertain
             raise ctx.error("anthropometry", "must be a table of " + ", ".join(ANTHRO_KEYS))
         actx = DesignContext(ctx.source, f"{ctx.table}.anthropometry")
         check_keys(sub, list(ANTHRO_KEYS), actx)
-        from segctrl.design import get_number
 
         vals = {k: get_number(sub, k, actx, minimum=0.0) for k in sub}
         anthro = Anthropometry(**vals)

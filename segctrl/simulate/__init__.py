@@ -1,15 +1,13 @@
-"""Simulation: the report's open-loop tipping runs and the closed-loop engine."""
+"""Simulation: the report's open-loop tipping runs and the closed-loop engine.
 
-from segctrl.simulate.closedloop import (
-    BatchResult,
-    BatchScenario,
-    ClosedLoopResult,
-    Push,
-    Scenario,
-    simulate,
-    simulate_batch,
-)
-from segctrl.simulate.openloop import TIP_ANGLE, OpenLoopResult, TipEvent, simulate_open_loop
+The names below resolve lazily (``from segctrl.simulate import simulate`` works): importing one
+module of the package, say the plant-only open-loop simulator, does not import the closed-loop
+engine and the controllers it runs.
+"""
+
+from __future__ import annotations
+
+from segctrl._lazy import lazy_getattr as _lazy_getattr
 
 __all__ = [
     "TIP_ANGLE",
@@ -24,3 +22,11 @@ __all__ = [
     "simulate_batch",
     "simulate_open_loop",
 ]
+
+_LAZY = {
+    **dict.fromkeys(("BatchResult", "BatchScenario", "ClosedLoopResult", "Push", "Scenario", "simulate",
+                     "simulate_batch"), "segctrl.simulate.closedloop"),
+    **dict.fromkeys(("TIP_ANGLE", "OpenLoopResult", "TipEvent", "simulate_open_loop"), "segctrl.simulate.openloop"),
+}
+
+__getattr__ = _lazy_getattr(__name__, _LAZY)

@@ -32,7 +32,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.constants import TIP_ANGLE
+from segctrl.errors import ControllerError
 from segctrl.plant.ideal_batch import IdealBatchRHS
+from segctrl.sensors.reading import SensorReader
 from segctrl.simulate import metrics as M
 from segctrl.simulate.noise import normal_noise
 
@@ -203,8 +205,6 @@ class StepPolicy(Policy):
     def command(self, w: NDArray[np.float64], t: float) -> NDArray[np.float64]:
         u = np.asarray(self.controller.step(w[0, :4].copy(), t, float(w[0, 4])), dtype=float).reshape(1, 2)
         if not np.all(np.isfinite(u)):
-            from segctrl.errors import ControllerError
-
             raise ControllerError(f"controller {self.controller.name!r} returned a non-finite "
                                   f"input {u[0].tolist()} at t = {t:.4f} s")
         return u
@@ -326,8 +326,6 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     sensed = setup.sensors is not None
     reader: Any = None
     if sensed:
-        from segctrl.sensors.reading import SensorReader
-
         reader = SensorReader(setup.sensors, setup.noise_seed)  # type: ignore[arg-type]
         # the input held before the first command: no thrust, the rider's lean
         u_held = np.column_stack((np.zeros(n), np.full(n, setup.lean_grid[0])))

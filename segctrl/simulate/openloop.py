@@ -23,10 +23,12 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.constants import TIP_ANGLE
+from segctrl.constants import MAX_LEAN, MAX_THRUST, TIP_ANGLE
 from segctrl.errors import ParameterError
+from segctrl.limits import check_run
 from segctrl.params import TransporterParams
 from segctrl.plant.ideal import INPUT_NAMES, STATE_NAMES, IdealPlant
+from segctrl.plotting.timeplot import plot_open_loop
 from segctrl.simulate.timeseries import TimeSeriesTable
 
 __all__ = ["TIP_ANGLE", "OpenLoopResult", "TipEvent", "check_open_loop_inputs", "simulate_open_loop"]
@@ -118,8 +120,6 @@ class OpenLoopResult(TimeSeriesTable):
         -------
         Figure, or the Axes when one Axes is given
         """
-        from segctrl.plotting.timeplot import plot_open_loop
-
         return plot_open_loop(self, ax=ax, path=path, title=title)
 
 
@@ -145,8 +145,6 @@ def check_open_loop_inputs(thrust: Any, beta: Any) -> None:
     beta : float or array
         Lean offset (rad): |beta| < MAX_LEAN (the tip angle, pi/2).
     """
-    from segctrl.constants import MAX_LEAN, MAX_THRUST
-
     for name, value, bad, allowed in (
             ("thrust", thrust, lambda v: np.abs(v) > MAX_THRUST,
              f"|thrust| <= {MAX_THRUST:g} N (the traction of the heaviest transporter)"),
@@ -209,8 +207,6 @@ def simulate_open_loop(
         raise ParameterError(f"theta0 = {theta0!r} rad: must satisfy |theta0| < pi/2")
     check_open_loop_inputs(thrust, beta)
     if np.isfinite(t_end) and t_end > 0:
-        from segctrl.limits import check_run
-
         check_run(t_end, 1e-3)
     if not (np.isfinite(t_end) and t_end > 0):
         raise ParameterError(f"t_end = {t_end!r} s: must be finite and > 0")

@@ -32,8 +32,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from segctrl.constants import TIP_ANGLE
 from segctrl.errors import ParameterError
+from segctrl.limits import check_run
 from segctrl.simulate import metrics as M
-from segctrl.simulate.openloop import OpenLoopResult, TipEvent
+from segctrl.simulate.kernel import ConstantPolicy, KernelSetup, run_numpy
+from segctrl.simulate.openloop import OpenLoopResult, TipEvent, check_open_loop_inputs
 from segctrl.validation import Interval
 
 __all__ = ["OpenLoopBatch", "open_loop_batch", "plant_step", "simulate_open_loop_plant"]
@@ -150,8 +152,6 @@ def open_loop_batch(
     -------
     OpenLoopBatch, dict
     """
-    from segctrl.simulate.kernel import ConstantPolicy, KernelSetup, run_numpy
-
     t_end = OPEN_LOOP_CONSTRAINTS["t_end"].check("t_end", t_end)
     step = OPEN_LOOP_CONSTRAINTS["step"].check("step", step)
     sizes = [np.size(v) for v in (thrust, beta, theta0)]
@@ -161,8 +161,6 @@ def open_loop_batch(
     th0 = _as_column(theta0, n_runs, "theta0")
     for i in np.flatnonzero(np.abs(th0) >= TIP_ANGLE)[:1]:
         OPEN_LOOP_CONSTRAINTS["theta0"].check("theta0" if np.ndim(theta0) == 0 else f"theta0[{i}]", float(th0[i]))
-    from segctrl.limits import check_run
-    from segctrl.simulate.openloop import check_open_loop_inputs
 
     check_open_loop_inputs(F, B)
     check_run(t_end, step)

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from segctrl.constants import TIP_ANGLE
 from segctrl.simulate import metrics as M
-from segctrl.simulate.kernel import KernelSetup, true_state
+from segctrl.simulate.kernel import KernelSetup, LinearPolicy, StepPolicy, true_state
 from segctrl.simulate.noise import normal_noise
 
 __all__ = ["run_solve_ivp"]
@@ -57,8 +57,6 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
     form : DiscreteLinearForm or None
     """
     from scipy.integrate import solve_ivp
-
-    from segctrl.simulate.kernel import LinearPolicy, StepPolicy
 
     K, dt = setup.n_steps, setup.dt
     policy: Any = LinearPolicy(form) if form is not None else StepPolicy(controller)

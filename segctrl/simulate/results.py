@@ -8,9 +8,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.errors import SegctrlError
 from segctrl.plant.ideal import INPUT_NAMES, STATE_NAMES
+from segctrl.plotting.closedloop import plot_closed_loop
 from segctrl.simulate.metrics import METRIC_NAMES
+from segctrl.simulate.scenario import BatchScenario, Scenario
 from segctrl.simulate.timeseries import TimeSeriesTable
+from segctrl.simulate.verdict import VerdictCriteria, verdict, verdict_arrays
 
 __all__ = ["BatchResult", "ClosedLoopResult"]
 
@@ -83,9 +87,6 @@ class ClosedLoopResult(TimeSeriesTable):
     def verdict(self) -> dict[str, Any]:
         """The run's verdict (:func:`segctrl.simulate.verdict.verdict`): ``upright``, ``runaway``,
         ``speed_tracking_rms``, ``ok``, ``failed`` and ``warnings``."""
-        from segctrl.simulate.scenario import BatchScenario, Scenario
-        from segctrl.simulate.verdict import VerdictCriteria, verdict
-
         scenario = self.scenario if self.scenario is not None else Scenario()
         commanded = bool(BatchScenario.from_scenario(scenario).commanded[0])
         return verdict(self.metrics, VerdictCriteria.of(scenario), commanded=commanded,
@@ -130,8 +131,6 @@ class ClosedLoopResult(TimeSeriesTable):
         -------
         Figure, or the Axes when one Axes is given
         """
-        from segctrl.plotting.closedloop import plot_closed_loop
-
         return plot_closed_loop(self, ax=ax, path=path, title=title)
 
 
@@ -181,8 +180,6 @@ class BatchResult:
     def verdict(self) -> dict[str, NDArray[np.bool_]]:
         """Per-run verdict arrays (n,): ``upright``, ``runaway``, ``tracking_failed``, ``ok``
         (:func:`segctrl.simulate.verdict.verdict_arrays`)."""
-        from segctrl.simulate.verdict import VerdictCriteria, verdict_arrays
-
         return verdict_arrays(self.metrics, VerdictCriteria.of(self.scenario), self.scenario.commanded,
                               self.tracks_speed)
 
@@ -228,8 +225,6 @@ class BatchResult:
     def run(self, i: int) -> ClosedLoopResult:
         """Run ``i`` as a :class:`ClosedLoopResult` (needs ``keep_trajectories=True``)."""
         if self.states is None or self.t is None:
-            from segctrl.errors import SegctrlError
-
             raise SegctrlError("BatchResult.run: trajectories were not kept (keep_trajectories=False)")
         keep = np.isfinite(self.states[i, :, 2])
         lim = self.limits[i] if self.limits is not None else (400.0, 0.35, np.inf, np.inf)

@@ -35,9 +35,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from segctrl.constants import MAX_DELAY_STEPS, MAX_SLOPE, MAX_SPEED, MAX_T_END, TIP_ANGLE
+from segctrl.constants import (
+    MAX_DELAY_STEPS,
+    MAX_PUSH_DURATION,
+    MAX_PUSH_FORCE,
+    MAX_SLOPE,
+    MAX_SPEED,
+    MAX_T_END,
+    TIP_ANGLE,
+)
 from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS, InputLimits
-from segctrl.errors import ParameterError
+from segctrl.errors import ParameterError, suggest
+from segctrl.limits import MAX_SAMPLES, check_count
 from segctrl.simulate.verdict import SPEED_MAX, VerdictCriteria
 from segctrl.validation import Interval, SettingError, check_known
 
@@ -72,7 +81,6 @@ class Push:
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
                 raise ParameterError(f"push {name} = {v!r}: must be a finite number")
             object.__setattr__(self, name, float(v))
-        from segctrl.constants import MAX_PUSH_DURATION, MAX_PUSH_FORCE
 
         if abs(self.force) > MAX_PUSH_FORCE:  # bounds and their reasons: segctrl.constants
             raise ParameterError(f"push force = {self.force!r} N: must be in [-{MAX_PUSH_FORCE:g}, "
@@ -295,8 +303,6 @@ class Scenario:
         valid = [f.name for f in fields(self)]
         for key in changes:
             if key not in valid:
-                from segctrl.errors import suggest
-
                 raise ParameterError(f"unknown scenario field '{key}'{suggest(key, valid)}; valid: {', '.join(valid)}")
         return replace(self, **changes)
 
@@ -402,7 +408,6 @@ class BatchScenario:
         n = self.n
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ParameterError(f"BatchScenario n = {n!r}: must be an integer >= 1")
-        from segctrl.limits import MAX_SAMPLES, check_count
 
         check_count("BatchScenario n", int(n), MAX_SAMPLES, "runs")  # before any per-run array
         self.n = n = int(n)

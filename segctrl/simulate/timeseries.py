@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.io import atomic_write_text
+
 __all__ = ["TimeSeriesTable"]
 
 
@@ -44,8 +46,6 @@ class TimeSeriesTable:
 
     def to_csv(self, path: str) -> None:
         """Write the columns of :meth:`to_pandas` as CSV (a header line, full float precision), atomically."""
-        from segctrl.io import atomic_write_text
-
         data = self._columns()
         cols = np.column_stack(list(data.values()))
         lines = [",".join(data)] + [",".join(repr(float(v)) for v in row) for row in cols]

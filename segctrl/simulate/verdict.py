@@ -46,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.constants import SPEED_MAX
+from segctrl.validation import Interval
 
 __all__ = ["FAILURES", "SPEED_MAX", "VERDICT_KEYS", "VerdictCriteria", "tracking_warning", "verdict",
            "verdict_arrays"]
@@ -79,8 +80,6 @@ class VerdictCriteria:
     tracking_tolerance: float = 0.5
 
     def __post_init__(self) -> None:
-        from segctrl.validation import Interval
-
         object.__setattr__(self, "speed_max", Interval(0.0, math.inf, closed="neither", unit="m/s").check(
             "speed_max", self.speed_max))
         object.__setattr__(self, "speed_overshoot", Interval(0.0, math.inf, unit="-").check(

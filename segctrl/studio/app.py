@@ -28,9 +28,12 @@ import numpy as np
 from segctrl.controllers.common import COMMON_CONSTRAINTS
 from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS
 from segctrl.controllers.mpc_settings import MPCSettings
-from segctrl.controllers.registry import controller_class
+from segctrl.controllers.registry import CONTROLLER_TYPES, controller_class
+from segctrl.errors import SegctrlError
+from segctrl.estimation.registry import ESTIMATOR_TYPES
 from segctrl.params import PARAMETER_CONSTRAINTS
 from segctrl.simulate.scenario import SCENARIO_CONSTRAINTS
+from segctrl.studio.jobs import ReportJob
 from segctrl.studio.model import (
     RESPONSE_SCENARIOS,
     Setting,
@@ -260,15 +263,12 @@ class StudioPage:
         from bokeh.layouts import column, row
         from bokeh.models import Button, Checkbox, ColumnDataSource, Div, Select, TabPanel, Tabs, TextInput
 
-        from segctrl.controllers.registry import CONTROLLER_TYPES
-
         s = self.session
         self.status = Div(text="", name="status", css_classes=[css_class("status")], width=900)
         self.type_select = Select(title="controller type", value=s.controller_type, options=list(CONTROLLER_TYPES),
                                   name="controller.type", width=300)
         self.type_select.on_change("value", lambda _a, _o, new: self._submit_type(new))
         self.type_error = Div(text="", name="error:controller.type", styles={"color": "#b00020"})
-        from segctrl.estimation.registry import ESTIMATOR_TYPES
 
         self.estimator_select = Select(title="estimator on the sensors (none: the states fed back)",
                                        value=s.estimator_type, options=list(ESTIMATOR_TYPES), name="estimator.type",
@@ -708,8 +708,6 @@ class StudioPage:
 
     # ------------------------------------------------------------------ buttons
     def _save(self) -> None:
-        from segctrl.errors import SegctrlError
-
         try:
             with self._lock:
                 path = self.session.save(self.save_path.value, confirm=bool(self.save_confirm.active))
@@ -720,8 +718,6 @@ class StudioPage:
                                  f"<code>segctrl design {html.escape(str(path))}</code> reproduces these gains")
 
     def _report(self) -> None:
-        from segctrl.studio.jobs import ReportJob
-
         if self.report_job is not None and self.report_job.running:
             self.report_status.text = html.escape(self.report_job.status())
             return

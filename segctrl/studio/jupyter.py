@@ -13,6 +13,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from segctrl.studio.app import studio_app
+from segctrl.studio.server import LOOPBACK
+
 __all__ = ["StudioNotebook", "notebook"]
 
 
@@ -87,9 +90,6 @@ def notebook(design: Any = None, *, notebook_url: str | Callable[[int | None], s
     from bokeh.io import output_notebook, show
     from bokeh.io.state import curstate
     from bokeh.resources import INLINE
-
-    from segctrl.studio.app import studio_app
-    from segctrl.studio.server import LOOPBACK
 
     app = studio_app(design, start_dir=start_dir, baseline=baseline, report_args=report_args)
     output_notebook(resources=INLINE, hide_banner=True)   # BokehJS into the notebook itself, not from a CDN

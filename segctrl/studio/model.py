@@ -44,9 +44,20 @@ import numpy as np
 
 from segctrl.analysis import bode_grid, frequency_response, input_loop
 from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS
+from segctrl.controllers.registry import CONTROLLER_TYPES, controller_class
+from segctrl.controllers.settings import COMMON_SETTINGS, LIMIT_KEYS
+from segctrl.design import Design, design_catalog, load_design, parse_design
 from segctrl.design_analysis import analyze_design
 from segctrl.errors import SegctrlError
+from segctrl.estimation.settings import loop_from_design
+from segctrl.io import atomic_write_text
 from segctrl.linearization import design_linear_model
+from segctrl.params import PARAMETER_CONSTRAINTS, PARAMETER_DOCS
+from segctrl.robustness.campaign import MonteCarloSettings, evaluate_chunk
+from segctrl.robustness.metrics import wilson_interval
+from segctrl.robustness.sampling import draw_samples
+from segctrl.robustness.uncertainty import UncertaintySpec
+from segctrl.simulate.closedloop import simulate, simulate_batch
 from segctrl.simulate.named_scenarios import named_scenarios
 from segctrl.simulate.scenario import Scenario
 from segctrl.studio.blas import on_one_blas_thread
@@ -94,8 +105,6 @@ def _loop_of(design: Any) -> tuple[Any, Any]:
     """``(loop, controller)``: the design's controller on its ``[estimator]``
     (:func:`segctrl.estimation.settings.loop_from_design`; the controller itself without one)
     and the state-feedback controller inside it."""
-    from segctrl.estimation.settings import loop_from_design
-
     loop = loop_from_design(design)
     return loop, loop.controller if loop.sensors() is not None else loop
 
@@ -157,9 +166,6 @@ def controller_schema(kind: str) -> dict[str, tuple[str, str]]:
     """``key -> (kind, description)`` of a controller type's settings (the design files' schema)."""
     from dataclasses import fields
 
-    from segctrl.controllers.registry import controller_class
-    from segctrl.controllers.settings import COMMON_SETTINGS
-
     cls = controller_class(kind)
     schema = dict(cls.SETTINGS)
     settings_class = getattr(cls, "settings_class", None)
@@ -196,8 +202,6 @@ class StudioSession:
 
     def __init__(self, design: Any = None, *, start_dir: str | os.PathLike[str] | None = None,
                  baseline: Any = None) -> None:
-        from segctrl.design import Design, load_design
-
         d = design if isinstance(design, Design) else load_design(design if design is not None else DEFAULT_DESIGN)
         self.start_dir = Path(start_dir if start_dir is not None else os.getcwd()).resolve()
         self.source = d.source
@@ -215,8 +219,6 @@ class StudioSession:
     @on_one_blas_thread
     def _try(self, doc: dict[str, Any]) -> str | None:
         """Adopt ``doc`` if it parses and its controller (on its estimator) builds; else the error message."""
-        from segctrl.design import parse_design
-
         try:
             text = dumps(doc)
             design = parse_design(text, source=self.source, name=self.design.name)
@@ -247,9 +249,6 @@ class StudioSession:
 
     def settings(self) -> list[Setting]:
         """Every editable setting of the current design, controller first."""
-        from segctrl.controllers.settings import LIMIT_KEYS
-        from segctrl.params import PARAMETER_CONSTRAINTS, PARAMETER_DOCS
-
         out: list[Setting] = []
         ctrl = _table_of(self.doc, ["controller"])
         schema = controller_schema(self.controller_type)
@@ -317,12 +316,8 @@ class StudioSession:
     def switch_type(self, kind: str) -> str | None:
         """Switch the controller type: the ``[controller]`` table of the shipped design of that
         type replaces the current one (the transporter and scenario stay)."""
-        from segctrl.design import design_catalog, load_design
-
         names = [d["name"] for d in design_catalog() if d["controller"] == kind]
         if not names:
-            from segctrl.controllers.registry import CONTROLLER_TYPES
-
             return f"controller type {kind!r}: no shipped design of that type; types: {', '.join(CONTROLLER_TYPES)}"
         shipped = load_design(names[0])
         doc = copy.deepcopy(self.doc)
@@ -342,8 +337,6 @@ class StudioSession:
 
     def set_baseline(self, design: Any = None) -> None:
         """Compare with ``design`` (a Design, file or shipped name); None: the current design."""
-        from segctrl.design import load_design
-
         self.baseline = self.design if design is None else (design if hasattr(design, "params")
                                                             else load_design(design))
 
@@ -364,8 +357,6 @@ class StudioSession:
             A path outside the start folder without ``confirm``, not ending in ``.toml``,
             or a file that cannot be written.
         """
-        from segctrl.io import atomic_write_text
-
         target = Path(path)
         if not target.is_absolute():
             target = self.start_dir / target
@@ -497,8 +488,6 @@ def responses(design: Any, controller: Any = None,
         ``theta_hat``, ``x_dot_hat`` (the estimates) and ``estimation`` (their error metrics);
         ``limits`` (``thrust_max`` N, ``beta_max`` rad); ``labels``.
     """
-    from segctrl.simulate.closedloop import simulate, simulate_batch
-
     ctrl = controller if controller is not None else _loop_of(design)[0]
     scen = _response_scenarios(design)
     runs: dict[str, Any] = {}
@@ -572,7 +561,6 @@ def campaign_of(design: Any) -> Any:
     """The design with an ``[uncertainty]`` (its own, else the shipped campaign ``robust``'s)."""
     if design.section("uncertainty") is not None:
         return design
-    from segctrl.design import load_design
 
     robust = load_design("robust")
     sections = {**design.sections, "uncertainty": robust.section("uncertainty")}
@@ -600,11 +588,6 @@ def quick_montecarlo(design: Any, controller: Any = None, *, samples: int | None
         ``ok_interval`` and ``upright_fraction``, ``upright_interval`` (Wilson 95 %),
         ``uncertainty`` (the design whose table was used), ``failed`` (criterion -> count).
     """
-    from segctrl.robustness.campaign import MonteCarloSettings, evaluate_chunk
-    from segctrl.robustness.metrics import wilson_interval
-    from segctrl.robustness.sampling import draw_samples
-    from segctrl.robustness.uncertainty import UncertaintySpec
-
     camp = campaign_of(design)
     ctrl = controller if controller is not None else _loop_of(design)[0]
     settings = camp.section("montecarlo") or MonteCarloSettings()

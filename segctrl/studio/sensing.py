@@ -24,8 +24,12 @@ import numpy as np
 
 from segctrl.analysis import bode_grid, frequency_response
 from segctrl.estimation.analysis import output_feedback, output_feedback_loop
+from segctrl.estimation.registry import estimator_class
+from segctrl.estimation.replay import replay_estimates, trajectory_metrics
 from segctrl.linearization import design_linear_model
+from segctrl.sensors.model import SensorSet
 from segctrl.studio.blas import on_one_blas_thread
+from segctrl.studio.toml_text import value_text
 from segctrl.studio.views import poles_view
 
 __all__ = ["ESTIMATOR_RANGES", "SENSOR_SETTINGS", "estimator_settings", "output_feedback_views",
@@ -58,8 +62,6 @@ SENSOR_SETTINGS: dict[str, tuple[str, str]] = {
 
 
 def _text(value: Any) -> str:
-    from segctrl.studio.toml_text import value_text
-
     return value_text(list(value) if isinstance(value, tuple) else value)
 
 
@@ -71,7 +73,6 @@ def estimator_settings(kind: str, table: Mapping[str, Any], estimator: Any = Non
     """
     if kind == "none":
         return []
-    from segctrl.estimation.registry import estimator_class
 
     defaults = estimator.get_params() if estimator is not None else {}
     out = []
@@ -88,8 +89,6 @@ def estimator_settings(kind: str, table: Mapping[str, Any], estimator: Any = Non
 def sensor_settings(sensors: Any) -> list[tuple[str, str, str, str]]:
     """``(sensor.field, kind, doc, value text)`` of the sensor fields shown, valued from ``sensors``
     (the design's :class:`~segctrl.sensors.model.SensorSet`, or None for the default set)."""
-    from segctrl.sensors.model import SensorSet
-
     s = sensors if sensors is not None else SensorSet()
     out = []
     for name, (kind, doc) in SENSOR_SETTINGS.items():
@@ -151,8 +150,6 @@ def estimation_view(result: Any, loop: Any) -> dict[str, Any]:
     metrics are :func:`segctrl.estimation.replay.trajectory_metrics` of those estimates (handed
     over as what the controller saw, so the replay is not run a second time).
     """
-    from segctrl.estimation.replay import replay_estimates, trajectory_metrics
-
     rows = len(result.t)
     n = rows - 1 if result.metrics.get("tipped") else rows  # the controller's samples (a tip adds a row)
     est = np.full((rows, 4), np.nan)
