@@ -31,13 +31,6 @@ MODULE_PRIVATES = {"os": {"_exit"}}
 ALLOWED = {
     ("controllers/mpc_linear.py", "self._solver._solver"):
         "OSQP's compiled solver behind osqp.OSQP: its public solve() copies every info field on each call",
-    ("export/sil.py", "cl._controller_timing"): "the closed loop's kernel setup, owned by the simulator's change",
-    ("export/sil.py", "cl._grid"): "the closed loop's kernel setup, owned by the simulator's change",
-    ("export/sil.py", "cl._single_plant"): "the closed loop's kernel setup, owned by the simulator's change",
-    ("export/sil.py", "cl._initial_states"): "the closed loop's kernel setup, owned by the simulator's change",
-    ("export/sil.py", "cl._sensor_table"): "the closed loop's kernel setup, owned by the simulator's change",
-    ("export/sil.py", "cl._setup"): "the closed loop's kernel setup, owned by the simulator's change",
-    ("export/sil.py", "cl._kernel_plant"): "the closed loop's kernel setup, owned by the simulator's change",
     ("estimation/registry.py", "controller._param_names"): "the parameter protocol, owned by the protocol's change",
     ("params.py", "cls._item._kind"): "the parameter table's items, owned by the constraints' change",
     ("plant/registry.py", "cls.parameters._constraints"):

@@ -63,6 +63,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.sensors.model import SENSOR_COLUMNS
+from segctrl.simulate.closedloop import single_run_setup
 from segctrl.simulate.kernel import LinearPolicy, Policy, run_numpy
 
 __all__ = ["SCENARIOS", "TARGETS", "CompiledPolicy", "run_sil", "sil_scenarios"]
@@ -119,20 +120,6 @@ def sil_scenarios() -> dict[str, Any]:
 
     report = named_scenarios()
     return {ours: report[theirs] for ours, theirs in SCENARIOS.items()}
-
-
-def _setup(controller: Any, params: Any, scenario: Any, substep: float) -> tuple[Any, Any]:
-    """The engine's setup and plant of one run (as :func:`segctrl.simulate.simulate` builds them)."""
-    from segctrl.simulate import closedloop as cl
-    from segctrl.simulate.scenario import BatchScenario
-
-    _, dt, limits, _ = cl._controller_timing(controller)
-    n_steps, n_sub = cl._grid(scenario.t_end, dt, substep)
-    bs = BatchScenario.from_scenario(scenario)
-    model, slope = cl._single_plant(None, params, scenario)
-    s0 = cl._initial_states(model, bs.theta0, bs.x_dot0)
-    sensors = cl._sensor_table(controller, 1, dt, model.params, slope)  # a loop on an estimator: its sensors
-    return cl._setup(bs, s0, dt, n_sub, n_steps, limits, sensors), cl._kernel_plant(model, slope)
 
 
 def _diff(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
@@ -224,7 +211,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     try:
         for sname in names:
             scenario = scen[sname] if t_end is None else scen[sname].replace(t_end=t_end)
-            setup, plant = _setup(ctrl, design.params, scenario, substep)
+            setup, plant = single_run_setup(ctrl, design.params, scenario, substep=substep)
             if step_m is not None and not np.all(setup.sensors[:, SENSOR_COLUMNS.index("enc_step")] == step_m):
                 raise ExportError(f"the loop's encoder travel per count {step_m!r} m differs from the sensors' "
                                   "in the loop")

@@ -43,7 +43,7 @@ from segctrl.simulate.results import BatchResult, ClosedLoopResult
 from segctrl.simulate.scenario import BatchScenario, Push, Scenario
 
 __all__ = ["BatchResult", "BatchScenario", "ClosedLoopResult", "Push", "Scenario", "is_batched", "simulate",
-           "simulate_batch"]
+           "simulate_batch", "single_run_setup"]
 
 Engine = Literal["auto", "numpy", "numba"]
 DEFAULT_CHUNK = 4096
@@ -218,6 +218,44 @@ def simulate(
     object.__setattr__(res, "tracks_speed", bool(controller.tracks_speed))
     object.__setattr__(res, "speed_note", str(controller.speed_note))
     return res
+
+
+def single_run_setup(controller: Controller, params: TransporterParams | None = None,
+                     scenario: Scenario | None = None, *, substep: float = 1e-3) -> tuple[KernelSetup, Any]:
+    """The kernel's setup and plant of one run on the ideal plant, as :func:`simulate` builds them (RK4).
+
+    For code that drives :func:`segctrl.simulate.kernel.run_numpy` with its own policy on the very
+    loop :func:`simulate` runs (the software-in-the-loop check of an exported controller).
+
+    Parameters
+    ----------
+    controller : Controller
+        Its ``dt`` (s) is the sample time, its ``limits_`` the actuator limits unless the scenario
+        overrides them; a controller on an estimator brings its sensors' table.
+    params : TransporterParams, optional
+        The transporter (report defaults if omitted).
+    scenario : Scenario, optional
+        What happens during the run (10 s from upright if omitted).
+    substep : float
+        RK4 step (s), dividing ``dt``; default 1 ms.
+
+    Returns
+    -------
+    setup : KernelSetup
+        The grid, initial state, references, pushes, noise, delays, limits and sensors of the run.
+    plant : object
+        What the kernel integrates: the ideal plant's fast form at the scenario's slope.
+    """
+    scenario = scenario if scenario is not None else Scenario()
+    if not isinstance(scenario, Scenario):
+        raise ParameterError(f"scenario: expected a Scenario, got {type(scenario).__name__}")
+    _, dt, limits, _ = _controller_timing(controller)
+    n_steps, n_sub = _grid(scenario.t_end, dt, substep)
+    bs = BatchScenario.from_scenario(scenario)
+    model, slope = _single_plant(None, params if params is not None else TransporterParams(), scenario)
+    s0 = _initial_states(model, bs.theta0, bs.x_dot0)
+    sensors = _sensor_table(controller, 1, dt, model.params, slope)  # a loop on an estimator: its sensors
+    return _setup(bs, s0, dt, n_sub, n_steps, limits, sensors), _kernel_plant(model, slope)
 
 
 def _single_plant(plant: Any, p: TransporterParams, scenario: Scenario) -> tuple[Any, float]:
