@@ -172,6 +172,16 @@ class ValueFields:
         """Field names, in declaration order."""
         return tuple(f.name for f in fields(cls))  # type: ignore[arg-type]
 
+    @classmethod
+    def kind(cls) -> str:
+        """What the class's values are called in error messages (e.g. ``"parameter"``)."""
+        return cls._kind
+
+    @classmethod
+    def constraints(cls) -> Mapping[str, Interval]:
+        """Every field's :class:`~segctrl.validation.Interval` (its unit and allowed range), by name."""
+        return dict(cls._constraints)
+
     def to_dict(self) -> dict[str, float]:
         """Field values as a plain dict (JSON-ready)."""
         return {name: getattr(self, name) for name in self.names()}
@@ -274,7 +284,7 @@ class BatchFields:
         missing = set(names) - set(arrays)
         if missing:
             raise ParameterError(f"{cls.__name__}: missing fields {sorted(missing)}")
-        check_known(arrays, names, what=cls._item._kind)
+        check_known(arrays, names, what=cls._item.kind())
 
     @classmethod
     def stack(cls, items: Sequence[Any]) -> Self:

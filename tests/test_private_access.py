@@ -31,10 +31,6 @@ MODULE_PRIVATES = {"os": {"_exit"}}
 ALLOWED = {
     ("controllers/mpc_linear.py", "self._solver._solver"):
         "OSQP's compiled solver behind osqp.OSQP: its public solve() copies every info field on each call",
-    ("estimation/registry.py", "controller._param_names"): "the parameter protocol, owned by the protocol's change",
-    ("params.py", "cls._item._kind"): "the parameter table's items, owned by the constraints' change",
-    ("plant/registry.py", "cls.parameters._constraints"):
-        "a plant class's parameter table, owned by the plants' change",
     ("studio/server.py", "self.server._http"): "the studio's HTTP server shutdown (standard library internals)",
     ("studio/server.py", "http._sockets"): "the studio's HTTP server shutdown (standard library internals)",
 }

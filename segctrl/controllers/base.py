@@ -189,7 +189,7 @@ class KeywordParams:
     def __new__(cls, *args: Any, **kwargs: Any) -> Self:
         # an unknown keyword is a ControllerError naming the closest setting, not a bare TypeError
         if kwargs:
-            valid = cls._param_names()
+            valid = cls.param_names()
             for key in kwargs:
                 if valid and key not in valid:
                     from segctrl.errors import ControllerError, suggest
@@ -201,7 +201,7 @@ class KeywordParams:
 
     # ---------------------------------------------------------- parameters
     @classmethod
-    def _param_names(cls) -> list[str]:
+    def param_names(cls) -> list[str]:
         """The ``__init__`` parameters, in signature order (no ``*args`` / ``**kwargs``)."""
         sig = inspect.signature(cls.__init__)
         return [p.name for p in sig.parameters.values()
@@ -231,7 +231,7 @@ class KeywordParams:
             designs the same controller.
         """
         out: dict[str, Any] = {}
-        for name in self._param_names():
+        for name in self.param_names():
             value = self._param_value(name)
             if deep and not isinstance(value, type) and callable(getattr(value, "get_params", None)):
                 out.update({f"{name}__{k}": v for k, v in value.get_params(deep=True).items()})
@@ -259,7 +259,7 @@ class KeywordParams:
         """
         from segctrl.errors import ControllerError, suggest
 
-        valid = self._param_names()
+        valid = self.param_names()
         for key in overrides:
             if key not in valid:
                 raise ControllerError(f"{key} = {overrides[key]!r}: not a parameter of {type(self).__name__}"

@@ -439,7 +439,7 @@ class MPCBase(Controller):
         """
         sig = inspect.signature(type(self).__init__).parameters
         plant, settings = arguments["plant"], arguments["settings"]
-        given = {k: arguments[k] for k in self._param_names() if k not in ("plant", "settings")}
+        given = {k: arguments[k] for k in self.param_names() if k not in ("plant", "settings")}
         if settings is None:
             resolved = self.resolve_settings(None, {k: v for k, v in given.items() if v is not None})
             stored = dict(given)

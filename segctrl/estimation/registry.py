@@ -53,7 +53,7 @@ def with_estimator(controller: Any, name: str, *, plant: Any = None, sensors: An
 
     cls = estimator_class(name)
     kwargs = dict(settings or {})
-    beta = controller.get_params().get("beta", 0.0) if "beta" in controller._param_names() else 0.0
+    beta = controller.get_params().get("beta", 0.0) if "beta" in controller.param_names() else 0.0
     kwargs.setdefault("beta", float(beta))
     est = cls(plant, sensors=sensors, dt=controller.dt, **kwargs)
     return OutputFeedback(controller, estimator=est)

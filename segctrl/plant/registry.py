@@ -13,7 +13,7 @@ A design file may carry a ``[plant]`` table::
 as ``"package.module:Class"``, imported from ``PYTHONPATH``, the working directory or the
 design file's folder. Every plant is handled the same way: its class declares its own
 parameters as a frozen dataclass in its ``parameters`` attribute (fields with defaults,
-ranges as :class:`~segctrl.validation.Interval` in ``_constraints``; see
+ranges as :class:`~segctrl.validation.Interval`, read by ``constraints()``; see
 :class:`~segctrl.params.ValueFields`), and the rest of the table is read into it with
 the same validation as every other design table. ``slope`` belongs to every plant.
 
@@ -164,7 +164,7 @@ def _constraint(name: str, classes: Iterator[type]) -> Interval | None:
         return SLOPE_CONSTRAINT
     for cls in classes:
         if name in _declared(cls):
-            return cls.parameters._constraints[name]  # type: ignore[attr-defined, no-any-return]
+            return cls.parameters.constraints()[name]  # type: ignore[attr-defined, no-any-return]
     return None
 
 
