@@ -45,7 +45,7 @@ step.
 
 ``--recovery`` adds the largest recoverable initial tilt (rad) of LQR, linear MPC and
 nonlinear MPC at F_max = 400 N (thrust only, and thrust + beta), by bisection
-(:func:`segctrl.controllers.mpc_recovery.max_recoverable_theta0`; minutes).
+(:func:`segctrl.recovery.max_recoverable_theta0`; minutes).
 """
 
 from __future__ import annotations
@@ -430,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
             out["meets_targets"][key] = out[key] >= TARGETS[key]
 
     if args.recovery:
-        from segctrl.controllers.mpc_recovery import max_recoverable_theta0
+        from segctrl.recovery import max_recoverable_theta0
 
         rec = []
         for inputs in ("F_T", "F_T+beta"):

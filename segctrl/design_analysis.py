@@ -30,6 +30,7 @@ from segctrl.estimation.analysis import output_feedback
 from segctrl.estimation.settings import loop_from_design
 from segctrl.io import complex_list_json
 from segctrl.linearization import design_linear_model
+from segctrl.recovery import closed_loop
 
 __all__ = ["DelayAnalysis", "DesignAnalysis", "analyze_design"]
 
@@ -224,7 +225,8 @@ def analyze_design(design: Any, delay: float | None = None, controller: Any = No
             "limits": limits, "delays": _delays(design, delay, ctrl.dt)}
     form = ctrl.linear_form()
     if form is None:
-        extras = dict(ctrl.design_extras())  # e.g. the MPCs: local poles, solve times of a short run
+        # e.g. the MPCs: local poles, solve times of a short run (run by the engine, handed down)
+        extras = dict(ctrl.design_extras(closed_loop=closed_loop))
         # the summary of that same run, so that the output never contradicts itself
         run_summary = extras.pop("summary", None)
         return DesignAnalysis(**head, summary=run_summary if run_summary is not None else summary,

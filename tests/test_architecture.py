@@ -73,13 +73,7 @@ class Pending:
 
 
 #: The known violations, each to be struck out when fixed (the list only shrinks).
-PENDING: tuple[Pending, ...] = (
-    Pending("the MPCs' recovery wrappers run the recovery study from the controllers' layer "
-            "(controllers/mpc_recovery -> recovery, simulate)",
-            edges=frozenset({("segctrl.controllers.mpc_recovery", "segctrl.recovery"),
-                             ("segctrl.controllers.mpc_recovery", "segctrl.simulate.closedloop"),
-                             ("segctrl.controllers.mpc_recovery", "segctrl.simulate.scenario")})),
-)
+PENDING: tuple[Pending, ...] = ()
 PENDING_EDGES = frozenset(e for p in PENDING for e in p.edges)
 PENDING_PRIVATE = frozenset(e for p in PENDING for e in p.private)
 

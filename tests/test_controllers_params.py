@@ -149,7 +149,7 @@ def test_design_analysis_uses_the_hook_not_a_probe():
 
     src = inspect.getsource(design_analysis)
     assert 'getattr(ctrl, "design_extras"' not in src
-    assert "ctrl.design_extras()" in src
+    assert "ctrl.design_extras(closed_loop=closed_loop)" in src
 
 
 # ----------------------------------------------------------------------------- signature = table = docstring

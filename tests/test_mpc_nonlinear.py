@@ -11,8 +11,8 @@ from controller_cases import assert_within_limits, run_closed_loop
 
 from segctrl.controllers.mpc_linear import LinearMPC
 from segctrl.controllers.mpc_nonlinear import NonlinearMPC
-from segctrl.controllers.mpc_recovery import is_recovered, max_recoverable_theta0
 from segctrl.errors import ControllerError
+from segctrl.recovery import is_recovered, max_recoverable_theta0
 
 F_MAX = 400.0
 

@@ -65,8 +65,7 @@ def test_errors_are_one_line_exit_2(capsys, argv, fragment):
 
 def test_is_recovered_and_max_recoverable_theta0_use_the_one_definition(params):
     from segctrl.controllers.lq import LQR
-    from segctrl.controllers.mpc_recovery import is_recovered, max_recoverable_theta0
-    from segctrl.recovery import RecoveryCriterion, evaluate
+    from segctrl.recovery import RecoveryCriterion, evaluate, is_recovered, max_recoverable_theta0
 
     lqr = LQR(params)
     for theta0 in (0.2, 0.38, 0.4):

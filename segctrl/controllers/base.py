@@ -405,8 +405,12 @@ class Controller(KeywordParams, ABC):
         """Measured rider lean (rad) before the next step; ignored unless the controller uses it (the MPCs)."""
         return None
 
-    def design_extras(self) -> dict[str, Any]:
-        """Extra results ``segctrl design`` reports (e.g. an MPC's local poles and solve times); empty by default."""
+    def design_extras(self, *, closed_loop: Any = None) -> dict[str, Any]:
+        """Extra results ``segctrl design`` reports (e.g. an MPC's local poles and solve times); empty by default.
+
+        ``closed_loop`` is the engine's one run (:func:`segctrl.recovery.closed_loop`), handed down by
+        the caller to a controller that characterizes itself on a short run (the MPCs).
+        """
         return {}
 
     @property

@@ -30,6 +30,7 @@ import re
 import textwrap
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any, Self
 
@@ -41,12 +42,18 @@ from segctrl.controllers.mpc_settings import MPCSettings
 from segctrl.errors import ControllerError
 from segctrl.params import TransporterParams
 
-__all__ = ["STATE_SCALE", "FallbackLQR", "MPCBase", "MPCModel", "MPCProblem", "dare_gain", "readonly",
+__all__ = ["STATE_SCALE", "ClosedLoopRun", "FallbackLQR", "MPCBase", "MPCModel", "MPCProblem", "dare_gain", "readonly",
            "solve_time_budget"]
 
 #: State scaling [x, x_dot, theta, theta_dot] (m, m/s, rad, rad/s) of both MPCs' optimization
 #: variables (inputs are scaled by their bounds).
 STATE_SCALE: NDArray[np.float64] = np.array([1.0, 1.0, 0.1, 0.5])
+
+#: The engine's one closed-loop run as :meth:`MPCBase.design_extras` takes it:
+#: ``(controller, params, theta0 rad, t_end s) -> (t s, states, inputs, tipped)``
+#: (:func:`segctrl.recovery.closed_loop`).
+ClosedLoopRun = Callable[[Controller, TransporterParams, float, float],
+                         tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], bool]]
 
 
 
@@ -676,16 +683,34 @@ class MPCBase(Controller):
         m = self.model_
         return np.linalg.eigvals(m.A - m.B @ m.K)
 
-    def design_extras(self, *, theta0: float = 0.1, t_end: float = 2.0) -> dict[str, Any]:
+    def design_extras(self, *, closed_loop: ClosedLoopRun | None = None, theta0: float = 0.1,
+                      t_end: float = 2.0) -> dict[str, Any]:
         """What ``segctrl design`` reports for an MPC: local poles, and solve times of a short run.
 
         Runs one closed loop on the nonlinear plant (theta0 rad from rest, t_end s) to
         measure the per-step solve time against the sample period (median, p95, max, the
         fraction of steps over dt: :func:`solve_time_budget`) and count fallbacks, then resets;
         ``summary`` is the summary after that run (before the reset).
-        """
-        from segctrl.controllers.mpc_recovery import closed_loop
 
+        Parameters
+        ----------
+        closed_loop : callable
+            The engine's one run, ``closed_loop(controller, params, theta0, t_end) -> (t, states,
+            inputs, tipped)`` (:func:`segctrl.recovery.closed_loop`), handed down by the caller:
+            the controllers' layer does not import the engine.
+        theta0 : float
+            Initial pitch of the run (rad), from rest.
+        t_end : float
+            Length of the run (s).
+
+        Raises
+        ------
+        ControllerError
+            If ``closed_loop`` is not given.
+        """
+        if closed_loop is None:
+            raise ControllerError(f"{self.name}: design_extras needs closed_loop = the engine's one run "
+                                  "(segctrl.recovery.closed_loop)")
         poles = self.local_closed_loop_poles()
         poles = poles[np.lexsort((poles.imag, -np.abs(poles)))]
         _, states, _, tipped = closed_loop(self, self.params_, theta0, t_end)

@@ -80,8 +80,8 @@ class OutputFeedback(Controller):
     def linear_form(self) -> DiscreteLinearForm | None:
         return self.form_
 
-    def design_extras(self) -> dict[str, Any]:
-        return self.controller.design_extras()
+    def design_extras(self, *, closed_loop: Any = None) -> dict[str, Any]:
+        return self.controller.design_extras(closed_loop=closed_loop)
 
     def summary(self) -> dict[str, Any]:
         return {**self.controller.summary(), "estimator": self.estimator.summary()}
