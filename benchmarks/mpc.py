@@ -206,8 +206,9 @@ class QPReference:
         import casadi as ca
 
         self.lin = lin
-        H = lin._H.tocsc()
-        A = lin._Acon.tocsc()
+        self.problem = prob = lin.solver_problem()
+        H = prob.H.tocsc()
+        A = prob.A.tocsc()
         self._H = ca.DM(ca.Sparsity(H.shape[0], H.shape[1], H.indptr.tolist(), H.indices.tolist()), H.data)
         self._A = ca.DM(ca.Sparsity(A.shape[0], A.shape[1], A.indptr.tolist(), A.indices.tolist()), A.data)
         self._solver = ca.conic("ref", "qrqp", {"h": self._H.sparsity(), "a": self._A.sparsity()},
@@ -217,14 +218,15 @@ class QPReference:
 
     def first_move(self, problem: tuple[Any, ...]) -> np.ndarray | None:
         y, xs, us, u_prev = problem
-        lin = self.lin
+        lin, prob = self.lin, self.problem
         lb, ub = lin.bounds(y, xs, us, u_prev)
         big = 1e20
-        sol = self._solver(h=self._H, g=lin._q, a=self._A, lba=np.maximum(lb, -big), uba=np.minimum(ub, big))
+        sol = self._solver(h=self._H, g=prob.q, a=self._A, lba=np.maximum(lb, -big), uba=np.minimum(ub, big))
         if not self._solver.stats().get("success", False):
             return None
         z = np.asarray(sol["x"]).ravel()
-        return us + z[lin._nxv: lin._nxv + lin.settings.n_inputs] * lin._su
+        nxv = prob.n_state_vars
+        return us + z[nxv: nxv + prob.n_inputs] * prob.input_scale
 
 
 class NLPReference:
@@ -238,9 +240,8 @@ class NLPReference:
     def first_move(self, problem: tuple[Any, ...]) -> np.ndarray | None:
         y, xs, us, u_prev = problem
         ref = self.ref
-        ref._reset_solver()
-        ref._r_now = 0.0
-        u, _ = ref._solve(y, xs, us, u_prev)
+        ref.forget_warm_start()
+        u, _ = ref.solve(y, xs, us, u_prev, r=0.0)
         return u
 
 

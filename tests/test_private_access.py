@@ -7,7 +7,7 @@ MPCs: :meth:`~segctrl.controllers.mpc_common.MPCBase.solver_problem`, ``solve``,
 an attribute ``X._name`` where X is not ``self``, ``cls`` or ``super()``, and a
 ``getattr``/``hasattr``/``setattr``/``delattr`` of a literal ``"_name"`` on such an X.
 
-Allowed, each for its reason:
+The package and the benchmarks are scanned. Allowed, each for its reason:
 
 * :data:`MODULE_PRIVATES`: private names of the standard library's modules that are their
   documented API (``os._exit``: leave a forked worker without running the parent's handlers);
@@ -22,17 +22,26 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1] / "segctrl"
+REPO = Path(__file__).resolve().parents[1]
+ROOT = REPO / "segctrl"
+#: The trees scanned: the package and the benchmarks (which time it through its public API).
+SCANNED = ("segctrl", "benchmarks")
 
 #: Standard-library modules whose private-looking names are documented API.
 MODULE_PRIVATES = {"os": {"_exit"}}
 
-#: (module path under segctrl/, "expression._attr"): why it stays.
+#: (path under the repository, "expression._attr"): why it stays.
 ALLOWED = {
-    ("controllers/mpc_linear.py", "self._solver._solver"):
+    ("segctrl/controllers/mpc_linear.py", "self._solver._solver"):
         "OSQP's compiled solver behind osqp.OSQP: its public solve() copies every info field on each call",
-    ("studio/server.py", "self.server._http"): "the studio's HTTP server shutdown (standard library internals)",
-    ("studio/server.py", "http._sockets"): "the studio's HTTP server shutdown (standard library internals)",
+    ("segctrl/studio/server.py", "self.server._http"): "the studio's HTTP server shutdown (standard library internals)",
+    ("segctrl/studio/server.py", "http._sockets"): "the studio's HTTP server shutdown (standard library internals)",
+    ("benchmarks/studio.py", "page._show_views"):
+        "the studio benchmark times the page's redraw after a recompute (the page's own update handlers)",
+    ("benchmarks/studio.py", "page._show_output_feedback"):
+        "the studio benchmark times the page's redraw after a recompute (the page's own update handlers)",
+    ("benchmarks/studio.py", "page._show_responses"):
+        "the studio benchmark times the page's redraw after a recompute (the page's own update handlers)",
 }
 
 #: The MPC export and the batched policies: no reach-in at all, not even an allowed one.
@@ -73,7 +82,7 @@ def private_reads(source: str) -> list[tuple[int, str]]:
 
 
 def _modules() -> list[Path]:
-    return sorted(ROOT.rglob("*.py"))
+    return sorted(p for tree in SCANNED for p in (REPO / tree).rglob("*.py"))
 
 
 def test_the_checker_finds_reach_ins() -> None:
@@ -93,10 +102,10 @@ class A:
 def test_no_module_reads_another_objects_private_attributes() -> None:
     bad = []
     for path in _modules():
-        rel = path.relative_to(ROOT).as_posix()
+        rel = path.relative_to(REPO).as_posix()
         for line, expr in private_reads(path.read_text(encoding="utf-8")):
             if (rel, expr) not in ALLOWED:
-                bad.append(f"segctrl/{rel}:{line}: {expr}")
+                bad.append(f"{rel}:{line}: {expr}")
     assert not bad, ("private attributes of another object read (use its public API, or add an entry "
                      "with its reason to ALLOWED):\n" + "\n".join(bad))
 
@@ -117,4 +126,12 @@ def test_mpc_export_and_batch_policies_import_no_private_names(rel: str) -> None
 
 def test_allowed_entries_name_real_modules() -> None:
     for rel, _ in ALLOWED:
-        assert (ROOT / rel).is_file(), rel
+        assert (REPO / rel).is_file(), rel
+
+
+def test_every_allowed_entry_still_occurs() -> None:
+    """A fixed reach-in is struck out of :data:`ALLOWED` (the list only shrinks)."""
+    found = {(p.relative_to(REPO).as_posix(), expr) for p in _modules()
+             for _, expr in private_reads(p.read_text(encoding="utf-8"))}
+    stale = sorted(set(ALLOWED) - found)
+    assert not stale, f"no longer read: strike these out of ALLOWED: {stale}"
