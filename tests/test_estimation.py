@@ -139,14 +139,15 @@ def test_linear_form_runs_the_stepped_loop(name):
     loop = with_estimator(LQR(p, limits={"thrust_max": 150.0}), name, plant=p,
                           sensors=SensorSet().with_gyro_bias(0.01))
     assert isinstance(loop, OutputFeedback)
-    from segctrl.simulate.closedloop import _setup
-    from segctrl.simulate.scenario import BatchScenario
+    from segctrl.simulate.closedloop import single_run_setup
 
-    bs = BatchScenario.from_scenario(Scenario(t_end=3.0, theta0=0.1, noise_seed=4))
-    s0 = np.array([[0.0, 0.0, 0.1, 0.0]])
-    setup = _setup(bs, s0, 0.01, 10, 300, loop.limits_, loop.sensors().table(1, 0.01, p))
-    a = run_numpy(setup, IdealBatchRHS(p, 0.0), LinearPolicy(loop.linear_form()), record=True)
-    b = run_numpy(setup, IdealBatchRHS(p, 0.0), StepPolicy(loop), record=True)
+    setup, plant = single_run_setup(loop, p, Scenario(t_end=3.0, theta0=0.1, noise_seed=4))
+    assert isinstance(plant, IdealBatchRHS)
+    assert (setup.n_steps, setup.n_sub, setup.dt) == (300, 10, 0.01)
+    np.testing.assert_array_equal(setup.s0, [[0.0, 0.0, 0.1, 0.0]])
+    np.testing.assert_array_equal(setup.sensors, loop.sensors().table(1, 0.01, p))
+    a = run_numpy(setup, plant, LinearPolicy(loop.linear_form()), record=True)
+    b = run_numpy(setup, plant, StepPolicy(loop), record=True)
     assert np.nanmax(np.abs(a["inputs"][0, :, 0])) == pytest.approx(150.0)  # saturated for a while
     np.testing.assert_allclose(a["inputs"], b["inputs"], atol=1e-9)
     np.testing.assert_allclose(a["states"], b["states"], atol=1e-10)
