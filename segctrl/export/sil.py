@@ -212,7 +212,9 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         for sname in names:
             scenario = scen[sname] if t_end is None else scen[sname].replace(t_end=t_end)
             setup, plant = single_run_setup(ctrl, design.params, scenario, substep=substep)
-            if step_m is not None and not np.all(setup.sensors[:, SENSOR_COLUMNS.index("enc_step")] == step_m):
+            sensors = setup.sensors
+            if step_m is not None and (sensors is None
+                                       or not np.all(sensors[:, SENSOR_COLUMNS.index("enc_step")] == step_m)):
                 raise ExportError(f"the loop's encoder travel per count {step_m!r} m differs from the sensors' "
                                   "in the loop")
             ref = run_numpy(setup, plant, LinearPolicy(form) if form is not None else PythonStepPolicy(ctrl),
