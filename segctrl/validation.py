@@ -205,6 +205,8 @@ class Interval:
         reason = self.problem(value)
         if reason is not None:
             raise (error or self.error)(self.message(name, value))
+        if self.integer and isinstance(value, numbers.Integral):
+            return int(value)  # exactly: a 64-bit seed does not survive a round trip through float
         v = float(value)
         return int(v) if self.integer and math.isfinite(v) else v
 

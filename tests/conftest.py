@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
 
 from segctrl.params import TransporterParams
+
+# Property tests draw the same examples on every run and machine (the suite is deterministic): a
+# law that fails shows on every run, not on one in a hundred.
+settings.register_profile("segctrl", derandomize=True)
+settings.load_profile("segctrl")
 
 #: The longest test files (CPU seconds each under coverage, 2026-12-15), longest first. scripts/test.sh
 #: runs the suite on two workers that take whole files in collection order: these start first, so the

@@ -155,3 +155,10 @@ def test_a_bad_scenario_field_is_refused_with_one_message(name, bad):
     with pytest.raises(DesignError) as table:
         parse_scenario_table({name: bad}, DesignContext("t.toml", "scenario"))
     assert str(table.value) == f"t.toml: [scenario]: {expected}"
+
+
+def test_an_integer_setting_keeps_every_bit():
+    """A 64-bit noise seed is an integer setting: checked, it is the same integer (not a float's)."""
+    seed = 2**62 + 3
+    assert Scenario(noise_seed=seed).noise_seed == seed
+    assert Interval(0, math.inf, integer=True).check("noise_seed", seed) == seed

@@ -10,8 +10,8 @@ from segctrl.design import load_design
 
 def test_one_warm_job_per_batched_controller_with_samples(monkeypatch):
     design = load_design("designs/robust.toml")
-    def ctl(**kw):
-        return SimpleNamespace(linear_form=lambda: None, **kw)
+    def ctl(**kw):  # a stepped controller: no linear form, and by default (the protocol's) no batch policy
+        return SimpleNamespace(**{"linear_form": lambda: None, "batch_policy": lambda: None, **kw})
 
     batched = SimpleNamespace(controller=ctl(batch_policy=lambda: object()), key="mpc_linear")
     stepped = SimpleNamespace(controller=ctl(), key="ipopt")
