@@ -166,7 +166,7 @@ def test_submit_per_key_sends_args_key_extras_and_plant(monkeypatch):
 
     sent = []
     bg = SimpleNamespace(submit=lambda fn, *a: sent.append((fn, a)) or len(sent))
-    ctx = SimpleNamespace(background=bg, options=SimpleNamespace(plant="ideal"))
+    ctx = SimpleNamespace(background=bg, options=SimpleNamespace(plant="ideal"), default_plant=True)
     monkeypatch.setattr(catalog, "rebuild_args", lambda e: ("text", "src", "name", e.params))
     e = SimpleNamespace(params="P")
     parts = submit_per_key(ctx, e, max, ("tilt", "push"), lambda k: (len(k),))
@@ -174,6 +174,6 @@ def test_submit_per_key_sends_args_key_extras_and_plant(monkeypatch):
     assert sent == [(max, (("text", "src", "name", "P"), "tilt", 4, None)),
                     (max, (("text", "src", "name", "P"), "push", 4, None))]
     assert submit_per_key(ctx, e, max, ("a",)) == {"a": 3} and sent[-1][1][1:] == ("a", None)
-    assert submit_per_key(SimpleNamespace(background=None, options=ctx.options), e, max, ("a",)) is None
+    assert submit_per_key(SimpleNamespace(background=None, options=ctx.options, default_plant=True), e, max, ("a",)) is None
     monkeypatch.setattr(catalog, "rebuild_args", lambda e: None)
     assert submit_per_key(ctx, e, max, ("a",)) is None

@@ -41,8 +41,9 @@ def register(sub: Any) -> None:
     p.add_argument("--estimator", choices=ESTIMATOR_TYPES, default=None,
                    help="run every designed controller on this state estimator and the sensors, overriding "
                         "the designs' [estimator] (none: the states plus noise)")
-    p.add_argument("--plant", choices=("ideal", "slip"), default="ideal",
-                   help="plant the closed loops run on (default ideal)")
+    p.add_argument("--plant", choices=("ideal", "slip"), default=None,
+                   help="plant the closed loops run on, overriding the first design's [plant] type (default: "
+                        "the design's plant, else ideal)")
     p.add_argument("--no-svg", action="store_true", help="write figures as PNG only")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
     p.add_argument("--fast", action="store_true", help="coarser sweeps (a quick look; tests)")

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from segctrl.design import Design
+from segctrl.plant.registry import plant_spec
 from segctrl.report.context import ReportContext, ReportOptions
 from segctrl.report.document import Failed, Section, SectionUnavailable, Unavailable
 from segctrl.report.prefetch import prefetch
@@ -49,7 +50,7 @@ def _sections() -> list[tuple[str, str]]:
         ("Monte Carlo robustness", base + "montecarlo:montecarlo_section"),
         ("Recovery from a tilt and a push", base + "recovery:recovery_section"),
         ("Sensing and estimation", base + "sensing:sensing_section"),
-        ("The slip plant (with --plant slip)", base + "slip:slip_section"),
+        ("The slip plant (on the slip plant)", base + "slip:slip_section"),
         ("The quantified recommendation", base + "recommendation:recommendation_section"),
         ("Animation: open loop beside closed loop", base + "animation:animation_section"),
     ]
@@ -346,7 +347,7 @@ def build_report(
         summary = to_jsonable(summary)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         meta = [f"Designs: {', '.join(f'{d.name} ({d.source})' for d in designs)}",
-                f"Plant: {options.plant}; Monte Carlo: {options.samples} samples per controller, seed "
+                f"Plant: {options.plant or plant_spec(designs[0]).type}; Monte Carlo: {options.samples} samples per controller, seed "
                 f"{options.seed}; built in {elapsed:.1f} s with segctrl {__version__}."]
         page = render_html(f"segctrl design report: {name}", all_secs, meta=meta,
                            footer="Every number on this page was computed by segctrl for this build; "

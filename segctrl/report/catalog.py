@@ -54,6 +54,8 @@ class ControllerEntry:
         The design or build error, if building it failed.
     from_object : bool
         A controller object given in Python (no design file holds it).
+    model : TransporterParams, LinearModel or None
+        What the controller was designed on (the report's plant's design model); None: ``params``.
     """
 
     key: str
@@ -64,6 +66,7 @@ class ControllerEntry:
     unavailable: str | None = None
     error: str | None = None
     from_object: bool = False
+    model: Any = None
 
     @property
     def ok(self) -> bool:
@@ -92,25 +95,28 @@ def _registered(kind: str) -> bool:
     return kind in CONTROLLER_TYPES
 
 
-def _build(key: str, label: str, design: Design, params: Any, estimator: str | None = None) -> ControllerEntry:
+def _build(key: str, label: str, design: Design, params: Any, ctx: ReportContext,
+           estimator: str | None = None) -> ControllerEntry:
     from segctrl.controllers.registry import controller_from_design
 
     try:
-        ctrl = controller_from_design(design, params)
+        model = ctx.design_model(design, params)  # the report's plant's design model
+        ctrl = controller_from_design(design, model)
         spec = design.section("estimator")
         name = estimator if estimator is not None else (spec.type if spec is not None else "none")
         if name != "none" and ctrl.name != "open_loop":  # the loop on the sensors, through the estimator
             from segctrl.estimation import with_estimator
 
             settings = spec.settings if spec is not None and spec.type == name else {}
-            ctrl = with_estimator(ctrl, name, plant=params, sensors=design.section("sensors"), settings=settings)
+            ctrl = with_estimator(ctrl, name, plant=model, sensors=design.section("sensors"), settings=settings)
             label = f"{label} + {name}"
     except Exception as exc:  # a refused design is shown in the report, not a crash
         return ControllerEntry(key, label, design, None, params, error=f"{type(exc).__name__}: {exc}")
-    return ControllerEntry(key, label, design, ctrl, params)
+    return ControllerEntry(key, label, design, ctrl, params, model=model)
 
 
-def _from_file(name: str, path: Path, params: Any, estimator: str | None = None) -> ControllerEntry:
+def _from_file(name: str, path: Path, params: Any, ctx: ReportContext,
+               estimator: str | None = None) -> ControllerEntry:
     from segctrl.design import load_design
 
     label = LABELS.get(name, name)
@@ -125,7 +131,7 @@ def _from_file(name: str, path: Path, params: Any, estimator: str | None = None)
         return ControllerEntry(name, label, None, None, params,
                                unavailable=f"controller type '{kind}' is not registered on this build")
     design = load_design(path)
-    return _build(name, label, design, params, estimator)
+    return _build(name, label, design, params, ctx, estimator)
 
 
 def _object_entry(entry: Any, ctx: ReportContext) -> ControllerEntry:
@@ -145,7 +151,7 @@ def _entries(ctx: ReportContext) -> list[ControllerEntry]:
         out = []
         for d in user:
             kind = d.section("controller").type
-            out.append(_build(d.name, f"{d.name} ({kind})", d, d.params, ctx.options.estimator))
+            out.append(_build(d.name, f"{d.name} ({kind})", d, d.params, ctx, ctx.options.estimator))
         out += objects
         if not any(e.type == "open_loop" for e in out):
             out.insert(0, _baseline(ctx))
@@ -166,7 +172,7 @@ def _entries(ctx: ReportContext) -> list[ControllerEntry]:
             out.append(ControllerEntry(name, LABELS.get(name, name), None, None, ctx.params,
                                        unavailable="the shipped designs (segctrl.designs) are missing"))
             continue
-        out.append(_from_file(name, folder / DESIGN_FILES[name], ctx.params, ctx.options.estimator))
+        out.append(_from_file(name, folder / DESIGN_FILES[name], ctx.params, ctx, ctx.options.estimator))
     return _unique(out + objects)
 
 
@@ -193,9 +199,9 @@ def controller_entries(ctx: ReportContext) -> list[ControllerEntry]:
     return ctx.cached("controller_entries", lambda: _entries(ctx))
 
 
-def rebuild_args(e: ControllerEntry) -> tuple[Any, str, str, Any] | None:
+def rebuild_args(e: ControllerEntry) -> tuple[Any, ...] | None:
     """What a worker process needs to build ``e``'s controller again: (design text, source, name,
-    params); for a controller object ({"class": "module:Class", "params": get_params()}, "python",
+    params, design model); for a controller object ({"class": "module:Class", "params": get_params()}, "python",
     key, params); None for a controller that no design holds (e.g. the class-default open loop)."""
     if not e.ok:
         return None
@@ -205,12 +211,13 @@ def rebuild_args(e: ControllerEntry) -> tuple[Any, str, str, Any] | None:
         return (spec, "python", e.key, e.params)
     if e.design is None:
         return None
-    return (e.design.text, e.design.source, e.design.name, e.params)
+    return (e.design.text, e.design.source, e.design.name, e.params, e.model if e.model is not None else e.params)
 
 
-def rebuild_controller(args: tuple[Any, str, str, Any]) -> Any:
+def rebuild_controller(args: tuple[Any, ...]) -> Any:
     """The controller of :func:`rebuild_args`, built in this process (a new one, reset)."""
-    text, source, name, params = args
+    text, source, name, params = args[:4]
+    model = args[4] if len(args) > 4 else params
     if isinstance(text, dict):  # a controller object: its class and parameters
         import importlib
 
@@ -222,4 +229,4 @@ def rebuild_controller(args: tuple[Any, str, str, Any]) -> Any:
     from segctrl.controllers.registry import controller_from_design
     from segctrl.design import parse_design
 
-    return controller_from_design(parse_design(text, source=source, name=name), params)
+    return controller_from_design(parse_design(text, source=source, name=name), model)

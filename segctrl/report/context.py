@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from segctrl.design import Design
 from segctrl.errors import ParameterError
+from segctrl.linearization import design_model
+from segctrl.plant.registry import DEFAULT_PLANT, PLANTS, PlantSpec, plant_class, plant_spec
 from segctrl.report.document import Animation, Figure
 
 __all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "ReportContext", "ReportOptions", "is_controller_entry",
@@ -54,8 +56,12 @@ class ReportOptions:
         (:class:`~segctrl.controllers.base.Controller`, or ``(label, controller)`` pairs),
         which are always included and run as designed (on the worker processes too: they
         travel as their class and ``get_params()``).
-    plant : str
-        "ideal" or "slip": the plant closed loops are evaluated on.
+    plant : str or None
+        The plant the closed loops run on, overriding the first design's ``[plant]`` type:
+        a registered name ("ideal", "slip") or ``"package.module:Class"``. None (default):
+        the first design's plant (its ``[plant]`` table; the ideal plant without one). The
+        controllers are designed on that plant's design model
+        (:func:`~segctrl.linearization.design_model`).
     svg : bool
         Also write each figure as SVG (PNG always).
     animation : bool
@@ -77,7 +83,7 @@ class ReportOptions:
     nonlinear_samples: int | None = None
     seed: int = 7
     controllers: tuple[Any, ...] | None = None
-    plant: str = "ideal"
+    plant: str | None = None
     svg: bool = True
     animation: bool = True
     fast: bool = False
@@ -92,8 +98,10 @@ class ReportOptions:
                 continue
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ParameterError(f"{name} = {v!r}: must be an integer >= 0")
-        if self.plant not in ("ideal", "slip"):
-            raise ParameterError(f"plant = {self.plant!r}: must be 'ideal' or 'slip'")
+        if self.plant is not None and (not isinstance(self.plant, str)
+                                       or (self.plant not in PLANTS and ":" not in self.plant)):
+            raise ParameterError(f"plant = {self.plant!r}: must be None (the design's), one of "
+                                 f"{', '.join(PLANTS)}, or 'package.module:Class'")
         if self.estimator is not None:
             from segctrl.estimation.registry import ESTIMATOR_TYPES
             from segctrl.validation import Choice
@@ -183,6 +191,49 @@ class ReportContext:
     def params(self) -> Any:
         """The report's transporter parameters."""
         return self.design.params
+
+    @property
+    def plant_type(self) -> str:
+        """The plant the closed loops run on: ``--plant``, else the first design's ``[plant]`` type."""
+        return self.options.plant or plant_spec(self.design).type
+
+    @property
+    def plant_spec(self) -> PlantSpec:
+        """The first design's ``[plant]`` table with :attr:`plant_type` as its type."""
+        spec = plant_spec(self.design)
+        return spec if spec.type == self.plant_type else PlantSpec(self.plant_type, spec.values, spec.source)
+
+    @property
+    def plant_class(self) -> type:
+        """The class of :attr:`plant_type`."""
+        return plant_class(self.plant_type, where=self.plant_spec.source)
+
+    @property
+    def default_plant(self) -> bool:
+        """True when the closed loops run on the engine's default plant (the ideal plant, exactly)."""
+        return self.plant_class is PLANTS[DEFAULT_PLANT]
+
+    def ideal_plant_note(self, subject: str) -> str | None:
+        """A note for a section that studies the ideal plant alone, when the closed loops run on another.
+
+        None on the ideal plant; else "<subject> ... the ideal plant ...; the closed loops run on ...".
+        """
+        if self.default_plant:
+            return None
+        return (f"{subject} the ideal plant of eqs. (1)-(2) and does not apply to the {self.plant_type} plant "
+                "as such; the controller sections, the Monte Carlo and the recovery run on the "
+                f"{self.plant_type} plant, each controller designed on its design model.")
+
+    def design_model(self, design: Design | None, params: Any) -> Any:
+        """What a controller of the report is designed on: the report's plant's design model at ``params``.
+
+        The transporter parameters for a plant whose design model is the closed form (the
+        ideal and the slip plant), else the linearization of the plant's own equations
+        (:func:`~segctrl.linearization.design_model`).
+        """
+        base = design if design is not None else self.design
+        sections = {**base.sections, "plant": self.plant_spec}
+        return design_model(replace(base, params=params, sections=sections))
 
     def cached(self, key: str, fn: Callable[[], Any]) -> Any:
         """``fn()`` computed once per build under ``key`` (or the background job's result)."""

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from segctrl.analysis import bode_grid, continuous_equivalent
+from segctrl.linearization import LinearModel, linearize
 from segctrl.report.catalog import ControllerEntry, controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Failed, Section, SectionUnavailable, Table, Unavailable
@@ -65,8 +66,13 @@ def gains_rows(summary: dict[str, Any], prefix: str = "") -> list[list[str]]:
 
 
 def _plant(entry: ControllerEntry) -> Any:
-    from segctrl.linearization import linearize
+    """The continuous linear model the loop is analysed on: the controller's design model.
 
+    A user's plant's linearization (the model it was designed on); the AD Jacobian of the
+    ideal plant at the entry's transporter otherwise (the closed form, to rounding).
+    """
+    if isinstance(entry.model, LinearModel):
+        return entry.model
     return linearize(entry.params)
 
 

@@ -36,6 +36,9 @@ def model_section(ctx: ReportContext) -> Section:
         others = ", ".join(f"'{x.name}' ({x.source})" for x in ctx.designs[1:])
         sec.text(f"Further designs compared: {others}. The model sections below use the first "
                  "design's transporter; each controller is designed and evaluated on its own design's.")
+    note = ctx.ideal_plant_note("The equations below are")
+    if note:
+        sec.text(note, kind="note")
     sec.text("A planar wheeled inverted pendulum (the report's section 3.2): the wheel-base rolls "
              "without slip under the thrust F_T; the rider-handlebar pivots about the axle, leaning "
              "beta on top of the pitch theta. The nonlinear plant solves the 2x2 mass matrix without "
@@ -78,12 +81,22 @@ def _matrix_table(name: str, m: np.ndarray, rows: tuple[str, ...], cols: tuple[s
 
 def linearization_section(ctx: ReportContext) -> Section:
     """A and B at the upright (casadi AD), cross-checked with the closed form; errata."""
-    from segctrl.linearization import REPORT_ERRATA, errata_table, linearize, upright_closed_form
+    from segctrl.linearization import REPORT_ERRATA, LinearModel, errata_table, linearize, upright_closed_form
 
     p = ctx.params
     lin = linearize(p)
     closed = upright_closed_form(p)
     sec = Section("linearization", "The linearization and the report's errata")
+    note = ctx.ideal_plant_note("This linearization is that of")
+    if note:
+        sec.text(note, kind="note")
+        model = ctx.design_model(None, p)
+        if isinstance(model, LinearModel):
+            sec.add(_matrix_table("A", model.A, model.state_names, model.state_names,
+                                  f"A of the {ctx.plant_type} plant's design model (its own equations linearized "
+                                  "at the upright rest state)"))
+            sec.add(_matrix_table("B", model.B, model.state_names, model.input_names,
+                                  f"B of the {ctx.plant_type} plant's design model"))
     dev = float(max(np.max(np.abs(lin.A - closed.A)), np.max(np.abs(lin.B - closed.B))))
     sec.text("x' = A x + B u at the upright rest point, from casadi's automatic differentiation of the "
              f"nonlinear plant; the closed form of eqs. (3)-(4) agrees to {dev:.1e} (max abs difference).")

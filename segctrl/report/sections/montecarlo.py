@@ -18,9 +18,11 @@ count of both. The section says how many samples each controller ran.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from segctrl.plant.registry import design_with_plant, plant_spec
 from segctrl.report.catalog import ControllerEntry, controller_entries, designs_dir
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, thrust_text
@@ -85,10 +87,10 @@ def _campaign_groups(ctx: ReportContext) -> tuple[Any, dict[str, Any], list[tupl
     n = ctx.options.samples
     if n < 1:
         raise SectionUnavailable("samples = 0: the Monte Carlo was skipped")
-    if ctx.options.plant != "ideal":
-        # Campaign workers re-parse the design text: the plant must be written into it.
-        from segctrl.plant.registry import design_with_plant
-        design = design_with_plant(design, ctx.options.plant)
+    if plant_spec(design) != ctx.plant_spec:
+        # The report's plant (the first design's, or --plant); campaign workers re-parse the
+        # design text, so the plant is written into it.
+        design = design_with_plant(replace(design, sections={**design.sections, "plant": ctx.plant_spec}))
     entries = [e for e in controller_entries(ctx) if e.ok and _choice(e) is not None]
     linear = [e for e in entries if e.controller.linear_form() is not None]
     nonlinear = [e for e in entries if e.controller.linear_form() is None]

@@ -40,6 +40,9 @@ def poles_section(ctx: ReportContext) -> Section:
     lin = linearize(ctx.params)
     poles = lin.poles()
     sec = Section("open-loop-poles", "Open-loop poles, controllability and observability")
+    note = ctx.ideal_plant_note("These poles are those of")
+    if note:
+        sec.text(note, kind="note")
     sec.add(Table(["pole (rad/s)", "class", "time constant (s)", "doubling time (s)"], _pole_rows(poles),
                   caption="Eigenvalues of A at the upright"))
     lam = float(np.max(poles.real))
@@ -174,6 +177,9 @@ def table2_section(ctx: ReportContext) -> Section:
 
     p = ctx.params
     sec = Section("table2", "Open loop: the report's Table 2 reproduced")
+    note = ctx.ideal_plant_note("Table 2 is an experiment on")
+    if note:
+        sec.text(note, kind="note")
     if p != type(p)():
         sec.text("Note: this design's transporter differs from the report's; Table 2 is the report's "
                  "experiment and is reproduced on the report's transporter.", kind="note")
@@ -215,6 +221,9 @@ def sensitivity_section(ctx: ReportContext) -> Section:
 
     p = ctx.params
     sec = Section("sensitivity", "Open loop: the thrust-sensitivity law and the tuned thrust")
+    note = ctx.ideal_plant_note("The sensitivity law is that of")
+    if note:
+        sec.text(note, kind="note")
     f_star = float(equilibrium_thrust(TASK_BETA, p, linear=True))
     dF, t_tip, x_tip = [], [], []
     for e in SENSITIVITY_ERRORS:

@@ -6,8 +6,10 @@ nonlinear runs drawn with the actuator limits (0.2 rad tilt, the 0 -> 3 -> 5.5 m
 
 A linear controller runs all four in one call of the batch engine; a nonlinear one
 (the MPCs) runs them one by one, so that its per-step solve times are recorded (on the
-build's worker processes when it has them), and so does every controller on the slip
-plant (single runs keep the wheel states).
+build's worker processes when it has them), and so does every controller on a plant other
+than the ideal one (single runs keep the plant's own states, such as the slip plant's wheel).
+The plant is the report's (:attr:`~segctrl.report.context.ReportContext.plant_type`): the
+first design's ``[plant]``, ``--plant`` overriding its type.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.plant.registry import PLANTS, make_plant, plant_factory, plant_spec
+from segctrl.plant.slip import SlipPlant
 from segctrl.report.catalog import ControllerEntry
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table
@@ -27,6 +31,7 @@ __all__ = [
     "controller_runs",
     "factory_for",
     "plant_for",
+    "plant_label",
     "prefetch_runs",
     "responses_part",
     "run_dict",
@@ -49,24 +54,36 @@ METRIC_COLUMNS = (
 
 def slip_params_of(ctx: ReportContext) -> Any:
     """The slip plant's parameters of the report's design (its ``[plant]`` table)."""
-    from segctrl.plant.registry import plant_spec
     return plant_spec(ctx.design).params_for("slip")
 
 
 def plant_for(ctx: ReportContext, params: Any) -> Any:
-    """The plant of single runs: None (the engine's ideal plant) or the slip plant."""
-    if ctx.options.plant == "ideal":
+    """The plant of single runs: None (the engine's ideal plant) or the report's plant at ``params``.
+
+    The report's plant is the first design's (its ``[plant]`` table), ``--plant`` overriding
+    its type (:attr:`~segctrl.report.context.ReportContext.plant_type`).
+    """
+    if ctx.default_plant:
         return None
-    from segctrl.plant.registry import make_plant
-    return make_plant("slip", params, slip_params_of(ctx))
+    return make_plant(ctx.plant_type, params, ctx.plant_spec)
 
 
 def factory_for(ctx: ReportContext) -> Any:
-    """The batch engine's ``plant_factory``: None (ideal, compiled kernel) or the slip plant's."""
-    if ctx.options.plant == "ideal":
+    """The batch engine's ``plant_factory``: None (ideal, compiled kernel) or the report's plant's."""
+    if ctx.default_plant:
         return None
-    from segctrl.plant.registry import plant_factory
-    return plant_factory("slip", slip_params_of(ctx))
+    return plant_factory(ctx.plant_type, ctx.plant_spec)
+
+
+def plant_states_wanted(ctx: ReportContext) -> bool:
+    """True when a section reads the plant's own states of single runs (the slip plant's wheel)."""
+    return issubclass(ctx.plant_class, SlipPlant)
+
+
+def plant_label(ctx: ReportContext) -> str:
+    """The report's plant as named in captions: its registered name, or the class's ``name``."""
+    kind = ctx.plant_type
+    return kind if kind in PLANTS else f"{ctx.plant_class.name} ({kind})"  # type: ignore[attr-defined]
 
 
 def run_dict(label: str, res: Any) -> dict[str, Any]:
@@ -135,8 +152,9 @@ def controller_runs(ctx: ReportContext, e: ControllerEntry) -> dict[str, tuple[A
         scen = named_scenarios()
         plant = plant_for(ctx, e.params)
         linear = e.controller.linear_form() is not None
-        if linear and plant is None:
-            b = simulate_batch(e.controller, e.params, list(scen.values()), keep_trajectories=True)
+        if linear and (plant is None or not plant_states_wanted(ctx)):
+            b = simulate_batch(e.controller, e.params, list(scen.values()), keep_trajectories=True,
+                               plant_factory=factory_for(ctx))
             return {name: (b.run(i), np.zeros(0)) for i, name in enumerate(scen)}
         # One by one: nonlinear controllers record solve times; single runs keep the slip
         # plant's own states (wheel rate), which batch results do not.
@@ -206,7 +224,7 @@ def responses_part(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None
                            f"{group}_{e.key}", f"{e.label}: {caption}"))
     sec.add(Table(["scenario", *[c for _, c in METRIC_COLUMNS], "verdict"], rows,
                   caption=f"{e.label}: metrics per scenario over {T_END:g} s "
-                          f"({'slip' if ctx.options.plant == 'slip' else 'ideal'} nonlinear plant, RK4 1 ms, "
+                          f"({plant_label(ctx)} nonlinear plant, RK4 1 ms, "
                           "controller at its dt; settling: |theta| stays within 0.01 rad; verdict: upright, no "
                           "runaway beyond the top speed and, where a speed command is given, tracking it)"))
     sec.summary["scenarios"] = out

@@ -189,6 +189,9 @@ def _montecarlo(ctx: ReportContext) -> dict[str, Any]:
 def sensing_section(ctx: ReportContext) -> Section:
     """Tilt estimation on the ride, margins with and without the estimator, Monte Carlo per estimator."""
     sec = Section("sensing", "Sensing and estimation")
+    note = ctx.ideal_plant_note("This study runs the shipped designs lqr.toml and lqi_speed.toml on")
+    if note:
+        sec.text(note, kind="note")
     sec.text("Here the controllers see what a transporter measures: a MEMS gyro (pitch rate, with bias, bias "
              "random walk and noise), a two-axis accelerometer on the pitching body (gravity plus the mounting "
              "point's own acceleration) and 90-count hub-motor hall encoders (speed by differencing), through an "

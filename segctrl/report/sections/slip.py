@@ -1,4 +1,7 @@
-"""Section (only with ``--plant slip``): the slip plant and the wheel slip of every closed loop."""
+"""Section (only on the slip plant): the slip plant and the wheel slip of every closed loop.
+
+Absent on the ideal plant; on any other plant (a user's, say) it says it does not apply.
+"""
 
 from __future__ import annotations
 
@@ -6,20 +9,24 @@ import numpy as np
 
 from segctrl.report.catalog import controller_entries
 from segctrl.report.context import ReportContext
-from segctrl.report.document import Section, Table
+from segctrl.report.document import Section, SectionUnavailable, Table
+from segctrl.report.sections.responses import plant_states_wanted
 
 __all__ = ["slip_section"]
 
 
 def slip_section(ctx: ReportContext) -> list[Section]:
     """Slip parameters and max |R wheel_rate - x_dot| / slip time per controller and scenario."""
-    if ctx.options.plant != "slip":
+    if ctx.default_plant:
         return []
+    if not plant_states_wanted(ctx):
+        raise SectionUnavailable(f"the wheel slip is the slip plant's; the closed loops of this report run on the "
+                                 f"{ctx.plant_type} plant")
     from segctrl.plant.slip import SLIP_SPEED_THRESHOLD as threshold
     from segctrl.plant.slip_params import SLIP_PARAMETER_DOCS as docs
     from segctrl.report.sections.responses import SCENARIO_LABELS, controller_runs, slip_params_of
     sec = Section("slip", "The slip plant: wheel slip in the closed loops")
-    q = slip_params_of(ctx)
+    q = ctx.plant_spec.params if ctx.plant_spec.params is not None else slip_params_of(ctx)
     values = q.to_dict()
     sec.add(Table(["parameter", "value", "unit", "meaning"],
                   [[k, values.get(k), unit, meaning] for k, (unit, meaning) in docs.items()],
@@ -43,7 +50,8 @@ def slip_section(ctx: ReportContext) -> list[Section]:
             rows.append([e.label, SCENARIO_LABELS[name], float(np.max(slip)), slip_time, bool(res.metrics["tipped"])])
             out.setdefault(e.key, {})[name] = {"max_slip_speed": float(np.max(slip)), "slip_time": slip_time}
     sec.text(f"Slip speed |R wheel_rate - x_dot| (m/s); slip time: time with slip speed above {threshold:g} m/s. "
-             "The controllers were designed on the ideal (no-slip) model and are judged here on the slip plant.")
+             "The controllers were designed on the slip plant's design model (the ideal, no-slip closed form) and "
+             "are judged here on the slip plant.")
     sec.add(Table(["controller", "scenario", "max slip speed (m/s)", "slip time (s)", "tipped"], rows,
                   caption="Wheel slip per controller and scenario on the slip plant"))
     sec.summary["slip"] = out
