@@ -174,6 +174,7 @@ def test_submit_per_key_sends_args_key_extras_and_plant(monkeypatch):
     assert sent == [(max, (("text", "src", "name", "P"), "tilt", 4, None)),
                     (max, (("text", "src", "name", "P"), "push", 4, None))]
     assert submit_per_key(ctx, e, max, ("a",)) == {"a": 3} and sent[-1][1][1:] == ("a", None)
-    assert submit_per_key(SimpleNamespace(background=None, options=ctx.options, default_plant=True), e, max, ("a",)) is None
+    alone = SimpleNamespace(background=None, options=ctx.options, default_plant=True)
+    assert submit_per_key(alone, e, max, ("a",)) is None
     monkeypatch.setattr(catalog, "rebuild_args", lambda e: None)
     assert submit_per_key(ctx, e, max, ("a",)) is None

@@ -347,7 +347,8 @@ def build_report(
         summary = to_jsonable(summary)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         meta = [f"Designs: {', '.join(f'{d.name} ({d.source})' for d in designs)}",
-                f"Plant: {options.plant or plant_spec(designs[0]).type}; Monte Carlo: {options.samples} samples per controller, seed "
+                f"Plant: {options.plant or plant_spec(designs[0]).type}; Monte Carlo: {options.samples} samples per "
+                f"controller, seed "
                 f"{options.seed}; built in {elapsed:.1f} s with segctrl {__version__}."]
         page = render_html(f"segctrl design report: {name}", all_secs, meta=meta,
                            footer="Every number on this page was computed by segctrl for this build; "
