@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from segctrl.controllers.input_limits import as_limits
 from segctrl.errors import ControllerError
 from segctrl.params import TransporterParams
+from segctrl.plant.protocol import Plant
 from segctrl.validation import Choice, Interval, SettingError, check_setting
 
 __all__ = [
@@ -51,9 +52,11 @@ def plant_model(plant: Any = None) -> tuple[Any, TransporterParams | None]:
 
     Parameters
     ----------
-    plant : TransporterParams, LinearModel or None
+    plant : TransporterParams, LinearModel, Plant or None
         Parameters (linearized at the upright point by the closed form of eqs. (3)-(4)),
-        a continuous-time LinearModel of the transporter, or None for the report's defaults.
+        a continuous-time LinearModel of the transporter, a plant object (its design model:
+        the closed form of its ``design_params()``, else its own equations linearized at the
+        upright rest state), or None for the report's defaults.
 
     Returns
     -------
@@ -64,6 +67,14 @@ def plant_model(plant: Any = None) -> tuple[Any, TransporterParams | None]:
     """
     from segctrl.linearization import LinearModel, upright_closed_form
 
+    if isinstance(plant, Plant):  # a plant object: its design model
+        nominal = plant.design_params()
+        if nominal is not None:
+            return plant_model(nominal)
+        from segctrl.linearization import linearize
+
+        model, _ = plant_model(linearize(plant=plant))
+        return model, plant.params if isinstance(plant.params, TransporterParams) else None
     if plant is None or isinstance(plant, TransporterParams):
         return upright_closed_form(plant), plant if plant is not None else TransporterParams()
     if isinstance(plant, LinearModel):
@@ -76,7 +87,8 @@ def plant_model(plant: Any = None) -> tuple[Any, TransporterParams | None]:
         return LinearModel(plant.A, plant.B, state_names=plant.state_names, input_names=plant.input_names,
                            state_units=plant.state_units, input_units=plant.input_units,
                            operating_point=plant.operating_point), None
-    raise ControllerError(f"plant: expected TransporterParams, a LinearModel or None, got {type(plant).__name__}")
+    raise ControllerError(f"plant: expected TransporterParams, a LinearModel, a Plant or None, got "
+                          f"{type(plant).__name__}")
 
 
 #: The sample time's range (s), every controller type's ``dt``.

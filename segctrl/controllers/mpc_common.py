@@ -259,6 +259,9 @@ class MPCModel:
     ----------
     params : TransporterParams
     settings : MPCSettings
+    plant : Plant, optional
+        The MPC's plant argument: a plant with its own equations (no ``design_params()``) is
+        predicted with their linearization at the upright rest state; else the closed form at ``params``.
 
     Attributes
     ----------
@@ -276,13 +279,16 @@ class MPCModel:
         Per-sample input change bounds (N, rad); inf for none.
     """
 
-    def __init__(self, params: TransporterParams, settings: MPCSettings) -> None:
+    def __init__(self, params: TransporterParams, settings: MPCSettings, plant: Any = None) -> None:
+        from segctrl.controllers.common import plant_model
         from segctrl.linearization import linearize
 
         self.params = params
         self.settings = settings
         idx = settings.input_index
-        cont = linearize(params)
+        # a plant object with its own equations: their linearization (its design model)
+        own = plant is not None and not isinstance(plant, TransporterParams) and plant.design_params() is None
+        cont = plant_model(plant)[0] if own else linearize(params)
         disc = cont.discretize(settings.dt)
         self.A_cont = cont.A
         self.B_cont_full = cont.B
@@ -308,6 +314,9 @@ class MPCModel:
         m = self.settings.n_inputs
         out = np.zeros((4 + m, 2))
         out[1, 0] = 1.0  # x_dot = r
+        idx = self.settings.input_index
+        if np.any(self.A_cont[1:, 1]):  # a plant with speed-dependent forces (friction): the input that holds r
+            out[4:, 0] = -np.linalg.lstsq(self.B_cont_full[1:, idx], self.A_cont[1:, 1], rcond=None)[0]
         if m == 1:
             out[2, 1] = -1.0  # theta = -d, F_T = 0
         else:
@@ -457,7 +466,7 @@ class MPCBase(Controller):
         self.settings = resolved
         self.dt = float(resolved.dt)
         self.limits_ = resolved.limits
-        self.model_ = MPCModel(self.params_, resolved)
+        self.model_ = MPCModel(self.params_, resolved, plant)
         self.K_ = self.model_.K
         self._rider_lean = 0.0
         self._r_now = 0.0

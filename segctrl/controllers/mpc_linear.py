@@ -133,8 +133,10 @@ class LinearMPC(MPCBase):
 
     Parameters
     ----------
-    plant : TransporterParams, IdealPlant or None
-        The transporter the model is linearized from (the report's by default).
+    plant : TransporterParams, Plant or None
+        The transporter the model is linearized from (the report's by default), or a plant
+        object: one with equations of its own (no ``design_params()``, e.g. a user's plant) is
+        predicted with their linearization at the upright rest state.
     horizon : int
         Prediction horizon N (samples), >= 1; default 50.
     {shared_parameters}

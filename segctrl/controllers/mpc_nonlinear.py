@@ -50,6 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 from segctrl.controllers.base import InputLimits
 from segctrl.controllers.mpc_common import MPCBase, MPCProblem, readonly
 from segctrl.controllers.mpc_settings import NonlinearMPCSettings
+from segctrl.plant.protocol import Plant
 
 __all__ = ["FEASIBILITY_TOL", "NonlinearMPC", "NonlinearMPCProblem"]
 
@@ -122,8 +123,18 @@ class NonlinearMPC(MPCBase):
 
     Parameters
     ----------
-    plant : TransporterParams, IdealPlant or None
-        The transporter (the report's by default); the prediction model is its nonlinear plant.
+    plant : TransporterParams, Plant or None
+        The transporter (the report's by default), or a plant object. The prediction model is
+        the ideal plant's nonlinear equations at the transporter's parameters, unless the plant
+        has equations of its own (no ``design_params()``, e.g. a user's plant from
+        ``[plant] type = "module:Class"``) *and* gives their casadi form
+        (:meth:`~segctrl.plant.protocol.PlantBase.casadi_rhs`): then those. A plant without a
+        casadi form (``casadi_rhs()`` None, the default of
+        :class:`~segctrl.plant.protocol.PlantBase`) is still predicted with the ideal
+        equations, while the terminal weight and the LQR fallback come from the linearization
+        of its own ``rhs``, and the closed loop runs on its own equations. The batched
+        campaign path (:mod:`segctrl.controllers.mpc_nonlinear_batch`) predicts with the ideal
+        equations.
     horizon : int
         Prediction horizon N (samples), >= 1; default 30.
     {shared_parameters}
@@ -180,7 +191,11 @@ class NonlinearMPC(MPCBase):
         mdl = self.model_
         N, nx, nu = s.horizon, 4, s.n_inputs
         sx, su = self._scale()
-        f = IdealPlant(self.params_).casadi_rhs()
+        # a plant with its own equations predicts with them where it gives their casadi form
+        own = self.plant if isinstance(self.plant, Plant) and self.plant.design_params() is None else None
+        f = own.casadi_rhs() if own is not None else None
+        if f is None:
+            f = IdealPlant(self.params_).casadi_rhs()
 
         # one shooting interval: RK4 on the scaled state
         xb = ca.SX.sym("x", nx)

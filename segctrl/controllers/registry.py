@@ -26,6 +26,7 @@ import importlib
 from typing import Any
 
 from segctrl.errors import ControllerError, suggest
+from segctrl.params import TransporterParams
 
 __all__ = ["CONTROLLER_TYPES", "controller_class", "controller_from_design"]
 
@@ -59,9 +60,13 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
     ----------
     design : Design
         A parsed design file with a ``[controller]`` table.
-    model : TransporterParams or LinearModel, optional
-        The plant to design for; the design model of the design's plant if omitted
-        (:func:`~segctrl.linearization.design_model`: its transporter for the shipped plants).
+    model : TransporterParams, LinearModel or Plant, optional
+        The plant to design for. If omitted: the design's transporter for a plant whose design
+        model is the closed form (:func:`~segctrl.linearization.design_model`: the shipped
+        plants), else the design's plant object itself (a user's plant), so that every
+        controller is designed on the linearization of its equations
+        (:func:`~segctrl.linearization.design_linear_model`) and an MPC, which also needs the
+        transporter, gets both.
 
     Returns
     -------
@@ -80,8 +85,11 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
     if model is None:
         # the linearization layer sits above the controllers' module-level imports (CONTRIBUTING.md)
         from segctrl.linearization import design_model
+        from segctrl.plant.registry import plant_from_design
 
         model = design_model(design)
+        if not isinstance(model, TransporterParams):  # a plant with its own equations
+            model = plant_from_design(design)
     try:
         return spec.build(model)
     except ControllerError as exc:

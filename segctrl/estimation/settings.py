@@ -31,9 +31,12 @@ from typing import Any
 from segctrl.design import DesignContext, check_keys
 from segctrl.errors import ControllerError, DesignError, SegctrlError
 from segctrl.estimation.registry import ESTIMATOR_TYPES, estimator_class, with_estimator
+from segctrl.linearization import design_model
+from segctrl.params import TransporterParams
+from segctrl.plant.registry import plant_from_design
 from segctrl.sensors.model import SENSOR_NAMES, Accelerometer, Gyro, SensorFaults, SensorSet, WheelEncoder
 
-__all__ = ["EstimatorSpec", "loop_from_design", "parse_estimator_table", "parse_sensors_table"]
+__all__ = ["EstimatorSpec", "design_plant", "loop_from_design", "parse_estimator_table", "parse_sensors_table"]
 
 _SENSOR_TABLES = {"gyro": Gyro, "accelerometer": Accelerometer, "encoder": WheelEncoder, "faults": SensorFaults}
 
@@ -96,6 +99,18 @@ def parse_estimator_table(table: Mapping[str, Any], ctx: DesignContext) -> Estim
     return EstimatorSpec(kind, rest)
 
 
+def design_plant(design: Any) -> Any:
+    """What a design's estimator is designed for: the design's transporter, or its plant object.
+
+    The transporter for a plant whose design model is the closed form (the shipped plants);
+    the plant object for a plant with its own equations (a user's), so that the estimator's
+    model is their linearization (:func:`~segctrl.linearization.design_linear_model`), with
+    the transporter's gravity and wheel radius.
+    """
+    model = design_model(design)
+    return model if isinstance(model, TransporterParams) else plant_from_design(design)
+
+
 def loop_from_design(design: Any, estimator: str | None = None) -> Any:
     """The design's controller, on its estimator (``estimator`` overrides the ``[estimator]`` table).
 
@@ -119,7 +134,7 @@ def loop_from_design(design: Any, estimator: str | None = None) -> Any:
                               f"{', '.join(ESTIMATOR_TYPES)}")
     settings = spec.settings if spec is not None and spec.type == name else {}
     try:
-        return with_estimator(controller, name, plant=design.params, sensors=design.section("sensors"),
+        return with_estimator(controller, name, plant=design_plant(design), sensors=design.section("sensors"),
                               settings=settings)
     except (ControllerError, DesignError) as exc:
         raise ControllerError(f"{design.source}: [estimator] {name}: {exc}") from None

@@ -24,6 +24,7 @@ from segctrl.report.context import (
     is_controller_entry,
     object_controller,
     object_label,
+    report_design_model,
 )
 
 __all__ = ["DESIGN_FILES", "ControllerEntry", "controller_entries", "designs_dir", "rebuild_args", "rebuild_controller"]
@@ -54,8 +55,11 @@ class ControllerEntry:
         The design or build error, if building it failed.
     from_object : bool
         A controller object given in Python (no design file holds it).
-    model : TransporterParams, LinearModel or None
-        What the controller was designed on (the report's plant's design model); None: ``params``.
+    model : TransporterParams, Plant or None
+        What the controller was designed for (:func:`~segctrl.report.context.report_design_model`);
+        None: ``params``.
+    plant : PlantSpec or None
+        The report's plant it was designed for (None: the ideal plant at ``params``).
     """
 
     key: str
@@ -67,6 +71,7 @@ class ControllerEntry:
     error: str | None = None
     from_object: bool = False
     model: Any = None
+    plant: Any = None
 
     @property
     def ok(self) -> bool:
@@ -112,7 +117,7 @@ def _build(key: str, label: str, design: Design, params: Any, ctx: ReportContext
             label = f"{label} + {name}"
     except Exception as exc:  # a refused design is shown in the report, not a crash
         return ControllerEntry(key, label, design, None, params, error=f"{type(exc).__name__}: {exc}")
-    return ControllerEntry(key, label, design, ctrl, params, model=model)
+    return ControllerEntry(key, label, design, ctrl, params, model=model, plant=ctx.plant_spec)
 
 
 def _from_file(name: str, path: Path, params: Any, ctx: ReportContext,
@@ -201,8 +206,9 @@ def controller_entries(ctx: ReportContext) -> list[ControllerEntry]:
 
 def rebuild_args(e: ControllerEntry) -> tuple[Any, ...] | None:
     """What a worker process needs to build ``e``'s controller again: (design text, source, name,
-    params, design model); for a controller object ({"class": "module:Class", "params": get_params()}, "python",
-    key, params); None for a controller that no design holds (e.g. the class-default open loop)."""
+    params, the report's PlantSpec or None); for a controller object ({"class": "module:Class",
+    "params": get_params()}, "python", key, params); None for a controller that no design holds (e.g. the
+    class-default open loop)."""
     if not e.ok:
         return None
     if e.from_object or e.controller.sensors() is not None:  # a loop on sensors travels as its object
@@ -211,13 +217,13 @@ def rebuild_args(e: ControllerEntry) -> tuple[Any, ...] | None:
         return (spec, "python", e.key, e.params)
     if e.design is None:
         return None
-    return (e.design.text, e.design.source, e.design.name, e.params, e.model if e.model is not None else e.params)
+    return (e.design.text, e.design.source, e.design.name, e.params, e.plant)
 
 
 def rebuild_controller(args: tuple[Any, ...]) -> Any:
     """The controller of :func:`rebuild_args`, built in this process (a new one, reset)."""
     text, source, name, params = args[:4]
-    model = args[4] if len(args) > 4 else params
+    spec = args[4] if len(args) > 4 else None
     if isinstance(text, dict):  # a controller object: its class and parameters
         import importlib
 
@@ -229,4 +235,5 @@ def rebuild_controller(args: tuple[Any, ...]) -> Any:
     from segctrl.controllers.registry import controller_from_design
     from segctrl.design import parse_design
 
-    return controller_from_design(parse_design(text, source=source, name=name), model)
+    design = parse_design(text, source=source, name=name)
+    return controller_from_design(design, params if spec is None else report_design_model(design, params, spec))

@@ -10,11 +10,12 @@ from typing import Any
 from segctrl.design import Design
 from segctrl.errors import ParameterError
 from segctrl.linearization import design_model
-from segctrl.plant.registry import DEFAULT_PLANT, PLANTS, PlantSpec, plant_class, plant_spec
+from segctrl.params import TransporterParams
+from segctrl.plant.registry import DEFAULT_PLANT, PLANTS, PlantSpec, plant_class, plant_from_design, plant_spec
 from segctrl.report.document import Animation, Figure
 
 __all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "ReportContext", "ReportOptions", "is_controller_entry",
-           "object_controller", "object_label"]
+           "object_controller", "object_label", "report_design_model"]
 
 #: The controllers of the full report, in the order of the recommendation table.
 #: Controller name -> its shipped design file.
@@ -134,6 +135,20 @@ class ReportOptions:
         return out
 
 
+def report_design_model(design: Design, params: Any, spec: PlantSpec) -> Any:
+    """What a controller of ``design`` is designed for on the plant ``spec`` at the transporter ``params``.
+
+    The transporter parameters for a plant whose design model is the closed form (the ideal
+    and the slip plant: :func:`~segctrl.linearization.design_model`), else the plant object
+    itself (a user's plant), whose design model is the linearization of its own equations
+    (:func:`~segctrl.linearization.design_linear_model`) and which carries the transporter
+    an MPC needs too.
+    """
+    on_plant = replace(design, params=params, sections={**design.sections, "plant": spec})
+    model = design_model(on_plant)
+    return model if isinstance(model, TransporterParams) else plant_from_design(on_plant)
+
+
 def is_controller_entry(entry: Any) -> bool:
     """True for a Controller object or a (label, Controller) pair."""
     from segctrl.controllers.base import Controller
@@ -225,15 +240,8 @@ class ReportContext:
                 f"{self.plant_type} plant, each controller designed on its design model.")
 
     def design_model(self, design: Design | None, params: Any) -> Any:
-        """What a controller of the report is designed on: the report's plant's design model at ``params``.
-
-        The transporter parameters for a plant whose design model is the closed form (the
-        ideal and the slip plant), else the linearization of the plant's own equations
-        (:func:`~segctrl.linearization.design_model`).
-        """
-        base = design if design is not None else self.design
-        sections = {**base.sections, "plant": self.plant_spec}
-        return design_model(replace(base, params=params, sections=sections))
+        """What a controller of the report is designed for: :func:`report_design_model` on the report's plant."""
+        return report_design_model(design if design is not None else self.design, params, self.plant_spec)
 
     def cached(self, key: str, fn: Callable[[], Any]) -> Any:
         """``fn()`` computed once per build under ``key`` (or the background job's result)."""

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 
 from segctrl.analysis import bode_grid, continuous_equivalent
-from segctrl.linearization import LinearModel, linearize
+from segctrl.linearization import linearize
+from segctrl.params import TransporterParams
 from segctrl.report.catalog import ControllerEntry, controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Failed, Section, SectionUnavailable, Table, Unavailable
@@ -71,8 +72,8 @@ def _plant(entry: ControllerEntry) -> Any:
     A user's plant's linearization (the model it was designed on); the AD Jacobian of the
     ideal plant at the entry's transporter otherwise (the closed form, to rounding).
     """
-    if isinstance(entry.model, LinearModel):
-        return entry.model
+    if entry.model is not None and not isinstance(entry.model, TransporterParams):
+        return linearize(plant=entry.model)
     return linearize(entry.params)
 
 

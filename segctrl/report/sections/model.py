@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from segctrl.linearization import design_linear_model
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Preformatted, Section, Table
 
@@ -81,7 +84,7 @@ def _matrix_table(name: str, m: np.ndarray, rows: tuple[str, ...], cols: tuple[s
 
 def linearization_section(ctx: ReportContext) -> Section:
     """A and B at the upright (casadi AD), cross-checked with the closed form; errata."""
-    from segctrl.linearization import REPORT_ERRATA, LinearModel, errata_table, linearize, upright_closed_form
+    from segctrl.linearization import REPORT_ERRATA, errata_table, linearize, upright_closed_form
 
     p = ctx.params
     lin = linearize(p)
@@ -90,8 +93,9 @@ def linearization_section(ctx: ReportContext) -> Section:
     note = ctx.ideal_plant_note("This linearization is that of")
     if note:
         sec.text(note, kind="note")
-        model = ctx.design_model(None, p)
-        if isinstance(model, LinearModel):
+        model = design_linear_model(replace(ctx.design, sections={**ctx.design.sections, "plant": ctx.plant_spec}))
+        if model.A.shape == (4, 4) and not np.allclose(model.A, closed.A, rtol=0.0, atol=1e-12):
+            sec.summary["design_model"] = {"plant": ctx.plant_type, "A": model.A.tolist(), "B": model.B.tolist()}
             sec.add(_matrix_table("A", model.A, model.state_names, model.state_names,
                                   f"A of the {ctx.plant_type} plant's design model (its own equations linearized "
                                   "at the upright rest state)"))
