@@ -54,10 +54,17 @@ def _boundaries(sections):
     return {k: out[k]["max_recovered"] for k in ("tilt", "push")}
 
 
-def test_report_runs_the_users_plant_and_plant_overrides_it(heavy, tmp_path):
+def test_report_runs_the_users_plant_and_plant_overrides_it(heavy, tmp_path, monkeypatch):
     design = load_design(heavy)
+    import viscous_plant  # the module the design names (on sys.path by the fixture)
+
+    calls = []
+    rhs = viscous_plant.ViscousPlant.rhs
+    monkeypatch.setattr(viscous_plant.ViscousPlant, "rhs", lambda self, *a, **k: calls.append(1) or rhs(self, *a, **k))
     own = _report(tmp_path / "own", design, ("recovery_section",))
+    ran = len(calls)
     ideal = _report(tmp_path / "ideal", design, ("recovery_section",), plant="ideal")
+    assert ran > 1000 and len(calls) == ran  # its equations ran, and --plant ideal ran none of them
     a, b = _boundaries(own), _boundaries(ideal)
     # the friction damps the base and eats thrust: the LQR recovers from less on the user's plant
     assert a["tilt"] < b["tilt"] - 0.05 and a["push"] < b["push"]
