@@ -15,8 +15,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from segctrl.analysis.ctrb_obsv import uncontrollable_modes as modes
 from segctrl.controllers.input_limits import as_limits
 from segctrl.errors import ControllerError
+from segctrl.linearization import LinearModel, linearize, upright_closed_form
 from segctrl.params import TransporterParams
 from segctrl.plant.protocol import Plant
 from segctrl.validation import Choice, Interval, SettingError, check_setting
@@ -65,14 +67,10 @@ def plant_model(plant: Any = None) -> tuple[Any, TransporterParams | None]:
     params : TransporterParams or None
         The parameters, when known.
     """
-    from segctrl.linearization import LinearModel, upright_closed_form
-
     if isinstance(plant, Plant):  # a plant object: its design model
         nominal = plant.design_params()
         if nominal is not None:
             return plant_model(nominal)
-        from segctrl.linearization import linearize
-
         model, _ = plant_model(linearize(plant=plant))
         return model, plant.params if isinstance(plant.params, TransporterParams) else None
     if plant is None or isinstance(plant, TransporterParams):
@@ -188,8 +186,6 @@ def uncontrollable_modes(A: NDArray[np.float64], B: NDArray[np.float64], *, disc
         ``{"eigenvalue": complex, "multiplicity": int, "stable": bool, "kind": str,
         "direction": ndarray (n,)}``.
     """
-    from segctrl.analysis.ctrb_obsv import uncontrollable_modes as modes
-
     return modes(A, B, discrete=discrete, tol=tol)
 
 
