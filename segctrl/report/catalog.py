@@ -24,6 +24,7 @@ from segctrl.report.context import (
     is_controller_entry,
     object_controller,
     object_label,
+    report_design_model,
 )
 
 __all__ = ["DESIGN_FILES", "ControllerEntry", "controller_entries", "designs_dir", "rebuild_args", "rebuild_controller"]
@@ -54,6 +55,11 @@ class ControllerEntry:
         The design or build error, if building it failed.
     from_object : bool
         A controller object given in Python (no design file holds it).
+    model : TransporterParams, Plant or None
+        What the controller was designed for (:func:`~segctrl.report.context.report_design_model`);
+        None: ``params``.
+    plant : PlantSpec or None
+        The report's plant it was designed for (None: the ideal plant at ``params``).
     """
 
     key: str
@@ -64,6 +70,8 @@ class ControllerEntry:
     unavailable: str | None = None
     error: str | None = None
     from_object: bool = False
+    model: Any = None
+    plant: Any = None
 
     @property
     def ok(self) -> bool:
@@ -92,25 +100,28 @@ def _registered(kind: str) -> bool:
     return kind in CONTROLLER_TYPES
 
 
-def _build(key: str, label: str, design: Design, params: Any, estimator: str | None = None) -> ControllerEntry:
+def _build(key: str, label: str, design: Design, params: Any, ctx: ReportContext,
+           estimator: str | None = None) -> ControllerEntry:
     from segctrl.controllers.registry import controller_from_design
 
     try:
-        ctrl = controller_from_design(design, params)
+        model = ctx.design_model(design, params)  # the report's plant's design model
+        ctrl = controller_from_design(design, model)
         spec = design.section("estimator")
         name = estimator if estimator is not None else (spec.type if spec is not None else "none")
         if name != "none" and ctrl.name != "open_loop":  # the loop on the sensors, through the estimator
             from segctrl.estimation import with_estimator
 
             settings = spec.settings if spec is not None and spec.type == name else {}
-            ctrl = with_estimator(ctrl, name, plant=params, sensors=design.section("sensors"), settings=settings)
+            ctrl = with_estimator(ctrl, name, plant=model, sensors=design.section("sensors"), settings=settings)
             label = f"{label} + {name}"
     except Exception as exc:  # a refused design is shown in the report, not a crash
         return ControllerEntry(key, label, design, None, params, error=f"{type(exc).__name__}: {exc}")
-    return ControllerEntry(key, label, design, ctrl, params)
+    return ControllerEntry(key, label, design, ctrl, params, model=model, plant=ctx.plant_spec)
 
 
-def _from_file(name: str, path: Path, params: Any, estimator: str | None = None) -> ControllerEntry:
+def _from_file(name: str, path: Path, params: Any, ctx: ReportContext,
+               estimator: str | None = None) -> ControllerEntry:
     from segctrl.design import load_design
 
     label = LABELS.get(name, name)
@@ -125,7 +136,7 @@ def _from_file(name: str, path: Path, params: Any, estimator: str | None = None)
         return ControllerEntry(name, label, None, None, params,
                                unavailable=f"controller type '{kind}' is not registered on this build")
     design = load_design(path)
-    return _build(name, label, design, params, estimator)
+    return _build(name, label, design, params, ctx, estimator)
 
 
 def _object_entry(entry: Any, ctx: ReportContext) -> ControllerEntry:
@@ -145,7 +156,7 @@ def _entries(ctx: ReportContext) -> list[ControllerEntry]:
         out = []
         for d in user:
             kind = d.section("controller").type
-            out.append(_build(d.name, f"{d.name} ({kind})", d, d.params, ctx.options.estimator))
+            out.append(_build(d.name, f"{d.name} ({kind})", d, d.params, ctx, ctx.options.estimator))
         out += objects
         if not any(e.type == "open_loop" for e in out):
             out.insert(0, _baseline(ctx))
@@ -166,7 +177,7 @@ def _entries(ctx: ReportContext) -> list[ControllerEntry]:
             out.append(ControllerEntry(name, LABELS.get(name, name), None, None, ctx.params,
                                        unavailable="the shipped designs (segctrl.designs) are missing"))
             continue
-        out.append(_from_file(name, folder / DESIGN_FILES[name], ctx.params, ctx.options.estimator))
+        out.append(_from_file(name, folder / DESIGN_FILES[name], ctx.params, ctx, ctx.options.estimator))
     return _unique(out + objects)
 
 
@@ -193,10 +204,11 @@ def controller_entries(ctx: ReportContext) -> list[ControllerEntry]:
     return ctx.cached("controller_entries", lambda: _entries(ctx))
 
 
-def rebuild_args(e: ControllerEntry) -> tuple[Any, str, str, Any] | None:
+def rebuild_args(e: ControllerEntry) -> tuple[Any, ...] | None:
     """What a worker process needs to build ``e``'s controller again: (design text, source, name,
-    params); for a controller object ({"class": "module:Class", "params": get_params()}, "python",
-    key, params); None for a controller that no design holds (e.g. the class-default open loop)."""
+    params, the report's PlantSpec or None); for a controller object ({"class": "module:Class",
+    "params": get_params()}, "python", key, params); None for a controller that no design holds (e.g. the
+    class-default open loop)."""
     if not e.ok:
         return None
     if e.from_object or e.controller.sensors() is not None:  # a loop on sensors travels as its object
@@ -205,12 +217,13 @@ def rebuild_args(e: ControllerEntry) -> tuple[Any, str, str, Any] | None:
         return (spec, "python", e.key, e.params)
     if e.design is None:
         return None
-    return (e.design.text, e.design.source, e.design.name, e.params)
+    return (e.design.text, e.design.source, e.design.name, e.params, e.plant)
 
 
-def rebuild_controller(args: tuple[Any, str, str, Any]) -> Any:
+def rebuild_controller(args: tuple[Any, ...]) -> Any:
     """The controller of :func:`rebuild_args`, built in this process (a new one, reset)."""
-    text, source, name, params = args
+    text, source, name, params = args[:4]
+    spec = args[4] if len(args) > 4 else None
     if isinstance(text, dict):  # a controller object: its class and parameters
         import importlib
 
@@ -222,4 +235,5 @@ def rebuild_controller(args: tuple[Any, str, str, Any]) -> Any:
     from segctrl.controllers.registry import controller_from_design
     from segctrl.design import parse_design
 
-    return controller_from_design(parse_design(text, source=source, name=name), params)
+    design = parse_design(text, source=source, name=name)
+    return controller_from_design(design, params if spec is None else report_design_model(design, params, spec))

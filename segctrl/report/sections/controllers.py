@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 
 from segctrl.analysis import bode_grid, continuous_equivalent
+from segctrl.linearization import linearize
+from segctrl.params import TransporterParams
 from segctrl.report.catalog import ControllerEntry, controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Failed, Section, SectionUnavailable, Table, Unavailable
@@ -65,8 +67,13 @@ def gains_rows(summary: dict[str, Any], prefix: str = "") -> list[list[str]]:
 
 
 def _plant(entry: ControllerEntry) -> Any:
-    from segctrl.linearization import linearize
+    """The continuous linear model the loop is analysed on: the controller's design model.
 
+    A user's plant's linearization (the model it was designed on); the AD Jacobian of the
+    ideal plant at the entry's transporter otherwise (the closed form, to rounding).
+    """
+    if entry.model is not None and not isinstance(entry.model, TransporterParams):
+        return linearize(plant=entry.model)
     return linearize(entry.params)
 
 
