@@ -82,8 +82,9 @@ from segctrl.balance import BALANCED_THETA_BAND, controller_tilt_bound, drives_b
 from segctrl.constants import SPEED_MAX, TIP_ANGLE
 from segctrl.controllers.base import Controller, InputLimits
 from segctrl.errors import ControllerError, ParameterError
+from segctrl.limits import check_batch
 from segctrl.params import TransporterParams
-from segctrl.simulate.closedloop import simulate
+from segctrl.simulate.closedloop import is_batched, simulate, simulate_batch
 from segctrl.simulate.scenario import Push, Scenario
 
 __all__ = ["KINDS", "PUSH_MAX", "SPEED_MAX", "Probe", "RecoveryBoundary", "RecoveryCriterion", "RecoveryResult",
@@ -178,8 +179,6 @@ class RecoveryCriterion:
 
     def scenario(self, kind: str, value: float) -> Any:
         """The engine's :class:`~segctrl.simulate.Scenario` of one probe (tilt rad or push N)."""
-        from segctrl.simulate.scenario import Push, Scenario
-
         if _kind(kind) == "tilt":
             return Scenario(t_end=self.t_end(kind), theta0=float(value))
         return Scenario(t_end=self.t_end(kind), pushes=(Push(float(value), self.push_duration, self.push_time),))
@@ -433,8 +432,6 @@ def evaluate(controller: Any, params: Any, kind: str, values: Sequence[float],
     of the cost of stepping it run by run; any other controller runs one :func:`simulate`
     per probe (on ``plant``), reset before each.
     """
-    from segctrl.simulate.closedloop import is_batched, simulate, simulate_batch
-
     crit = criterion if criterion is not None else RecoveryCriterion()
     kind = _kind(kind)
     values = [float(v) for v in values]
@@ -493,8 +490,6 @@ def recovery_boundary(controller: Any, params: Any = None, kind: str = "tilt",
     plant, plant_factory : optional
         Another plant for the stepped (``plant``) or the batch (``plant_factory``) path.
     """
-    from segctrl.params import TransporterParams
-
     p = params if params is not None else TransporterParams()
     crit = criterion if criterion is not None else RecoveryCriterion()
     kind = _kind(kind)
@@ -502,7 +497,6 @@ def recovery_boundary(controller: Any, params: Any = None, kind: str = "tilt",
     steps = steps if steps is not None else (40 if linear else 8)
     rp = refine_points if refine_points is not None else (19 if linear else 1)
     rr = refine_rounds if refine_rounds is not None else (1 if linear else 3)
-    from segctrl.limits import check_batch
 
     size = len(grid) if grid is not None else int(steps) + 2
     check_batch("grid" if grid is not None else "steps", size if grid is not None else steps,

@@ -236,8 +236,8 @@ def banned_applications(imports: list[Import]) -> list[str]:
 
 # ----------------------------------------------------------------------------- the rules
 def test_every_import_statement_is_read():
-    # the function-level ones too (hundreds of them: the imports of heavy or upper layers)
-    assert sum(imp.function_level for imp in IMPORTS) > 100
+    # the function-level ones too (the command line's, which import what each command runs)
+    assert sum(imp.function_level for imp in IMPORTS) > 30
     assert sum(not imp.function_level for imp in IMPORTS) > 100
     assert set(map(layer_part, MODULES)) <= set(RANK), sorted(set(map(layer_part, MODULES)) - set(RANK))
 

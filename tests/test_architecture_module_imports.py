@@ -16,7 +16,13 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "segctrl"
 
 #: (module, imported module) -> why the import waits for the call.
-FUNCTION_LEVEL: dict[tuple[str, str], str] = {}
+FUNCTION_LEVEL: dict[tuple[str, str], str] = {
+    ("segctrl.controllers.mpc_nonlinear", "segctrl.controllers.mpc_nonlinear_batch"):
+        "the batched policy imports numba and its compiled SQP; only a batch of runs asks for it",
+    ("segctrl.simulate.kernel", "segctrl.simulate.interval_numba"):
+        "the compiled one-run interval imports numba; the engine's numpy path and every command that "
+        "never integrates one ideal run start without it",
+}
 
 
 def _is_internal(node: ast.Import | ast.ImportFrom) -> bool:

@@ -7,6 +7,7 @@ import copy
 
 import pytest
 
+import segctrl.recovery as recovery
 import segctrl.simulate.closedloop as closedloop
 from segctrl.recovery import evaluate, recovery_boundary
 
@@ -34,8 +35,8 @@ def calls(monkeypatch):
         n["single"] += 1
         return single(*a, **k)
 
-    monkeypatch.setattr(closedloop, "simulate_batch", counted_batch)
-    monkeypatch.setattr(closedloop, "simulate", counted_single)
+    monkeypatch.setattr(recovery, "simulate_batch", counted_batch)  # the names the recovery study calls
+    monkeypatch.setattr(recovery, "simulate", counted_single)
     return n
 
 

@@ -50,6 +50,7 @@ from numpy.typing import NDArray
 
 from segctrl.controllers.input_limits import InputLimits, as_limits
 from segctrl.controllers.settings import parse_settings
+from segctrl.errors import ControllerError, suggest
 
 __all__ = ["CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "Controller", "DiscreteLinearForm", "InputLimits",
            "KeywordParams"]
@@ -192,8 +193,6 @@ class KeywordParams:
             valid = cls.param_names()
             for key in kwargs:
                 if valid and key not in valid:
-                    from segctrl.errors import ControllerError, suggest
-
                     raise ControllerError(f"unknown setting '{key}' of {cls.__name__}{suggest(key, valid)}; "
                                           f"valid: {', '.join(valid)}")
         return super().__new__(cls)
@@ -257,8 +256,6 @@ class KeywordParams:
         ControllerError
             An override that is not a parameter of ``__init__``.
         """
-        from segctrl.errors import ControllerError, suggest
-
         valid = self.param_names()
         for key in overrides:
             if key not in valid:
@@ -390,8 +387,6 @@ class Controller(KeywordParams, ABC):
         """
         form = self.linear_form()
         if form is None:
-            from segctrl.errors import ControllerError
-
             raise ControllerError(f"controller {self.name!r} is not linear (no DiscreteLinearForm): it has no "
                                   "state-space to give to python-control")
         return form.to_control(name=self.name)

@@ -38,9 +38,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.controllers.base import Controller, DiscreteLinearForm, InputLimits, LinearController
-from segctrl.controllers.mpc_settings import MPCSettings
+from segctrl.controllers.common import plant_model
+from segctrl.controllers.mpc_settings import MPCSettings, check_holds_rider, parse_mpc_table, settings_from_overrides
 from segctrl.errors import ControllerError
+from segctrl.linearization import linearize
 from segctrl.params import TransporterParams
+from segctrl.plant.protocol import Plant
 
 __all__ = ["STATE_SCALE", "ClosedLoopRun", "FallbackLQR", "MPCBase", "MPCModel", "MPCProblem", "dare_gain", "readonly",
            "solve_time_budget"]
@@ -190,7 +193,6 @@ def _params_of(plant: Any) -> TransporterParams:
         return TransporterParams()
     if isinstance(plant, TransporterParams):
         return plant
-    from segctrl.plant.protocol import Plant
 
     if isinstance(plant, Plant) and isinstance(plant.params, TransporterParams):
         return plant.params
@@ -287,9 +289,6 @@ class MPCModel:
     """
 
     def __init__(self, params: TransporterParams, settings: MPCSettings, plant: Any = None) -> None:
-        from segctrl.controllers.common import plant_model
-        from segctrl.linearization import linearize
-
         self.params = params
         self.settings = settings
         idx = settings.input_index
@@ -421,8 +420,6 @@ class MPCBase(Controller):
     @classmethod
     def resolve_settings(cls, settings: MPCSettings | None, overrides: dict[str, Any]) -> MPCSettings:
         """Settings from a settings object and/or keyword overrides, checked for the right class."""
-        from segctrl.controllers.mpc_settings import settings_from_overrides
-
         if settings is None:
             return settings_from_overrides(cls.settings_class, overrides)
         if not isinstance(settings, cls.settings_class):
@@ -436,8 +433,6 @@ class MPCBase(Controller):
     @classmethod
     def settings_from_table(cls, table: dict[str, Any], ctx: Any) -> dict[str, Any]:
         """Keyword settings from a design file's ``[controller]`` table (type checks)."""
-        from segctrl.controllers.mpc_settings import parse_mpc_table
-
         return parse_mpc_table(cls.settings_class, table, ctx)
 
     def _design(self, arguments: dict[str, Any]) -> None:
@@ -467,7 +462,6 @@ class MPCBase(Controller):
             setattr(self, key, value)
         self.plant = plant
         self.params_ = _params_of(plant)
-        from segctrl.controllers.mpc_settings import check_holds_rider
 
         check_holds_rider(resolved, self.params_)  # limits that cannot hold the rider: refused now
         self.settings = resolved

@@ -26,7 +26,9 @@ import importlib
 from typing import Any
 
 from segctrl.errors import ControllerError, suggest
+from segctrl.linearization import design_model
 from segctrl.params import TransporterParams
+from segctrl.plant.registry import plant_from_design
 
 __all__ = ["CONTROLLER_TYPES", "controller_class", "controller_from_design"]
 
@@ -84,8 +86,6 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
                               f"{', '.join(CONTROLLER_TYPES)}")
     if model is None:
         # the linearization layer sits above the controllers' module-level imports (CONTRIBUTING.md)
-        from segctrl.linearization import design_model
-        from segctrl.plant.registry import plant_from_design
 
         model = design_model(design)
         if not isinstance(model, TransporterParams):  # a plant with its own equations

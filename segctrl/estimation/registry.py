@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from segctrl.errors import ControllerError, suggest
+from segctrl.estimation.loop import OutputFeedback
 
 __all__ = ["ESTIMATOR_TYPES", "estimator_class", "with_estimator"]
 
@@ -49,7 +50,6 @@ def with_estimator(controller: Any, name: str, *, plant: Any = None, sensors: An
         if settings:
             raise ControllerError(f"estimator 'none' takes no settings (got {', '.join(settings)})")
         return controller
-    from segctrl.estimation.loop import OutputFeedback
 
     cls = estimator_class(name)
     kwargs = dict(settings or {})

@@ -28,8 +28,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+import segctrl.controllers as controllers
 from segctrl.design import DesignContext, check_keys
-from segctrl.errors import ControllerError, DesignError, SegctrlError
+from segctrl.errors import ControllerError, DesignError, SegctrlError, suggest
 from segctrl.estimation.registry import ESTIMATOR_TYPES, estimator_class, with_estimator
 from segctrl.linearization import design_model
 from segctrl.params import TransporterParams
@@ -87,8 +88,6 @@ def parse_estimator_table(table: Mapping[str, Any], ctx: DesignContext) -> Estim
     if kind is None:
         raise ctx.error("type", f"missing; one of {', '.join(ESTIMATOR_TYPES)}")
     if kind not in ESTIMATOR_TYPES:
-        from segctrl.errors import suggest
-
         raise ctx.error("type", f"{kind!r}{suggest(str(kind), ESTIMATOR_TYPES)}: must be one of "
                                 f"{', '.join(ESTIMATOR_TYPES)}")
     rest = {k: v for k, v in table.items() if k != "type"}
@@ -122,14 +121,10 @@ def loop_from_design(design: Any, estimator: str | None = None) -> Any:
         An estimator that cannot be designed (settings, an undetectable sensor set, a dt mismatch),
         naming the design file.
     """
-    import segctrl.controllers as controllers  # the package's name, as the CLI resolves it
-
     controller = controllers.controller_from_design(design)
     spec = design.section("estimator")
     name = estimator if estimator is not None else (spec.type if spec is not None else "none")
     if name not in ESTIMATOR_TYPES:
-        from segctrl.errors import suggest
-
         raise ControllerError(f"estimator '{name}'{suggest(str(name), ESTIMATOR_TYPES)}: must be one of "
                               f"{', '.join(ESTIMATOR_TYPES)}")
     settings = spec.settings if spec is not None and spec.type == name else {}

@@ -62,9 +62,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.export.build import CompiledController, find_compiler
+from segctrl.export.c_export import c_files
+from segctrl.export.c_linear import PRECISIONS, input_fields
+from segctrl.export.common import ExportError, c_identifier, encoder_step, exportable_controller, is_sensor_loop
 from segctrl.sensors.model import SENSOR_COLUMNS
 from segctrl.simulate.closedloop import single_run_setup
 from segctrl.simulate.kernel import LinearPolicy, Policy, run_numpy
+from segctrl.simulate.named_scenarios import named_scenarios
 
 __all__ = ["SCENARIOS", "TARGETS", "CompiledPolicy", "run_sil", "sil_scenarios"]
 
@@ -116,8 +121,6 @@ class PythonStepPolicy(Policy):
 
 def sil_scenarios() -> dict[str, Any]:
     """The report's tilt, push and ride scenarios (engine Scenario objects)."""
-    from segctrl.simulate.named_scenarios import named_scenarios
-
     report = named_scenarios()
     return {ours: report[theirs] for ours, theirs in SCENARIOS.items()}
 
@@ -184,11 +187,6 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         The controller cannot be exported (a loop on the EKF, the nonlinear MPC on IPOPT, single
         precision for an MPC), or no C compiler (CompilerError).
     """
-    from segctrl.export.build import CompiledController, find_compiler
-    from segctrl.export.c_export import c_files
-    from segctrl.export.c_linear import PRECISIONS, input_fields
-    from segctrl.export.common import ExportError, c_identifier, encoder_step, exportable_controller, is_sensor_loop
-
     if precision not in PRECISIONS:
         raise ExportError(f"precision = {precision!r}: expected one of {', '.join(PRECISIONS)}")
     ctrl = exportable_controller(design, "c")

@@ -23,10 +23,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, TextIO
 
-from segctrl.design import Design
+from segctrl import __version__
+from segctrl.design import Design, default_design
+from segctrl.io import check_writable, to_jsonable
+from segctrl.limits import check_campaign
 from segctrl.plant.registry import plant_spec
-from segctrl.report.context import ReportContext, ReportOptions
+from segctrl.report.context import DEFAULT_CONTROLLERS, ReportContext, ReportOptions
 from segctrl.report.document import Failed, Section, SectionUnavailable, Unavailable
+from segctrl.report.html import render_html
 from segctrl.report.prefetch import prefetch
 from segctrl.report.progress import Progress
 
@@ -163,9 +167,6 @@ def preflight(options: ReportOptions) -> None:
     None, the default: an upper bound, as the batched MPCs run faster and a controller stepped run by
     run fewer).
     """
-    from segctrl.limits import check_campaign
-    from segctrl.report.context import DEFAULT_CONTROLLERS
-
     names = [c for c in (options.controllers or DEFAULT_CONTROLLERS)]
     stepped = sum(1 for c in names if isinstance(c, str) and c.startswith("mpc"))
     check_campaign(options.samples, 10.0, linear=len(names) - stepped, stepped=stepped,
@@ -289,17 +290,12 @@ def build_report(
     build starts spawned worker processes (:mod:`segctrl.report.prefetch`): a script that
     calls this needs the ``if __name__ == "__main__":`` guard of :mod:`multiprocessing`.
     """
-    from segctrl import __version__
-    from segctrl.design import default_design
-    from segctrl.report.html import render_html
-
     designs = list(designs) if designs else [default_design()]
     options = options or ReportOptions()
     if controllers is not None:
         options = replace(options, controllers=tuple(controllers))
     out = Path(out_dir) if out_dir is not None else default_out_dir(designs)
     preflight(options)  # a size that cannot fit is refused before any folder or store exists
-    from segctrl.io import check_writable
 
     check_writable(out, "report folder", folder=True)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -342,8 +338,6 @@ def build_report(
             "section_timings_s": progress.timings,
             "sections": {s.id: {"title": s.title, "status": s.status, **s.summary} for s in all_secs},
         }
-        from segctrl.io import to_jsonable
-
         summary = to_jsonable(summary)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         meta = [f"Designs: {', '.join(f'{d.name} ({d.source})' for d in designs)}",

@@ -16,7 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from segctrl.design import Design
+from segctrl.controllers.open_loop import OpenLoop
+from segctrl.controllers.registry import CONTROLLER_TYPES, controller_from_design
+from segctrl.design import Design, load_design, parse_design, shipped_designs_folder
+from segctrl.errors import ParameterError, suggest
+from segctrl.estimation import with_estimator
 from segctrl.report.context import (
     DEFAULT_CONTROLLERS,
     DESIGN_FILES,
@@ -88,30 +92,22 @@ class ControllerEntry:
 
 def designs_dir() -> Path | None:
     """The folder of the shipped designs (package data ``segctrl.designs``), or None if missing."""
-    from segctrl.design import shipped_designs_folder
-
     folder = shipped_designs_folder()
     return folder if folder.is_dir() else None
 
 
 def _registered(kind: str) -> bool:
-    from segctrl.controllers.registry import CONTROLLER_TYPES
-
     return kind in CONTROLLER_TYPES
 
 
 def _build(key: str, label: str, design: Design, params: Any, ctx: ReportContext,
            estimator: str | None = None) -> ControllerEntry:
-    from segctrl.controllers.registry import controller_from_design
-
     try:
         model = ctx.design_model(design, params)  # the report's plant's design model
         ctrl = controller_from_design(design, model)
         spec = design.section("estimator")
         name = estimator if estimator is not None else (spec.type if spec is not None else "none")
         if name != "none" and ctrl.name != "open_loop":  # the loop on the sensors, through the estimator
-            from segctrl.estimation import with_estimator
-
             settings = spec.settings if spec is not None and spec.type == name else {}
             ctrl = with_estimator(ctrl, name, plant=model, sensors=design.section("sensors"), settings=settings)
             label = f"{label} + {name}"
@@ -122,8 +118,6 @@ def _build(key: str, label: str, design: Design, params: Any, ctx: ReportContext
 
 def _from_file(name: str, path: Path, params: Any, ctx: ReportContext,
                estimator: str | None = None) -> ControllerEntry:
-    from segctrl.design import load_design
-
     label = LABELS.get(name, name)
     if not path.is_file():
         return ControllerEntry(name, label, None, None, params,
@@ -169,8 +163,6 @@ def _entries(ctx: ReportContext) -> list[ControllerEntry]:
             out.append(_baseline(ctx))
             continue
         if name not in DESIGN_FILES:
-            from segctrl.errors import ParameterError, suggest
-
             raise ParameterError(f"unknown controller '{name}'{suggest(name, DESIGN_FILES)}; "
                                  f"valid: {', '.join(DESIGN_FILES)}")
         if folder is None:
@@ -185,8 +177,6 @@ def _unique(entries: list[ControllerEntry]) -> list[ControllerEntry]:
     keys = [e.key for e in entries]
     dup = sorted({k for k in keys if keys.count(k) > 1})
     if dup:
-        from segctrl.errors import ParameterError
-
         raise ParameterError(f"controllers: two controllers named {', '.join(map(repr, dup))}; give a controller "
                              "object its own label as a (label, controller) pair")
     return entries
@@ -194,8 +184,6 @@ def _unique(entries: list[ControllerEntry]) -> list[ControllerEntry]:
 
 def _baseline(ctx: ReportContext) -> ControllerEntry:
     """The report's open loop with the class defaults (its best setting)."""
-    from segctrl.controllers.open_loop import OpenLoop
-
     return ControllerEntry("open_loop", LABELS["open_loop"], None, OpenLoop(ctx.params), ctx.params)
 
 
@@ -232,8 +220,6 @@ def rebuild_controller(args: tuple[Any, ...]) -> Any:
         for part in qualname.split("."):
             klass = getattr(klass, part)
         return klass(**text["params"])
-    from segctrl.controllers.registry import controller_from_design
-    from segctrl.design import parse_design
 
     design = parse_design(text, source=source, name=name)
     return controller_from_design(design, params if spec is None else report_design_model(design, params, spec))

@@ -7,12 +7,16 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from segctrl.controllers.base import Controller
 from segctrl.design import Design
 from segctrl.errors import ParameterError
+from segctrl.estimation.registry import ESTIMATOR_TYPES
 from segctrl.linearization import design_model
 from segctrl.params import TransporterParams
 from segctrl.plant.registry import DEFAULT_PLANT, PLANTS, PlantSpec, plant_class, plant_from_design, plant_spec
+from segctrl.plotting.style import render
 from segctrl.report.document import Animation, Figure
+from segctrl.validation import Choice
 
 __all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "ReportContext", "ReportOptions", "is_controller_entry",
            "object_controller", "object_label", "report_design_model"]
@@ -104,9 +108,6 @@ class ReportOptions:
             raise ParameterError(f"plant = {self.plant!r}: must be None (the design's), one of "
                                  f"{', '.join(PLANTS)}, or 'package.module:Class'")
         if self.estimator is not None:
-            from segctrl.estimation.registry import ESTIMATOR_TYPES
-            from segctrl.validation import Choice
-
             Choice(ESTIMATOR_TYPES).check("estimator", self.estimator)
         if self.controllers is not None:
             if isinstance(self.controllers, str) or not isinstance(self.controllers, (tuple, list)):
@@ -117,7 +118,6 @@ class ReportOptions:
                 if not (isinstance(c, str) or is_controller_entry(c)):
                     raise ParameterError(f"controllers: {c!r} is neither a controller name, a Controller nor a "
                                          "(label, Controller) pair")
-            from segctrl.validation import Choice
 
             for c in self.controllers:  # an unknown name is bad input, refused before any work
                 if isinstance(c, str):
@@ -151,8 +151,6 @@ def report_design_model(design: Design, params: Any, spec: PlantSpec) -> Any:
 
 def is_controller_entry(entry: Any) -> bool:
     """True for a Controller object or a (label, Controller) pair."""
-    from segctrl.controllers.base import Controller
-
     return isinstance(entry, Controller) or (isinstance(entry, tuple) and len(entry) == 2
                                              and isinstance(entry[0], str) and isinstance(entry[1], Controller))
 
@@ -266,8 +264,6 @@ class ReportContext:
         Rendered in segctrl's style (:func:`segctrl.plotting.style.render`); the plot
         functions' figures are not registered with pyplot, so there is nothing to close.
         """
-        from segctrl.plotting.style import render
-
         stem = self._unique(key)
         fig_dir = self.out_dir / "figures"
         fig_dir.mkdir(parents=True, exist_ok=True)

@@ -12,7 +12,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
+from segctrl.report.background import Background
+from segctrl.report.catalog import controller_entries, rebuild_args
 from segctrl.report.context import ReportContext
+from segctrl.report.sections.montecarlo import prefetch_kernels, start_campaign
+from segctrl.report.sections.recovery import prefetch_recovery
+from segctrl.report.sections.responses import prefetch_runs
+from segctrl.report.sections.sensing import prefetch_sensing
 
 __all__ = ["prefetch"]
 
@@ -37,8 +43,6 @@ def prefetch(ctx: ReportContext, plan: Sequence[str], announce: Callable[[str], 
     """
     if ctx.options.workers < 1:
         return
-    from segctrl.report.background import Background
-    from segctrl.report.catalog import controller_entries, rebuild_args
 
     try:
         entries = controller_entries(ctx)
@@ -59,24 +63,15 @@ def prefetch(ctx: ReportContext, plan: Sequence[str], announce: Callable[[str], 
     # Monte Carlo chunk needs them, they are on disk.
     jobs = []
     if needs["montecarlo"]:
-        from segctrl.report.sections.montecarlo import prefetch_kernels
-
         jobs.append(lambda: prefetch_kernels(ctx))
     if needs["runs"]:  # stepped run by run: no batch kernel
-        from segctrl.report.sections.responses import prefetch_runs
 
         jobs += [lambda e=e: prefetch_runs(ctx, e) for e in stepped]
     if needs["sensing"]:
-        from segctrl.report.sections.sensing import prefetch_sensing
-
         jobs.append(lambda: prefetch_sensing(ctx))
     if needs["recovery"]:
-        from segctrl.report.sections.recovery import prefetch_recovery
-
         jobs += [lambda e=e: prefetch_recovery(ctx, e) for e in stepped]
     if needs["montecarlo"]:
-        from segctrl.report.sections.montecarlo import start_campaign
-
         jobs.append(lambda: start_campaign(ctx))
     for job in jobs:
         try:

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.errors import SegctrlError
 from segctrl.io import atomic_path
 from segctrl.robustness.uncertainty import KEYS, TRANSPORTER_KEYS, UncertaintySpec
 
@@ -207,8 +208,6 @@ def to_parquet(store: Any, path: str | Path) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError:
-        from segctrl.errors import SegctrlError
-
         raise SegctrlError("Parquet export needs pyarrow: pip install 'segctrl[montecarlo]'") from None
 
     names = store.field_names

@@ -34,11 +34,14 @@ from numpy.typing import NDArray
 
 from segctrl.controllers.base import Controller, InputLimits
 from segctrl.errors import ParameterError
+from segctrl.limits import check_run
 from segctrl.params import PARAMETER_DOCS, BatchParams, TransporterParams
 from segctrl.plant.ideal import IdealPlant
 from segctrl.plant.protocol import Plant
 from segctrl.simulate import metrics as M
 from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup, LinearPolicy, StepPolicy, run_numpy
+from segctrl.simulate.kernel_numba import run_numba
+from segctrl.simulate.reference import run_solve_ivp
 from segctrl.simulate.results import BatchResult, ClosedLoopResult
 from segctrl.simulate.scenario import BatchScenario, Push, Scenario
 
@@ -77,7 +80,6 @@ def _grid(t_end: float, dt: float, substep: float) -> tuple[int, int]:
     if abs(n_sub * substep - dt) > 1e-9 * dt:
         raise ParameterError(f"substep = {substep!r} s: the controller dt = {dt!r} s must be a whole "
                              f"multiple of it (e.g. {dt / max(1, math.ceil(dt / substep)):.6g} s)")
-    from segctrl.limits import check_run
 
     check_run(t_end, substep, dt=dt)  # an hour of riding, 1e7 steps: refused before any allocation
     n_steps = max(1, math.ceil(t_end / dt - 1e-9))
@@ -200,8 +202,6 @@ def simulate(
     bs = BatchScenario.from_scenario(scenario)
     model, slope = _single_plant(plant, p, scenario)
     if method == "solve_ivp":
-        from segctrl.simulate.reference import run_solve_ivp
-
         if controller.sensors() is not None:
             raise ParameterError("method = 'solve_ivp': the reference integrator feeds back the states; a "
                                  "controller with an estimator runs on its sensors with method = 'rk4'")
@@ -402,8 +402,6 @@ def simulate_batch(
         setup = _setup(bsc, s0, dt, n_sub, n_steps, limits,
                        _sensor_table(controller, sl.stop - sl.start, dt, pc, bsc.slope, table))
         if use_numba:
-            from segctrl.simulate.kernel_numba import run_numba
-
             out = run_numba(setup, kplant, form, record=keep_trajectories)
         elif form is not None:
             out = run_numpy(setup, kplant, LinearPolicy(form), record=keep_trajectories)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from segctrl.plotting.animation import animate_runs
 from segctrl.report.catalog import controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable
+from segctrl.report.sections.responses import SCENARIO_LABELS, controller_runs, run_dict
 
 __all__ = ["ANIMATION_SCENARIO", "animation_section"]
 
@@ -16,9 +18,6 @@ PREFERENCE = ("lqi", "pid_cascade", "lqr", "mpc_nonlinear", "mpc_linear", "pid_b
 
 def animation_section(ctx: ReportContext) -> Section:
     """GIF of the ride scenario: the report's open loop beside a feedback controller."""
-    from segctrl.plotting.animation import animate_runs
-    from segctrl.report.sections.responses import SCENARIO_LABELS, controller_runs, run_dict
-
     sec = Section("animation", "Animation: open loop beside closed loop")
     if not ctx.options.animation:
         raise SectionUnavailable("skipped (--no-animation)")

@@ -11,12 +11,28 @@ from typing import Any
 
 import numpy as np
 
-from segctrl.analysis import bode_grid, continuous_equivalent
+from segctrl.analysis import (
+    bode_grid,
+    closed_loop_poles,
+    continuous_equivalent,
+    frequency_response,
+    input_loop,
+    loop_gang_of_four,
+    loop_margins,
+)
+from segctrl.analysis.settings import analysis_settings
+from segctrl.controllers.common import regulated_loop, unread_states
+from segctrl.estimation.analysis import output_feedback_loop, output_feedback_matrix
 from segctrl.linearization import linearize
 from segctrl.params import TransporterParams
+from segctrl.plant.ideal import INPUT_NAMES
+from segctrl.plotting.freq import plot_bode, plot_nyquist, plot_root_locus
+from segctrl.plotting.gang import plot_gang_of_four
+from segctrl.plotting.poles import plot_pole_map
 from segctrl.report.catalog import ControllerEntry, controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Failed, Section, SectionUnavailable, Table, Unavailable
+from segctrl.report.sections.responses import responses_part, solve_times_part
 
 __all__ = ["controller_sections", "gains_rows", "root_locus_poles"]
 
@@ -98,8 +114,6 @@ def _sensed(entry: ControllerEntry, plant: Any) -> tuple[Any, Any] | None:
 
 
 def _driven(form: Any) -> list[str]:
-    from segctrl.plant.ideal import INPUT_NAMES
-
     return [n for i, n in enumerate(INPUT_NAMES) if np.any(form.Dc[i, :4] != 0) or np.any(form.Cc[i] != 0)]
 
 
@@ -134,22 +148,17 @@ def _part_gains(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
 
 
 def _part_poles(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
-    from segctrl.analysis import closed_loop_poles
-    from segctrl.plotting.poles import plot_pole_map
-
     form = _form(e, sensors_ok=True)
     plant = _plant(e)
     cd = _sensed(e, plant)
     if cd is None:
         res = closed_loop_poles(plant, form)
     else:  # the output-feedback loop [plant, held input, controller + estimator]
-        from segctrl.estimation.analysis import output_feedback_matrix
 
         res = closed_loop_poles(np.linalg.eigvals(output_feedback_matrix(plant, *cd, form)), dt=form.dt)
     d = res.to_dict()
     rows = [[complex(p["re"], p["im"]), p.get("abs"), complex(p["s_re"], p["s_im"]), p["natural_frequency_rad_s"],
              p["damping"]] for p in d["poles"]]
-    from segctrl.controllers.common import regulated_loop
 
     if cd is None:
         reg, dropped = regulated_loop(plant.discretize(form.dt), form)
@@ -176,16 +185,12 @@ def _part_poles(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
 
 
 def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
-    from segctrl.analysis import frequency_response, input_loop, loop_margins
-    from segctrl.plotting.freq import plot_bode, plot_nyquist
-
     form = _form(e, sensors_ok=True)
     cd = _sensed(e, _plant(e))
     names = _driven(form if cd is None else e.controller.controller.linear_form())
     if not names:
         raise SectionUnavailable(f"{e.label} has no feedback (constant input): there is no loop to break; "
                                  "its 'closed loop' is the open-loop plant")
-    from segctrl.analysis.settings import analysis_settings
 
     plant = _plant(e)
     # the design's [analysis] delay, in the analysed loop only (state feedback: the output-feedback loop has none)
@@ -195,8 +200,6 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
         if cd is None:
             L = input_loop(plant, form, name, **({"delay": delay} if delay else {}))
         else:
-            from segctrl.estimation.analysis import output_feedback_loop
-
             L = output_feedback_loop(plant, *cd, form, ("F_T", "beta").index(name))
         m = loop_margins(L, discrete_dt=form.dt).to_dict()
         out[name] = m
@@ -225,10 +228,6 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
 
 def _part_gang(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     """S, T, PS, CS at the first driven plant input and theta, their peaks and the noise-to-input gain."""
-    from segctrl.analysis import loop_gang_of_four
-    from segctrl.analysis.settings import analysis_settings
-    from segctrl.plotting.gang import plot_gang_of_four
-
     form = _form(e)
     names = _driven(form)
     if not names:
@@ -276,7 +275,6 @@ def root_locus_poles(L: Any, form: Any, gains: Any) -> tuple[np.ndarray, np.ndar
         The dropped plant states ("x", or "x" and "x_dot").
     """
     A, B, C, D = (np.asarray(M, dtype=float) for M in (L.A, L.B, L.C, L.D))
-    from segctrl.controllers.common import unread_states
 
     dropped = unread_states(form)
     keep = list(range(len(dropped), A.shape[0]))
@@ -288,8 +286,6 @@ def root_locus_poles(L: Any, form: Any, gains: Any) -> tuple[np.ndarray, np.ndar
 
 def _part_root_locus(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     """Locus of the regulated closed-loop poles as the loop gain at the plant input is scaled."""
-    from segctrl.plotting.freq import plot_root_locus
-
     form = _form(e)
     loops = ctx.cache.get("loops", {})
     if e.key not in loops:
@@ -321,8 +317,6 @@ def _part_root_locus(ctx: ReportContext, sec: Section, e: ControllerEntry) -> No
 
 def _part_lqr_sweep(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     """Closed-loop poles as the LQR/LQI input weight R is scaled by rho (the class redesigns at each rho)."""
-    from segctrl.plotting.freq import plot_root_locus
-
     c = e.controller
     if not all(hasattr(c, a) for a in ("Q_", "R_", "inputs")):
         raise SectionUnavailable(f"{e.label} exposes no LQR weights (Q_, R_)")
@@ -350,14 +344,10 @@ def _part_lqr_sweep(ctx: ReportContext, sec: Section, e: ControllerEntry) -> Non
 
 
 def _part_responses(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
-    from segctrl.report.sections.responses import responses_part
-
     responses_part(ctx, sec, e)
 
 
 def _part_solve_times(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
-    from segctrl.report.sections.responses import solve_times_part
-
     solve_times_part(ctx, sec, e)
 
 

@@ -6,7 +6,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from segctrl.linearization import design_linear_model
+from segctrl.linearization import REPORT_ERRATA, design_linear_model, errata_table, linearize, upright_closed_form
+from segctrl.params import PARAMETER_DOCS
+from segctrl.plant.ideal import equilibrium_thrust
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Preformatted, Section, Table
 
@@ -29,8 +31,6 @@ Linearized at the upright (report eqs. 3-4, section 3.4):
 
 def model_section(ctx: ReportContext) -> Section:
     """The transporter: equations of motion, parameters, derived constants."""
-    from segctrl.params import PARAMETER_DOCS
-
     p = ctx.params
     sec = Section("model", "The model and its parameters")
     d = ctx.design
@@ -52,7 +52,6 @@ def model_section(ctx: ReportContext) -> Section:
     sec.add(Table(["parameter", "symbol", "value", "unit", "meaning"], rows,
                   caption="Transporter parameters (report Figure 12 unless the design overrides them)",
                   fmt="{:.6g}"))
-    from segctrl.plant.ideal import equilibrium_thrust
 
     f_lin = float(equilibrium_thrust(BALANCE_BETA, p, linear=True))
     f_non = float(equilibrium_thrust(BALANCE_BETA, p, linear=False))
@@ -84,8 +83,6 @@ def _matrix_table(name: str, m: np.ndarray, rows: tuple[str, ...], cols: tuple[s
 
 def linearization_section(ctx: ReportContext) -> Section:
     """A and B at the upright (casadi AD), cross-checked with the closed form; errata."""
-    from segctrl.linearization import REPORT_ERRATA, errata_table, linearize, upright_closed_form
-
     p = ctx.params
     lin = linearize(p)
     closed = upright_closed_form(p)
@@ -112,9 +109,9 @@ def linearization_section(ctx: ReportContext) -> Section:
     rows = []
     for e in errata:
         key = f"{e['matrix']}[{e['row']},{e['col']}]"
-        note = why.get(key, {})
-        rows.append([key, note.get("printed", ""), e["printed"], note.get("correct", ""), e["correct"],
-                     note.get("why", "")])
+        known = why.get(key, {})
+        rows.append([key, known.get("printed", ""), e["printed"], known.get("correct", ""), e["correct"],
+                     known.get("why", "")])
     sec.add(Table(["entry (0-based)", "printed", "printed value", "correct", "correct value", "why"], rows,
                   caption=f"Errata of the report's printed state-space matrix (section 3.3): {len(rows)} entries "
                           "differ from eqs. (3)-(4) and the AD Jacobian", fmt="{:+.6g}"))

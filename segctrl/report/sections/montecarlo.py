@@ -22,10 +22,15 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from segctrl.design import load_design, parse_design
 from segctrl.plant.registry import design_with_plant, plant_spec
+from segctrl.plotting.robustness import plot_failure_vs_parameter, plot_upright_fraction
 from segctrl.report.catalog import ControllerEntry, controller_entries, designs_dir
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, thrust_text
+from segctrl.robustness import run_campaign
+from segctrl.robustness.executors import ExecutorError
+from segctrl.simulate.closedloop import is_batched
 
 __all__ = ["BATCHED_SAMPLE_BUDGET", "SAMPLE_BUDGETS", "STEPPED_SAMPLE_BUDGET", "campaign", "campaign_design",
            "montecarlo_section", "prefetch_kernels", "start_campaign", "warm_kernels"]
@@ -50,8 +55,6 @@ SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": BATCHED_SAMPLE_BUDGET}
 
 def _batched(controller: Any) -> bool:
     """True if the engine steps this controller for a whole chunk of runs at once (``batch_policy``)."""
-    from segctrl.simulate.closedloop import is_batched
-
     return is_batched(controller)
 
 
@@ -64,7 +67,6 @@ def campaign_design(ctx: ReportContext) -> Any:
     if folder is None or not (folder / "robust.toml").is_file():
         raise SectionUnavailable("no design with an [uncertainty] table, and the shipped design robust.toml "
                                  "is missing")
-    from segctrl.design import load_design
 
     return load_design(folder / "robust.toml")
 
@@ -122,7 +124,6 @@ def _campaign_groups(ctx: ReportContext) -> tuple[Any, dict[str, Any], list[tupl
 def _run_group(ctx: ReportContext, design: Any, out: dict[str, Any], group: list[ControllerEntry], count: int,
                resume: bool, executor: Any) -> None:
     """Run one group of controllers on the first ``count`` samples into the build's store."""
-    from segctrl.robustness import run_campaign
     names = [_choice(e) for e in group]
     res = run_campaign(design, samples=count, seed=ctx.options.seed, controllers=names,
                        store=ctx.out_dir / "montecarlo.sqlite", resume=resume, executor=executor)
@@ -139,8 +140,6 @@ def _run_nonlinear(ctx: ReportContext, design: Any, out: dict[str, Any], group: 
     or when a worker died: the chunks already stored are kept, the rest runs here)."""
     if group and count >= 1:
         if ctx.background is not None:
-            from segctrl.robustness.executors import ExecutorError
-
             try:
                 _run_group(ctx, design, out, group, count, resume, ctx.background.executor())
                 return out
@@ -176,9 +175,6 @@ def warm_kernels(design_text: str, source: str, name: str, choice: Any) -> None:
     then load the kernels from the cache instead of each compiling them at once.
     """
     import tempfile
-
-    from segctrl.design import parse_design
-    from segctrl.robustness import run_campaign
 
     design = parse_design(design_text, source=source, name=name)
     with tempfile.TemporaryDirectory() as tmp:
@@ -252,8 +248,6 @@ def _pct(summary: dict[str, Any], metric: str, q: str) -> Any:
 
 def montecarlo_section(ctx: ReportContext) -> Section:
     """Upright fraction with its Wilson interval per controller, failure vs rider mass, worst cases."""
-    from segctrl.plotting.robustness import plot_failure_vs_parameter, plot_upright_fraction
-
     sec = Section("montecarlo", "Monte Carlo robustness")
     mc = campaign(ctx)
     design = campaign_design(ctx)

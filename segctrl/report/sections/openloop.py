@@ -7,9 +7,19 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.analysis import controllability, modes, observability, sensitivity_law, transporter_transfers, tune_thrust
+from segctrl.analysis._common import fmt_complex
 from segctrl.controllers.open_loop import REPORT_THRUST
+from segctrl.linearization import linearize
+from segctrl.params import TransporterParams
+from segctrl.plant.ideal import equilibrium_thrust
+from segctrl.plotting.openloop import plot_sensitivity_law, plot_table2
+from segctrl.plotting.poles import plot_pole_map
+from segctrl.plotting.timeplot import plot_open_loop
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, Table
+from segctrl.reproduce import TABLE2_BETA, reproduce_table2, row_tolerance
+from segctrl.simulate.openloop import simulate_open_loop
 
 __all__ = ["poles_section", "sensitivity_section", "table2_section"]
 
@@ -33,9 +43,6 @@ def _pole_rows(poles: np.ndarray) -> list[list[Any]]:
 
 def poles_section(ctx: ReportContext) -> Section:
     """Open-loop poles, modes, controllability and observability tables."""
-    from segctrl.linearization import linearize
-    from segctrl.plotting.poles import plot_pole_map
-
     strict = ctx.options.strict
     lin = linearize(ctx.params)
     poles = lin.poles()
@@ -63,9 +70,6 @@ def poles_section(ctx: ReportContext) -> Section:
 
 def _transfers(ctx: ReportContext, sec: Section, lin: Any) -> None:
     """The SISO channels F_T/beta -> theta/x: G(s), poles, zeros, DC gain, what an RHP zero implies."""
-    from segctrl.analysis import transporter_transfers
-    from segctrl.analysis._common import fmt_complex
-
     def zs(v: list[complex]) -> str:
         return ", ".join(fmt_complex(z) for z in v) or "none"
 
@@ -108,7 +112,6 @@ def _hidden(modes: list[dict[str, Any]]) -> str:
 
 
 def _modes(ctx: ReportContext, sec: Section, lin: Any) -> None:
-    from segctrl.analysis import modes
     res = modes(lin)
     rows = []
     for m in res.modes:
@@ -122,7 +125,6 @@ def _modes(ctx: ReportContext, sec: Section, lin: Any) -> None:
 
 
 def _controllability(ctx: ReportContext, sec: Section, lin: Any) -> None:
-    from segctrl.analysis import controllability
     rows, verdicts, out = [], [], {}
     for inputs in INPUT_SETS:
         r = controllability(lin, inputs)
@@ -147,7 +149,6 @@ def _controllability(ctx: ReportContext, sec: Section, lin: Any) -> None:
 
 
 def _observability(ctx: ReportContext, sec: Section, lin: Any) -> None:
-    from segctrl.analysis import observability
     rows, out = [], {}
     for sensors in SENSOR_SETS:
         d = observability(lin, sensors).to_dict()
@@ -169,12 +170,6 @@ def _observability(ctx: ReportContext, sec: Section, lin: Any) -> None:
 
 def table2_section(ctx: ReportContext) -> Section:
     """The report's Table 2 re-run on the section 3.4 model, row by row."""
-    from segctrl.plant.ideal import equilibrium_thrust
-    from segctrl.plotting.openloop import plot_table2
-    from segctrl.plotting.timeplot import plot_open_loop
-    from segctrl.reproduce import TABLE2_BETA, reproduce_table2, row_tolerance
-    from segctrl.simulate.openloop import simulate_open_loop
-
     p = ctx.params
     sec = Section("table2", "Open loop: the report's Table 2 reproduced")
     note = ctx.ideal_plant_note("Table 2 is an experiment on")
@@ -183,7 +178,6 @@ def table2_section(ctx: ReportContext) -> Section:
     if p != type(p)():
         sec.text("Note: this design's transporter differs from the report's; Table 2 is the report's "
                  "experiment and is reproduced on the report's transporter.", kind="note")
-        from segctrl.params import TransporterParams
 
         p = TransporterParams()
     rows = reproduce_table2(p)
@@ -216,9 +210,6 @@ def table2_section(ctx: ReportContext) -> Section:
 
 def sensitivity_section(ctx: ReportContext) -> Section:
     """Time and distance before tipping vs the thrust error; the tuned thrust for 10 m."""
-    from segctrl.plant.ideal import equilibrium_thrust
-    from segctrl.simulate.openloop import simulate_open_loop
-
     p = ctx.params
     sec = Section("sensitivity", "Open loop: the thrust-sensitivity law and the tuned thrust")
     note = ctx.ideal_plant_note("The sensitivity law is that of")
@@ -249,7 +240,6 @@ def sensitivity_section(ctx: ReportContext) -> Section:
                                                                                       strict=True)],
                         "fitted_dt_per_efold": slope})
     law = sec.part("The sensitivity law (analysis)", lambda: _law(ctx, sec), strict=ctx.options.strict)
-    from segctrl.plotting.openloop import plot_sensitivity_law
 
     kw = law or {}
     sec.add(ctx.figure(plot_sensitivity_law(dF_a, t_a, x_a, **kw), "sensitivity_law",
@@ -287,10 +277,6 @@ def open_loop_on_both_models(params: Any, thrust: float = REPORT_THRUST, beta: f
         :func:`segctrl.analysis.tune_thrust` for that model), "tuned_tip_time" (s), and the run of
         ``thrust``: "tip_time" (s), "tip_x" (m), "direction".
     """
-    from segctrl.analysis import tune_thrust
-    from segctrl.plant.ideal import equilibrium_thrust
-    from segctrl.simulate.openloop import simulate_open_loop
-
     out: dict[str, dict[str, Any]] = {}
     for model in ("linear", "nonlinear"):
         tuned = tune_thrust(params, distance, beta, model).to_dict()
@@ -334,7 +320,6 @@ def _two_models(ctx: ReportContext, sec: Section) -> None:
 
 
 def _law(ctx: ReportContext, sec: Section) -> dict[str, Any]:
-    from segctrl.analysis import sensitivity_law
     grid = np.logspace(-10, 0, 200)
     pos = sensitivity_law(ctx.params, TASK_BETA, grid)
     neg = sensitivity_law(ctx.params, TASK_BETA, -grid)
@@ -363,7 +348,6 @@ def _law(ctx: ReportContext, sec: Section) -> dict[str, Any]:
 
 
 def _tuned(ctx: ReportContext, sec: Section) -> None:
-    from segctrl.analysis import tune_thrust
     r = tune_thrust(ctx.params, TASK_DISTANCE, TASK_BETA, "linear")
     d = r.to_dict()
     pr = d["precision"]

@@ -17,9 +17,13 @@ from typing import Any
 import numpy as np
 
 from segctrl.controllers.open_loop import REPORT_BETA, REPORT_THRUST
+from segctrl.plotting.recommendation import plot_recommendation
 from segctrl.report.catalog import controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable, thrust_text
+from segctrl.report.sections.montecarlo import campaign
+from segctrl.report.sections.recovery import CRITERION, recovery
+from segctrl.report.sections.responses import controller_runs, run_verdict
 
 __all__ = ["conclusion_section", "recommendation_rows", "recommendation_section"]
 
@@ -47,14 +51,9 @@ def capability(controller: Any) -> str:
 
 def recommendation_rows(ctx: ReportContext) -> list[dict[str, Any]]:
     """One dict of numbers per built controller (see :data:`PANELS`), with what is missing."""
-    from segctrl.report.sections.recovery import recovery
-    from segctrl.report.sections.responses import controller_runs, run_verdict
-
     mc: dict[str, Any] | None
     mc_reason = None
     try:
-        from segctrl.report.sections.montecarlo import campaign
-
         mc = campaign(ctx)
     except SectionUnavailable as exc:
         mc, mc_reason = None, str(exc)
@@ -206,9 +205,6 @@ def _bracket(value: float | None, bracket: Any, digits: int) -> str:
 
 def recommendation_section(ctx: ReportContext) -> Section:
     """Open loop vs every feedback controller on the same scenarios and samples."""
-    from segctrl.plotting.recommendation import plot_recommendation
-    from segctrl.report.sections.recovery import CRITERION
-
     sec = Section("recommendation", "The quantified recommendation")
     rows = recommendation_rows(ctx)
     if not rows:

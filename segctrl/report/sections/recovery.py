@@ -27,9 +27,11 @@ from __future__ import annotations
 from typing import Any
 
 from segctrl.recovery import KINDS, RecoveryCriterion, controller_tilt_bound, recovery_boundary
-from segctrl.report.catalog import ControllerEntry, controller_entries
+from segctrl.report.background import Gathered
+from segctrl.report.catalog import ControllerEntry, controller_entries, rebuild_controller
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable
+from segctrl.report.sections.responses import factory_for, plant_for, submit_per_key
 
 __all__ = [
     "BOUND_ARGUMENT",
@@ -90,16 +92,11 @@ def _one(controller: Any, params: Any, kind: str, settings: dict[str, int], plan
 def recovery_job(args: tuple[str, str, str, Any], kind: str, settings: dict[str, int],
                  plant: Any = None) -> dict[str, Any]:
     """Worker-process job: rebuild the controller from its design and find one kind's boundary."""
-    from segctrl.report.catalog import rebuild_controller
-
     return _one(rebuild_controller(args), args[3], kind, settings, plant)
 
 
 def prefetch_recovery(ctx: ReportContext, e: ControllerEntry) -> None:
     """Submit a stepped controller's two searches to the build's workers (the plant travels with them)."""
-    from segctrl.report.background import Gathered
-    from segctrl.report.sections.responses import submit_per_key
-
     parts = submit_per_key(ctx, e, recovery_job, KINDS, lambda k: (_settings(ctx, False),))
     if parts is None:
         return
@@ -113,8 +110,6 @@ def recovery(ctx: ReportContext, e: ControllerEntry) -> dict[str, Any]:
     ``first_failure``, ``monotone``, ``probes``, ``bound`` (tilt), ``runs``, and
     ``value`` / ``bracket`` (the same boundary, 0 for "nothing recovered") for older readers.
     """
-    from segctrl.report.sections.responses import factory_for, plant_for
-
     def go() -> dict[str, Any]:
         linear = e.controller.linear_form() is not None
         st = _settings(ctx, linear)

@@ -18,12 +18,18 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.controllers.mpc_common import solve_time_budget
 from segctrl.plant.registry import PLANTS, make_plant, plant_factory, plant_spec
 from segctrl.plant.slip import SlipPlant
-from segctrl.report.catalog import ControllerEntry
+from segctrl.plotting.responses import plot_responses, plot_solve_times
+from segctrl.report.background import Gathered
+from segctrl.report.catalog import ControllerEntry, rebuild_args, rebuild_controller
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table
+from segctrl.simulate.closedloop import simulate, simulate_batch
 from segctrl.simulate.named_scenarios import SCENARIO_LABELS, T_END, named_scenarios
+from segctrl.simulate.scenario import BatchScenario, Scenario
+from segctrl.simulate.verdict import VerdictCriteria, verdict
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -94,7 +100,6 @@ def run_dict(label: str, res: Any) -> dict[str, Any]:
 
 def stepped_run(controller: Any, params: Any, name: str, plant: Any = None) -> tuple[Any, np.ndarray, dict]:
     """One report scenario, stepped: (ClosedLoopResult, solve times ms, controller summary after it)."""
-    from segctrl.simulate.closedloop import simulate
     controller.reset()
     res = simulate(controller, params, named_scenarios()[name], plant=plant)
     times = np.asarray(list(getattr(controller, "solve_times_", []) or []), dtype=float) * 1e3
@@ -103,8 +108,6 @@ def stepped_run(controller: Any, params: Any, name: str, plant: Any = None) -> t
 
 def stepped_run_job(args: tuple[str, str, str, Any], name: str, plant: Any = None) -> tuple[Any, np.ndarray, dict]:
     """Worker-process job: rebuild the controller from its design and run one scenario (on ``plant``)."""
-    from segctrl.report.catalog import rebuild_controller
-
     return stepped_run(rebuild_controller(args), args[3], name, plant)
 
 
@@ -125,8 +128,6 @@ def submit_per_key(ctx: ReportContext, e: ControllerEntry, job: Any, keys: Any,
     workers or the controller cannot be rebuilt there (then the sections compute in
     this process).
     """
-    from segctrl.report.catalog import rebuild_args
-
     args = rebuild_args(e)
     if ctx.background is None or args is None:
         return None
@@ -136,8 +137,6 @@ def submit_per_key(ctx: ReportContext, e: ControllerEntry, job: Any, keys: Any,
 
 def prefetch_runs(ctx: ReportContext, e: ControllerEntry) -> None:
     """Submit a stepped controller's scenario runs to the build's workers (the plant travels with them)."""
-    from segctrl.report.background import Gathered
-
     parts = submit_per_key(ctx, e, stepped_run_job, named_scenarios())
     if parts is None:
         return
@@ -148,7 +147,6 @@ def prefetch_runs(ctx: ReportContext, e: ControllerEntry) -> None:
 def controller_runs(ctx: ReportContext, e: ControllerEntry) -> dict[str, tuple[Any, np.ndarray]]:
     """Every report scenario for one controller: name -> (ClosedLoopResult, solve times ms)."""
     def go() -> dict[str, tuple[Any, np.ndarray]]:
-        from segctrl.simulate.closedloop import simulate_batch
         scen = named_scenarios()
         plant = plant_for(ctx, e.params)
         linear = e.controller.linear_form() is not None
@@ -176,9 +174,6 @@ def _window(run: dict[str, Any], t_max: float) -> dict[str, Any]:
 
 def run_verdict(run: Any, controller: Any) -> dict[str, Any]:
     """A report run's verdict (:func:`segctrl.simulate.verdict.verdict`) with the controller's capability."""
-    from segctrl.simulate.scenario import BatchScenario, Scenario
-    from segctrl.simulate.verdict import VerdictCriteria, verdict
-
     scenario = run.scenario if run.scenario is not None else Scenario()
     commanded = bool(BatchScenario.from_scenario(scenario).commanded[0])
     return verdict(run.metrics, VerdictCriteria.of(scenario), commanded=commanded,
@@ -196,8 +191,6 @@ def _metric_row(name: str, m: dict[str, Any]) -> list[Any]:
 
 def responses_part(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     """Small-signal steps and large nonlinear runs with limits, on the nonlinear plant."""
-    from segctrl.plotting.responses import plot_responses
-
     lim = e.controller.limits_
     limits = {"thrust_max": lim.thrust_max, "beta_max": lim.beta_max}
     rows = []
@@ -232,8 +225,6 @@ def responses_part(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None
 
 def solve_times_part(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     """Histogram of the MPC's per-step solve times over the report's scenarios."""
-    from segctrl.plotting.responses import plot_solve_times
-
     times = {}
     for name in ("tilt", "ride"):
         _, t_ms = _run(ctx, e, name)
@@ -241,7 +232,6 @@ def solve_times_part(ctx: ReportContext, sec: Section, e: ControllerEntry) -> No
             times[SCENARIO_LABELS[name]] = t_ms
     if not times:
         raise SectionUnavailable(f"{e.label} records no solve times (solve_times_)")
-    from segctrl.controllers.mpc_common import solve_time_budget
 
     dt = float(e.controller.dt)
     sec.add(ctx.figure(plot_solve_times(times, budget_ms=1e3 * dt, title=f"{e.label}: solve time per step"),

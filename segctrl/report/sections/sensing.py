@@ -24,8 +24,23 @@ from typing import Any
 
 import numpy as np
 
+from segctrl.analysis import input_loop, loop_margins
+from segctrl.controllers.common import plant_model
+from segctrl.controllers.registry import controller_from_design
+from segctrl.design import load_design, parse_design
+from segctrl.estimation import with_estimator
+from segctrl.estimation.analysis import output_feedback
+from segctrl.estimation.replay import accelerometer_tilt, error_metrics, sampled_estimates
+from segctrl.plotting import plot_tilt_estimates
+from segctrl.report.catalog import designs_dir
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table
+from segctrl.report.sections.montecarlo import campaign_design
+from segctrl.robustness import run_campaign
+from segctrl.robustness.campaign import campaign_controllers
+from segctrl.sensors import SensorSet
+from segctrl.simulate.closedloop import simulate, simulate_batch
+from segctrl.simulate.named_scenarios import named_scenarios
 
 __all__ = ["LINEAR_MC", "RIDE_GYRO_BIAS", "STEPPED_MC_SAMPLES", "prefetch_sensing", "ride_estimation",
            "sensing_section", "stepped_campaign", "tilt_figure"]
@@ -55,8 +70,6 @@ def prefetch_sensing(ctx: ReportContext) -> None:
 
 def _stepped_campaign_args(ctx: ReportContext) -> tuple[Any, ...]:
     """The arguments of :func:`stepped_campaign` for this build (its campaign design and samples)."""
-    from segctrl.report.sections.montecarlo import campaign_design
-
     design = campaign_design(ctx)
     if design.section("controller") is None:
         raise SectionUnavailable(f"{design.source}: the campaign design has no [controller] table")
@@ -71,19 +84,12 @@ def stepped_campaign(design_text: str, source: str, name: str, samples: int, see
                      store: str) -> dict[str, Any]:
     """The campaign design's controller on each stepped estimator (:data:`STEPPED`), run by run on
     the first ``samples`` samples (the same samples as the linear estimators'): label -> summary."""
-    from segctrl.design import parse_design
-    from segctrl.robustness import run_campaign
-    from segctrl.robustness.campaign import campaign_controllers
-
     design = parse_design(design_text, source=source, name=name)
     names = campaign_controllers(design, ["design"], list(STEPPED))
     return run_campaign(design, samples=samples, seed=seed, controllers=names, store=store).controllers
 
 
 def _design(name: str) -> Any:
-    from segctrl.design import load_design
-    from segctrl.report.catalog import designs_dir
-
     folder = designs_dir()
     if folder is None or not (folder / f"{name}.toml").is_file():
         raise SectionUnavailable(f"the shipped design {name}.toml is missing")
@@ -98,13 +104,6 @@ def ride_estimation(estimators: tuple[str, ...] = RIDE_ESTIMATORS) -> dict[str, 
     ``theta`` and the estimate ``theta_hat`` the loop used (rad), which the figure draws (and the
     section's summary leaves out).
     """
-    from segctrl.controllers.registry import controller_from_design
-    from segctrl.estimation import with_estimator
-    from segctrl.estimation.replay import accelerometer_tilt, error_metrics, sampled_estimates
-    from segctrl.sensors import SensorSet
-    from segctrl.simulate.closedloop import simulate, simulate_batch
-    from segctrl.simulate.named_scenarios import named_scenarios
-
     d = _design("lqi_speed")
     ctrl = controller_from_design(d)
     sensors = SensorSet().with_gyro_bias(RIDE_GYRO_BIAS)
@@ -136,8 +135,6 @@ def ride_estimation(estimators: tuple[str, ...] = RIDE_ESTIMATORS) -> dict[str, 
 
 def tilt_figure(traces: dict[str, dict[str, Any]]) -> Any:
     """The figure of the ride's tilt estimates (:func:`segctrl.plotting.plot_tilt_estimates`), titled."""
-    from segctrl.plotting import plot_tilt_estimates
-
     labels = {"accelerometer": "accelerometer only", "first_order": "first-order filter",
               "complementary": "complementary filter", "kalman": "Kalman filter", "ekf": "EKF"}
     return plot_tilt_estimates({labels.get(k, k): v for k, v in traces.items()},
@@ -146,12 +143,6 @@ def tilt_figure(traces: dict[str, dict[str, Any]]) -> Any:
 
 
 def _margins() -> list[dict[str, Any]]:
-    from segctrl.analysis import input_loop, loop_margins
-    from segctrl.controllers.common import plant_model
-    from segctrl.controllers.registry import controller_from_design
-    from segctrl.estimation import with_estimator
-    from segctrl.estimation.analysis import output_feedback
-
     d = _design("lqr")
     ctrl = controller_from_design(d)
     model, _ = plant_model(d.params)
@@ -168,10 +159,6 @@ def _margins() -> list[dict[str, Any]]:
 
 
 def _montecarlo(ctx: ReportContext) -> dict[str, Any]:
-    from segctrl.report.sections.montecarlo import campaign_design
-    from segctrl.robustness import run_campaign
-    from segctrl.robustness.campaign import campaign_controllers
-
     design = campaign_design(ctx)
     n = int(ctx.options.samples)
     if n < 1:

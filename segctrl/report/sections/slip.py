@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from segctrl.plant.slip import SLIP_SPEED_THRESHOLD as threshold
+from segctrl.plant.slip_params import SLIP_PARAMETER_DOCS as docs
 from segctrl.report.catalog import controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table
-from segctrl.report.sections.responses import plant_states_wanted
+from segctrl.report.sections.responses import SCENARIO_LABELS, controller_runs, plant_states_wanted, slip_params_of
 
 __all__ = ["slip_section"]
 
@@ -22,9 +24,6 @@ def slip_section(ctx: ReportContext) -> list[Section]:
     if not plant_states_wanted(ctx):
         raise SectionUnavailable(f"the wheel slip is the slip plant's; the closed loops of this report run on the "
                                  f"{ctx.plant_type} plant")
-    from segctrl.plant.slip import SLIP_SPEED_THRESHOLD as threshold
-    from segctrl.plant.slip_params import SLIP_PARAMETER_DOCS as docs
-    from segctrl.report.sections.responses import SCENARIO_LABELS, controller_runs, slip_params_of
     sec = Section("slip", "The slip plant: wheel slip in the closed loops")
     q = ctx.plant_spec.params if ctx.plant_spec.params is not None else slip_params_of(ctx)
     values = q.to_dict()
