@@ -7,6 +7,7 @@ import sys
 from typing import Any
 
 from segctrl.cli.common import add_command, add_json_arg, count_arg, emit_json
+from segctrl.cli.plant_option import add_plant_arg
 
 __all__ = ["register", "run"]
 
@@ -41,9 +42,7 @@ def register(sub: Any) -> None:
     p.add_argument("--estimator", choices=ESTIMATOR_TYPES, default=None,
                    help="run every designed controller on this state estimator and the sensors, overriding "
                         "the designs' [estimator] (none: the states plus noise)")
-    p.add_argument("--plant", choices=("ideal", "slip"), default=None,
-                   help="plant the closed loops run on, overriding the first design's [plant] type (default: "
-                        "the design's plant, else ideal)")
+    add_plant_arg(p)  # the plant the closed loops run on (default: the first design's [plant])
     p.add_argument("--no-svg", action="store_true", help="write figures as PNG only")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
     p.add_argument("--fast", action="store_true", help="coarser sweeps (a quick look; tests)")
