@@ -156,3 +156,14 @@ def test_a_subclass_with_its_own_rhs_runs_its_own_equations():
     batch = simulate_batch(ctrl, TransporterParams(), BatchScenario.from_scenario(sc, 2),
                            plant_factory=lambda p, slope: Drifting(p))
     assert np.allclose(batch.metrics["final_x"], own["final_x"])
+
+
+def test_montecarlo_designs_a_linear_mpc_on_the_users_plant(gallery, tmp_path, capsys):
+    """The campaign designs its controllers as `segctrl design` does: an MPC on the user plant's
+    linearization (its speed target holds the friction), and every run balances."""
+    mpc = gallery.with_name("mpc.toml")
+    text = gallery.read_text().replace('type = "lqr"\ninputs = "F_T"\n', 'type = "mpc_linear"\n')
+    mpc.write_text("\n".join(line for line in text.splitlines() if not line.startswith("max_")) + "\n")
+    out = _json(capsys, "montecarlo", str(mpc), "--samples", "2", "--store", str(tmp_path / "m.sqlite"), "--json")
+    (summary,) = out["controllers"].values()
+    assert summary["ok_fraction"] == 1.0

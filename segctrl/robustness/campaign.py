@@ -47,8 +47,8 @@ from segctrl.controllers.settings import ControllerSpec
 from segctrl.design import Design, DesignContext, check_keys, get_number, load_design, parse_design
 from segctrl.errors import ControllerError, DesignError, ParameterError, SegctrlError, suggest
 from segctrl.estimation.registry import ESTIMATOR_TYPES, with_estimator
+from segctrl.estimation.settings import design_plant
 from segctrl.limits import MAX_SAMPLES, MAX_T_END, check_campaign, check_count
-from segctrl.linearization import design_model
 from segctrl.params import BatchParams, TransporterParams
 from segctrl.plant.registry import design_with_plant, engine_plant_factory, plant_from_design, plant_spec
 from segctrl.robustness.executors import SerialExecutor
@@ -376,7 +376,7 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     spec = design.section("uncertainty") or UncertaintySpec()
     choice = ControllerChoice(**task["controller"])
     ckey = f"ctrl:{dkey}:{choice.cache_key()}"
-    controller = _cached(ckey, lambda: choice.build(design_model(design)))
+    controller = _cached(ckey, lambda: choice.build(design_plant(design)))
     samples = draw_samples(spec, design.params, int(task["seed"]), np.asarray(task["indices"], dtype=np.int64))
     module, _, func = task.get("evaluator", DEFAULT_EVALUATOR).partition(":")
     evaluate = getattr(importlib.import_module(module), func)
@@ -459,7 +459,7 @@ def rerun_sample(design: Design, index: int, controller: str | None = None, *, s
                            "campaign: give its sample count, --samples, or its --store)")
     names = [controller] if controller else list(settings.controllers or ["design"])[:1]
     choice = resolve_controllers(design, [estimator_entry(design, names[0])])[0]
-    ctrl = choice.build(design_model(design))
+    ctrl = choice.build(design_plant(design))
     samples = draw_samples(spec, design.params, seed, np.array([index]))
     params, bs = batch_inputs(samples, spec, base_scenario(design, settings.t_end))
     if ctrl.sensors() is not None:  # a loop on sensors: as the campaign ran it (a batch of one)
@@ -671,7 +671,7 @@ def run_campaign(
     choices = resolve_controllers(design, list(controllers or settings.controllers))
     linear, described, dts, chunk = {}, {}, [], {}
     for c in choices:  # design each once here: bad settings fail before any work starts
-        built = c.build(design_model(design))
+        built = c.build(design_plant(design))
         linear[c.label] = bool(built.is_linear)
         described[c.label] = describe_controller(built)
         dts.append(float(built.dt))
