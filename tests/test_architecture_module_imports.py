@@ -19,6 +19,8 @@ PACKAGE = ROOT / "segctrl"
 FUNCTION_LEVEL: dict[tuple[str, str], str] = {
     ("segctrl.controllers.mpc_nonlinear", "segctrl.controllers.mpc_nonlinear_batch"):
         "the batched policy imports numba and its compiled SQP; only a batch of runs asks for it",
+    ("segctrl.simulate.closedloop", "segctrl.simulate.kernel_numba"):
+        "the compiled batch kernel imports numba; a single run and `import segctrl.simulate` start without it",
     ("segctrl.simulate.kernel", "segctrl.simulate.interval_numba"):
         "the compiled one-run interval imports numba; the engine's numpy path and every command that "
         "never integrates one ideal run start without it",

@@ -161,13 +161,13 @@ def test_slip_plant_campaign_runs_the_mpc_on_the_workers(tmp_path):
 def test_submit_per_key_sends_args_key_extras_and_plant(monkeypatch):
     from types import SimpleNamespace
 
-    import segctrl.report.catalog as catalog
+    import segctrl.report.sections.responses as responses
     from segctrl.report.sections.responses import submit_per_key
 
     sent = []
     bg = SimpleNamespace(submit=lambda fn, *a: sent.append((fn, a)) or len(sent))
     ctx = SimpleNamespace(background=bg, options=SimpleNamespace(plant="ideal"), default_plant=True)
-    monkeypatch.setattr(catalog, "rebuild_args", lambda e: ("text", "src", "name", e.params))
+    monkeypatch.setattr(responses, "rebuild_args", lambda e: ("text", "src", "name", e.params))
     e = SimpleNamespace(params="P")
     parts = submit_per_key(ctx, e, max, ("tilt", "push"), lambda k: (len(k),))
     assert parts == {"tilt": 1, "push": 2}
@@ -176,5 +176,5 @@ def test_submit_per_key_sends_args_key_extras_and_plant(monkeypatch):
     assert submit_per_key(ctx, e, max, ("a",)) == {"a": 3} and sent[-1][1][1:] == ("a", None)
     alone = SimpleNamespace(background=None, options=ctx.options, default_plant=True)
     assert submit_per_key(alone, e, max, ("a",)) is None
-    monkeypatch.setattr(catalog, "rebuild_args", lambda e: None)
+    monkeypatch.setattr(responses, "rebuild_args", lambda e: None)
     assert submit_per_key(ctx, e, max, ("a",)) is None

@@ -8,7 +8,8 @@ import pathlib
 
 import pytest
 
-import segctrl.analysis
+import segctrl
+import segctrl.report.sections.controllers as controllers_section
 from segctrl.report import ReportOptions, build_report
 from segctrl.report.builder import SECTIONS
 
@@ -22,8 +23,8 @@ def _build(tmp_path, strict):
 
 
 def test_renamed_segctrl_function_fails_the_report(tmp_path, monkeypatch):
-    monkeypatch.delattr(segctrl.analysis, "closed_loop_poles")
-    with pytest.raises(ImportError, match="closed_loop_poles"):
+    monkeypatch.delattr(controllers_section, "closed_loop_poles")  # as if renamed where the section calls it
+    with pytest.raises(NameError, match="closed_loop_poles"):
         _build(tmp_path, strict=True)
     _, summary = _build(tmp_path, strict=False)
     sec = summary["sections"]["controller-lqr"]

@@ -28,23 +28,19 @@ def test_one_warm_job_per_batched_controller_with_samples(monkeypatch):
 
 
 def test_the_warm_job_comes_first(monkeypatch):
-    import segctrl.report.background as background
-    import segctrl.report.catalog as catalog
-    import segctrl.report.sections.recovery as recovery
-    import segctrl.report.sections.responses as responses
-    import segctrl.report.sections.sensing as sensing
+    import segctrl.report.prefetch as prefetch_module
     from segctrl.report.prefetch import prefetch
 
     order = []
-    monkeypatch.setattr(background, "Background", lambda workers: SimpleNamespace(workers=workers))
+    monkeypatch.setattr(prefetch_module, "Background", lambda workers: SimpleNamespace(workers=workers))
     entry = SimpleNamespace(ok=True, controller=SimpleNamespace(linear_form=lambda: None), label="MPC")
-    monkeypatch.setattr(catalog, "controller_entries", lambda ctx: [entry])
-    monkeypatch.setattr(catalog, "rebuild_args", lambda e: ("t", "s", "n", None))
-    monkeypatch.setattr(mcsec, "prefetch_kernels", lambda ctx: order.append("kernels"))
-    monkeypatch.setattr(mcsec, "start_campaign", lambda ctx: order.append("campaign"))
-    monkeypatch.setattr(responses, "prefetch_runs", lambda ctx, e: order.append("runs"))
-    monkeypatch.setattr(recovery, "prefetch_recovery", lambda ctx, e: order.append("recovery"))
-    monkeypatch.setattr(sensing, "prefetch_sensing", lambda ctx: order.append("sensing"))
+    monkeypatch.setattr(prefetch_module, "controller_entries", lambda ctx: [entry])
+    monkeypatch.setattr(prefetch_module, "rebuild_args", lambda e: ("t", "s", "n", None))
+    monkeypatch.setattr(prefetch_module, "prefetch_kernels", lambda ctx: order.append("kernels"))
+    monkeypatch.setattr(prefetch_module, "start_campaign", lambda ctx: order.append("campaign"))
+    monkeypatch.setattr(prefetch_module, "prefetch_runs", lambda ctx, e: order.append("runs"))
+    monkeypatch.setattr(prefetch_module, "prefetch_recovery", lambda ctx, e: order.append("recovery"))
+    monkeypatch.setattr(prefetch_module, "prefetch_sensing", lambda ctx: order.append("sensing"))
     ctx = SimpleNamespace(options=SimpleNamespace(workers=2), background=None)
     prefetch(ctx, ["m:controller_sections", "m:montecarlo_section", "m:recovery_section"])
     assert order == ["kernels", "runs", "recovery", "campaign"]
@@ -55,14 +51,12 @@ def test_the_warm_job_comes_first(monkeypatch):
 
 
 def test_warm_kernels_runs_a_one_sample_campaign(monkeypatch, tmp_path):
-    import segctrl.robustness as robustness
-
     seen = {}
 
     def fake(design, **kw):
         seen.update(kw, name=design.name, exists=kw["store"].parent.is_dir())
 
-    monkeypatch.setattr(robustness, "run_campaign", fake)
+    monkeypatch.setattr(mcsec, "run_campaign", fake)  # the name the section calls
     d = load_design("designs/robust.toml")
     mcsec.warm_kernels(d.text, d.source, d.name, "designs/mpc_linear.toml")
     assert seen["samples"] == 1 and seen["controllers"] == ["designs/mpc_linear.toml"] and seen["name"] == "robust"

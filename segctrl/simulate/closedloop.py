@@ -40,7 +40,6 @@ from segctrl.plant.ideal import IdealPlant
 from segctrl.plant.protocol import Plant
 from segctrl.simulate import metrics as M
 from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup, LinearPolicy, StepPolicy, run_numpy
-from segctrl.simulate.kernel_numba import run_numba
 from segctrl.simulate.reference import run_solve_ivp
 from segctrl.simulate.results import BatchResult, ClosedLoopResult
 from segctrl.simulate.scenario import BatchScenario, Push, Scenario
@@ -402,6 +401,8 @@ def simulate_batch(
         setup = _setup(bsc, s0, dt, n_sub, n_steps, limits,
                        _sensor_table(controller, sl.stop - sl.start, dt, pc, bsc.slope, table))
         if use_numba:
+            from segctrl.simulate.kernel_numba import run_numba  # loads numba: the batches only
+
             out = run_numba(setup, kplant, form, record=keep_trajectories)
         elif form is not None:
             out = run_numpy(setup, kplant, LinearPolicy(form), record=keep_trajectories)
