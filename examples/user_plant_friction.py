@@ -25,7 +25,11 @@ from segctrl.robustness.campaign import run_campaign
 from segctrl.simulate.closedloop import Scenario, simulate
 
 quick = "--quick" in sys.argv
-design = load_design(Path(__file__).resolve().parent / "user_plant" / "viscous.toml")
+try:
+    HERE = Path(__file__).resolve().parent
+except NameError:  # the documentation's gallery runs the example's code from its folder, without __file__
+    HERE = Path.cwd()
+design = load_design(HERE / "user_plant" / "viscous.toml")
 plant = plant_from_design(design)  # the user's class, with friction = 8 N s/m from the table
 print(f"plant: {type(plant).__name__}, friction = {plant.viscous.friction:g} N s/m")
 model = design_linear_model(design)  # its rhs linearized (central differences: it has no casadi form)
