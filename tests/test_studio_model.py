@@ -106,11 +106,12 @@ def test_the_poles_and_margins_agree_with_python_control():
     expect = np.sort_complex(np.linalg.eigvals(Ad - Bd @ K))
     got = np.sort_complex(np.array(views["poles"]["z_re"]) + 1j * np.array(views["poles"]["z_im"]))
     np.testing.assert_allclose(got, expect, atol=1e-9)
-    # python-control's margins on its own frequency response of the loop (a dense grid): its
+    # python-control's margins on its own frequency response of the loop (a dense grid of 20001 points,
+    # 0.06 % apart: the margins within 0.05; 200001 points took two CPU minutes for nothing more): its
     # polynomial method loses the crossover on some BLAS kernels (-22 deg instead of 58 deg with
     # OpenBLAS's Haswell kernels on an AVX-512 machine), the pointwise response does not
     loop = control.ss(Ad, Bd, K, 0, 0.01)
-    wd = np.logspace(-3, math.log10(math.pi / 0.01) - 1e-9, 200001)
+    wd = np.logspace(-3, math.log10(math.pi / 0.01) - 1e-9, 20001)
     gm, pm, *_ = control.stability_margins(control.frd(control.frequency_response(loop, wd).complex.ravel(), wd,
                                                        dt=0.01))
     m = views["report"]["margins"]
