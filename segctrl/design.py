@@ -235,7 +235,14 @@ def shipped_designs() -> dict[str, Path]:
 
 
 def shipped_designs_folder() -> Path:
-    """The folder of the shipped designs: the package data ``segctrl.designs``."""
+    """The folder of the shipped designs: the package data ``segctrl.designs``.
+
+    segctrl imported from a source checkout (its ``pyproject.toml`` beside the package) reads
+    that checkout's ``designs/``, even when another checkout is installed in editable mode.
+    """
+    checkout = Path(__file__).resolve().parents[1]
+    if (checkout / "pyproject.toml").is_file() and (checkout / "designs" / "__init__.py").is_file():
+        return checkout / "designs"
     try:
         folder = resources.files("segctrl.designs")
     except ModuleNotFoundError:

@@ -267,7 +267,7 @@ def test_non_vectorizable_controller_runs_per_sample(design, reference, tmp_path
     own = design.section("controller")
     step_design = parse_design(DESIGN.replace('type = "lqr"', 'type = "lqr_step"'), source=design.source)
     path = tmp_path / "step.sqlite"
-    run_campaign(step_design, store=path, samples=6, controllers=["lqr_step"], chunk_size=8)
+    run_campaign(step_design, store=path, samples=6, controllers=["design"], chunk_size=8)
     assert own.type == "lqr" and chunks == [campaign.NONLINEAR_CHUNK, 6 - campaign.NONLINEAR_CHUNK]
     got, ref = rows_of(path, "lqr_step"), rows_of(reference[0])[:6]
     for a, b in zip(got, ref, strict=True):

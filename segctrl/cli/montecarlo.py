@@ -43,8 +43,10 @@ def register(sub: Any) -> None:
     p.add_argument("--store", metavar="PATH", help="SQLite results file (default <design>-seed<S>.mc.sqlite)")
     p.add_argument("--resume", action="store_true", help="continue the campaign in --store where it stopped")
     p.add_argument("--controllers", metavar="NAME,NAME,...",
-                   help="controllers to compare: 'design' (the design's [controller]), a controller type "
-                        "(lqr, open_loop, ...) or a design file PATH.toml; default [montecarlo] controllers")
+                   help="controllers to compare: 'design' (the design's [controller]), a shipped design's "
+                        "name (pid_beta means designs/pid_beta.toml, as in segctrl simulate pid_beta), a design "
+                        "file PATH.toml, or type:KIND for a bare controller type with its class defaults "
+                        "(type:pid_beta: thrust 0 N); default [montecarlo] controllers")
     p.add_argument("--estimator", metavar="NAME,NAME,...",
                    help="run each controller on these state estimators (none, first_order, complementary, kalman, "
                         "ekf) on the design's [sensors]; per-estimator summaries on the same samples")

@@ -35,8 +35,9 @@ def register(sub: Any) -> None:
                         "such as an IPOPT nonlinear MPC, as many as the report's time budget allows, and the "
                         "report says how many)")
     p.add_argument("--seed", type=int, default=7, help="campaign seed (default 7)")
-    p.add_argument("--controllers", metavar="NAME,NAME", help="controllers of the default report "
-                   "(default: every one)")
+    p.add_argument("--controllers", metavar="NAME,NAME", help="controllers of the default report, by their "
+                   "shipped design's name (lqr, pid_beta, lqi_speed or its short name lqi, mpc_linear, ...; a bare "
+                   "type:KIND has no design to report on) (default: every one)")
     from segctrl.estimation.registry import ESTIMATOR_TYPES
 
     p.add_argument("--estimator", choices=ESTIMATOR_TYPES, default=None,

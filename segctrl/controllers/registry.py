@@ -23,14 +23,18 @@ settings table and the docstring must name the same settings.
 from __future__ import annotations
 
 import importlib
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
-from segctrl.errors import ControllerError, suggest
+from segctrl.design import Design, design_catalog, load_design, shipped_designs
+from segctrl.errors import ControllerError, DesignError, suggest
 from segctrl.linearization import design_model
 from segctrl.params import TransporterParams
 from segctrl.plant.registry import plant_from_design
 
-__all__ = ["CONTROLLER_TYPES", "controller_class", "controller_from_design"]
+__all__ = ["CONTROLLER_TYPES", "TYPE_PREFIX", "NamedController", "controller_class", "controller_from_design",
+           "resolve_controller_name"]
 
 #: design-file type -> "module:Class".
 CONTROLLER_TYPES: dict[str, str] = {
@@ -44,6 +48,87 @@ CONTROLLER_TYPES: dict[str, str] = {
     "mpc_nonlinear": "segctrl.controllers.mpc_nonlinear:NonlinearMPC",
     "statespace": "segctrl.controllers.statespace:StateSpaceController",
 }
+
+
+#: How a bare controller type is spelled where a controller is named (``type:pid_beta``): the type
+#: with its class defaults. A name without it is a design (``pid_beta``: designs/pid_beta.toml).
+TYPE_PREFIX = "type:"
+
+
+@dataclass(frozen=True)
+class NamedController:
+    """What a controller name on the command line (or in ``[montecarlo] controllers``) means.
+
+    Attributes
+    ----------
+    label : str
+        The name of its row in tables, JSON and stores: the design's name, ``type:KIND`` for a
+        bare type, or the own design's controller type for ``design``.
+    type : str
+        The registered controller type.
+    settings : dict
+        The ``[controller]`` settings (empty: the type's class defaults).
+    source : str or None
+        The design file the settings come from (None: a bare type).
+    design : Design or None
+        That design (None: a bare type).
+    """
+
+    label: str
+    type: str
+    settings: dict[str, Any] = field(default_factory=dict)
+    source: str | None = None
+    design: Design | None = None
+
+
+def resolve_controller_name(name: str, own: Design | None = None) -> NamedController:
+    """The one meaning of a controller name, in every command that takes one.
+
+    - ``design``: the ``[controller]`` table of ``own`` (the command's DESIGN);
+    - ``type:KIND``: the registered controller type KIND with its class defaults (no design);
+    - a shipped design's name (``pid_beta``, ``lqr``; ``segctrl designs``) or a design file
+      PATH (an existing file of that name wins, as for DESIGN): that design's ``[controller]``
+      table -- so ``pid_beta`` is designs/pid_beta.toml at 86.07374 N, as in ``segctrl
+      simulate pid_beta``, never the type's default thrust of 0 N.
+
+    Raises
+    ------
+    DesignError
+        An unknown name (a bare type name gets the hint ``type:KIND``), or a design without a
+        ``[controller]`` table.
+    """
+    if name == "design":
+        spec = own.section("controller") if own is not None else None
+        if spec is None:
+            where = own.source if own is not None else "the built-in default design"
+            raise DesignError(f"{where}: no [controller] table for 'design'; name the controllers to run "
+                              f"(a shipped design: {', '.join(shipped_designs())}; or {TYPE_PREFIX}KIND)")
+        return NamedController(spec.type, spec.type, dict(spec.settings), own.source, own)
+    if name.startswith(TYPE_PREFIX):
+        kind = name[len(TYPE_PREFIX):]
+        if kind not in CONTROLLER_TYPES:
+            raise DesignError(f"controllers: '{name}': unknown controller type '{kind}'{suggest(kind, CONTROLLER_TYPES)}; "
+                              f"types: {', '.join(TYPE_PREFIX + k for k in CONTROLLER_TYPES)}")
+        return NamedController(name, kind)
+    shipped = shipped_designs()
+    if name.endswith(".toml") or Path(name).is_file() or name in shipped:
+        other = load_design(name)
+        spec = other.section("controller")
+        if spec is None:
+            raise DesignError(f"controllers: '{name}' ({other.source}): that design has no [controller] table")
+        label = other.name if name not in shipped or Path(name).is_file() else name
+        return NamedController(label, spec.type, dict(spec.settings), other.source, other)
+    valid = ["design", *shipped]
+    hint = (f" ('{name}' is a controller type: its class defaults are '{TYPE_PREFIX}{name}'"
+            + "".join(f", the shipped design of that type '{d}'" for d in _designs_of_type(name)) + ")"
+            if name in CONTROLLER_TYPES else suggest(name, valid))
+    raise DesignError(f"controllers: unknown controller '{name}'{hint}; valid: {', '.join(valid)}, a design "
+                      f"file PATH.toml, or {TYPE_PREFIX}KIND (a bare controller type: "
+                      f"{', '.join(CONTROLLER_TYPES)})")
+
+
+def _designs_of_type(kind: str) -> list[str]:
+    return [row["name"] for row in design_catalog() if row["controller"] == kind]
 
 
 def controller_class(kind: str) -> Any:

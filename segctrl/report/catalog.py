@@ -26,6 +26,7 @@ from segctrl.report.context import (
     DESIGN_FILES,
     ReportContext,
     is_controller_entry,
+    report_controller_key,
     object_controller,
     object_label,
     report_design_model,
@@ -155,7 +156,7 @@ def _entries(ctx: ReportContext) -> list[ControllerEntry]:
         if not any(e.type == "open_loop" for e in out):
             out.insert(0, _baseline(ctx))
         return _unique(out)
-    names = named or DEFAULT_CONTROLLERS
+    names = tuple(report_controller_key(n) for n in named) or DEFAULT_CONTROLLERS
     folder = designs_dir()
     out = []
     for name in names:

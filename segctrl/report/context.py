@@ -18,8 +18,9 @@ from segctrl.plotting.style import render
 from segctrl.report.document import Animation, Figure
 from segctrl.validation import Choice
 
-__all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "ReportContext", "ReportOptions", "is_controller_entry",
-           "object_controller", "object_label", "report_design_model"]
+__all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "DESIGN_NAMES", "ReportContext", "ReportOptions", "is_controller_entry",
+           "object_controller", "object_label", "report_controller_key",
+           "report_design_model"]
 
 #: The controllers of the full report, in the order of the recommendation table.
 #: Controller name -> its shipped design file.
@@ -32,6 +33,33 @@ DESIGN_FILES: dict[str, str] = {
     "mpc_linear": "mpc_linear.toml",
     "mpc_nonlinear": "mpc_nonlinear.toml",
 }
+#: Other names of the report's controllers: a shipped design's own name (its file stem) where the
+#: report's short name differs (``lqi_speed`` is ``lqi``).
+DESIGN_NAMES: dict[str, str] = {f.removesuffix(".toml"): k for k, f in DESIGN_FILES.items()
+                                if f.removesuffix(".toml") != k}
+
+
+def report_controller_key(name: str) -> str:
+    """The report's key of a controller named ``name``: the short names of :data:`DESIGN_FILES`
+    and the shipped designs' own names (``lqi_speed``) both mean those shipped designs, as in
+    every other command (``segctrl.controllers.registry.resolve_controller_name``).
+
+    Raises
+    ------
+    ParameterError
+        Any other name; a bare controller type (``type:KIND``) has no design for the report.
+    """
+    if name in DESIGN_FILES:
+        return name
+    if name in DESIGN_NAMES:
+        return DESIGN_NAMES[name]
+    valid = [*DESIGN_FILES, *DESIGN_NAMES]
+    if name.startswith("type:"):
+        raise ParameterError(f"controllers = {name!r}: the report compares shipped designs, not bare controller "
+                             f"types; valid: {', '.join(valid)} (or give a design file as DESIGN)")
+    return Choice(tuple(valid)).check("controllers", name)
+
+
 DEFAULT_CONTROLLERS: tuple[str, ...] = (
     "open_loop", "pid_beta", "pid_cascade", "lqr", "lqi", "mpc_linear", "mpc_nonlinear",
 )
@@ -121,7 +149,7 @@ class ReportOptions:
 
             for c in self.controllers:  # an unknown name is bad input, refused before any work
                 if isinstance(c, str):
-                    Choice(tuple(DESIGN_FILES)).check("controllers", c)
+                    report_controller_key(c)
 
     def described(self) -> dict[str, Any]:
         """JSON-ready options (a controller object by its label and class)."""

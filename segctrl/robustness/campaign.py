@@ -42,9 +42,9 @@ from numpy.typing import NDArray
 
 from segctrl import __version__
 from segctrl.controllers.base import Controller
-from segctrl.controllers.registry import CONTROLLER_TYPES
+from segctrl.controllers.registry import resolve_controller_name
 from segctrl.controllers.settings import ControllerSpec
-from segctrl.design import Design, DesignContext, check_keys, get_number, load_design, parse_design
+from segctrl.design import Design, DesignContext, check_keys, get_number, parse_design, shipped_designs
 from segctrl.errors import ControllerError, DesignError, ParameterError, SegctrlError, suggest
 from segctrl.estimation.registry import ESTIMATOR_TYPES, with_estimator
 from segctrl.estimation.settings import design_plant
@@ -201,6 +201,15 @@ class ControllerChoice:
         return {f: getattr(self, f) for f in self.__dataclass_fields__}
 
 
+def _rerun_name(c: ControllerChoice, design: Design) -> str:
+    """How ``--controllers`` names ``c`` again (the re-run lines): ``design``, its shipped name, or its file."""
+    if c.source is not None and c.source == design.source and c.label == c.type:
+        return "design"
+    if c.source is None or shipped_designs().get(c.label) == Path(c.source):
+        return c.label
+    return c.source
+
+
 def _is_controller(obj: Any) -> bool:
     return isinstance(obj, Controller)
 
@@ -208,15 +217,16 @@ def _is_controller(obj: Any) -> bool:
 def resolve_controllers(design: Design, names: Sequence[Any]) -> list[ControllerChoice]:
     """Turn ``--controllers`` names (and controller objects) into :class:`ControllerChoice` objects.
 
-    A name is ``design`` (the design's own ``[controller]`` table, labelled by its type),
-    a registered controller type (built with that type's default settings; ``open_loop``
-    is the report's F_T = 86.07374 N, beta = 0.1 rad), or a path to another design file
-    ending in ``.toml`` whose ``[controller]`` table is used (labelled by its name). An
+    A name means what it means in every command
+    (:func:`~segctrl.controllers.registry.resolve_controller_name`): ``design`` (the design's
+    own ``[controller]`` table, labelled by its type), a shipped design's name (``pid_beta``:
+    designs/pid_beta.toml, labelled by that name), a path to another design file (labelled by
+    its name), or ``type:KIND``, a bare registered controller type with its class defaults
+    (labelled ``type:KIND``). An
     entry may also be a :class:`~segctrl.controllers.base.Controller` built in Python
     (labelled by its ``name``) or a ``(label, controller)`` pair; it runs as designed.
     """
     out: list[ControllerChoice] = []
-    own = design.section("controller")
     for name in names or ["design"]:
         if _is_controller(name):
             out.append(ControllerChoice.of(name))
@@ -225,23 +235,9 @@ def resolve_controllers(design: Design, names: Sequence[Any]) -> list[Controller
         elif not isinstance(name, str):
             raise DesignError(f"controllers: {name!r} is neither a name, a design file, a Controller nor a "
                               "(label, Controller) pair")
-        elif name == "design" or (own is not None and name == own.type):
-            if own is None:
-                raise DesignError(f"{design.source}: no [controller] table; name the controllers to run in "
-                                  f"controllers (types: {', '.join(CONTROLLER_TYPES)})")
-            out.append(ControllerChoice(own.type, own.type, dict(own.settings), design.source))
-        elif name.endswith(".toml"):
-            other = load_design(name)
-            spec = other.section("controller")
-            if spec is None:
-                raise DesignError(f"controllers: {name}: that design has no [controller] table")
-            out.append(ControllerChoice(other.name, spec.type, dict(spec.settings), str(name)))
-        elif name in CONTROLLER_TYPES:
-            out.append(ControllerChoice(name, name))
-        else:
-            valid = ["design", *CONTROLLER_TYPES]
-            raise DesignError(f"controllers: unknown controller '{name}'{suggest(name, valid)}; valid: "
-                              f"{', '.join(valid)}, or a design file PATH.toml")
+        else:  # one meaning of a name in every command (segctrl.controllers.registry)
+            ref = resolve_controller_name(name, design)
+            out.append(ControllerChoice(ref.label, ref.type, ref.settings, ref.source))
     labels = [c.label for c in out]
     if len(set(labels)) != len(labels):
         raise DesignError(f"controllers: duplicate controller in {labels}")
@@ -720,8 +716,7 @@ def run_campaign(
         elapsed = time.perf_counter() - t0
         summaries = {c.label: summarize(db, c.label, n, spec, worst=settings.worst, bins=settings.bins,
                                         campaign_path=design.source,
-                                        controller_arg=c.source if c.source not in (None, design.source) else
-                                        c.label, seed=seed)
+                                        controller_arg=_rerun_name(c, design), seed=seed)
                      for c in choices}
         for c in choices:
             _add_simulate_commands(summaries[c.label], c, design, spec, settings.t_end)
