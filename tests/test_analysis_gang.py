@@ -138,7 +138,12 @@ def test_plot_draws_into_a_given_axes_without_pyplot(tmp_path):
     before = plt.get_fignums()
     _fig, ax = new_figure(figsize=(4, 3))
     out = plot_gang_of_four(g.omega, g.responses, g.peaks, dt=form.dt, ax=ax)
-    assert out is ax and len(ax.get_lines()) >= 8  # 4 curves, 4 peak marks (+ guides)
+    assert out is ax and len(ax.get_lines()) >= 4  # the headline panel: |S|, |T| and their peak marks (+ guides)
+    _fig3, axes = new_figure(1, 3, figsize=(9, 3))
+    plot_gang_of_four(g.omega, g.responses, g.peaks, dt=form.dt, units={"PS": "rad/rad", "CS": "rad/rad"}, ax=axes)
+    # one unit per axis: S and T (pure numbers) together, PS and CS each on its own, labelled with its unit
+    assert [len([ln for ln in a.get_lines() if not ln.get_label().startswith("_")]) for a in axes] == [2, 1, 1]
+    assert [a.get_ylabel() for a in axes] == ["|S|, |T| (dimensionless)", "|PS| d->y (rad/rad)", "|CS| n->u (rad/rad)"]
     path = tmp_path / "g.png"
     plot_gang_of_four(g.omega, g.responses, g.peaks, path=str(path), title="gang")
     assert path.read_bytes()[:4] == b"\x89PNG" and plt.get_fignums() == before

@@ -118,7 +118,7 @@ def cases(d: dict[str, Any]) -> dict[str, Case]:
                           _shows(20 * np.log10(np.abs(d["L"])))),
         "plot_nyquist": Case(lambda **kw: P.plot_nyquist(d["L"], d["margins"].to_dict(), **kw), 1),
         "plot_gang_of_four": Case(lambda **kw: P.plot_gang_of_four(d["gang"].omega, d["gang"].responses,
-                                                                   d["gang"].peaks, **kw), 1,
+                                                                   d["gang"].peaks, **kw), 3,
                                   _shows(np.abs(d["gang"].responses["S"]))),
         "plot_root_locus": Case(lambda **kw: P.plot_root_locus(
             gains, np.array([np.linalg.eigvals(A - k * B @ C) for k in gains]), nominal=np.linalg.eigvals(A - B @ C),
@@ -149,7 +149,7 @@ CASES = sorted([
     "plot_failure_vs_parameter", "plot_responses", "plot_solve_times", "plot_gang_of_four", "plot_tilt_estimates"])
 #: The single-panel ones (they return their Axes).
 SINGLE = ["plot_batch_theta", "plot_pole_map", "plot_nyquist", "plot_root_locus", "plot_upright_fraction",
-          "plot_failure_vs_parameter", "plot_solve_times", "plot_gang_of_four"]
+          "plot_failure_vs_parameter", "plot_solve_times"]
 
 
 def _plot_methods() -> set[str]:

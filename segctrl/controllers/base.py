@@ -400,6 +400,21 @@ class Controller(KeywordParams, ABC):
         """Measured rider lean (rad) before the next step; ignored unless the controller uses it (the MPCs)."""
         return None
 
+    def actuators(self) -> tuple[str, ...]:
+        """The plant inputs this controller moves by feedback, of ("F_T", "beta") in that order.
+
+        What it needs built: ("F_T",) is the transporter as built (thrust alone); a controller
+        listing "beta" needs a lean actuator. An input held constant is not listed (the open loop:
+        none). Default: the inputs a linear form drives from the states or from its own states;
+        a controller without a linear form (the MPCs) declares its own.
+        """
+        form = self.linear_form()
+        if form is None:
+            return ()
+        names = ("F_T", "beta")
+        return tuple(n for i, n in enumerate(names)
+                     if np.any(form.Dc[i, :4] != 0) or (form.Cc.size and np.any(form.Cc[i] != 0)))
+
     def design_extras(self, *, closed_loop: Any = None) -> dict[str, Any]:
         """Extra results ``segctrl design`` reports (e.g. an MPC's local poles and solve times); empty by default.
 

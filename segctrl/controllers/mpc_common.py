@@ -577,6 +577,10 @@ class MPCBase(Controller):
         value = float(beta_r)
         self._rider_lean = value if math.isfinite(value) else 0.0
 
+    def actuators(self) -> tuple[str, ...]:
+        """The inputs the MPC drives (its ``inputs`` setting): ("F_T",) or ("F_T", "beta")."""
+        return tuple(("F_T", "beta")[int(i)] for i in self.settings.input_index)
+
     def fallback_controller(self) -> FallbackLQR:
         """The LQR law this MPC falls back to, as a linear controller (same K, dt, limits)."""
         return FallbackLQR(self.K_, self.settings.input_index, self.dt, self.limits_)

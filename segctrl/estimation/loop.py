@@ -77,6 +77,9 @@ class OutputFeedback(Controller):
     def set_rider_lean(self, lean: float) -> None:
         self.controller.set_rider_lean(lean)
 
+    def actuators(self) -> tuple[str, ...]:
+        return self.controller.actuators()
+
     def linear_form(self) -> DiscreteLinearForm | None:
         return self.form_
 

@@ -1,4 +1,4 @@
-"""The gang of four of a loop: |S|, |T|, |PS| and |CS| against frequency, peaks marked.
+"""The gang of four of a loop: |S|, |T|, |PS| and |CS| against frequency, one panel per unit, peaks marked.
 
 Draws arrays: compute them with :func:`segctrl.analysis.loop_gang_of_four` (or
 :func:`segctrl.analysis.gang_of_four`) and pass ``result.omega``, ``result.responses`` and
@@ -13,12 +13,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from segctrl.plotting.style import COLORS, LINESTYLES, finish_axes, plot_function, single_axes
+from segctrl.plotting.style import COLORS, LINESTYLES, finish_panels, panel_axes, plot_function
 
-__all__ = ["plot_gang_of_four"]
+__all__ = ["PANELS", "plot_gang_of_four"]
 
 #: Legend text per transfer.
 _LABELS = {"S": "|S| d->u+d", "T": "|T|", "PS": "|PS| d->y", "CS": "|CS| n->u"}
+
+
+#: The panels: transfers sharing a unit share an Axes (S and T are pure numbers; PS and CS carry the
+#: units of the loop's input and output), so no axis mixes rad/N, N/rad and pure numbers.
+PANELS: tuple[tuple[str, ...], ...] = (("S", "T"), ("PS",), ("CS",))
 
 
 @plot_function
@@ -26,7 +31,7 @@ def plot_gang_of_four(omega: ArrayLike, responses: Mapping[str, ArrayLike],
                       peaks: Mapping[str, Mapping[str, float]] | None = None, *, units: Mapping[str, str] | None = None,
                       dt: float | None = None, ax: Any = None, path: str | None = None,
                       title: str | None = None) -> Any:
-    """Magnitudes of S, T, PS and CS on one log-log Axes, with each peak marked.
+    """Magnitudes of S and T (pure numbers), PS and CS (with their units), one panel per unit, peaks marked.
 
     Parameters
     ----------
@@ -37,42 +42,52 @@ def plot_gang_of_four(omega: ArrayLike, responses: Mapping[str, ArrayLike],
     peaks : mapping, optional
         Per transfer ``{"peak", "omega"}`` (GangOfFourResult.peaks), marked with a dot.
     units : mapping, optional
-        Unit text per transfer for the legend, e.g. ``{"PS": "rad/N", "CS": "N/rad"}``.
+        Unit text per transfer for the axis labels, e.g. ``{"PS": "rad/N", "CS": "N/rad"}``.
     dt : float, optional
         Sample time (s); the Nyquist frequency pi/dt is drawn.
-    ax : Axes, optional
-        Draw into this Axes instead of a new Figure.
+    ax : Axes, sequence of 3 Axes, optional
+        Draw into these Axes instead of a new Figure: one Axes gets the headline panel (|S|, |T|),
+        three Axes one panel each (|S| and |T|; |PS|; |CS|).
     path : str, optional
         Save to this file (PNG/SVG from the suffix), atomically.
     title : str, optional
 
     Returns
     -------
-    Axes
+    Figure, or the Axes when one Axes is given
     """
-    w = np.asarray(omega, dtype=float)
-    fig, ax, owned = single_axes(ax, figsize=(6.4, 4.4))
-    units = units or {}
-    for i, key in enumerate(("S", "T", "PS", "CS")):
-        if key not in responses:
-            continue
-        mag = np.abs(np.asarray(responses[key], dtype=complex))
-        unit = f" ({units[key]})" if units.get(key) else ""
-        pk = (peaks or {}).get(key)
-        label = _LABELS[key] + unit + (f", max {float(pk['peak']):.3g}" if pk else "")
-        ax.loglog(w, np.where(mag > 0, mag, np.nan), color=COLORS[i], ls=LINESTYLES[i % len(LINESTYLES)], label=label)
-        if pk and np.isfinite(float(pk["peak"])) and float(pk["omega"]) > 0:
-            ax.plot([float(pk["omega"])], [float(pk["peak"])], marker="o", ms=4, color=COLORS[i], ls="none")
-    ax.axhline(1.0, color="0.5", lw=0.8, ls=":")
-    if dt:
-        ax.axvline(np.pi / dt, color="0.5", lw=0.8, ls=(0, (1, 2)))
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-    for axis in (ax.xaxis, ax.yaxis):  # decades in plain text: mathtext tick labels cost most of the drawing
-        axis.set_major_locator(LogLocator(base=10.0, numticks=8))
-        axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-        axis.set_minor_formatter(NullFormatter())
-    ax.set_xlabel("frequency (rad/s)")
-    ax.set_ylabel("magnitude")
-    ax.legend(loc="lower left", fontsize=7)  # a fixed place: "best" costs a second on four long curves
-    return finish_axes(fig, ax, owned, path, title)
+    w = np.asarray(omega, dtype=float)
+    fig, axes, mode = panel_axes(ax, len(PANELS), headline=0, ncols=3, figsize=(11.5, 3.9))
+    units = units or {}
+    order = ("S", "T", "PS", "CS")
+    for keys, a in zip(PANELS, axes, strict=True):
+        if a is None:
+            continue
+        for key in keys:
+            if key not in responses:
+                continue
+            i = order.index(key)
+            mag = np.abs(np.asarray(responses[key], dtype=complex))
+            pk = (peaks or {}).get(key)
+            label = _LABELS[key] + (f", max {float(pk['peak']):.3g}" if pk else "")
+            a.loglog(w, np.where(mag > 0, mag, np.nan), color=COLORS[i], ls=LINESTYLES[i % len(LINESTYLES)],
+                     label=label)
+            if pk and np.isfinite(float(pk["peak"])) and float(pk["omega"]) > 0:
+                a.plot([float(pk["omega"])], [float(pk["peak"])], marker="o", ms=4, color=COLORS[i], ls="none")
+        if keys == ("S", "T"):
+            a.axhline(1.0, color="0.5", lw=0.8, ls=":")
+            a.set_ylabel("|S|, |T| (dimensionless)")
+        else:
+            unit = units.get(keys[0])
+            a.set_ylabel(f"{_LABELS[keys[0]]} ({unit})" if unit else f"{_LABELS[keys[0]]} (plant units)")
+        if dt:
+            a.axvline(np.pi / dt, color="0.5", lw=0.8, ls=(0, (1, 2)))
+        for axis in (a.xaxis, a.yaxis):  # decades in plain text: mathtext tick labels cost most of the drawing
+            axis.set_major_locator(LogLocator(base=10.0, numticks=8))
+            axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            axis.set_minor_formatter(NullFormatter())
+        a.set_xlabel("frequency (rad/s)")
+        a.legend(loc="lower left", fontsize=7)  # a fixed place: "best" costs a second on long curves
+    return finish_panels(fig, axes, mode, path, title)

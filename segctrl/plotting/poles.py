@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 
 from segctrl.plotting.style import COLORS, finish_axes, outside_legend, plot_function, single_axes
 
-__all__ = ["MARKERS", "plot_pole_map"]
+__all__ = ["MARKERS", "ZOOM_SHARE", "dominant_span", "plot_pole_map"]
 
 #: Marker per set, so that sets stay distinct printed in grey.
 MARKERS = ("x", "o", "s", "^", "D", "v", "P")
@@ -40,6 +40,9 @@ def plot_pole_map(
         Save to this file (PNG/SVG from the suffix), atomically.
     title : str, optional
 
+    When one fast pole sets the scale and the dominant (slow) poles crowd the origin
+    (:func:`dominant_span`), an inset shows them zoomed.
+
     Returns
     -------
     Axes
@@ -67,5 +70,55 @@ def plot_pole_map(
     ax.set_ylabel("Im(s) (rad/s)")
     ax.set_xlim(-r, max(0.35 * r, 1.1 * float(np.max(allp.real)) if allp.size else 0.0))
     ax.set_ylim(-r, r)
+    zoom = dominant_span(allp)
+    if zoom is not None:
+        _zoom_inset(ax, sets, zoom)
     outside_legend(ax)
     return finish_axes(fig, ax, owned, path, title)
+
+
+#: A pole map whose slow poles all lie within this share of its largest |s| gets a zoomed inset on them.
+ZOOM_SHARE = 0.2
+
+
+def dominant_span(poles: ArrayLike) -> float | None:
+    """Half-width (rad/s) of a zoom on the dominant (slow) poles, or None when no fast pole hides them.
+
+    The poles with |s| below :data:`ZOOM_SHARE` of the largest |s| are the dominant ones; when
+    there are some and a faster pole sets the map's scale, the zoom spans 1.3 times the largest
+    of them.
+    """
+    z = np.atleast_1d(np.asarray(poles, dtype=complex))
+    z = z[np.isfinite(z)]
+    if z.size < 2:
+        return None
+    mag = np.abs(z)
+    span = float(mag.max())
+    slow = mag[mag < ZOOM_SHARE * span]
+    if not slow.size or span <= 0:
+        return None
+    return 1.3 * max(float(slow.max()), 1e-3 * span)
+
+
+def _zoom_inset(ax: Any, sets: Sequence[tuple[str, ArrayLike]], half: float) -> None:
+    """An inset on the lower left: the same sets within |Re|, |Im| <= ``half`` (rad/s)."""
+    ins = ax.inset_axes((0.08, 0.07, 0.36, 0.34))
+    right = 0.5 * half
+    for k, (_, poles) in enumerate(sets):
+        z = np.atleast_1d(np.asarray(poles, dtype=complex))
+        marker = MARKERS[k % len(MARKERS)]
+        color = COLORS[k % len(COLORS)]
+        style = ({"color": color, "s": 40} if marker == "x" else
+                 {"facecolors": "none", "edgecolors": color, "s": 28})
+        ins.scatter(z.real, z.imag, marker=marker, linewidths=1.2, zorder=3, **style)
+        near = z[np.isfinite(z) & (np.abs(z) <= half)]
+        if near.size:
+            right = max(right, 1.2 * float(np.max(near.real)))
+    ins.axvline(0.0, color="0.3", lw=0.8)
+    ins.axhline(0.0, color="0.3", lw=0.8)
+    ins.set_xlim(-half, right)
+    ins.set_ylim(-half, half)
+    ins.tick_params(labelsize=7)
+    ins.set_title(f"dominant poles, |s| < {half:.3g} rad/s", fontsize=7)
+    ins.set_facecolor("white")
+    ax.indicate_inset_zoom(ins, edgecolor="0.5")

@@ -102,6 +102,25 @@ def plot_responses(
     return finish_panels(fig, [a_v, a_th, a_F, a_b], mode, path, title)
 
 
+#: Solve times spread over more than this ratio (largest / smallest) are binned logarithmically: on
+#: linear bins the bulk of a fast solver's steps falls in the first bin beside a few slow ones.
+LOG_BINS_RATIO = 20.0
+
+
+def _solve_time_bins(times_ms: Mapping[str, np.ndarray], n: int = 40) -> tuple[np.ndarray, bool]:
+    """Bin edges (ms) shared by every set, and whether they are logarithmic."""
+    allt = np.concatenate([np.asarray(t, dtype=float).ravel() for t in times_ms.values()] or [np.zeros(0)])
+    allt = allt[np.isfinite(allt)]
+    pos = allt[allt > 0]
+    if pos.size and allt.size and float(pos.max()) > LOG_BINS_RATIO * float(np.percentile(pos, 1)):
+        lo = float(np.percentile(pos, 1))
+        return np.geomspace(lo, float(pos.max()) * 1.0001, n + 1), True
+    if not allt.size:
+        return np.linspace(0.0, 1.0, n + 1), False
+    lo, hi = float(allt.min()), float(allt.max())
+    return np.linspace(lo, hi if hi > lo else lo + 1.0, n + 1), False
+
+
 @plot_function
 def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, budget_ms: float | None = None, ax: Any = None,
                      path: str | None = None, title: str | None = None) -> Any:
@@ -114,6 +133,10 @@ def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, budget_ms: float | N
     budget_ms : float, optional
         The sample period (ms): stated in the figure with the largest time as a share of it,
         and drawn as a line when the times reach half of it.
+
+    Times spread over more than :data:`LOG_BINS_RATIO` (the largest over the 1st percentile) are
+    binned on a log scale, the fastest 1 % in the first bin, so that the bulk of a fast solver's
+    steps is visible beside its few slow ones; bins are shared by every set.
     ax : Axes, optional
         Draw into this Axes instead of a new Figure.
     path : str, optional
@@ -126,18 +149,27 @@ def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, budget_ms: float | N
     """
     fig, ax, owned = single_axes(ax, figsize=(9.0, 3.8))
     hatches = ("", "//", "..", "xx")
+    edges, log = _solve_time_bins(times_ms)
     for k, (label, t) in enumerate(times_ms.items()):
         t = np.asarray(t, dtype=float)
         t = t[np.isfinite(t)]
         if not t.size:
             continue
         med, p95 = np.median(t), np.percentile(t, 95)
-        ax.hist(t, bins=40, histtype="stepfilled", alpha=0.35, color=COLORS[(k + 1) % len(COLORS)],
+        ax.hist(np.maximum(t, edges[0]) if log else t, bins=edges, histtype="stepfilled", alpha=0.35, color=COLORS[(k + 1) % len(COLORS)],
                 hatch=hatches[k % len(hatches)], edgecolor=COLORS[(k + 1) % len(COLORS)],
                 label=f"{label}: median {med:.3f} ms, p95 {p95:.3f} ms")
         ax.axvline(med, color=COLORS[(k + 1) % len(COLORS)], ls="--", lw=1)
         ax.axvline(p95, color=COLORS[(k + 1) % len(COLORS)], ls=":", lw=1)
-    xlabel = "solve time per control step (ms)"
+    xlabel = "solve time per control step (ms" + (", log scale: most steps are far shorter than the longest)"
+                                                  if log else ")")
+    if log:
+        from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+        ax.set_xscale("log")
+        ax.xaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0), numticks=12))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_ylabel("steps")
     finite = [np.asarray(t, float)[np.isfinite(np.asarray(t, float))] for t in times_ms.values()]
     finite = [t for t in finite if t.size]

@@ -162,7 +162,7 @@ def _publish(tmp: Path, out: Path) -> None:
 def preflight(options: ReportOptions) -> None:
     """Refuse a report whose Monte Carlo cannot fit (:func:`segctrl.limits.check_campaign`).
 
-    The controllers are the options' (the default report's seven otherwise); those whose name
+    The controllers are the options' (the default report's otherwise); those whose name
     starts with "mpc" are counted as stepped, on ``nonlinear_samples`` samples (all of them when it is
     None, the default: an upper bound, as the batched MPCs run faster and a controller stepped run by
     run fewer).

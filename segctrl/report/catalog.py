@@ -32,11 +32,27 @@ from segctrl.report.context import (
     report_design_model,
 )
 
-__all__ = ["DESIGN_FILES", "ControllerEntry", "controller_entries", "designs_dir", "rebuild_args", "rebuild_controller"]
+__all__ = ["DESIGN_FILES", "ControllerEntry", "controller_entries", "designs_dir", "inputs_text", "rebuild_args",
+           "rebuild_controller", "with_inputs"]
 
 #: Labels used in tables and figures.
 LABELS = {"open_loop": "open loop (report)", "pid_beta": "PID on beta", "pid_cascade": "cascade PID",
-          "lqr": "LQR", "lqi": "LQI (speed)", "mpc_linear": "linear MPC", "mpc_nonlinear": "nonlinear MPC"}
+          "lqr": "LQR", "lqi": "LQI (speed)", "mpc_linear": "linear MPC", "mpc_nonlinear": "nonlinear MPC",
+          "mpc_linear_thrust": "linear MPC", "mpc_nonlinear_thrust": "nonlinear MPC"}
+
+
+def inputs_text(actuators: tuple[str, ...] | list[str]) -> str:
+    """The plant inputs a controller moves (:meth:`~segctrl.controllers.base.Controller.actuators`), in
+    words: ``F_T`` (thrust alone: the transporter as built), ``F_T+beta``, ``beta`` (the thrust held
+    constant), ``none`` (both held constant)."""
+    if not actuators:
+        return "none"
+    return "+".join(actuators)
+
+
+def with_inputs(label: str, controller: Any) -> str:
+    """``label [inputs]``: every table, figure and sentence of the report names what a controller moves."""
+    return f"{label} [{inputs_text(controller.actuators())}]"
 
 
 @dataclass
@@ -106,6 +122,7 @@ def _build(key: str, label: str, design: Design, params: Any, ctx: ReportContext
     try:
         model = ctx.design_model(design, params)  # the report's plant's design model
         ctrl = controller_from_design(design, model)
+        label = with_inputs(label, ctrl)
         spec = design.section("estimator")
         name = estimator if estimator is not None else (spec.type if spec is not None else "none")
         if name != "none" and ctrl.name != "open_loop":  # the loop on the sensors, through the estimator
@@ -139,7 +156,7 @@ def _object_entry(entry: Any, ctx: ReportContext) -> ControllerEntry:
     ctrl = object_controller(entry)
     key = object_label(entry)
     label = key if isinstance(entry, tuple) else LABELS.get(key, key)
-    return ControllerEntry(key, label, None, ctrl, ctx.params, from_object=True)
+    return ControllerEntry(key, with_inputs(label, ctrl), None, ctrl, ctx.params, from_object=True)
 
 
 def _entries(ctx: ReportContext) -> list[ControllerEntry]:
@@ -185,7 +202,8 @@ def _unique(entries: list[ControllerEntry]) -> list[ControllerEntry]:
 
 def _baseline(ctx: ReportContext) -> ControllerEntry:
     """The report's open loop with the class defaults (its best setting)."""
-    return ControllerEntry("open_loop", LABELS["open_loop"], None, OpenLoop(ctx.params), ctx.params)
+    ctrl = OpenLoop(ctx.params)
+    return ControllerEntry("open_loop", with_inputs(LABELS["open_loop"], ctrl), None, ctrl, ctx.params)
 
 
 def controller_entries(ctx: ReportContext) -> list[ControllerEntry]:

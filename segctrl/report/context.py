@@ -32,6 +32,8 @@ DESIGN_FILES: dict[str, str] = {
     "lqi": "lqi_speed.toml",
     "mpc_linear": "mpc_linear.toml",
     "mpc_nonlinear": "mpc_nonlinear.toml",
+    "mpc_linear_thrust": "mpc_linear_thrust.toml",
+    "mpc_nonlinear_thrust": "mpc_nonlinear_thrust.toml",
 }
 #: Other names of the report's controllers: a shipped design's own name (its file stem) where the
 #: report's short name differs (``lqi_speed`` is ``lqi``).
@@ -61,7 +63,8 @@ def report_controller_key(name: str) -> str:
 
 
 DEFAULT_CONTROLLERS: tuple[str, ...] = (
-    "open_loop", "pid_beta", "pid_cascade", "lqr", "lqi", "mpc_linear", "mpc_nonlinear",
+    "open_loop", "pid_beta", "pid_cascade", "lqr", "lqi", "mpc_linear_thrust", "mpc_nonlinear_thrust",
+    "mpc_linear", "mpc_nonlinear",
 )
 
 

@@ -34,7 +34,7 @@ from segctrl.report.context import ReportContext
 from segctrl.report.document import Failed, Section, SectionUnavailable, Table, Unavailable
 from segctrl.report.sections.responses import responses_part, solve_times_part
 
-__all__ = ["controller_sections", "gains_rows", "root_locus_poles"]
+__all__ = ["controller_sections", "gains_rows", "negative_phase_margin_text", "root_locus_poles"]
 
 
 
@@ -204,9 +204,18 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
         m = loop_margins(L, discrete_dt=form.dt).to_dict()
         out[name] = m
         disk = m["disk_margin"]
-        rows.append([name, m["gain_margin_db"], m["gain_margin_lower_db"], m["gain_margin_upper_db"],
-                     m["phase_margin_deg"], m["gain_crossover_rad_s"], disk["alpha"], disk["gain_margin_db"],
-                     disk["phase_margin_deg"], m["delay_margin_s"], m["Ms"], m["Mt"], m["closed_loop_stable"]])
+        if not m["closed_loop_stable"]:  # margins of an unstable loop are no margins: how far it is unstable
+            rho = _spectral_radius(L)
+            rows.append([name, *[None] * 11, f"no: UNSTABLE, spectral radius {rho:.4g}"])
+            sec.text(f"{e.label}, loop broken at {name}: the closed loop is unstable (spectral radius {rho:.4g} "
+                     "> 1), so no margins are listed: there is no stable loop for them to measure the distance "
+                     "from.", kind="note")
+        else:
+            rows.append([name, m["gain_margin_db"], m["gain_margin_lower_db"], m["gain_margin_upper_db"],
+                         m["phase_margin_deg"], m["gain_crossover_rad_s"], disk["alpha"], disk["gain_margin_db"],
+                         disk["phase_margin_deg"], m["delay_margin_s"], m["Ms"], m["Mt"], m["closed_loop_stable"]])
+            if m["phase_margin_deg"] is not None and m["phase_margin_deg"] < 0:
+                sec.text(negative_phase_margin_text(e.label, name, m), kind="note")
         w = bode_grid(form.dt)
         Lw = frequency_response(L.A, L.B, L.C, L.D, w, dt=form.dt)
         sec.add(ctx.figure(plot_bode(w, Lw, m, dt=form.dt, title=f"{e.label}: loop broken at {name}"),
@@ -224,6 +233,26 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
                           + (f"with the design's [analysis] delay of {delay:g} s at the plant input; " if delay else "")
                           + "GM: nearest gain margin; disk skew 0)"))
     sec.summary["margins"] = out
+
+
+def _spectral_radius(L: Any) -> float:
+    """Largest |z| of the closed loop of a SISO discrete loop L under unit negative feedback."""
+    A, B, C, D = (np.asarray(M, dtype=float) for M in (L.A, L.B, L.C, L.D))
+    return float(np.max(np.abs(np.linalg.eigvals(A - B @ C / (1.0 + float(D[0, 0])))), initial=0.0))
+
+
+def negative_phase_margin_text(label: str, name: str, m: dict[str, Any]) -> str:
+    """What a negative phase margin of a stable loop means, in words (``m``: loop_margins().to_dict())."""
+    pm = float(m["phase_margin_deg"])
+    n = len(m.get("crossovers", {}).get("gain", []) or [])
+    count = f"{n} gain crossover{'s' if n != 1 else ''}" if n else "its gain crossovers"
+    return (f"{label}, loop broken at {name}: the phase margin is negative ({pm:.2f} deg) and yet the loop is "
+            f"stable ({count}). The plant is open-loop unstable, so stability needs the Nyquist curve to encircle "
+            "-1 counter-clockwise, and it does; at the crossover at "
+            f"{float(m['gain_crossover_rad_s']):.4g} rad/s the curve passes the unit circle {abs(pm):.2f} deg "
+            f"beyond -180 deg. A phase change of {abs(pm):.2f} deg there in the lead direction would put it through "
+            "-1: a negative phase margin on a stable loop is this distance to instability on the other side, not "
+            "an unstable loop -- and a small one (a margin of 45 deg is the usual floor).")
 
 
 def _part_gang(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:

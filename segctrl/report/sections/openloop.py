@@ -245,10 +245,11 @@ def sensitivity_section(ctx: ReportContext) -> Section:
     sec.add(ctx.figure(plot_sensitivity_law(dF_a, t_a, x_a, **kw), "sensitivity_law",
                        "Time and distance before tipping vs |F_T - F*|, simulator points"
                        + (" over the law" if law else " (law not available)")))
-    rows = [[a, b, c] for a, b, c in zip(dF, t_tip, x_tip, strict=True)]
-    sec.add(Table(["dF (N)", "t_tip simulator (s)", "x_tip simulator (m)"], rows,
-                  caption="Simulator points (linear model, DOP853 rtol 1e-11, atol 1e-15, tip as an integrator event)",
-                  fmt="{:.6g}"))
+    if not law:  # with the law, its table above holds the simulator points beside it: printed once
+        rows = [[a, b, c] for a, b, c in zip(dF, t_tip, x_tip, strict=True)]
+        sec.add(Table(["dF (N)", "t_tip simulator (s)", "x_tip simulator (m)"], rows,
+                      caption="Simulator points (linear model, DOP853 rtol 1e-11, atol 1e-15, tip as an integrator "
+                              "event)", fmt="{:.6g}"))
     sec.part("Tuned thrust for the report's 10 m Task", lambda: _tuned(ctx, sec), strict=ctx.options.strict)
     sec.part("The open loop on the linear model and on the nonlinear plant", lambda: _two_models(ctx, sec),
              strict=ctx.options.strict)
@@ -334,7 +335,8 @@ def _law(ctx: ReportContext, sec: Section) -> dict[str, Any]:
                                                       np.asarray(pred.x_tip), strict=True)]
     sec.add(Table(["dF (N)", "t_tip simulator (s)", "t_tip law (s)", "x_tip simulator (m)", "x_tip law (m)"], rows,
                   caption="The law (segctrl.analysis.sensitivity_law, exact closed form of the linear model) against "
-                          "the simulator", fmt="{:.6g}"))
+                          "the simulator points (linear model, DOP853 rtol 1e-11, atol 1e-15, tip as an integrator "
+                          "event)", fmt="{:.6g}"))
     lam = float(pos.law.lam)
     sec.text(f"Law: t_tip = arccosh(1 + pi a1 g / (2|dF|)) / lambda with lambda = {lam:.4f} 1/s, i.e. "
              f"about ln(c/|dF|)/lambda, {math.log(10) / lam:.3f} s per decade of |dF|. Largest law - simulator "

@@ -22,10 +22,13 @@ from segctrl.report.catalog import controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable, thrust_text
 from segctrl.report.sections.montecarlo import campaign
-from segctrl.report.sections.recovery import CRITERION, recovery
+from segctrl.report.sections.recovery import CRITERION, CRITERION_DEFAULT, recovery
 from segctrl.report.sections.responses import controller_runs, run_verdict
 
 __all__ = ["conclusion_section", "recommendation_rows", "recommendation_section"]
+
+#: Initial pitch of the report's tilt scenario (rad).
+TILT_THETA0 = 0.2
 
 #: (metric key, axis label) of the recommendation figure.
 PANELS = (
@@ -89,6 +92,7 @@ def recommendation_rows(ctx: ReportContext) -> list[dict[str, Any]]:
             "tilt_ok": tilt_v["ok"], "tilt_failed": tilt_v["failed"],
             "tracks_speed": bool(e.controller.tracks_speed),
             "capability": capability(e.controller),
+            "inputs": list(e.controller.actuators()),
         }
         s = (mc or {}).get("controllers", {}).get(e.key)
         if s is not None:
@@ -121,6 +125,14 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
     if fb:
         out.append(f"{len(upright_all)} of {len(fb)} feedback controllers keep the rider upright through both "
                    "the ride and the 0.2 rad tilt: " + (", ".join(r["label"] for r in upright_all) or "none") + ".")
+        odd = [r for r in fb if not r["tilt_tipped"] and _recovers_less(r, TILT_THETA0)]
+        if odd:
+            out[-1] += (" Upright here means not tipped within the 16-s run. The recovery searches (the recovery "
+                        f"section) judge by a stricter criterion -- back within |theta| <= {CRITERION_DEFAULT.theta_band:g} "
+                        f"rad {CRITERION_DEFAULT.time:g} s after the disturbance, |x_dot| within "
+                        f"{CRITERION_DEFAULT.speed_max:.2f} m/s and not still growing, so a runaway counts as a "
+                        "failure -- which is why " + "; ".join(f"{r['label']} {recovers(r)}" for r in odd)
+                        + f" although upright through this {TILT_THETA0:g} rad tilt.")
         ok_all = [r for r in fb if r["ride_ok"] and r["tilt_ok"]]
         out.append(f"{len(ok_all)} of {len(fb)} pass the whole verdict on both (upright; speed within the "
                    "top speed of 20 km/h plus 15 % and at most the top speed at the end; on the ride, tracking "
@@ -143,43 +155,113 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
                         + f"); it {r['capability']}.")
     with_mc = [r for r in fb if r.get("upright_fraction") is not None]
     if with_mc:
-        # Ranked by the lower end of the 95 % interval of the ok fraction (20 of 20 is weaker evidence than
-        # 999 of 1000; the upright fraction where no ok is stored), then the scenario verdicts.
-        def frac(r: dict[str, Any]) -> tuple[float, list[float]]:
-            if r.get("ok_fraction") is not None:
-                return r["ok_fraction"], r["ok_fraction_ci"]
-            return r["upright_fraction"], r["upright_fraction_ci"]
-
-        def rank(r: dict[str, Any]) -> tuple[float, bool, float]:
-            return frac(r)[1][0], bool(r["ride_ok"] and r["tilt_ok"]), r["max_theta0"]
-
-        def described(r: dict[str, Any]) -> str:
-            f, (lo, hi) = frac(r)
-            what = "ok" if r.get("ok_fraction") is not None else "upright"
-            return (f"{r['label']}, {100 * f:.1f} % {what} (95 % interval {100 * lo:.1f}-{100 * hi:.1f} %, "
-                    f"{r['mc_samples']} samples; {100 * r['upright_fraction']:.1f} % upright)")
-
-        best = max(with_mc, key=rank)
-        text = (f"Most robust on the Monte Carlo samples by the full verdict (the lower end of the 95 % interval "
-                f"of the ok fraction): {described(best)}; it {recovers(best)}, and {best['capability']}.")
-        if not (best["ride_ok"] and best["tilt_ok"]):
-            fails = [f"the ride ({', '.join(best['ride_failed'])})" if best["ride_failed"] else "",
-                     f"the tilt ({', '.join(best['tilt_failed'])})" if best["tilt_failed"] else ""]
-            text += f" On the report's scenarios it fails {' and '.join(f for f in fails if f)}."
-            passing = [r for r in with_mc if r["ride_ok"] and r["tilt_ok"]]
-            if passing:
-                text += (" Of the controllers that also pass the ride and the tilt, the most robust is "
-                         f"{described(max(passing, key=rank))}.")
-            else:
-                text += " No controller with Monte Carlo results passes both the ride and the tilt."
-        out.append(text)
+        groups = {g: [r for r in with_mc if actuator_set(r) == g] for g in ACTUATOR_SETS}
+        groups[None] += [r for r in with_mc if actuator_set(r) == "none"]
+        best: dict[str | None, dict[str, Any]] = {}
+        for g, members in groups.items():
+            if members:
+                best[g] = max(members, key=_rank)
+                out.append(_ranking(g, members, best[g]))
+        if "thrust" in best and "lean" in best:
+            out.append(_lean_gain(best["thrust"], best["lean"]))
+        ref = best.get("thrust") or best.get(None) or next(iter(best.values()))
         if ol is not None and ol.get("upright_fraction") is not None:
-            sep = frac(best)[1][0] > frac(ol)[1][1]
-            what = "ok" if best.get("ok_fraction") is not None else "upright"
-            out.append(f"The 95 % intervals of {best['label']}'s {what} fraction and the open loop's "
+            sep = _frac(ref)[1][0] > _frac(ol)[1][1]
+            what = "ok" if ref.get("ok_fraction") is not None else "upright"
+            out.append(f"The 95 % intervals of {_named(ref)}'s {what} fraction and the open loop's "
                        + ("do not overlap: the difference is not sampling noise." if sep else
                           "overlap: more samples are needed to separate them."))
     return out
+
+
+#: The actuator sets the recommendation ranks within (:func:`actuator_set`), in the order stated:
+#: thrust alone (the transporter as built), a lean actuator, and rows that do not say (None).
+ACTUATOR_SETS: tuple[str | None, ...] = ("thrust", "lean", None)
+#: What each actuator set means, where a ranking is stated.
+SET_WORDS: dict[str | None, str] = {
+    "thrust": "on thrust alone (F_T: the transporter as built)",
+    "lean": ("with a lean actuator (controllers that move beta, the rider-handlebar lean: a system that adjusts "
+             "the lean in real time, which the transporter as built does not have)"),
+    None: "",
+}
+
+
+def actuator_set(r: dict[str, Any]) -> str | None:
+    """"thrust" for a row moving F_T alone, "lean" for one that moves beta, "none" for one moving neither (the
+    open loop), None when the row does not say."""
+    inputs = r.get("inputs")
+    if inputs is None:
+        return None
+    if not inputs:
+        return "none"
+    return "lean" if "beta" in inputs else "thrust"
+
+
+def _named(r: dict[str, Any]) -> str:
+    """A row's label; the report's labels already end in ``[inputs]`` (catalog.with_inputs)."""
+    return str(r["label"])
+
+
+def _frac(r: dict[str, Any]) -> tuple[float, list[float]]:
+    """The ok fraction and its interval (the upright fraction where no ok is stored)."""
+    if r.get("ok_fraction") is not None:
+        return r["ok_fraction"], r["ok_fraction_ci"]
+    return r["upright_fraction"], r["upright_fraction_ci"]
+
+
+def _rank(r: dict[str, Any]) -> tuple[float, bool, float]:
+    """Ranked by the lower end of the 95 % interval of the ok fraction (20 of 20 is weaker evidence than
+    999 of 1000; the upright fraction where no ok is stored), then the scenario verdicts."""
+    return _frac(r)[1][0], bool(r["ride_ok"] and r["tilt_ok"]), r["max_theta0"]
+
+
+def _described(r: dict[str, Any]) -> str:
+    f, (lo, hi) = _frac(r)
+    what = "ok" if r.get("ok_fraction") is not None else "upright"
+    return (f"{_named(r)}, {100 * f:.1f} % {what} (95 % interval {100 * lo:.1f}-{100 * hi:.1f} %, "
+            f"{r['mc_samples']} samples; {100 * r['upright_fraction']:.1f} % upright)")
+
+
+def _ranking(group: str | None, members: list[dict[str, Any]], best: dict[str, Any]) -> str:
+    """The most robust controller of one actuator set, and the best of that set that passes both scenarios."""
+    scope = f", {SET_WORDS[group]}" if SET_WORDS[group] else ""
+    text = (f"Most robust on the Monte Carlo samples by the full verdict (the lower end of the 95 % interval "
+            f"of the ok fraction){scope}: {_described(best)}; it {recovers(best)}, and {best['capability']}.")
+    if not (best["ride_ok"] and best["tilt_ok"]):
+        fails = [f"the ride ({', '.join(best['ride_failed'])})" if best["ride_failed"] else "",
+                 f"the tilt ({', '.join(best['tilt_failed'])})" if best["tilt_failed"] else ""]
+        text += f" On the report's scenarios it fails {' and '.join(f for f in fails if f)}."
+        passing = [r for r in members if r["ride_ok"] and r["tilt_ok"]]
+        if passing:
+            text += (" Of the controllers that also pass the ride and the tilt, the most robust is "
+                     f"{_described(max(passing, key=_rank))}.")
+        else:
+            text += " No controller of this set with Monte Carlo results passes both the ride and the tilt."
+    return text
+
+
+def _lean_gain(thrust: dict[str, Any], lean: dict[str, Any]) -> str:
+    """What a lean actuator adds, as its own finding: the best with beta against the best on thrust alone."""
+    (ft, (tlo, thi)), (fl, (llo, lhi)) = _frac(thrust), _frac(lean)
+    diff = 100 * (fl - ft)
+    if llo > thi:
+        verdict = "the intervals do not overlap: the lean actuator is a real gain on these samples"
+    elif tlo > lhi:
+        verdict = "the intervals do not overlap: thrust alone does better on these samples"
+    else:
+        verdict = "the intervals overlap: these samples do not separate them"
+    return (f"What a lean actuator would add (a separate finding, not a ranking of the vehicle as built): the "
+            f"best controller moving beta, {_named(lean)}, against the best on thrust alone, {_named(thrust)}: "
+            f"{diff:+.1f} percentage points of {'ok' if lean.get('ok_fraction') is not None else 'upright'} "
+            f"fraction; {verdict}. A controller moving beta also counts beta_max in its tilt bound (see the "
+            "recovery section).")
+
+
+
+def _recovers_less(r: dict[str, Any], theta0: float) -> bool:
+    """The row's recovery search recovers no tilt as large as ``theta0`` (rad)."""
+    tilt = r.get("tilt_recovered", r["max_theta0"])
+    return tilt is None or float(tilt) < theta0
 
 
 def recovers(r: dict[str, Any]) -> str:
@@ -214,26 +296,34 @@ def recommendation_section(ctx: ReportContext) -> Section:
              "limits) and the same Monte Carlo samples. Ride: speed command 0 -> 3 m/s (1 s) -> 5.5 m/s (7 s) "
              "with a 120 N push for 0.3 s at 12 s; tilt: from theta0 = 0.2 rad at rest. Largest recoverable "
              f"tilt and push (see the recovery section): {CRITERION}.")
-    table = []
+    order = {g: i for i, g in enumerate(("none", *ACTUATOR_SETS))}
+    rows = sorted(rows, key=lambda r: order[actuator_set(r)])
+    sec.text("Each controller's label ends in the plant inputs it moves by feedback: [F_T] is thrust alone, the "
+             "transporter as built; [beta] and [F_T+beta] move the rider-handlebar lean beta, an actuator the "
+             "transporter as built does not have (PID on beta holds F_T constant); [none] holds both. Rankings "
+             "below are within one set: thrust alone first, what a lean actuator adds as its own finding.",
+             kind="note")
+    scen, robust = [], []
     for r in rows:
-        ci = r.get("upright_fraction_ci")
-        table.append([r["label"], r["ride_time_upright"], r["ride_distance"], r["ride_speed_error"],
-                      r["tilt_time_upright"],
-                      None if r["upright_fraction"] is None else f"{100 * r['upright_fraction']:.1f} %",
-                      None if ci is None else f"{100 * ci[0]:.1f}-{100 * ci[1]:.1f} %", r["mc_samples"],
-                      thrust_text(r["peak_thrust"]), _bracket(r["tilt_recovered"], r["max_theta0_bracket"], 4),
-                      _bracket(r["push_recovered"], r["max_push_bracket"], 0),
-                      _verdict_cell(r["ride_ok"], r["ride_failed"]), _verdict_cell(r["tilt_ok"], r["tilt_failed"]),
-                      None if r.get("ok_fraction") is None else f"{100 * r['ok_fraction']:.1f} %",
-                      None if r.get("ok_fraction_ci") is None else
-                      f"{100 * r['ok_fraction_ci'][0]:.1f}-{100 * r['ok_fraction_ci'][1]:.1f} %", r["capability"]])
-    sec.add(Table(["controller", "ride: time upright (s)", "ride: distance (m)", "ride: speed error RMS (m/s)",
-                   "tilt: time upright (s)",
-                   "upright fraction", "95 % interval", "MC samples", "peak |F_T| (N)",
-                   "largest recoverable tilt (rad) [first failure]",
-                   "largest recoverable push (N) [first failure]", "ride verdict", "tilt verdict",
-                   "ok fraction", "ok 95 % interval", "speed command"], table,
-                  caption="Side by side: the report's open loop vs active feedback"))
+        ci, oci = r.get("upright_fraction_ci"), r.get("ok_fraction_ci")
+        scen.append([r["label"], r["ride_time_upright"], r["ride_distance"], r["ride_speed_error"],
+                     r["tilt_time_upright"], thrust_text(r["peak_thrust"]),
+                     _verdict_cell(r["ride_ok"], r["ride_failed"]), _verdict_cell(r["tilt_ok"], r["tilt_failed"]),
+                     r["capability"]])
+        robust.append([r["label"], None if r.get("ok_fraction") is None else f"{100 * r['ok_fraction']:.1f} %",
+                       None if oci is None else f"{100 * oci[0]:.1f}-{100 * oci[1]:.1f} %",
+                       None if r["upright_fraction"] is None else f"{100 * r['upright_fraction']:.1f} %",
+                       None if ci is None else f"{100 * ci[0]:.1f}-{100 * ci[1]:.1f} %", r["mc_samples"],
+                       _bracket(r["tilt_recovered"], r["max_theta0_bracket"], 4),
+                       _bracket(r["push_recovered"], r["max_push_bracket"], 0)])
+    sec.add(Table(["controller [inputs]", "ride: time upright (s)", "ride: distance (m)",
+                   "ride: speed error RMS (m/s)", "tilt: time upright (s)", "peak |F_T| (N)", "ride verdict",
+                   "tilt verdict", "speed command"], scen,
+                  caption="Side by side on the report's scenarios: the report's open loop vs active feedback"))
+    sec.add(Table(["controller [inputs]", "ok fraction", "ok 95 % interval", "upright fraction",
+                   "upright 95 % interval", "MC samples", "largest recoverable tilt (rad) [first failure]",
+                   "largest recoverable push (N) [first failure]"], robust,
+                  caption="Side by side on the Monte Carlo samples and the recovery searches"))
     for v in _verdict(rows):
         sec.text(v, kind="note")
     for e in missing:

@@ -36,6 +36,7 @@ from segctrl.report.sections.responses import factory_for, plant_for, submit_per
 __all__ = [
     "BOUND_ARGUMENT",
     "CRITERION",
+    "CRITERION_DEFAULT",
     "PUSH_DURATION",
     "PUSH_TIME",
     "THETA_MAX",
