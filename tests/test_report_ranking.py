@@ -55,3 +55,25 @@ def test_rows_that_do_not_state_their_inputs_rank_together_as_before():
     text = _verdict(rows)
     assert sum(t.startswith("Most robust") for t in text) == 1
     assert not any("What a lean actuator" in t for t in text)
+
+
+def test_a_negative_phase_margin_of_a_stable_loop_is_explained():
+    from segctrl.report.sections.controllers import negative_phase_margin_text
+
+    m = {"phase_margin_deg": -10.58, "gain_crossover_rad_s": 21.3, "closed_loop_stable": True,
+         "crossovers": {"gain": [{"omega": 2.0}, {"omega": 9.0}, {"omega": 21.3}]}}
+    text = negative_phase_margin_text("LQG [F_T]", "F_T", m)
+    assert "negative (-10.58 deg) and yet the loop is stable (3 gain crossovers)" in text
+    assert "lead direction" in text and "not an unstable loop" in text
+
+
+def test_the_spectral_radius_of_an_unstable_loop():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from segctrl.report.sections.controllers import _spectral_radius
+
+    # L(z) = k / (z - a): closed loop pole at a - k
+    L = SimpleNamespace(A=np.array([[0.5]]), B=np.array([[1.0]]), C=np.array([[1.64]]), D=np.array([[0.0]]))
+    assert abs(_spectral_radius(L) - 1.14) < 1e-12

@@ -21,11 +21,16 @@ from segctrl.estimation import ESTIMATOR_TYPES
 DESIGNS = Path(__file__).resolve().parents[1] / "designs"
 
 
+#: Shipped designs left out of the matrix: the nonlinear MPC's twin on F_T alone (the same class and
+#: estimator path as mpc_nonlinear; its casadi build would cost the suite five more seconds per estimator).
+TWINS = {"mpc_nonlinear_thrust"}
+
+
 def _feedback_designs() -> list[Path]:
     out = []
     for path in sorted(DESIGNS.glob("*.toml")):
         table = tomllib.loads(path.read_text()).get("controller")
-        if table is not None and table.get("type") != "open_loop":
+        if table is not None and table.get("type") != "open_loop" and path.stem not in TWINS:
             out.append(path)
     return out
 

@@ -107,8 +107,9 @@ def resolve_controller_name(name: str, own: Design | None = None) -> NamedContro
     if name.startswith(TYPE_PREFIX):
         kind = name[len(TYPE_PREFIX):]
         if kind not in CONTROLLER_TYPES:
-            raise DesignError(f"controllers: '{name}': unknown controller type '{kind}'{suggest(kind, CONTROLLER_TYPES)}; "
-                              f"types: {', '.join(TYPE_PREFIX + k for k in CONTROLLER_TYPES)}")
+            types = ", ".join(TYPE_PREFIX + k for k in CONTROLLER_TYPES)
+            raise DesignError(f"controllers: '{name}': unknown controller type "
+                              f"'{kind}'{suggest(kind, CONTROLLER_TYPES)}; types: {types}")
         return NamedController(name, kind)
     shipped = shipped_designs()
     if name.endswith(".toml") or Path(name).is_file() or name in shipped:

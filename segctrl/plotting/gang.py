@@ -84,8 +84,11 @@ def plot_gang_of_four(omega: ArrayLike, responses: Mapping[str, ArrayLike],
             a.set_ylabel(f"{_LABELS[keys[0]]} ({unit})" if unit else f"{_LABELS[keys[0]]} (plant units)")
         if dt:
             a.axvline(np.pi / dt, color="0.5", lw=0.8, ls=(0, (1, 2)))
+        lo, hi = a.get_ylim()
+        narrow = lo > 0 and hi / lo < 100.0  # under two decades: 1-2-5 ticks, else a lone decade tick
         for axis in (a.xaxis, a.yaxis):  # decades in plain text: mathtext tick labels cost most of the drawing
-            axis.set_major_locator(LogLocator(base=10.0, numticks=8))
+            subs = (1.0, 2.0, 5.0) if axis is a.yaxis and narrow else (1.0,)
+            axis.set_major_locator(LogLocator(base=10.0, subs=subs, numticks=8))
             axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
             axis.set_minor_formatter(NullFormatter())
         a.set_xlabel("frequency (rad/s)")

@@ -156,7 +156,8 @@ def plot_solve_times(times_ms: Mapping[str, np.ndarray], *, budget_ms: float | N
         if not t.size:
             continue
         med, p95 = np.median(t), np.percentile(t, 95)
-        ax.hist(np.maximum(t, edges[0]) if log else t, bins=edges, histtype="stepfilled", alpha=0.35, color=COLORS[(k + 1) % len(COLORS)],
+        ax.hist(np.maximum(t, edges[0]) if log else t, bins=edges, histtype="stepfilled", alpha=0.35,
+                color=COLORS[(k + 1) % len(COLORS)],
                 hatch=hatches[k % len(hatches)], edgecolor=COLORS[(k + 1) % len(COLORS)],
                 label=f"{label}: median {med:.3f} ms, p95 {p95:.3f} ms")
         ax.axvline(med, color=COLORS[(k + 1) % len(COLORS)], ls="--", lw=1)

@@ -26,9 +26,9 @@ from segctrl.report.context import (
     DESIGN_FILES,
     ReportContext,
     is_controller_entry,
-    report_controller_key,
     object_controller,
     object_label,
+    report_controller_key,
     report_design_model,
 )
 

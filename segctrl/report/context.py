@@ -18,8 +18,8 @@ from segctrl.plotting.style import render
 from segctrl.report.document import Animation, Figure
 from segctrl.validation import Choice
 
-__all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "DESIGN_NAMES", "ReportContext", "ReportOptions", "is_controller_entry",
-           "object_controller", "object_label", "report_controller_key",
+__all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "DESIGN_NAMES", "ReportContext", "ReportOptions",
+           "is_controller_entry", "object_controller", "object_label", "report_controller_key",
            "report_design_model"]
 
 #: The controllers of the full report, in the order of the recommendation table.
@@ -62,9 +62,14 @@ def report_controller_key(name: str) -> str:
     return Choice(tuple(valid)).check("controllers", name)
 
 
+#: The default report's controllers. The linear MPC on F_T alone is among them, so that the ranking on
+#: thrust alone has an MPC; its nonlinear twin (``mpc_nonlinear_thrust``) is not, for the 60-s budget
+#: on 2 cores (``benchmarks/report.py``): with both twins the build took 313 CPU-s against 185 without
+#: them, and the nonlinear one is the dear one (a 200-sample campaign: 7.9 CPU-s against 1.2 for the
+#: linear twin; its runs and recovery searches step casadi likewise). Name it in ``controllers``
+#: (``--controllers``) to add it.
 DEFAULT_CONTROLLERS: tuple[str, ...] = (
-    "open_loop", "pid_beta", "pid_cascade", "lqr", "lqi", "mpc_linear_thrust", "mpc_nonlinear_thrust",
-    "mpc_linear", "mpc_nonlinear",
+    "open_loop", "pid_beta", "pid_cascade", "lqr", "lqi", "mpc_linear_thrust", "mpc_linear", "mpc_nonlinear",
 )
 
 

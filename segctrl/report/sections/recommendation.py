@@ -127,10 +127,11 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
                    "the ride and the 0.2 rad tilt: " + (", ".join(r["label"] for r in upright_all) or "none") + ".")
         odd = [r for r in fb if not r["tilt_tipped"] and _recovers_less(r, TILT_THETA0)]
         if odd:
+            crit = CRITERION_DEFAULT
             out[-1] += (" Upright here means not tipped within the 16-s run. The recovery searches (the recovery "
-                        f"section) judge by a stricter criterion -- back within |theta| <= {CRITERION_DEFAULT.theta_band:g} "
-                        f"rad {CRITERION_DEFAULT.time:g} s after the disturbance, |x_dot| within "
-                        f"{CRITERION_DEFAULT.speed_max:.2f} m/s and not still growing, so a runaway counts as a "
+                        f"section) judge by a stricter criterion -- back within |theta| <= {crit.theta_band:g} "
+                        f"rad {crit.time:g} s after the disturbance, |x_dot| within "
+                        f"{crit.speed_max:.2f} m/s and not still growing, so a runaway counts as a "
                         "failure -- which is why " + "; ".join(f"{r['label']} {recovers(r)}" for r in odd)
                         + f" although upright through this {TILT_THETA0:g} rad tilt.")
         ok_all = [r for r in fb if r["ride_ok"] and r["tilt_ok"]]
