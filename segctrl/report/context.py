@@ -64,10 +64,11 @@ def report_controller_key(name: str) -> str:
 
 #: The default report's controllers. The linear MPC on F_T alone is among them, so that the ranking on
 #: thrust alone has an MPC; its nonlinear twin (``mpc_nonlinear_thrust``) is not, for the 60-s budget
-#: on 2 cores (``benchmarks/report.py``): with both twins the build took 313 CPU-s against 185 without
-#: them, and the nonlinear one is the dear one (a 200-sample campaign: 7.9 CPU-s against 1.2 for the
-#: linear twin; its runs and recovery searches step casadi likewise). Name it in ``controllers``
-#: (``--controllers``) to add it.
+#: on 2 cores (``benchmarks/report.py``, measured on a loaded machine): with both twins the build took
+#: 313 CPU-s against 185 without them (x 1.69: the README's 33.8-s first run would become about 57 s,
+#: its 36.7-s cold run about 62 s), with the linear twin alone 220 (x 1.19); the nonlinear twin is the
+#: dear one (a 200-sample campaign: 7.9 CPU-s against 1.2 for the linear twin; its runs and recovery
+#: searches step casadi likewise). Name it in ``controllers`` (``--controllers``) to add it.
 DEFAULT_CONTROLLERS: tuple[str, ...] = (
     "open_loop", "pid_beta", "pid_cascade", "lqr", "lqi", "mpc_linear_thrust", "mpc_linear", "mpc_nonlinear",
 )
