@@ -3,8 +3,9 @@
 The invalid values are generated from the declarations themselves (below the range, above
 it, infinite where it must be finite, of the wrong type, NaN, not integral, not an option),
 for every setting of every registered controller type (its ``CONSTRAINTS`` and the common
-``dt``) and for every actuator limit; each must be refused with a ParameterError naming the
-field, and the design file must refuse it with the same message after its location.
+``dt``), every estimator type's settings, every sensor field, and every actuator limit; each
+must be refused with a ParameterError naming the field, and the design file must refuse it
+with the same message after its location.
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ from segctrl.controllers.registry import CONTROLLER_TYPES, controller_class
 from segctrl.controllers.settings import COMMON_SETTINGS, parse_controller_table
 from segctrl.design import DesignContext
 from segctrl.errors import ControllerError, DesignError, ParameterError
+from segctrl.estimation.registry import ESTIMATOR_TYPES, estimator_class, with_estimator
+from segctrl.estimation.settings import parse_sensors_table
+from segctrl.sensors.model import SENSOR_TABLES
 from segctrl.simulate.scenario import SCENARIO_CONSTRAINTS, Scenario
 from segctrl.simulate.scenario_table import parse_scenario_table
 from segctrl.validation import Choice, Flag, Interval, SettingError, invalid_examples
@@ -162,3 +166,46 @@ def test_an_integer_setting_keeps_every_bit():
     seed = 2**62 + 3
     assert Scenario(noise_seed=seed).noise_seed == seed
     assert Interval(0, math.inf, integer=True).check("noise_seed", seed) == seed
+
+
+# ------------------------------------------------------------------------------- estimators and sensors
+def _estimator_cases() -> list[Any]:
+    return [pytest.param(kind, name, bad, id=f"{kind}-{name}-{what}")
+            for kind in ESTIMATOR_TYPES if kind != "none"
+            for name, c in estimator_class(kind).CONSTRAINTS.items() for what, bad in invalid_examples(c)]
+
+
+@pytest.mark.parametrize("kind", [k for k in ESTIMATOR_TYPES if k != "none"])
+def test_every_scalar_estimator_setting_is_declared(kind):
+    cls = estimator_class(kind)
+    for name, (setting_kind, _) in cls.SETTINGS.items():
+        if setting_kind in ("number", "bool", "str"):
+            expected = {"number": Interval, "bool": Flag, "str": Choice}[setting_kind]
+            assert isinstance(cls.CONSTRAINTS.get(name), expected), (kind, name)
+
+
+@pytest.mark.parametrize(("kind", "name", "bad"), _estimator_cases())
+def test_a_bad_estimator_setting_is_refused_with_its_declared_message(kind, name, bad):
+    cls = estimator_class(kind)
+    expected = cls.CONSTRAINTS[name].message(name, bad)
+    with pytest.raises(ParameterError) as python:
+        cls(None, **{name: bad})
+    assert isinstance(python.value, ControllerError) and str(python.value) == expected
+    with pytest.raises(ControllerError) as design:
+        with_estimator(controller_class("lqr")(None), kind, settings={name: bad})
+    assert str(design.value).endswith(expected)
+
+
+@pytest.mark.parametrize(("table", "name", "bad"), [
+    pytest.param(table, name, bad, id=f"{table}-{name}-{what}")
+    for table, cls in SENSOR_TABLES.items() for name, c in cls.CONSTRAINTS.items()
+    for what, bad in invalid_examples(c)])
+def test_a_bad_sensor_field_is_refused_with_its_declared_message(table, name, bad):
+    cls = SENSOR_TABLES[table]
+    expected = cls.CONSTRAINTS[name].message(f"{cls.__name__.lower()}.{name}", bad)
+    with pytest.raises(ParameterError) as python:
+        cls(**{name: bad})
+    assert str(python.value) == expected
+    with pytest.raises(DesignError) as design:
+        parse_sensors_table({table: {name: bad}}, DesignContext("t.toml", "sensors"))
+    assert str(design.value).startswith("t.toml: [sensors]") and str(design.value).endswith(expected)

@@ -19,7 +19,7 @@ from segctrl.studio.model import StudioSession
 from segctrl.validation import Choice, Flag, Interval
 
 
-@pytest.fixture(params=["lqr", "pid_beta", "mpc_linear"])
+@pytest.fixture(params=["lqr", "pid_beta", "mpc_linear", "lqg"])
 def page(request):
     p = StudioPage(Document(), lambda: StudioSession(request.param))
     yield p
@@ -67,6 +67,30 @@ def test_the_lqr_form_shows_a_dropdown_a_checkbox_and_bounded_spinners():
         assert isinstance(inputs["controller.limits.thrust_rate_max"], TextInput)   # inf (none) is a value
         assert isinstance(inputs["scenario.delay_steps"], Spinner) and inputs["scenario.delay_steps"].mode == "int"
         assert isinstance(inputs["controller.max_input"], TextInput)
+    finally:
+        page.close()
+
+
+def test_the_estimator_and_sensor_settings_get_controls_from_their_declarations():
+    """The sensing settings are declared like the controllers': a dropdown, spinners with bounds, a checkbox."""
+    page = StudioPage(Document(), lambda: StudioSession("lqg"))
+    try:
+        inputs = page.inputs
+        form = inputs["estimator.form"]
+        assert isinstance(form, Select) and form.options == ["current", "predictor"] and form.value == "current"
+        noise = inputs["estimator.force_noise"]
+        assert isinstance(noise, Spinner) and noise.low == 0.0 and noise.high is None and "(N)" in noise.title
+        counts = inputs["sensors.encoder.counts_per_rev"]
+        assert isinstance(counts, Spinner) and counts.mode == "int" and counts.low == 1 and counts.value == 90
+        bias = inputs["sensors.gyro.bias"]
+        assert isinstance(bias, Spinner) and (bias.low, bias.high) == (-1.0, 1.0)
+        assert isinstance(inputs["estimator.channels"], TextInput)
+    finally:
+        page.close()
+    page = StudioPage(Document(), lambda: StudioSession("complementary"))
+    try:
+        assert isinstance(page.inputs["estimator.compensate"], Checkbox)
+        assert page.inputs["estimator.compensate"].active is True
     finally:
         page.close()
 

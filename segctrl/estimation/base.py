@@ -131,7 +131,7 @@ class Estimator(KeywordParams, ABC):
         Nominal rider lean (rad) the estimator is designed at (the equilibrium pitch is -beta).
 
     Every optional hook has its default here (:meth:`linear_form`, :meth:`estimated_states`,
-    :meth:`unestimated_reason`, :attr:`SETTINGS`), so callers call it and never probe for it.
+    :meth:`unestimated_reason`, :attr:`SETTINGS`, :attr:`CONSTRAINTS`), so callers call it and never probe for it.
     """
 
     name: str = "estimator"
@@ -139,6 +139,9 @@ class Estimator(KeywordParams, ABC):
     beta: float = 0.0
     #: The keyword settings of a design file's ``[estimator]`` table: ``{key: (kind, description)}``.
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {}
+    #: The allowed range or choices of each scalar setting (:mod:`segctrl.validation`), declared
+    #: once beside :attr:`SETTINGS`: the constructor checks by it and the studio's form shows it.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {}
 
     @abstractmethod
     def reset(self) -> None:

@@ -33,15 +33,16 @@ The estimate handed to the controller is [encoder, filtered speed, tilt, gyro - 
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
 
-from segctrl.controllers.common import check_number
-from segctrl.errors import ControllerError
+from segctrl.controllers.common import check_declared, check_number
 from segctrl.estimation.base import EstimatorForm, LinearEstimator
 from segctrl.estimation.common import check_fitted, design_inputs
+from segctrl.validation import Flag, Interval
 
 __all__ = ["ComplementaryFilter", "FirstOrderFilter", "complementary_form"]
 
@@ -111,10 +112,17 @@ class ComplementaryFilter(LinearEstimator):
 
     name = "complementary"
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {
-        "crossover": ("number", "tilt crossover omega_c (rad/s)"),
-                "bias_bandwidth": ("number", "gyro-bias loop bandwidth omega_b (rad/s); 0: none"),
-                "speed_bandwidth": ("number", "encoder speed filter bandwidth (rad/s)"),
-                "compensate": ("bool", "subtract the encoder's base acceleration from the accelerometer")}
+        "crossover": ("number", "tilt crossover omega_c (rad/s), at most 1/dt"),
+        "bias_bandwidth": ("number", "gyro-bias loop bandwidth omega_b (rad/s), at most the crossover; 0: none"),
+        "speed_bandwidth": ("number", "encoder speed filter bandwidth (rad/s), at most 1/dt"),
+        "compensate": ("bool", "subtract the encoder's base acceleration from the accelerometer")}
+    #: The fixed part of each range; the constructor adds the bounds that depend on the others
+    #: (crossover and speed_bandwidth at most 1/dt, bias_bandwidth at most the crossover).
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "crossover": Interval(0.0, math.inf, closed="right", unit="rad/s"),
+        "bias_bandwidth": Interval(0.0, math.inf, unit="rad/s"),
+        "speed_bandwidth": Interval(0.0, math.inf, closed="right", unit="rad/s"),
+        "compensate": Flag()}
 
     def __init__(self, plant: Any = None, *, sensors: Any = None, dt: float = 0.01, crossover: float = 1.0,
                  bias_bandwidth: float = 0.25, speed_bandwidth: float = 40.0, compensate: bool = True,
@@ -122,13 +130,16 @@ class ComplementaryFilter(LinearEstimator):
         self.plant, self.sensors = plant, sensors
         _model, self.params_, self.sensors_, self.dt, self.beta = design_inputs(plant, sensors, dt, beta)
         check_fitted(self.name, self.sensors_, ("gyro", "accelerometer", "encoder"))
-        self.crossover = check_number("crossover", crossover, minimum=0.0, strict=True, maximum=1.0 / self.dt)
-        self.bias_bandwidth = check_number("bias_bandwidth", bias_bandwidth, minimum=0.0, maximum=self.crossover)
-        self.speed_bandwidth = check_number("speed_bandwidth", speed_bandwidth, minimum=0.0, strict=True,
-                                            maximum=1.0 / self.dt)
-        if not isinstance(compensate, bool):
-            raise ControllerError(f"compensate = {compensate!r}: expected true or false")
-        self.compensate = compensate
+        declared = type(self)
+        self.crossover = check_number("crossover", check_declared(declared, "crossover", crossover), minimum=0.0,
+                                      strict=True, maximum=1.0 / self.dt)
+        self.bias_bandwidth = check_number("bias_bandwidth", check_declared(declared, "bias_bandwidth",
+                                                                            bias_bandwidth),
+                                           minimum=0.0, maximum=self.crossover)
+        self.speed_bandwidth = check_number("speed_bandwidth", check_declared(declared, "speed_bandwidth",
+                                                                              speed_bandwidth),
+                                            minimum=0.0, strict=True, maximum=1.0 / self.dt)
+        self.compensate = check_declared(declared, "compensate", compensate)
         self.form_ = complementary_form(self.dt, self.params_.gravity, self.crossover, self.bias_bandwidth,
                                         self.speed_bandwidth, compensate)
         self.reset()
@@ -157,17 +168,24 @@ class FirstOrderFilter(LinearEstimator):
 
     name = "first_order"
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {
-        "crossover": ("number", "1/tau (rad/s): alpha = tau / (tau + dt)"),
-                "speed_bandwidth": ("number", "encoder speed filter bandwidth (rad/s)")}
+        "crossover": ("number", "1/tau (rad/s), at most 1/dt: alpha = tau / (tau + dt)"),
+        "speed_bandwidth": ("number", "encoder speed filter bandwidth (rad/s), at most 1/dt")}
+    #: The fixed part of each range; the constructor adds the bound 1/dt.
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "crossover": Interval(0.0, math.inf, closed="right", unit="rad/s"),
+        "speed_bandwidth": Interval(0.0, math.inf, closed="right", unit="rad/s")}
 
     def __init__(self, plant: Any = None, *, sensors: Any = None, dt: float = 0.01, crossover: float = 2.0,
                  speed_bandwidth: float = 20.0, beta: float = 0.0) -> None:
         self.plant, self.sensors = plant, sensors
         _model, self.params_, self.sensors_, self.dt, self.beta = design_inputs(plant, sensors, dt, beta)
         check_fitted(self.name, self.sensors_, ("gyro", "accelerometer"))
-        self.crossover = check_number("crossover", crossover, minimum=0.0, strict=True, maximum=1.0 / self.dt)
-        self.speed_bandwidth = check_number("speed_bandwidth", speed_bandwidth, minimum=0.0, strict=True,
-                                            maximum=1.0 / self.dt)
+        declared = type(self)
+        self.crossover = check_number("crossover", check_declared(declared, "crossover", crossover), minimum=0.0,
+                                      strict=True, maximum=1.0 / self.dt)
+        self.speed_bandwidth = check_number("speed_bandwidth", check_declared(declared, "speed_bandwidth",
+                                                                              speed_bandwidth),
+                                            minimum=0.0, strict=True, maximum=1.0 / self.dt)
         tau = 1.0 / self.crossover
         self.alpha_ = tau / (tau + self.dt)
         # theta = alpha (theta + dt g) + (1 - alpha) theta_acc  <=>  kp dt = 1 - alpha

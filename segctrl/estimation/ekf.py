@@ -12,18 +12,19 @@ the controller is the current (filtered) one, :math:`\hat x_{k|k}`.
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.controllers.common import check_number
-from segctrl.errors import ControllerError
+from segctrl.controllers.common import check_declared
 from segctrl.estimation.base import Estimator
 from segctrl.estimation.common import design_inputs, fitted_channels
 from segctrl.estimation.kalman import KalmanFilter
 from segctrl.plant.ideal import IdealPlant
 from segctrl.sensors.law import specific_force
+from segctrl.validation import Interval
 
 __all__ = ["ExtendedKalmanFilter"]
 
@@ -57,7 +58,13 @@ class ExtendedKalmanFilter(Estimator):
                 "lean_noise": ("number", "process-noise lean (rad)"),
                 "bias_walk": ("number", "gyro bias random walk the filter assumes (rad/s/sqrt(s))"),
                 "n_sub": ("number", "RK4 steps per sample in the prediction"),
-                "channels": ("strs", "sensor channels used: encoder, gyro, accel_t (default: the fitted sensors')")}
+                "channels": ("strs", "sensor channels used, a list of at least one of encoder, gyro, accel_t "
+                                      "(default: the fitted sensors')")}
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "force_noise": Interval(0.0, math.inf, unit="N"),
+        "lean_noise": Interval(0.0, math.inf, unit="rad"),
+        "bias_walk": Interval(0.0, math.inf, closed="neither", unit="rad/s/sqrt(s)"),
+        "n_sub": Interval(1, 100, integer=True, unit="steps")}
     CHANNELS = ("encoder", "gyro", "accel_t")
 
     def __init__(self, plant: Any = None, *, sensors: Any = None, dt: float = 0.01, force_noise: float = 20.0,
@@ -67,16 +74,13 @@ class ExtendedKalmanFilter(Estimator):
 
         self.plant, self.sensors = plant, sensors
         model, self.params_, self.sensors_, self.dt, self.beta = design_inputs(plant, sensors, dt, beta)
-        self.force_noise = check_number("force_noise", force_noise, minimum=0.0)
-        self.lean_noise = check_number("lean_noise", lean_noise, minimum=0.0)
+        self.force_noise = check_declared(type(self), "force_noise", force_noise)
+        self.lean_noise = check_declared(type(self), "lean_noise", lean_noise)
         self.bias_walk = bias_walk
         walk = 20.0 * self.sensors_.gyro.bias_random_walk if bias_walk is None else \
-            check_number("bias_walk", bias_walk, minimum=0.0, strict=True)
+            check_declared(type(self), "bias_walk", bias_walk)
         self.n_sub = n_sub
-        steps = check_number("n_sub", n_sub, minimum=1, maximum=100)
-        if steps != int(steps):
-            raise ControllerError(f"n_sub = {n_sub!r}: expected a whole number of RK4 steps, 1 to 100")
-        self.n_sub_ = int(steps)
+        self.n_sub_ = int(check_declared(type(self), "n_sub", n_sub))
         self.channels = channels
         self.channels_ = fitted_channels(self.name, self.sensors_, channels, self.CHANNELS)
         sel = [self.CHANNELS.index(ch) for ch in self.channels_]

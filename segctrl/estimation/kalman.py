@@ -28,16 +28,18 @@ trading estimator speed (noise) for margin.
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from segctrl.controllers.common import check_choice, check_number, describe_mode, uncontrollable_modes
+from segctrl.controllers.common import check_declared, describe_mode, uncontrollable_modes
 from segctrl.errors import ControllerError
 from segctrl.estimation.base import EstimatorForm, LinearEstimator
 from segctrl.estimation.common import design_inputs, fitted_channels
 from segctrl.io import complex_list_json
+from segctrl.validation import Choice, Interval
 
 __all__ = ["KalmanFilter", "augmented_model", "current_gain", "dlqe", "unobservable_modes"]
 
@@ -146,7 +148,14 @@ class KalmanFilter(LinearEstimator):
                 "lean_noise": ("number", "process-noise lean (rad)"),
                 "bias_walk": ("number", "gyro bias random walk the filter assumes (rad/s/sqrt(s))"),
                 "recovery": ("number", "loop-transfer recovery q (N); 0: none"),
-                "channels": ("strs", "sensor channels used: encoder, gyro, accel_t (default: the fitted sensors')")}
+                "channels": ("strs", "sensor channels used, a list of at least one of encoder, gyro, accel_t "
+                                      "(default: the fitted sensors')")}
+    CONSTRAINTS: ClassVar[dict[str, Any]] = {
+        "form": Choice(("current", "predictor")),
+        "force_noise": Interval(0.0, math.inf, unit="N"),
+        "lean_noise": Interval(0.0, math.inf, unit="rad"),
+        "bias_walk": Interval(0.0, math.inf, closed="neither", unit="rad/s/sqrt(s)"),
+        "recovery": Interval(0.0, math.inf, unit="N")}
     CHANNELS = ("encoder", "gyro", "accel_t")
 
     def __init__(self, plant: Any = None, *, sensors: Any = None, dt: float = 0.01, form: str = "current",
@@ -154,13 +163,13 @@ class KalmanFilter(LinearEstimator):
                  recovery: float = 0.0, channels: tuple[str, ...] | None = None, beta: float = 0.0) -> None:
         self.plant, self.sensors = plant, sensors
         model, self.params_, self.sensors_, self.dt, self.beta = design_inputs(plant, sensors, dt, beta)
-        self.form = check_choice("form", form, ("current", "predictor"))
-        self.force_noise = check_number("force_noise", force_noise, minimum=0.0)
-        self.lean_noise = check_number("lean_noise", lean_noise, minimum=0.0)
+        self.form = check_declared(type(self), "form", form)
+        self.force_noise = check_declared(type(self), "force_noise", force_noise)
+        self.lean_noise = check_declared(type(self), "lean_noise", lean_noise)
         self.bias_walk = bias_walk
         walk = 20.0 * self.sensors_.gyro.bias_random_walk if bias_walk is None else \
-            check_number("bias_walk", bias_walk, minimum=0.0, strict=True)
-        self.recovery = check_number("recovery", recovery, minimum=0.0)
+            check_declared(type(self), "bias_walk", bias_walk)
+        self.recovery = check_declared(type(self), "recovery", recovery)
         self.channels = channels
         self.channels_ = fitted_channels(self.name, self.sensors_, channels, self.CHANNELS)
         sel = [self.CHANNELS.index(ch) for ch in self.channels_]

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from segctrl.errors import ControllerError, suggest
+from segctrl.estimation.base import Estimator
 from segctrl.estimation.loop import OutputFeedback
 
 __all__ = ["ESTIMATOR_TYPES", "estimator_class", "with_estimator"]
@@ -18,7 +19,7 @@ _CLASSES = {"first_order": "segctrl.estimation.complementary:FirstOrderFilter",
             "ekf": "segctrl.estimation.ekf:ExtendedKalmanFilter"}
 
 
-def estimator_class(name: str) -> type:
+def estimator_class(name: str) -> type[Estimator]:
     """The class of estimator ``name`` (not "none")."""
     import importlib
 
@@ -26,7 +27,8 @@ def estimator_class(name: str) -> type:
         raise ControllerError(f"estimator '{name}'{suggest(str(name), ESTIMATOR_TYPES)}: must be one of "
                               f"{', '.join(ESTIMATOR_TYPES)}")
     module, _, cls = _CLASSES[name].partition(":")
-    return getattr(importlib.import_module(module), cls)
+    found: type[Estimator] = getattr(importlib.import_module(module), cls)
+    return found
 
 
 def with_estimator(controller: Any, name: str, *, plant: Any = None, sensors: Any = None,

@@ -35,16 +35,13 @@ from segctrl.estimation.registry import ESTIMATOR_TYPES, estimator_class, with_e
 from segctrl.linearization import design_model
 from segctrl.params import TransporterParams
 from segctrl.plant.registry import plant_from_design
-from segctrl.sensors.model import SENSOR_NAMES, Accelerometer, Gyro, SensorFaults, SensorSet, WheelEncoder
+from segctrl.sensors.model import SENSOR_NAMES, SENSOR_TABLES, SensorSet
 
 __all__ = ["EstimatorSpec", "design_plant", "loop_from_design", "parse_estimator_table", "parse_sensors_table"]
 
-_SENSOR_TABLES = {"gyro": Gyro, "accelerometer": Accelerometer, "encoder": WheelEncoder, "faults": SensorFaults}
-
-
 def parse_sensors_table(table: Mapping[str, Any], ctx: DesignContext) -> SensorSet:
     """A :class:`SensorSet` from a ``[sensors]`` table (sub-tables per sensor, ``fitted`` the sensors it has)."""
-    check_keys(table, [*_SENSOR_TABLES, "fitted"], ctx)
+    check_keys(table, [*SENSOR_TABLES, "fitted"], ctx)
     parts: dict[str, Any] = {}
     if "fitted" in table:
         fitted = table["fitted"]
@@ -64,7 +61,7 @@ def parse_sensors_table(table: Mapping[str, Any], ctx: DesignContext) -> SensorS
             continue
         if not isinstance(sub, dict):
             raise ctx.error(name, f"must be a table ([sensors.{name}])")
-        cls = _SENSOR_TABLES[name]
+        cls = SENSOR_TABLES[name]
         valid = [f.name for f in fields(cls)]
         check_keys(sub, valid, DesignContext(ctx.source, f"sensors.{name}"))
         try:

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,6 +45,7 @@ __all__ = [
     "SENSOR_CHANNELS",
     "SENSOR_COLUMNS",
     "SENSOR_NAMES",
+    "SENSOR_TABLES",
     "Accelerometer",
     "Gyro",
     "SensorFaults",
@@ -59,15 +60,13 @@ G0 = 9.80665
 SENSOR_CHANNELS: tuple[tuple[str, str], ...] = (("encoder", "m"), ("gyro", "rad/s"), ("accel_t", "m/s^2"),
                                                 ("accel_n", "m/s^2"))
 
-_POS = Interval(0.0, math.inf, closed="neither")
-_NONNEG = Interval(0.0, math.inf)
 
 
-def _check(obj: Any, constraints: dict[str, Interval | Choice]) -> None:
-    """Check every field of a sensor dataclass against its constraint (named in the message)."""
+def _check(obj: Any) -> None:
+    """Check every field of a sensor dataclass against its declared constraint (``CONSTRAINTS``)."""
     prefix = type(obj).__name__.lower()
     for f in fields(obj):
-        c = constraints.get(f.name)
+        c = obj.CONSTRAINTS.get(f.name)
         if c is None:
             continue
         value = getattr(obj, f.name)
@@ -105,10 +104,17 @@ class Gyro:
     full_scale: float = 250.0 * DEG
     sample_rate: float = 200.0
 
+    #: Each field's allowed range, declared once (checked here, shown by the studio's form).
+    CONSTRAINTS: ClassVar[dict[str, Interval | Choice]] = {
+        "noise_density": Interval(0.0, math.inf, closed="neither", unit="rad/s/sqrt(Hz)"),
+        "bias": Interval(-1.0, 1.0, unit="rad/s"),
+        "bias_random_walk": Interval(0.0, math.inf, unit="rad/s/sqrt(s)"),
+        "scale_error": Interval(-0.5, 0.5, unit="-"),
+        "full_scale": Interval(0.0, math.inf, closed="neither", unit="rad/s"),
+        "sample_rate": Interval(0.0, math.inf, closed="neither", unit="Hz")}
+
     def __post_init__(self) -> None:
-        _check(self, {"noise_density": _POS, "bias": Interval(-1.0, 1.0, unit="rad/s"),
-                      "bias_random_walk": _NONNEG, "scale_error": Interval(-0.5, 0.5),
-                      "full_scale": _POS, "sample_rate": _POS})
+        _check(self)
 
 
 @dataclass(frozen=True)
@@ -141,10 +147,17 @@ class Accelerometer:
     tilt: float = 0.0
     sample_rate: float = 200.0
 
+    #: Each field's allowed range, declared once (checked here, shown by the studio's form).
+    CONSTRAINTS: ClassVar[dict[str, Interval | Choice]] = {
+        "noise_density": Interval(0.0, math.inf, closed="neither", unit="m/s^2/sqrt(Hz)"),
+        "bias": Interval(-5.0, 5.0, unit="m/s^2"),
+        "full_scale": Interval(0.0, math.inf, closed="neither", unit="m/s^2"),
+        "height": Interval(-2.0, 2.0, unit="m"),
+        "tilt": Interval(-0.5, 0.5, unit="rad"),
+        "sample_rate": Interval(0.0, math.inf, closed="neither", unit="Hz")}
+
     def __post_init__(self) -> None:
-        _check(self, {"noise_density": _POS, "bias": Interval(-5.0, 5.0, unit="m/s^2"), "full_scale": _POS,
-                      "height": Interval(-2.0, 2.0, unit="m"), "tilt": Interval(-0.5, 0.5, unit="rad"),
-                      "sample_rate": _POS})
+        _check(self)
 
 
 @dataclass(frozen=True)
@@ -164,8 +177,13 @@ class WheelEncoder:
     counts_per_rev: int = 90
     speed: str = "difference"
 
+    #: Each field's allowed range, declared once (checked here, shown by the studio's form).
+    CONSTRAINTS: ClassVar[dict[str, Interval | Choice]] = {
+        "counts_per_rev": Interval(1, math.inf, integer=True, unit="counts/rev"),
+        "speed": Choice(("difference",))}
+
     def __post_init__(self) -> None:
-        _check(self, {"counts_per_rev": Interval(1, math.inf, integer=True), "speed": Choice(("difference",))})
+        _check(self)
 
     def step(self, wheel_radius: float) -> float:
         """Wheel travel per count (m)."""
@@ -193,10 +211,15 @@ class SensorFaults:
     encoder_dropout_time: float = math.inf
     encoder_dropout_length: float = 0.0
 
+    #: Each field's allowed range, declared once (checked here).
+    CONSTRAINTS: ClassVar[dict[str, Interval | Choice]] = {
+        "gyro_bias_step": Interval(-1.0, 1.0, unit="rad/s"),
+        "gyro_bias_step_time": Interval(0.0, math.inf, unit="s"),
+        "encoder_dropout_time": Interval(0.0, math.inf, finite=False, unit="s"),
+        "encoder_dropout_length": Interval(0.0, math.inf, unit="s")}
+
     def __post_init__(self) -> None:
-        _check(self, {"gyro_bias_step": Interval(-1.0, 1.0, unit="rad/s"), "gyro_bias_step_time": _NONNEG,
-                      "encoder_dropout_time": Interval(0.0, math.inf, finite=False),
-                      "encoder_dropout_length": _NONNEG})
+        _check(self)
 
 
 #: The Monte Carlo [uncertainty] keys of the sensors (segctrl.robustness.uncertainty).
@@ -205,6 +228,9 @@ SAMPLED_KEYS: tuple[str, ...] = ("gyro_bias", "gyro_noise_density", "accel_noise
                                  "encoder_dropout_length", "accel_full_scale")
 #: The sensors a transporter can have fitted (:attr:`SensorSet.fitted`), in the canonical order.
 SENSOR_NAMES: tuple[str, ...] = ("gyro", "accelerometer", "encoder")
+#: The ``[sensors.<name>]`` tables of a design file and the dataclass each one is read into.
+SENSOR_TABLES: dict[str, Any] = {"gyro": Gyro, "accelerometer": Accelerometer, "encoder": WheelEncoder,
+                                  "faults": SensorFaults}
 #: Which sensor each channel of the sensor vector comes from.
 CHANNEL_SENSOR: dict[str, str] = {"encoder": "encoder", "gyro": "gyro", "accel_t": "accelerometer",
                                   "accel_n": "accelerometer"}

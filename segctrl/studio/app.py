@@ -30,8 +30,9 @@ from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS
 from segctrl.controllers.mpc_settings import MPCSettings
 from segctrl.controllers.registry import CONTROLLER_TYPES, controller_class
 from segctrl.errors import SegctrlError
-from segctrl.estimation.registry import ESTIMATOR_TYPES
+from segctrl.estimation.registry import ESTIMATOR_TYPES, estimator_class
 from segctrl.params import PARAMETER_CONSTRAINTS
+from segctrl.sensors.model import SensorSet
 from segctrl.simulate.scenario import SCENARIO_CONSTRAINTS
 from segctrl.studio.jobs import ReportJob
 from segctrl.studio.model import (
@@ -44,6 +45,7 @@ from segctrl.studio.model import (
     recompute,
     responses,
 )
+from segctrl.studio.sensing import sensor_constraint, uses_sensors
 from segctrl.validation import Choice, Flag, Interval, is_number
 
 __all__ = ["StudioPage", "current_value", "limit_range", "setting_constraint", "setting_widget", "studio_app"]
@@ -117,8 +119,9 @@ def setting_constraint(session: StudioSession, name: str) -> Any:
 
     The same declarations the Python and design-file checks use: a controller type's
     ``CONSTRAINTS`` (and the common ``dt``), :data:`~segctrl.controllers.base.LIMIT_CONSTRAINTS`,
-    the transporter's :data:`~segctrl.params.PARAMETER_CONSTRAINTS`, and the scenario's
-    :data:`~segctrl.simulate.scenario.SCENARIO_CONSTRAINTS`.
+    the transporter's :data:`~segctrl.params.PARAMETER_CONSTRAINTS`, the scenario's
+    :data:`~segctrl.simulate.scenario.SCENARIO_CONSTRAINTS`, the estimator type's ``CONSTRAINTS``
+    and the sensor dataclasses' ``CONSTRAINTS``.
     """
     table, _, key = name.partition(".")
     if table == "controller":
@@ -129,12 +132,22 @@ def setting_constraint(session: StudioSession, name: str) -> Any:
         return PARAMETER_CONSTRAINTS.get(key)
     if table == "scenario":
         return SCENARIO_CONSTRAINTS.get(key)
+    if table == "estimator" and session.estimator_type != "none":
+        return estimator_class(session.estimator_type).CONSTRAINTS.get(key)
+    if table == "sensors":
+        return sensor_constraint(key)
     return None
 
 
 def current_value(session: StudioSession, name: str) -> Any:
     """The value the current design runs with (its default when the file leaves it out), or None."""
     table, _, key = name.partition(".")
+    if table == "estimator" and uses_sensors(session.loop):
+        return session.loop.estimator.get_params().get(key)
+    if table == "sensors":
+        part, _, field = key.partition(".")
+        sensors = session.design.section("sensors") or SensorSet()
+        return getattr(getattr(sensors, part), field, None)
     if table != "controller":
         return None
     ctrl = session.controller

@@ -27,38 +27,43 @@ from segctrl.estimation.analysis import output_feedback, output_feedback_loop
 from segctrl.estimation.registry import estimator_class
 from segctrl.estimation.replay import replay_estimates, trajectory_metrics
 from segctrl.linearization import design_linear_model
-from segctrl.sensors.model import SensorSet
+from segctrl.sensors.model import SENSOR_TABLES, SensorSet
 from segctrl.studio.blas import on_one_blas_thread
 from segctrl.studio.toml_text import value_text
 from segctrl.studio.views import poles_view
+from segctrl.validation import Interval
 
-__all__ = ["ESTIMATOR_RANGES", "SENSOR_SETTINGS", "estimator_settings", "output_feedback_views",
+__all__ = ["SENSOR_SETTINGS", "estimator_settings", "output_feedback_views", "sensor_constraint",
            "sensor_settings", "uses_sensors"]
 
-#: The allowed range of each estimator setting, as its constructor checks it (tested at the bounds).
-ESTIMATOR_RANGES: dict[str, dict[str, str]] = {
-    "first_order": {"crossover": "in (0, 1/dt]", "speed_bandwidth": "in (0, 1/dt]"},
-    "complementary": {"crossover": "in (0, 1/dt]", "bias_bandwidth": "in [0, crossover]",
-                      "speed_bandwidth": "in (0, 1/dt]", "compensate": "true or false"},
-    "kalman": {"form": "", "force_noise": ">= 0", "lean_noise": ">= 0",
-               "bias_walk": "> 0 (default: 20 x the gyro's bias_random_walk)", "recovery": ">= 0",
-               "channels": "a list of at least one"},
-    "ekf": {"force_noise": ">= 0", "lean_noise": ">= 0",
-            "bias_walk": "> 0 (default: 20 x the gyro's bias_random_walk)", "n_sub": "integer in [1, 100]",
-            "channels": "a list of at least one"},
+#: The sensor fields that shape an estimator's design, shown in the form: ``sensors.<sensor>.<field>``
+#: -> what it is; the kind, unit and range come from the sensor dataclass's ``CONSTRAINTS``.
+SENSOR_FIELDS: dict[str, str] = {
+    "gyro.noise_density": "gyro rate noise density",
+    "gyro.bias": "gyro constant bias",
+    "gyro.bias_random_walk": "gyro bias random walk",
+    "accelerometer.noise_density": "accelerometer noise density",
+    "accelerometer.bias": "accelerometer bias on both axes",
+    "accelerometer.height": "accelerometer height above the axle",
+    "encoder.counts_per_rev": "wheel encoder counts per revolution",
 }
 
-#: ``sensors.<sensor>.<field>`` -> (kind, what it is with its unit and range), the ranges the
-#: sensor dataclasses of :mod:`segctrl.sensors.model` check (tested at the bounds).
-SENSOR_SETTINGS: dict[str, tuple[str, str]] = {
-    "gyro.noise_density": ("number", "gyro rate noise density (rad/s/sqrt(Hz)), > 0"),
-    "gyro.bias": ("number", "gyro constant bias (rad/s), in [-1, 1]"),
-    "gyro.bias_random_walk": ("number", "gyro bias random walk (rad/s/sqrt(s)), >= 0"),
-    "accelerometer.noise_density": ("number", "accelerometer noise density (m/s^2/sqrt(Hz)), > 0"),
-    "accelerometer.bias": ("number", "accelerometer bias on both axes (m/s^2), in [-5, 5]"),
-    "accelerometer.height": ("number", "accelerometer height above the axle (m), in [-2, 2]"),
-    "encoder.counts_per_rev": ("int", "wheel encoder counts per revolution, integer >= 1"),
-}
+
+def sensor_constraint(name: str) -> Any:
+    """The declared constraint of the sensor field ``<sensor>.<field>`` (its dataclass's ``CONSTRAINTS``)."""
+    part, _, key = name.partition(".")
+    cls: Any = SENSOR_TABLES.get(part)
+    return None if cls is None else cls.CONSTRAINTS.get(key)
+
+
+def _sensor_setting(name: str, what: str) -> tuple[str, str]:
+    c = sensor_constraint(name)
+    return ("int" if c.integer else "number"), f"{what}, {c.describe()}"
+
+
+#: ``sensors.<sensor>.<field>`` -> (kind, what it is with its range and unit), from the declarations.
+SENSOR_SETTINGS: dict[str, tuple[str, str]] = {name: _sensor_setting(name, what)
+                                               for name, what in SENSOR_FIELDS.items()}
 
 
 def _text(value: Any) -> str:
@@ -78,8 +83,10 @@ def estimator_settings(kind: str, table: Mapping[str, Any], estimator: Any = Non
     out = []
     cls: Any = estimator_class(kind)
     schema: dict[str, tuple[str, str]] = cls.SETTINGS
+    declared: dict[str, Any] = cls.CONSTRAINTS
     for key, (skind, what) in schema.items():
-        doc = f"{what}, {ESTIMATOR_RANGES[kind][key]}" if ESTIMATOR_RANGES[kind][key] else what
+        constraint = declared.get(key)
+        doc = f"{what}, {constraint.describe()}" if isinstance(constraint, Interval) else what
         if key in defaults and defaults[key] is not None:
             doc += f"; default {_text(defaults[key])}"
         out.append((key, "array" if skind == "strs" else skind, doc, _text(table[key]) if key in table else ""))
