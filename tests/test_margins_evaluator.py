@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from segctrl.analysis.margins import _brent, margin_grid, s_features
+from segctrl.analysis.margins import bracketed_roots, margin_grid, s_features
 from segctrl.analysis.pointwise import SINGULAR_COND, TransferEvaluator, transfer_lu
 from segctrl.analysis.reduction import balance
 
@@ -138,11 +138,33 @@ def test_property_the_screening_bound_is_an_upper_bound(entries, scales, logw):
 
 def test_a_root_on_a_bracket_end_within_rounding_is_that_end():
     """A grid sign change that a re-evaluation puts on one end (f(a), f(b) of one sign) gives
-    that end, not an error; a bracket without a root still raises."""
-    assert _brent(lambda x: 1e-17 + (x - 1.0) ** 2, 1.0, 2.0) == 1.0
-    assert _brent(lambda x: x - 1.5, 1.0, 2.0) == pytest.approx(1.5, abs=1e-13)
+    that end, not an error; a bracket where f is not finite raises."""
+    def one(f, a, b):
+        return float(bracketed_roots(lambda x: np.vectorize(f)(x), np.array([a]), np.array([b]))[0])
+
+    assert one(lambda x: 1e-17 + (x - 1.0) ** 2, 1.0, 2.0) == 1.0
+    assert one(lambda x: x - 1.5, 1.0, 2.0) == pytest.approx(1.5, abs=1e-13)
     with pytest.raises(ValueError):
-        _brent(lambda x: float("nan"), 1.0, 2.0)
+        one(lambda x: float("nan"), 1.0, 2.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-0.99, 0.99), st.floats(0.05, 20.0), st.integers(1, 60))
+def test_brackets_refined_together_agree_with_brent_one_by_one(level, scale, n):
+    """Every root of many brackets refined at once is scipy's brentq root of that bracket alone,
+    to the tolerance the margins ask for (1e-14 + 1e-13 |x|)."""
+    from scipy.optimize import brentq
+
+    def f(x):
+        return np.sin(np.asarray(x) * scale) ** 3 + 0.3 * np.sin(np.asarray(x) * scale) - level
+
+    grid = np.linspace(0.01, 40.0 / scale, 40 * n)
+    v = f(grid)
+    i = np.flatnonzero(v[:-1] * v[1:] < 0)
+    roots = bracketed_roots(f, grid[i], grid[i + 1])
+    for k, r in zip(i, roots, strict=True):
+        ref = brentq(f, grid[k], grid[k + 1], xtol=1e-15, rtol=4 * np.finfo(float).eps)
+        assert abs(r - ref) <= 1e-14 + 1e-13 * abs(ref), (r, ref)
 
 
 @pytest.mark.xfail(strict=True, reason="a known accuracy gap: on this badly scaled realization (balanced "

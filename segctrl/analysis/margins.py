@@ -313,21 +313,74 @@ def _extend_to_asymptotic_crossings(w: NDArray[np.float64], Lw: Any, dt: float |
     return np.concatenate(([0.0], *parts))
 
 
-def _brent(f: Any, a: float, b: float) -> float:
-    """The root of f in [a, b], bracketed by a sign change on the grid.
+#: Tolerances of the crossing frequencies (rad/s): |x - root| <= _XTOL + _RTOL |x|.
+_XTOL, _RTOL = 1e-14, 1e-13
 
-    A single point's value may differ from the grid's in the last bits; if f(a) and f(b) then
-    share a sign (a root within rounding of an end), that end is the root.
+
+def bracketed_roots(f: Any, a: NDArray[np.float64], b: NDArray[np.float64], *,
+                    max_iter: int = 200) -> NDArray[np.float64]:
+    """The roots of f in each interval [a_i, b_i], each bracketed by a sign change on the grid.
+
+    All intervals are refined together (one vectorized call of ``f`` per step, not one scalar
+    call per interval and step): the Illinois variant of regula falsi, which keeps every root
+    bracketed and converges superlinearly, with a bisection step wherever the secant step would
+    leave the bracket. An interval is done when it is shorter than ``1e-14 + 1e-13 |x|`` rad/s
+    or ``f`` is zero at the step. A single point's value may differ from the grid's in the last
+    bits; if f(a_i) and f(b_i) then share a sign (a root within rounding of an end), that end
+    is the root.
+
+    Parameters
+    ----------
+    f : callable
+        Real function of an array of frequencies (rad/s), elementwise.
+    a, b : ndarray
+        Ends of the intervals, a_i < b_i (rad/s).
+
+    Returns
+    -------
+    ndarray
+        One root per interval (rad/s).
+
+    Raises
+    ------
+    ValueError
+        A non-finite value of ``f`` at an end.
     """
-    from scipy.optimize import brentq
-
-    try:
-        return float(brentq(f, a, b, xtol=1e-14, rtol=1e-13, maxiter=200))
-    except ValueError:
-        fa, fb = f(a), f(b)
-        if not (np.isfinite(fa) and np.isfinite(fb)) or (fa < 0) != (fb < 0):
-            raise
-        return float(a if abs(fa) <= abs(fb) else b)
+    a = np.array(a, dtype=float, copy=True).reshape(-1)
+    b = np.array(b, dtype=float, copy=True).reshape(-1)
+    if a.size == 0:
+        return a
+    fa, fb = np.asarray(f(a), dtype=float), np.asarray(f(b), dtype=float)
+    if not (np.all(np.isfinite(fa)) and np.all(np.isfinite(fb))):
+        raise ValueError("f is not finite at the ends of a bracket")
+    x = np.where(np.abs(fa) <= np.abs(fb), a, b)  # same sign at both ends: the end nearer the root
+    active = (fa != 0) & (fb != 0) & ((fa < 0) != (fb < 0))
+    x[fa == 0], x[(fb == 0) & (fa != 0)] = a[fa == 0], b[(fb == 0) & (fa != 0)]
+    side = np.zeros(a.size, dtype=np.int8)  # which end the last step replaced (Illinois rule)
+    for _ in range(max_iter):
+        i = np.flatnonzero(active)
+        if i.size == 0:
+            break
+        ai, bi, fai, fbi = a[i], b[i], fa[i], fb[i]
+        with np.errstate(all="ignore"):
+            xi = (ai * fbi - bi * fai) / (fbi - fai)
+        outside = ~np.isfinite(xi) | (xi <= ai) | (xi >= bi)
+        xi = np.where(outside, 0.5 * (ai + bi), xi)
+        fx = np.asarray(f(xi), dtype=float)
+        x[i] = xi
+        zero = (fx == 0) | ~np.isfinite(fx)
+        with_b = ~zero & ((fx < 0) == (fbi < 0))  # the root lies in [a, x]
+        with_a = ~zero & ~with_b                 # the root lies in [x, b]
+        jb, ja = i[with_b], i[with_a]
+        b[jb], fb[jb] = xi[with_b], fx[with_b]
+        fa[jb] = np.where(side[jb] == -1, 0.5 * fa[jb], fa[jb])
+        side[jb] = -1
+        a[ja], fa[ja] = xi[with_a], fx[with_a]
+        fb[ja] = np.where(side[ja] == 1, 0.5 * fb[ja], fb[ja])
+        side[ja] = 1
+        done = zero | ((b[i] - a[i]) <= _XTOL + _RTOL * np.abs(xi))
+        active[i[done]] = False
+    return x
 
 
 def refine_peak(g: Any, w: NDArray[np.float64], vals: NDArray[np.float64]) -> tuple[float, float]:
@@ -609,9 +662,12 @@ def _margins_on(Lw: Any, w: NDArray[np.float64], dt: float | None, skew: float,
     both = np.isfinite(w[1:]) & finite[:-1] & finite[1:]
     with np.errstate(invalid="ignore"):
         cross = both & ((lm[:-1] == 0) | (lm[:-1] * lm[1:] < 0))
-    for i in np.flatnonzero(cross):
-        wc = float(w[i]) if lm[i] == 0 else _brent(lambda x: math.log(abs(Lw(x)[0])), w[i], w[i + 1])
-        val = Lw(wc)[0]
+    ic = np.flatnonzero(cross)
+    wcs = w[ic].astype(float)
+    refine = lm[ic] != 0
+    with np.errstate(divide="ignore"):
+        wcs[refine] = bracketed_roots(lambda x: np.log(np.abs(Lw(x))), w[ic[refine]], w[ic[refine] + 1])
+    for wc, val in zip(wcs.tolist(), Lw(wcs).tolist(), strict=True):
         pm = (math.degrees(np.angle(val)) + 180.0 + 180.0) % 360.0 - 180.0
         pm = 180.0 if pm == -180.0 else pm
         gc.append({"omega": wc, "phase_margin_deg": pm,
@@ -626,12 +682,14 @@ def _margins_on(Lw: Any, w: NDArray[np.float64], dt: float | None, skew: float,
     change = np.zeros(len(w), dtype=bool)
     with np.errstate(invalid="ignore"):
         change[:-1] = both & (w[:-1] > 0) & (im[:-1] * im[1:] < 0)
+    ip = np.flatnonzero(finite & change)
+    wps = bracketed_roots(lambda x: Lw(x).imag, w[ip], w[ip + 1])
+    at_change = dict(zip(ip.tolist(), zip(wps.tolist(), Lw(wps).tolist(), strict=True), strict=True))
     for i in np.flatnonzero(finite & (at_end | change)):
         if at_end[i] and Lv[i].real < 0 and abs(im[i]) <= 1e-12 * max(1.0, mag[i]):
             pc.append({"omega": float(w[i]), "gain": float(-1.0 / Lv[i].real)})
         if change[i]:
-            wp = _brent(lambda x: float(Lw(x)[0].imag), w[i], w[i + 1])
-            val = Lw(wp)[0]
+            wp, val = at_change[int(i)]
             if np.isfinite(val) and val.real < 0 and abs(val.imag) <= 1e-6 * abs(val):
                 pc.append({"omega": wp, "gain": float(-1.0 / val.real)})
     ups = [c for c in pc if c["gain"] >= 1]  # a gain of exactly 1: the loop is on the boundary (0 dB)
