@@ -98,3 +98,21 @@ def test_casadi_rhs_equals_numpy(th):
     s = np.array([0.1, 0.5, th, -0.3])
     u = np.array([40.0, 0.05])
     np.testing.assert_allclose(np.array(f(s, u)).ravel(), plant.dynamics(0, s, u), rtol=1e-13, atol=1e-14)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-2.0, 2.0), min_size=4, max_size=4), st.floats(-800.0, 800.0), st.floats(-0.4, 0.4),
+       st.floats(-300.0, 300.0), st.floats(-0.2, 0.2))
+def test_one_run_is_bit_identical_to_the_same_run_in_a_batch(state, thrust, beta, push, slope):
+    """The one-run form of the batch right-hand side (Python floats) gives the array form's bits."""
+    from segctrl.plant.ideal_batch import IdealBatchRHS
+
+    p = TransporterParams()
+    one = IdealBatchRHS(p, slope)
+    many = IdealBatchRHS(BatchParams.stack([p, p.replace(rider_mass=90.0)]), np.array([slope, 0.1]))
+    s, u = np.array([state]), np.array([[thrust, beta]])
+    got = one.rhs(s, u, push)
+    ref = many.rhs(np.vstack([s, s]), np.vstack([u, u]), np.array([push, 0.0]))[:1]
+    assert got.shape == (1, 4) and np.array_equal(got, ref)
+    assert np.array_equal(one.step(s, u, push, 0.001), many.step(np.vstack([s, s]), np.vstack([u, u]),
+                                                                 np.array([push, 0.0]), 0.001)[:1])
