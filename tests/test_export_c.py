@@ -111,15 +111,16 @@ def test_linear_mpc_export_osqp_embedded(tmp_path, capsys):
                       "    mpc_linear_input in = {0, 0, 0.15, 0, 0, 0}; mpc_linear_output out;\n"
                       '    mpc_linear_init(); mpc_linear_step(&in, &out); printf("%.3f\\n", out.F_T);\n'
                       "    return 0;\n}\n")
-    r = subprocess.run([CC, "-std=c99", *inc, "-o", str(tmp_path / "m"), str(main_c), str(tmp_path / "w.o"), *objs],
-                       capture_output=True, text=True)
+    r = subprocess.run([CC, "-std=c99", *inc, "-o", str(tmp_path / "m"), str(main_c), str(tmp_path / "w.o"), *objs,
+                        "-lm"], capture_output=True, text=True)  # OSQP's embedded mode 2 adapts rho with sqrt
+    assert "osqp/src/*.c -lm`" in (tmp_path / "README.md").read_text()  # the README's build line links libm too
     assert r.returncode == 0, r.stderr
     out = subprocess.run([str(tmp_path / "m")], capture_output=True, text=True).stdout
     from segctrl.controllers.registry import controller_from_design
     from segctrl.design import load_design
 
     ref = controller_from_design(load_design("mpc_linear")).step(np.array([0, 0, 0.15, 0.0]), 0.0, 0.0)
-    assert abs(float(out) - ref[0]) < 1e-2  # the first constrained move (C solved to 1e-9, Python polished)
+    assert abs(float(out) - ref[0]) < 1e-2  # the first constrained move (C continued to 1e-9, Python polished)
 
 
 @needs_cc

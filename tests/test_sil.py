@@ -101,9 +101,16 @@ def test_nonlinear_mpc_compiled_matches_python(changes, paths, tmp_path):
     max_iter = 2 makes most constrained solves stop at the iteration limit: they are retried from the cold
     guess and fall back to the LQR input, in C exactly as often as in Python.
     """
+    rti = paths == "one SQP step"
+    # the RTI's one SQP step from the guess shifted off an unrelated random state decides apart from Python's on
+    # most second steps of the random-state battery (stated in the README): the battery runs for the SQP here
     rep = run_sil(_short_nmpc(tmp_path, "nmpc_short", **changes), substep=5e-3, repeats=1, python_repeats=1,
-                  t_end=4.0)
+                  t_end=4.0, random_states=0 if rti else 20)
     assert rep["controller"] == "mpc_nonlinear" and rep["harness_replay_diff"] == 0.0
+    if not rti:  # random states inside the constraint set: the same decisions, the same inputs
+        bat = rep["random_states"]
+        assert bat["n"] == 20 and bat["fallbacks_c"] == bat["fallbacks_python"], bat
+        assert bat["max_input_diff"] <= 1e-6 and bat["passed"], bat
     assert rep["passed"] and rep["max_theta_diff"] <= 1e-9 and rep["max_input_diff"] <= 1e-9, rep
     for p in rep["per_scenario"].values():
         assert p["fallbacks"]["python"] == p["fallbacks"]["c"] and p["cold_retries"]["python"] == p["cold_retries"]["c"]
@@ -123,7 +130,7 @@ def test_nonlinear_mpc_compiled_first_moves_over_the_whole_ride(tmp_path):
     bound 1e-9 (the shipped horizon 30, measured through the CLI: 1.5e-13 rad and 1.6e-8 N; its 2.3 MB of C take
     ~90 s to compile, so the suite runs horizon 8)."""
     rep = run_sil(_short_nmpc(tmp_path, "nmpc_ride"), substep=5e-3, repeats=1, python_repeats=1,
-                  scenario_names=("ride",))
+                  scenario_names=("ride",), random_states=0)  # the ride only (the battery parts on 1 of 250 pairs)
     ride = rep["per_scenario"]["ride"]
     assert ride["samples"] == 801 and not ride["tipped"], ride  # the whole scenario, every sample compared
     assert ride["max_input_diff_thrust"] <= 1e-9 and ride["max_input_diff_beta"] <= 1e-9, ride
@@ -141,15 +148,17 @@ def test_nonlinear_mpc_on_ipopt_is_refused_with_reason(tmp_path, capsys):
 
 @needs_cc
 def test_linear_mpc_meets_1e_6_against_the_shipped_python_mpc():
-    """OSQP's embedded solver (solved to 1e-9, no polishing) in the loop against the design's own Python MPC.
+    """OSQP's embedded solver (the design's settings, no polishing) in the loop against the design's own Python MPC.
 
     The Python MPC polishes; where the first polish fails (four constrained steps of the ride, t = 1.4-7.7 s,
     with the shifted warm start and the adapted step size) it continues to a hundredth of its tolerance and
     polishes again, so it applies the QP's optimum there too: equal to the MPC solved to 1e-10 (within 1e-9 rad),
-    and the compiled MPC within 1e-6 rad of it (measured 1.4e-8 rad; inputs 1.0e-4 N and 1e-7 rad).
+    and the compiled MPC (the design's settings, each solved QP continued to 1e-7 and 1e-9 instead of polished)
+    within 1e-6 rad of it (measured 2.5e-8 rad; inputs 2.0e-4 N and 1e-7 rad).
     """
-    rep = run_sil(load_design("mpc_linear"), substep=5e-3, repeats=1, python_repeats=1, t_end=8.0)
-    assert rep["harness_replay_diff"] == 0.0
+    rep = run_sil(load_design("mpc_linear"), substep=5e-3, repeats=1, python_repeats=1, t_end=8.0,
+                  random_states=0)  # the random-state battery: test_linear_mpc_decides_like_python_on_random_states
+    assert rep["harness_replay_diff"] == 0.0 and "random_states" not in rep
     assert rep["max_theta_diff"] <= 1e-6 and rep["passed"], rep
     assert rep["targets"] == {"max_theta_diff": 1e-6, "max_input_diff": None, "input_diff_relative": False}
     assert rep["max_input_diff_thrust"] <= 1e-3 and rep["max_input_diff_beta"] <= 1e-6, rep  # the stated difference
@@ -244,3 +253,102 @@ def test_sensor_fields_bind_to_the_readings_they_name():
             assert abs(o.F_T - np.clip(u[0], -400.0, 400.0)) <= 1e-9 * max(1.0, abs(u[0])), k
     finally:
         compiled.cleanup()
+
+
+@pytest.fixture(scope="module")
+def shipped_mpc():
+    """The shipped linear MPC (horizon 50), its generated files and their compiled library, built once."""
+    from segctrl.controllers.registry import controller_from_design
+    from segctrl.export.build import CompiledController
+    from segctrl.export.c_export import c_files
+
+    if not HAVE_CC:
+        pytest.skip("no C compiler on this machine (cc, gcc, clang)")
+    ctrl = controller_from_design(load_design("mpc_linear"))
+    files = c_files(ctrl, "mpcb")
+    compiled = CompiledController(files, "mpcb", "double")
+    yield ctrl, files, compiled
+    compiled.cleanup()
+
+
+@needs_cc
+def test_linear_mpc_decides_like_python_on_random_states(shipped_mpc):
+    """Random states and commands inside the constraint set (pitch to 0.3 rad), in pairs from a reset: the compiled
+    MPC falls back to its LQR exactly where the Python MPC does, and applies its inputs within 0.05 N.
+
+    Measured on the 500-state battery of ``segctrl sil``: 36 fallbacks each, 1.0e-4 N. Before (the embedded solver
+    at eps 1e-9, 50,000 iterations and a fixed step size) the C fell back far more often (16 against 4 on 300 single
+    steps from reset) and applied up to 215 N apart.
+    """
+    from segctrl.export.sil import random_state_battery
+
+    ctrl, _, compiled = shipped_mpc
+    bat = random_state_battery(ctrl, compiled, 60, seed=3)
+    assert bat["n"] == 60 and bat["fallbacks_python"] > 0, bat  # the battery reaches the fallback
+    assert bat["fallbacks_c"] == bat["fallbacks_python"] and bat["differing_decisions"] == 0, bat
+    assert bat["max_input_diff"] <= 0.05 and bat["max_input_diff_beta"] <= 1e-4 and bat["passed"], bat
+
+
+def test_battery_states_lie_inside_the_constraint_set():
+    from segctrl.controllers.registry import controller_from_design
+    from segctrl.export.sil import BATTERY_STATES, battery_states
+
+    s = controller_from_design(load_design("mpc_linear")).settings
+    W = battery_states(s, BATTERY_STATES)
+    assert W.shape == (500, 6) and BATTERY_STATES >= 500
+    assert np.all(np.abs(W[:, 2]) <= s.theta_max) and np.max(np.abs(W[:, 2])) > 0.95 * s.theta_max
+    assert np.all(np.abs(W[:, 0]) <= s.position_error_max)
+    assert np.array_equal(W, battery_states(s, BATTERY_STATES))  # seeded: the same battery every run
+
+
+@needs_cc
+def test_linear_mpc_readme_states_the_generated_solver_tolerances(shipped_mpc, tmp_path):
+    """The README's tolerances and iteration limits are the ones compiled into OSQP's generated settings and the
+    step's continuations (it printed the design's 1e-05 while the solver ran at 1e-9)."""
+    from segctrl.export.build import find_compiler
+
+    _, files, _ = shipped_mpc
+    for rel, text in files.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    src = files["mpcb.c"]
+    defs = dict(re.findall(r"^#define (REFINE_\w+) (\S+)$", src, flags=re.M))
+    fields = ("eps_abs", "eps_rel", "max_iter", "rho", "polishing")
+    args = ", ".join(f"(double)mpcb_qp_solver.settings->{f}" for f in fields)
+    (tmp_path / "show.c").write_text('#include <stdio.h>\n#include "osqp.h"\n#include "mpcb_qp_workspace.h"\n'
+                                     f'int main(void) {{ printf("%.17g %.17g %.17g %.17g %.17g\\n", {args}); '
+                                     "return 0; }\n")
+    osqp = tmp_path / "osqp"
+    inc = [f"-I{d}" for d in (osqp, osqp / "inc" / "public", osqp / "inc" / "private")]
+    import subprocess
+
+    exe = tmp_path / "show"
+    res = subprocess.run([find_compiler(), "-std=c99", "-O0", *inc, "-o", str(exe), str(tmp_path / "show.c"),
+                          str(osqp / "mpcb_qp_workspace.c"), *map(str, sorted((osqp / "src").glob("*.c"))), "-lm"],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    eps_abs, eps_rel, max_iter, rho, polishing = map(float, subprocess.run([str(exe)], capture_output=True,
+                                                                           text=True).stdout.split())
+    readme = " ".join(files["README.md"].split())
+    assert f"eps_abs = {eps_abs:g}, eps_rel = {eps_rel:g} (scaled QP), at most {int(max_iter)} " \
+           f"iterations, rho = {rho:g}" in readme, readme
+    assert polishing == 0 and eps_abs == 1e-5  # the design's own settings decide
+    assert f"eps_abs = eps_rel = {float(defs['REFINE_EPS_A']):g} (at most {defs['REFINE_ITER_A']} more" in readme
+    assert f"then to {float(defs['REFINE_EPS_B']):g} (at most {defs['REFINE_ITER_B']} more)" in readme
+
+
+def test_cli_text_states_the_battery_and_fails_on_it(monkeypatch, capsys):
+    """The text output has the battery's line, and a battery that decides apart fails the verdict (exit 1)."""
+    import segctrl.export.sil as sil
+
+    bat = {"n": 500, "fallbacks_c": 37, "fallbacks_python": 36, "max_input_diff": 1e-4, "max_input_diff_beta": 1e-7,
+           "targets": {"max_input_diff": 0.05, "max_input_diff_beta": 1e-4, "fallbacks": "equal"}, "passed": False}
+    rep = {"design": "mpc_linear", "controller": "mpc_linear", "precision": "double", "compiler": "cc",
+           "text_bytes": 1, "per_scenario": {}, "targets": {"max_theta_diff": 1e-6, "max_input_diff": None},
+           "max_theta_diff": 0.0, "max_input_diff": 0.0, "replay_max_input_diff": 0.0, "step_ns_median": 1.0,
+           "python_step_ns_median": 1.0, "passed": False, "random_states": bat}
+    monkeypatch.setattr(sil, "run_sil", lambda *a, **k: rep)
+    assert main(["sil", "mpc_linear"]) == 1
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if ln.startswith("random states: 500"))
+    assert "LQR fallbacks C 37 / Python 36" in line and line.endswith("FAIL"), line

@@ -31,7 +31,8 @@ def register(sub: Any) -> None:
                     "and both step costs. Targets: double precision <= 1e-9 rad and inputs <= 1e-9; "
                     "single precision (float only, compensated sums, the encoder as its int32 count) <= 1e-4 rad; "
                     "replay_max_input_diff: the compiled controller on the Python loop's own readings; the MPCs "
-                    "(OSQP's embedded solver, casadi's SQP) <= 1e-6 rad. A "
+                    "(OSQP's embedded solver, casadi's SQP) <= 1e-6 rad, and on 500 random states inside the design's "
+                    "constraint set the same LQR fallbacks as Python and inputs within 0.05 N (1e-4 rad). A "
                     "design with a linear [estimator] runs with the design's sensors in the loop, the C step "
                     "reading them (inputs then to 1e-9 of the largest applied input); the EKF is refused (not "
                     "linear).")
@@ -75,6 +76,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {name:<5} against the Python MPC solved to 1e-10 (the QP's optimum): compiled max |dtheta| "
               f"{tight['max_theta_diff']:.3g} rad, max |du| {tight['max_input_diff']:.3g}; the design's Python MPC "
               f"{tight['python_max_theta_diff']:.3g} rad")
+    bat = rep.get("random_states")
+    if bat is not None:
+        bt = bat["targets"]
+        print(f"random states: {bat['n']} inside the constraint set (pairs from a reset): LQR fallbacks C "
+              f"{bat['fallbacks_c']} / Python {bat['fallbacks_python']} (must be equal), "
+              f"max |dF_T| {bat['max_input_diff']:.3g} N "
+              f"(<= {bt['max_input_diff']:g}), max |dbeta| {bat['max_input_diff_beta']:.3g} rad "
+              f"(<= {bt['max_input_diff_beta']:g}): {'PASS' if bat['passed'] else 'FAIL'}")
     print(f"step cost (mean per step, median of repeats): C {rep['step_ns_median']:.1f} ns, Python "
           f"{rep['python_step_ns_median']:.0f} ns (this machine)")
     return 0 if rep["passed"] else 1

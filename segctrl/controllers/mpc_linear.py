@@ -43,7 +43,7 @@ from segctrl.controllers.mpc_batch import BatchLinearMPC
 from segctrl.controllers.mpc_common import STATE_SCALE, MPCBase, MPCProblem, readonly
 from segctrl.controllers.mpc_settings import LinearMPCSettings
 
-__all__ = ["NO_BOUND", "STATE_SCALE", "LinearMPC", "LinearMPCProblem"]
+__all__ = ["NO_BOUND", "REFINE_EPS", "REPOLISH_FACTOR", "STATE_SCALE", "LinearMPC", "LinearMPCProblem"]
 
 #: OSQP's "no bound" in the QP's bound vectors (and in ``rate_scaled`` for an unlimited rate).
 NO_BOUND = 1e30
@@ -51,6 +51,10 @@ _INF = NO_BOUND
 _SOLVED, _SOLVED_INACCURATE = 1, 2  # OSQP status values
 #: A solve whose polishing failed continues to this fraction of eps_abs, eps_rel and is polished again.
 REPOLISH_FACTOR = 1e-2
+#: Where that second polish fails too, the solve continues to this tolerance (scaled QP).
+REFINE_EPS = 1e-9
+#: OSQP's status values that come with an iterate (solved, solved inaccurate, iteration limit).
+_HAS_ITERATE = (1, 2, 7)
 
 
 def _readonly_csc(M: Any) -> Any:
@@ -482,27 +486,53 @@ class LinearMPC(MPCBase):
 
     def _repolish(self, ext: Any) -> tuple[Any, NDArray[np.float64], NDArray[np.float64]]:
         """A solve whose polishing failed, continued to :data:`REPOLISH_FACTOR` times the tolerance
-        from where it stopped, and polished again; the settings restored.
+        from where it stopped, and polished again; where that polish fails too, continued to
+        :meth:`refine_tolerances`' final tolerance; the settings restored.
 
         Polishing guesses the active set from the ADMM iterate; stopped at eps with the step size
         rho adapted on an earlier QP (warm start), the guess can be wrong and OSQP then returns the
         unpolished iterate, up to ~0.2 N from the optimum. Continued a few tens of iterations, the
         active set settles and polishing returns the optimum. Counted in ``polish_failures_`` only
-        when the second polish fails too (the tighter iterate is applied then).
+        when the second polish fails too; the iterate continued to the final tolerance is applied
+        then (the one at REPOLISH_FACTOR times eps is still up to ~0.02 N from the optimum).
+
+        The step size the continuations adapt to is set back afterwards: the next solve starts from
+        the one the first solve ended with, whether or not a polish failed. The generated C, which
+        cannot polish, continues every solved QP through the same two tolerances and restores the
+        step size the same way, so both start each solve alike and decide alike (the same LQR
+        fallbacks); where the polish fails twice they apply the same iterate.
         """
         s = self.settings
         self.repolished_ += 1
-        tight = {"eps_abs": s.eps_abs * REPOLISH_FACTOR, "eps_rel": s.eps_rel * REPOLISH_FACTOR,
-                 "max_iter": int(s.max_iter)}
-        self._solver.update_settings(**tight)
+        (eps_a, iter_a), (eps_b, iter_b) = self.refine_tolerances()
+        rho = None if ext is None else float(ext.get_settings().rho)
         try:
+            self._solver.update_settings(eps_abs=eps_a, eps_rel=eps_a, max_iter=iter_a)
             info, zsol, ysol = self._run_solver(ext)
+            self.iterations_[-1] += int(info.iter)
+            if info.status_val != _SOLVED or info.status_polish != 1:
+                self.polish_failures_ += 1
+                zsol, ysol = np.array(zsol, dtype=float), np.array(ysol, dtype=float)
+                self._solver.update_settings(eps_abs=eps_b, eps_rel=eps_b, max_iter=iter_b)
+                info_b, zb, yb = self._run_solver(ext)
+                self.iterations_[-1] += int(info_b.iter)
+                if info_b.status_val in _HAS_ITERATE and np.all(np.isfinite(zb)) and np.all(np.isfinite(yb)):
+                    info, zsol, ysol = info_b, zb, yb
         finally:
             self._solver.update_settings(eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=int(s.max_iter))
-        self.iterations_[-1] += int(info.iter)
-        if info.status_val != _SOLVED or info.status_polish != 1:
-            self.polish_failures_ += 1
+            if rho is not None and float(ext.get_settings().rho) != rho:
+                ext.update_rho(rho)  # the next solve starts from the step size the first solve ended with
         return info, zsol, ysol
+
+    def refine_tolerances(self) -> tuple[tuple[float, int], tuple[float, int]]:
+        """The two continuations of a solved QP whose polish failed: ((eps, max_iter), (eps, max_iter)).
+
+        First :data:`REPOLISH_FACTOR` times the design's eps_abs (then polished again), then
+        :data:`REFINE_EPS` (or that first tolerance, if tighter); each at most the design's max_iter.
+        """
+        s = self.settings
+        eps_a = s.eps_abs * REPOLISH_FACTOR
+        return (eps_a, int(s.max_iter)), (min(REFINE_EPS, eps_a), int(s.max_iter))
 
     def _shift_primal(self, z: NDArray[np.float64], dx0: NDArray[np.float64]) -> NDArray[np.float64]:
         """The last plan moved one sample ahead; its new last stage from the LQR law."""

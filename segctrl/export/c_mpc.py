@@ -14,11 +14,23 @@ solver (embedded mode 1: the QP matrices are fixed, per step only the bounds cha
 5. the rate limit from the last applied input (none at the first sample) and the magnitude
    limits.
 
-What differs from the Python controller, by construction: OSQP's embedded solver has no
-solution polishing and keeps its step size rho fixed (adapting rho needs a new factorization,
-which embedded mode 1 does not have), so a constrained step stops at the tolerance eps_abs =
-eps_rel of the design (scaled QP) instead of being polished; the unconstrained steps are
-exact in both. ``segctrl sil`` states the input difference this gives.
+The solver decides as the Python controller's OSQP does: the design's settings (eps_abs, eps_rel,
+max_iter, rho at reset, the step size adapted every ``adaptive_rho_interval`` iterations), in
+OSQP's embedded mode 2, which refactors the KKT system when the step size adapts or a bound
+changes a constraint's type, as the library does (mode 1 keeps the setup's factorization: a fixed
+step size, which here needed ~10x the iterations and, with a tolerance of 1e-9 in place of
+polishing, fell back to the LQR on 16 of 300 random states where Python fell back on 4).
+``NAME_reset`` sets the step size back to the design's, as the Python controller's new solver at
+reset has it.
+
+What differs, by construction: OSQP's embedded code has no solution polishing. A solved QP is
+instead continued from where it stopped through the tolerances of
+:meth:`~segctrl.controllers.mpc_linear.LinearMPC.refine_tolerances` (1e-7, then 1e-9: the
+continuations the Python controller makes where its polish fails), and the step size is then
+set back to the one the first solve ended with (the Python controller sets it back after its
+continuations too), so the next solve starts alike; the fallback decision is the first solve's
+in both. The applied inputs differ by the continued iterate's distance from the polished optimum
+(~1e-4 N); ``segctrl sil`` states it, on its scenarios and on a battery of random states.
 
 Double precision only. The generated OSQP sources (folder ``osqp/``) are OSQP's own; the
 wrapper ``NAME.c`` compiles with the strict flags, OSQP's files with ``-std=c99 -O2``.
@@ -33,6 +45,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -43,32 +56,10 @@ from segctrl.export.c_parts import U_DOCS, U_FIELDS, W_DOCS, W_FIELDS, c_array, 
 from segctrl.export.common import ExportError, c_identifier
 from segctrl.export.template import render, template_text
 
-__all__ = ["MPC_W_FIELDS", "generate_mpc_c", "mpc_header", "mpc_source"]
+__all__ = ["MPC_W_FIELDS", "generate_mpc_c", "mpc_header", "mpc_source", "readme_tolerances"]
 
 MPC_W_FIELDS = (*W_FIELDS, "rider_lean")
 MPC_W_DOCS = (*W_DOCS, "measured rider lean (rad), a disturbance the target accounts for")
-#: OSQP tolerance and iteration limit of the embedded solver (scaled QP): without polishing, the
-#: design's 1e-5 leaves constrained first moves ~0.5 N from the polished optimum the Python
-#: controller applies; 1e-9 brings them to the polished solution's own accuracy.
-EMBEDDED_EPS = 1e-9
-EMBEDDED_MAX_ITER = 50000
-
-
-def embedded_rho(ctrl: Any) -> float:
-    """The fixed ADMM step size of the embedded solver: the median of the step sizes the Python
-    solver adapts to over a short constrained run (0.15 rad tilt, 10 steps, on a clone); the
-    design's rho if no step solved a QP."""
-    probe = ctrl.clone()
-    probe.reset()
-    rhos = []
-    for k in range(10):
-        probe.step(np.array([0.0, 0.0, 0.15 * (1 - k / 10), 0.0]), k * probe.dt, 0.0)
-        rho = probe.solver_rho()
-        if probe.iterations_ and probe.iterations_[-1] > 0 and rho is not None:
-            rhos.append(rho)
-    return float(np.median(rhos)) if rhos else float(ctrl.settings.rho)
-
-
 def mpc_source(n: str, what: str, includes: tuple[str, ...], defs: str, data: str, solver: str,
                solver_fields: dict[str, str], step_fields: dict[str, str]) -> str:
     """The step library ``n.c`` of an MPC: the shared skeleton (``mpc_step.c.tmpl``) around its solver.
@@ -122,16 +113,14 @@ def generate_mpc_c(ctrl: Any, name: str, *, precision: str = "double") -> dict[s
     N, m = int(pb.horizon), int(pb.n_inputs)
     nxv, nuv, nz, nc = pb.n_state_vars, pb.n_input_vars, pb.n_vars, pb.n_constraints
     settings = dict(pb.osqp_settings)
-    settings["polishing"] = False  # not in OSQP's embedded code: a tighter tolerance stands in for it
-    settings["eps_abs"] = settings["eps_rel"] = EMBEDDED_EPS
-    settings["max_iter"] = EMBEDDED_MAX_ITER
-    settings["rho"] = embedded_rho(ctrl)
+    settings["polishing"] = False  # not in OSQP's embedded code: the continuations stand in for it
+    (eps_a, iter_a), (eps_b, iter_b) = ctrl.refine_tolerances()
     prob = osqp.OSQP()
     prob.setup(sp.triu(pb.H, format="csc"), np.array(pb.q), pb.A.copy(), np.array(pb.l), np.array(pb.u),
                **settings)
     tmp = Path(tempfile.mkdtemp(prefix="segctrl-osqp-"))
     try:
-        prob.codegen(str(tmp / "osqp"), prefix=f"{n}_qp_", parameters="vectors", force_rewrite=True,
+        prob.codegen(str(tmp / "osqp"), prefix=f"{n}_qp_", parameters="matrices", force_rewrite=True,
                      include_codegen_src=True, compile=False)
         files: dict[str, str] = {}
         for path in sorted((tmp / "osqp").rglob("*")):
@@ -162,6 +151,9 @@ def generate_mpc_c(ctrl: Any, name: str, *, precision: str = "double") -> dict[s
         f"#define ACCEPT_INACCURATE {int(bool(s.accept_inaccurate))}",
         f"#define TMAX {c_literal(pb.theta_max_scaled)}", f"#define EMAX {c_literal(pb.position_error_max)}",
         f"#define DT {c_literal(pb.dt)}", f"#define BIG {c_literal(NO_BOUND)}",
+        f"#define RHO0 {c_literal(settings['rho'])}", f"#define REFINE_EPS_A {c_literal(eps_a)}",
+        f"#define REFINE_ITER_A {iter_a}", f"#define REFINE_EPS_B {c_literal(eps_b)}",
+        f"#define REFINE_ITER_B {iter_b}",
     ])
     source = mpc_source(n, "linear MPC", (f"{n}.h", "osqp.h", f"{n}_qp_workspace.h"), defs, data,
                         "mpc_linear_solver.c.tmpl", {},
@@ -169,8 +161,29 @@ def generate_mpc_c(ctrl: Any, name: str, *, precision: str = "double") -> dict[s
     files[f"{n}.h"] = _header(n, ctrl)
     files[f"{n}.c"] = source
     files["README.md"] = render("mpc_linear_README.md.tmpl", name=n, horizon=str(s.horizon), dt=f"{ctrl.dt:g}",
-                                inputs=str(s.inputs), osqp_version=_osqp_version(), eps=f"{s.eps_abs:g}")
+                                inputs=str(s.inputs), osqp_version=_osqp_version(),
+                                **readme_tolerances(settings, ctrl.refine_tolerances()))
     return files
+
+
+def readme_tolerances(settings: Mapping[str, Any],
+                      refine: tuple[tuple[float, int], tuple[float, int]]) -> dict[str, str]:
+    """The generated solver's tolerances and limits as the README states them (its placeholders).
+
+    Parameters
+    ----------
+    settings : Mapping
+        The OSQP settings the solver is generated with (the design's, polishing off).
+    refine : tuple
+        The continuations of a solved QP, ((eps, max_iter), (eps, max_iter)) (scaled QP), from
+        :meth:`~segctrl.controllers.mpc_linear.LinearMPC.refine_tolerances`.
+    """
+    (eps_a, iter_a), (eps_b, iter_b) = refine
+    return {"eps_abs": f"{settings['eps_abs']:g}", "eps_rel": f"{settings['eps_rel']:g}",
+            "max_iter": str(int(settings["max_iter"])), "rho": f"{settings['rho']:g}",
+            "rho_interval": str(int(settings["adaptive_rho_interval"])), "eps_a": f"{eps_a:g}",
+            "iter_a": str(iter_a), "eps_b": f"{eps_b:g}", "iter_b": str(iter_b),
+            "iter_total": str(int(settings["max_iter"]) + iter_a + iter_b)}
 
 
 def _header(n: str, ctrl: Any) -> str:

@@ -26,9 +26,10 @@ the compiled run's own readings against that run's inputs: 0, the same code.
 Targets (:data:`TARGETS`): double precision max_theta_diff and inputs <= 1e-9;
 single precision max_theta_diff <= 1e-4 rad (the input difference is stated; the step is the
 compensated float realization of :mod:`segctrl.export.c_float`); the linear MPC
-(:mod:`segctrl.export.c_mpc`: OSQP's embedded solver, no polishing, solved to 1e-9 instead)
-max_theta_diff <= 1e-6 rad, the input difference stated. The Python MPC polishes its solution
-(and, where a first polish fails, continues to a tighter tolerance and polishes again:
+(:mod:`segctrl.export.c_mpc`: OSQP's embedded solver with the design's settings, no polishing: a
+solved QP continued to 1e-7 and 1e-9 instead) max_theta_diff <= 1e-6 rad, the input difference
+stated. The Python MPC polishes its solution (and, where a first polish fails, continues to a
+tighter tolerance and polishes again, and where that fails too continues to 1e-9:
 :meth:`~segctrl.controllers.mpc_linear.LinearMPC._repolish`), so both apply the QP's optimum;
 ``tight_python`` states both differences against the Python MPC solved to 1e-10.
 
@@ -48,6 +49,16 @@ divided by the travel per count, checked exact).
 The nonlinear MPC (:mod:`segctrl.export.c_nmpc`: casadi's generated SQP, the same algorithm as the
 Python solver) has the MPC target; ``fallbacks`` and ``cold_retries`` per scenario count the LQR
 fallbacks and cold-start retries of both (they must agree).
+
+*Random states* (the MPCs): on the scenarios neither MPC needs its LQR fallback, so SIL also steps
+both controllers through a battery of random states and commands drawn inside the design's
+constraint set (:func:`random_state_battery`): pitch within ``theta_max``, position within
+``position_error_max`` of its reference, speed and command within +-:data:`BATTERY_SPEED` m/s,
+pitch rate within +-:data:`BATTERY_PITCH_RATE` rad/s, rider lean within +-:data:`BATTERY_LEAN` rad.
+The states come in pairs, each pair from a reset: the first step from rest (no rate limit, the
+design's OSQP step size), the second warm started from the first, with its rate limit and its
+adapted step size. Both must decide alike -- the same LQR fallbacks -- and apply inputs within
+:data:`BATTERY_TARGETS` (``"random_states"`` in the result; it is part of ``passed``).
 
 The MPCs run through ``controller.step`` on the kernel's numpy substeps
 (:class:`PythonStepPolicy`) beside its compiled step, with the rider's lean passed to both.
@@ -71,7 +82,8 @@ from segctrl.simulate.closedloop import single_run_setup
 from segctrl.simulate.kernel import LinearPolicy, Policy, run_numpy
 from segctrl.simulate.named_scenarios import named_scenarios
 
-__all__ = ["SCENARIOS", "TARGETS", "CompiledPolicy", "run_sil", "sil_scenarios"]
+__all__ = ["BATTERY_STATES", "BATTERY_TARGETS", "SCENARIOS", "TARGETS", "CompiledPolicy", "battery_states",
+           "random_state_battery", "run_sil", "sil_scenarios"]
 
 #: The report's scenarios SIL runs: our name -> the report's name.
 SCENARIOS: dict[str, str] = {"tilt": "tilt", "push": "push_step", "ride": "ride"}
@@ -81,6 +93,15 @@ TARGETS: dict[str, tuple[float, float | None]] = {"double": (1e-9, 1e-9), "singl
                                                   "mpc": (1e-6, None), "sensors": (1e-9, 1e-9)}
 #: The targets whose input bound is relative to the largest applied |input| (per channel, at least 1).
 RELATIVE_INPUT_TARGETS = ("sensors",)
+#: The random-state battery of the MPCs: its size (states, in pairs from a reset) and its bounds
+#: besides the design's own (speed and command in m/s, pitch rate in rad/s, rider lean in rad).
+BATTERY_STATES = 500
+BATTERY_SPEED = 3.0
+BATTERY_PITCH_RATE = 2.0
+BATTERY_LEAN = 0.1
+#: The battery's targets: thrust difference (N), lean-actuator difference (rad); the fallback
+#: counts must be equal.
+BATTERY_TARGETS = {"max_input_diff": 0.05, "max_input_diff_beta": 1e-4}
 
 
 class CompiledPolicy(Policy):
@@ -147,9 +168,84 @@ def _python_step_ns(controller: Any, W: NDArray[np.float64], repeats: int) -> fl
     return float(statistics.median(per))
 
 
+def battery_states(settings: Any, n: int, seed: int = 0) -> NDArray[np.float64]:
+    """n random rows [x, x_dot, theta, theta_dot, speed_command, rider_lean] inside an MPC's constraint set.
+
+    Parameters
+    ----------
+    settings : MPCSettings
+        The MPC's settings (``theta_max`` in rad, ``position_error_max`` in m).
+    n : int
+        Number of rows.
+    seed : int
+        Seed of numpy's default generator.
+
+    Returns
+    -------
+    ndarray of shape (n, 6)
+        Position (m; the position reference starts at 0), speed (m/s), pitch (rad), pitch rate
+        (rad/s), speed command (m/s), rider lean (rad), each uniform within its bound.
+    """
+    rng = np.random.default_rng(seed)
+    bounds = np.array([settings.position_error_max, BATTERY_SPEED, settings.theta_max, BATTERY_PITCH_RATE,
+                       BATTERY_SPEED, BATTERY_LEAN])
+    return rng.uniform(-1.0, 1.0, (n, 6)) * bounds
+
+
+def random_state_battery(ctrl: Any, compiled: Any, n: int = BATTERY_STATES, seed: int = 0) -> dict[str, Any]:
+    """The MPC's Python step and its compiled step on n random states, in pairs from a reset.
+
+    Parameters
+    ----------
+    ctrl : MPCBase
+        The Python MPC (reset and stepped here).
+    compiled : CompiledController
+        Its compiled library.
+    n : int
+        Number of states (an odd n is rounded up to a whole pair), >= 2.
+    seed : int
+        Seed of :func:`battery_states`.
+
+    Returns
+    -------
+    dict
+        ``n``, ``fallbacks_c``, ``fallbacks_python``, ``max_input_diff`` (F_T, N),
+        ``max_input_diff_beta`` (rad), ``differing_decisions`` (pairs whose fallback counts differ),
+        ``targets``, ``passed``, and the draw's bounds ``bounds``.
+    """
+    pairs = max(1, (int(n) + 1) // 2)
+    W = battery_states(ctrl.settings, 2 * pairs, seed)
+    dt = ctrl.dt
+    fb_py = fb_c = differ = 0
+    du = np.zeros(2)
+    for i in range(pairs):
+        rows = W[2 * i: 2 * i + 2]
+        ctrl.reset()
+        u_py = []
+        for k, row in enumerate(rows):
+            ctrl.set_rider_lean(row[5])
+            u_py.append(ctrl.step(row[:4], k * dt, row[4]))
+        u_c, _ = compiled.replay(rows)
+        f_c = int(compiled.counter("fallbacks") or 0)
+        f_py = int(ctrl.fallbacks_)
+        fb_py += f_py
+        fb_c += f_c
+        differ += int(f_py != f_c)
+        du = np.maximum(du, np.max(np.abs(u_c - np.asarray(u_py)), axis=0))
+    passed = fb_c == fb_py and du[0] <= BATTERY_TARGETS["max_input_diff"] \
+        and du[1] <= BATTERY_TARGETS["max_input_diff_beta"]
+    s = ctrl.settings
+    return {"n": 2 * pairs, "pairs_from_reset": pairs, "fallbacks_c": fb_c, "fallbacks_python": fb_py,
+            "differing_decisions": differ, "max_input_diff": float(du[0]), "max_input_diff_beta": float(du[1]),
+            "bounds": {"theta": s.theta_max, "position_error": s.position_error_max, "speed": BATTERY_SPEED,
+                       "speed_command": BATTERY_SPEED, "theta_dot": BATTERY_PITCH_RATE, "rider_lean": BATTERY_LEAN},
+            "seed": int(seed), "targets": {**BATTERY_TARGETS, "fallbacks": "equal"}, "passed": bool(passed)}
+
+
 def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, repeats: int = 21,
             python_repeats: int = 3, scenario_names: tuple[str, ...] | None = None,
-            t_end: float | None = None, compare_tight: bool = True) -> dict[str, Any]:
+            t_end: float | None = None, compare_tight: bool = True,
+            random_states: int = BATTERY_STATES) -> dict[str, Any]:
     """Generate, compile, load and run a design's controller in the loop (see the module docstring).
 
     Parameters
@@ -169,6 +265,8 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     compare_tight : bool
         For the linear MPC, also run the Python MPC solved to eps = 1e-10 (polished): the QP's
         optimum, against which ``tight_python`` states both differences.
+    random_states : int
+        Size of the MPCs' random-state battery (:func:`random_state_battery`); 0: none.
 
     Returns
     -------
@@ -259,6 +357,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         step_ns = float(statistics.median(costs))
         rows = 3000 if form is not None else (600 if ctrl.name == "mpc_linear" else 150)
         py_ns = _python_step_ns(ctrl, W[: min(len(W), rows)], python_repeats)
+        battery = random_state_battery(ctrl, compiled, random_states) if form is None and random_states > 0 else None
     finally:
         compiled.cleanup()
     radius = None if form is None or form.n_states == 0 else float(np.max(np.abs(np.linalg.eigvals(form.Ac))))
@@ -270,7 +369,8 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     du_b = max(p["max_input_diff_beta"] for p in per.values())
     du_rel = max(p["max_input_diff_relative"] for p in per.values())
     du_checked = du_rel if relative else max(du_f, du_b)
-    passed = max_theta <= theta_target and (input_target is None or du_checked <= input_target)
+    passed = max_theta <= theta_target and (input_target is None or du_checked <= input_target) \
+        and (battery is None or battery["passed"])
     return {"design": design.name, "controller": ctrl.name, "precision": precision, "compiled": True,
             "compiler": compiler, "scenarios": list(names),
             "measurement": "sensors" if sensed else "states",
@@ -283,4 +383,5 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
             "targets": {"max_theta_diff": theta_target, "max_input_diff": input_target,
                         "input_diff_relative": relative},
             "passed": bool(passed), "per_scenario": per,
-            **({"tight_python": tight_diff} if tight_diff else {})}
+            **({"tight_python": tight_diff} if tight_diff else {}),
+            **({"random_states": battery} if battery is not None else {})}
