@@ -25,7 +25,9 @@ new last stage from the LQR law), which halves the iterations against OSQP's own
 move is then exact to about 1e-9 scaled, i.e. well under 0.01 N (``benchmarks/mpc.py``
 checks it against a tightly solved reference). Where polishing fails (the active set guessed from
 an iterate stopped at eps, warm started, with a step size adapted on an earlier QP), the solve
-continues to ``REPOLISH_FACTOR`` times eps from where it stopped and is polished again.
+continues to ``REPOLISH_FACTOR`` times eps from where it stopped and is polished again, and where
+that polish fails too, continues to ``REFINE_EPS``; the step size is then set back to the one the
+first solve ended with (the generated C continues every solved QP the same way).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@ r"""C code for the linear MPC: OSQP 1.x's embedded solver (``prob.codegen``) ins
 
 The step is :meth:`segctrl.controllers.mpc_common.MPCBase.step` with
 :meth:`segctrl.controllers.mpc_linear.LinearMPC._solve`, written in C around OSQP's generated
-solver (embedded mode 1: the QP matrices are fixed, per step only the bounds change):
+solver (embedded mode 2; per step only the bounds change, and the step size as it adapts):
 
 1. the steady-state target from the speed command and the measured rider lean (the target
    map), the moving position reference clipped to ``y0 +- position_error_max``;
@@ -18,8 +18,8 @@ The solver decides as the Python controller's OSQP does: the design's settings (
 max_iter, rho at reset, the step size adapted every ``adaptive_rho_interval`` iterations), in
 OSQP's embedded mode 2, which refactors the KKT system when the step size adapts or a bound
 changes a constraint's type, as the library does (mode 1 keeps the setup's factorization: a fixed
-step size, which here needed ~10x the iterations and, with a tolerance of 1e-9 in place of
-polishing, fell back to the LQR on 16 of 300 random states where Python fell back on 4).
+step size, which, solved to 1e-9 in 50,000 iterations in place of polishing, fell back to the LQR
+on 16 of 300 random states where Python fell back on 4).
 ``NAME_reset`` sets the step size back to the design's, as the Python controller's new solver at
 reset has it.
 
