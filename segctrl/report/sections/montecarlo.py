@@ -22,18 +22,23 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from segctrl.controllers.common import plant_model
 from segctrl.design import load_design, parse_design
+from segctrl.errors import ControllerError
+from segctrl.estimation.analysis import output_feedback
 from segctrl.plant.registry import design_with_plant, plant_spec
 from segctrl.plotting.robustness import plot_failure_vs_parameter, plot_upright_fraction
 from segctrl.report.catalog import ControllerEntry, controller_entries, designs_dir
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, thrust_text
 from segctrl.robustness import run_campaign
+from segctrl.robustness.campaign import campaign_controllers
 from segctrl.robustness.executors import ExecutorError
 from segctrl.simulate.closedloop import is_batched
 
-__all__ = ["BATCHED_SAMPLE_BUDGET", "SAMPLE_BUDGETS", "STEPPED_SAMPLE_BUDGET", "campaign", "campaign_design",
-           "montecarlo_section", "prefetch_kernels", "start_campaign", "warm_kernels"]
+__all__ = ["BATCHED_SAMPLE_BUDGET", "MARGINAL", "SAMPLE_BUDGETS", "SENSOR_ESTIMATOR", "STEPPED_SAMPLE_BUDGET",
+           "campaign", "campaign_design", "montecarlo_section", "prefetch_kernels", "sensor_entries",
+           "sensor_estimator", "sensor_text", "start_campaign", "warm_kernels"]
 
 #: Monte Carlo samples of a controller stepped run by run (no linear form, no batch policy: e.g.
 #: the nonlinear MPC with IPOPT) when ``nonlinear_samples`` is not given: what the default
@@ -51,6 +56,11 @@ BATCHED_SAMPLE_BUDGET = 1000
 #: the batched budget too. Kept as its own entry so that a slower controller of this kind can be
 #: given a smaller fixed count (a count, not a time limit: the results do not depend on the machine).
 SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": BATCHED_SAMPLE_BUDGET}
+#: The estimator a state-feedback controller of the report also runs on in the Monte Carlo, on the
+#: campaign design's sensors (its ``[sensors]``; the default set without one: gyro with bias,
+#: accelerometer on the pitching body, 90-count encoders), unless the controller's design names
+#: another in its ``[estimator]`` table: the shipped estimator (``designs/lqg.toml``).
+SENSOR_ESTIMATOR = "kalman"
 
 
 def _batched(controller: Any) -> bool:
@@ -82,9 +92,75 @@ def _choice(e: ControllerEntry) -> Any:
     return None
 
 
-def _campaign_groups(ctx: ReportContext) -> tuple[Any, dict[str, Any], list[tuple[list[ControllerEntry], int]]]:
-    """The campaign design, the result skeleton, and the (entries, samples) groups: linear, then the
-    batched and the stepped controllers without a linear form."""
+def sensor_estimator(e: ControllerEntry) -> str:
+    """The estimator ``e`` runs on in its loop on the sensors: its design's ``[estimator]`` type, else
+    :data:`SENSOR_ESTIMATOR`."""
+    spec = e.design.section("estimator") if e.design is not None else None
+    return str(spec.type) if spec is not None and spec.type != "none" else SENSOR_ESTIMATOR
+
+
+def _sensor_entries(ctx: ReportContext, design: Any) -> list[ControllerEntry]:
+    entries = [e for e in controller_entries(ctx) if e.ok and _choice(e) is not None]
+    out = []
+    for e in entries:
+        ctrl = e.controller
+        if e.type == "open_loop" or ctrl.sensors() is not None or ctrl.linear_form() is None:
+            continue  # no feedback, already on its sensors, or no linear form (its loop would be stepped)
+        est = sensor_estimator(e)
+        try:  # the loop of ``segctrl montecarlo --estimator``: the campaign's sensors and [estimator]
+            ((_, loop),) = campaign_controllers(design, [_choice(e)], [est])
+        except ControllerError:  # e.g. a controller that does not feed back every estimated state
+            continue
+        if loop.linear_form() is None:
+            continue
+        out.append(ControllerEntry(f"{e.key}+{est}", f"{e.label} + {est}", e.design, loop, e.params,
+                                   from_object=True, model=e.model, plant=e.plant))
+    return out
+
+
+def sensor_entries(ctx: ReportContext) -> list[ControllerEntry]:
+    """Each linear state-feedback controller of the report on the sensors through its estimator
+    (:func:`sensor_estimator`), keyed ``<key>+<estimator>`` (the labels of ``segctrl montecarlo
+    --estimator``), built once per build; the Monte Carlo runs them on all its samples in the batch
+    kernel beside the controllers on the true state."""
+    def build() -> list[ControllerEntry]:
+        try:
+            design = _campaign_groups(ctx, sensors=False)[0]
+        except SectionUnavailable:
+            return []
+        return _sensor_entries(ctx, design)
+    return ctx.cached("montecarlo:sensor_entries", build)
+
+
+#: How far past |z| = 1 a closed-loop pole still counts as on the unit circle (an integrator: a marginal
+#: loop, whose margins are listed, not an unstable one).
+MARGINAL = 1e-9
+
+
+def _on_sensors(entries: list[ControllerEntry]) -> dict[str, Any]:
+    """Per loop on the sensors: the controller it is built on, the estimator, and the output-feedback
+    loop's stability (spectral radius) and margins at each driven plant input
+    (:func:`segctrl.estimation.analysis.output_feedback`); an unstable loop lists no margins."""
+    out = {}
+    for e in entries:
+        model, _ = plant_model(e.params)
+        of = output_feedback(e.controller, model, e.params)
+        rho = max((math.hypot(p["re"], p["im"]) for p in of["closed_loop_poles"]), default=0.0)
+        margins = {name: {k: m.get(k) for k in ("gain_margin_lower_db", "gain_margin_upper_db", "phase_margin_deg",
+                                                 "delay_margin_s")} | {"disk_alpha": m["disk_margin"]["alpha"]}
+                   for name, m in of["margins"].items()} if rho <= 1.0 + MARGINAL else {}
+        base, _, est = e.key.rpartition("+")
+        out[e.key] = {"controller": base, "estimator": est, "stable": bool(of["stable"]),
+                      "marginal": bool(not of["stable"] and rho <= 1.0 + MARGINAL),
+                      "spectral_radius": float(rho), "margins": margins}
+    return out
+
+
+def _campaign_groups(ctx: ReportContext, *, sensors: bool = True) -> tuple[
+        Any, dict[str, Any], list[tuple[list[ControllerEntry], int]]]:
+    """The campaign design, the result skeleton, and the (entries, samples) groups: linear (with the
+    loops on the sensors, :func:`sensor_entries`, unless ``sensors`` is False), then the batched and
+    the stepped controllers without a linear form."""
     design = campaign_design(ctx)
     n = ctx.options.samples
     if n < 1:
@@ -94,6 +170,8 @@ def _campaign_groups(ctx: ReportContext) -> tuple[Any, dict[str, Any], list[tupl
         # design text, so the plant is written into it.
         design = design_with_plant(replace(design, sections={**design.sections, "plant": ctx.plant_spec}))
     entries = [e for e in controller_entries(ctx) if e.ok and _choice(e) is not None]
+    if sensors:
+        entries += sensor_entries(ctx)
     linear = [e for e in entries if e.controller.linear_form() is not None]
     nonlinear = [e for e in entries if e.controller.linear_form() is None]
     # a budget of its own only where the engine batches the controller (an IPOPT nonlinear MPC
@@ -157,6 +235,7 @@ def _campaign(ctx: ReportContext, *, defer: bool = False) -> Any:
     design, out, ((linear, n), *others) = _campaign_groups(ctx)
     if linear:
         _run_group(ctx, design, out, linear, n, False, None)
+    out["on_sensors"] = _on_sensors(sensor_entries(ctx))
 
     def rest() -> dict[str, Any]:
         resume = bool(linear)
@@ -276,6 +355,7 @@ def montecarlo_section(ctx: ReportContext) -> Section:
                   rows, caption="Upright fraction, and the fraction of runs whose whole verdict is ok (upright, no "
                                 "runaway beyond the top speed, tracking a speed command where one is given), each "
                                 "with its Wilson 95 % interval, on the same samples"))
+    _sensors_table(sec, mc)
     sec.add(ctx.figure(plot_upright_fraction(names, frac, ci, samples=counts,
                                              title="Upright fraction per controller"),
                        "mc_upright", "Upright fraction per controller with its 95 % Wilson interval"))
@@ -309,6 +389,57 @@ def montecarlo_section(ctx: ReportContext) -> Section:
             "upright": s["upright"], "ok_fraction": s.get("ok_fraction"), "ok_ci95": s.get("ok_ci95")}
         for k, s in mc["controllers"].items()}
     return sec
+
+
+def sensor_text(mc: dict[str, Any], key: str) -> str | None:
+    """How the controller ``key`` fares on its sensors, in words (None: no loop on the sensors of it)."""
+    for sk, info in (mc.get("on_sensors") or {}).items():
+        if info["controller"] != key or sk not in mc["controllers"]:
+            continue
+        s, full = mc["controllers"][sk], mc["controllers"].get(key, {})
+        what = "ok" if s.get("ok_fraction") is not None else "upright"
+        frac = s.get("ok_fraction") if what == "ok" else s["upright_fraction"]
+        ref = full.get("ok_fraction") if what == "ok" else full.get("upright_fraction")
+        text = (f"on its sensors through the {info['estimator']} filter, {100 * frac:.1f} % {what} of the same "
+                f"{s['samples']} samples" + (f" (against {100 * ref:.1f} % on the true state)" if ref is not None
+                                            else ""))
+        if info.get("marginal"):
+            text += ", its linear loop on the sensors marginal (a pole on the unit circle)"
+        elif not info["stable"]:
+            return text + (f", and the linear loop on the sensors is unstable (spectral radius "
+                           f"{info['spectral_radius']:.4g})")
+        m = next(iter(info["margins"].values()), None)
+        if m is None or m.get("phase_margin_deg") is None:
+            return text
+        return text + (f", margins on the sensors {m['gain_margin_lower_db']:.2f}/+{m['gain_margin_upper_db']:.2f} "
+                       f"dB, {m['phase_margin_deg']:.1f} deg, delay {1000 * m['delay_margin_s']:.0f} ms")
+    return None
+
+
+def _sensors_table(sec: Section, mc: dict[str, Any]) -> None:
+    """The table of each state-feedback controller on the true state and on its sensors."""
+    rows = []
+    for sk, info in (mc.get("on_sensors") or {}).items():
+        s, full = mc["controllers"].get(sk), mc["controllers"].get(info["controller"])
+        if s is None or full is None:
+            continue
+        name, m = next(iter(info["margins"].items()), (None, {}))
+        rows.append([mc["labels"].get(sk, sk), s["samples"], full.get("ok_fraction"), s.get("ok_fraction"),
+                     full["upright_fraction"], s["upright_fraction"],
+                     "yes" if info["stable"] else "marginal: a pole at |z| = 1" if info.get("marginal") else
+                     f"no: UNSTABLE, spectral radius {info['spectral_radius']:.4g}",
+                     name, m.get("gain_margin_lower_db"), m.get("gain_margin_upper_db"), m.get("phase_margin_deg"),
+                     m.get("delay_margin_s"), m.get("disk_alpha")])
+    if not rows:
+        return
+    sec.add(Table(["loop on the sensors", "samples", "ok (true state)", "ok (sensors)", "upright (true state)",
+                   "upright (sensors)", "linear loop stable", "broken at", "GM down (dB)", "GM up (dB)", "PM (deg)",
+                   "delay margin (s)", "disk alpha"], rows,
+                  caption="Each linear state-feedback controller on the true state plus noise (the table above) and "
+                          "on what the transporter measures (gyro with bias, accelerometer on the pitching body, "
+                          "90-count encoders) through its estimator, on the same samples (the loops of segctrl "
+                          "montecarlo --estimator, labelled CONTROLLER+ESTIMATOR); margins of the loop on the sensors "
+                          "at the plant input, none for an unstable loop"))
 
 
 def _spec_text(v: Any) -> str:

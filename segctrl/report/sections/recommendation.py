@@ -21,7 +21,7 @@ from segctrl.plotting.recommendation import plot_recommendation
 from segctrl.report.catalog import controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable, thrust_text
-from segctrl.report.sections.montecarlo import campaign
+from segctrl.report.sections.montecarlo import campaign, sensor_text
 from segctrl.report.sections.recovery import CRITERION, CRITERION_DEFAULT, recovery
 from segctrl.report.sections.responses import controller_runs, run_verdict
 
@@ -102,6 +102,7 @@ def recommendation_rows(ctx: ReportContext) -> list[dict[str, Any]]:
         else:
             row.update(upright_fraction=None, upright_fraction_ci=None, mc_samples=0,
                        mc_missing=mc_reason or "not in the campaign", ok_fraction=None, ok_fraction_ci=None)
+        row["on_sensors"] = sensor_text(mc, e.key) if mc else None  # the loop a user builds: on its sensors
         rows.append(row)
     return rows
 
@@ -154,6 +155,11 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
                         f"{r['ride_max_speed']:.2f} m/s{where}" + (f", tracking error {rms:.2f} m/s RMS"
                                                                   if rms is not None else "")
                         + f"); it {r['capability']}.")
+    sensed = [r for r in fb if r.get("on_sensors")]
+    if sensed:  # what a user builds: the same controllers on what the transporter measures
+        out.append("The rankings below feed back the true state plus noise; on the sensors the transporter has "
+                   "(gyro with bias, accelerometer on the pitching body, 90-count encoders): "
+                   + "; ".join(f"{r['label']} {r['on_sensors']}" for r in sensed) + ".")
     with_mc = [r for r in fb if r.get("upright_fraction") is not None]
     if with_mc:
         groups = {g: [r for r in with_mc if actuator_set(r) == g] for g in ACTUATOR_SETS}
