@@ -67,7 +67,7 @@ def test_the_page_and_the_recommendation_say_how_each_fares_on_its_sensors(summa
     assert "on the sensors the transporter has" in words
     for key in ("lqr", "lqi"):
         text = rec["controllers"][key]["on_sensors"]
-        assert text.startswith("on its sensors through the kalman filter") and "% " in text
+        assert text.startswith("on its sensors through the Kalman filter") and "% " in text
         assert text in words
     assert rec["controllers"]["open_loop"]["on_sensors"] is None
 

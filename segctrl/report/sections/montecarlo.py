@@ -132,6 +132,9 @@ def sensor_entries(ctx: ReportContext) -> list[ControllerEntry]:
     return ctx.cached("montecarlo:sensor_entries", build)
 
 
+#: An estimator's name in the report's sentences.
+ESTIMATOR_WORDS = {"kalman": "Kalman filter", "complementary": "complementary filter",
+                   "first_order": "first-order filter", "ekf": "EKF"}
 #: How far past |z| = 1 a closed-loop pole still counts as on the unit circle (an integrator: a marginal
 #: loop, whose margins are listed, not an unstable one).
 MARGINAL = 1e-9
@@ -400,7 +403,8 @@ def sensor_text(mc: dict[str, Any], key: str) -> str | None:
         what = "ok" if s.get("ok_fraction") is not None else "upright"
         frac = s.get("ok_fraction") if what == "ok" else s["upright_fraction"]
         ref = full.get("ok_fraction") if what == "ok" else full.get("upright_fraction")
-        text = (f"on its sensors through the {info['estimator']} filter, {100 * frac:.1f} % {what} of the same "
+        est = ESTIMATOR_WORDS.get(info["estimator"], info["estimator"])
+        text = (f"on its sensors through the {est}, {100 * frac:.1f} % {what} of the same "
                 f"{s['samples']} samples" + (f" (against {100 * ref:.1f} % on the true state)" if ref is not None
                                             else ""))
         if info.get("marginal"):
