@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from segctrl.controllers.base import Controller, DiscreteLinearForm
 from segctrl.errors import ControllerError
 from segctrl.estimation.base import Estimator
+from segctrl.estimation.batch import EstimatedPolicy
 from segctrl.sensors.model import SensorSet
 
 __all__ = ["OutputFeedback"]
@@ -82,6 +83,15 @@ class OutputFeedback(Controller):
 
     def linear_form(self) -> DiscreteLinearForm | None:
         return self.form_
+
+    def batch_policy(self) -> Any:
+        """Without a linear form: the inner controller's batch policy (the MPCs') on a linear
+        estimator's estimates (:class:`~segctrl.estimation.batch.EstimatedPolicy`); None when either
+        has none (the EKF), and the engine steps the runs one by one."""
+        if self.form_ is not None:
+            return None
+        inner, est = self.controller.batch_policy(), self.estimator.linear_form()
+        return None if inner is None or est is None else EstimatedPolicy(inner, est, self.limits_.upper)
 
     def design_extras(self, *, closed_loop: Any = None) -> dict[str, Any]:
         return self.controller.design_extras(closed_loop=closed_loop)

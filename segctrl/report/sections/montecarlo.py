@@ -104,14 +104,15 @@ def _sensor_entries(ctx: ReportContext, design: Any) -> list[ControllerEntry]:
     out = []
     for e in entries:
         ctrl = e.controller
-        if e.type == "open_loop" or ctrl.sensors() is not None or ctrl.linear_form() is None:
-            continue  # no feedback, already on its sensors, or no linear form (its loop would be stepped)
+        if e.type == "open_loop" or ctrl.sensors() is not None or (ctrl.linear_form() is None
+                                                                     and not _batched(ctrl)):
+            continue  # no feedback, already on its sensors, or stepped run by run (its loop would be too)
         est = sensor_estimator(e)
         try:  # the loop of ``segctrl montecarlo --estimator``: the campaign's sensors and [estimator]
             ((_, loop),) = campaign_controllers(design, [_choice(e)], [est])
         except ControllerError:  # e.g. a controller that does not feed back every estimated state
             continue
-        if loop.linear_form() is None:
+        if loop.linear_form() is None and not _batched(loop):
             continue
         out.append(ControllerEntry(f"{e.key}+{est}", f"{e.label} + {est}", e.design, loop, e.params,
                                    from_object=True, model=e.model, plant=e.plant))
@@ -144,15 +145,19 @@ def _on_sensors(entries: list[ControllerEntry]) -> dict[str, Any]:
     """Per loop on the sensors: the controller it is built on, the estimator, and the output-feedback
     loop's stability (spectral radius) and margins at each driven plant input
     (:func:`segctrl.estimation.analysis.output_feedback`); an unstable loop lists no margins."""
-    out = {}
+    out: dict[str, Any] = {}
     for e in entries:
+        base, _, est = e.key.rpartition("+")
+        if e.controller.linear_form() is None:  # an MPC on the estimator: no linear loop to analyse
+            out[e.key] = {"controller": base, "estimator": est, "stable": None, "marginal": False,
+                          "spectral_radius": None, "margins": {}}
+            continue
         model, _ = plant_model(e.params)
         of = output_feedback(e.controller, model, e.params)
         rho = max((math.hypot(p["re"], p["im"]) for p in of["closed_loop_poles"]), default=0.0)
         margins = {name: {k: m.get(k) for k in ("gain_margin_lower_db", "gain_margin_upper_db", "phase_margin_deg",
                                                  "delay_margin_s")} | {"disk_alpha": m["disk_margin"]["alpha"]}
                    for name, m in of["margins"].items()} if rho <= 1.0 + MARGINAL else {}
-        base, _, est = e.key.rpartition("+")
         out[e.key] = {"controller": base, "estimator": est, "stable": bool(of["stable"]),
                       "marginal": bool(not of["stable"] and rho <= 1.0 + MARGINAL),
                       "spectral_radius": float(rho), "margins": margins}
@@ -407,6 +412,8 @@ def sensor_text(mc: dict[str, Any], key: str) -> str | None:
         text = (f"on its sensors through the {est}, {100 * frac:.1f} % {what} of the same "
                 f"{s['samples']} samples" + (f" (against {100 * ref:.1f} % on the true state)" if ref is not None
                                             else ""))
+        if info["stable"] is None:
+            return text
         if info.get("marginal"):
             text += ", its linear loop on the sensors marginal (a pole on the unit circle)"
         elif not info["stable"]:
@@ -428,10 +435,11 @@ def _sensors_table(sec: Section, mc: dict[str, Any]) -> None:
         if s is None or full is None:
             continue
         name, m = next(iter(info["margins"].items()), (None, {}))
+        stable = ("no linear form" if info["stable"] is None else "yes" if info["stable"] else
+                  "marginal: a pole at |z| = 1" if info.get("marginal") else
+                  f"no: UNSTABLE, spectral radius {info['spectral_radius']:.4g}")
         rows.append([mc["labels"].get(sk, sk), s["samples"], full.get("ok_fraction"), s.get("ok_fraction"),
-                     full["upright_fraction"], s["upright_fraction"],
-                     "yes" if info["stable"] else "marginal: a pole at |z| = 1" if info.get("marginal") else
-                     f"no: UNSTABLE, spectral radius {info['spectral_radius']:.4g}",
+                     full["upright_fraction"], s["upright_fraction"], stable,
                      name, m.get("gain_margin_lower_db"), m.get("gain_margin_upper_db"), m.get("phase_margin_deg"),
                      m.get("delay_margin_s"), m.get("disk_alpha")])
     if not rows:
