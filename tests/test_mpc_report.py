@@ -55,7 +55,7 @@ def test_the_batched_mpc_has_its_own_budget(tmp_path, monkeypatch):
                                  "mpc_nonlinear": 1, "mpc_nonlinear+kalman": 1}
     assert sorted(mc["budget_limited"]) == ["mpc_linear", "mpc_linear+kalman", "mpc_nonlinear",
                                             "mpc_nonlinear+kalman"]
-    assert "linear MPC the first 2 of the same samples (what the report" in html
+    assert "linear MPC [F_T+beta] the first 2 of the same samples (what the report" in html
 
 
 def test_explicit_nonlinear_samples_set_both_mpcs(tmp_path):
