@@ -120,10 +120,10 @@ def _sensor_entries(ctx: ReportContext, design: Any) -> list[ControllerEntry]:
 
 
 def sensor_entries(ctx: ReportContext) -> list[ControllerEntry]:
-    """Each linear state-feedback controller of the report on the sensors through its estimator
-    (:func:`sensor_estimator`), keyed ``<key>+<estimator>`` (the labels of ``segctrl montecarlo
-    --estimator``), built once per build; the Monte Carlo runs them on all its samples in the batch
-    kernel beside the controllers on the true state."""
+    """Each state-feedback controller of the report the engine batches (a linear form, or a batch
+    policy: the MPCs) on the sensors through its estimator (:func:`sensor_estimator`), keyed
+    ``<key>+<estimator>`` (the labels of ``segctrl montecarlo --estimator``), built once per build;
+    the Monte Carlo runs them on the same samples, within the same budgets, as on the true state."""
     def build() -> list[ControllerEntry]:
         try:
             design = _campaign_groups(ctx, sensors=False)[0]
@@ -447,11 +447,11 @@ def _sensors_table(sec: Section, mc: dict[str, Any]) -> None:
     sec.add(Table(["loop on the sensors", "samples", "ok (true state)", "ok (sensors)", "upright (true state)",
                    "upright (sensors)", "linear loop stable", "broken at", "GM down (dB)", "GM up (dB)", "PM (deg)",
                    "delay margin (s)", "disk alpha"], rows,
-                  caption="Each linear state-feedback controller on the true state plus noise (the table above) and "
+                  caption="Each state-feedback controller on the true state plus noise (the table above) and "
                           "on what the transporter measures (gyro with bias, accelerometer on the pitching body, "
                           "90-count encoders) through its estimator, on the same samples (the loops of segctrl "
                           "montecarlo --estimator, labelled CONTROLLER+ESTIMATOR); margins of the loop on the sensors "
-                          "at the plant input, none for an unstable loop"))
+                          "at the plant input, none for an unstable loop or one without a linear form (the MPCs)"))
 
 
 def _spec_text(v: Any) -> str:
