@@ -25,10 +25,9 @@ def test_nonlinear_samples_default_to_samples_within_the_budget(tmp_path, monkey
     monkeypatch.setitem(montecarlo.SAMPLE_BUDGETS, "mpc_nonlinear", 1)
     mc, html = _montecarlo(tmp_path, samples=3)
     assert ReportOptions().nonlinear_samples is None
-    assert mc["samples_run"] == {"lqr": 3, "lqr+kalman": 3, "mpc_linear": 3, "mpc_linear+kalman": 3,
-                                 "mpc_nonlinear": 1, "mpc_nonlinear+kalman": 1}
+    assert mc["samples_run"] == {"lqr": 3, "lqr+kalman": 3, "mpc_linear": 3, "mpc_nonlinear": 1}
     assert {k: v["samples"] for k, v in mc["controllers"].items()} == mc["samples_run"]
-    assert sorted(mc["budget_limited"]) == ["mpc_nonlinear", "mpc_nonlinear+kalman"]
+    assert mc["budget_limited"] == ["mpc_nonlinear"]
     assert "the first 1 of the same samples (what the report" in html
 
 
@@ -40,8 +39,7 @@ def test_the_default_report_runs_every_sample_of_both_mpcs(tmp_path):
     assert n == 1000
     assert montecarlo.BATCHED_SAMPLE_BUDGET >= n and montecarlo.SAMPLE_BUDGETS["mpc_nonlinear"] >= n
     mc, _ = _montecarlo(tmp_path, samples=3)
-    assert mc["samples_run"] == {"lqr": 3, "lqr+kalman": 3, "mpc_linear": 3, "mpc_linear+kalman": 3,
-                                 "mpc_nonlinear": 3, "mpc_nonlinear+kalman": 3}
+    assert mc["samples_run"] == {"lqr": 3, "lqr+kalman": 3, "mpc_linear": 3, "mpc_nonlinear": 3}
     assert mc["budget_limited"] == []
 
 
@@ -51,16 +49,13 @@ def test_the_batched_mpc_has_its_own_budget(tmp_path, monkeypatch):
     monkeypatch.setitem(montecarlo.SAMPLE_BUDGETS, "mpc_nonlinear", 1)
     monkeypatch.setattr(montecarlo, "BATCHED_SAMPLE_BUDGET", 2)
     mc, html = _montecarlo(tmp_path, samples=3)
-    assert mc["samples_run"] == {"lqr": 3, "lqr+kalman": 3, "mpc_linear": 2, "mpc_linear+kalman": 2,
-                                 "mpc_nonlinear": 1, "mpc_nonlinear+kalman": 1}
-    assert sorted(mc["budget_limited"]) == ["mpc_linear", "mpc_linear+kalman", "mpc_nonlinear",
-                                            "mpc_nonlinear+kalman"]
+    assert mc["samples_run"] == {"lqr": 3, "lqr+kalman": 3, "mpc_linear": 2, "mpc_nonlinear": 1}
+    assert sorted(mc["budget_limited"]) == ["mpc_linear", "mpc_nonlinear"]
     assert "linear MPC [F_T+beta] the first 2 of the same samples (what the report" in html
 
 
 def test_explicit_nonlinear_samples_set_both_mpcs(tmp_path):
     mc, html = _montecarlo(tmp_path, samples=3, nonlinear_samples=2)
-    assert mc["samples_run"] == {"lqr": 3, "lqr+kalman": 3, "mpc_linear": 2, "mpc_linear+kalman": 2,
-                                 "mpc_nonlinear": 2, "mpc_nonlinear+kalman": 2}
+    assert mc["samples_run"] == {"lqr": 3, "lqr+kalman": 3, "mpc_linear": 2, "mpc_nonlinear": 2}
     assert mc["budget_limited"] == []
     assert "the first 2 of the same samples (--nonlinear-samples)" in html

@@ -104,15 +104,16 @@ def _sensor_entries(ctx: ReportContext, design: Any) -> list[ControllerEntry]:
     out = []
     for e in entries:
         ctrl = e.controller
-        if e.type == "open_loop" or ctrl.sensors() is not None or (ctrl.linear_form() is None
-                                                                     and not _batched(ctrl)):
-            continue  # no feedback, already on its sensors, or stepped run by run (its loop would be too)
+        if e.type == "open_loop" or ctrl.sensors() is not None or ctrl.linear_form() is None:
+            # no feedback, already on its sensors, or no linear form: an MPC on the estimate runs batched
+            # (EstimatedPolicy), but the nonlinear MPC's 1,000 runs on it exceed the report's budget
+            continue
         est = sensor_estimator(e)
         try:  # the loop of ``segctrl montecarlo --estimator``: the campaign's sensors and [estimator]
             ((_, loop),) = campaign_controllers(design, [_choice(e)], [est])
         except ControllerError:  # e.g. a controller that does not feed back every estimated state
             continue
-        if loop.linear_form() is None and not _batched(loop):
+        if loop.linear_form() is None:
             continue
         out.append(ControllerEntry(f"{e.key}+{est}", f"{e.label} + {est}", e.design, loop, e.params,
                                    from_object=True, model=e.model, plant=e.plant))
@@ -120,10 +121,13 @@ def _sensor_entries(ctx: ReportContext, design: Any) -> list[ControllerEntry]:
 
 
 def sensor_entries(ctx: ReportContext) -> list[ControllerEntry]:
-    """Each state-feedback controller of the report the engine batches (a linear form, or a batch
-    policy: the MPCs) on the sensors through its estimator (:func:`sensor_estimator`), keyed
-    ``<key>+<estimator>`` (the labels of ``segctrl montecarlo --estimator``), built once per build;
-    the Monte Carlo runs them on the same samples, within the same budgets, as on the true state."""
+    """Each linear state-feedback controller of the report on the sensors through its estimator
+    (:func:`sensor_estimator`), keyed ``<key>+<estimator>`` (the labels of ``segctrl montecarlo
+    --estimator``), built once per build; the Monte Carlo runs them on all its samples in the batch
+    kernel beside the controllers on the true state. The MPCs are left out: on an estimator they
+    run batched (:class:`~segctrl.estimation.batch.EstimatedPolicy`), but the nonlinear MPC's
+    1,000 runs on the estimate take minutes of CPU (its casadi SQP wherever a bound binds), past the
+    report's 60-s budget."""
     def build() -> list[ControllerEntry]:
         try:
             design = _campaign_groups(ctx, sensors=False)[0]
@@ -447,7 +451,7 @@ def _sensors_table(sec: Section, mc: dict[str, Any]) -> None:
     sec.add(Table(["loop on the sensors", "samples", "ok (true state)", "ok (sensors)", "upright (true state)",
                    "upright (sensors)", "linear loop stable", "broken at", "GM down (dB)", "GM up (dB)", "PM (deg)",
                    "delay margin (s)", "disk alpha"], rows,
-                  caption="Each state-feedback controller on the true state plus noise (the table above) and "
+                  caption="Each linear state-feedback controller on the true state plus noise (the table above) and "
                           "on what the transporter measures (gyro with bias, accelerometer on the pitching body, "
                           "90-count encoders) through its estimator, on the same samples (the loops of segctrl "
                           "montecarlo --estimator, labelled CONTROLLER+ESTIMATOR); margins of the loop on the sensors "
