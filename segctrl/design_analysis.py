@@ -5,7 +5,9 @@ and analyses the sampled loop (plant ZOH at the controller's dt): the closed-loo
 regulated loop's (the unregulated position or speed left out), the loop margins at each
 driven plant input (gain dB, phase deg, disk, delay s; with the analysed pure delay of
 ``[analysis] delay``), and with an ``[estimator]`` the output-feedback loop on the sensors
-(:func:`segctrl.estimation.analysis.output_feedback`). A controller without a linear form
+(:func:`segctrl.estimation.analysis.output_feedback`, with the same delay). The loop that will
+be built (the one on the sensors when there are sensors) is judged against the design's margin
+floor (:mod:`segctrl.analysis.floor`): :attr:`DesignAnalysis.warnings`. A controller without a linear form
 (the MPCs) reports what its :meth:`~segctrl.controllers.base.Controller.design_extras` measures
 instead (local poles, solve times of a short run).
 
@@ -16,13 +18,14 @@ The result is a frozen :class:`DesignAnalysis`; :meth:`DesignAnalysis.to_json` i
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.analysis import closed_loop_poles, input_loop, loop_margins
+from segctrl.analysis.floor import MarginFloor
 from segctrl.analysis.settings import analysis_settings
 from segctrl.controllers.common import driven_inputs, regulated_loop
 from segctrl.controllers.registry import controller_from_design
@@ -103,6 +106,9 @@ class DesignAnalysis:
         (:func:`segctrl.estimation.analysis.output_feedback`), when there is one.
     extras : dict
         For a controller without a linear form: its ``design_extras`` (local poles, solve times).
+    floor : MarginFloor
+        The margin floor of the design's ``[analysis]`` (default MIL-F-9490D's,
+        :mod:`segctrl.analysis.floor`); :attr:`warnings` judges the loop that will be built.
     """
 
     design: str
@@ -120,6 +126,27 @@ class DesignAnalysis:
     regulated_loop_poles: NDArray[np.complex128] = field(default_factory=lambda: np.zeros(0, dtype=complex))
     output_feedback: Mapping[str, Any] | None = None
     extras: Mapping[str, Any] = field(default_factory=dict)
+    floor: MarginFloor = MarginFloor()
+
+    @property
+    def judged_loop(self) -> str | None:
+        """The loop the floor judges: the output feedback on the sensors when the design has them,
+        else the state feedback (None: no linear form or no feedback, nothing to judge)."""
+        if self.output_feedback is not None:
+            return "output feedback on the sensors"
+        return "state feedback" if self.linear and self.margins is not None else None
+
+    @property
+    def warnings(self) -> list[str]:
+        """Where the judged loop falls below the margin floor (:meth:`MarginFloor.judge`), one line each."""
+        if self.judged_loop is None:
+            return []
+        per = self.output_feedback["margins"] if self.output_feedback is not None else self.margins["per_input"]
+        return self.floor.judge(per, self.dt, self.judged_loop)
+
+    def with_output_feedback(self, output_feedback: Mapping[str, Any] | None) -> DesignAnalysis:
+        """The same analysis with the loop on the sensors given (e.g. computed apart by the studio)."""
+        return replace(self, output_feedback=output_feedback)
 
     @property
     def stable(self) -> bool | None:
@@ -153,6 +180,8 @@ class DesignAnalysis:
         if not self.linear:
             out.update(closed_loop_poles=[], stable=None, margins=None, linear=False)
             out.update(self.extras)
+            out["margin_floor"] = {**self.floor.to_dict(), "judged_loop": None}
+            out["warnings"] = self.warnings
             return out
         poles = self.closed_loop_poles
         out.update(linear=True, closed_loop_poles=complex_list_json(poles),
@@ -165,6 +194,8 @@ class DesignAnalysis:
             out["note"] = self.note
         if self.output_feedback is not None:
             out["output_feedback"] = self.output_feedback
+        out["margin_floor"] = {**self.floor.to_dict(), "judged_loop": self.judged_loop}
+        out["warnings"] = self.warnings
         return out
 
 
@@ -179,7 +210,7 @@ def _margins(plant: Any, form: Any, names: list[str], delay: float = 0.0) -> dic
     if not names:
         return None
     per = {name: loop_margins(input_loop(plant, form, name, **({"delay": delay} if delay else {})),
-                              discrete_dt=form.dt).to_dict() for name in names}
+                              discrete_dt=form.dt, delay_in_loop=delay).judged_dict() for name in names}
     first = per[names[0]]
     return {**first, "input": names[0], "per_input": per}
 
@@ -222,7 +253,7 @@ def analyze_design(design: Any, delay: float | None = None, controller: Any = No
     limits = {"thrust_max": ctrl.limits_.thrust_max, "beta_max": ctrl.limits_.beta_max,
               "thrust_rate_max": ctrl.limits_.thrust_rate_max, "beta_rate_max": ctrl.limits_.beta_rate_max}
     head = {"design": design.name, "controller": ctrl.name, "dt": ctrl.dt, "gains": summary.get("gains", {}),
-            "limits": limits, "delays": _delays(design, delay, ctrl.dt)}
+            "limits": limits, "delays": _delays(design, delay, ctrl.dt), "floor": analysis_settings(design).floor}
     form = ctrl.linear_form()
     if form is None:
         # e.g. the MPCs: local poles, solve times of a short run (run by the engine, handed down)
@@ -240,7 +271,7 @@ def analyze_design(design: Any, delay: float | None = None, controller: Any = No
     if estimator is not None or design.section("estimator") is not None:
         loop = loop_from_design(design, estimator)
         if loop.sensors() is not None and loop.linear_form() is not None:
-            of = output_feedback(loop, plant, design.params)
+            of = output_feedback(loop, plant, design.params, head["delays"].analysis_delay_s)
     return DesignAnalysis(**head, summary=summary, linear=True, closed_loop_poles=poles, feedback_inputs=names,
                           margins=margins, unregulated_states=list(dropped),
                           regulated_loop_poles=_largest_first(np.linalg.eigvals(reg)), output_feedback=of)

@@ -44,7 +44,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -395,7 +395,11 @@ class MarginsResult:
         Strict stability of every closed-loop pole, hidden ones included.
     dt : float or None
     delay_s : float
-        The pure delay (s) analysed in series with L (0: none).
+        The pure delay (s) analysed in series with L (0: none), or already in L's realization
+        (``delay_in_loop`` of :func:`loop_margins`, e.g. ``input_loop(..., delay=)``).
+    spectral_radius : float or None
+        Of a discrete loop: the largest |z| of its closed-loop poles (the loop's own, as
+        ``closed_loop_stable``; > 1: unstable, and by how much); None for a continuous one.
     reduction : dict
         ``{"removed", "candidates", "staircase_tol", "cross_check_deviation",
         "cross_check_tol", "evaluated_on", "stability_from"}``: modes removed and proposed by
@@ -428,6 +432,7 @@ class MarginsResult:
     delay_s: float = 0.0
     reduction: dict[str, Any] = field(default_factory=dict)
     reduction_rejected: bool = False
+    spectral_radius: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (the keys of the module docstring)."""
@@ -453,7 +458,29 @@ class MarginsResult:
             "delay_s": self.delay_s,
             "reduction": dict(self.reduction),
             "reduction_rejected": self.reduction_rejected,
+            "spectral_radius": self.spectral_radius,
         }
+
+    #: The keys of :meth:`to_dict` that are margins (None in :meth:`judged_dict` of an unstable loop).
+    MARGIN_KEYS: ClassVar[tuple[str, ...]] = (
+        "gain_margin_db", "gain_margin_upper_db", "gain_margin_lower_db", "phase_margin_deg",
+        "gain_crossover_rad_s", "phase_crossover_rad_s", "delay_margin_s", "Ms", "Mt", "stability_margin",
+        "stability_margin_rad_s")
+
+    def judged_dict(self) -> dict[str, Any]:
+        """:meth:`to_dict` as a design's report shows it: an unstable closed loop has no margins.
+
+        For a loop whose closed loop is unstable the margin values (:data:`MARGIN_KEYS`, the disk
+        margin and the crossovers) are None and ``"unstable"`` is True; ``spectral_radius`` says how
+        far. A stable loop's is :meth:`to_dict` with ``"unstable": False``.
+        """
+        d = self.to_dict()
+        if self.closed_loop_stable:
+            return {**d, "unstable": False}
+        d.update({k: None for k in self.MARGIN_KEYS})
+        d["disk_margin"] = {k: (None if k != "skew" else v) for k, v in d["disk_margin"].items()}
+        d["crossovers"] = {k: [] for k in d["crossovers"]}
+        return {**d, "unstable": True}
 
     def to_text(self) -> str:
         """Readable summary."""
@@ -463,6 +490,11 @@ class MarginsResult:
             return ("inf" if v > 0 else "-inf") if math.isinf(v) else f"{v:.4g}{unit}"
 
         hidden = ", ".join(f"{fmt_complex(complex(h['re'], h['im']))} ({h['kind']})" for h in self.hidden_modes)
+        if not self.closed_loop_stable:
+            return (f"Loop margins ({f'discrete, dt = {self.dt:g} s' if self.dt else 'continuous'}): none, the closed "
+                    "loop is UNSTABLE" + (f" (spectral radius {self.spectral_radius:.5g})"
+                                          if self.spectral_radius is not None else "")
+                    + (f" with a pure delay of {self.delay_s:g} s" if self.delay_s else ""))
         lines = [
             f"Loop margins ({f'discrete, dt = {self.dt:g} s' if self.dt else 'continuous'}; "
             f"closed loop {'stable' if self.closed_loop_stable else 'UNSTABLE: margins meaningless'})"
@@ -680,7 +712,8 @@ def _margins_on(Lw: Any, w: NDArray[np.float64], dt: float | None, skew: float,
             "Lv": Lv, "probes": np.asarray([x for x in probes if x is not None], dtype=float)}
 
 
-def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0, delay: float = 0.0) -> MarginsResult:
+def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0, delay: float = 0.0,
+                 delay_in_loop: float = 0.0) -> MarginsResult:
     """Gain, phase, delay and disk margins, Ms, Mt and min |1 + L| of a SISO loop.
 
     Parameters
@@ -698,6 +731,9 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
         :func:`nyquist_unstable_count`); discrete a whole number of samples,
         :math:`z^{-k}` (k delay states). For a fractional sample of a sampled plant build
         the loop with ``input_loop(plant, form, delay=...)``.
+    delay_in_loop : float
+        A delay (s) already in L's realization (``input_loop(..., delay=)``,
+        ``output_feedback_loop(..., delay=)``): not added again, only reported in ``delay_s``.
 
     Returns
     -------
@@ -705,6 +741,7 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
     """
     A_full, B_full, C_full, D, dt = _siso(L, discrete_dt)
     tau = check_delay(delay, dt)
+    in_loop = check_delay(delay_in_loop, None, "delay_in_loop")
     if dt is not None and tau > 0:
         A_full, B_full, C_full, D = _delay_realization(A_full, B_full, C_full, D, round(tau / dt))
     cont_tau = tau if dt is None else 0.0
@@ -745,6 +782,7 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
         red_hidden = red.hidden
     d = float(D[0, 0])
     hidden = _hidden_modes(ol, red_hidden, dt)
+    radius: float | None = None
     if abs(1 + d) < 1e-14:
         loop_ok, all_ok, how = False, False, "ill-posed (1 + D = 0)"
     elif cont_tau > 0:
@@ -755,9 +793,12 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
         how = "nyquist" if z is not None else "nyquist (undecided: taken as unstable)"
     else:
         a, b, c = (A_full, B_full, C_full) if rejected else (A, B, C)
-        loop_ok = _stable(np.linalg.eigvals(a - b @ c / (1 + d)), dt) if a.size else True
+        cl = np.linalg.eigvals(a - b @ c / (1 + d)) if a.size else np.zeros(0, dtype=complex)
+        loop_ok = _stable(cl, dt)
         all_ok = _stable(np.linalg.eigvals(A_full - B_full @ C_full / (1 + d)), dt) if n else True
         how = "eigenvalues"
+        if dt is not None:
+            radius = float(np.max(np.abs(cl), initial=0.0))
     Ms = res["Ms"]
     return MarginsResult(
         gain_margin_db=res["gm_db"], gain_margin_upper_db=res["up_db"], gain_margin_lower_db=res["down_db"],
@@ -768,7 +809,8 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
         stability_margin_rad_s=res["w_ms"], closed_loop_stable=loop_ok, dt=dt,
         hidden_modes=hidden, all_poles_stable=all_ok,
         crossovers={"gain": res["gc"], "phase": res["pc"]},
-        delay_s=tau,
+        delay_s=tau + in_loop,
+        spectral_radius=radius,
         reduction={"removed": 0 if rejected else red.removed, "candidates": red.removed,
                    "staircase_tol": [red.tol_controllable, red.tol_observable],
                    "cross_check_deviation": deviation, "cross_check_tol": REDUCTION_TOL,

@@ -3,9 +3,13 @@
 ::
 
     [analysis]
-    delay = 0.012        # s, pure delay at the plant input added to the analysed loop
+    delay = 0.012                # s, pure delay at the plant input added to the analysed loop
+    gain_margin_db = 6.0         # dB each way   } the margin floor (default MIL-F-9490D's,
+    phase_margin_deg = 45.0      # deg           } segctrl.analysis.floor); every crossover
+    delay_margin_samples = 2.0   # samples left beyond the analysed delay
 
-The delay enters the margins, Bode and Nyquist of ``segctrl design`` and of the report's
+The delay enters every analysed loop (the state feedback and the output feedback on the
+sensors): the margins, Bode and Nyquist of ``segctrl design`` and of the report's
 loop analysis (exactly: the plant is discretized with it, whole samples and the fractional
 part, :func:`segctrl.analysis.loops.delayed_zoh`). Simulations do not see it: they keep the
 ``[scenario]`` table's ``delay_steps`` (controller samples).
@@ -18,15 +22,24 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from segctrl.analysis.floor import MARGIN_FLOOR_SOURCE, MarginFloor
 from segctrl.design import check_keys, check_value
 from segctrl.validation import Interval
 
-__all__ = ["ANALYSIS_KEYS", "DELAY_RANGE", "AnalysisSettings", "analysis_settings", "parse_analysis_table"]
-
-ANALYSIS_KEYS = ("delay",)
+__all__ = ["ANALYSIS_KEYS", "DELAY_RANGE", "FLOOR_CONSTRAINTS", "AnalysisSettings", "analysis_settings",
+           "parse_analysis_table"]
 
 #: A pure delay (s): finite and >= 0.
 DELAY_RANGE = Interval(0.0, math.inf, unit="s")
+
+#: The margin floor's keys and their ranges (the defaults: :class:`~segctrl.analysis.floor.MarginFloor`).
+FLOOR_CONSTRAINTS: dict[str, Interval] = {
+    "gain_margin_db": Interval(0.0, 60.0, unit="dB"),
+    "phase_margin_deg": Interval(0.0, 90.0, unit="deg"),
+    "delay_margin_samples": Interval(0.0, 1000.0, unit="samples"),
+}
+
+ANALYSIS_KEYS = ("delay", *FLOOR_CONSTRAINTS)
 
 
 @dataclass(frozen=True)
@@ -37,19 +50,26 @@ class AnalysisSettings:
     ----------
     delay : float
         Pure delay (s) at the plant input of the analysed loop (0: none).
+    floor : MarginFloor
+        The margins the judged loop must keep (source: the design's file where it sets any).
     """
 
     delay: float = 0.0
+    floor: MarginFloor = MarginFloor()
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
-        return {"delay": self.delay}
+        return {"delay": self.delay, "margin_floor": self.floor.to_dict()}
 
 
 def parse_analysis_table(table: Mapping[str, Any], ctx: Any) -> AnalysisSettings:
     """Parser of the ``[analysis]`` table (registered in :data:`segctrl.design.SECTION_PARSERS`)."""
     check_keys(table, ANALYSIS_KEYS, ctx)
     delay = float(check_value(table, "delay", DELAY_RANGE, ctx)) if "delay" in table else 0.0
+    floor = {key: float(check_value(table, key, rng, ctx)) for key, rng in FLOOR_CONSTRAINTS.items() if key in table}
+    if floor:
+        source = f"[analysis] of {ctx.source} (default: {MARGIN_FLOOR_SOURCE})"
+        return AnalysisSettings(delay=delay, floor=MarginFloor(**floor, source=source))
     return AnalysisSettings(delay=delay)
 
 

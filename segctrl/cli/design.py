@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 import numpy as np
@@ -20,9 +21,12 @@ def register(sub: Any) -> None:
                     "transporter's linear model and report its gains, the closed-loop poles "
                     "of the sampled loop (plant ZOH at the controller's dt) and the loop "
                     "margins at the plant input (gain dB, phase deg, disk, delay s). With an estimator "
-                    "([estimator] or --estimator): also the output-feedback loop on the sensors.")
+                    "([estimator] or --estimator): also the output-feedback loop on the sensors. The loop that "
+                    "will be built (on the sensors when there are sensors) is judged against the design's "
+                    "margin floor ([analysis]; default MIL-F-9490D: 6 dB each way, 45 deg, and a delay margin "
+                    "of two samples beyond the analysed delay): a 'warning:' line on stderr per shortfall.")
     p.add_argument("--delay", type=_delay_arg, default=None, metavar="S",
-                   help="add S seconds of pure delay at the plant input to the analysed loop (margins only, "
+                   help="add S seconds of pure delay at the plant input to every analysed loop (margins only, "
                         "exact, fractional samples included; overrides the design's [analysis] delay; "
                         "simulations keep [scenario] delay_steps)")
     from segctrl.estimation.registry import ESTIMATOR_TYPES
@@ -64,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
 
     design = design_from_args(args)
     rep = design_report(design, getattr(args, "delay", None), estimator=args.estimator)
+    for line in rep["warnings"]:  # below the design's margin floor (segctrl.analysis.floor)
+        print(f"warning: {line}", file=sys.stderr)
     if args.json:
         emit_json(rep)
         return 0
@@ -102,6 +108,10 @@ def run(args: argparse.Namespace) -> int:
             print("margins: none (no feedback)" if not rep["feedback_inputs"] else "margins: analysis layer missing")
         else:
             for name, mm in m["per_input"].items():
+                if mm["unstable"]:
+                    print(f"margins at plant input {name}: none, the loop is UNSTABLE "
+                          f"(spectral radius {_fmt(mm['spectral_radius'], '', '.5f')})")
+                    continue
                 disk = mm["disk_margin"]
                 print(f"margins at plant input {name}: gain {_fmt(mm['gain_margin_db'], ' dB')} "
                       f"(down {_fmt(mm['gain_margin_lower_db'], ' dB', '+.4g')}, "
@@ -113,8 +123,13 @@ def run(args: argparse.Namespace) -> int:
     if of is not None:
         zmax = max(abs(complex(p["re"], p["im"])) for p in of["closed_loop_poles"])
         print(f"output feedback on the sensors, estimator {of['estimator']}: "
-              f"{'stable' if of['stable'] else 'UNSTABLE'}, max |z| = {zmax:.5f}")
+              f"{'stable' if of['stable'] else 'UNSTABLE'}, max |z| = {zmax:.5f}"
+              + (f" (with the pure delay of {of['delay_s']:g} s)" if of["delay_s"] else ""))
         for name, mm in of["margins"].items():
+            if mm["unstable"]:
+                print(f"  margins at plant input {name} with the estimator: none, the loop is UNSTABLE "
+                      f"(spectral radius {_fmt(mm['spectral_radius'], '', '.5f')})")
+                continue
             print(f"  margins at plant input {name} with the estimator: gain down "
                   f"{_fmt(mm['gain_margin_lower_db'], ' dB', '+.4g')}, "
                   f"up {_fmt(mm['gain_margin_upper_db'], ' dB', '+.4g')}, "

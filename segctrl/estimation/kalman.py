@@ -39,13 +39,18 @@ from segctrl.estimation.base import EstimatorForm, LinearEstimator
 from segctrl.estimation.common import design_inputs, fitted_channels
 from segctrl.io import complex_list_json
 
-__all__ = ["KalmanFilter", "augmented_model", "current_gain", "dlqe", "unobservable_modes"]
+__all__ = ["KalmanFilter", "augmented_model", "current_gain", "dlqe", "input_path_filter", "unobservable_modes"]
 
 STATE5 = ("x", "x_dot", "theta", "theta_dot", "gyro_bias")
 
 
-def dlqe(A: ArrayLike, G: ArrayLike, C: ArrayLike, QN: ArrayLike, RN: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+def dlqe(A: ArrayLike, G: ArrayLike, C: ArrayLike, QN: ArrayLike, RN: ArrayLike,
+         NN: ArrayLike | None = None) -> tuple[NDArray[np.float64], ...]:
     """Steady-state discrete Kalman predictor gain (python-control's ``dlqe`` convention).
+
+    For :math:`x_{k+1} = A x_k + G w_k`, :math:`y_k = C x_k + v_k` with :math:`E[ww^T] = QN`,
+    :math:`E[vv^T] = RN` and, optionally, correlated noise :math:`E[w_k v_k^T] = NN` (the same
+    sample), as ``control.dlqe(A, G, C, QN, RN, NN)``.
 
     Parameters
     ----------
@@ -57,11 +62,13 @@ def dlqe(A: ArrayLike, G: ArrayLike, C: ArrayLike, QN: ArrayLike, RN: ArrayLike)
         Process-noise covariance.
     RN : array_like of shape (p, p)
         Measurement-noise covariance (positive definite).
+    NN : array_like of shape (q, p), optional
+        Cross-covariance of process and measurement noise (default 0).
 
     Returns
     -------
     L : ndarray of shape (n, p)
-        Predictor gain A P C^T (C P C^T + RN)^-1.
+        Predictor gain (A P C^T + G NN)(C P C^T + RN)^-1.
     P : ndarray of shape (n, n)
         A-priori error covariance (DARE solution).
     E : ndarray of shape (n,)
@@ -71,19 +78,55 @@ def dlqe(A: ArrayLike, G: ArrayLike, C: ArrayLike, QN: ArrayLike, RN: ArrayLike)
 
     A, G, C = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (A, G, C))
     QN, RN = np.atleast_2d(np.asarray(QN, dtype=float)), np.atleast_2d(np.asarray(RN, dtype=float))
-    n, p = A.shape[0], C.shape[0]
-    for name, M, shape in (("A", A, (n, n)), ("C", C, (p, n)), ("RN", RN, (p, p)), ("G", G, (n, G.shape[1])),
-                           ("QN", QN, (G.shape[1], G.shape[1]))):
-        if M.shape != shape:
+    n, p, q = A.shape[0], C.shape[0], G.shape[1]
+    NN = None if NN is None else np.atleast_2d(np.asarray(NN, dtype=float))
+    for name, M, shape in (("A", A, (n, n)), ("C", C, (p, n)), ("RN", RN, (p, p)), ("G", G, (n, q)),
+                           ("QN", QN, (q, q)), ("NN", NN, (q, p))):
+        if M is not None and M.shape != shape:
             raise ControllerError(f"dlqe: {name} has shape {M.shape}, expected {shape}")
     if np.any(np.linalg.eigvalsh(0.5 * (RN + RN.T)) <= 0):
         raise ControllerError("dlqe: RN must be positive definite")
+    S = None if NN is None or not np.any(NN) else G @ NN
     try:
-        P = solve_discrete_are(A.T, C.T, G @ QN @ G.T, RN)
+        P = solve_discrete_are(A.T, C.T, G @ QN @ G.T, RN, s=S)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise ControllerError(f"dlqe: no stabilizing DARE solution ({exc}); is (A, C) detectable?") from None
-    L = A @ P @ C.T @ np.linalg.inv(C @ P @ C.T + RN)
+    L = (A @ P @ C.T + (0.0 if S is None else S)) @ np.linalg.inv(C @ P @ C.T + RN)
     return L, P, np.linalg.eigvals(A - L @ C)
+
+
+def input_path_filter(A: ArrayLike, G: ArrayLike, C: ArrayLike, H: ArrayLike, QN: ArrayLike,
+                      RN: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+    r"""Steady-state Kalman filter whose process noise also reaches the next measurement.
+
+    For :math:`x_{k+1} = A x_k + G w_k` and :math:`y_k = C x_k + H w_{k-1} + v_k`: noise at
+    the plant input, held over a sample, moves the state *and* enters the next reading
+    directly (the accelerometer's :math:`D u_{k-1}` term). The process noise is then
+    correlated with the next sample's measurement noise, :math:`E[w_{k-1}(H w_{k-1})^T] = QN H^T`.
+    Read at the next sample, :math:`y_{k+1} = CA\,x_k + (CG + H) w_k + v_{k+1}` is a measurement
+    of :math:`x_k` whose noise is correlated with :math:`w_k` at the same sample, python-control's
+    ``NN`` (:func:`dlqe`); its predictor is the filter :math:`\hat x_{k+1|k+1}`. The gain
+    :math:`M` and covariances are those of Simon, *Optimal State Estimation* (2006), sec. 7.1:
+
+    .. math:: M = (P C^T + G\,QN H^T)(C P C^T + C G\,QN H^T + H\,QN G^T C^T + H\,QN H^T + RN)^{-1}.
+
+    Returns
+    -------
+    M : ndarray of shape (n, p)
+        Current-form gain: :math:`\hat x_{k|k} = \hat x_{k|k-1} + M(y_k - C\hat x_{k|k-1} - \dots)`.
+    P : ndarray of shape (n, n)
+        A-priori error covariance.
+    E : ndarray of shape (n,)
+        Error poles eig(A - A M C).
+    """
+    A, G, C, H = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (A, G, C, H))
+    QN, RN = np.atleast_2d(np.asarray(QN, dtype=float)), np.atleast_2d(np.asarray(RN, dtype=float))
+    if H.shape != (C.shape[0], G.shape[1]):
+        raise ControllerError(f"input_path_filter: H has shape {H.shape}, expected {(C.shape[0], G.shape[1])}")
+    F = C @ G + H
+    M, P_post, _ = dlqe(A, G, C @ A, QN, F @ QN @ F.T + RN, QN @ F.T)
+    P = A @ P_post @ A.T + G @ QN @ G.T
+    return M, P, np.linalg.eigvals(A - A @ M @ C)
 
 
 def current_gain(P: ArrayLike, C: ArrayLike, RN: ArrayLike) -> NDArray[np.float64]:
@@ -177,13 +220,26 @@ class KalmanFilter(LinearEstimator):
         if unobs:
             raise ControllerError(f"channels {', '.join(self.channels_)}: the model [x, x_dot, theta, theta_dot, "
                                   f"gyro_bias] is not detectable from them; unobservable modes: {'; '.join(unobs)}")
-        G = np.zeros((5, 3))
+        # noise: force and lean at the plant input (on the state), the bias walk, and the recovery's
+        # fictitious noise on F_T along the whole input path: the state and, through D, the next
+        # reading of the accelerometer (which reads the held input)
+        G = np.zeros((5, 4))
         G[:, :2] = Gam
         G[4, 2] = 1.0
-        QN = np.diag([self.force_noise ** 2 + self.recovery ** 2, self.lean_noise ** 2, walk ** 2 * self.dt])
+        G[:, 3] = Gam[:, 0]
+        H = np.zeros((len(sel), 4))
+        H[:, 3] = Da[:, 0]
+        QN = np.diag([self.force_noise ** 2, self.lean_noise ** 2, walk ** 2 * self.dt, self.recovery ** 2])
         RN = np.diag(self.sensors_.measurement_variance(self.params_.wheel_radius)[:3][sel])
-        self.L_, self.P_, self.poles_ = dlqe(Phi, G, Ca, QN, RN)
-        self.M_ = current_gain(self.P_, Ca, RN)
+        if self.recovery > 0 and np.any(H):
+            self.M_, self.P_, self.poles_ = input_path_filter(Phi, G, Ca, H, QN, RN)
+            self.L_ = Phi @ self.M_
+        else:  # no noise on the reading's input term: the plain filter (recovery through the state only)
+            G, QN = G[:, :3], np.diag([self.force_noise ** 2 + self.recovery ** 2, QN[1, 1], QN[2, 2]])
+            H = np.zeros((len(sel), 3))
+            self.L_, self.P_, self.poles_ = dlqe(Phi, G, Ca, QN, RN)
+            self.M_ = current_gain(self.P_, Ca, RN)
+        self.H_ = H
         self.Phi_, self.Gamma_, self.C_, self.D_, self.G_, self.QN_, self.RN_ = Phi, Gam, Ca, Da, G, QN, RN
         x_star = np.array([0.0, 0.0, theta_star, 0.0])
         u_star = np.array([0.0, self.beta])

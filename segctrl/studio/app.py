@@ -74,6 +74,11 @@ def css_class(name: str) -> str:
     return "studio-" + name.replace(".", "-").replace(":", "-")
 
 
+def _warnings_html(warnings: list[str]) -> str:
+    """``segctrl design``'s margin-floor warnings (DesignAnalysis.warnings), one line each."""
+    return "".join(f"<div class='margin-warning'>warning: {html.escape(w)}</div>" for w in warnings)
+
+
 def _margins_table(per_input: dict[str, Any]) -> str:
     """A table of margins per plant input (the MarginsResult dicts), formatted as ``segctrl design`` prints."""
     rows = ["<tr><th>at</th><th>GM (dB)</th><th>down</th><th>up</th><th>PM (deg)</th><th>disk alpha</th>"
@@ -611,7 +616,9 @@ class StudioPage:
         m = rep.get("margins")
         if m is None:
             return head + "<br>margins: none (no feedback)"
-        return head + _margins_table(m["per_input"])
+        # a loop on the states is the loop that will be built: its warnings here (on sensors: below)
+        shown = rep["warnings"] if self.session.estimator_type == "none" else []
+        return head + _margins_table(m["per_input"]) + _warnings_html(shown)
 
     def _show_output_feedback(self, of: dict[str, Any] | None) -> None:
         """The loop on the sensors: its poles, margins and Bode/Nyquist (as ``segctrl design``'s
@@ -640,7 +647,7 @@ class StudioPage:
             f"{'stable' if rep['stable'] else 'UNSTABLE'}, max |z| = <span class='of-absz'>{_fmt(zmax, '.5f')}</span>"
             f", {len(rep['closed_loop_poles'])} poles of controller and estimator: triangles; dotted in Bode and "
             "Nyquist): margins at the plant input with the estimator in the loop"
-            + _margins_table(rep["margins"]))
+            + _margins_table(rep["margins"]) + _warnings_html(of.get("warnings", [])))
 
     def _gains_html(self, rep: dict[str, Any]) -> str:
         lines = []

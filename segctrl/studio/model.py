@@ -402,11 +402,17 @@ def linear_views(design: Any, controller: Any = None, loop: Any = None) -> dict[
 
 
 def _with_output_feedback(views: dict[str, Any], of: dict[str, Any] | None) -> dict[str, Any]:
-    """A new dict: ``views`` (not changed: it may be on its way to the page) with the loop on sensors."""
-    out = {**views, "output_feedback": of}
-    if of is not None and "report" in of:
-        out["report"] = {**views["report"], "output_feedback": of["report"]}
-    return out
+    """A new dict: ``views`` (not changed: it may be on its way to the page) with the loop on sensors.
+
+    ``report`` becomes the design's analysis with that loop (``segctrl design --json``: its
+    ``"warnings"`` judge the loop on the sensors, :attr:`~segctrl.design_analysis.DesignAnalysis.warnings`),
+    and ``output_feedback["warnings"]`` the same list.
+    """
+    analysis = views["analysis"].with_output_feedback(None if of is None else of.get("report"))
+    rep = analysis.to_json()
+    if of is not None:
+        of = {**of, "warnings": rep["warnings"]}
+    return {**views, "analysis": analysis, "report": rep, "output_feedback": of}
 
 
 @on_one_blas_thread
@@ -427,10 +433,11 @@ def state_feedback_views(design: Any, controller: Any = None) -> dict[str, Any]:
         (input -> ``omega`` rad/s, ``mag_db``, ``phase_deg``) and ``nyquist`` (input ->
         ``re``, ``im``); the last four empty for a controller without a linear form.
     """
-    rep = analyze_design(_without_estimator(design), controller=controller).to_json()
+    analysis = analyze_design(_without_estimator(design), controller=controller)
+    rep = analysis.to_json()
     plant = design_linear_model(design)
     ol = plant.poles()
-    out: dict[str, Any] = {"report": rep, "open_loop_poles": {"re": ol.real.tolist(), "im": ol.imag.tolist()},
+    out: dict[str, Any] = {"report": rep, "analysis": analysis, "open_loop_poles": {"re": ol.real.tolist(), "im": ol.imag.tolist()},
                            "poles": poles_view(rep.get("closed_loop_poles", []), rep["dt"]),
                            "regulated_poles": poles_view(rep.get("regulated_loop_poles", []), rep["dt"]),
                            "bode": {}, "nyquist": {}}
@@ -438,8 +445,9 @@ def state_feedback_views(design: Any, controller: Any = None) -> dict[str, Any]:
         return out
     form = (controller if controller is not None else _loop_of(design)[1]).linear_form()
     w = bode_grid(form.dt)
+    delay = rep["delays"]["analysis_delay_s"]  # the analysed loop's, as its margins
     for name in rep["feedback_inputs"]:
-        L = input_loop(plant, form, name)
+        L = input_loop(plant, form, name, **({"delay": delay} if delay else {}))
         Lw = frequency_response(L.A, L.B, L.C, L.D, w, dt=form.dt)
         with np.errstate(divide="ignore", invalid="ignore"):
             out["bode"][name] = {"omega": w.tolist(), "mag_db": (20 * np.log10(np.abs(Lw))).tolist(),
@@ -542,10 +550,10 @@ def recompute(design: Any, controller: Any = None, loop: Any = None, *,
         views = state_feedback_views(design, controller)
         if on_views:
             on_views(views)
-        of = output_feedback_views(design, loop)
+        full = _with_output_feedback(views, output_feedback_views(design, loop))
         if on_output_feedback:
-            on_output_feedback(of)
-        return _with_output_feedback(views, of)
+            on_output_feedback(full["output_feedback"])
+        return full
 
     if not loop.is_linear:
         views = views_then_output_feedback()

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from segctrl.analysis import bode_grid, frequency_response
+from segctrl.analysis.settings import analysis_settings
 from segctrl.estimation.analysis import output_feedback, output_feedback_loop
 from segctrl.estimation.registry import estimator_class
 from segctrl.estimation.replay import replay_estimates, trajectory_metrics
@@ -123,7 +124,8 @@ def output_feedback_views(design: Any, loop: Any) -> dict[str, Any] | None:
     if not out["linear"]:
         return out
     plant = design_linear_model(design)
-    rep = output_feedback(loop, plant, design.params)  # what segctrl design --json reports
+    delay = analysis_settings(design).delay  # the analysed delay, in this loop too
+    rep = output_feedback(loop, plant, design.params, delay)  # what segctrl design --json reports
     form = loop.linear_form()
     out["report"] = rep
     out["poles"] = poles_view(rep["closed_loop_poles"], form.dt)
@@ -132,7 +134,7 @@ def output_feedback_views(design: Any, loop: Any) -> dict[str, Any] | None:
     C, D, _ = loop.sensors().linear_output(plant, design.params.gravity, theta_star=-beta)
     w = bode_grid(form.dt)
     for name in rep["margins"]:
-        L = output_feedback_loop(plant, C, D, form, ("F_T", "beta").index(name))
+        L = output_feedback_loop(plant, C, D, form, ("F_T", "beta").index(name), delay)
         Lw = frequency_response(L.A, L.B, L.C, L.D, w, dt=form.dt)
         with np.errstate(divide="ignore", invalid="ignore"):
             out["bode"][name] = {"omega": w.tolist(), "mag_db": (20 * np.log10(np.abs(Lw))).tolist(),

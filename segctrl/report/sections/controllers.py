@@ -193,20 +193,23 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
                                  "its 'closed loop' is the open-loop plant")
 
     plant = _plant(e)
-    # the design's [analysis] delay, in the analysed loop only (state feedback: the output-feedback loop has none)
-    delay = analysis_settings(e.design).delay if cd is None else 0.0
+    # the design's [analysis] delay, in every analysed loop (state feedback and the loop on the sensors)
+    settings = analysis_settings(e.design)
+    delay = settings.delay
     rows, out = [], {}
     for name in names:
         if cd is None:
             L = input_loop(plant, form, name, **({"delay": delay} if delay else {}))
         else:
-            L = output_feedback_loop(plant, *cd, form, ("F_T", "beta").index(name))
-        m = loop_margins(L, discrete_dt=form.dt).to_dict()
-        out[name] = m
-        disk = m["disk_margin"]
-        rows.append([name, m["gain_margin_db"], m["gain_margin_lower_db"], m["gain_margin_upper_db"],
-                     m["phase_margin_deg"], m["gain_crossover_rad_s"], disk["alpha"], disk["gain_margin_db"],
-                     disk["phase_margin_deg"], m["delay_margin_s"], m["Ms"], m["Mt"], m["closed_loop_stable"]])
+            L = output_feedback_loop(plant, *cd, form, ("F_T", "beta").index(name), delay)
+        res = loop_margins(L, discrete_dt=form.dt, delay_in_loop=delay)
+        m, shown = res.to_dict(), res.judged_dict()
+        out[name] = shown
+        disk = shown["disk_margin"]
+        rows.append([name, shown["gain_margin_db"], shown["gain_margin_lower_db"], shown["gain_margin_upper_db"],
+                     shown["phase_margin_deg"], shown["gain_crossover_rad_s"], disk["alpha"], disk["gain_margin_db"],
+                     disk["phase_margin_deg"], shown["delay_margin_s"], shown["Ms"], shown["Mt"],
+                     "yes" if m["closed_loop_stable"] else f"NO (spectral radius {m['spectral_radius']:.4g})"])
         w = bode_grid(form.dt)
         Lw = frequency_response(L.A, L.B, L.C, L.D, w, dt=form.dt)
         sec.add(ctx.figure(plot_bode(w, Lw, m, dt=form.dt, title=f"{e.label}: loop broken at {name}"),
@@ -221,9 +224,19 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
                    "disk alpha", "disk GM (+-dB)", "disk PM (+-deg)", "delay margin (s)", "Ms", "Mt",
                    "closed loop stable"], rows,
                   caption=f"{e.label}: margins at the plant input (sampled loop, dt = {form.dt:g} s; "
+                          + ("on the sensors through the estimator; " if cd is not None else "")
                           + (f"with the design's [analysis] delay of {delay:g} s at the plant input; " if delay else "")
-                          + "GM: nearest gain margin; disk skew 0)"))
+                          + "GM: nearest gain margin; disk skew 0; an unstable loop has no margins)"))
+    # the margin floor's judgement, segctrl design's words (segctrl.analysis.floor), of the loop shown
+    warnings = settings.floor.judge(out, form.dt, "output feedback on the sensors" if cd is not None
+                                    else "state feedback")
+    floor = settings.floor
+    if warnings:
+        sec.text(f"Below the margin floor ({floor.source}): " + "; ".join(warnings) + ".")
+    else:
+        sec.text(f"Meets the margin floor ({floor.source}) at every crossover.")
     sec.summary["margins"] = out
+    sec.summary["warnings"] = warnings
 
 
 def _part_gang(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:

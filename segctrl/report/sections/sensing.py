@@ -207,9 +207,10 @@ def sensing_section(ctx: ReportContext) -> Section:
                     m["phase_margin_deg"], m["delay_margin_s"], m["disk_margin"]["alpha"], m["Ms"]] for m in margins],
                   caption="Margins at the plant input F_T, the estimator in the loop (LQR's guaranteed margins "
                           "do not survive it, Doyle 1978; the margins of an unstable loop mean nothing). "
-                          "Loop-transfer recovery (fictitious F_T noise q^2 B B^T) makes the filter faster but gives "
-                          "no margin back at this break point: the measured wheel position has the right-half-plane "
-                          "zero of F_T -> x, and Doyle-Stein recovery needs a minimum-phase plant."))
+                          "Loop-transfer recovery (fictitious F_T noise q^2 along the whole input path: the state "
+                          "and the accelerometer, which reads the held input) gives the LQR's margins back; "
+                          "fictitious noise on the state alone would not, as the accelerometer's input term "
+                          "carries a perturbation at the plant input straight into the measurement."))
     sec.summary["margins"] = margins
     sec.part("Monte Carlo per estimator", lambda: _mc_part(ctx, sec))
     return sec
