@@ -126,7 +126,7 @@ class DesignAnalysis:
     regulated_loop_poles: NDArray[np.complex128] = field(default_factory=lambda: np.zeros(0, dtype=complex))
     output_feedback: Mapping[str, Any] | None = None
     extras: Mapping[str, Any] = field(default_factory=dict)
-    floor: MarginFloor = MarginFloor()
+    floor: MarginFloor = field(default_factory=MarginFloor)
 
     @property
     def judged_loop(self) -> str | None:

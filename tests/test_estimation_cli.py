@@ -54,8 +54,9 @@ def test_design_json_output_feedback(capsys):
 
 
 def test_loop_transfer_recovery_knob():
-    """q adds q^2 B B^T on F_T: the filter gets faster; at the plant input the margin is not recovered here
-    (the measured position has the right-half-plane zero of F_T -> x), which the report states."""
+    """q adds q^2 fictitious F_T noise along the whole input path (the state and the accelerometer, which
+    reads the held input): at the plant input the LQR's margins come back, with all three sensors; with
+    the encoder and the gyro alone (no input term in the readings) the state alone carries it."""
     from segctrl.controllers.common import plant_model
     from segctrl.controllers.lq import LQR
     from segctrl.estimation import estimator_class, with_estimator
@@ -63,12 +64,20 @@ def test_loop_transfer_recovery_knob():
     from segctrl.params import TransporterParams
 
     slow, fast = estimator_class("kalman")(), estimator_class("kalman")(recovery=300.0)
-    assert np.min(np.abs(fast.poles_)) < 0.1 * np.min(np.abs(slow.poles_))
+    assert np.any(fast.H_) and not np.any(slow.H_)
+    assert not np.allclose(fast.M_, slow.M_)
     p = TransporterParams()
     model, _ = plant_model(p)
-    ms = [output_feedback(with_estimator(LQR(p), "kalman", plant=p, settings={"recovery": q}), model, p)
-          ["margins"]["F_T"]["Ms"] for q in (0.0, 300.0)]
-    assert ms[1] == pytest.approx(ms[0], rel=0.02) and ms[0] > 4.0
+
+    def margins(settings):
+        return output_feedback(with_estimator(LQR(p), "kalman", plant=p, settings=settings), model, p)["margins"]["F_T"]
+
+    plain, recovered = margins({}), margins({"recovery": 300.0})
+    gyro_encoder = margins({"recovery": 1e4, "channels": ("encoder", "gyro")})
+    assert plain["Ms"] > 4.0 and recovered["Ms"] < 1.2
+    for m in (recovered, gyro_encoder):
+        assert m["gain_margin_lower_db"] < -8.0 and m["gain_margin_upper_db"] > 26.0
+        assert m["phase_margin_deg"] > 60.0 and len(m["crossovers"]["gain"]) == 1
 
 
 @pytest.mark.parametrize("table,needle", [

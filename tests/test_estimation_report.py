@@ -77,3 +77,9 @@ def test_controller_section_of_a_loop_on_sensors_shows_the_output_feedback_loop(
     assert sec["margins"]["F_T"]["disk_margin"]["alpha"] == pytest.approx(
         expect["margins"]["F_T"]["disk_margin"]["alpha"], rel=1e-6)
     assert sec["stable"] is True
+    # the margin floor's words are segctrl design's (DesignAnalysis.warnings) for the same loop
+    from segctrl.design import load_design
+    from segctrl.design_analysis import analyze_design
+
+    shipped = analyze_design(load_design("lqr"), estimator="kalman")
+    assert sec["warnings"] == shipped.warnings and sec["warnings"]

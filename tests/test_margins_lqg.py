@@ -41,8 +41,17 @@ def test_margins_agree_with_python_control(lqg):
     np.testing.assert_allclose(sorted(c["omega"] for c in below), sorted(wpc), rtol=1e-9)
     np.testing.assert_allclose([c["phase_margin_deg"] for c in m.crossovers["gain"]], pm, rtol=1e-9)
     np.testing.assert_allclose([c["omega"] for c in m.crossovers["gain"]], wgc, rtol=1e-9)
-    assert m.stability_margin == pytest.approx(float(sm[0]), rel=1e-9)
-    assert m.stability_margin_rad_s == pytest.approx(float(wms[0]), rel=1e-6)  # a flat peak's location
+    # python-control lists the interior local minima of |1 + L|; ours is the global one, which for
+    # this (recovered) loop is at pi/dt, the grid's end
+    assert all(m.stability_margin <= v * (1 + 1e-12) for v in sm)
+    if m.stability_margin_rad_s < w[-1]:
+        assert m.stability_margin == pytest.approx(float(min(sm)), rel=1e-9)
+        assert m.stability_margin_rad_s == pytest.approx(float(wms[int(np.argmin(sm))]), rel=1e-6)
+    else:
+        Lw = np.asarray(control.frequency_response(L, w).complex).reshape(-1)
+        assert int(np.argmin(np.abs(1 + Lw))) == len(w) - 1
+        assert m.stability_margin_rad_s == pytest.approx(np.pi / dt)
+        assert m.stability_margin == pytest.approx(float(np.abs(1 + Lw[-1])), rel=1e-6)
     # the crossing at pi/dt: L(-1) real and negative, -1/L its gain
     nyq = [c for c in m.crossovers["phase"] if c["omega"] >= w[-1]]
     assert len(nyq) == 1 and nyq[0]["omega"] == pytest.approx(np.pi / dt)
@@ -81,4 +90,5 @@ def test_the_studio_shows_segctrl_designs_output_feedback(lqg, capsys):
     cli = json.loads(capsys.readouterr().out)
     shown = json.loads(json.dumps(views["report"]["output_feedback"], default=float))
     assert shown == cli["output_feedback"]
+    assert views["report"]["warnings"] == cli["warnings"] == views["output_feedback"]["warnings"] == []
     assert shown["margins"]["F_T"] == json.loads(json.dumps(views["output_feedback"]["report"]["margins"]["F_T"]))

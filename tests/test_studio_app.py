@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import html
+
 import threading
 
 import pytest
@@ -118,7 +120,11 @@ def test_the_estimator_switch_shows_its_settings_and_the_loop_on_sensors(capsys)
         page._show_output_feedback(views["output_feedback"])
         page._show_responses(resp)
         assert main(["design", "lqr", "--estimator", "kalman", "--json"]) == 0
-        of = json.loads(capsys.readouterr().out)["output_feedback"]
+        rep = json.loads(capsys.readouterr().out)
+        of = rep["output_feedback"]
+        assert rep["warnings"]  # below the margin floor: the page shows segctrl design's words
+        for w in rep["warnings"]:
+            assert f"warning: {html.escape(w)}" in page.of_margins.text
         m = of["margins"]["F_T"]
         for cell in (f"{m['gain_margin_lower_db']:+.4g}", f"{m['phase_margin_deg']:.4g}",
                      f"{m['disk_margin']['alpha']:.4g}", f"{m['delay_margin_s']:.4g}"):

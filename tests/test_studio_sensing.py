@@ -31,8 +31,11 @@ def test_kalman_views_are_segctrl_design_output_feedback_and_save_reproduces_the
     assert s.estimator_type == "kalman" and s.loop.estimator.name == "kalman" and s.is_linear
     views = linear_views(s.design, s.controller, s.loop)
     of = _json(views["report"]["output_feedback"])
-    # the shipped LQR with --estimator kalman: the same loop, the same numbers
-    assert _cli(capsys, "lqr", "--estimator", "kalman")["output_feedback"] == of
+    # the shipped LQR with --estimator kalman: the same loop, the same numbers, the same warnings
+    cli = _cli(capsys, "lqr", "--estimator", "kalman")
+    assert cli["output_feedback"] == of
+    assert views["report"]["warnings"] == cli["warnings"] == views["output_feedback"]["warnings"]
+    assert any("phase margin" in w for w in cli["warnings"])  # the Kalman filter without recovery: below the floor
     assert s.set_many({"estimator.force_noise": "35.0", "sensors.gyro.bias": "0.02",
                        "sensors.encoder.counts_per_rev": "360"}) is None
     views = linear_views(s.design, s.controller, s.loop)

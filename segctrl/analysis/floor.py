@@ -2,8 +2,9 @@
 
 Default: the stability margins of the flight-control requirement MIL-F-9490D (Flight Control
 Systems -- Design, Installation and Test of Piloted Aircraft, General Specification For, 1975):
-a gain margin of 6 dB each way and a phase margin of 45 deg at the loop's break point, plus a delay margin of two controller samples beyond the analysed
-delay (the analysed loop already carries that delay, so what is left must be two samples).
+a gain margin of 6 dB each way and a phase margin of 45 deg at the loop's break point; plus a
+delay margin of two controller samples beyond the analysed delay (the analysed loop already
+carries that delay, so what is left must be two samples).
 Every crossover counts: each phase crossover's gain (upward and downward) and each gain
 crossover's phase and delay margin, not only the nearest. A loop that is unstable has no
 margins: it is judged unstable, with its spectral radius.

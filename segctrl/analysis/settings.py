@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from segctrl.analysis.floor import MARGIN_FLOOR_SOURCE, MarginFloor
@@ -55,7 +55,7 @@ class AnalysisSettings:
     """
 
     delay: float = 0.0
-    floor: MarginFloor = MarginFloor()
+    floor: MarginFloor = field(default_factory=MarginFloor)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""

@@ -21,9 +21,12 @@ model [x, x_dot, theta, theta_dot, gyro bias] (ZOH at dt), inputs F_T and beta (
 which also enters the accelerometer reading), channels encoder, gyro and accel_t
 (:meth:`~segctrl.sensors.SensorSet.linear_output`). Process noise: a force ``force_noise`` (N) and
 a lean ``lean_noise`` (rad) at the plant input and the gyro bias walk ``bias_walk``; measurement
-noise: the sensors' (the encoder's quantization as step^2/12). ``recovery`` (N) adds
-:math:`q^2 B B^T` fictitious noise on F_T: Doyle-Stein loop-transfer recovery at the plant input,
-trading estimator speed (noise) for margin.
+noise: the sensors' (the encoder's quantization as step^2/12). ``recovery`` (N) adds fictitious
+noise :math:`q^2` on F_T along the whole input path: :math:`q^2 B B^T` on the state and, through
+the accelerometer's :math:`D u_{k-1}` term, on its next reading (:func:`input_path_filter`:
+correlated process and measurement noise). That is Doyle-Stein loop-transfer recovery at the
+plant input, trading noise on the thrust for margin; noise on the state alone cannot recover the
+margins while the accelerometer (which reads the held input) is in the set.
 """
 
 from __future__ import annotations
@@ -173,7 +176,8 @@ class KalmanFilter(LinearEstimator):
         Gyro-bias walk the filter assumes (rad/s per sqrt(s)); default 20 times the sensors' own,
         so that a bias left by the calibration is learnt in seconds.
     recovery : float
-        Loop-transfer recovery q (N): q^2 added to the F_T process noise; default 0 (none).
+        Loop-transfer recovery q (N): fictitious F_T noise q^2 on the state and on the readings
+        that carry the held input (the accelerometer); default 0 (none).
     channels : tuple of str, optional
         Sensor channels used, of "encoder", "gyro", "accel_t"; default those of the fitted
         sensors (all three with every sensor fitted). A channel of a sensor that is not fitted is

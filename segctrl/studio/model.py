@@ -437,7 +437,8 @@ def state_feedback_views(design: Any, controller: Any = None) -> dict[str, Any]:
     rep = analysis.to_json()
     plant = design_linear_model(design)
     ol = plant.poles()
-    out: dict[str, Any] = {"report": rep, "analysis": analysis, "open_loop_poles": {"re": ol.real.tolist(), "im": ol.imag.tolist()},
+    out: dict[str, Any] = {"report": rep, "analysis": analysis,
+                           "open_loop_poles": {"re": ol.real.tolist(), "im": ol.imag.tolist()},
                            "poles": poles_view(rep.get("closed_loop_poles", []), rep["dt"]),
                            "regulated_poles": poles_view(rep.get("regulated_loop_poles", []), rep["dt"]),
                            "bode": {}, "nyquist": {}}
