@@ -68,12 +68,13 @@ def test_a_negative_phase_margin_of_a_stable_loop_is_explained():
 
 
 def test_the_spectral_radius_of_an_unstable_loop():
-    from types import SimpleNamespace
-
+    """The row of an unstable loop shows its spectral radius (the margins' own), not margins."""
     import numpy as np
 
-    from segctrl.report.sections.controllers import _spectral_radius
+    from segctrl.analysis.margins import loop_margins
 
     # L(z) = k / (z - a): closed loop pole at a - k
-    L = SimpleNamespace(A=np.array([[0.5]]), B=np.array([[1.0]]), C=np.array([[1.64]]), D=np.array([[0.0]]))
-    assert abs(_spectral_radius(L) - 1.14) < 1e-12
+    res = loop_margins((np.array([[0.5]]), np.array([[1.0]]), np.array([[1.64]]), np.array([[0.0]])),
+                       discrete_dt=0.01)
+    assert not res.closed_loop_stable and abs(res.spectral_radius - 1.14) < 1e-12
+    assert res.judged_dict()["phase_margin_deg"] is None
