@@ -104,6 +104,11 @@ def _print_report(result: Any) -> None:
     print()
     print(_table(result))
     for name, s in result.controllers.items():
+        if s.get("failed"):
+            counts = ", ".join(f"{k} {v}" for k, v in s["failed"].items())
+            print(f"{name}: failed {counts}, tipped {s['tipped']} (of {s['samples']}); settling not judged in "
+                  f"{s['settle_unjudged']} (runs too short after their last disturbance, counted ok)")
+    for name, s in result.controllers.items():
         bad = [w for w in s["worst"] if w["tipped"]][:3]
         if bad:
             print(f"\nworst samples of {name} (re-run alone with):")
@@ -148,8 +153,9 @@ def _rerun(args: argparse.Namespace, design: Any) -> int:
     if args.plot:
         res.plot(args.plot, title=f"{design.name} sample {args.rerun}: {choice.label}")
     metrics = {k: (v.item() if hasattr(v, "item") else v) for k, v in res.metrics.items()}
-    verdict = res.verdict()  # stored as 0/1 like the campaign's columns
-    metrics.update(runaway=int(verdict["runaway"]), ok=int(verdict["ok"]))
+    verdict = res.verdict_flags()  # stored as 0/1 like the campaign's columns
+    metrics.update({k: int(verdict[k]) for k in ("overspeed", "runaway", "not_settled", "settle_unjudged",
+                                                 "unstable_loop", "ok")})
     if args.json:
         emit_json({"sample": args.rerun, "controller": choice.label, "parameters": sample, "metrics": metrics,
                    "stored_metrics": stored})

@@ -18,7 +18,7 @@ The ``[montecarlo]`` design table::
     [montecarlo]
     samples = 10000         # default sample count (--samples overrides)
     seed = 2026             # campaign seed (--seed overrides)
-    t_end = 10.0            # run length (s)
+    t_end = 10.0            # run length (s): at least the last push's end + settle_time + settle_hold
     chunk_size = 1000       # samples per task (memory: ~ chunk_size x few kB)
     controllers = ["design", "open_loop"]   # --controllers overrides; see resolve_controllers
     worst = 10              # worst samples kept in the summary
@@ -72,15 +72,19 @@ __all__ = [
     "run_task",
 ]
 
-#: Per-run metrics stored for every (controller, sample): the engine's METRIC_NAMES, then the
-#: run's verdict (segctrl.simulate.verdict): ``runaway`` and ``ok`` (0/1).
+#: The verdict's criteria stored per run (0/1, segctrl.simulate.verdict), beside ``ok``.
+VERDICT_FLAGS: tuple[str, ...] = ("overspeed", "runaway", "not_settled", "settle_unjudged", "unstable_loop")
+#: Per-run metrics stored for every (controller, sample): the engine's METRIC_NAMES and the loop's
+#: spectral radius, then the run's verdict (segctrl.simulate.verdict): :data:`VERDICT_FLAGS` and ``ok`` (0/1).
 METRIC_COLUMNS: tuple[str, ...] = (
     "tipped", "time_upright", "tip_direction", "max_abs_theta", "settling_time", "peak_thrust",
     "peak_beta", "time_saturated", "speed_error", "control_energy", "final_x", "final_speed",
-    "max_speed", "speed_tracking_rms", "runaway", "ok",
+    "max_speed", "speed_tracking_rms", "settle_theta_amplitude", "settle_thrust_amplitude", "settle_window",
+    "speed_growth", "loop_spectral_radius", *VERDICT_FLAGS, "ok",
 )
-#: The verdict columns a store must have to be resumed (a store from before them is refused).
-VERDICT_COLUMNS: tuple[str, ...] = ("max_speed", "speed_tracking_rms", "runaway", "ok")
+#: The verdict columns a store must have to be resumed (a store from before them is refused: its ok
+#: fractions count runs that never settle).
+VERDICT_COLUMNS: tuple[str, ...] = ("max_speed", "speed_tracking_rms", "settle_theta_amplitude", *VERDICT_FLAGS, "ok")
 DEFAULT_EVALUATOR = "segctrl.robustness.campaign:evaluate_chunk"
 #: chunk size for controllers without a linear form (MPC): one task per few runs spreads them
 NONLINEAR_CHUNK = 4
@@ -313,7 +317,7 @@ def evaluate_chunk(controller: Any, design: Design, samples: SampleSet, spec: Un
     res = simulate_batch(controller, params, bs, chunk_size=max(1, len(samples)),
                          **batch_engine_inputs(controller, design, samples, params, bs))
     verdict = res.verdict()
-    out = {**res.metrics, "runaway": verdict["runaway"].astype(np.int64), "ok": verdict["ok"].astype(np.int64)}
+    out = {**res.metrics, **{k: verdict[k].astype(np.int64) for k in (*VERDICT_FLAGS, "ok")}}
     return {k: np.asarray(out[k]) for k in metric_columns(design)}
 
 
@@ -725,6 +729,11 @@ def run_campaign(
                      for c in choices}
         for c in choices:
             _add_simulate_commands(summaries[c.label], c, design, spec, settings.t_end)
+            unjudged = summaries[c.label].get("settle_unjudged")
+            if unjudged:
+                warnings.append(f"warning: {unjudged} of {n} runs of '{c.label}' end too soon after their last "
+                                f"disturbance to judge settling (t_end = {settings.t_end:g} s); they count as ok "
+                                "and are counted apart (settle_unjudged): lengthen [montecarlo] t_end")
         plant_model = plant_from_design(design)  # the plant's own summary blocks (none for most)
         for c in choices:
             summaries[c.label].update(plant_model.campaign_summary(

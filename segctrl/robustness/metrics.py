@@ -123,13 +123,23 @@ def _bool(x: NDArray) -> NDArray[np.bool_]:
     return np.asarray(x, dtype=float) > 0.5
 
 
+#: The verdict's criteria counted in a summary's ``failed`` (stored 0/1 per run), beside ``tipped``.
+FAILED_FLAGS = ("overspeed", "runaway", "not_settled", "unstable_loop")
+
+
 def _ok_summary(store: Any, controller: str, n_samples: int) -> dict[str, Any]:
-    """``ok``, ``ok_fraction`` and ``ok_ci95`` (Wilson) of the stored verdicts; None without them."""
+    """``ok``, ``ok_fraction`` and ``ok_ci95`` (Wilson) of the stored verdicts, ``failed`` (runs failing each
+    criterion) and ``settle_unjudged`` (upright runs too short to judge settling); None without them."""
     if "ok" not in store.metrics:
-        return {"ok": None, "ok_fraction": None, "ok_ci95": None}
+        return {"ok": None, "ok_fraction": None, "ok_ci95": None, "failed": None, "settle_unjudged": None}
     ok = _bool(store.metric(controller, "ok", n_samples))
     n, k = int(ok.size), int(ok.sum())
-    return {"ok": k, "ok_fraction": k / n if n else math.nan, "ok_ci95": list(wilson_interval(k, n))}
+    failed = {name: int(_bool(store.metric(controller, name, n_samples)).sum()) for name in FAILED_FLAGS
+              if name in store.metrics}
+    unjudged = int(_bool(store.metric(controller, "settle_unjudged", n_samples)).sum()) \
+        if "settle_unjudged" in store.metrics else None
+    return {"ok": k, "ok_fraction": k / n if n else math.nan, "ok_ci95": list(wilson_interval(k, n)),
+            "failed": failed, "settle_unjudged": unjudged}
 
 
 def summarize(store: Any, controller: str, n_samples: int, spec: UncertaintySpec, *, worst: int = 10,
@@ -141,9 +151,12 @@ def summarize(store: Any, controller: str, n_samples: int, spec: UncertaintySpec
     -------
     dict
         ``samples`` (stored count), ``upright``, ``upright_fraction``, ``ci95`` ([lo, hi]),
-        ``ok`` (runs whose whole verdict is ok: upright, no runaway, tracking the speed command;
-        :mod:`segctrl.simulate.verdict`), ``ok_fraction`` and ``ok_ci95`` (the same Wilson interval;
-        None for a store made before the verdict was stored),
+        ``ok`` (runs whose whole verdict is ok: upright, no overspeed or runaway, tracking the speed
+        command, settled, a stable loop; :mod:`segctrl.simulate.verdict`), ``ok_fraction`` and
+        ``ok_ci95`` (the same Wilson interval; None for a store made before the verdict was stored),
+        ``failed`` (runs failing each of overspeed, runaway, not_settled, unstable_loop; ``tipped``
+        beside it) and ``settle_unjudged`` (upright runs that ended too soon after their last
+        disturbance to judge settling: ok, counted apart),
         ``percentiles`` (per metric), ``worst`` (rows with parameters, metrics, the exact
         ``rerun`` command -- ``segctrl montecarlo DESIGN --rerun IDX`` -- and the nearest
         ``simulate`` command line) and ``failure_by_parameter`` (per uncertain column, bins).

@@ -101,7 +101,8 @@ def _ident(name: str) -> str:
 
 
 def _sql_type(name: str) -> str:
-    return "INTEGER" if name in ("noise_seed", "delay_steps", "tipped", "tip_direction", "runaway", "ok") else "REAL"
+    return "INTEGER" if name in ("noise_seed", "delay_steps", "tipped", "tip_direction", "overspeed", "runaway",
+                                 "not_settled", "settle_unjudged", "unstable_loop", "ok") else "REAL"
 
 
 class ResultStore:

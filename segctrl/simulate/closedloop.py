@@ -38,7 +38,9 @@ from segctrl.limits import check_run
 from segctrl.params import PARAMETER_DOCS, BatchParams, TransporterParams
 from segctrl.plant.ideal import IdealPlant
 from segctrl.plant.protocol import Plant
+from segctrl.sensors.model import SENSOR_COLUMNS
 from segctrl.simulate import metrics as M
+from segctrl.simulate.loop import loop_spectral_radii, loop_spectral_radius
 from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup, LinearPolicy, StepPolicy, run_numpy
 from segctrl.simulate.reference import run_solve_ivp
 from segctrl.simulate.results import BatchResult, ClosedLoopResult
@@ -122,11 +124,27 @@ def _initial_states(plant: Any, theta0: NDArray[np.float64], x_dot0: NDArray[np.
 def _setup(bs: BatchScenario, s0: NDArray[np.float64], dt: float, n_sub: int, n_steps: int,
            limits: InputLimits, sensors: NDArray[np.float64] | None = None) -> KernelSetup:
     t = np.arange(n_steps + 1) * dt
+    hold_start = max(0, n_steps - round(bs.runaway_hold / dt))
     return KernelSetup(sensors=sensors,
         dt=dt, n_sub=n_sub, n_steps=n_steps, s0=s0, r_grid=bs.speed_on_grid(t), lean_grid=bs.lean_on_grid(t),
         push_force=bs.push_force, push_duration=bs.push_duration, push_time=bs.push_time,
         noise_std=bs.noise_std, noise_seed=bs.noise_seed, delay=bs.delay_steps,
-        limits=bs.limits_for(limits), band=bs.settle_band, track_start=bs.track_start(dt, n_steps))
+        limits=bs.limits_for(limits), band=bs.settle_band, track_start=bs.track_start(dt, n_steps),
+        settle_start=bs.settle_start(dt, n_steps, sensor_faults_end(sensors, bs.t_end)), hold_start=hold_start)
+
+
+def sensor_faults_end(sensors: NDArray[np.float64] | None, t_end: float) -> NDArray[np.float64] | None:
+    """Per run (n,): when the sensor faults of a table (:data:`segctrl.sensors.model.SENSOR_COLUMNS`) are over
+    (s): a gyro bias step at its time, an encoder dropout at its end (0 without faults); None without sensors."""
+    if sensors is None:
+        return None
+    col = {name: i for i, name in enumerate(SENSOR_COLUMNS)}
+    tab = np.asarray(sensors, dtype=float)
+    step_t = tab[:, col["bias_step_time"]]
+    step = np.where((tab[:, col["bias_step"]] != 0.0) & (step_t < t_end), step_t, 0.0)
+    d0, d1 = tab[:, col["dropout_time"]], tab[:, col["dropout_end"]]
+    drop = np.where((d1 > d0) & (d0 < t_end), np.minimum(d1, t_end), 0.0)
+    return np.maximum(step, drop)
 
 
 def _sensor_table(controller: Any, n: int, dt: float, params: Any, slope: Any,
@@ -214,6 +232,8 @@ def simulate(
         policy = LinearPolicy(form) if form is not None else StepPolicy(controller)
         out = run_numpy(setup, kplant, policy, record=True)
     res = _single_result(out, setup, name, method, scenario)
+    res.metrics["loop_spectral_radius"] = loop_spectral_radius(form, p, scenario.delay_steps) if plant is None \
+        else math.nan  # the ideal plant's linearization; another plant's loop is not evaluated
     object.__setattr__(res, "tracks_speed", bool(controller.tracks_speed))
     object.__setattr__(res, "speed_note", str(controller.speed_note))
     return res
@@ -420,6 +440,8 @@ def simulate_batch(
                          tracks_speed=bool(controller.tracks_speed))
     for key in extras[0] if extras else ():  # plant metrics (slip): same keys in every chunk
         result.metrics[key] = np.concatenate([e[key] for e in extras])
+    result.metrics["loop_spectral_radius"] = (loop_spectral_radii(form, params, bs.delay_steps, n)
+                                              if plant_factory is None else np.full(n, np.nan))
     if keep_trajectories:
         t = np.arange(n_steps + 1) * dt
         result.t = t
@@ -450,7 +472,8 @@ def _run_per_run(setup: KernelSetup, controller: Any, record: bool, params: Any,
             push_duration=setup.push_duration[sl], push_time=setup.push_time[sl],
             noise_std=setup.noise_std[sl], noise_seed=setup.noise_seed[sl],
             delay=setup.delay[sl], limits=setup.limits[sl], band=setup.band,
-            track_start=setup.track_start_or_never()[sl],
+            track_start=setup.track_start_or_never()[sl], settle_start=setup.settle_start_or_never()[sl],
+            hold_start=setup.hold_start,
             sensors=None if setup.sensors is None else setup.sensors[sl])
         outs.append(run_numpy(sub, kplant, StepPolicy(controller), record=record))
     merged = {key: np.concatenate([o[key] for o in outs]) for key in ("raw", "s_final", "y_final")}

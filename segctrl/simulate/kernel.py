@@ -75,6 +75,12 @@ class KernelSetup:
         Per-run sensor parameters (:meth:`segctrl.sensors.SensorSet.table`): the controller then
         sees the sensor vector [encoder, gyro, accel_t, accel_n] (:mod:`segctrl.sensors`) instead
         of the four states plus ``noise_std`` (which is then not used). None: the states.
+    settle_start : ndarray of int of shape (n,), optional
+        First sample of each run's settling window (its last disturbance plus the settle time,
+        :meth:`segctrl.simulate.scenario.BatchScenario.settle_start`); None: never.
+    hold_start : int
+        The sample whose |x_dot| the speed growth over the run's last ``runaway_hold`` starts
+        from; -1: none.
     """
 
     dt: float
@@ -93,6 +99,14 @@ class KernelSetup:
     band: float
     track_start: NDArray[np.int64] | None = None
     sensors: NDArray[np.float64] | None = None
+    settle_start: NDArray[np.int64] | None = None
+    hold_start: int = -1
+
+    def settle_start_or_never(self) -> NDArray[np.int64]:
+        """``settle_start``, or ``n_steps + 1`` for every run when it is None."""
+        if self.settle_start is None:
+            return np.full(self.n, self.n_steps + 1, dtype=np.int64)
+        return np.asarray(self.settle_start, dtype=np.int64)
 
     def track_start_or_never(self) -> NDArray[np.int64]:
         """``track_start``, or ``n_steps + 1`` for every run when it is None."""
@@ -323,6 +337,7 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     has_push = setup.push_force.size > 0 and bool(np.any(setup.push_force != 0))
     push_end = setup.push_time + setup.push_duration
     track_start = setup.track_start_or_never()
+    settle_start = setup.settle_start_or_never()
     sensed = setup.sensors is not None
     reader: Any = None
     if sensed:
@@ -414,6 +429,8 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
         tr = a * ((track_start if act is rows else track_start[act]) <= k)
         raw[:, M.TRACK_SQ] += tr * (y_can[:, 1] - r) ** 2
         raw[:, M.TRACK_N] += tr
+        M.accumulate_late(raw, alive, k, dt, settle_start if act is rows else settle_start[act], setup.hold_start,
+                          y_can[:, 2], u_sat[:, 0], y_can[:, 1])
         u_prev = u_sat
         u_plant = u_sat.copy()
         u_plant[:, 1] += setup.lean_grid[k]

@@ -68,6 +68,8 @@ TIPPED, TIP_TIME, TIP_DIR, MAX_THETA, LAST_OUT = M.TIPPED, M.TIP_TIME, M.TIP_DIR
 PEAK_F, PEAK_B, N_SAT, N_APPLIED, SPEED_SQ, ENERGY = M.PEAK_F, M.PEAK_B, M.N_SAT, M.N_APPLIED, M.SPEED_SQ, M.ENERGY
 FINAL_X, FINAL_V = M.FINAL_X, M.FINAL_V
 MAX_SPEED, TRACK_SQ, TRACK_N = M.MAX_SPEED, M.TRACK_SQ, M.TRACK_N
+SET_TH_MIN, SET_TH_MAX, SET_F_MIN, SET_F_MAX, SET_N = M.SET_TH_MIN, M.SET_TH_MAX, M.SET_F_MIN, M.SET_F_MAX, M.SET_N
+HOLD_V, HOLD_T = M.HOLD_V, M.HOLD_T
 
 
 @numba.njit(cache=True, inline="always")
@@ -172,7 +174,7 @@ def _sense(sens, i, seed, k, t, xw, th, thd, xdd, thdd, walk, enc_last, y):  # p
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=_FASTMATH)
 def _kernel_lanes(blk_lo, blk_hi, consts, s0, Ac, Bc, Cc, Dc, u0, Aw, bz, z0, r_grid, lean, pf, pd, pt, noise_std,
                   seeds, delay, limits, band, dt, n_sub, K, record, track_start, raw, s_fin, tr_s, tr_u,
-                  tr_y, sensed, sens):  # pragma: no cover
+                  tr_y, sensed, sens, settle_start, hold_start):  # pragma: no cover
     n = s0.shape[0]
     nz = Ac.shape[0]
     n_push = pf.shape[1]
@@ -226,6 +228,9 @@ def _kernel_lanes(blk_lo, blk_hi, consts, s0, Ac, Bc, Cc, Dc, u0, Aw, bz, z0, r_
         peak_f, peak_b, n_sat, n_app = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
         sp_sq, energy = np.zeros(L), np.zeros(L)
         v_max, tr_sq, tr_n = np.zeros(L), np.zeros(L), np.zeros(L)
+        st_lo, st_hi = np.full(L, math.inf), np.full(L, -math.inf)
+        sf_lo, sf_hi, st_n = np.full(L, math.inf), np.full(L, -math.inf), np.zeros(L)
+        hold_v, hold_t = np.zeros(L), np.full(L, math.nan)
         for q in range(L):
             abs_old[q] = abs(th[q])
             r_max[q] = abs_old[q]
@@ -308,6 +313,15 @@ def _kernel_lanes(blk_lo, blk_hi, consts, s0, Ac, Bc, Cc, Dc, u0, Aw, bz, z0, r_
                 if k >= track_start[i]:
                     tr_sq[q] += (v[q] - r) ** 2
                     tr_n[q] += 1.0
+                if k >= settle_start[i]:  # the settling window (segctrl.simulate.metrics.accumulate_late)
+                    st_lo[q] = min(st_lo[q], th[q])
+                    st_hi[q] = max(st_hi[q], th[q])
+                    sf_lo[q] = min(sf_lo[q], us[0])
+                    sf_hi[q] = max(sf_hi[q], us[0])
+                    st_n[q] += 1.0
+                if k == hold_start:
+                    hold_v[q] = abs(v[q])
+                    hold_t[q] = k * dt
                 up[q, 0], up[q, 1] = us[0], us[1]
                 F[q] = us[0]
                 beta[q] = us[1] + lean[k]
@@ -378,6 +392,9 @@ def _kernel_lanes(blk_lo, blk_hi, consts, s0, Ac, Bc, Cc, Dc, u0, Aw, bz, z0, r_
             raw[i, PEAK_F], raw[i, PEAK_B], raw[i, N_SAT], raw[i, N_APPLIED] = peak_f[q], peak_b[q], n_sat[q], n_app[q]
             raw[i, SPEED_SQ], raw[i, ENERGY], raw[i, FINAL_X], raw[i, FINAL_V] = sp_sq[q], energy[q], x[q], v[q]
             raw[i, MAX_SPEED], raw[i, TRACK_SQ], raw[i, TRACK_N] = v_max[q], tr_sq[q], tr_n[q]
+            raw[i, SET_TH_MIN], raw[i, SET_TH_MAX], raw[i, SET_N] = st_lo[q], st_hi[q], st_n[q]
+            raw[i, SET_F_MIN], raw[i, SET_F_MAX] = sf_lo[q], sf_hi[q]
+            raw[i, HOLD_V], raw[i, HOLD_T] = hold_v[q], hold_t[q]
             s_fin[i, 0], s_fin[i, 1], s_fin[i, 2], s_fin[i, 3] = x[q], v[q], th[q], w[q]
 
 
@@ -437,7 +454,8 @@ def run_numba(setup: KernelSetup, plant: IdealBatchRHS, form: Any, *, record: bo
             np.ascontiguousarray(setup.track_start_or_never(), dtype=np.int64), raw, s_fin, tr_s, tr_u, tr_y,
             setup.sensors is not None,
             np.ascontiguousarray(np.zeros((1, len(SENSOR_COLUMNS))) if setup.sensors is None else setup.sensors,
-                                 dtype=f64))
+                                 dtype=f64),
+            np.ascontiguousarray(setup.settle_start_or_never(), dtype=np.int64), int(setup.hold_start))
     _run_blocks(n, args)
     out: dict[str, Any] = {"raw": raw, "s_final": s_fin, "y_final": s_fin}
     if record:

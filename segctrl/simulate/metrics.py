@@ -31,9 +31,23 @@ metric                    unit     definition
                                    tracking start (the last change of the speed command plus
                                    the scenario's ``tracking_settle_time``) on; NaN when no
                                    sample counts (no command, or the run too short)
+``settle_theta_amplitude``  rad    half the peak-to-peak of theta over the applied samples from
+                                   the run's settling deadline (its last disturbance plus the
+                                   scenario's ``settle_time``) on; NaN when no sample counts
+``settle_thrust_amplitude`` N      the same for the applied F_T: how far the thrust swings
+                                   about the steady thrust that holds the run's steady state
+``settle_window``         s        the time those amplitudes cover (applied samples x dt)
+``speed_growth``          m/s^2    growth of |x_dot| over the last ``runaway_hold`` s of the
+                                   run (from the sample ``runaway_hold`` before the end to the
+                                   end), divided by that time; NaN if the run tipped before
 ========================  =======  ==========================================================
 
-The verdict built on these (upright, runaway, speed tracking) is
+``loop_spectral_radius`` (the largest |z| of the linearized closed loop, with the run's
+delay) is added beside these by the engine for a controller with a linear form
+(:func:`segctrl.simulate.loop.loop_spectral_radius`), NaN otherwise.
+
+The verdict built on these (upright, overspeed, runaway, speed tracking, settling, loop
+stability) is
 :mod:`segctrl.simulate.verdict`.
 """
 
@@ -42,17 +56,19 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["METRIC_NAMES", "N_RAW", "finalize", "new_raw"]
+__all__ = ["METRIC_NAMES", "N_RAW", "accumulate_late", "finalize", "new_raw"]
 
 #: Raw accumulator columns.
 TIPPED, TIP_TIME, TIP_DIR, MAX_THETA, LAST_OUT, PEAK_F, PEAK_B, N_SAT, N_APPLIED, SPEED_SQ, ENERGY, \
-    FINAL_X, FINAL_V, MAX_SPEED, TRACK_SQ, TRACK_N = range(16)
-N_RAW = 16
+    FINAL_X, FINAL_V, MAX_SPEED, TRACK_SQ, TRACK_N, SET_TH_MIN, SET_TH_MAX, SET_F_MIN, SET_F_MAX, SET_N, \
+    HOLD_V, HOLD_T = range(23)
+N_RAW = 23
 
 METRIC_NAMES: tuple[str, ...] = (
     "tipped", "time_upright", "tip_direction", "max_abs_theta", "settling_time", "peak_thrust",
     "peak_beta", "time_saturated", "speed_error", "control_energy", "final_x", "final_speed",
-    "max_speed", "speed_tracking_rms",
+    "max_speed", "speed_tracking_rms", "settle_theta_amplitude", "settle_thrust_amplitude", "settle_window",
+    "speed_growth",
 )
 
 
@@ -61,7 +77,41 @@ def new_raw(n: int) -> NDArray[np.float64]:
     raw = np.zeros((n, N_RAW))
     raw[:, TIP_TIME] = np.inf
     raw[:, LAST_OUT] = -1.0
+    raw[:, SET_TH_MIN] = raw[:, SET_F_MIN] = np.inf
+    raw[:, SET_TH_MAX] = raw[:, SET_F_MAX] = -np.inf
+    raw[:, HOLD_T] = np.nan
     return raw
+
+
+def accumulate_late(raw: NDArray[np.float64], alive: NDArray[np.bool_], k: int, dt: float,
+                    settle_start: NDArray[np.int64], hold_start: int, theta: NDArray[np.float64],
+                    thrust: NDArray[np.float64], speed: NDArray[np.float64]) -> None:
+    """Add applied sample k of the runs to the settling and hold accumulators (in place).
+
+    Parameters
+    ----------
+    raw : ndarray of shape (n, N_RAW)
+    alive : ndarray of bool of shape (n,)
+        The runs still upright.
+    k : int
+        Sample index; ``dt`` (s) its spacing.
+    settle_start : ndarray of int of shape (n,)
+        Each run's first sample of the settling window (its settling deadline).
+    hold_start : int
+        The sample ``runaway_hold`` before the end, where |x_dot| is held for ``speed_growth``.
+    theta, thrust, speed : ndarray of shape (n,)
+        True pitch (rad), applied F_T (N) and true x_dot (m/s) at sample k.
+    """
+    late = alive & (settle_start <= k)
+    if late.any():
+        raw[late, SET_TH_MIN] = np.minimum(raw[late, SET_TH_MIN], theta[late])
+        raw[late, SET_TH_MAX] = np.maximum(raw[late, SET_TH_MAX], theta[late])
+        raw[late, SET_F_MIN] = np.minimum(raw[late, SET_F_MIN], thrust[late])
+        raw[late, SET_F_MAX] = np.maximum(raw[late, SET_F_MAX], thrust[late])
+        raw[late, SET_N] += 1.0
+    if k == hold_start:
+        raw[alive, HOLD_V] = np.abs(speed[alive])
+        raw[alive, HOLD_T] = k * dt
 
 
 def finalize(raw: NDArray[np.float64], dt: float, t_end: float, n_steps: int) -> dict[str, NDArray]:
@@ -82,6 +132,9 @@ def finalize(raw: NDArray[np.float64], dt: float, t_end: float, n_steps: int) ->
     last_out = raw[:, LAST_OUT]
     settling = np.where(last_out < 0, 0.0, (last_out + 1.0) * dt)
     settling = np.where(tipped | (last_out >= n_steps), np.inf, settling)
+    counted = raw[:, SET_N] > 0
+    with np.errstate(invalid="ignore"):
+        hold_len = t_end - raw[:, HOLD_T]
     return {
         "tipped": tipped,
         "time_upright": np.where(tipped, raw[:, TIP_TIME], t_end),
@@ -98,4 +151,9 @@ def finalize(raw: NDArray[np.float64], dt: float, t_end: float, n_steps: int) ->
         "max_speed": np.maximum(raw[:, MAX_SPEED], np.abs(raw[:, FINAL_V])),
         "speed_tracking_rms": np.where(raw[:, TRACK_N] > 0, np.sqrt(raw[:, TRACK_SQ] / np.maximum(
             raw[:, TRACK_N], 1.0)), np.nan),
+        "settle_theta_amplitude": np.where(counted, 0.5 * (raw[:, SET_TH_MAX] - raw[:, SET_TH_MIN]), np.nan),
+        "settle_thrust_amplitude": np.where(counted, 0.5 * (raw[:, SET_F_MAX] - raw[:, SET_F_MIN]), np.nan),
+        "settle_window": raw[:, SET_N] * dt,
+        "speed_growth": np.where(tipped | ~(hold_len > 0), np.nan, (np.abs(raw[:, FINAL_V]) - raw[:, HOLD_V]) / np.where(
+            hold_len > 0, hold_len, 1.0)),
     }

@@ -92,6 +92,8 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
     upright = np.ones(1, dtype=bool)
     raw[0, M.MAX_THETA] = abs(measure(s)[2])
     track_start = int(setup.track_start_or_never()[0])
+    settle_start = setup.settle_start_or_never()[:1]
+    one = np.ones(1, dtype=bool)
     alive = True
     for k in range(K + 1):
         t = k * dt
@@ -123,6 +125,7 @@ def run_solve_ivp(setup: KernelSetup, plant: Any, controller: Any, form: Any, *,
         if k >= track_start:
             raw[0, M.TRACK_SQ] += (y_can[1] - r) ** 2
             raw[0, M.TRACK_N] += 1.0
+        M.accumulate_late(raw, one, k, dt, settle_start, setup.hold_start, y_can[2:3], u_sat[0:1], y_can[1:2])
         u_prev = u_sat
         u_plant = u_sat.copy()
         u_plant[1] += setup.lean_grid[k]

@@ -85,24 +85,35 @@ class ClosedLoopResult(TimeSeriesTable):
         return bool(self.metrics["tipped"])
 
     def verdict(self) -> dict[str, Any]:
-        """The run's verdict (:func:`segctrl.simulate.verdict.verdict`): ``upright``, ``runaway``,
-        ``speed_tracking_rms``, ``ok``, ``failed`` and ``warnings``."""
+        """The run's verdict (:func:`segctrl.simulate.verdict.verdict`): ``upright``, ``overspeed``,
+        ``runaway``, ``speed_tracking_rms``, ``settled``, ``ok``, ``failed`` and ``warnings``."""
         scenario = self.scenario if self.scenario is not None else Scenario()
         commanded = bool(BatchScenario.from_scenario(scenario).commanded[0])
         return verdict(self.metrics, VerdictCriteria.of(scenario), commanded=commanded,
                        tracks_speed=self.tracks_speed, controller=self.controller, note=self.speed_note)
 
+    def verdict_flags(self) -> dict[str, bool]:
+        """The run's verdict as the batch's flags (:func:`segctrl.simulate.verdict.verdict_arrays`):
+        ``upright``, ``overspeed``, ``runaway``, ``tracking_failed``, ``not_settled``,
+        ``settle_unjudged``, ``unstable_loop`` and ``ok``, as bools (what a campaign stores as 0/1)."""
+        scenario = self.scenario if self.scenario is not None else Scenario()
+        commanded = bool(BatchScenario.from_scenario(scenario).commanded[0])
+        flags = verdict_arrays(self.metrics, VerdictCriteria.of(scenario), commanded, self.tracks_speed)
+        return {k: bool(v) for k, v in flags.items()}
+
     @property
     def ok(self) -> bool:
-        """The whole verdict: upright, no runaway, and tracking the speed command if one is given."""
+        """The whole verdict: upright, no overspeed or runaway, tracking the speed command if one is
+        given, settled, and a stable loop where it is linear."""
         return bool(self.verdict()["ok"])
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready metrics (NaN as None), the verdict, controller, method and t_end."""
         out: dict[str, Any] = {"controller": self.controller, "method": self.method}
         out.update({k: _metric_value(v) for k, v in self.metrics.items()})
-        if isinstance(out.get("speed_tracking_rms"), float) and np.isnan(out["speed_tracking_rms"]):
-            out["speed_tracking_rms"] = None
+        for k, v in list(out.items()):  # a metric not evaluated (speed tracking, settling, loop poles): null
+            if isinstance(v, float) and np.isnan(v):
+                out[k] = None
         out.update(self.verdict())
         out["t_end"] = float(self.t[-1])
         return out
@@ -178,7 +189,8 @@ class BatchResult:
     tracks_speed: bool = True
 
     def verdict(self) -> dict[str, NDArray[np.bool_]]:
-        """Per-run verdict arrays (n,): ``upright``, ``runaway``, ``tracking_failed``, ``ok``
+        """Per-run verdict arrays (n,): ``upright``, ``overspeed``, ``runaway``, ``tracking_failed``,
+        ``not_settled``, ``settle_unjudged``, ``unstable_loop``, ``ok``
         (:func:`segctrl.simulate.verdict.verdict_arrays`)."""
         return verdict_arrays(self.metrics, VerdictCriteria.of(self.scenario), self.scenario.commanded,
                               self.tracks_speed)

@@ -47,11 +47,22 @@ from segctrl.constants import (
 from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS, InputLimits
 from segctrl.errors import ParameterError, suggest
 from segctrl.limits import MAX_SAMPLES, check_count
-from segctrl.simulate.verdict import SPEED_MAX, VerdictCriteria
+from segctrl.simulate.verdict import (
+    RUNAWAY_ACCEL,
+    RUNAWAY_HOLD,
+    SETTLE_HOLD,
+    SETTLE_THETA_BAND,
+    SETTLE_THRUST_BAND,
+    SETTLE_TIME,
+    SPEED_MAX,
+    VerdictCriteria,
+)
 from segctrl.validation import Interval, SettingError, check_known
 
 #: The Scenario fields that set the run's verdict (:mod:`segctrl.simulate.verdict`).
-VERDICT_FIELDS: tuple[str, ...] = ("speed_max", "speed_overshoot", "tracking_settle_time", "tracking_tolerance")
+VERDICT_FIELDS: tuple[str, ...] = ("speed_max", "speed_overshoot", "tracking_settle_time", "tracking_tolerance",
+                                   "settle_time", "settle_hold", "settle_theta_band", "settle_thrust_band",
+                                   "runaway_hold", "runaway_accel")
 
 __all__ = ["BatchScenario", "Push", "Scenario", "speed_schedule"]
 
@@ -250,7 +261,15 @@ class Scenario:
         counts; default 3 s.
     tracking_tolerance : float
         Largest RMS speed-tracking error (m/s) of an ok run; default 0.5 m/s.
-        (The four verdict settings: :mod:`segctrl.simulate.verdict`.)
+    settle_time, settle_hold : float
+        Time (s) after the last disturbance by which pitch and thrust must be settled, and the
+        least time (s) the run must go on after it for settling to be judged; default 5 s, 1 s.
+    settle_theta_band, settle_thrust_band : float
+        Half-widths of the settling bands of theta (rad) and F_T (N); default 0.035 rad, 100 N.
+    runaway_hold, runaway_accel : float
+        A speed still growing faster than ``runaway_accel`` (m/s^2) over the last ``runaway_hold``
+        (s) of the run is a runaway; default 1 s, 0.2 m/s^2.
+        (The verdict settings and their sources: :mod:`segctrl.simulate.verdict`.)
     """
 
     t_end: float = 10.0
@@ -269,6 +288,12 @@ class Scenario:
     speed_overshoot: float = 0.15
     tracking_settle_time: float = 3.0
     tracking_tolerance: float = 0.5
+    settle_time: float = SETTLE_TIME
+    settle_hold: float = SETTLE_HOLD
+    settle_theta_band: float = SETTLE_THETA_BAND
+    settle_thrust_band: float = SETTLE_THRUST_BAND
+    runaway_hold: float = RUNAWAY_HOLD
+    runaway_accel: float = RUNAWAY_ACCEL
 
     def __post_init__(self) -> None:
         _check_verdict_fields(self)
@@ -307,7 +332,7 @@ class Scenario:
         return replace(self, **changes)
 
     def verdict_settings(self) -> dict[str, float]:
-        """The four verdict settings, by name."""
+        """The verdict settings, by name."""
         return {name: getattr(self, name) for name in VERDICT_FIELDS}
 
     def to_dict(self) -> dict[str, Any]:
@@ -376,6 +401,7 @@ class BatchScenario:
     settle_band : float
         Settling band on |theta| (rad).
     speed_max, speed_overshoot, tracking_settle_time, tracking_tolerance : float
+    settle_time, settle_hold, settle_theta_band, settle_thrust_band, runaway_hold, runaway_accel : float
         The verdict's settings, one per batch (see :class:`Scenario`).
     """
 
@@ -402,6 +428,12 @@ class BatchScenario:
     speed_overshoot: float = 0.15
     tracking_settle_time: float = 3.0
     tracking_tolerance: float = 0.5
+    settle_time: float = SETTLE_TIME
+    settle_hold: float = SETTLE_HOLD
+    settle_theta_band: float = SETTLE_THETA_BAND
+    settle_thrust_band: float = SETTLE_THRUST_BAND
+    runaway_hold: float = RUNAWAY_HOLD
+    runaway_accel: float = RUNAWAY_ACCEL
     _extra: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -557,7 +589,7 @@ class BatchScenario:
                         limits=limits, settle_band=self.settle_band, **self.verdict_settings())
 
     def verdict_settings(self) -> dict[str, float]:
-        """The four verdict settings, by name."""
+        """The verdict settings, by name."""
         return {name: getattr(self, name) for name in VERDICT_FIELDS}
 
     @property
@@ -578,6 +610,41 @@ class BatchScenario:
             changed, np.arange(changed.shape[1]), -1).max(axis=1).clip(0)], 0.0)
         start = np.ceil((last + self.tracking_settle_time) / dt - 1e-9).astype(np.int64)
         return np.where(self.commanded, start, n_steps + 1)
+
+    def last_disturbance(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Per run (n,): when its last disturbance is over (s).
+
+        The initial state acts at 0; a push ends at ``time + duration``; a speed command
+        changes at its step times (from 0 before the first); the rider's lean at the last
+        sample of ``t`` (the controller's instants, s) where it differs from the sample before.
+        A lean that keeps changing through the run puts the last disturbance at its end.
+        """
+        last = np.zeros(self.n)
+        if self.push_force.size:
+            ends = np.where(self.push_force != 0.0, self.push_time + self.push_duration, 0.0)
+            last = np.maximum(last, ends.max(axis=1))
+        vals = np.concatenate((np.zeros((self.n, 1)), self.speed_values), axis=1)
+        changed = np.diff(vals, axis=1) != 0.0
+        if changed.any():
+            last = np.maximum(last, np.where(changed, self.speed_times[None, :], 0.0).max(axis=1))
+        if self.rider_lean is not None and t.size > 1:
+            moved = np.flatnonzero(np.diff(self.lean_on_grid(t)) != 0.0)
+            if moved.size:
+                last = np.maximum(last, float(t[moved[-1] + 1]))
+        return last
+
+    def settle_start(self, dt: float, n_steps: int, extra: NDArray[np.float64] | None = None) -> NDArray[np.int64]:
+        """Per run (n,): the first sample of the settling window, the run's settling deadline.
+
+        The last disturbance (:meth:`last_disturbance`, or ``extra`` (n,) s when later: a sensor
+        fault) plus ``settle_time``, in samples of ``dt`` (s); beyond ``n_steps`` when the run ends
+        before it.
+        """
+        t = np.arange(n_steps + 1) * dt
+        last = self.last_disturbance(t)
+        if extra is not None:
+            last = np.maximum(last, extra)
+        return np.ceil((last + self.settle_time) / dt - 1e-9).astype(np.int64)
 
     # ---------------------------------------------------------------- sampling
     def speed_on_grid(self, t: NDArray[np.float64]) -> NDArray[np.float64]:

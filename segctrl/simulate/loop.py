@@ -1,0 +1,79 @@
+r"""The stability of the loop a run closes: the verdict's ``unstable_loop`` criterion.
+
+For a controller with a linear form (:meth:`segctrl.controllers.base.Controller.linear_form`)
+on the ideal plant, the run's loop linearized at the upright point is the sampled-data loop of
+:func:`segctrl.analysis.loops.form_blocks` (the plant's closed form, eqs. 3-4, held over the
+form's dt) with the run's measurement delay of ``delay_steps`` samples. A delay of d whole
+samples on every measurement and one on the plant input close the same loop (the delay is a
+scalar ``z^-d`` in the one loop, commuting with the controller), so the delayed ZOH of
+:func:`~segctrl.analysis.loops.delayed_zoh` at ``d * dt`` gives its poles. The largest |z| is the
+metric ``loop_spectral_radius``; above 1 the run fails ``unstable_loop``
+(:mod:`segctrl.simulate.verdict`).
+
+A loop on sensors (an estimator's form reads the sensor vector, not the states), a controller
+without a linear form (the MPCs) and a plant other than the ideal one are not evaluated (NaN).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from segctrl.analysis.loops import form_blocks
+from segctrl.linearization import upright_closed_form
+from segctrl.params import PARAMETER_DOCS, BatchParams, TransporterParams
+
+__all__ = ["loop_spectral_radius", "loop_spectral_radii"]
+
+
+def _evaluable(form: Any) -> bool:
+    return form is not None and form.meta.get("measurement") != "sensors"
+
+
+def loop_spectral_radius(form: Any, params: TransporterParams, delay_steps: int = 0) -> float:
+    """The largest |z| of the linearized closed loop of ``form`` on the ideal plant at ``params``.
+
+    Parameters
+    ----------
+    form : DiscreteLinearForm or None
+        The controller's linear form (its ``dt`` is the sample time).
+    params : TransporterParams
+        The simulated transporter.
+    delay_steps : int
+        Measurement delay (samples).
+
+    Returns
+    -------
+    float
+        Spectral radius (-) of the closed loop; NaN for a form that is None or reads sensors.
+    """
+    if not _evaluable(form):
+        return math.nan
+    plant = upright_closed_form(params)
+    Ad, Bd, W = form_blocks(plant, form, delay=int(delay_steps) * float(form.dt))
+    nz = form.n_states
+    top = np.hstack((Ad + Bd @ form.Dc @ W, Bd @ form.Cc))
+    A = np.vstack((top, np.hstack((form.Bc @ W, form.Ac)))) if nz else top
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def loop_spectral_radii(form: Any, params: TransporterParams | BatchParams, delay_steps: Any,
+                        n: int) -> NDArray[np.float64]:
+    """:func:`loop_spectral_radius` of each of n runs (per-run transporters and delays; each distinct
+    pair computed once). NaN for every run when the form is None or reads sensors."""
+    out = np.full(n, np.nan)
+    if not _evaluable(form):
+        return out
+    delays = np.broadcast_to(np.asarray(delay_steps, dtype=np.int64), (n,))
+    batch = isinstance(params, BatchParams) and len(params) > 1
+    cache: dict[tuple[Any, ...], float] = {}
+    for i in range(n):
+        p = params[i] if batch else (params[0] if isinstance(params, BatchParams) else params)
+        key = (*(float(getattr(p, f)) for f in PARAMETER_DOCS), int(delays[i]))
+        if key not in cache:
+            cache[key] = loop_spectral_radius(form, p, int(delays[i]))
+        out[i] = cache[key]
+    return out
