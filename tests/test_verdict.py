@@ -15,7 +15,7 @@ from segctrl.cli import main
 from segctrl.errors import ParameterError
 from segctrl.simulate.closedloop import simulate, simulate_batch
 from segctrl.simulate.scenario import BatchScenario, Scenario
-from segctrl.simulate.verdict import SPEED_MAX, VerdictCriteria, verdict, verdict_arrays
+from segctrl.simulate.verdict import FAILURES, SPEED_MAX, VerdictCriteria, verdict, verdict_arrays
 
 
 def _pi():
@@ -48,15 +48,54 @@ def test_bad_settings_name_the_parameter(name, value):
         Scenario(**{name: value})
 
 
-def test_runaway_thresholds():
+def test_overspeed_and_runaway_thresholds():
     c = VerdictCriteria()
     top = c.speed_max * 1.15
-    assert not verdict(_metrics(max_speed=top, final_speed=c.speed_max), c, commanded=False)["runaway"]
+    v = verdict(_metrics(max_speed=top, final_speed=c.speed_max), c, commanded=False)
+    assert not v["runaway"] and not v["overspeed"]
     v = verdict(_metrics(max_speed=top * 1.0001, final_speed=1.0), c, commanded=False)
-    assert v["runaway"] and v["failed"] == ["runaway"] and not v["ok"]
+    assert v["overspeed"] and not v["runaway"] and v["failed"] == ["overspeed"] and not v["ok"]
     v = verdict(_metrics(max_speed=c.speed_max * 1.01, final_speed=-c.speed_max * 1.01), c, commanded=False)
-    assert v["runaway"], "ending above the top speed (either direction) is a runaway"
-    assert verdict(_metrics(max_speed=math.nan, final_speed=0.0), c, commanded=False)["runaway"]
+    assert v["runaway"] and v["failed"] == ["runaway"], "ending above the top speed (either direction) is a runaway"
+    v = verdict(_metrics(max_speed=15.0, final_speed=15.0), c, commanded=False)
+    assert v["failed"] == ["runaway"] and not v["overspeed"], "a runaway is not also listed as an overspeed"
+    assert verdict(_metrics(max_speed=math.nan, final_speed=0.0), c, commanded=False)["failed"] == ["overspeed"]
+
+
+def test_a_speed_still_growing_at_the_end_runs_away():
+    """Below the top speed at the end, but still growing at its largest: a runaway; a swinging speed is not."""
+    c = VerdictCriteria()
+    growing = {**_metrics(max_speed=3.0, final_speed=-3.0), "speed_growth": 0.5}
+    assert verdict(growing, c, commanded=False)["failed"] == ["runaway"]
+    assert verdict({**growing, "speed_growth": 0.1}, c, commanded=False)["ok"]
+    swinging = {**_metrics(max_speed=3.2, final_speed=3.0), "speed_growth": 0.5}  # not at its largest at the end
+    assert verdict(swinging, c, commanded=False)["ok"]
+
+
+def _settle(amp_th, amp_f, window=5.0, rho=math.nan, tipped=False):
+    return {**_metrics(tipped=tipped), "settle_theta_amplitude": amp_th, "settle_thrust_amplitude": amp_f,
+            "settle_window": window, "loop_spectral_radius": rho}
+
+
+def test_settling_and_loop_criteria_on_constructed_metrics():
+    c = VerdictCriteria()
+    assert verdict(_settle(0.03, 90.0), c, commanded=False)["settled"] is True
+    for amp_th, amp_f in ((0.036, 0.0), (0.0, 101.0), (0.07, 400.0)):
+        v = verdict(_settle(amp_th, amp_f), c, commanded=False)
+        assert v["failed"] == ["not_settled"] and v["settled"] is False and not v["ok"]
+    short = verdict(_settle(0.07, 400.0, window=0.5), c, commanded=False)
+    assert short["ok"] and short["settled"] is None and "settling not judged" in short["warnings"][0]
+    assert verdict(_settle(math.nan, math.nan, window=0.0), c, commanded=False)["warnings"]
+    tipped = verdict(_settle(math.nan, math.nan, window=0.0, tipped=True), c, commanded=False)
+    assert tipped["failed"] == ["tipped"] and tipped["settled"] is None and tipped["warnings"] == []
+    v = verdict(_settle(0.0, 0.0, rho=1.14), c, commanded=False)
+    assert v["failed"] == ["unstable_loop"] and not v["ok"]
+    assert verdict(_settle(0.0, 0.0, rho=1.0), c, commanded=False)["ok"], "a pole on the unit circle is not unstable"
+    d = c.to_dict(sources=True)
+    assert (d["settle_time"], d["settle_theta_band"], d["settle_thrust_band"], d["settle_hold"]) == (5.0, 0.035,
+                                                                                                     100.0, 1.0)
+    assert set(d["sources"]) >= {"settle_time", "settle_theta_band", "settle_thrust_band", "settle_hold"}
+    assert "0.035 rad" in d["settling"] and "100 N" in d["settling"]
 
 
 def test_tracking_only_with_a_command():
@@ -74,18 +113,29 @@ def test_tracking_only_with_a_command():
 
 @settings(max_examples=200, deadline=None)
 @given(st.booleans(), st.floats(0, 20), st.floats(-20, 20), st.one_of(st.just(math.nan), st.floats(0, 5)),
-       st.booleans(), st.booleans(), st.floats(1, 10), st.floats(0, 1), st.floats(0.05, 2))
-def test_ok_is_the_conjunction_of_the_criteria(tipped, vmax, vend, rms, commanded, tracks, top, over, tol):
+       st.booleans(), st.booleans(), st.floats(1, 10), st.floats(0, 1), st.floats(0.05, 2),
+       st.floats(-1, 1), st.floats(0, 0.2), st.floats(0, 500), st.floats(0, 3), st.floats(0.5, 1.5))
+def test_ok_is_the_conjunction_of_the_criteria(tipped, vmax, vend, rms, commanded, tracks, top, over, tol, growth,
+                                               amp_th, amp_f, window, rho):
     c = VerdictCriteria(speed_max=top, speed_overshoot=over, tracking_tolerance=tol)
-    v = verdict(_metrics(tipped, vmax, vend, rms), c, commanded=commanded, tracks_speed=tracks)
-    runaway = vmax > top * (1 + over) or abs(vend) > top
+    m = {**_metrics(tipped, vmax, vend, rms), "speed_growth": growth, "settle_theta_amplitude": amp_th,
+         "settle_thrust_amplitude": amp_f, "settle_window": window, "loop_spectral_radius": rho}
+    v = verdict(m, c, commanded=commanded, tracks_speed=tracks)
+    runaway = abs(vend) > top or (growth > c.runaway_accel and abs(vend) >= vmax)
+    overspeed = vmax > top * (1 + over) and not runaway
     track_bad = commanded and (not tracks or rms > tol)
-    assert v["runaway"] == runaway and v["upright"] == (not tipped)
-    assert v["ok"] == (not tipped and not runaway and not track_bad)
+    judged = not tipped and window >= c.settle_hold
+    not_settled = judged and (amp_th > c.settle_theta_band or amp_f > c.settle_thrust_band)
+    unstable = rho > 1 + 1e-9
+    assert v["runaway"] == runaway and v["overspeed"] == overspeed and v["upright"] == (not tipped)
+    assert v["ok"] == (not tipped and not runaway and not overspeed and not track_bad and not not_settled
+                       and not unstable)
     assert v["ok"] == (v["failed"] == [])
-    assert set(v["failed"]) <= {"tipped", "runaway", "speed_tracking"}
-    arr = verdict_arrays(_metrics(np.array([tipped]), np.array([vmax]), np.array([vend]), np.array([rms])), c,
-                         np.array([commanded]), tracks)
+    assert ("not_settled" in v["failed"]) == not_settled and ("unstable_loop" in v["failed"]) == unstable
+    assert v["settled"] == (None if not judged else not not_settled)
+    assert any("settling not judged" in w for w in v["warnings"]) == (not tipped and not judged)
+    assert set(v["failed"]) <= set(FAILURES)
+    arr = verdict_arrays({k: np.array([x]) for k, x in m.items()}, c, np.array([commanded]), tracks)
     assert bool(arr["ok"][0]) == v["ok"]
 
 
@@ -202,11 +252,13 @@ def test_cli_lqi_tracks(capsys):
 
 
 def test_cli_text_shows_the_verdict_and_no_command_is_null(capsys):
-    assert main(["simulate", "designs/lqr.toml", "--t-end", "2"]) == 0
+    assert main(["simulate", "designs/lqr.toml", "--t-end", "7"]) == 0
     out = capsys.readouterr().out
     assert "verdict: ok" in out
-    d, err = _cli_json(capsys, "designs/lqr.toml", "--t-end", "2", "--scenario-set", "speed_max=0.5")
-    assert d["speed_tracking_rms"] is None and d["ok"] and err == ""
+    d, err = _cli_json(capsys, "designs/lqr.toml", "--t-end", "7", "--scenario-set", "speed_max=0.5")
+    assert d["speed_tracking_rms"] is None and d["ok"] and err == "" and d["settled"] is True
+    d, err = _cli_json(capsys, "designs/lqr.toml", "--t-end", "2")  # too short to judge settling: says so
+    assert d["ok"] and d["settled"] is None and "settling not judged" in err
 
 
 # ----------------------------------------------------------------------------- slip plant outputs
@@ -291,10 +343,11 @@ def test_recommendation_ranks_by_the_verdict():
     text = " ".join(_verdict(rows))
     assert "3 of 3 feedback controllers keep the rider upright" in text
     assert "1 of 3 pass the whole verdict on both" in text and "mpc." in text
-    assert "pid balances but fails ride: runaway, speed_tracking" in text and "does not follow" in text
+    assert "pid balances but fails ride: runaway (the speed does not come back), speed_tracking" in text
+    assert "does not follow" in text
     assert "Most robust on the Monte Carlo samples by the full verdict" in text
     most = text.split("Most robust")[1]
-    assert most.split(",")[0].endswith("lqr") and "it fails the ride (speed_tracking)" in most
+    assert most.split(",")[0].endswith("lqr") and "it fails the ride (speed_tracking" in most
     assert "also pass the ride and the tilt, the most robust is mpc" in most
     assert "The 95 % intervals of" not in text  # no open loop among the rows: nothing to compare
     # by the upright fraction the PID would win; by the ok fraction the LQR does
@@ -313,10 +366,10 @@ def test_recovery_words_say_none_when_nothing_recovered():
     assert _bracket(None, [0.0, 0.0], 4) == "none [0.0000]" and _bracket(0.39, [0.39, 0.4], 2) == "0.39 [0.40]"
 
 
-def test_runaway_on_the_ride_says_whether_the_push_caused_it():
+def test_overspeed_on_the_ride_says_whether_the_push_caused_it():
     from segctrl.report.sections.recommendation import _verdict
 
-    r = {**_row("lqi", ride_failed=["runaway"]), "ride_max_speed": 6.54, "ride_max_speed_before_push": 5.58,
+    r = {**_row("lqi", ride_failed=["overspeed"]), "ride_max_speed": 6.54, "ride_max_speed_before_push": 5.58,
          "ride_push_time": 12.0}
     assert "max |x_dot| on the ride 6.54 m/s after the push at 12 s, 5.58 m/s before it" in " ".join(_verdict([r]))
     r["ride_max_speed_before_push"] = 6.54  # ran away before the push: nothing to add

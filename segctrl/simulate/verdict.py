@@ -88,12 +88,21 @@ from numpy.typing import NDArray
 from segctrl.constants import SPEED_MAX
 from segctrl.validation import Interval
 
-__all__ = ["FAILURES", "RUNAWAY_ACCEL", "RUNAWAY_HOLD", "SETTLE_HOLD", "SETTLE_THETA_BAND", "SETTLE_THRUST_BAND",
-           "SETTLE_TIME", "SPEED_MAX", "UNSTABLE_RADIUS", "VERDICT_KEYS", "VerdictCriteria", "settle_warning",
+__all__ = ["FAILURES", "FAILURE_WORDS", "RUNAWAY_ACCEL", "RUNAWAY_HOLD", "SETTLE_HOLD", "SETTLE_THETA_BAND", "SETTLE_THRUST_BAND",
+           "SETTLE_TIME", "SPEED_MAX", "UNSTABLE_RADIUS", "VERDICT_KEYS", "VerdictCriteria", "failure_words", "settle_warning",
            "tracking_warning", "verdict", "verdict_arrays"]
 
 #: Names of the criteria as listed in ``failed``.
 FAILURES = ("tipped", "overspeed", "runaway", "speed_tracking", "not_settled", "unstable_loop")
+#: Each failure in words, for the report's sentences (:func:`failure_words`).
+FAILURE_WORDS: dict[str, str] = {
+    "tipped": "tipped",
+    "overspeed": "overspeed (past the top speed + 15 %, then back)",
+    "runaway": "runaway (the speed does not come back)",
+    "speed_tracking": "speed_tracking (does not follow the command)",
+    "not_settled": "not_settled (still oscillating 5 s after the last disturbance)",
+    "unstable_loop": "unstable_loop (a closed-loop pole outside the unit circle)",
+}
 #: Keys :func:`verdict` adds to a run's summary.
 VERDICT_KEYS = ("upright", "overspeed", "runaway", "speed_tracking_rms", "settled", "ok", "failed", "warnings")
 
@@ -215,6 +224,12 @@ def tracking_warning(controller: str, note: str = "") -> str:
     why = f" ({note})" if note else ""
     return (f"warning: controller {controller!r} does not follow a speed command{why}; the command is "
             "applied as asked, and the run fails speed_tracking")
+
+
+def failure_words(failed: list[str] | tuple[str, ...]) -> str:
+    """The failed criteria in words (:data:`FAILURE_WORDS`), comma-separated: says whether a speed beyond the
+    envelope came back (overspeed) or not (runaway)."""
+    return ", ".join(FAILURE_WORDS.get(name, name) for name in failed)
 
 
 def settle_warning(criteria: VerdictCriteria) -> str:

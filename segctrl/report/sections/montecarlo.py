@@ -274,7 +274,8 @@ def montecarlo_section(ctx: ReportContext) -> Section:
                    "max |theta| p50 (rad)", "max |theta| p95 (rad)", "peak |F_T| p95 (N)", "time upright p50 (s)",
                    "ok fraction", "ok 95% lo", "ok 95% hi"],
                   rows, caption="Upright fraction, and the fraction of runs whose whole verdict is ok (upright, no "
-                                "runaway beyond the top speed, tracking a speed command where one is given), each "
+                                "overspeed or runaway beyond the top speed, tracking a speed command where one is "
+                                "given, pitch and thrust settled after the last disturbance, a stable loop), each "
                                 "with its Wilson 95 % interval, on the same samples"))
     sec.add(ctx.figure(plot_upright_fraction(names, frac, ci, samples=counts,
                                              title="Upright fraction per controller"),

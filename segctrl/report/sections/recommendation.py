@@ -24,6 +24,7 @@ from segctrl.report.document import Section, SectionUnavailable, Table, Unavaila
 from segctrl.report.sections.montecarlo import campaign
 from segctrl.report.sections.recovery import CRITERION, recovery
 from segctrl.report.sections.responses import controller_runs, run_verdict
+from segctrl.simulate.verdict import failure_words
 
 __all__ = ["conclusion_section", "recommendation_rows", "recommendation_section"]
 
@@ -123,19 +124,21 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
                    "the ride and the 0.2 rad tilt: " + (", ".join(r["label"] for r in upright_all) or "none") + ".")
         ok_all = [r for r in fb if r["ride_ok"] and r["tilt_ok"]]
         out.append(f"{len(ok_all)} of {len(fb)} pass the whole verdict on both (upright; speed within the "
-                   "top speed of 20 km/h plus 15 % and at most the top speed at the end; on the ride, tracking "
-                   "its speed command to 0.5 m/s RMS from 3 s after its last change): "
+                   "top speed of 20 km/h plus 15 % (else overspeed) and coming back to at most the top speed, not "
+                   "still growing, at the end (else runaway); on the ride, tracking its speed command to 0.5 m/s "
+                   "RMS from 3 s after its last change; pitch and thrust settled 5 s after the last disturbance; "
+                   "a stable loop): "
                    + (", ".join(r["label"] for r in ok_all) or "none") + ".")
         for r in fb:
             if r in ok_all:
                 continue
-            fails = [f"ride: {', '.join(r['ride_failed'])}" if r["ride_failed"] else "",
-                     f"tilt: {', '.join(r['tilt_failed'])}" if r["tilt_failed"] else ""]
+            fails = [f"ride: {failure_words(r['ride_failed'])}" if r["ride_failed"] else "",
+                     f"tilt: {failure_words(r['tilt_failed'])}" if r["tilt_failed"] else ""]
             rms = r.get("ride_speed_tracking_rms")
             out.append(f"{r['label']} balances" if not (r["ride_tipped"] or r["tilt_tipped"]) else r["label"])
             before = r.get("ride_max_speed_before_push")
             where = ""
-            if "runaway" in r["ride_failed"] and before is not None and before < r["ride_max_speed"]:
+            if ("runaway" in r["ride_failed"] or "overspeed" in r["ride_failed"]) and before is not None and before < r["ride_max_speed"]:
                 where = f" after the push at {r['ride_push_time']:g} s, {before:.2f} m/s before it"
             out[-1] += (f" but fails {'; '.join(f for f in fails if f)} (max |x_dot| on the ride "
                         f"{r['ride_max_speed']:.2f} m/s{where}" + (f", tracking error {rms:.2f} m/s RMS"
@@ -163,8 +166,8 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
         text = (f"Most robust on the Monte Carlo samples by the full verdict (the lower end of the 95 % interval "
                 f"of the ok fraction): {described(best)}; it {recovers(best)}, and {best['capability']}.")
         if not (best["ride_ok"] and best["tilt_ok"]):
-            fails = [f"the ride ({', '.join(best['ride_failed'])})" if best["ride_failed"] else "",
-                     f"the tilt ({', '.join(best['tilt_failed'])})" if best["tilt_failed"] else ""]
+            fails = [f"the ride ({failure_words(best['ride_failed'])})" if best["ride_failed"] else "",
+                     f"the tilt ({failure_words(best['tilt_failed'])})" if best["tilt_failed"] else ""]
             text += f" On the report's scenarios it fails {' and '.join(f for f in fails if f)}."
             passing = [r for r in with_mc if r["ride_ok"] and r["tilt_ok"]]
             if passing:
@@ -291,7 +294,7 @@ def conclusion_section(ctx: ReportContext) -> Section:
             meaning = (f"upright 95 % interval {100 * ci[0]:.1f}-{100 * ci[1]:.1f} %; " if ci else "") + \
                       (f"ok 95 % interval {100 * okci[0]:.1f}-{100 * okci[1]:.1f} %; " if okci else "") + \
                       f"{recovers(r)}; " + \
-                      ("ride ok" if r.get("ride_ok") else f"ride failed: {', '.join(r.get('ride_failed') or [])}") + \
+                      ("ride ok" if r.get("ride_ok") else f"ride failed: {failure_words(r.get('ride_failed') or [])}") + \
                       f"; {r.get('capability', '')}"
             rows.append([r["label"], value, meaning])
     sec.add(Table(["finding", "value", "meaning"], rows, caption="Computed in this build"))

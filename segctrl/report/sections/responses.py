@@ -219,7 +219,10 @@ def responses_part(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None
                   caption=f"{e.label}: metrics per scenario over {T_END:g} s "
                           f"({plant_label(ctx)} nonlinear plant, RK4 1 ms, "
                           "controller at its dt; settling: |theta| stays within 0.01 rad; verdict: upright, no "
-                          "runaway beyond the top speed and, where a speed command is given, tracking it)"))
+                          "overspeed beyond the top speed + 15 % (failed: overspeed when the speed comes back, "
+                          "runaway when it does not), where a speed command is given tracking it, pitch and thrust "
+                          "settled 5 s after the last disturbance (not judged on a run that ends sooner: the ride), "
+                          "and a stable linear loop)"))
     sec.summary["scenarios"] = out
 
 
