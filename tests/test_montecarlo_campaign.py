@@ -47,7 +47,8 @@ def reference(design, tmp_path_factory):
 def test_metric_columns_are_the_engines():
     from segctrl.simulate.metrics import METRIC_NAMES
 
-    assert METRIC_COLUMNS == (*METRIC_NAMES, "runaway", "ok")
+    assert METRIC_COLUMNS == (*METRIC_NAMES, "loop_spectral_radius", "overspeed", "runaway", "not_settled",
+                              "settle_unjudged", "unstable_loop", "ok")
 
 
 def test_reference_campaign_is_plausible(reference):

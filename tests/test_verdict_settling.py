@@ -192,7 +192,8 @@ def test_shipped_designs_settle_on_the_report_scenarios(name):
 
     d = load_design(f"designs/{name}.toml")
     scs = named_scenarios()
-    b = simulate_batch(loop_from_design(d, None), d.params, [scs[k] for k in ("tilt", "push_step", "speed_step", "ride")])
+    runs = [scs[k] for k in ("tilt", "push_step", "speed_step", "ride")]
+    b = simulate_batch(loop_from_design(d, None), d.params, runs)
     v = b.verdict()
     assert not v["not_settled"].any() and not v["unstable_loop"].any(), b.metrics["settle_theta_amplitude"]
     assert v["ok"][0] and v["ok"][1] and v["settle_unjudged"].tolist() == [False, False, False, True]

@@ -131,9 +131,11 @@ def _run_closed_loop(args: argparse.Namespace, design: Any) -> int:
     if args.plot:
         res.plot(args.plot, title=f"{design.name}: {res.controller}")
     from segctrl.estimation.replay import estimation_metrics
+    from segctrl.simulate.verdict import VerdictCriteria
 
     summary = {"design": design.name, **res.summary(), "dt": res.dt, "substep": args.substep,
-               "scenario": scenario.to_dict(), **estimation_metrics(res, controller)}
+               "scenario": scenario.to_dict(), "criteria": VerdictCriteria.of(scenario).to_dict(sources=True),
+               **estimation_metrics(res, controller)}
     ctrl_summary = controller.summary()  # per-run solver statistics of optimizing controllers (MPC)
     summary.update({k: ctrl_summary[k] for k in ("solve_time_median_ms", "fallbacks") if k in ctrl_summary})
     import sys
@@ -190,12 +192,24 @@ def input_warnings(scenario: Any, controller: Any, params: Any) -> list[str]:
 
 def _verdict_line(summary: dict[str, Any], scenario: Any) -> str:
     """The run's verdict in one line."""
+    from segctrl.simulate.verdict import UNSTABLE_RADIUS
+
     rms = summary["speed_tracking_rms"]
     tracking = "no speed command" if rms is None else f"speed tracking RMS {rms:.3f} m/s (tolerance " \
         f"{scenario.tracking_tolerance:g} m/s)"
     head = "ok" if summary["ok"] else f"NOT ok (failed: {', '.join(summary['failed'])})"
+    if summary["settled"] is None:
+        settling = "settling not judged"
+    else:
+        settling = (f"{'settled' if summary['settled'] else 'NOT settled'}: theta +-"
+                    f"{summary['settle_theta_amplitude']:.4f} rad (band {scenario.settle_theta_band:g}), F_T +-"
+                    f"{summary['settle_thrust_amplitude']:.1f} N (band {scenario.settle_thrust_band:g}) from "
+                    f"{scenario.settle_time:g} s after the last disturbance")
+    rho = summary.get("loop_spectral_radius")
+    loop = "" if rho is None else \
+        f"; linear loop {'UNSTABLE' if rho > UNSTABLE_RADIUS else 'stable'} (|z| max {rho:.4f})"
     return (f"verdict: {head}; max |x_dot| = {summary['max_speed']:.3f} m/s (top speed {scenario.speed_max:.3f} "
-            f"m/s + {100 * scenario.speed_overshoot:g} %), {tracking}; saturation beside it: "
+            f"m/s + {100 * scenario.speed_overshoot:g} %), {tracking}; {settling}{loop}; saturation beside it: "
             f"{100 * summary['time_saturated']:.1f}% of the time")
 
 

@@ -40,8 +40,8 @@ from segctrl.plant.ideal import IdealPlant
 from segctrl.plant.protocol import Plant
 from segctrl.sensors.model import SENSOR_COLUMNS
 from segctrl.simulate import metrics as M
-from segctrl.simulate.loop import loop_spectral_radii, loop_spectral_radius
 from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup, LinearPolicy, StepPolicy, run_numpy
+from segctrl.simulate.loop import loop_spectral_radii, loop_spectral_radius
 from segctrl.simulate.reference import run_solve_ivp
 from segctrl.simulate.results import BatchResult, ClosedLoopResult
 from segctrl.simulate.scenario import BatchScenario, Push, Scenario
@@ -405,7 +405,8 @@ def simulate_batch(
     batch_policy = controller.batch_policy() if form is None else None  # e.g. the linear MPC's, all runs at once
     engine_used = "numba" if use_numba else ("numpy" if form is not None else
                                              ("batch" if batch_policy is not None else "step"))
-    raws, trajs, extras = [], [], []
+    raw = np.empty((n, M.N_RAW))  # filled chunk by chunk: memory bounded by the chunk plus n rows
+    trajs, extras = [], []
     for start in range(0, n, int(chunk_size)):
         sl = slice(start, min(n, start + int(chunk_size)))
         bsc = bs.take(sl)
@@ -430,11 +431,10 @@ def simulate_batch(
             out = run_numpy(setup, kplant, batch_policy, record=keep_trajectories)
         else:
             out = _run_per_run(setup, controller, keep_trajectories, pc, bsc, plant_factory)
-        raws.append(out["raw"])
+        raw[sl] = out["raw"]
         extras.append(out.get("extra", {}))
         if keep_trajectories:
             trajs.append(out)
-    raw = np.concatenate(raws)
     result = BatchResult(metrics=M.finalize(raw, dt, n_steps * dt, n_steps), scenario=bs, params=params,
                          controller=name, engine=engine_used, dt=dt, limits=bs.limits_for(limits),
                          tracks_speed=bool(controller.tracks_speed))

@@ -26,7 +26,7 @@ from segctrl.analysis.loops import form_blocks
 from segctrl.linearization import upright_closed_form
 from segctrl.params import PARAMETER_DOCS, BatchParams, TransporterParams
 
-__all__ = ["loop_spectral_radius", "loop_spectral_radii"]
+__all__ = ["loop_spectral_radii", "loop_spectral_radius"]
 
 
 def _evaluable(form: Any) -> bool:

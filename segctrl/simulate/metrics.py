@@ -154,6 +154,6 @@ def finalize(raw: NDArray[np.float64], dt: float, t_end: float, n_steps: int) ->
         "settle_theta_amplitude": np.where(counted, 0.5 * (raw[:, SET_TH_MAX] - raw[:, SET_TH_MIN]), np.nan),
         "settle_thrust_amplitude": np.where(counted, 0.5 * (raw[:, SET_F_MAX] - raw[:, SET_F_MIN]), np.nan),
         "settle_window": raw[:, SET_N] * dt,
-        "speed_growth": np.where(tipped | ~(hold_len > 0), np.nan, (np.abs(raw[:, FINAL_V]) - raw[:, HOLD_V]) / np.where(
-            hold_len > 0, hold_len, 1.0)),
+        "speed_growth": np.where(tipped | ~(hold_len > 0), np.nan,
+                                 (np.abs(raw[:, FINAL_V]) - raw[:, HOLD_V]) / np.where(hold_len > 0, hold_len, 1.0)),
     }

@@ -22,6 +22,12 @@
     speed_overshoot = 0.15           # -     (allowed overshoot of speed_max during the run)
     tracking_settle_time = 3.0       # s     (after the last command change)
     tracking_tolerance = 0.5         # m/s   (RMS speed-tracking error)
+    settle_time = 5.0                # s     (after the last disturbance: pitch and thrust settled)
+    settle_hold = 1.0                # s     (least run after that deadline for settling to be judged)
+    settle_theta_band = 0.035        # rad   (pitch band about its steady value)
+    settle_thrust_band = 100.0       # N     (thrust band about the steady thrust)
+    runaway_hold = 1.0               # s     (end window of the runaway's speed growth)
+    runaway_accel = 0.2              # m/s^2 (largest speed growth over it)
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ SCENARIO_KEYS: tuple[str, ...] = (
     "t_end", "theta0", "x_dot0", "speed_command", "pushes", "slope", "rider_lean", "noise_std",
     "noise_seed", "delay_steps", *LIMIT_NAMES, "settle_band",
     "speed_max", "speed_overshoot", "tracking_settle_time", "tracking_tolerance",
+    "settle_time", "settle_hold", "settle_theta_band", "settle_thrust_band", "runaway_hold", "runaway_accel",
 )
 
 
@@ -74,7 +81,8 @@ def parse_scenario_table(table: Mapping[str, Any], ctx: DesignContext) -> Scenar
         v = get_number(table, key, ctx, minimum=0.0, strict=True)
         if v is not None:
             kw[key] = v
-    for key in ("speed_overshoot", "tracking_settle_time"):
+    for key in ("speed_overshoot", "tracking_settle_time", "settle_time", "settle_hold", "settle_theta_band",
+                "settle_thrust_band", "runaway_hold", "runaway_accel"):
         v = get_number(table, key, ctx, minimum=0.0)
         if v is not None:
             kw[key] = v

@@ -88,9 +88,9 @@ from numpy.typing import NDArray
 from segctrl.constants import SPEED_MAX
 from segctrl.validation import Interval
 
-__all__ = ["FAILURES", "FAILURE_WORDS", "RUNAWAY_ACCEL", "RUNAWAY_HOLD", "SETTLE_HOLD", "SETTLE_THETA_BAND", "SETTLE_THRUST_BAND",
-           "SETTLE_TIME", "SPEED_MAX", "UNSTABLE_RADIUS", "VERDICT_KEYS", "VerdictCriteria", "failure_words", "settle_warning",
-           "tracking_warning", "verdict", "verdict_arrays"]
+__all__ = ["FAILURES", "FAILURE_WORDS", "RUNAWAY_ACCEL", "RUNAWAY_HOLD", "SETTLE_HOLD", "SETTLE_THETA_BAND",
+           "SETTLE_THRUST_BAND", "SETTLE_TIME", "SPEED_MAX", "UNSTABLE_RADIUS", "VERDICT_KEYS", "VerdictCriteria",
+           "failure_words", "settle_warning", "tracking_warning", "verdict", "verdict_arrays"]
 
 #: Names of the criteria as listed in ``failed``.
 FAILURES = ("tipped", "overspeed", "runaway", "speed_tracking", "not_settled", "unstable_loop")

@@ -138,7 +138,8 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
             out.append(f"{r['label']} balances" if not (r["ride_tipped"] or r["tilt_tipped"]) else r["label"])
             before = r.get("ride_max_speed_before_push")
             where = ""
-            if ("runaway" in r["ride_failed"] or "overspeed" in r["ride_failed"]) and before is not None and before < r["ride_max_speed"]:
+            fast = "runaway" in r["ride_failed"] or "overspeed" in r["ride_failed"]
+            if fast and before is not None and before < r["ride_max_speed"]:
                 where = f" after the push at {r['ride_push_time']:g} s, {before:.2f} m/s before it"
             out[-1] += (f" but fails {'; '.join(f for f in fails if f)} (max |x_dot| on the ride "
                         f"{r['ride_max_speed']:.2f} m/s{where}" + (f", tracking error {rms:.2f} m/s RMS"
@@ -294,7 +295,8 @@ def conclusion_section(ctx: ReportContext) -> Section:
             meaning = (f"upright 95 % interval {100 * ci[0]:.1f}-{100 * ci[1]:.1f} %; " if ci else "") + \
                       (f"ok 95 % interval {100 * okci[0]:.1f}-{100 * okci[1]:.1f} %; " if okci else "") + \
                       f"{recovers(r)}; " + \
-                      ("ride ok" if r.get("ride_ok") else f"ride failed: {failure_words(r.get('ride_failed') or [])}") + \
+                      ("ride ok" if r.get("ride_ok") else
+                       f"ride failed: {failure_words(r.get('ride_failed') or [])}") + \
                       f"; {r.get('capability', '')}"
             rows.append([r["label"], value, meaning])
     sec.add(Table(["finding", "value", "meaning"], rows, caption="Computed in this build"))
