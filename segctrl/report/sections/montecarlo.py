@@ -280,6 +280,16 @@ def montecarlo_section(ctx: ReportContext) -> Section:
     sec.add(ctx.figure(plot_upright_fraction(names, frac, ci, samples=counts,
                                              title="Upright fraction per controller"),
                        "mc_upright", "Upright fraction per controller with its 95 % Wilson interval"))
+    why = [f"{mc['labels'][key]}: " + ", ".join(f"{name} {count}" for name, count in s["failed"].items() if count)
+           + (f"; settling not judged in {s['settle_unjudged']} (the run ended too soon after its last "
+              "disturbance; counted ok)" if s.get("settle_unjudged") else "")
+           for key, s in mc["controllers"].items() if s.get("failed") and (any(s["failed"].values())
+                                                                            or s.get("settle_unjudged"))]
+    if why:
+        sec.text("Runs failing each criterion besides tipping (overspeed: past the top speed + 15 % and back; "
+                 "runaway: the speed does not come back; not_settled: pitch or thrust still outside its band 5 s "
+                 "after the last disturbance; unstable_loop: a linearized closed-loop pole outside the unit "
+                 "circle): " + "; ".join(why) + ".", kind="note")
     curves = {}
     for key, s in mc["controllers"].items():
         bins = (s.get("failure_by_parameter") or {}).get("rider_mass")
