@@ -211,7 +211,7 @@ def _schema_cases():
         yield "controller.limits", key, '"abc"'
     from dataclasses import fields
 
-    from segctrl.estimation.settings import _SENSOR_TABLES
+    from segctrl.sensors.model import SENSOR_TABLES as _SENSOR_TABLES
 
     for sensor, cls in _SENSOR_TABLES.items():
         for f in fields(cls):
@@ -633,7 +633,7 @@ def test_estimates_scale_with_the_request():
 
 # ----------------------------------------------------------------------------- warnings, re-runs
 def test_push_after_the_end_of_the_run_warns(capsys):
-    assert main(["simulate", "lqr", "--push", "100,0.2,50", "--t-end", "5", "--json"]) == 0
+    assert main(["simulate", "lqr", "--push", "100,0.2,50", "--t-end", "6", "--json"]) == 0
     cap = capsys.readouterr()
     lines = [ln for ln in cap.err.splitlines() if ln]
     assert len(lines) == 1 and lines[0].startswith("warning: push 100 N at t = 50 s starts after the run ends")
@@ -641,7 +641,7 @@ def test_push_after_the_end_of_the_run_warns(capsys):
 
 
 def test_a_push_within_the_run_does_not_warn(capsys):
-    assert main(["simulate", "lqr", "--push", "100,0.2,1", "--t-end", "5", "--json"]) == 0
+    assert main(["simulate", "lqr", "--push", "100,0.2,0.5", "--t-end", "6.7", "--json"]) == 0
     cap = capsys.readouterr()
     assert cap.err == "" and json.loads(cap.out)["warnings"] == []
 

@@ -105,6 +105,9 @@ def test_the_deadline_follows_the_last_disturbance():
     bs = BatchScenario.from_scenarios(sc)
     assert bs.last_disturbance(np.arange(1601) * 0.01) == pytest.approx([12.3, 0.0, 0.0, 2.2])
     assert bs.settle_start(0.01, 1600).tolist() == [1730, 500, 500, 720]
+    late = BatchScenario.from_scenario(Scenario(t_end=5.0, pushes=(Push(50.0, 0.2, 6.0), Push(50.0, 2.0, 4.0)),
+                                                speed_command=[(0.0, 1.0), (7.0, 2.0)]))
+    assert late.last_disturbance(np.arange(501) * 0.01) == pytest.approx([5.0])  # the one push still on at the end
     lean = BatchScenario.from_scenario(Scenario(t_end=10.0, rider_lean=([0.0, 2.0, 3.0], [0.0, 0.0, 0.05])))
     assert lean.last_disturbance(np.arange(1001) * 0.01)[0] == pytest.approx(3.0)
 

@@ -615,16 +615,18 @@ class BatchScenario:
         """Per run (n,): when its last disturbance is over (s).
 
         The initial state acts at 0; a push ends at ``time + duration``; a speed command
-        changes at its step times (from 0 before the first); the rider's lean at the last
+        changes at its step times (from 0 before the first); a push or step from ``t_end`` on
+        never acts, and a push still on at ``t_end`` ends there; the rider's lean at the last
         sample of ``t`` (the controller's instants, s) where it differs from the sample before.
         A lean that keeps changing through the run puts the last disturbance at its end.
         """
         last = np.zeros(self.n)
-        if self.push_force.size:
-            ends = np.where(self.push_force != 0.0, self.push_time + self.push_duration, 0.0)
+        if self.push_force.size:  # a push from the end of the run on never acts
+            acts = (self.push_force != 0.0) & (self.push_time < self.t_end)
+            ends = np.where(acts, np.minimum(self.push_time + self.push_duration, self.t_end), 0.0)
             last = np.maximum(last, ends.max(axis=1))
         vals = np.concatenate((np.zeros((self.n, 1)), self.speed_values), axis=1)
-        changed = np.diff(vals, axis=1) != 0.0
+        changed = (np.diff(vals, axis=1) != 0.0) & (self.speed_times < self.t_end)[None, :]
         if changed.any():
             last = np.maximum(last, np.where(changed, self.speed_times[None, :], 0.0).max(axis=1))
         if self.rider_lean is not None and t.size > 1:
