@@ -12,11 +12,19 @@ metric ``loop_spectral_radius``; above 1 the run fails ``unstable_loop``
 
 A loop on sensors (an estimator's form reads the sensor vector, not the states), a controller
 without a linear form (the MPCs) and a plant other than the ideal one are not evaluated (NaN).
+
+A batch's radii (:func:`loop_spectral_radii`, one small matrix exponential and eigenproblem per
+distinct transporter and delay) run with the BLAS libraries on one thread where ``threadpoolctl``
+is installed: a multithreaded BLAS wakes its workers for 6 x 6 products and, on a loaded machine,
+a matrix exponential then takes milliseconds instead of a fraction of one (the reason of
+:mod:`segctrl.studio.blas`). Results do not depend on it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -60,6 +68,23 @@ def loop_spectral_radius(form: Any, params: TransporterParams, delay_steps: int 
     return float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
+_blas: dict[str, Any] = {}
+
+
+@contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """BLAS on one thread within the block where threadpoolctl is installed; else nothing."""
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:
+        yield
+        return
+    if "controller" not in _blas:
+        _blas["controller"] = ThreadpoolController()
+    with _blas["controller"].limit(limits=1, user_api="blas"):
+        yield
+
+
 def loop_spectral_radii(form: Any, params: TransporterParams | BatchParams, delay_steps: Any,
                         n: int) -> NDArray[np.float64]:
     """:func:`loop_spectral_radius` of each of n runs (per-run transporters and delays; each distinct
@@ -70,10 +95,12 @@ def loop_spectral_radii(form: Any, params: TransporterParams | BatchParams, dela
     delays = np.broadcast_to(np.asarray(delay_steps, dtype=np.int64), (n,))
     batch = isinstance(params, BatchParams) and len(params) > 1
     cache: dict[tuple[Any, ...], float] = {}
-    for i in range(n):
-        p = params[i] if batch else (params[0] if isinstance(params, BatchParams) else params)
-        key = (*(float(getattr(p, f)) for f in PARAMETER_DOCS), int(delays[i]))
-        if key not in cache:
-            cache[key] = loop_spectral_radius(form, p, int(delays[i]))
-        out[i] = cache[key]
+    one = None if batch else (params[0] if isinstance(params, BatchParams) else params)
+    with _one_blas_thread():
+        for i in range(n):
+            p = params[i] if batch else one
+            key = (*(float(getattr(p, f)) for f in PARAMETER_DOCS), int(delays[i]))
+            if key not in cache:
+                cache[key] = loop_spectral_radius(form, p, int(delays[i]))
+            out[i] = cache[key]
     return out
