@@ -93,8 +93,14 @@ def test_the_open_loop_and_an_estimator_loop(lqr):
     """The constant-input loop is the unstable plant; a loop on sensors is not evaluated here (NaN)."""
     from segctrl.controllers.open_loop import OpenLoop
 
+    from segctrl.design import load_design
+    from segctrl.estimation.settings import loop_from_design
+    from segctrl.simulate.loop import loop_spectral_radius
+
     res = simulate(OpenLoop(), scenario=Scenario(t_end=0.5))
     assert res.metrics["loop_spectral_radius"] > 1.0 and "unstable_loop" in res.verdict()["failed"]
+    d = load_design("designs/lqg.toml")
+    assert math.isnan(loop_spectral_radius(loop_from_design(d, None).linear_form(), d.params))
 
 
 # ----------------------------------------------------------------------------- the settling window
