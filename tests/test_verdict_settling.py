@@ -92,7 +92,6 @@ def test_an_unstable_loop_fails_in_a_batch(unstable, engine):
 def test_the_open_loop_and_an_estimator_loop(lqr):
     """The constant-input loop is the unstable plant; a loop on sensors is not evaluated here (NaN)."""
     from segctrl.controllers.open_loop import OpenLoop
-
     from segctrl.design import load_design
     from segctrl.estimation.settings import loop_from_design
     from segctrl.simulate.loop import loop_spectral_radius

@@ -44,7 +44,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -313,21 +313,74 @@ def _extend_to_asymptotic_crossings(w: NDArray[np.float64], Lw: Any, dt: float |
     return np.concatenate(([0.0], *parts))
 
 
-def _brent(f: Any, a: float, b: float) -> float:
-    """The root of f in [a, b], bracketed by a sign change on the grid.
+#: Tolerances of the crossing frequencies (rad/s): |x - root| <= _XTOL + _RTOL |x|.
+_XTOL, _RTOL = 1e-14, 1e-13
 
-    A single point's value may differ from the grid's in the last bits; if f(a) and f(b) then
-    share a sign (a root within rounding of an end), that end is the root.
+
+def bracketed_roots(f: Any, a: NDArray[np.float64], b: NDArray[np.float64], *,
+                    max_iter: int = 200) -> NDArray[np.float64]:
+    """The roots of f in each interval [a_i, b_i], each bracketed by a sign change on the grid.
+
+    All intervals are refined together (one vectorized call of ``f`` per step, not one scalar
+    call per interval and step): the Illinois variant of regula falsi, which keeps every root
+    bracketed and converges superlinearly, with a bisection step wherever the secant step would
+    leave the bracket. An interval is done when it is shorter than ``1e-14 + 1e-13 |x|`` rad/s
+    or ``f`` is zero at the step. A single point's value may differ from the grid's in the last
+    bits; if f(a_i) and f(b_i) then share a sign (a root within rounding of an end), that end
+    is the root.
+
+    Parameters
+    ----------
+    f : callable
+        Real function of an array of frequencies (rad/s), elementwise.
+    a, b : ndarray
+        Ends of the intervals, a_i < b_i (rad/s).
+
+    Returns
+    -------
+    ndarray
+        One root per interval (rad/s).
+
+    Raises
+    ------
+    ValueError
+        A non-finite value of ``f`` at an end.
     """
-    from scipy.optimize import brentq
-
-    try:
-        return float(brentq(f, a, b, xtol=1e-14, rtol=1e-13, maxiter=200))
-    except ValueError:
-        fa, fb = f(a), f(b)
-        if not (np.isfinite(fa) and np.isfinite(fb)) or (fa < 0) != (fb < 0):
-            raise
-        return float(a if abs(fa) <= abs(fb) else b)
+    a = np.array(a, dtype=float, copy=True).reshape(-1)
+    b = np.array(b, dtype=float, copy=True).reshape(-1)
+    if a.size == 0:
+        return a
+    fa, fb = np.asarray(f(a), dtype=float), np.asarray(f(b), dtype=float)
+    if not (np.all(np.isfinite(fa)) and np.all(np.isfinite(fb))):
+        raise ValueError("f is not finite at the ends of a bracket")
+    x = np.where(np.abs(fa) <= np.abs(fb), a, b)  # same sign at both ends: the end nearer the root
+    active = (fa != 0) & (fb != 0) & ((fa < 0) != (fb < 0))
+    x[fa == 0], x[(fb == 0) & (fa != 0)] = a[fa == 0], b[(fb == 0) & (fa != 0)]
+    side = np.zeros(a.size, dtype=np.int8)  # which end the last step replaced (Illinois rule)
+    for _ in range(max_iter):
+        i = np.flatnonzero(active)
+        if i.size == 0:
+            break
+        ai, bi, fai, fbi = a[i], b[i], fa[i], fb[i]
+        with np.errstate(all="ignore"):
+            xi = (ai * fbi - bi * fai) / (fbi - fai)
+        outside = ~np.isfinite(xi) | (xi <= ai) | (xi >= bi)
+        xi = np.where(outside, 0.5 * (ai + bi), xi)
+        fx = np.asarray(f(xi), dtype=float)
+        x[i] = xi
+        zero = (fx == 0) | ~np.isfinite(fx)
+        with_b = ~zero & ((fx < 0) == (fbi < 0))  # the root lies in [a, x]
+        with_a = ~zero & ~with_b                 # the root lies in [x, b]
+        jb, ja = i[with_b], i[with_a]
+        b[jb], fb[jb] = xi[with_b], fx[with_b]
+        fa[jb] = np.where(side[jb] == -1, 0.5 * fa[jb], fa[jb])
+        side[jb] = -1
+        a[ja], fa[ja] = xi[with_a], fx[with_a]
+        fb[ja] = np.where(side[ja] == 1, 0.5 * fb[ja], fb[ja])
+        side[ja] = 1
+        done = zero | ((b[i] - a[i]) <= _XTOL + _RTOL * np.abs(xi))
+        active[i[done]] = False
+    return x
 
 
 def refine_peak(g: Any, w: NDArray[np.float64], vals: NDArray[np.float64]) -> tuple[float, float]:
@@ -395,7 +448,11 @@ class MarginsResult:
         Strict stability of every closed-loop pole, hidden ones included.
     dt : float or None
     delay_s : float
-        The pure delay (s) analysed in series with L (0: none).
+        The pure delay (s) analysed in series with L (0: none), or already in L's realization
+        (``delay_in_loop`` of :func:`loop_margins`, e.g. ``input_loop(..., delay=)``).
+    spectral_radius : float or None
+        Of a discrete loop: the largest |z| of its closed-loop poles (the loop's own, as
+        ``closed_loop_stable``; > 1: unstable, and by how much); None for a continuous one.
     reduction : dict
         ``{"removed", "candidates", "staircase_tol", "cross_check_deviation",
         "cross_check_tol", "evaluated_on", "stability_from"}``: modes removed and proposed by
@@ -428,6 +485,7 @@ class MarginsResult:
     delay_s: float = 0.0
     reduction: dict[str, Any] = field(default_factory=dict)
     reduction_rejected: bool = False
+    spectral_radius: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (the keys of the module docstring)."""
@@ -453,7 +511,29 @@ class MarginsResult:
             "delay_s": self.delay_s,
             "reduction": dict(self.reduction),
             "reduction_rejected": self.reduction_rejected,
+            "spectral_radius": self.spectral_radius,
         }
+
+    #: The keys of :meth:`to_dict` that are margins (None in :meth:`judged_dict` of an unstable loop).
+    MARGIN_KEYS: ClassVar[tuple[str, ...]] = (
+        "gain_margin_db", "gain_margin_upper_db", "gain_margin_lower_db", "phase_margin_deg",
+        "gain_crossover_rad_s", "phase_crossover_rad_s", "delay_margin_s", "Ms", "Mt", "stability_margin",
+        "stability_margin_rad_s")
+
+    def judged_dict(self) -> dict[str, Any]:
+        """:meth:`to_dict` as a design's report shows it: an unstable closed loop has no margins.
+
+        For a loop whose closed loop is unstable the margin values (:data:`MARGIN_KEYS`, the disk
+        margin and the crossovers) are None and ``"unstable"`` is True; ``spectral_radius`` says how
+        far. A stable loop's is :meth:`to_dict` with ``"unstable": False``.
+        """
+        d = self.to_dict()
+        if self.closed_loop_stable:
+            return {**d, "unstable": False}
+        d.update({k: None for k in self.MARGIN_KEYS})
+        d["disk_margin"] = {k: (None if k != "skew" else v) for k, v in d["disk_margin"].items()}
+        d["crossovers"] = {k: [] for k in d["crossovers"]}
+        return {**d, "unstable": True}
 
     def to_text(self) -> str:
         """Readable summary."""
@@ -463,6 +543,11 @@ class MarginsResult:
             return ("inf" if v > 0 else "-inf") if math.isinf(v) else f"{v:.4g}{unit}"
 
         hidden = ", ".join(f"{fmt_complex(complex(h['re'], h['im']))} ({h['kind']})" for h in self.hidden_modes)
+        if not self.closed_loop_stable:
+            return (f"Loop margins ({f'discrete, dt = {self.dt:g} s' if self.dt else 'continuous'}): none, the closed "
+                    "loop is UNSTABLE" + (f" (spectral radius {self.spectral_radius:.5g})"
+                                          if self.spectral_radius is not None else "")
+                    + (f" with a pure delay of {self.delay_s:g} s" if self.delay_s else ""))
         lines = [
             f"Loop margins ({f'discrete, dt = {self.dt:g} s' if self.dt else 'continuous'}; "
             f"closed loop {'stable' if self.closed_loop_stable else 'UNSTABLE: margins meaningless'})"
@@ -609,9 +694,12 @@ def _margins_on(Lw: Any, w: NDArray[np.float64], dt: float | None, skew: float,
     both = np.isfinite(w[1:]) & finite[:-1] & finite[1:]
     with np.errstate(invalid="ignore"):
         cross = both & ((lm[:-1] == 0) | (lm[:-1] * lm[1:] < 0))
-    for i in np.flatnonzero(cross):
-        wc = float(w[i]) if lm[i] == 0 else _brent(lambda x: math.log(abs(Lw(x)[0])), w[i], w[i + 1])
-        val = Lw(wc)[0]
+    ic = np.flatnonzero(cross)
+    wcs = w[ic].astype(float)
+    refine = lm[ic] != 0
+    with np.errstate(divide="ignore"):
+        wcs[refine] = bracketed_roots(lambda x: np.log(np.abs(Lw(x))), w[ic[refine]], w[ic[refine] + 1])
+    for wc, val in zip(wcs.tolist(), Lw(wcs).tolist(), strict=True):
         pm = (math.degrees(np.angle(val)) + 180.0 + 180.0) % 360.0 - 180.0
         pm = 180.0 if pm == -180.0 else pm
         gc.append({"omega": wc, "phase_margin_deg": pm,
@@ -626,12 +714,14 @@ def _margins_on(Lw: Any, w: NDArray[np.float64], dt: float | None, skew: float,
     change = np.zeros(len(w), dtype=bool)
     with np.errstate(invalid="ignore"):
         change[:-1] = both & (w[:-1] > 0) & (im[:-1] * im[1:] < 0)
+    ip = np.flatnonzero(finite & change)
+    wps = bracketed_roots(lambda x: Lw(x).imag, w[ip], w[ip + 1])
+    at_change = dict(zip(ip.tolist(), zip(wps.tolist(), Lw(wps).tolist(), strict=True), strict=True))
     for i in np.flatnonzero(finite & (at_end | change)):
         if at_end[i] and Lv[i].real < 0 and abs(im[i]) <= 1e-12 * max(1.0, mag[i]):
             pc.append({"omega": float(w[i]), "gain": float(-1.0 / Lv[i].real)})
         if change[i]:
-            wp = _brent(lambda x: float(Lw(x)[0].imag), w[i], w[i + 1])
-            val = Lw(wp)[0]
+            wp, val = at_change[int(i)]
             if np.isfinite(val) and val.real < 0 and abs(val.imag) <= 1e-6 * abs(val):
                 pc.append({"omega": wp, "gain": float(-1.0 / val.real)})
     ups = [c for c in pc if c["gain"] >= 1]  # a gain of exactly 1: the loop is on the boundary (0 dB)
@@ -680,7 +770,8 @@ def _margins_on(Lw: Any, w: NDArray[np.float64], dt: float | None, skew: float,
             "Lv": Lv, "probes": np.asarray([x for x in probes if x is not None], dtype=float)}
 
 
-def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0, delay: float = 0.0) -> MarginsResult:
+def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0, delay: float = 0.0,
+                 delay_in_loop: float = 0.0) -> MarginsResult:
     """Gain, phase, delay and disk margins, Ms, Mt and min |1 + L| of a SISO loop.
 
     Parameters
@@ -698,6 +789,9 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
         :func:`nyquist_unstable_count`); discrete a whole number of samples,
         :math:`z^{-k}` (k delay states). For a fractional sample of a sampled plant build
         the loop with ``input_loop(plant, form, delay=...)``.
+    delay_in_loop : float
+        A delay (s) already in L's realization (``input_loop(..., delay=)``,
+        ``output_feedback_loop(..., delay=)``): not added again, only reported in ``delay_s``.
 
     Returns
     -------
@@ -705,6 +799,7 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
     """
     A_full, B_full, C_full, D, dt = _siso(L, discrete_dt)
     tau = check_delay(delay, dt)
+    in_loop = check_delay(delay_in_loop, None, "delay_in_loop")
     if dt is not None and tau > 0:
         A_full, B_full, C_full, D = _delay_realization(A_full, B_full, C_full, D, round(tau / dt))
     cont_tau = tau if dt is None else 0.0
@@ -745,6 +840,7 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
         red_hidden = red.hidden
     d = float(D[0, 0])
     hidden = _hidden_modes(ol, red_hidden, dt)
+    radius: float | None = None
     if abs(1 + d) < 1e-14:
         loop_ok, all_ok, how = False, False, "ill-posed (1 + D = 0)"
     elif cont_tau > 0:
@@ -755,9 +851,12 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
         how = "nyquist" if z is not None else "nyquist (undecided: taken as unstable)"
     else:
         a, b, c = (A_full, B_full, C_full) if rejected else (A, B, C)
-        loop_ok = _stable(np.linalg.eigvals(a - b @ c / (1 + d)), dt) if a.size else True
+        cl = np.linalg.eigvals(a - b @ c / (1 + d)) if a.size else np.zeros(0, dtype=complex)
+        loop_ok = _stable(cl, dt)
         all_ok = _stable(np.linalg.eigvals(A_full - B_full @ C_full / (1 + d)), dt) if n else True
         how = "eigenvalues"
+        if dt is not None:
+            radius = float(np.max(np.abs(cl), initial=0.0))
     Ms = res["Ms"]
     return MarginsResult(
         gain_margin_db=res["gm_db"], gain_margin_upper_db=res["up_db"], gain_margin_lower_db=res["down_db"],
@@ -768,7 +867,8 @@ def loop_margins(L: Any, *, discrete_dt: float | None = None, skew: float = 0.0,
         stability_margin_rad_s=res["w_ms"], closed_loop_stable=loop_ok, dt=dt,
         hidden_modes=hidden, all_poles_stable=all_ok,
         crossovers={"gain": res["gc"], "phase": res["pc"]},
-        delay_s=tau,
+        delay_s=tau + in_loop,
+        spectral_radius=radius,
         reduction={"removed": 0 if rejected else red.removed, "candidates": red.removed,
                    "staircase_tol": [red.tol_controllable, red.tol_observable],
                    "cross_check_deviation": deviation, "cross_check_tol": REDUCTION_TOL,

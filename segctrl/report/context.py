@@ -18,8 +18,9 @@ from segctrl.plotting.style import render
 from segctrl.report.document import Animation, Figure
 from segctrl.validation import Choice
 
-__all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "ReportContext", "ReportOptions", "is_controller_entry",
-           "object_controller", "object_label", "report_design_model"]
+__all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "DESIGN_NAMES", "ReportContext", "ReportOptions",
+           "is_controller_entry", "object_controller", "object_label", "report_controller_key",
+           "report_design_model"]
 
 #: The controllers of the full report, in the order of the recommendation table.
 #: Controller name -> its shipped design file.
@@ -31,9 +32,45 @@ DESIGN_FILES: dict[str, str] = {
     "lqi": "lqi_speed.toml",
     "mpc_linear": "mpc_linear.toml",
     "mpc_nonlinear": "mpc_nonlinear.toml",
+    "mpc_linear_thrust": "mpc_linear_thrust.toml",
+    "mpc_nonlinear_thrust": "mpc_nonlinear_thrust.toml",
 }
+#: Other names of the report's controllers: a shipped design's own name (its file stem) where the
+#: report's short name differs (``lqi_speed`` is ``lqi``).
+DESIGN_NAMES: dict[str, str] = {f.removesuffix(".toml"): k for k, f in DESIGN_FILES.items()
+                                if f.removesuffix(".toml") != k}
+
+
+def report_controller_key(name: str) -> str:
+    """The report's key of a controller named ``name``: the short names of :data:`DESIGN_FILES`
+    and the shipped designs' own names (``lqi_speed``) both mean those shipped designs, as in
+    every other command (``segctrl.controllers.registry.resolve_controller_name``).
+
+    Raises
+    ------
+    ParameterError
+        Any other name; a bare controller type (``type:KIND``) has no design for the report.
+    """
+    if name in DESIGN_FILES:
+        return name
+    if name in DESIGN_NAMES:
+        return DESIGN_NAMES[name]
+    valid = [*DESIGN_FILES, *DESIGN_NAMES]
+    if name.startswith("type:"):
+        raise ParameterError(f"controllers = {name!r}: the report compares shipped designs, not bare controller "
+                             f"types; valid: {', '.join(valid)} (or give a design file as DESIGN)")
+    return Choice(tuple(valid)).check("controllers", name)
+
+
+#: The default report's controllers. The linear MPC on F_T alone is among them, so that the ranking on
+#: thrust alone has an MPC; its nonlinear twin (``mpc_nonlinear_thrust``) is not, for the 60-s budget
+#: on 2 cores (``benchmarks/report.py``, measured on a loaded machine): with both twins the build took
+#: 313 CPU-s against 185 without them (x 1.69: the README's 33.8-s first run would become about 57 s,
+#: its 36.7-s cold run about 62 s), with the linear twin alone 220 (x 1.19); the nonlinear twin is the
+#: dear one (a 200-sample campaign: 7.9 CPU-s against 1.2 for the linear twin; its runs and recovery
+#: searches step casadi likewise). Name it in ``controllers`` (``--controllers``) to add it.
 DEFAULT_CONTROLLERS: tuple[str, ...] = (
-    "open_loop", "pid_beta", "pid_cascade", "lqr", "lqi", "mpc_linear", "mpc_nonlinear",
+    "open_loop", "pid_beta", "pid_cascade", "lqr", "lqi", "mpc_linear_thrust", "mpc_linear", "mpc_nonlinear",
 )
 
 
@@ -121,7 +158,7 @@ class ReportOptions:
 
             for c in self.controllers:  # an unknown name is bad input, refused before any work
                 if isinstance(c, str):
-                    Choice(tuple(DESIGN_FILES)).check("controllers", c)
+                    report_controller_key(c)
 
     def described(self) -> dict[str, Any]:
         """JSON-ready options (a controller object by its label and class)."""
