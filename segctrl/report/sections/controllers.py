@@ -193,28 +193,31 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
                                  "its 'closed loop' is the open-loop plant")
 
     plant = _plant(e)
-    # the design's [analysis] delay, in the analysed loop only (state feedback: the output-feedback loop has none)
-    delay = analysis_settings(e.design).delay if cd is None else 0.0
+    # the design's [analysis] delay, in every analysed loop (state feedback and the loop on the sensors)
+    settings = analysis_settings(e.design)
+    delay = settings.delay
     rows, out = [], {}
     for name in names:
         if cd is None:
             L = input_loop(plant, form, name, **({"delay": delay} if delay else {}))
         else:
-            L = output_feedback_loop(plant, *cd, form, ("F_T", "beta").index(name))
-        m = loop_margins(L, discrete_dt=form.dt).to_dict()
-        out[name] = m
-        disk = m["disk_margin"]
+            L = output_feedback_loop(plant, *cd, form, ("F_T", "beta").index(name), delay)
+        res = loop_margins(L, discrete_dt=form.dt, delay_in_loop=delay)
+        m, shown = res.to_dict(), res.judged_dict()
+        out[name] = shown
+        disk = shown["disk_margin"]
         if not m["closed_loop_stable"]:  # margins of an unstable loop are no margins: how far it is unstable
-            rho = _spectral_radius(L)
-            rows.append([name, *[None] * 11, f"no: UNSTABLE, spectral radius {rho:.4g}"])
-            sec.text(f"{e.label}, loop broken at {name}: the closed loop is unstable (spectral radius {rho:.4g} "
-                     "> 1), so no margins are listed: there is no stable loop for them to measure the distance "
-                     "from.", kind="note")
+            rho = m["spectral_radius"]
+            how = f"spectral radius {rho:.4g}" if rho is not None else "Nyquist count"
+            rows.append([name, *[None] * 11, f"no: UNSTABLE, {how}"])
+            sec.text(f"{e.label}, loop broken at {name}: the closed loop is unstable ({how}), so no margins are "
+                     "listed: there is no stable loop for them to measure the distance from.", kind="note")
         else:
-            rows.append([name, m["gain_margin_db"], m["gain_margin_lower_db"], m["gain_margin_upper_db"],
-                         m["phase_margin_deg"], m["gain_crossover_rad_s"], disk["alpha"], disk["gain_margin_db"],
-                         disk["phase_margin_deg"], m["delay_margin_s"], m["Ms"], m["Mt"], m["closed_loop_stable"]])
-            if m["phase_margin_deg"] is not None and m["phase_margin_deg"] < 0:
+            rows.append([name, shown["gain_margin_db"], shown["gain_margin_lower_db"], shown["gain_margin_upper_db"],
+                         shown["phase_margin_deg"], shown["gain_crossover_rad_s"], disk["alpha"],
+                         disk["gain_margin_db"], disk["phase_margin_deg"], shown["delay_margin_s"], shown["Ms"],
+                         shown["Mt"], m["closed_loop_stable"]])
+            if shown["phase_margin_deg"] is not None and shown["phase_margin_deg"] < 0:
                 sec.text(negative_phase_margin_text(e.label, name, m), kind="note")
         w = bode_grid(form.dt)
         Lw = frequency_response(L.A, L.B, L.C, L.D, w, dt=form.dt)
@@ -230,15 +233,19 @@ def _part_loops(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
                    "disk alpha", "disk GM (+-dB)", "disk PM (+-deg)", "delay margin (s)", "Ms", "Mt",
                    "closed loop stable"], rows,
                   caption=f"{e.label}: margins at the plant input (sampled loop, dt = {form.dt:g} s; "
+                          + ("on the sensors through the estimator; " if cd is not None else "")
                           + (f"with the design's [analysis] delay of {delay:g} s at the plant input; " if delay else "")
-                          + "GM: nearest gain margin; disk skew 0)"))
+                          + "GM: nearest gain margin; disk skew 0; an unstable loop has no margins)"))
+    # the margin floor's judgement, segctrl design's words (segctrl.analysis.floor), of the loop shown
+    warnings = settings.floor.judge(out, form.dt, "output feedback on the sensors" if cd is not None
+                                    else "state feedback")
+    floor = settings.floor
+    if warnings:
+        sec.text(f"Below the margin floor ({floor.source}): " + "; ".join(warnings) + ".")
+    else:
+        sec.text(f"Meets the margin floor ({floor.source}) at every crossover.")
     sec.summary["margins"] = out
-
-
-def _spectral_radius(L: Any) -> float:
-    """Largest |z| of the closed loop of a SISO discrete loop L under unit negative feedback."""
-    A, B, C, D = (np.asarray(M, dtype=float) for M in (L.A, L.B, L.C, L.D))
-    return float(np.max(np.abs(np.linalg.eigvals(A - B @ C / (1.0 + float(D[0, 0])))), initial=0.0))
+    sec.summary["warnings"] = warnings
 
 
 def negative_phase_margin_text(label: str, name: str, m: dict[str, Any]) -> str:
