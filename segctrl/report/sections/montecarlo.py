@@ -22,6 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from segctrl.analysis.settings import analysis_settings
 from segctrl.controllers.common import plant_model
 from segctrl.design import load_design, parse_design
 from segctrl.errors import ControllerError
@@ -157,14 +158,15 @@ def _on_sensors(entries: list[ControllerEntry]) -> dict[str, Any]:
                           "spectral_radius": None, "margins": {}}
             continue
         model, _ = plant_model(e.params)
-        of = output_feedback(e.controller, model, e.params)
+        delay = analysis_settings(e.design).delay if e.design is not None else 0.0  # the design's [analysis]
+        of = output_feedback(e.controller, model, e.params, delay)
         rho = max((math.hypot(p["re"], p["im"]) for p in of["closed_loop_poles"]), default=0.0)
         margins = {name: {k: m.get(k) for k in ("gain_margin_lower_db", "gain_margin_upper_db", "phase_margin_deg",
                                                  "delay_margin_s")} | {"disk_alpha": m["disk_margin"]["alpha"]}
                    for name, m in of["margins"].items()} if rho <= 1.0 + MARGINAL else {}
         out[e.key] = {"controller": base, "estimator": est, "stable": bool(of["stable"]),
                       "marginal": bool(not of["stable"] and rho <= 1.0 + MARGINAL),
-                      "spectral_radius": float(rho), "margins": margins}
+                      "spectral_radius": float(rho), "delay_s": float(delay), "margins": margins}
     return out
 
 
