@@ -152,6 +152,8 @@ def _ekf_design(tmp_path):
 
     text = (Path(load_design("lqg").source).read_text()
             .replace('type = "kalman"', 'type = "ekf"').replace('form = "current"', ""))
+    # the EKF has no loop-transfer recovery setting
+    text = "\n".join(ln for ln in text.splitlines() if not ln.startswith("recovery"))
     path = tmp_path / "lqg_ekf.toml"
     path.write_text(text.replace('name = "lqg"', 'name = "lqg_ekf"'))
     return str(path)

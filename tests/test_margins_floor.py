@@ -130,8 +130,8 @@ def test_the_shipped_lqg_meets_the_floor_on_its_sensors(new_analysis):
     assert all(c["gain"] <= 10 ** (-6 / 20) or c["gain"] >= 10 ** (6 / 20) for c in m["crossovers"]["phase"])
     assert all(c["phase_margin_deg"] >= 45.0 for c in m["crossovers"]["gain"])
     assert m["delay_margin_s"] >= 0.02
-    assert m["gain_margin_lower_db"] == pytest.approx(-7.58, abs=0.01)
-    assert m["phase_margin_deg"] == pytest.approx(59.76, abs=0.01)
+    assert m["gain_margin_lower_db"] == pytest.approx(-7.67, abs=0.01)
+    assert m["phase_margin_deg"] == pytest.approx(58.84, abs=0.01)
 
 
 def test_the_floor_is_set_per_design_with_its_constraints(tmp_path, capsys):
@@ -209,7 +209,7 @@ def test_the_kalman_filters_recovery_reaches_the_accelerometer(new_analysis):
     from segctrl.estimation.settings import loop_from_design
 
     est = loop_from_design(load_design(str(LQG))).estimator
-    assert est.recovery == 100.0 and np.any(est.H_)
+    assert est.recovery == 30.0 and np.any(est.H_)
     assert est.channels_ == ("encoder", "gyro", "accel_t")
     np.testing.assert_array_equal(est.H_[:, 3], est.D_[:, 0])        # the accelerometer's F_T term
     np.testing.assert_array_equal(est.G_[:, 3], est.Gamma_[:, 0])     # the state's

@@ -51,7 +51,7 @@ def test_the_batched_mpc_has_its_own_budget(tmp_path, monkeypatch):
     mc, html = _montecarlo(tmp_path, samples=3)
     assert mc["samples_run"] == {"lqr": 3, "mpc_linear": 2, "mpc_nonlinear": 1}
     assert sorted(mc["budget_limited"]) == ["mpc_linear", "mpc_nonlinear"]
-    assert "linear MPC the first 2 of the same samples (what the report" in html
+    assert "linear MPC [F_T+beta] the first 2 of the same samples (what the report" in html
 
 
 def test_explicit_nonlinear_samples_set_both_mpcs(tmp_path):

@@ -187,9 +187,10 @@ def test_change_a_weight_see_the_cli_values_and_save(browser, studio, capsys, tm
     want_re = [p["re"] for p in want_of["closed_loop_poles"]]
     assert wait_for(lambda: _poles(browser, "of_poles_source")[0] == want_re, 10)
     # its settings appeared; a bad one is refused with the command line's message
-    _type(browser, "studio-estimator-force_noise", "-3")
-    assert wait_for(lambda: "must be >= 0" in (_text(browser, "studio-error-estimator-force_noise") or ""), 30)
-    assert "[estimator] kalman: force_noise = -3" in _text(browser, "studio-error-estimator-force_noise")
+    # (a bounded number is a spinner that stops at its bound: the free-text channel list can be wrong)
+    _type(browser, "studio-estimator-channels", "[]")
+    assert wait_for(lambda: "at least one" in (_text(browser, "studio-error-estimator-channels") or ""), 30)
+    assert "[estimator] kalman: channels: give at least one" in _text(browser, "studio-error-estimator-channels")
     _type(browser, "studio-sensors-gyro-bias", "0.02")
     _type(browser, "studio-estimator-force_noise", "30.0")
     _type(browser, "studio-save-path", "tuned-kalman.toml")
