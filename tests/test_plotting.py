@@ -362,8 +362,14 @@ def _pixels(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)))
 
 
-@pytest.mark.parametrize("name", CASES)
-@pytest.mark.parametrize("autolayout", [False, True])
+#: Figure shapes the user's ``figure.autolayout`` is checked on: a single axes with a legend outside,
+#: panels sharing an axis, a grid of panels, an inset, a table. What render() does with a layout engine
+#: does not depend on what is drawn, only on the figure's shape; every case runs without autolayout.
+AUTOLAYOUT_CASES = ("ClosedLoopResult.plot", "plot_bode", "plot_gang_of_four", "plot_pole_map", "plot_table2")
+
+
+@pytest.mark.parametrize(("name", "autolayout"), [*((n, False) for n in CASES),
+                                                  *((n, True) for n in AUTOLAYOUT_CASES)])
 def test_render_draws_each_format_once_and_matches_savefig(name, autolayout, data, monkeypatch):
     from matplotlib.figure import Figure
 

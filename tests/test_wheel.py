@@ -68,7 +68,12 @@ def _build_env() -> dict[str, str]:
 @pytest.mark.slow
 @pytest.mark.skipif(not _can_build_wheels(), reason="building a wheel needs setuptools >= 70.1 (test extra) or "
                                                    "the wheel package")
-def test_installed_wheel_reports_every_controller_from_an_empty_folder(tmp_path):
+def test_installed_wheel_designs_every_controller_exports_and_reports_from_an_empty_folder(tmp_path):
+    """What the wheel must carry, used from a folder outside the checkout: the designs (every report
+    controller designs from them), the C templates (an export), the report's assets and its
+    campaign (a report). The report runs two controllers on a few samples: the other controllers'
+    compiled kernels are the same package files, checked compiled afresh in tests/test_kernel_compile.py,
+    and every report controller's build is tested from the source tree (the report tests)."""
     src = _source_copy(tmp_path)
     env = _build_env()
     wheels = tmp_path / "wheels"
@@ -89,18 +94,38 @@ def test_installed_wheel_reports_every_controller_from_an_empty_folder(tmp_path)
     listed = json.loads(_run([sys.executable, "-m", "segctrl", "designs", "--json"], cwd=empty, env=run_env).stdout)
     assert {"default", "lqr", "mpc_linear", "mpc_nonlinear", "open_loop", "robust"} <= {d["name"] for d in listed}
 
-    # a guard against a hang, not a speed target: numba compiles every kernel afresh for this install (about
-    # 70 CPU s), and scripts/test.sh runs this beside the other worker's files
-    r = _run([sys.executable, "-m", "segctrl", "report", "--samples", "20", "--nonlinear-samples", "1", "--fast",
-              "--no-svg", "--no-animation", "--workers", "0", "--json"], cwd=empty, env=run_env, timeout=900)
-    summary = json.loads(r.stdout)
-    from segctrl.report.context import DEFAULT_CONTROLLERS
+    # every report controller designs from the installed designs (one process: segctrl design NAME --json each)
+    from segctrl.report.context import DEFAULT_CONTROLLERS, DESIGN_FILES
 
+    names = [DESIGN_FILES[k].removesuffix(".toml") for k in DEFAULT_CONTROLLERS]
+    script = ("import contextlib, io, json, sys\nfrom segctrl.cli import main\nout = {}\n"
+              f"for name in {names!r}:\n"
+              "    buf = io.StringIO()\n"
+              "    with contextlib.redirect_stdout(buf):\n"
+              "        code = main(['design', name, '--json'])\n"
+              "    out[name] = (code, json.loads(buf.getvalue())['controller'] if code == 0 else None)\n"
+              "print(json.dumps(out))\n")
+    designed = json.loads(_run([sys.executable, "-c", script], cwd=empty, env=run_env).stdout.splitlines()[-1])
+    assert set(designed) == set(names)
+    for name, (code, controller) in designed.items():
+        assert code == 0 and controller, (name, code)
+
+    # the C templates travel with the wheel
+    _run([sys.executable, "-m", "segctrl", "export", "lqr", "--target", "c", "--out", str(empty / "c")],
+         cwd=empty, env=run_env)
+    assert (empty / "c" / "lqr.c").is_file() and (empty / "c" / "lqr.h").is_file()
+
+    # a report: its assets and its campaign from the installed package (a guard against a hang: numba
+    # compiles the batch kernels afresh for this install)
+    r = _run([sys.executable, "-m", "segctrl", "report", "--controllers", "open_loop,lqr", "--samples", "4",
+              "--fast", "--no-svg", "--no-animation", "--workers", "0", "--json"], cwd=empty, env=run_env,
+             timeout=900)
+    summary = json.loads(r.stdout)
     built = {c["key"]: c for c in summary["sections"]["controllers"]["controllers"]}
-    assert set(built) == set(DEFAULT_CONTROLLERS)
+    assert set(built) == {"open_loop", "lqr"}
     for key, c in built.items():
         assert c["ok"] and c["unavailable"] is None and c["error"] is None, (key, c)
-    assert set(summary["sections"]["montecarlo"]["controllers"]) == set(DEFAULT_CONTROLLERS)
+    assert set(summary["sections"]["montecarlo"]["controllers"]) == {"open_loop", "lqr"}
     for sid, sec in summary["sections"].items():
         assert sec["status"] != "failed", (sid, sec.get("failed"))
     assert (empty / "reports").is_dir()
