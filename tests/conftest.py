@@ -17,7 +17,7 @@ settings.load_profile("segctrl")
 #: many short files fill in at the end and neither worker is left alone with a long one. The wheel and
 #: README tests are first because most of their time is in subprocesses (wall time, not this CPU).
 LONGEST_FIRST: tuple[str, ...] = (
-    "test_wheel.py",                # ~100 s: builds and installs the wheel, numba compiles there afresh
+    "test_wheel.py",                # ~50 s: builds and installs the wheel, a report compiles its kernels there
     "test_readme_examples.py",      # ~25 s in a fresh interpreter
     "test_sil.py",                  # ~60 s
     "test_report_background.py",    # ~50 s

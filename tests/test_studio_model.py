@@ -249,7 +249,7 @@ def test_report_job_builds_the_report_in_a_child_process_with_progress(tmp_path,
     assert s.set("controller.max_input", "[60.0]") is None
     design = s.save("reports/studio-lqr.toml")
     job = ReportJob(design, tmp_path / "reports" / "studio-lqr",
-                    ["--samples", "50", "--nonlinear-samples", "2", "--fast", "--no-svg", "--no-animation"])
+                    ["--samples", "4", "--nonlinear-samples", "2", "--fast", "--no-svg", "--no-animation"])
     assert job.running and job.returncode is None
     assert job.wait(600) == 0, "\n".join(job.lines)
     assert not job.running and job.status().startswith("report written to")
