@@ -141,7 +141,11 @@ class DesignAnalysis:
         """Where the judged loop falls below the margin floor (:meth:`MarginFloor.judge`), one line each."""
         if self.judged_loop is None:
             return []
-        per = self.output_feedback["margins"] if self.output_feedback is not None else self.margins["per_input"]
+        if self.output_feedback is not None:
+            per = self.output_feedback["margins"]
+        else:
+            assert self.margins is not None  # judged_loop is "state feedback" only with margins
+            per = self.margins["per_input"]
         return self.floor.judge(per, self.dt, self.judged_loop)
 
     def with_output_feedback(self, output_feedback: Mapping[str, Any] | None) -> DesignAnalysis:

@@ -103,6 +103,7 @@ def resolve_controller_name(name: str, own: Design | None = None) -> NamedContro
             where = own.source if own is not None else "the built-in default design"
             raise DesignError(f"{where}: no [controller] table for 'design'; name the controllers to run "
                               f"(a shipped design: {', '.join(shipped_designs())}; or {TYPE_PREFIX}KIND)")
+        assert own is not None  # spec came from it
         return NamedController(spec.type, spec.type, dict(spec.settings), own.source, own)
     if name.startswith(TYPE_PREFIX):
         kind = name[len(TYPE_PREFIX):]

@@ -98,7 +98,7 @@ def loop_spectral_radii(form: Any, params: TransporterParams | BatchParams, dela
     one = None if batch else (params[0] if isinstance(params, BatchParams) else params)
     with _one_blas_thread():
         for i in range(n):
-            p = params[i] if batch else one
+            p: Any = params[i] if batch else one  # type: ignore[index]
             key = (*(float(getattr(p, f)) for f in PARAMETER_DOCS), int(delays[i]))
             if key not in cache:
                 cache[key] = loop_spectral_radius(form, p, int(delays[i]))

@@ -451,7 +451,8 @@ def _sensors_table(sec: Section, mc: dict[str, Any]) -> None:
         s, full = mc["controllers"].get(sk), mc["controllers"].get(info["controller"])
         if s is None or full is None:
             continue
-        name, m = next(iter(info["margins"].items()), (None, {}))
+        name, m = next(iter(dict(info["margins"]).items()), (None, {}))
+        m = dict(m)
         stable = ("no linear form" if info["stable"] is None else "yes" if info["stable"] else
                   "marginal: a pole at |z| = 1" if info.get("marginal") else
                   f"no: UNSTABLE, spectral radius {info['spectral_radius']:.4g}")
