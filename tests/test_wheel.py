@@ -125,7 +125,7 @@ def test_installed_wheel_designs_every_controller_exports_and_reports_from_an_em
     assert set(built) == {"open_loop", "lqr"}
     for key, c in built.items():
         assert c["ok"] and c["unavailable"] is None and c["error"] is None, (key, c)
-    assert set(summary["sections"]["montecarlo"]["controllers"]) == {"open_loop", "lqr"}
+    assert set(summary["sections"]["montecarlo"]["controllers"]) == {"open_loop", "lqr", "lqr+kalman"}
     for sid, sec in summary["sections"].items():
         assert sec["status"] != "failed", (sid, sec.get("failed"))
     assert (empty / "reports").is_dir()
