@@ -6,41 +6,41 @@ metrics below. Controller samples are :math:`t_k = k\,dt`, :math:`k = 0..K`,
 :math:`K\,dt = t_{end}`; "applied" samples are those with k < K whose input was applied
 while the rider was upright.
 
-========================  =======  ==========================================================
-metric                    unit     definition
-========================  =======  ==========================================================
-``tipped``                bool     |theta| reached pi/2 (checked every RK4 substep)
-``time_upright``          s        tip time (interpolated inside the substep), else t_end
-``tip_direction``         --       +1 forward (theta -> +pi/2), -1 backward, 0 not tipped
-``max_abs_theta``         rad      max |theta| over all substeps while upright
-``settling_time``         s        earliest sample time after which |theta| stays within
-                                   ``settle_band`` (default 0.01 rad, about 0.57 deg) at every
-                                   later sample through t_end: :math:`t_{k^*+1}` with
-                                   :math:`k^*` the last sample outside the band; 0 if never
-                                   outside; inf if tipped or still outside at t_end
-``peak_thrust``           N        max |F_T| applied (after limits)
-``peak_beta``             rad      max |beta| applied by the actuator (rider lean excluded)
-``time_saturated``        --       fraction of applied samples at which a magnitude or rate
-                                   limit changed the command
-``speed_error``           m/s      RMS of x_dot - r over applied samples (true speed)
-``control_energy``        N^2 s    :math:`\sum_k F_{T,k}^2\,dt`, the integral of F_T^2 under ZOH
-``final_x``               m        base position at the end (or at the tip)
-``final_speed``           m/s      x_dot at the end (or at the tip)
-``max_speed``             m/s      max |x_dot| at the samples while upright and at the end
-``speed_tracking_rms``    m/s      RMS of x_dot - r over the applied samples from the run's
-                                   tracking start (the last change of the speed command plus
-                                   the scenario's ``tracking_settle_time``) on; NaN when no
-                                   sample counts (no command, or the run too short)
-``settle_theta_amplitude``  rad    half the peak-to-peak of theta over the applied samples from
-                                   the run's settling deadline (its last disturbance plus the
-                                   scenario's ``settle_time``) on; NaN when no sample counts
-``settle_thrust_amplitude`` N      the same for the applied F_T: how far the thrust swings
-                                   about the steady thrust that holds the run's steady state
-``settle_window``         s        the time those amplitudes cover (applied samples x dt)
-``speed_growth``          m/s^2    growth of |x_dot| over the last ``runaway_hold`` s of the
-                                   run (from the sample ``runaway_hold`` before the end to the
-                                   end), divided by that time; NaN if the run tipped before
-========================  =======  ==========================================================
+=============================  =======  ==========================================================
+metric                         unit     definition
+=============================  =======  ==========================================================
+``tipped``                     bool     |theta| reached pi/2 (checked every RK4 substep)
+``time_upright``               s        tip time (interpolated inside the substep), else t_end
+``tip_direction``              --       +1 forward (theta -> +pi/2), -1 backward, 0 not tipped
+``max_abs_theta``              rad      max |theta| over all substeps while upright
+``settling_time``              s        earliest sample time after which |theta| stays within
+                                        ``settle_band`` (default 0.01 rad, about 0.57 deg) at every
+                                        later sample through t_end: :math:`t_{k^*+1}` with
+                                        :math:`k^*` the last sample outside the band; 0 if never
+                                        outside; inf if tipped or still outside at t_end
+``peak_thrust``                N        max |F_T| applied (after limits)
+``peak_beta``                  rad      max |beta| applied by the actuator (rider lean excluded)
+``time_saturated``             --       fraction of applied samples at which a magnitude or rate
+                                        limit changed the command
+``speed_error``                m/s      RMS of x_dot - r over applied samples (true speed)
+``control_energy``             N^2 s    :math:`\sum_k F_{T,k}^2\,dt`, the integral of F_T^2 under ZOH
+``final_x``                    m        base position at the end (or at the tip)
+``final_speed``                m/s      x_dot at the end (or at the tip)
+``max_speed``                  m/s      max |x_dot| at the samples while upright and at the end
+``speed_tracking_rms``         m/s      RMS of x_dot - r over the applied samples from the run's
+                                        tracking start (the last change of the speed command plus
+                                        the scenario's ``tracking_settle_time``) on; NaN when no
+                                        sample counts (no command, or the run too short)
+``settle_theta_amplitude``     rad      half the peak-to-peak of theta over the applied samples from
+                                        the run's settling deadline (its last disturbance plus the
+                                        scenario's ``settle_time``) on; NaN when no sample counts
+``settle_thrust_amplitude``    N        the same for the applied F_T: how far the thrust swings
+                                        about the steady thrust that holds the run's steady state
+``settle_window``              s        the time those amplitudes cover (applied samples x dt)
+``speed_growth``               m/s^2    growth of |x_dot| over the last ``runaway_hold`` s of the
+                                        run (from the sample ``runaway_hold`` before the end to the
+                                        end), divided by that time; NaN if the run tipped before
+=============================  =======  ==========================================================
 
 ``loop_spectral_radius`` (the largest |z| of the linearized closed loop, with the run's
 delay) is added beside these by the engine for a controller with a linear form
