@@ -213,6 +213,10 @@ def test_quick_montecarlo_is_the_campaign_on_the_same_samples(tmp_path):
     assert mc["upright_fraction"] == pytest.approx(summary["upright_fraction"], abs=0)
     lo, hi = mc["ok_interval"]
     assert lo <= mc["ok_fraction"] <= hi
+    # the same failure counts as the campaign's summary: every criterion of the verdict, and tipped
+    assert {k: v for k, v in mc["failed"].items() if k != "tipped"} == summary["failed"]
+    assert mc["failed"]["tipped"] == 120 - round(120 * summary["upright_fraction"])
+    assert mc["settle_unjudged"] == summary["settle_unjudged"]
 
 
 def test_compare_lists_both_designs():

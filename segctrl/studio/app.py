@@ -712,8 +712,10 @@ class StudioPage:
                         f"verdict ok <span class='ok-fraction'>{100 * res['ok_fraction']:.1f} %</span> "
                         f"(95 % interval {100 * lo:.1f}-{100 * hi:.1f} %); "
                         f"upright {100 * res['upright_fraction']:.1f} % "
-                        f"({100 * ulo:.1f}-{100 * uhi:.1f} %); tipped {res['failed']['tipped']}, "
-                        f"runaway {res['failed']['runaway']}")
+                        f"({100 * ulo:.1f}-{100 * uhi:.1f} %); failed: "
+                        + ", ".join(f"{name} {count}" for name, count in res["failed"].items())
+                        + (f"; {res['settle_unjudged']} too short to judge settling" if res["settle_unjudged"]
+                           else ""))
 
     def _show_comparison(self) -> None:
         if self.views is None or self.baseline_views is None:

@@ -54,7 +54,7 @@ from segctrl.io import atomic_write_text
 from segctrl.linearization import design_linear_model
 from segctrl.params import PARAMETER_CONSTRAINTS, PARAMETER_DOCS
 from segctrl.robustness.campaign import MonteCarloSettings, evaluate_chunk
-from segctrl.robustness.metrics import wilson_interval
+from segctrl.robustness.metrics import FAILED_FLAGS, wilson_interval
 from segctrl.robustness.sampling import draw_samples
 from segctrl.robustness.uncertainty import UncertaintySpec
 from segctrl.simulate.closedloop import simulate, simulate_batch
@@ -595,7 +595,9 @@ def quick_montecarlo(design: Any, controller: Any = None, *, samples: int | None
     dict
         ``samples``, ``seed``, ``ok`` / ``upright`` (counts), ``ok_fraction``,
         ``ok_interval`` and ``upright_fraction``, ``upright_interval`` (Wilson 95 %),
-        ``uncertainty`` (the design whose table was used), ``failed`` (criterion -> count).
+        ``uncertainty`` (the design whose table was used), ``failed`` (criterion -> count: tipped and
+        the verdict's overspeed, runaway, not_settled, unstable_loop) and ``settle_unjudged`` (upright
+        runs too short to judge settling), as the campaign's summary counts them.
     """
     camp = campaign_of(design)
     ctrl = controller if controller is not None else _loop_of(design)[0]
@@ -613,14 +615,16 @@ def quick_montecarlo(design: Any, controller: Any = None, *, samples: int | None
             progress(int(idx[-1]) + 1, samples)
     ok = np.concatenate([p["ok"] for p in parts]).astype(bool)
     tipped = np.concatenate([p["tipped"] for p in parts]).astype(bool)
-    runaway = np.concatenate([p["runaway"] for p in parts]).astype(bool)
+    failed = {"tipped": int(tipped.sum()),
+              **{k: int(np.concatenate([p[k] for p in parts]).astype(bool).sum()) for k in FAILED_FLAGS}}
+    unjudged = int(np.concatenate([p["settle_unjudged"] for p in parts]).astype(bool).sum())
     n = int(ok.size)
     return {"samples": n, "seed": seed, "t_end": float(settings.t_end), "ok": int(ok.sum()),
             "upright": int((~tipped).sum()), "ok_fraction": float(ok.mean()),
             "ok_interval": list(wilson_interval(int(ok.sum()), n)),
             "upright_fraction": float((~tipped).mean()),
             "upright_interval": list(wilson_interval(int((~tipped).sum()), n)),
-            "failed": {"tipped": int(tipped.sum()), "runaway": int(runaway.sum())},
+            "failed": failed, "settle_unjudged": unjudged,
             "uncertainty": camp.source if camp is design or design.section("uncertainty") is not None
             else "robust (shipped campaign)"}
 
