@@ -53,10 +53,7 @@ def plot_pole_map(
     span = span if span > 0 else 1.0
     for k, (label, poles) in enumerate(sets):
         z = np.atleast_1d(np.asarray(poles, dtype=complex))
-        marker = MARKERS[k % len(MARKERS)]
-        color = COLORS[k % len(COLORS)]
-        style = ({"color": color, "s": 60} if marker == "x" else
-                 {"facecolors": "none", "edgecolors": color, "s": 42})
+        marker, style = _marker_style(k, 60, 42)
         ax.scatter(z.real, z.imag, marker=marker, linewidths=1.4, label=f"{label} ({len(z)})", zorder=3, **style)
     ax.axvline(0.0, color="0.3", lw=0.9)
     ax.axhline(0.0, color="0.3", lw=0.9)
@@ -100,16 +97,22 @@ def dominant_span(poles: ArrayLike) -> float | None:
     return 1.3 * max(float(slow.max()), 1e-3 * span)
 
 
+def _marker_style(k: int, size_cross: float, size_circle: float) -> tuple[str, dict[str, Any]]:
+    """The marker of the k-th pole set and its scatter style (a cross filled, a circle hollow; sizes in pt^2)."""
+    marker = MARKERS[k % len(MARKERS)]
+    color = COLORS[k % len(COLORS)]
+    style = ({"color": color, "s": size_cross} if marker == "x" else
+             {"facecolors": "none", "edgecolors": color, "s": size_circle})
+    return marker, style
+
+
 def _zoom_inset(ax: Any, sets: Sequence[tuple[str, ArrayLike]], half: float) -> None:
     """An inset on the lower left: the same sets within |Re|, |Im| <= ``half`` (rad/s)."""
     ins = ax.inset_axes((0.08, 0.07, 0.36, 0.34))
     right = 0.5 * half
     for k, (_, poles) in enumerate(sets):
         z = np.atleast_1d(np.asarray(poles, dtype=complex))
-        marker = MARKERS[k % len(MARKERS)]
-        color = COLORS[k % len(COLORS)]
-        style = ({"color": color, "s": 40} if marker == "x" else
-                 {"facecolors": "none", "edgecolors": color, "s": 28})
+        marker, style = _marker_style(k, 40, 28)
         ins.scatter(z.real, z.imag, marker=marker, linewidths=1.2, zorder=3, **style)
         near = z[np.isfinite(z) & (np.abs(z) <= half)]
         if near.size:
