@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 from segctrl.cli.common import add_command, add_json_arg, count_arg, emit_json
 from segctrl.cli.plant_option import add_plant_arg
 
-__all__ = ["register", "run"]
+__all__ = ["check_report_args", "register", "run"]
 
 
 _samples = count_arg("--samples")
@@ -27,14 +28,17 @@ def register(sub: Any) -> None:
                    help="design files (TOML) or shipped design names (segctrl designs); none: the report's "
                         "transporter with every controller")
     p.add_argument("--out", metavar="DIR", help="report directory (default reports/<name>/)")
-    p.add_argument("--samples", type=_samples, default=1000, metavar="N",
-                   help="Monte Carlo samples per controller (default 1000; 0 skips the Monte Carlo)")
+    p.add_argument("--samples", type=_samples, default=None, metavar="N",
+                   help="Monte Carlo samples per controller (default 1000, whatever a design's [montecarlo] "
+                        "samples; 0 skips the Monte Carlo)")
     p.add_argument("--nonlinear-samples", type=count_arg("--nonlinear-samples"), default=None, metavar="N",
                    help="Monte Carlo samples for controllers without a linear form (the MPCs): the first N of "
                         "the same samples (default: --samples for both MPCs; a controller stepped run by run, "
                         "such as an IPOPT nonlinear MPC, as many as the report's time budget allows, and the "
                         "report says how many)")
-    p.add_argument("--seed", type=int, default=7, help="campaign seed (default 7)")
+    p.add_argument("--seed", type=count_arg("--seed"), default=None, metavar="S",
+                   help="campaign seed, an integer >= 0 (default: the [montecarlo] seed of the design whose "
+                        "[uncertainty] the Monte Carlo runs, else 7)")
     p.add_argument("--controllers", metavar="NAME,NAME", help="controllers of the default report, by their "
                    "shipped design's name (lqr, pid_beta, lqi_speed or its short name lqi, mpc_linear, ...; a bare "
                    "type:KIND has no design to report on) (default: every one)")
@@ -66,23 +70,75 @@ def _inside(exc: OSError, folder: Any) -> bool:
     return False
 
 
-def run(args: argparse.Namespace) -> int:
+def _prepare(args: argparse.Namespace) -> tuple[list[Any], Any, list[str]]:
+    """The designs, the checked options and the warnings of a parsed command line; no work done.
+
+    Every check of the report's options and of their combination with the designs happens
+    here (and in :func:`segctrl.report.builder.check_report`, which it calls), before the build.
+    """
+    from segctrl.cli import UsageError
     from segctrl.cli.montecarlo import MAX_WORKERS
-    from segctrl.design import load_design
-    from segctrl.report import ReportOptions, build_report
+    from segctrl.design import default_design, load_design
+    from segctrl.report import ReportOptions
+    from segctrl.report.builder import check_report
 
     if args.workers > MAX_WORKERS:
-        from segctrl.cli import UsageError
-
         raise UsageError(f"--workers {args.workers}: at most {MAX_WORKERS} worker processes on one machine")
+    if args.out is not None and not args.out.strip():
+        raise UsageError(f"--out {args.out!r}: an empty path is no report folder; name the folder to write "
+                         "(default reports/<name>/)")
     designs = [load_design(d) for d in args.designs]
     controllers = None
-    if args.controllers:
+    if args.controllers is not None:
         controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+        if not controllers:
+            raise UsageError(f"--controllers {args.controllers!r}: names no controller; give NAME,NAME (lqr, "
+                             "pid_beta, lqi, mpc_linear, ...), or leave the option out for every one")
     options = ReportOptions(samples=args.samples, nonlinear_samples=args.nonlinear_samples, seed=args.seed,
                             controllers=controllers, plant=args.plant,
                             svg=not args.no_svg, animation=not args.no_animation, fast=args.fast,
                             workers=args.workers, estimator=args.estimator)
+    _, warnings = check_report(designs or [default_design()], options)
+    return designs, options, warnings  # the options as given: the build decides seed and samples alike
+
+
+def check_report_args(argv: Sequence[str], designs: Sequence[str] = ()) -> list[str]:
+    """Check ``segctrl report`` arguments without running anything: the report command's own up-front checks.
+
+    Parameters
+    ----------
+    argv : sequence of str
+        Report arguments as on the command line (``["--samples", "50", "--fast"]``); they may name
+        designs too.
+    designs : sequence of str
+        Design files or shipped design names placed before ``argv`` (the design a caller adds,
+        as the studio does).
+
+    Returns
+    -------
+    list of str
+        The "warning: ..." lines the report would print.
+
+    Raises
+    ------
+    SegctrlError
+        The error ``segctrl report`` would exit 2 with (an unknown option, a bad value, a bad
+        combination), before any work.
+    """
+    from segctrl.cli import Parser, attach_negative_values
+
+    parser = Parser(prog="segctrl")
+    register(parser.add_subparsers(dest="command", parser_class=Parser))
+    args = parser.parse_args(["report", *designs, *attach_negative_values(list(argv))])
+    return _prepare(args)[2]
+
+
+def run(args: argparse.Namespace) -> int:
+    from segctrl.report import build_report
+
+    designs, options, warnings = _prepare(args)  # every option checked before any work
+    for line in warnings:
+        print(line, file=sys.stderr)
     from segctrl.io import writable
     from segctrl.report.builder import default_out_dir
 

@@ -24,18 +24,35 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from segctrl import __version__
-from segctrl.design import Design, default_design
+from segctrl.controllers.base import LinearController
+from segctrl.controllers.registry import CONTROLLER_TYPES, controller_class
+from segctrl.design import Design, default_design, load_design
+from segctrl.errors import ParameterError
 from segctrl.io import check_writable, to_jsonable
 from segctrl.limits import check_campaign
+from segctrl.params import TransporterParams
 from segctrl.plant.registry import plant_spec
-from segctrl.report.context import DEFAULT_CONTROLLERS, ReportContext, ReportOptions
+from segctrl.report.catalog import designs_dir
+from segctrl.report.context import (
+    DEFAULT_CONTROLLERS,
+    DESIGN_FILES,
+    REPORT_SAMPLES,
+    ReportContext,
+    ReportOptions,
+    campaign_settings,
+    is_controller_entry,
+    object_controller,
+    object_label,
+    report_controller_key,
+    resolved_options,
+)
 from segctrl.report.document import Failed, Section, SectionUnavailable, Unavailable
 from segctrl.report.html import render_html
 from segctrl.report.prefetch import prefetch
 from segctrl.report.progress import Progress
 
-__all__ = ["OWNER_FILE", "SECTIONS", "STALE_PARTIAL_S", "ReportResult", "build_report", "clean_stale_partials",
-           "default_out_dir", "preflight", "report_name"]
+__all__ = ["OWNER_FILE", "SECTIONS", "STALE_PARTIAL_S", "ReportResult", "build_report", "check_report",
+           "clean_stale_partials", "default_out_dir", "preflight", "report_name"]
 
 SectionFn = Callable[[ReportContext], "Section | list[Section]"]
 
@@ -159,19 +176,147 @@ def _publish(tmp: Path, out: Path) -> None:
                 p.unlink()
 
 
-def preflight(options: ReportOptions) -> None:
+def _kind_is_linear(kind: str) -> bool:
+    """Whether controllers of the registered type ``kind`` have a linear form (an unknown type: assumed not)."""
+    return kind in CONTROLLER_TYPES and issubclass(controller_class(kind), LinearController)
+
+
+def _shipped_kind(name: str) -> str:
+    """The controller type of the report's controller ``name`` (its shipped design's; the name without it)."""
+    folder = designs_dir()
+    path = folder / DESIGN_FILES[name] if folder is not None else None
+    if path is None or not path.is_file():
+        return name
+    spec = load_design(path).section("controller")
+    return str(spec.type) if spec is not None else name
+
+
+def _planned(designs: Sequence[Design], options: ReportOptions) -> list[tuple[str, bool]]:
+    """(key, has a linear form) of every controller the build will cover, without building one.
+
+    The rule of :func:`segctrl.report.catalog.controller_entries`: the designs with a
+    ``[controller]`` table (plus the controller objects and the open-loop baseline), else the
+    named (or default) report controllers and the objects.
+    """
+    given = options.controllers or ()
+    objects = [(object_label(c), object_controller(c).linear_form() is not None)
+               for c in given if is_controller_entry(c)]
+    named = [c for c in given if isinstance(c, str)]
+    user = [d for d in designs if d.section("controller") is not None]
+    if user or (objects and not named):
+        out = [(d.name, _kind_is_linear(d.section("controller").type)) for d in user] + objects
+        if not any(d.section("controller").type == "open_loop" for d in user):
+            out.insert(0, ("open_loop", True))
+        return out
+    keys = [report_controller_key(n) for n in named] or list(DEFAULT_CONTROLLERS)
+    return [(k, _kind_is_linear(_shipped_kind(k))) for k in keys] + objects
+
+
+def _check_unique(designs: Sequence[Design], options: ReportOptions) -> None:
+    """Refuse a design given twice, two designs of one name, and a controller named twice."""
+    seen: dict[str, Design] = {}
+    for d in designs:
+        if d.name in seen:
+            first = seen[d.name]
+            if first.source == d.source:
+                raise ParameterError(f"DESIGN {d.name!r} ({d.source}) is given twice: each design is reported "
+                                     "once; name each design one time")
+            raise ParameterError(f"DESIGN {d.source!r}: its name {d.name!r} is the name of {first.source!r} too: "
+                                 "each design of a report needs its own name (the 'name' key of its file)")
+        seen[d.name] = d
+    named = [c for c in options.controllers or () if isinstance(c, str)]
+    keys = [report_controller_key(c) for c in named]
+    for i, k in enumerate(keys):
+        if k in keys[:i]:
+            j = keys.index(k)
+            same = f"{named[j]!r} and {named[i]!r} are the same design" if named[i] != named[j] else \
+                f"{named[i]!r} is given twice"
+            raise ParameterError(f"controllers = {','.join(named)!r}: {same}; name each controller once")
+
+
+def _as_typed(design: Design) -> str:
+    """How a user names ``design`` on the command line: a shipped design by its name, else its file."""
+    folder = designs_dir()
+    return design.name if folder is not None and Path(design.source).parent == folder else design.source
+
+
+def check_report(designs: Sequence[Design], options: ReportOptions) -> tuple[ReportOptions, list[str]]:
+    """Check a report's designs and options together, before any work; decide its seed and samples.
+
+    Parameters
+    ----------
+    designs : sequence of Design
+        The designs of the report (the built-in default if empty).
+    options : ReportOptions
+
+    Returns
+    -------
+    options : ReportOptions
+        With ``seed`` and ``samples`` decided (:func:`segctrl.report.context.resolved_options`).
+    warnings : list of str
+        "warning: ..." lines for settings that are legal but probably not meant: ``nonlinear_samples``
+        with no controller it applies to or above ``samples``, a seed given over the campaign design's,
+        a campaign design's ``[montecarlo] samples`` not used, the shipped campaign run for a
+        transporter that is not the report's.
+
+    Raises
+    ------
+    ParameterError
+        A design given twice (or two of one name), a controller named twice, controller names beside
+        designs with a ``[controller]`` table (those designs are what the report covers), a size
+        above the limits (:func:`preflight`).
+    """
+    designs = list(designs) or [default_design()]
+    _check_unique(designs, options)
+    named = [c for c in options.controllers or () if isinstance(c, str)]
+    user = [d for d in designs if d.section("controller") is not None]
+    if named and user:
+        raise ParameterError(
+            f"controllers = {','.join(named)!r}: not used beside designs with a [controller] table "
+            f"({', '.join(d.name for d in user)}): the report covers those designs; name the shipped designs "
+            f"as DESIGN beside them instead (segctrl report {' '.join([*map(_as_typed, user), *named])})")
+    warnings: list[str] = []
+    resolved = resolved_options(designs, options)
+    campaign, table = campaign_settings(designs)
+    n = resolved.samples
+    if campaign is not None and options.seed is not None and "seed" in table and int(table["seed"]) != options.seed:
+        warnings.append(f"warning: --seed {options.seed} overrides the [montecarlo] seed {table['seed']} of "
+                        f"{campaign.source}: the report's samples are not that campaign's")
+    if campaign is not None and options.samples is None and "samples" in table and int(table["samples"]) != n:
+        warnings.append(f"warning: the report runs {n} Monte Carlo samples per controller (--samples, default "
+                        f"{REPORT_SAMPLES}), not the [montecarlo] samples = {table['samples']} of {campaign.source}; "
+                        f"give --samples {table['samples']} to run them")
+    if campaign is None and n > 0 and designs[0].params != TransporterParams():
+        warnings.append(f"warning: no design has an [uncertainty] table: the Monte Carlo runs the shipped campaign "
+                        f"robust.toml (riders on the report's transporter, seed {resolved.seed}), not on the "
+                        f"transporter of {designs[0].source}; add an [uncertainty] table to it for its own")
+    if options.nonlinear_samples is not None:
+        k = options.nonlinear_samples
+        nonlinear = [key for key, linear in _planned(designs, options) if not linear]
+        if not nonlinear:
+            warnings.append(f"warning: --nonlinear-samples {k} has no effect: no controller of this report lacks a "
+                            "linear form (it sets the Monte Carlo samples of the MPCs)")
+        elif k > n:
+            warnings.append(f"warning: --nonlinear-samples {k} is above --samples {n}: "
+                            f"{', '.join(nonlinear)} run {n} (the first N of the same samples, N <= --samples)")
+    preflight(resolved, designs)
+    return resolved, warnings
+
+
+def preflight(options: ReportOptions, designs: Sequence[Design] | None = None) -> None:
     """Refuse a report whose Monte Carlo cannot fit (:func:`segctrl.limits.check_campaign`).
 
-    The controllers are the options' (the default report's otherwise); those whose name
-    starts with "mpc" are counted as stepped, on ``nonlinear_samples`` samples (all of them when it is
-    None, the default: an upper bound, as the batched MPCs run faster and a controller stepped run by
-    run fewer).
+    The controllers are those the build will cover (:func:`check_report`'s rule; the default
+    report's without ``designs``); those without a linear form (the MPCs) are counted as stepped, on
+    ``nonlinear_samples`` samples (all of them when it is None, the default: an upper bound, as the
+    batched MPCs run faster and a controller stepped run by run fewer).
     """
-    names = [c for c in (options.controllers or DEFAULT_CONTROLLERS)]
-    stepped = sum(1 for c in names if isinstance(c, str) and c.startswith("mpc"))
-    check_campaign(options.samples, 10.0, linear=len(names) - stepped, stepped=stepped,
-                   stepped_samples=options.samples if options.nonlinear_samples is None else
-                   min(options.samples, options.nonlinear_samples), workers=max(1, options.workers))
+    samples = REPORT_SAMPLES if options.samples is None else options.samples
+    planned = _planned(list(designs) if designs else [default_design()], options)
+    stepped = sum(1 for _, linear in planned if not linear)
+    check_campaign(samples, 10.0, linear=len(planned) - stepped, stepped=stepped,
+                   stepped_samples=samples if options.nonlinear_samples is None else
+                   min(samples, options.nonlinear_samples), workers=max(1, options.workers))
 
 
 #: A partial folder older than this (s) belongs to a build that was killed: far longer than any
@@ -295,7 +440,10 @@ def build_report(
     if controllers is not None:
         options = replace(options, controllers=tuple(controllers))
     out = Path(out_dir) if out_dir is not None else default_out_dir(designs)
-    preflight(options)  # a size that cannot fit is refused before any folder or store exists
+    if os.fspath(out_dir if out_dir is not None else out) == "":
+        raise ParameterError("out_dir = '': an empty path is no report folder; name the folder to write")
+    # bad combinations and a size that cannot fit are refused before any folder or store exists
+    options, warnings = check_report(designs, options)
 
     check_writable(out, "report folder", folder=True)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -334,6 +482,7 @@ def build_report(
             "segctrl_version": __version__,
             "designs": [{"name": d.name, "source": d.source} for d in designs],
             "options": options.described(),
+            "warnings": warnings,
             "elapsed_s": elapsed,
             "section_timings_s": progress.timings,
             "sections": {s.id: {"title": s.title, "status": s.status, **s.summary} for s in all_secs},

@@ -1,8 +1,10 @@
 """Which controllers a report covers, and building each one once per build.
 
 With design files named on the command line, the report covers each design that has a
-``[controller]`` table, plus the report's open loop (F_T = 86.07374 N, beta = 0.1 rad)
-as the baseline when none of them is an open loop. With none, it covers every
+``[controller]`` table, plus an open loop as the baseline when none of them is an open loop:
+the report's (F_T = 86.07374 N, beta = 0.1 rad) on the report's transporter, and on another
+transporter (the first design's) the same recipe for that vehicle: the constant thrust tuned to
+travel the report's 10 m at beta = 0.1 rad on its linear model (:func:`open_loop_thrust`). With none, it covers every
 controller of :data:`~segctrl.report.context.DEFAULT_CONTROLLERS`, read from the
 shipped designs (the package data ``segctrl.designs``, built from the repository's
 ``designs/`` folder). A controller whose design file is missing, or whose type is not
@@ -16,11 +18,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from segctrl.controllers.open_loop import OpenLoop
+from segctrl.analysis import tune_thrust
+from segctrl.controllers.open_loop import REPORT_BETA, REPORT_THRUST, OpenLoop
 from segctrl.controllers.registry import CONTROLLER_TYPES, controller_from_design
 from segctrl.design import Design, load_design, parse_design, shipped_designs_folder
 from segctrl.errors import ParameterError, suggest
 from segctrl.estimation import with_estimator
+from segctrl.params import TransporterParams
 from segctrl.report.context import (
     DEFAULT_CONTROLLERS,
     DESIGN_FILES,
@@ -32,8 +36,12 @@ from segctrl.report.context import (
     report_design_model,
 )
 
-__all__ = ["DESIGN_FILES", "ControllerEntry", "controller_entries", "designs_dir", "inputs_text", "rebuild_args",
-           "rebuild_controller", "with_inputs"]
+__all__ = ["DESIGN_FILES", "TASK_BETA", "TASK_DISTANCE", "ControllerEntry", "controller_entries", "designs_dir",
+           "inputs_text", "open_loop_thrust", "rebuild_args", "rebuild_controller", "tuned_thrust", "with_inputs"]
+
+#: The report's Task: 10 m before tipping at beta = 0.1 rad on the linear model.
+TASK_DISTANCE = 10.0
+TASK_BETA = REPORT_BETA
 
 #: Labels used in tables and figures.
 LABELS = {"open_loop": "open loop (report)", "pid_beta": "PID on beta", "pid_cascade": "cascade PID",
@@ -200,10 +208,34 @@ def _unique(entries: list[ControllerEntry]) -> list[ControllerEntry]:
     return entries
 
 
+def tuned_thrust(ctx: ReportContext) -> Any:
+    """The thrust tuned for the report's Task on the report's transporter's linear model
+    (:func:`segctrl.analysis.tune_thrust`: :data:`TASK_DISTANCE` before tipping at :data:`TASK_BETA`),
+    computed once per build."""
+    return ctx.cached("catalog:tuned_thrust", lambda: tune_thrust(ctx.params, TASK_DISTANCE, TASK_BETA, "linear"))
+
+
+def open_loop_thrust(ctx: ReportContext) -> float:
+    """The baseline open loop's constant thrust (N): the report's hand-tuned 86.07374 N on the report's
+    transporter; on another one, the thrust tuned for that vehicle the same way (:func:`tuned_thrust`),
+    so that the open loop shown is this vehicle's, not the report's."""
+    if ctx.params == TransporterParams():
+        return REPORT_THRUST
+    return float(tuned_thrust(ctx).thrust)
+
+
 def _baseline(ctx: ReportContext) -> ControllerEntry:
-    """The report's open loop with the class defaults (its best setting)."""
-    ctrl = OpenLoop(ctx.params)
-    return ControllerEntry("open_loop", with_inputs(LABELS["open_loop"], ctrl), None, ctrl, ctx.params)
+    """The open loop of the report's transporter (the report's best setting), or of the first design's
+    vehicle (:func:`open_loop_thrust`): a controller object, which no design file holds."""
+    if ctx.params == TransporterParams():
+        ctrl = OpenLoop(ctx.params)
+        return ControllerEntry("open_loop", with_inputs(LABELS["open_loop"], ctrl), None, ctrl, ctx.params)
+    label = f"open loop ({ctx.design.name})"
+    try:
+        ctrl = OpenLoop(ctx.params, thrust=open_loop_thrust(ctx), beta=TASK_BETA)
+    except Exception as exc:  # a vehicle no constant thrust suits: shown in the report, not a crash
+        return ControllerEntry("open_loop", label, None, None, ctx.params, error=f"{type(exc).__name__}: {exc}")
+    return ControllerEntry("open_loop", with_inputs(label, ctrl), None, ctrl, ctx.params, from_object=True)
 
 
 def controller_entries(ctx: ReportContext) -> list[ControllerEntry]:

@@ -18,9 +18,9 @@ from segctrl.plotting.style import render
 from segctrl.report.document import Animation, Figure
 from segctrl.validation import Choice
 
-__all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "DESIGN_NAMES", "ReportContext", "ReportOptions",
-           "is_controller_entry", "object_controller", "object_label", "report_controller_key",
-           "report_design_model"]
+__all__ = ["DEFAULT_CONTROLLERS", "DESIGN_FILES", "DESIGN_NAMES", "REPORT_SAMPLES", "REPORT_SEED", "ReportContext",
+           "ReportOptions", "campaign_settings", "is_controller_entry", "object_controller", "object_label",
+           "report_controller_key", "report_design_model", "resolved_options"]
 
 #: The controllers of the full report, in the order of the recommendation table.
 #: Controller name -> its shipped design file.
@@ -74,14 +74,44 @@ DEFAULT_CONTROLLERS: tuple[str, ...] = (
 )
 
 
+#: Monte Carlo samples per controller when neither ``samples`` nor a campaign design sets them: the
+#: report's budget (a design's ``[montecarlo] samples`` is a campaign's size, not the report's).
+REPORT_SAMPLES: int = 1000
+#: Campaign seed when neither ``seed`` nor the campaign design's ``[montecarlo]`` table sets one.
+REPORT_SEED: int = 7
+
+
+def campaign_settings(designs: list[Design] | tuple[Design, ...]) -> tuple[Design | None, dict[str, Any]]:
+    """The named design whose ``[uncertainty]`` drives the report's Monte Carlo (None: the shipped
+    robust.toml) and the keys its ``[montecarlo]`` table sets explicitly (``seed``, ``samples``, ...)."""
+    for d in designs:
+        if d.section("uncertainty") is not None:
+            table = d.raw.get("montecarlo")
+            return d, dict(table) if isinstance(table, dict) else {}
+    return None, {}
+
+
+def resolved_options(designs: list[Design] | tuple[Design, ...], options: ReportOptions) -> ReportOptions:
+    """``options`` with ``seed`` and ``samples`` decided: the value given, else the campaign design's
+    ``[montecarlo] seed`` (:func:`campaign_settings`) or :data:`REPORT_SEED`, and :data:`REPORT_SAMPLES`."""
+    if options.seed is not None and options.samples is not None:
+        return options
+    _, table = campaign_settings(designs)
+    seed = options.seed if options.seed is not None else int(table.get("seed", REPORT_SEED))
+    samples = options.samples if options.samples is not None else REPORT_SAMPLES
+    return replace(options, seed=seed, samples=samples)
+
+
 @dataclass(frozen=True)
 class ReportOptions:
     """Settings of one report build.
 
     Attributes
     ----------
-    samples : int
-        Monte Carlo samples per controller (the same samples for every controller).
+    samples : int or None
+        Monte Carlo samples per controller (the same samples for every controller). None
+        (default): :data:`REPORT_SAMPLES` (1,000), the report's budget; a campaign design's
+        ``[montecarlo] samples`` is not used (the build warns that it is not).
     nonlinear_samples : int or None
         Samples for controllers without a linear form (the MPCs): the first ones of the
         same samples. None (default): ``samples`` (up to the budgets of
@@ -90,8 +120,12 @@ class ReportOptions:
         IPOPT nonlinear MPC, say) as many as the report's time budget allows
         (:data:`~segctrl.report.sections.montecarlo.STEPPED_SAMPLE_BUDGET`); the Monte Carlo
         section says how many each ran.
-    seed : int
-        Campaign seed of the Monte Carlo and of every noisy scenario.
+    seed : int or None
+        Campaign seed of the Monte Carlo and of every noisy scenario, an integer >= 0. None
+        (default): the seed of the campaign design's ``[montecarlo]`` table (the first named design
+        with an ``[uncertainty]`` table), so that the report's samples are the first ones of
+        ``segctrl montecarlo DESIGN``; :data:`REPORT_SEED` (7) without one. A seed given that differs
+        from the design's is used, with a warning.
     controllers : tuple or None
         Controllers to include: names (of :data:`DEFAULT_CONTROLLERS`, used when no design
         names its own; None: all of them), and controller objects built in Python
@@ -121,9 +155,9 @@ class ReportOptions:
         overriding the designs' ``[estimator]`` tables (None: each design's own, if any).
     """
 
-    samples: int = 1000
+    samples: int | None = None
     nonlinear_samples: int | None = None
-    seed: int = 7
+    seed: int | None = None
     controllers: tuple[Any, ...] | None = None
     plant: str | None = None
     svg: bool = True
@@ -134,9 +168,9 @@ class ReportOptions:
     estimator: str | None = None
 
     def __post_init__(self) -> None:
-        for name in ("samples", "nonlinear_samples", "workers"):
+        for name in ("samples", "nonlinear_samples", "workers", "seed"):
             v = getattr(self, name)
-            if v is None and name == "nonlinear_samples":
+            if v is None and name != "workers":
                 continue
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ParameterError(f"{name} = {v!r}: must be an integer >= 0")
@@ -231,6 +265,9 @@ class ReportContext:
     cache: dict[str, Any] = field(default_factory=dict)
     background: Any = None
     _keys: set[str] = field(default_factory=set)
+
+    def __post_init__(self) -> None:
+        self.options = resolved_options(self.designs, self.options)  # seed and samples decided once
 
     @property
     def design(self) -> Design:

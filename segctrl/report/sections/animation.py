@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from segctrl.plotting.animation import animate_runs
-from segctrl.report.catalog import controller_entries
+from segctrl.report.catalog import LABELS, controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable
 from segctrl.report.sections.responses import SCENARIO_LABELS, controller_runs, run_dict
@@ -38,8 +38,9 @@ def animation_section(ctx: ReportContext) -> Section:
     fps = 5 if ctx.options.fast else 8  # 8 frames per simulated second: smooth, and the report's budget
     gif = animate_runs(runs, wheel_radius=p.wheel_radius, com_height=p.com_height, fps=fps,
                        title=f"{SCENARIO_LABELS[ANIMATION_SCENARIO]}: {ol.label} vs {fb.label}")
+    who = "the report's open loop" if ol.label.startswith(LABELS["open_loop"]) else ol.label
     sec.text(f"Scenario: {SCENARIO_LABELS[ANIMATION_SCENARIO]}, on the nonlinear plant. The view follows each "
-             "vehicle; ground marks are 1 m apart. Left: the report's open loop (constant thrust and lean), "
+             f"vehicle; ground marks are 1 m apart. Left: {who} (constant thrust and lean), "
              f"right: {fb.label}.")
     sec.add(ctx.animation(gif, "animation", f"Transporter and rider, {ol.label} (left) beside {fb.label} (right), "
                                             f"{fps} frames per simulated second"))

@@ -16,18 +16,18 @@ from segctrl.plant.ideal import equilibrium_thrust
 from segctrl.plotting.openloop import plot_sensitivity_law, plot_table2
 from segctrl.plotting.poles import plot_pole_map
 from segctrl.plotting.timeplot import plot_open_loop
+from segctrl.report.catalog import TASK_BETA, TASK_DISTANCE, open_loop_thrust, tuned_thrust
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, Table
 from segctrl.reproduce import TABLE2_BETA, reproduce_table2, row_tolerance
 from segctrl.simulate.openloop import simulate_open_loop
 
-__all__ = ["poles_section", "sensitivity_section", "table2_section"]
+__all__ = ["TASK_BETA", "TASK_DISTANCE", "poles_section", "sensitivity_section", "table2_section"]
 
 #: Thrust errors |F_T - F*| (N) of the sensitivity check.
 SENSITIVITY_ERRORS = tuple(10.0 ** -k for k in range(1, 10))
-#: The report's Task: 10 m before tipping at beta = 0.1 rad on the linear model.
-TASK_DISTANCE = 10.0
-TASK_BETA = 0.1
+# The report's Task (10 m before tipping at beta = 0.1 rad on the linear model), TASK_DISTANCE and
+# TASK_BETA, is segctrl.report.catalog's: the baseline open loop of another vehicle is tuned for it.
 
 
 def _pole_rows(poles: np.ndarray) -> list[list[Any]]:
@@ -293,7 +293,9 @@ def open_loop_on_both_models(params: Any, thrust: float = REPORT_THRUST, beta: f
 
 
 def _two_models(ctx: ReportContext, sec: Section) -> None:
-    d = open_loop_on_both_models(ctx.params)
+    thrust = open_loop_thrust(ctx)  # the baseline's: the report's 86.07374 N, or tuned for this vehicle
+    whose = "the report's" if thrust == REPORT_THRUST else "the open loop's"
+    d = open_loop_on_both_models(ctx.params, thrust=thrust)
     lin, non = d["linear"], d["nonlinear"]
 
     def tip(r: dict[str, Any]) -> str:
@@ -306,14 +308,14 @@ def _two_models(ctx: ReportContext, sec: Section) -> None:
          f"a1 g tan(beta) = {non['balance_thrust']:.5f}"],
         [f"thrust for {TASK_DISTANCE:g} m, tipping backward (N)", f"{lin['tuned_thrust']:.5f}",
          f"{non['tuned_thrust']:.5f}"],
-        [f"F_T = {REPORT_THRUST:.5f} N from rest", tip(lin), tip(non)],
+        [f"F_T = {thrust:.5f} N from rest", tip(lin), tip(non)],
     ], caption=f"The open loop at beta = {TASK_BETA} rad on both models (tuned thrusts from "
                "segctrl.analysis.tune_thrust for each model)"))
     sec.text(f"Which model: Table 2, the sensitivity law and the tuned thrust above are the linear model's, "
              f"as in the report. The nonlinear plant balances at a1 g tan(beta) = {non['balance_thrust']:.5f} N, "
              f"{non['balance_thrust'] - lin['balance_thrust']:.3f} N above the linear model's "
-             f"{lin['balance_thrust']:.5f} N; the report's {REPORT_THRUST:.5f} N is therefore "
-             f"{non['balance_thrust'] - REPORT_THRUST:.3f} N short of it on the nonlinear plant, which "
+             f"{lin['balance_thrust']:.5f} N; {whose} {thrust:.5f} N is therefore "
+             f"{non['balance_thrust'] - thrust:.3f} N short of it on the nonlinear plant, which "
              f"{tip(non)} instead of the linear model's {tip(lin).removeprefix('tips ')}. "
              "The controller sections, the Monte Carlo and the recommendation run the nonlinear plant: "
              "their open-loop numbers are the nonlinear plant's.")
@@ -350,8 +352,7 @@ def _law(ctx: ReportContext, sec: Section) -> dict[str, Any]:
 
 
 def _tuned(ctx: ReportContext, sec: Section) -> None:
-    r = tune_thrust(ctx.params, TASK_DISTANCE, TASK_BETA, "linear")
-    d = r.to_dict()
+    d = tuned_thrust(ctx).to_dict()
     pr = d["precision"]
     sec.add(Table(["quantity", "value"], [
         ["tuned F_T (N)", f"{d['thrust']:.12f}"], ["F* (N)", f"{d['equilibrium_thrust']:.12f}"],

@@ -18,7 +18,7 @@ import numpy as np
 
 from segctrl.controllers.open_loop import REPORT_BETA, REPORT_THRUST
 from segctrl.plotting.recommendation import plot_recommendation
-from segctrl.report.catalog import controller_entries
+from segctrl.report.catalog import LABELS, controller_entries
 from segctrl.report.context import ReportContext
 from segctrl.report.document import Section, SectionUnavailable, Table, Unavailable, thrust_text
 from segctrl.report.sections.montecarlo import campaign, sensor_text
@@ -114,7 +114,8 @@ def _verdict(rows: list[dict[str, Any]]) -> list[str]:
     ol = next((r for r in rows if r["type"] == "open_loop"), None)
     fb = [r for r in rows if r["type"] != "open_loop"]
     if ol is not None:
-        text = (f"On the nonlinear plant, the report's open loop tips after {ol['ride_time_upright']:.2f} s on "
+        whose = "the report's open loop" if ol["label"].startswith(LABELS["open_loop"]) else ol["label"]
+        text = (f"On the nonlinear plant, {whose} tips after {ol['ride_time_upright']:.2f} s on "
                 "the ride scenario "
                 f"({ol['ride_distance']:.2f} m travelled) and after {ol['tilt_time_upright']:.2f} s from a "
                 "0.2 rad tilt")
