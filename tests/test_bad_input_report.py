@@ -11,12 +11,10 @@ import pytest
 
 import segctrl.report as report_pkg
 from segctrl.cli import main
-from segctrl.cli.report import check_report_args
 from segctrl.controllers.open_loop import REPORT_THRUST
 from segctrl.design import default_design, load_design
 from segctrl.errors import ParameterError, SegctrlError
 from segctrl.report import ReportContext, ReportOptions, build_report
-from segctrl.report.builder import check_report
 
 QUICK = ["--samples", "0", "--fast", "--no-svg", "--no-animation", "--workers", "0"]
 
@@ -133,24 +131,24 @@ def _warned(capsys, argv):
 
 
 def test_nonlinear_samples_without_an_mpc_is_warned(capsys, no_build, tmp_path):
-    (w,) = _warned(capsys, ["--controllers", "lqr,pid_beta", "--nonlinear-samples", "50", "--out", str(tmp_path)])
+    (w,) = _warned(capsys, ["--controllers", "lqr,pid_beta", "--nonlinear-samples", "50", "--out", str(tmp_path / "r")])
     assert w.startswith("warning: --nonlinear-samples 50 has no effect")
-    (w,) = _warned(capsys, ["lqr", "--nonlinear-samples", "50", "--out", str(tmp_path)])
+    (w,) = _warned(capsys, ["lqr", "--nonlinear-samples", "50", "--out", str(tmp_path / "r")])
     assert w.startswith("warning: --nonlinear-samples 50 has no effect")
-    assert _warned(capsys, ["mpc_linear", "--nonlinear-samples", "50", "--out", str(tmp_path)]) == []
+    assert _warned(capsys, ["mpc_linear", "--nonlinear-samples", "50", "--out", str(tmp_path / "r")]) == []
 
 
 def test_nonlinear_samples_above_samples_is_warned(capsys, no_build, tmp_path):
-    (w,) = _warned(capsys, ["--samples", "10", "--nonlinear-samples", "50", "--out", str(tmp_path)])
+    (w,) = _warned(capsys, ["--samples", "10", "--nonlinear-samples", "50", "--out", str(tmp_path / "r")])
     assert w.startswith("warning: --nonlinear-samples 50 is above --samples 10") and "mpc_linear" in w
-    assert _warned(capsys, ["--samples", "10", "--nonlinear-samples", "5", "--out", str(tmp_path)]) == []
+    assert _warned(capsys, ["--samples", "10", "--nonlinear-samples", "5", "--out", str(tmp_path / "r")]) == []
 
 
 def test_a_seed_over_the_designs_is_warned_and_its_samples_not_used(capsys, no_build, my_design, tmp_path):
-    ws = _warned(capsys, [str(my_design), "--seed", "3", "--out", str(tmp_path)])
+    ws = _warned(capsys, [str(my_design), "--seed", "3", "--out", str(tmp_path / "r")])
     assert any(w.startswith("warning: --seed 3 overrides the [montecarlo] seed 2026") for w in ws), ws
     assert any("not the [montecarlo] samples = 100" in w and "--samples 100" in w for w in ws), ws
-    assert _warned(capsys, [str(my_design), "--seed", "2026", "--samples", "100", "--out", str(tmp_path)]) == []
+    assert _warned(capsys, [str(my_design), "--seed", "2026", "--samples", "100", "--out", str(tmp_path / "r")]) == []
 
 
 def test_the_shipped_campaign_on_another_vehicle_is_warned(capsys, no_build, my_design, tmp_path):
@@ -161,7 +159,40 @@ def test_the_shipped_campaign_on_another_vehicle_is_warned(capsys, no_build, my_
     assert _warned(capsys, [str(no_mc), "--samples", "0", "--out", str(tmp_path / "r")]) == []  # no Monte Carlo
 
 
+def test_an_estimator_for_an_open_loop_alone_is_warned(capsys, no_build, tmp_path):
+    (w,) = _warned(capsys, ["--controllers", "open_loop", "--estimator", "kalman", "--out", str(tmp_path / "r")])
+    assert w.startswith("warning: --estimator kalman has no effect")
+
+
+def test_a_folder_of_the_users_is_never_written_into(capsys, no_build, tmp_path):
+    folder = tmp_path / "mine"
+    (folder / "figures").mkdir(parents=True)
+    (folder / "index.html").write_text("my page", encoding="utf-8")
+    (folder / "figures" / "holiday.png").write_bytes(b"png")
+    _refused(capsys, ["--out", str(folder), "--fast"], "--out", "mine", "not a segctrl report", "index.html")
+    with pytest.raises(SegctrlError, match=r"report folder .* holds files that are not a segctrl report"):
+        build_report(out_dir=folder, options=ReportOptions(samples=0), quiet=True)
+    assert (folder / "index.html").read_text(encoding="utf-8") == "my page"
+    assert (folder / "figures" / "holiday.png").read_bytes() == b"png"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]  # no partial folder either
+
+
+def test_a_previous_report_or_an_empty_folder_is_written_into(tmp_path):
+    from segctrl.report.builder import check_out_folder
+
+    check_out_folder(tmp_path / "new")
+    (tmp_path / "empty").mkdir()
+    check_out_folder(tmp_path / "empty")
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "summary.json").write_text('{"report": "default", "segctrl_version": "0"}', encoding="utf-8")
+    (old / "index.html").write_text("<html>", encoding="utf-8")
+    check_out_folder(old)
+
+
 def test_check_report_args_is_the_commands_own_check(no_build, my_design):
+    from segctrl.cli.report import check_report_args
+
     with pytest.raises(SegctrlError, match=r"--samples.*-5"):
         check_report_args(["--samples", "-5"])
     with pytest.raises(SegctrlError, match="unrecognized arguments: --bogus"):
@@ -177,6 +208,8 @@ def test_check_report_args_is_the_commands_own_check(no_build, my_design):
 
 
 def test_the_seed_is_the_campaign_designs_unless_given(my_design):
+    from segctrl.report.builder import check_report
+
     mine = load_design(my_design)
     assert check_report([mine], ReportOptions())[0].seed == 2026
     assert check_report([mine], ReportOptions(seed=5))[0].seed == 5
@@ -207,7 +240,8 @@ def mine_build(tmp_path_factory):
     folder = tmp_path_factory.mktemp("mine")
     (folder / "MY_DESIGN.toml").write_text(MY_DESIGN, encoding="utf-8")
     design = load_design(folder / "MY_DESIGN.toml")
-    opts = ReportOptions(samples=4, fast=True, svg=False, animation=False, workers=0, strict=True)
+    opts = ReportOptions(samples=4, nonlinear_samples=2, fast=True, svg=False, animation=False, workers=0,
+                         strict=True)  # nonlinear_samples: no MPC here, a warning in summary.json
     res = build_report([design], out_dir=folder / "r", options=opts, quiet=True,
                        sections=[("probe", f"{__name__}:_probe_section"),
                                  ("Monte Carlo robustness", "segctrl.report.sections.montecarlo:montecarlo_section")])
@@ -234,7 +268,8 @@ def test_a_users_campaign_runs_on_its_own_seed(mine_build):
     _, summary = mine_build
     assert summary["sections"]["probe"]["seed"] == 2026
     assert summary["sections"]["montecarlo"]["seed"] == 2026 and summary["options"]["seed"] == 2026
-    assert summary["warnings"] == []  # samples given: nothing overridden
+    (w,) = summary["warnings"]  # samples and seed not overridden: only the one about nonlinear_samples
+    assert w.startswith("warning: --nonlinear-samples 2 has no effect")
 
 
 def test_the_report_transporter_keeps_the_reports_open_loop(tmp_path):

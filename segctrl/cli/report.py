@@ -87,6 +87,12 @@ def _prepare(args: argparse.Namespace) -> tuple[list[Any], Any, list[str]]:
     if args.out is not None and not args.out.strip():
         raise UsageError(f"--out {args.out!r}: an empty path is no report folder; name the folder to write "
                          "(default reports/<name>/)")
+    if args.out is not None:
+        from segctrl.io import check_writable
+        from segctrl.report.builder import check_out_folder
+
+        check_writable(args.out, "--out", folder=True)
+        check_out_folder(args.out, "--out")
     designs = [load_design(d) for d in args.designs]
     controllers = None
     if args.controllers is not None:

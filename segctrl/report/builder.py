@@ -27,7 +27,7 @@ from segctrl import __version__
 from segctrl.controllers.base import LinearController
 from segctrl.controllers.registry import CONTROLLER_TYPES, controller_class
 from segctrl.design import Design, default_design, load_design
-from segctrl.errors import ParameterError
+from segctrl.errors import FileAccessError, ParameterError
 from segctrl.io import check_writable, to_jsonable
 from segctrl.limits import check_campaign
 from segctrl.params import TransporterParams
@@ -51,8 +51,19 @@ from segctrl.report.html import render_html
 from segctrl.report.prefetch import prefetch
 from segctrl.report.progress import Progress
 
-__all__ = ["OWNER_FILE", "SECTIONS", "STALE_PARTIAL_S", "ReportResult", "build_report", "check_report",
-           "clean_stale_partials", "default_out_dir", "preflight", "report_name"]
+__all__ = [
+    "OWNER_FILE",
+    "SECTIONS",
+    "STALE_PARTIAL_S",
+    "ReportResult",
+    "build_report",
+    "check_out_folder",
+    "check_report",
+    "clean_stale_partials",
+    "default_out_dir",
+    "preflight",
+    "report_name",
+]
 
 SectionFn = Callable[[ReportContext], "Section | list[Section]"]
 
@@ -191,25 +202,26 @@ def _shipped_kind(name: str) -> str:
     return str(spec.type) if spec is not None else name
 
 
-def _planned(designs: Sequence[Design], options: ReportOptions) -> list[tuple[str, bool]]:
-    """(key, has a linear form) of every controller the build will cover, without building one.
+def _planned(designs: Sequence[Design], options: ReportOptions) -> list[tuple[str, str, bool]]:
+    """(key, controller type, has a linear form) of every controller the build will cover, building none.
 
     The rule of :func:`segctrl.report.catalog.controller_entries`: the designs with a
     ``[controller]`` table (plus the controller objects and the open-loop baseline), else the
     named (or default) report controllers and the objects.
     """
     given = options.controllers or ()
-    objects = [(object_label(c), object_controller(c).linear_form() is not None)
+    objects = [(object_label(c), str(object_controller(c).name), object_controller(c).linear_form() is not None)
                for c in given if is_controller_entry(c)]
     named = [c for c in given if isinstance(c, str)]
     user = [d for d in designs if d.section("controller") is not None]
     if user or (objects and not named):
-        out = [(d.name, _kind_is_linear(d.section("controller").type)) for d in user] + objects
-        if not any(d.section("controller").type == "open_loop" for d in user):
-            out.insert(0, ("open_loop", True))
+        kinds = [(d.name, str(d.section("controller").type)) for d in user]
+        out = [(key, kind, _kind_is_linear(kind)) for key, kind in kinds] + objects
+        if not any(kind == "open_loop" for _, kind in kinds):
+            out.insert(0, ("open_loop", "open_loop", True))
         return out
     keys = [report_controller_key(n) for n in named] or list(DEFAULT_CONTROLLERS)
-    return [(k, _kind_is_linear(_shipped_kind(k))) for k in keys] + objects
+    return [(k, kind, _kind_is_linear(kind)) for k, kind in ((k, _shipped_kind(k)) for k in keys)] + objects
 
 
 def _check_unique(designs: Sequence[Design], options: ReportOptions) -> None:
@@ -290,9 +302,13 @@ def check_report(designs: Sequence[Design], options: ReportOptions) -> tuple[Rep
         warnings.append(f"warning: no design has an [uncertainty] table: the Monte Carlo runs the shipped campaign "
                         f"robust.toml (riders on the report's transporter, seed {resolved.seed}), not on the "
                         f"transporter of {designs[0].source}; add an [uncertainty] table to it for its own")
+    planned = _planned(designs, options)
+    if options.estimator not in (None, "none") and all(kind == "open_loop" for _, kind, _ in planned):
+        warnings.append(f"warning: --estimator {options.estimator} has no effect: the report's only controller is "
+                        "an open loop, which measures nothing")
     if options.nonlinear_samples is not None:
         k = options.nonlinear_samples
-        nonlinear = [key for key, linear in _planned(designs, options) if not linear]
+        nonlinear = [key for key, _, linear in planned if not linear]
         if not nonlinear:
             warnings.append(f"warning: --nonlinear-samples {k} has no effect: no controller of this report lacks a "
                             "linear form (it sets the Monte Carlo samples of the MPCs)")
@@ -313,10 +329,47 @@ def preflight(options: ReportOptions, designs: Sequence[Design] | None = None) -
     """
     samples = REPORT_SAMPLES if options.samples is None else options.samples
     planned = _planned(list(designs) if designs else [default_design()], options)
-    stepped = sum(1 for _, linear in planned if not linear)
+    stepped = sum(1 for _, _, linear in planned if not linear)
     check_campaign(samples, 10.0, linear=len(planned) - stepped, stepped=stepped,
                    stepped_samples=samples if options.nonlinear_samples is None else
                    min(samples, options.nonlinear_samples), workers=max(1, options.workers))
+
+
+def _is_report_folder(out: Path) -> bool:
+    """True if ``out`` holds a report segctrl wrote (its summary.json names the report and the version)."""
+    try:
+        summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(summary, dict) and "report" in summary and "segctrl_version" in summary
+
+
+def check_out_folder(out: str | os.PathLike[str], what: str = "report folder") -> None:
+    """Refuse, before any work, a report folder that holds anything but a previous report.
+
+    A build writes index.html, summary.json and figures/ into its folder and removes the figures
+    of the previous build it replaces: into a folder of the user's (``--out .``, ``--out ~/Documents``)
+    it would overwrite and remove their files. A new or empty folder, or one a build wrote (its
+    summary.json), is accepted.
+
+    Raises
+    ------
+    FileAccessError
+        ``out`` is a folder with files, and no report of segctrl.
+    """
+    path = Path(out)
+    if not path.is_dir():
+        return
+    try:
+        names = sorted(p.name for p in path.iterdir())
+    except OSError:
+        return  # check_writable names what is wrong with the folder itself
+    if not names or _is_report_folder(path):
+        return
+    shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+    raise FileAccessError(f"{what} '{os.fspath(out)}' holds files that are not a segctrl report ({shown}): a report "
+                          "would overwrite index.html and summary.json and remove figures there; choose a new or "
+                          "empty folder")
 
 
 #: A partial folder older than this (s) belongs to a build that was killed: far longer than any
@@ -446,6 +499,7 @@ def build_report(
     options, warnings = check_report(designs, options)
 
     check_writable(out, "report folder", folder=True)
+    check_out_folder(out)  # nothing a user keeps in a folder is overwritten or removed
     out.parent.mkdir(parents=True, exist_ok=True)
     clean_stale_partials(out)
     plan = list(sections if sections is not None else SECTIONS)
