@@ -159,6 +159,15 @@ def test_the_shipped_campaign_on_another_vehicle_is_warned(capsys, no_build, my_
     assert _warned(capsys, [str(no_mc), "--samples", "0", "--out", str(tmp_path / "r")]) == []  # no Monte Carlo
 
 
+def test_controllers_beside_a_design_without_a_controller_run_on_its_transporter(capsys, no_build, tmp_path):
+    vehicle = tmp_path / "vehicle.toml"
+    vehicle.write_text(MY_DESIGN.split("[controller]")[0], encoding="utf-8")  # a transporter, no [controller]
+    argv = [str(vehicle), "--controllers", "lqr,pid_beta", "--samples", "0", "--out", str(tmp_path / "r")]
+    assert _warned(capsys, argv) == []
+    (_, kwargs), = no_build
+    assert kwargs["options"].controllers == ("lqr", "pid_beta")
+
+
 def test_an_estimator_for_an_open_loop_alone_is_warned(capsys, no_build, tmp_path):
     (w,) = _warned(capsys, ["--controllers", "open_loop", "--estimator", "kalman", "--out", str(tmp_path / "r")])
     assert w.startswith("warning: --estimator kalman has no effect")

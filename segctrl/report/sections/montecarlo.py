@@ -30,7 +30,7 @@ from segctrl.estimation.analysis import output_feedback
 from segctrl.plant.registry import design_with_plant, plant_spec
 from segctrl.plotting.robustness import plot_failure_vs_parameter, plot_upright_fraction
 from segctrl.report.catalog import ControllerEntry, controller_entries, designs_dir
-from segctrl.report.context import ReportContext
+from segctrl.report.context import ReportContext, campaign_settings
 from segctrl.report.document import Section, SectionUnavailable, Table, thrust_text
 from segctrl.robustness import run_campaign
 from segctrl.robustness.campaign import campaign_controllers
@@ -70,10 +70,10 @@ def _batched(controller: Any) -> bool:
 
 
 def campaign_design(ctx: ReportContext) -> Any:
-    """The design whose [uncertainty] drives the campaign."""
-    for d in ctx.designs:
-        if d.section("uncertainty") is not None:
-            return d
+    """The design whose [uncertainty] drives the campaign (:func:`~segctrl.report.context.campaign_settings`)."""
+    named, _ = campaign_settings(ctx.designs)
+    if named is not None:
+        return named
     folder = designs_dir()
     if folder is None or not (folder / "robust.toml").is_file():
         raise SectionUnavailable("no design with an [uncertainty] table, and the shipped design robust.toml "
