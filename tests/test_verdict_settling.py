@@ -89,17 +89,47 @@ def test_an_unstable_loop_fails_in_a_batch(unstable, engine):
     assert b.verdict()["unstable_loop"].all() and b.ok_fraction == 0.0
 
 
-def test_the_open_loop_and_an_estimator_loop(lqr):
-    """The constant-input loop is the unstable plant; a loop on sensors is not evaluated here (NaN)."""
+def test_the_open_loop_is_unstable():
+    """The constant-input loop is the unstable plant."""
     from segctrl.controllers.open_loop import OpenLoop
-    from segctrl.design import load_design
-    from segctrl.estimation.settings import loop_from_design
-    from segctrl.simulate.loop import loop_spectral_radius
 
     res = simulate(OpenLoop(), scenario=Scenario(t_end=0.5))
     assert res.metrics["loop_spectral_radius"] > 1.0 and "unstable_loop" in res.verdict()["failed"]
+
+
+@pytest.fixture(scope="module")
+def lqg():
+    from segctrl.design import load_design
+    from segctrl.estimation.settings import loop_from_design
+
     d = load_design("designs/lqg.toml")
-    assert math.isnan(loop_spectral_radius(loop_from_design(d, None).linear_form(), d.params))
+    return d, loop_from_design(d, None)
+
+
+def test_a_loop_on_sensors_is_judged_by_its_poles_with_the_run_delay(lqg):
+    """The loop on the sensors: stable up to its delay margin (frequency domain, at the plant
+    input), unstable one sample past it; without the sensors it is not evaluated."""
+    from segctrl.estimation.analysis import output_feedback
+    from segctrl.linearization import upright_closed_form
+    from segctrl.simulate.loop import loop_spectral_radius
+
+    d, loop = lqg
+    form = loop.linear_form()
+    assert math.isnan(loop_spectral_radius(form, d.params))
+    margin = output_feedback(loop, upright_closed_form(d.params), d.params)["margins"]["F_T"]["delay_margin_s"]
+    last = math.floor(margin / form.dt)  # the last whole sample within the margin
+    radii = [loop_spectral_radius(form, d.params, k, loop.sensors()) for k in (0, last, last + 1)]
+    assert max(radii[:2]) < 1.0 < radii[2]
+
+
+def test_a_loop_on_sensors_past_its_delay_margin_is_not_ok(lqg):
+    d, loop = lqg
+    b = simulate_batch(loop, d.params, [Scenario(t_end=2.0, delay_steps=k) for k in (0, 12)], engine="numpy")
+    v = b.verdict()
+    assert v["unstable_loop"].tolist() == [False, True] and not v["ok"][1]
+    single = simulate(loop, d.params, Scenario(t_end=1.0, delay_steps=12))
+    assert single.metrics["loop_spectral_radius"] == pytest.approx(b.metrics["loop_spectral_radius"][1], rel=1e-12)
+    assert "unstable_loop" in single.verdict()["failed"]
 
 
 # ----------------------------------------------------------------------------- the settling window

@@ -400,6 +400,16 @@ class Controller(KeywordParams, ABC):
         """Measured rider lean (rad) before the next step; ignored unless the controller uses it (the MPCs)."""
         return None
 
+    def applied(self, u: NDArray[np.float64]) -> None:
+        """The input [F_T, beta] (N, rad) the actuators applied after the last :meth:`step`.
+
+        The engine calls it after each step with the command as its magnitude and rate limits
+        left it; a controller whose state follows the applied input (an estimator's prediction)
+        uses it. Without the call (a script stepping the controller itself), the controller
+        assumes its own limited command was applied. Default: nothing.
+        """
+        return None
+
     def actuators(self) -> tuple[str, ...]:
         """The plant inputs this controller moves by feedback, of ("F_T", "beta") in that order.
 

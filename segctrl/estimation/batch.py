@@ -4,9 +4,10 @@ The engine batches a controller without a linear form through its ``batch_policy
 MPCs). :class:`EstimatedPolicy` puts a linear estimator (:class:`~segctrl.estimation.base.EstimatorForm`)
 in front of such a policy: at each sample it estimates [x, x_dot, theta, theta_dot] of every run
 from its sensor vector, hands the estimates (with the command) to the inner policy, and advances
-the estimators with the input clipped at the controller's own limits, as
-:class:`~segctrl.estimation.loop.OutputFeedback` does for one run stepped (so that a run decides the
-same either way, also where a campaign's actuator is weaker than the controller's limit).
+the estimators with the input the actuators applied (the command as the engine's magnitude and
+rate limits left it), as :class:`~segctrl.estimation.loop.OutputFeedback` does for one run stepped
+and the joined linear form does in the kernels (its anti-windup term), so that a run decides the
+same either way, also where a campaign's actuator is weaker than the controller's limit.
 """
 
 from __future__ import annotations
@@ -30,12 +31,10 @@ class EstimatedPolicy(Policy):
         The state-feedback controller's batch policy (e.g. the batched linear MPC's).
     form : EstimatorForm
         The estimator, on the sensor vector [encoder, gyro, accel_t, accel_n].
-    upper : array_like of shape (2,)
-        The controller's input limits [F_T (N), beta (rad)] the estimator's input is clipped at.
     """
 
-    def __init__(self, inner: Any, form: Any, upper: Any) -> None:
-        self.inner, self.form, self.upper = inner, form, np.asarray(upper, dtype=float)
+    def __init__(self, inner: Any, form: Any) -> None:
+        self.inner, self.form = inner, form
         self.compiled_interval = bool(getattr(inner, "compiled_interval", False))
         self.z = np.tile(form.z0, (0, 1))
         self.w_hat: NDArray[np.float64] | None = None
@@ -46,7 +45,7 @@ class EstimatedPolicy(Policy):
         self.w_hat = None
 
     def take(self, idx: NDArray[np.int64]) -> EstimatedPolicy:
-        out = EstimatedPolicy(self.inner.take(idx), self.form, self.upper)
+        out = EstimatedPolicy(self.inner.take(idx), self.form)
         out.z = self.z[idx]
         return out
 
@@ -65,4 +64,4 @@ class EstimatedPolicy(Policy):
     def update(self, w: NDArray[np.float64], u: NDArray[np.float64], u_sat: NDArray[np.float64]) -> None:
         w_hat = self.w_hat if self.w_hat is not None else w
         self.inner.update(w_hat, u, u_sat)
-        self.z = self.form.update(self.z, w[:, :4], np.clip(u, -self.upper, self.upper))
+        self.z = self.form.update(self.z, w[:, :4], u_sat)

@@ -2,14 +2,16 @@
 
 :class:`OutputFeedback` is a :class:`~segctrl.controllers.base.Controller` whose measurement is
 the sensor vector [encoder, gyro, accel_t, accel_n] (its :meth:`sensors` hook tells the engine to
-measure through them). Stepped, it estimates, asks the inner controller, and advances the
-estimator with the applied (limited) input. When both are linear, :meth:`linear_form` is the
+measure through them). Stepped, it advances the estimator over the last interval with the input
+applied there (:meth:`applied`: what the engine's limits left of the command), estimates, and asks
+the inner controller. When both are linear, :meth:`linear_form` is the
 estimator joined with the controller (:meth:`EstimatorForm.combine`), so the loop runs in the
 batch kernels like any linear controller; otherwise (the EKF, the MPCs) it runs stepped.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -58,7 +60,10 @@ class OutputFeedback(Controller):
         self.speed_note = controller.speed_note
         inner, est = controller.linear_form(), estimator.linear_form()
         _check_states_estimated(controller, inner, estimator)
-        self.form_: DiscreteLinearForm | None = None if inner is None or est is None else est.combine(inner)
+        self.form_: DiscreteLinearForm | None = None
+        if inner is not None and est is not None:  # the pitch its sensors are linearized about, for the loop's poles
+            form = est.combine(inner)
+            self.form_ = replace(form, meta={**form.meta, "sensor_theta_star": -float(estimator.beta)})
         self.reset()
 
     def sensors(self) -> SensorSet:
@@ -68,12 +73,20 @@ class OutputFeedback(Controller):
         self.controller.reset()
         self.estimator.reset()
         self.x_hat_ = np.zeros(4)
+        self.u_applied_: NDArray[np.float64] | None = None
 
     def step(self, y: NDArray[np.float64], t: float, r: float = 0.0) -> NDArray[np.float64]:
+        if self.u_applied_ is not None:  # the prediction over the last interval, on the input applied there
+            self.estimator.advance(self.u_applied_)
         self.x_hat_ = self.estimator.estimate(np.asarray(y, dtype=float))
         u = np.asarray(self.controller.step(self.x_hat_.copy(), t, r), dtype=float)
-        self.estimator.advance(np.clip(u, -self.limits_.upper, self.limits_.upper))
+        self.u_applied_ = np.clip(u, -self.limits_.upper, self.limits_.upper)  # unless told otherwise
         return u
+
+    def applied(self, u: NDArray[np.float64]) -> None:
+        """The input the actuators applied after the last step: the estimator predicts with it."""
+        self.u_applied_ = np.asarray(u, dtype=float).copy()
+        self.controller.applied(u)
 
     def set_rider_lean(self, lean: float) -> None:
         self.controller.set_rider_lean(lean)
@@ -91,7 +104,7 @@ class OutputFeedback(Controller):
         if self.form_ is not None:
             return None
         inner, est = self.controller.batch_policy(), self.estimator.linear_form()
-        return None if inner is None or est is None else EstimatedPolicy(inner, est, self.limits_.upper)
+        return None if inner is None or est is None else EstimatedPolicy(inner, est)
 
     def design_extras(self, *, closed_loop: Any = None) -> dict[str, Any]:
         return self.controller.design_extras(closed_loop=closed_loop)

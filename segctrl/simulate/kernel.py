@@ -223,6 +223,10 @@ class StepPolicy(Policy):
                                   f"input {u[0].tolist()} at t = {t:.4f} s")
         return u
 
+    def update(self, w: NDArray[np.float64], u: NDArray[np.float64], u_sat: NDArray[np.float64]) -> None:
+        """Tell the controller the input the actuators applied (:meth:`Controller.applied`)."""
+        self.controller.applied(u_sat[0].copy())
+
 
 def _push_average(setup: KernelSetup, ts: float, h: float) -> NDArray[np.float64]:
     t0 = setup.push_time

@@ -43,8 +43,9 @@ metric                         unit     definition
 =============================  =======  ==========================================================
 
 ``loop_spectral_radius`` (the largest |z| of the linearized closed loop, with the run's
-delay) is added beside these by the engine for a controller with a linear form
-(:func:`segctrl.simulate.loop.loop_spectral_radius`), NaN otherwise.
+delay; for a loop on sensors, through its sensors) is added beside these by the engine for a
+controller with a linear form on the ideal plant (:func:`segctrl.simulate.loop.loop_spectral_radius`),
+NaN otherwise.
 
 The verdict built on these (upright, overspeed, runaway, speed tracking, settling, loop
 stability) is
