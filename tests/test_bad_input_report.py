@@ -168,6 +168,21 @@ def test_controllers_beside_a_design_without_a_controller_run_on_its_transporter
     assert kwargs["options"].controllers == ("lqr", "pid_beta")
 
 
+def test_a_design_whose_controller_cannot_be_designed_is_refused_before_the_sections(capsys, monkeypatch, tmp_path):
+    from segctrl.report import builder
+
+    def no_section(*args):
+        raise AssertionError("a section ran")
+
+    monkeypatch.setattr(builder, "_run_section", no_section)
+    bad = tmp_path / "bad.toml"  # beta alone cannot regulate speed: segctrl design refuses it too
+    bad.write_text('name = "bad"\n[controller]\ntype = "lqr"\ninputs = "beta"\n'
+                   'max_state = [1.0, 1.0, 0.1, 0.5]\nmax_input = [0.3]\n', encoding="utf-8")
+    _refused(capsys, [str(bad), *QUICK, "--out", str(tmp_path / "r")], "bad.toml", "inputs = 'beta'",
+             "LQR impossible")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]  # no report, no partial folder
+
+
 def test_an_estimator_for_an_open_loop_alone_is_warned(capsys, no_build, tmp_path):
     (w,) = _warned(capsys, ["--controllers", "open_loop", "--estimator", "kalman", "--out", str(tmp_path / "r")])
     assert w.startswith("warning: --estimator kalman has no effect")

@@ -27,12 +27,12 @@ from segctrl import __version__
 from segctrl.controllers.base import LinearController
 from segctrl.controllers.registry import CONTROLLER_TYPES, controller_class
 from segctrl.design import Design, default_design, load_design
-from segctrl.errors import FileAccessError, ParameterError
+from segctrl.errors import FileAccessError, ParameterError, SegctrlError
 from segctrl.io import check_writable, to_jsonable
 from segctrl.limits import check_campaign
 from segctrl.params import TransporterParams
 from segctrl.plant.registry import plant_spec
-from segctrl.report.catalog import designs_dir
+from segctrl.report.catalog import controller_entries, designs_dir
 from segctrl.report.context import (
     DEFAULT_CONTROLLERS,
     DESIGN_FILES,
@@ -335,6 +335,15 @@ def preflight(options: ReportOptions, designs: Sequence[Design] | None = None) -
                    min(samples, options.nonlinear_samples), workers=max(1, options.workers))
 
 
+def _refuse_unbuildable(ctx: ReportContext) -> None:
+    """Raise the error of a design named for the report whose controller cannot be designed (an
+    uncontrollable input set, say): bad input, as in ``segctrl design``, refused before any section
+    runs rather than shown as a failed section. The controllers are built once per build (cached)."""
+    for e in controller_entries(ctx):
+        if isinstance(e.cause, SegctrlError) and any(e.design is d for d in ctx.designs):
+            raise e.cause
+
+
 def _is_report_folder(out: Path) -> bool:
     """True if ``out`` holds a report segctrl wrote (its summary.json names the report and the version)."""
     try:
@@ -512,6 +521,8 @@ def build_report(
         (tmp / OWNER_FILE).write_text(f"{os.getpid()} {socket.gethostname()}\n", encoding="utf-8")
         (tmp / "figures").mkdir()
         ctx = ReportContext(designs=designs, options=options, out_dir=tmp)
+        if any(d.section("controller") is not None for d in designs):
+            _refuse_unbuildable(ctx)
         progress = Progress(len(plan), stream=stream, quiet=quiet)
         # The stepped controllers' runs start on worker processes now; the sections wait for them.
         prefetch(ctx, [spec for _, spec in plan], announce=progress.message)

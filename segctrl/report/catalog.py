@@ -89,6 +89,8 @@ class ControllerEntry:
         None: ``params``.
     plant : PlantSpec or None
         The report's plant it was designed for (None: the ideal plant at ``params``).
+    cause : Exception or None
+        The exception behind ``error`` (a :class:`~segctrl.errors.SegctrlError`: bad input).
     """
 
     key: str
@@ -101,6 +103,7 @@ class ControllerEntry:
     from_object: bool = False
     model: Any = None
     plant: Any = None
+    cause: Exception | None = None
 
     @property
     def ok(self) -> bool:
@@ -138,7 +141,7 @@ def _build(key: str, label: str, design: Design, params: Any, ctx: ReportContext
             ctrl = with_estimator(ctrl, name, plant=model, sensors=design.section("sensors"), settings=settings)
             label = f"{label} + {name}"
     except Exception as exc:  # a refused design is shown in the report, not a crash
-        return ControllerEntry(key, label, design, None, params, error=f"{type(exc).__name__}: {exc}")
+        return ControllerEntry(key, label, design, None, params, error=f"{type(exc).__name__}: {exc}", cause=exc)
     return ControllerEntry(key, label, design, ctrl, params, model=model, plant=ctx.plant_spec)
 
 
