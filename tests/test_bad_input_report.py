@@ -90,6 +90,7 @@ def _refused(capsys, argv, *needles):
     (["--controllers", "lqi,lqi_speed"], ("controllers", "'lqi' and 'lqi_speed' are the same design")),
     (["--out", ""], ("--out", "''", "empty path")),
     (["lqr", "lqr"], ("DESIGN 'lqr'", "given twice")),
+    ([""], ("DESIGN ''", "names no design")),
     (["lqr", "--controllers", "pid_beta"], ("controllers = 'pid_beta'", "(lqr)", "segctrl report lqr pid_beta")),
     (["--workers", "999"], ("--workers 999", "at most")),
 ])

@@ -93,6 +93,10 @@ def _prepare(args: argparse.Namespace) -> tuple[list[Any], Any, list[str]]:
 
         check_writable(args.out, "--out", folder=True)
         check_out_folder(args.out, "--out")
+    for d in args.designs:
+        if not d.strip():
+            raise UsageError(f"DESIGN {d!r}: an empty name names no design; give a design file or a shipped "
+                             "design's name (segctrl designs), or none for the default report")
     designs = [load_design(d) for d in args.designs]
     controllers = None
     if args.controllers is not None:
