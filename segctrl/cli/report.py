@@ -91,8 +91,8 @@ def _prepare(args: argparse.Namespace) -> tuple[list[Any], Any, list[str]]:
         from segctrl.io import check_writable
         from segctrl.report.builder import check_out_folder
 
-        check_writable(args.out, "--out", folder=True)
-        check_out_folder(args.out, "--out")
+        check_writable(args.out, "report folder (--out)", folder=True)
+        check_out_folder(args.out, "report folder (--out)")
     for d in args.designs:
         if not d.strip():
             raise UsageError(f"DESIGN {d!r}: an empty name names no design; give a design file or a shipped "
