@@ -109,6 +109,13 @@ def test_two_design_files_of_one_name_are_refused(capsys, no_build, tmp_path):
     assert not no_build
 
 
+def test_a_design_named_like_the_open_loop_baseline_is_refused(capsys, no_build, tmp_path):
+    other = tmp_path / "other.toml"
+    other.write_text(load_design("lqr").text.replace('name = "lqr"', 'name = "open_loop"'), encoding="utf-8")
+    _refused(capsys, [str(other), *QUICK], "other.toml", "'open_loop'", "baseline", "lqr")
+    assert not no_build
+
+
 def test_the_python_build_refuses_a_design_twice_before_any_folder(tmp_path):
     d = load_design("lqr")
     with pytest.raises(ParameterError, match="given twice"):

@@ -236,6 +236,13 @@ def _check_unique(designs: Sequence[Design], options: ReportOptions) -> None:
             raise ParameterError(f"DESIGN {d.source!r}: its name {d.name!r} is the name of {first.source!r} too: "
                                  "each design of a report needs its own name (the 'name' key of its file)")
         seen[d.name] = d
+    user = [d for d in designs if d.section("controller") is not None]
+    if not any(d.section("controller").type == "open_loop" for d in user):
+        for d in user:
+            if d.name == "open_loop":  # the key of the open-loop baseline set beside the designs
+                raise ParameterError(f"DESIGN {d.source!r}: its name 'open_loop' is the report's open-loop baseline's "
+                                     f"and its controller a {d.section('controller').type}; give it another name "
+                                     "(the 'name' key of its file)")
     named = [c for c in options.controllers or () if isinstance(c, str)]
     keys = [report_controller_key(c) for c in named]
     for i, k in enumerate(keys):
