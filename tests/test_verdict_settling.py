@@ -256,3 +256,23 @@ def test_the_robust_campaign_judges_every_run():
     spec, mc = d.section("uncertainty").to_dict(), d.section("montecarlo")
     last = spec["push_time"]["high"] + spec["push_duration"]["high"]
     assert last + SETTLE_TIME + SETTLE_HOLD <= mc.t_end + 1e-9
+
+
+def test_an_mpc_is_judged_by_its_local_law():
+    """The linear MPC near upright is its fallback dLQR (the DARE gain): its loop with the run's delay
+    is stable up to 3 samples and unstable from 4, which the nonlinear run confirms (it stops settling
+    at 4 samples of delay and tips at 5)."""
+    pytest.importorskip("osqp")
+    from segctrl.controllers import controller_from_design
+    from segctrl.design import load_design
+    from segctrl.simulate.loop import loop_spectral_radius
+
+    d = load_design("designs/mpc_linear_thrust.toml")
+    c = controller_from_design(d)
+    assert c.linear_form() is None and c.local_linear_form() is not None
+    radii = [loop_spectral_radius(c.local_linear_form(), d.params, k) for k in (3, 4)]
+    assert radii[0] <= 1.0 + 1e-9 < radii[1]
+    runs = [simulate(c, d.params, Scenario(t_end=12.0, theta0=0.05, delay_steps=k)) for k in (3, 4)]
+    assert runs[0].verdict()["ok"] and runs[0].metrics["loop_spectral_radius"] == pytest.approx(radii[0])
+    v = runs[1].verdict()
+    assert not runs[1].metrics["tipped"] and set(v["failed"]) == {"not_settled", "unstable_loop"}

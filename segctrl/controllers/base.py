@@ -372,6 +372,16 @@ class Controller(KeywordParams, ABC):
         """The discrete state-space form of a linear controller; None for nonlinear ones."""
         return None
 
+    def local_linear_form(self) -> DiscreteLinearForm | None:
+        """The linear law this controller follows near upright with its constraints inactive.
+
+        What the engine linearizes to judge a run's loop (``loop_spectral_radius``, the verdict's
+        ``"unstable_loop"``). Default: :meth:`linear_form` (a linear controller is its own local
+        law); an MPC returns its local law (the DARE gain its first move equals there); None when
+        the controller has no linear local law.
+        """
+        return self.linear_form()
+
     def batch_policy(self) -> Any:
         """A policy that steps this controller for a whole chunk of runs at once; None (the default):
         the engine steps it one run at a time. The MPCs return theirs (:func:`segctrl.simulate.simulate_batch`)."""

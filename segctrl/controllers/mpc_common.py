@@ -679,6 +679,14 @@ class MPCBase(Controller):
         self.fallbacks_ += 1
         self.fallback_reasons_[reason] += 1
 
+    def local_linear_form(self) -> DiscreteLinearForm:
+        """The local law near upright with inactive constraints: the fallback dLQR's form.
+
+        There the first move is the DARE gain's (see :meth:`local_closed_loop_poles`), on the
+        moving position reference of :class:`FallbackLQR` (no rider-lean feedforward).
+        """
+        return self.fallback_controller().linear_form()
+
     # ------------------------------------------------------------ reporting
     def local_closed_loop_poles(self) -> NDArray[np.complex128]:
         """Poles (z) of the sampled loop near upright with inactive constraints.

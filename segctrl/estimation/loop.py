@@ -97,6 +97,16 @@ class OutputFeedback(Controller):
     def linear_form(self) -> DiscreteLinearForm | None:
         return self.form_
 
+    def local_linear_form(self) -> DiscreteLinearForm | None:
+        """The estimator joined with the inner controller's local law (an MPC's near upright)."""
+        if self.form_ is not None:
+            return self.form_
+        inner, est = self.controller.local_linear_form(), self.estimator.linear_form()
+        if inner is None or est is None:
+            return None
+        form = est.combine(inner)
+        return replace(form, meta={**form.meta, "sensor_theta_star": -float(self.estimator.beta)})
+
     def batch_policy(self) -> Any:
         """Without a linear form: the inner controller's batch policy (the MPCs') on a linear
         estimator's estimates (:class:`~segctrl.estimation.batch.EstimatedPolicy`); None when either

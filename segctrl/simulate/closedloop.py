@@ -233,7 +233,8 @@ def simulate(
         out = run_numpy(setup, kplant, policy, record=True)
     res = _single_result(out, setup, name, method, scenario)
     res.metrics["loop_spectral_radius"] = (  # the ideal plant's linearization; another plant's loop is not evaluated
-        loop_spectral_radius(form, p, scenario.delay_steps, controller.sensors()) if plant is None else math.nan)
+        loop_spectral_radius(controller.local_linear_form(), p, scenario.delay_steps, controller.sensors())
+        if plant is None else math.nan)
     object.__setattr__(res, "tracks_speed", bool(controller.tracks_speed))
     object.__setattr__(res, "speed_note", str(controller.speed_note))
     return res
@@ -441,7 +442,7 @@ def simulate_batch(
     for key in extras[0] if extras else ():  # plant metrics (slip): same keys in every chunk
         result.metrics[key] = np.concatenate([e[key] for e in extras])
     result.metrics["loop_spectral_radius"] = (
-        loop_spectral_radii(form, params, bs.delay_steps, n, controller.sensors())
+        loop_spectral_radii(controller.local_linear_form(), params, bs.delay_steps, n, controller.sensors())
         if plant_factory is None else np.full(n, np.nan))
     if keep_trajectories:
         t = np.arange(n_steps + 1) * dt

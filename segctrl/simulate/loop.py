@@ -1,6 +1,6 @@
 r"""The stability of the loop a run closes: the verdict's ``unstable_loop`` criterion.
 
-For a controller with a linear form (:meth:`segctrl.controllers.base.Controller.linear_form`)
+For a controller with a linear local law (:meth:`segctrl.controllers.base.Controller.local_linear_form`)
 on the ideal plant, the run's loop linearized at the upright point is the sampled-data loop of
 :func:`segctrl.analysis.loops.form_blocks` (the plant's closed form, eqs. 3-4, held over the
 form's dt) with the run's measurement delay of ``delay_steps`` samples. A delay of d whole
@@ -17,9 +17,12 @@ the form records as ``meta["sensor_theta_star"]``) and the form, with the measur
 the loop. There too a delay of d samples on the measurements closes the same loop as one at the
 plant input: the estimator's own copy of the input is inside the controller, undelayed in both,
 and the scalar ``z^-d`` commutes with the rest (the accelerometer then reads the input acting d
-samples before the one it reads without the delay, as the delayed loop's matrix has it). A
-controller without a linear form (the MPCs, the EKF) and a plant other than the ideal one are
-not evaluated (NaN).
+samples before the one it reads without the delay, as the delayed loop's matrix has it). The
+form the engine hands in is the controller's local law
+(:meth:`~segctrl.controllers.base.Controller.local_linear_form`: a linear controller's own form;
+an MPC's fallback dLQR, its first move near upright with the constraints inactive). A controller
+without a local linear law (on the EKF) and a plant other than the ideal one are not evaluated
+(NaN).
 
 A batch's radii (:func:`loop_spectral_radii`, one small matrix exponential and eigenproblem per
 distinct transporter and delay) run with the BLAS libraries on one thread where ``threadpoolctl``
