@@ -19,6 +19,7 @@ Quantities not on the grid are fixed (defaults: the report's Simulink run, F_T =
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -36,7 +37,7 @@ from segctrl.plant.slip_params import FRICTION_MAX, BatchSlipParams, SlipParams
 from segctrl.plotting.heatmap import plot_sweep
 from segctrl.simulate.plant_openloop import open_loop_batch
 
-__all__ = ["AXES", "GRIDS", "SweepResult", "parse_axis", "run_sweep"]
+__all__ = ["AXES", "GRIDS", "SLIP_ONLY_METRICS", "SweepResult", "parse_axis", "plant_lacks", "run_sweep"]
 
 #: Grid name -> (x axis, y axis).
 GRIDS: dict[str, tuple[str, str]] = {
@@ -57,32 +58,102 @@ AXES: dict[str, tuple[str, tuple[float, float, int], str]] = {
 DEFAULT_FIXED: dict[str, float] = {"thrust": 86.07374, "beta": 0.1}
 
 METRICS: tuple[str, ...] = ("distance", "tip_time", "tipped", "direction", "max_slip_speed", "slip_time")
+#: Metrics only a plant whose wheels can slip has (zero on the ideal plant).
+SLIP_ONLY_METRICS: tuple[str, ...] = ("max_slip_speed", "slip_time")
 
 
-def parse_axis(name: str, text: str) -> NDArray[np.float64]:
+def parse_axis(name: str, text: str, warnings: list[str] | None = None) -> NDArray[np.float64]:
     """``"LO:HI:N"`` (N evenly spaced values) or ``"V1,V2,..."`` or ``"V"`` -> array (axis units).
+
+    ``LO:HI:N`` is ``numpy.linspace(LO, HI, N)``: N values from LO to HI, *both ends included*, so
+    ``0:150:31`` is 0, 5, ..., 150 N. The third number is a count, never a step: a step or a count
+    that would drop HI (``0:150:1``, ``0:1:0.1``) or repeat one value (``5:5:3``) is refused with
+    the count that gives that step; a count whose spacing is not round while the same number read
+    as a step would land on HI exactly (``0:150:10``: spacing 16.67 N, steps of 10 N are
+    ``0:150:16``) adds a ``warning:`` line to ``warnings``, as does a list repeating a value.
 
     Raises
     ------
     ParameterError
-        Malformed text, non-finite values, N < 1 or N > 500.
+        Malformed text, non-finite values, N < 1 or N > 500, or a range as above.
     """
-    try:
-        if ":" in text:
-            lo, hi, num = text.split(":")
+    unit = AXES[name][0]
+    n: int | None = None
+    bad = ParameterError(f"{name} = '{text}': expected LO:HI:N, a list V1,V2,... or one value (in {unit})")
+    if ":" in text:
+        parts = text.split(":")
+        if len(parts) != 3:
+            raise bad
+        lo_text, hi_text, num = parts
+        try:
+            lo, hi = float(lo_text), float(hi_text)
+        except ValueError:
+            raise bad from None
+        try:
             n = int(num)
-            values = np.linspace(float(lo), float(hi), max(n, 0))
-        else:
-            n = None
+        except ValueError:
+            try:
+                step = float(num)
+            except ValueError:
+                raise bad from None
+            # a step where the count belongs: say which count gives it
+            raise ParameterError(f"{name} = '{text}': LO:HI:N takes a count N of values (LO and HI both "
+                                 f"included), not a step; N = {num!r} is no whole number"
+                                 f"{_count_hint(lo, hi, step, unit)}") from None
+        if not 1 <= n <= 500:
+            raise ParameterError(f"{name} = '{text}': N = {n} must be in 1..500")
+        values = np.linspace(lo, hi, n)
+    else:
+        try:
             values = np.array([float(v) for v in text.split(",")])
-    except ValueError:
-        raise ParameterError(f"{name} = '{text}': expected LO:HI:N, a list V1,V2,... "
-                             f"or one value (in {AXES[name][0]})") from None
-    if n is not None and not 1 <= n <= 500:
-        raise ParameterError(f"{name} = '{text}': N = {n} must be in 1..500")
+        except ValueError:
+            raise bad from None
     if values.size == 0 or not np.all(np.isfinite(values)):
         raise ParameterError(f"{name} = '{text}': values must be finite")
+    if n is None:
+        if warnings is not None and np.unique(values).size < values.size:
+            warnings.append(f"warning: {name} = '{text}' repeats a value: the grid runs those points twice")
+        return values
+    if n == 1 and lo != hi:
+        raise ParameterError(f"{name} = '{text}': LO:HI:N takes N values from LO to HI, both included; N = 1 "
+                             f"keeps LO = {lo:g} alone and drops HI = {hi:g}{_count_hint(lo, hi, 1.0, unit)}; "
+                             f"or give one value ('{lo_text}')")
+    if n > 1 and lo == hi:
+        raise ParameterError(f"{name} = '{text}': LO = HI = {lo:g} repeats one value {n} times; give one value "
+                             f"('{lo_text}') or LO < HI")
+    spacing, steps_of_n = (hi - lo) / (n - 1) if n > 1 else 0.0, abs(hi - lo) / n
+    if (warnings is not None and n > 2 and not _round(spacing) and steps_of_n >= 2
+            and abs(steps_of_n - round(steps_of_n)) < 1e-9 * steps_of_n):
+        warnings.append(f"warning: {name} = '{text}' is {n} values from {lo:g} to {hi:g} {unit} spaced "
+                        f"{spacing:.4g} {unit} (LO:HI:N counts values, both ends included); steps of {n} {unit} "
+                        f"are '{lo_text}:{hi_text}:{round(steps_of_n) + 1}'")
     return values
+
+
+def _round(x: float) -> bool:
+    """True if ``x`` has at most three decimals (a spacing a user types)."""
+    return abs(x * 1000 - round(x * 1000)) < 1e-6 * max(1.0, abs(x * 1000))
+
+
+def _count_hint(lo: float, hi: float, step: float, unit: str) -> str:
+    """``"; steps of 1 N from 0 to 150 are 0:150:151"`` when ``step`` divides HI - LO, else ``""``."""
+    if not (math.isfinite(step) and step > 0 and math.isfinite(hi - lo)) or hi == lo:
+        return ""
+    count = abs(hi - lo) / step
+    if abs(count - round(count)) > 1e-9 * max(1.0, count) or not 1 <= round(count) + 1 <= 500:
+        return ""
+    return f"; steps of {step:g} {unit} from {lo:g} to {hi:g} are {lo:g}:{hi:g}:{round(count) + 1}"
+
+
+def plant_lacks(what: str, plants: tuple[str, ...]) -> bool:
+    """True if no plant of ``plants`` has ``what``: ``"friction"`` (it declares ``friction_kinetic``)
+    or a slip metric (one of its ``metric_columns``): on the ideal, no-slip plant they cannot vary."""
+    for name in plants:
+        cls = plant_class(name)
+        declared = () if cls.parameters is None else tuple(cls.parameters.names())  # type: ignore[attr-defined]
+        if (what == "friction" and "friction_kinetic" in declared) or what in cls.metric_columns:  # type: ignore[attr-defined]
+            return False
+    return True
 
 
 @dataclass
@@ -238,6 +309,10 @@ def run_sweep(
     p = params if params is not None else TransporterParams()
     q = plant_params if plant_params is not None else SlipParams()
     x_name, y_name = GRIDS[grid]
+    if "friction" in (x_name, y_name) and plant_lacks("friction", plants):
+        raise ParameterError(f"grid = {grid!r}: the friction axis varies the wheels' friction, which no plant of "
+                             f"plants = {tuple(plants)!r} has (the ideal plant rolls without slipping: every "
+                             "friction gives the same run); sweep the slip plant too (--plant slip or both)")
     axes = dict(axes or {})
     for key in axes:
         if key not in (x_name, y_name):
@@ -262,7 +337,8 @@ def run_sweep(
     batch_p: Any = p
     if "base_mass" in cols:
         if np.any(cols["base_mass"] <= 0):
-            raise ParameterError("base_mass axis: values must be > 0 kg")
+            bad = float(cols["base_mass"][cols["base_mass"] <= 0][0])
+            raise ParameterError(f"base_mass axis: {bad:g} kg: values must be > 0 kg")
         batch_p = BatchParams(**{k: (cols["base_mass"] if k == "base_mass" else np.full(n, v))
                                  for k, v in p.to_dict().items()})
     batch_q: Any = q
@@ -270,7 +346,8 @@ def run_sweep(
         mu_k = cols["friction"]
         ratio = q.friction_static / q.friction_kinetic
         if np.any(mu_k <= 0) or np.any(mu_k > FRICTION_MAX):
-            raise ParameterError(f"friction axis: values must be in (0, {FRICTION_MAX}]")
+            bad = float(mu_k[(mu_k <= 0) | (mu_k > FRICTION_MAX)][0])
+            raise ParameterError(f"friction axis: {bad:g}: values must be in (0, {FRICTION_MAX}]")
         batch_q = BatchSlipParams.broadcast(q, friction_kinetic=mu_k,
                                             friction_static=np.minimum(mu_k * ratio, FRICTION_MAX))
     result = SweepResult(grid=grid, x_name=x_name, y_name=y_name, x=values[x_name], y=values[y_name],

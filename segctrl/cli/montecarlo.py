@@ -40,13 +40,16 @@ def register(sub: Any) -> None:
                                                            "without it --executor dask starts a local cluster")
     p.add_argument("--workers", type=_positive_int("--workers"), metavar="K",
                    help="worker processes (default: CPU count)")
-    p.add_argument("--store", metavar="PATH", help="SQLite results file (default <design>-seed<S>.mc.sqlite)")
-    p.add_argument("--resume", action="store_true", help="continue the campaign in --store where it stopped")
+    p.add_argument("--store", metavar="PATH", help="SQLite results file (default <design>-seed<S>-n<N>-<hash>"
+                                                   ".mc.sqlite, one per campaign, announced on stderr)")
+    p.add_argument("--resume", action="store_true", help="continue the campaign in --store where it stopped "
+                                                         "(without --samples: all the samples it holds)")
     p.add_argument("--controllers", metavar="NAME,NAME,...",
                    help="controllers to compare: 'design' (the design's [controller]), a shipped design's "
                         "name (pid_beta means designs/pid_beta.toml, as in segctrl simulate pid_beta), a design "
                         "file PATH.toml, or type:KIND for a bare controller type with its class defaults "
-                        "(type:pid_beta: thrust 0 N); default [montecarlo] controllers")
+                        "(type:pid_beta: thrust 0 N), or CONTROLLER+ESTIMATOR (lqr+kalman: the label a campaign "
+                        "on --estimator prints, that loop); default [montecarlo] controllers")
     p.add_argument("--estimator", metavar="NAME,NAME,...",
                    help="run each controller on these state estimators (none, first_order, complementary, kalman, "
                         "ekf) on the design's [sensors]; per-estimator summaries on the same samples")
@@ -122,6 +125,61 @@ def _print_report(result: Any) -> None:
             print(f"  {name} failure rate by rider_mass (kg): " + ", ".join(cells))
 
 
+def _names(option: str, text: str | None) -> list[str] | None:
+    """The comma-separated names of ``option`` (None when it is not given); an empty list is refused."""
+    from segctrl.cli import UsageError
+
+    if text is None:
+        return None
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    if not names:
+        what, default = (("estimator", "the full state") if option == "--estimator" else
+                         ("controller", "the design's [montecarlo] controllers"))
+        raise UsageError(f"{option} {text!r}: names no {what}; give NAME,NAME,... or leave {option} out for "
+                         f"{default}")
+    return names
+
+
+def check_options(args: argparse.Namespace) -> list[str]:
+    """Refuse combinations of options that cannot mean what they say; the warnings of ignored ones.
+
+    Run before the design is loaded or anything is run.
+    """
+    from segctrl.cli import UsageError
+
+    controllers = _names("--controllers", args.controllers)
+    estimators = _names("--estimator", getattr(args, "estimator", None))
+    if args.plot and args.rerun is None:
+        raise UsageError(f"--plot {args.plot}: draws the re-run of one sample; give --rerun IDX (a campaign "
+                         "has no time responses to draw)")
+    if args.rerun is not None:
+        if estimators is not None:
+            raise UsageError(f"--estimator {args.estimator}: --rerun re-runs one loop: name it in --controllers as "
+                             f"CONTROLLER+ESTIMATOR (e.g. --controllers lqr+{estimators[0]})")
+        ignored = [opt for opt, given in (
+            ("--resume", args.resume), ("--export", bool(args.export)), ("--chunk-size", args.chunk_size is not None),
+            ("--workers", args.workers is not None), ("--scheduler", args.scheduler is not None),
+            ("--executor", args.executor != "serial")) if given]
+        if ignored:
+            raise UsageError(f"--rerun {args.rerun}: re-runs one sample in this process; "
+                             f"{', '.join(ignored)} apply to a campaign (leave them out)")
+        return []
+    if estimators is not None and controllers:
+        joined = [c for c in controllers if "+" in c]
+        if joined:
+            raise UsageError(f"--controllers {joined[0]}: already names its estimator; with --estimator give the "
+                             f"controllers alone (--controllers {joined[0].rpartition('+')[0]} --estimator "
+                             f"{args.estimator})")
+    warnings = []
+    if args.workers is not None and args.executor == "serial":
+        warnings.append(f"warning: --workers {args.workers} is ignored with --executor serial (this process); "
+                        "--executor processes or dask starts workers")
+    elif args.workers is not None and args.scheduler is not None:
+        warnings.append(f"warning: --workers {args.workers} is ignored with --scheduler: the cluster at "
+                        f"{args.scheduler} has its own workers")
+    return warnings
+
+
 def _rerun(args: argparse.Namespace, design: Any) -> int:
     from pathlib import Path
 
@@ -129,7 +187,7 @@ def _rerun(args: argparse.Namespace, design: Any) -> int:
     from segctrl.errors import SegctrlError
     from segctrl.robustness.campaign import rerun_sample
 
-    names = [c.strip() for c in args.controllers.split(",") if c.strip()] if args.controllers else [None]
+    names: list[Any] = _names("--controllers", args.controllers) or [None]
     if len(names) > 1:
         raise UsageError("--rerun: give one controller in --controllers")
     size = args.samples
@@ -176,6 +234,7 @@ def run(args: argparse.Namespace) -> int:
     from segctrl.robustness.executors import make_executor
     from segctrl.robustness.progress import Progress
 
+    warnings = check_options(args)  # before the design is loaded or anything runs
     design = load_design(args.design)
     if getattr(args, "plant", None):  # written into the design text: the workers re-parse it
         from segctrl.plant.registry import design_with_plant
@@ -183,15 +242,14 @@ def run(args: argparse.Namespace) -> int:
         design = design_with_plant(design, args.plant)  # (also for --rerun)
     if args.rerun is not None:
         return _rerun(args, design)
-    warnings = []
     if design.section("uncertainty") is None:
         warnings.append(f"warning: {args.design} has no [uncertainty] table: every sample is the nominal "
                         "transporter")  # printed with the campaign's own warnings, once it ran
-    controllers: Any = [c.strip() for c in args.controllers.split(",") if c.strip()] if args.controllers else None
-    if getattr(args, "estimator", None):
+    controllers: Any = _names("--controllers", args.controllers)
+    estimators = _names("--estimator", getattr(args, "estimator", None))
+    if estimators is not None:
         from segctrl.robustness.campaign import campaign_controllers
 
-        estimators = [e.strip() for e in args.estimator.split(",") if e.strip()]
         if controllers is None and design.section("montecarlo") is not None:
             controllers = list(getattr(design.section("montecarlo"), "controllers", None) or []) or None
         controllers = campaign_controllers(design, controllers, estimators)
@@ -212,13 +270,19 @@ def run(args: argparse.Namespace) -> int:
         if args.scheduler is None or isinstance(exc, SegctrlError):
             raise
         raise UsageError(f"--scheduler {args.scheduler!r}: {exc} (expected tcp://HOST:PORT)") from None
+    chosen: list[str] = []
+
+    def announce(line: str) -> None:  # the default store's path, a resume's sample count: before any run
+        chosen.append(line)
+        print(line, file=sys.stderr)
+
     try:
         result = run_campaign(design, samples=args.samples, seed=args.seed, controllers=controllers,
                               executor=executor, store=args.store, resume=args.resume,
-                              chunk_size=args.chunk_size, progress=progress)
+                              chunk_size=args.chunk_size, progress=progress, announce=announce)
     except KeyboardInterrupt:
         progress.close()
-        store = args.store or "the store"
+        store = args.store or ("the store named above" if chosen else "the store")
         print(f"segctrl: interrupted; every finished chunk is in {store}: continue with --resume", file=sys.stderr)
         raise
     finally:

@@ -55,7 +55,7 @@ from segctrl.robustness.executors import SerialExecutor
 from segctrl.robustness.metrics import simulate_command, summarize
 from segctrl.robustness.sampling import SampleSet, column_names, draw_samples
 from segctrl.robustness.store import ResultStore, StoreError, jsonable
-from segctrl.robustness.uncertainty import NOISE_KEYS, UncertaintySpec
+from segctrl.robustness.uncertainty import NOISE_KEYS, SENSOR_KEYS, UncertaintySpec
 from segctrl.simulate.closedloop import simulate, simulate_batch
 from segctrl.simulate.scenario import BatchScenario, Scenario, speed_schedule
 
@@ -65,6 +65,7 @@ __all__ = [
     "ControllerChoice",
     "MonteCarloSettings",
     "campaign_controllers",
+    "default_store",
     "estimator_entry",
     "parse_montecarlo",
     "resolve_controllers",
@@ -214,6 +215,22 @@ def _rerun_name(c: ControllerChoice, design: Design) -> str:
     return c.source
 
 
+def _estimator_choice(design: Design, name: str) -> ControllerChoice:
+    """The choice of a label ``CONTROLLER+ESTIMATOR`` (what a campaign on estimators prints): that
+    controller on that estimator and the design's sensors, as ``--controllers CONTROLLER --estimator
+    ESTIMATOR`` runs it; any other name with a ``+`` is refused saying how to spell it."""
+    entry = estimator_entry(design, name)
+    if isinstance(entry, tuple):
+        return ControllerChoice.of(entry[1], entry[0])
+    base, _, est = name.rpartition("+")
+    estimators = [e for e in ESTIMATOR_TYPES if e != "none"]
+    why = (f"'{est}' is no estimator{suggest(est, estimators)}" if est not in ESTIMATOR_TYPES
+           else "'none' is the controller alone (name it without '+none')" if base else "no controller before '+'")
+    raise DesignError(f"controllers: '{name}': a label CONTROLLER+ESTIMATOR names a controller on an estimator "
+                      f"({', '.join(estimators)}), and {why}; e.g. --controllers lqr+kalman, the same as "
+                      "--controllers lqr --estimator kalman")
+
+
 def _is_controller(obj: Any) -> bool:
     return isinstance(obj, Controller)
 
@@ -239,6 +256,8 @@ def resolve_controllers(design: Design, names: Sequence[Any]) -> list[Controller
         elif not isinstance(name, str):
             raise DesignError(f"controllers: {name!r} is neither a name, a design file, a Controller nor a "
                               "(label, Controller) pair")
+        elif "+" in name and not (name.endswith(".toml") or Path(name).is_file()):
+            out.append(_estimator_choice(design, name))
         else:  # one meaning of a name in every command (segctrl.controllers.registry)
             ref = resolve_controller_name(name, design)
             out.append(ControllerChoice(ref.label, ref.type, ref.settings, ref.source))
@@ -516,6 +535,51 @@ def fingerprint(design: Design, seed: int, t_end: float, evaluator: str) -> dict
             "t_end": float(t_end), "evaluator": evaluator}
 
 
+def default_store(design: Design, seed: int, n: int, fp: Mapping[str, Any],
+                  described: Mapping[str, Any]) -> Path:
+    """The store of a campaign whose caller named none: ``<design>-seed<S>-n<N>-<hash>.mc.sqlite``.
+
+    The hash (8 hex digits) covers what defines the campaign -- the design's text, seed, run
+    length, evaluator (``fp``, :func:`fingerprint`), the sample count and every controller's
+    label, class and parameters (``described``) -- so two different campaigns on one design
+    never meet in one default store, and the same command finds its own store again (complete:
+    its result; interrupted: ``resume``).
+    """
+    key = json.dumps({"fingerprint": dict(fp), "samples": int(n), "controllers": dict(described)},
+                     sort_keys=True, default=str)
+    digest = hashlib.sha256(key.encode()).hexdigest()[:8]
+    return Path(f"{design.name}-seed{int(seed)}-n{int(n)}-{digest}.mc.sqlite")
+
+
+def undisturbed(spec: UncertaintySpec, base: Any) -> bool:
+    """True when every sample of a campaign starts at rest and upright and nothing disturbs it.
+
+    That is: no initial tilt, the initial speed equal to a speed command that never changes, no
+    push of non-zero force, no slope, no rider lean and no sensor value or fault drawn -- in the
+    base scenario (``[scenario]``) and in ``spec`` (``[uncertainty]``). Noise, delay, limits and
+    the transporter's parameters do not move a run off its equilibrium, so the verdict of such a
+    campaign only says whether each loop holds still.
+    """
+    def one(key: str, nominal: float) -> float | None:  # the value of ``key`` in every sample, or None
+        d = spec.dists.get(key)
+        if d is None:
+            return float(nominal)
+        return float(d.args["value"]) if d.is_fixed else None
+
+    times, values = speed_schedule(base.speed_command)
+    command: float | None = float(values[0])
+    if np.any(values != values[0]) or (times[0] > 0 and values[0] != 0):
+        command = None  # a step of the speed command (0 before its first step)
+    if "speed_command" in spec.dists:  # a sampled command replaces the schedule
+        command = one("speed_command", 0.0)
+    speed = one("x_dot0", base.x_dot0)
+    pushed = any(p.force != 0 and p.duration > 0 for p in base.pushes) or (
+        spec.pushes > 0 and one("push_force", 1.0) != 0)
+    return (one("theta0", base.theta0) == 0 and command is not None and speed == command and not pushed
+            and one("slope", base.slope) == 0 and base.rider_lean is None
+            and not any(k in spec.dists for k in SENSOR_KEYS))
+
+
 def stored_result(path: Path, resume: bool, design: Design, fp: dict[str, Any], n: int,
                   choices: Sequence[ControllerChoice], described: Mapping[str, Any]) -> Any:
     """The open store at ``path`` when it holds this very campaign complete, else None.
@@ -611,6 +675,7 @@ def run_campaign(
     progress: Callable[[int, int], None] | None = None,
     evaluator: str = DEFAULT_EVALUATOR,
     plant: str | None = None,
+    announce: Callable[[str], None] | None = None,
 ) -> CampaignResult:
     """Run (or resume) a campaign and summarize it.
 
@@ -620,7 +685,8 @@ def run_campaign(
         With ``[uncertainty]`` (else every sample is the nominal transporter, with its own
         noise seed) and optionally ``[montecarlo]`` and ``[controller]``.
     samples, seed, chunk_size : int, optional
-        Override ``[montecarlo]``.
+        Override ``[montecarlo]``. With ``resume`` and an existing ``store``, ``samples``
+        defaults to the stored campaign's count (the largest it ran), not ``[montecarlo]``'s.
     controllers : list of str, Controller or (label, Controller), optional
         Names, design files or controller objects built in Python (see
         :func:`resolve_controllers`); default ``[montecarlo] controllers`` or "design". An
@@ -629,7 +695,8 @@ def run_campaign(
     executor : Executor, optional
         Default :class:`~segctrl.robustness.executors.SerialExecutor`.
     store : path, optional
-        The SQLite file; default ``<design name>-seed<seed>.mc.sqlite`` in the current directory.
+        The SQLite file; default :func:`default_store` in the current directory, a name of its
+        own for each campaign (design, seed, run length, samples, controllers), announced.
     resume : bool
         Continue the campaign in ``store`` (which must match design, seed and t_end);
         more samples or controllers than before are allowed and simply added.
@@ -641,6 +708,9 @@ def run_campaign(
         Override the design's ``[plant]`` type: a registered name or ``"package.module:Class"``
         (written into the design text, which the workers re-parse); a plant's own metrics
         (``metric_columns``) go into the store and its ``campaign_summary`` into the summary.
+    announce : callable(str), optional
+        Called, before any run, with a line for each choice made that the caller did not name:
+        the default store's path, a resume's sample count taken from the store.
 
     Returns
     -------
@@ -660,6 +730,14 @@ def run_campaign(
     n = int(samples if samples is not None else settings.samples)
     seed = int(seed if seed is not None else settings.seed)
     cs = int(chunk_size if chunk_size is not None else settings.chunk_size)
+    say = announce or (lambda line: None)
+    if resume and samples is None and store is not None and Path(store).is_file():
+        with ResultStore.open(store) as held:  # a resume continues the stored campaign, all of it
+            n_held = int(held.meta.get("samples", 0) or 0)
+        if n_held and n_held != n:
+            say(f"segctrl: --resume without --samples: continuing the {n_held:,} samples of store '{store}' "
+                f"(not [montecarlo] samples = {n:,}; --samples N extends or summarizes N)")
+            n = n_held
     if n < 1:
         raise SegctrlError(f"samples = {n}: must be >= 1")
     if seed < 0:
@@ -670,8 +748,10 @@ def run_campaign(
     check_count("samples", n, MAX_SAMPLES, "samples")  # before any controller is designed
     choices = resolve_controllers(design, list(controllers or settings.controllers))
     linear, described, dts, chunk = {}, {}, [], {}
+    on_sensors = False
     for c in choices:  # design each once here: bad settings fail before any work starts
         built = c.build(design_plant(design))
+        on_sensors = on_sensors or built.sensors() is not None
         linear[c.label] = bool(built.is_linear)
         described[c.label] = describe_controller(built)
         dts.append(float(built.dt))
@@ -682,15 +762,27 @@ def run_campaign(
     check_campaign(n, settings.t_end, dt=min(dts), linear=len(choices) - n_stepped, stepped=n_stepped,
                    param_columns=len(column_names(spec)), metric_columns=len(metric_columns(design)),
                    workers=int(getattr(ex, "workers", 1) or 1))  # memory and hours: before any store exists
-    path = Path(store) if store is not None else Path(f"{design.name}-seed{seed}.mc.sqlite")
     fp = fingerprint(design, seed, settings.t_end, evaluator)
+    path = Path(store) if store is not None else default_store(design, seed, n, fp, described)
+    if store is None:
+        say(f"segctrl: store '{path}' (the default for this campaign: the same command finds it again; "
+            "--store PATH names it)")
     warnings: list[str] = []
+    if not on_sensors and undisturbed(spec, base_scenario(design, settings.t_end)):
+        warnings.append("warning: every sample starts at rest and upright and nothing disturbs it (no initial "
+                        "tilt or speed, push, speed-command change, slope or rider lean in [scenario] or "
+                        "[uncertainty]): the upright and ok fractions say only that each loop holds still (any "
+                        "stable loop: 100 %), not how it recovers; make theta0, x_dot0, speed_command or pushes "
+                        "uncertain")
     stored = stored_result(path, resume, design, fp, n, choices, described)
     if stored is not None:  # the same campaign, complete: its result, nothing recomputed
         db = stored
         resume = True
     elif resume and not path.exists():
-        warnings.append(f"warning: --resume: store '{path}' does not exist; starting a new campaign there")
+        legacy = Path(f"{design.name}-seed{seed}.mc.sqlite")  # the default name before each campaign had its own
+        older = (f" (the store '{legacy}' here has an earlier version's default name: --store {legacy} "
+                 "--resume continues it)" if store is None and legacy.is_file() else "")
+        warnings.append(f"warning: --resume: store '{path}' does not exist; starting a new campaign there{older}")
     t0 = time.perf_counter()
     if stored is None:
         db = _open_store(path, resume, design, fp, spec)
@@ -698,7 +790,11 @@ def run_campaign(
     try:
         if stored is None:  # the stored result is read, never rewritten
             db.record_controllers(described)  # a resume must run the same controllers under the same labels
-            db.set_meta("samples", str(max(n, int(db.meta.get("samples", 0)))))
+            n_held = int(db.meta.get("samples", 0) or 0)
+            if n_held > n:
+                warnings.append(f"warning: samples = {n:,}: the summary covers the first {n:,} of the {n_held:,} "
+                                f"samples in store '{path}' (a resume without --samples continues all of them)")
+            db.set_meta("samples", str(max(n, n_held)))
         todo = {c.label: int((~db.done_mask(c.label, n)).sum()) for c in choices}
         total = sum(todo.values())
 
