@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
 
     from segctrl.controllers.registry import controller_from_design
     from segctrl.plant.registry import plant_factory, plant_from_design, plant_spec
+    from segctrl.constants import MAX_PUSH_FORCE
     from segctrl.recovery import PUSH_MAX, recovery_boundary
 
     design = design_from_args(args)
@@ -74,10 +75,15 @@ def run(args: argparse.Namespace) -> int:
                                          ("--push-time", "push_time")) if getattr(args, attr) is not None]
         if ignored:
             warnings.append(f"warning: {', '.join(ignored)} set the push probes; ignored with --kind tilt")
+    push_max = PUSH_MAX if args.push_max is None else args.push_max
+    if args.kind == "push" and push_max > MAX_PUSH_FORCE:  # the probes' own bound, named by its option
+        from segctrl.cli import UsageError
+
+        raise UsageError(f"--push-max {push_max:g} N: must be <= {MAX_PUSH_FORCE:g} N (the weight of the heaviest "
+                         "transporter and rider: segctrl.constants)")
+    crit = _criterion(args)  # a bad criterion is refused before any warning is printed
     for w in warnings:
         print(w, file=sys.stderr)
-    push_max = PUSH_MAX if args.push_max is None else args.push_max
-    crit = _criterion(args)
     ctrl = controller_from_design(design)
     name = plant_name(args, design)
     plant = factory = None
