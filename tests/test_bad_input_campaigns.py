@@ -15,7 +15,6 @@ import pytest
 from segctrl.cli import main
 from segctrl.design import parse_design
 from segctrl.errors import ParameterError
-from segctrl.robustness.campaign import base_scenario, undisturbed
 from segctrl.robustness.uncertainty import UncertaintySpec
 from segctrl.sweep import parse_axis, run_sweep
 
@@ -157,12 +156,16 @@ def test_undisturbed_campaign_warns(folder, capsys):
     ("[scenario]\npushes = [[50.0, 0.2, 1.0]]\n", False),
 ])
 def test_undisturbed_reads_scenario(extra, still):
+    from segctrl.robustness.campaign import base_scenario, undisturbed
+
     design = parse_design(STILL + extra)
     spec = design.section("uncertainty") or UncertaintySpec()
     assert undisturbed(spec, base_scenario(design, 6.5)) is still
 
 
 def test_undisturbed_reads_uncertainty():
+    from segctrl.robustness.campaign import base_scenario, undisturbed
+
     for key in ("x_dot0 = 0.3", "speed_command = { dist = \"uniform\", low = 0.0, high = 1.0 }",
                 "pushes = 1\npush_force = 40.0\npush_duration = 0.2\npush_time = 1.0", "gyro_bias = 0.01"):
         design = parse_design(STILL.replace("noise_theta = 0.002", key))
