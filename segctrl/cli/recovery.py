@@ -63,9 +63,9 @@ def _criterion(args: argparse.Namespace) -> Any:
 def run(args: argparse.Namespace) -> int:
     import sys
 
+    from segctrl.constants import MAX_PUSH_FORCE
     from segctrl.controllers.registry import controller_from_design
     from segctrl.plant.registry import plant_factory, plant_from_design, plant_spec
-    from segctrl.constants import MAX_PUSH_FORCE
     from segctrl.recovery import PUSH_MAX, recovery_boundary
 
     design = design_from_args(args)

@@ -71,6 +71,7 @@ __all__ = [
     "resolve_controllers",
     "run_campaign",
     "run_task",
+    "undisturbed",
 ]
 
 #: The verdict's criteria stored per run (0/1, segctrl.simulate.verdict), beside ``ok``.
