@@ -229,3 +229,22 @@ def test_recovery_push_max_named(folder, capsys):
 def test_recovery_bad_criterion_is_one_line(folder, capsys):
     """A bad value among options that would also warn: the error alone."""
     _refused(capsys, ["recovery", "lqr", "--push-duration", "0"], "push_duration", "0.0")
+
+
+# ----------------------------------------------------------------------------- --rerun against a store
+def test_rerun_takes_the_stores_seed_and_checks_it(folder, capsys):
+    rc, _, err = _run(capsys, "montecarlo", "tiny.toml", "--seed", "9", "--store", "s.sqlite")
+    assert rc == 0, err
+    rc, out, err = _run(capsys, "montecarlo", "tiny.toml", "--rerun", "2", "--store", "s.sqlite", "--json")
+    assert rc == 0, err
+    d = json.loads(out)  # the store's seed 9, not [montecarlo] seed 5: the very sample the store holds
+    assert d["stored_metrics"]["max_abs_theta"] == pytest.approx(d["metrics"]["max_abs_theta"], rel=1e-9)
+    _refused(capsys, ["montecarlo", "tiny.toml", "--rerun", "2", "--store", "s.sqlite", "--seed", "5"],
+             "--seed 5", "seed 9")
+    _refused(capsys, ["montecarlo", "tiny.toml", "--rerun", "2", "--store", "gone.sqlite"],
+             "--store gone.sqlite", "does not exist")
+    _refused(capsys, ["montecarlo", "still.toml", "--rerun", "2", "--store", "s.sqlite"],
+             "--store s.sqlite", "another design")
+    rc, out, err = _run(capsys, "montecarlo", "tiny.toml", "--rerun", "2", "--store", "s.sqlite",
+                        "--controllers", "open_loop")
+    assert rc == 0 and len(err) == 1 and err[0].startswith("warning: store s.sqlite holds no run of 'open_loop'")

@@ -190,26 +190,45 @@ def _rerun(args: argparse.Namespace, design: Any) -> int:
     names: list[Any] = _names("--controllers", args.controllers) or [None]
     if len(names) > 1:
         raise UsageError("--rerun: give one controller in --controllers")
-    size = args.samples
-    if size is None and args.store and Path(args.store).exists():
+    size, seed = args.samples, args.seed
+    if args.store:  # the campaign to compare with: its seed and size, and it must be this design's
+        import hashlib
+        import json
+
         from segctrl.robustness.store import ResultStore
 
+        if not Path(args.store).is_file():
+            raise UsageError(f"--store {args.store}: does not exist; --rerun compares with the store of the "
+                             "campaign that ran the sample (leave --store out to re-run it alone)")
         with ResultStore.open(args.store) as db:
-            size = int(db.meta.get("samples", 0)) or None
+            held = json.loads(db.meta.get("fingerprint", "{}"))
+            size = size if size is not None else int(db.meta.get("samples", 0)) or None
+        if held.get("design_sha256") not in (None, hashlib.sha256(design.text.encode()).hexdigest()):
+            raise UsageError(f"--store {args.store}: holds a campaign of another design (or of other design "
+                             f"text) than {args.design}; give the design the campaign ran")
+        if seed is None:
+            seed = held.get("seed")
+        elif held.get("seed") is not None and int(held["seed"]) != seed:
+            raise UsageError(f"--seed {seed}: store {args.store} ran seed {held['seed']}, so its sample "
+                             f"{args.rerun} is another one; leave --seed out (or give {held['seed']})")
     try:
-        res, sample, choice = rerun_sample(design, args.rerun, names[0], seed=args.seed, samples=size)
+        res, sample, choice = rerun_sample(design, args.rerun, names[0], seed=seed, samples=size)
     except SegctrlError as exc:
         if not str(exc).startswith("index = "):
             raise
         raise UsageError(f"--rerun {args.rerun}: {str(exc).partition(': ')[2]}") from None
     stored = None
-    if args.store and Path(args.store).exists():
+    if args.store:
         from segctrl.robustness.store import ResultStore
 
         with ResultStore.open(args.store) as db:
             rows = [r for r in db.rows(choice.label, order=(("idx", False),), n_samples=args.rerun + 1)
                     if r["idx"] == args.rerun]
             stored = {m: rows[0][m] for m in db.metrics} if rows else None
+            held_labels = ", ".join(db.controllers_run()) or "none recorded"
+        if stored is None:
+            print(f"warning: store {args.store} holds no run of '{choice.label}' for sample {args.rerun}: nothing "
+                  f"to compare with (its controllers: {held_labels})", file=sys.stderr)
     if args.plot:
         res.plot(args.plot, title=f"{design.name} sample {args.rerun}: {choice.label}")
     metrics = {k: (v.item() if hasattr(v, "item") else v) for k, v in res.metrics.items()}
