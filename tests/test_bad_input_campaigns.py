@@ -248,3 +248,20 @@ def test_rerun_takes_the_stores_seed_and_checks_it(folder, capsys):
     rc, out, err = _run(capsys, "montecarlo", "tiny.toml", "--rerun", "2", "--store", "s.sqlite",
                         "--controllers", "open_loop")
     assert rc == 0 and len(err) == 1 and err[0].startswith("warning: store s.sqlite holds no run of 'open_loop'")
+
+
+@pytest.mark.parametrize("times, share", [
+    ("push_time = { dist = \"uniform\", low = 1.0, high = 5.0 }", None),
+    ("push_time = { dist = \"uniform\", low = 4.5, high = 8.5 }", "50.0%"),
+    ("push_time = 7.0", "100.0%"),
+])
+def test_pushes_after_the_end_warn(times, share):
+    from segctrl.robustness.campaign import base_scenario, late_pushes
+
+    design = parse_design(TINY.replace("[montecarlo]", f"pushes = 1\npush_force = 50.0\npush_duration = 0.2\n"
+                                                       f"{times}\n[montecarlo]"))
+    lines = late_pushes(design.section("uncertainty"), base_scenario(design, 6.5))
+    assert (lines == []) if share is None else (len(lines) == 1 and f"push_time: {share} of the pushes" in lines[0])
+    design = parse_design(TINY + "[scenario]\npushes = [[50.0, 0.2, 7.0]]\n")
+    (line,) = late_pushes(design.section("uncertainty"), base_scenario(design, 6.5))
+    assert line.startswith("warning: [scenario] push at 7 s starts at or after the runs' end (t_end = 6.5 s)")

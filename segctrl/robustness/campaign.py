@@ -67,6 +67,7 @@ __all__ = [
     "campaign_controllers",
     "default_store",
     "estimator_entry",
+    "late_pushes",
     "parse_montecarlo",
     "resolve_controllers",
     "run_campaign",
@@ -581,6 +582,32 @@ def undisturbed(spec: UncertaintySpec, base: Any) -> bool:
             and not any(k in spec.dists for k in SENSOR_KEYS))
 
 
+def late_pushes(spec: UncertaintySpec, base: Any) -> list[str]:
+    """``warning:`` lines for pushes that start at or after the runs' end (``base.t_end``): they never happen.
+
+    A ``[scenario]`` push is named by its start; a drawn ``push_time`` by the share of its
+    distribution at or past the end (from its inverse CDF; under 0.1 % is not worth a word).
+    """
+    t_end = float(base.t_end)
+    out = [f"warning: [scenario] push at {p.time:g} s starts at or after the runs' end (t_end = {t_end:g} s) and "
+           "never happens: start it earlier or lengthen [montecarlo] t_end" for p in base.pushes if p.time >= t_end]
+    d = spec.dists.get("push_time")
+    if spec.pushes and d is not None:
+        u_lo, u_hi = 0.0, 1.0  # the largest u whose push time is before t_end (the inverse CDF increases)
+        if float(d.transform(np.array([0.0]))[0]) >= t_end:
+            u_hi = 0.0
+        else:
+            for _ in range(40):
+                mid = 0.5 * (u_lo + u_hi)
+                u_lo, u_hi = (mid, u_hi) if float(d.transform(np.array([mid]))[0]) < t_end else (u_lo, mid)
+        share = 1.0 - u_hi
+        if share > 1e-3:
+            out.append(f"warning: [uncertainty] push_time: {share:.1%} of the pushes start at or after the runs' "
+                       f"end (t_end = {t_end:g} s) and never happen: those samples are not pushed; keep push_time "
+                       "below t_end or lengthen [montecarlo] t_end")
+    return out
+
+
 def stored_result(path: Path, resume: bool, design: Design, fp: dict[str, Any], n: int,
                   choices: Sequence[ControllerChoice], described: Mapping[str, Any]) -> Any:
     """The open store at ``path`` when it holds this very campaign complete, else None.
@@ -775,6 +802,7 @@ def run_campaign(
                         "[uncertainty]): the upright and ok fractions say only that each loop holds still (any "
                         "stable loop: 100 %), not how it recovers; make theta0, x_dot0, speed_command or pushes "
                         "uncertain")
+    warnings.extend(late_pushes(spec, base_scenario(design, settings.t_end)))
     stored = stored_result(path, resume, design, fp, n, choices, described)
     if stored is not None:  # the same campaign, complete: its result, nothing recomputed
         db = stored
