@@ -250,6 +250,9 @@ class SweepResult:
         -------
         Figure, or the Axes when one Axes is given
         """
+        if metric in SLIP_ONLY_METRICS and plant_lacks(metric, tuple(self.plants)):
+            raise ParameterError(f"metric = {metric!r}: no plant of this sweep ({', '.join(self.plants)}) can slip, "
+                                 f"so {metric} is 0 everywhere; map 'distance' or 'tip_time'")
         curves = {}
         if self.grid == "thrust-beta" and DEFAULT_PLANT in self.plants:  # the ideal plant's closed-form F*
             beta = np.linspace(self.y[0], self.y[-1], 100)

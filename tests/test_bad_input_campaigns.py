@@ -265,3 +265,11 @@ def test_pushes_after_the_end_warn(times, share):
     design = parse_design(TINY + "[scenario]\npushes = [[50.0, 0.2, 7.0]]\n")
     (line,) = late_pushes(design.section("uncertainty"), base_scenario(design, 6.5))
     assert line.startswith("warning: [scenario] push at 7 s starts at or after the runs' end (t_end = 6.5 s)")
+
+
+def test_sweep_plot_of_a_slip_metric_without_slip_refused(tmp_path):
+    res = run_sweep("thrust-beta", axes={"thrust": np.array([80.0]), "beta": np.array([0.1])}, plants=("ideal",),
+                    t_end=0.02)
+    with pytest.raises(ParameterError, match="metric = 'slip_time'"):
+        res.plot(str(tmp_path / "m.png"), metric="slip_time")
+    assert not (tmp_path / "m.png").exists()
