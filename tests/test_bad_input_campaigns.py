@@ -95,13 +95,14 @@ def test_joined_label_is_the_campaign_on_that_estimator(folder, capsys):
     """``--controllers lqr+kalman`` (what the summaries print) runs what ``--controllers lqr --estimator
     kalman`` runs, under the same label, with the same results."""
     out = []
-    for i, extra in enumerate((["--controllers", "lqr+kalman"], ["--controllers", "lqr", "--estimator", "kalman"])):
+    for i, extra in enumerate((["--controllers", "lqr+kalman"], ["--controllers", "lqr", "--estimator", "kalman"],
+                               ["--controllers", "lqr", "--estimators", "kalman"])):
         rc, stdout, err = _run(capsys, "montecarlo", "tiny.toml", "--store", f"s{i}.sqlite", "--json", *extra)
         assert rc == 0, err
         out.append(json.loads(stdout)["controllers"])
-    assert list(out[0]) == list(out[1]) == ["lqr+kalman"]
-    assert out[0]["lqr+kalman"]["ok_fraction"] == out[1]["lqr+kalman"]["ok_fraction"]
-    assert out[0]["lqr+kalman"]["percentiles"] == out[1]["lqr+kalman"]["percentiles"]
+    assert list(out[0]) == list(out[1]) == list(out[2]) == ["lqr+kalman"]
+    for key in ("ok_fraction", "percentiles"):
+        assert out[0]["lqr+kalman"][key] == out[1]["lqr+kalman"][key] == out[2]["lqr+kalman"][key]
 
 
 # ----------------------------------------------------------------------------- stores

@@ -50,9 +50,10 @@ def register(sub: Any) -> None:
                         "file PATH.toml, or type:KIND for a bare controller type with its class defaults "
                         "(type:pid_beta: thrust 0 N), or CONTROLLER+ESTIMATOR (lqr+kalman: the label a campaign "
                         "on --estimator prints, that loop); default [montecarlo] controllers")
-    p.add_argument("--estimator", metavar="NAME,NAME,...",
+    p.add_argument("--estimator", "--estimators", dest="estimator", metavar="NAME,NAME,...",
                    help="run each controller on these state estimators (none, first_order, complementary, kalman, "
-                        "ekf) on the design's [sensors]; per-estimator summaries on the same samples")
+                        "ekf) on the design's [sensors]; per-estimator summaries on the same samples "
+                        "(--estimators: the same option)")
     p.add_argument("--chunk-size", type=_positive_int("--chunk-size"), metavar="N", help="samples per task")
     p.add_argument("--export", metavar="FILE", action="append", default=[],
                    help="also write every sample to FILE.csv or FILE.parquet (repeatable)")
