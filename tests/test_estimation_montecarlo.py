@@ -62,3 +62,21 @@ encoder_dropout_length = 0.5
     res = run_campaign(design, samples=6, seed=3, controllers=ctrls, store=tmp_path / "mc.sqlite")
     assert set(res.controllers) == {"lqr", "lqr+kalman"}
     assert res.controllers["lqr"]["upright_fraction"] == 1.0
+
+
+def test_a_design_on_its_estimator_is_that_loop_in_a_campaign():
+    """``--controllers lqg`` is the LQG loop (its Kalman filter on its sensors), as ``segctrl simulate lqg``
+    runs it; ``--estimator kalman`` uses the named design's [estimator] settings (recovery 30 N), and
+    a design without one gets the estimator's defaults (recovery 0)."""
+    from segctrl.design import load_design
+    from segctrl.estimation.loop import OutputFeedback
+    from segctrl.robustness.campaign import campaign_controllers, resolve_controllers
+
+    d = load_design("designs/robust.toml")
+    lqg, lqr = (c.build(d.params) for c in resolve_controllers(d, ["lqg", "lqr"]))
+    assert isinstance(lqg, OutputFeedback) and lqg.estimator.get_params()["recovery"] == 30.0
+    assert lqg.sensors().encoder.counts_per_rev == 90 and not isinstance(lqr, OutputFeedback)
+    out = dict(e for e in campaign_controllers(d, ["lqg", "lqr"], ["kalman"]))
+    assert out["lqg+kalman"].estimator.get_params()["recovery"] == 30.0
+    assert out["lqr+kalman"].estimator.get_params()["recovery"] == 0.0
+    np.testing.assert_array_equal(out["lqg+kalman"].controller.linear_form().Dc, lqg.controller.linear_form().Dc)

@@ -33,7 +33,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +47,7 @@ from segctrl.controllers.settings import ControllerSpec
 from segctrl.design import Design, DesignContext, check_keys, get_number, parse_design, shipped_designs
 from segctrl.errors import ControllerError, DesignError, ParameterError, SegctrlError, suggest
 from segctrl.estimation.registry import ESTIMATOR_TYPES, with_estimator
-from segctrl.estimation.settings import design_plant
+from segctrl.estimation.settings import design_plant, loop_from_design
 from segctrl.limits import MAX_SAMPLES, MAX_T_END, check_campaign, check_count
 from segctrl.params import BatchParams, TransporterParams
 from segctrl.plant.registry import design_with_plant, engine_plant_factory, plant_from_design, plant_spec
@@ -233,6 +233,12 @@ def _estimator_choice(design: Design, name: str) -> ControllerChoice:
                       "--controllers lqr --estimator kalman")
 
 
+def _own_estimator(design: Design | None) -> Any:
+    """The ``[estimator]`` table of ``design`` when it names an estimator (not "none"); else None."""
+    spec = design.section("estimator") if design is not None else None
+    return spec if spec is not None and spec.type != "none" else None
+
+
 def _is_controller(obj: Any) -> bool:
     return isinstance(obj, Controller)
 
@@ -262,7 +268,11 @@ def resolve_controllers(design: Design, names: Sequence[Any]) -> list[Controller
             out.append(_estimator_choice(design, name))
         else:  # one meaning of a name in every command (segctrl.controllers.registry)
             ref = resolve_controller_name(name, design)
-            out.append(ControllerChoice(ref.label, ref.type, ref.settings, ref.source))
+            if _own_estimator(ref.design) is not None:  # a design on its estimator: that loop, as simulate runs it
+                out.append(ControllerChoice.of(loop_from_design(replace(ref.design, params=design.params)),
+                                               ref.label))
+            else:
+                out.append(ControllerChoice(ref.label, ref.type, ref.settings, ref.source))
     labels = [c.label for c in out]
     if len(set(labels)) != len(labels):
         raise DesignError(f"controllers: duplicate controller in {labels}")
@@ -410,26 +420,37 @@ def campaign_controllers(design: Any, controllers: list[Any] | None, estimators:
     """The ``controllers`` of a Monte Carlo campaign, each on every estimator in ``estimators``.
 
     "none" keeps a controller as named (its results are those of the campaign without
-    estimators); any other estimator adds ``(label + "+" + estimator, loop)`` -- the controller on
-    that estimator and the design's sensors -- so the summaries come per estimator, on the same
-    samples (common random numbers).
+    estimators; a design with its own ``[estimator]`` runs on it); any other estimator adds
+    ``(label + "+" + estimator, loop)`` -- the state-feedback controller on that estimator -- so
+    the summaries come per estimator, on the same samples (common random numbers). The
+    estimator's settings are the named design's ``[estimator]`` table when it is of that type,
+    else the campaign design's, else the estimator's defaults; its sensors the campaign design's
+    ``[sensors]``, else the named design's, else the default set.
     """
     names = controllers or ["design"]
     out: list[Any] = []
-    spec = design.section("estimator")
     for est in estimators:
         if est not in ESTIMATOR_TYPES:
             raise ControllerError(f"estimator '{est}'{suggest(str(est), ESTIMATOR_TYPES)}: must be one of "
                                   f"{', '.join(ESTIMATOR_TYPES)}")
-    for choice, name in zip(resolve_controllers(design, names), names, strict=True):
+    for name in names:
+        if isinstance(name, str) and "+" not in name:
+            ref = resolve_controller_name(name, design)
+            label, own = ref.label, ref.design
+            controller = ControllerSpec(ref.type, dict(ref.settings)).build(design.params)
+        else:
+            (choice,) = resolve_controllers(design, [name])
+            label, own, controller = choice.label, None, choice.build(design.params)
         for est in estimators:
             if est == "none":
                 out.append(name)
                 continue
-            settings = spec.settings if spec is not None and spec.type == est else {}
-            loop = with_estimator(choice.build(design.params), est, plant=design.params,
-                                  sensors=design.section("sensors"), settings=settings)
-            out.append((f"{choice.label}+{est}", loop))
+            spec = next((t for t in (_own_estimator(own), design.section("estimator"))
+                         if t is not None and t.type == est), None)
+            sensors = design.section("sensors") or (own.section("sensors") if own is not None else None)
+            loop = with_estimator(controller, est, plant=design.params, sensors=sensors,
+                                  settings=spec.settings if spec is not None else {})
+            out.append((f"{label}+{est}", loop))
     return out
 
 
