@@ -41,7 +41,7 @@ def home(tmp_path_factory):
     run_campaign(load_design("robust"), samples=8, seed=3, controllers=["design"], store=root / "store.sqlite")
     (root / "report").mkdir()
     (root / "report" / "index.html").write_text("<html>the last good report</html>\n")
-    (root / "report" / "summary.json").write_text('{"report": "kept"}\n')
+    (root / "report" / "summary.json").write_text('{"report": "kept", "segctrl_version": "0.1"}\n')  # a build's
     (root / "out.png").write_bytes(b"\x89PNG\r\n\x1a\nnot really")
     (root / "out.csv").write_text("t,x\n0,0\n")
     (root / "notdb.sqlite").write_text("this is not SQLite\n")

@@ -92,3 +92,28 @@ def test_benchmark_json_lists_the_loops_on_sensors(monkeypatch, capsys, tmp_path
     out = json.loads(capsys.readouterr().out)
     assert out["mc_samples_run"] == {"open_loop": 2, "lqr": 2, "lqr+kalman": 2}
     sys.modules.pop("bench_report", None)
+
+
+@pytest.fixture(scope="module")
+def mpc_summary(tmp_path_factory):
+    pytest.importorskip("osqp")
+    opts = ReportOptions(samples=3, fast=True, svg=False, animation=False, strict=True, workers=0,
+                         controllers=("open_loop", "mpc_linear_thrust", "mpc_nonlinear"))
+    res = build_report(out_dir=tmp_path_factory.mktemp("sens_mpc") / "r", options=opts, quiet=True,
+                       sections=[s for s in SECTIONS if s[1].split(":")[1] in KEEP])
+    return res.summary["sections"]
+
+
+def test_a_linear_mpc_runs_on_its_sensors_and_is_analysed_by_its_local_law(mpc_summary):
+    """The linear MPC runs batched on the Kalman filter's estimate; its loop on the sensors is its local
+    law (the fallback dLQR near upright) through the estimator; the nonlinear MPC is left out (budget)."""
+    from segctrl.report.sections.montecarlo import SENSOR_LOOP_SKIPPED
+
+    mc = mpc_summary["montecarlo"]
+    assert "mpc_linear_thrust+kalman" in mc["samples_run"] and "mpc_nonlinear" in SENSOR_LOOP_SKIPPED
+    assert not any(k.startswith("mpc_nonlinear+") for k in mc["samples_run"])
+    info = mc["on_sensors"]["mpc_linear_thrust+kalman"]
+    assert info["local"] is True and info["stable"] is True and info["spectral_radius"] < 1.0
+    assert info["margins"]["F_T"]["delay_margin_s"] > 0
+    text = mpc_summary["recommendation"]["controllers"]["mpc_linear_thrust"]["on_sensors"]
+    assert text.startswith("on its sensors through the Kalman filter") and "local linear loop" in text

@@ -680,12 +680,16 @@ class MPCBase(Controller):
         self.fallback_reasons_[reason] += 1
 
     def local_linear_form(self) -> DiscreteLinearForm:
-        """The local law near upright with inactive constraints: the fallback dLQR's form.
+        """The local law near upright with inactive constraints: the fallback dLQR's regulator.
 
-        There the first move is the DARE gain's (see :meth:`local_closed_loop_poles`), on the
-        moving position reference of :class:`FallbackLQR` (no rider-lean feedforward).
+        There the first move is the DARE gain's (see :meth:`local_closed_loop_poles`): the
+        :class:`FallbackLQR`'s feedback u = -K x (with its speed-command feedforward), without its
+        position reference, a state that integrates the command alone (a pole at z = 1 no state
+        of the loop reaches, which would make every loop look marginal).
         """
-        return self.fallback_controller().linear_form()
+        f = self.fallback_controller().linear_form()
+        return DiscreteLinearForm(np.zeros((0, 0)), np.zeros((0, 5)), np.zeros((2, 0)), f.Dc, f.u0, f.dt,
+                                  meta={**f.meta, "local": "the fallback dLQR's regulator"})
 
     # ------------------------------------------------------------ reporting
     def local_closed_loop_poles(self) -> NDArray[np.complex128]:

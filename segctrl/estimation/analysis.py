@@ -112,7 +112,9 @@ def output_feedback(loop: Any, model: Any, params: Any, delay: float = 0.0) -> d
     Parameters
     ----------
     loop : OutputFeedback
-        With a linear form (a linear controller on a linear estimator).
+        With a linear local law (a linear controller, or an MPC near upright with its constraints
+        inactive, :meth:`~segctrl.controllers.base.Controller.local_linear_form`, on a linear
+        estimator).
     model : LinearModel
         The continuous plant the loop was designed for.
     params : TransporterParams
@@ -128,11 +130,13 @@ def output_feedback(loop: Any, model: Any, params: Any, delay: float = 0.0) -> d
         :meth:`~segctrl.analysis.margins.MarginsResult.judged_dict`: none for an unstable loop),
         ``estimator``.
     """
-    form = loop.linear_form()
+    form = loop.local_linear_form()
+    if form is None:
+        raise ParameterError(f"{loop.name}: the loop on the sensors has no linear local law to analyse (an EKF)")
     beta = float(loop.estimator.beta)
     C, D, _ = loop.sensors().linear_output(model, params.gravity, theta_star=-beta)
     poles = np.linalg.eigvals(output_feedback_matrix(model, C, D, form, delay))
-    names = driven_inputs(loop.controller.linear_form())
+    names = driven_inputs(loop.controller.local_linear_form())
     margins = {name: loop_margins(output_feedback_loop(model, C, D, form, ("F_T", "beta").index(name), delay),
                                   discrete_dt=form.dt, delay_in_loop=delay).judged_dict() for name in names}
     radius = float(np.max(np.abs(poles)))

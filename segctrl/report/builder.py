@@ -297,7 +297,7 @@ def check_report(designs: Sequence[Design], options: ReportOptions) -> tuple[Rep
     warnings: list[str] = []
     resolved = resolved_options(designs, options)
     campaign, table = campaign_settings(designs)
-    n = resolved.samples
+    n = REPORT_SAMPLES if resolved.samples is None else resolved.samples
     if campaign is not None and options.seed is not None and "seed" in table and int(table["seed"]) != options.seed:
         warnings.append(f"warning: --seed {options.seed} overrides the [montecarlo] seed {table['seed']} of "
                         f"{campaign.source}: the report's samples are not that campaign's")

@@ -270,6 +270,16 @@ class ReportContext:
         self.options = resolved_options(self.designs, self.options)  # seed and samples decided once
 
     @property
+    def samples(self) -> int:
+        """Monte Carlo samples per controller, as decided (:func:`resolved_options`)."""
+        return REPORT_SAMPLES if self.options.samples is None else int(self.options.samples)
+
+    @property
+    def seed(self) -> int:
+        """The campaign seed, as decided (:func:`resolved_options`)."""
+        return REPORT_SEED if self.options.seed is None else int(self.options.seed)
+
+    @property
     def design(self) -> Design:
         """The first design: the report's transporter."""
         return self.designs[0]

@@ -268,7 +268,7 @@ def resolve_controllers(design: Design, names: Sequence[Any]) -> list[Controller
             out.append(_estimator_choice(design, name))
         else:  # one meaning of a name in every command (segctrl.controllers.registry)
             ref = resolve_controller_name(name, design)
-            if _own_estimator(ref.design) is not None:  # a design on its estimator: that loop, as simulate runs it
+            if ref.design is not None and _own_estimator(ref.design) is not None:  # that loop, as simulate runs it
                 out.append(ControllerChoice.of(loop_from_design(replace(ref.design, params=design.params)),
                                                ref.label))
             else:

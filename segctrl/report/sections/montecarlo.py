@@ -100,21 +100,28 @@ def sensor_estimator(e: ControllerEntry) -> str:
     return str(spec.type) if spec is not None and spec.type != "none" else SENSOR_ESTIMATOR
 
 
+#: State-feedback controllers (by name) the report does not run on the sensors, with the reason.
+SENSOR_LOOP_SKIPPED: dict[str, str] = {
+    "mpc_nonlinear": "its runs on the estimate take minutes of CPU (its SQP wherever a bound binds), past "
+                     "the report's time budget: segctrl montecarlo --controllers mpc_nonlinear --estimator "
+                     "kalman runs them"}
+
+
 def _sensor_entries(ctx: ReportContext, design: Any) -> list[ControllerEntry]:
     entries = [e for e in controller_entries(ctx) if e.ok and _choice(e) is not None]
     out = []
     for e in entries:
         ctrl = e.controller
-        if e.type == "open_loop" or ctrl.sensors() is not None or ctrl.linear_form() is None:
-            # no feedback, already on its sensors, or no linear form: an MPC on the estimate runs batched
-            # (EstimatedPolicy), but the nonlinear MPC's 1,000 runs on it exceed the report's budget
-            continue
+        if e.type == "open_loop" or ctrl.sensors() is not None or ctrl.name in SENSOR_LOOP_SKIPPED:
+            continue  # no feedback, already on its sensors, or past the budget on them
+        if ctrl.linear_form() is None and not _batched(ctrl):
+            continue  # stepped run by run: past the budget on the sensors
         est = sensor_estimator(e)
         try:  # the loop of ``segctrl montecarlo --estimator``: the campaign's sensors and [estimator]
             ((_, loop),) = campaign_controllers(design, [_choice(e)], [est])
         except ControllerError:  # e.g. a controller that does not feed back every estimated state
             continue
-        if loop.linear_form() is None:
+        if loop.linear_form() is None and not _batched(loop):
             continue
         out.append(ControllerEntry(f"{e.key}+{est}", f"{e.label} + {est}", e.design, loop, e.params,
                                    from_object=True, model=e.model, plant=e.plant))
@@ -122,13 +129,12 @@ def _sensor_entries(ctx: ReportContext, design: Any) -> list[ControllerEntry]:
 
 
 def sensor_entries(ctx: ReportContext) -> list[ControllerEntry]:
-    """Each linear state-feedback controller of the report on the sensors through its estimator
+    """Each state-feedback controller of the report on the sensors through its estimator
     (:func:`sensor_estimator`), keyed ``<key>+<estimator>`` (the labels of ``segctrl montecarlo
-    --estimator``), built once per build; the Monte Carlo runs them on all its samples in the batch
-    kernel beside the controllers on the true state. The MPCs are left out: on an estimator they
-    run batched (:class:`~segctrl.estimation.batch.EstimatedPolicy`), but the nonlinear MPC's
-    1,000 runs on the estimate take minutes of CPU (its casadi SQP wherever a bound binds), past the
-    report's 60-s budget."""
+    --estimator``), built once per build; the Monte Carlo runs them on its samples beside the
+    controllers on the true state: the linear ones in the batch kernel, the linear MPCs batched on
+    the estimate (:class:`~segctrl.estimation.batch.EstimatedPolicy`) with the batched budget.
+    Left out: :data:`SENSOR_LOOP_SKIPPED` (the nonlinear MPCs) and controllers stepped run by run."""
     def build() -> list[ControllerEntry]:
         try:
             design = _campaign_groups(ctx, sensors=False)[0]
@@ -153,7 +159,7 @@ def _on_sensors(entries: list[ControllerEntry]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for e in entries:
         base, _, est = e.key.rpartition("+")
-        if e.controller.linear_form() is None:  # an MPC on the estimator: no linear loop to analyse
+        if e.controller.local_linear_form() is None:  # no linear local law to analyse
             out[e.key] = {"controller": base, "estimator": est, "stable": None, "marginal": False,
                           "spectral_radius": None, "margins": {}}
             continue
@@ -166,7 +172,8 @@ def _on_sensors(entries: list[ControllerEntry]) -> dict[str, Any]:
                    for name, m in of["margins"].items()} if rho <= 1.0 + MARGINAL else {}
         out[e.key] = {"controller": base, "estimator": est, "stable": bool(of["stable"]),
                       "marginal": bool(not of["stable"] and rho <= 1.0 + MARGINAL),
-                      "spectral_radius": float(rho), "delay_s": float(delay), "margins": margins}
+                      "spectral_radius": float(rho), "delay_s": float(delay), "margins": margins,
+                      "local": e.controller.linear_form() is None}
     return out
 
 
@@ -176,7 +183,7 @@ def _campaign_groups(ctx: ReportContext, *, sensors: bool = True) -> tuple[
     loops on the sensors, :func:`sensor_entries`, unless ``sensors`` is False), then the batched and
     the stepped controllers without a linear form."""
     design = campaign_design(ctx)
-    n = ctx.options.samples
+    n = ctx.samples
     if n < 1:
         raise SectionUnavailable("samples = 0: the Monte Carlo was skipped")
     if plant_spec(design) != ctx.plant_spec:
@@ -203,7 +210,7 @@ def _campaign_groups(ctx: ReportContext, *, sensors: bool = True) -> tuple[
     groups += [(group, min(n, SAMPLE_BUDGETS[name] if asked is None else asked)) for name, group in own.items()]
     groups += [(stepped, n_s)]
     counts = {e.key: count for group, count in groups for e in group}
-    out: dict[str, Any] = {"design": design.name, "source": design.source, "seed": ctx.options.seed,
+    out: dict[str, Any] = {"design": design.name, "source": design.source, "seed": ctx.seed,
                            "samples": n, "nonlinear_samples": n_s if stepped else
                            max((c for g, c in groups[1:] if g), default=n_b),
                            "samples_run": counts,
@@ -217,7 +224,7 @@ def _run_group(ctx: ReportContext, design: Any, out: dict[str, Any], group: list
                resume: bool, executor: Any) -> None:
     """Run one group of controllers on the first ``count`` samples into the build's store."""
     names = [_choice(e) for e in group]
-    res = run_campaign(design, samples=count, seed=ctx.options.seed, controllers=names,
+    res = run_campaign(design, samples=count, seed=ctx.seed, controllers=names,
                        store=ctx.out_dir / "montecarlo.sqlite", resume=resume, executor=executor)
     for e, name in zip(group, names, strict=True):
         out["controllers"][e.key] = res.controllers[_label_of(res.controllers, name, e)]
@@ -431,15 +438,19 @@ def sensor_text(mc: dict[str, Any], key: str) -> str | None:
                                             else ""))
         if info["stable"] is None:
             return text
+        loop = ("local linear loop (near upright with its constraints inactive)" if info.get("local")
+                else "linear loop")
         if info.get("marginal"):
-            text += ", its linear loop on the sensors marginal (a pole on the unit circle)"
+            text += f", its {loop} on the sensors marginal (a pole on the unit circle)"
         elif not info["stable"]:
-            return text + (f", and the linear loop on the sensors is unstable (spectral radius "
+            return text + (f", and its {loop} on the sensors is unstable (spectral radius "
                            f"{info['spectral_radius']:.4g})")
         m = next(iter(info["margins"].values()), None)
         if m is None or m.get("phase_margin_deg") is None:
             return text
-        return text + (f", margins on the sensors {m['gain_margin_lower_db']:.2f}/+{m['gain_margin_upper_db']:.2f} "
+        where = f" of its {loop}" if info.get("local") else ""
+        return text + (f", margins{where} on the sensors {m['gain_margin_lower_db']:.2f}/"
+                       f"+{m['gain_margin_upper_db']:.2f} "
                        f"dB, {m['phase_margin_deg']:.1f} deg, delay {1000 * m['delay_margin_s']:.0f} ms")
     return None
 

@@ -73,11 +73,11 @@ def _stepped_campaign_args(ctx: ReportContext) -> tuple[Any, ...]:
     design = campaign_design(ctx)
     if design.section("controller") is None:
         raise SectionUnavailable(f"{design.source}: the campaign design has no [controller] table")
-    n = min(int(ctx.options.samples), STEPPED_MC_SAMPLES)
+    n = min(ctx.samples, STEPPED_MC_SAMPLES)
     if n < 1:
         raise SectionUnavailable("samples = 0: the Monte Carlo was skipped")
     store = str(ctx.out_dir / "sensing_stepped.sqlite")
-    return design.text, design.source, design.name, n, int(ctx.options.seed), store
+    return design.text, design.source, design.name, n, ctx.seed, store
 
 
 def stepped_campaign(design_text: str, source: str, name: str, samples: int, seed: int,
@@ -160,13 +160,13 @@ def _margins() -> list[dict[str, Any]]:
 
 def _montecarlo(ctx: ReportContext) -> dict[str, Any]:
     design = campaign_design(ctx)
-    n = int(ctx.options.samples)
+    n = ctx.samples
     if n < 1:
         raise SectionUnavailable("samples = 0: the Monte Carlo was skipped")
     if design.section("controller") is None:
         raise SectionUnavailable(f"{design.source}: the campaign design has no [controller] table")
     names = campaign_controllers(design, ["design"], ["none", *LINEAR_MC])
-    res = run_campaign(design, samples=n, seed=ctx.options.seed, controllers=names,
+    res = run_campaign(design, samples=n, seed=ctx.seed, controllers=names,
                        store=ctx.out_dir / "sensing.sqlite")
     controllers = dict(res.controllers)
     controllers.update(ctx.cached("sensing:stepped_mc", lambda: stepped_campaign(*_stepped_campaign_args(ctx))))
