@@ -10,7 +10,7 @@ from typing import Any
 
 from segctrl.cli.common import add_command, count_arg
 
-__all__ = ["register", "run"]
+__all__ = ["register", "report_arguments", "run"]
 
 
 def register(sub: Any) -> None:
@@ -26,7 +26,7 @@ def register(sub: Any) -> None:
                     "folder unless confirmed), Report builds its report. Without a design it starts from the "
                     "shipped LQR. Ctrl-C stops the server.")
     p.add_argument("--port", type=count_arg("--port", 0), default=5006,
-                   help="TCP port (default 5006; 0 picks a free one)")
+                   help="TCP port (default 5006; 0 picks a free one; a port in use is refused)")
     p.add_argument("--host", default=None,
                    help="interface to listen on (default 127.0.0.1, this machine only; another host makes "
                         "the studio reachable from the network: a warning is printed)")
@@ -34,8 +34,49 @@ def register(sub: Any) -> None:
     p.add_argument("--baseline", default=None, metavar="DESIGN",
                    help="design to compare with (default: the design the studio starts from)")
     p.add_argument("--report-args", default="", metavar="ARGS",
-                   help="extra options of the Report button's segctrl report, e.g. \"--samples 200 --fast\"")
+                   help="extra options of the Report button's segctrl report, e.g. \"--samples 200 --fast\" "
+                        "(checked when the studio starts)")
     p.set_defaults(run=run)
+
+
+#: Where the report the Report button builds goes and what it reports on: the studio sets them.
+_REPORT_DESIGN, _REPORT_OUT = "<the studio's design>", "<the studio's report folder>"
+
+
+def report_arguments(text: str) -> list[str]:
+    """The words of ``--report-args``, checked as ``segctrl report`` will check them, before any work.
+
+    They are parsed by the report command's own parser (after the design and the ``--out`` the
+    Report button passes), so a value the report would refuse (``--samples -5``) is refused when
+    the studio starts, not when the button is pressed.
+
+    Raises
+    ------
+    UsageError
+        Unbalanced quotes, an option or value the report refuses (a design name among them: the
+        studio reports on the design being edited), ``--out`` (its reports go under ``reports/``),
+        ``--json`` or ``--help``.
+    """
+    from segctrl.cli import UsageError, attach_negative_values, build_parser
+
+    try:
+        words = shlex.split(text)
+    except ValueError as exc:
+        raise UsageError(f"segctrl studio: --report-args {text!r}: {exc} (quote as in a shell, e.g. "
+                         "--report-args \"--samples 200 --fast\")") from None
+    shown = next((w for w in words if w in ("-h", "--help", "--json")), None)
+    if shown is not None:
+        raise UsageError(f"segctrl studio: --report-args {text!r}: {shown} is not an option of the Report button "
+                         "(it builds the page; see segctrl report --help for its options)")
+    try:
+        ns = build_parser().parse_args(["report", _REPORT_DESIGN, "--out", _REPORT_OUT,
+                                        *attach_negative_values(words)])
+    except UsageError as exc:
+        raise UsageError(f"segctrl studio: --report-args {text!r}: {exc}") from None
+    if ns.out != _REPORT_OUT:
+        raise UsageError(f"segctrl studio: --report-args {text!r}: --out {ns.out!r}: the Report button writes its "
+                         "reports under reports/ in the folder the studio started in")
+    return words
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,8 +92,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("segctrl studio needs Bokeh: pip install 'segctrl[studio]'") from None
     from segctrl.studio.app import studio_app
     from segctrl.studio.model import DEFAULT_DESIGN, StudioSession
-    from segctrl.studio.server import LOOPBACK, is_loopback, serve
+    from segctrl.studio.server import LOOPBACK, check_address, is_loopback, serve
 
+    report_args = report_arguments(args.report_args)  # options checked before any work
+    host = LOOPBACK if args.host is None else args.host
+    check_address(host, args.port)  # resolves, is this machine's, the port is free: else one line
     start = Path.cwd()
     session = StudioSession(args.design if args.design is not None else DEFAULT_DESIGN, start_dir=start)
     try:
@@ -63,10 +107,8 @@ def run(args: argparse.Namespace) -> int:
         error = session.set_many({f"transporter.{k}": repr(float(v)) for k, v in changes.items()})
         if error is not None:
             raise ParameterError(f"--set: {error}")
-    host = args.host or LOOPBACK
     if not is_loopback(host):
         print(f"segctrl studio: warning: listening on {host}, not only this machine: anyone who reaches port "
               f"{args.port} can change designs and write design files and reports in {start}", file=sys.stderr)
-    app = studio_app(session.design, start_dir=start, baseline=args.baseline,
-                     report_args=shlex.split(args.report_args))
+    app = studio_app(session.design, start_dir=start, baseline=args.baseline, report_args=report_args)
     return serve(app, port=args.port, host=host, open_browser=not args.no_browser, reports_dir=start / "reports")

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from segctrl.studio.app import studio_app
-from segctrl.studio.server import LOOPBACK
+from segctrl.studio.server import LOOPBACK, check_address
 
 __all__ = ["StudioNotebook", "notebook"]
 
@@ -85,12 +85,13 @@ def notebook(design: Any = None, *, notebook_url: str | Callable[[int | None], s
     Raises
     ------
     SegctrlError
-        A design that does not load (before anything is shown).
+        A design that does not load, or a port in use (before anything is shown).
     """
     from bokeh.io import output_notebook, show
     from bokeh.io.state import curstate
     from bokeh.resources import INLINE
 
+    check_address(LOOPBACK, port, host_option="address", port_option="port")  # a port in use: one line
     app = studio_app(design, start_dir=start_dir, baseline=baseline, report_args=report_args)
     output_notebook(resources=INLINE, hide_banner=True)   # BokehJS into the notebook itself, not from a CDN
     servers = curstate().uuid_to_server

@@ -8,6 +8,7 @@ cancelled, and :func:`serve` returns.
 
 from __future__ import annotations
 
+import errno
 import ipaddress
 import os
 import signal
@@ -16,7 +17,9 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any, TextIO
 
-__all__ = ["LOOPBACK", "StudioServer", "free_port", "is_loopback", "serve"]
+from segctrl.errors import ParameterError
+
+__all__ = ["LOOPBACK", "StudioServer", "address_error", "check_address", "free_port", "is_loopback", "serve"]
 
 LOOPBACK = "127.0.0.1"
 
@@ -29,6 +32,66 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def address_error(exc: OSError, host: str, port: int, *, host_option: str = "--host",
+                  port_option: str = "--port") -> ParameterError:
+    """The user's error in one line for a server that cannot listen on ``host``:``port``.
+
+    Parameters
+    ----------
+    exc : OSError
+        What resolving the host or binding the port raised (``socket.gaierror`` included).
+    host, port :
+        The interface and TCP port asked for.
+    host_option, port_option : str
+        How the caller names them (the command's options, or a function's parameters).
+    """
+    code = exc.errno
+    why = exc.strerror or str(exc)
+    if isinstance(exc, socket.gaierror):
+        return ParameterError(f"{host_option} {host!r}: the host name does not resolve ({why}): give an address or "
+                              f"name of this machine, e.g. {LOOPBACK} (the default, this machine only) or 0.0.0.0 "
+                              "(every interface)")
+    if code == errno.EADDRINUSE:
+        return ParameterError(f"{port_option} {port}: port {port} on {host} is already in use (another studio or "
+                              f"server listens there): choose another with {port_option} N, or {port_option} 0 "
+                              "for a free one")
+    if code == errno.EADDRNOTAVAIL:
+        return ParameterError(f"{host_option} {host!r}: not an address of this machine ({why}): give one of its "
+                              f"interfaces, e.g. {LOOPBACK} (the default, this machine only) or 0.0.0.0 "
+                              "(every interface)")
+    if code in (errno.EACCES, errno.EPERM):
+        return ParameterError(f"{port_option} {port}: no permission to listen on port {port} ({why}; ports below "
+                              f"1024 need privileges): choose a port from 1024 to 65535, or {port_option} 0 for a "
+                              "free one")
+    return ParameterError(f"{host_option} {host!r} {port_option} {port}: cannot listen there: {why}")
+
+
+def check_address(host: str, port: int, *, host_option: str = "--host", port_option: str = "--port") -> None:
+    """Refuse, before any work, an interface and port the server could not listen on.
+
+    The host must resolve and be this machine's, and the port must be free there: the check binds
+    the sockets the server would (:func:`tornado.netutil.bind_sockets`, as Bokeh's server does)
+    and closes them at once. Port 0 (a free one) only checks the host.
+
+    Raises
+    ------
+    ParameterError
+        An empty host, a host that does not resolve or is not this machine's, a port in use or
+        not allowed (:func:`address_error`), naming the option and the value.
+    """
+    if not host.strip():
+        raise ParameterError(f"{host_option} {host!r}: empty: give an address or name of this machine, e.g. "
+                             f"{LOOPBACK} (the default, this machine only) or 0.0.0.0 (every interface)")
+    from tornado.netutil import bind_sockets
+
+    try:
+        sockets = bind_sockets(port, host)
+    except OSError as exc:  # socket.gaierror included
+        raise address_error(exc, host, port, host_option=host_option, port_option=port_option) from None
+    for s in sockets:
+        s.close()
 
 
 def free_port(host: str = LOOPBACK) -> int:
@@ -113,9 +176,18 @@ def serve(app: Callable[[Any], None], *, port: int = 0, host: str = LOOPBACK, op
         Called with the server once it listens.
     handle_signals : sequence of int, optional
         Signals that stop the server (default SIGINT and SIGTERM; only in the main thread).
+
+    Raises
+    ------
+    ParameterError
+        The server cannot listen on ``host``:``port`` (:func:`address_error`: a port in use, a host
+        that is not this machine's or does not resolve).
     """
     out = stream if stream is not None else sys.stderr
-    srv = StudioServer(app, port=port, host=host, reports_dir=reports_dir)
+    try:
+        srv = StudioServer(app, port=port, host=host, reports_dir=reports_dir)
+    except OSError as exc:  # taken since the check (check_address), or the host stopped resolving
+        raise address_error(exc, host, port) from None
     srv.start()
     sigs = list(handle_signals) if handle_signals is not None else [signal.SIGINT, signal.SIGTERM]
     previous = {}
