@@ -55,6 +55,16 @@ def design_report(design: Any, delay: float | None = None, controller: Any = Non
     return analyze_design(design, delay, controller=controller, estimator=estimator).to_json()
 
 
+def _ignored_delay(rep: dict[str, Any], delay: float | None) -> str | None:
+    """Why ``--delay`` has no effect on this design's analysis (no loop analysed with it), or None."""
+    if delay is None or rep.get("margins") is not None or rep.get("output_feedback") is not None:
+        return None
+    why = ("it solves an optimization problem at every sample: there is no linear loop to analyse"
+           if not rep.get("linear") else "it feeds nothing back: there is no loop to analyse")
+    return (f"--delay {delay:g} s: controller {rep['controller']!r} is not analysed with a delay ({why}); the "
+            "delay is ignored (simulations take [scenario] delay_steps)")
+
+
 def _fmt(v: Any, unit: str = "", spec: str = ".4g") -> str:
     if v is None:
         return "-"
@@ -68,6 +78,9 @@ def run(args: argparse.Namespace) -> int:
 
     design = design_from_args(args)
     rep = design_report(design, getattr(args, "delay", None), estimator=args.estimator)
+    ignored = _ignored_delay(rep, args.delay)
+    if ignored is not None:
+        rep["warnings"].insert(0, ignored)
     for line in rep["warnings"]:  # below the design's margin floor (segctrl.analysis.floor)
         print(f"warning: {line}", file=sys.stderr)
     if args.json:
