@@ -22,26 +22,42 @@ def register(sub: Any) -> None:
                     "--target matlab: NAME.mat (plant, controller Ac, Bc, Cc, Dc, dt, gains, limits, "
                     "parameters) and NAME_closed_loop.m rebuilding them as ss objects.")
     p.add_argument("--target", choices=("c", "matlab"), required=True, help="what to write")
-    p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if missing)")
-    p.add_argument("--precision", choices=("double", "single"), default="double",
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if missing; not empty)")
+    p.add_argument("--precision", choices=("double", "single"), default=None,
                    help="C arithmetic and I/O type (--target c; default double)")
-    p.add_argument("--name", metavar="NAME", help="file and symbol prefix (default: the design's name)")
+    p.add_argument("--name", metavar="NAME", help="file and symbol prefix (default: the design's name; a name that "
+                   "is not a C identifier is renamed to one, with a warning)")
+    p.add_argument("--force", action="store_true",
+                   help="replace files in the output folder that differ from the export's (without it such a "
+                        "file -- your own, or an earlier export of other settings -- is refused and nothing is "
+                        "written; files equal to the export's are left as they are)")
     add_json_arg(p, run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from segctrl.io import check_writable
+    import sys
 
-    check_writable(args.out, "--out", folder=True)  # before the design is even loaded
+    from segctrl.export.common import check_out_dir
+
+    check_out_dir(args.out, "--out")  # before the design is even loaded
+    warnings = []
+    if args.target != "c" and args.precision is not None:
+        warnings.append(f"warning: --precision {args.precision} applies to --target c only; ignored for "
+                        f"--target {args.target}")
+    for w in warnings:  # known before any work
+        print(w, file=sys.stderr)
     design = design_from_args(args)
     if args.target == "c":
         from segctrl.export.c_export import export_c
 
-        info = export_c(design, args.out, precision=args.precision, name=args.name)
+        info = export_c(design, args.out, precision=args.precision or "double", name=args.name, force=args.force)
     else:
         from segctrl.export.matlab import export_matlab
 
-        info = export_matlab(design, args.out, name=args.name)
+        info = export_matlab(design, args.out, name=args.name, force=args.force)
+    for w in info["warnings"]:
+        print(w, file=sys.stderr)
+    info["warnings"] = warnings + info["warnings"]
     if args.json:
         emit_json(info)
         return 0

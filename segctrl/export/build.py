@@ -1,6 +1,7 @@
 """Compile generated C with the system C compiler and load it with ctypes.
 
-The compiler is ``$CC`` if set, else the first of ``cc``, ``gcc``, ``clang`` on the PATH.
+The compiler is ``$CC`` if set (a CC that names no program is refused, never replaced), else
+the first of ``cc``, ``gcc``, ``clang`` on the PATH.
 Every build goes to its own new folder, so a second build in the same process loads a new
 library (the dynamic loader caches by path).
 """
@@ -35,11 +36,25 @@ class CompilerError(ExportError):
 
 
 def find_compiler() -> str:
-    """Path of the C compiler ($CC, cc, gcc, clang); CompilerError naming what was tried when there is none."""
-    tried = []
-    env = os.environ.get("CC")
-    for cand in ([env] if env else []) + ["cc", "gcc", "clang"]:
-        tried.append(cand)
+    """Path of the C compiler: ``$CC`` if set (not empty), else the first of cc, gcc, clang on the PATH.
+
+    Raises
+    ------
+    CompilerError
+        ``$CC`` names no program (it is never replaced by the system's compiler: one line naming CC
+        and its value), or there is no compiler (naming what was tried).
+    """
+    env = os.environ.get("CC", "")
+    if env.strip():
+        path = shutil.which(env)
+        if path:
+            return path
+        spaced = " (CC names one program here, without options)" if len(env.split()) > 1 else ""
+        raise CompilerError(f"CC = {env!r}: no such C compiler (not an executable file, nor a program on the "
+                            f"PATH){spaced}: set CC to an installed compiler, or unset it to use the system's "
+                            "(cc, gcc or clang)")
+    tried = ["cc", "gcc", "clang"]
+    for cand in tried:
         path = shutil.which(cand)
         if path:
             return path

@@ -9,14 +9,15 @@ with IPOPT).
 
 from __future__ import annotations
 
-from pathlib import Path
+import os
+from pathlib import PurePosixPath
 from typing import Any
 
 from segctrl.export import c_linear
 from segctrl.export.c_mpc import MPC_W_FIELDS, generate_mpc_c
 from segctrl.export.c_nmpc import generate_nmpc_c
-from segctrl.export.common import ExportError, c_identifier, encoder_step, exportable_controller, is_sensor_loop
-from segctrl.io import atomic_write_text, check_writable
+from segctrl.export.common import (ExportError, check_out_dir, encoder_step, export_name, exportable_controller,
+                                   is_sensor_loop, write_export)
 
 __all__ = ["NOT_EXPORTABLE", "c_files", "export_c"]
 
@@ -26,7 +27,24 @@ NOT_EXPORTABLE: dict[str, str] = {}
 
 
 def c_files(controller: Any, name: str, precision: str = "double", description: str = "") -> dict[str, str]:
-    """The generated files of a controller, or an ExportError saying which controller and why not."""
+    """The generated files of a controller, or an ExportError saying which controller and why not.
+
+    A name whose files would be the export's other files (``example_main``: the example's
+    ``example_main.c``) or share their names (``osqp``: OSQP's ``osqp.h``) is refused.
+    """
+    if f"{name}.c" == "example_main.c":
+        raise ExportError(f"the name {name!r}: the library would be {name}.c, the name of the example main loop the "
+                          "export writes beside it: choose another name")
+    files = _generated(controller, name, precision, description)
+    own = {f"{name}.c", f"{name}.h"}
+    clash = sorted(f for f in files if f not in own and PurePosixPath(f).name in own)
+    if clash:
+        raise ExportError(f"the name {name!r}: the library's {name}.h and {name}.c would share the names of the "
+                          f"generated {clash[0]} (included by file name): choose another name")
+    return files
+
+
+def _generated(controller: Any, name: str, precision: str, description: str) -> dict[str, str]:
     form = controller.linear_form()
     if form is None and controller.name == "mpc_linear":
         return generate_mpc_c(controller, name, precision=precision)
@@ -40,30 +58,46 @@ def c_files(controller: Any, name: str, precision: str = "double", description: 
                                encoder_step=encoder_step(controller))
 
 
-def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", name: str | None = None) -> dict[str, Any]:
+def export_c(design: Any, out_dir: str | os.PathLike[str], *, precision: str = "double", name: str | None = None,
+             force: bool = False) -> dict[str, Any]:
     """Write the C library of a design's controller into ``out_dir`` (files written atomically).
+
+    Parameters
+    ----------
+    design : Design
+        A parsed design.
+    out_dir : str or Path
+        Folder (created if missing; not empty).
+    precision : {"double", "single"}
+        C arithmetic and I/O type.
+    name : str, optional
+        File and symbol prefix (default: the design's name), as a C identifier: a name that is not
+        one is renamed with a ``warning:`` line in ``warnings``.
+    force : bool
+        Replace files in ``out_dir`` that differ from the export's (:func:`write_export`; without
+        it such a file is refused and nothing is written).
 
     Returns
     -------
     dict
-        ``target``, ``name``, ``controller``, ``precision``, ``dt`` (s), ``n_states``, ``files``.
+        ``target``, ``name``, ``controller``, ``precision``, ``dt`` (s), ``n_states``, ``files``,
+        ``warnings``.
 
     Raises
     ------
+    ParameterError
+        An empty ``out_dir`` or ``name``: before any work.
     FileAccessError
-        ``out_dir`` cannot be written (a file, a file on its way, no permission): before any work.
+        ``out_dir`` cannot be written (a file, a file on its way, no permission): before any work;
+        a file there that differs from the export's, without ``force`` (nothing written).
     ExportError
         The controller cannot be exported (which and why).
     """
-    check_writable(out_dir, "out_dir", folder=True)  # before any work
+    check_out_dir(out_dir)  # before any work
+    stem, warnings = export_name(name, design.name)
     ctrl = exportable_controller(design, "c")
-    stem = c_identifier(name or design.name)
     files = c_files(ctrl, stem, precision, description=f"design '{design.name}', controller {ctrl.name}")
-    out = Path(out_dir)
-    written = []
-    for fname, text in files.items():
-        atomic_write_text(out / fname, text)
-        written.append(str(out / fname))
+    written = write_export(out_dir, files, force=force)
     form = ctrl.linear_form()
     if form is not None:
         fields = list(c_linear.input_fields(form)[0])
@@ -72,4 +106,4 @@ def export_c(design: Any, out_dir: str | Path, *, precision: str = "double", nam
     return {"target": "c", "name": stem, "controller": ctrl.name, "precision": precision, "dt": float(ctrl.dt),
             "n_states": form.n_states if form is not None else None,
             "measurement": "sensors" if is_sensor_loop(ctrl) else "states", "input_fields": fields,
-            "files": written}
+            "files": written, "warnings": warnings}

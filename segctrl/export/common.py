@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import os
 import re
+from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
-from segctrl.errors import SegctrlError
+from segctrl.errors import FileAccessError, ParameterError, SegctrlError
 from segctrl.estimation.settings import loop_from_design
+from segctrl.io import atomic_write_bytes, check_writable
 
-__all__ = ["NONLINEAR_ESTIMATORS", "ExportError", "c_identifier", "encoder_step", "exportable_controller",
-           "is_sensor_loop", "linear_form_for_export"]
+__all__ = ["NONLINEAR_ESTIMATORS", "ExportError", "c_identifier", "check_out_dir", "encoder_step", "export_name",
+           "exportable_controller", "is_sensor_loop", "linear_form_for_export", "write_export"]
 
 
 class ExportError(SegctrlError, ValueError):
@@ -20,6 +24,115 @@ def c_identifier(name: str) -> str:
     """``name`` as a C (and MATLAB) identifier: lower case, ``[a-z0-9_]``, not starting with a digit."""
     ident = re.sub(r"[^0-9a-zA-Z_]", "_", str(name)).lower().strip("_") or "controller"
     return ident if not ident[0].isdigit() else f"c_{ident}"
+
+
+def export_name(name: str | None, design_name: str) -> tuple[str, list[str]]:
+    """The exported files' and symbols' prefix, and a ``warning:`` line when it is not the name given.
+
+    Parameters
+    ----------
+    name : str or None
+        The name asked for (``--name``); None: the design's name.
+    design_name : str
+        The design's name.
+
+    Returns
+    -------
+    stem : str
+        :func:`c_identifier` of the name.
+    warnings : list of str
+        One ``"warning: ..."`` line when the stem differs from the name (renamed to a C identifier).
+
+    Raises
+    ------
+    ParameterError
+        An empty ``name``.
+    """
+    if name is not None and not name.strip():
+        raise ParameterError(f"--name {name!r}: empty: give the files' and symbols' prefix (a C identifier: "
+                             "lower case letters, digits and _, not starting with a digit), or leave --name out "
+                             "for the design's name")
+    given = design_name if name is None else name
+    stem = c_identifier(given)
+    if stem == given:
+        return stem, []
+    what = "--name" if name is not None else "the design's name"
+    return stem, [f"warning: {what} {given!r} is not a C identifier (lower case letters, digits and _, not "
+                  f"starting with a digit): the files and symbols are named {stem!r}"]
+
+
+def check_out_dir(out_dir: str | os.PathLike[str], what: str = "out_dir") -> None:
+    """Refuse, before any work, an export folder that is empty or cannot be written.
+
+    Raises
+    ------
+    ParameterError
+        An empty path (it is not taken for the current folder: give '.' for that).
+    FileAccessError
+        A path that cannot be written (:func:`segctrl.io.check_writable`).
+    """
+    if not os.fspath(out_dir).strip():
+        raise ParameterError(f"{what} {os.fspath(out_dir)!r}: empty: give the folder to write into (created if "
+                             "missing; '.' for the current folder)")
+    check_writable(out_dir, what, folder=True)
+
+
+def write_export(out_dir: str | os.PathLike[str], files: Mapping[str, str | bytes], *,
+                 force: bool = False) -> list[str]:
+    """Write an export's files into ``out_dir`` (each atomically), never over a file it did not write.
+
+    A file already there with the same content is left as it is; one with other content (the
+    user's own file, or an earlier export of other settings) is not overwritten unless ``force``:
+    every file is checked before the first is written, so a refused export writes nothing.
+
+    Parameters
+    ----------
+    out_dir : path
+        The folder (created if missing).
+    files : mapping
+        ``{relative path: text or bytes}``.
+    force : bool
+        Replace files that differ (``--force``).
+
+    Returns
+    -------
+    list of str
+        The paths of the export's files (written, or already there as they are).
+
+    Raises
+    ------
+    FileAccessError
+        A file that differs and no ``force`` (naming it and how many more), or a path that is a folder.
+    """
+    out = Path(out_dir)
+    data = {fname: text.encode("utf-8") if isinstance(text, str) else bytes(text) for fname, text in files.items()}
+    same: set[str] = set()
+    differ = []
+    for fname, content in data.items():
+        path = out / fname
+        if path.is_dir():
+            raise FileAccessError(f"file '{path}' cannot be written: it is a directory")
+        if not (path.exists() or path.is_symlink()):
+            continue
+        try:
+            unchanged = path.read_bytes() == content
+        except OSError:
+            unchanged = False
+        if unchanged:
+            same.add(fname)
+        else:
+            differ.append(path)
+    if differ and not force:
+        more = f" (and {len(differ) - 1} more of the export's files)" if len(differ) > 1 else ""
+        raise FileAccessError(f"file '{differ[0]}'{more} exists and is not what this export writes (a file it did "
+                              "not write, or an earlier export of other settings): not overwritten; use --force to "
+                              "replace it, or choose another --out")
+    written = []
+    for fname, content in data.items():
+        if fname not in same:
+            atomic_write_bytes(out / fname, content)
+        written.append(str(out / fname))
+    return written
 
 
 def linear_form_for_export(controller: Any, target: str) -> Any:

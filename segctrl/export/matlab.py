@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import io
 import math
-from pathlib import Path
+import os
 from typing import Any
 
 import numpy as np
@@ -37,12 +37,12 @@ import numpy as np
 from segctrl.controllers.base import CONTROLLER_INPUTS
 from segctrl.controllers.common import sampled_closed_loop_matrix
 from segctrl.estimation.analysis import output_feedback_matrix
-from segctrl.export.common import c_identifier, exportable_controller, is_sensor_loop, linear_form_for_export
-from segctrl.io import atomic_write_bytes, atomic_write_text, check_writable
+from segctrl.export.common import (c_identifier, check_out_dir, export_name, exportable_controller, is_sensor_loop,
+                                   linear_form_for_export, write_export)
 from segctrl.linearization import upright_closed_form
 from segctrl.sensors.model import SENSOR_CHANNELS
 
-__all__ = ["export_matlab", "matlab_data"]
+__all__ = ["MAT_HEADER", "export_matlab", "mat_bytes", "matlab_data"]
 
 
 def _matlab_value(value: Any) -> Any:
@@ -135,7 +135,23 @@ initial(CL, x0, 5); title('{name}: linear closed loop from theta = 0.1 rad (no l
 """
 
 
-def export_matlab(design: Any, out_dir: str | Path, *, name: str | None = None) -> dict[str, Any]:
+#: The .mat header's text (116 bytes): savemat's, without its time of creation, so that the same
+#: export writes the same bytes (and an export again over its own files is no change).
+MAT_HEADER = f"MATLAB 5.0 MAT-file Platform: {os.name}, Created by: segctrl export".encode("ascii").ljust(116, b" ")
+
+
+def mat_bytes(data: dict[str, Any]) -> bytes:
+    """``data`` as a MATLAB 5 .mat file (``scipy.io.savemat``), the header's text :data:`MAT_HEADER`."""
+    from scipy.io import savemat
+
+    buf = io.BytesIO()
+    savemat(buf, data, oned_as="column")
+    raw = buf.getvalue()
+    return MAT_HEADER + raw[len(MAT_HEADER):]
+
+
+def export_matlab(design: Any, out_dir: str | os.PathLike[str], *, name: str | None = None,
+                  force: bool = False) -> dict[str, Any]:
     """Write ``NAME.mat`` and ``NAME_closed_loop.m`` into ``out_dir`` (atomically).
 
     Parameters
@@ -143,34 +159,35 @@ def export_matlab(design: Any, out_dir: str | Path, *, name: str | None = None) 
     design : Design
         A parsed design with a linear controller.
     out_dir : str or Path
-        Folder (created if missing).
+        Folder (created if missing; not empty).
     name : str, optional
-        File stem; default the design's name as an identifier.
+        File stem; default the design's name as an identifier (a name that is not one is renamed
+        with a ``warning:`` line in ``warnings``).
+    force : bool
+        Replace files in ``out_dir`` that differ from the export's (without it such a file is
+        refused and nothing is written).
 
     Returns
     -------
     dict
-        ``files`` (paths written), ``name``, ``controller``, ``n_states``, ``dt``.
+        ``files`` (paths written), ``name``, ``controller``, ``n_states``, ``dt``, ``warnings``.
 
     Raises
     ------
+    ParameterError
+        An empty ``out_dir`` or ``name``: before any work.
     ExportError
         The controller has no discrete state-space (the MPCs).
     FileAccessError
-        The folder cannot be written.
+        The folder cannot be written; a file there that differs from the export's, without ``force``.
     """
-    from scipy.io import savemat
-
-    check_writable(out_dir, "out_dir", folder=True)  # before any work
-    stem = c_identifier(name or design.name)
+    check_out_dir(out_dir)  # before any work
+    stem, warnings = export_name(name, design.name)
     data = matlab_data(design)
-    buf = io.BytesIO()
-    savemat(buf, data, oned_as="column")
-    out = Path(out_dir)
-    mat, script = out / f"{stem}.mat", out / f"{stem}_closed_loop.m"
-    atomic_write_bytes(mat, buf.getvalue())
-    atomic_write_text(script, _script(stem, mat.name, data["measurement"] == "sensors"))
+    mat, script = f"{stem}.mat", f"{stem}_closed_loop.m"
+    files = write_export(out_dir, {mat: mat_bytes(data),
+                                   script: _script(stem, mat, data["measurement"] == "sensors")}, force=force)
     dt = float(data["dt"])
-    return {"target": "matlab", "name": stem, "controller": data["controller"], "files": [str(mat), str(script)],
+    return {"target": "matlab", "name": stem, "controller": data["controller"], "files": files,
             "n_states": int(data["Ac"].shape[0]), "dt": dt,
-            "sample_rate_hz": 1.0 / dt if math.isfinite(dt) and dt > 0 else None}
+            "sample_rate_hz": 1.0 / dt if math.isfinite(dt) and dt > 0 else None, "warnings": warnings}
