@@ -39,20 +39,20 @@ def _tree(root: Path) -> dict[str, bytes | None]:
 
 @pytest.fixture
 def no_serving(monkeypatch, tmp_path):
-    """The studio command with its server and its session replaced: anything that would serve, or build
-    the session before the options are checked, is recorded."""
+    """The studio command with its server and its app replaced: anything that would build the app
+    before the options are checked, or serve, is recorded."""
     pytest.importorskip("bokeh", reason="the studio extra is not installed")
-    import segctrl.studio.model as model
+    import segctrl.studio.app as app
     import segctrl.studio.server as server
 
     calls: dict[str, object] = {}
-    real_session = model.StudioSession
+    real_app = app.studio_app
 
-    def session(*args, **kw):
-        calls["session"] = True
-        return real_session(*args, **kw)
+    def studio_app(*args, **kw):
+        calls["app"] = kw
+        return real_app(*args, **kw)
 
-    monkeypatch.setattr(model, "StudioSession", session)
+    monkeypatch.setattr(app, "studio_app", studio_app)
     monkeypatch.setattr(server, "serve", lambda app, **kw: calls.update(serve=kw) or 0)
     monkeypatch.chdir(tmp_path)
     return calls
@@ -71,7 +71,7 @@ def busy_port():
 def test_studio_port_in_use_is_one_line_naming_the_port_and_what_to_do(no_serving, busy_port, capsys):
     rc = main(["studio", "lqr", "--no-browser", "--port", str(busy_port)])
     _one_error_line(capsys, rc, f"--port {busy_port}", "already in use", "--port 0")
-    assert not no_serving, "the server or the session was started before the port was checked"
+    assert not no_serving, "the app was built or served before the port was checked"
 
 
 @pytest.mark.parametrize("host,fragment", [
@@ -127,14 +127,10 @@ def test_studio_report_args_are_checked_when_it_starts(no_serving, report_args, 
     assert not no_serving
 
 
-def test_studio_good_report_args_reach_the_report_button(no_serving, monkeypatch):
-    import segctrl.studio.app as app
-
-    seen = {}
-    real = app.studio_app
-    monkeypatch.setattr(app, "studio_app", lambda *a, **kw: seen.update(kw) or real(*a, **kw))
+def test_studio_good_report_args_reach_the_report_button(no_serving):
     assert main(["studio", "--no-browser", "--port", "0", "--report-args", "--samples 20 --seed -3 --fast"]) == 0
-    assert seen["report_args"] == ["--samples", "20", "--seed", "-3", "--fast"]  # as the child process gets them
+    # as the child process gets them
+    assert no_serving["app"]["report_args"] == ["--samples", "20", "--seed", "-3", "--fast"]
 
 
 # ----------------------------------------------------------------------------- the export

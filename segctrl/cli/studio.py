@@ -96,7 +96,6 @@ def run(args: argparse.Namespace) -> int:
 
     report_args = report_arguments(args.report_args)  # options checked before any work
     host = LOOPBACK if args.host is None else args.host
-    check_address(host, args.port)  # resolves, is this machine's, the port is free: else one line
     start = Path.cwd()
     session = StudioSession(args.design if args.design is not None else DEFAULT_DESIGN, start_dir=start)
     try:
@@ -107,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         error = session.set_many({f"transporter.{k}": repr(float(v)) for k, v in changes.items()})
         if error is not None:
             raise ParameterError(f"--set: {error}")
+    check_address(host, args.port)  # resolves, is this machine's, the port is free: else one line, before the app
     if not is_loopback(host):
         print(f"segctrl studio: warning: listening on {host}, not only this machine: anyone who reaches port "
               f"{args.port} can change designs and write design files and reports in {start}", file=sys.stderr)
