@@ -148,15 +148,17 @@ def test_export_empty_out_is_an_error_and_the_current_folder_untouched(tmp_path,
     _one_error_line(capsys, rc, "--out")  # missing: argparse's "required"
 
 
-def test_export_library_refuses_an_empty_folder():
+def test_export_library_refuses_an_empty_folder(tmp_path, monkeypatch):
     from segctrl.design import load_design
     from segctrl.errors import ParameterError
     from segctrl.export.c_export import export_c
     from segctrl.export.matlab import export_matlab
 
+    monkeypatch.chdir(tmp_path)  # where an empty path would write
     for export in (export_c, export_matlab):
         with pytest.raises(ParameterError, match=r"out_dir '': empty"):
             export(load_design("lqr"), "")
+    assert not any(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize("target,existing", [("c", "README.md"), ("c", "lqr.c"), ("matlab", "lqr.mat")])

@@ -25,7 +25,8 @@ def register(sub: Any) -> None:
         sub, "sil", design="required",
         help="software in the loop: compile the generated C controller and compare it with Python",
         description="Generate the design's C controller (as segctrl export --target c), compile it with the "
-                    "system C compiler ($CC, refused if it names no program; else cc, gcc or clang) into a shared library, load it and run the "
+                    "system C compiler ($CC, refused if it names no program; else cc, gcc or clang) into a "
+                    "shared library, load it and run the "
                     "closed loop on the nonlinear plant with it in place of the Python controller, on the "
                     "report's tilt, push and ride scenarios; report the largest input and pitch differences "
                     "and both step costs. Targets: double precision <= 1e-9 rad and inputs <= 1e-9; "

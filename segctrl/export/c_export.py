@@ -16,8 +16,15 @@ from typing import Any
 from segctrl.export import c_linear
 from segctrl.export.c_mpc import MPC_W_FIELDS, generate_mpc_c
 from segctrl.export.c_nmpc import generate_nmpc_c
-from segctrl.export.common import (ExportError, check_out_dir, encoder_step, export_name, exportable_controller,
-                                   is_sensor_loop, write_export)
+from segctrl.export.common import (
+    ExportError,
+    check_out_dir,
+    encoder_step,
+    export_name,
+    exportable_controller,
+    is_sensor_loop,
+    write_export,
+)
 
 __all__ = ["NOT_EXPORTABLE", "c_files", "export_c"]
 

@@ -37,8 +37,15 @@ import numpy as np
 from segctrl.controllers.base import CONTROLLER_INPUTS
 from segctrl.controllers.common import sampled_closed_loop_matrix
 from segctrl.estimation.analysis import output_feedback_matrix
-from segctrl.export.common import (c_identifier, check_out_dir, export_name, exportable_controller, is_sensor_loop,
-                                   linear_form_for_export, write_export)
+from segctrl.export.common import (
+    c_identifier,
+    check_out_dir,
+    export_name,
+    exportable_controller,
+    is_sensor_loop,
+    linear_form_for_export,
+    write_export,
+)
 from segctrl.linearization import upright_closed_form
 from segctrl.sensors.model import SENSOR_CHANNELS
 
