@@ -108,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
             raise ParameterError(f"--set: {error}")
     check_address(host, args.port)  # resolves, is this machine's, the port is free: else one line, before the app
     if not is_loopback(host):
-        print(f"segctrl studio: warning: listening on {host}, not only this machine: anyone who reaches port "
-              f"{args.port} can change designs and write design files and reports in {start}", file=sys.stderr)
+        port = f"port {args.port}" if args.port else "its port"
+        print(f"segctrl studio: warning: listening on {host}, not only this machine: anyone who reaches {port} "
+              f"can change designs and write design files and reports in {start}", file=sys.stderr)
     app = studio_app(session.design, start_dir=start, baseline=args.baseline, report_args=report_args)
     return serve(app, port=args.port, host=host, open_browser=not args.no_browser, reports_dir=start / "reports")
