@@ -102,7 +102,8 @@ def write_export(out_dir: str | os.PathLike[str], files: Mapping[str, str | byte
     Raises
     ------
     FileAccessError
-        A file that differs and no ``force`` (naming it and how many more), or a path that is a folder.
+        A file that differs and no ``force`` (naming it and how many more), or a path that cannot be
+        written (a folder there, a file on its way).
     """
     out = Path(out_dir)
     data = {fname: text.encode("utf-8") if isinstance(text, str) else bytes(text) for fname, text in files.items()}
@@ -110,8 +111,7 @@ def write_export(out_dir: str | os.PathLike[str], files: Mapping[str, str | byte
     differ = []
     for fname, content in data.items():
         path = out / fname
-        if path.is_dir():
-            raise FileAccessError(f"file '{path}' cannot be written: it is a directory")
+        check_writable(path, "file")  # a folder there, a file on its way: before the first file is written
         if not (path.exists() or path.is_symlink()):
             continue
         try:
