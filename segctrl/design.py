@@ -307,11 +307,14 @@ def load_design(path: str | Path | None = None) -> Design:
     Raises
     ------
     DesignError
-        Neither a file nor a shipped design, an unreadable file, or any problem
+        An empty name, neither a file nor a shipped design, an unreadable file, or any problem
         :func:`parse_design` finds.
     """
     if path is None:
         return default_design()
+    if not str(path).strip():  # Path("") is the current folder: not taken for a design
+        raise DesignError(f"design {str(path)!r}: empty: give a design file or a shipped design's name "
+                          f"({', '.join(shipped_designs())})")
     p = Path(path)
     if not p.exists():
         shipped = _shipped_design(str(path))

@@ -297,3 +297,18 @@ def test_export_blocked_inside_the_folder_writes_nothing(tmp_path, capsys):
     rc = main(["export", "lqr", "--target", "c", "--out", str(out), "--force"])
     _one_error_line(capsys, rc, str(out / "lqr.c"), "it is a directory")
     assert _tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("argv", [["export", "", "--target", "c", "--out", "OUT"], ["sil", ""],
+                                  ["design", ""], ["studio", "--no-browser", "--port", "0", "--baseline="]])
+def test_an_empty_design_name_is_no_design(argv, tmp_path, monkeypatch, capsys):
+    """An empty DESIGN (or --baseline) is not the current folder ("design file '' is a directory" before)."""
+    if argv[0] == "studio":
+        pytest.importorskip("bokeh")
+        import segctrl.studio.server as server
+
+        monkeypatch.setattr(server, "serve", lambda app, **kw: pytest.fail("served"))
+    monkeypatch.chdir(tmp_path)
+    rc = main([str(tmp_path / "o") if a == "OUT" else a for a in argv])
+    _one_error_line(capsys, rc, "design '': empty", "shipped design")
+    assert not any(tmp_path.iterdir())
