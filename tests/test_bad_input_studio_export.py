@@ -312,3 +312,12 @@ def test_an_empty_design_name_is_no_design(argv, tmp_path, monkeypatch, capsys):
     rc = main([str(tmp_path / "o") if a == "OUT" else a for a in argv])
     _one_error_line(capsys, rc, "design '': empty", "shipped design")
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("port", [-1, 65536, 5006.5, True])
+def test_check_address_refuses_a_port_outside_the_range(port):
+    pytest.importorskip("bokeh")
+    from segctrl.studio.server import check_address
+
+    with pytest.raises(SegctrlError, match=r"^port .*: must be an integer in \[0, 65535\]"):
+        check_address("127.0.0.1", port, port_option="port")

@@ -78,12 +78,14 @@ def check_address(host: str, port: int, *, host_option: str = "--host", port_opt
     Raises
     ------
     ParameterError
-        An empty host, a host that does not resolve or is not this machine's, a port in use or
-        not allowed (:func:`address_error`), naming the option and the value.
+        An empty host, a host that does not resolve or is not this machine's, a port outside
+        [0, 65535], in use or not allowed (:func:`address_error`), naming the option and the value.
     """
     if not host.strip():
         raise ParameterError(f"{host_option} {host!r}: empty: give an address or name of this machine, e.g. "
                              f"{LOOPBACK} (the default, this machine only) or 0.0.0.0 (every interface)")
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise ParameterError(f"{port_option} {port!r}: must be an integer in [0, 65535] (0 picks a free one)")
     from tornado.netutil import bind_sockets
 
     try:
