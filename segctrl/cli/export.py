@@ -22,7 +22,8 @@ def register(sub: Any) -> None:
                     "--target matlab: NAME.mat (plant, controller Ac, Bc, Cc, Dc, dt, gains, limits, "
                     "parameters) and NAME_closed_loop.m rebuilding them as ss objects.")
     p.add_argument("--target", choices=("c", "matlab"), required=True, help="what to write")
-    p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if missing; not empty)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder (created if missing; '.' for the current one, an empty path is refused)")
     p.add_argument("--precision", choices=("double", "single"), default=None,
                    help="C arithmetic and I/O type (--target c; default double)")
     p.add_argument("--name", metavar="NAME", help="file and symbol prefix (default: the design's name; a name that "

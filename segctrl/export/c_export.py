@@ -74,7 +74,7 @@ def export_c(design: Any, out_dir: str | os.PathLike[str], *, precision: str = "
     design : Design
         A parsed design.
     out_dir : str or Path
-        Folder (created if missing; not empty).
+        Folder (created if missing; an empty path is refused).
     precision : {"double", "single"}
         C arithmetic and I/O type.
     name : str, optional

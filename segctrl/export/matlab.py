@@ -166,7 +166,7 @@ def export_matlab(design: Any, out_dir: str | os.PathLike[str], *, name: str | N
     design : Design
         A parsed design with a linear controller.
     out_dir : str or Path
-        Folder (created if missing; not empty).
+        Folder (created if missing; an empty path is refused).
     name : str, optional
         File stem; default the design's name as an identifier (a name that is not one is renamed
         with a ``warning:`` line in ``warnings``).
