@@ -127,10 +127,22 @@ def test_studio_report_args_are_checked_when_it_starts(no_serving, report_args, 
     assert not no_serving
 
 
-def test_studio_good_report_args_reach_the_report_button(no_serving):
-    assert main(["studio", "--no-browser", "--port", "0", "--report-args", "--samples 20 --seed -3 --fast"]) == 0
+def test_studio_good_report_args_reach_the_report_button(no_serving, capsys):
+    assert main(["studio", "--no-browser", "--port", "0", "--report-args", "--samples 20 --seed 3 --fast"]) == 0
     # as the child process gets them
-    assert no_serving["app"]["report_args"] == ["--samples", "20", "--seed", "-3", "--fast"]
+    assert no_serving["app"]["report_args"] == ["--samples", "20", "--seed", "3", "--fast"]
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_studio_report_args_the_report_would_warn_about_warn_when_it_starts(no_serving, capsys):
+    """The report's own combination checks, on the design the studio starts from."""
+    assert main(["studio", "lqr", "--no-browser", "--port", "0", "--report-args", "--nonlinear-samples 5"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("warning: --report-args: --nonlinear-samples 5 has no effect"), err
+    no_serving.clear()
+    rc = main(["studio", "lqr", "--no-browser", "--port", "0", "--report-args=--seed -3"])
+    _one_error_line(capsys, rc, "--report-args '--seed -3'", "seed = -3")
+    assert not no_serving
 
 
 # ----------------------------------------------------------------------------- the export

@@ -43,21 +43,38 @@ def register(sub: Any) -> None:
 _REPORT_DESIGN, _REPORT_OUT = "<the studio's design>", "<the studio's report folder>"
 
 
-def report_arguments(text: str) -> list[str]:
+def report_arguments(text: str, design: str) -> tuple[list[str], list[str]]:
     """The words of ``--report-args``, checked as ``segctrl report`` will check them, before any work.
 
-    They are parsed by the report command's own parser (after the design and the ``--out`` the
-    Report button passes), so a value the report would refuse (``--samples -5``) is refused when
-    the studio starts, not when the button is pressed.
+    They are checked by the report command's own checks (:func:`segctrl.cli.report.check_report_args`,
+    its parser included) on the design the studio starts from, so a value or a combination the
+    report would refuse (``--samples -5``) is refused when the studio starts, not when the Report
+    button is pressed.
+
+    Parameters
+    ----------
+    text : str
+        The option's value, quoted as in a shell.
+    design : str
+        The design file or shipped design's name the studio starts from.
+
+    Returns
+    -------
+    words : list of str
+        The options, as the Report button passes them.
+    warnings : list of str
+        The report's ``"warning: ..."`` lines for them.
 
     Raises
     ------
     UsageError
-        Unbalanced quotes, an option or value the report refuses (a design name among them: the
-        studio reports on the design being edited), ``--out`` (its reports go under ``reports/``),
-        ``--json`` or ``--help``.
+        Unbalanced quotes, an option, value or combination the report refuses (a design name among
+        them: the studio reports on the design being edited), ``--out`` (its reports go under
+        ``reports/``), ``--json`` or ``--help``.
     """
     from segctrl.cli import UsageError, attach_negative_values, build_parser
+    from segctrl.cli.report import check_report_args
+    from segctrl.errors import SegctrlError
 
     try:
         words = shlex.split(text)
@@ -69,14 +86,17 @@ def report_arguments(text: str) -> list[str]:
         raise UsageError(f"segctrl studio: --report-args {text!r}: {shown} is not an option of the Report button "
                          "(it builds the page; see segctrl report --help for its options)")
     try:
+        # as the Report button runs it: the design, its --out, then the options (a design name among them
+        # is an argument the parser does not take)
         ns = build_parser().parse_args(["report", _REPORT_DESIGN, "--out", _REPORT_OUT,
                                         *attach_negative_values(words)])
-    except UsageError as exc:
+        if ns.out != _REPORT_OUT:
+            raise UsageError(f"--out {ns.out!r}: the Report button writes its reports under reports/ in the "
+                             "folder the studio started in")
+        warnings = check_report_args(words, designs=[design])
+    except SegctrlError as exc:
         raise UsageError(f"segctrl studio: --report-args {text!r}: {exc}") from None
-    if ns.out != _REPORT_OUT:
-        raise UsageError(f"segctrl studio: --report-args {text!r}: --out {ns.out!r}: the Report button writes its "
-                         "reports under reports/ in the folder the studio started in")
-    return words
+    return words, [f"warning: --report-args: {w.removeprefix('warning: ')}" for w in warnings]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -94,10 +114,10 @@ def run(args: argparse.Namespace) -> int:
     from segctrl.studio.model import DEFAULT_DESIGN, StudioSession
     from segctrl.studio.server import LOOPBACK, check_address, is_loopback, serve
 
-    report_args = report_arguments(args.report_args)  # options checked before any work
     host = LOOPBACK if args.host is None else args.host
     start = Path.cwd()
-    session = StudioSession(args.design if args.design is not None else DEFAULT_DESIGN, start_dir=start)
+    design = args.design if args.design is not None else DEFAULT_DESIGN
+    session = StudioSession(design, start_dir=start)
     try:
         changes = parse_assignments(args.set_ or [])
     except ParameterError as exc:
@@ -106,10 +126,13 @@ def run(args: argparse.Namespace) -> int:
         error = session.set_many({f"transporter.{k}": repr(float(v)) for k, v in changes.items()})
         if error is not None:
             raise ParameterError(f"--set: {error}")
+    report_args, warnings = report_arguments(args.report_args, design)  # the report's own checks, before any work
     check_address(host, args.port)  # resolves, is this machine's, the port is free: else one line, before the app
     if not is_loopback(host):
         port = f"port {args.port}" if args.port else "its port"
         print(f"segctrl studio: warning: listening on {host}, not only this machine: anyone who reaches {port} "
               f"can change designs and write design files and reports in {start}", file=sys.stderr)
+    for line in warnings:
+        print(line, file=sys.stderr)
     app = studio_app(session.design, start_dir=start, baseline=args.baseline, report_args=report_args)
     return serve(app, port=args.port, host=host, open_browser=not args.no_browser, reports_dir=start / "reports")
