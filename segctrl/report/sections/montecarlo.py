@@ -57,6 +57,12 @@ BATCHED_SAMPLE_BUDGET = 1000
 #: the batched budget too. Kept as its own entry so that a slower controller of this kind can be
 #: given a smaller fixed count (a count, not a time limit: the results do not depend on the machine).
 SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": BATCHED_SAMPLE_BUDGET}
+#: Monte Carlo samples of a batched controller without a linear form on its sensors (the linear
+#: MPCs on the Kalman filter's estimate) when ``nonlinear_samples`` is not given: on the estimate
+#: the campaign's measurement delay makes them limit-cycle against their bounds, and the QP then
+#: iterates at every step (about 40 ms of CPU per 10-s sample against 2 on the true state). A fixed
+#: count, like :data:`STEPPED_SAMPLE_BUDGET`.
+SENSOR_BATCHED_SAMPLE_BUDGET = 200
 #: The estimator a state-feedback controller of the report also runs on in the Monte Carlo, on the
 #: campaign design's sensors (its ``[sensors]``; the default set without one: gyro with bias,
 #: accelerometer on the pitching body, 90-count encoders), unless the controller's design names
@@ -201,12 +207,13 @@ def _campaign_groups(ctx: ReportContext, *, sensors: bool = True) -> tuple[
            for name in SAMPLE_BUDGETS}
     taken = {id(e) for group in own.values() for e in group}
     nonlinear = [e for e in nonlinear if id(e) not in taken]
-    batched = [e for e in nonlinear if _batched(e.controller)]
+    batched = [e for e in nonlinear if _batched(e.controller) and e.controller.sensors() is None]
+    sensed = [e for e in nonlinear if _batched(e.controller) and e.controller.sensors() is not None]
     stepped = [e for e in nonlinear if not _batched(e.controller)]
     asked = ctx.options.nonlinear_samples
     n_b = min(n, BATCHED_SAMPLE_BUDGET if asked is None else asked)
     n_s = min(n, STEPPED_SAMPLE_BUDGET if asked is None else asked)
-    groups = [(linear, n), (batched, n_b)]
+    groups = [(linear, n), (batched, n_b), (sensed, min(n, SENSOR_BATCHED_SAMPLE_BUDGET if asked is None else asked))]
     groups += [(group, min(n, SAMPLE_BUDGETS[name] if asked is None else asked)) for name, group in own.items()]
     groups += [(stepped, n_s)]
     counts = {e.key: count for group, count in groups for e in group}
