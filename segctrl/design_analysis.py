@@ -32,6 +32,7 @@ from segctrl.controllers.registry import controller_from_design
 from segctrl.estimation.analysis import output_feedback
 from segctrl.estimation.settings import loop_from_design
 from segctrl.io import complex_list_json
+from segctrl.limits import check_delay
 from segctrl.linearization import design_linear_model
 from segctrl.recovery import closed_loop
 
@@ -224,8 +225,10 @@ def _delays(design: Any, delay: float | None, dt: float) -> DelayAnalysis:
     scenario = design.section("scenario")
     steps = int(getattr(scenario, "delay_steps", 0) or 0)
     analysed = float(delay) if delay is not None else analysis_settings(design).delay
+    source = "--delay" if delay is not None else "[analysis] delay"
+    check_delay(source if delay is not None else f"{design.source}: {source}", analysed, dt)  # before the loop is built: at most MAX_DELAY_STEPS samples
     return DelayAnalysis(analysis_delay_s=analysed, analysis_delay_samples=analysed / dt,
-                         source="--delay" if delay is not None else "[analysis] delay",
+                         source=source,
                          simulation_delay_steps=steps, simulation_delay_s=steps * dt)
 
 

@@ -23,6 +23,11 @@ The limits (also in the README, "Resource limits")
   (the campaign's summary reads every sample's parameters and metrics per controller).
 - :data:`MAX_COMPUTE_S` = 24 h of estimated compute, per worker process: a campaign that
   needs more is split by the user (``--resume`` extends a store), not started by a typo.
+- :data:`MAX_DELAY_STEPS` = 1000 samples of pure delay (:data:`segctrl.constants.MAX_DELAY_STEPS`),
+  for the simulations' measurement delay and the analysed delay (``--delay``, ``[analysis] delay``)
+  alike: the analysed loop holds two states per delayed sample (``4 + 2 q`` for q samples), and its
+  margins cost about the cube of that per frequency, so a delay of seconds at 100 Hz is hours of
+  analysis and gigabytes; a measurement that old cannot balance anything anyway.
 
 The estimates use conservative (fast-machine) rates, :data:`ENGINE_RATE` and
 :data:`STEPPED_RATE`, so that they only refuse what cannot be meant.
@@ -33,12 +38,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from segctrl.constants import MAX_T_END
+from segctrl.constants import MAX_DELAY_STEPS, MAX_T_END
 from segctrl.errors import ParameterError
 
 __all__ = [
     "ENGINE_RATE",
     "MAX_COMPUTE_S",
+    "MAX_DELAY_STEPS",
     "MAX_GRID_RUNS",
     "MAX_MEMORY_BYTES",
     "MAX_RUN_STEPS",
@@ -50,6 +56,7 @@ __all__ = [
     "check_batch",
     "check_campaign",
     "check_count",
+    "check_delay",
     "check_run",
     "fmt_bytes",
     "fmt_seconds",
@@ -162,6 +169,38 @@ def check_count(field: str, value: int, limit: int, what: str = "") -> int:
     if value > limit:
         raise _refuse(field, value, f"{value:,} {what}".rstrip() + " is too many", f"{limit:,} {what}".rstrip())
     return value
+
+
+def check_delay(field: str, value: object, dt: float) -> int:
+    """Refuse a pure delay longer than :data:`MAX_DELAY_STEPS` samples of ``dt``, before any loop is built.
+
+    The analysed loop (:func:`segctrl.analysis.loops.delayed_zoh`) stores one past input per
+    delayed sample: a delay of q samples adds ``q`` times the inputs to its states, and every
+    margin is evaluated on them (``--delay 1e6`` would ask for petabytes).
+
+    Parameters
+    ----------
+    field : str
+        The option or key named in the message (``--delay``, ``[analysis] delay``).
+    value : float
+        The delay (s), finite and >= 0.
+    dt : float
+        The controller's sample period (s).
+
+    Returns
+    -------
+    int
+        The delay in whole samples, rounded up (a fractional part is one more stored input).
+    """
+    tau = _number(field, value)
+    if tau < 0:
+        raise ParameterError(f"{field} = {value!r} s: must be >= 0 s")
+    step = _number("dt", dt)
+    samples = tau / step
+    if samples > MAX_DELAY_STEPS + 1e-9:
+        raise _refuse(field, value, f"{tau:g} s at dt = {step:g} s is {samples:,.4g} samples of delay",
+                      f"{MAX_DELAY_STEPS:,} samples ({MAX_DELAY_STEPS * step:g} s at this dt)")
+    return math.ceil(samples - 1e-9)
 
 
 def check_run(t_end: float, step: float, *, dt: float | None = None, field: str = "t_end") -> Estimate:

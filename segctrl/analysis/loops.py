@@ -44,6 +44,7 @@ from segctrl.analysis._common import as_model, continuous_equivalent, fmt_comple
 from segctrl.analysis.eigen import damping
 from segctrl.analysis.margins import check_delay
 from segctrl.errors import ParameterError
+from segctrl.limits import check_delay as check_delay_samples
 from segctrl.linearization import LinearModel
 
 __all__ = ["PolesResult", "channel_index", "closed_loop_poles", "delayed_zoh", "form_blocks", "input_loop",
@@ -130,6 +131,7 @@ def delayed_zoh(A: Any, B: Any, dt: float, delay: float) -> tuple[NDArray[np.flo
         E = expm(M)
         return E[:n, :n], E[:n, n:]
 
+    check_delay_samples("delay", delay, dt)  # a bounded number of stored inputs, before any allocation
     d = math.floor(delay / dt + 1e-9)
     frac = delay - d * dt
     if frac < 1e-9 * dt:

@@ -23,14 +23,22 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from segctrl.analysis.floor import MARGIN_FLOOR_SOURCE, MarginFloor
+from segctrl.constants import MAX_DELAY_STEPS
 from segctrl.design import check_keys, check_value
 from segctrl.validation import Interval
 
-__all__ = ["ANALYSIS_KEYS", "DELAY_RANGE", "FLOOR_CONSTRAINTS", "AnalysisSettings", "analysis_settings",
+__all__ = ["ANALYSIS_KEYS", "DELAY_RANGE", "FLOOR_CONSTRAINTS", "MAX_ANALYSIS_DELAY", "AnalysisSettings", "analysis_settings",
            "parse_analysis_table"]
 
-#: A pure delay (s): finite and >= 0.
-DELAY_RANGE = Interval(0.0, math.inf, unit="s")
+#: Longest analysed pure delay (s): 10 s, the measurement delay's bound of
+#: :data:`segctrl.constants.MAX_DELAY_STEPS` (1000 samples) at the default 100 Hz. The upright's
+#: unstable pole (+3.5 rad/s for the report's transporter) doubles an error every 0.2 s, so no
+#: loop balances with a delay of seconds; beyond, only the analysed loop's size grows (two
+#: states per delayed sample). In samples of the controller's dt the same 1000-sample bound
+#: holds (:func:`segctrl.limits.check_delay`, checked before the loop is built).
+MAX_ANALYSIS_DELAY: float = MAX_DELAY_STEPS * 0.01
+#: A pure delay (s): finite, in [0, MAX_ANALYSIS_DELAY].
+DELAY_RANGE = Interval(0.0, MAX_ANALYSIS_DELAY, unit="s")
 
 #: The margin floor's keys and their ranges (the defaults: :class:`~segctrl.analysis.floor.MarginFloor`).
 FLOOR_CONSTRAINTS: dict[str, Interval] = {
