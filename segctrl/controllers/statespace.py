@@ -53,11 +53,23 @@ from segctrl.controllers.common import (
 )
 from segctrl.controllers.settings import ControllerSettingsError
 from segctrl.errors import ControllerError
-from segctrl.validation import Choice, Flag
+from segctrl.validation import Choice, Flag, SettingError
 
 __all__ = ["StateSpaceController", "SystemMatrices", "load_matrices"]
 
 MATRIX_KEYS = ("Ac", "Bc", "Cc", "Dc")
+#: Largest magnitude of an entry of Ac, Bc, Cc, Dc, u0 or Aw. Dc maps [m, m/s, rad, rad/s] to N
+#: and rad: 1e8 N/rad would command 10 kN (:data:`segctrl.constants.MAX_PUSH_FORCE`, beyond any
+#: hub motor's thrust) from a 1e-4 rad tilt, below the sensors' noise, so a larger gain only
+#: saturates the input on noise (the shipped LQR's largest gain is 3.2e3 N/rad). A realization
+#: whose entries reach 1e8 is unbalanced beyond what double precision analyses (balance it:
+#: scipy.linalg.matrix_balance, MATLAB's balreal); the bound also keeps the closed loop's matrices
+#: (products with the plant's) far from overflow.
+MATRIX_BOUND: float = 1e8
+#: Most controller states (rows of Ac): a controller of this four-state plant has tens (an
+#: H-infinity design has the plant's order plus its weights'); the loop analysis costs the cube
+#: of the loop's states per frequency.
+MAX_CONTROLLER_STATES: int = 1000
 INPUT_NAMES = ("F_T", "beta")
 
 
@@ -105,8 +117,17 @@ def _shaped(field: str, value: Any, shape: tuple[int, int], alt: tuple[int, int]
     if M.shape != shape and (alt is None or M.shape != alt):
         want = f"{shape}" + ("" if alt is None else f" or {alt}")
         raise ControllerError(f"{field} has shape {M.shape}: expected {want}")
-    if not np.all(np.isfinite(M)):
-        raise ControllerError(f"{field} has non-finite entries")
+    bad = np.argwhere(~np.isfinite(M))
+    if bad.size:
+        i = tuple(int(k) for k in bad[0])
+        raise SettingError(f"{field}[{', '.join(map(str, i))}] = {float(M[i])!r}: must be finite ({len(bad)} non-finite "
+                           f"entries; every entry in [-{MATRIX_BOUND:g}, {MATRIX_BOUND:g}])")
+    big = np.argwhere(np.abs(M) > MATRIX_BOUND)
+    if big.size:
+        i = tuple(int(k) for k in big[0])
+        raise SettingError(f"{field}[{', '.join(map(str, i))}] = {float(M[i])!r}: must be in [-{MATRIX_BOUND:g}, "
+                           f"{MATRIX_BOUND:g}] (segctrl.controllers.statespace.MATRIX_BOUND: a larger gain only "
+                           "saturates the input on sensor noise; balance the realization)")
     return M
 
 
@@ -202,7 +223,16 @@ class StateSpaceController(LinearController):
         self.dt = check_dt(given_dt if given_dt is not None else 0.01)  # stored resolved: get_params gives it
         self.form_ = self._form(mats)
         model, _ = plant_model(plant)
-        self.poles_, self.regulated_poles_, self.unregulated_ = loop_poles(model.discretize(self.dt), self.form_)
+        try:  # every entry is bounded, but their products with the plant's may still not be
+            with np.errstate(over="raise", invalid="raise"):
+                self.poles_, self.regulated_poles_, self.unregulated_ = loop_poles(model.discretize(self.dt),
+                                                                                    self.form_)
+        except (FloatingPointError, np.linalg.LinAlgError) as exc:
+            raise SettingError(f"the realization (Ac, Bc, Cc, Dc) overflows in the closed loop ({exc}): scale or "
+                               "balance it") from None
+        if not np.all(np.isfinite(self.poles_)):
+            raise SettingError("the realization (Ac, Bc, Cc, Dc) gives non-finite closed-loop poles: scale or "
+                               "balance it")
         self.reset()
 
     def _source(self) -> tuple[dict[str, Any], float | None]:
@@ -250,6 +280,9 @@ class StateSpaceController(LinearController):
             nz = int(np.atleast_2d(np.asarray(Ac, dtype=float)).shape[0]) if np.size(Ac) else 0
         except (TypeError, ValueError):
             raise ControllerError(f"Ac: expected a numeric square matrix, got {Ac!r}") from None
+        if nz > MAX_CONTROLLER_STATES:
+            raise SettingError(f"Ac has {nz} states: at most {MAX_CONTROLLER_STATES} "
+                               "(segctrl.controllers.statespace.MAX_CONTROLLER_STATES)")
         Acm = _shaped("Ac", Ac, (nz, nz))
         Bc = _shaped("Bc", np.zeros((nz, 5)) if mats.get("Bc") is None else mats["Bc"], (nz, 5), (nz, 4))
         Cc = _shaped("Cc", np.zeros((m, nz)) if mats.get("Cc") is None else mats["Cc"], (m, nz))
