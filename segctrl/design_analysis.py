@@ -226,7 +226,8 @@ def _delays(design: Any, delay: float | None, dt: float) -> DelayAnalysis:
     steps = int(getattr(scenario, "delay_steps", 0) or 0)
     analysed = float(delay) if delay is not None else analysis_settings(design).delay
     source = "--delay" if delay is not None else "[analysis] delay"
-    check_delay(source if delay is not None else f"{design.source}: {source}", analysed, dt)  # before the loop is built: at most MAX_DELAY_STEPS samples
+    # before the loop is built: at most MAX_DELAY_STEPS samples of dt
+    check_delay(source if delay is not None else f"{design.source}: {source}", analysed, dt)
     return DelayAnalysis(analysis_delay_s=analysed, analysis_delay_samples=analysed / dt,
                          source=source,
                          simulation_delay_steps=steps, simulation_delay_s=steps * dt)

@@ -17,7 +17,6 @@ part, :func:`segctrl.analysis.loops.delayed_zoh`). Simulations do not see it: th
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -27,8 +26,8 @@ from segctrl.constants import MAX_DELAY_STEPS
 from segctrl.design import check_keys, check_value
 from segctrl.validation import Interval
 
-__all__ = ["ANALYSIS_KEYS", "DELAY_RANGE", "FLOOR_CONSTRAINTS", "MAX_ANALYSIS_DELAY", "AnalysisSettings", "analysis_settings",
-           "parse_analysis_table"]
+__all__ = ["ANALYSIS_KEYS", "DELAY_RANGE", "FLOOR_CONSTRAINTS", "MAX_ANALYSIS_DELAY", "AnalysisSettings",
+           "analysis_settings", "parse_analysis_table"]
 
 #: Longest analysed pure delay (s): 10 s, the measurement delay's bound of
 #: :data:`segctrl.constants.MAX_DELAY_STEPS` (1000 samples) at the default 100 Hz. The upright's

@@ -120,8 +120,8 @@ def _shaped(field: str, value: Any, shape: tuple[int, int], alt: tuple[int, int]
     bad = np.argwhere(~np.isfinite(M))
     if bad.size:
         i = tuple(int(k) for k in bad[0])
-        raise SettingError(f"{field}[{', '.join(map(str, i))}] = {float(M[i])!r}: must be finite ({len(bad)} non-finite "
-                           f"entries; every entry in [-{MATRIX_BOUND:g}, {MATRIX_BOUND:g}])")
+        raise SettingError(f"{field}[{', '.join(map(str, i))}] = {float(M[i])!r}: must be finite ({len(bad)} "
+                           f"non-finite entries; every entry in [-{MATRIX_BOUND:g}, {MATRIX_BOUND:g}])")
     big = np.argwhere(np.abs(M) > MATRIX_BOUND)
     if big.size:
         i = tuple(int(k) for k in big[0])

@@ -5,12 +5,34 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from segctrl.constants import MAX_LEAN
 from segctrl.controllers.common import check_choice, check_dt, check_number, plant_model
 from segctrl.errors import ControllerError
 from segctrl.params import TransporterParams
 from segctrl.sensors.model import CHANNEL_SENSOR, SensorSet
+from segctrl.validation import Interval
 
-__all__ = ["SENSOR_NEEDS", "check_fitted", "design_inputs", "fitted_channels"]
+__all__ = ["BANDWIDTH_RANGE", "BIAS_WALK_RANGE", "FORCE_NOISE_RANGE", "LEAN_NOISE_RANGE", "SENSOR_NEEDS",
+           "check_fitted", "design_inputs", "fitted_channels"]
+
+#: Physical bounds of the estimators' settings (their CONSTRAINTS), with their reasons:
+#:
+#: - a process-noise force (``force_noise``, the loop-transfer recovery's ``recovery``) of at most
+#:   1e6 N, a hundred times the largest push (:data:`segctrl.constants.MAX_PUSH_FORCE`, 10 kN):
+#:   the filter weighs it against the sensors' noise, and beyond that it trusts the sensors alone
+#:   (its gain no longer changes); its square (1e12 N^2) stays far from overflow;
+#: - a process-noise lean (``lean_noise``) of at most pi/2 rad: a lean of pi/2 puts the rider's
+#:   COM level with the axle (:data:`segctrl.constants.MAX_LEAN`);
+#: - a gyro bias random walk (``bias_walk``) of at most 1 rad/s/sqrt(s): a bias walking that fast
+#:   leaves the gyro's bias range (+-1 rad/s, :class:`~segctrl.sensors.model.Gyro`) within a second;
+#: - a filter bandwidth (``crossover``, ``speed_bandwidth``, ``bias_bandwidth``) of at most
+#:   1e5 rad/s, above the Nyquist rate of the fastest sensor sampling (``sample_rate`` <= 1e5 Hz);
+#:   the constructors also hold it to 1/dt.
+FORCE_NOISE_RANGE = Interval(0.0, 1e6, unit="N")
+LEAN_NOISE_RANGE = Interval(0.0, MAX_LEAN, unit="rad", high_text="pi/2")
+BIAS_WALK_RANGE = Interval(0.0, 1.0, closed="right", unit="rad/s/sqrt(s)")
+#: See above; ``closed="right"`` where zero is no filter at all.
+BANDWIDTH_RANGE = Interval(0.0, 1e5, closed="right", unit="rad/s")
 
 #: What each estimator needs of the fitted sensors ([sensors] fitted), as the refusal states it.
 SENSOR_NEEDS = ("complementary needs gyro, accelerometer and encoder; first_order needs gyro and accelerometer "

@@ -33,7 +33,6 @@ The estimate handed to the controller is [encoder, filtered speed, tilt, gyro - 
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 from typing import Any, ClassVar
 
@@ -41,7 +40,7 @@ import numpy as np
 
 from segctrl.controllers.common import check_declared, check_number
 from segctrl.estimation.base import EstimatorForm, LinearEstimator
-from segctrl.estimation.common import check_fitted, design_inputs
+from segctrl.estimation.common import BANDWIDTH_RANGE, check_fitted, design_inputs
 from segctrl.validation import Flag, Interval
 
 __all__ = ["ComplementaryFilter", "FirstOrderFilter", "complementary_form"]
@@ -119,9 +118,9 @@ class ComplementaryFilter(LinearEstimator):
     #: The fixed part of each range; the constructor adds the bounds that depend on the others
     #: (crossover and speed_bandwidth at most 1/dt, bias_bandwidth at most the crossover).
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
-        "crossover": Interval(0.0, math.inf, closed="right", unit="rad/s"),
-        "bias_bandwidth": Interval(0.0, math.inf, unit="rad/s"),
-        "speed_bandwidth": Interval(0.0, math.inf, closed="right", unit="rad/s"),
+        "crossover": BANDWIDTH_RANGE,
+        "bias_bandwidth": Interval(0.0, BANDWIDTH_RANGE.high, unit="rad/s"),
+        "speed_bandwidth": BANDWIDTH_RANGE,
         "compensate": Flag()}
 
     def __init__(self, plant: Any = None, *, sensors: Any = None, dt: float = 0.01, crossover: float = 1.0,
@@ -172,8 +171,8 @@ class FirstOrderFilter(LinearEstimator):
         "speed_bandwidth": ("number", "encoder speed filter bandwidth (rad/s), at most 1/dt")}
     #: The fixed part of each range; the constructor adds the bound 1/dt.
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
-        "crossover": Interval(0.0, math.inf, closed="right", unit="rad/s"),
-        "speed_bandwidth": Interval(0.0, math.inf, closed="right", unit="rad/s")}
+        "crossover": BANDWIDTH_RANGE,
+        "speed_bandwidth": BANDWIDTH_RANGE}
 
     def __init__(self, plant: Any = None, *, sensors: Any = None, dt: float = 0.01, crossover: float = 2.0,
                  speed_bandwidth: float = 20.0, beta: float = 0.0) -> None:

@@ -12,7 +12,6 @@ the controller is the current (filtered) one, :math:`\hat x_{k|k}`.
 
 from __future__ import annotations
 
-import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -20,7 +19,13 @@ from numpy.typing import NDArray
 
 from segctrl.controllers.common import check_declared
 from segctrl.estimation.base import Estimator
-from segctrl.estimation.common import design_inputs, fitted_channels
+from segctrl.estimation.common import (
+    BIAS_WALK_RANGE,
+    FORCE_NOISE_RANGE,
+    LEAN_NOISE_RANGE,
+    design_inputs,
+    fitted_channels,
+)
 from segctrl.estimation.kalman import KalmanFilter
 from segctrl.plant.ideal import IdealPlant
 from segctrl.sensors.law import specific_force
@@ -61,9 +66,9 @@ class ExtendedKalmanFilter(Estimator):
                 "channels": ("strs", "sensor channels used, a list of at least one of encoder, gyro, accel_t "
                                       "(default: the fitted sensors')")}
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
-        "force_noise": Interval(0.0, math.inf, unit="N"),
-        "lean_noise": Interval(0.0, math.inf, unit="rad"),
-        "bias_walk": Interval(0.0, math.inf, closed="neither", unit="rad/s/sqrt(s)"),
+        "force_noise": FORCE_NOISE_RANGE,
+        "lean_noise": LEAN_NOISE_RANGE,
+        "bias_walk": BIAS_WALK_RANGE,
         "n_sub": Interval(1, 100, integer=True, unit="steps")}
     CHANNELS = ("encoder", "gyro", "accel_t")
 

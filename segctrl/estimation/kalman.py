@@ -31,7 +31,6 @@ margins while the accelerometer (which reads the held input) is in the set.
 
 from __future__ import annotations
 
-import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -40,9 +39,15 @@ from numpy.typing import ArrayLike, NDArray
 from segctrl.controllers.common import check_declared, describe_mode, uncontrollable_modes
 from segctrl.errors import ControllerError
 from segctrl.estimation.base import EstimatorForm, LinearEstimator
-from segctrl.estimation.common import design_inputs, fitted_channels
+from segctrl.estimation.common import (
+    BIAS_WALK_RANGE,
+    FORCE_NOISE_RANGE,
+    LEAN_NOISE_RANGE,
+    design_inputs,
+    fitted_channels,
+)
 from segctrl.io import complex_list_json
-from segctrl.validation import Choice, Interval
+from segctrl.validation import Choice
 
 __all__ = ["KalmanFilter", "augmented_model", "current_gain", "dlqe", "input_path_filter", "unobservable_modes"]
 
@@ -199,10 +204,10 @@ class KalmanFilter(LinearEstimator):
                                       "(default: the fitted sensors')")}
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
         "form": Choice(("current", "predictor")),
-        "force_noise": Interval(0.0, math.inf, unit="N"),
-        "lean_noise": Interval(0.0, math.inf, unit="rad"),
-        "bias_walk": Interval(0.0, math.inf, closed="neither", unit="rad/s/sqrt(s)"),
-        "recovery": Interval(0.0, math.inf, unit="N")}
+        "force_noise": FORCE_NOISE_RANGE,
+        "lean_noise": LEAN_NOISE_RANGE,
+        "bias_walk": BIAS_WALK_RANGE,
+        "recovery": FORCE_NOISE_RANGE}
     CHANNELS = ("encoder", "gyro", "accel_t")
 
     def __init__(self, plant: Any = None, *, sensors: Any = None, dt: float = 0.01, form: str = "current",

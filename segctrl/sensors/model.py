@@ -35,6 +35,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.constants import MAX_T_END
 from segctrl.errors import ParameterError
 from segctrl.validation import Choice, Interval
 
@@ -42,6 +43,7 @@ __all__ = [
     "CHANNEL_SENSOR",
     "DEG",
     "SAMPLED_KEYS",
+    "SAMPLE_RATE_RANGE",
     "SENSOR_CHANNELS",
     "SENSOR_COLUMNS",
     "SENSOR_NAMES",
@@ -56,6 +58,23 @@ __all__ = [
 DEG = math.pi / 180.0
 #: Standard gravity (m/s^2), for accelerometer ranges and noise quoted in g.
 G0 = 9.80665
+#: Physical bounds of the sensors' fields (their CONSTRAINTS), with their reasons:
+#:
+#: - noise densities from 1e-9 (below navigation-grade parts: a ring-laser gyro's 0.001 deg/sqrt(h)
+#:   is 5e-9 rad/s/sqrt(Hz), a servo accelerometer's 1 ug/sqrt(Hz) 1e-5 m/s^2/sqrt(Hz); a zero
+#:   noise makes the filters' measurement covariance singular) up to 0.1 rad/s/sqrt(Hz) and
+#:   1 m/s^2/sqrt(Hz), two and three decades above the MPU-6050's (at 200 Hz, a reading's noise of
+#:   1 rad/s and 10 m/s^2: a gyro bias range and a g);
+#: - a gyro bias random walk up to 1 rad/s/sqrt(s): it leaves the bias range (+-1 rad/s) within a
+#:   second;
+#: - full scales of 0.1-100 rad/s (MEMS gyros range +-250 to +-4000 deg/s, 4.4-70 rad/s) and
+#:   1-1e4 m/s^2 (accelerometers range +-2 g to +-400 g for shock sensing, 20-3900 m/s^2; below 1 g
+#:   the accelerometer saturates on gravity alone);
+#: - sample rates of 1 Hz to 100 kHz (:data:`SAMPLE_RATE_RANGE`; MEMS output data rates reach 32 kHz);
+#: - encoder counts per wheel turn up to 1e8 (the finest absolute encoders have 2^24, 1.7e7);
+#: - fault times and lengths up to the longest run (:data:`segctrl.constants.MAX_T_END`, 3600 s); a
+#:   dropout start of inf means none.
+SAMPLE_RATE_RANGE = Interval(1.0, 1e5, unit="Hz")
 #: The sensor vector's channels and units.
 SENSOR_CHANNELS: tuple[tuple[str, str], ...] = (("encoder", "m"), ("gyro", "rad/s"), ("accel_t", "m/s^2"),
                                                 ("accel_n", "m/s^2"))
@@ -106,12 +125,12 @@ class Gyro:
 
     #: Each field's allowed range, declared once (checked here, shown by the studio's form).
     CONSTRAINTS: ClassVar[dict[str, Interval | Choice]] = {
-        "noise_density": Interval(0.0, math.inf, closed="neither", unit="rad/s/sqrt(Hz)"),
+        "noise_density": Interval(1e-9, 0.1, unit="rad/s/sqrt(Hz)"),
         "bias": Interval(-1.0, 1.0, unit="rad/s"),
-        "bias_random_walk": Interval(0.0, math.inf, unit="rad/s/sqrt(s)"),
+        "bias_random_walk": Interval(0.0, 1.0, unit="rad/s/sqrt(s)"),
         "scale_error": Interval(-0.5, 0.5, unit="-"),
-        "full_scale": Interval(0.0, math.inf, closed="neither", unit="rad/s"),
-        "sample_rate": Interval(0.0, math.inf, closed="neither", unit="Hz")}
+        "full_scale": Interval(0.1, 100.0, unit="rad/s"),
+        "sample_rate": SAMPLE_RATE_RANGE}
 
     def __post_init__(self) -> None:
         _check(self)
@@ -149,12 +168,12 @@ class Accelerometer:
 
     #: Each field's allowed range, declared once (checked here, shown by the studio's form).
     CONSTRAINTS: ClassVar[dict[str, Interval | Choice]] = {
-        "noise_density": Interval(0.0, math.inf, closed="neither", unit="m/s^2/sqrt(Hz)"),
+        "noise_density": Interval(1e-9, 1.0, unit="m/s^2/sqrt(Hz)"),
         "bias": Interval(-5.0, 5.0, unit="m/s^2"),
-        "full_scale": Interval(0.0, math.inf, closed="neither", unit="m/s^2"),
+        "full_scale": Interval(1.0, 1e4, unit="m/s^2"),
         "height": Interval(-2.0, 2.0, unit="m"),
         "tilt": Interval(-0.5, 0.5, unit="rad"),
-        "sample_rate": Interval(0.0, math.inf, closed="neither", unit="Hz")}
+        "sample_rate": SAMPLE_RATE_RANGE}
 
     def __post_init__(self) -> None:
         _check(self)
@@ -179,7 +198,7 @@ class WheelEncoder:
 
     #: Each field's allowed range, declared once (checked here, shown by the studio's form).
     CONSTRAINTS: ClassVar[dict[str, Interval | Choice]] = {
-        "counts_per_rev": Interval(1, math.inf, integer=True, unit="counts/rev"),
+        "counts_per_rev": Interval(1, 100_000_000, integer=True, unit="counts/rev"),
         "speed": Choice(("difference",))}
 
     def __post_init__(self) -> None:
@@ -214,9 +233,9 @@ class SensorFaults:
     #: Each field's allowed range, declared once (checked here).
     CONSTRAINTS: ClassVar[dict[str, Interval | Choice]] = {
         "gyro_bias_step": Interval(-1.0, 1.0, unit="rad/s"),
-        "gyro_bias_step_time": Interval(0.0, math.inf, unit="s"),
+        "gyro_bias_step_time": Interval(0.0, MAX_T_END, unit="s"),
         "encoder_dropout_time": Interval(0.0, math.inf, finite=False, unit="s"),
-        "encoder_dropout_length": Interval(0.0, math.inf, unit="s")}
+        "encoder_dropout_length": Interval(0.0, MAX_T_END, unit="s")}
 
     def __post_init__(self) -> None:
         _check(self)
