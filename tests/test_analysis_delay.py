@@ -198,4 +198,4 @@ def test_cli_delay_and_the_analysis_table(capsys, tmp_path):
     assert "pure delay of 0.0137 s at the plant input" in out and "delay_steps = 2" in out
     rc, _, err = _run(["design", "lqr", "--delay", "-1"], capsys)
     assert rc == 2
-    assert "--delay" in err and ">= 0 s" in err and len(err.strip().splitlines()) == 1
+    assert "--delay" in err and "in [0, 10] s" in err and len(err.strip().splitlines()) == 1

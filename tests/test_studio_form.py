@@ -79,7 +79,7 @@ def test_the_estimator_and_sensor_settings_get_controls_from_their_declarations(
         form = inputs["estimator.form"]
         assert isinstance(form, Select) and form.options == ["current", "predictor"] and form.value == "current"
         noise = inputs["estimator.force_noise"]
-        assert isinstance(noise, Spinner) and noise.low == 0.0 and noise.high is None and "(N)" in noise.title
+        assert isinstance(noise, Spinner) and noise.low == 0.0 and noise.high == 1e6 and "(N)" in noise.title
         counts = inputs["sensors.encoder.counts_per_rev"]
         assert isinstance(counts, Spinner) and counts.mode == "int" and counts.low == 1 and counts.value == 90
         bias = inputs["sensors.gyro.bias"]

@@ -60,9 +60,10 @@ DEG = math.pi / 180.0
 G0 = 9.80665
 #: Physical bounds of the sensors' fields (their CONSTRAINTS), with their reasons:
 #:
-#: - noise densities from 1e-9 (below navigation-grade parts: a ring-laser gyro's 0.001 deg/sqrt(h)
-#:   is 5e-9 rad/s/sqrt(Hz), a servo accelerometer's 1 ug/sqrt(Hz) 1e-5 m/s^2/sqrt(Hz); a zero
-#:   noise makes the filters' measurement covariance singular) up to 0.1 rad/s/sqrt(Hz) and
+#: - noise densities from 1e-12 (an all but ideal sensor, a thousand times below navigation-grade
+#:   parts: a ring-laser gyro's 0.001 deg/sqrt(h) is 5e-9 rad/s/sqrt(Hz), a servo accelerometer's
+#:   1 ug/sqrt(Hz) 1e-5 m/s^2/sqrt(Hz); a zero noise makes the filters' measurement covariance
+#:   singular) up to 0.1 rad/s/sqrt(Hz) and
 #:   1 m/s^2/sqrt(Hz), two and three decades above the MPU-6050's (at 200 Hz, a reading's noise of
 #:   1 rad/s and 10 m/s^2: a gyro bias range and a g);
 #: - a gyro bias random walk up to 1 rad/s/sqrt(s): it leaves the bias range (+-1 rad/s) within a
@@ -125,7 +126,7 @@ class Gyro:
 
     #: Each field's allowed range, declared once (checked here, shown by the studio's form).
     CONSTRAINTS: ClassVar[dict[str, Interval | Choice]] = {
-        "noise_density": Interval(1e-9, 0.1, unit="rad/s/sqrt(Hz)"),
+        "noise_density": Interval(1e-12, 0.1, unit="rad/s/sqrt(Hz)"),
         "bias": Interval(-1.0, 1.0, unit="rad/s"),
         "bias_random_walk": Interval(0.0, 1.0, unit="rad/s/sqrt(s)"),
         "scale_error": Interval(-0.5, 0.5, unit="-"),
@@ -168,7 +169,7 @@ class Accelerometer:
 
     #: Each field's allowed range, declared once (checked here, shown by the studio's form).
     CONSTRAINTS: ClassVar[dict[str, Interval | Choice]] = {
-        "noise_density": Interval(1e-9, 1.0, unit="m/s^2/sqrt(Hz)"),
+        "noise_density": Interval(1e-12, 1.0, unit="m/s^2/sqrt(Hz)"),
         "bias": Interval(-5.0, 5.0, unit="m/s^2"),
         "full_scale": Interval(1.0, 1e4, unit="m/s^2"),
         "height": Interval(-2.0, 2.0, unit="m"),
