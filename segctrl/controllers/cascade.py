@@ -30,6 +30,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from segctrl.constants import MAX_T_END
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
 from segctrl.controllers.common import (
     as_limits,
@@ -101,6 +102,8 @@ class CascadePID(LinearController):
     }
     #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
     #: check, the design file's and the studio's form derive from it.
+    #: Time constants (filters, anti-windup tracking) at most the longest run (MAX_T_END, 3600 s):
+    #: a longer one never acts within a run (and 1e308 s made the filter's matrices singular).
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
         "inner_crossover": Interval(0.0, math.inf, closed="neither", unit="rad/s"),
         "inner_phase_margin": Interval(0.0, 89.0, closed="right", unit="deg"),
@@ -110,12 +113,12 @@ class CascadePID(LinearController):
         "inner_kd": Interval(unit="N s/rad"),
         "outer_kp": Interval(unit="rad s/m"),
         "outer_ki": Interval(unit="rad/m"),
-        "inner_filter": Interval(0.0, math.inf, closed="neither", unit="s"),
+        "inner_filter": Interval(0.0, MAX_T_END, closed="right", unit="s"),
         "inner_setpoint_weight": Interval(0.0, 1.0, closed="right"),
         "inner_derivative_weight": Interval(0.0, 1.0),
         "inner_derivative": Choice(("rate", "error")),
         "outer_setpoint_weight": Interval(0.0, 1.0),
-        "tracking_time": Interval(0.0, math.inf, closed="neither", unit="s"),
+        "tracking_time": Interval(0.0, MAX_T_END, closed="right", unit="s"),
         "beta": Interval(-math.pi / 2, math.pi / 2, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
     }
 

@@ -41,6 +41,9 @@ from segctrl.validation import Choice, Flag, Interval, SettingError, check_known
 __all__ = [
     "BATCH_QP_SOLVERS",
     "INPUT_SETS",
+    "MAX_HORIZON",
+    "MAX_RK4_STEPS",
+    "MAX_SOLVER_ITERATIONS",
     "NONLINEAR_SOLVERS",
     "LinearMPCSettings",
     "MPCSettings",
@@ -82,6 +85,19 @@ def _vector(value: Any, n: int, name: str) -> NDArray[np.float64]:
 def _finite_or_str(value: float) -> float | str:
     """JSON-safe number: inf as "inf"."""
     return value if math.isfinite(value) else ("inf" if value > 0 else "-inf")
+
+
+#: Longest prediction horizon (samples): 1000, the delay's bound (segctrl.constants.MAX_DELAY_STEPS),
+#: 10 s at 100 Hz. The upright's unstable pole (+3.5 rad/s for the report's transporter) grows a
+#: prediction error by e^35 = 1.6e15 over 10 s, the end of double precision's digits, so a longer
+#: horizon predicts nothing; the QP's size (and memory) grows with it.
+MAX_HORIZON: int = 1000
+#: Most solver iterations per solve (and OSQP's adaptive-rho interval): 1,000,000, 250 times OSQP's
+#: default 4000; a solver that needs more has failed (the LQR fallback takes over).
+MAX_SOLVER_ITERATIONS: int = 1_000_000
+#: Most RK4 steps per shooting interval: 1000 resolve the interval far below every other error of
+#: the model; each step is a node of the NLP's expression graph (its memory grows with them).
+MAX_RK4_STEPS: int = 1000
 
 
 @dataclass(frozen=True)
@@ -139,7 +155,7 @@ class MPCSettings:
 
     #: The range or choices of each scalar setting (``None`` passes for the optional ones).
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
-        "horizon": Interval(1, math.inf, integer=True, unit="samples"),
+        "horizon": Interval(1, MAX_HORIZON, integer=True, unit="samples"),
         "dt": DT_CONSTRAINT,
         "inputs": Choice(INPUT_SETS),
         "terminal": Choice(TERMINAL_COSTS),
@@ -288,11 +304,11 @@ class LinearMPCSettings(MPCSettings):
         **MPCSettings.CONSTRAINTS,
         "eps_abs": Interval(0.0, math.inf, closed="neither"),
         "eps_rel": Interval(0.0, math.inf),
-        "max_iter": Interval(1, math.inf, integer=True),
+        "max_iter": Interval(1, MAX_SOLVER_ITERATIONS, integer=True),
         "time_limit": Interval(0.0, math.inf, unit="s"),
         "polish": Flag(),
         "rho": Interval(0.0, math.inf, closed="neither"),
-        "adaptive_rho_interval": Interval(0, math.inf, integer=True),
+        "adaptive_rho_interval": Interval(0, MAX_SOLVER_ITERATIONS, integer=True),
         "warm_start": Choice(("shift", "last", "none")),
         "accept_inaccurate": Flag(),
         "unconstrained_shortcut": Flag(),
@@ -333,9 +349,9 @@ class NonlinearMPCSettings(MPCSettings):
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
         **MPCSettings.CONSTRAINTS,
         "solver": Choice(NONLINEAR_SOLVERS),
-        "rk4_steps": Interval(1, math.inf, integer=True),
+        "rk4_steps": Interval(1, MAX_RK4_STEPS, integer=True),
         "tol": Interval(0.0, math.inf, closed="neither"),
-        "max_iter": Interval(1, math.inf, integer=True),
+        "max_iter": Interval(1, MAX_SOLVER_ITERATIONS, integer=True),
         "time_limit": Interval(0.0, math.inf, unit="s"),
     }
 

@@ -48,6 +48,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.constants import MAX_T_END
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
 from segctrl.controllers.common import (
     INPUT_NAMES,
@@ -308,12 +309,14 @@ class PIDBeta(LinearController):
     }
     #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
     #: check, the design file's and the studio's form derive from it.
+    #: Time constants (filters, anti-windup tracking) at most the longest run (MAX_T_END, 3600 s):
+    #: a longer one never acts within a run (and 1e308 s made the filter's matrices singular).
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
         "thrust": Interval(unit="N"),
         "kp": Interval(unit="rad/rad"),
         "ki": Interval(unit="1/s"),
         "kd": Interval(unit="s"),
-        "derivative_filter": Interval(0.0, math.inf, closed="neither", unit="s"),
+        "derivative_filter": Interval(0.0, MAX_T_END, closed="right", unit="s"),
         "crossover": Interval(0.0, math.inf, closed="neither", unit="rad/s"),
         "phase_margin": Interval(0.0, 89.0, closed="right", unit="deg"),
         "integral_ratio": Interval(0.0, math.inf, closed="neither"),
@@ -321,7 +324,7 @@ class PIDBeta(LinearController):
         "setpoint_weight": Interval(0.0, 1.0),
         "derivative_weight": Interval(0.0, 1.0),
         "derivative": Choice(("rate", "error")),
-        "tracking_time": Interval(0.0, math.inf, closed="neither", unit="s"),
+        "tracking_time": Interval(0.0, MAX_T_END, closed="right", unit="s"),
         "feedforward": Flag(),
     }
 
