@@ -354,6 +354,8 @@ def invalid_examples(constraint: Constraint) -> list[tuple[str, Any]]:
             out.append(("below", c.low if c.low_open else c.low - max(1.0, abs(c.low)) * 0.5))
         if math.isfinite(c.high):
             out.append(("above", c.high if c.high_open else c.high + max(1.0, abs(c.high)) * 0.5))
+        if c.integer:  # an integer setting's out-of-range value as an integer (as a TOML file gives it)
+            out = [(what, int(v)) if float(v).is_integer() else (what, v) for what, v in out]
         if c.finite:
             out.append(("infinite", math.inf))
         out.append(("wrong type", "1"))
