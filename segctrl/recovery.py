@@ -79,7 +79,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.balance import BALANCED_THETA_BAND, controller_tilt_bound, drives_beta, tilt_bound
-from segctrl.constants import SPEED_MAX, TIP_ANGLE
+from segctrl.constants import MAX_PUSH_FORCE, SPEED_MAX, TIP_ANGLE
 from segctrl.controllers.base import Controller, InputLimits
 from segctrl.errors import ControllerError, ParameterError
 from segctrl.limits import check_batch
@@ -412,7 +412,11 @@ def probe_grid(kind: str, controller: Any, params: Any, *, steps: int = 40, push
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
         raise ParameterError(f"steps = {steps!r}: must be an integer >= 1")
     if _kind(kind) == "push":
-        return [float(v) for v in np.linspace(0.0, _positive("push_max", push_max, "N"), steps + 1)]
+        top = _positive("push_max", push_max, "N")
+        if top > MAX_PUSH_FORCE:  # before the grid: its largest push is the largest a scenario takes
+            raise ParameterError(f"push_max = {push_max!r} N: must be in (0, {MAX_PUSH_FORCE:g}] N (the weight of the "
+                                 "heaviest transporter and rider, segctrl.constants.MAX_PUSH_FORCE)")
+        return [float(v) for v in np.linspace(0.0, top, steps + 1)]
     bound = controller_tilt_bound(controller, params)
     top = min(bound * (steps + 1) / steps, TIP_ANGLE - 1e-3)
     vals = list(np.linspace(0.0, bound if bound < top else top, steps + 1))

@@ -86,7 +86,7 @@ def test_the_delayed_zoh_refuses_before_allocating():
     from segctrl.analysis.loops import delayed_zoh
 
     A, B = np.zeros((4, 4)), np.ones((4, 2))
-    with pytest.raises(ResourceLimitError, match="1e\\+06 s at dt = 0.01 s"):
+    with pytest.raises(ResourceLimitError, match=r"1e\+06 s at dt = 0\.01 s"):
         delayed_zoh(A, B, 0.01, 1e6)
 
 
@@ -144,7 +144,7 @@ def test_statespace_realization_that_overflows_is_refused():
     n = 4
     plant = LinearModel(np.eye(n), np.full((n, 2), 1e300), state_names=("x", "x_dot", "theta", "theta_dot"),
                         input_names=("F_T", "beta"))
-    with pytest.raises(ParameterError, match="overflows|non-finite"):
+    with pytest.raises(ParameterError, match=r"overflows|non-finite"):
         StateSpaceController(plant, Dc=np.full((2, 5), MATRIX_BOUND), dt=0.01)
 
 
@@ -152,7 +152,7 @@ def test_statespace_controller_states_bounded():
     from segctrl.controllers.statespace import MAX_CONTROLLER_STATES, StateSpaceController
 
     n = MAX_CONTROLLER_STATES + 1
-    with pytest.raises(ParameterError, match=f"Ac has {n} states: at most {MAX_CONTROLLER_STATES}"):
+    with pytest.raises(ParameterError, match=rf"Ac has {n} states: at most {MAX_CONTROLLER_STATES}"):
         StateSpaceController(Ac=np.zeros((n, n)), Bc=np.zeros((n, 5)), Cc=np.zeros((2, n)), Dc=np.zeros((2, 5)))
 
 
@@ -168,3 +168,14 @@ def test_statespace_controller_states_bounded():
 def test_controller_settings_that_hang_or_overflow(cli, tmp_path, kind, key, value, allowed):
     body = f'[controller]\ntype = "{kind}"\n{key} = {value}\n'
     cli(["design", _design(tmp_path, body)], key, allowed)
+
+
+def test_simulate_top_speed_beyond_any_speed(cli):
+    """``--speed-max 1e308`` printed a top speed of 309 digits; it is a speed like any other."""
+    cli(["simulate", "lqr", "--speed-max", "1e308"], "speed_max", "(0, 50] m/s")
+
+
+def test_recovery_push_max_beyond_any_push(cli):
+    """``--push-max 1e308`` was refused only inside the grid, naming a grid step's force."""
+    _, took = cli(["recovery", "lqr", "--kind", "push", "--push-max", "1e308"], "push_max = 1e+308", "10000] N")
+    assert took < 5.0

@@ -85,7 +85,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.constants import SPEED_MAX
+from segctrl.constants import MAX_SPEED, SPEED_MAX
 from segctrl.validation import Interval
 
 __all__ = ["FAILURES", "FAILURE_WORDS", "RUNAWAY_ACCEL", "RUNAWAY_HOLD", "SETTLE_HOLD", "SETTLE_THETA_BAND",
@@ -174,7 +174,8 @@ class VerdictCriteria:
     runaway_accel: float = RUNAWAY_ACCEL
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "speed_max", Interval(0.0, math.inf, closed="neither", unit="m/s").check(
+        # a top speed beyond any speed an input may ask for (MAX_SPEED, 180 km/h) judges nothing
+        object.__setattr__(self, "speed_max", Interval(0.0, MAX_SPEED, closed="right", unit="m/s").check(
             "speed_max", self.speed_max))
         object.__setattr__(self, "speed_overshoot", Interval(0.0, math.inf, unit="-").check(
             "speed_overshoot", self.speed_overshoot))
