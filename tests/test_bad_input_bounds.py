@@ -162,8 +162,9 @@ def test_statespace_controller_states_bounded():
     ("mpc_nonlinear", "rk4_steps", "100000000", "[1, 1000]"),
     ("mpc_linear", "max_iter", "1e12", "[1, 1000000]"),
     ("pid_beta", "derivative_filter", "1e308", "(0, 3600] s"),  # was an internal error (singular matrix)
-    ("pid_beta", "tracking_time", "1e308", "(0, 3600] s"),
-    ("lqi", "tracking_time", "1e308", "(0, 3600] s"),
+    ("pid_beta", "tracking_time", "1e308", "(0, 1000000000] s"),
+    ("lqi", "tracking_time", "1e308", "(0, 1000000000] s"),
+    ("pid_cascade", "inner_filter", "1e308", "(0, 3600] s"),
 ])
 def test_controller_settings_that_hang_or_overflow(cli, tmp_path, kind, key, value, allowed):
     body = f'[controller]\ntype = "{kind}"\n{key} = {value}\n'

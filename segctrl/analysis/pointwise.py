@@ -48,6 +48,9 @@ _SCREEN_MARGIN = 0.5
 #: Points per vectorized batch: small enough that the products stay on one BLAS thread (a
 #: multithreaded BLAS spends far longer starting its threads than computing products this small).
 _CHUNK = 256
+#: Most bytes of one block of (s I - A) matrices in the definition's solve (:func:`transfer_lu`);
+#: a few such arrays are held at once.
+_BLOCK_BYTES = 64 * 1024**2
 #: Up to this many points are solved one by one (LAPACK), more as a vectorized batch.
 _ONE_BY_ONE = 4
 
@@ -100,12 +103,28 @@ def transfer_lu(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.fl
     ``A`` (n, n), ``B`` (n, 1), ``C`` (1, n), n >= 1; ``s`` flat; ``balanced``: the
     balanced ``(A, B, C)`` if already at hand.
     """
-    vals, cond = _solve_points(A, B, C, d, s)
+    vals, cond = _in_blocks(A, B, C, d, s)
     poor = cond >= BALANCE_COND
     if np.any(poor):
         Ab, Bb, Cb = balanced if balanced is not None else balance(A, B, C)[:3]
-        vals[poor] = _solve_points(Ab, Bb, Cb, d, s[poor])[0]
+        vals[poor] = _in_blocks(Ab, Bb, Cb, d, s[poor])[0]
     return vals
+
+
+def _in_blocks(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64], d: complex,
+               s: NDArray[np.complex128]) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
+    """:func:`_solve_points` over blocks of points holding at most :data:`_BLOCK_BYTES` of matrices
+    each (a point's values do not depend on its block): a large loop (a long analysed delay)
+    needs n^2 complex numbers per point, a few GB over a frequency grid at once."""
+    n = A.shape[0]
+    per = max(1, int(_BLOCK_BYTES // (16 * n * n)))
+    if s.size <= per:
+        return _solve_points(A, B, C, d, s)
+    vals = np.empty(s.shape, dtype=complex)
+    cond = np.empty(s.shape)
+    for lo in range(0, s.size, per):
+        vals[lo:lo + per], cond[lo:lo + per] = _solve_points(A, B, C, d, s[lo:lo + per])
+    return vals, cond
 
 
 class TransferEvaluator:

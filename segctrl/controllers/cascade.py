@@ -102,8 +102,9 @@ class CascadePID(LinearController):
     }
     #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
     #: check, the design file's and the studio's form derive from it.
-    #: Time constants (filters, anti-windup tracking) at most the longest run (MAX_T_END, 3600 s):
-    #: a longer one never acts within a run (and 1e308 s made the filter's matrices singular).
+    #: Filter time constants at most the longest run (MAX_T_END, 3600 s): a longer one never acts
+    #: within a run (and 1e308 s made the filter's matrices singular). An anti-windup tracking time
+    #: up to 1e9 s (32 years), the "none" users write; beyond, only the gains' products near overflow.
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
         "inner_crossover": Interval(0.0, math.inf, closed="neither", unit="rad/s"),
         "inner_phase_margin": Interval(0.0, 89.0, closed="right", unit="deg"),
@@ -118,7 +119,7 @@ class CascadePID(LinearController):
         "inner_derivative_weight": Interval(0.0, 1.0),
         "inner_derivative": Choice(("rate", "error")),
         "outer_setpoint_weight": Interval(0.0, 1.0),
-        "tracking_time": Interval(0.0, MAX_T_END, closed="right", unit="s"),
+        "tracking_time": Interval(0.0, 1e9, closed="right", unit="s"),
         "beta": Interval(-math.pi / 2, math.pi / 2, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
     }
 

@@ -27,7 +27,6 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
-from segctrl.constants import MAX_T_END
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
 from segctrl.controllers.common import (
     INPUT_SETS,
@@ -90,12 +89,12 @@ class LQI(LinearController):
     }
     #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
     #: check, the design file's and the studio's form derive from it.
-    #: Time constants (filters, anti-windup tracking) at most the longest run (MAX_T_END, 3600 s):
-    #: a longer one never acts within a run (and 1e308 s made the filter's matrices singular).
+    #: An anti-windup tracking time up to 1e9 s (32 years), the "none" users write; beyond, only
+    #: the gains' products near overflow.
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
         "inputs": Choice(INPUT_SETS),
         "speed_weight": Interval(0.0, 1.0),
-        "tracking_time": Interval(0.0, MAX_T_END, closed="right", unit="s"),
+        "tracking_time": Interval(0.0, 1e9, closed="right", unit="s"),
         "beta": Interval(-math.pi / 2, math.pi / 2, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
     }
 

@@ -309,8 +309,9 @@ class PIDBeta(LinearController):
     }
     #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
     #: check, the design file's and the studio's form derive from it.
-    #: Time constants (filters, anti-windup tracking) at most the longest run (MAX_T_END, 3600 s):
-    #: a longer one never acts within a run (and 1e308 s made the filter's matrices singular).
+    #: Filter time constants at most the longest run (MAX_T_END, 3600 s): a longer one never acts
+    #: within a run (and 1e308 s made the filter's matrices singular). An anti-windup tracking time
+    #: up to 1e9 s (32 years), the "none" users write; beyond, only the gains' products near overflow.
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
         "thrust": Interval(unit="N"),
         "kp": Interval(unit="rad/rad"),
@@ -324,7 +325,7 @@ class PIDBeta(LinearController):
         "setpoint_weight": Interval(0.0, 1.0),
         "derivative_weight": Interval(0.0, 1.0),
         "derivative": Choice(("rate", "error")),
-        "tracking_time": Interval(0.0, MAX_T_END, closed="right", unit="s"),
+        "tracking_time": Interval(0.0, 1e9, closed="right", unit="s"),
         "feedforward": Flag(),
     }
 
