@@ -180,3 +180,24 @@ def test_recovery_push_max_beyond_any_push(cli):
     """``--push-max 1e308`` was refused only inside the grid, naming a grid step's force."""
     _, took = cli(["recovery", "lqr", "--kind", "push", "--push-max", "1e308"], "push_max = 1e+308", "10000] N")
     assert took < 5.0
+
+
+def _analysis_cases() -> list:
+    from segctrl.analysis.settings import DELAY_RANGE, FLOOR_CONSTRAINTS
+    from segctrl.validation import invalid_examples
+
+    return [pytest.param(key, bad, id=f"{key}-{what}")
+            for key, rng in {"delay": DELAY_RANGE, **FLOOR_CONSTRAINTS}.items()
+            for what, bad in invalid_examples(rng) if not isinstance(bad, str)]
+
+
+@pytest.mark.parametrize(("key", "bad"), _analysis_cases())
+def test_every_analysis_key_refuses_its_generated_invalid_values(tmp_path, key, bad):
+    """The [analysis] table's declared ranges, by the contract battery's generated values."""
+    from segctrl.design import load_design
+    from segctrl.errors import SegctrlError
+
+    text = "nan" if math.isnan(bad) else ("inf" if bad == math.inf else repr(bad))
+    path = _design(tmp_path, f'[controller]\ntype = "lqr"\n[analysis]\n{key} = {text}\n')
+    with pytest.raises(SegctrlError, match=rf"\[analysis\] {key}"):
+        load_design(path)
