@@ -178,8 +178,12 @@ def test_simulate_top_speed_beyond_any_speed(cli):
 
 def test_recovery_push_max_beyond_any_push(cli):
     """``--push-max 1e308`` was refused only inside the grid, naming a grid step's force."""
-    _, took = cli(["recovery", "lqr", "--kind", "push", "--push-max", "1e308"], "push_max = 1e+308", "10000] N")
+    _, took = cli(["recovery", "lqr", "--kind", "push", "--push-max", "1e308"], "push", "1e+308", "10000")
     assert took < 5.0
+    from segctrl.recovery import probe_grid
+
+    with pytest.raises(ParameterError, match=r"push_max = 1e\+308 N: must be in \(0, 10000\] N"):
+        probe_grid("push", None, None, push_max=1e308)
 
 
 def _analysis_cases() -> list:
