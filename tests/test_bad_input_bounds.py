@@ -205,3 +205,13 @@ def test_every_analysis_key_refuses_its_generated_invalid_values(tmp_path, key, 
     path = _design(tmp_path, f'[controller]\ntype = "lqr"\n[analysis]\n{key} = {text}\n')
     with pytest.raises(SegctrlError, match=rf"\[analysis\] {key}"):
         load_design(path)
+
+
+@pytest.mark.parametrize(("body", "fragment"), [
+    ('type = "lqr"\nQ = [1e308, 1, 1, 1]\nR = [1]', "Q[0, 0] = 1e+308: must be in [-1e+100, 1e+100]"),  # overflowed
+    ('type = "lqr"\nQ = [1, 1, 1, 1]\nR = [nan]', "R[0, 0] = nan: must be finite"),
+    ('type = "mpc_linear"\nQ = [1, 1, 1e308, 1]', "Q[2, 2] = 1e+308: must be in [-1e+100, 1e+100]"),
+])
+def test_weights_finite_and_bounded(cli, tmp_path, body, fragment):
+    """LQ and MPC weights: ``Q = 1e308`` printed numpy's overflow RuntimeWarning; the entry is named."""
+    cli(["design", _design(tmp_path, f"[controller]\n{body}\n")], "[controller]", fragment)

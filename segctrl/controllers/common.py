@@ -131,6 +131,13 @@ def check_declared(cls: Any, name: str, value: Any) -> Any:
 COMMON_CONSTRAINTS: dict[str, Any] = {"dt": DT_CONSTRAINT}
 
 
+#: Largest magnitude of a weight entry (Q, R, N of the LQ designs): a weight means its ratio to
+#: the others, and a ratio of 1e100 is far beyond double precision's 16 digits (the Riccati
+#: solution no longer sees the smaller weights); it keeps the weights' sums and products (squares
+#: up to 1e200) from overflow (``Q = 1e308`` overflowed with numpy's RuntimeWarning).
+WEIGHT_BOUND: float = 1e100
+
+
 def as_matrix(field: str, value: ArrayLike, shape: tuple[int, int], *, diag_ok: bool = True) -> NDArray[np.float64]:
     """A finite matrix of the given shape; a vector of the diagonal is accepted if ``diag_ok``."""
     try:
@@ -142,8 +149,15 @@ def as_matrix(field: str, value: ArrayLike, shape: tuple[int, int], *, diag_ok: 
     if M.shape != shape:
         raise ControllerError(f"{field} has shape {M.shape}: expected {shape}"
                               + (f" (or its diagonal, {shape[0]} numbers)" if diag_ok and shape[0] == shape[1] else ""))
-    if not np.all(np.isfinite(M)):
-        raise ControllerError(f"{field} has non-finite entries")
+    bad = np.argwhere(~np.isfinite(M))
+    if bad.size:
+        i, j = (int(k) for k in bad[0])
+        raise SettingError(f"{field}[{i}, {j}] = {float(M[i, j])!r}: must be finite ({len(bad)} non-finite entries)")
+    big = np.argwhere(np.abs(M) > WEIGHT_BOUND)
+    if big.size:
+        i, j = (int(k) for k in big[0])
+        raise SettingError(f"{field}[{i}, {j}] = {float(M[i, j])!r}: must be in [-{WEIGHT_BOUND:g}, {WEIGHT_BOUND:g}] "
+                           "(a weight's meaning is its ratio to the others)")
     return M
 
 

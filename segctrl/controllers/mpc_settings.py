@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from segctrl.balance import BALANCED_THETA_BAND, tilt_bound
 from segctrl.controllers.base import InputLimits
-from segctrl.controllers.common import DT_CONSTRAINT, as_limits
+from segctrl.controllers.common import DT_CONSTRAINT, as_limits, as_matrix
 from segctrl.controllers.settings import ControllerSettingsError, parse_settings, setting_kind
 from segctrl.errors import ControllerError, suggest
 from segctrl.validation import Choice, Flag, Interval, SettingError, check_known, check_setting
@@ -75,8 +75,7 @@ def _vector(value: Any, n: int, name: str) -> NDArray[np.float64]:
         arr = np.diag(arr)
     if arr.shape != (n, n):
         raise ControllerError(f"{name} has shape {arr.shape}: expected ({n},) or ({n}, {n})")
-    if not np.all(np.isfinite(arr)):
-        raise ControllerError(f"{name} has non-finite entries")
+    arr = as_matrix(name, arr, (n, n))  # finite and within the weights' bound, the entry named
     if not np.allclose(arr, arr.T, atol=1e-12 * max(1.0, float(np.abs(arr).max()))):
         raise ControllerError(f"{name} is not symmetric")
     return 0.5 * (arr + arr.T)
