@@ -221,7 +221,7 @@ def test_summary_reports_timing_and_fallbacks(mpc, params):
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"horizon": 0}, "horizon = 0 samples: must be >= 1"),
+        ({"horizon": 0}, r"horizon = 0 samples: must be in \[1, 1000\] samples"),
         ({"horizon": 2.5}, "horizon = 2.5 samples: must be an integer"),
         ({"Q": [1.0, -1.0, 1.0, 1.0]}, "Q = .*positive semidefinite"),
         ({"R": [1e-5, -1.0]}, "R = .*positive definite"),

@@ -158,7 +158,7 @@ def test_infeasible_start_beyond_soft_bound(params):
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"horizon": 0}, "horizon = 0 samples: must be >= 1"),
+        ({"horizon": 0}, r"horizon = 0 samples: must be in \[1, 1000\] samples"),
         ({"solver": "osqp"}, "solver = 'osqp'.*must be one of sqpmethod, ipopt, rti"),
         ({"rk4_steps": 0}, "rk4_steps = 0"),
         ({"Q": [1.0, 1.0, -5.0, 1.0]}, "positive semidefinite"),
