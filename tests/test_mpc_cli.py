@@ -72,8 +72,9 @@ def test_design_file_settings_reach_the_controller():
 
 
 @pytest.mark.parametrize(("text", "match"), [
-    ('type = "mpc_linear"\nhorizon = 0', r"bad\.toml: \[controller\]: horizon = 0 samples: must be >= 1"),
-    ('type = "mpc_linear"\nhorizon = 2.5', r"horizon = 2.5 samples: must be an integer >= 1"),
+    ('type = "mpc_linear"\nhorizon = 0',
+     r"bad\.toml: \[controller\]: horizon = 0 samples: must be in \[1, 1000\] samples"),
+    ('type = "mpc_linear"\nhorizon = 2.5', r"horizon = 2.5 samples: must be an integer in \[1, 1000\] samples"),
     ('type = "mpc_nonlinear"\nR = [1e-5, -1]', r"R = .*positive definite"),
     ('type = "mpc_linear"\n[controller.limits]\nbeta_max = 2.0', r"limits.beta_max = 2.0 rad: must be in \(0, pi/2\)"),
     ('type = "mpc_linear"\nhorizn = 5', r"horizn: unknown key \(did you mean 'horizon'\?\)"),

@@ -34,9 +34,8 @@ def test_nonlinear_samples_default_to_samples_within_the_budget(tmp_path, monkey
 
 def test_the_default_report_runs_every_sample_of_both_mpcs(tmp_path):
     """The default budgets cover the default count: both MPCs on all 1,000 samples."""
-    from segctrl.report.sections import montecarlo
-
     from segctrl.report.context import REPORT_SAMPLES
+    from segctrl.report.sections import montecarlo
 
     n = REPORT_SAMPLES
     assert n == 1000 and ReportOptions().samples is None  # decided by the build: REPORT_SAMPLES

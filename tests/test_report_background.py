@@ -155,7 +155,7 @@ def test_slip_plant_campaign_runs_the_mpc_on_the_workers(tmp_path):
     mc = build_report(out_dir=tmp_path / "r", options=opts, quiet=True, sections=sections).summary[
         "sections"]["montecarlo"]
     assert {k: v["samples"] for k, v in mc["controllers"].items()} == {"open_loop": 2, "lqr": 2, "lqr+kalman": 2,
-                                                                       "mpc_linear": 1}
+                                                                       "mpc_linear": 1, "mpc_linear+kalman": 1}
     assert mc["controllers"]["open_loop"]["upright"] == 0 and mc["controllers"]["lqr"]["upright"] == 2
 
 

@@ -56,7 +56,8 @@ def test_objects_give_the_design_files_results(reports):
     names, objects = (r["sections"] for r in reports)
     for key in ("controller-lqr", "controller-mpc_linear", "montecarlo", "recommendation"):
         assert _strip(names[key]) == _strip(objects[key]), key
-    assert set(objects["montecarlo"]["controllers"]) == {"open_loop", "lqr", "mpc_linear", "lqr+kalman"}
+    assert set(objects["montecarlo"]["controllers"]) == {"open_loop", "lqr", "mpc_linear", "lqr+kalman",
+                                                         "mpc_linear+kalman"}
     assert objects["montecarlo"]["controllers"]["mpc_linear"]["samples"] == 2
 
 

@@ -93,31 +93,33 @@ def test_every_estimator_shows_its_settings_with_units_and_ranges(kind):
         assert f"estimator.{key}" in by
     assert "gyro constant bias, in [-1, 1] rad/s" in by["sensors.gyro.bias"].doc
     assert by["sensors.gyro.bias"].value == repr(np.pi / 180 * 0.5)
-    assert "accelerometer noise density, > 0 m/s^2/sqrt(Hz)" in by["sensors.accelerometer.noise_density"].doc
+    assert "accelerometer noise density, in [1e-12, 1] m/s^2/sqrt(Hz)" in by["sensors.accelerometer.noise_density"].doc
     assert s.switch_estimator("none") is None and "estimator" not in s.doc
     assert not any(n.startswith(("estimator.", "sensors.")) for n in (x.name for x in s.settings()))
 
 
 #: (estimator, setting, the range its doc states, a value just outside it, the bound itself or a value inside)
 BOUNDS = [
-    ("kalman", "estimator.force_noise", "(N), >= 0 N", "-1e-9", "0.0"),
-    ("kalman", "estimator.lean_noise", "(rad), >= 0 rad", "-1e-9", "0.0"),
-    ("kalman", "estimator.bias_walk", "(rad/s/sqrt(s)), > 0 rad/s/sqrt(s)", "0.0", "1e-6"),
-    ("kalman", "estimator.recovery", ">= 0 N", "-1e-9", "0.0"),
+    ("kalman", "estimator.force_noise", "(N), in [0, 1000000] N", "-1e-9", "0.0"),
+    ("kalman", "estimator.lean_noise", "(rad), in [0, pi/2] rad", "-1e-9", "0.0"),
+    ("kalman", "estimator.bias_walk", "(rad/s/sqrt(s)), in (0, 1] rad/s/sqrt(s)", "0.0", "1e-6"),
+    ("kalman", "estimator.recovery", "in [0, 1000000] N", "-1e-9", "0.0"),
     ("kalman", "estimator.channels", "at least one", "[]", '["encoder", "gyro"]'),
-    ("complementary", "estimator.crossover", "(rad/s), at most 1/dt, > 0 rad/s", "0.0", "100.0"),       # dt = 0.01 s
-    ("complementary", "estimator.crossover", "(rad/s), at most 1/dt, > 0 rad/s", "100.5", "0.5"),
-    ("complementary", "estimator.bias_bandwidth", "(rad/s), at most the crossover; 0: none, >= 0 rad/s", "1.01", "1.0"),
-    ("complementary", "estimator.speed_bandwidth", "(rad/s), at most 1/dt, > 0 rad/s", "100.5", "100.0"),
-    ("first_order", "estimator.crossover", "(rad/s), at most 1/dt: alpha = tau / (tau + dt), > 0 rad/s", "0.0",
-     "100.0"),
+    ("complementary", "estimator.crossover", "(rad/s), at most 1/dt, in (0, 100000] rad/s", "0.0",
+     "100.0"),  # dt = 0.01 s
+    ("complementary", "estimator.crossover", "(rad/s), at most 1/dt, in (0, 100000] rad/s", "100.5", "0.5"),
+    ("complementary", "estimator.bias_bandwidth", "(rad/s), at most the crossover; 0: none, in [0, 100000] rad/s",
+     "1.01", "1.0"),
+    ("complementary", "estimator.speed_bandwidth", "(rad/s), at most 1/dt, in (0, 100000] rad/s", "100.5", "100.0"),
+    ("first_order", "estimator.crossover", "(rad/s), at most 1/dt: alpha = tau / (tau + dt), in (0, 100000] rad/s",
+     "0.0", "100.0"),
     ("ekf", "estimator.n_sub", "in [1, 100] steps", "101", "1"),
     ("kalman", "sensors.gyro.bias", "gyro constant bias, in [-1, 1] rad/s", "1.0001", "-1.0"),
-    ("kalman", "sensors.gyro.noise_density", "noise density, > 0 rad/s/sqrt(Hz)", "0.0", "1e-9"),
-    ("kalman", "sensors.gyro.bias_random_walk", "bias random walk, >= 0 rad/s/sqrt(s)", "-1e-9", "0.0"),
+    ("kalman", "sensors.gyro.noise_density", "noise density, in [1e-12, 0.1] rad/s/sqrt(Hz)", "0.0", "1e-9"),
+    ("kalman", "sensors.gyro.bias_random_walk", "bias random walk, in [0, 1] rad/s/sqrt(s)", "-1e-9", "0.0"),
     ("kalman", "sensors.accelerometer.bias", "on both axes, in [-5, 5] m/s^2", "-5.0001", "5.0"),
     ("kalman", "sensors.accelerometer.height", "above the axle, in [-2, 2] m", "2.0001", "-2.0"),
-    ("kalman", "sensors.encoder.counts_per_rev", ">= 1 counts/rev", "0", "1"),
+    ("kalman", "sensors.encoder.counts_per_rev", "in [1, 100000000] counts/rev", "0", "1"),
 ]
 
 
