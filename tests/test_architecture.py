@@ -40,6 +40,7 @@ LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
     ("plant", frozenset({"plant", "sensors", "segctrl"})),
     ("model", frozenset({"linearization"})),
     ("analysis", frozenset({"analysis"})),
+    ("robust", frozenset({"robust"})),  # worst case over the parameter box: uncertain LFTs and mu bounds
     ("controllers", frozenset({"controllers"})),
     ("estimation", frozenset({"estimation"})),
     ("engine", frozenset({"simulate"})),

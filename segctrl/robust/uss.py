@@ -1,0 +1,180 @@
+r"""Uncertain state-space systems: matrices whose entries are numbers or uncertain expressions.
+
+``uss(A, B, C, D, dt=None)`` holds the system matrix as one LFT
+
+.. math::
+
+    \begin{bmatrix} A & B \\ C & D \end{bmatrix}(\Delta) = M_0 + L\,\Delta\,(I - K\Delta)^{-1} R,
+
+built exactly from its entries' LFTs (:mod:`segctrl.robust.ureal`), with the channels of
+each parameter adjacent (one repeated real scalar block per parameter, in the order of
+:attr:`UncertainSystem.names`). :meth:`~UncertainSystem.sample` and
+:meth:`~UncertainSystem.nominal` give python-control ``StateSpace`` systems.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from segctrl.errors import ParameterError
+from segctrl.robust.ureal import (
+    LFT,
+    UncertainExpression,
+    UncertainParameter,
+    as_expression,
+    deltas_of,
+    merge_parameters,
+)
+from segctrl.validation import Interval, shown
+
+__all__ = ["UncertainSystem", "uss"]
+
+
+def _matrix(name: str, value: Any) -> list[list[UncertainExpression]]:
+    if isinstance(value, UncertainExpression) or np.isscalar(value):
+        value = [[value]]
+    try:
+        rows = [list(r) for r in value]
+    except TypeError:
+        raise ParameterError(f"uss {name} = {shown(value)}: allowed: a 2-D array of numbers and "
+                             "uncertain expressions") from None
+    if rows and any(len(r) != len(rows[0]) for r in rows):
+        raise ParameterError(f"uss {name}: rows of lengths {[len(r) for r in rows]}: allowed: equal lengths")
+    return [[as_expression(e) for e in r] for r in rows]
+
+
+class UncertainSystem:
+    """An uncertain linear system ``x' = A x + B u, y = C x + D u`` (continuous or discrete).
+
+    Attributes
+    ----------
+    n, nu, ny : int
+        Numbers of states, inputs and outputs.
+    dt : float or None
+        Sample time (s); None for continuous time.
+    parameters : dict of str -> UncertainParameter
+        The uncertain parameters, in block order.
+    lft : LFT
+        The system matrix ``[[A, B], [C, D]]`` as an LFT, channels grouped by parameter.
+    blocks : list of (str, int)
+        Each parameter and its number of repetitions (the size of its real scalar block).
+    """
+
+    def __init__(self, matrix: list[list[UncertainExpression]], n: int, nu: int, ny: int,
+                 dt: float | None) -> None:
+        self.n, self.nu, self.ny, self.dt = n, nu, ny, dt
+        params: dict[str, UncertainParameter] = {}
+        rows, cols = n + ny, n + nu
+        total = LFT.constant(np.zeros((rows, cols)))
+        for i, row in enumerate(matrix):
+            for j, e in enumerate(row):
+                params = merge_parameters(params, e.parameters)
+                ei = LFT.constant(np.eye(rows)[:, [i]])
+                ej = LFT.constant(np.eye(cols)[[j], :])
+                total = total + (ei @ e.lft) @ ej
+        order = tuple(dict.fromkeys(total.names))
+        self.parameters = {k: params[k] for k in order}
+        self.lft = total.grouped(order)
+        self.blocks = [(k, self.lft.names.count(k)) for k in order]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The parameter names in block order."""
+        return tuple(self.parameters)
+
+    def matrices(self, values: Mapping[str, float] | None = None) -> tuple[NDArray[np.float64], ...]:
+        """``(A, B, C, D)`` at the given parameter values (name -> value; missing: nominal)."""
+        m = self.lft.evaluate(deltas_of(self.parameters, values))
+        n = self.n
+        return m[:n, :n], m[:n, n:], m[n:, :n], m[n:, n:]
+
+    def matrices_at_deltas(self, deltas: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """``(A, B, C, D)`` at normalized variables ``deltas`` (one per parameter, block order)."""
+        m = self.lft.evaluate(dict(zip(self.names, np.asarray(deltas, dtype=float).tolist(), strict=True)))
+        n = self.n
+        return m[:n, :n], m[:n, n:], m[n:, :n], m[n:, n:]
+
+    def values_at_deltas(self, deltas: NDArray[np.float64]) -> dict[str, float]:
+        """The physical parameter values at normalized ``deltas`` (block order)."""
+        return {k: self.parameters[k].value(float(d)) for k, d in zip(self.names, deltas, strict=True)}
+
+    def sample(self, values: Mapping[str, float] | None = None) -> Any:
+        """The system at the given parameter values, a python-control ``StateSpace``.
+
+        A system without inputs (outputs) gets one zero input (output): python-control
+        cannot hold an empty B or C.
+
+        Raises
+        ------
+        ParameterError
+            For a name that is not a parameter of the system, or a non-finite value.
+        """
+        import control
+
+        A, B, C, D = self.matrices(values)
+        # python-control cannot hold a system without inputs or outputs: one zero channel stands in
+        if B.shape[1] == 0:
+            B, D = np.zeros((self.n, 1)), np.zeros((C.shape[0], 1))
+        if C.shape[0] == 0:
+            C, D = np.zeros((1, self.n)), np.zeros((1, B.shape[1]))
+        return control.ss(A, B, C, D, self.dt if self.dt is not None else 0)
+
+    def nominal(self) -> Any:
+        """The system at the nominal parameters, a python-control ``StateSpace``."""
+        return self.sample({})
+
+    def __repr__(self) -> str:
+        kind = "continuous" if self.dt is None else f"discrete, dt={self.dt:g} s"
+        blocks = ", ".join(f"{k} x{r}" for k, r in self.blocks) or "none"
+        return f"UncertainSystem({self.n} states, {self.nu} inputs, {self.ny} outputs, {kind}; blocks: {blocks})"
+
+
+def uss(A: Any, B: Any = None, C: Any = None, D: Any = None, dt: float | None = None) -> UncertainSystem:
+    """An uncertain state-space system from matrices mixing numbers and uncertain expressions.
+
+    Parameters
+    ----------
+    A : array of shape (n, n)
+        Entries: numbers or :class:`~segctrl.robust.ureal.UncertainExpression`.
+    B : array of shape (n, nu), optional
+        Default: no inputs.
+    C : array of shape (ny, n), optional
+        Default: no outputs.
+    D : array of shape (ny, nu), optional
+        Default: zeros.
+    dt : float, optional
+        Sample time (s) of a discrete system (``x[k+1] = A x[k] + B u[k]``); None: continuous.
+
+    Returns
+    -------
+    UncertainSystem
+
+    Raises
+    ------
+    ParameterError
+        For mismatched shapes, an entry that is neither a number nor an expression, a
+        non-positive ``dt``, or one parameter name defined with two ranges.
+    """
+    a = _matrix("A", A)
+    n = len(a)
+    if n == 0 or any(len(r) != n for r in a):
+        raise ParameterError(f"uss A: shape ({n}, {len(a[0]) if a else 0}): allowed: a square matrix, n >= 1")
+    b = _matrix("B", B) if B is not None else [[] for _ in range(n)]
+    nu = len(b[0]) if b else 0
+    c = _matrix("C", C) if C is not None else []
+    ny = len(c)
+    d = _matrix("D", D) if D is not None else [[as_expression(0.0)] * nu for _ in range(ny)]
+    if len(b) != n:
+        raise ParameterError(f"uss B: {len(b)} rows: allowed: {n} (the rows of A)")
+    if any(len(r) != n for r in c):
+        raise ParameterError(f"uss C: {len(c[0])} columns: allowed: {n} (the columns of A)")
+    if len(d) != ny or any(len(r) != nu for r in d):
+        raise ParameterError(f"uss D: shape ({len(d)}, {len(d[0]) if d else 0}): allowed: ({ny}, {nu})")
+    if dt is not None:
+        dt = Interval(0, float("inf"), closed="neither", unit="s").check("uss dt", dt)
+    matrix = [ra + rb for ra, rb in zip(a, b, strict=True)] + [rc + rd for rc, rd in zip(c, d, strict=True)]
+    return UncertainSystem(matrix, n, nu, ny, dt)
