@@ -20,13 +20,16 @@ from __future__ import annotations
 from segctrl.robust.robstab import RobustStability, robstab
 from segctrl.robust.ureal import UncertainExpression, UncertainParameter, ureal
 from segctrl.robust.uss import UncertainSystem, uss
+from segctrl.robust.wcdisk import WorstCaseDiskMargin, wcdiskmargin
 
 __all__ = [
     "RobustStability",
     "UncertainExpression",
     "UncertainParameter",
     "UncertainSystem",
+    "WorstCaseDiskMargin",
     "robstab",
     "ureal",
     "uss",
+    "wcdiskmargin",
 ]

@@ -1,0 +1,232 @@
+r"""Worst-case disk margin of an uncertain loop broken at the plant input.
+
+The loop L (input: the plant input u, output: what is fed back) is closed as ``u = -L u``
+(the convention of :mod:`segctrl.analysis.margins`). Its balanced disk margin (skew 0) at a
+parameter point is :math:`\alpha = 1/\max_\omega |S - 1/2|`, :math:`S = (1 + L)^{-1}`: the loop
+stays stable for every input multiplier :math:`f = (1 + \delta/2)/(1 - \delta/2)`,
+:math:`|\delta| < \alpha` (Seiler, Packard & Gahinet 2020). Over the box (scaling 1):
+
+* ``worst`` -- achieved: the smallest disk margin found by a search over the box (vertices,
+  axis points, random points, then Nelder-Mead), evaluated at ``worst_params`` exactly by
+  :func:`segctrl.analysis.margins.loop_margins`; 0 if a point of the box is unstable;
+* ``worst_lower_bound`` -- guaranteed: every point of the box has a disk margin of at least
+  this. The disk multiplier is one more (complex) block beside the real parameters: with
+  :math:`u = w_c - y` and :math:`z_c = u - w_c/2` the map from :math:`w_c` to :math:`z_c` is
+  :math:`S - 1/2`, so robust stability for all real parameters in the box and all
+  :math:`|\delta_c| \le \alpha` is certified by the same frequency-interval argument
+  (:mod:`segctrl.robust.mu`) with M's complex row scaled by :math:`\alpha`.
+
+Only a SISO loop (one plant input broken at a time, the others closed inside L).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from segctrl.analysis.margins import loop_margins, refine_peak
+from segctrl.errors import ParameterError
+from segctrl.robust.mu import Block, FrequencyLoop, SlackLMI, cover, need_clarabel
+from segctrl.robust.search import candidate_directions
+from segctrl.robust.uss import UncertainSystem
+from segctrl.validation import Interval, shown
+
+__all__ = ["WorstCaseDiskMargin", "disk_loop", "wcdiskmargin"]
+
+_TOL = Interval(1e-4, 0.5, unit="")
+
+
+@dataclass(frozen=True)
+class WorstCaseDiskMargin:
+    """The worst-case balanced disk margin over the parameter box (module docstring).
+
+    Attributes
+    ----------
+    nominal : float
+        Disk margin alpha of the nominal loop.
+    worst_lower_bound : float
+        Guaranteed: no point of the box has a smaller disk margin (0: none certified).
+    worst : float
+        The smallest disk margin found (at ``worst_params``).
+    worst_params : dict of str -> float
+        The parameter values (own units) of the worst point.
+    frequency_rad_s : float
+        Where |S - 1/2| peaks at the worst point (rad/s).
+    solves : int
+        LMI solves of the certificate.
+    seconds : float
+        Wall-clock time (s).
+    """
+
+    nominal: float
+    worst_lower_bound: float
+    worst: float
+    worst_params: dict[str, float]
+    frequency_rad_s: float
+    solves: int
+    seconds: float
+
+    @property
+    def gap(self) -> float:
+        """``worst / worst_lower_bound - 1`` (inf if the bound is 0)."""
+        return math.inf if self.worst_lower_bound <= 0 else self.worst / self.worst_lower_bound - 1
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready: ``nominal, worst_lower_bound, worst, worst_params, frequency_rad_s``, gap and costs."""
+        return {"nominal": self.nominal, "worst_lower_bound": self.worst_lower_bound, "worst": self.worst,
+                "worst_params": self.worst_params, "frequency_rad_s": self.frequency_rad_s, "gap": self.gap,
+                "lmi_solves": self.solves, "seconds": self.seconds}
+
+
+def disk_loop(loop: UncertainSystem) -> tuple[NDArray[np.float64], ...]:
+    r"""``(A, Bw, Cz, Dzw)`` of the loop with the disk channel (module docstring).
+
+    ``w = [w_r; w_c]``, ``z = [z_r; z_c]``: the parameter channels first, then the disk's.
+    """
+    n, lft = loop.n, loop.lft
+    a0, b0, c0, d0 = lft.d[:n, :n], lft.d[:n, n:], lft.d[n:, :n], lft.d[n:, n:]
+    cx, cy = lft.c[:n], lft.c[n:]
+    bx, bu = lft.b[:, :n], lft.b[:, n:]
+    k = lft.a
+    ny = c0.shape[0]
+    nn = np.linalg.inv(np.eye(ny) + d0)
+    a = a0 - b0 @ nn @ c0
+    bw = np.hstack([cx - b0 @ nn @ cy, b0 @ nn])
+    cz = np.vstack([bx - bu @ nn @ c0, -nn @ c0])
+    dzw = np.block([[k - bu @ nn @ cy, bu @ nn], [-nn @ cy, nn - 0.5 * np.eye(ny)]])
+    return a, bw, cz, dzw
+
+
+def _grid(a: NDArray[np.float64], dt: float | None) -> NDArray[np.float64]:
+    if dt is not None:
+        return np.linspace(0, math.pi / dt, 400)
+    mods = np.abs(np.linalg.eigvals(a))
+    mods = mods[mods > 1e-9]
+    lo, hi = (mods.min() / 100, mods.max() * 100) if mods.size else (1e-3, 1e3)
+    return np.concatenate([[0.0], np.geomspace(lo, hi, 300)])
+
+
+def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
+                 max_solves: int = 4000) -> WorstCaseDiskMargin:
+    """Worst-case balanced disk margin of a SISO uncertain loop over its parameter box.
+
+    Parameters
+    ----------
+    loop : UncertainSystem
+        The open loop L broken at the plant input, one input and one output, closed as
+        ``u = -L u``; continuous or discrete.
+    rel_tol : float
+        Relative tolerance of the guaranteed bound.
+    seed : int
+        Seed of the search's random points.
+    max_solves : int
+        Budget of LMI solves (exhausted: the bound is 0).
+
+    Returns
+    -------
+    WorstCaseDiskMargin
+
+    Raises
+    ------
+    ParameterError
+        For a loop that is not a SISO uncertain system, or out-of-range settings.
+    SegctrlError
+        When Clarabel is missing (names the package to install).
+    """
+    if not isinstance(loop, UncertainSystem):
+        raise ParameterError(f"wcdiskmargin loop = {shown(loop)}: allowed: an uncertain system (segctrl.robust.uss)")
+    if loop.nu != 1 or loop.ny != 1:
+        raise ParameterError(f"wcdiskmargin loop: {loop.nu} inputs, {loop.ny} outputs: allowed: 1 and 1 "
+                             "(break the loop at one plant input)")
+    rel_tol = _TOL.check("wcdiskmargin rel_tol", rel_tol)
+    need_clarabel()
+    t0 = time.perf_counter()
+    dt, nq = loop.dt, len(loop.names)
+    a_nom = loop.matrices({})[0]
+    w = _grid(a_nom, dt)
+    z = np.exp(1j * w * dt) if dt is not None else 1j * w
+
+    def closed(delta: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...] | None:
+        """``S - 1/2`` at delta as (A, B, C, D) of its closed loop; None if unstable or ill-posed."""
+        try:
+            a, b, c, d = loop.matrices_at_deltas(delta)
+            nn = np.linalg.inv(np.eye(1) + d)
+        except np.linalg.LinAlgError:
+            return None
+        acl = a - b @ nn @ c
+        ev = np.linalg.eigvals(acl)
+        if not np.all(np.isfinite(ev)) or ((np.max(ev.real) >= 0) if dt is None else (np.max(np.abs(ev)) >= 1)):
+            return None
+        return acl, b @ nn, -nn @ c, nn - 0.5
+
+    def peak_fn(sd: tuple[NDArray[np.float64], ...]) -> Any:
+        acl, bc, cc, dc = sd
+        n = acl.shape[0]
+
+        def g(x: float) -> float:
+            zz = np.exp(1j * x * dt) if dt is not None else 1j * x
+            if not np.isfinite(x):
+                return float(abs(dc[0, 0]))
+            return float(abs((cc @ np.linalg.solve(zz * np.eye(n) - acl, bc))[0, 0] + dc[0, 0]))
+
+        return g
+
+    def alpha(delta: NDArray[np.float64]) -> float:
+        """Disk margin on the grid (>= the exact one), 0 if the closed loop is unstable."""
+        sd = closed(delta)
+        if sd is None:
+            return 0.0
+        acl, bc, cc, dc = sd
+        n = acl.shape[0]
+        sv = np.einsum("ij,kjl->kil", cc, np.linalg.solve(z[:, None, None] * np.eye(n) - acl, bc))[:, 0, 0]
+        peak = max(float(np.max(np.abs(sv + dc[0, 0]))), float(abs(dc[0, 0])) if dt is None else 0.0)
+        return 1 / peak if peak > 0 else math.inf
+
+    def exact(delta: NDArray[np.float64]) -> tuple[float, float]:
+        sd = closed(delta)
+        if sd is None:
+            return 0.0, 0.0
+        m = loop_margins(loop.sample(loop.values_at_deltas(delta)))
+        g = peak_fn(sd)
+        vals = np.array([g(x) for x in w])
+        _, wpk = refine_peak(g, w, vals)
+        return float(m.disk_alpha), float(wpk)
+
+    nominal, _ = exact(np.zeros(nq))
+    # the search
+    from scipy.optimize import minimize
+
+    pts = np.vstack([np.zeros((1, nq)), candidate_directions(nq, seed=seed)]) if nq else np.zeros((1, 0))
+    vals = np.array([alpha(p) for p in pts])
+    order = np.argsort(vals)
+    best, best_p = float(vals[order[0]]), pts[order[0]].copy()
+    if nq and best > 0:
+        for k in order[:2]:
+            r = minimize(lambda x: alpha(np.clip(x, -1, 1)), pts[k], method="Nelder-Mead",
+                         options={"maxfev": 150, "xatol": 1e-6, "fatol": 1e-9})
+            if r.fun < best:
+                best, best_p = float(r.fun), np.clip(r.x, -1, 1)
+    worst, freq = exact(best_p)
+    # the guarantee
+    bound = 0.0
+    solves = 0
+    if worst > 0:
+        a, bw, cz, dzw = disk_loop(loop)
+        floop = FrequencyLoop.continuous(a, bw, cz, dzw) if dt is None else FrequencyLoop.discrete(a, bw, cz, dzw, dt)
+        blocks = [Block("real", r) for _, r in loop.blocks] + [Block("complex", 1)]
+        q = dzw.shape[0]
+
+        def scale(p: float) -> NDArray[np.float64]:
+            s = np.ones(q)
+            s[-1] = p
+            return s
+
+        cov = cover(floop, SlackLMI(blocks), scale, worst * (1 - rel_tol), rel_tol=rel_tol, max_solves=max_solves)
+        bound, solves = cov.p, cov.solves
+    return WorstCaseDiskMargin(nominal, bound, worst, loop.values_at_deltas(best_p), freq, solves,
+                               time.perf_counter() - t0)
