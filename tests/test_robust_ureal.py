@@ -72,13 +72,30 @@ def test_sampled_lft_equals_the_expression(tree: tuple, u: list[float]) -> None:
     assert math.isclose(expr.nominal, nominal_direct, rel_tol=1e-9, abs_tol=1e-9)
     mine = {n: v for n, v in values.items() if n in expr.parameters}
     assert math.isclose(expr.sample(mine), direct, rel_tol=1e-7, abs_tol=1e-7)
+    # the exact reduction changes nothing but the number of channels
+    small = expr.lft.reduced()
+    assert len(small.names) <= len(expr.lft.names)
+    deltas = {n: expr.parameters[n].delta(v) for n, v in mine.items()}
+    assert math.isclose(float(small.evaluate(deltas)[0, 0]), direct, rel_tol=1e-6, abs_tol=1e-6)
 
 
 def test_repeated_parameter_is_a_repeated_block() -> None:
     a, b = ureal("a", 2, 1, 4), ureal("b", 0, -1, 1)
     sys = uss([[0, 1], [-(a * a), -b * a]])
-    assert dict(sys.blocks) == {"a": 3, "b": 1}
-    assert sys.lft.names == ("a", "a", "a", "b")
+    assert dict(sys.blocks)["b"] == 1 and 2 <= dict(sys.blocks)["a"] <= 3  # a^2 needs a twice
+    assert sys.lft.names[0] == "a" and sys.lft.names[-1] == "b"  # each parameter's channels adjacent
+    np.testing.assert_allclose(sys.sample({"a": 3.5, "b": 0.3}).A, [[0, 1], [-12.25, -1.05]])
+
+
+def test_shared_denominator_shares_channels() -> None:
+    a, b = ureal("a", 2, 1, 3), ureal("b", 3, 2, 4)
+    d = 1 + a * b
+    sys = uss([[a / d, b / d], [a * a / d, -1 / d]])
+    assert sum(r for _, r in sys.blocks) < sum(len(e.lft.names) for e in (a / d, b / d, a * a / d, -1 / d))
+    va, vb = 1.3, 3.7
+    dd = 1 + va * vb
+    np.testing.assert_allclose(sys.sample({"a": va, "b": vb}).A, [[va / dd, vb / dd], [va * va / dd, -1 / dd]])
+    assert "a" in uss([[a - a + b]]).parameters  # cancelled channels: still a parameter
 
 
 def test_endpoints_and_nominal_of_an_asymmetric_range() -> None:

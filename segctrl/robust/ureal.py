@@ -164,6 +164,25 @@ class LFT:
         dl = np.diag([float(deltas[n]) for n in self.names])
         return self.d + self.c @ dl @ np.linalg.solve(np.eye(q) - self.a @ dl, self.b)
 
+    def reduced(self, tol: float = 1e-10) -> LFT:
+        """The same LFT with fewer channels: its structured uncontrollable and unobservable parts removed.
+
+        The signal z (:math:`z = A\\Delta z + B u`) stays in the smallest subspace W that holds
+        im B and A P_i W for every parameter's projection P_i; the block-structured
+        :math:`\\oplus_i P_i W` is then invariant too, so z = T xi with T block diagonal and
+        orthonormal, and :math:`(T^T A T, T^T B, C T, D)` is the same function of
+        :math:`\\Delta` (T commutes with it). The dual (observability) step uses the transpose.
+        Exact to the rank tolerance ``tol`` (relative to the largest singular value).
+        """
+        lft = self
+        while True:
+            r = _reduce_reachable(lft, tol)
+            t = _reduce_reachable(LFT(r.a.T, r.c.T, r.b.T, r.d.T, r.names), tol)
+            out = LFT(t.a.T, t.c.T, t.b.T, t.d.T, t.names)
+            if len(out.names) == len(lft.names):
+                return out
+            lft = out
+
     def grouped(self, order: tuple[str, ...]) -> LFT:
         """The same LFT with its channels permuted so that each parameter's are adjacent, in ``order``."""
         perm = [i for name in order for i, n in enumerate(self.names) if n == name]
@@ -172,6 +191,45 @@ class LFT:
         p = np.asarray(perm, dtype=int)
         return LFT(self.a[np.ix_(p, p)], self.b[p, :], self.c[:, p], self.d,
                    tuple(self.names[i] for i in p))
+
+
+def _reduce_reachable(lft: LFT, tol: float) -> LFT:
+    """Project an LFT onto its structured reachable subspace (see :meth:`LFT.reduced`)."""
+    q = len(lft.names)
+    if q == 0:
+        return lft
+    names = list(dict.fromkeys(lft.names))
+    idx = {n: np.array([i for i, m in enumerate(lft.names) if m == n]) for n in names}
+    scale = max(np.linalg.norm(lft.a, 2) if q else 0.0, np.linalg.norm(lft.b, 2) if lft.b.size else 0.0, 1e-300)
+    w = lft.b.copy()
+    while True:
+        bases = []
+        for n in names:
+            blk = np.zeros_like(w)
+            blk[idx[n]] = w[idx[n]]
+            bases.append(blk)
+        grown = np.hstack([w] + [lft.a @ b for b in bases])
+        u, sv, _ = np.linalg.svd(grown, full_matrices=False) if grown.size else (np.zeros((q, 0)), np.zeros(0), None)
+        rank = int(np.sum(sv > tol * max(scale, sv[0] if sv.size else 0.0)))
+        new = u[:, :rank]
+        if new.shape[1] == (np.linalg.matrix_rank(w, tol * scale) if w.size else 0):
+            break
+        w = new
+    # the block-structured sum of the projections
+    cols, new_names = [], []
+    for n in names:
+        sub = w[idx[n]]
+        if sub.size == 0:
+            continue
+        u, sv, _ = np.linalg.svd(sub, full_matrices=False)
+        r = int(np.sum(sv > tol * max(scale, 1e-300)))
+        for k in range(r):
+            col = np.zeros(q)
+            col[idx[n]] = u[:, k]
+            cols.append(col)
+            new_names.append(n)
+    t = np.column_stack(cols) if cols else np.zeros((q, 0))
+    return LFT(t.T @ lft.a @ t, t.T @ lft.b, lft.c @ t, lft.d, tuple(new_names))
 
 
 def merge_parameters(a: Mapping[str, UncertainParameter],

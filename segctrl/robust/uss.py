@@ -6,8 +6,9 @@ r"""Uncertain state-space systems: matrices whose entries are numbers or uncerta
 
     \begin{bmatrix} A & B \\ C & D \end{bmatrix}(\Delta) = M_0 + L\,\Delta\,(I - K\Delta)^{-1} R,
 
-built exactly from its entries' LFTs (:mod:`segctrl.robust.ureal`), with the channels of
-each parameter adjacent (one repeated real scalar block per parameter, in the order of
+built exactly from its entries' LFTs (:mod:`segctrl.robust.ureal`), reduced exactly
+(:meth:`~segctrl.robust.ureal.LFT.reduced`: entries sharing a denominator share its channels),
+with the channels of each parameter adjacent (one repeated real scalar block per parameter, in the order of
 :attr:`UncertainSystem.names`). :meth:`~UncertainSystem.sample` and
 :meth:`~UncertainSystem.nominal` give python-control ``StateSpace`` systems.
 """
@@ -57,11 +58,12 @@ class UncertainSystem:
     dt : float or None
         Sample time (s); None for continuous time.
     parameters : dict of str -> UncertainParameter
-        The uncertain parameters, in block order.
+        The uncertain parameters, in block order (any whose channels cancel exactly last).
     lft : LFT
         The system matrix ``[[A, B], [C, D]]`` as an LFT, channels grouped by parameter.
     blocks : list of (str, int)
-        Each parameter and its number of repetitions (the size of its real scalar block).
+        Each parameter with channels and its number of repetitions (the size of its real
+        scalar block).
     """
 
     def __init__(self, matrix: list[list[UncertainExpression]], n: int, nu: int, ny: int,
@@ -76,9 +78,11 @@ class UncertainSystem:
                 ei = LFT.constant(np.eye(rows)[:, [i]])
                 ej = LFT.constant(np.eye(cols)[[j], :])
                 total = total + (ei @ e.lft) @ ej
-        order = tuple(dict.fromkeys(total.names))
-        self.parameters = {k: params[k] for k in order}
-        self.lft = total.grouped(order)
+        reduced = total.reduced()
+        order = tuple(dict.fromkeys(reduced.names))
+        # a parameter whose channels all cancel stays a parameter (sampling it is allowed)
+        self.parameters = {k: params[k] for k in order} | {k: v for k, v in params.items() if k not in order}
+        self.lft = reduced.grouped(order)
         self.blocks = [(k, self.lft.names.count(k)) for k in order]
 
     @property
