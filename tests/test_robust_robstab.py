@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 import sys as _sys
 
@@ -109,7 +108,10 @@ def test_cover_leaves_no_frequency_out() -> None:
     assert res.p == 1.5 and res.complete
     iv = sorted(res.intervals)
     assert iv[0][0] == 0 and iv[-1][1] == pytest.approx(math.pi)
-    assert all(lo <= prev_hi + 1e-15 for (_, prev_hi, _), (lo, _, _) in itertools.pairwise(iv))
+    reach = 0.0
+    for lo, hi, _ in iv:  # no gap: each interval starts where the ones before it reach
+        assert lo <= reach + 1e-15
+        reach = max(reach, hi)
     # the bilinear map: theta = pi is omega = infinity
     assert loop.omega(math.pi) == math.inf and loop.theta(loop.omega(1.0)) == pytest.approx(1.0)
 

@@ -60,6 +60,7 @@ is kept on the slack).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -130,6 +131,26 @@ class FrequencyLoop:
         a, bw, cz, dzw = (np.atleast_2d(np.asarray(v, dtype=float)) for v in (a, bw, cz, dzw))
         return FrequencyLoop(a, bw, cz, dzw, float(dt), 0.0)
 
+    def balanced(self) -> FrequencyLoop:
+        """The same M with its states and channels scaled (diagonal, powers of 2) to similar sizes.
+
+        A state similarity leaves M unchanged; a diagonal channel scaling T gives
+        :math:`T M T^{-1}`, which has the same mu (T commutes with every :math:`\\Delta` of
+        repeated scalars) and whose certificates map back as :math:`(T D T, T G T)`. It keeps the
+        LMIs well conditioned and the interval bounds (norms) tight.
+        """
+        from scipy.linalg import matrix_balance
+
+        n = self.a.shape[0]
+        big = np.block([[self.a, self.bw], [self.cz, self.dzw]])
+        _, t = matrix_balance(np.abs(big) + 1e-300, permute=False, separate=True)
+        sx, sw = t[0][:n], t[0][n:]
+        a = self.a * (1 / sx)[:, None] * sx[None, :]
+        bw = self.bw * (1 / sx)[:, None] * sw[None, :]
+        cz = self.cz * (1 / sw)[:, None] * sx[None, :]
+        dzw = self.dzw * (1 / sw)[:, None] * sw[None, :]
+        return FrequencyLoop(a, bw, cz, dzw, self.dt, self.c)
+
     def omega(self, theta: float) -> float:
         """The frequency (rad/s) of theta (inf at pi for a continuous loop)."""
         if self.dt is not None:
@@ -141,6 +162,13 @@ class FrequencyLoop:
         if self.dt is not None:
             return min(max(omega * self.dt, 0.0), math.pi)
         return math.pi if math.isinf(omega) else 2 * math.atan(max(omega, 0.0) / self.c)
+
+    def modes(self) -> tuple[NDArray[np.complex128], NDArray[np.complex128], NDArray[np.complex128]] | None:
+        """``(lambda, Cz V, V^-1 Bw)`` of A's eigendecomposition (None if V is ill-conditioned)."""
+        if not hasattr(self, "_modes"):
+            lam, v = np.linalg.eig(self.a)
+            self._modes = None if np.linalg.cond(v) > 1e8 else (lam, self.cz @ v, np.linalg.solve(v, self.bw))
+        return self._modes
 
     def resolvent(self, theta: float) -> NDArray[np.complex128]:
         """``(exp(j theta) I - A)^{-1}``."""
@@ -209,6 +237,7 @@ class SlackLMI:
         self.rows, self.cols, self.w = _svec_index(2 * n)
         self.m = len(self.rows)
         self.solves = 0
+        self.last_seconds = 0.0
         # the constant cones: D >= 0, I - D >= 0, I - G >= 0, I + G >= 0
         nx = self.nd + self.ng + 1
         sv_i = self._svec(np.eye(2 * n))
@@ -249,10 +278,16 @@ class SlackLMI:
         q[-1] = -1.0
         settings = cl.DefaultSettings()
         settings.verbose = False
+        # the certificate is checked afterwards: a moderately accurate optimum is enough
+        settings.tol_gap_abs = settings.tol_gap_rel = 1e-6
+        settings.tol_feas = 1e-7
+        settings.max_iter = 60
         ncones = 2 + (2 if self.ng else 0)
         cones = [cl.PSDTriangleConeT(2 * self.n)] * (1 + ncones)
         self.solves += 1
+        t0 = time.perf_counter()
         sol = cl.DefaultSolver(sparse.csc_matrix((self.nx, self.nx)), q, a, b, cones, settings).solve()
+        self.last_seconds = time.perf_counter() - t0
         x = np.asarray(sol.x, dtype=float)
         if not np.all(np.isfinite(x)) or x.size != self.nx:
             return Certificate(-math.inf, np.eye(self.n), np.zeros((self.n, self.n)))
@@ -318,7 +353,12 @@ def _lmax(f: NDArray[np.complex128]) -> float:
 def radii(loop: FrequencyLoop, cert: Certificate, scale: NDArray[np.float64], theta: float) -> tuple[float, float]:
     r"""How far below and above theta the certificate holds: (h_left, h_right) in rad of theta.
 
-    With :math:`t = \theta - \theta_0` and :math:`M = M_0 + t M_1 + r(t)` (:math:`M_1 = dM/d\theta`),
+    The bounds are taken in the certificate's own coordinates: with :math:`S = D^{1/2}` (its
+    eigenvalues floored at 1e-8 of the largest, and the certificate rechecked), the loop
+    :math:`(S C_z, B_w S^{-1}, S D_{zw} S^{-1})` has the same :math:`\det(I - M\Delta)` (S commutes
+    with :math:`\Delta`) and the certificate :math:`(I, S^{-1} G S^{-1})`; where that fails the raw
+    coordinates are used. Then, with :math:`t = \theta - \theta_0` and
+    :math:`M = M_0 + t M_1 + r(t)` (:math:`M_1 = dM/d\theta`),
     :math:`F(M) \preceq F_0 + t F_1 + \kappa\,\|r(t)\| + \|D\| e(t)^2` with :math:`F_1` the
     derivative of F along :math:`M_1`, :math:`\kappa = 2\|D\|\|M_0\| + 2\|G\|`,
     :math:`\|r(t)\| \le t^2(\tfrac12\|C_zR_0^2B_w\| + \|C_zR_0\|\|R_0\|\|R_0B_w\|/(1 - |t|\|R_0\|))`
@@ -326,32 +366,61 @@ def radii(loop: FrequencyLoop, cert: Certificate, scale: NDArray[np.float64], th
     in t, so on [0, h] it is at most its larger end value; the radius is the largest h (bisection)
     with the sum at most -0.1 of the slack.
     """
+    s = np.asarray(scale, dtype=float)
+    md = loop.modes()
+    best = _radii(loop.cz, loop.bw, loop.dzw, loop, cert.d, cert.g, s, theta, md)
+    lam, v = np.linalg.eigh(cert.d)
+    if lam[-1] <= 0:
+        return best
+    lam = np.maximum(lam, 1e-8 * lam[-1])
+    sh = (v * np.sqrt(lam)) @ v.conj().T
+    shi = (v / np.sqrt(lam)) @ v.conj().T
+    g = shi @ cert.g @ shi
+    smd = None if md is None else (md[0], sh @ md[1], md[2] @ shi)
+    scaled = _radii(sh @ loop.cz, loop.bw @ shi, sh @ loop.dzw @ shi, loop, np.eye(len(lam)), g, s, theta, smd)
+    return max(best[0], scaled[0]), max(best[1], scaled[1])
+
+
+def _radii(cz: NDArray[Any], bw: NDArray[Any], dzw: NDArray[Any], loop: FrequencyLoop, d: NDArray[np.complex128],
+           g: NDArray[np.complex128], s: NDArray[np.float64], theta: float,
+           modes: tuple[NDArray[np.complex128], ...] | None) -> tuple[float, float]:
     r0 = loop.resolvent(theta)
     z0 = np.exp(1j * theta)
-    cr, rb = loop.cz @ r0, r0 @ loop.bw
+    cr, rb = cz @ r0, r0 @ bw
     crrb = cr @ rb
-    s = np.asarray(scale, dtype=float)
     smax = float(np.max(np.abs(s)))
-    m0 = s[:, None] * (loop.dzw + cr @ loop.bw)
+    m0 = s[:, None] * (dzw + cr @ bw)
     m1 = s[:, None] * (-1j * z0 * crrb)
-    d, g = cert.d, cert.g
     nd, ng = np.linalg.norm(d, 2), np.linalg.norm(g, 2)
     ncr, nrb, nr0 = np.linalg.norm(cr, 2), np.linalg.norm(rb, 2), np.linalg.norm(r0, 2)
     k2 = smax * 0.5 * np.linalg.norm(crrb, 2)
     k3 = smax * ncr * nrb * nr0
     ne = smax * ncr * nrb
+    if modes is not None:  # the tighter modal bounds: M = Dzw + sum_i c_i b_i^T / (z - lambda_i)
+        lam, cv, vb = modes
+        wts = smax * np.linalg.norm(cv, axis=0) * np.linalg.norm(vb, axis=1)
+        dist = np.abs(z0 - lam)
     kappa = 2 * nd * np.linalg.norm(m0, 2) + 2 * ng
     mh0 = m0.conj().T
     f0 = mh0 @ d @ m0 + 1j * (g @ m0 - mh0 @ g) - d
     f1 = m1.conj().T @ d @ m0 + mh0 @ d @ m1 + 1j * (g @ m1 - m1.conj().T @ g)
     l0 = _lmax(f0)
-    target = -0.1 * cert.eta
+    if l0 >= 0:
+        return 0.0, 0.0
+    target = 0.1 * l0
 
     def ok(t: float, sign: float) -> bool:
-        if t * nr0 >= 1:
-            return False
-        rho = k2 * t * t + k3 * t * t / (1 - t * nr0)
-        e = t * ne / (1 - t * nr0)
+        if modes is not None:
+            dmin = dist - t
+            if np.any(dmin <= 0):
+                return False
+            e = float(np.sum(wts * t / (dmin * dist)))
+            rho = float(0.5 * t * t * np.sum(wts * (1 / dmin**2 + 2 / dmin**3)))
+        else:
+            if t * nr0 >= 1:
+                return False
+            rho = k2 * t * t + k3 * t * t / (1 - t * nr0)
+            e = t * ne / (1 - t * nr0)
         return max(l0, _lmax(f0 + sign * t * f1)) + kappa * rho + nd * e * e <= target
 
     out = []
@@ -363,7 +432,7 @@ def radii(loop: FrequencyLoop, cert: Certificate, scale: NDArray[np.float64], th
             out.append(hi)
             continue
         for _ in range(30):
-            if hi - lo <= 0.02 * hi:
+            if hi - lo <= 0.1 * hi:
                 break
             mid = 0.5 * (lo + hi)
             if ok(mid, sign):
@@ -401,6 +470,7 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
     CoverResult
     """
     res = CoverResult(p=p)
+    loop = loop.balanced()
 
     def attempt(theta: float | None, p_try: float) -> tuple[Certificate, NDArray[np.complex128]]:
         m = loop.dzw if theta is None else loop.at(theta)
@@ -463,6 +533,20 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
             res.intervals.append((max(theta - h_left, 0.0), min(theta + h_right, math.pi), res.p))
             edge = theta + h_right
             guess = max(0.9 * h_right, 1e-12)
+            # the same (D, G) often holds well beyond its first interval: chain it on (cheap:
+            # no LMI, the slack and the bounds recomputed at each new centre)
+            scale = row_scale(res.p)
+            while edge < math.pi and lmi.last_seconds > 0.02:  # worth it where LMIs are costly
+                t2 = min(edge + guess, math.pi)
+                l2, r2 = radii(loop, cert, scale, t2)
+                if t2 - l2 > edge:
+                    t2 = edge + 0.9 * l2
+                    l2, r2 = radii(loop, cert, scale, t2)
+                if t2 - l2 > edge or r2 < 0.25 * h_right or l2 <= 0:
+                    break
+                res.intervals.append((max(t2 - l2, 0.0), min(t2 + r2, math.pi), res.p))
+                edge = t2 + r2
+                guess = max(0.9 * r2, 1e-12)
             theta = min(edge + guess, math.pi)
         elif h_left < 1e-12:
             # the certificate does not spread: lower p to gain slack there

@@ -61,6 +61,8 @@ class UncertainSystem:
         The uncertain parameters, in block order (any whose channels cancel exactly last).
     lft : LFT
         The system matrix ``[[A, B], [C, D]]`` as an LFT, channels grouped by parameter.
+    entries : list of list of UncertainExpression
+        The entries of ``[[A, B], [C, D]]`` as given.
     blocks : list of (str, int)
         Each parameter with channels and its number of repetitions (the size of its real
         scalar block).
@@ -69,6 +71,7 @@ class UncertainSystem:
     def __init__(self, matrix: list[list[UncertainExpression]], n: int, nu: int, ny: int,
                  dt: float | None) -> None:
         self.n, self.nu, self.ny, self.dt = n, nu, ny, dt
+        self.entries = [list(r) for r in matrix]
         params: dict[str, UncertainParameter] = {}
         rows, cols = n + ny, n + nu
         total = LFT.constant(np.zeros((rows, cols)))
@@ -84,6 +87,14 @@ class UncertainSystem:
         self.parameters = {k: params[k] for k in order} | {k: v for k, v in params.items() if k not in order}
         self.lft = reduced.grouped(order)
         self.blocks = [(k, self.lft.names.count(k)) for k in order]
+
+    def entries_a(self) -> list[list[UncertainExpression]]:
+        """The entries of A, as expressions (to build other systems from)."""
+        return [r[:self.n] for r in self.entries[:self.n]]
+
+    def entries_b(self) -> list[list[UncertainExpression]]:
+        """The entries of B, as expressions."""
+        return [r[self.n:] for r in self.entries[:self.n]]
 
     @property
     def names(self) -> tuple[str, ...]:
