@@ -49,8 +49,9 @@ class WorstCaseDiskMargin:
     ----------
     nominal : float
         Disk margin alpha of the nominal loop.
-    worst_lower_bound : float
-        Guaranteed: no point of the box has a smaller disk margin (0: none certified).
+    worst_lower_bound : float or None
+        Guaranteed: no point of the box has a smaller disk margin (0: none certified; None:
+        not computed, ``certify=False``).
     worst : float
         The smallest disk margin found (at ``worst_params``).
     worst_params : dict of str -> float
@@ -64,7 +65,7 @@ class WorstCaseDiskMargin:
     """
 
     nominal: float
-    worst_lower_bound: float
+    worst_lower_bound: float | None
     worst: float
     worst_params: dict[str, float]
     frequency_rad_s: float
@@ -72,8 +73,10 @@ class WorstCaseDiskMargin:
     seconds: float
 
     @property
-    def gap(self) -> float:
-        """``worst / worst_lower_bound - 1`` (inf if the bound is 0)."""
+    def gap(self) -> float | None:
+        """``worst / worst_lower_bound - 1`` (inf if the bound is 0, None if not computed)."""
+        if self.worst_lower_bound is None:
+            return None
         return math.inf if self.worst_lower_bound <= 0 else self.worst / self.worst_lower_bound - 1
 
     def as_dict(self) -> dict[str, Any]:
@@ -112,7 +115,7 @@ def _grid(a: NDArray[np.float64], dt: float | None) -> NDArray[np.float64]:
 
 
 def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
-                 max_solves: int = 4000) -> WorstCaseDiskMargin:
+                 max_solves: int = 4000, certify: bool = True) -> WorstCaseDiskMargin:
     """Worst-case balanced disk margin of a SISO uncertain loop over its parameter box.
 
     Parameters
@@ -126,6 +129,8 @@ def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
         Seed of the search's random points.
     max_solves : int
         Budget of LMI solves (exhausted: the bound is 0).
+    certify : bool
+        False: the search only (``worst_lower_bound`` is None), a quick look while designing.
 
     Returns
     -------
@@ -144,7 +149,8 @@ def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
         raise ParameterError(f"wcdiskmargin loop: {loop.nu} inputs, {loop.ny} outputs: allowed: 1 and 1 "
                              "(break the loop at one plant input)")
     rel_tol = _TOL.check("wcdiskmargin rel_tol", rel_tol)
-    need_clarabel()
+    if certify:
+        need_clarabel()
     t0 = time.perf_counter()
     dt, nq = loop.dt, len(loop.names)
     a_nom = loop.matrices({})[0]
@@ -213,9 +219,9 @@ def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
                 best, best_p = float(r.fun), np.clip(r.x, -1, 1)
     worst, freq = exact(best_p)
     # the guarantee
-    bound = 0.0
+    bound: float | None = 0.0 if certify else None
     solves = 0
-    if worst > 0:
+    if worst > 0 and certify:
         a, bw, cz, dzw = disk_loop(loop)
         floop = FrequencyLoop.continuous(a, bw, cz, dzw) if dt is None else FrequencyLoop.discrete(a, bw, cz, dzw, dt)
         blocks = [Block("real", r) for _, r in loop.blocks] + [Block("complex", 1)]
