@@ -2,7 +2,7 @@ r"""The transporter's uncertain upright model, from uncertain physical parameter
 
 :func:`upright_plant` writes the closed form of :func:`segctrl.linearization.upright_closed_form`
 (eqs. (3)-(4) at the upright) with the chosen ``[transporter]`` parameters as
-:func:`~segctrl.robust.ureal.ureal` parameters and the others at their values:
+:func:`~segctrl.robust.uncertain.ureal` parameters and the others at their values:
 
 .. math::
 
@@ -28,8 +28,8 @@ import numpy as np
 
 from segctrl.errors import ParameterError, suggest
 from segctrl.params import TransporterParams
-from segctrl.robust.ureal import UncertainExpression, as_expression, ureal
-from segctrl.robust.uss import UncertainSystem, uss
+from segctrl.robust.uncertain import UncertainExpression, as_expression, ureal
+from segctrl.robust.system import UncertainSystem, uss
 from segctrl.validation import shown
 
 __all__ = ["UNCERTAIN_FIELDS", "input_loop", "state_feedback_loop", "upright_plant"]

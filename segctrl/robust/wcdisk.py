@@ -33,7 +33,7 @@ from segctrl.analysis.margins import loop_margins, refine_peak
 from segctrl.errors import ParameterError
 from segctrl.robust.mu import Block, FrequencyLoop, SlackLMI, cover, need_clarabel
 from segctrl.robust.search import candidate_directions
-from segctrl.robust.uss import UncertainSystem
+from segctrl.robust.system import UncertainSystem
 from segctrl.validation import Interval, shown
 
 __all__ = ["WorstCaseDiskMargin", "disk_loop", "wcdiskmargin"]

@@ -6,8 +6,8 @@ r"""Uncertain state-space systems: matrices whose entries are numbers or uncerta
 
     \begin{bmatrix} A & B \\ C & D \end{bmatrix}(\Delta) = M_0 + L\,\Delta\,(I - K\Delta)^{-1} R,
 
-built exactly from its entries' LFTs (:mod:`segctrl.robust.ureal`), reduced exactly
-(:meth:`~segctrl.robust.ureal.LFT.reduced`: entries sharing a denominator share its channels),
+built exactly from its entries' LFTs (:mod:`segctrl.robust.uncertain`), reduced exactly
+(:meth:`~segctrl.robust.uncertain.LFT.reduced`: entries sharing a denominator share its channels),
 with the channels of each parameter adjacent (one repeated real scalar block per parameter, in the order of
 :attr:`UncertainSystem.names`). :meth:`~UncertainSystem.sample` and
 :meth:`~UncertainSystem.nominal` give python-control ``StateSpace`` systems.
@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.errors import ParameterError
-from segctrl.robust.ureal import (
+from segctrl.robust.uncertain import (
     LFT,
     UncertainExpression,
     UncertainParameter,
@@ -154,7 +154,7 @@ def uss(A: Any, B: Any = None, C: Any = None, D: Any = None, dt: float | None = 
     Parameters
     ----------
     A : array of shape (n, n)
-        Entries: numbers or :class:`~segctrl.robust.ureal.UncertainExpression`.
+        Entries: numbers or :class:`~segctrl.robust.uncertain.UncertainExpression`.
     B : array of shape (n, nu), optional
         Default: no inputs.
     C : array of shape (ny, n), optional

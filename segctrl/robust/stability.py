@@ -1,7 +1,7 @@
 r"""Robust stability margin of an uncertain closed loop, with a guaranteed and an achieved bound.
 
 The margin is the largest scaling k of the parameter box about the nominal (normalized
-:math:`|\delta_i| \le k`, :mod:`segctrl.robust.ureal`) for which :math:`A(\Delta)` stays
+:math:`|\delta_i| \le k`, :mod:`segctrl.robust.uncertain`) for which :math:`A(\Delta)` stays
 stable (Hurwitz, or Schur for a discrete system):
 
 * ``lower`` -- guaranteed: stable for every parameter point in the box scaled by ``lower``.
@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from segctrl.errors import ParameterError
 from segctrl.robust.mu import Block, FrequencyLoop, SlackLMI, cover, need_clarabel
 from segctrl.robust.search import RaySearch, minimize_over_directions
-from segctrl.robust.uss import UncertainSystem
+from segctrl.robust.system import UncertainSystem
 from segctrl.validation import Interval, shown
 
 __all__ = ["RobustStability", "robstab"]
