@@ -18,8 +18,8 @@ The LMIs need the Clarabel solver: ``pip install 'segctrl[robust]'``.
 from __future__ import annotations
 
 from segctrl.robust.stability import RobustStability, robstab
-from segctrl.robust.uncertain import UncertainExpression, UncertainParameter, ureal
 from segctrl.robust.system import UncertainSystem, uss
+from segctrl.robust.uncertain import UncertainExpression, UncertainParameter, ureal
 from segctrl.robust.wcdisk import WorstCaseDiskMargin, wcdiskmargin
 
 __all__ = [

@@ -28,8 +28,8 @@ import numpy as np
 
 from segctrl.errors import ParameterError, suggest
 from segctrl.params import TransporterParams
-from segctrl.robust.uncertain import UncertainExpression, as_expression, ureal
 from segctrl.robust.system import UncertainSystem, uss
+from segctrl.robust.uncertain import UncertainExpression, as_expression, ureal
 from segctrl.validation import shown
 
 __all__ = ["UNCERTAIN_FIELDS", "input_loop", "state_feedback_loop", "upright_plant"]
