@@ -43,8 +43,9 @@ With :math:`R_0 = (e^{j\theta_0} I - A)^{-1}` and :math:`\epsilon = e^{j\theta} 
 
 and :math:`F(M_0 + E) - F(M_0)` has norm at most
 :math:`e(2\|D\|\|M_0\| + 2\|G\|) + \|D\| e^2`. The certificate found at :math:`\theta_0`
-therefore holds on :math:`|\theta - \theta_0| \le h`, h chosen so that this is at most
-0.9 of the checked slack. :func:`cover` walks [0, pi] with such intervals, each overlapping
+therefore holds on :math:`|\theta - \theta_0| \le h`, h chosen so that the bound stays below
+0.9 of the checked slack (:func:`radii` uses the sharper second-order form of this bound, in the
+certificate's own coordinates and with modal norms). :func:`cover` walks [0, pi] with such intervals, each overlapping
 the last, so **every** frequency is covered, including isolated ones (omega = 0, a crossing,
 Nyquist) where a real-parameter mu can be nonzero while it is zero around them. Where a
 certificate fails, the size p of the uncertainty set is lowered (bisection of the LMI at that
