@@ -89,17 +89,47 @@ def test_an_unstable_loop_fails_in_a_batch(unstable, engine):
     assert b.verdict()["unstable_loop"].all() and b.ok_fraction == 0.0
 
 
-def test_the_open_loop_and_an_estimator_loop(lqr):
-    """The constant-input loop is the unstable plant; a loop on sensors is not evaluated here (NaN)."""
+def test_the_open_loop_is_unstable():
+    """The constant-input loop is the unstable plant."""
     from segctrl.controllers.open_loop import OpenLoop
-    from segctrl.design import load_design
-    from segctrl.estimation.settings import loop_from_design
-    from segctrl.simulate.loop import loop_spectral_radius
 
     res = simulate(OpenLoop(), scenario=Scenario(t_end=0.5))
     assert res.metrics["loop_spectral_radius"] > 1.0 and "unstable_loop" in res.verdict()["failed"]
+
+
+@pytest.fixture(scope="module")
+def lqg():
+    from segctrl.design import load_design
+    from segctrl.estimation.settings import loop_from_design
+
     d = load_design("designs/lqg.toml")
-    assert math.isnan(loop_spectral_radius(loop_from_design(d, None).linear_form(), d.params))
+    return d, loop_from_design(d, None)
+
+
+def test_a_loop_on_sensors_is_judged_by_its_poles_with_the_run_delay(lqg):
+    """The loop on the sensors: stable up to its delay margin (frequency domain, at the plant
+    input), unstable one sample past it; without the sensors it is not evaluated."""
+    from segctrl.estimation.analysis import output_feedback
+    from segctrl.linearization import upright_closed_form
+    from segctrl.simulate.loop import loop_spectral_radius
+
+    d, loop = lqg
+    form = loop.linear_form()
+    assert math.isnan(loop_spectral_radius(form, d.params))
+    margin = output_feedback(loop, upright_closed_form(d.params), d.params)["margins"]["F_T"]["delay_margin_s"]
+    last = math.floor(margin / form.dt)  # the last whole sample within the margin
+    radii = [loop_spectral_radius(form, d.params, k, loop.sensors()) for k in (0, last, last + 1)]
+    assert max(radii[:2]) < 1.0 < radii[2]
+
+
+def test_a_loop_on_sensors_past_its_delay_margin_is_not_ok(lqg):
+    d, loop = lqg
+    b = simulate_batch(loop, d.params, [Scenario(t_end=2.0, delay_steps=k) for k in (0, 12)], engine="numpy")
+    v = b.verdict()
+    assert v["unstable_loop"].tolist() == [False, True] and not v["ok"][1]
+    single = simulate(loop, d.params, Scenario(t_end=1.0, delay_steps=12))
+    assert single.metrics["loop_spectral_radius"] == pytest.approx(b.metrics["loop_spectral_radius"][1], rel=1e-12)
+    assert "unstable_loop" in single.verdict()["failed"]
 
 
 # ----------------------------------------------------------------------------- the settling window
@@ -226,3 +256,23 @@ def test_the_robust_campaign_judges_every_run():
     spec, mc = d.section("uncertainty").to_dict(), d.section("montecarlo")
     last = spec["push_time"]["high"] + spec["push_duration"]["high"]
     assert last + SETTLE_TIME + SETTLE_HOLD <= mc.t_end + 1e-9
+
+
+def test_an_mpc_is_judged_by_its_local_law():
+    """The linear MPC near upright is its fallback dLQR (the DARE gain): its loop with the run's delay
+    is stable up to 3 samples and unstable from 4, which the nonlinear run confirms (it stops settling
+    at 4 samples of delay and tips at 5)."""
+    pytest.importorskip("osqp")
+    from segctrl.controllers import controller_from_design
+    from segctrl.design import load_design
+    from segctrl.simulate.loop import loop_spectral_radius
+
+    d = load_design("designs/mpc_linear_thrust.toml")
+    c = controller_from_design(d)
+    assert c.linear_form() is None and c.local_linear_form() is not None
+    radii = [loop_spectral_radius(c.local_linear_form(), d.params, k) for k in (3, 4)]
+    assert radii[0] <= 1.0 + 1e-9 < radii[1]
+    runs = [simulate(c, d.params, Scenario(t_end=12.0, theta0=0.05, delay_steps=k)) for k in (3, 4)]
+    assert runs[0].verdict()["ok"] and runs[0].metrics["loop_spectral_radius"] == pytest.approx(radii[0])
+    v = runs[1].verdict()
+    assert not runs[1].metrics["tipped"] and set(v["failed"]) == {"not_settled", "unstable_loop"}

@@ -372,6 +372,16 @@ class Controller(KeywordParams, ABC):
         """The discrete state-space form of a linear controller; None for nonlinear ones."""
         return None
 
+    def local_linear_form(self) -> DiscreteLinearForm | None:
+        """The linear law this controller follows near upright with its constraints inactive.
+
+        What the engine linearizes to judge a run's loop (``loop_spectral_radius``, the verdict's
+        ``"unstable_loop"``). Default: :meth:`linear_form` (a linear controller is its own local
+        law); an MPC returns its local law (the DARE gain its first move equals there); None when
+        the controller has no linear local law.
+        """
+        return self.linear_form()
+
     def batch_policy(self) -> Any:
         """A policy that steps this controller for a whole chunk of runs at once; None (the default):
         the engine steps it one run at a time. The MPCs return theirs (:func:`segctrl.simulate.simulate_batch`)."""
@@ -398,6 +408,16 @@ class Controller(KeywordParams, ABC):
 
     def set_rider_lean(self, lean: float) -> None:
         """Measured rider lean (rad) before the next step; ignored unless the controller uses it (the MPCs)."""
+        return None
+
+    def applied(self, u: NDArray[np.float64]) -> None:
+        """The input [F_T, beta] (N, rad) the actuators applied after the last :meth:`step`.
+
+        The engine calls it after each step with the command as its magnitude and rate limits
+        left it; a controller whose state follows the applied input (an estimator's prediction)
+        uses it. Without the call (a script stepping the controller itself), the controller
+        assumes its own limited command was applied. Default: nothing.
+        """
         return None
 
     def actuators(self) -> tuple[str, ...]:

@@ -30,7 +30,7 @@ from segctrl.estimation.analysis import output_feedback
 from segctrl.plant.registry import design_with_plant, plant_spec
 from segctrl.plotting.robustness import plot_failure_vs_parameter, plot_upright_fraction
 from segctrl.report.catalog import ControllerEntry, controller_entries, designs_dir
-from segctrl.report.context import ReportContext
+from segctrl.report.context import ReportContext, campaign_settings
 from segctrl.report.document import Section, SectionUnavailable, Table, thrust_text
 from segctrl.robustness import run_campaign
 from segctrl.robustness.campaign import campaign_controllers
@@ -57,6 +57,12 @@ BATCHED_SAMPLE_BUDGET = 1000
 #: the batched budget too. Kept as its own entry so that a slower controller of this kind can be
 #: given a smaller fixed count (a count, not a time limit: the results do not depend on the machine).
 SAMPLE_BUDGETS: dict[str, int] = {"mpc_nonlinear": BATCHED_SAMPLE_BUDGET}
+#: Monte Carlo samples of a batched controller without a linear form on its sensors (the linear
+#: MPCs on the Kalman filter's estimate) when ``nonlinear_samples`` is not given: on the estimate
+#: the campaign's measurement delay makes them limit-cycle against their bounds, and the QP then
+#: iterates at every step (about 40 ms of CPU per 10-s sample against 2 on the true state). A fixed
+#: count, like :data:`STEPPED_SAMPLE_BUDGET`.
+SENSOR_BATCHED_SAMPLE_BUDGET = 200
 #: The estimator a state-feedback controller of the report also runs on in the Monte Carlo, on the
 #: campaign design's sensors (its ``[sensors]``; the default set without one: gyro with bias,
 #: accelerometer on the pitching body, 90-count encoders), unless the controller's design names
@@ -70,10 +76,10 @@ def _batched(controller: Any) -> bool:
 
 
 def campaign_design(ctx: ReportContext) -> Any:
-    """The design whose [uncertainty] drives the campaign."""
-    for d in ctx.designs:
-        if d.section("uncertainty") is not None:
-            return d
+    """The design whose [uncertainty] drives the campaign (:func:`~segctrl.report.context.campaign_settings`)."""
+    named, _ = campaign_settings(ctx.designs)
+    if named is not None:
+        return named
     folder = designs_dir()
     if folder is None or not (folder / "robust.toml").is_file():
         raise SectionUnavailable("no design with an [uncertainty] table, and the shipped design robust.toml "
@@ -100,21 +106,28 @@ def sensor_estimator(e: ControllerEntry) -> str:
     return str(spec.type) if spec is not None and spec.type != "none" else SENSOR_ESTIMATOR
 
 
+#: State-feedback controllers (by name) the report does not run on the sensors, with the reason.
+SENSOR_LOOP_SKIPPED: dict[str, str] = {
+    "mpc_nonlinear": "its runs on the estimate take minutes of CPU (its SQP wherever a bound binds), past "
+                     "the report's time budget: segctrl montecarlo --controllers mpc_nonlinear --estimator "
+                     "kalman runs them"}
+
+
 def _sensor_entries(ctx: ReportContext, design: Any) -> list[ControllerEntry]:
     entries = [e for e in controller_entries(ctx) if e.ok and _choice(e) is not None]
     out = []
     for e in entries:
         ctrl = e.controller
-        if e.type == "open_loop" or ctrl.sensors() is not None or ctrl.linear_form() is None:
-            # no feedback, already on its sensors, or no linear form: an MPC on the estimate runs batched
-            # (EstimatedPolicy), but the nonlinear MPC's 1,000 runs on it exceed the report's budget
-            continue
+        if e.type == "open_loop" or ctrl.sensors() is not None or ctrl.name in SENSOR_LOOP_SKIPPED:
+            continue  # no feedback, already on its sensors, or past the budget on them
+        if ctrl.linear_form() is None and not _batched(ctrl):
+            continue  # stepped run by run: past the budget on the sensors
         est = sensor_estimator(e)
         try:  # the loop of ``segctrl montecarlo --estimator``: the campaign's sensors and [estimator]
             ((_, loop),) = campaign_controllers(design, [_choice(e)], [est])
         except ControllerError:  # e.g. a controller that does not feed back every estimated state
             continue
-        if loop.linear_form() is None:
+        if loop.linear_form() is None and not _batched(loop):
             continue
         out.append(ControllerEntry(f"{e.key}+{est}", f"{e.label} + {est}", e.design, loop, e.params,
                                    from_object=True, model=e.model, plant=e.plant))
@@ -122,13 +135,12 @@ def _sensor_entries(ctx: ReportContext, design: Any) -> list[ControllerEntry]:
 
 
 def sensor_entries(ctx: ReportContext) -> list[ControllerEntry]:
-    """Each linear state-feedback controller of the report on the sensors through its estimator
+    """Each state-feedback controller of the report on the sensors through its estimator
     (:func:`sensor_estimator`), keyed ``<key>+<estimator>`` (the labels of ``segctrl montecarlo
-    --estimator``), built once per build; the Monte Carlo runs them on all its samples in the batch
-    kernel beside the controllers on the true state. The MPCs are left out: on an estimator they
-    run batched (:class:`~segctrl.estimation.batch.EstimatedPolicy`), but the nonlinear MPC's
-    1,000 runs on the estimate take minutes of CPU (its casadi SQP wherever a bound binds), past the
-    report's 60-s budget."""
+    --estimator``), built once per build; the Monte Carlo runs them on its samples beside the
+    controllers on the true state: the linear ones in the batch kernel, the linear MPCs batched on
+    the estimate (:class:`~segctrl.estimation.batch.EstimatedPolicy`) with the batched budget.
+    Left out: :data:`SENSOR_LOOP_SKIPPED` (the nonlinear MPCs) and controllers stepped run by run."""
     def build() -> list[ControllerEntry]:
         try:
             design = _campaign_groups(ctx, sensors=False)[0]
@@ -153,7 +165,7 @@ def _on_sensors(entries: list[ControllerEntry]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for e in entries:
         base, _, est = e.key.rpartition("+")
-        if e.controller.linear_form() is None:  # an MPC on the estimator: no linear loop to analyse
+        if e.controller.local_linear_form() is None:  # no linear local law to analyse
             out[e.key] = {"controller": base, "estimator": est, "stable": None, "marginal": False,
                           "spectral_radius": None, "margins": {}}
             continue
@@ -166,7 +178,8 @@ def _on_sensors(entries: list[ControllerEntry]) -> dict[str, Any]:
                    for name, m in of["margins"].items()} if rho <= 1.0 + MARGINAL else {}
         out[e.key] = {"controller": base, "estimator": est, "stable": bool(of["stable"]),
                       "marginal": bool(not of["stable"] and rho <= 1.0 + MARGINAL),
-                      "spectral_radius": float(rho), "delay_s": float(delay), "margins": margins}
+                      "spectral_radius": float(rho), "delay_s": float(delay), "margins": margins,
+                      "local": e.controller.linear_form() is None}
     return out
 
 
@@ -176,7 +189,7 @@ def _campaign_groups(ctx: ReportContext, *, sensors: bool = True) -> tuple[
     loops on the sensors, :func:`sensor_entries`, unless ``sensors`` is False), then the batched and
     the stepped controllers without a linear form."""
     design = campaign_design(ctx)
-    n = ctx.options.samples
+    n = ctx.samples
     if n < 1:
         raise SectionUnavailable("samples = 0: the Monte Carlo was skipped")
     if plant_spec(design) != ctx.plant_spec:
@@ -194,16 +207,17 @@ def _campaign_groups(ctx: ReportContext, *, sensors: bool = True) -> tuple[
            for name in SAMPLE_BUDGETS}
     taken = {id(e) for group in own.values() for e in group}
     nonlinear = [e for e in nonlinear if id(e) not in taken]
-    batched = [e for e in nonlinear if _batched(e.controller)]
+    batched = [e for e in nonlinear if _batched(e.controller) and e.controller.sensors() is None]
+    sensed = [e for e in nonlinear if _batched(e.controller) and e.controller.sensors() is not None]
     stepped = [e for e in nonlinear if not _batched(e.controller)]
     asked = ctx.options.nonlinear_samples
     n_b = min(n, BATCHED_SAMPLE_BUDGET if asked is None else asked)
     n_s = min(n, STEPPED_SAMPLE_BUDGET if asked is None else asked)
-    groups = [(linear, n), (batched, n_b)]
+    groups = [(linear, n), (batched, n_b), (sensed, min(n, SENSOR_BATCHED_SAMPLE_BUDGET if asked is None else asked))]
     groups += [(group, min(n, SAMPLE_BUDGETS[name] if asked is None else asked)) for name, group in own.items()]
     groups += [(stepped, n_s)]
     counts = {e.key: count for group, count in groups for e in group}
-    out: dict[str, Any] = {"design": design.name, "source": design.source, "seed": ctx.options.seed,
+    out: dict[str, Any] = {"design": design.name, "source": design.source, "seed": ctx.seed,
                            "samples": n, "nonlinear_samples": n_s if stepped else
                            max((c for g, c in groups[1:] if g), default=n_b),
                            "samples_run": counts,
@@ -217,7 +231,7 @@ def _run_group(ctx: ReportContext, design: Any, out: dict[str, Any], group: list
                resume: bool, executor: Any) -> None:
     """Run one group of controllers on the first ``count`` samples into the build's store."""
     names = [_choice(e) for e in group]
-    res = run_campaign(design, samples=count, seed=ctx.options.seed, controllers=names,
+    res = run_campaign(design, samples=count, seed=ctx.seed, controllers=names,
                        store=ctx.out_dir / "montecarlo.sqlite", resume=resume, executor=executor)
     for e, name in zip(group, names, strict=True):
         out["controllers"][e.key] = res.controllers[_label_of(res.controllers, name, e)]
@@ -431,15 +445,19 @@ def sensor_text(mc: dict[str, Any], key: str) -> str | None:
                                             else ""))
         if info["stable"] is None:
             return text
+        loop = ("local linear loop (near upright with its constraints inactive)" if info.get("local")
+                else "linear loop")
         if info.get("marginal"):
-            text += ", its linear loop on the sensors marginal (a pole on the unit circle)"
+            text += f", its {loop} on the sensors marginal (a pole on the unit circle)"
         elif not info["stable"]:
-            return text + (f", and the linear loop on the sensors is unstable (spectral radius "
+            return text + (f", and its {loop} on the sensors is unstable (spectral radius "
                            f"{info['spectral_radius']:.4g})")
         m = next(iter(info["margins"].values()), None)
         if m is None or m.get("phase_margin_deg") is None:
             return text
-        return text + (f", margins on the sensors {m['gain_margin_lower_db']:.2f}/+{m['gain_margin_upper_db']:.2f} "
+        where = f" of its {loop}" if info.get("local") else ""
+        return text + (f", margins{where} on the sensors {m['gain_margin_lower_db']:.2f}/"
+                       f"+{m['gain_margin_upper_db']:.2f} "
                        f"dB, {m['phase_margin_deg']:.1f} deg, delay {1000 * m['delay_margin_s']:.0f} ms")
     return None
 
