@@ -89,10 +89,12 @@ class LQI(LinearController):
     }
     #: Range or choices of each scalar setting, declared once (segctrl.validation): the Python
     #: check, the design file's and the studio's form derive from it.
+    #: An anti-windup tracking time up to 1e9 s (32 years), the "none" users write; beyond, only
+    #: the gains' products near overflow.
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
         "inputs": Choice(INPUT_SETS),
         "speed_weight": Interval(0.0, 1.0),
-        "tracking_time": Interval(0.0, math.inf, closed="neither", unit="s"),
+        "tracking_time": Interval(0.0, 1e9, closed="right", unit="s"),
         "beta": Interval(-math.pi / 2, math.pi / 2, closed="neither", unit="rad", low_text="-pi/2", high_text="pi/2"),
     }
 
