@@ -33,7 +33,7 @@ from segctrl.analysis.margins import loop_margins, refine_peak
 from segctrl.errors import ParameterError
 from segctrl.robust.mu import Block, FrequencyLoop, SlackLMI, cover, need_clarabel
 from segctrl.robust.search import candidate_directions
-from segctrl.robust.system import UncertainSystem
+from segctrl.robust.system import UncertainSystem, uss
 from segctrl.validation import Interval, shown
 
 __all__ = ["WorstCaseDiskMargin", "disk_loop", "wcdiskmargin"]
@@ -86,23 +86,27 @@ class WorstCaseDiskMargin:
                 "lmi_solves": self.solves, "seconds": self.seconds}
 
 
-def disk_loop(loop: UncertainSystem) -> tuple[NDArray[np.float64], ...]:
-    r"""``(A, Bw, Cz, Dzw)`` of the loop with the disk channel (module docstring).
+def disk_loop(loop: UncertainSystem) -> tuple[Any, ...]:
+    r"""``(A, Bw, Cz, Dzw, closed)`` of the loop with the disk channel (module docstring).
 
-    ``w = [w_r; w_c]``, ``z = [z_r; z_c]``: the parameter channels first, then the disk's.
+    ``w = [w_r; w_c]``, ``z = [z_r; z_c]``: the parameter channels first, then the disk's. The
+    closed loop from :math:`w_c` to :math:`z_c` is written as expressions first,
+    :math:`A - BNC`, :math:`BN`, :math:`-NC`, :math:`N - 1/2` with :math:`N = (1 + D)^{-1}`, and
+    realized as one (reduced) LFT, so the parameter channels are those of the closed loop
+    (``closed``: that uncertain system, whose ``blocks`` are the real blocks' sizes).
     """
-    n, lft = loop.n, loop.lft
-    a0, b0, c0, d0 = lft.d[:n, :n], lft.d[:n, n:], lft.d[n:, :n], lft.d[n:, n:]
-    cx, cy = lft.c[:n], lft.c[n:]
-    bx, bu = lft.b[:, :n], lft.b[:, n:]
-    k = lft.a
-    ny = c0.shape[0]
-    nn = np.linalg.inv(np.eye(ny) + d0)
-    a = a0 - b0 @ nn @ c0
-    bw = np.hstack([cx - b0 @ nn @ cy, b0 @ nn])
-    cz = np.vstack([bx - bu @ nn @ c0, -nn @ c0])
-    dzw = np.block([[k - bu @ nn @ cy, bu @ nn], [-nn @ cy, nn - 0.5 * np.eye(ny)]])
-    return a, bw, cz, dzw
+    a, b = loop.entries_a(), loop.entries_b()
+    c = [r[:loop.n] for r in loop.entries[loop.n:]]
+    d = loop.entries[loop.n][loop.n]
+    nn = (1 + d) ** -1
+    acl = [[a[i][j] - b[i][0] * nn * c[0][j] for j in range(loop.n)] for i in range(loop.n)]
+    cl = uss(acl, [[b[i][0] * nn] for i in range(loop.n)], [[-nn * c[0][j] for j in range(loop.n)]], [[nn - 0.5]],
+             dt=loop.dt)
+    n, lft = cl.n, cl.lft
+    bw = np.hstack([lft.c[:n], lft.d[:n, n:]])
+    cz = np.vstack([lft.b[:, :n], lft.d[n:, :n]])
+    dzw = np.block([[lft.a, lft.b[:, n:]], [lft.c[n:], lft.d[n:, n:]]])
+    return lft.d[:n, :n], bw, cz, dzw, cl
 
 
 def _grid(a: NDArray[np.float64], dt: float | None) -> NDArray[np.float64]:
@@ -222,9 +226,9 @@ def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
     bound: float | None = 0.0 if certify else None
     solves = 0
     if worst > 0 and certify:
-        a, bw, cz, dzw = disk_loop(loop)
+        a, bw, cz, dzw, cl = disk_loop(loop)
         floop = FrequencyLoop.continuous(a, bw, cz, dzw) if dt is None else FrequencyLoop.discrete(a, bw, cz, dzw, dt)
-        blocks = [Block("real", r) for _, r in loop.blocks] + [Block("complex", 1)]
+        blocks = [Block("real", r) for _, r in cl.blocks] + [Block("complex", 1)]
         q = dzw.shape[0]
 
         def scale(p: float) -> NDArray[np.float64]:
