@@ -472,6 +472,7 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
     """
     res = CoverResult(p=p)
     loop = loop.balanced()
+    nudged: list[float | None] = [None]
 
     def attempt(theta: float | None, p_try: float) -> tuple[Certificate, NDArray[np.complex128]]:
         m = loop.dzw if theta is None else loop.at(theta)
@@ -506,6 +507,13 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
         cert, ms = attempt(theta, res.p)
         if cert.eta > eta_min:
             return cert, ms
+        if theta is not None and cert.eta == 0 and theta + 1e-4 <= math.pi:
+            # a degenerate LMI (the solver's numerical failure, e.g. at omega = 0): a centre
+            # 1e-4 away, whose interval must still reach back, before giving up
+            cert, ms = attempt(theta + 1e-4, res.p)
+            if cert.eta > eta_min:
+                nudged[0] = theta + 1e-4
+                return cert, ms
         res.p = lower(theta)
         res.bottleneck_theta = theta if theta is not None else math.inf
         if res.p <= 0:
@@ -518,19 +526,20 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
             res.p = 0.0
             return res
     edge, theta, guess = 0.0, 0.0, 0.05
-    first = True
     while edge < math.pi:
         if res.solves >= max_solves:
             res.p, res.complete = 0.0, False
             return res
+        nudged[0] = None
         got = certify(theta)
         if got is None:
             res.p = 0.0
             return res
         cert, _ = got
+        if nudged[0] is not None:
+            theta = nudged[0]
         h_left, h_right = radii(loop, cert, row_scale(res.p), theta)
-        if first or theta - h_left <= edge:
-            first = False
+        if theta - h_left <= edge:
             res.intervals.append((max(theta - h_left, 0.0), min(theta + h_right, math.pi), res.p))
             edge = theta + h_right
             guess = max(0.9 * h_right, 1e-12)
