@@ -291,7 +291,7 @@ class SlackLMI:
         self.last_seconds = time.perf_counter() - t0
         x = np.asarray(sol.x, dtype=float)
         if not np.all(np.isfinite(x)) or x.size != self.nx:
-            return Certificate(-math.inf, np.eye(self.n), np.zeros((self.n, self.n)))
+            return Certificate(-math.inf, np.eye(self.n, dtype=complex), np.zeros((self.n, self.n), complex))
         d = sum((xi * e for xi, e in zip(x[:self.nd], self.dbasis, strict=True)), np.zeros((self.n, self.n), complex))
         g = sum((xi * e for xi, e in zip(x[self.nd:self.nd + self.ng], self.gbasis, strict=True)),
                 np.zeros((self.n, self.n), complex))
@@ -378,7 +378,8 @@ def radii(loop: FrequencyLoop, cert: Certificate, scale: NDArray[np.float64], th
     shi = (v / np.sqrt(lam)) @ v.conj().T
     g = shi @ cert.g @ shi
     smd = None if md is None else (md[0], sh @ md[1], md[2] @ shi)
-    scaled = _radii(sh @ loop.cz, loop.bw @ shi, sh @ loop.dzw @ shi, loop, np.eye(len(lam)), g, s, theta, smd)
+    scaled = _radii(sh @ loop.cz, loop.bw @ shi, sh @ loop.dzw @ shi, loop, np.eye(len(lam), dtype=complex), g, s,
+                    theta, smd)
     return max(best[0], scaled[0]), max(best[1], scaled[1])
 
 
@@ -477,7 +478,7 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
     def attempt(theta: float | None, p_try: float) -> tuple[Certificate, NDArray[np.complex128]]:
         m = loop.dzw if theta is None else loop.at(theta)
         s = row_scale(p_try)
-        ms = s[:, None] * m
+        ms = np.asarray(s[:, None] * m, dtype=complex)
         res.solves += 1
         return lmi.solve(ms), ms
 

@@ -153,7 +153,7 @@ class LFT:
 
     def inverse(self) -> LFT:
         """The inverse LFT (needs an invertible value at :math:`\\Delta = 0`)."""
-        di = np.linalg.inv(self.d)
+        di = np.asarray(np.linalg.inv(self.d), dtype=float)
         return LFT(self.a - self.b @ di @ self.c, self.b @ di, -di @ self.c, di, self.names)
 
     def evaluate(self, deltas: Mapping[str, float]) -> NDArray[np.float64]:
