@@ -17,7 +17,8 @@ The result is a frozen :class:`DesignAnalysis`; :meth:`DesignAnalysis.to_json` i
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -32,11 +33,15 @@ from segctrl.controllers.registry import controller_from_design
 from segctrl.estimation.analysis import output_feedback
 from segctrl.estimation.settings import loop_from_design
 from segctrl.io import complex_list_json
-from segctrl.limits import check_delay
+from segctrl.limits import check_delay, delay_analysis_seconds, fmt_seconds
 from segctrl.linearization import design_linear_model
 from segctrl.recovery import closed_loop
 
 __all__ = ["DelayAnalysis", "DesignAnalysis", "analyze_design"]
+
+#: Estimated seconds of a design's margins (the analysed delay's cost) above which
+#: :func:`analyze_design` announces them before the work.
+ANNOUNCE_DELAY_ANALYSIS_S: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -234,7 +239,7 @@ def _delays(design: Any, delay: float | None, dt: float) -> DelayAnalysis:
 
 
 def analyze_design(design: Any, delay: float | None = None, controller: Any = None,
-                   estimator: str | None = None) -> DesignAnalysis:
+                   estimator: str | None = None, announce: Callable[[str], None] | None = None) -> DesignAnalysis:
     """The analysis ``segctrl design`` reports for a parsed design.
 
     Parameters
@@ -251,6 +256,10 @@ def analyze_design(design: Any, delay: float | None = None, controller: Any = No
     estimator : str, optional
         Estimator type overriding the design's ``[estimator]``: the result then holds
         ``output_feedback``, the loop on the sensors through it.
+    announce : callable, optional
+        Told, before the work, a line saying how long the margins will take when the analysed
+        delay makes them take more than :data:`ANNOUNCE_DELAY_ANALYSIS_S`
+        (:func:`segctrl.limits.delay_analysis_seconds`).
 
     Returns
     -------
@@ -262,6 +271,11 @@ def analyze_design(design: Any, delay: float | None = None, controller: Any = No
               "thrust_rate_max": ctrl.limits_.thrust_rate_max, "beta_rate_max": ctrl.limits_.beta_rate_max}
     head = {"design": design.name, "controller": ctrl.name, "dt": ctrl.dt, "gains": summary.get("gains", {}),
             "limits": limits, "delays": _delays(design, delay, ctrl.dt), "floor": analysis_settings(design).floor}
+    samples = math.ceil(head["delays"].analysis_delay_samples - 1e-9)
+    if announce is not None and delay_analysis_seconds(samples) > ANNOUNCE_DELAY_ANALYSIS_S:
+        announce(f"analysing the loop with {samples} samples of delay ({head['delays'].analysis_delay_s:g} s at "
+                 f"dt = {ctrl.dt:g} s): about {fmt_seconds(delay_analysis_seconds(samples))} of compute (the "
+                 "margins' cost grows with the cube of the delay's samples)")
     form = ctrl.linear_form()
     if form is None:
         # e.g. the MPCs: local poles, solve times of a short run (run by the engine, handed down)

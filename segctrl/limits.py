@@ -58,6 +58,7 @@ __all__ = [
     "check_count",
     "check_delay",
     "check_run",
+    "delay_analysis_seconds",
     "fmt_bytes",
     "fmt_seconds",
 ]
@@ -79,6 +80,12 @@ ENGINE_RATE: float = 1e7
 #: Controller steps per second of a stepped controller (an MPC, one run at a time): 3,500
 #: measured for the linear MPC, rounded up.
 STEPPED_RATE: float = 5e3
+#: Compute time (s) of a design's margins with 100 samples of analysed delay: the loop stores one
+#: past input per delayed sample and its margins cost grows with the cube of its states (31 s
+#: measured for ``segctrl design lqr --delay 1.0`` at dt = 0.01 s on a quiet two-core machine,
+#: 5.4 s at 0.5 s; 1.5 s of it is the command's start).
+DELAY_ANALYSIS_S_AT_100: float = 30.0
+
 #: Bytes per controller step of one stored trajectory (time, states, inputs, references).
 TRAJECTORY_BYTES: int = 16 * 8
 #: Bytes per run a batch holds (initial state, per-run parameters, metrics).
@@ -201,6 +208,14 @@ def check_delay(field: str, value: object, dt: float) -> int:
         raise _refuse(field, value, f"{tau:g} s at dt = {step:g} s is {samples:,.4g} samples of delay",
                       f"{MAX_DELAY_STEPS:,} samples ({MAX_DELAY_STEPS * step:g} s at this dt)")
     return math.ceil(samples - 1e-9)
+
+
+def delay_analysis_seconds(samples: int) -> float:
+    """Estimated compute time (s) of the margins of a loop analysed with ``samples`` of pure delay.
+
+    Cubic in the samples (:data:`DELAY_ANALYSIS_S_AT_100` at 100); zero without a delay.
+    """
+    return DELAY_ANALYSIS_S_AT_100 * (max(int(samples), 0) / 100.0) ** 3
 
 
 def check_run(t_end: float, step: float, *, dt: float | None = None, field: str = "t_end") -> Estimate:

@@ -215,3 +215,24 @@ def test_every_analysis_key_refuses_its_generated_invalid_values(tmp_path, key, 
 def test_weights_finite_and_bounded(cli, tmp_path, body, fragment):
     """LQ and MPC weights: ``Q = 1e308`` printed numpy's overflow RuntimeWarning; the entry is named."""
     cli(["design", _design(tmp_path, f"[controller]\n{body}\n")], "[controller]", fragment)
+
+
+def test_a_long_delay_analysis_is_announced_before_it_runs(capsys, monkeypatch):
+    """Inside the bound an analysed delay still costs time with the cube of its samples: ``segctrl design``
+    says how long before the work (here with the threshold lowered, on a short delay)."""
+    import segctrl.design_analysis as da
+    from segctrl.limits import delay_analysis_seconds
+
+    assert delay_analysis_seconds(100) == pytest.approx(30.0) and delay_analysis_seconds(200) == pytest.approx(240.0)
+    assert delay_analysis_seconds(0) == 0.0
+    assert main(["design", "lqr", "--delay", "0.05", "--json"]) == 0
+    assert "segctrl: analysing" not in capsys.readouterr().err  # 5 samples: well under the threshold
+    monkeypatch.setattr(da, "ANNOUNCE_DELAY_ANALYSIS_S", 0.0)
+    assert main(["design", "lqr", "--delay", "0.05", "--json"]) == 0
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("segctrl: analysing")]
+    assert lines == ["segctrl: analysing the loop with 5 samples of delay (0.05 s at dt = 0.01 s): about "
+                     f"{da.fmt_seconds(delay_analysis_seconds(5))} of compute (the margins' cost grows with the cube "
+                     "of the delay's samples)"]
+    monkeypatch.setattr(da, "ANNOUNCE_DELAY_ANALYSIS_S", 0.0)
+    assert main(["design", "lqr", "--json"]) == 0
+    assert "segctrl: analysing" not in capsys.readouterr().err  # no delay: nothing to announce

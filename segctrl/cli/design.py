@@ -49,10 +49,16 @@ def _delay_arg(text: str) -> float:
 
 def design_report(design: Any, delay: float | None = None, controller: Any = None,
                   estimator: str | None = None) -> dict[str, Any]:
-    """The JSON-ready report of ``segctrl design``: :func:`segctrl.design_analysis.analyze_design`'s ``to_json()``."""
+    """The JSON-ready report of ``segctrl design``: :func:`segctrl.design_analysis.analyze_design`'s ``to_json()``.
+
+    A long analysis (a long analysed delay) is announced on stderr before it runs.
+    """
     from segctrl.design_analysis import analyze_design
 
-    return analyze_design(design, delay, controller=controller, estimator=estimator).to_json()
+    def announce(line: str) -> None:
+        print(f"segctrl: {line}", file=sys.stderr, flush=True)
+
+    return analyze_design(design, delay, controller=controller, estimator=estimator, announce=announce).to_json()
 
 
 def _ignored_delay(rep: dict[str, Any], delay: float | None) -> str | None:
