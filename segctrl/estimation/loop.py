@@ -58,13 +58,19 @@ class OutputFeedback(Controller):
         self.limits, self.limits_ = controller.limits, controller.limits_
         self.tracks_speed = controller.tracks_speed
         self.speed_note = controller.speed_note
-        inner, est = controller.linear_form(), estimator.linear_form()
+        inner = controller.linear_form()
         _check_states_estimated(controller, inner, estimator)
-        self.form_: DiscreteLinearForm | None = None
-        if inner is not None and est is not None:  # the pitch its sensors are linearized about, for the loop's poles
-            form = est.combine(inner)
-            self.form_ = replace(form, meta={**form.meta, "sensor_theta_star": -float(estimator.beta)})
+        self.form_: DiscreteLinearForm | None = self._joined(inner)
         self.reset()
+
+    def _joined(self, inner: DiscreteLinearForm | None) -> DiscreteLinearForm | None:
+        """The estimator joined with the controller's form ``inner``, with the pitch its sensors are
+        linearized about (``meta["sensor_theta_star"]``, for the loop's poles); None without either form."""
+        est = self.estimator.linear_form()
+        if inner is None or est is None:
+            return None
+        form = est.combine(inner)
+        return replace(form, meta={**form.meta, "sensor_theta_star": -float(self.estimator.beta)})
 
     def sensors(self) -> SensorSet:
         return self.sensors_
@@ -99,13 +105,7 @@ class OutputFeedback(Controller):
 
     def local_linear_form(self) -> DiscreteLinearForm | None:
         """The estimator joined with the inner controller's local law (an MPC's near upright)."""
-        if self.form_ is not None:
-            return self.form_
-        inner, est = self.controller.local_linear_form(), self.estimator.linear_form()
-        if inner is None or est is None:
-            return None
-        form = est.combine(inner)
-        return replace(form, meta={**form.meta, "sensor_theta_star": -float(self.estimator.beta)})
+        return self.form_ if self.form_ is not None else self._joined(self.controller.local_linear_form())
 
     def batch_policy(self) -> Any:
         """Without a linear form: the inner controller's batch policy (the MPCs') on a linear
