@@ -2,9 +2,9 @@ r"""Guaranteed structured-singular-value (mu) bounds over the whole frequency ax
 
 The loop is :math:`w = \Delta z`, :math:`z = M(\cdot)\,w` with
 :math:`M = D_{zw} + C_z (\xi I - A)^{-1} B_w`, :math:`\Delta` block diagonal of repeated
-real scalars :math:`\delta_i I_{n_i}` (the uncertain parameters) and repeated complex scalars
-(the disk-margin perturbation), each scaled to the unit disk, and ``row_scale`` multiplying
-M's rows (the size of the box, or of the disk).
+real scalars :math:`\delta_i I_{n_i}` (the uncertain parameters), repeated complex scalars
+(the disk-margin perturbation) and full complex blocks (a remainder of bounded norm), each
+scaled to the unit disk, and ``row_scale`` multiplying M's rows (the size of the box, or of the disk).
 
 **The certificate at one frequency** (Fan, Tits & Doyle 1991): if block-diagonal Hermitian
 :math:`D \succeq 0` (full on each block) and :math:`G` (full Hermitian on each *real* block,
@@ -90,8 +90,10 @@ class Block:
 
     Attributes
     ----------
-    kind : {"real", "complex"}
-        A repeated real scalar :math:`\\delta I` (a parameter) or a repeated complex scalar.
+    kind : {"real", "complex", "full"}
+        A repeated real scalar :math:`\\delta I` (a parameter), a repeated complex scalar
+        :math:`\\delta I` (the disk), or a full square complex block :math:`\\|\\Delta\\| \\le 1`
+        (a remainder of bounded norm; its scaling is :math:`dI`, no G).
     size : int
         Its number of repetitions.
     """
@@ -219,6 +221,12 @@ class SlackLMI:
         gbasis: list[NDArray[np.complex128]] = []
         k = 0
         for b in self.blocks:
+            if b.kind == "full":  # a full complex block: D = d I on it, no G
+                e = np.zeros((n, n), dtype=complex)
+                e[k:k + b.size, k:k + b.size] = np.eye(b.size)
+                dbasis.append(e)
+                k += b.size
+                continue
             for i in range(b.size):
                 for j in range(i, b.size):
                     e = np.zeros((n, n), dtype=complex)

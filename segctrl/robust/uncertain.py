@@ -44,8 +44,18 @@ from numpy.typing import NDArray
 from segctrl.errors import ParameterError
 from segctrl.validation import Interval, format_number, is_number, shown
 
-__all__ = ["LFT", "UncertainExpression", "UncertainParameter", "as_expression", "deltas_of", "merge_parameters",
-           "ureal"]
+__all__ = [
+    "LFT",
+    "UncertainExpression",
+    "UncertainParameter",
+    "as_expression",
+    "as_lft",
+    "deltas_of",
+    "hstack",
+    "merge_parameters",
+    "ureal",
+    "vstack",
+]
 
 _FINITE = Interval(unit="")
 
@@ -133,19 +143,53 @@ class LFT:
         """(rows, columns) of the value."""
         return self.d.shape  # type: ignore[return-value]
 
-    def __add__(self, other: LFT) -> LFT:
+    # numpy defers to these operators (``ndarray @ LFT`` calls :meth:`__rmatmul__`)
+    __array_ufunc__ = None
+
+    def __add__(self, other: LFT | NDArray[np.float64]) -> LFT:
+        other = as_lft(other)
         q1, q2 = len(self.names), len(other.names)
         a = np.block([[self.a, np.zeros((q1, q2))], [np.zeros((q2, q1)), other.a]])
         return LFT(a, np.vstack([self.b, other.b]), np.hstack([self.c, other.c]), self.d + other.d,
                    self.names + other.names)
 
-    def __matmul__(self, other: LFT) -> LFT:
+    def __radd__(self, other: NDArray[np.float64]) -> LFT:
+        return as_lft(other) + self
+
+    def __sub__(self, other: LFT | NDArray[np.float64]) -> LFT:
+        return self + as_lft(other).scaled(-1.0)
+
+    def __rsub__(self, other: NDArray[np.float64]) -> LFT:
+        return as_lft(other) + self.scaled(-1.0)
+
+    def __neg__(self) -> LFT:
+        return self.scaled(-1.0)
+
+    def __rmatmul__(self, other: NDArray[np.float64]) -> LFT:
+        return as_lft(other) @ self
+
+    def __matmul__(self, other: LFT | NDArray[np.float64]) -> LFT:
         # y = F1 F2 u: channels of F1 first, then those of F2
+        other = as_lft(other)
         q1, q2 = len(self.names), len(other.names)
         a = np.block([[self.a, self.b @ other.c], [np.zeros((q2, q1)), other.a]])
         b = np.vstack([self.b @ other.d, other.b])
         c = np.hstack([self.c, self.d @ other.c])
         return LFT(a, b, c, self.d @ other.d, self.names + other.names)
+
+    def __getitem__(self, index: Any) -> LFT:
+        """Rows and columns of the value, ``lft[rows, cols]`` (numpy indices); exact."""
+        rows, cols = index if isinstance(index, tuple) else (index, slice(None))
+        d = self.d[rows][:, cols] if not isinstance(rows, int) else self.d[[rows]][:, cols]
+        c = self.c[rows] if not isinstance(rows, int) else self.c[[rows]]
+        b = self.b[:, cols] if not isinstance(cols, int) else self.b[:, [cols]]
+        d = np.atleast_2d(d) if not isinstance(cols, int) else np.asarray(d).reshape(-1, 1)
+        return LFT(self.a, b, np.atleast_2d(c), d, self.names)
+
+    @property
+    def T(self) -> LFT:
+        """The transposed value (channels transposed as well)."""
+        return LFT(self.a.T, self.c.T, self.b.T, self.d.T, self.names)
 
     def scaled(self, s: float) -> LFT:
         """``s`` times the LFT."""
@@ -191,6 +235,36 @@ class LFT:
         p = np.asarray(perm, dtype=int)
         return LFT(self.a[np.ix_(p, p)], self.b[p, :], self.c[:, p], self.d,
                    tuple(self.names[i] for i in p))
+
+
+def as_lft(value: LFT | Any) -> LFT:
+    """An LFT as it is, a number or an array as a constant LFT."""
+    return value if isinstance(value, LFT) else LFT.constant(value)
+
+
+def _blockdiag(*ms: NDArray[np.float64]) -> NDArray[np.float64]:
+    rows = sum(m.shape[0] for m in ms)
+    cols = sum(m.shape[1] for m in ms)
+    out = np.zeros((rows, cols))
+    i = j = 0
+    for m in ms:
+        out[i:i + m.shape[0], j:j + m.shape[1]] = m
+        i, j = i + m.shape[0], j + m.shape[1]
+    return out
+
+
+def hstack(items: Any) -> LFT:
+    """``[F1, F2, ...]`` of LFTs and arrays side by side (same rows), as one LFT."""
+    ls = [as_lft(x) for x in items]
+    return LFT(_blockdiag(*(x.a for x in ls)), _blockdiag(*(x.b for x in ls)), np.hstack([x.c for x in ls]),
+               np.hstack([x.d for x in ls]), sum((x.names for x in ls), ()))
+
+
+def vstack(items: Any) -> LFT:
+    """``[F1; F2; ...]`` of LFTs and arrays stacked (same columns), as one LFT."""
+    ls = [as_lft(x) for x in items]
+    return LFT(_blockdiag(*(x.a for x in ls)), np.vstack([x.b for x in ls]), _blockdiag(*(x.c for x in ls)),
+               np.vstack([x.d for x in ls]), sum((x.names for x in ls), ()))
 
 
 def _reduce_reachable(lft: LFT, tol: float) -> LFT:
