@@ -40,9 +40,10 @@ LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
     ("plant", frozenset({"plant", "sensors", "segctrl"})),
     ("model", frozenset({"linearization"})),
     ("analysis", frozenset({"analysis"})),
-    ("robust", frozenset({"robust"})),  # worst case over the parameter box: uncertain LFTs and mu bounds
     ("controllers", frozenset({"controllers"})),
     ("estimation", frozenset({"estimation"})),
+    # worst case over the parameter box: uncertain LFTs, mu bounds, a design's uncertain loop
+    ("robust", frozenset({"robust"})),
     ("engine", frozenset({"simulate"})),
     ("studies", frozenset({"recovery", "robustness", "sweep", "reproduce", "design_analysis"})),
     ("output", frozenset({"report", "export"})),

@@ -27,7 +27,7 @@ from segctrl.controllers.common import driven_inputs
 from segctrl.errors import ParameterError
 from segctrl.io import complex_list_json
 
-__all__ = ["output_feedback", "output_feedback_loop", "output_feedback_matrix"]
+__all__ = ["closed_loop_blocks", "output_feedback", "output_feedback_loop", "output_feedback_matrix"]
 
 
 def _plant_with_delay(model: Any, dt: float, delay: float) -> tuple[NDArray[np.float64], NDArray[np.float64], int, int]:
@@ -50,28 +50,57 @@ def _plant_with_delay(model: Any, dt: float, delay: float) -> tuple[NDArray[np.f
 
 def _blocks(model: Any, C: NDArray[np.float64], D: NDArray[np.float64], form: Any, P: NDArray[np.float64],
             delay: float = 0.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Closed-loop matrix with plant input P u (+ the broken channel) and the plant input matrix.
-
-    State [s (4), u_{k-1}, ..., u_{k-Q} (2 each, the plant's inputs, newest first; Q = 1 without a
-    delay), z (nz)].
-    """
+    """Closed-loop matrix with plant input P u (+ the broken channel) and the plant input matrix."""
     Phi, Bs, q, d = _plant_with_delay(model, form.dt, delay)
+    A, Bin, _ = closed_loop_blocks(Phi, Bs, q, d, C, D, form, P)
+    return A, Bin
+
+
+def closed_loop_blocks(Phi: Any, Bs: Any, q: int, d: int, C: Any, D: Any, form: Any, P: NDArray[np.float64],
+                       stack: Any = np) -> tuple[Any, Any, Any]:
+    """The output-feedback loop assembled from the sampled plant and the linearized sensors.
+
+    State [s (4), u_{k-1}, ..., u_{k-Q} (2 each, the plant's inputs, newest first; Q = max(q, d + 1)),
+    z (nz)]. One implementation for every algebra the plant's matrices come in: numpy arrays, or
+    the uncertain LFTs of :mod:`segctrl.robust` (``stack``: a namespace with ``hstack`` and
+    ``vstack``, :mod:`segctrl.robust.uncertain` for those; numpy by default).
+
+    Parameters
+    ----------
+    Phi : (4, 4 + 2q) matrix
+        The sampled plant on [s, u_{k-1}, ..., u_{k-q}] (:func:`_plant_with_delay`).
+    Bs : (4, 2) matrix
+        The sampled plant's input matrix of u_k.
+    q, d : int
+        Stored inputs of the plant's delayed ZOH, and the delay's whole samples.
+    C, D : (4, 4) and (4, 2) matrices
+        The sensors, :math:`y_k = C s_k + D u_{k-1-d}` (the state itself: C = I, D = 0).
+    form : DiscreteLinearForm
+        The controller on [y; r].
+    P : ndarray of shape (2, 2)
+        Which plant inputs the controller drives (the identity; a zeroed channel is broken).
+
+    Returns
+    -------
+    A : closed-loop state matrix; Bin : input matrix of the plant inputs; U : the controller's
+    command as a row map of the loop state (u = U state).
+    """
     Q = max(q, d + 1)
     nz = form.n_states
     n = 4 + 2 * Q + nz
     Dy, By = form.Dc[:, :4], form.Bc[:, :4]
-    Dp = np.zeros((4, 2 * Q))  # the sensors read the input acting before the sample, u_{k-1-d}
-    Dp[:, 2 * d:2 * d + 2] = D
+    # the sensors read the input acting before the sample, u_{k-1-d}
+    Dp = stack.hstack((np.zeros((4, 2 * d)), D, np.zeros((4, 2 * Q - 2 * d - 2))))
     # u = Cc z + Dy (C s + D u_{k-1-d})
-    U = np.hstack((Dy @ C, Dy @ Dp, form.Cc))
-    Y = np.hstack((C, Dp, np.zeros((4, nz))))
-    rows_s = np.hstack((Phi, np.zeros((4, 2 * Q - 2 * q)), np.zeros((4, nz)))) + Bs @ P @ U
+    U = stack.hstack((Dy @ C, Dy @ Dp, form.Cc))
+    Y = stack.hstack((C, Dp, np.zeros((4, nz))))
+    rows_s = stack.hstack((Phi, np.zeros((4, 2 * Q - 2 * q)), np.zeros((4, nz)))) + Bs @ P @ U
     shift = np.zeros((2 * Q - 2, n))
     shift[:, 4:2 + 2 * Q] = np.eye(2 * Q - 2)
-    rows_p = np.vstack((P @ U, shift))
+    rows_p = stack.vstack((P @ U, shift))
     rows_z = np.hstack((np.zeros((nz, 4 + 2 * Q)), form.Ac)) + By @ Y
-    Bin = np.vstack((Bs, np.eye(2), np.zeros((2 * Q - 2 + nz, 2))))
-    return np.vstack((rows_s, rows_p, rows_z)), Bin
+    Bin = stack.vstack((Bs, np.eye(2), np.zeros((2 * Q - 2 + nz, 2))))
+    return stack.vstack((rows_s, rows_p, rows_z)), Bin, U
 
 
 def output_feedback_matrix(model: Any, C: NDArray[np.float64], D: NDArray[np.float64], form: Any,
@@ -94,16 +123,11 @@ def output_feedback_loop(model: Any, C: NDArray[np.float64], D: NDArray[np.float
         raise ParameterError(f"input_index = {input_index!r}: 0 (F_T) or 1 (beta)")
     P = np.eye(2)
     P[input_index, input_index] = 0.0
-    A, Bin = _blocks(model, C, D, form, P, check_delay(delay, None))
+    Phi, Bs, q, d = _plant_with_delay(model, form.dt, check_delay(delay, None))
+    A, Bin, U = closed_loop_blocks(Phi, Bs, q, d, C, D, form, P)
     e = np.zeros((2, 1))
     e[input_index, 0] = 1.0
-    Dy = form.Dc[:, :4]
-    Q = (A.shape[0] - 4 - form.n_states) // 2
-    d = math.floor(delay / form.dt + 1e-9) if delay else 0
-    Dp = np.zeros((4, 2 * Q))
-    Dp[:, 2 * d:2 * d + 2] = D
-    Cl = -(e.T @ np.hstack((Dy @ C, Dy @ Dp, form.Cc)))
-    return control.ss(A, Bin @ e, Cl, [[0.0]], form.dt)
+    return control.ss(A, Bin @ e, -(e.T @ U), [[0.0]], form.dt)
 
 
 def output_feedback(loop: Any, model: Any, params: Any, delay: float = 0.0) -> dict[str, Any]:

@@ -115,6 +115,9 @@ class FrequencyLoop:
     dzw: NDArray[np.float64]
     dt: float | None
     c: float  # bilinear-transform frequency (rad/s), continuous only
+    #: (eps_a, eps_b): the loop is certified for every A + E_a, Bw + E_b with ||E_a|| <= eps_a,
+    #: ||E_b|| <= eps_b as well (a bounded remainder of the model, absorbed in the slack)
+    perturbation: tuple[float, float] = (0.0, 0.0)
 
     @staticmethod
     def continuous(a: Any, bw: Any, cz: Any, dzw: Any) -> FrequencyLoop:
@@ -152,7 +155,11 @@ class FrequencyLoop:
         bw = self.bw * (1 / sx)[:, None] * sw[None, :]
         cz = self.cz * (1 / sw)[:, None] * sx[None, :]
         dzw = self.dzw * (1 / sw)[:, None] * sw[None, :]
-        return FrequencyLoop(a, bw, cz, dzw, self.dt, self.c)
+        # the remainder in the new coordinates: S^-1 E_a S and S^-1 E_b T_w
+        ea, eb = self.perturbation
+        cond = float(np.max(sx) / np.min(sx))
+        pert = (ea * cond, eb * float(np.max(sw)) / float(np.min(sx)))
+        return FrequencyLoop(a, bw, cz, dzw, self.dt, self.c, pert)
 
     def omega(self, theta: float) -> float:
         """The frequency (rad/s) of theta (inf at pi for a continuous loop)."""
@@ -387,13 +394,13 @@ def radii(loop: FrequencyLoop, cert: Certificate, scale: NDArray[np.float64], th
     g = shi @ cert.g @ shi
     smd = None if md is None else (md[0], sh @ md[1], md[2] @ shi)
     scaled = _radii(sh @ loop.cz, loop.bw @ shi, sh @ loop.dzw @ shi, loop, np.eye(len(lam), dtype=complex), g, s,
-                    theta, smd)
+                    theta, smd, eb_scale=float(1 / np.sqrt(lam[0])))
     return max(best[0], scaled[0]), max(best[1], scaled[1])
 
 
 def _radii(cz: NDArray[Any], bw: NDArray[Any], dzw: NDArray[Any], loop: FrequencyLoop, d: NDArray[np.complex128],
            g: NDArray[np.complex128], s: NDArray[np.float64], theta: float,
-           modes: tuple[NDArray[np.complex128], ...] | None) -> tuple[float, float]:
+           modes: tuple[NDArray[np.complex128], ...] | None, eb_scale: float = 1.0) -> tuple[float, float]:
     r0 = loop.resolvent(theta)
     z0 = np.exp(1j * theta)
     cr, rb = cz @ r0, r0 @ bw
@@ -419,7 +426,24 @@ def _radii(cz: NDArray[Any], bw: NDArray[Any], dzw: NDArray[Any], loop: Frequenc
         return 0.0, 0.0
     target = 0.1 * l0
 
+    ea, eb = loop.perturbation
+    ncz, nbw = smax * np.linalg.norm(cz, 2), np.linalg.norm(bw, 2)
+
+    def remainder(t: float) -> float:
+        """Bound of ||M' - M|| over the interval for the perturbed loop (A + E_a, Bw + E_b)."""
+        if ea == 0 and eb == 0:
+            return 0.0
+        if t * nr0 >= 1:
+            return math.inf
+        rt = nr0 / (1 - t * nr0)  # sup of ||(zI - A)^-1|| on the interval
+        if ea * rt >= 1:
+            return math.inf
+        return float(ncz * rt * (ea * rt * nbw + eb * eb_scale) / (1 - ea * rt))
+
     def ok(t: float, sign: float) -> bool:
+        ep = remainder(t)
+        if not math.isfinite(ep):
+            return False
         if modes is not None:
             dmin = dist - t
             if np.any(dmin <= 0):
@@ -431,7 +455,7 @@ def _radii(cz: NDArray[Any], bw: NDArray[Any], dzw: NDArray[Any], loop: Frequenc
                 return False
             rho = k2 * t * t + k3 * t * t / (1 - t * nr0)
             e = t * ne / (1 - t * nr0)
-        return max(l0, _lmax(f0 + sign * t * f1)) + kappa * rho + nd * e * e <= target
+        return max(l0, _lmax(f0 + sign * t * f1)) + kappa * (rho + ep) + nd * (e + ep) ** 2 <= target
 
     out = []
     for sign in (-1.0, 1.0):

@@ -111,7 +111,10 @@ def state_loop(sys: UncertainSystem) -> tuple[NDArray[np.float64], ...]:
 
 
 def state_matrix_function(sys: UncertainSystem) -> Callable[[NDArray[np.float64]], NDArray[np.float64]]:
-    """A fast ``delta -> A(delta)`` (normalized variables in block order)."""
+    """A fast ``delta -> A(delta)`` (normalized variables in block order; the exact matrices of a
+    system whose LFT carries a remainder)."""
+    if sys.exact is not None:
+        return lambda delta: sys.matrices_at_deltas(delta)[0]
     a0, lx, rx, k = state_loop(sys)
     idx = np.array([sys.names.index(n) for n in sys.lft.names], dtype=int)
     eye = np.eye(len(idx))
@@ -153,7 +156,7 @@ def robstab(sys: UncertainSystem, *, max_scale: float = 10.0, rel_tol: float = 0
     """
     if not isinstance(sys, UncertainSystem):
         raise ParameterError(f"robstab sys = {shown(sys)}: allowed: an uncertain system (segctrl.robust.uss)")
-    max_scale = _SCALE.check("robstab max_scale", max_scale)
+    max_scale = min(_SCALE.check("robstab max_scale", max_scale), sys.certified_scale)
     rel_tol = _TOL.check("robstab rel_tol", rel_tol)
     need_clarabel()
     t0 = time.perf_counter()
@@ -180,7 +183,8 @@ def robstab(sys: UncertainSystem, *, max_scale: float = 10.0, rel_tol: float = 0
     upper = t_up if math.isfinite(t_up) else None
     loop = (FrequencyLoop.continuous(a0, lx, rx, k) if dt is None else FrequencyLoop.discrete(a0, lx, rx, k, dt))
     lmi = SlackLMI([Block("real", r) for _, r in sys.blocks])
-    p0 = upper * (1 - rel_tol) if upper is not None else max_scale
+    loop.perturbation = (sys.remainder[0], 0.0)  # a sampled loop's series remainder (segctrl.robust.sampled)
+    p0 = min(upper * (1 - rel_tol) if upper is not None else max_scale, sys.certified_scale)
     q = k.shape[0]
     cov = cover(loop, lmi, lambda p: np.full(q, p), p0, rel_tol=rel_tol, max_solves=max_solves)
     destab = crit = None

@@ -15,7 +15,8 @@ with the channels of each parameter adjacent (one repeated real scalar block per
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -66,7 +67,21 @@ class UncertainSystem:
     blocks : list of (str, int)
         Each parameter with channels and its number of repetitions (the size of its real
         scalar block).
+    exact : callable or None
+        For a system whose LFT is an approximation with a bounded remainder (a sampled loop,
+        :mod:`segctrl.robust.sampled`): parameter values -> the exact ``(A, B, C, D)``, used by
+        :meth:`matrices`, :meth:`sample` and the searches; None: the LFT is exact.
+    remainder : (float, float)
+        Bounds of ``||A - A_lft||`` and ``||B - B_lft||`` (2-norms) over the box scaled by up to
+        ``certified_scale``; (0, 0) for an exact LFT.
+    certified_scale : float
+        The largest box scaling ``remainder`` holds for (inf for an exact LFT): no guarantee is
+        claimed beyond it.
     """
+
+    exact: Callable[[Mapping[str, float]], tuple[NDArray[np.float64], ...]] | None = None
+    remainder: tuple[float, float] = (0.0, 0.0)
+    certified_scale: float = math.inf
 
     def __init__(self, matrix: list[list[UncertainExpression]], n: int, nu: int, ny: int,
                  dt: float | None) -> None:
@@ -88,6 +103,35 @@ class UncertainSystem:
         self.lft = reduced.grouped(order)
         self.blocks = [(k, self.lft.names.count(k)) for k in order]
 
+    @classmethod
+    def from_lft(cls, lft: LFT, n: int, nu: int, ny: int, dt: float | None,
+                 parameters: Mapping[str, UncertainParameter], *,
+                 exact: Callable[[Mapping[str, float]], tuple[NDArray[np.float64], ...]] | None = None,
+                 remainder: tuple[float, float] = (0.0, 0.0), certified_scale: float = math.inf) -> UncertainSystem:
+        """A system from its LFT ``[[A, B], [C, D]]`` directly (no expressions: :meth:`entries_a` is unavailable).
+
+        Parameters
+        ----------
+        lft : LFT
+            Of shape (n + ny, n + nu); its channels' names among ``parameters``.
+        exact, remainder, certified_scale
+            See the class attributes.
+        """
+        self = cls.__new__(cls)
+        self.n, self.nu, self.ny, self.dt = n, nu, ny, dt
+        self.entries = []
+        reduced = lft.reduced()
+        order = tuple(dict.fromkeys(reduced.names))
+        unknown = [k for k in order if k not in parameters]
+        if unknown:
+            raise ParameterError(f"from_lft: channels of {unknown}: allowed: the given parameters")
+        self.parameters = {k: parameters[k] for k in order} | {k: v for k, v in parameters.items() if k not in order}
+        self.lft = reduced.grouped(order)
+        self.blocks = [(k, self.lft.names.count(k)) for k in order]
+        self.exact, self.remainder, self.certified_scale = exact, (float(remainder[0]), float(remainder[1])), \
+            float(certified_scale)
+        return self
+
     def entries_a(self) -> list[list[UncertainExpression]]:
         """The entries of A, as expressions (to build other systems from)."""
         return [r[:self.n] for r in self.entries[:self.n]]
@@ -103,12 +147,18 @@ class UncertainSystem:
 
     def matrices(self, values: Mapping[str, float] | None = None) -> tuple[NDArray[np.float64], ...]:
         """``(A, B, C, D)`` at the given parameter values (name -> value; missing: nominal)."""
-        m = self.lft.evaluate(deltas_of(self.parameters, values))
+        deltas = deltas_of(self.parameters, values)
+        if self.exact is not None:
+            full = {k: self.parameters[k].value(d) for k, d in deltas.items()}
+            return tuple(np.asarray(x, dtype=float) for x in self.exact(full))
+        m = self.lft.evaluate(deltas)
         n = self.n
         return m[:n, :n], m[:n, n:], m[n:, :n], m[n:, n:]
 
     def matrices_at_deltas(self, deltas: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
         """``(A, B, C, D)`` at normalized variables ``deltas`` (one per parameter, block order)."""
+        if self.exact is not None:
+            return self.matrices(self.values_at_deltas(deltas))
         m = self.lft.evaluate(dict(zip(self.names, np.asarray(deltas, dtype=float).tolist(), strict=True)))
         n = self.n
         return m[:n, :n], m[:n, n:], m[n:, :n], m[n:, n:]

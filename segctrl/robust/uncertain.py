@@ -208,7 +208,7 @@ class LFT:
         dl = np.diag([float(deltas[n]) for n in self.names])
         return self.d + self.c @ dl @ np.linalg.solve(np.eye(q) - self.a @ dl, self.b)
 
-    def reduced(self, tol: float = 1e-10) -> LFT:
+    def reduced(self, tol: float = 1e-10, whole: frozenset[str] = frozenset()) -> LFT:
         """The same LFT with fewer channels: its structured uncontrollable and unobservable parts removed.
 
         The signal z (:math:`z = A\\Delta z + B u`) stays in the smallest subspace W that holds
@@ -216,12 +216,14 @@ class LFT:
         :math:`\\oplus_i P_i W` is then invariant too, so z = T xi with T block diagonal and
         orthonormal, and :math:`(T^T A T, T^T B, C T, D)` is the same function of
         :math:`\\Delta` (T commutes with it). The dual (observability) step uses the transpose.
-        Exact to the rank tolerance ``tol`` (relative to the largest singular value).
+        Exact to the rank tolerance ``tol`` (relative to the largest singular value). The
+        channels of the names in ``whole`` (full blocks, which commute with multiples of the
+        identity only) are kept as they are.
         """
         lft = self
         while True:
-            r = _reduce_reachable(lft, tol)
-            t = _reduce_reachable(LFT(r.a.T, r.c.T, r.b.T, r.d.T, r.names), tol)
+            r = _reduce_reachable(lft, tol, whole)
+            t = _reduce_reachable(LFT(r.a.T, r.c.T, r.b.T, r.d.T, r.names), tol, whole)
             out = LFT(t.a.T, t.c.T, t.b.T, t.d.T, t.names)
             if len(out.names) == len(lft.names):
                 return out
@@ -267,7 +269,7 @@ def vstack(items: Any) -> LFT:
                np.vstack([x.d for x in ls]), sum((x.names for x in ls), ()))
 
 
-def _reduce_reachable(lft: LFT, tol: float) -> LFT:
+def _reduce_reachable(lft: LFT, tol: float, whole: frozenset[str] = frozenset()) -> LFT:
     """Project an LFT onto its structured reachable subspace (see :meth:`LFT.reduced`)."""
     q = len(lft.names)
     if q == 0:
@@ -275,7 +277,8 @@ def _reduce_reachable(lft: LFT, tol: float) -> LFT:
     names = list(dict.fromkeys(lft.names))
     idx = {n: np.array([i for i, m in enumerate(lft.names) if m == n]) for n in names}
     scale = max(np.linalg.norm(lft.a, 2) if q else 0.0, np.linalg.norm(lft.b, 2) if lft.b.size else 0.0, 1e-300)
-    w = lft.b.copy()
+    kept = [i for i, m in enumerate(lft.names) if m in whole]
+    w = np.hstack([lft.b, scale * np.eye(q)[:, kept]])
     while True:
         bases = []
         for n in names:
@@ -292,6 +295,13 @@ def _reduce_reachable(lft: LFT, tol: float) -> LFT:
     # the block-structured sum of the projections
     cols, new_names = [], []
     for n in names:
+        if n in whole:
+            for i in idx[n]:
+                col = np.zeros(q)
+                col[i] = 1.0
+                cols.append(col)
+                new_names.append(n)
+            continue
         sub = w[idx[n]]
         if sub.size == 0:
             continue

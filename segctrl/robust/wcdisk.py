@@ -32,8 +32,10 @@ from numpy.typing import NDArray
 from segctrl.analysis.margins import loop_margins, refine_peak
 from segctrl.errors import ParameterError
 from segctrl.robust.mu import Block, FrequencyLoop, SlackLMI, cover, need_clarabel
+from segctrl.robust.sampled import lft_norm_bound
 from segctrl.robust.search import candidate_directions
-from segctrl.robust.system import UncertainSystem, uss
+from segctrl.robust.system import UncertainSystem
+from segctrl.robust.uncertain import hstack, vstack
 from segctrl.validation import Interval, shown
 
 __all__ = ["WorstCaseDiskMargin", "disk_loop", "wcdiskmargin"]
@@ -90,23 +92,39 @@ def disk_loop(loop: UncertainSystem) -> tuple[Any, ...]:
     r"""``(A, Bw, Cz, Dzw, closed)`` of the loop with the disk channel (module docstring).
 
     ``w = [w_r; w_c]``, ``z = [z_r; z_c]``: the parameter channels first, then the disk's. The
-    closed loop from :math:`w_c` to :math:`z_c` is written as expressions first,
-    :math:`A - BNC`, :math:`BN`, :math:`-NC`, :math:`N - 1/2` with :math:`N = (1 + D)^{-1}`, and
-    realized as one (reduced) LFT, so the parameter channels are those of the closed loop
-    (``closed``: that uncertain system, whose ``blocks`` are the real blocks' sizes).
+    closed loop from :math:`w_c` to :math:`z_c` is :math:`A - BNC`, :math:`BN`, :math:`-NC`,
+    :math:`N - 1/2` with :math:`N = (1 + D)^{-1}`, built in the LFT algebra and reduced, so the
+    parameter channels are those of the closed loop (``closed``: that uncertain system, whose
+    ``blocks`` are the real blocks' sizes).
     """
-    a, b = loop.entries_a(), loop.entries_b()
-    c = [r[:loop.n] for r in loop.entries[loop.n:]]
-    d = loop.entries[loop.n][loop.n]
-    nn = (1 + d) ** -1
-    acl = [[a[i][j] - b[i][0] * nn * c[0][j] for j in range(loop.n)] for i in range(loop.n)]
-    cl = uss(acl, [[b[i][0] * nn] for i in range(loop.n)], [[-nn * c[0][j] for j in range(loop.n)]], [[nn - 0.5]],
-             dt=loop.dt)
+    n, lft = loop.n, loop.lft
+    a, b, c, d = lft[:n, :n], lft[:n, n:], lft[n:, :n], lft[n:, n:]
+    nn = (np.eye(1) + d).inverse()
+    bn = b @ nn
+    cl_lft = vstack([hstack([a - bn @ c, bn]), hstack([-(nn @ c), nn - 0.5 * np.eye(1)])])
+    cl = UncertainSystem.from_lft(cl_lft, n, 1, 1, loop.dt, loop.parameters)
     n, lft = cl.n, cl.lft
     bw = np.hstack([lft.c[:n], lft.d[:n, n:]])
     cz = np.vstack([lft.b[:, :n], lft.d[n:, :n]])
     dzw = np.block([[lft.a, lft.b[:, n:]], [lft.c[n:], lft.d[n:, n:]]])
     return lft.d[:n, :n], bw, cz, dzw, cl
+
+
+def disk_remainder(loop: UncertainSystem, scale: float = 1.0) -> tuple[float, float]:
+    """Bounds of the disk loop's state and input matrices' remainder, from the loop's (A, B) remainder.
+
+    With D = 0 (N = 1): :math:`\\|E_{A - BC}\\| \\le e_A + e_B \\|C\\|`, :math:`\\|E_B\\| \\le e_B`
+    (C's norm bounded over the box, :func:`segctrl.robust.sampled.lft_norm_bound`).
+    """
+    ea, eb = loop.remainder
+    if ea == 0 and eb == 0:
+        return 0.0, 0.0
+    n = loop.n
+    if np.any(loop.lft.d[n:, n:] != 0) or len(loop.lft[n:, n:].reduced().names):
+        raise ParameterError("wcdiskmargin: a loop with a model remainder and a feedthrough D: allowed: D = 0 "
+                             "(a sampled loop)")
+    nc = lft_norm_bound(loop.lft[n:, :n].reduced(), scale)
+    return ea + eb * nc, eb
 
 
 def _grid(a: NDArray[np.float64], dt: float | None) -> NDArray[np.float64]:
@@ -225,9 +243,10 @@ def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
     # the guarantee
     bound: float | None = 0.0 if certify else None
     solves = 0
-    if worst > 0 and certify:
+    if worst > 0 and certify and loop.certified_scale >= 1.0:  # the model's remainder holds on the box
         a, bw, cz, dzw, cl = disk_loop(loop)
         floop = FrequencyLoop.continuous(a, bw, cz, dzw) if dt is None else FrequencyLoop.discrete(a, bw, cz, dzw, dt)
+        floop.perturbation = disk_remainder(loop)
         blocks = [Block("real", r) for _, r in cl.blocks] + [Block("complex", 1)]
         q = dzw.shape[0]
 
