@@ -63,6 +63,8 @@ PLUGS: dict[tuple[str, str], str] = {
         "the sensitivity law is fitted on open-loop runs of the plant (simulate/openloop.py: plant only)",
     ("segctrl.analysis.tuning", "segctrl.simulate.openloop"):
         "the thrust is tuned on open-loop runs of the plant (simulate/openloop.py: plant only)",
+    ("segctrl.robust.tune", "segctrl.studio.toml_text"):
+        "the robustly tuned design is written by the one design-file writer (the studio's, stdlib only)",
 }
 
 
