@@ -3,7 +3,8 @@ r"""Robust tuning: a controller's own design weights chosen for the worst rider 
 :func:`tune_design` tunes the weights a linear design is written in -- LQR/LQI (and the LQR
 of an LQG): the Bryson limits ``max_state``/``max_input``, or ``Q``/``R`` when the design gives
 them; pole placement: the poles (conjugate pairs kept, stable); PID: its gains when the design
-gives them, else its tuning targets (the crossover frequencies) -- to maximize the worst-case
+gives them, else its tuning targets (the crossover frequencies; pid_beta's integral ratio too;
+:data:`TUNABLE`) -- to maximize the worst-case
 disk margin over the box (:func:`segctrl.robust.wcdiskmargin` of the design's sampled loop,
 :func:`segctrl.robust.design_loop.design_loop`, the minimum over the driven inputs), in the
 spirit of MATLAB's multi-model ``systune``:
