@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import minimize
 
 from segctrl.analysis.margins import frequency_response
 from segctrl.analysis.settings import analysis_settings
@@ -458,7 +459,8 @@ def tune_design(design: Any, box: Mapping[str, tuple[float, float]], *, settle_m
     ------
     ParameterError
         For a controller type without tunable weights (the MPCs), a box parameter the plant does
-        not have, a bad range, or a non-positive bound -- all checked before any search.
+        not have, a bad range, a non-positive bound, or a design whose nominal loop is unstable --
+        all checked before any search.
     """
     t0 = time.perf_counter()
     if settle_max is not None:
@@ -476,12 +478,7 @@ def tune_design(design: Any, box: Mapping[str, tuple[float, float]], *, settle_m
     theta0 = _encode(weights0, dt, domain)
     notes: list[str] = []
 
-    # the original: its worst case over the box and its nominal response
-    worst0, wp0, nom0, loop_any = _worst(design, box, seed)
-    nq = len(loop_any.names)
-    dirs = candidate_directions(nq, n_random=4, seed=seed) if nq else np.zeros((0, 0))
-    pts = [{}] + [loop_any.values_at_deltas(d) for d in np.unique(dirs, axis=0)] + [wp0]
-    ev = _Evaluator(design, pts)
+    ev = _Evaluator(design, [{}])  # the nominal first: the box points join after the original's search
     w = np.linspace(0.0, math.pi / dt, 400)
     ctrl0 = controller_from_design(design)
     thrust_limit = float(ctrl0.limits_.thrust_max)
@@ -512,6 +509,13 @@ def tune_design(design: Any, box: Mapping[str, tuple[float, float]], *, settle_m
     if peak0 == 0:
         notes.append("the design does not drive F_T: no peak-thrust bound")
 
+    # the original's worst case over the box; the search's points: vertices, axis and random points, that worst
+    worst0, wp0, nom0, loop_any = _worst(design, box, seed)
+    nq = len(loop_any.names)
+    dirs = candidate_directions(nq, n_random=4, seed=seed) if nq else np.zeros((0, 0))
+    for values in [loop_any.values_at_deltas(d) for d in np.unique(dirs, axis=0)] + [wp0]:
+        ev.add_point(values)
+
     evals = 0
 
     def objective(theta: NDArray[np.float64]) -> float:
@@ -529,8 +533,6 @@ def tune_design(design: Any, box: Mapping[str, tuple[float, float]], *, settle_m
         alpha, settle, peak, _ = m
         over = max(0.0, settle / settle_max - 1) + max(0.0, peak / peak_thrust_max - 1)
         return _PENALTY + over if over > 0 else -alpha
-
-    from scipy.optimize import minimize
 
     best_theta, best_worst, best_wp, best_nom = theta0, worst0, wp0, nom0
     start = theta0
