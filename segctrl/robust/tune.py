@@ -333,7 +333,7 @@ class TuneResult:
     constraints : dict
         ``settle_max_s``, ``peak_thrust_max_N``, ``tilt_rad``, ``settle_band_rad``.
     evaluations : int
-        Candidates evaluated; ``rounds`` the verified rounds.
+        Candidates evaluated; ``rounds`` the rounds whose answer was verified over the box.
     seconds : float
         Wall-clock time (s).
     notes : list of str
@@ -375,7 +375,7 @@ class TuneResult:
         lines = [self.message, row("before", self.before), row("after ", self.after),
                  f"  bounds on the nominal loop (initial tilt {c['tilt_rad']:g} rad): settling <= "
                  f"{_bound(c['settle_max_s'], 's')}, peak F_T <= {_bound(c['peak_thrust_max_N'], 'N')}; "
-                 f"{self.evaluations} candidates, {self.rounds} verified rounds, {self.seconds:.1f} s"]
+                 f"{self.evaluations} candidates, {self.rounds} verified round(s), {self.seconds:.1f} s"]
         lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)
 
@@ -538,7 +538,6 @@ def tune_design(design: Any, box: Mapping[str, tuple[float, float]], *, settle_m
     start = theta0
     done_rounds = 0
     for _ in range(rounds):
-        done_rounds += 1
         simplex = np.vstack([start] + [start + 0.3 * e for e in np.eye(len(start))])
         r = minimize(objective, start, method="Nelder-Mead",
                      options={"maxfev": max_evals, "initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-4})
@@ -549,6 +548,7 @@ def tune_design(design: Any, box: Mapping[str, tuple[float, float]], *, settle_m
             worst, wp, nom, _ = _worst(cand, box, seed)
         except np.linalg.LinAlgError:  # a loop marginal at some frequency: not a candidate to keep
             break
+        done_rounds += 1
         if worst > best_worst:
             best_theta, best_worst, best_wp, best_nom = r.x, worst, wp, nom
         if any(_same_point(wp, p, box) for p in ev.points):  # its worst point was searched on
@@ -572,6 +572,12 @@ def tune_design(design: Any, box: Mapping[str, tuple[float, float]], *, settle_m
         message = (f"{design.name}: the worst-case disk margin over the box rose from {worst0:.3f} to "
                    f"{best_worst:.3f} with the nominal bounds kept (settling {m1[1]:.3g} s <= "
                    f"{_bound(settle_max, 's')}, peak F_T {m1[2]:.4g} N <= {_bound(peak_thrust_max, 'N')})")
+    elif worst0 <= 0:
+        where = ", ".join(f"{k} {v:.4g}" for k, v in wp0.items())
+        message = (f"{design.name}: the loop is not stable at every point of the box (disk margin 0 at {where}; a "
+                   "pole on the unit circle counts) and no weights tried make it so within the nominal bounds "
+                   f"(settling <= {_bound(settle_max, 's')}, peak F_T <= {_bound(peak_thrust_max, 'N')}): the "
+                   "design's own weights are kept")
     else:
         message = (f"{design.name}: the worst-case disk margin over the box ({worst0:.3f}) cannot be improved "
                    f"without losing the nominal bounds (settling <= {_bound(settle_max, 's')}, peak F_T <= "
