@@ -11,7 +11,7 @@ from segctrl.controllers.registry import controller_from_design
 from segctrl.design import load_design
 from segctrl.errors import ParameterError
 from segctrl.robust.design_loop import design_loop
-from segctrl.robust.tune import SETTLE_FRACTION, TILT, nominal_performance, tune_design
+from segctrl.robust.tune import SETTLE_FRACTION, TILT, check_tune, nominal_performance, tune_design
 from segctrl.robust.wcdisk import wcdiskmargin
 
 BOX = {"rider_mass": (41.5, 111.5)}
@@ -88,6 +88,7 @@ def test_the_written_file_loads_builds_and_segctrl_design_takes_it(tuned, writte
     assert design.raw["controller"]["dt"] == 0.01 and design.raw["controller"]["limits"]["thrust_max"] == 400.0
     assert design.params.rider_mass == 51.5
     assert controller_from_design(design).linear_form() is not None
+    assert tuned.design().raw["controller"] == design.raw["controller"]
     assert not list(path.parent.glob(".*.tmp"))
     capsys.readouterr()
     assert main(["design", str(path)]) == 0
@@ -115,8 +116,10 @@ def test_it_says_so_when_the_bounds_leave_no_room(lqr):
     ("designs/lqr.toml", BOX, {"max_evals": 0}, "max_evals"),
 ])
 def test_bad_input_is_refused_before_any_search(design, box, options, field):
-    with pytest.raises(ParameterError, match=field):
-        tune_design(load_design(design), box, **options)
+    d = load_design(design)
+    for check in (check_tune, tune_design):
+        with pytest.raises(ParameterError, match=field):
+            check(d, box, **options)
 
 
 def test_every_tunable_weight_is_positive_in_the_written_file(tuned):

@@ -60,7 +60,8 @@ from segctrl.robust.wcdisk import wcdiskmargin
 from segctrl.studio.toml_text import dumps
 from segctrl.validation import Interval, shown
 
-__all__ = ["SETTLE_FRACTION", "TILT", "TUNABLE", "TuneResult", "design_dt", "nominal_performance", "tune_design"]
+__all__ = ["SETTLE_FRACTION", "TILT", "TUNABLE", "TuneResult", "check_tune", "design_dt", "nominal_performance",
+           "tune_design"]
 
 #: The nominal response the bounds are stated on: an initial pitch of this (rad), at rest.
 TILT = 0.1
@@ -351,6 +352,10 @@ class TuneResult:
     seconds: float
     notes: list[str] = field(default_factory=list)
 
+    def design(self) -> Any:
+        """The tuned design, parsed from :attr:`design_text` (for the caller's guaranteed bounds)."""
+        return parse_design(self.design_text, source=f"{self.name}.toml", name=self.name)
+
     def write(self, path: str | Path | None = None) -> Path:
         """Write the tuned design file atomically (default: ``<name>.toml`` in the current folder)."""
         target = Path(path) if path is not None else Path(f"{self.name}.toml")
@@ -425,6 +430,25 @@ def _same_point(a: Mapping[str, float], b: Mapping[str, float], box: Mapping[str
                (k not in a and k not in b) for k, (lo, hi) in box.items())
 
 
+def check_tune(design: Any, box: Mapping[str, tuple[float, float]], *, settle_max: float | None = None,
+               peak_thrust_max: float | None = None, max_evals: int = 60, rounds: int = 3) -> None:
+    """The checks :func:`tune_design` makes before any work, alone (for a command to run them first).
+
+    Raises
+    ------
+    ParameterError
+        Naming the field, the value and what is allowed (see :func:`tune_design`).
+    """
+    if settle_max is not None:
+        _POSITIVE.check("settle_max", settle_max)
+    if peak_thrust_max is not None:
+        _POSITIVE.check("peak_thrust_max", peak_thrust_max)
+    _EVALS.check("max_evals", max_evals)
+    _ROUNDS.check("rounds", rounds)
+    _tunable(design)
+    _check_box_names(box)
+
+
 def tune_design(design: Any, box: Mapping[str, tuple[float, float]], *, settle_max: float | None = None,
                 peak_thrust_max: float | None = None, seed: int = 0, max_evals: int = 60,
                 rounds: int = 3, name: str | None = None) -> TuneResult:
@@ -463,14 +487,12 @@ def tune_design(design: Any, box: Mapping[str, tuple[float, float]], *, settle_m
         all checked before any search.
     """
     t0 = time.perf_counter()
-    if settle_max is not None:
-        settle_max = _POSITIVE.check("settle_max", settle_max)
-    if peak_thrust_max is not None:
-        peak_thrust_max = _POSITIVE.check("peak_thrust_max", peak_thrust_max)
-    max_evals = _EVALS.check("max_evals", max_evals)
-    rounds = _ROUNDS.check("rounds", rounds)
+    check_tune(design, box, settle_max=settle_max, peak_thrust_max=peak_thrust_max, max_evals=max_evals,
+               rounds=rounds)
+    settle_max = None if settle_max is None else float(settle_max)
+    peak_thrust_max = None if peak_thrust_max is None else float(peak_thrust_max)
+    max_evals, rounds = int(max_evals), int(rounds)
     ctype, weights0 = _tunable(design)
-    _check_box_names(box)
     table = design.raw.get("controller", {})
     dt = design_dt(design)
     domain = str(table.get("domain", "s"))
