@@ -79,6 +79,21 @@ def stand_in():
         yield mp
 
 
+@pytest.fixture
+def no_work(monkeypatch):
+    """A design_loop that fails at once: a check that lets the work start fails fast (exit 1)."""
+
+    def refuse(design: Any, box: Any) -> None:
+        CALLS.append(dict(box))
+        raise AssertionError("the loop was built: the expensive work started before the checks")
+
+    module = types.ModuleType("segctrl.robust.design_loop")
+    module.design_loop = refuse
+    monkeypatch.setitem(sys.modules, "segctrl.robust.design_loop", module)
+    CALLS.clear()
+    return CALLS
+
+
 @pytest.fixture(scope="module")
 def design_file(tmp_path_factory) -> str:
     path = tmp_path_factory.mktemp("robust") / "one_rider.toml"
@@ -206,16 +221,14 @@ def test_a_sample_worse_than_the_worst_case_is_reported_as_a_bug() -> None:
     (["--box", "rider_mass=60"], "--box 'rider_mass=60': allowed: NAME=LOW:HIGH"),
     (["--box", "rider_mass=4x:120"], "--box rider_mass low"),
 ])
-def test_bad_options_are_one_line_before_any_work(stand_in, design_file, capsys, argv, fragment) -> None:
-    CALLS.clear()
+def test_bad_options_are_one_line_before_any_work(no_work, design_file, capsys, argv, fragment) -> None:
     r = run_main(capsys, "robust", design_file, *argv)
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.count("\n") == 1 and fragment in r.stderr, r.stderr
     assert CALLS == []  # the loop was never built
 
 
-def test_bad_designs(stand_in, capsys) -> None:
-    CALLS.clear()
+def test_bad_designs(no_work, capsys) -> None:
     r = run_main(capsys, "robust", "lqrr")
     assert r.returncode == 2 and "did you mean 'lqr'" in r.stderr and r.stderr.count("\n") == 1
     r = run_main(capsys, "robust", "mpc_linear")
@@ -224,8 +237,7 @@ def test_bad_designs(stand_in, capsys) -> None:
     assert CALLS == []
 
 
-def test_clarabel_missing_is_one_line(stand_in, design_file, capsys, monkeypatch) -> None:
-    CALLS.clear()
+def test_clarabel_missing_is_one_line(no_work, design_file, capsys, monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "clarabel", None)  # import clarabel raises ImportError
     r = run_main(capsys, "robust", design_file)
     assert r.returncode == 2 and r.stderr.count("\n") == 1

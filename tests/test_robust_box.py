@@ -177,10 +177,14 @@ def test_draws_follow_the_distributions_and_stay_in_the_box(robust_box) -> None:
     # com_height and rider_inertia are the rule's values of one (mass, height) per draw
     rule = Anthropometry()
     hs = np.linspace(1.5, 1.95, 2001)
-    for d in draws[:20]:
+    heights = []
+    for d in draws[:300]:
         lg, _ = rule.derive(np.full(hs.size, d["rider_mass"]), hs)
         h = np.interp(d["com_height"], lg, hs)
         assert float(rule.derive([d["rider_mass"]], [h])[1][0]) == pytest.approx(d["rider_inertia"], rel=1e-5)
+        heights.append(h)
+    # ... whose heights follow rider_height's normal(1.72, 0.09) truncated to [1.50, 1.95]
+    assert np.mean(heights) == pytest.approx(1.72, abs=0.015) and 0.07 < np.std(heights) < 0.095
 
 
 def test_bad_sample_arguments(robust_box) -> None:
