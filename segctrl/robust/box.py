@@ -404,6 +404,7 @@ def sampled_disk_margins(loops: Mapping[str, UncertainSystem], box: UncertainBox
     loops : mapping of str -> UncertainSystem
         SISO loops broken at a plant input (``DesignLoop.input_loops``), closed as ``u = -L u``.
     box : UncertainBox
+        The box the draws come from (:meth:`UncertainBox.sample`).
     samples : int
         Number of draws (>= 1).
     seed : int
