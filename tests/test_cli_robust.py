@@ -165,7 +165,8 @@ def test_text_says_it_in_words(result: dict[str, Any], design_file, capsys, monk
     assert r.stderr == "segctrl: a phase\n"
     s = result["stability_margin"]
     assert f"stable for every rider in the box (guaranteed up to {s['lower']:.3g}x the box" in r.stdout
-    assert f"worst disk margin at F_T {result['disk_margin']['worst']:.3g} at rider_mass" in r.stdout
+    assert f"worst disk margin {result['disk_margin']['worst']:.3g} at rider_mass" in r.stdout
+    assert "loop broken at F_T" in r.stdout
     assert f"guaranteed >= {result['disk_margin']['worst_lower_bound']:.3g}" in r.stdout
     assert "gap" in r.stdout
     assert f"Monte Carlo of the same box: 100 samples, smallest disk margin " \
@@ -179,7 +180,7 @@ def _summary(lower: float, upper: float | None) -> dict[str, Any]:
                                  "destabilizing": None if upper is None else {"rider_mass": 105.0},
                                  "gap": None if upper is None else upper / lower - 1, "max_scale": 10.0},
             "disk_margin": {"input": "F_T", "nominal": 0.8, "worst_lower_bound": 0.3, "worst": 0.31,
-                            "worst_params": {"rider_mass": 111.5}, "frequency_rad_s": 3.0},
+                            "gap": 0.31 / 0.3 - 1, "worst_params": {"rider_mass": 111.5}, "frequency_rad_s": 3.0},
             "monte_carlo": {"samples": 100, "min_disk_margin": 0.32, "unstable": 0},
             "notes": [], "warnings": [], "seconds": 1.0}
 
@@ -192,6 +193,18 @@ def test_text_of_a_loop_not_certified() -> None:
     assert "NOT stable over the whole box" in format_text(_summary(0.5, 0.9))
     assert "no destabilizing point found up to 10x the box" in format_text(_summary(2.0, None))
     assert "dt 0.01 s, delay 0.02 s, estimator kalman" in text
+    assert "worst disk margin 0.31 at rider_mass 111.5 kg (guaranteed >= 0.3, gap 3.3 %; nominal 0.8" in text
+
+
+def test_text_of_two_driven_inputs() -> None:
+    s = _summary(1.5, 2.0)
+    beta = {**s["disk_margin"], "input": "beta", "worst": 0.6, "worst_lower_bound": None, "gap": None}
+    s["disk_margins"] = {"F_T": s["disk_margin"], "beta": beta}
+    s["monte_carlo"]["min_disk_margins"] = {"F_T": 0.32, "beta": 0.65}
+    text = format_text(s)
+    assert "worst disk margin at F_T 0.31" in text and "worst disk margin at beta 0.6" in text
+    assert "(not certified; nominal" in text
+    assert "smallest disk margin 0.32 at F_T, 0.65 at beta" in text
 
 
 def test_a_sample_worse_than_the_worst_case_is_reported_as_a_bug() -> None:

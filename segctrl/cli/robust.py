@@ -212,12 +212,16 @@ def _stability_text(s: dict[str, Any]) -> str:
     return f"not guaranteed over the whole box: guaranteed up to {_num(lower)}x; {at}{gap}"
 
 
-def _disk_text(d: dict[str, Any]) -> str:
+def _disk_text(d: dict[str, Any], several: bool) -> str:
     bound = d["worst_lower_bound"]
     guaranteed = "not certified" if bound is None else (f"guaranteed >= {_num(bound)}" if bound > 0
                                                         else "no bound certified")
-    return (f"worst disk margin at {d['input']} {_num(d['worst'])} at {_params(d['worst_params'])} "
-            f"({guaranteed}; nominal {_num(d['nominal'])}; at {_num(d['frequency_rad_s'])} rad/s)")
+    gap = d.get("gap")
+    gap_text = "" if gap is None or math.isinf(gap) else f", gap {100 * gap:.1f} %"
+    where = f" at {d['input']}" if several else ""
+    return (f"worst disk margin{where} {_num(d['worst'])} at {_params(d['worst_params'])} "
+            f"({guaranteed}{gap_text}; nominal {_num(d['nominal'])}; peak at {_num(d['frequency_rad_s'])} rad/s; "
+            f"loop broken at {d['input']})")
 
 
 def format_text(s: dict[str, Any]) -> str:
@@ -236,7 +240,7 @@ def format_text(s: dict[str, Any]) -> str:
         lines.append("no disk margin: the controller feeds nothing back (no loop at a plant input)")
     else:
         disks = s.get("disk_margins") or {s["disk_margin"]["input"]: s["disk_margin"]}
-        lines += [_disk_text(d) for d in disks.values()]
+        lines += [_disk_text(d, len(disks) > 1) for d in disks.values()]
         mins = mc.get("min_disk_margins") or {s["disk_margin"]["input"]: mc["min_disk_margin"]}
         lines.append(f"Monte Carlo of the same box: {mc['samples']} samples, smallest disk margin "
                      + ", ".join(f"{_num(v)} at {k}" for k, v in mins.items())
