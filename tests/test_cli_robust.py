@@ -58,7 +58,7 @@ class StandInLoop:
 CALLS: list[dict[str, tuple[float, float]]] = []
 
 
-def stand_in_design_loop(design: Any, box: Any) -> StandInLoop:
+def stand_in_design_loop(design: Any, box: Any, max_scale: float = 2.0) -> StandInLoop:
     from segctrl.linearization import upright_closed_form
     from segctrl.robust.transporter import input_loop, state_feedback_loop, upright_plant
 
@@ -83,7 +83,7 @@ def stand_in():
 def no_work(monkeypatch):
     """A design_loop that fails at once: a check that lets the work start fails fast (exit 1)."""
 
-    def refuse(design: Any, box: Any) -> None:
+    def refuse(design: Any, box: Any, **kwargs: Any) -> None:
         CALLS.append(dict(box))
         raise AssertionError("the loop was built: the expensive work started before the checks")
 
@@ -227,7 +227,7 @@ def test_a_sample_worse_than_the_worst_case_is_reported_as_a_bug() -> None:
     (["--samples", "lots"], "argument --samples"),
     (["--seed", "-1"], "argument --seed: seed = -1: must be >= 0"),
     (["--seed", "1.5"], "argument --seed"),
-    (["--max-scale", "0"], "argument --max-scale: max_scale = 0.0: must be in (0, 1000000]"),
+    (["--max-scale", "0.5"], "argument --max-scale: max_scale = 0.5: must be in [1, 100]"),
     (["--box", "rider_mas=40:120"], "'rider_mas': the plant has no such parameter (did you mean 'rider_mass'?)"),
     (["--box", "rider_mass=120:40"], "box rider_mass: low = 120.0 > high = 40.0"),
     (["--box", "rider_mass=60:120"], "nominal 51.5 kg is not strictly inside"),

@@ -19,8 +19,8 @@ from segctrl.errors import ParameterError, SegctrlError
 from segctrl.params import PARAMETER_DOCS
 from segctrl.validation import Interval
 
-__all__ = ["DEFAULT_SAMPLES", "MIN_SAMPLES", "REL_TOL", "consistency_warnings", "format_text", "parse_box", "register",
-           "robust_summary", "run"]
+__all__ = ["DEFAULT_SAMPLES", "MAX_SCALE_RANGE", "MIN_SAMPLES", "REL_TOL", "consistency_warnings", "format_text",
+           "parse_box", "register", "robust_summary", "run"]
 
 #: Monte Carlo draws of the box by default, and the fewest allowed (the cross-check means little below).
 DEFAULT_SAMPLES = 1000
@@ -31,13 +31,15 @@ REL_TOL = 1e-6
 #: The loop reported under "disk_margin" when the controller drives several inputs.
 MAIN_INPUT = "F_T"
 
-_MAX_SCALE = Interval(0, 1e6, closed="right", unit="")
+#: --max-scale's range: the box scalings the sampled loop's remainder can be bounded for
+#: (:func:`segctrl.robust.design_loop.design_loop`'s ``max_scale``).
+MAX_SCALE_RANGE = Interval(1.0, 100.0, unit="")
 
 
 def _max_scale_arg(text: str) -> float:
-    """argparse type of --max-scale: a box scaling > 0 (robstab's search limit)."""
+    """argparse type of --max-scale: the largest box scaling searched and certified."""
     try:
-        return float(_MAX_SCALE.parse("max_scale", text))
+        return float(MAX_SCALE_RANGE.parse("max_scale", text))
     except SegctrlError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
@@ -59,7 +61,8 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=count_arg("--seed", 0), default=0, metavar="S",
                    help="seed of the worst-case searches and of the Monte Carlo draws (default 0)")
     p.add_argument("--max-scale", type=_max_scale_arg, default=None, metavar="K",
-                   help="search destabilizing points up to K times the box (default: robstab's, 10)")
+                   help="the largest scaling of the box searched for a destabilizing rider and certified "
+                        "(1-100; default 2: the sampled loop's series is bounded up to it)")
     p.add_argument("--box", action="append", default=[], metavar="NAME=LOW:HIGH",
                    help="an explicit range for a [transporter] parameter (its unit), e.g. --box rider_mass=45:110, "
                         "replacing what [uncertainty] gives it; taken as given: the nominal must lie inside")
@@ -123,12 +126,12 @@ def robust_summary(design: Any, *, samples: int = DEFAULT_SAMPLES, seed: int = 0
                              f"controller; for this one, run the Monte Carlo: segctrl montecarlo {design.source}")
     from segctrl.robust.design_loop import design_loop
 
-    loop = design_loop(design, ubox.box)
+    scale = {} if max_scale is None else {"max_scale": max_scale}
+    loop = design_loop(design, ubox.box, **scale)
     names = ", ".join(ubox.names)
     say(f"robust stability over {len(ubox.names)} parameter(s) ({names}): LMIs per frequency interval, "
         "seconds to minutes")
-    kwargs = {"seed": seed} if max_scale is None else {"seed": seed, "max_scale": max_scale}
-    stab = robstab(loop.closed, **kwargs)
+    stab = robstab(loop.closed, seed=seed, **scale)
     disks = {}
     for name, lp in loop.input_loops.items():
         say(f"worst-case disk margin at {name}")
