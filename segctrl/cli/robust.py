@@ -127,10 +127,11 @@ def robust_summary(design: Any, *, samples: int = DEFAULT_SAMPLES, seed: int = 0
     from segctrl.robust.design_loop import design_loop
 
     scale = {} if max_scale is None else {"max_scale": max_scale}
-    loop = design_loop(design, ubox.box, **scale)
     names = ", ".join(ubox.names)
-    say(f"robust stability over {len(ubox.names)} parameter(s) ({names}): LMIs per frequency interval, "
-        "seconds to minutes")
+    say(f"the sampled loop over {len(ubox.names)} uncertain parameter(s) ({names})")
+    loop = design_loop(design, ubox.box, **scale)
+    say("robust stability: a worst-case search and D-G scaling LMIs over frequency intervals (seconds to minutes "
+        "per parameter)")
     stab = robstab(loop.closed, seed=seed, **scale)
     disks = {}
     for name, lp in loop.input_loops.items():
