@@ -24,6 +24,7 @@ import pytest
 from segctrl.cli import main
 from segctrl.cli.robust import consistency_warnings, format_text
 from segctrl.design import parse_design
+from segctrl.robust import design_loop as real_design_loop
 
 pytest.importorskip("clarabel")
 control = pytest.importorskip("control")
@@ -256,3 +257,11 @@ def test_clarabel_missing_is_one_line(no_work, design_file, capsys, monkeypatch)
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert "Clarabel" in r.stderr and "pip install 'segctrl[robust]'" in r.stderr
     assert CALLS == []
+
+
+def test_the_real_loop_builder_refuses_what_it_cannot_build(design_file, capsys, monkeypatch) -> None:
+    # segctrl.robust.design_loop itself (the stand-in lifted): its own check of the box, before any work
+    monkeypatch.setitem(sys.modules, "segctrl.robust.design_loop", real_design_loop)
+    r = run_main(capsys, "robust", design_file, "--box", "gravity=9.7:9.9")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "uncertain parameter 'gravity'" in r.stderr

@@ -127,9 +127,9 @@ def robust_summary(design: Any, *, samples: int = DEFAULT_SAMPLES, seed: int = 0
     from segctrl.robust.design_loop import design_loop
 
     scale = {} if max_scale is None else {"max_scale": max_scale}
-    names = ", ".join(ubox.names)
-    say(f"the sampled loop over {len(ubox.names)} uncertain parameter(s) ({names})")
-    loop = design_loop(design, ubox.box, **scale)
+    loop = design_loop(design, ubox.box, **scale)  # (its own checks first: one line, nothing announced)
+    say(f"the sampled loop over {len(ubox.names)} uncertain parameter(s) ({', '.join(ubox.names)}): "
+        f"{loop.closed.n} states")
     say("robust stability: a worst-case search and D-G scaling LMIs over frequency intervals (seconds to minutes "
         "per parameter)")
     stab = robstab(loop.closed, seed=seed, **scale)
