@@ -52,15 +52,15 @@ def test_series_remainder_is_bounded(plant: UncertainSystem, order: int | None) 
     a_l, b_l = plant.lft[:4, :4], plant.lft[:4, 4:]
     sp = zoh_series(a_l, b_l, 0.01, 1.0, order=order)
     assert sp is not None
-    worst_phi = worst_gamma = 0.0
+    worst_phi, worst_gamma = 0.0, np.zeros(2)
     for d in np.linspace(-1, 1, 9):
         values = {"rider_mass": plant.parameters["rider_mass"].value(d)}
         a, b, _, _ = plant.matrices(values)
         phi, gam = exact_zoh(a, b, 0.01)
         dl = deltas_of(plant.parameters, values)
         worst_phi = max(worst_phi, np.linalg.norm(sp.phi.evaluate(dl) - phi, 2))
-        worst_gamma = max(worst_gamma, np.linalg.norm(sp.gamma.evaluate(dl) - gam, 2))
-    assert worst_phi <= sp.eps_phi and worst_gamma <= sp.eps_gamma
+        worst_gamma = np.maximum(worst_gamma, np.linalg.norm(sp.gamma.evaluate(dl) - gam, axis=0))
+    assert worst_phi <= sp.eps_phi and np.all(worst_gamma <= np.array(sp.eps_gamma))
     if order == 2:  # the bound is not vacuous: the low-order series' true error is within 100x of it
         assert sp.eps_phi <= 100 * worst_phi
     if order is None:

@@ -218,8 +218,13 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
     a_cl, _, u_map = closed_loop_blocks(phi_s, bs, q, d, c_l, d_l, form, np.eye(2), stack=uncertain)
     a_cl = a_cl[keep][:, keep]
     # the series' remainder in the closed loop: E_Phi on the plant rows, E_Gamma times the command
-    u_norm = lft_norm_bound(u_map[:, keep].reduced(), scale) if d == 0 else 1.0
-    ea = sp.eps_phi + sp.eps_gamma * u_norm
+    # (each input's column times its row of the command map, bounded over the box); with a delay
+    # the held input is a state: E_Gamma acts on it directly
+    if d == 0:
+        ea = sp.eps_phi + sum(eg * lft_norm_bound(u_map[j:j + 1, keep].reduced(), scale)
+                              for j, eg in enumerate(sp.eps_gamma) if eg > 0)
+    else:
+        ea = sp.eps_phi + float(np.linalg.norm(sp.eps_gamma))
 
     def exact_closed(values: Mapping[str, float]) -> tuple[NDArray[np.float64], ...]:
         model = exact_model(values)
@@ -240,7 +245,7 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
         e[i, 0] = 1.0
         sys_lft = uncertain.vstack([uncertain.hstack([a_b[keep][:, keep], bin_b[keep] @ e]),
                                     uncertain.hstack([-(e.T @ u_b[:, keep]), np.zeros((1, 1))])])
-        eb = sp.eps_gamma if d == 0 else 0.0
+        eb = sp.eps_gamma[i] if d == 0 else 0.0
 
         def exact_loop(values: Mapping[str, float], i: int = i) -> tuple[NDArray[np.float64], ...]:
             model = exact_model(values)

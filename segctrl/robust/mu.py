@@ -51,6 +51,16 @@ Nyquist) where a real-parameter mu can be nonzero while it is zero around them. 
 certificate fails, the size p of the uncertainty set is lowered (bisection of the LMI at that
 frequency) and the walk goes on: intervals certified for a larger set hold for a smaller one.
 
+**A bounded remainder of the model** (:attr:`FrequencyLoop.perturbation`, e.g. a sampled
+loop's truncated exponential series, :mod:`segctrl.robust.sampled`): the loop is certified for
+every :math:`A + E_a`, :math:`B_w + E_b` with :math:`\|E_a\| \le \epsilon_a`,
+:math:`\|E_b\| \le \epsilon_b` at once. On an interval with :math:`\sup\|R\| \le r`
+(:math:`r = \|R_0\|/(1 - |t|\|R_0\|)`, and :math:`\epsilon_a r < 1`),
+:math:`\|M' - M\| \le \|C_z\|\, r\,(\epsilon_a r\|B_w\| + \epsilon_b)/(1 - \epsilon_a r)`, added to the
+interval's bound of M's variation before the slack test; the balancing similarity scales
+:math:`\epsilon_a` by its condition number. No pole of the perturbed nominal reaches the circle
+(:math:`\epsilon_a r < 1` on every interval), so zero exclusion applies to each perturbed loop.
+
 With the nominal loop stable (checked), zero exclusion over the connected set
 :math:`\{t\Delta\}` gives stability for every admissible :math:`\Delta`: no pole can reach the
 stability boundary (or infinity) without :math:`\det(I - M\Delta) = 0` somewhere on it.

@@ -66,9 +66,11 @@ class SampledPlant:
         The series of :math:`\\Gamma(\\delta)` (n, m).
     order : int
         The series' order N.
-    eps_phi, eps_gamma : float
-        :math:`\\|\\Phi - \\Phi_N\\|` and :math:`\\|\\Gamma - \\Gamma_N\\|` (2-norms, the model's units)
-        bound these over the box scaled by ``scale``.
+    eps_phi : float
+        Bounds :math:`\\|\\Phi - \\Phi_N\\|` (2-norm) over the box scaled by ``scale``.
+    eps_gamma : tuple of float
+        Per input j, bounds :math:`\\|(\\Gamma - \\Gamma_N) e_j\\|` (the model's units, per unit of
+        that input) over the same box.
     scale : float
         The largest box scaling the bounds cover.
     """
@@ -77,7 +79,7 @@ class SampledPlant:
     gamma: LFT
     order: int
     eps_phi: float
-    eps_gamma: float
+    eps_gamma: tuple[float, ...]
     scale: float
 
 
@@ -177,8 +179,8 @@ def zoh_series(a: LFT, b: LFT, h: float, scale: float, order: int | None = None)
     series = LFT.constant(eye) + mc.scaled(1.0 / order)
     for k in range(order - 1, 0, -1):
         series = (LFT.constant(eye) + (mc.scaled(1.0 / k) @ series)).reduced()
-    # E = T E~ T^-1 with ||E~|| <= eps: ||E_Phi|| <= eps (T_x = I), ||E_Gamma|| <= eps max(1 / t_u)
-    return SampledPlant(series[:n, :n], series[:n, n:], order, eps, float(eps * np.max(1 / t[n:])) if m else 0.0,
+    # E = T E~ T^-1 with ||E~|| <= eps: ||E_Phi|| <= eps (T_x = I), ||E_Gamma e_j|| <= eps / t_j
+    return SampledPlant(series[:n, :n], series[:n, n:], order, eps, tuple(float(eps / tj) for tj in t[n:]),
                         float(scale))
 
 
