@@ -11,7 +11,8 @@ spirit of MATLAB's multi-model ``systune``:
 
 * the weights are searched in log space (positive weights, signs kept), derivative-free
   (scipy's Nelder-Mead, seeded, at most ``max_evals`` candidates), on a finite set of box points
-  (nominal, vertices, axis points, a few random points and every worst point found so far), each
+  (nominal, the vertices -- :data:`MAX_VERTICES` of them at most --, axis points, a few random
+  points and every worst point found so far), each
   candidate's loop evaluated exactly there (the ZOH of the plant at that point, the same
   output-feedback builder as the design's loop) with its disk margin on a frequency grid;
 * each round's best candidate is verified by the full worst-case search over the box; its worst
@@ -79,6 +80,10 @@ TUNABLE: dict[str, tuple[tuple[str, ...], ...]] = {
     "pid_beta": (("kp", "ki", "kd"), ("crossover", "integral_ratio")),
     "pid_cascade": (("inner_kp", "inner_kd", "outer_kp", "outer_ki"), ("inner_crossover", "outer_crossover")),
 }
+
+#: The box's vertices the candidates are evaluated at: all up to three parameters, else this many at random
+#: (beside the axis points, 4 random points and every worst point found).
+MAX_VERTICES = 8
 
 _POSITIVE = Interval(0.0, math.inf, closed="neither")
 _EVALS = Interval(1, 100000, integer=True, unit="")
@@ -418,7 +423,7 @@ def _candidate(design: Any, weights: Mapping[str, Any], name: str) -> Any:
 def _worst(design: Any, box: Mapping[str, tuple[float, float]], seed: int) -> tuple[float, dict[str, float], float,
                                                                                   Any]:
     """``(worst, worst_params, nominal, loop)``: the worst-case search over the box (min over the driven inputs)."""
-    dl = design_loop(design, box)
+    dl = design_loop(design, box, max_scale=1.0)  # the box itself: the search claims nothing beyond it
     res = [wcdiskmargin(loop, certify=False, seed=seed) for loop in dl.input_loops.values()]
     w = min(res, key=lambda r: r.worst)
     return float(w.worst), dict(w.worst_params), float(min(r.nominal for r in res)), next(iter(dl.input_loops.values()))
@@ -534,7 +539,7 @@ def tune_design(design: Any, box: Mapping[str, tuple[float, float]], *, settle_m
     # the original's worst case over the box; the search's points: vertices, axis and random points, that worst
     worst0, wp0, nom0, loop_any = _worst(design, box, seed)
     nq = len(loop_any.names)
-    dirs = candidate_directions(nq, n_random=4, seed=seed) if nq else np.zeros((0, 0))
+    dirs = candidate_directions(nq, n_random=4, max_vertices=MAX_VERTICES, seed=seed) if nq else np.zeros((0, 0))
     for values in [loop_any.values_at_deltas(d) for d in np.unique(dirs, axis=0)] + [wp0]:
         ev.add_point(values)
 
