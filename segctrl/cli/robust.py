@@ -17,6 +17,7 @@ from typing import Any
 from segctrl.cli.common import add_command, add_json_arg, count_arg, design_from_args, emit_json
 from segctrl.errors import ParameterError, SegctrlError
 from segctrl.params import PARAMETER_DOCS
+from segctrl.robust.design_loop import DEFAULT_MAX_SCALE
 from segctrl.validation import Interval
 
 __all__ = ["DEFAULT_SAMPLES", "MAX_SCALE_RANGE", "MIN_SAMPLES", "REL_TOL", "consistency_warnings", "format_text",
@@ -132,7 +133,8 @@ def robust_summary(design: Any, *, samples: int = DEFAULT_SAMPLES, seed: int = 0
         f"{loop.closed.n} states")
     say("robust stability: a worst-case search and D-G scaling LMIs over frequency intervals (seconds to minutes "
         "per parameter)")
-    stab = robstab(loop.closed, seed=seed, **scale)
+    limit = max_scale if max_scale is not None else DEFAULT_MAX_SCALE
+    stab = robstab(loop.closed, seed=seed, max_scale=min(loop.closed.certified_scale, limit))
     disks = {}
     for name, lp in loop.input_loops.items():
         say(f"worst-case disk margin at {name}")
@@ -153,8 +155,9 @@ def robust_summary(design: Any, *, samples: int = DEFAULT_SAMPLES, seed: int = 0
     }
     if len(disks) > 1:
         out["disk_margins"] = {name: {"input": name, **d.as_dict()} for name, d in disks.items()}
-    out["monte_carlo"] = {"samples": mc.samples, "min_disk_margin": mc.minimum.get(main),
-                          "worst_params": mc.worst_params.get(main), "unstable": mc.unstable.get(main, 0),
+    key = main if main is not None else ""
+    out["monte_carlo"] = {"samples": mc.samples, "min_disk_margin": mc.minimum.get(key),
+                          "worst_params": mc.worst_params.get(key), "unstable": mc.unstable.get(key, 0),
                           "seed": seed, "seconds": mc.seconds}
     if len(disks) > 1:
         out["monte_carlo"]["min_disk_margins"] = dict(mc.minimum)

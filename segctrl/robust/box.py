@@ -333,7 +333,8 @@ def uncertain_box(design: Design, overrides: Mapping[str, tuple[float, float]] |
         ranges[key] = rng if rng is not None else (float(dist.args["value"]),) * 2
     if spec.anthropometry is not None:
         hdist = spec.dists["rider_height"]
-        height = _range("rider_height", hdist, Interval(*spec.anthropometry.HEIGHT_RANGE, unit="m"), notes)
+        lo_h, hi_h = spec.anthropometry.HEIGHT_RANGE[0], spec.anthropometry.HEIGHT_RANGE[1]
+        height = _range("rider_height", hdist, Interval(lo_h, hi_h, unit="m"), notes)
         height = height if height is not None else (float(hdist.args["value"]),) * 2
         mass = ranges.get("rider_mass") or (p.rider_mass, p.rider_mass)
         ranges.update(_derived_ranges(spec, mass, height, notes))
