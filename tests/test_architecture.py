@@ -34,7 +34,7 @@ PACKAGE = ROOT / "segctrl"
 #: the plant.
 LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
     ("errors", frozenset({"errors"})),
-    ("foundation", frozenset({"validation", "_lazy", "constants", "io", "limits", "balance"})),
+    ("foundation", frozenset({"validation", "_lazy", "constants", "io", "limits", "balance", "toml_text"})),
     ("plotting", frozenset({"plotting"})),  # draws what it is handed: nothing above errors and io
     ("base", frozenset({"params", "design"})),
     ("plant", frozenset({"plant", "sensors", "segctrl"})),
@@ -63,8 +63,6 @@ PLUGS: dict[tuple[str, str], str] = {
         "the sensitivity law is fitted on open-loop runs of the plant (simulate/openloop.py: plant only)",
     ("segctrl.analysis.tuning", "segctrl.simulate.openloop"):
         "the thrust is tuned on open-loop runs of the plant (simulate/openloop.py: plant only)",
-    ("segctrl.robust.tune", "segctrl.studio.toml_text"):
-        "the robustly tuned design is written by the one design-file writer (the studio's, stdlib only)",
 }
 
 

@@ -112,7 +112,7 @@ def _expected(capsys, tmp_path, max_input: float, estimator: str | None = None) 
 
     doc = tomllib.loads(shipped_designs()["lqr"].read_text())
     doc["controller"]["max_input"] = [max_input]
-    from segctrl.studio.toml_text import dumps
+    from segctrl.toml_text import dumps
 
     path = tmp_path / "expected.toml"
     path.write_text(dumps(doc))

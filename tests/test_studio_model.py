@@ -23,7 +23,7 @@ from segctrl.studio.model import (
     quick_montecarlo,
     responses,
 )
-from segctrl.studio.toml_text import dumps
+from segctrl.toml_text import dumps
 
 
 def _cli_design(capsys, path) -> dict:

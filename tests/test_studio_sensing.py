@@ -11,7 +11,7 @@ import pytest
 
 from segctrl.cli import main
 from segctrl.studio.model import StudioSession, linear_views, quick_montecarlo, recompute, responses
-from segctrl.studio.toml_text import dumps
+from segctrl.toml_text import dumps
 
 
 def _cli(capsys, *args) -> dict:

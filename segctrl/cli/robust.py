@@ -67,6 +67,17 @@ def register(sub: Any) -> None:
     p.add_argument("--box", action="append", default=[], metavar="NAME=LOW:HIGH",
                    help="an explicit range for a [transporter] parameter (its unit), e.g. --box rider_mass=45:110, "
                         "replacing what [uncertainty] gives it; taken as given: the nominal must lie inside")
+    p.add_argument("--tune", action="store_true",
+                   help="tune the controller's own design weights for the worst-case disk margin over the box "
+                        "(nominal settling and peak thrust kept within bounds), write the tuned design (--out) "
+                        "and report both designs' bounds")
+    p.add_argument("--out", default=None, metavar="TUNED.toml",
+                   help="with --tune: the tuned design file (default: DESIGN_tuned.toml in the current folder)")
+    p.add_argument("--settle-max", type=float, default=None, metavar="S",
+                   help="with --tune: the nominal settling-time bound (s; default 1.5x the design's own)")
+    p.add_argument("--peak-thrust-max", type=float, default=None, metavar="N",
+                   help="with --tune: the nominal peak-thrust bound (N; default min(1.2x the design's own, "
+                        "thrust_max))")
     add_json_arg(p, run)
 
 
@@ -258,9 +269,50 @@ def format_text(s: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _run_tune(args: argparse.Namespace, design: Any, box: dict[str, tuple[float, float]]) -> int:
+    """``--tune``: the tuned design written, both designs' bounds before and after."""
+    from pathlib import Path
+
+    from segctrl.design import load_design
+    from segctrl.robust.box import uncertain_box
+    from segctrl.robust.tune import check_tune, tune_design
+
+    ubox = uncertain_box(design, box)
+    check_tune(design, ubox.box, settle_max=args.settle_max, peak_thrust_max=args.peak_thrust_max)
+    out = Path(args.out) if args.out else Path(f"{design.name}_tuned.toml")
+    if out.suffix != ".toml" or out.is_dir():
+        raise ParameterError(f"--out = {str(out)!r}: allowed: a design file path ending in .toml")
+    source = Path(str(design.source))
+    if source.exists() and out.resolve() == source.resolve():
+        raise ParameterError(f"--out = {str(out)!r}: the design being tuned; allowed: another file (the original "
+                             "is kept)")
+    say = None if args.json else _announce
+    if say is not None:
+        say(f"tuning {design.name}'s weights over {', '.join(ubox.names)} (a worst-case search per candidate)")
+    result = tune_design(design, ubox.box, settle_max=args.settle_max, peak_thrust_max=args.peak_thrust_max,
+                         seed=args.seed, name=out.stem)
+    written = result.write(out)
+    before = robust_summary(design, samples=args.samples, seed=args.seed, max_scale=args.max_scale, box=box,
+                            announce=say)
+    after = robust_summary(load_design(str(written)), samples=args.samples, seed=args.seed,
+                           max_scale=args.max_scale, box=box, announce=say)
+    for w in before["warnings"] + after["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+    if args.json:
+        emit_json({"tuning": result.as_dict(), "written": str(written), "before": before, "after": after})
+    else:
+        print(result.to_text())
+        print(f"written: {written}\n\n--- before ---\n{format_text(before)}\n\n--- after ---\n{format_text(after)}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     box = parse_box(args.box)
     design = design_from_args(args)
+    if args.tune:
+        return _run_tune(args, design, box)
+    if args.out is not None or args.settle_max is not None or args.peak_thrust_max is not None:
+        raise ParameterError("--out, --settle-max, --peak-thrust-max: allowed with --tune only")
     summary = robust_summary(design, samples=args.samples, seed=args.seed, max_scale=args.max_scale, box=box,
                              announce=None if args.json else _announce)
     for w in summary["warnings"]:

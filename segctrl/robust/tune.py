@@ -58,7 +58,7 @@ from segctrl.params import TransporterParams
 from segctrl.robust.design_loop import design_loop
 from segctrl.robust.search import candidate_directions
 from segctrl.robust.wcdisk import wcdiskmargin
-from segctrl.studio.toml_text import dumps
+from segctrl.toml_text import dumps
 from segctrl.validation import Interval, shown
 
 __all__ = ["SETTLE_FRACTION", "TILT", "TUNABLE", "TuneResult", "check_tune", "design_dt", "nominal_performance",
