@@ -163,7 +163,7 @@ def _decode(weights: Mapping[str, Any], theta: NDArray[np.float64], dt: float, d
                     j = next((j for j, q in enumerate(poles) if j != i and new[j] is None
                               and abs(q - p.conjugate()) < 1e-12 * max(1.0, abs(p))), None)
                     if j is not None:
-                        new[j] = complex(new[i]).conjugate()
+                        new[j] = complex(new[i] or 0).conjugate()
             out[key] = [[float(q.real), float(q.imag)] if q.imag != 0 or isinstance(v, list) else float(q.real)
                         for q, v in zip((n if n is not None else p for n, p in zip(new, poles, strict=True)),
                                         value, strict=True)]
@@ -193,7 +193,8 @@ class _Evaluator:
     """The exact sampled loops of candidate designs at a fixed set of parameter points."""
 
     def __init__(self, design: Any, points: list[dict[str, float]]) -> None:
-        self.design, self.points = design, []
+        self.design = design
+        self.points: list[dict[str, float]] = []
         self.delay = float(analysis_settings(design).delay)
         self._models: list[Any] = []
         self._disc: dict[tuple[int, float], Any] = {}
@@ -219,17 +220,19 @@ class _Evaluator:
         if lin is None:
             raise ParameterError(f"{cand.source}: controller '{ctrl.name}' has no linear law")
         on_sensors, loop = False, None
+        loop_: Any = None
         if cand.section("estimator") is not None:
             loop = loop_from_design(cand)
             on_sensors = loop.sensors() is not None and loop.linear_form() is not None
-        form = loop.local_linear_form() if on_sensors else lin
-        theta_star = float(form.meta.get("sensor_theta_star", -float(loop.estimator.beta))) if on_sensors else 0.0
+        loop_ = loop
+        form = loop_.local_linear_form() if on_sensors else lin
+        theta_star = float(form.meta.get("sensor_theta_star", -float(loop_.estimator.beta))) if on_sensors else 0.0
         drop = 0 if on_sensors else len(unread_states(form))
         names = driven_inputs(lin)
         out: dict[str, list[tuple[NDArray[np.float64], ...]]] = {n: [] for n in names}
         for k in range(len(self.points)):
             if on_sensors:
-                c, d, _ = loop.sensors().linear_output(self._models[k], cand.params.gravity, theta_star=theta_star)
+                c, d, _ = loop_.sensors().linear_output(self._models[k], cand.params.gravity, theta_star=theta_star)
             else:
                 c, d = np.eye(4), np.zeros((4, 2))
             model = self._model(k, float(form.dt))

@@ -62,8 +62,8 @@ from segctrl.simulate.named_scenarios import named_scenarios
 from segctrl.simulate.scenario import Scenario
 from segctrl.studio.blas import on_one_blas_thread
 from segctrl.studio.sensing import estimation_view, estimator_settings, output_feedback_views, sensor_settings
-from segctrl.toml_text import dumps, value_text
 from segctrl.studio.views import poles_view
+from segctrl.toml_text import dumps, value_text
 
 __all__ = ["DEFAULT_DESIGN", "MC_NONLINEAR_SAMPLES", "MC_SAMPLES", "RESPONSE_SCENARIOS", "SaveError", "Setting",
            "StudioSession", "compare", "linear_views", "quick_montecarlo", "recompute", "responses",

@@ -30,8 +30,8 @@ from segctrl.estimation.replay import replay_estimates, trajectory_metrics
 from segctrl.linearization import design_linear_model
 from segctrl.sensors.model import SENSOR_TABLES, SensorSet
 from segctrl.studio.blas import on_one_blas_thread
-from segctrl.toml_text import value_text
 from segctrl.studio.views import poles_view
+from segctrl.toml_text import value_text
 from segctrl.validation import Interval
 
 __all__ = ["SENSOR_SETTINGS", "estimator_settings", "output_feedback_views", "sensor_constraint",
