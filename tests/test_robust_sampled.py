@@ -126,3 +126,23 @@ def test_bad_input_is_refused() -> None:
         design_loop(load_design("lqr"), {})
     with pytest.raises(ParameterError, match="rider_mas"):
         design_loop(load_design("lqr"), {"rider_mas": (40.0, 100.0)})
+
+
+def test_a_mode_fixed_at_one_is_left_out_exactly() -> None:
+    # the complementary-filter design regulates speed: a position mode stays at z = 1 through its
+    # estimator for every rider; the loop keeps every other pole
+    from segctrl.estimation.analysis import output_feedback_matrix
+    from segctrl.estimation.settings import loop_from_design
+
+    design = load_design("complementary")
+    dl = design_loop(design, BOX)
+    loop = loop_from_design(design)
+    form = loop.local_linear_form()
+    for mass in (41.5, 111.5):
+        model = upright_closed_form(replace(design.params, rider_mass=mass))
+        c, d, _ = loop.sensors().linear_output(model, design.params.gravity,
+                                               theta_star=float(form.meta.get("sensor_theta_star", 0.0)))
+        full = np.sort_complex(np.linalg.eigvals(output_feedback_matrix(model, c, d, form)))
+        kept = np.linalg.eigvals(dl.closed.matrices({"rider_mass": mass})[0])
+        assert len(kept) == len(full) - 1 and np.max(np.abs(kept)) < 0.999
+        np.testing.assert_allclose(np.sort_complex(np.append(kept, 1.0)), full, atol=1e-9)

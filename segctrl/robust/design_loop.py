@@ -217,11 +217,18 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
 
     a_cl, _, u_map = closed_loop_blocks(phi_s, bs, q, d, c_l, d_l, form, np.eye(2), stack=uncertain)
     a_cl = a_cl[keep][:, keep]
+    # modes fixed at z = 1 for every parameter point (e.g. a position nothing regulates, seen
+    # through an estimator): left out, as the unread states
+    w = _fixed_unit_basis(a_cl)
+    if w.shape[1] < len(keep):
+        notes.append(f"{len(keep) - w.shape[1]} mode(s) fixed at z = 1 for every parameter point (a position "
+                     "nothing regulates) left out of the loop")
+    a_cl = w.T @ a_cl @ w
     # the series' remainder in the closed loop: E_Phi on the plant rows, E_Gamma times the command
     # (each input's column times its row of the command map, bounded over the box); with a delay
     # the held input is a state: E_Gamma acts on it directly
     if d == 0:
-        ea = sp.eps_phi + sum(eg * lft_norm_bound(u_map[j:j + 1, keep].reduced(), scale)
+        ea = sp.eps_phi + sum(eg * lft_norm_bound((u_map[j:j + 1, keep] @ w).reduced(), scale)
                               for j, eg in enumerate(sp.eps_gamma) if eg > 0)
     else:
         ea = sp.eps_phi + float(np.linalg.norm(sp.eps_gamma))
@@ -229,10 +236,10 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
     def exact_closed(values: Mapping[str, float]) -> tuple[NDArray[np.float64], ...]:
         model = exact_model(values)
         c, dd = exact_sensors(model)
-        a = output_feedback_matrix(model, c, dd, form, delay)[np.ix_(keep, keep)]
+        a = w.T @ output_feedback_matrix(model, c, dd, form, delay)[np.ix_(keep, keep)] @ w
         return a, np.zeros((a.shape[0], 0)), np.zeros((0, a.shape[0])), np.zeros((0, 0))
 
-    closed = UncertainSystem.from_lft(a_cl, len(keep), 0, 0, dt, plant.parameters, exact=exact_closed,
+    closed = UncertainSystem.from_lft(a_cl, w.shape[1], 0, 0, dt, plant.parameters, exact=exact_closed,
                                       remainder=(ea, 0.0), certified_scale=scale)
     loops: dict[str, UncertainSystem] = {}
     names = driven_inputs(ctrl.linear_form())
@@ -243,23 +250,50 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
         a_b, bin_b, u_b = closed_loop_blocks(phi_s, bs, q, d, c_l, d_l, form, p, stack=uncertain)
         e = np.zeros((2, 1))
         e[i, 0] = 1.0
-        sys_lft = uncertain.vstack([uncertain.hstack([a_b[keep][:, keep], bin_b[keep] @ e]),
-                                    uncertain.hstack([-(e.T @ u_b[:, keep]), np.zeros((1, 1))])])
+        c_b = -(e.T @ u_b[:, keep])
+        wb = _fixed_unit_basis(a_b[keep][:, keep], c_b)
+        sys_lft = uncertain.vstack([uncertain.hstack([wb.T @ a_b[keep][:, keep] @ wb, wb.T @ (bin_b[keep] @ e)]),
+                                    uncertain.hstack([c_b @ wb, np.zeros((1, 1))])])
         eb = sp.eps_gamma[i] if d == 0 else 0.0
 
-        def exact_loop(values: Mapping[str, float], i: int = i) -> tuple[NDArray[np.float64], ...]:
+        def exact_loop(values: Mapping[str, float], i: int = i,
+                       wb: NDArray[np.float64] = wb) -> tuple[NDArray[np.float64], ...]:
             model = exact_model(values)
             c, dd = exact_sensors(model)
             sys = output_feedback_loop(model, c, dd, form, i, delay)
-            return (np.asarray(sys.A)[np.ix_(keep, keep)], np.asarray(sys.B)[keep], np.asarray(sys.C)[:, keep],
-                    np.asarray(sys.D))
+            return (wb.T @ np.asarray(sys.A)[np.ix_(keep, keep)] @ wb, wb.T @ np.asarray(sys.B)[keep],
+                    np.asarray(sys.C)[:, keep] @ wb, np.asarray(sys.D))
 
-        loops[name] = UncertainSystem.from_lft(sys_lft, len(keep), 1, 1, dt, plant.parameters, exact=exact_loop,
+        loops[name] = UncertainSystem.from_lft(sys_lft, wb.shape[1], 1, 1, dt, plant.parameters, exact=exact_loop,
                                                remainder=(ea, eb), certified_scale=scale)
     if drop:
         notes.append(f"the loop without {' and '.join(drop)} (not read by the controller: a pole at z = 1 for any "
                      "parameters)")
     return DesignLoop(closed, loops, dt, delay, estimator, sp.order, notes)
+
+
+def _fixed_unit_basis(a: LFT, c: LFT | None = None, tol: float = 1e-9) -> NDArray[np.float64]:
+    """An orthonormal basis W of the complement of the modes fixed at z = 1 for every parameter point.
+
+    v with :math:`A_0 v = v` and :math:`R_x v = 0` (no parameter channel sees it; and
+    :math:`C v = 0`, no output, for a loop with an output) satisfies :math:`A(\\Delta)v = v` for
+    every :math:`\\Delta`: span(v) is invariant, so with :math:`T = [V\\ W]` orthogonal the loop is
+    block triangular and :math:`W^T A W` (:math:`W^T B`, :math:`C W`) carries every other pole (and
+    the same transfer function). Identity when there is none.
+    """
+    n = a.shape[0]
+    rows = [a.d - np.eye(n), a.b]
+    if c is not None:
+        rows += [c.d, c.b]
+    stack = np.vstack(rows)
+    _, sv, vt = np.linalg.svd(stack)
+    scale = max(1.0, float(sv[0]) if sv.size else 1.0)
+    rank = int(np.sum(sv > tol * scale))
+    null = vt[rank:].T
+    if null.shape[1] == 0:
+        return np.eye(n)
+    u, _, _ = np.linalg.svd(null, full_matrices=True)
+    return np.asarray(u[:, null.shape[1]:], dtype=float)
 
 
 def closed_loop_size(form: Any, q: int, d: int) -> int:
