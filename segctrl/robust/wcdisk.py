@@ -211,7 +211,10 @@ def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
             return 0.0
         acl, bc, cc, dc = sd
         n = acl.shape[0]
-        sv = np.einsum("ij,kjl->kil", cc, np.linalg.solve(z[:, None, None] * np.eye(n) - acl, bc))[:, 0, 0]
+        try:
+            sv = np.einsum("ij,kjl->kil", cc, np.linalg.solve(z[:, None, None] * np.eye(n) - acl, bc))[:, 0, 0]
+        except np.linalg.LinAlgError:  # a pole on the grid: the loop is at the stability boundary
+            return 0.0
         peak = max(float(np.max(np.abs(sv + dc[0, 0]))), float(abs(dc[0, 0])) if dt is None else 0.0)
         return 1 / peak if peak > 0 else math.inf
 
