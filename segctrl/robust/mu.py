@@ -362,87 +362,103 @@ def _lmax(f: NDArray[np.complex128]) -> float:
 def radii(loop: FrequencyLoop, cert: Certificate, scale: NDArray[np.float64], theta: float) -> tuple[float, float]:
     r"""How far below and above theta the certificate holds: (h_left, h_right) in rad of theta.
 
-    The bounds are taken in the certificate's own coordinates: with :math:`S = D^{1/2}` (its
-    eigenvalues floored at 1e-8 of the largest, and the certificate rechecked), the loop
-    :math:`(S C_z, B_w S^{-1}, S D_{zw} S^{-1})` has the same :math:`\det(I - M\Delta)` (S commutes
-    with :math:`\Delta`) and the certificate :math:`(I, S^{-1} G S^{-1})`; where that fails the raw
-    coordinates are used. Then, with :math:`t = \theta - \theta_0` and
-    :math:`M = M_0 + t M_1 + r(t)` (:math:`M_1 = dM/d\theta`),
-    :math:`F(M) \preceq F_0 + t F_1 + \kappa\,\|r(t)\| + \|D\| e(t)^2` with :math:`F_1` the
-    derivative of F along :math:`M_1`, :math:`\kappa = 2\|D\|\|M_0\| + 2\|G\|`,
-    :math:`\|r(t)\| \le t^2(\tfrac12\|C_zR_0^2B_w\| + \|C_zR_0\|\|R_0\|\|R_0B_w\|/(1 - |t|\|R_0\|))`
-    and :math:`e(t)` the bound of the module docstring. :math:`\lambda_{\max}(F_0 + tF_1)` is convex
-    in t, so on [0, h] it is at most its larger end value; the radius is the largest h (bisection)
-    with the sum at most -0.1 of the slack.
+    A third-order Taylor argument about :math:`\theta_0` (``theta``). With the row scale S,
+    :math:`M(\theta_0 \pm t) = M_0 \pm t M_1 + \tfrac{t^2}{2} M_2 + r_3`, the derivatives exact
+    (:math:`M_1 = -j z_0 C R_0^2 B`, :math:`M_2 = C(z_0 R_0^2 - 2 z_0^2 R_0^3)B`, C the scaled
+    :math:`C_z`, B :math:`B_w`) and :math:`\|r_3\| \le \tfrac{t^3}{6}\max\|M'''\|` over the interval,
+    bounded by the modal sum :math:`\sum_i w_i (d_i^{-2} + 6 d_i^{-3} + 6 d_i^{-4})`
+    (:math:`w_i = \|C v_i\|\|u_i^T B\|`, :math:`d_i = |z_0 - \lambda_i| - t \le |z - \lambda_i|`) or,
+    when the eigenvectors are ill-conditioned, by
+    :math:`\|CR_0\|\|R_0B\|(q^{-2} + 6\|R_0\|q^{-3} + 6\|R_0\|^2q^{-4})`, :math:`q = 1 - t\|R_0\|`
+    (:math:`M''' = jC(zR^2 - 6z^2R^3 + 6z^3R^4)B`). Writing :math:`L(X) = X^*DM_0 + M_0^*DX + j(GX - X^*G)`
+    and :math:`E = M - M_0`, exactly :math:`F(M) = F_0 + L(E) + E^*DE`, so
+
+    .. math::
+
+        F(M) = F_0 \pm t F_1 + t^2 F_2 + \Big[L(r_3) \pm t(M_1^*DQ + Q^*DM_1) + Q^*DQ\Big],\quad
+        F_1 = L(M_1),\; F_2 = M_1^*DM_1 + \tfrac12 L(M_2),\; Q = \tfrac{t^2}{2}M_2 + r_3,
+
+    and the bracket has norm at most
+    :math:`\rho = (2\|DM_0\| + 2\|G\|)\|r_3\| + 2t\,\|D^{1/2}M_1\|\,q_n + q_n^2` with
+    :math:`q_n = \tfrac{t^2}{2}\|D^{1/2}M_2\| + \|D^{1/2}\|\|r_3\|`. With :math:`F_2^+` the PSD part
+    of :math:`F_2` and :math:`t^2 \le t h` on [0, h],
+    :math:`F_0 \pm tF_1 + t^2F_2 \preceq F_0 + t(\pm F_1 + hF_2^+)`, whose largest eigenvalue is
+    convex in t: at most the larger of its end values :math:`\lambda_{\max}(F_0)` and
+    :math:`\lambda_{\max}(F_0 \pm hF_1 + h^2F_2^+)`. The radius is the largest h (bisection, to 5 %)
+    at which that plus :math:`\rho(h)` (increasing in h) is at most 0.1 of
+    :math:`\lambda_{\max}(F_0) < 0`: 10 % of the checked slack is kept as the safety for rounding.
     """
     s = np.asarray(scale, dtype=float)
-    md = loop.modes()
-    best = _radii(loop.cz, loop.bw, loop.dzw, loop, cert.d, cert.g, s, theta, md)
-    lam, v = np.linalg.eigh(cert.d)
-    if lam[-1] <= 0:
-        return best
-    lam = np.maximum(lam, 1e-8 * lam[-1])
-    sh = (v * np.sqrt(lam)) @ v.conj().T
-    shi = (v / np.sqrt(lam)) @ v.conj().T
-    g = shi @ cert.g @ shi
-    smd = None if md is None else (md[0], sh @ md[1], md[2] @ shi)
-    scaled = _radii(sh @ loop.cz, loop.bw @ shi, sh @ loop.dzw @ shi, loop, np.eye(len(lam), dtype=complex), g, s,
-                    theta, smd)
-    return max(best[0], scaled[0]), max(best[1], scaled[1])
-
-
-def _radii(cz: NDArray[Any], bw: NDArray[Any], dzw: NDArray[Any], loop: FrequencyLoop, d: NDArray[np.complex128],
-           g: NDArray[np.complex128], s: NDArray[np.float64], theta: float,
-           modes: tuple[NDArray[np.complex128], ...] | None) -> tuple[float, float]:
     r0 = loop.resolvent(theta)
     z0 = np.exp(1j * theta)
-    cr, rb = cz @ r0, r0 @ bw
+    cz = s[:, None] * loop.cz
+    cr, rb = cz @ r0, r0 @ loop.bw
     crrb = cr @ rb
-    smax = float(np.max(np.abs(s)))
-    m0 = s[:, None] * (dzw + cr @ bw)
-    m1 = s[:, None] * (-1j * z0 * crrb)
-    nd, ng = np.linalg.norm(d, 2), np.linalg.norm(g, 2)
-    ncr, nrb, nr0 = np.linalg.norm(cr, 2), np.linalg.norm(rb, 2), np.linalg.norm(r0, 2)
-    k2 = smax * 0.5 * np.linalg.norm(crrb, 2)
-    k3 = smax * ncr * nrb * nr0
-    ne = smax * ncr * nrb
-    if modes is not None:  # the tighter modal bounds: M = Dzw + sum_i c_i b_i^T / (z - lambda_i)
-        lam, cv, vb = modes
-        wts = smax * np.linalg.norm(cv, axis=0) * np.linalg.norm(vb, axis=1)
-        dist = np.abs(z0 - lam)
-    kappa = 2 * nd * np.linalg.norm(m0, 2) + 2 * ng
+    m0 = s[:, None] * loop.dzw + cr @ loop.bw
+    m1 = -1j * z0 * crrb
+    m2 = z0 * crrb - 2 * z0 * z0 * (cr @ r0 @ rb)
+    d, g = cert.d, cert.g
     mh0 = m0.conj().T
-    f0 = mh0 @ d @ m0 + 1j * (g @ m0 - mh0 @ g) - d
-    f1 = m1.conj().T @ d @ m0 + mh0 @ d @ m1 + 1j * (g @ m1 - m1.conj().T @ g)
+    dm0 = d @ m0
+
+    def lin(x: NDArray[np.complex128]) -> NDArray[np.complex128]:
+        dx = d @ x
+        return x.conj().T @ dm0 + mh0 @ dx + 1j * (g @ x - x.conj().T @ g)
+
+    f0 = mh0 @ dm0 + 1j * (g @ m0 - mh0 @ g) - d
     l0 = _lmax(f0)
-    if l0 >= 0:
+    if not l0 < 0:
         return 0.0, 0.0
+    f1 = lin(m1)
+    f2 = m1.conj().T @ d @ m1 + 0.5 * lin(m2)
+    w2, v2 = np.linalg.eigh((f2 + f2.conj().T) / 2)
+    f2p = (v2 * np.maximum(w2, 0.0)) @ v2.conj().T
+    lam, v = np.linalg.eigh((d + d.conj().T) / 2)
+    sq = (v * np.sqrt(np.maximum(lam, 0.0))) @ v.conj().T
+    k_lin = 2 * np.linalg.norm(dm0, 2) + 2 * np.linalg.norm(g, 2)
+    a1, a2 = np.linalg.norm(sq @ m1, 2), np.linalg.norm(sq @ m2, 2)
+    nsq = math.sqrt(max(float(lam[-1]), 0.0))
+    md = loop.modes()
+    if md is not None:  # the modal bound: M = Dzw + sum_i c_i b_i^T / (z - lambda_i)
+        wts = np.linalg.norm(s[:, None] * md[1], axis=0) * np.linalg.norm(md[2], axis=1)
+        dist = np.abs(z0 - md[0])
+    else:
+        nr0, ncrb = np.linalg.norm(r0, 2), np.linalg.norm(cr, 2) * np.linalg.norm(rb, 2)
     target = 0.1 * l0
 
+    def third(t: float) -> float:
+        """A bound of ||M'''|| on |theta - theta0| <= t (inf where it fails)."""
+        if md is not None:
+            dl = dist - t
+            if np.any(dl <= 0):
+                return math.inf
+            return float(np.sum(wts * (1 / dl**2 + 6 / dl**3 + 6 / dl**4)))
+        q = 1 - t * nr0
+        if q <= 0:
+            return math.inf
+        return float(ncrb * (1 / q**2 + 6 * nr0 / q**3 + 6 * nr0**2 / q**4))
+
     def ok(t: float, sign: float) -> bool:
-        if modes is not None:
-            dmin = dist - t
-            if np.any(dmin <= 0):
-                return False
-            e = float(np.sum(wts * t / (dmin * dist)))
-            rho = float(0.5 * t * t * np.sum(wts * (1 / dmin**2 + 2 / dmin**3)))
-        else:
-            if t * nr0 >= 1:
-                return False
-            rho = k2 * t * t + k3 * t * t / (1 - t * nr0)
-            e = t * ne / (1 - t * nr0)
-        return max(l0, _lmax(f0 + sign * t * f1)) + kappa * rho + nd * e * e <= target
+        k3 = third(t)
+        if not math.isfinite(k3):
+            return False
+        r3 = t**3 / 6 * k3
+        qn = 0.5 * t * t * a2 + nsq * r3
+        rho = k_lin * r3 + 2 * t * a1 * qn + qn * qn
+        if rho >= -target:
+            return False
+        return max(l0, _lmax(f0 + sign * t * f1 + t * t * f2p)) + rho <= target
 
     out = []
     for sign in (-1.0, 1.0):
         lo, hi = 0.0, 1e-3
         while ok(hi, sign) and hi < 2 * math.pi:
-            lo, hi = hi, 4 * hi
+            lo, hi = hi, 2 * hi
         if hi >= 2 * math.pi and ok(hi, sign):
             out.append(hi)
             continue
         for _ in range(30):
-            if hi - lo <= 0.1 * hi:
+            if hi - lo <= 0.05 * hi:
                 break
             mid = 0.5 * (lo + hi)
             if ok(mid, sign):
