@@ -199,12 +199,44 @@ def _embed(h: NDArray[np.complex128]) -> NDArray[np.float64]:
     return np.block([[h.real, -h.imag], [h.imag, h.real]])
 
 
+def _svec_map(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]]:
+    """Where each entry of the PSD-triangle vector of the real embedding of an n x n Hermitian H comes from.
+
+    Entry k is ``sign_k * (Im if imag_k else Re) H[i_k, j_k]``, the weight sqrt 2 off the
+    diagonal included (the embedding ``[[Re, -Im], [Im, Re]]``, :func:`_embed`).
+    """
+    r, c, w = _svec_index(2 * n)
+    imag = (r >= n) != (c >= n)
+    sign = np.where(imag & (r < n), -1.0, 1.0) * w
+    return r % n, c % n, imag, sign
+
+
+def _hermitian_basis(n: int, offset: int = 0, size: int | None = None) -> NDArray[np.complex128]:
+    """The real basis (e_ij + e_ji, j(e_ij - e_ji)) of Hermitian matrices on a diagonal block, shape (k, n, n)."""
+    size = n if size is None else size
+    out = []
+    for i in range(size):
+        for j in range(i, size):
+            e = np.zeros((n, n), dtype=complex)
+            e[offset + i, offset + j] = e[offset + j, offset + i] = 1.0
+            out.append(e)
+            if j > i:
+                e = np.zeros((n, n), dtype=complex)
+                e[offset + i, offset + j], e[offset + j, offset + i] = 1j, -1j
+                out.append(e)
+    return np.array(out).reshape(-1, n, n)
+
+
 class SlackLMI:
     r"""The D-G scaling LMI of one block structure: maximize :math:`\eta` with :math:`F(M) \preceq -\eta I`.
 
     Written in the basis form :math:`F = \sum_i x_i F_i(M)` (:math:`x`: the real coordinates of
-    D and G on the block structure) and handed to Clarabel as PSD-triangle cones of the real
-    embedding: the LMI itself, :math:`0 \preceq D \preceq I` and :math:`-I \preceq G \preceq I`.
+    D and G on the block structure; the :math:`F_i` built at once, as stacked matrix products)
+    and handed to Clarabel as PSD-triangle cones of the real embedding: the LMI itself, and on
+    each block :math:`0 \preceq D_k \preceq I`, :math:`-I \preceq G_k \preceq I` (D and G are block
+    diagonal, so these are :math:`0 \preceq D \preceq I`, :math:`-I \preceq G \preceq I`).
+    :meth:`solve_interval` is the same LMI over a whole frequency interval (the generalized
+    KYP lemma, module docstring).
 
     Parameters
     ----------
@@ -214,96 +246,181 @@ class SlackLMI:
 
     def __init__(self, blocks: list[Block]) -> None:
         self.clarabel = need_clarabel()
+        cl = self.clarabel
         self.blocks = list(blocks)
         n = sum(b.size for b in blocks)
         self.n = n
-        dbasis: list[NDArray[np.complex128]] = []
-        gbasis: list[NDArray[np.complex128]] = []
-        k = 0
+        dparts: list[NDArray[np.complex128]] = []
+        gparts: list[NDArray[np.complex128]] = []
+        spans = []  # (block, offset, d range, g range)
+        k = nd = ng = 0
         for b in self.blocks:
             if b.kind == "full":  # a full complex block: D = d I on it, no G
-                e = np.zeros((n, n), dtype=complex)
-                e[k:k + b.size, k:k + b.size] = np.eye(b.size)
-                dbasis.append(e)
-                k += b.size
-                continue
-            for i in range(b.size):
-                for j in range(i, b.size):
-                    e = np.zeros((n, n), dtype=complex)
-                    e[k + i, k + j] = e[k + j, k + i] = 1.0
-                    dbasis.append(e)
-                    if b.kind == "real":
-                        gbasis.append(e)
-                    if j > i:
-                        e = np.zeros((n, n), dtype=complex)
-                        e[k + i, k + j], e[k + j, k + i] = 1j, -1j
-                        dbasis.append(e)
-                        if b.kind == "real":
-                            gbasis.append(e)
+                e = np.zeros((1, n, n), dtype=complex)
+                e[0, k:k + b.size, k:k + b.size] = np.eye(b.size)
+                dparts.append(e)
+                spans.append((b, k, (nd, nd + 1), (ng, ng)))
+                nd += 1
+            else:
+                hb = _hermitian_basis(n, k, b.size)
+                dparts.append(hb)
+                gk = len(hb) if b.kind == "real" else 0
+                if gk:
+                    gparts.append(hb)
+                spans.append((b, k, (nd, nd + len(hb)), (ng, ng + gk)))
+                nd, ng = nd + len(hb), ng + gk
             k += b.size
-        self.dbasis, self.gbasis = dbasis, gbasis
-        self.nd, self.ng = len(dbasis), len(gbasis)
-        self.rows, self.cols, self.w = _svec_index(2 * n)
-        self.m = len(self.rows)
+        self.dbasis = np.concatenate(dparts) if dparts else np.zeros((0, n, n), complex)
+        self.gbasis = np.concatenate(gparts) if gparts else np.zeros((0, n, n), complex)
+        self.nd, self.ng = nd, ng
+        self.nx = nd + ng + 1
+        self._map = _svec_map(n)
+        self.m = len(self._map[0])
+        self._sv_i = np.where(self._map[0] == self._map[1], 1.0, 0.0) * (~self._map[2])
         self.solves = 0
         self.last_seconds = 0.0
-        # the constant cones: D >= 0, I - D >= 0, I - G >= 0, I + G >= 0
-        nx = self.nd + self.ng + 1
-        sv_i = self._svec(np.eye(2 * n))
-        blocks_a, blocks_b = [], []
-        dcols = np.column_stack([self._svec(_embed(e)) for e in dbasis])
-        gcols = np.column_stack([self._svec(_embed(e)) for e in gbasis]) if gbasis else np.zeros((self.m, 0))
-        zd, zg, z1 = np.zeros((self.m, self.nd)), np.zeros((self.m, self.ng)), np.zeros((self.m, 1))
-        blocks_a.append(np.hstack([-dcols, zg, z1]))
-        blocks_b.append(np.zeros(self.m))
-        blocks_a.append(np.hstack([dcols, zg, z1]))
-        blocks_b.append(sv_i)
-        if self.ng:
-            blocks_a.append(np.hstack([zd, gcols, z1]))
-            blocks_b.append(sv_i)
-            blocks_a.append(np.hstack([zd, -gcols, z1]))
-            blocks_b.append(sv_i)
-        self._fixed_a = np.vstack(blocks_a)
-        self._fixed_b = np.concatenate(blocks_b)
-        self._sv_i = sv_i
-        self.nx = nx
+        self.equilibrate = False
+        # the constant cones, per block: D_k >= 0, I - D_k >= 0, I - G_k >= 0, I + G_k >= 0
+        rows_a, rows_b, cones = [], [], []
+        for b, off, (d0, d1), (g0, g1) in spans:
+            if b.kind == "full":  # 0 <= d <= 1
+                a = np.zeros((2, self.nx))
+                a[0, d0], a[1, d0] = -1.0, 1.0
+                rows_a.append(a)
+                rows_b.append(np.array([0.0, 1.0]))
+                cones.append(cl.NonnegativeConeT(2))
+                continue
+            bmap = _svec_map(b.size)
+            eye_b = np.where(bmap[0] == bmap[1], 1.0, 0.0) * (~bmap[2])
+            sub = self.dbasis[d0:d1, off:off + b.size, off:off + b.size]
+            dc = self._svec_h(sub, bmap)
+            for sgn, rhs in ((-1.0, np.zeros(len(eye_b))), (1.0, eye_b)):
+                a = np.zeros((len(eye_b), self.nx))
+                a[:, d0:d1] = sgn * dc
+                rows_a.append(a)
+                rows_b.append(rhs)
+                cones.append(cl.PSDTriangleConeT(2 * b.size))
+            if g1 > g0:
+                gc = self._svec_h(self.gbasis[g0:g1, off:off + b.size, off:off + b.size], bmap)
+                for sgn in (1.0, -1.0):
+                    a = np.zeros((len(eye_b), self.nx))
+                    a[:, nd + g0:nd + g1] = sgn * gc
+                    rows_a.append(a)
+                    rows_b.append(eye_b)
+                    cones.append(cl.PSDTriangleConeT(2 * b.size))
+        self._fixed_a = np.vstack(rows_a)
+        self._fixed_b = np.concatenate(rows_b)
+        self._fixed_cones = cones
 
-    def _svec(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        return x[self.rows, self.cols] * self.w
+    def _svec_h(self, h: NDArray[np.complex128], where: tuple[NDArray[Any], ...] | None = None) -> NDArray[np.float64]:
+        """Columns: the PSD-triangle vectors of the real embeddings of a stack of Hermitian matrices (k, n, n)."""
+        hi, hj, imag, sign = self._map if where is None else where
+        v = h[:, hi, hj]
+        return (np.where(imag[None, :], v.imag, v.real) * sign[None, :]).T
 
-    def solve(self, m: NDArray[np.complex128]) -> Certificate:
-        """Best certificate for M (shape (n, n)); its ``eta`` is checked, not the solver's."""
-        from scipy import sparse
-
-        cl = self.clarabel
-        mh = m.conj().T
-        fcols = [self._svec(_embed(mh @ e @ m - e)) for e in self.dbasis]
-        fcols += [self._svec(_embed(1j * (e @ m - mh @ e))) for e in self.gbasis]
-        # s = -(sum x_i F_i) - eta I >= 0  ->  A x + s = 0 with A = [F_i ..., I]
-        lmi_a = np.column_stack([*fcols, self._sv_i])
-        a = sparse.csc_matrix(np.vstack([lmi_a, self._fixed_a]))
-        b = np.concatenate([np.zeros(self.m), self._fixed_b])
-        q = np.zeros(self.nx)
-        q[-1] = -1.0
-        settings = cl.DefaultSettings()
+    def _settings(self) -> Any:
+        settings = self.clarabel.DefaultSettings()
         settings.verbose = False
         # the certificate is checked afterwards: a moderately accurate optimum is enough
         settings.tol_gap_abs = settings.tol_gap_rel = 1e-6
         settings.tol_feas = 1e-7
         settings.max_iter = 60
-        ncones = 2 + (2 if self.ng else 0)
-        cones = [cl.PSDTriangleConeT(2 * self.n)] * (1 + ncones)
+        settings.equilibrate_enable = self.equilibrate
+        return settings
+
+    def _run(self, lmi_cols: NDArray[np.float64], big: int, extra_a: NDArray[np.float64] | None = None,
+             extra_cones: list[Any] | None = None) -> NDArray[np.float64] | None:
+        """Maximize eta (the last variable) with ``-(lmi_cols x) in PSD(big)`` and the constant cones; x or None."""
+        from scipy import sparse
+
+        cl = self.clarabel
+        nx = lmi_cols.shape[1]
+        fixed = self._fixed_a
+        if fixed.shape[1] != nx:  # more variables than D, G (and eta last)
+            fixed = np.hstack([fixed[:, :-1], np.zeros((fixed.shape[0], nx - fixed.shape[1])), fixed[:, -1:]])
+        parts = [lmi_cols, fixed] + ([extra_a] if extra_a is not None else [])
+        a = sparse.csc_matrix(np.vstack(parts))
+        b = np.concatenate([np.zeros(lmi_cols.shape[0]), self._fixed_b,
+                            np.zeros(0 if extra_a is None else extra_a.shape[0])])
+        q = np.zeros(nx)
+        q[-1] = -1.0
+        cones = [cl.PSDTriangleConeT(big)] + self._fixed_cones + (extra_cones or [])
         self.solves += 1
         t0 = time.perf_counter()
-        sol = cl.DefaultSolver(sparse.csc_matrix((self.nx, self.nx)), q, a, b, cones, settings).solve()
+        sol = cl.DefaultSolver(sparse.csc_matrix((nx, nx)), q, a, b, cones, self._settings()).solve()
         self.last_seconds = time.perf_counter() - t0
         x = np.asarray(sol.x, dtype=float)
-        if not np.all(np.isfinite(x)) or x.size != self.nx:
+        return x if x.size == nx and np.all(np.isfinite(x)) else None
+
+    def _dg(self, x: NDArray[np.float64]) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+        d = np.tensordot(x[:self.nd], self.dbasis, 1)
+        g = (np.tensordot(x[self.nd:self.nd + self.ng], self.gbasis, 1) if self.ng
+             else np.zeros((self.n, self.n), dtype=complex))
+        return d, g
+
+    def solve(self, m: NDArray[np.complex128]) -> Certificate:
+        """Best certificate for M (shape (n, n)); its ``eta`` is checked, not the solver's."""
+        mh = m.conj().T
+        fd = mh[None] @ self.dbasis @ m[None] - self.dbasis
+        fg = 1j * (self.gbasis @ m[None] - mh[None] @ self.gbasis)
+        # s = -(sum x_i F_i) - eta I >= 0  ->  A x + s = 0 with A = [F_i ..., I]
+        cols = np.hstack([self._svec_h(fd), self._svec_h(fg), self._sv_i[:, None]])
+        x = self._run(cols, 2 * self.n)
+        if x is None:
             return Certificate(-math.inf, np.eye(self.n, dtype=complex), np.zeros((self.n, self.n), complex))
-        d = sum((xi * e for xi, e in zip(x[:self.nd], self.dbasis, strict=True)), np.zeros((self.n, self.n), complex))
-        g = sum((xi * e for xi, e in zip(x[self.nd:self.nd + self.ng], self.gbasis, strict=True)),
-                np.zeros((self.n, self.n), complex))
-        return check_certificate(m, d, g)
+        return check_certificate(m, *self._dg(x))
+
+    def solve_interval(self, a: NDArray[np.float64], bw: NDArray[np.float64], cz: NDArray[np.float64],
+                       dzw: NDArray[np.float64], theta1: float, theta2: float) -> IntervalCertificate:
+        r"""Best (D, G) valid on all of :math:`\theta \in [\theta_1, \theta_2]` for
+        ``M = dzw + cz (z I - a)^{-1} bw`` (cz, dzw already row-scaled), by the generalized KYP
+        lemma (module docstring); its ``eta`` is checked, not the solver's."""
+        ns, q = a.shape[0], self.n
+        big = ns + q
+        u = np.hstack([cz, dzw]).astype(complex)
+        ab = np.hstack([a, bw]).astype(complex)
+        tc, tw = 0.5 * (theta1 + theta2), 0.5 * (theta2 - theta1)
+        hb = _hermitian_basis(ns)
+        np_ = len(hb)
+
+        def lower_right(e: NDArray[np.complex128]) -> NDArray[np.complex128]:
+            out = np.zeros((len(e), big, big), dtype=complex)
+            out[:, ns:, ns:] = e
+            return out
+
+        def upper_left(e: NDArray[np.complex128]) -> NDArray[np.complex128]:
+            out = np.zeros((len(e), big, big), dtype=complex)
+            out[:, :ns, :ns] = e
+            return out
+
+        uh, abh = u.conj().T, ab.conj().T
+        wd = uh[None] @ self.dbasis @ u[None] - lower_right(self.dbasis)
+        gu = self.gbasis @ u[None]  # (k, q, big)
+        wg = np.zeros((self.ng, big, big), dtype=complex)
+        wg[:, ns:, :] += 1j * gu
+        wg[:, :, ns:] += -1j * gu.conj().transpose(0, 2, 1)
+        wp = abh[None] @ hb @ ab[None] - upper_left(hb)
+        hq = np.exp(1j * tc) * (abh[None] @ hb)  # (k, big, ns)
+        wq = -2 * math.cos(tw) * upper_left(hb)
+        wq[:, :, :ns] += hq
+        wq[:, :ns, :] += hq.conj().transpose(0, 2, 1)
+        bmap = _svec_map(big)
+        cols = np.hstack([self._svec_h(wd, bmap), self._svec_h(wg, bmap), self._svec_h(wp, bmap),
+                          self._svec_h(wq, bmap),
+                          (np.where(bmap[0] == bmap[1], 1.0, 0.0) * (~bmap[2]))[:, None]])
+        nx = cols.shape[1]
+        qmap = _svec_map(ns)
+        qa = np.zeros((len(qmap[0]), nx))  # Q >= 0
+        qa[:, self.nd + self.ng + np_:self.nd + self.ng + 2 * np_] = -self._svec_h(hb, qmap)
+        x = self._run(cols, 2 * big, qa, [self.clarabel.PSDTriangleConeT(2 * ns)])
+        if x is None:
+            z = np.zeros((ns, ns), dtype=complex)
+            return IntervalCertificate(-math.inf, np.eye(q, dtype=complex), np.zeros((q, q), complex), z, z)
+        d, g = self._dg(x)
+        k = self.nd + self.ng
+        p = np.tensordot(x[k:k + np_], hb, 1)
+        qq = np.tensordot(x[k + np_:k + 2 * np_], hb, 1)
+        return check_interval_certificate(a, bw, cz, dzw, theta1, theta2, d, g, p, qq)
 
 
 @dataclass(frozen=True)
@@ -327,6 +444,64 @@ def check_certificate(m: NDArray[np.complex128], d: NDArray[np.complex128],
     f = m.conj().T @ d @ m + 1j * (g @ m - m.conj().T @ g) - d
     f = (f + f.conj().T) / 2
     return Certificate(float(-np.linalg.eigvalsh(f)[-1]), d, g)
+
+
+@dataclass(frozen=True)
+class IntervalCertificate:
+    """A checked generalized-KYP certificate on a frequency interval (module docstring).
+
+    ``eta`` is :math:`-\\lambda_{\\max}` of the checked KYP matrix less the bound of its rounding
+    (> 0: valid on the whole interval), with the scalings D, G and the KYP multipliers P, Q.
+    """
+
+    eta: float
+    d: NDArray[np.complex128]
+    g: NDArray[np.complex128]
+    p: NDArray[np.complex128]
+    q: NDArray[np.complex128]
+
+
+def _psd_shift(x: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """x made Hermitian, and PSD by adding a multiple of I if needed (keeps any block structure)."""
+    x = (x + x.conj().T) / 2
+    lam = np.linalg.eigvalsh(x)[0]
+    return x + (-lam) * np.eye(len(x)) if lam < 0 else x
+
+
+def check_interval_certificate(a: NDArray[np.float64], bw: NDArray[np.float64], cz: NDArray[np.float64],
+                               dzw: NDArray[np.float64], theta1: float, theta2: float, d: NDArray[np.complex128],
+                               g: NDArray[np.complex128], p: NDArray[np.complex128],
+                               q: NDArray[np.complex128]) -> IntervalCertificate:
+    r"""Recompute the KYP matrix of (D, G, P, Q) in numpy and its slack, less a bound of its rounding.
+
+    D and Q are made Hermitian PSD (a multiple of I added if needed), G and P Hermitian. The
+    rounding bound is :math:`10^3 (n_x + q)\,\epsilon` times the sum of the norms of the matrix's
+    terms, far above the error of forming them and of the eigenvalue (both a small multiple of
+    :math:`(n_x + q)\,\epsilon` times that sum).
+    """
+    ns, nq = a.shape[0], cz.shape[0]
+    big = ns + nq
+    d, q = _psd_shift(d), _psd_shift(q)
+    g, p = (g + g.conj().T) / 2, (p + p.conj().T) / 2
+    u = np.hstack([cz, dzw]).astype(complex)
+    ab = np.hstack([a, bw]).astype(complex)
+    tc, tw = 0.5 * (theta1 + theta2), 0.5 * (theta2 - theta1)
+    uh, abh = u.conj().T, ab.conj().T
+    w = uh @ d @ u + abh @ p @ ab
+    w[ns:, ns:] -= d
+    w[:ns, :ns] -= p + 2 * math.cos(tw) * q
+    jgu = 1j * (g @ u)
+    w[ns:, :] += jgu
+    w[:, ns:] += jgu.conj().T
+    hq = np.exp(1j * tc) * (abh @ q)
+    w[:, :ns] += hq
+    w[:ns, :] += hq.conj().T
+    w = (w + w.conj().T) / 2
+    nu, nab = np.linalg.norm(u, 2), np.linalg.norm(ab, 2)
+    nd, ng, npp, nqq = (float(np.linalg.norm(x, 2)) for x in (d, g, p, q))
+    scale = nd * (nu * nu + 1) + 2 * ng * nu + npp * (nab * nab + 1) + nqq * (2 * nab + 2)
+    rounding = 1e3 * big * np.finfo(float).eps * scale
+    return IntervalCertificate(float(-np.linalg.eigvalsh(w)[-1]) - rounding, d, g, p, q)
 
 
 @dataclass
@@ -546,47 +721,51 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
         cert, ms = attempt(theta, res.p)
         return (cert, ms) if cert.eta > eta_min else None
 
+    def interval(t1: float, t2: float) -> bool:
+        """One generalized-KYP certificate on [t1, t2] at the current p."""
+        s = row_scale(res.p)
+        res.solves += 1
+        cert = lmi.solve_interval(loop.a, loop.bw, s[:, None] * loop.cz, s[:, None] * loop.dzw, t1, t2)
+        return cert.eta > eta_min
+
+    def point_step(edge: float) -> float | None:
+        """The point certificate at edge and its radii (p lowered where it fails): the new edge, None if none."""
+        nudged[0] = None
+        got = certify(edge)
+        if got is None:
+            return None
+        cert, _ = got
+        theta = edge if nudged[0] is None else nudged[0]
+        h_left, h_right = radii(loop, cert, row_scale(res.p), theta)
+        if theta - h_left <= edge and h_right > 1e-12:
+            res.intervals.append((max(theta - h_left, 0.0), min(theta + h_right, math.pi), res.p))
+            return theta + h_right
+        # the certificate does not spread: lower p to gain slack there
+        res.p *= 1 - rel_tol
+        res.bottleneck_theta = theta
+        return edge
+
     if loop.dt is not None:  # well-posedness: z = infinity
         if certify(None) is None:
             res.p = 0.0
             return res
-    edge, theta, guess = 0.0, 0.0, 0.05
+    edge, width, w_min = 0.0, math.pi, 1e-3
     while edge < math.pi:
         if res.solves >= max_solves:
             res.p, res.complete = 0.0, False
             return res
-        nudged[0] = None
-        got = certify(theta)
-        if got is None:
+        hi = min(edge + width, math.pi)
+        if interval(edge, hi):
+            res.intervals.append((edge, hi, res.p))
+            edge, width = hi, 2 * (hi - edge)
+            continue
+        if hi - edge > 1.5 * w_min:
+            width = max((hi - edge) / 4, w_min)
+            continue
+        # a narrow interval fails: mu is close to p there (or the LMI is degenerate)
+        new_edge = point_step(edge)
+        if new_edge is None:
             res.p = 0.0
             return res
-        cert, _ = got
-        if nudged[0] is not None:
-            theta = nudged[0]
-        h_left, h_right = radii(loop, cert, row_scale(res.p), theta)
-        if theta - h_left <= edge:
-            res.intervals.append((max(theta - h_left, 0.0), min(theta + h_right, math.pi), res.p))
-            edge = theta + h_right
-            guess = max(0.9 * h_right, 1e-12)
-            # the same (D, G) often holds well beyond its first interval: chain it on (cheap:
-            # no LMI, the slack and the bounds recomputed at each new centre)
-            scale = row_scale(res.p)
-            while edge < math.pi and lmi.last_seconds > 0.02:  # worth it where LMIs are costly
-                t2 = min(edge + guess, math.pi)
-                l2, r2 = radii(loop, cert, scale, t2)
-                if t2 - l2 > edge:
-                    t2 = edge + 0.9 * l2
-                    l2, r2 = radii(loop, cert, scale, t2)
-                if t2 - l2 > edge or r2 < 0.25 * h_right or l2 <= 0:
-                    break
-                res.intervals.append((max(t2 - l2, 0.0), min(t2 + r2, math.pi), res.p))
-                edge = t2 + r2
-                guess = max(0.9 * r2, 1e-12)
-            theta = min(edge + guess, math.pi)
-        elif h_left < 1e-12:
-            # the certificate does not spread: lower p to gain slack there
-            res.p *= 1 - rel_tol
-            res.bottleneck_theta = theta
-        else:
-            theta = edge + 0.9 * h_left
+        edge, width = new_edge, 4 * w_min
     return res
