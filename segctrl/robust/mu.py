@@ -33,29 +33,52 @@ the nominal poles' moduli), which sends :math:`\omega \in [0, \infty]` onto
 is omega = infinity, where M is :math:`D_{zw}`: well-posedness). A discrete loop is on the
 unit circle already (``omega = theta/dt``, theta = pi the Nyquist frequency) and its
 well-posedness :math:`\det(I - D_{zw}\Delta) \ne 0` (z = infinity) is certified by one more LMI.
-With :math:`R_0 = (e^{j\theta_0} I - A)^{-1}` and :math:`\epsilon = e^{j\theta} - e^{j\theta_0}`
-(:math:`|\epsilon| \le |\theta - \theta_0|`), exactly
+
+*One (D, G) for a whole interval* (the generalized KYP lemma, Iwasaki & Hara 2005, its
+sufficient direction). With :math:`\theta_c, \theta_w` the centre and half-width of
+:math:`[\theta_1, \theta_2]`, :math:`U = [C_z\; D_{zw}]`, :math:`V = [0\; I]`, if Hermitian P
+and :math:`Q \succeq 0` (state-sized) and D, G as above satisfy
 
 .. math::
 
-    M(\theta) - M(\theta_0) = -\epsilon\, C_z R_0 (I + \epsilon R_0)^{-1} R_0 B_w, \qquad
-    \|M(\theta) - M(\theta_0)\| \le e := \frac{|\epsilon| \, \|C_z R_0\| \|R_0 B_w\|}{1 - |\epsilon|\|R_0\|},
+    W = U^*DU - V^*DV + V^*(jG)U - U^*(jG)V
+        + \begin{bmatrix} A & B_w \\ I & 0 \end{bmatrix}^*
+          \begin{bmatrix} P & e^{j\theta_c}Q \\ e^{-j\theta_c}Q & -P - 2\cos\theta_w\,Q \end{bmatrix}
+          \begin{bmatrix} A & B_w \\ I & 0 \end{bmatrix} \prec 0,
 
-and :math:`F(M_0 + E) - F(M_0)` has norm at most
-:math:`e(2\|D\|\|M_0\| + 2\|G\|) + \|D\| e^2`. The certificate found at :math:`\theta_0`
-therefore holds on :math:`|\theta - \theta_0| \le h`, h chosen so that the bound stays below
-0.9 of the checked slack (:func:`radii` uses the sharper second-order form of this bound, in the
-certificate's own coordinates and with modal norms). :func:`cover` walks [0, pi] with such intervals, each overlapping
-the last, so **every** frequency is covered, including isolated ones (omega = 0, a crossing,
-Nyquist) where a real-parameter mu can be nonzero while it is zero around them. Where a
+then :math:`F(M(\theta)) \prec 0` for **every** :math:`\theta \in [\theta_1, \theta_2]`. Proof:
+for :math:`w \ne 0` let :math:`x = (zI - A)^{-1}B_w w`, :math:`z = e^{j\theta}`, so
+:math:`[A\; B_w]\xi = zx` with :math:`\xi = (x, w) \ne 0`, :math:`U\xi = Mw`, :math:`V\xi = w`, and
+:math:`0 > \xi^*W\xi = w^*F(M)w + (|z|^2 - 1)x^*Px + 2(\cos(\theta - \theta_c) - \cos\theta_w)x^*Qx`;
+on the unit circle the P term is 0 and inside the interval the Q term is :math:`\ge 0`, so
+:math:`w^*F(M)w < 0`. W is linear in (D, G, P, Q): :meth:`SlackLMI.solve_interval` maximizes
+the slack of :math:`W \preceq -\eta I` (D, G normalized as above) and the result is *checked*
+in numpy (:func:`check_interval_certificate`: D and Q made PSD, W rebuilt from them, its
+largest eigenvalue less a bound of its rounding, :math:`10^3 (n_x + q)\epsilon` times the sum of
+its terms' norms). There is no remainder term: an interval is certified or it is not.
+
+*Where an interval fails* (the walk halves it down to 1e-3 rad), the point certificate at
+its left end is used with a bound of its spread. With :math:`R_0 = (e^{j\theta_0} I - A)^{-1}`
+and :math:`\epsilon = e^{j\theta} - e^{j\theta_0}` (:math:`|\epsilon| \le |\theta - \theta_0|`), exactly
+
+.. math::
+
+    M(\theta) - M(\theta_0) = -\epsilon\, C_z R_0 (I + \epsilon R_0)^{-1} R_0 B_w,
+
+so M is smooth in theta with derivatives bounded through :math:`R_0` (or A's modes), and
+:func:`radii` bounds :math:`\lambda_{\max}(F(M(\theta)))` by a third-order Taylor argument
+(its docstring) kept below 0.1 of the checked slack (the 10 % safety). Where even the point
 certificate fails, the size p of the uncertainty set is lowered (bisection of the LMI at that
 frequency) and the walk goes on: intervals certified for a larger set hold for a smaller one.
+:func:`cover` walks [0, pi] with such intervals, each starting where the last ended, so
+**every** frequency is covered, including isolated ones (omega = 0, a crossing, Nyquist)
+where a real-parameter mu can be nonzero while it is zero around them.
 
 With the nominal loop stable (checked), zero exclusion over the connected set
 :math:`\{t\Delta\}` gives stability for every admissible :math:`\Delta`: no pole can reach the
 stability boundary (or infinity) without :math:`\det(I - M\Delta) = 0` somewhere on it.
-The result is rigorous up to floating-point rounding in the checks (a 10 % safety factor
-is kept on the slack).
+The result is rigorous up to floating-point rounding in the checks (bounded as above for
+the interval certificates; a 10 % safety factor on the slack for the point ones).
 """
 
 from __future__ import annotations
@@ -71,7 +94,8 @@ from numpy.typing import NDArray
 
 from segctrl.errors import SegctrlError
 
-__all__ = ["Block", "Certificate", "FrequencyLoop", "SlackLMI", "cover", "need_clarabel"]
+__all__ = ["Block", "Certificate", "FrequencyLoop", "IntervalCertificate", "SlackLMI", "check_certificate",
+           "check_interval_certificate", "cover", "need_clarabel", "radii"]
 
 
 def need_clarabel() -> Any:
@@ -737,10 +761,10 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
         cert, _ = got
         theta = edge if nudged[0] is None else nudged[0]
         h_left, h_right = radii(loop, cert, row_scale(res.p), theta)
-        if theta - h_left <= edge and h_right > 1e-12:
+        if theta - h_left <= edge and theta + h_right > edge + 1e-5:
             res.intervals.append((max(theta - h_left, 0.0), min(theta + h_right, math.pi), res.p))
             return theta + h_right
-        # the certificate does not spread: lower p to gain slack there
+        # the certificate does not spread (by 1e-5 rad at least): lower p to gain slack there
         res.p *= 1 - rel_tol
         res.bottleneck_theta = theta
         return edge
