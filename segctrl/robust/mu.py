@@ -312,7 +312,7 @@ class SlackLMI:
                 a[0, d0], a[1, d0] = -1.0, 1.0
                 rows_a.append(a)
                 rows_b.append(np.array([0.0, 1.0]))
-                cones.append(cl.NonnegativeConeT(2))
+                cones.append(("nonneg", 2))
                 continue
             bmap = _svec_map(b.size)
             eye_b = np.where(bmap[0] == bmap[1], 1.0, 0.0) * (~bmap[2])
@@ -323,7 +323,7 @@ class SlackLMI:
                 a[:, d0:d1] = sgn * dc
                 rows_a.append(a)
                 rows_b.append(rhs)
-                cones.append(cl.PSDTriangleConeT(2 * b.size))
+                cones.append(("psd", 2 * b.size))
             if g1 > g0:
                 gc = self._svec_h(self.gbasis[g0:g1, off:off + b.size, off:off + b.size], bmap)
                 for sgn in (1.0, -1.0):
@@ -331,7 +331,7 @@ class SlackLMI:
                     a[:, nd + g0:nd + g1] = sgn * gc
                     rows_a.append(a)
                     rows_b.append(eye_b)
-                    cones.append(cl.PSDTriangleConeT(2 * b.size))
+                    cones.append(("psd", 2 * b.size))
         self._fixed_a = np.vstack(rows_a)
         self._fixed_b = np.concatenate(rows_b)
         self._fixed_cones = cones
@@ -350,10 +350,11 @@ class SlackLMI:
         settings.tol_feas = 1e-7
         settings.max_iter = 60
         settings.equilibrate_enable = self.equilibrate
+        settings.max_threads = 1  # measured faster on a shared 2-core machine, and no oversubscription in workers
         return settings
 
     def _run(self, lmi_cols: NDArray[np.float64], big: int, extra_a: NDArray[np.float64] | None = None,
-             extra_cones: list[Any] | None = None) -> NDArray[np.float64] | None:
+             extra_cones: list[tuple[str, int]] | None = None) -> NDArray[np.float64] | None:
         """Maximize eta (the last variable) with ``-(lmi_cols x) in PSD(big)`` and the constant cones; x or None."""
         from scipy import sparse
 
@@ -368,7 +369,8 @@ class SlackLMI:
                             np.zeros(0 if extra_a is None else extra_a.shape[0])])
         q = np.zeros(nx)
         q[-1] = -1.0
-        cones = [cl.PSDTriangleConeT(big)] + self._fixed_cones + (extra_cones or [])
+        cones = [cl.PSDTriangleConeT(n) if kind == "psd" else cl.NonnegativeConeT(n)
+                 for kind, n in [("psd", big), *self._fixed_cones, *(extra_cones or [])]]
         self.solves += 1
         t0 = time.perf_counter()
         sol = cl.DefaultSolver(sparse.csc_matrix((nx, nx)), q, a, b, cones, self._settings()).solve()
@@ -436,7 +438,7 @@ class SlackLMI:
         qmap = _svec_map(ns)
         qa = np.zeros((len(qmap[0]), nx))  # Q >= 0
         qa[:, self.nd + self.ng + np_:self.nd + self.ng + 2 * np_] = -self._svec_h(hb, qmap)
-        x = self._run(cols, 2 * big, qa, [self.clarabel.PSDTriangleConeT(2 * ns)])
+        x = self._run(cols, 2 * big, qa, [("psd", 2 * ns)])
         if x is None:
             z = np.zeros((ns, ns), dtype=complex)
             return IntervalCertificate(-math.inf, np.eye(q, dtype=complex), np.zeros((q, q), complex), z, z)
@@ -708,14 +710,14 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
     def lower(theta: float | None) -> float:
         """Largest p' <= p (to rel_tol) that the LMI certifies at theta; 0 if none."""
         hi, lo = res.p, None
-        trial = hi / 2
+        trial = hi * (1 - 2 * rel_tol)  # where the walk lowers p, mu is usually just above it
         for _ in range(40):
             cert, _ = attempt(theta, trial)
             if cert.eta > eta_min:
                 lo = trial
                 break
             hi = trial
-            trial /= 4
+            trial /= 2 if trial > res.p / 2 else 4
         if lo is None:
             return 0.0
         while hi / lo > 1 + rel_tol / 2 and res.solves < max_solves:
