@@ -115,10 +115,9 @@ def _sampled(log: Any) -> list[dict[str, Any]]:
     """designs/lqr.toml's sampled loop on the two-parameter box, when design_loop exists."""
     if importlib.util.find_spec("segctrl.robust.design_loop") is None:
         return []
-    from segctrl.robust.design_loop import design_loop
-
     from segctrl.design import load_design
     from segctrl.robust import robstab, wcdiskmargin
+    from segctrl.robust.design_loop import design_loop
 
     log("sampled loop of designs/lqr.toml: robstab, wcdiskmargin ...")
     dl, w0, c0 = _timed(lambda: design_loop(load_design("lqr"), {"rider_mass": MASS, "com_height": COM}))

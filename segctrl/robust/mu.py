@@ -55,7 +55,11 @@ on the unit circle the P term is 0 and inside the interval the Q term is :math:`
 the slack of :math:`W \preceq -\eta I` (D, G normalized as above) and the result is *checked*
 in numpy (:func:`check_interval_certificate`: D and Q made PSD, W rebuilt from them, its
 largest eigenvalue less a bound of its rounding, :math:`10^3 (n_x + q)\epsilon` times the sum of
-its terms' norms). There is no remainder term: an interval is certified or it is not.
+its terms' norms). There is no Taylor remainder: an interval is certified or it is not. A
+model remainder (:attr:`FrequencyLoop.perturbation`: every :math:`[A\; B_w] + E` with
+:math:`\|E\| \le \varepsilon`, a sampled loop's truncated series) moves W by at most
+:math:`\varepsilon(2\|P\|\|[A\; B_w]\| + \|P\|\varepsilon + 2\|Q\|)`, which is subtracted too, so the
+certificate holds for each such loop (the proof above applies to each).
 
 *Where an interval fails* (the walk halves it down to 1e-3 rad), the point certificate at
 its left end is used with a bound of its spread. With :math:`R_0 = (e^{j\theta_0} I - A)^{-1}`
@@ -139,6 +143,9 @@ class FrequencyLoop:
     dzw: NDArray[np.float64]
     dt: float | None
     c: float  # bilinear-transform frequency (rad/s), continuous only
+    #: (eps_a, eps_b): the loop is certified for every A + E_a, Bw + E_b with ||E_a|| <= eps_a,
+    #: ||E_b|| <= eps_b as well (a bounded remainder of the model, absorbed in the slack)
+    perturbation: tuple[float, float] = (0.0, 0.0)
 
     @staticmethod
     def continuous(a: Any, bw: Any, cz: Any, dzw: Any) -> FrequencyLoop:
@@ -176,7 +183,11 @@ class FrequencyLoop:
         bw = self.bw * (1 / sx)[:, None] * sw[None, :]
         cz = self.cz * (1 / sw)[:, None] * sx[None, :]
         dzw = self.dzw * (1 / sw)[:, None] * sw[None, :]
-        return FrequencyLoop(a, bw, cz, dzw, self.dt, self.c)
+        # the remainder in the new coordinates: S^-1 E_a S and S^-1 E_b T_w
+        ea, eb = self.perturbation
+        cond = float(np.max(sx) / np.min(sx))
+        pert = (ea * cond, eb * float(np.max(sw)) / float(np.min(sx)))
+        return FrequencyLoop(a, bw, cz, dzw, self.dt, self.c, pert)
 
     def omega(self, theta: float) -> float:
         """The frequency (rad/s) of theta (inf at pi for a continuous loop)."""
@@ -270,7 +281,6 @@ class SlackLMI:
 
     def __init__(self, blocks: list[Block]) -> None:
         self.clarabel = need_clarabel()
-        cl = self.clarabel
         self.blocks = list(blocks)
         n = sum(b.size for b in blocks)
         self.n = n
@@ -397,7 +407,8 @@ class SlackLMI:
         return check_certificate(m, *self._dg(x))
 
     def solve_interval(self, a: NDArray[np.float64], bw: NDArray[np.float64], cz: NDArray[np.float64],
-                       dzw: NDArray[np.float64], theta1: float, theta2: float) -> IntervalCertificate:
+                       dzw: NDArray[np.float64], theta1: float, theta2: float,
+                       perturbation: tuple[float, float] = (0.0, 0.0)) -> IntervalCertificate:
         r"""Best (D, G) valid on all of :math:`\theta \in [\theta_1, \theta_2]` for
         ``M = dzw + cz (z I - a)^{-1} bw`` (cz, dzw already row-scaled), by the generalized KYP
         lemma (module docstring); its ``eta`` is checked, not the solver's."""
@@ -446,7 +457,7 @@ class SlackLMI:
         k = self.nd + self.ng
         p = np.tensordot(x[k:k + np_], hb, 1)
         qq = np.tensordot(x[k + np_:k + 2 * np_], hb, 1)
-        return check_interval_certificate(a, bw, cz, dzw, theta1, theta2, d, g, p, qq)
+        return check_interval_certificate(a, bw, cz, dzw, theta1, theta2, d, g, p, qq, perturbation)
 
 
 @dataclass(frozen=True)
@@ -497,13 +508,17 @@ def _psd_shift(x: NDArray[np.complex128]) -> NDArray[np.complex128]:
 def check_interval_certificate(a: NDArray[np.float64], bw: NDArray[np.float64], cz: NDArray[np.float64],
                                dzw: NDArray[np.float64], theta1: float, theta2: float, d: NDArray[np.complex128],
                                g: NDArray[np.complex128], p: NDArray[np.complex128],
-                               q: NDArray[np.complex128]) -> IntervalCertificate:
+                               q: NDArray[np.complex128],
+                               perturbation: tuple[float, float] = (0.0, 0.0)) -> IntervalCertificate:
     r"""Recompute the KYP matrix of (D, G, P, Q) in numpy and its slack, less a bound of its rounding.
 
     D and Q are made Hermitian PSD (a multiple of I added if needed), G and P Hermitian. The
     rounding bound is :math:`10^3 (n_x + q)\,\epsilon` times the sum of the norms of the matrix's
     terms, far above the error of forming them and of the eigenvalue (both a small multiple of
-    :math:`(n_x + q)\,\epsilon` times that sum).
+    :math:`(n_x + q)\,\epsilon` times that sum). With a model remainder ``perturbation`` = (e_a, e_b)
+    (every :math:`[A\; B_w] + E`, :math:`\|E\| \le \varepsilon = (e_a^2 + e_b^2)^{1/2}`), W moves by
+    at most :math:`\varepsilon(2\|P\|\|[A\; B_w]\| + \|P\|\varepsilon + 2\|Q\|)`, also subtracted: the
+    certificate then holds for every such loop (the KYP argument applies to each).
     """
     ns, nq = a.shape[0], cz.shape[0]
     big = ns + nq
@@ -527,7 +542,10 @@ def check_interval_certificate(a: NDArray[np.float64], bw: NDArray[np.float64], 
     nd, ng, npp, nqq = (float(np.linalg.norm(x, 2)) for x in (d, g, p, q))
     scale = nd * (nu * nu + 1) + 2 * ng * nu + npp * (nab * nab + 1) + nqq * (2 * nab + 2)
     rounding = 1e3 * big * np.finfo(float).eps * scale
-    return IntervalCertificate(float(-np.linalg.eigvalsh(w)[-1]) - rounding, d, g, p, q)
+    # every loop (A + E_a, Bw + E_b) within the perturbation: W changes by at most this
+    eps = math.hypot(*perturbation)
+    moved = eps * (2 * npp * nab + npp * eps + 2 * nqq)
+    return IntervalCertificate(float(-np.linalg.eigvalsh(w)[-1]) - rounding - moved, d, g, p, q)
 
 
 @dataclass
@@ -588,6 +606,11 @@ def radii(loop: FrequencyLoop, cert: Certificate, scale: NDArray[np.float64], th
     :math:`\lambda_{\max}(F_0 \pm hF_1 + h^2F_2^+)`. The radius is the largest h (bisection, to 5 %)
     at which that plus :math:`\rho(h)` (increasing in h) is at most 0.1 of
     :math:`\lambda_{\max}(F_0) < 0`: 10 % of the checked slack is kept as the safety for rounding.
+
+    With a model remainder (:attr:`FrequencyLoop.perturbation`: every :math:`A + E_a`,
+    :math:`B_w + E_b`), :math:`\|M' - M\| \le e_p = \|C\| r (e_a r \|B_w\| + e_b)/(1 - e_a r)` on the
+    interval (:math:`r = \|R_0\|/(1 - h\|R_0\|) \ge \|(zI - A)^{-1}\|`), and :math:`\rho` gains
+    :math:`(2\|DM_0\| + 2\|G\|)e_p + 2(h\|D^{1/2}M_1\| + q_n)\|D^{1/2}\|e_p + \|D\|e_p^2`.
     """
     s = np.asarray(scale, dtype=float)
     r0 = loop.resolvent(theta)
@@ -623,9 +646,21 @@ def radii(loop: FrequencyLoop, cert: Certificate, scale: NDArray[np.float64], th
     if md is not None:  # the modal bound: M = Dzw + sum_i c_i b_i^T / (z - lambda_i)
         wts = np.linalg.norm(s[:, None] * md[1], axis=0) * np.linalg.norm(md[2], axis=1)
         dist = np.abs(z0 - md[0])
-    else:
-        nr0, ncrb = np.linalg.norm(r0, 2), np.linalg.norm(cr, 2) * np.linalg.norm(rb, 2)
+    nr0, ncrb = np.linalg.norm(r0, 2), np.linalg.norm(cr, 2) * np.linalg.norm(rb, 2)
+    ea, eb = loop.perturbation
+    ncz, nbw = np.linalg.norm(cz, 2), np.linalg.norm(loop.bw, 2)
     target = 0.1 * l0
+
+    def remainder(t: float) -> float:
+        """Bound of ||M' - M|| on the interval for every perturbed loop (A + E_a, Bw + E_b)."""
+        if ea == 0 and eb == 0:
+            return 0.0
+        if t * nr0 >= 1:
+            return math.inf
+        rt = nr0 / (1 - t * nr0)  # sup of ||(zI - A)^-1|| on the interval
+        if ea * rt >= 1:
+            return math.inf
+        return float(ncz * rt * (ea * rt * nbw + eb) / (1 - ea * rt))
 
     def third(t: float) -> float:
         """A bound of ||M'''|| on |theta - theta0| <= t (inf where it fails)."""
@@ -640,13 +675,15 @@ def radii(loop: FrequencyLoop, cert: Certificate, scale: NDArray[np.float64], th
         return float(ncrb * (1 / q**2 + 6 * nr0 / q**3 + 6 * nr0**2 / q**4))
 
     def ok(t: float, sign: float) -> bool:
-        k3 = third(t)
-        if not math.isfinite(k3):
+        k3, ep = third(t), remainder(t)
+        if not (math.isfinite(k3) and math.isfinite(ep)):
             return False
         r3 = t**3 / 6 * k3
         qn = 0.5 * t * t * a2 + nsq * r3
         rho = k_lin * r3 + 2 * t * a1 * qn + qn * qn
-        if rho >= -target:
+        if ep:  # F(M + E_p) - F(M) = L(E_p) + E^*DE_p + E_p^*DE + E_p^*DE_p, ||D^(1/2)E|| <= t a1 + qn
+            rho += k_lin * ep + 2 * (t * a1 + qn) * nsq * ep + nsq * nsq * ep * ep
+        if rho > target - l0:  # lambda_max >= l0: no h can pass
             return False
         return max(l0, _lmax(f0 + sign * t * f1 + t * t * f2p)) + rho <= target
 
@@ -751,7 +788,8 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
         """One generalized-KYP certificate on [t1, t2] at the current p."""
         s = row_scale(res.p)
         res.solves += 1
-        cert = lmi.solve_interval(loop.a, loop.bw, s[:, None] * loop.cz, s[:, None] * loop.dzw, t1, t2)
+        cert = lmi.solve_interval(loop.a, loop.bw, s[:, None] * loop.cz, s[:, None] * loop.dzw, t1, t2,
+                                  loop.perturbation)
         return cert.eta > eta_min
 
     def point_step(edge: float) -> float | None:
