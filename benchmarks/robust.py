@@ -16,7 +16,8 @@ one-parameter boxes only):
    the worst found.
 
 When :mod:`segctrl.robust.design_loop` is present, the sampled loop of designs/lqr.toml on the
-two-parameter box is timed too (robstab of ``.closed``, wcdiskmargin of ``.input_loops['F_T']``).
+two-parameter box is timed too (robstab of ``.closed``, wcdiskmargin of ``.input_loops['F_T']``, each
+within ``--sampled-solves`` LMIs: a bound of 0 with the budget spent means not certified within it).
 The machine may be shared: CPU seconds are printed beside wall seconds, with the load average.
 --json prints one object: "cases" (one per box and analysis), "monte_carlo", "machine".
 """
@@ -111,8 +112,8 @@ def _case(name: str, box: dict[str, tuple[float, float]], params: Any, gain: np.
     ]
 
 
-def _sampled(log: Any) -> list[dict[str, Any]]:
-    """designs/lqr.toml's sampled loop on the two-parameter box, when design_loop exists."""
+def _sampled(log: Any, budget: int) -> list[dict[str, Any]]:
+    """designs/lqr.toml's sampled loop on the two-parameter box, when design_loop exists (``budget`` LMIs each)."""
     if importlib.util.find_spec("segctrl.robust.design_loop") is None:
         return []
     from segctrl.design import load_design
@@ -121,20 +122,23 @@ def _sampled(log: Any) -> list[dict[str, Any]]:
 
     log("sampled loop of designs/lqr.toml: robstab, wcdiskmargin ...")
     dl, w0, c0 = _timed(lambda: design_loop(load_design("lqr"), {"rider_mass": MASS, "com_height": COM}))
-    rs, w1, c1 = _timed(lambda: robstab(dl.closed))
-    wc, w2, c2 = _timed(lambda: wcdiskmargin(dl.input_loops["F_T"]))
+    rs, w1, c1 = _timed(lambda: robstab(dl.closed, max_solves=budget))
+    wc, w2, c2 = _timed(lambda: wcdiskmargin(dl.input_loops["F_T"], max_solves=budget))
     name = "sampled lqr, rider_mass x com_height"
     return [{"box": name, "analysis": "design_loop", "wall_s": w0, "cpu_s": c0},
             {"box": name, "analysis": "robstab", "wall_s": w1, "cpu_s": c1, "lmi_solves": rs.solves,
-             "lower": rs.lower, "upper": rs.upper, "gap": rs.gap, "channels": int(dl.closed.lft.a.shape[0])},
+             "lower": rs.lower, "upper": rs.upper, "gap": rs.gap, "channels": int(dl.closed.lft.a.shape[0]),
+             "lmi_budget": budget},
             {"box": name, "analysis": "wcdiskmargin", "wall_s": w2, "cpu_s": c2, "lmi_solves": wc.solves,
-             "worst_lower_bound": wc.worst_lower_bound, "worst": wc.worst, "gap": wc.gap}]
+             "worst_lower_bound": wc.worst_lower_bound, "worst": wc.worst, "gap": wc.gap, "lmi_budget": budget}]
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the one-parameter boxes only, 200 Monte Carlo samples")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--sampled-solves", type=int, default=40, metavar="N",
+                    help="LMI budget of each sampled-loop analysis (default 40; 0: skip them)")
     args = ap.parse_args(argv)
     from _machine import machine
 
@@ -150,8 +154,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.quick and len(box) > 1:
             continue
         cases += _case(name, box, params, gain, n_mc, log)
-    if not args.quick:
-        cases += _sampled(log)
+    if not args.quick and args.sampled_solves > 0:
+        cases += _sampled(log, args.sampled_solves)
     out = {"benchmark": "robust", "controller": "continuous LQR on F_T, designs/lqr.toml's Bryson limits",
            "cases": cases, "load_average_before": load0[0], "load_average_after": os.getloadavg()[0],
            "machine": machine()}
@@ -164,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
             up = "none found" if c["upper"] is None else f"{c['upper']:.4f}"
             bounds = f"lower {c['lower']:.4f} upper {up}"
         elif c["analysis"] == "wcdiskmargin":
-            bounds = f"bound {c['worst_lower_bound']:.4f} worst {c['worst']:.4f}"
+            wlb = "none" if c["worst_lower_bound"] is None else f"{c['worst_lower_bound']:.4f}"
+            bounds = f"bound {wlb} worst {c['worst']:.4f}"
         else:
             bounds = ""
         base = (f" | Monte Carlo {mc['samples']}: {mc['wall_s']:.1f} s wall {mc['cpu_s']:.1f} s CPU, "

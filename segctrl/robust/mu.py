@@ -179,6 +179,11 @@ class FrequencyLoop:
         big = np.block([[self.a, self.bw], [self.cz, self.dzw]])
         _, t = matrix_balance(np.abs(big) + 1e-300, permute=False, separate=True)
         sx, sw = t[0][:n], t[0][n:]
+        if any(self.perturbation):
+            # the remainder grows by the scalings' spread (below): keep it within 2^10 (a state
+            # that nothing reaches, such as a delay's, is otherwise scaled without limit)
+            mid = float(np.median(np.log2(sx)))
+            sx, sw = (np.exp2(np.clip(np.log2(v), mid - 5, mid + 5)) for v in (sx, sw))
         a = self.a * (1 / sx)[:, None] * sx[None, :]
         bw = self.bw * (1 / sx)[:, None] * sw[None, :]
         cz = self.cz * (1 / sw)[:, None] * sx[None, :]
@@ -442,14 +447,30 @@ class SlackLMI:
         wq[:, :, :ns] += hq
         wq[:, :ns, :] += hq.conj().transpose(0, 2, 1)
         bmap = _svec_map(big)
+        eye_big = (np.where(bmap[0] == bmap[1], 1.0, 0.0) * (~bmap[2]))[:, None]
+        eps = math.hypot(*perturbation)
+        # with a model remainder: bounds pb >= ||P||, qb >= ||Q|| and the LMI tightened by the
+        # largest move of W over the remainder, eps (2 ||[A Bw]|| + eps) pb + 2 eps qb (the check's)
+        extra = [] if eps == 0 else [eps * (2 * float(np.linalg.norm(ab, 2)) + eps) * eye_big, 2 * eps * eye_big]
         cols = np.hstack([self._svec_h(wd, bmap), self._svec_h(wg, bmap), self._svec_h(wp, bmap),
-                          self._svec_h(wq, bmap),
-                          (np.where(bmap[0] == bmap[1], 1.0, 0.0) * (~bmap[2]))[:, None]])
+                          self._svec_h(wq, bmap), *extra, eye_big])
         nx = cols.shape[1]
         qmap = _svec_map(ns)
+        k0 = self.nd + self.ng
+        hq_cols = self._svec_h(hb, qmap)
+        eye_ns = np.where(qmap[0] == qmap[1], 1.0, 0.0) * (~qmap[2])
         qa = np.zeros((len(qmap[0]), nx))  # Q >= 0
-        qa[:, self.nd + self.ng + np_:self.nd + self.ng + 2 * np_] = -self._svec_h(hb, qmap)
-        x = self._run(cols, 2 * big, qa, [("psd", 2 * ns)])
+        qa[:, k0 + np_:k0 + 2 * np_] = -hq_cols
+        rows, cones = [qa], [("psd", 2 * ns)]
+        if eps:  # pb I - P >= 0, pb I + P >= 0, qb I - Q >= 0
+            for sl, sgn, var in ((slice(k0, k0 + np_), 1.0, 0), (slice(k0, k0 + np_), -1.0, 0),
+                                 (slice(k0 + np_, k0 + 2 * np_), 1.0, 1)):
+                r = np.zeros((len(qmap[0]), nx))
+                r[:, sl] = sgn * hq_cols
+                r[:, k0 + 2 * np_ + var] = -eye_ns
+                rows.append(r)
+                cones.append(("psd", 2 * ns))
+        x = self._run(cols, 2 * big, np.vstack(rows), cones)
         if x is None:
             z = np.zeros((ns, ns), dtype=complex)
             return IntervalCertificate(-math.inf, np.eye(q, dtype=complex), np.zeros((q, q), complex), z, z)
