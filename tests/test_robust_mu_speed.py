@@ -127,3 +127,19 @@ def test_the_interval_walk_uses_few_solves() -> None:
     a, b = ureal("a", 2, 1, 3), ureal("b", 3, 2, 4)
     res = robstab(uss([[0, 1], [-b, -a]]))
     assert 1.98 <= res.lower <= 2.0 and res.solves <= 30
+
+
+def test_an_interval_certificate_with_a_model_remainder_holds_for_the_perturbed_loops() -> None:
+    # x+ = a x, a in 0.5 +- 0.1, scaled by 2 (a in [0.3, 0.7]); every A + e with |e| <= 0.05
+    sys = uss([[ureal("a", 0.5, 0.4, 0.6)]], dt=0.1)
+    loop = _loop(sys)
+    lmi = SlackLMI([Block("real", 1)])
+    s = np.full(1, 2.0)
+    cz, dzw = s[:, None] * loop.cz, s[:, None] * loop.dzw
+    cert = lmi.solve_interval(loop.a, loop.bw, cz, dzw, 0.0, math.pi, (0.05, 0.0))
+    assert cert.eta > 0
+    for e in (-0.05, 0.0, 0.05):
+        moved = FrequencyLoop(loop.a + e, loop.bw, loop.cz, loop.dzw, loop.dt, loop.c)
+        assert _grid_slack(moved, s, cert.d, cert.g, 0.0, math.pi) > 0
+    # a remainder too large for the box: a + e reaches 1 within it, and no certificate is claimed
+    assert not lmi.solve_interval(loop.a, loop.bw, cz, dzw, 0.0, math.pi, (0.35, 0.0)).eta > 0

@@ -59,7 +59,8 @@ its terms' norms). There is no Taylor remainder: an interval is certified or it 
 model remainder (:attr:`FrequencyLoop.perturbation`: every :math:`[A\; B_w] + E` with
 :math:`\|E\| \le \varepsilon`, a sampled loop's truncated series) moves W by at most
 :math:`\varepsilon(2\|P\|\|[A\; B_w]\| + \|P\|\varepsilon + 2\|Q\|)`, which is subtracted too, so the
-certificate holds for each such loop (the proof above applies to each).
+certificate holds for each such loop (the proof above applies to each); the LMI is solved with
+that move included (bounds :math:`\bar p \ge \|P\|`, :math:`\bar q \ge \|Q\|` as variables).
 
 *Where an interval fails* (the walk halves it down to 1e-3 rad), the point certificate at
 its left end is used with a bound of its spread. With :math:`R_0 = (e^{j\theta_0} I - A)^{-1}`
@@ -171,7 +172,9 @@ class FrequencyLoop:
         A state similarity leaves M unchanged; a diagonal channel scaling T gives
         :math:`T M T^{-1}`, which has the same mu (T commutes with every :math:`\\Delta` of
         repeated scalars) and whose certificates map back as :math:`(T D T, T G T)`. It keeps the
-        LMIs well conditioned and the interval bounds (norms) tight.
+        LMIs well conditioned and the interval bounds (norms) tight. A model remainder
+        (:attr:`perturbation`) is carried into the new coordinates (it grows by the scalings'
+        spread, which is then capped at :math:`2^{10}`).
         """
         from scipy.linalg import matrix_balance
 
