@@ -82,12 +82,14 @@ where a real-parameter mu can be nonzero while it is zero around them.
 **A bounded remainder of the model** (:attr:`FrequencyLoop.perturbation`, e.g. a sampled
 loop's truncated exponential series, :mod:`segctrl.robust.sampled`): the loop is certified for
 every :math:`A + E_a`, :math:`B_w + E_b` with :math:`\|E_a\| \le \epsilon_a`,
-:math:`\|E_b\| \le \epsilon_b` at once. On an interval with :math:`\sup\|R\| \le r`
-(:math:`r = \|R_0\|/(1 - |t|\|R_0\|)`, and :math:`\epsilon_a r < 1`),
-:math:`\|M' - M\| \le \|C_z\|\, r\,(\epsilon_a r\|B_w\| + \epsilon_b)/(1 - \epsilon_a r)`, added to the
-interval's bound of M's variation before the slack test; the balancing similarity scales
-:math:`\epsilon_a` by its condition number. No pole of the perturbed nominal reaches the circle
-(:math:`\epsilon_a r < 1` on every interval), so zero exclusion applies to each perturbed loop.
+:math:`\|E_b\| \le \epsilon_b` at once: the KYP intervals as above; for a point certificate, on
+an interval with :math:`\sup\|R\| \le r` (:math:`r = \|R_0\|/(1 - |t|\|R_0\|)`, and
+:math:`\epsilon_a r < 1`), :math:`\|M' - M\| \le \|C_z\|\, r\,(\epsilon_a r\|B_w\| + \epsilon_b)/(1 - \epsilon_a r)`,
+added to the bound of :func:`radii` before the slack test; the balancing similarity scales
+:math:`\epsilon_a` by its condition number. No pole of a perturbed nominal reaches the circle
+(:math:`\epsilon_a r < 1` on every point interval; on a KYP interval an eigenvector x of
+:math:`A + E_a` on the arc would give :math:`\xi = (x, 0)` with :math:`\xi^*W\xi \ge 0`), so zero
+exclusion applies to each perturbed loop.
 
 With the nominal loop stable (checked), zero exclusion over the connected set
 :math:`\{t\Delta\}` gives stability for every admissible :math:`\Delta`: no pole can reach the
