@@ -34,7 +34,7 @@ PACKAGE = ROOT / "segctrl"
 #: the plant.
 LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
     ("errors", frozenset({"errors"})),
-    ("foundation", frozenset({"validation", "_lazy", "constants", "io", "limits", "balance"})),
+    ("foundation", frozenset({"validation", "_lazy", "constants", "io", "limits", "balance", "toml_text"})),
     ("plotting", frozenset({"plotting"})),  # draws what it is handed: nothing above errors and io
     ("base", frozenset({"params", "design"})),
     ("plant", frozenset({"plant", "sensors", "segctrl"})),
