@@ -143,3 +143,10 @@ def test_an_interval_certificate_with_a_model_remainder_holds_for_the_perturbed_
         assert _grid_slack(moved, s, cert.d, cert.g, 0.0, math.pi) > 0
     # a remainder too large for the box: a + e reaches 1 within it, and no certificate is claimed
     assert not lmi.solve_interval(loop.a, loop.bw, cz, dzw, 0.0, math.pi, (0.35, 0.0)).eta > 0
+
+
+def test_an_lmi_too_large_to_solve_is_refused_in_one_sentence() -> None:
+    from segctrl.errors import SegctrlError
+
+    with pytest.raises(SegctrlError, match=r"D-G LMI of 415 channels.*reduce the uncertain system's LFT"):
+        SlackLMI([Block("real", 193), Block("real", 222)])

@@ -304,6 +304,10 @@ class SlackLMI:
         self.blocks = list(blocks)
         n = sum(b.size for b in blocks)
         self.n = n
+        nvars = sum(b.size * b.size * (2 if b.kind == "real" else 1) for b in self.blocks)
+        if nvars * n * n * 16 > 2**31:  # the stacked basis alone would pass 2 GiB: no LMI of this size is solvable
+            raise SegctrlError(f"the D-G LMI of {n} channels (blocks {[(b.kind, b.size) for b in self.blocks]}) "
+                               f"is too large ({nvars} scaling variables): reduce the uncertain system's LFT")
         dparts: list[NDArray[np.complex128]] = []
         gparts: list[NDArray[np.complex128]] = []
         spans = []  # (block, offset, d range, g range)
