@@ -33,39 +33,69 @@ the nominal poles' moduli), which sends :math:`\omega \in [0, \infty]` onto
 is omega = infinity, where M is :math:`D_{zw}`: well-posedness). A discrete loop is on the
 unit circle already (``omega = theta/dt``, theta = pi the Nyquist frequency) and its
 well-posedness :math:`\det(I - D_{zw}\Delta) \ne 0` (z = infinity) is certified by one more LMI.
-With :math:`R_0 = (e^{j\theta_0} I - A)^{-1}` and :math:`\epsilon = e^{j\theta} - e^{j\theta_0}`
-(:math:`|\epsilon| \le |\theta - \theta_0|`), exactly
+
+*One (D, G) for a whole interval* (the generalized KYP lemma, Iwasaki & Hara 2005, its
+sufficient direction). With :math:`\theta_c, \theta_w` the centre and half-width of
+:math:`[\theta_1, \theta_2]`, :math:`U = [C_z\; D_{zw}]`, :math:`V = [0\; I]`, if Hermitian P
+and :math:`Q \succeq 0` (state-sized) and D, G as above satisfy
 
 .. math::
 
-    M(\theta) - M(\theta_0) = -\epsilon\, C_z R_0 (I + \epsilon R_0)^{-1} R_0 B_w, \qquad
-    \|M(\theta) - M(\theta_0)\| \le e := \frac{|\epsilon| \, \|C_z R_0\| \|R_0 B_w\|}{1 - |\epsilon|\|R_0\|},
+    W = U^*DU - V^*DV + V^*(jG)U - U^*(jG)V
+        + \begin{bmatrix} A & B_w \\ I & 0 \end{bmatrix}^*
+          \begin{bmatrix} P & e^{j\theta_c}Q \\ e^{-j\theta_c}Q & -P - 2\cos\theta_w\,Q \end{bmatrix}
+          \begin{bmatrix} A & B_w \\ I & 0 \end{bmatrix} \prec 0,
 
-and :math:`F(M_0 + E) - F(M_0)` has norm at most
-:math:`e(2\|D\|\|M_0\| + 2\|G\|) + \|D\| e^2`. The certificate found at :math:`\theta_0`
-therefore holds on :math:`|\theta - \theta_0| \le h`, h chosen so that the bound stays below
-0.9 of the checked slack (:func:`radii` uses the sharper second-order form of this bound, in the
-certificate's own coordinates and with modal norms). :func:`cover` walks [0, pi] with such intervals, each overlapping
-the last, so **every** frequency is covered, including isolated ones (omega = 0, a crossing,
-Nyquist) where a real-parameter mu can be nonzero while it is zero around them. Where a
+then :math:`F(M(\theta)) \prec 0` for **every** :math:`\theta \in [\theta_1, \theta_2]`. Proof:
+for :math:`w \ne 0` let :math:`x = (zI - A)^{-1}B_w w`, :math:`z = e^{j\theta}`, so
+:math:`[A\; B_w]\xi = zx` with :math:`\xi = (x, w) \ne 0`, :math:`U\xi = Mw`, :math:`V\xi = w`, and
+:math:`0 > \xi^*W\xi = w^*F(M)w + (|z|^2 - 1)x^*Px + 2(\cos(\theta - \theta_c) - \cos\theta_w)x^*Qx`;
+on the unit circle the P term is 0 and inside the interval the Q term is :math:`\ge 0`, so
+:math:`w^*F(M)w < 0`. W is linear in (D, G, P, Q): :meth:`SlackLMI.solve_interval` maximizes
+the slack of :math:`W \preceq -\eta I` (D, G normalized as above) and the result is *checked*
+in numpy (:func:`check_interval_certificate`: D and Q made PSD, W rebuilt from them, its
+largest eigenvalue less a bound of its rounding, :math:`10^3 (n_x + q)\epsilon` times the sum of
+its terms' norms). There is no Taylor remainder: an interval is certified or it is not. A
+model remainder (:attr:`FrequencyLoop.perturbation`: every :math:`[A\; B_w] + E` with
+:math:`\|E\| \le \varepsilon`, a sampled loop's truncated series) moves W by at most
+:math:`\varepsilon(2\|P\|\|[A\; B_w]\| + \|P\|\varepsilon + 2\|Q\|)`, which is subtracted too, so the
+certificate holds for each such loop (the proof above applies to each); the LMI is solved with
+that move included (bounds :math:`\bar p \ge \|P\|`, :math:`\bar q \ge \|Q\|` as variables).
+
+*Where an interval fails* (the walk halves it down to 1e-3 rad), the point certificate at
+its left end is used with a bound of its spread. With :math:`R_0 = (e^{j\theta_0} I - A)^{-1}`
+and :math:`\epsilon = e^{j\theta} - e^{j\theta_0}` (:math:`|\epsilon| \le |\theta - \theta_0|`), exactly
+
+.. math::
+
+    M(\theta) - M(\theta_0) = -\epsilon\, C_z R_0 (I + \epsilon R_0)^{-1} R_0 B_w,
+
+so M is smooth in theta with derivatives bounded through :math:`R_0` (or A's modes), and
+:func:`radii` bounds :math:`\lambda_{\max}(F(M(\theta)))` by a third-order Taylor argument
+(its docstring) kept below 0.1 of the checked slack (the 10 % safety). Where even the point
 certificate fails, the size p of the uncertainty set is lowered (bisection of the LMI at that
 frequency) and the walk goes on: intervals certified for a larger set hold for a smaller one.
+:func:`cover` walks [0, pi] with such intervals, each starting where the last ended, so
+**every** frequency is covered, including isolated ones (omega = 0, a crossing, Nyquist)
+where a real-parameter mu can be nonzero while it is zero around them.
 
 **A bounded remainder of the model** (:attr:`FrequencyLoop.perturbation`, e.g. a sampled
 loop's truncated exponential series, :mod:`segctrl.robust.sampled`): the loop is certified for
 every :math:`A + E_a`, :math:`B_w + E_b` with :math:`\|E_a\| \le \epsilon_a`,
-:math:`\|E_b\| \le \epsilon_b` at once. On an interval with :math:`\sup\|R\| \le r`
-(:math:`r = \|R_0\|/(1 - |t|\|R_0\|)`, and :math:`\epsilon_a r < 1`),
-:math:`\|M' - M\| \le \|C_z\|\, r\,(\epsilon_a r\|B_w\| + \epsilon_b)/(1 - \epsilon_a r)`, added to the
-interval's bound of M's variation before the slack test; the balancing similarity scales
-:math:`\epsilon_a` by its condition number. No pole of the perturbed nominal reaches the circle
-(:math:`\epsilon_a r < 1` on every interval), so zero exclusion applies to each perturbed loop.
+:math:`\|E_b\| \le \epsilon_b` at once: the KYP intervals as above; for a point certificate, on
+an interval with :math:`\sup\|R\| \le r` (:math:`r = \|R_0\|/(1 - |t|\|R_0\|)`, and
+:math:`\epsilon_a r < 1`), :math:`\|M' - M\| \le \|C_z\|\, r\,(\epsilon_a r\|B_w\| + \epsilon_b)/(1 - \epsilon_a r)`,
+added to the bound of :func:`radii` before the slack test; the balancing similarity scales
+:math:`\epsilon_a` by its condition number. No pole of a perturbed nominal reaches the circle
+(:math:`\epsilon_a r < 1` on every point interval; on a KYP interval an eigenvector x of
+:math:`A + E_a` on the arc would give :math:`\xi = (x, 0)` with :math:`\xi^*W\xi \ge 0`), so zero
+exclusion applies to each perturbed loop.
 
 With the nominal loop stable (checked), zero exclusion over the connected set
 :math:`\{t\Delta\}` gives stability for every admissible :math:`\Delta`: no pole can reach the
 stability boundary (or infinity) without :math:`\det(I - M\Delta) = 0` somewhere on it.
-The result is rigorous up to floating-point rounding in the checks (a 10 % safety factor
-is kept on the slack).
+The result is rigorous up to floating-point rounding in the checks (bounded as above for
+the interval certificates; a 10 % safety factor on the slack for the point ones).
 """
 
 from __future__ import annotations
@@ -81,7 +111,8 @@ from numpy.typing import NDArray
 
 from segctrl.errors import SegctrlError
 
-__all__ = ["Block", "Certificate", "FrequencyLoop", "SlackLMI", "cover", "need_clarabel"]
+__all__ = ["Block", "Certificate", "FrequencyLoop", "IntervalCertificate", "SlackLMI", "check_certificate",
+           "check_interval_certificate", "cover", "need_clarabel", "radii"]
 
 
 def need_clarabel() -> Any:
@@ -153,7 +184,9 @@ class FrequencyLoop:
         A state similarity leaves M unchanged; a diagonal channel scaling T gives
         :math:`T M T^{-1}`, which has the same mu (T commutes with every :math:`\\Delta` of
         repeated scalars) and whose certificates map back as :math:`(T D T, T G T)`. It keeps the
-        LMIs well conditioned and the interval bounds (norms) tight.
+        LMIs well conditioned and the interval bounds (norms) tight. A model remainder
+        (:attr:`perturbation`) is carried into the new coordinates (it grows by the scalings'
+        spread, which is then capped at :math:`2^{10}`).
         """
         from scipy.linalg import matrix_balance
 
@@ -161,6 +194,11 @@ class FrequencyLoop:
         big = np.block([[self.a, self.bw], [self.cz, self.dzw]])
         _, t = matrix_balance(np.abs(big) + 1e-300, permute=False, separate=True)
         sx, sw = t[0][:n], t[0][n:]
+        if any(self.perturbation):
+            # the remainder grows by the scalings' spread (below): keep it within 2^10 (a state
+            # that nothing reaches, such as a delay's, is otherwise scaled without limit)
+            mid = float(np.median(np.log2(sx)))
+            sx, sw = (np.exp2(np.clip(np.log2(v), mid - 5, mid + 5)) for v in (sx, sw))
         a = self.a * (1 / sx)[:, None] * sx[None, :]
         bw = self.bw * (1 / sx)[:, None] * sw[None, :]
         cz = self.cz * (1 / sw)[:, None] * sx[None, :]
@@ -216,12 +254,44 @@ def _embed(h: NDArray[np.complex128]) -> NDArray[np.float64]:
     return np.block([[h.real, -h.imag], [h.imag, h.real]])
 
 
+def _svec_map(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]]:
+    """Where each entry of the PSD-triangle vector of the real embedding of an n x n Hermitian H comes from.
+
+    Entry k is ``sign_k * (Im if imag_k else Re) H[i_k, j_k]``, the weight sqrt 2 off the
+    diagonal included (the embedding ``[[Re, -Im], [Im, Re]]``, :func:`_embed`).
+    """
+    r, c, w = _svec_index(2 * n)
+    imag = (r >= n) != (c >= n)
+    sign = np.where(imag & (r < n), -1.0, 1.0) * w
+    return r % n, c % n, imag, sign
+
+
+def _hermitian_basis(n: int, offset: int = 0, size: int | None = None) -> NDArray[np.complex128]:
+    """The real basis (e_ij + e_ji, j(e_ij - e_ji)) of Hermitian matrices on a diagonal block, shape (k, n, n)."""
+    size = n if size is None else size
+    out = []
+    for i in range(size):
+        for j in range(i, size):
+            e = np.zeros((n, n), dtype=complex)
+            e[offset + i, offset + j] = e[offset + j, offset + i] = 1.0
+            out.append(e)
+            if j > i:
+                e = np.zeros((n, n), dtype=complex)
+                e[offset + i, offset + j], e[offset + j, offset + i] = 1j, -1j
+                out.append(e)
+    return np.array(out).reshape(-1, n, n)
+
+
 class SlackLMI:
     r"""The D-G scaling LMI of one block structure: maximize :math:`\eta` with :math:`F(M) \preceq -\eta I`.
 
     Written in the basis form :math:`F = \sum_i x_i F_i(M)` (:math:`x`: the real coordinates of
-    D and G on the block structure) and handed to Clarabel as PSD-triangle cones of the real
-    embedding: the LMI itself, :math:`0 \preceq D \preceq I` and :math:`-I \preceq G \preceq I`.
+    D and G on the block structure; the :math:`F_i` built at once, as stacked matrix products)
+    and handed to Clarabel as PSD-triangle cones of the real embedding: the LMI itself, and on
+    each block :math:`0 \preceq D_k \preceq I`, :math:`-I \preceq G_k \preceq I` (D and G are block
+    diagonal, so these are :math:`0 \preceq D \preceq I`, :math:`-I \preceq G \preceq I`).
+    :meth:`solve_interval` is the same LMI over a whole frequency interval (the generalized
+    KYP lemma, module docstring).
 
     Parameters
     ----------
@@ -234,93 +304,200 @@ class SlackLMI:
         self.blocks = list(blocks)
         n = sum(b.size for b in blocks)
         self.n = n
-        dbasis: list[NDArray[np.complex128]] = []
-        gbasis: list[NDArray[np.complex128]] = []
-        k = 0
+        nvars = sum(b.size * b.size * (2 if b.kind == "real" else 1) for b in self.blocks)
+        if nvars * n * n * 16 > 2**31:  # the stacked basis alone would pass 2 GiB: no LMI of this size is solvable
+            raise SegctrlError(f"the D-G LMI of {n} channels (blocks {[(b.kind, b.size) for b in self.blocks]}) "
+                               f"is too large ({nvars} scaling variables): reduce the uncertain system's LFT")
+        dparts: list[NDArray[np.complex128]] = []
+        gparts: list[NDArray[np.complex128]] = []
+        spans = []  # (block, offset, d range, g range)
+        k = nd = ng = 0
         for b in self.blocks:
             if b.kind == "full":  # a full complex block: D = d I on it, no G
-                e = np.zeros((n, n), dtype=complex)
-                e[k:k + b.size, k:k + b.size] = np.eye(b.size)
-                dbasis.append(e)
-                k += b.size
-                continue
-            for i in range(b.size):
-                for j in range(i, b.size):
-                    e = np.zeros((n, n), dtype=complex)
-                    e[k + i, k + j] = e[k + j, k + i] = 1.0
-                    dbasis.append(e)
-                    if b.kind == "real":
-                        gbasis.append(e)
-                    if j > i:
-                        e = np.zeros((n, n), dtype=complex)
-                        e[k + i, k + j], e[k + j, k + i] = 1j, -1j
-                        dbasis.append(e)
-                        if b.kind == "real":
-                            gbasis.append(e)
+                e = np.zeros((1, n, n), dtype=complex)
+                e[0, k:k + b.size, k:k + b.size] = np.eye(b.size)
+                dparts.append(e)
+                spans.append((b, k, (nd, nd + 1), (ng, ng)))
+                nd += 1
+            else:
+                hb = _hermitian_basis(n, k, b.size)
+                dparts.append(hb)
+                gk = len(hb) if b.kind == "real" else 0
+                if gk:
+                    gparts.append(hb)
+                spans.append((b, k, (nd, nd + len(hb)), (ng, ng + gk)))
+                nd, ng = nd + len(hb), ng + gk
             k += b.size
-        self.dbasis, self.gbasis = dbasis, gbasis
-        self.nd, self.ng = len(dbasis), len(gbasis)
-        self.rows, self.cols, self.w = _svec_index(2 * n)
-        self.m = len(self.rows)
+        self.dbasis = np.concatenate(dparts) if dparts else np.zeros((0, n, n), complex)
+        self.gbasis = np.concatenate(gparts) if gparts else np.zeros((0, n, n), complex)
+        self.nd, self.ng = nd, ng
+        self.nx = nd + ng + 1
+        self._map = _svec_map(n)
+        self.m = len(self._map[0])
+        self._sv_i = np.where(self._map[0] == self._map[1], 1.0, 0.0) * (~self._map[2])
         self.solves = 0
         self.last_seconds = 0.0
-        # the constant cones: D >= 0, I - D >= 0, I - G >= 0, I + G >= 0
-        nx = self.nd + self.ng + 1
-        sv_i = self._svec(np.eye(2 * n))
-        blocks_a, blocks_b = [], []
-        dcols = np.column_stack([self._svec(_embed(e)) for e in dbasis])
-        gcols = np.column_stack([self._svec(_embed(e)) for e in gbasis]) if gbasis else np.zeros((self.m, 0))
-        zd, zg, z1 = np.zeros((self.m, self.nd)), np.zeros((self.m, self.ng)), np.zeros((self.m, 1))
-        blocks_a.append(np.hstack([-dcols, zg, z1]))
-        blocks_b.append(np.zeros(self.m))
-        blocks_a.append(np.hstack([dcols, zg, z1]))
-        blocks_b.append(sv_i)
-        if self.ng:
-            blocks_a.append(np.hstack([zd, gcols, z1]))
-            blocks_b.append(sv_i)
-            blocks_a.append(np.hstack([zd, -gcols, z1]))
-            blocks_b.append(sv_i)
-        self._fixed_a = np.vstack(blocks_a)
-        self._fixed_b = np.concatenate(blocks_b)
-        self._sv_i = sv_i
-        self.nx = nx
+        self.equilibrate = False
+        # the constant cones, per block: D_k >= 0, I - D_k >= 0, I - G_k >= 0, I + G_k >= 0
+        rows_a, rows_b, cones = [], [], []
+        for b, off, (d0, d1), (g0, g1) in spans:
+            if b.kind == "full":  # 0 <= d <= 1
+                a = np.zeros((2, self.nx))
+                a[0, d0], a[1, d0] = -1.0, 1.0
+                rows_a.append(a)
+                rows_b.append(np.array([0.0, 1.0]))
+                cones.append(("nonneg", 2))
+                continue
+            bmap = _svec_map(b.size)
+            eye_b = np.where(bmap[0] == bmap[1], 1.0, 0.0) * (~bmap[2])
+            sub = self.dbasis[d0:d1, off:off + b.size, off:off + b.size]
+            dc = self._svec_h(sub, bmap)
+            for sgn, rhs in ((-1.0, np.zeros(len(eye_b))), (1.0, eye_b)):
+                a = np.zeros((len(eye_b), self.nx))
+                a[:, d0:d1] = sgn * dc
+                rows_a.append(a)
+                rows_b.append(rhs)
+                cones.append(("psd", 2 * b.size))
+            if g1 > g0:
+                gc = self._svec_h(self.gbasis[g0:g1, off:off + b.size, off:off + b.size], bmap)
+                for sgn in (1.0, -1.0):
+                    a = np.zeros((len(eye_b), self.nx))
+                    a[:, nd + g0:nd + g1] = sgn * gc
+                    rows_a.append(a)
+                    rows_b.append(eye_b)
+                    cones.append(("psd", 2 * b.size))
+        self._fixed_a = np.vstack(rows_a)
+        self._fixed_b = np.concatenate(rows_b)
+        self._fixed_cones = cones
 
-    def _svec(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        return x[self.rows, self.cols] * self.w
+    def _svec_h(self, h: NDArray[np.complex128], where: tuple[NDArray[Any], ...] | None = None) -> NDArray[np.float64]:
+        """Columns: the PSD-triangle vectors of the real embeddings of a stack of Hermitian matrices (k, n, n)."""
+        hi, hj, imag, sign = self._map if where is None else where
+        v = h[:, hi, hj]
+        return (np.where(imag[None, :], v.imag, v.real) * sign[None, :]).T
 
-    def solve(self, m: NDArray[np.complex128]) -> Certificate:
-        """Best certificate for M (shape (n, n)); its ``eta`` is checked, not the solver's."""
-        from scipy import sparse
-
-        cl = self.clarabel
-        mh = m.conj().T
-        fcols = [self._svec(_embed(mh @ e @ m - e)) for e in self.dbasis]
-        fcols += [self._svec(_embed(1j * (e @ m - mh @ e))) for e in self.gbasis]
-        # s = -(sum x_i F_i) - eta I >= 0  ->  A x + s = 0 with A = [F_i ..., I]
-        lmi_a = np.column_stack([*fcols, self._sv_i])
-        a = sparse.csc_matrix(np.vstack([lmi_a, self._fixed_a]))
-        b = np.concatenate([np.zeros(self.m), self._fixed_b])
-        q = np.zeros(self.nx)
-        q[-1] = -1.0
-        settings = cl.DefaultSettings()
+    def _settings(self) -> Any:
+        settings = self.clarabel.DefaultSettings()
         settings.verbose = False
         # the certificate is checked afterwards: a moderately accurate optimum is enough
         settings.tol_gap_abs = settings.tol_gap_rel = 1e-6
         settings.tol_feas = 1e-7
         settings.max_iter = 60
-        ncones = 2 + (2 if self.ng else 0)
-        cones = [cl.PSDTriangleConeT(2 * self.n)] * (1 + ncones)
+        settings.equilibrate_enable = self.equilibrate
+        settings.max_threads = 1  # measured faster on a shared 2-core machine, and no oversubscription in workers
+        return settings
+
+    def _run(self, lmi_cols: NDArray[np.float64], big: int, extra_a: NDArray[np.float64] | None = None,
+             extra_cones: list[tuple[str, int]] | None = None) -> NDArray[np.float64] | None:
+        """Maximize eta (the last variable) with ``-(lmi_cols x) in PSD(big)`` and the constant cones; x or None."""
+        from scipy import sparse
+
+        cl = self.clarabel
+        nx = lmi_cols.shape[1]
+        fixed = self._fixed_a
+        if fixed.shape[1] != nx:  # more variables than D, G (and eta last)
+            fixed = np.hstack([fixed[:, :-1], np.zeros((fixed.shape[0], nx - fixed.shape[1])), fixed[:, -1:]])
+        parts = [lmi_cols, fixed] + ([extra_a] if extra_a is not None else [])
+        a = sparse.csc_matrix(np.vstack(parts))
+        b = np.concatenate([np.zeros(lmi_cols.shape[0]), self._fixed_b,
+                            np.zeros(0 if extra_a is None else extra_a.shape[0])])
+        q = np.zeros(nx)
+        q[-1] = -1.0
+        cones = [cl.PSDTriangleConeT(n) if kind == "psd" else cl.NonnegativeConeT(n)
+                 for kind, n in [("psd", big), *self._fixed_cones, *(extra_cones or [])]]
         self.solves += 1
         t0 = time.perf_counter()
-        sol = cl.DefaultSolver(sparse.csc_matrix((self.nx, self.nx)), q, a, b, cones, settings).solve()
+        sol = cl.DefaultSolver(sparse.csc_matrix((nx, nx)), q, a, b, cones, self._settings()).solve()
         self.last_seconds = time.perf_counter() - t0
         x = np.asarray(sol.x, dtype=float)
-        if not np.all(np.isfinite(x)) or x.size != self.nx:
+        return x if x.size == nx and np.all(np.isfinite(x)) else None
+
+    def _dg(self, x: NDArray[np.float64]) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+        d = np.tensordot(x[:self.nd], self.dbasis, 1)
+        g = (np.tensordot(x[self.nd:self.nd + self.ng], self.gbasis, 1) if self.ng
+             else np.zeros((self.n, self.n), dtype=complex))
+        return d, g
+
+    def solve(self, m: NDArray[np.complex128]) -> Certificate:
+        """Best certificate for M (shape (n, n)); its ``eta`` is checked, not the solver's."""
+        mh = m.conj().T
+        fd = mh[None] @ self.dbasis @ m[None] - self.dbasis
+        fg = 1j * (self.gbasis @ m[None] - mh[None] @ self.gbasis)
+        # s = -(sum x_i F_i) - eta I >= 0  ->  A x + s = 0 with A = [F_i ..., I]
+        cols = np.hstack([self._svec_h(fd), self._svec_h(fg), self._sv_i[:, None]])
+        x = self._run(cols, 2 * self.n)
+        if x is None:
             return Certificate(-math.inf, np.eye(self.n, dtype=complex), np.zeros((self.n, self.n), complex))
-        d = sum((xi * e for xi, e in zip(x[:self.nd], self.dbasis, strict=True)), np.zeros((self.n, self.n), complex))
-        g = sum((xi * e for xi, e in zip(x[self.nd:self.nd + self.ng], self.gbasis, strict=True)),
-                np.zeros((self.n, self.n), complex))
-        return check_certificate(m, d, g)
+        return check_certificate(m, *self._dg(x))
+
+    def solve_interval(self, a: NDArray[np.float64], bw: NDArray[np.float64], cz: NDArray[np.float64],
+                       dzw: NDArray[np.float64], theta1: float, theta2: float,
+                       perturbation: tuple[float, float] = (0.0, 0.0)) -> IntervalCertificate:
+        r"""Best (D, G) valid on all of :math:`\theta \in [\theta_1, \theta_2]` for
+        ``M = dzw + cz (z I - a)^{-1} bw`` (cz, dzw already row-scaled), by the generalized KYP
+        lemma (module docstring); its ``eta`` is checked, not the solver's."""
+        ns, q = a.shape[0], self.n
+        big = ns + q
+        u = np.hstack([cz, dzw]).astype(complex)
+        ab = np.hstack([a, bw]).astype(complex)
+        tc, tw = 0.5 * (theta1 + theta2), 0.5 * (theta2 - theta1)
+        hb = _hermitian_basis(ns)
+        np_ = len(hb)
+
+        def lower_right(e: NDArray[np.complex128]) -> NDArray[np.complex128]:
+            out = np.zeros((len(e), big, big), dtype=complex)
+            out[:, ns:, ns:] = e
+            return out
+
+        def upper_left(e: NDArray[np.complex128]) -> NDArray[np.complex128]:
+            out = np.zeros((len(e), big, big), dtype=complex)
+            out[:, :ns, :ns] = e
+            return out
+
+        uh, abh = u.conj().T, ab.conj().T
+        wd = uh[None] @ self.dbasis @ u[None] - lower_right(self.dbasis)
+        gu = self.gbasis @ u[None]  # (k, q, big)
+        wg = np.zeros((self.ng, big, big), dtype=complex)
+        wg[:, ns:, :] += 1j * gu
+        wg[:, :, ns:] += -1j * gu.conj().transpose(0, 2, 1)
+        wp = abh[None] @ hb @ ab[None] - upper_left(hb)
+        hq = np.exp(1j * tc) * (abh[None] @ hb)  # (k, big, ns)
+        wq = -2 * math.cos(tw) * upper_left(hb)
+        wq[:, :, :ns] += hq
+        wq[:, :ns, :] += hq.conj().transpose(0, 2, 1)
+        bmap = _svec_map(big)
+        eye_big = (np.where(bmap[0] == bmap[1], 1.0, 0.0) * (~bmap[2]))[:, None]
+        eps = math.hypot(*perturbation)
+        # with a model remainder: bounds pb >= ||P||, qb >= ||Q|| and the LMI tightened by the
+        # largest move of W over the remainder, eps (2 ||[A Bw]|| + eps) pb + 2 eps qb (the check's)
+        extra = [] if eps == 0 else [eps * (2 * float(np.linalg.norm(ab, 2)) + eps) * eye_big, 2 * eps * eye_big]
+        cols = np.hstack([self._svec_h(wd, bmap), self._svec_h(wg, bmap), self._svec_h(wp, bmap),
+                          self._svec_h(wq, bmap), *extra, eye_big])
+        nx = cols.shape[1]
+        qmap = _svec_map(ns)
+        k0 = self.nd + self.ng
+        hq_cols = self._svec_h(hb, qmap)
+        eye_ns = np.where(qmap[0] == qmap[1], 1.0, 0.0) * (~qmap[2])
+        qa = np.zeros((len(qmap[0]), nx))  # Q >= 0
+        qa[:, k0 + np_:k0 + 2 * np_] = -hq_cols
+        rows, cones = [qa], [("psd", 2 * ns)]
+        if eps:  # pb I - P >= 0, pb I + P >= 0, qb I - Q >= 0
+            for sl, sgn, var in ((slice(k0, k0 + np_), 1.0, 0), (slice(k0, k0 + np_), -1.0, 0),
+                                 (slice(k0 + np_, k0 + 2 * np_), 1.0, 1)):
+                r = np.zeros((len(qmap[0]), nx))
+                r[:, sl] = sgn * hq_cols
+                r[:, k0 + 2 * np_ + var] = -eye_ns
+                rows.append(r)
+                cones.append(("psd", 2 * ns))
+        x = self._run(cols, 2 * big, np.vstack(rows), cones)
+        if x is None:
+            z = np.zeros((ns, ns), dtype=complex)
+            return IntervalCertificate(-math.inf, np.eye(q, dtype=complex), np.zeros((q, q), complex), z, z)
+        d, g = self._dg(x)
+        k = self.nd + self.ng
+        p = np.tensordot(x[k:k + np_], hb, 1)
+        qq = np.tensordot(x[k + np_:k + 2 * np_], hb, 1)
+        return check_interval_certificate(a, bw, cz, dzw, theta1, theta2, d, g, p, qq, perturbation)
 
 
 @dataclass(frozen=True)
@@ -344,6 +521,71 @@ def check_certificate(m: NDArray[np.complex128], d: NDArray[np.complex128],
     f = m.conj().T @ d @ m + 1j * (g @ m - m.conj().T @ g) - d
     f = (f + f.conj().T) / 2
     return Certificate(float(-np.linalg.eigvalsh(f)[-1]), d, g)
+
+
+@dataclass(frozen=True)
+class IntervalCertificate:
+    """A checked generalized-KYP certificate on a frequency interval (module docstring).
+
+    ``eta`` is :math:`-\\lambda_{\\max}` of the checked KYP matrix less the bound of its rounding
+    (> 0: valid on the whole interval), with the scalings D, G and the KYP multipliers P, Q.
+    """
+
+    eta: float
+    d: NDArray[np.complex128]
+    g: NDArray[np.complex128]
+    p: NDArray[np.complex128]
+    q: NDArray[np.complex128]
+
+
+def _psd_shift(x: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """x made Hermitian, and PSD by adding a multiple of I if needed (keeps any block structure)."""
+    x = (x + x.conj().T) / 2
+    lam = np.linalg.eigvalsh(x)[0]
+    return x + (-lam) * np.eye(len(x)) if lam < 0 else x
+
+
+def check_interval_certificate(a: NDArray[np.float64], bw: NDArray[np.float64], cz: NDArray[np.float64],
+                               dzw: NDArray[np.float64], theta1: float, theta2: float, d: NDArray[np.complex128],
+                               g: NDArray[np.complex128], p: NDArray[np.complex128],
+                               q: NDArray[np.complex128],
+                               perturbation: tuple[float, float] = (0.0, 0.0)) -> IntervalCertificate:
+    r"""Recompute the KYP matrix of (D, G, P, Q) in numpy and its slack, less a bound of its rounding.
+
+    D and Q are made Hermitian PSD (a multiple of I added if needed), G and P Hermitian. The
+    rounding bound is :math:`10^3 (n_x + q)\,\epsilon` times the sum of the norms of the matrix's
+    terms, far above the error of forming them and of the eigenvalue (both a small multiple of
+    :math:`(n_x + q)\,\epsilon` times that sum). With a model remainder ``perturbation`` = (e_a, e_b)
+    (every :math:`[A\; B_w] + E`, :math:`\|E\| \le \varepsilon = (e_a^2 + e_b^2)^{1/2}`), W moves by
+    at most :math:`\varepsilon(2\|P\|\|[A\; B_w]\| + \|P\|\varepsilon + 2\|Q\|)`, also subtracted: the
+    certificate then holds for every such loop (the KYP argument applies to each).
+    """
+    ns, nq = a.shape[0], cz.shape[0]
+    big = ns + nq
+    d, q = _psd_shift(d), _psd_shift(q)
+    g, p = (g + g.conj().T) / 2, (p + p.conj().T) / 2
+    u = np.hstack([cz, dzw]).astype(complex)
+    ab = np.hstack([a, bw]).astype(complex)
+    tc, tw = 0.5 * (theta1 + theta2), 0.5 * (theta2 - theta1)
+    uh, abh = u.conj().T, ab.conj().T
+    w = uh @ d @ u + abh @ p @ ab
+    w[ns:, ns:] -= d
+    w[:ns, :ns] -= p + 2 * math.cos(tw) * q
+    jgu = 1j * (g @ u)
+    w[ns:, :] += jgu
+    w[:, ns:] += jgu.conj().T
+    hq = np.exp(1j * tc) * (abh @ q)
+    w[:, :ns] += hq
+    w[:ns, :] += hq.conj().T
+    w = (w + w.conj().T) / 2
+    nu, nab = np.linalg.norm(u, 2), np.linalg.norm(ab, 2)
+    nd, ng, npp, nqq = (float(np.linalg.norm(x, 2)) for x in (d, g, p, q))
+    scale = nd * (nu * nu + 1) + 2 * ng * nu + npp * (nab * nab + 1) + nqq * (2 * nab + 2)
+    rounding = 1e3 * big * np.finfo(float).eps * scale
+    # every loop (A + E_a, Bw + E_b) within the perturbation: W changes by at most this
+    eps = math.hypot(*perturbation)
+    moved = eps * (2 * npp * nab + npp * eps + 2 * nqq)
+    return IntervalCertificate(float(-np.linalg.eigvalsh(w)[-1]) - rounding - moved, d, g, p, q)
 
 
 @dataclass
@@ -379,68 +621,78 @@ def _lmax(f: NDArray[np.complex128]) -> float:
 def radii(loop: FrequencyLoop, cert: Certificate, scale: NDArray[np.float64], theta: float) -> tuple[float, float]:
     r"""How far below and above theta the certificate holds: (h_left, h_right) in rad of theta.
 
-    The bounds are taken in the certificate's own coordinates: with :math:`S = D^{1/2}` (its
-    eigenvalues floored at 1e-8 of the largest, and the certificate rechecked), the loop
-    :math:`(S C_z, B_w S^{-1}, S D_{zw} S^{-1})` has the same :math:`\det(I - M\Delta)` (S commutes
-    with :math:`\Delta`) and the certificate :math:`(I, S^{-1} G S^{-1})`; where that fails the raw
-    coordinates are used. Then, with :math:`t = \theta - \theta_0` and
-    :math:`M = M_0 + t M_1 + r(t)` (:math:`M_1 = dM/d\theta`),
-    :math:`F(M) \preceq F_0 + t F_1 + \kappa\,\|r(t)\| + \|D\| e(t)^2` with :math:`F_1` the
-    derivative of F along :math:`M_1`, :math:`\kappa = 2\|D\|\|M_0\| + 2\|G\|`,
-    :math:`\|r(t)\| \le t^2(\tfrac12\|C_zR_0^2B_w\| + \|C_zR_0\|\|R_0\|\|R_0B_w\|/(1 - |t|\|R_0\|))`
-    and :math:`e(t)` the bound of the module docstring. :math:`\lambda_{\max}(F_0 + tF_1)` is convex
-    in t, so on [0, h] it is at most its larger end value; the radius is the largest h (bisection)
-    with the sum at most -0.1 of the slack.
+    A third-order Taylor argument about :math:`\theta_0` (``theta``). With the row scale S,
+    :math:`M(\theta_0 \pm t) = M_0 \pm t M_1 + \tfrac{t^2}{2} M_2 + r_3`, the derivatives exact
+    (:math:`M_1 = -j z_0 C R_0^2 B`, :math:`M_2 = C(z_0 R_0^2 - 2 z_0^2 R_0^3)B`, C the scaled
+    :math:`C_z`, B :math:`B_w`) and :math:`\|r_3\| \le \tfrac{t^3}{6}\max\|M'''\|` over the interval,
+    bounded by the modal sum :math:`\sum_i w_i (d_i^{-2} + 6 d_i^{-3} + 6 d_i^{-4})`
+    (:math:`w_i = \|C v_i\|\|u_i^T B\|`, :math:`d_i = |z_0 - \lambda_i| - t \le |z - \lambda_i|`) or,
+    when the eigenvectors are ill-conditioned, by
+    :math:`\|CR_0\|\|R_0B\|(q^{-2} + 6\|R_0\|q^{-3} + 6\|R_0\|^2q^{-4})`, :math:`q = 1 - t\|R_0\|`
+    (:math:`M''' = jC(zR^2 - 6z^2R^3 + 6z^3R^4)B`). Writing :math:`L(X) = X^*DM_0 + M_0^*DX + j(GX - X^*G)`
+    and :math:`E = M - M_0`, exactly :math:`F(M) = F_0 + L(E) + E^*DE`, so
+
+    .. math::
+
+        F(M) = F_0 \pm t F_1 + t^2 F_2 + \Big[L(r_3) \pm t(M_1^*DQ + Q^*DM_1) + Q^*DQ\Big],\quad
+        F_1 = L(M_1),\; F_2 = M_1^*DM_1 + \tfrac12 L(M_2),\; Q = \tfrac{t^2}{2}M_2 + r_3,
+
+    and the bracket has norm at most
+    :math:`\rho = (2\|DM_0\| + 2\|G\|)\|r_3\| + 2t\,\|D^{1/2}M_1\|\,q_n + q_n^2` with
+    :math:`q_n = \tfrac{t^2}{2}\|D^{1/2}M_2\| + \|D^{1/2}\|\|r_3\|`. With :math:`F_2^+` the PSD part
+    of :math:`F_2` and :math:`t^2 \le t h` on [0, h],
+    :math:`F_0 \pm tF_1 + t^2F_2 \preceq F_0 + t(\pm F_1 + hF_2^+)`, whose largest eigenvalue is
+    convex in t: at most the larger of its end values :math:`\lambda_{\max}(F_0)` and
+    :math:`\lambda_{\max}(F_0 \pm hF_1 + h^2F_2^+)`. The radius is the largest h (bisection, to 5 %)
+    at which that plus :math:`\rho(h)` (increasing in h) is at most 0.1 of
+    :math:`\lambda_{\max}(F_0) < 0`: 10 % of the checked slack is kept as the safety for rounding.
+
+    With a model remainder (:attr:`FrequencyLoop.perturbation`: every :math:`A + E_a`,
+    :math:`B_w + E_b`), :math:`\|M' - M\| \le e_p = \|C\| r (e_a r \|B_w\| + e_b)/(1 - e_a r)` on the
+    interval (:math:`r = \|R_0\|/(1 - h\|R_0\|) \ge \|(zI - A)^{-1}\|`), and :math:`\rho` gains
+    :math:`(2\|DM_0\| + 2\|G\|)e_p + 2(h\|D^{1/2}M_1\| + q_n)\|D^{1/2}\|e_p + \|D\|e_p^2`.
     """
     s = np.asarray(scale, dtype=float)
-    md = loop.modes()
-    best = _radii(loop.cz, loop.bw, loop.dzw, loop, cert.d, cert.g, s, theta, md)
-    lam, v = np.linalg.eigh(cert.d)
-    if lam[-1] <= 0:
-        return best
-    lam = np.maximum(lam, 1e-8 * lam[-1])
-    sh = (v * np.sqrt(lam)) @ v.conj().T
-    shi = (v / np.sqrt(lam)) @ v.conj().T
-    g = shi @ cert.g @ shi
-    smd = None if md is None else (md[0], sh @ md[1], md[2] @ shi)
-    scaled = _radii(sh @ loop.cz, loop.bw @ shi, sh @ loop.dzw @ shi, loop, np.eye(len(lam), dtype=complex), g, s,
-                    theta, smd, eb_scale=float(1 / np.sqrt(lam[0])))
-    return max(best[0], scaled[0]), max(best[1], scaled[1])
-
-
-def _radii(cz: NDArray[Any], bw: NDArray[Any], dzw: NDArray[Any], loop: FrequencyLoop, d: NDArray[np.complex128],
-           g: NDArray[np.complex128], s: NDArray[np.float64], theta: float,
-           modes: tuple[NDArray[np.complex128], ...] | None, eb_scale: float = 1.0) -> tuple[float, float]:
     r0 = loop.resolvent(theta)
     z0 = np.exp(1j * theta)
-    cr, rb = cz @ r0, r0 @ bw
+    cz = s[:, None] * loop.cz
+    cr, rb = cz @ r0, r0 @ loop.bw
     crrb = cr @ rb
-    smax = float(np.max(np.abs(s)))
-    m0 = s[:, None] * (dzw + cr @ bw)
-    m1 = s[:, None] * (-1j * z0 * crrb)
-    nd, ng = np.linalg.norm(d, 2), np.linalg.norm(g, 2)
-    ncr, nrb, nr0 = np.linalg.norm(cr, 2), np.linalg.norm(rb, 2), np.linalg.norm(r0, 2)
-    k2 = smax * 0.5 * np.linalg.norm(crrb, 2)
-    k3 = smax * ncr * nrb * nr0
-    ne = smax * ncr * nrb
-    if modes is not None:  # the tighter modal bounds: M = Dzw + sum_i c_i b_i^T / (z - lambda_i)
-        lam, cv, vb = modes
-        wts = smax * np.linalg.norm(cv, axis=0) * np.linalg.norm(vb, axis=1)
-        dist = np.abs(z0 - lam)
-    kappa = 2 * nd * np.linalg.norm(m0, 2) + 2 * ng
+    m0 = s[:, None] * loop.dzw + cr @ loop.bw
+    m1 = -1j * z0 * crrb
+    m2 = z0 * crrb - 2 * z0 * z0 * (cr @ r0 @ rb)
+    d, g = cert.d, cert.g
     mh0 = m0.conj().T
-    f0 = mh0 @ d @ m0 + 1j * (g @ m0 - mh0 @ g) - d
-    f1 = m1.conj().T @ d @ m0 + mh0 @ d @ m1 + 1j * (g @ m1 - m1.conj().T @ g)
+    dm0 = d @ m0
+
+    def lin(x: NDArray[np.complex128]) -> NDArray[np.complex128]:
+        dx = d @ x
+        return x.conj().T @ dm0 + mh0 @ dx + 1j * (g @ x - x.conj().T @ g)
+
+    f0 = mh0 @ dm0 + 1j * (g @ m0 - mh0 @ g) - d
     l0 = _lmax(f0)
-    if l0 >= 0:
+    if not l0 < 0:
         return 0.0, 0.0
+    f1 = lin(m1)
+    f2 = m1.conj().T @ d @ m1 + 0.5 * lin(m2)
+    w2, v2 = np.linalg.eigh((f2 + f2.conj().T) / 2)
+    f2p = (v2 * np.maximum(w2, 0.0)) @ v2.conj().T
+    lam, v = np.linalg.eigh((d + d.conj().T) / 2)
+    sq = (v * np.sqrt(np.maximum(lam, 0.0))) @ v.conj().T
+    k_lin = 2 * np.linalg.norm(dm0, 2) + 2 * np.linalg.norm(g, 2)
+    a1, a2 = np.linalg.norm(sq @ m1, 2), np.linalg.norm(sq @ m2, 2)
+    nsq = math.sqrt(max(float(lam[-1]), 0.0))
+    md = loop.modes()
+    if md is not None:  # the modal bound: M = Dzw + sum_i c_i b_i^T / (z - lambda_i)
+        wts = np.linalg.norm(s[:, None] * md[1], axis=0) * np.linalg.norm(md[2], axis=1)
+        dist = np.abs(z0 - md[0])
+    nr0, ncrb = np.linalg.norm(r0, 2), np.linalg.norm(cr, 2) * np.linalg.norm(rb, 2)
+    ea, eb = loop.perturbation
+    ncz, nbw = np.linalg.norm(cz, 2), np.linalg.norm(loop.bw, 2)
     target = 0.1 * l0
 
-    ea, eb = loop.perturbation
-    ncz, nbw = smax * np.linalg.norm(cz, 2), np.linalg.norm(bw, 2)
-
     def remainder(t: float) -> float:
-        """Bound of ||M' - M|| over the interval for the perturbed loop (A + E_a, Bw + E_b)."""
+        """Bound of ||M' - M|| on the interval for every perturbed loop (A + E_a, Bw + E_b)."""
         if ea == 0 and eb == 0:
             return 0.0
         if t * nr0 >= 1:
@@ -448,35 +700,43 @@ def _radii(cz: NDArray[Any], bw: NDArray[Any], dzw: NDArray[Any], loop: Frequenc
         rt = nr0 / (1 - t * nr0)  # sup of ||(zI - A)^-1|| on the interval
         if ea * rt >= 1:
             return math.inf
-        return float(ncz * rt * (ea * rt * nbw + eb * eb_scale) / (1 - ea * rt))
+        return float(ncz * rt * (ea * rt * nbw + eb) / (1 - ea * rt))
+
+    def third(t: float) -> float:
+        """A bound of ||M'''|| on |theta - theta0| <= t (inf where it fails)."""
+        if md is not None:
+            dl = dist - t
+            if np.any(dl <= 0):
+                return math.inf
+            return float(np.sum(wts * (1 / dl**2 + 6 / dl**3 + 6 / dl**4)))
+        q = 1 - t * nr0
+        if q <= 0:
+            return math.inf
+        return float(ncrb * (1 / q**2 + 6 * nr0 / q**3 + 6 * nr0**2 / q**4))
 
     def ok(t: float, sign: float) -> bool:
-        ep = remainder(t)
-        if not math.isfinite(ep):
+        k3, ep = third(t), remainder(t)
+        if not (math.isfinite(k3) and math.isfinite(ep)):
             return False
-        if modes is not None:
-            dmin = dist - t
-            if np.any(dmin <= 0):
-                return False
-            e = float(np.sum(wts * t / (dmin * dist)))
-            rho = float(0.5 * t * t * np.sum(wts * (1 / dmin**2 + 2 / dmin**3)))
-        else:
-            if t * nr0 >= 1:
-                return False
-            rho = k2 * t * t + k3 * t * t / (1 - t * nr0)
-            e = t * ne / (1 - t * nr0)
-        return max(l0, _lmax(f0 + sign * t * f1)) + kappa * (rho + ep) + nd * (e + ep) ** 2 <= target
+        r3 = t**3 / 6 * k3
+        qn = 0.5 * t * t * a2 + nsq * r3
+        rho = k_lin * r3 + 2 * t * a1 * qn + qn * qn
+        if ep:  # F(M + E_p) - F(M) = L(E_p) + E^*DE_p + E_p^*DE + E_p^*DE_p, ||D^(1/2)E|| <= t a1 + qn
+            rho += k_lin * ep + 2 * (t * a1 + qn) * nsq * ep + nsq * nsq * ep * ep
+        if rho > target - l0:  # lambda_max >= l0: no h can pass
+            return False
+        return max(l0, _lmax(f0 + sign * t * f1 + t * t * f2p)) + rho <= target
 
     out = []
     for sign in (-1.0, 1.0):
         lo, hi = 0.0, 1e-3
         while ok(hi, sign) and hi < 2 * math.pi:
-            lo, hi = hi, 4 * hi
+            lo, hi = hi, 2 * hi
         if hi >= 2 * math.pi and ok(hi, sign):
             out.append(hi)
             continue
         for _ in range(30):
-            if hi - lo <= 0.1 * hi:
+            if hi - lo <= 0.05 * hi:
                 break
             mid = 0.5 * (lo + hi)
             if ok(mid, sign):
@@ -527,14 +787,14 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
     def lower(theta: float | None) -> float:
         """Largest p' <= p (to rel_tol) that the LMI certifies at theta; 0 if none."""
         hi, lo = res.p, None
-        trial = hi / 2
+        trial = hi * (1 - 2 * rel_tol)  # where the walk lowers p, mu is usually just above it
         for _ in range(40):
             cert, _ = attempt(theta, trial)
             if cert.eta > eta_min:
                 lo = trial
                 break
             hi = trial
-            trial /= 4
+            trial /= 2 if trial > res.p / 2 else 4
         if lo is None:
             return 0.0
         while hi / lo > 1 + rel_tol / 2 and res.solves < max_solves:
@@ -564,47 +824,52 @@ def cover(loop: FrequencyLoop, lmi: SlackLMI, row_scale: Callable[[float], NDArr
         cert, ms = attempt(theta, res.p)
         return (cert, ms) if cert.eta > eta_min else None
 
+    def interval(t1: float, t2: float) -> bool:
+        """One generalized-KYP certificate on [t1, t2] at the current p."""
+        s = row_scale(res.p)
+        res.solves += 1
+        cert = lmi.solve_interval(loop.a, loop.bw, s[:, None] * loop.cz, s[:, None] * loop.dzw, t1, t2,
+                                  loop.perturbation)
+        return cert.eta > eta_min
+
+    def point_step(edge: float) -> float | None:
+        """The point certificate at edge and its radii (p lowered where it fails): the new edge, None if none."""
+        nudged[0] = None
+        got = certify(edge)
+        if got is None:
+            return None
+        cert, _ = got
+        theta = edge if nudged[0] is None else nudged[0]
+        h_left, h_right = radii(loop, cert, row_scale(res.p), theta)
+        if theta - h_left <= edge and theta + h_right > edge + 1e-5:
+            res.intervals.append((max(theta - h_left, 0.0), min(theta + h_right, math.pi), res.p))
+            return theta + h_right
+        # the certificate does not spread (by 1e-5 rad at least): lower p to gain slack there
+        res.p *= 1 - rel_tol
+        res.bottleneck_theta = theta
+        return edge
+
     if loop.dt is not None:  # well-posedness: z = infinity
         if certify(None) is None:
             res.p = 0.0
             return res
-    edge, theta, guess = 0.0, 0.0, 0.05
+    edge, width, w_min = 0.0, math.pi, 1e-3
     while edge < math.pi:
         if res.solves >= max_solves:
             res.p, res.complete = 0.0, False
             return res
-        nudged[0] = None
-        got = certify(theta)
-        if got is None:
+        hi = min(edge + width, math.pi)
+        if interval(edge, hi):
+            res.intervals.append((edge, hi, res.p))
+            edge, width = hi, 2 * (hi - edge)
+            continue
+        if hi - edge > 1.5 * w_min:
+            width = max((hi - edge) / 4, w_min)
+            continue
+        # a narrow interval fails: mu is close to p there (or the LMI is degenerate)
+        new_edge = point_step(edge)
+        if new_edge is None:
             res.p = 0.0
             return res
-        cert, _ = got
-        if nudged[0] is not None:
-            theta = nudged[0]
-        h_left, h_right = radii(loop, cert, row_scale(res.p), theta)
-        if theta - h_left <= edge:
-            res.intervals.append((max(theta - h_left, 0.0), min(theta + h_right, math.pi), res.p))
-            edge = theta + h_right
-            guess = max(0.9 * h_right, 1e-12)
-            # the same (D, G) often holds well beyond its first interval: chain it on (cheap:
-            # no LMI, the slack and the bounds recomputed at each new centre)
-            scale = row_scale(res.p)
-            while edge < math.pi and lmi.last_seconds > 0.02:  # worth it where LMIs are costly
-                t2 = min(edge + guess, math.pi)
-                l2, r2 = radii(loop, cert, scale, t2)
-                if t2 - l2 > edge:
-                    t2 = edge + 0.9 * l2
-                    l2, r2 = radii(loop, cert, scale, t2)
-                if t2 - l2 > edge or r2 < 0.25 * h_right or l2 <= 0:
-                    break
-                res.intervals.append((max(t2 - l2, 0.0), min(t2 + r2, math.pi), res.p))
-                edge = t2 + r2
-                guess = max(0.9 * r2, 1e-12)
-            theta = min(edge + guess, math.pi)
-        elif h_left < 1e-12:
-            # the certificate does not spread: lower p to gain slack there
-            res.p *= 1 - rel_tol
-            res.bottleneck_theta = theta
-        else:
-            theta = edge + 0.9 * h_left
+        edge, width = new_edge, 4 * w_min
     return res
