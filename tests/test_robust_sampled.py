@@ -103,8 +103,7 @@ def test_loop_on_the_sensors_matches_the_engine(lqg_loop) -> None:  # type: igno
         radius = loop_spectral_radius(form, replace(design.params, rider_mass=mass), 0, loop.sensors())
         assert np.max(np.abs(np.linalg.eigvals(a))) == pytest.approx(radius, abs=1e-12)
         a_lft = lqg_loop.closed.lft.evaluate(deltas_of(lqg_loop.closed.parameters, {"rider_mass": mass}))
-        # the series' remainder, and the rounding of evaluating its LFT (measured up to 6e-10)
-        assert np.linalg.norm(a_lft - a, 2) <= lqg_loop.closed.remainder[0] + 1e-9
+        assert np.linalg.norm(a_lft - a, 2) <= lqg_loop.closed.remainder[0]
 
 
 def test_the_remainder_is_absorbed_by_the_certificate() -> None:

@@ -9,7 +9,7 @@ parameters uncertain and the others at the design's values), sampled by ZOH:
   sensors linearized as functions of the same parameters, assembled by the one output-feedback
   loop builder (:func:`segctrl.estimation.analysis.closed_loop_blocks`, in the LFT algebra);
   the series' remainder bounded and carried as :attr:`UncertainSystem.remainder`, which the
-  certificates absorb;
+  certificates absorb (with the reduced LFT's own rounding, measured: :func:`_with_rounding`);
 * the exact loop -- at any parameter point the same builder on numpy arrays, with scipy's exact
   ZOH: what ``sample``, the searches and the Monte Carlo evaluate.
 
@@ -241,6 +241,8 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
 
     closed = UncertainSystem.from_lft(a_cl, w.shape[1], 0, 0, dt, plant.parameters, exact=exact_closed,
                                       remainder=(ea, 0.0), certified_scale=scale)
+    points = _check_points(closed, scale)
+    closed = _with_rounding(closed, points)
     loops: dict[str, UncertainSystem] = {}
     names = driven_inputs(ctrl.linear_form())
     for name in names:
@@ -264,12 +266,59 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
             return (wb.T @ np.asarray(sys.A)[np.ix_(keep, keep)] @ wb, wb.T @ np.asarray(sys.B)[keep],
                     np.asarray(sys.C)[:, keep] @ wb, np.asarray(sys.D))
 
-        loops[name] = UncertainSystem.from_lft(sys_lft, wb.shape[1], 1, 1, dt, plant.parameters, exact=exact_loop,
-                                               remainder=(ea, eb), certified_scale=scale)
+        loops[name] = _with_rounding(UncertainSystem.from_lft(sys_lft, wb.shape[1], 1, 1, dt, plant.parameters,
+                                                              exact=exact_loop, remainder=(ea, eb),
+                                                              certified_scale=scale), points)
     if drop:
         notes.append(f"the loop without {' and '.join(drop)} (not read by the controller: a pole at z = 1 for any "
                      "parameters)")
     return DesignLoop(closed, loops, dt, delay, estimator, sp.order, notes)
+
+
+#: Safety factor on the measured difference between the reduced LFT and the exact loop.
+ROUNDING_SAFETY = 10.0
+
+
+def _check_points(sys: UncertainSystem, scale: float) -> list[NDArray[np.float64]]:
+    """Normalized points of the box scaled by ``scale``: the nominal, vertices (up to 3 parameters' worth),
+    axis ends and a few seeded random points."""
+    k = len(sys.names)
+    pts = [np.zeros(k)]
+    if k <= 3:
+        grid = np.array(np.meshgrid(*[[-scale, scale]] * k)).reshape(k, -1).T
+        pts += list(grid)
+    for i in range(k):
+        for sgn in (-1.0, 1.0):
+            e = np.zeros(k)
+            e[i] = sgn * scale
+            pts.append(e)
+    rng = np.random.default_rng(0)
+    pts += list(rng.uniform(-scale, scale, size=(8, k)))
+    return pts
+
+
+def _with_rounding(sys: UncertainSystem, points: list[NDArray[np.float64]]) -> UncertainSystem:
+    """The system with its remainder raised by the realization's own error, measured.
+
+    The LFT is reduced to a rank tolerance (1e-10 relative,
+    :meth:`~segctrl.robust.uncertain.LFT.reduced`) and evaluated in floating point, so it differs
+    from the series it stands for by up to about 1e-10 of its size: the largest difference from
+    the exact loop at ``points`` (which also holds the series' own, smaller, remainder there), times
+    :data:`ROUNDING_SAFETY`, is added to the remainder. This term is measured, not proved: the one
+    estimated step of the guarantee.
+    """
+    n, nu = sys.n, sys.nu
+    ra = rb = 0.0
+    for delta in points:
+        exact = sys.matrices_at_deltas(delta)
+        m = sys.lft.evaluate(dict(zip(sys.names, delta.tolist(), strict=True)))
+        ra = max(ra, float(np.linalg.norm(m[:n, :n] - exact[0], 2)))
+        if nu:
+            rb = max(rb, float(np.linalg.norm(m[:n, n:] - exact[1], 2)))
+    ea, eb = sys.remainder
+    return UncertainSystem.from_lft(sys.lft, n, nu, sys.ny, sys.dt, sys.parameters, exact=sys.exact,
+                                    remainder=(ea + ROUNDING_SAFETY * ra, eb + ROUNDING_SAFETY * rb),
+                                    certified_scale=sys.certified_scale)
 
 
 def _fixed_unit_basis(a: LFT, c: LFT | None = None, tol: float = 1e-9) -> NDArray[np.float64]:

@@ -34,7 +34,7 @@ from segctrl.errors import ParameterError
 from segctrl.robust.mu import Block, FrequencyLoop, SlackLMI, cover, need_clarabel
 from segctrl.robust.sampled import lft_norm_bound
 from segctrl.robust.search import candidate_directions
-from segctrl.robust.system import UncertainSystem
+from segctrl.robust.system import UncertainSystem, uss
 from segctrl.robust.uncertain import hstack, vstack
 from segctrl.validation import Interval, shown
 
@@ -97,12 +97,20 @@ def disk_loop(loop: UncertainSystem) -> tuple[Any, ...]:
     parameter channels are those of the closed loop (``closed``: that uncertain system, whose
     ``blocks`` are the real blocks' sizes).
     """
-    n, lft = loop.n, loop.lft
-    a, b, c, d = lft[:n, :n], lft[:n, n:], lft[n:, :n], lft[n:, n:]
-    nn = (np.eye(1) + d).inverse()
-    bn = b @ nn
-    cl_lft = vstack([hstack([a - bn @ c, bn]), hstack([-(nn @ c), nn - 0.5 * np.eye(1)])])
-    cl = UncertainSystem.from_lft(cl_lft, n, 1, 1, loop.dt, loop.parameters)
+    if loop.entries:  # built from expressions: the closed loop's entries, realized as one LFT
+        ea, eb = loop.entries_a(), loop.entries_b()
+        ec = [r[:loop.n] for r in loop.entries[loop.n:]]
+        en = (1 + loop.entries[loop.n][loop.n]) ** -1
+        acl = [[ea[i][j] - eb[i][0] * en * ec[0][j] for j in range(loop.n)] for i in range(loop.n)]
+        cl = uss(acl, [[eb[i][0] * en] for i in range(loop.n)], [[-en * ec[0][j] for j in range(loop.n)]],
+                 [[en - 0.5]], dt=loop.dt)
+    else:  # built from an LFT (a sampled loop): the same closed loop in the LFT algebra
+        n, lft = loop.n, loop.lft
+        a, b, c, d = lft[:n, :n], lft[:n, n:], lft[n:, :n], lft[n:, n:]
+        nn = (np.eye(1) + d).inverse()
+        bn = b @ nn
+        cl_lft = vstack([hstack([a - bn @ c, bn]), hstack([-(nn @ c), nn - 0.5 * np.eye(1)])])
+        cl = UncertainSystem.from_lft(cl_lft, n, 1, 1, loop.dt, loop.parameters)
     n, lft = cl.n, cl.lft
     bw = np.hstack([lft.c[:n], lft.d[:n, n:]])
     cz = np.vstack([lft.b[:, :n], lft.d[n:, :n]])
