@@ -20,8 +20,8 @@ from segctrl.params import PARAMETER_DOCS
 from segctrl.robust.design_loop import DEFAULT_MAX_SCALE
 from segctrl.validation import Interval
 
-__all__ = ["DEFAULT_SAMPLES", "MAX_SCALE_RANGE", "MIN_SAMPLES", "REL_TOL", "consistency_warnings", "format_text",
-           "parse_box", "register", "robust_summary", "run"]
+__all__ = ["DEFAULT_MAX_SOLVES", "DEFAULT_SAMPLES", "MAX_SCALE_RANGE", "MIN_SAMPLES", "REL_TOL", "consistency_warnings",
+           "format_text", "parse_box", "register", "robust_summary", "run"]
 
 #: Monte Carlo draws of the box by default, and the fewest allowed (the cross-check means little below).
 DEFAULT_SAMPLES = 1000
@@ -29,6 +29,10 @@ MIN_SAMPLES = 100
 #: How far a Monte Carlo sample may fall below the worst case found before it is reported as a bug
 #: (relative: both are evaluated by the same margins law on the exact loop).
 REL_TOL = 1e-6
+#: LMI solves each guaranteed bound may use by default: a continuous loop needs a few to a few
+#: dozen (the frequency-interval certificates); a sampled loop's larger LFT is not certified
+#: within it today, and says so instead of running for hours.
+DEFAULT_MAX_SOLVES = 60
 #: The loop reported under "disk_margin" when the controller drives several inputs.
 MAIN_INPUT = "F_T"
 
@@ -67,6 +71,9 @@ def register(sub: Any) -> None:
     p.add_argument("--box", action="append", default=[], metavar="NAME=LOW:HIGH",
                    help="an explicit range for a [transporter] parameter (its unit), e.g. --box rider_mass=45:110, "
                         "replacing what [uncertainty] gives it; taken as given: the nominal must lie inside")
+    p.add_argument("--max-solves", type=count_arg("--max-solves", 1), default=DEFAULT_MAX_SOLVES, metavar="N",
+                   help=f"budget of LMI solves of each guaranteed bound (default {DEFAULT_MAX_SOLVES}); spent: the "
+                        "bound is reported as not certified (0), the worst case found and the Monte Carlo stand")
     p.add_argument("--tune", action="store_true",
                    help="tune the controller's own design weights for the worst-case disk margin over the box "
                         "(nominal settling and peak thrust kept within bounds), write the tuned design (--out) "
@@ -109,6 +116,7 @@ def _announce(line: str) -> None:
 
 
 def robust_summary(design: Any, *, samples: int = DEFAULT_SAMPLES, seed: int = 0, max_scale: float | None = None,
+                   max_solves: int = DEFAULT_MAX_SOLVES,
                    box: dict[str, tuple[float, float]] | None = None, announce: Any = None) -> dict[str, Any]:
     """Everything ``segctrl robust --json`` prints, as a dict (module docstring).
 
@@ -145,11 +153,12 @@ def robust_summary(design: Any, *, samples: int = DEFAULT_SAMPLES, seed: int = 0
     say("robust stability: a worst-case search and D-G scaling LMIs over frequency intervals (seconds to minutes "
         "per parameter)")
     limit = max_scale if max_scale is not None else DEFAULT_MAX_SCALE
-    stab = robstab(loop.closed, seed=seed, max_scale=min(loop.closed.certified_scale, limit))
+    stab = robstab(loop.closed, seed=seed, max_scale=min(loop.closed.certified_scale, limit),
+                   max_solves=max_solves)
     disks = {}
     for name, lp in loop.input_loops.items():
         say(f"worst-case disk margin at {name}")
-        disks[name] = wcdiskmargin(lp, seed=seed)
+        disks[name] = wcdiskmargin(lp, seed=seed, max_solves=max_solves)
     say(f"Monte Carlo cross-check: {samples} draws of the box")
     mc = sampled_disk_margins(loop.input_loops, ubox, samples, seed)
     main = MAIN_INPUT if MAIN_INPUT in disks else next(iter(disks), None)
@@ -227,6 +236,9 @@ def _stability_text(s: dict[str, Any]) -> str:
     if upper is not None and upper <= 1:
         return (f"NOT stable over the whole box: guaranteed up to {_num(lower)}x only; unstable inside it, "
                 f"{at}{gap}")
+    if lower == 0:
+        return (f"no guarantee certified (within {s['lmi_solves']} LMI solves: raise --max-solves); the search "
+                f"found {at}")
     return f"not guaranteed over the whole box: guaranteed up to {_num(lower)}x; {at}{gap}"
 
 
@@ -292,10 +304,11 @@ def _run_tune(args: argparse.Namespace, design: Any, box: dict[str, tuple[float,
     result = tune_design(design, ubox.box, settle_max=args.settle_max, peak_thrust_max=args.peak_thrust_max,
                          seed=args.seed, name=out.stem)
     written = result.write(out)
-    before = robust_summary(design, samples=args.samples, seed=args.seed, max_scale=args.max_scale, box=box,
+    before = robust_summary(design, samples=args.samples, seed=args.seed, max_scale=args.max_scale,
+                            max_solves=args.max_solves, box=box,
                             announce=say)
     after = robust_summary(load_design(str(written)), samples=args.samples, seed=args.seed,
-                           max_scale=args.max_scale, box=box, announce=say)
+                           max_scale=args.max_scale, max_solves=args.max_solves, box=box, announce=say)
     for w in before["warnings"] + after["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
     if args.json:
@@ -313,7 +326,8 @@ def run(args: argparse.Namespace) -> int:
         return _run_tune(args, design, box)
     if args.out is not None or args.settle_max is not None or args.peak_thrust_max is not None:
         raise ParameterError("--out, --settle-max, --peak-thrust-max: allowed with --tune only")
-    summary = robust_summary(design, samples=args.samples, seed=args.seed, max_scale=args.max_scale, box=box,
+    summary = robust_summary(design, samples=args.samples, seed=args.seed, max_scale=args.max_scale,
+                             max_solves=args.max_solves, box=box,
                              announce=None if args.json else _announce)
     for w in summary["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
