@@ -146,3 +146,16 @@ def test_a_mode_fixed_at_one_is_left_out_exactly() -> None:
         kept = np.linalg.eigvals(dl.closed.matrices({"rider_mass": mass})[0])
         assert len(kept) == len(full) - 1 and np.max(np.abs(kept)) < 0.999
         np.testing.assert_allclose(np.sort_complex(np.append(kept, 1.0)), full, atol=1e-9)
+
+
+def test_a_box_too_large_for_the_series_is_searched_not_certified() -> None:
+    # two parameters: the sampled series would repeat 10 channels several times; the loop is still
+    # built exactly (searches, samples) and no guarantee is claimed
+    dl = design_loop(load_design("lqr"), {"rider_mass": (41.5, 111.5), "com_height": (0.85, 1.15)})
+    assert dl.closed.remainder == (np.inf, np.inf) and not dl.closed.blocks
+    assert any("no guarantee" in n for n in dl.notes)
+    res = robstab(dl.closed, max_scale=min(2.0, dl.closed.certified_scale))
+    assert res.lower == 0.0 and res.solves == 0
+    assert res.upper is not None and res.destabilizing is not None
+    a = dl.closed.matrices(res.destabilizing)[0]
+    assert np.max(np.abs(np.linalg.eigvals(a))) >= 1 - 1e-6

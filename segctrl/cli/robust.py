@@ -49,6 +49,14 @@ def _max_scale_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _names_arg(text: str) -> list[str]:
+    """argparse type of --params: comma-separated names, none empty."""
+    names = [t.strip() for t in text.split(",")]
+    if not text.strip() or any(not n for n in names):
+        raise argparse.ArgumentTypeError(f"--params = {text!r}: allowed: NAME[,NAME...] of the box's parameters")
+    return names
+
+
 def register(sub: Any) -> None:
     p = add_command(
         sub, "robust", design="required",
@@ -74,6 +82,9 @@ def register(sub: Any) -> None:
     p.add_argument("--max-solves", type=count_arg("--max-solves", 1), default=DEFAULT_MAX_SOLVES, metavar="N",
                    help=f"budget of LMI solves of each guaranteed bound (default {DEFAULT_MAX_SOLVES}); spent: the "
                         "bound is reported as not certified (0), the worst case found and the Monte Carlo stand")
+    p.add_argument("--params", type=_names_arg, default=None, metavar="NAME[,NAME...]",
+                   help="only these parameters of the box uncertain (the others at the design's nominal): the "
+                        "guaranteed bound of a sampled loop is within reach for one parameter")
     p.add_argument("--tune", action="store_true",
                    help="tune the controller's own design weights for the worst-case disk margin over the box "
                         "(nominal settling and peak thrust kept within bounds), write the tuned design (--out) "
@@ -116,7 +127,7 @@ def _announce(line: str) -> None:
 
 
 def robust_summary(design: Any, *, samples: int = DEFAULT_SAMPLES, seed: int = 0, max_scale: float | None = None,
-                   max_solves: int = DEFAULT_MAX_SOLVES,
+                   max_solves: int = DEFAULT_MAX_SOLVES, params: list[str] | None = None,
                    box: dict[str, tuple[float, float]] | None = None, announce: Any = None) -> dict[str, Any]:
     """Everything ``segctrl robust --json`` prints, as a dict (module docstring).
 
@@ -138,6 +149,8 @@ def robust_summary(design: Any, *, samples: int = DEFAULT_SAMPLES, seed: int = 0
     samples = int(Interval(MIN_SAMPLES, math.inf, integer=True).check("samples", samples))
     t0 = time.perf_counter()
     ubox = uncertain_box(design, box)
+    if params:
+        ubox = ubox.restricted(params)
     need_clarabel()
     controller = controller_from_design(design)
     if not controller.is_linear:
@@ -290,6 +303,8 @@ def _run_tune(args: argparse.Namespace, design: Any, box: dict[str, tuple[float,
     from segctrl.robust.tune import check_tune, tune_design
 
     ubox = uncertain_box(design, box)
+    if args.params:
+        ubox = ubox.restricted(args.params)
     check_tune(design, ubox.box, settle_max=args.settle_max, peak_thrust_max=args.peak_thrust_max)
     out = Path(args.out) if args.out else Path(f"{design.name}_tuned.toml")
     if out.suffix != ".toml" or out.is_dir():
@@ -305,10 +320,11 @@ def _run_tune(args: argparse.Namespace, design: Any, box: dict[str, tuple[float,
                          seed=args.seed, name=out.stem)
     written = result.write(out)
     before = robust_summary(design, samples=args.samples, seed=args.seed, max_scale=args.max_scale,
-                            max_solves=args.max_solves, box=box,
+                            max_solves=args.max_solves, params=args.params, box=box,
                             announce=say)
     after = robust_summary(load_design(str(written)), samples=args.samples, seed=args.seed,
-                           max_scale=args.max_scale, max_solves=args.max_solves, box=box, announce=say)
+                           max_scale=args.max_scale, max_solves=args.max_solves, params=args.params, box=box,
+                           announce=say)
     for w in before["warnings"] + after["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
     if args.json:
@@ -327,7 +343,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None or args.settle_max is not None or args.peak_thrust_max is not None:
         raise ParameterError("--out, --settle-max, --peak-thrust-max: allowed with --tune only")
     summary = robust_summary(design, samples=args.samples, seed=args.seed, max_scale=args.max_scale,
-                             max_solves=args.max_solves, box=box,
+                             max_solves=args.max_solves, params=args.params, box=box,
                              announce=None if args.json else _announce)
     for w in summary["warnings"]:
         print(f"warning: {w}", file=sys.stderr)

@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -146,6 +146,25 @@ class UncertainBox:
         out = np.column_stack([np.clip(cols[name], *self.box[name]) if name in cols
                                else np.full(n, getattr(self.nominal, name)) for name in self.names])
         return [dict(zip(self.names, (float(v) for v in row), strict=True)) for row in out]
+
+    def restricted(self, names: list[str]) -> UncertainBox:
+        """The same box with only ``names`` uncertain (the others at the design's nominal; a note says so).
+
+        Raises
+        ------
+        ParameterError
+            For a name that is not a parameter of this box (naming the box's).
+        """
+        for name in names:
+            if name not in self.box:
+                raise ParameterError(f"--params {name!r}: not an uncertain parameter of this box"
+                                     f"{suggest(str(name), self.box)}; allowed: {', '.join(self.names)}")
+        keep = [p for p in self.parameters if p["name"] in names]
+        rest = [n for n in self.names if n not in names]
+        note = (f"only {', '.join(p['name'] for p in keep)} uncertain (--params): {', '.join(rest)} at the design's "
+                "nominal") if rest else None
+        return replace(self, parameters=keep, box={k: v for k, v in self.box.items() if k in names},
+                       notes=[*self.notes, note] if note else list(self.notes))
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: ``parameters`` and ``notes``."""

@@ -184,6 +184,13 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
                      "range or its range's map reaches a pole): no margin above that is claimed")
     n = plant.n
     a_l, b_l = plant.lft[:n, :n], plant.lft[:n, n:]
+    channels = sum(r for _, r in plant.blocks)
+    certify = channels <= MAX_PLANT_CHANNELS
+    if not certify:
+        notes.append(f"the uncertain model has {channels} channels (more than {MAX_PLANT_CHANNELS}: its sampled "
+                     "series would have several times that): no guarantee is computed, the searches and samples run "
+                     "on the exact loop; one parameter at a time (--params) is within reach")
+        a_l, b_l = LFT.constant(a_l.d), LFT.constant(b_l.d)
     sp = zoh_series(a_l, b_l, dt, scale)
     if sp is None:
         raise ParameterError(f"{design.source}: the uncertain model has no bounded norm over the box scaled by "
@@ -242,7 +249,7 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
     closed = UncertainSystem.from_lft(a_cl, w.shape[1], 0, 0, dt, plant.parameters, exact=exact_closed,
                                       remainder=(ea, 0.0), certified_scale=scale)
     points = _check_points(closed, scale)
-    closed = _with_rounding(closed, points)
+    closed = _with_rounding(closed, points, certify)
     loops: dict[str, UncertainSystem] = {}
     names = driven_inputs(ctrl.linear_form())
     for name in names:
@@ -268,12 +275,16 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
 
         loops[name] = _with_rounding(UncertainSystem.from_lft(sys_lft, wb.shape[1], 1, 1, dt, plant.parameters,
                                                               exact=exact_loop, remainder=(ea, eb),
-                                                              certified_scale=scale), points)
+                                                              certified_scale=scale), points, certify)
     if drop:
         notes.append(f"the loop without {' and '.join(drop)} (not read by the controller: a pole at z = 1 for any "
                      "parameters)")
     return DesignLoop(closed, loops, dt, delay, estimator, sp.order, notes)
 
+
+#: The most channels the uncertain continuous model may have for the sampled series to be built
+#: (each copy of the series repeats them; beyond, the LMIs are out of reach on a workstation).
+MAX_PLANT_CHANNELS = 6
 
 #: Safety factor on the measured difference between the reduced LFT and the exact loop.
 ROUNDING_SAFETY = 10.0
@@ -297,7 +308,7 @@ def _check_points(sys: UncertainSystem, scale: float) -> list[NDArray[np.float64
     return pts
 
 
-def _with_rounding(sys: UncertainSystem, points: list[NDArray[np.float64]]) -> UncertainSystem:
+def _with_rounding(sys: UncertainSystem, points: list[NDArray[np.float64]], certify: bool = True) -> UncertainSystem:
     """The system with its remainder raised by the realization's own error, measured.
 
     The LFT is reduced to a rank tolerance (1e-10 relative,
@@ -305,8 +316,12 @@ def _with_rounding(sys: UncertainSystem, points: list[NDArray[np.float64]]) -> U
     from the series it stands for by up to about 1e-10 of its size: the largest difference from
     the exact loop at ``points`` (which also holds the series' own, smaller, remainder there), times
     :data:`ROUNDING_SAFETY`, is added to the remainder. This term is measured, not proved: the one
-    estimated step of the guarantee.
+    estimated step of the guarantee. ``certify`` False (no LFT of the parameters): the remainder is
+    infinite, no guarantee is claimed.
     """
+    if not certify:
+        return UncertainSystem.from_lft(sys.lft, sys.n, sys.nu, sys.ny, sys.dt, sys.parameters, exact=sys.exact,
+                                        remainder=(math.inf, math.inf), certified_scale=sys.certified_scale)
     n, nu = sys.n, sys.nu
     ra = rb = 0.0
     for delta in points:

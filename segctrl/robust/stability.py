@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.errors import ParameterError
-from segctrl.robust.mu import Block, FrequencyLoop, SlackLMI, cover, need_clarabel
+from segctrl.robust.mu import Block, CoverResult, FrequencyLoop, SlackLMI, cover, need_clarabel
 from segctrl.robust.search import RaySearch, minimize_over_directions
 from segctrl.robust.system import UncertainSystem
 from segctrl.validation import Interval, shown
@@ -181,12 +181,17 @@ def robstab(sys: UncertainSystem, *, max_scale: float = 10.0, rel_tol: float = 0
     search = RaySearch(bad, max_scale)
     t_up, d_up = minimize_over_directions(search, len(names), seed=seed)
     upper = t_up if math.isfinite(t_up) else None
-    loop = (FrequencyLoop.continuous(a0, lx, rx, k) if dt is None else FrequencyLoop.discrete(a0, lx, rx, k, dt))
-    lmi = SlackLMI([Block("real", r) for _, r in sys.blocks])
-    loop.perturbation = (sys.remainder[0], 0.0)  # a sampled loop's series remainder (segctrl.robust.sampled)
     p0 = min(upper * (1 - rel_tol) if upper is not None else max_scale, sys.certified_scale)
     q = k.shape[0]
-    cov = cover(loop, lmi, lambda p: np.full(q, p), p0, rel_tol=rel_tol, max_solves=max_solves)
+    if math.isfinite(sys.remainder[0]) and sys.blocks:
+        loop = (FrequencyLoop.continuous(a0, lx, rx, k) if dt is None else FrequencyLoop.discrete(a0, lx, rx, k, dt))
+        loop.perturbation = (sys.remainder[0], 0.0)  # a sampled loop's series remainder (segctrl.robust.sampled)
+        lmi = SlackLMI([Block("real", r) for _, r in sys.blocks])
+        cov = cover(loop, lmi, lambda p: np.full(q, p), p0, rel_tol=rel_tol, max_solves=max_solves)
+    elif not sys.blocks and sys.remainder[0] == 0:  # no parameter reaches the loop: stable everywhere
+        cov = CoverResult(p=math.inf)
+    else:  # no LFT of the parameters to certify (segctrl.robust.design_loop: too large): no guarantee
+        cov = CoverResult(p=0.0)
     destab = crit = None
     if upper is not None:
         point = upper * d_up

@@ -254,7 +254,8 @@ def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
     # the guarantee
     bound: float | None = 0.0 if certify else None
     solves = 0
-    if worst > 0 and certify and loop.certified_scale >= 1.0:  # the model's remainder holds on the box
+    # the model's remainder holds on the box (and there is an LFT to certify)
+    if worst > 0 and certify and loop.certified_scale >= 1.0 and math.isfinite(loop.remainder[0]):
         a, bw, cz, dzw, cl = disk_loop(loop)
         floop = FrequencyLoop.continuous(a, bw, cz, dzw) if dt is None else FrequencyLoop.discrete(a, bw, cz, dzw, dt)
         floop.perturbation = disk_remainder(loop)
