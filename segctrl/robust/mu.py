@@ -102,6 +102,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -192,8 +193,12 @@ class FrequencyLoop:
 
         n = self.a.shape[0]
         big = np.block([[self.a, self.bw], [self.cz, self.dzw]])
-        _, t = matrix_balance(np.abs(big) + 1e-300, permute=False, separate=True)
+        with warnings.catch_warnings():  # scipy casts a NaN exponent of an all-zero row (a state nothing reads)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            _, t = matrix_balance(np.abs(big) + 1e-300, permute=False, separate=True)
         sx, sw = t[0][:n], t[0][n:]
+        if not (np.all(np.isfinite(t[0])) and np.all(t[0] > 0)):  # a scaling lost: none at all
+            sx, sw = np.ones(n), np.ones(t[0].size - n)
         if any(self.perturbation):
             # the remainder grows by the scalings' spread (below): keep it within 2^10 (a state
             # that nothing reaches, such as a delay's, is otherwise scaled without limit)
