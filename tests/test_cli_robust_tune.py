@@ -27,6 +27,8 @@ def _run(argv: list[str]) -> tuple[int, str]:
     (["robust", "lqr", "--tune", "--box", "rider_mass=45:110", "--settle-max", "0"], "settle_max"),
     (["robust", "lqr", "--out", "x.toml"], "--tune only"),
     (["robust", "lqr", "--max-solves", "0"], "--max-solves"),
+    (["robust", "lqr", "--params", "rider_mass,"], "--params"),
+    (["robust", "lqr", "--params", "rider_mas"], "--params 'rider_mas'"),
     (["robust", "lqr", "--tune", "--box", "rider_mass=45:110", "--out", "x.txt"], "--out"),
     (["robust", str(DESIGNS / "lqr.toml"), "--tune", "--box", "rider_mass=45:110", "--out",
       str(DESIGNS / "lqr.toml")], "the design being tuned"),

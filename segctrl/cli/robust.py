@@ -49,11 +49,19 @@ def _max_scale_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _names_arg(text: str) -> list[str]:
-    """argparse type of --params: comma-separated names, none empty."""
+def parse_params(text: str | None) -> list[str] | None:
+    """``--params`` as names (None: every parameter of the box).
+
+    Raises
+    ------
+    ParameterError
+        For an empty name (the names themselves are checked against the box).
+    """
+    if text is None:
+        return None
     names = [t.strip() for t in text.split(",")]
     if not text.strip() or any(not n for n in names):
-        raise argparse.ArgumentTypeError(f"--params = {text!r}: allowed: NAME[,NAME...] of the box's parameters")
+        raise ParameterError(f"--params = {text!r}: allowed: NAME[,NAME...] of the box's parameters")
     return names
 
 
@@ -82,7 +90,7 @@ def register(sub: Any) -> None:
     p.add_argument("--max-solves", type=count_arg("--max-solves", 1), default=DEFAULT_MAX_SOLVES, metavar="N",
                    help=f"budget of LMI solves of each guaranteed bound (default {DEFAULT_MAX_SOLVES}); spent: the "
                         "bound is reported as not certified (0), the worst case found and the Monte Carlo stand")
-    p.add_argument("--params", type=_names_arg, default=None, metavar="NAME[,NAME...]",
+    p.add_argument("--params", default=None, metavar="NAME[,NAME...]",
                    help="only these parameters of the box uncertain (the others at the design's nominal): the "
                         "guaranteed bound of a sampled loop is within reach for one parameter")
     p.add_argument("--tune", action="store_true",
@@ -337,6 +345,7 @@ def _run_tune(args: argparse.Namespace, design: Any, box: dict[str, tuple[float,
 
 def run(args: argparse.Namespace) -> int:
     box = parse_box(args.box)
+    args.params = parse_params(args.params)
     design = design_from_args(args)
     if args.tune:
         return _run_tune(args, design, box)
