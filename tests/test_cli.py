@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+from cli_support import run_main
 
 from segctrl.cli import main
 
@@ -13,18 +14,6 @@ from segctrl.cli import main
 def run_cli(*args, cwd=None):
     return subprocess.run([sys.executable, "-m", "segctrl", *args], capture_output=True, text=True,
                           cwd=cwd, timeout=120)
-
-
-def run_main(capsys, *args) -> subprocess.CompletedProcess:
-    """``segctrl ARGS`` through main() in this process: exit code, stdout and stderr as a subprocess gives them
-    (``--help`` and ``--version`` leave argparse by SystemExit, as the console script does)."""
-    capsys.readouterr()
-    try:
-        rc = main(list(args))
-    except SystemExit as exc:
-        rc = exc.code if isinstance(exc.code, int) else 1
-    cap = capsys.readouterr()
-    return subprocess.CompletedProcess(list(args), rc, cap.out, cap.err)
 
 
 def test_version():

@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import subprocess
 import sys
 import types
 from dataclasses import dataclass, field
@@ -20,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from cli_support import run_main
 
 from segctrl.cli import main
 from segctrl.cli.robust import consistency_warnings, format_text
@@ -100,16 +100,6 @@ def design_file(tmp_path_factory) -> str:
     path = tmp_path_factory.mktemp("robust") / "one_rider.toml"
     path.write_text(DESIGN, encoding="utf-8")
     return str(path)
-
-
-def run_main(capsys, *args: str) -> subprocess.CompletedProcess:
-    capsys.readouterr()
-    try:
-        rc = main(list(args))
-    except SystemExit as exc:
-        rc = exc.code if isinstance(exc.code, int) else 1
-    cap = capsys.readouterr()
-    return subprocess.CompletedProcess(list(args), rc, cap.out, cap.err)
 
 
 @pytest.fixture(scope="module")
