@@ -63,6 +63,7 @@ SECTION_PARSERS: dict[str, str] = {
     "analysis": "segctrl.analysis.settings:parse_analysis_table",
     "sensors": "segctrl.estimation.settings:parse_sensors_table",
     "estimator": "segctrl.estimation.settings:parse_estimator_table",
+    "rider": "segctrl.rider.settings:parse_rider_table",
 }
 
 

@@ -44,6 +44,8 @@ LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
     ("estimation", frozenset({"estimation"})),
     # worst case over the parameter box: uncertain LFTs, mu bounds, a design's uncertain loop
     ("robust", frozenset({"robust"})),
+    # the human who rides: the rider model's settings and dynamics (a controller beside the vehicle's)
+    ("rider", frozenset({"rider"})),
     ("engine", frozenset({"simulate"})),
     ("studies", frozenset({"recovery", "robustness", "sweep", "reproduce", "design_analysis"})),
     ("output", frozenset({"report", "export"})),

@@ -1,0 +1,5 @@
+"""The rider in the loop: a human-operator model who leans to ride (:mod:`segctrl.rider.settings`)."""
+
+from segctrl.rider.settings import RiderSettings, parse_rider_table, rider_settings
+
+__all__ = ["RiderSettings", "parse_rider_table", "rider_settings"]
