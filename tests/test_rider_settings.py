@@ -38,6 +38,24 @@ def test_bad_rider_table(line: str, words: list[str]) -> None:
 
 
 def test_python_api_checks_too() -> None:
-    with pytest.raises(ParameterError, match="rider delay = 1.5 s"):
+    with pytest.raises(ParameterError, match=r"rider delay = 1\.5 s"):
         RiderSettings(delay=1.5)
     assert RiderSettings().replace(delay=0.25).delay == 0.25
+
+
+@pytest.mark.parametrize(("lag", "nm"), [(0.0, 0.0), (0.0, 0.1), (0.4, 0.0), (0.4, 0.1)])
+def test_realization_matches_the_transfer_function(lag: float, nm: float) -> None:
+    """The state-space lags with e' = s e reproduce K_p (T_L s + 1) / ((T_I s + 1)(T_N s + 1))."""
+    import numpy as np
+
+    from segctrl.rider.model import rider_dynamics, rider_response
+
+    r = RiderSettings(gain=0.07, lead=0.6, lag=lag, neuromuscular=nm, delay=0.2)
+    dyn = rider_dynamics(r)
+    w = np.array([0.1, 1.0, 7.0])
+    for wk, want in zip(w, rider_response(r, w, delay=False), strict=True):
+        s = 1j * wk
+        g = dyn.C @ np.linalg.solve(s * np.eye(dyn.order) - dyn.A, dyn.B) + dyn.D if dyn.order else dyn.D
+        got = g[0, 0] + g[0, 1] * s  # the rate input is s times the error
+        assert abs(got - want) < 1e-12 * abs(want)
+    assert np.allclose(rider_response(r, w) / rider_response(r, w, delay=False), np.exp(-1j * w * 0.2))
