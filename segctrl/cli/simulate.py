@@ -15,7 +15,7 @@ from segctrl.cli import UsageError
 from segctrl.cli.common import add_command, add_json_arg, design_from_args, emit_json, float_arg
 from segctrl.cli.plant_option import add_plant_arg, plant_name, run_open_loop_on_plant
 
-__all__ = ["register", "run"]
+__all__ = ["add_rider_args", "register", "rider_from_args", "rider_warnings", "run"]
 
 
 def register(sub: Any) -> None:
@@ -58,13 +58,71 @@ def register(sub: Any) -> None:
     p.add_argument("--estimator", choices=ESTIMATOR_TYPES, default=None,
                    help="state estimator on the sensors (gyro, accelerometer, wheel encoders), overriding the "
                         "design's [estimator]; none: the states plus the scenario's noise")
-    p.add_argument("--save-trajectory", metavar="FILE.csv", help="write t, states and inputs as CSV")
+    add_rider_args(p, "run the closed loop with a rider in it (the design's [rider] table, else the default rider): "
+                      "he leans to ride his wish (added to beta); the verdict follows his wish; default run: "
+                      "the wish, then its tracking and settling judged")
+    p.add_argument("--save-trajectory", metavar="FILE.csv",
+                   help="write t, states and inputs as CSV (with --rider also rider_wish, m/s)")
     p.add_argument("--plot", metavar="FILE.png", help="save the time responses (PNG or SVG)")
     add_json_arg(p, run)
 
 
+def add_rider_args(p: Any, help_text: str) -> None:
+    """The options ``--rider``, ``--rider-delay S`` and ``--rider-speed KMH``."""
+    p.add_argument("--rider", action="store_true", help=help_text)
+    p.add_argument("--rider-delay", type=float_arg("--rider-delay"), default=None, metavar="S",
+                   help="with --rider: the rider's delay (s), overriding his [rider] delay (0 to 1 s)")
+    p.add_argument("--rider-speed", type=float_arg("--rider-speed"), default=None, metavar="KMH",
+                   help="with --rider: the rider's wished top speed (km/h), overriding [rider] top_speed_kmh")
+
+
+def rider_from_args(args: argparse.Namespace, design: Any) -> Any:
+    """The rider of ``--rider`` (the design's ``[rider]``, else the defaults, with the overrides); None without.
+
+    Raises
+    ------
+    UsageError
+        ``--rider-delay``/``--rider-speed`` without ``--rider``, or a value the rider cannot have
+        (one line naming the option, the value and the range).
+    """
+    from segctrl.errors import ParameterError
+    from segctrl.rider.settings import rider_settings
+
+    given = [(opt, v) for opt, v in (("--rider-delay", args.rider_delay), ("--rider-speed", args.rider_speed))
+             if v is not None]
+    if not args.rider:
+        if given:
+            raise UsageError(f"{given[0][0]} {given[0][1]:g}: sets the rider of --rider; give --rider too")
+        return None
+    rider = rider_settings(design)
+    for (opt, value), key in zip(given, [{"--rider-delay": "delay", "--rider-speed": "top_speed_kmh"}[o]
+                                         for o, _ in given], strict=True):
+        try:
+            rider = rider.replace(**{key: value})
+        except ParameterError as exc:
+            raise UsageError(f"{opt} {value:g}: {exc}") from None
+    return rider
+
+
+def rider_warnings(rider: Any, speed_max: float) -> list[str]:
+    """The warning of a rider who wishes more than the vehicle's top speed ``speed_max`` (m/s)."""
+    from segctrl.rider.wish import wish_knots
+
+    wished = max(abs(rider.top_speed_kmh) / 3.6, float(max(abs(v) for v in wish_knots(rider)[1])))
+    if wished <= speed_max:
+        return []
+    return [f"warning: the rider wishes {3.6 * wished:g} km/h ({wished:.3f} m/s), beyond the vehicle's top speed "
+            f"speed_max = {speed_max:.3f} m/s: his speed is judged against his wish capped to it (the rider a speed "
+            "limiter is for)"]
+
+
 def run(args: argparse.Namespace) -> int:
     design = design_from_args(args)
+    if args.open_loop and (args.rider or args.rider_delay is not None or args.rider_speed is not None):
+        raise UsageError("simulate: --rider is for the closed loop, not --open-loop")
+    args.rider_settings = rider_from_args(args, design)  # checked before the controller is designed
+    if args.rider_settings is not None and args.method != "rk4":
+        raise UsageError("simulate: --rider runs with --method rk4 (the rider leans at every RK4 substep)")
     if args.open_loop:
         if args.plant_set or args.scenario_set:
             raise UsageError("simulate: --plant-set and --scenario-set are for the closed loop, not --open-loop")
@@ -110,7 +168,13 @@ def _scenario(args: argparse.Namespace, design: Any) -> Any:
         changes["speed_command"] = args.speed_command
     if getattr(args, "speed_max", None) is not None:
         changes["speed_max"] = args.speed_max
-    return scenario.replace(**changes) if changes else scenario
+    scenario = scenario.replace(**changes) if changes else scenario
+    rider = getattr(args, "rider_settings", None)
+    if rider is not None:  # the ride's own length unless --t-end; a stop from speed starts at his top speed
+        from segctrl.simulate.scenario import rider_scenario
+
+        scenario = rider_scenario(scenario, rider, t_end=args.t_end)
+    return scenario
 
 
 def _run_closed_loop(args: argparse.Namespace, design: Any) -> int:
@@ -141,6 +205,12 @@ def _run_closed_loop(args: argparse.Namespace, design: Any) -> int:
     import sys
 
     summary["warnings"] = [*summary["warnings"], *input_warnings(scenario, controller, design.params)]
+    if scenario.rider is not None:
+        from segctrl.rider.wish import wish_end
+
+        summary["rider"] = {**scenario.rider.to_dict(), "wish_end_s": wish_end(scenario.rider),
+                            "speed_cap_m_s": scenario.speed_max}
+        summary["warnings"] += rider_warnings(scenario.rider, scenario.speed_max)
     for line in summary["warnings"]:
         print(line, file=sys.stderr)
     if args.json:
@@ -195,8 +265,12 @@ def _verdict_line(summary: dict[str, Any], scenario: Any) -> str:
     from segctrl.simulate.verdict import UNSTABLE_RADIUS
 
     rms = summary["speed_tracking_rms"]
-    tracking = "no speed command" if rms is None else f"speed tracking RMS {rms:.3f} m/s (tolerance " \
+    what = "no speed command" if scenario.rider is None else "no speed wished"
+    tracking = what if rms is None else f"speed tracking RMS {rms:.3f} m/s (tolerance " \
         f"{scenario.tracking_tolerance:g} m/s)"
+    if scenario.rider is not None and rms is not None:
+        tracking += (f" of the rider's wish capped at {scenario.speed_max:.3f} m/s, on its plateaus "
+                     f"{scenario.tracking_settle_time:g} s after each change")
     head = "ok" if summary["ok"] else f"NOT ok (failed: {', '.join(summary['failed'])})"
     if summary["settled"] is None:
         settling = "settling not judged"

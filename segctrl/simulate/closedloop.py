@@ -38,6 +38,7 @@ from segctrl.limits import check_run
 from segctrl.params import PARAMETER_DOCS, BatchParams, TransporterParams
 from segctrl.plant.ideal import IdealPlant
 from segctrl.plant.protocol import Plant
+from segctrl.rider.batch import RiderBatch
 from segctrl.sensors.model import SENSOR_COLUMNS
 from segctrl.simulate import metrics as M
 from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup, LinearPolicy, StepPolicy, run_numpy
@@ -125,7 +126,9 @@ def _setup(bs: BatchScenario, s0: NDArray[np.float64], dt: float, n_sub: int, n_
            limits: InputLimits, sensors: NDArray[np.float64] | None = None) -> KernelSetup:
     t = np.arange(n_steps + 1) * dt
     hold_start = max(0, n_steps - round(bs.runaway_hold / dt))
-    return KernelSetup(sensors=sensors,
+    rider = None if bs.riders is None else RiderBatch(bs.riders, dt / n_sub, speed_cap=bs.speed_max,
+                                                       track_after=bs.tracking_settle_time)
+    return KernelSetup(sensors=sensors, rider=rider,
         dt=dt, n_sub=n_sub, n_steps=n_steps, s0=s0, r_grid=bs.speed_on_grid(t), lean_grid=bs.lean_on_grid(t),
         push_force=bs.push_force, push_duration=bs.push_duration, push_time=bs.push_time,
         noise_std=bs.noise_std, noise_seed=bs.noise_seed, delay=bs.delay_steps,
@@ -219,6 +222,9 @@ def simulate(
     bs = BatchScenario.from_scenario(scenario)
     model, slope = _single_plant(plant, p, scenario)
     if method == "solve_ivp":
+        if scenario.rider is not None:
+            raise ParameterError("method = 'solve_ivp': the rider leans at every RK4 substep (his delay read "
+                                 "between substeps); a run with a rider uses method = 'rk4'")
         if controller.sensors() is not None:
             raise ParameterError("method = 'solve_ivp': the reference integrator feeds back the states; a "
                                  "controller with an estimator runs on its sensors with method = 'rk4'")
@@ -235,7 +241,8 @@ def simulate(
     res.metrics["loop_spectral_radius"] = (  # the ideal plant's linearization; another plant's loop is not evaluated
         loop_spectral_radius(controller.local_linear_form(), p, scenario.delay_steps, controller.sensors())
         if plant is None else math.nan)
-    object.__setattr__(res, "tracks_speed", bool(controller.tracks_speed))
+    # with a rider the coupled loop follows his wish: the rider closes the speed loop, not the controller
+    object.__setattr__(res, "tracks_speed", bool(controller.tracks_speed) or scenario.rider is not None)
     object.__setattr__(res, "speed_note", str(controller.speed_note))
     return res
 
@@ -311,10 +318,15 @@ def _single_result(out: dict[str, Any], setup: KernelSetup, name: str, method: s
     metrics.update({k: v[0] for k, v in out.get("extra", {}).items()})  # plant metrics (slip)
     states, inputs, meas = out["states"][0], out["inputs"][0], out["measurements"][0]
     ref, lean = setup.r_grid[0], setup.lean_grid
+    wish = None
+    if "wish" in out:  # a rider: his wish and his lean (added to the scenario's)
+        wish, lean = out["wish"][0], out["rider_lean"][0]
     plant_states = out.get("plant_states")
     ps = None if plant_states is None else plant_states[0]
     keep = np.isfinite(states[:, 2])
     t, states, inputs, meas, ref, lean = t[keep], states[keep], inputs[keep], meas[keep], ref[keep], lean[keep]
+    if wish is not None:
+        wish = wish[keep]
     if ps is not None:
         ps = ps[keep]
     if metrics["tipped"]:
@@ -324,12 +336,14 @@ def _single_result(out: dict[str, Any], setup: KernelSetup, name: str, method: s
         inputs = np.vstack((inputs, inputs[-1:]))
         meas = np.vstack((meas, meas[-1:]))
         ref, lean = np.append(ref, ref[-1]), np.append(lean, lean[-1])
+        if wish is not None:
+            wish = np.append(wish, wish[-1])
         if ps is not None:
             ps = np.vstack((ps, s_tip))
     lim = tuple(float(v) for v in setup.limits[0])
     return ClosedLoopResult(t=t, states=states, inputs=inputs, measurements=meas, reference=ref, lean=lean,
                             metrics=metrics, controller=name, limits=lim, plant_states=ps,  # type: ignore[arg-type]
-                            method=method, dt=dt, scenario=scenario)
+                            method=method, dt=dt, scenario=scenario, wish=wish)
 
 
 # ----------------------------------------------------------------------------- batch
@@ -393,7 +407,11 @@ def simulate_batch(
     form, dt, limits, name = _controller_timing(controller)
     n_steps, n_sub = _grid(bs.t_end, dt, substep)
     use_numba = False
-    if form is not None and plant_factory is None:
+    ridden = bs.riders is not None
+    if ridden and engine == "numba":
+        raise ParameterError("engine = 'numba': a rider leans at every substep, which the compiled kernel does "
+                             "not simulate; use engine='numpy' or 'auto'")
+    if form is not None and plant_factory is None and not ridden:
         if engine == "numba":
             if not _numba_available():
                 raise ParameterError("engine = 'numba': numba is not installed (pip install numba)")
@@ -404,6 +422,8 @@ def simulate_batch(
         raise ParameterError("engine = 'numba' needs a linear controller on the ideal plant; "
                              "use engine='numpy' or 'auto'")
     batch_policy = controller.batch_policy() if form is None else None  # e.g. the linear MPC's, all runs at once
+    if ridden and n > 1:  # the batched policies (the MPCs') measure one rider lean for all runs: under
+        batch_policy = None  # riders, each leaning his own, the runs are stepped one at a time
     engine_used = "numba" if use_numba else ("numpy" if form is not None else
                                              ("batch" if batch_policy is not None else "step"))
     raw = np.empty((n, M.N_RAW))  # filled chunk by chunk: memory bounded by the chunk plus n rows
@@ -438,7 +458,7 @@ def simulate_batch(
             trajs.append(out)
     result = BatchResult(metrics=M.finalize(raw, dt, n_steps * dt, n_steps), scenario=bs, params=params,
                          controller=name, engine=engine_used, dt=dt, limits=bs.limits_for(limits),
-                         tracks_speed=bool(controller.tracks_speed))
+                         tracks_speed=bool(controller.tracks_speed) or ridden)
     for key in extras[0] if extras else ():  # plant metrics (slip): same keys in every chunk
         result.metrics[key] = np.concatenate([e[key] for e in extras])
     result.metrics["loop_spectral_radius"] = (
@@ -452,6 +472,9 @@ def simulate_batch(
         result.measurements = np.concatenate([o["measurements"] for o in trajs])
         result.reference = bs.speed_on_grid(t)
         result.lean = bs.lean_on_grid(t)
+        if ridden:
+            result.wish = np.concatenate([o["wish"] for o in trajs])
+            result.rider_lean = np.concatenate([o["rider_lean"] for o in trajs])
     result.elapsed_s = time.perf_counter() - t_start
     return result
 
@@ -476,11 +499,12 @@ def _run_per_run(setup: KernelSetup, controller: Any, record: bool, params: Any,
             delay=setup.delay[sl], limits=setup.limits[sl], band=setup.band,
             track_start=setup.track_start_or_never()[sl], settle_start=setup.settle_start_or_never()[sl],
             hold_start=setup.hold_start,
-            sensors=None if setup.sensors is None else setup.sensors[sl])
+            sensors=None if setup.sensors is None else setup.sensors[sl],
+            rider=None if setup.rider is None else setup.rider.take(sl))
         outs.append(run_numpy(sub, kplant, StepPolicy(controller), record=record))
     merged = {key: np.concatenate([o[key] for o in outs]) for key in ("raw", "s_final", "y_final")}
     merged["extra"] = {key: np.concatenate([o["extra"][key] for o in outs]) for key in outs[0].get("extra", {})}
     if record:
-        for key in ("states", "inputs", "measurements"):
+        for key in ("states", "inputs", "measurements", *(("wish", "rider_lean") if setup.rider is not None else ())):
             merged[key] = np.concatenate([o[key] for o in outs])
     return merged

@@ -11,7 +11,10 @@ of a chunk -- no Python loop over runs. Each controller interval of length ``dt`
    at the first sample, where the actuator starts at the first command) and then to the
    magnitude limits; the anti-windup sees ``u_sat - u``;
 4. the rider's lean is added to beta and the plant is integrated over ``dt`` in ``n_sub``
-   fixed RK4 substeps with the input held (ZOH), the push at its substep average;
+   fixed RK4 substeps with the input held (ZOH), the push at its substep average; a rider in
+   the loop (``KernelSetup.rider``, :mod:`segctrl.rider.batch`) perceives the true state and
+   leans anew at every substep (his delay read between substeps), so the input is then held
+   per substep and the compiled interval integrators (which hold it over the interval) are off;
 5. after every substep, a run whose |theta| reached pi/2 is marked tipped at the
    interpolated crossing time and frozen there.
 
@@ -81,6 +84,10 @@ class KernelSetup:
     hold_start : int
         The sample whose |x_dot| the speed growth over the run's last ``runaway_hold`` starts
         from; -1: none.
+    rider : RiderBatch, optional
+        A rider in every run (:class:`segctrl.rider.batch.RiderBatch`, stepped at the substeps): his
+        lean is added to beta beside ``lean_grid``, and the speed error and its tracking are of his
+        wish (capped to the vehicle's top speed) instead of ``r_grid`` and ``track_start``. None: no rider.
     """
 
     dt: float
@@ -101,6 +108,7 @@ class KernelSetup:
     sensors: NDArray[np.float64] | None = None
     settle_start: NDArray[np.int64] | None = None
     hold_start: int = -1
+    rider: Any = None
 
     def settle_start_or_never(self) -> NDArray[np.int64]:
         """``settle_start``, or ``n_steps + 1`` for every run when it is None."""
@@ -143,6 +151,14 @@ class Policy:
 
     def set_rider_lean(self, lean: float) -> None:
         """The rider's lean (rad) at this sample, before :meth:`command`."""
+
+    def set_rider_leans(self, lean: NDArray[np.float64]) -> None:
+        """Each run's rider lean (n,) (rad) at this sample, before :meth:`command` (a rider in the loop:
+        one per run). By default the first run's to :meth:`set_rider_lean`: right for one run (n = 1)
+        and for a policy that does not measure the lean; a policy that measures it in n > 1 runs at once
+        overrides this (the engine steps the batched MPCs one run at a time under riders instead)."""
+        if lean.size:
+            self.set_rider_lean(float(lean[0]))
 
     def set_upright(self, alive: NDArray[np.bool_]) -> None:
         """Which runs are still upright (n,), before :meth:`command`: a tipped run's command is not
@@ -365,15 +381,22 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
     monitor = plant.monitor(n)
     h_run = np.full(n, h)
     # the working set: rows act of the n runs (all of them until the first compaction)
-    compact = compact and not record and ring is None and not any_noise and not has_push and not sensed
+    rider = setup.rider  # the compiled intervals hold the input over the interval: not with a rider leaning
+    if rider is not None:
+        rider.reset()
+        if record:
+            traj["wish"] = np.full((n, K + 1), np.nan)
+            traj["rider_lean"] = np.full((n, K + 1), np.nan)
+    compact = compact and not record and ring is None and not any_noise and not has_push and not sensed \
+        and rider is None
     act = rows
     plant_all, s_all, raw_all, alive_all = plant, s, raw, alive
-    fast = _single_run_interval(plant, policy, n)
+    fast = None if rider is not None else _single_run_interval(plant, policy, n)
     if fast is not None:
         consts = plant.constants(1)[0]
         pf0, pd0, pt0 = (np.ascontiguousarray(a[0], dtype=float) for a in
                          (setup.push_force, setup.push_duration, setup.push_time))
-    chunk = None if fast is not None or compact else _chunk_interval(plant, policy)
+    chunk = None if fast is not None or compact or rider is not None else _chunk_interval(plant, policy)
     if chunk is not None:
         consts_n = np.ascontiguousarray(plant.constants(n))
         pfn, pdn, ptn = (np.ascontiguousarray(a, dtype=float).reshape(n, -1) for a in
@@ -408,7 +431,12 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
         w = np.empty((s.shape[0], 5))
         w[:, :4] = y
         w[:, 4] = r
-        policy.set_rider_lean(float(setup.lean_grid[k]))
+        if rider is not None:  # the rider perceives the true speed (his senses), leans; his lean is measured
+            lean_r = rider.step(k * n_sub, t, y_can[:, 0], y_can[:, 1], alive)
+            r_track, tracked = rider.tracking(t)
+            policy.set_rider_leans(setup.lean_grid[k] + lean_r)
+        else:
+            policy.set_rider_lean(float(setup.lean_grid[k]))
         policy.set_upright(alive)
         u = policy.command(w, t)
         u_r = np.clip(u, u_prev - rate_step, u_prev + rate_step) if (has_rate and u_prev is not None) else u
@@ -420,6 +448,9 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
             traj["measurements"][alive, k] = y[alive]
             if ns != 4:
                 traj["plant_states"][alive, k] = s[alive]
+            if rider is not None:
+                traj["wish"][alive, k] = rider.wish[alive]
+                traj["rider_lean"][alive, k] = setup.lean_grid[k] + lean_r[alive]
         if k == K:
             break
         a = alive.astype(float)
@@ -427,17 +458,24 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
         raw[:, M.N_APPLIED] += a
         raw[:, M.PEAK_F] = np.maximum(raw[:, M.PEAK_F], a * np.abs(u_sat[:, 0]))
         raw[:, M.PEAK_B] = np.maximum(raw[:, M.PEAK_B], a * np.abs(u_sat[:, 1]))
-        raw[:, M.SPEED_SQ] += a * (y_can[:, 1] - r) ** 2  # the true speed (the slip plant's ground speed)
+        if rider is not None:  # the speed to follow is the rider's wish (capped), on its plateaus
+            r_err, tr = r_track, a * tracked
+        else:
+            r_err = r
+            tr = a * ((track_start if act is rows else track_start[act]) <= k)
+        raw[:, M.SPEED_SQ] += a * (y_can[:, 1] - r_err) ** 2  # the true speed (the slip plant's ground speed)
         raw[:, M.ENERGY] += a * u_sat[:, 0] ** 2 * dt
         raw[:, M.MAX_SPEED] = np.maximum(raw[:, M.MAX_SPEED], a * np.abs(y_can[:, 1]))
-        tr = a * ((track_start if act is rows else track_start[act]) <= k)
-        raw[:, M.TRACK_SQ] += tr * (y_can[:, 1] - r) ** 2
+        raw[:, M.TRACK_SQ] += tr * (y_can[:, 1] - r_err) ** 2
         raw[:, M.TRACK_N] += tr
         M.accumulate_late(raw, alive, k, dt, settle_start if act is rows else settle_start[act], setup.hold_start,
                           y_can[:, 2], u_sat[:, 0], y_can[:, 1])
         u_prev = u_sat
         u_plant = u_sat.copy()
         u_plant[:, 1] += setup.lean_grid[k]
+        if rider is not None:
+            u_ctrl = u_plant.copy()
+            u_plant[:, 1] += lean_r
         push_on = has_push and bool(np.any((setup.push_time < t + dt) & (push_end > t) & (setup.push_force != 0)))
         if sensed:  # what the accelerometer feels at the next sample: this input, the last substep's push
             u_held = u_plant
@@ -473,6 +511,10 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
             ts = t + j * h
             if push_on:
                 push = _push_average(setup, ts, h)
+            if rider is not None and j > 0:  # the rider leans at every substep (his lean at j = 0: above)
+                y_sub = true_state(plant, s, plant.measure(s))
+                u_plant = u_ctrl.copy()
+                u_plant[:, 1] += rider.step(k * n_sub + j, ts, y_sub[:, 0], y_sub[:, 1], alive)
             s_new = stepper(s, u_plant, push, h)
             th_new = plant.measure(s_new)[:, 2]
             abs_new = np.abs(th_new)
@@ -499,6 +541,8 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
             if idx.size:
                 alive = alive.copy()
                 alive[idx] = False
+        if sensed and rider is not None:  # the accelerometer at the next sample: the last substep's lean
+            u_held = u_plant
         if not alive.any():
             break
     if act is not rows:

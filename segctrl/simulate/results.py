@@ -58,6 +58,8 @@ class ClosedLoopResult(TimeSeriesTable):
         The plant's own state where it has more than the four canonical states.
     method : str
         "rk4" or "solve_ivp".
+    wish : ndarray of shape (k,) or None
+        The rider's wished speed (m/s) with a rider in the loop (his lean is in ``lean``); else None.
     """
 
     t: NDArray[np.float64]
@@ -78,6 +80,7 @@ class ClosedLoopResult(TimeSeriesTable):
     scenario: Any = None
     tracks_speed: bool = True
     speed_note: str = ""
+    wish: NDArray[np.float64] | None = None
 
     @property
     def tipped(self) -> bool:
@@ -119,10 +122,13 @@ class ClosedLoopResult(TimeSeriesTable):
         return out
 
     def _columns(self) -> dict[str, NDArray[np.float64]]:
-        """t, states, inputs, then rider_lean, speed_command and the measurements (``theta_meas``, ...)."""
+        """t, states, inputs, then rider_lean, speed_command, with a rider ``rider_wish`` (m/s), and the
+        measurements (``theta_meas``, ...)."""
         data = super()._columns()
         data["rider_lean"] = self.lean
         data["speed_command"] = self.reference
+        if self.wish is not None:
+            data["rider_wish"] = self.wish
         data.update({n: self.measurements[:, i] for i, n in enumerate(self.measurement_names)})
         return data
 
@@ -169,6 +175,9 @@ class BatchResult:
         Trajectories (NaN after a tip), with ``keep_trajectories``.
     reference : ndarray of shape (n, K + 1) or None
     lean : ndarray of shape (K + 1,) or None
+    wish, rider_lean : ndarray of shape (n, K + 1) or None
+        With riders (and ``keep_trajectories``): each run's wished speed (m/s) and lean (rad, the
+        scenario's lean included).
     """
 
     metrics: dict[str, NDArray[Any]]
@@ -187,6 +196,8 @@ class BatchResult:
     limits: NDArray[np.float64] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     tracks_speed: bool = True
+    wish: NDArray[np.float64] | None = None
+    rider_lean: NDArray[np.float64] | None = None
 
     def verdict(self) -> dict[str, NDArray[np.bool_]]:
         """Per-run verdict arrays (n,): ``upright``, ``overspeed``, ``runaway``, ``tracking_failed``,
@@ -243,6 +254,8 @@ class BatchResult:
         return ClosedLoopResult(
             t=self.t[keep], states=self.states[i, keep], inputs=self.inputs[i, keep],
             measurements=self.measurements[i, keep], reference=self.reference[i, keep],
-            lean=self.lean[keep], metrics={k: v[i] for k, v in self.metrics.items()},
+            lean=(self.lean if self.rider_lean is None else self.rider_lean[i])[keep],
+            metrics={k: v[i] for k, v in self.metrics.items()},
             controller=self.controller, limits=tuple(float(x) for x in lim), dt=self.dt,
-            scenario=self.scenario.scenario(i), tracks_speed=self.tracks_speed)
+            scenario=self.scenario.scenario(i), tracks_speed=self.tracks_speed,
+            wish=None if self.wish is None else self.wish[i, keep])

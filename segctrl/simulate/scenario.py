@@ -47,6 +47,8 @@ from segctrl.constants import (
 from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS, InputLimits
 from segctrl.errors import ParameterError, suggest
 from segctrl.limits import MAX_SAMPLES, check_count
+from segctrl.rider.settings import RiderSettings
+from segctrl.rider.wish import initial_speed, moves, ride_time, wish_end
 from segctrl.simulate.verdict import (
     RUNAWAY_ACCEL,
     RUNAWAY_HOLD,
@@ -64,7 +66,7 @@ VERDICT_FIELDS: tuple[str, ...] = ("speed_max", "speed_overshoot", "tracking_set
                                    "settle_time", "settle_hold", "settle_theta_band", "settle_thrust_band",
                                    "runaway_hold", "runaway_accel")
 
-__all__ = ["BatchScenario", "Push", "Scenario", "speed_schedule"]
+__all__ = ["BatchScenario", "Push", "Scenario", "rider_scenario", "speed_schedule"]
 
 
 
@@ -270,6 +272,9 @@ class Scenario:
         A speed still growing faster than ``runaway_accel`` (m/s^2) over the last ``runaway_hold``
         (s) of the run is a runaway; default 1 s, 0.2 m/s^2.
         (The verdict settings and their sources: :mod:`segctrl.simulate.verdict`.)
+    rider : RiderSettings or None
+        A rider in the loop (:mod:`segctrl.rider`): he leans, added to beta like ``rider_lean``, to
+        ride his wish; the verdict's speed tracking is then of his wish. None: no rider.
     """
 
     t_end: float = 10.0
@@ -294,9 +299,12 @@ class Scenario:
     settle_thrust_band: float = SETTLE_THRUST_BAND
     runaway_hold: float = RUNAWAY_HOLD
     runaway_accel: float = RUNAWAY_ACCEL
+    rider: RiderSettings | None = None
 
     def __post_init__(self) -> None:
         _check_verdict_fields(self)
+        if self.rider is not None and not isinstance(self.rider, RiderSettings):
+            raise ParameterError(f"rider = {self.rider!r}: must be a RiderSettings (segctrl.rider) or None")
         for name, constraint in SCENARIO_CONSTRAINTS.items():
             object.__setattr__(self, name, constraint.check(name, getattr(self, name)))
         t_end = self.t_end
@@ -354,6 +362,7 @@ class Scenario:
                 if not math.isnan(_limit_value(self.limits, name))},
             "settle_band": self.settle_band,
             **{name: getattr(self, name) for name in VERDICT_FIELDS},
+            **({} if self.rider is None else {"rider": self.rider.to_dict()}),
         }
 
 
@@ -403,6 +412,8 @@ class BatchScenario:
     speed_max, speed_overshoot, tracking_settle_time, tracking_tolerance : float
     settle_time, settle_hold, settle_theta_band, settle_thrust_band, runaway_hold, runaway_accel : float
         The verdict's settings, one per batch (see :class:`Scenario`).
+    riders : tuple of RiderSettings of length n, or None
+        A rider in every run (each his own), or none.
     """
 
     n: int
@@ -434,6 +445,7 @@ class BatchScenario:
     settle_thrust_band: float = SETTLE_THRUST_BAND
     runaway_hold: float = RUNAWAY_HOLD
     runaway_accel: float = RUNAWAY_ACCEL
+    riders: tuple[RiderSettings, ...] | None = None
     _extra: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -504,6 +516,10 @@ class BatchScenario:
                 setattr(self, name, arr)
         if self.rider_lean is not None:
             _lean_on_grid(self.rider_lean, np.array([0.0, self.t_end]))
+        if self.riders is not None:
+            self.riders = tuple(self.riders)
+            if len(self.riders) != n or not all(isinstance(r, RiderSettings) for r in self.riders):
+                raise ParameterError(f"BatchScenario riders: expected {n} RiderSettings (one per run) or None")
 
     def __len__(self) -> int:
         return self.n
@@ -535,6 +551,8 @@ class BatchScenario:
                 raise ParameterError(f"scenario {i}: a batch has one rider_lean profile")
             if s.settle_band != first.settle_band:
                 raise ParameterError(f"scenario {i}: a batch has one settle_band")
+            if (s.rider is None) != (first.rider is None):
+                raise ParameterError(f"scenario {i}: a batch has a rider in every run or in none")
             for name in VERDICT_FIELDS:
                 if getattr(s, name) != getattr(first, name):
                     raise ParameterError(f"scenario {i}: a batch has one {name}")
@@ -555,6 +573,7 @@ class BatchScenario:
             delay_steps=np.array([s.delay_steps for s in scenarios], dtype=np.int64),
             speed_times=times, speed_values=values, rider_lean=first.rider_lean,
             settle_band=first.settle_band, **lim_kw, **first.verdict_settings(),
+            riders=None if first.rider is None else tuple(s.rider for s in scenarios),
         )
 
     def take(self, idx: slice | NDArray[np.int64]) -> BatchScenario:
@@ -572,6 +591,7 @@ class BatchScenario:
             thrust_max=sel(self.thrust_max), beta_max=sel(self.beta_max),
             thrust_rate_max=sel(self.thrust_rate_max), beta_rate_max=sel(self.beta_rate_max),
             settle_band=self.settle_band, **self.verdict_settings(),
+            riders=None if self.riders is None else tuple(np.asarray(self.riders, dtype=object)[idx]),
         )
 
     def scenario(self, i: int) -> Scenario:
@@ -586,7 +606,8 @@ class BatchScenario:
                         speed_command=steps, pushes=pushes, slope=float(self.slope[i]),
                         rider_lean=self.rider_lean, noise_std=tuple(self.noise_std[i]),
                         noise_seed=int(self.noise_seed[i]), delay_steps=int(self.delay_steps[i]),
-                        limits=limits, settle_band=self.settle_band, **self.verdict_settings())
+                        limits=limits, settle_band=self.settle_band, **self.verdict_settings(),
+                        rider=None if self.riders is None else self.riders[i])
 
     def verdict_settings(self) -> dict[str, float]:
         """The verdict settings, by name."""
@@ -594,7 +615,10 @@ class BatchScenario:
 
     @property
     def commanded(self) -> NDArray[np.bool_]:
-        """Per run (n,): whether the speed command is nonzero anywhere."""
+        """Per run (n,): whether the speed command is nonzero anywhere; with riders, whether the rider
+        wishes (or starts from) a speed (:func:`segctrl.rider.wish.moves`): his wish is then followed."""
+        if self.riders is not None:
+            return np.array([moves(r) for r in self.riders], dtype=bool)
         return np.any(self.speed_values != 0.0, axis=1)
 
     def track_start(self, dt: float, n_steps: int) -> NDArray[np.int64]:
@@ -614,7 +638,8 @@ class BatchScenario:
     def last_disturbance(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
         """Per run (n,): when its last disturbance is over (s).
 
-        The initial state acts at 0; a push ends at ``time + duration``; a speed command
+        The initial state acts at 0; a rider's wish when it has done changing
+        (:func:`segctrl.rider.wish.wish_end`); a push ends at ``time + duration``; a speed command
         changes at its step times (from 0 before the first); a push or step from ``t_end`` on
         never acts, and a push still on at ``t_end`` ends there; the rider's lean at the last
         sample of ``t`` (the controller's instants, s) where it differs from the sample before.
@@ -633,6 +658,8 @@ class BatchScenario:
             moved = np.flatnonzero(np.diff(self.lean_on_grid(t)) != 0.0)
             if moved.size:
                 last = np.maximum(last, float(t[moved[-1] + 1]))
+        if self.riders is not None:  # the rider's wish, until it has done changing
+            last = np.maximum(last, np.minimum([wish_end(r) for r in self.riders], self.t_end))
         return last
 
     def settle_start(self, dt: float, n_steps: int, extra: NDArray[np.float64] | None = None) -> NDArray[np.int64]:
@@ -667,3 +694,17 @@ class BatchScenario:
             v = getattr(self, name)
             out[:, j] = getattr(base, name) if v is None else np.where(np.isnan(v), getattr(base, name), v)
         return out
+
+
+def rider_scenario(scenario: Scenario, rider: RiderSettings, *, t_end: float | None = None) -> Scenario:
+    """``scenario`` with ``rider`` in the loop.
+
+    The run lasts ``t_end`` (s), by default the ride's (:func:`segctrl.rider.wish.ride_time`: the wish,
+    then its tracking and the settling judged after it); a stop from speed starts at the rider's top
+    speed (the scenario's ``x_dot0`` when it gives one). The speed command stays the scenario's (a
+    vehicle's own command, 0 unless given: nobody sends one to a ridden transporter).
+    """
+    length = ride_time(rider, scenario.settle_time, scenario.settle_hold, scenario.tracking_settle_time) \
+        if t_end is None else t_end
+    x_dot0 = scenario.x_dot0 if scenario.x_dot0 != 0.0 else initial_speed(rider)
+    return scenario.replace(rider=rider, t_end=length, x_dot0=x_dot0)
