@@ -61,6 +61,12 @@ def register(sub: Any) -> None:
                    help="re-run sample IDX alone (redrawn from --seed; first of --controllers) and compare "
                         "with --store if given")
     p.add_argument("--plot", metavar="FILE.png", help="with --rerun: save the run's time responses")
+    from segctrl.cli.simulate import add_rider_args
+
+    add_rider_args(p, "a rider in every run (the design's [rider], else the default rider), the riders sampled: "
+                      "delay uniform 0.10-0.25 s, gain from half to twice the rider's, lag from his to 0.5 s more "
+                      "(unless [uncertainty] declares rider_delay, rider_gain, rider_lag); run length: the ride's "
+                      "unless [montecarlo] t_end")
     add_json_arg(p, run, help="print one JSON object (no progress bar)")
     from segctrl.cli.plant_option import add_plant_arg
 
@@ -150,6 +156,9 @@ def check_options(args: argparse.Namespace) -> list[str]:
 
     controllers = _names("--controllers", args.controllers)
     estimators = _names("--estimator", getattr(args, "estimator", None))
+    from segctrl.cli.simulate import rider_from_args
+
+    rider_from_args(args, None)  # --rider-delay / --rider-speed: with --rider, in range (before any work)
     if args.plot and args.rerun is None:
         raise UsageError(f"--plot {args.plot}: draws the re-run of one sample; give --rerun IDX (a campaign "
                          "has no time responses to draw)")
@@ -260,6 +269,14 @@ def run(args: argparse.Namespace) -> int:
         from segctrl.plant.registry import design_with_plant
 
         design = design_with_plant(design, args.plant)  # (also for --rerun)
+    if args.rider:  # written into the design text too: [montecarlo] rider = true, the riders' spread
+        from segctrl.cli.simulate import rider_warnings
+        from segctrl.rider.settings import rider_settings
+        from segctrl.robustness.campaign import base_scenario, design_with_rider
+
+        design = design_with_rider(design, delay=args.rider_delay, top_speed_kmh=args.rider_speed)
+        mc = design.section("montecarlo")
+        warnings += rider_warnings(rider_settings(design), base_scenario(design, mc.t_end).speed_max)
     if args.rerun is not None:
         return _rerun(args, design)
     if design.section("uncertainty") is None:

@@ -23,6 +23,11 @@ The ``[montecarlo]`` design table::
     controllers = ["design", "open_loop"]   # --controllers overrides; see resolve_controllers
     worst = 10              # worst samples kept in the summary
     bins = 10               # bins of the per-parameter failure rates
+    rider = false           # a rider in every run (the [rider] table's; segctrl montecarlo --rider)
+
+With ``rider = true`` every run has a rider in the loop (:mod:`segctrl.rider`), the design's ``[rider]``
+with the sample's ``rider_delay``, ``rider_gain`` and ``rider_lag`` where ``[uncertainty]`` draws them
+(:func:`design_with_rider` declares the default spread, :data:`segctrl.robustness.uncertainty.RIDER_SPREAD`).
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ import importlib
 import json
 import math
 import time
+import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -51,13 +57,16 @@ from segctrl.estimation.settings import design_plant, loop_from_design
 from segctrl.limits import MAX_SAMPLES, MAX_T_END, check_campaign, check_count
 from segctrl.params import BatchParams, TransporterParams
 from segctrl.plant.registry import design_with_plant, engine_plant_factory, plant_from_design, plant_spec
+from segctrl.rider.settings import parse_rider_table, rider_settings
+from segctrl.rider.wish import ride_time
 from segctrl.robustness.executors import SerialExecutor
 from segctrl.robustness.metrics import simulate_command, summarize
 from segctrl.robustness.sampling import SampleSet, column_names, draw_samples
 from segctrl.robustness.store import ResultStore, StoreError, jsonable
-from segctrl.robustness.uncertainty import NOISE_KEYS, SENSOR_KEYS, UncertaintySpec
+from segctrl.robustness.uncertainty import NOISE_KEYS, SENSOR_KEYS, UncertaintySpec, rider_sampling, sampled_riders
 from segctrl.simulate.closedloop import simulate, simulate_batch
-from segctrl.simulate.scenario import BatchScenario, Scenario, speed_schedule
+from segctrl.simulate.scenario import BatchScenario, Scenario, rider_scenario, speed_schedule
+from segctrl.toml_text import dumps
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -66,6 +75,7 @@ __all__ = [
     "MonteCarloSettings",
     "campaign_controllers",
     "default_store",
+    "design_with_rider",
     "estimator_entry",
     "late_pushes",
     "parse_montecarlo",
@@ -108,6 +118,7 @@ class MonteCarloSettings:
     controllers: tuple[str, ...] = ()
     worst: int = 10
     bins: int = 10
+    rider: bool = False
 
 
 def _int(table: Mapping[str, Any], key: str, ctx: DesignContext, default: int, minimum: int) -> int:
@@ -134,10 +145,13 @@ def parse_montecarlo(table: Mapping[str, Any], ctx: DesignContext) -> MonteCarlo
     t_end = float(get_number(table, "t_end", ctx, 10.0, minimum=0.0, strict=True))
     if t_end > MAX_T_END:
         raise ctx.error("t_end", f"{t_end!r} s must be <= {MAX_T_END:g} s (segctrl.limits)")
+    rider = table.get("rider", False)
+    if not isinstance(rider, bool):
+        raise ctx.error("rider", f"{rider!r} must be true or false (a rider in every run)")
     return MonteCarloSettings(
         samples=samples, seed=_int(table, "seed", ctx, 0, 0), t_end=t_end,
         chunk_size=_int(table, "chunk_size", ctx, 1000, 1), controllers=tuple(ctrl),
-        worst=_int(table, "worst", ctx, 10, 0), bins=_int(table, "bins", ctx, 10, 1))
+        worst=_int(table, "worst", ctx, 10, 0), bins=_int(table, "bins", ctx, 10, 1), rider=rider)
 
 
 # ----------------------------------------------------------------------------- controllers
@@ -292,10 +306,50 @@ def _cached(key: str, make: Callable[[], Any]) -> Any:
 
 
 def base_scenario(design: Design, t_end: float) -> Any:
-    """The design's ``[scenario]`` (if the engine parsed one) with the campaign's t_end."""
+    """The design's ``[scenario]`` (if the engine parsed one) with the campaign's t_end, and with
+    ``[montecarlo] rider = true`` the design's rider in it (:func:`segctrl.simulate.scenario.rider_scenario`)."""
     sc = design.section("scenario")
     sc = sc if isinstance(sc, Scenario) else Scenario()
+    settings = design.section("montecarlo") or MonteCarloSettings()
+    if settings.rider:
+        return rider_scenario(sc, rider_settings(design), t_end=t_end)
     return sc.replace(t_end=t_end)
+
+
+def design_with_rider(design: Design, *, delay: float | None = None, top_speed_kmh: float | None = None) -> Design:
+    """The design re-parsed from text that rides: ``[montecarlo] rider = true``, and the riders sampled.
+
+    Campaign workers re-parse the design *text*, so the rider goes into it: ``[montecarlo] rider = true``
+    (and, unless the table gives one, ``t_end`` the ride's length,
+    :func:`segctrl.rider.wish.ride_time`), ``[rider]`` with ``delay`` / ``top_speed_kmh`` when given
+    (``--rider-delay`` / ``--rider-speed``: a given delay is then not sampled), and in ``[uncertainty]``
+    the default spread of riders (:func:`segctrl.robustness.uncertainty.rider_sampling`) for each rider
+    key it does not declare itself.
+    """
+    doc = tomllib.loads(design.text)
+    table = dict(doc.get("rider", {}))
+    if delay is not None:
+        table["delay"] = float(delay)
+    if top_speed_kmh is not None:
+        table["top_speed_kmh"] = float(top_speed_kmh)
+    rider = parse_rider_table(table, DesignContext(design.source, "rider"))  # checked before it is written
+    if table or "rider" in doc:
+        doc["rider"] = table
+    unc = dict(doc.get("uncertainty", {}))
+    for key, spec in rider_sampling(rider).items():
+        if key == "rider_delay" and delay is not None:
+            unc.pop(key, None)
+        elif key not in unc:
+            unc[key] = spec
+    doc["uncertainty"] = unc
+    mc = dict(doc.get("montecarlo", {}))
+    mc["rider"] = True
+    if "t_end" not in mc:
+        sc = design.section("scenario")
+        sc = sc if isinstance(sc, Scenario) else Scenario()
+        mc["t_end"] = ride_time(rider, sc.settle_time, sc.settle_hold, sc.tracking_settle_time)
+    doc["montecarlo"] = mc
+    return parse_design(dumps(doc), source=design.source, name=design.name)
 
 
 def batch_inputs(samples: SampleSet, spec: UncertaintySpec, base: Any) -> tuple[Any, Any]:
@@ -333,7 +387,7 @@ def batch_inputs(samples: SampleSet, spec: UncertaintySpec, base: Any) -> tuple[
         slope=cols.get("slope", base.slope), push_force=stack(pf), push_duration=stack(pd), push_time=stack(pt),
         noise_std=noise, noise_seed=cols["noise_seed"], delay_steps=cols.get("delay_steps", base.delay_steps),
         speed_times=times, speed_values=speed, rider_lean=base.rider_lean, settle_band=base.settle_band, **kw,
-        **base.verdict_settings())
+        **base.verdict_settings(), riders=None if base.rider is None else sampled_riders(base.rider, cols, n))
     return params, bs
 
 
@@ -599,7 +653,7 @@ def undisturbed(spec: UncertaintySpec, base: Any) -> bool:
     pushed = any(p.force != 0 and p.duration > 0 for p in base.pushes) or (
         spec.pushes > 0 and one("push_force", 1.0) != 0)
     return (one("theta0", base.theta0) == 0 and command is not None and speed == command and not pushed
-            and one("slope", base.slope) == 0 and base.rider_lean is None
+            and one("slope", base.slope) == 0 and base.rider_lean is None and base.rider is None
             and not any(k in spec.dists for k in SENSOR_KEYS))
 
 

@@ -20,10 +20,12 @@ from numpy.typing import NDArray
 from segctrl.params import TransporterParams
 from segctrl.robustness.uncertainty import (
     KEYS,
+    N_RIDER_SLOTS,
     N_SENSOR_SLOTS,
     N_SLOTS,
     PUSH_KEYS,
     PUSH_SLOT0,
+    RIDER_KEYS,
     SENSOR_KEYS,
     TRANSPORTER_KEYS,
     UncertaintySpec,
@@ -46,15 +48,16 @@ def sample_uniforms(seed: int, indices: NDArray[np.int64]) -> tuple[NDArray[np.f
     return u, seeds
 
 
-def sensor_uniforms(seed: int, indices: NDArray[np.int64]) -> NDArray[np.float64]:
-    """The second block (n, N_SENSOR_SLOTS) of uniforms, drawn after the first block and the noise seed."""
+def sensor_uniforms(seed: int, indices: NDArray[np.int64], count: int = N_SENSOR_SLOTS) -> NDArray[np.float64]:
+    """The blocks after the first block and the noise seed: ``count`` uniforms (n, count), the sensors'
+    N_SENSOR_SLOTS first (then the riders' N_RIDER_SLOTS, with ``count`` = the sum)."""
     idx = np.asarray(indices, dtype=np.int64).reshape(-1)
-    u = np.empty((idx.size, N_SENSOR_SLOTS))
+    u = np.empty((idx.size, count))
     for j, i in enumerate(idx):
         rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(int(i),))))
         rng.random(N_SLOTS)
         rng.integers(0, NOISE_SEED_MAX)
-        u[j] = rng.random(N_SENSOR_SLOTS)
+        u[j] = rng.random(count)
     return u
 
 
@@ -121,7 +124,9 @@ def draw_samples(spec: UncertaintySpec, nominal: TransporterParams, seed: int,
     """
     idx = np.asarray(indices, dtype=np.int64).reshape(-1)
     u, noise_seeds = sample_uniforms(seed, idx)
-    if any(k in spec.dists for k in SENSOR_KEYS):
+    if any(k in spec.dists for k in RIDER_KEYS):  # the sensors' block, then the riders'
+        u = np.hstack((u, sensor_uniforms(seed, idx, N_SENSOR_SLOTS + N_RIDER_SLOTS)))
+    elif any(k in spec.dists for k in SENSOR_KEYS):
         u = np.hstack((u, sensor_uniforms(seed, idx)))
     n = idx.size
     cols: dict[str, NDArray] = {}

@@ -50,10 +50,12 @@ from numpy.typing import NDArray
 from segctrl.design import DesignContext, check_keys, get_number
 from segctrl.errors import suggest
 from segctrl.params import PARAMETER_CONSTRAINTS
+from segctrl.rider.settings import RIDER_CONSTRAINTS, RiderSettings
 from segctrl.robustness.anthropometry import Anthropometry
 from segctrl.validation import Interval, shown
 
-__all__ = ["DISTRIBUTIONS", "KEYS", "MAX_PUSHES", "Dist", "KeyInfo", "UncertaintySpec", "parse_uncertainty"]
+__all__ = ["DISTRIBUTIONS", "KEYS", "MAX_PUSHES", "RIDER_KEYS", "RIDER_SPREAD", "Dist", "KeyInfo", "UncertaintySpec",
+           "parse_uncertainty", "rider_sampling", "sampled_riders"]
 
 MAX_PUSHES = 8
 HALF_PI = math.pi / 2
@@ -150,6 +152,11 @@ KEYS: dict[str, KeyInfo] = {
     "encoder_dropout_time": KeyInfo(50, _from_zero("s"), doc="fault: start of an encoder dropout"),
     "encoder_dropout_length": KeyInfo(51, _from_zero("s"), doc="fault: length of the encoder dropout"),
     "accel_full_scale": KeyInfo(52, _open("m/s^2"), doc="accelerometer full scale (saturation, e.g. in a push)"),
+    # the rider in the loop ([montecarlo] rider = true): slots from RIDER_SLOT0 = 59 on, a third block drawn
+    # after the sensors' (the ranges are the [rider] table's own)
+    "rider_delay": KeyInfo(59, RIDER_CONSTRAINTS["delay"], doc="the rider's perception-to-action delay tau"),
+    "rider_gain": KeyInfo(60, RIDER_CONSTRAINTS["gain"], doc="the rider's gain K_p (lean per speed error)"),
+    "rider_lag": KeyInfo(61, RIDER_CONSTRAINTS["lag"], doc="the rider's lag T_I"),
 }
 #: How many random pushes a run may have.
 PUSH_COUNT = Interval(0, MAX_PUSHES, integer=True)
@@ -160,8 +167,13 @@ N_SLOTS = PUSH_SLOT0 + 3 * (MAX_PUSHES - 1)
 #: The sensor keys draw from a second block of uniforms, taken after the noise seed (so the first
 #: block and the noise seeds of every existing campaign stay as they were).
 SENSOR_SLOT0 = N_SLOTS
-SENSOR_KEYS = tuple(k for k, info in KEYS.items() if info.slot >= SENSOR_SLOT0)
 N_SENSOR_SLOTS = 16
+#: The rider keys draw from a third block, after the sensors' (every earlier stream stays as it was).
+RIDER_SLOT0 = SENSOR_SLOT0 + N_SENSOR_SLOTS
+N_RIDER_SLOTS = 8
+SENSOR_KEYS = tuple(k for k, info in KEYS.items() if SENSOR_SLOT0 <= info.slot < RIDER_SLOT0)
+#: The rider's sampled keys, and the RiderSettings field each one sets.
+RIDER_KEYS: dict[str, str] = {"rider_delay": "delay", "rider_gain": "gain", "rider_lag": "lag"}
 TRANSPORTER_KEYS = ("base_mass", "rider_mass", "wheel_inertia", "rider_inertia", "wheel_radius",
                     "gravity", "com_height")
 PUSH_KEYS = ("push_force", "push_duration", "push_time")
@@ -424,3 +436,41 @@ def parse_uncertainty(table: Mapping[str, Any], ctx: DesignContext) -> Uncertain
         raise ctx.error("anthropometry", "needs 'rider_height' (the rule derives com_height and rider_inertia "
                                          "from rider_mass and rider_height)")
     return UncertaintySpec(dists=dists, pushes=int(pushes), anthropometry=anthro)
+
+
+#: The riders a campaign with ``[montecarlo] rider = true`` samples when its ``[uncertainty]`` does not
+#: say otherwise, around the design's rider (:func:`rider_sampling`):
+#:
+#: ``rider_delay`` uniform 0.10-0.25 s
+#:     Measured human balancing delays (0.10-0.15 s on a rolling balance board, Molnar & Insperger
+#:     2020) up to a slow rider's simple reaction time (about 0.2 s, and beyond: 0.25 s).
+#: ``rider_gain`` uniform from half to twice the rider's gain
+#:     Riders differ in how hard they lean for a speed error; a factor of two either side of the
+#:     nominal operator is the spread of operator gains (crossover frequencies) across subjects in
+#:     the manual-control literature (McRuer & Jex 1967): a judgement of its order, not a fitted
+#:     distribution. Capped at the [rider] table's largest gain.
+#: ``rider_lag`` uniform from the rider's lag to 0.5 s more
+#:     From none (the crossover model's pure gain before a rate-like element: lean -> acceleration)
+#:     to the smoothing lag of a relaxed rider, of the order of the precision model's lag terms.
+RIDER_SPREAD: dict[str, str] = {
+    "rider_delay": "uniform 0.10-0.25 s (balancing delays, Molnar & Insperger 2020, to a reaction time)",
+    "rider_gain": "uniform from half to twice the rider's gain (the spread of operator gains across subjects)",
+    "rider_lag": "uniform from the rider's lag to 0.5 s more (none to a relaxed rider's smoothing)",
+}
+
+
+def rider_sampling(rider: RiderSettings) -> dict[str, dict[str, Any]]:
+    """The ``[uncertainty]`` specs of the riders sampled around ``rider`` (:data:`RIDER_SPREAD`)."""
+    g_hi = min(2.0 * rider.gain, RIDER_CONSTRAINTS["gain"].high)
+    lag_hi = min(rider.lag + 0.5, RIDER_CONSTRAINTS["lag"].high)
+    return {"rider_delay": {"dist": "uniform", "low": 0.10, "high": 0.25},
+            "rider_gain": {"dist": "uniform", "low": 0.5 * rider.gain, "high": g_hi},
+            "rider_lag": {"dist": "uniform", "low": rider.lag, "high": lag_hi}}
+
+
+def sampled_riders(rider: RiderSettings, columns: Mapping[str, NDArray[Any]], n: int) -> tuple[RiderSettings, ...]:
+    """The n riders of a chunk: ``rider`` with each sample's drawn keys (:data:`RIDER_KEYS`) in their fields."""
+    drawn = {field_: np.asarray(columns[key], dtype=float) for key, field_ in RIDER_KEYS.items() if key in columns}
+    if not drawn:
+        return (rider,) * n
+    return tuple(rider.replace(**{f: float(v[i]) for f, v in drawn.items()}) for i in range(n))
