@@ -136,15 +136,26 @@ def test_a_campaign_over_riders_is_bit_identical_on_processes(campaign, tmp_path
         assert db.rows("lqr") == rows
 
 
-def test_montecarlo_rider_cli(capsys, tmp_path):
+def test_montecarlo_rider_cli_and_the_rerun_of_a_sample(capsys, tmp_path):
+    import shlex
+
     path = tmp_path / "ride_mc.toml"
     path.write_text(DESIGN.replace("samples = 4", "samples = 2"))
-    out = run_main(capsys, "montecarlo", str(path), "--rider", "--rider-speed", "30", "--json",
-                   "--store", str(tmp_path / "s.sqlite"))
+    store = str(tmp_path / "s.sqlite")
+    out = run_main(capsys, "montecarlo", str(path), "--rider", "--rider-speed", "30", "--json", "--store", store)
     assert out.returncode == 0, out.stderr
     d = json.loads(out.stdout)
     assert set(RIDER_KEYS) <= set(d["settings"]["uncertain"])
     assert any("beyond the vehicle's top speed" in w for w in d["warnings"])
+    worst = d["controllers"]["lqr"]["worst"][0]
+    assert worst["simulate"] is None  # a sampled gain and lag: no simulate option sets them
+    rerun = shlex.split(worst["rerun"])
+    assert rerun[:2] == ["segctrl", "montecarlo"] and "--rider" in rerun and "--rider-delay" not in rerun
+    again = run_main(capsys, *rerun[1:], "--store", store, "--json")  # the same campaign text: its store
+    assert again.returncode == 0, again.stderr
+    r = json.loads(again.stdout)
+    assert r["parameters"]["rider_gain"] == worst["rider_gain"]
+    assert r["metrics"]["final_speed"] == pytest.approx(r["stored_metrics"]["final_speed"], rel=1e-9)
 
 
 @pytest.mark.parametrize(("args", "words"), [

@@ -100,6 +100,9 @@ class RiderBatch:
         self.Gam = np.array([m[1] for m in mats]).reshape(n, MAX_ORDER, 2)
         self.C = np.array([m[2] for m in mats]).reshape(n, MAX_ORDER)
         self.D = np.array([m[3] for m in mats]).reshape(n, 2)
+        # the step on z = [x, e, e'] (n, 4): y = CD . z, x' = PG z
+        self.CD = np.hstack((self.C, self.D))
+        self.PG = np.concatenate((self.Phi, self.Gam), axis=2)
         self.delay_steps = np.array([r.delay for r in self.riders]) / self.h  # fractional substeps
         # substep g reads the history at g - delay_steps = (g - whole) + frac: between g - whole and the next
         self.whole = np.ceil(self.delay_steps - 1e-9).astype(np.int64)
@@ -141,7 +144,9 @@ class RiderBatch:
         """
         acc = np.zeros(self.n) if self.v_prev is None else (v - self.v_prev) / self.h
         self.wish, self.rate = self.wishes.evaluate(t, x, v)
-        lean = self.act(g, np.column_stack((self.wish - v, self.rate - acc)), alive)
+        u = np.empty((self.n, 2))
+        u[:, 0], u[:, 1] = self.wish - v, self.rate - acc
+        lean = self.act(g, u, alive)
         self.v_prev = v.copy() if (alive is None or self.v_prev is None) else np.where(alive, v, self.v_prev)
         return lean
 
@@ -151,15 +156,12 @@ class RiderBatch:
         The undelayed lean goes into the history, the delayed one through the body's limits, and the
         lags advance over the substep (a run not ``alive`` keeps its rider as he was).
         """
-        x, C, D, P, G = self.x, self.C, self.D, self.Phi, self.Gam
-        e, ed = u[:, 0], u[:, 1]
-        y = C[:, 0] * x[:, 0] + C[:, 1] * x[:, 1] + D[:, 0] * e + D[:, 1] * ed
-        self.hist[:, g % self.size] = y
+        z = np.empty((u.shape[0], MAX_ORDER + 2))
+        z[:, :MAX_ORDER], z[:, MAX_ORDER:] = self.x, u
+        self.hist[:, g % self.size] = np.einsum("ij,ij->i", self.CD, z)
         self.lean = self._limit(self._delayed(g))
-        x_new = np.empty_like(x)
-        x_new[:, 0] = P[:, 0, 0] * x[:, 0] + P[:, 0, 1] * x[:, 1] + G[:, 0, 0] * e + G[:, 0, 1] * ed
-        x_new[:, 1] = P[:, 1, 0] * x[:, 0] + P[:, 1, 1] * x[:, 1] + G[:, 1, 0] * e + G[:, 1, 1] * ed
-        self.x = x_new if alive is None else np.where(alive[:, None], x_new, x)
+        x_new = np.einsum("ijk,ik->ij", self.PG, z)
+        self.x = x_new if alive is None else np.where(alive[:, None], x_new, self.x)
         return self.lean
 
     def _delayed(self, g: int) -> NDArray[np.float64]:

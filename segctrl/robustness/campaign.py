@@ -328,11 +328,13 @@ def design_with_rider(design: Design, *, delay: float | None = None, top_speed_k
     """
     doc = tomllib.loads(design.text)
     table = dict(doc.get("rider", {}))
-    if delay is not None:
+    ctx = DesignContext(design.source, "rider")
+    held = parse_rider_table(table, ctx)  # a value the rider already has is not written (one text per campaign)
+    if delay is not None and float(delay) != held.delay:
         table["delay"] = float(delay)
-    if top_speed_kmh is not None:
+    if top_speed_kmh is not None and float(top_speed_kmh) != held.top_speed_kmh:
         table["top_speed_kmh"] = float(top_speed_kmh)
-    rider = parse_rider_table(table, DesignContext(design.source, "rider"))  # checked before it is written
+    rider = parse_rider_table(table, ctx)  # checked before it is written
     if table or "rider" in doc:
         doc["rider"] = table
     unc = dict(doc.get("uncertainty", {}))
@@ -749,15 +751,38 @@ def _open_store(path: Path, resume: bool, design: Design, fp: dict[str, Any], sp
         columns=column_names(spec), metrics=metric_columns(design))
 
 
+def rider_options(design: Design, spec: UncertaintySpec) -> list[str]:
+    """The options that give ``segctrl montecarlo DESIGN`` this campaign's riders (``--rider``, and the
+    delay and top speed of its rider where they are not sampled); none for a campaign without riders."""
+    settings = design.section("montecarlo") or MonteCarloSettings()
+    if not settings.rider:
+        return []
+    rider = rider_settings(design)
+    delay = [] if "rider_delay" in spec.dists else ["--rider-delay", repr(rider.delay)]
+    return ["--rider", *delay, "--rider-speed", repr(rider.top_speed_kmh)]
+
+
 def _add_simulate_commands(summary: dict[str, Any], choice: ControllerChoice, design: Design,
                            spec: UncertaintySpec, t_end: float) -> None:
     """Give each worst sample the ``segctrl simulate`` line re-running it alone (None for a controller
-    that is a type's defaults: no design file holds it)."""
+    that is a type's defaults: no design file holds it; None for a sampled rider's gain or lag, which
+    no option of ``simulate`` sets: ``rerun`` re-runs it)."""
     cols = column_names(spec)
     base = base_scenario(design, t_end)
+    ridden = rider_options(design, spec)
     for row in summary["worst"]:
-        if choice.source is None:
+        if choice.source is None or (ridden and any(k in spec.dists for k in ("rider_gain", "rider_lag"))):
             row["simulate"] = None
+            continue
+        if ridden:
+            one = SampleSet(indices=np.array([row["idx"]]), columns={k: np.array([row[k]]) for k in cols})
+            params, bs = batch_inputs(one, spec, base)
+            p = TransporterParams(**{k: float(getattr(params, k)[0]) for k in TransporterParams.names()})
+            sc = bs.scenario(0)
+            line = simulate_command(choice.source, p, sc.replace(rider=None))
+            row["simulate"] = line.removesuffix(" --json") + " " + " ".join(
+                ["--rider", "--rider-delay", repr(sc.rider.delay), "--rider-speed", repr(sc.rider.top_speed_kmh),
+                 "--json"])
             continue
         one = SampleSet(indices=np.array([row["idx"]]), columns={k: np.array([row[k]]) for k in cols})
         params, bs = batch_inputs(one, spec, base)
@@ -920,7 +945,8 @@ def run_campaign(
         elapsed = time.perf_counter() - t0
         summaries = {c.label: summarize(db, c.label, n, spec, worst=settings.worst, bins=settings.bins,
                                         campaign_path=design.source,
-                                        controller_arg=_rerun_name(c, design), seed=seed)
+                                        controller_arg=_rerun_name(c, design), seed=seed,
+                                        options=rider_options(design, spec))
                      for c in choices}
         for c in choices:
             _add_simulate_commands(summaries[c.label], c, design, spec, settings.t_end)

@@ -144,7 +144,7 @@ def _ok_summary(store: Any, controller: str, n_samples: int) -> dict[str, Any]:
 
 def summarize(store: Any, controller: str, n_samples: int, spec: UncertaintySpec, *, worst: int = 10,
               bins: int = 10, campaign_path: str = "DESIGN", controller_arg: str | None = None,
-              seed: int = 0) -> dict[str, Any]:
+              seed: int = 0, options: Sequence[str] = ()) -> dict[str, Any]:
     """Summary of one controller's stored results over samples ``0..n_samples-1``.
 
     Returns
@@ -159,7 +159,8 @@ def summarize(store: Any, controller: str, n_samples: int, spec: UncertaintySpec
         disturbance to judge settling: ok, counted apart),
         ``percentiles`` (per metric), ``worst`` (rows with parameters, metrics, the exact
         ``rerun`` command -- ``segctrl montecarlo DESIGN --rerun IDX`` -- and the nearest
-        ``simulate`` command line) and ``failure_by_parameter`` (per uncertain column, bins).
+        ``simulate`` command line; ``options`` end the ``rerun``: those that made the campaign's
+        design, e.g. ``--rider``) and ``failure_by_parameter`` (per uncertain column, bins).
     """
     tipped = _bool(store.metric(controller, "tipped", n_samples))
     n = int(tipped.size)
@@ -175,7 +176,7 @@ def summarize(store: Any, controller: str, n_samples: int, spec: UncertaintySpec
     rows = store.rows(controller, order=order, limit=worst, n_samples=n_samples) if worst else []
     for r in rows:
         r["rerun"] = shlex.join(["segctrl", "montecarlo", campaign_path, "--rerun", str(r["idx"]),
-                                 "--controllers", controller_arg or controller, "--seed", str(seed)])
+                                 "--controllers", controller_arg or controller, "--seed", str(seed), *options])
     out["worst"] = rows
     by: dict[str, Any] = {}
     cols = [c for c in store.columns if c != "noise_seed"]

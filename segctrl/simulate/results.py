@@ -93,7 +93,8 @@ class ClosedLoopResult(TimeSeriesTable):
         scenario = self.scenario if self.scenario is not None else Scenario()
         commanded = bool(BatchScenario.from_scenario(scenario).commanded[0])
         return verdict(self.metrics, VerdictCriteria.of(scenario), commanded=commanded,
-                       tracks_speed=self.tracks_speed, controller=self.controller, note=self.speed_note)
+                       tracks_speed=self.tracks_speed, controller=self.controller, note=self.speed_note,
+                       wished=scenario.rider is not None)
 
     def verdict_flags(self) -> dict[str, bool]:
         """The run's verdict as the batch's flags (:func:`segctrl.simulate.verdict.verdict_arrays`):

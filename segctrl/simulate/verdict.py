@@ -297,7 +297,8 @@ def verdict_arrays(metrics: Mapping[str, Any], criteria: VerdictCriteria, comman
 
 
 def verdict(metrics: Mapping[str, Any], criteria: VerdictCriteria | None = None, *, commanded: bool,
-            tracks_speed: bool = True, controller: str = "controller", note: str = "") -> dict[str, Any]:
+            tracks_speed: bool = True, controller: str = "controller", note: str = "",
+            wished: bool = False) -> dict[str, Any]:
     """The verdict of one run, JSON-ready.
 
     Parameters
@@ -314,6 +315,8 @@ def verdict(metrics: Mapping[str, Any], criteria: VerdictCriteria | None = None,
         Name for the warning.
     note : str
         The controller's one-line reason (``speed_note``), for the warning.
+    wished : bool
+        The speed to follow is a rider's wish (:mod:`segctrl.rider`), not a command: the warnings say so.
 
     Returns
     -------
@@ -333,7 +336,8 @@ def verdict(metrics: Mapping[str, Any], criteria: VerdictCriteria | None = None,
     if commanded and not tracks_speed:
         warnings.append(tracking_warning(controller, note))
     if commanded and math.isnan(rms) and not bool(metrics["tipped"]):
-        warnings.append(f"warning: the run ends before the speed command has settled (tracking_settle_time = "
+        what = "the rider's wish has been steady" if wished else "the speed command has settled"
+        warnings.append(f"warning: the run ends before {what} (tracking_settle_time = "
                         f"{criteria.tracking_settle_time:g} s after its last change); speed tracking not evaluated")
     if bool(v["settle_unjudged"]):
         warnings.append(settle_warning(criteria))
