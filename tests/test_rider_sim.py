@@ -228,9 +228,11 @@ def test_simulate_rider_json_and_trajectory(capsys, tmp_path):
 
 
 def test_simulate_rider_text_verdict_names_the_wish(capsys):
-    out = run_main(capsys, "simulate", "designs/lqr.toml", "--rider", "--t-end", "1.0")
+    out = run_main(capsys, "simulate", "designs/lqr.toml", "--rider", "--rider-delay", "0.12", "--rider-speed", "12",
+                   "--t-end", "1.0")
     assert out.returncode == 0, out.stderr
-    assert "verdict:" in out.stdout
+    assert "verdict:" in out.stdout and "speed tracking of the rider's wish not evaluated" in out.stdout
+    assert "rider (delay 0.12 s" in out.stdout and "wished 0 -> 12 km/h -> stop" in out.stdout
 
 
 @pytest.mark.parametrize(("args", "words"), [

@@ -227,6 +227,8 @@ def _run_closed_loop(args: argparse.Namespace, design: Any) -> int:
                   f"settling time = {m['settling_time']:.2f} s, peak F_T = {m['peak_thrust']:.1f} N, "
                   f"saturated {100 * m['time_saturated']:.1f}% of the time")
         print(_verdict_line(summary, scenario))
+        if scenario.rider is not None:
+            print(_rider_line(res, scenario.rider))
         if summary["estimator"] != "none":
             print(f"estimator {summary['estimator']}: pitch error RMS {summary['estimation_rms_theta']:.5f} rad "
                   f"(max {summary['estimation_max_theta']:.5f} rad), speed error RMS "
@@ -265,7 +267,7 @@ def _verdict_line(summary: dict[str, Any], scenario: Any) -> str:
     from segctrl.simulate.verdict import UNSTABLE_RADIUS
 
     rms = summary["speed_tracking_rms"]
-    what = "no speed command" if scenario.rider is None else "no speed wished"
+    what = "no speed command" if scenario.rider is None else "speed tracking of the rider's wish not evaluated"
     tracking = what if rms is None else f"speed tracking RMS {rms:.3f} m/s (tolerance " \
         f"{scenario.tracking_tolerance:g} m/s)"
     if scenario.rider is not None and rms is not None:
@@ -285,6 +287,23 @@ def _verdict_line(summary: dict[str, Any], scenario: Any) -> str:
     return (f"verdict: {head}; max |x_dot| = {summary['max_speed']:.3f} m/s (top speed {scenario.speed_max:.3f} "
             f"m/s + {100 * scenario.speed_overshoot:g} %), {tracking}; {settling}{loop}; saturation beside it: "
             f"{100 * summary['time_saturated']:.1f}% of the time")
+
+
+def _rider_line(res: Any, rider: Any) -> str:
+    """What the rider did, in one line."""
+    import numpy as np
+
+    wish = {"profile": "a speed profile", "distance": f"to ride {rider.distance:g} m and stop",
+            "stop": f"to stop from {rider.top_speed_kmh:g} km/h"}[rider.wish]
+    if rider.wish == "profile":
+        wish = (f"0 -> {rider.top_speed_kmh:g} km/h -> stop" if rider.speed_profile is None
+                else f"the speed profile up to {3.6 * float(np.max(np.abs(res.wish))):g} km/h")
+    v = res.states[:, 1]
+    went = (f"went from {float(v[0]):.2f} to {float(v[-1]):.2f} m/s" if rider.wish == "stop" else
+            f"reached {float(np.max(np.abs(v))):.2f} m/s of his {float(np.max(np.abs(res.wish))):.2f} m/s")
+    return (f"rider (delay {rider.delay:g} s, gain {rider.gain:g} rad/(m/s)): wished {wish}; leaned up to "
+            f"{float(np.max(np.abs(res.lean))):.3f} rad (limit {rider.lean_max:g}); the vehicle {went}, "
+            f"ended at x = {float(res.states[-1, 0]):.2f} m")
 
 
 def _run_open_loop(args: argparse.Namespace, design: Any) -> int:
