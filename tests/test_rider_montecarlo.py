@@ -38,11 +38,17 @@ speed_profile = { times = [0.0, 1.0], speed_kmh = [0.0, 7.2] }
 rider_mass = { dist = "uniform", low = 50.0, high = 100.0 }
 theta0 = { dist = "uniform", low = -0.05, high = 0.05 }
 
+[scenario]
+settle_time = 0.5           # s: short judgements, a short ride (its length: wish + these)
+settle_hold = 0.2
+tracking_settle_time = 0.3
+
 [montecarlo]
 samples = 4
 seed = 3
-t_end = 1.5
+t_end = 1.5                 # shorter than the ride (2 s): lengthened to it
 """
+RIDE = 1.0 + 0.5 + 0.2 + 0.3  # the wish's last change, then tracking and settling judged (s)
 
 
 def spec_of(table: dict) -> object:
@@ -94,8 +100,10 @@ def test_design_with_rider_writes_the_ride_into_the_text():
     fixed = design_with_rider(parse_design(DESIGN, source="ride_mc.toml"), delay=0.2, top_speed_kmh=12.0)
     doc = tomllib.loads(fixed.text)
     assert "rider_delay" not in doc["uncertainty"] and doc["rider"]["delay"] == 0.2
-    assert doc["montecarlo"]["t_end"] == 1.5  # the table's own run length stays
-    declared = parse_design(DESIGN.replace("[montecarlo]", 'rider_lag = 0.2\n[montecarlo]'), source="x")
+    assert doc["montecarlo"]["t_end"] == pytest.approx(RIDE)  # not the table's 1.5 s: the ride would be cut
+    longer = design_with_rider(parse_design(DESIGN.replace("t_end = 1.5", "t_end = 60.0"), source="x"))
+    assert tomllib.loads(longer.text)["montecarlo"]["t_end"] == 60.0  # a longer run of the table's stays
+    declared = parse_design(DESIGN.replace("[scenario]", 'rider_lag = 0.2\n\n[scenario]'), source="x")
     assert tomllib.loads(design_with_rider(declared).text)["uncertainty"]["rider_lag"] == 0.2  # the design's
 
 
@@ -103,7 +111,7 @@ def test_each_sample_rides_with_its_own_rider():
     design = design_with_rider(parse_design(DESIGN, source="ride_mc.toml"))
     spec = design.section("uncertainty")
     samples = draw_samples(spec, design.params, 3, np.arange(3))
-    _, bs = batch_inputs(samples, spec, base_scenario(design, 1.5))
+    _, bs = batch_inputs(samples, spec, base_scenario(design, RIDE))
     assert [r.delay for r in bs.riders] == samples.columns["rider_delay"].tolist()
     assert [r.gain for r in bs.riders] == samples.columns["rider_gain"].tolist()
     assert all(r.lead == 0.5 for r in bs.riders)  # the design's rider otherwise

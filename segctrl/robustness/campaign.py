@@ -320,8 +320,8 @@ def design_with_rider(design: Design, *, delay: float | None = None, top_speed_k
     """The design re-parsed from text that rides: ``[montecarlo] rider = true``, and the riders sampled.
 
     Campaign workers re-parse the design *text*, so the rider goes into it: ``[montecarlo] rider = true``
-    (and, unless the table gives one, ``t_end`` the ride's length,
-    :func:`segctrl.rider.wish.ride_time`), ``[rider]`` with ``delay`` / ``top_speed_kmh`` when given
+    (and ``t_end`` at least the ride's length, :func:`segctrl.rider.wish.ride_time`: the wish, then its
+    tracking and settling judged), ``[rider]`` with ``delay`` / ``top_speed_kmh`` when given
     (``--rider-delay`` / ``--rider-speed``: a given delay is then not sampled), and in ``[uncertainty]``
     the default spread of riders (:func:`segctrl.robustness.uncertainty.rider_sampling`) for each rider
     key it does not declare itself.
@@ -346,10 +346,11 @@ def design_with_rider(design: Design, *, delay: float | None = None, top_speed_k
     doc["uncertainty"] = unc
     mc = dict(doc.get("montecarlo", {}))
     mc["rider"] = True
-    if "t_end" not in mc:
-        sc = design.section("scenario")
-        sc = sc if isinstance(sc, Scenario) else Scenario()
-        mc["t_end"] = ride_time(rider, sc.settle_time, sc.settle_hold, sc.tracking_settle_time)
+    sc = design.section("scenario")
+    sc = sc if isinstance(sc, Scenario) else Scenario()
+    ride = ride_time(rider, sc.settle_time, sc.settle_hold, sc.tracking_settle_time)
+    if float(mc.get("t_end", 0.0)) < ride:  # a run cut before the ride is judged would judge nothing of it
+        mc["t_end"] = ride
     doc["montecarlo"] = mc
     return parse_design(dumps(doc), source=design.source, name=design.name)
 
