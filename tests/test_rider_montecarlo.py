@@ -133,6 +133,8 @@ def test_a_campaign_samples_riders(campaign):
     assert len({r["rider_delay"] for r in rows}) == 4
     assert len({r["final_speed"] for r in rows}) == 4  # the riders ride differently
     assert all(r["final_speed"] > 0.3 for r in rows)  # and they ride: the wish is 2 m/s from 1 s on
+    assert {r["speed_tracking"] for r in rows} <= {0, 1}  # the verdict's tracking of the wish, stored
+    assert res.controllers["lqr"]["failed"]["speed_tracking"] == sum(r["speed_tracking"] for r in rows)
 
 
 def test_a_campaign_over_riders_is_bit_identical_on_processes(campaign, tmp_path):
@@ -164,6 +166,7 @@ def test_montecarlo_rider_cli_and_the_rerun_of_a_sample(capsys, tmp_path):
     r = json.loads(again.stdout)
     assert r["parameters"]["rider_gain"] == worst["rider_gain"]
     assert r["metrics"]["final_speed"] == pytest.approx(r["stored_metrics"]["final_speed"], rel=1e-9)
+    assert r["metrics"]["speed_tracking"] == r["stored_metrics"]["speed_tracking"]
 
 
 @pytest.mark.parametrize(("args", "words"), [

@@ -245,6 +245,8 @@ def _rerun(args: argparse.Namespace, design: Any) -> int:
     verdict = res.verdict_flags()  # stored as 0/1 like the campaign's columns
     metrics.update({k: int(verdict[k]) for k in ("overspeed", "runaway", "not_settled", "settle_unjudged",
                                                  "unstable_loop", "ok")})
+    if args.rider:  # stored under riders (segctrl.robustness.campaign.RIDER_FLAG)
+        metrics["speed_tracking"] = int(verdict["tracking_failed"])
     if args.json:
         emit_json({"sample": args.rerun, "controller": choice.label, "parameters": sample, "metrics": metrics,
                    "stored_metrics": stored})

@@ -98,6 +98,9 @@ METRIC_COLUMNS: tuple[str, ...] = (
 #: The verdict columns a store must have to be resumed (a store from before them is refused: its ok
 #: fractions count runs that never settle).
 VERDICT_COLUMNS: tuple[str, ...] = ("max_speed", "speed_tracking_rms", "settle_theta_amplitude", *VERDICT_FLAGS, "ok")
+#: Stored beside them under riders (``[montecarlo] rider = true``): the run did not follow its rider's wish
+#: (the verdict's speed tracking, 0/1), the criterion a rider's campaign is about.
+RIDER_FLAG = "speed_tracking"
 DEFAULT_EVALUATOR = "segctrl.robustness.campaign:evaluate_chunk"
 #: chunk size for controllers without a linear form (MPC): one task per few runs spreads them
 NONLINEAR_CHUNK = 4
@@ -401,7 +404,8 @@ def evaluate_chunk(controller: Any, design: Design, samples: SampleSet, spec: Un
     res = simulate_batch(controller, params, bs, chunk_size=max(1, len(samples)),
                          **batch_engine_inputs(controller, design, samples, params, bs))
     verdict = res.verdict()
-    out = {**res.metrics, **{k: verdict[k].astype(np.int64) for k in (*VERDICT_FLAGS, "ok")}}
+    out = {**res.metrics, **{k: verdict[k].astype(np.int64) for k in (*VERDICT_FLAGS, "ok")},
+           RIDER_FLAG: verdict["tracking_failed"].astype(np.int64)}
     return {k: np.asarray(out[k]) for k in metric_columns(design)}
 
 
@@ -422,8 +426,11 @@ def batch_engine_inputs(controller: Any, design: Design, samples: SampleSet, par
 
 
 def metric_columns(design: Design) -> tuple[str, ...]:
-    """Stored metrics: :data:`METRIC_COLUMNS`, plus the metrics the design's plant adds (``metric_columns``)."""
-    return METRIC_COLUMNS + tuple(plant_spec(design).plant_class.metric_columns)  # type: ignore[attr-defined]
+    """Stored metrics: :data:`METRIC_COLUMNS`, plus the metrics the design's plant adds (``metric_columns``), and
+    under riders :data:`RIDER_FLAG` (whether the run failed to follow its rider's wish, 0/1)."""
+    settings = design.section("montecarlo") or MonteCarloSettings()
+    rider = (RIDER_FLAG,) if settings.rider else ()
+    return METRIC_COLUMNS + tuple(plant_spec(design).plant_class.metric_columns) + rider  # type: ignore[attr-defined]
 
 
 def _limit_threads(threads: int | None) -> None:

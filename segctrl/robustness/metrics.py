@@ -134,8 +134,8 @@ def _ok_summary(store: Any, controller: str, n_samples: int) -> dict[str, Any]:
         return {"ok": None, "ok_fraction": None, "ok_ci95": None, "failed": None, "settle_unjudged": None}
     ok = _bool(store.metric(controller, "ok", n_samples))
     n, k = int(ok.size), int(ok.sum())
-    failed = {name: int(_bool(store.metric(controller, name, n_samples)).sum()) for name in FAILED_FLAGS
-              if name in store.metrics}
+    failed = {name: int(_bool(store.metric(controller, name, n_samples)).sum())
+              for name in (*FAILED_FLAGS, "speed_tracking") if name in store.metrics}  # the last: under riders
     unjudged = int(_bool(store.metric(controller, "settle_unjudged", n_samples)).sum()) \
         if "settle_unjudged" in store.metrics else None
     return {"ok": k, "ok_fraction": k / n if n else math.nan, "ok_ci95": list(wilson_interval(k, n)),
