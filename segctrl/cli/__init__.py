@@ -27,7 +27,7 @@ from segctrl.errors import SegctrlError
 __all__ = ["COMMANDS", "UsageError", "main"]
 
 #: Subcommand modules, in the order --help lists them.
-COMMANDS: tuple[str, ...] = ("analyze", "design", "designs", "simulate", "reproduce", "report", "montecarlo",
+COMMANDS: tuple[str, ...] = ("analyze", "design", "rider", "designs", "simulate", "reproduce", "report", "montecarlo",
                              "robust", "tune_thrust", "sweep", "recovery", "export", "sil", "studio")
 
 

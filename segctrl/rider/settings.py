@@ -16,9 +16,9 @@ lag of the body's lean. The pitch of the platform is the vehicle's to hold and i
 
     [rider]
     delay = 0.15           # s, perception-to-action delay tau
-    gain = 0.05            # rad of lean per m/s of speed error, K_p (> 0: lean forward to go faster)
-    lead = 0.5             # s, T_L
-    lag = 0.0              # s, T_I
+    gain = 0.4             # rad of lean per m/s of speed error, K_p (> 0: lean forward to go faster)
+    lead = 1.8             # s, T_L
+    lag = 10.0             # s, T_I
     neuromuscular = 0.1    # s, T_N
     lean_max = 0.26        # rad, largest lean the rider holds (15 deg)
     lean_rate_max = 1.0    # rad/s, fastest lean
@@ -84,9 +84,16 @@ class RiderSettings:
         (McRuer & Jex 1967); measured balancing delays are 0.10-0.15 s on a rolling balance
         board (Molnar & Insperger 2020); simple reaction time is about 0.2 s.
     gain : float
-        K_p (rad of lean per m/s of speed error), > 0.
+        K_p (rad of lean per m/s of speed error), > 0. Default 0.4: with the default lead and lag the
+        loop broken at the rider's lean crosses over at 1.3 rad/s (phase margin 63 deg, delay 0.15 s) on
+        designs/ride.toml, at the low end of the crossovers of compensatory tracking (about 1-5 rad/s,
+        McRuer & Jex 1967): speed keeping is a regulation task without a fast target to follow.
     lead, lag : float
-        T_L and T_I of the precision model (s); 0 for none.
+        T_L and T_I of the precision model (s); 0 for none. Defaults 1.8 s and 10 s, the crossover
+        model's adjustment to a first-order controlled element (McRuer & Jex 1967: the operator makes
+        Y_p Y_c ~ omega_c e^{-tau s} / s): the lead cancels the lag of a transporter's speed answering
+        a held lean (1.8 s on designs/ride.toml), the lag makes the rider nearly integrating below the
+        crossover (his steady speed 93 % of the wish there, where a pure gain would leave 40 % short).
     neuromuscular : float
         T_N (s), the first-order lag of the lean. Default 0.1 s (McRuer et al. 1965's
         neuromuscular lag, 0.1 s order).
@@ -105,9 +112,9 @@ class RiderSettings:
     """
 
     delay: float = 0.15
-    gain: float = 0.05
-    lead: float = 0.5
-    lag: float = 0.0
+    gain: float = 0.4
+    lead: float = 1.8
+    lag: float = 10.0
     neuromuscular: float = 0.1
     lean_max: float = 0.26
     lean_rate_max: float = 1.0
