@@ -31,7 +31,9 @@ a bisection on the fine lift inside the first bracket where it reaches 1.
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -50,9 +52,26 @@ from segctrl.linearization import design_linear_model
 from segctrl.rider.model import rider_dynamics, rider_response
 from segctrl.rider.settings import MAX_RIDER_DELAY, RiderSettings, rider_settings
 
-__all__ = ["CHECKED_DELAYS", "REASONS", "RIDER_DELAY_RANGE", "Rideability", "VehicleLoop", "coupled_matrix",
-           "least_damping", "rideability", "rider_delay_margin", "rider_loop", "speed_step", "spectral_radius",
-           "steady_lean", "substeps", "vehicle_loop", "vehicle_stable", "wished_top_speed_kmh"]
+__all__ = [
+    "CHECKED_DELAYS",
+    "REASONS",
+    "RIDER_DELAY_RANGE",
+    "Rideability",
+    "VehicleLoop",
+    "coupled_matrix",
+    "least_damping",
+    "one_blas_thread",
+    "rideability",
+    "rider_delay_margin",
+    "rider_loop",
+    "spectral_radius",
+    "speed_step",
+    "steady_lean",
+    "substeps",
+    "vehicle_loop",
+    "vehicle_stable",
+    "wished_top_speed_kmh",
+]
 
 #: Longest fine step h (s) of the semi-discretization (dt = 0.01 s: N = 2 sub-steps of 5 ms).
 SUBSTEP_S: float = 0.005
@@ -183,6 +202,20 @@ def vehicle_loop(design: Any) -> VehicleLoop | None:
     store[1] = 1.0  # the stored beta u_{k-1}: the sensors read the lean with it
     return VehicleLoop(A=plant.A, B=plant.B, lean=plant.B[:, 1], speed=np.array([0.0, 1.0, 0.0, 0.0]),
                        dt=float(form.dt), M=A_cl[4:], U=U, lean_store=store, holds=holds, name=design.name)
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """BLAS on one thread within the block (threadpoolctl, when installed): the lifts' eigenvalue problems
+    are a few hundred states, where a second BLAS thread fighting other processes for the cores is ten
+    times slower, not faster."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - an optional speed-up
+        yield
+        return
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
 
 
 def substeps(dt: float) -> int:
@@ -321,7 +354,8 @@ def spectral_radius(vehicle: VehicleLoop, rider: RiderSettings, delay: float | N
                     n_sub: int | None = None) -> float:
     """Largest |z| of the coupled loop (< 1: stable) at the rider's delay ``delay`` (s)."""
     T = coupled_matrix(vehicle, rider, delay, n_sub)
-    z = _relevant(np.linalg.eigvals(T)) if T.size else np.zeros(0)
+    with one_blas_thread():
+        z = _relevant(np.linalg.eigvals(T)) if T.size else np.zeros(0)
     return float(np.max(np.abs(z))) if z.size else 0.0
 
 
@@ -333,6 +367,12 @@ def _relevant(z: NDArray[np.complex128]) -> NDArray[np.complex128]:
 
 def rider_delay_margin(vehicle: VehicleLoop, rider: RiderSettings, tau_max: float = MARGIN_SEARCH_S,
                        tol: float = 1e-4) -> float | None:
+    """The smallest rider delay (s) at which the coupled loop loses stability (:func:`_margin`)."""
+    with one_blas_thread():
+        return _margin(vehicle, rider, tau_max, tol)
+
+
+def _margin(vehicle: VehicleLoop, rider: RiderSettings, tau_max: float, tol: float) -> float | None:
     """The smallest rider delay (s) at which the coupled loop loses stability.
 
     0.0 when it is unstable without a delay; None when it stays stable up to ``tau_max``.
@@ -340,45 +380,61 @@ def rider_delay_margin(vehicle: VehicleLoop, rider: RiderSettings, tau_max: floa
     The candidate is the classical delay margin over ALL crossovers of the loop broken at the rider's
     lean (:func:`rider_loop`'s L without its delay: min over the crossovers of the phase to -180 deg
     over the frequency), the first root crossing of a loop stable at tau = 0; it is then found on the
-    fine lift (:func:`spectral_radius`) by bisection to ``tol`` s, inside a bracket checked stable below
+    fine lift (:func:`spectral_radius`) by regula falsi to ``tol`` s, inside a bracket checked stable below
     and unstable above. Should the bracket's lower end be unstable already (an instability the
     frequency picture did not see), the coarse lift (h = dt) is scanned below it in steps of
     :data:`SCAN_STEP_S`.
     """
-    def unstable(tau: float, n_sub: int | None = None) -> bool:
-        return spectral_radius(vehicle, rider, tau, n_sub) >= 1.0
+    def excess(tau: float, n_sub: int | None = None) -> float:  # spectral radius - 1: >= 0 unstable
+        return spectral_radius(vehicle, rider, tau, n_sub) - 1.0
 
-    if unstable(0.0):
+    if excess(0.0) >= 0.0:
         return 0.0
     cands = _delay_candidates(vehicle, rider)
     first = min(cands, default=math.inf)
     if first > tau_max:
-        if not unstable(tau_max):
+        if excess(tau_max) < 0.0:
             return None
         first = tau_max
     pad = max(3.0 * vehicle.dt, 0.1 * first)
     lo, hi = max(first - pad, 0.0), first + pad
-    if lo > 0.0 and unstable(lo):  # not what the frequency picture says: scan below it
+    f_lo = excess(lo) if lo > 0.0 else excess(0.0)
+    if f_lo >= 0.0:  # not what the frequency picture says: scan below it on the coarse lift
         grid = np.arange(SCAN_STEP_S, lo + 0.5 * SCAN_STEP_S, SCAN_STEP_S)
         lo, hi = 0.0, lo
         for tau in grid:
-            if unstable(float(tau), 1):
+            if excess(float(tau), 1) >= 0.0:
                 hi = float(tau)
                 break
             lo = float(tau)
         lo = max(lo - SCAN_STEP_S, 0.0)
-        while lo > 0.0 and unstable(lo):
+        while lo > 0.0 and excess(lo) >= 0.0:
             lo = max(lo - SCAN_STEP_S, 0.0)
-    while not unstable(hi):
-        lo, hi = hi, hi + pad
+        f_lo = excess(lo)
+    f_hi = excess(hi)
+    while f_hi < 0.0:
+        lo, f_lo, hi = hi, f_hi, hi + pad
         if lo > tau_max:
             return None
+        f_hi = excess(hi)
+    # regula falsi (Illinois) on the spectral radius, which is continuous in the delay, kept bracketing
+    side = 0
     while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        if unstable(mid):
-            hi = mid
+        mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+        mid = min(max(mid, lo + 0.25 * tol), hi - 0.25 * tol)
+        f_mid = excess(mid)
+        if f_mid >= 0.0:
+            hi, f_hi = mid, f_mid
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
         else:
-            lo = mid
+            lo, f_lo = mid, f_mid
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        if abs(f_mid) < 1e-12:
+            return mid
     return 0.5 * (lo + hi)
 
 
@@ -617,8 +673,8 @@ class Rideability:
         if name == "rider_oscillation":
             m = self.rider_delay_margin_s
             bad = [d for d in self.delays if not d["stable"] or d["least_damping"] < MIN_DAMPING]
-            worst = ", ".join(f"{d['delay_s']:g} s ({'unstable' if not d['stable'] else 'damping %.2f' % d['least_damping']})"
-                              for d in bad)
+            worst = ", ".join(f"{d['delay_s']:g} s (" + ("unstable" if not d["stable"] else
+                                                          f"damping {d['least_damping']:.2f}") + ")" for d in bad)
             return (f"the coupled loop loses stability at a rider delay of {m:.3f} s" if m is not None
                     and m <= RIDER_DELAY_RANGE[1] else "the coupled loop rings") + \
                 (f"; riders of {worst}" if worst else "") + \
@@ -666,6 +722,11 @@ def rideability(design: Any, rider: RiderSettings | None = None) -> Rideability:
     Rideability
     """
     rider = rider_settings(design) if rider is None else rider
+    with one_blas_thread():
+        return _rideability(design, rider)
+
+
+def _rideability(design: Any, rider: RiderSettings) -> Rideability:
     vehicle = vehicle_loop(design)
     if vehicle is None:
         return Rideability(design.name, rider, linear=False, reasons=("no_linear_law",))
