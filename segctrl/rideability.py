@@ -571,7 +571,7 @@ def speed_step(vehicle: VehicleLoop, rider: RiderSettings, wish: float = 1.0,
     """The coupled loop's response to a wished speed step of ``wish`` m/s at t = 0.
 
     The wish steps over the first fine sub-step (its rate W / h there: the rider's lead sees it).
-    Sampled at the controller's period up to ``horizon`` s (stopped early once settled for 5 s).
+    Sampled at the controller's period up to ``horizon`` s.
 
     Returns
     -------
@@ -581,7 +581,7 @@ def speed_step(vehicle: VehicleLoop, rider: RiderSettings, wish: float = 1.0,
     """
     n_sub = substeps(vehicle.dt)
     lift = _lift(vehicle, rider, rider.delay, n_sub)
-    steps = int(round(horizon / vehicle.dt))
+    steps = round(horizon / vehicle.dt)
     Z = np.zeros(lift.T.shape[0])
     v = np.zeros(steps + 1)
     lean = np.zeros(steps + 1)

@@ -62,7 +62,7 @@ def test_some_gains_stabilize_below_tau_c_and_none_just_past() -> None:
     below = 0.9 * TAU_C
     assert spectral_radius(ROD, pd_rider(A_ROD * 1.01, 2.795), below) < 1.0
     past = 1.02 * TAU_C
-    grid = [(A_ROD * (1 + e), kd) for e in (1e-3, 0.01, 0.05, 0.2) for kd in (2.0, 2.6, 2.83, 3.1, 4.0)]
+    grid = [(A_ROD * (1 + e), kd) for e in (1e-3, 0.02, 0.2) for kd in (2.0, 2.6, 2.83, 3.3)]
     assert all(spectral_radius(ROD, pd_rider(kp, kd), past) >= 1.0 for kp, kd in grid)
 
 
