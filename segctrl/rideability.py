@@ -24,9 +24,18 @@ its spectral radius is below 1 (an unfed position's pole at z = 1, a state nothi
 aside as ``segctrl design`` does).
 
 :func:`rider_delay_margin` is the SMALLEST rider delay at which the coupled loop loses
-stability (a delayed loop can regain stability at larger delays; that does not count): a scan of
-the spectral radius over the delay on the coarse lift (h = dt, step :data:`SCAN_STEP_S`), then
-a bisection on the fine lift inside the first bracket where it reaches 1.
+stability (a delayed loop can regain stability at larger delays; that does not count). Its
+candidate is the classical delay margin over ALL crossovers of the loop broken at the rider's lean
+(:func:`rider_loop`: the first root crossing of a loop stable without delay is at the smallest of
+them); the lift then finds it exactly, bracketed stable below and unstable above, by regula falsi
+on the spectral radius. Should the lift be unstable below the candidate already, the coarse lift
+(h = dt) is scanned from 0 in steps of :data:`SCAN_STEP_S` for the first loss.
+
+How the vehicle answers a held lean (:func:`steady_lean`, the feel) is its sampled loop near DC:
+a steady speed (the feel is its inverse), none (it fights the rider: it regulates its position,
+holds its speed, or cancels the lean) or a steady acceleration. For a rider without lags the
+lean follows the felt acceleration directly (a neutral delay loop): its fast chain of roots
+decays only as the lead's direct gain allows, and is judged with the dominant modes.
 """
 
 from __future__ import annotations
@@ -86,8 +95,8 @@ MIN_DAMPING: float = 0.1
 #: Decay rate (1/s) above which a coupled mode is gone before a rider feels it (the delay's chain of
 #: fast roots near the Nyquist frequency): left out of the damping judged.
 DOMINANT_RATE: float = 10.0
-#: Frequencies (rad/s) at which the lean -> speed response is taken as its DC value (the slowest
-#: vehicle mode is 0.3 rad/s or faster), the second to tell an integrating response (10x larger).
+#: Frequencies (rad/s) at which the lean -> speed response is taken as its DC value (far below the
+#: vehicles' slowest modes, tenths of a rad/s), the second to tell an integrating response (10x larger).
 DC_FREQUENCIES: tuple[float, float] = (1e-4, 1e-5)
 #: A steady speed per lean (m/s per rad) below which a held lean gives no speed: 0.1 rad, 1 mm/s.
 NO_SPEED: float = 0.01
@@ -452,7 +461,7 @@ def _delay_candidates(vehicle: VehicleLoop, rider: RiderSettings) -> list[float]
 
 def least_damping(vehicle: VehicleLoop, rider: RiderSettings, delay: float | None = None,
                   n_sub: int | None = None) -> float:
-    """The least damping ratio of the coupled loop's dominant oscillatory modes (inf if none).
+    """The least damping ratio of the coupled loop's dominant oscillatory modes (1.0 if none oscillates).
 
     Dominant: decaying slower than :data:`DOMINANT_RATE` (s = ln z / dt), what the rider feels; the
     delay's chain of fast roots near the Nyquist frequency (lightly damped but gone within a few
@@ -463,7 +472,7 @@ def least_damping(vehicle: VehicleLoop, rider: RiderSettings, delay: float | Non
     z = z[np.abs(z) > 1e-12]
     s = np.log(z) / vehicle.dt
     s = s[(s.real > -DOMINANT_RATE) & (np.abs(s.imag) > 1e-6)]
-    return float(np.min(-s.real / np.abs(s))) if s.size else math.inf
+    return float(np.min(-s.real / np.abs(s))) if s.size else 1.0
 
 
 def _vehicle_alone(vehicle: VehicleLoop) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -636,7 +645,8 @@ class Rideability:
     crossover_rad_s, phase_margin_deg : float or None
         Of the loop broken at the rider's lean (:func:`rider_loop`).
     delays : list of dict
-        For each of :data:`CHECKED_DELAYS`: ``delay_s``, ``stable``, ``least_damping``.
+        For each of :data:`CHECKED_DELAYS`: ``delay_s``, ``stable``, ``least_damping`` (of the dominant
+        oscillatory modes, :func:`least_damping`; None when unstable).
     lean_at_top_speed_deg : float or None
         The steady lean (deg) the wished top speed needs.
     reasons : tuple of str
@@ -750,7 +760,7 @@ def _rideability(design: Any, rider: RiderSettings) -> Rideability:
     for tau in CHECKED_DELAYS:
         stable = spectral_radius(vehicle, rider, tau) < 1.0
         checks.append({"delay_s": tau, "stable": stable,
-                       "least_damping": least_damping(vehicle, rider, tau) if stable else -math.inf})
+                       "least_damping": least_damping(vehicle, rider, tau) if stable else None})
     if (margin is not None and margin <= RIDER_DELAY_RANGE[1]) or \
             any(not c["stable"] or c["least_damping"] < MIN_DAMPING for c in checks):
         reasons.append("rider_oscillation")

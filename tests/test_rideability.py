@@ -172,6 +172,12 @@ def test_cli_options_and_text(capsys) -> None:
     assert set(rep["reasons"]) <= set(REASONS)
 
 
+def test_cli_a_wish_beyond_the_top_speed_is_legal_with_a_warning(capsys) -> None:
+    r = run_main(capsys, "rider", "ride", "--rider-speed", "30", "--json")
+    assert r.returncode == 0 and "warning:" in r.stderr and "30 km/h" in r.stderr and "speed_max" in r.stderr
+    assert json.loads(r.stdout)["rider"]["top_speed_kmh"] == 30.0
+
+
 def test_cli_no_linear_law(capsys) -> None:
     r = run_main(capsys, "rider", "mpc_linear")
     assert r.returncode == 2 and r.stdout == ""

@@ -47,6 +47,23 @@ def _fmt(v: float | None, spec: str, unit: str = "") -> str:
     return "-" if v is None or not math.isfinite(v) else f"{v:{spec}}{unit}"
 
 
+def _warn_beyond_speed_max(design: Any, rider: Any) -> None:
+    """A wish beyond the design's top speed (``[scenario] speed_max``) is legal: that rider is who a speed
+    limiter is for; said on stderr."""
+    import sys
+
+    from segctrl.rideability import wished_top_speed_kmh
+    from segctrl.simulate.scenario import SPEED_MAX
+
+    scenario = design.section("scenario")
+    speed_max = float(getattr(scenario, "speed_max", SPEED_MAX) or SPEED_MAX)
+    wish = wished_top_speed_kmh(rider)
+    if wish > 3.6 * speed_max + 1e-9:
+        print(f"warning: the rider wishes {wish:g} km/h, beyond the design's top speed of {3.6 * speed_max:.4g} km/h "
+              "([scenario] speed_max): analysed as wished (that rider is who a speed limiter is for)",
+              file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     from segctrl.errors import ParameterError
     from segctrl.rideability import MARGIN_SEARCH_S, rideability
@@ -57,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
     changes = {k: v for k, v in (("delay", args.rider_delay), ("top_speed_kmh", args.rider_speed)) if v is not None}
     if changes:
         rider = rider.replace(**changes)
+    _warn_beyond_speed_max(design, rider)
     res = rideability(design, rider)
     if not res.linear:
         raise ParameterError(f"design {design.name}: the controller has no linear law to analyse with a rider "
