@@ -17,6 +17,7 @@ from segctrl.rideability import (
     VehicleLoop,
     rideability,
     rider_delay_margin,
+    rider_loop,
     spectral_radius,
     steady_lean,
     vehicle_loop,
@@ -94,6 +95,17 @@ def test_the_delay_margin_agrees_with_a_time_simulation(ride, ride_vehicle) -> N
         t, v = simulate(ride, rider, factor * margin)
         growth[factor] = np.max(np.abs(v[t > 25.0])) / np.max(np.abs(v[(t > 5.0) & (t < 10.0)]))
     assert growth[0.8] < 0.3 and growth[1.2] > 2.0
+
+
+@pytest.mark.parametrize("name", ["lqg", "complementary"])
+def test_on_sensors_the_margin_agrees_with_the_frequency_domain(name: str) -> None:
+    """Through an estimator: the lifted loop's margin is the loop broken at the rider's lean, PM / crossover
+    (the lean held at dt, the hold's dt/2 restored; no lift, no delayed ZOH), within 10 ms."""
+    vehicle = vehicle_loop(load_design(name))
+    rider = RiderSettings()
+    loop = rider_loop(vehicle, rider.replace(delay=0.0))
+    expected = math.radians(loop["phase_margin_deg"]) / loop["crossover_rad_s"]
+    assert rider_delay_margin(vehicle, rider) == pytest.approx(expected, abs=0.01)
 
 
 def test_the_semi_discretization_has_converged(ride_vehicle) -> None:
