@@ -152,6 +152,13 @@ def test_a_wish_beyond_the_lean_is_too_much_lean(ride) -> None:
     assert "28.6 deg" in res.explain("too_much_lean")
 
 
+def test_a_stable_but_ringing_ride_is_rider_oscillation(ride) -> None:
+    """The quick rider keeps the ride design stable up to 0.47 s, but at 0.25 s it rings (damping < 0.1)."""
+    res = rideability(ride, RiderSettings(**QUICK))
+    assert res.rider_delay_margin_s > 0.4 and all(d["stable"] for d in res.delays)
+    assert res.reasons == ("rider_oscillation",) and "rings" in res.explain("rider_oscillation")
+
+
 def test_the_lqg_oscillates_with_its_rider() -> None:
     """The accelerometer feels the lean: the LQG on its sensors and the rider couple, lost inside 0.10-0.25 s."""
     res = rideability(load_design("lqg"))
