@@ -368,7 +368,7 @@ def spectral_radius(vehicle: VehicleLoop, rider: RiderSettings, delay: float | N
     return float(np.max(np.abs(z))) if z.size else 0.0
 
 
-def _relevant(z: NDArray[np.complex128]) -> NDArray[np.complex128]:
+def _relevant(z: NDArray[Any]) -> NDArray[Any]:
     """The poles without the structural ones at z = 1 (an unfed position, its estimate): they stay for every
     delay and gain, as the position's pole in ``segctrl design``'s regulated loop."""
     return z[np.abs(z - 1.0) > 1e-7]
@@ -560,7 +560,7 @@ def rider_loop(vehicle: VehicleLoop, rider: RiderSettings) -> dict[str, float | 
     return {"crossover_rad_s": wc, "phase_margin_deg": (pm + 180.0) % 360.0 - 180.0}
 
 
-def _step_metrics(t: NDArray[np.float64], y: NDArray[np.float64]) -> dict[str, float | None]:
+def _step_metrics(t: NDArray[Any], y: NDArray[Any]) -> dict[str, float | None]:
     """Rise time (10-90 %), overshoot (fraction of the final value) and settling time (2 %) of a step."""
     final = float(y[-1])
     if not np.all(np.isfinite(y)) or abs(final) < 1e-12:
@@ -762,7 +762,8 @@ def _rideability(design: Any, rider: RiderSettings) -> Rideability:
         checks.append({"delay_s": tau, "stable": stable,
                        "least_damping": least_damping(vehicle, rider, tau) if stable else None})
     if (margin is not None and margin <= RIDER_DELAY_RANGE[1]) or \
-            any(not c["stable"] or c["least_damping"] < MIN_DAMPING for c in checks):
+            any(not c["stable"] or (c["least_damping"] is not None and c["least_damping"] < MIN_DAMPING)
+                for c in checks):
         reasons.append("rider_oscillation")
     step: dict[str, float | None] = {"rise_time_s": None, "overshoot": None, "settling_time_s": None}
     ratio = None

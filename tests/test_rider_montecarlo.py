@@ -32,6 +32,7 @@ max_input = [100.0]
 [rider]
 gain = 0.08
 lead = 0.5
+lag = 0.0
 speed_profile = { times = [0.0, 1.0], speed_kmh = [0.0, 7.2] }
 
 [uncertainty]
@@ -71,7 +72,7 @@ def test_riders_draw_from_their_own_streams_seeded_and_deterministic():
 
     base = {"rider_mass": {"dist": "uniform", "low": 50.0, "high": 100.0},
             "gyro_bias": {"dist": "uniform", "low": -0.01, "high": 0.01}}
-    riders = {**base, **rider_sampling(RiderSettings(gain=0.08))}
+    riders = {**base, **rider_sampling(RiderSettings(gain=0.08, lag=0.0))}
     idx = np.arange(40)
     a = draw_samples(spec_of(base), TransporterParams(), 11, idx).columns
     b = draw_samples(spec_of(riders), TransporterParams(), 11, idx).columns

@@ -128,7 +128,7 @@ def test_bad_input_is_refused() -> None:
         design_loop(load_design("lqr"), {"rider_mas": (40.0, 100.0)})
 
 
-def test_a_mode_fixed_at_one_is_left_out_exactly() -> None:
+def test_modes_fixed_at_one_and_zero_are_left_out_exactly() -> None:
     # the complementary-filter design regulates speed: a position mode stays at z = 1 through its
     # estimator for every rider; the loop keeps every other pole
     from segctrl.estimation.analysis import output_feedback_matrix
@@ -144,8 +144,10 @@ def test_a_mode_fixed_at_one_is_left_out_exactly() -> None:
                                                theta_star=float(form.meta.get("sensor_theta_star", 0.0)))
         full = np.sort_complex(np.linalg.eigvals(output_feedback_matrix(model, c, d, form)))
         kept = np.linalg.eigvals(dl.closed.matrices({"rider_mass": mass})[0])
-        assert len(kept) == len(full) - 1 and np.max(np.abs(kept)) < 0.999
-        np.testing.assert_allclose(np.sort_complex(np.append(kept, 1.0)), full, atol=1e-9)
+        # left out: the position's mode at 1 and the modes at 0 (held inputs, one-sample copies)
+        zeros = len(full) - len(kept) - 1
+        assert zeros >= 0 and np.max(np.abs(kept)) < 0.999
+        np.testing.assert_allclose(np.sort_complex(np.concatenate([kept, [1.0], np.zeros(zeros)])), full, atol=1e-9)
 
 
 def test_a_box_too_large_for_the_series_is_searched_not_certified() -> None:

@@ -62,7 +62,8 @@ def test_the_tuned_design_keeps_the_nominal_bounds(lqr, tuned, written):
 def test_the_nominal_measures_are_those_of_the_design_s_own_sampled_loop(lqr):
     """Settling and peak F_T re-measured by hand on design_loop's exact nominal loop."""
     a, b, c, d = design_loop(lqr, BOX).input_loops["F_T"].matrices({})
-    assert a.shape == (6, 6) and not d.any()  # [x, x_dot, theta, theta_dot, u_prev (2)]: the LQR reads x
+    # [x, x_dot, theta, theta_dot]: the LQR reads x; the held inputs (modes at 0) are left out
+    assert a.shape == (4, 4) and not d.any()
     acl = a - b @ c
     x = np.zeros(a.shape[0])
     x[2] = TILT

@@ -64,7 +64,7 @@ def register(sub: Any) -> None:
     from segctrl.cli.simulate import add_rider_args
 
     add_rider_args(p, "a rider in every run (the design's [rider], else the default rider), the riders sampled: "
-                      "delay uniform 0.10-0.25 s, gain from half to twice the rider's, lag from his to 0.5 s more "
+                      "delay uniform 0.10-0.25 s, gain from half to twice the rider's, lag from half to twice his "
                       "(unless [uncertainty] declares rider_delay, rider_gain, rider_lag); runs at least as long as "
                       "the ride (its wish, then tracking and settling judged)")
     add_json_arg(p, run, help="print one JSON object (no progress bar)")

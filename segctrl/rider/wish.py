@@ -179,8 +179,8 @@ class WishBatch:
         T, V = self.times, self.speeds
         n, m = T.shape
         if self.shared and n:
-            v, slope = _segment(self.knots[0], self.knots[1], t)
-            return np.full(n, v), np.full(n, slope)
+            v0, s0 = _segment(self.knots[0], self.knots[1], t)
+            return np.full(n, v0), np.full(n, s0)
         if m == 1:
             return V[:, 0].copy(), np.zeros(n)
         j = np.clip(np.sum(T <= t, axis=1) - 1, 0, m - 2)

@@ -192,6 +192,13 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
                      "on the exact loop; one parameter at a time (--params) is within reach")
         a_l, b_l = LFT.constant(a_l.d), LFT.constant(b_l.d)
     sp = zoh_series(a_l, b_l, dt, scale)
+    while sp is None and scale > 1.0:
+        # no finite norm bound that far (the parameters' maps near a pole): a smaller largest box
+        scale = max(1.0, 0.9 * scale)
+        sp = zoh_series(a_l, b_l, dt, scale)
+        if sp is not None:
+            notes.append(f"the sampled model's norm is bounded up to {scale:.3g}x the box only: no margin above "
+                         "that is claimed")
     if sp is None:
         raise ParameterError(f"{design.source}: the uncertain model has no bounded norm over the box scaled by "
                              f"{scale:.3g}: allowed: a smaller box")
@@ -226,10 +233,10 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
     a_cl = a_cl[keep][:, keep]
     # modes fixed at z = 1 for every parameter point (e.g. a position nothing regulates, seen
     # through an estimator): left out, as the unread states
-    w = _fixed_unit_basis(a_cl)
+    w = _fixed_mode_basis(a_cl)
     if w.shape[1] < len(keep):
-        notes.append(f"{len(keep) - w.shape[1]} mode(s) fixed at z = 1 for every parameter point (a position "
-                     "nothing regulates) left out of the loop")
+        notes.append(f"{len(keep) - w.shape[1]} mode(s) fixed at z = 1 or z = 0 for every parameter point (a "
+                     "position nothing regulates; held inputs) left out of the loop")
     a_cl = w.T @ a_cl @ w
     # the series' remainder in the closed loop: E_Phi on the plant rows, E_Gamma times the command
     # (each input's column times its row of the command map, bounded over the box); with a delay
@@ -260,7 +267,7 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
         e = np.zeros((2, 1))
         e[i, 0] = 1.0
         c_b = -(e.T @ u_b[:, keep])
-        wb = _fixed_unit_basis(a_b[keep][:, keep], c_b)
+        wb = _fixed_mode_basis(a_b[keep][:, keep], c_b)
         sys_lft = uncertain.vstack([uncertain.hstack([wb.T @ a_b[keep][:, keep] @ wb, wb.T @ (bin_b[keep] @ e)]),
                                     uncertain.hstack([c_b @ wb, np.zeros((1, 1))])])
         eb = sp.eps_gamma[i] if d == 0 else 0.0
@@ -336,28 +343,62 @@ def _with_rounding(sys: UncertainSystem, points: list[NDArray[np.float64]], cert
                                     certified_scale=sys.certified_scale)
 
 
-def _fixed_unit_basis(a: LFT, c: LFT | None = None, tol: float = 1e-9) -> NDArray[np.float64]:
-    """An orthonormal basis W of the complement of the modes fixed at z = 1 for every parameter point.
+def _fixed_mode_basis(a: LFT, c: LFT | None = None, tol: float = 1e-12) -> NDArray[np.float64]:
+    """An orthonormal basis W of the complement of the modes fixed at z = 1 or z = 0 for every parameter point.
 
-    v with :math:`A_0 v = v` and :math:`R_x v = 0` (no parameter channel sees it; and
-    :math:`C v = 0`, no output, for a loop with an output) satisfies :math:`A(\\Delta)v = v` for
-    every :math:`\\Delta`: span(v) is invariant, so with :math:`T = [V\\ W]` orthogonal the loop is
-    block triangular and :math:`W^T A W` (:math:`W^T B`, :math:`C W`) carries every other pole (and
-    the same transfer function). Identity when there is none.
+    v with :math:`A_0 v = \\lambda v` (:math:`\\lambda` 1 or 0) and :math:`R_x v = 0` (no parameter
+    channel sees it; and :math:`C v = 0`, no output, for a loop with an output) satisfies
+    :math:`A(\\Delta)v = \\lambda v` for every :math:`\\Delta`: the span V of all such v is invariant, so
+    with :math:`T = [V\\ W]` orthogonal the loop is block triangular and :math:`W^T A W`
+    (:math:`W^T B`, :math:`C W`) carries every other pole (and the same transfer function). The
+    modes at 1 are a position nothing regulates; those at 0 the held inputs and copies a loop
+    reads one sample late (they only make the eigenvectors ill-conditioned). Repeated on what is
+    left until nothing more goes (a chain of such modes: a Jordan block, whose eigenvector goes
+    first). Identity when there is none.
     """
+    total = np.eye(a.shape[0])
+    while True:
+        w = _fixed_mode_step(a, c, tol)
+        if w.shape[1] == a.shape[0]:
+            return total
+        total = total @ w
+        a = w.T @ a @ w
+        c = None if c is None else c @ w
+
+
+def _fixed_mode_step(a: LFT, c: LFT | None, tol: float) -> NDArray[np.float64]:
+    """One step of :func:`_fixed_mode_basis`: the complement of the fixed modes' eigenvectors."""
     n = a.shape[0]
-    rows = [a.d - np.eye(n), a.b]
-    if c is not None:
-        rows += [c.d, c.b]
-    stack = np.vstack(rows)
-    _, sv, vt = np.linalg.svd(stack)
-    scale = max(1.0, float(sv[0]) if sv.size else 1.0)
-    rank = int(np.sum(sv > tol * scale))
-    null = vt[rank:].T
+    nulls = []
+    for lam in (1.0, 0.0):
+        rows = [a.d - lam * np.eye(n), a.b]
+        if c is not None:
+            rows += [c.d, c.b]
+        stack = np.vstack(rows)
+        _, sv, vt = np.linalg.svd(stack)
+        scale = max(1.0, float(sv[0]) if sv.size else 1.0)
+        rank = int(np.sum(sv > tol * scale))
+        nulls.append(vt[rank:].T)
+    null = np.hstack(nulls)
     if null.shape[1] == 0:
         return np.eye(n)
-    u, _, _ = np.linalg.svd(null, full_matrices=True)
-    return np.asarray(u[:, null.shape[1]:], dtype=float)
+    u, sv, _ = np.linalg.svd(null, full_matrices=True)
+    r = int(np.sum(sv > 1e-9))
+    return _aligned(np.asarray(u[:, r:], dtype=float))
+
+
+def _aligned(w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The same subspace's orthonormal basis, as close to the coordinate axes as it allows.
+
+    Pivoted QR of its projector: an axis inside the subspace comes back as itself (the states
+    keep their meaning, e.g. theta stays the third), in the axes' order.
+    """
+    from scipy.linalg import qr
+
+    k = w.shape[1]
+    q, r, piv = qr(w @ w.T, pivoting=True)
+    q = q[:, :k] * np.sign(np.where(np.diag(r)[:k] == 0, 1.0, np.diag(r)[:k]))[None, :]
+    return np.asarray(q[:, np.argsort(piv[:k])], dtype=float)
 
 
 def closed_loop_size(form: Any, q: int, d: int) -> int:

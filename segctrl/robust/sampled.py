@@ -22,8 +22,8 @@ so that its column of the nominal B is as large as A: units of N against rad),
 
 for every point of the box scaled by s (:math:`\|X^k\| \le \|X^2\|^{\lfloor k/2\rfloor}\|X\|^{k \bmod 2}`;
 the transporter's :math:`\mathcal{M}^2` is far smaller than :math:`\|\mathcal{M}\|^2`). Both norm
-bounds are certified (:func:`lft_norm_bound`: the main loop theorem with a checked D-G
-certificate). The remainder of the closed loop it makes (:math:`\|E_\Phi\| \le \varepsilon`,
+bounds are certified (:func:`lft_norm_bound`: the box partitioned, each part bounded exactly,
+:mod:`segctrl.robust.partition`). The remainder of the closed loop it makes (:math:`\|E_\Phi\| \le \varepsilon`,
 :math:`\|E_\Gamma\| \le \varepsilon \max_j 1/t_{u_j}`, times the controller's gain where the input is
 a function of the state) is then absorbed in the certificate's slack
 (:attr:`segctrl.robust.mu.FrequencyLoop.perturbation`): the certificate is proved for every loop
@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.robust.mu import Block, SlackLMI
+from segctrl.robust.partition import lft_sup_norm
 from segctrl.robust.uncertain import LFT, hstack, vstack
 
 __all__ = ["SERIES_TOL", "SampledPlant", "lft_norm_bound", "zoh_series"]
@@ -86,44 +86,12 @@ class SampledPlant:
 def lft_norm_bound(lft: LFT, scale: float) -> float:
     """A guaranteed upper bound of :math:`\\|F(\\Delta)\\|_2` over the box scaled by ``scale`` (inf if none).
 
-    By the main loop theorem: if the structured singular value of
-    :math:`\\mathrm{diag}(sI, I/\\gamma)\\,[[A, B], [C, D]]` over the parameters' real blocks and
-    one full complex block (padded square) is below 1 -- certified by a checked D-G certificate
-    (:class:`segctrl.robust.mu.SlackLMI`) -- then :math:`I - A\\Delta` is invertible and
-    :math:`\\|F(\\Delta)\\| < \\gamma` for every :math:`|\\delta_i| \\le s`. The smallest such
-    gamma is bracketed by doubling and refined by bisection to 5 %.
+    The box partitioned, each sub-box bounded by its centre's norm plus the exact variation bound
+    of :func:`segctrl.robust.partition.variation` (:func:`~segctrl.robust.partition.lft_sup_norm`),
+    to 5 % of the largest value found.
     """
     order = tuple(dict.fromkeys(lft.names))
-    g = lft.grouped(order)
-    q = len(g.names)
-    p, m = g.d.shape
-    nominal = float(np.linalg.norm(g.d, 2))
-    if q == 0:
-        return nominal
-    k = max(p, m)
-    big = np.zeros((q + k, q + k))
-    big[:q, :q], big[:q, q:q + m], big[q:q + p, :q], big[q:q + p, q:q + m] = g.a, g.b, g.c, g.d
-    lmi = SlackLMI([Block("real", g.names.count(nm)) for nm in order] + [Block("full", k)])
-
-    def ok(gamma: float) -> bool:
-        rows = np.concatenate([np.full(q, scale), np.full(k, 1.0 / gamma)])
-        return lmi.solve(np.asarray(rows[:, None] * big, dtype=complex)).eta > 1e-9
-
-    hi = max(2 * nominal, 1e-12)
-    for _ in range(40):
-        if ok(hi):
-            break
-        hi *= 4
-    else:
-        return math.inf
-    lo = hi / 4 if hi > max(2 * nominal, 1e-12) else nominal
-    while hi > 1.05 * max(lo, 1e-300):
-        mid = 0.5 * (lo + hi)
-        if ok(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
+    return lft_sup_norm(lft, order, scale)
 
 
 def _tail(rho: float, rho2: float, order: int) -> float:

@@ -5,9 +5,12 @@ The margin is the largest scaling k of the parameter box about the nominal (norm
 stable (Hurwitz, or Schur for a discrete system):
 
 * ``lower`` -- guaranteed: stable for every parameter point in the box scaled by ``lower``.
-  From the D-G scaling mu upper bound, certified over the whole frequency axis
-  (:mod:`segctrl.robust.mu`, whose docstring states the argument), after checking nominal
-  stability;
+  For a continuous loop from the D-G scaling mu upper bound, certified over the whole frequency
+  axis (:mod:`segctrl.robust.mu`, whose docstring states the argument), after checking nominal
+  stability; for a discrete loop (the sampled loop that will be built) from the box partitioned
+  into parts each proved stable on its own (:mod:`segctrl.robust.partition`: Bauer-Fike about
+  each part's centre with an exact bound of the LFT's variation and of the series' remainder),
+  which needs no frequency argument and no LMI;
 * ``upper`` -- achieved: ``destabilizing`` (a point with :math:`\|\delta\|_\infty =` ``upper``)
   is unstable when sampled. From the worst-case search (:mod:`segctrl.robust.search`), up to
   ``max_scale``; None (and ``destabilizing`` None) when nothing was found within it.
@@ -29,6 +32,7 @@ from numpy.typing import NDArray
 
 from segctrl.errors import ParameterError
 from segctrl.robust.mu import Block, CoverResult, FrequencyLoop, SlackLMI, cover, need_clarabel
+from segctrl.robust.partition import partition_margin
 from segctrl.robust.search import RaySearch, minimize_over_directions
 from segctrl.robust.system import UncertainSystem
 from segctrl.validation import Interval, shown
@@ -62,6 +66,9 @@ class RobustStability:
     seconds : float
         Wall-clock time (s).
     nominal_stable : bool
+    boxes : int
+        Sub-boxes of the parameter box examined (a discrete loop's proof,
+        :mod:`segctrl.robust.partition`); 0 for the frequency-domain certificate.
     """
 
     lower: float
@@ -73,6 +80,7 @@ class RobustStability:
     intervals: int
     seconds: float
     nominal_stable: bool = True
+    boxes: int = 0
 
     @property
     def gap(self) -> float | None:
@@ -85,7 +93,8 @@ class RobustStability:
         """JSON-ready: ``lower, upper, critical_frequency_rad_s, destabilizing, gap``, and costs."""
         return {"lower": self.lower, "upper": self.upper, "critical_frequency_rad_s": self.critical_frequency,
                 "destabilizing": self.destabilizing, "gap": self.gap, "max_scale": self.max_scale,
-                "lmi_solves": self.solves, "frequency_intervals": self.intervals, "seconds": self.seconds}
+                "lmi_solves": self.solves, "frequency_intervals": self.intervals, "boxes": self.boxes,
+                "seconds": self.seconds}
 
 
 def instability(a: NDArray[np.float64], dt: float | None) -> float:
@@ -183,8 +192,13 @@ def robstab(sys: UncertainSystem, *, max_scale: float = 10.0, rel_tol: float = 0
     upper = t_up if math.isfinite(t_up) else None
     p0 = min(upper * (1 - rel_tol) if upper is not None else max_scale, sys.certified_scale)
     q = k.shape[0]
-    if math.isfinite(sys.remainder[0]) and sys.blocks:
-        loop = (FrequencyLoop.continuous(a0, lx, rx, k) if dt is None else FrequencyLoop.discrete(a0, lx, rx, k, dt))
+    boxes = 0
+    if math.isfinite(sys.remainder[0]) and sys.blocks and dt is not None:
+        # a discrete loop: the box partitioned, each part proved by Bauer-Fike (segctrl.robust.partition)
+        part = partition_margin(sys, p0, rel_tol=rel_tol)
+        cov, boxes = CoverResult(p=part.lower, complete=part.complete), part.boxes
+    elif math.isfinite(sys.remainder[0]) and sys.blocks:
+        loop = FrequencyLoop.continuous(a0, lx, rx, k)
         loop.perturbation = (sys.remainder[0], 0.0)  # a sampled loop's series remainder (segctrl.robust.sampled)
         lmi = SlackLMI([Block("real", r) for _, r in sys.blocks])
         cov = cover(loop, lmi, lambda p: np.full(q, p), p0, rel_tol=rel_tol, max_solves=max_solves)
@@ -199,4 +213,4 @@ def robstab(sys: UncertainSystem, *, max_scale: float = 10.0, rel_tol: float = 0
         # the frequency where the poles reach the boundary: just inside the destabilizing point
         crit = boundary_frequency(sys.matrices_at_deltas(point * (1 - 1e-9))[0], dt)
     return RobustStability(cov.p, upper, crit, destab, max_scale, cov.solves, len(cov.intervals),
-                           time.perf_counter() - t0)
+                           time.perf_counter() - t0, boxes=boxes)

@@ -449,23 +449,25 @@ def parse_uncertainty(table: Mapping[str, Any], ctx: DesignContext) -> Uncertain
 #:     nominal operator is the spread of operator gains (crossover frequencies) across subjects in
 #:     the manual-control literature (McRuer & Jex 1967): a judgement of its order, not a fitted
 #:     distribution. Capped at the [rider] table's largest gain.
-#: ``rider_lag`` uniform from the rider's lag to 0.5 s more
+#: ``rider_lag`` uniform from half to twice the rider's lag (0-0.5 s without one)
 #:     From none (the crossover model's pure gain before a rate-like element: lean -> acceleration)
 #:     to the smoothing lag of a relaxed rider, of the order of the precision model's lag terms.
 RIDER_SPREAD: dict[str, str] = {
     "rider_delay": "uniform 0.10-0.25 s (balancing delays, Molnar & Insperger 2020, to a reaction time)",
     "rider_gain": "uniform from half to twice the rider's gain (the spread of operator gains across subjects)",
-    "rider_lag": "uniform from the rider's lag to 0.5 s more (none to a relaxed rider's smoothing)",
+    "rider_lag": "uniform from half to twice the rider's lag (0 to 0.5 s for a rider without one: none to a "
+                 "relaxed rider's smoothing)",
 }
 
 
 def rider_sampling(rider: RiderSettings) -> dict[str, dict[str, Any]]:
     """The ``[uncertainty]`` specs of the riders sampled around ``rider`` (:data:`RIDER_SPREAD`)."""
     g_hi = min(2.0 * rider.gain, RIDER_CONSTRAINTS["gain"].high)
-    lag_hi = min(rider.lag + 0.5, RIDER_CONSTRAINTS["lag"].high)
+    lag_lo, lag_hi = (0.5 * rider.lag, min(2.0 * rider.lag, RIDER_CONSTRAINTS["lag"].high)) if rider.lag > 0 \
+        else (0.0, 0.5)
     return {"rider_delay": {"dist": "uniform", "low": 0.10, "high": 0.25},
             "rider_gain": {"dist": "uniform", "low": 0.5 * rider.gain, "high": g_hi},
-            "rider_lag": {"dist": "uniform", "low": rider.lag, "high": lag_hi}}
+            "rider_lag": {"dist": "uniform", "low": lag_lo, "high": lag_hi}}
 
 
 def sampled_riders(rider: RiderSettings, columns: Mapping[str, NDArray[Any]], n: int) -> tuple[RiderSettings, ...]:

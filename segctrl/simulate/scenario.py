@@ -573,7 +573,7 @@ class BatchScenario:
             delay_steps=np.array([s.delay_steps for s in scenarios], dtype=np.int64),
             speed_times=times, speed_values=values, rider_lean=first.rider_lean,
             settle_band=first.settle_band, **lim_kw, **first.verdict_settings(),
-            riders=None if first.rider is None else tuple(s.rider for s in scenarios),
+            riders=None if first.rider is None else tuple(s.rider for s in scenarios if s.rider is not None),
         )
 
     def take(self, idx: slice | NDArray[np.int64]) -> BatchScenario:
