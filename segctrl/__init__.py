@@ -32,6 +32,7 @@ __all__ = [
     "dlqr",
     "energy",
     "equilibrium_thrust",
+    "identify",
     "linearize",
     "load_design",
     "lqr",
@@ -53,6 +54,7 @@ _LAZY: dict[str, str] = {
     "dlqe": "segctrl.estimation.kalman",
     "controller_from_design": "segctrl.controllers.registry",
     "assert_stable": "segctrl.analysis",
+    "identify": "segctrl.identification",
 }
 
 

@@ -30,8 +30,8 @@ from typing import Any, Self
 from segctrl.errors import ParameterError
 from segctrl.validation import Interval, check_known
 
-__all__ = ["PARAMETER_BOUNDS", "PARAMETER_CONSTRAINTS", "PARAMETER_DOCS", "BatchParams", "TransporterParams",
-           "parse_assignments"]
+__all__ = ["PARAMETER_BOUNDS", "PARAMETER_CONSTRAINTS", "PARAMETER_DOCS", "BatchParams", "DerivedConstants",
+           "TransporterParams", "parse_assignments"]
 
 #: Per-field documentation: (report symbol, unit, description).
 PARAMETER_DOCS: dict[str, tuple[str, str, str]] = {
@@ -128,6 +128,10 @@ class _Derived:
     def mass_matrix_det(self) -> float:
         """Determinant a1*C - (Mu*Lg)^2 of the upright mass matrix (kg^2 m^2)."""
         return self.a1 * self.pitch_inertia - self.coupling**2
+
+
+#: The derived constants for any fields (floats, arrays, casadi symbols): a base for symbolic parameter sets.
+DerivedConstants = _Derived
 
 
 class ValueFields:

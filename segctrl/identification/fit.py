@@ -1,0 +1,590 @@
+r"""Prediction-error estimation of the transporter's parameters by multiple shooting.
+
+The log (:mod:`.log`) is cut into shooting intervals of ``segment`` seconds. Over each interval
+the nonlinear plant (:func:`segctrl.plant.equations.ideal_accel`, the one source of the
+equations, in casadi symbols) is simulated from that interval's own initial state under the
+logged inputs (zero-order hold, RK4 with two substeps per sample), and its sensors predicted
+with the design's sensor model (:mod:`segctrl.sensors.law`: encoder = wheel travel, gyro = pitch
+rate + bias, accelerometer = specific force at its mounting + bias, from the accelerations under
+the input held over the previous interval). The unknowns are the chosen parameters (bounded,
+started from the design's values), the nuisance parameters (the gyro's and the accelerometer's
+constant bias, always estimated when those sensors are used) and every interval's initial
+state. The intervals are not chained by continuity constraints: the plant is open-loop unstable
+(time constant about 0.4 s) and a chained trajectory over a whole ride amplifies any mismatch
+beyond double precision; short free intervals are a prediction-error criterion whose predictor
+is the model over one interval. The residuals are weighted by each channel's noise (the encoder's
+quantization step / sqrt(12), the gyro's and accelerometer's noise per reading); IPOPT solves the
+bounded least squares.
+
+Error bars: :math:`H = J^T J` (the Gauss-Newton Hessian of the weighted residuals) and the
+Newey-West (Bartlett) HAC sandwich :math:`H^{-1}\,\Omega\,H^{-1}`, :math:`\Omega` the long-run
+covariance of the per-sample scores with a bandwidth of one shooting interval: it holds for
+correlated residuals (quantized encoders, a slowly wandering gyro bias) and needs no noise level
+(it is the residuals'). The Gauss-Newton covariance :math:`\hat\sigma^2 H^{-1}` is reported beside it.
+
+Identifiability: the sensitivities of the residuals to the relative parameters, with the
+nuisance directions (biases, initial states) projected out; a parameter whose projected
+sensitivity is nil, lies in a direction the singular values call rank-deficient (below 1e-6 of
+the largest), or whose relative standard error exceeds 50 % is not identifiable from this log:
+its estimate is reported as null with the reason, and it is held at the design's value.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from segctrl.errors import ParameterError
+from segctrl.identification.log import RideLog, read_log
+from segctrl.params import PARAMETER_BOUNDS, PARAMETER_DOCS, DerivedConstants, TransporterParams
+from segctrl.plant.equations import ideal_accel
+from segctrl.plant.ideal import accel_constants
+from segctrl.sensors.law import specific_force
+from segctrl.validation import check_known
+
+__all__ = ["DEFAULT_BOUNDS", "IdentificationResult", "identify"]
+
+#: Default search range of each parameter (its unit), inside :data:`segctrl.params.PARAMETER_BOUNDS`:
+#: transporters of this class with a person on them.
+DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
+    "base_mass": (5.0, 150.0),
+    "rider_mass": (30.0, 150.0),
+    "wheel_inertia": (1e-4, 1.0),
+    "rider_inertia": (1.0, 60.0),
+    "wheel_radius": (0.05, 0.5),
+    "gravity": (9.0, 10.5),
+    "com_height": (0.5, 1.5),
+}
+#: Relative standard error above which a parameter is called not identifiable.
+MAX_RELATIVE_STD = 0.5
+#: Singular values below this fraction of the largest are a rank deficiency.
+RANK_TOL = 1e-6
+#: Lags of the residual whiteness test (Ljung-Box).
+WHITENESS_LAGS = 20
+
+
+class _SymbolicParams(DerivedConstants):
+    """Transporter fields as floats or casadi symbols, with the derived constants of the plant."""
+
+    __slots__ = tuple(PARAMETER_DOCS)
+
+    def __init__(self, **values: Any) -> None:
+        for k, v in values.items():
+            object.__setattr__(self, k, v)
+
+
+@dataclass
+class IdentificationResult:
+    """What :func:`identify` found (see :meth:`to_json` for the keys).
+
+    Attributes
+    ----------
+    design : Design
+        The design identified on.
+    estimates, std_errors : dict of str to float or None
+        Estimates and (HAC) standard errors, in each parameter's unit; None where not identifiable.
+    ci95 : dict of str to [low, high] or None
+    identifiable : dict of str to bool
+    reasons : dict of str to str
+    nuisance : dict of str to float
+    nrmse : dict
+        ``{"fit": {channel: value}, "validation": {channel: value}}``.
+    residual_whiteness : dict
+    elapsed_s : float
+    t, measured, predicted : arrays for the plot; ``validation_start`` (s).
+    """
+
+    design: Any
+    params: tuple[str, ...]
+    estimates: dict[str, float | None]
+    std_errors: dict[str, float | None]
+    ci95: dict[str, list[float] | None]
+    identifiable: dict[str, bool]
+    reasons: dict[str, str]
+    nuisance: dict[str, float]
+    nrmse: dict[str, dict[str, float]]
+    residual_whiteness: dict[str, Any]
+    elapsed_s: float
+    bounds: dict[str, tuple[float, float]]
+    gauss_newton_std: dict[str, float | None] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    channels: tuple[str, ...] = ()
+    t: NDArray[np.float64] | None = None
+    measured: NDArray[np.float64] | None = None
+    predicted: NDArray[np.float64] | None = None
+    validation_start: float = math.inf
+    solver_status: str = ""
+
+    def identified_params(self) -> TransporterParams:
+        """The design's transporter with the identifiable estimates put in."""
+        changes = {k: v for k, v in self.estimates.items() if v is not None}
+        return self.design.params.replace(**changes)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready: estimates, std_errors, ci95, nrmse, residual_whiteness, identifiable (with
+        reasons), nuisance, bounds, covariance, notes, elapsed_s."""
+        return {
+            "design": self.design.name, "params": list(self.params), "estimates": self.estimates,
+            "std_errors": self.std_errors, "ci95": self.ci95, "nrmse": self.nrmse,
+            "residual_whiteness": self.residual_whiteness,
+            "identifiable": dict(self.identifiable, reasons=self.reasons),
+            "nuisance": self.nuisance, "bounds": {k: list(v) for k, v in self.bounds.items()},
+            "covariance": "Newey-West HAC sandwich (Bartlett, bandwidth one shooting interval) on the "
+                          "Gauss-Newton Hessian",
+            "gauss_newton_std_errors": self.gauss_newton_std, "solver_status": self.solver_status,
+            "notes": self.notes, "elapsed_s": self.elapsed_s}
+
+    def plot(self, path: str | None = None) -> Any:
+        """Measured against predicted for each channel, the validation segment shaded."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        assert self.t is not None and self.measured is not None and self.predicted is not None
+        n = len(self.channels)
+        fig, axes = plt.subplots(n, 1, figsize=(9, 2.0 * n + 0.6), sharex=True, squeeze=False)
+        for i, (ax, name) in enumerate(zip(axes[:, 0], self.channels, strict=True)):
+            ax.plot(self.t, self.measured[:, i], ".", ms=1.5, color="0.5", label="measured")
+            ax.plot(self.t, self.predicted[:, i], "-", lw=0.8, color="C0", label="predicted")
+            if math.isfinite(self.validation_start):
+                ax.axvspan(self.validation_start, float(self.t[-1]), color="C1", alpha=0.12,
+                           label="validation" if i == 0 else None)
+            ax.set_ylabel(name)
+        axes[0, 0].legend(loc="upper right", fontsize=7)
+        axes[-1, 0].set_xlabel("t (s)")
+        fig.suptitle(f"identification on {self.design.name}: " + ", ".join(
+            f"{k} = {v:.4g}" if v is not None else f"{k}: not identifiable" for k, v in self.estimates.items()),
+            fontsize=9)
+        fig.tight_layout()
+        if path is not None:
+            from segctrl.plotting.style import save
+
+            save(fig, path)
+        return fig
+
+
+def _bounds_of(params: Sequence[str], bounds: Mapping[str, tuple[float, float]] | None,
+               design_params: TransporterParams) -> dict[str, tuple[float, float]]:
+    out = {}
+    given = dict(bounds or {})
+    check_known(given, TransporterParams.names(), what="parameter")
+    for name in given:
+        if name not in params:
+            raise ParameterError(f"bounds {name}: not one of the parameters fitted ({', '.join(params)})")
+    for name in params:
+        lo, hi = given.get(name, DEFAULT_BOUNDS[name])
+        plo, phi = PARAMETER_BOUNDS[name]
+        unit = PARAMETER_DOCS[name][1]
+        if not (math.isfinite(lo) and math.isfinite(hi) and plo <= lo < hi <= phi):
+            raise ParameterError(f"bounds {name} = {lo:g}:{hi:g}: must be LOW < HIGH within the physical range "
+                                 f"{plo:g}:{phi:g} {unit}")
+        out[name] = (float(lo), float(hi))
+    return out
+
+
+def _sensors_of(design: Any) -> Any:
+    return design.section("sensors")
+
+
+def _dt_of(design: Any) -> float | None:
+    ctrl = design.section("controller")
+    settings = getattr(ctrl, "settings", None) or {}
+    dt = settings.get("dt") if isinstance(settings, Mapping) else None
+    return float(dt) if dt else None
+
+
+class _Problem:
+    """The casadi model of the log: predictions over shooting intervals of ``length`` samples."""
+
+    def __init__(self, params: Sequence[str], p0: TransporterParams, sensors: Any, channels: Sequence[str],
+                 dt: float, length: int, n_seg: int, substeps: int = 2) -> None:
+        import casadi as ca
+
+        self.ca = ca
+        npar = len(params)
+        q = ca.SX.sym("q", npar)  # parameters relative to the design's values
+        nu = ca.SX.sym("nu", 2)  # gyro bias (rad/s), accelerometer bias (m/s^2)
+        values = {n: p0.to_dict()[n] for n in TransporterParams.names()}
+        for i, name in enumerate(params):
+            values[name] = values[name] * q[i]
+        P = _SymbolicParams(**values)
+        consts = accel_constants(P)
+
+        def accel(s: Any, u: Any) -> tuple[Any, Any]:
+            phi = s[2] + u[1]
+            return ideal_accel(ca.sin(phi), ca.cos(phi), s[3], u[0], 0.0, *consts)
+
+        def f(s: Any, u: Any) -> Any:
+            xdd, thdd = accel(s, u)
+            return ca.vertcat(s[1], xdd, s[3], thdd)
+
+        s = ca.SX.sym("s", 4)
+        u = ca.SX.sym("u", 2)
+        up = ca.SX.sym("up", 2)
+        h = dt / substeps
+        z = s
+        for _ in range(substeps):
+            k1 = f(z, u)
+            k2 = f(z + 0.5 * h * k1, u)
+            k3 = f(z + 0.5 * h * k2, u)
+            k4 = f(z + h * k3, u)
+            z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        outs = []
+        if sensors is None:
+            outs = [s[i] for i, c in enumerate(("x_meas", "x_dot_meas", "theta_meas", "theta_dot_meas"))
+                    if c in channels]
+        else:
+            acc = sensors.accelerometer
+            xdd, thdd = accel(s, up)
+            f_t, f_n = specific_force(xdd, thdd, s[3], ca.sin(s[2]), ca.cos(s[2]), 0.0, 1.0, acc.height, P.gravity,
+                                      math.sin(acc.tilt), math.cos(acc.tilt))
+            table = {"encoder": s[0], "gyro": s[3] + nu[0], "accel_t": f_t + nu[1], "accel_n": f_n + nu[1]}
+            outs = [table[c] for c in channels]
+        step = ca.Function("step", [s, u, up, q, nu], [z, ca.vertcat(*outs)])
+        seg = step.mapaccum("seg", length)
+        S0 = ca.MX.sym("S0", 4)
+        U = ca.MX.sym("U", 2, length)
+        UP = ca.MX.sym("UP", 2, length)
+        Q = ca.MX.sym("Q", npar)
+        NU = ca.MX.sym("NU", 2)
+        _, Y = seg(S0, U, UP, ca.repmat(Q, 1, length), ca.repmat(NU, 1, length))
+        one = ca.Function("one", [S0, U, UP, Q, NU], [Y])
+        self.all = one.map(n_seg)
+        self.npar, self.n_seg, self.length, self.m = npar, n_seg, length, len(channels)
+
+    def residual(self, w: Any, U: Any, UP: Any, Ymeas: Any, W: Any) -> Any:
+        ca = self.ca
+        q = w[:self.npar]
+        nu = w[self.npar:self.npar + 2]
+        S = ca.reshape(w[self.npar + 2:], 4, self.n_seg)
+        Y = self.all(S, U, UP, ca.repmat(q, 1, self.n_seg), ca.repmat(nu, 1, self.n_seg))
+        return (Y - Ymeas) * W
+
+    def predict(self, w: NDArray[np.float64], U: Any, UP: Any) -> NDArray[np.float64]:
+        ca = self.ca
+        q = ca.DM(w[:self.npar])
+        nu = ca.DM(w[self.npar:self.npar + 2])
+        S = ca.reshape(ca.DM(w[self.npar + 2:]), 4, self.n_seg)
+        return np.array(self.all(S, U, UP, ca.repmat(q, 1, self.n_seg), ca.repmat(nu, 1, self.n_seg)))
+
+
+def _channel_sigma(sensors: Any, channels: Sequence[str], p0: TransporterParams,
+                   measured: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Each channel's noise per reading (the residuals' weights)."""
+    if sensors is None:
+        # no sensor model: the scale of each channel's sample-to-sample differences
+        d = np.diff(measured, axis=0)
+        s = np.nanstd(d, axis=0) / math.sqrt(2.0)
+        return np.where(np.isfinite(s) & (s > 0), s, 1.0)
+    gyro_std, acc_std, _ = sensors.noise_std()
+    q = sensors.encoder.step(p0.wheel_radius)
+    table = {"encoder": q / math.sqrt(12.0), "gyro": gyro_std, "accel_t": acc_std, "accel_n": acc_std}
+    return np.array([max(table[c], 1e-9) for c in channels])
+
+
+def _initial_states(sensors: Any, channels: Sequence[str], meas: NDArray[np.float64], dt: float,
+                    bias: tuple[float, float]) -> NDArray[np.float64]:
+    """A first guess of the state at every sample from the measurements (n, 4)."""
+    n = meas.shape[0]
+    c = {name: meas[:, i] for i, name in enumerate(channels)}
+    out = np.zeros((n, 4))
+    if sensors is None:
+        for i, name in enumerate(("x_meas", "x_dot_meas", "theta_meas", "theta_dot_meas")):
+            if name in c:
+                out[:, i] = np.nan_to_num(c[name])
+        return out
+    if "encoder" in c:
+        x = np.nan_to_num(c["encoder"])
+        out[:, 0] = x
+        k = max(1, int(round(0.05 / dt)))
+        v = np.zeros(n)
+        v[k:-k] = (x[2 * k:] - x[:-2 * k]) / (2 * k * dt) if n > 2 * k else 0.0
+        out[:, 1] = v
+    if "gyro" in c:
+        out[:, 3] = np.nan_to_num(c["gyro"]) - bias[0]
+    if "accel_t" in c and "accel_n" in c:
+        out[:, 2] = np.arctan2(-(np.nan_to_num(c["accel_t"]) - bias[1]), np.nan_to_num(c["accel_n"]) - bias[1])
+    return out
+
+
+def _ljung_box(r: NDArray[np.float64], lags: int) -> tuple[float, float]:
+    from scipy.stats import chi2
+
+    r = r[np.isfinite(r)]
+    r = r - r.mean()
+    n = r.size
+    den = float(r @ r)
+    if n <= lags + 1 or den == 0.0:
+        return math.nan, math.nan
+    q = 0.0
+    for k in range(1, lags + 1):
+        rho = float(r[k:] @ r[:-k]) / den
+        q += rho * rho / (n - k)
+    q *= n * (n + 2)
+    return q, float(chi2.sf(q, lags))
+
+
+def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider_mass", "com_height"), *,
+             bounds: Mapping[str, tuple[float, float]] | None = None, columns: Mapping[str, str] | None = None,
+             start: Mapping[str, float] | None = None, segment: float = 1.0, validation: float = 0.2,
+             max_iter: int = 200) -> IdentificationResult:
+    """Estimate transporter parameters of ``design`` from a ride ``log`` (see the module docstring).
+
+    Parameters
+    ----------
+    log : path, mapping or RideLog
+        The ride log (:func:`~segctrl.identification.log.read_log`).
+    design : Design or str, optional
+        The design the log was ridden on (its sensors, its transporter as the starting point);
+        a shipped design's name or a path; the report's transporter if omitted.
+    params : sequence of str or comma-separated str
+        The ``[transporter]`` parameters to estimate.
+    bounds : mapping, optional
+        ``{name: (low, high)}`` search ranges (default :data:`DEFAULT_BOUNDS`).
+    columns : mapping, optional
+        Our column name -> the log's (``read_log``).
+    start : mapping, optional
+        Starting values (default: the design's, moved into the bounds).
+    segment : float
+        Length of a shooting interval (s), 0.2-5.
+    validation : float
+        Fraction of the log held out at its end for validation, 0-0.5.
+    max_iter : int
+        IPOPT's iteration limit.
+
+    Returns
+    -------
+    IdentificationResult
+
+    Raises
+    ------
+    ParameterError
+        An unknown parameter, bad bounds, a log that does not fit the design or is too short.
+    """
+    from segctrl.design import Design, load_design
+
+    t_start = time.perf_counter()
+    if design is None or isinstance(design, (str, os.PathLike)):
+        design = load_design(design)
+    if not isinstance(design, Design):
+        raise ParameterError(f"design: expected a Design, a design name or a path, got {type(design).__name__}")
+    names = [p.strip() for p in params.split(",")] if isinstance(params, str) else [str(p) for p in params]
+    if not names or any(not n for n in names):
+        raise ParameterError(f"params = {params!r}: name one or more of {', '.join(TransporterParams.names())}")
+    check_known(dict.fromkeys(names, 0.0), TransporterParams.names(), what="parameter")
+    if len(set(names)) != len(names):
+        raise ParameterError(f"params = {','.join(names)}: a parameter named twice")
+    if not 0.2 <= float(segment) <= 5.0:
+        raise ParameterError(f"segment = {segment!r}: must be within 0.2-5 s")
+    if not 0.0 <= float(validation) <= 0.5:
+        raise ParameterError(f"validation = {validation!r}: must be within 0-0.5 (fraction of the log)")
+    box = _bounds_of(names, bounds, design.params)
+    p0 = design.params
+    sensors = _sensors_of(design)
+    ride = log if isinstance(log, RideLog) else read_log(log, sensors, columns=columns)
+    notes = list(ride.notes)
+    dt = ride.dt
+    ddt = _dt_of(design)
+    if ddt is not None and abs(dt - ddt) > 1e-6 * ddt:
+        notes.append(f"the log's period {dt:.6g} s differs from the controller's {ddt:.6g} s: the log's is used")
+    channels = tuple(ride.channels)
+    meas = np.column_stack([ride.channels[c] for c in channels])
+    length = max(2, int(round(segment / dt)))
+    # the shooting intervals: whole intervals inside each contiguous piece
+    starts = [a + k * length for a, b in ride.pieces for k in range((b - a) // length)]
+    n_total = len(starts)
+    n_val = int(math.floor(validation * n_total + 1e-9))
+    n_fit = n_total - n_val
+    n_unknown = len(names) + 2 + 4 * n_fit
+    n_data = n_fit * length * len(channels)
+    if n_fit < 2 or n_data < 4 * n_unknown:
+        raise ParameterError(f"log {ride.source}: {len(ride) * dt:.3g} s ({n_fit} shooting interval(s) of {segment:g} s "
+                             f"to fit) is too short to fit {', '.join(names)}: log at least "
+                             f"{(4 + math.ceil(validation * 4 / max(1e-9, 1 - validation))) * segment:g} s")
+    sigma = _channel_sigma(sensors, channels, p0, meas)
+    uses_gyro = "gyro" in channels
+    uses_acc = "accel_t" in channels or "accel_n" in channels
+    bias0 = (float(sensors.gyro.bias) if sensors is not None and uses_gyro else 0.0,
+             float(sensors.accelerometer.bias) if sensors is not None and uses_acc else 0.0)
+
+    U_all = np.column_stack((ride.thrust, ride.beta))
+    UP_all = np.vstack((U_all[:1], U_all[:-1]))
+    Wm = np.isfinite(meas) / sigma
+    if "accel_t" in channels or "accel_n" in channels:  # the first row has no previous input
+        for a, _ in ride.pieces:
+            for j, c in enumerate(channels):
+                if c.startswith("accel"):
+                    Wm[a, j] = 0.0
+    guess = _initial_states(sensors, channels, meas, dt, bias0)
+    v0 = {n: float(getattr(p0, n)) for n in names}
+    if start:
+        check_known(dict(start), names, what="fitted parameter")
+        v0.update({k: float(v) for k, v in start.items()})
+    v0 = {n: min(max(v0[n], box[n][0]), box[n][1]) for n in names}
+    scale = np.array([getattr(p0, n) for n in names], dtype=float)
+
+    def blocks(seg_starts: list[int]) -> tuple[Any, ...]:
+        idx = np.concatenate([np.arange(s, s + length) for s in seg_starts])
+        return (U_all[idx].T, UP_all[idx].T, np.nan_to_num(meas[idx]).T, Wm[idx].T, idx)
+
+    import casadi as ca
+
+    def solve(seg_starts: list[int], w0: NDArray[np.float64], lbw: NDArray[np.float64], ubw: NDArray[np.float64],
+              prob: _Problem) -> tuple[NDArray[np.float64], str, Any]:
+        U, UP, Y, W, _ = blocks(seg_starts)
+        w = ca.MX.sym("w", w0.size)
+        r = prob.residual(w, ca.DM(U), ca.DM(UP), ca.DM(Y), ca.DM(W))
+        nlp = {"x": w, "f": 0.5 * ca.sumsqr(r)}
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter, "ipopt.tol": 1e-10,
+                "ipopt.sb": "yes"}
+        solver = ca.nlpsol("ident", "ipopt", nlp, opts)
+        sol = solver(x0=w0, lbx=lbw, ubx=ubw)
+        status = str(solver.stats().get("return_status", ""))
+        return np.array(sol["x"]).ravel(), status, (w, ca.vec(r), U, UP)
+
+    fit_starts, val_starts = starts[:n_fit], starts[n_fit:]
+    prob = _Problem(names, p0, sensors, channels, dt, length, n_fit)
+    q0 = np.array([v0[n] for n in names]) / scale
+    w0 = np.concatenate([q0, bias0, guess[fit_starts].ravel()])
+    inf = np.full(4 * n_fit, np.inf)
+    qlo = np.array([box[n][0] for n in names]) / scale
+    qhi = np.array([box[n][1] for n in names]) / scale
+    blo = [-1.0 if uses_gyro else 0.0, -5.0 if uses_acc else 0.0]
+    bhi = [1.0 if uses_gyro else 0.0, 5.0 if uses_acc else 0.0]
+    lbw = np.concatenate([qlo, blo, -inf])
+    ubw = np.concatenate([qhi, bhi, inf])
+    w_hat, status, (wsym, rvec, U, UP) = solve(fit_starts, w0, lbw, ubw, prob)
+
+    # covariance: Jacobian of the weighted residuals at the estimate
+    jac = ca.Function("residual_jacobian", [wsym], [rvec, ca.jacobian(rvec, wsym)])
+    r_dm, J_dm = jac(w_hat)
+    r = np.array(r_dm).ravel()
+    J = np.array(ca.densify(J_dm))
+    m = len(channels)
+    # residuals are stored channel-major per sample (casadi's column-major vec of m x N)
+    keep = np.flatnonzero(np.array(ca.vec(ca.DM(blocks(fit_starts)[3]))).ravel() > 0)
+    n_eff = keep.size
+    H = J.T @ J
+    Hinv = np.linalg.pinv(H, rcond=1e-14)
+    scores = (J * r[:, None]).reshape(-1, m, J.shape[1]).sum(axis=1)  # per sample (N, nw)
+    omega = scores.T @ scores
+    for lag in range(1, length + 1):
+        wgt = 1.0 - lag / (length + 1.0)
+        g = scores[lag:].T @ scores[:-lag]
+        omega += wgt * (g + g.T)
+    cov = Hinv @ omega @ Hinv
+    sigma2 = float(r @ r) / max(1, n_eff - w_hat.size)
+    cov_gn = sigma2 * Hinv
+    npar = len(names)
+
+    # identifiability: relative-parameter sensitivities with the nuisance directions projected out
+    Jp, Jn = J[:, :npar], J[:, npar:]
+    coef, *_ = np.linalg.lstsq(Jn, Jp, rcond=None)
+    Jperp = Jp - Jn @ coef
+    sv = np.linalg.svd(Jperp, compute_uv=True, full_matrices=False)
+    s_vals, vt = sv[1], sv[2]
+    estimates: dict[str, float | None] = {}
+    std_errors: dict[str, float | None] = {}
+    gn_std: dict[str, float | None] = {}
+    ci95: dict[str, list[float] | None] = {}
+    ident: dict[str, bool] = {}
+    reasons: dict[str, str] = {}
+    smax = float(s_vals.max()) if s_vals.size else 0.0
+    for i, name in enumerate(names):
+        unit = PARAMETER_DOCS[name][1]
+        value = float(w_hat[i] * scale[i])
+        std = math.sqrt(max(cov[i, i], 0.0)) * scale[i]
+        rel = std / abs(value) if value else math.inf
+        weak = [k for k in range(s_vals.size) if s_vals[k] <= RANK_TOL * smax and abs(vt[k, i]) > 0.3]
+        col = float(np.linalg.norm(Jperp[:, i]))
+        if smax == 0.0 or col <= RANK_TOL * max(smax, 1e-300):
+            reasons[name] = "the log does not excite it: its sensitivity (biases and initial states projected out) is nil"
+        elif weak:
+            others = [names[j] for j in range(npar) if j != i and abs(vt[weak[0], j]) > 0.3]
+            reasons[name] = ("the sensitivity matrix is rank-deficient in its direction"
+                             + (f" (confounded with {', '.join(others)})" if others else "")
+                             + f": condition number {smax / max(float(s_vals.min()), 1e-300):.3g}")
+        elif not math.isfinite(rel) or rel > MAX_RELATIVE_STD:
+            reasons[name] = (f"the log barely excites it: relative standard error {rel:.3g} > {MAX_RELATIVE_STD:g} "
+                             f"(condition number {smax / max(float(s_vals.min()), 1e-300):.3g})")
+        else:
+            reasons[name] = (f"identifiable: relative standard error {rel:.3g}, condition number "
+                             f"{smax / max(float(s_vals.min()), 1e-300):.3g}")
+            if value <= box[name][0] * (1 + 1e-6) or value >= box[name][1] * (1 - 1e-6):
+                reasons[name] += f"; the estimate is at its bound ({box[name][0]:g}:{box[name][1]:g} {unit})"
+        ident[name] = reasons[name].startswith("identifiable")
+        if ident[name]:
+            estimates[name] = value
+            std_errors[name] = std
+            gn_std[name] = math.sqrt(max(cov_gn[i, i], 0.0)) * scale[i]
+            ci95[name] = [value - 1.959963984540054 * std, value + 1.959963984540054 * std]
+        else:
+            reasons[name] += f"; held at the design's value {getattr(p0, name):g} {unit}"
+            estimates[name], std_errors[name], gn_std[name], ci95[name] = None, None, None, None
+    nuisance = {}
+    if uses_gyro:
+        nuisance["gyro_bias"] = float(w_hat[npar])
+    if uses_acc:
+        nuisance["accel_bias"] = float(w_hat[npar + 1])
+
+    # predictions on the fit and validation intervals (the validation's initial states fitted, all else held)
+    Yfit = prob.predict(w_hat, ca.DM(U), ca.DM(UP))
+    pred = np.full_like(meas, np.nan)
+    idx_fit = blocks(fit_starts)[4]
+    pred[idx_fit] = Yfit.T
+    nrmse: dict[str, dict[str, float]] = {"fit": {}, "validation": {}}
+
+    def nrmse_of(idx: NDArray[np.int64]) -> dict[str, float]:
+        out = {}
+        for j, c in enumerate(channels):
+            y, yh = meas[idx, j], pred[idx, j]
+            ok = np.isfinite(y) & np.isfinite(yh)
+            if c.startswith("accel"):
+                ok[np.isin(idx, [a for a, _ in ride.pieces])] = False
+            spread = float(np.std(y[ok])) if ok.any() else 0.0
+            out[c] = float(np.sqrt(np.mean((y[ok] - yh[ok]) ** 2)) / spread) if spread > 0 else math.nan
+        return out
+
+    nrmse["fit"] = nrmse_of(idx_fit)
+    val_t0 = math.inf
+    if val_starts:
+        vprob = _Problem(names, p0, sensors, channels, dt, length, len(val_starts))
+        vguess = guess[val_starts].ravel()
+        fixed = w_hat[:npar + 2]
+        wv0 = np.concatenate([fixed, vguess])
+        vinf = np.full(4 * len(val_starts), np.inf)
+        wv, _, (_, _, Uv, UPv) = solve(val_starts, wv0, np.concatenate([fixed, -vinf]),
+                                       np.concatenate([fixed, vinf]), vprob)
+        idx_val = blocks(val_starts)[4]
+        pred[idx_val] = vprob.predict(wv, ca.DM(Uv), ca.DM(UPv)).T
+        nrmse["validation"] = nrmse_of(idx_val)
+        val_t0 = float(ride.t[val_starts[0]])
+
+    # whiteness of the (weighted) fit residuals, per channel
+    R = r.reshape(-1, m)
+    Wfit = blocks(fit_starts)[3].T
+    white: dict[str, Any] = {"test": "Ljung-Box", "lags": WHITENESS_LAGS, "alpha": 0.05, "channels": {}}
+    all_white = True
+    for j, c in enumerate(channels):
+        qstat, pval = _ljung_box(np.where(Wfit[:, j] > 0, R[:, j], np.nan), WHITENESS_LAGS)
+        white["channels"][c] = {"Q": qstat, "p_value": pval, "white": bool(pval >= 0.05)}
+        all_white = all_white and bool(pval >= 0.05)
+    white["white"] = all_white
+    if not all_white:
+        white["note"] = ("the residuals are correlated (quantized encoders, a wandering gyro bias): the error bars "
+                         "are the HAC sandwich's, which allows for it")
+    if not status.startswith("Solve_Succeeded") and status != "Solved_To_Acceptable_Level":
+        notes.append(f"warning: IPOPT ended with {status}")
+    return IdentificationResult(
+        design=design, params=tuple(names), estimates=estimates, std_errors=std_errors, ci95=ci95,
+        identifiable=ident, reasons=reasons, nuisance=nuisance, nrmse=nrmse, residual_whiteness=white,
+        elapsed_s=time.perf_counter() - t_start, bounds=box, gauss_newton_std=gn_std, notes=notes,
+        channels=channels, t=ride.t, measured=meas, predicted=pred, validation_start=val_t0, solver_status=status)
