@@ -316,7 +316,7 @@ def _initial_states(sensors: Any, channels: Sequence[str], meas: NDArray[np.floa
 
 
 def _ljung_box(r: NDArray[np.float64], lags: int) -> tuple[float, float]:
-    from scipy.stats import chi2
+    from scipy.special import gammaincc
 
     r = r[np.isfinite(r)]
     r = r - r.mean()
@@ -329,7 +329,7 @@ def _ljung_box(r: NDArray[np.float64], lags: int) -> tuple[float, float]:
         rho = float(r[k:] @ r[:-k]) / den
         q += rho * rho / (n - k)
     q *= n * (n + 2)
-    return q, float(chi2.sf(q, lags))
+    return q, float(gammaincc(0.5 * lags, 0.5 * q))  # chi-square survival, `lags` degrees
 
 
 def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider_mass", "com_height"), *,
@@ -443,8 +443,13 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
         w = ca.MX.sym("w", w0.size)
         r = prob.residual(w, ca.DM(U), ca.DM(UP), ca.DM(Y), ca.DM(W))
         nlp = {"x": w, "f": 0.5 * ca.sumsqr(r)}
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter, "ipopt.tol": 1e-10,
-                "ipopt.sb": "yes"}
+        # the Gauss-Newton Hessian lam_f J'J (upper triangle) in place of the exact one
+        jr = ca.jacobian(ca.vec(r), w)
+        lam_f, lam_g, par = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0), ca.MX.sym("p", 0)
+        hess = ca.Function("gauss_newton", [w, par, lam_f, lam_g], [ca.triu(lam_f * ca.mtimes(jr.T, jr))],
+                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8,
+                "ipopt.sb": "yes", "hess_lag": hess}
         solver = ca.nlpsol("ident", "ipopt", nlp, opts)
         sol = solver(x0=w0, lbx=lbw, ubx=ubw)
         status = str(solver.stats().get("return_status", ""))
@@ -466,24 +471,25 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
     # covariance: Jacobian of the weighted residuals at the estimate
     jac = ca.Function("residual_jacobian", [wsym], [rvec, ca.jacobian(rvec, wsym)])
     r_dm, J_dm = jac(w_hat)
-    r = np.array(r_dm).ravel()
-    J = np.array(ca.densify(J_dm))
+    r = r_dm.full().ravel()
+    J = J_dm.full()
     m = len(channels)
     # residuals are stored channel-major per sample (casadi's column-major vec of m x N)
     keep = np.flatnonzero(np.array(ca.vec(ca.DM(blocks(fit_starts)[3]))).ravel() > 0)
     n_eff = keep.size
     H = J.T @ J
     Hinv = np.linalg.pinv(H, rcond=1e-14)
-    scores = (J * r[:, None]).reshape(-1, m, J.shape[1]).sum(axis=1)  # per sample (N, nw)
-    omega = scores.T @ scores
+    npar = len(names)
+    # the sandwich's rows of interest: the parameters' and biases' (H^-1 Omega H^-1 restricted to them is the
+    # long-run covariance of the per-sample scores projected by those rows of H^-1)
+    rows = Hinv[:npar + 2]
+    z = ((J @ rows.T) * r[:, None]).reshape(-1, m, npar + 2).sum(axis=1)  # per sample (N, npar + 2)
+    cov = z.T @ z
     for lag in range(1, length + 1):
-        wgt = 1.0 - lag / (length + 1.0)
-        g = scores[lag:].T @ scores[:-lag]
-        omega += wgt * (g + g.T)
-    cov = Hinv @ omega @ Hinv
+        g = z[lag:].T @ z[:-lag]
+        cov += (1.0 - lag / (length + 1.0)) * (g + g.T)
     sigma2 = float(r @ r) / max(1, n_eff - w_hat.size)
     cov_gn = sigma2 * Hinv
-    npar = len(names)
 
     # identifiability: relative-parameter sensitivities with the nuisance directions projected out
     Jp, Jn = J[:, :npar], J[:, npar:]

@@ -1,0 +1,43 @@
+"""
+Identify the rider from a ride log, then redesign the LQR for him
+=================================================================
+
+``examples/ride_log/lqg_ride.csv`` is a ride on the LQG design (gyro with bias, accelerometer,
+90-count encoders) by an 80 kg rider whose centre of mass is 0.9 m above the axle, while the
+controller was designed for the report's 51.5 kg, 1.0 m rider. Fit both by grey-box
+prediction-error estimation (the gyro and accelerometer biases come out beside them), print the
+95 % intervals against the truth, and redesign the dLQR for the identified rider
+(--quick: the first 12 s of the log).
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import segctrl
+from segctrl.controllers import LQR
+from segctrl.identification import read_log
+
+here = Path(__file__).resolve().parent if "__file__" in globals() else Path("examples")
+design = segctrl.load_design("lqg")
+log = read_log(here / "ride_log" / "lqg_ride.csv", design.section("sensors"))
+if "--quick" in sys.argv:  # the first 12 s
+    n = int(round(12.0 / log.dt))
+    log = read_log({"t": log.t[:n], "F_T": log.thrust[:n], "beta": log.beta[:n],
+                    **{k: v[:n] for k, v in log.channels.items()}}, design.section("sensors"))
+res = segctrl.identify(log, design, ["rider_mass", "com_height"])
+truth = {"rider_mass": 80.0, "com_height": 0.9}
+for name, value in res.estimates.items():
+    lo, hi = res.ci95[name]
+    print(f"{name:11s} {value:8.4g}  95 % [{lo:.4g}, {hi:.4g}]  truth {truth[name]:g}  "
+          f"inside: {lo <= truth[name] <= hi}")
+print(f"gyro bias {res.nuisance['gyro_bias']:.4g} rad/s (design: {design.section('sensors').gyro.bias:g})")
+print(f"fitted in {res.elapsed_s:.1f} s")
+
+params = res.identified_params()
+old = LQR(design.params, inputs="F_T", max_state=[1.0, 1.0, 0.1, 0.5], max_input=[100.0])
+new = LQR(params, inputs="F_T", max_state=[1.0, 1.0, 0.1, 0.5], max_input=[100.0])
+print(f"K for the report's rider:     {np.round(old.K_, 1).tolist()}")
+print(f"K for the identified rider:   {np.round(new.K_, 1).tolist()}")
+res.plot()
