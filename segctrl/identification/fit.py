@@ -25,8 +25,9 @@ correlated residuals (quantized encoders, a slowly wandering gyro bias) and need
 Identifiability: the sensitivities of the residuals to the relative parameters, with the
 nuisance directions (biases, initial states) projected out; a parameter whose projected
 sensitivity is nil, lies in a direction the singular values call rank-deficient (below 1e-6 of
-the largest), or whose relative standard error exceeds 50 % is not identifiable from this log:
-its estimate is reported as null with the reason, and it is held at the design's value.
+the largest), or whose relative standard error exceeds 25 % (a 95 % interval wider than +-50 %) is not
+identifiable from this log: its estimate is reported as null with the reason, it is held at the
+design's value, and the others are fitted again without it.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "com_height": (0.5, 1.5),
 }
 #: Relative standard error above which a parameter is called not identifiable.
-MAX_RELATIVE_STD = 0.5
+MAX_RELATIVE_STD = 0.25
 #: Singular values below this fraction of the largest are a rank deficiency.
 RANK_TOL = 1e-6
 #: Lags of the residual whiteness test (Ljung-Box).
@@ -514,7 +515,7 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
         if smax == 0.0 or col <= RANK_TOL * max(smax, 1e-300):
             reasons[name] = "the log does not excite it: its sensitivity (biases and initial states projected out) is nil"
         elif weak:
-            others = [names[j] for j in range(npar) if j != i and abs(vt[weak[0], j]) > 0.3]
+            others = [names[j] for j in range(npar) if j != i and abs(vt[weak[0], j]) > 0.01]
             reasons[name] = ("the sensitivity matrix is rank-deficient in its direction"
                              + (f" (confounded with {', '.join(others)})" if others else "")
                              + f": condition number {smax / max(float(s_vals.min()), 1e-300):.3g}")
@@ -535,6 +536,31 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
         else:
             reasons[name] += f"; held at the design's value {getattr(p0, name):g} {unit}"
             estimates[name], std_errors[name], gn_std[name], ci95[name] = None, None, None, None
+    held = [n for n in names if not ident[n]]
+    if held and len(held) < npar:  # the others again, the non-identifiable held at the design's values
+        again = identify(ride, design, [n for n in names if ident[n]],
+                         bounds={n: box[n] for n in names if ident[n]},
+                         start={n: v0[n] for n in names if ident[n]}, segment=segment, validation=validation,
+                         max_iter=max_iter)
+        for n in names:
+            if ident[n]:
+                ident[n] = again.identifiable[n]
+                reasons[n] = again.reasons[n] + f" (fitted again with {', '.join(held)} held)"
+                estimates[n], std_errors[n] = again.estimates[n], again.std_errors[n]
+                gn_std[n], ci95[n] = again.gauss_newton_std[n], again.ci95[n]
+            again.identifiable[n], again.reasons[n] = ident[n], reasons[n]
+            again.estimates[n], again.std_errors[n], again.ci95[n] = estimates[n], std_errors[n], ci95[n]
+            again.gauss_newton_std[n] = gn_std[n]
+        again.params = tuple(names)
+        again.estimates = {n: estimates[n] for n in names}
+        again.std_errors = {n: std_errors[n] for n in names}
+        again.ci95 = {n: ci95[n] for n in names}
+        again.identifiable = {n: ident[n] for n in names}
+        again.reasons = {n: reasons[n] for n in names}
+        again.gauss_newton_std = {n: gn_std[n] for n in names}
+        again.bounds = box
+        again.elapsed_s = time.perf_counter() - t_start
+        return again
     nuisance = {}
     if uses_gyro:
         nuisance["gyro_bias"] = float(w_hat[npar])

@@ -201,15 +201,15 @@ def read_log(log: str | os.PathLike[str] | Mapping[str, Any], sensors: Any = Non
     for name, arr in (("t", t), ("F_T", thrust), ("beta", beta)):
         bad = np.flatnonzero(~np.isfinite(arr))
         if bad.size:
-            raise ParameterError(f"log {source}: row {int(bad[0]) + 1}, column {label(name)!r}: {arr[bad[0]]!r} "
+            raise ParameterError(f"log {source}: row {int(bad[0]) + 1}, column {label(name)!r}: {float(arr[bad[0]])!r} "
                                  "(time and inputs must be finite numbers)")
     if t.size < 2:
         raise ParameterError(f"log {source}: {t.size} row; a fit needs many")
     steps = np.diff(t)
     if np.any(steps <= 0):
         i = int(np.flatnonzero(steps <= 0)[0])
-        raise ParameterError(f"log {source}: row {i + 2}, column {label('t')!r}: t = {t[i + 1]!r} after "
-                             f"{t[i]!r} (time must rise)")
+        raise ParameterError(f"log {source}: row {i + 2}, column {label('t')!r}: t = {float(t[i + 1])!r} after "
+                             f"{float(t[i])!r} (time must rise)")
     dt = float(np.median(steps))
     ratio = steps / dt
     whole = np.round(ratio)
