@@ -15,6 +15,7 @@ EXPECT = {
     "bring_your_own_controller": ["segctrl closed loop: 8 poles", "(stable: True)", "lqg           False"],
     "user_plant_friction": ["plant: ViscousPlant, friction = 8 N s/m", "d x_ddot / d x_dot = -0.1580",
                             "viscous plant: tipped False", "Monte Carlo on the viscous plant: 4 runs"],
+    "identify_rider": ["rider_mass", "inside: True", "K for the identified rider"],
     "compare_controllers": ["open_loop          True", "lqr               False", "pid_cascade       False"],
 }
 

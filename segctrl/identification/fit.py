@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.errors import ParameterError
-from segctrl.identification.log import RideLog, read_log
+from segctrl.identification.log import RideLog, check_channels, read_log
 from segctrl.params import PARAMETER_BOUNDS, PARAMETER_DOCS, DerivedConstants, TransporterParams
 from segctrl.plant.equations import ideal_accel
 from segctrl.plant.ideal import accel_constants
@@ -391,6 +391,7 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
     p0 = design.params
     sensors = _sensors_of(design)
     ride = log if isinstance(log, RideLog) else read_log(log, sensors, columns=columns)
+    check_channels(ride, sensors, p0.gravity)
     notes = list(ride.notes)
     dt = ride.dt
     ddt = _dt_of(design)

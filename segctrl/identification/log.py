@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from segctrl.errors import FileAccessError, ParameterError
 
 __all__ = ["INPUT_COLUMNS", "MEASURED_STATE_COLUMNS", "SENSOR_LOG_CHANNELS", "STATE_COLUMNS", "RideLog",
-           "log_channels", "read_log"]
+           "check_channels", "log_channels", "read_log"]
 
 #: The measured state channels of a design without sensors.
 MEASURED_STATE_COLUMNS: tuple[str, ...] = ("x_meas", "x_dot_meas", "theta_meas", "theta_dot_meas")
@@ -257,3 +257,32 @@ def read_log(log: str | os.PathLike[str] | Mapping[str, Any], sensors: Any = Non
     return RideLog(t=np.asarray(t, dtype=float), thrust=np.asarray(thrust, dtype=float),
                    beta=np.asarray(beta, dtype=float), channels=channels, dt=dt, pieces=pieces, notes=notes,
                    source=source)
+
+
+def check_channels(log: RideLog, sensors: Any, gravity: float) -> None:
+    """Refuse a log whose channels are not what the design measures (a raw-sensor log read as states, or
+    the reverse): with sensors, the accelerometer's body-axis channel reads about g; without, the pitch
+    rate channel is the rate of the pitch channel.
+
+    Raises
+    ------
+    ParameterError
+        Naming the channel, what it holds and what the design expects.
+    """
+    ch = log.channels
+    if sensors is not None and "accel_n" in ch:
+        mean = float(np.nanmean(ch["accel_n"]))
+        if not 0.5 * gravity <= mean <= 1.5 * gravity:
+            raise ParameterError(f"log {log.source}: channel accel_n averages {mean:.3g} m/s^2, the body-axis "
+                                 f"accelerometer reads about g = {gravity:g}: the log's channels do not match the "
+                                 "design's sensors (a log of the states needs a design without [sensors])")
+    if sensors is None and "theta_meas" in ch and "theta_dot_meas" in ch:
+        rate = np.diff(ch["theta_meas"]) / log.dt
+        ref = ch["theta_dot_meas"][:-1]
+        ok = np.isfinite(rate) & np.isfinite(ref)
+        scale = float(np.sqrt(np.mean(ref[ok] ** 2))) if ok.any() else 0.0
+        if scale > 1.0 and abs(float(np.mean(ref[ok]))) > 0.8 * scale:
+            raise ParameterError(f"log {log.source}: channel theta_dot_meas averages {float(np.mean(ref[ok])):.3g} "
+                                 "rad/s, not a pitch rate of a balancing vehicle: the log's channels do not match a "
+                                 "design without [sensors] (a log of raw sensors: name the design with its "
+                                 "[sensors])")
