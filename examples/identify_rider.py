@@ -23,7 +23,7 @@ here = Path(__file__).resolve().parent if "__file__" in globals() else Path("exa
 design = segctrl.load_design("lqg")
 log = read_log(here / "ride_log" / "lqg_ride.csv", design.section("sensors"))
 if "--quick" in sys.argv:  # the first 12 s
-    n = int(round(12.0 / log.dt))
+    n = round(12.0 / log.dt)
     log = read_log({"t": log.t[:n], "F_T": log.thrust[:n], "beta": log.beta[:n],
                     **{k: v[:n] for k, v in log.channels.items()}}, design.section("sensors"))
 res = segctrl.identify(log, design, ["rider_mass", "com_height"])

@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from identify import TRUTH, simulated_log  # noqa: E402
+from identify import TRUTH, simulated_log
 
-import segctrl  # noqa: E402
-from segctrl.errors import ParameterError  # noqa: E402
-from segctrl.identification import identify, read_log  # noqa: E402
+import segctrl
+from segctrl.errors import ParameterError
+from segctrl.identification import identify, read_log
 
 PARAMS = ["rider_mass", "com_height"]
 

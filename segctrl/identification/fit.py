@@ -213,11 +213,11 @@ class _Problem:
         npar = len(params)
         q = ca.SX.sym("q", npar)  # parameters relative to the design's values
         nu = ca.SX.sym("nu", 2)  # gyro bias (rad/s), accelerometer bias (m/s^2)
-        values = {n: p0.to_dict()[n] for n in TransporterParams.names()}
+        values: dict[str, Any] = {n: p0.to_dict()[n] for n in TransporterParams.names()}
         for i, name in enumerate(params):
             values[name] = values[name] * q[i]
         P = _SymbolicParams(**values)
-        consts = accel_constants(P)
+        consts = accel_constants(P)  # type: ignore[arg-type]  # the same properties, symbolic
 
         def accel(s: Any, u: Any) -> tuple[Any, Any]:
             phi = s[2] + u[1]
@@ -305,7 +305,7 @@ def _initial_states(sensors: Any, channels: Sequence[str], meas: NDArray[np.floa
     if "encoder" in c:
         x = np.nan_to_num(c["encoder"])
         out[:, 0] = x
-        k = max(1, int(round(0.05 / dt)))
+        k = max(1, round(0.05 / dt))
         v = np.zeros(n)
         v[k:-k] = (x[2 * k:] - x[:-2 * k]) / (2 * k * dt) if n > 2 * k else 0.0
         out[:, 1] = v
@@ -374,7 +374,7 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
 
     t_start = time.perf_counter()
     if design is None or isinstance(design, (str, os.PathLike)):
-        design = load_design(design)
+        design = load_design(os.fspath(design) if design is not None else None)
     if not isinstance(design, Design):
         raise ParameterError(f"design: expected a Design, a design name or a path, got {type(design).__name__}")
     names = [p.strip() for p in params.split(",")] if isinstance(params, str) else [str(p) for p in params]
@@ -399,16 +399,17 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
         notes.append(f"the log's period {dt:.6g} s differs from the controller's {ddt:.6g} s: the log's is used")
     channels = tuple(ride.channels)
     meas = np.column_stack([ride.channels[c] for c in channels])
-    length = max(2, int(round(segment / dt)))
+    length = max(2, round(segment / dt))
     # the shooting intervals: whole intervals inside each contiguous piece
     starts = [a + k * length for a, b in ride.pieces for k in range((b - a) // length)]
     n_total = len(starts)
-    n_val = int(math.floor(validation * n_total + 1e-9))
+    n_val = math.floor(validation * n_total + 1e-9)
     n_fit = n_total - n_val
     n_unknown = len(names) + 2 + 4 * n_fit
     n_data = n_fit * length * len(channels)
     if n_fit < 2 or n_data < 4 * n_unknown:
-        raise ParameterError(f"log {ride.source}: {len(ride) * dt:.3g} s ({n_fit} shooting interval(s) of {segment:g} s "
+        raise ParameterError(f"log {ride.source}: {len(ride) * dt:.3g} s ({n_fit} shooting interval(s) of "
+                             f"{segment:g} s "
                              f"to fit) is too short to fit {', '.join(names)}: log at least "
                              f"{(4 + math.ceil(validation * 4 / max(1e-9, 1 - validation))) * segment:g} s")
     sigma = _channel_sigma(sensors, channels, p0, meas)
@@ -450,8 +451,8 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
         lam_f, lam_g, par = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0), ca.MX.sym("p", 0)
         hess = ca.Function("gauss_newton", [w, par, lam_f, lam_g], [ca.triu(lam_f * ca.mtimes(jr.T, jr))],
                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter, "ipopt.tol": 1e-8,
-                "ipopt.sb": "yes", "hess_lag": hess}
+        opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter,
+                                "ipopt.tol": 1e-8, "ipopt.sb": "yes", "hess_lag": hess}
         solver = ca.nlpsol("ident", "ipopt", nlp, opts)
         sol = solver(x0=w0, lbx=lbw, ubx=ubw)
         status = str(solver.stats().get("return_status", ""))
@@ -514,7 +515,8 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
         weak = [k for k in range(s_vals.size) if s_vals[k] <= RANK_TOL * smax and abs(vt[k, i]) > 0.3]
         col = float(np.linalg.norm(Jperp[:, i]))
         if smax == 0.0 or col <= RANK_TOL * max(smax, 1e-300):
-            reasons[name] = "the log does not excite it: its sensitivity (biases and initial states projected out) is nil"
+            reasons[name] = ("the log does not excite it: its sensitivity (biases and initial states projected out) "
+                             "is nil")
         elif weak:
             others = [names[j] for j in range(npar) if j != i and abs(vt[weak[0], j]) > 0.01]
             reasons[name] = ("the sensitivity matrix is rank-deficient in its direction"

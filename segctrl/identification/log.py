@@ -23,6 +23,7 @@ measured channel, where it is left out of the fit with a warning.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from collections.abc import Mapping
@@ -198,10 +199,11 @@ def read_log(log: str | os.PathLike[str] | Mapping[str, Any], sensors: Any = Non
     if lean is not None:
         beta = beta + lean
         notes.append("beta: the log's beta plus its rider_lean (the total lean the plant saw)")
-    for name, arr in (("t", t), ("F_T", thrust), ("beta", beta)):
-        bad = np.flatnonzero(~np.isfinite(arr))
+    for name, vals in (("t", t), ("F_T", thrust), ("beta", beta)):
+        bad = np.flatnonzero(~np.isfinite(vals))
         if bad.size:
-            raise ParameterError(f"log {source}: row {int(bad[0]) + 1}, column {label(name)!r}: {float(arr[bad[0]])!r} "
+            raise ParameterError(f"log {source}: row {int(bad[0]) + 1}, column {label(name)!r}: "
+                                 f"{float(vals[bad[0]])!r} "
                                  "(time and inputs must be finite numbers)")
     if t.size < 2:
         raise ParameterError(f"log {source}: {t.size} row; a fit needs many")
@@ -227,10 +229,10 @@ def read_log(log: str | os.PathLike[str] | Mapping[str, Any], sensors: Any = Non
     for i in cuts:
         notes.append(f"warning: a gap of {steps[i - 1]:.6g} s before row {i + 1}: the fit is split there")
     bounds = [0, *cuts, int(t.size)]
-    pieces = [(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    pieces = list(itertools.pairwise(bounds))
 
     channels: dict[str, NDArray[np.float64]] = {}
-    missing = []
+    missing: list[str] = []
     for name, fallback in log_channels(sensors):
         arr = col(name)
         if arr is None and fallback is not None and name not in mapping:
