@@ -13,6 +13,7 @@ prediction-error estimation (the gyro and accelerometer biases come out beside t
 import sys
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 
 import segctrl
@@ -40,4 +41,13 @@ old = LQR(design.params, inputs="F_T", max_state=[1.0, 1.0, 0.1, 0.5], max_input
 new = LQR(params, inputs="F_T", max_state=[1.0, 1.0, 0.1, 0.5], max_input=[100.0])
 print(f"K for the report's rider:     {np.round(old.K_, 1).tolist()}")
 print(f"K for the identified rider:   {np.round(new.K_, 1).tolist()}")
-res.plot()
+fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 4.5))
+for ax, name in zip(axes, ("gyro", "accel_t"), strict=True):
+    j = res.channels.index(name)
+    ax.plot(res.t, res.measured[:, j], ".", ms=1.5, color="0.5", label="measured")
+    ax.plot(res.t, res.predicted[:, j], lw=0.8, label="predicted (identified)")
+    ax.axvspan(res.validation_start, res.t[-1], color="C1", alpha=0.12, label="validation")
+    ax.set_ylabel(name)
+axes[0].legend(fontsize=7)
+axes[-1].set_xlabel("t (s)")
+plt.show()

@@ -42,11 +42,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.design import Design, load_design
 from segctrl.errors import ParameterError
 from segctrl.identification.log import RideLog, check_channels, read_log
 from segctrl.params import PARAMETER_BOUNDS, PARAMETER_DOCS, DerivedConstants, TransporterParams
 from segctrl.plant.equations import ideal_accel
 from segctrl.plant.ideal import accel_constants
+from segctrl.plotting.style import save
 from segctrl.sensors.law import specific_force
 from segctrl.validation import check_known
 
@@ -166,8 +168,6 @@ class IdentificationResult:
             fontsize=9)
         fig.tight_layout()
         if path is not None:
-            from segctrl.plotting.style import save
-
             save(fig, path)
         return fig
 
@@ -370,8 +370,6 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
     ParameterError
         An unknown parameter, bad bounds, a log that does not fit the design or is too short.
     """
-    from segctrl.design import Design, load_design
-
     t_start = time.perf_counter()
     if design is None or isinstance(design, (str, os.PathLike)):
         design = load_design(os.fspath(design) if design is not None else None)
