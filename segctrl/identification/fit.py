@@ -508,7 +508,7 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
     for i, name in enumerate(names):
         unit = PARAMETER_DOCS[name][1]
         value = float(w_hat[i] * scale[i])
-        std = math.sqrt(max(cov[i, i], 0.0)) * scale[i]
+        std = float(math.sqrt(max(cov[i, i], 0.0)) * scale[i])
         rel = std / abs(value) if value else math.inf
         weak = [k for k in range(s_vals.size) if s_vals[k] <= RANK_TOL * smax and abs(vt[k, i]) > 0.3]
         col = float(np.linalg.norm(Jperp[:, i]))
@@ -532,7 +532,7 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
         if ident[name]:
             estimates[name] = value
             std_errors[name] = std
-            gn_std[name] = math.sqrt(max(cov_gn[i, i], 0.0)) * scale[i]
+            gn_std[name] = float(math.sqrt(max(cov_gn[i, i], 0.0)) * scale[i])
             ci95[name] = [value - 1.959963984540054 * std, value + 1.959963984540054 * std]
         else:
             reasons[name] += f"; held at the design's value {getattr(p0, name):g} {unit}"
