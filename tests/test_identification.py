@@ -8,6 +8,8 @@ coverage run is ``python benchmarks/identify.py``; here a few seeds.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import sys
 from pathlib import Path
@@ -28,11 +30,6 @@ PARAMS = ["rider_mass", "com_height"]
 @pytest.fixture(scope="module")
 def ride(tmp_path_factory):
     return simulated_log(tmp_path_factory.mktemp("ident") / "ride.csv", 0, 8.0)
-
-
-@pytest.fixture(scope="module")
-def rest(tmp_path_factory):
-    return simulated_log(tmp_path_factory.mktemp("ident") / "rest.csv", 3, 6.0, rider=False)
 
 
 @pytest.fixture(scope="module")
@@ -76,20 +73,41 @@ def test_estimates_do_not_depend_on_the_start(ride, fit, end):
         assert other.estimates[n] == pytest.approx(fit.estimates[n], rel=1e-4), (n, start)
 
 
-def test_a_parameter_the_log_does_not_excite_is_not_identifiable(rest):
-    res = identify(rest, "lqg", ["wheel_inertia"])
-    assert res.identifiable == {"wheel_inertia": False}
-    assert res.estimates["wheel_inertia"] is None and res.ci95["wheel_inertia"] is None
-    assert "excite" in res.reasons["wheel_inertia"]
+def _states_log(path, *extra):
+    """A ride of the report's LQR design (no sensors: the states measured), noise-free."""
+    from segctrl.cli import main
+
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert main(["simulate", "lqr", "--t-end", "6", "--scenario-set", "noise_std=[0, 0, 0, 0]",
+                     "--save-trajectory", str(path), *extra]) == 0
+    return path
 
 
-def test_confounded_parameters_rank_deficient_and_the_other_refitted(rest):
+def test_a_parameter_the_log_does_not_excite_is_not_identifiable(tmp_path):
+    # standing still, nothing moves: no parameter is excited, none is given a value
+    res = identify(_states_log(tmp_path / "still.csv"), "lqr", ["wheel_inertia", "rider_mass"])
+    assert res.identifiable == {"wheel_inertia": False, "rider_mass": False}
+    assert res.estimates == {"wheel_inertia": None, "rider_mass": None}
+    assert all("does not excite" in r for r in res.reasons.values())
+
+
+def test_a_design_without_sensors_fits_the_measured_states(tmp_path):
+    res = identify(_states_log(tmp_path / "tilt.csv", "--theta0", "0.1", "--plant-set", "rider_mass=70"), "lqr",
+                   ["rider_mass"])
+    assert res.channels == ("x_meas", "x_dot_meas", "theta_meas", "theta_dot_meas")
+    assert res.estimates["rider_mass"] == pytest.approx(70.0, rel=1e-6)
+    assert res.nuisance == {}
+
+
+def test_confounded_parameters_rank_deficient_and_the_other_refitted(ride):
     # base mass and wheel inertia enter only through M + Io/R^2 + Mu: one direction of two
-    res = identify(rest, "lqg", ["base_mass", "wheel_inertia"])
+    design = segctrl.load_design("lqg").with_params(**TRUTH)  # the rider known
+    res = identify(ride, design, ["base_mass", "wheel_inertia"])
     assert res.identifiable["wheel_inertia"] is False
     assert "rank-deficient" in res.reasons["wheel_inertia"]
     assert res.identifiable["base_mass"] and "held" in res.reasons["base_mass"]
-    assert res.estimates["base_mass"] == pytest.approx(35.0, rel=0.1)
+    lo, hi = res.ci95["base_mass"]
+    assert lo <= 35.0 <= hi, res.ci95
 
 
 @pytest.mark.slow
