@@ -80,6 +80,7 @@ def _sections() -> list[tuple[str, str]]:
         ("Open loop: the thrust-sensitivity law and the tuned thrust", base + "openloop:sensitivity_section"),
         ("Controllers", base + "controllers:controller_sections"),
         ("Monte Carlo robustness", base + "montecarlo:montecarlo_section"),
+        ("Worst case over the riders", base + "robust:robust_section"),
         ("Recovery from a tilt and a push", base + "recovery:recovery_section"),
         ("Sensing and estimation", base + "sensing:sensing_section"),
         ("The slip plant (on the slip plant)", base + "slip:slip_section"),
@@ -93,7 +94,8 @@ SECTIONS: list[tuple[str, str]] = _sections()
 
 #: Sections computed after the others (page order is kept): those that wait for worker
 #: results go after the animation, which does not; the summary reads every other section.
-_RUN_LAST = {"montecarlo_section": 1, "slip_section": 1, "recommendation_section": 1, "conclusion_section": 2}
+_RUN_LAST = {"montecarlo_section": 1, "robust_section": 1, "slip_section": 1, "recommendation_section": 1,
+             "conclusion_section": 2}
 
 
 @dataclass(frozen=True)

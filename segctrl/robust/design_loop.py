@@ -74,6 +74,10 @@ class DesignLoop:
         The exponential series' order.
     notes : list of str
         What was assumed.
+    full : callable or None
+        Parameter values -> the whole closed loop's state matrix (exact, sampled) in its own
+        coordinates: the plant's [x, x_dot, theta, theta_dot] first, nothing left out (for time
+        responses at a parameter point, e.g. the worst rider's).
     """
 
     closed: UncertainSystem
@@ -83,6 +87,31 @@ class DesignLoop:
     estimator: str | None
     order: int
     notes: list[str] = field(default_factory=list)
+    full: Any = field(default=None, repr=False, compare=False)
+
+    def tilt_response(self, values: Mapping[str, float] | None = None, tilt: float = 0.1,
+                      t_end: float = 5.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(t, theta)``: the linear sampled loop's pitch (rad) after an initial tilt (rad), at ``values``.
+
+        Parameters
+        ----------
+        values : mapping of str -> float, optional
+            The box's parameters (own units); missing: the design's.
+        tilt : float
+            Initial pitch theta (rad).
+        t_end : float
+            Duration (s).
+        """
+        a = np.asarray(self.full(dict(values or {})), dtype=float)
+        x = np.zeros(a.shape[0])
+        x[2] = tilt
+        steps = int(round(t_end / self.dt))
+        out = np.empty(steps + 1)
+        for k in range(steps + 1):
+            out[k] = x[2]
+            x = a @ x
+        t: NDArray[np.float64] = np.arange(steps + 1, dtype=float) * self.dt
+        return t, out
 
 
 def _sensor_maps(sensors: Any, gravity: float, theta_star: float) -> tuple[NDArray[np.float64], ...]:
@@ -247,10 +276,13 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
     else:
         ea = sp.eps_phi + float(np.linalg.norm(sp.eps_gamma))
 
-    def exact_closed(values: Mapping[str, float]) -> tuple[NDArray[np.float64], ...]:
+    def full_closed(values: Mapping[str, float]) -> NDArray[np.float64]:
         model = exact_model(values)
         c, dd = exact_sensors(model)
-        a = w.T @ output_feedback_matrix(model, c, dd, form, delay)[np.ix_(keep, keep)] @ w
+        return np.asarray(output_feedback_matrix(model, c, dd, form, delay), dtype=float)
+
+    def exact_closed(values: Mapping[str, float]) -> tuple[NDArray[np.float64], ...]:
+        a = w.T @ full_closed(values)[np.ix_(keep, keep)] @ w
         return a, np.zeros((a.shape[0], 0)), np.zeros((0, a.shape[0])), np.zeros((0, 0))
 
     closed = UncertainSystem.from_lft(a_cl, w.shape[1], 0, 0, dt, plant.parameters, exact=exact_closed,
@@ -286,7 +318,7 @@ def design_loop(design: Any, box: Mapping[str, tuple[float, float]], *,
     if drop:
         notes.append(f"the loop without {' and '.join(drop)} (not read by the controller: a pole at z = 1 for any "
                      "parameters)")
-    return DesignLoop(closed, loops, dt, delay, estimator, sp.order, notes)
+    return DesignLoop(closed, loops, dt, delay, estimator, sp.order, notes, full=full_closed)
 
 
 #: The most channels the uncertain continuous model may have for the sampled series to be built
