@@ -105,7 +105,7 @@ class DesignLoop:
         a = np.asarray(self.full(dict(values or {})), dtype=float)
         x = np.zeros(a.shape[0])
         x[2] = tilt
-        steps = int(round(t_end / self.dt))
+        steps = round(t_end / self.dt)
         out = np.empty(steps + 1)
         for k in range(steps + 1):
             out[k] = x[2]
