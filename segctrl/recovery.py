@@ -177,11 +177,18 @@ class RecoveryCriterion:
         """Length of a probe's run (s): disturbance end + ``time`` + ``hold``."""
         return self.disturbance_end(kind) + self.time + self.hold
 
-    def scenario(self, kind: str, value: float) -> Any:
-        """The engine's :class:`~segctrl.simulate.Scenario` of one probe (tilt rad or push N)."""
+    def scenario(self, kind: str, value: float, *, speed: float = 0.0, slope: float = 0.0) -> Any:
+        """The engine's :class:`~segctrl.simulate.Scenario` of one probe (tilt rad or push N).
+
+        ``speed`` (m/s) runs the probe at speed: the run starts at that speed with the speed
+        command held at it (a steady ride instead of rest); ``slope`` (rad, uphill positive)
+        is the ground's. Both 0 by default: the probe from rest on level ground.
+        """
+        ride = {"x_dot0": float(speed), "speed_command": float(speed), "slope": float(slope)}
         if _kind(kind) == "tilt":
-            return Scenario(t_end=self.t_end(kind), theta0=float(value))
-        return Scenario(t_end=self.t_end(kind), pushes=(Push(float(value), self.push_duration, self.push_time),))
+            return Scenario(t_end=self.t_end(kind), theta0=float(value), **ride)
+        return Scenario(t_end=self.t_end(kind), pushes=(Push(float(value), self.push_duration, self.push_time),),
+                        **ride)
 
     def judge(self, kind: str, t: NDArray[np.float64], states: NDArray[np.float64],
               tipped: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], list[list[str]]]:
@@ -427,14 +434,15 @@ def probe_grid(kind: str, controller: Any, params: Any, *, steps: int = 40, push
 
 def evaluate(controller: Any, params: Any, kind: str, values: Sequence[float],
              criterion: RecoveryCriterion | None = None, *, plant: Any = None,
-             plant_factory: Any = None) -> list[Probe]:
+             plant_factory: Any = None, speed: float = 0.0, slope: float = 0.0) -> list[Probe]:
     """Judge one probe per value (rad for a tilt, N for a push) by the one definition.
 
     A controller with a linear form runs every probe in one :func:`simulate_batch` call
     (``plant_factory`` for another plant); so does, on the ideal plant (``plant`` None), one
     the engine steps a chunk of runs at a time (``batch_policy``: the MPCs), at a small part
     of the cost of stepping it run by run; any other controller runs one :func:`simulate`
-    per probe (on ``plant``), reset before each.
+    per probe (on ``plant``), reset before each. ``speed`` (m/s) and ``slope`` (rad) run every
+    probe at speed on a slope (:meth:`RecoveryCriterion.scenario`).
     """
     crit = criterion if criterion is not None else RecoveryCriterion()
     kind = _kind(kind)
@@ -443,7 +451,8 @@ def evaluate(controller: Any, params: Any, kind: str, values: Sequence[float],
         return []
     if controller.linear_form() is not None or (plant is None and is_batched(controller)):
         kw = {} if plant_factory is None else {"plant_factory": plant_factory}
-        b = simulate_batch(controller, params, [crit.scenario(kind, v) for v in values], keep_trajectories=True,
+        b = simulate_batch(controller, params, [crit.scenario(kind, v, speed=speed, slope=slope) for v in values],
+                           keep_trajectories=True,
                            **kw)
         assert b.t is not None and b.states is not None
         ok, failed = crit.judge(kind, b.t, b.states, b.metrics["tipped"])
@@ -452,7 +461,7 @@ def evaluate(controller: Any, params: Any, kind: str, values: Sequence[float],
     out = []
     for v in values:
         controller.reset()
-        r = simulate(controller, params, crit.scenario(kind, v), plant=plant)
+        r = simulate(controller, params, crit.scenario(kind, v, speed=speed, slope=slope), plant=plant)
         t = np.arange(round(crit.t_end(kind) / float(controller.dt)) + 1) * float(controller.dt)
         states = np.full((1, t.size, 4), np.nan)
         n = min(t.size, len(r.t))
@@ -468,7 +477,7 @@ def recovery_boundary(controller: Any, params: Any = None, kind: str = "tilt",
                       criterion: RecoveryCriterion | None = None, *, steps: int | None = None,
                       refine_points: int | None = None, refine_rounds: int | None = None,
                       push_max: float = PUSH_MAX, grid: Sequence[float] | None = None, plant: Any = None,
-                      plant_factory: Any = None) -> RecoveryBoundary:
+                      plant_factory: Any = None, speed: float = 0.0, slope: float = 0.0) -> RecoveryBoundary:
     """The largest recovered tilt (rad) or push (N) of one controller, and the first failure.
 
     Defaults by controller: a linear one probes a grid of 40 steps and refines once on a
@@ -493,6 +502,9 @@ def recovery_boundary(controller: Any, params: Any = None, kind: str = "tilt",
         Probe these values instead of the default grid.
     plant, plant_factory : optional
         Another plant for the stepped (``plant``) or the batch (``plant_factory``) path.
+    speed, slope : float
+        Probe at this steady speed (m/s, held by the speed command) on this slope (rad):
+        the search of ``segctrl envelope``. Default 0: from rest on level ground.
     """
     p = params if params is not None else TransporterParams()
     crit = criterion if criterion is not None else RecoveryCriterion()
@@ -508,7 +520,8 @@ def recovery_boundary(controller: Any, params: Any = None, kind: str = "tilt",
                 t_field="run length (disturbance end + time + hold)")
     values = list(grid) if grid is not None else probe_grid(kind, controller, p, steps=steps, push_max=push_max)
     bound = controller_tilt_bound(controller, p) if kind == "tilt" else None
-    return find_boundary(lambda v: evaluate(controller, p, kind, v, crit, plant=plant, plant_factory=plant_factory),
+    return find_boundary(lambda v: evaluate(controller, p, kind, v, crit, plant=plant, plant_factory=plant_factory,
+                                            speed=speed, slope=slope),
                          values, refine_points=rp, refine_rounds=rr, kind=kind, criterion=crit, bound=bound)
 
 

@@ -47,7 +47,8 @@ LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
     # the human who rides: the rider model's settings and dynamics (a controller beside the vehicle's)
     ("rider", frozenset({"rider"})),
     ("engine", frozenset({"simulate"})),
-    ("studies", frozenset({"recovery", "robustness", "sweep", "reproduce", "design_analysis", "rideability"})),
+    ("studies", frozenset({"recovery", "robustness", "sweep", "reproduce", "design_analysis", "rideability",
+                             "envelope"})),
     ("output", frozenset({"report", "export"})),
     ("applications", frozenset({"cli", "studio"})),
     ("entry", frozenset({"__main__"})),
