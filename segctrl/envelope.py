@@ -62,6 +62,7 @@ at every grid speed, refined by bisection between that grid speed and the next.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -109,7 +110,7 @@ def _axis(name: str, values: Sequence[float], constraint: Interval) -> tuple[flo
     vals = tuple(float(constraint.check(name, v)) for v in values)
     if not vals:
         raise ParameterError(f"{name} = []: must give at least one value")
-    if any(b <= a for a, b in zip(vals, vals[1:], strict=False)):
+    if any(b <= a for a, b in itertools.pairwise(vals)):
         raise ParameterError(f"{name} = {list(vals)!r}: must be strictly increasing")
     return vals
 

@@ -23,7 +23,6 @@ from segctrl.plant.registry import PlantSpec, plant_factory
 from segctrl.plant.slip_params import SlipParams
 from segctrl.recovery import RecoveryCriterion
 from segctrl.simulate.closedloop import simulate_batch
-from segctrl.simulate.scenario import Scenario
 
 MASSES = (51.5, 81.5, 111.5)
 SLOPES = (-10.0, 0.0, 5.0, 10.0)

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 from segctrl.plotting.animation import animate_runs
 from segctrl.plotting.closedloop import plot_batch_theta, plot_closed_loop
-from segctrl.plotting.envelope import plot_envelope
 from segctrl.plotting.estimation import plot_tilt_estimates
 from segctrl.plotting.freq import plot_bode, plot_nyquist, plot_root_locus
 from segctrl.plotting.gang import plot_gang_of_four
@@ -39,7 +38,6 @@ __all__ = [
     "animate_runs",
     "plot_batch_theta",
     "plot_bode",
-    "plot_envelope",
     "plot_closed_loop",
     "plot_failure_vs_parameter",
     "plot_gang_of_four",
