@@ -17,7 +17,7 @@ from segctrl.envelope import (
     needed_thrust,
     nosedive_speed,
 )
-from segctrl.errors import ParameterError
+from segctrl.errors import ParameterError, SegctrlError
 from segctrl.params import TransporterParams
 from segctrl.plant.registry import PlantSpec, plant_factory
 from segctrl.plant.slip_params import SlipParams
@@ -134,3 +134,36 @@ def test_nonlinear_nosedive_and_speed_limit(lqi, small):
     crit = RecoveryCriterion(push_time=2.0, speed_max=float(lim.max()) + RecoveryCriterion().speed_max)
     ok, _ = crit.judge("push", b.t, b.states[2:], tipped[2:])
     assert ok.all()
+
+
+# ----------------------------------------------------------------------------- the drive in motor terms
+def test_motor_terms_conversions():
+    from segctrl.plant.motor import motor_envelope, thrust_limit
+
+    assert thrust_limit(30.0, 0.0825) == pytest.approx(363.6, abs=0.05)  # 2 x 15 N m hub motors
+    m = motor_envelope({"wheel_torque_max": 30.0, "torque_constant": 1.2, "phase_current_max": 20.0,
+                        "battery_voltage": 36.0, "battery_sag": 0.1})
+    assert m == pytest.approx({"motor_stall_torque": 24.0, "motor_no_load_speed": 27.0})  # min(30, 1.2 x 20)
+    assert motor_envelope({"no_load_speed": 40.0, "battery_sag": 0.25}) == {"motor_no_load_speed": 30.0}
+    with pytest.raises(ParameterError, match="needs torque_constant"):
+        motor_envelope({"phase_current_max": 20.0})
+    with pytest.raises(ParameterError, match="battery_sag"):
+        motor_envelope({"battery_sag": 1.0})
+
+
+def test_motor_terms_in_plant_table():
+    from segctrl.design import parse_design
+
+    text = ('name = "hb"\n[controller]\ntype = "lqi"\ninputs = "F_T"\n[plant]\ntype = "slip"\n'
+            'wheel_torque_max = 30.0\ntorque_constant = 1.2\nbattery_voltage = 36.0\n')
+    d = parse_design(text)
+    from segctrl.plant.registry import plant_spec
+
+    spec = plant_spec(d)
+    q = spec.params
+    assert (q.motor_stall_torque, q.motor_no_load_speed) == pytest.approx((30.0, 30.0))
+    assert spec.to_dict()["drive"] == {"wheel_torque_max": 30.0, "torque_constant": 1.2, "battery_voltage": 36.0}
+    with pytest.raises(SegctrlError, match="motor_stall_torque"):
+        parse_design(text + "motor_stall_torque = 40.0\n")
+    with pytest.raises(SegctrlError, match="wheel_torque_max"):
+        parse_design(text.replace("30.0", "-1.0", 1))

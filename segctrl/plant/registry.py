@@ -43,6 +43,7 @@ from segctrl.design import parse_design
 from segctrl.errors import ParameterError, SegctrlError, suggest
 from segctrl.params import TransporterParams, ValueFields
 from segctrl.plant.ideal import IdealPlant
+from segctrl.plant.motor import MOTOR_TERMS, motor_envelope
 from segctrl.plant.protocol import Plant
 from segctrl.plant.slip import SlipPlant
 from segctrl.validation import Interval
@@ -194,6 +195,8 @@ class PlantSpec:
     type: str = DEFAULT_PLANT
     values: Mapping[str, Any] = field(default_factory=dict)
     source: str = field(default="<string>", compare=False)
+    #: The motor terms the table gave (the motor envelope in ``values`` follows from them).
+    drive: Mapping[str, float] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         self.plant_class  # noqa: B018 - the type must name a plant class
@@ -221,18 +224,33 @@ class PlantSpec:
         """JSON-ready: ``{"type": ..., **the plant's parameters}`` (all of them, defaults included)."""
         own = self.params
         return {"type": self.type, **({"slope": self.slope} if own is None else {}),
-                **({} if own is None else own.to_dict())}
+                **({} if own is None else own.to_dict()), **({"drive": dict(self.drive)} if self.drive else {})}
 
     def with_values(self, **changes: Any) -> PlantSpec:
         """A copy with some values changed (checked as the table's are)."""
-        return _spec(self.type, {**self.values, **changes}, self.source)
+        return _spec(self.type, {**self.values, **changes}, self.source) if not self.drive else \
+            dataclasses.replace(_spec(self.type, {**self.values, **changes}, self.source), drive=self.drive)
 
 
 def _spec(kind: str, values: Mapping[str, Any], source: str) -> PlantSpec:
-    """A checked PlantSpec: every key declared by the plant (or a registered one), values validated."""
+    """A checked PlantSpec: every key declared by the plant (or a registered one), values validated.
+
+    Motor terms (:data:`segctrl.plant.motor.MOTOR_TERMS`: wheel torque, torque constant, phase
+    current, battery voltage and sag, no-load speed) become the slip plant's
+    ``motor_stall_torque`` and ``motor_no_load_speed`` (:func:`segctrl.plant.motor.motor_envelope`);
+    given beside the quantity they set, they are refused.
+    """
+    terms = {k: v for k, v in values.items() if k in MOTOR_TERMS}
+    if terms:
+        derived = motor_envelope(terms)
+        both = sorted(k for k in derived if k in values)
+        if both:
+            raise ParameterError(f"{both[0]} = {values[both[0]]!r}: also set by the motor terms "
+                                 f"({', '.join(sorted(terms))}); give one or the other")
+        values = {**{k: v for k, v in values.items() if k not in MOTOR_TERMS}, **derived}
     cls = plant_class(kind, where=source)
     classes = [cls, *(c for c in PLANTS.values() if c is not cls)]
-    valid = ["slope", *_declared(cls)]
+    valid = ["slope", *_declared(cls), *MOTOR_TERMS]
     for c in classes[1:]:
         valid += [n for n in _declared(c) if n not in valid]
     checked: dict[str, Any] = {}
@@ -246,7 +264,7 @@ def _spec(kind: str, values: Mapping[str, Any], source: str) -> PlantSpec:
     for c in classes:  # relations between fields (friction_kinetic <= friction_static)
         if set(_declared(c)) & set(checked):
             _own_params(c, checked)
-    return PlantSpec(type=kind, values=checked, source=source)
+    return PlantSpec(type=kind, values=checked, source=source, drive=dict(terms))
 
 
 def _values_of(plant_params: Any) -> dict[str, Any]:

@@ -1,0 +1,84 @@
+r"""A drive described as builders know it: the motor terms of a ``[plant]`` table.
+
+A hub-motor vehicle is specified by its wheel torque, torque constant, phase-current limit,
+battery voltage and no-load speed, not by a thrust. Any of the keys below may be given in a
+design's ``[plant]`` table (beside the slip plant's own); :func:`motor_envelope` turns them
+into the slip plant's motor envelope, with these conversions (SI units; both wheels together):
+
+* current limit: :math:`\tau_I = k_t\,I_{max}` (N m) from ``torque_constant`` :math:`k_t`
+  (N m/A at the wheel) and ``phase_current_max`` :math:`I_{max}` (A);
+* stall torque: ``motor_stall_torque`` :math:`= \min(\tau_{wheel}, \tau_I)`, the smaller of
+  ``wheel_torque_max`` and the current limit (whichever is given);
+* no-load speed at the loaded battery: the back-EMF constant equals the torque constant in SI
+  units (:math:`k_e = k_t`, V s/rad), so :math:`\omega_0 = V (1 - s)/k_t` (rad/s) from
+  ``battery_voltage`` :math:`V` (V) and ``battery_sag`` :math:`s` (fraction of V lost under
+  load); a ``no_load_speed`` (rad/s, at the wheel, at the unloaded battery) given instead is
+  scaled by the same :math:`1 - s`;
+* thrust limit: :math:`F_{max} = \tau_s / R` (N) at the wheel radius R (:func:`thrust_limit`).
+
+Example: a hoverboard-based scooter, 2 x 15 N m hub motors on 0.0825 m wheels:
+``wheel_torque_max = 30.0`` gives a stall torque of 30 N m and F_max = 30 / 0.0825 = 363.6 N.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from segctrl.errors import ParameterError
+from segctrl.validation import Interval
+
+__all__ = ["MOTOR_TERMS", "motor_envelope", "thrust_limit"]
+
+_INF = math.inf
+#: The motor terms a ``[plant]`` table may give, each with its allowed range and unit.
+MOTOR_TERMS: dict[str, Interval] = {
+    "wheel_torque_max": Interval(0.0, _INF, closed="neither", unit="N*m"),
+    "torque_constant": Interval(0.0, _INF, closed="neither", unit="N*m/A"),
+    "phase_current_max": Interval(0.0, _INF, closed="neither", unit="A"),
+    "battery_voltage": Interval(0.0, _INF, closed="neither", unit="V"),
+    "battery_sag": Interval(0.0, 1.0, closed="left", unit="(fraction of the battery voltage)"),
+    "no_load_speed": Interval(0.0, _INF, closed="neither", unit="rad/s"),
+}
+
+
+def motor_envelope(terms: Mapping[str, float]) -> dict[str, float]:
+    """The slip plant's ``motor_stall_torque`` (N m) and ``motor_no_load_speed`` (rad/s) from motor terms.
+
+    Only the quantities the terms determine are returned (a torque needs ``wheel_torque_max`` or
+    ``torque_constant`` with ``phase_current_max``; a speed needs ``battery_voltage`` with
+    ``torque_constant``, or ``no_load_speed``).
+
+    Raises
+    ------
+    ParameterError
+        For a value out of range, or a term that needs its partner (``phase_current_max``
+        without ``torque_constant``, ``battery_voltage`` without it), naming both.
+    """
+    t = {k: float(MOTOR_TERMS[k].check(k, v)) for k, v in terms.items()}
+    out: dict[str, float] = {}
+    limits = []
+    if "wheel_torque_max" in t:
+        limits.append(t["wheel_torque_max"])
+    for needs in ("phase_current_max", "battery_voltage"):
+        if needs in t and "torque_constant" not in t:
+            raise ParameterError(f"{needs} = {t[needs]!r}: needs torque_constant (N*m/A) beside it")
+    if "phase_current_max" in t:
+        limits.append(t["torque_constant"] * t["phase_current_max"])
+    if limits:
+        out["motor_stall_torque"] = min(limits)
+    keep = 1.0 - t.get("battery_sag", 0.0)
+    if "battery_voltage" in t and "no_load_speed" in t:
+        raise ParameterError(f"no_load_speed = {t['no_load_speed']!r} and battery_voltage = "
+                             f"{t['battery_voltage']!r}: give one (the voltage sets the no-load speed)")
+    if "battery_voltage" in t:
+        out["motor_no_load_speed"] = t["battery_voltage"] * keep / t["torque_constant"]
+    elif "no_load_speed" in t:
+        out["motor_no_load_speed"] = t["no_load_speed"] * keep
+    return out
+
+
+def thrust_limit(stall_torque: float, wheel_radius: float) -> float:
+    """Thrust limit F_max = stall torque / wheel radius (N, from N m and m)."""
+    return float(stall_torque) / float(wheel_radius)
