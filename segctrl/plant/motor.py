@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
 
 from segctrl.errors import ParameterError
 from segctrl.validation import Interval
