@@ -52,7 +52,11 @@ At each grid point the push search of :mod:`segctrl.recovery` runs at speed: the
 at the speed with the speed command held there, on the slope, on the slip plant with the
 sagged motor, and is judged by :meth:`segctrl.recovery.RecoveryCriterion.judge` (the one
 recovery criterion; here the push comes at ``push_time`` = 2 s, after the start-up transient,
-and the speed bound is the probe's speed plus the criterion's top speed). The probes of every
+and the speed bound is the probe's speed plus the criterion's top speed). The probe starts with
+the controller reset (its integrators empty) and the slope present from t = 0, so the onset of the
+slope at speed -- riding onto a hill -- is part of it: a downhill ride at speed first needs forward
+thrust to tip the rider back before it can brake, and where the motor has too little of it left the
+probe fails before the push (max_push_N null). The probes of every
 grid point run together (one batch of the engine per refinement round), and
 :func:`segctrl.recovery.find_boundary` reads each point's boundary off them.
 **speed limit**: per slope and mass, the largest speed up to which the reference push (150 N
