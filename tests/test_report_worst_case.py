@@ -17,7 +17,7 @@ SECTION = [s for s in SECTIONS if s[1].endswith(":robust_section")]
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("rep") / "worst"
-    opts = ReportOptions(samples=0, animation=False, strict=True, controllers=["lqr", "pid_beta", "mpc_linear"])
+    opts = ReportOptions(samples=0, animation=False, strict=True, controllers=["open_loop", "lqr", "pid_beta", "mpc_linear"])
     return build_report(out_dir=out, options=opts, quiet=True, sections=SECTION)
 
 
@@ -31,8 +31,8 @@ def test_both_bounds_and_the_worst_rider_per_linear_controller(report) -> None:
     assert 0 < dm["worst"] <= dm["nominal"]
     assert lqr["box"]["rider_mass"][0] <= dm["worst_params"]["rider_mass"] <= lqr["box"]["rider_mass"][1]
     # the MPC has no linear law: said on the page, not computed
-    assert "mpc_linear" not in summary["controllers"]
+    assert "mpc_linear" not in summary["controllers"] and "open_loop" not in summary["controllers"]
     html = (report.out_dir / "index.html").read_text()
-    assert "Worst case over the riders" in html and "no linear law" in html
+    assert "Worst case over the riders" in html and "no linear law" in html and "an open loop" in html
     figs = {p.name for p in (report.out_dir / "figures").iterdir()}
     assert "worst_rider_lqr.png" in figs and "worst_rider_pid_beta.png" in figs

@@ -47,13 +47,17 @@ def robust_entry(e: ControllerEntry) -> dict[str, Any]:
     """
     if e.design is None:
         raise SectionUnavailable("built in Python without a design file: the uncertain loop is built from a design")
+    if not e.controller.actuators():
+        raise SectionUnavailable("an open loop: no feedback to keep the rider up over the box (it always tips)")
     if e.controller.linear_form() is None:
         raise SectionUnavailable("no linear law (its constraints make it nonlinear): see the Monte Carlo")
     t0 = time.perf_counter()
     box = uncertain_box(e.design).restricted([PARAMETER])
     dl = design_loop(e.design, box.box)
     rs = robstab(dl.closed, max_scale=dl.closed.certified_scale)
-    inp = next(iter(dl.input_loops))
+    inp = next(iter(dl.input_loops), None)
+    if inp is None:
+        raise SectionUnavailable("no plant input driven by feedback")
     wd = wcdiskmargin(dl.input_loops[inp], certify=False)
     lo, hi = box.box[PARAMETER]
     return {"box": {PARAMETER: [lo, hi]}, "nominal": float(getattr(e.design.params, PARAMETER)),
