@@ -13,6 +13,8 @@ no rider at all; this one's is a few tenths of a second.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -58,7 +60,7 @@ def test_twenty_percent_below_the_margin_the_ride_settles(rides) -> None:
     below = rides[0.8]
     ptp = below["ptp"]
     assert not below["tipped"]
-    assert all(b < 0.6 * a for a, b in zip(ptp[1:], ptp[2:], strict=False))  # decaying (by ~2.7x per 10 s)
+    assert all(b < 0.6 * a for a, b in itertools.pairwise(ptp[1:]))  # decaying (by ~2.7x per 10 s)
     assert ptp[-1] < 0.02 * WISH
     assert "speed_tracking" not in below["failed"]  # he gets the speed he leans for
 

@@ -81,6 +81,7 @@ def _sections() -> list[tuple[str, str]]:
         ("Controllers", base + "controllers:controller_sections"),
         ("Monte Carlo robustness", base + "montecarlo:montecarlo_section"),
         ("Recovery from a tilt and a push", base + "recovery:recovery_section"),
+        ("With a rider", base + "rider:rider_section"),
         ("Sensing and estimation", base + "sensing:sensing_section"),
         ("The slip plant (on the slip plant)", base + "slip:slip_section"),
         ("The quantified recommendation", base + "recommendation:recommendation_section"),

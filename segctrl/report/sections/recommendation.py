@@ -24,6 +24,7 @@ from segctrl.report.document import Section, SectionUnavailable, Table, Unavaila
 from segctrl.report.sections.montecarlo import campaign, sensor_text
 from segctrl.report.sections.recovery import CRITERION, CRITERION_DEFAULT, recovery
 from segctrl.report.sections.responses import controller_runs, run_verdict
+from segctrl.report.sections.rider import rider_verdict
 from segctrl.simulate.verdict import failure_words
 
 __all__ = ["conclusion_section", "recommendation_rows", "recommendation_section"]
@@ -336,7 +337,7 @@ def recommendation_section(ctx: ReportContext) -> Section:
                    "upright 95 % interval", "MC samples", "largest recoverable tilt (rad) [first failure]",
                    "largest recoverable push (N) [first failure]"], robust,
                   caption="Side by side on the Monte Carlo samples and the recovery searches"))
-    for v in _verdict(rows):
+    for v in _verdict(rows) + rider_verdict(ctx):  # who a person could ride: the rider section's finding
         sec.text(v, kind="note")
     for e in missing:
         sec.add(Unavailable(e.label, e.unavailable or str(e.error)))
@@ -351,7 +352,7 @@ def recommendation_section(ctx: ReportContext) -> Section:
                        "recommendation", "Every controller on the same scenarios and Monte Carlo samples "
                                          "(n/a: not computed on this build)"))
     sec.summary["controllers"] = {r["key"]: {k: v for k, v in r.items() if k not in ("key",)} for r in rows}
-    sec.summary["verdict"] = _verdict(rows)
+    sec.summary["verdict"] = _verdict(rows) + rider_verdict(ctx)
     sec.summary["not_available"] = {e.key: e.unavailable or str(e.error) for e in missing} or None
     if sec.summary["not_available"] is None:
         del sec.summary["not_available"]
