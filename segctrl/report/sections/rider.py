@@ -22,11 +22,13 @@ speed (:data:`MAX_MAPS` at most), it draws
 
 and for the reference one ride on the nonlinear plant with its rider (its wish 0 -> 18 km/h -> stop,
 :func:`segctrl.simulate.scenario.rider_scenario`'s length), at RK4 substeps of :data:`RIDE_SUBSTEP_S`
-(``segctrl simulate ride --rider --substep 0.005``: the default 1 ms gives the same ride within
-1 mm/s of speed, at five times the cost).
+(``segctrl simulate ride --rider --substep 0.005``: the default 1 ms gave the same top speed within
+1 mm/s and the same distance within 0.1 mm, at 3.6 times the CPU).
 
-Cost, measured on the default report (time.process_time of :func:`rider_section`): about 3 s of CPU
-(the ride 1.6 s, the five linear analyses 1.2 s, the 108-cell region 0.3 s, the figures the rest).
+Cost, measured on the default report (time.process_time of :func:`rider_section` after the controllers
+are built, on the shared 2-core development machine, 2026-12-25): 3.8-4.5 s of CPU -- the ride with its
+figure 1.9 s, the nine judgements (eight controllers and the reference) about 1.2 s, the region with its
+figure 0.5 s, the speed steps with theirs 0.3 s.
 """
 
 from __future__ import annotations
@@ -213,6 +215,9 @@ def rider_section(ctx: ReportContext) -> Section:
     note = ctx.ideal_plant_note("The rider's analysis (the linear coupled loop) and the ride study")
     if note:
         sec.text(note, kind="note")
+    if ctx.options.estimator not in (None, "none"):
+        sec.text(f"--estimator {ctx.options.estimator} is not applied here: each design is analysed on its own "
+                 "[estimator] table, as segctrl rider DESIGN analyses it.", kind="note")
     lo, hi = RIDER_DELAY_RANGE
     d = RiderSettings()
     sec.text("Nobody sends a speed command to a transporter: the rider leans forward to go and back to stop, and "
