@@ -364,8 +364,8 @@ def rider_verdict(ctx: ReportContext) -> list[str]:
           if c["linear"] and not c["rideable"]]
     unjudged = [c["label"] for k, c in own.items() if not c["linear"]]
     who = ", ".join(yes) if yes else "none of this report's controllers"
-    text = ("With a rider in the loop (the rider section: each design's rider, the linear coupled loop), a person "
-            f"could ride {who}")
+    text = ("With a rider in the loop (the section \"With a rider\": each design's rider, the linear coupled loop), "
+            f"a person could ride {who}")
     if no:
         text += f"; not {', '.join(no)}"
     if unjudged:
