@@ -134,6 +134,21 @@ def cases(d: dict[str, Any]) -> dict[str, Case]:
                                                              tip_lines=True, **kw), 4, _shows(th)),
         "plot_solve_times": Case(lambda **kw: P.plot_solve_times(
             {"tilt": np.random.default_rng(0).gamma(2.0, 1.0, 50)}, **kw), 1),
+        "plot_worst_case": Case(lambda **kw: P.plot_worst_case(
+            d["closed"].t, [th, 0.5 * th], d["w"], [d["L"], 2 * d["L"]], ["nominal", "worst"], **kw), 3, _shows(th)),
+        "plot_envelope": Case(lambda **kw: P.plot_envelope(
+            [0.0, 10.0, 20.0], [-10.0, 0.0, 10.0], [51.5, 81.5, 111.5],
+            np.full((3, 3, 3), 50.0) - np.arange(3)[None, None, :] * 30.0, np.full((3, 3, 3), 200.0),
+            np.full((3, 3), 18.0), np.full((3, 3), 15.0), **kw), 3),
+        "plot_rider_steps": Case(lambda **kw: P.plot_rider_steps(
+            {"ride": {0.1: {"t": d["closed"].t, "speed": th, "lean": 0.1 * th},
+                      0.25: {"t": d["closed"].t, "speed": 0.9 * th, "lean": 0.2 * th}}}, **kw), 2, _shows(th)),
+        "plot_rideability_region": Case(lambda **kw: P.plot_rideability_region(
+            [0.1, 0.2, 0.3], [0.2, 0.4], {"ride": np.array([[0, 0, 1], [0, 1, 2]]),
+                                          "lqr": np.array([[1, 2, 2], [2, 2, 2]])}, rider=(0.15, 0.4),
+            delay_range=(0.1, 0.25), **kw), 2),
+        "plot_ride": Case(lambda **kw: P.plot_ride(
+            d["closed"].t, 0 * th + 1.0, th, 0.1 * th, 100 * th, lean_max=0.26, thrust_max=400.0, **kw), 3),
         "plot_tilt_estimates": Case(lambda **kw: P.plot_tilt_estimates(
             {"a": {"t": d["closed"].t, "theta": th, "theta_hat": 0.9 * th},
              "b": {"t": d["closed"].t, "theta": th, "theta_hat": th + 0.01}}, **kw), 2, _shows(np.rad2deg(th))),
@@ -146,7 +161,8 @@ CASES = sorted([
     "plot_closed_loop", "ClosedLoopResult.plot", "plot_batch_theta", "plot_open_loop", "OpenLoopResult.plot",
     "plot_slip_open_loop", "plot_sweep", "SweepResult.plot", "plot_table2", "plot_sensitivity_law", "plot_pole_map",
     "plot_bode", "plot_nyquist", "plot_root_locus", "plot_recommendation", "plot_upright_fraction",
-    "plot_failure_vs_parameter", "plot_responses", "plot_solve_times", "plot_gang_of_four", "plot_tilt_estimates"])
+    "plot_failure_vs_parameter", "plot_responses", "plot_solve_times", "plot_gang_of_four", "plot_tilt_estimates",
+    "plot_worst_case", "plot_envelope", "plot_rider_steps", "plot_rideability_region", "plot_ride"])
 #: The single-panel ones (they return their Axes).
 SINGLE = ["plot_batch_theta", "plot_pole_map", "plot_nyquist", "plot_root_locus", "plot_upright_fraction",
           "plot_failure_vs_parameter", "plot_solve_times"]

@@ -17,7 +17,8 @@ SECTION = [s for s in SECTIONS if s[1].endswith(":robust_section")]
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("rep") / "worst"
-    opts = ReportOptions(samples=0, animation=False, strict=True, controllers=["open_loop", "lqr", "pid_beta", "mpc_linear"])
+    opts = ReportOptions(samples=0, animation=False, strict=True,
+                         controllers=["open_loop", "lqr", "pid_beta", "mpc_linear"])
     return build_report(out_dir=out, options=opts, quiet=True, sections=SECTION)
 
 

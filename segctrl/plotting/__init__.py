@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from segctrl.plotting.animation import animate_runs
 from segctrl.plotting.closedloop import plot_batch_theta, plot_closed_loop
+from segctrl.plotting.envelope import plot_envelope
 from segctrl.plotting.estimation import plot_tilt_estimates
 from segctrl.plotting.freq import plot_bode, plot_nyquist, plot_root_locus
 from segctrl.plotting.gang import plot_gang_of_four
@@ -28,10 +29,12 @@ from segctrl.plotting.openloop import plot_sensitivity_law, plot_table2
 from segctrl.plotting.poles import plot_pole_map
 from segctrl.plotting.recommendation import plot_recommendation
 from segctrl.plotting.responses import plot_responses, plot_solve_times
+from segctrl.plotting.rider import plot_ride, plot_rideability_region, plot_rider_steps
 from segctrl.plotting.robustness import plot_failure_vs_parameter, plot_upright_fraction
 from segctrl.plotting.slipplot import plot_slip_open_loop
 from segctrl.plotting.style import STYLE, styled
 from segctrl.plotting.timeplot import plot_open_loop
+from segctrl.plotting.worstcase import plot_worst_case
 
 __all__ = [
     "STYLE",
@@ -39,6 +42,7 @@ __all__ = [
     "plot_batch_theta",
     "plot_bode",
     "plot_closed_loop",
+    "plot_envelope",
     "plot_failure_vs_parameter",
     "plot_gang_of_four",
     "plot_nyquist",
@@ -46,6 +50,9 @@ __all__ = [
     "plot_pole_map",
     "plot_recommendation",
     "plot_responses",
+    "plot_ride",
+    "plot_rideability_region",
+    "plot_rider_steps",
     "plot_root_locus",
     "plot_sensitivity_law",
     "plot_slip_open_loop",
@@ -54,5 +61,6 @@ __all__ = [
     "plot_table2",
     "plot_tilt_estimates",
     "plot_upright_fraction",
+    "plot_worst_case",
     "styled",
 ]

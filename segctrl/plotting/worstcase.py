@@ -33,8 +33,15 @@ def plot_worst_case(t: ArrayLike, thetas: Sequence[ArrayLike], w: ArrayLike, loo
         One per case (the nominal first).
     input_name : str
         Where the loop is broken (for the axis labels).
-    ax, path, title
-        As the other plot functions (:func:`segctrl.plotting.style.panel_axes`).
+    ax : Axes or sequence of 3 Axes, optional
+        Panels [tilt, gain, phase]; one Axes draws the tilt recovery only.
+    path : str, optional
+        Where to save (PNG/SVG from the suffix), atomically.
+    title : str, optional
+
+    Returns
+    -------
+    Figure, or the Axes when one Axes is given
     """
     fig, axes, mode = panel_axes(ax, 3, headline=0, ncols=3, figsize=(11.5, 3.6))
     tt, ww = np.asarray(t, dtype=float), np.asarray(w, dtype=float)
