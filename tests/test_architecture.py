@@ -48,7 +48,7 @@ LAYERS: tuple[tuple[str, frozenset[str]], ...] = (
     ("rider", frozenset({"rider"})),
     ("engine", frozenset({"simulate"})),
     ("studies", frozenset({"recovery", "robustness", "sweep", "reproduce", "design_analysis", "rideability",
-                                  "identification"})),
+                             "envelope", "identification"})),
     ("output", frozenset({"report", "export"})),
     ("applications", frozenset({"cli", "studio"})),
     ("entry", frozenset({"__main__"})),

@@ -28,7 +28,8 @@ __all__ = ["COMMANDS", "UsageError", "main"]
 
 #: Subcommand modules, in the order --help lists them.
 COMMANDS: tuple[str, ...] = ("analyze", "design", "rider", "designs", "simulate", "reproduce", "report", "montecarlo",
-                             "robust", "tune_thrust", "sweep", "recovery", "identify", "export", "sil", "studio")
+                             "robust", "tune_thrust", "sweep", "recovery", "envelope", "identify", "export", "sil",
+                             "studio")
 
 
 class UsageError(SegctrlError):
