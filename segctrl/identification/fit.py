@@ -228,15 +228,20 @@ class _Problem:
             return ca.vertcat(s[1], xdd, s[3], thdd)
 
         s = ca.SX.sym("s", 4)
-        u = ca.SX.sym("u", 2)
+        u = ca.SX.sym("u", 3)  # thrust (held), lean now and at the next sample (a rider leans between samples)
         up = ca.SX.sym("up", 2)
+
+        def u_at(frac: float) -> Any:
+            return ca.vertcat(u[0], u[1] + frac * (u[2] - u[1]))
+
         h = dt / substeps
         z = s
-        for _ in range(substeps):
-            k1 = f(z, u)
-            k2 = f(z + 0.5 * h * k1, u)
-            k3 = f(z + 0.5 * h * k2, u)
-            k4 = f(z + h * k3, u)
+        for i in range(substeps):
+            a, b, c = i / substeps, (i + 0.5) / substeps, (i + 1.0) / substeps
+            k1 = f(z, u_at(a))
+            k2 = f(z + 0.5 * h * k1, u_at(b))
+            k3 = f(z + 0.5 * h * k2, u_at(b))
+            k4 = f(z + h * k3, u_at(c))
             z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         outs = []
         if sensors is None:
@@ -252,7 +257,7 @@ class _Problem:
         step = ca.Function("step", [s, u, up, q, nu], [z, ca.vertcat(*outs)])
         seg = step.mapaccum("seg", length)
         S0 = ca.MX.sym("S0", 4)
-        U = ca.MX.sym("U", 2, length)
+        U = ca.MX.sym("U", 3, length)
         UP = ca.MX.sym("UP", 2, length)
         Q = ca.MX.sym("Q", npar)
         NU = ca.MX.sym("NU", 2)
@@ -416,8 +421,13 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
     bias0 = (float(sensors.gyro.bias) if sensors is not None and uses_gyro else 0.0,
              float(sensors.accelerometer.bias) if sensors is not None and uses_acc else 0.0)
 
-    U_all = np.column_stack((ride.thrust, ride.beta))
-    UP_all = np.vstack((U_all[:1], U_all[:-1]))
+    # the lean is interpolated linearly over each interval (to the next sample's, within a piece); the
+    # accelerometer reads under the previous thrust and the present lean
+    beta_next = np.append(ride.beta[1:], ride.beta[-1])
+    for _, b in ride.pieces:
+        beta_next[b - 1] = ride.beta[b - 1]
+    U_all = np.column_stack((ride.thrust, ride.beta, beta_next))
+    UP_all = np.column_stack((np.append(ride.thrust[:1], ride.thrust[:-1]), ride.beta))
     Wm = np.isfinite(meas) / sigma
     if "accel_t" in channels or "accel_n" in channels:  # the first row has no previous input
         for a, _ in ride.pieces:
