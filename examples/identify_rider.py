@@ -20,7 +20,7 @@ import segctrl
 from segctrl.controllers import LQR
 from segctrl.identification import read_log
 
-here = Path(__file__).resolve().parent if "__file__" in globals() else Path("examples")
+here = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()  # the gallery runs it from examples/
 design = segctrl.load_design("lqg")
 log = read_log(here / "ride_log" / "lqg_ride.csv", design.section("sensors"))
 if "--quick" in sys.argv:  # the first 12 s

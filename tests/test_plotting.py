@@ -85,6 +85,19 @@ def _shows(y: np.ndarray) -> Callable[[Any], None]:
     return check
 
 
+def _identification(t: np.ndarray, th: np.ndarray) -> Any:
+    """An identification result holding only what its plot draws (no fit run)."""
+    from segctrl.design import load_design
+    from segctrl.identification.fit import IdentificationResult
+
+    return IdentificationResult(
+        design=load_design("lqg"), params=("rider_mass",), estimates={"rider_mass": 80.0},
+        std_errors={"rider_mass": 0.3}, ci95={"rider_mass": [79.4, 80.6]}, identifiable={"rider_mass": True},
+        reasons={}, nuisance={}, nrmse={}, residual_whiteness={}, elapsed_s=0.0, bounds={},
+        channels=("theta", "two"), t=t, measured=np.column_stack([th, 2 * th]),
+        predicted=np.column_stack([0.9 * th, 2 * th]), validation_start=0.8)
+
+
 def cases(d: dict[str, Any]) -> dict[str, Case]:
     """One case per plot function of segctrl.plotting.__all__ and per ``.plot()`` method."""
     P = segctrl.plotting
@@ -149,6 +162,10 @@ def cases(d: dict[str, Any]) -> dict[str, Case]:
             delay_range=(0.1, 0.25), **kw), 2),
         "plot_ride": Case(lambda **kw: P.plot_ride(
             d["closed"].t, 0 * th + 1.0, th, 0.1 * th, 100 * th, lean_max=0.26, thrust_max=400.0, **kw), 3),
+        "plot_identification": Case(lambda **kw: P.plot_identification(
+            d["closed"].t, np.column_stack([th, 2 * th]), np.column_stack([0.9 * th, 2 * th]), ["theta", "two"],
+            validation_start=0.8, **kw), 2),
+        "IdentificationResult.plot": Case(lambda **kw: _identification(d["closed"].t, th).plot(**kw), 2),
         "plot_tilt_estimates": Case(lambda **kw: P.plot_tilt_estimates(
             {"a": {"t": d["closed"].t, "theta": th, "theta_hat": 0.9 * th},
              "b": {"t": d["closed"].t, "theta": th, "theta_hat": th + 0.01}}, **kw), 2, _shows(np.rad2deg(th))),
@@ -162,7 +179,8 @@ CASES = sorted([
     "plot_slip_open_loop", "plot_sweep", "SweepResult.plot", "plot_table2", "plot_sensitivity_law", "plot_pole_map",
     "plot_bode", "plot_nyquist", "plot_root_locus", "plot_recommendation", "plot_upright_fraction",
     "plot_failure_vs_parameter", "plot_responses", "plot_solve_times", "plot_gang_of_four", "plot_tilt_estimates",
-    "plot_worst_case", "plot_envelope", "plot_rider_steps", "plot_rideability_region", "plot_ride"])
+    "plot_worst_case", "plot_envelope", "plot_rider_steps", "plot_rideability_region", "plot_ride",
+    "plot_identification", "IdentificationResult.plot"])
 #: The single-panel ones (they return their Axes).
 SINGLE = ["plot_batch_theta", "plot_pole_map", "plot_nyquist", "plot_root_locus", "plot_upright_fraction",
           "plot_failure_vs_parameter", "plot_solve_times"]

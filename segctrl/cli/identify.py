@@ -15,7 +15,7 @@ __all__ = ["register", "run"]
 def register(sub: Any) -> None:
     p = add_command(
         sub, "identify", design=None,
-        help="estimate transporter parameters from a ride log (with 95 % intervals)",
+        help="estimate transporter parameters from a ride log (with 95 %% intervals)",
         description="Fit chosen [transporter] parameters of the nonlinear plant to a ride log (CSV as segctrl "
                     "simulate --save-trajectory writes it: t, F_T, beta, rider_lean and the measured channels) by "
                     "prediction-error estimation over 1 s shooting intervals (casadi, IPOPT), on the design's "
@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         parse_design(text, source=args.out)  # what is written must load
         atomic_write_text(args.out, text)
     if args.plot:
-        res.plot(args.plot)
+        res.plot(path=args.plot)
     if args.json:
         emit_json(res.to_json())
         return 0

@@ -48,7 +48,6 @@ from segctrl.identification.log import RideLog, check_channels, read_log
 from segctrl.params import PARAMETER_BOUNDS, PARAMETER_DOCS, DerivedConstants, TransporterParams
 from segctrl.plant.equations import ideal_accel
 from segctrl.plant.ideal import accel_constants
-from segctrl.plotting.style import save
 from segctrl.sensors.law import specific_force
 from segctrl.validation import check_known
 
@@ -144,33 +143,18 @@ class IdentificationResult:
             "gauss_newton_std_errors": self.gauss_newton_std, "solver_status": self.solver_status,
             "notes": self.notes, "elapsed_s": self.elapsed_s}
 
-    def plot(self, path: str | None = None) -> Any:
-        """Measured against predicted for each channel, the validation segment shaded."""
-        import matplotlib
+    def plot(self, *, ax: Any = None, path: str | None = None, title: str | None = None) -> Any:
+        """Measured against predicted for each channel, the validation segment shaded
+        (:func:`segctrl.plotting.plot_identification`; ``ax``, ``path``, ``title`` as there)."""
+        from segctrl.plotting.identification import plot_identification
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        assert self.t is not None and self.measured is not None and self.predicted is not None
-        n = len(self.channels)
-        fig, axes = plt.subplots(n, 1, figsize=(9, 2.0 * n + 0.6), sharex=True, squeeze=False)
-        for i, (ax, name) in enumerate(zip(axes[:, 0], self.channels, strict=True)):
-            ax.plot(self.t, self.measured[:, i], ".", ms=1.5, color="0.5", label="measured")
-            ax.plot(self.t, self.predicted[:, i], "-", lw=0.8, color="C0", label="predicted")
-            if math.isfinite(self.validation_start):
-                ax.axvspan(self.validation_start, float(self.t[-1]), color="C1", alpha=0.12,
-                           label="validation" if i == 0 else None)
-            ax.set_ylabel(name)
-        axes[0, 0].legend(loc="upper right", fontsize=7)
-        axes[-1, 0].set_xlabel("t (s)")
-        fig.suptitle(f"identification on {self.design.name}: " + ", ".join(
-            f"{k} = {v:.4g}" if v is not None else f"{k}: not identifiable" for k, v in self.estimates.items()),
-            fontsize=9)
-        fig.tight_layout()
-        if path is not None:
-            save(fig, path)
-        return fig
-
+        if self.t is None or self.measured is None or self.predicted is None:
+            raise ParameterError("identification result: no fitted trajectories to plot (the fit did not run)")
+        if title is None:
+            title = f"identification on {self.design.name}: " + ", ".join(
+                f"{k} = {v:.4g}" if v is not None else f"{k}: not identifiable" for k, v in self.estimates.items())
+        return plot_identification(self.t, self.measured, self.predicted, self.channels,
+                                   validation_start=self.validation_start, ax=ax, path=path, title=title)
 
 def _bounds_of(params: Sequence[str], bounds: Mapping[str, tuple[float, float]] | None,
                design_params: TransporterParams) -> dict[str, tuple[float, float]]:

@@ -25,6 +25,7 @@ from segctrl.plotting.estimation import plot_tilt_estimates
 from segctrl.plotting.freq import plot_bode, plot_nyquist, plot_root_locus
 from segctrl.plotting.gang import plot_gang_of_four
 from segctrl.plotting.heatmap import plot_sweep
+from segctrl.plotting.identification import plot_identification
 from segctrl.plotting.openloop import plot_sensitivity_law, plot_table2
 from segctrl.plotting.poles import plot_pole_map
 from segctrl.plotting.recommendation import plot_recommendation
@@ -45,6 +46,7 @@ __all__ = [
     "plot_envelope",
     "plot_failure_vs_parameter",
     "plot_gang_of_four",
+    "plot_identification",
     "plot_nyquist",
     "plot_open_loop",
     "plot_pole_map",
