@@ -48,6 +48,7 @@ from segctrl.identification.log import RideLog, check_channels, read_log
 from segctrl.params import PARAMETER_BOUNDS, PARAMETER_DOCS, DerivedConstants, TransporterParams
 from segctrl.plant.equations import ideal_accel
 from segctrl.plant.ideal import accel_constants
+from segctrl.plotting.identification import plot_identification
 from segctrl.sensors.law import specific_force
 from segctrl.validation import check_known
 
@@ -146,8 +147,6 @@ class IdentificationResult:
     def plot(self, *, ax: Any = None, path: str | None = None, title: str | None = None) -> Any:
         """Measured against predicted for each channel, the validation segment shaded
         (:func:`segctrl.plotting.plot_identification`; ``ax``, ``path``, ``title`` as there)."""
-        from segctrl.plotting.identification import plot_identification
-
         if self.t is None or self.measured is None or self.predicted is None:
             raise ParameterError("identification result: no fitted trajectories to plot (the fit did not run)")
         if title is None:
