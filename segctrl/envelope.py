@@ -79,6 +79,7 @@ from segctrl.constants import MAX_PUSH_FORCE, MAX_SLOPE, MAX_SPEED, SPEED_MAX
 from segctrl.errors import ParameterError
 from segctrl.params import BatchParams, TransporterParams
 from segctrl.plant.registry import PlantSpec, plant_factory
+from segctrl.plant.slip import motor_torque
 from segctrl.plant.slip_params import SlipParams
 from segctrl.recovery import Probe, RecoveryCriterion, find_boundary
 from segctrl.simulate.closedloop import simulate_batch
@@ -155,11 +156,11 @@ def available_thrust(params: TransporterParams, slip: SlipParams, speed: Any, th
                      sag: float = 0.0) -> Any:
     """Forward thrust (N) the motor and the controller's limit give at ``speed`` (m/s), with battery ``sag``."""
     R = params.wheel_radius
-    ts = slip.motor_stall_torque
-    w0 = slip.motor_no_load_speed * (1.0 - sag)
     v = np.asarray(speed, dtype=float)
-    line = ts / R * np.minimum(1.0, 1.0 - v / (R * w0)) if math.isfinite(ts) else np.full(v.shape, np.inf)
-    return np.minimum(float(thrust_max), line)
+    sagged = slip.replace(motor_no_load_speed=slip.motor_no_load_speed * (1.0 - sag))
+    # the slip plant's own torque-speed limits (segctrl.plant.slip.motor_torque) on an unbounded demand
+    tau, _ = motor_torque(np.full(v.shape, np.inf), v / R, sagged)
+    return np.minimum(float(thrust_max), np.asarray(tau, dtype=float) / R)
 
 
 def nosedive_speed(params: TransporterParams, slip: SlipParams, slope: float, thrust_max: float,
