@@ -48,10 +48,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import expm
 from scipy.optimize import brentq
 
-from segctrl.analysis.loops import delayed_zoh
+from segctrl.analysis.loops import delayed_zoh, zoh_matrices
 from segctrl.controllers.common import driven_inputs, unread_states
 from segctrl.controllers.registry import controller_from_design
 from segctrl.errors import ParameterError
@@ -233,11 +232,8 @@ def substeps(dt: float) -> int:
 
 
 def _zoh(A: NDArray[np.float64], B: NDArray[np.float64], h: float) -> NDArray[np.float64]:
-    """The ZOH input matrix over h of x' = A x + B u."""
-    n, m = B.shape
-    E = np.zeros((n + m, n + m))
-    E[:n, :n], E[:n, n:] = A * h, B * h
-    return expm(E)[:n, n:]
+    """The ZOH input matrix over h of x' = A x + B u (:func:`segctrl.analysis.loops.zoh_matrices`)."""
+    return zoh_matrices(A, B, h)[1]
 
 
 @dataclass(frozen=True)
@@ -479,10 +475,8 @@ def _vehicle_alone(vehicle: VehicleLoop) -> tuple[NDArray[np.float64], NDArray[n
     """The vehicle's sampled loop without a rider, a held lean as input: ``(T, b, c)`` (speed output)."""
     n, m = vehicle.B.shape
     nc = vehicle.n_controller
-    E = np.zeros((n + m + 1, n + m + 1))
-    E[:n, :n], E[:n, n:n + m], E[:n, n + m] = vehicle.A, vehicle.B, vehicle.lean
-    F = expm(E * vehicle.dt)
-    Phi, Gam, Gl = F[:n, :n], F[:n, n:n + m], F[:n, n + m]
+    Phi, G = zoh_matrices(vehicle.A, np.column_stack((vehicle.B, vehicle.lean)), vehicle.dt)
+    Gam, Gl = G[:, :m], G[:, m]
     T = np.vstack((np.hstack((Phi, np.zeros((n, nc)))) + Gam @ vehicle.U, vehicle.M))
     b = np.concatenate((Gl, vehicle.lean_store))
     c = np.concatenate((vehicle.speed, np.zeros(nc)))

@@ -48,7 +48,7 @@ from segctrl.limits import check_delay as check_delay_samples
 from segctrl.linearization import LinearModel
 
 __all__ = ["PolesResult", "channel_index", "closed_loop_poles", "delayed_zoh", "form_blocks", "input_loop",
-           "output_loop", "sampled_closed_loop", "state_feedback_loop"]
+           "output_loop", "sampled_closed_loop", "state_feedback_loop", "zoh_matrices"]
 
 #: Measurement channels of a DiscreteLinearForm (w without the speed command).
 MEASUREMENTS: tuple[str, ...] = ("x", "x_dot", "theta", "theta_dot")
@@ -100,6 +100,23 @@ def state_feedback_loop(model: Any, K: Any, input_index: int | str = 0) -> Any:
     return control.ss(A, m.B[:, [i]], K[[i]], [[0.0]], 0 if m.dt is None else m.dt)
 
 
+def zoh_matrices(A: Any, B: Any, h: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(Phi, Gamma)``: the exact zero-order hold of :math:`\\dot x = Ax + Bu` over h (s), by one matrix exponential.
+
+    The one ZOH of the package: the delayed loops (:func:`delayed_zoh`), the rider's lags, the coupled
+    rider-vehicle loop and the robust analysis' exact sampled plant use it.
+    """
+    from scipy.linalg import expm
+
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A * h, B * h
+    E = expm(M)
+    return E[:n, :n], E[:n, n:]
+
+
 def delayed_zoh(A: Any, B: Any, dt: float, delay: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     r"""Exact ZOH discretization of :math:`\dot x = Ax + Bu(t - \tau)` with the delay in states.
 
@@ -119,17 +136,12 @@ def delayed_zoh(A: Any, B: Any, dt: float, delay: float) -> tuple[NDArray[np.flo
     Ad, Bd : ndarray
         Shapes (n + q m, n + q m) and (n + q m, m); input u_k.
     """
-    from scipy.linalg import expm
-
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
     n, m = B.shape
 
     def zoh(h: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        M = np.zeros((n + m, n + m))
-        M[:n, :n], M[:n, n:] = A * h, B * h
-        E = expm(M)
-        return E[:n, :n], E[:n, n:]
+        return zoh_matrices(A, B, h)
 
     check_delay_samples("delay", delay, dt)  # a bounded number of stored inputs, before any allocation
     d = math.floor(delay / dt + 1e-9)

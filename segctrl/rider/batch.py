@@ -29,6 +29,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.analysis.loops import zoh_matrices
 from segctrl.rider.model import rider_dynamics
 from segctrl.rider.settings import RiderSettings
 from segctrl.rider.wish import WishBatch
@@ -51,16 +52,11 @@ def discretize(rider: RiderSettings, h: float) -> tuple[NDArray[np.float64], ...
     D : ndarray of shape (2,)
         The undelayed lean (rad) y = C x + D [e, e'].
     """
-    from scipy.linalg import expm
-
     dyn = rider_dynamics(rider)
     n = dyn.order
     Phi, Gam, C = np.zeros((MAX_ORDER, MAX_ORDER)), np.zeros((MAX_ORDER, 2)), np.zeros(MAX_ORDER)
     if n:
-        M = np.zeros((n + 2, n + 2))
-        M[:n, :n], M[:n, n:] = dyn.A, dyn.B
-        E = expm(M * h)
-        Phi[:n, :n], Gam[:n] = E[:n, :n], E[:n, n:]
+        Phi[:n, :n], Gam[:n] = zoh_matrices(dyn.A, dyn.B, h)
         C[:n] = dyn.C[0]
     return Phi, Gam, C, np.asarray(dyn.D[0], dtype=float).copy()
 

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.analysis.loops import zoh_matrices
 from segctrl.robust.partition import lft_sup_norm
 from segctrl.robust.uncertain import LFT, hstack, vstack
 
@@ -153,11 +154,5 @@ def zoh_series(a: LFT, b: LFT, h: float, scale: float, order: int | None = None)
 
 
 def exact_zoh(a: NDArray[np.float64], b: NDArray[np.float64], h: float) -> tuple[NDArray[np.float64], ...]:
-    """``(Phi, Gamma)`` of the exact ZOH (scipy ``expm``), for checks."""
-    from scipy.linalg import expm
-
-    n, m = b.shape
-    big = np.zeros((n + m, n + m))
-    big[:n, :n], big[:n, n:] = a * h, b * h
-    e = expm(big)
-    return e[:n, :n], e[:n, n:]
+    """``(Phi, Gamma)`` of the exact ZOH, for checks (:func:`segctrl.analysis.loops.zoh_matrices`)."""
+    return zoh_matrices(a, b, h)
