@@ -38,6 +38,22 @@ def test_defaults_are_the_stated_ones():
     assert Scenario().speed_max == c.speed_max and BatchScenario(n=1).tracking_tolerance == 0.5
 
 
+def test_the_verdict_settings_are_declared_once():
+    """VerdictCriteria, Scenario and BatchScenario inherit the one declaration (VerdictSettings): none of
+    them declares a verdict setting of its own, and each checks them with the same ranges."""
+    from segctrl.simulate.verdict import VERDICT_CONSTRAINTS, VERDICT_FIELDS, VerdictSettings
+
+    assert VERDICT_FIELDS == tuple(VerdictSettings.__dataclass_fields__) == tuple(VERDICT_CONSTRAINTS)
+    for cls in (VerdictCriteria, Scenario, BatchScenario):
+        assert issubclass(cls, VerdictSettings)
+        own = set(vars(cls).get("__annotations__", {}))
+        assert not own & set(VERDICT_FIELDS), (cls.__name__, sorted(own & set(VERDICT_FIELDS)))
+    for make in (VerdictCriteria, Scenario, lambda **kw: BatchScenario(n=2, **kw)):
+        with pytest.raises(ParameterError, match="settle_thrust_band"):
+            make(settle_thrust_band=-1.0)
+        assert make(runaway_hold=2).verdict_settings() == {**VerdictCriteria().verdict_settings(), "runaway_hold": 2.0}
+
+
 @pytest.mark.parametrize("name, value", [("speed_max", 0.0), ("speed_max", -1.0), ("speed_overshoot", -0.1),
                                          ("tracking_settle_time", -1.0), ("tracking_tolerance", 0.0),
                                          ("speed_max", math.nan)])

@@ -53,10 +53,9 @@ def _warn_beyond_speed_max(design: Any, rider: Any) -> None:
     import sys
 
     from segctrl.rideability import wished_top_speed_kmh
-    from segctrl.simulate.scenario import SPEED_MAX
+    from segctrl.simulate.scenario import Scenario
 
-    scenario = design.section("scenario")
-    speed_max = float(getattr(scenario, "speed_max", SPEED_MAX) or SPEED_MAX)
+    speed_max = design.section("scenario", Scenario()).speed_max
     wish = wished_top_speed_kmh(rider)
     if wish > 3.6 * speed_max + 1e-9:
         print(f"warning: the rider wishes {wish:g} km/h, beyond the design's top speed of {3.6 * speed_max:.4g} km/h "

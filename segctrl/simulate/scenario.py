@@ -49,22 +49,8 @@ from segctrl.errors import ParameterError, suggest
 from segctrl.limits import MAX_SAMPLES, check_count
 from segctrl.rider.settings import RiderSettings
 from segctrl.rider.wish import initial_speed, moves, ride_time, wish_end
-from segctrl.simulate.verdict import (
-    RUNAWAY_ACCEL,
-    RUNAWAY_HOLD,
-    SETTLE_HOLD,
-    SETTLE_THETA_BAND,
-    SETTLE_THRUST_BAND,
-    SETTLE_TIME,
-    SPEED_MAX,
-    VerdictCriteria,
-)
+from segctrl.simulate.verdict import VERDICT_FIELDS, VerdictSettings
 from segctrl.validation import Interval, SettingError, check_known
-
-#: The Scenario fields that set the run's verdict (:mod:`segctrl.simulate.verdict`).
-VERDICT_FIELDS: tuple[str, ...] = ("speed_max", "speed_overshoot", "tracking_settle_time", "tracking_tolerance",
-                                   "settle_time", "settle_hold", "settle_theta_band", "settle_thrust_band",
-                                   "runaway_hold", "runaway_accel")
 
 __all__ = ["BatchScenario", "Push", "Scenario", "rider_scenario", "speed_schedule"]
 
@@ -223,7 +209,7 @@ SCENARIO_CONSTRAINTS: dict[str, Interval] = {
 
 
 @dataclass(frozen=True)
-class Scenario:
+class Scenario(VerdictSettings):
     """One closed-loop run (see the module docstring for the conventions).
 
     Attributes
@@ -289,20 +275,10 @@ class Scenario:
     delay_steps: int = 0
     limits: InputLimits | dict[str, float] | None = None
     settle_band: float = 0.01
-    speed_max: float = SPEED_MAX
-    speed_overshoot: float = 0.15
-    tracking_settle_time: float = 3.0
-    tracking_tolerance: float = 0.5
-    settle_time: float = SETTLE_TIME
-    settle_hold: float = SETTLE_HOLD
-    settle_theta_band: float = SETTLE_THETA_BAND
-    settle_thrust_band: float = SETTLE_THRUST_BAND
-    runaway_hold: float = RUNAWAY_HOLD
-    runaway_accel: float = RUNAWAY_ACCEL
     rider: RiderSettings | None = None
 
     def __post_init__(self) -> None:
-        _check_verdict_fields(self)
+        super().__post_init__()
         if self.rider is not None and not isinstance(self.rider, RiderSettings):
             raise ParameterError(f"rider = {self.rider!r}: must be a RiderSettings (segctrl.rider) or None")
         for name, constraint in SCENARIO_CONSTRAINTS.items():
@@ -339,10 +315,6 @@ class Scenario:
                 raise ParameterError(f"unknown scenario field '{key}'{suggest(key, valid)}; valid: {', '.join(valid)}")
         return replace(self, **changes)
 
-    def verdict_settings(self) -> dict[str, float]:
-        """The verdict settings, by name."""
-        return {name: getattr(self, name) for name in VERDICT_FIELDS}
-
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description (a callable rider lean is shown as its repr)."""
         lean = self.rider_lean
@@ -366,11 +338,8 @@ class Scenario:
         }
 
 
-def _check_verdict_fields(obj: Any) -> None:
-    """Validate (and store as floats) the four verdict settings of a Scenario or BatchScenario."""
-    crit = VerdictCriteria(**{name: getattr(obj, name) for name in VERDICT_FIELDS})
-    for name in VERDICT_FIELDS:
-        object.__setattr__(obj, name, getattr(crit, name))
+#: Store a field of a frozen dataclass while it validates itself (its ``__post_init__``).
+_set = object.__setattr__
 
 
 def _per_run(name: str, value: Any, n: int, shape: tuple[int, ...] = (), dtype: Any = float) -> NDArray[Any]:
@@ -382,8 +351,8 @@ def _per_run(name: str, value: Any, n: int, shape: tuple[int, ...] = (), dtype: 
                              f"{(n, *shape)}") from None
 
 
-@dataclass
-class BatchScenario:
+@dataclass(frozen=True)
+class BatchScenario(VerdictSettings):
     """``n`` runs of one duration, with per-run arrays (scalars broadcast).
 
     Attributes
@@ -435,33 +404,24 @@ class BatchScenario:
     thrust_rate_max: Any = None
     beta_rate_max: Any = None
     settle_band: float = 0.01
-    speed_max: float = SPEED_MAX
-    speed_overshoot: float = 0.15
-    tracking_settle_time: float = 3.0
-    tracking_tolerance: float = 0.5
-    settle_time: float = SETTLE_TIME
-    settle_hold: float = SETTLE_HOLD
-    settle_theta_band: float = SETTLE_THETA_BAND
-    settle_thrust_band: float = SETTLE_THRUST_BAND
-    runaway_hold: float = RUNAWAY_HOLD
-    runaway_accel: float = RUNAWAY_ACCEL
     riders: tuple[RiderSettings, ...] | None = None
     _extra: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         n = self.n
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ParameterError(f"BatchScenario n = {n!r}: must be an integer >= 1")
 
         check_count("BatchScenario n", int(n), MAX_SAMPLES, "runs")  # before any per-run array
-        self.n = n = int(n)
+        n = int(n)
+        _set(self, "n", n)
         Scenario(t_end=self.t_end, settle_band=self.settle_band)  # validates the scalars
-        _check_verdict_fields(self)
-        self.t_end = float(self.t_end)
-        self.settle_band = float(self.settle_band)
-        self.theta0 = _per_run("theta0", self.theta0, n)
-        self.x_dot0 = _per_run("x_dot0", self.x_dot0, n)
-        self.slope = _per_run("slope", self.slope, n)
+        _set(self, "t_end", float(self.t_end))
+        _set(self, "settle_band", float(self.settle_band))
+        _set(self, "theta0", _per_run("theta0", self.theta0, n))
+        _set(self, "x_dot0", _per_run("x_dot0", self.x_dot0, n))
+        _set(self, "slope", _per_run("slope", self.slope, n))
         for name, arr, lim, unit in (("theta0", self.theta0, TIP_ANGLE, "rad"),
                                      ("slope", self.slope, MAX_SLOPE, "rad")):
             bad = ~(np.isfinite(arr) & (np.abs(arr) < lim))
@@ -471,20 +431,20 @@ class BatchScenario:
         if not np.all(np.isfinite(self.x_dot0)):
             raise ParameterError("BatchScenario x_dot0: must be finite")
         if self.push_force is None:
-            self.push_force = np.zeros((n, 0))
-            self.push_duration = np.zeros((n, 0))
-            self.push_time = np.zeros((n, 0))
+            _set(self, "push_force", np.zeros((n, 0)))
+            _set(self, "push_duration", np.zeros((n, 0)))
+            _set(self, "push_time", np.zeros((n, 0)))
         else:
             k = np.atleast_1d(np.asarray(self.push_force)).shape[-1]
-            self.push_force = _per_run("push_force", np.atleast_1d(self.push_force), n, (k,))
-            self.push_duration = _per_run("push_duration", np.atleast_1d(self.push_duration), n, (k,))
-            self.push_time = _per_run("push_time", np.atleast_1d(self.push_time), n, (k,))
+            _set(self, "push_force", _per_run("push_force", np.atleast_1d(self.push_force), n, (k,)))
+            _set(self, "push_duration", _per_run("push_duration", np.atleast_1d(self.push_duration), n, (k,)))
+            _set(self, "push_time", _per_run("push_time", np.atleast_1d(self.push_time), n, (k,)))
             for name in ("push_force", "push_duration", "push_time"):
                 arr = getattr(self, name)
                 if not np.all(np.isfinite(arr)) or (name != "push_force" and np.any(arr < 0)):
                     raise ParameterError(f"BatchScenario {name}: must be finite" +
                                          ("" if name == "push_force" else " and >= 0"))
-        self.noise_std = _per_run("noise_std", self.noise_std, n, (4,))
+        _set(self, "noise_std", _per_run("noise_std", self.noise_std, n, (4,)))
         if not np.all(np.isfinite(self.noise_std)) or np.any(self.noise_std < 0):
             raise ParameterError("BatchScenario noise_std: must be finite and >= 0")
         for name in ("noise_seed", "delay_steps"):
@@ -494,15 +454,15 @@ class BatchScenario:
             if name == "delay_steps" and np.any(raw > MAX_DELAY_STEPS):
                 raise ParameterError(f"BatchScenario delay_steps = {int(np.max(raw))}: must be integers in "
                                      f"[0, {MAX_DELAY_STEPS}] (segctrl.constants.MAX_DELAY_STEPS)")
-            setattr(self, name, _per_run(name, raw, n, dtype=np.int64))
+            _set(self, name, _per_run(name, raw, n, dtype=np.int64))
         if self.speed_times is None:
-            self.speed_times = np.array([0.0])
-        self.speed_times = np.asarray(self.speed_times, dtype=float).reshape(-1)
+            _set(self, "speed_times", np.array([0.0]))
+        _set(self, "speed_times", np.asarray(self.speed_times, dtype=float).reshape(-1))
         m = self.speed_times.size
         if m == 0 or not np.all(np.isfinite(self.speed_times)) or np.any(self.speed_times < 0) \
                 or np.any(np.diff(self.speed_times) < 0):
             raise ParameterError("BatchScenario speed_times: must be non-empty, finite, >= 0 and sorted")
-        self.speed_values = _per_run("speed_values", self.speed_values, n, (m,))
+        _set(self, "speed_values", _per_run("speed_values", self.speed_values, n, (m,)))
         if not np.all(np.isfinite(self.speed_values)):
             raise ParameterError("BatchScenario speed_values: must be finite")
         for name, constraint in LIMIT_CONSTRAINTS.items():
@@ -513,11 +473,11 @@ class BatchScenario:
                 if given.size:  # the range is an interval: its extremes decide
                     for extreme in (float(given.min()), float(given.max())):
                         constraint.check(f"limits.{name}", extreme, error=SettingError)
-                setattr(self, name, arr)
+                _set(self, name, arr)
         if self.rider_lean is not None:
             _lean_on_grid(self.rider_lean, np.array([0.0, self.t_end]))
         if self.riders is not None:
-            self.riders = tuple(self.riders)
+            _set(self, "riders", tuple(self.riders))
             if len(self.riders) != n or not all(isinstance(r, RiderSettings) for r in self.riders):
                 raise ParameterError(f"BatchScenario riders: expected {n} RiderSettings (one per run) or None")
 
@@ -608,10 +568,6 @@ class BatchScenario:
                         noise_seed=int(self.noise_seed[i]), delay_steps=int(self.delay_steps[i]),
                         limits=limits, settle_band=self.settle_band, **self.verdict_settings(),
                         rider=None if self.riders is None else self.riders[i])
-
-    def verdict_settings(self) -> dict[str, float]:
-        """The verdict settings, by name."""
-        return {name: getattr(self, name) for name in VERDICT_FIELDS}
 
     @property
     def commanded(self) -> NDArray[np.bool_]:

@@ -89,7 +89,8 @@ from segctrl.constants import MAX_SPEED, SPEED_MAX
 from segctrl.validation import Interval
 
 __all__ = ["FAILURES", "FAILURE_WORDS", "RUNAWAY_ACCEL", "RUNAWAY_HOLD", "SETTLE_HOLD", "SETTLE_THETA_BAND",
-           "SETTLE_THRUST_BAND", "SETTLE_TIME", "SPEED_MAX", "UNSTABLE_RADIUS", "VERDICT_KEYS", "VerdictCriteria",
+           "SETTLE_THRUST_BAND", "SETTLE_TIME", "SPEED_MAX", "UNSTABLE_RADIUS", "VERDICT_CONSTRAINTS", "VERDICT_FIELDS",
+           "VERDICT_KEYS", "VerdictCriteria", "VerdictSettings",
            "failure_words", "settle_warning", "tracking_warning", "verdict", "verdict_arrays"]
 
 #: Names of the criteria as listed in ``failed``.
@@ -131,9 +132,13 @@ SOURCES: dict[str, str] = {
 }
 
 
-@dataclass(frozen=True)
-class VerdictCriteria:
-    """The verdict's thresholds (see the module docstring for the defaults' sources).
+@dataclass(frozen=True, kw_only=True)
+class VerdictSettings:
+    """The verdict's settings, declared once (the defaults' sources: the module docstring).
+
+    :class:`VerdictCriteria`, :class:`segctrl.simulate.scenario.Scenario` and
+    :class:`segctrl.simulate.scenario.BatchScenario` carry them by inheritance: keyword-only
+    fields, validated here for all three.
 
     Attributes
     ----------
@@ -174,27 +179,31 @@ class VerdictCriteria:
     runaway_accel: float = RUNAWAY_ACCEL
 
     def __post_init__(self) -> None:
-        # a top speed beyond any speed an input may ask for (MAX_SPEED, 180 km/h) judges nothing
-        object.__setattr__(self, "speed_max", Interval(0.0, MAX_SPEED, closed="right", unit="m/s").check(
-            "speed_max", self.speed_max))
-        object.__setattr__(self, "speed_overshoot", Interval(0.0, math.inf, unit="-").check(
-            "speed_overshoot", self.speed_overshoot))
-        object.__setattr__(self, "tracking_settle_time", Interval(0.0, math.inf, unit="s").check(
-            "tracking_settle_time", self.tracking_settle_time))
-        object.__setattr__(self, "tracking_tolerance", Interval(0.0, math.inf, closed="neither", unit="m/s").check(
-            "tracking_tolerance", self.tracking_tolerance))
-        for name, interval in _MORE.items():
+        for name, interval in VERDICT_CONSTRAINTS.items():
             object.__setattr__(self, name, interval.check(name, getattr(self, name)))
+
+    def verdict_settings(self) -> dict[str, float]:
+        """The verdict settings, by name (the fields of :class:`VerdictSettings`)."""
+        return {name: getattr(self, name) for name in VERDICT_FIELDS}
+
+
+@dataclass(frozen=True, kw_only=True)
+class VerdictCriteria(VerdictSettings):
+    """The verdict's thresholds: the settings of :class:`VerdictSettings`, on their own.
+
+    A run's criteria are those of its Scenario (:meth:`of`); see :class:`VerdictSettings` for the
+    attributes and the module docstring for the defaults' sources.
+    """
 
     @classmethod
     def of(cls, scenario: Any) -> VerdictCriteria:
-        """The criteria of a Scenario or BatchScenario (its fields of the same names)."""
-        return cls(**{name: getattr(scenario, name) for name in cls.__dataclass_fields__})
+        """The criteria of a Scenario or BatchScenario (its verdict settings)."""
+        return cls(**scenario.verdict_settings())
 
     def to_dict(self, sources: bool = False) -> dict[str, Any]:
         """JSON-ready thresholds; with ``sources``, also ``"sources"`` (each default's, in a line),
         ``"settling"`` and ``"unstable_loop"`` (the criteria in words)."""
-        out: dict[str, Any] = {name: getattr(self, name) for name in self.__dataclass_fields__}
+        out: dict[str, Any] = self.verdict_settings()
         if sources:
             out["sources"] = dict(SOURCES)
             out["settling"] = self.settling_words()
@@ -210,7 +219,15 @@ class VerdictCriteria:
                 f"{self.settle_hold:g} s past that deadline")
 
 
-_MORE: dict[str, Interval] = {
+
+
+#: The range of each verdict setting, declared once (checked by :class:`VerdictSettings`). A top speed
+#: beyond any speed an input may ask for (MAX_SPEED, 180 km/h) judges nothing.
+VERDICT_CONSTRAINTS: dict[str, Interval] = {
+    "speed_max": Interval(0.0, MAX_SPEED, closed="right", unit="m/s"),
+    "speed_overshoot": Interval(0.0, math.inf, unit="-"),
+    "tracking_settle_time": Interval(0.0, math.inf, unit="s"),
+    "tracking_tolerance": Interval(0.0, math.inf, closed="neither", unit="m/s"),
     "settle_time": Interval(0.0, math.inf, unit="s"),
     "settle_hold": Interval(0.0, math.inf, closed="neither", unit="s"),
     "settle_theta_band": Interval(0.0, math.inf, closed="neither", unit="rad"),
@@ -218,6 +235,8 @@ _MORE: dict[str, Interval] = {
     "runaway_hold": Interval(0.0, math.inf, closed="neither", unit="s"),
     "runaway_accel": Interval(0.0, math.inf, unit="m/s^2"),
 }
+#: The names of the verdict settings, in their order.
+VERDICT_FIELDS: tuple[str, ...] = tuple(VERDICT_CONSTRAINTS)
 
 
 def tracking_warning(controller: str, note: str = "") -> str:
