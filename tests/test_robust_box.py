@@ -145,6 +145,25 @@ def test_bad_overrides(overrides, match) -> None:
         box_of('rider_mass = { dist = "uniform", low = 41.5, high = 111.5 }\n', overrides=overrides)
 
 
+@pytest.mark.parametrize(("entry", "match"), [
+    ({"rider_mas": (40, 120)}, r"'rider_mas'.*no such parameter.*did you mean 'rider_mass'"),
+    ({"rider_height": (1.5, 1.9)}, r"'rider_height'.*com_height and rider_inertia"),
+    ({"rider_mass": (60, 60)}, r"rider_mass: low = 60.* = high = 60.*allowed: low < high"),
+    ({"rider_mass": (40, math.nan)}, r"rider_mass high"),
+    ({"rider_mass": 80}, r"rider_mass = 80.*a pair \(low, high\)"),
+])
+def test_every_box_goes_through_the_one_entry_check(entry, match) -> None:
+    """The uncertain plant, the design's box and the tuner refuse a bad entry alike (one check:
+    segctrl.robust.transporter.box_entry); the tuner accepted a box of zero width before."""
+    from segctrl.robust.transporter import upright_plant
+    from segctrl.robust.tune import check_tune
+
+    lqr = load_design("designs/lqr.toml")
+    for check in (upright_plant, lambda b: uncertain_box(lqr, b), lambda b: check_tune(lqr, b)):
+        with pytest.raises(ParameterError, match=match):
+            check(entry)
+
+
 def test_no_plant_parameter_and_a_distribution_without_range() -> None:
     with pytest.raises(ParameterError, match=r"no uncertain transporter parameter.*rider_height"):
         box_of('theta0 = { dist = "uniform", low = -0.1, high = 0.1 }\n')

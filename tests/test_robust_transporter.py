@@ -68,7 +68,7 @@ def test_two_parameter_worst_is_at_least_as_bad_as_a_dense_grid(gain: np.ndarray
 def test_bad_input(gain: np.ndarray) -> None:
     with pytest.raises(ParameterError, match=r"'rider_mas'.*no such parameter.*did you mean 'rider_mass'"):
         upright_plant({"rider_mas": MASS})
-    with pytest.raises(ParameterError, match=r"'rider_mass' low = 120.*must be < high = 60"):
+    with pytest.raises(ParameterError, match=r"uncertain rider_mass: low = 120.* > high = 60"):
         upright_plant({"rider_mass": (120, 60)})
     with pytest.raises(ParameterError, match=r"'rider_mass' nominal = 51.5.*\(60, 120\)"):
         upright_plant({"rider_mass": (60, 120)})

@@ -45,7 +45,7 @@ from segctrl.design import Design, load_design
 from segctrl.errors import ParameterError, suggest
 from segctrl.params import PARAMETER_CONSTRAINTS, PARAMETER_DOCS, TransporterParams
 from segctrl.robust.system import UncertainSystem
-from segctrl.robust.transporter import UNCERTAIN_FIELDS
+from segctrl.robust.transporter import UNCERTAIN_FIELDS, box_entry
 from segctrl.validation import Interval, shown
 
 __all__ = ["DEFAULT_BOX_DESIGN", "GRID", "GRID_PAD", "QUANTILE", "WIDEN_MARGIN", "SampledDiskMargins", "UncertainBox",
@@ -72,7 +72,6 @@ DEFAULT_BOX_DESIGN = "robust"
 _DERIVED = ("com_height", "rider_inertia")
 _COUNT = Interval(1, 10**7, integer=True, unit="")
 _SEED = Interval(0, 2**63 - 1, integer=True, unit="")
-_FINITE = Interval(unit="")
 
 
 @dataclass(frozen=True)
@@ -284,19 +283,7 @@ def _widen(key: str, nominal: float, rng: tuple[float, float] | None, notes: lis
 
 def _override(name: Any, rng: Any, nominal: TransporterParams) -> tuple[float, float]:
     """An explicit box entry, checked as given (never widened)."""
-    if name not in UNCERTAIN_FIELDS:
-        extra = (" (it is not a plant parameter: it derives com_height and rider_inertia; give those)"
-                 if name == "rider_height" else suggest(str(name), UNCERTAIN_FIELDS))
-        raise ParameterError(f"box parameter {shown(name)}: the plant has no such parameter{extra}; "
-                             f"allowed: {', '.join(UNCERTAIN_FIELDS)}")
-    try:
-        low, high = rng
-    except (TypeError, ValueError):
-        raise ParameterError(f"box {name} = {shown(rng)}: allowed: a pair (low, high)") from None
-    lo = float(_FINITE.check(f"box {name} low", low))
-    hi = float(_FINITE.check(f"box {name} high", high))
-    if lo > hi:
-        raise ParameterError(f"box {name}: low = {shown(lo)} > high = {shown(hi)}; allowed: low < high")
+    lo, hi = box_entry(name, rng)
     nom = float(getattr(nominal, name))
     if not lo < nom < hi:
         raise ParameterError(f"box {name} = [{shown(lo)}, {shown(hi)}]: the design's nominal {shown(nom)} "

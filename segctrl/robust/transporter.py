@@ -21,7 +21,6 @@ that loop at one plant input, for :func:`~segctrl.robust.wcdiskmargin`. Continuo
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -30,13 +29,55 @@ from segctrl.errors import ParameterError, suggest
 from segctrl.params import TransporterParams
 from segctrl.robust.system import UncertainSystem, uss
 from segctrl.robust.uncertain import UncertainExpression, as_expression, ureal
-from segctrl.validation import shown
+from segctrl.validation import Interval, shown
 
-__all__ = ["UNCERTAIN_FIELDS", "input_loop", "state_feedback_loop", "upright_plant"]
+__all__ = ["UNCERTAIN_FIELDS", "box_entry", "input_loop", "state_feedback_loop", "upright_plant"]
 
 #: The ``[transporter]`` parameters that may be uncertain.
 UNCERTAIN_FIELDS: tuple[str, ...] = ("base_mass", "rider_mass", "wheel_inertia", "rider_inertia",
                                      "wheel_radius", "com_height", "gravity")
+
+_FINITE = Interval(unit="")
+
+
+def box_entry(name: Any, rng: Any, *, what: str = "box") -> tuple[float, float]:
+    """One entry of an explicit parameter box, checked: the check every box goes through.
+
+    Parameters
+    ----------
+    name : str
+        A ``[transporter]`` parameter that may be uncertain (:data:`UNCERTAIN_FIELDS`).
+    rng : pair of float
+        Its range (low, high), in the parameter's unit (kg, m, kg m^2, m/s^2).
+    what : str
+        The word the messages start with (``"box"``, ``"tune box"``, ``"uncertain"``).
+
+    Returns
+    -------
+    (float, float)
+        ``(low, high)``, finite, low < high.
+
+    Raises
+    ------
+    ParameterError
+        For a parameter the plant does not have (with the closest name; rider_height is said to
+        derive com_height and rider_inertia), a range that is not two finite numbers, or low >= high.
+    """
+    if name not in UNCERTAIN_FIELDS:
+        extra = (" (it is not a plant parameter: it derives com_height and rider_inertia; give those)"
+                 if name == "rider_height" else suggest(str(name), UNCERTAIN_FIELDS))
+        raise ParameterError(f"{what} parameter {shown(name)}: the plant has no such parameter{extra}; "
+                             f"allowed: {', '.join(UNCERTAIN_FIELDS)}")
+    try:
+        low, high = rng
+    except (TypeError, ValueError):
+        raise ParameterError(f"{what} {name} = {shown(rng)}: allowed: a pair (low, high)") from None
+    lo = float(_FINITE.check(f"{what} {name} low", low))
+    hi = float(_FINITE.check(f"{what} {name} high", high))
+    if not lo < hi:
+        raise ParameterError(f"{what} {name}: low = {shown(lo)} {'>' if lo > hi else '='} high = {shown(hi)}; "
+                             "allowed: low < high")
+    return lo, hi
 
 
 def upright_plant(box: Mapping[str, tuple[float, float]], params: TransporterParams | None = None) -> UncertainSystem:
@@ -62,17 +103,9 @@ def upright_plant(box: Mapping[str, tuple[float, float]], params: TransporterPar
         or a nominal outside (low, high) (each naming the parameter, the value and what is allowed).
     """
     p = params if params is not None else TransporterParams()
-    known = {f.name for f in fields(p)}
     values: dict[str, Any] = {}
     for name, rng in box.items():
-        if name not in UNCERTAIN_FIELDS:
-            allowed = ", ".join(UNCERTAIN_FIELDS)
-            raise ParameterError(f"uncertain parameter {name!r}: the plant has no such parameter"
-                                 f"{suggest(str(name), known)}; allowed: {allowed}")
-        try:
-            low, high = rng
-        except (TypeError, ValueError):
-            raise ParameterError(f"uncertain parameter {name!r} = {shown(rng)}: allowed: a pair (low, high)") from None
+        low, high = box_entry(name, rng, what="uncertain")
         values[name] = ureal(name, getattr(p, name), low, high)
     v: dict[str, UncertainExpression | float] = {n: values.get(n, getattr(p, n)) for n in UNCERTAIN_FIELDS}
     mm, mu, iw, ig, r, lg, g = (v[n] for n in UNCERTAIN_FIELDS)

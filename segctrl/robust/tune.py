@@ -54,9 +54,9 @@ from segctrl.estimation.analysis import output_feedback_loop
 from segctrl.estimation.settings import loop_from_design
 from segctrl.io import atomic_write_text
 from segctrl.linearization import upright_closed_form
-from segctrl.params import TransporterParams
 from segctrl.robust.design_loop import design_loop
 from segctrl.robust.search import candidate_directions
+from segctrl.robust.transporter import box_entry
 from segctrl.robust.wcdisk import wcdiskmargin
 from segctrl.toml_text import dumps
 from segctrl.validation import Interval, shown
@@ -398,17 +398,8 @@ class TuneResult:
 def _check_box_names(box: Mapping[str, Any]) -> None:
     if not isinstance(box, Mapping) or not box:
         raise ParameterError(f"tune box = {shown(box)}: allowed: a mapping of [transporter] parameter -> (low, high)")
-    valid = set(TransporterParams.constraints())
     for name, rng in box.items():
-        if name not in valid:
-            raise ParameterError(f"tune box parameter '{name}': not a parameter of the plant; allowed: "
-                                 f"{', '.join(sorted(valid))}")
-        try:
-            low, high = (float(v) for v in rng)
-        except (TypeError, ValueError):
-            raise ParameterError(f"tune box parameter '{name}' = {shown(rng)}: allowed: (low, high)") from None
-        if not low <= high:
-            raise ParameterError(f"tune box parameter '{name}': low {low:g} > high {high:g}: allowed: low <= high")
+        box_entry(name, rng, what="tune box")
 
 
 def _design_doc(design: Any, weights: Mapping[str, Any], name: str) -> dict[str, Any]:
