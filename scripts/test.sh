@@ -11,4 +11,5 @@ python -m pip install --quiet --disable-pip-version-check -e ".[test,studio]"
 # its own, would put four threads on two cores, and OpenBLAS's waiting threads then slow the many small
 # products of the analysis tests down by half (measured: 13 s of CPU on two threads, 7.5 s on one).
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" MKL_NUM_THREADS="${MKL_NUM_THREADS:-1}"
-python -m pytest -n "${SEGCTRL_TEST_WORKERS:-2}" --dist loadfile --no-loadscope-reorder "$@"
+# --durations: the 25 slowest tests at the end of the log, for whoever trims the suite's time next
+python -m pytest -n "${SEGCTRL_TEST_WORKERS:-2}" --dist loadfile --no-loadscope-reorder --durations=25 "$@"
