@@ -191,7 +191,7 @@ class DesignAnalysis:
             out.update(closed_loop_poles=[], stable=None, margins=None, linear=False)
             out.update(self.extras)
             out["margin_floor"] = {**self.floor.to_dict(), "judged_loop": None}
-            out["warnings"] = self.warnings
+            out["warnings"] = [*self.extras.get("warnings", ()), *self.warnings]  # a firmware tune's ignored settings
             return out
         poles = self.closed_loop_poles
         out.update(linear=True, closed_loop_poles=complex_list_json(poles),

@@ -106,6 +106,11 @@ def run(args: argparse.Namespace) -> int:
                   f"{rep['solve_time_median_ms']:.3f} ms, p95 {rep['solve_time_p95_ms']:.3f} ms, max "
                   f"{rep['solve_time_max_ms']:.3f} ms; {100 * rep['steps_over_budget']:.1f} % of "
                   f"{rep['solve_steps']} steps over budget (this machine, a short run)")
+    if "local_margins" in rep:  # a firmware tune (refloat): its linear local law at the loop rate
+        lm, pm = rep["local_margins"], rep["local_margins"]["phase_margin_deg"]
+        print(f"local law near upright ({'stable' if rep['local_stable'] else 'UNSTABLE'}): margins at F_T: phase "
+              f"{_fmt(pm, ' deg')}, gain down {_fmt(lm['gain_margin_lower_db'], ' dB', '+.4g')}, crossover "
+              f"{_fmt(lm['gain_crossover_rad_s'], ' rad/s')}, disk alpha {_fmt(lm['disk_margin']['alpha'])}")
     if rep.get("linear"):
         verdict = "stable" if rep["stable"] else (
             "marginal: unregulated states at z = 1" if rep["regulated_loop_stable"] else "UNSTABLE")

@@ -31,10 +31,11 @@ from segctrl.design import Design, design_catalog, load_design, shipped_designs
 from segctrl.errors import ControllerError, DesignError, suggest
 from segctrl.linearization import design_model
 from segctrl.params import TransporterParams
-from segctrl.plant.registry import plant_from_design
+from segctrl.plant.motor import thrust_limit
+from segctrl.plant.registry import plant_from_design, plant_spec
 
-__all__ = ["CONTROLLER_TYPES", "TYPE_PREFIX", "NamedController", "controller_class", "controller_from_design",
-           "resolve_controller_name"]
+__all__ = ["CONTROLLER_TYPES", "DRIVE_SETTINGS", "TYPE_PREFIX", "NamedController", "controller_class",
+           "controller_from_design", "drive_settings", "resolve_controller_name"]
 
 #: design-file type -> "module:Class".
 CONTROLLER_TYPES: dict[str, str] = {
@@ -47,6 +48,7 @@ CONTROLLER_TYPES: dict[str, str] = {
     "mpc_linear": "segctrl.controllers.mpc_linear:LinearMPC",
     "mpc_nonlinear": "segctrl.controllers.mpc_nonlinear:NonlinearMPC",
     "statespace": "segctrl.controllers.statespace:StateSpaceController",
+    "refloat": "segctrl.controllers.refloat:Refloat",
 }
 
 
@@ -104,7 +106,8 @@ def resolve_controller_name(name: str, own: Design | None = None) -> NamedContro
             raise DesignError(f"{where}: no [controller] table for 'design'; name the controllers to run "
                               f"(a shipped design: {', '.join(shipped_designs())}; or {TYPE_PREFIX}KIND)")
         assert own is not None  # spec came from it
-        return NamedController(spec.type, spec.type, dict(spec.settings), own.source, own)
+        return NamedController(spec.type, spec.type, drive_settings(own, spec.type, dict(spec.settings)),
+                               own.source, own)
     if name.startswith(TYPE_PREFIX):
         kind = name[len(TYPE_PREFIX):]
         if kind not in CONTROLLER_TYPES:
@@ -119,7 +122,8 @@ def resolve_controller_name(name: str, own: Design | None = None) -> NamedContro
         if spec is None:
             raise DesignError(f"controllers: '{name}' ({other.source}): that design has no [controller] table")
         label = other.name if name not in shipped or Path(name).is_file() else name
-        return NamedController(label, spec.type, dict(spec.settings), other.source, other)
+        return NamedController(label, spec.type, drive_settings(other, spec.type, dict(spec.settings)),
+                               other.source, other)
     valid = ["design", *shipped]
     hint = (f" ('{name}' is a controller type: its class defaults are '{TYPE_PREFIX}{name}'"
             + "".join(f", the shipped design of that type '{d}'" for d in _designs_of_type(name)) + ")"
@@ -178,6 +182,64 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
         if not isinstance(model, TransporterParams):  # a plant with its own equations
             model = plant_from_design(design)
     try:
-        return spec.build(model)
+        return controller_class(spec.type)(model, **drive_settings(design, spec.type, spec.settings))
     except ControllerError as exc:
         raise ControllerError(f"{design.source}: [controller] {exc}") from None
+
+
+#: Settings a controller type may declare (in its ``SETTINGS``) that its design's ``[plant]`` table
+#: fills when the ``[controller]`` table gives none: the drive in motor terms
+#: (:mod:`segctrl.plant.motor`) and the slip plant's motor envelope.
+DRIVE_SETTINGS: dict[str, str] = {"torque_constant": "torque_constant", "current_max": "phase_current_max",
+                                  "motor_stall_torque": "motor_stall_torque",
+                                  "motor_no_load_speed": "motor_no_load_speed"}
+
+
+def drive_settings(design: Any, kind: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """The ``[controller]`` settings with what the design's drive determines.
+
+    * ``limits.thrust_max``: where the ``[plant]`` table gives a torque limit in motor terms
+      (``wheel_torque_max``, or ``torque_constant`` with ``phase_current_max``) and
+      ``[controller.limits]`` gives no ``thrust_max``, the thrust limit follows from it,
+      F_max = tau_s / R (:func:`segctrl.plant.motor.thrust_limit`), for every controller type;
+    * the :data:`DRIVE_SETTINGS` a type declares and the table leaves out, from the ``[plant]``
+      table (its motor terms, or the slip plant's envelope they set).
+
+    Returns
+    -------
+    dict
+        The settings to build the controller with (``settings`` itself when nothing changes).
+    """
+    spec = plant_spec(design)
+    drive = dict(spec.drive)
+    values = dict(spec.values)
+    out = dict(settings)
+    declared = controller_class(kind).SETTINGS
+    for key, source in DRIVE_SETTINGS.items():
+        value = drive.get(source, values.get(source))
+        if key in declared and key not in out and value is not None:
+            out[key] = float(value)
+    limits = dict(out.get("limits") or {})
+    stall = values.get("motor_stall_torque")
+    if stall is not None and "thrust_max" not in limits and (
+            "wheel_torque_max" in drive or "phase_current_max" in drive):
+        limits["thrust_max"] = thrust_limit(float(stall), float(design.params.wheel_radius))
+        out["limits"] = limits
+    return out if out != settings else settings
+
+
+def thrust_limit_note(design: Any) -> str | None:
+    """One line saying where the controller's thrust limit comes from, when the motor terms set it."""
+    spec = plant_spec(design)
+    ctrl = design.section("controller")
+    drive = dict(spec.drive)
+    stall = spec.values.get("motor_stall_torque")
+    if stall is None or ("wheel_torque_max" not in drive and "phase_current_max" not in drive):
+        return None
+    if ctrl is not None and "thrust_max" in dict(ctrl.settings.get("limits") or {}):
+        return None
+    R = float(design.params.wheel_radius)
+    terms = ", ".join(f"{k} = {v:g}" for k, v in drive.items() if k in ("wheel_torque_max", "torque_constant",
+                                                                          "phase_current_max"))
+    return (f"thrust_max = {thrust_limit(float(stall), R):.4g} N from the motor terms ({terms}): stall torque "
+            f"{float(stall):.4g} N m / wheel radius {R:g} m")

@@ -18,6 +18,12 @@ into the slip plant's motor envelope, with these conversions (SI units; both whe
 
 Example: a hoverboard-based scooter, 2 x 15 N m hub motors on 0.0825 m wheels:
 ``wheel_torque_max = 30.0`` gives a stall torque of 30 N m and F_max = 30 / 0.0825 = 363.6 N.
+
+A controller that commands motor current (a firmware tune: :mod:`segctrl.controllers.refloat`)
+and the export's output units (:mod:`segctrl.export.units`) use the same two conversions,
+:func:`current_to_torque` (:math:`\tau = k_t I`) and :func:`torque_to_thrust`
+(:math:`F = \tau / R`), with the design's ``torque_constant`` or, when it gives none,
+:data:`DEFAULT_TORQUE_CONSTANT`.
 """
 
 from __future__ import annotations
@@ -28,9 +34,16 @@ from collections.abc import Mapping
 from segctrl.errors import ParameterError
 from segctrl.validation import Interval
 
-__all__ = ["MOTOR_TERMS", "motor_envelope", "thrust_limit"]
+__all__ = ["DEFAULT_TORQUE_CONSTANT", "MOTOR_TERMS", "current_to_torque", "motor_envelope", "thrust_limit",
+           "torque_to_current", "torque_to_thrust"]
 
 _INF = math.inf
+#: Torque constant k_t (N m/A at the wheel, both wheels together) of a design that gives none.
+#: Source: the slip plant's default motor (:mod:`segctrl.plant.slip_params`: no-load speed
+#: 45 rad/s, stall torque 50.8 N m) on a 15-cell Li-ion pack, 15 x 3.6 V = 54 V nominal; the
+#: back-EMF constant equals the torque constant in SI units, so k_t = V / omega_0 =
+#: 54 / 45 = 1.2 N m/A, and the default stall torque is a phase current of 50.8 / 1.2 = 42.3 A.
+DEFAULT_TORQUE_CONSTANT: float = 1.2
 #: The motor terms a ``[plant]`` table may give, each with its allowed range and unit.
 MOTOR_TERMS: dict[str, Interval] = {
     "wheel_torque_max": Interval(0.0, _INF, closed="neither", unit="N*m"),
@@ -80,4 +93,19 @@ def motor_envelope(terms: Mapping[str, float]) -> dict[str, float]:
 
 def thrust_limit(stall_torque: float, wheel_radius: float) -> float:
     """Thrust limit F_max = stall torque / wheel radius (N, from N m and m)."""
-    return float(stall_torque) / float(wheel_radius)
+    return torque_to_thrust(stall_torque, wheel_radius)
+
+
+def current_to_torque(current: float, torque_constant: float = DEFAULT_TORQUE_CONSTANT) -> float:
+    """Wheel torque tau = k_t I (N m, both wheels) from the phase current I (A) and k_t (N m/A)."""
+    return float(torque_constant) * float(current)
+
+
+def torque_to_current(torque: float, torque_constant: float = DEFAULT_TORQUE_CONSTANT) -> float:
+    """Phase current I = tau / k_t (A) from the wheel torque tau (N m) and k_t (N m/A)."""
+    return float(torque) / float(torque_constant)
+
+
+def torque_to_thrust(torque: float, wheel_radius: float) -> float:
+    """Thrust F = tau / R (N) from the wheel torque tau (N m) at the wheel radius R (m)."""
+    return float(torque) / float(wheel_radius)
