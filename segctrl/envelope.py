@@ -218,7 +218,7 @@ def _refuse(controller: Any) -> None:
     if not controller.tracks_speed:
         raise ParameterError(f"controller = {controller.name!r}: cannot ride at speed ({controller.speed_note}); "
                              "the envelope needs a design that follows a speed command (e.g. lqi_speed, "
-                             "pid_cascade)")
+                             "pid_cascade); --no-push (push=False) gives its thrust balance alone")
 
 
 @dataclass
@@ -280,7 +280,8 @@ def envelope(controller: Any, params: TransporterParams | None = None, grid: Env
     import time
 
     t0 = time.perf_counter()
-    _refuse(controller)
+    if push:  # the thrust balance needs no ride; the push search rides at speed
+        _refuse(controller)
     p = params if params is not None else TransporterParams()
     g = grid if grid is not None else EnvelopeGrid()
     sag = float(SAG.check("battery_sag", sag))

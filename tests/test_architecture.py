@@ -61,6 +61,7 @@ PLUGS: dict[tuple[str, str], str] = {
     ("segctrl.controllers.mpc_nonlinear_batch", "segctrl.simulate.kernel"):
         "the batched nonlinear MPC is an engine Policy",
     ("segctrl.estimation.batch", "segctrl.simulate.kernel"): "the estimator before a batched policy is a Policy",
+    ("segctrl.controllers.refloat_batch", "segctrl.simulate.kernel"): "the Refloat firmware law is an engine Policy",
     ("segctrl.sensors.reading", "segctrl.simulate.noise"): "the sensor reader draws the engine's noise streams",
     ("segctrl.analysis.sensitivity", "segctrl.simulate.openloop"):
         "the sensitivity law is fitted on open-loop runs of the plant (simulate/openloop.py: plant only)",

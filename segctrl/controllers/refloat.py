@@ -64,6 +64,7 @@ from numpy.typing import NDArray
 from segctrl.analysis import input_loop, loop_margins
 from segctrl.controllers.base import Controller, DiscreteLinearForm, InputLimits
 from segctrl.controllers.common import as_limits, check_declared, loop_poles, plant_model
+from segctrl.controllers.refloat_batch import OUTPUT_KEEP, RefloatPolicy
 from segctrl.controllers.refloat_config import RefloatTune, read_tune
 from segctrl.controllers.settings import parse_settings
 from segctrl.errors import ControllerError, ParameterError
@@ -78,8 +79,6 @@ __all__ = ["PLANT_STEP", "Refloat", "check_loop_rate"]
 #: must be a whole multiple of it.
 PLANT_STEP: float = 1e-3
 _DEG = 180.0 / math.pi
-#: The firmware's output filter: I <- 0.8 I + 0.2 I_new each loop; the booster's: 0.99 / 0.01.
-OUTPUT_KEEP, BOOSTER_KEEP = 0.8, 0.99
 
 
 def check_loop_rate(hertz: float, source: str = "config", step: float = PLANT_STEP) -> float:
@@ -131,7 +130,7 @@ class Refloat(Controller):
     name = "refloat"
     tracks_speed = False
     speed_note = ("the firmware holds the board's pitch and follows no speed command: the rider leans to ride "
-                  "(a [rider] table); segctrl envelope --no-push gives its thrust balance")
+                  "(a [rider] table)")
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {
         "config": ("str", "the Refloat XML tune (path relative to the design file)"),
         "torque_constant": ("number", "motor torque constant (N m/A at the wheel; default the [plant] table's, "
@@ -205,49 +204,19 @@ class Refloat(Controller):
 
     # ------------------------------------------------------------------ the law
     def reset(self) -> None:
-        self._i = 0.0          # integral (A)
-        self._current = 0.0    # filtered balance current (A)
-        self._booster = 0.0    # booster current (A)
-        self._setpoint = 0.0   # deg, nose up positive
+        self._policy = RefloatPolicy(self)  # the one implementation of the law (n runs; here one)
 
     def duty(self, speed: float, current: float) -> float:
         """The duty cycle of the torque-speed line: |omega| / omega_0 + |tau| / tau_s (speed m/s, current A)."""
-        w = abs(speed) / self.wheel_radius_
-        tau = abs(current_to_torque(current, self.k_t_))
-        return (w / self.omega_0_ if math.isfinite(self.omega_0_) else 0.0) + (
-            tau / self.tau_s_ if math.isfinite(self.tau_s_) else 0.0)
-
-    def _target(self, speed: float) -> tuple[float, float]:
-        """Pushback target (deg) and the rate (deg/s) the setpoint moves toward it."""
-        t = self.tune_
-        sign = 1.0 if speed >= 0 else -1.0
-        if (self.duty(speed, self._current) > t.tiltback_duty
-                or (t.tiltback_speed > 0 and abs(speed) * 3.6 > t.tiltback_speed)):
-            return sign * t.tiltback_duty_angle, t.tiltback_duty_speed
-        return 0.0, t.tiltback_return_speed
+        return float(self._policy.duty(np.array([float(speed)]), np.array([float(current)]))[0])
 
     def step(self, y: NDArray[np.float64], t: float, r: float = 0.0) -> NDArray[np.float64]:
-        tune = self.tune_
-        y = np.asarray(y, dtype=float).reshape(4)
-        speed = float(y[1])
-        pitch, pitch_rate = -_DEG * float(y[2]), -_DEG * float(y[3])  # the firmware's frame: nose up positive
-        target, rate = self._target(speed)
-        move = rate * self.dt
-        self._setpoint += min(max(target - self._setpoint, -move), move)
-        err = self._setpoint - pitch
-        self._i += tune.ki * err
-        if tune.ki_limit > 0:
-            self._i = min(max(self._i, -tune.ki_limit), tune.ki_limit)
-        braking = self._current * speed < 0
-        cur, angle, ramp = ((tune.brkbooster_current, tune.brkbooster_angle, tune.brkbooster_ramp) if braking
-                            else (tune.booster_current, tune.booster_angle, tune.booster_ramp))
-        over = abs(err) - angle
-        boost = 0.0 if over <= 0 else math.copysign(cur * min(1.0, over / ramp), err)
-        self._booster = BOOSTER_KEEP * self._booster + (1.0 - BOOSTER_KEEP) * boost
-        new = tune.kp * err + self._i - tune.kp2 * pitch_rate + self._booster
-        new = min(max(new, -self.current_max_), self.current_max_)
-        self._current = OUTPUT_KEEP * self._current + (1.0 - OUTPUT_KEEP) * new
-        return np.array([self.thrust_per_amp_ * self._current, 0.0])
+        w = np.concatenate((np.asarray(y, dtype=float).reshape(4), [float(r)]))[None, :]
+        return self._policy.command(w, t)[0]
+
+    def batch_policy(self) -> RefloatPolicy:
+        """The law on a chunk of runs at once (:class:`~segctrl.controllers.refloat_batch.RefloatPolicy`)."""
+        return RefloatPolicy(self)
 
     # ------------------------------------------------------------------ protocol
     def actuators(self) -> tuple[str, ...]:
