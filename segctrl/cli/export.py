@@ -26,6 +26,10 @@ def register(sub: Any) -> None:
                    help="output folder (created if missing; '.' for the current one, an empty path is refused)")
     p.add_argument("--precision", choices=("double", "single"), default=None,
                    help="C arithmetic and I/O type (--target c; default double)")
+    p.add_argument("--output-units", choices=("thrust", "wheel_torque", "motor_current"), default="thrust",
+                   help="the C library's first output (--target c, linear controllers): thrust F_T (N, default), "
+                        "wheel_torque = F_T R (N m) or motor_current = F_T R / k_t (A; k_t the [plant] "
+                        "torque_constant, else 1.2 N m/A); the conversion is stated in the header and README")
     p.add_argument("--name", metavar="NAME", help="file and symbol prefix (default: the design's name; a name that "
                    "is not a C identifier is renamed to one, with a warning)")
     p.add_argument("--force", action="store_true",
@@ -45,10 +49,18 @@ def run(args: argparse.Namespace) -> int:
     if args.target != "c" and args.precision is not None:
         warnings.append(f"warning: --precision {args.precision} applies to --target c only; ignored for "
                         f"--target {args.target}")
+    if args.target != "c" and args.output_units != "thrust":
+        warnings.append(f"warning: --output-units {args.output_units} applies to --target c only; ignored for "
+                        f"--target {args.target}")
     for w in warnings:  # known before any work
         print(w, file=sys.stderr)
     design = design_from_args(args)
-    if args.target == "c":
+    if args.target == "c" and args.output_units != "thrust":  # the thrust's path is untouched (its golden C)
+        from segctrl.export.units import export_c_in_units
+
+        info = export_c_in_units(design, args.out, args.output_units, precision=args.precision or "double",
+                                 name=args.name, force=args.force)
+    elif args.target == "c":
         from segctrl.export.c_export import export_c
 
         info = export_c(design, args.out, precision=args.precision or "double", name=args.name, force=args.force)

@@ -154,6 +154,15 @@ class _Library:
     fields: tuple[str, ...]
     docs: tuple[str, ...]
     encoder_step: float
+    output: Any = None  # segctrl.export.units.OutputUnits of the first output; None: the thrust F_T (N)
+
+    @property
+    def out0(self) -> tuple[str, str, str, str, str]:
+        """The first output's member, documentation, unit, actuator call and limit macro."""
+        o = self.output
+        if o is None:
+            return U_FIELDS[0], U_DOCS[0], "N", "set_thrust", "THRUST_MAX"
+        return o.field, o.doc, o.unit, o.setter, o.macro
 
     @property
     def N(self) -> str:
@@ -187,7 +196,7 @@ class _Library:
 def _macros(lib: _Library) -> list[str]:
     """The header's limits (and the encoder's travel per count) as macros."""
     out = [f"#define {lib.N}_{key} {lib.lit(v)}   /* {what} */" if math.isfinite(v) else f"/* {what}: none */"
-           for key, v, what in (("THRUST_MAX", lib.mag[0], "|F_T| limit (N)"),
+           for key, v, what in ((lib.out0[4], lib.mag[0], f"|{lib.out0[0]}| limit ({lib.out0[2]})"),
                                 ("BETA_MAX", lib.mag[1], "|beta| limit (rad)"))]
     if lib.sensed:
         step = lib.lit(lib.encoder_step)
@@ -204,7 +213,8 @@ def _header(lib: _Library) -> str:
     n = lib.n
     inputs = [_member("int32_t" if f in INT_FIELDS else f"{n}_real", f, d)
               for f, d in zip(lib.fields, lib.docs, strict=True)]
-    outputs = [_member(f"{n}_real", f, d) for f, d in zip(U_FIELDS, U_DOCS, strict=True)]
+    outputs = [_member(f"{n}_real", f, d) for f, d in zip((lib.out0[0], U_FIELDS[1]), (lib.out0[1], U_DOCS[1]),
+                                                          strict=True)]
     return render("linear.h.tmpl", n=n, N=lib.N, precision=lib.precision,
                   description=lib.description or "segctrl controller", what=lib.what, dt=repr(lib.dt),
                   hz=f"{1.0 / lib.dt:g}", includes="#include <stdint.h>\n\n" if lib.sensed else "", real=lib.real,
@@ -215,7 +225,8 @@ def _header(lib: _Library) -> str:
 
 def _example_main(lib: _Library) -> str:
     sample_read = " ".join(f"in->{f} = {SAMPLE_READINGS[f]};" for f in lib.fields)
-    return render("linear_example_main.c.tmpl", n=lib.n, N=lib.N, sample_read=sample_read)
+    return render("linear_example_main.c.tmpl", n=lib.n, N=lib.N, sample_read=sample_read, out0=lib.out0[0],
+                  out0_unit=lib.out0[2])
 
 
 def _table(fields: tuple[str, ...], docs: tuple[str, ...]) -> list[str]:
@@ -225,23 +236,24 @@ def _table(fields: tuple[str, ...], docs: tuple[str, ...]) -> list[str]:
 def _readme(lib: _Library) -> str:
     dt, N = lib.dt, lib.N
     rates = ", ".join(f"{u}: {'none' if not math.isfinite(r) else f'{r / dt:g} per s'}"
-                      for u, r in zip(U_FIELDS, lib.rate_step, strict=True))
+                      for u, r in zip((lib.out0[0], U_FIELDS[1]), lib.rate_step, strict=True))
     relative = phrase("linear_README_relative.md.tmpl") if lib.sensed else ""
     return render(
         "linear_README.md.tmpl", n=lib.n, description=lib.description or "A segctrl controller",
         precision=lib.precision, what=lib.what, dt=f"{dt:g}", hz=f"{1.0 / dt:g}",
         sensor_note=render("linear_README_sensors.md.tmpl", N=N, step=f"{lib.encoder_step:.9g}") if lib.sensed else "",
         build_note=render("linear_README_single.md.tmpl", relative=relative) if lib.precision == "single" else "",
-        real=lib.real, input_rows=block(_table(lib.fields, lib.docs)), output_rows=block(_table(U_FIELDS, U_DOCS)),
+        real=lib.real, input_rows=block(_table(lib.fields, lib.docs)), output_rows=block(_table((lib.out0[0], U_FIELDS[1]), (lib.out0[1], U_DOCS[1]))),
         w_list=", ".join(lib.fields), encoder_note=phrase("linear_README_encoder.md.tmpl", N=N) if lib.sensed else "",
-        rates=rates, thrust_max=f"{lib.mag[0]:g}", beta_max=f"{lib.mag[1]:g}",
+        rates=rates, thrust_max=f"{lib.mag[0]:g}", beta_max=f"{lib.mag[1]:g}", out0=lib.out0[0],
+        out0_unit=lib.out0[2], out0_setter=lib.out0[3],
         windup="with" if bool(np.any(lib.form.Aw != 0)) else "no",
         units="m, rad/s, m/s^2, m/s^2" if lib.sensed else "m, m/s, rad, rad/s")
 
 
 def generate_c(form: Any, limits: Any, name: str, *, precision: str = "double",
                description: str = "", encoder_step: float | None = None,
-               float_mode: str = "dot2") -> dict[str, str]:
+               float_mode: str = "dot2", output: Any = None) -> dict[str, str]:
     """The C library of a linear controller: ``{file name: text}``.
 
     Parameters
@@ -262,6 +274,9 @@ def generate_c(form: Any, limits: Any, name: str, *, precision: str = "double",
     float_mode : {"dot2", "plain"}
         Single precision only: the compensated float realization of :mod:`segctrl.export.c_float`
         (the default), or a direct float transcription (for comparison).
+    output : OutputUnits, optional
+        The first output's name and unit (:mod:`segctrl.export.units`; ``form`` and ``limits``
+        already scaled to it); None: the thrust F_T (N).
 
     Returns
     -------
@@ -279,10 +294,11 @@ def generate_c(form: Any, limits: Any, name: str, *, precision: str = "double",
                           "needs the wheel travel per count (m, > 0)")
     mag, rate_step = limit_steps(limits, float(form.dt))
     lib = _Library(n, precision, description, form, mag, rate_step, fields, docs,
-                   float(encoder_step) if encoder_step is not None else math.nan)  # the step: only when sensed
+                   float(encoder_step) if encoder_step is not None else math.nan, output)  # step: only when sensed
     if precision == "single":
         body = float_body(form, limits, sensed=sensed, encoder_step=encoder_step, mode=float_mode)
     else:
         body = _double_body(form, limits, n, fields, encoder_step)
-    return {f"{n}.h": _header(lib), f"{n}.c": c_source(n, precision, body), "example_main.c": _example_main(lib),
+    return {f"{n}.h": _header(lib), f"{n}.c": c_source(n, precision, {**body, "out0": lib.out0[0]}),
+            "example_main.c": _example_main(lib),
             "README.md": _readme(lib)}
