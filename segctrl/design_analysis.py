@@ -29,7 +29,7 @@ from segctrl.analysis import closed_loop_poles, input_loop, loop_margins
 from segctrl.analysis.floor import MarginFloor
 from segctrl.analysis.settings import analysis_settings
 from segctrl.controllers.common import driven_inputs, regulated_loop
-from segctrl.controllers.registry import controller_from_design
+from segctrl.controllers.registry import controller_from_design, thrust_limit_note
 from segctrl.estimation.analysis import output_feedback
 from segctrl.estimation.settings import loop_from_design
 from segctrl.io import complex_list_json
@@ -269,6 +269,9 @@ def analyze_design(design: Any, delay: float | None = None, controller: Any = No
     summary = ctrl.summary()
     limits = {"thrust_max": ctrl.limits_.thrust_max, "beta_max": ctrl.limits_.beta_max,
               "thrust_rate_max": ctrl.limits_.thrust_rate_max, "beta_rate_max": ctrl.limits_.beta_rate_max}
+    note = thrust_limit_note(design)  # the motor terms of [plant] set thrust_max: say so
+    if note is not None:
+        limits["thrust_max_from"] = note
     head = {"design": design.name, "controller": ctrl.name, "dt": ctrl.dt, "gains": summary.get("gains", {}),
             "limits": limits, "delays": _delays(design, delay, ctrl.dt), "floor": analysis_settings(design).floor}
     samples = math.ceil(head["delays"].analysis_delay_samples - 1e-9)

@@ -7,9 +7,28 @@ suite in tests/test_controllers_contract.py runs over it.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from segctrl.params import TransporterParams
+
+#: The shipped firmware tune (examples/refloat_transporter.xml): the refloat type's case.
+EXAMPLE_TUNE = Path(__file__).resolve().parents[1] / "examples" / "refloat_transporter.xml"
+
+
+def _refloat_at(hertz: int) -> Any:
+    """The shipped tune at ``hertz`` (its integral per loop rescaled), in a temporary file: the contract tests
+    run the plant at 5 ms, so the case's loop is 200 Hz (the shipped tune's 500 Hz needs the 1 ms step)."""
+    import tempfile
+
+    from segctrl.controllers.refloat import Refloat
+
+    text = EXAMPLE_TUNE.read_text(encoding="utf-8")
+    text = text.replace("<hertz>500</hertz>", f"<hertz>{hertz}</hertz>").replace(
+        "<ki>0.002</ki>", f"<ki>{0.002 * 500 / hertz:g}</ki>")
+    path = Path(tempfile.mkdtemp(prefix="segctrl-refloat-")) / f"tune_{hertz}.xml"
+    path.write_text(text, encoding="utf-8")
+    return Refloat(TransporterParams(), config=str(path))
 
 
 def _lqr(**kw: Any) -> Callable[[], Any]:
@@ -82,6 +101,7 @@ CASES: list[tuple[str, Callable[[], Any], bool]] = [
     ("mpc_nonlinear", _mpc("nonlinear"), True),
     ("statespace", _statespace("matrices"), True),
     ("statespace_system", _statespace("system"), True),
+    ("refloat", lambda: _refloat_at(200), True),
 ]
 
 

@@ -43,7 +43,7 @@ COMPANIONS: dict[tuple[str, str], dict[str, Any]] = {
     ("pid_cascade", "outer_ki"): {"outer_kp": 0.05},
 }
 #: String settings that are paths or Python objects, not choices.
-FREE_TEXT = {("statespace", "file"), ("statespace", "system")}
+FREE_TEXT = {("statespace", "file"), ("statespace", "system"), ("refloat", "config")}
 
 
 def _declared(kind: str) -> dict[str, Any]:

@@ -32,6 +32,12 @@ def test_is_a_controller_with_dt_and_limits(case):
     assert ctrl.limits_.thrust_max > 0 and ctrl.limits_.beta_max > 0
 
 
+#: Feedback controllers whose output is low-pass filtered after its limit (the Refloat firmware's
+#: 0.8/0.2 filter of the clamped current): a few large measurements approach the bound, and the
+#: share of it they must reach.
+FILTERED_OUTPUT = {"refloat": 0.5}
+
+
 def test_step_returns_finite_pair_within_limits(case):
     """The controller's own step output, small and large measurements: large ones drive every
     feedback controller to a bound, so a step that returns more than its limits is seen."""
@@ -49,7 +55,7 @@ def test_step_returns_finite_pair_within_limits(case):
     assert_within_limits(outs, ctrl.limits_)
     if feedback:  # some input reaches its bound: the limits were exercised, not avoided
         reach = np.abs(outs).max(axis=0) / np.array([ctrl.limits_.thrust_max, ctrl.limits_.beta_max])
-        assert reach.max() >= 1.0 - 1e-6
+        assert reach.max() >= FILTERED_OUTPUT.get(ctrl.name, 1.0 - 1e-6)
 
 
 def test_reset_makes_runs_repeatable(case):

@@ -23,6 +23,8 @@ FACTORIES = {c[0]: c[1] for c in CASES}
 
 def _gains(ctrl) -> dict[str, np.ndarray]:
     form = ctrl.linear_form()
+    if form is None and not ctrl.name.startswith("mpc"):  # a firmware law (refloat): its local linear law
+        form = ctrl.local_linear_form()
     if form is not None:
         return {k: np.asarray(getattr(form, k)) for k in ("Ac", "Bc", "Cc", "Dc", "u0", "Aw", "z0", "bz")}
     return {"K": np.asarray(ctrl.K_), "P": np.asarray(ctrl.model_.P)}

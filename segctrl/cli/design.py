@@ -93,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
         emit_json(rep)
         return 0
     print(f"design {rep['design']}: controller {rep['controller']} at dt = {rep['dt']:g} s")
+    if "thrust_max_from" in rep["limits"]:
+        print(f"  {rep['limits']['thrust_max_from']}")
     for key, val in rep["gains"].items():
         if key in ("states", "inputs"):
             continue

@@ -63,7 +63,7 @@ from numpy.typing import NDArray
 
 from segctrl.analysis import input_loop, loop_margins
 from segctrl.controllers.base import Controller, DiscreteLinearForm, InputLimits
-from segctrl.controllers.common import as_limits, check_declared, loop_poles, plant_model
+from segctrl.controllers.common import as_limits, check_declared, check_dt, loop_poles, plant_model
 from segctrl.controllers.refloat_batch import OUTPUT_KEEP, RefloatPolicy
 from segctrl.controllers.refloat_config import RefloatTune, read_tune
 from segctrl.controllers.settings import parse_settings
@@ -162,7 +162,7 @@ class Refloat(Controller):
             loop_dt = check_loop_rate(tune.hertz, tune.source)
         except ParameterError as exc:
             raise ControllerError(str(exc)) from None
-        if dt is not None and abs(float(dt) - loop_dt) > 1e-12:
+        if dt is not None and abs(check_dt(dt) - loop_dt) > 1e-12:
             raise ControllerError(f"dt = {dt!r} s: the tune's loop rate sets it (<hertz> = {tune.hertz:g} Hz: "
                                   f"dt = {loop_dt:g} s); leave dt out")
         self.dt = loop_dt

@@ -35,7 +35,7 @@ from segctrl.plant.motor import thrust_limit
 from segctrl.plant.registry import plant_from_design, plant_spec
 
 __all__ = ["CONTROLLER_TYPES", "DRIVE_SETTINGS", "TYPE_PREFIX", "NamedController", "controller_class",
-           "controller_from_design", "drive_settings", "resolve_controller_name"]
+           "controller_from_design", "drive_settings", "resolve_controller_name", "thrust_limit_note"]
 
 #: design-file type -> "module:Class".
 CONTROLLER_TYPES: dict[str, str] = {
