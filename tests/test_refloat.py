@@ -115,7 +115,7 @@ def test_the_conversions_are_the_drives(ctrl):
 def test_duty_pushback_tilts_the_nose_up_at_its_rate(ctrl):
     """At 4.5 m/s the duty |omega|/omega_0 = 0.79 > 0.7: the setpoint rises at 3 deg/s to 4 deg, nose up."""
     ctrl.reset()
-    steps = int(round(1.0 / ctrl.dt))
+    steps = round(1.0 / ctrl.dt)
     for k in range(steps):
         ctrl.step(np.array([0.0, 4.5, 0.0, 0.0]), k * ctrl.dt)
     assert ctrl.duty(4.5, 0.0) == pytest.approx(4.5 / (0.127 * 45.0))
@@ -164,7 +164,7 @@ def test_parameters_round_trip(ctrl):
     twin = pickle.loads(pickle.dumps(ctrl))
     assert twin.tune_ == ctrl.tune_ and twin.dt == ctrl.dt == 0.002
     assert ctrl.clone(torque_constant=2.4).thrust_per_amp_ == pytest.approx(2 * ctrl.thrust_per_amp_)
-    with pytest.raises(SegctrlError, match="dt = 0.01 s: the tune's loop rate sets it"):
+    with pytest.raises(SegctrlError, match=r"dt = 0\.01 s: the tune's loop rate sets it"):
         Refloat(config=str(TUNE), dt=0.01)
 
 

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -219,11 +219,3 @@ def read_tune(path: str | Path) -> RefloatTune:
                                  f"{', '.join(MODELLED)}")
     return RefloatTune(**values, ignored=tuple(ignored), ignored_other=other, source=source)
 
-
-def tune_with(tune: RefloatTune, **changes: float) -> RefloatTune:
-    """A copy of ``tune`` with modelled settings changed (checked)."""
-    names = {f.name for f in fields(RefloatTune)}
-    for k in changes:
-        if k not in MODELLED or k not in names:
-            raise ParameterError(f"{k}: not a modelled Refloat setting; modelled: {', '.join(MODELLED)}")
-    return replace(tune, **changes)

@@ -182,7 +182,7 @@ def export_c_in_units(design: Any, out_dir: str | os.PathLike[str], units: str, 
                                 encoder_step=encoder_step(ctrl), output=out)
     written = write_export(out_dir, files, force=force)
     return {"target": "c", "name": stem, "controller": ctrl.name, "precision": precision, "dt": float(ctrl.dt),
-            "n_states": form.n_states,
-            "measurement": "sensors" if is_sensor_loop(ctrl) else "states", "input_fields": list(c_linear.input_fields(form)[0]), "files": written,
+            "n_states": form.n_states, "measurement": "sensors" if is_sensor_loop(ctrl) else "states",
+            "input_fields": list(c_linear.input_fields(form)[0]), "files": written,
             "output_units": out.kind, "output_field": out.field, "conversion": out.conversion,
             "output_scale": out.scale, "warnings": [*name_warnings, *warnings]}
