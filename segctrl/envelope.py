@@ -218,7 +218,8 @@ def _refuse(controller: Any) -> None:
     if not controller.tracks_speed:
         raise ParameterError(f"controller = {controller.name!r}: cannot ride at speed ({controller.speed_note}); "
                              "the envelope needs a design that follows a speed command (e.g. lqi_speed, "
-                             "pid_cascade); --no-push (push=False) gives its thrust balance alone")
+                             "pid_cascade)" + ("; --no-push (push=False) gives its thrust balance alone"
+                                               if controller.ridden else ""))
 
 
 @dataclass
@@ -280,7 +281,7 @@ def envelope(controller: Any, params: TransporterParams | None = None, grid: Env
     import time
 
     t0 = time.perf_counter()
-    if push:  # the thrust balance needs no ride; the push search rides at speed
+    if push or not controller.ridden:  # a ridden one (a firmware tune): its thrust balance needs no ride
         _refuse(controller)
     p = params if params is not None else TransporterParams()
     g = grid if grid is not None else EnvelopeGrid()

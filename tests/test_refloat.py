@@ -173,7 +173,7 @@ def test_protocol(ctrl):
 
     assert "refloat" in CONTROLLER_TYPES
     assert ctrl.linear_form() is None and ctrl.local_linear_form() is not None
-    assert ctrl.actuators() == ("F_T",) and ctrl.tracks_speed is False and "rider" in ctrl.speed_note
+    assert ctrl.actuators() == ("F_T",) and ctrl.tracks_speed is False and ctrl.ridden and "rider" in ctrl.speed_note
     assert isinstance(ctrl.batch_policy(), RefloatPolicy)
     assert set(RefloatTune().to_dict()) >= set(MODELLED)
 

@@ -307,6 +307,9 @@ class Controller(KeywordParams, ABC):
         such a controller fails the verdict's speed tracking (:mod:`segctrl.simulate.verdict`).
     speed_note : str
         One line saying why it does or does not track a speed command.
+    ridden : bool
+        Ridden at speed though it tracks no speed command (the rider leans to ride): True for a
+        firmware tune (refloat); :func:`segctrl.envelope.envelope` gives its thrust balance.
     """
 
     name: str = "controller"
@@ -317,6 +320,9 @@ class Controller(KeywordParams, ABC):
     CONSTRAINTS: ClassVar[dict[str, Any]] = {}
     tracks_speed: bool = False
     speed_note: str = "does not declare that it follows a speed command"
+    #: Ridden at speed without following a speed command: it holds neither position nor speed, only the
+    #: pitch, and the rider leans to ride (a firmware tune); the envelope's thrust balance takes it.
+    ridden: bool = False
     #: The keyword settings of a design file's ``[controller]`` table: ``{key: (kind, description)}``
     #: (kinds in :mod:`segctrl.controllers.settings`); none beyond the common ones by default.
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {}

@@ -129,6 +129,7 @@ class Refloat(Controller):
 
     name = "refloat"
     tracks_speed = False
+    ridden = True
     speed_note = ("the firmware holds the board's pitch and follows no speed command: the rider leans to ride "
                   "(a [rider] table)")
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {
