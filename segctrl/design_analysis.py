@@ -29,7 +29,7 @@ from segctrl.analysis import closed_loop_poles, input_loop, loop_margins
 from segctrl.analysis.floor import MarginFloor
 from segctrl.analysis.settings import analysis_settings
 from segctrl.controllers.common import driven_inputs, regulated_loop
-from segctrl.controllers.registry import controller_from_design
+from segctrl.controllers.registry import controller_from_design, thrust_limit_note
 from segctrl.estimation.analysis import output_feedback
 from segctrl.estimation.settings import loop_from_design
 from segctrl.io import complex_list_json
@@ -191,7 +191,7 @@ class DesignAnalysis:
             out.update(closed_loop_poles=[], stable=None, margins=None, linear=False)
             out.update(self.extras)
             out["margin_floor"] = {**self.floor.to_dict(), "judged_loop": None}
-            out["warnings"] = self.warnings
+            out["warnings"] = [*self.extras.get("warnings", ()), *self.warnings]  # a firmware tune's ignored settings
             return out
         poles = self.closed_loop_poles
         out.update(linear=True, closed_loop_poles=complex_list_json(poles),
@@ -269,6 +269,9 @@ def analyze_design(design: Any, delay: float | None = None, controller: Any = No
     summary = ctrl.summary()
     limits = {"thrust_max": ctrl.limits_.thrust_max, "beta_max": ctrl.limits_.beta_max,
               "thrust_rate_max": ctrl.limits_.thrust_rate_max, "beta_rate_max": ctrl.limits_.beta_rate_max}
+    note = thrust_limit_note(design)  # the motor terms of [plant] set thrust_max: say so
+    if note is not None:
+        limits["thrust_max_from"] = note
     head = {"design": design.name, "controller": ctrl.name, "dt": ctrl.dt, "gains": summary.get("gains", {}),
             "limits": limits, "delays": _delays(design, delay, ctrl.dt), "floor": analysis_settings(design).floor}
     samples = math.ceil(head["delays"].analysis_delay_samples - 1e-9)
