@@ -85,8 +85,9 @@ from segctrl.recovery import Probe, RecoveryCriterion, find_boundary
 from segctrl.simulate.closedloop import simulate_batch
 from segctrl.validation import Interval
 
-__all__ = ["DEFAULT_MASSES_KG", "DEFAULT_SLOPES_PERCENT", "DEFAULT_SPEEDS_KMH", "REFERENCE_PUSH", "Envelope",
-           "EnvelopeGrid", "available_thrust", "envelope", "needed_thrust", "nosedive_speed"]
+__all__ = ["DEFAULT_MASSES_KG", "DEFAULT_SLOPES_PERCENT", "DEFAULT_SPEEDS_KMH", "PUSHBACK_WISH_KMH", "REFERENCE_PUSH",
+           "Envelope", "EnvelopeGrid", "available_thrust", "envelope", "needed_thrust", "nosedive_fractions",
+           "nosedive_speed", "pushback_study", "ride_summary"]
 
 #: Default speeds (km/h): standstill to 28 km/h, beyond the class's 20 km/h top speed.
 DEFAULT_SPEEDS_KMH: tuple[float, ...] = (0.0, 4.0, 8.0, 12.0, 16.0, 20.0, 24.0, 28.0)
@@ -238,13 +239,13 @@ class _Cell:
 
 
 def _run(controller: Any, params: list[TransporterParams], factory: Any,
-         jobs: list[tuple[_Cell, float]]) -> int:
+         jobs: list[tuple[_Cell, float]], substep: float = 1e-3) -> int:
     """Run every (cell, push) probe in one batch of the engine and judge each by its cell's criterion."""
     if not jobs:
         return 0
     batch = BatchParams.stack([params[c.mass] for c, _ in jobs])
     scenarios = [c.crit.scenario("push", v, speed=c.speed, slope=c.slope) for c, v in jobs]
-    b = simulate_batch(controller, batch, scenarios, keep_trajectories=True, plant_factory=factory)
+    b = simulate_batch(controller, batch, scenarios, keep_trajectories=True, plant_factory=factory, substep=substep)
     assert b.t is not None and b.states is not None
     tipped = np.asarray(b.metrics["tipped"], dtype=bool)
     for i, (cell, v) in enumerate(jobs):
@@ -256,7 +257,7 @@ def _run(controller: Any, params: list[TransporterParams], factory: Any,
 def envelope(controller: Any, params: TransporterParams | None = None, grid: EnvelopeGrid | None = None, *,
              slip: SlipParams | PlantSpec | None = None, sag: float = 0.0, push_max: float = DEFAULT_PUSH_MAX,
              push_steps: int = DEFAULT_PUSH_STEPS, rounds: int = DEFAULT_ROUNDS,
-             reference_push: float = REFERENCE_PUSH, push: bool = True) -> Envelope:
+             reference_push: float = REFERENCE_PUSH, push: bool = True, substep: float = 1e-3) -> Envelope:
     """The envelope of a speed-following controller on the slip plant (see the module docstring).
 
     Parameters
@@ -276,6 +277,8 @@ def envelope(controller: Any, params: TransporterParams | None = None, grid: Env
         The push (N, 0.2 s) of the speed limit.
     push : bool
         False: the thrust balance only (headroom, nosedive speed); no closed-loop run.
+    substep : float
+        The engine's RK4 substep (s) of the probes; default 1 ms (the report's section: coarser).
     """
     import time
 
@@ -318,14 +321,14 @@ def envelope(controller: Any, params: TransporterParams | None = None, grid: Env
         cells = {(i, j, k): _Cell(float(speeds[k]), _slope_rad(sp), j,
                                   replace(base, speed_max=float(speeds[k]) + base.speed_max))
                  for i, sp in enumerate(g.slope_percent) for j in range(nm) for k in range(nv)}
-        runs += _run(controller, masses, factory, [(c, v) for c in cells.values() for v in values])
+        runs += _run(controller, masses, factory, [(c, v) for c in cells.values() for v in values], substep)
         for _ in range(rounds):  # bisection of every monotone bracket, all cells in one batch
             jobs = []
             for c in cells.values():
                 b = c.boundary()
                 if b.monotone and b.max_recovered is not None and b.first_failure is not None:
                     jobs.append((c, 0.5 * (b.max_recovered + b.first_failure)))
-            runs += _run(controller, masses, factory, jobs)
+            runs += _run(controller, masses, factory, jobs, substep)
         for (i, j, k), c in cells.items():
             b = c.boundary()
             max_push[i, j, k] = np.nan if b.max_recovered is None else b.max_recovered
@@ -346,7 +349,7 @@ def envelope(controller: Any, params: TransporterParams | None = None, grid: Env
                           replace(base, speed_max=0.5 * (lo + hi) + base.speed_max))
                 jobs.append((c, reference_push))
                 keys.append((i, j))
-            runs += _run(controller, masses, factory, jobs)
+            runs += _run(controller, masses, factory, jobs, substep)
             for (c, _), key in zip(jobs, keys, strict=True):
                 lo, hi = brackets[key]
                 brackets[key] = (c.speed, hi) if c.probes[reference_push].recovered else (lo, c.speed)
@@ -358,3 +361,167 @@ def envelope(controller: Any, params: TransporterParams | None = None, grid: Env
                     extra={"thrust_max_N": thrust_max, "motor_stall_torque_Nm": q.motor_stall_torque,
                            "motor_no_load_speed_rad_s": q.motor_no_load_speed,
                            "top_speed_kmh": SPEED_MAX * 3.6})
+
+
+# ----------------------------------------------------------------------------- pushback: rides and nosedives
+#: The rider of the pushback rides: he wishes for 30 km/h, beyond the report's transporter's motor
+#: (its headroom is gone near 20 km/h on the flat), after 2 s standing ramping at 1 m/s^2 (the comfort
+#: limit of a standing passenger, twice the default ride's :data:`segctrl.rider.wish.RIDE_ACCEL`: a
+#: short ride), then held.
+PUSHBACK_WISH_KMH: float = 30.0
+PUSHBACK_RAMP: float = 1.0
+#: The rides last the wish, the verdict's settling (5 s) and its hold (1 s), and a little more (s).
+PUSHBACK_RIDE_S: float = 17.0
+#: The sampling of the nosedive Monte Carlo: slopes (percent), battery sag (fraction), rider masses (kg,
+#: the plant's rider_mass, unless the design's [uncertainty] gives its own) -- uniform over each range.
+MC_SLOPE_PERCENT: tuple[float, float] = (-5.0, 10.0)
+MC_SAG: tuple[float, float] = (0.0, 0.2)
+MC_MASS_KG: tuple[float, float] = (51.5, 111.5)
+RUNS_OR_NONE = Interval(0, 100_000, integer=True, unit="runs")
+WISH_KMH = Interval(0.0, MAX_SPEED * 3.6, closed="right", unit="km/h")
+
+
+def _ride_text(design: Any, wish_kmh: float, ramp: float) -> dict[str, Any]:
+    """The design's TOML document with the rider's wish replaced by the short ride to ``wish_kmh``."""
+    import tomllib
+
+    from segctrl.rider.wish import START_HOLD
+
+    doc = tomllib.loads(design.text)
+    rider = dict(doc.get("rider", {}))
+    rider.pop("top_speed_kmh", None)
+    rider["speed_profile"] = {"times": [0.0, START_HOLD, START_HOLD + wish_kmh / 3.6 / ramp],
+                              "speed_kmh": [0.0, 0.0, wish_kmh]}
+    doc["rider"] = rider
+    return doc
+
+
+def _slip_factory(spec: PlantSpec, no_load: NDArray[np.float64] | float) -> Any:
+    """``factory(params, slope)`` of the slip plant with one loaded no-load speed per run (the batch's)."""
+    from segctrl.plant.slip import SlipPlant
+    from segctrl.plant.slip_params import BatchSlipParams
+
+    base = spec.params_for("slip")
+
+    def factory(params: Any, slope: Any = None) -> Any:
+        n = len(params) if isinstance(params, BatchParams) else 1
+        w0 = np.broadcast_to(np.asarray(no_load, dtype=float), (n,)) if np.ndim(no_load) == 0 else \
+            np.asarray(no_load, dtype=float)
+        if w0.size != n:
+            raise ParameterError(f"nosedive runs: {w0.size} batteries for a chunk of {n} runs (run them in one chunk)")
+        sl = np.broadcast_to(np.asarray(base.slope if slope is None else slope, dtype=float), (n,))
+        return SlipPlant(params, BatchSlipParams.broadcast(base, motor_no_load_speed=w0, slope=np.array(sl)))
+
+    return factory
+
+
+def pushback_study(design: Any, runs: int = 0, *, seed: int = 0, wish_kmh: float = PUSHBACK_WISH_KMH,
+                   substep: float = 5e-3, t_end: float = PUSHBACK_RIDE_S) -> dict[str, Any]:
+    r"""The design's rider wishing for ``wish_kmh``, with and without the design's pushback, on the slip plant.
+
+    Run 0 is **the ride**: the design's ``[rider]`` (its delay, gain and lag) with a short wish (2 s
+    standing, then :data:`PUSHBACK_RAMP` up to ``wish_kmh``, held), the design's transporter, on the
+    flat, the battery not sagged. Runs 1..``runs`` are **the Monte Carlo**: riders of the campaign's
+    spread (:func:`segctrl.robustness.campaign.design_with_rider`: delay, gain and lag sampled) with the
+    same wish, a rider mass (the design's ``[uncertainty]`` rider_mass, else uniform over
+    :data:`MC_MASS_KG`), a slope (uniform over :data:`MC_SLOPE_PERCENT`) and a battery sag (uniform over
+    :data:`MC_SAG`: the motor's no-load speed and the pushback's duty both on the sagged battery). The
+    samples are the campaign's (:func:`segctrl.robustness.sampling.draw_samples` with ``seed``), the sag
+    drawn from its own stream of ``seed``; both controllers run on the same samples, all runs of each in
+    one batch of the engine (RK4 at ``substep``). Without pushback is the same controller unwrapped.
+
+    Returns
+    -------
+    dict
+        ``"with_pushback"``, ``"without_pushback"`` (None for a design without pushback): each the
+        :class:`~segctrl.simulate.results.BatchResult` of the runs (trajectories kept); ``"wish_kmh"``,
+        ``"runs"``, ``"seed"``, ``"sag"`` (n,), ``"sampled"`` (the ranges and the rider keys drawn).
+    """
+    from segctrl.controllers.registry import controller_from_design
+    from segctrl.design import parse_design
+    from segctrl.plant.registry import plant_spec
+    from segctrl.rider.settings import rider_settings
+    from segctrl.robustness.campaign import base_scenario, batch_inputs, design_with_rider
+    from segctrl.robustness.sampling import SampleSet, draw_samples
+    from segctrl.robustness.uncertainty import RIDER_KEYS, UncertaintySpec
+    from segctrl.toml_text import dumps
+
+    runs = int(RUNS_OR_NONE.check("montecarlo runs", runs))
+    wish_kmh = float(WISH_KMH.check("wish_kmh", wish_kmh))
+    doc = _ride_text(design, wish_kmh, PUSHBACK_RAMP)
+    unc = dict(doc.get("uncertainty", {}))
+    unc.setdefault("rider_mass", {"dist": "uniform", "low": MC_MASS_KG[0], "high": MC_MASS_KG[1]})
+    unc["slope"] = {"dist": "uniform", "low": _slope_rad(MC_SLOPE_PERCENT[0]), "high": _slope_rad(MC_SLOPE_PERCENT[1])}
+    doc["uncertainty"] = unc
+    d = design_with_rider(parse_design(dumps(doc), source=design.source, name=design.name))
+    spec = d.section("uncertainty") or UncertaintySpec()
+    drawn = draw_samples(spec, d.params, int(seed), np.arange(runs, dtype=np.int64))
+    nominal = draw_samples(UncertaintySpec(), d.params, int(seed), np.arange(1, dtype=np.int64))
+    rider = rider_settings(d)
+    cols: dict[str, NDArray[Any]] = {}
+    for key, col in drawn.columns.items():
+        first = nominal.columns[key][:1] if key in nominal.columns else \
+            [0.0] if key == "slope" else [float(getattr(rider, RIDER_KEYS[key]))]
+        cols[key] = np.concatenate([np.asarray(first, dtype=col.dtype), col])
+    samples = SampleSet(indices=np.arange(runs + 1, dtype=np.int64), columns=cols)
+    params, bs = batch_inputs(samples, spec, base_scenario(d, t_end))
+    sag = np.concatenate([[0.0], np.random.default_rng([int(seed), 0x5A6]).uniform(MC_SAG[0], MC_SAG[1], runs)])
+    pspec = plant_spec(d)
+    no_load = pspec.params_for("slip").motor_no_load_speed * (1.0 - sag)
+    factory = _slip_factory(pspec, no_load)
+    ctrl = controller_from_design(d)
+    _refuse(ctrl)
+    carried = ctrl.pushback()
+    pairs = [("with_pushback", ctrl.clone(no_load_speed=no_load)), ("without_pushback", ctrl.controller)] \
+        if carried is not None else [("without_pushback", ctrl)]
+    out: dict[str, Any] = {"wish_kmh": wish_kmh, "runs": runs, "seed": int(seed), "sag": sag, "substep_s": substep,
+                           "sampled": {"slope_percent": list(MC_SLOPE_PERCENT), "battery_sag": list(MC_SAG),
+                                       "rider_mass_kg": [float(np.min(cols["rider_mass"][1:])),
+                                                         float(np.max(cols["rider_mass"][1:]))] if runs else None,
+                                       "riders": sorted(k for k in spec.dists if k in RIDER_KEYS)},
+                           "with_pushback": None, "without_pushback": None}
+    for key, c in pairs:
+        out[key] = simulate_batch(c, params, bs, plant_factory=factory, substep=substep, chunk_size=runs + 1,
+                                  keep_trajectories=True)
+    return out
+
+
+def ride_summary(result: Any, run: int = 0) -> dict[str, Any]:
+    """JSON-ready summary of run ``run`` of a :func:`pushback_study` batch: verdict, top speed, nosedive."""
+    v = result.verdict()
+    tipped = bool(result.metrics["tipped"][run])
+    return {"ok": bool(v["ok"][run]), "max_speed_kmh": round(3.6 * float(result.metrics["max_speed"][run]), 3),
+            "nosedive": tipped and int(result.metrics["tip_direction"][run]) > 0, "tipped": tipped,
+            "tip_direction": int(result.metrics["tip_direction"][run]),
+            "time_upright_s": round(float(result.metrics["time_upright"][run]), 3)}
+
+
+def nosedive_fractions(study: dict[str, Any]) -> dict[str, Any]:
+    """The Monte Carlo of a :func:`pushback_study` (runs 1..): nosedives with Wilson intervals, JSON-ready.
+
+    A **nosedive** is a run that tipped forward (``tip_direction`` = +1: the base could not get back
+    under the rider). Per ``"with_pushback"`` / ``"without_pushback"`` (None when not run):
+    ``"nosedives"``, ``"fraction"``, ``"wilson95"`` ([lo, hi], the 95 % Wilson score interval of
+    :func:`segctrl.robustness.metrics.wilson_interval`), ``"tipped_backward"``, ``"ok"`` (runs ok by the
+    verdict) and ``"max_speed_kmh"`` (the largest speed of the runs that stayed upright, None if none).
+    """
+    from segctrl.robustness.metrics import wilson_interval
+
+    n = int(study["runs"])
+    out: dict[str, Any] = {"runs": n, "seed": study["seed"], "wish_kmh": study["wish_kmh"],
+                           "sampled": study["sampled"], "nosedive": "tipped forward (tip_direction = +1)",
+                           "with_pushback": None, "without_pushback": None}
+    for key in ("with_pushback", "without_pushback"):
+        b = study[key]
+        if b is None or n == 0:
+            continue
+        tipped = np.asarray(b.metrics["tipped"], dtype=float)[1:] > 0.5
+        way = np.asarray(b.metrics["tip_direction"])[1:]
+        k = int(np.sum(tipped & (way > 0)))
+        lo, hi = wilson_interval(k, n)
+        up = ~tipped
+        vmax = 3.6 * np.asarray(b.metrics["max_speed"], dtype=float)[1:]
+        out[key] = {"nosedives": k, "fraction": k / n, "wilson95": [lo, hi],
+                    "tipped_backward": int(np.sum(tipped & (way < 0))), "ok": int(np.sum(b.verdict()["ok"][1:])),
+                    "max_speed_kmh": float(np.max(vmax[up])) if up.any() else None}
+    return out

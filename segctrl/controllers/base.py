@@ -288,7 +288,7 @@ class Controller(KeywordParams, ABC):
     (``getattr`` / ``hasattr``; a test parses the package and fails on such a probe):
     :meth:`set_rider_lean` (no-op), :meth:`design_extras` (empty), :meth:`linear_form` (None),
     :meth:`batch_policy` (None: stepped one run at a time), :meth:`sensors` (None: the
-    controller reads the states), :attr:`SETTINGS` (none of its own) and
+    controller reads the states), :meth:`pushback` (None) and :meth:`tilt_back` (0), :attr:`SETTINGS` (none of its own) and
     :meth:`settings_from_table` (the table parsed by :attr:`SETTINGS`).
 
     Attributes
@@ -409,6 +409,15 @@ class Controller(KeywordParams, ABC):
     def set_rider_lean(self, lean: float) -> None:
         """Measured rider lean (rad) before the next step; ignored unless the controller uses it (the MPCs)."""
         return None
+
+    def pushback(self) -> Any:
+        """The pushback it carries: (settings, duty meter) of :mod:`segctrl.controllers.pushback`, which
+        the engine runs around its law; None (the default): none."""
+        return None
+
+    def tilt_back(self) -> float:
+        """The platform's tilt-back (rad, nose up) of the last :meth:`step`; 0 without pushback."""
+        return 0.0
 
     def applied(self, u: NDArray[np.float64]) -> None:
         """The input [F_T, beta] (N, rad) the actuators applied after the last :meth:`step`.

@@ -31,7 +31,7 @@ from segctrl.design import Design, design_catalog, load_design, shipped_designs
 from segctrl.errors import ControllerError, DesignError, suggest
 from segctrl.linearization import design_model
 from segctrl.params import TransporterParams
-from segctrl.plant.registry import plant_from_design
+from segctrl.plant.registry import plant_from_design, plant_spec
 
 __all__ = ["CONTROLLER_TYPES", "TYPE_PREFIX", "NamedController", "controller_class", "controller_from_design",
            "resolve_controller_name"]
@@ -49,6 +49,9 @@ CONTROLLER_TYPES: dict[str, str] = {
     "statespace": "segctrl.controllers.statespace:StateSpaceController",
 }
 
+
+#: The wrapper that carries ``[controller.pushback]`` (imported when used, as the types are).
+PUSHBACK_WRAPPER = "segctrl.controllers.pushback_wrapper:Pushback"
 
 #: How a bare controller type is spelled where a controller is named (``type:pid_beta``): the type
 #: with its class defaults. A name without it is a design (``pid_beta``: designs/pid_beta.toml).
@@ -178,6 +181,20 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
         if not isinstance(model, TransporterParams):  # a plant with its own equations
             model = plant_from_design(design)
     try:
-        return spec.build(model)
+        ctrl = spec.build(model)
+        return ctrl if spec.pushback is None else with_pushback(ctrl, spec.pushback, design)
     except ControllerError as exc:
         raise ControllerError(f"{design.source}: [controller] {exc}") from None
+
+
+def with_pushback(controller: Any, settings: Any, design: Any) -> Any:
+    """``controller`` carrying the pushback ``settings``, its duty measured on the design's motor
+    envelope (the slip plant's stall torque and loaded no-load speed, :mod:`segctrl.plant.motor`)."""
+    est = design.section("estimator")
+    if est is not None and est.type != "none":
+        raise ControllerError(f"pushback with the estimator {est.type!r}: pushback offsets the measured pitch "
+                              "of a controller that reads the states; remove [estimator] or [controller.pushback]")
+    motor = plant_spec(design).params_for("slip")
+    module, _, name = PUSHBACK_WRAPPER.partition(":")
+    return getattr(importlib.import_module(module), name)(controller, settings=settings, wheel_radius=float(design.params.wheel_radius),
+                    stall_torque=float(motor.motor_stall_torque), no_load_speed=float(motor.motor_no_load_speed))

@@ -9,6 +9,8 @@ r"""The ``[controller]`` table of a design file.
     max_state = [1.0, 1.0, 0.1, 0.5]
     [controller.limits]           # optional InputLimits fields, every type
     thrust_max = 400.0
+    [controller.pushback]         # optional: tilt back before the motor runs out, every type
+    duty = 0.8                    # (segctrl.controllers.pushback)
 
 The table is parsed by the controller class registered under ``type``: its class
 attribute ``SETTINGS`` maps each keyword to ``(kind, description)``, kind one of
@@ -36,6 +38,7 @@ from typing import Any
 
 from segctrl.controllers.common import COMMON_CONSTRAINTS
 from segctrl.controllers.input_limits import LIMIT_CONSTRAINTS, InputLimits
+from segctrl.controllers.pushback import parse_pushback_table
 from segctrl.controllers.registry import CONTROLLER_TYPES, controller_class
 from segctrl.design import DesignContext, check_keys, get_number
 from segctrl.errors import ControllerError, DesignError, suggest
@@ -63,6 +66,8 @@ class ControllerSpec:
 
     type: str
     settings: dict[str, Any] = field(default_factory=dict)
+    #: ``[controller.pushback]`` (:class:`~segctrl.controllers.pushback.PushbackSettings`), or None
+    pushback: Any = None
 
     def build(self, plant: Any = None) -> Any:
         """The controller, designed for ``plant`` (TransporterParams, LinearModel or None)."""
@@ -176,6 +181,7 @@ def parse_controller_table(table: Mapping[str, Any], ctx: DesignContext) -> Cont
         hint = suggest(kind, CONTROLLER_TYPES) if isinstance(kind, str) else ""
         raise _error(ctx, "type", f"unknown controller type {kind!r}{hint}; valid: {', '.join(CONTROLLER_TYPES)}")
     cls = controller_class(kind)
-    rest = {k: v for k, v in table.items() if k != "type"}
-    return ControllerSpec(kind, cls.settings_from_table(rest, ctx))
+    rest = {k: v for k, v in table.items() if k not in ("type", "pushback")}
+    pushback = None if "pushback" not in table else parse_pushback_table(table["pushback"], ctx)
+    return ControllerSpec(kind, cls.settings_from_table(rest, ctx), pushback)
 

@@ -19,6 +19,15 @@ Each substep of length h (the engine's, 1 ms by default), every rider
    discretization by the matrix exponential of :func:`discretize`).
 
 The lean is held over the substep; the engine adds it to the actuator's beta.
+
+**Pushback** (:mod:`segctrl.controllers.pushback`): a rider feels the platform tilt back under his
+feet (the firmware's warning is meant to be felt, not seen) and does what riders are taught to do
+with it: he stops asking for more speed. While he feels a tilt (:meth:`RiderBatch.feel_tilt`,
+any tilt-back > 0), the most he wishes is the speed he has: his wish is capped at his perceived
+|v|, and the cap falls with his speed; he keeps it after the tilt has gone (he has learnt where the
+vehicle's limit is), so he rides at the speed where the tilt released. Nothing else changes: his
+lean answers the capped wish through the same law (a speed above the cap is a negative error: he
+leans back), and the tilt itself rotates him back (the platform under his feet is nose up).
 """
 
 from __future__ import annotations
@@ -131,6 +140,24 @@ class RiderBatch:
         self.wish, self.rate = np.zeros(n), np.zeros(n)
         self.steady_from = np.zeros(n)
         self.ref: NDArray[np.float64] | None = None
+        self.cap = np.full(n, np.inf)  # the most he wishes (m/s) since he felt a pushback
+        self.tilted = np.zeros(n, dtype=bool)
+
+    def feel_tilt(self, tilt: NDArray[np.float64] | None) -> None:
+        """The platform's tilt-back (n,) (rad, nose up) he stands on from now; None: no pushback."""
+        if tilt is not None:
+            self.tilted = np.asarray(tilt, dtype=float) > 0.0
+
+    def _capped(self, v: NDArray[np.float64]) -> None:
+        """The wish (and its rate) capped at the speed he had while he felt a tilt (module docstring)."""
+        old = self.cap
+        self.cap = np.where(self.tilted, np.minimum(old, np.abs(v)), old)
+        over = np.abs(self.wish) > self.cap
+        if over.any():
+            sign = np.sign(self.wish)
+            falling = np.where(np.isfinite(old), (self.cap - np.where(np.isfinite(old), old, 0.0)) / self.h, 0.0)
+            self.wish = np.where(over, sign * self.cap, self.wish)
+            self.rate = np.where(over, sign * falling, self.rate)
 
     def step(self, g: int, t: float, x: NDArray[np.float64], v: NDArray[np.float64],
              alive: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
@@ -140,6 +167,8 @@ class RiderBatch:
         """
         acc = np.zeros(self.n) if self.v_prev is None else (v - self.v_prev) / self.h
         self.wish, self.rate = self.wishes.evaluate(t, x, v)
+        if self.tilted.any() or np.isfinite(self.cap).any():
+            self._capped(v)
         u = np.empty((self.n, 2))
         u[:, 0], u[:, 1] = self.wish - v, self.rate - acc
         lean = self.act(g, u, alive)

@@ -256,6 +256,12 @@ def _own_estimator(design: Design | None) -> Any:
     return spec if spec is not None and spec.type != "none" else None
 
 
+def _pushed(design: Design) -> bool:
+    """Whether the design's controller carries a ``[controller.pushback]`` (built with its motor)."""
+    spec = design.section("controller")
+    return spec is not None and spec.pushback is not None
+
+
 def _is_controller(obj: Any) -> bool:
     return isinstance(obj, Controller)
 
@@ -285,7 +291,8 @@ def resolve_controllers(design: Design, names: Sequence[Any]) -> list[Controller
             out.append(_estimator_choice(design, name))
         else:  # one meaning of a name in every command (segctrl.controllers.registry)
             ref = resolve_controller_name(name, design)
-            if ref.design is not None and _own_estimator(ref.design) is not None:  # that loop, as simulate runs it
+            if ref.design is not None and (_own_estimator(ref.design) is not None or _pushed(ref.design)):
+                # that loop (or the controller with its pushback), as simulate runs it
                 out.append(ControllerChoice.of(loop_from_design(replace(ref.design, params=design.params)),
                                                ref.label))
             else:

@@ -43,6 +43,7 @@ from segctrl.sensors.model import SENSOR_COLUMNS
 from segctrl.simulate import metrics as M
 from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup, LinearPolicy, StepPolicy, run_numpy
 from segctrl.simulate.loop import loop_spectral_radii, loop_spectral_radius
+from segctrl.simulate.pushback import with_pushback
 from segctrl.simulate.reference import run_solve_ivp
 from segctrl.simulate.results import BatchResult, ClosedLoopResult
 from segctrl.simulate.scenario import BatchScenario, Push, Scenario
@@ -225,6 +226,9 @@ def simulate(
         if scenario.rider is not None:
             raise ParameterError("method = 'solve_ivp': the rider leans at every RK4 substep (his delay read "
                                  "between substeps); a run with a rider uses method = 'rk4'")
+        if controller.pushback() is not None:
+            raise ParameterError("method = 'solve_ivp': the reference integrator runs the linear law without "
+                                 "the pushback; a controller with pushback uses method = 'rk4'")
         if controller.sensors() is not None:
             raise ParameterError("method = 'solve_ivp': the reference integrator feeds back the states; a "
                                  "controller with an estimator runs on its sensors with method = 'rk4'")
@@ -235,7 +239,7 @@ def simulate(
         kplant = _kernel_plant(model, slope)
         s0 = _initial_states(model, bs.theta0, bs.x_dot0)
         setup = _setup(bs, s0, dt, n_sub, n_steps, limits, _sensor_table(controller, 1, dt, model.params, slope))
-        policy = LinearPolicy(form) if form is not None else StepPolicy(controller)
+        policy = with_pushback(LinearPolicy(form), controller) if form is not None else StepPolicy(controller)
         out = run_numpy(setup, kplant, policy, record=True)
     res = _single_result(out, setup, name, method, scenario)
     res.metrics["loop_spectral_radius"] = (  # the ideal plant's linearization; another plant's loop is not evaluated
@@ -411,7 +415,8 @@ def simulate_batch(
     if ridden and engine == "numba":
         raise ParameterError("engine = 'numba': a rider leans at every substep, which the compiled kernel does "
                              "not simulate; use engine='numpy' or 'auto'")
-    if form is not None and plant_factory is None and not ridden:
+    pushed = controller.pushback() is not None  # the pushback law runs around the policy, in numpy
+    if form is not None and plant_factory is None and not ridden and not pushed:
         if engine == "numba":
             if not _numba_available():
                 raise ParameterError("engine = 'numba': numba is not installed (pip install numba)")
@@ -447,9 +452,9 @@ def simulate_batch(
 
             out = run_numba(setup, kplant, form, record=keep_trajectories)
         elif form is not None:
-            out = run_numpy(setup, kplant, LinearPolicy(form), record=keep_trajectories)
+            out = run_numpy(setup, kplant, with_pushback(LinearPolicy(form), controller, sl), record=keep_trajectories)
         elif batch_policy is not None:
-            out = run_numpy(setup, kplant, batch_policy, record=keep_trajectories)
+            out = run_numpy(setup, kplant, with_pushback(batch_policy, controller, sl), record=keep_trajectories)
         else:
             out = _run_per_run(setup, controller, keep_trajectories, pc, bsc, plant_factory)
         raw[sl] = out["raw"]

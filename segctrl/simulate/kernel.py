@@ -164,6 +164,11 @@ class Policy:
         """Which runs are still upright (n,), before :meth:`command`: a tipped run's command is not
         applied, so a costly policy may skip it."""
 
+    def tilt_back(self) -> NDArray[np.float64] | None:
+        """Each run's platform tilt-back (n,) (rad, nose up) after :meth:`command`; None: no pushback
+        (:mod:`segctrl.simulate.pushback`)."""
+        return None
+
 
 class LinearPolicy(Policy):
     """Runs a :class:`DiscreteLinearForm` on n controller states at once."""
@@ -242,6 +247,10 @@ class StepPolicy(Policy):
     def update(self, w: NDArray[np.float64], u: NDArray[np.float64], u_sat: NDArray[np.float64]) -> None:
         """Tell the controller the input the actuators applied (:meth:`Controller.applied`)."""
         self.controller.applied(u_sat[0].copy())
+
+    def tilt_back(self) -> NDArray[np.float64] | None:
+        """The controller's tilt-back (:meth:`Controller.tilt_back`), None without pushback."""
+        return None if self.controller.pushback() is None else np.array([self.controller.tilt_back()])
 
 
 def _push_average(setup: KernelSetup, ts: float, h: float) -> NDArray[np.float64]:
@@ -439,6 +448,8 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
             policy.set_rider_lean(float(setup.lean_grid[k]))
         policy.set_upright(alive)
         u = policy.command(w, t)
+        if rider is not None:  # the rider feels the platform tilt back under his feet
+            rider.feel_tilt(policy.tilt_back())
         u_r = np.clip(u, u_prev - rate_step, u_prev + rate_step) if (has_rate and u_prev is not None) else u
         u_sat = np.clip(u_r, -lim_mag, lim_mag)
         policy.update(w, u, u_sat)
