@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -76,18 +77,27 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.constants import MAX_PUSH_FORCE, MAX_SLOPE, MAX_SPEED, SPEED_MAX
+from segctrl.controllers.registry import controller_from_design
+from segctrl.design import parse_design
 from segctrl.errors import ParameterError
 from segctrl.params import BatchParams, TransporterParams
-from segctrl.plant.registry import PlantSpec, plant_factory
-from segctrl.plant.slip import motor_torque
-from segctrl.plant.slip_params import SlipParams
+from segctrl.plant.registry import PlantSpec, plant_factory, plant_spec
+from segctrl.plant.slip import SlipPlant, motor_torque
+from segctrl.plant.slip_params import BatchSlipParams, SlipParams
 from segctrl.recovery import Probe, RecoveryCriterion, find_boundary
+from segctrl.rider.settings import RIDER_CONSTRAINTS, rider_settings
+from segctrl.rider.wish import START_HOLD
+from segctrl.robustness.campaign import base_scenario, batch_inputs, design_with_rider
+from segctrl.robustness.metrics import wilson_interval
+from segctrl.robustness.sampling import SampleSet, draw_samples
+from segctrl.robustness.uncertainty import RIDER_KEYS, UncertaintySpec
 from segctrl.simulate.closedloop import simulate_batch
+from segctrl.toml_text import dumps
 from segctrl.validation import Interval
 
 __all__ = ["DEFAULT_MASSES_KG", "DEFAULT_SLOPES_PERCENT", "DEFAULT_SPEEDS_KMH", "PUSHBACK_WISH_KMH", "REFERENCE_PUSH",
            "Envelope", "EnvelopeGrid", "available_thrust", "envelope", "needed_thrust", "nosedive_fractions",
-           "nosedive_speed", "pushback_study", "ride_summary"]
+           "nosedive_speed", "pushback_study", "refuse", "ride_summary"]
 
 #: Default speeds (km/h): standstill to 28 km/h, beyond the class's 20 km/h top speed.
 DEFAULT_SPEEDS_KMH: tuple[float, ...] = (0.0, 4.0, 8.0, 12.0, 16.0, 20.0, 24.0, 28.0)
@@ -215,7 +225,8 @@ def _nan_none(v: Any) -> Any:
     return None if math.isnan(f) or math.isinf(f) else f
 
 
-def _refuse(controller: Any) -> None:
+def refuse(controller: Any) -> None:
+    """ParameterError for a controller that cannot ride at speed (with the reason)."""
     if not controller.tracks_speed:
         raise ParameterError(f"controller = {controller.name!r}: cannot ride at speed ({controller.speed_note}); "
                              "the envelope needs a design that follows a speed command (e.g. lqi_speed, "
@@ -283,7 +294,7 @@ def envelope(controller: Any, params: TransporterParams | None = None, grid: Env
     import time
 
     t0 = time.perf_counter()
-    _refuse(controller)
+    refuse(controller)
     p = params if params is not None else TransporterParams()
     g = grid if grid is not None else EnvelopeGrid()
     sag = float(SAG.check("battery_sag", sag))
@@ -378,14 +389,14 @@ MC_SLOPE_PERCENT: tuple[float, float] = (-5.0, 10.0)
 MC_SAG: tuple[float, float] = (0.0, 0.2)
 MC_MASS_KG: tuple[float, float] = (51.5, 111.5)
 RUNS_OR_NONE = Interval(0, 100_000, integer=True, unit="runs")
-WISH_KMH = Interval(0.0, MAX_SPEED * 3.6, closed="right", unit="km/h")
+#: The wish of the rides: above 0, within the rider's own range of wished speeds.
+WISH_KMH = Interval(0.0, RIDER_CONSTRAINTS["top_speed_kmh"].high, closed="right", unit="km/h")
+SUBSTEP = Interval(1e-4, 0.01, closed="both", unit="s")
 
 
 def _ride_text(design: Any, wish_kmh: float, ramp: float) -> dict[str, Any]:
     """The design's TOML document with the rider's wish replaced by the short ride to ``wish_kmh``."""
-    import tomllib
 
-    from segctrl.rider.wish import START_HOLD
 
     doc = tomllib.loads(design.text)
     rider = dict(doc.get("rider", {}))
@@ -398,8 +409,6 @@ def _ride_text(design: Any, wish_kmh: float, ramp: float) -> dict[str, Any]:
 
 def _slip_factory(spec: PlantSpec, no_load: NDArray[np.float64] | float) -> Any:
     """``factory(params, slope)`` of the slip plant with one loaded no-load speed per run (the batch's)."""
-    from segctrl.plant.slip import SlipPlant
-    from segctrl.plant.slip_params import BatchSlipParams
 
     base = spec.params_for("slip")
 
@@ -437,17 +446,10 @@ def pushback_study(design: Any, runs: int = 0, *, seed: int = 0, wish_kmh: float
         :class:`~segctrl.simulate.results.BatchResult` of the runs (trajectories kept); ``"wish_kmh"``,
         ``"runs"``, ``"seed"``, ``"sag"`` (n,), ``"sampled"`` (the ranges and the rider keys drawn).
     """
-    from segctrl.controllers.registry import controller_from_design
-    from segctrl.design import parse_design
-    from segctrl.plant.registry import plant_spec
-    from segctrl.rider.settings import rider_settings
-    from segctrl.robustness.campaign import base_scenario, batch_inputs, design_with_rider
-    from segctrl.robustness.sampling import SampleSet, draw_samples
-    from segctrl.robustness.uncertainty import RIDER_KEYS, UncertaintySpec
-    from segctrl.toml_text import dumps
 
     runs = int(RUNS_OR_NONE.check("montecarlo runs", runs))
     wish_kmh = float(WISH_KMH.check("wish_kmh", wish_kmh))
+    substep = float(SUBSTEP.check("substep", substep))
     doc = _ride_text(design, wish_kmh, PUSHBACK_RAMP)
     unc = dict(doc.get("uncertainty", {}))
     unc.setdefault("rider_mass", {"dist": "uniform", "low": MC_MASS_KG[0], "high": MC_MASS_KG[1]})
@@ -470,7 +472,7 @@ def pushback_study(design: Any, runs: int = 0, *, seed: int = 0, wish_kmh: float
     no_load = pspec.params_for("slip").motor_no_load_speed * (1.0 - sag)
     factory = _slip_factory(pspec, no_load)
     ctrl = controller_from_design(d)
-    _refuse(ctrl)
+    refuse(ctrl)
     carried = ctrl.pushback()
     pairs = [("with_pushback", ctrl.clone(no_load_speed=no_load)), ("without_pushback", ctrl.controller)] \
         if carried is not None else [("without_pushback", ctrl)]
@@ -505,7 +507,6 @@ def nosedive_fractions(study: dict[str, Any]) -> dict[str, Any]:
     :func:`segctrl.robustness.metrics.wilson_interval`), ``"tipped_backward"``, ``"ok"`` (runs ok by the
     verdict) and ``"max_speed_kmh"`` (the largest speed of the runs that stayed upright, None if none).
     """
-    from segctrl.robustness.metrics import wilson_interval
 
     n = int(study["runs"])
     out: dict[str, Any] = {"runs": n, "seed": study["seed"], "wish_kmh": study["wish_kmh"],

@@ -58,6 +58,18 @@ def register(sub: Any) -> None:
                    help="coarse: speeds 0,8,16,24, push grid of 3 steps, no push refinement")
     p.add_argument("--no-push", action="store_true", help="the thrust balance only (no closed-loop runs)")
     p.add_argument("--plot", metavar="FILE.png", default=None, help="save the safe-region figure")
+    p.add_argument("--rides", action="store_true",
+                   help="also ride: the design's rider wishing for --wish km/h on the slip plant, with and without "
+                        "the design's [controller.pushback] (JSON \"pushback_rides\")")
+    p.add_argument("--montecarlo", type=count_arg("--montecarlo", 1), default=None, metavar="N",
+                   help="also N riders (delay, gain, lag, mass sampled) on slopes -5..10 %% with battery sag 0..0.2, "
+                        "wishing for --wish km/h, with and without the pushback: the fraction of nosedives "
+                        "(tipped forward) with 95 %% Wilson intervals (JSON \"nosedive_montecarlo\")")
+    p.add_argument("--wish", type=float_arg("--wish"), default=None, metavar="KMH",
+                   help="the rider's wished speed of --rides and --montecarlo (km/h; default 30)")
+    p.add_argument("--seed", type=count_arg("--seed", 0), default=0, help="seed of --montecarlo (default 0)")
+    p.add_argument("--substep", type=float_arg("--substep"), default=None, metavar="S",
+                   help="RK4 substep of --rides and --montecarlo (s; default 0.005)")
     add_json_arg(p, run, help='print one JSON object: "grid", "headroom_N", "max_push_N", "nosedive_speed_kmh", '
                               '"speed_limit_kmh" and more')
 
@@ -81,17 +93,29 @@ def run(args: argparse.Namespace) -> int:
         DEFAULT_ROUNDS,
         DEFAULT_SLOPES_PERCENT,
         DEFAULT_SPEEDS_KMH,
+        PUSHBACK_WISH_KMH,
         REFERENCE_PUSH,
+        SUBSTEP,
+        WISH_KMH,
         EnvelopeGrid,
         envelope,
+        nosedive_fractions,
+        pushback_study,
+        refuse,
+        ride_summary,
     )
     from segctrl.plant.registry import plant_spec
 
     design = design_from_args(args)
+    riding = args.rides or args.montecarlo is not None
+    wish = PUSHBACK_WISH_KMH if args.wish is None else float(WISH_KMH.check("--wish", args.wish))
+    substep = 5e-3 if args.substep is None else float(SUBSTEP.check("--substep", args.substep))
     speeds = args.speeds or ((0.0, 8.0, 16.0, 24.0) if args.quick else DEFAULT_SPEEDS_KMH)
     grid = EnvelopeGrid(speeds, args.slopes or DEFAULT_SLOPES_PERCENT,
                         args.masses or _masses(design) or DEFAULT_MASSES_KG)  # checked before any run
     ctrl = controller_from_design(design)
+    if riding:  # the rides need a design that follows a speed: refused before the envelope's runs
+        refuse(ctrl)
     steps = args.push_steps or (3 if args.quick else DEFAULT_PUSH_STEPS)
     rounds = args.rounds if args.rounds is not None else (0 if args.quick else DEFAULT_ROUNDS)
     env = envelope(ctrl, design.params, grid, slip=plant_spec(design), sag=args.sag,
@@ -106,6 +130,14 @@ def run(args: argparse.Namespace) -> int:
                       top_speed_kmh=env.extra["top_speed_kmh"], path=args.plot,
                       title=f"{design.name}: where balance runs out (slip plant, sag {env.sag:g})")
     out = {"design": design.name, "controller": ctrl.name, "plant": args.plant, **env.to_dict()}
+    if riding:
+        study = pushback_study(design, args.montecarlo or 0, seed=args.seed, wish_kmh=wish, substep=substep)
+        out["pushback"] = None if ctrl.pushback() is None else ctrl.pushback()[0].to_dict()
+        if args.rides:
+            out["pushback_rides"] = {"wish_kmh": wish, "substep_s": substep, **{
+                k: None if study[k] is None else ride_summary(study[k]) for k in ("with_pushback", "without_pushback")}}
+        if args.montecarlo is not None:
+            out["nosedive_montecarlo"] = nosedive_fractions(study)
     if args.json:
         emit_json(out)
         return 0
@@ -121,4 +153,15 @@ def run(args: argparse.Namespace) -> int:
         for j, m in enumerate(grid.rider_mass_kg):
             print(f"{s:>9g}  {m:>10g}  {fmt(out['nosedive_speed_kmh'][i][j]):>12}  "
                   f"{fmt(out['speed_limit_kmh'][i][j]) if not args.no_push else '-':>12}")
+    for key, label in (("with_pushback", "with pushback"), ("without_pushback", "without pushback")):
+        r = out.get("pushback_rides", {}).get(key)
+        if r is not None:
+            what = "ok" if r["ok"] else ("nosedive" if r["nosedive"] else "failed")
+            print(f"ride {label}, wishing {wish:g} km/h: {what}, max speed {r['max_speed_kmh']:.1f} km/h")
+    mc = out.get("nosedive_montecarlo")
+    for key, label in (("with_pushback", "with pushback"), ("without_pushback", "without pushback")):
+        f = None if mc is None else mc[key]
+        if f is not None:
+            print(f"Monte Carlo {label}: {f['nosedives']} nosedives in {mc['runs']} runs = {100 * f['fraction']:.1f} % "
+                  f"(95 % Wilson {100 * f['wilson95'][0]:.1f}-{100 * f['wilson95'][1]:.1f} %)")
     return 0

@@ -51,7 +51,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.constants import MAX_SPEED
-from segctrl.errors import ControllerError, ParameterError
+from segctrl.design import DesignContext
+from segctrl.errors import ControllerError, ParameterError, suggest
 from segctrl.validation import Interval
 
 __all__ = ["PUSHBACK_CONSTRAINTS", "DutyMeter", "PushbackLaw", "PushbackSettings", "parse_pushback_table"]
@@ -59,11 +60,11 @@ __all__ = ["PUSHBACK_CONSTRAINTS", "DutyMeter", "PushbackLaw", "PushbackSettings
 _TOP_KMH = MAX_SPEED * 3.6
 #: The ``[controller.pushback]`` settings, each with its range (and unit).
 PUSHBACK_CONSTRAINTS: dict[str, Interval] = {
-    "duty": Interval(0.0, 1.0, closed="right", unit="(fraction of the battery voltage)"),
-    "duty_release": Interval(0.0, 1.0, closed="left", unit="(fraction of the battery voltage)"),
+    "duty": Interval(0.0, 1.0, closed="right"),
+    "duty_release": Interval(0.0, 1.0, closed="left"),
     "speed_kmh": Interval(0.0, _TOP_KMH, closed="right", unit="km/h"),
     "speed_release_kmh": Interval(0.0, _TOP_KMH, closed="left", unit="km/h"),
-    "angle": Interval(0.0, 0.35, closed="right", unit="rad", high_text="0.35 (20 deg)"),
+    "angle": Interval(0.0, 0.35, closed="right", unit="rad"),
     "rate": Interval(0.0, 2.0, closed="right", unit="rad/s"),
 }
 
@@ -118,22 +119,21 @@ class PushbackSettings:
         return asdict(self)
 
 
-def parse_pushback_table(table: Mapping[str, Any], ctx: Any) -> PushbackSettings:
-    """The ``[controller.pushback]`` table; a ControllerError naming the file, table, key and range."""
+def parse_pushback_table(table: Any, ctx: Any) -> PushbackSettings:
+    """The ``[controller.pushback]`` table; a ControllerError naming the file, the table, the key and its range."""
+    here = DesignContext(ctx.source, f"{ctx.table}.pushback")
     if not isinstance(table, Mapping):
         raise ControllerError(str(ctx.error("pushback", "expected a table [controller.pushback]")))
-    for key in table:
+    for key, value in table.items():
         if key not in PUSHBACK_CONSTRAINTS:
-            raise ControllerError(str(ctx.error(f"pushback {key}", "unknown key; valid: "
-                                                f"{', '.join(PUSHBACK_CONSTRAINTS)}")))
-        reason = PUSHBACK_CONSTRAINTS[key].problem(table[key])
-        if reason is not None:
-            raise ControllerError(str(ctx.error(None, PUSHBACK_CONSTRAINTS[key].message(f"pushback {key}",
-                                                                                         table[key]))))
+            raise ControllerError(str(here.error(key, f"unknown key{suggest(key, PUSHBACK_CONSTRAINTS)}; valid: "
+                                                      f"{', '.join(PUSHBACK_CONSTRAINTS)}")))
+        if PUSHBACK_CONSTRAINTS[key].problem(value) is not None:
+            raise ControllerError(str(here.error(None, PUSHBACK_CONSTRAINTS[key].message(key, value))))
     try:
         return PushbackSettings(**dict(table))
     except ParameterError as exc:
-        raise ControllerError(str(ctx.error(None, str(exc)))) from None
+        raise ControllerError(str(here.error(None, str(exc).removeprefix("pushback ")))) from None
 
 
 @dataclass(frozen=True)

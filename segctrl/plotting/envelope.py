@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike
 
 from segctrl.plotting.style import finish_panels, panel_axes, plot_function
 
-__all__ = ["plot_envelope"]
+__all__ = ["plot_envelope", "plot_pushback_rides"]
 
 
 @plot_function
@@ -80,4 +80,59 @@ def plot_envelope(speed_kmh: ArrayLike, slope_percent: ArrayLike, rider_mass_kg:
         a.grid(False)
     if mesh is not None:
         fig.colorbar(mesh, ax=[a for a in axes if a is not None][-1], label="largest push recovered (N, 0.2 s)")
+    return finish_panels(fig, axes, mode, path, title)
+
+
+@plot_function
+def plot_pushback_rides(t: Sequence[ArrayLike], speed: Sequence[ArrayLike], pitch: Sequence[ArrayLike],
+                        labels: Sequence[str], *, wish: ArrayLike | None = None, t_wish: ArrayLike | None = None,
+                        speed_limit_kmh: float | None = None, nosedive_speed_kmh: float | None = None,
+                        ax: Any = None, path: str | None = None, title: str | None = None) -> Any:
+    """Rides of one rider with and without pushback: the speed against the envelope's lines, the pitch.
+
+    Parameters
+    ----------
+    t, speed, pitch : sequences of array_like
+        Per ride: time (s), speed (m/s, drawn in km/h) and the platform's pitch (rad, drawn in degrees;
+        the tilt-back shows as the platform nose up). A ride that tipped ends there.
+    labels : sequence of str
+        One per ride.
+    wish, t_wish : array_like, optional
+        The rider's wish (m/s) at times t_wish (s), dotted.
+    speed_limit_kmh, nosedive_speed_kmh : float, optional
+        The envelope's speed limit and nosedive speed there (km/h), as horizontal lines.
+    ax : Axes or sequence of 2 Axes, optional
+        Panels [speed, pitch]; one Axes draws the speed only.
+    path, title : str, optional
+
+    Returns
+    -------
+    Figure, or the Axes when one Axes is given
+    """
+    fig, axes, mode = panel_axes(ax, 2, headline=0, figsize=(8.0, 5.2), nrows=2, sharex=True)
+    sp, pa = axes
+    colors = ("#009E73", "#D55E00", "#0072B2", "#CC79A7")
+    for i, (ti, vi, pi, lab) in enumerate(zip(t, speed, pitch, labels, strict=True)):
+        tv, keep = np.asarray(ti, dtype=float), np.isfinite(np.asarray(vi, dtype=float))
+        c = colors[i % len(colors)]
+        if sp is not None:
+            sp.plot(tv[keep], 3.6 * np.asarray(vi, dtype=float)[keep], color=c, lw=1.6, label=lab)
+        if pa is not None:
+            pa.plot(tv[keep], np.degrees(np.asarray(pi, dtype=float)[keep]), color=c, lw=1.4, label=lab)
+    if sp is not None:
+        if wish is not None and t_wish is not None:
+            sp.plot(np.asarray(t_wish, dtype=float), 3.6 * np.asarray(wish, dtype=float), color="0.4", ls=":",
+                    lw=1.2, label="the rider's wish")
+        if nosedive_speed_kmh is not None:
+            sp.axhline(nosedive_speed_kmh, color="#D55E00", ls="--", lw=1.0,
+                       label=f"nosedive speed {nosedive_speed_kmh:.1f} km/h")
+        if speed_limit_kmh is not None:
+            sp.axhline(speed_limit_kmh, color="#0072B2", ls="--", lw=1.0,
+                       label=f"speed limit {speed_limit_kmh:.1f} km/h")
+        sp.set_ylabel("speed (km/h)")
+        sp.legend(loc="upper left", fontsize=7)
+    if pa is not None:
+        pa.axhline(0.0, color="0.6", lw=0.8)
+        pa.set_ylabel("platform pitch (deg, forward +)")
+        pa.set_xlabel("time (s)")
     return finish_panels(fig, axes, mode, path, title)
