@@ -11,8 +11,8 @@ import pickle
 
 import numpy as np
 import pytest
-
 from cli_support import run_main
+
 from segctrl.controllers.pushback import DutyMeter, PushbackLaw, PushbackSettings
 from segctrl.controllers.pushback_wrapper import Pushback
 from segctrl.controllers.registry import controller_from_design

@@ -158,9 +158,9 @@ def run(args: argparse.Namespace) -> int:
         if r is not None:
             what = "ok" if r["ok"] else ("nosedive" if r["nosedive"] else "failed")
             print(f"ride {label}, wishing {wish:g} km/h: {what}, max speed {r['max_speed_kmh']:.1f} km/h")
-    mc = out.get("nosedive_montecarlo")
+    mc: dict[str, Any] = out.get("nosedive_montecarlo") or {}
     for key, label in (("with_pushback", "with pushback"), ("without_pushback", "without pushback")):
-        f = None if mc is None else mc[key]
+        f = mc.get(key)
         if f is not None:
             print(f"Monte Carlo {label}: {f['nosedives']} nosedives in {mc['runs']} runs = {100 * f['fraction']:.1f} % "
                   f"(95 % Wilson {100 * f['wilson95'][0]:.1f}-{100 * f['wilson95'][1]:.1f} %)")

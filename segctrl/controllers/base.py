@@ -288,8 +288,9 @@ class Controller(KeywordParams, ABC):
     (``getattr`` / ``hasattr``; a test parses the package and fails on such a probe):
     :meth:`set_rider_lean` (no-op), :meth:`design_extras` (empty), :meth:`linear_form` (None),
     :meth:`batch_policy` (None: stepped one run at a time), :meth:`sensors` (None: the
-    controller reads the states), :meth:`pushback` (None) and :meth:`tilt_back` (0), :attr:`SETTINGS` (none of its own) and
-    :meth:`settings_from_table` (the table parsed by :attr:`SETTINGS`).
+    controller reads the states), :meth:`pushback` (None) and :meth:`tilt_back` (0),
+    :attr:`SETTINGS` (none of its own) and :meth:`settings_from_table` (the table parsed by
+    :attr:`SETTINGS`).
 
     Attributes
     ----------

@@ -182,12 +182,12 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
             model = plant_from_design(design)
     try:
         ctrl = spec.build(model)
-        return ctrl if spec.pushback is None else with_pushback(ctrl, spec.pushback, design)
+        return ctrl if spec.pushback is None else carry_pushback(ctrl, spec.pushback, design)
     except ControllerError as exc:
         raise ControllerError(f"{design.source}: [controller] {exc}") from None
 
 
-def with_pushback(controller: Any, settings: Any, design: Any) -> Any:
+def carry_pushback(controller: Any, settings: Any, design: Any) -> Any:
     """``controller`` carrying the pushback ``settings``, its duty measured on the design's motor
     envelope (the slip plant's stall torque and loaded no-load speed, :mod:`segctrl.plant.motor`)."""
     est = design.section("estimator")
@@ -196,5 +196,6 @@ def with_pushback(controller: Any, settings: Any, design: Any) -> Any:
                               "of a controller that reads the states; remove [estimator] or [controller.pushback]")
     motor = plant_spec(design).params_for("slip")
     module, _, name = PUSHBACK_WRAPPER.partition(":")
-    return getattr(importlib.import_module(module), name)(controller, settings=settings, wheel_radius=float(design.params.wheel_radius),
-                    stall_torque=float(motor.motor_stall_torque), no_load_speed=float(motor.motor_no_load_speed))
+    wrapper = getattr(importlib.import_module(module), name)
+    return wrapper(controller, settings=settings, wheel_radius=float(design.params.wheel_radius),
+                   stall_torque=float(motor.motor_stall_torque), no_load_speed=float(motor.motor_no_load_speed))
