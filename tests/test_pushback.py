@@ -79,12 +79,12 @@ def test_without_pushback_is_designs_ride_toml(design):
 
 
 def test_the_platform_tilts_back_and_the_rider_slows(study, design):
-    b = study["with_pushback"]
+    kp = design.section("controller").settings["outer_kp"]  # theta_ref = -kp v: the riding pitch
     angle = design.section("controller").pushback.angle
-    theta = b.states[0, :, 2]
-    wish = b.wish[0]
-    assert np.nanmin(theta) < -0.5 * angle  # nose up: the tilt-back beside the riding pitch
-    assert np.nanmax(wish) < 0.6 * 30.0 / 3.6  # his wish capped at his speed once he felt it
+    off = {k: study[k].states[0, :, 2] + kp * study[k].states[0, :, 1] for k in ("with_pushback", "without_pushback")}
+    assert np.nanmin(off["with_pushback"]) < -0.8 * angle  # nose up by the tilt, beyond the riding pitch
+    assert np.nanmin(off["without_pushback"]) > -0.01  # no tilt: never nose up beyond it
+    assert np.nanmax(study["with_pushback"].wish[0]) < 0.6 * 30.0 / 3.6  # his wish capped once he felt it
 
 
 # ------------------------------------------------------------------ the Monte Carlo
