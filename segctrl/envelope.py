@@ -274,7 +274,9 @@ def envelope(controller: Any, params: TransporterParams | None = None, grid: Env
     Parameters
     ----------
     controller : Controller
-        Must follow a speed command (``tracks_speed``); else ParameterError with the reason.
+        Must follow a speed command (``tracks_speed``); else ParameterError with the reason. A
+        controller that carries a pushback is judged without it (its balance law: the pushback is
+        what keeps a rider inside this envelope).
     params : TransporterParams, optional
         The transporter (its ``rider_mass`` is replaced by the grid's masses).
     grid : EnvelopeGrid, optional
@@ -294,6 +296,7 @@ def envelope(controller: Any, params: TransporterParams | None = None, grid: Env
     import time
 
     t0 = time.perf_counter()
+    controller = controller.without_pushback()  # where its balance runs out: the law without a pushback on top
     refuse(controller)
     p = params if params is not None else TransporterParams()
     g = grid if grid is not None else EnvelopeGrid()
@@ -474,7 +477,7 @@ def pushback_study(design: Any, runs: int = 0, *, seed: int = 0, wish_kmh: float
     ctrl = controller_from_design(d)
     refuse(ctrl)
     carried = ctrl.pushback()
-    pairs = [("with_pushback", ctrl.clone(no_load_speed=no_load)), ("without_pushback", ctrl.controller)] \
+    pairs = [("with_pushback", ctrl.clone(no_load_speed=no_load)), ("without_pushback", ctrl.without_pushback())] \
         if carried is not None else [("without_pushback", ctrl)]
     out: dict[str, Any] = {"wish_kmh": wish_kmh, "runs": runs, "seed": int(seed), "sag": sag, "substep_s": substep,
                            "sampled": {"slope_percent": list(MC_SLOPE_PERCENT), "battery_sag": list(MC_SAG),

@@ -47,7 +47,7 @@ def study(design):
 @pytest.fixture(scope="module")
 def flat_limit(design):
     """The envelope of the design's balance law on the flat for its rider's mass: (speed limit, nosedive) km/h."""
-    ctrl = controller_from_design(design)
+    ctrl = controller_from_design(design)  # the envelope judges its balance law (without the pushback)
     m = float(design.params.rider_mass)
     env = envelope(ctrl, design.params, EnvelopeGrid((0.0, 8.0, 16.0, 20.0, 24.0), (0.0,), (m,)),
                    slip=plant_spec(design), push_steps=1, rounds=1, substep=SUB)
@@ -165,7 +165,7 @@ def test_the_stepped_path_and_the_batched_path_run_the_same_law(design):
     assert np.allclose(runs[0]["states"], runs[1]["states"], atol=1e-9)
     assert np.allclose(tilts[0][1:], tilts[1][1:])
     assert np.nanmax(tilts[1]) == pytest.approx(0.06) and tilts[1][-1] < 0.06  # engaged to the angle, released
-    plain = simulate(ctrl.controller, design.params, sc, substep=SUB)
+    plain = simulate(ctrl.without_pushback(), design.params, sc, substep=SUB)
     pushed = simulate(ctrl, design.params, sc, substep=SUB)
     assert pushed.states[-1, 2] < plain.states[-1, 2] - 0.03  # the platform nose up by the tilt
 
@@ -180,8 +180,10 @@ def test_the_engine_runs_the_pushback_in_numpy_even_for_a_linear_law(design):
 
 def test_the_wrapper_is_a_controller_with_the_capability_declared(design):
     ctrl = controller_from_design(design)
-    assert isinstance(ctrl, Pushback) and ctrl.controller.pushback() is None and ctrl.controller.tilt_back() == 0.0
-    assert ctrl.linear_form() is ctrl.controller.linear_form() and ctrl.tracks_speed == ctrl.controller.tracks_speed
+    law = ctrl.without_pushback()
+    assert isinstance(ctrl, Pushback) and law.pushback() is None and law.tilt_back() == 0.0
+    assert law.without_pushback() is law
+    assert ctrl.linear_form() is law.linear_form() and ctrl.tracks_speed == law.tracks_speed
     twin = pickle.loads(pickle.dumps(ctrl))
     assert twin.pushback()[0] == ctrl.pushback()[0] and twin.stall_torque == ctrl.stall_torque
     assert ctrl.summary()["pushback"]["angle"] == 0.06

@@ -129,10 +129,11 @@ def run(args: argparse.Namespace) -> int:
                       env.nosedive_speed_kmh, env.speed_limit_kmh, reference_push_N=env.reference_push_N,
                       top_speed_kmh=env.extra["top_speed_kmh"], path=args.plot,
                       title=f"{design.name}: where balance runs out (slip plant, sag {env.sag:g})")
-    out = {"design": design.name, "controller": ctrl.name, "plant": args.plant, **env.to_dict()}
+    out = {"design": design.name, "controller": ctrl.name, "plant": args.plant, **env.to_dict(),
+           # the envelope is the balance law's; a pushback on top is what keeps the rider inside it
+           "pushback": None if ctrl.pushback() is None else ctrl.pushback()[0].to_dict()}
     if riding:
         study = pushback_study(design, args.montecarlo or 0, seed=args.seed, wish_kmh=wish, substep=substep)
-        out["pushback"] = None if ctrl.pushback() is None else ctrl.pushback()[0].to_dict()
         if args.rides:
             out["pushback_rides"] = {"wish_kmh": wish, "substep_s": substep, **{
                 k: None if study[k] is None else ride_summary(study[k]) for k in ("with_pushback", "without_pushback")}}

@@ -288,7 +288,8 @@ class Controller(KeywordParams, ABC):
     (``getattr`` / ``hasattr``; a test parses the package and fails on such a probe):
     :meth:`set_rider_lean` (no-op), :meth:`design_extras` (empty), :meth:`linear_form` (None),
     :meth:`batch_policy` (None: stepped one run at a time), :meth:`sensors` (None: the
-    controller reads the states), :meth:`pushback` (None) and :meth:`tilt_back` (0),
+    controller reads the states), :meth:`pushback` (None), :meth:`tilt_back` (0),
+    :meth:`without_pushback` (itself),
     :attr:`SETTINGS` (none of its own) and :meth:`settings_from_table` (the table parsed by
     :attr:`SETTINGS`).
 
@@ -419,6 +420,10 @@ class Controller(KeywordParams, ABC):
     def tilt_back(self) -> float:
         """The platform's tilt-back (rad, nose up) of the last :meth:`step`; 0 without pushback."""
         return 0.0
+
+    def without_pushback(self) -> Controller:
+        """The balance law without the pushback it carries (itself when it carries none)."""
+        return self
 
     def applied(self, u: NDArray[np.float64]) -> None:
         """The input [F_T, beta] (N, rad) the actuators applied after the last :meth:`step`.

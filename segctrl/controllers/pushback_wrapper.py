@@ -58,6 +58,10 @@ class Pushback(Controller):
         """The law's settings and its duty meter (the engine builds a :class:`PushbackLaw` from them)."""
         return self.settings, self.meter_
 
+    def without_pushback(self) -> Controller:
+        """The balance law it wraps."""
+        return self.controller
+
     def tilt_back(self) -> float:
         """The tilt-back (rad, nose up) of the last :meth:`step`."""
         return 0.0 if self.law_ is None else float(self.law_.tilt[0])
