@@ -106,6 +106,8 @@ def test_every_linear_design_runs_the_same_in_both_kernels(path):
     ctrl = controller_from_design(design)
     if ctrl.linear_form() is None:
         pytest.skip(f"{ctrl.name} has no linear form (runs through controller.step)")
+    if ctrl.pushback() is not None:
+        pytest.skip("a pushback runs in numpy only (its law wraps the controller's policy)")
     bs = BatchScenario(n=3, t_end=3.0, theta0=[0.1, -0.05, 0.2], speed_values=[[0.0], [1.0], [0.5]],
                        push_force=[[80.0]], push_duration=0.2, push_time=1.0)
     a = simulate_batch(ctrl, design.params, bs, engine="numba")

@@ -176,6 +176,8 @@ def test_the_engine_runs_the_pushback_in_numpy_even_for_a_linear_law(design):
     assert b.engine == "numpy"
     with pytest.raises(ParameterError, match="pushback"):
         simulate(ctrl, design.params, Scenario(t_end=0.1), method="solve_ivp")
+    with pytest.raises(ParameterError, match="does not run a pushback"):
+        simulate_batch(ctrl, design.params, [Scenario(t_end=0.1)], engine="numba")
 
 
 def test_the_wrapper_is_a_controller_with_the_capability_declared(design):

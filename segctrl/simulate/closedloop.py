@@ -416,6 +416,9 @@ def simulate_batch(
         raise ParameterError("engine = 'numba': a rider leans at every substep, which the compiled kernel does "
                              "not simulate; use engine='numpy' or 'auto'")
     pushed = controller.pushback() is not None  # the pushback law runs around the policy, in numpy
+    if pushed and engine == "numba":
+        raise ParameterError("engine = 'numba': the compiled kernel does not run a pushback (its law wraps the "
+                             "controller's policy in numpy); use engine='numpy' or 'auto'")
     if form is not None and plant_factory is None and not ridden and not pushed:
         if engine == "numba":
             if not _numba_available():
