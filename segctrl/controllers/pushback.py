@@ -5,8 +5,9 @@ Every real self-balancing vehicle has it (the firmware projects call it "tiltbac
 platform's nose up by a stated angle at a stated rate, the rider feels it under his feet and slows
 down, and the tilt goes away again below a lower threshold (hysteresis, so that it does not chatter
 at the threshold). Any balancing controller carries it: :class:`segctrl.controllers.pushback_wrapper.Pushback`
-wraps the controller and
-declares it on the protocol (:meth:`segctrl.controllers.base.Controller.pushback`); the closed-loop
+wraps the controller and declares it on the protocol (:meth:`segctrl.controllers.base.Controller.pushback`,
+:meth:`~segctrl.controllers.base.Controller.tilt_back`,
+:meth:`~segctrl.controllers.base.Controller.without_pushback`); the closed-loop
 engine runs the law of :class:`PushbackLaw` around the controller's own law, whichever path runs it
 (the linear form, a batched policy, or the wrapper's ``step`` one run at a time).
 
@@ -37,7 +38,13 @@ positive forward): its measured pitch is offset by :math:`+\theta_{pb}`, the sam
 reference offset of :math:`-\theta_{pb}` for every controller that feeds back the pitch error.
 On designs/ride.toml (theta_ref = -k v) a rider holding his lean :math:`\beta` rides at
 :math:`v = (\beta - \theta_{pb})/k`: the tilt alone takes :math:`\theta_{pb}/k` off his speed,
-and the rider reacts to it (:meth:`segctrl.rider.batch.RiderBatch.feel_tilt`).
+and the rider reacts to it (:meth:`segctrl.rider.batch.RiderBatch.feel_tilt`). The tilt alone does
+not hold a rider who insists on his speed: he leans on (the ride of designs/ride_pushback.toml
+nosedives when the rider ignores the tilt, tests/test_pushback.py); it is a warning he answers.
+
+Where it does not run: the exported C code and ``--method solve_ivp`` carry the inner law only (the
+latter refuses a controller with pushback), the compiled kernel (``engine="numba"``) refuses it, and a
+loop on sensors (an estimator) is refused (the offset is on the measured pitch of the states).
 """
 
 from __future__ import annotations

@@ -32,6 +32,7 @@ leans back), and the tilt itself rotates him back (the platform under his feet i
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -70,6 +71,15 @@ def discretize(rider: RiderSettings, h: float) -> tuple[NDArray[np.float64], ...
     return Phi, Gam, C, np.asarray(dyn.D[0], dtype=float).copy()
 
 
+@functools.lru_cache(maxsize=1024)
+def _discretized(rider: RiderSettings, h: float) -> tuple[NDArray[np.float64], ...]:
+    """:func:`discretize`, kept for the riders met again (a batch's riders, the next batch's), read-only."""
+    mats = discretize(rider, h)
+    for m in mats:
+        m.setflags(write=False)
+    return mats
+
+
 class RiderBatch:
     """n riders of a batch (one per run), stepped at the substeps of length ``h``.
 
@@ -99,8 +109,7 @@ class RiderBatch:
         self.riders = tuple(riders)
         n = len(self.riders)
         self.h = float(h)
-        cache: dict[RiderSettings, tuple[NDArray[np.float64], ...]] = {}
-        mats = [cache.setdefault(r, discretize(r, self.h)) for r in self.riders]
+        mats = [_discretized(r, self.h) for r in self.riders]
         self.Phi = np.array([m[0] for m in mats]).reshape(n, MAX_ORDER, MAX_ORDER)
         self.Gam = np.array([m[1] for m in mats]).reshape(n, MAX_ORDER, 2)
         self.C = np.array([m[2] for m in mats]).reshape(n, MAX_ORDER)

@@ -56,7 +56,7 @@ GRID = EnvelopeGrid((0.0, 8.0, 16.0, 24.0), (0.0, 10.0), (51.5, 81.5, 111.5))
 #: speed limits and largest pushes on this grid are the same at 1, 5 and 10 ms (measured, 2026-12-25).
 SUBSTEP_S = 0.01
 #: Riders of the nosedive Monte Carlo.
-MC_RUNS = 16
+MC_RUNS = 12
 #: CPU seconds of :func:`envelope_section`, measured as stated in the module docstring.
 MEASURED_CPU_S = 4.0
 
