@@ -14,8 +14,13 @@ report's transporter:
 
 The section always runs on the slip plant (the ideal plant has no torque-speed limit: nothing runs out).
 
-Cost, measured (time.process_time of :func:`envelope_section`, on the shared 2-core development machine,
-2026-12-25): see :data:`MEASURED_CPU_S`.
+Cost, measured (time.process_time of :func:`envelope_section` in a report of this section alone, on the
+shared 2-core development machine, 2026-12-25): 4.4 s of CPU at a moderate load; 5.3-6.3 s at a load average
+of 7 on the 2 cores (the envelope's probes 0.9-1.2 s, its figure 0.8-1.0 s, the rides and the Monte Carlo
+2.2-2.9 s, the rides' figure 0.2 s, the rest the figures' rendering). Wiring it into the report is one line
+of :func:`segctrl.report.builder._sections` (after "With a rider")::
+
+    ("Where balance runs out: the envelope and pushback", base + "envelope:envelope_section"),
 """
 
 from __future__ import annotations
@@ -57,8 +62,8 @@ GRID = EnvelopeGrid((0.0, 8.0, 16.0, 24.0), (0.0, 10.0), (51.5, 81.5, 111.5))
 SUBSTEP_S = 0.01
 #: Riders of the nosedive Monte Carlo.
 MC_RUNS = 12
-#: CPU seconds of :func:`envelope_section`, measured as stated in the module docstring.
-MEASURED_CPU_S = 4.0
+#: CPU seconds of :func:`envelope_section` at a moderate load, measured as stated in the module docstring.
+MEASURED_CPU_S = 4.4
 
 
 def _reference() -> Design:
