@@ -52,6 +52,9 @@ CONTROLLER_TYPES: dict[str, str] = {
 }
 
 
+#: The wrapper that carries ``[controller.pushback]`` (imported when used, as the types are).
+PUSHBACK_WRAPPER = "segctrl.controllers.pushback_wrapper:Pushback"
+
 #: How a bare controller type is spelled where a controller is named (``type:pid_beta``): the type
 #: with its class defaults. A name without it is a design (``pid_beta``: designs/pid_beta.toml).
 TYPE_PREFIX = "type:"
@@ -182,7 +185,8 @@ def controller_from_design(design: Any, model: Any = None) -> Any:
         if not isinstance(model, TransporterParams):  # a plant with its own equations
             model = plant_from_design(design)
     try:
-        return controller_class(spec.type)(model, **drive_settings(design, spec.type, spec.settings))
+        ctrl = controller_class(spec.type)(model, **drive_settings(design, spec.type, spec.settings))
+        return ctrl if spec.pushback is None else carry_pushback(ctrl, spec.pushback, design)
     except ControllerError as exc:
         raise ControllerError(f"{design.source}: [controller] {exc}") from None
 
@@ -243,3 +247,17 @@ def thrust_limit_note(design: Any) -> str | None:
                                                                           "phase_current_max"))
     return (f"thrust_max = {thrust_limit(float(stall), R):.4g} N from the motor terms ({terms}): stall torque "
             f"{float(stall):.4g} N m / wheel radius {R:g} m")
+
+
+def carry_pushback(controller: Any, settings: Any, design: Any) -> Any:
+    """``controller`` carrying the pushback ``settings``, its duty measured on the design's motor
+    envelope (the slip plant's stall torque and loaded no-load speed, :mod:`segctrl.plant.motor`)."""
+    est = design.section("estimator")
+    if est is not None and est.type != "none":
+        raise ControllerError(f"pushback with the estimator {est.type!r}: pushback offsets the measured pitch "
+                              "of a controller that reads the states; remove [estimator] or [controller.pushback]")
+    motor = plant_spec(design).params_for("slip")
+    module, _, name = PUSHBACK_WRAPPER.partition(":")
+    wrapper = getattr(importlib.import_module(module), name)
+    return wrapper(controller, settings=settings, wheel_radius=float(design.params.wheel_radius),
+                   stall_torque=float(motor.motor_stall_torque), no_load_speed=float(motor.motor_no_load_speed))

@@ -83,6 +83,7 @@ def _sections() -> list[tuple[str, str]]:
         ("Worst case over the riders", base + "robust:robust_section"),
         ("Recovery from a tilt and a push", base + "recovery:recovery_section"),
         ("With a rider", base + "rider:rider_section"),
+        ("Where balance runs out: the envelope and pushback", base + "envelope:envelope_section"),
         ("Sensing and estimation", base + "sensing:sensing_section"),
         ("The slip plant (on the slip plant)", base + "slip:slip_section"),
         ("The quantified recommendation", base + "recommendation:recommendation_section"),

@@ -19,10 +19,20 @@ Each substep of length h (the engine's, 1 ms by default), every rider
    discretization by the matrix exponential of :func:`discretize`).
 
 The lean is held over the substep; the engine adds it to the actuator's beta.
+
+**Pushback** (:mod:`segctrl.controllers.pushback`): a rider feels the platform tilt back under his
+feet (the firmware's warning is meant to be felt, not seen) and does what riders are taught to do
+with it: he stops asking for more speed. While he feels a tilt (:meth:`RiderBatch.feel_tilt`,
+any tilt-back > 0), the most he wishes is the speed he has: his wish is capped at his perceived
+|v|, and the cap falls with his speed; he keeps it after the tilt has gone (he has learnt where the
+vehicle's limit is), so he rides at the speed where the tilt released. Nothing else changes: his
+lean answers the capped wish through the same law (a speed above the cap is a negative error: he
+leans back), and the tilt itself rotates him back (the platform under his feet is nose up).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -61,6 +71,15 @@ def discretize(rider: RiderSettings, h: float) -> tuple[NDArray[np.float64], ...
     return Phi, Gam, C, np.asarray(dyn.D[0], dtype=float).copy()
 
 
+@functools.lru_cache(maxsize=1024)
+def _discretized(rider: RiderSettings, h: float) -> tuple[NDArray[np.float64], ...]:
+    """:func:`discretize`, kept for the riders met again (a batch's riders, the next batch's), read-only."""
+    mats = discretize(rider, h)
+    for m in mats:
+        m.setflags(write=False)
+    return mats
+
+
 class RiderBatch:
     """n riders of a batch (one per run), stepped at the substeps of length ``h``.
 
@@ -90,8 +109,7 @@ class RiderBatch:
         self.riders = tuple(riders)
         n = len(self.riders)
         self.h = float(h)
-        cache: dict[RiderSettings, tuple[NDArray[np.float64], ...]] = {}
-        mats = [cache.setdefault(r, discretize(r, self.h)) for r in self.riders]
+        mats = [_discretized(r, self.h) for r in self.riders]
         self.Phi = np.array([m[0] for m in mats]).reshape(n, MAX_ORDER, MAX_ORDER)
         self.Gam = np.array([m[1] for m in mats]).reshape(n, MAX_ORDER, 2)
         self.C = np.array([m[2] for m in mats]).reshape(n, MAX_ORDER)
@@ -131,6 +149,24 @@ class RiderBatch:
         self.wish, self.rate = np.zeros(n), np.zeros(n)
         self.steady_from = np.zeros(n)
         self.ref: NDArray[np.float64] | None = None
+        self.cap = np.full(n, np.inf)  # the most he wishes (m/s) since he felt a pushback
+        self.tilted = np.zeros(n, dtype=bool)
+
+    def feel_tilt(self, tilt: NDArray[np.float64] | None) -> None:
+        """The platform's tilt-back (n,) (rad, nose up) he stands on from now; None: no pushback."""
+        if tilt is not None:
+            self.tilted = np.asarray(tilt, dtype=float) > 0.0
+
+    def _capped(self, v: NDArray[np.float64]) -> None:
+        """The wish (and its rate) capped at the speed he had while he felt a tilt (module docstring)."""
+        old = self.cap
+        self.cap = np.where(self.tilted, np.minimum(old, np.abs(v)), old)
+        over = np.abs(self.wish) > self.cap
+        if over.any():
+            sign = np.sign(self.wish)
+            falling = np.where(np.isfinite(old), (self.cap - np.where(np.isfinite(old), old, 0.0)) / self.h, 0.0)
+            self.wish = np.where(over, sign * self.cap, self.wish)
+            self.rate = np.where(over, sign * falling, self.rate)
 
     def step(self, g: int, t: float, x: NDArray[np.float64], v: NDArray[np.float64],
              alive: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
@@ -140,6 +176,8 @@ class RiderBatch:
         """
         acc = np.zeros(self.n) if self.v_prev is None else (v - self.v_prev) / self.h
         self.wish, self.rate = self.wishes.evaluate(t, x, v)
+        if self.tilted.any() or np.isfinite(self.cap).any():
+            self._capped(v)
         u = np.empty((self.n, 2))
         u[:, 0], u[:, 1] = self.wish - v, self.rate - acc
         lean = self.act(g, u, alive)
