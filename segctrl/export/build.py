@@ -133,7 +133,9 @@ class CompiledController:
         vendored += sorted(self.folder.glob("*_casadi.c"))  # casadi's generated solver (the nonlinear MPC)
         includes = tuple(f"-I{d}" for d in (osqp, osqp / "inc" / "public", osqp / "inc" / "private")) \
             if osqp.is_dir() else ()
-        self.input_fields = tuple(input_fields) if input_fields else (MPC_W_FIELDS if vendored else W_FIELDS)
+        # an MPC's input has the rider's lean (its header declares it), a linear controller's not
+        mpc = " rider_lean;" in files.get(f"{name}.h", "")
+        self.input_fields = tuple(input_fields) if input_fields else (MPC_W_FIELDS if mpc or vendored else W_FIELDS)
         real = "double" if precision == "double" else "float"
         harness = self.folder / f"{name}_replay.c"
         harness.write_text(

@@ -2,7 +2,8 @@
 
 Linear controllers (any :class:`~segctrl.controllers.base.DiscreteLinearForm`, a loop on a linear
 estimator included) go through :func:`segctrl.export.c_linear.generate_c`, the linear MPC through
-:func:`segctrl.export.c_mpc.generate_mpc_c` (OSQP's embedded code generation), the nonlinear MPC
+:func:`segctrl.export.c_qp.generate_mpc_qp_c` (segctrl's active-set QP, by default) or, with
+``mpc_solver="osqp"``, :func:`segctrl.export.c_mpc.generate_mpc_c` (OSQP's embedded code generation), the nonlinear MPC
 through :func:`segctrl.export.c_nmpc.generate_nmpc_c` (casadi's code generation of its SQP; not
 with IPOPT).
 """
@@ -14,7 +15,9 @@ from pathlib import PurePosixPath
 from typing import Any
 
 from segctrl.export import c_linear
+from segctrl.errors import ParameterError
 from segctrl.export.c_mpc import MPC_W_FIELDS, generate_mpc_c
+from segctrl.export.c_qp import MPC_SOLVERS, generate_mpc_qp_c
 from segctrl.export.c_nmpc import generate_nmpc_c
 from segctrl.export.common import (
     ExportError,
@@ -26,15 +29,26 @@ from segctrl.export.common import (
     write_export,
 )
 
-__all__ = ["NOT_EXPORTABLE", "c_files", "export_c"]
+__all__ = ["NOT_EXPORTABLE", "c_files", "check_mpc_solver", "export_c"]
 
 #: Why a controller type without a linear form has no C export (none left: the linear MPC goes through
 #: OSQP's code generation, the nonlinear MPC through casadi's; their own settings may still be refused).
 NOT_EXPORTABLE: dict[str, str] = {}
 
 
-def c_files(controller: Any, name: str, precision: str = "double", description: str = "") -> dict[str, str]:
+def check_mpc_solver(mpc_solver: str) -> str:
+    """``mpc_solver`` if it is one of :data:`~segctrl.export.c_qp.MPC_SOLVERS`, else a ParameterError."""
+    if mpc_solver not in MPC_SOLVERS:
+        raise ParameterError(f"mpc_solver = {mpc_solver!r}: expected one of {', '.join(MPC_SOLVERS)}")
+    return mpc_solver
+
+
+def c_files(controller: Any, name: str, precision: str = "double", description: str = "", *,
+            mpc_solver: str = "active_set") -> dict[str, str]:
     """The generated files of a controller, or an ExportError saying which controller and why not.
+
+    ``mpc_solver`` picks the linear MPC's C (:data:`~segctrl.export.c_qp.MPC_SOLVERS`): segctrl's
+    active-set QP (default) or OSQP's embedded code; other controllers ignore it.
 
     A name whose files would be the export's other files (``example_main``: the example's
     ``example_main.c``) or share their names (``osqp``: OSQP's ``osqp.h``) is refused.
@@ -42,7 +56,8 @@ def c_files(controller: Any, name: str, precision: str = "double", description: 
     if f"{name}.c" == "example_main.c":
         raise ExportError(f"the name {name!r}: the library would be {name}.c, the name of the example main loop the "
                           "export writes beside it: choose another name")
-    files = _generated(controller, name, precision, description)
+    check_mpc_solver(mpc_solver)
+    files = _generated(controller, name, precision, description, mpc_solver)
     own = {f"{name}.c", f"{name}.h"}
     clash = sorted(f for f in files if f not in own and PurePosixPath(f).name in own)
     if clash:
@@ -51,10 +66,12 @@ def c_files(controller: Any, name: str, precision: str = "double", description: 
     return files
 
 
-def _generated(controller: Any, name: str, precision: str, description: str) -> dict[str, str]:
+def _generated(controller: Any, name: str, precision: str, description: str, mpc_solver: str) -> dict[str, str]:
     form = controller.linear_form()
     if form is None and controller.name == "mpc_linear":
-        return generate_mpc_c(controller, name, precision=precision)
+        if mpc_solver == "osqp":
+            return generate_mpc_c(controller, name, precision=precision)
+        return generate_mpc_qp_c(controller, name, precision=precision)
     if form is None and controller.name == "mpc_nonlinear":
         return generate_nmpc_c(controller, name, precision=precision)
     if form is None:
@@ -66,7 +83,7 @@ def _generated(controller: Any, name: str, precision: str, description: str) -> 
 
 
 def export_c(design: Any, out_dir: str | os.PathLike[str], *, precision: str = "double", name: str | None = None,
-             force: bool = False) -> dict[str, Any]:
+             force: bool = False, mpc_solver: str = "active_set") -> dict[str, Any]:
     """Write the C library of a design's controller into ``out_dir`` (files written atomically).
 
     Parameters
@@ -83,6 +100,9 @@ def export_c(design: Any, out_dir: str | os.PathLike[str], *, precision: str = "
     force : bool
         Replace files in ``out_dir`` that differ from the export's (:func:`write_export`; without
         it such a file is refused and nothing is written).
+    mpc_solver : {"active_set", "osqp"}
+        The linear MPC's C: segctrl's active-set QP (default) or OSQP's embedded code (the
+        reference); checked before any work, ignored for other controllers.
 
     Returns
     -------
@@ -93,7 +113,7 @@ def export_c(design: Any, out_dir: str | os.PathLike[str], *, precision: str = "
     Raises
     ------
     ParameterError
-        An empty ``out_dir`` or ``name``: before any work.
+        An empty ``out_dir`` or ``name``, or an unknown ``mpc_solver``: before any work.
     FileAccessError
         ``out_dir`` cannot be written (a file, a file on its way, no permission): before any work;
         a file there that differs from the export's, without ``force`` (nothing written).
@@ -101,9 +121,11 @@ def export_c(design: Any, out_dir: str | os.PathLike[str], *, precision: str = "
         The controller cannot be exported (which and why).
     """
     check_out_dir(out_dir)  # before any work
+    check_mpc_solver(mpc_solver)
     stem, warnings = export_name(name, design.name)
     ctrl = exportable_controller(design, "c")
-    files = c_files(ctrl, stem, precision, description=f"design '{design.name}', controller {ctrl.name}")
+    files = c_files(ctrl, stem, precision, description=f"design '{design.name}', controller {ctrl.name}",
+                    mpc_solver=mpc_solver)
     written = write_export(out_dir, files, force=force)
     form = ctrl.linear_form()
     if form is not None:
