@@ -92,7 +92,8 @@ def test_unwritable_output_folder_exit_2(tmp_path, capsys):
 
 @needs_cc
 def test_linear_mpc_export_osqp_embedded(tmp_path, capsys):
-    assert main(["export", "mpc_linear", "--target", "c", "--out", str(tmp_path), "--json"]) == 0
+    assert main(["export", "mpc_linear", "--target", "c", "--mpc-solver", "osqp", "--out", str(tmp_path),
+                 "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["controller"] == "mpc_linear"
     src = (tmp_path / "mpc_linear.c").read_text()

@@ -17,7 +17,9 @@ def register(sub: Any) -> None:
         description="--target c: a self-contained C99 library NAME.h/NAME.c with NAME_init, NAME_reset and "
                     "NAME_step (measurements and speed command in, [F_T, beta] out, limits and anti-windup as "
                     "the engine applies them), an example main loop and a README; every linear controller (on its "
-                    "sensors with a linear [estimator]), the linear MPC (OSQP's embedded code) and the nonlinear "
+                    "sensors with a linear [estimator]), the linear MPC (by default segctrl's own solver: the "
+                    "condensed QP by the warm-started dual active-set method, the C standard library only, no "
+                    "dynamic memory; --mpc-solver osqp: around OSQP's embedded code) and the nonlinear "
                     "MPC (casadi's generated SQP). "
                     "--target matlab: NAME.mat (plant, controller Ac, Bc, Cc, Dc, dt, gains, limits, "
                     "parameters) and NAME_closed_loop.m rebuilding them as ss objects.")
@@ -26,6 +28,9 @@ def register(sub: Any) -> None:
                    help="output folder (created if missing; '.' for the current one, an empty path is refused)")
     p.add_argument("--precision", choices=("double", "single"), default=None,
                    help="C arithmetic and I/O type (--target c; default double)")
+    p.add_argument("--mpc-solver", default=None, metavar="SOLVER",
+                   help="the linear MPC's C (--target c): active_set (default: segctrl's dual active-set method on "
+                        "the condensed QP) or osqp (OSQP's embedded code, the reference); other controllers ignore it")
     p.add_argument("--name", metavar="NAME", help="file and symbol prefix (default: the design's name; a name that "
                    "is not a C identifier is renamed to one, with a warning)")
     p.add_argument("--force", action="store_true",
@@ -40,10 +45,17 @@ def run(args: argparse.Namespace) -> int:
 
     from segctrl.export.common import check_out_dir
 
+    from segctrl.export.c_export import check_mpc_solver
+
     check_out_dir(args.out, "--out")  # before the design is even loaded
+    if args.mpc_solver is not None:
+        check_mpc_solver(args.mpc_solver)
     warnings = []
     if args.target != "c" and args.precision is not None:
         warnings.append(f"warning: --precision {args.precision} applies to --target c only; ignored for "
+                        f"--target {args.target}")
+    if args.target != "c" and args.mpc_solver is not None:
+        warnings.append(f"warning: --mpc-solver {args.mpc_solver} applies to --target c only; ignored for "
                         f"--target {args.target}")
     for w in warnings:  # known before any work
         print(w, file=sys.stderr)
@@ -51,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
     if args.target == "c":
         from segctrl.export.c_export import export_c
 
-        info = export_c(design, args.out, precision=args.precision or "double", name=args.name, force=args.force)
+        info = export_c(design, args.out, precision=args.precision or "double", name=args.name, force=args.force,
+                        mpc_solver=args.mpc_solver or "active_set")
     else:
         from segctrl.export.matlab import export_matlab
 

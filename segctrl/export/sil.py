@@ -62,6 +62,15 @@ adapted step size. Both must decide alike -- the same LQR fallbacks -- and apply
 
 The MPCs run through ``controller.step`` on the kernel's numpy substeps
 (:class:`PythonStepPolicy`) beside its compiled step, with the rider's lean passed to both.
+
+*The linear MPC's default C* (:mod:`segctrl.export.c_qp`, ``mpc_solver="active_set"``: the condensed QP
+by segctrl's dual active-set method) is compared with the Python step of the same algorithm
+(:func:`segctrl.export.sil_qp.active_set_step`), to rounding: the target ``"mpc_qp"``, inputs within
+1e-9 relative (``max_input_diff_relative``: each difference over max(1, |input|)) and the pitch within
+1e-9 rad on the scenarios; on the random states the same fallbacks and inputs within 1e-9 relative
+(:data:`BATTERY_TARGETS_QP`), and the C's inputs within 1e-6 relative of the design's MPC solved by
+OSQP to 1e-10 with polishing (``tight_max_input_diff_relative``: the QP's optimum by another solver).
+``mpc_solver="osqp"`` runs the OSQP export against the design's Python MPC as before.
 """
 
 from __future__ import annotations
@@ -74,15 +83,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.export.build import CompiledController, find_compiler
-from segctrl.export.c_export import c_files
+from segctrl.export.c_export import c_files, check_mpc_solver
 from segctrl.export.c_linear import PRECISIONS, input_fields
 from segctrl.export.common import ExportError, c_identifier, encoder_step, exportable_controller, is_sensor_loop
+from segctrl.export.sil_qp import active_set_step, relative_input_diff
 from segctrl.sensors.model import SENSOR_COLUMNS
 from segctrl.simulate.closedloop import single_run_setup
 from segctrl.simulate.kernel import LinearPolicy, Policy, run_numpy
 from segctrl.simulate.named_scenarios import named_scenarios
 
-__all__ = ["BATTERY_STATES", "BATTERY_TARGETS", "SCENARIOS", "TARGETS", "CompiledPolicy", "battery_states",
+__all__ = ["BATTERY_STATES", "BATTERY_TARGETS", "BATTERY_TARGETS_QP", "SCENARIOS", "TARGETS", "CompiledPolicy", "battery_states",
            "random_state_battery", "run_sil", "sil_scenarios"]
 
 #: The report's scenarios SIL runs: our name -> the report's name.
@@ -90,9 +100,9 @@ SCENARIOS: dict[str, str] = {"tilt": "tilt", "push": "push_step", "ride": "ride"
 #: precision -> (max theta difference in rad, max input difference in N / rad or None: stated only);
 #: "mpc": the MPCs (OSQP's embedded solver stops at its tolerance, no polishing; casadi's SQP at its own).
 TARGETS: dict[str, tuple[float, float | None]] = {"double": (1e-9, 1e-9), "single": (1e-4, None),
-                                                  "mpc": (1e-6, None), "sensors": (1e-9, 1e-9)}
+                                                  "mpc": (1e-6, None), "sensors": (1e-9, 1e-9), "mpc_qp": (1e-9, 1e-9)}
 #: The targets whose input bound is relative to the largest applied |input| (per channel, at least 1).
-RELATIVE_INPUT_TARGETS = ("sensors",)
+RELATIVE_INPUT_TARGETS = ("sensors", "mpc_qp")
 #: The random-state battery of the MPCs: its size (states, in pairs from a reset) and its bounds
 #: besides the design's own (speed and command in m/s, pitch rate in rad/s, rider lean in rad).
 BATTERY_STATES = 500
@@ -102,6 +112,9 @@ BATTERY_LEAN = 0.1
 #: The battery's targets: thrust difference (N), lean-actuator difference (rad); the fallback
 #: counts must be equal.
 BATTERY_TARGETS = {"max_input_diff": 0.05, "max_input_diff_beta": 1e-4}
+#: The battery's targets for the linear MPC's active-set C: against the Python step of the same algorithm
+#: (relative: each difference over max(1, |input|)), and against the design's MPC on OSQP solved to 1e-10.
+BATTERY_TARGETS_QP = {"max_input_diff_relative": 1e-9, "tight_max_input_diff_relative": 1e-6}
 
 
 class CompiledPolicy(Policy):
@@ -154,6 +167,15 @@ def _diff(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
     return float(np.max(np.abs(a[fa] - b[fa]))) if fa.any() else 0.0
 
 
+def _relative(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+    """:func:`~segctrl.export.sil_qp.relative_input_diff` over the samples both runs reached; inf if one run ended
+    (tipped) where the other did not."""
+    fa, fb = np.isfinite(a), np.isfinite(b)
+    if not np.array_equal(fa, fb):
+        return float("inf")
+    return relative_input_diff(a[fa], b[fa])
+
+
 def _python_step_ns(controller: Any, W: NDArray[np.float64], repeats: int) -> float:
     """Median over repeats of the mean cost (ns) of the controller's Python ``step`` over the rows of W."""
     dt = controller.dt
@@ -192,7 +214,8 @@ def battery_states(settings: Any, n: int, seed: int = 0) -> NDArray[np.float64]:
     return rng.uniform(-1.0, 1.0, (n, 6)) * bounds
 
 
-def random_state_battery(ctrl: Any, compiled: Any, n: int = BATTERY_STATES, seed: int = 0) -> dict[str, Any]:
+def random_state_battery(ctrl: Any, compiled: Any, n: int = BATTERY_STATES, seed: int = 0, *,
+                         active_set: bool = False, tight: Any = None) -> dict[str, Any]:
     """The MPC's Python step and its compiled step on n random states, in pairs from a reset.
 
     Parameters
@@ -205,47 +228,82 @@ def random_state_battery(ctrl: Any, compiled: Any, n: int = BATTERY_STATES, seed
         Number of states (an odd n is rounded up to a whole pair), >= 2.
     seed : int
         Seed of :func:`battery_states`.
+    active_set : bool
+        The compiled library is the linear MPC's active-set C: compared with the Python step of the
+        same algorithm (:func:`~segctrl.export.sil_qp.active_set_step`) to :data:`BATTERY_TARGETS_QP`.
+    tight : MPCBase, optional
+        With ``active_set``, the MPC on OSQP solved to a tight tolerance, stepped on the same states:
+        ``tight_max_input_diff_relative`` (pairs where it fell back are left out, counted in
+        ``tight_fallbacks``).
 
     Returns
     -------
     dict
         ``n``, ``fallbacks_c``, ``fallbacks_python``, ``max_input_diff`` (F_T, N),
-        ``max_input_diff_beta`` (rad), ``differing_decisions`` (pairs whose fallback counts differ),
-        ``targets``, ``passed``, and the draw's bounds ``bounds``.
+        ``max_input_diff_beta`` (rad), ``max_input_diff_relative``, ``differing_decisions`` (pairs
+        whose fallback counts differ), ``targets``, ``passed``, and the draw's bounds ``bounds``.
     """
     pairs = max(1, (int(n) + 1) // 2)
     W = battery_states(ctrl.settings, 2 * pairs, seed)
     dt = ctrl.dt
+    py = active_set_step(ctrl) if active_set else ctrl
     fb_py = fb_c = differ = 0
     du = np.zeros(2)
+    rel = tight_rel = 0.0
+    tight_fb = 0
+
+    def pair(c: Any, rows: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
+        c.reset()
+        out = []
+        for k, row in enumerate(rows):
+            c.set_rider_lean(row[5])
+            out.append(c.step(row[:4], k * dt, row[4]))
+        return np.asarray(out, dtype=float), int(c.fallbacks_)
+
     for i in range(pairs):
         rows = W[2 * i: 2 * i + 2]
-        ctrl.reset()
-        u_py = []
-        for k, row in enumerate(rows):
-            ctrl.set_rider_lean(row[5])
-            u_py.append(ctrl.step(row[:4], k * dt, row[4]))
+        u_py, f_py = pair(py, rows)
         u_c, _ = compiled.replay(rows)
         f_c = int(compiled.counter("fallbacks") or 0)
-        f_py = int(ctrl.fallbacks_)
         fb_py += f_py
         fb_c += f_c
         differ += int(f_py != f_c)
-        du = np.maximum(du, np.max(np.abs(u_c - np.asarray(u_py)), axis=0))
-    passed = fb_c == fb_py and du[0] <= BATTERY_TARGETS["max_input_diff"] \
-        and du[1] <= BATTERY_TARGETS["max_input_diff_beta"]
+        du = np.maximum(du, np.max(np.abs(u_c - u_py), axis=0))
+        rel = max(rel, relative_input_diff(u_c, u_py))
+        if active_set and tight is not None:
+            u_t, f_t = pair(tight, rows)
+            if f_t or f_c:
+                tight_fb += 1
+            else:
+                tight_rel = max(tight_rel, relative_input_diff(u_c, u_t))
     s = ctrl.settings
+    if active_set:
+        targets: dict[str, Any] = dict(BATTERY_TARGETS_QP)
+        passed = fb_c == fb_py and rel <= targets["max_input_diff_relative"] \
+            and (tight is None or tight_rel <= targets["tight_max_input_diff_relative"])
+        if tight is None:
+            del targets["tight_max_input_diff_relative"]
+    else:
+        targets = dict(BATTERY_TARGETS)
+        passed = fb_c == fb_py and du[0] <= BATTERY_TARGETS["max_input_diff"] \
+            and du[1] <= BATTERY_TARGETS["max_input_diff_beta"]
+    extra: dict[str, Any] = {}
+    if active_set:
+        extra["python_step"] = "active_set"
+        if tight is not None:
+            extra.update(tight_max_input_diff_relative=tight_rel, tight_fallbacks=tight_fb)
     return {"n": 2 * pairs, "pairs_from_reset": pairs, "fallbacks_c": fb_c, "fallbacks_python": fb_py,
             "differing_decisions": differ, "max_input_diff": float(du[0]), "max_input_diff_beta": float(du[1]),
+            "max_input_diff_relative": rel, **extra,
             "bounds": {"theta": s.theta_max, "position_error": s.position_error_max, "speed": BATTERY_SPEED,
                        "speed_command": BATTERY_SPEED, "theta_dot": BATTERY_PITCH_RATE, "rider_lean": BATTERY_LEAN},
-            "seed": int(seed), "targets": {**BATTERY_TARGETS, "fallbacks": "equal"}, "passed": bool(passed)}
+            "seed": int(seed), "targets": {**targets, "fallbacks": "equal"}, "passed": bool(passed)}
 
 
 def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, repeats: int = 21,
             python_repeats: int = 3, scenario_names: tuple[str, ...] | None = None,
             t_end: float | None = None, compare_tight: bool = True,
-            random_states: int = BATTERY_STATES) -> dict[str, Any]:
+            random_states: int = BATTERY_STATES, mpc_solver: str = "active_set") -> dict[str, Any]:
     """Generate, compile, load and run a design's controller in the loop (see the module docstring).
 
     Parameters
@@ -267,6 +325,10 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         optimum, against which ``tight_python`` states both differences.
     random_states : int
         Size of the MPCs' random-state battery (:func:`random_state_battery`); 0: none.
+    mpc_solver : {"active_set", "osqp"}
+        The linear MPC's C (:func:`~segctrl.export.c_export.c_files`): the active-set QP (default),
+        compared with the Python step of the same algorithm, or OSQP's embedded code, compared with
+        the design's Python MPC.
 
     Returns
     -------
@@ -287,9 +349,10 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     """
     if precision not in PRECISIONS:
         raise ExportError(f"precision = {precision!r}: expected one of {', '.join(PRECISIONS)}")
+    check_mpc_solver(mpc_solver)
     ctrl = exportable_controller(design, "c")
     name = c_identifier(design.name)
-    files = c_files(ctrl, name, precision)
+    files = c_files(ctrl, name, precision, mpc_solver=mpc_solver)
     compiler = find_compiler()
     form = ctrl.linear_form()
     sensed = is_sensor_loop(ctrl)
@@ -301,6 +364,9 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     per: dict[str, Any] = {}
     tight_diff: dict[str, Any] = {}
     tight = None
+    active_set = form is None and ctrl.name == "mpc_linear" and mpc_solver == "active_set"
+    # the Python step the compiled one is held to: of the same algorithm (the active-set C), else the controller's
+    py = active_set_step(ctrl) if active_set else ctrl
     if form is None and compare_tight and ctrl.name == "mpc_linear":
         tight = ctrl.clone(eps_abs=1e-10, eps_rel=1e-10, max_iter=100000)
     W_all, U_all = [], []
@@ -313,7 +379,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
                                        or not np.all(sensors[:, SENSOR_COLUMNS.index("enc_step")] == step_m)):
                 raise ExportError(f"the loop's encoder travel per count {step_m!r} m differs from the sensors' "
                                   "in the loop")
-            ref = run_numpy(setup, plant, LinearPolicy(form) if form is not None else PythonStepPolicy(ctrl),
+            ref = run_numpy(setup, plant, LinearPolicy(form) if form is not None else PythonStepPolicy(py),
                             record=True)
             sil = run_numpy(setup, plant, CompiledPolicy(compiled), record=True)
             du = [_diff(sil["inputs"][0, :, j], ref["inputs"][0, :, j]) for j in range(2)]
@@ -322,6 +388,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
                 tight_diff[sname] = {"max_theta_diff": _diff(sil["states"][0, :, 2], opt["states"][0, :, 2]),
                                      "max_input_diff": max(_diff(sil["inputs"][0, :, j], opt["inputs"][0, :, j])
                                                            for j in range(2)),
+                                     "max_input_diff_relative": _relative(sil["inputs"][0], opt["inputs"][0]),
                                      "python_max_theta_diff": _diff(ref["states"][0, :, 2], opt["states"][0, :, 2])}
             scale = [max(1.0, float(np.nanmax(np.abs(ref["inputs"][0, :, j])))) for j in range(2)]
             per[sname] = {"max_input_diff_thrust": du[0], "max_input_diff_beta": du[1],
@@ -330,7 +397,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
                           "tipped": bool(np.isnan(ref["states"][0, -1, 2])),
                           "samples": int(np.sum(np.isfinite(ref["states"][0, :, 2])))}
             if form is None:  # the MPCs: how often each fell back to the LQR input (and retried cold)
-                per[sname]["fallbacks"] = {"python": int(ctrl.fallbacks_), "c": compiled.counter("fallbacks")}
+                per[sname]["fallbacks"] = {"python": int(py.fallbacks_), "c": compiled.counter("fallbacks")}
                 if hasattr(ctrl, "retries_"):
                     per[sname]["cold_retries"] = {"python": int(ctrl.retries_), "c": compiled.counter("retries")}
             if sensed:
@@ -357,11 +424,15 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
         step_ns = float(statistics.median(costs))
         rows = 3000 if form is not None else (600 if ctrl.name == "mpc_linear" else 150)
         py_ns = _python_step_ns(ctrl, W[: min(len(W), rows)], python_repeats)
-        battery = random_state_battery(ctrl, compiled, random_states) if form is None and random_states > 0 else None
+        py_as_ns = _python_step_ns(py, W[: min(len(W), rows)], python_repeats) if active_set else None
+        battery = (random_state_battery(ctrl, compiled, random_states, active_set=active_set,
+                                        tight=tight if active_set else None)
+                   if form is None and random_states > 0 else None)
     finally:
         compiled.cleanup()
     radius = None if form is None or form.n_states == 0 else float(np.max(np.abs(np.linalg.eigvals(form.Ac))))
-    kind = "mpc" if form is None else ("sensors" if sensed and precision == "double" else precision)
+    kind = ("mpc_qp" if active_set else "mpc") if form is None else \
+        ("sensors" if sensed and precision == "double" else precision)
     theta_target, input_target = TARGETS[kind]
     relative = kind in RELATIVE_INPUT_TARGETS
     max_theta = max(p["max_theta_diff"] for p in per.values())
@@ -377,6 +448,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
             "max_input_diff": max(du_f, du_b), "max_input_diff_thrust": du_f, "max_input_diff_beta": du_b,
             "max_input_diff_relative": du_rel,
             "max_theta_diff": max_theta, "step_ns_median": step_ns, "python_step_ns_median": py_ns,
+            **({"mpc_solver": mpc_solver, "python_step_ns_active_set": py_as_ns} if active_set else {}),
             "replay_max_input_diff": max(p["replay_max_input_diff"] for p in per.values()),
             "harness_replay_diff": harness_diff, "controller_spectral_radius": radius,
             "text_bytes": compiled.object_text_bytes,
