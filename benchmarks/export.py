@@ -12,13 +12,30 @@ on its estimator, measuring through the design's sensors -- lqg, complementary);
   loop): ``c_step_ns`` is the median over repeats of the mean cost per step;
 * the controller's Python ``step`` (the baseline, same samples, same run): ``python_step_ns``.
 
-``text_bytes`` is the .text section of the controller's object file (``size``): the flash a
-microcontroller needs for the step (an x86-64 build here; a Cortex-M build is of that order).
-The linear MPC (OSQP's embedded solver, double precision only) is timed the same way (mean per
-step over the run: most steps take the LQR shortcut, a few solve the QP); its ``text_bytes`` is the
-wrapper's object, ``library_text_bytes`` the whole library with OSQP. The nonlinear MPC (casadi's
-generated SQP inside the same step) likewise, its ``library_text_bytes`` with casadi's solver; its
-2.3 MB of generated C take one to two minutes to compile, most of this benchmark's time.
+``text_bytes`` is the text column of ``size`` (code and read-only data) of the controller's object
+file: the flash a microcontroller needs for the step (an x86-64 build). ``ram_bytes`` is
+``.data`` + ``.bss`` of all the export's objects (its static state and workspace).
+The linear MPC's default C (segctrl's dual active-set method on the condensed QP, double
+precision: :mod:`segctrl.export.c_qp`) is timed the same way (mean per step over the run: most
+steps take the LQR shortcut, a few solve the QP); its object is the whole library. The nonlinear
+MPC (casadi's generated SQP inside the same step) likewise, its ``library_text_bytes`` with
+casadi's solver; its 2.3 MB of generated C take one to two minutes to compile, most of this
+benchmark's time.
+
+``python_step_ns`` is the controller's default Python ``step``; ``python_step_ns_reference`` the
+design on its reference solver (the linear MPC on OSQP, the nonlinear MPC on casadi's SQP; a linear
+controller has one step: the same), ``speedup_vs_reference_double`` its ratio to the C step. Targets
+for the linear MPC: C step <= 10 us median, >= 10x the reference Python step, text <= 64 kB.
+
+This benchmark's linear-MPC Python step is not ``benchmarks/mpc.py``'s: here it is the shipped
+design (rate limits) over the report's tilt, mean per step, and most steps take the LQR shortcut
+(the plan meets every constraint: no QP); ``benchmarks/mpc.py`` turns the shortcut off and times
+the median OSQP solve of every step (no rate limits).
+
+*Cortex-M4F* (where ``arm-none-eabi-gcc`` is installed, Debian's gcc-arm-none-eabi): each generated
+library's C files compiled with ``-mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -Os``
+(:mod:`segctrl.export.mcu`), in single precision where the design allows it (the linear
+controllers; the MPCs are double only), ``m4f`` with its text and RAM (``.data`` + ``.bss``).
 --quick: 5 repeats instead of 51 and 4 s instead of 16 s. On a shared machine the numbers are
 upper bounds of what an idle one gives; the 1-minute load average is printed with them.
 """
@@ -37,6 +54,10 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Why this benchmark's linear-MPC Python step is not benchmarks/mpc.py's.
+LINEAR_NOTE = ("the linear MPC's Python step here is the shipped design (rate limits) over the report's tilt, the mean "
+               "per step, most steps taking the LQR shortcut (no QP); benchmarks/mpc.py turns the shortcut off and "
+               "times the median OSQP solve of every step")
 sys.path.insert(0, str(ROOT))
 
 
@@ -50,15 +71,32 @@ def _measurements(ctrl: Any, params: Any, t_end: float) -> np.ndarray:
 
 
 def _python_ns(ctrl: Any, W: np.ndarray, repeats: int) -> float:
+    """Median over repeats of the mean cost (ns) of the Python step over the rows of W, after one untimed pass
+    (the first steps of a process pay one-time costs: imports, a solver's first setup)."""
     per = []
-    for _ in range(repeats):
+    for rep in range(repeats + 1):
         ctrl.reset()
         t0 = time.perf_counter_ns()
         for k, row in enumerate(W):
             ctrl.set_rider_lean(row[5])
             ctrl.step(row[:4], k * ctrl.dt, row[4])
-        per.append((time.perf_counter_ns() - t0) / len(W))
+        if rep:
+            per.append((time.perf_counter_ns() - t0) / len(W))
     return float(statistics.median(per))
+
+
+def _reference(ctrl: Any) -> Any:
+    """The controller on its reference solver: the linear MPC on OSQP, the nonlinear MPC on casadi's SQP."""
+    import dataclasses
+
+    if ctrl.name not in ("mpc_linear", "mpc_nonlinear"):
+        return ctrl
+    fields = {f.name for f in dataclasses.fields(ctrl.settings)}
+    if ctrl.name == "mpc_linear" and "solver" in fields and ctrl.settings.solver != "osqp":
+        return ctrl.clone(solver="osqp")
+    if ctrl.name == "mpc_nonlinear" and ctrl.settings.solver not in ("sqpmethod", "ipopt"):
+        return ctrl.clone(solver="sqpmethod")
+    return ctrl
 
 
 def bench_design(name: str, quick: bool) -> dict[str, Any]:
@@ -67,6 +105,7 @@ def bench_design(name: str, quick: bool) -> dict[str, Any]:
     from segctrl.export.c_export import c_files
     from segctrl.export.c_linear import input_fields
     from segctrl.export.common import ExportError, c_identifier, encoder_step, exportable_controller, is_sensor_loop
+    from segctrl.export.mcu import arm_compiler, cortex_m4f_sizes
 
     design = load_design(name)
     row: dict[str, Any] = {"design": name}
@@ -81,13 +120,18 @@ def bench_design(name: str, quick: bool) -> dict[str, Any]:
     W = _measurements(ctrl, design.params, 4.0 if quick else 16.0)
     repeats = 5 if quick else 51
     row.update(exported=True, samples=len(W), python_step_ns=_python_ns(ctrl, W, max(1, repeats // 10)))
+    ref = _reference(ctrl)
+    row["python_step_ns_reference"] = (row["python_step_ns"] if ref is ctrl
+                                       else _python_ns(ref, W, max(1, repeats // 10)))
+    m4f_files: tuple[str, dict[str, str]] | None = None
     for precision in ("double", "single"):
         cname = c_identifier(name)
         try:
             files = c_files(ctrl, cname, precision)
-        except ExportError:  # the linear MPC: double precision only
-            row[f"c_step_ns_{precision}"] = row[f"text_bytes_{precision}"] = None
+        except ExportError:  # the MPCs: double precision only
+            row[f"c_step_ns_{precision}"] = row[f"text_bytes_{precision}"] = row[f"ram_bytes_{precision}"] = None
             continue
+        m4f_files = (precision, files)  # single precision where the design allows it
         comp = CompiledController(files, cname, precision, fields, encoder_step=encoder_step(ctrl))
         try:
             costs = [comp.replay(W)[1] * 1e9 / len(W) for _ in range(repeats)]
@@ -96,7 +140,11 @@ def bench_design(name: str, quick: bool) -> dict[str, Any]:
         row[f"c_step_ns_{precision}"] = float(statistics.median(costs))
         row[f"text_bytes_{precision}"] = comp.object_text_bytes
         row[f"library_text_bytes_{precision}"] = comp.library_text_bytes
+        row[f"ram_bytes_{precision}"] = None if comp.export_sizes is None else comp.export_sizes["ram"]
     row["speedup_double"] = row["python_step_ns"] / row["c_step_ns_double"]
+    row["speedup_vs_reference_double"] = row["python_step_ns_reference"] / row["c_step_ns_double"]
+    if arm_compiler() is not None and m4f_files is not None:
+        row["m4f"] = {"precision": m4f_files[0], **cortex_m4f_sizes(m4f_files[1])}
     return row
 
 
@@ -112,21 +160,34 @@ def main() -> int:
     names = [n for n in shipped_designs() if n != "default"]
     rows = [bench_design(n, args.quick) for n in names]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
-    out = {"compiler": compiler, "quick": args.quick, "load_1min": load, "designs": rows}
+    from segctrl.export.mcu import arm_compiler
+
+    out = {"compiler": compiler, "arm_compiler": arm_compiler(), "quick": args.quick, "load_1min": load,
+           "designs": rows, "linear_mpc_python_step_note": LINEAR_NOTE}
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
     print(f"C step vs Python step ({compiler}, -O2; load {load:.2f}){' --quick' if args.quick else ''}")
-    print(f"{'design':<16} {'C double ns':>11} {'C single ns':>11} {'Python ns':>10} {'speed-up':>8} "
-          f"{'.text B dbl':>11} {'.text B sgl':>11}")
+    print(f"{'design':<20} {'C double ns':>11} {'C single ns':>11} {'Python ns':>10} {'speed-up':>8} "
+          f"{'ref. Py ns':>10} {'vs ref.':>7} {'.text B dbl':>11} {'.text B sgl':>11} {'RAM B dbl':>9} "
+          f"{'M4F .text':>9} {'M4F RAM':>7}")
     for r in rows:
         if not r["exported"]:
-            print(f"{r['design']:<16} not exported: {r['reason'].split(': ', 1)[-1][:70]}...")
+            print(f"{r['design']:<20} not exported: {r['reason'].split(': ', 1)[-1][:70]}...")
             continue
         single = "-" if r["c_step_ns_single"] is None else f"{r['c_step_ns_single']:.1f}"
-        print(f"{r['design']:<16} {r['c_step_ns_double']:11.1f} {single:>11} "
-              f"{r['python_step_ns']:10.0f} {r['speedup_double']:7.0f}x {r['text_bytes_double']!s:>11} "
-              f"{r['text_bytes_single']!s:>11}")
+        m4 = r.get("m4f") or {}
+        m4_text = f"{m4['text_bytes']}" if m4.get("compiled") else "-"
+        m4_ram = f"{m4['ram_bytes']}" if m4.get("compiled") else "-"
+        if m4:
+            m4_text += "s" if m4["precision"] == "single" else "d"
+        print(f"{r['design']:<20} {r['c_step_ns_double']:11.1f} {single:>11} "
+              f"{r['python_step_ns']:10.0f} {r['speedup_double']:7.0f}x {r['python_step_ns_reference']:10.0f} "
+              f"{r['speedup_vs_reference_double']:6.0f}x {r['text_bytes_double']!s:>11} "
+              f"{r['text_bytes_single']!s:>11} {r['ram_bytes_double']!s:>9} {m4_text:>9} {m4_ram:>7}")
+    print("M4F: -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -Os, s/d: single/double precision"
+          if out["arm_compiler"] else "M4F: arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)")
+    print(f"note: {LINEAR_NOTE}")
     return 0
 
 

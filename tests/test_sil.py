@@ -156,8 +156,9 @@ def test_linear_mpc_meets_1e_6_against_the_shipped_python_mpc():
     and the compiled MPC (the design's settings, each solved QP continued to 1e-7 and 1e-9 instead of polished)
     within 1e-6 rad of it (measured 2.5e-8 rad; inputs 2.0e-4 N and 1e-7 rad).
     """
+    # the random-state battery: test_linear_mpc_decides_like_python_on_random_states
     rep = run_sil(load_design("mpc_linear"), substep=5e-3, repeats=1, python_repeats=1, t_end=8.0,
-                  random_states=0, mpc_solver="osqp")  # the random-state battery: test_linear_mpc_decides_like_python_on_random_states
+                  random_states=0, mpc_solver="osqp")
     assert rep["harness_replay_diff"] == 0.0 and "random_states" not in rep
     assert rep["max_theta_diff"] <= 1e-6 and rep["passed"], rep
     assert rep["targets"] == {"max_theta_diff": 1e-6, "max_input_diff": None, "input_diff_relative": False}

@@ -43,9 +43,8 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from segctrl.export.common import check_out_dir
-
     from segctrl.export.c_export import check_mpc_solver
+    from segctrl.export.common import check_out_dir
 
     check_out_dir(args.out, "--out")  # before the design is even loaded
     if args.mpc_solver is not None:

@@ -4,7 +4,8 @@
   gains, limits, parameters) and a .m script rebuilding them as ``ss`` objects;
 - :func:`segctrl.export.c_linear.generate_c`: a self-contained C99 library for every linear
   controller (anything with a :class:`~segctrl.controllers.base.DiscreteLinearForm`);
-  :func:`segctrl.export.c_mpc.generate_mpc_c`: the linear MPC around OSQP's embedded solver;
+  :func:`segctrl.export.c_qp.generate_mpc_qp_c`: the linear MPC on segctrl's own active-set QP (the
+  default), :func:`segctrl.export.c_mpc.generate_mpc_c`: around OSQP's embedded solver;
   :func:`segctrl.export.c_nmpc.generate_nmpc_c`: the nonlinear MPC around casadi's generated SQP;
 - :mod:`segctrl.export.build`: compiling it with the system C compiler and loading it (ctypes);
 - :mod:`segctrl.export.sil`: software in the loop, the compiled controller on the nonlinear plant.
@@ -24,6 +25,7 @@ _LAZY = {
     "export_matlab": "segctrl.export.matlab",
     "generate_c": "segctrl.export.c_linear",
     "generate_mpc_c": "segctrl.export.c_mpc",
+    "generate_mpc_qp_c": "segctrl.export.c_qp",
     "generate_nmpc_c": "segctrl.export.c_nmpc",
     "run_sil": "segctrl.export.sil",
 }

@@ -23,7 +23,8 @@ from segctrl.export.c_mpc import MPC_W_FIELDS
 from segctrl.export.c_parts import INT_FIELDS, U_FIELDS, W_FIELDS
 from segctrl.export.common import ExportError
 
-__all__ = ["STRICT_FLAGS", "CompiledController", "CompilerError", "compile_shared", "find_compiler"]
+__all__ = ["STRICT_FLAGS", "CompiledController", "CompilerError", "compile_shared", "find_compiler", "section_sizes",
+           "text_size"]
 
 #: The flags the generated code must compile clean with.
 STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
@@ -88,14 +89,33 @@ def compile_shared(sources: list[Path], out: Path, *, compiler: str | None = Non
 
 def text_size(obj_or_lib: Path) -> int | None:
     """Bytes of .text of an object file or library (``size``), None when ``size`` is missing."""
-    tool = shutil.which("size")
-    if tool is None:
+    sizes = section_sizes([obj_or_lib])
+    return None if sizes is None else sizes["text"]
+
+
+def section_sizes(paths: list[Path], tool: str = "size") -> dict[str, int] | None:
+    """The columns of ``size`` (Berkeley format) summed over object files or libraries: bytes of
+    ``text`` (code and read-only data), ``data``, ``bss`` and ``ram`` (data + bss); None when the
+    tool is missing or fails.
+
+    Parameters
+    ----------
+    paths : list of Path
+        Object files or libraries.
+    tool : str
+        The ``size`` program (e.g. ``arm-none-eabi-size`` for a cross build).
+    """
+    exe = shutil.which(tool)
+    if exe is None:
         return None
-    res = subprocess.run([tool, str(obj_or_lib)], capture_output=True, text=True, timeout=60)
+    res = subprocess.run([exe, *map(str, paths)], capture_output=True, text=True, timeout=60)
     if res.returncode != 0:
         return None
-    lines = res.stdout.strip().splitlines()
-    return int(lines[1].split()[0]) if len(lines) >= 2 else None
+    rows = [ln.split() for ln in res.stdout.strip().splitlines()[1:]]
+    if len(rows) != len(paths):
+        return None
+    text, data, bss = (sum(int(r[i]) for r in rows) for i in range(3))
+    return {"text": text, "data": data, "bss": bss, "ram": data + bss}
 
 
 class CompiledController:
@@ -115,6 +135,14 @@ class CompiledController:
     encoder_step : float, optional
         Wheel travel per count (m) of a loop on the sensors, whose first field is the encoder's count:
         :meth:`step` and :meth:`replay` take the sensor model's reading (m) and pass its count.
+
+    Attributes
+    ----------
+    object_sizes, export_sizes, library_sizes : dict or None
+        :func:`section_sizes` (bytes of text, data, bss, ram) of ``NAME.o`` alone (-O2, strict flags),
+        of all the export's objects as compiled into the library (a generated solver's included, the
+        SIL harness not), and of the shared library; ``object_text_bytes`` and ``library_text_bytes``
+        are the first's and the last's text.
     """
 
     def __init__(self, files: dict[str, str], name: str, precision: str = "double",
@@ -149,8 +177,13 @@ class CompiledController:
         self.library = compile_shared([self.folder / f"{name}.c", harness], self.folder / f"lib{name}.so",
                                       extra=includes, vendored=vendored)
         self._includes = includes
-        self.object_text_bytes = self._object_size()
-        self.library_text_bytes = text_size(self.library)
+        # the export's own objects (its step library and any generated solver's), the SIL harness left out
+        objects = sorted(p for p in self.folder.glob("*.o") if not p.name.startswith(f"{name}_replay."))
+        self.export_sizes = section_sizes(objects) if objects else None
+        self.object_sizes = self._object_size()
+        self.object_text_bytes = None if self.object_sizes is None else self.object_sizes["text"]
+        self.library_sizes = section_sizes([self.library])
+        self.library_text_bytes = None if self.library_sizes is None else self.library_sizes["text"]
         ctype = ctypes.c_double if real == "double" else ctypes.c_float
         self.Input = type(f"{name}_input", (ctypes.Structure,),
                           {"_fields_": [(f, ctypes.c_int32 if f in INT_FIELDS else ctype) for f in self.input_fields]})
@@ -165,7 +198,7 @@ class CompiledController:
         self._in, self._out = self.Input(), self.Output()
         self._init()
 
-    def _object_size(self) -> int | None:
+    def _object_size(self) -> dict[str, int] | None:
         obj = self.folder / f"{self.name}.o"
         try:
             cc = find_compiler()
@@ -174,7 +207,7 @@ class CompiledController:
                            capture_output=True, check=True, timeout=120)
         except (ExportError, OSError, subprocess.SubprocessError):
             return None
-        return text_size(obj)
+        return section_sizes([obj])
 
     def counter(self, what: str) -> int | None:
         """A counter the library exports as ``NAME_<what>()`` (the MPCs: ``fallbacks``, ``retries``), or None."""

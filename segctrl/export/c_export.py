@@ -14,11 +14,11 @@ import os
 from pathlib import PurePosixPath
 from typing import Any
 
-from segctrl.export import c_linear
 from segctrl.errors import ParameterError
+from segctrl.export import c_linear
 from segctrl.export.c_mpc import MPC_W_FIELDS, generate_mpc_c
-from segctrl.export.c_qp import MPC_SOLVERS, generate_mpc_qp_c
 from segctrl.export.c_nmpc import generate_nmpc_c
+from segctrl.export.c_qp import MPC_SOLVERS, generate_mpc_qp_c
 from segctrl.export.common import (
     ExportError,
     check_out_dir,

@@ -92,8 +92,8 @@ from segctrl.simulate.closedloop import single_run_setup
 from segctrl.simulate.kernel import LinearPolicy, Policy, run_numpy
 from segctrl.simulate.named_scenarios import named_scenarios
 
-__all__ = ["BATTERY_STATES", "BATTERY_TARGETS", "BATTERY_TARGETS_QP", "SCENARIOS", "TARGETS", "CompiledPolicy", "battery_states",
-           "random_state_battery", "run_sil", "sil_scenarios"]
+__all__ = ["BATTERY_STATES", "BATTERY_TARGETS", "BATTERY_TARGETS_QP", "SCENARIOS", "TARGETS", "CompiledPolicy",
+           "battery_states", "random_state_battery", "run_sil", "sil_scenarios"]
 
 #: The report's scenarios SIL runs: our name -> the report's name.
 SCENARIOS: dict[str, str] = {"tilt": "tilt", "push": "push_step", "ride": "ride"}
