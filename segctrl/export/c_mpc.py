@@ -55,7 +55,7 @@ import numpy as np
 from segctrl.controllers.mpc_linear import NO_BOUND
 from segctrl.export.c_parts import U_DOCS, U_FIELDS, W_DOCS, W_FIELDS, c_array, c_literal
 from segctrl.export.common import ExportError, c_identifier
-from segctrl.export.template import render
+from segctrl.export.template import render, template_text
 
 __all__ = ["MPC_W_FIELDS", "generate_mpc_c", "mpc_header", "mpc_source", "readme_tolerances"]
 
@@ -85,13 +85,12 @@ def mpc_source(n: str, what: str, includes: tuple[str, ...], defs: str, data: st
     step_fields : dict of str
         The skeleton's MPC-specific parts: ``locals`` (more locals of the step), ``lean`` (the
         variable holding the rider lean), ``solve`` (the lines from the call of the solve to the
-        ``if (...) {`` of its success); optionally ``real`` (the arithmetic's C type, default
-        ``double``) and ``zero`` (0 as its literal, default ``0.0``).
+        ``if (...) {`` of its success).
     """
-    fields = {"real": "double", "zero": "0.0", **step_fields}
-    body = render(solver, name=n, saturate=render("mpc_saturate.c.tmpl", real=fields["real"]), **solver_fields)
+    body = render(solver, name=n, saturate=template_text("mpc_saturate.c.tmpl"), **solver_fields)
     lines = "\n".join(f"#include {h}" if h.startswith("<") else f'#include "{h}"' for h in includes)
-    return render("mpc_step.c.tmpl", name=n, what=what, includes=lines, defs=defs, data=data, solver=body, **fields)
+    return render("mpc_step.c.tmpl", name=n, what=what, includes=lines, defs=defs, data=data, solver=body,
+                  **step_fields)
 
 
 def generate_mpc_c(ctrl: Any, name: str, *, precision: str = "double") -> dict[str, str]:
@@ -199,8 +198,7 @@ def _header(n: str, ctrl: Any) -> str:
                       "QP solves (not the shortcut), LQR fallbacks", ("qp_solves", "fallbacks"))
 
 
-def mpc_header(n: str, ctrl: Any, what: str, notes: str, counters_doc: str, counters: tuple[str, ...],
-               precision: str = "double") -> str:
+def mpc_header(n: str, ctrl: Any, what: str, notes: str, counters_doc: str, counters: tuple[str, ...]) -> str:
     """The header of a generated MPC step library ``n`` (``mpc_header.h.tmpl``).
 
     Parameters
@@ -215,18 +213,13 @@ def mpc_header(n: str, ctrl: Any, what: str, notes: str, counters_doc: str, coun
         The rest of the opening comment, from its first line break to its ``*/``.
     counters_doc, counters : str, tuple of str
         What the run counters count, and their names (``long <n>_<counter>(void)``).
-    precision : {"double", "single"}
-        The I/O type (``double`` or ``float``).
     """
-    real = "double" if precision == "double" else "float"
-    pad = " " * (len("double") - len(real))
-    fields = "\n".join(f"    {real} {f};{pad}{' ' * (14 - len(f))}/* {d} */"
+    fields = "\n".join(f"    double {f};{' ' * (14 - len(f))}/* {d} */"
                        for f, d in zip(MPC_W_FIELDS, MPC_W_DOCS, strict=True))
-    outs = "\n".join(f"    {real} {f};{pad}{' ' * (14 - len(f))}/* {d} */" for f, d in zip(U_FIELDS, U_DOCS, strict=True))
+    outs = "\n".join(f"    double {f};{' ' * (14 - len(f))}/* {d} */" for f, d in zip(U_FIELDS, U_DOCS, strict=True))
     decls = "\n".join(f"long {n}_{c}(void);" for c in counters)
-    return render("mpc_header.h.tmpl", name=n, guard=n.upper(), what=what, notes=notes,
-                  dt=c_literal(ctrl.dt, precision), real=real, fields=fields, outs=outs, counters_doc=counters_doc,
-                  decls=decls)
+    return render("mpc_header.h.tmpl", name=n, guard=n.upper(), what=what, notes=notes, dt=c_literal(ctrl.dt),
+                  fields=fields, outs=outs, counters_doc=counters_doc, decls=decls)
 
 
 def _osqp_version() -> str:

@@ -66,9 +66,8 @@ def c_array(name: str, values: Any, ctype: str = "double") -> str:
         The C name of the array.
     values : array_like
         Its values; an empty one gives a comment (C has no empty arrays).
-    ctype : {"double", "float", "int", "short"}
-        Element type: doubles as literals that read back exactly, floats as the nearest float's
-        literal, or integers.
+    ctype : {"double", "int"}
+        Element type: doubles as literals that read back exactly, or integers.
 
     Returns
     -------
@@ -83,8 +82,8 @@ def c_array(name: str, values: Any, ctype: str = "double") -> str:
     flat = np.asarray(values).ravel()
     if flat.size == 0:
         return f"/* {name}: empty */"
-    if ctype in ("double", "float"):
-        items = [c_literal(v, "double" if ctype == "double" else "single") for v in flat.astype(float)]
+    if ctype == "double":
+        items = [c_literal(v) for v in flat.astype(float)]
     else:
         items = [str(int(v)) for v in flat]
     body = ",\n    ".join(", ".join(items[i:i + 6]) for i in range(0, len(items), 6))

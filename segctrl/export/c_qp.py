@@ -57,10 +57,6 @@ MPC_SOLVERS = ("active_set", "osqp")
 _STRUCTURE_TOL = 1e-12
 #: The pivot tolerance of qp_batch.solve_one's Cholesky updates (a dependent constraint).
 _PIV_TOL = 1e-12
-#: Single precision (float's 6e-8 rounding): the largest constraint violation accepted (scaled QP, in place
-#: of qp_batch's 1e-9) and the pivot tolerance of a dependent constraint.
-SINGLE_TOL = 1e-5
-SINGLE_PIV_TOL = 1e-6
 #: qp_batch's "no bound": a bound at or beyond this magnitude is none.
 _QP_NO_BOUND = 1e20
 
@@ -174,8 +170,13 @@ def generate_mpc_qp_c(ctrl: Any, name: str, *, precision: str = "double") -> dic
     ExportError
         Single precision, a wall-clock limit per solve, or a QP not of the stored form.
     """
-    if precision not in ("double", "single"):
-        raise ExportError(f"precision = {precision!r}: expected one of double, single")
+    if precision != "double":
+        # measured: a float build (violations to 1e-5, pivots to 1e-6) meets the SIL scenarios (6e-7 rad), but on
+        # 4 of 300 random states its active set ends "infeasible" (a near-dependent row with no multiplier to drop)
+        # where the double solve succeeds: it would fall back where Python does not
+        raise ExportError("the linear MPC's active-set C is exported in double precision only: in float, degenerate "
+                          "active sets of the condensed QP (input, rate and pitch rows nearly dependent) make the "
+                          "dual active-set method stop where double precision solves; use --precision double")
     s = ctrl.settings
     if s.time_limit_s > 0:
         raise ExportError(f"time_limit = {s.time_limit_s} s: the C step has no wall-clock limit; remove it")
@@ -188,22 +189,13 @@ def generate_mpc_qp_c(ctrl: Any, name: str, *, precision: str = "double") -> dic
     rb = np.asarray(pb.rate_bound, dtype=float)
     rate_scaled = np.where(np.isfinite(pb.rate_scaled), pb.rate_scaled, NO_BOUND)
     plan_theta = np.asarray(pb.plan_x)[6::4]  # the pitch at stages 1..N from dx0, as the batch kernel checks it
-    single = precision == "single"
-    real = "float" if single else "double"
-
-    def lit(v: float) -> str:
-        return c_literal(v, precision)
-
-    def arr(nm: str, v: Any) -> str:
-        return c_array(nm, v, real)
-
     data = "\n".join([
-        arr("SX", pb.state_scale), arr("SU", pb.input_scale), arr("K", pb.gain),
-        arr("TMAP", pb.target_map), arr("UB", pb.u_bound),
-        arr("RB", np.where(np.isfinite(rb), rb, 0.0)), c_array("HAS_RB", np.isfinite(rb).astype(int), "int"),
-        arr("RS", rate_scaled), arr("PLAN_U", pb.plan_u), arr("PLAN_TH", plan_theta),
-        arr("ZU", st.center_moves), arr("HT", st.impulse), arr("DTH", st.free_pitch),
-        arr("GI", _packed_lower(st.g_inv_moves)), c_array("SHIFT", st.shift, "short"),
+        c_array("SX", pb.state_scale), c_array("SU", pb.input_scale), c_array("K", pb.gain),
+        c_array("TMAP", pb.target_map), c_array("UB", pb.u_bound),
+        c_array("RB", np.where(np.isfinite(rb), rb, 0.0)), c_array("HAS_RB", np.isfinite(rb).astype(int), "int"),
+        c_array("RS", rate_scaled), c_array("PLAN_U", pb.plan_u), c_array("PLAN_TH", plan_theta),
+        c_array("ZU", st.center_moves), c_array("HT", st.impulse), c_array("DTH", st.free_pitch),
+        c_array("GI", _packed_lower(st.g_inv_moves)), c_array("SHIFT", st.shift, "short"),
         c_array("IDX", pb.input_index, "int"),
     ])
     defs = "\n".join([
@@ -211,24 +203,19 @@ def generate_mpc_qp_c(ctrl: Any, name: str, *, precision: str = "double") -> dic
         f"#define NR {st.n_rows}", f"#define QMAX {min(st.n_rows, st.n_vars) + 1}",
         f"#define R_UB {r_ub}", f"#define R_RATE {r_rate}", f"#define R_TLO {r_tlo}", f"#define R_THI {r_thi}",
         f"#define R_EPS {r_eps}", f"#define HAS_RATE {int(pb.has_rate)}", f"#define SHORTCUT {int(pb.shortcut)}",
-        f"#define TMAX {lit(pb.theta_max_scaled)}", f"#define EMAX {lit(pb.position_error_max)}",
-        f"#define DT {lit(pb.dt)}", f"#define BIG {lit(NO_BOUND)}", f"#define NOB {lit(_QP_NO_BOUND)}",
-        f"#define GE {lit(st.g_inv_slack)}", f"#define ZCE {lit(st.center_slack)}",
-        f"#define TOL {lit(SINGLE_TOL if single else st.tol)}", f"#define MAXIT {st.max_iter}",
-        f"#define PIV_TOL {lit(SINGLE_PIV_TOL if single else _PIV_TOL)}",
-        f"#define R0 {lit(0.0)}", f"#define R1 {lit(1.0)}", f"#define TINY {lit(1e-30 if single else 1e-300)}",
-        f"#define SQRT {'sqrtf' if single else 'sqrt'}", f"#define HYPOT {'hypotf' if single else 'hypot'}",
+        f"#define TMAX {c_literal(pb.theta_max_scaled)}", f"#define EMAX {c_literal(pb.position_error_max)}",
+        f"#define DT {c_literal(pb.dt)}", f"#define BIG {c_literal(NO_BOUND)}",
+        f"#define NOB {c_literal(_QP_NO_BOUND)}",
+        f"#define GE {c_literal(st.g_inv_slack)}", f"#define ZCE {c_literal(st.center_slack)}",
+        f"#define TOL {c_literal(st.tol)}", f"#define MAXIT {st.max_iter}", f"#define PIV_TOL {c_literal(_PIV_TOL)}",
     ])
     source = mpc_source(n, "linear MPC, active-set QP", ("<math.h>", f"{n}.h"), defs, data,
-                        "mpc_qp_solver.c.tmpl", {"real": real},
-                        {"locals": ", d", "lean": "d", "solve": "        if (solve(y, xs, us, uo)) {\n", "real": real,
-                         "zero": lit(0.0)})
+                        "mpc_qp_solver.c.tmpl", {},
+                        {"locals": ", d", "lean": "d", "solve": "        if (solve(y, xs, us, uo)) {\n"})
     notes = (f"\n * Sample time {ctrl.dt!r} s, horizon {s.horizon}: the condensed QP ({st.n_vars} variables, "
              f"{st.n_rows} rows)\n * by the dual active-set method, warm started. Not reentrant (static state). */")
     header = mpc_header(n, ctrl, "linear MPC, active-set QP", notes,
-                        "QP solves (not the shortcut), LQR fallbacks", ("qp_solves", "fallbacks"), precision)
+                        "QP solves (not the shortcut), LQR fallbacks", ("qp_solves", "fallbacks"))
     readme = render("mpc_qp_README.md.tmpl", name=n, horizon=str(s.horizon), dt=f"{ctrl.dt:g}", inputs=str(s.inputs),
-                    n_vars=str(st.n_vars), n_rows=str(st.n_rows), tol=f"{SINGLE_TOL if single else st.tol:g}",
-                    max_iter=str(st.max_iter), precision=precision,
-                    real=real, sqrt="sqrtf, hypotf" if single else "sqrt, hypot")
+                    n_vars=str(st.n_vars), n_rows=str(st.n_rows), tol=f"{st.tol:g}", max_iter=str(st.max_iter))
     return {f"{n}.h": header, f"{n}.c": source, "README.md": readme}
