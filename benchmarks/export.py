@@ -24,7 +24,9 @@ benchmark's time.
 
 ``python_step_ns`` is the controller's default Python ``step``; ``python_step_ns_reference`` the
 design on its reference solver (the linear MPC on OSQP, the nonlinear MPC on casadi's SQP; a linear
-controller has one step: the same), ``speedup_vs_reference_double`` its ratio to the C step. Targets
+controller has one step: the same), ``speedup_vs_reference_double`` its ratio to the C step; the
+linear MPC's ``python_step_ns_active_set`` is the C's algorithm in Python (the batch policy on one
+run, :mod:`segctrl.export.sil_qp`). Targets
 for the linear MPC: C step <= 10 us median, >= 10x the reference Python step, text <= 64 kB.
 
 This benchmark's linear-MPC Python step is not ``benchmarks/mpc.py``'s: here it is the shipped
@@ -123,6 +125,10 @@ def bench_design(name: str, quick: bool) -> dict[str, Any]:
     ref = _reference(ctrl)
     row["python_step_ns_reference"] = (row["python_step_ns"] if ref is ctrl
                                        else _python_ns(ref, W, max(1, repeats // 10)))
+    if ctrl.name == "mpc_linear":  # the C's algorithm in Python (segctrl.export.sil_qp), for comparison
+        from segctrl.export.sil_qp import active_set_step
+
+        row["python_step_ns_active_set"] = _python_ns(active_set_step(ctrl), W, max(1, repeats // 10))
     m4f_files: tuple[str, dict[str, str]] | None = None
     for precision in ("double", "single"):
         cname = c_identifier(name)
