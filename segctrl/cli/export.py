@@ -31,6 +31,10 @@ def register(sub: Any) -> None:
     p.add_argument("--mpc-solver", default=None, metavar="SOLVER",
                    help="the linear MPC's C (--target c): active_set (default: segctrl's dual active-set method on "
                         "the condensed QP) or osqp (OSQP's embedded code, the reference); other controllers ignore it")
+    p.add_argument("--output-units", choices=("thrust", "wheel_torque", "motor_current"), default="thrust",
+                   help="the C library's first output (--target c, linear controllers): thrust F_T (N, default), "
+                        "wheel_torque = F_T R (N m) or motor_current = F_T R / k_t (A; k_t the [plant] "
+                        "torque_constant, else 1.2 N m/A); the conversion is stated in the header and README")
     p.add_argument("--name", metavar="NAME", help="file and symbol prefix (default: the design's name; a name that "
                    "is not a C identifier is renamed to one, with a warning)")
     p.add_argument("--force", action="store_true",
@@ -56,10 +60,18 @@ def run(args: argparse.Namespace) -> int:
     if args.target != "c" and args.mpc_solver is not None:
         warnings.append(f"warning: --mpc-solver {args.mpc_solver} applies to --target c only; ignored for "
                         f"--target {args.target}")
+    if args.target != "c" and args.output_units != "thrust":
+        warnings.append(f"warning: --output-units {args.output_units} applies to --target c only; ignored for "
+                        f"--target {args.target}")
     for w in warnings:  # known before any work
         print(w, file=sys.stderr)
     design = design_from_args(args)
-    if args.target == "c":
+    if args.target == "c" and args.output_units != "thrust":  # the thrust's path is untouched (its golden C)
+        from segctrl.export.units import export_c_in_units
+
+        info = export_c_in_units(design, args.out, args.output_units, precision=args.precision or "double",
+                                 name=args.name, force=args.force)
+    elif args.target == "c":
         from segctrl.export.c_export import export_c
 
         info = export_c(design, args.out, precision=args.precision or "double", name=args.name, force=args.force,
