@@ -17,7 +17,9 @@ def register(sub: Any) -> None:
         description="--target c: a self-contained C99 library NAME.h/NAME.c with NAME_init, NAME_reset and "
                     "NAME_step (measurements and speed command in, [F_T, beta] out, limits and anti-windup as "
                     "the engine applies them), an example main loop and a README; every linear controller (on its "
-                    "sensors with a linear [estimator]), the linear MPC (OSQP's embedded code) and the nonlinear "
+                    "sensors with a linear [estimator]), the linear MPC (by default segctrl's own solver: the "
+                    "condensed QP by the warm-started dual active-set method, the C standard library only, no "
+                    "dynamic memory; --mpc-solver osqp: around OSQP's embedded code) and the nonlinear "
                     "MPC (casadi's generated SQP). "
                     "--target matlab: NAME.mat (plant, controller Ac, Bc, Cc, Dc, dt, gains, limits, "
                     "parameters) and NAME_closed_loop.m rebuilding them as ss objects.")
@@ -26,6 +28,9 @@ def register(sub: Any) -> None:
                    help="output folder (created if missing; '.' for the current one, an empty path is refused)")
     p.add_argument("--precision", choices=("double", "single"), default=None,
                    help="C arithmetic and I/O type (--target c; default double)")
+    p.add_argument("--mpc-solver", default=None, metavar="SOLVER",
+                   help="the linear MPC's C (--target c): active_set (default: segctrl's dual active-set method on "
+                        "the condensed QP) or osqp (OSQP's embedded code, the reference); other controllers ignore it")
     p.add_argument("--output-units", choices=("thrust", "wheel_torque", "motor_current"), default="thrust",
                    help="the C library's first output (--target c, linear controllers): thrust F_T (N, default), "
                         "wheel_torque = F_T R (N m) or motor_current = F_T R / k_t (A; k_t the [plant] "
@@ -42,12 +47,18 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
+    from segctrl.export.c_export import check_mpc_solver
     from segctrl.export.common import check_out_dir
 
     check_out_dir(args.out, "--out")  # before the design is even loaded
+    if args.mpc_solver is not None:
+        check_mpc_solver(args.mpc_solver)
     warnings = []
     if args.target != "c" and args.precision is not None:
         warnings.append(f"warning: --precision {args.precision} applies to --target c only; ignored for "
+                        f"--target {args.target}")
+    if args.target != "c" and args.mpc_solver is not None:
+        warnings.append(f"warning: --mpc-solver {args.mpc_solver} applies to --target c only; ignored for "
                         f"--target {args.target}")
     if args.target != "c" and args.output_units != "thrust":
         warnings.append(f"warning: --output-units {args.output_units} applies to --target c only; ignored for "
@@ -63,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     elif args.target == "c":
         from segctrl.export.c_export import export_c
 
-        info = export_c(design, args.out, precision=args.precision or "double", name=args.name, force=args.force)
+        info = export_c(design, args.out, precision=args.precision or "double", name=args.name, force=args.force,
+                        mpc_solver=args.mpc_solver or "active_set")
     else:
         from segctrl.export.matlab import export_matlab
 
