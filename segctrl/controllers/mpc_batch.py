@@ -49,7 +49,7 @@ from segctrl.controllers import mpc_batch_kernel as kb
 from segctrl.controllers.qp_batch import DenseQP, matmul
 from segctrl.simulate.kernel import Policy
 
-__all__ = ["BatchLinearMPC", "CondensedQP", "condensed_qp"]
+__all__ = ["BatchLinearMPC", "CondensedQP", "LinearKernel", "condensed_qp"]
 
 
 class CondensedQP:
@@ -81,6 +81,8 @@ class CondensedQP:
         The rows moved one stage ahead (row i of the next sample is row ``shift[i]`` of this one).
     eps_rows : slice
         The rows ``eps_k >= 0``.
+    T, T0 : ndarray of shape (nz, n), (nz, 4)
+        The full (OSQP) variable ``z = T zr + T0 dx0`` of a condensed solution zr (:meth:`full_solution`).
     """
 
     def __init__(self, mpc: Any) -> None:
@@ -118,6 +120,12 @@ class CondensedQP:
         self.rows = np.array([pb.rows_input.start - neq, rate, pb.rows_theta_lo.start - neq,
                               pb.rows_theta_hi.start - neq, m - N], dtype=np.int64)
         self.shift = np.asarray(pb.shift_dual[neq:], dtype=np.int64) - neq
+        self.T, self.T0 = T, T0
+
+    def full_solution(self, zr: NDArray[np.float64], dx0: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The OSQP problem's variable z (nz,) (scaled states, moves, slacks) of the condensed
+        solution zr (n,) from the scaled initial deviation dx0 (4,)."""
+        return self.T @ zr + self.T0 @ dx0
 
 
 #: The condensed QP of each problem (design data: built once per design, shared by its run copies).
@@ -131,6 +139,104 @@ def condensed_qp(mpc: Any) -> CondensedQP:
     if cq is None:
         cq = _CONDENSED[pb] = CondensedQP(mpc)
     return cq
+
+
+class LinearKernel:
+    """The linear MPC's sample in compiled code for the runs of a chunk
+    (:mod:`~segctrl.controllers.mpc_batch_kernel`): what :class:`BatchLinearMPC` does for many runs
+    and ``LinearMPC.step`` (setting ``solver = "active_set"``) for one, so both take the same
+    targets, LQR-plan decisions, bounds, warm start (each run's last active set moved one stage
+    ahead), fallback decisions and arithmetic.
+
+    Parameters
+    ----------
+    mpc : LinearMPC
+        A designed controller (not modified).
+    condensed : bool
+        Build the condensed QP now (else at the first :meth:`qp`).
+
+    Attributes
+    ----------
+    m, n_vars : int
+        Inequality rows and variables of the condensed QP (0 until it is built).
+    """
+
+    def __init__(self, mpc: Any, *, condensed: bool = True) -> None:
+        pb = mpc.solver_problem()
+        self._mpc = mpc
+        N, nu = int(pb.horizon), int(pb.n_inputs)
+        self._pre = (np.array(pb.target_map, dtype=float), np.array(pb.u_bound, dtype=float),
+                     np.array(pb.state_scale, dtype=float), np.array(pb.input_scale, dtype=float),
+                     float(pb.position_error_max), bool(pb.shortcut),
+                     np.array(pb.plan_u).reshape(N, nu, 4),  # du[k, j] = plan_u[k, j] . dx0
+                     np.array(pb.plan_x[6::4]),              # theta_k, k = 1..N, from dx0
+                     bool(pb.has_rate), np.array(pb.rate_scaled, dtype=float), float(pb.theta_max_scaled))
+        self._qp: tuple[Any, ...] | None = None
+        self.m = self.n_vars = 0
+        if condensed:
+            self._condense()
+
+    def _condense(self) -> tuple[Any, ...]:
+        if self._qp is None:
+            pb = self._mpc.solver_problem()
+            cq = condensed_qp(self._mpc)
+            self.m, self.n_vars = cq.qp.m, cq.qp.n
+            self._qp = (np.array(pb.input_scale, dtype=float), np.array(pb.state_scale, dtype=float),
+                        np.array(pb.gain, dtype=float), np.array(pb.rate_scaled, dtype=float),
+                        float(pb.theta_max_scaled), cq.qp.C, cq.qp.M, cq.qp.S, cq.Z, cq.zc, cq.D, cq.lo0, cq.hi0,
+                        cq.rows, cq.shift, cq.qp.tol, cq.qp.max_iter)
+        return self._qp
+
+    def pre(self, w: NDArray[np.float64], lean: float, live: NDArray[np.bool_], x_ref: NDArray[np.float64],
+            u_prev: NDArray[np.float64], first: bool, u: NDArray[np.float64], xs: NDArray[np.float64],
+            us: NDArray[np.float64], dx0: NDArray[np.float64], code: NDArray[np.int64]) -> None:
+        """Targets, references and the LQR plan's check of every run
+        (:func:`~segctrl.controllers.mpc_batch_kernel.mpc_pre`).
+
+        Parameters
+        ----------
+        w : ndarray of shape (n, 5)
+            Measured states (m, m/s, rad, rad/s) and speed commands (m/s).
+        lean : float
+            Measured rider lean (rad).
+        live : ndarray of bool of shape (n,)
+            Runs still upright.
+        x_ref : ndarray of shape (n,)
+            Position references (m), clipped to the measured positions in place.
+        u_prev : ndarray of shape (n, m)
+            Last applied inputs; ignored where ``first``.
+        first : bool
+        u, xs, us, dx0, code : ndarray of shape (n, m), (n, 4), (n, m), (n, 4), (n,)
+            Outputs: the first moves of the runs decided here (the LQR plan, a non-finite
+            measurement, a tipped run), targets, scaled initial deviations, row codes.
+        """
+        (tm, ub, sx, su, emax, shortcut, plan_u, plan_theta, has_rate, rate, tmax) = self._pre
+        kb.mpc_pre(w, lean, live, x_ref, u_prev, first, tm, ub, sx, su, emax, shortcut, plan_u, plan_theta, has_rate,
+                   rate, tmax, u, xs, us, dx0, code)
+
+    def qp(self, w: NDArray[np.float64], u_prev: NDArray[np.float64], first: bool, xs: NDArray[np.float64],
+           us: NDArray[np.float64], dx0: NDArray[np.float64], code: NDArray[np.int64],
+           active: NDArray[np.int8], u: NDArray[np.float64], iters: NDArray[np.int64],
+           z_out: NDArray[np.float64]) -> None:
+        """The condensed QP of every run coded ``NEED_QP`` by the compiled dual active-set method
+        (:func:`~segctrl.controllers.mpc_batch_kernel.mpc_qp`); the other runs' start sets emptied
+        where their step was the LQR plan.
+
+        Parameters
+        ----------
+        w, u_prev, first, xs, us, dx0 :
+            As for and from :meth:`pre`.
+        code : ndarray of int64 of shape (n,)
+            ``NEED_QP`` rows become ``QP_SOLVED`` or a fallback code.
+        active : ndarray of int8 of shape (n, m_rows)
+            Each run's last active set (its start set), updated.
+        u, iters, z_out : ndarray of shape (n, m), (n,), (n, n_vars)
+            Outputs: the first moves (the unsaturated LQR law where a QP failed), the iterations,
+            the condensed solutions (written for the solved rows).
+        """
+        (su, sx, K, rate, tmax, C, M, S, Z, zc, D, lo0, hi0, rows, shift, tol, max_iter) = self._condense()
+        kb.mpc_qp(w, u_prev, first, xs, us, dx0, code, su, sx, K, rate, tmax, C, M, S, Z, zc, D, lo0, hi0, rows,
+                  shift, tol, max_iter, active, u, iters, z_out)
 
 
 class BatchLinearMPC(Policy):
@@ -170,19 +276,11 @@ class BatchLinearMPC(Policy):
         self.index = np.asarray(pb.input_index, dtype=np.int64)
         self.N = int(pb.horizon)
         self.dt = float(pb.dt)
-        self.target_map = np.array(pb.target_map, dtype=float)
         self.K = np.array(pb.gain, dtype=float)
         self.u_bound = np.array(pb.u_bound, dtype=float)
         self.rate_bound = np.array(pb.rate_bound, dtype=float)
-        self.sx, self.su = np.array(pb.state_scale, dtype=float), np.array(pb.input_scale, dtype=float)
-        self.emax = float(pb.position_error_max)
-        self.shortcut = bool(pb.shortcut)
-        self.plan_u = np.array(pb.plan_u).reshape(self.N, self.nu, 4)  # du[k, j] = plan_u[k, j] . dx0
-        self.plan_theta = np.array(pb.plan_x[6::4])                    # theta_k, k = 1..N, from dx0
-        self.has_rate = bool(pb.has_rate)
-        self.rate_scaled = np.array(pb.rate_scaled, dtype=float)
-        self.tmax = float(pb.theta_max_scaled)
         self.solver = str(mpc.settings.batch_qp)
+        self.kernel = LinearKernel(mpc, condensed=self.solver == "active_set")
         self.condensed = condensed_qp(mpc) if self.solver == "active_set" else None
         self.lean = 0.0
         self.reset(0)
@@ -205,8 +303,8 @@ class BatchLinearMPC(Policy):
         self.iterations_: list[int] = []
         self.batch_times_: list[float] = []
         # each run's last active set of the condensed QP (its next start set, moved one stage)
-        m = 0 if self.condensed is None else self.condensed.qp.m
-        self.active = np.zeros((n, m), dtype=np.int8)
+        self.active = np.zeros((n, self.kernel.m), dtype=np.int8)
+        self._z = np.zeros((n, self.kernel.n_vars))
         self._xs = np.zeros((n, 4))
         self._us = np.zeros((n, self.nu))
         self._dx0 = np.zeros((n, 4))
@@ -250,9 +348,7 @@ class BatchLinearMPC(Policy):
         live = self.upright if self.upright.shape == (n,) else np.ones(n, dtype=bool)
         u = np.zeros((n, self.nu))
         xs, us, dx0, code = self._xs, self._us, self._dx0, self._code
-        kb.mpc_pre(w, self.lean, live, self.x_ref, self.u_prev, self.first, self.target_map, self.u_bound, self.sx,
-                   self.su, self.emax, self.shortcut, self.plan_u, self.plan_theta, self.has_rate, self.rate_scaled,
-                   self.tmax, u, xs, us, dx0, code)
+        self.kernel.pre(w, self.lean, live, self.x_ref, self.u_prev, self.first, u, xs, us, dx0, code)
         counts = np.bincount(code, minlength=len(kb.CODE_NAMES))
         self.steps_ += n - int(counts[kb.TIPPED])
         self.unconstrained_steps_ += int(counts[kb.PLAN])
@@ -260,13 +356,10 @@ class BatchLinearMPC(Policy):
             self._fallback(np.flatnonzero(code == kb.NONFINITE_Y), "non-finite measurement")
         n_qp = int(counts[kb.NEED_QP])
         self.qp_steps_ += n_qp
-        cq = self.condensed
-        if cq is not None:
+        if self.condensed is not None:
             if n_qp:
                 need = np.flatnonzero(code == kb.NEED_QP)
-                kb.mpc_qp(w, self.u_prev, self.first, xs, us, dx0, code, self.su, self.sx, self.K, self.rate_scaled,
-                          self.tmax, cq.qp.C, cq.qp.M, cq.qp.S, cq.Z, cq.zc, cq.D, cq.lo0, cq.hi0, cq.rows, cq.shift,
-                          cq.qp.tol, cq.qp.max_iter, self.active, u, self._iters)
+                self.kernel.qp(w, self.u_prev, self.first, xs, us, dx0, code, self.active, u, self._iters, self._z)
                 self.iterations_.extend(self._iters[need].tolist())
                 for c in (kb.QP_MAX_ITER, kb.QP_INFEASIBLE, kb.QP_NONFINITE):
                     bad = np.flatnonzero(code == c)

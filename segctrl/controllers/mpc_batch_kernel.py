@@ -127,8 +127,11 @@ def mpc_qp(w: np.ndarray, u_prev: np.ndarray, first: bool, xs: np.ndarray, us: n
            code: np.ndarray, su: np.ndarray, sx: np.ndarray, K: np.ndarray, rate_scaled: np.ndarray, tmax: float,
            C: np.ndarray, M: np.ndarray, S: np.ndarray, Z: np.ndarray, zc: np.ndarray, D: np.ndarray,
            lo0: np.ndarray, hi0: np.ndarray, rows: np.ndarray, shift: np.ndarray, tol: float, max_iter: int,
-           active: np.ndarray, u: np.ndarray, iters: np.ndarray) -> None:  # pragma: no cover - compiled
+           active: np.ndarray, u: np.ndarray, iters: np.ndarray,
+           z_out: np.ndarray) -> None:  # pragma: no cover - compiled
     """The condensed QP of every run coded NEED_QP (then QP_SOLVED or a fallback code), and active (n, m).
+
+    z_out (n, N m + N) receives the condensed solution (scaled input moves, slacks) of each solved run.
 
     ``rows`` = [ubound start, rate start (-1: none), theta_lo start, theta_hi start, eps start] of
     the condensed inequality rows; a run whose QP failed gets the LQR law ``us - K (y - xs)``
@@ -190,6 +193,8 @@ def mpc_qp(w: np.ndarray, u_prev: np.ndarray, first: bool, xs: np.ndarray, us: n
                 u[i, j] = us[i, j] + z[j] * su[j]
             for k in range(m):
                 active[i, k] = act_out[k]
+            for k in range(nr):
+                z_out[i, k] = z[k]
             continue
         code[i] = QP_NONFINITE if st == _ST_SOLVED else (_CODE_MAX_ITER if st == _ST_MAX_ITER else _CODE_INFEASIBLE)
         for k in range(m):

@@ -1,4 +1,4 @@
-r"""Linear MPC on OSQP: one sparse QP built at design, per step only bounds change.
+r"""Linear MPC: one QP built at design, per step only bounds change; the compiled active-set method or OSQP.
 
 The QP is written in *deviation* variables from the steady-state target
 (:mod:`segctrl.controllers.mpc_common`), :math:`\delta x_k = x_k - x^{ref}_k`,
@@ -18,7 +18,17 @@ bounds, input-rate bounds (only when a rate limit is finite; the first row is re
 last applied input), and the soft pitch bound
 :math:`-\theta_{max} \le \theta_k + \epsilon_k,\ \theta_k - \epsilon_k \le \theta_{max},\ \epsilon_k \ge 0`.
 
-*Warm start.* By default the last primal and dual solution shifted one sample ahead (the
+*Solvers* (setting ``solver``). ``"active_set"`` (default): the QP condensed on the input moves
+and slacks (:class:`~segctrl.controllers.mpc_batch.CondensedQP`, built from this sparse QP) and
+solved by the compiled dual active-set method (:func:`segctrl.controllers.qp_batch.solve_one`),
+started from the last step's active set moved one stage ahead -- the very calls the batched Monte
+Carlo path makes for each run (:class:`~segctrl.controllers.mpc_batch.LinearKernel`), so a run
+stepped here gives the batched run's inputs to rounding; exact to rounding where OSQP is exact to
+its tolerance; a QP it cannot solve (iteration limit, infeasible, non-finite) falls back to the
+LQR law as OSQP's failures do. ``"osqp"``: OSQP on the sparse QP below (the reference).
+Both skip the solver where the LQR plan meets every constraint (``unconstrained_shortcut``).
+
+*Warm start* (OSQP). By default the last primal and dual solution shifted one sample ahead (the
 new last stage from the LQR law), which halves the iterations against OSQP's own warm start.
 
 *Tolerances.* eps_abs = eps_rel = 1e-6 on the scaled QP, with solution polishing: the first
@@ -41,7 +51,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import InputLimits
-from segctrl.controllers.mpc_batch import BatchLinearMPC
+from segctrl.controllers import mpc_batch_kernel as kb
+from segctrl.controllers.mpc_batch import BatchLinearMPC, LinearKernel, condensed_qp
 from segctrl.controllers.mpc_common import STATE_SCALE, MPCBase, MPCProblem, readonly
 from segctrl.controllers.mpc_settings import LinearMPCSettings
 
@@ -136,7 +147,7 @@ class LinearMPCProblem(MPCProblem):
 
 
 class LinearMPC(MPCBase):
-    """Constrained linear MPC solved by OSQP, with an LQR fallback.
+    """Constrained linear MPC solved by the compiled active-set method or OSQP, with an LQR fallback.
 
     Parameters
     ----------
@@ -147,6 +158,9 @@ class LinearMPC(MPCBase):
     horizon : int
         Prediction horizon N (samples), >= 1; default 50.
     {shared_parameters}
+    solver : {"active_set", "osqp"}
+        QP solver of :meth:`step`: the condensed QP by the compiled dual active-set method, as the
+        batched path (default), or OSQP on the sparse QP (the reference).
     eps_abs, eps_rel : float
         OSQP absolute and relative tolerances on the scaled QP; default 1e-5.
     max_iter : int
@@ -180,7 +194,8 @@ class LinearMPC(MPCBase):
     qp_size_ : dict
         Number of QP variables and constraints.
     iterations_ : list of int
-        OSQP iterations of each step.
+        QP iterations of each step (OSQP's, or the active-set method's additions and drops; 0 for
+        the LQR plan).
 
     Examples
     --------
@@ -199,7 +214,8 @@ class LinearMPC(MPCBase):
                  Q: ArrayLike | None = None, R: ArrayLike | None = None, terminal: str = "dare",
                  theta_max: float = 0.3, slack_l1: float = 1000.0, slack_l2: float = 10.0,
                  limits: InputLimits | dict[str, float] | None = None, slip_mu: float | None = None,
-                 position_error_max: float = 1.0, eps_abs: float = 1e-5, eps_rel: float = 1e-5,
+                 position_error_max: float = 1.0, solver: str = "active_set", eps_abs: float = 1e-5,
+                 eps_rel: float = 1e-5,
                  max_iter: int = 4000, time_limit: float | None = None, polish: bool = True, rho: float = 0.1,
                  adaptive_rho_interval: int = 25, warm_start: str = "shift", accept_inaccurate: bool = True,
                  unconstrained_shortcut: bool = True, batch_qp: str = "active_set",
@@ -310,6 +326,8 @@ class LinearMPC(MPCBase):
             shift_primal=readonly(self._shift_z, np.intp),
             shift_dual=readonly(self._shift_dual(np.arange(nc, dtype=float)), np.intp),
             osqp_settings=MappingProxyType(dict(self._osqp_settings)))
+        # the batched path's compiled sample (LQR-plan check, condensed QP), for one run (else built on first use)
+        self._kernel: LinearKernel | None = LinearKernel(self) if s.solver == "active_set" else None
 
     def _build_shortcut(self, Qb: NDArray[np.float64], Pb: NDArray[np.float64]) -> None:
         """Linear maps from the initial deviation dx0 (scaled) to the LQR plan over the horizon:
@@ -404,6 +422,10 @@ class LinearMPC(MPCBase):
     def _reset_solver(self) -> None:
         self._z_prev: NDArray[np.float64] | None = None
         self._y_prev: NDArray[np.float64] | None = None
+        # the active-set step's run state: its last active set (the next start set, moved one stage)
+        # and the last plan (condensed solution or None for the LQR plan, scaled initial deviation)
+        self._as_state: dict[str, Any] | None = None
+        self._as_last: tuple[NDArray[np.float64] | None, NDArray[np.float64]] | None = None
         if hasattr(self, "_ext"):
             # forget OSQP's iterate (cold start from zero, as after setup)
             self._solver.warm_start(x=np.zeros(self._nz), y=np.zeros(self._Acon.shape[0]))
@@ -446,8 +468,21 @@ class LinearMPC(MPCBase):
         u[self._r_theta_hi] = self._tmax_scaled - ths
         return l, u
 
+    def solve(self, x0: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
+              u_prev: NDArray[np.float64] | None, *, r: float = 0.0,
+              solver: str | None = None) -> tuple[NDArray[np.float64] | None, str]:
+        """One solve as :meth:`step` makes it (see :meth:`MPCBase.solve`), by ``solver``
+        ("active_set" or "osqp"; None: the setting ``solver``)."""
+        self._r_now = float(r)
+        return self._solve(x0, xs, us, u_prev, solver)
+
     def _solve(self, x0: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
-               u_prev: NDArray[np.float64] | None) -> tuple[NDArray[np.float64] | None, str]:
+               u_prev: NDArray[np.float64] | None, solver: str | None = None) -> tuple[NDArray[np.float64] | None, str]:
+        which = self.settings.solver if solver is None else solver
+        if which == "active_set":
+            return self._solve_active_set(x0, xs, us, u_prev)
+        LinearMPCSettings.CONSTRAINTS["solver"].check("solver", which)  # a bad name: SettingError
+        self._as_last = None
         if self._shortcut:
             plan = self._unconstrained_plan(x0, xs, us, u_prev)
             if plan is not None:  # the exact optimum, no QP iterations needed
@@ -477,6 +512,51 @@ class LinearMPC(MPCBase):
         zsol = self._z_prev
         du = zsol[self._nxv: self._nxv + self.settings.n_inputs]
         return us + du * self._su, "solved"
+
+    def _solve_active_set(self, x0: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
+                          u_prev: NDArray[np.float64] | None) -> tuple[NDArray[np.float64] | None, str]:
+        """The step by the compiled active-set method: the batched path's two calls for one run.
+
+        :meth:`LinearKernel.pre` (the LQR plan where it meets every constraint; then the next QP
+        starts from an empty set) and :meth:`LinearKernel.qp` from the last active set; a failed
+        QP (iteration limit, infeasible, non-finite) returns None with the batched path's reason.
+        The targets are the kernel's (from the same map as ``xs``, ``us``; the position reference
+        is ``xs[0]``).
+        """
+        kern = self._kernel
+        if kern is None:
+            kern = self._kernel = LinearKernel(self)
+        st = self._as_state
+        if st is None:
+            nu = self.settings.n_inputs
+            st = self._as_state = {
+                "w": np.zeros((1, 5)), "live": np.ones(1, dtype=bool), "x_ref": np.zeros(1),
+                "u_prev": np.zeros((1, nu)), "u": np.zeros((1, nu)), "xs": np.zeros((1, 4)), "us": np.zeros((1, nu)),
+                "dx0": np.zeros((1, 4)), "code": np.zeros(1, dtype=np.int64),
+                "active": np.zeros((1, kern.m), dtype=np.int8), "iters": np.zeros(1, dtype=np.int64),
+                "z": np.zeros((1, kern.n_vars))}
+        w, code, dx0 = st["w"], st["code"], st["dx0"]
+        w[0, :4] = x0
+        w[0, 4] = self._r_now
+        st["x_ref"][0] = xs[0]
+        first = u_prev is None
+        if not first:
+            st["u_prev"][0] = u_prev
+        kern.pre(w, self._rider_lean, st["live"], st["x_ref"], st["u_prev"], first, st["u"], st["xs"], st["us"], dx0,
+                 code)
+        if code[0] == kb.PLAN:  # the LQR plan is the optimum: no QP (and an empty start set next)
+            st["active"][0] = 0
+            self._as_last = (None, dx0[0].copy())
+            self.iterations_.append(0)
+            self.unconstrained_steps_ += 1
+            return st["u"][0].copy(), "solved"
+        kern.qp(w, st["u_prev"], first, st["xs"], st["us"], dx0, code, st["active"], st["u"], st["iters"], st["z"])
+        self.iterations_.append(int(st["iters"][0]))
+        if code[0] != kb.QP_SOLVED:
+            self._as_last = None
+            return None, kb.CODE_NAMES[int(code[0])]
+        self._as_last = (st["z"][0].copy(), dx0[0].copy())
+        return st["u"][0].copy(), "solved"
 
     def _run_solver(self, ext: Any) -> tuple[Any, Any, Any]:
         """One OSQP solve from its current data and settings: (info, primal, dual)."""
@@ -578,10 +658,13 @@ class LinearMPC(MPCBase):
 
     def predicted(self) -> dict[str, NDArray[np.float64]] | None:
         """The last plan in physical units: deviation states (N+1, 4) and inputs (N, m)."""
-        if self._z_prev is None:
+        z = self._z_prev
+        if self._as_last is not None:  # the active-set step's: the LQR plan, or the condensed solution
+            zr, dx0 = self._as_last
+            z = self.plan_solution(dx0)[0] if zr is None else condensed_qp(self).full_solution(zr, dx0)
+        if z is None:
             return None
         s = self.settings
-        z = self._z_prev
         dx = z[: self._nxv].reshape(s.horizon + 1, 4) * self._sx
         du = z[self._nxv: self._nxv + self._nuv].reshape(s.horizon, s.n_inputs) * self._su
         eps = z[self._nxv + self._nuv:] * self._sx[2]
@@ -591,7 +674,10 @@ class LinearMPC(MPCBase):
         out = super().summary()
         out["qp_size"] = self.qp_size_
         it = np.asarray(self.iterations_)
-        out["osqp_iterations_median"] = float(np.median(it)) if it.size else None
+        osqp = self.settings.solver == "osqp"
+        out["solver"] = self.settings.solver
+        out["osqp_iterations_median"] = float(np.median(it)) if it.size and osqp else None
+        out["qp_iterations_median"] = float(np.median(it)) if it.size else None
         out["polish_failures"] = int(self.polish_failures_)
         out["repolished"] = int(self.repolished_)
         out["inaccurate_solves"] = int(self.inaccurate_solves_)

@@ -36,37 +36,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.controllers.mpc_nonlinear_newton import solve_newton
-from segctrl.plant.ideal import accel_constants
+from segctrl.controllers.mpc_nonlinear_newton import MAX_ACTIVE, MAX_ITER, STEP_TOL, NewtonRuns, newton_problem
 from segctrl.simulate.kernel import Policy
 
-__all__ = ["BatchNonlinearMPC", "newton_problem"]
-
-#: The compiled SQP stops when no step component exceeds this (scaled units; casadi's SQP's
-#: tolerance is 1e-8 on the constraint violation and the Lagrangian's gradient).
-STEP_TOL = 1e-9
-#: Its iteration limit; a run that needs more goes to casadi's SQP.
-MAX_ITER = 30
-#: Active-set changes per QP; a QP that needs more goes to casadi's SQP.
-MAX_ACTIVE = 20
-
-
-def newton_problem(mpc: Any) -> dict[str, Any]:
-    """The fixed arguments of :func:`~segctrl.controllers.mpc_nonlinear_newton.solve_newton`
-    for a designed :class:`~segctrl.controllers.mpc_nonlinear.NonlinearMPC` (from its
-    :meth:`~segctrl.controllers.mpc_nonlinear.NonlinearMPC.solver_problem`)."""
-    pb = mpc.solver_problem()
-    sx, su = pb.state_scale, pb.input_scale
-    return {"ix": np.ascontiguousarray(pb.ix, dtype=np.int64),
-            "iu": np.ascontiguousarray(pb.iu, dtype=np.int64),
-            "ie": np.ascontiguousarray(pb.ie, dtype=np.int64),
-            "Qb": np.array(pb.Q_scaled), "Rb": np.array(pb.R_scaled), "Pb": np.array(pb.P_scaled),
-            "Kb": np.array(pb.gain_scaled, dtype=float), "sx": np.array(sx, dtype=float),
-            "su": np.array(su, dtype=float), "h": float(pb.dt) / int(pb.rk4_steps), "n_rk4": int(pb.rk4_steps),
-            "k": np.array([float(v) for v in accel_constants(mpc.params_, 0.0, 1.0)]),
-            "tmax": float(pb.theta_max_scaled), "rate": np.array(pb.rate_scaled, dtype=float),
-            "rate0": int(pb.g_rate0) if pb.g_rate0 is not None else -1, "slack_l1": float(pb.slack_l1),
-            "step_tol": STEP_TOL, "max_iter": MAX_ITER, "max_active": MAX_ACTIVE}
+__all__ = ["MAX_ACTIVE", "MAX_ITER", "STEP_TOL", "BatchNonlinearMPC", "newton_problem"]
 
 
 class BatchNonlinearMPC(Policy):
@@ -97,7 +70,6 @@ class BatchNonlinearMPC(Policy):
     compiled_interval = True
 
     def __init__(self, mpc: Any) -> None:
-        self._kernel = solve_newton
         pb = mpc.solver_problem()
         self.mpc = mpc
         self.nu = int(pb.n_inputs)
@@ -111,8 +83,6 @@ class BatchNonlinearMPC(Policy):
         self.sx, self.su = pb.state_scale, pb.input_scale
         self.emax = float(pb.position_error_max)
         self.problem = newton_problem(mpc)
-        self.nw = int(pb.n_vars)
-        self.ng = int(pb.n_constraints)
         self.lean = 0.0
         self.reset(0)
 
@@ -123,19 +93,8 @@ class BatchNonlinearMPC(Policy):
         self.u_prev = np.zeros((n, self.nu))
         self.first = True
         self.slots: dict[int, Any] = {}
-        # each run's warm start: last solution and multipliers (casadi's layout)
-        self.w = np.zeros((n, self.nw))
-        self.lam_g = np.zeros((n, self.ng))
-        self.lam_x = np.zeros((n, self.nw))
-        self.has_prev = np.zeros(n, dtype=bool)
-        self.jac_prev = np.zeros(n, dtype=bool)  # the last solution's Jacobians are known (compiled SQP)
-        self.A_prev = np.zeros((n, self.N, 4, 4))
-        self.B_prev = np.zeros((n, self.N, 4, self.nu))
-        self._w_new = np.zeros((n, self.nw))
-        self._lg_new = np.zeros((n, self.ng))
-        self._lx_new = np.zeros((n, self.nw))
-        self._ok = np.zeros(n, dtype=bool)
-        self._it = np.zeros(n, dtype=np.int64)
+        # each run's warm start (last solution and multipliers, casadi's layout) and the compiled SQP
+        self.newton = NewtonRuns(self.mpc, n)
         self.upright = np.ones(n, dtype=bool)
         self.steps_ = 0
         self.newton_steps_ = 0
@@ -144,6 +103,26 @@ class BatchNonlinearMPC(Policy):
         self.fallback_reasons_: Counter[str] = Counter()
         self.newton_iterations_: list[int] = []
         self.batch_times_: list[float] = []
+
+    @property
+    def w(self) -> NDArray[np.float64]:
+        """Each run's last solution (n, n_vars), casadi's layout (its warm start where ``has_prev``)."""
+        return self.newton.w
+
+    @property
+    def lam_g(self) -> NDArray[np.float64]:
+        """Each run's last constraint multipliers (n, n_constraints)."""
+        return self.newton.lam_g
+
+    @property
+    def lam_x(self) -> NDArray[np.float64]:
+        """Each run's last bound multipliers (n, n_vars)."""
+        return self.newton.lam_x
+
+    @property
+    def has_prev(self) -> NDArray[np.bool_]:
+        """Runs with a warm start (n,)."""
+        return self.newton.has_prev
 
     def set_rider_lean(self, lean: float) -> None:
         """Measured rider lean (rad), the same for every run (as ``MPCBase.set_rider_lean``)."""
@@ -163,8 +142,9 @@ class BatchNonlinearMPC(Policy):
         if slot is None:
             slot = self.mpc.run_copy()  # shares the design (a clone would rebuild the NLP)
             self.slots[i] = slot
-        if self.has_prev[i]:
-            slot.set_warm_start(self.w[i].copy(), self.lam_g[i].copy(), self.lam_x[i].copy())
+        nr = self.newton
+        if nr.has_prev[i]:
+            slot.set_warm_start(nr.w[i].copy(), nr.lam_g[i].copy(), nr.lam_x[i].copy())
         else:
             slot.forget_warm_start()
         return slot
@@ -200,26 +180,12 @@ class BatchNonlinearMPC(Policy):
         if good.size:
             self.x_ref[good] = np.clip(self.x_ref[good], y[good, 0] - self.emax, y[good, 0] + self.emax)
             xs[:, 0] = self.x_ref
-            pr = self.problem
-            ok, it = self._ok, self._it
-            ok[:] = False
-            self._kernel(self.w, self.has_prev, good.astype(np.int64), np.ascontiguousarray(y / self.sx),
-                         np.ascontiguousarray(xs / self.sx), np.ascontiguousarray(us / self.su),
-                         r * self.dt / self.sx[0], self.lean, np.ascontiguousarray(self.u_prev / self.su),
-                         self.first, pr["ix"], pr["iu"], pr["ie"], pr["Qb"], pr["Rb"], pr["Pb"], pr["Kb"],
-                         pr["sx"], pr["su"], pr["h"], pr["n_rk4"], pr["k"], pr["tmax"], pr["rate"], pr["rate0"],
-                         pr["slack_l1"], pr["step_tol"], pr["max_iter"], pr["max_active"], self.jac_prev,
-                         self.A_prev, self.B_prev, self._w_new, self._lg_new,
-                         self._lx_new, ok, it)
-            rows = good[ok[good]]
-            self.newton_iterations_.extend(it[good].tolist())
-            self.w[rows] = self._w_new[rows]
-            self.lam_g[rows] = self._lg_new[rows]
-            self.lam_x[rows] = self._lx_new[rows]
-            self.has_prev[rows] = True
-            self.jac_prev[good] = ok[good]
-            u[rows] = self._w_new[rows][:, self.problem["iu"][0]] * self.su
+            nr = self.newton
+            rows, u_rows = nr.solve(good.astype(np.int64), y, xs, us, r, self.lean, self.u_prev, self.first)
+            self.newton_iterations_.extend(nr.iterations[good].tolist())
+            u[rows] = u_rows
             self.newton_steps_ += int(rows.size)
+            ok = nr.ok
             for i in good[~ok[good]]:
                 self._sqp(int(i), y[i], xs[i], us[i], float(r[i]), u)
         out = np.zeros((n, 2))
@@ -242,11 +208,10 @@ class BatchNonlinearMPC(Policy):
             u_opt, status = None, "non-finite solution"
         if u_opt is None:
             self._fallback(np.array([i]), status)
-            self.has_prev[i] = False
+            self.newton.forget(i)
             u[i] = us - self.K @ (y - xs)
         else:
-            self.w[i], self.lam_g[i], self.lam_x[i] = slot.warm_start()
-            self.has_prev[i] = True
+            self.newton.keep(i, *slot.warm_start())
             u[i] = u_opt
 
     def summary(self) -> dict[str, Any]:

@@ -59,10 +59,22 @@ import math
 
 import numba
 import numpy as np
+from numpy.typing import NDArray
+
+from typing import Any
 
 from segctrl.plant.equations import ideal_accel
+from segctrl.plant.ideal import accel_constants
 
-__all__ = ["solve_newton"]
+__all__ = ["MAX_ACTIVE", "MAX_ITER", "STEP_TOL", "NewtonRuns", "newton_problem", "solve_newton"]
+
+#: The compiled SQP stops when no step component exceeds this (scaled units; casadi's SQP's
+#: tolerance is 1e-8 on the constraint violation and the Lagrangian's gradient).
+STEP_TOL = 1e-9
+#: Its iteration limit; a run that needs more goes to casadi's SQP.
+MAX_ITER = 30
+#: Active-set changes per QP; a QP that needs more goes to casadi's SQP.
+MAX_ACTIVE = 20
 
 #: The ideal plant's accelerations, the one source of the equations, inlined (real and complex).
 #: (The on-disk cache is keyed on this file's timestamp: touch it after editing equations.py.)
@@ -683,3 +695,119 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                         lg[rate0 + a] = -2.0 * mult[0, a]  # the rate row holds it, not the bound
                     else:
                         lx[iu[kk, a]] = -2.0 * mult[kk, a]
+
+
+def newton_problem(mpc: Any) -> dict[str, Any]:
+    """The fixed arguments of :func:`solve_newton` for a designed
+    :class:`~segctrl.controllers.mpc_nonlinear.NonlinearMPC` (from its
+    :meth:`~segctrl.controllers.mpc_nonlinear.NonlinearMPC.solver_problem`)."""
+    pb = mpc.solver_problem()
+    sx, su = pb.state_scale, pb.input_scale
+    return {"ix": np.ascontiguousarray(pb.ix, dtype=np.int64),
+            "iu": np.ascontiguousarray(pb.iu, dtype=np.int64),
+            "ie": np.ascontiguousarray(pb.ie, dtype=np.int64),
+            "Qb": np.array(pb.Q_scaled), "Rb": np.array(pb.R_scaled), "Pb": np.array(pb.P_scaled),
+            "Kb": np.array(pb.gain_scaled, dtype=float), "sx": np.array(sx, dtype=float),
+            "su": np.array(su, dtype=float), "h": float(pb.dt) / int(pb.rk4_steps), "n_rk4": int(pb.rk4_steps),
+            "k": np.array([float(v) for v in accel_constants(mpc.params_, 0.0, 1.0)]),
+            "tmax": float(pb.theta_max_scaled), "rate": np.array(pb.rate_scaled, dtype=float),
+            "rate0": int(pb.g_rate0) if pb.g_rate0 is not None else -1, "slack_l1": float(pb.slack_l1),
+            "step_tol": STEP_TOL, "max_iter": MAX_ITER, "max_active": MAX_ACTIVE}
+
+
+class NewtonRuns:
+    """:func:`solve_newton` for n runs with their warm starts: the one call the batched policy
+    (:class:`~segctrl.controllers.mpc_nonlinear_batch.BatchNonlinearMPC`, a chunk of runs) and
+    ``NonlinearMPC.step`` (setting ``solver = "newton"``, one run) make, so both decide alike.
+
+    Parameters
+    ----------
+    mpc : NonlinearMPC
+        A designed controller (not modified).
+    n : int
+        Number of runs.
+
+    Attributes
+    ----------
+    w, lam_g, lam_x : ndarray of shape (n, n_vars), (n, n_constraints), (n, n_vars)
+        Each run's last solution and multipliers (casadi's layout): its warm start where ``has_prev``.
+    has_prev : ndarray of bool of shape (n,)
+    jac_prev : ndarray of bool of shape (n,)
+        The last solution is the compiled SQP's (its Jacobians are kept for the next first QP).
+    ok, iterations : ndarray of shape (n,)
+        Of the last call: solved (converged, every other inequality strictly met); SQP iterations.
+    """
+
+    def __init__(self, mpc: Any, n: int) -> None:
+        pb = mpc.solver_problem()
+        self.problem = pr = newton_problem(mpc)
+        self.dt = float(pb.dt)
+        N, nu, nw, ng = int(pb.horizon), int(pb.n_inputs), int(pb.n_vars), int(pb.n_constraints)
+        self._u0 = pr["iu"][0]
+        self.w = np.zeros((n, nw))
+        self.lam_g = np.zeros((n, ng))
+        self.lam_x = np.zeros((n, nw))
+        self.has_prev = np.zeros(n, dtype=bool)
+        self.jac_prev = np.zeros(n, dtype=bool)
+        self.A_prev = np.zeros((n, N, 4, 4))
+        self.B_prev = np.zeros((n, N, 4, nu))
+        self._w_new = np.zeros((n, nw))
+        self._lg_new = np.zeros((n, ng))
+        self._lx_new = np.zeros((n, nw))
+        self.ok = np.zeros(n, dtype=bool)
+        self.iterations = np.zeros(n, dtype=np.int64)
+
+    def forget(self, i: int) -> None:
+        """Run i starts cold next time (no warm start)."""
+        self.has_prev[i] = False
+        self.jac_prev[i] = False
+
+    def keep(self, i: int, w: Any, lam_g: Any, lam_x: Any) -> None:
+        """Run i's next warm start: a solution and its multipliers found elsewhere (casadi's SQP)."""
+        self.w[i], self.lam_g[i], self.lam_x[i] = w, lam_g, lam_x
+        self.has_prev[i] = True
+        self.jac_prev[i] = False
+
+    def solve(self, rows: NDArray[np.int64], y: NDArray[np.float64], xs: NDArray[np.float64],
+              us: NDArray[np.float64], r: NDArray[np.float64], lean: float, u_prev: NDArray[np.float64],
+              first: bool) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """The compiled SQP for the runs ``rows``; the solved ones keep their solution as warm start.
+
+        Parameters
+        ----------
+        rows : ndarray of int64
+            The runs to solve.
+        y, xs : ndarray of shape (n, 4)
+            Measured and target states (the target's position is this sample's reference), physical.
+        us, u_prev : ndarray of shape (n, m)
+            Target and last applied inputs (N, rad); u_prev is ignored where ``first``.
+        r : ndarray of shape (n,)
+            Speed commands (m/s).
+        lean : float
+            Measured rider lean (rad).
+        first : bool
+
+        Returns
+        -------
+        solved : ndarray of int64
+            The rows solved (the others are for casadi's SQP: their warm start is left as it was).
+        u : ndarray of shape (len(solved), m)
+            Their first moves (N, rad).
+        """
+        pr = self.problem
+        sx, su = pr["sx"], pr["su"]
+        ok = self.ok
+        ok[:] = False
+        solve_newton(self.w, self.has_prev, rows, np.ascontiguousarray(y / sx), np.ascontiguousarray(xs / sx),
+                     np.ascontiguousarray(us / su), r * self.dt / sx[0], lean, np.ascontiguousarray(u_prev / su),
+                     first, pr["ix"], pr["iu"], pr["ie"], pr["Qb"], pr["Rb"], pr["Pb"], pr["Kb"], sx, su, pr["h"],
+                     pr["n_rk4"], pr["k"], pr["tmax"], pr["rate"], pr["rate0"], pr["slack_l1"], pr["step_tol"],
+                     pr["max_iter"], pr["max_active"], self.jac_prev, self.A_prev, self.B_prev, self._w_new,
+                     self._lg_new, self._lx_new, ok, self.iterations)
+        solved = rows[ok[rows]]
+        self.w[solved] = self._w_new[solved]
+        self.lam_g[solved] = self._lg_new[solved]
+        self.lam_x[solved] = self._lx_new[solved]
+        self.has_prev[solved] = True
+        self.jac_prev[rows] = ok[rows]
+        return solved, self._w_new[solved][:, self._u0] * su

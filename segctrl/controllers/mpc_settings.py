@@ -41,6 +41,7 @@ from segctrl.validation import Choice, Flag, Interval, SettingError, check_known
 __all__ = [
     "BATCH_QP_SOLVERS",
     "INPUT_SETS",
+    "LINEAR_SOLVERS",
     "MAX_HORIZON",
     "MAX_RK4_STEPS",
     "MAX_SOLVER_ITERATIONS",
@@ -54,11 +55,14 @@ __all__ = [
 
 #: Input sets an MPC may drive: thrust alone, or thrust and lean offset.
 INPUT_SETS: tuple[str, ...] = ("F_T", "F_T+beta")
-#: Solvers of the nonlinear MPC.
-NONLINEAR_SOLVERS: tuple[str, ...] = ("sqpmethod", "ipopt", "rti")
+#: Solvers of the nonlinear MPC's step: the compiled SQP with casadi's SQP where it does not settle
+#: the step (default), casadi's SQP alone, IPOPT (the reference), one SQP step per sample.
+NONLINEAR_SOLVERS: tuple[str, ...] = ("newton", "sqpmethod", "ipopt", "rti")
 TERMINAL_COSTS: tuple[str, ...] = ("dare", "Q")
 #: QP solvers of the batched linear MPC: the compiled dual active-set method, or OSQP per run (the reference).
 BATCH_QP_SOLVERS: tuple[str, ...] = ("active_set", "osqp")
+#: QP solvers of the linear MPC's single-run step (the same two: compiled active set, or OSQP).
+LINEAR_SOLVERS: tuple[str, ...] = BATCH_QP_SOLVERS
 
 
 def _vector(value: Any, n: int, name: str) -> NDArray[np.float64]:
@@ -241,10 +245,17 @@ class MPCSettings:
 
 @dataclass(frozen=True)
 class LinearMPCSettings(MPCSettings):
-    """Settings of the OSQP linear MPC (adds the QP solver's settings).
+    """Settings of the linear MPC (adds the QP solvers' settings).
 
     Attributes
     ----------
+    solver : str
+        The QP solver of the single-run ``step``: ``"active_set"`` (default: the condensed QP of
+        :class:`~segctrl.controllers.mpc_batch.CondensedQP` by the compiled dual active-set method
+        of :mod:`segctrl.controllers.qp_batch`, warm started from the last active set moved one
+        stage ahead, exactly as the batched path with ``batch_qp = "active_set"``: the same
+        inputs to rounding) or ``"osqp"`` (OSQP with the settings below: the reference). The
+        OSQP settings below apply to ``"osqp"`` (and to ``batch_qp = "osqp"``, the C export).
     eps_abs, eps_rel : float
         OSQP absolute and relative tolerances (on the QP scaled to order one), > 0.
     max_iter : int
@@ -283,9 +294,11 @@ class LinearMPCSettings(MPCSettings):
         The QP solver of the batched path (all runs of a Monte Carlo chunk stepped together,
         :mod:`segctrl.controllers.mpc_batch`): ``"active_set"`` (default: the condensed QP by
         the compiled dual active-set method of :mod:`segctrl.controllers.qp_batch`, exact to
-        rounding) or ``"osqp"`` (each run's own OSQP solver, as the per-run path: the
-        reference). The per-run path (``step``) always uses OSQP.
+        rounding) or ``"osqp"`` (each run's own OSQP solver, as the per-run path on OSQP: the
+        reference). The per-run path (``step``) uses ``solver``.
     """
+
+    solver: str = "active_set"
 
     eps_abs: float = 1e-5
     eps_rel: float = 1e-5
@@ -301,6 +314,7 @@ class LinearMPCSettings(MPCSettings):
 
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
         **MPCSettings.CONSTRAINTS,
+        "solver": Choice(LINEAR_SOLVERS),
         "eps_abs": Interval(0.0, math.inf, closed="neither"),
         "eps_rel": Interval(0.0, math.inf),
         "max_iter": Interval(1, MAX_SOLVER_ITERATIONS, integer=True),
@@ -324,9 +338,14 @@ class NonlinearMPCSettings(MPCSettings):
     horizon : int
         Default 30 samples.
     solver : str
-        ``"sqpmethod"`` (casadi SQP with the qrqp active-set QP solver, the fast path),
+        ``"newton"`` (default: segctrl's compiled SQP of
+        :mod:`segctrl.controllers.mpc_nonlinear_newton`, the batched path's, where it converges
+        with only the input bounds binding -- then its point is a KKT point of the full NLP --
+        and casadi's ``sqpmethod`` on the other steps, exactly the batched path's decision),
+        ``"sqpmethod"`` (casadi SQP with the qrqp active-set QP solver on every step),
         ``"ipopt"`` (interior point, the reference) or ``"rti"`` (real-time iteration:
-        one SQP step per sample from the shifted last solution).
+        one SQP step per sample from the shifted last solution). The batched campaign path
+        steps ``"newton"`` and ``"sqpmethod"`` alike (the compiled SQP, casadi's elsewhere).
     rk4_steps : int
         RK4 steps inside each shooting interval, >= 1.
     tol : float
@@ -339,7 +358,7 @@ class NonlinearMPCSettings(MPCSettings):
     """
 
     horizon: int = 30
-    solver: str = "sqpmethod"
+    solver: str = "newton"
     rk4_steps: int = 1
     tol: float = 1e-8
     max_iter: int = 20
