@@ -214,6 +214,27 @@ class LinearKernel:
         kb.mpc_pre(w, lean, live, x_ref, u_prev, first, tm, ub, sx, su, emax, shortcut, plan_u, plan_theta, has_rate,
                    rate, tmax, u, xs, us, dx0, code)
 
+    def pre_targets(self, w: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
+                    u_prev: NDArray[np.float64], first: bool, u: NDArray[np.float64], xs_out: NDArray[np.float64],
+                    us_out: NDArray[np.float64], dx0: NDArray[np.float64], code: NDArray[np.int64]) -> None:
+        """:meth:`pre` for one run whose targets are given: ``xs`` (4,) (its position the reference)
+        and ``us`` (m,), as ``LinearMPC.solve`` takes them (``MPCBase.references``), instead of
+        the speed command, the rider lean and the position reference.
+
+        The same compiled call: its target map is the given targets (times a unit command, no
+        lean), the reference's clip is open, so ``xs_out``, ``us_out`` are ``xs``, ``us`` exactly
+        (``us`` within the input bounds) and the LQR plan is checked by the batched path's own
+        arithmetic. ``w`` (1, 5) is overwritten in its command column.
+        """
+        (tm, ub, sx, su, _, shortcut, plan_u, plan_theta, has_rate, rate, tmax) = self._pre
+        given = np.zeros_like(tm)
+        given[:4, 0] = xs
+        given[4:, 0] = us
+        w[0, 4] = 1.0
+        x_ref = np.array([xs[0]])
+        kb.mpc_pre(w, 0.0, np.ones(1, dtype=np.bool_), x_ref, u_prev, first, given, ub, sx, su, math.inf, shortcut,
+                   plan_u, plan_theta, has_rate, rate, tmax, u, xs_out, us_out, dx0, code)
+
     def qp(self, w: NDArray[np.float64], u_prev: NDArray[np.float64], first: bool, xs: NDArray[np.float64],
            us: NDArray[np.float64], dx0: NDArray[np.float64], code: NDArray[np.int64],
            active: NDArray[np.int8], u: NDArray[np.float64], iters: NDArray[np.int64],
@@ -382,7 +403,8 @@ class BatchLinearMPC(Policy):
         """Run i's QP step (``LinearMPC.solve`` on its own copy); writes its command into u[i]."""
         slot = self._slot(i)
         n_it = len(slot.iterations_)
-        u_opt, status = slot.solve(y.copy(), xs.copy(), us.copy(), None if self.first else self.u_prev[i].copy())
+        u_opt, status = slot.solve(y.copy(), xs.copy(), us.copy(), None if self.first else self.u_prev[i].copy(),
+                                   solver="osqp")
         self.iterations_.extend(slot.iterations_[n_it:])
         if u_opt is not None and not np.all(np.isfinite(u_opt)):
             u_opt, status = None, "non-finite solution"

@@ -517,11 +517,10 @@ class LinearMPC(MPCBase):
                           u_prev: NDArray[np.float64] | None) -> tuple[NDArray[np.float64] | None, str]:
         """The step by the compiled active-set method: the batched path's two calls for one run.
 
-        :meth:`LinearKernel.pre` (the LQR plan where it meets every constraint; then the next QP
-        starts from an empty set) and :meth:`LinearKernel.qp` from the last active set; a failed
-        QP (iteration limit, infeasible, non-finite) returns None with the batched path's reason.
-        The targets are the kernel's (from the same map as ``xs``, ``us``; the position reference
-        is ``xs[0]``).
+        :meth:`LinearKernel.pre_targets` (the LQR plan where it meets every constraint; then the
+        next QP starts from an empty set) and :meth:`LinearKernel.qp` from the last active set; a
+        failed QP (iteration limit, infeasible, non-finite) returns None with the batched path's
+        reason.
         """
         kern = self._kernel
         if kern is None:
@@ -530,20 +529,16 @@ class LinearMPC(MPCBase):
         if st is None:
             nu = self.settings.n_inputs
             st = self._as_state = {
-                "w": np.zeros((1, 5)), "live": np.ones(1, dtype=bool), "x_ref": np.zeros(1),
-                "u_prev": np.zeros((1, nu)), "u": np.zeros((1, nu)), "xs": np.zeros((1, 4)), "us": np.zeros((1, nu)),
-                "dx0": np.zeros((1, 4)), "code": np.zeros(1, dtype=np.int64),
+                "w": np.zeros((1, 5)), "u_prev": np.zeros((1, nu)), "u": np.zeros((1, nu)), "xs": np.zeros((1, 4)),
+                "us": np.zeros((1, nu)), "dx0": np.zeros((1, 4)), "code": np.zeros(1, dtype=np.int64),
                 "active": np.zeros((1, kern.m), dtype=np.int8), "iters": np.zeros(1, dtype=np.int64),
                 "z": np.zeros((1, kern.n_vars))}
         w, code, dx0 = st["w"], st["code"], st["dx0"]
         w[0, :4] = x0
-        w[0, 4] = self._r_now
-        st["x_ref"][0] = xs[0]
         first = u_prev is None
         if not first:
             st["u_prev"][0] = u_prev
-        kern.pre(w, self._rider_lean, st["live"], st["x_ref"], st["u_prev"], first, st["u"], st["xs"], st["us"], dx0,
-                 code)
+        kern.pre_targets(w, xs, us, st["u_prev"], first, st["u"], st["xs"], st["us"], dx0, code)
         if code[0] == kb.PLAN:  # the LQR plan is the optimum: no QP (and an empty start set next)
             st["active"][0] = 0
             self._as_last = (None, dx0[0].copy())

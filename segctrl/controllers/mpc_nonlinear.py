@@ -22,8 +22,16 @@ solution shifted by one sample (primal and multipliers), the new last stage from
 
 Solvers (``solver`` setting):
 
+* ``"newton"`` (default) -- segctrl's compiled SQP
+  (:class:`~segctrl.controllers.mpc_nonlinear_newton.NewtonRuns`, the very call the batched path
+  makes for each run) where it converges with only the input bounds binding (then its point is a
+  KKT point of this NLP, to the same solution as casadi's SQP), and casadi's ``sqpmethod`` on the
+  other steps (a rate or pitch bound binds, or no convergence): the batched path's decision, so
+  a run stepped here gives the batched run's inputs to rounding. A plant whose casadi equations
+  replace the ideal ones in the NLP is stepped by ``sqpmethod`` alone (the compiled SQP predicts
+  with the ideal equations);
 * ``"sqpmethod"`` -- casadi's SQP with the ``qrqp`` active-set QP solver and the exact
-  Hessian of the Lagrangian (the fast path);
+  Hessian of the Lagrangian, on every step;
 * ``"ipopt"`` -- interior point, the reference;
 * ``"rti"`` -- real-time iteration: one SQP step per sample from the shifted guess. In
   closed loop it follows the full SQP on the report's ride (max |theta| difference 2e-4 rad)
@@ -33,7 +41,7 @@ Solvers (``solver`` setting):
 In campaigns (many runs of one design) the engine steps the runs of a chunk together
 (:meth:`NonlinearMPC.batch_policy`, :mod:`segctrl.controllers.mpc_nonlinear_batch`): a
 compiled SQP solves the steps where only the input bounds bind, to the same KKT point,
-and this casadi SQP the others.
+and this casadi SQP the others -- for ``"newton"`` and ``"sqpmethod"`` alike.
 
 (casadi's ``osqp`` plugin is not offered: it refactorizes the KKT matrix on every solve, and
 ``sqpmethod`` + ``osqp`` fails on this problem with "KKT matrix not quasidefinite".)
@@ -49,6 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import InputLimits
 from segctrl.controllers.mpc_common import MPCBase, MPCProblem, readonly
+from segctrl.controllers.mpc_nonlinear_newton import NewtonRuns, newton_problem
 from segctrl.controllers.mpc_settings import NonlinearMPCSettings
 from segctrl.plant.ideal import IdealPlant
 from segctrl.plant.protocol import Plant
@@ -80,7 +89,8 @@ class NonlinearMPCProblem(MPCProblem):
     interval : casadi.Function
         One shooting interval, x+ = F(x, u, d), on the scaled state and input (RK4).
     solver_name : str
-        The setting ``solver``: "sqpmethod", "ipopt" or "rti".
+        The setting ``solver``: "newton", "sqpmethod", "ipopt" or "rti" (``solver`` is casadi's
+        sqpmethod for "newton").
     rk4_steps : int
         RK4 steps per shooting interval.
     n_vars, n_constraints : int
@@ -139,8 +149,9 @@ class NonlinearMPC(MPCBase):
     horizon : int
         Prediction horizon N (samples), >= 1; default 30.
     {shared_parameters}
-    solver : {"sqpmethod", "ipopt", "rti"}
-        casadi SQP with qrqp (default, the fast path), IPOPT (the reference), or one SQP
+    solver : {"newton", "sqpmethod", "ipopt", "rti"}
+        segctrl's compiled SQP with casadi's SQP where it does not settle the step (default, the
+        batched path's), casadi SQP with qrqp on every step, IPOPT (the reference), or one SQP
         step per sample (real-time iteration).
     rk4_steps : int
         RK4 steps per shooting interval, >= 1; default 1.
@@ -160,7 +171,10 @@ class NonlinearMPC(MPCBase):
     solver_ : casadi.Function
         The NLP solver, built once.
     iterations_ : list of int
-        Solver iterations of each step.
+        Solver iterations of each step (the compiled SQP's where it solved the step; casadi's
+        where it ran).
+    newton_steps_ : int
+        Steps solved by the compiled SQP (setting ``solver = "newton"``).
     """
 
     _w_prev: NDArray[np.float64] | None
@@ -176,7 +190,7 @@ class NonlinearMPC(MPCBase):
                  Q: ArrayLike | None = None, R: ArrayLike | None = None, terminal: str = "dare",
                  theta_max: float = 0.3, slack_l1: float = 1000.0, slack_l2: float = 10.0,
                  limits: InputLimits | dict[str, float] | None = None, slip_mu: float | None = None,
-                 position_error_max: float = 1.0, solver: str = "sqpmethod", rk4_steps: int = 1,
+                 position_error_max: float = 1.0, solver: str = "newton", rk4_steps: int = 1,
                  tol: float = 1e-8, max_iter: int = 20, time_limit: float | None = None,
                  max_state: ArrayLike | None = None, max_input: ArrayLike | None = None,
                  settings: NonlinearMPCSettings | None = None) -> None:
@@ -193,6 +207,7 @@ class NonlinearMPC(MPCBase):
         # a plant with its own equations predicts with them where it gives their casadi form
         own = self.plant if isinstance(self.plant, Plant) and self.plant.design_params() is None else None
         f = own.casadi_rhs() if own is not None else None
+        ideal = f is None  # the NLP predicts with the ideal equations (as the compiled SQP does)
         if f is None:
             f = IdealPlant(self.params_).casadi_rhs()
 
@@ -308,6 +323,8 @@ class NonlinearMPC(MPCBase):
             ubw=readonly(self._ubw), lbg=readonly(self._lbg), ubg=readonly(self._ubg),
             g_rate0=None if self._g_rate0 is None else int(self._g_rate0), shift=readonly(self._shift_w, np.intp),
             feasibility_tol=FEASIBILITY_TOL)
+        # the compiled SQP's fixed arguments (it predicts with the ideal equations, as the NLP then does)
+        self._newton_problem = newton_problem(self) if s.solver == "newton" and ideal else None
 
     @staticmethod
     def _solver_spec(s: NonlinearMPCSettings) -> tuple[str]:
@@ -368,6 +385,11 @@ class NonlinearMPC(MPCBase):
         super().reset()
         self.iterations_ = []
         self.retries_ = 0
+        self.newton_steps_ = 0
+        # the compiled SQP's run state (its warm start mirrors this controller's, with the Jacobians)
+        pr = self._newton_problem
+        self._newton: NewtonRuns | None = None if pr is None else NewtonRuns(self, 1, problem=pr)
+        self._newton_w: NDArray[np.float64] | None = None
 
     # ----------------------------------------------------------------- solve
     def _initial_guess(self, x0b: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
@@ -396,8 +418,21 @@ class NonlinearMPC(MPCBase):
         w[self._ie] = np.maximum(np.abs(theta) - self.settings.theta_max / self._sx[2], 0.0)
         return w
 
+    def solve(self, x0: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
+              u_prev: NDArray[np.float64] | None, *, r: float = 0.0,
+              compiled: bool | None = None) -> tuple[NDArray[np.float64] | None, str]:
+        """One solve as :meth:`step` makes it (see :meth:`MPCBase.solve`); ``compiled`` False: the
+        design's casadi solver alone (None: the compiled SQP first where the setting ``solver`` is
+        "newton")."""
+        self._r_now = float(r)
+        return self._solve(x0, xs, us, u_prev, compiled)
+
     def _solve(self, x0: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
-               u_prev: NDArray[np.float64] | None) -> tuple[NDArray[np.float64] | None, str]:
+               u_prev: NDArray[np.float64] | None, compiled: bool | None = None) -> tuple[NDArray[np.float64] | None, str]:
+        if self._newton is not None and compiled is not False:
+            u_newton = self._solve_newton(x0, xs, us, u_prev)
+            if u_newton is not None:
+                return u_newton, "solved"
         s = self.settings
         r = self._r_now
         d = self._rider_lean
@@ -421,6 +456,30 @@ class NonlinearMPC(MPCBase):
             self.retries_ += 1
             u, status = self._solve_once(x0b, xs, us, r, d, par, lbw, ubw, lbg, ubg)
         return u, status
+
+    def _solve_newton(self, x0: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
+                      u_prev: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+        """The compiled SQP from this controller's warm start (the batched path's call for one run):
+        the first move where it solved the step (then its solution is the warm start), else None."""
+        nr = self._newton
+        assert nr is not None
+        if self._w_prev is None or self._lam_g is None or self._lam_x is None:
+            nr.forget(0)
+        elif self._w_prev is not self._newton_w:  # a solution from casadi (or set_warm_start): no Jacobians
+            nr.keep(0, self._w_prev, self._lam_g, self._lam_x)
+        first = u_prev is None
+        solved, u = nr.solve(np.zeros(1, dtype=np.int64), x0.reshape(1, 4), xs.reshape(1, 4), us.reshape(1, -1),
+                             np.array([self._r_now]), self._rider_lean,
+                             np.zeros((1, us.size)) if first else np.reshape(u_prev, (1, -1)), first)
+        self.iterations_.append(int(nr.iterations[0]))
+        if solved.size == 0:
+            self.iterations_.pop()  # casadi's SQP takes the step: its iterations are the step's
+            return None
+        self._w_prev = self._newton_w = nr.w[0].copy()
+        self._lam_g = nr.lam_g[0].copy()
+        self._lam_x = nr.lam_x[0].copy()
+        self.newton_steps_ += 1
+        return np.asarray(u[0], dtype=float)
 
     def _solve_once(self, x0b: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
                     r: float, d: float, par: NDArray[np.float64], lbw: NDArray[np.float64],
@@ -465,7 +524,7 @@ class NonlinearMPC(MPCBase):
         compiled SQP where only input bounds bind, this SQP elsewhere. None (the engine steps the
         runs one by one) with a per-solve time limit, for the "ipopt" and "rti" solvers (the
         shortcut's point is the converged SQP's), or without numba."""
-        if self.settings.time_limit_s > 0 or self.settings.solver != "sqpmethod":
+        if self.settings.time_limit_s > 0 or self.settings.solver not in ("newton", "sqpmethod"):
             return None
         try:
             from segctrl.controllers.mpc_nonlinear_batch import BatchNonlinearMPC
@@ -479,4 +538,5 @@ class NonlinearMPC(MPCBase):
         it = np.asarray(self.iterations_)
         out["iterations_median"] = float(np.median(it)) if it.size else None
         out["cold_retries"] = int(self.retries_)
+        out["newton_steps"] = int(self.newton_steps_)
         return out

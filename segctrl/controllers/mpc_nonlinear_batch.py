@@ -94,7 +94,7 @@ class BatchNonlinearMPC(Policy):
         self.first = True
         self.slots: dict[int, Any] = {}
         # each run's warm start (last solution and multipliers, casadi's layout) and the compiled SQP
-        self.newton = NewtonRuns(self.mpc, n)
+        self.newton = NewtonRuns(self.mpc, n, problem=self.problem)
         self.upright = np.ones(n, dtype=bool)
         self.steps_ = 0
         self.newton_steps_ = 0
@@ -202,7 +202,7 @@ class BatchNonlinearMPC(Policy):
         slot = self._slot(i)
         slot.set_rider_lean(self.lean)
         u_opt, status = slot.solve(y.copy(), xs.copy(), us.copy(), None if self.first else self.u_prev[i].copy(),
-                                   r=r)
+                                   r=r, compiled=False)
         self.sqp_steps_ += 1
         if u_opt is not None and not np.all(np.isfinite(u_opt)):
             u_opt, status = None, "non-finite solution"

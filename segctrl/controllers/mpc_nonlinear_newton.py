@@ -726,6 +726,8 @@ class NewtonRuns:
         A designed controller (not modified).
     n : int
         Number of runs.
+    problem : dict, optional
+        :func:`newton_problem` of ``mpc`` (design data, shared by its runs); built if not given.
 
     Attributes
     ----------
@@ -738,9 +740,9 @@ class NewtonRuns:
         Of the last call: solved (converged, every other inequality strictly met); SQP iterations.
     """
 
-    def __init__(self, mpc: Any, n: int) -> None:
+    def __init__(self, mpc: Any, n: int, *, problem: dict[str, Any] | None = None) -> None:
         pb = mpc.solver_problem()
-        self.problem = pr = newton_problem(mpc)
+        self.problem = pr = newton_problem(mpc) if problem is None else problem
         self.dt = float(pb.dt)
         N, nu, nw, ng = int(pb.horizon), int(pb.n_inputs), int(pb.n_vars), int(pb.n_constraints)
         self._u0 = pr["iu"][0]
