@@ -7,12 +7,18 @@ One closed loop of 200 steps (dt = 0.02 s, 4 s) from theta0 = 0.15 rad on the no
 beta, |F_T| <= 400 N, |beta| <= 0.35 rad, soft |theta| <= 0.3 rad, Q = diag(1, 1, 100, 1),
 R = diag(1/400^2, 1/0.35^2), DARE terminal cost, no rate limits:
 
-* linear MPC (OSQP, N = 50, the ZOH model) -- ``segctrl.controllers.mpc_linear``;
+* linear MPC (N = 50, the ZOH model) -- ``segctrl.controllers.mpc_linear``: its single-run step
+  on the compiled active-set method (``solver = "active_set"``, the default; the batched path's
+  kernel) with the QP on every step ("linear_active_set") and as a design steps it, the QP only
+  where the LQR plan breaks a constraint ("linear_step"); on OSQP (``solver = "osqp"``, the
+  reference) with the QP on every step ("linear") and with the shortcut ("linear_shortcut");
 * do-mpc 5.x on the same linear problem (discrete model x+ = A x + B u, N = 50, the same
   weights, bounds and terminal cost, soft pitch bound via ``set_nl_cons``; IPOPT) -- an
   optional dependency: skipped with a note when it is not installed;
-* nonlinear MPC (casadi, N = 30, multiple shooting with RK4): ``sqpmethod`` + ``qrqp`` (the
-  fast path), real-time iteration, and IPOPT (the reference path).
+* nonlinear MPC (casadi, N = 30, multiple shooting with RK4): segctrl's compiled SQP with casadi's
+  SQP where it does not settle the step (``solver = "newton"``, the default: "nonlinear_newton"),
+  casadi ``sqpmethod`` + ``qrqp`` on every step ("nonlinear"), real-time iteration, and IPOPT
+  (the reference path).
 
 The per-step time is the wall time of the solver call including its per-step updates
 (bounds, warm start), measured inside the controller (do-mpc: its ``make_step``). Every
@@ -22,15 +28,20 @@ data; for the NLPs IPOPT with tol = 1e-11 from a cold start. ``first_move_max_di
 the largest thrust difference over all implementations and steps (target <= 0.01 N: speed
 may not come from loose tolerances).
 
-Targets on a 2-core machine: linear <= 0.3 ms median and >= 25x faster than do-mpc;
-nonlinear <= 1 ms median and >= 3x faster than IPOPT. The machine's 1-minute load average is
-printed with the numbers: on a shared machine they are upper bounds of what an idle one gives.
+Targets on a 2-core machine: linear (OSQP) <= 0.3 ms median and >= 25x faster than do-mpc;
+nonlinear (sqpmethod) <= 1 ms median and >= 3x faster than IPOPT; the default steps on the compiled
+solvers: the linear MPC's step >= 150x do-mpc's ("ratio_vs_dompc_step") and the nonlinear MPC's
+>= 15x IPOPT's ("ratio_vs_ipopt_newton"), side by side in the same run; "ratio_vs_dompc_active_set"
+states the linear ratio with the active-set QP on every step (the solver against do-mpc's, as
+"ratio_vs_dompc" for OSQP). The machine (``machine``) and its 1-minute load average are printed
+with the numbers: on a shared machine they are upper bounds of what an idle one gives.
 
 Monte Carlo throughput ("linear_mc_samples_per_s", "nonlinear_mc_samples_per_s"): 10 s samples
 of ``designs/robust.toml`` through ``run_campaign`` on 2 worker processes (pool started and
 warmed up first), the MPCs of ``designs/mpc_linear.toml`` and ``designs/mpc_nonlinear.toml``;
-the same samples through the per-run path (``controller.step`` one run at a time,
-``per_run_evaluate``) in the same run give "linear_mc_speedup" and "nonlinear_mc_speedup".
+the same samples through the per-run path (``controller.step`` one run at a time, on the designs'
+default compiled solvers, ``per_run_evaluate``) in the same run give "linear_mc_speedup" and
+"nonlinear_mc_speedup".
 Targets: >= 200 and >= 60 samples/s. "nonlinear_kernel_compile_s": the batched nonlinear MPC's
 compiled SQP's first call in a fresh process with an empty numba cache (what a fresh clone's
 first report pays for it; "nonlinear_kernel_compile_cpu_s" its CPU time). ``--mc-samples N``
@@ -40,8 +51,8 @@ active-set method (``batch_qp = "active_set"``, the default; its numba code load
 warm-up); "linear_mc_osqp_samples_per_s" is the same batched path with OSQP per run
 (``batch_qp = "osqp"``, the reference) on the same samples, "linear_mc_qp_speedup" the ratio. The batched
 nonlinear MPC is :mod:`segctrl.controllers.mpc_nonlinear_batch` (a compiled SQP where only the
-input bounds bind, casadi's SQP elsewhere); its per-run baseline steps casadi's SQP on every
-step.
+input bounds bind, casadi's SQP elsewhere); its per-run baseline makes the same decision one run
+at a time (the design's ``solver = "newton"``).
 
 ``--recovery`` adds the largest recoverable initial tilt (rad) of LQR, linear MPC and
 nonlinear MPC at F_max = 400 N (thrust only, and thrust + beta), by bisection
@@ -68,7 +79,8 @@ from _machine import machine  # noqa: E402 (benchmarks/ is this script's folder)
 
 THETA0 = 0.15
 TARGETS = {"linear_median_ms": 0.3, "ratio_vs_dompc": 25.0, "nonlinear_median_ms": 1.0, "ratio_vs_ipopt": 3.0,
-           "first_move_max_diff": 0.01, "linear_mc_samples_per_s": 200.0, "nonlinear_mc_samples_per_s": 60.0}
+           "first_move_max_diff": 0.01, "linear_mc_samples_per_s": 200.0, "nonlinear_mc_samples_per_s": 60.0,
+           "ratio_vs_dompc_step": 150.0, "ratio_vs_ipopt_newton": 15.0}
 MC_WORKERS = 2
 
 
@@ -351,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
                            "machine": machine()}
 
     # the solver comparison: OSQP on every step, as do-mpc solves every QP
-    lin = LinearMPC(params, horizon=50, unconstrained_shortcut=False)
+    lin = LinearMPC(params, horizon=50, unconstrained_shortcut=False, solver="osqp")
     run_lin = run_loop(lin, params, steps)
     qp_ref = QPReference(lin)
     diffs: dict[str, dict[str, float]] = {"linear": first_move_diffs(run_lin, qp_ref, lin.settings.input_index)}
@@ -360,13 +372,25 @@ def main(argv: list[str] | None = None) -> int:
                      "qp_size": lin.qp_size_, "eps_abs": lin.settings.eps_abs, "eps_rel": lin.settings.eps_rel,
                      "polish": lin.settings.polish}
 
-    # the default controller: OSQP only where the LQR plan would break a constraint
-    short = LinearMPC(params, horizon=50)
+    # OSQP only where the LQR plan would break a constraint (the step before the compiled solver)
+    short = LinearMPC(params, horizon=50, solver="osqp")
     run_short = run_loop(short, params, steps)
     diffs["linear_shortcut"] = first_move_diffs(run_short, qp_ref, short.settings.input_index)
     out["linear_shortcut"] = {**_stats(run_short), "fallbacks": run_short["fallbacks"],
                               "unconstrained_steps": int(short.unconstrained_steps_),
                               "steps": len(short.iterations_)}
+
+    # the compiled active-set step: the QP on every step (the solver against OSQP's and do-mpc's),
+    # and as the design steps it (the default: the QP only where the LQR plan breaks a constraint)
+    for key, shortcut in (("linear_active_set", False), ("linear_step", True)):
+        ctrl = LinearMPC(params, horizon=50, unconstrained_shortcut=shortcut)
+        ctrl.step(np.zeros(4), 0.0)  # load the compiled kernels (numba's on-disk cache) before timing
+        run = run_loop(ctrl, params, steps)
+        diffs[key] = first_move_diffs(run, qp_ref, ctrl.settings.input_index)
+        it = np.asarray(ctrl.iterations_)
+        out[key] = {**_stats(run), "fallbacks": run["fallbacks"], "solver": ctrl.settings.solver,
+                    "unconstrained_steps": int(ctrl.unconstrained_steps_), "steps": len(ctrl.iterations_),
+                    "qp_iterations_median": float(np.median(it[it > 0])) if np.any(it > 0) else 0.0}
 
     try:
         dom = DoMPC(lin)
@@ -379,14 +403,17 @@ def main(argv: list[str] | None = None) -> int:
         out["dompc"] = _stats(run_dom)
 
     fast = {"nonlinear": NonlinearMPC(params, horizon=30, solver="sqpmethod"),
+            "nonlinear_newton": NonlinearMPC(params, horizon=30),
             "rti": NonlinearMPC(params, horizon=30, solver="rti"),
             "ipopt": NonlinearMPC(params, horizon=30, solver="ipopt", max_iter=200)}
+    fast["nonlinear_newton"].step(np.zeros(4), 0.0)  # load the compiled SQP (numba's on-disk cache)
     nlp_ref = NLPReference(params, 30)
     for key, ctrl in fast.items():
         run = run_loop(ctrl, params, steps)
         diffs[key] = first_move_diffs(run, nlp_ref, ctrl.settings.input_index)
         out[key] = {**_stats(run), "fallbacks": run["fallbacks"],
-                    "iterations_median": float(np.median(ctrl.iterations_))}
+                    "iterations_median": float(np.median(ctrl.iterations_)), "solver": ctrl.settings.solver,
+                    "newton_steps": int(ctrl.newton_steps_)}
     if not args.no_mc:
         mc = mc_throughput(args.quick, args.mc_samples, args.nl_mc_samples)
         out["monte_carlo"] = mc
@@ -407,13 +434,25 @@ def main(argv: list[str] | None = None) -> int:
     out["rti_median_ms"] = out["rti"]["median_ms"]
     out["ipopt_median_ms"] = out["ipopt"]["median_ms"]
     out["ratio_vs_ipopt"] = out["ipopt_median_ms"] / out["nonlinear_median_ms"]
+    # the default steps on the compiled solvers, beside the reference solvers' in the same run
+    out["linear_step_median_ms"] = out["linear_step"]["median_ms"]
+    out["linear_active_set_median_ms"] = out["linear_active_set"]["median_ms"]
+    out["nonlinear_newton_median_ms"] = out["nonlinear_newton"]["median_ms"]
+    out["ratio_vs_dompc_step"] = (out["dompc_median_ms"] / out["linear_step_median_ms"]) if dom is not None else None
+    out["ratio_vs_dompc_active_set"] = ((out["dompc_median_ms"] / out["linear_active_set_median_ms"])
+                                        if dom is not None else None)
+    out["ratio_vs_ipopt_newton"] = out["ipopt_median_ms"] / out["nonlinear_newton_median_ms"]
+    out["ratio_vs_osqp_active_set"] = out["linear_median_ms"] / out["linear_active_set_median_ms"]
+    out["ratio_vs_sqpmethod_newton"] = out["nonlinear_median_ms"] / out["nonlinear_newton_median_ms"]
     # CPU time of the calling thread: what the solve costs, without the wait for a core on a
     # loaded machine (the contract keys above are wall time)
     out["linear_cpu_median_ms"] = out["linear"]["cpu_median_ms"]
     out["nonlinear_cpu_median_ms"] = out["nonlinear"]["cpu_median_ms"]
     if dom is not None:
         out["ratio_vs_dompc_cpu"] = out["dompc"]["cpu_median_ms"] / out["linear_cpu_median_ms"]
+        out["ratio_vs_dompc_step_cpu"] = out["dompc"]["cpu_median_ms"] / out["linear_step"]["cpu_median_ms"]
     out["ratio_vs_ipopt_cpu"] = out["ipopt"]["cpu_median_ms"] / out["nonlinear_cpu_median_ms"]
+    out["ratio_vs_ipopt_newton_cpu"] = out["ipopt"]["cpu_median_ms"] / out["nonlinear_newton"]["cpu_median_ms"]
     # the RTI plan is one SQP step, not a converged solution: its deviation is reported
     # separately and not held to the 0.01 N accuracy target
     out["first_move_max_diff"] = max(d["thrust_N"] for k, d in diffs.items() if k != "rti")
@@ -425,6 +464,9 @@ def main(argv: list[str] | None = None) -> int:
         "nonlinear_median_ms": out["nonlinear_median_ms"] <= TARGETS["nonlinear_median_ms"],
         "ratio_vs_ipopt": out["ratio_vs_ipopt"] >= TARGETS["ratio_vs_ipopt"],
         "first_move_max_diff": out["first_move_max_diff"] <= TARGETS["first_move_max_diff"],
+        "ratio_vs_dompc_step": (None if out["ratio_vs_dompc_step"] is None
+                                else out["ratio_vs_dompc_step"] >= TARGETS["ratio_vs_dompc_step"]),
+        "ratio_vs_ipopt_newton": out["ratio_vs_ipopt_newton"] >= TARGETS["ratio_vs_ipopt_newton"],
     }
     for key in ("linear_mc_samples_per_s", "nonlinear_mc_samples_per_s"):
         if key in out:
@@ -449,9 +491,14 @@ def main(argv: list[str] | None = None) -> int:
         json.dump(out, sys.stdout, indent=2, default=float)
         sys.stdout.write("\n")
         return 0
+    mach = out["machine"]
     print(f"MPC benchmark: {steps}-step closed loop from theta0 = {THETA0} rad, dt = 0.02 s "
-          f"(load average {load_before:.1f} -> {load_after:.1f} on {os.cpu_count()} CPUs)")
-    rows = [("linear MPC (OSQP, N=50)", "linear"), ("do-mpc (IPOPT, N=50)", "dompc"),
+          f"(load average {load_before:.1f} -> {load_after:.1f} on {os.cpu_count()} CPUs; "
+          f"{mach['cpu_model']}, Python {mach['python']}, numpy {mach['numpy']})")
+    rows = [("linear MPC step (active set, default)", "linear_step"),
+            ("linear MPC (active set, QP each step)", "linear_active_set"),
+            ("linear MPC (OSQP, QP each step)", "linear"), ("do-mpc (IPOPT, N=50)", "dompc"),
+            ("nonlinear MPC step (compiled SQP)", "nonlinear_newton"),
             ("nonlinear MPC sqpmethod+qrqp (N=30)", "nonlinear"), ("nonlinear MPC RTI (N=30)", "rti"),
             ("nonlinear MPC IPOPT (N=30)", "ipopt")]
     for label, key in rows:
@@ -467,6 +514,14 @@ def main(argv: list[str] | None = None) -> int:
               f"linear median {out['linear_median_ms']:.3f} ms (target <= 0.3 ms)")
     print(f"nonlinear vs IPOPT: {out['ratio_vs_ipopt']:.1f}x (target >= 3x); "
           f"nonlinear median {out['nonlinear_median_ms']:.3f} ms (target <= 1 ms)")
+    if out["ratio_vs_dompc_step"] is not None:
+        print(f"linear MPC's step vs do-mpc: {out['ratio_vs_dompc_step']:.0f}x (target >= 150x; "
+              f"{out['linear_step']['unconstrained_steps']} of {out['linear_step']['steps']} steps the LQR plan); "
+              f"with the active-set QP on every step {out['ratio_vs_dompc_active_set']:.0f}x "
+              f"({out['ratio_vs_osqp_active_set']:.1f}x OSQP's)")
+    print(f"nonlinear MPC's step vs IPOPT: {out['ratio_vs_ipopt_newton']:.1f}x (target >= 15x; "
+          f"{out['nonlinear_newton']['newton_steps']} of {steps} steps by the compiled SQP; "
+          f"{out['ratio_vs_sqpmethod_newton']:.1f}x sqpmethod's)")
     print(f"first_move_max_diff = {out['first_move_max_diff']:.2e} N (target <= 0.01 N)")
     if "monte_carlo" in out:
         mc = out["monte_carlo"]

@@ -20,7 +20,7 @@ MPC_DESIGN = mpc_campaign("mpc_linear", 50, "mc_mpc")
 
 
 #: OSQP solved tightly: the per-run reference of the exact (active-set) batched solver
-TIGHT_OSQP = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 200000}
+TIGHT_OSQP = {"solver": "osqp", "eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 200000}
 
 
 def _policy_vs_controllers(mpc_kwargs: dict, n: int = 6, steps: int = 12, seed: int = 3,
@@ -57,7 +57,8 @@ def _policy_vs_controllers(mpc_kwargs: dict, n: int = 6, steps: int = 12, seed: 
 @pytest.mark.parametrize("kwargs", [{}, {"inputs": "F_T"}, {"limits": {"thrust_rate_max": 2000.0}}],
                          ids=["F_T+beta", "F_T", "rate-bound"])
 def test_batched_first_moves_equal_the_per_run_path(kwargs):
-    policy, singles, got, want = _policy_vs_controllers({**kwargs, "batch_qp": "osqp"})
+    # the per-run path on OSQP too (its step defaults to the compiled active set)
+    policy, singles, got, want = _policy_vs_controllers({**kwargs, "batch_qp": "osqp", "solver": "osqp"})
     assert policy.summary()["qp_solver"] == "osqp"
     # both solve the same QPs from the same warm starts: equal to far below the solver tolerance
     np.testing.assert_allclose(got[..., 0], want[..., 0], atol=1e-6, rtol=0)   # N
@@ -72,7 +73,7 @@ def test_batched_first_moves_equal_the_per_run_path(kwargs):
                                     {"terminal": "Q"}], ids=["F_T+beta", "F_T", "rate-bound", "no-shortcut"])
 def test_compiled_active_set_first_moves_equal_the_per_run_path(kwargs):
     """The default batched solver (the condensed QP, dual active set) against per-run OSQP."""
-    policy, singles, got, want = _policy_vs_controllers(kwargs)
+    policy, singles, got, want = _policy_vs_controllers(kwargs, single_kwargs={"solver": "osqp"})
     assert policy.summary()["qp_solver"] == "active_set" and policy.qp_steps_ > 0
     # against the per-run path at its own tolerances (eps 1e-5 scaled, polish): within them
     np.testing.assert_allclose(got[..., 0], want[..., 0], atol=0.01, rtol=0)   # N
@@ -90,7 +91,8 @@ def test_compiled_active_set_first_moves_equal_the_per_run_path(kwargs):
 
 def test_batched_solver_failures_fall_back_like_the_per_run_path():
     # one OSQP iteration, no warm start: every QP fails "maximum iterations reached"
-    policy, singles, got, want = _policy_vs_controllers({"max_iter": 1, "warm_start": "none", "batch_qp": "osqp"})
+    policy, singles, got, want = _policy_vs_controllers({"max_iter": 1, "warm_start": "none", "batch_qp": "osqp",
+                                                         "solver": "osqp"})
     np.testing.assert_allclose(got, want, atol=1e-9, rtol=0)
     assert policy.fallbacks_ == sum(c.fallbacks_ for c in singles) > 1
     assert policy.fallback_reasons_ == sum((c.fallback_reasons_ for c in singles), Counter())
@@ -135,7 +137,9 @@ def test_engine_batches_the_linear_mpc_and_matches_single_runs(batch_qp):
     from segctrl.controllers.mpc_linear import LinearMPC
     from segctrl.simulate.closedloop import simulate, simulate_batch
 
-    design = parse_design(MPC_DESIGN.replace('inputs = "F_T+beta"', f'inputs = "F_T+beta"\nbatch_qp = "{batch_qp}"'),
+    # the per-run path on the same solver (solver = batch_qp: the step's default is the active set)
+    design = parse_design(MPC_DESIGN.replace('inputs = "F_T+beta"',
+                                             f'inputs = "F_T+beta"\nbatch_qp = "{batch_qp}"\nsolver = "{batch_qp}"'),
                           source="mc_mpc.toml")
     ctrl = design.section("controller").build(design.params)
     assert ctrl.settings.batch_qp == batch_qp

@@ -179,8 +179,10 @@ def test_slip_limit_tightens_thrust_bound(params):
 
 
 def test_forced_solver_failure_falls_back_to_lqr(params):
-    # one OSQP iteration, no warm start: every solve ends "maximum iterations reached"
-    ctrl = LinearMPC(params, max_iter=1, warm_start="none", time_limit=0, unconstrained_shortcut=False)
+    # one OSQP iteration, no warm start: every solve ends "maximum iterations reached" (OSQP's step:
+    # the default active-set step's failures are tests/test_mpc_step_compiled.py's)
+    ctrl = LinearMPC(params, max_iter=1, warm_start="none", time_limit=0, unconstrained_shortcut=False,
+                     solver="osqp")
     ctrl.reset()
     y = np.array([0.01, 0.0, 0.02, 0.0])
     u = ctrl.step(y, 0.0)

@@ -54,8 +54,10 @@ def test_soft_theta_bound_held_within_margin(params):
     # At 350 N the bound is only just feasible at 400 N (= F_max): three SQP solves near
     # t = 0.9 s fail or not depending on the last bits of the LQR gains and the plant
     # integration (they fail with OpenBLAS's Haswell kernels, not with its SkylakeX ones), and
-    # then the LQR fallback, not the MPC, overshoots the bound
-    ctrl = NonlinearMPC(params, inputs="F_T", theta_max=0.1, time_limit=0)
+    # then the LQR fallback, not the MPC, overshoots the bound. casadi's SQP alone: with the compiled
+    # SQP taking the steps before the bound binds (solver = "newton"), the last bits differ and at
+    # 315-320 N one to three of those solves fail (max |theta| 0.1008 rad, within the margin)
+    ctrl = NonlinearMPC(params, inputs="F_T", theta_max=0.1, time_limit=0, solver="sqpmethod")
     x, _u, own, tipped = closed_loop(ctrl, params, 0.0, 4.0, push=(320.0, 0.3, 0.5))
     assert not tipped and ctrl.fallbacks_ == 0
     assert 0.1 - 1e-3 <= np.abs(x[:, 2]).max() <= 0.1 + 0.005  # the bound binds, and holds
@@ -128,7 +130,7 @@ class _FailingSolver:
 
 
 def test_forced_solver_failure_falls_back_to_lqr(params):
-    ctrl = NonlinearMPC(params, time_limit=0)
+    ctrl = NonlinearMPC(params, time_limit=0, solver="sqpmethod")  # casadi's solver on every step
     ctrl.solver_ = _FailingSolver(ctrl.solver_)
     ctrl.reset()
     y = np.array([0.0, 0.0, 0.02, 0.0])
@@ -141,8 +143,8 @@ def test_forced_solver_failure_falls_back_to_lqr(params):
 
 
 def test_sqp_failure_status_falls_back(params):
-    # one SQP iteration from a cold start at a large tilt cannot converge
-    ctrl = NonlinearMPC(params, max_iter=1, time_limit=0)
+    # one SQP iteration from a cold start at a large tilt cannot converge (casadi's SQP on every step)
+    ctrl = NonlinearMPC(params, max_iter=1, time_limit=0, solver="sqpmethod")
     ctrl.reset()
     u = ctrl.step(np.array([0.0, 0.0, 0.3, 0.0]), 0.0)
     assert ctrl.fallbacks_ == 1 and np.all(np.abs(u) <= ctrl.model_.u_bound)
@@ -159,7 +161,7 @@ def test_infeasible_start_beyond_soft_bound(params):
     ("kwargs", "match"),
     [
         ({"horizon": 0}, r"horizon = 0 samples: must be in \[1, 1000\] samples"),
-        ({"solver": "osqp"}, "solver = 'osqp'.*must be one of sqpmethod, ipopt, rti"),
+        ({"solver": "osqp"}, "solver = 'osqp'.*must be one of newton, sqpmethod, ipopt, rti"),
         ({"rk4_steps": 0}, "rk4_steps = 0"),
         ({"Q": [1.0, 1.0, -5.0, 1.0]}, "positive semidefinite"),
         ({"tol": -1.0}, "tol = -1.0: must be > 0"),
