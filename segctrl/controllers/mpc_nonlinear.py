@@ -468,9 +468,9 @@ class NonlinearMPC(MPCBase):
         elif self._w_prev is not self._newton_w:  # a solution from casadi (or set_warm_start): no Jacobians
             nr.keep(0, self._w_prev, self._lam_g, self._lam_x)
         first = u_prev is None
+        last = np.zeros((1, us.size)) if u_prev is None else np.reshape(u_prev, (1, -1))
         solved, u = nr.solve(np.zeros(1, dtype=np.int64), x0.reshape(1, 4), xs.reshape(1, 4), us.reshape(1, -1),
-                             np.array([self._r_now]), self._rider_lean,
-                             np.zeros((1, us.size)) if first else np.reshape(u_prev, (1, -1)), first)
+                             np.array([self._r_now]), self._rider_lean, last, first)
         self.iterations_.append(int(nr.iterations[0]))
         if solved.size == 0:
             self.iterations_.pop()  # casadi's SQP takes the step: its iterations are the step's
