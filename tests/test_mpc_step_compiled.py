@@ -136,6 +136,8 @@ def test_linear_step_by_step_equals_the_batched_path(kwargs):
     np.testing.assert_allclose(got, want, atol=1e-9, rtol=0)
     assert policy.unconstrained_steps_ == sum(c.unconstrained_steps_ for c in singles)
     assert policy.qp_steps_ == sum(len(c.iterations_) - c.unconstrained_steps_ for c in singles)
+    # the same warm starts (each run's last active set moved one stage): the same active-set iterations
+    assert sum(policy.iterations_) == sum(sum(c.iterations_) for c in singles) > 0
     assert policy.fallbacks_ == sum(c.fallbacks_ for c in singles)
     if "terminal" not in kwargs:
         assert policy.unconstrained_steps_ > 0  # both branches ran
