@@ -248,8 +248,8 @@ def test_bad_solver_names_field_value_and_allowed(cls, value, allowed):
 
 
 def test_bad_solver_of_a_constructor_and_a_solve_call():
-    with pytest.raises(ParameterError, match="solver = 'qp'.*active_set, osqp"):
+    with pytest.raises(ParameterError, match=r"solver = 'qp'.*active_set, osqp"):
         LinearMPC(solver="qp")
     ctrl = LinearMPC(horizon=5)
-    with pytest.raises(ParameterError, match="solver = 'quadprog'.*active_set, osqp"):
+    with pytest.raises(ParameterError, match=r"solver = 'quadprog'.*active_set, osqp"):
         ctrl.solve(np.zeros(4), np.zeros(4), np.zeros(2), None, solver="quadprog")

@@ -80,11 +80,13 @@ def test_no_compiler_one_line_exit_2(monkeypatch, tmp_path, capsys):
 
 
 def _short_nmpc(tmp_path, name, **changes):
-    """The shipped nonlinear MPC at horizon 8 (its generated solver compiles in seconds, the shipped one in ~90 s)."""
+    """The shipped nonlinear MPC at horizon 8 (its generated solver compiles in seconds, the shipped one in ~90 s),
+    on casadi's SQP on every step (``solver = "sqpmethod"``: the algorithm of the generated C; the shipped design's
+    Python step runs the compiled SQP first)."""
     from pathlib import Path
 
     text = Path(load_design("mpc_nonlinear").source).read_text()
-    for key, value in {"name": f'"{name}"', "horizon": 8, **changes}.items():
+    for key, value in {"name": f'"{name}"', "horizon": 8, "solver": '"sqpmethod"', **changes}.items():
         text, count = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, count=1, flags=re.M)
         assert count == 1, key
     path = tmp_path / f"{name}.toml"
@@ -169,11 +171,13 @@ def test_linear_mpc_meets_1e_6_against_the_shipped_python_mpc():
 
 def test_python_mpc_repolishes_where_the_first_polish_fails():
     """The ride's constrained steps: every failed polish is followed by one that succeeds."""
+    from segctrl.controllers.mpc_linear import LinearMPC
     from segctrl.controllers.registry import controller_from_design
     from segctrl.export.sil import sil_scenarios
     from segctrl.simulate.closedloop import simulate
 
-    mpc = controller_from_design(load_design("mpc_linear"))
+    # on OSQP (the design's Python step defaults to the compiled active set, which does not polish)
+    mpc = LinearMPC(**{**controller_from_design(load_design("mpc_linear")).get_params(), "solver": "osqp"})
     simulate(mpc, load_design("mpc_linear").params, sil_scenarios()["ride"].replace(t_end=8.0), substep=5e-3)
     summary = mpc.summary()
     assert summary["repolished"] >= 1 and summary["polish_failures"] == 0, summary
@@ -257,14 +261,16 @@ def test_sensor_fields_bind_to_the_readings_they_name():
 
 @pytest.fixture(scope="module")
 def shipped_mpc():
-    """The shipped linear MPC (horizon 50), its generated files and their compiled library, built once."""
+    """The shipped linear MPC (horizon 50) on OSQP (the algorithm of its generated C; the design's Python step
+    defaults to the compiled active set), its generated files and their compiled library, built once."""
+    from segctrl.controllers.mpc_linear import LinearMPC
     from segctrl.controllers.registry import controller_from_design
     from segctrl.export.build import CompiledController
     from segctrl.export.c_export import c_files
 
     if not HAVE_CC:
         pytest.skip("no C compiler on this machine (cc, gcc, clang)")
-    ctrl = controller_from_design(load_design("mpc_linear"))
+    ctrl = LinearMPC(**{**controller_from_design(load_design("mpc_linear")).get_params(), "solver": "osqp"})
     files = c_files(ctrl, "mpcb")
     compiled = CompiledController(files, "mpcb", "double")
     yield ctrl, files, compiled

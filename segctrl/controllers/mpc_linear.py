@@ -50,8 +50,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from segctrl.controllers.base import InputLimits
 from segctrl.controllers import mpc_batch_kernel as kb
+from segctrl.controllers.base import InputLimits
 from segctrl.controllers.mpc_batch import BatchLinearMPC, LinearKernel, condensed_qp
 from segctrl.controllers.mpc_common import STATE_SCALE, MPCBase, MPCProblem, readonly
 from segctrl.controllers.mpc_settings import LinearMPCSettings
@@ -215,8 +215,8 @@ class LinearMPC(MPCBase):
                  theta_max: float = 0.3, slack_l1: float = 1000.0, slack_l2: float = 10.0,
                  limits: InputLimits | dict[str, float] | None = None, slip_mu: float | None = None,
                  position_error_max: float = 1.0, solver: str = "active_set", eps_abs: float = 1e-5,
-                 eps_rel: float = 1e-5,
-                 max_iter: int = 4000, time_limit: float | None = None, polish: bool = True, rho: float = 0.1,
+                 eps_rel: float = 1e-5, max_iter: int = 4000, time_limit: float | None = None, polish: bool = True,
+                 rho: float = 0.1,
                  adaptive_rho_interval: int = 25, warm_start: str = "shift", accept_inaccurate: bool = True,
                  unconstrained_shortcut: bool = True, batch_qp: str = "active_set",
                  max_state: ArrayLike | None = None, max_input: ArrayLike | None = None,

@@ -428,7 +428,8 @@ class NonlinearMPC(MPCBase):
         return self._solve(x0, xs, us, u_prev, compiled)
 
     def _solve(self, x0: NDArray[np.float64], xs: NDArray[np.float64], us: NDArray[np.float64],
-               u_prev: NDArray[np.float64] | None, compiled: bool | None = None) -> tuple[NDArray[np.float64] | None, str]:
+               u_prev: NDArray[np.float64] | None,
+               compiled: bool | None = None) -> tuple[NDArray[np.float64] | None, str]:
         if self._newton is not None and compiled is not False:
             u_newton = self._solve_newton(x0, xs, us, u_prev)
             if u_newton is not None:

@@ -56,12 +56,11 @@ separate version of a kernel for each literal argument.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
-
-from typing import Any
 
 from segctrl.plant.equations import ideal_accel
 from segctrl.plant.ideal import accel_constants
