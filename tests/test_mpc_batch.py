@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 
 import numpy as np
@@ -220,7 +221,7 @@ def test_compiled_chunk_interval_equals_the_numpy_substeps(monkeypatch):
     design = parse_design(MPC_DESIGN, source="mc_mpc.toml")
     ctrl = design.section("controller").build(design.params)
     params, bs = _batch_inputs(design, range(5))
-    bs.theta0 = np.array([0.05, -0.1, 1.2, 0.0, 0.15])  # run 2 tips: the tip is located alike
+    bs = dataclasses.replace(bs, theta0=np.array([0.05, -0.1, 1.2, 0.0, 0.15]))  # run 2 tips: located alike
     fast = simulate_batch(ctrl, params, bs, chunk_size=5, keep_trajectories=True)
     monkeypatch.setattr(BatchLinearMPC, "compiled_interval", False)
     slow = simulate_batch(ctrl, params, bs, chunk_size=5, keep_trajectories=True)
@@ -236,7 +237,7 @@ def test_tipped_runs_are_not_solved(monkeypatch):
     design = parse_design(MPC_DESIGN, source="mc_mpc.toml")
     ctrl = design.section("controller").build(design.params)
     params, bs = _batch_inputs(design, range(3))
-    bs.theta0 = np.array([0.05, 1.2, 0.0])  # run 1 tips
+    bs = dataclasses.replace(bs, theta0=np.array([0.05, 1.2, 0.0]))  # run 1 tips (BatchScenario is frozen)
     made = []
     real = type(ctrl).batch_policy
     monkeypatch.setattr(type(ctrl), "batch_policy", lambda self: made.append(real(self)) or made[-1])
