@@ -237,7 +237,7 @@ def test_tipped_runs_are_not_solved(monkeypatch):
     design = parse_design(MPC_DESIGN, source="mc_mpc.toml")
     ctrl = design.section("controller").build(design.params)
     params, bs = _batch_inputs(design, range(3))
-    bs = dataclasses.replace(bs, theta0=np.array([0.05, 1.2, 0.0]))  # run 1 tips (BatchScenario is frozen)
+    bs = dataclasses.replace(bs, theta0=np.array([0.05, 1.2, 0.0]))  # run 1 tips
     made = []
     real = type(ctrl).batch_policy
     monkeypatch.setattr(type(ctrl), "batch_policy", lambda self: made.append(real(self)) or made[-1])
