@@ -89,16 +89,9 @@ def _python_ns(ctrl: Any, W: np.ndarray, repeats: int) -> float:
 
 def _reference(ctrl: Any) -> Any:
     """The controller on its reference solver: the linear MPC on OSQP, the nonlinear MPC on casadi's SQP."""
-    import dataclasses
+    from segctrl.export.sil_qp import python_counterpart
 
-    if ctrl.name not in ("mpc_linear", "mpc_nonlinear"):
-        return ctrl
-    fields = {f.name for f in dataclasses.fields(ctrl.settings)}
-    if ctrl.name == "mpc_linear" and "solver" in fields and ctrl.settings.solver != "osqp":
-        return ctrl.clone(solver="osqp")
-    if ctrl.name == "mpc_nonlinear" and ctrl.settings.solver not in ("sqpmethod", "ipopt"):
-        return ctrl.clone(solver="sqpmethod")
-    return ctrl
+    return python_counterpart(ctrl, "osqp")
 
 
 def bench_design(name: str, quick: bool) -> dict[str, Any]:
@@ -126,9 +119,9 @@ def bench_design(name: str, quick: bool) -> dict[str, Any]:
     row["python_step_ns_reference"] = (row["python_step_ns"] if ref is ctrl
                                        else _python_ns(ref, W, max(1, repeats // 10)))
     if ctrl.name == "mpc_linear":  # the C's algorithm in Python (segctrl.export.sil_qp), for comparison
-        from segctrl.export.sil_qp import active_set_step
+        from segctrl.export.sil_qp import python_counterpart
 
-        row["python_step_ns_active_set"] = _python_ns(active_set_step(ctrl), W, max(1, repeats // 10))
+        row["python_step_ns_active_set"] = _python_ns(python_counterpart(ctrl), W, max(1, repeats // 10))
     m4f_files: tuple[str, dict[str, str]] | None = None
     for precision in ("double", "single"):
         cname = c_identifier(name)

@@ -66,10 +66,11 @@ def test_random_states_agree_with_the_same_algorithm_and_a_tight_reference(shipp
 @needs_cc
 def test_constrained_steps_match_qp_batch_solve_one(shipped):
     """Single steps from reset where the LQR plan breaks a constraint: the C's move is the batch kernel's."""
-    from segctrl.export.sil_qp import BatchStep, relative_input_diff
+    from segctrl.export.sil_qp import python_counterpart, relative_input_diff
 
     ctrl, _, compiled = shipped
-    py = BatchStep(ctrl)
+    py = python_counterpart(ctrl)
+    assert py.settings.solver == "active_set"
     W = np.array([[0.0, 0.0, 0.25, 0.0, 0.0, 0.0], [0.3, -2.0, -0.2, 1.5, 2.0, 0.05],
                   [-0.8, 2.5, 0.28, -1.8, -3.0, -0.1]])
     for row in W:

@@ -65,7 +65,7 @@ The MPCs run through ``controller.step`` on the kernel's numpy substeps
 
 *The linear MPC's default C* (:mod:`segctrl.export.c_qp`, ``mpc_solver="active_set"``: the condensed QP
 by segctrl's dual active-set method) is compared with the Python step of the same algorithm
-(:func:`segctrl.export.sil_qp.active_set_step`), to rounding: the target ``"mpc_qp"``, inputs within
+(:func:`segctrl.export.sil_qp.python_counterpart`), to rounding: the target ``"mpc_qp"``, inputs within
 1e-9 relative (``max_input_diff_relative``: each difference over max(1, |input|)) and the pitch within
 1e-9 rad on the scenarios; on the random states the same fallbacks and inputs within 1e-9 relative
 (:data:`BATTERY_TARGETS_QP`), and the C's inputs within 1e-6 relative of the design's MPC solved by
@@ -86,7 +86,7 @@ from segctrl.export.build import CompiledController, find_compiler
 from segctrl.export.c_export import c_files, check_mpc_solver
 from segctrl.export.c_linear import PRECISIONS, input_fields
 from segctrl.export.common import ExportError, c_identifier, encoder_step, exportable_controller, is_sensor_loop
-from segctrl.export.sil_qp import active_set_step, relative_input_diff
+from segctrl.export.sil_qp import python_counterpart, relative_input_diff
 from segctrl.sensors.model import SENSOR_COLUMNS
 from segctrl.simulate.closedloop import single_run_setup
 from segctrl.simulate.kernel import LinearPolicy, Policy, run_numpy
@@ -230,7 +230,7 @@ def random_state_battery(ctrl: Any, compiled: Any, n: int = BATTERY_STATES, seed
         Seed of :func:`battery_states`.
     active_set : bool
         The compiled library is the linear MPC's active-set C: compared with the Python step of the
-        same algorithm (:func:`~segctrl.export.sil_qp.active_set_step`) to :data:`BATTERY_TARGETS_QP`.
+        same algorithm (:func:`~segctrl.export.sil_qp.python_counterpart`) to :data:`BATTERY_TARGETS_QP`.
     tight : MPCBase, optional
         With ``active_set``, the MPC on OSQP solved to a tight tolerance, stepped on the same states:
         ``tight_max_input_diff_relative`` (pairs where it fell back are left out, counted in
@@ -246,7 +246,7 @@ def random_state_battery(ctrl: Any, compiled: Any, n: int = BATTERY_STATES, seed
     pairs = max(1, (int(n) + 1) // 2)
     W = battery_states(ctrl.settings, 2 * pairs, seed)
     dt = ctrl.dt
-    py = active_set_step(ctrl) if active_set else ctrl
+    py = python_counterpart(ctrl, "active_set" if active_set else "osqp")
     fb_py = fb_c = differ = 0
     du = np.zeros(2)
     rel = tight_rel = 0.0
@@ -366,9 +366,9 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     tight = None
     active_set = form is None and ctrl.name == "mpc_linear" and mpc_solver == "active_set"
     # the Python step the compiled one is held to: of the same algorithm (the active-set C), else the controller's
-    py = active_set_step(ctrl) if active_set else ctrl
+    py = python_counterpart(ctrl, mpc_solver)
     if form is None and compare_tight and ctrl.name == "mpc_linear":
-        tight = ctrl.clone(eps_abs=1e-10, eps_rel=1e-10, max_iter=100000)
+        tight = ctrl.clone(solver="osqp", eps_abs=1e-10, eps_rel=1e-10, max_iter=100000)
     W_all, U_all = [], []
     try:
         for sname in names:
