@@ -143,7 +143,10 @@ def test_motor_terms_conversions():
     assert thrust_limit(30.0, 0.0825) == pytest.approx(363.6, abs=0.05)  # 2 x 15 N m hub motors
     m = motor_envelope({"wheel_torque_max": 30.0, "torque_constant": 1.2, "phase_current_max": 20.0,
                         "battery_voltage": 36.0, "battery_sag": 0.1})
-    assert m == pytest.approx({"motor_stall_torque": 24.0, "motor_no_load_speed": 27.0})  # min(30, 1.2 x 20)
+    # min(30, 1.2 x 20) N m; two motors of k_e = 0.6 V s/rad each: 36 V x 0.9 / 0.6 = 54 rad/s
+    assert m == pytest.approx({"motor_stall_torque": 24.0, "motor_no_load_speed": 54.0})
+    one = motor_envelope({"torque_constant": 1.2, "battery_voltage": 36.0, "motor_count": 1})
+    assert one == pytest.approx({"motor_no_load_speed": 30.0})  # one motor of k_e = 1.2 V s/rad
     assert motor_envelope({"no_load_speed": 40.0, "battery_sag": 0.25}) == {"motor_no_load_speed": 30.0}
     with pytest.raises(ParameterError, match="needs torque_constant"):
         motor_envelope({"phase_current_max": 20.0})
@@ -161,7 +164,7 @@ def test_motor_terms_in_plant_table():
 
     spec = plant_spec(d)
     q = spec.params
-    assert (q.motor_stall_torque, q.motor_no_load_speed) == pytest.approx((30.0, 30.0))
+    assert (q.motor_stall_torque, q.motor_no_load_speed) == pytest.approx((30.0, 60.0))
     assert spec.to_dict()["drive"] == {"wheel_torque_max": 30.0, "torque_constant": 1.2, "battery_voltage": 36.0}
     with pytest.raises(SegctrlError, match="motor_stall_torque"):
         parse_design(text + "motor_stall_torque = 40.0\n")

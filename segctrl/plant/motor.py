@@ -6,11 +6,13 @@ design's ``[plant]`` table (beside the slip plant's own); :func:`motor_envelope`
 into the slip plant's motor envelope, with these conversions (SI units; both wheels together):
 
 * current limit: :math:`\tau_I = k_t\,I_{max}` (N m) from ``torque_constant`` :math:`k_t`
-  (N m/A at the wheel) and ``phase_current_max`` :math:`I_{max}` (A);
+  (N m/A: the wheel torque of all ``motor_count`` motors together per ampere of the phase current
+  each carries) and ``phase_current_max`` :math:`I_{max}` (A, each motor's);
 * stall torque: ``motor_stall_torque`` :math:`= \min(\tau_{wheel}, \tau_I)`, the smaller of
   ``wheel_torque_max`` and the current limit (whichever is given);
-* no-load speed at the loaded battery: the back-EMF constant equals the torque constant in SI
-  units (:math:`k_e = k_t`, V s/rad), so :math:`\omega_0 = V (1 - s)/k_t` (rad/s) from
+* no-load speed at the loaded battery: each motor's back-EMF constant equals its own torque
+  constant in SI units (:math:`k_e = k_t / n`, V s/rad, for ``motor_count`` :math:`n`, default 2:
+  a hub motor in each wheel), so :math:`\omega_0 = n\,V (1 - s)/k_t` (rad/s) from
   ``battery_voltage`` :math:`V` (V) and ``battery_sag`` :math:`s` (fraction of V lost under
   load); a ``no_load_speed`` (rad/s, at the wheel, at the unloaded battery) given instead is
   scaled by the same :math:`1 - s`;
@@ -34,16 +36,19 @@ from collections.abc import Mapping
 from segctrl.errors import ParameterError
 from segctrl.validation import Interval
 
-__all__ = ["DEFAULT_TORQUE_CONSTANT", "MOTOR_TERMS", "current_to_torque", "motor_envelope", "thrust_limit",
-           "torque_to_current", "torque_to_thrust"]
+__all__ = ["DEFAULT_MOTOR_COUNT", "DEFAULT_TORQUE_CONSTANT", "MOTOR_TERMS", "current_to_torque", "motor_envelope",
+           "thrust_limit", "torque_to_current", "torque_to_thrust"]
 
 _INF = math.inf
-#: Torque constant k_t (N m/A at the wheel, both wheels together) of a design that gives none.
-#: Source: the slip plant's default motor (:mod:`segctrl.plant.slip_params`: no-load speed
-#: 45 rad/s, stall torque 50.8 N m) on a 15-cell Li-ion pack, 15 x 3.6 V = 54 V nominal; the
-#: back-EMF constant equals the torque constant in SI units, so k_t = V / omega_0 =
-#: 54 / 45 = 1.2 N m/A, and the default stall torque is a phase current of 50.8 / 1.2 = 42.3 A.
+#: Torque constant k_t (N m/A at the wheel, both motors together) of a design that gives none: two
+#: hoverboard-class hub motors of 0.6 N m/A each. Source: ODrive's hoverboard-motor guide (KV = 16
+#: rpm/V, so k = 60 / (2 pi 16) = 0.60 V s/rad = N m/A per motor). The slip plant's default motor
+#: (:mod:`segctrl.plant.slip_params`: stall torque 50.8 N m, no-load speed 45 rad/s) is then a
+#: phase current of 50.8 / 1.2 = 42.3 A in each motor and a 2 x 27 / 1.2 = 45 rad/s no-load speed
+#: on 27 V.
 DEFAULT_TORQUE_CONSTANT: float = 1.2
+#: Motors of a design that gives no ``motor_count``: a hub motor in each of the two wheels.
+DEFAULT_MOTOR_COUNT: int = 2
 #: The motor terms a ``[plant]`` table may give, each with its allowed range and unit.
 MOTOR_TERMS: dict[str, Interval] = {
     "wheel_torque_max": Interval(0.0, _INF, closed="neither", unit="N*m"),
@@ -52,6 +57,7 @@ MOTOR_TERMS: dict[str, Interval] = {
     "battery_voltage": Interval(0.0, _INF, closed="neither", unit="V"),
     "battery_sag": Interval(0.0, 1.0, closed="left", unit="(fraction of the battery voltage)"),
     "no_load_speed": Interval(0.0, _INF, closed="neither", unit="rad/s"),
+    "motor_count": Interval(1, 8, integer=True, unit="motors"),
 }
 
 
@@ -85,7 +91,8 @@ def motor_envelope(terms: Mapping[str, float]) -> dict[str, float]:
         raise ParameterError(f"no_load_speed = {t['no_load_speed']!r} and battery_voltage = "
                              f"{t['battery_voltage']!r}: give one (the voltage sets the no-load speed)")
     if "battery_voltage" in t:
-        out["motor_no_load_speed"] = t["battery_voltage"] * keep / t["torque_constant"]
+        count = t.get("motor_count", DEFAULT_MOTOR_COUNT)  # each motor's k_e = k_t / count
+        out["motor_no_load_speed"] = count * t["battery_voltage"] * keep / t["torque_constant"]
     elif "no_load_speed" in t:
         out["motor_no_load_speed"] = t["no_load_speed"] * keep
     return out
