@@ -47,6 +47,10 @@ def register(sub: Any) -> None:
     p.add_argument("--scenario-set", action="append", default=[], metavar="KEY=VALUE",
                    help="set a [scenario] key (TOML value), e.g. x_dot0=0.3, delay_steps=2, noise_seed=7, "
                         "'noise_std=[0, 0.02, 0.003, 0.01]', thrust_max=300")
+    p.add_argument("--excite", type=float_arg("--excite"), default=None, metavar="AMPLITUDE_N",
+                   help="add a pseudo-random binary thrust dither of this amplitude (N, 0 to 50; +-A, its sign "
+                        "drawn every 0.1 s from the noise seed) to the controller's command, before the actuator "
+                        "limits: an excitation for segctrl identify (20 N keeps designs/lqg.toml's verdict ok)")
     p.add_argument("--method", choices=("rk4", "solve_ivp"), default="rk4",
                    help="closed loop: fixed-step RK4 (default) or the solve_ivp reference")
     p.add_argument("--substep", type=float_arg("--substep"), default=1e-3, help="RK4 step (s), default 0.001")
@@ -124,8 +128,9 @@ def run(args: argparse.Namespace) -> int:
     if args.rider_settings is not None and args.method != "rk4":
         raise UsageError("simulate: --rider runs with --method rk4 (the rider leans at every RK4 substep)")
     if args.open_loop:
-        if args.plant_set or args.scenario_set:
-            raise UsageError("simulate: --plant-set and --scenario-set are for the closed loop, not --open-loop")
+        if args.plant_set or args.scenario_set or args.excite is not None:
+            raise UsageError("simulate: --plant-set, --scenario-set and --excite are for the closed loop, "
+                             "not --open-loop")
         return _run_open_loop(args, design)
     if args.thrust is not None or args.beta is not None:
         raise UsageError("simulate: --thrust and --beta go with --open-loop")
@@ -168,6 +173,18 @@ def _scenario(args: argparse.Namespace, design: Any) -> Any:
         changes["speed_command"] = args.speed_command
     if getattr(args, "speed_max", None) is not None:
         changes["speed_max"] = args.speed_max
+    excite = getattr(args, "excite", None)
+    if excite is not None:
+        from segctrl.errors import ParameterError
+        from segctrl.simulate.scenario import SCENARIO_CONSTRAINTS
+
+        try:
+            SCENARIO_CONSTRAINTS["thrust_dither"].check("thrust_dither", excite)
+        except ParameterError as exc:
+            raise UsageError(f"--excite {excite:g}: {exc}") from None
+        if getattr(args, "method", "rk4") != "rk4":
+            raise UsageError("simulate: --excite runs with --method rk4 (the dither is added on the engine's loop)")
+        changes["thrust_dither"] = excite
     scenario = scenario.replace(**changes) if changes else scenario
     rider = getattr(args, "rider_settings", None)
     if rider is not None:  # the ride's own length unless --t-end; a stop from speed starts at his top speed

@@ -133,7 +133,8 @@ def _setup(bs: BatchScenario, s0: NDArray[np.float64], dt: float, n_sub: int, n_
         push_force=bs.push_force, push_duration=bs.push_duration, push_time=bs.push_time,
         noise_std=bs.noise_std, noise_seed=bs.noise_seed, delay=bs.delay_steps,
         limits=bs.limits_for(limits), band=bs.settle_band, track_start=bs.track_start(dt, n_steps),
-        settle_start=bs.settle_start(dt, n_steps, sensor_faults_end(sensors, bs.t_end)), hold_start=hold_start)
+        settle_start=bs.settle_start(dt, n_steps, sensor_faults_end(sensors, bs.t_end)), hold_start=hold_start,
+        dither=bs.dither_on_grid(dt, n_steps))
 
 
 def sensor_faults_end(sensors: NDArray[np.float64] | None, t_end: float) -> NDArray[np.float64] | None:
@@ -228,6 +229,9 @@ def simulate(
         if controller.sensors() is not None:
             raise ParameterError("method = 'solve_ivp': the reference integrator feeds back the states; a "
                                  "controller with an estimator runs on its sensors with method = 'rk4'")
+        if scenario.thrust_dither:
+            raise ParameterError(f"method = 'solve_ivp' with thrust_dither = {scenario.thrust_dither:g} N: the "
+                                 "dither runs on the engine's loop; use method = 'rk4'")
         s0 = _initial_states(model, bs.theta0, bs.x_dot0)
         setup = _setup(bs, s0, dt, n_sub, n_steps, limits)
         out = run_solve_ivp(setup, model, controller, form, rtol=rtol, atol=atol)
@@ -379,8 +383,9 @@ def simulate_batch(
         RK4 step (s); default 1 ms.
     engine : {"auto", "numpy", "numba"}
         "auto" uses the compiled numba kernel when numba is installed and the plant is the
-        ideal one with a linear controller, numpy otherwise. Each run's result does not
-        depend on the chunk it runs in.
+        ideal one with a linear controller, numpy otherwise (and with a rider or a thrust dither,
+        which the compiled kernel does not simulate). Each run's result does not depend on the
+        chunk it runs in.
     sensor_table : ndarray of shape (n, len(SENSOR_COLUMNS)), optional
         Per-run sensor parameters (Monte Carlo sensor uncertainties and faults) for a controller
         that measures through sensors (an estimator); default: its sensor set for every run.
@@ -411,7 +416,11 @@ def simulate_batch(
     if ridden and engine == "numba":
         raise ParameterError("engine = 'numba': a rider leans at every substep, which the compiled kernel does "
                              "not simulate; use engine='numpy' or 'auto'")
-    if form is not None and plant_factory is None and not ridden:
+    dithered = bool(np.any(bs.thrust_dither != 0.0))
+    if dithered and engine == "numba":
+        raise ParameterError("engine = 'numba': the compiled kernel does not add a thrust dither "
+                             "(thrust_dither > 0); use engine='numpy' or 'auto' (which runs it on numpy)")
+    if form is not None and plant_factory is None and not ridden and not dithered:
         if engine == "numba":
             if not _numba_available():
                 raise ParameterError("engine = 'numba': numba is not installed (pip install numba)")
@@ -498,7 +507,7 @@ def _run_per_run(setup: KernelSetup, controller: Any, record: bool, params: Any,
             noise_std=setup.noise_std[sl], noise_seed=setup.noise_seed[sl],
             delay=setup.delay[sl], limits=setup.limits[sl], band=setup.band,
             track_start=setup.track_start_or_never()[sl], settle_start=setup.settle_start_or_never()[sl],
-            hold_start=setup.hold_start,
+            hold_start=setup.hold_start, dither=None if setup.dither is None else setup.dither[sl],
             sensors=None if setup.sensors is None else setup.sensors[sl],
             rider=None if setup.rider is None else setup.rider.take(sl))
         outs.append(run_numpy(sub, kplant, StepPolicy(controller), record=record))

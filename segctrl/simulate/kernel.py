@@ -7,9 +7,11 @@ of a chunk -- no Python loop over runs. Each controller interval of length ``dt`
    ring and read the sample the controller sees;
 2. the controller (a :class:`LinearPolicy` from a :class:`DiscreteLinearForm`, or a
    :class:`StepPolicy` calling ``controller.step``) gives the command u;
-3. the actuator clips it to the rate limit (from the previous applied input; no rate limit
+3. a thrust dither (``KernelSetup.dither``, an identification excitation) is added to the
+   command's F_T; the actuator clips it to the rate limit (from the previous applied input; no rate limit
    at the first sample, where the actuator starts at the first command) and then to the
-   magnitude limits; the anti-windup sees ``u_sat - u``;
+   magnitude limits; the anti-windup sees ``u_sat - u`` (u with the dither), an estimator the
+   applied ``u_sat`` (:meth:`Policy.known_input`);
 4. the rider's lean is added to beta and the plant is integrated over ``dt`` in ``n_sub``
    fixed RK4 substeps with the input held (ZOH), the push at its substep average; a rider in
    the loop (``KernelSetup.rider``, :mod:`segctrl.rider.batch`) perceives the true state and
@@ -88,6 +90,9 @@ class KernelSetup:
         A rider in every run (:class:`segctrl.rider.batch.RiderBatch`, stepped at the substeps): his
         lean is added to beta beside ``lean_grid``, and the speed error and its tracking are of his
         wish (capped to the vehicle's top speed) instead of ``r_grid`` and ``track_start``. None: no rider.
+    dither : ndarray of shape (n, K + 1), optional
+        Thrust dither (N) added to the command's F_T at each sample, before the actuator's limits
+        (:meth:`segctrl.simulate.scenario.BatchScenario.dither_on_grid`). None: none.
     """
 
     dt: float
@@ -109,6 +114,7 @@ class KernelSetup:
     settle_start: NDArray[np.int64] | None = None
     hold_start: int = -1
     rider: Any = None
+    dither: NDArray[np.float64] | None = None
 
     def settle_start_or_never(self) -> NDArray[np.int64]:
         """``settle_start``, or ``n_steps + 1`` for every run when it is None."""
@@ -149,6 +155,11 @@ class Policy:
         """The policy of runs ``idx`` only."""
         return self
 
+    def known_input(self, extra: NDArray[np.float64]) -> None:
+        """The input (n, 2) added to this sample's command before the actuator (a thrust dither), told
+        before :meth:`update`: the ``u`` of :meth:`update` includes it. A policy whose state predicts with
+        the applied input through its anti-windup term (an estimator joined into a linear form) uses it."""
+
     def set_rider_lean(self, lean: float) -> None:
         """The rider's lean (rad) at this sample, before :meth:`command`."""
 
@@ -175,6 +186,14 @@ class LinearPolicy(Policy):
         self.has_aw = bool(np.any(form.Aw != 0))
         self.bz = getattr(form, "bz", None)  # constant term of the state update (a PID's setpoint)
         self.has_bz = self.bz is not None and bool(np.any(self.bz != 0))
+        # an estimator joined into the form (EstimatorForm.combine) takes the applied input through the
+        # anti-windup rows of its states: those rows also see a known input added to the command
+        n_ctrl = int(form.meta.get("controller_states", form.Aw.shape[0])) if "estimator_states" in form.meta \
+            else form.Aw.shape[0]
+        aw_known = np.array(form.Aw, dtype=float)
+        aw_known[:n_ctrl] = 0.0
+        self.AwT_known = aw_known.T
+        self.extra: NDArray[np.float64] | None = None
 
     def reset(self, n: int) -> None:
         self.z = np.tile(self.form.z0, (n, 1))
@@ -183,6 +202,9 @@ class LinearPolicy(Policy):
         out = LinearPolicy(self.form)
         out.z = self.z[idx]
         return out
+
+    def known_input(self, extra: NDArray[np.float64]) -> None:
+        self.extra = extra
 
     def command(self, w: NDArray[np.float64], t: float) -> NDArray[np.float64]:
         u = w @ self.DcT + self.u0
@@ -195,6 +217,9 @@ class LinearPolicy(Policy):
             z = self.z @ self.AcT + w @ self.BcT
             if self.has_aw:
                 z += (u_sat - u) @ self.AwT
+                if self.extra is not None:  # the estimator's rows: the applied input, the known one in it
+                    z += self.extra @ self.AwT_known
+                    self.extra = None
             if self.has_bz:
                 z += self.bz
             self.z = z
@@ -387,8 +412,9 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
         if record:
             traj["wish"] = np.full((n, K + 1), np.nan)
             traj["rider_lean"] = np.full((n, K + 1), np.nan)
+    dither = setup.dither
     compact = compact and not record and ring is None and not any_noise and not has_push and not sensed \
-        and rider is None
+        and rider is None and dither is None
     act = rows
     plant_all, s_all, raw_all, alive_all = plant, s, raw, alive
     fast = None if rider is not None else _single_run_interval(plant, policy, n)
@@ -439,6 +465,11 @@ def run_numpy(setup: KernelSetup, plant: Any, policy: Any, *, record: bool = Fal
             policy.set_rider_lean(float(setup.lean_grid[k]))
         policy.set_upright(alive)
         u = policy.command(w, t)
+        if dither is not None:  # the dither on the thrust command, before the actuator; the loop knows it
+            extra = np.zeros_like(u)
+            extra[:, 0] = dither[:, k]
+            u = u + extra
+            policy.known_input(extra)
         u_r = np.clip(u, u_prev - rate_step, u_prev + rate_step) if (has_rate and u_prev is not None) else u
         u_sat = np.clip(u_r, -lim_mag, lim_mag)
         policy.update(w, u, u_sat)

@@ -23,6 +23,15 @@ Conventions (shared by every engine path):
   chunk or engine it runs in.
 * **Delay**: the controller at sample ``k`` sees the measurement of sample ``k - delay_steps``
   (the first measurement before that).
+* **Thrust dither** (an excitation for identification, :mod:`segctrl.identification`): a
+  pseudo-random binary sequence of amplitude ``thrust_dither`` (N), ``+-thrust_dither``, its sign
+  drawn afresh every ``dither_hold`` (s, rounded to whole controller samples, at least one; default
+  0.1 s) from a counter-based hash keyed by ``(noise_seed, hold interval)`` -- the same run gives the
+  same dither in any batch, chunk or engine. It is *added to the controller's thrust command* before
+  the actuator's rate and magnitude limits, and known to the loop: the anti-windup sees the command
+  including it, an estimator predicts with the applied input including it, and the logged F_T is
+  the applied input with it. It is not a disturbance the verdict waits out: the settling bands are
+  judged with the dither on. ``thrust_dither = 0`` (the default) runs exactly as without it.
 """
 
 from __future__ import annotations
@@ -49,10 +58,11 @@ from segctrl.errors import ParameterError, suggest
 from segctrl.limits import MAX_SAMPLES, check_count
 from segctrl.rider.settings import RiderSettings
 from segctrl.rider.wish import initial_speed, moves, ride_time, wish_end
+from segctrl.simulate.noise import splitmix64
 from segctrl.simulate.verdict import VERDICT_FIELDS, VerdictSettings
 from segctrl.validation import Interval, SettingError, check_known
 
-__all__ = ["BatchScenario", "Push", "Scenario", "rider_scenario", "speed_schedule"]
+__all__ = ["BatchScenario", "Push", "Scenario", "dither_signs", "rider_scenario", "speed_schedule"]
 
 
 
@@ -205,7 +215,28 @@ SCENARIO_CONSTRAINTS: dict[str, Interval] = {
     "noise_seed": Interval(0, math.inf, integer=True),
     "delay_steps": Interval(0, MAX_DELAY_STEPS, integer=True, unit="samples"),
     "settle_band": Interval(0.0, math.inf, closed="neither", unit="rad"),
+    "thrust_dither": Interval(0.0, 50.0, unit="N"),  # at most half the verdict's default thrust band (100 N)
+    "dither_hold": Interval(0.0, 10.0, closed="right", unit="s"),
 }
+
+#: The key mixed into the noise seed for the thrust dither's signs (apart from the noise's draws).
+DITHER_KEY = np.uint64(0xD1B54A32D192ED03)
+
+
+def dither_signs(seeds: NDArray[np.int64], n_intervals: int) -> NDArray[np.float64]:
+    """The dither's signs (n, n_intervals), +-1.0: bit 63 of the SplitMix64 hash of (seed, interval).
+
+    Parameters
+    ----------
+    seeds : ndarray of int of shape (n,)
+        The runs' noise seeds.
+    n_intervals : int
+        Hold intervals to draw.
+    """
+    base = splitmix64(np.asarray(seeds, dtype=np.uint64) ^ DITHER_KEY)
+    with np.errstate(over="ignore"):
+        h = splitmix64(base[:, None] ^ np.arange(n_intervals, dtype=np.uint64)[None, :])
+    return np.where((h >> np.uint64(63)) == np.uint64(1), 1.0, -1.0)
 
 
 @dataclass(frozen=True)
@@ -261,6 +292,12 @@ class Scenario(VerdictSettings):
     rider : RiderSettings or None
         A rider in the loop (:mod:`segctrl.rider`): he leans, added to beta like ``rider_lean``, to
         ride his wish; the verdict's speed tracking is then of his wish. None: no rider.
+    thrust_dither : float
+        Amplitude (N) of the pseudo-random binary thrust dither added to the controller's command
+        (the module docstring), in [0, 50] N; default 0 (none).
+    dither_hold : float
+        Hold time (s) of each dither level, rounded to whole controller samples (at least one);
+        default 0.1 s.
     """
 
     t_end: float = 10.0
@@ -276,6 +313,8 @@ class Scenario(VerdictSettings):
     limits: InputLimits | dict[str, float] | None = None
     settle_band: float = 0.01
     rider: RiderSettings | None = None
+    thrust_dither: float = 0.0
+    dither_hold: float = 0.1
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -335,6 +374,8 @@ class Scenario(VerdictSettings):
             "settle_band": self.settle_band,
             **{name: getattr(self, name) for name in VERDICT_FIELDS},
             **({} if self.rider is None else {"rider": self.rider.to_dict()}),
+            **({} if not self.thrust_dither else {"thrust_dither": self.thrust_dither,
+                                                  "dither_hold": self.dither_hold}),
         }
 
 
@@ -383,6 +424,10 @@ class BatchScenario(VerdictSettings):
         The verdict's settings, one per batch (see :class:`Scenario`).
     riders : tuple of RiderSettings of length n, or None
         A rider in every run (each his own), or none.
+    thrust_dither : ndarray of shape (n,)
+        Per-run amplitude (N) of the thrust dither (see :class:`Scenario`); 0: none.
+    dither_hold : float
+        Hold time (s) of each dither level, one per batch.
     """
 
     n: int
@@ -405,6 +450,8 @@ class BatchScenario(VerdictSettings):
     beta_rate_max: Any = None
     settle_band: float = 0.01
     riders: tuple[RiderSettings, ...] | None = None
+    thrust_dither: Any = 0.0
+    dither_hold: float = 0.1
     _extra: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -416,9 +463,13 @@ class BatchScenario(VerdictSettings):
         check_count("BatchScenario n", int(n), MAX_SAMPLES, "runs")  # before any per-run array
         n = int(n)
         _set(self, "n", n)
-        Scenario(t_end=self.t_end, settle_band=self.settle_band)  # validates the scalars
+        Scenario(t_end=self.t_end, settle_band=self.settle_band, dither_hold=self.dither_hold)  # the scalars
         _set(self, "t_end", float(self.t_end))
         _set(self, "settle_band", float(self.settle_band))
+        _set(self, "dither_hold", float(self.dither_hold))
+        _set(self, "thrust_dither", _per_run("thrust_dither", self.thrust_dither, n))
+        for extreme in (float(np.min(self.thrust_dither)), float(np.max(self.thrust_dither))):
+            SCENARIO_CONSTRAINTS["thrust_dither"].check("thrust_dither", extreme)
         _set(self, "theta0", _per_run("theta0", self.theta0, n))
         _set(self, "x_dot0", _per_run("x_dot0", self.x_dot0, n))
         _set(self, "slope", _per_run("slope", self.slope, n))
@@ -511,6 +562,8 @@ class BatchScenario(VerdictSettings):
                 raise ParameterError(f"scenario {i}: a batch has one rider_lean profile")
             if s.settle_band != first.settle_band:
                 raise ParameterError(f"scenario {i}: a batch has one settle_band")
+            if s.dither_hold != first.dither_hold:
+                raise ParameterError(f"scenario {i}: a batch has one dither_hold")
             if (s.rider is None) != (first.rider is None):
                 raise ParameterError(f"scenario {i}: a batch has a rider in every run or in none")
             for name in VERDICT_FIELDS:
@@ -534,6 +587,7 @@ class BatchScenario(VerdictSettings):
             speed_times=times, speed_values=values, rider_lean=first.rider_lean,
             settle_band=first.settle_band, **lim_kw, **first.verdict_settings(),
             riders=None if first.rider is None else tuple(s.rider for s in scenarios if s.rider is not None),
+            thrust_dither=np.array([s.thrust_dither for s in scenarios]), dither_hold=first.dither_hold,
         )
 
     def take(self, idx: slice | NDArray[np.int64]) -> BatchScenario:
@@ -552,6 +606,7 @@ class BatchScenario(VerdictSettings):
             thrust_rate_max=sel(self.thrust_rate_max), beta_rate_max=sel(self.beta_rate_max),
             settle_band=self.settle_band, **self.verdict_settings(),
             riders=None if self.riders is None else tuple(np.asarray(self.riders, dtype=object)[idx]),
+            thrust_dither=self.thrust_dither[idx], dither_hold=self.dither_hold,
         )
 
     def scenario(self, i: int) -> Scenario:
@@ -567,7 +622,8 @@ class BatchScenario(VerdictSettings):
                         rider_lean=self.rider_lean, noise_std=tuple(self.noise_std[i]),
                         noise_seed=int(self.noise_seed[i]), delay_steps=int(self.delay_steps[i]),
                         limits=limits, settle_band=self.settle_band, **self.verdict_settings(),
-                        rider=None if self.riders is None else self.riders[i])
+                        rider=None if self.riders is None else self.riders[i],
+                        thrust_dither=float(self.thrust_dither[i]), dither_hold=self.dither_hold)
 
     @property
     def commanded(self) -> NDArray[np.bool_]:
@@ -642,6 +698,19 @@ class BatchScenario(VerdictSettings):
         """Rider lean at times t, shape (len(t),) (rad); zeros without a profile."""
         out = _lean_on_grid(self.rider_lean, t)
         return np.zeros_like(t) if out is None else out
+
+    def dither_on_grid(self, dt: float, n_steps: int) -> NDArray[np.float64] | None:
+        """The thrust dither at the controller's samples, shape (n, n_steps + 1) (N); None when no run has one.
+
+        Each run's ``+-thrust_dither``, its sign held for ``dither_hold`` (s) rounded to whole samples of
+        ``dt`` (s), at least one (:func:`dither_signs`, keyed by the run's noise seed).
+        """
+        if not np.any(self.thrust_dither != 0.0):
+            return None
+        hold = max(1, round(self.dither_hold / dt))
+        k = np.arange(n_steps + 1)
+        signs = dither_signs(self.noise_seed, int(k[-1] // hold) + 1)
+        return self.thrust_dither[:, None] * signs[:, k // hold]
 
     def limits_for(self, base: InputLimits) -> NDArray[np.float64]:
         """Per-run limits (n, 4): [thrust_max, beta_max, thrust_rate_max, beta_rate_max]."""

@@ -28,6 +28,8 @@
     settle_thrust_band = 100.0       # N     (thrust band about the steady thrust)
     runaway_hold = 1.0               # s     (end window of the runaway's speed growth)
     runaway_accel = 0.2              # m/s^2 (largest speed growth over it)
+    thrust_dither = 20.0             # N     (pseudo-random binary thrust dither, 0 to 50 N; default 0)
+    dither_hold = 0.1                # s     (hold of each dither level)
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ SCENARIO_KEYS: tuple[str, ...] = (
     "noise_seed", "delay_steps", *LIMIT_NAMES, "settle_band",
     "speed_max", "speed_overshoot", "tracking_settle_time", "tracking_tolerance",
     "settle_time", "settle_hold", "settle_theta_band", "settle_thrust_band", "runaway_hold", "runaway_accel",
+    "thrust_dither", "dither_hold",
 )
 
 
