@@ -20,7 +20,15 @@ Error bars: :math:`H = J^T J` (the Gauss-Newton Hessian of the weighted residual
 Newey-West (Bartlett) HAC sandwich :math:`H^{-1}\,\Omega\,H^{-1}`, :math:`\Omega` the long-run
 covariance of the per-sample scores with a bandwidth of one shooting interval: it holds for
 correlated residuals (quantized encoders, a slowly wandering gyro bias) and needs no noise level
-(it is the residuals'). The Gauss-Newton covariance :math:`\hat\sigma^2 H^{-1}` is reported beside it.
+(it is the residuals'). The 95 % intervals are :math:`\hat\theta \pm c(b)\,\mathrm{se}` with the
+fixed-b critical value of the Bartlett kernel (Kiefer & Vogelsang 2005, Econometric Theory 21,
+"A new asymptotic theory for heteroskedasticity-autocorrelation robust tests"),
+:math:`c(b) = 1.96 + 2.9694 b + 0.4160 b^2 - 0.5324 b^3`, :math:`b` the bandwidth over the fitted samples:
+the scores of a fit sum to zero, so a bandwidth that is a sizeable fraction of the log makes the
+HAC variance small, and the normal 1.96 then covers too little (a 4 s log, b = 0.32: 70 % instead of
+95 % over 20 seeds; with c(b) = 2.94, 95 %). The polynomial was checked against a simulation of the
+demeaned Bartlett t-statistic (b = 0.1, 0.2, 0.32, 0.5: 2.24, 2.56, 2.92, 3.46 against 2.26, 2.57, 2.94,
+3.48). The Gauss-Newton covariance :math:`\hat\sigma^2 H^{-1}` is reported beside it.
 
 Identifiability: the sensitivities of the residuals to the relative parameters, with the
 nuisance directions (biases, initial states) projected out; a parameter whose projected
@@ -52,7 +60,7 @@ from segctrl.plotting.identification import plot_identification
 from segctrl.sensors.law import specific_force
 from segctrl.validation import check_known
 
-__all__ = ["DEFAULT_BOUNDS", "IdentificationResult", "identify"]
+__all__ = ["DEFAULT_BOUNDS", "IdentificationResult", "fixed_b_critical", "identify"]
 
 #: Default search range of each parameter (its unit), inside :data:`segctrl.params.PARAMETER_BOUNDS`:
 #: transporters of this class with a person on them.
@@ -69,6 +77,17 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
 MAX_RELATIVE_STD = 0.25
 #: Singular values below this fraction of the largest are a rank deficiency.
 RANK_TOL = 1e-6
+#: The normal distribution's 97.5 % quantile.
+Z975 = 1.959963984540054
+
+
+def fixed_b_critical(b: float) -> float:
+    """The two-sided 95 % critical value of a Bartlett-kernel HAC t-statistic at bandwidth fraction ``b``
+    (the bandwidth over the sample, 0-1; Kiefer & Vogelsang 2005: the module docstring)."""
+    b = min(max(float(b), 0.0), 1.0)
+    return Z975 + 2.9694 * b + 0.4160 * b * b - 0.5324 * b ** 3
+
+
 #: Lags of the residual whiteness test (Ljung-Box).
 WHITENESS_LAGS = 20
 
@@ -124,6 +143,7 @@ class IdentificationResult:
     predicted: NDArray[np.float64] | None = None
     validation_start: float = math.inf
     solver_status: str = ""
+    critical_value: float = Z975
 
     def identified_params(self) -> TransporterParams:
         """The design's transporter with the identifiable estimates put in."""
@@ -140,7 +160,8 @@ class IdentificationResult:
             "identifiable": dict(self.identifiable, reasons=self.reasons),
             "nuisance": self.nuisance, "bounds": {k: list(v) for k, v in self.bounds.items()},
             "covariance": "Newey-West HAC sandwich (Bartlett, bandwidth one shooting interval) on the "
-                          "Gauss-Newton Hessian",
+                          "Gauss-Newton Hessian; ci95 with the fixed-b critical value",
+            "critical_value": self.critical_value,
             "gauss_newton_std_errors": self.gauss_newton_std, "solver_status": self.solver_status,
             "notes": self.notes, "elapsed_s": self.elapsed_s}
 
@@ -479,6 +500,7 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
     rows = Hinv[:npar + 2]
     z = ((J @ rows.T) * r[:, None]).reshape(-1, m, npar + 2).sum(axis=1)  # per sample (N, npar + 2)
     cov = z.T @ z
+    crit = fixed_b_critical((length + 1.0) / max(1, z.shape[0]))  # the Bartlett weights reach 0 at length + 1
     for lag in range(1, length + 1):
         g = z[lag:].T @ z[:-lag]
         cov += (1.0 - lag / (length + 1.0)) * (g + g.T)
@@ -526,7 +548,7 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
             estimates[name] = value
             std_errors[name] = std
             gn_std[name] = float(math.sqrt(max(cov_gn[i, i], 0.0)) * scale[i])
-            ci95[name] = [value - 1.959963984540054 * std, value + 1.959963984540054 * std]
+            ci95[name] = [value - crit * std, value + crit * std]
         else:
             reasons[name] += f"; held at the design's value {getattr(p0, name):g} {unit}"
             estimates[name], std_errors[name], gn_std[name], ci95[name] = None, None, None, None
@@ -613,4 +635,5 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
         design=design, params=tuple(names), estimates=estimates, std_errors=std_errors, ci95=ci95,
         identifiable=ident, reasons=reasons, nuisance=nuisance, nrmse=nrmse, residual_whiteness=white,
         elapsed_s=time.perf_counter() - t_start, bounds=box, gauss_newton_std=gn_std, notes=notes,
-        channels=channels, t=ride.t, measured=meas, predicted=pred, validation_start=val_t0, solver_status=status)
+        channels=channels, t=ride.t, measured=meas, predicted=pred, validation_start=val_t0, solver_status=status,
+        critical_value=crit)

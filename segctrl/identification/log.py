@@ -7,9 +7,11 @@ to it: the total lean the plant saw), and the measured channels. Which channels 
 depends on the design:
 
 * a design with ``[sensors]``: the raw sensor vector ``encoder`` (m), ``gyro`` (rad/s), ``accel_t``,
-  ``accel_n`` (m/s^2), of the fitted sensors. The simulator writes that vector under the
-  measurement columns' names ``x_meas``, ``x_dot_meas``, ``theta_meas``, ``theta_dot_meas`` (in this
-  order), which are read as such when the raw names are absent;
+  ``accel_n`` (m/s^2), of the fitted sensors, under the sensors' own channel names
+  (:data:`segctrl.sensors.model.SENSOR_CHANNELS`), as the simulator writes them. Logs written before
+  the simulator named them so carry that vector under the measured states' names ``x_meas``,
+  ``x_dot_meas``, ``theta_meas``, ``theta_dot_meas`` (in this order): those are read as the sensor
+  channels when the raw names are absent (the result's notes say so);
 * a design without: the noisy states ``x_meas``, ``x_dot_meas``, ``theta_meas``, ``theta_dot_meas``.
 
 True-state columns (``x``, ``theta``, ...) are never used (the result says so when they are
@@ -238,7 +240,7 @@ def read_log(log: str | os.PathLike[str] | Mapping[str, Any], sensors: Any = Non
         if arr is None and fallback is not None and name not in mapping:
             arr = col(fallback)
             if arr is not None:
-                notes.append(f"{name}: read from column {label(fallback)!r} (the simulator's name for it)")
+                notes.append(f"{name}: read from column {label(fallback)!r} (the name older simulator logs give it)")
         if arr is None:
             missing.append(name if fallback is None else f"{name} (or {fallback})")
             continue

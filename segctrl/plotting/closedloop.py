@@ -43,7 +43,7 @@ def plot_closed_loop(result: Any, *, ax: Any = None, path: str | None = None, ti
     t, s, u = result.t, result.states, result.inputs
     if a_th is not None:
         a_th.plot(t, s[:, 2], color=COLORS[0], label="theta")
-        if np.any(result.measurements[:, 2] != s[:, 2]):
+        if "theta_meas" in result.measurement_names and np.any(result.measurements[:, 2] != s[:, 2]):
             a_th.plot(t, result.measurements[:, 2], color=COLORS[6], lw=0.7, ls=LINESTYLES[3],
                       label="theta measured")
         band = getattr(result.scenario, "settle_band", None)

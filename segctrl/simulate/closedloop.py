@@ -44,7 +44,7 @@ from segctrl.simulate import metrics as M
 from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup, LinearPolicy, StepPolicy, run_numpy
 from segctrl.simulate.loop import loop_spectral_radii, loop_spectral_radius
 from segctrl.simulate.reference import run_solve_ivp
-from segctrl.simulate.results import BatchResult, ClosedLoopResult
+from segctrl.simulate.results import BatchResult, ClosedLoopResult, measurement_names
 from segctrl.simulate.scenario import BatchScenario, Push, Scenario
 
 __all__ = ["BatchResult", "BatchScenario", "ClosedLoopResult", "Push", "Scenario", "is_batched", "simulate",
@@ -347,7 +347,8 @@ def _single_result(out: dict[str, Any], setup: KernelSetup, name: str, method: s
     lim = tuple(float(v) for v in setup.limits[0])
     return ClosedLoopResult(t=t, states=states, inputs=inputs, measurements=meas, reference=ref, lean=lean,
                             metrics=metrics, controller=name, limits=lim, plant_states=ps,  # type: ignore[arg-type]
-                            method=method, dt=dt, scenario=scenario, wish=wish)
+                            method=method, dt=dt, scenario=scenario, wish=wish,
+                            measurement_names=measurement_names(setup.sensors is not None))
 
 
 # ----------------------------------------------------------------------------- batch
@@ -467,7 +468,8 @@ def simulate_batch(
             trajs.append(out)
     result = BatchResult(metrics=M.finalize(raw, dt, n_steps * dt, n_steps), scenario=bs, params=params,
                          controller=name, engine=engine_used, dt=dt, limits=bs.limits_for(limits),
-                         tracks_speed=bool(controller.tracks_speed) or ridden)
+                         tracks_speed=bool(controller.tracks_speed) or ridden,
+                         measurement_names=measurement_names(controller.sensors() is not None))
     for key in extras[0] if extras else ():  # plant metrics (slip): same keys in every chunk
         result.metrics[key] = np.concatenate([e[key] for e in extras])
     result.metrics["loop_spectral_radius"] = (

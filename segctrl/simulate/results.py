@@ -11,14 +11,25 @@ from numpy.typing import NDArray
 from segctrl.errors import SegctrlError
 from segctrl.plant.ideal import INPUT_NAMES, STATE_NAMES
 from segctrl.plotting.closedloop import plot_closed_loop
+from segctrl.sensors.model import SENSOR_CHANNELS
 from segctrl.simulate.metrics import METRIC_NAMES
 from segctrl.simulate.scenario import BatchScenario, Scenario
 from segctrl.simulate.timeseries import TimeSeriesTable
 from segctrl.simulate.verdict import VerdictCriteria, verdict, verdict_arrays
 
-__all__ = ["BatchResult", "ClosedLoopResult"]
+__all__ = ["MEASUREMENT_NAMES", "SENSOR_MEASUREMENT_NAMES", "BatchResult", "ClosedLoopResult", "measurement_names"]
 
+#: The columns of what the controller saw when it feeds back the states (plus the scenario's noise).
 MEASUREMENT_NAMES: tuple[str, ...] = tuple(f"{n}_meas" for n in STATE_NAMES)
+#: The columns of what it saw through sensors: the raw sensor vector, under the sensors' own channel
+#: names (:data:`segctrl.sensors.model.SENSOR_CHANNELS`: encoder m, gyro rad/s, accel_t and accel_n m/s^2).
+SENSOR_MEASUREMENT_NAMES: tuple[str, ...] = tuple(name for name, _ in SENSOR_CHANNELS)
+
+
+def measurement_names(sensed: bool) -> tuple[str, ...]:
+    """The measurement columns of a run: the sensor channels when the controller measures through
+    sensors (``sensed``), else the measured states ``x_meas``, ..."""
+    return SENSOR_MEASUREMENT_NAMES if sensed else MEASUREMENT_NAMES
 
 
 def _metric_value(v: Any) -> Any:
@@ -43,7 +54,8 @@ class ClosedLoopResult(TimeSeriesTable):
         Actuator output [F_T, beta] (N, rad) after the limits, held over the next interval
         (the rider's lean is in ``lean``, not in ``inputs``).
     measurements : ndarray of shape (k, 4)
-        What the controller saw (noisy, delayed).
+        What the controller saw (noisy, delayed): the states, or through sensors the raw sensor
+        vector (its columns ``measurement_names``).
     reference : ndarray of shape (k,)
         Speed command (m/s).
     lean : ndarray of shape (k,)
@@ -124,7 +136,7 @@ class ClosedLoopResult(TimeSeriesTable):
 
     def _columns(self) -> dict[str, NDArray[np.float64]]:
         """t, states, inputs, then rider_lean, speed_command, with a rider ``rider_wish`` (m/s), and the
-        measurements (``theta_meas``, ...)."""
+        measurements (``theta_meas``, ...; through sensors ``encoder``, ``gyro``, ``accel_t``, ``accel_n``)."""
         data = super()._columns()
         data["rider_lean"] = self.lean
         data["speed_command"] = self.reference
@@ -199,6 +211,7 @@ class BatchResult:
     tracks_speed: bool = True
     wish: NDArray[np.float64] | None = None
     rider_lean: NDArray[np.float64] | None = None
+    measurement_names: tuple[str, ...] = MEASUREMENT_NAMES
 
     def verdict(self) -> dict[str, NDArray[np.bool_]]:
         """Per-run verdict arrays (n,): ``upright``, ``overspeed``, ``runaway``, ``tracking_failed``,
@@ -259,4 +272,4 @@ class BatchResult:
             metrics={k: v[i] for k, v in self.metrics.items()},
             controller=self.controller, limits=tuple(float(x) for x in lim), dt=self.dt,
             scenario=self.scenario.scenario(i), tracks_speed=self.tracks_speed,
-            wish=None if self.wish is None else self.wish[i, keep])
+            wish=None if self.wish is None else self.wish[i, keep], measurement_names=self.measurement_names)
