@@ -251,6 +251,10 @@ def read_log(log: str | os.PathLike[str] | Mapping[str, Any], sensors: Any = Non
                          "left out of the fit")
             arr[bad] = math.nan
         channels[name] = arr
+    raw = [c for c, _ in SENSOR_LOG_CHANNELS if c in data]
+    if missing and sensors is None and raw:
+        raise ParameterError(f"log {source}: its channels {', '.join(raw)} are raw sensor readings: they do not "
+                             "match a design without [sensors] (give the design the log was ridden on)")
     if missing:
         what = "the design's sensors" if sensors is not None else "a design without [sensors]"
         raise ParameterError(f"log {source}: no column for {', '.join(missing)}, which {what} measure; columns: "
