@@ -28,7 +28,14 @@ the scores of a fit sum to zero, so a bandwidth that is a sizeable fraction of t
 HAC variance small, and the normal 1.96 then covers too little (a 4 s log, b = 0.32: 70 % instead of
 95 % over 20 seeds; with c(b) = 2.94, 95 %). The polynomial was checked against a simulation of the
 demeaned Bartlett t-statistic (b = 0.1, 0.2, 0.32, 0.5: 2.24, 2.56, 2.92, 3.46 against 2.26, 2.57, 2.94,
-3.48). The Gauss-Newton covariance :math:`\hat\sigma^2 H^{-1}` is reported beside it.
+3.48). Known bias: rider_inertia fitted with rider_mass and com_height from 12 s rides with a rider
+comes out about 1 % low (10 seeds: mean 19.79 of 20 kg m^2, sd 0.32). It is not a timing difference
+between the simulator's sensors and this model (on noise-free sensors the fit is exact to 0.1 %;
+shifting the lean by half an engine substep, or the accelerometer's lean by one, moves it by less
+than 0.01 kg m^2), nor the encoder's quantization or the gyro's bias walk (each removed: still about
+19.77): it goes with the gyro's and accelerometer's white noise (removed: 19.98 over 6 seeds), a
+small-sample bias of the many fitted initial states (2-s intervals: 19.83). The
+Gauss-Newton covariance :math:`\hat\sigma^2 H^{-1}` is reported beside it.
 
 Identifiability: the sensitivities of the residuals to the relative parameters, with the
 nuisance directions (biases, initial states) projected out; a parameter whose projected
