@@ -66,6 +66,9 @@ class PushbackPolicy(Policy):
     def set_upright(self, alive: NDArray[np.bool_]) -> None:
         self.inner.set_upright(alive)
 
+    def known_input(self, extra: NDArray[np.float64]) -> None:
+        self.inner.known_input(extra)
+
     def tilt_back(self) -> NDArray[np.float64] | None:
         return self.law.tilt
 
