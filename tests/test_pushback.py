@@ -271,3 +271,17 @@ def test_cli_rides_json_keys(capsys, monkeypatch, study):
     mc = json.loads(r.stdout)["nosedive_montecarlo"]
     assert set(mc["with_pushback"]) == {"nosedives", "fraction", "wilson95", "tipped_backward", "ok", "max_speed_kmh"}
     assert mc["runs"] == RUNS and "pushback_rides" not in json.loads(r.stdout)
+
+
+@pytest.mark.parametrize("target", [("c",), ("c", "--output-units", "wheel_torque"), ("matlab",)])
+def test_an_export_says_the_pushback_is_left_out(capsys, tmp_path, target):
+    """The exported law is the balance law alone: a design carrying a pushback is told so (stderr and JSON),
+    one without is not."""
+    r = run_main(capsys, "export", "designs/ride_pushback.toml", "--target", *target, "--out", str(tmp_path / "pb"),
+                 "--json")
+    assert r.returncode == 0, r.stderr
+    said = [w for w in json.loads(r.stdout)["warnings"] if "pushback" in w]
+    assert len(said) == 1 and "without it" in said[0] and said[0] in r.stderr, (r.stderr, said)
+    r = run_main(capsys, "export", "designs/ride.toml", "--target", *target, "--out", str(tmp_path / "plain"), "--json")
+    assert r.returncode == 0 and "pushback" not in r.stderr and not any(
+        "pushback" in w for w in json.loads(r.stdout)["warnings"]), r.stderr

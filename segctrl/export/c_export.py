@@ -26,6 +26,7 @@ from segctrl.export.common import (
     export_name,
     exportable_controller,
     is_sensor_loop,
+    law_warnings,
     write_export,
 )
 
@@ -124,6 +125,7 @@ def export_c(design: Any, out_dir: str | os.PathLike[str], *, precision: str = "
     check_mpc_solver(mpc_solver)
     stem, warnings = export_name(name, design.name)
     ctrl = exportable_controller(design, "c")
+    warnings += law_warnings(ctrl)
     files = c_files(ctrl, stem, precision, description=f"design '{design.name}', controller {ctrl.name}",
                     mpc_solver=mpc_solver)
     written = write_export(out_dir, files, force=force)

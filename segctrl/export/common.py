@@ -177,6 +177,16 @@ def encoder_step(controller: Any) -> float | None:
     return float(controller.sensors().encoder.step(params.wheel_radius))
 
 
+def law_warnings(ctrl: Any) -> list[str]:
+    """``warning:`` lines for what an export of ``ctrl`` leaves out: a pushback it carries
+    (:meth:`~segctrl.controllers.base.Controller.pushback`) runs around its law in segctrl's engine,
+    not in the exported balance law."""
+    if ctrl.pushback() is None:
+        return []
+    return [f"warning: controller {ctrl.name!r} carries a pushback ([controller.pushback]); the export writes its "
+            "balance law without it (the tilt-back runs in segctrl's engine only): the firmware must add it"]
+
+
 def exportable_controller(design: Any, target: str) -> Any:
     """The design's controller for export: with its ``[estimator]``, the loop on the sensors.
 

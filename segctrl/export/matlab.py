@@ -43,6 +43,7 @@ from segctrl.export.common import (
     export_name,
     exportable_controller,
     is_sensor_loop,
+    law_warnings,
     linear_form_for_export,
     write_export,
 )
@@ -70,9 +71,10 @@ def _matlab_value(value: Any) -> Any:
     return value
 
 
-def matlab_data(design: Any) -> dict[str, Any]:
-    """The variables of the .mat file for a parsed design (see the module docstring)."""
-    ctrl = exportable_controller(design, "matlab")
+def matlab_data(design: Any, ctrl: Any = None) -> dict[str, Any]:
+    """The variables of the .mat file for a parsed design (see the module docstring); ``ctrl``: its
+    :func:`~segctrl.export.common.exportable_controller` when the caller has built it."""
+    ctrl = exportable_controller(design, "matlab") if ctrl is None else ctrl
     form = linear_form_for_export(ctrl, "matlab")
     plant = upright_closed_form(design.params)
     disc = plant.discretize(form.dt)
@@ -190,7 +192,9 @@ def export_matlab(design: Any, out_dir: str | os.PathLike[str], *, name: str | N
     """
     check_out_dir(out_dir)  # before any work
     stem, warnings = export_name(name, design.name)
-    data = matlab_data(design)
+    ctrl = exportable_controller(design, "matlab")
+    warnings += law_warnings(ctrl)
+    data = matlab_data(design, ctrl)
     mat, script = f"{stem}.mat", f"{stem}_closed_loop.m"
     files = write_export(out_dir, {mat: mat_bytes(data),
                                    script: _script(stem, mat, data["measurement"] == "sensors")}, force=force)

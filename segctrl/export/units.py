@@ -42,6 +42,7 @@ from segctrl.export.common import (
     export_name,
     exportable_controller,
     is_sensor_loop,
+    law_warnings,
     write_export,
 )
 from segctrl.plant.motor import DEFAULT_TORQUE_CONSTANT, torque_to_current
@@ -172,6 +173,7 @@ def export_c_in_units(design: Any, out_dir: str | os.PathLike[str], units: str, 
     out, warnings = output_units(units, design)
     stem, name_warnings = export_name(name, design.name)
     ctrl = exportable_controller(design, "c")
+    warnings = [*warnings, *law_warnings(ctrl)]
     form = ctrl.linear_form()
     if form is None:
         raise ExportError(f"--output-units {units}: controller {ctrl.name!r} has no linear form; its C commands the "
