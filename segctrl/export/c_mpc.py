@@ -54,7 +54,7 @@ import numpy as np
 
 from segctrl.controllers.mpc_linear import NO_BOUND
 from segctrl.export.c_parts import U_DOCS, U_FIELDS, W_DOCS, W_FIELDS, c_array, c_literal
-from segctrl.export.common import ExportError, c_identifier
+from segctrl.export.common import ExportError, c_identifier, check_no_time_limit
 from segctrl.export.template import render, template_text
 
 __all__ = ["MPC_W_FIELDS", "generate_mpc_c", "mpc_header", "mpc_source", "readme_tolerances"]
@@ -110,8 +110,7 @@ def generate_mpc_c(ctrl: Any, name: str, *, precision: str = "double") -> dict[s
         raise ExportError("the linear MPC is exported in double precision only (OSQP's float build would change "
                           "its tolerances); use --precision double")
     s = ctrl.settings
-    if s.time_limit_s > 0:
-        raise ExportError(f"time_limit = {s.time_limit_s} s: the C step has no wall-clock limit; remove it")
+    check_no_time_limit(ctrl)
     n = c_identifier(name)
     pb = ctrl.solver_problem()
     N, m = int(pb.horizon), int(pb.n_inputs)

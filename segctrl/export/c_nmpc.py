@@ -42,7 +42,7 @@ import numpy as np
 
 from segctrl.export.c_mpc import mpc_header, mpc_source
 from segctrl.export.c_parts import c_array, c_literal
-from segctrl.export.common import ExportError, c_identifier
+from segctrl.export.common import ExportError, c_identifier, check_no_time_limit
 from segctrl.export.template import render
 
 __all__ = ["generate_nmpc_c"]
@@ -96,8 +96,7 @@ def generate_nmpc_c(ctrl: Any, name: str, *, precision: str = "double") -> dict[
     if s.solver == "ipopt":
         raise ExportError('solver = "ipopt" cannot be generated as C (IPOPT is a library, not generated code); '
                           'use solver = "sqpmethod" or "rti"')
-    if s.time_limit_s > 0:
-        raise ExportError(f"time_limit = {s.time_limit_s} s: the C step has no wall-clock limit; remove it")
+    check_no_time_limit(ctrl)
     n = c_identifier(name)
     pb = ctrl.solver_problem()
     solver, F = pb.solver, pb.interval

@@ -45,7 +45,7 @@ from segctrl.controllers.mpc_batch import condensed_qp
 from segctrl.controllers.mpc_linear import NO_BOUND
 from segctrl.export.c_mpc import mpc_header, mpc_source
 from segctrl.export.c_parts import c_array, c_literal
-from segctrl.export.common import ExportError, c_identifier
+from segctrl.export.common import ExportError, c_identifier, check_no_time_limit
 from segctrl.export.template import render
 
 __all__ = ["MPC_SOLVERS", "QPStructure", "generate_mpc_qp_c", "qp_structure"]
@@ -178,8 +178,7 @@ def generate_mpc_qp_c(ctrl: Any, name: str, *, precision: str = "double") -> dic
                           "active sets of the condensed QP (input, rate and pitch rows nearly dependent) make the "
                           "dual active-set method stop where double precision solves; use --precision double")
     s = ctrl.settings
-    if s.time_limit_s > 0:
-        raise ExportError(f"time_limit = {s.time_limit_s} s: the C step has no wall-clock limit; remove it")
+    check_no_time_limit(ctrl)
     n = c_identifier(name)
     pb = ctrl.solver_problem()
     st = qp_structure(ctrl)

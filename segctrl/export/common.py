@@ -177,6 +177,12 @@ def encoder_step(controller: Any) -> float | None:
     return float(controller.sensors().encoder.step(params.wheel_radius))
 
 
+def check_no_time_limit(ctrl: Any) -> None:
+    """ExportError for an MPC with a wall-clock ``time_limit``: a generated C step has no clock."""
+    if ctrl.settings.time_limit_s > 0:
+        raise ExportError(f"time_limit = {ctrl.settings.time_limit_s} s: the C step has no wall-clock limit; remove it")
+
+
 def law_warnings(ctrl: Any) -> list[str]:
     """``warning:`` lines for what an export of ``ctrl`` leaves out: a pushback it carries
     (:meth:`~segctrl.controllers.base.Controller.pushback`) runs around its law in segctrl's engine,
