@@ -355,7 +355,9 @@ def _with_rounding(sys: UncertainSystem, points: list[NDArray[np.float64]], cert
     from the series it stands for by up to about 1e-10 of its size: the largest difference from
     the exact loop at ``points`` (which also holds the series' own, smaller, remainder there), times
     :data:`ROUNDING_SAFETY`, is added to the remainder. This term is measured, not proved: the one
-    estimated step of the guarantee. ``certify`` False (no LFT of the parameters): the remainder is
+    estimated step of the guarantee. It is also kept entry by entry (the largest difference of
+    each entry, times the same factor: :attr:`UncertainSystem.remainder_split`, beside the series'
+    proved bound). ``certify`` False (no LFT of the parameters): the remainder is
     infinite, no guarantee is claimed.
     """
     if not certify:
@@ -363,16 +365,22 @@ def _with_rounding(sys: UncertainSystem, points: list[NDArray[np.float64]], cert
                                         remainder=(math.inf, math.inf), certified_scale=sys.certified_scale)
     n, nu = sys.n, sys.nu
     ra = rb = 0.0
+    entries = np.zeros((n, n))
     for delta in points:
         exact = sys.matrices_at_deltas(delta)
         m = sys.lft.evaluate(dict(zip(sys.names, delta.tolist(), strict=True)))
         ra = max(ra, float(np.linalg.norm(m[:n, :n] - exact[0], 2)))
+        entries = np.maximum(entries, np.abs(m[:n, :n] - exact[0]))
         if nu:
             rb = max(rb, float(np.linalg.norm(m[:n, n:] - exact[1], 2)))
     ea, eb = sys.remainder
-    return UncertainSystem.from_lft(sys.lft, n, nu, sys.ny, sys.dt, sys.parameters, exact=sys.exact,
-                                    remainder=(ea + ROUNDING_SAFETY * ra, eb + ROUNDING_SAFETY * rb),
-                                    certified_scale=sys.certified_scale)
+    out = UncertainSystem.from_lft(sys.lft, n, nu, sys.ny, sys.dt, sys.parameters, exact=sys.exact,
+                                   remainder=(ea + ROUNDING_SAFETY * ra, eb + ROUNDING_SAFETY * rb),
+                                   certified_scale=sys.certified_scale)
+    # the same, entry by entry (|E| <= entries elementwise implies ||E|| <= || |entries| ||, not the
+    # reverse): where the rounding sits in one large row the partition's proof keeps it there
+    out.remainder_split = (float(ea), ROUNDING_SAFETY * entries)
+    return out
 
 
 def _fixed_mode_basis(a: LFT, c: LFT | None = None, tol: float = 1e-12) -> NDArray[np.float64]:

@@ -229,6 +229,11 @@ def box_certificate(sys: Any, loop: _LoopLFT, c: NDArray[np.float64], w: NDArray
                     eps: float) -> tuple[bool, float, int]:
     """Prove the sub-box (centre ``c``, half-widths ``w``) stable (module docstring).
 
+    Proved when either test closes: Bauer-Fike on the norm bound :math:`\\beta`
+    (:func:`_bauer_fike`) or the scaled block Gershgorin test on entrywise bounds
+    (:func:`_block_gershgorin`); both are bounds of the same quantities, the second keeps their
+    structure (a loop through an estimator: ill-conditioned eigenvectors).
+
     Returns
     -------
     (proved, centre_instability, axis)
@@ -250,19 +255,163 @@ def box_certificate(sys: Any, loop: _LoopLFT, c: NDArray[np.float64], w: NDArray
     if not math.isfinite(cond) or cond > MAX_CONDITION:
         return False, rho - 1.0, widest
     at = np.linalg.solve(t, a_c @ t)
+    ok, axis = _bauer_fike(loop, c, w, eps, a_c, t, at, blocks, cond)
+    if not ok:
+        split = getattr(sys, "remainder_split", None)
+        series, entries = (eps, None) if split is None else (float(split[0]), np.asarray(split[1], dtype=float))
+        ok = _block_gershgorin(loop, c, w, series, entries, a_c, t, blocks)
+    return ok, rho - 1.0, axis
+
+
+def _diagonal_blocks(at: NDArray[Any], blocks: list[slice]) -> tuple[NDArray[Any], NDArray[np.float64]]:
+    """``(off, d)``: ``at`` without its diagonal blocks, and each block's distance to the circle."""
     off = at.copy()
-    radius = math.inf
-    for b in blocks:
+    d = np.empty(len(blocks))
+    for i, b in enumerate(blocks):
+        blk = at[b, b].copy()
         off[b, b] = 0.0
-        blk = at[b, b]
-        radius = min(radius, 1.0 - abs(complex(blk[0, 0])) if blk.shape[0] == 1 else _circle_distance(blk))
+        if blk.shape[0] == 1:
+            d[i] = 1.0 - abs(complex(blk[0, 0]))
+        else:  # sigma_min(zI - B) >= |z| - ||B|| >= 1 - ||B|| on |z| >= 1: enough for a block near zero
+            near = 1.0 - float(np.linalg.norm(blk, 2))
+            d[i] = near if near >= 0.5 else max(near, _circle_distance(blk))
+    return off, d
+
+
+def _bauer_fike(loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], eps: float,
+                a_c: NDArray[np.float64], t: NDArray[Any], at: NDArray[Any], blocks: list[slice],
+                cond: float) -> tuple[bool, int]:
+    """Bauer-Fike on the norm bound (module docstring): ``(proved, axis to halve)``."""
+    k, n = len(w), a_c.shape[0]
+    off, d = _diagonal_blocks(at, blocks)
+    radius = float(np.min(d)) if d.size else math.inf
     rounding = 1e3 * n * np.finfo(float).eps * cond * (float(np.linalg.norm(a_c, 2)) + 1.0)
     slack = radius - float(np.linalg.norm(off, 2)) - rounding - eps * cond
     contrib, second = variation(loop, c, w, left=t)
     axis = split_axis(contrib, second, w) if k else 0
     beta = 1.0001 * (float(np.sum(contrib)) + second)  # the products' own rounding
-    return bool(math.isfinite(second) and beta < slack), rho - 1.0, axis
+    return bool(math.isfinite(second) and beta < slack), axis
 
+
+#: Orders of the variation's expansion kept exactly (entry by entry, signs within each product
+#: kept) by the block Gershgorin test, by the number of parameters (the terms grow as k^order).
+EXACT_ORDERS = {1: 4, 2: 4, 3: 3, 4: 2}
+
+
+def entry_variation(loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], t: NDArray[Any],
+                    ti: NDArray[Any], order: int | None = None) -> NDArray[np.float64] | None:
+    r"""Entrywise bound of :math:`|T^{-1}(F(\Delta) - F(\Delta_c))T|` over the sub-box (None: it reaches a pole).
+
+    With :math:`\tilde U = T^{-1}LH`, :math:`\tilde V = GRT`, :math:`W = KH`, :math:`\mathcal{E} = \sum_i e_i P_i`
+    (:math:`|e_i| \le w_i`; module docstring) the difference is
+    :math:`\tilde U(I - \mathcal{E}W)^{-1}\mathcal{E}\tilde V = \sum_{m<N}\tilde U(\mathcal{E}W)^m\mathcal{E}\tilde V
+    + \tilde U(\mathcal{E}W)^N(I - \mathcal{E}W)^{-1}\mathcal{E}\tilde V`. Each term of the sum is
+    expanded over the parameters, :math:`\sum e_{i_0}\cdots e_{i_m}\,\tilde U P_{i_0}WP_{i_1}\cdots WP_{i_m}\tilde V`,
+    and bounded entry by entry by :math:`w_{i_0}\cdots w_{i_m}|\tilde U P_{i_0}W\cdots P_{i_m}\tilde V|`
+    (each product computed, its signs kept); the tail, with a diagonal S (commuting with
+    :math:`\mathcal{E}`) and :math:`x = \|D_w S^{-1}WS\| < 1`, entry (i, j) by
+    :math:`\|e_i^T\tilde US\|\,x^N/(1 - x)\,\|D_wS^{-1}\tilde Ve_j\|`.
+    """
+    k, q, n = len(w), loop.k.shape[0], t.shape[0]
+    if q == 0:
+        return np.zeros((n, n))
+    order = order or EXACT_ORDERS.get(k, 2)
+    dl = c[loop.channel_param]
+    h = np.linalg.inv(np.eye(q) - dl[:, None] * loop.k)
+    g = np.linalg.inv(np.eye(q) - loop.k * dl[None, :])
+    u = ti @ (loop.lx @ h)
+    v = (g @ loop.rx) @ t
+    wk = loop.k @ h
+    sels = [np.flatnonzero(loop.channel_param == i) for i in range(k)]
+    active = [i for i in range(k) if sels[i].size and w[i] > 0]
+    bound = np.zeros((n, n))
+    level: list[tuple[int, NDArray[Any], float]] = [(i, u[:, sels[i]], float(w[i])) for i in active]
+    for m in range(order):
+        nxt: list[tuple[int, NDArray[Any], float]] = []
+        for last, x, weight in level:
+            bound += weight * np.abs(x @ v[sels[last]])
+            if m + 1 < order:
+                xw = x @ wk[sels[last]]
+                nxt += [(j, xw[:, sels[j]], weight * float(w[j])) for j in active]
+        level = nxt
+    dw = w[loop.channel_param]
+    tail = None
+    for sd in (np.ones(q), _balancing(dw[:, None] * wk)):
+        x = float(np.linalg.norm(dw[:, None] * wk * (1.0 / sd)[:, None] * sd[None, :], 2))
+        if x < 1.0:
+            cand = np.outer(np.linalg.norm(u * sd[None, :], axis=1),
+                            np.linalg.norm(dw[:, None] * v * (1.0 / sd)[:, None], axis=0)) * (x ** order / (1.0 - x))
+            if tail is None or np.linalg.norm(cand, 2) < np.linalg.norm(tail, 2):
+                tail = cand
+    return None if tail is None else bound + tail
+
+
+def _centre_rounding(loop: _LoopLFT, c: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Entrywise allowance for the centre matrix's own floating-point evaluation (a solve with
+    :math:`I - K\\Delta_c`): :math:`10\\,(n + q)\\,u\\,\\kappa(I - K\\Delta_c)\\,(|A_0| + |L\\Delta_c|\\,|Z|)`,
+    Z the computed solution."""
+    q = loop.k.shape[0]
+    unit = np.finfo(float).eps
+    if q == 0:
+        return 10 * unit * np.abs(loop.a0)
+    dl = c[loop.channel_param]
+    m = np.eye(q) - loop.k * dl
+    z = np.linalg.solve(m, loop.rx)
+    kappa = float(np.linalg.cond(m))
+    return 10 * (loop.a0.shape[0] + q) * unit * kappa * (np.abs(loop.a0) + np.abs(loop.lx * dl) @ np.abs(z))
+
+
+def _block_gershgorin(loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], series: float,
+                      entries: NDArray[np.float64] | None, a_c: NDArray[np.float64], t: NDArray[Any],
+                      blocks: list[slice]) -> bool:
+    r"""The sub-box proved stable by a scaled block Gershgorin test on entrywise bounds.
+
+    In the coordinates T (:func:`_block_basis`) every point of the sub-box is
+    :math:`\tilde A_c + F` with :math:`\tilde A_c = T^{-1}A_cT` and :math:`|F| \le B` entrywise, B the
+    sum of: the variation's bound (:func:`entry_variation`); the series' remainder,
+    :math:`\|E\| \le \varepsilon` giving :math:`|T^{-1}ET|_{ij} \le \|e_i^TT^{-1}\|\,\varepsilon\,\|Te_j\|`;
+    the measured realization error :math:`|E_m| \le M` entrywise giving :math:`|T^{-1}| M |T|`;
+    :math:`\tilde A_c`'s off-block part; and the rounding of computing :math:`\tilde A_c` (products:
+    :math:`10nu|T^{-1}||A_c||T|`; the computed inverse: :math:`2|T^{-1}T - I||\tilde A_c|`; the centre
+    itself: :func:`_centre_rounding`). With block norms :math:`N_{kl} = \|B_{kl}\|` and each diagonal
+    block's distance :math:`d_k = \min_{|z| \ge 1}\sigma_{\min}(zI - \Lambda_k)` (:math:`1 - |\lambda_k|` for one
+    eigenvalue), block Gershgorin (Feingold & Varga 1962) on :math:`S^{-1}(\tilde A_c + F)S`,
+    :math:`S = \mathrm{diag}(s_k I)`, puts every eigenvalue z in some set
+    :math:`\sigma_{\min}(zI - \Lambda_k - F_{kk}) \le \sum_{l \ne k} N_{kl}s_l/s_k`; for :math:`|z| \ge 1` the left
+    side is at least :math:`d_k - N_{kk}`. So :math:`N s < d \circ s` (checked with s the Perron vector
+    of :math:`\mathrm{diag}(1/d)N`) leaves no eigenvalue on or outside the circle, at **every** point
+    of the sub-box. Structure is what it keeps: an eigenvector matrix with condition 4e5 (a loop
+    through an estimator) multiplies a norm bound by that, its entries by far less.
+    """
+    n = a_c.shape[0]
+    unit = np.finfo(float).eps
+    ti = np.linalg.inv(t)
+    at = ti @ a_c @ t
+    bvar = entry_variation(loop, c, w, t, ti)
+    if bvar is None:
+        return False
+    off, d = _diagonal_blocks(at, blocks)
+    if np.any(d <= 0):
+        return False
+    at_abs, ti_abs, t_abs = np.abs(at), np.abs(ti), np.abs(t)
+    b = (bvar + series * np.outer(np.linalg.norm(ti, axis=1), np.linalg.norm(t, axis=0)) + np.abs(off)
+         + 10 * n * unit * (ti_abs @ np.abs(a_c) @ t_abs) + 2 * np.abs(ti @ t - np.eye(n)) @ at_abs
+         + ti_abs @ _centre_rounding(loop, c) @ t_abs)
+    if entries is not None:
+        b = b + ti_abs @ entries @ t_abs
+    b = 1.0001 * b  # the bounds' own products
+    nb = len(blocks)
+    norms = np.array([[float(np.linalg.norm(b[bi, bj], 2)) for bj in blocks] for bi in blocks])
+    g = norms / d[:, None]
+    s = np.ones(nb)
+    for _ in range(100):  # the Perron vector of diag(1/d) N: the best scaling
+        s_new = g @ s + 1e-14 * float(np.sum(s))
+        s_new /= float(np.max(s_new))
+        if np.allclose(s_new, s, rtol=1e-9, atol=0.0):
+            s = s_new
+            break
+        s = s_new
+    return bool(np.all(np.isfinite(norms)) and np.all(norms @ s < d * s))
 
 
 #: Eigenvalues closer than this share a block (their eigenvectors nearly parallel: a block keeps

@@ -77,11 +77,18 @@ class UncertainSystem:
     certified_scale : float
         The largest box scaling ``remainder`` holds for (inf for an exact LFT): no guarantee is
         claimed beyond it.
+    remainder_split : (float, ndarray) or None
+        The same remainder of A in two parts, where it was built so (a sampled design loop,
+        :func:`segctrl.robust.design_loop.design_loop`): a bound of the series' part's 2-norm and
+        an entrywise bound (n, n) of the realization's measured part; their sum of norms is within
+        ``remainder[0]``. The entrywise part keeps a large row's rounding (a command in N beside
+        angles in rad) in that row (:mod:`segctrl.robust.partition` uses it). None: ``remainder`` only.
     """
 
     exact: Callable[[Mapping[str, float]], tuple[NDArray[np.float64], ...]] | None = None
     remainder: tuple[float, float] = (0.0, 0.0)
     certified_scale: float = math.inf
+    remainder_split: tuple[float, NDArray[np.float64]] | None = None
 
     def __init__(self, matrix: list[list[UncertainExpression]], n: int, nu: int, ny: int,
                  dt: float | None) -> None:
