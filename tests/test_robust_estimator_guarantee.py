@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from segctrl.robust import robstab, ureal, uss
-from segctrl.robust.partition import _LoopLFT, box_certificate, entry_variation, partition_margin
+from segctrl.robust.partition import LoopLFT, box_certificate, entry_variation, partition_margin
 from segctrl.robust.system import UncertainSystem
 
 
@@ -61,7 +61,7 @@ def test_entry_variation_bounds_every_point_of_the_part() -> None:
     sys = uss([[m[0, 0] + 0.1 * p, m[0, 1] * q / (2 - p), 0.0], [m[1, 0] * p * q, m[1, 1], 0.2 * q],
                [0.0, 0.1 * p * p, m[2, 2]]], dt=0.1)
     n, lft = sys.n, sys.lft
-    loop = _LoopLFT(lft.d[:n, :n], lft.c[:n, :], lft.b[:, :n], lft.a,
+    loop = LoopLFT(lft.d[:n, :n], lft.c[:n, :], lft.b[:, :n], lft.a,
                     np.array([sys.names.index(nm) for nm in lft.names]))
     c, w = np.array([0.2, -0.1]), np.array([0.3, 0.4])
     t = np.linalg.qr(rng.normal(size=(3, 3)))[0] @ np.diag([1.0, 3.0, 0.2])
@@ -78,7 +78,7 @@ def test_entry_variation_bounds_every_point_of_the_part() -> None:
 def test_an_unstable_part_is_never_proved() -> None:
     sys = _far_from_normal()
     n, lft = sys.n, sys.lft
-    loop = _LoopLFT(lft.d[:n, :n], lft.c[:n, :], lft.b[:, :n], lft.a, np.zeros(lft.a.shape[0], dtype=np.int64))
+    loop = LoopLFT(lft.d[:n, :n], lft.c[:n, :], lft.b[:, :n], lft.a, np.zeros(lft.a.shape[0], dtype=np.int64))
     ok, inst, _ = box_certificate(sys, loop, np.array([3.4]), np.array([0.2]), 0.0)  # holds d = 3.5
     assert not ok and inst < 0
 
@@ -101,3 +101,29 @@ def test_estimator_loops_are_certified_within_30_percent(estimator_loop: tuple[s
     a = closed.matrices(res.destabilizing)[0]
     assert np.max(np.abs(np.linalg.eigvals(a))) >= 1 - 1e-9
     assert math.isfinite(closed.remainder[0]) and closed.remainder_split is not None
+
+
+def _resonant_loop() -> object:
+    # a lightly damped pair (radius 0.995) at 3 pi / 32 rad per sample, an end of the first
+    # frequency arcs (their centres 0.05 rad away, 10 widths of the resonance): |S - 1/2| peaks
+    # between them, at an interior k
+    k = ureal("k", 0.3, 0.2, 0.4)
+    r, th = 0.995, 3 * math.pi / 32
+    a = [[r * math.cos(th), -r * math.sin(th)], [r * math.sin(th), r * math.cos(th)]]
+    return uss(a, [[1.0], [0.0]], [[k, 0.2 - k * k]], dt=0.1)
+
+
+def test_sampled_disk_bound_is_rigorous_between_frequencies() -> None:
+    from segctrl.robust.wcdisk import sampled_disk_bound
+
+    loop = _resonant_loop()
+    bound = sampled_disk_bound(loop, rel_tol=0.01)  # type: ignore[arg-type]
+    # the exact worst: |S - 1/2| on a fine grid of k and of the circle (0.2 mrad about the peak)
+    theta = np.concatenate([np.linspace(0, math.pi, 4001), 3 * math.pi / 32 + np.linspace(-0.02, 0.02, 2001)])
+    z = np.exp(1j * theta)
+    worst = math.inf
+    for v in np.linspace(0.2, 0.4, 201):
+        a, b, c, _ = loop.matrices({"k": float(v)})  # type: ignore[attr-defined]
+        s = (c @ np.linalg.solve(z[:, None, None] * np.eye(2) - (a - b @ c), b))[:, 0, 0]
+        worst = min(worst, 1 / float(np.max(np.abs(0.5 - s))))
+    assert bound is not None and 0.95 * worst <= bound <= worst

@@ -18,6 +18,7 @@ from segctrl.cli.common import add_command, add_json_arg, count_arg, design_from
 from segctrl.errors import ParameterError, SegctrlError
 from segctrl.params import PARAMETER_DOCS
 from segctrl.robust.design_loop import DEFAULT_MAX_SCALE
+from segctrl.studio.blas import on_one_blas_thread
 from segctrl.validation import Interval
 
 __all__ = ["DEFAULT_MAX_SOLVES", "DEFAULT_SAMPLES", "MAX_SCALE_RANGE", "MIN_SAMPLES", "REL_TOL", "consistency_warnings",
@@ -343,6 +344,7 @@ def _run_tune(args: argparse.Namespace, design: Any, box: dict[str, tuple[float,
     return 0
 
 
+@on_one_blas_thread  # many small matrices (6-30 states): a second BLAS thread only competes for the cores
 def run(args: argparse.Namespace) -> int:
     box = parse_box(args.box)
     args.params = parse_params(args.params)

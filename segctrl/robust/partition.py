@@ -55,7 +55,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["PartitionResult", "box_certificate", "lft_sup_norm", "partition_margin", "variation"]
+__all__ = ["LoopLFT", "PartitionResult", "block_basis", "box_certificate", "entry_variation", "lft_sup_norm",
+           "partition_margin", "prove_box", "variation"]
 
 #: Largest eigenvector condition number a sub-box certificate accepts (beyond, the rounding of the
 #: similarity is no longer negligible): such a centre is split further.
@@ -88,7 +89,10 @@ class PartitionResult:
 
 
 @dataclass(frozen=True)
-class _LoopLFT:
+class LoopLFT:
+    r"""A state matrix as an LFT, :math:`A(\Delta) = A_0 + L_x\Delta(I - K\Delta)^{-1}R_x` (module docstring),
+    ``channel_param`` naming each channel's parameter (an index)."""
+
     a0: NDArray[np.float64]
     lx: NDArray[np.float64]
     rx: NDArray[np.float64]
@@ -96,13 +100,13 @@ class _LoopLFT:
     channel_param: NDArray[np.int64]  # the parameter index of each channel
 
 
-def _loop_lft(sys: Any) -> _LoopLFT:
+def _loop_lft(sys: Any) -> LoopLFT:
     n, lft = sys.n, sys.lft
     idx = np.array([sys.names.index(nm) for nm in lft.names], dtype=np.int64)
-    return _LoopLFT(lft.d[:n, :n], lft.c[:n, :], lft.b[:, :n], lft.a, idx)
+    return LoopLFT(lft.d[:n, :n], lft.c[:n, :], lft.b[:, :n], lft.a, idx)
 
 
-def _centre_matrix(loop: _LoopLFT, c: NDArray[np.float64]) -> NDArray[np.float64]:
+def _centre_matrix(loop: LoopLFT, c: NDArray[Any]) -> NDArray[Any]:
     """The LFT's value at the centre (the remainder, if any, is bounded beside it)."""
     dl = c[loop.channel_param]
     q = dl.size
@@ -111,7 +115,7 @@ def _centre_matrix(loop: _LoopLFT, c: NDArray[np.float64]) -> NDArray[np.float64
     return loop.a0 + (loop.lx * dl) @ np.linalg.solve(np.eye(q) - loop.k * dl, loop.rx)
 
 
-def variation(loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], *,
+def variation(loop: LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], *,
               left: NDArray[Any] | None = None) -> tuple[NDArray[np.float64], float]:
     r"""Bound of :math:`\|T^{-1}(F(\Delta) - F(\Delta_c))T\|` over the sub-box: per-parameter terms, second order.
 
@@ -155,6 +159,8 @@ def _balancing(w: NDArray[Any]) -> NDArray[np.float64]:
     from scipy.linalg import matrix_balance
 
     q = w.shape[0]
+    if q <= 1 or not np.any(w):
+        return np.ones(q)
     try:
         _, (sc, _) = matrix_balance(np.abs(w) + 1e-300, permute=False, separate=True)
     except (ValueError, np.linalg.LinAlgError):
@@ -185,7 +191,7 @@ def lft_sup_norm(lft: Any, names: tuple[str, ...], scale: float, *, rel_tol: flo
     budget runs out before a finite bound).
     """
     idx = np.array([names.index(nm) for nm in lft.names], dtype=np.int64)
-    loop = _LoopLFT(lft.d, lft.c, lft.b, lft.a, idx)
+    loop = LoopLFT(lft.d, lft.c, lft.b, lft.a, idx)
     k = len(names)
     if k == 0 or idx.size == 0:
         return float(np.linalg.norm(lft.d, 2))
@@ -225,7 +231,7 @@ def lft_sup_norm(lft: Any, names: tuple[str, ...], scale: float, *, rel_tol: flo
     return best
 
 
-def box_certificate(sys: Any, loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64],
+def box_certificate(sys: Any, loop: LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64],
                     eps: float) -> tuple[bool, float, int]:
     """Prove the sub-box (centre ``c``, half-widths ``w``) stable (module docstring).
 
@@ -250,7 +256,7 @@ def box_certificate(sys: Any, loop: _LoopLFT, c: NDArray[np.float64], w: NDArray
     rho = float(np.max(np.abs(lam))) if n else 0.0
     if rho >= 1.0:
         return False, rho - 1.0, widest
-    t, blocks = _block_basis(a_c)
+    t, blocks = block_basis(a_c)
     cond = float(np.linalg.cond(t)) if n else 1.0
     if not math.isfinite(cond) or cond > MAX_CONDITION:
         return False, rho - 1.0, widest
@@ -278,7 +284,7 @@ def _diagonal_blocks(at: NDArray[Any], blocks: list[slice]) -> tuple[NDArray[Any
     return off, d
 
 
-def _bauer_fike(loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], eps: float,
+def _bauer_fike(loop: LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], eps: float,
                 a_c: NDArray[np.float64], t: NDArray[Any], at: NDArray[Any], blocks: list[slice],
                 cond: float) -> tuple[bool, int]:
     """Bauer-Fike on the norm bound (module docstring): ``(proved, axis to halve)``."""
@@ -298,7 +304,7 @@ def _bauer_fike(loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], 
 EXACT_ORDERS = {1: 4, 2: 4, 3: 3, 4: 2}
 
 
-def entry_variation(loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], t: NDArray[Any],
+def entry_variation(loop: LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], t: NDArray[Any],
                     ti: NDArray[Any], order: int | None = None) -> NDArray[np.float64] | None:
     r"""Entrywise bound of :math:`|T^{-1}(F(\Delta) - F(\Delta_c))T|` over the sub-box (None: it reaches a pole).
 
@@ -337,18 +343,18 @@ def entry_variation(loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float6
     dw = w[loop.channel_param]
     tail = None
     for sd in (np.ones(q), _balancing(dw[:, None] * wk)):
-        x = float(np.linalg.norm(dw[:, None] * wk * (1.0 / sd)[:, None] * sd[None, :], 2))
-        if x < 1.0:
+        xs = float(np.linalg.norm(dw[:, None] * wk * (1.0 / sd)[:, None] * sd[None, :], 2))
+        if xs < 1.0:
             cand = np.outer(np.linalg.norm(u * sd[None, :], axis=1),
-                            np.linalg.norm(dw[:, None] * v * (1.0 / sd)[:, None], axis=0)) * (x ** order / (1.0 - x))
+                            np.linalg.norm(dw[:, None] * v * (1.0 / sd)[:, None], axis=0)) * (xs ** order / (1.0 - xs))
             if tail is None or np.linalg.norm(cand, 2) < np.linalg.norm(tail, 2):
                 tail = cand
     return None if tail is None else bound + tail
 
 
-def _centre_rounding(loop: _LoopLFT, c: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Entrywise allowance for the centre matrix's own floating-point evaluation (a solve with
-    :math:`I - K\\Delta_c`): :math:`10\\,(n + q)\\,u\\,\\kappa(I - K\\Delta_c)\\,(|A_0| + |L\\Delta_c|\\,|Z|)`,
+def _centre_rounding(loop: LoopLFT, c: NDArray[np.float64]) -> NDArray[np.float64]:
+    r"""Entrywise allowance for the centre matrix's own floating-point evaluation (a solve with
+    :math:`I - K\Delta_c`): :math:`10\,(n + q)\,u\,\kappa(I - K\Delta_c)\,(|A_0| + |L\Delta_c|\,|Z|)`,
     Z the computed solution."""
     q = loop.k.shape[0]
     unit = np.finfo(float).eps
@@ -361,12 +367,12 @@ def _centre_rounding(loop: _LoopLFT, c: NDArray[np.float64]) -> NDArray[np.float
     return 10 * (loop.a0.shape[0] + q) * unit * kappa * (np.abs(loop.a0) + np.abs(loop.lx * dl) @ np.abs(z))
 
 
-def _block_gershgorin(loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], series: float,
+def _block_gershgorin(loop: LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], series: float,
                       entries: NDArray[np.float64] | None, a_c: NDArray[np.float64], t: NDArray[Any],
                       blocks: list[slice]) -> bool:
     r"""The sub-box proved stable by a scaled block Gershgorin test on entrywise bounds.
 
-    In the coordinates T (:func:`_block_basis`) every point of the sub-box is
+    In the coordinates T (:func:`block_basis`) every point of the sub-box is
     :math:`\tilde A_c + F` with :math:`\tilde A_c = T^{-1}A_cT` and :math:`|F| \le B` entrywise, B the
     sum of: the variation's bound (:func:`entry_variation`); the series' remainder,
     :math:`\|E\| \le \varepsilon` giving :math:`|T^{-1}ET|_{ij} \le \|e_i^TT^{-1}\|\,\varepsilon\,\|Te_j\|`;
@@ -421,7 +427,7 @@ def _block_gershgorin(loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.floa
 CLUSTER_DISTANCE = 0.0
 
 
-def _block_basis(a: NDArray[np.float64]) -> tuple[NDArray[Any], list[slice]]:
+def block_basis(a: NDArray[np.float64]) -> tuple[NDArray[Any], list[slice]]:
     """T with :math:`T^{-1}AT` block diagonal (up to a computed remainder), and the blocks.
 
     Eigenvalues closer than :data:`CLUSTER_DISTANCE` are grouped (single linkage); each group
@@ -559,3 +565,80 @@ def partition_margin(sys: Any, scale: float, *, rel_tol: float = 0.02, max_boxes
             cc[i] += sgn * half[i]
             push(cc, half)
     return PartitionResult(lower, boxes, proved, True, time.perf_counter() - t0)
+
+
+def prove_box(loop: LoopLFT, width: NDArray[np.float64], series: float, entries: NDArray[np.float64] | None = None,
+              *, discs: int = 0, max_boxes: int = 600, floor: float = 1e-3) -> tuple[bool, int]:
+    r"""Prove :math:`A(\Delta)` Schur stable on the whole box :math:`|\delta_i| \le` ``width[i]`` by partition.
+
+    The last ``discs`` parameters are complex: :math:`|\delta_i| \le` ``width[i]`` is a disc, covered
+    by squares in :math:`(\mathrm{Re}, \mathrm{Im})` (a square of half-widths :math:`(a, b)` lies in
+    the disc of radius :math:`\sqrt{a^2 + b^2}` about its centre, which is what a part's test bounds;
+    squares wholly outside the disc are left out). Each part is proved by :func:`box_certificate`
+    (Bauer-Fike, else block Gershgorin on entrywise bounds; both bound :math:`|\delta_i - c_i|`
+    only, so they hold for complex parameters as for real ones) or halved.
+
+    Parameters
+    ----------
+    loop : LoopLFT
+    width : ndarray
+        Half-widths of the box about 0 (normalized), one per parameter index (a disc's radius).
+    series, entries : float, ndarray or None
+        The model's remainder: a 2-norm bound and an entrywise bound (n, n), or None.
+    discs : int
+        How many of the last parameters are complex discs.
+    max_boxes : int
+        Budget of parts examined; spent: not proved.
+    floor : float
+        A part narrower than this (largest half-width) that is not proved: not proved.
+
+    Returns
+    -------
+    (proved, parts examined)
+        ``proved`` False also when a part's centre is unstable.
+    """
+    width = np.asarray(width, dtype=float)
+    k = len(width)
+    nr = k - discs
+    holder = _Remainder((series, entries if entries is not None else np.zeros_like(loop.a0)))
+    # a part: centres and half-widths of the real axes, then (Re, Im) of each disc
+    axes_w = np.concatenate([width[:nr], np.repeat(width[nr:], 2)])
+    stack = [(np.zeros(nr + 2 * discs), axes_w.copy())]
+    boxes = 0
+    while stack:
+        c, w = stack.pop()
+        cr, ci = c[nr::2], c[nr + 1::2]
+        wr, wi = w[nr::2], w[nr + 1::2]
+        # left out: a square wholly outside its disc (its nearest point farther than the radius)
+        near = np.hypot(np.maximum(np.abs(cr) - wr, 0.0), np.maximum(np.abs(ci) - wi, 0.0))
+        if np.any(near > width[nr:]):
+            continue
+        boxes += 1
+        if boxes > max_boxes:
+            return False, boxes
+        centre = np.concatenate([c[:nr], cr + 1j * ci]) if discs else c
+        half = np.concatenate([w[:nr], np.hypot(wr, wi)])
+        ok, inst, axis = box_certificate(holder, loop, centre, half, series)
+        if ok:
+            continue
+        if inst >= 0 or float(np.max(w)) <= floor:
+            return False, boxes
+        if axis >= nr:  # a disc: its wider side
+            j = nr + 2 * (axis - nr)
+            axis = j if w[j] >= w[j + 1] else j + 1
+        if w[axis] <= 0.25 * float(np.max(w)):  # keep the parts square-ish
+            axis = int(np.argmax(w))
+        part = w.copy()
+        part[axis] *= 0.5
+        for sgn in (-1.0, 1.0):
+            cc = c.copy()
+            cc[axis] += sgn * part[axis]
+            stack.append((cc, part))
+    return True, boxes
+
+
+@dataclass(frozen=True)
+class _Remainder:
+    """What :func:`box_certificate` reads of a system: its remainder in two parts."""
+
+    remainder_split: tuple[float, NDArray[np.float64]]

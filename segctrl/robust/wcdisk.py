@@ -31,14 +31,17 @@ from numpy.typing import NDArray
 
 from segctrl.analysis.margins import loop_margins, refine_peak
 from segctrl.errors import ParameterError
+from segctrl.robust.freqbound import peak_bound
 from segctrl.robust.mu import Block, FrequencyLoop, SlackLMI, cover, need_clarabel
+from segctrl.robust.partition import LoopLFT, prove_box
 from segctrl.robust.sampled import lft_norm_bound
 from segctrl.robust.search import candidate_directions
 from segctrl.robust.system import UncertainSystem, uss
 from segctrl.robust.uncertain import hstack, vstack
 from segctrl.validation import Interval, shown
 
-__all__ = ["WorstCaseDiskMargin", "disk_loop", "wcdiskmargin"]
+__all__ = ["WorstCaseDiskMargin", "disk_loop", "sampled_disk_bound", "wcdiskmargin"]
+
 
 _TOL = Interval(1e-4, 0.5, unit="")
 
@@ -133,6 +136,40 @@ def disk_remainder(loop: UncertainSystem, scale: float = 1.0) -> tuple[float, fl
                              "(a sampled loop)")
     nc = lft_norm_bound(loop.lft[n:, :n].reduced(), scale)
     return ea + eb * nc, eb
+
+
+def sampled_disk_bound(loop: UncertainSystem, *, rel_tol: float = 0.01, max_cells: int = 20000) -> float | None:
+    r"""A guaranteed lower bound of the worst-case disk margin of a discrete loop, without LMIs.
+
+    The balanced disk margin at a parameter point is :math:`1/\sup_\theta|S - 1/2|` when the closed
+    loop is stable there (Seiler, Packard & Gahinet 2020). So: (1) the closed loop :math:`A - BNC` is
+    proved Schur stable on the whole box (scaling 1) by partition
+    (:func:`segctrl.robust.partition.prove_box`, its model remainder :func:`disk_remainder`); (2)
+    :math:`\sup|S - 1/2|` over the box and the whole circle is bounded by
+    :func:`segctrl.robust.freqbound.peak_bound` (the frequency one more uncertainty: no grid). Then
+    every point's disk margin is at least the inverse of that bound (0 if (1) fails).
+
+    Returns
+    -------
+    float or None
+        None for a loop with a feedthrough D (the LMI route instead).
+    """
+    n, lft = loop.n, loop.lft
+    if np.any(lft.d[n:, n:] != 0) or len(lft[n:, n:].reduced().names):
+        return None
+    k = len(loop.names)
+    _, _, _, _, cl = disk_loop(loop)
+    ea, eb = disk_remainder(loop)
+    m = cl.lft
+    idx = np.array([loop.names.index(nm) for nm in m.names], dtype=np.int64)
+    split = loop.remainder_split
+    series, entries = (ea, None) if split is None else (ea - loop.remainder[0] + float(split[0]),
+                                                        np.asarray(split[1], dtype=float))
+    state = LoopLFT(m.d[:n, :n], m.c[:n], m.b[:, :n], m.a, idx)
+    if not prove_box(state, np.ones(k), series, entries, max_boxes=2000, floor=1e-4)[0]:
+        return 0.0
+    peak = peak_bound(LoopLFT(m.d, m.c, m.b, m.a, idx), n, k, (ea, eb), rel_tol=rel_tol, max_cells=max_cells)
+    return 1.0 / peak.bound if math.isfinite(peak.bound) and peak.bound > 0 else 0.0
 
 
 def _grid(a: NDArray[np.float64], dt: float | None) -> NDArray[np.float64]:
@@ -254,8 +291,14 @@ def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
     # the guarantee
     bound: float | None = 0.0 if certify else None
     solves = 0
+    part: float | None = None
     # the model's remainder holds on the box (and there is an LFT to certify)
-    if worst > 0 and certify and loop.certified_scale >= 1.0 and math.isfinite(loop.remainder[0]):
+    if worst > 0 and certify and loop.certified_scale >= 1.0 and math.isfinite(loop.remainder[0]) and dt is not None:
+        # a discrete loop: stability by partition, the peak over the box and the circle bounded
+        part = sampled_disk_bound(loop, rel_tol=rel_tol)
+    if part is not None:
+        bound = part
+    elif worst > 0 and certify and loop.certified_scale >= 1.0 and math.isfinite(loop.remainder[0]):
         a, bw, cz, dzw, cl = disk_loop(loop)
         floop = FrequencyLoop.continuous(a, bw, cz, dzw) if dt is None else FrequencyLoop.discrete(a, bw, cz, dzw, dt)
         floop.perturbation = disk_remainder(loop)
