@@ -34,6 +34,18 @@ bounded), every eigenvalue of :math:`A(\delta)` lies within :math:`\beta + \|N\|
 for **every** point of the sub-box. No frequency grid, no continuity argument: each sub-box is
 proved on its own.
 
+**Far from normal** (a loop through an estimator: eigenvector condition 1e5-1e6, a norm bound
+multiplied by it proves nothing). The same sub-box is then tried by a scaled block Gershgorin
+test on *entrywise* bounds of every term in the coordinates T (:func:`_block_gershgorin`: the
+variation expanded exactly to a few orders with its tail bounded, :func:`entry_variation`; the
+series' remainder as a rank-one bound; the measured realization error entry by entry,
+:attr:`~segctrl.robust.system.UncertainSystem.remainder_split`; the rounding of the similarity):
+with :math:`N_{kl}` the blocks' norms and :math:`d_k` each block's distance to the circle, a positive
+s with :math:`Ns < d \circ s` leaves no eigenvalue on or outside the circle (Feingold-Varga). The
+structure it keeps (a large coupling that is triangular, a rounding that sits in one large row)
+is what a norm loses. Measured on the shipped LQG and complementary loops over rider mass: the
+margin certified within 1 % of the destabilizing point in about 50 parts.
+
 **The box** (:func:`partition_margin`). Sub-boxes are taken best first, by their distance from
 the nominal in the box's scaling (:math:`\|\delta\|_\infty`); one that is not proved is split in half
 along the parameter that moves it most (its term :math:`w_i\|UP_iV\|`), until its half-widths are

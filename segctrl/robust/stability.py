@@ -9,8 +9,9 @@ stable (Hurwitz, or Schur for a discrete system):
   axis (:mod:`segctrl.robust.mu`, whose docstring states the argument), after checking nominal
   stability; for a discrete loop (the sampled loop that will be built) from the box partitioned
   into parts each proved stable on its own (:mod:`segctrl.robust.partition`: Bauer-Fike about
-  each part's centre with an exact bound of the LFT's variation and of the series' remainder),
-  which needs no frequency argument and no LMI;
+  each part's centre with an exact bound of the LFT's variation and of the series' remainder,
+  else a scaled block Gershgorin test on entrywise bounds for a far-from-normal loop, e.g. one
+  through an estimator), which needs no frequency argument and no LMI;
 * ``upper`` -- achieved: ``destabilizing`` (a point with :math:`\|\delta\|_\infty =` ``upper``)
   is unstable when sampled. From the worst-case search (:mod:`segctrl.robust.search`), up to
   ``max_scale``; None (and ``destabilizing`` None) when nothing was found within it.

@@ -14,7 +14,11 @@ stays stable for every input multiplier :math:`f = (1 + \delta/2)/(1 - \delta/2)
   :math:`u = w_c - y` and :math:`z_c = u - w_c/2` the map from :math:`w_c` to :math:`z_c` is
   :math:`S - 1/2`, so robust stability for all real parameters in the box and all
   :math:`|\delta_c| \le \alpha` is certified by the same frequency-interval argument
-  (:mod:`segctrl.robust.mu`) with M's complex row scaled by :math:`\alpha`.
+  (:mod:`segctrl.robust.mu`) with M's complex row scaled by :math:`\alpha`. For a discrete loop
+  without feedthrough (a sampled design loop) no LMI: the closed loop proved stable over the box
+  by partition and :math:`\sup|S - 1/2|` bounded over the box and the whole circle with the
+  frequency as one more uncertainty (:func:`sampled_disk_bound`, :mod:`segctrl.robust.freqbound`);
+  seconds instead of minutes.
 
 Only a SISO loop (one plant input broken at a time, the others closed inside L).
 """
@@ -138,7 +142,7 @@ def disk_remainder(loop: UncertainSystem, scale: float = 1.0) -> tuple[float, fl
     return ea + eb * nc, eb
 
 
-def sampled_disk_bound(loop: UncertainSystem, *, rel_tol: float = 0.01, max_cells: int = 20000) -> float | None:
+def sampled_disk_bound(loop: UncertainSystem, *, rel_tol: float = 0.01, max_cells: int = 8000) -> float | None:
     r"""A guaranteed lower bound of the worst-case disk margin of a discrete loop, without LMIs.
 
     The balanced disk margin at a parameter point is :math:`1/\sup_\theta|S - 1/2|` when the closed
