@@ -228,7 +228,7 @@ def _margins(plant: Any, form: Any, names: list[str], delay: float = 0.0) -> dic
 def _delays(design: Any, delay: float | None, dt: float) -> DelayAnalysis:
     """The analysed delay (s; ``delay``, else ``[analysis] delay``) beside the simulations' delay_steps."""
     scenario = design.section("scenario")
-    steps = int(getattr(scenario, "delay_steps", 0) or 0)
+    steps = 0 if scenario is None else int(scenario.delay_steps)  # a Scenario, or no [scenario] table
     analysed = float(delay) if delay is not None else analysis_settings(design).delay
     source = "--delay" if delay is not None else "[analysis] delay"
     # before the loop is built: at most MAX_DELAY_STEPS samples of dt

@@ -78,6 +78,7 @@ from numpy.typing import NDArray
 
 from segctrl.constants import MAX_PUSH_FORCE, MAX_SLOPE, MAX_SPEED, SPEED_MAX
 from segctrl.controllers.registry import controller_from_design
+from segctrl.estimation.settings import loop_from_design
 from segctrl.design import parse_design
 from segctrl.errors import ParameterError
 from segctrl.params import BatchParams, TransporterParams
@@ -476,10 +477,10 @@ def pushback_study(design: Any, runs: int = 0, *, seed: int = 0, wish_kmh: float
     pspec = plant_spec(d)
     no_load = pspec.params_for("slip").motor_no_load_speed * (1.0 - sag)
     factory = _slip_factory(pspec, no_load)
-    ctrl = controller_from_design(d)
+    ctrl = loop_from_design(d)  # the loop that will be built: on its sensors and estimator when it has them
     refuse(ctrl)
     carried = ctrl.pushback()
-    pairs = [("with_pushback", ctrl.clone(no_load_speed=no_load)), ("without_pushback", ctrl.without_pushback())] \
+    pairs = [("with_pushback", ctrl.with_no_load_speed(no_load)), ("without_pushback", ctrl.without_pushback())] \
         if carried is not None else [("without_pushback", ctrl)]
     out: dict[str, Any] = {"wish_kmh": wish_kmh, "runs": runs, "seed": int(seed), "sag": sag, "substep_s": substep,
                            "sampled": {"slope_percent": list(MC_SLOPE_PERCENT), "battery_sag": list(MC_SAG),

@@ -1,7 +1,9 @@
-"""The controller and estimator protocols are called, never probed.
+"""The controller, estimator and engine-policy protocols are called, never probed.
 
-Every hook of :class:`~segctrl.controllers.base.Controller` and
-:class:`~segctrl.estimation.base.Estimator` is declared on the class with its default, so no
+Every hook of :class:`~segctrl.controllers.base.Controller`,
+:class:`~segctrl.estimation.base.Estimator`, the engine's :class:`~segctrl.simulate.kernel.Policy`
+and the fields of :class:`~segctrl.controllers.base.DiscreteLinearForm` is declared on the class with
+its default, so no
 module of segctrl asks ``getattr(obj, "hook", default)`` or ``hasattr(obj, "hook")`` for one:
 the test reads every module with :mod:`ast` and fails on such a call. The hook names are read
 from the two classes themselves, so a hook declared tomorrow is covered too.
@@ -14,8 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from segctrl.controllers.base import Controller
+from segctrl.controllers.base import Controller, DiscreteLinearForm
 from segctrl.estimation.base import Estimator
+from segctrl.simulate.kernel import Policy
 
 PACKAGE = Path(__file__).resolve().parents[1] / "segctrl"
 
@@ -31,7 +34,7 @@ NOT_A_CONTROLLER: dict[tuple[str, str], str] = {
 def declared_hooks() -> dict[str, str]:
     """Every public name the two protocol classes declare (in their bodies or their segctrl bases) -> the class."""
     out: dict[str, str] = {}
-    for cls in (Controller, Estimator):
+    for cls in (Controller, Estimator, Policy, DiscreteLinearForm):
         for base in cls.__mro__:
             if base.__module__.startswith("segctrl."):
                 for name in vars(base):
@@ -66,7 +69,8 @@ def hook_probes(root: Path = PACKAGE) -> list[str]:
 def test_the_hooks_are_read_from_the_classes():
     hooks = declared_hooks()
     for name in ("linear_form", "batch_policy", "settings_from_table", "SETTINGS", "sensors", "set_rider_lean",
-                 "design_extras", "limits_", "estimate", "advance", "estimated_states", "get_params", "clone"):
+                 "design_extras", "limits_", "estimate", "advance", "estimated_states", "get_params", "clone",
+                 "compiled_interval", "measures_lean", "on_states", "tilt_back", "fold_constant"):
         assert name in hooks, name
 
 
@@ -86,6 +90,7 @@ def test_the_allowed_probes_still_exist():
     'def f(c):\n    return getattr(c, "batch_policy", None)\n',
     'def f(c):\n    return c.linear_form() if hasattr(c, "linear_form") else None\n',
     'def f(e):\n    return getattr(e, "estimated_states", None)\n',
+    'def f(p):\n    return getattr(p, "compiled_interval", False)\n',
 ])
 def test_a_probe_put_back_is_found(tmp_path, source):
     pkg = tmp_path / "segctrl"

@@ -198,12 +198,6 @@ def test_montecarlo_runs_the_design_with_its_pushback(design):
     assert choice.build(design.params).pushback() is not None
 
 
-def test_pushback_with_an_estimator_is_refused(design):
-    text = design.text + '\n[estimator]\ntype = "kalman"\n'
-    with pytest.raises(ControllerError, match="pushback"):
-        controller_from_design(parse_design(text, source="pb_kalman.toml"))
-
-
 # ------------------------------------------------------------------ the rider who feels it
 def test_the_rider_caps_his_wish_at_his_speed_while_tilted_and_keeps_it():
     rider = RiderSettings(speed_profile=((0.0, 30.0),))

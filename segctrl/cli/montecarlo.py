@@ -155,7 +155,7 @@ def check_options(args: argparse.Namespace) -> list[str]:
     from segctrl.cli import UsageError
 
     controllers = _names("--controllers", args.controllers)
-    estimators = _names("--estimator", getattr(args, "estimator", None))
+    estimators = _names("--estimator", args.estimator)
     from segctrl.cli.simulate import rider_from_args
 
     rider_from_args(args, None)  # --rider-delay / --rider-speed: with --rider, in range (before any work)
@@ -285,7 +285,7 @@ def run(args: argparse.Namespace) -> int:
         warnings.append(f"warning: {args.design} has no [uncertainty] table: every sample is the nominal "
                         "transporter")  # printed with the campaign's own warnings, once it ran
     controllers: Any = _names("--controllers", args.controllers)
-    estimators = _names("--estimator", getattr(args, "estimator", None))
+    estimators = _names("--estimator", args.estimator)
     if estimators is not None:
         from segctrl.robustness.campaign import campaign_controllers
 

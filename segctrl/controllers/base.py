@@ -289,8 +289,8 @@ class Controller(KeywordParams, ABC):
     :meth:`set_rider_lean` (no-op), :meth:`design_extras` (empty), :meth:`linear_form` (None),
     :meth:`batch_policy` (None: stepped one run at a time), :meth:`sensors` (None: the
     controller reads the states), :meth:`pushback` (None), :meth:`tilt_back` (0),
-    :meth:`without_pushback` (itself),
-    :attr:`SETTINGS` (none of its own) and :meth:`settings_from_table` (the table parsed by
+    :meth:`without_pushback` (itself), :meth:`with_no_load_speed` (itself), :meth:`encoder_step` (None),
+    :attr:`estimator` (None), :attr:`SETTINGS` (none of its own) and :meth:`settings_from_table` (the table parsed by
     :attr:`SETTINGS`).
 
     Attributes
@@ -312,9 +312,13 @@ class Controller(KeywordParams, ABC):
     ridden : bool
         Ridden at speed though it tracks no speed command (the rider leans to ride): True for a
         firmware tune (refloat); :func:`segctrl.envelope.envelope` gives its thrust balance.
+    estimator : Estimator or None
+        The estimator it measures through (a loop on sensors,
+        :class:`~segctrl.estimation.loop.OutputFeedback`); None (the default): it reads the states.
     """
 
     name: str = "controller"
+    estimator: Any = None
     dt: float = 0.01
     limits: InputLimits | Mapping[str, float] | None = None
     #: Range or choices of each keyword setting (an Interval, Choice or Flag of segctrl.validation),
@@ -414,6 +418,11 @@ class Controller(KeywordParams, ABC):
         it reads the four states (plus the scenario's noise). An estimator's loop returns its sensors."""
         return None
 
+    def encoder_step(self) -> float | None:
+        """Wheel travel per encoder count (m) of the sensors it measures through; None (the default) on
+        the states, or for a loop whose estimator names no wheel radius."""
+        return None
+
     def set_rider_lean(self, lean: float) -> None:
         """Measured rider lean (rad) before the next step; ignored unless the controller uses it (the MPCs)."""
         return None
@@ -429,6 +438,11 @@ class Controller(KeywordParams, ABC):
 
     def without_pushback(self) -> Controller:
         """The balance law without the pushback it carries (itself when it carries none)."""
+        return self
+
+    def with_no_load_speed(self, no_load_speed: Any) -> Controller:
+        """The same controller with its pushback's duty measured against these no-load wheel speeds
+        (rad/s, a scalar or one per run of a batch: batteries of their own); itself without pushback."""
         return self
 
     def applied(self, u: NDArray[np.float64]) -> None:

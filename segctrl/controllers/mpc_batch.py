@@ -289,6 +289,8 @@ class BatchLinearMPC(Policy):
 
     #: the engine integrates the chunk's plant intervals in one compiled call (numba installed)
     compiled_interval = True
+    #: its prediction reads one rider lean for all the chunk's runs (set_rider_lean)
+    measures_lean = True
 
     def __init__(self, mpc: Any) -> None:
         pb = mpc.solver_problem()

@@ -41,7 +41,8 @@ class Pushback(Controller):
                                   f"{type(controller).__name__}")
         if controller.sensors() is not None:
             raise ControllerError(f"controller {controller.name!r} measures through sensors (an estimator): "
-                                  "pushback offsets the measured pitch of a controller that reads the states")
+                                  "wrap its state-feedback law and put the wrapped law on the sensors "
+                                  "(OutputFeedback(Pushback(law), estimator=...)): the pushback runs on the estimates")
         if not isinstance(settings, PushbackSettings):
             raise ControllerError(f"settings: expected PushbackSettings, got {type(settings).__name__}")
         self.controller, self.settings = controller, settings
@@ -61,6 +62,9 @@ class Pushback(Controller):
     def without_pushback(self) -> Controller:
         """The balance law it wraps."""
         return self.controller
+
+    def with_no_load_speed(self, no_load_speed: Any) -> Pushback:
+        return self.clone(no_load_speed=no_load_speed)
 
     def tilt_back(self) -> float:
         """The tilt-back (rad, nose up) of the last :meth:`step`."""

@@ -252,10 +252,6 @@ def thrust_limit_note(design: Any) -> str | None:
 def carry_pushback(controller: Any, settings: Any, design: Any) -> Any:
     """``controller`` carrying the pushback ``settings``, its duty measured on the design's motor
     envelope (the slip plant's stall torque and loaded no-load speed, :mod:`segctrl.plant.motor`)."""
-    est = design.section("estimator")
-    if est is not None and est.type != "none":
-        raise ControllerError(f"pushback with the estimator {est.type!r}: pushback offsets the measured pitch "
-                              "of a controller that reads the states; remove [estimator] or [controller.pushback]")
     motor = plant_spec(design).params_for("slip")
     module, _, name = PUSHBACK_WRAPPER.partition(":")
     wrapper = getattr(importlib.import_module(module), name)

@@ -137,6 +137,9 @@ class Estimator(KeywordParams, ABC):
     name: str = "estimator"
     dt: float = 0.01
     beta: float = 0.0
+    #: The transporter it was designed for (:class:`~segctrl.params.TransporterParams`: its wheel radius
+    #: turns the encoder's counts into travel); None for an estimator that names none.
+    params_: Any = None
     #: The keyword settings of a design file's ``[estimator]`` table: ``{key: (kind, description)}``.
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {}
     #: The allowed range or choices of each scalar setting (:mod:`segctrl.validation`), declared

@@ -12,12 +12,13 @@ same either way, also where a campaign's actuator is weaker than the controller'
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.simulate.kernel import Policy
+from segctrl.simulate.kernel import LinearPolicy, Policy
 
 __all__ = ["EstimatedPolicy"]
 
@@ -35,9 +36,16 @@ class EstimatedPolicy(Policy):
 
     def __init__(self, inner: Any, form: Any) -> None:
         self.inner, self.form = inner, form
-        self.compiled_interval = bool(getattr(inner, "compiled_interval", False))
+        self.compiled_interval = bool(inner.compiled_interval)
+        self.measures_lean = bool(inner.measures_lean)
         self.z = np.tile(form.z0, (0, 1))
         self.w_hat: NDArray[np.float64] | None = None
+
+    @classmethod
+    def on_linear_form(cls, inner: Any, form: Any) -> EstimatedPolicy:
+        """The linear state feedback ``inner`` (a :class:`~segctrl.controllers.base.DiscreteLinearForm`)
+        on the estimates of ``form``: the two apart, where a law runs between them (a pushback)."""
+        return cls(LinearPolicy(inner), form)
 
     def reset(self, n: int) -> None:
         self.inner.reset(n)
@@ -65,3 +73,18 @@ class EstimatedPolicy(Policy):
         w_hat = self.w_hat if self.w_hat is not None else w
         self.inner.update(w_hat, u, u_sat)
         self.z = self.form.update(self.z, w[:, :4], u_sat)
+
+    def set_rider_leans(self, lean: NDArray[np.float64]) -> None:
+        self.inner.set_rider_leans(lean)
+
+    def known_input(self, extra: NDArray[np.float64]) -> None:
+        self.inner.known_input(extra)
+
+    def tilt_back(self) -> NDArray[np.float64] | None:
+        return self.inner.tilt_back()
+
+    def on_states(self, wrap: Callable[[Policy], Policy]) -> EstimatedPolicy:
+        """The same estimators feeding ``wrap(inner)``: a law on the states runs on the estimates."""
+        out = EstimatedPolicy(wrap(self.inner), self.form)
+        out.z, out.w_hat = self.z, self.w_hat
+        return out

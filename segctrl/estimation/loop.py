@@ -75,6 +75,11 @@ class OutputFeedback(Controller):
     def sensors(self) -> SensorSet:
         return self.sensors_
 
+    def encoder_step(self) -> float | None:
+        """Wheel travel per count (m) of its encoder, on the wheel its estimator was designed for."""
+        params = self.estimator.params_
+        return None if params is None else float(self.sensors_.encoder.step(params.wheel_radius))
+
     def reset(self) -> None:
         self.controller.reset()
         self.estimator.reset()
@@ -110,11 +115,42 @@ class OutputFeedback(Controller):
     def batch_policy(self) -> Any:
         """Without a linear form: the inner controller's batch policy (the MPCs') on a linear
         estimator's estimates (:class:`~segctrl.estimation.batch.EstimatedPolicy`); None when either
-        has none (the EKF), and the engine steps the runs one by one."""
-        if self.form_ is not None:
+        has none (the EKF), and the engine steps the runs one by one.
+
+        With a pushback carried by the inner controller, also for a linear one (its linear form's
+        policy): the engine's pushback runs between the estimator and the state feedback
+        (:func:`segctrl.simulate.pushback.with_pushback`), which one joined linear form cannot hold."""
+        if self.form_ is not None and self.controller.pushback() is None:
             return None
-        inner, est = self.controller.batch_policy(), self.estimator.linear_form()
-        return None if inner is None or est is None else EstimatedPolicy(inner, est)
+        est = self.estimator.linear_form()
+        inner_form = self.controller.linear_form()
+        if est is None:
+            return None
+        if inner_form is not None:
+            return EstimatedPolicy.on_linear_form(inner_form, est)
+        inner = self.controller.batch_policy()
+        return None if inner is None else EstimatedPolicy(inner, est)
+
+    def pushback(self) -> Any:
+        """The pushback of the state-feedback controller: it runs on the estimates."""
+        return self.controller.pushback()
+
+    def tilt_back(self) -> float:
+        return self.controller.tilt_back()
+
+    def with_no_load_speed(self, no_load_speed: Any) -> Controller:
+        """The same loop, its pushback's duty on these batteries (its own copy of the estimator)."""
+        if self.controller.pushback() is None:
+            return self
+        return OutputFeedback(self.controller.with_no_load_speed(no_load_speed), estimator=self.estimator.clone(),
+                              sensor_set=self.sensor_set)
+
+    def without_pushback(self) -> Controller:
+        """The same loop on the balance law alone (its own copy of the estimator)."""
+        if self.controller.pushback() is None:
+            return self
+        return OutputFeedback(self.controller.without_pushback(), estimator=self.estimator.clone(),
+                              sensor_set=self.sensor_set)
 
     def design_extras(self, *, closed_loop: Any = None) -> dict[str, Any]:
         return self.controller.design_extras(closed_loop=closed_loop)

@@ -55,7 +55,8 @@ def with_estimator(controller: Any, name: str, *, plant: Any = None, sensors: An
 
     cls = estimator_class(name)
     kwargs = dict(settings or {})
-    beta = controller.get_params().get("beta", 0.0) if "beta" in controller.param_names() else 0.0
+    law = controller.without_pushback()  # the balance law's lean (a pushback wrapper has none of its own)
+    beta = law.get_params().get("beta", 0.0) if "beta" in law.param_names() else 0.0
     kwargs.setdefault("beta", float(beta))
     est = cls(plant, sensors=sensors, dt=controller.dt, **kwargs)
     return OutputFeedback(controller, estimator=est)

@@ -70,7 +70,7 @@ def sampled_estimates(states: NDArray[np.float64], measurements: NDArray[np.floa
     """
     keep = np.isfinite(states[:, 2])
     truth, meas, u = states[keep], measurements[keep], inputs[keep]
-    estimator = getattr(loop, "estimator", None)
+    estimator = loop.estimator
     if estimator is None:
         return truth, meas, "none"
     return truth, replay_estimates(estimator, meas, u), estimator.name

@@ -170,11 +170,11 @@ def encoder_step(controller: Any) -> float | None:
     for a controller on the states."""
     if not is_sensor_loop(controller):
         return None
-    params = getattr(getattr(controller, "estimator", None), "params_", None)
-    if params is None or not hasattr(params, "wheel_radius"):
+    step = controller.encoder_step()
+    if step is None:
         raise ExportError(f"controller {controller.name!r} measures through the sensors but its estimator names no "
                           "wheel radius: the encoder's travel per count is unknown")
-    return float(controller.sensors().encoder.step(params.wheel_radius))
+    return float(step)
 
 
 def check_no_time_limit(ctrl: Any) -> None:

@@ -43,7 +43,7 @@ from segctrl.sensors.model import SENSOR_COLUMNS
 from segctrl.simulate import metrics as M
 from segctrl.simulate.kernel import IdealBatchRHS, KernelSetup, LinearPolicy, StepPolicy, run_numpy
 from segctrl.simulate.loop import loop_spectral_radii, loop_spectral_radius
-from segctrl.simulate.pushback import with_pushback
+from segctrl.simulate.pushback import engine_form, with_pushback
 from segctrl.simulate.reference import run_solve_ivp
 from segctrl.simulate.results import BatchResult, ClosedLoopResult, measurement_names
 from segctrl.simulate.scenario import BatchScenario, Push, Scenario
@@ -58,7 +58,7 @@ DEFAULT_CHUNK = 4096
 def is_batched(controller: Any) -> bool:
     """Whether the engine steps ``controller`` for a whole chunk of runs at once: it has no linear
     form and its ``batch_policy()`` gives a policy (the MPCs; :func:`simulate_batch`)."""
-    if controller.linear_form() is not None:
+    if engine_form(controller) is not None:
         return False
     return controller.batch_policy() is not None
 
@@ -68,7 +68,7 @@ def _controller_timing(controller: Any) -> tuple[Any, float, InputLimits, str]:
     if not isinstance(controller, Controller):
         raise ParameterError(f"controller = {controller!r}: expected a segctrl Controller (a subclass of "
                              "segctrl.controllers.Controller: reset, step and the optional hooks it declares)")
-    form = controller.linear_form()
+    form = engine_form(controller)
     dt = float(form.dt if form is not None else controller.dt)
     if not (math.isfinite(dt) and dt > 0):
         raise ParameterError(f"controller dt = {dt!r} s: must be finite and > 0")
@@ -440,8 +440,8 @@ def simulate_batch(
         raise ParameterError("engine = 'numba' needs a linear controller on the ideal plant; "
                              "use engine='numpy' or 'auto'")
     batch_policy = controller.batch_policy() if form is None else None  # e.g. the linear MPC's, all runs at once
-    if ridden and n > 1:  # the batched policies (the MPCs') measure one rider lean for all runs: under
-        batch_policy = None  # riders, each leaning his own, the runs are stepped one at a time
+    if ridden and n > 1 and batch_policy is not None and batch_policy.measures_lean:
+        batch_policy = None  # one rider lean for all runs (the MPCs'): under riders, each his own, stepped
     engine_used = "numba" if use_numba else ("numpy" if form is not None else
                                              ("batch" if batch_policy is not None else "step"))
     raw = np.empty((n, M.N_RAW))  # filled chunk by chunk: memory bounded by the chunk plus n rows

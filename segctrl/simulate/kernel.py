@@ -31,6 +31,7 @@ substep, then the run frozen) is :func:`tip_crossing`, the one numpy copy of it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -141,6 +142,13 @@ class Policy:
     (restrict to some runs) and :meth:`set_rider_lean` (a measured disturbance) optional.
     """
 
+    #: The policy asks the engine to integrate each chunk's sample interval with the compiled
+    #: integrator of the ideal plant (the batched MPCs, whose own step is compiled too).
+    compiled_interval: bool = False
+    #: The policy reads the rider's lean (:meth:`set_rider_lean`), one for all its runs: under riders,
+    #: each leaning his own, the engine steps its runs one at a time (the batched MPCs).
+    measures_lean: bool = False
+
     def reset(self, n: int) -> None:
         """Start n runs."""
 
@@ -180,6 +188,16 @@ class Policy:
         (:mod:`segctrl.simulate.pushback`)."""
         return None
 
+    def on_states(self, wrap: Callable[[Policy], Policy]) -> Policy:
+        """This policy with ``wrap`` applied where the states [x, x_dot, theta, theta_dot] are seen.
+
+        By default the policy is fed the states itself, and the result is ``wrap(self)``. A policy that
+        estimates them from sensors first (:class:`~segctrl.estimation.batch.EstimatedPolicy`) wraps the
+        state feedback it feeds instead: a law on the states, such as the pushback
+        (:func:`segctrl.simulate.pushback.with_pushback`), then runs on the estimates, as firmware does.
+        """
+        return wrap(self)
+
 
 class LinearPolicy(Policy):
     """Runs a :class:`DiscreteLinearForm` on n controller states at once."""
@@ -189,7 +207,7 @@ class LinearPolicy(Policy):
         self.AcT, self.BcT, self.CcT, self.DcT = form.Ac.T, form.Bc.T, form.Cc.T, form.Dc.T
         self.AwT, self.u0 = form.Aw.T, form.u0
         self.has_aw = bool(np.any(form.Aw != 0))
-        self.bz = getattr(form, "bz", None)  # constant term of the state update (a PID's setpoint)
+        self.bz = form.bz  # constant term of the state update (a PID's setpoint)
         self.has_bz = self.bz is not None and bool(np.any(self.bz != 0))
         # an estimator joined into the form (EstimatorForm.combine) takes the applied input through the
         # anti-windup rows of its states: those rows also see a known input added to the command
@@ -333,7 +351,7 @@ def _single_run_interval(plant: Any, policy: Any, n: int) -> Any:
 def _chunk_interval(plant: Any, policy: Any) -> Any:
     """The compiled interval integrator of every run of a chunk on the ideal plant, for a policy that
     asks for it (``compiled_interval = True``: the batched MPC), or None."""
-    if not getattr(policy, "compiled_interval", False) or not isinstance(plant, IdealBatchRHS):
+    if not policy.compiled_interval or not isinstance(plant, IdealBatchRHS):
         return None
     try:
         from segctrl.simulate.interval_numba import ideal_intervals

@@ -400,8 +400,7 @@ def _kernel_lanes(blk_lo, blk_hi, consts, s0, Ac, Bc, Cc, Dc, u0, Aw, bz, z0, r_
 
 def _bz(form: Any) -> NDArray[np.float64]:
     """The form's constant state-update term (zeros where the form has none)."""
-    bz = getattr(form, "bz", None)
-    return np.zeros(form.Ac.shape[0]) if bz is None else np.asarray(bz, dtype=float).reshape(form.Ac.shape[0])
+    return np.zeros(form.Ac.shape[0]) if form.bz is None else np.asarray(form.bz, dtype=float).reshape(form.Ac.shape[0])
 
 
 def _run_blocks(n: int, args: tuple[Any, ...]) -> None:
@@ -433,8 +432,7 @@ def run_numba(setup: KernelSetup, plant: IdealBatchRHS, form: Any, *, record: bo
         Keep trajectories (NaN after a tip).
     """
     n, K = setup.n, setup.n_steps
-    if hasattr(form, "fold_constant"):  # a constant state-update term bz (PID setpoint) -> one state at 1
-        form = form.fold_constant()
+    form = form.fold_constant()  # a constant state-update term bz (PID setpoint) -> one state at 1
     raw = M.new_raw(n)
     s_fin = np.empty((n, 4))
     shape = (n, K + 1) if record else (1, 1)

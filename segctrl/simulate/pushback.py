@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from segctrl.controllers.pushback import DutyMeter, PushbackLaw, PushbackSettings
 from segctrl.simulate.kernel import Policy
 
-__all__ = ["PushbackPolicy", "with_pushback"]
+__all__ = ["PushbackPolicy", "engine_form", "with_pushback"]
 
 
 class PushbackPolicy(Policy):
@@ -76,6 +76,12 @@ class PushbackPolicy(Policy):
 def with_pushback(policy: Any, controller: Any, runs: slice | None = None) -> Any:
     """``policy`` wrapped in the pushback of ``controller`` if it carries one, else ``policy`` itself.
 
+    The law wraps the policy where it sees the states (:meth:`~segctrl.simulate.kernel.Policy.on_states`):
+    the policy itself, or, for a loop on sensors, the state feedback its estimators feed (the duty
+    measured from the estimated wheel speed, the pitch offset on the estimate). ``policy`` must be the
+    controller's own: for a loop on sensors its batched policy, never the estimator joined into one
+    linear form (:func:`engine_form`).
+
     ``runs``: the chunk's runs, for a duty meter with one no-load speed per run of the batch.
     """
     carried = controller.pushback()
@@ -84,4 +90,20 @@ def with_pushback(policy: Any, controller: Any, runs: slice | None = None) -> An
     settings, meter = carried
     if runs is not None and np.ndim(meter.no_load_speed):
         meter = meter.take(runs)
-    return PushbackPolicy(policy, settings, meter, float(controller.dt))
+    dt = float(controller.dt)
+    return policy.on_states(lambda inner: PushbackPolicy(inner, settings, meter, dt))
+
+
+def engine_form(controller: Any) -> Any:
+    """The linear form the engine runs ``controller`` on, or None (its batched policy, or stepped).
+
+    The controller's :meth:`~segctrl.controllers.base.Controller.linear_form`, except for a loop on
+    sensors that carries a pushback: its form joins the estimator and the state feedback into one,
+    while the pushback runs between the two (on the estimates), so the engine runs it on its batched
+    policy (:meth:`segctrl.estimation.loop.OutputFeedback.batch_policy`) or steps it. The form still
+    is the loop's law while the tilt is 0, for the analyses (poles, margins).
+    """
+    form = controller.linear_form()
+    if form is not None and controller.pushback() is not None and controller.sensors() is not None:
+        return None
+    return form

@@ -272,7 +272,7 @@ class StudioSession:
                                value_text(scen[key]) if key in scen else ""))
         if self.estimator_type != "none":  # the estimator's settings and the sensors it is designed on
 
-            est = getattr(self.loop, "estimator", None)
+            est = self.loop.estimator
             for key, kind, doc, value in estimator_settings(self.estimator_type, _table_of(self.doc, ["estimator"]),
                                                             est):
                 out.append(Setting(f"estimator.{key}", kind, doc, value))
