@@ -43,8 +43,10 @@ not hold a rider who insists on his speed: he leans on (the ride of designs/ride
 nosedives when the rider ignores the tilt, tests/test_pushback.py); it is a warning he answers.
 
 Where it does not run: the exported C code and ``--method solve_ivp`` carry the inner law only (the
-latter refuses a controller with pushback), the compiled kernel (``engine="numba"``) refuses it, and a
-loop on sensors (an estimator) is refused (the offset is on the measured pitch of the states).
+latter refuses a controller with pushback), and the compiled kernel (``engine="numba"``) refuses it.
+On a loop on sensors (an estimator) the law runs between the estimator and the balance law, as firmware
+runs it: the duty from the estimated wheel speed, the tilt on the estimated pitch
+(:meth:`segctrl.simulate.kernel.Policy.on_states`).
 """
 
 from __future__ import annotations
