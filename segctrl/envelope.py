@@ -77,10 +77,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from segctrl.constants import MAX_PUSH_FORCE, MAX_SLOPE, MAX_SPEED, SPEED_MAX
-from segctrl.controllers.registry import controller_from_design
-from segctrl.estimation.settings import loop_from_design
 from segctrl.design import parse_design
 from segctrl.errors import ParameterError
+from segctrl.estimation.settings import loop_from_design
 from segctrl.params import BatchParams, TransporterParams
 from segctrl.plant.registry import PlantSpec, plant_factory, plant_spec
 from segctrl.plant.slip import SlipPlant, motor_torque

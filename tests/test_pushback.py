@@ -16,7 +16,7 @@ from cli_support import run_main
 from segctrl.controllers.pushback import DutyMeter, PushbackLaw, PushbackSettings
 from segctrl.controllers.pushback_wrapper import Pushback
 from segctrl.controllers.registry import controller_from_design
-from segctrl.design import load_design, parse_design, shipped_designs
+from segctrl.design import load_design, shipped_designs
 from segctrl.envelope import EnvelopeGrid, envelope, nosedive_fractions, pushback_study, ride_summary
 from segctrl.errors import ControllerError, ParameterError
 from segctrl.plant.ideal import IdealPlant

@@ -30,8 +30,8 @@ substep, then the run frozen) is :func:`tip_crossing`, the one numpy copy of it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
