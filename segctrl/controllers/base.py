@@ -332,6 +332,9 @@ class Controller(KeywordParams, ABC):
     #: The keyword settings of a design file's ``[controller]`` table: ``{key: (kind, description)}``
     #: (kinds in :mod:`segctrl.controllers.settings`); none beyond the common ones by default.
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {}
+    #: The dataclass that holds its settings where :attr:`SETTINGS` is empty (the MPCs'
+    #: :class:`~segctrl.controllers.mpc_settings.MPCSettings`); None: :attr:`SETTINGS` says it all.
+    settings_class: ClassVar[type | None] = None
 
     @cached_property
     def limits_(self) -> InputLimits:

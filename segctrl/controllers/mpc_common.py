@@ -32,7 +32,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Any, Self
+from typing import Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -408,7 +408,7 @@ class MPCBase(Controller):
     speed_note = "its cost weighs x_dot - r over the horizon"
     measures_rider_lean = True
     #: The settings dataclass of the concrete MPC.
-    settings_class: type[MPCSettings] = MPCSettings
+    settings_class: ClassVar[type[MPCSettings]] = MPCSettings
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         """Fill the shared entries into a concrete MPC's "Parameters" section (one text for both)."""

@@ -70,7 +70,7 @@ def sampled_estimates(states: NDArray[np.float64], measurements: NDArray[np.floa
     """
     keep = np.isfinite(states[:, 2])
     truth, meas, u = states[keep], measurements[keep], inputs[keep]
-    estimator = loop.estimator
+    estimator = None if loop is None else loop.estimator  # None: ``measurements`` are what it saw
     if estimator is None:
         return truth, meas, "none"
     return truth, replay_estimates(estimator, meas, u), estimator.name

@@ -168,7 +168,7 @@ def controller_schema(kind: str) -> dict[str, tuple[str, str]]:
 
     cls = controller_class(kind)
     schema = dict(cls.SETTINGS)
-    settings_class = getattr(cls, "settings_class", None)
+    settings_class = cls.settings_class
     if not schema and settings_class is not None:  # the MPCs: the fields of their settings dataclass
         defaults = settings_class()
         for f in fields(settings_class):
