@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from segctrl.constants import MAX_SLOPE
-from segctrl.design import parse_design
+from segctrl.design import Design, parse_design
 from segctrl.errors import ParameterError, SegctrlError, suggest
 from segctrl.params import TransporterParams, ValueFields
 from segctrl.plant.ideal import IdealPlant
@@ -373,7 +373,7 @@ def parse_plant_table(table: Mapping[str, Any], ctx: Any) -> PlantSpec:
 
 def plant_spec(design: Any) -> PlantSpec:
     """The design's ``[plant]`` table, or the default :class:`PlantSpec` (ideal plant)."""
-    spec = design.section("plant") if hasattr(design, "section") else None
+    spec = design.section("plant") if isinstance(design, Design) else None
     return spec if isinstance(spec, PlantSpec) else PlantSpec()
 
 

@@ -46,10 +46,13 @@ def plot_closed_loop(result: Any, *, ax: Any = None, path: str | None = None, ti
         if "theta_meas" in result.measurement_names and np.any(result.measurements[:, 2] != s[:, 2]):
             a_th.plot(t, result.measurements[:, 2], color=COLORS[6], lw=0.7, ls=LINESTYLES[3],
                       label="theta measured")
-        band = getattr(result.scenario, "settle_band", None)
-        if band:
+        # the verdict's settling band (segctrl.simulate.verdict), about the pitch the run settled at
+        band = None if result.scenario is None else float(result.scenario.settle_theta_band)
+        final = s[np.isfinite(s[:, 2]), 2]
+        if band and final.size and final.size == s.shape[0]:
             for sign in (1, -1):
-                a_th.axhline(sign * band, color="0.6", lw=0.7, ls=":", label="settling band" if sign > 0 else None)
+                a_th.axhline(final[-1] + sign * band, color="0.6", lw=0.7, ls=":",
+                             label="settling band" if sign > 0 else None)
         a_th.set_ylabel("theta (rad)")
         a_th.legend(loc="best")
     if a_v is not None:

@@ -904,7 +904,7 @@ def run_campaign(
     n_stepped = sum(1 for v in linear.values() if not v)
     check_campaign(n, settings.t_end, dt=min(dts), linear=len(choices) - n_stepped, stepped=n_stepped,
                    param_columns=len(column_names(spec)), metric_columns=len(metric_columns(design)),
-                   workers=int(getattr(ex, "workers", 1) or 1))  # memory and hours: before any store exists
+                   workers=int(ex.workers or 1))  # memory and hours: before any store exists
     fp = fingerprint(design, seed, settings.t_end, evaluator)
     path = Path(store) if store is not None else default_store(design, seed, n, fp, described)
     if store is None:

@@ -337,7 +337,7 @@ class StudioSession:
 
     def set_baseline(self, design: Any = None) -> None:
         """Compare with ``design`` (a Design, file or shipped name); None: the current design."""
-        self.baseline = self.design if design is None else (design if hasattr(design, "params")
+        self.baseline = self.design if design is None else (design if isinstance(design, Design)
                                                             else load_design(design))
 
     # ------------------------------------------------------------------ save
