@@ -290,7 +290,7 @@ def run(args: argparse.Namespace) -> int:
         from segctrl.robustness.campaign import campaign_controllers
 
         if controllers is None and design.section("montecarlo") is not None:
-            controllers = list(getattr(design.section("montecarlo"), "controllers", None) or []) or None
+            controllers = list(design.section("montecarlo").controllers) or None  # a MonteCarloSettings
         controllers = campaign_controllers(design, controllers, estimators)
     for path in args.export:
         if not path.endswith((".csv", ".parquet")):
