@@ -125,3 +125,19 @@ def test_continuous_design_checked_when_sampled():
     assert np.max(np.abs(c.poles_)) < 1
     with pytest.raises(ControllerError, match="unstable when sampled"):
         LQR(discrete=False, dt=0.5, max_state=[0.01, 0.01, 0.001, 0.001])
+
+
+def test_the_input_weight_scaled_is_the_same_design_with_r_scaled():
+    """with_input_weight(s): the design with R -> s R and Q as designed (the root locus over R)."""
+    import numpy as np
+
+    from segctrl.controllers.lq import LQR
+    from segctrl.controllers.lqi import LQI
+    from segctrl.controllers.pid import PIDBeta
+
+    for c in (LQR(), LQI()):
+        twin = c.with_input_weight(4.0)
+        assert np.allclose(twin.R_, 4.0 * c.R_) and np.allclose(twin.Q_, c.Q_)
+        assert np.max(np.abs(twin.K_)) < np.max(np.abs(c.K_))  # a dearer input: smaller gains
+        assert np.all(np.abs(twin.design_poles()) < 1)
+    assert PIDBeta().with_input_weight(2.0) is None and PIDBeta().design_poles() is None

@@ -443,6 +443,21 @@ class Controller(KeywordParams, ABC):
         """The balance law without the pushback it carries (itself when it carries none)."""
         return self
 
+    def with_input_weight(self, scale: float) -> Controller | None:
+        """The same design with its input weight R scaled by ``scale`` (> 0): the root locus over R.
+        None (the default): it has no input weight (the LQ designs, LQR and LQI, have one)."""
+        return None
+
+    def design_poles(self) -> NDArray[np.complex128] | None:
+        """The closed-loop poles (z) of the loop it was designed on, modes it leaves unregulated left
+        out; None (the default) for a controller that keeps none."""
+        return None
+
+    def solve_times(self) -> list[float]:
+        """Wall time (s) of each solve since the last :meth:`reset` (the MPCs solve one per step);
+        empty (the default) for a controller that solves nothing while it runs."""
+        return []
+
     def with_no_load_speed(self, no_load_speed: Any) -> Controller:
         """The same controller with its pushback's duty measured against these no-load wheel speeds
         (rad/s, a scalar or one per run of a batch: batteries of their own); itself without pushback."""

@@ -29,6 +29,7 @@ import math
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from segctrl.constants import MAX_T_END
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
@@ -246,6 +247,9 @@ class CascadePID(LinearController):
                 z0[no] = self.inner_.c * th_ref + self.beta
         return DiscreteLinearForm(Ac, Bc, Cc, Dc, u0, self.dt, Aw, z0,
                                   meta={"controller": self.name, "drives": "F_T"})
+
+    def design_poles(self) -> NDArray[np.complex128]:
+        return np.asarray(self.regulated_poles_, dtype=complex)
 
     def summary(self) -> dict[str, Any]:
         return {"controller": self.name, "dt": self.dt, "beta": self.beta,

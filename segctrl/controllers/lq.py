@@ -358,6 +358,12 @@ class LQR(LinearController):
                                          meta={"controller": self.name, "inputs": self.inputs})
         self.reset()
 
+    def with_input_weight(self, scale: float) -> LQR:
+        return self.clone(Q=self.Q_, R=float(scale) * self.R_, max_state=None, max_input=None)
+
+    def design_poles(self) -> NDArray[np.complex128]:
+        return np.asarray(self.poles_, dtype=complex)
+
     def summary(self) -> dict[str, Any]:
         return {
             "controller": self.name,

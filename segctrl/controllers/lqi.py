@@ -25,7 +25,7 @@ import math
 from typing import Any, ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import DiscreteLinearForm, InputLimits, LinearController
 from segctrl.controllers.common import (
@@ -152,6 +152,12 @@ class LQI(LinearController):
         Aw[0, self.idx_[0]] = -(self.dt / self.tracking_time) / Kxi[0]
         return DiscreteLinearForm(Ac, Bc, Cc, Dc, u0, self.dt, Aw, meta={"controller": self.name,
                                                                         "inputs": self.inputs})
+
+    def with_input_weight(self, scale: float) -> LQI:
+        return self.clone(Q=self.Q_, R=float(scale) * self.R_, max_state=None, max_input=None)
+
+    def design_poles(self) -> NDArray[np.complex128]:
+        return np.asarray(self.regulated_poles_, dtype=complex)
 
     def summary(self) -> dict[str, Any]:
         return {"controller": self.name, "dt": self.dt, "inputs": self.inputs, "method": "dlqr (ZOH) with integral",

@@ -760,6 +760,9 @@ class MPCBase(Controller):
         """Median per-step solve time (ms) since the last reset; nan before any step."""
         return float(np.median(self.solve_times_) * 1e3) if self.solve_times_ else float("nan")
 
+    def solve_times(self) -> list[float]:
+        return list(self.solve_times_)
+
     def summary(self) -> dict[str, Any]:
         """JSON-ready description, including ``solve_time_median_ms`` and ``fallbacks``."""
         times = np.asarray(self.solve_times_) * 1e3

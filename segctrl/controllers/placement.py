@@ -14,7 +14,7 @@ import math
 from typing import Any, ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from segctrl.controllers.base import InputLimits, LinearController
 from segctrl.controllers.common import (
@@ -126,6 +126,9 @@ class PolePlacement(LinearController):
         self.form_ = state_feedback_form(self.K_, self.idx_, self.dt, beta0=self.beta,
                                          meta={"controller": self.name, "inputs": self.inputs})
         self.reset()
+
+    def design_poles(self) -> NDArray[np.complex128]:
+        return np.asarray(self.poles_, dtype=complex)
 
     def summary(self) -> dict[str, Any]:
         return {"controller": self.name, "dt": self.dt, "inputs": self.inputs, "domain": self.domain,
