@@ -56,7 +56,7 @@ __all__ = ["PeakBound", "peak_bound"]
 
 #: First arcs of [0, pi] (uniform; the slow poles' angles are added as ends).
 FIRST_ARCS = 32
-#: First parts of each parameter's interval.
+#: First parts of the box (about: the same number along each parameter).
 FIRST_PARTS = 16
 
 
@@ -218,8 +218,9 @@ def peak_bound(m: LoopLFT, n: int, k: int, remainder: tuple[float, float] = (0.0
         return True
 
     edges = np.linspace(0.0, math.pi, FIRST_ARCS + 1)
-    first = 2.0 / FIRST_PARTS
-    grid = np.array(np.meshgrid(*[np.linspace(-1 + first / 2, 1 - first / 2, FIRST_PARTS)] * k)).reshape(k, -1).T \
+    per_axis = max(1, round(FIRST_PARTS ** (1.0 / k))) if k else 1  # about FIRST_PARTS parts in all
+    first = 2.0 / per_axis
+    grid = np.array(np.meshgrid(*[np.linspace(-1 + first / 2, 1 - first / 2, per_axis)] * k)).reshape(k, -1).T \
         if k else np.zeros((1, 0))
     for c in grid:
         for a0, a1 in itertools.pairwise(edges):
