@@ -48,6 +48,9 @@ __all__ = ["WorstCaseDiskMargin", "disk_loop", "sampled_disk_bound", "wcdiskmarg
 
 
 _TOL = Interval(1e-4, 0.5, unit="")
+#: Points of the search (the best by the grid's estimate, and the local searches' ends) whose
+#: exact disk margin is compared at the end.
+EXACT_FINALISTS = 6
 
 
 @dataclass(frozen=True)
@@ -285,13 +288,24 @@ def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
     vals = np.array([alpha(p) for p in pts])
     order = np.argsort(vals)
     best, best_p = float(vals[order[0]]), pts[order[0]].copy()
+    finalists: list[NDArray[np.float64]] = []
+    for k in order:  # the best distinct points (the candidates repeat the vertices)
+        if len(finalists) < EXACT_FINALISTS and not any(np.allclose(pts[k], f) for f in finalists):
+            finalists.append(pts[k].copy())
     if nq and best > 0:
         for k in order[:2]:
             r = minimize(lambda x: alpha(np.clip(x, -1, 1)), pts[k], method="Nelder-Mead",
                          options={"maxfev": 150, "xatol": 1e-6, "fatol": 1e-9})
+            finalists.append(np.clip(r.x, -1, 1))
             if r.fun < best:
                 best, best_p = float(r.fun), np.clip(r.x, -1, 1)
+    # the grid's alpha is only an upper estimate (a sharp peak between its frequencies): the
+    # finalists are compared by the exact disk margin
     worst, freq = exact(best_p)
+    for cand in finalists:
+        m, f = exact(cand)
+        if m < worst:
+            worst, freq, best_p = m, f, cand
     # the guarantee
     bound: float | None = 0.0 if certify else None
     solves = 0
