@@ -8,7 +8,9 @@ truth is counted, and the time of a 60 s log at 100 Hz measured once.
 
     python benchmarks/identify.py [--quick] [--json]
 
---quick: 5 seeds of 12 s and no 60 s timing (the full run: 50 seeds of 12 s).
+--quick: 5 seeds of 12 s and no 60 s timing (the full run: 50 seeds of 12 s). --params NAME,...: the
+parameters fitted and counted (default rider_mass,com_height; rider_inertia, the report's 20 kg m^2 in
+the plant, may be added).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import time
 from pathlib import Path
 
 TRUTH = {"rider_mass": 80.0, "com_height": 0.9}
+#: The true values of the other parameters one may fit (the plant's: the report's).
+PLANT = {"rider_inertia": 20.0}
 
 
 def simulated_log(path: Path, seed: int, t_end: float, *, rider: bool = True) -> Path:
@@ -45,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--params", default=",".join(TRUTH), help="the parameters fitted (comma-separated)")
     args = ap.parse_args(argv)
+    truth = {k: {**TRUTH, **PLANT}[k] for k in args.params.split(",")}
     from segctrl.identification import identify
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -56,24 +62,24 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
             log = simulated_log(Path(tmp) / f"ride{seed}.csv", seed, 12.0)
-            res = identify(log, "lqg", list(TRUTH))
+            res = identify(log, "lqg", list(truth))
             runs.append({"seed": seed, "estimates": res.estimates, "ci95": res.ci95, "elapsed_s": res.elapsed_s,
                          "covered": {k: bool(res.ci95[k] is not None and res.ci95[k][0] <= v <= res.ci95[k][1])
-                                     for k, v in TRUTH.items()}})
+                                     for k, v in truth.items()}})
             if not args.json:
                 print(f"seed {seed:2d}: " + ", ".join(
                     f"{k} {res.estimates[k]:.4g} [{res.ci95[k][0]:.4g}, {res.ci95[k][1]:.4g}]"
-                    if res.ci95[k] is not None else f"{k} not identifiable" for k in TRUTH)
+                    if res.ci95[k] is not None else f"{k} not identifiable" for k in truth)
                     + f"  ({res.elapsed_s:.1f} s)", flush=True)
         timing = None
         if not args.quick:
             log = simulated_log(Path(tmp) / "ride60.csv", 1000, 60.0)
             t0 = time.perf_counter()
-            res = identify(log, "lqg", list(TRUTH))
-            timing = {"log_s": 60.0, "rate_hz": 100.0, "params": list(TRUTH), "wall_s": time.perf_counter() - t0,
+            res = identify(log, "lqg", list(truth))
+            timing = {"log_s": 60.0, "rate_hz": 100.0, "params": list(truth), "wall_s": time.perf_counter() - t0,
                       "estimates": res.estimates, "ci95": res.ci95}
-    coverage = {k: sum(r["covered"][k] for r in runs) / len(runs) for k in TRUTH}
-    out = {"seeds": len(runs), "log_s": 12.0, "truth": TRUTH, "coverage": coverage,
+    coverage = {k: sum(r["covered"][k] for r in runs) / len(runs) for k in truth}
+    out = {"seeds": len(runs), "log_s": 12.0, "truth": truth, "coverage": coverage,
            "mean_fit_s": sum(r["elapsed_s"] for r in runs) / len(runs), "timing_60s": timing, "runs": runs,
            "machine": machine()}
     if args.json:
@@ -83,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"coverage of the 95 % intervals over {len(runs)} seeds: "
               + ", ".join(f"{k} {100 * v:.0f} %" for k, v in coverage.items()))
         if timing:
-            print(f"60 s log at 100 Hz, two parameters: {timing['wall_s']:.1f} s")
+            print(f"60 s log at 100 Hz, {len(truth)} parameters: {timing['wall_s']:.1f} s")
     return 0
 
 

@@ -1,12 +1,14 @@
 """The 95 % intervals of segctrl.identify cover the truth as often as they say, over 20 seeds.
 
 Twenty 4-s rides on designs/lqg.toml (its sensors: gyro with bias and bias walk, accelerometer,
-90-count encoders) with the 20 N thrust dither of ``simulate --excite``, the plant carrying an 80 kg
-rider with his COM at 0.9 m (the controller designed for the report's rider), simulated in one
-batch; rider_mass and com_height fitted from each. At a true 95 % the count of 20 covered is at
-least 17 with probability 0.984; the fixed-b critical value is what makes short logs honest (with
-the normal 1.96 these logs covered 14 and 16 of 20). The 50-seed figure of 12-s rides with a
-rider: ``python benchmarks/identify.py``.
+90-count encoders) with a rider in the loop and the 20 N thrust dither of ``simulate --excite``,
+the plant carrying an 80 kg rider with his COM at 0.9 m (the controller designed for the report's
+rider), simulated in one batch; rider_mass and com_height fitted from each. At a true 95 % the
+count of 20 covered is at least 17 with probability 0.984; the fixed-b critical value is what makes
+short logs honest (with the normal 1.96, 4-s logs covered 14 and 16 of 20). Standing still, 4 s of
+dither alone move the wheel over a few counts: there the HAC error bar of rider_mass is about 0.57
+of its spread over these seeds (0.45 against 0.79 kg) and 15 of 20 intervals cover it. The 50-seed
+figure of 12-s rides with a rider: ``python benchmarks/identify.py``.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import pytest
 import segctrl
 from segctrl.estimation.settings import loop_from_design
 from segctrl.identification import identify
+from segctrl.rider.settings import rider_settings
 from segctrl.simulate.closedloop import simulate_batch
 from segctrl.simulate.scenario import Scenario
 
@@ -29,12 +32,13 @@ def fits():
     design = segctrl.load_design("lqg")
     loop = loop_from_design(design, None)
     runs = simulate_batch(loop, design.params.replace(**TRUTH),
-                          [Scenario(t_end=4.0, thrust_dither=20.0, noise_seed=s) for s in SEEDS],
+                          [Scenario(t_end=4.0, thrust_dither=20.0, noise_seed=s, rider=rider_settings(design))
+                           for s in SEEDS],
                           keep_trajectories=True, engine="numpy")
     assert runs.measurement_names == ("encoder", "gyro", "accel_t", "accel_n")
     out = []
     for i in range(runs.n):
-        log = {"t": runs.t, "F_T": runs.inputs[i, :, 0], "beta": runs.inputs[i, :, 1] + runs.lean,
+        log = {"t": runs.t, "F_T": runs.inputs[i, :, 0], "beta": runs.inputs[i, :, 1] + runs.rider_lean[i],
                **{name: runs.measurements[i, :, j] for j, name in enumerate(runs.measurement_names)}}
         out.append(identify(log, design, list(TRUTH)))
     return out

@@ -7,7 +7,9 @@ by :func:`read_log` (:mod:`.log`). casadi is imported only when a fit runs.
 
 Which parameters need which excitation (measured: 20 s rides on designs/lqg.toml, an 80 kg rider
 with his COM at 0.9 m, noise seed 3; widths of the 95 % intervals without -> with the 20 N thrust
-dither of ``segctrl simulate --excite 20``, :attr:`segctrl.simulate.scenario.Scenario.thrust_dither`):
+dither of ``segctrl simulate --excite 20``, :attr:`segctrl.simulate.scenario.Scenario.thrust_dither`;
+measured with the fit over free intervals at the encoder's readings, before the chained fit at its
+count edges, whose intervals are narrower):
 
 ================================  ====================  =======================
 parameter (fitted with)           standing still        riding (``--rider``)

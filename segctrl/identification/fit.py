@@ -2,19 +2,41 @@ r"""Prediction-error estimation of the transporter's parameters by multiple shoo
 
 The log (:mod:`.log`) is cut into shooting intervals of ``segment`` seconds. Over each interval
 the nonlinear plant (:func:`segctrl.plant.equations.ideal_accel`, the one source of the
-equations, in casadi symbols) is simulated from that interval's own initial state under the
+equations, in casadi symbols) is simulated from that interval's initial state under the
 logged inputs (zero-order hold, RK4 with two substeps per sample), and its sensors predicted
 with the design's sensor model (:mod:`segctrl.sensors.law`: encoder = wheel travel, gyro = pitch
 rate + bias, accelerometer = specific force at its mounting + bias, from the accelerations under
 the input held over the previous interval). The unknowns are the chosen parameters (bounded,
 started from the design's values), the nuisance parameters (the gyro's and the accelerometer's
 constant bias, always estimated when those sensors are used) and every interval's initial
-state. The intervals are not chained by continuity constraints: the plant is open-loop unstable
-(time constant about 0.4 s) and a chained trajectory over a whole ride amplifies any mismatch
-beyond double precision; short free intervals are a prediction-error criterion whose predictor
-is the model over one interval. The residuals are weighted by each channel's noise (the encoder's
-quantization step / sqrt(12), the gyro's and accelerometer's noise per reading); IPOPT solves the
-bounded least squares.
+state; consecutive intervals of a contiguous piece of the log are chained by equality constraints
+(the state at the start of one is the end of the one before), so each piece is one trajectory of
+the model: multiple shooting proper, which keeps the open-loop unstable plant (time constant about
+0.4 s) well conditioned over a whole ride, the unstable part of the trajectory fixed from its end.
+The residuals are weighted by each channel's noise (the gyro's and accelerometer's noise per
+reading); IPOPT solves the bounded, constrained least squares (Gauss-Newton Hessian).
+
+The encoder is fitted at its count edges, not at its readings: where the reading changes between
+two samples, the wheel crossed the count boundaries between them (their mean is the mean of the two
+readings, the quantizer rounding to the nearest count) at an unknown time in the period; the model's
+travel half-way through the period is fitted to it (weight: the travel over the period, at least one
+count, over sqrt(12)). A piece with fewer than two edges is fitted at its readings.
+
+Why (measured on 12-s rides with a rider, designs/lqg.toml, rider_mass, com_height and
+rider_inertia fitted; truth 80 kg, 0.9 m, 20 kg m^2). Fitted at the readings over free (unchained)
+1-s intervals, rider_inertia came out low: 50 seeds, mean 19.84 +- 0.04 kg m^2 (coverage 86 %), the
+example log 19.72 [19.47, 19.96]. Two causes, each shown by removing it:
+(1) the free initial state of every interval (an incidental-parameter bias, Neyman-Scott-like, worst
+where the loop is quiet): with three times the gyro's and accelerometer's noise and an exact encoder
+(no bias walk), 10 seeds gave 17.01 +- 0.55 free and 19.75 +- 0.12 chained; with the noise added
+after the loop (the controller not reacting to it) 19.79 +- 0.14 free, 19.95 +- 0.07 chained;
+(2) the encoder's quantization: a reading is a deterministic sawtooth function of the travel, not a
+noise, and the controller reacts to its counts; fitted chained at the readings, rider_mass came out
+80.15 +- 0.02 kg (spread 0.07 kg, coverage 60 %) and rider_inertia 19.84 +- 0.02 (10 seeds, the
+gyro's bias walk removed); with an exact encoder instead 79.99 +- 0.01 kg and 19.95 +- 0.07. Chained
+and fitted at the count edges: 79.98 +- 0.07 kg, 0.8998 +- 0.0024 m, 19.93 +- 0.06 kg m^2 (10 seeds).
+Not the cause: the lean's interpolation between samples (held at the next sample's instead: no
+change), the gyro's bias walk (removed: no change).
 
 Error bars: :math:`H = J^T J` (the Gauss-Newton Hessian of the weighted residuals) and the
 Newey-West (Bartlett) HAC sandwich :math:`H^{-1}\,\Omega\,H^{-1}`, :math:`\Omega` the long-run
@@ -28,13 +50,7 @@ the scores of a fit sum to zero, so a bandwidth that is a sizeable fraction of t
 HAC variance small, and the normal 1.96 then covers too little (a 4 s log, b = 0.32: 70 % instead of
 95 % over 20 seeds; with c(b) = 2.94, 95 %). The polynomial was checked against a simulation of the
 demeaned Bartlett t-statistic (b = 0.1, 0.2, 0.32, 0.5: 2.24, 2.56, 2.92, 3.46 against 2.26, 2.57, 2.94,
-3.48). Known bias: rider_inertia fitted with rider_mass and com_height from 12 s rides with a rider
-comes out about 1 % low (10 seeds: mean 19.79 of 20 kg m^2, sd 0.32). It is not a timing difference
-between the simulator's sensors and this model (on noise-free sensors the fit is exact to 0.1 %;
-shifting the lean by half an engine substep, or the accelerometer's lean by one, moves it by less
-than 0.01 kg m^2), nor the encoder's quantization or the gyro's bias walk (each removed: still about
-19.77): it goes with the gyro's and accelerometer's white noise (removed: 19.98 over 6 seeds), a
-small-sample bias of the many fitted initial states (2-s intervals: 19.83). The
+3.48). The
 Gauss-Newton covariance :math:`\hat\sigma^2 H^{-1}` is reported beside it.
 
 Identifiability: the sensitivities of the residuals to the relative parameters, with the
@@ -64,7 +80,7 @@ from segctrl.params import PARAMETER_BOUNDS, PARAMETER_DOCS, DerivedConstants, T
 from segctrl.plant.equations import ideal_accel
 from segctrl.plant.ideal import accel_constants
 from segctrl.plotting.identification import plot_identification
-from segctrl.sensors.law import specific_force
+from segctrl.sensors.law import encoder_reading, specific_force
 from segctrl.validation import check_known
 
 __all__ = ["DEFAULT_BOUNDS", "IdentificationResult", "fixed_b_critical", "identify"]
@@ -167,7 +183,8 @@ class IdentificationResult:
             "identifiable": dict(self.identifiable, reasons=self.reasons),
             "nuisance": self.nuisance, "bounds": {k: list(v) for k, v in self.bounds.items()},
             "covariance": "Newey-West HAC sandwich (Bartlett, bandwidth one shooting interval) on the "
-                          "Gauss-Newton Hessian; ci95 with the fixed-b critical value",
+                          "Gauss-Newton Hessian (on the continuity constraints' null space); ci95 with the "
+                          "fixed-b critical value",
             "critical_value": self.critical_value,
             "gauss_newton_std_errors": self.gauss_newton_std, "solver_status": self.solver_status,
             "notes": self.notes, "elapsed_s": self.elapsed_s}
@@ -240,7 +257,7 @@ class _Problem:
 
         s = ca.SX.sym("s", 4)
         u = ca.SX.sym("u", 3)  # thrust (held), lean now and at the next sample (a rider leans between samples)
-        up = ca.SX.sym("up", 2)
+        up = ca.SX.sym("up", 3)  # thrust and lean under which the accelerometer reads; 1 at an encoder's count edge
 
         def u_at(frac: float) -> Any:
             return ca.vertcat(u[0], u[1] + frac * (u[2] - u[1]))
@@ -254,10 +271,10 @@ class _Problem:
             k3 = f(z + 0.5 * h * k2, u_at(b))
             k4 = f(z + h * k3, u_at(c))
             z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        outs = []
         if sensors is None:
             outs = [s[i] for i, c in enumerate(("x_meas", "x_dot_meas", "theta_meas", "theta_dot_meas"))
                     if c in channels]
+            fits = outs
         else:
             acc = sensors.accelerometer
             xdd, thdd = accel(s, up)
@@ -265,32 +282,42 @@ class _Problem:
                                       math.sin(acc.tilt), math.cos(acc.tilt))
             table = {"encoder": s[0], "gyro": s[3] + nu[0], "accel_t": f_t + nu[1], "accel_n": f_n + nu[1]}
             outs = [table[c] for c in channels]
-        step = ca.Function("step", [s, u, up, q, nu], [z, ca.vertcat(*outs)])
+            # the encoder is fitted at its count edges: the wheel travel half-way to the next sample
+            fits = [s[0] + 0.5 * up[2] * (z[0] - s[0]) if c == "encoder" else table[c] for c in channels]
+        step = ca.Function("step", [s, u, up, q, nu], [z, ca.vertcat(*fits), ca.vertcat(*outs)])
         seg = step.mapaccum("seg", length)
         S0 = ca.MX.sym("S0", 4)
         U = ca.MX.sym("U", 3, length)
-        UP = ca.MX.sym("UP", 2, length)
+        UP = ca.MX.sym("UP", 3, length)
         Q = ca.MX.sym("Q", npar)
         NU = ca.MX.sym("NU", 2)
-        _, Y = seg(S0, U, UP, ca.repmat(Q, 1, length), ca.repmat(NU, 1, length))
-        one = ca.Function("one", [S0, U, UP, Q, NU], [Y])
+        Z, Y, Yout = seg(S0, U, UP, ca.repmat(Q, 1, length), ca.repmat(NU, 1, length))
+        one = ca.Function("one", [S0, U, UP, Q, NU], [Y, Yout, Z[:, -1]])
         self.all = one.map(n_seg)
         self.npar, self.n_seg, self.length, self.m = npar, n_seg, length, len(channels)
 
-    def residual(self, w: Any, U: Any, UP: Any, Ymeas: Any, W: Any) -> Any:
+    def _outputs(self, w: Any) -> Any:
         ca = self.ca
         q = w[:self.npar]
         nu = w[self.npar:self.npar + 2]
         S = ca.reshape(w[self.npar + 2:], 4, self.n_seg)
-        Y = self.all(S, U, UP, ca.repmat(q, 1, self.n_seg), ca.repmat(nu, 1, self.n_seg))
-        return (Y - Ymeas) * W
+        return S, (ca.repmat(q, 1, self.n_seg), ca.repmat(nu, 1, self.n_seg))
+
+    def residual(self, w: Any, U: Any, UP: Any, Ymeas: Any, W: Any, links: Sequence[int] = ()) -> tuple[Any, Any]:
+        """The weighted residuals (m, N) and the continuity defects (4, len(links)): the state at the start of
+        interval i + 1 less the end of interval i, for each i in ``links``."""
+        ca = self.ca
+        S, (q, nu) = self._outputs(w)
+        Y, _, Zend = self.all(S, U, UP, q, nu)
+        links = list(links)
+        defects = S[:, [i + 1 for i in links]] - Zend[:, links] if links else ca.MX(4, 0)
+        return (Y - Ymeas) * W, defects
 
     def predict(self, w: NDArray[np.float64], U: Any, UP: Any) -> NDArray[np.float64]:
+        """The sensor readings (m, N) before quantization."""
         ca = self.ca
-        q = ca.DM(w[:self.npar])
-        nu = ca.DM(w[self.npar:self.npar + 2])
-        S = ca.reshape(ca.DM(w[self.npar + 2:]), 4, self.n_seg)
-        return np.array(self.all(S, U, UP, ca.repmat(q, 1, self.n_seg), ca.repmat(nu, 1, self.n_seg)))
+        S, (q, nu) = self._outputs(ca.DM(w))
+        return np.array(self.all(S, U, UP, q, nu)[1])
 
 
 def _channel_sigma(sensors: Any, channels: Sequence[str], p0: TransporterParams,
@@ -305,6 +332,25 @@ def _channel_sigma(sensors: Any, channels: Sequence[str], p0: TransporterParams,
     q = sensors.encoder.step(p0.wheel_radius)
     table = {"encoder": q / math.sqrt(12.0), "gyro": gyro_std, "accel_t": acc_std, "accel_n": acc_std}
     return np.array([max(table[c], 1e-9) for c in channels])
+
+
+def _count_edges(reading: NDArray[np.float64], pieces: Sequence[tuple[int, int]],
+                 step: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The encoder's count edges: where the reading changes between samples k and k + 1, the wheel crossed the
+    count boundaries between the two readings (the quantizer rounds to the nearest count, so their mean is the
+    readings' mean) at an unknown time in the sample period; the travel half-way through the period is fitted
+    to it. Returns the value per sample k (m; 0 where no edge) and its weight (1/m; 0 where no edge): the error,
+    the travel from the crossing to the half-period, is at most half the travel over the period, a travel of
+    ``max(|change|, step)`` taken for its scale (``/ sqrt(12)``, a crossing uniform over the period)."""
+    nxt = np.append(reading[1:], np.nan)
+    for _, b in pieces:
+        nxt[b - 1] = np.nan
+    with np.errstate(invalid="ignore"):
+        edge = np.isfinite(reading) & np.isfinite(nxt) & (nxt != reading)
+    change = np.abs(np.where(edge, nxt - reading, 0.0))
+    value = np.where(edge, 0.5 * (np.nan_to_num(reading) + np.nan_to_num(nxt)), 0.0)
+    weight = np.where(edge, math.sqrt(12.0) / np.maximum(change, step), 0.0)
+    return value, weight
 
 
 def _initial_states(sensors: Any, channels: Sequence[str], meas: NDArray[np.float64], dt: float,
@@ -445,6 +491,17 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
             for j, c in enumerate(channels):
                 if c.startswith("accel"):
                     Wm[a, j] = 0.0
+    # the fit reads the encoder at its count edges (a piece with fewer than two: at its readings); the
+    # validation's predictions are from the readings
+    meas_fit, W_fit = meas.copy(), Wm.copy()
+    edge_at = np.zeros(len(meas))
+    if sensors is not None and "encoder" in channels:
+        je = channels.index("encoder")
+        edge_value, edge_weight = _count_edges(meas[:, je], ride.pieces, sensors.encoder.step(p0.wheel_radius))
+        for a, b in ride.pieces:
+            if np.count_nonzero(edge_weight[a:b]) >= 2:
+                meas_fit[a:b, je], W_fit[a:b, je] = edge_value[a:b], edge_weight[a:b]
+                edge_at[a:b] = edge_weight[a:b] > 0
     guess = _initial_states(sensors, channels, meas, dt, bias0)
     v0 = {n: float(getattr(p0, n)) for n in names}
     if start:
@@ -453,31 +510,37 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
     v0 = {n: min(max(v0[n], box[n][0]), box[n][1]) for n in names}
     scale = np.array([getattr(p0, n) for n in names], dtype=float)
 
-    def blocks(seg_starts: list[int]) -> tuple[Any, ...]:
+    def blocks(seg_starts: list[int], edges: bool = True) -> tuple[Any, ...]:
         idx = np.concatenate([np.arange(s, s + length) for s in seg_starts])
-        return (U_all[idx].T, UP_all[idx].T, np.nan_to_num(meas[idx]).T, Wm[idx].T, idx)
+        Y, W = (meas_fit, W_fit) if edges else (meas, Wm)
+        UP = np.column_stack((UP_all[idx], edge_at[idx] if edges else np.zeros(idx.size)))
+        return (U_all[idx].T, UP.T, np.nan_to_num(Y[idx]).T, W[idx].T, idx)
 
     import casadi as ca
 
     def solve(seg_starts: list[int], w0: NDArray[np.float64], lbw: NDArray[np.float64], ubw: NDArray[np.float64],
-              prob: _Problem) -> tuple[NDArray[np.float64], str, Any]:
-        U, UP, Y, W, _ = blocks(seg_starts)
+              prob: _Problem, links: Sequence[int] = (), edges: bool = True) -> tuple[NDArray[np.float64], str, Any]:
+        U, UP, Y, W, _ = blocks(seg_starts, edges)
         w = ca.MX.sym("w", w0.size)
-        r = prob.residual(w, ca.DM(U), ca.DM(UP), ca.DM(Y), ca.DM(W))
-        nlp = {"x": w, "f": 0.5 * ca.sumsqr(r)}
-        # the Gauss-Newton Hessian lam_f J'J (upper triangle) in place of the exact one
+        r, defects = prob.residual(w, ca.DM(U), ca.DM(UP), ca.DM(Y), ca.DM(W), links)
+        g = ca.vec(defects)
+        nlp = {"x": w, "f": 0.5 * ca.sumsqr(r), "g": g}
+        # the Gauss-Newton Hessian lam_f J'J (upper triangle) in place of the exact one (the continuity
+        # constraints' curvature left out)
         jr = ca.jacobian(ca.vec(r), w)
-        lam_f, lam_g, par = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0), ca.MX.sym("p", 0)
+        lam_f, lam_g, par = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0]), ca.MX.sym("p", 0)
         hess = ca.Function("gauss_newton", [w, par, lam_f, lam_g], [ca.triu(lam_f * ca.mtimes(jr.T, jr))],
                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
         opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter,
                                 "ipopt.tol": 1e-8, "ipopt.sb": "yes", "hess_lag": hess}
         solver = ca.nlpsol("ident", "ipopt", nlp, opts)
-        sol = solver(x0=w0, lbx=lbw, ubx=ubw)
+        sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0)
         status = str(solver.stats().get("return_status", ""))
-        return np.array(sol["x"]).ravel(), status, (w, ca.vec(r), U, UP)
+        return np.array(sol["x"]).ravel(), status, (w, ca.vec(r), g, U, UP)
 
     fit_starts, val_starts = starts[:n_fit], starts[n_fit:]
+    # consecutive intervals inside a contiguous piece are chained: one trajectory per piece
+    links = [i for i in range(n_fit - 1) if fit_starts[i + 1] == fit_starts[i] + length]
     prob = _Problem(names, p0, sensors, channels, dt, length, n_fit)
     q0 = np.array([v0[n] for n in names]) / scale
     w0 = np.concatenate([q0, bias0, guess[fit_starts].ravel()])
@@ -488,20 +551,27 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
     bhi = [1.0 if uses_gyro else 0.0, 5.0 if uses_acc else 0.0]
     lbw = np.concatenate([qlo, blo, -inf])
     ubw = np.concatenate([qhi, bhi, inf])
-    w_hat, status, (wsym, rvec, U, UP) = solve(fit_starts, w0, lbw, ubw, prob)
+    w_hat, status, (wsym, rvec, gvec, U, UP) = solve(fit_starts, w0, lbw, ubw, prob, links)
 
-    # covariance: Jacobian of the weighted residuals at the estimate
-    jac = ca.Function("residual_jacobian", [wsym], [rvec, ca.jacobian(rvec, wsym)])
-    r_dm, J_dm = jac(w_hat)
+    # covariance: Jacobian of the weighted residuals at the estimate, on the continuity constraints' null space
+    jac = ca.Function("residual_jacobian", [wsym], [rvec, ca.jacobian(rvec, wsym), ca.jacobian(gvec, wsym)])
+    r_dm, J_dm, C_dm = jac(w_hat)
     r = r_dm.full().ravel()
     J = J_dm.full()
+    C = C_dm.full()
     m = len(channels)
     # residuals are stored channel-major per sample (casadi's column-major vec of m x N)
     keep = np.flatnonzero(np.array(ca.vec(ca.DM(blocks(fit_starts)[3]))).ravel() > 0)
     n_eff = keep.size
     H = J.T @ J
-    Hinv = np.linalg.pinv(H, rcond=1e-14)
     npar = len(names)
+    if C.shape[0]:
+        from scipy.linalg import null_space
+
+        Zc = null_space(C)  # the feasible directions
+        Hinv = Zc @ np.linalg.pinv(Zc.T @ H @ Zc, rcond=1e-14) @ Zc.T
+    else:
+        Hinv = np.linalg.pinv(H, rcond=1e-14)
     # the sandwich's rows of interest: the parameters' and biases' (H^-1 Omega H^-1 restricted to them is the
     # long-run covariance of the per-sample scores projected by those rows of H^-1)
     rows = Hinv[:npar + 2]
@@ -511,11 +581,15 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
     for lag in range(1, length + 1):
         g = z[lag:].T @ z[:-lag]
         cov += (1.0 - lag / (length + 1.0)) * (g + g.T)
-    sigma2 = float(r @ r) / max(1, n_eff - w_hat.size)
+    sigma2 = float(r @ r) / max(1, n_eff - (w_hat.size - C.shape[0]))
     cov_gn = sigma2 * Hinv
 
     # identifiability: relative-parameter sensitivities with the nuisance directions projected out
     Jp, Jn = J[:, :npar], J[:, npar:]
+    if C.shape[0]:  # a parameter moves the chained states with it; the nuisance moves that keep them chained
+        Cp, Cn = C[:, :npar], C[:, npar:]
+        Jp = Jp - Jn @ (np.linalg.pinv(Cn) @ Cp)
+        Jn = Jn @ null_space(Cn)
     coef, *_ = np.linalg.lstsq(Jn, Jp, rcond=None)
     Jperp = Jp - Jn @ coef
     sv = np.linalg.svd(Jperp, compute_uv=True, full_matrices=False)
@@ -591,7 +665,14 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
         nuisance["accel_bias"] = float(w_hat[npar + 1])
 
     # predictions on the fit and validation intervals (the validation's initial states fitted, all else held)
-    Yfit = prob.predict(w_hat, ca.DM(U), ca.DM(UP))
+    def readings(Y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The encoder's predicted travel as it reads it (quantized)."""
+        if sensors is not None and "encoder" in channels:
+            je = channels.index("encoder")
+            Y[je] = encoder_reading(Y[je], sensors.encoder.step(p0.wheel_radius), np.floor)
+        return Y
+
+    Yfit = readings(prob.predict(w_hat, ca.DM(U), ca.DM(UP)))
     pred = np.full_like(meas, np.nan)
     idx_fit = blocks(fit_starts)[4]
     pred[idx_fit] = Yfit.T
@@ -616,10 +697,10 @@ def identify(log: Any, design: Any = None, params: Sequence[str] | str = ("rider
         fixed = w_hat[:npar + 2]
         wv0 = np.concatenate([fixed, vguess])
         vinf = np.full(4 * len(val_starts), np.inf)
-        wv, _, (_, _, Uv, UPv) = solve(val_starts, wv0, np.concatenate([fixed, -vinf]),
-                                       np.concatenate([fixed, vinf]), vprob)
+        wv, _, (_, _, _, Uv, UPv) = solve(val_starts, wv0, np.concatenate([fixed, -vinf]),
+                                          np.concatenate([fixed, vinf]), vprob, edges=False)
         idx_val = blocks(val_starts)[4]
-        pred[idx_val] = vprob.predict(wv, ca.DM(Uv), ca.DM(UPv)).T
+        pred[idx_val] = readings(vprob.predict(wv, ca.DM(Uv), ca.DM(UPv))).T
         nrmse["validation"] = nrmse_of(idx_val)
         val_t0 = float(ride.t[val_starts[0]])
 
