@@ -168,7 +168,7 @@ def controller_schema(kind: str) -> dict[str, tuple[str, str]]:
 
     cls = controller_class(kind)
     schema = dict(cls.SETTINGS)
-    settings_class = getattr(cls, "settings_class", None)
+    settings_class = cls.settings_class
     if not schema and settings_class is not None:  # the MPCs: the fields of their settings dataclass
         defaults = settings_class()
         for f in fields(settings_class):
@@ -272,7 +272,7 @@ class StudioSession:
                                value_text(scen[key]) if key in scen else ""))
         if self.estimator_type != "none":  # the estimator's settings and the sensors it is designed on
 
-            est = getattr(self.loop, "estimator", None)
+            est = self.loop.estimator
             for key, kind, doc, value in estimator_settings(self.estimator_type, _table_of(self.doc, ["estimator"]),
                                                             est):
                 out.append(Setting(f"estimator.{key}", kind, doc, value))
@@ -337,7 +337,7 @@ class StudioSession:
 
     def set_baseline(self, design: Any = None) -> None:
         """Compare with ``design`` (a Design, file or shipped name); None: the current design."""
-        self.baseline = self.design if design is None else (design if hasattr(design, "params")
+        self.baseline = self.design if design is None else (design if isinstance(design, Design)
                                                             else load_design(design))
 
     # ------------------------------------------------------------------ save
