@@ -224,9 +224,8 @@ def _sensors_of(design: Any) -> Any:
 
 
 def _dt_of(design: Any) -> float | None:
-    ctrl = design.section("controller")
-    settings = getattr(ctrl, "settings", None) or {}
-    dt = settings.get("dt") if isinstance(settings, Mapping) else None
+    ctrl = design.section("controller")  # a ControllerSpec, or None without a [controller] table
+    dt = None if ctrl is None else ctrl.settings.get("dt")
     return float(dt) if dt else None
 
 
