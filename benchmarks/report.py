@@ -90,6 +90,11 @@ def main(argv: list[str] | None = None) -> int:
         "complete": all(v["status"] in ("ok", "partial") for v in secs.values()),
         "cpus": os.cpu_count(),
         "cpu_s": cpu,
+        # the split: this process (the sections, the figures, the linear controllers' Monte Carlo) and
+        # its workers (the MPCs' runs, recovery searches and Monte Carlo): balanced, the wall time is
+        # about cpu_s / 2 on 2 cores
+        "cpu_main_s": ru_self.ru_utime + ru_self.ru_stime,
+        "cpu_workers_s": ru_kids.ru_utime + ru_kids.ru_stime,
         "cold_numba_cache": bool(args.cold),
         "load_average_1min_at_start": load_start,
         "load_average_1min_at_end": os.getloadavg()[0],
@@ -98,6 +103,13 @@ def main(argv: list[str] | None = None) -> int:
         "figure_files": n_fig,
         "sections": {k: v["status"] for k, v in secs.items()},
         "section_timings_s": res.summary["section_timings_s"],
+        # this process's CPU per section (its Monte Carlo thread included), beside the wall times
+        "section_cpu_s": res.summary.get("section_cpu_s"),
+        # the time the main process waited for its workers (0: the workers were never the slower side)
+        "background_wait_s": res.summary.get("background_wait_s"),
+        # the workers' CPU per kind of job (scenario runs, recovery searches, ...); the rest of
+        # cpu_workers_s is the Monte Carlo's chunks
+        "background_jobs_cpu_s": res.summary.get("background_jobs_cpu_s"),
         "failed_sections": res.failed,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }

@@ -34,8 +34,10 @@ LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)))
 #: Colour-blind-safe palette (Okabe-Ito) with distinct lightness.
 COLORS = ("#000000", "#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9")
 #: rc settings applied (with ``matplotlib.rc_context``) while a segctrl figure is drawn and saved.
+#: The figure's dpi is the PNG's: the tight layout and the PNG are then drawn by one Agg renderer,
+#: which measures each text (and parses each tick label's mathtext) once for both.
 STYLE: dict[str, Any] = {
-    "figure.dpi": 100, "savefig.dpi": 120, "axes.grid": True, "grid.alpha": 0.35,
+    "figure.dpi": 120, "savefig.dpi": 120, "axes.grid": True, "grid.alpha": 0.35,
     "axes.spines.top": False, "axes.spines.right": False, "font.size": 9,
     "legend.fontsize": 8, "lines.linewidth": 1.5, "svg.hashsalt": "segctrl",
 }

@@ -14,13 +14,14 @@ lost worker costs time, never a section.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
 
 from segctrl.robustness.executors import ProcessExecutor, spawn_pool
 
-__all__ = ["Background", "Gathered", "Pending", "PoolExecutor"]
+__all__ = ["Background", "Gathered", "Pending", "PoolExecutor", "timed_job"]
 
 
 #: One thread per worker: the workers and the main process share the machine's cores.
@@ -41,10 +42,13 @@ class Pending:
     """
 
     def __init__(self, future: Future, fallback: Callable[[], Any] | None = None,
-                 transform: Callable[[Any], Any] | None = None) -> None:
+                 transform: Callable[[Any], Any] | None = None, owner: Background | None = None,
+                 timed: bool = False) -> None:
         self.future = future
+        self.timed = timed
         self.fallback = fallback
         self.transform = transform
+        self.owner = owner
         self._value: Any = None
         self._resolved = False
 
@@ -53,15 +57,27 @@ class Pending:
         from concurrent.futures.process import BrokenProcessPool
 
         if not self._resolved:
+            t0 = time.perf_counter()
             try:
                 value = self.future.result()
+                if self.timed:  # (result, worker CPU s) of timed_job
+                    value = value[0]
             except BrokenProcessPool:
                 if self.fallback is None:
                     raise
                 value = self.fallback()
+            if self.owner is not None:  # the time this process spent waiting for its workers
+                self.owner.waited_s += time.perf_counter() - t0
             self._value = value if self.transform is None else self.transform(value)
             self._resolved = True
         return self._value
+
+
+def timed_job(fn: Callable[..., Any], *args: Any) -> tuple[Any, float]:
+    """Worker-process wrapper: ``(fn(*args), the CPU seconds this process spent on it)``."""
+    t0 = time.process_time()
+    value = fn(*args)
+    return value, time.process_time() - t0
 
 
 class Gathered:
@@ -88,6 +104,11 @@ class Background:
     def __init__(self, workers: int) -> None:
         self.workers = int(workers)
         self.closed = False
+        #: Seconds the build spent waiting for a background result (the workers were the slower side).
+        self.waited_s = 0.0
+        #: Worker CPU seconds of the finished jobs of :meth:`submit`, by job name (the Monte Carlo's
+        #: chunks are not among them: they run through :meth:`executor`).
+        self.job_cpu_s: dict[str, float] = {}
         self._pool: Any = None
         self._threads: Any = None
 
@@ -99,8 +120,20 @@ class Background:
         return self._pool
 
     def submit(self, fn: Callable[..., Any], *args: Any, fallback: bool = True) -> Pending:
-        """Run ``fn(*args)`` (picklable, module level) in a worker process."""
-        return Pending(self.pool.submit(fn, *args), (lambda: fn(*args)) if fallback else None)
+        """Run ``fn(*args)`` (picklable, module level) in a worker process.
+
+        The worker's CPU time for the job is recorded in :attr:`job_cpu_s` (by the job's name) when
+        it ends, so that a build can say where its workers' time went.
+        """
+        name = getattr(fn, "__qualname__", repr(fn))
+        future = self.pool.submit(timed_job, fn, *args)
+
+        def record(f: Future) -> None:
+            if not f.cancelled() and f.exception() is None:
+                self.job_cpu_s.setdefault(name, 0.0)
+                self.job_cpu_s[name] += f.result()[1]
+        future.add_done_callback(record)
+        return Pending(future, (lambda: fn(*args)) if fallback else None, owner=self, timed=True)
 
     def thread(self, fn: Callable[[], Any]) -> Pending:
         """Run ``fn()`` in this process's background thread (for work that waits on the pool)."""
@@ -108,7 +141,7 @@ class Background:
             from concurrent.futures import ThreadPoolExecutor
 
             self._threads = ThreadPoolExecutor(max_workers=1, thread_name_prefix="segctrl-report")
-        return Pending(self._threads.submit(fn))
+        return Pending(self._threads.submit(fn), owner=self)
 
     def executor(self) -> PoolExecutor:
         """A Monte Carlo executor (``imap_unordered``) on this pool."""

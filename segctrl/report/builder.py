@@ -13,6 +13,7 @@ an exception, SIGKILL) therefore leaves the last good index.html in place.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -50,6 +51,7 @@ from segctrl.report.document import Failed, Section, SectionUnavailable, Unavail
 from segctrl.report.html import render_html
 from segctrl.report.prefetch import prefetch
 from segctrl.report.progress import Progress
+from segctrl.rideability import one_blas_thread
 
 __all__ = [
     "OWNER_FILE",
@@ -526,6 +528,13 @@ def build_report(
     t0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
     ctx: ReportContext | None = None
+    blas = contextlib.ExitStack()
+    # BLAS on one thread in this process for the build (the workers have one each): its matrices are
+    # small (6 x 6 exponentials, eigenvalues, solves), and a second BLAS thread waking for each of them
+    # while the workers hold both cores made a 6 x 6 matrix exponential take about 1 ms instead of 15 us
+    import scipy.linalg  # noqa: F401  (scipy's own BLAS loaded, so that the limit covers it)
+
+    blas.enter_context(one_blas_thread())
     try:
         import socket
 
@@ -561,6 +570,9 @@ def build_report(
             "warnings": warnings,
             "elapsed_s": elapsed,
             "section_timings_s": progress.timings,
+            "section_cpu_s": progress.cpu_timings,
+            "background_wait_s": ctx.background.waited_s if ctx.background is not None else 0.0,
+            "background_jobs_cpu_s": dict(ctx.background.job_cpu_s) if ctx.background is not None else {},
             "sections": {s.id: {"title": s.title, "status": s.status, **s.summary} for s in all_secs},
         }
         summary = to_jsonable(summary)
@@ -578,6 +590,7 @@ def build_report(
     finally:
         if ctx is not None and ctx.background is not None:
             ctx.background.close()
+        blas.close()
         shutil.rmtree(tmp, ignore_errors=True)
     progress.message(f"report written to {out / 'index.html'}")
     return ReportResult(out, summary, all_secs)

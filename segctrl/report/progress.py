@@ -35,6 +35,9 @@ class Progress:
         self._step_t0 = self.t0
         self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.timings: dict[str, float] = {}
+        #: CPU seconds of this process per step (its threads included; not the worker processes').
+        self.cpu_timings: dict[str, float] = {}
+        self._step_cpu0 = time.process_time()
 
     def _write(self, text: str, *, final: bool) -> None:
         if self.quiet:
@@ -48,6 +51,7 @@ class Progress:
     def start(self, label: str) -> None:
         """A step begins (shown on a terminal only)."""
         self._step_t0 = time.perf_counter()
+        self._step_cpu0 = time.process_time()
         self._label = label
         self._write(f"[{self.done + 1:>2}/{self.total}] {label} ...", final=False)
 
@@ -56,6 +60,7 @@ class Progress:
         self.done += 1
         dt = time.perf_counter() - self._step_t0
         self.timings[label] = dt
+        self.cpu_timings[label] = time.process_time() - self._step_cpu0
         total = time.perf_counter() - self.t0
         st = "" if status == "ok" else f"  [{status}]"
         self._write(f"[{self.done:>2}/{self.total}] {label}  {dt:.1f} s (total {total:.1f} s){st}", final=True)

@@ -257,7 +257,7 @@ def sensitivity_section(ctx: ReportContext) -> Section:
 
 
 def open_loop_on_both_models(params: Any, thrust: float = REPORT_THRUST, beta: float = TASK_BETA,
-                             distance: float = TASK_DISTANCE) -> dict[str, dict[str, Any]]:
+                             distance: float = TASK_DISTANCE, tuned: Any = None) -> dict[str, dict[str, Any]]:
     """The open loop's numbers on the linear model and on the nonlinear plant, named by model.
 
     Parameters
@@ -269,6 +269,9 @@ def open_loop_on_both_models(params: Any, thrust: float = REPORT_THRUST, beta: f
         Constant lean (rad).
     distance : float
         Target distance (m) of the tuned thrust (tips backward after this far).
+    tuned : TuneResult, optional
+        The linear model's :func:`segctrl.analysis.tune_thrust` at these ``params``, ``distance``
+        and ``beta`` when already computed (the report's cached one); computed here otherwise.
 
     Returns
     -------
@@ -280,11 +283,12 @@ def open_loop_on_both_models(params: Any, thrust: float = REPORT_THRUST, beta: f
     """
     out: dict[str, dict[str, Any]] = {}
     for model in ("linear", "nonlinear"):
-        tuned = tune_thrust(params, distance, beta, model).to_dict()
+        result = tuned if model == "linear" and tuned is not None else tune_thrust(params, distance, beta, model)
+        tuned_d = result.to_dict()
         run = simulate_open_loop(params, thrust=thrust, beta=beta, model=model)
         tip = run.tip
         out[model] = {"balance_thrust": float(equilibrium_thrust(beta, params, linear=model == "linear")),
-                      "tuned_thrust": float(tuned["thrust"]), "tuned_tip_time": float(tuned["tip_time"]),
+                      "tuned_thrust": float(tuned_d["thrust"]), "tuned_tip_time": float(tuned_d["tip_time"]),
                       "thrust": float(thrust), "beta": float(beta),
                       "tip_time": None if tip is None else float(tip.time),
                       "tip_x": None if tip is None else float(tip.x),
@@ -295,7 +299,7 @@ def open_loop_on_both_models(params: Any, thrust: float = REPORT_THRUST, beta: f
 def _two_models(ctx: ReportContext, sec: Section) -> None:
     thrust = open_loop_thrust(ctx)  # the baseline's: the report's 86.07374 N, or tuned for this vehicle
     whose = "the report's" if thrust == REPORT_THRUST else "the open loop's"
-    d = open_loop_on_both_models(ctx.params, thrust=thrust)
+    d = open_loop_on_both_models(ctx.params, thrust=thrust, tuned=tuned_thrust(ctx))  # the linear tune: once
     lin, non = d["linear"], d["nonlinear"]
 
     def tip(r: dict[str, Any]) -> str:
