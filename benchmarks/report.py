@@ -110,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         # the workers' CPU per kind of job (scenario runs, recovery searches, ...); the rest of
         # cpu_workers_s is the Monte Carlo's chunks
         "background_jobs_cpu_s": res.summary.get("background_jobs_cpu_s"),
+        "figure_render_cpu_s": res.summary.get("figure_render_cpu_s"),
         "failed_sections": res.failed,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }

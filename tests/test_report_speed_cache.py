@@ -113,3 +113,23 @@ def test_open_loop_models_share_the_linear_tune(monkeypatch):
     alone = openloop.open_loop_on_both_models(p)
     assert calls == ["nonlinear", "linear", "nonlinear"]
     assert shared == alone
+
+
+def test_worst_cases_go_to_the_workers_once_per_linear_design(monkeypatch):
+    from types import SimpleNamespace
+
+    import segctrl.report.sections.robust as robust
+
+    def entry(key, design, actuators=("F_T",), linear=True, ok=True):
+        ctrl = SimpleNamespace(actuators=lambda: actuators, linear_form=lambda: object() if linear else None)
+        return SimpleNamespace(key=key, ok=ok, design=design, controller=ctrl)
+
+    entries = [entry("open_loop", "d0", actuators=()), entry("lqr", "d1"), entry("mpc", "d2", linear=False),
+               entry("obj", None), entry("lqi", "d3"), entry("bad", "d4", ok=False)]
+    monkeypatch.setattr(robust, "controller_entries", lambda ctx: entries)
+    sent = []
+    ctx = SimpleNamespace(cache={}, background=SimpleNamespace(submit=lambda fn, *a: sent.append((fn, a)) or a[0]))
+    robust.prefetch_robust(ctx)
+    assert sent == [(robust.robust_of_design, ("d1",)), (robust.robust_of_design, ("d3",))]
+    assert ctx.cache == {"robust:lqr": "d1", "robust:lqi": "d3"}
+    robust.prefetch_robust(SimpleNamespace(cache={}, background=None))  # no workers: computed by the section

@@ -573,6 +573,9 @@ def build_report(
             "section_cpu_s": progress.cpu_timings,
             "background_wait_s": ctx.background.waited_s if ctx.background is not None else 0.0,
             "background_jobs_cpu_s": dict(ctx.background.job_cpu_s) if ctx.background is not None else {},
+            # the figures' count and this process's CPU rendering them (PNG, SVG; their drawing and
+            # layout are in the sections' times)
+            "figure_render_cpu_s": dict(ctx.cache.get("figures:cpu_s", {"figures": 0, "png": 0.0, "svg": 0.0})),
             "sections": {s.id: {"title": s.title, "status": s.status, **s.summary} for s in all_secs},
         }
         summary = to_jsonable(summary)

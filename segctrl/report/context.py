@@ -348,15 +348,23 @@ class ReportContext:
         Rendered in segctrl's style (:func:`segctrl.plotting.style.render`); the plot
         functions' figures are not registered with pyplot, so there is nothing to close.
         """
+        import time
+
         stem = self._unique(key)
         fig_dir = self.out_dir / "figures"
         fig_dir.mkdir(parents=True, exist_ok=True)
+        t0 = time.process_time()
         png = render(fig, "png")
         (fig_dir / f"{stem}.png").write_bytes(png)
         files = [f"figures/{stem}.png"]
+        t1 = time.process_time()
         if self.options.svg:
             (fig_dir / f"{stem}.svg").write_bytes(render(fig, "svg"))
             files.append(f"figures/{stem}.svg")
+        stats = self.cache.setdefault("figures:cpu_s", {"figures": 0, "png": 0.0, "svg": 0.0})
+        stats["figures"] += 1
+        stats["png"] += t1 - t0
+        stats["svg"] += time.process_time() - t1
         return Figure(stem, caption, png, tuple(files))
 
     def animation(self, gif: bytes, key: str, caption: str) -> Animation:

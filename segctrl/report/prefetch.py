@@ -18,6 +18,7 @@ from segctrl.report.context import ReportContext
 from segctrl.report.sections.montecarlo import prefetch_kernels, start_campaign
 from segctrl.report.sections.recovery import prefetch_recovery
 from segctrl.report.sections.responses import prefetch_runs
+from segctrl.report.sections.robust import prefetch_robust
 from segctrl.report.sections.sensing import prefetch_sensing
 
 __all__ = ["prefetch"]
@@ -27,7 +28,8 @@ def _needs(plan: Sequence[str]) -> dict[str, bool]:
     fns = {spec.rsplit(":", 1)[-1] for spec in plan}
     rec = "recommendation_section" in fns
     return {"runs": rec or "controller_sections" in fns, "montecarlo": rec or "montecarlo_section" in fns,
-            "recovery": rec or "recovery_section" in fns, "sensing": "sensing_section" in fns}
+            "recovery": rec or "recovery_section" in fns, "sensing": "sensing_section" in fns,
+            "robust": "robust_section" in fns}
 
 
 def prefetch(ctx: ReportContext, plan: Sequence[str], announce: Callable[[str], None] | None = None) -> None:
@@ -71,6 +73,8 @@ def prefetch(ctx: ReportContext, plan: Sequence[str], announce: Callable[[str], 
         jobs.append(lambda: prefetch_sensing(ctx))
     if needs["recovery"]:
         jobs += [lambda e=e: prefetch_recovery(ctx, e) for e in stepped]
+    if needs["robust"]:  # the linear controllers' worst cases: computed there, drawn here
+        jobs.append(lambda: prefetch_robust(ctx))
     if needs["montecarlo"]:
         jobs.append(lambda: start_campaign(ctx))
     for job in jobs:

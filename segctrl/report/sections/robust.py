@@ -26,7 +26,7 @@ from segctrl.robust import robstab, wcdiskmargin
 from segctrl.robust.box import uncertain_box
 from segctrl.robust.design_loop import design_loop
 
-__all__ = ["PARAMETER", "robust_entry", "robust_section"]
+__all__ = ["PARAMETER", "prefetch_robust", "robust_entry", "robust_of_design", "robust_section"]
 
 #: The parameter the section varies: the riders' mass, the spread a vehicle meets most.
 PARAMETER = "rider_mass"
@@ -38,31 +38,85 @@ NOT_COVERED = ("the certificate is of the linear sampled loop over the rider mas
 
 
 def robust_entry(e: ControllerEntry) -> dict[str, Any]:
-    """Both stability bounds, the worst disk margin and the worst rider of one controller (JSON-ready).
+    """Both stability bounds, the worst disk margin and the worst rider of one controller (JSON-ready;
+    the key ``"_figure"`` holds the arrays of the worst-rider figure).
 
     Raises
     ------
     SectionUnavailable
         For a controller without a linear law or a design file.
     """
+    _check_entry(e)
+    return robust_of_design(e.design)
+
+
+def _check_entry(e: ControllerEntry) -> None:
     if e.design is None:
         raise SectionUnavailable("built in Python without a design file: the uncertain loop is built from a design")
     if not e.controller.actuators():
         raise SectionUnavailable("an open loop: no feedback to keep the rider up over the box (it always tips)")
     if e.controller.linear_form() is None:
         raise SectionUnavailable("no linear law (its constraints make it nonlinear): see the Monte Carlo")
+
+
+def robust_of_design(design: Any) -> dict[str, Any]:
+    """:func:`robust_entry`'s result for a design (module level: a worker process computes it from the
+    design alone, the same numbers as this process would)."""
     t0 = time.perf_counter()
-    box = uncertain_box(e.design).restricted([PARAMETER])
-    dl = design_loop(e.design, box.box)
+    box = uncertain_box(design).restricted([PARAMETER])
+    dl = design_loop(design, box.box)
     rs = robstab(dl.closed, max_scale=dl.closed.certified_scale)
     inp = next(iter(dl.input_loops), None)
     if inp is None:
         raise SectionUnavailable("no plant input driven by feedback")
     wd = wcdiskmargin(dl.input_loops[inp], certify=False)
     lo, hi = box.box[PARAMETER]
-    return {"box": {PARAMETER: [lo, hi]}, "nominal": float(getattr(e.design.params, PARAMETER)),
-            "stability_margin": rs.as_dict(), "disk_margin": {**wd.as_dict(), "input": inp},
-            "notes": [*box.notes, *dl.notes], "seconds": time.perf_counter() - t0, "_loop": dl}
+    seconds = time.perf_counter() - t0
+    nominal = float(getattr(design.params, PARAMETER))
+    out = {"box": {PARAMETER: [lo, hi]}, "nominal": nominal,
+           "stability_margin": rs.as_dict(), "disk_margin": {**wd.as_dict(), "input": inp},
+           "notes": [*box.notes, *dl.notes], "seconds": seconds}
+    try:  # a figure that cannot be drawn fails its own part only (:func:`_figure`), not the numbers
+        out["_figure"] = _figure_data(dl, inp, nominal, out["disk_margin"]["worst_params"])
+    except Exception as exc:
+        out["_figure"] = exc
+    return out
+
+
+def _figure_data(dl: Any, inp: str, nominal: float, worst: dict[str, float]) -> dict[str, Any]:
+    """The worst-rider figure's arrays: the tilt responses and loop responses, nominal and worst rider."""
+    cases: list[tuple[dict[str, float], str]] = [({}, f"nominal rider ({nominal:.4g} kg)"),
+                                                 (worst, f"worst disk margin ({worst[PARAMETER]:.4g} kg)")]
+    w = bode_grid(dl.dt)
+    thetas, loops = [], []
+    t: Any = None
+    for values, _ in cases:
+        t, th = dl.tilt_response(values)
+        a, b, c, d = dl.input_loops[inp].matrices(values)
+        thetas.append(th)
+        loops.append(frequency_response(a, b, c, d, w, dt=dl.dt).ravel())
+    return {"t": t, "thetas": thetas, "w": w, "loops": loops, "labels": [lab for _, lab in cases], "input": inp}
+
+
+def prefetch_robust(ctx: ReportContext) -> None:
+    """Submit each linear controller's worst case (:func:`robust_of_design`) to the build's workers:
+    the section then only draws (its computation is a tenth of the build's own CPU)."""
+    if ctx.background is None:
+        return
+    for e in controller_entries(ctx):
+        if not e.ok:
+            continue
+        try:
+            _check_entry(e)
+        except SectionUnavailable:
+            continue  # the section says why
+        ctx.cache[f"robust:{e.key}"] = ctx.background.submit(robust_of_design, e.design)
+
+
+def _result(ctx: ReportContext, e: ControllerEntry) -> dict[str, Any]:
+    """The worst case of ``e``: the workers' (:func:`prefetch_robust`) or computed here."""
+    _check_entry(e)
+    return dict(ctx.cached(f"robust:{e.key}", lambda: robust_of_design(e.design)))
 
 
 def _fmt(v: Any, digits: int = 4) -> str:
@@ -70,22 +124,13 @@ def _fmt(v: Any, digits: int = 4) -> str:
 
 
 def _figure(ctx: ReportContext, sec: Section, e: ControllerEntry, res: dict[str, Any]) -> None:
-    dl = res["_loop"]
-    inp = res["disk_margin"]["input"]
-    worst = res["disk_margin"]["worst_params"]
-    cases: list[tuple[dict[str, float], str]] = [({}, f"nominal rider ({res['nominal']:.4g} kg)"),
-             (worst, f"worst disk margin ({worst[PARAMETER]:.4g} kg)")]
-    w = bode_grid(dl.dt)
-    thetas, loops = [], []
-    for values, _ in cases:
-        t, th = dl.tilt_response(values)
-        a, b, c, d = dl.input_loops[inp].matrices(values)
-        thetas.append(th)
-        loops.append(frequency_response(a, b, c, d, w, dt=dl.dt).ravel())
-    sec.add(ctx.figure(plot_worst_case(t, thetas, w, loops, [lab for _, lab in cases], input_name=inp,
+    f = res["_figure"]
+    if isinstance(f, BaseException):
+        raise f
+    sec.add(ctx.figure(plot_worst_case(f["t"], f["thetas"], f["w"], f["loops"], f["labels"], input_name=f["input"],
                                        title=f"{e.label}: the worst rider beside the nominal"),
                        f"worst_rider_{e.key}", f"{e.label}: pitch after a 0.1 rad tilt (linear sampled loop) "
-                                              f"and the loop broken at {inp}, nominal and worst rider"))
+                                              f"and the loop broken at {f['input']}, nominal and worst rider"))
 
 
 def _failures_text(mc: dict[str, Any], key: str, res: dict[str, Any]) -> str | None:
@@ -120,7 +165,7 @@ def robust_section(ctx: ReportContext) -> Section:
     rows, summary = [], {}
     mc: dict[str, Any] = ctx.cache.get("montecarlo") or {}
     for e in entries:
-        res = sec.part(e.label, functools.partial(robust_entry, e))
+        res = sec.part(e.label, functools.partial(_result, ctx, e))
         if res is None:
             continue
         sm, dm = res["stability_margin"], res["disk_margin"]
