@@ -73,11 +73,12 @@ def robust_of_design(design: Any) -> dict[str, Any]:
     lo, hi = box.box[PARAMETER]
     seconds = time.perf_counter() - t0
     nominal = float(getattr(design.params, PARAMETER))
-    out = {"box": {PARAMETER: [lo, hi]}, "nominal": nominal,
-           "stability_margin": rs.as_dict(), "disk_margin": {**wd.as_dict(), "input": inp},
-           "notes": [*box.notes, *dl.notes], "seconds": seconds}
+    disk: dict[str, Any] = {**wd.as_dict(), "input": inp}
+    out: dict[str, Any] = {"box": {PARAMETER: [lo, hi]}, "nominal": nominal,
+                           "stability_margin": rs.as_dict(), "disk_margin": disk,
+                           "notes": [*box.notes, *dl.notes], "seconds": seconds}
     try:  # a figure that cannot be drawn fails its own part only (:func:`_figure`), not the numbers
-        out["_figure"] = _figure_data(dl, inp, nominal, out["disk_margin"]["worst_params"])
+        out["_figure"] = _figure_data(dl, inp, nominal, disk["worst_params"])
     except Exception as exc:
         out["_figure"] = exc
     return out
