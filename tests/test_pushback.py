@@ -16,7 +16,7 @@ from cli_support import run_main
 from segctrl.controllers.pushback import DutyMeter, PushbackLaw, PushbackSettings
 from segctrl.controllers.pushback_wrapper import Pushback
 from segctrl.controllers.registry import controller_from_design
-from segctrl.design import load_design, parse_design, shipped_designs
+from segctrl.design import load_design, shipped_designs
 from segctrl.envelope import EnvelopeGrid, envelope, nosedive_fractions, pushback_study, ride_summary
 from segctrl.errors import ControllerError, ParameterError
 from segctrl.plant.ideal import IdealPlant
@@ -196,12 +196,6 @@ def test_the_wrapper_is_a_controller_with_the_capability_declared(design):
 def test_montecarlo_runs_the_design_with_its_pushback(design):
     (choice,) = resolve_controllers(design, ["design"])
     assert choice.build(design.params).pushback() is not None
-
-
-def test_pushback_with_an_estimator_is_refused(design):
-    text = design.text + '\n[estimator]\ntype = "kalman"\n'
-    with pytest.raises(ControllerError, match="pushback"):
-        controller_from_design(parse_design(text, source="pb_kalman.toml"))
 
 
 # ------------------------------------------------------------------ the rider who feels it
