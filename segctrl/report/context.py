@@ -15,6 +15,7 @@ from segctrl.linearization import design_model
 from segctrl.params import TransporterParams
 from segctrl.plant.registry import DEFAULT_PLANT, PLANTS, PlantSpec, plant_class, plant_from_design, plant_spec
 from segctrl.plotting.style import render
+from segctrl.report.background import Gathered, Pending
 from segctrl.report.document import Animation, Figure
 from segctrl.validation import Choice
 
@@ -330,7 +331,7 @@ class ReportContext:
         if key not in self.cache:
             self.cache[key] = fn()
         value = self.cache[key]
-        if hasattr(value, "resolve"):
+        if isinstance(value, Pending | Gathered):  # a background job's result, fetched once
             value = self.cache[key] = value.resolve()
         return value
 

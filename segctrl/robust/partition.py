@@ -275,7 +275,7 @@ def box_certificate(sys: Any, loop: LoopLFT, c: NDArray[np.float64], w: NDArray[
     at = np.linalg.solve(t, a_c @ t)
     ok, axis = _bauer_fike(loop, c, w, eps, a_c, t, at, blocks, cond)
     if not ok:
-        split = getattr(sys, "remainder_split", None)
+        split = sys.remainder_split
         series, entries = (eps, None) if split is None else (float(split[0]), np.asarray(split[1], dtype=float))
         ok = _block_gershgorin(loop, c, w, series, entries, a_c, t, blocks)
     return ok, rho - 1.0, axis

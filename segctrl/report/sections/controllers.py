@@ -354,21 +354,15 @@ def _part_root_locus(ctx: ReportContext, sec: Section, e: ControllerEntry) -> No
 def _part_lqr_sweep(ctx: ReportContext, sec: Section, e: ControllerEntry) -> None:
     """Closed-loop poles as the LQR/LQI input weight R is scaled by rho (the class redesigns at each rho)."""
     c = e.controller
-    if not all(hasattr(c, a) for a in ("Q_", "R_", "inputs")):
-        raise SectionUnavailable(f"{e.label} exposes no LQR weights (Q_, R_)")
-    kw: dict[str, Any] = {"inputs": c.inputs, "Q": c.Q_, "dt": c.dt, "limits": c.limits}
-    for name in ("discrete", "beta", "speed_weight", "tracking_time"):
-        if hasattr(c, name):
-            kw[name] = getattr(c, name)
-    if getattr(c, "N_", None) is not None and np.any(c.N_):
-        kw["N"] = c.N_
+    if c.with_input_weight(1.0) is None:
+        raise SectionUnavailable(f"{e.label} has no input weight R (only the LQ designs, LQR and LQI)")
     n = 25 if ctx.options.fast else 49
     rhos = np.logspace(-4, 4, n)
 
     def poles(ctrl: Any) -> np.ndarray:
-        return np.asarray(getattr(ctrl, "regulated_poles_", ctrl.poles_), dtype=complex)
+        return np.asarray(ctrl.design_poles(), dtype=complex)
 
-    P = [poles(type(c)(e.params, R=rho * c.R_, **kw)) for rho in rhos]
+    P = [poles(c.with_input_weight(float(rho))) for rho in rhos]
     nominal = continuous_equivalent(poles(c), c.dt)
     S = continuous_equivalent(np.array(P), c.dt)
     sec.add(ctx.figure(plot_root_locus(rhos, S, nominal=nominal, open_loop=_plant(e).poles(),

@@ -330,7 +330,7 @@ def _law(ctx: ReportContext, sec: Section) -> dict[str, Any]:
     grid = np.logspace(-10, 0, 200)
     pos = sensitivity_law(ctx.params, TASK_BETA, grid)
     neg = sensitivity_law(ctx.params, TASK_BETA, -grid)
-    law = pos.law.to_dict() if hasattr(pos.law, "to_dict") else {}
+    law = pos.law.to_dict()
     pts = np.array([p["dF"] for p in sec.summary["points"]])
     pred = sensitivity_law(ctx.params, TASK_BETA, pts)
     t_sim = np.array([p["t_tip"] for p in sec.summary["points"]])

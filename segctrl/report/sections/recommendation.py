@@ -72,7 +72,7 @@ def recommendation_rows(ctx: ReportContext) -> list[dict[str, Any]]:
         peak = max(float(r.metrics["peak_thrust"]) for r, _ in runs.values())
         rec = recovery(ctx, e)
         ride_run = runs["ride"][0]
-        pushes = getattr(ride_run.scenario, "pushes", ()) or ()
+        pushes = () if ride_run.scenario is None else ride_run.scenario.pushes
         t_push = min((float(p.time) for p in pushes), default=None)
         before = None
         if t_push is not None and ride_run.t is not None and len(ride_run.t):

@@ -102,7 +102,7 @@ def stepped_run(controller: Any, params: Any, name: str, plant: Any = None) -> t
     """One report scenario, stepped: (ClosedLoopResult, solve times ms, controller summary after it)."""
     controller.reset()
     res = simulate(controller, params, named_scenarios()[name], plant=plant)
-    times = np.asarray(list(getattr(controller, "solve_times_", []) or []), dtype=float) * 1e3
+    times = np.asarray(controller.solve_times(), dtype=float) * 1e3
     return res, times, controller.summary()
 
 

@@ -6,7 +6,7 @@ uncertainty box (the other parameters at the design's values), as ``segctrl robu
 --params rider_mass`` computes it: the robust stability margin with both bounds
 (:func:`segctrl.robust.robstab`; the guarantee by partition of the box,
 :mod:`segctrl.robust.partition`) and the worst disk margin at the plant input found by the search
-(:func:`segctrl.robust.wcdiskmargin` without its LMI certificate, which takes minutes on a sampled
+(:func:`segctrl.robust.wcdiskmargin` without its guaranteed bound, which takes 25-65 s per sampled
 loop: ``segctrl robust`` computes it). The worst rider's tilt recovery and Bode are drawn beside the
 nominal's, and the Monte Carlo's failures are set against the certificate.
 """
@@ -161,8 +161,8 @@ def robust_section(ctx: ReportContext) -> Section:
              "'Stable up to' is guaranteed: every rider mass in the box scaled by it keeps the linear loop stable "
              "(proved by partitioning the box, segctrl.robust.partition); 'destabilized at' is achieved: that "
              "rider is unstable when sampled. The worst disk margin is the smallest found by the search; its "
-             "guaranteed bound is left to `segctrl robust DESIGN --params rider_mass` (an LMI certificate, "
-             "minutes on a sampled loop).")
+             "guaranteed bound is left to `segctrl robust DESIGN --params rider_mass` (a bound over the box and "
+             "every frequency, 25-65 s per sampled loop: more than this report's budget for all of them).")
     rows, summary = [], {}
     mc: dict[str, Any] = ctx.cache.get("montecarlo") or {}
     for e in entries:
