@@ -82,5 +82,6 @@ res = simulate_batch(NonlinearMPC(time_limit=0, limits=limits), None, Scenario(t
 assert res.engine == "batch"
 """)
     n = "segctrl.controllers.mpc_nonlinear_newton."
-    _assert_lean(compiled, {n + "solve_newton", n + "_xref", n + "_backward", n + "_intervals",
+    _assert_lean(compiled, {n + "solve_newton", n + "_xref", n + "_intervals",
+                            "segctrl.controllers.mpc_nonlinear_riccati.riccati",
                             "segctrl.simulate.interval_numba.ideal_intervals"})

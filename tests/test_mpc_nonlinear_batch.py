@@ -105,16 +105,16 @@ def test_the_first_rate_bound_is_held_as_the_sqp_does(nmpc):
     assert lam_g[rate0] > 0  # the rate row, not the bound, holds it
 
 
-def test_a_binding_pitch_bound_goes_to_the_sqp_bit_for_bit(nmpc):
+def test_a_binding_pitch_bound_is_the_compiled_sqps_too(nmpc):
     w = np.array([0.0, 0.0, 0.35, 0.5, 0.0])  # beyond the soft pitch bound: the slack is positive
     pol = _batch(nmpc)
     pol.reset(1)
     u = pol.command(w[None, :], 0.0)[0]
-    assert pol.newton_steps_ == 0 and pol.sqp_steps_ == 1
+    assert pol.newton_steps_ == 1 and pol.sqp_steps_ == 0
     u_ref, w_ref, lg_ref, _ = _reference_step(nmpc, w)
-    np.testing.assert_array_equal(u, u_ref)
-    np.testing.assert_array_equal(pol.w[0], w_ref)
-    np.testing.assert_array_equal(pol.lam_g[0], lg_ref)
+    _assert_close(u, u_ref, 1e-6, 1e-9)
+    assert np.abs(pol.w[0] - w_ref).max() < 1e-8
+    assert np.abs(pol.lam_g[0] - lg_ref).max() < 1e-7 * (1.0 + np.abs(lg_ref).max())
 
 
 @pytest.mark.parametrize("kw", [{"inputs": "F_T"}, {"rk4_steps": 2}, {"limits": None}])
@@ -171,7 +171,7 @@ def test_batched_closed_loop_is_the_per_run_sqp(name):
     assert summary["newton_steps"] > 0.9 * summary["steps"]
     assert summary["fallback_reasons"] == dict(per_run.fallback_reasons_)  # the same fallbacks, counted
     if name == "tilt 0.4":
-        assert summary["sqp_steps"] > 0  # beyond the soft pitch bound: casadi's SQP, in the same loop
+        assert summary["sqp_steps"] == 0  # beyond the soft pitch bound: the compiled SQP too
 
 
 def test_runs_do_not_depend_on_their_chunk(nmpc):
@@ -189,7 +189,7 @@ def test_fallbacks_counted_as_the_per_run_path(monkeypatch):
     mpc = NonlinearMPC(time_limit=0, limits=LIMITS)
     pol = _batch(mpc)
     pol.reset(3)
-    w = np.array([[0.0, 0.0, 0.35, 0.5, 0.0],      # the pitch bound binds: the SQP, forced to fail
+    w = np.array([[0.0, 0.0, 0.2, 1.4, 0.0],       # left to casadi's SQP (a rate/box corner), forced to fail
                   [0.0, 0.0, np.nan, 0.0, 0.0],    # non-finite measurement
                   [0.0, 0.0, 0.02, 0.0, 0.0]])     # Newton
     monkeypatch.setattr(NonlinearMPC, "_solve_once", lambda self, *a: (None, "forced failure"))

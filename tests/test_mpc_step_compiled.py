@@ -216,7 +216,7 @@ def test_nonlinear_step_by_step_equals_the_batched_path(nonlinear_pair):
         want.append(row)
     np.testing.assert_allclose(np.array(got), np.array(want), atol=1e-9, rtol=0)
     assert policy.newton_steps_ == sum(c.newton_steps_ for c in singles) > 0
-    assert policy.sqp_steps_ > 0  # the tilted run's pitch bound or rate bound binds: casadi's SQP
+    assert policy.sqp_steps_ == 0  # the tilted run's pitch and rate bounds bind: the compiled SQP too
     assert policy.fallbacks_ == sum(c.fallbacks_ for c in singles)
 
 

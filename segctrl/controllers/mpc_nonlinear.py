@@ -24,9 +24,9 @@ Solvers (``solver`` setting):
 
 * ``"newton"`` (default) -- segctrl's compiled SQP
   (:class:`~segctrl.controllers.mpc_nonlinear_newton.NewtonRuns`, the very call the batched path
-  makes for each run) where it converges with only the input bounds binding (then its point is a
-  KKT point of this NLP, to the same solution as casadi's SQP), and casadi's ``sqpmethod`` on the
-  other steps (a rate or pitch bound binds, or no convergence): the batched path's decision, so
+  makes for each run) on every constraint of this NLP (input, input-rate and soft pitch bounds),
+  to the same KKT point as casadi's SQP, and casadi's ``sqpmethod`` on the steps where it does
+  not converge (a few in ten thousand in a campaign): the batched path's decision, so
   a run stepped here gives the batched run's inputs to rounding. A plant whose casadi equations
   replace the ideal ones in the NLP is stepped by ``sqpmethod`` alone (the compiled SQP predicts
   with the ideal equations);
@@ -40,8 +40,8 @@ Solvers (``solver`` setting):
 
 In campaigns (many runs of one design) the engine steps the runs of a chunk together
 (:meth:`NonlinearMPC.batch_policy`, :mod:`segctrl.controllers.mpc_nonlinear_batch`): a
-compiled SQP solves the steps where only the input bounds bind, to the same KKT point,
-and this casadi SQP the others -- for ``"newton"`` and ``"sqpmethod"`` alike.
+compiled SQP solves the steps, to the same KKT point, and this casadi SQP those where it
+does not converge -- for ``"newton"`` and ``"sqpmethod"`` alike.
 
 (casadi's ``osqp`` plugin is not offered: it refactorizes the KKT matrix on every solve, and
 ``sqpmethod`` + ``osqp`` fails on this problem with "KKT matrix not quasidefinite".)
@@ -522,7 +522,7 @@ class NonlinearMPC(MPCBase):
 
     def batch_policy(self) -> Any:
         """:class:`~segctrl.controllers.mpc_nonlinear_batch.BatchNonlinearMPC` on this design: the
-        compiled SQP where only input bounds bind, this SQP elsewhere. None (the engine steps the
+        compiled SQP, this SQP where it does not converge. None (the engine steps the
         runs one by one) with a per-solve time limit, for the "ipopt" and "rti" solvers (the
         shortcut's point is the converged SQP's), or without numba."""
         if self.settings.time_limit_s > 0 or self.settings.solver not in ("newton", "sqpmethod"):

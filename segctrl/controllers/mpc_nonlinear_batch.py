@@ -9,10 +9,9 @@ Each sample it does, for every run, what ``NonlinearMPC.step`` does for one:
    (vectorized :meth:`~segctrl.controllers.mpc_common.MPCBase.references`);
 2. one compiled call for all runs
    (:func:`~segctrl.controllers.mpc_nonlinear_newton.solve_newton`): from each run's warm
-   start, an SQP on the NLP with its input bounds only, accepted for a run only if it
-   converged and meets the other inequalities strictly -- then it *is* a KKT point of the
-   full NLP and no casadi solver runs;
-3. only for the other runs (a rate or pitch bound binds, or no convergence), the full SQP: each such run
+   start, the SQP on the full NLP (every constraint), accepted for a run where it
+   converged -- then no casadi solver runs;
+3. only for the other runs (no convergence), casadi's SQP: each such run
    has its own copy of the controller (sharing the casadi solver), warm started from that
    run's last solution and multipliers, exactly ``NonlinearMPC.solve`` (with its cold
    retry);
@@ -55,9 +54,9 @@ class BatchNonlinearMPC(Policy):
     steps_ : int
         Run-steps commanded (upright runs x samples).
     newton_steps_ : int
-        Run-steps solved by the compiled SQP (no bound but the input bounds binds).
+        Run-steps solved by the compiled SQP.
     sqp_steps_ : int
-        Run-steps solved by casadi's SQP (a rate or pitch bound binds, or no convergence).
+        Run-steps solved by casadi's SQP (the compiled SQP did not converge).
     fallbacks_ : int
         Run-steps whose input came from the fallback.
     fallback_reasons_ : Counter

@@ -1,4 +1,4 @@
-r"""The nonlinear MPC's NLP solved where only input bounds bind: a compiled SQP with a Riccati QP.
+r"""The nonlinear MPC's NLP, every constraint included: a compiled SQP with a Riccati QP.
 
 For one run the nonlinear MPC (:mod:`segctrl.controllers.mpc_nonlinear`) solves, in its
 scaled variables,
@@ -8,17 +8,14 @@ scaled variables,
     \min_{X, U}\ \sum_{k=0}^{N-1} \|X_k - X^{ref}_k\|^2_Q + \|U_k - u^{ref}\|^2_R
     + \|X_N - X^{ref}_N\|^2_P \quad \text{s.t.}\quad X_0 = x_0,\ X_{k+1} = F(X_k, U_k, d)
 
-plus the input bounds, the input-rate bounds and the soft pitch bound. The input bounds
-:math:`|U_k| \le 1`, with the first move's rate bound relative to the last applied input,
-are bounds on single inputs (boxes). A point that solves the problem with these boxes and
-meets the other inequalities (the rate bounds between stages, the pitch bound with a zero
-slack) *strictly* is a KKT point of the full NLP: the other multipliers are zero, the
-slack's bound multiplier is ``-slack_l1``. :func:`solve_newton` finds that point for many
-runs in one compiled call, each run in its own loop iteration (a run's numbers depend on
-nothing but its own row):
+plus the input bounds (the first move's also within the rate bound of the last applied
+input), the input-rate bounds between stages and the soft pitch bound with its slack.
+:func:`solve_newton` solves it for many runs in one compiled call, each run in its own loop
+iteration (a run's numbers depend on nothing but its own row):
 
 1. the initial guess of ``NonlinearMPC._initial_guess`` (the last solution shifted by one
-   sample with the LQR law for the new last stage, or the LQR rollout on the model);
+   sample with the LQR law for the new last stage, or the LQR rollout on the model), its
+   inputs brought within every bound (the rollout's within the rate bounds as it goes);
 2. SQP iterations with the Gauss-Newton Hessian (the cost is quadratic: exact but for the
    dynamics' curvature, which changes the path, not the solution): the RK4 intervals F and
    their Jacobians, all stages of the horizon at once (forward tangents through the RK4
@@ -27,23 +24,30 @@ nothing but its own row):
    side's derivatives from :func:`segctrl.plant.equations.ideal_accel`, the one source of
    the equations, exact to rounding: in the rider's angle by a complex step through its
    sine and cosine, in theta_dot and the thrust from the same function at unit theta_dot^2
-   and unit thrust, as the accelerations are affine in both); the QP with the input boxes by a
-   primal-dual active set, each active set's equality QP by a Riccati recursion (O(N));
-   a full step (the first QP from a warm start reuses the last solution's Jacobians for the
-   stages it shifts);
+   and unit thrust, as the accelerations are affine in both); each QP with every
+   constraint (:mod:`segctrl.controllers.mpc_nonlinear_riccati`: the state augmented with
+   the last input's step so that a rate bound is a stage constraint, the slack eliminated,
+   a pitch held at its bound by its Schur complement), each active set's equality QP by a
+   Riccati recursion (O(N)); the active set first by a primal-dual active set (all changes
+   at once; at most :data:`PDAS_MAX` iterations), then, if that has not settled, by a
+   primal active set from the current point (one bound at a time, a ratio test on the
+   move); a full step (the first QP from a warm start reuses the last solution's
+   Jacobians for the stages it shifts);
 3. stop when the step is below ``step_tol`` (scaled units) with the active set unchanged,
    or when it is so much smaller than the last one that the remaining distance to the
    solution, estimated from the contraction (the method converges linearly, with a ratio
    below :data:`RATIO_MAX`), is below ``step_tol``; else give up after ``max_iter``
-   iterations (or ``max_active`` active-set changes in one QP);
-4. the check of the other inequalities; only then the run is "solved" and its multipliers
-   (dynamics costates, the bound multipliers of the fixed initial state, the held inputs
-   and the slacks) are written in casadi's sign convention, so that the casadi solver can
-   warm start from them.
+   iterations (or ``max_active`` active-set iterations in one QP, or a rate bound that
+   binds where its later input sits at a box bound, or held pitches the free inputs cannot
+   hold in the primal phase);
+4. the run is "solved" and its multipliers (dynamics costates, the bound multipliers of
+   the fixed initial state, the held inputs, the rate rows, the pitch rows and the slacks'
+   bounds) are written in casadi's sign convention, so that the casadi solver can warm
+   start from them.
 
-A run that does not converge, or whose solution touches another bound, is left to the
-full SQP (casadi ``sqpmethod``), the reference: this module is an exact shortcut for the
-steps where only the input bounds bind, never an approximation of the others.
+A run that does not converge is left to the full SQP (casadi ``sqpmethod``), the reference
+and fallback; the solutions agree with a tightly converged ``sqpmethod`` to the step
+tolerance (tests/test_mpc_nonlinear_full_sqp.py).
 
 This module imports numba at import time (``NonlinearMPC.batch_policy`` imports it only
 when numba is installed). Its kernels copy arrays element by element, never by a slice
@@ -62,6 +66,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from segctrl.controllers.mpc_nonlinear_riccati import held_schur, linear_pass, riccati, rollout
 from segctrl.plant.equations import ideal_accel
 from segctrl.plant.ideal import accel_constants
 
@@ -73,7 +78,9 @@ STEP_TOL = 1e-9
 #: Its iteration limit; a run that needs more goes to casadi's SQP.
 MAX_ITER = 30
 #: Active-set changes per QP; a QP that needs more goes to casadi's SQP.
-MAX_ACTIVE = 20
+MAX_ACTIVE = 100
+#: Primal-dual active-set iterations per QP before the primal active set takes over.
+PDAS_MAX = 12
 
 #: The ideal plant's accelerations, the one source of the equations, inlined (real and complex).
 #: (The on-disk cache is keyed on this file's timestamp: touch it after editing equations.py.)
@@ -82,9 +89,9 @@ _accel = numba.njit(inline="always")(ideal_accel)
 RATIO_MAX = 0.2
 #: Complex-step size: derivative = Im f(a + i h) / h, exact to rounding for h this small.
 _H = 1e-30
-#: Most inputs per stage (F_T, beta). The QP's loops over the inputs run over this constant
-#: count and stop at nu: the compiler unrolls them (one compiled version for nu = 1 and 2).
-_NU_MAX = 2
+#: A held input switches from its box to its rate bound (or back) when the other is broken by more
+#: than this (scaled units): at a corner both hold to rounding.
+_SWITCH_TOL = 1e-12
 
 
 @numba.njit(cache=True)  # no fastmath: contraction and reassociation would make the bits CPU-dependent
@@ -206,199 +213,18 @@ def _xref(xsb: np.ndarray, rb: float, k: int, out: np.ndarray) -> None:  # pragm
     out[0] = xsb[0] + rb * k
 
 
-@numba.njit(cache=True, inline="always")
-def _qapa(Qb: np.ndarray, Ak: np.ndarray, PA: np.ndarray, a: int, b: int) -> float:  # pragma: no cover
-    """(Q + A' P A)[a, b] with A's first two columns (e_0) and (a01, 1, 0, 0) (see _intervals):
-    the sum of Q[a, b] and the products in the order of the full sum, without its exact zeros."""
-    v = Qb[a, b]
-    if a == 0:
-        return v + PA[0, b]
-    if a == 1:
-        v += Ak[0, 1] * PA[0, b]
-        return v + PA[1, b]
-    for m in range(4):
-        v += Ak[m, a] * PA[m, b]
-    return v
-
-
 @numba.njit(cache=True)
-def _backward(X: np.ndarray, U: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.ndarray, fixed: np.ndarray,
-              bnd: np.ndarray, xsb: np.ndarray, usb: np.ndarray, rb: float, Qb: np.ndarray, Rb: np.ndarray,
-              Pb: np.ndarray, Kf: np.ndarray, kf: np.ndarray, Ps: np.ndarray, ps: np.ndarray, Huu: np.ndarray,
-              Hux: np.ndarray, hu: np.ndarray, xr: np.ndarray, PA: np.ndarray, PB: np.ndarray,
-              pc: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """Riccati recursion of the LQ subproblem (cost halved: the same minimizer) with the inputs
-    ``fixed[k, j] != 0`` held at ``bnd[k, j]`` (dU = bnd - U). Stores the policy dU = Kf dX + kf,
-    the value function (Ps, ps) and each stage's Q-function terms (Huu, Hux, hu); False if singular."""
-    N, nu = U.shape
-    _xref(xsb, rb, N, xr)
-    for a in range(4):
-        v = 0.0
-        for b in range(4):
-            Ps[N, a, b] = Pb[a, b]
-            v += Pb[a, b] * (X[N, b] - xr[b])
-        ps[N, a] = v
-    for kk in range(N - 1, -1, -1):
-        P = Ps[kk + 1]
-        Ak = A[kk]
-        Bk = B[kk]
-        for a in range(4):
-            v = ps[kk + 1, a]
-            for b in range(4):
-                v += P[a, b] * c[kk, b]
-            pc[a] = v
-            # A's first two columns are (e_0) and (a01, 1, 0, 0) (see _intervals): these products
-            # skip their exact zeros and ones (the same sums, the same bits)
-            PA[a, 0] = P[a, 0]
-            PA[a, 1] = P[a, 0] * Ak[0, 1] + P[a, 1]
-            for b in range(2, 4):
-                v = 0.0
-                for m in range(4):
-                    v += P[a, m] * Ak[m, b]
-                PA[a, b] = v
-            for b in range(_NU_MAX):
-                if b >= nu:
-                    break
-                v = 0.0
-                for m in range(4):
-                    v += P[a, m] * Bk[m, b]
-                PB[a, b] = v
-        H = Huu[kk]
-        G = Hux[kk]
-        g = hu[kk]
-        for a in range(_NU_MAX):
-            if a >= nu:
-                break
-            v = 0.0
-            for m in range(_NU_MAX):
-                if m >= nu:
-                    break
-                v += Rb[a, m] * (U[kk, m] - usb[m])
-            for m in range(4):
-                v += Bk[m, a] * pc[m]
-            g[a] = v
-            for b in range(_NU_MAX):
-                if b >= nu:
-                    break
-                v = Rb[a, b]
-                for m in range(4):
-                    v += Bk[m, a] * PB[m, b]
-                H[a, b] = v
-            for b in range(4):
-                v = 0.0
-                for m in range(4):
-                    v += Bk[m, a] * PA[m, b]
-                G[a, b] = v
-        # the policy: a held input moves to its bound; the free ones minimize given it
-        n_free = 0
-        for a in range(_NU_MAX):
-            if a >= nu:
-                break
-            if fixed[kk, a] != 0:
-                for b in range(4):
-                    Kf[kk, a, b] = 0.0
-                kf[kk, a] = bnd[kk, a] - U[kk, a]
-            else:
-                n_free += 1
-        if n_free == nu and nu == 2:
-            det = H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0]
-            if not det > 0.0:
-                return False
-            i00, i01 = H[1, 1] / det, -H[0, 1] / det
-            i10, i11 = -H[1, 0] / det, H[0, 0] / det
-            for b in range(4):
-                Kf[kk, 0, b] = -(i00 * G[0, b] + i01 * G[1, b])
-                Kf[kk, 1, b] = -(i10 * G[0, b] + i11 * G[1, b])
-            kf[kk, 0] = -(i00 * g[0] + i01 * g[1])
-            kf[kk, 1] = -(i10 * g[0] + i11 * g[1])
-        elif n_free >= 1:
-            for a in range(_NU_MAX):
-                if a >= nu:
-                    break
-                if fixed[kk, a] == 0:
-                    if not H[a, a] > 0.0:
-                        return False
-                    v = g[a]
-                    for m in range(_NU_MAX):
-                        if m >= nu:
-                            break
-                        if m != a:
-                            v += H[a, m] * kf[kk, m]  # the held input's move
-                    for b in range(4):
-                        Kf[kk, a, b] = -G[a, b] / H[a, a]
-                    kf[kk, a] = -v / H[a, a]
-        # value function of this policy: Q + A'PA + K'Huu K + Hux'K + K'Hux, and its linear term
-        # (with every input free K'Huu = -Hux and Huu kf = -hu: the usual Q + A'PA + Hux'K)
-        _xref(xsb, rb, kk, xr)
-        if n_free == nu:
-            for a in range(4):
-                v = 0.0
-                for m in range(4):
-                    v += Qb[a, m] * (X[kk, m] - xr[m]) + Ak[m, a] * pc[m]
-                for m in range(_NU_MAX):
-                    if m >= nu:
-                        break
-                    v += G[m, a] * kf[kk, m]
-                ps[kk, a] = v
-                for b in range(a, 4):
-                    v = _qapa(Qb, Ak, PA, a, b)
-                    for m in range(_NU_MAX):
-                        if m >= nu:
-                            break
-                        v += G[m, a] * Kf[kk, m, b]
-                    Ps[kk, a, b] = v
-                    Ps[kk, b, a] = v
-            continue
-        for a in range(4):
-            v = 0.0
-            for m in range(4):
-                v += Qb[a, m] * (X[kk, m] - xr[m]) + Ak[m, a] * pc[m]
-            for m in range(_NU_MAX):
-                if m >= nu:
-                    break
-                v += G[m, a] * kf[kk, m] + Kf[kk, m, a] * g[m]
-                for j in range(_NU_MAX):
-                    if j >= nu:
-                        break
-                    v += Kf[kk, m, a] * H[m, j] * kf[kk, j]
-            ps[kk, a] = v
-            for b in range(a, 4):
-                v = _qapa(Qb, Ak, PA, a, b)
-                for m in range(_NU_MAX):
-                    if m >= nu:
-                        break
-                    v += G[m, a] * Kf[kk, m, b] + Kf[kk, m, a] * G[m, b]
-                    for j in range(_NU_MAX):
-                        if j >= nu:
-                            break
-                        v += Kf[kk, m, a] * H[m, j] * Kf[kk, j, b]
-                Ps[kk, a, b] = v
-                Ps[kk, b, a] = v
-    return True
-
-
-@numba.njit(cache=True)
-def _forward(A: np.ndarray, B: np.ndarray, c: np.ndarray, Kf: np.ndarray, kf: np.ndarray, dX: np.ndarray,
-             dU: np.ndarray) -> None:  # pragma: no cover - compiled
-    """The step from the policy: dX_0 = 0, dU_k = Kf dX_k + kf, dX_{k+1} = A dX_k + B dU_k + c_k."""
+def _propagate(A: np.ndarray, B: np.ndarray, c: np.ndarray, dU: np.ndarray, dX: np.ndarray) -> None:  # pragma: no cover
+    """The linearized dynamics' states of the input steps dU: dX_0 = 0, dX_{k+1} = A dX + B dU + c."""
     N, nu = dU.shape
     for j in range(4):
         dX[0, j] = 0.0
     for kk in range(N):
-        for a in range(_NU_MAX):
-            if a >= nu:
-                break
-            v = kf[kk, a]
-            for m in range(4):
-                v += Kf[kk, a, m] * dX[kk, m]
-            dU[kk, a] = v
         for a in range(4):
             v = c[kk, a]
             for m in range(4):
                 v += A[kk, a, m] * dX[kk, m]
-            for m in range(_NU_MAX):
-                if m >= nu:
-                    break
+            for m in range(nu):
                 v += B[kk, a, m] * dU[kk, m]
             dX[kk + 1, a] = v
 
@@ -408,11 +234,11 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                  usb: np.ndarray, rb: np.ndarray, d: float, uprevb: np.ndarray, first: bool, ix: np.ndarray,
                  iu: np.ndarray, ie: np.ndarray, Qb: np.ndarray, Rb: np.ndarray, Pb: np.ndarray, Kb: np.ndarray,
                  sx: np.ndarray, su: np.ndarray, h: float, n_rk4: int, k: np.ndarray, tmax: float,
-                 rate: np.ndarray, rate0: int, slack_l1: float, step_tol: float, max_iter: int,
+                 rate: np.ndarray, rate0: int, slack_l1: float, slack_l2: float, step_tol: float, max_iter: int,
                  max_active: int, jac_prev: np.ndarray, A_prev: np.ndarray, B_prev: np.ndarray,
                  w_out: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray, ok: np.ndarray,
                  iters: np.ndarray) -> None:  # pragma: no cover - compiled
-    """SQP with the input bounds only, for the runs ``rows`` (see the module docstring).
+    """The full SQP for the runs ``rows`` (see the module docstring).
 
     Parameters
     ----------
@@ -448,8 +274,8 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
         Scaled per-sample rate bounds (inf: none).
     rate0 : int
         Row of the first rate constraint (on U_0) in casadi's g, -1 if none.
-    slack_l1 : float
-        The pitch slack's linear weight (its bound multiplier at a zero slack).
+    slack_l1, slack_l2 : float
+        The pitch slack's linear and quadratic weights.
     step_tol, max_iter, max_active : float, int, int
         Convergence: largest step component (scaled); SQP iteration limit; active-set
         iterations per QP.
@@ -461,39 +287,71 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
     w_out, lam_g, lam_x : ndarray (n, nw), (n, ng), (n, nw)
         Solution and multipliers, written for the solved runs.
     ok, iters : ndarray (n,)
-        Solved (converged, every other inequality strictly met); SQP iterations used.
+        Solved (converged); SQP iterations used.
     """
     N = iu.shape[0]
     nu = iu.shape[1]
+    nz = 4
+    for a in range(nu):
+        if math.isfinite(rate[a]):
+            nz = 4 + nu
+    nze = nz
+    hl1 = 0.5 * slack_l1  # the halved cost's slack weights
     X = np.empty((N + 1, 4))
     U = np.empty((N, nu))
     A = np.empty((N, 4, 4))
     B = np.empty((N, 4, nu))
     c = np.empty((N, 4))
-    Kf = np.empty((N, nu, 4))
-    kf = np.empty((N, nu))
-    Ps = np.empty((N + 1, 4, 4))
-    ps = np.empty((N + 1, 4))
+    K = np.empty((N, nu, nz))
+    Hinv = np.empty((N, nu, nu))
     Huu = np.empty((N, nu, nu))
-    Hux = np.empty((N, nu, 4))
+    Hux = np.empty((N, nu, nz))
+    Ps = np.empty((N + 1, nz, nz))
+    PA = np.empty((nz, nz))
+    PB = np.empty((nz, nu))
+    kv = np.empty((N, nu))
+    pv = np.empty((N + 1, nz))
     hu = np.empty((N, nu))
+    pc = np.empty(nz)
+    hx = np.empty(nz)
+    zz = np.empty(nz)
+    q = np.empty((N + 1, 4))
+    qa = np.empty((N + 1, 4))
+    r = np.empty((N, nu))
+    kfix = np.zeros((N, nu))
+    dUc = np.empty((N, nu))
+    dXc = np.empty((N + 1, 4))
+    dX = np.empty((N + 1, 4))
+    dU = np.empty((N, nu))
+    # the held pitches' responses to their multipliers
+    c0 = np.zeros((N, 4))
+    q0 = np.zeros((N + 1, 4))
+    r0 = np.zeros((N, nu))
+    k0 = np.zeros((N, nu))
+    kvr = np.empty((N, nu))
+    pvr = np.empty((N + 1, nz))
+    hur = np.empty((N, nu))
+    dXr = np.empty((N + 1, 4))
+    dUr = np.empty((N, nu))
+    Sm = np.empty((N, N))
+    Lh = np.zeros((N, N))
+    rhs = np.empty(N)
+    nuv = np.empty(N)
+    held = np.empty(N, dtype=np.int64)
+    nu_st = np.zeros(N + 1)
     xr = np.empty(4)
     FX = np.empty((N, 4))
     idx = np.empty(N, dtype=np.int64)
-    dX = np.empty((N + 1, 4))
-    dU = np.empty((N, nu))
-    PA = np.empty((4, 4))
-    PB = np.empty((4, nu))
-    pc = np.empty(4)
     pi = np.empty((N, 4))
     lo = np.empty((N, nu))
     hi = np.empty((N, nu))
     fixed = np.zeros((N, nu), dtype=np.int64)
+    pitch = np.zeros(N + 1, dtype=np.int64)
     bnd = np.zeros((N, nu))
     mult = np.zeros((N, nu))
     ws = _workspace(N)
-    for q in range(rows.shape[0]):
-        i = rows[q]
+    for q_ in range(rows.shape[0]):
+        i = rows[q_]
         ok[i] = False
         # ---- the input bounds: |U| <= 1, and the first move within the rate bound of the last input
         for kk in range(N):
@@ -537,16 +395,30 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                     v = usb[i, j]
                     for m in range(4):
                         v -= Kb[j, m] * (X[kk, m] - xr[m])
-                    U[kk, j] = min(max(v, -1.0), 1.0)
+                    v = min(max(v, lo[kk, j]), hi[kk, j])
+                    if kk >= 1:  # and within the rate bound of the last (both: the rate interval meets the box)
+                        v = min(max(v, U[kk - 1, j] - rate[j]), U[kk - 1, j] + rate[j])
+                    U[kk, j] = v
                 idx[0] = kk
                 _intervals(X, U, idx[:1], d, sx, su, nu, h, n_rk4, k, FX, A, B, ws)
                 for j in range(4):
                     X[kk + 1, j] = FX[kk, j]
-        # the first active set: the inputs of the guess at or beyond a bound
+        # the guess's inputs within every bound (the primal active-set method starts there), the
+        # first working set: the inputs of the guess at a bound (box, else rate); no pitch held
         for kk in range(N):
             for a in range(nu):
-                fixed[kk, a] = 1 if U[kk, a] >= hi[kk, a] else (-1 if U[kk, a] <= lo[kk, a] else 0)
-        # ---- SQP: Gauss-Newton QPs with the input bounds, each by a primal-dual active set
+                v = min(max(U[kk, a], lo[kk, a]), hi[kk, a])
+                if kk >= 1:
+                    v = min(max(v, U[kk - 1, a] - rate[a]), U[kk - 1, a] + rate[a])
+                U[kk, a] = v
+                f = 1 if v >= hi[kk, a] else (-1 if v <= lo[kk, a] else 0)
+                if f == 0 and kk >= 1:
+                    dv = v - U[kk - 1, a]
+                    f = 2 if dv >= rate[a] - _SWITCH_TOL else (-2 if dv <= -rate[a] + _SWITCH_TOL else 0)
+                fixed[kk, a] = f
+        for kk in range(N + 1):
+            pitch[kk] = 0
+        # ---- SQP: Gauss-Newton QPs with every constraint, each by a primal-dual active set
         converged = False
         it = 0
         last = np.inf
@@ -569,52 +441,272 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                 idx[nq] = kk
                 nq += 1
             _intervals(X, U, idx[:nq], d, sx, su, nu, h, n_rk4, k, FX, A, B, ws)
-            for q in range(nq):
-                kk = idx[q]
+            for q_i in range(nq):
+                kk = idx[q_i]
                 for j in range(4):
                     c[kk, j] = FX[kk, j] - X[kk + 1, j]
+            # the cost's gradients at the iterate (the halved cost)
+            for kk in range(N + 1):
+                _xref(xsb[i], rb[i], kk, xr)
+                for a in range(4):
+                    v = 0.0
+                    for m in range(4):
+                        v += (Pb[a, m] if kk == N else Qb[a, m]) * (X[kk, m] - xr[m])
+                    q[kk, a] = v
+            for kk in range(N):
+                for a in range(nu):
+                    v = 0.0
+                    for m in range(nu):
+                        v += Rb[a, m] * (U[kk, m] - usb[i, m])
+                    r[kk, a] = v
             changed_any = False
             solved = False
+            # the current point of the primal active-set method: dU = 0 (the iterate's inputs meet
+            # every bound), its states through the linearized dynamics (the defects)
+            for kk in range(N):
+                for a in range(nu):
+                    dUc[kk, a] = 0.0
+            # first a primal-dual active set (every violated bound joins, every wrong multiplier
+            # leaves, all at once: few iterations where it settles); if it has not settled after
+            # PDAS_MAX, a primal active set from the current point (one bound at a time, never cycles)
+            primal = False
+            n_pdas = 0
             for _ in range(max_active):
+                # ---- the equality QP of the working set
+                for kk in range(N + 1):
+                    for a in range(4):
+                        qa[kk, a] = q[kk, a]
+                    p = pitch[kk]
+                    if p == 1 or p == -1:  # beyond the bound: the penalty's gradient at the iterate
+                        qa[kk, 2] += p * (hl1 + slack_l2 * (p * X[kk, 2] - tmax))
                 for kk in range(N):
                     for a in range(nu):
-                        bnd[kk, a] = hi[kk, a] if fixed[kk, a] > 0 else lo[kk, a]
-                if not _backward(X, U, A, B, c, fixed, bnd, xsb[i], usb[i], rb[i], Qb, Rb, Pb, Kf, kf, Ps, ps,
-                                 Huu, Hux, hu, xr, PA, PB, pc):
+                        f = fixed[kk, a]
+                        if f == 1 or f == -1:
+                            bnd[kk, a] = hi[kk, a] if f > 0 else lo[kk, a]
+                            kfix[kk, a] = bnd[kk, a] - U[kk, a]
+                        elif f != 0:
+                            kfix[kk, a] = U[kk - 1, a] + (rate[a] if f > 0 else -rate[a]) - U[kk, a]
+                # the augmented state only where a rate bound is held (else its rows stay zero)
+                nze = 4
+                for kk in range(N):
+                    for a in range(nu):
+                        if fixed[kk, a] == 2 or fixed[kk, a] == -2:
+                            nze = nz
+                if not riccati(A, B, nze, Qb, Rb, Pb, pitch, slack_l2, fixed, K, Hinv, Huu, Hux, Ps, PA, PB):
                     break
-                _forward(A, B, c, Kf, kf, dX, dU)
-                changed = False
-                for kk in range(N):
-                    for a in range(nu):
-                        if fixed[kk, a] == 0:
+                linear_pass(A, B, nze, c, qa, r, kfix, fixed, K, Hinv, Huu, Hux, Ps, kv, pv, hu, pc, hx)
+                rollout(A, B, nze, c, K, kv, dX, dU, zz)
+                nh = 0
+                for kk in range(1, N + 1):
+                    if pitch[kk] == 2 or pitch[kk] == -2:
+                        held[nh] = kk
+                        nh += 1
+                if nh > 0:
+                    # the held pitches: the solution is affine in their multipliers nu (a linear
+                    # cost nu_j theta_kj); their responses give S, S nu = +-tmax - theta^0
+                    for j in range(nh):
+                        q0[held[j], 2] = 1.0
+                        linear_pass(A, B, nze, c0, q0, r0, k0, fixed, K, Hinv, Huu, Hux, Ps, kvr, pvr, hur, pc, hx)
+                        rollout(A, B, nze, c0, K, kvr, dXr, dUr, zz)
+                        q0[held[j], 2] = 0.0
+                        for m in range(nh):
+                            Sm[m, j] = dXr[held[m], 2]
+                    for m in range(nh):
+                        kk = held[m]
+                        rhs[m] = (tmax if pitch[kk] > 0 else -tmax) - (X[kk, 2] + dX[kk, 2])
+                    dep = held_schur(Sm, rhs, nh, Lh, nuv)
+                    if dep >= 0:  # a held pitch the free inputs cannot hold
+                        if primal:
+                            break
+                        pitch[held[dep]] //= 2  # its penalty's branch beyond the bound
+                        changed_any = True
+                        continue
+                    for m in range(nh):
+                        qa[held[m], 2] += nuv[m]
+                        nu_st[held[m]] = nuv[m]
+                    linear_pass(A, B, nze, c, qa, r, kfix, fixed, K, Hinv, Huu, Hux, Ps, kv, pv, hu, pc, hx)
+                    rollout(A, B, nze, c, K, kv, dX, dU, zz)
+                if not primal:
+                    n_pdas += 1
+                    changed = False
+                    for kk in range(N):
+                        for a in range(nu):
                             v = U[kk, a] + dU[kk, a]
-                            if v > hi[kk, a]:
-                                fixed[kk, a] = 1
-                                changed = True
-                            elif v < lo[kk, a]:
-                                fixed[kk, a] = -1
-                                changed = True
-                        else:
-                            # the Q-function's gradient in this input: the bound's multiplier
-                            v = hu[kk, a]
+                            dv = v - (U[kk - 1, a] + dU[kk - 1, a]) if kk >= 1 else 0.0
+                            f = fixed[kk, a]
+                            if f == 0:
+                                if v > hi[kk, a]:
+                                    fixed[kk, a] = 1
+                                    changed = True
+                                elif v < lo[kk, a]:
+                                    fixed[kk, a] = -1
+                                    changed = True
+                                elif kk >= 1 and dv > rate[a]:
+                                    fixed[kk, a] = 2
+                                    changed = True
+                                elif kk >= 1 and dv < -rate[a]:
+                                    fixed[kk, a] = -2
+                                    changed = True
+                                continue
+                            # the Q-function's gradient in this input: the held constraint's multiplier
+                            v2 = hu[kk, a]
                             for m in range(nu):
-                                v += Huu[kk, a, m] * dU[kk, m]
+                                v2 += Huu[kk, a, m] * dU[kk, m]
                             for m in range(4):
-                                v += Hux[kk, a, m] * dX[kk, m]
-                            mult[kk, a] = v
-                            if v * fixed[kk, a] > 0.0:  # pulls back inside: release it
+                                v2 += Hux[kk, a, m] * dX[kk, m]
+                            if kk >= 1:
+                                for m in range(4, nze):
+                                    v2 += Hux[kk, a, m] * dU[kk - 1, m - 4]
+                            mult[kk, a] = v2
+                            if v2 * f > 0.0:  # pulls back inside: release it
                                 fixed[kk, a] = 0
                                 changed = True
-                if not changed:
+                            elif (f == 1 or f == -1) and kk >= 1 and abs(dv) > rate[a] + _SWITCH_TOL:
+                                fixed[kk, a] = 2 if dv > 0 else -2  # at the bound, but the rate bound is broken
+                                changed = True
+                            elif (f == 2 or f == -2) and (v > hi[kk, a] + _SWITCH_TOL or v < lo[kk, a] - _SWITCH_TOL):
+                                fixed[kk, a] = 1 if v > 0 else -1  # at the rate bound, but beyond the box
+                                changed = True
+                    for kk in range(1, N + 1):
+                        th = X[kk, 2] + dX[kk, 2]
+                        p = pitch[kk]
+                        if p == 0:
+                            if th > tmax:
+                                pitch[kk] = 2
+                                changed = True
+                            elif th < -tmax:
+                                pitch[kk] = -2
+                                changed = True
+                        elif p == 2 or p == -2:
+                            s = nu_st[kk] * (1.0 if p > 0 else -1.0)
+                            if s < 0.0:  # pulls inside: free
+                                pitch[kk] = 0
+                                changed = True
+                            elif s > hl1:  # more than the penalty's slope: beyond the bound
+                                pitch[kk] = p // 2
+                                changed = True
+                        elif p * th < tmax:  # back from beyond the bound: held there
+                            pitch[kk] = 2 * p
+                            changed = True
+                    if not changed:
+                        solved = True
+                        break
+                    changed_any = True
+                    if n_pdas >= PDAS_MAX:  # the primal method from dU = 0, the working set where it is
+                        primal = True
+                        _propagate(A, B, c, dUc, dXc)
+                        for kk in range(N):
+                            for a in range(nu):
+                                v = U[kk, a]
+                                f = 1 if v >= hi[kk, a] else (-1 if v <= lo[kk, a] else 0)
+                                if f == 0 and kk >= 1:
+                                    dv = v - U[kk - 1, a]
+                                    f = (2 if dv >= rate[a] - _SWITCH_TOL else
+                                         (-2 if dv <= -rate[a] + _SWITCH_TOL else 0))
+                                fixed[kk, a] = f
+                        for kk in range(1, N + 1):
+                            th = X[kk, 2] + dXc[kk, 2]
+                            pitch[kk] = 1 if th > tmax else (-1 if th < -tmax else 0)
+                    continue
+                # ---- the ratio test: the longest move towards it that meets the bounds not held
+                # (a rate bound is held by its later input; a pitch not held by its branch)
+                alpha = 1.0
+                kind = 0
+                bk = -1
+                ba = -1
+                bs = 0
+                for kk in range(N):
+                    for a in range(nu):
+                        f = fixed[kk, a]
+                        if f == 0:
+                            v = U[kk, a] + dUc[kk, a]
+                            dv = dU[kk, a] - dUc[kk, a]
+                            if dv > 0.0 and (hi[kk, a] - v) < alpha * dv:
+                                alpha, kind, bk, ba, bs = max((hi[kk, a] - v) / dv, 0.0), 1, kk, a, 1
+                            elif dv < 0.0 and (lo[kk, a] - v) > alpha * dv:
+                                alpha, kind, bk, ba, bs = max((lo[kk, a] - v) / dv, 0.0), 1, kk, a, -1
+                        if kk >= 1 and f != 2 and f != -2:
+                            v = U[kk, a] + dUc[kk, a] - U[kk - 1, a] - dUc[kk - 1, a]
+                            dv = dU[kk, a] - dUc[kk, a] - dU[kk - 1, a] + dUc[kk - 1, a]
+                            if dv > 0.0 and (rate[a] - v) < alpha * dv:
+                                alpha, kind, bk, ba, bs = max((rate[a] - v) / dv, 0.0), 2, kk, a, 1
+                            elif dv < 0.0 and (-rate[a] - v) > alpha * dv:
+                                alpha, kind, bk, ba, bs = max((-rate[a] - v) / dv, 0.0), 2, kk, a, -1
+                for kk in range(1, N + 1):
+                    p = pitch[kk]
+                    if p == 2 or p == -2:
+                        continue
+                    th = X[kk, 2] + dXc[kk, 2]
+                    dth = dX[kk, 2] - dXc[kk, 2]
+                    for sgn in (1, -1):  # free: leaving through +-tmax; beyond: coming back to it
+                        if (p == 0 or p == sgn) and (dth * sgn > 0.0 if p == 0 else dth * sgn < 0.0):
+                            t = (sgn * tmax - th) / dth
+                            if t < alpha:
+                                alpha, kind, bk, ba, bs = max(t, 0.0), 3, kk, 0, sgn
+                for kk in range(N):
+                    for a in range(nu):
+                        dUc[kk, a] += alpha * (dU[kk, a] - dUc[kk, a])
+                for kk in range(N + 1):
+                    for a in range(4):
+                        dXc[kk, a] += alpha * (dX[kk, a] - dXc[kk, a])
+                if kind != 0:  # blocked: the bound joins the working set
+                    if kind == 1:
+                        fixed[bk, ba] = bs
+                    elif kind == 2:
+                        if fixed[bk, ba] != 0:
+                            break  # a rate bound binding with its later input at a box bound: the corner
+                        fixed[bk, ba] = 2 * bs
+                    else:
+                        pitch[bk] = 2 * bs
+                    changed_any = True
+                    continue
+                # ---- at the equality QP's minimizer: the working set's multipliers (the Q-function's
+                # gradient in a held input; nu of a held pitch, within [0, rho_1 / 2] on its side)
+                worst = 0.0
+                wk = -1
+                wa = -1
+                for kk in range(N):
+                    for a in range(nu):
+                        f = fixed[kk, a]
+                        if f == 0:
+                            continue
+                        v2 = hu[kk, a]
+                        for m in range(nu):
+                            v2 += Huu[kk, a, m] * dU[kk, m]
+                        for m in range(4):
+                            v2 += Hux[kk, a, m] * dX[kk, m]
+                        if kk >= 1:
+                            for m in range(4, nze):
+                                v2 += Hux[kk, a, m] * dU[kk - 1, m - 4]
+                        mult[kk, a] = v2
+                        if v2 * f > worst:  # pulls back inside
+                            worst, wk, wa = v2 * f, kk, a
+                for kk in range(1, N + 1):
+                    p = pitch[kk]
+                    if p == 2 or p == -2:
+                        s = nu_st[kk] * (1.0 if p > 0 else -1.0)
+                        if -s > worst:
+                            worst, wk, wa = -s, kk, -1  # pulls inside: free
+                        elif s - hl1 > worst:
+                            worst, wk, wa = s - hl1, kk, -2  # more than the penalty's slope: beyond
+                if wk < 0:
                     solved = True
                     break
+                if wa >= 0:
+                    fixed[wk, wa] = 0
+                elif wa == -1:
+                    pitch[wk] = 0
+                else:
+                    pitch[wk] //= 2
                 changed_any = True
             if not solved:
                 break
             big = 0.0
             for kk in range(N):
                 for a in range(nu):
-                    if fixed[kk, a] != 0:
+                    f = fixed[kk, a]
+                    if f == 1 or f == -1:
                         big = max(big, abs(bnd[kk, a] - U[kk, a]))
                         U[kk, a] = bnd[kk, a]
                     else:
@@ -636,24 +728,14 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                 # costates of the dynamics at the solution: pi_k = dV_{k+1}/dX_{k+1}
                 for kk in range(N):
                     for a in range(4):
-                        v = ps[kk + 1, a]
+                        v = pv[kk + 1, a]
                         for m in range(4):
                             v += Ps[kk + 1, a, m] * dX[kk + 1, m]
+                        for m in range(4, nze):
+                            v += Ps[kk + 1, a, m] * dU[kk, m - 4]
                         pi[kk, a] = v
         iters[i] = it
         if not converged:
-            continue
-        # ---- every other inequality strictly met (a zero slack): a KKT point of the full NLP
-        feasible = True
-        for kk in range(N):
-            for a in range(nu):
-                if fixed[kk, a] == 0 and not (lo[kk, a] < U[kk, a] < hi[kk, a]):
-                    feasible = False
-                if kk >= 1 and not abs(U[kk, a] - U[kk - 1, a]) < rate[a]:
-                    feasible = False
-            if not abs(X[kk + 1, 2]) < tmax:
-                feasible = False
-        if not feasible:
             continue
         ok[i] = True
         for kk in range(N):
@@ -669,10 +751,12 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
         for kk in range(N):
             for a in range(nu):
                 wo[iu[kk, a]] = U[kk, a]
-            wo[ie[kk]] = 0.0
-        # multipliers, casadi's convention (L = f + lam_g' g + lam_x' w, g_k = X_{k+1} - F_k):
-        # lam_g_k = -2 pi_k (the cost is not halved); zero for the inequality rows but the
-        # first rate row where it holds U_0; lam_x of a held input -2 x its Q-gradient
+            p = pitch[kk + 1]
+            wo[ie[kk]] = max(p * X[kk + 1, 2] - tmax, 0.0) if p == 1 or p == -1 else 0.0
+        # multipliers, casadi's convention (L = f + lam_g' g + lam_x' w, g_k = X_{k+1} - F_k; the
+        # cost is not halved): lam_g_k = -2 pi_k; a held input's -2 x its Q-gradient on its bound
+        # or rate row; the pitch rows (theta + e >= -tmax, theta - e <= tmax) and the slacks'
+        # bounds from the held multipliers or the penalty's slope
         lg = lam_g[i]
         lg[:] = 0.0
         for kk in range(N):
@@ -687,13 +771,24 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                 v += 2.0 * Qb[a, m] * (X[0, m] - xr[m]) - A[0, m, a] * lg[m]
             lx[ix[0, a]] = -v
         for kk in range(N):
-            lx[ie[kk]] = -slack_l1
+            p = pitch[kk + 1]
+            row = 4 * N + 2 * kk + (1 if p > 0 else 0)
+            if p == 0:
+                lx[ie[kk]] = -slack_l1
+            elif p == 2 or p == -2:
+                lg[row] = 2.0 * nu_st[kk + 1]
+                lx[ie[kk]] = (2.0 * nu_st[kk + 1] if p > 0 else -2.0 * nu_st[kk + 1]) - slack_l1
+            else:
+                lg[row] = p * (slack_l1 + 2.0 * slack_l2 * wo[ie[kk]])
             for a in range(nu):
-                if fixed[kk, a] != 0:
-                    if kk == 0 and rate0 >= 0 and not first and bnd[0, a] != (1.0 if fixed[0, a] > 0 else -1.0):
+                f = fixed[kk, a]
+                if f == 1 or f == -1:
+                    if kk == 0 and rate0 >= 0 and not first and bnd[0, a] != (1.0 if f > 0 else -1.0):
                         lg[rate0 + a] = -2.0 * mult[0, a]  # the rate row holds it, not the bound
                     else:
                         lx[iu[kk, a]] = -2.0 * mult[kk, a]
+                elif f != 0:
+                    lg[rate0 + nu * kk + a] = -2.0 * mult[kk, a]
 
 
 def newton_problem(mpc: Any) -> dict[str, Any]:
@@ -711,6 +806,7 @@ def newton_problem(mpc: Any) -> dict[str, Any]:
             "k": np.array([float(v) for v in accel_constants(mpc.params_, 0.0, 1.0)]),
             "tmax": float(pb.theta_max_scaled), "rate": np.array(pb.rate_scaled, dtype=float),
             "rate0": int(pb.g_rate0) if pb.g_rate0 is not None else -1, "slack_l1": float(pb.slack_l1),
+            "slack_l2": float(pb.slack_l2),
             "step_tol": STEP_TOL, "max_iter": MAX_ITER, "max_active": MAX_ACTIVE}
 
 
@@ -802,9 +898,9 @@ class NewtonRuns:
         solve_newton(self.w, self.has_prev, rows, np.ascontiguousarray(y / sx), np.ascontiguousarray(xs / sx),
                      np.ascontiguousarray(us / su), r * self.dt / sx[0], lean, np.ascontiguousarray(u_prev / su),
                      first, pr["ix"], pr["iu"], pr["ie"], pr["Qb"], pr["Rb"], pr["Pb"], pr["Kb"], sx, su, pr["h"],
-                     pr["n_rk4"], pr["k"], pr["tmax"], pr["rate"], pr["rate0"], pr["slack_l1"], pr["step_tol"],
-                     pr["max_iter"], pr["max_active"], self.jac_prev, self.A_prev, self.B_prev, self._w_new,
-                     self._lg_new, self._lx_new, ok, self.iterations)
+                     pr["n_rk4"], pr["k"], pr["tmax"], pr["rate"], pr["rate0"], pr["slack_l1"], pr["slack_l2"],
+                     pr["step_tol"], pr["max_iter"], pr["max_active"], self.jac_prev, self.A_prev, self.B_prev,
+                     self._w_new, self._lg_new, self._lx_new, ok, self.iterations)
         solved = rows[ok[rows]]
         self.w[solved] = self._w_new[solved]
         self.lam_g[solved] = self._lg_new[solved]
