@@ -66,7 +66,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from segctrl.controllers.mpc_nonlinear_riccati import held_schur, linear_pass, riccati, rollout
+from segctrl.controllers.mpc_nonlinear_riccati import NZ, held_schur, linear_pass, riccati, rollout
 from segctrl.plant.equations import ideal_accel
 from segctrl.plant.ideal import accel_constants
 
@@ -291,11 +291,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
     """
     N = iu.shape[0]
     nu = iu.shape[1]
-    nz = 4
-    for a in range(nu):
-        if math.isfinite(rate[a]):
-            nz = 4 + nu
-    nze = nz
+    nz = NZ  # the augmented state (x, the last input's step), at its full size
     hl1 = 0.5 * slack_l1  # the halved cost's slack weights
     X = np.empty((N + 1, 4))
     U = np.empty((N, nu))
@@ -487,17 +483,11 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                             kfix[kk, a] = bnd[kk, a] - U[kk, a]
                         elif f != 0:
                             kfix[kk, a] = U[kk - 1, a] + (rate[a] if f > 0 else -rate[a]) - U[kk, a]
-                # the augmented state only where a rate bound is held (else its rows stay zero)
-                nze = 4
-                for kk in range(N):
-                    for a in range(nu):
-                        if fixed[kk, a] == 2 or fixed[kk, a] == -2:
-                            nze = nz
-                if not riccati(A, B, nze, Qb, Rb, Pb, pitch, slack_l2, fixed, K, Hinv, Huu, Hux, Ps, PA, PB):
+                if not riccati(A, B, Qb, Rb, Pb, pitch, slack_l2, fixed, K, Hinv, Huu, Hux, Ps, PA, PB):
                     break
-                linear_pass(A, B, nze, c, qa, r, kfix, fixed, K, Hinv, Huu, Hux, Ps, kv, pv, hu, pc, hx)
-                rollout(A, B, nze, c, K, kv, dX, dU, zz)
-                nh = 0
+                linear_pass(A, B, c, qa, r, kfix, fixed, K, Hinv, Huu, Hux, Ps, kv, pv, hu, pc, hx)
+                rollout(A, B, c, K, kv, dX, dU, zz)
+                nh = int(0)  # noqa: UP018, RUF046 (numba: int64, not a literal: no second held_schur)
                 for kk in range(1, N + 1):
                     if pitch[kk] == 2 or pitch[kk] == -2:
                         held[nh] = kk
@@ -507,8 +497,8 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                     # cost nu_j theta_kj); their responses give S, S nu = +-tmax - theta^0
                     for j in range(nh):
                         q0[held[j], 2] = 1.0
-                        linear_pass(A, B, nze, c0, q0, r0, k0, fixed, K, Hinv, Huu, Hux, Ps, kvr, pvr, hur, pc, hx)
-                        rollout(A, B, nze, c0, K, kvr, dXr, dUr, zz)
+                        linear_pass(A, B, c0, q0, r0, k0, fixed, K, Hinv, Huu, Hux, Ps, kvr, pvr, hur, pc, hx)
+                        rollout(A, B, c0, K, kvr, dXr, dUr, zz)
                         q0[held[j], 2] = 0.0
                         for m in range(nh):
                             Sm[m, j] = dXr[held[m], 2]
@@ -525,8 +515,8 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                     for m in range(nh):
                         qa[held[m], 2] += nuv[m]
                         nu_st[held[m]] = nuv[m]
-                    linear_pass(A, B, nze, c, qa, r, kfix, fixed, K, Hinv, Huu, Hux, Ps, kv, pv, hu, pc, hx)
-                    rollout(A, B, nze, c, K, kv, dX, dU, zz)
+                    linear_pass(A, B, c, qa, r, kfix, fixed, K, Hinv, Huu, Hux, Ps, kv, pv, hu, pc, hx)
+                    rollout(A, B, c, K, kv, dX, dU, zz)
                 if not primal:
                     n_pdas += 1
                     changed = False
@@ -556,7 +546,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                             for m in range(4):
                                 v2 += Hux[kk, a, m] * dX[kk, m]
                             if kk >= 1:
-                                for m in range(4, nze):
+                                for m in range(4, nz):
                                     v2 += Hux[kk, a, m] * dU[kk - 1, m - 4]
                             mult[kk, a] = v2
                             if v2 * f > 0.0:  # pulls back inside: release it
@@ -677,7 +667,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                         for m in range(4):
                             v2 += Hux[kk, a, m] * dX[kk, m]
                         if kk >= 1:
-                            for m in range(4, nze):
+                            for m in range(4, nz):
                                 v2 += Hux[kk, a, m] * dU[kk - 1, m - 4]
                         mult[kk, a] = v2
                         if v2 * f > worst:  # pulls back inside
@@ -731,7 +721,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                         v = pv[kk + 1, a]
                         for m in range(4):
                             v += Ps[kk + 1, a, m] * dX[kk + 1, m]
-                        for m in range(4, nze):
+                        for m in range(4, nz):
                             v += Ps[kk + 1, a, m] * dU[kk, m - 4]
                         pi[kk, a] = v
         iters[i] = it
