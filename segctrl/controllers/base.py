@@ -289,8 +289,8 @@ class Controller(KeywordParams, ABC):
     :meth:`set_rider_lean` (no-op), :meth:`design_extras` (empty), :meth:`linear_form` (None),
     :meth:`batch_policy` (None: stepped one run at a time), :meth:`sensors` (None: the
     controller reads the states), :meth:`pushback` (None), :meth:`tilt_back` (0),
-    :meth:`without_pushback` (itself),
-    :attr:`SETTINGS` (none of its own) and :meth:`settings_from_table` (the table parsed by
+    :meth:`without_pushback` (itself), :meth:`with_no_load_speed` (itself), :meth:`encoder_step` (None),
+    :attr:`estimator` (None), :attr:`SETTINGS` (none of its own) and :meth:`settings_from_table` (the table parsed by
     :attr:`SETTINGS`).
 
     Attributes
@@ -312,9 +312,13 @@ class Controller(KeywordParams, ABC):
     ridden : bool
         Ridden at speed though it tracks no speed command (the rider leans to ride): True for a
         firmware tune (refloat); :func:`segctrl.envelope.envelope` gives its thrust balance.
+    estimator : Estimator or None
+        The estimator it measures through (a loop on sensors,
+        :class:`~segctrl.estimation.loop.OutputFeedback`); None (the default): it reads the states.
     """
 
     name: str = "controller"
+    estimator: Any = None
     dt: float = 0.01
     limits: InputLimits | Mapping[str, float] | None = None
     #: Range or choices of each keyword setting (an Interval, Choice or Flag of segctrl.validation),
@@ -328,6 +332,9 @@ class Controller(KeywordParams, ABC):
     #: The keyword settings of a design file's ``[controller]`` table: ``{key: (kind, description)}``
     #: (kinds in :mod:`segctrl.controllers.settings`); none beyond the common ones by default.
     SETTINGS: ClassVar[dict[str, tuple[str, str]]] = {}
+    #: The dataclass that holds its settings where :attr:`SETTINGS` is empty (the MPCs'
+    #: :class:`~segctrl.controllers.mpc_settings.MPCSettings`); None: :attr:`SETTINGS` says it all.
+    settings_class: ClassVar[type | None] = None
 
     @cached_property
     def limits_(self) -> InputLimits:
@@ -414,6 +421,11 @@ class Controller(KeywordParams, ABC):
         it reads the four states (plus the scenario's noise). An estimator's loop returns its sensors."""
         return None
 
+    def encoder_step(self) -> float | None:
+        """Wheel travel per encoder count (m) of the sensors it measures through; None (the default) on
+        the states, or for a loop whose estimator names no wheel radius."""
+        return None
+
     def set_rider_lean(self, lean: float) -> None:
         """Measured rider lean (rad) before the next step; ignored unless the controller uses it (the MPCs)."""
         return None
@@ -429,6 +441,26 @@ class Controller(KeywordParams, ABC):
 
     def without_pushback(self) -> Controller:
         """The balance law without the pushback it carries (itself when it carries none)."""
+        return self
+
+    def with_input_weight(self, scale: float) -> Controller | None:
+        """The same design with its input weight R scaled by ``scale`` (> 0): the root locus over R.
+        None (the default): it has no input weight (the LQ designs, LQR and LQI, have one)."""
+        return None
+
+    def design_poles(self) -> NDArray[np.complex128] | None:
+        """The closed-loop poles (z) of the loop it was designed on, modes it leaves unregulated left
+        out; None (the default) for a controller that keeps none."""
+        return None
+
+    def solve_times(self) -> list[float]:
+        """Wall time (s) of each solve since the last :meth:`reset` (the MPCs solve one per step);
+        empty (the default) for a controller that solves nothing while it runs."""
+        return []
+
+    def with_no_load_speed(self, no_load_speed: Any) -> Controller:
+        """The same controller with its pushback's duty measured against these no-load wheel speeds
+        (rad/s, a scalar or one per run of a batch: batteries of their own); itself without pushback."""
         return self
 
     def applied(self, u: NDArray[np.float64]) -> None:
