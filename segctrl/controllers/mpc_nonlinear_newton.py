@@ -75,8 +75,10 @@ __all__ = ["MAX_ACTIVE", "MAX_ITER", "STEP_TOL", "NewtonRuns", "newton_problem",
 #: The compiled SQP stops when no step component exceeds this (scaled units; casadi's SQP's
 #: tolerance is 1e-8 on the constraint violation and the Lagrangian's gradient).
 STEP_TOL = 1e-9
-#: Its iteration limit; a run that needs more goes to casadi's SQP.
-MAX_ITER = 30
+#: Its iteration limit; a run that needs more goes to casadi's SQP. (Gauss-Newton converges
+#: linearly; at 30 iterations 110 of 501,000 run-steps of 1,000 samples of designs/robust.toml
+#: stopped short of the step tolerance, none at 60.)
+MAX_ITER = 60
 #: Active-set changes per QP; a QP that needs more goes to casadi's SQP.
 MAX_ACTIVE = 100
 #: Primal-dual active-set iterations per QP before the primal active set takes over.
