@@ -15,6 +15,7 @@ from segctrl.linearization import design_model
 from segctrl.params import TransporterParams
 from segctrl.plant.registry import DEFAULT_PLANT, PLANTS, PlantSpec, plant_class, plant_from_design, plant_spec
 from segctrl.plotting.style import render
+from segctrl.report.background import Gathered, Pending
 from segctrl.report.document import Animation, Figure
 from segctrl.validation import Choice
 
@@ -330,7 +331,7 @@ class ReportContext:
         if key not in self.cache:
             self.cache[key] = fn()
         value = self.cache[key]
-        if hasattr(value, "resolve"):
+        if isinstance(value, Pending | Gathered):  # a background job's result, fetched once
             value = self.cache[key] = value.resolve()
         return value
 
@@ -348,15 +349,23 @@ class ReportContext:
         Rendered in segctrl's style (:func:`segctrl.plotting.style.render`); the plot
         functions' figures are not registered with pyplot, so there is nothing to close.
         """
+        import time
+
         stem = self._unique(key)
         fig_dir = self.out_dir / "figures"
         fig_dir.mkdir(parents=True, exist_ok=True)
+        t0 = time.process_time()
         png = render(fig, "png")
         (fig_dir / f"{stem}.png").write_bytes(png)
         files = [f"figures/{stem}.png"]
+        t1 = time.process_time()
         if self.options.svg:
             (fig_dir / f"{stem}.svg").write_bytes(render(fig, "svg"))
             files.append(f"figures/{stem}.svg")
+        stats = self.cache.setdefault("figures:cpu_s", {"figures": 0, "png": 0.0, "svg": 0.0})
+        stats["figures"] += 1
+        stats["png"] += t1 - t0
+        stats["svg"] += time.process_time() - t1
         return Figure(stem, caption, png, tuple(files))
 
     def animation(self, gif: bytes, key: str, caption: str) -> Animation:

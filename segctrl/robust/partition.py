@@ -34,6 +34,18 @@ bounded), every eigenvalue of :math:`A(\delta)` lies within :math:`\beta + \|N\|
 for **every** point of the sub-box. No frequency grid, no continuity argument: each sub-box is
 proved on its own.
 
+**Far from normal** (a loop through an estimator: eigenvector condition 1e5-1e6, a norm bound
+multiplied by it proves nothing). The same sub-box is then tried by a scaled block Gershgorin
+test on *entrywise* bounds of every term in the coordinates T (:func:`_block_gershgorin`: the
+variation expanded exactly to a few orders with its tail bounded, :func:`entry_variation`; the
+series' remainder as a rank-one bound; the measured realization error entry by entry,
+:attr:`~segctrl.robust.system.UncertainSystem.remainder_split`; the rounding of the similarity):
+with :math:`N_{kl}` the blocks' norms and :math:`d_k` each block's distance to the circle, a positive
+s with :math:`Ns < d \circ s` leaves no eigenvalue on or outside the circle (Feingold-Varga). The
+structure it keeps (a large coupling that is triangular, a rounding that sits in one large row)
+is what a norm loses. Measured on the shipped LQG and complementary loops over rider mass: the
+margin certified within 1 % of the destabilizing point in about 50 parts.
+
 **The box** (:func:`partition_margin`). Sub-boxes are taken best first, by their distance from
 the nominal in the box's scaling (:math:`\|\delta\|_\infty`); one that is not proved is split in half
 along the parameter that moves it most (its term :math:`w_i\|UP_iV\|`), until its half-widths are
@@ -55,7 +67,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["PartitionResult", "box_certificate", "lft_sup_norm", "partition_margin", "variation"]
+__all__ = ["LoopLFT", "PartitionResult", "block_basis", "box_certificate", "entry_variation", "lft_sup_norm",
+           "partition_margin", "prove_box", "variation"]
 
 #: Largest eigenvector condition number a sub-box certificate accepts (beyond, the rounding of the
 #: similarity is no longer negligible): such a centre is split further.
@@ -88,7 +101,10 @@ class PartitionResult:
 
 
 @dataclass(frozen=True)
-class _LoopLFT:
+class LoopLFT:
+    r"""A state matrix as an LFT, :math:`A(\Delta) = A_0 + L_x\Delta(I - K\Delta)^{-1}R_x` (module docstring),
+    ``channel_param`` naming each channel's parameter (an index)."""
+
     a0: NDArray[np.float64]
     lx: NDArray[np.float64]
     rx: NDArray[np.float64]
@@ -96,13 +112,13 @@ class _LoopLFT:
     channel_param: NDArray[np.int64]  # the parameter index of each channel
 
 
-def _loop_lft(sys: Any) -> _LoopLFT:
+def _loop_lft(sys: Any) -> LoopLFT:
     n, lft = sys.n, sys.lft
     idx = np.array([sys.names.index(nm) for nm in lft.names], dtype=np.int64)
-    return _LoopLFT(lft.d[:n, :n], lft.c[:n, :], lft.b[:, :n], lft.a, idx)
+    return LoopLFT(lft.d[:n, :n], lft.c[:n, :], lft.b[:, :n], lft.a, idx)
 
 
-def _centre_matrix(loop: _LoopLFT, c: NDArray[np.float64]) -> NDArray[np.float64]:
+def _centre_matrix(loop: LoopLFT, c: NDArray[Any]) -> NDArray[Any]:
     """The LFT's value at the centre (the remainder, if any, is bounded beside it)."""
     dl = c[loop.channel_param]
     q = dl.size
@@ -111,7 +127,7 @@ def _centre_matrix(loop: _LoopLFT, c: NDArray[np.float64]) -> NDArray[np.float64
     return loop.a0 + (loop.lx * dl) @ np.linalg.solve(np.eye(q) - loop.k * dl, loop.rx)
 
 
-def variation(loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], *,
+def variation(loop: LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], *,
               left: NDArray[Any] | None = None) -> tuple[NDArray[np.float64], float]:
     r"""Bound of :math:`\|T^{-1}(F(\Delta) - F(\Delta_c))T\|` over the sub-box: per-parameter terms, second order.
 
@@ -155,6 +171,8 @@ def _balancing(w: NDArray[Any]) -> NDArray[np.float64]:
     from scipy.linalg import matrix_balance
 
     q = w.shape[0]
+    if q <= 1 or not np.any(w):
+        return np.ones(q)
     try:
         _, (sc, _) = matrix_balance(np.abs(w) + 1e-300, permute=False, separate=True)
     except (ValueError, np.linalg.LinAlgError):
@@ -185,7 +203,7 @@ def lft_sup_norm(lft: Any, names: tuple[str, ...], scale: float, *, rel_tol: flo
     budget runs out before a finite bound).
     """
     idx = np.array([names.index(nm) for nm in lft.names], dtype=np.int64)
-    loop = _LoopLFT(lft.d, lft.c, lft.b, lft.a, idx)
+    loop = LoopLFT(lft.d, lft.c, lft.b, lft.a, idx)
     k = len(names)
     if k == 0 or idx.size == 0:
         return float(np.linalg.norm(lft.d, 2))
@@ -225,9 +243,14 @@ def lft_sup_norm(lft: Any, names: tuple[str, ...], scale: float, *, rel_tol: flo
     return best
 
 
-def box_certificate(sys: Any, loop: _LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64],
+def box_certificate(sys: Any, loop: LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64],
                     eps: float) -> tuple[bool, float, int]:
     """Prove the sub-box (centre ``c``, half-widths ``w``) stable (module docstring).
+
+    Proved when either test closes: Bauer-Fike on the norm bound :math:`\\beta`
+    (:func:`_bauer_fike`) or the scaled block Gershgorin test on entrywise bounds
+    (:func:`_block_gershgorin`); both are bounds of the same quantities, the second keeps their
+    structure (a loop through an estimator: ill-conditioned eigenvectors).
 
     Returns
     -------
@@ -245,24 +268,168 @@ def box_certificate(sys: Any, loop: _LoopLFT, c: NDArray[np.float64], w: NDArray
     rho = float(np.max(np.abs(lam))) if n else 0.0
     if rho >= 1.0:
         return False, rho - 1.0, widest
-    t, blocks = _block_basis(a_c)
+    t, blocks = block_basis(a_c)
     cond = float(np.linalg.cond(t)) if n else 1.0
     if not math.isfinite(cond) or cond > MAX_CONDITION:
         return False, rho - 1.0, widest
     at = np.linalg.solve(t, a_c @ t)
+    ok, axis = _bauer_fike(loop, c, w, eps, a_c, t, at, blocks, cond)
+    if not ok:
+        split = sys.remainder_split
+        series, entries = (eps, None) if split is None else (float(split[0]), np.asarray(split[1], dtype=float))
+        ok = _block_gershgorin(loop, c, w, series, entries, a_c, t, blocks)
+    return ok, rho - 1.0, axis
+
+
+def _diagonal_blocks(at: NDArray[Any], blocks: list[slice]) -> tuple[NDArray[Any], NDArray[np.float64]]:
+    """``(off, d)``: ``at`` without its diagonal blocks, and each block's distance to the circle."""
     off = at.copy()
-    radius = math.inf
-    for b in blocks:
+    d = np.empty(len(blocks))
+    for i, b in enumerate(blocks):
+        blk = at[b, b].copy()
         off[b, b] = 0.0
-        blk = at[b, b]
-        radius = min(radius, 1.0 - abs(complex(blk[0, 0])) if blk.shape[0] == 1 else _circle_distance(blk))
+        if blk.shape[0] == 1:
+            d[i] = 1.0 - abs(complex(blk[0, 0]))
+        else:  # sigma_min(zI - B) >= |z| - ||B|| >= 1 - ||B|| on |z| >= 1: enough for a block near zero
+            near = 1.0 - float(np.linalg.norm(blk, 2))
+            d[i] = near if near >= 0.5 else max(near, _circle_distance(blk))
+    return off, d
+
+
+def _bauer_fike(loop: LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], eps: float,
+                a_c: NDArray[np.float64], t: NDArray[Any], at: NDArray[Any], blocks: list[slice],
+                cond: float) -> tuple[bool, int]:
+    """Bauer-Fike on the norm bound (module docstring): ``(proved, axis to halve)``."""
+    k, n = len(w), a_c.shape[0]
+    off, d = _diagonal_blocks(at, blocks)
+    radius = float(np.min(d)) if d.size else math.inf
     rounding = 1e3 * n * np.finfo(float).eps * cond * (float(np.linalg.norm(a_c, 2)) + 1.0)
     slack = radius - float(np.linalg.norm(off, 2)) - rounding - eps * cond
     contrib, second = variation(loop, c, w, left=t)
     axis = split_axis(contrib, second, w) if k else 0
     beta = 1.0001 * (float(np.sum(contrib)) + second)  # the products' own rounding
-    return bool(math.isfinite(second) and beta < slack), rho - 1.0, axis
+    return bool(math.isfinite(second) and beta < slack), axis
 
+
+#: Orders of the variation's expansion kept exactly (entry by entry, signs within each product
+#: kept) by the block Gershgorin test, by the number of parameters (the terms grow as k^order).
+EXACT_ORDERS = {1: 4, 2: 4, 3: 3, 4: 2}
+
+
+def entry_variation(loop: LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], t: NDArray[Any],
+                    ti: NDArray[Any], order: int | None = None) -> NDArray[np.float64] | None:
+    r"""Entrywise bound of :math:`|T^{-1}(F(\Delta) - F(\Delta_c))T|` over the sub-box (None: it reaches a pole).
+
+    With :math:`\tilde U = T^{-1}LH`, :math:`\tilde V = GRT`, :math:`W = KH`, :math:`\mathcal{E} = \sum_i e_i P_i`
+    (:math:`|e_i| \le w_i`; module docstring) the difference is
+    :math:`\tilde U(I - \mathcal{E}W)^{-1}\mathcal{E}\tilde V = \sum_{m<N}\tilde U(\mathcal{E}W)^m\mathcal{E}\tilde V
+    + \tilde U(\mathcal{E}W)^N(I - \mathcal{E}W)^{-1}\mathcal{E}\tilde V`. Each term of the sum is
+    expanded over the parameters, :math:`\sum e_{i_0}\cdots e_{i_m}\,\tilde U P_{i_0}WP_{i_1}\cdots WP_{i_m}\tilde V`,
+    and bounded entry by entry by :math:`w_{i_0}\cdots w_{i_m}|\tilde U P_{i_0}W\cdots P_{i_m}\tilde V|`
+    (each product computed, its signs kept); the tail, with a diagonal S (commuting with
+    :math:`\mathcal{E}`) and :math:`x = \|D_w S^{-1}WS\| < 1`, entry (i, j) by
+    :math:`\|e_i^T\tilde US\|\,x^N/(1 - x)\,\|D_wS^{-1}\tilde Ve_j\|`.
+    """
+    k, q, n = len(w), loop.k.shape[0], t.shape[0]
+    if q == 0:
+        return np.zeros((n, n))
+    order = order or EXACT_ORDERS.get(k, 2)
+    dl = c[loop.channel_param]
+    h = np.linalg.inv(np.eye(q) - dl[:, None] * loop.k)
+    g = np.linalg.inv(np.eye(q) - loop.k * dl[None, :])
+    u = ti @ (loop.lx @ h)
+    v = (g @ loop.rx) @ t
+    wk = loop.k @ h
+    sels = [np.flatnonzero(loop.channel_param == i) for i in range(k)]
+    active = [i for i in range(k) if sels[i].size and w[i] > 0]
+    bound = np.zeros((n, n))
+    level: list[tuple[int, NDArray[Any], float]] = [(i, u[:, sels[i]], float(w[i])) for i in active]
+    for m in range(order):
+        nxt: list[tuple[int, NDArray[Any], float]] = []
+        for last, x, weight in level:
+            bound += weight * np.abs(x @ v[sels[last]])
+            if m + 1 < order:
+                xw = x @ wk[sels[last]]
+                nxt += [(j, xw[:, sels[j]], weight * float(w[j])) for j in active]
+        level = nxt
+    dw = w[loop.channel_param]
+    tail = None
+    for sd in (np.ones(q), _balancing(dw[:, None] * wk)):
+        xs = float(np.linalg.norm(dw[:, None] * wk * (1.0 / sd)[:, None] * sd[None, :], 2))
+        if xs < 1.0:
+            cand = np.outer(np.linalg.norm(u * sd[None, :], axis=1),
+                            np.linalg.norm(dw[:, None] * v * (1.0 / sd)[:, None], axis=0)) * (xs ** order / (1.0 - xs))
+            if tail is None or np.linalg.norm(cand, 2) < np.linalg.norm(tail, 2):
+                tail = cand
+    return None if tail is None else bound + tail
+
+
+def _centre_rounding(loop: LoopLFT, c: NDArray[np.float64]) -> NDArray[np.float64]:
+    r"""Entrywise allowance for the centre matrix's own floating-point evaluation (a solve with
+    :math:`I - K\Delta_c`): :math:`10\,(n + q)\,u\,\kappa(I - K\Delta_c)\,(|A_0| + |L\Delta_c|\,|Z|)`,
+    Z the computed solution."""
+    q = loop.k.shape[0]
+    unit = np.finfo(float).eps
+    if q == 0:
+        return 10 * unit * np.abs(loop.a0)
+    dl = c[loop.channel_param]
+    m = np.eye(q) - loop.k * dl
+    z = np.linalg.solve(m, loop.rx)
+    kappa = float(np.linalg.cond(m))
+    return 10 * (loop.a0.shape[0] + q) * unit * kappa * (np.abs(loop.a0) + np.abs(loop.lx * dl) @ np.abs(z))
+
+
+def _block_gershgorin(loop: LoopLFT, c: NDArray[np.float64], w: NDArray[np.float64], series: float,
+                      entries: NDArray[np.float64] | None, a_c: NDArray[np.float64], t: NDArray[Any],
+                      blocks: list[slice]) -> bool:
+    r"""The sub-box proved stable by a scaled block Gershgorin test on entrywise bounds.
+
+    In the coordinates T (:func:`block_basis`) every point of the sub-box is
+    :math:`\tilde A_c + F` with :math:`\tilde A_c = T^{-1}A_cT` and :math:`|F| \le B` entrywise, B the
+    sum of: the variation's bound (:func:`entry_variation`); the series' remainder,
+    :math:`\|E\| \le \varepsilon` giving :math:`|T^{-1}ET|_{ij} \le \|e_i^TT^{-1}\|\,\varepsilon\,\|Te_j\|`;
+    the measured realization error :math:`|E_m| \le M` entrywise giving :math:`|T^{-1}| M |T|`;
+    :math:`\tilde A_c`'s off-block part; and the rounding of computing :math:`\tilde A_c` (products:
+    :math:`10nu|T^{-1}||A_c||T|`; the computed inverse: :math:`2|T^{-1}T - I||\tilde A_c|`; the centre
+    itself: :func:`_centre_rounding`). With block norms :math:`N_{kl} = \|B_{kl}\|` and each diagonal
+    block's distance :math:`d_k = \min_{|z| \ge 1}\sigma_{\min}(zI - \Lambda_k)` (:math:`1 - |\lambda_k|` for one
+    eigenvalue), block Gershgorin (Feingold & Varga 1962) on :math:`S^{-1}(\tilde A_c + F)S`,
+    :math:`S = \mathrm{diag}(s_k I)`, puts every eigenvalue z in some set
+    :math:`\sigma_{\min}(zI - \Lambda_k - F_{kk}) \le \sum_{l \ne k} N_{kl}s_l/s_k`; for :math:`|z| \ge 1` the left
+    side is at least :math:`d_k - N_{kk}`. So :math:`N s < d \circ s` (checked with s the Perron vector
+    of :math:`\mathrm{diag}(1/d)N`) leaves no eigenvalue on or outside the circle, at **every** point
+    of the sub-box. Structure is what it keeps: an eigenvector matrix with condition 4e5 (a loop
+    through an estimator) multiplies a norm bound by that, its entries by far less.
+    """
+    n = a_c.shape[0]
+    unit = np.finfo(float).eps
+    ti = np.linalg.inv(t)
+    at = ti @ a_c @ t
+    bvar = entry_variation(loop, c, w, t, ti)
+    if bvar is None:
+        return False
+    off, d = _diagonal_blocks(at, blocks)
+    if np.any(d <= 0):
+        return False
+    at_abs, ti_abs, t_abs = np.abs(at), np.abs(ti), np.abs(t)
+    b = (bvar + series * np.outer(np.linalg.norm(ti, axis=1), np.linalg.norm(t, axis=0)) + np.abs(off)
+         + 10 * n * unit * (ti_abs @ np.abs(a_c) @ t_abs) + 2 * np.abs(ti @ t - np.eye(n)) @ at_abs
+         + ti_abs @ _centre_rounding(loop, c) @ t_abs)
+    if entries is not None:
+        b = b + ti_abs @ entries @ t_abs
+    b = 1.0001 * b  # the bounds' own products
+    nb = len(blocks)
+    norms = np.array([[float(np.linalg.norm(b[bi, bj], 2)) for bj in blocks] for bi in blocks])
+    g = norms / d[:, None]
+    s = np.ones(nb)
+    for _ in range(100):  # the Perron vector of diag(1/d) N: the best scaling
+        s_new = g @ s + 1e-14 * float(np.sum(s))
+        s_new /= float(np.max(s_new))
+        if np.allclose(s_new, s, rtol=1e-9, atol=0.0):
+            s = s_new
+            break
+        s = s_new
+    return bool(np.all(np.isfinite(norms)) and np.all(norms @ s < d * s))
 
 
 #: Eigenvalues closer than this share a block (their eigenvectors nearly parallel: a block keeps
@@ -272,7 +439,7 @@ def box_certificate(sys: Any, loop: _LoopLFT, c: NDArray[np.float64], w: NDArray
 CLUSTER_DISTANCE = 0.0
 
 
-def _block_basis(a: NDArray[np.float64]) -> tuple[NDArray[Any], list[slice]]:
+def block_basis(a: NDArray[np.float64]) -> tuple[NDArray[Any], list[slice]]:
     """T with :math:`T^{-1}AT` block diagonal (up to a computed remainder), and the blocks.
 
     Eigenvalues closer than :data:`CLUSTER_DISTANCE` are grouped (single linkage); each group
@@ -410,3 +577,80 @@ def partition_margin(sys: Any, scale: float, *, rel_tol: float = 0.02, max_boxes
             cc[i] += sgn * half[i]
             push(cc, half)
     return PartitionResult(lower, boxes, proved, True, time.perf_counter() - t0)
+
+
+def prove_box(loop: LoopLFT, width: NDArray[np.float64], series: float, entries: NDArray[np.float64] | None = None,
+              *, discs: int = 0, max_boxes: int = 600, floor: float = 1e-3) -> tuple[bool, int]:
+    r"""Prove :math:`A(\Delta)` Schur stable on the whole box :math:`|\delta_i| \le` ``width[i]`` by partition.
+
+    The last ``discs`` parameters are complex: :math:`|\delta_i| \le` ``width[i]`` is a disc, covered
+    by squares in :math:`(\mathrm{Re}, \mathrm{Im})` (a square of half-widths :math:`(a, b)` lies in
+    the disc of radius :math:`\sqrt{a^2 + b^2}` about its centre, which is what a part's test bounds;
+    squares wholly outside the disc are left out). Each part is proved by :func:`box_certificate`
+    (Bauer-Fike, else block Gershgorin on entrywise bounds; both bound :math:`|\delta_i - c_i|`
+    only, so they hold for complex parameters as for real ones) or halved.
+
+    Parameters
+    ----------
+    loop : LoopLFT
+    width : ndarray
+        Half-widths of the box about 0 (normalized), one per parameter index (a disc's radius).
+    series, entries : float, ndarray or None
+        The model's remainder: a 2-norm bound and an entrywise bound (n, n), or None.
+    discs : int
+        How many of the last parameters are complex discs.
+    max_boxes : int
+        Budget of parts examined; spent: not proved.
+    floor : float
+        A part narrower than this (largest half-width) that is not proved: not proved.
+
+    Returns
+    -------
+    (proved, parts examined)
+        ``proved`` False also when a part's centre is unstable.
+    """
+    width = np.asarray(width, dtype=float)
+    k = len(width)
+    nr = k - discs
+    holder = _Remainder((series, entries if entries is not None else np.zeros_like(loop.a0)))
+    # a part: centres and half-widths of the real axes, then (Re, Im) of each disc
+    axes_w = np.concatenate([width[:nr], np.repeat(width[nr:], 2)])
+    stack = [(np.zeros(nr + 2 * discs), axes_w.copy())]
+    boxes = 0
+    while stack:
+        c, w = stack.pop()
+        cr, ci = c[nr::2], c[nr + 1::2]
+        wr, wi = w[nr::2], w[nr + 1::2]
+        # left out: a square wholly outside its disc (its nearest point farther than the radius)
+        near = np.hypot(np.maximum(np.abs(cr) - wr, 0.0), np.maximum(np.abs(ci) - wi, 0.0))
+        if np.any(near > width[nr:]):
+            continue
+        boxes += 1
+        if boxes > max_boxes:
+            return False, boxes
+        centre = np.concatenate([c[:nr], cr + 1j * ci]) if discs else c
+        half = np.concatenate([w[:nr], np.hypot(wr, wi)])
+        ok, inst, axis = box_certificate(holder, loop, centre, half, series)
+        if ok:
+            continue
+        if inst >= 0 or float(np.max(w)) <= floor:
+            return False, boxes
+        if axis >= nr:  # a disc: its wider side
+            j = nr + 2 * (axis - nr)
+            axis = j if w[j] >= w[j + 1] else j + 1
+        if w[axis] <= 0.25 * float(np.max(w)):  # keep the parts square-ish
+            axis = int(np.argmax(w))
+        part = w.copy()
+        part[axis] *= 0.5
+        for sgn in (-1.0, 1.0):
+            cc = c.copy()
+            cc[axis] += sgn * part[axis]
+            stack.append((cc, part))
+    return True, boxes
+
+
+@dataclass(frozen=True)
+class _Remainder:
+    """What :func:`box_certificate` reads of a system: its remainder in two parts."""
+
+    remainder_split: tuple[float, NDArray[np.float64]]

@@ -14,7 +14,11 @@ stays stable for every input multiplier :math:`f = (1 + \delta/2)/(1 - \delta/2)
   :math:`u = w_c - y` and :math:`z_c = u - w_c/2` the map from :math:`w_c` to :math:`z_c` is
   :math:`S - 1/2`, so robust stability for all real parameters in the box and all
   :math:`|\delta_c| \le \alpha` is certified by the same frequency-interval argument
-  (:mod:`segctrl.robust.mu`) with M's complex row scaled by :math:`\alpha`.
+  (:mod:`segctrl.robust.mu`) with M's complex row scaled by :math:`\alpha`. For a discrete loop
+  without feedthrough (a sampled design loop) no LMI: the closed loop proved stable over the box
+  by partition and :math:`\sup|S - 1/2|` bounded over the box and the whole circle with the
+  frequency as one more uncertainty (:func:`sampled_disk_bound`, :mod:`segctrl.robust.freqbound`);
+  seconds instead of minutes.
 
 Only a SISO loop (one plant input broken at a time, the others closed inside L).
 """
@@ -31,16 +35,22 @@ from numpy.typing import NDArray
 
 from segctrl.analysis.margins import loop_margins, refine_peak
 from segctrl.errors import ParameterError
+from segctrl.robust.freqbound import peak_bound
 from segctrl.robust.mu import Block, FrequencyLoop, SlackLMI, cover, need_clarabel
+from segctrl.robust.partition import LoopLFT, prove_box
 from segctrl.robust.sampled import lft_norm_bound
 from segctrl.robust.search import candidate_directions
 from segctrl.robust.system import UncertainSystem, uss
 from segctrl.robust.uncertain import hstack, vstack
 from segctrl.validation import Interval, shown
 
-__all__ = ["WorstCaseDiskMargin", "disk_loop", "wcdiskmargin"]
+__all__ = ["WorstCaseDiskMargin", "disk_loop", "sampled_disk_bound", "wcdiskmargin"]
+
 
 _TOL = Interval(1e-4, 0.5, unit="")
+#: Points of the search (the best by the grid's estimate, and the local searches' ends) whose
+#: exact disk margin is compared at the end.
+EXACT_FINALISTS = 6
 
 
 @dataclass(frozen=True)
@@ -133,6 +143,40 @@ def disk_remainder(loop: UncertainSystem, scale: float = 1.0) -> tuple[float, fl
                              "(a sampled loop)")
     nc = lft_norm_bound(loop.lft[n:, :n].reduced(), scale)
     return ea + eb * nc, eb
+
+
+def sampled_disk_bound(loop: UncertainSystem, *, rel_tol: float = 0.01, max_cells: int = 8000) -> float | None:
+    r"""A guaranteed lower bound of the worst-case disk margin of a discrete loop, without LMIs.
+
+    The balanced disk margin at a parameter point is :math:`1/\sup_\theta|S - 1/2|` when the closed
+    loop is stable there (Seiler, Packard & Gahinet 2020). So: (1) the closed loop :math:`A - BNC` is
+    proved Schur stable on the whole box (scaling 1) by partition
+    (:func:`segctrl.robust.partition.prove_box`, its model remainder :func:`disk_remainder`); (2)
+    :math:`\sup|S - 1/2|` over the box and the whole circle is bounded by
+    :func:`segctrl.robust.freqbound.peak_bound` (the frequency one more uncertainty: no grid). Then
+    every point's disk margin is at least the inverse of that bound (0 if (1) fails).
+
+    Returns
+    -------
+    float or None
+        None for a loop with a feedthrough D (the LMI route instead).
+    """
+    n, lft = loop.n, loop.lft
+    if np.any(lft.d[n:, n:] != 0) or len(lft[n:, n:].reduced().names):
+        return None
+    k = len(loop.names)
+    _, _, _, _, cl = disk_loop(loop)
+    ea, eb = disk_remainder(loop)
+    m = cl.lft
+    idx = np.array([loop.names.index(nm) for nm in m.names], dtype=np.int64)
+    split = loop.remainder_split
+    series, entries = (ea, None) if split is None else (ea - loop.remainder[0] + float(split[0]),
+                                                        np.asarray(split[1], dtype=float))
+    state = LoopLFT(m.d[:n, :n], m.c[:n], m.b[:, :n], m.a, idx)
+    if not prove_box(state, np.ones(k), series, entries, max_boxes=2000, floor=1e-4)[0]:
+        return 0.0
+    peak = peak_bound(LoopLFT(m.d, m.c, m.b, m.a, idx), n, k, (ea, eb), rel_tol=rel_tol, max_cells=max_cells)
+    return 1.0 / peak.bound if math.isfinite(peak.bound) and peak.bound > 0 else 0.0
 
 
 def _grid(a: NDArray[np.float64], dt: float | None) -> NDArray[np.float64]:
@@ -244,18 +288,35 @@ def wcdiskmargin(loop: UncertainSystem, *, rel_tol: float = 0.01, seed: int = 0,
     vals = np.array([alpha(p) for p in pts])
     order = np.argsort(vals)
     best, best_p = float(vals[order[0]]), pts[order[0]].copy()
+    finalists: list[NDArray[np.float64]] = []
+    for k in order:  # the best distinct points (the candidates repeat the vertices)
+        if len(finalists) < EXACT_FINALISTS and not any(np.allclose(pts[k], f) for f in finalists):
+            finalists.append(pts[k].copy())
     if nq and best > 0:
         for k in order[:2]:
             r = minimize(lambda x: alpha(np.clip(x, -1, 1)), pts[k], method="Nelder-Mead",
                          options={"maxfev": 150, "xatol": 1e-6, "fatol": 1e-9})
+            finalists.append(np.clip(r.x, -1, 1))
             if r.fun < best:
                 best, best_p = float(r.fun), np.clip(r.x, -1, 1)
+    # the grid's alpha is only an upper estimate (a sharp peak between its frequencies): the
+    # finalists are compared by the exact disk margin
     worst, freq = exact(best_p)
+    for cand in finalists:
+        m, f = exact(cand)
+        if m < worst:
+            worst, freq, best_p = m, f, cand
     # the guarantee
     bound: float | None = 0.0 if certify else None
     solves = 0
+    part: float | None = None
     # the model's remainder holds on the box (and there is an LFT to certify)
-    if worst > 0 and certify and loop.certified_scale >= 1.0 and math.isfinite(loop.remainder[0]):
+    if worst > 0 and certify and loop.certified_scale >= 1.0 and math.isfinite(loop.remainder[0]) and dt is not None:
+        # a discrete loop: stability by partition, the peak over the box and the circle bounded
+        part = sampled_disk_bound(loop, rel_tol=rel_tol)
+    if part is not None:
+        bound = part
+    elif worst > 0 and certify and loop.certified_scale >= 1.0 and math.isfinite(loop.remainder[0]):
         a, bw, cz, dzw, cl = disk_loop(loop)
         floop = FrequencyLoop.continuous(a, bw, cz, dzw) if dt is None else FrequencyLoop.discrete(a, bw, cz, dzw, dt)
         floop.perturbation = disk_remainder(loop)
