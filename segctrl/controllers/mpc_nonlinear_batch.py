@@ -221,5 +221,5 @@ class BatchNonlinearMPC(Policy):
         return {"steps": int(self.steps_), "newton_steps": int(self.newton_steps_),
                 "sqp_steps": int(self.sqp_steps_), "fallbacks": int(self.fallbacks_),
                 "fallback_reasons": dict(self.fallback_reasons_),
-                "cold_retries": int(sum(getattr(s, "retries_", 0) for s in self.slots.values())),
+                "cold_retries": int(sum(s.retries_ for s in self.slots.values())),
                 "newton_iterations_median": float(np.median(it)) if it.size else None}

@@ -398,8 +398,9 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
                           "samples": int(np.sum(np.isfinite(ref["states"][0, :, 2])))}
             if form is None:  # the MPCs: how often each fell back to the LQR input (and retried cold)
                 per[sname]["fallbacks"] = {"python": int(py.fallbacks_), "c": compiled.counter("fallbacks")}
-                if hasattr(ctrl, "retries_"):
-                    per[sname]["cold_retries"] = {"python": int(ctrl.retries_), "c": compiled.counter("retries")}
+                retries = ctrl.summary().get("cold_retries")  # the MPCs that retry cold declare it
+                if retries is not None:
+                    per[sname]["cold_retries"] = {"python": int(retries), "c": compiled.counter("retries")}
             if sensed:
                 ea, eb = sil["measurements"][0, :, 0], ref["measurements"][0, :, 0]
                 both = np.isfinite(ea) & np.isfinite(eb)
