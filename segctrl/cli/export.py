@@ -20,7 +20,8 @@ def register(sub: Any) -> None:
                     "sensors with a linear [estimator]), the linear MPC (by default segctrl's own solver: the "
                     "condensed QP by the warm-started dual active-set method, the C standard library only, no "
                     "dynamic memory; --mpc-solver osqp: around OSQP's embedded code) and the nonlinear "
-                    "MPC (casadi's generated SQP). "
+                    "MPC (by default segctrl's own SQP with its Riccati QP, the C standard library only, no dynamic "
+                    "memory; --mpc-solver casadi: casadi's generated SQP). "
                     "--target matlab: NAME.mat (plant, controller Ac, Bc, Cc, Dc, dt, gains, limits, "
                     "parameters) and NAME_closed_loop.m rebuilding them as ss objects.")
     p.add_argument("--target", choices=("c", "matlab"), required=True, help="what to write")
@@ -29,8 +30,10 @@ def register(sub: Any) -> None:
     p.add_argument("--precision", choices=("double", "single"), default=None,
                    help="C arithmetic and I/O type (--target c; default double)")
     p.add_argument("--mpc-solver", default=None, metavar="SOLVER",
-                   help="the linear MPC's C (--target c): active_set (default: segctrl's dual active-set method on "
-                        "the condensed QP) or osqp (OSQP's embedded code, the reference); other controllers ignore it")
+                   help="the MPCs' C (--target c): active_set (default: segctrl's own solvers; the linear MPC's dual "
+                        "active-set method on the condensed QP, the nonlinear MPC's SQP), osqp (the linear MPC only: "
+                        "OSQP's embedded code, the reference) or casadi (the nonlinear MPC only: casadi's generated "
+                        "SQP, the reference); other controllers ignore it")
     p.add_argument("--output-units", choices=("thrust", "wheel_torque", "motor_current"), default="thrust",
                    help="the C library's first output (--target c, linear controllers): thrust F_T (N, default), "
                         "wheel_torque = F_T R (N m) or motor_current = F_T R / k_t (A; k_t the [plant] "

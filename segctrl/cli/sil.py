@@ -43,9 +43,10 @@ def register(sub: Any) -> None:
     p.add_argument("--precision", choices=("double", "single"), default="double",
                    help="C arithmetic (default double)")
     p.add_argument("--mpc-solver", default="active_set", metavar="SOLVER",
-                   help="the linear MPC's C: active_set (default; held to the Python step of the same algorithm to "
-                        "1e-9 relative, and to OSQP solved to 1e-10 within 1e-6 relative) or osqp (OSQP's embedded "
-                        "code against the design's Python MPC)")
+                   help="the MPCs' C: active_set (default: segctrl's own solvers, each held to the Python step of "
+                        "the same algorithm to 1e-9 relative; the linear MPC's also to OSQP solved to 1e-10 within "
+                        "1e-6 relative), osqp (the linear MPC: OSQP's embedded code against the design's Python MPC) "
+                        "or casadi (the nonlinear MPC: casadi's generated SQP against the Python step on casadi's SQP)")
     p.add_argument("--substep", type=_substep, default=1e-3, metavar="S",
                    help="the engine's RK4 step (s), dividing dt; default 0.001")
     add_json_arg(p, run)

@@ -162,6 +162,9 @@ class NonlinearMPC(MPCBase):
     time_limit : float, optional
         Wall-time per solve (s) beyond which the result is rejected (LQR fallback); None
         or 0 (default): none.
+    fallback : {"sqpmethod", "lqr"}
+        Where the compiled SQP (``solver = "newton"``) does not converge: casadi's SQP (default) or
+        the saturated LQR input with the warm start forgotten (the generated C's decision).
     {settings_parameter}
 
     Attributes
@@ -192,7 +195,7 @@ class NonlinearMPC(MPCBase):
                  limits: InputLimits | dict[str, float] | None = None, slip_mu: float | None = None,
                  position_error_max: float = 1.0, solver: str = "newton", rk4_steps: int = 1,
                  tol: float = 1e-8, max_iter: int = 20, time_limit: float | None = None,
-                 max_state: ArrayLike | None = None, max_input: ArrayLike | None = None,
+                 fallback: str = "sqpmethod", max_state: ArrayLike | None = None, max_input: ArrayLike | None = None,
                  settings: NonlinearMPCSettings | None = None) -> None:
         self._design(locals())
 
@@ -434,6 +437,8 @@ class NonlinearMPC(MPCBase):
             u_newton = self._solve_newton(x0, xs, us, u_prev)
             if u_newton is not None:
                 return u_newton, "solved"
+            if self.settings.fallback == "lqr":
+                return None, "compiled SQP not converged"
         s = self.settings
         r = self._r_now
         d = self._rider_lean
@@ -524,8 +529,10 @@ class NonlinearMPC(MPCBase):
         """:class:`~segctrl.controllers.mpc_nonlinear_batch.BatchNonlinearMPC` on this design: the
         compiled SQP, this SQP where it does not converge. None (the engine steps the
         runs one by one) with a per-solve time limit, for the "ipopt" and "rti" solvers (the
-        shortcut's point is the converged SQP's), or without numba."""
-        if self.settings.time_limit_s > 0 or self.settings.solver not in ("newton", "sqpmethod"):
+        shortcut's point is the converged SQP's), ``fallback = "lqr"`` (the batch hands its
+        steps to casadi's SQP), or without numba."""
+        if (self.settings.time_limit_s > 0 or self.settings.solver not in ("newton", "sqpmethod")
+                or self.settings.fallback != "sqpmethod"):
             return None
         try:
             from segctrl.controllers.mpc_nonlinear_batch import BatchNonlinearMPC

@@ -45,6 +45,7 @@ __all__ = [
     "MAX_HORIZON",
     "MAX_RK4_STEPS",
     "MAX_SOLVER_ITERATIONS",
+    "NONLINEAR_FALLBACKS",
     "NONLINEAR_SOLVERS",
     "LinearMPCSettings",
     "MPCSettings",
@@ -58,6 +59,8 @@ INPUT_SETS: tuple[str, ...] = ("F_T", "F_T+beta")
 #: Solvers of the nonlinear MPC's step: the compiled SQP with casadi's SQP where it does not settle
 #: the step (default), casadi's SQP alone, IPOPT (the reference), one SQP step per sample.
 NONLINEAR_SOLVERS: tuple[str, ...] = ("newton", "sqpmethod", "ipopt", "rti")
+#: Where the compiled SQP does not converge: casadi's SQP (default), or the LQR input (the generated C's choice).
+NONLINEAR_FALLBACKS: tuple[str, ...] = ("sqpmethod", "lqr")
 TERMINAL_COSTS: tuple[str, ...] = ("dare", "Q")
 #: QP solvers of the batched linear MPC: the compiled dual active-set method, or OSQP per run (the reference).
 BATCH_QP_SOLVERS: tuple[str, ...] = ("active_set", "osqp")
@@ -355,6 +358,10 @@ class NonlinearMPCSettings(MPCSettings):
     time_limit : float or None
         Wall-time per solve (s) beyond which the result is rejected (LQR fallback);
         0 or None (default): none (see LinearMPCSettings.time_limit).
+    fallback : str
+        Where ``solver = "newton"``'s compiled SQP does not converge: ``"sqpmethod"`` (default:
+        casadi's SQP takes the step) or ``"lqr"`` (the saturated LQR input, the warm start
+        forgotten: the decision of the generated C of ``segctrl export --target c``).
     """
 
     horizon: int = 30
@@ -363,10 +370,12 @@ class NonlinearMPCSettings(MPCSettings):
     tol: float = 1e-8
     max_iter: int = 20
     time_limit: float | None = None
+    fallback: str = "sqpmethod"
 
     CONSTRAINTS: ClassVar[dict[str, Any]] = {
         **MPCSettings.CONSTRAINTS,
         "solver": Choice(NONLINEAR_SOLVERS),
+        "fallback": Choice(NONLINEAR_FALLBACKS),
         "rk4_steps": Interval(1, MAX_RK4_STEPS, integer=True),
         "tol": Interval(0.0, math.inf, closed="neither"),
         "max_iter": Interval(1, MAX_SOLVER_ITERATIONS, integer=True),

@@ -4,7 +4,8 @@ Linear controllers (any :class:`~segctrl.controllers.base.DiscreteLinearForm`, a
 estimator included) go through :func:`segctrl.export.c_linear.generate_c`, the linear MPC through
 :func:`segctrl.export.c_qp.generate_mpc_qp_c` (segctrl's active-set QP, by default) or, with
 ``mpc_solver="osqp"``, :func:`segctrl.export.c_mpc.generate_mpc_c` (OSQP's embedded code generation), the nonlinear MPC
-through :func:`segctrl.export.c_nmpc.generate_nmpc_c` (casadi's code generation of its SQP; not
+through :func:`segctrl.export.c_nmpc_own.generate_nmpc_own_c` (segctrl's compiled SQP, by default) or, with
+``mpc_solver="casadi"``, :func:`segctrl.export.c_nmpc.generate_nmpc_c` (casadi's code generation of its SQP; not
 with IPOPT).
 """
 
@@ -18,6 +19,7 @@ from segctrl.errors import ParameterError
 from segctrl.export import c_linear
 from segctrl.export.c_mpc import MPC_W_FIELDS, generate_mpc_c
 from segctrl.export.c_nmpc import generate_nmpc_c
+from segctrl.export.c_nmpc_own import NONLINEAR_MPC_SOLVERS, generate_nmpc_own_c
 from segctrl.export.c_qp import MPC_SOLVERS, generate_mpc_qp_c
 from segctrl.export.common import (
     ExportError,
@@ -37,19 +39,36 @@ __all__ = ["NOT_EXPORTABLE", "c_files", "check_mpc_solver", "export_c"]
 NOT_EXPORTABLE: dict[str, str] = {}
 
 
+#: Every ``--mpc-solver``: the linear MPC's (:data:`~segctrl.export.c_qp.MPC_SOLVERS`) and the nonlinear
+#: MPC's (:data:`~segctrl.export.c_nmpc_own.NONLINEAR_MPC_SOLVERS`); "active_set", segctrl's own solvers, for both.
+ALL_MPC_SOLVERS = tuple(dict.fromkeys(MPC_SOLVERS + NONLINEAR_MPC_SOLVERS))
+
+
 def check_mpc_solver(mpc_solver: str) -> str:
-    """``mpc_solver`` if it is one of :data:`~segctrl.export.c_qp.MPC_SOLVERS`, else a ParameterError."""
-    if mpc_solver not in MPC_SOLVERS:
-        raise ParameterError(f"mpc_solver = {mpc_solver!r}: expected one of {', '.join(MPC_SOLVERS)}")
+    """``mpc_solver`` if it is one of :data:`ALL_MPC_SOLVERS`, else a ParameterError."""
+    if mpc_solver not in ALL_MPC_SOLVERS:
+        raise ParameterError(f"mpc_solver = {mpc_solver!r}: expected one of {', '.join(ALL_MPC_SOLVERS)} "
+                             f"(the linear MPC: {', '.join(MPC_SOLVERS)}; the nonlinear MPC: "
+                             f"{', '.join(NONLINEAR_MPC_SOLVERS)})")
     return mpc_solver
+
+
+def _mpc_solver_for(controller: Any, mpc_solver: str) -> None:
+    """An ExportError where ``mpc_solver`` is not one of this MPC's generated solvers."""
+    own = {"mpc_linear": MPC_SOLVERS, "mpc_nonlinear": NONLINEAR_MPC_SOLVERS}.get(controller.name)
+    if own is not None and mpc_solver not in own:
+        raise ExportError(f"mpc_solver = {mpc_solver!r} does not apply to the {controller.name} controller: "
+                          f"expected one of {', '.join(own)}")
 
 
 def c_files(controller: Any, name: str, precision: str = "double", description: str = "", *,
             mpc_solver: str = "active_set") -> dict[str, str]:
     """The generated files of a controller, or an ExportError saying which controller and why not.
 
-    ``mpc_solver`` picks the linear MPC's C (:data:`~segctrl.export.c_qp.MPC_SOLVERS`): segctrl's
-    active-set QP (default) or OSQP's embedded code; other controllers ignore it.
+    ``mpc_solver`` picks the MPCs' C: the linear MPC's (:data:`~segctrl.export.c_qp.MPC_SOLVERS`):
+    segctrl's active-set QP (default) or OSQP's embedded code; the nonlinear MPC's
+    (:data:`~segctrl.export.c_nmpc_own.NONLINEAR_MPC_SOLVERS`): segctrl's SQP (``"active_set"``,
+    default) or casadi's generated SQP (``"casadi"``); other controllers ignore it.
 
     A name whose files would be the export's other files (``example_main``: the example's
     ``example_main.c``) or share their names (``osqp``: OSQP's ``osqp.h``) is refused.
@@ -58,6 +77,7 @@ def c_files(controller: Any, name: str, precision: str = "double", description: 
         raise ExportError(f"the name {name!r}: the library would be {name}.c, the name of the example main loop the "
                           "export writes beside it: choose another name")
     check_mpc_solver(mpc_solver)
+    _mpc_solver_for(controller, mpc_solver)
     files = _generated(controller, name, precision, description, mpc_solver)
     own = {f"{name}.c", f"{name}.h"}
     clash = sorted(f for f in files if f not in own and PurePosixPath(f).name in own)
@@ -74,7 +94,9 @@ def _generated(controller: Any, name: str, precision: str, description: str, mpc
             return generate_mpc_c(controller, name, precision=precision)
         return generate_mpc_qp_c(controller, name, precision=precision)
     if form is None and controller.name == "mpc_nonlinear":
-        return generate_nmpc_c(controller, name, precision=precision)
+        if mpc_solver == "casadi":
+            return generate_nmpc_c(controller, name, precision=precision)
+        return generate_nmpc_own_c(controller, name, precision=precision)
     if form is None:
         why = NOT_EXPORTABLE.get(controller.name, "it has no discrete linear state-space")
         raise ExportError(f"controller {controller.name!r} cannot be exported to C: {why}")
@@ -101,9 +123,11 @@ def export_c(design: Any, out_dir: str | os.PathLike[str], *, precision: str = "
     force : bool
         Replace files in ``out_dir`` that differ from the export's (:func:`write_export`; without
         it such a file is refused and nothing is written).
-    mpc_solver : {"active_set", "osqp"}
-        The linear MPC's C: segctrl's active-set QP (default) or OSQP's embedded code (the
-        reference); checked before any work, ignored for other controllers.
+    mpc_solver : {"active_set", "osqp", "casadi"}
+        The MPCs' C: segctrl's own solvers (``"active_set"``, default: the linear MPC's active-set QP,
+        the nonlinear MPC's SQP), OSQP's embedded code (the linear MPC's reference) or casadi's
+        generated SQP (the nonlinear MPC's reference); checked before any work, ignored for
+        other controllers.
 
     Returns
     -------

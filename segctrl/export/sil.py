@@ -364,7 +364,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
     per: dict[str, Any] = {}
     tight_diff: dict[str, Any] = {}
     tight = None
-    active_set = form is None and ctrl.name == "mpc_linear" and mpc_solver == "active_set"
+    active_set = form is None and ctrl.name in ("mpc_linear", "mpc_nonlinear") and mpc_solver == "active_set"
     # the Python step the compiled one is held to: of the same algorithm (the active-set C), else the controller's
     py = python_counterpart(ctrl, mpc_solver)
     if form is None and compare_tight and ctrl.name == "mpc_linear":
@@ -399,7 +399,7 @@ def run_sil(design: Any, *, precision: str = "double", substep: float = 1e-3, re
             if form is None:  # the MPCs: how often each fell back to the LQR input (and retried cold)
                 per[sname]["fallbacks"] = {"python": int(py.fallbacks_), "c": compiled.counter("fallbacks")}
                 retries = py.summary().get("cold_retries")  # the nonlinear MPC's, as it reports them
-                if retries is not None:
+                if retries is not None and compiled.counter("retries") is not None:  # (its own SQP C: none)
                     per[sname]["cold_retries"] = {"python": int(retries), "c": compiled.counter("retries")}
             if sensed:
                 ea, eb = sil["measurements"][0, :, 0], ref["measurements"][0, :, 0]

@@ -26,18 +26,23 @@ def python_counterpart(ctrl: Any, mpc_solver: str = "active_set") -> Any:
     ----------
     ctrl : Controller
         The design's controller (not modified).
-    mpc_solver : {"active_set", "osqp"}
-        The linear MPC's generated solver (``segctrl export --mpc-solver``).
+    mpc_solver : {"active_set", "osqp", "casadi"}
+        The MPC's generated solver (``segctrl export --mpc-solver``).
 
     Returns
     -------
     Controller
-        The linear MPC with ``solver = mpc_solver``; the nonlinear MPC on casadi's SQP where its
-        step would take the compiled ``newton`` (its C is casadi's generated SQP); any other
-        controller itself.
+        The linear MPC with ``solver = mpc_solver`` ("active_set" or "osqp"); the nonlinear MPC with
+        ``"active_set"`` (its own SQP C) on the compiled SQP with the LQR fallback where it does not
+        converge (``solver = "newton"``, ``fallback = "lqr"``: the C's decision), with any other
+        value (casadi's generated SQP) on casadi's SQP where its step would take the compiled
+        ``newton``; any other controller itself.
     """
     if ctrl.name == "mpc_linear":
         return ctrl if ctrl.settings.solver == mpc_solver else ctrl.clone(solver=mpc_solver)
+    if ctrl.name == "mpc_nonlinear" and mpc_solver == "active_set":
+        s = ctrl.settings
+        return ctrl if (s.solver, s.fallback) == ("newton", "lqr") else ctrl.clone(solver="newton", fallback="lqr")
     if ctrl.name == "mpc_nonlinear" and ctrl.settings.solver == "newton":
         return ctrl.clone(solver="sqpmethod")
     return ctrl
