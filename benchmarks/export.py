@@ -18,9 +18,10 @@ file: the flash a microcontroller needs for the step (an x86-64 build). ``ram_by
 The linear MPC's default C (segctrl's dual active-set method on the condensed QP, double
 precision: :mod:`segctrl.export.c_qp`) is timed the same way (mean per step over the run: most
 steps take the LQR shortcut, a few solve the QP); its object is the whole library. The nonlinear
-MPC (casadi's generated SQP inside the same step) likewise, its ``library_text_bytes`` with
-casadi's solver; its 2.3 MB of generated C take one to two minutes to compile, most of this
-benchmark's time.
+MPC's default C (segctrl's SQP with its Riccati QP, double precision: :mod:`segctrl.export.c_nmpc_own`)
+likewise, its object the whole library; its ``python_step_ns_same_algorithm`` is the C's algorithm in
+Python (the compiled SQP with the LQR fallback, ``fallback = "lqr"``). Targets for the nonlinear MPC: C
+step <= 60 us median, >= 20x the reference Python step (casadi's SQP), text <= 128 kB.
 
 ``python_step_ns`` is the controller's default Python ``step``; ``python_step_ns_reference`` the
 design on its reference solver (the linear MPC on OSQP, the nonlinear MPC on casadi's SQP; a linear
@@ -60,6 +61,8 @@ ROOT = Path(__file__).resolve().parents[1]
 LINEAR_NOTE = ("the linear MPC's Python step here is the shipped design (rate limits) over the report's tilt, the mean "
                "per step, most steps taking the LQR shortcut (no QP); benchmarks/mpc.py turns the shortcut off and "
                "times the median OSQP solve of every step")
+#: The MPCs' targets: C step median (ns), speed-up over the reference Python step, library .text (bytes).
+TARGETS = {"mpc_linear": (10_000.0, 10.0, 64 * 1024), "mpc_nonlinear": (60_000.0, 20.0, 128 * 1024)}
 sys.path.insert(0, str(ROOT))
 
 
@@ -91,7 +94,7 @@ def _reference(ctrl: Any) -> Any:
     """The controller on its reference solver: the linear MPC on OSQP, the nonlinear MPC on casadi's SQP."""
     from segctrl.export.sil_qp import python_counterpart
 
-    return python_counterpart(ctrl, "osqp")
+    return python_counterpart(ctrl, "casadi" if ctrl.name == "mpc_nonlinear" else "osqp")
 
 
 def bench_design(name: str, quick: bool) -> dict[str, Any]:
@@ -122,6 +125,10 @@ def bench_design(name: str, quick: bool) -> dict[str, Any]:
         from segctrl.export.sil_qp import python_counterpart
 
         row["python_step_ns_active_set"] = _python_ns(python_counterpart(ctrl), W, max(1, repeats // 10))
+    if ctrl.name == "mpc_nonlinear":  # the C's algorithm in Python: the compiled SQP, the LQR where it stops short
+        from segctrl.export.sil_qp import python_counterpart
+
+        row["python_step_ns_same_algorithm"] = _python_ns(python_counterpart(ctrl), W, max(1, repeats // 10))
     m4f_files: tuple[str, dict[str, str]] | None = None
     for precision in ("double", "single"):
         cname = c_identifier(name)
@@ -142,6 +149,12 @@ def bench_design(name: str, quick: bool) -> dict[str, Any]:
         row[f"ram_bytes_{precision}"] = None if comp.export_sizes is None else comp.export_sizes["ram"]
     row["speedup_double"] = row["python_step_ns"] / row["c_step_ns_double"]
     row["speedup_vs_reference_double"] = row["python_step_ns_reference"] / row["c_step_ns_double"]
+    target = TARGETS.get(ctrl.name)
+    if target is not None:  # the MPCs' targets: C step (ns), speed-up over the reference, library .text (bytes)
+        row["targets"] = dict(zip(("c_step_ns", "speedup_vs_reference", "text_bytes"), target, strict=True))
+        row["meets_targets"] = bool(row["c_step_ns_double"] <= target[0]
+                                    and row["speedup_vs_reference_double"] >= target[1]
+                                    and (row["text_bytes_double"] or 0) <= target[2])
     if arm_compiler() is not None and m4f_files is not None:
         row["m4f"] = {"precision": m4f_files[0], **cortex_m4f_sizes(m4f_files[1])}
     return row

@@ -723,7 +723,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                         v = pv[kk + 1, a]
                         for m in range(4):
                             v += Ps[kk + 1, a, m] * dX[kk + 1, m]
-                        for m in range(4, nz):
+                        for m in range(4, 4 + nu):  # (dU has nu columns)
                             v += Ps[kk + 1, a, m] * dU[kk, m - 4]
                         pi[kk, a] = v
         iters[i] = it

@@ -304,8 +304,8 @@ def rollout(A: np.ndarray, B: np.ndarray, c: np.ndarray, K: np.ndarray, kv: np.n
             dX[kk + 1, a] = v
         for a in range(4):
             z[a] = dX[kk + 1, a]
-        for a in range(4, NZ):
-            z[a] = dU[kk, a - 4]
+        for a in range(4, NZ):  # (a missing second input's entry zero: dU has nu columns)
+            z[a] = dU[kk, a - 4] if a - 4 < nu else 0.0
 
 
 @numba.njit(cache=True)
