@@ -128,7 +128,8 @@ def test_linear_mpc_export_osqp_embedded(tmp_path, capsys):
 def test_nonlinear_mpc_export_casadi_generated(tmp_path, capsys):
     """The shipped NMPC: casadi's solver and RK4 interval as C (libc and libm only, no malloc), its three SQP
     exits setting the status the step reads; the wrapper compiles with the strict flags."""
-    assert main(["export", "mpc_nonlinear", "--target", "c", "--out", str(tmp_path), "--json"]) == 0
+    assert main(["export", "mpc_nonlinear", "--target", "c", "--mpc-solver", "casadi", "--out", str(tmp_path),
+                 "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["controller"] == "mpc_nonlinear" and info["input_fields"][-1] == "rider_lean"
     names = sorted(p.name for p in tmp_path.iterdir())

@@ -107,7 +107,7 @@ def test_nonlinear_mpc_compiled_matches_python(changes, paths, tmp_path):
     # the RTI's one SQP step from the guess shifted off an unrelated random state decides apart from Python's on
     # most second steps of the random-state battery (stated in the README): the battery runs for the SQP here
     rep = run_sil(_short_nmpc(tmp_path, "nmpc_short", **changes), substep=5e-3, repeats=1, python_repeats=1,
-                  t_end=4.0, random_states=0 if rti else 20)
+                  t_end=4.0, random_states=0 if rti else 20, mpc_solver="casadi")
     assert rep["controller"] == "mpc_nonlinear" and rep["harness_replay_diff"] == 0.0
     if not rti:  # random states inside the constraint set: the same decisions, the same inputs
         bat = rep["random_states"]
@@ -132,7 +132,8 @@ def test_nonlinear_mpc_compiled_first_moves_over_the_whole_ride(tmp_path):
     bound 1e-9 (the shipped horizon 30, measured through the CLI: 1.5e-13 rad and 1.6e-8 N; its 2.3 MB of C take
     ~90 s to compile, so the suite runs horizon 8)."""
     rep = run_sil(_short_nmpc(tmp_path, "nmpc_ride"), substep=5e-3, repeats=1, python_repeats=1,
-                  scenario_names=("ride",), random_states=0)  # the ride only (the battery parts on 1 of 250 pairs)
+                  scenario_names=("ride",), random_states=0,  # the ride only (the battery parts on 1 of 250 pairs)
+                  mpc_solver="casadi")
     ride = rep["per_scenario"]["ride"]
     assert ride["samples"] == 801 and not ride["tipped"], ride  # the whole scenario, every sample compared
     assert ride["max_input_diff_thrust"] <= 1e-9 and ride["max_input_diff_beta"] <= 1e-9, ride
@@ -143,7 +144,7 @@ def test_nonlinear_mpc_compiled_first_moves_over_the_whole_ride(tmp_path):
 
 def test_nonlinear_mpc_on_ipopt_is_refused_with_reason(tmp_path, capsys):
     design = _short_nmpc(tmp_path, "nmpc_ipopt", solver='"ipopt"')
-    assert main(["sil", str(design.source)]) == 2
+    assert main(["sil", str(design.source), "--mpc-solver", "casadi"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot be generated" in err[0] and "IPOPT is a library" in err[0], err
 

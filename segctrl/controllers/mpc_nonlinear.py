@@ -109,6 +109,9 @@ class NonlinearMPCProblem(MPCProblem):
         The warm start's shift: entry i of the next guess is entry ``shift[i]`` of this solution.
     feasibility_tol : float
         Largest constraint violation (scaled) of an accepted early-stopped iterate.
+    ideal_equations : bool
+        The NLP predicts with the ideal plant's equations (those the compiled SQP and its generated
+        C predict with); False where the plant's own casadi equations replace them.
     """
 
     solver: Any
@@ -127,6 +130,7 @@ class NonlinearMPCProblem(MPCProblem):
     g_rate0: int | None
     shift: NDArray[np.intp]
     feasibility_tol: float
+    ideal_equations: bool = True
 
 
 class NonlinearMPC(MPCBase):
@@ -325,7 +329,7 @@ class NonlinearMPC(MPCBase):
             iu=readonly(self._iu, np.intp), ie=readonly(self._ie, np.intp), lbw=readonly(self._lbw),
             ubw=readonly(self._ubw), lbg=readonly(self._lbg), ubg=readonly(self._ubg),
             g_rate0=None if self._g_rate0 is None else int(self._g_rate0), shift=readonly(self._shift_w, np.intp),
-            feasibility_tol=FEASIBILITY_TOL)
+            feasibility_tol=FEASIBILITY_TOL, ideal_equations=bool(ideal))
         # the compiled SQP's fixed arguments (it predicts with the ideal equations, as the NLP then does)
         self._newton_problem = newton_problem(self) if s.solver == "newton" and ideal else None
 

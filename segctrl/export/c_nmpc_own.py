@@ -101,22 +101,23 @@ class _Real:
     def __init__(self, tape: _Tape, name: str) -> None:
         self.tape, self.name = tape, name
 
-    def _bin(self, other: Any, op: str, swap: bool = False) -> Any:
+    def binary(self, other: Any, op: str, swap: bool = False) -> Any:
+        """``self op other`` (``other op self`` if ``swap``), traced."""
         if isinstance(other, _Complex):
-            return _Complex.of(self.tape, self)._bin(other, op, swap)
+            return _Complex.of(self.tape, self).binary(other, op, swap)
         a, b = self.name, _operand(self.tape, other)
         if swap:
             a, b = b, a
         return self.tape.real(f"{a} {op} {b}", (a, b))
 
-    def __add__(self, o: Any) -> Any: return self._bin(o, "+")
-    def __radd__(self, o: Any) -> Any: return self._bin(o, "+", True)
-    def __sub__(self, o: Any) -> Any: return self._bin(o, "-")
-    def __rsub__(self, o: Any) -> Any: return self._bin(o, "-", True)
-    def __mul__(self, o: Any) -> Any: return self._bin(o, "*")
-    def __rmul__(self, o: Any) -> Any: return self._bin(o, "*", True)
-    def __truediv__(self, o: Any) -> Any: return self._bin(o, "/")
-    def __rtruediv__(self, o: Any) -> Any: return self._bin(o, "/", True)
+    def __add__(self, o: Any) -> Any: return self.binary(o, "+")
+    def __radd__(self, o: Any) -> Any: return self.binary(o, "+", True)
+    def __sub__(self, o: Any) -> Any: return self.binary(o, "-")
+    def __rsub__(self, o: Any) -> Any: return self.binary(o, "-", True)
+    def __mul__(self, o: Any) -> Any: return self.binary(o, "*")
+    def __rmul__(self, o: Any) -> Any: return self.binary(o, "*", True)
+    def __truediv__(self, o: Any) -> Any: return self.binary(o, "/")
+    def __rtruediv__(self, o: Any) -> Any: return self.binary(o, "/", True)
 
 
 class _Complex:
@@ -133,14 +134,15 @@ class _Complex:
         re = v if isinstance(v, _Real) else tape.real(_operand(tape, v))
         return _Complex(tape, re, tape.real("0.0"))
 
-    def _bin(self, other: Any, op: str, swap: bool = False) -> _Complex:
+    def binary(self, other: Any, op: str, swap: bool = False) -> _Complex:
+        """``self op other`` (``other op self`` if ``swap``), traced with numba's complex arithmetic."""
         t = self.tape
         x, y = self, _Complex.of(t, other)
         if swap:
             x, y = y, x
         a, b, c, d = x.re, x.im, y.re, y.im
         if op in "+-":
-            return _Complex(t, a._bin(c, op), b._bin(d, op))
+            return _Complex(t, a.binary(c, op), b.binary(d, op))
         if op == "*":
             ac, bd, ad, bc = a * c, b * d, a * d, b * c
             return _Complex(t, ac - bd, ad + bc)
@@ -161,14 +163,14 @@ class _Complex:
         ]))
         return _Complex(t, _Real(t, qr), _Real(t, qi))
 
-    def __add__(self, o: Any) -> _Complex: return self._bin(o, "+")
-    def __radd__(self, o: Any) -> _Complex: return self._bin(o, "+", True)
-    def __sub__(self, o: Any) -> _Complex: return self._bin(o, "-")
-    def __rsub__(self, o: Any) -> _Complex: return self._bin(o, "-", True)
-    def __mul__(self, o: Any) -> _Complex: return self._bin(o, "*")
-    def __rmul__(self, o: Any) -> _Complex: return self._bin(o, "*", True)
-    def __truediv__(self, o: Any) -> _Complex: return self._bin(o, "/")
-    def __rtruediv__(self, o: Any) -> _Complex: return self._bin(o, "/", True)
+    def __add__(self, o: Any) -> _Complex: return self.binary(o, "+")
+    def __radd__(self, o: Any) -> _Complex: return self.binary(o, "+", True)
+    def __sub__(self, o: Any) -> _Complex: return self.binary(o, "-")
+    def __rsub__(self, o: Any) -> _Complex: return self.binary(o, "-", True)
+    def __mul__(self, o: Any) -> _Complex: return self.binary(o, "*")
+    def __rmul__(self, o: Any) -> _Complex: return self.binary(o, "*", True)
+    def __truediv__(self, o: Any) -> _Complex: return self.binary(o, "/")
+    def __rtruediv__(self, o: Any) -> _Complex: return self.binary(o, "/", True)
 
 
 def accel_c(fn: Callable[..., tuple[Any, Any]] = ideal_accel) -> str:
@@ -192,8 +194,9 @@ def accel_c(fn: Callable[..., tuple[Any, Any]] = ideal_accel) -> str:
     ks = [t.real(f"KC[{i}]") for i in range(len(IDEAL_CONSTANT_NAMES))]
     a, b = fn(spc, cpc, td, F, 0.0, *ks)
     cplx = ["static void accel_dphi(double sp, double cp, double td, double F, double *dxdd, double *dthdd)",
-            "{", *t.code((a.im.name, b.im.name)), f"    *dxdd = {a.im.name} / {h};", f"    *dthdd = {b.im.name} / {h};", "}"]
-    return "\n".join(real + [""] + cplx) + "\n"
+            "{", *t.code((a.im.name, b.im.name)), f"    *dxdd = {a.im.name} / {h};",
+            f"    *dthdd = {b.im.name} / {h};", "}"]
+    return "\n".join([*real, "", *cplx]) + "\n"
 
 
 def _matrix(name: str, a: Any) -> str:
@@ -220,16 +223,21 @@ def generate_nmpc_own_c(ctrl: Any, name: str, *, precision: str = "double") -> d
     ExportError
         Single precision, a time limit, a plant whose NLP does not use the ideal equations, or
         the real-time iteration (its one SQP step per sample is casadi's: ``--mpc-solver casadi``).
+        The design's ``solver`` "sqpmethod" or "ipopt" is exported too: the C converges to the same
+        KKT point (its Python counterpart is the compiled SQP, ``fallback = "lqr"``).
     """
     s = ctrl.settings
     if precision != "double":
         raise ExportError("the nonlinear MPC's SQP C is exported in double precision only; use --precision double")
-    if s.solver in ("ipopt", "rti"):
-        raise ExportError(f'solver = "{s.solver}": the nonlinear MPC\'s own SQP C runs the compiled SQP '
-                          '(solver = "newton" or "sqpmethod"); export this design with --mpc-solver casadi')
+    if s.solver == "rti":
+        raise ExportError('solver = "rti": the nonlinear MPC\'s own C runs the SQP to convergence, not one SQP step '
+                          'per sample; export the real-time iteration with --mpc-solver casadi')
     check_no_time_limit(ctrl)
-    pr = newton_problem(ctrl)
     pb = ctrl.solver_problem()
+    if not pb.ideal_equations:
+        raise ExportError("the nonlinear MPC predicts with its plant's own equations: its own SQP C predicts with "
+                          "the ideal plant's; export it with --mpc-solver casadi")
+    pr = newton_problem(ctrl)
     n = c_identifier(name)
     N, m = int(pb.horizon), int(pb.n_inputs)
     rb = np.asarray(pb.rate_bound, dtype=float)
