@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     limit = "stated" if t["max_input_diff"] is None else f"<= {t['max_input_diff']:g}"
     if t.get("input_diff_relative"):
         limit += (f" of the largest applied input; relative {rep['max_input_diff_relative']:.3g}, "
-                  + ("the active-set QP against the Python step of the same algorithm" if "mpc_solver" in rep
+                  + ("segctrl's own solver against the Python step of the same algorithm" if "mpc_solver" in rep
                      else "the loop on the sensors"))
     print(f"max_theta_diff {rep['max_theta_diff']:.3g} rad (target <= {t['max_theta_diff']:g}), "
           f"max_input_diff {rep['max_input_diff']:.3g} (target {limit}): {'PASS' if rep['passed'] else 'FAIL'}")
