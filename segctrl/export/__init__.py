@@ -6,7 +6,8 @@
   controller (anything with a :class:`~segctrl.controllers.base.DiscreteLinearForm`);
   :func:`segctrl.export.c_qp.generate_mpc_qp_c`: the linear MPC on segctrl's own active-set QP (the
   default), :func:`segctrl.export.c_mpc.generate_mpc_c`: around OSQP's embedded solver;
-  :func:`segctrl.export.c_nmpc.generate_nmpc_c`: the nonlinear MPC around casadi's generated SQP;
+  :func:`segctrl.export.c_nmpc_own.generate_nmpc_own_c`: the nonlinear MPC on segctrl's own SQP (the
+  default), :func:`segctrl.export.c_nmpc.generate_nmpc_c`: around casadi's generated SQP;
 - :mod:`segctrl.export.build`: compiling it with the system C compiler and loading it (ctypes);
 - :mod:`segctrl.export.sil`: software in the loop, the compiled controller on the nonlinear plant.
 
@@ -27,6 +28,7 @@ _LAZY = {
     "generate_mpc_c": "segctrl.export.c_mpc",
     "generate_mpc_qp_c": "segctrl.export.c_qp",
     "generate_nmpc_c": "segctrl.export.c_nmpc",
+    "generate_nmpc_own_c": "segctrl.export.c_nmpc_own",
     "run_sil": "segctrl.export.sil",
 }
 __all__ = sorted(_LAZY)

@@ -1,5 +1,9 @@
 r"""C code for the nonlinear MPC: casadi's generated SQP (sqpmethod + qrqp) inside the same step API.
 
+The reference export, ``segctrl export --target c --mpc-solver casadi`` (the default is segctrl's own
+SQP, :mod:`segctrl.export.c_nmpc_own`); ``segctrl sil --mpc-solver casadi`` holds it to the Python step
+on casadi's SQP.
+
 The step is :meth:`segctrl.controllers.mpc_common.MPCBase.step` with
 :meth:`segctrl.controllers.mpc_nonlinear.NonlinearMPC._solve`, written in C around casadi's C
 code of the design's own solver Function and of its RK4 shooting interval:
