@@ -158,3 +158,23 @@ def test_cli_export_casadi_option_keeps_the_reference(tmp_path, capsys, monkeypa
                  "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert "mpc_nonlinear_casadi.c" in {Path(f).name for f in info["files"]}
+
+
+@needs_cc
+def test_thrust_only_design_agrees_on_random_states():
+    """The design driving the thrust alone (one input: the C's loops over M = 1, the augmented state's second
+    step entry zero): the same decisions and moves as its Python step."""
+    from segctrl.controllers.registry import controller_from_design
+    from segctrl.export.build import CompiledController
+    from segctrl.export.c_export import c_files
+    from segctrl.export.sil import random_state_battery
+
+    ctrl = controller_from_design(load_design("mpc_nonlinear_thrust"))
+    assert ctrl.settings.n_inputs == 1
+    compiled = CompiledController(c_files(ctrl, "nmt"), "nmt", "double")
+    try:
+        bat = random_state_battery(ctrl, compiled, 10, seed=2, active_set=True)
+    finally:
+        compiled.cleanup()
+    assert bat["fallbacks_c"] == bat["fallbacks_python"] and bat["differing_decisions"] == 0, bat
+    assert bat["max_input_diff_relative"] <= 1e-9 and bat["passed"], bat

@@ -70,7 +70,8 @@ from segctrl.controllers.mpc_nonlinear_riccati import NZ, held_schur, linear_pas
 from segctrl.plant.equations import ideal_accel
 from segctrl.plant.ideal import accel_constants
 
-__all__ = ["MAX_ACTIVE", "MAX_ITER", "STEP_TOL", "NewtonRuns", "newton_problem", "solve_newton"]
+__all__ = ["COMPLEX_STEP", "MAX_ACTIVE", "MAX_ITER", "STEP_TOL", "SWITCH_TOL", "NewtonRuns", "newton_problem",
+           "solve_newton"]
 
 #: The compiled SQP stops when no step component exceeds this (scaled units; casadi's SQP's
 #: tolerance is 1e-8 on the constraint violation and the Lagrangian's gradient).
@@ -94,6 +95,9 @@ _H = 1e-30
 #: A held input switches from its box to its rate bound (or back) when the other is broken by more
 #: than this (scaled units): at a corner both hold to rounding.
 _SWITCH_TOL = 1e-12
+#: The complex-step size and the switch tolerance, by their public names (the generated C's copies).
+COMPLEX_STEP = _H
+SWITCH_TOL = _SWITCH_TOL
 
 
 @numba.njit(cache=True)  # no fastmath: contraction and reassociation would make the bits CPU-dependent

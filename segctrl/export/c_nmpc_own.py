@@ -33,11 +33,13 @@ from typing import Any
 import numpy as np
 
 from segctrl.controllers.mpc_nonlinear_newton import (
+    COMPLEX_STEP,
     MAX_ACTIVE,
     MAX_ITER,
     PDAS_MAX,
     RATIO_MAX,
     STEP_TOL,
+    SWITCH_TOL,
     newton_problem,
 )
 from segctrl.export.c_mpc import mpc_header, mpc_source
@@ -52,10 +54,6 @@ __all__ = ["NONLINEAR_MPC_SOLVERS", "accel_c", "generate_nmpc_own_c"]
 #: active-set method), casadi's generated SQP (the reference).
 NONLINEAR_MPC_SOLVERS = ("active_set", "casadi")
 
-#: The complex-step size of :func:`~segctrl.controllers.mpc_nonlinear_newton._rhs_jac` (the same value).
-COMPLEX_STEP = 1e-30
-#: The held input's box/rate switch tolerance of the compiled SQP (the same value).
-SWITCH_TOL = 1e-12
 
 
 #: The traced functions' argument names.
