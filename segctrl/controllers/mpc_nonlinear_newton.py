@@ -235,6 +235,22 @@ def _propagate(A: np.ndarray, B: np.ndarray, c: np.ndarray, dU: np.ndarray, dX: 
             dX[kk + 1, a] = v
 
 
+@numba.njit(cache=True, inline="always")
+def _held_multiplier(hu: np.ndarray, Huu: np.ndarray, Hux: np.ndarray, dU: np.ndarray, dX: np.ndarray, kk: int,
+                     a: int, nu: int, nz: int) -> float:  # pragma: no cover - compiled
+    """The multiplier of input ``a``'s held constraint at stage ``kk``: the Q-function's gradient in that
+    input at the step (dX, dU), the previous input's step in the augmented state's rows 4..nz."""
+    v = hu[kk, a]
+    for m in range(nu):
+        v += Huu[kk, a, m] * dU[kk, m]
+    for m in range(4):
+        v += Hux[kk, a, m] * dX[kk, m]
+    if kk >= 1:
+        for m in range(4, nz):
+            v += Hux[kk, a, m] * dU[kk - 1, m - 4]
+    return v
+
+
 @numba.njit(cache=True)
 def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b: np.ndarray, xsb: np.ndarray,
                  usb: np.ndarray, rb: np.ndarray, d: float, uprevb: np.ndarray, first: bool, ix: np.ndarray,
@@ -546,14 +562,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                                     changed = True
                                 continue
                             # the Q-function's gradient in this input: the held constraint's multiplier
-                            v2 = hu[kk, a]
-                            for m in range(nu):
-                                v2 += Huu[kk, a, m] * dU[kk, m]
-                            for m in range(4):
-                                v2 += Hux[kk, a, m] * dX[kk, m]
-                            if kk >= 1:
-                                for m in range(4, nz):
-                                    v2 += Hux[kk, a, m] * dU[kk - 1, m - 4]
+                            v2 = _held_multiplier(hu, Huu, Hux, dU, dX, kk, a, nu, nz)
                             mult[kk, a] = v2
                             if v2 * f > 0.0:  # pulls back inside: release it
                                 fixed[kk, a] = 0
@@ -667,14 +676,7 @@ def solve_newton(w_prev: np.ndarray, has_prev: np.ndarray, rows: np.ndarray, x0b
                         f = fixed[kk, a]
                         if f == 0:
                             continue
-                        v2 = hu[kk, a]
-                        for m in range(nu):
-                            v2 += Huu[kk, a, m] * dU[kk, m]
-                        for m in range(4):
-                            v2 += Hux[kk, a, m] * dX[kk, m]
-                        if kk >= 1:
-                            for m in range(4, nz):
-                                v2 += Hux[kk, a, m] * dU[kk - 1, m - 4]
+                        v2 = _held_multiplier(hu, Huu, Hux, dU, dX, kk, a, nu, nz)
                         mult[kk, a] = v2
                         if v2 * f > worst:  # pulls back inside
                             worst, wk, wa = v2 * f, kk, a
